@@ -1,0 +1,69 @@
+"""The ``lola`` command line: one entry point for launching, reporting, obstacles, the model and benchmarks.
+
+Each subcommand lives in its own module and is imported only when used, so that ``lola model``
+does not pay for zenoh or MuJoCo. ``lola bench NAME`` runs ``deploy/bench_NAME.py``'s ``main``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import pkgutil
+import sys
+from typing import Callable, Sequence
+
+import deploy
+
+#: subcommand -> (module, help); the module has ``add_arguments(parser)`` and ``run(args) -> int``
+COMMANDS: dict[str, tuple[str, str]] = {
+    "launch": ("deploy.launch_cmd", "start the process group on a scenario, record it and print its report"),
+    "report": ("deploy.report_cmd", "timing/jitter and outcome report of a recorded run"),
+    "obstacle": ("deploy.obstacle_cmd", "add, remove, clear or list obstacles on a running group's bus"),
+    "model": ("deploy.model_cmd", "summary of the robot model and its SSV collision model"),
+}
+
+
+def bench_names() -> list[str]:
+    return sorted(m.name[len("bench_"):] for m in pkgutil.iter_modules(deploy.__path__) if m.name.startswith("bench_"))
+
+
+def _available(module: str) -> bool:
+    return importlib.util.find_spec(module) is not None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="lola", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module, help_text) in COMMANDS.items():
+        if not _available(module):
+            continue
+        p = sub.add_parser(name, help=help_text)
+        importlib.import_module(module).add_arguments(p)
+        p.set_defaults(_run=importlib.import_module(module).run)
+    bench = sub.add_parser("bench", help="micro-benchmarks: " + ", ".join(bench_names()))
+    bench.add_argument("name", choices=bench_names())
+    bench.add_argument("args", nargs=argparse.REMAINDER, help="the benchmark's own options (try --help)")
+    bench.set_defaults(_run=_run_bench)
+    return parser
+
+
+def _run_bench(args: argparse.Namespace) -> int:
+    main: Callable[[Sequence[str]], int] = importlib.import_module(f"deploy.bench_{args.name}").main
+    return main(args.args)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "_run", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args._run(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
