@@ -1,0 +1,137 @@
+"""Floating-base state estimation from the sensors a real Lola has: IMU, joint angles, foot F/T.
+
+Orientation: the torso IMU's attitude (the IMU site is aligned with the torso frame).
+
+Position (leg odometry): each foot in contact is an anchor fixed in the world. With the measured
+joint angles, forward kinematics gives each sole's position relative to the torso, p_f^b; with
+the IMU's rotation R, the torso position implied by foot f is  p_b = a_f - R p_f^b.  The estimate
+is the normal-force-weighted mean over the feet in contact. When a foot comes into contact, its
+anchor is set to the sole position the current estimate predicts (so the estimate stays
+continuous); between contacts the estimate drifts only by foot slip and sensor error.
+
+Contact: Fz above ``contact_on`` N switches a foot into contact, below ``contact_off`` out
+(hysteresis).
+
+The measured ZMP (centre of pressure of both feet) follows from the F/T readings by the
+moment balance given in ``zmp_from_ft``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from rt_core.robot_model import RobotModel
+
+
+@dataclass
+class EstimatorParams:
+    contact_on: float = 80.0  # N
+    contact_off: float = 40.0  # N
+    velocity_filter_hz: float = 30.0
+
+
+@dataclass
+class BaseEstimate:
+    q: np.ndarray  # full configuration (pinocchio), base from estimation, joints measured
+    v: np.ndarray  # full velocity (base twist from differentiated position, IMU gyro; joint rates)
+    contact: dict[str, bool]
+    com: np.ndarray
+    com_vel: np.ndarray
+    zmp: np.ndarray | None  # measured ZMP on the floor (x, y), None without contact
+
+
+def _quat_wxyz_to_matrix(qw: np.ndarray) -> np.ndarray:
+    return pin.Quaternion(float(qw[0]), float(qw[1]), float(qw[2]), float(qw[3])).normalized().matrix()
+
+
+def zmp_from_ft(placements: dict[str, pin.SE3], wrenches: dict[str, np.ndarray], floor_z: float = 0.0):
+    """Centre of pressure on the plane z = floor_z of the feet's contact wrenches.
+
+    For each foot, the wrench (f, tau) at the sensor origin o (foot frame, rotated to world as F, T)
+    acts on the robot. The moment about a floor point p is  T + (o - p) x F;  the ZMP is the p
+    where its horizontal part vanishes for the sum over the feet:
+        p_x = sum(o_x F_z - (o_z - z) F_x - T_y) / sum F_z
+        p_y = sum(o_y F_z - (o_z - z) F_y + T_x) / sum F_z
+    """
+    num_x = num_y = fz = 0.0
+    for side, M in placements.items():
+        w = wrenches[side]
+        F = M.rotation @ w[:3]
+        T = M.rotation @ w[3:]
+        o = M.translation
+        h = o[2] - floor_z
+        num_x += o[0] * F[2] - h * F[0] - T[1]
+        num_y += o[1] * F[2] - h * F[1] + T[0]
+        fz += F[2]
+    if fz < 1.0:
+        return None
+    return np.array([num_x / fz, num_y / fz])
+
+
+@dataclass
+class BaseEstimator:
+    robot: RobotModel
+    dt: float = 0.002
+    params: EstimatorParams = field(default_factory=EstimatorParams)
+
+    def __post_init__(self) -> None:
+        self.data = self.robot.model.createData()
+        self.sole = {s: self.robot.frame_id(f"{s}_sole") for s in ("r", "l")}
+        self.ft = {s: self.robot.frame_id(f"{s}_ft") for s in ("r", "l")}
+        self.contact = {"r": False, "l": False}
+        self.anchor: dict[str, np.ndarray] = {}
+        self.position: np.ndarray | None = None
+        self.velocity = np.zeros(3)
+        self.com_prev: np.ndarray | None = None
+        self.com_vel = np.zeros(3)
+        a = 2 * np.pi * self.params.velocity_filter_hz * self.dt
+        self.alpha = a / (1 + a)
+
+    def initialize(self, q: np.ndarray) -> None:
+        """Start from a known configuration (the standing pose the robot was placed in)."""
+        self.position = q[:3].copy()
+        self.anchor = {}
+        self.contact = {"r": False, "l": False}
+
+    def update(self, joints: np.ndarray, joint_rates: np.ndarray, ft: dict[str, np.ndarray],
+               imu_quat: np.ndarray, gyro: np.ndarray) -> BaseEstimate:
+        m, d = self.robot.model, self.data
+        R = _quat_wxyz_to_matrix(imu_quat)
+        q = np.empty(m.nq)
+        q[:3] = 0.0
+        q[3:7] = pin.Quaternion(R).coeffs()
+        q[7:] = joints
+        pin.framesForwardKinematics(m, d, q)  # base at the origin: relative sole positions
+        rel = {s: d.oMf[f].translation.copy() for s, f in self.sole.items()}
+        fz = {s: float(ft[s][2]) for s in ("r", "l")}
+        p = self.params
+        for s in ("r", "l"):
+            was = self.contact[s]
+            self.contact[s] = fz[s] > p.contact_on or (was and fz[s] > p.contact_off)
+            if self.contact[s] and not was:
+                self.anchor[s] = self.position + rel[s]
+        weights = {s: max(fz[s], 0.0) for s in ("r", "l") if self.contact[s]}
+        if weights:
+            total = sum(weights.values())
+            new = sum(w * (self.anchor[s] - rel[s]) for s, w in weights.items()) / total
+            raw_vel = (new - self.position) / self.dt
+            self.velocity += self.alpha * (raw_vel - self.velocity)
+            self.position = new
+        else:  # flight (should not happen while walking): coast
+            self.position = self.position + self.velocity * self.dt
+        q[:3] = self.position
+        pin.framesForwardKinematics(m, d, q)
+        com = pin.centerOfMass(m, d, q, False).copy()
+        if self.com_prev is not None:
+            self.com_vel += self.alpha * ((com - self.com_prev) / self.dt - self.com_vel)
+        self.com_prev = com
+        placements = {s: d.oMf[self.ft[s]] for s in ("r", "l") if self.contact[s]}
+        zmp = zmp_from_ft(placements, ft) if placements else None
+        v = np.zeros(m.nv)
+        v[:3] = R.T @ self.velocity  # pinocchio's free-flyer velocity is in the base frame
+        v[3:6] = gyro
+        v[6:] = joint_rates
+        return BaseEstimate(q=q, v=v, contact=dict(self.contact), com=com, com_vel=self.com_vel.copy(), zmp=zmp)
