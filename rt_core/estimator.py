@@ -41,6 +41,8 @@ class BaseEstimate:
     com: np.ndarray
     com_vel: np.ndarray
     zmp: np.ndarray | None  # measured ZMP on the floor (x, y), None without contact
+    sole_pos: dict[str, np.ndarray]  # estimated sole (TCP) positions, world
+    sole_rot: dict[str, np.ndarray]
 
 
 def _quat_wxyz_to_matrix(qw: np.ndarray) -> np.ndarray:
@@ -134,4 +136,6 @@ class BaseEstimator:
         v[:3] = R.T @ self.velocity  # pinocchio's free-flyer velocity is in the base frame
         v[3:6] = gyro
         v[6:] = joint_rates
-        return BaseEstimate(q=q, v=v, contact=dict(self.contact), com=com, com_vel=self.com_vel.copy(), zmp=zmp)
+        return BaseEstimate(q=q, v=v, contact=dict(self.contact), com=com, com_vel=self.com_vel.copy(), zmp=zmp,
+                            sole_pos={s: d.oMf[f].translation.copy() for s, f in self.sole.items()},
+                            sole_rot={s: d.oMf[f].rotation.copy() for s, f in self.sole.items()})
