@@ -1,0 +1,84 @@
+"""Simulator host sensors and the base estimator, against MuJoCo's ground truth."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from rt_core.estimator import BaseEstimator
+from rt_core.ik import RMRC
+from rt_core.posture import nominal_joints, standing_configuration, standing_targets
+from rt_core.robot_model import RobotModel, mujoco_to_pin_q
+from simhost.simulator import Simulator
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return RobotModel.load()
+
+
+def _true_cop(sim: Simulator) -> np.ndarray:
+    """Centre of pressure of all floor contacts, from MuJoCo's contact forces (world frame)."""
+    m, d = sim.model, sim.data
+    num, fz = np.zeros(2), 0.0
+    f6 = np.zeros(6)
+    for i in range(d.ncon):
+        c = d.contact[i]
+        if "floor" not in (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, c.geom1),
+                           mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, c.geom2)):
+            continue
+        mujoco.mj_contactForce(m, d, i, f6)
+        normal_world = c.frame[:3] * f6[0]
+        num += c.pos[:2] * abs(normal_world[2])
+        fz += abs(normal_world[2])
+    return num / fz
+
+
+def test_standing_sensors_and_estimate_match_the_truth(robot):
+    q0 = standing_configuration(robot, com_x=0.01)
+    sim = Simulator()
+    sim.reset(q0)
+    est = BaseEstimator(robot)
+    est.initialize(q0)
+    for _ in range(500):  # 1 s: let the contacts settle
+        sim.apply_command(q0[7:], np.zeros(24))
+        sim.step()
+        s = sim.read_sensors()
+        e = est.update(s.q, s.qd, s.ft, s.imu_quat, s.gyro)
+    # both feet carry the weight of everything above the F/T sensors
+    above = robot.mass - 2 * (1.5 + 0.3)
+    assert s.ft["r"][2] + s.ft["l"][2] == pytest.approx(above * 9.81, rel=0.01)
+    assert e.contact == {"r": True, "l": True}
+    np.testing.assert_allclose(e.zmp, _true_cop(sim), atol=3e-3)
+    true_q = mujoco_to_pin_q(sim.data.qpos)
+    np.testing.assert_allclose(e.q[:3], true_q[:3], atol=2e-3)
+    np.testing.assert_allclose(np.abs(e.q[3:7] @ true_q[3:7]), 1.0, atol=1e-8)
+
+
+def test_estimate_follows_a_weight_shift_onto_one_foot(robot):
+    """Shift the CoM over the right foot and lift the left: the estimated base follows the
+    true one and the contact flags follow the true floor contacts."""
+    q0 = standing_configuration(robot)
+    sim = Simulator()
+    sim.reset(q0)
+    ik = RMRC(robot)
+    ik.set_nominal_posture(nominal_joints())
+    ik.q = q0.copy()
+    est = BaseEstimator(robot)
+    est.initialize(q0)
+    ref = standing_targets(1.0, 0.22)
+    worst = 0.0
+    for k in range(1000):
+        t = k * 0.002
+        b = min(t / 1.2, 1.0)
+        b = 10 * b**3 - 15 * b**4 + 6 * b**5
+        ref.com = np.array([0.0, -0.105 * b, 1.0])
+        if t > 1.4:
+            ref.foot_pos["l"] = np.array([0.0, 0.11, min(0.03, 0.1 * (t - 1.4))])
+        s = sim.read_sensors()
+        e = est.update(s.q, s.qd, s.ft, s.imu_quat, s.gyro)
+        worst = max(worst, np.linalg.norm(e.q[:3] - sim.data.qpos[:3]))
+        qdot = ik.step(ref)
+        sim.apply_command(ik.q[7:], qdot[6:])
+        sim.step()
+    assert e.contact == {"r": True, "l": False}
+    assert worst < 0.01
