@@ -1,0 +1,124 @@
+"""The walking controller's cycle: estimation, stabilization, (collision avoidance,) inverse kinematics.
+
+One call of ``WalkingController.cycle`` is one 2 ms control cycle:
+
+1. bus read: the sensor state (joint angles and rates, foot F/T, IMU);
+2. estimation: floating base, contacts, CoM and measured ZMP (``BaseEstimator``);
+3. reference: the ideal task-space reference w0(t) of the current step plan;
+4. stabilization: w0 is modified with the sensor data (``Stabilizer``);
+5. RCA: the swing foot's reference is modified by the collision-avoidance term (a hook,
+   ``avoidance``, that adds a task velocity; None switches RCA off);
+6. IK: RMRC integrates the reference configuration; its joint angles and rates are the command.
+
+Any non-finite sensor value or IK result switches the command to MODE_HOLD (servos hold their
+last targets) and is counted, so a bad reading never reaches the actuators.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import numpy as np
+
+from rt_core.estimator import BaseEstimate, BaseEstimator
+from rt_core.ik import RMRC, IKParams, TaskTargets
+from rt_core.posture import nominal_joints
+from rt_core.robot_model import RobotModel
+from rt_core.stabilizer import Stabilizer, StabilizerParams
+
+MODE_OFF, MODE_POSITION, MODE_HOLD = 0, 1, 2
+STAGES = ("bus_read", "estimation", "reference", "stabilizer", "rca", "ik")
+
+
+@dataclass
+class ReferenceSample:
+    """The ideal reference at one instant: task targets, the ZMP reference and the planned support."""
+
+    targets: TaskTargets
+    zmp: np.ndarray
+    support: str  # 'double', 'r' or 'l'
+    step_index: int = -1
+    swing: str | None = None
+
+
+class ReferenceSource(Protocol):
+    def __call__(self, t: float) -> ReferenceSample: ...
+
+
+#: the RCA hook: (t, reference, ik) -> extra task velocity (18,) or None
+AvoidanceHook = Callable[[float, ReferenceSample, RMRC], "np.ndarray | None"]
+
+
+@dataclass
+class Command:
+    q: np.ndarray
+    qd: np.ndarray
+    mode: int
+
+
+@dataclass
+class ControllerParams:
+    dt: float = 0.002
+    ik: IKParams = field(default_factory=IKParams)
+    stabilizer: StabilizerParams = field(default_factory=StabilizerParams)
+
+
+@dataclass
+class WalkingController:
+    robot: RobotModel
+    reference: ReferenceSource
+    params: ControllerParams = field(default_factory=ControllerParams)
+    avoidance: AvoidanceHook | None = None
+
+    def __post_init__(self) -> None:
+        p = self.params
+        p.ik.dt = p.dt
+        self.ik = RMRC(self.robot, p.ik)
+        self.ik.set_nominal_posture(nominal_joints())
+        self.estimator = BaseEstimator(self.robot, dt=p.dt)
+        self.stabilizer = Stabilizer(dt=p.dt, params=p.stabilizer)
+        self.stage_s = np.zeros(len(STAGES))
+        self.bad_inputs = 0
+        self.last_estimate: BaseEstimate | None = None
+        self.last_reference: ReferenceSample | None = None
+        self.last_wdot_extra: np.ndarray | None = None
+        self._hold_q: np.ndarray | None = None
+
+    def start(self, q0: np.ndarray) -> None:
+        """Begin from the configuration the robot stands in (pinocchio convention)."""
+        self.ik.q = q0.copy()
+        self.estimator.initialize(q0)
+        self.stabilizer.reset()
+        self._hold_q = q0[7:].copy()
+
+    def cycle(self, t: float, q: np.ndarray, qd: np.ndarray, ft: dict[str, np.ndarray],
+              imu_quat: np.ndarray, gyro: np.ndarray) -> Command:
+        clock = time.perf_counter
+        t0 = clock()
+        inputs_ok = (np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and np.all(np.isfinite(imu_quat))
+                     and np.all(np.isfinite(gyro)) and all(np.all(np.isfinite(w)) for w in ft.values()))
+        t1 = clock()
+        if not inputs_ok:
+            self.bad_inputs += 1
+            return Command(self._hold_q, np.zeros_like(self._hold_q), MODE_HOLD)
+        est = self.estimator.update(q, qd, ft, imu_quat, gyro)
+        t2 = clock()
+        ref = self.reference(t)
+        t3 = clock()
+        mod = self.stabilizer.apply(ref.targets, ref.zmp, ref.support, est, ft)
+        t4 = clock()
+        extra = self.avoidance(t, ref, self.ik) if self.avoidance is not None else None
+        t5 = clock()
+        q_prev = self.ik.q
+        qdot = self.ik.step(mod, extra)
+        t6 = clock()
+        self.stage_s[:] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)
+        self.last_estimate, self.last_reference, self.last_wdot_extra = est, ref, extra
+        if not (np.all(np.isfinite(self.ik.q)) and np.all(np.isfinite(qdot))):
+            self.bad_inputs += 1
+            self.ik.q = q_prev
+            return Command(self._hold_q, np.zeros_like(self._hold_q), MODE_HOLD)
+        self._hold_q = self.ik.q[7:].copy()
+        return Command(self._hold_q, qdot[6:].copy(), MODE_POSITION)
