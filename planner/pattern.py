@@ -1,0 +1,188 @@
+"""The walking-pattern generator: one ``StepPlan`` per step, from the step sequence, the swing support points
+and the CoM state at the step boundary.
+
+Per step i (``WalkingPattern.plan_step``):
+1. the ZMP reference of the whole sequence is sampled every dt over the step and the preview
+   horizon beyond it (the future footholds are known at planning time; after the walk's end the
+   reference holds the feet's midpoint);
+2. the preview controller (``com_preview``) runs from the boundary state, the previous plan's end
+   CoM (x, x', x''), (y, y', y''), giving the CoM knots of the step; chaining plans this way gives
+   exactly the trajectory of one uninterrupted preview run;
+3. in the final standing phase the residual motion is removed by ``settle_correction`` so that the
+   last plan ends at rest with the CoM exactly over the feet's midpoint;
+4. the swing foot's trajectory is built from ``default_swing(i)`` or from edited support points
+   (SSTA), and everything is packed into a StepPlan.
+
+All phase durations must be whole multiples of the controller period dt, so that every plan's
+CoM knots fall on the controller's 2 ms grid.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.com_preview import CoMTrajectory, PreviewGains, preview_gains, run_preview, settle_correction
+from planner.step_plan import StepPlan
+from planner.step_sequence import Foothold, StepSequence, WalkCommand, plan_sequence
+from planner.swing import SwingSupportPoints, SwingTrajectory
+
+
+@dataclass(frozen=True)
+class PatternParams:
+    """Walking-pattern parameters: CoM height z_c (m), controller period dt (s), preview horizon (s),
+    the preview controller's weights on ZMP error (1/m^2) and jerk (s^6/m^2), gravity (m/s^2)."""
+
+    z_c: float = 1.00
+    dt: float = 0.002
+    preview_horizon: float = 1.6
+    zmp_weight: float = 1.0
+    jerk_weight: float = 1e-6
+    g: float = 9.81
+
+    def __post_init__(self) -> None:
+        limits = {"z_c": (0.3, 2.0), "dt": (1e-4, 0.05), "preview_horizon": (0.2, 5.0),
+                  "zmp_weight": (1e-9, 1e9), "jerk_weight": (1e-15, 1e3), "g": (1.0, 20.0)}
+        for name, (lo, hi) in limits.items():
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
+                raise ValueError(f"PatternParams.{name}: must be a finite number in [{lo}, {hi}], got {v!r}")
+
+
+@dataclass(frozen=True)
+class CoMState:
+    """Horizontal CoM state at a step boundary: (position, velocity, acceleration) in x and in y (SI)."""
+
+    x: tuple[float, float, float]
+    y: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        for name in ("x", "y"):
+            v = tuple(float(a) for a in getattr(self, name))
+            if len(v) != 3 or not all(math.isfinite(a) for a in v):
+                raise ValueError(f"CoMState.{name}: need 3 finite numbers (position, velocity, acceleration), got {v}")
+            object.__setattr__(self, name, v)
+
+    @classmethod
+    def at_rest(cls, x: float, y: float) -> "CoMState":
+        return cls((x, 0.0, 0.0), (y, 0.0, 0.0))
+
+    @classmethod
+    def of_plan_end(cls, plan: StepPlan) -> "CoMState":
+        xs, ys = plan.com_end_state()
+        return cls(xs, ys)
+
+
+class WalkingPattern:
+    """Plans a walk step by step (see the module docstring)."""
+
+    def __init__(
+        self,
+        command: WalkCommand,
+        params: PatternParams | None = None,
+        initial_feet: dict[str, Foothold] | None = None,
+        sequence: StepSequence | None = None,
+    ) -> None:
+        self.command = command
+        self.params = params or PatternParams()
+        p = self.params
+        self.gains: PreviewGains = preview_gains(p.z_c, p.dt, p.preview_horizon, p.zmp_weight, p.jerk_weight, p.g)
+        self.sequence = sequence if sequence is not None else plan_sequence(command, initial_feet)
+        self._check_grid(self.sequence)
+        self._last: StepPlan | None = None
+
+    def _check_grid(self, seq: StepSequence) -> None:
+        dt = self.params.dt
+        for s in seq.steps:
+            for what, span in (("double support", s.t_liftoff - s.t_start), ("step", s.t_end - s.t_start),
+                               ("ZMP blend", s.t_zmp_blend_end - s.t_start)):
+                k = span / dt
+                if abs(k - round(k)) > 1e-6:
+                    raise ValueError(
+                        f"step {s.index}: the {what} time {span:.6f} s is not a whole multiple of the "
+                        f"controller period {dt} s (choose step_time, ds_fraction, start_time, stop_time accordingly)"
+                    )
+
+    def set_sequence(self, sequence: StepSequence) -> None:
+        """Replace the step sequence (e.g. after SSTA moved footholds); later plans use the new one."""
+        self._check_grid(sequence)
+        self.sequence = sequence
+
+    # -- per step -------------------------------------------------------------------------------
+    @property
+    def n_plans(self) -> int:
+        return len(self.sequence)
+
+    def initial_state(self) -> CoMState:
+        """The CoM at rest over the initial feet's midpoint."""
+        return CoMState.at_rest(*self.sequence[0].zmp_from)
+
+    def default_swing(self, index: int) -> SwingSupportPoints | None:
+        """The nominal swing support points of step ``index`` (None for the standing phase)."""
+        s = self.sequence[index]
+        if s.swing is None:
+            return None
+        return SwingSupportPoints.nominal(s.t_liftoff, s.t_touchdown, s.swing_from.pose6(), s.swing_to.pose6(), s.step_height)
+
+    def plan_step(self, index: int, state: CoMState | None = None, swing: SwingSupportPoints | None = None) -> StepPlan:
+        """The plan of step ``index`` from the CoM ``state`` at its start.
+
+        ``state`` None: the initial rest state for step 0, else the end of the plan this generator
+        made for step index - 1. ``swing`` None: ``default_swing(index)``.
+        """
+        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < self.n_plans:
+            raise ValueError(f"plan_step: index must be an integer in [0, {self.n_plans - 1}], got {index!r}")
+        step = self.sequence[int(index)]
+        if state is None:
+            if index == 0:
+                state = self.initial_state()
+            elif self._last is not None and self._last.index == index - 1:
+                state = CoMState.of_plan_end(self._last)
+            else:
+                raise ValueError(f"plan_step: no state given for step {index} and step {index - 1} was not planned last")
+        dt = self.params.dt
+        n = int(round((step.t_end - step.t_start) / dt))
+        N = self.gains.horizon_samples
+        ts = step.t_start + dt * np.arange(n + N)
+        ref = self.sequence.zmp_reference(ts)
+        xs, _ = run_preview(self.gains, state.x, ref[:, 0], n)
+        ys, _ = run_preview(self.gains, state.y, ref[:, 1], n)
+        if step.kind == "stand":
+            xs = settle_correction(xs, dt, step.zmp_to[0])
+            ys = settle_correction(ys, dt, step.zmp_to[1])
+        com = CoMTrajectory(step.t_start, dt, xs, ys, self.params.z_c)
+        traj = None
+        if step.swing is not None:
+            pts = swing if swing is not None else self.default_swing(index)
+            if abs(pts.t_liftoff - step.t_liftoff) > 1e-9 or abs(pts.t_touchdown - step.t_touchdown) > 1e-9:
+                raise ValueError(f"plan_step: swing support points span [{pts.t_liftoff}, {pts.t_touchdown}], "
+                                 f"step {index} swings over [{step.t_liftoff}, {step.t_touchdown}]")
+            traj = SwingTrajectory.from_points(pts)
+        elif swing is not None:
+            raise ValueError(f"plan_step: step {index} is the standing phase and has no swing")
+        plan = StepPlan(
+            step.index, step.kind, step.stance, step.swing,
+            step.t_start, step.t_liftoff, step.t_touchdown, step.t_end,
+            {s: f.pose6() for s, f in step.feet_start.items()},
+            {s: f.pose6() for s, f in step.feet_end.items()},
+            step.step_height, traj, com, step.zmp_from, step.zmp_to, step.t_zmp_blend_end,
+        )
+        self._last = plan
+        return plan
+
+    def plan_all(self) -> list[StepPlan]:
+        """Every plan of the walk in order, each starting from the previous one's end state."""
+        plans: list[StepPlan] = []
+        state = self.initial_state()
+        for i in range(self.n_plans):
+            plan = self.plan_step(i, state)
+            state = CoMState.of_plan_end(plan)
+            plans.append(plan)
+        return plans
+
+
+def plan_walk(command: WalkCommand, params: PatternParams | None = None) -> list[StepPlan]:
+    """Convenience: all plans of a walk from the default standing start."""
+    return WalkingPattern(command, params).plan_all()

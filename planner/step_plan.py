@@ -1,0 +1,340 @@
+"""The per-step plan (``StepPlan``): everything the controller tracks over one step, its sampling and message form.
+
+Content of one step over [t_start, t_end]:
+- timing: double support [t_start, t_liftoff], single support [t_liftoff, t_touchdown]
+  (t_touchdown = t_end), or the final standing phase (kind 'stand', no swing, double support);
+- the feet: both feet's poses at the start and at the end (the stance foot does not move; the
+  swing foot goes from its old to its new foothold), the swing foot's 6 piecewise quintics;
+- the CoM: knot states (x, x', x'') and (y, y', y'') every dt (2 ms) from the preview controller,
+  interpolated exactly (quintic Hermite between knots, see ``CoMTrajectory``), z constant;
+- the ZMP reference: a smoothstep blend from ``zmp_from`` at t_start to ``zmp_to`` at
+  t_zmp_blend_end, then constant.
+
+``sample(t)`` gives the controller's ``TaskReference`` at time t; times outside the step are
+clamped to it (the end states are held). Feet rates are the time derivatives of the 6 task
+coordinates (x, y, z, roll, pitch, yaw): Euler-angle rates, not angular velocities.
+
+``to_msg()`` gives a map of plain Python types with schema version SCHEMA; ``from_msg`` checks
+types, shapes, sizes, finiteness and consistency and raises ValueError naming the field.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from planner.com_preview import CoMTrajectory
+from planner.quintic import PiecewiseQuintic
+from planner.step_sequence import SIDES
+from planner.swing import COORDS, SwingTrajectory
+
+SCHEMA = "lola.plan.step/1"
+KINDS = ("walk", "close", "stand")
+SUPPORT_NAMES = {"r": "right", "l": "left"}
+MAX_COM_SAMPLES = 100_000  # 200 s at 2 ms: anything longer is not one step
+MAX_KNOTS = 64
+
+Vec6 = list[float]
+
+
+@dataclass
+class TaskReference:
+    """The reference at one instant (SI units, world frame).
+
+    com_pos, com_vel, com_acc (3,); r_foot, l_foot (6,) = (x, y, z, roll, pitch, yaw) of each TCP
+    and r_foot_rate, l_foot_rate (6,) their time derivatives; support 'double' | 'right' | 'left';
+    zmp_ref (2,) the ZMP reference (x, y) on the floor.
+    """
+
+    t: float
+    com_pos: np.ndarray
+    com_vel: np.ndarray
+    com_acc: np.ndarray
+    r_foot: np.ndarray
+    r_foot_rate: np.ndarray
+    l_foot: np.ndarray
+    l_foot_rate: np.ndarray
+    support: str
+    zmp_ref: np.ndarray
+
+    def foot(self, side: str) -> tuple[np.ndarray, np.ndarray]:
+        """(pose6, rate6) of foot 'r' or 'l'."""
+        if side == "r":
+            return self.r_foot, self.r_foot_rate
+        if side == "l":
+            return self.l_foot, self.l_foot_rate
+        raise ValueError(f"foot: side must be 'r' or 'l', got {side!r}")
+
+
+_ZERO6 = (0.0,) * 6
+
+
+class StepPlan:
+    """One step's plan; see the module docstring. Build it with ``WalkingPattern`` or ``from_msg``."""
+
+    def __init__(
+        self,
+        index: int,
+        kind: str,
+        stance: str | None,
+        swing: str | None,
+        t_start: float,
+        t_liftoff: float,
+        t_touchdown: float,
+        t_end: float,
+        feet_start: Mapping[str, Vec6],
+        feet_end: Mapping[str, Vec6],
+        step_height: float,
+        swing_traj: SwingTrajectory | None,
+        com: CoMTrajectory,
+        zmp_from: tuple[float, float],
+        zmp_to: tuple[float, float],
+        t_zmp_blend_end: float,
+    ) -> None:
+        self.index, self.kind, self.stance, self.swing = index, kind, stance, swing
+        self.t_start, self.t_liftoff, self.t_touchdown, self.t_end = t_start, t_liftoff, t_touchdown, t_end
+        self.feet_start = {s: tuple(float(v) for v in feet_start[s]) for s in SIDES}
+        self.feet_end = {s: tuple(float(v) for v in feet_end[s]) for s in SIDES}
+        self.step_height = step_height
+        self.swing_traj = swing_traj
+        self.com = com
+        self.zmp_from = (float(zmp_from[0]), float(zmp_from[1]))
+        self.zmp_to = (float(zmp_to[0]), float(zmp_to[1]))
+        self.t_zmp_blend_end = t_zmp_blend_end
+        self._check()
+
+    # -- consistency ----------------------------------------------------------------------------
+    def _check(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"kind: must be one of {KINDS}, got {self.kind!r}")
+        if not (self.t_start <= self.t_liftoff <= self.t_touchdown <= self.t_end):
+            raise ValueError(
+                f"t_start..t_end: need t_start <= t_liftoff <= t_touchdown <= t_end, got "
+                f"{self.t_start}, {self.t_liftoff}, {self.t_touchdown}, {self.t_end}"
+            )
+        if not self.t_start <= self.t_zmp_blend_end <= self.t_end:
+            raise ValueError(f"zmp_ref.t_blend_end: {self.t_zmp_blend_end} outside the step [{self.t_start}, {self.t_end}]")
+        if self.kind == "stand":
+            if self.stance is not None or self.swing is not None or self.swing_traj is not None:
+                raise ValueError("stance/swing: a 'stand' plan has no stance, swing or swing trajectory")
+        else:
+            if self.stance not in SIDES or self.swing not in SIDES or self.stance == self.swing:
+                raise ValueError(f"stance/swing: need one 'r' and one 'l', got {self.stance!r}, {self.swing!r}")
+            if self.swing_traj is None:
+                raise ValueError("swing_traj: a stepping plan needs a swing trajectory")
+            tr = self.swing_traj
+            if abs(tr.t_liftoff - self.t_liftoff) > 1e-9 or abs(tr.t_touchdown - self.t_touchdown) > 1e-9:
+                raise ValueError("swing_traj: its span differs from [t_liftoff, t_touchdown]")
+            for which, pose, ref in (
+                ("start", tr.start_pose(), self.feet_start[self.swing]),
+                ("end", tr.end_pose(), self.feet_end[self.swing]),
+            ):
+                if max(abs(a - b) for a, b in zip(pose, ref)) > 1e-9:
+                    raise ValueError(f"swing_traj: its {which} pose differs from feet_{which}[{self.swing!r}]")
+        fixed = SIDES if self.kind == "stand" else (self.stance,)
+        for s in fixed:
+            if max(abs(a - b) for a, b in zip(self.feet_start[s], self.feet_end[s])) > 1e-12:
+                raise ValueError(f"feet_end[{s!r}]: a supporting foot must not move during the step")
+        if abs(self.com.t0 - self.t_start) > 1e-9 or abs(self.com.t_end - self.t_end) > 1e-6:
+            raise ValueError(f"com: spans [{self.com.t0}, {self.com.t_end}], not the step [{self.t_start}, {self.t_end}]")
+
+    # -- queries --------------------------------------------------------------------------------
+    @property
+    def duration(self) -> float:
+        return self.t_end - self.t_start
+
+    def support_at(self, t: float) -> str:
+        """'double', 'right' or 'left' at time t (single support on [t_liftoff, t_touchdown))."""
+        if self.swing is None or t < self.t_liftoff or t >= self.t_touchdown:
+            return "double"
+        return SUPPORT_NAMES[self.stance]
+
+    def zmp_ref_at(self, t: float) -> tuple[float, float]:
+        """Smoothstep blend 10u^3 - 15u^4 + 6u^5 from zmp_from to zmp_to over [t_start, t_zmp_blend_end]."""
+        span = self.t_zmp_blend_end - self.t_start
+        u = 1.0 if span <= 0.0 else min(max((t - self.t_start) / span, 0.0), 1.0)
+        b = u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
+        (x0, y0), (x1, y1) = self.zmp_from, self.zmp_to
+        return x0 + b * (x1 - x0), y0 + b * (y1 - y0)
+
+    def com_end_state(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """((x, x', x''), (y, y', y'')) at t_end: the next plan's initial state."""
+        return self.com.end_state()
+
+    def feet_at(self, t: float) -> dict[str, tuple[list[float], list[float]]]:
+        """Per side (pose6, rate6) at time t."""
+        out: dict[str, tuple[list[float], list[float]]] = {}
+        for s in SIDES:
+            if s == self.swing:
+                out[s] = self.swing_traj.eval(min(max(t, self.t_start), self.t_end))  # type: ignore[union-attr]
+            else:
+                out[s] = (list(self.feet_start[s]), list(_ZERO6))
+        return out
+
+    def sample(self, t: float) -> TaskReference:
+        """The task reference at time t (clamped to [t_start, t_end])."""
+        t = min(max(t, self.t_start), self.t_end)
+        (x, xd, xdd), (y, yd, ydd) = self.com.eval(t)
+        z = self.com.z
+        feet = self.feet_at(t)
+        (rp, rv), (lp, lv) = feet["r"], feet["l"]
+        return TaskReference(
+            t,
+            np.array((x, y, z)),
+            np.array((xd, yd, 0.0)),
+            np.array((xdd, ydd, 0.0)),
+            np.array(rp),
+            np.array(rv),
+            np.array(lp),
+            np.array(lv),
+            self.support_at(t),
+            np.array(self.zmp_ref_at(t)),
+        )
+
+    # -- message form ---------------------------------------------------------------------------
+    def to_msg(self) -> dict[str, Any]:
+        """Plain-type map (str, int, float, lists, None) with the schema version."""
+        swing = None
+        if self.swing_traj is not None:
+            swing = {
+                c: {"t": list(q.t), "coef": [list(r) for r in q.coef], "end": list(q.end_state)}
+                for c, q in zip(COORDS, self.swing_traj.curves)
+            }
+        return {
+            "schema": SCHEMA,
+            "index": int(self.index),
+            "kind": self.kind,
+            "stance": self.stance or "none",
+            "swing": self.swing or "none",
+            "t_start": float(self.t_start),
+            "t_liftoff": float(self.t_liftoff),
+            "t_touchdown": float(self.t_touchdown),
+            "t_end": float(self.t_end),
+            "feet_start": {s: list(self.feet_start[s]) for s in SIDES},
+            "feet_end": {s: list(self.feet_end[s]) for s in SIDES},
+            "step_height": float(self.step_height),
+            "swing_traj": swing,
+            "com": {
+                "t0": float(self.com.t0),
+                "dt": float(self.com.dt),
+                "z": float(self.com.z),
+                "x": self.com.x.tolist(),
+                "y": self.com.y.tolist(),
+            },
+            "zmp_ref": {"from": list(self.zmp_from), "to": list(self.zmp_to), "t_blend_end": float(self.t_zmp_blend_end)},
+        }
+
+    @classmethod
+    def from_msg(cls, d: object) -> "StepPlan":
+        """Rebuild a plan from ``to_msg``'s map; ValueError naming the offending field."""
+        m = _map(d, "plan", _TOP_KEYS)
+        if m["schema"] != SCHEMA:
+            raise ValueError(f"schema: expected {SCHEMA!r}, got {m['schema']!r}")
+        index = _int(m["index"], "index")
+        kind = _choice(m["kind"], "kind", KINDS)
+        stance = _choice(m["stance"], "stance", ("r", "l", "none"))
+        swing = _choice(m["swing"], "swing", ("r", "l", "none"))
+        times = {k: _float(m[k], k) for k in ("t_start", "t_liftoff", "t_touchdown", "t_end")}
+        feet = {}
+        for key in ("feet_start", "feet_end"):
+            fm = _map(m[key], key, SIDES)
+            feet[key] = {s: _floats(fm[s], f"{key}.{s}", 6) for s in SIDES}
+        step_height = _float(m["step_height"], "step_height")
+        traj = None
+        if m["swing_traj"] is not None:
+            sm = _map(m["swing_traj"], "swing_traj", COORDS)
+            curves = []
+            for c in COORDS:
+                name = f"swing_traj.{c}"
+                cm = _map(sm[c], name, ("t", "coef", "end"))
+                t = _floats(cm["t"], f"{name}.t", None, min_len=2, max_len=MAX_KNOTS)
+                coef_raw = cm["coef"]
+                if not isinstance(coef_raw, list) or len(coef_raw) != len(t) - 1:
+                    raise ValueError(f"{name}.coef: must be a list of {len(t) - 1} rows, one per segment")
+                coef = [_floats(r, f"{name}.coef[{i}]", 6) for i, r in enumerate(coef_raw)]
+                end = _floats(cm["end"], f"{name}.end", 3)
+                try:
+                    curves.append(PiecewiseQuintic.from_parts(t, coef, end))
+                except ValueError as exc:
+                    raise ValueError(f"{name}: {exc}") from None
+            try:
+                traj = SwingTrajectory(curves)
+            except ValueError as exc:
+                raise ValueError(f"swing_traj: {exc}") from None
+        cm = _map(m["com"], "com", ("t0", "dt", "z", "x", "y"))
+        t0, dt, z = _float(cm["t0"], "com.t0"), _float(cm["dt"], "com.dt"), _float(cm["z"], "com.z")
+        if dt <= 0.0:
+            raise ValueError(f"com.dt: must be > 0, got {dt}")
+        axes = {}
+        for ax in ("x", "y"):
+            rows = cm[ax]
+            if not isinstance(rows, list) or not 2 <= len(rows) <= MAX_COM_SAMPLES:
+                raise ValueError(f"com.{ax}: must be a list of 2..{MAX_COM_SAMPLES} knot states")
+            axes[ax] = np.array([_floats(r, f"com.{ax}[{i}]", 3) for i, r in enumerate(rows)])
+        if len(axes["x"]) != len(axes["y"]):
+            raise ValueError(f"com.y: has {len(axes['y'])} knot states, com.x has {len(axes['x'])}")
+        zm = _map(m["zmp_ref"], "zmp_ref", ("from", "to", "t_blend_end"))
+        zmp_from = _floats(zm["from"], "zmp_ref.from", 2)
+        zmp_to = _floats(zm["to"], "zmp_ref.to", 2)
+        t_blend = _float(zm["t_blend_end"], "zmp_ref.t_blend_end")
+        com = CoMTrajectory(t0, dt, axes["x"], axes["y"], z)
+        return cls(
+            index, kind, None if stance == "none" else stance, None if swing == "none" else swing,
+            times["t_start"], times["t_liftoff"], times["t_touchdown"], times["t_end"],
+            feet["feet_start"], feet["feet_end"], step_height, traj, com,
+            (zmp_from[0], zmp_from[1]), (zmp_to[0], zmp_to[1]), t_blend,
+        )
+
+
+_TOP_KEYS = (
+    "schema", "index", "kind", "stance", "swing", "t_start", "t_liftoff", "t_touchdown", "t_end",
+    "feet_start", "feet_end", "step_height", "swing_traj", "com", "zmp_ref",
+)
+
+
+def _map(d: object, name: str, keys: tuple[str, ...]) -> Mapping[str, Any]:
+    if not isinstance(d, Mapping):
+        raise ValueError(f"{name}: must be a map, got {type(d).__name__}")
+    missing = [k for k in keys if k not in d]
+    if missing:
+        raise ValueError(f"{name}: missing field(s) {', '.join(missing)}")
+    extra = [str(k) for k in d if k not in keys]
+    if extra:
+        raise ValueError(f"{name}: unknown field(s) {', '.join(extra)}")
+    return d
+
+
+def _float(v: object, name: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ValueError(f"{name}: must be a number, got {type(v).__name__}")
+    f = float(v)
+    if not math.isfinite(f):
+        raise ValueError(f"{name}: must be finite, got {f}")
+    return f
+
+
+def _int(v: object, name: str) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise ValueError(f"{name}: must be an integer, got {type(v).__name__}")
+    if v < 0:
+        raise ValueError(f"{name}: must be >= 0, got {v}")
+    return v
+
+
+def _choice(v: object, name: str, allowed: tuple[str, ...]) -> str:
+    if not isinstance(v, str) or v not in allowed:
+        raise ValueError(f"{name}: must be one of {allowed}, got {v!r}")
+    return v
+
+
+def _floats(v: object, name: str, length: int | None, min_len: int = 0, max_len: int | None = None) -> list[float]:
+    if not isinstance(v, list):
+        raise ValueError(f"{name}: must be a list of numbers, got {type(v).__name__}")
+    if length is not None and len(v) != length:
+        raise ValueError(f"{name}: must have {length} entries, got {len(v)}")
+    if len(v) < min_len or (max_len is not None and len(v) > max_len):
+        raise ValueError(f"{name}: must have {min_len}..{max_len} entries, got {len(v)}")
+    return [_float(x, f"{name}[{i}]") for i, x in enumerate(v)]
