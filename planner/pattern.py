@@ -84,12 +84,14 @@ class WalkingPattern:
         params: PatternParams | None = None,
         initial_feet: dict[str, Foothold] | None = None,
         sequence: StepSequence | None = None,
+        t0: float = 0.0,
     ) -> None:
+        """``t0``: the walk's start on the group's clock (all plan times are absolute)."""
         self.command = command
         self.params = params or PatternParams()
         p = self.params
         self.gains: PreviewGains = preview_gains(p.z_c, p.dt, p.preview_horizon, p.zmp_weight, p.jerk_weight, p.g)
-        self.sequence = sequence if sequence is not None else plan_sequence(command, initial_feet)
+        self.sequence = sequence if sequence is not None else plan_sequence(command, initial_feet, t0)
         self._check_grid(self.sequence)
         self._last: StepPlan | None = None
 

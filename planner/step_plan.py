@@ -4,7 +4,8 @@ Content of one step over [t_start, t_end]:
 - timing: double support [t_start, t_liftoff], single support [t_liftoff, t_touchdown]
   (t_touchdown = t_end), or the final standing phase (kind 'stand', no swing, double support);
 - the feet: both feet's poses at the start and at the end (the stance foot does not move; the
-  swing foot goes from its old to its new foothold), the swing foot's 6 piecewise quintics;
+  swing foot goes from its old to its new foothold), the swing foot's 6 piecewise quintics
+  (message field "swing_traj", absent for the standing phase);
 - the CoM: knot states (x, x', x'') and (y, y', y'') every dt (2 ms) from the preview controller,
   interpolated exactly (quintic Hermite between knots, see ``CoMTrajectory``), z constant;
 - the ZMP reference: a smoothstep blend from ``zmp_from`` at t_start to ``zmp_to`` at
@@ -31,9 +32,12 @@ from planner.quintic import PiecewiseQuintic
 from planner.step_sequence import SIDES
 from planner.swing import COORDS, SwingTrajectory
 
-SCHEMA = "lola.plan.step/1"
+SCHEMA = "lola.plan_step/1"  # the name rt_core.messages gives channel lola/plan/step
 KINDS = ("walk", "close", "stand")
 SUPPORT_NAMES = {"r": "right", "l": "left"}
+#: side names on the bus (as in lola.plan_request): "right"/"left"
+SIDE_NAMES = SUPPORT_NAMES
+SIDE_OF_NAME = {"right": "r", "left": "l"}
 MAX_COM_SAMPLES = 100_000  # 200 s at 2 ms: anything longer is not one step
 MAX_KNOTS = 64
 
@@ -195,26 +199,31 @@ class StepPlan:
         )
 
     # -- message form ---------------------------------------------------------------------------
-    def to_msg(self) -> dict[str, Any]:
-        """Plain-type map (str, int, float, lists, None) with the schema version."""
+    def to_msg(self, stamp: float | None = None) -> dict[str, Any]:
+        """Plain-type map (str, int, float, lists, None) with the schema version.
+
+        ``stamp`` is the envelope's "t" (the group's clock at sending); default t_start.
+        Sides are spelled "right"/"left" (and "none"), as elsewhere on the bus.
+        """
         swing = None
         if self.swing_traj is not None:
             swing = {
                 c: {"t": list(q.t), "coef": [list(r) for r in q.coef], "end": list(q.end_state)}
                 for c, q in zip(COORDS, self.swing_traj.curves)
             }
-        return {
+        msg = {
             "schema": SCHEMA,
+            "t": float(self.t_start if stamp is None else stamp),
             "index": int(self.index),
             "kind": self.kind,
-            "stance": self.stance or "none",
-            "swing": self.swing or "none",
+            "stance": SIDE_NAMES.get(self.stance, "none"),
+            "swing": SIDE_NAMES.get(self.swing, "none"),
             "t_start": float(self.t_start),
             "t_liftoff": float(self.t_liftoff),
             "t_touchdown": float(self.t_touchdown),
             "t_end": float(self.t_end),
-            "feet_start": {s: list(self.feet_start[s]) for s in SIDES},
-            "feet_end": {s: list(self.feet_end[s]) for s in SIDES},
+            "feet_start": {SIDE_NAMES[s]: list(self.feet_start[s]) for s in SIDES},
+            "feet_end": {SIDE_NAMES[s]: list(self.feet_end[s]) for s in SIDES},
             "step_height": float(self.step_height),
             "swing_traj": swing,
             "com": {
@@ -226,25 +235,29 @@ class StepPlan:
             },
             "zmp_ref": {"from": list(self.zmp_from), "to": list(self.zmp_to), "t_blend_end": float(self.t_zmp_blend_end)},
         }
+        if swing is None:  # absent rather than None: rt_core.messages.encode drops None entries
+            del msg["swing_traj"]
+        return msg
 
     @classmethod
     def from_msg(cls, d: object) -> "StepPlan":
         """Rebuild a plan from ``to_msg``'s map; ValueError naming the offending field."""
-        m = _map(d, "plan", _TOP_KEYS)
+        m = _map(d, "plan", _TOP_KEYS, optional=("swing_traj",))
         if m["schema"] != SCHEMA:
             raise ValueError(f"schema: expected {SCHEMA!r}, got {m['schema']!r}")
+        _float(m["t"], "t")
         index = _int(m["index"], "index")
         kind = _choice(m["kind"], "kind", KINDS)
-        stance = _choice(m["stance"], "stance", ("r", "l", "none"))
-        swing = _choice(m["swing"], "swing", ("r", "l", "none"))
+        stance = SIDE_OF_NAME.get(_choice(m["stance"], "stance", ("right", "left", "none")))
+        swing = SIDE_OF_NAME.get(_choice(m["swing"], "swing", ("right", "left", "none")))
         times = {k: _float(m[k], k) for k in ("t_start", "t_liftoff", "t_touchdown", "t_end")}
         feet = {}
         for key in ("feet_start", "feet_end"):
-            fm = _map(m[key], key, SIDES)
-            feet[key] = {s: _floats(fm[s], f"{key}.{s}", 6) for s in SIDES}
+            fm = _map(m[key], key, ("right", "left"))
+            feet[key] = {s: _floats(fm[SIDE_NAMES[s]], f"{key}.{SIDE_NAMES[s]}", 6) for s in SIDES}
         step_height = _float(m["step_height"], "step_height")
         traj = None
-        if m["swing_traj"] is not None:
+        if m.get("swing_traj") is not None:
             sm = _map(m["swing_traj"], "swing_traj", COORDS)
             curves = []
             for c in COORDS:
@@ -282,7 +295,7 @@ class StepPlan:
         t_blend = _float(zm["t_blend_end"], "zmp_ref.t_blend_end")
         com = CoMTrajectory(t0, dt, axes["x"], axes["y"], z)
         return cls(
-            index, kind, None if stance == "none" else stance, None if swing == "none" else swing,
+            index, kind, stance, swing,
             times["t_start"], times["t_liftoff"], times["t_touchdown"], times["t_end"],
             feet["feet_start"], feet["feet_end"], step_height, traj, com,
             (zmp_from[0], zmp_from[1]), (zmp_to[0], zmp_to[1]), t_blend,
@@ -290,15 +303,15 @@ class StepPlan:
 
 
 _TOP_KEYS = (
-    "schema", "index", "kind", "stance", "swing", "t_start", "t_liftoff", "t_touchdown", "t_end",
+    "schema", "t", "index", "kind", "stance", "swing", "t_start", "t_liftoff", "t_touchdown", "t_end",
     "feet_start", "feet_end", "step_height", "swing_traj", "com", "zmp_ref",
 )
 
 
-def _map(d: object, name: str, keys: tuple[str, ...]) -> Mapping[str, Any]:
+def _map(d: object, name: str, keys: tuple[str, ...], optional: tuple[str, ...] = ()) -> Mapping[str, Any]:
     if not isinstance(d, Mapping):
         raise ValueError(f"{name}: must be a map, got {type(d).__name__}")
-    missing = [k for k in keys if k not in d]
+    missing = [k for k in keys if k not in d and k not in optional]
     if missing:
         raise ValueError(f"{name}: missing field(s) {', '.join(missing)}")
     extra = [str(k) for k in d if k not in keys]
@@ -335,6 +348,27 @@ def _floats(v: object, name: str, length: int | None, min_len: int = 0, max_len:
         raise ValueError(f"{name}: must be a list of numbers, got {type(v).__name__}")
     if length is not None and len(v) != length:
         raise ValueError(f"{name}: must have {length} entries, got {len(v)}")
-    if len(v) < min_len or (max_len is not None and len(v) > max_len):
-        raise ValueError(f"{name}: must have {min_len}..{max_len} entries, got {len(v)}")
+    if len(v) < min_len:
+        raise ValueError(f"{name}: must have at least {min_len} entries, got {len(v)}")
+    if max_len is not None and len(v) > max_len:
+        raise ValueError(f"{name}: must have at most {max_len} entries, got {len(v)}")
     return [_float(x, f"{name}[{i}]") for i, x in enumerate(v)]
+
+
+def _register() -> None:
+    """Make rt_core.messages validate lola/plan/step payloads with StepPlan.from_msg.
+
+    A failure (the bus schemas renamed) is a warning, not an import error: the planner itself
+    still works, and the message round-trip test shows the mismatch.
+    """
+    import warnings
+
+    from rt_core import messages
+
+    try:
+        messages.register_decoder(SCHEMA, StepPlan.from_msg)
+    except ValueError as exc:
+        warnings.warn(f"planner.step_plan: cannot register the {SCHEMA} decoder: {exc}", RuntimeWarning, stacklevel=2)
+
+
+_register()

@@ -291,8 +291,9 @@ class StepSequence:
         start_time: float,
         stop_time: float,
         n_closing: int = 1,
+        t0: float = 0.0,
     ) -> "StepSequence":
-        """Steps from a list of foot placements; the last ``n_closing`` of them are of kind 'close'.
+        """Steps from a list of foot placements, the first starting at t0; the last ``n_closing`` are 'close'.
 
         Checks that successive landings alternate feet and that the two soles keep MIN_FOOT_GAP in
         every double-support configuration.
@@ -303,7 +304,7 @@ class StepSequence:
         _check_gap(feet, "the initial stance")
         ds = step_time * ds_fraction
         steps: list[Step] = []
-        t = 0.0
+        t = _finite("t0", t0)
         zmp = _midpoint(feet)
         prev_side: str | None = None
         for i, land in enumerate(landings):
@@ -429,12 +430,12 @@ def default_initial_feet(width: float = 0.22) -> dict[str, Foothold]:
     return {"r": Foothold(0.0, -width / 2.0, 0.0), "l": Foothold(0.0, width / 2.0, 0.0)}
 
 
-def plan_sequence(cmd: WalkCommand, initial_feet: dict[str, Foothold] | None = None) -> StepSequence:
-    """The whole step sequence of a walk command, starting from ``initial_feet`` (default standing pose)."""
+def plan_sequence(cmd: WalkCommand, initial_feet: dict[str, Foothold] | None = None, t0: float = 0.0) -> StepSequence:
+    """The whole step sequence of a walk command, from ``initial_feet`` (default standing pose) at time t0."""
     feet = default_initial_feet() if initial_feet is None else initial_feet
     feet = {side_name(k, "initial_feet"): v for k, v in feet.items()}
     if set(feet) != set(SIDES):
         raise WalkCommandError(f"initial_feet: need both 'r' and 'l', got {sorted(feet)}")
     return StepSequence.from_landings(
-        feet, plan_landings(cmd, feet), cmd.step_time, cmd.ds_fraction, cmd.start_time, cmd.stop_time
+        feet, plan_landings(cmd, feet), cmd.step_time, cmd.ds_fraction, cmd.start_time, cmd.stop_time, t0=t0
     )
