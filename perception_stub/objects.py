@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Mapping
 
 import numpy as np
 
@@ -207,6 +208,40 @@ class RealObject:
             }
         return out
 
+
+    def to_message(self, t: float) -> dict:
+        """The object at time t as an item of a ``lola/world/objects`` snapshot (rt_core.messages):
+        id, shape, size, position and hand-made SSV parts at t, yaw, and velocity if moving."""
+        o = self.at(t)
+        out: dict = {
+            "id": o.id,
+            "shape": o.shape,
+            "size": list(o.size),
+            "position": o.position.tolist(),
+            "yaw": o.yaw,
+        }
+        if np.any(o.velocity != 0.0):
+            out["velocity"] = o.velocity.tolist()
+        if o.ssv is not None:
+            out["ssv"] = [{"type": s.kind, "points": s.points.tolist(), "radius": s.radius} for s in o.ssv]
+        return out
+
+    @classmethod
+    def from_message(cls, item: Mapping, t: float) -> "RealObject":
+        """An object from a ``lola/world/objects`` item stamped t: it counts as appearing at t, at
+        the item's position, and moves on with the item's velocity."""
+        ssv = item.get("ssv")
+        velocity = item.get("velocity")
+        return cls(
+            id=item["id"],
+            shape=item["shape"],
+            size=tuple(float(s) for s in item["size"]),
+            position=item["position"],
+            yaw=float(item.get("yaw") or 0.0),
+            appear_at=max(0.0, float(t)),
+            velocity=(0.0, 0.0, 0.0) if velocity is None else velocity,
+            ssv=None if not ssv else tuple(SSV(p["type"], p["points"], float(p["radius"])) for p in ssv),
+        )
 
 # ---- exact signed distances in the local frame ---------------------------------------------------
 

@@ -369,3 +369,23 @@ def test_evaluate_fit_coverage_and_volume_against_closed_forms() -> None:
     assert big.coverage == 1.0
     assert big.volume_excess == pytest.approx(v_above / (4 / 3 * math.pi * R**3) - 1, abs=0.03)
     assert big.max_excess == pytest.approx(0.2 * R, rel=0.05)
+
+
+def test_ssv_set_distance_matches_coal() -> None:
+    """The fitter's own point-to-SSV distance (used by evaluate_fit and the timeline tests)."""
+    from perception_stub.ssv_fit import ssv_set_distance
+
+    rng = np.random.default_rng(RNG_SEED + 9)
+    ssvs = [
+        SSV("point", rng.normal(size=(1, 3)) * 0.2, 0.05),
+        SSV("line", rng.normal(size=(2, 3)) * 0.2, 0.03),
+        SSV("triangle", rng.normal(size=(3, 3)) * 0.2, 0.02),
+    ]
+    p = rng.normal(size=(200, 3)) * 0.3
+    for s in ssvs:
+        ref = np.array([coal_ssv_distance(x, s) for x in p])
+        outside = ref > 0  # coal's separated-case distances are exact
+        np.testing.assert_allclose(ssv_set_distance(p, [s])[outside], ref[outside], atol=1e-9)
+    ref = np.array([min(coal_ssv_distance(x, s) for s in ssvs) for x in p])
+    outside = ref > 0
+    np.testing.assert_allclose(ssv_set_distance(p, ssvs)[outside], ref[outside], atol=1e-9)

@@ -1,0 +1,242 @@
+"""The perception timeline: which real objects exist at time t, where they are, and how they are sensed.
+
+Two views of the same objects:
+
+- the world (ground truth, for the simulator host and the ``lola/world/objects`` channel):
+  ``world_objects(t)`` are the objects with appear_at <= t < vanish_at, each at
+  position + velocity (t - appear_at);
+- the sensed obstacles (for ``lola/env/obstacles``): ``snapshot(t)`` gives each object's SSVs as
+  perception reports them at time t. The hand-made SSVs of the scenario, moved with the object,
+  are used when present (``use_hand_made``), otherwise a conservative fit
+  (``perception_stub.ssv_fit``), computed once per object in its local frame and placed at its
+  current pose.
+
+Latency L: the sensed geometry is the world as it was at t - L (``stamp``), so an object is
+reported L after it appears, at its position of L ago, and L after it vanishes.
+
+Noise (std sigma, seed): every SSV core point is displaced by a Gaussian vector e ~ N(0, sigma^2 I)
+whose length is clipped to k sigma (``noise_clip`` = k, default 3: 2.9 % of 3D Gaussian draws are
+longer), and the radius is inflated by k sigma. This keeps the noisy SSV conservative: a point
+sum_i l_i p_i of the true core (l_i >= 0, sum l_i = 1) has the noisy core point sum_i l_i (p_i + e_i)
+within |sum_i l_i e_i| <= max_i |e_i| <= k sigma, so the true SSV lies inside the noisy core swept
+by r + k sigma. The draws depend only on (seed, object id, stamp), so a snapshot is a pure
+function of t.
+
+Publishing (10-30 Hz and on change): the perception process calls ``events(t_prev, t)`` each tick
+and publishes at once when it returns anything, sleeping no later than ``next_change(t)`` so that an
+appearance or a vanishing is published when it happens. Moving objects produce a "move" event
+on every tick.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from dataclasses import dataclass, replace
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from perception_stub.objects import RealObject
+from perception_stub.ssv_fit import fit_local
+from rt_core.ssv_model import SSV
+
+
+class TimelineError(ValueError):
+    """Bad timeline parameters or operations; the message names the parameter or object."""
+
+
+@dataclass(frozen=True)
+class SensedObstacle:
+    """One obstacle as perception reports it: world-frame SSVs, the time they describe, their origin."""
+
+    id: str
+    ssvs: tuple[SSV, ...]
+    stamp: float
+    source: str  # "hand" (the scenario's SSVs) or "fit"
+
+    def to_message(self) -> dict[str, Any]:
+        """An item of a ``lola/env/obstacles`` snapshot: id, parts, stamp."""
+        return {
+            "id": self.id,
+            "parts": [{"type": s.kind, "points": s.points.tolist(), "radius": s.radius} for s in self.ssvs],
+            "stamp": self.stamp,
+        }
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """Everything perception reports at time t."""
+
+    t: float
+    obstacles: tuple[SensedObstacle, ...]
+
+    @property
+    def ids(self) -> tuple[str, ...]:
+        return tuple(o.id for o in self.obstacles)
+
+    def message_fields(self) -> dict[str, Any]:
+        """The body of a ``lola/env/obstacles`` message (without schema, t and source)."""
+        return {"obstacles": [o.to_message() for o in self.obstacles]}
+
+
+@dataclass(frozen=True)
+class Event:
+    """A change perception should publish: at time t, object ``id`` appeared, moved or vanished."""
+
+    t: float
+    kind: str  # "appear" | "move" | "vanish"
+    id: str
+
+
+def _nonneg(name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0.0:
+        raise TimelineError(f"{name} must be a finite number >= 0, got {value!r}")
+    return float(value)
+
+
+class Timeline:
+    """A scenario's real objects over time, and perception's view of them."""
+
+    def __init__(
+        self,
+        objects: Iterable[RealObject] = (),
+        *,
+        latency: float = 0.0,
+        noise_std: float = 0.0,
+        noise_clip: float = 3.0,
+        seed: int = 0,
+        use_hand_made: bool = True,
+        max_ssvs: int = 2,
+        target_excess: float = 0.0,
+    ) -> None:
+        self.latency = _nonneg("latency", latency)
+        self.noise_std = _nonneg("noise_std", noise_std)
+        self.noise_clip = _nonneg("noise_clip", noise_clip)
+        if self.noise_clip == 0.0 and self.noise_std > 0.0:
+            raise TimelineError("noise_clip must be > 0 when noise_std > 0")
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise TimelineError(f"seed must be an integer >= 0, got {seed!r}")
+        self.seed = seed
+        self.use_hand_made = bool(use_hand_made)
+        self.max_ssvs = max_ssvs
+        self.target_excess = target_excess
+        self._objects: dict[str, RealObject] = {}
+        self._local_fits: dict[str, tuple[SSV, ...]] = {}
+        for o in objects:
+            self.add(o)
+
+    @classmethod
+    def from_scenario(cls, scenario: Any, **kwargs: Any) -> "Timeline":
+        """A timeline over ``scenario.objects`` (an rt_core.scenario.Scenario)."""
+        return cls(scenario.objects, **kwargs)
+
+    # ---- the set of objects ---------------------------------------------------------------------
+
+    @property
+    def objects(self) -> tuple[RealObject, ...]:
+        return tuple(self._objects.values())
+
+    def add(self, obj: RealObject) -> None:
+        """Add an object (e.g. one that arrived at run time); its id must be new."""
+        if not isinstance(obj, RealObject):
+            raise TimelineError(f"expected a RealObject, got {type(obj).__name__}")
+        if obj.id in self._objects:
+            raise TimelineError(f"object {obj.id!r} is already on the timeline")
+        self._objects[obj.id] = obj
+        if obj.ssv is None or not self.use_hand_made:
+            self._local_fits[obj.id] = fit_local(obj.shape, obj.size, self.max_ssvs, self.target_excess).ssvs
+
+    def end(self, object_id: str, t: float) -> None:
+        """Let object ``object_id`` vanish at time t (if it has not vanished earlier)."""
+        obj = self._objects.get(object_id)
+        if obj is None:
+            raise TimelineError(f"no object {object_id!r} on the timeline")
+        if t <= obj.appear_at:
+            del self._objects[object_id]
+            self._local_fits.pop(object_id, None)
+        elif t < obj.vanish_at:
+            self._objects[object_id] = replace(obj, vanish_at=float(t))
+
+    # ---- the world ------------------------------------------------------------------------------
+
+    def world_objects(self, t: float) -> list[RealObject]:
+        """The true objects that exist at t, each moved to its pose at t (sorted by id)."""
+        return [o.at(t) for _, o in sorted(self._objects.items()) if o.exists_at(t)]
+
+    def world_message_fields(self, t: float) -> dict[str, Any]:
+        """The body of a ``lola/world/objects`` message at t (without schema, t and source)."""
+        return {"objects": [o.to_message(t) for _, o in sorted(self._objects.items()) if o.exists_at(t)]}
+
+    # ---- perception -----------------------------------------------------------------------------
+
+    def true_ssvs(self, object_id: str, t: float) -> tuple[SSV, ...]:
+        """The noiseless SSVs of an object at world time t: hand-made ones moved by v (t - appear_at),
+        or its local fit placed at its pose at t."""
+        obj = self._objects[object_id]
+        if obj.id not in self._local_fits:
+            shift = obj.velocity * (t - obj.appear_at)
+            return tuple(SSV(s.kind, s.points + shift, s.radius) for s in obj.ssv or ())
+        R, p = obj.rotation, obj.position_at(t)
+        return tuple(s.transformed(R, p) for s in self._local_fits[obj.id])
+
+    def _noisy(self, object_id: str, stamp: float, ssvs: tuple[SSV, ...]) -> tuple[SSV, ...]:
+        if self.noise_std == 0.0:
+            return ssvs
+        key = [self.seed, zlib.crc32(object_id.encode()), int(round(stamp * 1e6)) & 0xFFFFFFFFFFFF]
+        rng = np.random.default_rng(key)
+        bound = self.noise_clip * self.noise_std
+        out = []
+        for s in ssvs:
+            e = rng.normal(0.0, self.noise_std, s.points.shape)
+            n = np.linalg.norm(e, axis=1, keepdims=True)
+            e *= np.minimum(1.0, bound / np.maximum(n, 1e-300))
+            out.append(SSV(s.kind, s.points + e, s.radius + bound))
+        return tuple(out)
+
+    def snapshot(self, t: float) -> Snapshot:
+        """What perception reports at time t: the objects existing at t - latency, their SSVs at
+        that time, with noise (sorted by id)."""
+        stamp = t - self.latency
+        sensed = []
+        for oid, obj in sorted(self._objects.items()):
+            if not obj.exists_at(stamp):
+                continue
+            src = "fit" if oid in self._local_fits else "hand"
+            sensed.append(SensedObstacle(oid, self._noisy(oid, stamp, self.true_ssvs(oid, stamp)), stamp, src))
+        return Snapshot(float(t), tuple(sensed))
+
+    def events(self, t0: float, t1: float) -> list[Event]:
+        """Changes perception sees in (t0, t1]: appearances and vanishings at their (delayed) times,
+        and a "move" at t1 for every moving object it sees during the interval. Sorted by time."""
+        if not t1 >= t0:
+            raise TimelineError(f"events needs t0 <= t1, got t0 = {t0}, t1 = {t1}")
+        L = self.latency
+        out: list[Event] = []
+        for oid, obj in sorted(self._objects.items()):
+            a, v = obj.appear_at + L, obj.vanish_at + L
+            if t0 < a <= t1:
+                out.append(Event(a, "appear", oid))
+            if t0 < v <= t1:
+                out.append(Event(v, "vanish", oid))
+            seen = a <= t1 and v > t0  # [a, v) meets (t0, t1]
+            if seen and np.any(obj.velocity != 0.0) and t1 > t0:
+                out.append(Event(float(t1), "move", oid))
+        out.sort(key=lambda e: (e.t, ("appear", "move", "vanish").index(e.kind), e.id))
+        return out
+
+    def next_change(self, t: float) -> float:
+        """The earliest perceived appearance or vanishing strictly after t (inf if none)."""
+        times = [x + self.latency for o in self._objects.values() for x in (o.appear_at, o.vanish_at)]
+        later = [x for x in times if x > t]
+        return min(later) if later else math.inf
+
+    def change_times(self) -> list[float]:
+        """Every finite perceived appearance and vanishing time, sorted, without repeats."""
+        times = {x + self.latency for o in self._objects.values() for x in (o.appear_at, o.vanish_at)}
+        return sorted(x for x in times if math.isfinite(x))
+
+
+def sensed_ssvs(snapshot: Snapshot) -> dict[str, Sequence[SSV]]:
+    """Obstacle id -> SSVs of a snapshot."""
+    return {o.id: o.ssvs for o in snapshot.obstacles}
