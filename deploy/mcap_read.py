@@ -1,0 +1,132 @@
+"""Reading recordings back: the messages of an MCAP file by topic, as dicts, from complete and cut files.
+
+A complete file (the recorder closed it) is read with mcap's seeking reader through its summary
+and index. A file cut short (the recorder was killed, the disk filled up) has no summary and
+its last record may be incomplete: such a file reads only with the non-seeking reader, in file
+order (the reader's log-time ordering would load everything first and fail on the cut). The
+reader stops cleanly at the first incomplete or corrupt record and says so: ``Recording``
+tells how many messages were read and whether (and why) the file was cut.
+
+Messages come in file order (the recorder's write order) in both cases, so the two kinds of
+file give the same sequence up to the cut.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Iterator
+
+from mcap.exceptions import McapError
+from mcap.reader import NonSeekingReader, SeekingReader
+
+#: what a cut or damaged file raises inside the mcap readers
+_CUT_ERRORS = (McapError, struct.error, EOFError, ValueError, KeyError, IndexError, OSError)
+
+
+@dataclass(frozen=True)
+class RecordedMessage:
+    """One recorded message: its topic, times (s) and content (the JSON decoded; None if not JSON)."""
+
+    topic: str
+    log_time: float  # when the recorder received it
+    publish_time: float  # the message's own t
+    schema: str  # the MCAP schema name: the message schema id, e.g. "lola.telemetry/1"
+    data: Any
+    raw: bytes
+
+
+class Recording:
+    """An MCAP recording. Iterate ``messages()``; afterwards ``count``, ``truncated`` and ``error`` say what was read.
+
+    ``truncated`` is True when the file has no valid summary/footer: the messages up to the cut
+    are still delivered. ``error`` names what stopped the reading (None for a complete read).
+    """
+
+    def __init__(self, path: str | os.PathLike[str]):
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise FileNotFoundError(f"{self.path}: no such recording")
+        self.count = 0
+        self.truncated: bool | None = None  # known after the first messages() call
+        self.error: str | None = None
+        self.metadata: dict[str, dict[str, str]] = {}
+
+    def is_complete(self) -> bool:
+        """True if the file has its summary and footer (it was closed cleanly)."""
+        with open(self.path, "rb") as f:
+            try:
+                return SeekingReader(f, validate_crcs=True).get_summary() is not None
+            except _CUT_ERRORS:
+                return False
+
+    def messages(self, topics: str | Iterable[str] | None = None) -> Iterator[RecordedMessage]:
+        """The messages on ``topics`` (all if None) in file order, decoded from JSON."""
+        wanted = [topics] if isinstance(topics, str) else (list(topics) if topics is not None else None)
+        self.count = 0
+        self.error = None
+        self.metadata = {}
+        complete = self.is_complete()
+        self.truncated = not complete
+        with open(self.path, "rb") as f:
+            if complete:
+                reader: Any = SeekingReader(f, validate_crcs=True)
+                it = reader.iter_messages(topics=wanted, log_time_order=False)
+                for schema, channel, message in it:
+                    self.count += 1
+                    yield _decode(schema, channel, message)
+                self.metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+                return
+            reader = NonSeekingReader(f, validate_crcs=True)
+            it = reader.iter_messages(topics=wanted, log_time_order=False)
+            while True:
+                try:
+                    schema, channel, message = next(it)
+                except StopIteration:
+                    self.error = "the file ends without its summary and footer"
+                    return
+                except _CUT_ERRORS as exc:
+                    detail = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+                    self.error = (f"the file ({self.path.stat().st_size} bytes) ends inside a record or is damaged "
+                                  f"after message {self.count} ({detail})")
+                    return
+                self.count += 1
+                yield _decode(schema, channel, message)
+
+    def by_topic(self, topics: str | Iterable[str] | None = None) -> dict[str, list[RecordedMessage]]:
+        """All messages grouped by topic (each list in file order)."""
+        out: dict[str, list[RecordedMessage]] = {}
+        for m in self.messages(topics):
+            out.setdefault(m.topic, []).append(m)
+        return out
+
+    def describe(self) -> str:
+        """One line for people: how much was read and whether the file was cut."""
+        state = "cut short" if self.truncated else "complete"
+        why = f" ({self.error})" if self.error else ""
+        return f"{self.path}: {self.count} messages read, file {state}{why}"
+
+
+def _decode(schema: Any, channel: Any, message: Any) -> RecordedMessage:
+    data: Any = None
+    if channel.message_encoding == "json":
+        try:
+            data = json.loads(message.data)
+        except ValueError:
+            data = None
+    return RecordedMessage(
+        topic=channel.topic,
+        log_time=message.log_time * 1e-9,
+        publish_time=message.publish_time * 1e-9,
+        schema=schema.name if schema is not None else "",
+        data=data,
+        raw=bytes(message.data),
+    )
+
+
+def iter_messages(path: str | os.PathLike[str], topics: str | Iterable[str] | None = None) -> Iterator[RecordedMessage]:
+    """Shorthand for ``Recording(path).messages(topics)``."""
+    return Recording(path).messages(topics)
