@@ -182,7 +182,8 @@ class CoMTrajectory:
 
     Between knots the CoM is the quintic Hermite interpolant of the knot states (x, x', x''),
     which reproduces the preview controller's piecewise-cubic CoM exactly and stays C2 for any
-    consistent knot data (e.g. after a correction). Before t0 / after the end the end states are held.
+    consistent knot data (e.g. after a correction). Before t0 / after the end the end states are held;
+    within 1e-9 dt of the end the stored end state is returned, so that consecutive plans join exactly.
     """
 
     def __init__(self, t0: float, dt: float, x: np.ndarray, y: np.ndarray, z: float) -> None:
@@ -215,7 +216,7 @@ class CoMTrajectory:
         u = (t - self.t0) / self.dt
         if u <= 0.0:
             return self._x_start, self._y_start
-        if u >= self.n:
+        if u >= self.n - 1e-9:  # at (or a rounding error before) the end: the stored end state, exactly
             return self._x_end, self._y_end
         k = int(u)
         s = u - k
