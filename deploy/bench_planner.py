@@ -1,0 +1,128 @@
+"""``lola bench planner [--json] [--repeat N]``: cost of the walking-pattern generator.
+
+Measures, on the 12-step flat walk (0.30 m steps, 1 s step time) planned ``--repeat`` times:
+- the time of each ``WalkingPattern.plan_step`` (median, p99, max in ms; budget 20 ms per step;
+  the process's first plan is also shown alone: it pays for cold caches),
+- the one-off preview-gain computation (DARE + gains) in ms,
+- one ``StepPlan.sample(t)`` at random times (median, p99 in us),
+- ``to_msg`` + msgpack pack and unpack + ``StepPlan.from_msg`` of one plan (ms) and its size (bytes),
+and prints the machine (CPU model, cores) with them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from typing import Sequence
+
+import msgpack
+import numpy as np
+
+from planner.com_preview import preview_gains
+from planner.pattern import CoMState, PatternParams, WalkingPattern
+from planner.step_plan import StepPlan
+from planner.step_sequence import WalkCommand
+
+BUDGET_MS = 20.0
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.lower().startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def _pct(values_s: Sequence[float], scale: float) -> dict[str, float]:
+    a = np.asarray(values_s) * scale
+    return {"p50": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(a.max()), "n": int(a.size)}
+
+
+def run(repeat: int, samples: int) -> dict:
+    params = PatternParams()
+    t0 = time.perf_counter()
+    preview_gains.cache_clear()
+    preview_gains(params.z_c, params.dt, params.preview_horizon, params.zmp_weight, params.jerk_weight, params.g)
+    gains_ms = (time.perf_counter() - t0) * 1e3
+
+    cmd = WalkCommand(12, 0.30, step_time=1.0)
+    plan_times: list[float] = []
+    plans: list[StepPlan] = []
+    for _ in range(repeat):
+        wp = WalkingPattern(cmd, params)
+        state = wp.initial_state()
+        plans = []
+        for i in range(wp.n_plans):
+            t = time.perf_counter()
+            plan = wp.plan_step(i, state)
+            plan_times.append(time.perf_counter() - t)
+            state = CoMState.of_plan_end(plan)
+            plans.append(plan)
+
+    rng = np.random.default_rng(0)
+    plan = plans[3]
+    ts = rng.uniform(plan.t_start, plan.t_end, samples).tolist()
+    sample_times = []
+    for t in ts:
+        t1 = time.perf_counter()
+        plan.sample(t)
+        sample_times.append(time.perf_counter() - t1)
+
+    msg_times = []
+    size = 0
+    for _ in range(max(3, repeat)):
+        t1 = time.perf_counter()
+        payload = msgpack.packb(plan.to_msg())
+        StepPlan.from_msg(msgpack.unpackb(payload, raw=False))
+        msg_times.append(time.perf_counter() - t1)
+        size = len(payload)
+
+    return {
+        "machine": {"cpu": cpu_model(), "cores": os.cpu_count(), "python": platform.python_version()},
+        "walk": {"steps": cmd.n_steps, "step_length_m": cmd.step_length, "step_time_s": cmd.step_time,
+                 "plans_per_walk": len(plans), "repeat": repeat},
+        "gains_ms": gains_ms,
+        "plan_step_ms": _pct(plan_times, 1e3),
+        "first_plan_ms": plan_times[0] * 1e3,  # the process's first plan: cold caches, numpy's first calls
+        "budget_ms": BUDGET_MS,
+        "late_plans": int(sum(t * 1e3 > BUDGET_MS for t in plan_times)),
+        "sample_us": _pct(sample_times, 1e6),
+        "msg_roundtrip_ms": _pct(msg_times, 1e3),
+        "msg_bytes": size,
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="lola bench planner", description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true", help="print the results as JSON")
+    parser.add_argument("--repeat", type=int, default=5, help="how many times to plan the whole walk (default 5)")
+    parser.add_argument("--samples", type=int, default=20000, help="sample(t) calls to time (default 20000)")
+    args = parser.parse_args(list(argv) if argv is not None else None)
+    if args.repeat < 1 or args.samples < 1:
+        parser.error("--repeat and --samples must be >= 1")
+    r = run(args.repeat, args.samples)
+    if args.json:
+        print(json.dumps(r, indent=2))
+        return 0
+    m, p, s, g = r["machine"], r["plan_step_ms"], r["sample_us"], r["msg_roundtrip_ms"]
+    print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}")
+    print(f"walk: {r['walk']['steps']} steps of {r['walk']['step_length_m']} m, {r['walk']['plans_per_walk']} plans, "
+          f"planned {r['walk']['repeat']} times")
+    print(f"preview gains (once): {r['gains_ms']:.2f} ms")
+    print(f"plan_step: median {p['p50']:.2f} ms, p99 {p['p99']:.2f} ms, max {p['max']:.2f} ms over {p['n']} plans "
+          f"(budget {BUDGET_MS:.0f} ms, {r['late_plans']} late; the first, cold one {r['first_plan_ms']:.2f} ms)")
+    print(f"sample(t): median {s['p50']:.1f} us, p99 {s['p99']:.1f} us, max {s['max']:.1f} us over {s['n']} calls")
+    print(f"message: {r['msg_bytes']} bytes; to_msg + pack + unpack + from_msg median {g['p50']:.2f} ms")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
