@@ -975,6 +975,8 @@ def unpack(payload: bytes | bytearray | memoryview, max_bytes: int) -> Any:
         raise MessageError("not_msgpack", "a string is not valid UTF-8") from None
     except ValueError as exc:
         text = str(exc)
+        if "max_ext_len" in text:
+            raise MessageError("not_msgpack", "msgpack extension types (timestamps, ...) are not allowed") from None
         reason = "too_large" if "exceeds max" in text else "not_msgpack"
         raise MessageError(reason, f"msgpack: {text or type(exc).__name__}") from None
     except Exception as exc:  # the C unpacker raises a few other types (TypeError on unhashable keys)
