@@ -1,0 +1,393 @@
+"""MuJoCo's obstacle pool: mocap bodies for the real objects, resized and moved at run time.
+
+A compiled MjModel cannot gain bodies, so ``add_obstacle_pool`` adds to the MjSpec, before it is
+compiled, a fixed number of mocap bodies per shape, each with one geom (box, cylinder, sphere, or a
+convex triangular-prism mesh). ``ObstaclePool`` then puts objects into free slots of their shape at
+run time: ``place(obj)``, ``move(id, position, yaw)``, ``remove(id)``, ``sync(objects, t)``.
+
+Contact bits (``rt_core/model/build_mjcf.py``): an active obstacle geom has contype 2 and
+conaffinity 1|4 = 5, so it touches every robot geom (contype 1 or 4) and neither the floor
+(contype 8, conaffinity 4) nor other obstacles. A free slot is parked: contype = conaffinity = 0,
+fully transparent, and its body moved to ``PARK`` below the floor.
+
+Resizing a primitive geom at run time needs, besides ``geom_size``, every value MuJoCo derived
+from the size at compile time, or contacts are silently missed (measured here: with geom_size
+alone, or with geom_size and geom_rbound, a probe inside the grown box makes no contact; adding
+geom_aabb finds it). The pool writes geom_size, geom_pos (the geom sits on its footprint),
+geom_rbound, geom_aabb, the body's bvh_aabb node and body_contype/body_conaffinity (the
+broadphase filters bodies by the OR of their geoms' bits, so toggling a geom's bits alone does
+not re-enable it).
+
+Prisms: a mesh's vertices are baked into the model, and MuJoCo recentres a mesh on its centroid
+and rotates it to its principal axes (mesh_pos, mesh_quat, folded into geom_pos/geom_quat). A
+prism slot keeps its compiled hull topology and is resized by rewriting its six vertices: the new
+prism is an axis-aligned scaling S of the compiled one about the footprint origin, so in the
+mesh frame it is the diagonal scaling M = R^T S R (R a signed permutation, checked) of every
+vertex, polygon-normal (M^-1 n, renormalised), mesh-BVH box and geom AABB, and its centroid
+moves to (0, 0, h/3). Hull topology (faces, graph, polygons) is invariant under such a map.
+Scenario-known prisms get a slot compiled at their exact size (``known``); ``prisms`` spare
+slots serve prisms that arrive at run time. The alternative, ``MjSpec.recompile`` with a new
+mesh body, replaces MjModel and MjData and costs a compile of the whole world (``bench`` below).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Iterable, Sequence
+
+import mujoco
+import numpy as np
+
+from perception_stub.objects import RealObject
+from rt_core.model.build_mjcf import BIT_FLOORED, BIT_OBSTACLE, BIT_ROBOT
+
+SHAPES = ("box", "cylinder", "sphere", "prism")
+PREFIX = "pool"
+#: where a free slot's body waits: below the floor, out of every camera's view
+PARK = np.array([0.0, 0.0, -20.0])
+OBSTACLE_CONTYPE = BIT_OBSTACLE
+OBSTACLE_CONAFFINITY = BIT_ROBOT | BIT_FLOORED
+DEFAULT_RGBA = (0.85, 0.35, 0.2, 1.0)
+_GEOM_TYPE = {
+    "box": mujoco.mjtGeom.mjGEOM_BOX,
+    "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
+    "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
+    "prism": mujoco.mjtGeom.mjGEOM_MESH,
+}
+_UNIT_SIZE = {"box": (0.1, 0.1, 0.1), "cylinder": (0.05, 0.1), "sphere": (0.05,), "prism": (0.1, 0.1, 0.1)}
+
+
+class PoolError(ValueError):
+    """A pool request that cannot be served: the message names the object or the slot."""
+
+
+def prism_vertices(size: Sequence[float]) -> np.ndarray:
+    """The prism's six vertices in its local frame: for x = -d/2, +d/2 the base corners
+    (x, -w/2, 0), (x, w/2, 0) and the apex (x, 0, h)."""
+    d, w, h = size
+    return np.array([[sx * d / 2, y, z] for sx in (-1, 1) for (y, z) in ((-w / 2, 0.0), (w / 2, 0.0), (0.0, h))])
+
+
+def slot_name(shape: str, index: int) -> str:
+    return f"{PREFIX}_{shape}_{index}"
+
+
+def add_obstacle_pool(
+    spec: mujoco.MjSpec,
+    *,
+    boxes: int = 4,
+    cylinders: int = 4,
+    spheres: int = 4,
+    prisms: int = 2,
+    known: Iterable[RealObject] = (),
+    rgba: Sequence[float] = DEFAULT_RGBA,
+) -> dict[str, int]:
+    """Add the pool's mocap bodies to ``spec`` (before compiling); returns the slot count per shape.
+
+    ``known`` objects' prisms each get a slot compiled at their exact size, in addition to
+    ``prisms`` spare prism slots (compiled at 0.1 m and rewritten when used).
+    """
+    counts = {"box": boxes, "cylinder": cylinders, "sphere": spheres, "prism": prisms}
+    for shape, n in counts.items():
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise PoolError(f"the number of {shape} slots must be an integer >= 0, got {n!r}")
+    prism_sizes = [tuple(o.size) for o in known if o.shape == "prism"] + [_UNIT_SIZE["prism"]] * prisms
+    counts["prism"] = len(prism_sizes)
+    for shape in SHAPES:
+        for i in range(counts[shape]):
+            name = slot_name(shape, i)
+            if spec.body(name) is not None:
+                raise PoolError(f"the spec already has a body {name!r}: add the pool once")
+            body = spec.worldbody.add_body(name=name, mocap=True, pos=PARK.tolist())
+            # inertial frame = body frame, so that the body's BVH node is in the body frame
+            body.explicitinertial = True
+            body.mass = 1.0
+            body.ipos = [0.0, 0.0, 0.0]
+            body.inertia = [1e-3, 1e-3, 1e-3]
+            geom = body.add_geom(name=f"{name}_geom", type=_GEOM_TYPE[shape], contype=0, conaffinity=0)
+            geom.rgba = [rgba[0], rgba[1], rgba[2], 0.0]
+            size = prism_sizes[i] if shape == "prism" else _UNIT_SIZE[shape]
+            if shape == "prism":
+                spec.add_mesh(name=f"{name}_mesh", uservert=prism_vertices(size).ravel().tolist())
+                geom.meshname = f"{name}_mesh"
+            else:
+                if shape == "box":
+                    geom.size, geom.pos = [s / 2 for s in size], [0.0, 0.0, size[2] / 2]
+                elif shape == "cylinder":
+                    geom.size, geom.pos = [size[0], size[1] / 2, 0.0], [0.0, 0.0, size[1] / 2]
+                else:
+                    geom.size, geom.pos = [size[0], 0.0, 0.0], [0.0, 0.0, size[0]]
+    return counts
+
+
+def yaw_quat(yaw: float) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) of a rotation by ``yaw`` about z."""
+    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+
+
+@dataclass
+class _Slot:
+    shape: str
+    body: int
+    geom: int
+    mocap: int
+    size: tuple[float, ...]  # the size its geometry currently has
+    rgba: np.ndarray
+    mesh: int = -1
+    mesh_R: np.ndarray | None = None  # mesh frame -> local prism frame (geom_quat), prisms only
+    object_id: str | None = None
+
+
+class ObstaclePool:
+    """Run-time access to the pool of a compiled model: place, move and remove objects."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        self.model, self.data = model, data
+        self._slots: dict[str, list[_Slot]] = {s: [] for s in SHAPES}
+        self._placed: dict[str, tuple[_Slot, RealObject]] = {}
+        for shape in SHAPES:
+            i = 0
+            while (b := mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, slot_name(shape, i))) >= 0:
+                g = int(model.body_geomadr[b])
+                slot = _Slot(shape, b, g, int(model.body_mocapid[b]), (), model.geom_rgba[g].copy())
+                slot.rgba[3] = 1.0
+                model.geom_sameframe[g] = 0  # geom_pos changes at run time
+                if shape == "prism":
+                    slot.mesh = int(model.geom_dataid[g])
+                    slot.mesh_R = self._mesh_rotation(slot)
+                    slot.size = self._compiled_prism_size(slot)
+                else:
+                    gs = model.geom_size[g]
+                    slot.size = {"box": tuple(2 * gs), "cylinder": (gs[0], 2 * gs[1]), "sphere": (gs[0],)}[shape]
+                self._slots[shape].append(slot)
+                self._park(slot)
+                i += 1
+        if not any(self._slots.values()):
+            raise PoolError("the model has no obstacle pool (add it with add_obstacle_pool before compiling)")
+
+    # ---- queries --------------------------------------------------------------------------------
+
+    @property
+    def capacity(self) -> dict[str, int]:
+        return {s: len(v) for s, v in self._slots.items()}
+
+    @property
+    def placed(self) -> dict[str, RealObject]:
+        """Object id -> the object as last placed or moved."""
+        return {k: o for k, (_, o) in self._placed.items()}
+
+    def geom_of(self, object_id: str) -> int:
+        """The geom id that carries object ``object_id``."""
+        return self._slot_of(object_id).geom
+
+    def object_of_geom(self, geom_id: int) -> str | None:
+        """The object id a geom carries, or None (not a pool geom, or a free slot)."""
+        for slot, obj in self._placed.values():
+            if slot.geom == geom_id:
+                return obj.id
+        return None
+
+    # ---- operations -----------------------------------------------------------------------------
+
+    def place(self, obj: RealObject, t: float | None = None) -> int:
+        """Put ``obj`` in the world at its pose at time t (default: its ``position``); returns the geom id.
+
+        An id already placed is replaced (resized and moved; re-slotted if its shape changed).
+        """
+        if not isinstance(obj, RealObject):
+            raise PoolError(f"place needs a RealObject, got {type(obj).__name__}")
+        if obj.id in self._placed and self._placed[obj.id][0].shape != obj.shape:
+            self.remove(obj.id)
+        if obj.id in self._placed:
+            slot = self._placed[obj.id][0]
+        else:
+            slot = self._free_slot(obj)
+        if not np.allclose(slot.size, obj.size, rtol=0.0, atol=1e-7):
+            self._resize(slot, obj.size)
+        slot.object_id = obj.id
+        m = self.model
+        m.geom_contype[slot.geom] = OBSTACLE_CONTYPE
+        m.geom_conaffinity[slot.geom] = OBSTACLE_CONAFFINITY
+        m.body_contype[slot.body] = OBSTACLE_CONTYPE
+        m.body_conaffinity[slot.body] = OBSTACLE_CONAFFINITY
+        m.geom_rgba[slot.geom] = slot.rgba
+        position = obj.position if t is None else obj.position_at(t)
+        self._placed[obj.id] = (slot, obj)
+        self._pose(slot, position, obj.yaw)
+        return slot.geom
+
+    def move(self, object_id: str, position: Sequence[float], yaw: float | None = None) -> None:
+        """Move a placed object's footprint centre to ``position`` (world), and turn it to ``yaw``."""
+        slot, obj = self._placed.get(object_id, (None, None))
+        if slot is None or obj is None:
+            raise PoolError(f"no object {object_id!r} in the pool (placed: {sorted(self._placed) or 'none'})")
+        p = np.asarray(position, dtype=float)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise PoolError(f"move {object_id!r}: position must be 3 finite numbers, got {position!r}")
+        y = obj.yaw if yaw is None else float(yaw)
+        if not math.isfinite(y):
+            raise PoolError(f"move {object_id!r}: yaw must be finite, got {yaw!r}")
+        # the stored object keeps its velocity, now from this pose
+        moved = RealObject(obj.id, obj.shape, obj.size, p, y, obj.appear_at, obj.vanish_at, obj.velocity, obj.ssv)
+        self._placed[object_id] = (slot, moved)
+        self._pose(slot, p, y)
+
+    def advance(self, t: float) -> None:
+        """Move every placed object with a velocity to its pose at time t (call once per physics step)."""
+        for slot, obj in self._placed.values():
+            if np.any(obj.velocity != 0.0):
+                self._pose(slot, obj.position_at(t), obj.yaw)
+
+    def remove(self, object_id: str) -> None:
+        """Take an object out of the world: its slot is parked and freed."""
+        entry = self._placed.pop(object_id, None)
+        if entry is None:
+            raise PoolError(f"no object {object_id!r} in the pool (placed: {sorted(self._placed) or 'none'})")
+        self._park(entry[0])
+
+    def clear(self) -> None:
+        for oid in list(self._placed):
+            self.remove(oid)
+
+    def sync(self, objects: Iterable[RealObject], t: float | None = None) -> None:
+        """Make the pool hold exactly ``objects`` (an idempotent world snapshot) at time t."""
+        objs = list(objects)
+        wanted = {o.id for o in objs}
+        for oid in [k for k in self._placed if k not in wanted]:
+            self.remove(oid)
+        for o in objs:
+            self.place(o, t)
+
+    # ---- internals ------------------------------------------------------------------------------
+
+    def _slot_of(self, object_id: str) -> _Slot:
+        if object_id not in self._placed:
+            raise PoolError(f"no object {object_id!r} in the pool (placed: {sorted(self._placed) or 'none'})")
+        return self._placed[object_id][0]
+
+    def _free_slot(self, obj: RealObject) -> _Slot:
+        free = [s for s in self._slots[obj.shape] if s.object_id is None]
+        if not free:
+            raise PoolError(
+                f"object {obj.id!r}: all {len(self._slots[obj.shape])} {obj.shape} slots of the pool are in use "
+                f"(add more with add_obstacle_pool({obj.shape}s=...))"
+            )
+        exact = [s for s in free if np.allclose(s.size, obj.size, rtol=0.0, atol=1e-7)]
+        return (exact or free)[0]
+
+    def _pose(self, slot: _Slot, position: np.ndarray, yaw: float) -> None:
+        self.data.mocap_pos[slot.mocap] = position
+        self.data.mocap_quat[slot.mocap] = yaw_quat(yaw)
+
+    def _park(self, slot: _Slot) -> None:
+        m = self.model
+        m.geom_contype[slot.geom] = 0
+        m.geom_conaffinity[slot.geom] = 0
+        m.body_contype[slot.body] = 0
+        m.body_conaffinity[slot.body] = 0
+        m.geom_rgba[slot.geom, 3] = 0.0
+        slot.object_id = None
+        self._pose(slot, PARK, 0.0)
+
+    def _set_body_bvh(self, slot: _Slot) -> None:
+        """The body's BVH node: the geom's AABB in the body frame (= its inertial frame here)."""
+        m = self.model
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, m.geom_quat[slot.geom])
+        R = R.reshape(3, 3)
+        c, h = m.geom_aabb[slot.geom, :3], m.geom_aabb[slot.geom, 3:]
+        for k in range(int(m.body_bvhnum[slot.body])):
+            n = int(m.body_bvhadr[slot.body]) + k
+            m.bvh_aabb[n, :3] = m.geom_pos[slot.geom] + R @ c
+            m.bvh_aabb[n, 3:] = np.abs(R) @ h
+
+    def _resize(self, slot: _Slot, size: Sequence[float]) -> None:
+        m, g = self.model, slot.geom
+        if slot.shape == "prism":
+            self._resize_prism(slot, tuple(size))
+        else:
+            if slot.shape == "box":
+                half = np.array(size) / 2.0
+                m.geom_size[g] = half
+                m.geom_pos[g] = [0.0, 0.0, half[2]]
+                m.geom_rbound[g] = float(np.linalg.norm(half))
+                m.geom_aabb[g] = [0.0, 0.0, 0.0, *half]
+            elif slot.shape == "cylinder":
+                r, h = size
+                m.geom_size[g] = [r, h / 2, 0.0]
+                m.geom_pos[g] = [0.0, 0.0, h / 2]
+                m.geom_rbound[g] = math.hypot(r, h / 2)
+                m.geom_aabb[g] = [0.0, 0.0, 0.0, r, r, h / 2]
+            else:
+                (r,) = size
+                m.geom_size[g] = [r, 0.0, 0.0]
+                m.geom_pos[g] = [0.0, 0.0, r]
+                m.geom_rbound[g] = r
+                m.geom_aabb[g] = [0.0, 0.0, 0.0, r, r, r]
+            slot.size = tuple(float(s) for s in size)
+        self._set_body_bvh(slot)
+
+    # ---- prisms ---------------------------------------------------------------------------------
+
+    def _mesh_rotation(self, slot: _Slot) -> np.ndarray:
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, self.model.geom_quat[slot.geom])
+        R = R.reshape(3, 3)
+        P = np.round(R)
+        if not (np.allclose(R, P, atol=1e-9) and np.allclose(np.abs(P).sum(axis=0), 1.0)):
+            raise PoolError(f"{slot_name('prism', 0)}-type mesh frame is not axis-aligned: cannot rescale it")
+        return P
+
+    def _mesh_vertices(self, slot: _Slot) -> np.ndarray:
+        m = self.model
+        a, n = int(m.mesh_vertadr[slot.mesh]), int(m.mesh_vertnum[slot.mesh])
+        return m.mesh_vert[a : a + n]
+
+    def _compiled_prism_size(self, slot: _Slot) -> tuple[float, float, float]:
+        """Read the prism's size back from the compiled mesh, and check the vertex layout."""
+        v = self._mesh_vertices(slot).astype(float)
+        local = v @ slot.mesh_R.T + self.model.geom_pos[slot.geom]
+        lo, hi = local.min(axis=0), local.max(axis=0)
+        size = (float(hi[0] - lo[0]), float(hi[1] - lo[1]), float(hi[2] - lo[2]))
+        if len(v) != 6 or not np.allclose(local, prism_vertices(size), atol=1e-6):
+            raise PoolError(f"body {self.model.body(slot.body).name!r}: its mesh is not the pool's prism")
+        return size
+
+    def _resize_prism(self, slot: _Slot, size: tuple[float, ...]) -> None:
+        m, g, k = self.model, slot.geom, slot.mesh
+        S = np.array(size) / np.array(slot.size)  # scaling in the local frame
+        Mdiag = np.abs(slot.mesh_R.T) @ S  # the same scaling in the mesh frame (R a signed permutation)
+        verts = self._mesh_vertices(slot)
+        verts[:] = (verts.astype(float) * Mdiag).astype(np.float32)
+        # polygon normals transform with M^-1
+        a, n = int(m.mesh_polyadr[k]), int(m.mesh_polynum[k])
+        nrm = m.mesh_polynormal[a : a + n] / Mdiag
+        m.mesh_polynormal[a : a + n] = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+        # the mesh's own BVH boxes
+        a, n = int(m.mesh_bvhadr[k]), int(m.mesh_bvhnum[k])
+        m.bvh_aabb[a : a + n, :3] *= Mdiag
+        m.bvh_aabb[a : a + n, 3:] *= Mdiag
+        # geom: centroid at h/3 above the footprint, AABB, bounding sphere, size
+        m.geom_pos[g] = [0.0, 0.0, size[2] / 3.0]
+        m.geom_aabb[g, :3] *= Mdiag
+        m.geom_aabb[g, 3:] *= Mdiag
+        m.geom_size[g] = m.geom_size[g] * Mdiag
+        m.geom_rbound[g] = float(np.linalg.norm(verts.astype(float), axis=1).max())
+        slot.size = tuple(float(s) for s in size)
+
+
+def recompile_cost(spec: mujoco.MjSpec, model: mujoco.MjModel, data: mujoco.MjData, repeats: int = 3) -> float:
+    """Median wall time (s) of ``spec.recompile`` after adding one prism-mesh mocap body: the cost of
+    handling a run-time prism without the pool. ``spec`` is changed (the added bodies stay)."""
+    times = []
+    for i in range(repeats):
+        name = f"recompile_probe_{i}"
+        spec.add_mesh(name=f"{name}_mesh", uservert=prism_vertices((0.1, 0.2, 0.3)).ravel().tolist())
+        body = spec.worldbody.add_body(name=name, mocap=True, pos=PARK.tolist())
+        body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"{name}_mesh", contype=0, conaffinity=0)
+        t0 = time.perf_counter()
+        model, data = spec.recompile(model, data)
+        times.append(time.perf_counter() - t0)
+    return sorted(times)[len(times) // 2]
