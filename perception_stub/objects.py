@@ -51,7 +51,7 @@ def yaw_matrix(yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RealObject:
     """One real object: its shape, size (m), footprint-centre position (m, world), yaw (rad),
     lifetime [appear_at, vanish_at) (s), velocity (m/s, world) and an optional hand-made SSV

@@ -42,8 +42,10 @@ The paper's hand-made Exp. 1 line-SSV (box 0.08 deep, 0.35 wide, 0.161 high, foo
 remark that its top edges stick out: the top edges lie sqrt(0.04^2 + 0.091^2) = 0.0994 m from the
 axis, 0.6 mm inside the radius, and the end faces are covered by the end spheres the same way. The
 margin is thin: an axis 1 mm lower (0.069) would leave the top edges 0.3 mm outside. Its excess is
-eps = 0.10 (beyond the end faces), volume excess 138 % above the floor (``evaluate_fit``), while the
-fitted two-triangle rectangle has eps = 0.04. The hand-made SSVs are used as given.
+eps = 0.10 (beyond the end faces); ``evaluate_fit`` (200,000 samples) gives a volume excess of
+208 % above the floor and a mean excess of 22 mm, while the fitted two-triangle rectangle
+(max_ssvs = 2) has eps = 0.04, 40 % and 5 mm. The paper's Exp. 2 triangle is exactly the fit with
+max_ssvs = 1 (eps = 0.045, 122 %, 11 mm). The hand-made SSVs are used as given.
 """
 
 from __future__ import annotations

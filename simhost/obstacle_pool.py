@@ -27,14 +27,25 @@ vertex, polygon-normal (M^-1 n, renormalised), mesh-BVH box and geom AABB, and i
 moves to (0, 0, h/3). Hull topology (faces, graph, polygons) is invariant under such a map.
 Scenario-known prisms get a slot compiled at their exact size (``known``); ``prisms`` spare
 slots serve prisms that arrive at run time. The alternative, ``MjSpec.recompile`` with a new
-mesh body, replaces MjModel and MjData and costs a compile of the whole world (``bench`` below).
+mesh body, replaces MjModel and MjData (every holder of the old ones, e.g. a viewer or index
+arrays, must be refreshed) and costs a compile of the whole world: ``recompile_cost`` measured
+2.5 ms (median) for the robot, floor and a 14-slot pool (40 bodies) on this 2-core VM, against
+about 45 us for rewriting a prism slot and 14 us for a move, with mj_step at about 33 us.
+
+Measured on MuJoCo 4.0.1, which bounds are needed: without geom_aabb (or without both body bits)
+contacts inside a grown geom are missed; the body's bvh_aabb node of a single-geom body and the
+prism's polygon normals and mesh BVH made no difference to contact detection here, but are
+written anyway, because other MuJoCo versions and the multi-contact path read them.
+
+Moving objects: a mocap body is moved kinematically (``advance``), so the contact solver sees a
+static body at each step: a moving obstacle pushes the robot by penetration, not by its velocity.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Iterable, Sequence
 
 import mujoco
@@ -218,8 +229,12 @@ class ObstaclePool:
         self._pose(slot, position, obj.yaw)
         return slot.geom
 
-    def move(self, object_id: str, position: Sequence[float], yaw: float | None = None) -> None:
-        """Move a placed object's footprint centre to ``position`` (world), and turn it to ``yaw``."""
+    def move(self, object_id: str, position: Sequence[float], yaw: float | None = None, t: float | None = None) -> None:
+        """Move a placed object's footprint centre to ``position`` (world) and turn it to ``yaw``.
+
+        A moving object continues with its velocity from this pose, which it has at time ``t``
+        (required for moving objects, so that ``advance`` does not jump).
+        """
         slot, obj = self._placed.get(object_id, (None, None))
         if slot is None or obj is None:
             raise PoolError(f"no object {object_id!r} in the pool (placed: {sorted(self._placed) or 'none'})")
@@ -229,8 +244,11 @@ class ObstaclePool:
         y = obj.yaw if yaw is None else float(yaw)
         if not math.isfinite(y):
             raise PoolError(f"move {object_id!r}: yaw must be finite, got {yaw!r}")
-        # the stored object keeps its velocity, now from this pose
-        moved = RealObject(obj.id, obj.shape, obj.size, p, y, obj.appear_at, obj.vanish_at, obj.velocity, obj.ssv)
+        moving = bool(np.any(obj.velocity != 0.0))
+        if moving and t is None:
+            raise PoolError(f"move {object_id!r}: the object moves with velocity {obj.velocity.tolist()}: give t")
+        since = obj.appear_at if t is None else max(0.0, float(t))
+        moved = replace(obj, position=p, yaw=y, appear_at=since, vanish_at=max(obj.vanish_at, math.nextafter(since, math.inf)), ssv=None)
         self._placed[object_id] = (slot, moved)
         self._pose(slot, p, y)
 

@@ -196,6 +196,12 @@ def test_moving_objects_advance_with_their_velocity() -> None:
     assert probe.touches([0, 0, 0.05]) == [g]
     pool.advance(3.0)  # 2 s at 0.5 m/s
     assert probe.touches([0, 0, 0.05]) == [] and probe.touches([1.0, 0, 0.05]) == [g]
+    with pytest.raises(PoolError, match="moves with velocity"):
+        pool.move("s", [0, 1, 0])
+    pool.move("s", [0, 1, 0], t=3.0)  # continues from here
+    assert probe.touches([0, 1, 0.05]) == [g]
+    pool.advance(4.0)
+    assert probe.touches([0, 1, 0.05]) == [] and probe.touches([0.5, 1, 0.05]) == [g]
 
 
 def test_contact_bits_touch_robot_geoms_but_not_the_floor() -> None:
