@@ -46,11 +46,11 @@ def _pct(values_s: Sequence[float], scale: float) -> dict[str, float]:
     return {"p50": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(a.max()), "n": int(a.size)}
 
 
-def run(repeat: int, samples: int) -> dict:
-    params = PatternParams()
+def run(repeat: int, samples: int, foot_mass: float = 0.0) -> dict:
+    params = PatternParams(foot_mass=foot_mass)
     t0 = time.perf_counter()
     preview_gains.cache_clear()
-    preview_gains(params.z_c, params.dt, params.preview_horizon, params.zmp_weight, params.jerk_weight, params.g)
+    preview_gains(params.preview_height, params.dt, params.preview_horizon, params.zmp_weight, params.jerk_weight, params.g)
     gains_ms = (time.perf_counter() - t0) * 1e3
 
     cmd = WalkCommand(12, 0.30, step_time=1.0)
@@ -87,6 +87,7 @@ def run(repeat: int, samples: int) -> dict:
 
     return {
         "machine": {"cpu": cpu_model(), "cores": os.cpu_count(), "python": platform.python_version()},
+        "foot_mass_kg": foot_mass,
         "walk": {"steps": cmd.n_steps, "step_length_m": cmd.step_length, "step_time_s": cmd.step_time,
                  "plans_per_walk": len(plans), "repeat": repeat},
         "gains_ms": gains_ms,
@@ -105,17 +106,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     parser.add_argument("--repeat", type=int, default=5, help="how many times to plan the whole walk (default 5)")
     parser.add_argument("--samples", type=int, default=20000, help="sample(t) calls to time (default 20000)")
+    parser.add_argument("--foot-mass", type=float, default=0.0,
+                        help="plan with the three-mass correction, this effective mass per leg in kg (default 0: cart-table)")
     args = parser.parse_args(list(argv) if argv is not None else None)
     if args.repeat < 1 or args.samples < 1:
         parser.error("--repeat and --samples must be >= 1")
-    r = run(args.repeat, args.samples)
+    try:
+        r = run(args.repeat, args.samples, args.foot_mass)
+    except ValueError as exc:
+        parser.error(str(exc))
     if args.json:
         print(json.dumps(r, indent=2))
         return 0
     m, p, s, g = r["machine"], r["plan_step_ms"], r["sample_us"], r["msg_roundtrip_ms"]
     print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}")
+    model = f"three-mass, {r['foot_mass_kg']} kg per leg" if r["foot_mass_kg"] > 0 else "cart-table"
     print(f"walk: {r['walk']['steps']} steps of {r['walk']['step_length_m']} m, {r['walk']['plans_per_walk']} plans, "
-          f"planned {r['walk']['repeat']} times")
+          f"planned {r['walk']['repeat']} times ({model})")
     print(f"preview gains (once): {r['gains_ms']:.2f} ms")
     print(f"plan_step: median {p['p50']:.2f} ms, p99 {p['p99']:.2f} ms, max {p['max']:.2f} ms over {p['n']} plans "
           f"(budget {BUDGET_MS:.0f} ms, {r['late_plans']} late; the first, cold one {r['first_plan_ms']:.2f} ms)")

@@ -260,3 +260,46 @@ def settle_correction(states: np.ndarray, dt: float, target: float) -> np.ndarra
     out = states - e
     out[-1] = (target, 0.0, 0.0)
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# optional three-mass correction (the swing legs' share of the ZMP)
+# ---------------------------------------------------------------------------------------------
+
+
+def three_mass_body_height(m_total: float, m_foot: float, z_c: float, ankle_height: float) -> float:
+    """Height z_b of the body mass with both feet's masses on the floor: (M z_c - 2 m_f h_a) / (M - 2 m_f)."""
+    return (m_total * z_c - 2.0 * m_foot * ankle_height) / (m_total - 2.0 * m_foot)
+
+
+def three_mass_offset(
+    m_total: float,
+    m_foot: float,
+    com_xy: np.ndarray,
+    z_c: float,
+    feet_pos: np.ndarray,
+    feet_acc: np.ndarray,
+    g: float = G,
+) -> np.ndarray:
+    """The feet's share delta (K, 2) of the three-mass ZMP, which is then p = x_G - (z_b/g) x_G'' + delta.
+
+    Three masses: one point mass m_f per foot (at its ankle; ``feet_pos``/``feet_acc`` are (K, 2, 3),
+    right and left) and the body m_b = M - 2 m_f, placed so that the total CoM is x_G
+    (``com_xy`` (K, 2)) at the constant height z_c. With sum_i m_i z_i'' = 0 the ZMP
+    p = [sum m_i x_i (z_i'' + g) - sum m_i z_i x_i''] / (M g) becomes
+
+        p = x_G - (z_b / g) x_G'' + (m_f / (M g)) sum_feet [(x_f - x_b) z_f'' - (z_f - z_b) x_f''],
+
+    x_b = (M x_G - m_f (x_r + x_l)) / m_b,  z_b = (M z_c - m_f (z_r + z_l)) / m_b,
+
+    and likewise in y. So a stationary-foot robot behaves like a cart-table of height z_b (the
+    legs' mass is low, the body's high), and a swinging foot adds delta.
+    """
+    m_b = m_total - 2.0 * m_foot
+    fp, fa = np.asarray(feet_pos), np.asarray(feet_acc)
+    body_xy = (m_total * np.asarray(com_xy) - m_foot * fp[:, :, :2].sum(axis=1)) / m_b
+    body_z = (m_total * z_c - m_foot * fp[:, :, 2].sum(axis=1)) / m_b
+    rel_xy = fp[:, :, :2] - body_xy[:, None, :]
+    rel_z = fp[:, :, 2] - body_z[:, None]
+    terms = rel_xy * fa[:, :, 2:3] - rel_z[:, :, None] * fa[:, :, :2]
+    return m_foot / (m_total * g) * terms.sum(axis=1)

@@ -4,7 +4,9 @@ and the CoM state at the step boundary.
 Per step i (``WalkingPattern.plan_step``):
 1. the ZMP reference of the whole sequence is sampled every dt over the step and the preview
    horizon beyond it (the future footholds are known at planning time; after the walk's end the
-   reference holds the feet's midpoint);
+   reference holds the feet's midpoint); with the optional three-mass correction
+   (PatternParams.foot_mass > 0) the feet's share of the ZMP is subtracted from it and the
+   preview controller plans on the body's height;
 2. the preview controller (``com_preview``) runs from the boundary state, the previous plan's end
    CoM (x, x', x''), (y, y', y''), giving the CoM knots of the step; chaining plans this way gives
    exactly the trajectory of one uninterrupted preview run;
@@ -24,7 +26,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.com_preview import CoMTrajectory, PreviewGains, preview_gains, run_preview, settle_correction
+from planner.com_preview import (
+    CoMTrajectory,
+    PreviewGains,
+    preview_gains,
+    run_preview,
+    settle_correction,
+    three_mass_body_height,
+    three_mass_offset,
+)
 from planner.step_plan import StepPlan
 from planner.step_sequence import Foothold, StepSequence, WalkCommand, plan_sequence
 from planner.swing import SwingSupportPoints, SwingTrajectory
@@ -33,7 +43,15 @@ from planner.swing import SwingSupportPoints, SwingTrajectory
 @dataclass(frozen=True)
 class PatternParams:
     """Walking-pattern parameters: CoM height z_c (m), controller period dt (s), preview horizon (s),
-    the preview controller's weights on ZMP error (1/m^2) and jerk (s^6/m^2), gravity (m/s^2)."""
+    the preview controller's weights on ZMP error (1/m^2) and jerk (s^6/m^2), gravity (m/s^2).
+
+    ``foot_mass`` > 0 turns on the three-mass correction (``com_preview.three_mass_offset``): each
+    leg's effective mass (kg) lumped at its ankle, ``ankle_height`` above the TCP, the rest of
+    ``total_mass`` in the body. The CoM is then planned so that the three-mass ZMP, not the
+    cart-table one, follows the reference. 0 (the default) plans with the plain cart-table model.
+    Fitted offline against the multibody ZMP of the model in rt_core/model (60.6 kg; the RMRC
+    tracking the flat walk): 4 kg per leg.
+    """
 
     z_c: float = 1.00
     dt: float = 0.002
@@ -41,14 +59,27 @@ class PatternParams:
     zmp_weight: float = 1.0
     jerk_weight: float = 1e-6
     g: float = 9.81
+    foot_mass: float = 0.0
+    total_mass: float = 60.6
+    ankle_height: float = 0.10
 
     def __post_init__(self) -> None:
         limits = {"z_c": (0.3, 2.0), "dt": (1e-4, 0.05), "preview_horizon": (0.2, 5.0),
-                  "zmp_weight": (1e-9, 1e9), "jerk_weight": (1e-15, 1e3), "g": (1.0, 20.0)}
+                  "zmp_weight": (1e-9, 1e9), "jerk_weight": (1e-15, 1e3), "g": (1.0, 20.0),
+                  "foot_mass": (0.0, 20.0), "total_mass": (1.0, 1000.0), "ankle_height": (0.0, 0.5)}
         for name, (lo, hi) in limits.items():
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
                 raise ValueError(f"PatternParams.{name}: must be a finite number in [{lo}, {hi}], got {v!r}")
+        if 2.0 * self.foot_mass >= 0.5 * self.total_mass:
+            raise ValueError(f"PatternParams.foot_mass: two feet of {self.foot_mass} kg leave too little of {self.total_mass} kg to the body")
+
+    @property
+    def preview_height(self) -> float:
+        """The height of the cart-table the preview controller plans with: z_c, or the three-mass body height."""
+        if self.foot_mass == 0.0:
+            return self.z_c
+        return three_mass_body_height(self.total_mass, self.foot_mass, self.z_c, self.ankle_height)
 
 
 @dataclass(frozen=True)
@@ -90,10 +121,11 @@ class WalkingPattern:
         self.command = command
         self.params = params or PatternParams()
         p = self.params
-        self.gains: PreviewGains = preview_gains(p.z_c, p.dt, p.preview_horizon, p.zmp_weight, p.jerk_weight, p.g)
+        self.gains: PreviewGains = preview_gains(p.preview_height, p.dt, p.preview_horizon, p.zmp_weight, p.jerk_weight, p.g)
         self.sequence = sequence if sequence is not None else plan_sequence(command, initial_feet, t0)
         self._check_grid(self.sequence)
         self._last: StepPlan | None = None
+        self._default_traj: dict[int, SwingTrajectory] = {}
 
     def _check_grid(self, seq: StepSequence) -> None:
         dt = self.params.dt
@@ -111,6 +143,7 @@ class WalkingPattern:
         """Replace the step sequence (e.g. after SSTA moved footholds); later plans use the new one."""
         self._check_grid(sequence)
         self.sequence = sequence
+        self._default_traj.clear()
 
     # -- per step -------------------------------------------------------------------------------
     @property
@@ -149,12 +182,6 @@ class WalkingPattern:
         N = self.gains.horizon_samples
         ts = step.t_start + dt * np.arange(n + N)
         ref = self.sequence.zmp_reference(ts)
-        xs, _ = run_preview(self.gains, state.x, ref[:, 0], n)
-        ys, _ = run_preview(self.gains, state.y, ref[:, 1], n)
-        if step.kind == "stand":
-            xs = settle_correction(xs, dt, step.zmp_to[0])
-            ys = settle_correction(ys, dt, step.zmp_to[1])
-        com = CoMTrajectory(step.t_start, dt, xs, ys, self.params.z_c)
         traj = None
         if step.swing is not None:
             pts = swing if swing is not None else self.default_swing(index)
@@ -164,6 +191,14 @@ class WalkingPattern:
             traj = SwingTrajectory.from_points(pts)
         elif swing is not None:
             raise ValueError(f"plan_step: step {index} is the standing phase and has no swing")
+        if self.params.foot_mass > 0.0:
+            ref = ref - self._three_mass_offset(ts, ref, int(index), traj)
+        xs, _ = run_preview(self.gains, state.x, ref[:, 0], n)
+        ys, _ = run_preview(self.gains, state.y, ref[:, 1], n)
+        if step.kind == "stand":
+            xs = settle_correction(xs, dt, step.zmp_to[0])
+            ys = settle_correction(ys, dt, step.zmp_to[1])
+        com = CoMTrajectory(step.t_start, dt, xs, ys, self.params.z_c)
         plan = StepPlan(
             step.index, step.kind, step.stance, step.swing,
             step.t_start, step.t_liftoff, step.t_touchdown, step.t_end,
@@ -173,6 +208,42 @@ class WalkingPattern:
         )
         self._last = plan
         return plan
+
+    def _three_mass_offset(self, ts: np.ndarray, ref: np.ndarray, index: int, traj: SwingTrajectory | None) -> np.ndarray:
+        """The feet's ZMP share delta over the samples ts (three-mass model, PatternParams).
+
+        The current step uses its own (possibly edited) swing trajectory, later steps their
+        nominal ones. The body's horizontal position in delta needs the CoM, which is not known
+        yet: the ZMP reference stands in for it (the CoM stays within a few cm of it; the error
+        this makes in delta is about m_f/(M g) * 5 cm * |z_f''| ~ 2 mm).
+        """
+        p = self.params
+        K = ts.size
+        pos = np.zeros((K, 2, 3))
+        acc = np.zeros((K, 2, 3))
+        steps = self.sequence.steps
+        idx = np.clip(np.searchsorted([s.t_start for s in steps], ts, side="right") - 1, index, len(steps) - 1)
+        for j in np.unique(idx):
+            s = steps[j]
+            sel = idx == j
+            for k, side in enumerate(("r", "l")):
+                if side == s.swing:
+                    tr = traj if j == index else self._default_trajectory(int(j))
+                    full = np.stack([c.eval_many(ts[sel]) for c in tr.curves[:3]], axis=1)  # (k, 3 coords, 3)
+                    pos[sel, k] = full[:, :, 0]
+                    acc[sel, k] = full[:, :, 2]
+                else:
+                    f = s.feet_start[side] if s.swing is not None else s.feet_end[side]
+                    pos[sel, k] = (f.x, f.y, 0.0)
+        pos[:, :, 2] += p.ankle_height
+        return three_mass_offset(p.total_mass, p.foot_mass, ref, p.z_c, pos, acc, p.g)
+
+    def _default_trajectory(self, index: int) -> SwingTrajectory:
+        tr = self._default_traj.get(index)
+        if tr is None:
+            tr = SwingTrajectory.from_points(self.default_swing(index))
+            self._default_traj[index] = tr
+        return tr
 
     def plan_all(self) -> list[StepPlan]:
         """Every plan of the walk in order, each starting from the previous one's end state."""

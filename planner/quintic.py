@@ -183,11 +183,20 @@ class PiecewiseQuintic:
         return self.eval(t)[0]
 
     def eval_many(self, times: np.ndarray) -> np.ndarray:
-        """(len(times), 3) array of value, velocity, acceleration (vectorized, for tests and plots)."""
-        ts = np.asarray(times, dtype=float)
-        out = np.empty((ts.size, 3))
-        for k, tk in enumerate(ts.ravel()):
-            out[k] = self.eval(float(tk))
+        """(len(times), 3) array of value, velocity, acceleration (vectorized numpy Horner; same holds as eval)."""
+        ts = np.asarray(times, dtype=float).ravel()
+        knots = np.asarray(self.t)
+        coef = np.asarray(self.coef)
+        h = np.diff(knots)
+        i = np.clip(np.searchsorted(knots, ts, side="right") - 1, 0, len(h) - 1)
+        s = (ts - knots[i]) / h[i]
+        c = coef[i]  # (K, 6)
+        p = c[:, 0] + s * (c[:, 1] + s * (c[:, 2] + s * (c[:, 3] + s * (c[:, 4] + s * c[:, 5]))))
+        dp = c[:, 1] + s * (2 * c[:, 2] + s * (3 * c[:, 3] + s * (4 * c[:, 4] + s * 5 * c[:, 5])))
+        ddp = 2 * c[:, 2] + s * (6 * c[:, 3] + s * (12 * c[:, 4] + s * 20 * c[:, 5]))
+        out = np.column_stack([p, dp / h[i], ddp / h[i] ** 2])
+        out[ts <= knots[0]] = self._start
+        out[ts >= knots[-1]] = self._end
         return out
 
     def support_points(self) -> list[tuple[float, float]]:

@@ -13,6 +13,7 @@ from planner.com_preview import (
     run_preview,
     settle_correction,
     solve_dare,
+    three_mass_offset,
 )
 
 G = 9.81
@@ -141,3 +142,31 @@ def test_bad_reference_length_and_bad_states_are_rejected():
         CoMTrajectory(0.0, 0.002, np.array([[0.0, 0, 0], [np.nan, 0, 0]]), np.zeros((2, 3)), 1.0)
     with pytest.raises(ValueError, match=r"\(n\+1, 3\)"):
         CoMTrajectory(0.0, 0.002, np.zeros((4, 3)), np.zeros((3, 3)), 1.0)
+
+
+def test_three_mass_zmp_matches_the_direct_multi_mass_formula():
+    """p = [sum m_i x_i (z_i'' + g) - sum m_i z_i x_i''] / sum m_i (z_i'' + g) with analytic point-mass motions."""
+    M, mf, z_c = 60.0, 4.0, 1.0
+    mb = M - 2 * mf
+    t = np.linspace(0.0, 1.0, 11)
+    w = 2 * np.pi
+    # CoM at constant height; right foot swinging (analytic), left foot still
+    G = np.column_stack([0.3 * t + 0.02 * np.sin(w * t), 0.05 * np.cos(w * t), np.full_like(t, z_c)])
+    Gdd = np.column_stack([-0.02 * w**2 * np.sin(w * t), -0.05 * w**2 * np.cos(w * t), 0 * t])
+    fr = np.column_stack([0.6 * t**2, -0.11 + 0.01 * t, 0.1 + 0.08 * np.sin(np.pi * t)])
+    fr_dd = np.column_stack([1.2 + 0 * t, 0 * t, -0.08 * np.pi**2 * np.sin(np.pi * t)])
+    fl = np.tile([0.3, 0.11, 0.1], (t.size, 1))
+    fl_dd = np.zeros_like(fl)
+    body = (M * G - mf * (fr + fl)) / mb
+    body_dd = (M * Gdd - mf * (fr_dd + fl_dd)) / mb
+    pts, acc, m = (body, fr, fl), (body_dd, fr_dd, fl_dd), (mb, mf, mf)
+    den = sum(mi * (a[:, 2] + G_) for mi, a, G_ in zip(m, acc, (9.81, 9.81, 9.81)))
+    direct = np.column_stack([
+        sum(mi * (p[:, j] * (a[:, 2] + 9.81) - p[:, 2] * a[:, j]) for mi, p, a in zip(m, pts, acc)) / den
+        for j in (0, 1)
+    ])
+    delta = three_mass_offset(M, mf, G[:, :2], z_c, np.stack([fr, fl], axis=1), np.stack([fr_dd, fl_dd], axis=1))
+    z_b = body[:, 2]
+    model = G[:, :2] - (z_b / 9.81)[:, None] * Gdd[:, :2] + delta
+    assert np.max(np.abs(model - direct)) < 1e-12
+    assert np.max(np.abs(delta)) > 1e-3  # the swinging foot matters

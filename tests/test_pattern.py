@@ -238,6 +238,53 @@ def test_bad_pattern_parameters_are_rejected():
         CoMState((0.0, float("inf"), 0.0), (0.0, 0.0, 0.0))
 
 
+def three_mass_zmp(plans, t: float, m_total: float, m_foot: float, ankle: float) -> np.ndarray:
+    """Independent three-mass ZMP: body placed so that the total CoM is the sampled one, feet masses at
+    the ankles, accelerations by central differences, p = [sum m x (z'' + g) - sum m z x''] / sum m (z'' + g)."""
+
+    def points(tt):
+        r = sample_walk(plans, tt)
+        feet = [r.foot(s)[0][:3] + np.array([0.0, 0.0, ankle]) for s in ("r", "l")]
+        body = (m_total * r.com_pos - m_foot * (feet[0] + feet[1])) / (m_total - 2 * m_foot)
+        return np.array([body, *feet])
+
+    m = np.array([m_total - 2 * m_foot, m_foot, m_foot])
+    P0, Pp, Pm = points(t), points(t + DT), points(t - DT)
+    A = (Pp - 2 * P0 + Pm) / DT**2
+    den = float((m * (A[:, 2] + G)).sum())
+    return np.array([(m * (P0[:, j] * (A[:, 2] + G) - P0[:, 2] * A[:, j])).sum() / den for j in (0, 1)])
+
+
+@pytest.mark.parametrize("foot_mass, bound", [(4.0, 0.01), (0.0, None)])
+def test_three_mass_correction_makes_the_three_mass_zmp_follow_the_reference(foot_mass, bound):
+    """With the correction the three-mass ZMP stays within 1 cm of the reference in single support
+    (and inside the support polygon); without it, it is more than 2 cm off."""
+    params = PatternParams(foot_mass=foot_mass)
+    plans = WalkingPattern(WalkCommand(4, 0.30), params).plan_all()
+    worst_err, worst_margin = 0.0, math.inf
+    for pl in plans[1:-2]:
+        for k in range(0, int(round(pl.duration / DT)), 3):
+            t = pl.t_start + k * DT
+            zmp = three_mass_zmp(plans, t, params.total_mass, 4.0, params.ankle_height)
+            support = pl.support_at(t)
+            if support == "double":
+                continue
+            poly = convex_hull(rectangle(pl.feet_start["r" if support == "right" else "l"]))
+            worst_margin = min(worst_margin, inside_margin(poly, zmp))
+            worst_err = max(worst_err, float(np.max(np.abs(zmp - pl.zmp_ref_at(t)))))
+    if bound is None:
+        assert worst_err > 0.02
+    else:
+        assert worst_err < bound
+        assert worst_margin > 0.01
+
+
+def test_default_total_mass_is_the_robot_models():
+    from rt_core.robot_model import RobotModel
+
+    assert PatternParams().total_mass == pytest.approx(RobotModel.load().mass, abs=0.05)
+
+
 # -- messages ----------------------------------------------------------------------------------------
 
 
