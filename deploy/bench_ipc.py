@@ -180,6 +180,66 @@ def _run_shm_bus(count: int, period: float) -> dict[str, Any] | str:
     return {"received": len(lat), "latency_us": _pct(lat)}
 
 
+# ---------------------------------------------------------------------------- recorder kill -9
+
+
+def _recorder_loss(runs: int, rate_hz: float = 500.0, record_s: float = 1.5) -> dict[str, Any]:
+    """Kill the recorder process with SIGKILL while messages stream in; how much of the end is lost.
+
+    The loss window of one run is the kill time minus the publish time of the last message
+    found in the cut file (the messages carry ``t = time.time()`` at sending). The run lengths
+    vary at random so that the kills sample every phase of the recorder's flush cycle.
+    """
+    import signal
+    import subprocess
+
+    import zenoh
+
+    from deploy.mcap_read import Recording
+    from deploy.zenoh_config import one_host_config
+
+    windows, lost = [], []
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    rng = np.random.default_rng(1)
+    for _ in range(runs):
+        # a random run length, or every kill would land at the same phase of the flush cycle
+        run_s = record_s + float(rng.uniform(0.0, 0.2))
+        with tempfile.TemporaryDirectory(prefix="lola-rl-") as d:
+            out = os.path.join(d, "run.mcap")
+            session = zenoh.open(one_host_config(d, "launcher"))
+            proc = subprocess.Popen([sys.executable, "-m", "deploy.recorder", out, "--run-dir", d], cwd=root,
+                                    stderr=subprocess.DEVNULL)
+            try:
+                pub = session.declare_publisher(msgs.KEY_WALK)
+                deadline = time.monotonic() + 30.0
+                while not pub.matching_status.matching:
+                    if time.monotonic() > deadline or proc.poll() is not None:
+                        raise RuntimeError("the recorder process did not subscribe")
+                    time.sleep(0.01)
+                sent = 0
+                t_end = time.monotonic() + run_s
+                t_next = time.monotonic()
+                while time.monotonic() < t_end:
+                    pub.put(msgs.encode(msgs.message("walk_cmd", time.time(), steps=sent, step_length=0.3, step_time=1.0)))
+                    sent += 1
+                    t_next += 1.0 / rate_hz
+                    time.sleep(max(0.0, t_next - time.monotonic()))
+                t_kill = time.time()
+                os.kill(proc.pid, signal.SIGKILL)
+                proc.wait(10)
+                pub.undeclare()
+            finally:
+                if proc.poll() is None:
+                    proc.kill()
+                session.close()
+            rec = Recording(out)
+            got = [x for x in rec.messages(msgs.KEY_WALK)]
+            windows.append(t_kill - (got[-1].publish_time if got else t_kill - run_s))
+            lost.append(sent - len(got))
+    return {"runs": runs, "rate_hz": rate_hz, "loss_window_ms": {"median": 1e3 * statistics.median(windows),
+            "max": 1e3 * max(windows)}, "lost_messages": {"median": statistics.median(lost), "max": max(lost)}}
+
+
 # ------------------------------------------------------------------------------------- codec
 
 
@@ -199,7 +259,7 @@ def _codec_cost(samples: dict[str, dict], reps: int) -> dict[str, dict[str, floa
     return out
 
 
-def run(count: int, period: float, transport: str, cases: Sequence[str]) -> dict[str, Any]:
+def run(count: int, period: float, transport: str, cases: Sequence[str], loss_runs: int = 0) -> dict[str, Any]:
     samples = sample_messages()
     result: dict[str, Any] = {"schema": "lola.bench_ipc/1", "machine": machine(), "count": count, "period_s": period,
                               "transport": transport, "codec": _codec_cost(samples, max(20, min(count, 500))),
@@ -214,6 +274,8 @@ def run(count: int, period: float, transport: str, cases: Sequence[str]) -> dict
                 r["bytes"] = len(payload) + _HEADER.size
                 result["zenoh"][case] = r
     result["shm_bus"] = _run_shm_bus(count, period)
+    if loss_runs:
+        result["recorder_kill"] = _recorder_loss(loss_runs)
     return result
 
 
@@ -252,6 +314,11 @@ def _print_text(r: dict[str, Any]) -> None:
         print(f"{'shm bus':28s} {'':>7s} {shm['received']:6d} {lat['p50']:8.1f} {lat['p99']:8.1f} {lat['max']:8.1f}")
     else:
         print(f"shm bus: not measured ({shm})")
+    if "recorder_kill" in r:
+        k = r["recorder_kill"]
+        print(f"recorder kill -9 ({k['runs']} runs at {k['rate_hz']:g} msg/s): loss window median "
+              f"{k['loss_window_ms']['median']:.0f} ms, max {k['loss_window_ms']['max']:.0f} ms; "
+              f"lost messages median {k['lost_messages']['median']:g}, max {k['lost_messages']['max']}")
     print()
     for name, c in r["codec"].items():
         print(f"codec {name:10s} {c['bytes']:7d} B   encode+validate {c['encode_us']:7.1f} us   decode+validate {c['decode_us']:7.1f} us")
@@ -263,13 +330,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--period", type=float, default=0.002, help="seconds between messages (default 0.002)")
     p.add_argument("--transport", choices=("unix", "tcp"), default="unix", help="unix sockets or tcp/127.0.0.1")
     p.add_argument("--case", action="append", choices=("small", "telemetry"), help="payload kind (default both)")
+    p.add_argument("--recorder-loss", type=int, default=0, metavar="RUNS",
+                   help="also kill the recorder process with SIGKILL RUNS times and measure what is lost")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     args = p.parse_args(list(argv) if argv is not None else None)
     if args.count < 2:
         p.error("--count must be at least 2")
     if not 0.0 < args.period <= 1.0:
         p.error("--period must be in (0, 1] s")
-    r = run(args.count, args.period, args.transport, args.case or ["small", "telemetry"])
+    if args.recorder_loss < 0:
+        p.error("--recorder-loss must be >= 0")
+    r = run(args.count, args.period, args.transport, args.case or ["small", "telemetry"], args.recorder_loss)
     if args.json:
         json.dump(r, sys.stdout, indent=2)
         print()
