@@ -223,9 +223,11 @@ class WalkingPattern:
         acc = np.zeros((K, 2, 3))
         steps = self.sequence.steps
         idx = np.clip(np.searchsorted([s.t_start for s in steps], ts, side="right") - 1, index, len(steps) - 1)
-        for j in np.unique(idx):
-            s = steps[j]
+        for j in range(int(idx.min()), int(idx.max()) + 1):
             sel = idx == j
+            if not sel.any():
+                continue
+            s = steps[j]
             for k, side in enumerate(("r", "l")):
                 if side == s.swing:
                     tr = traj if j == index else self._default_trajectory(int(j))

@@ -355,9 +355,11 @@ class StepSequence:
         ts = np.asarray(times, dtype=float)
         out = np.empty((ts.size, 2))
         idx = np.clip(np.searchsorted(self._t_starts, ts, side="right") - 1, 0, len(self.steps) - 1)
-        for i in np.unique(idx):
-            s = self.steps[i]
+        for i in range(int(idx.min()), int(idx.max()) + 1):  # (np.unique would import numpy.ma: 20 ms cold)
             sel = idx == i
+            if not sel.any():
+                continue
+            s = self.steps[i]
             span = s.t_zmp_blend_end - s.t_start
             u = smoothstep5((ts[sel] - s.t_start) / span)
             p0, p1 = np.asarray(s.zmp_from), np.asarray(s.zmp_to)
