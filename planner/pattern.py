@@ -101,6 +101,11 @@ class CoMState:
         return cls((x, 0.0, 0.0), (y, 0.0, 0.0))
 
     @classmethod
+    def from_vectors(cls, pos, vel, acc) -> "CoMState":
+        """From 3-vectors of CoM position, velocity and acceleration (as in lola.plan_request's com); z is ignored."""
+        return cls((pos[0], vel[0], acc[0]), (pos[1], vel[1], acc[1]))
+
+    @classmethod
     def of_plan_end(cls, plan: StepPlan) -> "CoMState":
         xs, ys = plan.com_end_state()
         return cls(xs, ys)
