@@ -6,10 +6,12 @@
 - triangle -> a 3-vertex ``Convex`` with ``setSweptSphereRadius(r)`` (``TriangleP`` has no distance
   in coal), vertices given relative to the centroid, which is the shape's placement.
 
-Degenerate cores are replaced by the exact lower-dimensional core, because coal's GJK/EPA return
-NaN for flat shapes whose cores touch: a line shorter than ``DEGENERATE_LENGTH`` becomes a sphere at
-its midpoint, and a triangle whose area is below ``DEGENERATE_LENGTH`` times its longest edge becomes
-the capsule of its longest edge (the convex hull of collinear points is that edge).
+Nearly degenerate cores are replaced by the lower-dimensional core, with a distance error of at most
+``DEGENERATE_LENGTH`` (1 um): a line shorter than that becomes a sphere at its midpoint (error <= L/2),
+a triangle whose height over its longest edge is below it becomes the capsule of that edge (error <=
+the height). Measured reasons: coal's analytic capsule routines treat capsules shorter than about
+1e-7 m as a sphere at one end, and GJK on a 2-vertex Convex of 1e-7 m misses a shared end point by
+the full length; flat shapes whose cores touch make EPA return -DBL_MAX and NaN normals.
 
 Measured on this machine (ComputeDistance functor, signed distance on): sphere-sphere 0.2 us,
 capsule-capsule 0.2 us (analytic), sphere-capsule 0.4 us, capsule/sphere-triangle 0.5-0.7 us,
@@ -25,8 +27,8 @@ import numpy as np
 
 from rt_core.ssv_model import SSV
 
-#: cores shorter / thinner than this (m) are treated as the lower-dimensional core
-DEGENERATE_LENGTH = 1e-9
+#: cores shorter / thinner than this (m) are treated as the lower-dimensional core (error <= this)
+DEGENERATE_LENGTH = 1e-6
 
 
 @dataclass(frozen=True)
@@ -59,6 +61,19 @@ def _sphere(center: np.ndarray, r: float) -> tuple[coal.CollisionGeometry, np.nd
     return coal.Sphere(r), _placed(np.eye(3), center)
 
 
+def _convex(p: np.ndarray, r: float) -> tuple[coal.CollisionGeometry, np.ndarray]:
+    """A triangle Convex (vertices relative to their centroid, the placement) swept by r."""
+    c = p.mean(axis=0)
+    verts = coal.StdVec_Vec3s()
+    for v in p - c:
+        verts.append(np.array(v, dtype=float))
+    tris = coal.StdVec_Triangle()
+    tris.append(coal.Triangle(0, 1, 2))
+    shape = coal.Convex(verts, tris)
+    shape.setSweptSphereRadius(r)
+    return shape, _placed(np.eye(3), c)
+
+
 def _capsule(a: np.ndarray, b: np.ndarray, r: float) -> tuple[coal.CollisionGeometry, np.ndarray]:
     L = float(np.linalg.norm(b - a))
     if L < DEGENERATE_LENGTH:
@@ -74,15 +89,7 @@ def _triangle(p: np.ndarray, r: float) -> tuple[coal.CollisionGeometry, np.ndarr
     if area2 < DEGENERATE_LENGTH * max(lengths[longest], DEGENERATE_LENGTH):
         i, j = edges[longest]
         return _capsule(p[i], p[j], r)
-    c = p.mean(axis=0)
-    verts = coal.StdVec_Vec3s()
-    for v in p - c:
-        verts.append(np.array(v, dtype=float))
-    tris = coal.StdVec_Triangle()
-    tris.append(coal.Triangle(0, 1, 2))
-    shape = coal.Convex(verts, tris)
-    shape.setSweptSphereRadius(r)
-    return shape, _placed(np.eye(3), c)
+    return _convex(p, r)
 
 
 def coal_ssv(ssv: SSV) -> CoalSSV:

@@ -23,6 +23,8 @@ from typing import Callable, Protocol
 import numpy as np
 
 from rt_core.estimator import BaseEstimate, BaseEstimator
+from rt_core.foothold_correction import FootholdCorrection
+from rt_core.reference import ReferenceSample
 from rt_core.ik import RMRC, IKParams, TaskTargets
 from rt_core.posture import nominal_joints
 from rt_core.robot_model import RobotModel
@@ -31,16 +33,6 @@ from rt_core.stabilizer import Stabilizer, StabilizerParams
 MODE_OFF, MODE_POSITION, MODE_HOLD = 0, 1, 2
 STAGES = ("bus_read", "estimation", "reference", "stabilizer", "rca", "ik")
 
-
-@dataclass
-class ReferenceSample:
-    """The ideal reference at one instant: task targets, the ZMP reference and the planned support."""
-
-    targets: TaskTargets
-    zmp: np.ndarray
-    support: str  # 'double', 'r' or 'l'
-    step_index: int = -1
-    swing: str | None = None
 
 
 class ReferenceSource(Protocol):
@@ -63,6 +55,7 @@ class ControllerParams:
     dt: float = 0.002
     ik: IKParams = field(default_factory=IKParams)
     stabilizer: StabilizerParams = field(default_factory=StabilizerParams)
+    foothold_correction: bool = True
 
 
 @dataclass
@@ -79,6 +72,7 @@ class WalkingController:
         self.ik.set_nominal_posture(nominal_joints())
         self.estimator = BaseEstimator(self.robot, dt=p.dt)
         self.stabilizer = Stabilizer(dt=p.dt, params=p.stabilizer)
+        self.footholds = FootholdCorrection(enabled=p.foothold_correction)
         self.stage_s = np.zeros(len(STAGES))
         self.bad_inputs = 0
         self.last_estimate: BaseEstimate | None = None
@@ -106,6 +100,7 @@ class WalkingController:
         est = self.estimator.update(q, qd, ft, imu_quat, gyro)
         t2 = clock()
         ref = self.reference(t)
+        ref = self.footholds.apply(t, ref, ref.plan, est.sole_pos)
         t3 = clock()
         mod = self.stabilizer.apply(ref.targets, ref.zmp, ref.support, est, ft)
         t4 = clock()

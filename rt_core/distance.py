@@ -59,6 +59,8 @@ _Z = np.array([0.0, 0.0, 1.0])
 #: the broadphase query is inflated by this much more (m), so that coal's collision tolerance can only
 #: add obstacles, never drop one whose distance to the BBL is just below the activation distance
 BROADPHASE_MARGIN = 1e-6
+#: coal's default (1e-6) leaves errors up to ~1e-7 m on nearly degenerate cores; 1e-9 is exact there
+GJK_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -324,6 +326,7 @@ class DistanceEngine:
         # the request: signed distances; coal's GJK is exact for these polytope/analytic cores
         self._req = coal.DistanceRequest()
         self._req.enable_signed_distance = True
+        self._req.gjk_tolerance = GJK_TOLERANCE
 
         # self pairs: all element pairs of each segment pair
         self._self_first = np.array([seg_index[a] for a, _ in ssv.self_pairs], dtype=int)
@@ -565,10 +568,10 @@ class DistanceEngine:
                   bbl_r: float, ends: np.ndarray, calls: int) -> PairDistances:
         """Per pair: the element pair of least distance, its witness points, normal and gradient."""
         lay = self._layout(active, active_idx)
-        dist = np.array(raw)
+        raw_d = np.array(raw)
         # intersecting cores (or a failed EPA on flat cores: -DBL_MAX, NaN): d = -(r1 + r2)
-        ok = dist + lay.radii > CORE_CONTACT_EPS
-        dist = np.where(ok, dist, -lay.radii)
+        ok = raw_d + lay.radii > CORE_CONTACT_EPS
+        dist = np.where(ok, raw_d, -lay.radii)
         best = lay.idx[lay.rows, np.argmin(dist[lay.idx], axis=1)]
         d = dist[best]
         sel = [lay.results[j] for j in best.tolist()]
@@ -579,6 +582,13 @@ class DistanceEngine:
             bad = ~ok[best] | ~(np.abs(np.einsum("ij,ij->i", n, n) - 1.0) < 1e-6)
             self._fallback(np.flatnonzero(bad), best, lay, p1, n, r1, r2)
         p2 = p1 + d[:, None] * n
+        # coal pitfall (measured): after a call that returned d <= 0, a GJK-based result keeps that
+        # minimum in later calls unless cleared; clear those results before they are used again
+        stale = np.flatnonzero(~(raw_d > 0.0))
+        if len(stale):
+            results = lay.results
+            for j in stale.tolist():
+                results[j].clear()
         if self.profile:
             self._t_witness = time.perf_counter()
 

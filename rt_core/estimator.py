@@ -7,7 +7,10 @@ joint angles, forward kinematics gives each sole's position relative to the tors
 the IMU's rotation R, the torso position implied by foot f is  p_b = a_f - R p_f^b.  The estimate
 is the normal-force-weighted mean over the feet in contact. When a foot comes into contact, its
 anchor is set to the sole position the current estimate predicts (so the estimate stays
-continuous); between contacts the estimate drifts only by foot slip and sensor error.
+continuous). A foot that has just landed still slides and rolls flat for some tens of
+milliseconds: for ``settle_time`` after its contact onset its anchor keeps following the
+prediction and it carries no weight in the estimate. Between contacts the estimate drifts only by
+foot slip and sensor error.
 
 Contact: Fz above ``contact_on`` N switches a foot into contact, below ``contact_off`` out
 (hysteresis).
@@ -31,6 +34,7 @@ class EstimatorParams:
     contact_on: float = 80.0  # N
     contact_off: float = 40.0  # N
     velocity_filter_hz: float = 30.0
+    settle_time: float = 0.08  # s
 
 
 @dataclass
@@ -84,6 +88,7 @@ class BaseEstimator:
         self.sole = {s: self.robot.frame_id(f"{s}_sole") for s in ("r", "l")}
         self.ft = {s: self.robot.frame_id(f"{s}_ft") for s in ("r", "l")}
         self.contact = {"r": False, "l": False}
+        self.contact_age = {"r": 0.0, "l": 0.0}
         self.anchor: dict[str, np.ndarray] = {}
         self.position: np.ndarray | None = None
         self.velocity = np.zeros(3)
@@ -97,6 +102,7 @@ class BaseEstimator:
         self.position = q[:3].copy()
         self.anchor = {}
         self.contact = {"r": False, "l": False}
+        self.contact_age = {"r": 0.0, "l": 0.0}
 
     def update(self, joints: np.ndarray, joint_rates: np.ndarray, ft: dict[str, np.ndarray],
                imu_quat: np.ndarray, gyro: np.ndarray) -> BaseEstimate:
@@ -113,17 +119,23 @@ class BaseEstimator:
         for s in ("r", "l"):
             was = self.contact[s]
             self.contact[s] = fz[s] > p.contact_on or (was and fz[s] > p.contact_off)
-            if self.contact[s] and not was:
-                self.anchor[s] = self.position + rel[s]
-        weights = {s: max(fz[s], 0.0) for s in ("r", "l") if self.contact[s]}
-        if weights:
+            self.contact_age[s] = self.contact_age[s] + self.dt if (self.contact[s] and was) else 0.0
+        settled = {s for s in ("r", "l") if self.contact[s] and self.contact_age[s] >= p.settle_time}
+        if not settled:  # nothing settled yet (e.g. the first cycles): use what is in contact
+            settled = {s for s in ("r", "l") if self.contact[s]}
+        # the base from the settled anchors first, then (re-)anchor the feet still settling on it
+        weights = {s: max(fz[s], 0.0) for s in settled if s in self.anchor}
+        if weights and sum(weights.values()) > 0.0:
             total = sum(weights.values())
             new = sum(w * (self.anchor[s] - rel[s]) for s, w in weights.items()) / total
-            raw_vel = (new - self.position) / self.dt
-            self.velocity += self.alpha * (raw_vel - self.velocity)
-            self.position = new
-        else:  # flight (should not happen while walking): coast
-            self.position = self.position + self.velocity * self.dt
+        else:  # the very first cycle, or flight (should not happen while walking): coast
+            new = self.position + self.velocity * self.dt
+        raw_vel = (new - self.position) / self.dt
+        self.velocity += self.alpha * (raw_vel - self.velocity)
+        self.position = new
+        for s in ("r", "l"):
+            if self.contact[s] and (s not in settled or s not in self.anchor):
+                self.anchor[s] = self.position + rel[s]
         q[:3] = self.position
         pin.framesForwardKinematics(m, d, q)
         com = pin.centerOfMass(m, d, q, False).copy()

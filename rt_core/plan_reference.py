@@ -12,7 +12,7 @@ from collections import deque
 
 import numpy as np
 
-from rt_core.controller import ReferenceSample
+from rt_core.reference import ReferenceSample
 from rt_core.ik import TaskTargets, rpy_rate_to_omega, rpy_to_matrix
 
 SUPPORT = {"double": "double", "right": "r", "left": "l"}
@@ -71,7 +71,7 @@ class PlanQueue:
             return self._hold
         r = plan.sample(t)
         sample = ReferenceSample(targets_from_reference(r), np.asarray(r.zmp_ref, dtype=float),
-                                 SUPPORT[r.support], plan.index, plan.swing)
+                                 SUPPORT[r.support], plan.index, plan.swing, plan)
         if t >= plan.t_end:
             self._hold = sample
         return sample

@@ -29,6 +29,11 @@ forces modify the foot trajectories). Three parts, each a small first-order law:
 
    This also damps the lateral rocking of a stiffly position-controlled robot in double support.
 
+4. Landing search. A foot that the plan has on the floor but the estimator sees without
+   contact (a late touchdown: the real robot stands a millimetre or two off the IK's model) is
+   lowered at ``search_speed`` until it touches, so the double-support phase keeps its length;
+   the offset then decays.
+
 All offsets decay to zero (T_leak) when the robot is balanced, so the feet land on the planned
 footholds. The swing foot gets no torque control; its orientation offset decays.
 """
@@ -60,12 +65,15 @@ class StabilizerParams:
     max_tilt: float = 0.10  # rad, limit of the foot orientation offsets
     max_dz: float = 0.03  # m
     ankle_to_sole: float = 0.10  # m, F/T sensor origin above the sole point
+    search_speed: float = 0.10  # m/s
+    max_search: float = 0.02  # m
 
 
 @dataclass
 class StabilizerState:
     phi: dict[str, np.ndarray] = field(default_factory=lambda: {"r": np.zeros(2), "l": np.zeros(2)})
     dz: float = 0.0
+    search: dict[str, float] = field(default_factory=lambda: {"r": 0.0, "l": 0.0})
     zmp_desired: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
 
@@ -141,6 +149,12 @@ class Stabilizer:
         else:
             st.dz -= self.dt * st.dz / p.t_leak
         st.dz = float(np.clip(st.dz, -p.max_dz, p.max_dz))
-        out.foot_pos["r"] = ref.foot_pos["r"] + np.array([0.0, 0.0, 0.5 * st.dz])
-        out.foot_pos["l"] = ref.foot_pos["l"] + np.array([0.0, 0.0, -0.5 * st.dz])
+        # 4. landing search
+        for s in ("r", "l"):
+            if s in stance and not est.contact[s]:
+                st.search[s] = max(st.search[s] - p.search_speed * self.dt, -p.max_search)
+            else:
+                st.search[s] -= self.dt * st.search[s] / p.t_leak
+        out.foot_pos["r"] = ref.foot_pos["r"] + np.array([0.0, 0.0, 0.5 * st.dz + st.search["r"]])
+        out.foot_pos["l"] = ref.foot_pos["l"] + np.array([0.0, 0.0, -0.5 * st.dz + st.search["l"]])
         return out
