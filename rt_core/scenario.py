@@ -41,7 +41,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from perception_stub.objects import SIZE_LEN, SIZE_NAMES, ObjectError, RealObject
-from rt_core.ssv_model import SSVModelError, _parse_ssv
+from rt_core.ssv_model import SSVModelError, parse_ssv
 
 BUILTIN_DIR = Path(__file__).resolve().parent / "scenarios"
 
@@ -242,7 +242,7 @@ def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
         if not isinstance(parts, list) or not parts:
             raise _fail(src, f"{where} ssv.parts", f"must be a non-empty list of {{type, points, radius}}, got {parts!r}")
         try:
-            ssv = tuple(_parse_ssv(p, src, f"{where} ssv.parts[{j}]") for j, p in enumerate(parts))
+            ssv = tuple(parse_ssv(p, src, f"{where} ssv.parts[{j}]") for j, p in enumerate(parts))
         except SSVModelError as exc:
             raise ScenarioError(str(exc)) from None
     try:

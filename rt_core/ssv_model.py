@@ -105,7 +105,8 @@ def _finite_vec3_list(value: object, n: int, path: str, where: str) -> np.ndarra
     return np.array(value, dtype=float)
 
 
-def _parse_ssv(raw: object, path: str, where: str) -> SSV:
+def parse_ssv(raw: object, path: str, where: str) -> SSV:
+    """One SSV from its table form {type, points, radius}; errors name ``path`` and ``where``."""
     if not isinstance(raw, dict):
         raise _fail(path, where, f"must be a table {{type, points, radius}}, got {raw!r}")
     unknown = set(raw) - {"type", "points", "radius"}
@@ -173,7 +174,7 @@ def load_ssv_model(
         raw_ssvs = seg.get("ssv")
         if not isinstance(raw_ssvs, list) or not raw_ssvs:
             raise _fail(name, f"{where} ssv", "must be a non-empty list of SSVs")
-        ssvs = tuple(_parse_ssv(s, name, f"{where} ssv[{j}]") for j, s in enumerate(raw_ssvs))
+        ssvs = tuple(parse_ssv(s, name, f"{where} ssv[{j}]") for j, s in enumerate(raw_ssvs))
         segments[seg_name] = Segment(seg_name, ssvs)
 
     pairs: list[tuple[str, str]] = []
