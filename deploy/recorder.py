@@ -78,7 +78,7 @@ class RunRecorder:
         self.counts: dict[str, int] = {}
         self.dropped = 0  # messages lost before reaching write (the process's queue was full)
         self._lock = threading.RLock()
-        # a buffered file: mcap's writer does not handle the short writes of an unbuffered one
+        # a buffered file: mcap wraps an unbuffered one in a BufferedWriter that finish() never flushes
         self._file = open(self.path, "wb")
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp)
         self._writer.start(profile=PROFILE, library=LIBRARY)

@@ -420,12 +420,18 @@ def test_flipped_bytes_never_crash_a_decoder(key: str, data: st.DataObject) -> N
 
 def test_docs_describe_every_channel_and_field() -> None:
     text = DOCS.read_text()
+    sections = {s.split("\n", 1)[0]: s for s in text.split("\n### ")[1:]}
+    for reason in m.REASONS:
+        assert f"| `{reason}` |" in text, f"reason {reason} is not documented"
     for schema in m.SCHEMAS.values():
-        assert f"`{schema.id}`" in text, schema.id
-        assert schema.key.rstrip("*") in text, schema.key
+        heads = [h for h in sections if f"`{schema.id}`" in h and f"`{schema.key}`" in h]
+        assert heads, f"no section for {schema.key} ({schema.id})"
         if schema.body is None:
             continue
-        section = text.split(f"`{schema.id}`", 1)[1].split("\n### ", 1)[0]
+        section = sections[heads[0]]
         for struct in schema.body.nested():
             for name in struct.fields:
-                assert f"`{name}`" in section, f"{schema.id}: field {name} is not documented"
+                if struct is schema.body and name in ("schema", "t"):
+                    assert f"| `{name}` |" in text  # the envelope table
+                    continue
+                assert f"| `{name}` |" in section, f"{schema.id}: field {name} is not documented"
