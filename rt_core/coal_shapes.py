@@ -13,6 +13,9 @@ the height). Measured reasons: coal's analytic capsule routines treat capsules s
 1e-7 m as a sphere at one end, and GJK on a 2-vertex Convex of 1e-7 m misses a shared end point by
 the full length; flat shapes whose cores touch make EPA return -DBL_MAX and NaN normals.
 
+coal's analytic capsule-capsule distance treats nearly parallel lines (angle below about 1e-5 rad)
+as parallel, with an error up to (L_1 + L_2) sin(angle), i.e. below 1e-5 m for these link sizes.
+
 Measured on this machine (ComputeDistance functor, signed distance on): sphere-sphere 0.2 us,
 capsule-capsule 0.2 us (analytic), sphere-capsule 0.4 us, capsule/sphere-triangle 0.5-0.7 us,
 triangle-triangle 0.7 us (GJK); separated cores agree with an exhaustive numpy reference to 1e-15.
