@@ -51,6 +51,9 @@ KEY_PLAN_REQUEST = "lola/plan/request"
 KEY_PLAN_STEP = "lola/plan/step"
 KEY_TELEMETRY = "lola/ctrl/telemetry"
 KEY_TRUTH = "lola/sim/truth"
+KEY_EVENTS = "lola/sim/events"
+KEY_PLAN_STATS = "lola/plan/stats"
+KEY_RUN_INFO = "lola/run/info"
 KEY_ALL = "lola/**"
 _SYS_KINDS = ("heartbeat", "status", "rejected")
 
@@ -94,6 +97,9 @@ MAX_BYTES: dict[str, int] = {
     "heartbeat": 4 * 1024,
     "status": 256 * 1024,
     "rejected": 16 * 1024,
+    "sim_event": 16 * 1024,
+    "plan_stats": 4 * 1024,
+    "run_info": 256 * 1024,
 }
 _MAX_ARRAY = 100_000
 _MAX_MAP = 4_096
@@ -655,10 +661,16 @@ def _check_unit(q: np.ndarray, where: str) -> None:
         raise MessageError("out_of_range", f"{where}: a quaternion must have unit norm, got norm {n:.6g}")
 
 
+#: telemetry fields that a controller may add for the report's plots (one entry per cycle)
+_OPTIONAL_PER_CYCLE = ("support", "com_ref", "com_est", "zmp_ref", "zmp_meas", "r_ref", "l_ref", "r_est", "l_est")
+
+
 def _per_cycle(msg: dict, where: str) -> None:
     n = msg["cycle"].shape[0]
     prefix = f"{where}." if where else ""
-    for name in ("t_cycle", "wake_latency", "w0_F", "w1_F", "e_F", "d_obstacle", "d_self", "active_pairs"):
+    for name in ("t_cycle", "wake_latency", "w0_F", "w1_F", "e_F", "d_obstacle", "d_self", "active_pairs") + _OPTIONAL_PER_CYCLE:
+        if msg[name] is None:
+            continue
         if msg[name].shape[0] != n:
             raise MessageError("wrong_size", f"{prefix}{name}: one entry per cycle ({n}), got {msg[name].shape[0]}")
     for stage, arr in msg["compute"].items():
@@ -783,6 +795,15 @@ SCHEMAS: dict[str, Schema] = {
                                     f"smallest robot-obstacle SSV distance; {NO_DISTANCE:g} when there is no obstacle"),
                 "d_self": Field(FloatArray((None,), _MIN_DISTANCE, NO_DISTANCE, max_len=MAX_BATCH), "m", "smallest self-collision pair distance"),
                 "active_pairs": Field(IntArray(0, 1_000_000, MAX_BATCH), "1", "pairs closer than their activation distance"),
+                "support": Field(IntArray(0, 2, MAX_BATCH), "1", "planned support: 0 double, 1 right, 2 left", required=False),
+                "com_ref": Field(FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH), "m", "CoM reference (after the stabilizer)", required=False),
+                "com_est": Field(FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH), "m", "estimated CoM", required=False),
+                "zmp_ref": Field(FloatArray((None, 2), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH), "m", "ZMP reference of the plan", required=False),
+                "zmp_meas": Field(FloatArray((None, 2), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH), "m", "ZMP measured by the foot F/T sensors", required=False),
+                "r_ref": Field(FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH), "m", "ideal right sole position (plan)", required=False),
+                "l_ref": Field(FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH), "m", "ideal left sole position (plan)", required=False),
+                "r_est": Field(FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH), "m", "measured (estimated) right sole position", required=False),
+                "l_est": Field(FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH), "m", "measured (estimated) left sole position", required=False),
             }, _per_cycle),
             "controller", "recorder",
             "Per-cycle controller records, batched: every array has one entry per cycle.",
@@ -802,6 +823,46 @@ SCHEMAS: dict[str, Schema] = {
             }),
             "simhost", "recorder",
             "Ground truth of the simulation.",
+        ),
+        Schema(
+            "sim_event", 1, KEY_EVENTS,
+            _envelope("sim_event", {
+                "kind": Field(Str(choices=("touchdown", "contact", "fall"))),
+                "side": Field(Str(choices=("left", "right")), doc="touchdown: which foot", required=False),
+                "position": Field(_coord, "m", "touchdown: the true sole position", required=False),
+                "yaw": Field(Float(-10.0, 10.0), "rad", "touchdown: the true sole yaw", required=False),
+                "a": Field(_ident, doc="contact: first body", required=False),
+                "b": Field(_ident, doc="contact: second body or obstacle id", required=False),
+                "contact": Field(Str(choices=("self", "robot_obstacle")), doc="contact: its kind", required=False),
+            }),
+            "simhost", "recorder",
+            "Ground-truth events: a touchdown (onset of a sole's floor contact after a swing), the "
+            "onset of a self or robot-obstacle contact, a fall. t is the time of the event.",
+        ),
+        Schema(
+            "plan_stats", 1, KEY_PLAN_STATS,
+            _envelope("plan_stats", {
+                "step_index": Field(Int(0, 10_000_000), "1", "the planned step"),
+                "plan_time": Field(Float(0.0, 60.0), "s", "computation time of the plan"),
+                "latency": Field(Float(0.0, 60.0), "s", "from the request to the plan's arrival at the controller"),
+                "late": Field(Bool(), doc="arrived after the budget (10 control cycles)"),
+            }),
+            "controller", "recorder",
+            "Timing of one step plan as the controller saw it.",
+        ),
+        Schema(
+            "run_info", 1, KEY_RUN_INFO,
+            _envelope("run_info", {
+                "scenario": Field(Str(256), doc="scenario name"),
+                "mode": Field(Str(choices=("lockstep", "realtime"))),
+                "rca": Field(Bool(), doc="reactive collision avoidance on"),
+                "ssta": Field(Bool(), doc="step-sequence trajectory adaption on"),
+                "steps_planned": Field(Int(0, 10_000_000), "1", "steps of the walk (swings), closing step included"),
+                "duration": Field(Float(0.0, 1.0e6), "s", "planned run length"),
+                "machine": Field(Str(1024, allow_empty=True), doc="CPU model and cores", required=False),
+            }),
+            "launcher", "recorder, report",
+            "What was run; written once at the start.",
         ),
         Schema(
             "heartbeat", 1, "lola/sys/heartbeat/*",
@@ -945,7 +1006,12 @@ class _Budget:
 
 
 def unpack(payload: bytes | bytearray | memoryview, max_bytes: int) -> Any:
-    """One msgpack value from ``payload`` with every size bounded; MessageError on anything else."""
+    """One msgpack value from ``payload`` with every size bounded; MessageError on anything else.
+
+    ``payload`` may also be a ``zenoh.ZBytes`` (anything with ``to_bytes()``): ``sample.payload``.
+    """
+    if not isinstance(payload, (bytes, bytearray, memoryview)) and callable(getattr(payload, "to_bytes", None)):
+        payload = payload.to_bytes()
     if not isinstance(payload, (bytes, bytearray, memoryview)):
         raise MessageError("not_msgpack", f"payload must be bytes, got {type(payload).__name__}")
     n = len(payload)

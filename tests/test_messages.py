@@ -123,6 +123,15 @@ def test_numpy_values_encode_to_the_same_message() -> None:
     assert out["obstacles"][0]["stamp"] == 0.5
 
 
+def test_a_zenoh_payload_decodes_directly() -> None:
+    import zenoh
+
+    out = m.decode(zenoh.ZBytes(msgpack.packb(EXAMPLES[m.KEY_WALK])), m.KEY_WALK)
+    assert out["steps"] == 8
+    with pytest.raises(m.MessageError, match="must be bytes"):
+        m.decode("not bytes", m.KEY_WALK)
+
+
 def test_absent_optional_fields_come_out_as_none_and_stop_needs_nothing_else() -> None:
     out = m.decode(msgpack.packb({"schema": "lola.walk_cmd/1", "t": 1.0, "stop": True}), m.KEY_WALK)
     assert out["stop"] is True and out["steps"] is None and out["turn"] is None
