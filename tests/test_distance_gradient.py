@@ -1,0 +1,133 @@
+"""Distance gradients dd/dq of the engine against central finite differences through the kinematics,
+against the frame-Jacobian formula J_p = J_v - [p - o]x J_w (LOCAL_WORLD_ALIGNED), and against the
+rigid-body invariances of the floating base."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from rt_core.distance import OBSTACLE, SELF, DistanceEngine
+from rt_core.robot_model import RobotModel
+from rt_core.ssv_model import SSV
+
+EPS = 1e-6
+
+
+@pytest.fixture(scope="module")
+def lola() -> RobotModel:
+    return RobotModel.load()
+
+
+def standing(robot: RobotModel) -> np.ndarray:
+    """Knees slightly bent, feet flat, soles on z = 0 (left-side pitch axes are mirrored)."""
+    q = robot.neutral()
+    for side, sign in (("r", 1.0), ("l", -1.0)):
+        q[robot.joint_q_index(f"{side}_hip_flex")] = -0.2 * sign
+        q[robot.joint_q_index(f"{side}_knee")] = 0.4 * sign
+        q[robot.joint_q_index(f"{side}_ankle_flex")] = -0.2 * sign
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    q[2] -= data.oMf[robot.frame_id("r_sole")].translation[2]
+    return q
+
+
+def near_standing(robot: RobotModel, rng: np.random.Generator) -> np.ndarray:
+    q = standing(robot)
+    v = np.zeros(robot.model.nv)
+    v[:6] = rng.normal(size=6) * 0.05
+    v[6:] = rng.uniform(-0.15, 0.15, robot.model.nv - 6)
+    return pin.integrate(robot.model, q, v)
+
+
+def leg_obstacles(rng: np.random.Generator) -> dict[str, list[SSV]]:
+    """Obstacles a few centimetres from shanks, feet and thighs of the standing robot."""
+    j = lambda s: rng.normal(size=3) * s  # noqa: E731
+    return {
+        "bar": [SSV("line", np.array([[0.22, -0.3, 0.10], [0.22, 0.3, 0.13]]) + j(0.01), 0.05)],
+        "ball": [SSV("point", np.array([[0.05, -0.28, 0.35]]) + j(0.01), 0.06)],
+        "plate": [SSV("triangle", np.array([[0.15, 0.05, 0.55], [0.2, 0.25, 0.5], [0.16, 0.15, 0.75]]) + j(0.01), 0.02)],
+    }
+
+
+def finite_difference(eng: DistanceEngine, model: pin.Model, q: np.ndarray, base):
+    """Central differences of d per tangent direction, with the one-sided ones to detect kinks, and
+    the witness points at +-EPS to detect witness jumps."""
+    P, nv = len(base), model.nv
+    central, kink = np.zeros((P, nv)), np.zeros((P, nv), dtype=bool)
+    for i in range(nv):
+        dv = np.zeros(nv)
+        dv[i] = EPS
+        rp = eng.evaluate(pin.integrate(model, q, dv))
+        rm = eng.evaluate(pin.integrate(model, q, -dv))
+        assert len(rp) == len(rm) == P
+        fwd, bwd = (rp.d - base.d) / EPS, (base.d - rm.d) / EPS
+        central[:, i] = (rp.d - rm.d) / (2 * EPS)
+        jump = np.maximum(np.linalg.norm(rp.p1 - base.p1, axis=1), np.linalg.norm(rm.p1 - base.p1, axis=1)) > 1e-4
+        kink[:, i] = (np.abs(fwd - bwd) > 1e-4) | jump
+    return central, kink
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_gradient_matches_finite_differences(lola, seed):
+    rng = np.random.default_rng(seed)
+    eng = DistanceEngine(lola, obstacle_activation=0.15)
+    for oid, ssvs in leg_obstacles(rng).items():
+        eng.set_obstacle(oid, ssvs)
+    q = near_standing(lola, rng)
+    res = eng.evaluate(q)
+    assert res.obstacles_active == 3, "the obstacles must be active for the test to mean anything"
+    central, kink = finite_difference(eng, lola.model, q, res)
+    # pairs whose cores intersect have d = -(r1 + r2), constant: there the engine returns the
+    # push-apart fallback direction, not a derivative (documented in rt_core/distance.py)
+    crossing = res.d <= -(res.r1 + res.r2) + 1e-9
+    kink[crossing] = True
+    compared = ~kink
+    assert compared.mean() > 0.85, f"only {compared.mean():.0%} of the entries are away from kinks"
+    err = np.abs(central - res.grad)[compared]
+    assert err.max() < 1e-6, f"max |FD - grad| = {err.max():.2e}"
+    # the gradients are not trivially zero: every pair depends on some joint
+    assert np.all(np.abs(res.grad).max(axis=1) > 1e-3)
+
+
+def point_jacobian(robot: RobotModel, data: pin.Data, frame: str, p: np.ndarray) -> np.ndarray:
+    """Translational Jacobian of the point p (world) fixed in ``frame``: J_v - [p - o]x J_w."""
+    fid = robot.frame_id(frame)
+    J = pin.getFrameJacobian(robot.model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+    r = p - data.oMf[fid].translation
+    return J[:3] - pin.skew(r) @ J[3:]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_gradient_matches_frame_jacobian_formula(lola, seed):
+    rng = np.random.default_rng(100 + seed)
+    eng = DistanceEngine(lola)
+    for oid, ssvs in leg_obstacles(rng).items():
+        eng.set_obstacle(oid, ssvs)
+    q = near_standing(lola, rng)
+    res = eng.evaluate(q)
+    data = lola.model.createData()
+    pin.computeJointJacobians(lola.model, data, q)
+    pin.updateFramePlacements(lola.model, data)
+    for i in range(len(res)):
+        a, b = res.names(i)
+        ref = -res.n[i] @ point_jacobian(lola, data, a, res.p1[i])
+        if res.kind[i] == SELF:
+            ref += res.n[i] @ point_jacobian(lola, data, b, res.p2[i])
+        np.testing.assert_allclose(res.grad[i], ref, atol=1e-12, err_msg=f"pair {a}-{b}")
+
+
+def test_floating_base_invariances(lola):
+    """Moving the whole robot rigidly leaves self distances unchanged (zero base gradient); a base
+    translation v (base frame) changes an obstacle distance by -n . (R v)."""
+    rng = np.random.default_rng(5)
+    eng = DistanceEngine(lola)
+    for oid, ssvs in leg_obstacles(rng).items():
+        eng.set_obstacle(oid, ssvs)
+    q = near_standing(lola, rng)
+    res = eng.evaluate(q)
+    R = pin.Quaternion(q[6], q[3], q[4], q[5]).matrix()  # pinocchio q[3:7] = (x, y, z, w)
+    np.testing.assert_allclose(res.grad[res.kind == SELF, :6], 0.0, atol=1e-12)
+    obs = res.kind == OBSTACLE
+    np.testing.assert_allclose(res.grad[obs, :3], -res.n[obs] @ R, atol=1e-12)
