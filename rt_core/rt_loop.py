@@ -50,6 +50,7 @@ DEFAULT_CAPACITY = 1 << 16  # cycles kept in the ring buffers (131 s at 2 ms)
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 _CLOCK_MONOTONIC, _TIMER_ABSTIME = 1, 1
 _DMA_LATENCY = "/dev/cpu_dma_latency"
+_PR_SET_TIMERSLACK, _PR_GET_TIMERSLACK = 29, 30
 
 # ---------------------------------------------------------------------------------------------
 # real-time configuration
@@ -72,11 +73,13 @@ class RealtimeSettings:
     mlockall: bool = False
     gc_frozen: bool = False
     dma_latency_us: int | None = None  # the value held in /dev/cpu_dma_latency, None if not held
+    timer_slack_ns: int | None = None  # prctl(PR_SET_TIMERSLACK) applied, None if not
     warnings: list[str] = field(default_factory=list)
     _dma_fd: int | None = field(default=None, repr=False)
     _prev_affinity: set[int] | None = field(default=None, repr=False)
     _prev_sched: tuple[int, int] | None = field(default=None, repr=False)
     _gc_was_enabled: bool = field(default=True, repr=False)
+    _prev_slack_ns: int | None = field(default=None, repr=False)
 
     @property
     def fifo(self) -> bool:
@@ -85,7 +88,8 @@ class RealtimeSettings:
     def as_dict(self) -> dict[str, Any]:
         return {"policy": self.policy, "priority": self.priority, "cpus": list(self.cpus),
                 "mlockall": self.mlockall, "gc_frozen": self.gc_frozen,
-                "dma_latency_us": self.dma_latency_us, "warnings": list(self.warnings)}
+                "dma_latency_us": self.dma_latency_us, "timer_slack_ns": self.timer_slack_ns,
+                "warnings": list(self.warnings)}
 
     def restore(self) -> None:
         """Undo what was applied: scheduler, affinity, memory lock, gc, the DMA latency request."""
@@ -110,6 +114,9 @@ class RealtimeSettings:
             if self._gc_was_enabled:
                 gc.enable()
             self.gc_frozen = False
+        if self._prev_slack_ns is not None and _libc is not None:
+            _libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(self._prev_slack_ns), 0, 0, 0)
+            self._prev_slack_ns = self.timer_slack_ns = None
         if self._dma_fd is not None:
             os.close(self._dma_fd)
             self._dma_fd = None
@@ -133,7 +140,10 @@ def configure_realtime(cpu: int | None, priority: int, *, lock_memory: bool = Tr
     - ``gc.freeze()`` then ``gc.disable()``: no collector pauses in the loop (a periodic loop that
       allocates little does not need it; call ``gc.collect()`` outside the hard loop if needed);
     - ``/dev/cpu_dma_latency`` opened and written with 0 (kept open): the CPU stays out of deep
-      idle states, whose exit latency would add to every wake-up.
+      idle states, whose exit latency would add to every wake-up;
+    - timer slack 1 ns (``prctl(PR_SET_TIMERSLACK)``): a SCHED_OTHER thread's timers otherwise
+      fire up to 50 us late by design (SCHED_FIFO threads have none); this matters for the
+      fallback, whose sleep must end before the spin window does.
 
     Not permitted (no CAP_SYS_NICE / RLIMIT_RTPRIO, memlock limit, no access to the device) gives
     a RuntimeWarning, an entry in ``warnings`` and the normal behaviour for that item.
@@ -181,6 +191,10 @@ def configure_realtime(cpu: int | None, priority: int, *, lock_memory: bool = Tr
         gc.freeze()
         gc.disable()
         s.gc_frozen = True
+    if _libc is not None:
+        prev_slack = _libc.prctl(_PR_GET_TIMERSLACK, 0, 0, 0, 0)
+        if prev_slack >= 0 and _libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(1), 0, 0, 0) == 0:
+            s._prev_slack_ns, s.timer_slack_ns = prev_slack, 1
     if dma_latency:
         try:
             fd = os.open(_DMA_LATENCY, os.O_WRONLY | os.O_CLOEXEC)

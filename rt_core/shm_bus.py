@@ -382,7 +382,7 @@ class SeqlockBlock:
         self._payload = None  # type: ignore[assignment]
 
 
-def _record(dtype: np.dtype) -> tuple[np.ndarray, np.ndarray]:
+def new_record(dtype: np.dtype) -> tuple[np.ndarray, np.ndarray]:
     """A private zero record (0-d structured array) and its uint8 byte view."""
     rec = np.zeros((), dtype=dtype)
     return rec, rec.reshape(1).view(np.uint8)
@@ -396,8 +396,8 @@ class BlockReader:
     """
 
     def __init__(self, fetch: Callable[[np.ndarray], int], dtype: np.dtype) -> None:
-        self.record, self._bytes = _record(dtype)
-        self._scratch, self._scratch_bytes = _record(dtype)
+        self.record, self._bytes = new_record(dtype)
+        self._scratch, self._scratch_bytes = new_record(dtype)
         self._fetch = fetch
         self.counter = 0  # counter of the record in ``record`` (0: none yet)
         self.stale = 0
@@ -499,11 +499,12 @@ class SimSide:
         self._bus = bus
         self._block = SeqlockBlock(bus._mm, bus.layout.state_offset, bus.layout.state_dtype, bus._fence)
         self._cmd_block = SeqlockBlock(bus._mm, bus.layout.command_offset, bus.layout.command_dtype, bus._fence)
-        self.state, self._state_bytes = _record(bus.layout.state_dtype)
+        self.state, self._state_bytes = new_record(bus.layout.state_dtype)
         self._reader = BlockReader(self._cmd_block.read_into, bus.layout.command_dtype)
         self._wake_peer = _Fifo(bus.fifo_to_ctrl)
         self._woken = _Fifo(bus.fifo_to_sim)
         self._counter = self._block.seq // 2  # resume numbering if a simhost re-attaches
+        self._lockstep = bus.lockstep and "status" in bus.layout.state_dtype.names
 
     @property
     def command(self) -> np.ndarray:
@@ -523,14 +524,23 @@ class SimSide:
         return self._counter
 
     def publish_state(self, wake: bool = True) -> int:
-        """Stamp ``state`` (counter, publish_ns), publish it and wake the controller; return the counter."""
+        """Stamp ``state`` (counter, publish_ns, STATUS_LOCKSTEP), publish it, wake the controller.
+
+        Returns the new state counter.
+        """
         self._counter += 1
         self.state["counter"] = self._counter
         self.state["publish_ns"] = time.monotonic_ns()
+        if self._lockstep:
+            self.state["status"] |= STATUS_LOCKSTEP
         self._block.write(self._state_bytes)
         if wake:
             self._wake_peer.signal()
         return self._counter
+
+    def republish_state(self) -> None:
+        """Offer the last published state again (same counter); here only the wake-up is repeated."""
+        self._wake_peer.signal()
 
     def read_command(self) -> bool:
         """Read the newest command into ``command``; True if it is new (``command_stale`` counts misses)."""
@@ -567,7 +577,7 @@ class ControllerSide:
         self._bus = bus
         self._block = SeqlockBlock(bus._mm, bus.layout.command_offset, bus.layout.command_dtype, bus._fence)
         self._state_block = SeqlockBlock(bus._mm, bus.layout.state_offset, bus.layout.state_dtype, bus._fence)
-        self.command, self._command_bytes = _record(bus.layout.command_dtype)
+        self.command, self._command_bytes = new_record(bus.layout.command_dtype)
         self._reader = BlockReader(self._state_block.read_into, bus.layout.state_dtype)
         self._wake_peer = _Fifo(bus.fifo_to_sim)
         self._woken = _Fifo(bus.fifo_to_ctrl)
@@ -964,7 +974,7 @@ def measure_one_way_latency(count: int = 1000, period: float = DEFAULT_PERIOD_S,
 
 __all__: Iterable[str] = (
     "Field", "STATE_FIELDS", "COMMAND_FIELDS", "HEADER_DTYPE", "BusLayout", "DEFAULT_LAYOUT", "block_dtype",
-    "SeqlockBlock", "BlockReader", "SimSide", "ControllerSide", "ShmBus", "segment_path", "new_run_id",
+    "SeqlockBlock", "BlockReader", "new_record", "SimSide", "ControllerSide", "ShmBus", "segment_path", "new_run_id",
     "BusError", "BusLayoutError", "BusInUseError", "StaleSegmentError", "measure_one_way_latency",
     "MODE_OFF", "MODE_POSITION", "MODE_HOLD", "STATUS_RUNNING", "STATUS_SERVO_ON", "STATUS_FALLEN",
     "STATUS_LOCKSTEP", "MAGIC", "LAYOUT_VERSION",
