@@ -79,6 +79,11 @@ class WalkingController:
         self.last_reference: ReferenceSample | None = None
         self.last_wdot_extra: np.ndarray | None = None
         self._hold_q: np.ndarray | None = None
+        # set by the collision avoidance (RCA) when it runs; neutral values without it
+        self.e_F = np.zeros(6)  # w1_F - w0_F of the swing foot
+        self.min_obstacle_distance = np.inf
+        self.min_self_distance = np.inf
+        self.active_pairs = 0
 
     def start(self, q0: np.ndarray) -> None:
         """Begin from the configuration the robot stands in (pinocchio convention)."""

@@ -47,7 +47,8 @@ class PlanQueue:
     def __init__(self, standing: TaskTargets, standing_zmp: np.ndarray) -> None:
         self.plans: deque = deque()
         self.current = None
-        self._hold = ReferenceSample(standing, np.asarray(standing_zmp, dtype=float), "double")
+        feet6 = {s: np.concatenate([standing.foot_pos[s], np.zeros(3)]) for s in ("r", "l")}
+        self._hold = ReferenceSample(standing, np.asarray(standing_zmp, dtype=float), "double", feet6=feet6)
 
     def push(self, plan) -> None:
         if self.plans and plan.t_start < self.plans[-1].t_end - 1e-9:
@@ -71,7 +72,8 @@ class PlanQueue:
             return self._hold
         r = plan.sample(t)
         sample = ReferenceSample(targets_from_reference(r), np.asarray(r.zmp_ref, dtype=float),
-                                 SUPPORT[r.support], plan.index, plan.swing, plan)
+                                 SUPPORT[r.support], plan.index, plan.swing, plan,
+                                 feet6={"r": np.asarray(r.r_foot, dtype=float), "l": np.asarray(r.l_foot, dtype=float)})
         if t >= plan.t_end:
             self._hold = sample
         return sample

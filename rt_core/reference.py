@@ -19,3 +19,4 @@ class ReferenceSample:
     step_index: int = -1
     swing: str | None = None
     plan: object | None = None  # the planner's StepPlan this sample came from
+    feet6: dict[str, np.ndarray] | None = None  # each sole's (x, y, z, roll, pitch, yaw) as planned

@@ -2,8 +2,9 @@
 
 Only the simulator host and the report use this; the controller never sees it.
 
-- Contacts are classified by the bodies' roles: robot, floor (world body geoms), obstacle (bodies
-  whose name starts with ``obstacle``). A contact *event* is the onset of contact of a body pair;
+- Contacts are classified by the bodies' roles: robot, floor (world body geoms), obstacle (the
+  obstacle pool's bodies, named ``pool_*``); an obstacle is named by its object id
+  (``obstacle_name(geom)``) when the pool knows it. A contact *event* is the onset of contact of a body pair;
   the report counts events, and the monitor also counts the cycles in contact.
 - A fall: the torso origin lower than ``fall_height_ratio`` of its standing height, or the torso
   tilted more than ``fall_tilt`` rad.
@@ -16,6 +17,7 @@ Only the simulator host and the report use this; the controller never sees it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import mujoco
 import numpy as np
@@ -45,6 +47,7 @@ class TruthMonitor:
     model: mujoco.MjModel
     standing_torso_height: float
     params: TruthParams = field(default_factory=TruthParams)
+    obstacle_name: Callable[[int], "str | None"] | None = None
 
     def __post_init__(self) -> None:
         m = self.model
@@ -55,14 +58,15 @@ class TruthMonitor:
             name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or ""
             if m.body_rootid[b] == torso:
                 self.role.append(ROBOT)
-            elif name.startswith("obstacle"):
+            elif name.startswith(("pool", "obstacle")):
                 self.role.append(OBSTACLE)
             else:
                 self.role.append(FLOOR)
         self.body_name = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}" for b in range(m.nbody)]
         self.robot_geoms = np.array([g for g in range(m.ngeom) if self.role[m.geom_bodyid[g]] == ROBOT
                                      and m.geom_contype[g] != 0])
-        self.obstacle_geoms = np.array([g for g in range(m.ngeom) if self.role[m.geom_bodyid[g]] == OBSTACLE])
+        self.all_obstacle_geoms = [g for g in range(m.ngeom) if self.role[m.geom_bodyid[g]] == OBSTACLE]
+        self.refresh_obstacles()
         self.sole_site = {s: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{s}_sole") for s in ("r", "l")}
         foot_bodies = {s: {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{s}_foot"),
                            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{s}_toe")} for s in ("r", "l")}
@@ -70,16 +74,28 @@ class TruthMonitor:
         self.active_pairs: set[tuple[str, str]] = set()
         self.events = {"robot_obstacle": 0, "self": 0}
         self.contact_cycles = {"robot_obstacle": 0, "self": 0}
-        self.event_log: list[tuple[float, str, str, str]] = []
         self.fell = False
         self.fall_time: float | None = None
         self.min_clearance = np.inf
+        self.interval_min_clearance = np.inf  # reset by whoever publishes it
+        self.events_log: list[dict] = []  # sim_event message bodies (t, kind, ...)
         self.min_torso_height = np.inf
         self.touchdowns: list[Touchdown] = []
         self._on_floor = {s: True for s in ("r", "l")}
         self._off_since = {s: 0.0 for s in ("r", "l")}
         self._pending: dict[str, float] = {}
         self._fromto = np.zeros(6)
+
+    def refresh_obstacles(self) -> None:
+        """Re-read which obstacle geoms are active (a parked pool slot has contype 0)."""
+        self.obstacle_geoms = [g for g in self.all_obstacle_geoms if self.model.geom_contype[g] != 0]
+
+    def _name(self, body: int, geom: int) -> str:
+        if self.role[body] == OBSTACLE and self.obstacle_name is not None:
+            name = self.obstacle_name(geom)
+            if name is not None:
+                return name
+        return self.body_name[body]
 
     def update(self, data: mujoco.MjData, with_clearance: bool = True) -> dict:
         """Inspect the current state; returns this cycle's truth record."""
@@ -102,12 +118,13 @@ class TruthMonitor:
             kind = "self" if r1 == r2 == ROBOT else ("robot_obstacle" if OBSTACLE in (r1, r2) else None)
             if kind is None:
                 continue
-            key = tuple(sorted((self.body_name[b1], self.body_name[b2])))
+            key = tuple(sorted((self._name(b1, c.geom1), self._name(b2, c.geom2))))
             pairs.add(key)
             kinds_now.add(kind)
             if key not in self.active_pairs:
                 self.events[kind] += 1
-                self.event_log.append((float(data.time), kind, key[0], key[1]))
+                self.events_log.append({"t": float(data.time), "kind": "contact", "a": key[0], "b": key[1],
+                                        "contact": kind})
         for kind in kinds_now:
             self.contact_cycles[kind] += 1
         self.active_pairs = pairs
@@ -121,16 +138,20 @@ class TruthMonitor:
             if s in self._pending and t - self._pending[s] >= p.settle:
                 site = self.sole_site[s]
                 R = data.site_xmat[site].reshape(3, 3)
-                self.touchdowns.append(Touchdown(s, self._pending.pop(s), data.site_xpos[site].copy(),
-                                                 float(np.arctan2(R[1, 0], R[0, 0]))))
+                td = Touchdown(s, self._pending.pop(s), data.site_xpos[site].copy(), float(np.arctan2(R[1, 0], R[0, 0])))
+                self.touchdowns.append(td)
+                self.events_log.append({"t": td.t_contact, "kind": "touchdown", "side": {"r": "right", "l": "left"}[s],
+                                        "position": td.position, "yaw": td.yaw})
         torso_z = float(data.xpos[self.torso][2])
         Rz = data.xmat[self.torso].reshape(3, 3)[2, 2]
         tilt = float(np.arccos(np.clip(Rz, -1.0, 1.0)))
         self.min_torso_height = min(self.min_torso_height, torso_z)
         if not self.fell and (torso_z < p.fall_height_ratio * self.standing_torso_height or tilt > p.fall_tilt):
             self.fell, self.fall_time = True, t
+            self.events_log.append({"t": t, "kind": "fall"})
         clearance = self.clearance(data) if with_clearance else np.inf
         self.min_clearance = min(self.min_clearance, clearance)
+        self.interval_min_clearance = min(self.interval_min_clearance, clearance)
         return {"t": t, "torso_z": torso_z, "tilt": tilt, "clearance": clearance,
                 "base_pos": data.qpos[:3].copy(), "base_quat": data.qpos[3:7].copy(),
                 "contacts": sorted(pairs), "fell": self.fell,
@@ -141,8 +162,6 @@ class TruthMonitor:
         best = np.inf
         dmax = self.params.clearance_max
         for go in self.obstacle_geoms:
-            if self.model.geom_rgba[go][3] == 0.0 and self.model.geom_contype[go] == 0:
-                continue  # a parked, disabled pool geom
             for gr in self.robot_geoms:
                 d = mujoco.mj_geomDistance(self.model, data, int(gr), int(go), dmax, self._fromto)
                 if d < best:

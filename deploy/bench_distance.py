@@ -1,0 +1,218 @@
+"""``lola bench distance [--json] [--evals N]``: cost of one full distance evaluation of the RCA.
+
+One evaluation = joint Jacobians for q, all self pairs, all (segment, obstacle) pairs that survive the
+BBL check, witness points, normals and all gradients (``DistanceEngine.evaluate``), for 0, 1, 10, 100
+and 1000 obstacles, with the robot standing (knees slightly bent, feet flat) and q jittered by
+1e-3 rad between evaluations. Obstacle 1 is the paper's Exp. 1 line-SSV (radius 0.10 m, axis 0.07 m
+above the floor, across the walking direction) moved to lie 0.05 m in front of the toes; the others
+are seeded random capsules and spheres in a 10 m x 10 m area centred on the robot. The garbage
+collector is off while timing, as in the controller (``--gc`` keeps it on).
+
+Prints median, p99 and max (us), the active pairs, the per-pair cost (narrow-phase time per coal call,
+and the whole evaluation per pair), and a breakdown of the stages from a separate profiled pass.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import platform
+import sys
+import time
+from typing import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from rt_core.distance import OBSTACLE, DistanceEngine
+from rt_core.robot_model import RobotModel
+from rt_core.ssv_model import SSV
+
+OBSTACLE_COUNTS = (0, 1, 10, 100, 1000)
+#: the paper's Exp. 1 obstacle (scenarios/exp1.toml): line-SSV, world frame
+EXP1_LINE = np.array([[1.20, -0.285, 0.07], [1.20, 0.065, 0.07]])
+EXP1_RADIUS = 0.10
+GAP_TO_TOES = 0.05
+AREA = 10.0  # m, side of the square of random obstacles
+TARGETS_US = {1: {"median_us": 250.0, "p99_us": 500.0}, 1000: {"median_us": 400.0}}
+STAGES = ("robot", "cull", "narrow", "witness", "gradient")
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.lower().startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def standing_configuration(robot: RobotModel) -> np.ndarray:
+    """hip_flex/knee/ankle_flex = -0.2/0.4/-0.2 rad on the right, mirrored signs on the left (its pitch
+    axes are negated), so the feet stay flat; the base height puts the soles on z = 0."""
+    q = robot.neutral()
+    for side, sign in (("r", 1.0), ("l", -1.0)):
+        q[robot.joint_q_index(f"{side}_hip_flex")] = -0.2 * sign
+        q[robot.joint_q_index(f"{side}_knee")] = 0.4 * sign
+        q[robot.joint_q_index(f"{side}_ankle_flex")] = -0.2 * sign
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    q[2] -= data.oMf[robot.frame_id("r_sole")].translation[2]
+    return q
+
+
+def toe_front_x(robot: RobotModel, q: np.ndarray) -> float:
+    """Foremost x of the feet and toes' SSVs (max over core vertices of x, plus the radius: exact)."""
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    front = -np.inf
+    for seg in ("r_foot", "r_toe", "l_foot", "l_toe"):
+        M = data.oMf[robot.frame_id(seg)]
+        for s in robot.ssv.segments[seg].ssvs:
+            front = max(front, float(np.max((s.points @ M.rotation.T + M.translation)[:, 0])) + s.radius)
+    return front
+
+
+def exp1_obstacle(robot: RobotModel, q: np.ndarray) -> list[SSV]:
+    """The Exp. 1 line-SSV shifted in x so that its surface is GAP_TO_TOES in front of the toes."""
+    x = toe_front_x(robot, q) + GAP_TO_TOES + EXP1_RADIUS
+    pts = EXP1_LINE.copy()
+    pts[:, 0] = x
+    return [SSV("line", pts, EXP1_RADIUS)]
+
+
+def random_obstacles(n: int, center: np.ndarray, seed: int = 0) -> list[list[SSV]]:
+    """n capsules and spheres, centres uniform in the AREA x AREA square around ``center`` and 0-1.5 m
+    high, radius 0.03-0.25 m, capsules 0.1-1.0 m long in a random direction."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        c = np.array([center[0] + rng.uniform(-AREA / 2, AREA / 2), center[1] + rng.uniform(-AREA / 2, AREA / 2),
+                      rng.uniform(0.0, 1.5)])
+        r = float(rng.uniform(0.03, 0.25))
+        if rng.random() < 0.5:
+            out.append([SSV("point", c[None], r)])
+        else:
+            u = rng.normal(size=3)
+            u *= rng.uniform(0.05, 0.5) / np.linalg.norm(u)
+            out.append([SSV("line", np.array([c - u, c + u]), r)])
+    return out
+
+
+def _stats(t_s: list[float]) -> dict[str, float]:
+    a = np.asarray(t_s) * 1e6
+    return {"median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)), "max_us": float(a.max())}
+
+
+def bench_one(robot: RobotModel, obstacles: list[list[SSV]], evals: int, keep_gc: bool) -> dict:
+    eng = DistanceEngine(robot)
+    t0 = time.perf_counter()
+    for i, ssvs in enumerate(obstacles):
+        eng.set_obstacle(f"o{i}", ssvs)
+    set_ms = (time.perf_counter() - t0) * 1e3
+    q0 = standing_configuration(robot)
+    rng = np.random.default_rng(1)
+    qs = [pin.integrate(robot.model, q0, np.r_[np.zeros(6), rng.uniform(-1e-3, 1e-3, robot.model.nv - 6)])
+          for _ in range(16)]
+    res = eng.evaluate(qs[0])  # first call: obstacle arrays and the broadphase tree are built here
+    for q in qs:
+        eng.evaluate(q)
+    times: list[float] = []
+    gc.collect()
+    if not keep_gc:
+        gc.disable()
+    try:
+        pc = time.perf_counter
+        for k in range(evals):
+            q = qs[k & 15]
+            t = pc()
+            eng.evaluate(q)
+            times.append(pc() - t)
+    finally:
+        gc.enable()
+    # a separate profiled pass for the stage breakdown
+    eng.profile = True
+    stage = {s: [] for s in STAGES}
+    for k in range(min(evals, 1000)):
+        eng.evaluate(qs[k & 15])
+        p = eng.last_profile
+        for s in STAGES:
+            stage[s].append(getattr(p, s))
+    calls = eng.last_profile.narrow_calls
+    out = {"obstacles": len(obstacles), **_stats(times), "active_pairs": len(res),
+           "active_obstacles": res.obstacles_active, "narrow_calls": calls, "set_obstacles_ms": set_ms,
+           "stages_median_us": {s: float(np.median(stage[s]) * 1e6) for s in STAGES}}
+    out["per_call_us"] = out["stages_median_us"]["narrow"] / calls if calls else 0.0
+    out["per_pair_us"] = out["median_us"] / len(res)
+    obs = res.d[res.kind == OBSTACLE]
+    out["min_obstacle_distance_m"] = float(obs.min()) if len(obs) else None
+    return out
+
+
+def run(evals: int, keep_gc: bool, counts: Sequence[int] = OBSTACLE_COUNTS) -> dict:
+    robot = RobotModel.load()
+    q0 = standing_configuration(robot)
+    first = exp1_obstacle(robot, q0)
+    others = random_obstacles(max(counts) - 1 if max(counts) > 1 else 0, q0[:3])
+    results = []
+    for n in counts:
+        obstacles = ([first] + others[: n - 1]) if n else []
+        results.append(bench_one(robot, obstacles, evals, keep_gc))
+    return {
+        "results": results,
+        "evals": evals,
+        "gc_during_timing": keep_gc,
+        "targets_us": {str(k): v for k, v in TARGETS_US.items()},
+        "machine": {"cpu": cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(),
+                    "loadavg": list(os.getloadavg())},
+    }
+
+
+def _meets(r: dict) -> str:
+    t = TARGETS_US.get(r["obstacles"])
+    if not t:
+        return ""
+    ok = all(r[k] <= v for k, v in t.items())
+    return ("meets" if ok else "MISSES") + " target " + ", ".join(f"{k.split('_')[0]} <= {v:.0f}" for k, v in t.items())
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="lola bench distance", description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true", help="print the results as JSON")
+    parser.add_argument("--evals", type=int, default=2000, help="timed evaluations per obstacle count (default 2000)")
+    parser.add_argument("--gc", action="store_true", help="keep the garbage collector on while timing")
+    args = parser.parse_args(list(argv) if argv is not None else None)
+    if args.evals < 1:
+        parser.error(f"--evals must be >= 1, got {args.evals}")
+    r = run(args.evals, args.gc)
+    if args.json:
+        print(json.dumps(r, indent=2))
+        return 0
+    m = r["machine"]
+    print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, load {m['loadavg'][0]:.2f}")
+    print(f"one full evaluation (kinematics, all pairs, witness points, gradients), {r['evals']} evaluations each"
+          f"{'' if r['gc_during_timing'] else ', gc off'}")
+    print(f"{'obstacles':>9} {'active':>6} {'pairs':>5} {'calls':>5} {'median us':>9} {'p99 us':>8} {'max us':>8}"
+          f" {'us/call':>7} {'us/pair':>7}")
+    for x in r["results"]:
+        print(f"{x['obstacles']:>9} {x['active_obstacles']:>6} {x['active_pairs']:>5} {x['narrow_calls']:>5}"
+              f" {x['median_us']:>9.1f} {x['p99_us']:>8.1f} {x['max_us']:>8.1f} {x['per_call_us']:>7.2f}"
+              f" {x['per_pair_us']:>7.2f}  {_meets(x)}")
+    print("stage medians (us):  " + "  ".join(f"{s:>8}" for s in STAGES))
+    for x in r["results"]:
+        st = x["stages_median_us"]
+        print(f"  {x['obstacles']:>5} obstacles:    " + "  ".join(f"{st[s]:8.1f}" for s in STAGES))
+    print("active = obstacles past the BBL check, pairs = evaluated pairs (14 self + 8 per active obstacle),")
+    print("calls = coal narrow-phase calls (element pairs), us/call = narrow stage / calls, us/pair = median / pairs")
+    one = next((x for x in r["results"] if x["obstacles"] == 1), None)
+    if one and one["min_obstacle_distance_m"] is not None:
+        print(f"Exp. 1 obstacle: closest segment {one['min_obstacle_distance_m']:.3f} m")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

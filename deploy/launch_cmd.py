@@ -1,0 +1,63 @@
+"""``lola launch [SCENARIO] [--mode realtime|lockstep] [--duration S] [--record RUN.mcap] [--no-rca] [--no-ssta]``.
+
+Runs a scenario, records it, prints its report and exits 0 when the run completed and every part
+ended cleanly (the report's ``success`` is printed, not the exit status: a robot that fell still
+ran correctly). SCENARIO is a scenario file or a built-in name (flat, exp1, exp2; default flat).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", nargs="?", default="flat", help="scenario file or built-in name (flat, exp1, exp2)")
+    p.add_argument("--mode", choices=("realtime", "lockstep"), default="lockstep",
+                   help="lockstep: deterministic, one process; realtime: the process group on the wall clock")
+    p.add_argument("--duration", type=float, default=None, help="run length in s (default: the walk plus 2 s)")
+    p.add_argument("--record", type=Path, default=None, help="MCAP file to write (default: runs/<scenario>-<time>.mcap)")
+    p.add_argument("--no-rca", action="store_true", help="switch the reactive collision avoidance off")
+    p.add_argument("--no-ssta", action="store_true", help="switch the step sequence trajectory adaption off")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument("--viewer", action="store_true", help="open MuJoCo's viewer (needs a display)")
+    p.add_argument("--video", type=Path, default=None, help="render the run offscreen to this MP4 file")
+
+
+def run(args: argparse.Namespace) -> int:
+    from rt_core.scenario import ScenarioError, load_scenario
+
+    try:
+        scenario = load_scenario(args.scenario)
+    except (ScenarioError, FileNotFoundError) as exc:
+        print(f"lola launch: {exc}", file=sys.stderr)
+        return 2
+    if args.duration is not None and not (0.0 < args.duration < 1e6):
+        print(f"lola launch: --duration must be a positive number of seconds, got {args.duration}", file=sys.stderr)
+        return 2
+    for flag, what in ((args.viewer, "--viewer"), (args.video, "--video")):
+        if flag:
+            print(f"lola launch: {what} is not available yet in this version", file=sys.stderr)
+            return 2
+    if args.mode == "realtime":
+        print("lola launch: --mode realtime (the process group) is not available yet; use --mode lockstep",
+              file=sys.stderr)
+        return 2
+    record = args.record or Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+    record.parent.mkdir(parents=True, exist_ok=True)
+
+    from deploy.lockstep import LockstepRun, RunOptions
+    from deploy.report import build_report, format_text
+
+    opts = RunOptions(scenario, duration=args.duration, record=record, rca=not args.no_rca, ssta=not args.no_ssta)
+    summary = LockstepRun(opts).run()
+    report = build_report(record)
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(format_text(report))
+        print(f"  recorded    {record} ({summary.cycles} cycles in {summary.wall_time:.1f} s wall time)")
+    return 0

@@ -1,0 +1,243 @@
+"""A deterministic lockstep run in one process: simulator host, controller and planner in turn.
+
+Every control cycle: the simulator host's sensors go to the controller, its command goes back,
+the physics advances by one cycle. The planner is asked for each step ``plan_lead`` before the
+step boundary and answers at once (the in-process stand-in for the planner process). Everything
+the process group would publish is written to the recording with the same schemas, so
+``lola report`` reads lockstep and realtime runs alike.
+
+Same scenario, same options -> the same trajectory, bit for bit: nothing here depends on wall
+time (compute times are measured and recorded but never fed back).
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from deploy.recorder import RunRecorder
+from planner.pattern import CoMState
+from planner.service import PLAN_BUDGET_S, StepPlanner, walk_command_from_spec
+from rt_core import messages as msgs
+from rt_core.controller import STAGES, WalkingController
+from rt_core.plan_reference import PlanQueue
+from rt_core.posture import standing_configuration, standing_targets
+from rt_core.robot_model import RobotModel
+from rt_core.scenario import Scenario
+from simhost.host import SimHost
+
+DT = 0.002
+SUPPORT_CODE = {"double": 0, "r": 1, "l": 2}
+SIDE_NAME = {"r": "right", "l": "left"}
+SCHEMA_OF_KEY = {s.key: s.id for s in msgs.SCHEMAS.values()}
+
+
+@dataclass
+class RunOptions:
+    scenario: Scenario
+    duration: float | None = None  # s; default: the walk plus stand_after
+    record: Path | None = None
+    rca: bool = True
+    ssta: bool = True
+    stand_after: float = 2.0
+    plan_lead: float = 0.1  # s before a step boundary the next plan is requested
+    batch: int = 50  # cycles per telemetry message
+
+
+@dataclass
+class RunSummary:
+    cycles: int = 0
+    fell: bool = False
+    wall_time: float = 0.0
+    record: str | None = None
+    touchdowns: list = field(default_factory=list)
+
+
+def machine_name() -> str:
+    model = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{model or platform.processor() or platform.machine()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
+
+
+class LockstepRun:
+    def __init__(self, opts: RunOptions, robot: RobotModel | None = None) -> None:
+        self.opts = opts
+        self.robot = robot or RobotModel.load()
+        walk = opts.scenario.walk
+        self.planner = StepPlanner(walk_command_from_spec(walk))
+        z_c = self.planner.pattern.params.z_c
+        width = walk.step_width
+        self.q0 = standing_configuration(self.robot, com_height=z_c, width=width)
+        self.host = SimHost(self.q0, known_objects=tuple(opts.scenario.objects))
+        self.queue = PlanQueue(standing_targets(z_c, width), np.zeros(2))
+        self.controller = WalkingController(self.robot, self.queue)
+        self.controller.start(self.q0)
+        last = self.planner.pattern.sequence[-1]
+        self.duration = opts.duration if opts.duration is not None else last.t_end + opts.stand_after
+        self.steps_planned = sum(1 for s in self.planner.pattern.sequence.steps if s.swing is not None)
+        self.recorder = RunRecorder(opts.record, metadata={"scenario": opts.scenario.name, "mode": "lockstep"}) \
+            if opts.record else None
+        self._next_plan = 0
+        self._objects_on = None
+
+    # -- recording -------------------------------------------------------------------------------
+    def _write(self, key: str, body: dict, t: float) -> None:
+        if self.recorder is not None:
+            self.recorder.write(key, {"schema": SCHEMA_OF_KEY[key], "t": t, **body}, t)
+
+    def _request_plans(self, t: float) -> None:
+        """Plan step i once t reaches its start minus the lead (step 0 at once)."""
+        while self._next_plan < self.planner.n_plans:
+            i = self._next_plan
+            if i > 0 and t < self.planner.step_start(i) - self.opts.plan_lead - 1e-9:
+                return
+            state = None if i == 0 else CoMState.of_plan_end(self.queue.plans[-1] if self.queue.plans else self.queue.current)
+            res = self.planner.plan(i, state)
+            self.queue.push(res.plan)
+            self._next_plan += 1
+            if self.recorder is not None:
+                self.recorder.write(msgs.KEY_PLAN_STEP, res.plan.to_msg(stamp=t), t)
+            self._write(msgs.KEY_PLAN_STATS, {"step_index": i, "plan_time": res.plan_time, "latency": res.plan_time,
+                                              "late": res.plan_time > PLAN_BUDGET_S}, t)
+
+    def _sync_objects(self, t: float) -> None:
+        objs = tuple(o for o in self.opts.scenario.objects if o.exists_at(t))
+        ids = tuple(o.id for o in objs)
+        if ids != self._objects_on:
+            self.host.set_objects([o.at(t) if hasattr(o, "at") else o for o in objs])
+            self._objects_on = ids
+
+    # -- the run -----------------------------------------------------------------------------------
+    def run(self) -> RunSummary:
+        o = self.opts
+        if self.recorder is not None:
+            self._write(msgs.KEY_RUN_INFO, {"scenario": o.scenario.name, "mode": "lockstep", "rca": o.rca,
+                                            "ssta": o.ssta, "steps_planned": self.steps_planned,
+                                            "duration": self.duration, "machine": machine_name()}, 0.0)
+        ctrl, host = self.controller, self.host
+        n_cycles = int(round(self.duration / DT))
+        tel = _TelemetryBuffer(o.batch)
+        wall0 = time.perf_counter()
+        n_events = 0
+        summary = RunSummary()
+        for k in range(n_cycles):
+            t = k * DT
+            self._request_plans(t)
+            self._sync_objects(t)
+            s = host.sensors()
+            c0 = time.perf_counter()
+            cmd = ctrl.cycle(t, s.q, s.qd, s.ft, s.imu_quat, s.gyro)
+            compute = time.perf_counter() - c0
+            truth = host.step(cmd.q, cmd.qd, cmd.mode)
+            tel.add(k, t, ctrl, compute)
+            if tel.full():
+                self._write(msgs.KEY_TELEMETRY, tel.flush(), t)
+                self._write_truth(truth, t)
+            n_events = self._write_events(n_events, t)
+            summary.cycles = k + 1
+            if truth["fell"]:
+                break
+        if tel.n:
+            self._write(msgs.KEY_TELEMETRY, tel.flush(), t)
+        self._write_truth(truth, t)
+        self._write_events(n_events, t)
+        summary.wall_time = time.perf_counter() - wall0
+        summary.fell = host.truth.fell
+        summary.touchdowns = host.truth.touchdowns
+        if self.recorder is not None:
+            self.recorder.close()
+            summary.record = str(o.record)
+        return summary
+
+    def _write_truth(self, truth: dict, t: float) -> None:
+        tm = self.host.truth
+        ids = self._object_ids()
+        contacts = [{"a": a, "b": b, "kind": "obstacle" if (a in ids or b in ids or a.startswith("pool") or b.startswith("pool"))
+                     else "self"} for a, b in truth["contacts"]]
+        clearance = min(tm.interval_min_clearance, msgs.NO_DISTANCE)
+        tm.interval_min_clearance = np.inf
+        self._write(msgs.KEY_TRUTH, {"base": {"pos": truth["base_pos"], "quat": truth["base_quat"]},
+                                     "contacts": contacts, "clearance": clearance, "fell": truth["fell"]}, t)
+
+    def _object_ids(self) -> set[str]:
+        return {o.id for o in self.opts.scenario.objects}
+
+    def _write_events(self, done: int, t: float) -> int:
+        tm = self.host.truth
+        events = tm.events_log
+        for ev in events[done:]:
+            self._write(msgs.KEY_EVENTS, ev, ev["t"])
+        return len(events)
+
+
+class _TelemetryBuffer:
+    """Per-cycle controller records for the telemetry schema (preallocated arrays)."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.n = 0
+        z = lambda *shape: np.zeros((size, *shape))  # noqa: E731
+        self.cycle = np.zeros(size, dtype=np.int64)
+        self.t = z()
+        self.compute = {s: z() for s in STAGES + ("total",)}
+        self.w0, self.w1, self.e = z(6), z(6), z(6)
+        self.d_obstacle, self.d_self = z(), z()
+        self.active = np.zeros(size, dtype=np.int64)
+        self.support = np.zeros(size, dtype=np.int64)
+        self.com_ref, self.com_est = z(3), z(3)
+        self.zmp_ref, self.zmp_meas = z(2), z(2)
+        self.feet_ref = {"r": z(3), "l": z(3)}
+        self.feet_est = {"r": z(3), "l": z(3)}
+
+    def full(self) -> bool:
+        return self.n == self.size
+
+    def add(self, k: int, t: float, ctrl: WalkingController, compute: float) -> None:
+        i = self.n
+        ref, est = ctrl.last_reference, ctrl.last_estimate
+        self.cycle[i], self.t[i] = k, t
+        for j, s in enumerate(STAGES):
+            self.compute[s][i] = ctrl.stage_s[j]
+        self.compute["total"][i] = compute
+        swing = ref.swing or "r"
+        w0 = ref.feet6[swing]
+        self.w0[i], self.e[i] = w0, ctrl.e_F
+        self.w1[i] = w0 + ctrl.e_F
+        self.d_obstacle[i] = min(ctrl.min_obstacle_distance, msgs.NO_DISTANCE)
+        self.d_self[i] = min(ctrl.min_self_distance, msgs.NO_DISTANCE)
+        self.active[i] = ctrl.active_pairs
+        self.support[i] = SUPPORT_CODE[ref.support]
+        self.com_ref[i] = ref.targets.com
+        self.com_est[i] = est.com
+        self.zmp_ref[i] = ref.zmp
+        self.zmp_meas[i] = est.zmp if est.zmp is not None else est.com[:2]
+        for s in ("r", "l"):
+            self.feet_ref[s][i] = ref.targets.foot_pos[s]
+            self.feet_est[s][i] = est.sole_pos[s]
+        self.n += 1
+
+    def flush(self) -> dict:
+        n = self.n
+        self.n = 0
+        return {
+            "cycle": self.cycle[:n].copy(), "t_cycle": self.t[:n].copy(), "wake_latency": np.zeros(n),
+            "compute": {s: a[:n].copy() for s, a in self.compute.items()},
+            "w0_F": self.w0[:n].copy(), "w1_F": self.w1[:n].copy(), "e_F": self.e[:n].copy(),
+            "d_obstacle": self.d_obstacle[:n].copy(), "d_self": self.d_self[:n].copy(),
+            "active_pairs": self.active[:n].copy(), "support": self.support[:n].copy(),
+            "com_ref": self.com_ref[:n].copy(), "com_est": self.com_est[:n].copy(),
+            "zmp_ref": self.zmp_ref[:n].copy(), "zmp_meas": self.zmp_meas[:n].copy(),
+            "r_ref": self.feet_ref["r"][:n].copy(), "l_ref": self.feet_ref["l"][:n].copy(),
+            "r_est": self.feet_est["r"][:n].copy(), "l_est": self.feet_est["l"][:n].copy(),
+        }

@@ -1,0 +1,249 @@
+"""The run report (contract ``lola.report/1``, architecture.md): computed from a recording alone.
+
+Sources, by channel: ``lola/run/info`` (scenario, mode, steps planned), ``lola/plan/step`` (the
+planned footholds and the SSTA decisions), ``lola/plan/stats`` (plan times), ``lola/ctrl/telemetry``
+(timing, SSV distances), ``lola/sim/truth`` (clearance, falls), ``lola/sim/events`` (touchdowns,
+contact onsets, the fall), ``lola/env/obstacles`` and ``lola/sys/status`` (inputs and rejections).
+
+Definitions:
+- a planned step is *completed* when, before any fall, that foot touches down within
+  ``TOUCHDOWN_WINDOW`` of its planned touchdown time; its touchdown error is the horizontal distance
+  between the true sole position at touchdown and the planned foothold;
+- ``robot_obstacle_contacts`` and ``self_contacts`` count contact onsets of body pairs;
+- ``min_true_clearance_m`` is the simulator's smallest robot-obstacle geom distance (1000 when no
+  obstacle was ever within range);
+- ``success``: no robot-obstacle contact, no fall, every planned step completed;
+- a deadline miss is a cycle that started more than ``MISS_LATENCY`` late, or a skipped cycle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from deploy.mcap_read import Recording
+from rt_core import messages as msgs
+
+SCHEMA = "lola.report/1"
+TOUCHDOWN_WINDOW = (-0.3, 0.5)  # s around the planned touchdown
+MISS_LATENCY = 1e-3  # s
+NO_VALUE = msgs.NO_DISTANCE
+
+
+def pct(values: np.ndarray, scale: float = 1.0) -> dict[str, float]:
+    """{"p50", "p99", "p999", "max"} of ``values`` times ``scale`` (zeros when empty)."""
+    v = np.asarray(values, dtype=float) * scale
+    if v.size == 0:
+        return {"p50": 0.0, "p99": 0.0, "p999": 0.0, "max": 0.0}
+    q = np.percentile(v, [50, 99, 99.9])
+    return {"p50": float(q[0]), "p99": float(q[1]), "p999": float(q[2]), "max": float(v.max())}
+
+
+@dataclass
+class RunData:
+    """The recording's content, gathered by channel."""
+
+    info: dict
+    plans: list[dict]
+    plan_stats: list[dict]
+    telemetry: dict[str, np.ndarray]
+    truth: list[dict]
+    events: list[dict]
+    obstacle_messages: int
+    rejected: int
+    complete: bool
+    note: str
+
+
+def load_run(path: str | Path) -> RunData:
+    rec = Recording(path)
+    info: dict = {}
+    plans, stats, truth, events, tel = [], [], [], [], []
+    obstacles = 0
+    rejected_by_process: dict[str, int] = {}
+    for m in rec.messages():
+        d = m.data
+        if not isinstance(d, dict):
+            continue
+        if m.topic == msgs.KEY_RUN_INFO:
+            info = d
+        elif m.topic == msgs.KEY_PLAN_STEP:
+            plans.append(d)
+        elif m.topic == msgs.KEY_PLAN_STATS:
+            stats.append(d)
+        elif m.topic == msgs.KEY_TELEMETRY:
+            tel.append(d)
+        elif m.topic == msgs.KEY_TRUTH:
+            truth.append(d)
+        elif m.topic == msgs.KEY_EVENTS:
+            events.append(d)
+        elif m.topic == msgs.KEY_OBSTACLES:
+            obstacles += 1
+        elif m.topic.startswith("lola/sys/status/") and d.get("rejected"):
+            rejected_by_process[d.get("process", "?")] = sum(sum(r.values()) for r in d["rejected"].values())
+        elif m.topic.startswith("lola/sys/rejected/"):
+            p = d.get("process", "?")
+            rejected_by_process[p] = max(rejected_by_process.get(p, 0), int(d.get("total", 0)))
+    return RunData(info, plans, stats, _join_telemetry(tel), truth, events, obstacles,
+                   sum(rejected_by_process.values()), not rec.truncated, rec.describe())
+
+
+def _join_telemetry(batches: list[dict]) -> dict[str, np.ndarray]:
+    out: dict[str, list] = {}
+    for b in batches:
+        for k, v in b.items():
+            if k in ("schema", "t"):
+                continue
+            if k == "compute":
+                for stage, arr in v.items():
+                    out.setdefault(f"compute.{stage}", []).extend(arr)
+            elif isinstance(v, list):
+                out.setdefault(k, []).extend(v)
+    return {k: np.asarray(v, dtype=float) for k, v in out.items()}
+
+
+def _side(name: str | None) -> str | None:
+    return {"right": "r", "left": "l", "r": "r", "l": "l"}.get(name) if name else None
+
+
+def walking_section(run: RunData) -> dict[str, Any]:
+    fall_t = min((e["t"] for e in run.events if e["kind"] == "fall"), default=np.inf)
+    touchdowns = [e for e in run.events if e["kind"] == "touchdown" and e["t"] < fall_t]
+    used: set[int] = set()
+    errors = []
+    planned = 0
+    for p in sorted(run.plans, key=lambda p: p["index"]):
+        side = _side(p.get("swing"))
+        if side is None:
+            continue
+        planned += 1
+        target = np.asarray(p["feet_end"][{"r": "right", "l": "left"}[side]][:2], dtype=float)
+        t_td = float(p["t_touchdown"])
+        best, best_i = None, None
+        for i, e in enumerate(touchdowns):
+            if i in used or _side(e["side"]) != side:
+                continue
+            if TOUCHDOWN_WINDOW[0] <= e["t"] - t_td <= TOUCHDOWN_WINDOW[1]:
+                err = float(np.linalg.norm(np.asarray(e["position"][:2]) - target))
+                if best is None or err < best:
+                    best, best_i = err, i
+        if best is not None:
+            used.add(best_i)
+            errors.append(best)
+    steps_planned = int(run.info.get("steps_planned", planned))
+    return {
+        "steps_planned": steps_planned,
+        "steps_completed": len(errors),
+        "fell": bool(np.isfinite(fall_t) or any(t.get("fell") for t in run.truth)),
+        "touchdown_error_m": {"max": float(max(errors)) if errors else 0.0,
+                              "mean": float(np.mean(errors)) if errors else 0.0},
+    }
+
+
+def collisions_section(run: RunData) -> dict[str, Any]:
+    contacts = [e for e in run.events if e["kind"] == "contact"]
+    tel = run.telemetry
+    d_obs = tel.get("d_obstacle", np.array([NO_VALUE]))
+    d_self = tel.get("d_self", np.array([NO_VALUE]))
+    clearance = [t["clearance"] for t in run.truth if "clearance" in t]
+    return {
+        "robot_obstacle_contacts": sum(1 for e in contacts if e.get("contact") == "robot_obstacle"),
+        "self_contacts": sum(1 for e in contacts if e.get("contact") == "self"),
+        "min_obstacle_distance_m": float(np.min(d_obs)) if d_obs.size else NO_VALUE,
+        "min_true_clearance_m": float(min(clearance)) if clearance else NO_VALUE,
+        "min_self_distance_m": float(np.min(d_self)) if d_self.size else NO_VALUE,
+    }
+
+
+def controller_section(run: RunData, period: float = 0.002) -> dict[str, Any]:
+    tel = run.telemetry
+    t = tel.get("t_cycle", np.zeros(0))
+    wake = tel.get("wake_latency", np.zeros(0))
+    starts = t + wake
+    periods = np.diff(starts) if starts.size > 1 else np.zeros(0)
+    cycles = tel.get("cycle", np.zeros(0))
+    skipped = int(np.sum(np.maximum(np.diff(cycles) - 1, 0))) if cycles.size > 1 else 0
+    late = int(np.sum(wake > MISS_LATENCY))
+    return {
+        "cycles": int(cycles.size),
+        "period_us": pct(periods, 1e6),
+        "wake_latency_us": pct(wake, 1e6),
+        "compute_us": pct(tel.get("compute.total", np.zeros(0)), 1e6),
+        "deadline_misses": late + skipped,
+    }
+
+
+def planner_section(run: RunData) -> dict[str, Any]:
+    times = np.array([s["plan_time"] for s in run.plan_stats])
+    return {
+        "plans": len(run.plans),
+        "plan_time_ms": pct(times, 1e3),
+        "late_plans": sum(1 for s in run.plan_stats if s.get("late")),
+    }
+
+
+def ssta_section(run: RunData) -> list[dict]:
+    out = []
+    for p in run.plans:
+        for d in p.get("ssta", []) or []:
+            out.append(d)
+    return out
+
+
+def build_report(path: str | Path) -> dict[str, Any]:
+    run = load_run(path)
+    walking = walking_section(run)
+    collisions = collisions_section(run)
+    t = run.telemetry.get("t_cycle", np.zeros(1))
+    success = (collisions["robot_obstacle_contacts"] == 0 and not walking["fell"]
+               and walking["steps_completed"] == walking["steps_planned"])
+    return {
+        "schema": SCHEMA,
+        "scenario": str(run.info.get("scenario", "?")),
+        "mode": str(run.info.get("mode", "?")),
+        "duration_s": float(t[-1] - t[0] + 0.002) if t.size else 0.0,
+        "success": bool(success),
+        "walking": walking,
+        "collisions": collisions,
+        "ssta": ssta_section(run),
+        "controller": controller_section(run),
+        "planner": planner_section(run),
+        "inputs": {"obstacle_messages": run.obstacle_messages, "rejected": run.rejected},
+        "recording": {"complete": run.complete, "note": run.note},
+    }
+
+
+def format_text(r: dict[str, Any]) -> str:
+    """The report for people."""
+    w, c, k, p = r["walking"], r["collisions"], r["controller"], r["planner"]
+    lines = [
+        f"run {r['scenario']} ({r['mode']}), {r['duration_s']:.2f} s: {'SUCCESS' if r['success'] else 'FAILURE'}",
+        f"  walking     {w['steps_completed']}/{w['steps_planned']} steps, fell: {'yes' if w['fell'] else 'no'}, "
+        f"touchdown error max {1e3 * w['touchdown_error_m']['max']:.1f} mm, mean {1e3 * w['touchdown_error_m']['mean']:.1f} mm",
+        f"  collisions  robot-obstacle contacts {c['robot_obstacle_contacts']}, self contacts {c['self_contacts']}",
+        f"              min SSV obstacle distance {_m(c['min_obstacle_distance_m'])}, "
+        f"min true clearance {_m(c['min_true_clearance_m'])}, min self distance {_m(c['min_self_distance_m'])}",
+        f"  controller  {k['cycles']} cycles, deadline misses {k['deadline_misses']}",
+        f"              period us     {_pct(k['period_us'])}",
+        f"              wake lat. us  {_pct(k['wake_latency_us'])}",
+        f"              compute us    {_pct(k['compute_us'])}",
+        f"  planner     {p['plans']} plans, {p['late_plans']} late, plan time ms {_pct(p['plan_time_ms'])}",
+        f"  inputs      {r['inputs']['obstacle_messages']} obstacle messages, {r['inputs']['rejected']} rejected",
+    ]
+    for d in r["ssta"]:
+        lines.append(f"  ssta        step {d['step']} {d['obstacle']}: {d['decision']}, left {d['left']}, right {d['right']}, "
+                     f"dy {d['dy_m']:.3f} m, dz {d['dz_m']:.3f} m")
+    if not r["recording"]["complete"]:
+        lines.append(f"  recording   {r['recording']['note']}")
+    return "\n".join(lines)
+
+
+def _m(v: float) -> str:
+    return "none" if v >= NO_VALUE else f"{v:.3f} m"
+
+
+def _pct(d: dict[str, float]) -> str:
+    return f"p50 {d['p50']:.1f}  p99 {d['p99']:.1f}  p999 {d['p999']:.1f}  max {d['max']:.1f}"

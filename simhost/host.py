@@ -1,0 +1,65 @@
+"""The simulator host: the MuJoCo world with the robot and the scenario's real objects, stepped per control cycle.
+
+What the controller may see leaves through ``sensors()`` (joint angles and rates, foot F/T, IMU);
+what only the report may see (contacts, clearance, falls, touchdowns, the true pose) through the
+ground-truth monitor. Real objects come from a scenario timeline or from ``lola/world/objects``
+snapshots and live in the obstacle pool's mocap bodies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Iterable
+
+import numpy as np
+
+from perception_stub.objects import RealObject
+from simhost.obstacle_pool import ObstaclePool, add_obstacle_pool
+from simhost.simulator import SensorNoise, SensorState, Simulator
+from simhost.truth import TruthMonitor, TruthParams
+
+
+@dataclass
+class SimHost:
+    q0: np.ndarray  # initial configuration (pinocchio convention)
+    known_objects: tuple[RealObject, ...] = ()
+    noise: SensorNoise = field(default_factory=SensorNoise)
+    control_dt: float = 0.002
+    physics_dt: float = 0.001
+    pool_slots: int = 8  # per primitive shape
+
+    def __post_init__(self) -> None:
+        n = self.pool_slots
+        known = tuple(self.known_objects)
+        self.sim = Simulator(
+            control_dt=self.control_dt, physics_dt=self.physics_dt, noise=self.noise,
+            extra=lambda spec: add_obstacle_pool(spec, boxes=n, cylinders=n, spheres=n, prisms=max(2, n // 4),
+                                                 known=known),
+        )
+        self.pool = ObstaclePool(self.sim.model, self.sim.data)
+        self.sim.reset(self.q0)
+        self.truth = TruthMonitor(self.sim.model, standing_torso_height=float(self.q0[2]), params=TruthParams(),
+                                  obstacle_name=self.pool.object_of_geom)
+        self._objects: dict[str, RealObject] = {}
+
+    @property
+    def time(self) -> float:
+        return self.sim.time
+
+    def set_objects(self, objects: Iterable[RealObject]) -> None:
+        """Make the world's real objects exactly ``objects`` (at their poses of now)."""
+        objs = list(objects)
+        self.pool.sync(objs, self.time)
+        self._objects = {o.id: o for o in objs}
+        self.truth.refresh_obstacles()
+
+    def sensors(self) -> SensorState:
+        return self.sim.read_sensors()
+
+    def step(self, q_des: np.ndarray, qd_des: np.ndarray, mode: int) -> dict:
+        """Apply a command for one control cycle, advance the physics, return the truth record."""
+        self.sim.apply_command(q_des, qd_des, mode)
+        if self._objects:
+            self.pool.advance(self.time)
+        self.sim.step()
+        return self.truth.update(self.sim.data, with_clearance=bool(self._objects))
