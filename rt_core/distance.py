@@ -17,23 +17,33 @@ joint Jacobians ``data.J`` (spatial, WORLD convention: linear part is the veloci
 the world origin) the point velocity is v_p = v_O + w x p, so J_p = J_v - [p]x J_w (the same as the
 LOCAL_WORLD_ALIGNED frame Jacobian shifted from the frame origin o to p) and
 
-    n^T J_p = [n; p x n]^T J_world[:, support of the link],
+    n^T J_p = n^T J_v + (p x n)^T J_w = [n, vec(p n^T)] [J_v; E J_w]     (E: 9 x 3 Levi-Civita)
 
-one 6-vector per pair side times one shared 6 x nv matrix, which vectorizes over all pairs.
-An obstacle's J_p is zero.
+restricted to the link's supporting joints. Since p_2 - p_1 = d n, p_2 x n = p_1 x n: both sides of
+a pair share one coefficient row, and dd/dq = row [J_v; E J_w] * (support_2 - support_1), a single
+matrix product for all pairs. An obstacle's J_p is zero (support_2 = 0).
 
 If the cores intersect (|c_2 - c_1| = 0) the core direction does not exist: d = -(r_1 + r_2) and
-n falls back to the direction between the two elements' centroids (z if they coincide). There the
-distance has a kink and no gradient; the fallback only gives a deterministic push-apart direction.
+n falls back to the direction between the two elements' centroids (z if they coincide). There d is
+locally constant (no gradient); the fallback only gives a deterministic push-apart direction.
 
 Hierarchy (III-C-2): the BBL is a line fixed in one segment's frame. Per evaluation its radius is the
 smallest that encloses every robot SSV: max over all core vertices v of dist(v, axis) + r(v)
 (exact, since the distance to a segment is convex and a core is the hull of its vertices).
-An obstacle is paired with the segments only if its distance to the BBL is < the activation distance.
-Two stages: (1) a vectorized numpy test of each obstacle's bounding sphere against the BBL axis
-(dist(c_k, axis) - R_k - R_BBL < d_a), which removes almost all obstacles of a large set for a few
-microseconds; (2) the exact coal distance between the BBL and the remaining obstacles' SSVs.
-Stage (1) is numpy rather than a coal broadphase: see ``deploy/bench_distance.py --broadphase``.
+An obstacle is paired with the segments only if its distance to the BBL is < the activation distance
+d_a, i.e. if it intersects the BBL inflated to radius R_BBL + d_a. The obstacles' shapes sit in a coal
+AABB tree (built when obstacles change); one ``collide()`` of the inflated BBL capsule against the
+tree finds them, running coal's exact narrow phase on the tree's candidates. Measured against a
+vectorized numpy bounding-sphere test plus an exact coal distance per candidate (same answers):
+1 / 10 / 100 / 1000 / 3000 obstacles cost 7.5 / 7.2 / 9.6 / 23 / 46 us with the tree and
+9.7 / 11.4 / 14.5 / 56 / 105 us with numpy, so the tree is kept.
+
+coal pitfalls handled here (measured): a GJK-based ``DistanceResult`` that returned d <= 0 keeps that
+minimum in later calls unless cleared; the broadphase ``distance()`` default callback is not used
+(it returns the last pair evaluated); EPA on flat cores returns -DBL_MAX and NaN (see above).
+
+The engine reads only ``data.oMi`` and ``data.J``: ``computeJointJacobians(model, data, q)`` is all
+``evaluate_data`` needs. Placements fixed in a body frame are stored in its parent joint's frame.
 """
 
 from __future__ import annotations
@@ -52,8 +62,8 @@ from rt_core.robot_model import RobotModel
 from rt_core.ssv_model import SSV
 
 SELF, OBSTACLE = 0, 1
-#: a core distance at or below this (m) counts as intersecting cores (coal's GJK tolerance is 1e-6
-#: relative; EPA on flat cores returns -DBL_MAX and NaN normals, which this also catches)
+#: a core distance at or below this (m) counts as intersecting cores (EPA on flat cores returns
+#: -DBL_MAX and NaN normals, which this also catches)
 CORE_CONTACT_EPS = 1e-9
 _Z = np.array([0.0, 0.0, 1.0])
 #: the broadphase query is inflated by this much more (m), so that coal's collision tolerance can only
@@ -68,14 +78,14 @@ class PairDistances:
     """All evaluated pairs of one evaluation, as arrays (P pairs, nv tangent dimensions).
 
     Pairs are ordered: the model's self pairs first (in file order), then per active obstacle (in
-    the order obstacles were set) one pair per obstacle segment (in ``obstacle_segments`` order).
+    the order obstacles were last set) one pair per obstacle segment (in ``obstacle_segments`` order).
     ``first`` indexes ``segment_names``; ``second`` indexes ``segment_names`` for self pairs and
     ``obstacle_ids`` for obstacle pairs.
     """
 
-    kind: np.ndarray  # (P,) int8: SELF (0) or OBSTACLE (1)
-    first: np.ndarray  # (P,) int
-    second: np.ndarray  # (P,) int
+    kind: np.ndarray  # (P,) int8: SELF (0) or OBSTACLE (1); kind/first/second are read-only and
+    first: np.ndarray  # (P,) int                                shared between evaluations while
+    second: np.ndarray  # (P,) int                               the active set does not change
     d: np.ndarray  # (P,) signed distance (m)
     p1: np.ndarray  # (P, 3) witness point on the first body (world, m)
     p2: np.ndarray  # (P, 3) witness point on the second body or obstacle (world, m)
@@ -89,7 +99,7 @@ class PairDistances:
     bbl_points: np.ndarray  # (2, 3) BBL axis end points (world, m)
     obstacles_total: int
     obstacles_active: int  # obstacles that passed the BBL check
-    element_pairs: int  # narrow-phase calls made (segment pairs x element pairs, plus BBL checks)
+    element_pairs: int  # narrow-phase calls made (element pairs of all evaluated segment pairs)
 
     def __len__(self) -> int:
         return int(self.d.shape[0])
@@ -138,7 +148,7 @@ class _Block:
         self.e1 = np.array(e1 + [0], dtype=int)
         self.e2 = None if e2 is None else np.array(e2 + [0], dtype=int)
         self.c2 = c2
-        self.width = max(len(g) for g in groups)
+        self.width = max([1] + [len(g) for g in groups])
         self.pad = self.padded(self.width)
 
     def padded(self, width: int) -> np.ndarray:
@@ -236,12 +246,11 @@ class _Profile:
     """Stage times of the last evaluation (s), filled when ``DistanceEngine.profile`` is set."""
 
     robot: float = 0.0  # segment and element placements, BBL radius
-    cull: float = 0.0  # bounding-sphere and exact BBL checks
+    cull: float = 0.0  # the broadphase query of the inflated BBL
     narrow: float = 0.0  # coal calls of all element pairs
     witness: float = 0.0  # per-pair minima, witness points, normals
     gradient: float = 0.0  # Jacobian products and result assembly
     narrow_calls: int = 0
-    extra: dict = field(default_factory=dict)
 
 
 class DistanceEngine:
@@ -466,19 +475,19 @@ class DistanceEngine:
 
     # -- evaluation -----------------------------------------------------------------------------
     def evaluate(self, q: np.ndarray) -> PairDistances:
-        """Run kinematics (joint Jacobians and frame placements) for q (nq) and evaluate all pairs."""
+        """Run the kinematics (``computeJointJacobians``) for q (nq) and evaluate all pairs."""
         q = np.asarray(q, dtype=float)
         if q.shape != (self.model.nq,):
             raise ValueError(f"q must have shape ({self.model.nq},), got {q.shape}")
         if not np.all(np.isfinite(q)):
             raise ValueError(f"q must be finite, got non-finite entries at {np.flatnonzero(~np.isfinite(q)).tolist()}")
         pin.computeJointJacobians(self.model, self.data, q)
-        pin.updateFramePlacements(self.model, self.data)
         return self.evaluate_data(self.data)
 
     def evaluate_data(self, data: pin.Data) -> PairDistances:
-        """Evaluate all pairs from pinocchio data of this model on which computeJointJacobians has
-        been run for the current configuration (it fills data.oMi and data.J, which is all this reads)."""
+        """Evaluate all pairs from pinocchio data of this model (``robot.model``) on which
+        ``computeJointJacobians`` has been run for the current configuration: it fills data.oMi and
+        data.J, which is all this reads (the controller's IK data serves as it is)."""
         prof = self.profile
         t0 = time.perf_counter() if prof else 0.0
         if self._obs_dirty:
@@ -561,6 +570,8 @@ class DistanceEngine:
             second=np.concatenate([self._self_second, np.repeat(np.array(active_idx, dtype=int), no)]),
             mdiff=np.concatenate([self._self_mdiff] + [self._obs_mdiff] * len(active)),
         )
+        for a in (lay.kind, lay.first, lay.second):
+            a.setflags(write=False)
         self._last_layout = lay
         return lay
 
@@ -575,11 +586,14 @@ class DistanceEngine:
         best = lay.idx[lay.rows, np.argmin(dist[lay.idx], axis=1)]
         d = dist[best]
         sel = [lay.results[j] for j in best.tolist()]
-        p1 = np.array([r.getNearestPoint1() for r in sel])
-        n = np.array([r.normal for r in sel])
+        p1 = np.array([r.getNearestPoint1() for r in sel]).reshape(-1, 3)
+        n = np.array([r.normal for r in sel]).reshape(-1, 3)
         r1, r2 = lay.r1[best], lay.r2[best]
-        if not ok[best].all() or not np.abs(np.einsum("ij,ij->i", n, n) - 1.0).max() < 1e-6:
-            bad = ~ok[best] | ~(np.abs(np.einsum("ij,ij->i", n, n) - 1.0) < 1e-6)
+        # coal's normal is unit whenever the cores are apart by more than CORE_CONTACT_EPS (ok); NaN
+        # or zero normals (EPA on flat cores, crossing capsules) only come with intersecting cores
+        ok_best = ok[best]
+        if not ok_best.all() or not math.isfinite(float(n.sum())):
+            bad = ~ok_best | ~np.isfinite(n).all(axis=1)
             self._fallback(np.flatnonzero(bad), best, lay, p1, n, r1, r2)
         p2 = p1 + d[:, None] * n
         # coal pitfall (measured): after a call that returned d <= 0, a GJK-based result keeps that

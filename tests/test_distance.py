@@ -417,3 +417,28 @@ def test_evaluate_data_matches_evaluate(lola):
     assert a.obstacles_active > 0
     assert a.grad.shape == (len(a), lola.model.nv)
     assert len(a.labels()) == len(a)
+
+
+def test_results_follow_the_robot_after_penetration(lola):
+    """Regression: coal's GJK results keep a negative minimum unless cleared. The same triangle pair
+    evaluated penetrating, then apart, then penetrating again must follow the reference each time."""
+    a = SSV("triangle", P([0, 0, 0], [0.3, 0, 0], [0, 0.3, 0]), 0.03)
+    b = SSV("triangle", P([0.1, 0.1, 0.02], [0.4, 0.1, 0.02], [0.1, 0.4, 0.05]), 0.02)
+    eng = DistanceEngine(two_segment_robot(lola, [a], [a]), obstacle_activation=100.0)
+    eng.set_obstacle("b", [b])
+    for z in (0.0, 0.5, 0.01, 1.0, -0.02, 0.3):
+        M = pin.SE3(np.eye(3), np.array([0.0, 0.0, z]))
+        res = eng.evaluate(base_pose_q(lola, M))
+        check_pair(res, 1, [world(a, M)], [b])
+
+
+def test_model_without_self_pairs(lola):
+    ssv = SSVModel(segments={"torso": Segment("torso", (SSV("point", P([0, 0, 0]), 0.1),))}, self_pairs=(),
+                   obstacle_segments=("torso",), bbl=BoundingLine("torso", P([0, 0, -1], [0, 0, 1])))
+    eng = DistanceEngine(RobotModel(model=lola.model, ssv=ssv, mjcf_path=lola.mjcf_path))
+    q = base_pose_q(lola, pin.SE3.Identity())
+    res = eng.evaluate(q)
+    assert len(res) == 0 and res.p1.shape == (0, 3) and res.grad.shape == (0, lola.model.nv)
+    eng.set_obstacle("o", [SSV("point", P([0.3, 0, 0]), 0.1)])
+    res = eng.evaluate(q)
+    assert len(res) == 1 and res.d[0] == pytest.approx(0.1, abs=1e-15)
