@@ -1,0 +1,60 @@
+"""Walking in MuJoCo physics through the whole controller, judged by the simulator's ground truth."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from deploy.lockstep import LockstepRun, RunOptions
+from deploy.report import build_report
+from rt_core.robot_model import RobotModel
+from rt_core.scenario import load_scenario
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return RobotModel.load()
+
+
+def _scenario(**walk):
+    s = load_scenario("flat")
+    return dataclasses.replace(s, walk=dataclasses.replace(s.walk, **walk))
+
+
+def test_short_walk_does_not_fall_and_lands_on_its_footholds(robot, tmp_path):
+    rec = tmp_path / "walk.mcap"
+    run = LockstepRun(RunOptions(_scenario(steps=4), record=rec, stand_after=1.0), robot)
+    summary = run.run()
+    assert not summary.fell
+    report = build_report(rec)
+    w = report["walking"]
+    assert w["steps_planned"] == 5  # 4 steps and the closing step
+    assert w["steps_completed"] == 5
+    assert w["touchdown_error_m"]["max"] < 0.02
+    assert report["collisions"]["self_contacts"] == 0
+    assert report["success"]
+    # the true touchdowns, straight from the simulator, against the planned footholds
+    steps = [s for s in run.planner.pattern.sequence.steps if s.swing is not None]
+    for s in steps:
+        td = min((td for td in summary.touchdowns if td.side == s.swing), key=lambda td: abs(td.t_contact - s.t_touchdown))
+        assert abs(td.t_contact - s.t_touchdown) < 0.1
+        assert np.hypot(td.position[0] - s.swing_to.x, td.position[1] - s.swing_to.y) < 0.02
+    assert run.host.truth.min_torso_height > 0.8 * run.q0[2]
+
+
+def test_turning_walk_in_physics(robot):
+    run = LockstepRun(RunOptions(_scenario(steps=3, turn_per_step_deg=10.0), stand_after=0.5), robot)
+    summary = run.run()
+    assert not summary.fell
+    yaws = [td.yaw for td in summary.touchdowns]
+    assert max(yaws) == pytest.approx(np.radians(30.0), abs=0.03)
+
+
+def test_lockstep_is_deterministic(robot):
+    def trajectory():
+        run = LockstepRun(RunOptions(_scenario(steps=1), duration=1.4), robot)
+        run.run()
+        return run.host.sim.data.qpos.copy(), run.host.sim.data.qvel.copy()
+
+    (q1, v1), (q2, v2) = trajectory(), trajectory()
+    assert np.array_equal(q1, q2) and np.array_equal(v1, v2)
