@@ -402,7 +402,6 @@ class BlockReader:
         self.counter = 0  # counter of the record in ``record`` (0: none yet)
         self.stale = 0
         self.failed_reads = 0  # reads that found no consistent copy (writer stuck mid-write)
-        self.retries = 0  # total seqlock retries (contention)
 
     def refresh(self) -> bool:
         """Fetch the newest record; True if its counter differs from the delivered one."""
@@ -940,10 +939,12 @@ def _latency_writer(run_id: str, count: int, period_s: float, ready: "mp.synchro
 
 def measure_one_way_latency(count: int = 1000, period: float = DEFAULT_PERIOD_S,
                             timeout_s: float = 1.0) -> list[float]:
-    """One-way bus latency, s: a writer process publishes, this process is woken by the FIFO.
+    """One-way bus latency, s: a writer process publishes ``count`` states, this process is woken by the FIFO.
 
     Each value is ``t_read - publish_ns``: from just before the writer's seqlock write to the
     moment this process holds a consistent copy after its FIFO wake-up (both CLOCK_MONOTONIC).
+    A state overwritten before this side woke up is not seen (free-running semantics: the reader
+    gets the newest), so the list can be shorter than ``count``.
     """
     if count < 1 or not period > 0:
         raise ValueError(f"count must be >= 1 and period > 0, got {count!r}, {period!r}")
@@ -958,7 +959,7 @@ def measure_one_way_latency(count: int = 1000, period: float = DEFAULT_PERIOD_S,
         proc.start()
         if not ready.wait(30.0):
             raise BusError("latency writer process did not start")
-        while len(lat) < count:
+        while ctl._reader.counter < count:
             if not ctl.wait_state(timeout_s=timeout_s):
                 break
             lat.append((time.monotonic_ns() - int(ctl.state["publish_ns"])) * 1e-9)
