@@ -36,7 +36,8 @@ AABB tree (built when obstacles change); one ``collide()`` of the inflated BBL c
 tree finds them, running coal's exact narrow phase on the tree's candidates. Measured against a
 vectorized numpy bounding-sphere test plus an exact coal distance per candidate (same answers):
 1 / 10 / 100 / 1000 / 3000 obstacles cost 7.5 / 7.2 / 9.6 / 23 / 46 us with the tree and
-9.7 / 11.4 / 14.5 / 56 / 105 us with numpy, so the tree is kept.
+9.7 / 11.4 / 14.5 / 56 / 105 us with numpy, so the tree is kept. For a handful of shapes
+(<= DIRECT_CULL_MAX_SHAPES) the tree's fixed cost dominates and the query collides with each shape.
 
 coal pitfalls handled here (measured): a GJK-based ``DistanceResult`` that returned d <= 0 keeps that
 minimum in later calls unless cleared; the broadphase ``distance()`` default callback is not used
@@ -69,6 +70,9 @@ _Z = np.array([0.0, 0.0, 1.0])
 #: the broadphase query is inflated by this much more (m), so that coal's collision tolerance can only
 #: add obstacles, never drop one whose distance to the BBL is just below the activation distance
 BROADPHASE_MARGIN = 1e-6
+#: up to this many obstacle shapes, the BBL query collides with each directly (1 shape: 1.1 us,
+#: 16: 7.2 us, 32: 12.8 us); above it the AABB tree is faster (9.5-10 us at 1-64 shapes, measured)
+DIRECT_CULL_MAX_SHAPES = 20
 #: coal's default (1e-6) leaves errors up to ~1e-7 m on nearly degenerate cores; 1e-9 is exact there
 GJK_TOLERANCE = 1e-9
 
@@ -379,6 +383,8 @@ class DistanceEngine:
         self._query_id = self._query_geom.id()
         self._callback = coal.CollisionCallBackDefault()
         self._callback.data.request.num_max_contacts = 1 << 30  # one contact per colliding shape pair
+        self._creq, self._cres = coal.CollisionRequest(), coal.CollisionResult()
+        self._direct: bool | None = None  # set when the obstacle set changes: test shapes one by one
         self._width = self._self.width
         self._self_pad = self._self.pad
         self._obs_dirty = False
@@ -463,7 +469,9 @@ class DistanceEngine:
         self._obs_ids = tuple(self._obstacles)
         for i, o in enumerate(self._obs_order):
             o.index = i
-        if self._tree_dirty:
+        n_shapes = sum(len(o.objects) for o in self._obs_order)
+        self._direct = True if n_shapes <= DIRECT_CULL_MAX_SHAPES else None
+        if self._tree_dirty and not self._direct:
             self._tree.setup()
             self._tree_dirty = False
         self._width = max([self._self.width] + [o.block.width for o in self._obs_order])
@@ -518,13 +526,22 @@ class DistanceEngine:
             self._query_geom.computeLocalAABB()
             self._query.setTransform(self._bbl_tf)
             self._query.computeAABB()
-            cb = self._callback
-            cb.init()
-            self._tree.collide(self._query, cb)
-            if cb.data.result.numContacts():
-                owner, qid = self._owner, self._query_id
-                hit = {owner[(c.o2 if c.o1.id() == qid else c.o1).id()] for c in cb.data.result.getContacts()}
-                active = sorted(hit, key=lambda o: o.index)
+            if self._direct is not None:  # few shapes: one exact collide() each beats the tree
+                creq, cres, query, collide = self._creq, self._cres, self._query, coal.collide
+                for ob in self._obs_order:
+                    for obj in ob.objects:
+                        cres.clear()
+                        if collide(query, obj, creq, cres):
+                            active.append(ob)
+                            break
+            else:
+                cb = self._callback
+                cb.init()
+                self._tree.collide(self._query, cb)
+                if cb.data.result.numContacts():
+                    owner, qid = self._owner, self._query_id
+                    hit = {owner[(c.o2 if c.o1.id() == qid else c.o1).id()] for c in cb.data.result.getContacts()}
+                    active = sorted(hit, key=lambda o: o.index)
         active_idx = [o.index for o in active]
         t2 = time.perf_counter() if prof else 0.0
 

@@ -273,12 +273,14 @@ def set_distance(A: list[SSV], B: list[SSV]) -> float:
     return min(core_closest_points(a.points, b.points)[0] - a.radius - b.radius for a in A for b in B)
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_bbl_check_never_drops_a_pair_within_activation(lola, seed):
+@pytest.mark.parametrize("seed,count", [(s, 40) for s in range(5)] + [(s, 7) for s in range(5, 9)])
+def test_bbl_check_never_drops_a_pair_within_activation(lola, seed, count):
+    """41 obstacles use the broadphase tree, 8 (at most 15 shapes) the direct collide() per shape."""
     rng = np.random.default_rng(seed)
     eng = DistanceEngine(lola, obstacle_activation=0.15)
     q = random_configuration(lola, rng)
-    obstacles = {f"o{i}": random_obstacle(rng, 1.2) for i in range(40)}
+    obstacles = {f"o{i}": random_obstacle(rng, 1.2 if count > 10 else 0.9) for i in range(count)}
+    obstacles["far"] = [SSV("point", P([3.0, 3.0, 0.5]), 0.2)]  # always skipped
     for oid, ssvs in obstacles.items():
         eng.set_obstacle(oid, ssvs)
     res = eng.evaluate(q)
@@ -311,7 +313,7 @@ def test_bbl_check_never_drops_a_pair_within_activation(lola, seed):
         # exactly the obstacles within the activation distance of the BBL are active
         assert ((lola.ssv.obstacle_segments[0], oid) in got) == (d_bbl < eng.activation)
     assert 0 < res.obstacles_active < len(obstacles)  # the check both keeps and skips obstacles
-    assert n_near > 0 or seed > 2
+    assert n_near > 0
 
     # self pairs: every one evaluated, each the minimum over its elements
     assert res.n_self == len(lola.ssv.self_pairs)
@@ -442,3 +444,33 @@ def test_model_without_self_pairs(lola):
     eng.set_obstacle("o", [SSV("point", P([0.3, 0, 0]), 0.1)])
     res = eng.evaluate(q)
     assert len(res) == 1 and res.d[0] == pytest.approx(0.1, abs=1e-15)
+
+
+def test_bench_scene_and_output(lola):
+    """``lola bench distance``: standing pose with flat feet on the floor, the Exp. 1 line 0.05 m in
+    front of the toes (and so active), and the JSON fields the contract names."""
+    from deploy import bench_distance as bench
+
+    q = bench.standing_configuration(lola)
+    data = lola.model.createData()
+    pin.framesForwardKinematics(lola.model, data, q)
+    for side in ("r", "l"):
+        M = data.oMf[lola.frame_id(f"{side}_sole")]
+        assert M.translation[2] == pytest.approx(0.0, abs=1e-12)
+        np.testing.assert_allclose(M.rotation, np.eye(3), atol=1e-12)
+    assert q[lola.joint_q_index("r_knee")] == pytest.approx(0.4) and q[lola.joint_q_index("l_knee")] == pytest.approx(-0.4)
+    assert np.all(q[7:] >= lola.joint_lower) and np.all(q[7:] <= lola.joint_upper)
+    (line,) = bench.exp1_obstacle(lola, q)
+    assert line.radius == 0.10 and np.all(line.points[:, 2] == 0.07)
+    toes = max(float(np.max((s.points @ data.oMf[lola.frame_id(seg)].rotation.T
+                             + data.oMf[lola.frame_id(seg)].translation)[:, 0])) + s.radius
+               for seg in ("r_foot", "r_toe", "l_foot", "l_toe") for s in lola.ssv.segments[seg].ssvs)
+    assert line.points[0, 0] - line.radius - toes == pytest.approx(0.05, abs=1e-12)
+    out = bench.run(evals=3, keep_gc=True, counts=(0, 1, 10))
+    assert [r["obstacles"] for r in out["results"]] == [0, 1, 10]
+    for r in out["results"]:
+        assert {"obstacles", "median_us", "p99_us", "max_us", "active_pairs"} <= set(r)
+    one = out["results"][1]
+    assert one["active_obstacles"] == 1 and one["active_pairs"] == len(lola.ssv.self_pairs) + 8
+    assert 0.05 <= one["min_obstacle_distance_m"] < 0.06
+    assert {"cpu", "cores"} <= set(out["machine"])
