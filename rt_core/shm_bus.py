@@ -642,13 +642,13 @@ def new_run_id() -> str:
     return f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
 
 
-def _check_run_id(run_id: str) -> None:
+def check_run_id(run_id: str) -> None:
     if not isinstance(run_id, str) or not _RUN_ID.fullmatch(run_id) or run_id.startswith("."):
         raise ValueError(f"run id must be 1-48 characters of [A-Za-z0-9_.-] not starting with '.', got {run_id!r}")
 
 
 def segment_path(run_id: str, shm_dir: Path | str = DEFAULT_SHM_DIR) -> Path:
-    _check_run_id(run_id)
+    check_run_id(run_id)
     return Path(shm_dir) / f"lola-bus-{run_id}"
 
 
