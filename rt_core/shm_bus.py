@@ -398,6 +398,7 @@ class BlockReader:
     def __init__(self, fetch: Callable[[np.ndarray], int], dtype: np.dtype) -> None:
         self.record, self._bytes = new_record(dtype)
         self._scratch, self._scratch_bytes = new_record(dtype)
+        self._scratch_counter = self._scratch["counter"]  # 0-d view, read every cycle
         self._fetch = fetch
         self.counter = 0  # counter of the record in ``record`` (0: none yet)
         self.stale = 0
@@ -410,7 +411,7 @@ class BlockReader:
             if seq < 0:
                 self.failed_reads += 1
             return False
-        counter = int(self._scratch["counter"])
+        counter = int(self._scratch_counter)
         if counter == self.counter:
             return False
         self._bytes[:] = self._scratch_bytes
@@ -499,6 +500,7 @@ class SimSide:
         self._block = SeqlockBlock(bus._mm, bus.layout.state_offset, bus.layout.state_dtype, bus._fence)
         self._cmd_block = SeqlockBlock(bus._mm, bus.layout.command_offset, bus.layout.command_dtype, bus._fence)
         self.state, self._state_bytes = new_record(bus.layout.state_dtype)
+        self._stamp_counter, self._stamp_time = self.state["counter"], self.state["publish_ns"]
         self._reader = BlockReader(self._cmd_block.read_into, bus.layout.command_dtype)
         self._wake_peer = _Fifo(bus.fifo_to_ctrl)
         self._woken = _Fifo(bus.fifo_to_sim)
@@ -528,8 +530,8 @@ class SimSide:
         Returns the new state counter.
         """
         self._counter += 1
-        self.state["counter"] = self._counter
-        self.state["publish_ns"] = time.monotonic_ns()
+        self._stamp_counter[()] = self._counter
+        self._stamp_time[()] = time.monotonic_ns()
         if self._lockstep:
             self.state["status"] |= STATUS_LOCKSTEP
         self._block.write(self._state_bytes)
@@ -577,6 +579,7 @@ class ControllerSide:
         self._block = SeqlockBlock(bus._mm, bus.layout.command_offset, bus.layout.command_dtype, bus._fence)
         self._state_block = SeqlockBlock(bus._mm, bus.layout.state_offset, bus.layout.state_dtype, bus._fence)
         self.command, self._command_bytes = new_record(bus.layout.command_dtype)
+        self._stamp = (self.command["counter"], self.command["state_counter"], self.command["heartbeat"])
         self._reader = BlockReader(self._state_block.read_into, bus.layout.state_dtype)
         self._wake_peer = _Fifo(bus.fifo_to_sim)
         self._woken = _Fifo(bus.fifo_to_ctrl)
@@ -615,9 +618,10 @@ class ControllerSide:
     def publish_command(self, wake: bool = True) -> int:
         """Stamp and publish ``command``, wake the simhost; return the command counter."""
         self._counter += 1
-        self.command["counter"] = self._counter
-        self.command["state_counter"] = self._reader.counter
-        self.command["heartbeat"] = time.monotonic_ns()
+        counter, answered, heartbeat = self._stamp
+        counter[()] = self._counter
+        answered[()] = self._reader.counter
+        heartbeat[()] = time.monotonic_ns()
         self._block.write(self._command_bytes)
         if wake:
             self._wake_peer.signal()
