@@ -286,7 +286,7 @@ class StepPlan:
             rows = cm[ax]
             if not isinstance(rows, list) or not 2 <= len(rows) <= MAX_COM_SAMPLES:
                 raise ValueError(f"com.{ax}: must be a list of 2..{MAX_COM_SAMPLES} knot states")
-            axes[ax] = np.array([_floats(r, f"com.{ax}[{i}]", 3) for i, r in enumerate(rows)])
+            axes[ax] = _float_rows(rows, f"com.{ax}", 3)
         if len(axes["x"]) != len(axes["y"]):
             raise ValueError(f"com.y: has {len(axes['y'])} knot states, com.x has {len(axes['x'])}")
         zm = _map(m["zmp_ref"], "zmp_ref", ("from", "to", "t_blend_end"))
@@ -353,6 +353,24 @@ def _floats(v: object, name: str, length: int | None, min_len: int = 0, max_len:
     if max_len is not None and len(v) > max_len:
         raise ValueError(f"{name}: must have at most {max_len} entries, got {len(v)}")
     return [_float(x, f"{name}[{i}]") for i, x in enumerate(v)]
+
+
+def _float_rows(rows: list, name: str, width: int) -> np.ndarray:
+    """A list of ``width``-number lists as an (n, width) array, validated like ``_floats`` per row.
+
+    The common case (every entry an int or float, all finite) is checked with numpy in one go:
+    the CoM knots of a plan are 1,500 numbers and the plan is decoded next to a 2 ms loop. Any
+    other input falls back to the per-row check, which names the offending entry.
+    """
+    try:
+        arr = np.array(rows, dtype=float)
+        ok = arr.shape == (len(rows), width) and bool(np.all(np.isfinite(arr))) and not any(
+            type(x) is bool for r in rows for x in r)
+    except (TypeError, ValueError):
+        ok = False
+    if ok:
+        return arr
+    return np.array([_floats(r, f"{name}[{i}]", width) for i, r in enumerate(rows)])
 
 
 def _register() -> None:
