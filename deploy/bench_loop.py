@@ -290,7 +290,8 @@ def format_text(res: dict[str, Any]) -> str:
                      f"gc_frozen {rt['gc_frozen']} dma_latency {rt['dma_latency_us']} slack {rt['timer_slack_ns']} ns"
                      + (f"; warnings: {'; '.join(rt['warnings'])}" if rt["warnings"] else ""))
         lines.append(f"     cycles {r['cycles']}, deadline misses {r['deadline_misses']} ({r['overruns']} overruns), "
-                     f"spin {r['spin_fraction'] * 100:.1f} % of the time"
+                     f"spin {r['spin_fraction'] * 100:.1f} % of the time, {r['preemptions']} preemptions, "
+                     f"steal {r['steal_ms']:.0f} ms"
                      + (f", work reps {r['work_reps']}" if "work_reps" in r else ""))
         lines.append(f"     wake latency  {_pct(r['wake_latency_us'])}")
         lines.append(f"     period        {_pct(r['period_us'])}")

@@ -34,6 +34,7 @@ import ctypes.util
 import gc
 import math
 import os
+import resource
 import struct
 import time
 import warnings
@@ -439,15 +440,35 @@ class PeriodicLoop:
 # ---------------------------------------------------------------------------------------------
 
 
+def _steal_ticks(cpus: Sequence[int]) -> int:
+    """Sum of the steal column of /proc/stat for ``cpus`` (clock ticks), -1 if unreadable."""
+    try:
+        with open("/proc/stat") as f:
+            rows = {ln.split()[0]: ln.split() for ln in f if ln.startswith("cpu")}
+        return sum(int(rows[f"cpu{c}"][8]) for c in cpus)
+    except (OSError, KeyError, IndexError, ValueError):
+        return -1
+
+
 @dataclass
 class LoopReport:
-    """A measured loop: its statistics and the real-time settings it ran under."""
+    """A measured loop: its statistics, the real-time settings it ran under, and who took the CPU.
+
+    ``preemptions`` counts involuntary context switches of this process during the run (the
+    guest kernel gave the CPU to someone else); ``voluntary_switches`` is about one per cycle (the
+    sleep). ``steal_ms`` is the hypervisor's steal time on the loop's CPUs, as far as the guest
+    is told; a stall that shows in neither was the host's or the hardware's.
+    """
 
     stats: LoopStats
     realtime: dict[str, Any]
+    preemptions: int = 0
+    voluntary_switches: int = 0
+    steal_ms: float = math.nan
 
     def as_dict(self) -> dict[str, Any]:
-        return {"realtime": self.realtime, **self.stats.as_dict()}
+        return {"realtime": self.realtime, **self.stats.as_dict(), "preemptions": self.preemptions,
+                "voluntary_switches": self.voluntary_switches, "steal_ms": self.steal_ms}
 
 
 def measure_loop(cycle_fn: CycleFn | None, period_s: float, duration_s: float, *,
@@ -467,7 +488,13 @@ def measure_loop(cycle_fn: CycleFn | None, period_s: float, duration_s: float, *
                 cycle_fn, cycles=warmup_cycles)
         cap = max(16, int(duration_s / period_s) + 16)
         loop = PeriodicLoop(period_s, stages=stages, spin_s=spin_s, capacity=cap)
+        cpus = settings.cpus or tuple(sorted(os.sched_getaffinity(0)))
+        ru0, steal0 = resource.getrusage(resource.RUSAGE_SELF), _steal_ticks(cpus)
         stats = loop.run(cycle_fn, duration_s=duration_s)
-        return LoopReport(stats=stats, realtime=settings.as_dict())
+        ru1, steal1 = resource.getrusage(resource.RUSAGE_SELF), _steal_ticks(cpus)
+        tick = os.sysconf("SC_CLK_TCK")
+        return LoopReport(stats=stats, realtime=settings.as_dict(), preemptions=ru1.ru_nivcsw - ru0.ru_nivcsw,
+                          voluntary_switches=ru1.ru_nvcsw - ru0.ru_nvcsw,
+                          steal_ms=(steal1 - steal0) * 1e3 / tick if steal0 >= 0 and steal1 >= 0 else math.nan)
     finally:
         settings.restore()
