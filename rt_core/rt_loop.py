@@ -348,6 +348,8 @@ class PeriodicLoop:
         self.spin_ns_ring = np.zeros(capacity, np.int64)
         self.missed = np.zeros(capacity, np.int32)
         self.stage_ns = np.zeros((capacity, max(1, len(stages))), np.int64)
+        for a in (self.deadline_ns, self.wake_ns, self.end_ns, self.spin_ns_ring, self.missed, self.stage_ns):
+            a.fill(0)  # touch every page now: np.zeros maps lazily, first writes in the loop would fault
         self._stage_index = {s: i for i, s in enumerate(stages)}
         self.cycles = 0
         self.deadline_misses = 0

@@ -911,7 +911,12 @@ class ShmBus:
                     pass
             _live_creators.discard(self)
         self._header = None  # type: ignore[assignment]
-        self._mm.close()
+        try:
+            self._mm.close()
+        except BufferError:
+            # a view is still referenced (close() ran from the SIGTERM handler while a frame held
+            # one); the files are already unlinked, the mapping goes when the view does
+            pass
 
     def __enter__(self) -> "ShmBus":
         return self
