@@ -16,8 +16,8 @@ from pathlib import Path
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", nargs="?", default="flat", help="scenario file or built-in name (flat, exp1, exp2)")
-    p.add_argument("--mode", choices=("realtime", "lockstep"), default="lockstep",
-                   help="lockstep: deterministic, one process; realtime: the process group on the wall clock")
+    p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime",
+                   help="realtime: the process group on the wall clock; lockstep: deterministic, one process")
     p.add_argument("--duration", type=float, default=None, help="run length in s (default: the walk plus 2 s)")
     p.add_argument("--record", type=Path, default=None, help="MCAP file to write (default: runs/<scenario>-<time>.mcap)")
     p.add_argument("--no-rca", action="store_true", help="switch the reactive collision avoidance off")
@@ -25,6 +25,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument("--viewer", action="store_true", help="open MuJoCo's viewer (needs a display)")
     p.add_argument("--video", type=Path, default=None, help="render the run offscreen to this MP4 file")
+    p.add_argument("--group", action="store_true",
+                   help="lockstep mode: run the process group (as in realtime mode) instead of one process")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -42,22 +44,47 @@ def run(args: argparse.Namespace) -> int:
         if flag:
             print(f"lola launch: {what} is not available yet in this version", file=sys.stderr)
             return 2
-    if args.mode == "realtime":
-        print("lola launch: --mode realtime (the process group) is not available yet; use --mode lockstep",
-              file=sys.stderr)
-        return 2
     record = args.record or Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
     record.parent.mkdir(parents=True, exist_ok=True)
 
-    from deploy.lockstep import LockstepRun, RunOptions
     from deploy.report import build_report, format_text
 
-    opts = RunOptions(scenario, duration=args.duration, record=record, rca=not args.no_rca, ssta=not args.no_ssta)
-    summary = LockstepRun(opts).run()
+    if args.mode == "lockstep" and not args.group:
+        from deploy.lockstep import LockstepRun, RunOptions
+
+        opts = RunOptions(scenario, duration=args.duration, record=record, rca=not args.no_rca, ssta=not args.no_ssta)
+        summary = LockstepRun(opts).run()
+        where = f"{summary.cycles} cycles in {summary.wall_time:.1f} s wall time, one process"
+    else:
+        code, where = _run_group(args, scenario, record)
+        if code != 0:
+            return code
     report = build_report(record)
     if args.json:
         print(json.dumps(report, indent=2))
     else:
         print(format_text(report))
-        print(f"  recorded    {record} ({summary.cycles} cycles in {summary.wall_time:.1f} s wall time)")
+        print(f"  recorded    {record} ({where})")
     return 0
+
+
+def _run_group(args: argparse.Namespace, scenario, record: Path) -> tuple[int, str]:
+    """The process group; returns (exit status, a note) and prints what failed."""
+    from deploy.launch import LaunchOptions, Launcher
+    from deploy.lockstep import machine_name
+    from planner.service import StepPlanner, walk_command_from_spec
+
+    planner = StepPlanner(walk_command_from_spec(scenario.walk))
+    seq = planner.pattern.sequence
+    duration = args.duration if args.duration is not None else seq[-1].t_end + 2.0
+    launcher = Launcher(LaunchOptions(
+        scenario=args.scenario, scenario_name=scenario.name, mode=args.mode, duration=duration, record=record,
+        rca=not args.no_rca, ssta=not args.no_ssta,
+        steps_planned=sum(1 for s in seq.steps if s.swing is not None), machine=machine_name()))
+    t0 = time.monotonic()
+    code = launcher.run()
+    if code != 0:
+        print(f"lola launch: {launcher.failure}", file=sys.stderr)
+        return code, ""
+    note = "interrupted, " if launcher.interrupted else ""
+    return 0, f"{note}process group, {time.monotonic() - t0:.1f} s wall time"

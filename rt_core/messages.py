@@ -54,6 +54,8 @@ KEY_TRUTH = "lola/sim/truth"
 KEY_EVENTS = "lola/sim/events"
 KEY_PLAN_STATS = "lola/plan/stats"
 KEY_RUN_INFO = "lola/run/info"
+KEY_START = "lola/sys/start"
+KEY_STOP = "lola/sys/stop"
 KEY_ALL = "lola/**"
 _SYS_KINDS = ("heartbeat", "status", "rejected")
 
@@ -98,6 +100,8 @@ MAX_BYTES: dict[str, int] = {
     "status": 256 * 1024,
     "rejected": 16 * 1024,
     "sim_event": 16 * 1024,
+    "start": 4 * 1024,
+    "stop": 4 * 1024,
     "plan_stats": 4 * 1024,
     "run_info": 256 * 1024,
 }
@@ -863,6 +867,25 @@ SCHEMAS: dict[str, Schema] = {
             }),
             "launcher", "recorder, report",
             "What was run; written once at the start.",
+        ),
+        Schema(
+            "start", 1, KEY_START,
+            _envelope("start", {
+                "t0_wall": Field(Float(0.0, 1.0e11), "s", "wall-clock time (Unix epoch) of group time 0"),
+                "mode": Field(Str(choices=("lockstep", "realtime"))),
+                "duration": Field(Float(0.0, 1.0e6, lo_open=True), "s", "planned run length"),
+            }),
+            "launcher", "every process",
+            "Start of the run: every process counts group time from t0_wall. Repeated until every "
+            "process reports running; idempotent.",
+        ),
+        Schema(
+            "stop", 1, KEY_STOP,
+            _envelope("stop", {
+                "reason": Field(Str(MAX_DETAIL_LEN, allow_empty=True), doc="why the group stops"),
+            }),
+            "launcher", "every process",
+            "Stop now: finish the current cycle, report stopped, exit.",
         ),
         Schema(
             "heartbeat", 1, "lola/sys/heartbeat/*",

@@ -1,0 +1,74 @@
+"""The planner process: ``python -m planner.main --run-dir D --scenario S``.
+
+Answers the controller's ``lola/plan/request`` (step index, CoM state at the boundary) with the
+step's plan on ``lola/plan/step`` and its timing on ``lola/plan/stats``; keeps the newest obstacle
+set from ``lola/env/obstacles`` for SSTA (when the planner supports it). It polls its ring
+channels every millisecond: a plan is ready within a few ms of the request (budget 20 ms).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+import traceback
+from pathlib import Path
+
+from deploy.group import GroupNode
+from planner.pattern import CoMState
+from planner.service import PLAN_BUDGET_S, StepPlanner, walk_command_from_spec
+from rt_core import messages as msgs
+from rt_core.scenario import load_scenario
+
+log = logging.getLogger("lola.planner")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="planner", description=__doc__.splitlines()[0])
+    p.add_argument("--run-dir", type=Path, required=True)
+    p.add_argument("--scenario", default="flat")
+    p.add_argument("--no-ssta", action="store_true")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s planner %(levelname)s %(message)s")
+    node = GroupNode("planner", args.run_dir)
+    try:
+        scenario = load_scenario(args.scenario)
+        planner = StepPlanner(walk_command_from_spec(scenario.walk))
+        requests = node.subscribe(msgs.KEY_PLAN_REQUEST, 16)
+        obstacles = node.subscribe(msgs.KEY_OBSTACLES, 4)
+        node.status("ready")
+        if node.wait_start() is None:
+            node.close()
+            return 0
+        node.status("running")
+        while not node.stop_requested:
+            snaps = node.receive(obstacles, msgs.KEY_OBSTACLES)
+            if snaps and hasattr(planner, "set_obstacles") and not args.no_ssta:
+                planner.set_obstacles(msgs.obstacle_ssvs(snaps[-1]))
+            for req in node.receive(requests, msgs.KEY_PLAN_REQUEST):
+                i = int(req["step_index"])
+                if not 0 <= i < planner.n_plans:
+                    node.rejections.add(msgs.MessageError("out_of_range", f"step_index {i} not in [0, {planner.n_plans})"),
+                                        msgs.KEY_PLAN_REQUEST)
+                    continue
+                com = req["com"]
+                state = None if i == 0 else CoMState.from_vectors(com["pos"], com["vel"], com["acc"])
+                res = planner.plan(i, state)
+                t = node.now()
+                node.publish(msgs.KEY_PLAN_STEP, res.plan.to_msg(stamp=t))
+                latency = max(0.0, t - float(req["t"]))
+                node.publish(msgs.KEY_PLAN_STATS, msgs.message("plan_stats", t, step_index=i, plan_time=res.plan_time,
+                                                               latency=latency, late=latency > PLAN_BUDGET_S))
+            node.tick()
+            time.sleep(0.001)
+    except Exception as exc:
+        traceback.print_exc()
+        node.close("failed", f"{type(exc).__name__}: {exc}")
+        return 1
+    node.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,187 @@
+"""The simulator host process: ``python -m simhost.main --run-dir D --run-id ID --scenario S --mode M``.
+
+It creates the actuator bus (shared memory), emulates the robot in MuJoCo and publishes ground
+truth on zenoh. Real objects arrive as ``lola/world/objects`` snapshots (the perception stub plays
+the scenario's timeline) and are placed in the obstacle pool.
+
+- realtime: the physics advances one control cycle (2 ms) per period of its own periodic loop,
+  with the newest command on the bus; the state is published after every cycle;
+- lockstep: state k is published, the host waits for the command that answers it, steps, and
+  publishes state k + 1: simulation time then runs as fast as the controller answers.
+
+Watchdog (a dead or stalled controller): after ``--hold-after`` cycles without a new command the
+servos hold their last targets (MODE_HOLD), which is what Lola's servo amplifiers do; the robot
+stands still in its last posture. Truth (10 Hz) and events go to ``lola/sim/truth`` and
+``lola/sim/events``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+import traceback
+
+import numpy as np
+
+from deploy.group import GroupNode
+from perception_stub.objects import RealObject
+from rt_core import messages as msgs
+from rt_core.posture import standing_configuration
+from rt_core.robot_model import RobotModel
+from rt_core.rt_loop import PeriodicLoop
+from rt_core.scenario import load_scenario
+from rt_core.shm_bus import MODE_HOLD, STATUS_FALLEN, STATUS_RUNNING, STATUS_SERVO_ON, ShmBus
+from simhost.host import SimHost
+
+log = logging.getLogger("lola.simhost")
+DT = 0.002
+TRUTH_EVERY = 50  # cycles
+
+
+class SimProcess:
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        self.node = GroupNode("simhost", args.run_dir)
+        scenario = load_scenario(args.scenario)
+        robot = RobotModel.load()
+        self.q0 = standing_configuration(robot, com_height=args.com_height, width=scenario.walk.step_width)
+        self.host = SimHost(self.q0, known_objects=tuple(scenario.objects))
+        self.bus = ShmBus.create(args.run_id, lockstep=args.mode == "lockstep", period_s=DT)
+        self.side = self.bus.sim_side()
+        self.objects_sub = self.node.subscribe(msgs.KEY_WORLD_OBJECTS, 16)
+        self._events_done = 0
+        self._cycle = 0
+        self._last_truth: dict | None = None
+        self._fill_state()
+        self.side.publish_state()
+
+    # -- state and command ------------------------------------------------------------------------
+    def _fill_state(self) -> None:
+        s = self.host.sensors()
+        st = self.side.state
+        st["sim_time"] = self.host.time
+        st["q"][:] = s.q
+        st["qd"][:] = s.qd
+        st["foot_ft"][0] = s.ft["r"]
+        st["foot_ft"][1] = s.ft["l"]
+        st["imu_quat"][:] = s.imu_quat
+        st["gyro"][:] = s.gyro
+        st["accel"][:] = s.accel
+        status = STATUS_RUNNING | STATUS_SERVO_ON
+        if self.host.truth.fell:
+            status |= STATUS_FALLEN
+        st["status"] = status
+
+    def _step(self) -> None:
+        fresh = self.side.read_command()
+        cmd = self.side.command
+        if int(cmd["counter"]) == 0:  # no command yet: hold the initial posture
+            q, qd, mode = self.q0[7:], np.zeros(24), MODE_HOLD
+        elif not fresh and self.side.command_stale >= self.args.hold_after:
+            q, qd, mode = cmd["q_ref"], np.zeros(24), MODE_HOLD
+        else:
+            q, qd, mode = cmd["q_ref"], cmd["qd_ref"], int(cmd["mode"])
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+            q, qd, mode = self.host.sim.target, np.zeros(24), MODE_HOLD
+        self._last_truth = self.host.step(np.array(q), np.array(qd), mode)
+        self._fill_state()
+        self.side.publish_state()
+        self._cycle += 1
+
+    # -- zenoh side ------------------------------------------------------------------------------
+    def _sync_objects(self) -> None:
+        snaps = self.node.receive(self.objects_sub, msgs.KEY_WORLD_OBJECTS)
+        if snaps:
+            t = self.node.now()
+            objs = [RealObject.from_message(o, t) for o in snaps[-1]["objects"]]
+            self.host.set_objects(objs)
+
+    def _publish_truth(self) -> None:
+        tr = self._last_truth
+        if tr is None:
+            return
+        tm = self.host.truth
+        t = self.host.time  # group time of the simulation (realtime: it tracks the wall clock)
+        ids = set(self.host.pool.placed)
+        contacts = [{"a": a, "b": b, "kind": "obstacle" if (a in ids or b in ids) else "self"}
+                    for a, b in tr["contacts"]]
+        clearance = min(tm.interval_min_clearance, msgs.NO_DISTANCE)
+        tm.interval_min_clearance = np.inf
+        self.node.publish(msgs.KEY_TRUTH, msgs.message("sim_truth", t, base={"pos": tr["base_pos"], "quat": tr["base_quat"]},
+                                                       contacts=contacts[: msgs.MAX_CONTACTS], clearance=clearance,
+                                                       fell=bool(tr["fell"])))
+        for ev in tm.events_log[self._events_done:]:
+            body = {k: v for k, v in ev.items() if k != "t"}
+            self.node.publish(msgs.KEY_EVENTS, msgs.message("sim_event", ev["t"], **body))
+        self._events_done = len(tm.events_log)
+
+    def _housekeeping(self) -> None:
+        self._sync_objects()
+        self._publish_truth()
+        self.node.tick()
+
+    # -- loops -------------------------------------------------------------------------------------
+    def run(self) -> int:
+        node = self.node
+        node.status("ready")
+        if node.wait_start() is None:
+            return 0
+        node.status("running")
+        if self.args.mode == "lockstep":
+            while not node.stop_requested:
+                if not self.side.wait_command(answering=self.side.state_counter, timeout_s=0.05):
+                    node.tick()
+                    continue
+                self._step()
+                if self._cycle % TRUTH_EVERY == 0:
+                    self._housekeeping()
+        else:
+            loop = PeriodicLoop(DT, stages=("step",), capacity=1024)
+            start = time.monotonic_ns() + int(max(0.0, -node.now()) * 1e9)
+
+            def cycle(ctx) -> None:
+                if node.stop_requested:
+                    loop.stop()
+                    return
+                self._step()
+                if self._cycle % TRUTH_EVERY == 0:
+                    self._housekeeping()
+
+            stats = loop.run(cycle, start_ns=start)
+            log.info("simhost loop: %d cycles, %d deadline misses", stats.cycles, stats.deadline_misses)
+        self._publish_truth()
+        return 0
+
+    def close(self, state: str = "stopped", detail: str = "") -> None:
+        try:
+            self.side.close()
+            self.bus.close()
+        finally:
+            self.node.close(state, detail)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="simhost", description=__doc__.splitlines()[0])
+    p.add_argument("--run-dir", required=True)
+    p.add_argument("--run-id", required=True)
+    p.add_argument("--scenario", default="flat")
+    p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
+    p.add_argument("--com-height", type=float, default=1.0)
+    p.add_argument("--hold-after", type=int, default=5, help="cycles without a new command before the servos hold")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s simhost %(levelname)s %(message)s")
+    proc = SimProcess(args)
+    try:
+        code = proc.run()
+    except Exception as exc:
+        traceback.print_exc()
+        proc.close("failed", f"{type(exc).__name__}: {exc}")
+        return 1
+    proc.close()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
