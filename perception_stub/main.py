@@ -1,0 +1,470 @@
+"""The perception process: plays a scenario's real objects on the bus and serves ``lola obstacle``.
+
+    python -m perception_stub.main --run-dir DIR --scenario NAME_OR_PATH [--rate HZ] [--latency S]
+                                   [--noise S] [--seed N] [--max-runtime N] [--start-timeout S]
+
+It is a member of the process group (``deploy.group.GroupNode``, role "perception"): it loads the
+scenario, reports ready, waits for the launcher's start message and then, until a stop,
+publishes two snapshots with ``source = "perception"``:
+
+- ``lola/world/objects``: the true geometry of every real object that exists now (the
+  scenario's, which appear, move and vanish at their times in group time, and those added at run
+  time), for the simulator host;
+- ``lola/env/obstacles``: the same objects as perception senses them (hand-made or fitted SSVs,
+  ``--latency`` late and with ``--noise``, see ``perception_stub.timeline``), plus the SSV-only
+  obstacles added at run time, for the controller and the planner.
+
+Both go out at ``--rate`` (10-30 Hz) and at once on a change: an appearance or vanishing (true or
+perceived), or a request that changed something. Between publications the process sleeps; it
+wakes every ``POLL_PERIOD`` to answer requests and to send its heartbeat, and exactly at the next
+appearance or vanishing. It is not a hard real-time process, and the 2-core machine it shares
+with the 2 ms controller and the simulator is why it sleeps rather than spins.
+
+Requests arrive on a zenoh queryable (``perception_stub.requests.KEY_REQUEST``) with a
+ring-channel handler that the loop polls: no callback does work on zenoh's threads, and a flood
+of requests loses the oldest ones instead of blocking zenoh. Every refused request is counted in
+the node's ``Rejections`` (channel ``lola/perception/request``), which the final status message
+carries to the run report.
+
+Group time: every ``t`` and ``stamp`` is group time (s since the start message's ``t0_wall``),
+the clock the scenario's appear_at and vanish_at count in.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from perception_stub.requests import (
+    KEY_REQUEST, MAX_RUNTIME_ITEMS, AddObject, AddSSV, Clear, ListItems, Remove, Reply, Request, encode_reply,
+    parse_request,
+)
+from perception_stub.ssv_fit import FitError
+from perception_stub.timeline import Timeline, TimelineError
+from rt_core import messages as msgs
+from rt_core.messages import MessageError
+from rt_core.scenario import ScenarioError, load_scenario
+from rt_core.ssv_model import SSV
+
+log = logging.getLogger("lola.perception")
+
+ROLE = "perception"
+SOURCE = "perception"
+DEFAULT_RATE = 20.0  #: Hz
+MIN_RATE, MAX_RATE = 10.0, 30.0  #: Hz, the architecture's band for perception
+MAX_LATENCY = 5.0  #: s; longer than a step or two makes no sense for a walking robot
+MAX_NOISE = 0.1  #: m, std of the sensing noise; SSV radii grow by 3 std
+POLL_PERIOD = 0.01  #: s between polls of the request queue: the service's reply delay
+MAX_REQUESTS_PER_POLL = 32  #: requests handled per wake-up; the rest wait (the ring holds 16 more)
+REQUEST_QUEUE = 16  #: ring-channel size of the queryable
+WORLD_LIMIT = 1000.0  #: m, a moving object farther than this from the origin has left the world
+REJECTED_INTERVAL = 0.1  #: s, at most one lola/sys/rejected message per interval
+_WAKE_MARGIN = 5e-4  #: s after a change time, so that the wake-up sees the change
+
+
+class PerceptionWorld:
+    """What the perception process holds: the timeline (scenario and run-time objects) and the
+    SSV-only obstacles; it builds the two snapshots and applies requests.
+
+    A run-time object is added to the timeline appearing at the request's arrival; removing an
+    object ends it now (or deletes it if it has not appeared yet). An object stays on the
+    timeline until perception has stopped sensing it (vanish_at + latency), so its id cannot be
+    reused before then; afterwards it is purged and the id is free again.
+    """
+
+    def __init__(self, timeline: Timeline, max_runtime: int = MAX_RUNTIME_ITEMS) -> None:
+        if isinstance(max_runtime, bool) or not isinstance(max_runtime, int) or max_runtime < 0:
+            raise ValueError(f"max_runtime must be an integer >= 0, got {max_runtime!r}")
+        self.timeline = timeline
+        self.max_runtime = max_runtime
+        self.scenario_ids: set[str] = {o.id for o in timeline.objects}
+        self.runtime_ids: set[str] = set()
+        self.ssv_obstacles: dict[str, tuple[SSV, ...]] = {}
+
+    # ---- checks --------------------------------------------------------------------------------
+
+    def check_messages(self) -> None:
+        """Every object, at its appearance, must fit the channels' schemas (sizes <= 100 m, speeds
+        <= 100 m/s, ...): better a clear error at start than a failed publish in the run."""
+        for o in self.timeline.objects:
+            t = o.appear_at
+            msgs.validate(msgs.message("world_objects", t, source=SOURCE, objects=[o.to_message(t)]), msgs.KEY_WORLD_OBJECTS)
+            parts = [msgs.ssv_part(s) for s in self.timeline.true_ssvs(o.id, t)]
+            msgs.validate(
+                msgs.message("obstacles", t, source=SOURCE, obstacles=[{"id": o.id, "parts": parts, "stamp": t}]),
+                msgs.KEY_OBSTACLES,
+            )
+
+    # ---- snapshots -----------------------------------------------------------------------------
+
+    def world_message(self, t: float) -> dict:
+        return msgs.message("world_objects", t, source=SOURCE, **self.timeline.world_message_fields(t))
+
+    def obstacles_message(self, t: float) -> dict:
+        items = self.timeline.snapshot(t).message_fields()["obstacles"]
+        # SSV obstacles are given, not sensed: no latency, no noise, geometry current (stamp = t)
+        items += [{"id": i, "parts": [msgs.ssv_part(s) for s in parts], "stamp": t} for i, parts in self.ssv_obstacles.items()]
+        items.sort(key=lambda o: o["id"])
+        return msgs.message("obstacles", t, source=SOURCE, obstacles=items)
+
+    def next_change(self, t: float) -> float:
+        """The earliest true or perceived appearance or vanishing strictly after t (inf if none)."""
+        best = self.timeline.next_change(t)
+        for o in self.timeline.objects:
+            for x in (o.appear_at, o.vanish_at):
+                if t < x < best:
+                    best = x
+        return best
+
+    def housekeeping(self, t: float) -> bool:
+        """Purge objects perception no longer senses; end moving objects that left the world.
+        Returns True when the published snapshots change."""
+        changed = False
+        latency = self.timeline.latency
+        for o in self.timeline.objects:
+            if o.vanish_at + latency <= t:
+                self.timeline.end(o.id, o.appear_at)  # ending at appear_at deletes it from the timeline
+                self.runtime_ids.discard(o.id)
+            elif o.exists_at(t) and np.any(o.velocity != 0.0):
+                p = o.position_at(t)
+                if float(np.max(np.abs(p))) > WORLD_LIMIT:
+                    log.warning("object %r left the world (position %s m): it vanishes now", o.id, np.round(p, 1).tolist())
+                    self.timeline.end(o.id, t)
+                    changed = True
+        return changed
+
+    # ---- requests ------------------------------------------------------------------------------
+
+    def _object(self, oid: str):
+        for o in self.timeline.objects:
+            if o.id == oid:
+                return o
+        return None
+
+    def _id_in_use(self, oid: str, t: float) -> str | None:
+        """Why ``oid`` cannot be a new id now, or None."""
+        if oid in self.ssv_obstacles:
+            return f"id {oid!r} is already used by an SSV obstacle"
+        o = self._object(oid)
+        if o is None:
+            return None
+        if o.vanish_at <= t:
+            until = o.vanish_at + self.timeline.latency
+            return (f"id {oid!r} left the world at t = {o.vanish_at:.3f} s but perception senses it until "
+                    f"t = {until:.3f} s (latency); retry after that")
+        origin = "scenario" if oid in self.scenario_ids else "run-time"
+        return f"id {oid!r} is already used by a {origin} {o.shape}"
+
+    def runtime_count(self) -> int:
+        return len(self.runtime_ids) + len(self.ssv_obstacles)
+
+    def _check_new(self, oid: str, t: float) -> MessageError | None:
+        why = self._id_in_use(oid, t)
+        if why:
+            return MessageError("duplicate_id", why)
+        if self.runtime_count() >= self.max_runtime:
+            return MessageError(
+                "too_many",
+                f"at most {self.max_runtime} run-time objects and SSV obstacles at a time, and {self.runtime_count()} "
+                "are held; remove some first (lola obstacle remove ID, lola obstacle clear)",
+            )
+        return None
+
+    def handle(self, req: Request, t: float) -> tuple[Reply, bool]:
+        """Apply one validated request at group time t: (the reply, whether the snapshots changed)."""
+        if isinstance(req, AddObject):
+            return self._add_object(req, t)
+        if isinstance(req, AddSSV):
+            err = self._check_new(req.id, t)
+            if err:
+                return Reply.refused(req.op, err, t), False
+            self.ssv_obstacles[req.id] = req.parts
+            kinds = ", ".join(p.kind for p in req.parts)
+            return Reply(True, req.op, f"added SSV obstacle {req.id!r} ({kinds}) at t = {t:.3f} s", t, ids=(req.id,)), True
+        if isinstance(req, Remove):
+            return self._remove(req, t)
+        if isinstance(req, Clear):
+            return self._clear(req, t)
+        if isinstance(req, ListItems):
+            items = self.list_items(t)
+            return Reply(True, req.op, f"{len(items)} obstacle(s) at t = {t:.3f} s", t,
+                         ids=tuple(i["id"] for i in items), items=tuple(items)), False
+        raise TypeError(f"not a request: {req!r}")
+
+    def _add_object(self, req: AddObject, t: float) -> tuple[Reply, bool]:
+        err = self._check_new(req.obj.id, t)
+        if err:
+            return Reply.refused(req.op, err, t), False
+        obj = replace(req.obj, appear_at=max(0.0, t))
+        try:
+            self.timeline.add(obj)
+        except (TimelineError, FitError) as exc:
+            return Reply.refused(req.op, MessageError("bad_value", f"object {obj.id!r}: {exc}"), t), False
+        self.runtime_ids.add(obj.id)
+        parts = len(self.timeline.true_ssvs(obj.id, obj.appear_at))
+        sensed = f", sensed from t = {obj.appear_at + self.timeline.latency:.3f} s" if self.timeline.latency else ""
+        detail = f"added {obj.shape} {obj.id!r} at t = {t:.3f} s ({parts} fitted SSV part(s){sensed})"
+        return Reply(True, req.op, detail, t, ids=(obj.id,)), True
+
+    def _end(self, oid: str, t: float) -> None:
+        self.timeline.end(oid, t)
+        if self._object(oid) is None:  # it had not appeared yet: deleted
+            self.runtime_ids.discard(oid)
+
+    def _remove(self, req: Remove, t: float) -> tuple[Reply, bool]:
+        oid = req.id
+        if oid in self.ssv_obstacles:
+            del self.ssv_obstacles[oid]
+            return Reply(True, req.op, f"removed SSV obstacle {oid!r} at t = {t:.3f} s", t, ids=(oid,)), True
+        o = self._object(oid)
+        if o is not None and o.vanish_at > t:
+            origin = "scenario" if oid in self.scenario_ids else "run-time"
+            self._end(oid, t)
+            return Reply(True, req.op, f"removed {origin} {o.shape} {oid!r} at t = {t:.3f} s", t, ids=(oid,)), True
+        if o is not None:
+            why = f"object {oid!r} has already left the world at t = {o.vanish_at:.3f} s"
+        else:
+            known = sorted(self.known_ids(t))
+            shown = ", ".join(repr(k) for k in known[:10]) + (", ..." if len(known) > 10 else "")
+            why = f"id: no obstacle {oid!r} (known: {shown or 'none'})"
+        return Reply.refused(req.op, MessageError("bad_value", why), t), False
+
+    def known_ids(self, t: float) -> set[str]:
+        """Ids that a remove request can name now: SSV obstacles and objects not yet gone."""
+        return set(self.ssv_obstacles) | {o.id for o in self.timeline.objects if o.vanish_at > t}
+
+    def _clear(self, req: Clear, t: float) -> tuple[Reply, bool]:
+        ids = sorted(self.ssv_obstacles)
+        self.ssv_obstacles.clear()
+        for o in self.timeline.objects:
+            if o.vanish_at > t and (o.id in self.runtime_ids or (req.all and o.id in self.scenario_ids)):
+                self._end(o.id, t)
+                ids.append(o.id)
+        ids.sort()
+        what = "every obstacle" if req.all else "the run-time obstacles"
+        detail = f"cleared {what}: {len(ids)} removed at t = {t:.3f} s" + (f" ({', '.join(ids)})" if ids else "")
+        return Reply(True, req.op, detail[: msgs.MAX_DETAIL_LEN], t, ids=tuple(ids)), bool(ids)
+
+    def list_items(self, t: float) -> list[dict[str, Any]]:
+        """Everything held now, sorted by id: real objects with their state and pose, SSV obstacles,
+        each with the SSVs perception reports for it now."""
+        sensed = {o.id: o for o in self.timeline.snapshot(t).obstacles}
+        items: list[dict[str, Any]] = []
+        for o in self.timeline.objects:
+            state = "pending" if t < o.appear_at else ("present" if t < o.vanish_at else "vanished")
+            at = min(max(t, o.appear_at), o.vanish_at) if math.isfinite(o.vanish_at) else max(t, o.appear_at)
+            item: dict[str, Any] = {
+                "id": o.id, "kind": "object", "origin": "scenario" if o.id in self.scenario_ids else "runtime",
+                "state": state, "shape": o.shape, "size": list(o.size), "position": o.position_at(at).tolist(),
+                "yaw": o.yaw, "appear_at": o.appear_at,
+            }
+            if np.any(o.velocity != 0.0):
+                item["velocity"] = o.velocity.tolist()
+            if math.isfinite(o.vanish_at):
+                item["vanish_at"] = o.vanish_at
+            if o.id in sensed:
+                item["parts"] = [msgs.ssv_part(s) for s in sensed[o.id].ssvs]
+            items.append(item)
+        for oid, parts in self.ssv_obstacles.items():
+            items.append({"id": oid, "kind": "ssv", "origin": "runtime", "state": "present",
+                          "parts": [msgs.ssv_part(s) for s in parts]})
+        items.sort(key=lambda i: i["id"])
+        return items
+
+
+# ---- the process -----------------------------------------------------------------------------------
+
+
+class PerceptionProcess:
+    """The loop of a running perception process on a GroupNode."""
+
+    def __init__(self, node: Any, world: PerceptionWorld, rate: float = DEFAULT_RATE) -> None:
+        self.node = node
+        self.world = world
+        self.period = 1.0 / rate
+        self.published = 0
+        self.requests = 0
+        self._last_rejected_msg = -math.inf
+        self._queryable = None
+
+    def publish(self, t: float) -> None:
+        self.node.publish(msgs.KEY_WORLD_OBJECTS, self.world.world_message(t))
+        self.node.publish(msgs.KEY_OBSTACLES, self.world.obstacles_message(t))
+        self.published += 1
+
+    def _reject(self, err: MessageError, t: float) -> None:
+        self.node.rejections.add(err, KEY_REQUEST)
+        now = time.monotonic()
+        if now - self._last_rejected_msg >= REJECTED_INTERVAL:
+            self._last_rejected_msg = now
+            err.channel = err.channel or KEY_REQUEST
+            self.node.publish(msgs.sys_key("rejected", self.node.role), self.node.rejections.rejected_message(t, err))
+
+    def serve(self, t: float) -> bool:
+        """Answer the queued requests (at most MAX_REQUESTS_PER_POLL); True if one changed the snapshots."""
+        changed = False
+        for _ in range(MAX_REQUESTS_PER_POLL):
+            query = self._queryable.try_recv()
+            if query is None:
+                break
+            self.requests += 1
+            with query:  # drops (finalizes) the query on exit, even when replying fails
+                try:
+                    req = parse_request(query.payload)
+                except MessageError as err:
+                    reply = Reply.refused("?", err, t)
+                    self._reject(err, t)
+                else:
+                    reply, ch = self.world.handle(req, t)
+                    changed |= ch
+                    if not reply.ok:
+                        self._reject(MessageError(reply.reason or "bad_value", reply.detail, KEY_REQUEST), t)
+                try:
+                    query.reply(KEY_REQUEST, encode_reply(reply))
+                except Exception as exc:  # the asker may be gone; the request still took effect
+                    log.warning("could not send the reply to a %s request: %s", reply.op, exc)
+        return changed
+
+    def run(self) -> None:
+        """Publish and serve until the node's stop_requested."""
+        import zenoh
+
+        node = self.node
+        self._queryable = node.session.declare_queryable(KEY_REQUEST, zenoh.handlers.RingChannel(REQUEST_QUEUE), complete=True)
+        try:
+            t_prev = node.now()
+            self.publish(t_prev)
+            next_pub = time.monotonic() + self.period
+            while not node.stop_requested:
+                node.tick()
+                t = node.now()
+                changed = self.serve(t)
+                if self.world.next_change(t_prev) <= t:
+                    changed = True
+                if self.world.housekeeping(t):
+                    changed = True
+                now = time.monotonic()
+                if changed or now >= next_pub:
+                    self.publish(t)
+                    next_pub = now + self.period if changed or now - next_pub > self.period else next_pub + self.period
+                t_prev = t
+                wake = min(next_pub, now + POLL_PERIOD)
+                change_in = self.world.next_change(t) - node.now()
+                if change_in < POLL_PERIOD:
+                    wake = min(wake, time.monotonic() + max(0.0, change_in) + _WAKE_MARGIN)
+                time.sleep(max(0.0, wake - time.monotonic()))
+        finally:
+            try:
+                self._queryable.undeclare()
+            except Exception:  # the session may already be closing
+                pass
+
+
+# ---- command line ------------------------------------------------------------------------------------
+
+
+def _bounded(name: str, lo: float, hi: float):
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise argparse.ArgumentTypeError(f"{name} must be in [{lo:g}, {hi:g}], got {text}")
+        return v
+
+    return parse
+
+
+def _count(name: str, lo: int, hi: int):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{name} must be in [{lo}, {hi}], got {v}")
+        return v
+
+    return parse
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m perception_stub.main", description=__doc__.splitlines()[0])
+    p.add_argument("--run-dir", type=Path, required=True, help="the group's run directory (zenoh sockets)")
+    p.add_argument("--scenario", required=True, help="scenario file or built-in name (flat, exp1, exp2)")
+    p.add_argument("--rate", type=_bounded("--rate", MIN_RATE, MAX_RATE), default=DEFAULT_RATE,
+                   help=f"publication rate in Hz, {MIN_RATE:g}-{MAX_RATE:g} (default {DEFAULT_RATE:g}); also on every change")
+    p.add_argument("--latency", type=_bounded("--latency", 0.0, MAX_LATENCY), default=0.0,
+                   help="sensing latency in s: obstacles are reported as the world was this long ago (default 0)")
+    p.add_argument("--noise", type=_bounded("--noise", 0.0, MAX_NOISE), default=0.0,
+                   help="std in m of the noise on SSV core points; radii grow by 3 std to stay conservative (default 0)")
+    p.add_argument("--seed", type=_count("--seed", 0, 2**63 - 1), default=0, help="seed of the noise (default 0)")
+    p.add_argument("--max-runtime", type=_count("--max-runtime", 0, 10_000), default=MAX_RUNTIME_ITEMS,
+                   help=f"run-time objects and SSV obstacles held at once (default {MAX_RUNTIME_ITEMS})")
+    p.add_argument("--start-timeout", type=_bounded("--start-timeout", 0.1, 3600.0), default=60.0,
+                   help="s to wait for the launcher's start message (default 60)")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Exit status: 0 stopped cleanly, 1 failed while running, 2 bad arguments or scenario."""
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s perception %(levelname)s %(message)s")
+    from deploy.group import GroupNode
+    from deploy.zenoh_config import ZenohConfigError
+
+    try:
+        node = GroupNode(ROLE, args.run_dir)
+    except ZenohConfigError as exc:
+        print(f"perception: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # zenoh.ZError: e.g. the socket is held by another perception process
+        print(f"perception: cannot join the group in {args.run_dir}: {exc}", file=sys.stderr)
+        return 1
+    try:
+        node.status("starting")
+        try:
+            scenario = load_scenario(args.scenario)
+            timeline = Timeline.from_scenario(scenario, latency=args.latency, noise_std=args.noise, seed=args.seed)
+            world = PerceptionWorld(timeline, args.max_runtime)
+            world.check_messages()
+        except (ScenarioError, TimelineError, FitError, MessageError) as exc:
+            print(f"perception: scenario {args.scenario}: {exc}", file=sys.stderr)
+            node.close("failed", f"scenario {args.scenario}: {exc}")
+            return 2
+        node.status("ready", f"scenario {scenario.name}: {len(scenario.objects)} object(s)")
+        start = node.wait_start(args.start_timeout)
+        if start is None:
+            if node.stop_requested:
+                node.close("stopped", f"stopped before the start ({node.stop_reason})")
+                return 0
+            node.close("failed", f"no start message within {args.start_timeout:g} s")
+            print(f"perception: no start message within {args.start_timeout:g} s", file=sys.stderr)
+            return 1
+        node.status("running")
+        proc = PerceptionProcess(node, world, args.rate)
+        proc.run()
+        node.status("stopping", node.stop_reason)
+        log.info("stopping (%s): %d publications, %d requests, %d rejected", node.stop_reason, proc.published,
+                 proc.requests, node.rejections.total)
+        node.close("stopped")
+        return 0
+    except Exception as exc:
+        log.exception("perception failed")
+        node.close("failed", f"{type(exc).__name__}: {exc}")
+        return 1
+    finally:
+        node.close()  # a no-op after the close above; closes the session on any other way out
+
+
+if __name__ == "__main__":
+    sys.exit(main())
