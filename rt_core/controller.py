@@ -16,6 +16,7 @@ last targets) and is counted, so a bad reading never reaches the actuators.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
@@ -96,8 +97,8 @@ class WalkingController:
               imu_quat: np.ndarray, gyro: np.ndarray) -> Command:
         clock = time.perf_counter
         t0 = clock()
-        inputs_ok = (np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and np.all(np.isfinite(imu_quat))
-                     and np.all(np.isfinite(gyro)) and all(np.all(np.isfinite(w)) for w in ft.values()))
+        # one sum is finite iff every term is (or it overflowed: a reading of 1e308 is bad too)
+        inputs_ok = math.isfinite(float(q.sum() + qd.sum() + imu_quat.sum() + gyro.sum() + ft["r"].sum() + ft["l"].sum()))
         t1 = clock()
         if not inputs_ok:
             self.bad_inputs += 1
@@ -116,7 +117,7 @@ class WalkingController:
         t6 = clock()
         self.stage_s[:] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)
         self.last_estimate, self.last_reference, self.last_wdot_extra = est, ref, extra
-        if not (np.all(np.isfinite(self.ik.q)) and np.all(np.isfinite(qdot))):
+        if not math.isfinite(float(self.ik.q.sum() + qdot.sum())):
             self.bad_inputs += 1
             self.ik.q = q_prev
             return Command(self._hold_q, np.zeros_like(self._hold_q), MODE_HOLD)

@@ -137,17 +137,18 @@ class BaseEstimator:
             if self.contact[s] and (s not in settled or s not in self.anchor):
                 self.anchor[s] = self.position + rel[s]
         q[:3] = self.position
-        pin.framesForwardKinematics(m, d, q)
-        com = pin.centerOfMass(m, d, q, False).copy()
+        # every world position is the base-at-origin one shifted by the base position: no second FK
+        com = pin.centerOfMass(m, d, pin.KinematicLevel.POSITION, False) + self.position
         if self.com_prev is not None:
             self.com_vel += self.alpha * ((com - self.com_prev) / self.dt - self.com_vel)
         self.com_prev = com
-        placements = {s: d.oMf[self.ft[s]] for s in ("r", "l") if self.contact[s]}
+        shift = pin.SE3(np.eye(3), self.position)
+        placements = {s: shift * d.oMf[self.ft[s]] for s in ("r", "l") if self.contact[s]}
         zmp = zmp_from_ft(placements, ft) if placements else None
         v = np.zeros(m.nv)
         v[:3] = R.T @ self.velocity  # pinocchio's free-flyer velocity is in the base frame
         v[3:6] = gyro
         v[6:] = joint_rates
         return BaseEstimate(q=q, v=v, contact=dict(self.contact), com=com, com_vel=self.com_vel.copy(), zmp=zmp,
-                            sole_pos={s: d.oMf[f].translation.copy() for s, f in self.sole.items()},
+                            sole_pos={s: rel[s] + self.position for s in ("r", "l")},
                             sole_rot={s: d.oMf[f].rotation.copy() for s, f in self.sole.items()})

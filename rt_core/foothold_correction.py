@@ -73,15 +73,17 @@ class FootholdCorrection:
             a, c = self._swing_from[swing], self._swing_to[swing]
             self.offset[swing] = a + b * (c - a)
             rate = db / span * (c - a)
-            sample.targets.foot_vel[swing] = sample.targets.foot_vel[swing] + np.append(rate, 0.0)
+            sample.targets.foot_vel[swing] = sample.targets.foot_vel[swing] + np.array((rate[0], rate[1], 0.0))
         span_ds = max(plan.t_liftoff - plan.t_start, 1e-9) if swing is not None else max(plan.t_end - plan.t_start, 1e-9)
         b, db = _blend((t - plan.t_start) / span_ds)
         com_off = self._com_from + b * (self._com_to - self._com_from)
         tg = sample.targets
         for s in ("r", "l"):
-            tg.foot_pos[s] = tg.foot_pos[s] + np.append(self.offset[s], 0.0)
-        tg.com = tg.com + np.append(com_off, 0.0)
-        tg.com_vel = tg.com_vel + np.append(db / span_ds * (self._com_to - self._com_from), 0.0)
+            o = self.offset[s]
+            tg.foot_pos[s] = tg.foot_pos[s] + np.array((o[0], o[1], 0.0))
+        tg.com = tg.com + np.array((com_off[0], com_off[1], 0.0))
+        rate = db / span_ds * (self._com_to - self._com_from)
+        tg.com_vel = tg.com_vel + np.array((rate[0], rate[1], 0.0))
         sample.zmp = sample.zmp + com_off
         return sample
 

@@ -155,11 +155,11 @@ class RMRC:
             wdot += wdot_extra
         JWi = J * self.w_inv  # J W^-1
         A = JWi @ J.T
-        A[np.diag_indices_from(A)] += p.damping**2
-        Jpinv = JWi.T @ np.linalg.solve(A, np.eye(TASK_DIM))  # W^-1 J^T (J W^-1 J^T)^-1
+        A.flat[:: TASK_DIM + 1] += p.damping**2
         y = np.zeros(self.nv)
         y[6:] = p.posture_gain * self.posture_mask[6:] * (q[7:] - self.nominal)
-        qdot = Jpinv @ wdot - (y - Jpinv @ (J @ y))
+        # J# wdot - (E - J# J) y = J# (wdot + J y) - y, with J# = W^-1 J^T A^-1: one solve
+        qdot = JWi.T @ np.linalg.solve(A, wdot + J @ y) - y
         np.clip(qdot[6:], -p.max_joint_rate, p.max_joint_rate, out=qdot[6:])
         q_next = pin.integrate(m, q, qdot * p.dt)
         q_next[7:] = np.clip(q_next[7:], self.lower[7:], self.upper[7:])

@@ -79,8 +79,8 @@ class StabilizerState:
 
 def _clamp_to_rectangle(p: np.ndarray, center: np.ndarray, rot: np.ndarray, margin: float) -> np.ndarray:
     local = rot[:2, :2].T @ (p - center[:2])
-    local[0] = np.clip(local[0], SOLE_X[0] + margin, SOLE_X[1] - margin)
-    local[1] = np.clip(local[1], SOLE_Y[0] + margin, SOLE_Y[1] - margin)
+    local[0] = min(max(local[0], SOLE_X[0] + margin), SOLE_X[1] - margin)
+    local[1] = min(max(local[1], SOLE_Y[0] + margin), SOLE_Y[1] - margin)
     return center[:2] + rot[:2, :2] @ local
 
 
@@ -116,7 +116,7 @@ class Stabilizer:
         else:
             a, b = ref.foot_pos["r"][:2], ref.foot_pos["l"][:2]
             ab = b - a
-            lam = float(np.clip((p_d - a) @ ab / (ab @ ab), 0.0, 1.0))  # 0 at the right foot
+            lam = min(max(float((p_d - a) @ ab / (ab @ ab)), 0.0), 1.0)  # 0 at the right foot
             share_r = 1.0 - lam
             off = p_d - (a + lam * ab)  # the part of p_d across the line between the feet
             cop_d = {s: _clamp_to_rectangle(ref.foot_pos[s][:2] + off, ref.foot_pos[s], ref.foot_rot[s],
@@ -128,17 +128,21 @@ class Stabilizer:
         for s in ("r", "l"):
             phi = st.phi[s]
             if s in stance and est.contact[s]:
-                w = ft[s]
-                f = w[:3]
-                # torque about the sole point (foot frame): tau_sole = tau_ankle + (o - sole) x f
-                tau = w[3:] + np.cross([0.0, 0.0, p.ankle_to_sole], f)
+                fx, fy, fz, tx, ty = (float(v) for v in ft[s][:5])
+                # torque about the sole point (foot frame): tau_sole = tau_ankle + (o - sole) x f,
+                # with o - sole = (0, 0, h): (tx - h fy, ty + h fx)
+                h = p.ankle_to_sole
                 R = est.sole_rot[s]
-                c_local = R.T @ np.append(cop_d[s] - est.sole_pos[s][:2], 0.0)
-                tau_d = np.cross(c_local, [0.0, 0.0, f[2]])
-                phi += self.dt * (p.k_tau * (tau[:2] - tau_d[:2]) - phi / p.t_leak)
+                d = cop_d[s] - est.sole_pos[s][:2]
+                cx = R[0, 0] * d[0] + R[1, 0] * d[1]  # the desired CoP in the foot frame, R^T d
+                cy = R[0, 1] * d[0] + R[1, 1] * d[1]
+                # desired torque of a pure normal force at the CoP: c x (0, 0, fz) = (cy fz, -cx fz)
+                phi[0] += self.dt * (p.k_tau * ((tx - h * fy) - cy * fz) - phi[0] / p.t_leak)
+                phi[1] += self.dt * (p.k_tau * ((ty + h * fx) + cx * fz) - phi[1] / p.t_leak)
             else:
                 phi -= self.dt * phi / p.t_leak
-            np.clip(phi, -p.max_tilt, p.max_tilt, out=phi)
+            phi[0] = min(max(phi[0], -p.max_tilt), p.max_tilt)
+            phi[1] = min(max(phi[1], -p.max_tilt), p.max_tilt)
             out.foot_rot[s] = ref.foot_rot[s] @ pin.rpy.rpyToMatrix(float(phi[0]), float(phi[1]), 0.0)
         # 3. normal force distribution in double support
         if len(stance) == 2 and est.contact["r"] and est.contact["l"]:
@@ -148,7 +152,7 @@ class Stabilizer:
             st.dz += self.dt * (p.k_z * ((fr - fl) - df_d) - st.dz / p.t_leak)
         else:
             st.dz -= self.dt * st.dz / p.t_leak
-        st.dz = float(np.clip(st.dz, -p.max_dz, p.max_dz))
+        st.dz = min(max(float(st.dz), -p.max_dz), p.max_dz)
         # 4. landing search
         for s in ("r", "l"):
             if s in stance and not est.contact[s]:
