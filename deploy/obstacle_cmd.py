@@ -1,0 +1,252 @@
+"""``lola obstacle add|remove|clear|list``: put real objects or SSV obstacles on a running group's bus.
+
+    lola obstacle add box|prism|cylinder|sphere --id ID --size S.. --position X Y Z [--yaw RAD]
+                                                [--velocity VX VY VZ]
+    lola obstacle add ssv --id ID (--point X Y Z | --line X1 Y1 Z1 X2 Y2 Z2 |
+                                   --triangle X1 .. Z3)... --radius R
+    lola obstacle remove ID
+    lola obstacle clear [--all]
+    lola obstacle list
+
+Every action also takes ``--run-dir DIR``, ``--timeout S`` and ``--json``.
+
+The command asks the group's perception process (its obstacle service, a zenoh queryable on
+``lola/perception/request``), which applies the request and publishes the changed snapshots at
+once; the request and reply format is ``perception_stub.requests``. Which group: ``--run-dir``,
+or else the run directory named in the file ``runs/current`` of the working directory, which
+the launcher writes while a group runs (one line: the run directory's path, relative paths
+counting from the working directory).
+
+This command checks only the form of the arguments (how many numbers); the values (sizes,
+bounds, NaN, ids) are checked by the perception process, the single authority, so that a
+refusal is also counted in the run's rejected inputs. Exit status: 0 done, 1 refused by
+perception (the reason is printed), 2 bad arguments, no run directory, or no group answering.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+#: the file, relative to the working directory, that names the running group's run directory
+CURRENT_RUN_FILE = Path("runs") / "current"
+DEFAULT_TIMEOUT = 3.0  #: s to wait for the perception process's answer
+MAX_TIMEOUT = 60.0
+_RETRY_PAUSE = 0.1  #: s between attempts while no queryable answers (the group may be starting)
+
+SHAPE_SIZES = {"box": "depth width height", "prism": "depth base-width height", "cylinder": "radius height",
+               "sphere": "radius"}
+
+
+class ObstacleCmdError(Exception):
+    """A problem before or around the request: exit status 2, with this message."""
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--run-dir", type=Path, default=None,
+                   help=f"the running group's run directory (default: the path in {CURRENT_RUN_FILE})")
+    p.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT,
+                   help=f"s to wait for the perception process's answer (default {DEFAULT_TIMEOUT:g})")
+    p.add_argument("--json", action="store_true", help="print the reply as JSON")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    actions = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
+    add = actions.add_parser("add", help="add a real object or an SSV obstacle")
+    kinds = add.add_subparsers(dest="kind", metavar="KIND", required=True)
+    for shape, sizes in SHAPE_SIZES.items():
+        p = kinds.add_parser(shape, help=f"a real {shape} (size: {sizes}, m); perception fits its SSVs")
+        p.add_argument("--id", required=True, help="its id, unique on the bus")
+        p.add_argument("--size", type=float, nargs="+", required=True, metavar="S", help=f"{sizes} (m)")
+        p.add_argument("--position", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"),
+                       help="centre of its footprint now, world frame (m)")
+        p.add_argument("--yaw", type=float, default=0.0, help="rotation about z (rad, default 0)")
+        p.add_argument("--velocity", type=float, nargs=3, default=None, metavar=("VX", "VY", "VZ"),
+                       help="constant velocity from now on (m/s)")
+        _common(p)
+    p = kinds.add_parser("ssv", help="an obstacle that exists only as SSVs (not in the simulated world)")
+    p.add_argument("--id", required=True, help="its id, unique on the bus")
+    p.add_argument("--point", type=float, nargs=3, action="append", default=[], metavar="C", help="a point SSV: x y z")
+    p.add_argument("--line", type=float, nargs=6, action="append", default=[], metavar="C",
+                   help="a line SSV: x1 y1 z1 x2 y2 z2")
+    p.add_argument("--triangle", type=float, nargs=9, action="append", default=[], metavar="C",
+                   help="a triangle SSV: x1 y1 z1 x2 y2 z2 x3 y3 z3")
+    p.add_argument("--radius", type=float, required=True, help="radius of every part (m)")
+    _common(p)
+    p = actions.add_parser("remove", help="remove an object or SSV obstacle by id (scenario objects too)")
+    p.add_argument("id")
+    _common(p)
+    p = actions.add_parser("clear", help="remove the run-time objects and SSV obstacles")
+    p.add_argument("--all", action="store_true", help="also remove the scenario's objects (present and future)")
+    _common(p)
+    p = actions.add_parser("list", help="list the objects and SSV obstacles perception holds")
+    _common(p)
+
+
+# ---- the run directory --------------------------------------------------------------------------
+
+
+def find_run_dir(option: Path | None, cwd: Path | None = None) -> Path:
+    """``--run-dir`` if given, else the directory named in ``runs/current``; ObstacleCmdError if neither."""
+    cwd = Path.cwd() if cwd is None else cwd
+    if option is not None:
+        run_dir = option
+        where = "--run-dir"
+    else:
+        current = cwd / CURRENT_RUN_FILE
+        if current.is_dir():  # a symlink to the run directory serves as well
+            return current
+        try:
+            text = current.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise ObstacleCmdError(
+                f"no running group found: give --run-dir DIR, or run from the directory where the launcher "
+                f"writes {CURRENT_RUN_FILE} (not found in {cwd})"
+            ) from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ObstacleCmdError(f"cannot read {current}: {exc}") from None
+        lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+        if not lines:
+            raise ObstacleCmdError(f"{current} is empty: it should hold the run directory's path")
+        run_dir = Path(lines[0])
+        if not run_dir.is_absolute():
+            run_dir = cwd / run_dir
+        where = str(current)
+    if not run_dir.is_dir():
+        raise ObstacleCmdError(f"run directory {run_dir} (from {where}) does not exist: is the group running?")
+    return run_dir
+
+
+# ---- the request ----------------------------------------------------------------------------------
+
+
+def build_request(args: argparse.Namespace) -> dict:
+    """The request for the parsed arguments; ObstacleCmdError when their form is wrong."""
+    from perception_stub import requests as rq
+
+    if args.action == "add" and args.kind == "ssv":
+        parts: list[dict[str, Any]] = []
+        for kind, flat, n in (("point", args.point, 1), ("line", args.line, 2), ("triangle", args.triangle, 3)):
+            for c in flat:
+                parts.append({"type": kind, "points": [c[3 * i: 3 * i + 3] for i in range(n)], "radius": args.radius})
+        if not parts:
+            raise ObstacleCmdError("add ssv needs at least one --point, --line or --triangle")
+        return rq.add_ssv_request(args.id, parts)
+    if args.action == "add":
+        n = len(SHAPE_SIZES[args.kind].split())
+        if len(args.size) != n:
+            raise ObstacleCmdError(
+                f"--size: a {args.kind} needs {n} number(s) ({SHAPE_SIZES[args.kind]}), got {len(args.size)}"
+            )
+        return rq.add_object_request(args.id, args.kind, args.size, args.position, args.yaw, args.velocity)
+    if args.action == "remove":
+        return rq.remove_request(args.id)
+    if args.action == "clear":
+        return rq.clear_request(args.all)
+    return rq.list_request()
+
+
+def ask(run_dir: Path, request: dict, timeout: float = DEFAULT_TIMEOUT):
+    """Send ``request`` to the group's perception process and return its Reply.
+
+    Opens a connect-only zenoh session (role "cli"), so the tool never listens. While nobody
+    answers (no queryable yet: the group is starting, or perception is gone) it retries until
+    ``timeout``; a query that reached the service is never repeated. ObstacleCmdError when no
+    valid answer arrives.
+    """
+    import zenoh
+
+    from deploy.zenoh_config import ZenohConfigError, one_host_config
+    from perception_stub import requests as rq
+    from rt_core.messages import MessageError
+
+    if not (0.0 < timeout <= MAX_TIMEOUT):
+        raise ObstacleCmdError(f"--timeout must be in (0, {MAX_TIMEOUT:g}] s, got {timeout}")
+    try:
+        payload = rq.encode_request(request)
+    except MessageError as exc:
+        raise ObstacleCmdError(str(exc)) from None
+    try:
+        conf = one_host_config(run_dir, "cli")
+    except ZenohConfigError as exc:
+        raise ObstacleCmdError(str(exc)) from None
+    deadline = time.monotonic() + timeout
+    try:
+        session = zenoh.open(conf)
+    except Exception as exc:  # zenoh.ZError
+        raise ObstacleCmdError(f"cannot open a zenoh session for {run_dir}: {exc}") from None
+    try:
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0.0:
+                break
+            replies = list(session.get(rq.KEY_REQUEST, payload=payload, timeout=left))
+            for r in replies:
+                if r.ok is None:
+                    raise ObstacleCmdError(f"the perception process answered with an error: {r.err.payload.to_bytes()[:200]!r}")
+                try:
+                    return rq.decode_reply(r.ok.payload)
+                except MessageError as exc:
+                    raise ObstacleCmdError(f"malformed reply from the perception process: {exc}") from None
+            if time.monotonic() + _RETRY_PAUSE >= deadline:
+                break
+            time.sleep(_RETRY_PAUSE)
+    finally:
+        session.close()
+    raise ObstacleCmdError(
+        f"no perception process answered on {rq.KEY_REQUEST} within {timeout:g} s (run directory {run_dir}): "
+        "is the group running?"
+    )
+
+
+# ---- output ---------------------------------------------------------------------------------------
+
+
+def _fmt_vec(v: Any) -> str:
+    return "(" + ", ".join(f"{float(x):.3f}" for x in v) + ")"
+
+
+def format_list(items: tuple[dict, ...] | None) -> str:
+    """The items of a list reply as a table for people."""
+    if not items:
+        return "no obstacles"
+    rows = [("ID", "KIND", "ORIGIN", "STATE", "WHAT", "WHERE")]
+    for it in items:
+        if it["kind"] == "object":
+            what = f"{it['shape']} {'x'.join(f'{s:g}' for s in it['size'])}"
+            where = _fmt_vec(it["position"]) + (f" v={_fmt_vec(it['velocity'])}" if it.get("velocity") is not None else "")
+        else:
+            parts = it.get("parts") or []
+            what = ", ".join(f"{p['type']} r={p['radius']:g}" for p in parts[:3]) + (", ..." if len(parts) > 3 else "")
+            where = _fmt_vec(parts[0]["points"][0]) if parts else ""
+        rows.append((it["id"], it["kind"], it["origin"], it["state"], what, where))
+    widths = [max(len(r[i]) for r in rows) for i in range(5)]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r[:5], widths)) + "  " + r[5] for r in rows)
+
+
+def run(args: argparse.Namespace) -> int:
+    from rt_core.messages import to_jsonable
+
+    try:
+        request = build_request(args)
+        run_dir = find_run_dir(args.run_dir)
+        reply = ask(run_dir, request, args.timeout)
+    except ObstacleCmdError as exc:
+        print(f"lola obstacle: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(to_jsonable(reply.to_message()), indent=2))
+    elif not reply.ok:
+        pass
+    elif reply.op == "list":
+        print(format_list(reply.items))
+    else:
+        print(reply.detail)
+    if not reply.ok:
+        print(f"lola obstacle: refused by perception: {reply.reason}: {reply.detail}", file=sys.stderr)
+        return 1
+    return 0
