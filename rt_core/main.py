@@ -15,10 +15,11 @@ has not arrived, the controller plans a standing phase itself from the last plan
 (the same preview-control code the planner uses): the robot finishes its step and stands. Later
 plans are then ignored (the walk is over) and the status says why.
 
-Decoding a plan message costs 1-2 ms of Python (29 KB of CoM knots, validated), so it is done by a
-receiver thread (``PlanReceiver``) that hands finished ``StepPlan`` objects to the loop through a
-deque; the interpreter's switch interval is lowered to 200 us so the loop thread gets the
-interpreter back quickly when it wakes.
+Decoding a plan message costs 1-2 ms of Python (29 KB of CoM knots, validated) and encoding a
+telemetry batch a few hundred us, so both are done by a worker thread (``BusWorker``) at normal
+priority on the other CPU, which hands finished ``StepPlan`` objects to the loop and sends what
+the loop queued, through deques; the interpreter's switch interval is lowered to 200 us so the
+loop thread gets the interpreter back quickly when it wakes.
 
 Watchdog: when the sensor state has not changed for ``STALE_HOLD`` cycles (simhost stalled or
 dead) the command switches to MODE_HOLD; after ``STALE_FAIL`` cycles the controller reports failed
@@ -67,16 +68,31 @@ STALE_FAIL = 250  # cycles (0.5 s)
 STAGES = ("bus_read", "control", "bus_write", "publish")
 
 
-class PlanReceiver(threading.Thread):
-    """Receives and decodes step plans off the hard loop; ``plans`` holds (arrival time, plan)."""
+class BusWorker(threading.Thread):
+    """The loop's zenoh side, off the hard loop: decodes arriving step plans into ``plans``
+    ((arrival time, plan) pairs) and encodes and sends what the loop queued in ``outbox``
+    ((key, message, validate) triples). Both deques are thread-safe for one producer and one consumer."""
 
     def __init__(self, node: GroupNode) -> None:
-        super().__init__(name="plan-receiver", daemon=True)
+        super().__init__(name="bus-worker", daemon=True)
         self.node = node
         self.sub = node.subscribe(msgs.KEY_PLAN_STEP, 16)
         self.plans: collections.deque = collections.deque()
+        self.outbox: collections.deque = collections.deque()
         self.running = True
         self.loop_cpus: tuple[int, ...] = ()
+        self.go = threading.Event()  # set by the loop at the end of each cycle
+
+    def send(self, key: str, msg: dict, validate: bool = True) -> None:
+        self.outbox.append((key, msg, validate))
+
+    def _flush(self) -> bool:
+        sent = False
+        while self.outbox:
+            key, msg, validate = self.outbox.popleft()
+            self.node.session.put(key, msgs.encode(msg, key if validate else None, check=validate))
+            sent = True
+        return sent
 
     def run(self) -> None:
         # off the loop's CPU and real-time class: this thread must never delay the loop thread
@@ -87,12 +103,20 @@ class PlanReceiver(threading.Thread):
                 os.sched_setaffinity(0, cpus)
         except (OSError, AttributeError) as exc:
             log.warning("plan receiver keeps the loop's scheduling: %s", exc)
+        # Work only right after a loop cycle ended, one received sample at a time: a C call such as
+        # msgpack's unpack (0.7 ms for a plan) holds the interpreter lock and cannot be interrupted,
+        # so it must run while the loop thread sleeps (about 1.4 ms of each 2 ms period).
         while self.running:
-            got = self.node.receive(self.sub, msgs.KEY_PLAN_STEP)
-            for plan in got:
-                self.plans.append((time.monotonic(), plan))
-            if not got:
-                time.sleep(0.001)
+            if not self.go.wait(0.05):
+                continue
+            self.go.clear()
+            sample = self.sub.try_recv()
+            if sample is not None:
+                plan = self.node.rejections.decode(sample.payload.to_bytes(), msgs.KEY_PLAN_STEP)
+                if plan is not None:
+                    self.plans.append((time.monotonic(), plan))
+            self._flush()
+        self._flush()
 
 
 class ControllerProcess:
@@ -108,7 +132,7 @@ class ControllerProcess:
         self.ctrl.start(self.q0)
         self.bus = _attach(args.run_id, timeout_s=30.0)
         self.side = self.bus.controller_side()
-        self.receiver = PlanReceiver(self.node)
+        self.worker = BusWorker(self.node)
         self.tel = TelemetryBuffer(TELEMETRY_EVERY)
         self.next_request = 0  # index of the next step to request
         self.requested_at: dict[int, float] = {}
@@ -131,13 +155,13 @@ class ControllerProcess:
         swing = "right" if i % 2 == 0 else "left"
         msg = msgs.message("plan_request", t, step_index=i, t_boundary=prev.t_end if prev else 0.0, swing=swing,
                            com=com, feet={"right": pose(feet["r"]), "left": pose(feet["l"])})
-        self.node.publish(msgs.KEY_PLAN_REQUEST, msg)
+        self.worker.send(msgs.KEY_PLAN_REQUEST, msg)
         self.requested_at[i] = t
         self.next_request = i + 1
 
     def _plans(self, t: float) -> None:
-        while self.receiver.plans:
-            _, plan = self.receiver.plans.popleft()
+        while self.worker.plans:
+            _, plan = self.worker.plans.popleft()
             if self.fallback or not isinstance(plan, StepPlan):
                 continue
             expected = self.last_plan.index + 1 if self.last_plan is not None else 0
@@ -198,12 +222,12 @@ class ControllerProcess:
         self._plans(t)
         k = int(round(t / DT))
         self.tel.add(k, t, self.ctrl, compute, wake_latency)
-        if self.tel.full():
-            self.node.session.put(msgs.KEY_TELEMETRY, msgs.encode(msgs.message("telemetry", t, **self.tel.flush()),
-                                                                  check=False))
+        if self.tel.full():  # the fields are the controller's own arrays: sent without re-validation
+            self.worker.send(msgs.KEY_TELEMETRY, msgs.message("telemetry", t, **self.tel.flush()), validate=False)
         if k % 25 == 0:
             self.node.tick()
         mark("publish")
+        self.worker.go.set()
 
     # -- loops ------------------------------------------------------------------------------------
     def run(self) -> int:
@@ -216,8 +240,8 @@ class ControllerProcess:
         node.status("running", "" if settings is None else f"realtime: {settings.as_dict()}")
         sys.setswitchinterval(2e-4)
         if settings is not None and settings.cpus:
-            self.receiver.loop_cpus = tuple(settings.cpus)
-        self.receiver.start()
+            self.worker.loop_cpus = tuple(settings.cpus)
+        self.worker.start()
         duration = float(start["duration"])
         if self.args.mode == "lockstep":
             last = 0
@@ -249,13 +273,13 @@ class ControllerProcess:
             if settings is not None:
                 settings.restore()
         if self.tel.n:
-            self.node.publish(msgs.KEY_TELEMETRY, msgs.message("telemetry", self.t, **self.tel.flush()))
+            self.worker.send(msgs.KEY_TELEMETRY, msgs.message("telemetry", self.t, **self.tel.flush()))
         return 1 if self.failed else 0
 
     def close(self, state: str = "stopped", detail: str = "") -> None:
-        self.receiver.running = False
-        if self.receiver.is_alive():
-            self.receiver.join(timeout=1.0)
+        self.worker.running = False
+        if self.worker.is_alive():
+            self.worker.join(timeout=1.0)
         if self.late_plans and not detail:
             detail = f"{self.late_plans} plans arrived after the {PLAN_BUDGET * 1e3:.0f} ms budget"
         try:
