@@ -6,8 +6,9 @@ One call of ``WalkingController.cycle`` is one 2 ms control cycle:
 2. estimation: floating base, contacts, CoM and measured ZMP (``BaseEstimator``);
 3. reference: the ideal task-space reference w0(t) of the current step plan;
 4. stabilization: w0 is modified with the sensor data (``Stabilizer``);
-5. RCA: the swing foot's reference is modified by the collision-avoidance term (a hook,
-   ``avoidance``, that adds a task velocity; None switches RCA off);
+5. RCA: distances of every collision pair on the IK's reference configuration and, when RCA is
+   on, the swing foot's modified reference w1 (``rt_core.rca``); with RCA off the distances are
+   still computed (for telemetry and the report) but w1 = w0;
 6. IK: RMRC integrates the reference configuration; its joint angles and rates are the command.
 
 Any non-finite sensor value or IK result switches the command to MODE_HOLD (servos hold their
@@ -28,6 +29,7 @@ from rt_core.foothold_correction import FootholdCorrection
 from rt_core.reference import ReferenceSample
 from rt_core.ik import RMRC, IKParams, TaskTargets
 from rt_core.posture import nominal_joints
+from rt_core.rca import RCAParams, ReactiveCollisionAvoidance
 from rt_core.robot_model import RobotModel
 from rt_core.stabilizer import Stabilizer, StabilizerParams
 
@@ -38,10 +40,6 @@ STAGES = ("bus_read", "estimation", "reference", "stabilizer", "rca", "ik")
 
 class ReferenceSource(Protocol):
     def __call__(self, t: float) -> ReferenceSample: ...
-
-
-#: the RCA hook: (t, reference, ik) -> extra task velocity (18,) or None
-AvoidanceHook = Callable[[float, ReferenceSample, RMRC], "np.ndarray | None"]
 
 
 @dataclass
@@ -57,6 +55,7 @@ class ControllerParams:
     ik: IKParams = field(default_factory=IKParams)
     stabilizer: StabilizerParams = field(default_factory=StabilizerParams)
     foothold_correction: bool = True
+    rca: RCAParams = field(default_factory=RCAParams)
 
 
 @dataclass
@@ -64,7 +63,6 @@ class WalkingController:
     robot: RobotModel
     reference: ReferenceSource
     params: ControllerParams = field(default_factory=ControllerParams)
-    avoidance: AvoidanceHook | None = None
 
     def __post_init__(self) -> None:
         p = self.params
@@ -74,17 +72,22 @@ class WalkingController:
         self.estimator = BaseEstimator(self.robot, dt=p.dt)
         self.stabilizer = Stabilizer(dt=p.dt, params=p.stabilizer)
         self.footholds = FootholdCorrection(enabled=p.foothold_correction)
+        p.rca.dt = p.dt
+        self.rca = ReactiveCollisionAvoidance(self.robot, p.rca)
         self.stage_s = np.zeros(len(STAGES))
         self.bad_inputs = 0
         self.last_estimate: BaseEstimate | None = None
         self.last_reference: ReferenceSample | None = None
-        self.last_wdot_extra: np.ndarray | None = None
         self._hold_q: np.ndarray | None = None
         # set by the collision avoidance (RCA) when it runs; neutral values without it
         self.e_F = np.zeros(6)  # w1_F - w0_F of the swing foot
         self.min_obstacle_distance = np.inf
         self.min_self_distance = np.inf
         self.active_pairs = 0
+
+    def set_obstacles(self, obstacles: dict) -> None:
+        """The obstacle set as SSVs by id (world frame); replaces the previous set."""
+        self.rca.set_obstacles(obstacles)
 
     def start(self, q0: np.ndarray) -> None:
         """Begin from the configuration the robot stands in (pinocchio convention)."""
@@ -110,13 +113,17 @@ class WalkingController:
         t3 = clock()
         mod = self.stabilizer.apply(ref.targets, ref.zmp, ref.support, est, ft)
         t4 = clock()
-        extra = self.avoidance(t, ref, self.ik) if self.avoidance is not None else None
+        mod = self.rca.apply(t, ref.plan, ref.swing, mod, self.ik)
+        rca = self.rca
+        self.e_F = rca.state.e
+        self.min_obstacle_distance, self.min_self_distance = rca.min_obstacle, rca.min_self
+        self.active_pairs = rca.active_pairs
         t5 = clock()
         q_prev = self.ik.q
-        qdot = self.ik.step(mod, extra)
+        qdot = self.ik.step(mod)
         t6 = clock()
         self.stage_s[:] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)
-        self.last_estimate, self.last_reference, self.last_wdot_extra = est, ref, extra
+        self.last_estimate, self.last_reference = est, ref
         if not math.isfinite(float(self.ik.q.sum() + qdot.sum())):
             self.bad_inputs += 1
             self.ik.q = q_prev

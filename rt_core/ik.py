@@ -126,40 +126,55 @@ class RMRC:
             "foot_rot": {s: d.oMf[f].rotation.copy() for s, f in self.fid.items()},
         }
 
-    def step(self, ref: TaskTargets, wdot_extra: np.ndarray | None = None) -> np.ndarray:
-        """Advance q by one cycle toward ``ref``; ``wdot_extra`` (18) is added to the task velocity
-        (the RCA's modification enters here). Returns the joint rates used (nv)."""
+    def prepare(self) -> None:
+        """Kinematics of the reference configuration q: joint Jacobians (``data.J``, also what the
+        distance engine reads), frame placements, the task Jacobian ``J`` (18 x nv) and
+        ``A = J W^-1 J^T + lambda^2 E``. ``step`` calls it unless it was called for this q."""
         m, d, q, p = self.robot.model, self.data, self.q, self.params
         pin.computeJointJacobians(m, d, q)
         pin.updateFramePlacements(m, d)
-        com = pin.centerOfMass(m, d, q, False)
+        self.com = pin.centerOfMass(m, d, q, False)
         J = self.J
         J[SLICE_COM] = pin.jacobianCenterOfMass(m, d, q, False)
         J[SLICE_TORSO] = pin.getFrameJacobian(m, d, self.torso_fid, LWA)[3:]
+        for s, sl in SLICE_FOOT.items():
+            J[sl] = pin.getFrameJacobian(m, d, self.fid[s], LWA)
+        J[:, self.free_cols] = 0.0
+        self.JWi = J * self.w_inv  # J W^-1
+        A = self.JWi @ J.T
+        A.flat[:: TASK_DIM + 1] += p.damping**2
+        self.A = A
+        self._prepared_for = q
+
+    def pinv_transpose_times(self, g: np.ndarray) -> np.ndarray:
+        """(J_w#)^T g = A^-1 J W^-1 g for a joint-space vector g (nv): its image in task space (18)."""
+        return np.linalg.solve(self.A, self.JWi @ g)
+
+    def step(self, ref: TaskTargets, wdot_extra: np.ndarray | None = None) -> np.ndarray:
+        """Advance q by one cycle toward ``ref``; ``wdot_extra`` (18) is added to the task velocity
+        (the RCA's modification enters here). Returns the joint rates used (nv)."""
+        if getattr(self, "_prepared_for", None) is not self.q:
+            self.prepare()
+        m, d, q, p, J = self.robot.model, self.data, self.q, self.params, self.J
         err = np.empty(TASK_DIM)
         vel = np.empty(TASK_DIM)
-        err[SLICE_COM] = ref.com - com
+        err[SLICE_COM] = ref.com - self.com
         vel[SLICE_COM] = ref.com_vel
         err[SLICE_TORSO] = pin.log3(ref.torso_rot @ d.oMf[self.torso_fid].rotation.T)
         vel[SLICE_TORSO] = ref.torso_omega
         for s, sl in SLICE_FOOT.items():
             M = d.oMf[self.fid[s]]
-            J[sl] = pin.getFrameJacobian(m, d, self.fid[s], LWA)
             err[sl.start : sl.start + 3] = ref.foot_pos[s] - M.translation
             err[sl.start + 3 : sl.stop] = pin.log3(ref.foot_rot[s] @ M.rotation.T)
             vel[sl.start : sl.start + 3] = ref.foot_vel[s]
             vel[sl.start + 3 : sl.stop] = ref.foot_omega[s]
-        J[:, self.free_cols] = 0.0
         wdot = vel + p.gain * err
         if wdot_extra is not None:
             wdot += wdot_extra
-        JWi = J * self.w_inv  # J W^-1
-        A = JWi @ J.T
-        A.flat[:: TASK_DIM + 1] += p.damping**2
         y = np.zeros(self.nv)
         y[6:] = p.posture_gain * self.posture_mask[6:] * (q[7:] - self.nominal)
         # J# wdot - (E - J# J) y = J# (wdot + J y) - y, with J# = W^-1 J^T A^-1: one solve
-        qdot = JWi.T @ np.linalg.solve(A, wdot + J @ y) - y
+        qdot = self.JWi.T @ np.linalg.solve(self.A, wdot + J @ y) - y
         np.clip(qdot[6:], -p.max_joint_rate, p.max_joint_rate, out=qdot[6:])
         q_next = pin.integrate(m, q, qdot * p.dt)
         q_next[7:] = np.clip(q_next[7:], self.lower[7:], self.upper[7:])

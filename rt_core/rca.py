@@ -1,0 +1,259 @@
+"""Reactive 3D collision avoidance (RCA): the paper's potential-field modification of the swing foot (III-C).
+
+Every cycle, on the IK's reference configuration q (method.md section 3):
+
+1. distances d_l of every self pair and every (segment, obstacle) pair that passes the BBL check,
+   with their gradients dd_l/dq (``rt_core.distance``);
+2. the cost H = H_coll + H_limit (+ H_att in task space) and its gradient
+       grad_q H = sum_l H_coll'(d_l) dd_l/dq + grad_q H_limit;
+3. its image in the swing foot's task space, eq. (12):
+       v_avoid = -S (J_w#)^T grad_q H,       (J_w#)^T = (J W^-1 J^T)^-1 J W^-1,
+   low-pass filtered (first order, ``filter_hz``) because the SSV gradient jumps where witness
+   points jump;
+4. the attractor H_att = 1/2 e_F^T K_att e_F, e_F = w1_F - w0_F, pulls the modified reference back:
+       e_F_dot = v_avoid,filtered - K_att e_F,   e_F integrated every cycle;
+5. re-planning, eq. (14): ``replan_time`` before the planned touchdown the modification stops and
+   e_F follows a quintic from its current value (and rate, and acceleration where possible) to
+   exactly zero, never crossing zero (``decay_quintic``), so the foot lands on the ideal foothold
+   with the ideal orientation at the ideal time.
+
+w1_F = w0_F + e_F is the swing foot's reference for the ordinary feedback control and IK (its
+rate w0_F_dot + e_F_dot). Orientation coordinates of e_F are a rotation vector (world frame).
+In double support there is no swing foot and e_F is zero.
+
+H_coll per pair (13), with separate (d_a, s0, t_c) for obstacle and self pairs, is the C2
+piecewise cubic/quadratic of method.md: zero beyond d_a, slope -s0 at contact.
+
+H_limit (III-C-3) acts only on the kinematic chain from the stance foot to the swing foot
+(stance leg, pelvis, swing leg; arms, head and toes excluded) and only near the limits: with the
+usable range [lo + m, hi - m] (the controller keeps m = 5 deg away) and a band b inside it
+(b = ``limit_band`` of the usable range: the pelvis's +-15 deg would have no interior left with a
+fixed 10 deg band),
+    H_limit = 1/2 k sum_i (max(0, q_i - (hi - m - b)) / b)^2 + (max(0, (lo + m + b) - q_i) / b)^2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from rt_core.distance import OBSTACLE, SELF, DistanceEngine, PairDistances
+from rt_core.ik import RMRC, SLICE_FOOT, TaskTargets
+from rt_core.robot_model import LEG_JOINTS, RobotModel
+from rt_core.ssv_model import SSV
+
+
+@dataclass(frozen=True)
+class Potential:
+    """H_coll of one pair class: activation distance d_a (m), slope s0 at contact (dH/dd = -s0),
+    and t_c in (0, 1), the fraction of d_a where the cubic joins the quadratic."""
+
+    activation: float
+    slope: float
+    join: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not (self.activation > 0 and self.slope >= 0 and 0 < self.join < 1):
+            raise ValueError(f"potential: need d_a > 0, s0 >= 0, 0 < t_c < 1, got {self}")
+
+    def value_and_slope(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """H(d) and dH/dd, elementwise (method.md eq. 13 reconstructed):
+            d >= d_a           : H = 0
+            t_c d_a <= d < d_a : H = s0 (d_a - d)^3 / (3 (1 - t_c^2) d_a^2)
+            d < t_c d_a        : H = s0 d^2 / ((1 + t_c) d_a) - s0 d + s0 d_a (1 + t_c + t_c^2) / (3 (1 + t_c))
+        """
+        da, s0, tc = self.activation, self.slope, self.join
+        d = np.asarray(d, dtype=float)
+        H = np.zeros_like(d)
+        dH = np.zeros_like(d)
+        cubic = (d >= tc * da) & (d < da)
+        u = da - d[cubic]
+        H[cubic] = s0 * u**3 / (3 * (1 - tc**2) * da**2)
+        dH[cubic] = -s0 * u**2 / ((1 - tc**2) * da**2)
+        quad = d < tc * da
+        x = d[quad]
+        H[quad] = s0 * x**2 / ((1 + tc) * da) - s0 * x + s0 * da * (1 + tc + tc**2) / (3 * (1 + tc))
+        dH[quad] = 2 * s0 * x / ((1 + tc) * da) - s0
+        return H, dH
+
+
+def decay_quintic(e0: float, v0: float, a0: float, T: float) -> np.ndarray:
+    """Coefficients c (e(s) = sum c_k s^k, s in [0, T]) of the quintic with e(0) = e0, e'(0) = v0,
+    e''(0) = a0 and e(T) = e'(T) = e''(T) = 0."""
+    c0, c1, c2 = e0, v0, a0 / 2
+    # remaining c3..c5 from the three end conditions (a linear system in T)
+    M = np.array([[T**3, T**4, T**5], [3 * T**2, 4 * T**3, 5 * T**4], [6 * T, 12 * T**2, 20 * T**3]])
+    rhs = -np.array([c0 + c1 * T + c2 * T**2, c1 + 2 * c2 * T, 2 * c2])
+    c3, c4, c5 = np.linalg.solve(M, rhs)
+    return np.array([c0, c1, c2, c3, c4, c5])
+
+
+def _overshoots(c: np.ndarray, T: float, e0: float) -> bool:
+    """True if e(s) changes sign against e0, or grows beyond |e0| notably, inside (0, T)."""
+    s = np.linspace(0.0, T, 101)[1:-1]
+    e = np.polynomial.polynomial.polyval(s, c)
+    if e0 == 0.0:
+        return bool(np.any(np.abs(e) > 1e-12))
+    return bool(np.any(e * math.copysign(1.0, e0) < -1e-12))
+
+
+def plan_decay(e0: np.ndarray, v0: np.ndarray, a0: np.ndarray, T: float) -> np.ndarray:
+    """Per coordinate (rows) the quintic that brings e to exactly zero at T without overshoot:
+    matching the rate and acceleration where that does not overshoot, else the rate alone, else
+    starting at rest (the plain blend e0 (1 - 10 s^3 + 15 s^4 - 6 s^5), which never overshoots)."""
+    out = np.zeros((len(e0), 6))
+    for i in range(len(e0)):
+        for v, a in ((v0[i], a0[i]), (v0[i], 0.0), (0.0, 0.0)):
+            c = decay_quintic(float(e0[i]), float(v), float(a), T)
+            if not _overshoots(c, T, float(e0[i])):
+                break
+        out[i] = c
+    return out
+
+
+@dataclass
+class RCAParams:
+    enabled: bool = True
+    obstacle: Potential = field(default_factory=lambda: Potential(0.10, 2.0, 0.5))
+    self_pairs: Potential = field(default_factory=lambda: Potential(0.02, 0.5, 0.5))
+    k_limit: float = 0.02
+    limit_margin: float = math.radians(5.0)
+    limit_band: float = 0.1  # share of the usable range
+    k_att: tuple[float, ...] = (4.0, 4.0, 4.0, 4.0, 4.0, 4.0)  # 1/s
+    filter_hz: float = 15.0
+    replan_time: float = 0.2  # s before touchdown
+    max_offset: float = 0.25  # m (and rad): |e_F| beyond this means something is wrong
+    dt: float = 0.002
+
+
+@dataclass
+class RCAState:
+    e: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    e_rate: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    v_filtered: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    step_index: int = -1
+    replan: np.ndarray | None = None  # (6, 6) quintic coefficients
+    replan_t0: float = 0.0
+    replan_T: float = 0.0
+
+
+class ReactiveCollisionAvoidance:
+    def __init__(self, robot: RobotModel, params: RCAParams | None = None,
+                 engine: DistanceEngine | None = None) -> None:
+        self.robot = robot
+        self.params = params or RCAParams()
+        self.engine = engine or DistanceEngine(robot, obstacle_activation=self.params.obstacle.activation)
+        self.state = RCAState()
+        p = self.params
+        a = 2 * math.pi * p.filter_hz * p.dt
+        self.alpha = a / (1 + a)
+        self.k_att = np.asarray(p.k_att, dtype=float)
+        m = robot.model
+        self.lower, self.upper = m.lowerPositionLimit, m.upperPositionLimit
+        leg = {s: [robot.joint_v_index(f"{s}_{j}") for j in LEG_JOINTS if j != "toe_flex"] for s in ("r", "l")}
+        pelvis = [robot.joint_v_index(n) for n in ("pelvis_rot", "pelvis_add")]
+        self.chain_v = np.array(sorted(leg["r"] + leg["l"] + pelvis))
+        self.chain_q = self.chain_v + 1  # q has one more entry (quaternion) before the joints
+        self.last: PairDistances | None = None
+        self.min_obstacle = math.inf
+        self.min_self = math.inf
+        self.active_pairs = 0
+        self.v_avoid = np.zeros(6)
+
+    # -- obstacles --------------------------------------------------------------------------------
+    def set_obstacles(self, obstacles: dict[str, list[SSV]]) -> None:
+        """Make the engine's obstacle set exactly ``obstacles`` (world frame SSVs by id)."""
+        for oid in set(self.engine.obstacle_ids) - set(obstacles):
+            self.engine.remove_obstacle(oid)
+        for oid, ssvs in obstacles.items():
+            self.engine.set_obstacle(oid, ssvs)
+
+    # -- the cost -----------------------------------------------------------------------------------
+    def limit_gradient(self, q: np.ndarray) -> np.ndarray:
+        """grad_q H_limit (nv), zero outside the chain and away from the limits."""
+        p = self.params
+        g = np.zeros(self.robot.model.nv)
+        qc = q[self.chain_q]
+        top = self.upper[self.chain_q] - p.limit_margin
+        bottom = self.lower[self.chain_q] + p.limit_margin
+        band = p.limit_band * (top - bottom)
+        g[self.chain_v] = p.k_limit * (np.maximum(0.0, qc - (top - band)) - np.maximum(0.0, (bottom + band) - qc)) / band**2
+        return g
+
+    def cost_gradient(self, res: PairDistances, q: np.ndarray) -> np.ndarray:
+        """grad_q (H_coll + H_limit) at the reference configuration (nv)."""
+        g = self.limit_gradient(q)
+        if len(res):
+            slope = np.zeros(len(res))
+            for kind, pot in ((SELF, self.params.self_pairs), (OBSTACLE, self.params.obstacle)):
+                mask = res.kind == kind
+                if np.any(mask):
+                    slope[mask] = pot.value_and_slope(res.d[mask])[1]
+            active = slope != 0.0
+            self.active_pairs = int(np.count_nonzero(active))
+            if self.active_pairs:
+                g += slope[active] @ res.grad[active]
+        else:
+            self.active_pairs = 0
+        return g
+
+    # -- one cycle ----------------------------------------------------------------------------------
+    def apply(self, t: float, plan, swing: str | None, targets: TaskTargets, ik: RMRC) -> TaskTargets:
+        """Distances on ik's reference configuration and, with a swing foot, the modified reference w1.
+
+        ``plan`` is the current step plan (for its lift-off and touchdown times); ``targets`` the
+        reference after the stabilizer (w0 plus balance corrections). Returns w1.
+        """
+        p, st = self.params, self.state
+        ik.prepare()
+        res = self.engine.evaluate_data(ik.data)
+        self.last = res
+        obst = res.kind == OBSTACLE
+        self.min_obstacle = float(res.d[obst].min()) if np.any(obst) else math.inf
+        self.min_self = float(res.d[~obst].min()) if np.any(~obst) else math.inf
+        if plan is None or plan.index != st.step_index:
+            st.e[:] = 0.0
+            st.e_rate[:] = 0.0
+            st.v_filtered[:] = 0.0
+            st.replan = None
+            st.step_index = plan.index if plan is not None else -1
+        g = self.cost_gradient(res, ik.q)
+        if not p.enabled or swing is None or plan is None or not (plan.t_liftoff <= t < plan.t_touchdown):
+            self.v_avoid[:] = 0.0
+            st.e[:] = 0.0
+            st.e_rate[:] = 0.0
+            return targets
+        sl = SLICE_FOOT[swing]
+        v = -ik.pinv_transpose_times(g)[sl]
+        self.v_avoid = v
+        st.v_filtered += self.alpha * (v - st.v_filtered)
+        if st.replan is None and t >= plan.t_touchdown - p.replan_time:
+            T = max(plan.t_touchdown - t, p.dt)
+            st.replan = plan_decay(st.e, st.e_rate, np.zeros(6), T)
+            st.replan_t0, st.replan_T = t, T
+        if st.replan is not None:
+            s = min(t - st.replan_t0, st.replan_T)
+            powers = s ** np.arange(6)
+            dpowers = np.arange(6) * np.concatenate([[0.0], s ** np.arange(5)])
+            st.e = st.replan @ powers
+            st.e_rate = st.replan @ dpowers
+        else:
+            st.e_rate = st.v_filtered - self.k_att * st.e
+            st.e = st.e + p.dt * st.e_rate
+            n = np.linalg.norm(st.e[:3])
+            if n > p.max_offset:
+                st.e[:3] *= p.max_offset / n
+        return self._modified(targets, swing, st.e, st.e_rate)
+
+    @staticmethod
+    def _modified(targets: TaskTargets, swing: str, e: np.ndarray, e_rate: np.ndarray) -> TaskTargets:
+        out = TaskTargets(targets.com, targets.com_vel, targets.torso_rot, targets.torso_omega, dict(targets.foot_pos),
+                          dict(targets.foot_rot), dict(targets.foot_vel), dict(targets.foot_omega))
+        out.foot_pos[swing] = targets.foot_pos[swing] + e[:3]
+        out.foot_rot[swing] = pin.exp3(e[3:]) @ targets.foot_rot[swing]
+        out.foot_vel[swing] = targets.foot_vel[swing] + e_rate[:3]
+        out.foot_omega[swing] = targets.foot_omega[swing] + e_rate[3:]
+        return out
