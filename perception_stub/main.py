@@ -39,7 +39,7 @@ import sys
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -286,10 +286,18 @@ class PerceptionWorld:
 class PerceptionProcess:
     """The loop of a running perception process on a GroupNode."""
 
-    def __init__(self, node: Any, world: PerceptionWorld, rate: float = DEFAULT_RATE) -> None:
+    def __init__(
+        self, node: Any, world: PerceptionWorld, rate: float = DEFAULT_RATE, *,
+        clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        """``clock`` and ``sleep`` schedule the loop (monotonic seconds); a test passes a simulated pair."""
+        if not (MIN_RATE <= rate <= MAX_RATE):
+            raise ValueError(f"rate must be in [{MIN_RATE:g}, {MAX_RATE:g}] Hz, got {rate!r}")
         self.node = node
         self.world = world
         self.period = 1.0 / rate
+        self._clock = clock
+        self._sleep = sleep
         self.published = 0
         self.requests = 0
         self._last_rejected_msg = -math.inf
@@ -302,7 +310,7 @@ class PerceptionProcess:
 
     def _reject(self, err: MessageError, t: float) -> None:
         self.node.rejections.add(err, KEY_REQUEST)
-        now = time.monotonic()
+        now = self._clock()
         if now - self._last_rejected_msg >= REJECTED_INTERVAL:
             self._last_rejected_msg = now
             err.channel = err.channel or KEY_REQUEST
@@ -342,7 +350,7 @@ class PerceptionProcess:
         try:
             t_prev = node.now()
             self.publish(t_prev)
-            next_pub = time.monotonic() + self.period
+            next_pub = self._clock() + self.period
             while not node.stop_requested:
                 node.tick()
                 t = node.now()
@@ -351,7 +359,7 @@ class PerceptionProcess:
                     changed = True
                 if self.world.housekeeping(t):
                     changed = True
-                now = time.monotonic()
+                now = self._clock()
                 if changed or now >= next_pub:
                     self.publish(t)
                     next_pub = now + self.period if changed or now - next_pub > self.period else next_pub + self.period
@@ -359,8 +367,8 @@ class PerceptionProcess:
                 wake = min(next_pub, now + POLL_PERIOD)
                 change_in = self.world.next_change(t) - node.now()
                 if change_in < POLL_PERIOD:
-                    wake = min(wake, time.monotonic() + max(0.0, change_in) + _WAKE_MARGIN)
-                time.sleep(max(0.0, wake - time.monotonic()))
+                    wake = min(wake, self._clock() + max(0.0, change_in) + _WAKE_MARGIN)
+                self._sleep(max(0.0, wake - self._clock()))
         finally:
             try:
                 self._queryable.undeclare()

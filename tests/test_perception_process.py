@@ -1,0 +1,536 @@
+"""The perception process as a real subprocess: the test plays the launcher (start, stop) and checks
+what it publishes against the scenario file, with geometry checked independently of the fitter.
+
+Independent references: object existence and poses are recomputed here from the scenario's own
+numbers (position + velocity (t - appear_at)); object points are generated here from shape and
+size (vertices, rims and random interior points); SSV containment uses tests/ssv_reference.py.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import pytest
+
+from deploy.group import GroupNode
+from rt_core import messages as msgs
+from ssv_reference import closest_point_segment, closest_point_triangle
+
+ROOT = Path(__file__).resolve().parents[1]
+STATUS_KEY = msgs.sys_key("status", "perception")
+RATE = 20.0
+PERIOD = 1.0 / RATE
+
+SCENARIO = """
+name = "perception-test"
+[walk]
+steps = 0
+step_length = 0.0
+step_time = 1.0
+
+[[object]]
+id = "static"
+shape = "box"
+size = [0.1, 0.3, 0.2]
+position = [1.5, 0.0, 0.0]
+yaw = 0.3
+
+[[object]]
+id = "hand"
+shape = "box"
+size = [0.08, 0.35, 0.161]
+position = [1.2, -0.11, 0.0]
+[object.ssv]
+parts = [{ type = "line", points = [[1.2, -0.285, 0.07], [1.2, 0.065, 0.07]], radius = 0.10 }]
+
+[[object]]
+id = "late"
+shape = "cylinder"
+size = [0.05, 0.2]
+position = [2.0, 0.5, 0.0]
+appear_at = 0.8
+vanish_at = 1.6
+
+[[object]]
+id = "mover"
+shape = "sphere"
+size = [0.1]
+position = [0.0, 1.0, 0.0]
+appear_at = 0.3
+velocity = [0.2, -0.1, 0.0]
+
+[[object]]
+id = "wedge"
+shape = "prism"
+size = [0.09, 0.13, 0.3]
+position = [1.5, -0.4, 0.0]
+yaw = 1.1
+velocity = [0.0, 0.1, 0.0]
+"""
+
+#: the scenario's numbers, written out again: the reference for existence and poses
+DEFS: dict[str, dict[str, Any]] = {
+    "static": dict(shape="box", size=(0.1, 0.3, 0.2), position=(1.5, 0.0, 0.0), yaw=0.3),
+    "hand": dict(shape="box", size=(0.08, 0.35, 0.161), position=(1.2, -0.11, 0.0)),
+    "late": dict(shape="cylinder", size=(0.05, 0.2), position=(2.0, 0.5, 0.0), appear_at=0.8, vanish_at=1.6),
+    "mover": dict(shape="sphere", size=(0.1,), position=(0.0, 1.0, 0.0), appear_at=0.3, velocity=(0.2, -0.1, 0.0)),
+    "wedge": dict(shape="prism", size=(0.09, 0.13, 0.3), position=(1.5, -0.4, 0.0), yaw=1.1, velocity=(0.0, 0.1, 0.0)),
+}
+
+
+def exists(d: dict, t: float) -> bool:
+    return d.get("appear_at", 0.0) <= t < d.get("vanish_at", math.inf)
+
+
+def pose_at(d: dict, t: float) -> np.ndarray:
+    return np.array(d["position"]) + np.array(d.get("velocity", (0.0, 0.0, 0.0))) * (t - d.get("appear_at", 0.0))
+
+
+# ---- independent geometry --------------------------------------------------------------------------
+
+
+def object_points(shape: str, size: tuple[float, ...], position: np.ndarray, yaw: float, n: int = 200,
+                  seed: int = 0) -> np.ndarray:
+    """Points of the solid object (its vertices or rim and random interior points), world frame."""
+    rng = np.random.default_rng(seed)
+    if shape == "box":
+        d, w, h = size
+        corners = np.array([[sx * d / 2, sy * w / 2, z] for sx in (-1, 1) for sy in (-1, 1) for z in (0.0, h)])
+        inner = rng.uniform([-d / 2, -w / 2, 0.0], [d / 2, w / 2, h], (n, 3))
+        local = np.vstack([corners, inner])
+    elif shape == "prism":
+        d, w, h = size
+        tri = np.array([[-w / 2, 0.0], [w / 2, 0.0], [0.0, h]])
+        verts = np.array([[x, *yz] for x in (-d / 2, d / 2) for yz in tri])
+        u = rng.dirichlet([1.0, 1.0, 1.0], n) @ tri
+        inner = np.column_stack([rng.uniform(-d / 2, d / 2, n), u])
+        local = np.vstack([verts, inner])
+    elif shape == "cylinder":
+        r, h = size
+        a = np.linspace(0.0, 2 * np.pi, 24, endpoint=False)
+        rim = np.array([[r * math.cos(x), r * math.sin(x), z] for x in a for z in (0.0, h)])
+        rho, phi = r * np.sqrt(rng.uniform(0, 1, n)), rng.uniform(0, 2 * np.pi, n)
+        inner = np.column_stack([rho * np.cos(phi), rho * np.sin(phi), rng.uniform(0, h, n)])
+        local = np.vstack([rim, inner])
+    elif shape == "sphere":
+        (r,) = size
+        k = np.arange(60) + 0.5
+        polar, az = np.arccos(1 - 2 * k / 60), np.pi * (1 + 5**0.5) * k
+        surf = r * np.column_stack([np.cos(az) * np.sin(polar), np.sin(az) * np.sin(polar), np.cos(polar)])
+        local = np.vstack([surf, [[0.0, 0.0, 0.0]]]) + [0.0, 0.0, r]
+    else:
+        raise AssertionError(shape)
+    c, s = math.cos(yaw), math.sin(yaw)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return local @ R.T + position
+
+
+def part_distance(p: np.ndarray, part: dict) -> float:
+    """Signed distance from p to one SSV part (core distance - radius)."""
+    pts = np.asarray(part["points"], dtype=float)
+    if part["type"] == "point":
+        d = float(np.linalg.norm(p - pts[0]))
+    elif part["type"] == "line":
+        d = closest_point_segment(p, pts[0], pts[1])[0]
+    else:
+        d = closest_point_triangle(p, pts)[0]
+    return d - float(part["radius"])
+
+
+def uncovered(points: np.ndarray, parts: list[dict], tol: float = 1e-9) -> float:
+    """The largest distance of a point outside every part (0 when all are covered)."""
+    worst = 0.0
+    for p in points:
+        worst = max(worst, min(part_distance(p, q) for q in parts))
+    return worst if worst > tol else 0.0
+
+
+# ---- the group: this test as the launcher, perception as a subprocess ---------------------------------
+
+
+class Group:
+    """A launcher GroupNode in this process and a perception subprocess in a fresh run directory;
+    collects every world, obstacle and status message with its arrival time."""
+
+    def __init__(self, tmp_path: Path, scenario: str = SCENARIO, extra: tuple[str, ...] = ()) -> None:
+        self.run_dir = tmp_path / "run"
+        self.run_dir.mkdir()
+        self.scenario = tmp_path / "scenario.toml"
+        self.scenario.write_text(scenario)
+        self._signals = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+        self.node = GroupNode("launcher", self.run_dir)
+        self.subs = {k: self.node.subscribe(k, 512) for k in (msgs.KEY_WORLD_OBJECTS, msgs.KEY_OBSTACLES, STATUS_KEY)}
+        self.world: list[dict] = []
+        self.obstacles: list[dict] = []
+        self.status: list[dict] = []
+        self.stderr_path = tmp_path / "perception.stderr"
+        self._stderr = open(self.stderr_path, "wb")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "perception_stub.main", "--run-dir", str(self.run_dir), "--scenario",
+             str(self.scenario), *extra],
+            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=self._stderr,
+        )
+        self.t0_wall: float | None = None
+
+    def stderr(self) -> str:
+        self._stderr.flush()
+        return self.stderr_path.read_text(errors="replace")
+
+    def pump(self) -> None:
+        self.world += self.node.receive(self.subs[msgs.KEY_WORLD_OBJECTS], msgs.KEY_WORLD_OBJECTS)
+        self.obstacles += self.node.receive(self.subs[msgs.KEY_OBSTACLES], msgs.KEY_OBSTACLES)
+        self.status += self.node.receive(self.subs[STATUS_KEY], STATUS_KEY)
+
+    def states(self) -> list[str]:
+        return [m["state"] for m in self.status]
+
+    def until(self, cond: Callable[[], bool], timeout: float = 20.0, what: str = "") -> None:
+        deadline = time.monotonic() + timeout
+        while not cond():
+            if time.monotonic() > deadline:
+                raise AssertionError(f"timed out waiting for {what}; perception stderr:\n{self.stderr()}")
+            if self.proc.poll() is not None and not cond():
+                self.pump()
+                if cond():
+                    return
+                raise AssertionError(f"perception exited ({self.proc.returncode}) while waiting for {what}:\n{self.stderr()}")
+            time.sleep(0.02)
+            self.pump()
+
+    def start(self) -> None:
+        """Publish the start message (same t0_wall each time) until perception reports running."""
+        self.t0_wall = time.time()
+        start = msgs.message("start", 0.0, t0_wall=self.t0_wall, mode="realtime", duration=5.0)
+
+        def running() -> bool:
+            self.node.publish(msgs.KEY_START, start)
+            return "running" in self.states()
+
+        self.until(running, what="status running")
+
+    def run_for(self, seconds: float) -> None:
+        """Collect until group time ``seconds``."""
+        assert self.t0_wall is not None
+        self.until(lambda: time.time() - self.t0_wall >= seconds, timeout=seconds + 20.0, what=f"t = {seconds}")
+
+    def stop(self, how: str = "message", timeout: float = 20.0) -> int:
+        """Stop perception by a stop message or SIGTERM; returns its exit status."""
+        if how == "message":
+            self.node.publish(msgs.KEY_STOP, msgs.message("stop", 0.0, reason="test done"))
+        else:
+            self.proc.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + timeout
+        while self.proc.poll() is None and time.monotonic() < deadline:
+            if how == "message":
+                self.node.publish(msgs.KEY_STOP, msgs.message("stop", 0.0, reason="test done"))
+            time.sleep(0.05)
+            self.pump()
+        rc = self.proc.wait(timeout=5)
+        self.until(lambda: "stopped" in self.states() or "failed" in self.states(), timeout=5.0, what="final status")
+        return rc
+
+    def final_status(self) -> dict:
+        return [m for m in self.status if m["state"] in ("stopped", "failed")][-1]
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        self.node.close()
+        self._stderr.close()
+        for s, h in self._signals.items():
+            signal.signal(s, h)
+
+
+@pytest.fixture
+def group(tmp_path: Path):
+    """A factory of Groups, all closed at the end."""
+    made: list[Group] = []
+
+    def make(scenario: str = SCENARIO, *extra: str) -> Group:
+        g = Group(tmp_path, scenario, extra)
+        made.append(g)
+        return g
+
+    yield make
+    for g in made:
+        g.close()
+
+
+def ids_of(msg: dict, list_name: str) -> set[str]:
+    return {o["id"] for o in msg[list_name]}
+
+
+def rate_of(msgs_: list[dict], t0: float, t1: float) -> float:
+    ts = sorted(m["t"] for m in msgs_ if t0 <= m["t"] <= t1)
+    assert len(ts) > 5
+    return (len(ts) - 1) / (ts[-1] - ts[0])
+
+
+# ---- tests ---------------------------------------------------------------------------------------------
+
+
+def test_scenario_objects_appear_move_vanish_and_are_covered(group) -> None:
+    g = group()
+    g.start()
+    g.run_for(2.2)
+    rc = g.stop("message")
+    assert rc == 0, g.stderr()
+    assert g.states()[-2:] == ["stopping", "stopped"]
+    assert g.final_status()["rejected"] == {}
+
+    world = [m for m in g.world if m["source"] == "perception"]
+    obst = [m for m in g.obstacles if m["source"] == "perception"]
+    assert len(world) > 30 and len(obst) > 30
+    # content follows the scenario exactly at each message's own time
+    for m in world:
+        assert ids_of(m, "objects") == {k for k, d in DEFS.items() if exists(d, m["t"])}, m["t"]
+        for o in m["objects"]:
+            d = DEFS[o["id"]]
+            assert o["shape"] == d["shape"]
+            np.testing.assert_allclose(o["size"], d["size"])
+            np.testing.assert_allclose(o["position"], pose_at(d, m["t"]), atol=1e-9)
+            assert o["yaw"] == pytest.approx(d.get("yaw", 0.0))
+    for m in obst:
+        assert ids_of(m, "obstacles") == {k for k, d in DEFS.items() if exists(d, m["t"])}, m["t"]
+        assert all(o["stamp"] == m["t"] for o in m["obstacles"])  # no latency
+
+    # appearance and vanishing are published within a few publication periods of their time
+    first_late = min(m["t"] for m in world if "late" in ids_of(m, "objects"))
+    gone_late = min(m["t"] for m in world if m["t"] >= 1.6)
+    assert 0.8 <= first_late <= 0.8 + 4 * PERIOD
+    assert 1.6 <= gone_late <= 1.6 + 4 * PERIOD
+    assert min(m["t"] for m in obst if "late" in ids_of(m, "obstacles")) <= 0.8 + 4 * PERIOD
+
+    # the moving sphere really moved along its velocity
+    mover = [(m["t"], next(o for o in m["objects"] if o["id"] == "mover")) for m in world if "mover" in ids_of(m, "objects")]
+    (ta, a), (tb, b) = mover[0], mover[-1]
+    assert tb - ta > 1.5
+    np.testing.assert_allclose(np.subtract(b["position"], a["position"]), np.multiply([0.2, -0.1, 0.0], tb - ta), atol=1e-9)
+    assert a["velocity"] == pytest.approx([0.2, -0.1, 0.0])
+
+    # the SSVs cover the true object (world message of the same time) everywhere
+    by_t = {m["t"]: m for m in world}
+    checked = 0
+    for m in obst[::4]:
+        w = by_t[m["t"]]
+        truth = {o["id"]: o for o in w["objects"]}
+        for o in m["obstacles"]:
+            tw = truth[o["id"]]
+            pts = object_points(tw["shape"], tuple(tw["size"]), np.array(tw["position"]), tw["yaw"], seed=checked)
+            assert uncovered(pts, o["parts"]) == 0.0, (o["id"], m["t"])
+            checked += 1
+    assert checked > 20
+    # the hand-made SSV is used as given
+    hand = next(o for o in obst[-1]["obstacles"] if o["id"] == "hand")
+    assert len(hand["parts"]) == 1 and hand["parts"][0]["type"] == "line" and hand["parts"][0]["radius"] == 0.10
+    np.testing.assert_allclose(hand["parts"][0]["points"], [[1.2, -0.285, 0.07], [1.2, 0.065, 0.07]])
+
+    # rate: 20 Hz, plus a few on-change publications
+    r = rate_of(world, 0.1, 2.1)
+    assert 10.0 <= r <= 30.0, r
+    assert rate_of(obst, 0.1, 2.1) == pytest.approx(r, rel=0.05)
+
+
+LATENCY_SCENARIO = """
+name = "latency-test"
+[walk]
+steps = 0
+step_length = 0.0
+step_time = 1.0
+[[object]]
+id = "late"
+shape = "box"
+size = [0.2, 0.2, 0.2]
+position = [1.0, 0.0, 0.0]
+appear_at = 0.4
+vanish_at = 1.0
+[[object]]
+id = "ball"
+shape = "sphere"
+size = [0.1]
+position = [0.0, 0.5, 0.0]
+velocity = [0.5, 0.0, 0.0]
+"""
+
+
+def test_latency_and_noise_delay_and_inflate_the_sensed_obstacles(group) -> None:
+    L, sigma = 0.3, 0.01
+    g = group(LATENCY_SCENARIO, "--latency", str(L), "--noise", str(sigma), "--seed", "3", "--rate", "25")
+    defs = {"late": dict(shape="box", size=(0.2, 0.2, 0.2), position=(1.0, 0.0, 0.0), appear_at=0.4, vanish_at=1.0),
+            "ball": dict(shape="sphere", size=(0.1,), position=(0.0, 0.5, 0.0), velocity=(0.5, 0.0, 0.0))}
+    g.start()
+    g.run_for(1.6)
+    assert g.stop("sigterm") == 0, g.stderr()
+    assert g.final_status()["state"] == "stopped"
+
+    for m in g.world:  # the truth is not delayed
+        assert ids_of(m, "objects") == {k for k, d in defs.items() if exists(d, m["t"])}
+    assert len(g.obstacles) > 20
+    displaced = []
+    for m in g.obstacles:
+        stamp = m["t"] - L
+        assert ids_of(m, "obstacles") == {k for k, d in defs.items() if exists(d, stamp)}, m["t"]
+        for o in m["obstacles"]:
+            assert o["stamp"] == pytest.approx(stamp, abs=1e-9)
+            d = defs[o["id"]]
+            pts = object_points(d["shape"], d["size"], pose_at(d, stamp), 0.0, n=60)
+            assert uncovered(pts, o["parts"]) == 0.0, (o["id"], m["t"])  # noisy, delayed, still conservative
+            if o["id"] == "ball":  # noiseless: the centre point with radius R; noisy: R + 3 sigma, moved <= 3 sigma
+                (part,) = o["parts"]
+                assert part["radius"] == pytest.approx(0.1 + 3 * sigma)
+                e = np.linalg.norm(np.subtract(part["points"][0], pose_at(d, stamp) + [0, 0, 0.1]))
+                assert e <= 3 * sigma + 1e-12
+                displaced.append(e)
+    assert max(displaced) > 0.0
+    first = min(m["t"] for m in g.obstacles if "late" in ids_of(m, "obstacles"))
+    assert 0.4 + L <= first <= 0.4 + L + 4 / 25
+    assert 10.0 <= rate_of(g.obstacles, 0.1, 1.5) <= 30.0
+
+
+def test_stop_before_start_and_bad_arguments(group, tmp_path: Path) -> None:
+    g = group()
+    g.until(lambda: "ready" in g.states(), what="status ready")
+    g.proc.send_signal(signal.SIGTERM)
+    assert g.proc.wait(timeout=20) == 0
+    g.until(lambda: "stopped" in g.states(), timeout=5.0, what="stopped")
+    assert "running" not in g.states()
+
+    def run(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "perception_stub.main", *args], cwd=ROOT, capture_output=True,
+                              text=True, timeout=60)
+
+    d = tmp_path / "r2"
+    d.mkdir()
+    p = run("--run-dir", str(d), "--scenario", "flat", "--rate", "50")
+    assert p.returncode == 2 and "--rate must be in [10, 30], got 50" in p.stderr
+    p = run("--run-dir", str(d), "--scenario", "flat", "--noise", "nan")
+    assert p.returncode == 2 and "--noise" in p.stderr
+    p = run("--run-dir", str(d), "--scenario", str(tmp_path / "missing.toml"))
+    assert p.returncode == 2 and "missing.toml: no such scenario file" in p.stderr
+    fast = SCENARIO.replace("velocity = [0.2, -0.1, 0.0]", "velocity = [500.0, 0.0, 0.0]")
+    (tmp_path / "fast.toml").write_text(fast)
+    p = run("--run-dir", str(d), "--scenario", str(tmp_path / "fast.toml"))
+    assert p.returncode == 2 and "velocity" in p.stderr and "100" in p.stderr, p.stderr
+
+
+# ---- the loop on a simulated clock: exact schedule, no wall time -----------------------------------------
+
+
+class SimClock:
+    """Monotonic time that only sleep() advances; records every sleep."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+        self.sleeps: list[float] = []
+
+    def __call__(self) -> float:
+        return self.t
+
+    def sleep(self, dt: float) -> None:
+        assert dt >= 0.0
+        self.sleeps.append(dt)
+        self.t += dt
+
+
+class FakeQuery:
+    def __init__(self, payload: bytes) -> None:
+        self.payload = payload
+        self.replies: list[tuple[str, bytes]] = []
+        self.dropped = False
+
+    def __enter__(self) -> "FakeQuery":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.dropped = True
+
+    def reply(self, key: str, payload: bytes) -> None:
+        self.replies.append((key, payload))
+
+
+class FakeNode:
+    """What PerceptionProcess uses of a GroupNode; group time is the simulated clock."""
+
+    role = "perception"
+
+    def __init__(self, clock: SimClock, stop_at: float, queries: list[tuple[float, FakeQuery]]) -> None:
+        self.clock, self.stop_at = clock, stop_at
+        self.stop_requested = False
+        self.rejections = msgs.Rejections(process="perception")
+        self.published: list[tuple[float, str, dict]] = []
+        node = self
+
+        class Queryable:
+            def try_recv(self):
+                if queries and queries[0][0] <= node.clock.t:
+                    return queries.pop(0)[1]
+                return None
+
+            def undeclare(self) -> None:
+                pass
+
+        class Session:
+            def declare_queryable(self, key, handler, complete=False):
+                assert key == "lola/perception/request"
+                return Queryable()
+
+        self.session = Session()
+
+    def now(self) -> float:
+        return self.clock.t
+
+    def tick(self) -> None:
+        self.stop_requested = self.clock.t >= self.stop_at
+
+    def publish(self, key: str, msg: dict) -> None:
+        msgs.encode(msg, key)  # every publication is valid on its channel
+        self.published.append((self.clock.t, key, msg))
+
+
+def test_loop_publishes_on_the_rate_grid_at_each_change_and_sleeps_between() -> None:
+    import tomllib
+
+    from perception_stub import requests as rq
+    from perception_stub.main import POLL_PERIOD, PerceptionProcess, PerceptionWorld
+    from perception_stub.timeline import Timeline
+    from rt_core.scenario import parse_scenario
+
+    clock = SimClock()
+    add = FakeQuery(rq.encode_request(rq.add_object_request("b1", "box", [0.1, 0.1, 0.1], [1.0, 1.0, 0.0])))
+    bad = FakeQuery(b"\xc1")
+    node = FakeNode(clock, 2.2, [(1.234, add), (1.5, bad)])
+    world = PerceptionWorld(Timeline.from_scenario(parse_scenario(tomllib.loads(SCENARIO))))
+    PerceptionProcess(node, world, RATE, clock=clock, sleep=clock.sleep).run()
+
+    pubs = [(t, m) for t, k, m in node.published if k == msgs.KEY_WORLD_OBJECTS]
+    times = np.array([t for t, _ in pubs])
+    assert len(pubs) == len([1 for _, k, _ in node.published if k == msgs.KEY_OBSTACLES])
+    # each appearance and vanishing is published within a millisecond, a request within a poll period
+    for c, within, oid, present in ((0.3, 1e-3, "mover", True), (0.8, 1e-3, "late", True),
+                                    (1.6, 1e-3, "late", False), (1.234, POLL_PERIOD + 1e-9, "b1", True)):
+        near = [(t, m) for t, m in pubs if c <= t <= c + within]
+        assert near and (oid in ids_of(near[0][1], "objects")) == present, (c, oid)
+        assert near[0][0] == next(t for t, k, m in node.published if t >= c and k == msgs.KEY_OBSTACLES)
+    # otherwise on the rate grid: no gap longer than one period, most gaps exactly one
+    gaps = np.diff(times)
+    assert gaps.max() <= PERIOD + 1e-9
+    assert np.sum(np.abs(gaps - PERIOD) < 1e-9) >= len(gaps) - 8
+    # requests answered; the bad one refused and counted
+    assert rq.decode_reply(add.replies[0][1]).ok and add.dropped
+    no = rq.decode_reply(bad.replies[0][1])
+    assert not no.ok and no.reason == "not_msgpack" and bad.dropped
+    assert node.rejections.as_dict() == {rq.KEY_REQUEST: {"not_msgpack": 1}}
+    assert [m["process"] for t, k, m in node.published if k == msgs.sys_key("rejected", "perception")] == ["perception"]
+    # it sleeps between wake-ups: about one wake-up per poll period, no busy loop
+    sleeps = np.array(clock.sleeps)
+    assert len(sleeps) <= 2.2 / POLL_PERIOD * 1.1 + 10
+    assert np.sum(sleeps < 1e-4) <= 10
