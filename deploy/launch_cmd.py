@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -40,19 +41,25 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not (0.0 < args.duration < 1e6):
         print(f"lola launch: --duration must be a positive number of seconds, got {args.duration}", file=sys.stderr)
         return 2
-    for flag, what in ((args.viewer, "--viewer"), (args.video, "--video")):
-        if flag:
-            print(f"lola launch: {what} is not available yet in this version", file=sys.stderr)
-            return 2
+    if args.viewer:
+        print("lola launch: --viewer needs a display, and this version has no interactive viewer; "
+              "use --video OUT.mp4 (offscreen)", file=sys.stderr)
+        return 2
+    if args.video is not None and not (args.mode == "lockstep" and not args.group):
+        print("lola launch: --video renders inside the one-process lockstep run: add --mode lockstep", file=sys.stderr)
+        return 2
     record = args.record or Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
     record.parent.mkdir(parents=True, exist_ok=True)
 
     from deploy.report import build_report, format_text
 
     if args.mode == "lockstep" and not args.group:
+        if args.video is not None:  # MuJoCo picks its GL backend when it is imported
+            os.environ.setdefault("MUJOCO_GL", "egl")
         from deploy.lockstep import LockstepRun, RunOptions
 
-        opts = RunOptions(scenario, duration=args.duration, record=record, rca=not args.no_rca, ssta=not args.no_ssta)
+        opts = RunOptions(scenario, duration=args.duration, record=record, rca=not args.no_rca, ssta=not args.no_ssta,
+                          video=args.video)
         summary = LockstepRun(opts).run()
         where = f"{summary.cycles} cycles in {summary.wall_time:.1f} s wall time, one process"
     else:

@@ -22,6 +22,7 @@ import numpy as np
 
 from deploy.recorder import RunRecorder
 from planner.pattern import CoMState
+from perception_stub.timeline import Timeline
 from planner.service import PLAN_BUDGET_S, StepPlanner, walk_command_from_spec
 from rt_core import messages as msgs
 from rt_core.controller import WalkingController
@@ -47,6 +48,8 @@ class RunOptions:
     stand_after: float = 2.0
     plan_lead: float = 0.1  # s before a step boundary the next plan is requested
     batch: int = 50  # cycles per telemetry message
+    perception_rate: float = 20.0  # Hz at which obstacle snapshots reach the controller and planner
+    video: Path | None = None  # render the run to this MP4 file
 
 
 @dataclass
@@ -90,6 +93,18 @@ class LockstepRun:
             if opts.record else None
         self._next_plan = 0
         self._objects_on = None
+        self.timeline = Timeline.from_scenario(opts.scenario)
+        self._sensed: tuple | None = None
+        self._obstacle_ssvs: list = []
+        self.video = None
+        if opts.video is not None:
+            from simhost.video import VideoRecorder
+
+            self.video = VideoRecorder(self.host.sim.model, opts.video)
+        self._perceive_every = max(1, int(round(1.0 / (opts.perception_rate * DT))))
+        self.controller.rca.params.enabled = opts.rca
+        if hasattr(self.planner, "set_ssta"):
+            self.planner.set_ssta(opts.ssta)
 
     # -- recording -------------------------------------------------------------------------------
     def _write(self, key: str, body: dict, t: float) -> None:
@@ -110,6 +125,20 @@ class LockstepRun:
                 self.recorder.write(msgs.KEY_PLAN_STEP, res.plan.to_msg(stamp=t), t)
             self._write(msgs.KEY_PLAN_STATS, {"step_index": i, "plan_time": res.plan_time, "latency": res.plan_time,
                                               "late": res.plan_time > PLAN_BUDGET_S}, t)
+
+    def _perceive(self, t: float) -> None:
+        """The perception stub's snapshot, handed to the controller (RCA) and the planner (SSTA) on change."""
+        snap = self.timeline.snapshot(t)
+        key = tuple((o.id, tuple(tuple(map(tuple, s.points)) + (s.radius,) for s in o.ssvs)) for o in snap.obstacles)
+        if key == self._sensed:
+            return
+        self._sensed = key
+        obstacles = {o.id: list(o.ssvs) for o in snap.obstacles}
+        self._obstacle_ssvs = [s for ssvs in obstacles.values() for s in ssvs]
+        self.controller.set_obstacles(obstacles)
+        if hasattr(self.planner, "set_obstacles"):
+            self.planner.set_obstacles(obstacles)
+        self._write(msgs.KEY_OBSTACLES, {"source": "perception", **snap.message_fields()}, t)
 
     def _sync_objects(self, t: float) -> None:
         objs = tuple(o for o in self.opts.scenario.objects if o.exists_at(t))
@@ -133,6 +162,8 @@ class LockstepRun:
         summary = RunSummary()
         for k in range(n_cycles):
             t = k * DT
+            if k % self._perceive_every == 0:
+                self._perceive(t)
             self._request_plans(t)
             self._sync_objects(t)
             s = host.sensors()
@@ -140,6 +171,8 @@ class LockstepRun:
             cmd = ctrl.cycle(t, s.q, s.qd, s.ft, s.imu_quat, s.gyro)
             compute = time.perf_counter() - c0
             truth = host.step(cmd.q, cmd.qd, cmd.mode)
+            if self.video is not None:
+                self.video.capture(host.sim.data, self._obstacle_ssvs)
             tel.add(k, t, ctrl, compute)
             if tel.full():
                 self._write(msgs.KEY_TELEMETRY, tel.flush(), t)
@@ -155,6 +188,8 @@ class LockstepRun:
         summary.wall_time = time.perf_counter() - wall0
         summary.fell = host.truth.fell
         summary.touchdowns = host.truth.touchdowns
+        if self.video is not None:
+            self.video.close()
         if self.recorder is not None:
             self.recorder.close()
             summary.record = str(o.record)

@@ -4,6 +4,8 @@
   (the controller's estimate from its sensors, solid);
 - ``com_zmp.png``: top view of the CoM (reference, estimate) and the ZMP (reference, measured by
   the F/T sensors) against the support polygons of every foothold;
+- ``rca.png``: like the paper's Fig. 4, z_F and y_F of both feet, ideal (dashed) and as modified
+  by the RCA (solid): the swinging foot's reference plus e_F = w1_F - w0_F;
 - ``timing.png``: histograms and time series of the controller's compute time and wake latency.
 """
 
@@ -78,6 +80,22 @@ def write_plots(recording: str | Path, out: str | Path) -> list[Path]:
         ax.legend(fontsize=8)
         ax.set_title(f"{name}: CoM and ZMP against the support polygons (black right, green left)")
         files.append(_save(fig, out / "com_zmp.png"))
+
+    if "e_F" in tel and "support" in tel and "r_ref" in tel:
+        fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
+        support = tel["support"]
+        for side, swinging, color in (("r", 2, "k"), ("l", 1, "g")):
+            ideal = tel[f"{side}_ref"]
+            mod = ideal + np.where((support == swinging)[:, None], tel["e_F"][:, :3], 0.0)
+            for ax, i, lab in ((axes[0], 2, "z_F"), (axes[1], 1, "y_F")):
+                ax.plot(t, ideal[:, i], "--", color=color, lw=1)
+                ax.plot(t, mod[:, i], "-", color=color, lw=1, label=f"{side} foot")
+                ax.set_ylabel(f"{lab} (m)")
+                ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=8)
+        axes[1].set_xlabel("t (s)")
+        fig.suptitle(f"{name}: swing-foot references, ideal (dashed) and modified by the RCA (solid)")
+        files.append(_save(fig, out / "rca.png"))
 
     if "compute.total" in tel:
         fig, axes = plt.subplots(2, 2, figsize=(11, 6))
