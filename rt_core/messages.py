@@ -848,11 +848,11 @@ SCHEMAS: dict[str, Schema] = {
             _envelope("plan_stats", {
                 "step_index": Field(Int(0, 10_000_000), "1", "the planned step"),
                 "plan_time": Field(Float(0.0, 60.0), "s", "computation time of the plan"),
-                "latency": Field(Float(0.0, 60.0), "s", "from the request to the plan's arrival at the controller"),
+                "latency": Field(Float(0.0, 60.0), "s", "from the request (its t) to the plan's publication"),
                 "late": Field(Bool(), doc="arrived after the budget (10 control cycles)"),
             }),
-            "controller", "recorder",
-            "Timing of one step plan as the controller saw it.",
+            "planner", "recorder",
+            "Timing of one step plan.",
         ),
         Schema(
             "run_info", 1, KEY_RUN_INFO,
