@@ -124,16 +124,21 @@ class PerceptionWorld:
                     best = x
         return best
 
-    def housekeeping(self, t: float) -> bool:
-        """Purge objects perception no longer senses; end moving objects that left the world.
-        Returns True when the published snapshots change."""
-        changed = False
+    def purge(self, t: float) -> None:
+        """Forget objects perception no longer senses (vanish_at + latency <= t): their ids are free again."""
         latency = self.timeline.latency
         for o in self.timeline.objects:
             if o.vanish_at + latency <= t:
                 self.timeline.end(o.id, o.appear_at)  # ending at appear_at deletes it from the timeline
                 self.runtime_ids.discard(o.id)
-            elif o.exists_at(t) and np.any(o.velocity != 0.0):
+
+    def housekeeping(self, t: float) -> bool:
+        """Purge, and end moving objects that have left the world (``WORLD_LIMIT``), which the channels'
+        coordinate bounds would otherwise reject. Returns True when the published snapshots change."""
+        self.purge(t)
+        changed = False
+        for o in self.timeline.objects:
+            if o.exists_at(t) and np.any(o.velocity != 0.0):
                 p = o.position_at(t)
                 if float(np.max(np.abs(p))) > WORLD_LIMIT:
                     log.warning("object %r left the world (position %s m): it vanishes now", o.id, np.round(p, 1).tolist())
@@ -180,6 +185,7 @@ class PerceptionWorld:
 
     def handle(self, req: Request, t: float) -> tuple[Reply, bool]:
         """Apply one validated request at group time t: (the reply, whether the snapshots changed)."""
+        self.purge(t)  # an id whose object perception no longer senses is free
         if isinstance(req, AddObject):
             return self._add_object(req, t)
         if isinstance(req, AddSSV):
@@ -357,10 +363,9 @@ class PerceptionProcess:
                 changed = self.serve(t)
                 if self.world.next_change(t_prev) <= t:
                     changed = True
-                if self.world.housekeeping(t):
-                    changed = True
                 now = self._clock()
                 if changed or now >= next_pub:
+                    self.world.housekeeping(t)  # at the publication rate only: it walks every object
                     self.publish(t)
                     next_pub = now + self.period if changed or now - next_pub > self.period else next_pub + self.period
                 t_prev = t

@@ -53,7 +53,7 @@ OPS: tuple[str, ...] = ("add_object", "add_ssv", "remove", "clear", "list")
 
 MAX_REQUEST_BYTES = 64 * 1024  #: one request payload; a full add_ssv request is < 2 KiB
 MAX_REPLY_BYTES = 8 * 1024 * 1024  #: one reply payload (a list of every scenario object fits)
-MAX_RUNTIME_ITEMS = 64  #: objects and SSV obstacles added at run time and not yet gone (default)
+MAX_RUNTIME_ITEMS = 16  #: objects and SSV obstacles added at run time and held at once (default; simhost pools ~26 objects)
 MAX_REQUEST_PARTS = 16  #: SSV parts of one run-time SSV obstacle
 MIN_SIZE = 0.001  #: m, smallest size entry of an object: below a millimetre it is a typo
 MAX_SIZE = 5.0  #: m, largest size entry: larger than any lab obstacle, smaller than the world

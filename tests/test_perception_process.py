@@ -206,7 +206,9 @@ class Group:
             self.pump()
 
     def start(self) -> None:
-        """Publish the start message (same t0_wall each time) until perception reports running."""
+        """Once perception is ready, as the launcher does, publish the start message (the same t0_wall
+        each time) until it reports running: group time 0 is then close to its start."""
+        self.until(lambda: "ready" in self.states(), what="status ready")
         self.t0_wall = time.time()
         start = msgs.message("start", 0.0, t0_wall=self.t0_wall, mode="realtime", duration=5.0)
 
