@@ -17,6 +17,10 @@ Every cycle, on the IK's reference configuration q (method.md section 3):
    exactly zero, never crossing zero (``decay_quintic``), so the foot lands on the ideal foothold
    with the ideal orientation at the ideal time.
 
+The height coordinate of e_F is kept >= 0: the modification may lift the swing foot but never
+lower it below its planned trajectory, which ends on the floor (a lowered foot touches down early,
+off its foothold: measured 1.5 cm on a sideways step before this rule).
+
 w1_F = w0_F + e_F is the swing foot's reference for the ordinary feedback control and IK (its
 rate w0_F_dot + e_F_dot). Orientation coordinates of e_F are a rotation vector (world frame).
 In double support there is no swing foot and e_F is zero.
@@ -243,6 +247,9 @@ class ReactiveCollisionAvoidance:
         else:
             st.e_rate = st.v_filtered - self.k_att * st.e
             st.e = st.e + p.dt * st.e_rate
+            if st.e[2] < 0.0:  # never below the planned swing height: the floor is an obstacle too
+                st.e[2] = 0.0
+                st.e_rate[2] = max(st.e_rate[2], 0.0)
             n = np.linalg.norm(st.e[:3])
             if n > p.max_offset:
                 st.e[:3] *= p.max_offset / n
