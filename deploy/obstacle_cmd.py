@@ -153,10 +153,10 @@ def build_request(args: argparse.Namespace) -> dict:
 def ask(run_dir: Path, request: dict, timeout: float = DEFAULT_TIMEOUT):
     """Send ``request`` to the group's perception process and return its Reply.
 
-    Opens a connect-only zenoh session (role "cli"), so the tool never listens. While nobody
-    answers (no queryable yet: the group is starting, or perception is gone) it retries until
-    ``timeout``; a query that reached the service is never repeated. ObstacleCmdError when no
-    valid answer arrives.
+    Opens a connect-only zenoh session (role "cli"), so the tool never listens. While a query
+    ends without any reply (no queryable matched: the group is starting, or perception is gone)
+    it retries until ``timeout``; the service answers every query it takes, so a request it has
+    applied is not sent again. ObstacleCmdError when no valid answer arrives.
     """
     import zenoh
 

@@ -176,10 +176,15 @@ class PerceptionWorld:
         if why:
             return MessageError("duplicate_id", why)
         if self.runtime_count() >= self.max_runtime:
+            fading = [o for o in self.timeline.objects if o.id in self.runtime_ids and o.vanish_at <= t]
+            note = ""
+            if fading:
+                until = max(o.vanish_at for o in fading) + self.timeline.latency
+                note = f" ({len(fading)} removed but still sensed until t = {until:.3f} s because of the latency)"
             return MessageError(
                 "too_many",
                 f"at most {self.max_runtime} run-time objects and SSV obstacles at a time, and {self.runtime_count()} "
-                "are held; remove some first (lola obstacle remove ID, lola obstacle clear)",
+                f"are held{note}; remove some first (lola obstacle remove ID, lola obstacle clear)",
             )
         return None
 
@@ -342,7 +347,11 @@ class PerceptionProcess:
                     if not reply.ok:
                         self._reject(MessageError(reply.reason or "bad_value", reply.detail, KEY_REQUEST), t)
                 try:
-                    query.reply(KEY_REQUEST, encode_reply(reply))
+                    payload = encode_reply(reply)
+                except MessageError as err:  # e.g. a list too long for one reply: say so instead
+                    payload = encode_reply(Reply.refused(reply.op, err, t))
+                try:
+                    query.reply(KEY_REQUEST, payload)
                 except Exception as exc:  # the asker may be gone; the request still took effect
                     log.warning("could not send the reply to a %s request: %s", reply.op, exc)
         return changed

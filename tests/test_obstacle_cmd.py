@@ -316,3 +316,57 @@ def test_obstacle_commands_change_what_perception_publishes(group, tmp_path: Pat
     final = g.final_status()
     assert final["state"] == "stopped"
     assert final["rejected"] == {rq.KEY_REQUEST: refused}
+
+
+# ---- the service's rules, in-process ----------------------------------------------------------------------
+
+
+def test_service_latency_states_id_reuse_bounds_and_leaving_the_world() -> None:
+    from perception_stub.main import PerceptionWorld
+    from perception_stub.objects import RealObject
+    from perception_stub.timeline import Timeline
+
+    def do(world, request: dict, t: float) -> rq.Reply:
+        return world.handle(rq.validate_request(request), t)[0]
+
+    tl = Timeline([RealObject("soon", "box", (0.1, 0.1, 0.1), [1.0, 0.0, 0.0], appear_at=5.0),
+                   RealObject("far", "sphere", (0.1,), [990.0, 0.0, 0.0], velocity=[5.0, 0.0, 0.0])], latency=0.5)
+    w = PerceptionWorld(tl, max_runtime=2)
+    assert do(w, BOX, 1.0).ok
+    states = {i["id"]: (i["origin"], i["state"]) for i in w.list_items(1.2)}
+    assert states == {"b1": ("runtime", "present"), "soon": ("scenario", "pending"), "far": ("scenario", "present")}
+    # the truth at once, the sensed obstacle one latency later, as the world was then
+    assert "b1" in ids_of(w.world_message(1.2), "objects")
+    assert "b1" not in ids_of(w.obstacles_message(1.2), "obstacles")
+    sensed = next(o for o in w.obstacles_message(1.6)["obstacles"] if o["id"] == "b1")
+    assert sensed["stamp"] == pytest.approx(1.1)
+    pts = object_points("box", (0.1, 0.3, 0.2), np.array([1.5, 0.0, 0.0]) + np.array([0.0, 0.1, 0.0]) * 0.1, 0.2)
+    assert uncovered(pts, sensed["parts"]) == 0.0
+
+    # removed: gone from the world now, still sensed for the latency; the id is free after that
+    assert do(w, rq.remove_request("b1"), 2.0).ok
+    assert "b1" not in ids_of(w.world_message(2.1), "objects") and "b1" in ids_of(w.obstacles_message(2.1), "obstacles")
+    assert {i["id"]: i["state"] for i in w.list_items(2.1)}["b1"] == "vanished"
+    no = do(w, BOX, 2.1)
+    assert (no.ok, no.reason) == (False, "duplicate_id") and "until t = 2.500 s" in no.detail
+    assert do(w, BOX, 2.6).ok
+    # the bound on run-time items counts objects and SSV obstacles
+    assert do(w, rq.add_ssv_request("s1", [LINE]), 2.6).ok
+    no = do(w, rq.add_ssv_request("s2", [LINE]), 2.6)
+    assert (no.ok, no.reason) == (False, "too_many")
+    no = do(w, rq.add_ssv_request("s1", [LINE]), 2.6)
+    assert (no.ok, no.reason) == (False, "duplicate_id")  # a duplicate is named as such even when full
+    # removing a scenario object before it appears: it never does
+    assert do(w, rq.remove_request("soon"), 3.0).ok
+    assert "soon" not in ids_of(w.world_message(6.0), "objects")
+    no = do(w, rq.remove_request("soon"), 3.1)
+    assert (no.ok, no.reason) == (False, "bad_value") and "no obstacle 'soon'" in no.detail
+    # a moving object that passes 1000 m leaves the world instead of breaking the channels' bounds
+    assert "far" in ids_of(w.world_message(1.9), "objects")
+    assert w.housekeeping(3.0) is True
+    assert "far" not in ids_of(w.world_message(3.0), "objects")
+    assert w.housekeeping(3.1) is False
+    # clear: run-time items only, then everything
+    r = do(w, rq.clear_request(), 4.0)
+    assert r.ok and sorted(r.ids) == ["b1", "s1"]
+    assert do(w, rq.clear_request(True), 4.0).ids == ()
