@@ -63,6 +63,15 @@ class Potential:
         if not (self.activation > 0 and self.slope >= 0 and 0 < self.join < 1):
             raise ValueError(f"potential: need d_a > 0, s0 >= 0, 0 < t_c < 1, got {self}")
 
+    def slope_at(self, d: float) -> float:
+        """dH/dd at one distance (the scalar form of ``value_and_slope``)."""
+        da, s0, tc = self.activation, self.slope, self.join
+        if d >= da:
+            return 0.0
+        if d >= tc * da:
+            return -s0 * (da - d) ** 2 / ((1 - tc**2) * da**2)
+        return 2 * s0 * d / ((1 + tc) * da) - s0
+
     def value_and_slope(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """H(d) and dH/dd, elementwise (method.md eq. 13 reconstructed):
             d >= d_a           : H = 0
@@ -162,6 +171,8 @@ class ReactiveCollisionAvoidance:
         self.chain_v = np.array(sorted(leg["r"] + leg["l"] + pelvis))
         self.chain_q = self.chain_v + 1  # q has one more entry (quaternion) before the joints
         self.last: PairDistances | None = None
+        self._kind_seen: np.ndarray | None = None
+        self._prepare_limits()
         self.min_obstacle = math.inf
         self.min_self = math.inf
         self.active_pairs = 0
@@ -178,30 +189,37 @@ class ReactiveCollisionAvoidance:
     # -- the cost -----------------------------------------------------------------------------------
     def limit_gradient(self, q: np.ndarray) -> np.ndarray:
         """grad_q H_limit (nv), zero outside the chain and away from the limits."""
-        p = self.params
         g = np.zeros(self.robot.model.nv)
         qc = q[self.chain_q]
+        g[self.chain_v] = self._k_band * (np.maximum(0.0, qc - self._hi) - np.maximum(0.0, self._lo - qc))
+        return g
+
+    def _prepare_limits(self) -> None:
+        p = self.params
         top = self.upper[self.chain_q] - p.limit_margin
         bottom = self.lower[self.chain_q] + p.limit_margin
         band = p.limit_band * (top - bottom)
-        g[self.chain_v] = p.k_limit * (np.maximum(0.0, qc - (top - band)) - np.maximum(0.0, (bottom + band) - qc)) / band**2
-        return g
+        self._hi, self._lo, self._k_band = top - band, bottom + band, p.k_limit / band**2
 
     def cost_gradient(self, res: PairDistances, q: np.ndarray) -> np.ndarray:
-        """grad_q (H_coll + H_limit) at the reference configuration (nv)."""
+        """grad_q (H_coll + H_limit) at the reference configuration (nv). Only the pairs closer
+        than their activation distance contribute; their slopes are evaluated one by one (a few
+        pairs: cheaper than masked array arithmetic over all of them)."""
         g = self.limit_gradient(q)
-        if len(res):
-            slope = np.zeros(len(res))
-            for kind, pot in ((SELF, self.params.self_pairs), (OBSTACLE, self.params.obstacle)):
-                mask = res.kind == kind
-                if np.any(mask):
-                    slope[mask] = pot.value_and_slope(res.d[mask])[1]
-            active = slope != 0.0
-            self.active_pairs = int(np.count_nonzero(active))
-            if self.active_pairs:
-                g += slope[active] @ res.grad[active]
-        else:
+        if not len(res):
             self.active_pairs = 0
+            return g
+        if res.kind is not self._kind_seen:  # the pair set changed: activation distances per pair
+            self._kind_seen = res.kind
+            self._da = np.where(res.kind == SELF, self.params.self_pairs.activation, self.params.obstacle.activation)
+        idx = np.flatnonzero(res.d < self._da)
+        self.active_pairs = int(idx.size)
+        if idx.size:
+            slopes = np.empty(idx.size)
+            for j, i in enumerate(idx):
+                pot = self.params.self_pairs if res.kind[i] == SELF else self.params.obstacle
+                slopes[j] = pot.slope_at(float(res.d[i]))
+            g += slopes @ res.grad[idx]
         return g
 
     # -- one cycle ----------------------------------------------------------------------------------
