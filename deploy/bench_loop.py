@@ -9,8 +9,10 @@ In one invocation, each in a fresh process (so that real-time settings never lea
   damped least-squares solve), a real shm-bus read and write and a msgpack telemetry pack,
   scaled to about ``--work-us`` microseconds;
 - optionally (``--compare-sched``) both again without SCHED_FIFO;
-- the actuator bus's one-way latency: a writer process publishes a state every period, this
-  side sleeps on the FIFO and takes a consistent copy (``rt_core.shm_bus.measure_one_way_latency``).
+- the actuator bus's one-way latency: a writer process (the simhost's role, on another CPU,
+  SCHED_OTHER unless ``--writer-rt``) publishes a state every period, the reader (the controller's
+  role, pinned, SCHED_FIFO) sleeps on the FIFO and takes a consistent copy
+  (``rt_core.shm_bus.measure_one_way_latency``).
 
 To time the real controller cycle, call ``rt_core.rt_loop.measure_loop(cycle_fn, period_s,
 duration_s, stages=..., cpu=..., priority=...)`` with a function that calls ``cycle.mark(stage)``
@@ -155,7 +157,8 @@ def _run_bus_child(opts: dict[str, Any], out: "mp.queues.Queue[Any]") -> None:
         applied = settings_dict(settings, opts)
         try:
             count = max(10, int(opts["duration_s"] / opts["period_s"]))
-            lat = np.asarray(measure_one_way_latency(count, opts["period_s"]))
+            lat = np.asarray(measure_one_way_latency(count, opts["period_s"], writer_cpu=opts["writer_cpu"],
+                                                     writer_priority=opts["writer_priority"]))
         finally:
             settings.restore()
         out.put({"ok": True, "sent": count, "received": int(lat.size), "realtime": applied,
@@ -229,6 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--priority", type=int, default=50, help="SCHED_FIFO priority, 0 for none (default 50)")
     p.add_argument("--compare-sched", action="store_true", help="also run both loops without SCHED_FIFO")
     p.add_argument("--no-bus", action="store_true", help="skip the shm bus latency measurement")
+    p.add_argument("--writer-rt", action="store_true",
+                   help="run the bus latency writer (the simhost's role) under SCHED_FIFO too, on another CPU")
     p.add_argument("--json", action="store_true", help="print JSON (schema lola.bench.loop/1)")
     return p
 
@@ -263,8 +268,11 @@ def run(a: argparse.Namespace) -> dict[str, Any]:
             runs.append({"name": kind, "requested_priority": prio, **res})
     out: dict[str, Any] = {"schema": SCHEMA, "machine": machine_info(), "params": base, "runs": runs}
     if not a.no_bus:
-        opts = {**base, "priority": a.priority}
+        others = sorted(set(os.sched_getaffinity(0)) - {cpu})
+        opts = {**base, "priority": a.priority, "writer_cpu": others[0] if others else None,
+                "writer_priority": a.priority if a.writer_rt else 0}
         out["bus_one_way"] = _in_child(_run_bus_child, opts, timeout_s=a.duration * 3 + 60)
+        out["bus_one_way"]["writer"] = {"cpu": opts["writer_cpu"], "priority": opts["writer_priority"]}
     return out
 
 
@@ -303,9 +311,11 @@ def format_text(res: dict[str, Any]) -> str:
     if bus is not None:
         if bus.get("ok"):
             rt = bus["realtime"]
-            lines.append(f"shm bus one-way (writer process -> FIFO wake -> consistent copy; reader {rt['policy']} "
-                         f"prio {rt['priority']} cpus {rt['cpus']}): {bus['received']}/{bus['sent']} received, "
-                         f"latency {_pct(bus['latency_us'])}")
+            w = bus["writer"]
+            lines.append(f"shm bus one-way (writer process on cpu {w['cpu']} prio {w['priority']} -> FIFO wake -> "
+                         f"consistent copy; reader {rt['policy']} prio {rt['priority']} cpus {rt['cpus']}): "
+                         f"{bus['received']}/{bus['sent']} received")
+            lines.append(f"     latency       {_pct(bus['latency_us'])}")
         else:
             lines.append(f"shm bus one-way: FAILED {bus.get('error')}")
     return "\n".join(lines)

@@ -134,8 +134,9 @@ def configure_realtime(cpu: int | None, priority: int, *, lock_memory: bool = Tr
                        freeze_gc: bool = True, dma_latency: bool = True) -> RealtimeSettings:
     """Make this process real-time where permitted; return what was applied.
 
-    - ``priority`` in 1..99 requests SCHED_FIFO at that priority (``os.sched_setscheduler``);
-      0 keeps the normal scheduler (the comparison case);
+    - ``priority`` in 1..99 requests SCHED_FIFO at that priority (``os.sched_setscheduler``,
+      with SCHED_RESET_ON_FORK so that children start unprivileged); 0 keeps the normal
+      scheduler (the comparison case);
     - ``cpu`` pins the process to that CPU (``os.sched_setaffinity``); None leaves it free;
     - ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page faults on the loop's memory later;
     - ``gc.freeze()`` then ``gc.disable()``: no collector pauses in the loop (a periodic loop that
@@ -171,7 +172,9 @@ def configure_realtime(cpu: int | None, priority: int, *, lock_memory: bool = Tr
     if priority > 0:
         prev = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
         try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            # SCHED_RESET_ON_FORK: helper processes this one starts begin under SCHED_OTHER
+            # instead of inheriting a real-time priority they were not designed for
+            os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority))
             s._prev_sched = prev
             s.policy, s.priority = "SCHED_FIFO", priority
         except OSError as exc:

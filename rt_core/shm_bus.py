@@ -930,8 +930,21 @@ class ShmBus:
 # ---------------------------------------------------------------------------------------------
 
 
-def _latency_writer(run_id: str, count: int, period_s: float, ready: "mp.synchronize.Event") -> None:
-    """Peer process: publish ``count`` states ``period_s`` apart (each stamped with publish_ns)."""
+def _latency_writer(run_id: str, count: int, period_s: float, cpu: int | None, priority: int,
+                    ready: "mp.synchronize.Event") -> None:
+    """Peer process: publish ``count`` states ``period_s`` apart (each stamped with publish_ns).
+
+    Runs on ``cpu`` (None: every CPU of the machine, not the affinity inherited from a pinned
+    parent) under SCHED_FIFO ``priority`` (0: SCHED_OTHER).
+    """
+    from rt_core.rt_loop import configure_realtime
+
+    cpus = {cpu} if cpu is not None else set(range(os.cpu_count() or 1))
+    try:
+        os.sched_setaffinity(0, cpus)
+    except OSError:
+        pass
+    settings = configure_realtime(None, priority, lock_memory=False, freeze_gc=False, dma_latency=False)
     bus = ShmBus.attach(run_id, timeout_s=10.0)
     try:
         sim = bus.sim_side()
@@ -944,16 +957,19 @@ def _latency_writer(run_id: str, count: int, period_s: float, ready: "mp.synchro
             sim.publish_state()
     finally:
         bus.close()
+        settings.restore()
 
 
-def measure_one_way_latency(count: int = 1000, period: float = DEFAULT_PERIOD_S,
-                            timeout_s: float = 1.0) -> list[float]:
+def measure_one_way_latency(count: int = 1000, period: float = DEFAULT_PERIOD_S, timeout_s: float = 1.0, *,
+                            writer_cpu: int | None = None, writer_priority: int = 0) -> list[float]:
     """One-way bus latency, s: a writer process publishes ``count`` states, this process is woken by the FIFO.
 
     Each value is ``t_read - publish_ns``: from just before the writer's seqlock write to the
     moment this process holds a consistent copy after its FIFO wake-up (both CLOCK_MONOTONIC).
     A state overwritten before this side woke up is not seen (free-running semantics: the reader
-    gets the newest), so the list can be shorter than ``count``.
+    gets the newest), so the list can be shorter than ``count``. The reader runs with this
+    process's scheduling; the writer on ``writer_cpu`` at ``writer_priority`` (see
+    ``_latency_writer``).
     """
     if count < 1 or not period > 0:
         raise ValueError(f"count must be >= 1 and period > 0, got {count!r}, {period!r}")
@@ -961,13 +977,15 @@ def measure_one_way_latency(count: int = 1000, period: float = DEFAULT_PERIOD_S,
     bus = ShmBus.create(run_id)
     ctx = mp.get_context("spawn")
     ready = ctx.Event()
-    proc = ctx.Process(target=_latency_writer, args=(run_id, count, period, ready), daemon=True)
+    proc = ctx.Process(target=_latency_writer, args=(run_id, count, period, writer_cpu, writer_priority, ready),
+                       daemon=True)
     lat: list[float] = []
     try:
         ctl = bus.controller_side()
         proc.start()
-        if not ready.wait(30.0):
-            raise BusError("latency writer process did not start")
+        while not ready.wait(0.1):
+            if not proc.is_alive():
+                raise BusError(f"latency writer process exited with status {proc.exitcode} before publishing")
         while ctl._reader.counter < count:
             if not ctl.wait_state(timeout_s=timeout_s):
                 break
