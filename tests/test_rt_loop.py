@@ -213,6 +213,19 @@ def _observe() -> dict:
             "dma": _holds_dma_latency()}
 
 
+def _policy_of_a_forked_child() -> int:
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        os.write(w, str(os.sched_getscheduler(0)).encode())
+        os._exit(0)
+    os.close(w)
+    policy = int(os.read(r, 64))
+    os.close(r)
+    os.waitpid(pid, 0)
+    return policy
+
+
 def _rt_child(cpu: int, priority: int, drop_privileges: bool, out) -> None:
     import warnings
 
@@ -225,6 +238,7 @@ def _rt_child(cpu: int, priority: int, drop_privileges: bool, out) -> None:
             warnings.simplefilter("always")
             s = configure_realtime(cpu, priority)
         during = _observe()
+        during["child_policy"] = _policy_of_a_forked_child()
         cycles = PeriodicLoop(0.002, stages=()).run(None, cycles=20).cycles
         s.restore()
         out.put({"settings": s.as_dict() | {"warnings": [str(x.message) for x in w]}, "during": during,
@@ -249,7 +263,8 @@ def test_configure_realtime_applies_fifo_pinning_mlock_gc_and_dma_latency():
     if any("SCHED_FIFO" in w for w in res["settings"]["warnings"]):
         pytest.skip("SCHED_FIFO not permitted here (the fallback is tested separately)")
     d = res["during"]
-    assert d["policy"] == os.SCHED_FIFO and d["priority"] == 10
+    assert d["policy"] == os.SCHED_FIFO | os.SCHED_RESET_ON_FORK and d["priority"] == 10
+    assert d["child_policy"] == os.SCHED_OTHER  # helpers it starts do not inherit the priority
     assert d["cpus"] == [cpu]
     assert d["gc"] is False
     assert d["vmlck_kb"] > 0
