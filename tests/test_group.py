@@ -1,0 +1,97 @@
+"""The process group with real processes: a run, Ctrl-C, a killed child; nothing may be left behind."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from deploy.report import build_report
+
+ROOT = Path(__file__).resolve().parents[1]
+LOLA = [sys.executable, "-m", "deploy.cli"]
+
+
+def _leftovers(before: set[str]) -> set[str]:
+    now = {p.name for p in Path("/dev/shm").glob("lola-bus-*")}
+    return now - before
+
+
+def _group_processes(launcher_pid: int) -> list[int]:
+    """Live processes started by the launcher (their parent is the launcher)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == launcher_pid and fields[0] not in ("Z", "X"):
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _start(tmp_path: Path, *args: str) -> subprocess.Popen:
+    return subprocess.Popen([*LOLA, "launch", *args], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+
+
+def _wait_running(tmp_path: Path, proc: subprocess.Popen, timeout: float = 120.0) -> None:
+    """Until the launcher wrote runs/current and started its children, plus time to get going."""
+    deadline = time.monotonic() + timeout
+    while not (tmp_path / "runs" / "current").exists():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.1)
+    while len(_group_processes(proc.pid)) < 5:
+        assert time.monotonic() < deadline
+        time.sleep(0.1)
+
+
+def test_a_realtime_run_records_and_leaves_nothing_behind(tmp_path):
+    before = {p.name for p in Path("/dev/shm").glob("lola-bus-*")}
+    rec = tmp_path / "run.mcap"
+    proc = _start(tmp_path, "flat", "--duration", "3", "--record", str(rec), "--json")
+    out, err = proc.communicate(timeout=240)
+    assert proc.returncode == 0, err
+    report = build_report(rec)
+    assert report["mode"] == "realtime" and report["recording"]["complete"]
+    assert report["controller"]["cycles"] >= 1400  # 3 s at 2 ms, a few lost at start and stop allowed
+    assert not report["walking"]["fell"]
+    assert report["planner"]["plans"] >= 2
+    assert report["inputs"]["obstacle_messages"] > 0  # perception published while the group ran
+    assert _leftovers(before) == set()
+    assert not (tmp_path / "runs" / "current").exists()
+
+
+def test_ctrl_c_stops_cleanly_with_a_readable_recording(tmp_path):
+    before = {p.name for p in Path("/dev/shm").glob("lola-bus-*")}
+    rec = tmp_path / "run.mcap"
+    proc = _start(tmp_path, "flat", "--duration", "60", "--record", str(rec))
+    _wait_running(tmp_path, proc)
+    time.sleep(3.0)
+    children = _group_processes(proc.pid)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert all(not Path(f"/proc/{pid}").exists() or Path(f"/proc/{pid}/stat").read_text().split()[2] in "ZX"
+               for pid in children)
+    assert _leftovers(before) == set()
+    report = build_report(rec)
+    assert report["controller"]["cycles"] > 0
+
+
+def test_a_killed_child_ends_the_group_with_its_name(tmp_path):
+    before = {p.name for p in Path("/dev/shm").glob("lola-bus-*")}
+    proc = _start(tmp_path, "flat", "--duration", "60", "--record", str(tmp_path / "run.mcap"))
+    _wait_running(tmp_path, proc)
+    time.sleep(2.0)
+    planner = [pid for pid in _group_processes(proc.pid) if "planner.main" in Path(f"/proc/{pid}/cmdline").read_text()]
+    assert planner
+    os.kill(planner[0], signal.SIGKILL)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode != 0
+    assert "planner" in err
+    assert _leftovers(before) == set()
