@@ -55,6 +55,9 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = "Put real objects or SSV obstacles on a running group's bus (through its perception process)."
+    parser.epilog = (f"The group: --run-dir DIR, or the run directory named in {CURRENT_RUN_FILE} of the working "
+                     "directory. Exit status: 0 done, 1 refused by perception, 2 bad arguments or no group answering.")
     actions = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
     add = actions.add_parser("add", help="add a real object or an SSV obstacle")
     kinds = add.add_subparsers(dest="kind", metavar="KIND", required=True)
