@@ -212,10 +212,6 @@ def lola_json(capsys, *args: str) -> tuple[int, dict]:
     return rc, json.loads(out)
 
 
-def first_after(msgs_: list[dict], t: float) -> dict:
-    return min((m for m in msgs_ if m["t"] >= t), key=lambda m: m["t"])
-
-
 def test_obstacle_commands_change_what_perception_publishes(group, tmp_path: Path, monkeypatch, capsys) -> None:
     g = group(SCENARIO, "--max-runtime", "3")
     g.start()
@@ -251,7 +247,7 @@ def test_obstacle_commands_change_what_perception_publishes(group, tmp_path: Pat
     s = next(x for x in next(m for m in g.obstacles if m["t"] == t_ssv)["obstacles"] if x["id"] == "s1")
     assert [(p["type"], p["radius"]) for p in s["parts"]] == [("point", 0.08), ("line", 0.08)]
     np.testing.assert_allclose(s["parts"][1]["points"], [[2, 0, 0.1], [2, 0.6, 0.1]])
-    assert "s1" not in ids_of(first_after(g.world, t_ssv), "objects")  # an SSV obstacle has no true geometry
+    assert "s1" not in ids_of(next(m for m in g.world if m["t"] == t_ssv), "objects")  # an SSV obstacle has no true geometry
 
     rc, r = lola_json(capsys, "list")
     items = {i["id"]: i for i in r["items"]}

@@ -9,7 +9,6 @@ size (vertices, rims and random interior points); SSV containment uses tests/ssv
 from __future__ import annotations
 
 import math
-import os
 import signal
 import subprocess
 import sys
