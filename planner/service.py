@@ -3,6 +3,13 @@
 The controller asks for each step at a fixed lead time before the step boundary; the planner
 must answer within the budget (10 control cycles = 20 ms, as in the paper). The same service
 runs in-process (lockstep runs) and inside the planner process.
+
+Obstacles (SSTA, ``planner.ssta``): ``set_obstacles`` replaces the obstacle set (world-frame SSVs).
+When it differs from the one planned with, the footholds of the steps not yet planned are
+re-planned around it before the next query that depends on them (``plan``, ``n_plans``,
+``step_start``, ``sequence``); steps already planned never change, so re-planning starts from the
+feet where the last planned step puts them. A plan's ``plan_time`` includes the re-planning done
+since the previous plan. With ``ssta=False`` the obstacles are kept but the walk is never adapted.
 """
 
 from __future__ import annotations
@@ -10,10 +17,16 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import Mapping, Sequence
 
+import numpy as np
+from planner.obstacle_boxes import ObstacleSet
 from planner.pattern import CoMState, PatternParams, WalkingPattern
-from planner.step_plan import StepPlan
-from planner.step_sequence import WalkCommand
+from planner.ssta import SSTA, AdaptedSwing, SSTALimits, SSTAResult, adapt_swing
+from planner.step_plan import StepPlan, check_ssta_entries
+from planner.step_sequence import StepSequence, WalkCommand
+from planner.swing import SwingSupportPoints
+from rt_core.ssv_model import SSV
 
 PLAN_BUDGET_S = 0.020
 
@@ -30,26 +43,129 @@ def walk_command_from_spec(walk) -> WalkCommand:
 @dataclass
 class PlanResult:
     plan: StepPlan
-    plan_time: float  # s of computation
+    plan_time: float  # s of computation (the step's plan and the SSTA re-planning done for it)
 
 
 class StepPlanner:
-    """Plans one step per request from the walk command (and, later, the obstacle set)."""
+    """Plans one step per request from the walk command and the newest obstacle set."""
 
-    def __init__(self, command: WalkCommand, params: PatternParams | None = None, t0: float = 0.0) -> None:
+    def __init__(
+        self,
+        command: WalkCommand,
+        params: PatternParams | None = None,
+        t0: float = 0.0,
+        ssta: bool = True,
+        limits: SSTALimits | None = None,
+    ) -> None:
         self.pattern = WalkingPattern(command, params, t0=t0)
         self.plan_times: list[float] = []
+        self.ssta_enabled = bool(ssta)
+        self._t0 = self.pattern.sequence[0].t_start
+        self.ssta = SSTA(command, self.pattern.sequence.initial_feet,
+                         limits or SSTALimits.for_com_height(self.pattern.params.z_c))
+        self._obstacles = ObstacleSet()
+        self._planned_obstacles = ObstacleSet()
+        self._result: SSTAResult = self.ssta.nominal()
+        self._planned = 0  # steps 0 .. _planned - 1 have been planned and are fixed
+        self._pending_time = 0.0
+        self.replans = 0
+        self._adapted: dict[tuple[int, int], AdaptedSwing] = {}
+
+    # -- obstacles ---------------------------------------------------------------------------------
+    def set_obstacles(self, obstacles: Mapping[str, Sequence[SSV]]) -> None:
+        """Replace the obstacle set (id -> world-frame SSVs); ObstacleInputError names bad input.
+
+        Takes effect for the steps not yet planned, at the next query.
+        """
+        t = time.perf_counter()
+        self._obstacles = ObstacleSet(obstacles)
+        self._pending_time += time.perf_counter() - t
+
+    @property
+    def obstacles(self) -> ObstacleSet:
+        return self._obstacles
+
+    def _refresh(self) -> None:
+        if not self.ssta_enabled or self._obstacles.same_as(self._planned_obstacles):
+            return
+        t = time.perf_counter()
+        obstacles = self._obstacles
+        seq = self.pattern.sequence
+        n_land = sum(1 for s in seq.steps if s.swing is not None)
+        k = self._planned
+        if k <= n_land:  # the standing phase is not planned yet: the rest of the walk may change
+            res = self.ssta.plan(obstacles, self._result.landings[:k], self._result.progress[:k])
+            cmd = self.ssta.command
+            self.pattern.set_sequence(StepSequence.from_landings(
+                seq.initial_feet, res.landings, cmd.step_time, cmd.ds_fraction, cmd.start_time, cmd.stop_time,
+                t0=self._t0))
+            self._result = res
+            self.replans += 1
+        self._planned_obstacles = obstacles
+        self._pending_time += time.perf_counter() - t
+
+    # -- queries -------------------------------------------------------------------------------------
+    @property
+    def sequence(self) -> StepSequence:
+        """The step sequence as planned with the newest obstacle set."""
+        self._refresh()
+        return self.pattern.sequence
 
     @property
     def n_plans(self) -> int:
+        self._refresh()
         return self.pattern.n_plans
 
     def step_start(self, index: int) -> float:
+        self._refresh()
         return self.pattern.sequence[index].t_start
+
+    def ssta_result(self) -> SSTAResult:
+        """Footholds, their progress and the SSTA modifications of the current sequence."""
+        self._refresh()
+        return self._result
+
+    def swing_points(self, index: int) -> SwingSupportPoints | None:
+        """The support points step ``index`` is planned with (SSTA-adapted for crossing steps)."""
+        return self._swing(index)[0]
+
+    def _swing(self, index: int) -> tuple[SwingSupportPoints | None, AdaptedSwing | None]:
+        self._refresh()
+        pts = self.pattern.default_swing(index)
+        cr = self._result.crossings.get(index)
+        if pts is None or cr is None:
+            return pts, None
+        key = (self.replans, index)
+        adapted = self._adapted.get(key)
+        if adapted is None:
+            adapted = adapt_swing(pts, cr, self.ssta.limits)
+            self._adapted = {key: adapted}
+        return adapted.points, adapted
+
+    def ssta_entries(self, index: int) -> list[dict]:
+        """The SSTA decisions that plan ``index`` carries; a crossing's dy_m / dz_m are the shift or
+        height its swing support points were actually given (``AdaptedSwing``)."""
+        entries = [dict(e) for e in self._result.entries.get(index, [])]
+        adapted = self._swing(index)[1]
+        if adapted is not None:
+            side = "left" if self._result.crossings[index].side == "l" else "right"
+            for e in entries:
+                if e[side] != "none":
+                    e["dy_m"], e["dz_m"] = float(adapted.dy), float(adapted.dz)
+        return check_ssta_entries(entries)
 
     def plan(self, index: int, state: CoMState | None = None) -> PlanResult:
         t0 = time.perf_counter()
-        plan = self.pattern.plan_step(index, state)
-        dt = time.perf_counter() - t0
+        earlier, self._pending_time = self._pending_time, 0.0
+        self._refresh()
+        self._pending_time = 0.0  # counted in this call's own time
+        n = self.pattern.n_plans
+        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < n:
+            raise ValueError(f"plan: index must be an integer in [0, {n - 1}], got {index!r}")
+        index = int(index)
+        plan = self.pattern.plan_step(index, state, self.swing_points(index))
+        plan.ssta = self.ssta_entries(index)
+        self._planned = max(self._planned, index + 1)
+        dt = time.perf_counter() - t0 + earlier
         self.plan_times.append(dt)
         return PlanResult(plan, dt)

@@ -9,7 +9,12 @@ Content of one step over [t_start, t_end]:
 - the CoM: knot states (x, x', x'') and (y, y', y'') every dt (2 ms) from the preview controller,
   interpolated exactly (quintic Hermite between knots, see ``CoMTrajectory``), z constant;
 - the ZMP reference: a smoothstep blend from ``zmp_from`` at t_start to ``zmp_to`` at
-  t_zmp_blend_end, then constant.
+  t_zmp_blend_end, then constant;
+- the SSTA decisions that shaped this step (message field "ssta", a list, empty when none; an
+  optional field of version 1, so plans without it still decode): per item
+  {"step": int, "obstacle": str, "decision": "beside|both_feet|too_large",
+   "left": "none|sideways|over", "right": "none|sideways|over", "dy_m": float, "dz_m": float}
+  and optionally "reason": str (``planner.ssta``).
 
 ``sample(t)`` gives the controller's ``TaskReference`` at time t; times outside the step are
 clamped to it (the end states are held). Feet rates are the time derivatives of the 6 task
@@ -40,6 +45,11 @@ SIDE_NAMES = SUPPORT_NAMES
 SIDE_OF_NAME = {"right": "r", "left": "l"}
 MAX_COM_SAMPLES = 100_000  # 200 s at 2 ms: anything longer is not one step
 MAX_KNOTS = 64
+SSTA_DECISIONS = ("beside", "both_feet", "too_large")
+SSTA_STRATEGIES = ("none", "sideways", "over")
+SSTA_KEYS = ("step", "obstacle", "decision", "left", "right", "dy_m", "dz_m")
+MAX_SSTA_ENTRIES = 64
+MAX_SSTA_TEXT = 1000
 
 Vec6 = list[float]
 
@@ -97,7 +107,9 @@ class StepPlan:
         zmp_from: tuple[float, float],
         zmp_to: tuple[float, float],
         t_zmp_blend_end: float,
+        ssta: list[dict] | None = None,
     ) -> None:
+        """``ssta``: the SSTA decisions of this step (see the module docstring), checked like a message's."""
         self.index, self.kind, self.stance, self.swing = index, kind, stance, swing
         self.t_start, self.t_liftoff, self.t_touchdown, self.t_end = t_start, t_liftoff, t_touchdown, t_end
         self.feet_start = {s: tuple(float(v) for v in feet_start[s]) for s in SIDES}
@@ -108,6 +120,7 @@ class StepPlan:
         self.zmp_from = (float(zmp_from[0]), float(zmp_from[1]))
         self.zmp_to = (float(zmp_to[0]), float(zmp_to[1]))
         self.t_zmp_blend_end = t_zmp_blend_end
+        self.ssta = check_ssta_entries([] if ssta is None else ssta)
         self._check()
 
     # -- consistency ----------------------------------------------------------------------------
@@ -234,6 +247,7 @@ class StepPlan:
                 "y": self.com.y.tolist(),
             },
             "zmp_ref": {"from": list(self.zmp_from), "to": list(self.zmp_to), "t_blend_end": float(self.t_zmp_blend_end)},
+            "ssta": [dict(e) for e in self.ssta],
         }
         if swing is None:  # absent rather than None: rt_core.messages.encode drops None entries
             del msg["swing_traj"]
@@ -242,7 +256,7 @@ class StepPlan:
     @classmethod
     def from_msg(cls, d: object) -> "StepPlan":
         """Rebuild a plan from ``to_msg``'s map; ValueError naming the offending field."""
-        m = _map(d, "plan", _TOP_KEYS, optional=("swing_traj",))
+        m = _map(d, "plan", _TOP_KEYS, optional=("swing_traj", "ssta"))
         if m["schema"] != SCHEMA:
             raise ValueError(f"schema: expected {SCHEMA!r}, got {m['schema']!r}")
         _float(m["t"], "t")
@@ -294,18 +308,52 @@ class StepPlan:
         zmp_to = _floats(zm["to"], "zmp_ref.to", 2)
         t_blend = _float(zm["t_blend_end"], "zmp_ref.t_blend_end")
         com = CoMTrajectory(t0, dt, axes["x"], axes["y"], z)
+        ssta = check_ssta_entries(m.get("ssta") if m.get("ssta") is not None else [])
         return cls(
             index, kind, stance, swing,
             times["t_start"], times["t_liftoff"], times["t_touchdown"], times["t_end"],
             feet["feet_start"], feet["feet_end"], step_height, traj, com,
-            (zmp_from[0], zmp_from[1]), (zmp_to[0], zmp_to[1]), t_blend,
+            (zmp_from[0], zmp_from[1]), (zmp_to[0], zmp_to[1]), t_blend, ssta,
         )
 
 
 _TOP_KEYS = (
     "schema", "t", "index", "kind", "stance", "swing", "t_start", "t_liftoff", "t_touchdown", "t_end",
-    "feet_start", "feet_end", "step_height", "swing_traj", "com", "zmp_ref",
+    "feet_start", "feet_end", "step_height", "swing_traj", "com", "zmp_ref", "ssta",
 )
+
+
+def check_ssta_entries(v: object) -> list[dict]:
+    """Check the "ssta" list (module docstring); ValueError naming the item and field."""
+    if not isinstance(v, list):
+        raise ValueError(f"ssta: must be a list of decisions, got {type(v).__name__}")
+    if len(v) > MAX_SSTA_ENTRIES:
+        raise ValueError(f"ssta: at most {MAX_SSTA_ENTRIES} decisions per step, got {len(v)}")
+    out = []
+    for i, e in enumerate(v):
+        name = f"ssta[{i}]"
+        m = _map(e, name, SSTA_KEYS + ("reason",), optional=("reason",))
+        item = {
+            "step": _int(m["step"], f"{name}.step"),
+            "obstacle": _text(m["obstacle"], f"{name}.obstacle"),
+            "decision": _choice(m["decision"], f"{name}.decision", SSTA_DECISIONS),
+            "left": _choice(m["left"], f"{name}.left", SSTA_STRATEGIES),
+            "right": _choice(m["right"], f"{name}.right", SSTA_STRATEGIES),
+            "dy_m": _float(m["dy_m"], f"{name}.dy_m"),
+            "dz_m": _float(m["dz_m"], f"{name}.dz_m"),
+        }
+        if "reason" in m:
+            item["reason"] = _text(m["reason"], f"{name}.reason", allow_empty=True)
+        out.append(item)
+    return out
+
+
+def _text(v: object, name: str, allow_empty: bool = False) -> str:
+    if not isinstance(v, str) or (not v and not allow_empty):
+        raise ValueError(f"{name}: must be a{'' if allow_empty else ' non-empty'} string, got {v!r}")
+    if len(v) > MAX_SSTA_TEXT:
+        raise ValueError(f"{name}: at most {MAX_SSTA_TEXT} characters, got {len(v)}")
+    return v
 
 
 def _map(d: object, name: str, keys: tuple[str, ...], optional: tuple[str, ...] = ()) -> Mapping[str, Any]:

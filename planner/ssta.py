@@ -1,0 +1,869 @@
+"""SSTA: step sequence and heuristic trajectory adaption (paper section III-B, method.md section 2).
+
+Once per step, before the walking pattern, the SSTA turns the obstacles' SSVs into bounding boxes
+in the walking frame and changes the footholds of the steps not yet planned and the support points
+of their swing trajectories, so that the feet approximately avoid the boxes. The RCA in the
+controller does the rest (the SSTA alone guarantees no collision-free motion).
+
+Walking frame and progress
+    The commanded walk defines walking frames F(u) along a path: u is the progress in commanded
+    steps (``WalkPath``; F(k) for integer k are exactly the frames of ``plan_landings``, between
+    them the frame moves along the chord and turns linearly). A foot of side sigma placed at
+    progress u stands at o(u) + R(psi(u)) (0, sigma w/2 + delta), yaw psi(u). One unit of
+    progress is one commanded step length L. Each obstacle gets the frame F(u*) at the progress
+    u* where the path passes it; its box (``obstacle_boxes``) is taken in that frame.
+
+In whose path (lanes)
+    Foot sigma's lane at u* is its sole's lateral extent y_sigma +- 0.065 m. An obstacle is in
+    the path of foot sigma when the lane overlaps [y0 - m_f, y1 + m_f] (m_f the foothold margin)
+    and the box's bottom is below the legs (z0 <= ``leg_height``).
+
+Forbidden progress (footholds)
+    Foot sigma may not stand at a progress in (u_f, u_b): u_f is the largest u whose sole
+    (x in [-0.08, 0.205] about the TCP) ends at least m_f before the box, u_b the smallest u
+    whose sole starts at least m_f behind it. On a straight path, with the TCP at x = (u - u*) L:
+
+        u_f = u* + (x0 - m_f - 0.205) / L,    u_b = u* + (x1 + m_f + 0.08) / L;
+
+    on a turning path both come from bisection on the exact sole corners.
+
+Decision per obstacle (or cluster of obstacles too close to place a foot between them)
+    - beside: only one foot's lane is blocked; the other foot lands beside the box; the blocked
+      foot steps from before the box to behind it (each of the two steps at most the longest
+      step).
+    - both_feet: both lanes are blocked; the robot stops before the box (both feet side by
+      side, within the margin), the first foot crosses it with one step, the second lands beside
+      the first; then the walk resumes. The crossing step u_b - u_f (as a length) must not
+      exceed the longest step.
+    - too_large: a blocked foot can go neither over nor sideways, or the box is too deep: the
+      robot stops in front of it (within the margin) and stands; the decision's reason says why.
+
+Swing strategy per crossing foot (by aspect ratio: the lateral detour dy vs the vertical one dz)
+    dz = z1 + clearance (the sole's height over the box top) and dy the shortest lateral shift
+    that takes the sole's lane at least the swing margin m_s clear of the box: outward
+    (left foot: y1 + m_s - (y_l - 0.065) > 0), or inward (toward the other foot) when that is
+    shorter and keeps the feet ``min_swing_gap`` apart. Then
+        sideways  if |dy| <= max_sideways and (|dy| <= dz or dz > highest_step),
+        over      else if dz <= highest_step,
+        (neither: too_large),
+        none      if the lane clears the box by the swing margin already (dy = 0).
+
+Swing support points (``adapt_swing``): with the sole's toe reaching the box (swing margin
+included) at x_in and its heel leaving it at x_out, and t_a, t_b the times when the nominal
+minimum-jerk x would be there (clipped to leave ``enter_fraction`` of the swing to rise and to
+descend), x and y get support points on the straight line at x_in, x_out at t_a, t_b; "over"
+replaces the z points by (t_a, dz), (t_b, dz); "sideways" shifts the x-y points by dy along the
+frame's y axis. The end points remain the footholds, so the C4 quintic spline (``quintic``) is
+continuous in position, velocity and acceleration and lands exactly on the foothold.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from planner.obstacle_boxes import Box, ObstacleSet
+from planner.step_sequence import (
+    OTHER,
+    SIDE_SIGN,
+    SIDES,
+    SOLE_HALF_WIDTH,
+    SOLE_HEEL,
+    SOLE_TOE,
+    STEP_LENGTH_RANGE,
+    Foothold,
+    Landing,
+    WalkCommand,
+    plan_landings,
+    smoothstep5,
+)
+from planner.quintic import PiecewiseQuintic, hermite_coefficients
+from planner.swing import MIN_POINT_SPACING, SwingSupportPoints
+
+DECISIONS = ("beside", "both_feet", "too_large")
+STRATEGIES = ("none", "sideways", "over")
+EPS = 1e-9
+
+# -- the robot's leg geometry (rt_core/model/lola.xml; ``lola model --json``) ----------------------
+THIGH, SHANK = 0.44, 0.44  # m
+ANKLE_HEIGHT = 0.10  # m, ankle above the sole
+HIP_BELOW_COM = 0.068  # m, hip joints below the CoM in the standing posture (0.932 m at z_c = 1.0)
+KNEE_STRETCH_LIMIT_DEG = -4.5  # the knee's stretched end (right side); the controller keeps 5 deg off
+JOINT_RESERVE_DEG = 5.0
+
+
+def longest_step_for(z_c: float, reserve: float = 0.015) -> float:
+    """The longest step (m) at CoM height z_c: both feet flat, the hips over their midpoint.
+
+    Each leg reaches l = sqrt(thigh^2 + shank^2 + 2 thigh shank cos(knee)) with the knee at its
+    stretched limit plus the 5 deg reserve (0.5 deg: l = 0.880 m); the hips are
+    h = z_c - 0.068 - 0.10 above the ankles, so the step is 2 sqrt(l^2 - h^2), less a tracking
+    reserve. At z_c = 1.0: 2 sqrt(0.880^2 - 0.832^2) = 0.575 m - 0.015 = 0.56 m; the RMRC on the
+    full model agrees (leg joints >= 5 deg from their limits up to 0.57 m, 1.9 deg at 0.58 m).
+    Never more than the WalkCommand's largest step length.
+    """
+    knee = math.radians(KNEE_STRETCH_LIMIT_DEG + JOINT_RESERVE_DEG)
+    leg = math.sqrt(THIGH**2 + SHANK**2 + 2.0 * THIGH * SHANK * math.cos(knee))
+    h = z_c - HIP_BELOW_COM - ANKLE_HEIGHT
+    if h >= leg:
+        raise ValueError(f"z_c = {z_c} m: the legs cannot reach the floor (hips {h:.3f} m above the ankles, legs {leg:.3f} m)")
+    return min(2.0 * math.sqrt(leg * leg - h * h) - reserve, STEP_LENGTH_RANGE[1])
+
+
+@dataclass(frozen=True)
+class SSTALimits:
+    """Margins (m) and the robot's limits (m) the SSTA plans with.
+
+    - foothold_margin m_f: between a stance sole and a box; covers the foot SSV's 0.03 m radius
+      beyond the sole outline, so that a stance foot's SSVs stay outside the box.
+    - swing_margin m_s: between a swinging sole and a box, laterally (sideways) and where the
+      raised sole must be above the box (over). Smaller than m_f: the RCA acts on the swing foot.
+    - clearance: the sole over the box's top when stepping over.
+    - longest_step: ``longest_step_for(z_c)`` (0.56 m at z_c = 1.0 m).
+    - highest_step: the highest sole over an obstacle, 0.25 m. RMRC on the model at z_c = 1.0,
+      CoM 0.1 m ahead of the stance foot: the sole 0.25 m high from 0.3 to 0.55 m ahead of the
+      stance foot keeps every leg joint >= 10 deg from its limits; 0.30 m still reaches
+      (>= 8 deg) but the knee and hip flexion then limit the step length the foot can also cover.
+    - max_sideways: the largest lateral shift of a swinging foot, 0.14 m. RMRC at mid-swing
+      (foot flat, 0.05 m high, CoM 0.04 m toward the stance foot): the swing ankle's adduction
+      keeps 4.6-5.2 deg from its limit at 0.14 m, 3.2-3.8 deg at 0.16 m; a flat foot under a
+      slanted leg is what limits it.
+    - min_swing_gap: between the two soles' lanes when a foot passes inward.
+    - extra_room: slack (m) put before and behind a box when the longest step allows it.
+    - leg_height: boxes whose bottom is higher do not block the feet (hip height, 0.93 m).
+    - enter_fraction: the share of the swing (>= 0.3, see ``_plateau``) left for rising before and
+      descending after the box.
+    """
+
+    foothold_margin: float = 0.03
+    swing_margin: float = 0.015
+    clearance: float = 0.03
+    longest_step: float = 0.56
+    highest_step: float = 0.25
+    max_sideways: float = 0.14
+    min_swing_gap: float = 0.02
+    extra_room: float = 0.02
+    leg_height: float = 0.93
+    enter_fraction: float = 0.30
+
+    def __post_init__(self) -> None:
+        bounds = {"foothold_margin": (0.0, 0.3), "swing_margin": (0.0, 0.3), "clearance": (0.0, 0.3),
+                  "longest_step": (0.05, STEP_LENGTH_RANGE[1]), "highest_step": (0.0, 0.40),
+                  "max_sideways": (0.0, 0.40), "min_swing_gap": (0.0, 0.3), "extra_room": (0.0, 0.3),
+                  "leg_height": (0.0, 3.0), "enter_fraction": (0.3, 0.45)}
+        for name, (lo, hi) in bounds.items():
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
+                raise ValueError(f"SSTALimits.{name}: must be a finite number in [{lo}, {hi}], got {v!r}")
+
+    @classmethod
+    def for_com_height(cls, z_c: float, **overrides: float) -> "SSTALimits":
+        """The limits for a pattern that keeps the CoM at z_c (the longest step depends on it)."""
+        return cls(**{"longest_step": longest_step_for(z_c), **overrides})
+
+
+# -- the path ------------------------------------------------------------------------------------
+def _rot(psi: float, x: float, y: float) -> tuple[float, float]:
+    c, s = math.cos(psi), math.sin(psi)
+    return (c * x - s * y, s * x + c * y)
+
+
+class WalkPath:
+    """The walking frames F(u) of a command (module docstring), from the initial feet's midpoint."""
+
+    def __init__(self, command: WalkCommand, initial_feet: dict[str, Foothold]) -> None:
+        r, l = initial_feet["r"], initial_feet["l"]
+        self.command = command
+        self.L, self.s, self.theta, self.w = command.step_length, command.sideways, command.turn, command.step_width
+        psi0 = math.atan2(math.sin(r.yaw) + math.sin(l.yaw), math.cos(r.yaw) + math.cos(l.yaw))
+        self._o = [((r.x + l.x) / 2.0, (r.y + l.y) / 2.0)]
+        self._psi = [psi0]
+
+    @property
+    def straight(self) -> bool:
+        return self.theta == 0.0
+
+    def _frame_k(self, k: int) -> tuple[float, float, float]:
+        while len(self._o) <= k + 1:  # the recursion of plan_landings, bit for bit
+            (ox, oy), psi = self._o[-1], self._psi[-1]
+            dx, dy = _rot(psi + self.theta / 2.0, self.L, self.s)
+            self._o.append((ox + dx, oy + dy))
+            self._psi.append(psi + self.theta)
+        return (*self._o[k], self._psi[k])
+
+    def frame(self, u: float) -> tuple[float, float, float]:
+        """(ox, oy, psi) of F(u); before u = 0 the first chord is extended backwards."""
+        k = max(int(math.floor(u)), 0)
+        f = u - k
+        ox, oy, psi = self._frame_k(k)
+        if f == 0.0:
+            return ox, oy, psi
+        dx, dy = _rot(psi + self.theta / 2.0, self.L, self.s)
+        return ox + f * dx, oy + f * dy, psi + f * self.theta
+
+    def lane(self, side: str) -> float:
+        """Lateral TCP position of foot ``side`` in its own walking frame: sigma w/2 + delta."""
+        sigma = SIDE_SIGN[side]
+        return sigma * self.w / 2.0 + (self.s if sigma * self.s > 0.0 else 0.0)
+
+    def foothold(self, side: str, u: float) -> Foothold:
+        ox, oy, psi = self.frame(u)
+        px, py = _rot(psi, 0.0, self.lane(side))
+        return Foothold(ox + px, oy + py, psi)
+
+    def beside(self, other: Foothold, side: str) -> Foothold:
+        """Foot ``side`` placed beside ``other`` at the step width, as the closing step of plan_landings."""
+        cx, cy = other.to_world(0.0, SIDE_SIGN[side] * self.w)
+        return Foothold(cx, cy, other.yaw)
+
+
+# -- obstacles along the path ----------------------------------------------------------------------
+@dataclass
+class Crossing:
+    """One step's SSTA modification: foot ``side`` swings past ``box`` (raw, in its walking frame)."""
+
+    step: int
+    side: str
+    decision: str
+    strategy: str
+    dy: float
+    dz: float
+    box: Box
+    reason: str = ""
+
+    def entry(self) -> dict:
+        """The plan message's "ssta" item (architecture.md, report contract)."""
+        return {"step": int(self.step), "obstacle": self.box.label, "decision": self.decision,
+                "left": self.strategy if self.side == "l" else "none",
+                "right": self.strategy if self.side == "r" else "none",
+                "dy_m": float(self.dy), "dz_m": float(self.dz), "reason": self.reason}
+
+
+@dataclass
+class _Cluster:
+    """One obstacle or several merged ones, with its box in the frame F(u*) and its limits."""
+
+    members: list[int]
+    u_star: float
+    box: Box
+    blocked: dict[str, bool]
+    u_f: dict[str, float]
+    u_b: dict[str, float]
+
+    @property
+    def zone(self) -> tuple[float, float]:
+        sides = [s for s in SIDES if self.blocked[s]]
+        return (min(self.u_f[s] for s in sides), max(self.u_b[s] for s in sides))
+
+
+@dataclass
+class Decision:
+    kind: str
+    strategy: dict[str, str]
+    dy: dict[str, float]
+    dz: float
+    reason: str
+
+
+@dataclass
+class SSTAResult:
+    """The adapted walk: every landing (committed ones first), its progress, and the modified steps."""
+
+    landings: list[Landing]
+    progress: list[float]
+    crossings: dict[int, Crossing] = field(default_factory=dict)
+    entries: dict[int, list[dict]] = field(default_factory=dict)
+    clusters: list[Box] = field(default_factory=list)
+
+    def add_entry(self, step: int, entry: dict) -> None:
+        self.entries.setdefault(step, []).append(entry)
+
+
+class SSTA:
+    """Plans the footholds of a walk around an obstacle set (module docstring)."""
+
+    def __init__(self, command: WalkCommand, initial_feet: dict[str, Foothold], limits: SSTALimits | None = None) -> None:
+        self.command = command
+        self.initial_feet = {s: initial_feet[s] for s in SIDES}
+        self.limits = limits or SSTALimits()
+        self.path = WalkPath(command, self.initial_feet)
+        self.goal = float(command.n_steps)
+
+    @property
+    def applicable(self) -> bool:
+        """Only forward walks are adapted (a backward walk or stepping in place passes no box)."""
+        return self.command.step_length > 0.0
+
+    def nominal(self) -> SSTAResult:
+        """The commanded walk unchanged: plan_landings, landing k at progress k + 1, the closing one at n."""
+        landings = plan_landings(self.command, self.initial_feet)
+        progress = [float(k + 1) for k in range(self.command.n_steps)] + [self.goal]
+        return SSTAResult(landings, progress)
+
+    # -- the public entry --------------------------------------------------------------------------
+    def plan(self, obstacles: ObstacleSet, committed: Sequence[Landing] = (), committed_progress: Sequence[float] = ()) -> SSTAResult:
+        """Every landing of the walk: ``committed`` (already planned, kept as they are) and the rest.
+
+        ``committed_progress`` gives each committed landing's progress u (from an earlier result).
+        """
+        if len(committed) != len(committed_progress):
+            raise ValueError(f"committed: {len(committed)} landings but {len(committed_progress)} progress values")
+        if not committed and (len(obstacles) == 0 or not self.applicable):
+            return self.nominal()
+        fit = _Fitter(self, obstacles, list(committed), [float(u) for u in committed_progress])
+        return fit.run()
+
+    # -- geometry helpers used by the fitter -------------------------------------------------------------
+    def sole_x_range(self, side: str, u: float, box: Box) -> tuple[float, float]:
+        """(min, max) x of foot ``side``'s sole at progress u, in the box's frame."""
+        f = self.path.foothold(side, u)
+        c, s = math.cos(f.yaw - box.psi), math.sin(f.yaw - box.psi)
+        tx, _ = box.to_frame(f.x, f.y)
+        xs = [tx + c * px - s * py for px in (SOLE_HEEL, SOLE_TOE) for py in (-SOLE_HALF_WIDTH, SOLE_HALF_WIDTH)]
+        return min(xs), max(xs)
+
+    def limits_for(self, side: str, box: Box, u_star: float) -> tuple[float, float]:
+        """(u_f, u_b) of foot ``side`` for the box (foothold margin included)."""
+        m = self.limits.foothold_margin
+        if self.path.straight:
+            L = self.path.L
+            return (u_star + (box.x0 - m - SOLE_TOE) / L, u_star + (box.x1 + m - SOLE_HEEL) / L)
+        front = _bisect_edge(lambda u: self.sole_x_range(side, u, box)[1] - (box.x0 - m), u_star, -1.0)
+        back = _bisect_edge(lambda u: (box.x1 + m) - self.sole_x_range(side, u, box)[0], u_star, +1.0)
+        return front, back
+
+    def decide(self, cl: _Cluster) -> Decision:
+        lim, box = self.limits, cl.box
+        blocked = [s for s in SIDES if cl.blocked[s]]
+        dz = box.z1 + lim.clearance
+        strategy = {s: "none" for s in SIDES}
+        dy = {s: 0.0 for s in SIDES}
+        why = []
+        infeasible = []
+        for s in blocked:
+            sigma = SIDE_SIGN[s]
+            y = self.path.lane(s)
+            lo, hi = y - SOLE_HALF_WIDTH, y + SOLE_HALF_WIDTH
+            out = (box.y1 + lim.swing_margin - lo) if sigma > 0 else (box.y0 - lim.swing_margin - hi)
+            inward = (box.y0 - lim.swing_margin - hi) if sigma > 0 else (box.y1 + lim.swing_margin - lo)
+            if sigma * out <= 0.0 or sigma * inward >= 0.0:  # the lane already clears the box by the swing margin
+                why.append(f"{_NAME[s]}: passes beside within the foothold margin")
+                continue
+            other = self.path.lane(OTHER[s])
+            room_in = (lo - (other + SOLE_HALF_WIDTH)) if sigma > 0 else ((other - SOLE_HALF_WIDTH) - hi)
+            options = []
+            if abs(out) <= lim.max_sideways + EPS:
+                options.append(out)
+            if abs(inward) <= min(lim.max_sideways, room_in - lim.min_swing_gap) + EPS:
+                options.append(inward)
+            side_dy = min(options, key=abs) if options else None
+            over_ok = dz <= lim.highest_step + EPS
+            shortest = min(abs(out), abs(inward))
+            if side_dy is not None and (abs(side_dy) <= dz or not over_ok):
+                strategy[s], dy[s] = "sideways", side_dy
+                why.append(f"{_NAME[s]}: sideways {side_dy:+.3f} m (height {dz:.3f} m)")
+            elif over_ok:
+                strategy[s] = "over"
+                why.append(f"{_NAME[s]}: over at {dz:.3f} m (sideways {shortest:.3f} m)")
+            else:
+                infeasible.append(f"{_NAME[s]} foot: over needs {dz:.3f} m > highest step {lim.highest_step:.3f} m "
+                                  f"and sideways {shortest:.3f} m > {lim.max_sideways:.3f} m")
+        L = self.path.L
+        if infeasible:
+            return Decision("too_large", strategy, dy, dz, "; ".join(infeasible))
+        if len(blocked) == 2:
+            need = (max(cl.u_b.values()) - min(cl.u_f.values())) * L
+            if need > lim.longest_step + EPS:
+                return Decision("too_large", strategy, dy, dz,
+                                f"too deep: crossing it needs a step of {need:.3f} m > longest step {lim.longest_step:.3f} m")
+            return Decision("both_feet", strategy, dy, dz, "; ".join(why))
+        s = blocked[0]
+        need = (cl.u_b[s] - cl.u_f[s]) * L
+        if need > 2.0 * lim.longest_step + EPS:
+            return Decision("too_large", strategy, dy, dz,
+                            f"too deep: the {_NAME[s]} foot's crossing needs {need:.3f} m > two longest steps")
+        return Decision("beside", strategy, dy, dz, "; ".join(why))
+
+
+_NAME = {"r": "right", "l": "left"}
+
+
+def _bisect_edge(f, u0: float, direction: float, span: float = 1.0, iters: int = 48) -> float:
+    """The root of a function f(u) that is <= 0 on the feasible side, searched from u0 toward ``direction``.
+
+    direction -1: the largest u <= (about) u0 with f(u) <= 0 (f increasing); +1: the smallest u with
+    f(u) <= 0 beyond u0 (f decreasing). The bracket is widened by ``span`` until it holds.
+    """
+    a = u0
+    for _ in range(64):
+        b = a + direction * span
+        if f(b) <= 0.0:
+            break
+        a = b
+    else:
+        raise ValueError("SSTA: no foothold clears the box along the path")
+    if f(a) <= 0.0:  # already feasible at u0: widen the other way until infeasible
+        lo = a
+        for _ in range(64):
+            hi = lo - direction * span
+            if f(hi) > 0.0:
+                a, b = hi, lo
+                break
+            lo = hi
+        else:
+            return a
+    # now f(a) > 0 >= f(b)
+    for _ in range(iters):
+        m = 0.5 * (a + b)
+        if f(m) <= 0.0:
+            b = m
+        else:
+            a = m
+    return b
+
+
+class _Fitter:
+    """One re-planning: walks from the committed state to the goal, obstacle cluster by cluster."""
+
+    def __init__(self, ssta: SSTA, obstacles: ObstacleSet, committed: list[Landing], progress: list[float]) -> None:
+        self.ssta, self.lim, self.path = ssta, ssta.limits, ssta.path
+        self.obstacles = obstacles
+        self.landings = list(committed)
+        self.progress = list(progress)
+        self.result = SSTAResult(self.landings, self.progress)
+        feet = dict(ssta.initial_feet)
+        u = {"r": 0.0, "l": 0.0}
+        for land, p in zip(committed, progress):
+            feet[land.side] = land.foothold
+            u[land.side] = p
+        self.feet, self.u = feet, u
+        self.last = committed[-1].side if committed else OTHER[ssta.command.first_swing]
+        self.lam = self.lim.longest_step / self.path.L  # the longest step in progress units
+        self.step_height = ssta.command.step_height
+
+    # -- landings ----------------------------------------------------------------------------------
+    @property
+    def next_side(self) -> str:
+        return OTHER[self.last]
+
+    def _land(self, side: str, u: float, foothold: Foothold | None = None, height: float | None = None) -> int:
+        if side == self.last:
+            raise AssertionError("SSTA: the same foot would swing twice")
+        f = foothold if foothold is not None else self.path.foothold(side, u)
+        self.landings.append(Landing(side, f, self.step_height if height is None else height))
+        self.progress.append(u)
+        self.feet[side], self.u[side], self.last = f, u, side
+        return len(self.landings) - 1
+
+    def _land_beside(self, height: float | None = None) -> int:
+        """The next foot lands beside the last one (same progress)."""
+        s = self.next_side
+        return self._land(s, self.u[self.last], self.path.beside(self.feet[self.last], s), height)
+
+    def _side_by_side(self) -> bool:
+        return abs(self.u["r"] - self.u["l"]) <= EPS
+
+    def _walk_to(self, target: float) -> None:
+        """Equal steps of at most one commanded step until the last landing is at ``target``."""
+        u0 = self.u[self.last]
+        gap = target - u0
+        if gap <= EPS:
+            return
+        k = max(1, math.ceil(gap - 1e-9))
+        d = gap / k
+        for j in range(1, k + 1):
+            self._land(self.next_side, target if j == k else u0 + j * d)
+
+    def _stop(self, height: float | None = None) -> int | None:
+        if self._side_by_side():
+            return None
+        return self._land_beside(height)
+
+    # -- obstacles ---------------------------------------------------------------------------------
+    def _clusters(self) -> list[_Cluster]:
+        """The obstacles in the path ahead, merged where no foothold fits between them, nearest first."""
+        obs, path, lim = self.obstacles, self.path, self.lim
+        n = len(obs)
+        if n == 0:
+            return []
+        u_rear = min(self.u.values())
+        u_hi = max(self.goal_u, u_rear) + 4.0
+        c = obs.centres()
+        if path.straight:
+            ox0, oy0, psi0 = path.frame(0.0)
+            ex, ey = _rot(psi0, path.L, path.s)
+            u_star = ((c[:, 0] - ox0) * ex + (c[:, 1] - oy0) * ey) / (ex * ex + ey * ey)
+        else:
+            grid = np.arange(max(u_rear - 2.0, 0.0), u_hi + 0.125, 0.125)
+            fr = np.array([path.frame(float(g))[:2] for g in grid])
+            d2 = (c[:, None, 0] - fr[None, :, 0]) ** 2 + (c[:, None, 1] - fr[None, :, 1]) ** 2
+            u_star = grid[np.argmin(d2, axis=1)]
+        u_star = np.clip(u_star, u_rear - 2.0, u_hi)
+        frames = np.array([path.frame(float(u)) for u in u_star])
+        b = obs.boxes(frames[:, 0], frames[:, 1], frames[:, 2])
+        m = lim.foothold_margin
+        keep = (b[:, 5] > 1e-3) & (b[:, 4] <= lim.leg_height)
+        blocked = {}
+        for s in SIDES:
+            y = path.lane(s)
+            blocked[s] = keep & (y + SOLE_HALF_WIDTH > b[:, 2] - m) & (y - SOLE_HALF_WIDTH < b[:, 3] + m)
+        any_blocked = blocked["r"] | blocked["l"]
+        # straight-path limits (an estimate on a turning path, refined per cluster)
+        L = path.L
+        u_f = u_star + (b[:, 0] - m - SOLE_TOE) / L
+        u_b = u_star + (b[:, 1] + m - SOLE_HEEL) / L
+        ahead = any_blocked & (u_f < self.goal_u + EPS) & (u_b > u_rear + EPS)
+        idx = np.flatnonzero(ahead)
+        if idx.size == 0:
+            return []
+        order = idx[np.argsort(u_f[idx], kind="stable")]
+        groups: list[list[int]] = []
+        end = -math.inf
+        for k in order:
+            if groups and u_f[k] < end + EPS:
+                groups[-1].append(int(k))
+                end = max(end, u_b[k])
+            else:
+                groups.append([int(k)])
+                end = u_b[k]
+        return [self._make_cluster(g, float(np.mean(u_star[g]))) for g in groups]
+
+    def _make_cluster(self, members: list[int], u_star: float) -> _Cluster:
+        ox, oy, psi = self.path.frame(u_star)
+        box = self.obstacles.box(members, ox, oy, psi)
+        m = self.lim.foothold_margin
+        blocked, u_f, u_b = {}, {}, {}
+        for s in SIDES:
+            y = self.path.lane(s)
+            blocked[s] = (y + SOLE_HALF_WIDTH > box.y0 - m) and (y - SOLE_HALF_WIDTH < box.y1 + m)
+            if blocked[s]:
+                u_f[s], u_b[s] = self.ssta.limits_for(s, box, u_star)
+        return _Cluster(members, u_star, box, blocked, u_f, u_b)
+
+    @property
+    def goal_u(self) -> float:
+        return self.ssta.goal
+
+    # -- the walk ----------------------------------------------------------------------------------
+    def run(self) -> SSTAResult:
+        stopped = False
+        if self.ssta.applicable:
+            for _ in range(1000):
+                clusters = [c for c in self._clusters() if self._pending(c)]
+                if not clusters:
+                    break
+                cl = clusters[0]
+                self.result.clusters.append(cl.box)
+                if not self._handle(cl):
+                    stopped = True
+                    break
+            else:
+                raise RuntimeError("SSTA: the obstacle handling did not terminate")
+        if not stopped:
+            self._walk_to(self.goal_u)
+            self._stop()
+        if not self.landings:  # nothing to do at all: keep the sequence valid with a step in place
+            self._land(self.next_side, self.u[self.next_side], self.feet[self.next_side])
+        return self.result
+
+    def _status(self, cl: _Cluster, side: str) -> str:
+        """'free' (lane not blocked), 'before' (may still stand in front), or 'passed' (behind, or stuck inside)."""
+        if not cl.blocked[side]:
+            return "free"
+        u = self.u[side]
+        if u <= cl.u_f[side] + EPS:
+            return "before"
+        return "passed"
+
+    def _pending(self, cl: _Cluster) -> bool:
+        return any(self._status(cl, s) == "before" and cl.u_f[s] < self.goal_u + EPS for s in SIDES)
+
+    def _handle(self, cl: _Cluster) -> bool:
+        """Plan the steps past one cluster; False when the walk stops in front of it."""
+        dec = self.ssta.decide(cl)
+        status = {s: self._status(cl, s) for s in SIDES}
+        before = [s for s in SIDES if status[s] == "before"]
+        if dec.kind == "too_large":
+            return self._stop_before(cl, dec)
+        if len(before) == 2:
+            return self._cross_both(cl, dec)
+        f = before[0]
+        return self._cross_one(cl, dec, f, passed_other=status[OTHER[f]] == "passed")
+
+    def _crossing(self, step: int, side: str, cl: _Cluster, dec: Decision, reason: str | None = None) -> None:
+        strat = dec.strategy[side]
+        cr = Crossing(step, side, dec.kind, strat, dec.dy[side] if strat == "sideways" else 0.0,
+                      dec.dz if strat == "over" else 0.0, cl.box, dec.reason if reason is None else reason)
+        if strat != "none":
+            self.result.crossings[step] = cr
+        self.result.add_entry(step, cr.entry())
+
+    def _height(self, dec: Decision, side: str) -> float:
+        """The landing's nominal apex: the over height for a foot stepping over, else the command's."""
+        return dec.dz if dec.strategy[side] == "over" else self.step_height
+
+    def _stop_before(self, cl: _Cluster, dec: Decision) -> bool:
+        sides = [s for s in SIDES if self._status(cl, s) == "before"]
+        target = min(cl.u_f[s] for s in sides) - min(self.lim.extra_room / self.path.L, 0.0)
+        if all(self._status(cl, s) in ("before", "free") for s in SIDES):
+            self._walk_to(max(target, self.u[self.last]))
+        step = self._stop()
+        where = step if step is not None else len(self.landings)
+        self.result.add_entry(where, {"step": int(where), "obstacle": cl.box.label, "decision": "too_large",
+                                      "left": "none", "right": "none", "dy_m": 0.0, "dz_m": 0.0,
+                                      "reason": f"stops in front: {dec.reason}"})
+        return False
+
+    def _cross_both(self, cl: _Cluster, dec: Decision) -> bool:
+        lam, room = self.lam, self.lim.extra_room / self.path.L
+        front, back = min(cl.u_f.values()), max(cl.u_b.values())
+        slack = lam - (back - front)
+        u_stop = max(front - min(room, slack / 2.0), self.u[self.last])
+        self._walk_to(u_stop)
+        self._stop()
+        u_stop = self.u[self.last]
+        a = self.next_side
+        u_cross = back + max(0.0, min(room, lam - (back - u_stop)))
+        step_a = self._land(a, u_cross, height=self._height(dec, a))
+        self._crossing(step_a, a, cl, dec)
+        step_b = self._land_beside(height=self._height(dec, OTHER[a]))
+        self._crossing(step_b, OTHER[a], cl, dec)
+        return True
+
+    def _cross_one(self, cl: _Cluster, dec: Decision, f: str, passed_other: bool) -> bool:
+        """Foot f still has to cross; the other foot g is free (beside) or already behind (mid-crossing)."""
+        g = OTHER[f]
+        lam, room = self.lam, self.lim.extra_room / self.path.L
+        for _ in range(64):
+            if self._status(cl, f) != "before":
+                return True
+            u_f, u_b = cl.u_f[f], cl.u_b[f]
+            if self.next_side == f:
+                u_g = self.u[g]
+                if passed_other:  # land beside the other foot, or just behind the box
+                    target = max(u_b, u_g)
+                    if target - u_g > lam + EPS:
+                        return self._stuck(cl, dec, f"the {_NAME[f]} foot cannot reach behind the box ({(target - u_g) * self.path.L:.3f} m)")
+                    if target == u_g:
+                        step = self._land_beside(height=self._height(dec, f))
+                    else:
+                        step = self._land(f, target, height=self._height(dec, f))
+                    self._crossing(step, f, cl, dec)
+                    return True
+                reach = u_b - u_g
+                if reach <= 1.0 + EPS or (reach <= lam + EPS and u_f - room < u_g):
+                    target = max(u_b + max(0.0, min(room, (1.0 if reach <= 1.0 else lam) - reach)), u_g)
+                    step = self._land(f, target, height=self._height(dec, f))
+                    self._crossing(step, f, cl, dec)
+                    return True
+                pre = min(u_g + 1.0, u_f - min(room, max(0.0, (2.0 * lam - (u_b - u_f)) / 2.0)))
+                if pre < u_g - EPS:
+                    return self._stuck(cl, dec, f"the {_NAME[f]} foot cannot stand in front of the box")
+                self._land(f, pre)
+            else:
+                u_ff = self.u[f]
+                if passed_other:  # the other foot steps in place behind the box
+                    self._land(g, self.u[g], self.feet[g])
+                    continue
+                span = u_b + room - u_ff
+                if span <= 2.0 * lam + EPS and (span <= 2.0 + EPS or u_ff >= u_f - room - EPS):
+                    mid = u_ff + span / 2.0
+                    step = self._land(g, mid)
+                    self.result.add_entry(step, {"step": int(step), "obstacle": cl.box.label, "decision": dec.kind,
+                                                 "left": "none", "right": "none", "dy_m": 0.0, "dz_m": 0.0,
+                                                 "reason": f"{_NAME[g]} foot lands beside the box"})
+                else:
+                    pre = u_f - min(room, max(0.0, (2.0 * lam - (u_b - u_f)) / 2.0))
+                    self._land(g, min(u_ff + 1.0, max(pre, u_ff)))
+        raise RuntimeError("SSTA: single-foot crossing did not converge")
+
+    def _stuck(self, cl: _Cluster, dec: Decision, why: str) -> bool:
+        step = self._stop()
+        where = step if step is not None else len(self.landings)
+        self.result.add_entry(where, {"step": int(where), "obstacle": cl.box.label, "decision": "too_large",
+                                      "left": "none", "right": "none", "dy_m": 0.0, "dz_m": 0.0,
+                                      "reason": f"stops: {why}"})
+        return False
+
+
+# -- swing support points ----------------------------------------------------------------------------
+def _minjerk_time(fraction: float) -> float:
+    """The time share u in [0, 1] at which 10u^3 - 15u^4 + 6u^5 reaches ``fraction`` (bisection; monotone)."""
+    if fraction <= 0.0:
+        return 0.0
+    if fraction >= 1.0:
+        return 1.0
+    a, b = 0.0, 1.0
+    for _ in range(40):
+        m = 0.5 * (a + b)
+        if m * m * m * (10.0 + m * (-15.0 + 6.0 * m)) < fraction:
+            a = m
+        else:
+            b = m
+    return 0.5 * (a + b)
+
+
+def _hermite_profile(knots: Sequence[tuple[float, float, float]], u: np.ndarray) -> np.ndarray:
+    """A C2 piecewise quintic through knots (u_k, value_k, slope_k) with zero second derivative at
+    every knot (quintic Hermite per segment, ``quintic.hermite_coefficients``), evaluated at u."""
+    ks = np.array([k[0] for k in knots])
+    out = np.empty_like(u)
+    idx = np.clip(np.searchsorted(ks, u, side="right") - 1, 0, len(knots) - 2)
+    for i in range(len(knots) - 1):
+        sel = idx == i
+        if not sel.any():
+            continue
+        (u0, y0, v0), (u1, y1, v1) = knots[i], knots[i + 1]
+        h = u1 - u0
+        c = hermite_coefficients(h, y0, v0, 0.0, y1, v1, 0.0)
+        t = (u[sel] - u0) / h
+        out[sel] = c[0] + t * (c[1] + t * (c[2] + t * (c[3] + t * (c[4] + t * c[5]))))
+    return out
+
+
+def _progress_profile(u_a: float, l_in: float, u_b: float, l_out: float) -> list[tuple[float, float, float]]:
+    """Knots of a monotone share of the way p(u): p(0) = 0, p(u_a) = l_in, p(u_b) = l_out, p(1) = 1,
+    at rest at both ends; the interior slopes are the harmonic means of the neighbouring secants
+    (zero where a secant is zero), which keeps each quintic segment monotone here."""
+    pts = [(0.0, 0.0), (u_a, l_in), (u_b, l_out), (1.0, 1.0)]
+    sec = [(b[1] - a[1]) / (b[0] - a[0]) for a, b in zip(pts, pts[1:])]
+    slopes = [0.0]
+    for m0, m1 in zip(sec, sec[1:]):
+        slopes.append(0.0 if m0 <= 0.0 or m1 <= 0.0 else 2.0 / (1.0 / m0 + 1.0 / m1))
+    slopes.append(0.0)
+    return [(u, p, v) for (u, p), v in zip(pts, slopes)]
+
+
+def _plateau(u_a: float, u_b: float, u: np.ndarray) -> np.ndarray:
+    """0 at the ends, 1 over [u_a, u_b], quintic smoothstep ramps over [0, u_a] and [u_b, 1] (C2).
+
+    Sampled at ``ADAPTED_POINTS`` equally spaced times, with ramps of at least 0.3 of the swing,
+    the C4 spline through the samples stays within 0.2 % below and 0.3 % above the plateau
+    (measured over ramps of 0.30-0.45 from either end); smoother ramps (7th, 9th order) ring more.
+    """
+    return np.where(u <= u_a, smoothstep5(u / u_a), np.where(u >= u_b, smoothstep5((1.0 - u) / (1.0 - u_b)), 1.0))
+
+
+@dataclass(frozen=True)
+class SwingWindow:
+    """When (shares of the swing time) and where (shares of the straight way) the sole meets the box.
+
+    u_rise: the raised or shifted part is reached; u_in/u_out: the sole's toe reaches the box (swing
+    margin included) / its heel leaves it; u_fall: the descent or the way back begins."""
+
+    u_rise: float
+    u_in: float
+    u_out: float
+    u_fall: float
+    l_in: float
+    l_out: float
+
+
+#: share of the swing between reaching the raised/shifted part and the sole reaching the box
+ENTRY_LEAD = 0.04
+#: interior support points of an adapted coordinate (spacing T/16: 50 ms in a 0.8 s swing)
+ADAPTED_POINTS = 15
+
+
+def swing_window(pts: SwingSupportPoints, box: Box, limits: SSTALimits) -> SwingWindow:
+    (xs, _), (xe, _) = box.to_frame(pts.start[0], pts.start[1]), box.to_frame(pts.end[0], pts.end[1])
+    x_in = box.x0 - limits.swing_margin - SOLE_TOE
+    x_out = box.x1 + limits.swing_margin - SOLE_HEEL
+    span = xe - xs
+    if span > 1e-6:
+        l_in = min(max((x_in - xs) / span, 0.0), 1.0)
+        l_out = min(max((x_out - xs) / span, l_in), 1.0)
+    else:
+        l_in, l_out = 0.0, 1.0
+    e = limits.enter_fraction
+    u_rise = min(max(_minjerk_time(l_in) - ENTRY_LEAD, e), 0.5 - 2 * ENTRY_LEAD)
+    u_fall = max(min(_minjerk_time(l_out) + ENTRY_LEAD, 1.0 - e), 0.5 + 2 * ENTRY_LEAD)
+    return SwingWindow(u_rise, u_rise + ENTRY_LEAD, u_fall - ENTRY_LEAD, u_fall, l_in, l_out)
+
+
+def _clearance_deficit(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits, n: int = 121) -> float:
+    """How far (m) the built swing falls short of its strategy: for 'over', the largest depth of the
+    sole below dz while the sole is over the box's x range (swing margin included); for 'sideways',
+    the largest lateral intrusion of the sole into the box's y range (swing margin included)."""
+    box = crossing.box
+    ts = np.linspace(pts.t_liftoff, pts.t_touchdown, n)
+    x, y, z, yaw = (PiecewiseQuintic.through(*zip(*pts.points(c))).eval_many(ts)[:, 0] for c in ("x", "y", "z", "yaw"))
+    yaw = yaw - box.psi
+    c, s = math.cos(box.psi), math.sin(box.psi)
+    fx = c * (x - box.ox) + s * (y - box.oy)
+    fy = -s * (x - box.ox) + c * (y - box.oy)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    corners = [(px, py) for px in (SOLE_HEEL, SOLE_TOE) for py in (-SOLE_HALF_WIDTH, SOLE_HALF_WIDTH)]
+    cx_ = np.stack([fx + cy * px - sy * py for px, py in corners])
+    cy_ = np.stack([fy + sy * px + cy * py for px, py in corners])
+    m = limits.swing_margin
+    over_x = (cx_.max(axis=0) > box.x0 - m) & (cx_.min(axis=0) < box.x1 + m)
+    if not over_x.any():
+        return 0.0
+    if crossing.strategy == "over":
+        return float(max(0.0, (crossing.dz - z[over_x]).max()))
+    lo, hi = cy_.min(axis=0)[over_x], cy_.max(axis=0)[over_x]
+    if crossing.dy > 0:
+        return float(max(0.0, (box.y1 + m - lo).max()))
+    return float(max(0.0, (hi - (box.y0 - m)).max()))
+
+
+@dataclass(frozen=True)
+class AdaptedSwing:
+    """Support points of a crossing swing, and the shift dy (m, frame y) or height dz (m) they carry."""
+
+    points: SwingSupportPoints
+    dy: float
+    dz: float
+
+
+#: what the plateau is set above the required height or shift first: the spline's residual ripple
+PLATEAU_ALLOWANCE = 0.001
+
+
+def adapt_swing(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits) -> AdaptedSwing:
+    """The swing support points of a crossing step (module docstring); ``pts`` the nominal ones.
+
+    The adapted coordinates follow designed profiles: x and y a monotone share p(u) of the
+    straight way (``_progress_profile``: the toe reaches the box at u_in, the heel leaves it at
+    u_out), plus for "sideways" a lateral plateau of dy along the frame's y axis, and for "over"
+    z a plateau at dz (``_plateau``: reached at u_rise, left at u_fall). ``ADAPTED_POINTS``
+    samples of each profile become the support points; the C4 spline through them follows the
+    profile within about a millimetre. The plateau is set ``PLATEAU_ALLOWANCE`` above what the
+    crossing requires, the result checked by sampling (``_clearance_deficit``) and the plateau
+    raised by any shortfall (at most three times). ``crossing`` is not changed.
+    """
+    if crossing.strategy not in STRATEGIES:
+        raise ValueError(f"crossing.strategy: must be one of {STRATEGIES}, got {crossing.strategy!r}")
+    if crossing.strategy == "none":
+        return AdaptedSwing(pts, 0.0, 0.0)
+    box = crossing.box
+    win = swing_window(pts, box, limits)
+    T = pts.t_touchdown - pts.t_liftoff
+    k = max(1, min(ADAPTED_POINTS, int(T / (1.5 * MIN_POINT_SPACING)) - 1))
+    u = np.arange(1, k + 1) / (k + 1)
+    times = pts.t_liftoff + u * T
+    p = _hermite_profile(_progress_profile(win.u_in, win.l_in, win.u_out, win.l_out), u)
+    plateau = _plateau(win.u_rise, win.u_fall, u)
+    (x0, y0), (x1, y1) = pts.start[:2], pts.end[:2]
+    bx, by = x0 + p * (x1 - x0), y0 + p * (y1 - y0)
+    ex, ey = -math.sin(box.psi), math.cos(box.psi)
+    z_floor = max(pts.start[2], pts.end[2])
+    over = crossing.strategy == "over"
+    level = (crossing.dz if over else crossing.dy) + (PLATEAU_ALLOWANCE if over else math.copysign(PLATEAU_ALLOWANCE, crossing.dy))
+    out = pts
+    for _ in range(4):
+        if over:
+            out = pts.with_interior("x", list(zip(times, bx))).with_interior("y", list(zip(times, by)))
+            out = out.with_interior("z", list(zip(times, z_floor + (level - z_floor) * plateau)))
+        else:
+            xs, ys = bx + level * plateau * ex, by + level * plateau * ey
+            out = pts.with_interior("x", list(zip(times, xs))).with_interior("y", list(zip(times, ys)))
+        short = _clearance_deficit(out, crossing, limits)
+        if short <= 1e-6:
+            break
+        level += short + 5e-4 if over else math.copysign(short + 5e-4, level)
+    return AdaptedSwing(out, 0.0 if over else level, level if over else 0.0)
