@@ -15,9 +15,9 @@ ROOT = Path(__file__).resolve().parents[1]
 LOLA = [sys.executable, "-m", "deploy.cli"]
 
 
-def _leftovers(before: set[str]) -> set[str]:
-    now = {p.name for p in Path("/dev/shm").glob("lola-bus-*")}
-    return now - before
+def _leftovers(launcher_pid: int) -> set[str]:
+    """Actuator-bus files of this launcher's run (run ids start with the launcher's pid)."""
+    return {p.name for p in Path("/dev/shm").glob(f"lola-bus-{launcher_pid}-*")}
 
 
 def _group_processes(launcher_pid: int) -> list[int]:
@@ -51,7 +51,6 @@ def _wait_running(tmp_path: Path, proc: subprocess.Popen, timeout: float = 120.0
 
 
 def test_a_realtime_run_records_and_leaves_nothing_behind(tmp_path):
-    before = {p.name for p in Path("/dev/shm").glob("lola-bus-*")}
     rec = tmp_path / "run.mcap"
     proc = _start(tmp_path, "flat", "--duration", "3", "--record", str(rec), "--json")
     out, err = proc.communicate(timeout=240)
@@ -62,12 +61,11 @@ def test_a_realtime_run_records_and_leaves_nothing_behind(tmp_path):
     assert not report["walking"]["fell"]
     assert report["planner"]["plans"] >= 2
     assert report["inputs"]["obstacle_messages"] > 0  # perception published while the group ran
-    assert _leftovers(before) == set()
+    assert _leftovers(proc.pid) == set()
     assert not (tmp_path / "runs" / "current").exists()
 
 
 def test_ctrl_c_stops_cleanly_with_a_readable_recording(tmp_path):
-    before = {p.name for p in Path("/dev/shm").glob("lola-bus-*")}
     rec = tmp_path / "run.mcap"
     proc = _start(tmp_path, "flat", "--duration", "60", "--record", str(rec))
     _wait_running(tmp_path, proc)
@@ -78,13 +76,12 @@ def test_ctrl_c_stops_cleanly_with_a_readable_recording(tmp_path):
     assert proc.returncode == 0, err
     assert all(not Path(f"/proc/{pid}").exists() or Path(f"/proc/{pid}/stat").read_text().split()[2] in "ZX"
                for pid in children)
-    assert _leftovers(before) == set()
+    assert _leftovers(proc.pid) == set()
     report = build_report(rec)
     assert report["controller"]["cycles"] > 0
 
 
 def test_a_killed_child_ends_the_group_with_its_name(tmp_path):
-    before = {p.name for p in Path("/dev/shm").glob("lola-bus-*")}
     proc = _start(tmp_path, "flat", "--duration", "60", "--record", str(tmp_path / "run.mcap"))
     _wait_running(tmp_path, proc)
     time.sleep(2.0)
@@ -94,4 +91,4 @@ def test_a_killed_child_ends_the_group_with_its_name(tmp_path):
     out, err = proc.communicate(timeout=60)
     assert proc.returncode != 0
     assert "planner" in err
-    assert _leftovers(before) == set()
+    assert _leftovers(proc.pid) == set()
