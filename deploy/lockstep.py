@@ -78,7 +78,7 @@ class LockstepRun:
         self.opts = opts
         self.robot = robot or RobotModel.load()
         walk = opts.scenario.walk
-        self.planner = StepPlanner(walk_command_from_spec(walk))
+        self.planner = StepPlanner(walk_command_from_spec(walk), ssta=opts.ssta)
         z_c = self.planner.pattern.params.z_c
         width = walk.step_width
         self.q0 = standing_configuration(self.robot, com_height=z_c, width=width)
@@ -86,9 +86,6 @@ class LockstepRun:
         self.queue = PlanQueue(standing_targets(z_c, width), np.zeros(2))
         self.controller = WalkingController(self.robot, self.queue)
         self.controller.start(self.q0)
-        last = self.planner.pattern.sequence[-1]
-        self.duration = opts.duration if opts.duration is not None else last.t_end + opts.stand_after
-        self.steps_planned = sum(1 for s in self.planner.pattern.sequence.steps if s.swing is not None)
         self.recorder = RunRecorder(opts.record, metadata={"scenario": opts.scenario.name, "mode": "lockstep"}) \
             if opts.record else None
         self._next_plan = 0
@@ -103,8 +100,10 @@ class LockstepRun:
             self.video = VideoRecorder(self.host.sim.model, opts.video)
         self._perceive_every = max(1, int(round(1.0 / (opts.perception_rate * DT))))
         self.controller.rca.params.enabled = opts.rca
-        if hasattr(self.planner, "set_ssta"):
-            self.planner.set_ssta(opts.ssta)
+        self._perceive(0.0, record=False)  # what perception sees at the start shapes the walk (SSTA)
+        last = self.planner.sequence[-1]
+        self.duration = opts.duration if opts.duration is not None else last.t_end + opts.stand_after
+        self.steps_planned = sum(1 for s in self.planner.sequence.steps if s.swing is not None)
 
     # -- recording -------------------------------------------------------------------------------
     def _write(self, key: str, body: dict, t: float) -> None:
@@ -126,18 +125,18 @@ class LockstepRun:
             self._write(msgs.KEY_PLAN_STATS, {"step_index": i, "plan_time": res.plan_time, "latency": res.plan_time,
                                               "late": res.plan_time > PLAN_BUDGET_S}, t)
 
-    def _perceive(self, t: float) -> None:
+    def _perceive(self, t: float, record: bool = True) -> None:
         """The perception stub's snapshot, handed to the controller (RCA) and the planner (SSTA) on change."""
         snap = self.timeline.snapshot(t)
         key = tuple((o.id, tuple(tuple(map(tuple, s.points)) + (s.radius,) for s in o.ssvs)) for o in snap.obstacles)
         if key == self._sensed:
             return
-        self._sensed = key
+        if record:
+            self._sensed = key
         obstacles = {o.id: list(o.ssvs) for o in snap.obstacles}
         self._obstacle_ssvs = [s for ssvs in obstacles.values() for s in ssvs]
         self.controller.set_obstacles(obstacles)
-        if hasattr(self.planner, "set_obstacles"):
-            self.planner.set_obstacles(obstacles)
+        self.planner.set_obstacles(obstacles)
         self._write(msgs.KEY_OBSTACLES, {"source": "perception", **snap.message_fields()}, t)
 
     def _sync_objects(self, t: float) -> None:

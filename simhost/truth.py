@@ -119,12 +119,12 @@ class TruthMonitor:
             if kind is None:
                 continue
             key = tuple(sorted((self._name(b1, c.geom1), self._name(b2, c.geom2))))
-            pairs.add(key)
             kinds_now.add(kind)
-            if key not in self.active_pairs:
+            if key not in self.active_pairs and key not in pairs:  # an onset, counted once per pair
                 self.events[kind] += 1
                 self.events_log.append({"t": float(data.time), "kind": "contact", "a": key[0], "b": key[1],
                                         "contact": kind})
+            pairs.add(key)
         for kind in kinds_now:
             self.contact_cycles[kind] += 1
         self.active_pairs = pairs
