@@ -81,8 +81,12 @@ def _run_group(args: argparse.Namespace, scenario, record: Path) -> tuple[int, s
     from deploy.lockstep import machine_name
     from planner.service import StepPlanner, walk_command_from_spec
 
-    planner = StepPlanner(walk_command_from_spec(scenario.walk))
-    seq = planner.pattern.sequence
+    from perception_stub.timeline import Timeline
+
+    planner = StepPlanner(walk_command_from_spec(scenario.walk), ssta=not args.no_ssta)
+    # size the run for the walk as SSTA will plan it around what perception sees at the start
+    planner.set_obstacles({o.id: list(o.ssvs) for o in Timeline.from_scenario(scenario).snapshot(0.0).obstacles})
+    seq = planner.sequence
     duration = args.duration if args.duration is not None else seq[-1].t_end + 2.0
     launcher = Launcher(LaunchOptions(
         scenario=args.scenario, scenario_name=scenario.name, mode=args.mode, duration=duration, record=record,

@@ -133,7 +133,10 @@ def walking_section(run: RunData) -> dict[str, Any]:
         if best is not None:
             used.add(best_i)
             errors.append(best)
-    steps_planned = int(run.info.get("steps_planned", planned))
+    # the plans recorded up to the standing phase are the walk as it was finally planned (SSTA may
+    # add or drop steps after the start); without the standing phase (a cut run) the launcher's count
+    finished_planning = any(p.get("kind") == "stand" for p in run.plans)
+    steps_planned = planned if finished_planning else int(run.info.get("steps_planned", planned))
     return {
         "steps_planned": steps_planned,
         "steps_completed": len(errors),
