@@ -156,7 +156,8 @@ def build_request(args: argparse.Namespace) -> dict:
 def ask(run_dir: Path, request: dict, timeout: float = DEFAULT_TIMEOUT):
     """Send ``request`` to the group's perception process and return its Reply.
 
-    Opens a connect-only zenoh session (role "cli"), so the tool never listens. While a query
+    Opens a connect-only zenoh session (role "cli") to the perception process's endpoint alone,
+    so the tool never listens and opens in milliseconds. While a query
     ends without any reply (no queryable matched: the group is starting, or perception is gone)
     it retries until ``timeout``; the service answers every query it takes, so a request it has
     applied is not sent again. ObstacleCmdError when no valid answer arrives.
@@ -174,7 +175,8 @@ def ask(run_dir: Path, request: dict, timeout: float = DEFAULT_TIMEOUT):
     except MessageError as exc:
         raise ObstacleCmdError(str(exc)) from None
     try:
-        conf = one_host_config(run_dir, "cli")
+        # only perception's endpoint: opening towards all six roles waits 0.5 s for the absent ones
+        conf = one_host_config(run_dir, "cli", roles=("perception",))
     except ZenohConfigError as exc:
         raise ObstacleCmdError(str(exc)) from None
     deadline = time.monotonic() + timeout
