@@ -12,8 +12,10 @@ Every cycle, on the IK's reference configuration q (method.md section 3):
    points jump;
 4. the attractor H_att = 1/2 e_F^T K_att e_F, e_F = w1_F - w0_F, pulls the modified reference back:
        e_F_dot = v_avoid,filtered - K_att e_F,   e_F integrated every cycle;
-5. re-planning, eq. (14): ``replan_time`` before the planned touchdown the modification stops and
-   e_F follows a quintic from its current value (and rate, and acceleration where possible) to
+5. re-planning, eq. (14): once the swing foot has passed the obstacles (past mid-swing and no
+   obstacle pair of the swing leg inside its activation distance for ``clear_hold``), and at the
+   latest ``replan_time`` before the planned touchdown, the modification stops and e_F follows a
+   quintic from its current value (and rate, and acceleration where possible) to
    exactly zero, never crossing zero (``decay_quintic``), so the foot lands on the ideal foothold
    with the ideal orientation at the ideal time.
 
@@ -137,7 +139,8 @@ class RCAParams:
     limit_band: float = 0.1  # share of the usable range
     k_att: tuple[float, ...] = (4.0, 4.0, 4.0, 4.0, 4.0, 4.0)  # 1/s
     filter_hz: float = 15.0
-    replan_time: float = 0.2  # s before touchdown
+    replan_time: float = 0.1  # s before touchdown: re-planning starts at the latest here
+    clear_hold: float = 0.04  # s the swing foot must be clear of every obstacle before re-planning
     max_offset: float = 0.25  # m (and rad): |e_F| beyond this means something is wrong
     dt: float = 0.002
 
@@ -151,6 +154,7 @@ class RCAState:
     replan: np.ndarray | None = None  # (6, 6) quintic coefficients
     replan_t0: float = 0.0
     replan_T: float = 0.0
+    clear_time: float = 0.0  # s the swing foot has been out of every obstacle's activation distance
 
 
 class ReactiveCollisionAvoidance:
@@ -252,7 +256,11 @@ class ReactiveCollisionAvoidance:
         v = -ik.pinv_transpose_times(g)[sl]
         self.v_avoid = v
         st.v_filtered += self.alpha * (v - st.v_filtered)
-        if st.replan is None and t >= plan.t_touchdown - p.replan_time:
+        clear = self._swing_clear(res, swing)
+        st.clear_time = st.clear_time + p.dt if clear else 0.0
+        late = t >= plan.t_touchdown - p.replan_time
+        passed = t >= 0.5 * (plan.t_liftoff + plan.t_touchdown) and st.clear_time >= p.clear_hold
+        if st.replan is None and (late or passed):
             T = max(plan.t_touchdown - t, p.dt)
             st.replan = plan_decay(st.e, st.e_rate, np.zeros(6), T)
             st.replan_t0, st.replan_T = t, T
@@ -272,6 +280,14 @@ class ReactiveCollisionAvoidance:
             if n > p.max_offset:
                 st.e[:3] *= p.max_offset / n
         return self._modified(targets, swing, st.e, st.e_rate)
+
+    def _swing_clear(self, res: PairDistances, swing: str) -> bool:
+        """No obstacle pair of the swing leg's segments within the activation distance."""
+        if not len(res):
+            return True
+        names = res.segment_names
+        mask = (res.kind == OBSTACLE) & (res.d < self.params.obstacle.activation)
+        return not any(names[i].startswith(swing + "_") for i in res.first[mask])
 
     @staticmethod
     def _modified(targets: TaskTargets, swing: str, e: np.ndarray, e_rate: np.ndarray) -> TaskTargets:
