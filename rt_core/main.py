@@ -3,7 +3,8 @@
 The hard 2 ms loop. Every cycle (``rt_core.rt_loop.PeriodicLoop``, absolute deadlines, SCHED_FIFO
 where permitted): read the newest sensor state from the actuator bus, run the controller
 (estimation, stabilizer, RCA, IK), write the joint command, then the cheap zenoh duties, all
-non-blocking: take arrived step plans (ring channel, ``try_recv``), send the next plan request
+non-blocking: take arrived step plans and the newest obstacle snapshot (decoded by the worker
+thread), send the next plan request
 when it is due, and every ``TELEMETRY_EVERY`` cycles one batched telemetry message (encoded
 without re-validation: the fields are the controller's own arrays).
 
@@ -77,7 +78,9 @@ class BusWorker(threading.Thread):
         super().__init__(name="bus-worker", daemon=True)
         self.node = node
         self.sub = node.subscribe(msgs.KEY_PLAN_STEP, 16)
+        self.obstacle_sub = node.subscribe(msgs.KEY_OBSTACLES, 4)
         self.plans: collections.deque = collections.deque()
+        self.obstacles: collections.deque = collections.deque(maxlen=1)  # the newest snapshot only
         self.outbox: collections.deque = collections.deque()
         self.running = True
         self.loop_cpus: tuple[int, ...] = ()
@@ -115,6 +118,14 @@ class BusWorker(threading.Thread):
                 plan = self.node.rejections.decode(sample.payload.to_bytes(), msgs.KEY_PLAN_STEP)
                 if plan is not None:
                     self.plans.append((time.monotonic(), plan))
+            else:  # at most one decode per sleep window: an obstacle snapshot when no plan came
+                snap = None
+                while (s := self.obstacle_sub.try_recv()) is not None:
+                    snap = s  # only the newest counts (snapshots are idempotent)
+                if snap is not None:
+                    msg = self.node.rejections.decode(snap.payload.to_bytes(), msgs.KEY_OBSTACLES)
+                    if msg is not None:
+                        self.obstacles.append(msgs.obstacle_ssvs(msg))
             self._flush()
         self._flush()
 
@@ -129,6 +140,7 @@ class ControllerProcess:
         self.q0 = standing_configuration(robot, com_height=args.com_height, width=scenario.walk.step_width)
         self.queue = PlanQueue(standing_targets(args.com_height, scenario.walk.step_width), np.zeros(2))
         self.ctrl = WalkingController(robot, self.queue)
+        self.ctrl.rca.params.enabled = not args.no_rca
         self.ctrl.start(self.q0)
         self.bus = _attach(args.run_id, timeout_s=30.0)
         self.side = self.bus.controller_side()
@@ -200,6 +212,8 @@ class ControllerProcess:
     # -- one cycle --------------------------------------------------------------------------------
     def cycle(self, t: float, mark=lambda s: None, wake_latency: float = 0.0) -> None:
         side = self.side
+        if self.worker.obstacles:
+            self.ctrl.set_obstacles(self.worker.obstacles.popleft())
         fresh = side.read_state()
         st = side.state
         mark("bus_read")
@@ -318,6 +332,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--com-height", type=float, default=1.0)
     p.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU")
     p.add_argument("--priority", type=int, default=80, help="SCHED_FIFO priority where permitted (0: none)")
+    p.add_argument("--no-rca", action="store_true", help="reactive collision avoidance off (distances still computed)")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s controller %(levelname)s %(message)s")
     proc = ControllerProcess(args)
