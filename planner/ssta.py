@@ -132,7 +132,9 @@ class SSTALimits:
       keeps 4.6-5.2 deg from its limit at 0.14 m, 3.2-3.8 deg at 0.16 m; a flat foot under a
       slanted leg is what limits it.
     - min_swing_gap: between the two soles' lanes when a foot passes inward.
-    - extra_room: slack (m) put before and behind a box when the longest step allows it.
+    - extra_room: slack (m) put before and behind a box when the longest step allows it; 0 by
+      default: every centimetre of crossing step moves the CoM further ahead of the second foot
+      at its lift-off, which is what limits the crossing on this model (see the report).
     - leg_height: boxes whose bottom is higher do not block the feet (hip height, 0.93 m).
     - enter_fraction: the share of the swing (>= 0.3, see ``_plateau``) left for rising before and
       descending after the box.
@@ -145,7 +147,7 @@ class SSTALimits:
     highest_step: float = 0.25
     max_sideways: float = 0.14
     min_swing_gap: float = 0.02
-    extra_room: float = 0.02
+    extra_room: float = 0.0
     leg_height: float = 0.93
     enter_fraction: float = 0.30
 
@@ -607,7 +609,7 @@ class _Fitter:
 
     def _stop_before(self, cl: _Cluster, dec: Decision) -> bool:
         sides = [s for s in SIDES if self._status(cl, s) == "before"]
-        target = min(cl.u_f[s] for s in sides) - min(self.lim.extra_room / self.path.L, 0.0)
+        target = min(cl.u_f[s] for s in sides)
         if all(self._status(cl, s) in ("before", "free") for s in SIDES):
             self._walk_to(max(target, self.u[self.last]))
         step = self._stop()
