@@ -572,13 +572,20 @@ class _Fitter:
         return self.result
 
     def _status(self, cl: _Cluster, side: str) -> str:
-        """'free' (lane not blocked), 'before' (may still stand in front), or 'passed' (behind, or stuck inside)."""
+        """'free' (lane not blocked), 'before' (still to cross it) or 'passed'.
+
+        A foot standing inside the forbidden zone (the obstacle moved or appeared next to it)
+        counts as before the box while its progress is less than the zone's middle: it still has
+        to get past the box, with its swing adapted, from where it stands.
+        """
         if not cl.blocked[side]:
             return "free"
-        u = self.u[side]
-        if u <= cl.u_f[side] + EPS:
+        u, lo, hi = self.u[side], cl.u_f[side], cl.u_b[side]
+        if u <= lo + EPS:
             return "before"
-        return "passed"
+        if u >= hi - EPS:
+            return "passed"
+        return "before" if u < 0.5 * (lo + hi) else "passed"
 
     def _pending(self, cl: _Cluster) -> bool:
         return any(self._status(cl, s) == "before" and cl.u_f[s] < self.goal_u + EPS for s in SIDES)
