@@ -249,6 +249,8 @@ def test_obstacle_commands_change_what_perception_publishes(group, tmp_path: Pat
     np.testing.assert_allclose(s["parts"][1]["points"], [[2, 0, 0.1], [2, 0.6, 0.1]])
     assert "s1" not in ids_of(next(m for m in g.world if m["t"] == t_ssv), "objects")  # an SSV obstacle has no true geometry
 
+    # "late" vanishes at 1.6 s group time: list only after that (the commands above may be quicker)
+    g.until(lambda: any(m["t"] > 1.65 for m in g.world), what="group time past late's vanishing")
     rc, r = lola_json(capsys, "list")
     items = {i["id"]: i for i in r["items"]}
     assert (items["b1"]["origin"], items["b1"]["state"], items["s1"]["kind"]) == ("runtime", "present", "ssv")
