@@ -67,9 +67,27 @@ def degeneracy(s: SSV) -> float:
     return 0.0
 
 
+def _as_line(s: SSV) -> SSV:
+    """A degenerate triangle as the line of its longest edge; anything else unchanged."""
+    if s.kind != "triangle" or degeneracy(s) == 0.0 and _triangle_height(s) > 0.0:
+        return s
+    p = s.points
+    i, j = max(((0, 1), (1, 2), (2, 0)), key=lambda e: float(np.linalg.norm(p[e[1]] - p[e[0]])))
+    return SSV("line", np.array([p[i], p[j]]), s.radius)
+
+
+def _triangle_height(s: SSV) -> float:
+    p = s.points
+    longest = max(float(np.linalg.norm(p[j] - p[i])) for i, j in ((0, 1), (1, 2), (2, 0)))
+    return float(np.linalg.norm(np.cross(p[1] - p[0], p[2] - p[0]))) / max(longest, 1e-300)
+
+
 def near_parallel(a: SSV, b: SSV) -> float:
     """The documented extra error of coal's analytic capsule-capsule distance for nearly parallel
-    lines (angle below about 1e-5 rad, treated as parallel): (L_a + L_b) sin(angle)."""
+    lines (angle below about 1e-5 rad, treated as parallel): (L_a + L_b) sin(angle). A triangle
+    degenerate to a line (height below DEGENERATE_LENGTH) is computed as its longest edge, so it
+    counts as that line here."""
+    a, b = _as_line(a), _as_line(b)
     if a.kind != "line" or b.kind != "line":
         return 0.0
     u, v = a.points[1] - a.points[0], b.points[1] - b.points[0]
@@ -189,6 +207,8 @@ SPECIAL = {
     # intersecting cores: d = -(r1 + r2), normal must still exist
     "coincident spheres": (SSV("point", P([0.1, 0.1, 0.1]), 0.05), SSV("point", P([0.1, 0.1, 0.1]), 0.02)),
     "sphere on a line": (SSV("point", P([0.1, 0, 0]), 0.05), SSV("line", P([0, 0, 0], [0.3, 0, 0]), 0.02)),
+    "line nearly along a degenerate triangle": (SSV("line", P([0, 0, 1.1920929e-07], [0.25, 0, 0]), 0.0),
+                                                SSV("triangle", P([0, 0, 0], [0, 0, 0], [0.25, 0, 0]), 0.0)),
     "crossing lines": (SSV("line", P([0, 0, 0], [0.3, 0, 0]), 0.05), SSV("line", P([0.15, -0.1, 0], [0.15, 0.1, 0]), 0.02)),
     "point inside triangle": (SSV("point", P([0.1, 0.1, 0]), 0.05), SSV("triangle", TRI, 0.02)),
     "line through triangle": (SSV("line", P([0.1, 0.1, -0.1], [0.1, 0.1, 0.1]), 0.05), SSV("triangle", TRI, 0.02)),
