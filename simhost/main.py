@@ -5,7 +5,8 @@ truth on zenoh. Real objects arrive as ``lola/world/objects`` snapshots (the per
 the scenario's timeline) and are placed in the obstacle pool.
 
 - realtime: the physics advances one control cycle (2 ms) per period of its own periodic loop,
-  with the newest command on the bus; the state is published after every cycle;
+  with the newest command on the bus, and catches up with the wall clock after a late period
+  (the world does not pause when the host is slow); the state is published after every cycle;
 - lockstep: state k is published, the host waits for the command that answers it, steps, and
   publishes state k + 1: simulation time then runs as fast as the controller answers.
 
@@ -38,6 +39,7 @@ from simhost.host import SimHost
 log = logging.getLogger("lola.simhost")
 DT = 0.002
 TRUTH_EVERY = 50  # cycles
+CATCH_UP = 10  # most physics cycles run in one period to catch up with the wall clock
 
 
 class SimProcess:
@@ -54,6 +56,7 @@ class SimProcess:
         self._events_done = 0
         self._cycle = 0
         self._last_truth: dict | None = None
+        self.catch_up_cycles = 0
         self._fill_state()
         self.side.publish_state()
 
@@ -145,12 +148,20 @@ class SimProcess:
                 if node.stop_requested:
                     loop.stop()
                     return
-                self._step()
-                if self._cycle % TRUTH_EVERY == 0:
-                    self._housekeeping()
+                # the world does not wait: after a late wake-up or an overrun, the physics catches up
+                # with the wall clock (at most CATCH_UP cycles at once, then it lags and says so)
+                behind = node.now() - self.host.time
+                n = 1 + min(CATCH_UP - 1, max(0, int(behind / DT) - 1))
+                for _ in range(n):
+                    self._step()
+                    if self._cycle % TRUTH_EVERY == 0:
+                        self._housekeeping()
+                self.catch_up_cycles += n - 1
 
             stats = loop.run(cycle, start_ns=start)
-            log.info("simhost loop: %d cycles, %d deadline misses", stats.cycles, stats.deadline_misses)
+            log.info("simhost loop: %d cycles, %d deadline misses, %d physics cycles run to catch up, "
+                     "simulation %.3f s behind the wall clock at the end", stats.cycles, stats.deadline_misses,
+                     self.catch_up_cycles, node.now() - self.host.time)
         self._publish_truth()
         return 0
 
