@@ -8,7 +8,9 @@ In one invocation, each in a fresh process (so that real-time settings never lea
   whose stages do numpy work of the controller's kind (matrix products, segment distances, a
   damped least-squares solve), a real shm-bus read and write and a msgpack telemetry pack,
   scaled to about ``--work-us`` microseconds;
-- optionally (``--compare-sched``) both again without SCHED_FIFO;
+- the *controller* loop: the real controller cycle walking the flat scenario in MuJoCo, the
+  simulation stepped in the same cycle as its own stage (``ControllerCycle``);
+- optionally (``--compare-sched``) all of them again without SCHED_FIFO;
 - the actuator bus's one-way latency: a writer process (the simhost's role, on another CPU,
   SCHED_OTHER unless ``--writer-rt``) publishes a state every period, the reader (the controller's
   role, pinned, SCHED_FIFO) sleeps on the FIFO and takes a consistent copy
@@ -130,16 +132,49 @@ class _NullCycle:
 # ---------------------------------------------------------------------------------------------
 
 
+class ControllerCycle:
+    """The real controller cycle (estimation, stabilizer, RCA distances and IK) on the flat walk,
+    with the MuJoCo simulation stepped in the same cycle as its own stage ``sim`` (the process
+    group steps it in the simhost process instead), so the robot really walks while it is timed."""
+
+    STAGES = ("sense", "control", "sim")
+
+    def __init__(self) -> None:
+        from deploy.lockstep import LockstepRun, RunOptions
+        from rt_core.scenario import load_scenario
+
+        self.run = LockstepRun(RunOptions(load_scenario("flat"), stand_after=1e4))
+        self.k = 0
+
+    def __call__(self, cycle: Cycle) -> None:
+        r, t = self.run, self.k * 0.002
+        r._request_plans(t)
+        s = r.host.sensors()
+        cycle.mark("sense")
+        cmd = r.controller.cycle(t, s.q, s.qd, s.ft, s.imu_quat, s.gyro)
+        cycle.mark("control")
+        r.host.step(cmd.q, cmd.qd, cmd.mode)
+        cycle.mark("sim")
+        self.k += 1
+
+    def close(self) -> None:
+        pass
+
+
 def _run_loop_child(kind: str, opts: dict[str, Any], out: "mp.queues.Queue[Any]") -> None:
     try:
         fn = None
         extra: dict[str, Any] = {}
+        stages = DEFAULT_STAGES
         if kind == "work":
             reps = calibrate_reps(opts["work_us"] * 1e-6)
             fn = SyntheticCycle(reps=reps)
             extra = {"work_reps": reps}
+        elif kind == "controller":
+            fn = ControllerCycle()
+            stages = ControllerCycle.STAGES
         try:
-            rep = measure_loop(fn, opts["period_s"], opts["duration_s"], stages=DEFAULT_STAGES, spin_s=opts["spin_s"],
+            rep = measure_loop(fn, opts["period_s"], opts["duration_s"], stages=stages, spin_s=opts["spin_s"],
                                cpu=opts["cpu"], priority=opts["priority"])
         finally:
             if fn is not None:
@@ -232,6 +267,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--priority", type=int, default=50, help="SCHED_FIFO priority, 0 for none (default 50)")
     p.add_argument("--compare-sched", action="store_true", help="also run both loops without SCHED_FIFO")
     p.add_argument("--no-bus", action="store_true", help="skip the shm bus latency measurement")
+    p.add_argument("--no-controller", action="store_true", help="skip the real controller cycle (walking in MuJoCo)")
     p.add_argument("--writer-rt", action="store_true",
                    help="run the bus latency writer (the simhost's role) under SCHED_FIFO too, on another CPU")
     p.add_argument("--json", action="store_true", help="print JSON (schema lola.bench.loop/1)")
@@ -262,7 +298,7 @@ def run(a: argparse.Namespace) -> dict[str, Any]:
     scheds = [a.priority] + ([0] if a.compare_sched and a.priority else [])
     runs = []
     for prio in scheds:
-        for kind in ("bare", "work"):
+        for kind in ("bare", "work") + (() if a.no_controller else ("controller",)):
             opts = {**base, "priority": prio}
             res = _in_child(_run_loop_child, kind, opts, timeout_s=a.duration * 3 + 60)
             runs.append({"name": kind, "requested_priority": prio, **res})
@@ -303,7 +339,7 @@ def format_text(res: dict[str, Any]) -> str:
                      + (f", work reps {r['work_reps']}" if "work_reps" in r else ""))
         lines.append(f"     wake latency  {_pct(r['wake_latency_us'])}")
         lines.append(f"     period        {_pct(r['period_us'])}")
-        if r["name"] == "work":
+        if r["name"] in ("work", "controller"):
             lines.append(f"     compute       {_pct(r['compute_us'])}")
             for s, d in r["stage_us"].items():
                 lines.append(f"       {s:<11} {_pct(d)}")
