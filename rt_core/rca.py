@@ -132,7 +132,7 @@ def plan_decay(e0: np.ndarray, v0: np.ndarray, a0: np.ndarray, T: float) -> np.n
 @dataclass
 class RCAParams:
     enabled: bool = True
-    obstacle: Potential = field(default_factory=lambda: Potential(0.10, 2.0, 0.5))
+    obstacle: Potential = field(default_factory=lambda: Potential(0.03, 1.0, 0.5))
     self_pairs: Potential = field(default_factory=lambda: Potential(0.02, 0.5, 0.5))
     k_limit: float = 0.02
     limit_margin: float = math.radians(5.0)
