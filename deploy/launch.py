@@ -143,7 +143,9 @@ class Launcher:
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         self._running = False
         CURRENT_FILE.parent.mkdir(parents=True, exist_ok=True)
-        CURRENT_FILE.write_text(str(self.run_dir) + "\n")
+        tmp = CURRENT_FILE.with_name(f".current.{os.getpid()}")
+        tmp.write_text(str(self.run_dir) + "\n")
+        os.replace(tmp, CURRENT_FILE)  # atomic: a reader sees the old path or the new one, never half
         try:
             self.node = GroupNode("launcher", self.run_dir)
             for s in (signal.SIGINT, signal.SIGTERM):  # GroupNode installed its own handlers

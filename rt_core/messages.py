@@ -731,7 +731,7 @@ SCHEMAS: dict[str, Schema] = {
                 "source": Field(_process, doc="who publishes the snapshot: scenario, cli, ..."),
                 "objects": Field(ListOf(_object, MAX_OBJECTS), doc="every real object of this source now in the world"),
             }, _ids_post("objects")),
-            "launcher (scenario timeline), lola obstacle", "simhost, perception",
+            "perception (scenario timeline and run-time objects)", "simhost",
             "Snapshot of the true geometry of the real objects of one source. Idempotent: the newest "
             "snapshot of a source replaces that source's previous one.",
         ),
@@ -745,7 +745,7 @@ SCHEMAS: dict[str, Schema] = {
                     "stamp": Field(_time, "s", "when the geometry was sensed; age = t - stamp"),
                 }), MAX_OBSTACLES), doc="every obstacle of this source"),
             }, _ids_post("obstacles")),
-            "perception, lola obstacle", "controller, planner",
+            "perception (also SSV-only obstacles added with lola obstacle)", "controller, planner",
             "Snapshot of all obstacles of one source as SSVs, in the world frame. Idempotent: the "
             "newest snapshot of a source replaces that source's previous one.",
         ),
