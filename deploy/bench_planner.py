@@ -1,4 +1,4 @@
-"""``lola bench planner [--json] [--repeat N]``: cost of the walking-pattern generator.
+"""``lola bench planner [--json] [--repeat N]``: cost of the walking-pattern generator and the SSTA.
 
 Measures, on the 12-step flat walk (0.30 m steps, 1 s step time) planned ``--repeat`` times:
 - the time of each ``WalkingPattern.plan_step`` (median, p99, max in ms; budget 20 ms per step;
@@ -6,6 +6,14 @@ Measures, on the 12-step flat walk (0.30 m steps, 1 s step time) planned ``--rep
 - the one-off preview-gain computation (DARE + gains) in ms,
 - one ``StepPlan.sample(t)`` at random times (median, p99 in us),
 - ``to_msg`` + msgpack pack and unpack + ``StepPlan.from_msg`` of one plan (ms) and its size (bytes),
+and, through ``StepPlanner`` with SSTA on the Exp. 1 walk (8 steps of 0.30 m, the paper's box in the
+path, planned ``--ssta-repeat`` times), the time of each ``StepPlanner.plan`` including the SSTA
+re-planning done for it (targets: p99 <= 5 ms with one obstacle, <= 20 ms with 100):
+- one obstacle: the Exp. 1 box, moved 2 mm before every step so that every step is re-planned
+  (below ``REPLAN_TOLERANCE`` nothing would be);
+- 100 obstacles in view, on a 12-step walk: the box, a pebble in the right foot's path at x = 2.1 m
+  (passed beside), one in both feet's path at x = 2.9 m, and 97 spheres and capsules (seeded)
+  scattered beside the walk (|y| 0.65-2.5 m, up to 0.4 m high), all moved 2 mm before every step;
 and prints the machine (CPU model, cores) with them.
 """
 
@@ -24,10 +32,14 @@ import numpy as np
 
 from planner.com_preview import preview_gains
 from planner.pattern import CoMState, PatternParams, WalkingPattern
+from planner.service import StepPlanner
 from planner.step_plan import StepPlan
 from planner.step_sequence import WalkCommand
+from rt_core.ssv_model import SSV
 
 BUDGET_MS = 20.0
+SSTA_TARGET_MS = {1: 5.0, 100: 20.0}  # p99 per step
+EXP1_BOX = SSV("line", np.array([[1.20, -0.285, 0.07], [1.20, 0.065, 0.07]]), 0.10)
 
 
 def cpu_model() -> str:
@@ -46,7 +58,54 @@ def _pct(values_s: Sequence[float], scale: float) -> dict[str, float]:
     return {"p50": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(a.max()), "n": int(a.size)}
 
 
-def run(repeat: int, samples: int, foot_mass: float = 0.0) -> dict:
+def obstacles_in_view(n: int, seed: int = 0) -> dict[str, list[SSV]]:
+    """The Exp. 1 box and n - 1 more (see the module docstring)."""
+    rng = np.random.default_rng(seed)
+    obs = {"box": [EXP1_BOX]}
+    pebbles = [(2.1, -0.11), (2.9, 0.0)]
+    for k in range(n - 1):
+        if k < len(pebbles):
+            x, y = pebbles[k]
+            obs[f"pebble{k}"] = [SSV("point", np.array([[x, y, 0.02]]), 0.02)]
+            continue
+        x, y = rng.uniform(-0.5, 4.0), rng.choice([-1.0, 1.0]) * rng.uniform(0.65, 2.5)
+        r = rng.uniform(0.03, 0.15)
+        c = np.array([x, y, rng.uniform(r, 0.4)])
+        if k % 2:
+            obs[f"o{k}"] = [SSV("point", c[None, :], r)]
+        else:
+            a = rng.uniform(0, np.pi)
+            d = 0.2 * np.array([np.cos(a), np.sin(a), 0.0])
+            obs[f"o{k}"] = [SSV("line", np.stack([c - d, c + d]), r)]
+    return obs
+
+
+def run_ssta(n_obstacles: int, repeat: int, shift: float = 0.002) -> dict:
+    """StepPlanner.plan times on the Exp. 1 walk with n obstacles moved by ``shift`` before every step."""
+    base = obstacles_in_view(n_obstacles)
+    cmd = WalkCommand(8 if n_obstacles == 1 else 12, 0.30, step_time=1.0, ds_fraction=0.2, step_height=0.05)
+    times: list[float] = []
+    replans = plans = 0
+    decisions: set[str] = set()
+    for _ in range(repeat):
+        sp = StepPlanner(cmd)
+        state = None
+        i = 0
+        while i < sp.n_plans:
+            d = np.array([shift * i, 0.0, 0.0])
+            sp.set_obstacles({k: [SSV(s.kind, s.points + d, s.radius) for s in v] for k, v in base.items()})
+            res = sp.plan(i, state)
+            state = CoMState.of_plan_end(res.plan)
+            times.append(res.plan_time)
+            decisions.update(e["decision"] for e in res.plan.ssta)
+            i += 1
+        replans += sp.replans
+        plans += i
+    return {"obstacles": n_obstacles, "plan_ms": _pct(times, 1e3), "target_p99_ms": SSTA_TARGET_MS.get(n_obstacles),
+            "replans": replans, "plans": plans, "decisions": sorted(decisions)}
+
+
+def run(repeat: int, samples: int, foot_mass: float = 0.0, ssta_repeat: int = 20) -> dict:
     params = PatternParams(foot_mass=foot_mass)
     t0 = time.perf_counter()
     preview_gains.cache_clear()
@@ -98,6 +157,7 @@ def run(repeat: int, samples: int, foot_mass: float = 0.0) -> dict:
         "sample_us": _pct(sample_times, 1e6),
         "msg_roundtrip_ms": _pct(msg_times, 1e3),
         "msg_bytes": size,
+        "ssta": [run_ssta(n, ssta_repeat) for n in (1, 100)] if ssta_repeat > 0 else [],
     }
 
 
@@ -106,13 +166,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     parser.add_argument("--repeat", type=int, default=5, help="how many times to plan the whole walk (default 5)")
     parser.add_argument("--samples", type=int, default=20000, help="sample(t) calls to time (default 20000)")
+    parser.add_argument("--ssta-repeat", type=int, default=20,
+                        help="how many times to plan the Exp. 1 walk with SSTA for each obstacle count (default 20; 0: skip)")
     parser.add_argument("--foot-mass", type=float, default=0.0,
                         help="plan with the three-mass correction, this effective mass per leg in kg (default 0: cart-table)")
     args = parser.parse_args(list(argv) if argv is not None else None)
     if args.repeat < 1 or args.samples < 1:
         parser.error("--repeat and --samples must be >= 1")
+    if args.ssta_repeat < 0:
+        parser.error("--ssta-repeat must be >= 0")
     try:
-        r = run(args.repeat, args.samples, args.foot_mass)
+        r = run(args.repeat, args.samples, args.foot_mass, args.ssta_repeat)
     except ValueError as exc:
         parser.error(str(exc))
     if args.json:
@@ -128,6 +192,12 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"(budget {BUDGET_MS:.0f} ms, {r['late_plans']} late; the first, cold one {r['first_plan_ms']:.2f} ms)")
     print(f"sample(t): median {s['p50']:.1f} us, p99 {s['p99']:.1f} us, max {s['max']:.1f} us over {s['n']} calls")
     print(f"message: {r['msg_bytes']} bytes; to_msg + pack + unpack + from_msg median {g['p50']:.2f} ms")
+    for q in r["ssta"]:
+        t = q["plan_ms"]
+        verdict = "ok" if t["p99"] <= q["target_p99_ms"] else "OVER TARGET"
+        print(f"ssta, {q['obstacles']} obstacle{'s' if q['obstacles'] > 1 else ''} in view (moved before every step, "
+              f"{q['replans']} re-plans in {q['plans']} plans): plan per step median {t['p50']:.2f} ms, p99 {t['p99']:.2f} ms, "
+              f"max {t['max']:.2f} ms (target p99 <= {q['target_p99_ms']:.0f} ms: {verdict}; decisions {', '.join(q['decisions'])})")
     return 0
 
 

@@ -156,11 +156,13 @@ class ObstacleSet:
     def __len__(self) -> int:
         return len(self.ids)
 
-    def same_as(self, other: "ObstacleSet") -> bool:
-        """True when both hold the same ids with the same SSVs (exactly): no re-planning needed."""
-        if self.ids != other.ids or self._pts.shape != other._pts.shape:
+    def close_to(self, other: "ObstacleSet", tol: float) -> bool:
+        """True when both hold the same ids and every SSV point and radius differs by at most tol (m)."""
+        if self.ids != other.ids or self._pts.shape != other._pts.shape or not np.array_equal(self._owner, other._owner):
             return False
-        return bool(np.array_equal(self._pts, other._pts) and np.array_equal(self._r, other._r))
+        if self._pts.size == 0:
+            return True
+        return bool(np.max(np.abs(self._pts - other._pts)) <= tol and np.max(np.abs(self._r - other._r)) <= tol)
 
     def centres(self) -> np.ndarray:
         """(n, 3) mean of each obstacle's core points."""

@@ -8,7 +8,8 @@ Obstacles (SSTA, ``planner.ssta``): ``set_obstacles`` replaces the obstacle set 
 When it differs from the one planned with, the footholds of the steps not yet planned are
 re-planned around it before the next query that depends on them (``plan``, ``n_plans``,
 ``step_start``, ``sequence``); steps already planned never change, so re-planning starts from the
-feet where the last planned step puts them. A plan's ``plan_time`` includes the re-planning done
+feet where the last planned step puts them. Sets within ``REPLAN_TOLERANCE`` of the one planned
+with are not re-planned for. A plan's ``plan_time`` includes the re-planning done
 since the previous plan. With ``ssta=False`` the obstacles are kept but the walk is never adapted.
 """
 
@@ -29,6 +30,10 @@ from planner.swing import SwingSupportPoints
 from rt_core.ssv_model import SSV
 
 PLAN_BUDGET_S = 0.020
+#: an obstacle set within this (m, every SSV point and radius) of the one planned with is not
+#: re-planned for: perception noise of a few millimetres must not shuffle the footholds, and the
+#: SSTA's margins (>= 15 mm) cover it; a slow drift accumulates until it exceeds this
+REPLAN_TOLERANCE = 0.001
 
 
 def walk_command_from_spec(walk) -> WalkCommand:
@@ -86,7 +91,7 @@ class StepPlanner:
         return self._obstacles
 
     def _refresh(self) -> None:
-        if not self.ssta_enabled or self._obstacles.same_as(self._planned_obstacles):
+        if not self.ssta_enabled or self._obstacles.close_to(self._planned_obstacles, REPLAN_TOLERANCE):
             return
         t = time.perf_counter()
         obstacles = self._obstacles
@@ -95,10 +100,11 @@ class StepPlanner:
         k = self._planned
         if k <= n_land:  # the standing phase is not planned yet: the rest of the walk may change
             res = self.ssta.plan(obstacles, self._result.landings[:k], self._result.progress[:k])
-            cmd = self.ssta.command
-            self.pattern.set_sequence(StepSequence.from_landings(
-                seq.initial_feet, res.landings, cmd.step_time, cmd.ds_fraction, cmd.start_time, cmd.stop_time,
-                t0=self._t0))
+            if res.landings != self._result.landings:
+                cmd = self.ssta.command
+                self.pattern.set_sequence(StepSequence.from_landings(
+                    seq.initial_feet, res.landings, cmd.step_time, cmd.ds_fraction, cmd.start_time, cmd.stop_time,
+                    t0=self._t0))
             self._result = res
             self.replans += 1
         self._planned_obstacles = obstacles

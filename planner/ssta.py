@@ -61,6 +61,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Sequence
 
 import numpy as np
@@ -84,6 +85,10 @@ from planner.quintic import PiecewiseQuintic, hermite_coefficients
 from planner.swing import MIN_POINT_SPACING, SwingSupportPoints
 
 DECISIONS = ("beside", "both_feet", "too_large")
+#: a step shorter than this (m) toward a target is not taken, and feet this close in progress
+#: count as side by side: an obstacle that perception reports a few millimetres off from one
+#: snapshot to the next must not make the robot add steps in place
+SNAP_DISTANCE = 0.005
 STRATEGIES = ("none", "sideways", "over")
 EPS = 1e-9
 
@@ -293,6 +298,8 @@ class SSTA:
         self.limits = limits or SSTALimits()
         self.path = WalkPath(command, self.initial_feet)
         self.goal = float(command.n_steps)
+        for k in (0, 1, ADAPTED_POINTS):  # the swing checks' sample matrices, built once per process
+            _spline_sampler(k, CHECK_SAMPLES)
 
     @property
     def applicable(self) -> bool:
@@ -465,14 +472,20 @@ class _Fitter:
         s = self.next_side
         return self._land(s, self.u[self.last], self.path.beside(self.feet[self.last], s), height)
 
+    @property
+    def snap(self) -> float:
+        """SNAP_DISTANCE in progress units."""
+        return SNAP_DISTANCE / self.path.L
+
     def _side_by_side(self) -> bool:
-        return abs(self.u["r"] - self.u["l"]) <= EPS
+        return abs(self.u["r"] - self.u["l"]) <= self.snap
 
     def _walk_to(self, target: float) -> None:
-        """Equal steps of at most one commanded step until the last landing is at ``target``."""
+        """Equal steps of at most one commanded step until the last landing is at ``target``
+        (none when it is less than SNAP_DISTANCE ahead)."""
         u0 = self.u[self.last]
         gap = target - u0
-        if gap <= EPS:
+        if gap <= self.snap:
             return
         k = max(1, math.ceil(gap - 1e-9))
         d = gap / k
@@ -631,6 +644,8 @@ class _Fitter:
         front, back = min(cl.u_f.values()), max(cl.u_b.values())
         slack = lam - (back - front)
         u_stop = max(front - min(room, slack / 2.0), self.u[self.last])
+        if u_stop - self.u[self.last] <= self.snap:
+            u_stop = self.u[self.last]
         self._walk_to(u_stop)
         self._stop()
         u_stop = self.u[self.last]
@@ -749,9 +764,10 @@ def _progress_profile(u_a: float, l_in: float, u_b: float, l_out: float) -> list
 def _plateau(u_a: float, u_b: float, u: np.ndarray) -> np.ndarray:
     """0 at the ends, 1 over [u_a, u_b], quintic smoothstep ramps over [0, u_a] and [u_b, 1] (C2).
 
-    Sampled at ``ADAPTED_POINTS`` equally spaced times, with ramps of at least 0.3 of the swing,
-    the C4 spline through the samples stays within 0.2 % below and 0.3 % above the plateau
-    (measured over ramps of 0.30-0.45 from either end); smoother ramps (7th, 9th order) ring more.
+    Sampled at ``ADAPTED_POINTS`` (11) equally spaced times, with ramps of at least 0.3 of the
+    swing, the C4 spline through the samples stays within 0.6 % below and 0.7 % above the plateau
+    (measured over ramps of 0.30-0.45 from either end; 15 points: 0.2 % / 0.3 %); smoother ramps
+    (7th, 9th order) ring more.
     """
     return np.where(u <= u_a, smoothstep5(u / u_a), np.where(u >= u_b, smoothstep5((1.0 - u) / (1.0 - u_b)), 1.0))
 
@@ -773,8 +789,10 @@ class SwingWindow:
 
 #: share of the swing between reaching the raised/shifted part and the sole reaching the box
 ENTRY_LEAD = 0.04
-#: interior support points of an adapted coordinate (spacing T/16: 50 ms in a 0.8 s swing)
-ADAPTED_POINTS = 15
+#: interior support points of an adapted coordinate (spacing T/12: 67 ms in a 0.8 s swing)
+ADAPTED_POINTS = 11
+#: samples of the built swing checked against the box
+CHECK_SAMPLES = 121
 
 
 def swing_window(pts: SwingSupportPoints, box: Box, limits: SSTALimits) -> SwingWindow:
@@ -793,14 +811,41 @@ def swing_window(pts: SwingSupportPoints, box: Box, limits: SSTALimits) -> Swing
     return SwingWindow(u_rise, u_rise + ENTRY_LEAD, u_fall - ENTRY_LEAD, u_fall, l_in, l_out)
 
 
-def _clearance_deficit(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits, n: int = 121) -> float:
+@lru_cache(maxsize=32)
+def _spline_sampler(k: int, n: int) -> np.ndarray:
+    """(n, k + 2) matrix S: the C4 spline (``PiecewiseQuintic.through``, at rest at both ends)
+    through the values v at the times t0 + (j / (k + 1)) T, j = 0..k+1, takes the values S v at the
+    n times t0 + (i / (n - 1)) T. The spline is linear in v, and in time shares it does not depend
+    on T (its conditions, C4 joins and rest at the ends, scale with time), so S is built once from
+    unit values."""
+    knots = np.arange(k + 2) / (k + 1)
+    ts = np.linspace(0.0, 1.0, n)
+    cols = []
+    for j in range(k + 2):
+        v = np.zeros(k + 2)
+        v[j] = 1.0
+        cols.append(PiecewiseQuintic.through(knots, v).eval_many(ts)[:, 0])
+    return np.column_stack(cols)
+
+
+def _sampled(pts: SwingSupportPoints, coord: str, n: int) -> np.ndarray:
+    """The coordinate's curve at n equally spaced times over the swing (as SwingTrajectory builds it)."""
+    p = pts.points(coord)
+    T = pts.t_touchdown - pts.t_liftoff
+    k = len(p) - 2
+    shares = np.array([(t - pts.t_liftoff) / T for t, _ in p])
+    if k == 0 or np.allclose(shares, np.arange(k + 2) / (k + 1), atol=1e-9, rtol=0.0):
+        return _spline_sampler(k, n) @ np.array([v for _, v in p])
+    return PiecewiseQuintic.through(*zip(*p)).eval_many(np.linspace(pts.t_liftoff, pts.t_touchdown, n))[:, 0]
+
+
+def _clearance_deficit(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits, n: int = CHECK_SAMPLES) -> float:
     """How far (m) the built swing falls short of its strategy: for 'over', the largest depth of the
     sole below dz while the sole is over the box's x range (swing margin included); for 'sideways',
     the largest lateral intrusion of the sole into the box's y range (swing margin included)."""
     box = crossing.box
-    ts = np.linspace(pts.t_liftoff, pts.t_touchdown, n)
-    x, y, z, yaw = (PiecewiseQuintic.through(*zip(*pts.points(c))).eval_many(ts)[:, 0] for c in ("x", "y", "z", "yaw"))
-    yaw = yaw - box.psi
+    x, y, z = (_sampled(pts, c, n) for c in ("x", "y", "z"))
+    yaw = _sampled(pts, "yaw", n) - box.psi
     c, s = math.cos(box.psi), math.sin(box.psi)
     fx = c * (x - box.ox) + s * (y - box.oy)
     fy = -s * (x - box.ox) + c * (y - box.oy)
