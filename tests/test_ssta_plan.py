@@ -329,3 +329,27 @@ def test_top_view_is_drawn_and_samples_the_swings_like_the_plans(tmp_path):
     assert out.exists() and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
     with pytest.raises(ValueError, match="obstacles\\[0\\]"):
         write_top_view(msgs_, [{"id": "x"}], tmp_path / "bad.png")
+
+
+def test_an_obstacle_reported_a_little_off_every_step_does_not_add_steps():
+    """Perception noise below REPLAN_TOLERANCE is ignored; beyond it the walk is re-planned but a
+    box creeping 2 mm per step toward the robot must not make it step in place before the box."""
+    from planner.service import REPLAN_TOLERANCE
+
+    cmd = walk_command_from_spec(load_scenario("exp1").walk)
+    sp = StepPlanner(cmd)
+    sp.set_obstacles(EXP1)
+    n0 = sp.n_plans
+    for i, d in enumerate((0.3, -0.4, 0.2)):
+        sp.set_obstacles(moved(EXP1, d * REPLAN_TOLERANCE))
+        assert sp.n_plans == n0 and sp.replans == 1
+    sp = StepPlanner(cmd)
+    state, i, plans = None, 0, []
+    while i < sp.n_plans:
+        sp.set_obstacles(moved(EXP1, -0.002 * i))
+        res = sp.plan(i, state)
+        state, i = CoMState.of_plan_end(res.plan), i + 1
+        plans.append(res.plan)
+    assert sp.replans == len(plans)
+    assert len(plans) == n0  # the same number of steps as for the box standing still
+    assert {e["decision"] for p in plans for e in p.ssta} == {"both_feet"}
