@@ -131,7 +131,9 @@ class SSTALimits:
     - highest_step: the highest sole over an obstacle, 0.25 m. RMRC on the model at z_c = 1.0,
       CoM 0.1 m ahead of the stance foot: the sole 0.25 m high from 0.3 to 0.55 m ahead of the
       stance foot keeps every leg joint >= 10 deg from its limits; 0.30 m still reaches
-      (>= 8 deg) but the knee and hip flexion then limit the step length the foot can also cover.
+      (>= 8 deg). Right beside the stance foot a flat sole is lower: 0.15 m leaves the swing
+      ankle's flexion 8.6 deg, 0.20 m 3.4 deg, 0.25 m is out of reach; that is where a foot
+      that stops right in front of a box has to rise.
     - max_sideways: the largest lateral shift of a swinging foot, 0.14 m. RMRC at mid-swing
       (foot flat, 0.05 m high, CoM 0.04 m toward the stance foot): the swing ankle's adduction
       keeps 4.6-5.2 deg from its limit at 0.14 m, 3.2-3.8 deg at 0.16 m; a flat foot under a
