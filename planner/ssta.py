@@ -48,13 +48,20 @@ Swing strategy per crossing foot (by aspect ratio: the lateral detour dy vs the 
         (neither: too_large),
         none      if the lane clears the box by the swing margin already (dy = 0).
 
-Swing support points (``adapt_swing``): with the sole's toe reaching the box (swing margin
-included) at x_in and its heel leaving it at x_out, and t_a, t_b the times when the nominal
-minimum-jerk x would be there (clipped to leave ``enter_fraction`` of the swing to rise and to
-descend), x and y get support points on the straight line at x_in, x_out at t_a, t_b; "over"
-replaces the z points by (t_a, dz), (t_b, dz); "sideways" shifts the x-y points by dy along the
-frame's y axis. The end points remain the footholds, so the C4 quintic spline (``quintic``) is
-continuous in position, velocity and acceleration and lands exactly on the foothold.
+Swing support points (``adapt_swing``): x_in / x_out are where the sole's toe reaches the box and
+its heel leaves it (swing margin included). The adapted coordinates follow designed C2 profiles:
+x and y a monotone share of the straight way that reaches x_in at u_in and x_out at u_out (the
+times the nominal minimum-jerk x would, kept at least ``enter_fraction`` of the swing from the
+ends); "over" adds a z plateau at dz, reached 0.04 of the swing before u_in and left 0.04 after
+u_out; "sideways" adds a lateral plateau of dy along the frame's y axis with the same timing.
+Eleven samples of each profile become the interior support points; the C4 quintic spline
+(``quintic``) through them follows the plateau within about 1 % and is checked by sampling
+against the box (the plateau raised by any shortfall). The end points remain the footholds, so
+the swing is continuous in position, velocity and acceleration and lands exactly on the foothold.
+
+Re-planning (``planner.service.StepPlanner``): only steps not yet planned change; the fitter
+starts from the feet where the last planned step leaves them, whatever their state (before a
+box, between the two feet's crossings, or standing in a moved box's margin).
 """
 
 from __future__ import annotations
