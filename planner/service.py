@@ -30,6 +30,11 @@ from planner.swing import SwingSupportPoints
 from rt_core.ssv_model import SSV
 
 PLAN_BUDGET_S = 0.020
+#: the group's walking-pattern parameters: the three-mass correction on (4 kg per leg at the ankle,
+#: fitted against the model's multibody ZMP). With the plain cart-table model the swing leg's
+#: lateral excursion around an obstacle rolled the robot over its stance foot (exp2 fell after 9
+#: of 12 steps; with the correction it walks all 12); it costs about 1 ms more per plan.
+PLANNER_PARAMS = PatternParams(foot_mass=4.0)
 #: an obstacle set within this (m, every SSV point and radius) of the one planned with is not
 #: re-planned for: perception noise of a few millimetres must not shuffle the footholds, and the
 #: SSTA's margins (>= 15 mm) cover it; a slow drift accumulates until it exceeds this
@@ -62,7 +67,7 @@ class StepPlanner:
         ssta: bool = True,
         limits: SSTALimits | None = None,
     ) -> None:
-        self.pattern = WalkingPattern(command, params, t0=t0)
+        self.pattern = WalkingPattern(command, params or PLANNER_PARAMS, t0=t0)
         self.plan_times: list[float] = []
         self.ssta_enabled = bool(ssta)
         self._t0 = self.pattern.sequence[0].t_start
