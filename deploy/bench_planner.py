@@ -9,11 +9,13 @@ Measures, on the 12-step flat walk (0.30 m steps, 1 s step time) planned ``--rep
 and, through ``StepPlanner`` with SSTA on the Exp. 1 walk (8 steps of 0.30 m, the paper's box in the
 path, planned ``--ssta-repeat`` times), the time of each ``StepPlanner.plan`` including the SSTA
 re-planning done for it (targets: p99 <= 5 ms with one obstacle, <= 20 ms with 100):
-- one obstacle: the Exp. 1 box, moved 2 mm before every step so that every step is re-planned
-  (below ``REPLAN_TOLERANCE`` nothing would be);
+- one obstacle: the Exp. 1 box;
 - 100 obstacles in view, on a 12-step walk: the box, a pebble in the right foot's path at x = 2.1 m
   (passed beside), one in both feet's path at x = 2.9 m, and 97 spheres and capsules (seeded)
-  scattered beside the walk (|y| 0.65-2.5 m, up to 0.4 m high), all moved 2 mm before every step;
+  scattered beside the walk (|y| 0.65-2.5 m, up to 0.4 m high);
+each set either drifting 2 mm further before every step (every step re-planned: above
+``REPLAN_TOLERANCE``; the footholds mostly kept: below ``KEEP_FOOTHOLDS``) or jumping +-15 mm
+before every step (new footholds, the step sequence rebuilt, every step: the worst case);
 and prints the machine (CPU model, cores) with them.
 """
 
@@ -80,8 +82,10 @@ def obstacles_in_view(n: int, seed: int = 0) -> dict[str, list[SSV]]:
     return obs
 
 
-def run_ssta(n_obstacles: int, repeat: int, shift: float = 0.002) -> dict:
-    """StepPlanner.plan times on the Exp. 1 walk with n obstacles moved by ``shift`` before every step."""
+def run_ssta(n_obstacles: int, repeat: int, mode: str = "drift") -> dict:
+    """StepPlanner.plan times on the walk with n obstacles that drift or jump before every step."""
+    if mode not in ("drift", "jump"):
+        raise ValueError(f"mode: must be 'drift' or 'jump', got {mode!r}")
     base = obstacles_in_view(n_obstacles)
     cmd = WalkCommand(8 if n_obstacles == 1 else 12, 0.30, step_time=1.0, ds_fraction=0.2, step_height=0.05)
     times: list[float] = []
@@ -92,7 +96,7 @@ def run_ssta(n_obstacles: int, repeat: int, shift: float = 0.002) -> dict:
         state = None
         i = 0
         while i < sp.n_plans:
-            d = np.array([shift * i, 0.0, 0.0])
+            d = np.array([0.002 * i if mode == "drift" else 0.015 * (-1) ** i, 0.0, 0.0])
             sp.set_obstacles({k: [SSV(s.kind, s.points + d, s.radius) for s in v] for k, v in base.items()})
             res = sp.plan(i, state)
             state = CoMState.of_plan_end(res.plan)
@@ -101,7 +105,8 @@ def run_ssta(n_obstacles: int, repeat: int, shift: float = 0.002) -> dict:
             i += 1
         replans += sp.replans
         plans += i
-    return {"obstacles": n_obstacles, "plan_ms": _pct(times, 1e3), "target_p99_ms": SSTA_TARGET_MS.get(n_obstacles),
+    return {"obstacles": n_obstacles, "mode": mode, "plan_ms": _pct(times, 1e3),
+            "target_p99_ms": SSTA_TARGET_MS[n_obstacles] if mode == "drift" else BUDGET_MS,
             "replans": replans, "plans": plans, "decisions": sorted(decisions)}
 
 
@@ -157,7 +162,7 @@ def run(repeat: int, samples: int, foot_mass: float = 0.0, ssta_repeat: int = 20
         "sample_us": _pct(sample_times, 1e6),
         "msg_roundtrip_ms": _pct(msg_times, 1e3),
         "msg_bytes": size,
-        "ssta": [run_ssta(n, ssta_repeat) for n in (1, 100)] if ssta_repeat > 0 else [],
+        "ssta": [run_ssta(n, ssta_repeat, m) for n in (1, 100) for m in ("drift", "jump")] if ssta_repeat > 0 else [],
     }
 
 
@@ -195,9 +200,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     for q in r["ssta"]:
         t = q["plan_ms"]
         verdict = "ok" if t["p99"] <= q["target_p99_ms"] else "OVER TARGET"
-        print(f"ssta, {q['obstacles']} obstacle{'s' if q['obstacles'] > 1 else ''} in view (moved before every step, "
-              f"{q['replans']} re-plans in {q['plans']} plans): plan per step median {t['p50']:.2f} ms, p99 {t['p99']:.2f} ms, "
-              f"max {t['max']:.2f} ms (target p99 <= {q['target_p99_ms']:.0f} ms: {verdict}; decisions {', '.join(q['decisions'])})")
+        how = "drifting 2 mm" if q["mode"] == "drift" else "jumping 15 mm"
+        what = "target" if q["mode"] == "drift" else "budget"
+        print(f"ssta, {q['obstacles']} obstacle{'s' if q['obstacles'] > 1 else ''} in view, {how} before every step "
+              f"({q['replans']} re-plans in {q['plans']} plans): plan per step median {t['p50']:.2f} ms, p99 {t['p99']:.2f} ms, "
+              f"max {t['max']:.2f} ms ({what} p99 <= {q['target_p99_ms']:.0f} ms: {verdict}; decisions {', '.join(q['decisions'])})")
     return 0
 
 

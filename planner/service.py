@@ -9,7 +9,8 @@ When it differs from the one planned with, the footholds of the steps not yet pl
 re-planned around it before the next query that depends on them (``plan``, ``n_plans``,
 ``step_start``, ``sequence``); steps already planned never change, so re-planning starts from the
 feet where the last planned step puts them. Sets within ``REPLAN_TOLERANCE`` of the one planned
-with are not re-planned for. A plan's ``plan_time`` includes the re-planning done
+with are not re-planned for, and footholds that a re-planning would move by less than
+``KEEP_FOOTHOLDS`` stay where they were (the crossing swings follow the newest boxes). A plan's ``plan_time`` includes the re-planning done
 since the previous plan. With ``ssta=False`` the obstacles are kept but the walk is never adapted.
 """
 
@@ -30,6 +31,11 @@ from planner.swing import SwingSupportPoints
 from rt_core.ssv_model import SSV
 
 PLAN_BUDGET_S = 0.020
+#: footholds (m) of the steps not yet planned are kept when re-planning moves none of them further
+#: than this and leaves the crossings as they were (same steps, feet and strategies): the swings
+#: are still adapted to the newest boxes, but a slowly drifting obstacle does not rebuild the
+#: sequence every step. Smaller than the foothold margin (0.03 m), which it may use up partly.
+KEEP_FOOTHOLDS = 0.01
 #: the group's walking-pattern parameters: the three-mass correction on (4 kg per leg at the ankle,
 #: fitted against the model's multibody ZMP). With the plain cart-table model the swing leg's
 #: lateral excursion around an obstacle rolled the robot over its stance foot (exp2 fell after 9
@@ -54,6 +60,22 @@ def walk_command_from_spec(walk) -> WalkCommand:
 class PlanResult:
     plan: StepPlan
     plan_time: float  # s of computation (the step's plan and the SSTA re-planning done for it)
+
+
+def _same_walk(new: SSTAResult, old: SSTAResult, first: int) -> bool:
+    """True when ``new`` differs from ``old`` after landing ``first`` only by footholds within
+    KEEP_FOOTHOLDS (and step heights within it), with the same crossings."""
+    if len(new.landings) != len(old.landings):
+        return False
+    for a, b in zip(new.landings[first:], old.landings[first:]):
+        fa, fb = a.foothold, b.foothold
+        if (a.side != b.side or math.hypot(fa.x - fb.x, fa.y - fb.y) > KEEP_FOOTHOLDS or abs(fa.yaw - fb.yaw) > 1e-6
+                or abs(a.step_height - b.step_height) > KEEP_FOOTHOLDS):
+            return False
+    if new.crossings.keys() != old.crossings.keys():
+        return False
+    return all((c.side, c.strategy, c.decision) == (old.crossings[i].side, old.crossings[i].strategy, old.crossings[i].decision)
+               for i, c in new.crossings.items())
 
 
 class StepPlanner:
@@ -105,6 +127,8 @@ class StepPlanner:
         k = self._planned
         if k <= n_land:  # the standing phase is not planned yet: the rest of the walk may change
             res = self.ssta.plan(obstacles, self._result.landings[:k], self._result.progress[:k])
+            if _same_walk(res, self._result, k):
+                res.landings[:], res.progress[:] = self._result.landings, self._result.progress
             if res.landings != self._result.landings:
                 cmd = self.ssta.command
                 self.pattern.set_sequence(StepSequence.from_landings(

@@ -96,6 +96,9 @@ DECISIONS = ("beside", "both_feet", "too_large")
 #: count as side by side: an obstacle that perception reports a few millimetres off from one
 #: snapshot to the next must not make the robot add steps in place
 SNAP_DISTANCE = 0.005
+#: feet this close (m) before the stop in front of a box cross it from where they are when the
+#: longest step still reaches behind it: a box that moves away must not make the robot creep after it
+CREEP_DISTANCE = 0.05
 STRATEGIES = ("none", "sideways", "over")
 EPS = 1e-9
 
@@ -526,8 +529,11 @@ class _Fitter:
             d2 = (c[:, None, 0] - fr[None, :, 0]) ** 2 + (c[:, None, 1] - fr[None, :, 1]) ** 2
             u_star = grid[np.argmin(d2, axis=1)]
         u_star = np.clip(u_star, u_rear - 2.0, u_hi)
-        frames = np.array([path.frame(float(u)) for u in u_star])
-        b = obs.boxes(frames[:, 0], frames[:, 1], frames[:, 2])
+        if path.straight:  # F(u) = F(0) moved u chords: no loop over the obstacles
+            b = obs.boxes(ox0 + u_star * ex, oy0 + u_star * ey, np.full(n, psi0))
+        else:
+            frames = np.array([path.frame(float(u)) for u in u_star])
+            b = obs.boxes(frames[:, 0], frames[:, 1], frames[:, 2])
         m = lim.foothold_margin
         keep = (b[:, 5] > 1e-3) & (b[:, 4] <= lim.leg_height)
         blocked = {}
@@ -652,9 +658,10 @@ class _Fitter:
         lam, room = self.lam, self.lim.extra_room / self.path.L
         front, back = min(cl.u_f.values()), max(cl.u_b.values())
         slack = lam - (back - front)
-        u_stop = max(front - min(room, slack / 2.0), self.u[self.last])
-        if u_stop - self.u[self.last] <= self.snap:
-            u_stop = self.u[self.last]
+        u_now = self.u[self.last]
+        u_stop = max(front - min(room, slack / 2.0), u_now)
+        if u_stop - u_now <= self.snap or (u_stop - u_now <= CREEP_DISTANCE / self.path.L and back - u_now <= lam + EPS):
+            u_stop = u_now  # close enough: cross from here rather than creep up to a box that moved away
         self._walk_to(u_stop)
         self._stop()
         u_stop = self.u[self.last]

@@ -353,3 +353,20 @@ def test_an_obstacle_reported_a_little_off_every_step_does_not_add_steps():
     assert sp.replans == len(plans)
     assert len(plans) == n0  # the same number of steps as for the box standing still
     assert {e["decision"] for p in plans for e in p.ssta} == {"both_feet"}
+
+
+def test_footholds_stay_when_the_box_moves_less_than_the_keep_distance_but_the_swings_follow_it():
+    from planner.service import KEEP_FOOTHOLDS, REPLAN_TOLERANCE
+
+    sp = StepPlanner(walk_command_from_spec(load_scenario("exp1").walk))
+    sp.set_obstacles(EXP1)
+    before = [(land.side, land.foothold) for land in sp.ssta_result().landings]
+    cross = min(sp.ssta_result().crossings)
+    swing_before = sp.swing_points(cross)
+    d = 0.5 * (REPLAN_TOLERANCE + KEEP_FOOTHOLDS)
+    sp.set_obstacles(moved(EXP1, d))
+    assert sp.n_plans and sp.replans == 2
+    assert [(land.side, land.foothold) for land in sp.ssta_result().landings] == before
+    assert sp.swing_points(cross) != swing_before  # adapted to the box where it is now
+    sp.set_obstacles(moved(EXP1, 3 * KEEP_FOOTHOLDS))
+    assert [(land.side, land.foothold) for land in sp.ssta_result().landings] != before
