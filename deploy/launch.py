@@ -109,8 +109,12 @@ class Launcher:
         if not o.rca:
             ctrl.append("--no-rca")
         self._spawn("controller", "rt_core.main", *ctrl)
-        self._spawn("planner", "planner.main", "--run-dir", d, "--scenario", o.scenario,
-                    *([] if o.ssta else ["--no-ssta"]))
+        planner = ["--run-dir", d, "--scenario", o.scenario] + ([] if o.ssta else ["--no-ssta"])
+        if o.mode == "realtime" and (os.cpu_count() or 1) > 1:
+            # the planner shares the controller's CPU: the SCHED_FIFO loop preempts it at once and
+            # leaves most of that CPU idle, while the other CPU carries simhost, perception, recorder
+            planner += ["--cpu", str((os.cpu_count() or 2) - 1)]
+        self._spawn("planner", "planner.main", *planner)
         self._spawn("perception", "perception_stub.main", "--run-dir", d, "--scenario", o.scenario)
 
     def _poll_status(self, sub) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 import time
 import traceback
@@ -29,8 +30,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--run-dir", type=Path, required=True)
     p.add_argument("--scenario", default="flat")
     p.add_argument("--no-ssta", action="store_true")
+    p.add_argument("--cpu", type=int, default=None,
+                   help="run on this CPU (the launcher gives it the controller's: the loop leaves ~60 %% of it idle)")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s planner %(levelname)s %(message)s")
+    if args.cpu is not None:
+        try:
+            os.sched_setaffinity(0, {args.cpu})
+        except OSError as exc:
+            log.warning("cannot pin the planner to CPU %d: %s", args.cpu, exc)
     node = GroupNode("planner", args.run_dir)
     try:
         scenario = load_scenario(args.scenario)
