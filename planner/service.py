@@ -28,6 +28,7 @@ from planner.ssta import SSTA, AdaptedSwing, SSTALimits, SSTAResult, adapt_swing
 from planner.step_plan import StepPlan, check_ssta_entries
 from planner.step_sequence import StepSequence, WalkCommand
 from planner.swing import SwingSupportPoints
+from rt_core.posture import COM_HEIGHT
 from rt_core.ssv_model import SSV
 
 PLAN_BUDGET_S = 0.020
@@ -40,7 +41,7 @@ KEEP_FOOTHOLDS = 0.01
 #: fitted against the model's multibody ZMP). With the plain cart-table model the swing leg's
 #: lateral excursion around an obstacle rolled the robot over its stance foot (exp2 fell after 9
 #: of 12 steps; with the correction it walks all 12); it costs about 1 ms more per plan.
-PLANNER_PARAMS = PatternParams(foot_mass=4.0)
+PLANNER_PARAMS = PatternParams(foot_mass=4.0, z_c=COM_HEIGHT)
 #: an obstacle set within this (m, every SSV point and radius) of the one planned with is not
 #: re-planned for: perception noise of a few millimetres must not shuffle the footholds, and the
 #: SSTA's margins (>= 15 mm) cover it; a slow drift accumulates until it exceeds this

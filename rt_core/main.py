@@ -52,7 +52,7 @@ from planner.step_sequence import Foothold, StepSequence
 from rt_core import messages as msgs
 from rt_core.controller import MODE_HOLD, WalkingController
 from rt_core.plan_reference import PlanQueue
-from rt_core.posture import standing_configuration, standing_targets
+from rt_core.posture import COM_HEIGHT, standing_configuration, standing_targets
 from rt_core.robot_model import RobotModel
 from rt_core.rt_loop import PeriodicLoop, configure_realtime
 from rt_core.scenario import load_scenario
@@ -329,7 +329,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--run-id", required=True)
     p.add_argument("--scenario", default="flat")
     p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
-    p.add_argument("--com-height", type=float, default=1.0)
+    p.add_argument("--com-height", type=float, default=COM_HEIGHT, help="walking CoM height, m")
     p.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU")
     p.add_argument("--priority", type=int, default=80, help="SCHED_FIFO priority where permitted (0: none)")
     p.add_argument("--no-rca", action="store_true", help="reactive collision avoidance off (distances still computed)")

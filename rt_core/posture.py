@@ -8,6 +8,12 @@ import pinocchio as pin
 from rt_core.ik import IKParams, RMRC, TaskTargets
 from rt_core.robot_model import ACTUATED_JOINTS, RobotModel
 
+#: the walking CoM height above the floor (m). 1.0 m left the legs too stretched for crossing an
+#: obstacle: in exp1 and exp2 the second foot lifts off 0.44-0.55 m behind the stance foot, out of
+#: reach at 1.0 m (the robot fell in both); at 0.97 m both walk through (0.95 m and lower make the
+#: knees bend so far that the step over exp1's box fails again).
+COM_HEIGHT = 0.97
+
 #: nominal angles (rad) of the redundant joints, right side; the left side follows by the mirror
 #: rule of the model (left axes negated: pitch angles change sign, roll and yaw keep theirs)
 NOMINAL_RIGHT = {"shoulder_flex": 0.0, "shoulder_add": -0.12, "elbow": -0.35}
@@ -38,7 +44,7 @@ def standing_targets(com_height: float, width: float, com_x: float = 0.0) -> Tas
     )
 
 
-def standing_configuration(robot: RobotModel, com_height: float = 1.0, width: float = 0.22,
+def standing_configuration(robot: RobotModel, com_height: float = COM_HEIGHT, width: float = 0.22,
                            com_x: float = 0.0, tol: float = 1e-10) -> np.ndarray:
     """Configuration q (pinocchio) with both soles flat at (0, +-width/2, 0), the torso upright and
     the CoM at (com_x, 0, com_height), found by iterating the RMRC to convergence."""

@@ -47,6 +47,7 @@ import pinocchio as pin
 
 from rt_core.estimator import BaseEstimate
 from rt_core.ik import TaskTargets
+from rt_core.posture import COM_HEIGHT
 
 G = 9.81
 SOLE_X = (-0.07, 0.19)  # support rectangle of a sole in its TCP frame (x), m
@@ -56,7 +57,7 @@ SOLE_Y = (-0.06, 0.06)
 @dataclass
 class StabilizerParams:
     enabled: bool = True
-    com_height: float = 1.0
+    com_height: float = COM_HEIGHT
     k_dcm: float = 2.0  # 1/s
     zmp_margin: float = 0.015  # m kept inside the support polygon
     k_tau: float = 0.004  # rad / (N m s)

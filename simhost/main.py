@@ -29,7 +29,7 @@ import numpy as np
 from deploy.group import GroupNode
 from perception_stub.objects import RealObject
 from rt_core import messages as msgs
-from rt_core.posture import standing_configuration
+from rt_core.posture import COM_HEIGHT, standing_configuration
 from rt_core.robot_model import RobotModel
 from rt_core.rt_loop import PeriodicLoop
 from rt_core.scenario import load_scenario
@@ -179,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--run-id", required=True)
     p.add_argument("--scenario", default="flat")
     p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
-    p.add_argument("--com-height", type=float, default=1.0)
+    p.add_argument("--com-height", type=float, default=COM_HEIGHT, help="walking CoM height, m")
     p.add_argument("--hold-after", type=int, default=5, help="cycles without a new command before the servos hold")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s simhost %(levelname)s %(message)s")

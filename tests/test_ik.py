@@ -39,7 +39,7 @@ def test_standing_configuration_meets_its_targets_in_mujoco(robot):
 def test_rmrc_tracks_a_moving_swing_foot_and_com(robot):
     """A swing-like motion: the left foot moves on a smooth curve while the CoM sways; the tracking
     error of every task (measured by MuJoCo's kinematics) stays within a millimetre."""
-    q0 = standing_configuration(robot)
+    q0 = standing_configuration(robot, com_height=1.0)
     ik = RMRC(robot, IKParams())
     ik.set_nominal_posture(nominal_joints())
     ik.q = q0.copy()

@@ -6,7 +6,7 @@ import pytest
 
 from rt_core.estimator import BaseEstimator
 from rt_core.ik import RMRC
-from rt_core.posture import nominal_joints, standing_configuration, standing_targets
+from rt_core.posture import COM_HEIGHT, nominal_joints, standing_configuration, standing_targets
 from rt_core.robot_model import RobotModel, mujoco_to_pin_q
 from simhost.simulator import Simulator
 
@@ -65,13 +65,13 @@ def test_estimate_follows_a_weight_shift_onto_one_foot(robot):
     ik.q = q0.copy()
     est = BaseEstimator(robot)
     est.initialize(q0)
-    ref = standing_targets(1.0, 0.22)
+    ref = standing_targets(COM_HEIGHT, 0.22)
     worst = 0.0
     for k in range(1000):
         t = k * 0.002
         b = min(t / 1.2, 1.0)
         b = 10 * b**3 - 15 * b**4 + 6 * b**5
-        ref.com = np.array([0.0, -0.105 * b, 1.0])
+        ref.com = np.array([0.0, -0.105 * b, COM_HEIGHT])
         if t > 1.4:
             ref.foot_pos["l"] = np.array([0.0, 0.11, min(0.03, 0.1 * (t - 1.4))])
         s = sim.read_sensors()
