@@ -42,6 +42,10 @@ KEEP_FOOTHOLDS = 0.01
 #: lateral excursion around an obstacle rolled the robot over its stance foot (exp2 fell after 9
 #: of 12 steps; with the correction it walks all 12); it costs about 1 ms more per plan.
 PLANNER_PARAMS = PatternParams(foot_mass=4.0, z_c=COM_HEIGHT)
+#: stance soles keep 0.04 m from an obstacle's box: 0.03 m covers the foot SSV's radius, 1 cm is
+#: for the landing error (with 0.03 m exp2's right heel landed 1 cm from the prism and touched it
+#: at its next lift-off; with 0.04 m exp2 is collision-free, true clearance +10 mm)
+FOOTHOLD_MARGIN = 0.04
 #: an obstacle set within this (m, every SSV point and radius) of the one planned with is not
 #: re-planned for: perception noise of a few millimetres must not shuffle the footholds, and the
 #: SSTA's margins (>= 15 mm) cover it; a slow drift accumulates until it exceeds this
@@ -95,7 +99,8 @@ class StepPlanner:
         self.ssta_enabled = bool(ssta)
         self._t0 = self.pattern.sequence[0].t_start
         self.ssta = SSTA(command, self.pattern.sequence.initial_feet,
-                         limits or SSTALimits.for_com_height(self.pattern.params.z_c))
+                         limits or SSTALimits.for_com_height(self.pattern.params.z_c,
+                                                             foothold_margin=FOOTHOLD_MARGIN))
         self._obstacles = ObstacleSet()
         self._planned_obstacles = ObstacleSet()
         self._result: SSTAResult = self.ssta.nominal()

@@ -16,10 +16,12 @@ from planner.obstacle_boxes import ObstacleInputError, ObstacleSet, obstacle_box
 from planner.service import StepPlanner, walk_command_from_spec
 from planner.ssta import SSTA, SSTALimits, longest_step_for
 from planner.step_sequence import WalkCommand, default_initial_feet, plan_landings
+from planner.service import FOOTHOLD_MARGIN, PLANNER_PARAMS
 from rt_core.scenario import load_scenario
 from rt_core.ssv_model import SSV
 
-LIM = SSTALimits()
+# the limits the group's planner plans with (its CoM height and foothold margin, planner/service.py)
+LIM = SSTALimits.for_com_height(PLANNER_PARAMS.z_c, foothold_margin=FOOTHOLD_MARGIN)
 HEEL, TOE, HALF = -0.08, 0.205, 0.065  # the sole about its TCP (rt_core/model: sole 0.285 x 0.13 m)
 
 # the scenarios' hand-made SSVs (rt_core/scenarios/exp1.toml, exp2.toml)
@@ -331,18 +333,20 @@ def ik():
 
 
 def test_the_limits_are_reachable_with_the_joint_reserve_and_beyond_them_not(ik):
+    # the default limits, which are for a CoM 1.0 m high (the CoM height of the IK targets below)
+    lim = SSTALimits()
     # the longest step in double support, CoM over the feet's midpoint
-    L = LIM.longest_step
+    L = lim.longest_step
     err, margin = ik([L / 2, 0.0, 1.0], [0.0, -0.11, 0.0], [L, 0.11, 0.0])
     assert err < 1e-6 and margin >= 5.0
     err, margin = ik([0.3, 0.0, 1.0], [0.0, -0.11, 0.0], [0.6, 0.11, 0.0])
     assert margin < 5.0  # 0.6 m: the knee comes within the controller's reserve of stretched
     # the sole at the highest step, 0.3 and 0.55 m ahead of the stance foot
     for x in (0.3, 0.55):
-        err, margin = ik([0.1, -0.07, 1.0], [0.0, -0.11, 0.0], [x, 0.11, LIM.highest_step])
+        err, margin = ik([0.1, -0.07, 1.0], [0.0, -0.11, 0.0], [x, 0.11, lim.highest_step])
         assert err < 1e-6 and margin >= 5.0
     # the largest sideways shift at mid-swing (the ankle's adduction is what limits it)
-    err, margin = ik([0.05, -0.07, 1.0], [0.0, -0.11, 0.0], [0.3, 0.11 + LIM.max_sideways, 0.05])
+    err, margin = ik([0.05, -0.07, 1.0], [0.0, -0.11, 0.0], [0.3, 0.11 + lim.max_sideways, 0.05])
     assert err < 1e-6 and margin >= 5.0
-    err, margin = ik([0.05, -0.07, 1.0], [0.0, -0.11, 0.0], [0.0, 0.11 + LIM.max_sideways + 0.06, 0.05])
+    err, margin = ik([0.05, -0.07, 1.0], [0.0, -0.11, 0.0], [0.0, 0.11 + lim.max_sideways + 0.06, 0.05])
     assert margin < 5.0

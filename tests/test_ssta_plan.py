@@ -18,11 +18,13 @@ from planner.service import StepPlanner, walk_command_from_spec
 from planner.ssta import SSTALimits
 from planner.step_plan import StepPlan
 from planner.step_sequence import WalkCommand
+from planner.service import FOOTHOLD_MARGIN, PLANNER_PARAMS
 from rt_core import messages as msgs
 from rt_core.scenario import load_scenario
 from rt_core.ssv_model import SSV
 
-LIM = SSTALimits()
+# the limits the group's planner plans with (its CoM height and foothold margin, planner/service.py)
+LIM = SSTALimits.for_com_height(PLANNER_PARAMS.z_c, foothold_margin=FOOTHOLD_MARGIN)
 HEEL, TOE, HALF = -0.08, 0.205, 0.065
 EXP1 = {"box": [SSV("line", np.array([[1.20, -0.285, 0.07], [1.20, 0.065, 0.07]]), 0.10)]}
 EXP2 = {"triangle": [SSV("triangle", np.array([[1.20, -0.065, 0.0], [1.20, 0.065, 0.0], [1.20, 0.0, 0.30]]), 0.045)]}
