@@ -26,6 +26,8 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
+from deploy.machine import cpu_model
+
 from rt_core.distance import OBSTACLE, DistanceEngine
 from rt_core.robot_model import RobotModel
 from rt_core.ssv_model import SSV
@@ -40,15 +42,6 @@ TARGETS_US = {1: {"median_us": 250.0, "p99_us": 500.0}, 1000: {"median_us": 400.
 STAGES = ("robot", "cull", "narrow", "witness", "gradient")
 
 
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as f:
-            for line in f:
-                if line.lower().startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def standing_configuration(robot: RobotModel) -> np.ndarray:

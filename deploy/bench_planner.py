@@ -32,6 +32,8 @@ from typing import Sequence
 import msgpack
 import numpy as np
 
+from deploy.machine import cpu_model
+
 from planner.com_preview import preview_gains
 from planner.pattern import CoMState, PatternParams, WalkingPattern
 from planner.service import StepPlanner
@@ -44,15 +46,6 @@ SSTA_TARGET_MS = {1: 5.0, 100: 20.0}  # p99 per step
 EXP1_BOX = SSV("line", np.array([[1.20, -0.285, 0.07], [1.20, 0.065, 0.07]]), 0.10)
 
 
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as f:
-            for line in f:
-                if line.lower().startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def _pct(values_s: Sequence[float], scale: float) -> dict[str, float]:

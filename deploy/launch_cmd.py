@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
 def _run_group(args: argparse.Namespace, scenario, record: Path) -> tuple[int, str]:
     """The process group; returns (exit status, a note) and prints what failed."""
     from deploy.launch import LaunchOptions, Launcher
-    from deploy.lockstep import machine_name
+    from deploy.machine import machine_name
     from planner.service import StepPlanner, walk_command_from_spec
 
     from perception_stub.timeline import Timeline

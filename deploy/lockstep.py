@@ -12,14 +12,13 @@ time (compute times are measured and recorded but never fed back).
 
 from __future__ import annotations
 
-import os
-import platform
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from deploy.machine import machine_name
 from deploy.recorder import RunRecorder
 from planner.pattern import CoMState
 from perception_stub.timeline import Timeline
@@ -59,18 +58,6 @@ class RunSummary:
     wall_time: float = 0.0
     record: str | None = None
     touchdowns: list = field(default_factory=list)
-
-
-def machine_name() -> str:
-    model = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{model or platform.processor() or platform.machine()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
 
 
 class LockstepRun:

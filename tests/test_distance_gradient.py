@@ -8,6 +8,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from deploy.bench_distance import standing_configuration
 from rt_core.distance import OBSTACLE, SELF, DistanceEngine
 from rt_core.robot_model import RobotModel
 from rt_core.ssv_model import SSV
@@ -21,16 +22,8 @@ def lola() -> RobotModel:
 
 
 def standing(robot: RobotModel) -> np.ndarray:
-    """Knees slightly bent, feet flat, soles on z = 0 (left-side pitch axes are mirrored)."""
-    q = robot.neutral()
-    for side, sign in (("r", 1.0), ("l", -1.0)):
-        q[robot.joint_q_index(f"{side}_hip_flex")] = -0.2 * sign
-        q[robot.joint_q_index(f"{side}_knee")] = 0.4 * sign
-        q[robot.joint_q_index(f"{side}_ankle_flex")] = -0.2 * sign
-    data = robot.model.createData()
-    pin.framesForwardKinematics(robot.model, data, q)
-    q[2] -= data.oMf[robot.frame_id("r_sole")].translation[2]
-    return q
+    """Knees slightly bent, feet flat, soles on z = 0: the benchmark's standing configuration."""
+    return standing_configuration(robot)
 
 
 def near_standing(robot: RobotModel, rng: np.random.Generator) -> np.ndarray:
