@@ -85,6 +85,7 @@ class BusWorker(threading.Thread):
         self.running = True
         self.loop_cpus: tuple[int, ...] = ()
         self.go = threading.Event()  # set by the loop at the end of each cycle
+        self._last_obstacles: tuple | None = None
 
     def send(self, key: str, msg: dict, validate: bool = True) -> None:
         self.outbox.append((key, msg, validate))
@@ -125,7 +126,11 @@ class BusWorker(threading.Thread):
                 if snap is not None:
                     msg = self.node.rejections.decode(snap.payload.to_bytes(), msgs.KEY_OBSTACLES)
                     if msg is not None:
-                        self.obstacles.append(msgs.obstacle_ssvs(msg))
+                        obstacles = msgs.obstacle_ssvs(msg)
+                        key = _obstacle_key(obstacles)
+                        if key != self._last_obstacles:  # perception repeats its snapshot at 20 Hz:
+                            self._last_obstacles = key  # hand the loop only what changed
+                            self.obstacles.append(obstacles)
             self._flush()
         self._flush()
 
@@ -301,6 +306,11 @@ class ControllerProcess:
             self.bus.close()
         finally:
             self.node.close("failed" if self.failed else state, self.failed or detail)
+
+
+def _obstacle_key(obstacles: dict) -> tuple:
+    """A comparable form of an obstacle set (ids, SSV kinds, points, radii)."""
+    return tuple((oid, tuple((s.kind, s.points.tobytes(), s.radius) for s in ssvs)) for oid, ssvs in sorted(obstacles.items()))
 
 
 def _yaw_quat(yaw: float) -> list[float]:
