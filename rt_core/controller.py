@@ -20,14 +20,14 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Protocol
+from typing import Protocol
 
 import numpy as np
 
 from rt_core.estimator import BaseEstimate, BaseEstimator
 from rt_core.foothold_correction import FootholdCorrection
 from rt_core.reference import ReferenceSample
-from rt_core.ik import RMRC, IKParams, TaskTargets
+from rt_core.ik import RMRC, IKParams
 from rt_core.posture import nominal_joints
 from rt_core.rca import RCAParams, ReactiveCollisionAvoidance
 from rt_core.robot_model import RobotModel

@@ -219,7 +219,7 @@ class ControllerProcess:
         side = self.side
         if self.worker.obstacles:
             self.ctrl.set_obstacles(self.worker.obstacles.popleft())
-        fresh = side.read_state()
+        side.read_state()  # the newest state; a stale one is counted by side.state_stale
         st = side.state
         mark("bus_read")
         c0 = time.perf_counter()

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 
 from rt_core.ik import IKParams, RMRC, TaskTargets
 from rt_core.robot_model import ACTUATED_JOINTS, RobotModel

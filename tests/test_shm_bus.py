@@ -7,7 +7,6 @@ import multiprocessing as mp
 import os
 import signal
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
