@@ -130,7 +130,7 @@ class LockstepRun:
         objs = tuple(o for o in self.opts.scenario.objects if o.exists_at(t))
         ids = tuple(o.id for o in objs)
         if ids != self._objects_on:
-            self.host.set_objects([o.at(t) if hasattr(o, "at") else o for o in objs])
+            self.host.set_objects([o.at(t) for o in objs])
             self._objects_on = ids
 
     # -- the run -----------------------------------------------------------------------------------

@@ -46,7 +46,7 @@ import numpy as np
 
 from deploy.group import GroupNode
 from planner.pattern import CoMState, WalkingPattern
-from planner.service import walk_command_from_spec
+from planner.service import PLAN_BUDGET_S, walk_command_from_spec
 from planner.step_plan import StepPlan
 from planner.step_sequence import Foothold, StepSequence
 from rt_core import messages as msgs
@@ -62,7 +62,7 @@ from rt_core.telemetry import TelemetryBuffer
 log = logging.getLogger("lola.controller")
 DT = 0.002
 PLAN_LEAD = 0.1  # s before a step boundary
-PLAN_BUDGET = 10 * DT
+PLAN_BUDGET = PLAN_BUDGET_S  # 10 control cycles, as in the paper
 TELEMETRY_EVERY = 100  # cycles per telemetry message
 STALE_HOLD = 5  # cycles
 STALE_FAIL = 250  # cycles (0.5 s)
@@ -156,7 +156,6 @@ class ControllerProcess:
         self.last_plan: StepPlan | None = None
         self.fallback = False
         self.late_plans = 0
-        self.t = 0.0
         self.failed = ""
 
     # -- plans ------------------------------------------------------------------------------------
@@ -292,7 +291,8 @@ class ControllerProcess:
             if settings is not None:
                 settings.restore()
         if self.tel.n:
-            self.worker.send(msgs.KEY_TELEMETRY, msgs.message("telemetry", self.t, **self.tel.flush()))
+            t_last = float(self.tel.t[self.tel.n - 1])  # the last recorded cycle's time
+            self.worker.send(msgs.KEY_TELEMETRY, msgs.message("telemetry", t_last, **self.tel.flush()))
         return 1 if self.failed else 0
 
     def close(self, state: str = "stopped", detail: str = "") -> None:

@@ -55,18 +55,9 @@ class PlanQueue:
             raise ValueError(f"plan {plan.index} starts at {plan.t_start} before the queued plan ends")
         self.plans.append(plan)
 
-    @property
-    def last_end(self) -> float | None:
-        if self.plans:
-            return self.plans[-1].t_end
-        return self.current.t_end if self.current is not None else None
-
     def __call__(self, t: float) -> ReferenceSample:
-        while self.plans and t >= self.plans[0].t_start - 1e-9:
-            if self.current is None or t >= self.current.t_end - 1e-9 or self.plans[0].t_start <= t:
-                self.current = self.plans.popleft()
-            else:
-                break
+        while self.plans and t >= self.plans[0].t_start - 1e-9:  # queued plans never overlap (push)
+            self.current = self.plans.popleft()
         plan = self.current
         if plan is None:
             return self._hold

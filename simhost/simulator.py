@@ -82,7 +82,7 @@ class Simulator:
         self.ctrl_hi = self.model.actuator_ctrlrange[a, 1].copy()
         self.target = np.zeros(N_ACTUATED)
         self.rng = np.random.default_rng(self.noise.seed)
-        self._kv_nominal = self.kv.copy()
+        self._servo_on = True
 
     @property
     def time(self) -> float:
@@ -100,12 +100,16 @@ class Simulator:
         """Set the servo targets for the next control cycle (see the module docstring)."""
         a = self.idx.actuators
         if mode == MODE_OFF:
-            self.model.actuator_gainprm[a, 0] = 0.0
-            self.model.actuator_biasprm[a, 1] = 0.0
+            if self._servo_on:
+                self.model.actuator_gainprm[a, 0] = 0.0
+                self.model.actuator_biasprm[a, 1] = 0.0
+                self._servo_on = False
             self.data.ctrl[a] = 0.0
             return
-        self.model.actuator_gainprm[a, 0] = self.kp
-        self.model.actuator_biasprm[a, 1] = -self.kp
+        if not self._servo_on:  # the gains change only when the servos are switched back on
+            self.model.actuator_gainprm[a, 0] = self.kp
+            self.model.actuator_biasprm[a, 1] = -self.kp
+            self._servo_on = True
         if mode == MODE_POSITION:
             step = self.speed_limit * self.control_dt
             self.target = self.target + np.clip(q_des - self.target, -step, step)
