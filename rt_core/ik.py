@@ -14,7 +14,7 @@ which is sent to the servos; sensors act through the stabilizer, which modifies 
 n = 30 (6 floating-base + 24 joint rates). The toes and the head are not used by the tasks (their
 Jacobian columns are zeroed); the null-space gradient y drives them, the pelvis and the arms to a
 nominal posture, ``y_i = k_post (q_i - q_nominal,i)``. ``lambda`` is a small damping that keeps the
-solution bounded near stretched-knee singularities. Joint rates are clamped to the servo limits.
+solution bounded near stretched-knee singularities. Joint rates are clamped to the servos' speed limits.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from rt_core.robot_model import ACTUATED_JOINTS, RobotModel
+from rt_core.robot_model import ACTUATED_JOINTS, RobotModel, joint_speed_limits
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 TASK_DIM = 18
@@ -52,7 +52,12 @@ class IKParams:
     gain: float = 40.0  # 1/s, closed-loop gain K on the task error
     damping: float = 1e-3  # lambda
     posture_gain: float = 2.0  # 1/s, k_post on the redundant joints
-    max_joint_rate: float = 6.0  # rad/s
+    #: joint rates are clamped to this fraction of each servo's speed limit (``joint_speed_limits``):
+    #: a rate the servo cannot follow only makes the reference run away from the robot. With one
+    #: 6 rad/s clamp for all joints, the knee (9 rad/s) and hip (7 rad/s) lagged 47 mm behind the
+    #: swing foot's fast descent after crossing exp1's box, and its heel landed on the box.
+    speed_fraction: float = 0.95
+    max_joint_rate: float | None = None  # rad/s, one clamp for every joint instead (None: the servos')
     #: weights W (diagonal) on the generalized velocities: base, legs, pelvis, arms
     weight_base: float = 1.0
     weight_leg: float = 1.0
@@ -106,6 +111,9 @@ class RMRC:
                 w[v] = self.params.weight_leg
         self.w_inv = 1.0 / w
         self.lower, self.upper = m.lowerPositionLimit, m.upperPositionLimit
+        p = self.params
+        self.rate_limit = (np.full(len(ACTUATED_JOINTS), p.max_joint_rate) if p.max_joint_rate is not None
+                           else p.speed_fraction * joint_speed_limits())
         self.J = np.zeros((TASK_DIM, self.nv))
         self.q = self.robot.neutral()
 
@@ -175,7 +183,7 @@ class RMRC:
         y[6:] = p.posture_gain * self.posture_mask[6:] * (q[7:] - self.nominal)
         # J# wdot - (E - J# J) y = J# (wdot + J y) - y, with J# = W^-1 J^T A^-1: one solve
         qdot = self.JWi.T @ np.linalg.solve(self.A, wdot + J @ y) - y
-        np.clip(qdot[6:], -p.max_joint_rate, p.max_joint_rate, out=qdot[6:])
+        np.clip(qdot[6:], -self.rate_limit, self.rate_limit, out=qdot[6:])
         q_next = pin.integrate(m, q, qdot * p.dt)
         q_next[7:] = np.clip(q_next[7:], self.lower[7:], self.upper[7:])
         self.q = q_next

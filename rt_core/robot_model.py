@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from rt_core.model.build_mjcf import JOINTS
 from rt_core.ssv_model import MODEL_DIR, SSVModel, load_ssv_model
 
 MJCF_FILE = MODEL_DIR / "lola.xml"
@@ -36,6 +37,17 @@ ACTUATED_JOINTS: tuple[str, ...] = (
 )
 N_ACTUATED = len(ACTUATED_JOINTS)  # 24
 SIDES = ("r", "l")
+
+
+def joint_speed_limits() -> np.ndarray:
+    """Servo speed limit (rad/s) of each actuated joint, in ACTUATED_JOINTS order, from the model's
+    joint table (``rt_core.model.build_mjcf.JOINTS``; the parameter sheet's 4-9 rad/s). One source
+    for the simulator's servo emulation and the IK's rate limits."""
+    def base(name: str) -> str:
+        b = name[2:] if name[:2] in ("r_", "l_") else name
+        return {"toe_flex": "toe"}.get(b, b)
+
+    return np.array([JOINTS[base(n)].speed for n in ACTUATED_JOINTS])
 
 
 def mujoco_to_pin_q(qpos: np.ndarray) -> np.ndarray:

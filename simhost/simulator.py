@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from rt_core.robot_model import ACTUATED_JOINTS, N_ACTUATED, pin_to_mujoco_q
+from rt_core.robot_model import N_ACTUATED, joint_speed_limits, pin_to_mujoco_q
 from simhost.world import SpecHook, WorldIndex, build_world_spec, index_world
 
 MODE_OFF, MODE_POSITION, MODE_HOLD = 0, 1, 2
@@ -77,7 +77,7 @@ class Simulator:
         a = self.idx.actuators
         self.kp = self.model.actuator_gainprm[a, 0].copy()
         self.kv = -self.model.actuator_biasprm[a, 2].copy()
-        self.speed_limit = np.array([_speed_limit(n) for n in ACTUATED_JOINTS])
+        self.speed_limit = joint_speed_limits()
         self.ctrl_lo = self.model.actuator_ctrlrange[a, 0].copy()
         self.ctrl_hi = self.model.actuator_ctrlrange[a, 1].copy()
         self.target = np.zeros(N_ACTUATED)
@@ -158,9 +158,3 @@ class Simulator:
         return SensorState(self.time, q, qd, ft, quat, gyro, acc)
 
 
-def _speed_limit(name: str) -> float:
-    from rt_core.model.build_mjcf import JOINTS
-
-    base = name[2:] if name[:2] in ("r_", "l_") else name
-    base = {"toe_flex": "toe"}.get(base, base)
-    return JOINTS[base].speed
