@@ -113,7 +113,7 @@ def parse_ssv(raw: object, path: str, where: str) -> SSV:
     if unknown:
         raise _fail(path, f"{where}.{sorted(unknown)[0]}", "unknown key")
     kind = raw.get("type")
-    if kind not in CORE_POINTS:
+    if not isinstance(kind, str) or kind not in CORE_POINTS:  # a TOML array or table is unhashable
         raise _fail(path, f"{where}.type", f"must be one of {sorted(CORE_POINTS)}, got {kind!r}")
     if "points" not in raw:
         raise _fail(path, f"{where}.points", "missing")
