@@ -276,3 +276,67 @@ def test_a_client_without_router_fails_at_once() -> None:
     port = _free_port()
     with pytest.raises(zenoh.ZError):
         zenoh.open(zc.client_config([f"tcp/127.0.0.1:{port}"]))
+
+
+# ------------------------------------------------------------------- several hosts, secured
+
+
+@pytest.fixture(scope="module")
+def cert_dir() -> Iterator[Path]:
+    from deploy import certs
+
+    with tempfile.TemporaryDirectory(prefix="lola-zc-certs-") as d:
+        certs.generate(d, ("router", "controller"))
+        yield Path(d)
+
+
+def test_secure_router_and_client_settings(cert_dir: Path) -> None:
+    import json
+
+    router = zc.secure_router_config(["tls/127.0.0.1:7447"], cert_dir)
+    assert router.get_json("mode") == '"router"'
+    assert json.loads(router.get_json("transport/link/protocols")) == ["tls"]
+    assert router.get_json("scouting/multicast/enabled") == "false"
+    assert router.get_json("scouting/gossip/enabled") == "false"
+    tls = json.loads(router.get_json("transport/link/tls"))
+    assert tls["root_ca_certificate"] == str(cert_dir.resolve() / "ca.pem")
+    assert tls["listen_certificate"] == str(cert_dir.resolve() / "router.pem")
+    assert tls["listen_private_key"] == str(cert_dir.resolve() / "router.key")
+    assert tls["enable_mtls"] is True and tls["close_link_on_expiration"] is True
+    acl = json.loads(router.get_json("access_control"))
+    assert acl["enabled"] is True and acl["default_permission"] == "deny"
+    assert {s["id"]: s["cert_common_names"] for s in acl["subjects"]} == {r: [r] for r in zc.GROUP_ROLES}
+
+    client = zc.secure_client_config(["tls/10.0.0.5:7447"], cert_dir, "controller")
+    assert client.get_json("mode") == '"client"' and client.get_json("listen/endpoints") == "[]"
+    tls = json.loads(client.get_json("transport/link/tls"))
+    assert tls["connect_certificate"] == str(cert_dir.resolve() / "controller.pem")
+    assert tls["enable_mtls"] is True and tls["verify_name_on_connect"] is True
+    assert json.loads(client.get_json("transport/link/protocols")) == ["tls"]
+
+
+def test_plain_router_and_client_keep_their_settings() -> None:
+    """Without tls the multi-host functions are what they were (the recorder's --router uses them)."""
+    import json
+
+    for conf in (zc.router_config(["tcp/127.0.0.1:7447"]), zc.client_config(["tcp/127.0.0.1:7447"])):
+        assert json.loads(conf.get_json("transport/link/tls"))["root_ca_certificate"] is None
+        assert conf.get_json("transport/link/protocols") == "null"
+        assert json.loads(conf.get_json("access_control"))["enabled"] is False
+
+
+@pytest.mark.parametrize(
+    "call, words",
+    [
+        (lambda d: zc.secure_router_config(["tcp/0.0.0.0:7447"], d), "must be 'tls/"),
+        (lambda d: zc.secure_client_config(["tls/127.0.0.1:7447", "tcp/127.0.0.1:7448"], d, "controller"), "must be 'tls/"),
+        (lambda d: zc.secure_client_config(["tls/127.0.0.1:7447"], d, "planner"), "planner.pem"),
+        (lambda d: zc.secure_router_config(["tls/127.0.0.1:7447"], d / "missing"), "ca.pem"),
+        (lambda d: zc.secure_client_config(["tls/127.0.0.1:7447"], d, "Planner!"), "role"),
+        (lambda d: zc.secure_router_config(["tls/127.0.0.1:7447"], d, access_control={"enabled": True, "bogus": 1}),
+         "refused by zenoh"),
+    ],
+)
+def test_impossible_secure_requests_are_refused_by_name(cert_dir: Path, call, words: str) -> None:
+    with pytest.raises(zc.ZenohConfigError, match=words):
+        call(cert_dir)
