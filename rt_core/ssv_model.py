@@ -92,15 +92,25 @@ def _fail(path: str, where: str, msg: str) -> SSVModelError:
     return SSVModelError(f"{path}: {where}: {msg}")
 
 
+def _finite_number(x: object) -> bool:
+    """A number (not a bool) that is finite as a float.
+
+    TOML integers have no size limit: ``math.isfinite(10**400)`` raises OverflowError, so an
+    integer beyond the float range counts as not finite here.
+    """
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:
+        return False
+
+
 def _finite_vec3_list(value: object, n: int, path: str, where: str) -> np.ndarray:
     if not isinstance(value, list) or len(value) != n:
         raise _fail(path, where, f"must be a list of {n} points [x, y, z], got {value!r}")
     for i, p in enumerate(value):
-        if (
-            not isinstance(p, list)
-            or len(p) != 3
-            or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in p)
-        ):
+        if not isinstance(p, list) or len(p) != 3 or not all(_finite_number(c) for c in p):
             raise _fail(path, f"{where}[{i}]", f"must be 3 finite numbers, got {p!r}")
     return np.array(value, dtype=float)
 
@@ -119,7 +129,7 @@ def parse_ssv(raw: object, path: str, where: str) -> SSV:
         raise _fail(path, f"{where}.points", "missing")
     pts = _finite_vec3_list(raw["points"], CORE_POINTS[kind], path, f"{where}.points")
     r = raw.get("radius")
-    if isinstance(r, bool) or not isinstance(r, (int, float)) or not math.isfinite(r) or r <= 0.0:
+    if not _finite_number(r) or r <= 0.0:
         raise _fail(path, f"{where}.radius", f"must be a finite number > 0, got {r!r}")
     if kind == "line" and np.linalg.norm(pts[1] - pts[0]) < 1e-9:
         raise _fail(path, f"{where}.points", "a line needs two distinct points (use a point SSV)")
