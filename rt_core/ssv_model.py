@@ -25,6 +25,11 @@ DEFAULT_SSV_FILE = MODEL_DIR / "lola_ssv.toml"
 
 #: number of core points of each SSV type
 CORE_POINTS = {"point": 1, "line": 2, "triangle": 3}
+#: |coordinate| of a core point, m: the bound of the message schemas (``messages.MAX_COORD``);
+#: farther is a unit or frame error, and near 1e308 the distance computations overflow
+MAX_COORD = 1.0e4
+#: radius of an SSV, m: the bound of the message schemas' ``ssv_part.radius``
+MAX_RADIUS = 100.0
 
 
 class SSVModelError(ValueError):
@@ -112,6 +117,8 @@ def _finite_vec3_list(value: object, n: int, path: str, where: str) -> np.ndarra
     for i, p in enumerate(value):
         if not isinstance(p, list) or len(p) != 3 or not all(_finite_number(c) for c in p):
             raise _fail(path, f"{where}[{i}]", f"must be 3 finite numbers, got {p!r}")
+        if any(abs(c) > MAX_COORD for c in p):
+            raise _fail(path, f"{where}[{i}]", f"coordinates must be within +-{MAX_COORD:g} m, got {p!r}")
     return np.array(value, dtype=float)
 
 
@@ -131,6 +138,8 @@ def parse_ssv(raw: object, path: str, where: str) -> SSV:
     r = raw.get("radius")
     if not _finite_number(r) or r <= 0.0:
         raise _fail(path, f"{where}.radius", f"must be a finite number > 0, got {r!r}")
+    if r > MAX_RADIUS:
+        raise _fail(path, f"{where}.radius", f"must be <= {MAX_RADIUS:g} m, got {r!r}")
     if kind == "line" and np.linalg.norm(pts[1] - pts[0]) < 1e-9:
         raise _fail(path, f"{where}.points", "a line needs two distinct points (use a point SSV)")
     if kind == "triangle" and np.linalg.norm(np.cross(pts[1] - pts[0], pts[2] - pts[0])) < 1e-12:
