@@ -41,7 +41,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from perception_stub.objects import SIZE_LEN, SIZE_NAMES, ObjectError, RealObject
-from rt_core.ssv_model import SSVModelError, parse_ssv
+from rt_core.ssv_model import SSVModelError, parse_ssv, shown
 
 BUILTIN_DIR = Path(__file__).resolve().parent / "scenarios"
 
@@ -88,11 +88,11 @@ class WalkSpec:
 def _real(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False):
     def check(v: object) -> str | None:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            return f"must be a finite number, got {v!r}"
+            return f"must be a finite number, got {shown(v)}"
         if v < lo or (lo_open and v == lo) or v > hi or (hi_open and v == hi):
             lb = "(" if lo_open else "["
             rb = ")" if hi_open else "]"
-            return f"must be in {lb}{lo}, {hi}{rb}, got {v!r}"
+            return f"must be in {lb}{lo}, {hi}{rb}, got {shown(v)}"
         return None
 
     return check
@@ -100,7 +100,7 @@ def _real(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False):
 
 def _steps(v: object) -> str | None:
     if isinstance(v, bool) or not isinstance(v, int):
-        return f"must be an integer, got {v!r}"
+        return f"must be an integer, got {shown(v)}"
     if v < 0:
         return f"must be >= 0, got {v}"
     return None
@@ -159,12 +159,12 @@ def _number(v: object) -> bool:
 
 def _vec(value: object, n: int, src: str, where: str) -> list[float]:
     if not isinstance(value, list):
-        raise _fail(src, where, f"must be a list of {n} numbers, got {value!r}")
+        raise _fail(src, where, f"must be a list of {n} numbers, got {shown(value)}")
     if len(value) != n:
         raise _fail(src, where, f"must have {n} entries, got {len(value)}")
     for i, c in enumerate(value):
         if not _number(c) or not math.isfinite(c):
-            raise _fail(src, f"{where}[{i}]", f"must be a finite number, got {c!r}")
+            raise _fail(src, f"{where}[{i}]", f"must be a finite number, got {shown(c)}")
     return [float(c) for c in value]
 
 
@@ -190,10 +190,10 @@ def _parse_walk(raw: object, src: str) -> WalkSpec:
 def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
     """One [[object]] table (also the format of ``lola/world/objects`` messages) -> RealObject."""
     if not isinstance(raw, dict):
-        raise _fail(src, f"object[{index}]", f"must be a table, got {raw!r}")
+        raise _fail(src, f"object[{index}]", f"must be a table, got {shown(raw)}")
     oid = raw.get("id")
     if not isinstance(oid, str) or not oid:
-        raise _fail(src, f"object[{index}].id", f"must be a non-empty string, got {oid!r}")
+        raise _fail(src, f"object[{index}].id", f"must be a non-empty string, got {shown(oid)}")
     where = f"object {oid!r}"
     for key in raw:
         if key not in OBJECT_KEYS:
@@ -203,7 +203,7 @@ def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
             raise _fail(src, f"{where} {key}", "missing")
     shape = raw["shape"]
     if shape not in SIZE_LEN:
-        raise _fail(src, f"{where} shape", f"must be one of {', '.join(SIZE_LEN)}, got {shape!r}")
+        raise _fail(src, f"{where} shape", f"must be one of {', '.join(SIZE_LEN)}, got {shown(shape)}")
     n = SIZE_LEN[shape]
     if isinstance(raw["size"], list) and len(raw["size"]) != n:
         raise _fail(
@@ -212,7 +212,7 @@ def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
     size = _vec(raw["size"], n, src, f"{where} size")
     for i, s in enumerate(size):
         if s <= 0.0:
-            raise _fail(src, f"{where} size[{i}]", f"must be > 0, got {s!r}")
+            raise _fail(src, f"{where} size[{i}]", f"must be > 0, got {shown(s)}")
     position = _vec(raw["position"], 3, src, f"{where} position")
     velocity = _vec(raw["velocity"], 3, src, f"{where} velocity") if "velocity" in raw else [0.0, 0.0, 0.0]
     scalars: dict[str, float] = {}
@@ -222,7 +222,7 @@ def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
             continue
         v = raw[key]
         if not _number(v) or not math.isfinite(v):
-            raise _fail(src, f"{where} {key}", f"must be a finite number, got {v!r}")
+            raise _fail(src, f"{where} {key}", f"must be a finite number, got {shown(v)}")
         scalars[key] = float(v)
     if scalars["appear_at"] < 0.0:
         raise _fail(src, f"{where} appear_at", f"must be >= 0, got {scalars['appear_at']}")
@@ -240,7 +240,7 @@ def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
                 raise _fail(src, f"{where} ssv.{key}", "unknown key (known: parts)")
         parts = table.get("parts")
         if not isinstance(parts, list) or not parts:
-            raise _fail(src, f"{where} ssv.parts", f"must be a non-empty list of {{type, points, radius}}, got {parts!r}")
+            raise _fail(src, f"{where} ssv.parts", f"must be a non-empty list of {{type, points, radius}}, got {shown(parts)}")
         try:
             ssv = tuple(parse_ssv(p, src, f"{where} ssv.parts[{j}]") for j, p in enumerate(parts))
         except SSVModelError as exc:
@@ -260,13 +260,13 @@ def parse_scenario(raw: Mapping[str, Any], src: str = "<memory>") -> Scenario:
             raise _fail(src, key, f"unknown key (known: {', '.join(sorted(TOP_KEYS))})")
     name = raw.get("name")
     if not isinstance(name, str) or not name.strip():
-        raise _fail(src, "name", f"must be a non-empty string, got {name!r}")
+        raise _fail(src, "name", f"must be a non-empty string, got {shown(name)}")
     description = raw.get("description", "")
     if not isinstance(description, str):
-        raise _fail(src, "description", f"must be a string, got {description!r}")
+        raise _fail(src, "description", f"must be a string, got {shown(description)}")
     duration = raw.get("duration")
     if duration is not None and (not _number(duration) or not math.isfinite(duration) or duration <= 0.0):
-        raise _fail(src, "duration", f"must be a finite number > 0 (s), got {duration!r}")
+        raise _fail(src, "duration", f"must be a finite number > 0 (s), got {shown(duration)}")
     walk = _parse_walk(raw.get("walk"), src)
     raw_objects = raw.get("object", [])
     if not isinstance(raw_objects, list):
@@ -317,9 +317,20 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
         raise ScenarioError(f"{path}: no such scenario file") from None
     except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"{path}: cannot read the scenario file: {exc}") from None
+    scenario = loads_scenario(text, path.name)
+    return replace(scenario, source=str(path))
+
+
+def loads_scenario(text: str, src: str = "<text>") -> Scenario:
+    """Load and validate a scenario from its TOML text; errors name ``src`` (a file name) and the key.
+
+    The one path from text to Scenario: ``load_scenario`` reads a file through it, and the
+    fuzzer (``lola fuzz --channel scenario``) feeds it what a person might have typed.
+    """
+    if not isinstance(text, str):
+        raise ScenarioError(f"{src}: a scenario is TOML text, got {type(text).__name__}")
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path.name}: not valid TOML: {exc}") from None
-    scenario = parse_scenario(raw, path.name)
-    return replace(scenario, source=str(path))
+        raise ScenarioError(f"{src}: not valid TOML: {exc}") from None
+    return parse_scenario(raw, src)

@@ -12,6 +12,7 @@ Errors name the file, the segment and the field, e.g.
 from __future__ import annotations
 
 import math
+import reprlib
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -97,6 +98,25 @@ def _fail(path: str, where: str, msg: str) -> SSVModelError:
     return SSVModelError(f"{path}: {where}: {msg}")
 
 
+_SHOWN = reprlib.Repr()
+_SHOWN.maxstring = _SHOWN.maxother = 80
+_SHOWN.maxlist = _SHOWN.maxtuple = 8
+_SHOWN.maxdict = 6
+_SHOWN.maxlevel = 3
+
+
+def shown(value: object) -> str:
+    """``value`` for an error message, at most about 100 characters.
+
+    Why not ``repr``: a file may hold a list of 100,000 points or a 64 KiB string, and the repr of
+    that in the message costs more than the check (and floods the log that shows it).
+    """
+    try:
+        return _SHOWN.repr(value)
+    except ValueError:  # an integer of more than 4,300 digits has no decimal repr
+        return f"<{type(value).__name__} too large to show>"
+
+
 def _finite_number(x: object) -> bool:
     """A number (not a bool) that is finite as a float.
 
@@ -113,33 +133,33 @@ def _finite_number(x: object) -> bool:
 
 def _finite_vec3_list(value: object, n: int, path: str, where: str) -> np.ndarray:
     if not isinstance(value, list) or len(value) != n:
-        raise _fail(path, where, f"must be a list of {n} points [x, y, z], got {value!r}")
+        raise _fail(path, where, f"must be a list of {n} points [x, y, z], got {shown(value)}")
     for i, p in enumerate(value):
         if not isinstance(p, list) or len(p) != 3 or not all(_finite_number(c) for c in p):
-            raise _fail(path, f"{where}[{i}]", f"must be 3 finite numbers, got {p!r}")
+            raise _fail(path, f"{where}[{i}]", f"must be 3 finite numbers, got {shown(p)}")
         if any(abs(c) > MAX_COORD for c in p):
-            raise _fail(path, f"{where}[{i}]", f"coordinates must be within +-{MAX_COORD:g} m, got {p!r}")
+            raise _fail(path, f"{where}[{i}]", f"coordinates must be within +-{MAX_COORD:g} m, got {shown(p)}")
     return np.array(value, dtype=float)
 
 
 def parse_ssv(raw: object, path: str, where: str) -> SSV:
     """One SSV from its table form {type, points, radius}; errors name ``path`` and ``where``."""
     if not isinstance(raw, dict):
-        raise _fail(path, where, f"must be a table {{type, points, radius}}, got {raw!r}")
+        raise _fail(path, where, f"must be a table {{type, points, radius}}, got {shown(raw)}")
     unknown = set(raw) - {"type", "points", "radius"}
     if unknown:
         raise _fail(path, f"{where}.{sorted(unknown)[0]}", "unknown key")
     kind = raw.get("type")
     if not isinstance(kind, str) or kind not in CORE_POINTS:  # a TOML array or table is unhashable
-        raise _fail(path, f"{where}.type", f"must be one of {sorted(CORE_POINTS)}, got {kind!r}")
+        raise _fail(path, f"{where}.type", f"must be one of {sorted(CORE_POINTS)}, got {shown(kind)}")
     if "points" not in raw:
         raise _fail(path, f"{where}.points", "missing")
     pts = _finite_vec3_list(raw["points"], CORE_POINTS[kind], path, f"{where}.points")
     r = raw.get("radius")
     if not _finite_number(r) or r <= 0.0:
-        raise _fail(path, f"{where}.radius", f"must be a finite number > 0, got {r!r}")
+        raise _fail(path, f"{where}.radius", f"must be a finite number > 0, got {shown(r)}")
     if r > MAX_RADIUS:
-        raise _fail(path, f"{where}.radius", f"must be <= {MAX_RADIUS:g} m, got {r!r}")
+        raise _fail(path, f"{where}.radius", f"must be <= {MAX_RADIUS:g} m, got {shown(r)}")
     if kind == "line" and np.linalg.norm(pts[1] - pts[0]) < 1e-9:
         raise _fail(path, f"{where}.points", "a line needs two distinct points (use a point SSV)")
     if kind == "triangle" and np.linalg.norm(np.cross(pts[1] - pts[0], pts[2] - pts[0])) < 1e-12:
@@ -170,7 +190,7 @@ def load_ssv_model(
     if unknown:
         raise _fail(name, sorted(unknown)[0], "unknown key")
     if raw.get("schema") != SCHEMA:
-        raise _fail(name, "schema", f"must be {SCHEMA!r}, got {raw.get('schema')!r}")
+        raise _fail(name, "schema", f"must be {SCHEMA!r}, got {shown(raw.get('schema'))}")
 
     segments: dict[str, Segment] = {}
     raw_segments = raw.get("segment")
@@ -181,7 +201,7 @@ def load_ssv_model(
             raise _fail(name, f"segment[{i}]", "must be a table")
         seg_name = seg.get("name")
         if not isinstance(seg_name, str) or not seg_name:
-            raise _fail(name, f"segment[{i}].name", f"must be a non-empty string, got {seg_name!r}")
+            raise _fail(name, f"segment[{i}].name", f"must be a non-empty string, got {shown(seg_name)}")
         where = f"segment {seg_name!r}"
         unknown = set(seg) - {"name", "ssv"}
         if unknown:
@@ -204,7 +224,7 @@ def load_ssv_model(
     for i, pair in enumerate(raw_pairs):
         where = f"self_pairs[{i}]"
         if not isinstance(pair, list) or len(pair) != 2 or not all(isinstance(p, str) for p in pair):
-            raise _fail(name, where, f"must be [segment, segment], got {pair!r}")
+            raise _fail(name, where, f"must be [segment, segment], got {shown(pair)}")
         a, b = pair
         for s in (a, b):
             if s not in segments:
