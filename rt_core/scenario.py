@@ -202,7 +202,7 @@ def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
         if key not in raw:
             raise _fail(src, f"{where} {key}", "missing")
     shape = raw["shape"]
-    if shape not in SIZE_LEN:
+    if not isinstance(shape, str) or shape not in SIZE_LEN:  # a TOML array or table is unhashable
         raise _fail(src, f"{where} shape", f"must be one of {', '.join(SIZE_LEN)}, got {shown(shape)}")
     n = SIZE_LEN[shape]
     if isinstance(raw["size"], list) and len(raw["size"]) != n:
