@@ -87,7 +87,7 @@ class WalkSpec:
 #: [walk] key -> (required, check(value) -> error text or None)
 def _real(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False):
     def check(v: object) -> str | None:
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        if not _finite(v):
             return f"must be a finite number, got {shown(v)}"
         if v < lo or (lo_open and v == lo) or v > hi or (hi_open and v == hi):
             lb = "(" if lo_open else "["
@@ -157,13 +157,27 @@ def _number(v: object) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
+def _finite(v: object) -> bool:
+    """A number (not a bool) that is finite as a float.
+
+    TOML integers have no size limit and ``math.isfinite(10**400)`` raises OverflowError: an
+    integer beyond the float range counts as not finite.
+    """
+    if not _number(v):
+        return False
+    try:
+        return math.isfinite(v)  # type: ignore[arg-type]
+    except OverflowError:
+        return False
+
+
 def _vec(value: object, n: int, src: str, where: str) -> list[float]:
     if not isinstance(value, list):
         raise _fail(src, where, f"must be a list of {n} numbers, got {shown(value)}")
     if len(value) != n:
         raise _fail(src, where, f"must have {n} entries, got {len(value)}")
     for i, c in enumerate(value):
-        if not _number(c) or not math.isfinite(c):
+        if not _finite(c):
             raise _fail(src, f"{where}[{i}]", f"must be a finite number, got {shown(c)}")
     return [float(c) for c in value]
 
@@ -221,7 +235,7 @@ def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
             scalars[key] = default
             continue
         v = raw[key]
-        if not _number(v) or not math.isfinite(v):
+        if not _finite(v):
             raise _fail(src, f"{where} {key}", f"must be a finite number, got {shown(v)}")
         scalars[key] = float(v)
     if scalars["appear_at"] < 0.0:
@@ -265,7 +279,7 @@ def parse_scenario(raw: Mapping[str, Any], src: str = "<memory>") -> Scenario:
     if not isinstance(description, str):
         raise _fail(src, "description", f"must be a string, got {shown(description)}")
     duration = raw.get("duration")
-    if duration is not None and (not _number(duration) or not math.isfinite(duration) or duration <= 0.0):
+    if duration is not None and (not _finite(duration) or duration <= 0.0):
         raise _fail(src, "duration", f"must be a finite number > 0 (s), got {shown(duration)}")
     walk = _parse_walk(raw.get("walk"), src)
     raw_objects = raw.get("object", [])
