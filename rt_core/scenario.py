@@ -45,6 +45,9 @@ from rt_core.ssv_model import SSVModelError, parse_ssv, shown
 
 BUILTIN_DIR = Path(__file__).resolve().parent / "scenarios"
 
+#: characters of a scenario file: 10,000 objects of ~200 characters each, with room to spare
+MAX_TEXT = 16 * 1024 * 1024
+
 TOP_KEYS = {"name", "description", "duration", "walk", "object"}
 OBJECT_KEYS = {"id", "shape", "size", "position", "yaw", "appear_at", "vanish_at", "velocity", "ssv"}
 
@@ -343,8 +346,14 @@ def loads_scenario(text: str, src: str = "<text>") -> Scenario:
     """
     if not isinstance(text, str):
         raise ScenarioError(f"{src}: a scenario is TOML text, got {type(text).__name__}")
+    if len(text) > MAX_TEXT:
+        raise ScenarioError(f"{src}: {len(text)} characters; a scenario file has at most {MAX_TEXT}")
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{src}: not valid TOML: {exc}") from None
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise ScenarioError(f"{src}: not valid TOML: arrays or tables nested too deeply") from None
+    except ValueError as exc:  # int(): an integer of more than 4,300 digits (sys.get_int_max_str_digits)
+        raise ScenarioError(f"{src}: not valid TOML: {shown(str(exc))}") from None
     return parse_scenario(raw, src)
