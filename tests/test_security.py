@@ -278,8 +278,11 @@ class _Net:
             s.close()
 
 
-def _exchange(cert_dir: Path, router_conf_for) -> dict[str, object]:
+def _exchange(cert_dir: Path, router_conf_for, *, wait_for_forbidden: bool = False) -> dict[str, object]:
     """Allowed and forbidden puts and queries through one router; returns what arrived where.
+
+    Collecting ends ``QUIET_S`` after every allowed message (and with ``wait_for_forbidden``, the
+    control run without access control, every forbidden one too) has reached the recorder.
 
     Publishers: perception (obstacles, world), controller (command), simhost (state), planner
     (its plan step, and forbidden obstacles, command, state: a group certificate used for what
@@ -312,7 +315,7 @@ def _exchange(cert_dir: Path, router_conf_for) -> dict[str, object]:
         # ready when every group publisher knows of the recorder's subscriber (the rogue may never)
         group_pubs = [pubs[p][0] for s, _, p in allowed + forbidden if s is not rog]
         assert _wait(lambda: all(p.matching_status.matching for p in group_pubs)), "routes never formed"
-        # the forbidden first: if the router let them through they would arrive before the allowed
+        # the forbidden first: they have at least as long as the allowed ones, plus QUIET_S, to arrive
         for _, _, payload in forbidden:
             pubs[payload][0].put(payload)
         rog.put("lola/env/*", b"rogue-wildcard-obstacles")
@@ -322,13 +325,16 @@ def _exchange(cert_dir: Path, router_conf_for) -> dict[str, object]:
 
         got: list[tuple[str, bytes]] = []
         want = {(key, payload) for (_, key, payload) in allowed}
+        if wait_for_forbidden:
+            want |= {(key, payload) for (_, key, payload) in forbidden}
+            want |= {("lola/env/*", b"rogue-wildcard-obstacles"), ("lola/**", b"rogue-wildcard-all")}
 
         def drain() -> bool:
             while (s := seen.try_recv()) is not None:
                 got.append((str(s.key_expr), s.payload.to_bytes()))
             return want <= set(got)
 
-        assert _wait(drain), f"allowed messages missing: {want - set(got)}"
+        assert _wait(drain), f"messages missing: {want - set(got)}"
         time.sleep(QUIET_S)
         drain()
         rogue_got = []  # what reached the rogue from others (a session's own puts reach it locally)
@@ -337,13 +343,15 @@ def _exchange(cert_dir: Path, router_conf_for) -> dict[str, object]:
                 rogue_got.append(s.payload.to_bytes())
 
         def ask(session: zenoh.Session) -> list[bytes]:
+            # a refused query ends at once (the router answers it with no reply), so a long
+            # timeout costs nothing and keeps a slow machine from losing a reply
             replies = session.get(zc.OBSTACLE_SERVICE_KEY, target=zenoh.QueryTarget.ALL,
-                                   consolidation=zenoh.ConsolidationMode.NONE, timeout=1.5)
+                                  consolidation=zenoh.ConsolidationMode.NONE, timeout=WAIT_S)
             return sorted(r.ok.payload.to_bytes() for r in replies if r.ok is not None)
 
         # the perception host's own tool (lola obstacle) asks with the perception certificate
         asker = net.client(cert_dir, "perception")
-        assert _wait(lambda: ask(asker) != [], 5.0), "the obstacle service never answered"
+        assert _wait(lambda: b"perception" in ask(asker)), "the obstacle service never answered"
         result = {
             "recorder": got,
             "rogue_subscriber": rogue_got,
@@ -377,7 +385,7 @@ def test_access_control_lets_each_role_publish_only_its_own_keys(cert_dir: Path)
 def test_without_access_control_the_same_exchange_lets_everything_through(cert_dir: Path) -> None:
     """The control experiment: the forbidden messages are really sent and would arrive."""
     tls = zc.TlsFiles.for_role(cert_dir, "router")
-    r = _exchange(cert_dir, lambda listen: zc.router_config(listen, tls=tls))
+    r = _exchange(cert_dir, lambda listen: zc.router_config(listen, tls=tls), wait_for_forbidden=True)
     payloads = {p for _, p in r["recorder"]}
     assert {b"planner-obstacles", b"planner-command", b"planner-state", b"rogue-obstacles", b"rogue-world",
             b"rogue-command", b"rogue-wildcard-obstacles", b"rogue-wildcard-all"} <= payloads
