@@ -2,11 +2,11 @@
 
 The format is a public contract (architecture.md, "Scenario file"):
 
-    name = "exp1"                  # required
+    name = "exp1"                  # required, at most 256 characters
     description = "..."            # optional
-    duration = 12.0                # optional run length (s); otherwise the launcher decides
+    duration = 12.0                # optional run length (s, <= 1e6); otherwise the launcher decides
     [walk]
-    steps = 8                      # required, integer >= 0
+    steps = 8                      # required, integer 0..10000
     step_length = 0.30             # required, m (negative walks backwards), |.| <= 1
     step_time = 1.0                # required, s, > 0
     step_width = 0.22              # optional, m, lateral distance of the feet, > 0
@@ -27,7 +27,9 @@ The format is a public contract (architecture.md, "Scenario file"):
     [object.ssv]                   # optional hand-made SSVs, world frame at appear_at
     parts = [{ type = "line", points = [[...], [...]], radius = 0.10 }]
 
-Unknown keys and impossible values raise a ScenarioError that names the file and the key, e.g.
+Sizes, positions, speeds, yaws, times, ids and counts are bounded by what the group's channels
+carry (``MAX_*`` below: e.g. sizes <= 100 m, |position| <= 1e4 m, at most 10,000 objects), so
+that a scenario that loads can also be published. Unknown keys and impossible values raise a ScenarioError that names the file and the key, e.g.
 ``exp1.toml: object 'box' size[2]: must be > 0, got -0.1``. Built-in scenarios (``flat``,
 ``exp1``, ``exp2``) ship in ``rt_core/scenarios/``.
 """
@@ -41,12 +43,28 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from perception_stub.objects import SIZE_LEN, SIZE_NAMES, ObjectError, RealObject
+from rt_core import messages as msgs
 from rt_core.ssv_model import SSVModelError, parse_ssv, shown
 
 BUILTIN_DIR = Path(__file__).resolve().parent / "scenarios"
 
 #: characters of a scenario file: 10,000 objects of ~200 characters each, with room to spare
 MAX_TEXT = 16 * 1024 * 1024
+
+#: bounds of a scenario's values: what the group's channels carry (rt_core/messages.py), so that
+#: a scenario that loads can also be announced (lola.run_info, lola.start), walked (lola.walk_cmd)
+#: and published (lola.world_objects); beyond them the launcher or perception would fail later
+MAX_NAME_LEN = 256  #: characters of the name (run_info.scenario)
+MAX_DURATION = 1.0e6  #: s, run length (start.duration)
+MAX_STEPS = 10_000  #: steps of the walk (walk_cmd.steps)
+MAX_ID_LEN = msgs.MAX_ID_LEN  #: characters of an object id
+MAX_OBJECTS = msgs.MAX_OBJECTS  #: objects of one scenario (one world_objects snapshot)
+MAX_PARTS = msgs.MAX_PARTS  #: hand-made SSV parts of one object
+MAX_SIZE = 100.0  #: m, a size entry (world_object.size)
+MAX_POSITION = msgs.MAX_COORD  #: m, |coordinate| of a position
+MAX_SPEED = 100.0  #: m/s, |velocity component|
+MAX_YAW = 100.0  #: rad, |yaw|
+MAX_TIME = 1.0e10  #: s, appear_at and vanish_at (the obstacle service's listed items)
 
 TOP_KEYS = {"name", "description", "duration", "walk", "object"}
 OBJECT_KEYS = {"id", "shape", "size", "position", "yaw", "appear_at", "vanish_at", "velocity", "ssv"}
@@ -106,6 +124,8 @@ def _steps(v: object) -> str | None:
         return f"must be an integer, got {shown(v)}"
     if v < 0:
         return f"must be >= 0, got {v}"
+    if v > MAX_STEPS:
+        return f"must be <= {MAX_STEPS}, got {shown(v)}"
     return None
 
 
@@ -174,7 +194,8 @@ def _finite(v: object) -> bool:
         return False
 
 
-def _vec(value: object, n: int, src: str, where: str) -> list[float]:
+def _vec(value: object, n: int, src: str, where: str, bound: float) -> list[float]:
+    """``n`` finite numbers of magnitude at most ``bound``."""
     if not isinstance(value, list):
         raise _fail(src, where, f"must be a list of {n} numbers, got {shown(value)}")
     if len(value) != n:
@@ -182,6 +203,8 @@ def _vec(value: object, n: int, src: str, where: str) -> list[float]:
     for i, c in enumerate(value):
         if not _finite(c):
             raise _fail(src, f"{where}[{i}]", f"must be a finite number, got {shown(c)}")
+        if abs(c) > bound:  # type: ignore[arg-type]
+            raise _fail(src, f"{where}[{i}]", f"must be within +-{bound:g}, got {shown(c)}")
     return [float(c) for c in value]
 
 
@@ -211,6 +234,8 @@ def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
     oid = raw.get("id")
     if not isinstance(oid, str) or not oid:
         raise _fail(src, f"object[{index}].id", f"must be a non-empty string, got {shown(oid)}")
+    if len(oid) > MAX_ID_LEN:
+        raise _fail(src, f"object[{index}].id", f"at most {MAX_ID_LEN} characters, got {len(oid)}")
     where = f"object {oid!r}"
     for key in raw:
         if key not in OBJECT_KEYS:
@@ -226,12 +251,12 @@ def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
         raise _fail(
             src, f"{where} size", f"a {shape} needs {n} entries ({', '.join(SIZE_NAMES[shape])}), got {len(raw['size'])}"
         )
-    size = _vec(raw["size"], n, src, f"{where} size")
+    size = _vec(raw["size"], n, src, f"{where} size", MAX_SIZE)
     for i, s in enumerate(size):
         if s <= 0.0:
             raise _fail(src, f"{where} size[{i}]", f"must be > 0, got {shown(s)}")
-    position = _vec(raw["position"], 3, src, f"{where} position")
-    velocity = _vec(raw["velocity"], 3, src, f"{where} velocity") if "velocity" in raw else [0.0, 0.0, 0.0]
+    position = _vec(raw["position"], 3, src, f"{where} position", MAX_POSITION)
+    velocity = _vec(raw["velocity"], 3, src, f"{where} velocity", MAX_SPEED) if "velocity" in raw else [0.0, 0.0, 0.0]
     scalars: dict[str, float] = {}
     for key, default in (("yaw", 0.0), ("appear_at", 0.0), ("vanish_at", math.inf)):
         if key not in raw:
@@ -240,6 +265,9 @@ def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
         v = raw[key]
         if not _finite(v):
             raise _fail(src, f"{where} {key}", f"must be a finite number, got {shown(v)}")
+        bound = MAX_YAW if key == "yaw" else MAX_TIME
+        if abs(v) > bound:
+            raise _fail(src, f"{where} {key}", f"must be within +-{bound:g}, got {shown(v)}")
         scalars[key] = float(v)
     if scalars["appear_at"] < 0.0:
         raise _fail(src, f"{where} appear_at", f"must be >= 0, got {scalars['appear_at']}")
@@ -258,6 +286,8 @@ def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
         parts = table.get("parts")
         if not isinstance(parts, list) or not parts:
             raise _fail(src, f"{where} ssv.parts", f"must be a non-empty list of {{type, points, radius}}, got {shown(parts)}")
+        if len(parts) > MAX_PARTS:
+            raise _fail(src, f"{where} ssv.parts", f"at most {MAX_PARTS} parts, got {len(parts)}")
         try:
             ssv = tuple(parse_ssv(p, src, f"{where} ssv.parts[{j}]") for j, p in enumerate(parts))
         except SSVModelError as exc:
@@ -278,16 +308,20 @@ def parse_scenario(raw: Mapping[str, Any], src: str = "<memory>") -> Scenario:
     name = raw.get("name")
     if not isinstance(name, str) or not name.strip():
         raise _fail(src, "name", f"must be a non-empty string, got {shown(name)}")
+    if len(name) > MAX_NAME_LEN:
+        raise _fail(src, "name", f"at most {MAX_NAME_LEN} characters, got {len(name)}")
     description = raw.get("description", "")
     if not isinstance(description, str):
         raise _fail(src, "description", f"must be a string, got {shown(description)}")
     duration = raw.get("duration")
-    if duration is not None and (not _finite(duration) or duration <= 0.0):
-        raise _fail(src, "duration", f"must be a finite number > 0 (s), got {shown(duration)}")
+    if duration is not None and (not _finite(duration) or not 0.0 < duration <= MAX_DURATION):
+        raise _fail(src, "duration", f"must be a finite number > 0 and <= {MAX_DURATION:g} (s), got {shown(duration)}")
     walk = _parse_walk(raw.get("walk"), src)
     raw_objects = raw.get("object", [])
     if not isinstance(raw_objects, list):
         raise _fail(src, "object", "must be an array of tables ([[object]])")
+    if len(raw_objects) > MAX_OBJECTS:
+        raise _fail(src, "object", f"at most {MAX_OBJECTS} objects, got {len(raw_objects)}")
     objects: list[RealObject] = []
     seen: set[str] = set()
     for i, ro in enumerate(raw_objects):
