@@ -197,7 +197,7 @@ def validate_request(value: Any) -> Request:
         op = value.get("op")
         if op is None:
             raise MessageError("missing_field", f"op: required, one of {list(OPS)}")
-        if op not in _OP_STRUCTS:
+        if not isinstance(op, str) or op not in _OP_STRUCTS:  # a list or map op is unhashable
             raise MessageError("bad_value", f"op: must be one of {list(OPS)}, got {op!r:.64}")
         body = _OP_STRUCTS[op].check(value, "")
         if op == "add_object":
