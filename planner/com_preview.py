@@ -36,19 +36,34 @@ equilibria are the states (c, 0, 0), and the optimal one makes the cost vanish, 
 
 The resulting CoM is piecewise cubic in time (the jerk is constant over each period), which
 ``CoMTrajectory`` stores as the knot states and evaluates exactly.
+
+Running the law (``run_preview``). With the feed-forward ff_k = sum_j f_j p_ref,{k+j} (one
+correlation of the reference with f) the closed loop is the linear recursion
+
+    X_{k+1} = A_c X_k + B ff_k,   A_c = A - B K,   u_k = ff_k - K X_k,
+
+so M periods at a time follow from one matrix product (``PreviewGains.block``):
+
+    X_{k0+i} = A_c^i X_{k0} + sum_{j<i} A_c^{i-1-j} B ff_{k0+j},   i = 1..M.
+
+This is the recursion period by period, regrouped (agreement ~1e-14 m; the poles of A_c lie
+inside the unit circle, so the regrouping's rounding does not grow), at a fraction of the cost of
+a Python loop over the periods.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 
 from planner.quintic import HERMITE_BASIS, hermite_coefficients
 
 G = 9.81
+#: periods of the closed-loop recursion propagated by one matrix product in ``run_preview``
+PREVIEW_BLOCK = 64
 
 
 def cart_table_matrices(dt: float, z_c: float, g: float = G) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -113,6 +128,28 @@ class PreviewGains:
         A, B, _ = cart_table_matrices(self.dt, self.z_c, self.g)
         return A - B @ self.K[None, :]
 
+    @cached_property
+    def block(self) -> np.ndarray:
+        """(3 M, 3 + M) matrix, M = PREVIEW_BLOCK: [X_{k0+1}; ...; X_{k0+M}] = block @ [X_{k0}; ff_{k0..k0+M-1}]
+        (module docstring). Rows 3(i-1)..3i-1 are [A_c^i, A_c^{i-1} B, ..., A_c B, B, 0, ...]; the
+        first 3 m rows and 3 + m columns alone propagate a shorter block of m periods."""
+        M = PREVIEW_BLOCK
+        Ac = self.closed_loop()
+        _, B, _ = cart_table_matrices(self.dt, self.z_c, self.g)
+        out = np.zeros((M, 3, 3 + M))
+        power = np.eye(3)
+        impulse = [B.ravel()]  # A_c^m B, m = 0..M-1
+        for m in range(1, M):
+            impulse.append(Ac @ impulse[-1])
+        for i in range(1, M + 1):
+            power = Ac @ power
+            out[i - 1, :, :3] = power
+            for j in range(i):
+                out[i - 1, :, 3 + j] = impulse[i - 1 - j]
+        out = out.reshape(3 * M, 3 + M)
+        out.setflags(write=False)
+        return out
+
 
 @lru_cache(maxsize=8)
 def preview_gains(
@@ -145,7 +182,9 @@ def preview_gains(
     K.setflags(write=False)
     f.setflags(write=False)
     P.setflags(write=False)
-    return PreviewGains(dt, z_c, g, q, r, K, f, P)
+    gains = PreviewGains(dt, z_c, g, q, r, K, f, P)
+    gains.block  # built here, once, not in the first plan
+    return gains
 
 
 def run_preview(gains: PreviewGains, state0: tuple[float, float, float], ref: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -158,22 +197,38 @@ def run_preview(gains: PreviewGains, state0: tuple[float, float, float], ref: np
     ref = np.asarray(ref, dtype=float)
     if ref.shape != (n + N,):
         raise ValueError(f"run_preview: ref must hold n + N = {n + N} samples, got {ref.shape}")
-    ff = np.correlate(ref[1:], gains.f, mode="valid").tolist()  # ff_k = sum_j f_j ref_{k+j}
-    k0, k1, k2 = (float(v) for v in gains.K)
-    dt = gains.dt
-    d2, d3 = dt * dt / 2.0, dt**3 / 6.0
-    x, v, a = (float(s) for s in state0)
-    out = np.empty((n + 1, 3))
-    jerk = np.empty(n)
-    rows = [(x, v, a)]
-    uu = []
-    for k in range(n):
-        u = ff[k] - (k0 * x + k1 * v + k2 * a)
-        x, v, a = x + dt * v + d2 * a + d3 * u, v + dt * a + d2 * u, a + dt * u
-        rows.append((x, v, a))
-        uu.append(u)
-    out[:] = rows
-    jerk[:] = uu
+    X, jerk = run_preview_axes(gains, [state0], ref[:, None], n)
+    return X[:, :, 0], jerk[:, 0]
+
+
+def run_preview_axes(gains: PreviewGains, states0, ref: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``run_preview`` for several axes at once: ``states0`` one (x, x', x'') per axis, ``ref``
+    (n + N, axes). Returns the knot states (n+1, 3, axes) and the jerks (n, axes).
+
+    ff_k = sum_j f_j ref_{k+j} (j = 1..N), then the closed loop block by block (module docstring).
+    """
+    N = gains.horizon_samples
+    ref = np.asarray(ref, dtype=float)
+    X0 = np.array(states0, dtype=float).T  # (3, axes)
+    if ref.ndim != 2 or ref.shape[0] != n + N or X0.shape != (3, ref.shape[1]):
+        raise ValueError(f"run_preview: ref must be (n + N = {n + N}, axes) with one 3-state per axis, got "
+                         f"{ref.shape} and {X0.T.shape}")
+    m = ref.shape[1]
+    ff = np.empty((n, m))
+    for a in range(m):
+        ff[:, a] = np.correlate(ref[1:, a], gains.f, mode="valid")
+    M, W = PREVIEW_BLOCK, gains.block
+    out = np.empty((n + 1, 3, m))
+    out[0] = X0
+    v = np.empty((3 + M, m))
+    k = 0
+    while k < n:
+        b = min(M, n - k)
+        v[:3] = out[k]
+        v[3:3 + b] = ff[k:k + b]
+        out[k + 1:k + 1 + b] = (W[:3 * b, :3 + b] @ v[:3 + b]).reshape(b, 3, m)
+        k += b
+    jerk = ff - gains.K @ out[:-1]
     return out, jerk
 
 
@@ -184,9 +239,15 @@ class CoMTrajectory:
     which reproduces the preview controller's piecewise-cubic CoM exactly and stays C2 for any
     consistent knot data (e.g. after a correction). Before t0 / after the end the end states are held;
     within 1e-9 dt of the end the stored end state is returned, so that consecutive plans join exactly.
+
+    ``lazy``: build the per-interval coefficients at the first ``eval`` rather than here. The
+    planner never evaluates the plans it sends (the message carries the knots), and building and
+    freeing the 2 x 500 coefficient rows of a step costs about 0.25 ms of its plan time; a decoded
+    plan (``StepPlan.from_msg``, in the controller's worker thread) builds them at once, so the
+    controller's loop never does.
     """
 
-    def __init__(self, t0: float, dt: float, x: np.ndarray, y: np.ndarray, z: float) -> None:
+    def __init__(self, t0: float, dt: float, x: np.ndarray, y: np.ndarray, z: float, lazy: bool = False) -> None:
         x = np.asarray(x, dtype=float)
         y = np.asarray(y, dtype=float)
         if x.ndim != 2 or x.shape[1] != 3 or x.shape[0] < 2 or y.shape != x.shape:
@@ -199,8 +260,10 @@ class CoMTrajectory:
         self.t0, self.dt, self.z = float(t0), float(dt), float(z)
         self.n = x.shape[0] - 1
         self.x, self.y = x, y
-        self._cx = _hermite_rows(x, dt)
-        self._cy = _hermite_rows(y, dt)
+        self._cx: list[list[float]] | None = None
+        self._cy: list[list[float]] | None = None
+        if not lazy:
+            self._coefficients()
         self._x_end, self._y_end = tuple(x[-1].tolist()), tuple(y[-1].tolist())
         self._x_start, self._y_start = tuple(x[0].tolist()), tuple(y[0].tolist())
 
@@ -211,6 +274,11 @@ class CoMTrajectory:
     def times(self) -> np.ndarray:
         return self.t0 + self.dt * np.arange(self.n + 1)
 
+    def _coefficients(self) -> tuple[list[list[float]], list[list[float]]]:
+        if self._cx is None or self._cy is None:
+            self._cx, self._cy = _hermite_rows(self.x, self.dt), _hermite_rows(self.y, self.dt)
+        return self._cx, self._cy
+
     def eval(self, t: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """((x, x', x''), (y, y', y'')) at time t."""
         u = (t - self.t0) / self.dt
@@ -220,20 +288,23 @@ class CoMTrajectory:
             return self._x_end, self._y_end
         k = int(u)
         s = u - k
-        return _horner(self._cx[k], s, self.dt), _horner(self._cy[k], s, self.dt)
+        cx, cy = (self._cx, self._cy) if self._cy is not None else self._coefficients()
+        return _horner(cx[k], s, self.dt), _horner(cy[k], s, self.dt)
 
     def end_state(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         return self._x_end, self._y_end
 
 
-def _hermite_rows(states: np.ndarray, h: float) -> list[tuple[float, ...]]:
-    """Per-interval quintic coefficients in s from the knot states (vectorized Hermite basis)."""
+def _hermite_rows(states: np.ndarray, h: float) -> list[list[float]]:
+    """Per-interval quintic coefficients in s from the knot states (vectorized Hermite basis).
+
+    Plain lists of floats: ``eval`` unpacks one row per call, cheaper from a list than from numpy."""
     ends = np.hstack([states[:-1], states[1:]])  # (n, 6): y0 v0 a0 y1 v1 a1
     scale = np.array([1.0, h, h * h, 1.0, h, h * h])
-    return [tuple(r) for r in ((ends * scale) @ HERMITE_BASIS.T).tolist()]
+    return ((ends * scale) @ HERMITE_BASIS.T).tolist()
 
 
-def _horner(c: tuple[float, ...], s: float, h: float) -> tuple[float, float, float]:
+def _horner(c: list[float], s: float, h: float) -> tuple[float, float, float]:
     c0, c1, c2, c3, c4, c5 = c
     p = c0 + s * (c1 + s * (c2 + s * (c3 + s * (c4 + s * c5))))
     dp = c1 + s * (2.0 * c2 + s * (3.0 * c3 + s * (4.0 * c4 + s * 5.0 * c5)))
@@ -295,11 +366,30 @@ def three_mass_offset(
     and likewise in y. So a stationary-foot robot behaves like a cart-table of height z_b (the
     legs' mass is low, the body's high), and a swinging foot adds delta.
     """
+    fp, fa = np.asarray(feet_pos, dtype=float), np.asarray(feet_acc, dtype=float)
+    return three_mass_offset_rows(m_total, m_foot, com_xy, z_c, fp.transpose(1, 2, 0), fa.transpose(1, 2, 0), g)
+
+
+def three_mass_offset_rows(
+    m_total: float,
+    m_foot: float,
+    com_xy: np.ndarray,
+    z_c: float,
+    feet_pos: np.ndarray,
+    feet_acc: np.ndarray,
+    g: float = G,
+) -> np.ndarray:
+    """``three_mass_offset`` with the feet as (2 feet, 3 coordinates, K) arrays: the same formula,
+    term by term in the same order (so bit for bit the same numbers), on whole rows."""
     m_b = m_total - 2.0 * m_foot
-    fp, fa = np.asarray(feet_pos), np.asarray(feet_acc)
-    body_xy = (m_total * np.asarray(com_xy) - m_foot * fp[:, :, :2].sum(axis=1)) / m_b
-    body_z = (m_total * z_c - m_foot * fp[:, :, 2].sum(axis=1)) / m_b
-    rel_xy = fp[:, :, :2] - body_xy[:, None, :]
-    rel_z = fp[:, :, 2] - body_z[:, None]
-    terms = rel_xy * fa[:, :, 2:3] - rel_z[:, :, None] * fa[:, :, :2]
-    return m_foot / (m_total * g) * terms.sum(axis=1)
+    com = np.asarray(com_xy, dtype=float)
+    (xr, yr, zr), (xl, yl, zl) = feet_pos
+    (axr, ayr, azr), (axl, ayl, azl) = feet_acc
+    bz = (m_total * z_c - m_foot * (zr + zl)) / m_b
+    rzr, rzl = zr - bz, zl - bz
+    k = m_foot / (m_total * g)
+    out = np.empty((com.shape[0], 2))
+    for a, (fr, fl, ar, al) in enumerate(((xr, xl, axr, axl), (yr, yl, ayr, ayl))):
+        b = (m_total * com[:, a] - m_foot * (fr + fl)) / m_b
+        out[:, a] = k * (((fr - b) * azr - rzr * ar) + ((fl - b) * azl - rzl * al))
+    return out

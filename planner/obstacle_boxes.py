@@ -135,16 +135,19 @@ class ObstacleSet:
     def __init__(self, obstacles: Mapping[str, Sequence[SSV]] | None = None) -> None:
         self.obstacles = check_obstacles({} if obstacles is None else obstacles)
         self.ids: tuple[str, ...] = tuple(sorted(self.obstacles))
-        pts, rad, owner = [], [], []
-        for k, oid in enumerate(self.ids):
+        pts: list[np.ndarray] = []
+        rad: list[float] = []
+        owner: list[int] = []
+        for k, oid in enumerate(self.ids):  # per point, as plain lists: one numpy call per array at the end
             for s in self.obstacles[oid]:
+                m = len(s.points)
                 pts.append(s.points)
-                rad.append(np.full(len(s.points), s.radius))
-                owner.append(np.full(len(s.points), k))
+                rad += [s.radius] * m
+                owner += [k] * m
         if pts:
             self._pts = np.concatenate(pts)
-            self._r = np.concatenate(rad)
-            owner_a = np.concatenate(owner)
+            self._r = np.array(rad, dtype=float)
+            owner_a = np.array(owner, dtype=int)
             self._starts = np.flatnonzero(np.r_[True, owner_a[1:] != owner_a[:-1]])
             self._owner = owner_a
         else:

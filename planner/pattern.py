@@ -30,10 +30,10 @@ from planner.com_preview import (
     CoMTrajectory,
     PreviewGains,
     preview_gains,
-    run_preview,
+    run_preview_axes,
     settle_correction,
     three_mass_body_height,
-    three_mass_offset,
+    three_mass_offset_rows,
 )
 from planner.step_plan import StepPlan
 from planner.step_sequence import Foothold, StepSequence, WalkCommand, plan_sequence
@@ -189,21 +189,23 @@ class WalkingPattern:
         ref = self.sequence.zmp_reference(ts)
         traj = None
         if step.swing is not None:
-            pts = swing if swing is not None else self.default_swing(index)
+            nominal = self.default_swing(index)
+            pts = swing if swing is not None else nominal
             if abs(pts.t_liftoff - step.t_liftoff) > 1e-9 or abs(pts.t_touchdown - step.t_touchdown) > 1e-9:
                 raise ValueError(f"plan_step: swing support points span [{pts.t_liftoff}, {pts.t_touchdown}], "
                                  f"step {index} swings over [{step.t_liftoff}, {step.t_touchdown}]")
-            traj = SwingTrajectory.from_points(pts)
+            # the nominal swing was usually built already, for the previous plan's ZMP preview
+            traj = self._default_trajectory(int(index)) if pts == nominal else SwingTrajectory.from_points(pts)
         elif swing is not None:
             raise ValueError(f"plan_step: step {index} is the standing phase and has no swing")
         if self.params.foot_mass > 0.0:
             ref = ref - self._three_mass_offset(ts, ref, int(index), traj)
-        xs, _ = run_preview(self.gains, state.x, ref[:, 0], n)
-        ys, _ = run_preview(self.gains, state.y, ref[:, 1], n)
+        X, _ = run_preview_axes(self.gains, (state.x, state.y), ref, n)
+        xs, ys = X[:, :, 0], X[:, :, 1]
         if step.kind == "stand":
             xs = settle_correction(xs, dt, step.zmp_to[0])
             ys = settle_correction(ys, dt, step.zmp_to[1])
-        com = CoMTrajectory(step.t_start, dt, xs, ys, self.params.z_c)
+        com = CoMTrajectory(step.t_start, dt, xs, ys, self.params.z_c, lazy=True)  # evaluated by the receiver
         plan = StepPlan(
             step.index, step.kind, step.stance, step.swing,
             step.t_start, step.t_liftoff, step.t_touchdown, step.t_end,
@@ -224,26 +226,30 @@ class WalkingPattern:
         """
         p = self.params
         K = ts.size
-        pos = np.zeros((K, 2, 3))
-        acc = np.zeros((K, 2, 3))
+        pos = np.zeros((2, 3, K))  # (foot r/l, coordinate x/y/z, sample)
+        acc = np.zeros((2, 3, K))
         steps = self.sequence.steps
-        idx = np.clip(np.searchsorted([s.t_start for s in steps], ts, side="right") - 1, index, len(steps) - 1)
-        for j in range(int(idx.min()), int(idx.max()) + 1):
-            sel = idx == j
-            if not sel.any():
+        # samples [first[j], first[j + 1]) fall in step j (ts ascending; before step ``index``: in it)
+        first = np.searchsorted(ts, [s.t_start for s in steps], side="left")
+        for j in range(index, len(steps)):
+            lo = 0 if j == index else int(first[j])
+            hi = K if j == len(steps) - 1 else int(first[j + 1])
+            if lo >= K:
+                break
+            if hi <= lo:
                 continue
             s = steps[j]
+            t = ts[lo:hi]
             for k, side in enumerate(("r", "l")):
                 if side == s.swing:
                     tr = traj if j == index else self._default_trajectory(int(j))
-                    full = np.stack([c.eval_many(ts[sel]) for c in tr.curves[:3]], axis=1)  # (k, 3 coords, 3)
-                    pos[sel, k] = full[:, :, 0]
-                    acc[sel, k] = full[:, :, 2]
+                    for c in range(3):
+                        pos[k, c, lo:hi], acc[k, c, lo:hi] = tr.curves[c].value_acc(t)
                 else:
                     f = s.feet_start[side] if s.swing is not None else s.feet_end[side]
-                    pos[sel, k] = (f.x, f.y, 0.0)
-        pos[:, :, 2] += p.ankle_height
-        return three_mass_offset(p.total_mass, p.foot_mass, ref, p.z_c, pos, acc, p.g)
+                    pos[k, 0, lo:hi], pos[k, 1, lo:hi] = f.x, f.y
+        pos[:, 2] += p.ankle_height
+        return three_mass_offset_rows(p.total_mass, p.foot_mass, ref, p.z_c, pos, acc, p.g)
 
     def _default_trajectory(self, index: int) -> SwingTrajectory:
         tr = self._default_traj.get(index)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from bisect import bisect_right
 from dataclasses import dataclass
+from functools import cached_property, lru_cache
 from typing import Sequence
 
 import numpy as np
@@ -48,19 +49,55 @@ def hermite_coefficients(h: float, y0: float, v0: float, a0: float, y1: float, v
     return HERMITE_BASIS @ np.array([y0, v0 * h, a0 * h * h, y1, v1 * h, a1 * h * h])
 
 
-def _jerk_snap_rows(h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Rows mapping a segment's end states (y0, v0, a0, y1, v1, a1) to jerk and snap at s = 0 and s = 1.
+#: jerk and snap at s = 0 and s = 1 of the quintic with scaled end states (y0, V0, A0, y1, V1, A1),
+#: times h^3 (jerk) or h^4 (snap): 6 c3, 6 c3 + 24 c4 + 60 c5, 24 c4, 24 c4 + 120 c5 (exact constants)
+_JERK0 = 6.0 * HERMITE_BASIS[3]
+_JERK1 = 6.0 * HERMITE_BASIS[3] + 24.0 * HERMITE_BASIS[4] + 60.0 * HERMITE_BASIS[5]
+_SNAP0 = 24.0 * HERMITE_BASIS[4]
+_SNAP1 = 24.0 * HERMITE_BASIS[4] + 120.0 * HERMITE_BASIS[5]
 
-    jerk = (6 c3 + 24 c4 s + 60 c5 s^2)/h^3,  snap = (24 c4 + 120 c5 s)/h^4.
+
+def _jerk_snap_rows(h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Rows mapping each segment's end states (y0, v0, a0, y1, v1, a1) to jerk and snap at s = 0
+    and s = 1, for segment lengths h (n,): four (n, 6) arrays.
+
+    jerk = (6 c3 + 24 c4 s + 60 c5 s^2)/h^3,  snap = (24 c4 + 120 c5 s)/h^4, with the coefficients
+    c acting on the scaled states (y, h v, h^2 a).
     """
-    scale = np.array([1.0, h, h * h, 1.0, h, h * h])
-    m = HERMITE_BASIS * scale  # columns act on unscaled (y, v, a)
-    c3, c4, c5 = m[3], m[4], m[5]
-    jerk0 = 6.0 * c3 / h**3
-    jerk1 = (6.0 * c3 + 24.0 * c4 + 60.0 * c5) / h**3
-    snap0 = 24.0 * c4 / h**4
-    snap1 = (24.0 * c4 + 120.0 * c5) / h**4
-    return jerk0, jerk1, snap0, snap1
+    h = np.asarray(h, dtype=float).reshape(-1, 1)
+    one = np.ones_like(h)
+    scale = np.hstack([one, h, h * h, one, h, h * h])
+    j, sn = scale / h**3, scale / h**4
+    return _JERK0 * j, _JERK1 * j, _SNAP0 * sn, _SNAP1 * sn
+
+
+@lru_cache(maxsize=16)
+def _c4_system(t: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """The joins' equations of the C4 spline on the knots t (n + 1 of them, n >= 2), built once per
+    knot set (a swing's x, y and z share theirs).
+
+    At interior knot k, jerk and snap of segment k-1 at s = 1 equal those of segment k at s = 0
+    (``_jerk_snap_rows``): rows 2(k-1) (jerk) and 2(k-1)+1 (snap) over the knot states
+    (y_j, v_j, a_j), j = k-1, k, k+1. Returns ``mat`` (2(n-1) x 2(n-1)) acting on the unknowns
+    (v_1, a_1, ..., v_{n-1}, a_{n-1}) and ``known`` (2(n-1) x (n+5)) acting on
+    (y_0..y_n, v_0, a_0, v_n, a_n): mat @ unknowns = -known @ knowns.
+    """
+    n = len(t) - 1
+    jerk0, jerk1, snap0, snap1 = _jerk_snap_rows(np.array([b - a for a, b in zip(t, t[1:])]))  # (n, 6) each
+    full = np.zeros((2 * (n - 1), n + 1, 3))  # over (y_j, v_j, a_j), j = 0..n
+    k = np.arange(1, n)
+    for eq, (left, right) in enumerate(((jerk1, jerk0), (snap1, snap0))):
+        r = 2 * (k - 1) + eq
+        full[r, k - 1] = left[k - 1, 0:3]
+        full[r, k] = left[k - 1, 3:6] - right[k, 0:3]
+        full[r, k + 1] = -right[k, 3:6]
+    full = full.reshape(2 * (n - 1), 3 * (n + 1))
+    unknown = [3 * k + d for k in range(1, n) for d in (1, 2)]
+    known = [3 * j for j in range(n + 1)] + [1, 2, 3 * n + 1, 3 * n + 2]
+    mat, kn = full[:, unknown], full[:, known]
+    mat.setflags(write=False)
+    kn.setflags(write=False)
+    return mat, kn
 
 
 @dataclass(frozen=True)
@@ -114,42 +151,39 @@ class PiecewiseQuintic:
         if any(b <= a for a, b in zip(t, t[1:])):
             raise ValueError(f"support points: times must be strictly increasing, got {t}")
         n = len(t) - 1
-        h = [b - a for a, b in zip(t, t[1:])]
-        v = [float(start_rate[0])] + [0.0] * (n - 1) + [float(end_rate[0])]
-        a = [float(start_rate[1])] + [0.0] * (n - 1) + [float(end_rate[1])]
-        if n > 1:
-            m = 2 * (n - 1)
-            mat = np.zeros((m, m))
-            rhs = np.zeros(m)
-            rows = [_jerk_snap_rows(hi) for hi in h]
-            for k in range(1, n):  # interior knot k joins segment k-1 (left) and k (right)
-                left_j, right_j = rows[k - 1][1], rows[k][0]
-                left_s, right_s = rows[k - 1][3], rows[k][2]
-                for eq, (lrow, rrow) in enumerate(((left_j, right_j), (left_s, right_s))):
-                    r = 2 * (k - 1) + eq
-                    # left segment: (y_{k-1}, v_{k-1}, a_{k-1}, y_k, v_k, a_k); right: (y_k, v_k, a_k, y_{k+1}, ...)
-                    coeffs = {  # knot index -> (row entries for y, v, a)
-                        k - 1: lrow[0:3],
-                        k: lrow[3:6] - rrow[0:3],
-                        k + 1: -rrow[3:6],
-                    }
-                    for knot, (cy, cv, ca) in coeffs.items():
-                        rhs[r] -= cy * y[knot]
-                        if 0 < knot < n:
-                            mat[r, 2 * (knot - 1)] += cv
-                            mat[r, 2 * (knot - 1) + 1] += ca
-                        else:
-                            rhs[r] -= cv * v[knot] + ca * a[knot]
-            sol = np.linalg.solve(mat, rhs)
-            for k in range(1, n):
-                v[k], a[k] = float(sol[2 * (k - 1)]), float(sol[2 * (k - 1) + 1])
-        coef = [
-            hermite_coefficients(h[i], y[i], v[i], a[i], y[i + 1], v[i + 1], a[i + 1]).tolist() for i in range(n)
-        ]
-        pq = cls(tuple(t), tuple(tuple(c) for c in coef))
+        v0, a0, v1, a1 = (float(r) for r in (*start_rate, *end_rate))
+        if n == 1:  # the minimum-jerk polynomial: nothing to solve
+            coef = hermite_coefficients(t[1] - t[0], y[0], v0, a0, y[1], v1, a1)[None, :]
+        else:
+            yv = np.array(y)
+            v = np.zeros(n + 1)
+            a = np.zeros(n + 1)
+            v[0], a[0], v[n], a[n] = v0, a0, v1, a1
+            mat, known = _c4_system(tuple(t))
+            # known acts on (y_0..y_n, v_0, a_0, v_n, a_n): the joins' right-hand side
+            sol = np.linalg.solve(mat, -(known @ np.concatenate([yv, [v0, a0, v1, a1]])))
+            v[1:n], a[1:n] = sol[0::2], sol[1::2]
+            hs = np.diff(np.array(t))
+            ends = np.column_stack([yv[:-1], v[:-1] * hs, a[:-1] * hs * hs, yv[1:], v[1:] * hs, a[1:] * hs * hs])
+            coef = ends @ HERMITE_BASIS.T
+        pq = cls._built(tuple(t), coef)
         # exact end values: the stored support values, not the rounded polynomial sums
         object.__setattr__(pq, "_start", (y[0], float(start_rate[0]), float(start_rate[1])))
         object.__setattr__(pq, "_end", (y[-1], float(end_rate[0]), float(end_rate[1])))
+        return pq
+
+    @classmethod
+    def _built(cls, t: tuple[float, ...], coef: np.ndarray) -> "PiecewiseQuintic":
+        """From knots ``through`` has checked (finite, strictly increasing floats) and the (n, 6)
+        coefficients it computed: only their finiteness is checked (a singular system gives inf or
+        nan), not each entry's type as ``__post_init__`` does for outside input. The end states
+        are the caller's to set."""
+        if not np.all(np.isfinite(coef)):
+            raise ValueError("PiecewiseQuintic knots and coefficients must be finite")
+        pq = object.__new__(cls)
+        object.__setattr__(pq, "t", t)
+        object.__setattr__(pq, "coef", tuple(map(tuple, coef.tolist())))
+        object.__setattr__(pq, "_h", tuple(b - a for a, b in zip(t, t[1:])))
         return pq
 
     # -- evaluation -----------------------------------------------------------------------------
@@ -182,22 +216,45 @@ class PiecewiseQuintic:
     def value(self, t: float) -> float:
         return self.eval(t)[0]
 
+    @cached_property
+    def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Knots (n+1,), coefficients (n, 6) and segment lengths (n,) as arrays, built on first use."""
+        knots = np.asarray(self.t)
+        return knots, np.asarray(self.coef), np.diff(knots)
+
+    def _segments(self, ts: np.ndarray) -> tuple[object, object, object]:
+        """Per time: (coefficient columns c0..c5, local s, segment length h), scalars for one segment."""
+        knots, coef, h = self._arrays
+        if len(h) == 1:
+            return coef[0], (ts - knots[0]) / h[0], h[0]
+        i = np.clip(np.searchsorted(knots, ts, side="right") - 1, 0, len(h) - 1)
+        return coef[i].T, (ts - knots[i]) / h[i], h[i]
+
     def eval_many(self, times: np.ndarray) -> np.ndarray:
         """(len(times), 3) array of value, velocity, acceleration (vectorized numpy Horner; same holds as eval)."""
         ts = np.asarray(times, dtype=float).ravel()
-        knots = np.asarray(self.t)
-        coef = np.asarray(self.coef)
-        h = np.diff(knots)
-        i = np.clip(np.searchsorted(knots, ts, side="right") - 1, 0, len(h) - 1)
-        s = (ts - knots[i]) / h[i]
-        c = coef[i]  # (K, 6)
-        p = c[:, 0] + s * (c[:, 1] + s * (c[:, 2] + s * (c[:, 3] + s * (c[:, 4] + s * c[:, 5]))))
-        dp = c[:, 1] + s * (2 * c[:, 2] + s * (3 * c[:, 3] + s * (4 * c[:, 4] + s * 5 * c[:, 5])))
-        ddp = 2 * c[:, 2] + s * (6 * c[:, 3] + s * (12 * c[:, 4] + s * 20 * c[:, 5]))
-        out = np.column_stack([p, dp / h[i], ddp / h[i] ** 2])
+        (c0, c1, c2, c3, c4, c5), s, h = self._segments(ts)
+        p = c0 + s * (c1 + s * (c2 + s * (c3 + s * (c4 + s * c5))))
+        dp = c1 + s * (2 * c2 + s * (3 * c3 + s * (4 * c4 + s * 5 * c5)))
+        ddp = 2 * c2 + s * (6 * c3 + s * (12 * c4 + s * 20 * c5))
+        out = np.column_stack([p, dp / h, ddp / h**2])
+        knots = self._arrays[0]
         out[ts <= knots[0]] = self._start
         out[ts >= knots[-1]] = self._end
         return out
+
+    def value_acc(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(value, acceleration) at the times, each (len(times),): ``eval_many``'s first and last
+        columns, by the same operations (so bit for bit the same), without the velocity."""
+        ts = np.asarray(times, dtype=float).ravel()
+        (c0, c1, c2, c3, c4, c5), s, h = self._segments(ts)
+        p = c0 + s * (c1 + s * (c2 + s * (c3 + s * (c4 + s * c5))))
+        a = (2 * c2 + s * (6 * c3 + s * (12 * c4 + s * 20 * c5))) / h**2
+        knots = self._arrays[0]
+        before, after = ts <= knots[0], ts >= knots[-1]
+        p[before], a[before] = self._start[0], self._start[2]
+        p[after], a[after] = self._end[0], self._end[2]
+        return p, a
 
     def support_points(self) -> list[tuple[float, float]]:
         """The (time, value) pairs the curve passes through."""

@@ -69,7 +69,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Sequence
+from typing import Iterator, Sequence
 
 import numpy as np
 
@@ -464,6 +464,9 @@ class _Fitter:
         self.last = committed[-1].side if committed else OTHER[ssta.command.first_swing]
         self.lam = self.lim.longest_step / self.path.L  # the longest step in progress units
         self.step_height = ssta.command.step_height
+        self._u_star_raw: np.ndarray | None = None
+        self._table: tuple[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+        self._cluster_cache: dict[tuple[tuple[int, ...], float], _Cluster] = {}
 
     # -- landings ----------------------------------------------------------------------------------
     @property
@@ -510,45 +513,34 @@ class _Fitter:
         return self._land_beside(height)
 
     # -- obstacles ---------------------------------------------------------------------------------
-    def _clusters(self) -> list[_Cluster]:
-        """The obstacles in the path ahead, merged where no foothold fits between them, nearest first."""
-        obs, path, lim = self.obstacles, self.path, self.lim
+    def _clusters(self) -> Iterator[_Cluster]:
+        """The obstacles in the path ahead, merged where no foothold fits between them, nearest first
+        (each cluster's box and limits built only when the caller gets to it)."""
+        obs, path = self.obstacles, self.path
         n = len(obs)
         if n == 0:
-            return []
+            return
         u_rear = min(self.u.values())
         u_hi = max(self.goal_u, u_rear) + 4.0
-        c = obs.centres()
         if path.straight:
-            ox0, oy0, psi0 = path.frame(0.0)
-            ex, ey = _rot(psi0, path.L, path.s)
-            u_star = ((c[:, 0] - ox0) * ex + (c[:, 1] - oy0) * ey) / (ex * ex + ey * ey)
+            if self._u_star_raw is None:  # the obstacles' progress: fixed for the whole fitting
+                c = obs.centres()
+                ox0, oy0, psi0 = path.frame(0.0)
+                ex, ey = _rot(psi0, path.L, path.s)
+                self._u_star_raw = ((c[:, 0] - ox0) * ex + (c[:, 1] - oy0) * ey) / (ex * ex + ey * ey)
+            u_star = self._u_star_raw
         else:
+            c = obs.centres()
             grid = np.arange(max(u_rear - 2.0, 0.0), u_hi + 0.125, 0.125)
             fr = np.array([path.frame(float(g))[:2] for g in grid])
             d2 = (c[:, None, 0] - fr[None, :, 0]) ** 2 + (c[:, None, 1] - fr[None, :, 1]) ** 2
             u_star = grid[np.argmin(d2, axis=1)]
         u_star = np.clip(u_star, u_rear - 2.0, u_hi)
-        if path.straight:  # F(u) = F(0) moved u chords: no loop over the obstacles
-            b = obs.boxes(ox0 + u_star * ex, oy0 + u_star * ey, np.full(n, psi0))
-        else:
-            frames = np.array([path.frame(float(u)) for u in u_star])
-            b = obs.boxes(frames[:, 0], frames[:, 1], frames[:, 2])
-        m = lim.foothold_margin
-        keep = (b[:, 5] > 1e-3) & (b[:, 4] <= lim.leg_height)
-        blocked = {}
-        for s in SIDES:
-            y = path.lane(s)
-            blocked[s] = keep & (y + SOLE_HALF_WIDTH > b[:, 2] - m) & (y - SOLE_HALF_WIDTH < b[:, 3] + m)
-        any_blocked = blocked["r"] | blocked["l"]
-        # straight-path limits (an estimate on a turning path, refined per cluster)
-        L = path.L
-        u_f = u_star + (b[:, 0] - m - SOLE_TOE) / L
-        u_b = u_star + (b[:, 1] + m - SOLE_HEEL) / L
+        any_blocked, u_f, u_b = self._obstacle_table(u_star)
         ahead = any_blocked & (u_f < self.goal_u + EPS) & (u_b > u_rear + EPS)
         idx = np.flatnonzero(ahead)
         if idx.size == 0:
-            return []
+            return
         order = idx[np.argsort(u_f[idx], kind="stable")]
         groups: list[list[int]] = []
         end = -math.inf
@@ -559,9 +551,48 @@ class _Fitter:
             else:
                 groups.append([int(k)])
                 end = u_b[k]
-        return [self._make_cluster(g, float(np.mean(u_star[g]))) for g in groups]
+        for g in groups:
+            yield self._make_cluster(g, float(np.mean(u_star[g])))
+
+    def _obstacle_table(self, u_star: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per obstacle, each boxed in the frame at its progress u_star: in some foot's path, and the
+        straight-path limits u_f, u_b (an estimate on a turning path, refined per cluster).
+
+        A function of u_star alone, which changes only when the walk's rear passes an obstacle by
+        two steps (the clip in ``_clusters``): the last table is kept for the same u_star."""
+        key = u_star.tobytes()
+        if self._table is not None and self._table[0] == key:
+            return self._table[1]
+        obs, path, lim = self.obstacles, self.path, self.lim
+        n = len(obs)
+        if path.straight:  # F(u) = F(0) moved u chords: no loop over the obstacles
+            ox0, oy0, psi0 = path.frame(0.0)
+            ex, ey = _rot(psi0, path.L, path.s)
+            b = obs.boxes(ox0 + u_star * ex, oy0 + u_star * ey, np.full(n, psi0))
+        else:
+            frames = np.array([path.frame(float(u)) for u in u_star])
+            b = obs.boxes(frames[:, 0], frames[:, 1], frames[:, 2])
+        m = lim.foothold_margin
+        keep = (b[:, 5] > 1e-3) & (b[:, 4] <= lim.leg_height)
+        blocked = {}
+        for s in SIDES:
+            y = path.lane(s)
+            blocked[s] = keep & (y + SOLE_HALF_WIDTH > b[:, 2] - m) & (y - SOLE_HALF_WIDTH < b[:, 3] + m)
+        L = path.L
+        table = (blocked["r"] | blocked["l"], u_star + (b[:, 0] - m - SOLE_TOE) / L, u_star + (b[:, 1] + m - SOLE_HEEL) / L)
+        self._table = (key, table)
+        return table
 
     def _make_cluster(self, members: list[int], u_star: float) -> _Cluster:
+        """The cluster of these obstacles at progress u_star (kept: the fitter asks for the same
+        cluster again after each one it handles)."""
+        key = (tuple(members), u_star)
+        cl = self._cluster_cache.get(key)
+        if cl is None:
+            cl = self._cluster_cache[key] = self._build_cluster(members, u_star)
+        return cl
+
+    def _build_cluster(self, members: list[int], u_star: float) -> _Cluster:
         ox, oy, psi = self.path.frame(u_star)
         box = self.obstacles.box(members, ox, oy, psi)
         m = self.lim.foothold_margin
@@ -582,10 +613,9 @@ class _Fitter:
         stopped = False
         if self.ssta.applicable:
             for _ in range(1000):
-                clusters = [c for c in self._clusters() if self._pending(c)]
-                if not clusters:
+                cl = next((c for c in self._clusters() if self._pending(c)), None)
+                if cl is None:
                     break
-                cl = clusters[0]
                 self.result.clusters.append(cl.box)
                 if not self._handle(cl):
                     stopped = True
@@ -850,7 +880,7 @@ def _sampled(pts: SwingSupportPoints, coord: str, n: int) -> np.ndarray:
     T = pts.t_touchdown - pts.t_liftoff
     k = len(p) - 2
     shares = np.array([(t - pts.t_liftoff) / T for t, _ in p])
-    if k == 0 or np.allclose(shares, np.arange(k + 2) / (k + 1), atol=1e-9, rtol=0.0):
+    if k == 0 or float(np.max(np.abs(shares - np.arange(k + 2) / (k + 1)))) <= 1e-9:  # equally spaced
         return _spline_sampler(k, n) @ np.array([v for _, v in p])
     return PiecewiseQuintic.through(*zip(*p)).eval_many(np.linspace(pts.t_liftoff, pts.t_touchdown, n))[:, 0]
 

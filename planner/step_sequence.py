@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Sequence
 
 import numpy as np
@@ -274,11 +275,17 @@ class StepSequence:
     steps: list[Step]
     initial_feet: dict[str, Foothold]
     _t_starts: np.ndarray = field(init=False, repr=False)
+    _zmp_table: tuple[np.ndarray, np.ndarray, np.ndarray] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not self.steps:
             raise WalkCommandError("a step sequence needs at least one step")
         self._t_starts = np.array([s.t_start for s in self.steps])
+        # per step: the blend's span, its start value and its change (zmp_reference)
+        spans = np.array([s.t_zmp_blend_end - s.t_start for s in self.steps])
+        p0 = np.array([s.zmp_from for s in self.steps], dtype=float)
+        p1 = np.array([s.zmp_to for s in self.steps], dtype=float)
+        self._zmp_table = (spans, p0, p1 - p0)
 
     # -- construction ---------------------------------------------------------------------------
     @classmethod
@@ -352,20 +359,12 @@ class StepSequence:
 
     def zmp_reference(self, times: np.ndarray) -> np.ndarray:
         """(len(times), 2) ZMP reference (x, y) at the given times (vectorized)."""
-        ts = np.asarray(times, dtype=float)
-        out = np.empty((ts.size, 2))
+        ts = np.asarray(times, dtype=float).ravel()
         idx = np.clip(np.searchsorted(self._t_starts, ts, side="right") - 1, 0, len(self.steps) - 1)
-        for i in range(int(idx.min()), int(idx.max()) + 1):  # (np.unique would import numpy.ma: 20 ms cold)
-            sel = idx == i
-            if not sel.any():
-                continue
-            s = self.steps[i]
-            span = s.t_zmp_blend_end - s.t_start
-            u = smoothstep5((ts[sel] - s.t_start) / span)
-            p0, p1 = np.asarray(s.zmp_from), np.asarray(s.zmp_to)
-            out[sel] = p0 + np.multiply.outer(u, p1 - p0)
-        before = ts < self.steps[0].t_start
-        out[before] = self.steps[0].zmp_from
+        spans, p0, dp = self._zmp_table
+        u = smoothstep5((ts - self._t_starts[idx]) / spans[idx])
+        out = p0[idx] + u[:, None] * dp[idx]  # per sample: its step's p0 + u (p1 - p0)
+        out[ts < self.steps[0].t_start] = self.steps[0].zmp_from
         return out
 
 
@@ -373,21 +372,43 @@ def _midpoint(feet: dict[str, Foothold]) -> tuple[float, float]:
     return ((feet["r"].x + feet["l"].x) / 2.0, (feet["r"].y + feet["l"].y) / 2.0)
 
 
-def _rect_gap(a: np.ndarray, b: np.ndarray) -> float:
-    """Largest separation of two convex polygons along their edge normals (> 0: apart; <= 0: overlap)."""
+def _rect_gap(a: Sequence[Sequence[float]], b: Sequence[Sequence[float]]) -> float:
+    """Largest separation of two rectangles (corners in order) along their edge normals (> 0: apart;
+    <= 0: overlap). A rectangle's opposite edges lie on the same axis, so its first two edges give
+    all of its axes.
+
+    In plain floats: it runs for every landing of every re-planned sequence, and on 4-corner
+    polygons numpy's per-call overhead was 90 % of its cost."""
+    pa_all = [(float(p[0]), float(p[1])) for p in a]
+    pb_all = [(float(p[0]), float(p[1])) for p in b]
     best = -math.inf
-    for poly in (a, b):
-        for k in range(len(poly)):
-            e = poly[(k + 1) % len(poly)] - poly[k]
-            n = np.array([e[1], -e[0]]) / math.hypot(e[0], e[1])
-            pa, pb = a @ n, b @ n
-            best = max(best, pb.min() - pa.max(), pa.min() - pb.max())
+    for poly in (pa_all, pb_all):
+        for k in (0, 1):
+            (x0, y0), (x1, y1) = poly[k], poly[k + 1]
+            ex, ey = x1 - x0, y1 - y0
+            norm = math.hypot(ex, ey)
+            nx, ny = ey / norm, -ex / norm
+            pa = [x * nx + y * ny for x, y in pa_all]
+            pb = [x * nx + y * ny for x, y in pb_all]
+            best = max(best, min(pb) - max(pa), min(pa) - max(pb))
     return best
 
 
+def _outline(f: Foothold) -> list[tuple[float, float]]:
+    """The sole's world corners (``Foothold.corners`` of the sole outline, counter-clockwise), as floats."""
+    pts = ((SOLE_HEEL, -SOLE_HALF_WIDTH), (SOLE_TOE, -SOLE_HALF_WIDTH), (SOLE_TOE, SOLE_HALF_WIDTH), (SOLE_HEEL, SOLE_HALF_WIDTH))
+    return [f.to_world(px, py) for px, py in pts]
+
+
+@lru_cache(maxsize=256)
+def _feet_gap(r: Foothold, l: Foothold) -> float:
+    """``_rect_gap`` of the two soles; kept for the pairs seen last: a re-planned sequence repeats
+    most of the previous one's double-support stances."""
+    return _rect_gap(_outline(r), _outline(l))
+
+
 def _check_gap(feet: dict[str, Foothold], where: str) -> None:
-    outline = ((SOLE_HEEL, SOLE_TOE), (-SOLE_HALF_WIDTH, SOLE_HALF_WIDTH))
-    gap = _rect_gap(feet["r"].corners(*outline), feet["l"].corners(*outline))
+    gap = _feet_gap(feet["r"], feet["l"])
     if gap < MIN_FOOT_GAP:
         raise WalkCommandError(f"{where}: the soles would be {gap:.3f} m apart (< {MIN_FOOT_GAP} m)")
     # the right foot must stay on the right of the left foot, in the left foot's frame
