@@ -77,6 +77,15 @@ class LaunchOptions:
     machine: str = ""
 
 
+#: BLAS thread pools off in every child: on two cores a pool thread only competes with the hard
+#: loop, and a BLAS call split across threads makes the caller wait for the slowest of them
+SINGLE_THREAD_BLAS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def child_env() -> dict[str, str]:
+    return {**os.environ, **SINGLE_THREAD_BLAS}
+
+
 class Launcher:
     def __init__(self, opts: LaunchOptions) -> None:
         self.opts = opts
@@ -94,7 +103,7 @@ class Launcher:
         child = Child(role, argv, log_path)
         with open(log_path, "wb") as log:
             child.proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                          start_new_session=True)
+                                          start_new_session=True, env=child_env())
         self.children.append(child)
 
     def _start_children(self) -> None:

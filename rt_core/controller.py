@@ -89,6 +89,10 @@ class WalkingController:
         """The obstacle set as SSVs by id (world frame); replaces the previous set."""
         self.rca.set_obstacles(obstacles)
 
+    def update_obstacle(self, obstacle_id: str, ssvs: list | None) -> None:
+        """Add or move one obstacle (SSVs in the world frame), or remove it (``ssvs`` None)."""
+        self.rca.update_obstacle(obstacle_id, ssvs)
+
     def start(self, q0: np.ndarray) -> None:
         """Begin from the configuration the robot stands in (pinocchio convention)."""
         self.ik.q = q0.copy()

@@ -16,11 +16,15 @@ has not arrived, the controller plans a standing phase itself from the last plan
 (the same preview-control code the planner uses): the robot finishes its step and stands. Later
 plans are then ignored (the walk is over) and the status says why.
 
-Decoding a plan message costs 1-2 ms of Python (29 KB of CoM knots, validated) and encoding a
-telemetry batch a few hundred us, so both are done by a worker thread (``BusWorker``) at normal
-priority on the other CPU, which hands finished ``StepPlan`` objects to the loop and sends what
-the loop queued, through deques; the interpreter's switch interval is lowered to 200 us so the
-loop thread gets the interpreter back quickly when it wakes.
+The loop's process has one thread and no zenoh session: any other thread holding the
+interpreter lock when the loop wakes delays it (msgpack's unpack of a 29 KB plan holds it for
+0.7 ms). Everything zenoh lives in the bridge process (``rt_core/bridge.py``), started here
+and connected by two pipes (``rt_core/pipe_link.py``): it decodes and validates arriving plans
+and obstacle changes, and encodes and sends what the loop queues (status, plan requests,
+telemetry). The loop pumps the pipes every cycle without blocking, and unpickles a received
+frame (a plan: about 0.2 ms) only while at least ``HOUSEKEEPING_BUDGET`` of the period is left;
+obstacle changes are applied one obstacle at a time within the same budget. If the bridge dies,
+the loop finishes its step, stands and reports failed.
 
 Watchdog: when the sensor state has not changed for ``STALE_HOLD`` cycles (simhost stalled or
 dead) the command switches to MODE_HOLD; after ``STALE_FAIL`` cycles the controller reports failed
@@ -32,25 +36,31 @@ the state's simulation time.
 
 from __future__ import annotations
 
+import os
+
+# before numpy loads: no BLAS thread pool in the hard loop's process (it must run one thread)
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 import argparse
 import collections
 import logging
-import os
+import signal
+import subprocess
 import sys
-import threading
 import time
 import traceback
 from pathlib import Path
 
 import numpy as np
 
-from deploy.group import GroupNode
 from planner.pattern import CoMState, WalkingPattern
 from planner.service import PLAN_BUDGET_S, walk_command_from_spec
 from planner.step_plan import StepPlan
 from planner.step_sequence import Foothold, StepSequence
 from rt_core import messages as msgs
 from rt_core.controller import MODE_HOLD, WalkingController
+from rt_core.pipe_link import LinkError, LoopEnd, decode_payload, make_pipes
 from rt_core.plan_reference import PlanQueue
 from rt_core.posture import COM_HEIGHT, standing_configuration, standing_targets
 from rt_core.robot_model import RobotModel
@@ -67,78 +77,102 @@ TELEMETRY_EVERY = 100  # cycles per telemetry message
 STALE_HOLD = 5  # cycles
 STALE_FAIL = 250  # cycles (0.5 s)
 STAGES = ("bus_read", "control", "bus_write", "publish")
+HOUSEKEEPING_BUDGET = 0.7e-3  # s of the period that must be left to decode a frame or apply an obstacle
+ALIVE_EVERY = 50  # cycles between "alive" frames to the bridge (its heartbeat follows the loop's)
+BRIDGE_LOST_END_S = 5.0  # s after losing the bridge at the latest, the controller ends (standing by then)
 
 
-class BusWorker(threading.Thread):
-    """The loop's zenoh side, off the hard loop: decodes arriving step plans into ``plans``
-    ((arrival time, plan) pairs) and encodes and sends what the loop queued in ``outbox``
-    ((key, message, validate) triples). Both deques are thread-safe for one producer and one consumer."""
+class BridgeLink:
+    """The loop's end of the bridge (``rt_core/bridge.py``): the bridge process, its pipes, and
+    what arrived from it, decoded only when the loop has time (``housekeeping``)."""
 
-    def __init__(self, node: GroupNode) -> None:
-        super().__init__(name="bus-worker", daemon=True)
-        self.node = node
-        self.sub = node.subscribe(msgs.KEY_PLAN_STEP, 16)
-        self.obstacle_sub = node.subscribe(msgs.KEY_OBSTACLES, 4)
-        self.plans: collections.deque = collections.deque()
-        self.obstacles: collections.deque = collections.deque(maxlen=1)  # the newest snapshot only
-        self.outbox: collections.deque = collections.deque()
-        self.running = True
-        self.loop_cpus: tuple[int, ...] = ()
-        self.go = threading.Event()  # set by the loop at the end of each cycle
-        self._last_obstacles: tuple | None = None
+    def __init__(self, run_dir: Path) -> None:
+        (down_r, down_w), (up_r, up_w) = make_pipes()
+        argv = [sys.executable, "-m", "rt_core.bridge", "--run-dir", str(run_dir),
+                "--read-fd", str(up_r), "--write-fd", str(down_w)]
+        self.proc = subprocess.Popen(argv, pass_fds=(up_r, down_w), stdin=subprocess.DEVNULL)
+        os.close(up_r)
+        os.close(down_w)
+        self.end = LoopEnd(down_r, up_w)
+        self.plans: collections.deque = collections.deque()  # (arrival time, StepPlan)
+        self.obstacle_ops: collections.deque = collections.deque()  # (id, [SSV]) to set, (id, None) to remove
+        self.start_msg: dict | None = None
+        self.stop_reason = ""
+        self.bad_frames = 0
 
-    def send(self, key: str, msg: dict, validate: bool = True) -> None:
-        self.outbox.append((key, msg, validate))
+    def send(self, frame: tuple) -> None:
+        self.end.send(frame)
 
-    def _flush(self) -> bool:
-        sent = False
-        while self.outbox:
-            key, msg, validate = self.outbox.popleft()
-            self.node.session.put(key, msgs.encode(msg, key if validate else None, check=validate))
-            sent = True
-        return sent
+    def _handle(self, frame: tuple) -> None:
+        kind = frame[0]
+        if kind == "plan":
+            self.plans.append((frame[1], frame[2]))
+        elif kind == "obstacles":
+            self.obstacle_ops.extend(frame[1].items())
+            self.obstacle_ops.extend((oid, None) for oid in frame[2])
+        elif kind == "start":
+            self.start_msg = frame[1]
+        elif kind == "stop":
+            self.stop_reason = self.stop_reason or str(frame[1])
+        else:
+            self.bad_frames += 1
 
-    def run(self) -> None:
-        # off the loop's CPU and real-time class: this thread must never delay the loop thread
-        try:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-            cpus = set(range(os.cpu_count() or 1)) - set(self.loop_cpus)
-            if cpus:
-                os.sched_setaffinity(0, cpus)
-        except (OSError, AttributeError) as exc:
-            log.warning("plan receiver keeps the loop's scheduling: %s", exc)
-        # Work only right after a loop cycle ended, one received sample at a time: a C call such as
-        # msgpack's unpack (0.7 ms for a plan) holds the interpreter lock and cannot be interrupted,
-        # so it must run while the loop thread sleeps (about 1.4 ms of each 2 ms period).
-        while self.running:
-            if not self.go.wait(0.05):
+    def housekeeping(self, time_left, apply_obstacle) -> None:
+        """Pump the pipes; then, while ``time_left()`` (s) exceeds the budget, decode one frame at a
+        time and apply obstacle changes one at a time (``apply_obstacle(id, ssvs or None)``)."""
+        end = self.end
+        end.pump()
+        while time_left() > HOUSEKEEPING_BUDGET:
+            if self.obstacle_ops:
+                apply_obstacle(*self.obstacle_ops.popleft())
                 continue
-            self.go.clear()
-            sample = self.sub.try_recv()
-            if sample is not None:
-                plan = self.node.rejections.decode(sample.payload.to_bytes(), msgs.KEY_PLAN_STEP)
-                if plan is not None:
-                    self.plans.append((time.monotonic(), plan))
-            else:  # at most one decode per sleep window: an obstacle snapshot when no plan came
-                snap = None
-                while (s := self.obstacle_sub.try_recv()) is not None:
-                    snap = s  # only the newest counts (snapshots are idempotent)
-                if snap is not None:
-                    msg = self.node.rejections.decode(snap.payload.to_bytes(), msgs.KEY_OBSTACLES)
-                    if msg is not None:
-                        obstacles = msgs.obstacle_ssvs(msg)
-                        key = _obstacle_key(obstacles)
-                        if key != self._last_obstacles:  # perception repeats its snapshot at 20 Hz:
-                            self._last_obstacles = key  # hand the loop only what changed
-                            self.obstacles.append(obstacles)
-            self._flush()
-        self._flush()
+            try:
+                f = end.next_frame()
+            except LinkError as exc:
+                log.error("bridge link: %s", exc)
+                end.peer_gone = True
+                return
+            if f is None:
+                return
+            try:
+                self._handle(decode_payload(*f))
+            except Exception as exc:  # noqa: BLE001 - a frame we cannot read is counted, not fatal
+                self.bad_frames += 1
+                log.error("bridge frame not readable: %s", exc)
+
+    def wait_start(self, stop, apply_obstacle, timeout_s: float = 60.0) -> dict | None:
+        """Outside the loop: block until the start message (or a stop, a dead bridge, ``stop()``),
+        applying obstacle changes as they come."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and not stop() and not self.stop_reason and not self.end.peer_gone:
+            self.housekeeping(lambda: 1.0, apply_obstacle)
+            if self.start_msg is not None:
+                return self.start_msg
+            time.sleep(0.005)
+        return None
+
+    def close(self, state: str, detail: str) -> None:
+        """Hand the bridge the final state and wait for it to publish it and end."""
+        self.end.send(("close", state, detail))
+        self.end.flush(1.0)
+        self.end.close()
+        try:
+            self.proc.wait(timeout=3.0)
+        except subprocess.TimeoutExpired:
+            log.warning("the bridge did not end: killing it")
+            self.proc.kill()
+            self.proc.wait()
 
 
 class ControllerProcess:
     def __init__(self, args: argparse.Namespace) -> None:
         self.args = args
-        self.node = GroupNode("controller", args.run_dir)
+        self.stop_requested = False
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, self._on_signal)
+        self.link = BridgeLink(args.run_dir)
+        self.t0_wall: float | None = None
+        self.bridge_lost_at: float | None = None
         scenario = load_scenario(args.scenario)
         self.command = walk_command_from_spec(scenario.walk)
         robot = RobotModel.load()
@@ -149,7 +183,6 @@ class ControllerProcess:
         self.ctrl.start(self.q0)
         self.bus = _attach(args.run_id, timeout_s=30.0)
         self.side = self.bus.controller_side()
-        self.worker = BusWorker(self.node)
         self.tel = TelemetryBuffer(TELEMETRY_EVERY)
         self.next_request = 0  # index of the next step to request
         self.requested_at: dict[int, float] = {}
@@ -171,13 +204,13 @@ class ControllerProcess:
         swing = "right" if i % 2 == 0 else "left"
         msg = msgs.message("plan_request", t, step_index=i, t_boundary=prev.t_end if prev else 0.0, swing=swing,
                            com=com, feet={"right": pose(feet["r"]), "left": pose(feet["l"])})
-        self.worker.send(msgs.KEY_PLAN_REQUEST, msg)
+        self.link.send(("request", msg))
         self.requested_at[i] = t
         self.next_request = i + 1
 
     def _plans(self, t: float) -> None:
-        while self.worker.plans:
-            _, plan = self.worker.plans.popleft()
+        while self.link.plans:
+            _, plan = self.link.plans.popleft()
             if self.fallback or not isinstance(plan, StepPlan):
                 continue
             expected = self.last_plan.index + 1 if self.last_plan is not None else 0
@@ -211,13 +244,34 @@ class ControllerProcess:
         self.fallback = True
         self.last_plan = plan
         log.warning("step plan %d missing at t = %.3f s: finishing the step and standing", last.index + 1, last.t_end)
-        self.node.status("running", f"plan {last.index + 1} missed its deadline: standing")
+        self.link.send(("status", "running", f"plan {last.index + 1} missed its deadline: standing"))
 
     # -- one cycle --------------------------------------------------------------------------------
-    def cycle(self, t: float, mark=lambda s: None, wake_latency: float = 0.0) -> None:
+    def _on_signal(self, signum: int, _frame: object) -> None:
+        self.stop_requested = True
+        self.link.stop_reason = self.link.stop_reason or f"signal {signal.Signals(signum).name}"
+
+    def _apply_obstacle(self, oid: str, ssvs) -> None:
+        self.ctrl.update_obstacle(oid, ssvs)
+
+    def _bridge_gone(self, t: float) -> None:
+        """No bridge: no more plans, no reports. The walk goes on to the end of the plans it has,
+        the plan-missing fallback stands the robot, and once it stands the controller ends as failed."""
+        if self.bridge_lost_at is None:
+            self.bridge_lost_at = t
+            log.error("the controller's bridge process ended (exit %s) at t = %.3f s: finishing the step and standing",
+                      self.link.proc.poll(), t)
+        lp = self.last_plan
+        standing = lp is None or (lp.kind == "stand" and t >= lp.t_end) or t >= self.bridge_lost_at + BRIDGE_LOST_END_S
+        if standing:
+            self.failed = f"the controller's bridge process ended at t = {self.bridge_lost_at:.3f} s; the robot stopped and stands"
+
+    def _stopping(self) -> bool:
+        return self.stop_requested or bool(self.link.stop_reason)
+
+    def cycle(self, t: float, mark=lambda s: None, wake_latency: float = 0.0,
+              time_left=lambda: 1.0) -> None:
         side = self.side
-        if self.worker.obstacles:
-            self.ctrl.set_obstacles(self.worker.obstacles.popleft())
         side.read_state()  # the newest state; a stale one is counted by side.state_stale
         st = side.state
         mark("bus_read")
@@ -241,31 +295,34 @@ class ControllerProcess:
         k = int(round(t / DT))
         self.tel.add(k, t, self.ctrl, compute, wake_latency)
         if self.tel.full():  # the fields are the controller's own arrays: sent without re-validation
-            self.worker.send(msgs.KEY_TELEMETRY, msgs.message("telemetry", t, **self.tel.flush()), validate=False)
-        if k % 25 == 0:
-            self.node.tick()
+            self.link.send(("telemetry", msgs.message("telemetry", t, **self.tel.flush())))
+        elif k % ALIVE_EVERY == 0:
+            self.link.send(("alive",))
+        self.link.housekeeping(time_left, self._apply_obstacle)
+        if self.link.end.peer_gone and not self.failed:
+            self._bridge_gone(t)
         mark("publish")
-        self.worker.go.set()
 
     # -- loops ------------------------------------------------------------------------------------
     def run(self) -> int:
-        node = self.node
-        node.status("ready")
-        start = node.wait_start()
+        link = self.link
+        link.send(("status", "ready", ""))
+        start = link.wait_start(lambda: self.stop_requested, self._apply_obstacle)
         if start is None:
-            return 0
+            if link.end.peer_gone:
+                self.failed = "the controller's bridge process ended before the start"
+            return 1 if self.failed else 0
+        self.t0_wall = float(start["t0_wall"])
         settings = configure_realtime(self.args.cpu, self.args.priority) if self.args.mode == "realtime" else None
-        node.status("running", "" if settings is None else f"realtime: {settings.as_dict()}")
-        sys.setswitchinterval(2e-4)
-        if settings is not None and settings.cpus:
-            self.worker.loop_cpus = tuple(settings.cpus)
-        self.worker.start()
+        link.send(("status", "running", "" if settings is None else f"realtime: {settings.as_dict()}"))
         duration = float(start["duration"])
         if self.args.mode == "lockstep":
             last = 0
-            while not node.stop_requested and not self.failed:
+            while not self._stopping() and not self.failed:
                 if not self.side.wait_state(newer_than=last, timeout_s=0.1):
-                    node.tick()
+                    link.housekeeping(lambda: 1.0, self._apply_obstacle)
+                    if link.end.peer_gone:
+                        self.failed = "the controller's bridge process ended"
                     continue
                 last = int(self.side.state["counter"])
                 t = float(self.side.state["sim_time"])
@@ -274,14 +331,17 @@ class ControllerProcess:
                     break
         else:
             loop = PeriodicLoop(DT, stages=STAGES)
-            first = time.monotonic_ns() + int(max(0.0, -node.now()) * 1e9)
+            period_ns = int(round(DT * 1e9))
+            first = time.monotonic_ns() + int(max(0.0, self.t0_wall - time.time()) * 1e9)
 
             def cycle(ctx) -> None:
-                if node.stop_requested or self.failed:
+                if self._stopping() or self.failed:
                     loop.stop()
                     return
                 t = (ctx.deadline_ns - first) * 1e-9
-                self.cycle(t, ctx.mark, (ctx.wake_ns - ctx.deadline_ns) * 1e-9)
+                next_deadline = ctx.deadline_ns + period_ns
+                self.cycle(t, ctx.mark, (ctx.wake_ns - ctx.deadline_ns) * 1e-9,
+                           lambda: (next_deadline - time.monotonic_ns()) * 1e-9)
 
             stats = loop.run(cycle, start_ns=first)
             log.info("controller loop: %d cycles, %d deadline misses, wake p99 %.0f us, compute p99 %.0f us; "
@@ -292,25 +352,19 @@ class ControllerProcess:
                 settings.restore()
         if self.tel.n:
             t_last = float(self.tel.t[self.tel.n - 1])  # the last recorded cycle's time
-            self.worker.send(msgs.KEY_TELEMETRY, msgs.message("telemetry", t_last, **self.tel.flush()))
+            link.send(("telemetry", msgs.message("telemetry", t_last, **self.tel.flush())))
         return 1 if self.failed else 0
 
     def close(self, state: str = "stopped", detail: str = "") -> None:
-        self.worker.running = False
-        if self.worker.is_alive():
-            self.worker.join(timeout=1.0)
         if self.late_plans and not detail:
             detail = f"{self.late_plans} plans arrived after the {PLAN_BUDGET * 1e3:.0f} ms budget"
+        if self.link.end.dropped:
+            detail = (detail + "; " if detail else "") + f"{self.link.end.dropped} frames to the bridge dropped"
         try:
             self.side.close()
             self.bus.close()
         finally:
-            self.node.close("failed" if self.failed else state, self.failed or detail)
-
-
-def _obstacle_key(obstacles: dict) -> tuple:
-    """A comparable form of an obstacle set (ids, SSV kinds, points, radii)."""
-    return tuple((oid, tuple((s.kind, s.points.tobytes(), s.radius) for s in ssvs)) for oid, ssvs in sorted(obstacles.items()))
+            self.link.close("failed" if self.failed else state, self.failed or detail)
 
 
 def _yaw_quat(yaw: float) -> list[float]:

@@ -190,6 +190,14 @@ class ReactiveCollisionAvoidance:
         for oid, ssvs in obstacles.items():
             self.engine.set_obstacle(oid, ssvs)
 
+    def update_obstacle(self, obstacle_id: str, ssvs: list[SSV] | None) -> None:
+        """Add or move one obstacle, or remove it (``ssvs`` None; an unknown id is ignored)."""
+        if ssvs is None:
+            if obstacle_id in self.engine.obstacle_ids:
+                self.engine.remove_obstacle(obstacle_id)
+        else:
+            self.engine.set_obstacle(obstacle_id, ssvs)
+
     # -- the cost -----------------------------------------------------------------------------------
     def limit_gradient(self, q: np.ndarray) -> np.ndarray:
         """grad_q H_limit (nv), zero outside the chain and away from the limits."""

@@ -91,3 +91,39 @@ def test_a_killed_child_ends_the_group_with_its_name(tmp_path):
     assert proc.returncode != 0
     assert "planner" in err
     assert _leftovers(proc.pid) == set()
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] not in ("Z", "X"):
+            out.append(int(stat.parent.name))
+    return out
+
+
+def test_the_controller_loop_is_alone_in_its_process_and_its_bridge_dies_with_it(tmp_path):
+    """The hard loop's process runs one thread (no zenoh, no decoder thread: nothing can hold its
+    interpreter lock); zenoh lives in its bridge child, which ends when the loop is killed."""
+    proc = _start(tmp_path, "flat", "--duration", "60", "--record", str(tmp_path / "run.mcap"))
+    _wait_running(tmp_path, proc)
+    time.sleep(2.0)
+    ctrl = [pid for pid in _group_processes(proc.pid) if "rt_core.main" in Path(f"/proc/{pid}/cmdline").read_text()]
+    assert ctrl
+    threads = len(list(Path(f"/proc/{ctrl[0]}/task").iterdir()))
+    bridge = [pid for pid in _children(ctrl[0]) if "rt_core.bridge" in Path(f"/proc/{pid}/cmdline").read_text()]
+    assert bridge, "the controller has no bridge process"
+    bridge_threads = len(list(Path(f"/proc/{bridge[0]}/task").iterdir()))
+    os.kill(ctrl[0], signal.SIGKILL)
+    out, err = proc.communicate(timeout=60)
+    assert threads == 1, f"the controller loop's process runs {threads} threads"
+    assert bridge_threads > 1  # zenoh's runtime threads are there, in the bridge
+    assert proc.returncode != 0 and "controller" in err
+    deadline = time.monotonic() + 10.0
+    while Path(f"/proc/{bridge[0]}").exists() and Path(f"/proc/{bridge[0]}/stat").read_text().split()[2] not in "ZX":
+        assert time.monotonic() < deadline, "the bridge outlived its controller"
+        time.sleep(0.1)
+    assert _leftovers(proc.pid) == set()

@@ -1,0 +1,187 @@
+"""The controller's bridge process: everything zenoh of the controller, so the hard loop has none.
+
+``python -m rt_core.bridge --run-dir D --read-fd R --write-fd W`` is started by the controller
+process (``rt_core/main.py``) with the two pipes of ``rt_core/pipe_link.py``. It opens the
+controller's group session (role ``controller``: its status, heartbeat and rejected-input counts
+are the controller's) and relays:
+
+to the loop (frames ``(kind, ...)``):
+    ("start", start_msg)                    the launcher's start message (t0_wall, duration)
+    ("stop", reason)                        a stop message arrived
+    ("plan", t_arrival_monotonic, StepPlan) a step plan, decoded and validated here
+    ("obstacles", changed, removed)         the obstacle set changed: {id: [SSV]} added or moved,
+                                            [id] gone (perception repeats its snapshot at 20 Hz;
+                                            only changes are sent, so the loop's work is
+                                            proportional to the change)
+
+from the loop:
+    ("status", state, detail)               published as the controller's status
+    ("request", plan_request_msg)           validated and published
+    ("telemetry", telemetry_msg)            encoded without re-validation (the loop's own arrays)
+    ("alive",)                              the loop is running (sent a few times a second)
+    ("close", state, detail)                the loop's final state; the bridge then ends
+
+Heartbeats go out only while the loop is heard from (a frame within ``LOOP_SILENT_S``): a frozen
+loop must not look alive. The bridge ignores SIGINT and SIGTERM (Ctrl-C reaches the whole
+process group): it ends when the loop closes its pipe, after publishing the loop's final status,
+or "failed" if the loop ended without one (killed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+from deploy.group import GroupNode
+from planner.step_plan import StepPlan
+from rt_core import messages as msgs
+from rt_core.pipe_link import BridgeEnd
+
+log = logging.getLogger("lola.controller.bridge")
+LOOP_SILENT_S = 1.0  # s without a frame from the loop: no more heartbeats
+POLL_S = 0.002  # s, longest wait for the loop's frames per turn
+
+
+def obstacle_key(ssvs: list) -> tuple:
+    """A comparable form of one obstacle's SSVs (kinds, points, radii)."""
+    return tuple((s.kind, s.points.tobytes(), float(s.radius)) for s in ssvs)
+
+
+class ObstacleDiff:
+    """The changes between the obstacle sets sent so far and a new snapshot."""
+
+    def __init__(self) -> None:
+        self.sent: dict[str, tuple] = {}
+
+    def update(self, obstacles: dict[str, list]) -> tuple[dict[str, list], list[str]]:
+        changed = {}
+        for oid, ssvs in obstacles.items():
+            k = obstacle_key(ssvs)
+            if self.sent.get(oid) != k:
+                changed[oid] = ssvs
+                self.sent[oid] = k
+        removed = [oid for oid in self.sent if oid not in obstacles]
+        for oid in removed:
+            del self.sent[oid]
+        return changed, removed
+
+
+class Bridge:
+    def __init__(self, node: GroupNode, end: BridgeEnd) -> None:
+        self.node = node
+        self.end = end
+        self.plan_sub = node.subscribe(msgs.KEY_PLAN_STEP, 16)
+        self.obstacle_sub = node.subscribe(msgs.KEY_OBSTACLES, 4)
+        self.start_sub = node.subscribe(msgs.KEY_START, 8)
+        self.stop_sub = node.subscribe(msgs.KEY_STOP, 8)
+        self.diff = ObstacleDiff()
+        self.started = False
+        self.stop_sent = False
+        self.final: tuple[str, str] | None = None
+        self.heard = time.monotonic()
+        self._hb_next = 0.0
+        self._hb_seq = 0
+
+    def run(self) -> int:
+        node, end = self.node, self.end
+        while not end.peer_gone:
+            for frame in end.receive(POLL_S):
+                self.heard = time.monotonic()
+                self._from_loop(frame)
+            if end.peer_gone:
+                break
+            self._heartbeat()
+            self._sys()
+            self._plans()
+            self._obstacles()
+        state, detail = self.final or ("failed", "the controller loop ended without a final status (killed?)")
+        node.close(state, detail)
+        return 0 if self.final is not None else 1
+
+    # -- loop -> group ----------------------------------------------------------------------------
+    def _from_loop(self, frame: tuple) -> None:
+        kind = frame[0]
+        node = self.node
+        if kind == "status":
+            node.status(frame[1], frame[2])
+        elif kind == "request":
+            node.publish(msgs.KEY_PLAN_REQUEST, frame[1])
+        elif kind == "telemetry":
+            node.session.put(msgs.KEY_TELEMETRY, msgs.encode(frame[1], None, check=False))
+        elif kind == "close":
+            self.final = (frame[1], frame[2])
+        elif kind != "alive":
+            log.warning("unknown frame from the controller loop: %r", kind)
+
+    def _heartbeat(self) -> None:
+        now = time.monotonic()
+        if now >= self._hb_next and now - self.heard <= LOOP_SILENT_S:
+            self._hb_next = now + 1.0
+            self._hb_seq += 1
+            node = self.node
+            node.publish(msgs.sys_key("heartbeat", node.role),
+                         msgs.message("heartbeat", node.now(), process=node.role, pid=os.getppid(), seq=self._hb_seq))
+
+    # -- group -> loop ----------------------------------------------------------------------------
+    def _sys(self) -> None:
+        node, end = self.node, self.end
+        if not self.started:
+            for m in node.receive(self.start_sub, msgs.KEY_START):
+                node.t0_wall = float(m["t0_wall"])
+                self.started = True
+                end.send(("start", m))
+                break
+        if not self.stop_sent:
+            for m in node.receive(self.stop_sub, msgs.KEY_STOP):
+                self.stop_sent = True
+                end.send(("stop", m.get("reason", "stop message")))
+                break
+
+    def _plans(self) -> None:
+        while (sample := self.plan_sub.try_recv()) is not None:
+            plan = self.node.rejections.decode(sample.payload.to_bytes(), msgs.KEY_PLAN_STEP)
+            if isinstance(plan, StepPlan):
+                self.end.send(("plan", time.monotonic(), plan))
+
+    def _obstacles(self) -> None:
+        snap = None
+        while (s := self.obstacle_sub.try_recv()) is not None:
+            snap = s  # only the newest counts (snapshots are idempotent)
+        if snap is None:
+            return
+        msg = self.node.rejections.decode(snap.payload.to_bytes(), msgs.KEY_OBSTACLES)
+        if msg is None:
+            return
+        changed, removed = self.diff.update(msgs.obstacle_ssvs(msg))
+        if changed or removed:
+            self.end.send(("obstacles", changed, removed))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="bridge", description=__doc__.splitlines()[0])
+    p.add_argument("--run-dir", type=Path, required=True)
+    p.add_argument("--read-fd", type=int, required=True)
+    p.add_argument("--write-fd", type=int, required=True)
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s controller-bridge %(levelname)s %(message)s")
+    end = BridgeEnd(args.read_fd, args.write_fd)
+    node = GroupNode("controller", args.run_dir)
+    for sig in (signal.SIGINT, signal.SIGTERM):  # the loop decides when the controller ends
+        signal.signal(sig, signal.SIG_IGN)
+    try:
+        return Bridge(node, end).run()
+    except Exception as exc:  # noqa: BLE001 - reported, then the loop sees the pipe close
+        log.exception("bridge failed")
+        node.close("failed", f"controller bridge: {type(exc).__name__}: {exc}")
+        return 1
+    finally:
+        end.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
