@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "report": ("deploy.report_cmd", "timing/jitter and outcome report of a recorded run"),
     "obstacle": ("deploy.obstacle_cmd", "add, remove, clear or list obstacles on a running group's bus"),
     "model": ("deploy.model_cmd", "summary of the robot model and its SSV collision model"),
+    "soak": ("deploy.soak", "the long realtime run: walk for minutes while obstacles come and go; misses, memory growth, outcome"),
     "certs": ("deploy.certs", "make a CA and per-role TLS certificates for a multi-host group (mutual TLS, access control)"),
 }
 

@@ -1,0 +1,149 @@
+"""``lola soak [--scenario soak] [--duration S] [--warmup S] [--json]``: the long realtime run of the reliability issue.
+
+Runs ``lola launch SCENARIO --mode realtime --json`` (default: the built-in ``soak`` scenario,
+ten minutes of walking in circles while 31 obstacles appear, vanish and move 0.8-1 m off the
+path) and, while it runs, samples every group process's resident memory (VmRSS of the
+launcher's children and their children, such as the controller's bridge) every
+``--sample`` seconds. At the end it prints the run's report figures and, per process, the RSS
+after ``--warmup`` and at the end, and the growth; and checks the soak's criteria:
+
+- no fall, no robot-obstacle contact, every step completed;
+- deadline misses <= 0.1 % of the cycles;
+- memory growth <= 5 MB per process after the warm-up;
+- a complete recording.
+
+Exit status 0 when every criterion holds, 1 otherwise. Not part of the test suite (it takes the
+scenario's length); docs/reliability.md gives its last figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from deploy.machine import machine_name
+
+MAX_GROWTH_MB = 5.0
+MAX_MISS_RATE = 0.001
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] not in ("Z", "X"):
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _name(pid: int) -> str:
+    """The module a group process runs (``python -m MODULE``), else its program."""
+    try:
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return "?"
+    if b"-m" in argv[:-1]:
+        return argv[argv.index(b"-m") + 1].decode()
+    return argv[0].decode()
+
+
+def _rss_mb(pid: int) -> float | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def sample_group(launcher_pid: int) -> dict[str, float]:
+    """RSS (MB) of every descendant of the launcher, by module name."""
+    out: dict[str, float] = {}
+    todo = _children(launcher_pid)
+    while todo:
+        pid = todo.pop()
+        rss = _rss_mb(pid)
+        if rss is not None:
+            out[_name(pid)] = rss
+        todo += _children(pid)
+    return out
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default="soak", help="scenario file or built-in name (default soak)")
+    p.add_argument("--duration", type=float, default=None, help="run length in s (default: the scenario's walk plus 2 s)")
+    p.add_argument("--warmup", type=float, default=60.0, help="s after which memory growth counts (default 60)")
+    p.add_argument("--sample", type=float, default=5.0, help="s between memory samples (default 5)")
+    p.add_argument("--record", default=None, help="MCAP file (default: runs/<scenario>-<time>.mcap)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON (schema lola.soak/1)")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.warmup < 0 or args.sample <= 0:
+        raise SystemExit("lola soak: --warmup must be >= 0 and --sample > 0")
+    cmd = [sys.executable, "-m", "deploy.cli", "launch", args.scenario, "--mode", "realtime", "--json"]
+    if args.duration is not None:
+        cmd += ["--duration", str(args.duration)]
+    if args.record:
+        cmd += ["--record", args.record]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.monotonic()
+    samples: list[tuple[float, dict[str, float]]] = []
+    while proc.poll() is None:
+        time.sleep(args.sample)
+        samples.append((time.monotonic() - t0, sample_group(proc.pid)))
+    out, err = proc.communicate()
+    try:
+        report = json.loads(out)
+    except json.JSONDecodeError:
+        sys.stderr.write(err)
+        raise SystemExit(f"lola soak: the launch printed no report (exit {proc.returncode})")
+    memory = {}
+    warm = [s for t, s in samples if t >= args.warmup]
+    if warm:
+        names = sorted(set().union(*warm))
+        for n in names:
+            vals = [s[n] for s in warm if n in s]
+            memory[n] = {"after_warmup_mb": vals[0], "end_mb": vals[-1], "max_mb": max(vals),
+                         "growth_mb": vals[-1] - vals[0]}
+    ctrl = report["controller"]
+    cycles = max(1, int(ctrl["cycles"]))
+    miss_rate = ctrl["deadline_misses"] / cycles
+    w, c = report["walking"], report["collisions"]
+    checks = {
+        "no fall": not w["fell"],
+        "no robot-obstacle contact": c["robot_obstacle_contacts"] == 0,
+        "every step completed": w["steps_completed"] >= w["steps_planned"],
+        f"deadline misses <= {MAX_MISS_RATE:.1%}": miss_rate <= MAX_MISS_RATE,
+        f"memory growth <= {MAX_GROWTH_MB:.0f} MB after warm-up": bool(memory) and all(
+            m["growth_mb"] <= MAX_GROWTH_MB for m in memory.values()),
+        "complete recording": bool(report.get("recording", {}).get("complete")),
+    }
+    summary = {"schema": "lola.soak/1", "machine": machine_name(), "launch_exit": proc.returncode,
+               "wall_s": time.monotonic() - t0, "miss_rate": miss_rate, "memory": memory, "checks": checks,
+               "report": report}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"soak {report.get('scenario')} on {summary['machine']}: {summary['wall_s']:.0f} s wall, "
+              f"launch exit {proc.returncode}")
+        print(f"  walking     {w['steps_completed']}/{w['steps_planned']} steps, fell: {'yes' if w['fell'] else 'no'}, "
+              f"touchdown error max {1e3 * w['touchdown_error_m']['max']:.1f} mm")
+        print(f"  collisions  robot-obstacle {c['robot_obstacle_contacts']}, self {c['self_contacts']}")
+        print(f"  controller  {ctrl['cycles']} cycles, {ctrl['deadline_misses']} deadline misses ({100 * miss_rate:.3f} %), "
+              f"compute p99 {ctrl['compute_us']['p99']:.0f} us, wake p99 {ctrl['wake_latency_us']['p99']:.0f} us")
+        print(f"  memory (MB, after {args.warmup:.0f} s warm-up -> end, growth):")
+        for n, m in memory.items():
+            print(f"    {n:<24} {m['after_warmup_mb']:7.1f} -> {m['end_mb']:7.1f}  {m['growth_mb']:+6.1f}")
+        for name, ok in checks.items():
+            print(f"  {'ok  ' if ok else 'FAIL'} {name}")
+    return 0 if all(checks.values()) else 1
