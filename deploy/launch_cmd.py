@@ -2,7 +2,7 @@
 
 Runs a scenario, records it, prints its report and exits 0 when the run completed and every part
 ended cleanly (the report's ``success`` is printed, not the exit status: a robot that fell still
-ran correctly). SCENARIO is a scenario file or a built-in name (flat, exp1, exp2; default flat).
+ran correctly). SCENARIO is a scenario file or a built-in name (flat, exp1, exp2, soak; default flat).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from pathlib import Path
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scenario", nargs="?", default="flat", help="scenario file or built-in name (flat, exp1, exp2)")
+    p.add_argument("scenario", nargs="?", default="flat", help="scenario file or built-in name (flat, exp1, exp2, soak)")
     p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime",
                    help="realtime: the process group on the wall clock; lockstep: deterministic, one process")
     p.add_argument("--duration", type=float, default=None, help="run length in s (default: the walk plus 2 s)")

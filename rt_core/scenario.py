@@ -32,7 +32,8 @@ carry (``MAX_*`` below: e.g. sizes <= 100 m, |position| <= 1e4 m, at most 10,000
 that a scenario that loads can also be published. Unknown keys and impossible values raise a
 ScenarioError that names the file and the key, e.g.
 ``exp1.toml: object 'box' size[2]: must be > 0, got -0.1``. Built-in scenarios (``flat``,
-``exp1``, ``exp2``) ship in ``rt_core/scenarios/``.
+``exp1``, ``exp2``, and ``soak``, ten minutes of circles for ``lola soak``) ship in
+``rt_core/scenarios/``.
 """
 
 from __future__ import annotations

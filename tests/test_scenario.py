@@ -51,8 +51,8 @@ def write(tmp_path: Path, text: str, name: str = "case.toml") -> Path:
     return p
 
 
-def test_builtins_are_the_papers_experiments() -> None:
-    assert builtin_names() == ["exp1", "exp2", "flat"]
+def test_builtins_are_the_papers_experiments_and_the_soak() -> None:
+    assert builtin_names() == ["exp1", "exp2", "flat", "soak"]
     flat = load_scenario("flat")
     assert flat.objects == () and flat.walk.steps == 12 and flat.walk.step_time == 1.0
     exp1 = load_scenario("exp1")
@@ -157,7 +157,7 @@ def test_missing_walk_table(tmp_path: Path) -> None:
 def test_missing_file_and_unknown_builtin(tmp_path: Path) -> None:
     with pytest.raises(ScenarioError, match=r"nope\.toml: no such scenario file"):
         load_scenario(tmp_path / "nope.toml")
-    with pytest.raises(ScenarioError, match=r"exp3: no such scenario file, and not a built-in scenario \(built-ins: exp1, exp2, flat\)"):
+    with pytest.raises(ScenarioError, match=r"exp3: no such scenario file, and not a built-in scenario \(built-ins: exp1, exp2, flat, soak\)"):
         load_scenario("exp3")
     with pytest.raises(ScenarioError, match="cannot read"):
         load_scenario(tmp_path)
@@ -168,3 +168,22 @@ def test_parse_scenario_rejects_non_tables() -> None:
         parse_scenario([1, 2], "msg")  # type: ignore[arg-type]
     with pytest.raises(ScenarioError, match=r"msg: object\[0\]: must be a table"):
         parse_scenario({"name": "x", "walk": {"steps": 1, "step_length": 0.3, "step_time": 1.0}, "object": [3]}, "msg")
+
+
+def test_the_soak_keeps_its_obstacles_off_the_path() -> None:
+    """Every planned foothold of the soak is at least 0.7 m (centre to centre, less the object's
+    own half-size) from every object, so the soak exercises appear/vanish/move without crossings."""
+    import numpy as np
+
+    from planner.service import StepPlanner, walk_command_from_spec
+
+    soak = load_scenario("soak")
+    assert soak.walk.steps * soak.walk.step_time >= 600.0  # ten minutes of walking
+    planner = StepPlanner(walk_command_from_spec(soak.walk))
+    feet = np.array([(s.feet_end[s.swing].x, s.feet_end[s.swing].y) for s in planner.sequence.steps if s.swing])
+    assert len(soak.objects) >= 30 and any(o.vanish_at < 1e9 for o in soak.objects)
+    for o in soak.objects:
+        half = max(o.size[:2]) if o.shape in ("box", "prism") else o.size[0]
+        for t in (o.appear_at, min(o.vanish_at, soak.walk.steps * soak.walk.step_time)):
+            c = np.asarray(o.position[:2]) + np.asarray(o.velocity[:2]) * (t - o.appear_at)
+            assert np.min(np.linalg.norm(feet - c, axis=1)) - half > 0.7, o.id
