@@ -34,7 +34,10 @@ Decision per obstacle (or cluster of obstacles too close to place a foot between
     - both_feet: both lanes are blocked; the robot stops before the box (both feet side by
       side, within the margin), the first foot crosses it with one step, the second lands beside
       the first; then the walk resumes. The crossing step u_b - u_f (as a length) must not
-      exceed the longest step.
+      exceed the longest step. Feet that already stand within SNAP_DISTANCE (or, for a box that
+      moved away, CREEP_DISTANCE) of the stop cross from where they are only when the longest
+      step reaches behind the box from there; otherwise they move up first, however short that
+      step (every step stays within the longest step).
     - too_large: a blocked foot can go neither over nor sideways, or the box is too deep: the
       robot stops in front of it (within the margin) and stands; the decision's reason says why.
 
@@ -42,9 +45,12 @@ Swing strategy per crossing foot (by aspect ratio: the lateral detour dy vs the 
     dz = z1 + clearance (the sole's height over the box top) and dy the shortest lateral shift
     that takes the sole's lane at least the swing margin m_s clear of the box: outward
     (left foot: y1 + m_s - (y_l - 0.065) > 0), or inward (toward the other foot) when that is
-    shorter and keeps the feet ``min_swing_gap`` apart. Then
-        sideways  if |dy| <= max_sideways and (|dy| <= dz or dz > highest_step),
-        over      else if dz <= highest_step,
+    shorter and keeps the feet ``min_swing_gap`` apart. The limits hold for the swing as built,
+    not for the bare dz and dy: its plateau is set PLATEAU_ALLOWANCE beyond them and the spline
+    overshoots it by up to PLATEAU_OVERSHOOT, so with peak(v) = (|v| + 0.001)(1 + 0.01)
+    (``swing_peak``), and room = min(max_sideways, inward room - min_swing_gap) for inward,
+        sideways  if peak(dy) <= max_sideways (room) and (|dy| <= dz or peak(dz) > highest_step),
+        over      else if peak(dz) <= highest_step,
         (neither: too_large),
         none      if the lane clears the box by the swing margin already (dy = 0).
 
@@ -56,8 +62,19 @@ ends); "over" adds a z plateau at dz, reached 0.04 of the swing before u_in and 
 u_out; "sideways" adds a lateral plateau of dy along the frame's y axis with the same timing.
 Eleven samples of each profile become the interior support points; the C4 quintic spline
 (``quintic``) through them follows the plateau within about 1 % and is checked by sampling
-against the box (the plateau raised by any shortfall). The end points remain the footholds, so
-the swing is continuous in position, velocity and acceleration and lands exactly on the foothold.
+against the box (the plateau raised by any shortfall, but never so far that the swing's peak
+passes its limit). The end points remain the footholds, so the swing is continuous in position,
+velocity and acceleration and lands exactly on the foothold.
+
+Turning paths
+    A step's length is not its progress times L there: the frame turns under the feet's lateral
+    offsets and the outer foot steps further. The longest step in progress units is
+    ``SSTA.step_reach``, the progress over which neither foot's step exceeds longest_step. Boxes
+    and lanes are still taken in the frame F(u*) where the path passes the obstacle, so a foot
+    standing beside an obstacle at another progress can come into the foothold margin (over
+    1500 random placements on turns of 0.05-0.15 rad per step: 13 of 19666 foothold-obstacle
+    pairs, at worst 25 mm into the 40 mm margin), and a long crossing swing's chord across the
+    turn closer to the other foot than min_swing_gap; the RCA has to cover the difference.
 
 Re-planning (``planner.service.StepPlanner``): only steps not yet planned change; the fitter
 starts from the feet where the last planned step leaves them, whatever their state (before a
@@ -68,7 +85,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from typing import Iterator, Sequence
 
 import numpy as np
@@ -101,6 +118,15 @@ SNAP_DISTANCE = 0.005
 CREEP_DISTANCE = 0.05
 STRATEGIES = ("none", "sideways", "over")
 EPS = 1e-9
+#: what the plateau of an adapted swing is set above the required height or shift (``adapt_swing``)
+PLATEAU_ALLOWANCE = 0.001
+#: how far the built swing may overshoot its plateau, as a share of the plateau's rise: the C4
+#: spline through the 11 samples rings up to 0.7 % above it (``_plateau``). ``SSTA.decide`` keeps
+#: room for this and PLATEAU_ALLOWANCE below highest_step and max_sideways (``swing_peak``)
+PLATEAU_OVERSHOOT = 0.01
+#: a capped swing's peak stays this far (m) below its limit, for what lies between the samples the
+#: peak is measured on (``adapt_swing``)
+LIMIT_SAFETY = 1e-5
 
 # -- the robot's leg geometry (rt_core/model/lola.xml; ``lola model --json``) ----------------------
 THIGH, SHANK = 0.44, 0.44  # m
@@ -252,6 +278,9 @@ class Crossing:
     dz: float
     box: Box
     reason: str = ""
+    #: the most the swing may rise (over: the sole's height) or shift (sideways: |dy|), m: highest_step,
+    #: max_sideways, or for an inward pass the room to the other foot's lane less min_swing_gap
+    limit: float = math.inf
 
     def entry(self) -> dict:
         """The plan message's "ssta" item (architecture.md, report contract)."""
@@ -285,6 +314,7 @@ class Decision:
     dy: dict[str, float]
     dz: float
     reason: str
+    limit: dict[str, float] = field(default_factory=dict)  # per crossing foot: Crossing.limit
 
 
 @dataclass
@@ -312,6 +342,49 @@ class SSTA:
         self.goal = float(command.n_steps)
         for k in (0, 1, ADAPTED_POINTS):  # the swing checks' sample matrices, built once per process
             _spline_sampler(k, CHECK_SAMPLES)
+        _spline_sampler(ADAPTED_POINTS, PEAK_SAMPLES)
+        self.step_reach  # on a turning path a few ms of bisection: here, not in the first plan
+
+    @cached_property
+    def step_reach(self) -> float:
+        """The longest step in progress units: longest_step / L on a straight path.
+
+        On a turning path a foot's step is not the progress it makes times L: the frame turns under
+        the feet's lateral offsets, and the outer foot steps further (0.62 m for 2 units of 0.3 m at
+        0.15 rad per step). There it is the largest progress difference over which a step of either
+        foot, measured forward in the frame of the other foot standing anywhere on the path, stays
+        within longest_step (less 0.1 mm for the phases between the 32 sampled ones: the path repeats
+        itself, moved rigidly, every commanded step, so a step's length depends only on its start's
+        phase within a commanded step and on the progress difference); bisection per phase and foot.
+        """
+        lim = self.limits.longest_step
+        if self.path.straight:
+            return lim / self.path.L
+        top = lim / self.path.L
+        reach = top
+        for u0 in 1.0 + np.arange(32) / 32.0:
+            for side in SIDES:
+                st = self.path.foothold(OTHER[side], float(u0))
+                c, sn = math.cos(st.yaw), math.sin(st.yaw)
+
+                def ahead(d: float) -> float:
+                    f = self.path.foothold(side, float(u0) + d)
+                    return c * (f.x - st.x) + sn * (f.y - st.y)
+
+                if ahead(top) <= lim - 1e-4:
+                    continue
+                a, b = 0.0, top
+                for _ in range(40):
+                    m = 0.5 * (a + b)
+                    a, b = (m, b) if ahead(m) <= lim - 1e-4 else (a, m)
+                reach = min(reach, a)
+        return reach
+
+    def fits_one_step(self, span: float) -> bool:
+        """A progress difference ``span`` can be made in one step (``step_reach``)."""
+        if self.path.straight:
+            return span * self.path.L <= self.limits.longest_step + EPS
+        return span <= self.step_reach + EPS
 
     @property
     def applicable(self) -> bool:
@@ -362,6 +435,7 @@ class SSTA:
         dz = box.z1 + lim.clearance
         strategy = {s: "none" for s in SIDES}
         dy = {s: 0.0 for s in SIDES}
+        limit: dict[str, float] = {}
         why = []
         infeasible = []
         for s in blocked:
@@ -375,41 +449,52 @@ class SSTA:
                 continue
             other = self.path.lane(OTHER[s])
             room_in = (lo - (other + SOLE_HALF_WIDTH)) if sigma > 0 else ((other - SOLE_HALF_WIDTH) - hi)
+            # feasible when the built swing (its plateau's allowance and overshoot included) keeps to the limit
             options = []
-            if abs(out) <= lim.max_sideways + EPS:
-                options.append(out)
-            if abs(inward) <= min(lim.max_sideways, room_in - lim.min_swing_gap) + EPS:
-                options.append(inward)
-            side_dy = min(options, key=abs) if options else None
-            over_ok = dz <= lim.highest_step + EPS
+            if swing_peak(out) <= lim.max_sideways + EPS:
+                options.append((out, lim.max_sideways))
+            room = min(lim.max_sideways, room_in - lim.min_swing_gap)
+            if swing_peak(inward) <= room + EPS:
+                options.append((inward, room))
+            side = min(options, key=lambda o: abs(o[0])) if options else None
+            over_ok = swing_peak(dz) <= lim.highest_step + EPS
             shortest = min(abs(out), abs(inward))
-            if side_dy is not None and (abs(side_dy) <= dz or not over_ok):
-                strategy[s], dy[s] = "sideways", side_dy
-                why.append(f"{_NAME[s]}: sideways {side_dy:+.3f} m (height {dz:.3f} m)")
+            if side is not None and (abs(side[0]) <= dz or not over_ok):
+                strategy[s], dy[s], limit[s] = "sideways", side[0], side[1]
+                why.append(f"{_NAME[s]}: sideways {side[0]:+.3f} m (height {dz:.3f} m)")
             elif over_ok:
-                strategy[s] = "over"
+                strategy[s], limit[s] = "over", lim.highest_step
                 why.append(f"{_NAME[s]}: over at {dz:.3f} m (sideways {shortest:.3f} m)")
             else:
                 infeasible.append(f"{_NAME[s]} foot: over needs {dz:.3f} m > highest step {lim.highest_step:.3f} m "
-                                  f"and sideways {shortest:.3f} m > {lim.max_sideways:.3f} m")
-        L = self.path.L
+                                  f"and sideways {shortest:.3f} m > {lim.max_sideways:.3f} m "
+                                  f"(the swing's allowance and overshoot included: {swing_peak(dz):.3f} and {swing_peak(shortest):.3f} m)")
+        # a step's length from its progress (on a turning path as the outer foot's, ``step_reach``)
+        metres = lim.longest_step / self.step_reach
         if infeasible:
-            return Decision("too_large", strategy, dy, dz, "; ".join(infeasible))
+            return Decision("too_large", strategy, dy, dz, "; ".join(infeasible), limit)
         if len(blocked) == 2:
-            need = (max(cl.u_b.values()) - min(cl.u_f.values())) * L
-            if need > lim.longest_step + EPS:
+            span = max(cl.u_b.values()) - min(cl.u_f.values())
+            if not self.fits_one_step(span):
                 return Decision("too_large", strategy, dy, dz,
-                                f"too deep: crossing it needs a step of {need:.3f} m > longest step {lim.longest_step:.3f} m")
-            return Decision("both_feet", strategy, dy, dz, "; ".join(why))
+                                f"too deep: crossing it needs a step of {span * metres:.3f} m > longest step {lim.longest_step:.3f} m", limit)
+            return Decision("both_feet", strategy, dy, dz, "; ".join(why), limit)
         s = blocked[0]
-        need = (cl.u_b[s] - cl.u_f[s]) * L
+        need = (cl.u_b[s] - cl.u_f[s]) * metres
         if need > 2.0 * lim.longest_step + EPS:
             return Decision("too_large", strategy, dy, dz,
-                            f"too deep: the {_NAME[s]} foot's crossing needs {need:.3f} m > two longest steps")
-        return Decision("beside", strategy, dy, dz, "; ".join(why))
+                            f"too deep: the {_NAME[s]} foot's crossing needs {need:.3f} m > two longest steps", limit)
+        return Decision("beside", strategy, dy, dz, "; ".join(why), limit)
 
 
 _NAME = {"r": "right", "l": "left"}
+
+
+def swing_peak(level: float) -> float:
+    """The most a crossing swing of height or shift |level| reaches (m): its plateau is set
+    PLATEAU_ALLOWANCE beyond |level| (``adapt_swing``) and the spline overshoots the plateau by up to
+    PLATEAU_OVERSHOOT of its rise: (|level| + allowance)(1 + overshoot)."""
+    return (abs(level) + PLATEAU_ALLOWANCE) * (1.0 + PLATEAU_OVERSHOOT)
 
 
 def _bisect_edge(f, u0: float, direction: float, span: float = 1.0, iters: int = 48) -> float:
@@ -462,7 +547,7 @@ class _Fitter:
             u[land.side] = p
         self.feet, self.u = feet, u
         self.last = committed[-1].side if committed else OTHER[ssta.command.first_swing]
-        self.lam = self.lim.longest_step / self.path.L  # the longest step in progress units
+        self.lam = ssta.step_reach  # the longest step in progress units
         self.step_height = ssta.command.step_height
         self._u_star_raw: np.ndarray | None = None
         self._table: tuple[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
@@ -495,12 +580,12 @@ class _Fitter:
     def _side_by_side(self) -> bool:
         return abs(self.u["r"] - self.u["l"]) <= self.snap
 
-    def _walk_to(self, target: float) -> None:
+    def _walk_to(self, target: float, snap: bool = True) -> None:
         """Equal steps of at most one commanded step until the last landing is at ``target``
-        (none when it is less than SNAP_DISTANCE ahead)."""
+        (none when it is less than SNAP_DISTANCE ahead, unless ``snap`` is False)."""
         u0 = self.u[self.last]
         gap = target - u0
-        if gap <= self.snap:
+        if gap <= (self.snap if snap else EPS):
             return
         k = max(1, math.ceil(gap - 1e-9))
         d = gap / k
@@ -663,7 +748,8 @@ class _Fitter:
     def _crossing(self, step: int, side: str, cl: _Cluster, dec: Decision, reason: str | None = None) -> None:
         strat = dec.strategy[side]
         cr = Crossing(step, side, dec.kind, strat, dec.dy[side] if strat == "sideways" else 0.0,
-                      dec.dz if strat == "over" else 0.0, cl.box, dec.reason if reason is None else reason)
+                      dec.dz if strat == "over" else 0.0, cl.box, dec.reason if reason is None else reason,
+                      dec.limit.get(side, math.inf))
         if strat != "none":
             self.result.crossings[step] = cr
         self.result.add_entry(step, cr.entry())
@@ -690,9 +776,14 @@ class _Fitter:
         slack = lam - (back - front)
         u_now = self.u[self.last]
         u_stop = max(front - min(room, slack / 2.0), u_now)
-        if u_stop - u_now <= self.snap or (u_stop - u_now <= CREEP_DISTANCE / self.path.L and back - u_now <= lam + EPS):
-            u_stop = u_now  # close enough: cross from here rather than creep up to a box that moved away
-        self._walk_to(u_stop)
+        # close enough (within SNAP_DISTANCE, or CREEP_DISTANCE of a box that moved away) and the
+        # longest step reaches behind the box from here: cross from where the feet stand. Beyond
+        # the longest step's reach the feet move up however little it is (a step under
+        # SNAP_DISTANCE rather than a crossing step longer than the longest step).
+        reach = back - u_now <= lam + EPS
+        if reach and u_stop - u_now <= max(self.snap, CREEP_DISTANCE / self.path.L):
+            u_stop = u_now
+        self._walk_to(u_stop, snap=reach)
         self._stop()
         u_stop = self.u[self.last]
         a = self.next_side
@@ -839,6 +930,8 @@ ENTRY_LEAD = 0.04
 ADAPTED_POINTS = 11
 #: samples of the built swing checked against the box
 CHECK_SAMPLES = 121
+#: samples of the unit plateau's spline its peak is taken from (``adapt_swing``: every 0.7 ms of a 0.8 s swing)
+PEAK_SAMPLES = 1201
 
 
 def swing_window(pts: SwingSupportPoints, box: Box, limits: SSTALimits) -> SwingWindow:
@@ -920,9 +1013,6 @@ class AdaptedSwing:
     dz: float
 
 
-#: what the plateau is set above the required height or shift first: the spline's residual ripple
-PLATEAU_ALLOWANCE = 0.001
-
 
 def adapt_swing(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits) -> AdaptedSwing:
     """The swing support points of a crossing step (module docstring); ``pts`` the nominal ones.
@@ -935,6 +1025,14 @@ def adapt_swing(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits)
     profile within about a millimetre. The plateau is set ``PLATEAU_ALLOWANCE`` above what the
     crossing requires, the result checked by sampling (``_clearance_deficit``) and the plateau
     raised by any shortfall (at most three times). ``crossing`` is not changed.
+
+    The swing never goes beyond its limit (``Crossing.limit``, at most highest_step for "over" and
+    max_sideways for "sideways"): the built curve is linear in the plateau's level, so its peak is
+    rho times the level's rise, rho the peak of the spline through the unit plateau's samples
+    (``PEAK_SAMPLES`` points; about 1.007), and the level is capped at (limit - LIMIT_SAFETY) / rho
+    (from the floor for "over"; both footholds on it). ``SSTA.decide`` leaves room for this, so the
+    cap only bites where the clearance cannot be had anyway (a foot that lifts off under the box):
+    the swing then keeps to its limit and falls short of the clearance, which the RCA has to make up.
     """
     if crossing.strategy not in STRATEGIES:
         raise ValueError(f"crossing.strategy: must be one of {STRATEGIES}, got {crossing.strategy!r}")
@@ -954,6 +1052,18 @@ def adapt_swing(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits)
     z_floor = max(pts.start[2], pts.end[2])
     over = crossing.strategy == "over"
     level = (crossing.dz if over else crossing.dy) + (PLATEAU_ALLOWANCE if over else math.copysign(PLATEAU_ALLOWANCE, crossing.dy))
+    rho = float(np.max(_spline_sampler(k, PEAK_SAMPLES) @ np.r_[0.0, plateau, 0.0]))
+    if over:
+        top = z_floor + (min(crossing.limit, limits.highest_step) - LIMIT_SAFETY - z_floor) / rho
+
+        def capped(v: float) -> float:
+            return min(v, top)
+    else:
+        widest = (min(crossing.limit, limits.max_sideways) - LIMIT_SAFETY) / rho
+
+        def capped(v: float) -> float:
+            return math.copysign(min(abs(v), widest), v)
+    level = capped(level)
     out = pts
     for _ in range(4):
         if over:
@@ -962,8 +1072,10 @@ def adapt_swing(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits)
         else:
             xs, ys = bx + level * plateau * ex, by + level * plateau * ey
             out = pts.with_interior("x", list(zip(times, xs))).with_interior("y", list(zip(times, ys)))
+        built = level
         short = _clearance_deficit(out, crossing, limits)
-        if short <= 1e-6:
+        raised = capped(level + (short + 5e-4 if over else math.copysign(short + 5e-4, level)))
+        if short <= 1e-6 or raised == level:  # clear, or at the limit already
             break
-        level += short + 5e-4 if over else math.copysign(short + 5e-4, level)
-    return AdaptedSwing(out, 0.0 if over else level, level if over else 0.0)
+        level = raised
+    return AdaptedSwing(out, 0.0 if over else built, built if over else 0.0)  # the level ``out`` was built with

@@ -275,6 +275,24 @@ def test_obstacles_in_sequence_are_each_crossed():
         check_clear_of(sp, box, LIM.foothold_margin)
 
 
+def test_a_deep_box_just_beyond_a_foothold_is_crossed_within_the_longest_step():
+    """Two slabs across the path, the gap between them one sole and two foothold margins plus 4 mm:
+    the feet stop behind the first one 4 mm short of the second one's front limit (less than
+    SNAP_DISTANCE), and the second one needs a crossing step 1 mm short of the longest step. Crossing
+    from where the feet stand would take a step of 0.603 m > 0.6 m; the feet must move up first."""
+    m = LIM.foothold_margin
+    depth = LIM.longest_step - 0.001 - (TOE - HEEL + 2 * m)
+    x0 = 0.93 + (TOE - HEEL + 2 * m) + 0.004
+    obs = {"a": box_ssv(0.90, 0.0, 0.06, 0.6, 0.06), "b": box_ssv(x0 + depth / 2, 0.0, depth, 0.6, 0.06)}
+    cmd = WalkCommand(10, 0.3)
+    sp = planned(obs, cmd)
+    es = entries(sp)
+    assert [e["obstacle"] for e in es] == ["a", "a", "b", "b"] and {e["decision"] for e in es} == {"both_feet"}
+    check_step_lengths(sp, cmd)
+    for box in ((0.87, 0.93, -0.3, 0.3), (x0, x0 + depth, -0.3, 0.3)):
+        check_clear_of(sp, box, m)
+
+
 def test_on_a_turning_walk_the_footholds_keep_clear_of_the_box():
     cmd = WalkCommand(10, 0.25, turn=0.12)
     ssta = SSTA(cmd, default_initial_feet())
