@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "obstacle": ("deploy.obstacle_cmd", "add, remove, clear or list obstacles on a running group's bus"),
     "model": ("deploy.model_cmd", "summary of the robot model and its SSV collision model"),
     "soak": ("deploy.soak", "the long realtime run: walk for minutes while obstacles come and go; misses, memory growth, outcome"),
+    "fuzz": ("deploy.fuzz", "feed every decoder generated bad input; count accepted, rejected and crashes per channel"),
     "certs": ("deploy.certs", "make a CA and per-role TLS certificates for a multi-host group (mutual TLS, access control)"),
 }
 
