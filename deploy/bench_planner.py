@@ -10,13 +10,15 @@ and, through ``StepPlanner`` with SSTA on the Exp. 1 walk (8 steps of 0.30 m, th
 path, planned ``--ssta-repeat`` times), the time of each ``StepPlanner.plan`` including the SSTA
 re-planning done for it (targets: p99 <= 5 ms with one obstacle, <= 20 ms with 100):
 - one obstacle: the Exp. 1 box;
-- 100 obstacles in view, on a 12-step walk: the box, a pebble in the right foot's path at x = 2.1 m
-  (passed beside), one in both feet's path at x = 2.9 m, and 97 spheres and capsules (seeded)
-  scattered beside the walk (|y| 0.65-2.5 m, up to 0.4 m high);
+- 10 or 100 obstacles in view, on a 12-step walk: the box, a pebble in the right foot's path at
+  x = 2.1 m (passed beside), one in both feet's path at x = 2.9 m, and 7 or 97 spheres and capsules
+  (seeded) scattered beside the walk (|y| 0.65-2.5 m, up to 0.4 m high);
 each set either drifting 2 mm further before every step (every step re-planned: above
 ``REPLAN_TOLERANCE``; the footholds mostly kept: below ``KEEP_FOOTHOLDS``) or jumping +-15 mm
 before every step (new footholds, the step sequence rebuilt, every step: the worst case);
-and prints the machine (CPU model, cores) with them.
+and prints the machine (``deploy.machine``: CPU model, cores, kernel) and its load average before
+and after (the figures are wall-clock times: other work on the machine shows in the tails).
+Every timing is given as its median (p50), 99th percentile (p99) and maximum, with the count n.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from typing import Sequence
 import msgpack
 import numpy as np
 
-from deploy.machine import cpu_model
+from deploy.machine import cpu_model, machine_name
 
 from planner.com_preview import preview_gains
 from planner.pattern import CoMState, PatternParams, WalkingPattern
@@ -42,7 +44,8 @@ from planner.step_sequence import WalkCommand
 from rt_core.ssv_model import SSV
 
 BUDGET_MS = 20.0
-SSTA_TARGET_MS = {1: 5.0, 100: 20.0}  # p99 per step
+SSTA_TARGET_MS = {1: 5.0, 10: 20.0, 100: 20.0}  # p99 per step (the issue's: <= 5 ms with one, <= 20 ms with up to 100)
+SSTA_OBSTACLES = (1, 10, 100)
 EXP1_BOX = SSV("line", np.array([[1.20, -0.285, 0.07], [1.20, 0.065, 0.07]]), 0.10)
 
 
@@ -104,6 +107,7 @@ def run_ssta(n_obstacles: int, repeat: int, mode: str = "drift") -> dict:
 
 
 def run(repeat: int, samples: int, foot_mass: float = 0.0, ssta_repeat: int = 20) -> dict:
+    load_before = list(os.getloadavg())
     params = PatternParams(foot_mass=foot_mass)
     t0 = time.perf_counter()
     preview_gains.cache_clear()
@@ -142,8 +146,11 @@ def run(repeat: int, samples: int, foot_mass: float = 0.0, ssta_repeat: int = 20
         msg_times.append(time.perf_counter() - t1)
         size = len(payload)
 
+    ssta = [run_ssta(n, ssta_repeat, m) for n in SSTA_OBSTACLES for m in ("drift", "jump")] if ssta_repeat > 0 else []
     return {
-        "machine": {"cpu": cpu_model(), "cores": os.cpu_count(), "python": platform.python_version()},
+        "machine": {"name": machine_name(), "cpu": cpu_model(), "cores": os.cpu_count(), "kernel": platform.release(),
+                    "python": platform.python_version()},
+        "loadavg_1min": {"before": load_before[0], "after": os.getloadavg()[0]},
         "foot_mass_kg": foot_mass,
         "walk": {"steps": cmd.n_steps, "step_length_m": cmd.step_length, "step_time_s": cmd.step_time,
                  "plans_per_walk": len(plans), "repeat": repeat},
@@ -155,7 +162,7 @@ def run(repeat: int, samples: int, foot_mass: float = 0.0, ssta_repeat: int = 20
         "sample_us": _pct(sample_times, 1e6),
         "msg_roundtrip_ms": _pct(msg_times, 1e3),
         "msg_bytes": size,
-        "ssta": [run_ssta(n, ssta_repeat, m) for n in (1, 100) for m in ("drift", "jump")] if ssta_repeat > 0 else [],
+        "ssta": ssta,
     }
 
 
@@ -181,7 +188,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(json.dumps(r, indent=2))
         return 0
     m, p, s, g = r["machine"], r["plan_step_ms"], r["sample_us"], r["msg_roundtrip_ms"]
-    print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}")
+    load = r["loadavg_1min"]
+    print(f"machine: {m['name']}, Python {m['python']} (load average {load['before']:.2f} before, {load['after']:.2f} after)")
     model = f"three-mass, {r['foot_mass_kg']} kg per leg" if r["foot_mass_kg"] > 0 else "cart-table"
     print(f"walk: {r['walk']['steps']} steps of {r['walk']['step_length_m']} m, {r['walk']['plans_per_walk']} plans, "
           f"planned {r['walk']['repeat']} times ({model})")
