@@ -18,7 +18,9 @@ as parallel, with an error up to (L_1 + L_2) sin(angle), i.e. below 1e-5 m for t
 
 Measured on this machine (ComputeDistance functor, signed distance on): sphere-sphere 0.2 us,
 capsule-capsule 0.2 us (analytic), sphere-capsule 0.4 us, capsule/sphere-triangle 0.5-0.7 us,
-triangle-triangle 0.7 us (GJK); separated cores agree with an exhaustive numpy reference to 1e-15.
+triangle-triangle 0.7 us (GJK); separated cores agree with an exhaustive numpy reference to 1e-15,
+except where GJK meets nearly coplanar cores that touch: it stops up to ~3e-8 m short (a line from
+(6e-8, 0, 0) to a vertex of a triangle in the plane x = 0 came out 3e-8 m apart).
 """
 
 from __future__ import annotations

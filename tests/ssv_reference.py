@@ -5,7 +5,7 @@ feature enumeration whose correctness is easy to argue:
 
 - point-segment: clamp the projection parameter to [0, 1];
 - point-triangle: the plane projection if it falls inside the triangle (barycentric test),
-  otherwise the nearest of the three edges;
+  otherwise the nearest of the three edges (always the edges for a collinear triangle);
 - segment-segment: the distance is a convex function of (s, t) on the unit square, so its minimum
   is either the interior stationary point or lies on the square's boundary, i.e. is an endpoint of
   one segment against the other segment; all five candidates are evaluated;
@@ -38,7 +38,10 @@ def closest_point_triangle(p: Array, tri: Array) -> tuple[float, Array]:
     a, b, c = tri
     n = np.cross(b - a, c - a)
     n2 = float(n @ n)
-    if n2 > 1e-300:
+    # a (nearly) collinear triangle is the union of its edges: its plane is rounding noise, and a
+    # projection onto it lands anywhere (seen: 2 mm off for a vertex exactly on the point)
+    L2 = max(float((b - a) @ (b - a)), float((c - b) @ (c - b)), float((a - c) @ (a - c)))
+    if n2 > (1e-9 * L2) ** 2 and n2 > 1e-300:
         proj = p - (float((p - a) @ n) / n2) * n
         # barycentric coordinates of the projection by signed sub-areas
         u = float(np.cross(c - b, proj - b) @ n) / n2

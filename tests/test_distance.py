@@ -82,6 +82,16 @@ def _triangle_height(s: SSV) -> float:
     return float(np.linalg.norm(np.cross(p[1] - p[0], p[2] - p[0]))) / max(longest, 1e-300)
 
 
+#: GJK (pairs with a triangle) stops short near touching, nearly coplanar cores: a line from
+#: (6e-8, 0, 0) to a vertex of a triangle in the plane x = 0 came out 3e-8 m apart, not 0
+GJK_TOUCHING = 1e-7
+
+
+def gjk_touching(a: SSV, b: SSV) -> float:
+    """The extra error allowed where coal uses GJK (a triangle is involved)."""
+    return GJK_TOUCHING if "triangle" in (a.kind, b.kind) else 0.0
+
+
 def near_parallel(a: SSV, b: SSV) -> float:
     """The documented extra error of coal's analytic capsule-capsule distance for nearly parallel
     lines (angle below about 1e-5 rad, treated as parallel): (L_a + L_b) sin(angle). A triangle
@@ -103,7 +113,7 @@ def check_pair(res, i: int, A: list[SSV], B: list[SSV]) -> None:
     refs = [(core_closest_points(a.points, b.points)[0] - a.radius - b.radius, a, b) for a in A for b in B]
     d_ref, a, b = min(refs, key=lambda x: x[0])
     tol = TOL + max(degeneracy(s) for s in A) + max(degeneracy(s) for s in B) \
-        + max(near_parallel(sa, sb) for sa in A for sb in B)
+        + max(near_parallel(sa, sb) for sa in A for sb in B) + max(gjk_touching(sa, sb) for sa in A for sb in B)
     d, n, p1, p2 = res.d[i], res.n[i], res.p1[i], res.p2[i]
     assert np.isfinite(d) and np.all(np.isfinite(n)) and np.all(np.isfinite(p1)) and np.all(np.isfinite(p2))
     assert d == pytest.approx(d_ref, abs=tol)
@@ -212,6 +222,10 @@ SPECIAL = {
     "crossing lines": (SSV("line", P([0, 0, 0], [0.3, 0, 0]), 0.05), SSV("line", P([0.15, -0.1, 0], [0.15, 0.1, 0]), 0.02)),
     "point inside triangle": (SSV("point", P([0.1, 0.1, 0]), 0.05), SSV("triangle", TRI, 0.02)),
     "line through triangle": (SSV("line", P([0.1, 0.1, -0.1], [0.1, 0.1, 0.1]), 0.05), SSV("triangle", TRI, 0.02)),
+    "point on a vertex of a collinear triangle": (SSV("point", P([0, 0, 0]), 0.0),
+                                                  SSV("triangle", P([0, 0.375, 0], [0, 0, 0], [0, 0.25, 0]), 0.0)),
+    "line nearly in a triangle's plane, touching a vertex": (SSV("line", P([5.96046448e-08, 0, 0], [0, 0, 0.25]), 0.0),
+                                                             SSV("triangle", P([0, 0, 0], [0, 0, 0.25], [0, 0.25, 0]), 0.0)),
     "line in triangle plane": (SSV("line", P([0.05, 0.05, 0], [0.1, 0.05, 0]), 0.05), SSV("triangle", TRI, 0.02)),
     "crossing triangles": (SSV("triangle", TRI, 0.01), SSV("triangle", P([0.1, 0.1, -0.1], [0.1, 0.1, 0.1], [0.2, 0.05, 0]), 0.01)),
     "coplanar overlapping triangles": (SSV("triangle", TRI, 0.01), SSV("triangle", TRI + [0.05, 0.05, 0], 0.01)),
