@@ -79,6 +79,19 @@ Turning paths
 Re-planning (``planner.service.StepPlanner``): only steps not yet planned change; the fitter
 starts from the feet where the last planned step leaves them, whatever their state (before a
 box, between the two feet's crossings, or standing in a moved box's margin).
+
+A box seen late (it appeared, or moved, after a foot was planned next to it)
+    A foot planned before this re-planning may stand inside the foothold margin; the new footholds
+    still keep it. Where the robot would stop with the next foot beside such a foot, the next foot
+    stops at the margin's front edge instead, behind the other one (a short step, or a step back
+    if it stands further ahead; none if it stands there already), and the foot in the margin
+    crosses first. That foot lifts off within the box's x range (swing margin included): the
+    swing's checks count the sole only once it has moved forward of where it lifted off
+    (``_clearance_deficit``), so it rises, or shifts, before it moves forward. Every crossing's
+    swing is built and checked while planning (``adapt_swing``, on the step's swing time); one
+    that still falls more than SWING_SHORT_TOLERANCE short of its strategy within its limit
+    (highest_step, max_sideways) is not planned: the robot stops in front of the box (too_large,
+    the reason naming the foot) and keeps the margins, a foot in the margin stepping back.
 """
 
 from __future__ import annotations
@@ -124,6 +137,10 @@ PLATEAU_ALLOWANCE = 0.001
 #: spline through the 11 samples rings up to 0.7 % above it (``_plateau``). ``SSTA.decide`` keeps
 #: room for this and PLATEAU_ALLOWANCE below highest_step and max_sideways (``swing_peak``)
 PLATEAU_OVERSHOOT = 0.01
+#: a crossing whose adapted swing still falls more than this (m) short of its strategy (``adapt_swing``:
+#: clearance over the box, or the shift beside it), within its limit, is not planned: the robot stops
+#: in front of the box instead (too_large)
+SWING_SHORT_TOLERANCE = 0.001
 #: a capped swing's peak stays this far (m) below its limit, for what lies between the samples the
 #: peak is measured on (``adapt_swing``)
 LIMIT_SAFETY = 1e-5
@@ -546,9 +563,12 @@ class _Fitter:
             feet[land.side] = land.foothold
             u[land.side] = p
         self.feet, self.u = feet, u
+        self.n_committed = len(committed)
         self.last = committed[-1].side if committed else OTHER[ssta.command.first_swing]
         self.lam = ssta.step_reach  # the longest step in progress units
         self.step_height = ssta.command.step_height
+        cmd = ssta.command
+        self.swing_time = cmd.step_time * (1.0 - cmd.ds_fraction)  # every step's (StepSequence.from_landings)
         self._u_star_raw: np.ndarray | None = None
         self._table: tuple[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
         self._cluster_cache: dict[tuple[tuple[int, ...], float], _Cluster] = {}
@@ -566,6 +586,10 @@ class _Fitter:
         self.progress.append(u)
         self.feet[side], self.u[side], self.last = f, u, side
         return len(self.landings) - 1
+
+    def _landing_of(self, side: str) -> int:
+        """The index of the landing foot ``side`` stands on (-1: it has not moved yet)."""
+        return max((i for i, land in enumerate(self.landings) if land.side == side), default=-1)
 
     def _land_beside(self, height: float | None = None) -> int:
         """The next foot lands beside the last one (same progress)."""
@@ -592,9 +616,19 @@ class _Fitter:
         for j in range(1, k + 1):
             self._land(self.next_side, target if j == k else u0 + j * d)
 
-    def _stop(self, height: float | None = None) -> int | None:
+    def _stop(self, cl: _Cluster | None = None, height: float | None = None) -> int | None:
+        """The next foot joins the last one: beside it, or, when the last foot was planned before
+        this re-planning (the box appeared or moved next to it since) and beside it would be inside
+        the foothold margin of ``cl``, at the margin's front edge u_f instead: behind the last foot
+        (stepping back if it stands further ahead, staying if it stands there already)."""
         if self._side_by_side():
             return None
+        s = self.next_side
+        committed = self._landing_of(self.last) < self.n_committed
+        if committed and cl is not None and cl.blocked[s] and cl.u_f[s] + EPS < self.u[self.last] < cl.u_b[s] - EPS:
+            if abs(self.u[s] - cl.u_f[s]) <= self.snap:
+                return None
+            return self._land(s, cl.u_f[s], height=height)
         return self._land_beside(height)
 
     # -- obstacles ---------------------------------------------------------------------------------
@@ -746,13 +780,37 @@ class _Fitter:
         return self._cross_one(cl, dec, f, passed_other=status[OTHER[f]] == "passed")
 
     def _crossing(self, step: int, side: str, cl: _Cluster, dec: Decision, reason: str | None = None) -> None:
-        strat = dec.strategy[side]
-        cr = Crossing(step, side, dec.kind, strat, dec.dy[side] if strat == "sideways" else 0.0,
-                      dec.dz if strat == "over" else 0.0, cl.box, dec.reason if reason is None else reason,
-                      dec.limit.get(side, math.inf))
-        if strat != "none":
+        cr = self._crossing_of(step, side, cl, dec, reason)
+        if cr.strategy != "none":
             self.result.crossings[step] = cr
         self.result.add_entry(step, cr.entry())
+
+    @staticmethod
+    def _crossing_of(step: int, side: str, cl: _Cluster, dec: Decision, reason: str | None = None) -> Crossing:
+        strat = dec.strategy[side]
+        return Crossing(step, side, dec.kind, strat, dec.dy[side] if strat == "sideways" else 0.0,
+                        dec.dz if strat == "over" else 0.0, cl.box, dec.reason if reason is None else reason,
+                        dec.limit.get(side, math.inf))
+
+    def _swing_short(self, side: str, start: Foothold, target: Foothold, stance: Foothold, cl: _Cluster, dec: Decision) -> float:
+        """How far (m) the adapted swing of foot ``side`` from ``start`` to ``target`` past the box,
+        beside ``stance``, falls short of its strategy (``adapt_swing``; 0 for a foot passing beside).
+        The swing is built as the pattern will build it, on the step's swing time from t = 0: the
+        adapted profiles depend on the shares of the swing time only."""
+        cr = self._crossing_of(-1, side, cl, dec)
+        if cr.strategy == "none":
+            return 0.0
+        pts = SwingSupportPoints.nominal(0.0, self.swing_time, start.pose6(), target.pose6(), self._height(dec, side))
+        return adapt_swing(pts, cr, self.lim, stance=(stance.x, stance.y)).short
+
+    def _unswingable(self, swings: Sequence[tuple[str, Foothold, Foothold, Foothold]], cl: _Cluster, dec: Decision) -> str | None:
+        """Why one of the crossing swings (side, start, target, stance) cannot clear the box, or None."""
+        for side, start, target, stance in swings:
+            short = self._swing_short(side, start, target, stance, cl, dec)
+            if short > SWING_SHORT_TOLERANCE:
+                return (f"the {_NAME[side]} foot's {dec.strategy[side]} swing cannot clear the box from where it stands "
+                        f"({1e3 * short:.1f} mm short within its limit)")
+        return None
 
     def _height(self, dec: Decision, side: str) -> float:
         """The landing's nominal apex: the over height for a foot stepping over, else the command's."""
@@ -763,7 +821,7 @@ class _Fitter:
         target = min(cl.u_f[s] for s in sides)
         if all(self._status(cl, s) in ("before", "free") for s in SIDES):
             self._walk_to(max(target, self.u[self.last]))
-        step = self._stop()
+        step = self._stop(cl)
         where = step if step is not None else len(self.landings)
         self.result.add_entry(where, {"step": int(where), "obstacle": cl.box.label, "decision": "too_large",
                                       "left": "none", "right": "none", "dy_m": 0.0, "dz_m": 0.0,
@@ -784,14 +842,18 @@ class _Fitter:
         if reach and u_stop - u_now <= max(self.snap, CREEP_DISTANCE / self.path.L):
             u_stop = u_now
         self._walk_to(u_stop, snap=reach)
-        self._stop()
+        self._stop(cl)
         u_stop = self.u[self.last]
-        a = self.next_side
+        a, b = self.next_side, self.last
         u_cross = back + max(0.0, min(room, lam - (back - u_stop)))
-        step_a = self._land(a, u_cross, height=self._height(dec, a))
+        fa = self.path.foothold(a, u_cross)
+        why = self._unswingable([(a, self.feet[a], fa, self.feet[b]), (b, self.feet[b], self.path.beside(fa, b), fa)], cl, dec)
+        if why is not None:
+            return self._stuck(cl, dec, why)
+        step_a = self._land(a, u_cross, fa, height=self._height(dec, a))
         self._crossing(step_a, a, cl, dec)
-        step_b = self._land_beside(height=self._height(dec, OTHER[a]))
-        self._crossing(step_b, OTHER[a], cl, dec)
+        step_b = self._land_beside(height=self._height(dec, b))
+        self._crossing(step_b, b, cl, dec)
         return True
 
     def _cross_one(self, cl: _Cluster, dec: Decision, f: str, passed_other: bool) -> bool:
@@ -808,16 +870,21 @@ class _Fitter:
                     target = max(u_b, u_g)
                     if target - u_g > lam + EPS:
                         return self._stuck(cl, dec, f"the {_NAME[f]} foot cannot reach behind the box ({(target - u_g) * self.path.L:.3f} m)")
-                    if target == u_g:
-                        step = self._land_beside(height=self._height(dec, f))
-                    else:
-                        step = self._land(f, target, height=self._height(dec, f))
+                    to = self.path.beside(self.feet[g], f) if target == u_g else self.path.foothold(f, target)
+                    why = self._unswingable([(f, self.feet[f], to, self.feet[g])], cl, dec)
+                    if why is not None:
+                        return self._stuck(cl, dec, why)
+                    step = self._land(f, target, to, height=self._height(dec, f))
                     self._crossing(step, f, cl, dec)
                     return True
                 reach = u_b - u_g
                 if reach <= 1.0 + EPS or (reach <= lam + EPS and u_f - room < u_g):
                     target = max(u_b + max(0.0, min(room, (1.0 if reach <= 1.0 else lam) - reach)), u_g)
-                    step = self._land(f, target, height=self._height(dec, f))
+                    to = self.path.foothold(f, target)
+                    why = self._unswingable([(f, self.feet[f], to, self.feet[g])], cl, dec)
+                    if why is not None:
+                        return self._stuck(cl, dec, why)
+                    step = self._land(f, target, to, height=self._height(dec, f))
                     self._crossing(step, f, cl, dec)
                     return True
                 pre = min(u_g + 1.0, u_f - min(room, max(0.0, (2.0 * lam - (u_b - u_f)) / 2.0)))
@@ -842,7 +909,7 @@ class _Fitter:
         raise RuntimeError("SSTA: single-foot crossing did not converge")
 
     def _stuck(self, cl: _Cluster, dec: Decision, why: str) -> bool:
-        step = self._stop()
+        step = self._stop(cl)
         where = step if step is not None else len(self.landings)
         self.result.add_entry(where, {"step": int(where), "obstacle": cl.box.label, "decision": "too_large",
                                       "left": "none", "right": "none", "dy_m": 0.0, "dz_m": 0.0,
@@ -930,6 +997,9 @@ ENTRY_LEAD = 0.04
 ADAPTED_POINTS = 11
 #: samples of the built swing checked against the box
 CHECK_SAMPLES = 121
+#: how far (m) a swinging sole may move forward of where it lifted off (or back from where it lands)
+#: before it counts as crossing: the spline creeps by a fraction of a millimetre while the sole rises
+ADVANCE_TOLERANCE = 5e-4
 #: samples of the unit plateau's spline its peak is taken from (``adapt_swing``: every 0.7 ms of a 0.8 s swing)
 PEAK_SAMPLES = 1201
 
@@ -981,7 +1051,14 @@ def _sampled(pts: SwingSupportPoints, coord: str, n: int) -> np.ndarray:
 def _clearance_deficit(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits, n: int = CHECK_SAMPLES) -> float:
     """How far (m) the built swing falls short of its strategy: for 'over', the largest depth of the
     sole below dz while the sole is over the box's x range (swing margin included); for 'sideways',
-    the largest lateral intrusion of the sole into the box's y range (swing margin included)."""
+    the largest lateral intrusion of the sole into the box's y range (swing margin included).
+
+    Only while the sole is away from its footholds: a sole that has not yet moved forward of where it
+    lifted off (its front within ``ADVANCE_TOLERANCE`` of its lift-off front), or already reaches no
+    further back than where it lands, is beside the box as the stance foot was or will be. A foot
+    that stood within the swing margin when the box appeared (planned before it was seen) lifts
+    there, and nothing the swing does can give it the clearance before it moves.
+    """
     box = crossing.box
     x, y, z = (_sampled(pts, c, n) for c in ("x", "y", "z"))
     yaw = _sampled(pts, "yaw", n) - box.psi
@@ -993,7 +1070,9 @@ def _clearance_deficit(pts: SwingSupportPoints, crossing: Crossing, limits: SSTA
     cx_ = np.stack([fx + cy * px - sy * py for px, py in corners])
     cy_ = np.stack([fy + sy * px + cy * py for px, py in corners])
     m = limits.swing_margin
-    over_x = (cx_.max(axis=0) > box.x0 - m) & (cx_.min(axis=0) < box.x1 + m)
+    front, back = cx_.max(axis=0), cx_.min(axis=0)
+    away = (front > front[0] + ADVANCE_TOLERANCE) & (back < back[-1] - ADVANCE_TOLERANCE)
+    over_x = (front > box.x0 - m) & (back < box.x1 + m) & away
     if not over_x.any():
         return 0.0
     if crossing.strategy == "over":
@@ -1006,15 +1085,16 @@ def _clearance_deficit(pts: SwingSupportPoints, crossing: Crossing, limits: SSTA
 
 @dataclass(frozen=True)
 class AdaptedSwing:
-    """Support points of a crossing swing, and the shift dy (m, frame y) or height dz (m) they carry."""
+    """Support points of a crossing swing, the shift dy (m, frame y) or height dz (m) they carry, and
+    how far (m) they still fall short of the crossing's strategy (``_clearance_deficit``)."""
 
     points: SwingSupportPoints
     dy: float
     dz: float
+    short: float = 0.0
 
-
-
-def adapt_swing(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits) -> AdaptedSwing:
+def adapt_swing(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits,
+                stance: tuple[float, float] | None = None) -> AdaptedSwing:
     """The swing support points of a crossing step (module docstring); ``pts`` the nominal ones.
 
     The adapted coordinates follow designed profiles: x and y a monotone share p(u) of the
@@ -1032,7 +1112,8 @@ def adapt_swing(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits)
     (``PEAK_SAMPLES`` points; about 1.007), and the level is capped at (limit - LIMIT_SAFETY) / rho
     (from the floor for "over"; both footholds on it). ``SSTA.decide`` leaves room for this, so the
     cap only bites where the clearance cannot be had anyway (a foot that lifts off under the box):
-    the swing then keeps to its limit and falls short of the clearance, which the RCA has to make up.
+    the swing then keeps to its limit and reports the shortfall (``AdaptedSwing.short``); the SSTA
+    plans no crossing whose swing falls short by more than SWING_SHORT_TOLERANCE.
     """
     if crossing.strategy not in STRATEGIES:
         raise ValueError(f"crossing.strategy: must be one of {STRATEGIES}, got {crossing.strategy!r}")
@@ -1078,4 +1159,4 @@ def adapt_swing(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits)
         if short <= 1e-6 or raised == level:  # clear, or at the limit already
             break
         level = raised
-    return AdaptedSwing(out, 0.0 if over else built, built if over else 0.0)  # the level ``out`` was built with
+    return AdaptedSwing(out, 0.0 if over else built, built if over else 0.0, short)  # the level ``out`` was built with
