@@ -13,12 +13,20 @@ to the loop (frames ``(kind, ...)``):
                                             [id] gone (perception repeats its snapshot at 20 Hz;
                                             only changes are sent, so the loop's work is
                                             proportional to the change)
+    ("obstacle_age", stale, age, latest)    the obstacles turned stale (True: the newest accepted
+                                            snapshot, stamped ``latest``, is ``age`` s old, more
+                                            than ``rt_core.watchdog.OBSTACLE_MAX_AGE``) or fresh
+                                            again (False); snapshots out of order, stale on
+                                            arrival or from the future are refused here
+                                            (``rt_core.watchdog.ObstacleWatch``)
 
 from the loop:
     ("status", state, detail)               published as the controller's status
     ("request", plan_request_msg)           validated and published
     ("telemetry", telemetry_msg)            encoded without re-validation (the loop's own arrays)
     ("alive",)                              the loop is running (sent a few times a second)
+    ("rejected", channel, reason, detail)   an input the loop refused (a plan out of order, ...),
+                                            counted in the controller's rejected inputs
     ("close", state, detail)                the loop's final state; the bridge then ends
 
 Heartbeats go out only while the loop is heard from (a frame within ``LOOP_SILENT_S``): a frozen
@@ -41,6 +49,7 @@ from deploy.group import GroupNode
 from planner.step_plan import StepPlan
 from rt_core import messages as msgs
 from rt_core.pipe_link import BridgeEnd
+from rt_core.watchdog import ObstacleWatch
 
 log = logging.getLogger("lola.controller.bridge")
 LOOP_SILENT_S = 1.0  # s without a frame from the loop: no more heartbeats
@@ -80,6 +89,8 @@ class Bridge:
         self.start_sub = node.subscribe(msgs.KEY_START, 8)
         self.stop_sub = node.subscribe(msgs.KEY_STOP, 8)
         self.diff = ObstacleDiff()
+        self.watch = ObstacleWatch()
+        self.stale_sent = False  # the loop was last told: the obstacles are stale
         self.started = False
         self.stop_sent = False
         self.final: tuple[str, str] | None = None
@@ -99,6 +110,7 @@ class Bridge:
             self._sys()
             self._plans()
             self._obstacles()
+            self._obstacle_age()
         state, detail = self.final or ("failed", "the controller loop ended without a final status (killed?)")
         node.close(state, detail)
         return 0 if self.final is not None else 1
@@ -115,6 +127,9 @@ class Bridge:
             node.session.put(msgs.KEY_TELEMETRY, msgs.encode(frame[1], None, check=False))
         elif kind == "close":
             self.final = (frame[1], frame[2])
+        elif kind == "rejected":
+            reason = frame[2] if frame[2] in msgs.REASONS else "invalid"
+            node.rejections.add(msgs.MessageError(reason, str(frame[3]), frame[1]), frame[1])
         elif kind != "alive":
             log.warning("unknown frame from the controller loop: %r", kind)
 
@@ -157,9 +172,24 @@ class Bridge:
         msg = self.node.rejections.decode(snap.payload.to_bytes(), msgs.KEY_OBSTACLES)
         if msg is None:
             return
+        err = self.watch.check(msg, self.node.now())
+        if err is not None:
+            self.node.rejections.add(err, msgs.KEY_OBSTACLES)
+            return
         changed, removed = self.diff.update(msgs.obstacle_ssvs(msg))
         if changed or removed:
             self.end.send(("obstacles", changed, removed))
+
+
+    def _obstacle_age(self) -> None:
+        """Tell the loop when its obstacles turn stale, and when they are fresh again."""
+        if not self.started:
+            return
+        now = self.node.now()
+        stale = self.watch.stale(now)
+        if stale != self.stale_sent:
+            self.stale_sent = stale
+            self.end.send(("obstacle_age", stale, self.watch.age(now), self.watch.latest))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -14,7 +14,13 @@ Plans. Step i is requested ``PLAN_LEAD`` before its start (the end of plan i-1);
 within the planner budget (10 cycles). Safe fallback: if the current plan ends and the next one
 has not arrived, the controller plans a standing phase itself from the last plan's end state
 (the same preview-control code the planner uses): the robot finishes its step and stands. Later
-plans are then ignored (the walk is over) and the status says why.
+plans are then ignored (the walk is over) and the status says why. Plans out of order, duplicated
+or not continuing the previous plan are refused and counted (``rt_core.watchdog.plan_refusal``).
+
+Obstacle age (``rt_core.watchdog``): when the bridge reports that the newest obstacle snapshot is
+older than ``OBSTACLE_MAX_AGE`` (perception silent), the plans queued after the current one are
+dropped and the robot finishes its step and stands, as for a missing plan. When it stands still
+at the end of its last plan, the status detail starts with ``STANDING_DETAIL``.
 
 The loop's process has one thread and no zenoh session: any other thread holding the
 interpreter lock when the loop wakes delays it (msgpack's unpack of a 29 KB plan holds it for
@@ -27,8 +33,9 @@ obstacle changes are applied one obstacle at a time within the same budget. If t
 the loop finishes its step, stands and reports failed.
 
 Watchdog: when the sensor state has not changed for ``STALE_HOLD`` cycles (simhost stalled or
-dead) the command switches to MODE_HOLD; after ``STALE_FAIL`` cycles the controller reports failed
-and exits, so the launcher stops the group.
+dead) the command switches to MODE_HOLD (the link to the bridge is still pumped, so a stop is
+seen); after ``STALE_FAIL`` cycles the controller reports failed and exits, so the launcher stops
+the group.
 
 Lockstep: instead of the timer, the controller waits for each new state and answers it; t is
 the state's simulation time.
@@ -44,6 +51,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse
 import collections
+import dataclasses
 import logging
 import signal
 import subprocess
@@ -55,7 +63,7 @@ from pathlib import Path
 import numpy as np
 
 from planner.pattern import CoMState, WalkingPattern
-from planner.service import PLAN_BUDGET_S, walk_command_from_spec
+from planner.service import PLAN_BUDGET_S, PLANNER_PARAMS, walk_command_from_spec
 from planner.step_plan import StepPlan
 from planner.step_sequence import Foothold, StepSequence
 from rt_core import messages as msgs
@@ -68,6 +76,7 @@ from rt_core.rt_loop import PeriodicLoop, configure_realtime
 from rt_core.scenario import load_scenario
 from rt_core.shm_bus import ShmBus, segment_path
 from rt_core.telemetry import TelemetryBuffer
+from rt_core.watchdog import STANDING_DETAIL, plan_refusal
 
 log = logging.getLogger("lola.controller")
 DT = 0.002
@@ -98,6 +107,7 @@ class BridgeLink:
         self.obstacle_ops: collections.deque = collections.deque()  # (id, [SSV]) to set, (id, None) to remove
         self.start_msg: dict | None = None
         self.stop_reason = ""
+        self.obstacles_stale: tuple | None = None  # (age, latest stamp) while the bridge says they are stale
         self.bad_frames = 0
 
     def send(self, frame: tuple) -> None:
@@ -114,6 +124,8 @@ class BridgeLink:
             self.start_msg = frame[1]
         elif kind == "stop":
             self.stop_reason = self.stop_reason or str(frame[1])
+        elif kind == "obstacle_age":
+            self.obstacles_stale = (frame[2], frame[3]) if frame[1] else None
         else:
             self.bad_frames += 1
 
@@ -175,6 +187,8 @@ class ControllerProcess:
         self.bridge_lost_at: float | None = None
         scenario = load_scenario(args.scenario)
         self.command = walk_command_from_spec(scenario.walk)
+        # the stand fallback's preview gains (cached), computed here rather than in the loop when it is needed
+        WalkingPattern(self.command, dataclasses.replace(PLANNER_PARAMS, z_c=args.com_height))
         robot = RobotModel.load()
         self.q0 = standing_configuration(robot, com_height=args.com_height, width=scenario.walk.step_width)
         self.queue = PlanQueue(standing_targets(args.com_height, scenario.walk.step_width), np.zeros(2))
@@ -190,6 +204,7 @@ class ControllerProcess:
         self.fallback = False
         self.late_plans = 0
         self.failed = ""
+        self.standing = False  # STANDING_DETAIL reported
 
     # -- plans ------------------------------------------------------------------------------------
     def _request(self, i: int, t: float) -> None:
@@ -213,9 +228,10 @@ class ControllerProcess:
             _, plan = self.link.plans.popleft()
             if self.fallback or not isinstance(plan, StepPlan):
                 continue
-            expected = self.last_plan.index + 1 if self.last_plan is not None else 0
-            if plan.index != expected:
-                continue  # a duplicate or out-of-order plan: ignore it
+            refused = plan_refusal(plan, self.last_plan)
+            if refused is not None:  # a duplicate, out of order or stale plan: counted, not used
+                self.link.send(("rejected", refused.channel, refused.reason, refused.detail))
+                continue
             asked = self.requested_at.get(plan.index, t)
             if t - asked > PLAN_BUDGET + 1e-9:
                 self.late_plans += 1
@@ -228,23 +244,38 @@ class ControllerProcess:
             if self.next_request == 0:
                 self._request(0, t)
             return
+        cur = self.queue.current
+        if (self.link.obstacles_stale is not None and not self.fallback and cur is not None
+                and cur.kind != "stand" and t >= cur.t_end - PLAN_LEAD):
+            age, latest = self.link.obstacles_stale  # no new step on obstacles that are not refreshed
+            self.queue.plans.clear()
+            self._stand_fallback(cur, f"obstacles {age:.2f} s old at t = {t:.3f} s (the newest snapshot is of "
+                                      f"t = {latest:.3f} s): finishing step {cur.index} and standing")
+            return
         if lp.kind != "stand" and self.next_request == lp.index + 1 and t >= lp.t_end - PLAN_LEAD:
             self._request(lp.index + 1, t)
         if lp.kind != "stand" and not self.fallback and t >= lp.t_end - DT and not self.queue.plans:
             self._stand_fallback(lp)  # the next plan is not here at the boundary
+        if lp.kind == "stand" and not self.standing and t >= lp.t_end:
+            self.standing = True
+            why = "after the plan fallback" if self.fallback else "at the end of the walk"
+            self.link.send(("status", "running", f"{STANDING_DETAIL} since t = {lp.t_end:.3f} s, {why}"))
 
-    def _stand_fallback(self, last: StepPlan) -> None:
+    def _stand_fallback(self, last: StepPlan, why: str | None = None) -> None:
         """Finish the step and stand: a standing phase planned here from the last plan's end."""
         feet = {s: Foothold(last.feet_end[s][0], last.feet_end[s][1], last.feet_end[s][5]) for s in "rl"}
         c = self.command
         seq = StepSequence.from_landings(feet, [], c.step_time, c.ds_fraction, c.start_time, 1.5, t0=last.t_end)
-        pattern = WalkingPattern(c, sequence=seq)
+        # the planner's pattern parameters at the CoM height walked so far: with the defaults the
+        # CoM reference jumped 3 cm up at the boundary (1.00 instead of 0.97 m) and jolted the robot
+        pattern = WalkingPattern(c, dataclasses.replace(PLANNER_PARAMS, z_c=float(last.com.z)), sequence=seq)
         plan = pattern.plan_step(0, CoMState.of_plan_end(last))
         self.queue.push(plan)
         self.fallback = True
         self.last_plan = plan
-        log.warning("step plan %d missing at t = %.3f s: finishing the step and standing", last.index + 1, last.t_end)
-        self.link.send(("status", "running", f"plan {last.index + 1} missed its deadline: standing"))
+        why = why or f"plan {last.index + 1} missed its deadline: standing"
+        log.warning("%s", why)
+        self.link.send(("status", "running", why))
 
     # -- one cycle --------------------------------------------------------------------------------
     def _on_signal(self, signum: int, _frame: object) -> None:
@@ -281,6 +312,7 @@ class ControllerProcess:
         if side.state_stale >= STALE_HOLD or int(st["counter"]) == 0:
             side.command["mode"] = MODE_HOLD
             side.publish_command()
+            self.link.housekeeping(time_left, self._apply_obstacle)  # still hear a stop
             return
         ft = {"r": st["foot_ft"][0], "l": st["foot_ft"][1]}
         cmd = self.ctrl.cycle(t, st["q"], st["qd"], ft, st["imu_quat"], st["gyro"])
