@@ -17,30 +17,88 @@ A heartbeat (``lola/sys/heartbeat/<role>``) goes out about once a second (``tick
 
 Subscriptions use ring-channel handlers polled with ``try_recv()``: no Python callback runs in a
 process's hard loop, and a slow reader loses the oldest messages, never blocks a writer.
+
+Where the session goes (``session_config``): by default the one-host configuration in the run
+directory. With a router endpoint (``router=`` or the environment variable ``LOLA_ROUTER``,
+comma-separated) the process is a client of that router instead; with a certificate directory as
+well (``certs=`` or ``LOLA_CERTS``, made by ``lola certs``) the client uses mutual TLS with the
+role's certificate (``secure_client_config``; the router's access control then grants what the
+role may do). The environment variables reach every process of a group, also those whose command
+line has no ``--router``/``--certs`` options (``lola launch --router ... --certs ...`` sets them
+for its children); an explicit argument wins over the environment.
 """
 
 from __future__ import annotations
 
+import argparse
 import logging
 import os
 import signal
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import zenoh
 
-from deploy.zenoh_config import one_host_config
+from deploy.zenoh_config import ZenohConfigError, client_config, one_host_config, secure_client_config
 from rt_core import messages as msgs
+from rt_core.watchdog import STANDING_DETAIL  # noqa: F401 - the launcher's import of it
 
 log = logging.getLogger("lola.group")
 
+#: environment variables that move a process's session from the run directory to a router
+ENV_ROUTER = "LOLA_ROUTER"  # router endpoint(s), comma-separated, e.g. tls/10.0.0.5:7447
+ENV_CERTS = "LOLA_CERTS"  # certificate directory (lola certs): mutual TLS as the process's role
+
+
+def router_endpoints(router: str | Sequence[str] | None = None) -> list[str]:
+    """The router endpoints given, else those of ``LOLA_ROUTER`` (comma-separated); [] for none."""
+    if router is None:
+        router = os.environ.get(ENV_ROUTER, "")
+    if isinstance(router, str):
+        router = router.split(",")
+    return [r.strip() for r in router if r and r.strip()]
+
+
+def session_config(role: str, run_dir: str | Path, *, listen: bool | None = None,
+                   router: str | Sequence[str] | None = None, certs: str | Path | None = None) -> zenoh.Config:
+    """The zenoh configuration of ``role``: one host (run directory), a router, or a TLS router.
+
+    ``router`` and ``certs`` default to ``LOLA_ROUTER`` and ``LOLA_CERTS``. Refused
+    (``ZenohConfigError``): certificates without a router (they name no endpoint), and a ``tls/``
+    router without certificates (mutual TLS needs the role's certificate).
+    """
+    endpoints = router_endpoints(router)
+    if certs is None:
+        certs = os.environ.get(ENV_CERTS) or None
+    if not endpoints:
+        if certs is not None:
+            raise ZenohConfigError(f"a certificate directory ({certs}) needs a router endpoint (--router or {ENV_ROUTER})")
+        return one_host_config(Path(run_dir), role, listen=listen)
+    if certs is not None:
+        return secure_client_config(endpoints, certs, role)
+    if any(ep.startswith("tls/") for ep in endpoints):
+        raise ZenohConfigError(f"router {', '.join(endpoints)}: a tls/ endpoint needs a certificate directory "
+                               f"(--certs or {ENV_CERTS})")
+    return client_config(endpoints)
+
+
+def add_session_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--router`` and ``--certs`` for a process's command line (defaults: the environment)."""
+    parser.add_argument("--router", action="append", default=None, metavar="ENDPOINT",
+                        help=f"a multi-host group: the router's endpoint, e.g. tls/10.0.0.5:7447 (repeatable; "
+                             f"default ${ENV_ROUTER}); without it the group is on this host (run directory)")
+    parser.add_argument("--certs", type=Path, default=None, metavar="DIR",
+                        help=f"certificate directory of 'lola certs' for mutual TLS with the router "
+                             f"(default ${ENV_CERTS})")
+
 
 class GroupNode:
-    def __init__(self, role: str, run_dir: str | Path, *, listen: bool | None = None) -> None:
+    def __init__(self, role: str, run_dir: str | Path, *, listen: bool | None = None,
+                 router: str | Sequence[str] | None = None, certs: str | Path | None = None) -> None:
         self.role = role
         self.run_dir = Path(run_dir)
-        self.session = zenoh.open(one_host_config(self.run_dir, role, listen=listen))
+        self.session = zenoh.open(session_config(role, self.run_dir, listen=listen, router=router, certs=certs))
         self.rejections = msgs.Rejections(process=role)
         self.stop_requested = False
         self.stop_reason = ""

@@ -8,7 +8,11 @@
     lola obstacle clear [--all]
     lola obstacle list
 
-Every action also takes ``--run-dir DIR``, ``--timeout S`` and ``--json``.
+Every action also takes ``--run-dir DIR``, ``--timeout S`` and ``--json``, and for a multi-host
+group ``--router ENDPOINT --certs DIR`` (or ``LOLA_ROUTER``, ``LOLA_CERTS``): the command is then a
+client of that router, with mutual TLS as ``--role`` (default perception: the router's access
+control lets only the perception's certificate ask the obstacle service, so the command runs on the
+perception host with that host's certificate).
 
 The command asks the group's perception process (its obstacle service, a zenoh queryable on
 ``lola/perception/request``), which applies the request and publishes the changed snapshots at
@@ -27,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -34,6 +39,8 @@ from typing import Any
 
 #: the file, relative to the working directory, that names the running group's run directory
 CURRENT_RUN_FILE = Path("runs") / "current"
+#: the certificate ``lola obstacle`` presents to a TLS router: the only role its ACL lets ask the service
+OBSTACLE_CERT_ROLE = "perception"
 DEFAULT_TIMEOUT = 3.0  #: s to wait for the perception process's answer
 MAX_TIMEOUT = 60.0
 _RETRY_PAUSE = 0.1  #: s between attempts while no queryable answers (the group may be starting)
@@ -52,6 +59,12 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT,
                    help=f"s to wait for the perception process's answer (default {DEFAULT_TIMEOUT:g})")
     p.add_argument("--json", action="store_true", help="print the reply as JSON")
+    p.add_argument("--router", action="append", default=None, metavar="ENDPOINT",
+                   help="a multi-host group: the router's endpoint, e.g. tls/10.0.0.5:7447 (default $LOLA_ROUTER)")
+    p.add_argument("--certs", type=Path, default=None, metavar="DIR",
+                   help="certificate directory of 'lola certs' for mutual TLS with the router (default $LOLA_CERTS)")
+    p.add_argument("--role", default=OBSTACLE_CERT_ROLE,
+                   help=f"with --certs: whose certificate to present (default {OBSTACLE_CERT_ROLE})")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -153,18 +166,20 @@ def build_request(args: argparse.Namespace) -> dict:
     return rq.list_request()
 
 
-def ask(run_dir: Path, request: dict, timeout: float = DEFAULT_TIMEOUT):
+def ask(run_dir: Path | None, request: dict, timeout: float = DEFAULT_TIMEOUT, *,
+        router: list[str] | None = None, certs: Path | None = None, role: str = OBSTACLE_CERT_ROLE):
     """Send ``request`` to the group's perception process and return its Reply.
 
     Opens a connect-only zenoh session (role "cli") to the perception process's endpoint alone,
-    so the tool never listens and opens in milliseconds. While a query
+    so the tool never listens and opens in milliseconds; or, with ``router`` endpoints, a client
+    session of that router (with ``certs``: mutual TLS presenting ``role``'s certificate). While a query
     ends without any reply (no queryable matched: the group is starting, or perception is gone)
     it retries until ``timeout``; the service answers every query it takes, so a request it has
     applied is not sent again. ObstacleCmdError when no valid answer arrives.
     """
     import zenoh
 
-    from deploy.zenoh_config import ZenohConfigError, one_host_config
+    from deploy.zenoh_config import ZenohConfigError, client_config, one_host_config, secure_client_config
     from perception_stub import requests as rq
     from rt_core.messages import MessageError
 
@@ -175,15 +190,25 @@ def ask(run_dir: Path, request: dict, timeout: float = DEFAULT_TIMEOUT):
     except MessageError as exc:
         raise ObstacleCmdError(str(exc)) from None
     try:
-        # only perception's endpoint: opening towards all six roles waits 0.5 s for the absent ones
-        conf = one_host_config(run_dir, "cli", roles=("perception",))
+        if router and certs is not None:
+            conf = secure_client_config(router, certs, role)
+        elif router:
+            if any(ep.startswith("tls/") for ep in router):
+                raise ZenohConfigError("a tls/ router needs --certs DIR (mutual TLS)")
+            conf = client_config(router)
+        elif certs is not None:
+            raise ZenohConfigError("--certs needs --router ENDPOINT (the certificates are for a router)")
+        else:
+            # only perception's endpoint: opening towards all six roles waits 0.5 s for the absent ones
+            conf = one_host_config(run_dir, "cli", roles=("perception",))
     except ZenohConfigError as exc:
         raise ObstacleCmdError(str(exc)) from None
+    where = f"router {', '.join(router)}" if router else f"run directory {run_dir}"
     deadline = time.monotonic() + timeout
     try:
         session = zenoh.open(conf)
     except Exception as exc:  # zenoh.ZError
-        raise ObstacleCmdError(f"cannot open a zenoh session for {run_dir}: {exc}") from None
+        raise ObstacleCmdError(f"cannot open a zenoh session for {where}: {exc}") from None
     try:
         while True:
             left = deadline - time.monotonic()
@@ -203,8 +228,8 @@ def ask(run_dir: Path, request: dict, timeout: float = DEFAULT_TIMEOUT):
     finally:
         session.close()
     raise ObstacleCmdError(
-        f"no perception process answered on {rq.KEY_REQUEST} within {timeout:g} s (run directory {run_dir}): "
-        "is the group running?"
+        f"no perception process answered on {rq.KEY_REQUEST} within {timeout:g} s ({where}): "
+        "is the group running?" + (" (and may this certificate ask it?)" if certs is not None else "")
     )
 
 
@@ -237,9 +262,13 @@ def run(args: argparse.Namespace) -> int:
     from rt_core.messages import to_jsonable
 
     try:
+        from deploy.group import ENV_CERTS, router_endpoints
+
         request = build_request(args)
-        run_dir = find_run_dir(args.run_dir)
-        reply = ask(run_dir, request, args.timeout)
+        router = router_endpoints(args.router)
+        certs = args.certs if args.certs is not None else (Path(os.environ[ENV_CERTS]) if os.environ.get(ENV_CERTS) else None)
+        run_dir = None if router else find_run_dir(args.run_dir)
+        reply = ask(run_dir, request, args.timeout, router=router, certs=certs, role=args.role)
     except ObstacleCmdError as exc:
         print(f"lola obstacle: {exc}", file=sys.stderr)
         return 2

@@ -434,6 +434,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"run-time objects and SSV obstacles held at once (default {MAX_RUNTIME_ITEMS})")
     p.add_argument("--start-timeout", type=_bounded("--start-timeout", 0.1, 3600.0), default=60.0,
                    help="s to wait for the launcher's start message (default 60)")
+    from deploy.group import add_session_arguments
+
+    add_session_arguments(p)
     return p
 
 
@@ -445,7 +448,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from deploy.zenoh_config import ZenohConfigError
 
     try:
-        node = GroupNode(ROLE, args.run_dir)
+        node = GroupNode(ROLE, args.run_dir, router=args.router, certs=args.certs)
     except ZenohConfigError as exc:
         print(f"perception: {exc}", file=sys.stderr)
         return 2
