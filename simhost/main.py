@@ -11,9 +11,13 @@ the scenario's timeline) and are placed in the obstacle pool.
   publishes state k + 1: simulation time then runs as fast as the controller answers.
 
 Watchdog (a dead or stalled controller): after ``--hold-after`` cycles without a new command the
-servos hold their last targets (MODE_HOLD), which is what Lola's servo amplifiers do; the robot
-stands still in its last posture. Truth (10 Hz) and events go to ``lola/sim/truth`` and
-``lola/sim/events``.
+servos go on along the last commanded joint rates for at most ``--hold-extrapolate`` s (as a servo
+drive that interpolates its set points continues the last segment), then hold there (MODE_HOLD);
+with ``--hold-extrapolate 0`` they hold their last targets at once. Why not hold at once: with the
+joints frozen, a 200 ms stall of the controller in mid-step made the robot fall; continuing the
+last motion for 0.1 s, it walked on (the runs are in docs/reliability.md). Only a position command
+is continued: a controller that was itself holding stays held. Truth (10 Hz) and events go to
+``lola/sim/truth`` and ``lola/sim/events``.
 """
 
 from __future__ import annotations
@@ -26,26 +30,27 @@ import traceback
 
 import numpy as np
 
-from deploy.group import GroupNode
+from deploy.group import GroupNode, add_session_arguments
 from perception_stub.objects import RealObject
 from rt_core import messages as msgs
 from rt_core.posture import COM_HEIGHT, standing_configuration
 from rt_core.robot_model import RobotModel
 from rt_core.rt_loop import PeriodicLoop
 from rt_core.scenario import load_scenario
-from rt_core.shm_bus import MODE_HOLD, STATUS_FALLEN, STATUS_RUNNING, STATUS_SERVO_ON, ShmBus
+from rt_core.shm_bus import MODE_HOLD, MODE_POSITION, STATUS_FALLEN, STATUS_RUNNING, STATUS_SERVO_ON, ShmBus
 from simhost.host import SimHost
 
 log = logging.getLogger("lola.simhost")
 DT = 0.002
 TRUTH_EVERY = 50  # cycles
 CATCH_UP = 10  # most physics cycles run in one period to catch up with the wall clock
+HOLD_EXTRAPOLATE = 0.1  # s the servos continue the last commanded motion when commands stop
 
 
 class SimProcess:
     def __init__(self, args: argparse.Namespace) -> None:
         self.args = args
-        self.node = GroupNode("simhost", args.run_dir)
+        self.node = GroupNode("simhost", args.run_dir, router=args.router, certs=args.certs)
         scenario = load_scenario(args.scenario)
         robot = RobotModel.load()
         self.q0 = standing_configuration(robot, com_height=args.com_height, width=scenario.walk.step_width)
@@ -83,7 +88,13 @@ class SimProcess:
         if int(cmd["counter"]) == 0:  # no command yet: hold the initial posture
             q, qd, mode = self.q0[7:], np.zeros(24), MODE_HOLD
         elif not fresh and self.side.command_stale >= self.args.hold_after:
-            q, qd, mode = cmd["q_ref"], np.zeros(24), MODE_HOLD
+            # the controller stalled or died: the last commanded motion goes on for a bounded time
+            # (the servo's own speed limit applies), then the servos hold where it ended
+            stale_s = self.side.command_stale * DT
+            if stale_s <= self.args.hold_extrapolate and int(cmd["mode"]) == MODE_POSITION:
+                q, qd, mode = cmd["q_ref"] + cmd["qd_ref"] * stale_s, cmd["qd_ref"], MODE_POSITION
+            else:
+                q, qd, mode = cmd["q_ref"], np.zeros(24), MODE_HOLD
         else:
             q, qd, mode = cmd["q_ref"], cmd["qd_ref"], int(cmd["mode"])
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
@@ -181,6 +192,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
     p.add_argument("--com-height", type=float, default=COM_HEIGHT, help="walking CoM height, m")
     p.add_argument("--hold-after", type=int, default=5, help="cycles without a new command before the servos hold")
+    p.add_argument("--hold-extrapolate", type=float, default=HOLD_EXTRAPOLATE,
+                   help=f"s the servos go on along the last commanded joint rates before they hold "
+                        f"(default {HOLD_EXTRAPOLATE:g}; 0: hold at once)")
+    add_session_arguments(p)
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s simhost %(levelname)s %(message)s")
     proc = SimProcess(args)
