@@ -127,6 +127,49 @@ def _decode(schema: Any, channel: Any, message: Any) -> RecordedMessage:
     )
 
 
+def segment_path(first: str | os.PathLike[str], n: int) -> Path:
+    """File ``n`` of a recording in segments: ``run.mcap``, ``run.1.mcap``, ``run.2.mcap``, ...
+
+    The launcher starts a new recorder into the next segment when one dies (docs/reliability.md).
+    """
+    first = Path(first)
+    if n == 0:
+        return first
+    if first.suffix:
+        return first.with_name(f"{first.stem}.{n}{first.suffix}")
+    return first.with_name(f"{first.name}.{n}")
+
+
+def run_metadata(path: str | os.PathLike[str]) -> dict[str, str]:
+    """The ``lola.run`` metadata record of a recording ({} if none): the recorder writes it first,
+    so it reads from a cut file too."""
+    from mcap.records import Chunk, Message, Metadata
+    from mcap.stream_reader import StreamReader
+
+    try:
+        with open(path, "rb") as f:
+            for record in StreamReader(f, emit_chunks=True).records:
+                if isinstance(record, Metadata) and record.name == "lola.run":
+                    return dict(record.metadata)
+                if isinstance(record, (Chunk, Message)):
+                    break
+    except _CUT_ERRORS:
+        pass
+    return {}
+
+
+def recording_segments(first: str | os.PathLike[str]) -> list[Path]:
+    """``first`` and the segment files that follow it (``segment_path(first, 1)``, ...): those that
+    exist and carry the same ``run_id`` in their ``lola.run`` metadata (the launcher writes it)."""
+    out = [Path(first)]
+    run_id = run_metadata(first).get("run_id")
+    if not run_id:
+        return out
+    while (nxt := segment_path(first, len(out))).is_file() and run_metadata(nxt).get("run_id") == run_id:
+        out.append(nxt)
+    return out
+
+
 def iter_messages(path: str | os.PathLike[str], topics: str | Iterable[str] | None = None) -> Iterator[RecordedMessage]:
     """Shorthand for ``Recording(path).messages(topics)``."""
     return Recording(path).messages(topics)

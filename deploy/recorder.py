@@ -18,6 +18,9 @@ is not mistaken for the group's own rejections, which arrive on ``lola/sys/rejec
 ``RunRecorder`` is the writer; the ``lola`` launcher may use it in-process (lockstep runs) by
 calling ``write(topic, msg, t)``; ``python -m deploy.recorder OUT.mcap --run-dir DIR`` runs it
 as the group's recorder process on zenoh (``lola/**``), ending cleanly on SIGINT or SIGTERM.
+With ``--standby`` it is the launcher's spare: imported and connected, it waits for a line on
+stdin before it creates OUT.mcap and subscribes, so that replacing a dead recorder loses little
+(docs/reliability.md).
 """
 
 from __future__ import annotations
@@ -236,8 +239,14 @@ def run_process(
     queue_size: int = 100_000,
     heartbeat: float = 1.0,
     process: str = "recorder",
-) -> dict[str, Any]:
-    """Subscribe to ``key`` with zenoh config ``conf`` and record until SIGINT/SIGTERM."""
+    wait: Callable[[], bool] | None = None,
+) -> dict[str, Any] | None:
+    """Subscribe to ``key`` with zenoh config ``conf`` and record until SIGINT/SIGTERM.
+
+    ``wait`` (a standby recorder): called once the session is open, before the file is created
+    and the subscriber declared; it blocks until the recorder is needed and returns True, or
+    False to end without recording (then the result is None and no file is written).
+    """
     import zenoh
 
     inbox: queue.Queue[tuple[str, bytes, float]] = queue.Queue(maxsize=queue_size)
@@ -254,8 +263,17 @@ def run_process(
         stop.set()
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    rec = RunRecorder(out, metadata=metadata)
     session = zenoh.open(conf)
+    if wait is not None and not wait():
+        session.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+        return None
+    try:
+        rec = RunRecorder(out, metadata=metadata)
+    except BaseException:
+        session.close()
+        raise
     sub = None
     try:
         sub = session.declare_subscriber(key, on_sample)
@@ -298,11 +316,21 @@ def run_process(
 
 def _config_from_args(args: argparse.Namespace) -> Any:
     from deploy import zenoh_config as zc
+    from deploy.group import ENV_CERTS, router_endpoints, session_config
 
-    if args.router:
-        return zc.client_config(args.router, lowlatency=args.lowlatency)
-    where: Any = args.run_dir if args.run_dir is not None else args.port
-    return zc.one_host_config(where, args.role, lowlatency=args.lowlatency)
+    if args.port is not None:
+        return zc.one_host_config(args.port, args.role, lowlatency=args.lowlatency)
+    if args.lowlatency:  # session_config has no lowlatency variant; the group's processes do not use it
+        if args.certs is not None or os.environ.get(ENV_CERTS):
+            raise zc.ZenohConfigError("--lowlatency is not available with --certs")
+        if router_endpoints(args.router):
+            return zc.client_config(router_endpoints(args.router), lowlatency=True)
+        return zc.one_host_config(args.run_dir, args.role, lowlatency=True, listen=False if args.standby else None)
+    # like every process of the group (deploy.group.session_config): the run directory, or a router
+    # (--router or LOLA_ROUTER), with mutual TLS as this role when there are certificates. A standby
+    # listens on nothing: the recorder it may replace holds (or held) the role's socket.
+    return session_config(args.role, args.run_dir or ".", router=args.router, certs=args.certs,
+                          listen=False if args.standby else None)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -312,10 +340,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     where.add_argument("--run-dir", type=Path, help="one host: the run directory holding the unix sockets")
     where.add_argument("--port", type=int, help="one host: the group's base tcp port on 127.0.0.1")
     where.add_argument("--router", action="append", help="several hosts: a router endpoint (repeatable)")
-    p.add_argument("--role", default="recorder", help="the role to listen as on one host (default recorder)")
+    p.add_argument("--certs", type=Path, default=None, metavar="DIR",
+                   help="with --router: certificate directory of 'lola certs' (mutual TLS as --role; default $LOLA_CERTS)")
+    p.add_argument("--role", default="recorder", help="the role to listen as on one host, or whose certificate to present (default recorder)")
     p.add_argument("--lowlatency", action="store_true", help="zenoh lowlatency transport (the whole group must agree)")
     p.add_argument("--key", default=msgs.KEY_ALL, help="key expression to record (default lola/**)")
     p.add_argument("--meta", action="append", default=[], metavar="K=V", help="run metadata for the file (repeatable)")
+    p.add_argument("--standby", action="store_true",
+                   help="a spare recorder: import, open the session (listening on nothing), then wait for a line "
+                        "on stdin before creating the file and recording; end of stdin ends it without a file")
     args = p.parse_args(list(argv) if argv is not None else None)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s recorder %(levelname)s %(message)s")
     meta = {}
@@ -324,12 +357,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not sep or not k:
             p.error(f"--meta takes KEY=VALUE, got {kv!r}")
         meta[k] = v
+    wait = None
+    if args.standby:
+        def wait() -> bool:
+            line = sys.stdin.readline()
+            if line:
+                log.info("standby recorder: recording into %s", args.out)
+            return bool(line)
     try:
         conf = _config_from_args(args)
-        summary = run_process(args.out, conf, key=args.key, metadata=meta)
+        summary = run_process(args.out, conf, key=args.key, metadata=meta, wait=wait)
     except Exception as exc:
         log.error("%s: %s", type(exc).__name__, exc)
         return 1
+    if summary is None:
+        return 0
     log.info("wrote %s: %d messages, %d rejected, %d dropped", args.out, sum(summary["messages"].values()),
              sum(n for per in summary["rejected"].values() for n in per.values()), summary["dropped"])
     return 0

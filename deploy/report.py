@@ -1,11 +1,20 @@
 """The run report (contract ``lola.report/1``, architecture.md): computed from a recording alone.
 
+A recording in segments (the launcher restarted a dead recorder: ``run.mcap``, ``run.1.mcap``,
+...; ``deploy.mcap_read.recording_segments``) is read as one run when the first file is given:
+the segments in order; a cut segment up to its cut. Given a later segment, the report is of that
+segment alone (each segment holds ``lola/run/info``). Messages lost between two segments are not
+counted as skipped controller cycles.
+
 Sources, by channel: ``lola/run/info`` (scenario, mode, steps planned), ``lola/plan/step`` (the
 planned footholds and the SSTA decisions), ``lola/plan/stats`` (plan times), ``lola/ctrl/telemetry``
 (timing, SSV distances), ``lola/sim/truth`` (clearance, falls), ``lola/sim/events`` (touchdowns,
 contact onsets, the fall), ``lola/env/obstacles`` and ``lola/sys/status`` (inputs and rejections).
 
 Definitions:
+- the plans are the chain of recorded step plans the controller could use (next index, starting
+  where the previous plan ends): duplicated, replayed, out-of-order or stale plans on the bus are
+  not steps of the walk;
 - a planned step is *completed* when, before any fall, that foot touches down within
   ``TOUCHDOWN_WINDOW`` of its planned touchdown time; its touchdown error is the horizontal distance
   between the true sole position at touchdown and the planned foothold;
@@ -13,6 +22,9 @@ Definitions:
 - ``min_true_clearance_m`` is the simulator's smallest robot-obstacle geom distance (1000 when no
   obstacle was ever within range);
 - ``success``: no robot-obstacle contact, no fall, every planned step completed;
+- ``steps_unverified``: planned steps whose plan or touchdown was lost between two recording
+  segments (the recorder was replaced): neither completed nor known to have failed; a fall in
+  such a gap is still seen, the simulator's ``fell`` is latched;
 - a deadline miss is a cycle that started more than ``MISS_LATENCY`` late, or a skipped cycle.
 """
 
@@ -24,8 +36,9 @@ from typing import Any
 
 import numpy as np
 
-from deploy.mcap_read import Recording
+from deploy.mcap_read import Recording, recording_segments, run_metadata
 from rt_core import messages as msgs
+from rt_core.watchdog import PLAN_CONTINUITY
 
 SCHEMA = "lola.report/1"
 TOUCHDOWN_WINDOW = (-0.3, 0.5)  # s around the planned touchdown
@@ -56,44 +69,82 @@ class RunData:
     rejected: int
     complete: bool
     note: str
+    segments: list[dict] | None = None  # one {"path", "complete", "messages"} per file read
 
 
 def load_run(path: str | Path) -> RunData:
-    rec = Recording(path)
     info: dict = {}
     plans, stats, truth, events, tel = [], [], [], [], []
     obstacles = 0
     rejected_by_process: dict[str, int] = {}
-    for m in rec.messages():
-        d = m.data
-        if not isinstance(d, dict):
-            continue
+    segments, notes = [], []
+    for seg, seg_path in enumerate(recording_segments(path)):
+        rec = Recording(seg_path)
+        for m in rec.messages():
+            _gather(m, seg, info, plans, stats, truth, events, tel, rejected_by_process)
+            if m.topic == msgs.KEY_OBSTACLES:
+                obstacles += 1
+        segments.append({"path": str(seg_path), "complete": not rec.truncated, "messages": rec.count})
+        notes.append(rec.describe())
+    if len(segments) > 1:
+        notes.insert(0, f"{len(segments)} segments (the recorder was restarted)")
+    late = run_metadata(path).get("segment", "0") != "0"  # a later segment read alone starts mid-walk
+    return RunData(info, _plan_chain(plans, late), stats, _join_telemetry(tel), truth, events, obstacles,
+                   sum(rejected_by_process.values()), all(s["complete"] for s in segments), "; ".join(notes), segments)
+
+
+def _plan_chain(plans: list, late_start: bool = False) -> list[dict]:
+    """The recorded step plans the controller could have used, by its rules (``rt_core.watchdog``):
+    in order, each the next index and starting where the one before ends; a duplicate, a replay, an
+    out-of-order or stale plan on the bus is not part of the walk. Across a gap between recording
+    segments indices may be missing, and a recording that starts late (``late_start``: a later
+    segment read alone) may start at any index. ``plans`` holds (segment, plan) in recording order."""
+    chain: list[tuple[int, dict]] = []
+    for seg, p in plans:
+        i = int(p["index"])
+        if not chain:
+            ok = i == 0 or seg > 0 or late_start
+        else:
+            last_seg, last = chain[-1]
+            if i == int(last["index"]) + 1:
+                ok = abs(float(p["t_start"]) - float(last["t_end"])) <= PLAN_CONTINUITY
+            else:
+                ok = seg > last_seg and i > int(last["index"]) + 1
+        if ok:
+            chain.append((seg, p))
+    return [p for _, p in chain]
+
+
+def _gather(m, seg: int, info: dict, plans: list, stats: list, truth: list, events: list, tel: list,
+            rejected_by_process: dict) -> None:
+    """Sort one recorded message into the run's lists (``tel`` gets (segment, batch) pairs)."""
+    d = m.data
+    if isinstance(d, dict):
         if m.topic == msgs.KEY_RUN_INFO:
-            info = d
+            info.update(d)
         elif m.topic == msgs.KEY_PLAN_STEP:
-            plans.append(d)
+            plans.append((seg, d))
         elif m.topic == msgs.KEY_PLAN_STATS:
             stats.append(d)
         elif m.topic == msgs.KEY_TELEMETRY:
-            tel.append(d)
+            tel.append((seg, d))
         elif m.topic == msgs.KEY_TRUTH:
             truth.append(d)
         elif m.topic == msgs.KEY_EVENTS:
             events.append(d)
-        elif m.topic == msgs.KEY_OBSTACLES:
-            obstacles += 1
         elif m.topic.startswith("lola/sys/status/") and d.get("rejected"):
             rejected_by_process[d.get("process", "?")] = sum(sum(r.values()) for r in d["rejected"].values())
         elif m.topic.startswith("lola/sys/rejected/"):
             p = d.get("process", "?")
             rejected_by_process[p] = max(rejected_by_process.get(p, 0), int(d.get("total", 0)))
-    return RunData(info, plans, stats, _join_telemetry(tel), truth, events, obstacles,
-                   sum(rejected_by_process.values()), not rec.truncated, rec.describe())
 
 
-def _join_telemetry(batches: list[dict]) -> dict[str, np.ndarray]:
+def _join_telemetry(batches: list) -> dict[str, np.ndarray]:
+    """The telemetry batches joined per field; ``segment`` holds each cycle's recording segment."""
     out: dict[str, list] = {}
-    for b in batches:
+    for seg, b in batches:
+        n = len(b.get("cycle") or [])
+        out.setdefault("segment", []).extend([seg] * n)
         for k, v in b.items():
             if k in ("schema", "t"):
                 continue
@@ -135,15 +186,31 @@ def walking_section(run: RunData) -> dict[str, Any]:
             errors.append(best)
     # the plans recorded up to the standing phase are the walk as it was finally planned (SSTA may
     # add or drop steps after the start); without the standing phase (a cut run) the launcher's count
-    finished_planning = any(p.get("kind") == "stand" for p in run.plans)
-    steps_planned = planned if finished_planning else int(run.info.get("steps_planned", planned))
+    stand = [int(p["index"]) for p in run.plans if p.get("kind") == "stand"]
+    finished_planning = bool(stand)
+    # plans lost between two recording segments (every index before the standing phase is a swing)
+    missing = set(range(min(stand))) - {int(p["index"]) for p in run.plans} if stand else set()
+    steps_planned = planned + len(missing) if finished_planning else int(run.info.get("steps_planned", planned))
+    unverified = len(missing) + _in_gaps(run, [float(p["t_touchdown"]) for p in sorted(run.plans, key=lambda p: p["index"])
+                                               if _side(p.get("swing")) is not None], len(errors))
     return {
         "steps_planned": steps_planned,
         "steps_completed": len(errors),
+        "steps_unverified": unverified,
         "fell": bool(np.isfinite(fall_t) or any(t.get("fell") for t in run.truth)),
         "touchdown_error_m": {"max": float(max(errors)) if errors else 0.0,
                               "mean": float(np.mean(errors)) if errors else 0.0},
     }
+
+
+def _in_gaps(run: RunData, touchdowns: list[float], completed: int) -> int:
+    """Planned touchdowns whose window falls into a gap of the simulator's truth (> 0.5 s without a
+    truth message: the recorder was down), at most the steps not found completed."""
+    ts = sorted(float(t["t"]) for t in run.truth if "t" in t)
+    gaps = [(a, b) for a, b in zip(ts, ts[1:]) if b - a > 0.5]
+    n = sum(1 for td in touchdowns
+            if any(a < td + TOUCHDOWN_WINDOW[1] and td + TOUCHDOWN_WINDOW[0] < b for a, b in gaps))
+    return min(n, max(0, len(touchdowns) - completed))
 
 
 def collisions_section(run: RunData) -> dict[str, Any]:
@@ -168,7 +235,12 @@ def controller_section(run: RunData, period: float = 0.002) -> dict[str, Any]:
     starts = t + wake
     periods = np.diff(starts) if starts.size > 1 else np.zeros(0)
     cycles = tel.get("cycle", np.zeros(0))
-    skipped = int(np.sum(np.maximum(np.diff(cycles) - 1, 0))) if cycles.size > 1 else 0
+    gaps = np.maximum(np.diff(cycles) - 1, 0) if cycles.size > 1 else np.zeros(0)
+    seg = tel.get("segment")
+    if seg is not None and seg.size == cycles.size == starts.size and gaps.size:
+        same = np.diff(seg) == 0  # a gap between two segments is the recorder's, not the loop's
+        gaps, periods = gaps[same], periods[same]
+    skipped = int(np.sum(gaps))
     late = int(np.sum(wake > MISS_LATENCY))
     return {
         "cycles": int(cycles.size),
@@ -215,7 +287,7 @@ def build_report(path: str | Path) -> dict[str, Any]:
         "controller": controller_section(run),
         "planner": planner_section(run),
         "inputs": {"obstacle_messages": run.obstacle_messages, "rejected": run.rejected},
-        "recording": {"complete": run.complete, "note": run.note},
+        "recording": {"complete": run.complete, "note": run.note, "segments": run.segments or []},
     }
 
 
@@ -224,7 +296,9 @@ def format_text(r: dict[str, Any]) -> str:
     w, c, k, p = r["walking"], r["collisions"], r["controller"], r["planner"]
     lines = [
         f"run {r['scenario']} ({r['mode']}), {r['duration_s']:.2f} s: {'SUCCESS' if r['success'] else 'FAILURE'}",
-        f"  walking     {w['steps_completed']}/{w['steps_planned']} steps, fell: {'yes' if w['fell'] else 'no'}, "
+        f"  walking     {w['steps_completed']}/{w['steps_planned']} steps"
+        + (f" ({w['steps_unverified']} not verifiable: lost between recording segments)" if w.get("steps_unverified") else "")
+        + f", fell: {'yes' if w['fell'] else 'no'}, "
         f"touchdown error max {1e3 * w['touchdown_error_m']['max']:.1f} mm, mean {1e3 * w['touchdown_error_m']['mean']:.1f} mm",
         f"  collisions  robot-obstacle contacts {c['robot_obstacle_contacts']}, self contacts {c['self_contacts']}",
         f"              min SSV obstacle distance {_m(c['min_obstacle_distance_m'])}, "
