@@ -7,12 +7,28 @@ log in the run directory). The launcher waits until every child reports ``ready`
 
 - the run ends after its duration: ``lola/sys/stop`` to everyone, then wait for their exit;
 - Ctrl-C (SIGINT) or SIGTERM: the same clean stop; exit status 0 (a clean shutdown);
-- a child exits before the end, or stops sending heartbeats: the group is stopped and the
-  launcher exits non-zero, naming the process and showing the end of its log.
+- a child exits before the end, reports failed, or stops sending heartbeats: the group is
+  stopped and the launcher exits non-zero, naming the process and showing the end of its log.
+  Before the stop, the robot is brought to rest where that is possible (``_settle``):
+  - planner or perception: the controller finishes its step and stands on its own (the plan
+    fallback; the obstacle-age policy, docs/reliability.md); the launcher waits until the
+    controller reports ``STANDING_DETAIL`` (at most ``SETTLE_TIMEOUT``), then stops;
+  - controller: the simulator host's servos hold the last command; the launcher lets the world
+    run on for ``HOLD_OBSERVE`` s, so the recording shows what the robot does then;
+  - simulator host: nothing moves any more; stopped at once.
+- the recorder exits or stalls while the group runs: control is not affected, so the group is
+  not stopped; a new recorder is started into the next segment file (``run.mcap``,
+  ``run.1.mcap``, ``run.2.mcap``, ... see ``deploy.mcap_read.segment_path``), the run's
+  ``lola/run/info`` is sent again so that each segment reads on its own, and the launcher says
+  so at once and in its final message, and exits non-zero. After ``MAX_RECORDER_RESTARTS``
+  restarts the group is stopped as for any other failure.
 
-Children that do not exit within ``STOP_GRACE`` s get SIGTERM, then SIGKILL. Afterwards the run
+Children that do not exit within ``STOP_GRACE`` s get SIGTERM, then SIGKILL. The stop goes to
+the controller first (the simulator host then holds the servos; a simulator host stopped first
+would leave the controller without sensor state, which it reports as a failure), then to the
+others, and to the recorder last, so it records everybody's final status. Afterwards the run
 directory's sockets and any actuator-bus files of this run are removed, so nothing is left
-behind. The recorder is stopped last, so it records everybody's final status.
+behind.
 
 The run directory (zenoh unix sockets, logs) lives under /tmp because a unix socket path is
 limited to 107 bytes; ``runs/current`` (in the working directory) holds its path while the group
@@ -31,7 +47,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from deploy.group import GroupNode
+from deploy.group import ENV_CERTS, ENV_ROUTER, STANDING_DETAIL, GroupNode
+from deploy.mcap_read import segment_path as recording_segment
 from rt_core import messages as msgs
 from rt_core.shm_bus import new_run_id, segment_path
 
@@ -39,11 +56,34 @@ STARTUP_TIMEOUT = 90.0  # s: importing MuJoCo and pinocchio on a loaded 2-core m
 START_DELAY = 0.5  # s between the start message and group time 0
 STOP_GRACE = 5.0  # s
 HEARTBEAT_TIMEOUT = 5.0  # s
+SETTLE_TIMEOUT = 10.0  # s: longest wait for the controller to stand after a planner or perception failure
+HOLD_OBSERVE = 1.5  # s the world runs on, servos holding, after the controller failed
+SETTLE_LINGER = 0.4  # s the group runs on once the robot stands, so that the recording shows it at rest
+MAX_RECORDER_RESTARTS = 3
 CURRENT_FILE = Path("runs") / "current"
+#: what the controller does without each process; the failure message says it
+_SETTLE = {
+    "planner": "the controller finishes its step and stands (no more plans)",
+    "perception": "the controller finishes its step and stands once its obstacles are too old",
+}
 
 
 class LaunchError(RuntimeError):
-    """The group could not run; the message names the process."""
+    """The group could not run; the message names the process (``role``)."""
+
+    def __init__(self, message: str, role: str | None = None) -> None:
+        super().__init__(message)
+        self.role = role
+
+
+def exit_text(code: int) -> str:
+    """'status 1' or 'signal SIGKILL' for a child's return code."""
+    if code < 0:
+        try:
+            return f"signal {signal.Signals(-code).name}"
+        except ValueError:
+            return f"signal {-code}"
+    return f"status {code}"
 
 
 @dataclass
@@ -55,6 +95,7 @@ class Child:
     state: str = "starting"
     detail: str = ""
     last_heartbeat: float = field(default_factory=time.monotonic)
+    standing: bool = False  # the controller reported STANDING_DETAIL
 
     def log_tail(self, n: int = 15) -> str:
         try:
@@ -75,6 +116,8 @@ class LaunchOptions:
     ssta: bool = True
     steps_planned: int = 0
     machine: str = ""
+    router: list[str] = field(default_factory=list)  # a router's endpoints instead of the run directory
+    certs: Path | None = None  # certificate directory for mutual TLS with the router
 
 
 #: BLAS thread pools off in every child: on two cores a pool thread only competes with the hard
@@ -95,21 +138,51 @@ class Launcher:
         self.node: GroupNode | None = None
         self.interrupted = False
         self.failure: str | None = None
+        self.completed = False  # the run went on to its end (possibly with a restarted recorder)
+        self.segments: list[Path] = [opts.record]  # the recording's files, in order
+        self.recorder_restarts: list[str] = []  # what happened to each recorder that was replaced
+        self._sub = None
+        self._new_recorder: Child | None = None
+        self._standby: Child | None = None  # the spare recorder of the next segment
+        self._run_info: dict | None = None
+        self._env = child_env()
+        if opts.router:  # every child's GroupNode opens its session as a client of this router
+            self._env[ENV_ROUTER] = ",".join(opts.router)
+            if opts.certs is not None:
+                self._env[ENV_CERTS] = str(Path(opts.certs).resolve())
 
     # -- children ---------------------------------------------------------------------------------
-    def _spawn(self, role: str, module: str, *args: str) -> None:
-        log_path = self.run_dir / f"{role}.log"
+    def _spawn(self, role: str, module: str, *args: str, log_name: str | None = None, member: bool = True) -> Child:
+        log_path = self.run_dir / (log_name or f"{role}.log")
         argv = [sys.executable, "-m", module, *args]
         child = Child(role, argv, log_path)
         with open(log_path, "wb") as log:
-            child.proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                          start_new_session=True, env=child_env())
-        self.children.append(child)
+            child.proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
+                                          stdin=subprocess.DEVNULL if member else subprocess.PIPE,
+                                          start_new_session=True, env=self._env)
+        if member:
+            self.children.append(child)
+        else:  # a spare: its imports (about a second of CPU) must take nothing from the walking group
+            try:  # (set from here: a preexec_fn is unsafe with the launcher's zenoh threads)
+                os.setpriority(os.PRIO_PROCESS, child.proc.pid, 19)
+            except OSError:
+                pass
+        return child
+
+    def _spawn_recorder(self, n: int, standby: bool = False) -> Child:
+        """The recorder of segment ``n``; a standby waits (imported, connected) until it is needed."""
+        o = self.opts
+        return self._spawn("recorder", "deploy.recorder", str(recording_segment(o.record, n)),
+                           "--run-dir", str(self.run_dir),
+                           "--meta", f"scenario={o.scenario_name}", "--meta", f"mode={o.mode}",
+                           "--meta", f"run_id={self.run_id}", "--meta", f"segment={n}",
+                           *(["--standby"] if standby else []),
+                           log_name="recorder.log" if n == 0 else f"recorder.{n}.log", member=not standby)
 
     def _start_children(self) -> None:
         o, d = self.opts, str(self.run_dir)
-        self._spawn("recorder", "deploy.recorder", str(o.record), "--run-dir", d,
-                    "--meta", f"scenario={o.scenario_name}", "--meta", f"mode={o.mode}")
+        self._spawn_recorder(0)
+        self._standby = self._spawn_recorder(1, standby=True)
         self._spawn("simhost", "simhost.main", "--run-dir", d, "--run-id", self.run_id, "--scenario", o.scenario,
                     "--mode", o.mode)
         ctrl = ["--run-dir", d, "--run-id", self.run_id, "--scenario", o.scenario, "--mode", o.mode]
@@ -134,20 +207,116 @@ class Launcher:
                 continue
             if m["schema"].startswith("lola.status/"):
                 child.state, child.detail = m["state"], m.get("detail") or ""
+                if child.detail.startswith(STANDING_DETAIL):
+                    child.standing = True
             elif child.role == "recorder" and child.state == "starting":
                 child.state = "running"  # the recorder runs from its start; its heartbeat says so
             child.last_heartbeat = time.monotonic()
 
     def _check_children(self) -> None:
-        for c in self.children:
+        for c in list(self.children):
             code = c.proc.poll()
+            why = None
             if code is not None and c.state not in ("stopped",):
-                raise LaunchError(f"process {c.role} exited with status {code} "
-                                  f"({c.detail or 'no detail'}); the end of its log {c.log_path}:\n{c.log_tail()}")
-            if c.state == "failed":
-                raise LaunchError(f"process {c.role} failed: {c.detail}; the end of its log {c.log_path}:\n{c.log_tail()}")
-            if self._running and time.monotonic() - c.last_heartbeat > HEARTBEAT_TIMEOUT:
-                raise LaunchError(f"process {c.role} sent no heartbeat for {HEARTBEAT_TIMEOUT:.0f} s (stalled)")
+                why = (f"process {c.role} exited with {exit_text(code)} "
+                       f"({c.detail or 'no detail'}); the end of its log {c.log_path}:\n{c.log_tail()}")
+            elif c.state == "failed":
+                why = f"process {c.role} failed: {c.detail}; the end of its log {c.log_path}:\n{c.log_tail()}"
+            elif self._running and time.monotonic() - c.last_heartbeat > HEARTBEAT_TIMEOUT:
+                why = f"process {c.role} sent no heartbeat for {HEARTBEAT_TIMEOUT:.0f} s (stalled)"
+            if why is None:
+                continue
+            if c.role == "recorder" and self._running and len(self.recorder_restarts) < MAX_RECORDER_RESTARTS:
+                self._restart_recorder(c, why.split(";")[0])
+                continue
+            raise LaunchError(why, c.role)
+
+    def _child(self, role: str) -> Child | None:
+        return next((c for c in self.children if c.role == role), None)
+
+    # -- the recorder -----------------------------------------------------------------------------
+    def _restart_recorder(self, old: Child, why: str) -> None:
+        """Replace a dead or stalled recorder by a new one writing the next segment file."""
+        if old.proc.poll() is None:  # stalled: it must not write again (and its socket must go)
+            old.proc.kill()
+            old.proc.wait()
+        self.children.remove(old)
+        t = self.node.now() if self.node is not None else 0.0
+        (self.run_dir / "recorder.zsock").unlink(missing_ok=True)  # the dead peer's socket file
+        n = len(self.segments)
+        self.segments.append(recording_segment(self.opts.record, n))
+        new, self._standby = self._standby, None
+        if new is not None and new.proc.poll() is None:  # the spare, imported and connected: go
+            try:
+                new.proc.stdin.write(b"go\n")
+                new.proc.stdin.flush()
+                self.children.append(new)
+            except OSError:
+                new = None
+            else:
+                try:  # it imported at the lowest priority; it records at the normal one
+                    os.setpriority(os.PRIO_PROCESS, new.proc.pid, 0)
+                except OSError as exc:
+                    print(f"lola launch: the new recorder keeps the lowest CPU priority: {exc}", file=sys.stderr)
+        else:
+            new = None
+        if new is None:  # no spare (or it died): a new recorder from scratch
+            new = self._spawn_recorder(n)
+        note = f"{why} at t = {t:.2f} s; a new recorder records into {self.segments[-1]}"
+        self.recorder_restarts.append(note)
+        print(f"lola launch: {note}", file=sys.stderr, flush=True)
+        new.state = "starting"
+        new.last_heartbeat = time.monotonic() + STARTUP_TIMEOUT - HEARTBEAT_TIMEOUT  # time to import and join
+        self._new_recorder = new
+        if len(self.recorder_restarts) < MAX_RECORDER_RESTARTS:
+            self._standby = self._spawn_recorder(n + 1, standby=True)
+
+    def _recorder_joined(self) -> None:
+        """Once a restarted recorder runs: the run's info again and a launcher status, into its segment."""
+        new = self._new_recorder
+        if new is None or new.state != "running" or self.node is None:
+            return
+        self._new_recorder = None
+        new.last_heartbeat = time.monotonic()
+        if self._run_info is not None:
+            self.node.publish(msgs.KEY_RUN_INFO, self._run_info)
+        self.node.status("running", f"recorder restarted: {self.recorder_restarts[-1]}")
+
+    # -- bringing the robot to rest before a failure stop -----------------------------------------
+    def _settle(self, role: str | None) -> str:
+        """Before stopping a failed group: let the robot come to rest where that is possible.
+        Returns a note for the failure message ('' when there was nothing to wait for)."""
+        if not self._running or self.interrupted or self.node is None:
+            return ""
+        ctrl, sim = self._child("controller"), self._child("simhost")
+        if ctrl is None or sim is None:
+            return ""
+
+        def alive(c: Child) -> bool:
+            return c.proc.poll() is None and c.state != "failed"
+
+        if role in _SETTLE:
+            deadline = time.monotonic() + SETTLE_TIMEOUT
+            t0 = self.node.now()
+            while time.monotonic() < deadline and not self.interrupted:
+                self._poll_status(self._sub)
+                if ctrl.standing:
+                    waited = self.node.now() - t0
+                    time.sleep(SETTLE_LINGER)
+                    return f"{_SETTLE[role]}: it stood still {waited:.1f} s later, then the group stopped"
+                if not (alive(ctrl) and alive(sim)):
+                    return f"{_SETTLE[role]}, but the {'controller' if not alive(ctrl) else 'simhost'} ended first"
+                self.node.tick()
+                time.sleep(0.05)
+            return f"{_SETTLE[role]}, but it did not report standing within {SETTLE_TIMEOUT:.0f} s"
+        if role == "controller" and alive(sim):
+            end = time.monotonic() + HOLD_OBSERVE
+            while time.monotonic() < end and not self.interrupted and alive(sim):
+                self._poll_status(self._sub)
+                self.node.tick()
+                time.sleep(0.05)
+            return f"the simulator's servos held the last command for {HOLD_OBSERVE:.1f} s before the stop"
+        return ""
 
     # -- the run ----------------------------------------------------------------------------------
     def run(self) -> int:
@@ -160,10 +329,10 @@ class Launcher:
         tmp.write_text(str(self.run_dir) + "\n")
         os.replace(tmp, CURRENT_FILE)  # atomic: a reader sees the old path or the new one, never half
         try:
-            self.node = GroupNode("launcher", self.run_dir)
+            self.node = GroupNode("launcher", self.run_dir, router=o.router or None, certs=o.certs)
             for s in (signal.SIGINT, signal.SIGTERM):  # GroupNode installed its own handlers
                 signal.signal(s, self._on_signal)
-            sub = self.node.subscribe("lola/sys/**", 256)
+            sub = self._sub = self.node.subscribe("lola/sys/**", 256)
             self._start_children()
             deadline = time.monotonic() + STARTUP_TIMEOUT
             while not all(c.state == "ready" or (c.role == "recorder" and c.state == "running") for c in self.children):
@@ -175,9 +344,10 @@ class Launcher:
                     waiting = [c.role for c in self.children if c.state != "ready"]
                     raise LaunchError(f"processes not ready after {STARTUP_TIMEOUT:.0f} s: {', '.join(waiting)}")
                 time.sleep(0.02)
-            self.node.publish(msgs.KEY_RUN_INFO, msgs.message(
+            self._run_info = msgs.message(
                 "run_info", 0.0, scenario=o.scenario_name, mode=o.mode, rca=o.rca, ssta=o.ssta,
-                steps_planned=o.steps_planned, duration=o.duration, machine=o.machine))
+                steps_planned=o.steps_planned, duration=o.duration, machine=o.machine)
+            self.node.publish(msgs.KEY_RUN_INFO, self._run_info)
             t0 = time.time() + START_DELAY
             start = msgs.message("start", 0.0, t0_wall=t0, mode=o.mode, duration=o.duration)
             self.node.t0_wall = t0
@@ -195,12 +365,30 @@ class Launcher:
             while time.time() < end_wall and not self.interrupted:
                 self._poll_status(sub)
                 self._check_children()
+                self._recorder_joined()
                 self.node.tick()
                 time.sleep(0.05)
-            return self._stop("interrupted" if self.interrupted else "end of the run")
+            self.completed = True
+            code = self._stop("interrupted" if self.interrupted else "end of the run")
+            if self.recorder_restarts:
+                self.failure = (f"process recorder was replaced {len(self.recorder_restarts)} time(s) "
+                                f"(control was not affected, the run went on to its end): "
+                                + "; ".join(self.recorder_restarts)
+                                + f". The recording is in {len(self.segments)} segments: "
+                                + ", ".join(str(p) for p in self.segments)
+                                + f" ('lola report {self.segments[0]}' reads them all)")
+                return 1
+            return code
         except LaunchError as exc:
-            self.failure = str(exc)
-            self._stop(f"failure: {exc}".splitlines()[0])
+            note = self._settle(exc.role)
+            msg = str(exc)
+            if note:  # what the robot did, before the end of the log
+                head, sep, tail = msg.partition("; the end of its log")
+                msg = f"{head}; {note}{sep}{tail}"
+            self.failure = msg
+            self._stop(f"failure: {msg.splitlines()[0]}"[:1000])
+            if self.recorder_restarts:
+                self.failure += "\n(the recorder was replaced before: " + "; ".join(self.recorder_restarts) + ")"
             return 1
         finally:
             for s, h in old.items():
@@ -211,11 +399,20 @@ class Launcher:
         self.interrupted = True
 
     def _stop(self, reason: str) -> int:
-        """Stop every child (the recorder last), escalating to SIGTERM and SIGKILL."""
+        """Stop every child (the controller first, the recorder last), escalating to SIGTERM and SIGKILL."""
         node = self.node
-        others = [c for c in self.children if c.role != "recorder"]
+        controller = [c for c in self.children if c.role == "controller"]
+        others = [c for c in self.children if c.role not in ("recorder", "controller")]
         recorder = [c for c in self.children if c.role == "recorder"]
-        for group in (others, recorder):
+        for group in (controller, others, recorder):
+            if not group:
+                continue
+            if group is controller:  # the stop message reaches everyone at once: the controller gets SIGTERM
+                for c in group:
+                    if c.proc and c.proc.poll() is None:
+                        c.proc.send_signal(signal.SIGTERM)
+                _wait_all(group, STOP_GRACE)
+                continue
             if node is not None:
                 try:
                     node.publish(msgs.KEY_STOP, msgs.message("stop", node.now(), reason=reason[:1000]))
@@ -229,6 +426,14 @@ class Launcher:
         return 0
 
     def _cleanup(self) -> None:
+        spare, self._standby = self._standby, None
+        if spare is not None and spare.proc.poll() is None:  # end of its stdin: it ends without a file
+            try:
+                spare.proc.stdin.close()
+                spare.proc.wait(timeout=STOP_GRACE)
+            except (OSError, subprocess.TimeoutExpired):
+                spare.proc.kill()
+                spare.proc.wait()
         for c in self.children:
             if c.proc and c.proc.poll() is None:
                 c.proc.kill()

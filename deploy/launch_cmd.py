@@ -3,6 +3,14 @@
 Runs a scenario, records it, prints its report and exits 0 when the run completed and every part
 ended cleanly (the report's ``success`` is printed, not the exit status: a robot that fell still
 ran correctly). SCENARIO is a scenario file or a built-in name (flat, exp1, exp2, soak; default flat).
+
+When a process failed the exit status is 1 and the message names it (``deploy.launch``); when
+only the recorder failed and was replaced, the run went on to its end: the report (of all the
+recording's segments) is printed as well, then the message.
+
+``--router ENDPOINT [--certs DIR]``: every process of the group opens its zenoh session as a client
+of that router (with mutual TLS as its role, ``deploy.group.session_config``) instead of the
+one-host peers in the run directory; the router must be running (``secure_router_config``).
 """
 
 from __future__ import annotations
@@ -28,6 +36,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--video", type=Path, default=None, help="render the run offscreen to this MP4 file")
     p.add_argument("--group", action="store_true",
                    help="lockstep mode: run the process group (as in realtime mode) instead of one process")
+    p.add_argument("--router", action="append", default=None, metavar="ENDPOINT",
+                   help="the group's processes are clients of this zenoh router (e.g. tls/127.0.0.1:7447) "
+                        "instead of peers in the run directory")
+    p.add_argument("--certs", type=Path, default=None, metavar="DIR",
+                   help="with --router: certificate directory of 'lola certs' (mutual TLS, each process as its role)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -51,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     record = args.record or Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
     record.parent.mkdir(parents=True, exist_ok=True)
 
-    from deploy.report import build_report, format_text
+    from deploy.report import build_report
 
     if args.mode == "lockstep" and not args.group:
         if args.video is not None:  # MuJoCo picks its GL backend when it is imported
@@ -63,20 +76,32 @@ def run(args: argparse.Namespace) -> int:
         summary = LockstepRun(opts).run()
         where = f"{summary.cycles} cycles in {summary.wall_time:.1f} s wall time, one process"
     else:
-        code, where = _run_group(args, scenario, record)
+        if args.certs is not None and not args.router:
+            print("lola launch: --certs needs --router ENDPOINT", file=sys.stderr)
+            return 2
+        code, where, failure = _run_group(args, scenario, record)
         if code != 0:
+            if where is not None:  # the run went on to its end (a replaced recorder): the report, then why
+                _print_report(args, build_report(record), record, where)
+            print(f"lola launch: {failure}", file=sys.stderr)
             return code
-    report = build_report(record)
+    _print_report(args, build_report(record), record, where)
+    return 0
+
+
+def _print_report(args: argparse.Namespace, report: dict, record: Path, where: str) -> None:
+    from deploy.report import format_text
+
     if args.json:
         print(json.dumps(report, indent=2))
     else:
         print(format_text(report))
         print(f"  recorded    {record} ({where})")
-    return 0
 
 
-def _run_group(args: argparse.Namespace, scenario, record: Path) -> tuple[int, str]:
-    """The process group; returns (exit status, a note) and prints what failed."""
+def _run_group(args: argparse.Namespace, scenario, record: Path) -> tuple[int, str | None, str]:
+    """The process group: (exit status, a note on the run or None if it did not go on to its end,
+    the failure message)."""
     from deploy.launch import LaunchOptions, Launcher
     from deploy.machine import machine_name
     from planner.service import StepPlanner, walk_command_from_spec
@@ -91,11 +116,14 @@ def _run_group(args: argparse.Namespace, scenario, record: Path) -> tuple[int, s
     launcher = Launcher(LaunchOptions(
         scenario=args.scenario, scenario_name=scenario.name, mode=args.mode, duration=duration, record=record,
         rca=not args.no_rca, ssta=not args.no_ssta,
-        steps_planned=sum(1 for s in seq.steps if s.swing is not None), machine=machine_name()))
+        steps_planned=sum(1 for s in seq.steps if s.swing is not None), machine=machine_name(),
+        router=list(args.router or []), certs=args.certs))
     t0 = time.monotonic()
     code = launcher.run()
-    if code != 0:
-        print(f"lola launch: {launcher.failure}", file=sys.stderr)
-        return code, ""
     note = "interrupted, " if launcher.interrupted else ""
-    return 0, f"{note}process group, {time.monotonic() - t0:.1f} s wall time"
+    where = f"{note}process group, {time.monotonic() - t0:.1f} s wall time"
+    if len(launcher.segments) > 1:
+        where += f", {len(launcher.segments)} recording segments"
+    if code != 0:
+        return code, where if launcher.completed else None, launcher.failure or "failed"
+    return 0, where, ""
