@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 import time
 import traceback
@@ -192,9 +193,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
     p.add_argument("--com-height", type=float, default=COM_HEIGHT, help="walking CoM height, m")
     p.add_argument("--hold-after", type=int, default=5, help="cycles without a new command before the servos hold")
-    p.add_argument("--hold-extrapolate", type=float, default=HOLD_EXTRAPOLATE,
+    p.add_argument("--hold-extrapolate", type=float, default=float(os.environ.get("LOLA_HOLD_EXTRAPOLATE", HOLD_EXTRAPOLATE)),
                    help=f"s the servos go on along the last commanded joint rates before they hold "
-                        f"(default {HOLD_EXTRAPOLATE:g}; 0: hold at once)")
+                        f"(default $LOLA_HOLD_EXTRAPOLATE or {HOLD_EXTRAPOLATE:g}; 0: hold at once)")
     add_session_arguments(p)
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s simhost %(levelname)s %(message)s")
