@@ -1,0 +1,315 @@
+"""A real process group under test, for fault injection: ``lola launch`` in a subprocess, this
+process as an extra zenoh peer of the group (it listens on nothing), signals to one child.
+
+``FaultRun`` starts the launcher in ``tmp_path`` (it writes ``runs/current`` there), finds its
+children by their module in ``/proc/<pid>/cmdline``, learns group time 0 from the launcher's
+``lola/sys/start`` and collects every step plan (raw msgpack maps) and status message, so that a
+test can aim a fault at a phase of the walk (e.g. mid-swing of step 2) and read the recording
+afterwards. Everything asserted comes from the recording (the simulator's truth, the report)
+and from the launcher's exit status and message.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import msgpack
+import zenoh
+
+from deploy.zenoh_config import one_host_config
+
+ROOT = Path(__file__).resolve().parents[1]
+LOLA = [sys.executable, "-m", "deploy.cli"]
+MODULES = {"recorder": "deploy.recorder", "simhost": "simhost.main", "controller": "rt_core.main",
+           "planner": "planner.main", "perception": "perception_stub.main"}
+
+#: a short straight walk: 4 steps and the closing step, the flat scenario's step length and time
+SHORT_WALK = """
+name = "short"
+description = "fault-injection walk: 4 steps on flat ground"
+[walk]
+steps = 4
+step_length = 0.30
+step_time = 1.0
+"""
+
+
+def children_of(pid: int) -> dict[str, int]:
+    """role -> pid of the launcher's live children (by module name)."""
+    out: dict[str, int] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            if int(fields[1]) != pid or fields[0] in ("Z", "X"):
+                continue
+            cmd = (stat.parent / "cmdline").read_bytes().split(b"\0")
+        except (OSError, ValueError):
+            continue
+        if b"--standby" in cmd:  # the launcher's spare recorder: not (yet) a member of the group
+            continue
+        for role, module in MODULES.items():
+            if module.encode() in cmd:
+                out[role] = int(stat.parent.name)
+    return out
+
+
+class FaultRun:
+    def __init__(self, tmp_path: Path, *args: str, scenario: str = SHORT_WALK, duration: float | None = None) -> None:
+        self.tmp = tmp_path
+        self.record = tmp_path / "run.mcap"
+        scen = tmp_path / "short.toml"
+        scen.write_text(scenario)
+        argv = [*LOLA, "launch", str(scen), "--record", str(self.record), "--json", *args]
+        if duration is not None:
+            argv += ["--duration", str(duration)]
+        self.proc = subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     env={**os.environ, "PYTHONPATH": str(ROOT)})
+        self.session: Any = None
+        self.t0_wall: float | None = None
+        self.plans: dict[int, dict] = {}
+        self.plan_log: list[dict] = []
+        self.status: list[dict] = []
+        self.stopped: list[int] = []  # pids this run SIGSTOPped (continued on close)
+        self.out = self.err = ""
+        self.returncode: int | None = None
+
+    # -- joining ------------------------------------------------------------------------------------
+    def join(self, timeout: float = 120.0) -> None:
+        """Until the group runs: the run directory exists, this peer hears the start message."""
+        deadline = time.monotonic() + timeout
+        current = self.tmp / "runs" / "current"
+        while not current.exists():
+            self._alive(deadline)
+            time.sleep(0.05)
+        run_dir = Path(current.read_text().strip())
+        self.run_dir = run_dir
+        # this peer listens on nothing: it must connect once every role listens, or it misses the early messages
+        roles = ("launcher", "controller", "planner", "simhost", "perception", "recorder")
+        while not all((run_dir / f"{r}.zsock").exists() for r in roles):
+            self._alive(deadline)
+            time.sleep(0.05)
+        self.session = zenoh.open(one_host_config(run_dir, "faulttest", listen=False))
+        self.session.declare_subscriber("lola/sys/start", self._on_start)
+        self.session.declare_subscriber("lola/plan/step", self._on_plan)
+        self.session.declare_subscriber("lola/sys/status/*", self._on_status)
+        while self.t0_wall is None:
+            self._alive(deadline)
+            time.sleep(0.02)
+
+    def _alive(self, deadline: float) -> None:
+        if self.proc.poll() is not None:
+            self.finish()
+            raise AssertionError(f"the launcher ended while starting ({self.returncode}):\n{self.err}")
+        if time.monotonic() > deadline:
+            raise AssertionError("the group did not start in time")
+
+    def _on_start(self, sample: Any) -> None:
+        m = msgpack.unpackb(sample.payload.to_bytes())
+        self.t0_wall = float(m["t0_wall"])
+
+    def _on_plan(self, sample: Any) -> None:
+        m = msgpack.unpackb(sample.payload.to_bytes())
+        self.plans.setdefault(int(m["index"]), m)
+        self.plan_log.append(m)
+
+    def _on_status(self, sample: Any) -> None:
+        self.status.append(msgpack.unpackb(sample.payload.to_bytes()))
+
+    # -- time and waiting ---------------------------------------------------------------------------
+    def now(self) -> float:
+        """Group time (s since t0)."""
+        assert self.t0_wall is not None
+        return time.time() - self.t0_wall
+
+    def until(self, cond: Callable[[], bool], timeout: float = 30.0, what: str = "") -> None:
+        deadline = time.monotonic() + timeout
+        while not cond():
+            if time.monotonic() > deadline:
+                raise AssertionError(f"timed out waiting for {what}")
+            if self.proc.poll() is not None and not cond():
+                self.finish()
+                raise AssertionError(f"the launcher ended ({self.returncode}) while waiting for {what}:\n{self.err}")
+            time.sleep(0.002)
+
+    def until_time(self, t: float) -> None:
+        self.until(lambda: self.now() >= t, timeout=max(1.0, t - self.now() + 30.0), what=f"group time {t:.2f} s")
+
+    def plan(self, index: int, timeout: float = 30.0) -> dict:
+        self.until(lambda: index in self.plans, timeout, f"plan {index}")
+        return self.plans[index]
+
+    # -- faults -------------------------------------------------------------------------------------
+    def pid(self, role: str) -> int:
+        pids = children_of(self.proc.pid)
+        assert role in pids, f"no {role} among the launcher's children {pids}"
+        return pids[role]
+
+    def kill(self, role: str) -> int:
+        pid = self.pid(role)
+        os.kill(pid, signal.SIGKILL)
+        return pid
+
+    def pause(self, role: str, seconds: float) -> tuple[float, float]:
+        """SIGSTOP the role's process for ``seconds``, then SIGCONT; returns the group times of both."""
+        pid = self.pid(role)
+        self.stopped.append(pid)
+        os.kill(pid, signal.SIGSTOP)
+        t_stop = self.now()
+        time.sleep(seconds)
+        os.kill(pid, signal.SIGCONT)
+        self.stopped.remove(pid)
+        return t_stop, self.now()
+
+    @contextlib.contextmanager
+    def paused(self, role: str):
+        """The role's process SIGSTOPped for the duration of the block."""
+        pid = self.pid(role)
+        self.stopped.append(pid)
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            yield
+        finally:
+            os.kill(pid, signal.SIGCONT)
+            self.stopped.remove(pid)
+
+    def put(self, key: str, msg: dict) -> None:
+        self.session.put(key, msgpack.packb(msg, use_bin_type=True))
+
+    # -- the end ------------------------------------------------------------------------------------
+    def finish(self, timeout: float = 120.0) -> int:
+        if self.returncode is None:
+            try:
+                self.out, self.err = self.proc.communicate(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.out, self.err = self.proc.communicate()
+            self.returncode = self.proc.returncode
+        self.close()
+        return self.returncode
+
+    def close(self) -> None:
+        for pid in self.stopped:
+            try:
+                os.kill(pid, signal.SIGCONT)
+            except OSError:
+                pass
+        self.stopped.clear()
+        if self.proc.poll() is None:  # a test that failed half-way: stop the group as Ctrl-C does
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.out, self.err = self.proc.communicate(timeout=60)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.out, self.err = self.proc.communicate()
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+
+
+# ---- reading a run back (the simulator's truth, the report, the statuses) -----------------------------
+
+
+class Outcome:
+    """What a finished run recorded: the report (all segments) and the raw channels of interest."""
+
+    def __init__(self, run: FaultRun) -> None:
+        from deploy.mcap_read import Recording, recording_segments
+        from deploy.report import build_report
+
+        self.run = run
+        self.returncode = run.returncode
+        self.err = run.err
+        self.report = build_report(run.record)
+        self.truth: list[dict] = []
+        self.events: list[dict] = []
+        self.status: list[dict] = []
+        self.telemetry: list[dict] = []
+        for seg in recording_segments(run.record):
+            for m in Recording(seg).messages():
+                if m.topic == "lola/sim/truth":
+                    self.truth.append(m.data)
+                elif m.topic == "lola/sim/events":
+                    self.events.append(m.data)
+                elif m.topic.startswith("lola/sys/status/"):
+                    self.status.append(m.data)
+                elif m.topic == "lola/ctrl/telemetry":
+                    self.telemetry.append(m.data)
+
+    @property
+    def walking(self) -> dict:
+        return self.report["walking"]
+
+    def details(self, process: str) -> list[str]:
+        return [m.get("detail") or "" for m in self.status if m.get("process") == process]
+
+    def final_status(self, process: str) -> dict:
+        return [m for m in self.status if m.get("process") == process][-1]
+
+    def touchdowns(self, after: float = -1.0) -> list[float]:
+        return [e["t"] for e in self.events if e["kind"] == "touchdown" and e["t"] > after]
+
+    def fell(self) -> bool:
+        return any(t["fell"] for t in self.truth) or any(e["kind"] == "fall" for e in self.events)
+
+    def base(self, t0: float, t1: float) -> list[list[float]]:
+        """True base positions recorded in [t0, t1]."""
+        return [t["base"]["pos"] for t in self.truth if t0 <= t["t"] <= t1]
+
+    def stands_still(self, t0: float, t1: float, tol: float = 0.005) -> bool:
+        """The true base moved less than ``tol`` (m) over [t0, t1] and is at walking height."""
+        pos = self.base(t0, t1)
+        if len(pos) < 3:
+            return False
+        xs, ys, zs = zip(*pos)
+        return max(xs) - min(xs) < tol and max(ys) - min(ys) < tol and min(zs) > 0.9
+
+    def standing_since(self) -> float:
+        """When the controller reported standing still (its status detail; the truth is checked apart)."""
+        for d in self.details("controller"):
+            if d.startswith("standing still since t = "):
+                return float(d.split("t = ", 1)[1].split(" ", 1)[0])
+        raise AssertionError(f"the controller never reported standing: {self.details('controller')}")
+
+    def spurious_fallback(self, before: float) -> str | None:
+        """A plan-deadline fallback before ``before`` (group time): the machine was too loaded for the run
+        to test its fault (the fallback stands the robot; nothing after it is the fault's doing)."""
+        for m in self.status:
+            if m.get("process") == "controller" and "missed its deadline" in (m.get("detail") or "") and m["t"] < before:
+                return m["detail"]
+        return None
+
+    def d_obstacle(self, t0: float = -1.0, t1: float = 1e9) -> list[float]:
+        """The controller's smallest robot-obstacle SSV distance per cycle in [t0, t1] (1000: none)."""
+        out = []
+        for b in self.telemetry:
+            out += [d for t, d in zip(b["t_cycle"], b["d_obstacle"]) if t0 <= t <= t1]
+        return out
+
+
+def trial(tmp_path: Path, body: Callable[[FaultRun], float], *args: str, attempts: int = 2, **kw) -> Outcome:
+    """Run the group, let ``body`` inject its fault (it returns the group time of the fault), and read
+    the run back. A run in which a plan came too late *before* the fault (the shared 2-core machine
+    was too busy) is run again, once: that run cannot tell anything about the fault."""
+    why = ""
+    for k in range(attempts):
+        d = tmp_path / f"try{k}"
+        d.mkdir()
+        run = FaultRun(d, *args, **kw)
+        try:
+            run.join()
+            t_fault = body(run)
+            run.finish()
+        finally:
+            run.close()
+        out = Outcome(run)
+        why = out.spurious_fallback(before=t_fault)
+        if why is None:
+            return out
+    raise AssertionError(f"the machine is too loaded: plans came late before the fault in {attempts} runs ({why})")
