@@ -70,6 +70,7 @@ class RunData:
     complete: bool
     note: str
     segments: list[dict] | None = None  # one {"path", "complete", "messages"} per file read
+    gaps: list[tuple[float, float]] = ()  # group time between segments (last truth, first truth of the next)
 
 
 def load_run(path: str | Path) -> RunData:
@@ -77,20 +78,28 @@ def load_run(path: str | Path) -> RunData:
     plans, stats, truth, events, tel = [], [], [], [], []
     obstacles = 0
     rejected_by_process: dict[str, int] = {}
-    segments, notes = [], []
+    segments, notes, spans = [], [], []
     for seg, seg_path in enumerate(recording_segments(path)):
         rec = Recording(seg_path)
+        n_truth = len(truth)
         for m in rec.messages():
             _gather(m, seg, info, plans, stats, truth, events, tel, rejected_by_process)
             if m.topic == msgs.KEY_OBSTACLES:
                 obstacles += 1
         segments.append({"path": str(seg_path), "complete": not rec.truncated, "messages": rec.count})
         notes.append(rec.describe())
+        ts = [float(t["t"]) for t in truth[n_truth:] if "t" in t]
+        spans.append((min(ts), max(ts)) if ts else None)
+    known = [s for s in spans if s is not None]
+    gaps = [(a[1], b[0]) for a, b in zip(known, known[1:])]
+    late = run_metadata(path).get("segment", "0") != "0"  # a later segment read alone starts mid-walk
+    if late and known:
+        gaps.insert(0, (0.0, known[0][0]))
     if len(segments) > 1:
         notes.insert(0, f"{len(segments)} segments (the recorder was restarted)")
-    late = run_metadata(path).get("segment", "0") != "0"  # a later segment read alone starts mid-walk
     return RunData(info, _plan_chain(plans, late), stats, _join_telemetry(tel), truth, events, obstacles,
-                   sum(rejected_by_process.values()), all(s["complete"] for s in segments), "; ".join(notes), segments)
+                   sum(rejected_by_process.values()), all(s["complete"] for s in segments), "; ".join(notes), segments,
+                   gaps)
 
 
 def _plan_chain(plans: list, late_start: bool = False) -> list[dict]:
@@ -191,8 +200,12 @@ def walking_section(run: RunData) -> dict[str, Any]:
     # plans lost between two recording segments (every index before the standing phase is a swing)
     missing = set(range(min(stand))) - {int(p["index"]) for p in run.plans} if stand else set()
     steps_planned = planned + len(missing) if finished_planning else int(run.info.get("steps_planned", planned))
+    # steps whose plan or touchdown fell between two segments of the recording: not known either way
     unverified = len(missing) + _in_gaps(run, [float(p["t_touchdown"]) for p in sorted(run.plans, key=lambda p: p["index"])
                                                if _side(p.get("swing")) is not None], len(errors))
+    if run.gaps and not finished_planning:  # the plans of the rest of the walk may be in a gap too
+        unverified += max(0, steps_planned - planned)
+    unverified = min(unverified, max(0, steps_planned - len(errors)))
     return {
         "steps_planned": steps_planned,
         "steps_completed": len(errors),
@@ -204,12 +217,10 @@ def walking_section(run: RunData) -> dict[str, Any]:
 
 
 def _in_gaps(run: RunData, touchdowns: list[float], completed: int) -> int:
-    """Planned touchdowns whose window falls into a gap of the simulator's truth (> 0.5 s without a
-    truth message: the recorder was down), at most the steps not found completed."""
-    ts = sorted(float(t["t"]) for t in run.truth if "t" in t)
-    gaps = [(a, b) for a, b in zip(ts, ts[1:]) if b - a > 0.5]
+    """Planned touchdowns whose window overlaps a gap between two recording segments (from the
+    last truth of one to the first of the next), at most the steps not found completed."""
     n = sum(1 for td in touchdowns
-            if any(a < td + TOUCHDOWN_WINDOW[1] and td + TOUCHDOWN_WINDOW[0] < b for a, b in gaps))
+            if any(a < td + TOUCHDOWN_WINDOW[1] and td + TOUCHDOWN_WINDOW[0] < b for a, b in run.gaps))
     return min(n, max(0, len(touchdowns) - completed))
 
 
@@ -297,7 +308,7 @@ def format_text(r: dict[str, Any]) -> str:
     lines = [
         f"run {r['scenario']} ({r['mode']}), {r['duration_s']:.2f} s: {'SUCCESS' if r['success'] else 'FAILURE'}",
         f"  walking     {w['steps_completed']}/{w['steps_planned']} steps"
-        + (f" ({w['steps_unverified']} not verifiable: lost between recording segments)" if w.get("steps_unverified") else "")
+        + (f" ({w['steps_unverified']} not verifiable: outside the recorded segments)" if w.get("steps_unverified") else "")
         + f", fell: {'yes' if w['fell'] else 'no'}, "
         f"touchdown error max {1e3 * w['touchdown_error_m']['max']:.1f} mm, mean {1e3 * w['touchdown_error_m']['mean']:.1f} mm",
         f"  collisions  robot-obstacle contacts {c['robot_obstacle_contacts']}, self contacts {c['self_contacts']}",
