@@ -54,6 +54,9 @@ from rt_core.watchdog import ObstacleWatch
 log = logging.getLogger("lola.controller.bridge")
 LOOP_SILENT_S = 1.0  # s without a frame from the loop: no more heartbeats
 POLL_S = 0.002  # s, longest wait for the loop's frames per turn
+#: the bridge's nice value: above the simulator, perception and recorder (nice 0) for CPU time,
+#: because the plans the loop waits for are decoded here; still a normal (not real-time) process
+BRIDGE_NICE = -10
 
 
 def obstacle_key(ssvs: list) -> tuple:
@@ -200,6 +203,10 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s controller-bridge %(levelname)s %(message)s")
     end = BridgeEnd(args.read_fd, args.write_fd)
+    try:  # plans pass through here: under load, a fair share of a busy CPU made them 15 ms late
+        os.setpriority(os.PRIO_PROCESS, 0, BRIDGE_NICE)
+    except OSError as exc:
+        log.warning("bridge keeps its nice value (%s): plans may arrive late when the CPUs are busy", exc)
     node = GroupNode("controller", args.run_dir)
     for sig in (signal.SIGINT, signal.SIGTERM):  # the loop decides when the controller ends
         signal.signal(sig, signal.SIG_IGN)

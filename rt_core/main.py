@@ -203,6 +203,7 @@ class ControllerProcess:
         self.last_plan: StepPlan | None = None
         self.fallback = False
         self.late_plans = 0
+        self.plan_latency: list[tuple[float, float]] = []  # (request -> loop, bridge -> loop) per plan, s
         self.failed = ""
         self.standing = False  # STANDING_DETAIL reported
 
@@ -225,7 +226,7 @@ class ControllerProcess:
 
     def _plans(self, t: float) -> None:
         while self.link.plans:
-            _, plan = self.link.plans.popleft()
+            at_bridge, plan = self.link.plans.popleft()
             if self.fallback or not isinstance(plan, StepPlan):
                 continue
             refused = plan_refusal(plan, self.last_plan)
@@ -233,6 +234,8 @@ class ControllerProcess:
                 self.link.send(("rejected", refused.channel, refused.reason, refused.detail))
                 continue
             asked = self.requested_at.get(plan.index, t)
+            # request -> in the loop, and of it the bridge's decoding, the pipe and the loop's pickup
+            self.plan_latency.append((t - asked, time.monotonic() - at_bridge))
             if t - asked > PLAN_BUDGET + 1e-9:
                 self.late_plans += 1
             if self.last_plan is not None and plan.t_start < t - 1e-9 and t > self.last_plan.t_end:
@@ -388,8 +391,15 @@ class ControllerProcess:
         return 1 if self.failed else 0
 
     def close(self, state: str = "stopped", detail: str = "") -> None:
+        if self.plan_latency:
+            total, tail = (np.array(x) * 1e3 for x in zip(*self.plan_latency))
+            log.info("plan latency, request -> in the loop: p50 %.1f ms, max %.1f ms; of it bridge -> loop: "
+                     "p50 %.1f ms, max %.1f ms (%d plans)", np.median(total), total.max(), np.median(tail),
+                     tail.max(), len(total))
         if self.late_plans and not detail:
-            detail = f"{self.late_plans} plans arrived after the {PLAN_BUDGET * 1e3:.0f} ms budget"
+            total, tail = max(self.plan_latency)
+            detail = (f"{self.late_plans} plans arrived after the {PLAN_BUDGET * 1e3:.0f} ms budget (latest "
+                      f"{total * 1e3:.0f} ms after its request, {tail * 1e3:.1f} ms of it from the bridge to the loop)")
         if self.link.end.dropped:
             detail = (detail + "; " if detail else "") + f"{self.link.end.dropped} frames to the bridge dropped"
         try:
