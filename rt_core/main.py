@@ -95,13 +95,19 @@ class BridgeLink:
     """The loop's end of the bridge (``rt_core/bridge.py``): the bridge process, its pipes, and
     what arrived from it, decoded only when the loop has time (``housekeeping``)."""
 
-    def __init__(self, run_dir: Path) -> None:
+    def __init__(self, run_dir: Path, loop_cpu: int | None = None) -> None:
         (down_r, down_w), (up_r, up_w) = make_pipes()
         argv = [sys.executable, "-m", "rt_core.bridge", "--run-dir", str(run_dir),
                 "--read-fd", str(up_r), "--write-fd", str(down_w)]
         self.proc = subprocess.Popen(argv, pass_fds=(up_r, down_w), stdin=subprocess.DEVNULL)
         os.close(up_r)
         os.close(down_w)
+        others = set(os.sched_getaffinity(0)) - {loop_cpu}
+        if loop_cpu is not None and others:  # off the loop's CPU: that one is the loop's and the planner's
+            try:
+                os.sched_setaffinity(self.proc.pid, others)
+            except OSError as exc:
+                log.warning("the bridge may share the loop's CPU: %s", exc)
         self.end = LoopEnd(down_r, up_w)
         self.plans: collections.deque = collections.deque()  # (arrival time, StepPlan)
         self.obstacle_ops: collections.deque = collections.deque()  # (id, [SSV]) to set, (id, None) to remove
@@ -182,7 +188,7 @@ class ControllerProcess:
         self.stop_requested = False
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, self._on_signal)
-        self.link = BridgeLink(args.run_dir)
+        self.link = BridgeLink(args.run_dir, args.cpu if args.mode == "realtime" else None)
         self.t0_wall: float | None = None
         self.bridge_lost_at: float | None = None
         scenario = load_scenario(args.scenario)
