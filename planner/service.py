@@ -24,7 +24,7 @@ from typing import Mapping, Sequence
 import numpy as np
 from planner.obstacle_boxes import ObstacleSet
 from planner.pattern import CoMState, PatternParams, WalkingPattern
-from planner.ssta import SSTA, AdaptedSwing, SSTALimits, SSTAResult, adapt_swing
+from planner.ssta import SSTA, AdaptedSwing, SSTALimits, SSTAResult
 from planner.step_plan import StepPlan, check_ssta_entries
 from planner.step_sequence import StepSequence, WalkCommand
 from planner.swing import SwingSupportPoints
@@ -179,7 +179,8 @@ class StepPlanner:
         key = (self.replans, index)
         adapted = self._adapted.get(key)
         if adapted is None:
-            adapted = adapt_swing(pts, cr, self.ssta.limits)
+            st = self.pattern.sequence[index].stance_foot
+            adapted = self.ssta.adapted_swing(pts, cr, (st.x, st.y))
             self._adapted = {key: adapted}
         return adapted.points, adapted
 

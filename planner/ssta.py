@@ -55,16 +55,25 @@ Swing strategy per crossing foot (by aspect ratio: the lateral detour dy vs the 
         none      if the lane clears the box by the swing margin already (dy = 0).
 
 Swing support points (``adapt_swing``): x_in / x_out are where the sole's toe reaches the box and
-its heel leaves it (swing margin included). The adapted coordinates follow designed C2 profiles:
-x and y a monotone share of the straight way that reaches x_in at u_in and x_out at u_out (the
-times the nominal minimum-jerk x would, kept at least ``enter_fraction`` of the swing from the
-ends); "over" adds a z plateau at dz, reached 0.04 of the swing before u_in and left 0.04 after
-u_out; "sideways" adds a lateral plateau of dy along the frame's y axis with the same timing.
-Eleven samples of each profile become the interior support points; the C4 quintic spline
-(``quintic``) through them follows the plateau within about 1 % and is checked by sampling
-against the box (the plateau raised by any shortfall, but never so far that the swing's peak
-passes its limit). The end points remain the footholds, so the swing is continuous in position,
-velocity and acceleration and lands exactly on the foothold.
+its heel leaves it (swing margin included), at the shares l_in / l_out of the straight way. The
+sole crosses that x range only on a plateau: "over" raises z to dz, "sideways" shifts x, y by dy
+along the frame's y axis (and lifts z to the nominal apex with the same ramps, so the sole leaves
+the floor steeply); the plateau is reached at u_rise and left at u_fall (smoothstep ramps). The
+way along the straight line is the minimum-jerk spline through waypoints: l_in at u_in = u_rise
++ ENTRY_LEAD, l_out at u_out = u_fall - ENTRY_LEAD, and a quarter of l_in halfway to u_in (3 %
+short of the end halfway from u_out), so that it neither steps back at lift-off nor overshoots
+the foothold. The timing (``swing_window``) is the candidate (each ramp 0.16-0.40 of the swing,
+steps of 0.02) of least peak cost over the swing: the horizontal acceleration, the yaw moment
+about the stance foot per kilogram of swing foot (over YAW_LEVER: what turned the stance foot)
+and the vertical acceleration (the descent weighted twice the rise: the leg reaches far ahead
+there). A quick ramp beside the stance foot and a long way past the box is what it finds: exp2's
+sideways swings peak at 12 m/s^2 where the old fixed timing (ramps of 0.3, the way crammed into
+0.34-0.66 of the swing) gave 32, exp1's at 12 (over) and 20 (sideways) for 42. SWING_POINTS (23)
+equally spaced samples become the interior support points; the C4 quintic spline (``quintic``)
+through them follows the way within 0.01 mm and the plateau within 0.6 % and is checked by
+sampling against the box (the plateau raised by any shortfall, but never so far that the
+swing's peak passes its limit). The end points remain the footholds, so the swing is continuous
+in position, velocity and acceleration and lands exactly on the foothold.
 
 Turning paths
     A step's length is not its progress times L there: the frame turns under the feet's lateral
@@ -97,7 +106,7 @@ A box seen late (it appeared, or moved, after a foot was planned next to it)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property, lru_cache
 from typing import Iterator, Sequence
 
@@ -118,7 +127,7 @@ from planner.step_sequence import (
     plan_landings,
     smoothstep5,
 )
-from planner.quintic import PiecewiseQuintic, hermite_coefficients
+from planner.quintic import PiecewiseQuintic
 from planner.swing import MIN_POINT_SPACING, SwingSupportPoints
 
 DECISIONS = ("beside", "both_feet", "too_large")
@@ -134,7 +143,8 @@ EPS = 1e-9
 #: what the plateau of an adapted swing is set above the required height or shift (``adapt_swing``)
 PLATEAU_ALLOWANCE = 0.001
 #: how far the built swing may overshoot its plateau, as a share of the plateau's rise: the C4
-#: spline through the 11 samples rings up to 0.7 % above it (``_plateau``). ``SSTA.decide`` keeps
+#: spline through the SWING_POINTS samples rings up to 0.54 % above it and 0.24 % below it (every
+#: timing ``swing_window`` may choose; ``_plateau``). ``SSTA.decide`` keeps
 #: room for this and PLATEAU_ALLOWANCE below highest_step and max_sideways (``swing_peak``)
 PLATEAU_OVERSHOOT = 0.01
 #: a crossing whose adapted swing still falls more than this (m) short of its strategy (``adapt_swing``:
@@ -196,8 +206,9 @@ class SSTALimits:
       default: every centimetre of crossing step moves the CoM further ahead of the second foot
       at its lift-off, which is what limits the crossing on this model (see the report).
     - leg_height: boxes whose bottom is higher do not block the feet (hip height, 0.93 m).
-    - enter_fraction: the share of the swing (>= 0.3, see ``_plateau``) left for rising before and
-      descending after the box.
+    - enter_fraction: the shortest share of the swing an adapted swing may take to rise or shift
+      before the box, or to descend or shift back after it (``swing_window`` searches from it up
+      to LONGEST_RAMP, 0.4).
     """
 
     foothold_margin: float = 0.03
@@ -209,13 +220,13 @@ class SSTALimits:
     min_swing_gap: float = 0.02
     extra_room: float = 0.0
     leg_height: float = 0.93
-    enter_fraction: float = 0.30
+    enter_fraction: float = 0.16
 
     def __post_init__(self) -> None:
         bounds = {"foothold_margin": (0.0, 0.3), "swing_margin": (0.0, 0.3), "clearance": (0.0, 0.3),
                   "longest_step": (0.05, STEP_LENGTH_RANGE[1]), "highest_step": (0.0, 0.40),
                   "max_sideways": (0.0, 0.40), "min_swing_gap": (0.0, 0.3), "extra_room": (0.0, 0.3),
-                  "leg_height": (0.0, 3.0), "enter_fraction": (0.3, 0.45)}
+                  "leg_height": (0.0, 3.0), "enter_fraction": (0.1, 0.4)}
         for name, (lo, hi) in bounds.items():
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
@@ -225,6 +236,18 @@ class SSTALimits:
     def for_com_height(cls, z_c: float, **overrides: float) -> "SSTALimits":
         """The limits for a pattern that keeps the CoM at z_c (the longest step depends on it)."""
         return cls(**{"longest_step": longest_step_for(z_c), **overrides})
+
+
+#: adapted swings an SSTA keeps (``SSTA.adapted_swing``)
+ADAPTED_KEPT = 16
+
+
+def _moved(pts: SwingSupportPoints, t_liftoff: float, t_touchdown: float) -> SwingSupportPoints:
+    """The support points moved in time to lift off at t_liftoff (and touch down at t_touchdown, which
+    differs from the moved touchdown by rounding at most)."""
+    shift = t_liftoff - pts.t_liftoff
+    return SwingSupportPoints(t_liftoff, t_touchdown, pts.start, pts.end,
+                              {c: tuple((t + shift, v) for t, v in ps) for c, ps in pts.interior.items()})
 
 
 # -- the path ------------------------------------------------------------------------------------
@@ -357,10 +380,12 @@ class SSTA:
         self.limits = limits or SSTALimits()
         self.path = WalkPath(command, self.initial_feet)
         self.goal = float(command.n_steps)
-        for k in (0, 1, ADAPTED_POINTS):  # the swing checks' sample matrices, built once per process
+        for k in (0, 1, SWING_POINTS):  # the swing checks' sample matrices, built once per process
             _spline_sampler(k, CHECK_SAMPLES)
-        _spline_sampler(ADAPTED_POINTS, PEAK_SAMPLES)
+        _spline_sampler(SWING_POINTS, PEAK_SAMPLES)
+        _timing_table(self.limits.enter_fraction)
         self.step_reach  # on a turning path a few ms of bisection: here, not in the first plan
+        self._adapted: dict[tuple, AdaptedSwing] = {}
 
     @cached_property
     def step_reach(self) -> float:
@@ -396,6 +421,26 @@ class SSTA:
                     a, b = (m, b) if ahead(m) <= lim - 1e-4 else (a, m)
                 reach = min(reach, a)
         return reach
+
+    def adapted_swing(self, pts: SwingSupportPoints, crossing: Crossing, stance: tuple[float, float]) -> AdaptedSwing:
+        """``adapt_swing`` of the nominal swing ``pts``, kept for the same swing, box and strategy.
+
+        The fitter builds and checks every crossing swing it plans (on the step's swing time from
+        t = 0), and the planner builds the one of the step it plans: the adapted profiles depend on
+        the shares of the swing time only, so the second is the first moved to its lift-off time.
+        The newest ADAPTED_KEPT results are kept."""
+        T = pts.t_touchdown - pts.t_liftoff
+        key = (round(T, 9), pts.start, pts.end, tuple(v for _, v in pts.interior.get("z", ())), crossing.side,
+               crossing.strategy, crossing.dy, crossing.dz, crossing.limit, crossing.box, stance)
+        unit = self._adapted.get(key)
+        if unit is None:
+            unit = adapt_swing(_moved(pts, 0.0, T), crossing, self.limits, stance)
+            if len(self._adapted) >= ADAPTED_KEPT:
+                self._adapted.pop(next(iter(self._adapted)))
+            self._adapted[key] = unit
+        if pts.t_liftoff == 0.0 and unit.points.t_touchdown == pts.t_touchdown:
+            return unit
+        return replace(unit, points=_moved(unit.points, pts.t_liftoff, pts.t_touchdown))
 
     def fits_one_step(self, span: float) -> bool:
         """A progress difference ``span`` can be made in one step (``step_reach``)."""
@@ -795,13 +840,20 @@ class _Fitter:
     def _swing_short(self, side: str, start: Foothold, target: Foothold, stance: Foothold, cl: _Cluster, dec: Decision) -> float:
         """How far (m) the adapted swing of foot ``side`` from ``start`` to ``target`` past the box,
         beside ``stance``, falls short of its strategy (``adapt_swing``; 0 for a foot passing beside).
-        The swing is built as the pattern will build it, on the step's swing time from t = 0: the
-        adapted profiles depend on the shares of the swing time only."""
+        The swing is built as the pattern will build it, on the step's swing time from t = 0 (the
+        adapted profiles depend on the shares of the swing time only), unless it lifts off and lands
+        outside the box's x range (swing margin included) on a straight path."""
         cr = self._crossing_of(-1, side, cl, dec)
         if cr.strategy == "none":
             return 0.0
         pts = SwingSupportPoints.nominal(0.0, self.swing_time, start.pose6(), target.pose6(), self._height(dec, side))
-        return adapt_swing(pts, cr, self.lim, stance=(stance.x, stance.y)).short
+        l_in, l_out = _toe_and_heel_shares(pts, cl.box, self.lim)
+        if self.path.straight and 0.0 < l_in and l_out < 1.0:
+            # clear by construction: the sole is over the box's x range only while on the plateau,
+            # which keeps its level there within 0.24 % (less than PLATEAU_ALLOWANCE), within the
+            # limit (``SSTA.decide``); the planner builds and checks the swing when it plans the step
+            return 0.0
+        return self.ssta.adapted_swing(pts, cr, (stance.x, stance.y)).short
 
     def _unswingable(self, swings: Sequence[tuple[str, Foothold, Foothold, Foothold]], cl: _Cluster, dec: Decision) -> str | None:
         """Why one of the crossing swings (side, start, target, stance) cannot clear the box, or None."""
@@ -918,62 +970,17 @@ class _Fitter:
 
 
 # -- swing support points ----------------------------------------------------------------------------
-def _minjerk_time(fraction: float) -> float:
-    """The time share u in [0, 1] at which 10u^3 - 15u^4 + 6u^5 reaches ``fraction`` (bisection; monotone)."""
-    if fraction <= 0.0:
-        return 0.0
-    if fraction >= 1.0:
-        return 1.0
-    a, b = 0.0, 1.0
-    for _ in range(40):
-        m = 0.5 * (a + b)
-        if m * m * m * (10.0 + m * (-15.0 + 6.0 * m)) < fraction:
-            a = m
-        else:
-            b = m
-    return 0.5 * (a + b)
-
-
-def _hermite_profile(knots: Sequence[tuple[float, float, float]], u: np.ndarray) -> np.ndarray:
-    """A C2 piecewise quintic through knots (u_k, value_k, slope_k) with zero second derivative at
-    every knot (quintic Hermite per segment, ``quintic.hermite_coefficients``), evaluated at u."""
-    ks = np.array([k[0] for k in knots])
-    out = np.empty_like(u)
-    idx = np.clip(np.searchsorted(ks, u, side="right") - 1, 0, len(knots) - 2)
-    for i in range(len(knots) - 1):
-        sel = idx == i
-        if not sel.any():
-            continue
-        (u0, y0, v0), (u1, y1, v1) = knots[i], knots[i + 1]
-        h = u1 - u0
-        c = hermite_coefficients(h, y0, v0, 0.0, y1, v1, 0.0)
-        t = (u[sel] - u0) / h
-        out[sel] = c[0] + t * (c[1] + t * (c[2] + t * (c[3] + t * (c[4] + t * c[5]))))
-    return out
-
-
-def _progress_profile(u_a: float, l_in: float, u_b: float, l_out: float) -> list[tuple[float, float, float]]:
-    """Knots of a monotone share of the way p(u): p(0) = 0, p(u_a) = l_in, p(u_b) = l_out, p(1) = 1,
-    at rest at both ends; the interior slopes are the harmonic means of the neighbouring secants
-    (zero where a secant is zero), which keeps each quintic segment monotone here."""
-    pts = [(0.0, 0.0), (u_a, l_in), (u_b, l_out), (1.0, 1.0)]
-    sec = [(b[1] - a[1]) / (b[0] - a[0]) for a, b in zip(pts, pts[1:])]
-    slopes = [0.0]
-    for m0, m1 in zip(sec, sec[1:]):
-        slopes.append(0.0 if m0 <= 0.0 or m1 <= 0.0 else 2.0 / (1.0 / m0 + 1.0 / m1))
-    slopes.append(0.0)
-    return [(u, p, v) for (u, p), v in zip(pts, slopes)]
-
-
 def _plateau(u_a: float, u_b: float, u: np.ndarray) -> np.ndarray:
-    """0 at the ends, 1 over [u_a, u_b], quintic smoothstep ramps over [0, u_a] and [u_b, 1] (C2).
-
-    Sampled at ``ADAPTED_POINTS`` (11) equally spaced times, with ramps of at least 0.3 of the
-    swing, the C4 spline through the samples stays within 0.6 % below and 0.7 % above the plateau
-    (measured over ramps of 0.30-0.45 from either end; 15 points: 0.2 % / 0.3 %); smoother ramps
-    (7th, 9th order) ring more.
-    """
+    """0 at the ends, 1 over [u_a, u_b], quintic smoothstep ramps over [0, u_a] and [u_b, 1] (C2)."""
     return np.where(u <= u_a, smoothstep5(u / u_a), np.where(u >= u_b, smoothstep5((1.0 - u) / (1.0 - u_b)), 1.0))
+
+
+def _plateau_acc(u_a: float, u_b: float, u: np.ndarray) -> np.ndarray:
+    """The second derivative (per share of the swing squared) of ``_plateau``."""
+    def acc(s: np.ndarray) -> np.ndarray:
+        s = np.clip(s, 0.0, 1.0)
+        return s * (60.0 + s * (-180.0 + 120.0 * s))
+    return np.where(u <= u_a, acc(u / u_a) / u_a**2, np.where(u >= u_b, acc((1.0 - u) / (1.0 - u_b)) / (1.0 - u_b) ** 2, 0.0))
 
 
 @dataclass(frozen=True)
@@ -981,7 +988,8 @@ class SwingWindow:
     """When (shares of the swing time) and where (shares of the straight way) the sole meets the box.
 
     u_rise: the raised or shifted part is reached; u_in/u_out: the sole's toe reaches the box (swing
-    margin included) / its heel leaves it; u_fall: the descent or the way back begins."""
+    margin included) / its heel leaves it; u_fall: the descent or the way back begins; l_in/l_out:
+    the shares of the way at which the toe reaches the box and the heel leaves it."""
 
     u_rise: float
     u_in: float
@@ -991,10 +999,38 @@ class SwingWindow:
     l_out: float
 
 
-#: share of the swing between reaching the raised/shifted part and the sole reaching the box
-ENTRY_LEAD = 0.04
-#: interior support points of an adapted coordinate (spacing T/12: 67 ms in a 0.8 s swing)
-ADAPTED_POINTS = 11
+#: share of the swing between reaching the raised/shifted part and the sole reaching the box (the
+#: progress spline passes its waypoints exactly; the plateau's samples follow the ramp within 1 %)
+ENTRY_LEAD = 0.02
+#: the longest rise/shift-out (u_rise) and descent/way back (1 - u_fall) searched, as shares of the
+#: swing (from ``SSTALimits.enter_fraction`` up, in steps of RAMP_STEP)
+LONGEST_RAMP, RAMP_STEP = 0.40, 0.02
+#: the progress halfway to u_in is this share of l_in: without this waypoint the minimum-jerk spline
+#: through (u_in, l_in) would first step back (a quarter rather than an eighth, a cubic start: exp1's
+#: sideways swing can then take a longer shift-out within PROGRESS_SLACK)
+HOLD_SHARE = 0.25
+#: halfway from u_out to the end the progress is 1 less this share of 1 - l_out: close to the
+#: foothold before the foot comes back in beside the box (with 1/8 as at the start, exp2's left heel
+#: came back in 3 mm from the prism, true distance; with this, 5 mm; the landed foot is 10 mm from it)
+HOLD_OUT = 0.03
+#: equally spaced samples of the adapted coordinates, the interior support points (spacing T/24:
+#: 33 ms in a 0.8 s swing): the spline through them follows the progress spline within 0.01 mm
+#: and the plateau within 0.6 % of its rise
+SWING_POINTS = 23
+#: samples of each timing candidate its cost is taken from
+TIMING_SAMPLES = 41
+#: the yaw moment about the stance foot per kilogram of swing foot, (r x a)_z, counts as an
+#: acceleration at this lever (m): the swing's pull on the stance foot, what made it slip
+YAW_LEVER = 0.30
+#: the vertical acceleration of the rise counts this much against the horizontal one: it does not
+#: turn the stance foot, it changes its load (and a quicker rise, 0.16-0.18 of exp1's "over" swing,
+#: made it slip in physics)
+VERTICAL_WEIGHT = 0.75
+#: and the descent's this much: the leg reaches far ahead, its knee runs at its speed limit, and a
+#: quick descent made exp1's "over" foot land 16 mm short (0.3 of the swing: 14 mm)
+DESCENT_WEIGHT = 1.5
+#: the progress may run this far (m) behind its lift-off or beyond its foothold (the spline's overshoot)
+PROGRESS_SLACK = 0.001
 #: samples of the built swing checked against the box
 CHECK_SAMPLES = 121
 #: how far (m) a swinging sole may move forward of where it lifted off (or back from where it lands)
@@ -1004,19 +1040,136 @@ ADVANCE_TOLERANCE = 5e-4
 PEAK_SAMPLES = 1201
 
 
-def swing_window(pts: SwingSupportPoints, box: Box, limits: SSTALimits) -> SwingWindow:
+@dataclass(frozen=True)
+class _TimingTable:
+    """Every timing candidate (u_rise, u_fall) of an adapted swing, sampled at TIMING_SAMPLES shares:
+    the progress p = base + l_in * with_in + l_out * with_out (positions and second derivatives,
+    per share of the swing), the plateau g and its second derivative."""
+
+    n_ramps: int  # candidate i: rise ramp i // n_ramps, fall ramp i % n_ramps
+    u_rise: np.ndarray  # (C,)
+    u_fall: np.ndarray  # (C,)
+    waypoints: np.ndarray  # (C, 4): the progress spline's interior waypoint shares
+    p: np.ndarray  # (3, C, N): base, with_in, with_out
+    p_acc: np.ndarray  # (3, C, N)
+    g: np.ndarray  # (C, N)
+    g_acc: np.ndarray  # (C, N)
+
+
+def _progress_waypoints(u_rise: float, u_fall: float) -> tuple[float, float, float, float]:
+    """The progress spline's interior waypoint shares: halfway to u_in, u_in, u_out, halfway from u_out."""
+    u_in, u_out = u_rise + ENTRY_LEAD, u_fall - ENTRY_LEAD
+    return (0.5 * u_in, u_in, u_out, 0.5 * (1.0 + u_out))
+
+
+def _progress_values(l_in: float, l_out: float) -> np.ndarray:
+    """The progress at 0, the four waypoints (``_progress_waypoints``) and 1."""
+    return np.array([0.0, HOLD_SHARE * l_in, l_in, l_out, 1.0 - HOLD_OUT * (1.0 - l_out), 1.0])
+
+
+@lru_cache(maxsize=4)
+def _timing_table(shortest: float) -> _TimingTable:
+    """Built once per process (~50 ms): the spline of every candidate for the unit waypoint values."""
+    ramps = np.arange(shortest, LONGEST_RAMP + 1e-9, RAMP_STEP)
+    u = np.linspace(0.0, 1.0, TIMING_SAMPLES)
+    unit = (_progress_values(0.0, 0.0), _progress_values(1.0, 0.0) - _progress_values(0.0, 0.0),
+            _progress_values(0.0, 1.0) - _progress_values(0.0, 0.0))
+    rise, fall, wps, ps, pas, gs, gas = [], [], [], [], [], [], []
+    for a in ramps:
+        for b in ramps:
+            ur, uf = float(a), float(1.0 - b)
+            knots = (0.0, *_progress_waypoints(ur, uf), 1.0)
+            ev = [PiecewiseQuintic.through(knots, v).eval_many(u) for v in unit]
+            rise.append(ur)
+            fall.append(uf)
+            wps.append(knots[1:-1])
+            ps.append([e[:, 0] for e in ev])
+            pas.append([e[:, 2] for e in ev])
+            gs.append(_plateau(ur, uf, u))
+            gas.append(_plateau_acc(ur, uf, u))
+    table = _TimingTable(len(ramps), np.array(rise), np.array(fall), np.array(wps), np.array(ps).transpose(1, 0, 2),
+                         np.array(pas).transpose(1, 0, 2), np.array(gs), np.array(gas))
+    for a in vars(table).values():
+        if isinstance(a, np.ndarray):
+            a.setflags(write=False)
+    return table
+
+
+def _toe_and_heel_shares(pts: SwingSupportPoints, box: Box, limits: SSTALimits) -> tuple[float, float]:
+    """(l_in, l_out): the shares of the straight way at which the sole's toe reaches the box's x range
+    (swing margin included) and its heel leaves it (0 and 1 when the sole is in it at lift-off or
+    touchdown)."""
     (xs, _), (xe, _) = box.to_frame(pts.start[0], pts.start[1]), box.to_frame(pts.end[0], pts.end[1])
     x_in = box.x0 - limits.swing_margin - SOLE_TOE
     x_out = box.x1 + limits.swing_margin - SOLE_HEEL
     span = xe - xs
-    if span > 1e-6:
-        l_in = min(max((x_in - xs) / span, 0.0), 1.0)
-        l_out = min(max((x_out - xs) / span, l_in), 1.0)
-    else:
-        l_in, l_out = 0.0, 1.0
-    e = limits.enter_fraction
-    u_rise = min(max(_minjerk_time(l_in) - ENTRY_LEAD, e), 0.5 - 2 * ENTRY_LEAD)
-    u_fall = max(min(_minjerk_time(l_out) + ENTRY_LEAD, 1.0 - e), 0.5 + 2 * ENTRY_LEAD)
+    if span <= 1e-6:
+        return 0.0, 1.0
+    l_in = min(max((x_in - xs) / span, 0.0), 1.0)
+    return l_in, min(max((x_out - xs) / span, l_in), 1.0)
+
+
+def _apex_rise(pts: SwingSupportPoints) -> float:
+    """The nominal swing's apex over the higher foothold (its step height)."""
+    return max(v for _, v in pts.points("z")) - max(pts.start[2], pts.end[2])
+
+
+def swing_window(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits,
+                 stance: tuple[float, float] | None = None) -> SwingWindow:
+    """The timing of a crossing swing (``adapt_swing``): the candidate (u_rise, u_fall), each ramp
+    between ``enter_fraction`` and LONGEST_RAMP of the swing, whose designed profiles (the progress
+    spline and the plateau at the crossing's level) have the least peak cost over the swing:
+
+        max over t of  max(|a_xy|, |(r x a_xy)_z| / YAW_LEVER, VERTICAL_WEIGHT |a_z| ("over")),
+
+    a the sole's acceleration and r its position from the stance foot's (``stance``; the yaw term
+    left out without it), among the candidates whose progress stays within PROGRESS_SLACK of
+    [0, 1] of the way (else the one that leaves it least).
+
+    What it trades: a quick rise or shift-out leaves more of the swing for the way past the box
+    (the sole crosses the box's x range only on the plateau), but accelerates the rising or
+    shifting coordinate; a lateral ramp far ahead of or behind the stance foot turns it."""
+    box = crossing.box
+    l_in, l_out = _toe_and_heel_shares(pts, box, limits)
+    tab = _timing_table(limits.enter_fraction)
+    T = pts.t_touchdown - pts.t_liftoff
+    (x0, y0), (x1, y1) = pts.start[:2], pts.end[:2]
+    dx, dy = x1 - x0, y1 - y0
+    span = max(math.hypot(dx, dy), 1e-9)
+    over = crossing.strategy == "over"
+    ex, ey = -math.sin(box.psi), math.cos(box.psi)
+    vertical = np.where(np.linspace(0.0, 1.0, TIMING_SAMPLES) < 0.5, VERTICAL_WEIGHT, DESCENT_WEIGHT) / (T * T)
+    rise = abs(crossing.dz - max(pts.start[2], pts.end[2])) if over else _apex_rise(pts)
+
+    def scores(idx: np.ndarray) -> np.ndarray:
+        """Each candidate's peak cost (inf where its progress leaves [0, 1] by more than the slack)."""
+        p = tab.p[0, idx] + l_in * tab.p[1, idx] + l_out * tab.p[2, idx]
+        p_acc = (tab.p_acc[0, idx] + l_in * tab.p_acc[1, idx] + l_out * tab.p_acc[2, idx]) / (T * T)
+        ax, ay = p_acc * dx, p_acc * dy
+        if not over:
+            g_acc = crossing.dy * tab.g_acc[idx] / (T * T)
+            ax, ay = ax + g_acc * ex, ay + g_acc * ey
+        cost = np.maximum(np.hypot(ax, ay), rise * np.abs(tab.g_acc[idx]) * vertical)
+        if stance is not None:
+            rx, ry = x0 - stance[0] + p * dx, y0 - stance[1] + p * dy
+            if not over:
+                rx, ry = rx + crossing.dy * tab.g[idx] * ex, ry + crossing.dy * tab.g[idx] * ey
+            cost = np.maximum(cost, np.abs(rx * ay - ry * ax) / YAW_LEVER)
+        slip = np.maximum(-p.min(axis=1), p.max(axis=1) - 1.0) * span
+        return np.where(slip <= PROGRESS_SLACK, cost.max(axis=1), np.inf)
+
+    # every second ramp share first, then the neighbours of the best of those
+    n = tab.n_ramps
+    coarse = np.array([a * n + b for a in range(0, n, 2) for b in range(0, n, 2)])
+    sc = scores(coarse)
+    if np.isfinite(sc).any():
+        a0, b0 = divmod(int(coarse[int(np.argmin(sc))]), n)
+        fine = np.array([a * n + b for a in range(max(a0 - 1, 0), min(a0 + 2, n)) for b in range(max(b0 - 1, 0), min(b0 + 2, n))])
+        i = int(fine[int(np.argmin(scores(fine)))])
+    else:  # no candidate keeps the progress within the slack: the one that leaves it least
+        p = tab.p[0] + l_in * tab.p[1] + l_out * tab.p[2]
+        i = int(np.argmin(np.maximum(-p.min(axis=1), p.max(axis=1) - 1.0)))
+    u_rise, u_fall = float(tab.u_rise[i]), float(tab.u_fall[i])
     return SwingWindow(u_rise, u_rise + ENTRY_LEAD, u_fall - ENTRY_LEAD, u_fall, l_in, l_out)
 
 
@@ -1059,9 +1212,14 @@ def _clearance_deficit(pts: SwingSupportPoints, crossing: Crossing, limits: SSTA
     that stood within the swing margin when the box appeared (planned before it was seen) lifts
     there, and nothing the swing does can give it the clearance before it moves.
     """
+    x, y, z, yaw = (_sampled(pts, c, n) for c in ("x", "y", "z", "yaw"))
+    return _deficit_of(x, y, z, yaw, crossing, limits)
+
+
+def _deficit_of(x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray, crossing: Crossing, limits: SSTALimits) -> float:
+    """``_clearance_deficit`` of a swing sampled at equally spaced times (lift-off to touchdown)."""
     box = crossing.box
-    x, y, z = (_sampled(pts, c, n) for c in ("x", "y", "z"))
-    yaw = _sampled(pts, "yaw", n) - box.psi
+    yaw = yaw - box.psi
     c, s = math.cos(box.psi), math.sin(box.psi)
     fx = c * (x - box.ox) + s * (y - box.oy)
     fy = -s * (x - box.ox) + c * (y - box.oy)
@@ -1095,68 +1253,99 @@ class AdaptedSwing:
 
 def adapt_swing(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits,
                 stance: tuple[float, float] | None = None) -> AdaptedSwing:
-    """The swing support points of a crossing step (module docstring); ``pts`` the nominal ones.
+    """The swing support points of a crossing step (module docstring); ``pts`` the nominal ones,
+    ``stance`` the stance foot's (x, y) (for the timing, ``swing_window``).
 
-    The adapted coordinates follow designed profiles: x and y a monotone share p(u) of the
-    straight way (``_progress_profile``: the toe reaches the box at u_in, the heel leaves it at
-    u_out), plus for "sideways" a lateral plateau of dy along the frame's y axis, and for "over"
-    z a plateau at dz (``_plateau``: reached at u_rise, left at u_fall). ``ADAPTED_POINTS``
-    samples of each profile become the support points; the C4 spline through them follows the
-    profile within about a millimetre. The plateau is set ``PLATEAU_ALLOWANCE`` above what the
-    crossing requires, the result checked by sampling (``_clearance_deficit``) and the plateau
-    raised by any shortfall (at most three times). ``crossing`` is not changed.
+    The progress along the straight way is the minimum-jerk spline (the C4 spline, as the swing is
+    built) through waypoints (``_progress_values``): at rest at lift-off, HOLD_SHARE of l_in halfway
+    to u_in, l_in at u_in (the toe reaches the box's x range, swing margin included), l_out at u_out
+    (the heel leaves it), 1 - HOLD_OUT (1 - l_out) halfway to the end, at rest at the foothold.
+    "Over" adds a z plateau at dz, "sideways" a lateral plateau of dy along the frame's y axis and
+    z at the nominal apex height with the same ramps (``_plateau``: smoothstep ramps, reached at
+    u_rise = u_in - ENTRY_LEAD and left at u_fall = u_out + ENTRY_LEAD; the timing from
+    ``swing_window``). The interior support points are SWING_POINTS equally spaced samples of
+    these profiles: the spline through them follows the progress spline within 0.01 mm and the
+    plateau within 0.6 %. The plateau is set ``PLATEAU_ALLOWANCE`` above what the crossing
+    requires, the result checked by sampling (``_clearance_deficit``) and the plateau raised by any
+    shortfall (at most three times). ``crossing`` is not changed.
 
     The swing never goes beyond its limit (``Crossing.limit``, at most highest_step for "over" and
     max_sideways for "sideways"): the built curve is linear in the plateau's level, so its peak is
     rho times the level's rise, rho the peak of the spline through the unit plateau's samples
-    (``PEAK_SAMPLES`` points; about 1.007), and the level is capped at (limit - LIMIT_SAFETY) / rho
+    (``PEAK_SAMPLES`` points; at most 1.0054), and the level is capped at (limit - LIMIT_SAFETY) / rho
     (from the floor for "over"; both footholds on it). ``SSTA.decide`` leaves room for this, so the
-    cap only bites where the clearance cannot be had anyway (a foot that lifts off under the box):
-    the swing then keeps to its limit and reports the shortfall (``AdaptedSwing.short``); the SSTA
-    plans no crossing whose swing falls short by more than SWING_SHORT_TOLERANCE.
+    cap only bites where the clearance cannot be had anyway: the swing then keeps to its limit and
+    reports the shortfall (``AdaptedSwing.short``); the SSTA plans no crossing whose swing falls
+    short by more than SWING_SHORT_TOLERANCE.
     """
     if crossing.strategy not in STRATEGIES:
         raise ValueError(f"crossing.strategy: must be one of {STRATEGIES}, got {crossing.strategy!r}")
     if crossing.strategy == "none":
         return AdaptedSwing(pts, 0.0, 0.0)
     box = crossing.box
-    win = swing_window(pts, box, limits)
+    win = swing_window(pts, crossing, limits, stance)
     T = pts.t_touchdown - pts.t_liftoff
-    k = max(1, min(ADAPTED_POINTS, int(T / (1.5 * MIN_POINT_SPACING)) - 1))
+    progress = PiecewiseQuintic.through((0.0, *_progress_waypoints(win.u_rise, win.u_fall), 1.0),
+                                        _progress_values(win.l_in, win.l_out))
+    k = max(1, min(SWING_POINTS, int(T / (1.5 * MIN_POINT_SPACING)) - 1))
     u = np.arange(1, k + 1) / (k + 1)
-    times = pts.t_liftoff + u * T
-    p = _hermite_profile(_progress_profile(win.u_in, win.l_in, win.u_out, win.l_out), u)
+    times = (pts.t_liftoff + u * T).tolist()
+    p = progress.eval_many(u)[:, 0]
     plateau = _plateau(win.u_rise, win.u_fall, u)
     (x0, y0), (x1, y1) = pts.start[:2], pts.end[:2]
-    bx, by = x0 + p * (x1 - x0), y0 + p * (y1 - y0)
+    z0, z1 = pts.start[2], pts.end[2]
+    z_floor = max(z0, z1)
     ex, ey = -math.sin(box.psi), math.cos(box.psi)
-    z_floor = max(pts.start[2], pts.end[2])
     over = crossing.strategy == "over"
-    level = (crossing.dz if over else crossing.dy) + (PLATEAU_ALLOWANCE if over else math.copysign(PLATEAU_ALLOWANCE, crossing.dy))
-    rho = float(np.max(_spline_sampler(k, PEAK_SAMPLES) @ np.r_[0.0, plateau, 0.0]))
+    # every curve is the spline through (start, interior values, end): sampled by one matrix each
+    # (``_spline_sampler``), linear in the plateau's level
+    ends = np.zeros(k + 2)
+
+    def through(values: np.ndarray, start: float, end: float, n: int = CHECK_SAMPLES) -> np.ndarray:
+        ends[0], ends[1:-1], ends[-1] = start, values, end
+        return _spline_sampler(k, n) @ ends
+
+    rho = float(np.max(through(plateau, 0.0, 0.0, PEAK_SAMPLES)))
+    ramp = through(plateau, 0.0, 0.0)
+    bx, by = x0 + p * (x1 - x0), y0 + p * (y1 - y0)
+    x_s, y_s = through(bx, x0, x1), through(by, y0, y1)
+    yaw = _sampled(pts, "yaw", CHECK_SAMPLES)
     if over:
+        level = crossing.dz + PLATEAU_ALLOWANCE
         top = z_floor + (min(crossing.limit, limits.highest_step) - LIMIT_SAFETY - z_floor) / rho
+        z_s = through(np.full(k, z_floor), z0, z1)
 
         def capped(v: float) -> float:
             return min(v, top)
+
+        def curves(v: float) -> tuple[np.ndarray, ...]:
+            return x_s, y_s, z_s + (v - z_floor) * ramp
+
+        def interior(v: float) -> dict[str, np.ndarray]:
+            return {"x": bx, "y": by, "z": z_floor + (v - z_floor) * plateau}
     else:
+        level = crossing.dy + math.copysign(PLATEAU_ALLOWANCE, crossing.dy)
         widest = (min(crossing.limit, limits.max_sideways) - LIMIT_SAFETY) / rho
+        lift = z_floor + _apex_rise(pts) * plateau
+        z_s = through(lift, z0, z1)
 
         def capped(v: float) -> float:
             return math.copysign(min(abs(v), widest), v)
+
+        def curves(v: float) -> tuple[np.ndarray, ...]:
+            return x_s + v * ramp * ex, y_s + v * ramp * ey, z_s
+
+        def interior(v: float) -> dict[str, np.ndarray]:
+            return {"x": bx + v * plateau * ex, "y": by + v * plateau * ey, "z": lift}
     level = capped(level)
-    out = pts
     for _ in range(4):
-        if over:
-            out = pts.with_interior("x", list(zip(times, bx))).with_interior("y", list(zip(times, by)))
-            out = out.with_interior("z", list(zip(times, z_floor + (level - z_floor) * plateau)))
-        else:
-            xs, ys = bx + level * plateau * ex, by + level * plateau * ey
-            out = pts.with_interior("x", list(zip(times, xs))).with_interior("y", list(zip(times, ys)))
         built = level
-        short = _clearance_deficit(out, crossing, limits)
+        short = _deficit_of(*curves(level), yaw, crossing, limits)
         raised = capped(level + (short + 5e-4 if over else math.copysign(short + 5e-4, level)))
         if short <= 1e-6 or raised == level:  # clear, or at the limit already
             break
         level = raised
+    adapted = dict(pts.interior)
+    adapted.update({c: tuple(zip(times, v.tolist())) for c, v in interior(built).items()})
+    out = SwingSupportPoints(pts.t_liftoff, pts.t_touchdown, pts.start, pts.end, adapted)
     return AdaptedSwing(out, 0.0 if over else built, built if over else 0.0, short)  # the level ``out`` was built with

@@ -156,7 +156,7 @@ def check_footholds(landings: list[Landing], obs: dict[str, list[SSV]]) -> None:
 def check_swings(sp: StepPlanner, straight: bool) -> None:
     """Crossing swings: the sole no higher than the highest step, shifted sideways no further than the
     largest shift, and (straight walks) when passing inward no closer than min_swing_gap to the
-    stance foot's sole."""
+    stance foot's sole, and clear of the box it crosses (``check_clearance``)."""
     seq, res = sp.sequence, sp.ssta_result()
     for i, cr in res.crossings.items():
         step, pts = seq[i], sp.swing_points(i)
@@ -179,6 +179,30 @@ def check_swings(sp: StepPlanner, straight: bool) -> None:
         if straight and cr.strategy == "sideways" and sigma * cr.dy < 0 and beside.any():  # inward, past the stance foot
             gap = (sigma * lateral[beside]).min() - 2 * HALF
             assert gap >= LIM.min_swing_gap - 1e-6, f"step {i}: the soles pass {gap:.4f} m apart"
+        if straight:
+            check_clearance(i, cr, x, y, z, tr.curves[5].eval_many(ts)[:, 0])
+
+
+def check_clearance(i: int, cr, x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray) -> None:
+    """Straight walks: while the sole (its corners) is over the crossing's box's x range (swing
+    margin included), having moved forward of where it lifted off and not yet back to where it lands,
+    it is dz over the floor ('over') or beside the box by the swing margin ('sideways'), 1 mm given
+    for the spline between the samples."""
+    b, m = cr.box, LIM.swing_margin
+    fx, fy = x - b.ox, y - b.oy  # the frame is the world's, moved (psi = 0 on these walks)
+    cxs = np.stack([fx + np.cos(yaw) * px - np.sin(yaw) * py for px in (HEEL, TOE) for py in (-HALF, HALF)])
+    cys = np.stack([fy + np.sin(yaw) * px + np.cos(yaw) * py for px in (HEEL, TOE) for py in (-HALF, HALF)])
+    front, back = cxs.max(0), cxs.min(0)
+    over = (front > b.x0 - m) & (back < b.x1 + m) & (front > front[0] + 5e-4) & (back < back[-1] - 5e-4)
+    if not over.any():
+        return
+    if cr.strategy == "over":
+        short = cr.dz - z[over].min()
+    elif cr.dy > 0:
+        short = b.y1 + m - cys.min(0)[over].min()
+    else:
+        short = cys.max(0)[over].max() - (b.y0 - m)
+    assert short <= 1e-3, f"step {i}: the {cr.strategy} swing falls {1e3 * short:.1f} mm short of the box's clearance"
 
 
 # -- the properties ----------------------------------------------------------------------------------
