@@ -122,8 +122,11 @@ class PiecewiseQuintic:
         object.__setattr__(self, "coef", coef)
         object.__setattr__(self, "_h", tuple(b - a for a, b in zip(t, t[1:])))
         # the end states, stored exactly so that evaluation at and after the last knot is exact
-        object.__setattr__(self, "_start", (coef[0][0], coef[0][1] / self._h[0], 2.0 * coef[0][2] / self._h[0] ** 2))
+        # h * h, not h ** 2: a float power raises OverflowError where a product gives inf
+        object.__setattr__(self, "_start", (coef[0][0], coef[0][1] / self._h[0], 2.0 * coef[0][2] / (self._h[0] * self._h[0])))
         object.__setattr__(self, "_end", self._eval_segment(len(coef) - 1, 1.0))
+        if not all(math.isfinite(v) for v in (*self._h, *self._start, *self._end)):
+            raise ValueError("PiecewiseQuintic: its segment lengths and end states must be finite (knots too far apart?)")
 
     # -- construction ---------------------------------------------------------------------------
     @classmethod
@@ -274,16 +277,46 @@ class PiecewiseQuintic:
         Raises ValueError when value, velocity or acceleration jump at an interior knot or the last
         segment disagrees with ``end`` by more than tol * (1 + |value|).
         """
-        pq = cls(tuple(t), tuple(tuple(c) for c in coef))
+        if len(coef) <= 8:  # a few segments: one by one (numpy's overhead is more than the work)
+            pq = cls(tuple(t), tuple(tuple(c) for c in coef))
+        else:  # many (an adapted swing's 24): checked as arrays, as __post_init__ checks entry by entry
+            knots = tuple(float(v) for v in t)
+            try:
+                c = np.asarray(coef, dtype=float)
+            except (TypeError, ValueError):
+                c = None
+            if c is None or c.shape != (len(knots) - 1, 6):
+                raise ValueError(f"PiecewiseQuintic needs {len(knots) - 1} rows of 6 coefficients")
+            if not (all(math.isfinite(v) for v in knots) and np.isfinite(c).all()):
+                raise ValueError("PiecewiseQuintic knots and coefficients must be finite")
+            if any(b <= a for a, b in zip(knots, knots[1:])):
+                raise ValueError(f"PiecewiseQuintic knots must be strictly increasing, got {knots}")
+            pq = cls._built(knots, c)
+            h0 = pq._h[0]
+            object.__setattr__(pq, "_start", (pq.coef[0][0], pq.coef[0][1] / h0, 2.0 * pq.coef[0][2] / (h0 * h0)))
+            if not all(math.isfinite(v) for v in (*pq._h, *pq._start)):
+                raise ValueError("PiecewiseQuintic: its segment lengths and end states must be finite (knots too far apart?)")
         end = tuple(float(v) for v in end)
         if len(end) != 3 or not all(math.isfinite(v) for v in end):
             raise ValueError(f"end state must be 3 finite numbers, got {end}")
         names = ("value", "velocity", "acceleration")
-        for k in range(1, len(pq.t) - 1):
-            left, right = pq._eval_segment(k - 1, 1.0), pq._eval_segment(k, 0.0)
-            for what, lv, rv in zip(names, left, right):
-                if abs(lv - rv) > tol * (1.0 + abs(lv)):
-                    raise ValueError(f"{what} discontinuous at knot {k}: {lv} vs {rv}")
+        if len(pq.t) <= 10:  # a few knots: one by one (numpy's overhead is more than the work)
+            for k in range(1, len(pq.t) - 1):
+                left, right = pq._eval_segment(k - 1, 1.0), pq._eval_segment(k, 0.0)
+                for what, lv, rv in zip(names, left, right):
+                    if not abs(lv - rv) <= tol * (1.0 + abs(lv)):
+                        raise ValueError(f"{what} discontinuous at knot {k}: {lv} vs {rv}")
+        else:  # every interior knot at once: the segment before it at s = 1, the one after at s = 0
+            c = np.array(pq.coef)
+            h = np.diff(np.array(pq.t))
+            left = np.stack([c[:-1].sum(axis=1), (c[:-1, 1:] @ [1.0, 2.0, 3.0, 4.0, 5.0]) / h[:-1],
+                             (c[:-1, 2:] @ [2.0, 6.0, 12.0, 20.0]) / (h[:-1] * h[:-1])])
+            right = np.stack([c[1:, 0], c[1:, 1] / h[1:], 2.0 * c[1:, 2] / (h[1:] * h[1:])])
+            with np.errstate(over="ignore", invalid="ignore"):
+                bad = ~(np.abs(left - right) <= tol * (1.0 + np.abs(left)))
+            if bad.any():
+                d, k = (int(v) for v in np.argwhere(bad.T)[0][::-1])
+                raise ValueError(f"{names[d]} discontinuous at knot {k + 1}: {left[d, k]} vs {right[d, k]}")
         for what, lv, rv in zip(names, pq._eval_segment(len(pq.coef) - 1, 1.0), end):
             if abs(lv - rv) > tol * (1.0 + abs(lv)):
                 raise ValueError(f"end {what} {rv} does not match the last segment's {lv}")

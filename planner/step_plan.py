@@ -21,13 +21,17 @@ clamped to it (the end states are held). Feet rates are the time derivatives of 
 coordinates (x, y, z, roll, pitch, yaw): Euler-angle rates, not angular velocities.
 
 ``to_msg()`` gives a map of plain Python types with schema version SCHEMA; ``from_msg`` checks
-types, shapes, sizes, finiteness and consistency and raises ValueError naming the field.
+types, shapes, sizes, finiteness, ranges (what a plan of this robot can carry: positions within
+1e4 m, times within 1e7 s, CoM knots within 10 m/s and 100 m/s^2, its spacing 0.1 ms-0.1 s, ...:
+the MAX_* constants) and consistency and raises ValueError naming the field (MessageError
+"out_of_range" for a range).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import chain
 from typing import Any, Mapping
 
 import numpy as np
@@ -36,6 +40,7 @@ from planner.com_preview import CoMTrajectory
 from planner.quintic import PiecewiseQuintic
 from planner.step_sequence import SIDES
 from planner.swing import COORDS, SwingTrajectory
+from rt_core.messages import MessageError
 
 SCHEMA = "lola.plan_step/1"  # the name rt_core.messages gives channel lola/plan/step
 KINDS = ("walk", "close", "stand")
@@ -50,6 +55,30 @@ SSTA_STRATEGIES = ("none", "sideways", "over")
 SSTA_KEYS = ("step", "obstacle", "decision", "left", "right", "dy_m", "dz_m")
 MAX_SSTA_ENTRIES = 64
 MAX_SSTA_TEXT = 1000
+# -- what a decoded plan may carry (``from_msg``; beyond it: MessageError "out_of_range"). Physically
+# meaningful bounds, far beyond any plan of this robot but small enough that sampling a plan stays
+# finite (a CoM knot of 1e308 sampled to an infinite acceleration, a knot time of 1e308 overflowed):
+#: m, |coordinate| of a foot, the CoM, the ZMP (the scenario's positions are within 1e4 m too)
+MAX_POSITION = 1.0e4
+#: rad, |roll|, |pitch|, |yaw| of a foot (the yaw adds up over a turning walk)
+MAX_ANGLE = 1.0e4
+#: s, |time| of any instant of a plan: ten times the longest run a scenario may ask for (1e6 s)
+MAX_TIME = 1.0e7
+#: m/s and m/s^2, |velocity| and |acceleration| of a CoM knot (a walking CoM: below 1 m/s, 10 m/s^2)
+MAX_COM_VELOCITY, MAX_COM_ACCELERATION = 10.0, 100.0
+#: m, the CoM's height
+COM_HEIGHT_RANGE = (0.05, 10.0)
+#: s, the CoM knots' spacing (the planner's: 2 ms)
+COM_DT_RANGE = (1.0e-4, 0.1)
+#: s, the shortest segment of a swing polynomial (the planner's support points are >= 10 ms apart)
+MIN_SEGMENT = 1.0e-4
+#: m/s and m/s^2, |velocity| and |acceleration| of a swing's end state (the planner's: 0)
+MAX_SWING_RATE, MAX_SWING_ACCELERATION = 100.0, 1.0e4
+#: |coefficient| of a swing segment in its local s in [0, 1] (c0 a position, c1..c5 what the
+#: segment moves by): with segments >= MIN_SEGMENT long its velocity and acceleration stay finite
+MAX_COEFFICIENT = 1.0e4
+#: m, the plan's step height (its apex over the higher foothold: step_sequence.STEP_HEIGHT_RANGE is 0-0.4)
+STEP_HEIGHT_LIMIT = 10.0
 
 Vec6 = list[float]
 
@@ -255,7 +284,9 @@ class StepPlan:
 
     @classmethod
     def from_msg(cls, d: object) -> "StepPlan":
-        """Rebuild a plan from ``to_msg``'s map; ValueError naming the offending field."""
+        """Rebuild a plan from ``to_msg``'s map; ValueError naming the offending field, and for a number
+        beyond what a plan of this robot carries (MAX_POSITION, MAX_TIME, ... above) MessageError
+        "out_of_range" (a ValueError too)."""
         m = _map(d, "plan", _TOP_KEYS, optional=("swing_traj", "ssta"))
         if m["schema"] != SCHEMA:
             raise ValueError(f"schema: expected {SCHEMA!r}, got {m['schema']!r}")
@@ -264,12 +295,13 @@ class StepPlan:
         kind = _choice(m["kind"], "kind", KINDS)
         stance = SIDE_OF_NAME.get(_choice(m["stance"], "stance", ("right", "left", "none")))
         swing = SIDE_OF_NAME.get(_choice(m["swing"], "swing", ("right", "left", "none")))
-        times = {k: _float(m[k], k) for k in ("t_start", "t_liftoff", "t_touchdown", "t_end")}
+        times = {k: _bounded(_float(m[k], k), k, -MAX_TIME, MAX_TIME) for k in ("t_start", "t_liftoff", "t_touchdown", "t_end")}
         feet = {}
         for key in ("feet_start", "feet_end"):
             fm = _map(m[key], key, ("right", "left"))
-            feet[key] = {s: _floats(fm[SIDE_NAMES[s]], f"{key}.{SIDE_NAMES[s]}", 6) for s in SIDES}
-        step_height = _float(m["step_height"], "step_height")
+            feet[key] = {s: _pose_bounded(_floats(fm[SIDE_NAMES[s]], f"{key}.{SIDE_NAMES[s]}", 6), f"{key}.{SIDE_NAMES[s]}")
+                         for s in SIDES}
+        step_height = _bounded(_float(m["step_height"], "step_height"), "step_height", 0.0, STEP_HEIGHT_LIMIT)
         traj = None
         if m.get("swing_traj") is not None:
             sm = _map(m["swing_traj"], "swing_traj", COORDS)
@@ -278,11 +310,27 @@ class StepPlan:
                 name = f"swing_traj.{c}"
                 cm = _map(sm[c], name, ("t", "coef", "end"))
                 t = _floats(cm["t"], f"{name}.t", None, min_len=2, max_len=MAX_KNOTS)
+                for i, tk in enumerate(t):
+                    _bounded(tk, f"{name}.t[{i}]", -MAX_TIME, MAX_TIME)
+                for i, (a, b) in enumerate(zip(t, t[1:])):
+                    if not b - a >= MIN_SEGMENT:
+                        raise MessageError("out_of_range", f"{name}.t[{i + 1}]: knots must increase by >= {MIN_SEGMENT:g} s, "
+                                                           f"got {a!r} then {b!r}")
                 coef_raw = cm["coef"]
                 if not isinstance(coef_raw, list) or len(coef_raw) != len(t) - 1:
                     raise ValueError(f"{name}.coef: must be a list of {len(t) - 1} rows, one per segment")
-                coef = [_floats(r, f"{name}.coef[{i}]", 6) for i, r in enumerate(coef_raw)]
+                if len(coef_raw) > 8:  # an adapted swing's 24 segments: numpy; a nominal one's 1-2: plain Python
+                    coef = _float_rows(coef_raw, f"{name}.coef", 6)
+                    _rows_bounded(coef, f"{name}.coef", MAX_COEFFICIENT)
+                else:
+                    coef = [_floats(r, f"{name}.coef[{i}]", 6) for i, r in enumerate(coef_raw)]
+                    for i, row in enumerate(coef):
+                        for j, v in enumerate(row):
+                            _bounded(v, f"{name}.coef[{i}][{j}]", -MAX_COEFFICIENT, MAX_COEFFICIENT)
                 end = _floats(cm["end"], f"{name}.end", 3)
+                bound = MAX_POSITION if c in ("x", "y", "z") else MAX_ANGLE
+                for j, (what, lim) in enumerate((("value", bound), ("rate", MAX_SWING_RATE), ("acceleration", MAX_SWING_ACCELERATION))):
+                    _bounded(end[j], f"{name}.end[{j}] ({what})", -lim, lim)
                 try:
                     curves.append(PiecewiseQuintic.from_parts(t, coef, end))
                 except ValueError as exc:
@@ -293,20 +341,24 @@ class StepPlan:
                 raise ValueError(f"swing_traj: {exc}") from None
         cm = _map(m["com"], "com", ("t0", "dt", "z", "x", "y"))
         t0, dt, z = _float(cm["t0"], "com.t0"), _float(cm["dt"], "com.dt"), _float(cm["z"], "com.z")
+        _bounded(t0, "com.t0", -MAX_TIME, MAX_TIME)
         if dt <= 0.0:
             raise ValueError(f"com.dt: must be > 0, got {dt}")
+        _bounded(dt, "com.dt", *COM_DT_RANGE)
+        _bounded(z, "com.z", *COM_HEIGHT_RANGE)
         axes = {}
         for ax in ("x", "y"):
             rows = cm[ax]
             if not isinstance(rows, list) or not 2 <= len(rows) <= MAX_COM_SAMPLES:
                 raise ValueError(f"com.{ax}: must be a list of 2..{MAX_COM_SAMPLES} knot states")
             axes[ax] = _float_rows(rows, f"com.{ax}", 3)
+            _knots_bounded(axes[ax], f"com.{ax}")
         if len(axes["x"]) != len(axes["y"]):
             raise ValueError(f"com.y: has {len(axes['y'])} knot states, com.x has {len(axes['x'])}")
         zm = _map(m["zmp_ref"], "zmp_ref", ("from", "to", "t_blend_end"))
-        zmp_from = _floats(zm["from"], "zmp_ref.from", 2)
-        zmp_to = _floats(zm["to"], "zmp_ref.to", 2)
-        t_blend = _float(zm["t_blend_end"], "zmp_ref.t_blend_end")
+        zmp_from = [_bounded(v, f"zmp_ref.from[{i}]", -MAX_POSITION, MAX_POSITION) for i, v in enumerate(_floats(zm["from"], "zmp_ref.from", 2))]
+        zmp_to = [_bounded(v, f"zmp_ref.to[{i}]", -MAX_POSITION, MAX_POSITION) for i, v in enumerate(_floats(zm["to"], "zmp_ref.to", 2))]
+        t_blend = _bounded(_float(zm["t_blend_end"], "zmp_ref.t_blend_end"), "zmp_ref.t_blend_end", -MAX_TIME, MAX_TIME)
         com = CoMTrajectory(t0, dt, axes["x"], axes["y"], z)
         ssta = check_ssta_entries(m.get("ssta") if m.get("ssta") is not None else [])
         return cls(
@@ -339,8 +391,8 @@ def check_ssta_entries(v: object) -> list[dict]:
             "decision": _choice(m["decision"], f"{name}.decision", SSTA_DECISIONS),
             "left": _choice(m["left"], f"{name}.left", SSTA_STRATEGIES),
             "right": _choice(m["right"], f"{name}.right", SSTA_STRATEGIES),
-            "dy_m": _float(m["dy_m"], f"{name}.dy_m"),
-            "dz_m": _float(m["dz_m"], f"{name}.dz_m"),
+            "dy_m": _bounded(_float(m["dy_m"], f"{name}.dy_m"), f"{name}.dy_m", -MAX_POSITION, MAX_POSITION),
+            "dz_m": _bounded(_float(m["dz_m"], f"{name}.dz_m"), f"{name}.dz_m", -MAX_POSITION, MAX_POSITION),
         }
         if "reason" in m:
             item["reason"] = _text(m["reason"], f"{name}.reason", allow_empty=True)
@@ -377,6 +429,34 @@ def _float(v: object, name: str) -> float:
     return f
 
 
+def _bounded(v: float, name: str, lo: float, hi: float) -> float:
+    """v if lo <= v <= hi, else MessageError "out_of_range" naming the field."""
+    if not lo <= v <= hi:
+        raise MessageError("out_of_range", f"{name}: must be in [{lo:g}, {hi:g}], got {v!r}")
+    return v
+
+
+def _pose_bounded(pose: list[float], name: str) -> list[float]:
+    """A foot pose (x, y, z, roll, pitch, yaw) within MAX_POSITION and MAX_ANGLE."""
+    for i, v in enumerate(pose):
+        lim = MAX_POSITION if i < 3 else MAX_ANGLE
+        _bounded(v, f"{name}[{i}]", -lim, lim)
+    return pose
+
+
+_KNOT_LIMITS = np.array([MAX_POSITION, MAX_COM_VELOCITY, MAX_COM_ACCELERATION])
+
+
+def _knots_bounded(states: np.ndarray, name: str) -> None:
+    """CoM knot states (n, 3) of position, velocity, acceleration within their bounds."""
+    out = np.abs(states) > _KNOT_LIMITS
+    if out.any():
+        i, col = (int(v) for v in np.argwhere(out)[0])
+        what, lim = ("position", "velocity", "acceleration")[col], float(_KNOT_LIMITS[col])
+        raise MessageError("out_of_range", f"{name}[{i}][{col}] ({what}): must be in [{-lim:g}, {lim:g}], "
+                                           f"got {float(states[i, col])!r}")
+
+
 def _int(v: object, name: str) -> int:
     if isinstance(v, bool) or not isinstance(v, int):
         raise ValueError(f"{name}: must be an integer, got {type(v).__name__}")
@@ -407,18 +487,30 @@ def _float_rows(rows: list, name: str, width: int) -> np.ndarray:
     """A list of ``width``-number lists as an (n, width) array, validated like ``_floats`` per row.
 
     The common case (every entry an int or float, all finite) is checked with numpy in one go:
-    the CoM knots of a plan are 1,500 numbers and the plan is decoded next to a 2 ms loop. Any
-    other input falls back to the per-row check, which names the offending entry.
+    the CoM knots of a plan are 1,500 numbers and the plan is decoded next to a 2 ms loop (the
+    entries' types are collected by ``map(type, ...)``, not tested one by one in Python: bools and
+    strings, which numpy would take as numbers, go to the per-row check). Any other input falls
+    back to the per-row check, which names the offending entry.
     """
     try:
-        arr = np.array(rows, dtype=float)
-        ok = arr.shape == (len(rows), width) and bool(np.all(np.isfinite(arr))) and not any(
-            type(x) is bool for r in rows for x in r)
-    except (TypeError, ValueError):
-        ok = False
-    if ok:
-        return arr
+        if set(map(type, chain.from_iterable(rows))) <= _NUMBER_TYPES:
+            arr = np.array(rows, dtype=float)
+            if arr.shape == (len(rows), width) and bool(np.isfinite(arr).all()):
+                return arr
+    except (TypeError, ValueError, OverflowError):
+        pass
     return np.array([_floats(r, f"{name}[{i}]", width) for i, r in enumerate(rows)])
+
+
+def _rows_bounded(arr: np.ndarray, name: str, lim: float) -> None:
+    """Every entry of the (n, w) array within +-lim, else MessageError "out_of_range" naming the first."""
+    bad = np.argwhere(np.abs(arr) > lim)
+    if bad.size:
+        i, j = (int(v) for v in bad[0])
+        raise MessageError("out_of_range", f"{name}[{i}][{j}]: must be in [{-lim:g}, {lim:g}], got {float(arr[i, j])!r}")
+
+
+_NUMBER_TYPES = {int, float}
 
 
 def _register() -> None:

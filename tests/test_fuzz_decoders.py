@@ -68,11 +68,13 @@ def test_message_channels_see_every_kind_of_rejection(channel: str) -> None:
     assert expected <= set(reasons), sorted(expected - set(reasons))
 
 
-@pytest.mark.xfail(strict=True, reason="planner/step_plan.py StepPlan.from_msg accepts CoM knots of 1e308 (the plan "
-                   "samples to +-inf) and overflows inside (OverflowError, numpy overflow); owned by the planner")
 def test_plan_step_decoder_accepts_only_plans_it_can_sample() -> None:
+    """StepPlan.from_msg once accepted CoM knots of 1e308 (the plan sampled to +-inf) and overflowed
+    inside on a swing knot at 1e308 s or com.dt = 1e308 (OverflowError, numpy overflow); it now
+    bounds what a plan may carry and rejects the rest as out_of_range."""
     res = _result("plan_step")
     assert res.invalid_accepted == 0 and res.masked_crashes == 0, res.report()
+    assert res.rejected_by_reason.get("out_of_range", 0) > 100
 
 
 def test_file_loaders_refuse_absurd_values() -> None:
