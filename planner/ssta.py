@@ -96,11 +96,13 @@ A box seen late (it appeared, or moved, after a foot was planned next to it)
     if it stands further ahead; none if it stands there already), and the foot in the margin
     crosses first. That foot lifts off within the box's x range (swing margin included): the
     swing's checks count the sole only once it has moved forward of where it lifted off
-    (``_clearance_deficit``), so it rises, or shifts, before it moves forward. Every crossing's
-    swing is built and checked while planning (``adapt_swing``, on the step's swing time); one
-    that still falls more than SWING_SHORT_TOLERANCE short of its strategy within its limit
-    (highest_step, max_sideways) is not planned: the robot stops in front of the box (too_large,
-    the reason naming the foot) and keeps the margins, a foot in the margin stepping back.
+    (``_clearance_deficit``), so it rises, or shifts, before it moves forward. Such a swing (one
+    that lifts off or lands within that range, or any crossing swing on a turning path) is built
+    and checked while planning (``adapt_swing``, on the step's swing time; the others clear the
+    box by construction, which ``tests/test_ssta_limits.py`` checks); one that still falls more
+    than SWING_SHORT_TOLERANCE short of its strategy within its limit (highest_step,
+    max_sideways) is not planned: the robot stops in front of the box (too_large, the reason
+    naming the foot) and keeps the margins, a foot in the margin stepping back.
 """
 
 from __future__ import annotations
