@@ -193,9 +193,11 @@ class Launcher:
         self._spawn("controller", "rt_core.main", *ctrl)
         planner = ["--run-dir", d, "--scenario", o.scenario] + ([] if o.ssta else ["--no-ssta"])
         if o.mode == "realtime" and (os.cpu_count() or 1) > 1:
-            # the planner shares the controller's CPU: the SCHED_FIFO loop preempts it at once and
-            # leaves most of that CPU idle, while the other CPU carries simhost, perception, recorder
-            planner += ["--cpu", str((os.cpu_count() or 2) - 1)]
+            # the planner stays off the controller's CPU: sharing it with the loop (which spins before
+            # each deadline and evicts its caches every 2 ms) made a 1.1 ms plan take 7-8 ms (p50) and
+            # 5-13 of 14 plans reach the loop after 20 ms; on CPU 0 beside the simulator host (22 %),
+            # the recorder (7 %), the bridge and perception: 2.3-2.8 ms, 0-1 late (20 s flat walks)
+            planner += ["--cpu", "0"]
         self._spawn("planner", "planner.main", *planner)
         self._spawn("perception", "perception_stub.main", "--run-dir", d, "--scenario", o.scenario)
 

@@ -64,7 +64,9 @@ def main(argv: list[str] | None = None) -> int:
                 state = None if i == 0 else CoMState.from_vectors(com["pos"], com["vel"], com["acc"])
                 res = planner.plan(i, state)
                 t = node.now()
-                node.publish(msgs.KEY_PLAN_STEP, res.plan.to_msg(stamp=t))
+                # the planner's own output: encoded without re-validating it (2-3 ms of Python for a
+                # 29 KB plan, on the controller's CPU); every receiver validates what it decodes
+                node.session.put(msgs.KEY_PLAN_STEP, msgs.encode(res.plan.to_msg(stamp=t), None, check=False))
                 latency = max(0.0, t - float(req["t"]))
                 node.publish(msgs.KEY_PLAN_STATS, msgs.message("plan_stats", t, step_index=i, plan_time=res.plan_time,
                                                                latency=latency, late=latency > PLAN_BUDGET_S))
