@@ -129,6 +129,29 @@ def child_env() -> dict[str, str]:
     return {**os.environ, **SINGLE_THREAD_BLAS}
 
 
+def loop_cpu() -> int | None:
+    """The CPU the controller's loop gets in realtime mode (the last one), None on one CPU."""
+    n = os.cpu_count() or 1
+    return n - 1 if n > 1 else None
+
+
+def _keep_off_loop_cpu(pid: int) -> None:
+    """Pin a group process (not the controller) to the CPUs other than the loop's.
+
+    Unpinned, the simulator host ran on the loop's CPU while the loop slept, and every 0.1 s (its
+    ground-truth pass) the loop lost 2.3-2.6 ms in whatever stage it was in: 17 of the 75 skipped
+    cycles of a 20 s flat walk; with the truth pass every 0.5 s those stalls were gone. Children
+    inherit the affinity (the controller's bridge is placed by the controller itself)."""
+    cpu = loop_cpu()
+    others = set(range(os.cpu_count() or 1)) - {cpu}
+    if cpu is None or not others:
+        return
+    try:
+        os.sched_setaffinity(pid, others)
+    except OSError as exc:
+        print(f"lola launch: cannot keep process {pid} off the loop's CPU {cpu}: {exc}", file=sys.stderr)
+
+
 class Launcher:
     def __init__(self, opts: LaunchOptions) -> None:
         self.opts = opts
@@ -160,6 +183,8 @@ class Launcher:
             child.proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
                                           stdin=subprocess.DEVNULL if member else subprocess.PIPE,
                                           start_new_session=True, env=self._env)
+        if role != "controller" and self.opts.mode == "realtime":
+            _keep_off_loop_cpu(child.proc.pid)
         if member:
             self.children.append(child)
         else:  # a spare: its imports (about a second of CPU) must take nothing from the walking group
