@@ -32,7 +32,8 @@ MAX_GROWTH_MB = 5.0
 MAX_MISS_RATE = 0.001
 
 
-def _children(pid: int) -> list[int]:
+def child_pids(pid: int) -> list[int]:
+    """Live (not zombie) processes whose parent is ``pid``."""
     out = []
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
@@ -68,13 +69,13 @@ def _rss_mb(pid: int) -> float | None:
 def sample_group(launcher_pid: int) -> dict[str, float]:
     """RSS (MB) of every descendant of the launcher, by module name."""
     out: dict[str, float] = {}
-    todo = _children(launcher_pid)
+    todo = child_pids(launcher_pid)
     while todo:
         pid = todo.pop()
         rss = _rss_mb(pid)
         if rss is not None:
             out[_name(pid)] = rss
-        todo += _children(pid)
+        todo += child_pids(pid)
     return out
 
 

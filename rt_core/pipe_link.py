@@ -62,6 +62,14 @@ def make_pipes() -> tuple[tuple[int, int], tuple[int, int]]:
     return down, up
 
 
+def _close(*fds: int) -> None:
+    for fd in fds:
+        try:
+            os.close(fd)
+        except OSError:  # already closed
+            pass
+
+
 def encode_frame(obj: Any, kind: int = PICKLE) -> bytes:
     payload = obj if kind == RAW else pickle.dumps(obj, protocol=5)
     if 1 + len(payload) > MAX_FRAME:
@@ -169,11 +177,7 @@ class LoopEnd:
         return not self._out
 
     def close(self) -> None:
-        for fd in (self.read_fd, self.write_fd):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
+        _close(self.read_fd, self.write_fd)
 
 
 class BridgeEnd:
@@ -225,8 +229,4 @@ class BridgeEnd:
         return out
 
     def close(self) -> None:
-        for fd in (self.read_fd, self.write_fd):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
+        _close(self.read_fd, self.write_fd)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 
 from deploy.report import build_report
+from deploy.soak import child_pids as _group_processes  # live children of a process
 
 ROOT = Path(__file__).resolve().parents[1]
 LOLA = [sys.executable, "-m", "deploy.cli"]
@@ -17,19 +18,6 @@ LOLA = [sys.executable, "-m", "deploy.cli"]
 def _leftovers(launcher_pid: int) -> set[str]:
     """Actuator-bus files of this launcher's run (run ids start with the launcher's pid)."""
     return {p.name for p in Path("/dev/shm").glob(f"lola-bus-{launcher_pid}-*")}
-
-
-def _group_processes(launcher_pid: int) -> list[int]:
-    """Live processes started by the launcher (their parent is the launcher)."""
-    out = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == launcher_pid and fields[0] not in ("Z", "X"):
-            out.append(int(stat.parent.name))
-    return out
 
 
 def _start(tmp_path: Path, *args: str) -> subprocess.Popen:
@@ -93,17 +81,6 @@ def test_a_killed_child_ends_the_group_with_its_name(tmp_path):
     assert _leftovers(proc.pid) == set()
 
 
-def _children(pid: int) -> list[int]:
-    out = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid and fields[0] not in ("Z", "X"):
-            out.append(int(stat.parent.name))
-    return out
-
 
 def test_the_controller_loop_is_alone_in_its_process_and_its_bridge_dies_with_it(tmp_path):
     """The hard loop's process runs one thread (no zenoh, no decoder thread: nothing can hold its
@@ -114,7 +91,7 @@ def test_the_controller_loop_is_alone_in_its_process_and_its_bridge_dies_with_it
     ctrl = [pid for pid in _group_processes(proc.pid) if "rt_core.main" in Path(f"/proc/{pid}/cmdline").read_text()]
     assert ctrl
     threads = len(list(Path(f"/proc/{ctrl[0]}/task").iterdir()))
-    bridge = [pid for pid in _children(ctrl[0]) if "rt_core.bridge" in Path(f"/proc/{pid}/cmdline").read_text()]
+    bridge = [pid for pid in _group_processes(ctrl[0]) if "rt_core.bridge" in Path(f"/proc/{pid}/cmdline").read_text()]
     assert bridge, "the controller has no bridge process"
     bridge_threads = len(list(Path(f"/proc/{bridge[0]}/task").iterdir()))
     os.kill(ctrl[0], signal.SIGKILL)
