@@ -143,9 +143,9 @@ def _keep_off_loop_cpu(pid: int) -> None:
     cycles of a 20 s flat walk; with the truth pass every 0.5 s those stalls were gone. Children
     inherit the affinity (the controller's bridge is placed by the controller itself)."""
     cpu = loop_cpu()
-    others = set(range(os.cpu_count() or 1)) - {cpu}
-    if cpu is None or not others:
+    if cpu is None:
         return
+    others = set(range(os.cpu_count() or 1)) - {cpu}
     try:
         os.sched_setaffinity(pid, others)
     except OSError as exc:
@@ -211,18 +211,16 @@ class Launcher:
         self._spawn("simhost", "simhost.main", "--run-dir", d, "--run-id", self.run_id, "--scenario", o.scenario,
                     "--mode", o.mode)
         ctrl = ["--run-dir", d, "--run-id", self.run_id, "--scenario", o.scenario, "--mode", o.mode]
-        if o.mode == "realtime" and (os.cpu_count() or 1) > 1:
-            ctrl += ["--cpu", str((os.cpu_count() or 2) - 1)]
+        if o.mode == "realtime" and loop_cpu() is not None:
+            ctrl += ["--cpu", str(loop_cpu())]
         if not o.rca:
             ctrl.append("--no-rca")
         self._spawn("controller", "rt_core.main", *ctrl)
+        # the planner, like every process but the controller, stays off the loop's CPU (_spawn): sharing
+        # it with the loop (which spins before each deadline and evicts its caches every 2 ms) made a
+        # 1.1 ms plan take 7-8 ms (p50) and 5-13 of 14 plans reach the loop after 20 ms; on CPU 0 beside
+        # the simulator host (22 %), the recorder (7 %), the bridge and perception: 2.3-2.8 ms, 0-1 late
         planner = ["--run-dir", d, "--scenario", o.scenario] + ([] if o.ssta else ["--no-ssta"])
-        if o.mode == "realtime" and (os.cpu_count() or 1) > 1:
-            # the planner stays off the controller's CPU: sharing it with the loop (which spins before
-            # each deadline and evicts its caches every 2 ms) made a 1.1 ms plan take 7-8 ms (p50) and
-            # 5-13 of 14 plans reach the loop after 20 ms; on CPU 0 beside the simulator host (22 %),
-            # the recorder (7 %), the bridge and perception: 2.3-2.8 ms, 0-1 late (20 s flat walks)
-            planner += ["--cpu", "0"]
         self._spawn("planner", "planner.main", *planner)
         self._spawn("perception", "perception_stub.main", "--run-dir", d, "--scenario", o.scenario)
 
