@@ -86,14 +86,18 @@ def random_obstacles(n: int, center: np.ndarray, seed: int = 0) -> list[list[SSV
     for _ in range(n):
         c = np.array([center[0] + rng.uniform(-AREA / 2, AREA / 2), center[1] + rng.uniform(-AREA / 2, AREA / 2),
                       rng.uniform(0.0, 1.5)])
-        r = float(rng.uniform(0.03, 0.25))
-        if rng.random() < 0.5:
-            out.append([SSV("point", c[None], r)])
-        else:
-            u = rng.normal(size=3)
-            u *= rng.uniform(0.05, 0.5) / np.linalg.norm(u)
-            out.append([SSV("line", np.array([c - u, c + u]), r)])
+        out.append([random_ssv(rng, c)])
     return out
+
+
+def random_ssv(rng: np.random.Generator, c: np.ndarray) -> SSV:
+    """A sphere or (even odds) a capsule 0.1-1.0 m long in a random direction, centred on c, radius 0.03-0.25 m."""
+    r = float(rng.uniform(0.03, 0.25))
+    if rng.random() < 0.5:
+        return SSV("point", c[None], r)
+    u = rng.normal(size=3)
+    u *= rng.uniform(0.05, 0.5) / np.linalg.norm(u)
+    return SSV("line", np.array([c - u, c + u]), r)
 
 
 def _stats(t_s: list[float]) -> dict[str, float]:

@@ -29,6 +29,7 @@ from typing import Sequence
 
 import numpy as np
 
+from deploy.bench_distance import random_ssv
 from deploy.machine import machine_name
 from rt_core.controller import STAGES
 from rt_core.ssv_model import SSV
@@ -45,14 +46,7 @@ def far_obstacles(n: int, seed: int = 0) -> dict[str, list[SSV]]:
     out: dict[str, list[SSV]] = {}
     for i in range(n):
         y = float(rng.uniform(1.5, 10.0)) * (1.0 if rng.random() < 0.5 else -1.0)
-        c = np.array((rng.uniform(-2.0, 12.0), y, rng.uniform(0.0, 1.5)))
-        r = float(rng.uniform(0.03, 0.25))
-        if rng.random() < 0.5:
-            out[f"far{i}"] = [SSV("point", c[None], r)]
-        else:
-            u = rng.normal(size=3)
-            u *= rng.uniform(0.05, 0.5) / np.linalg.norm(u)
-            out[f"far{i}"] = [SSV("line", np.array([c - u, c + u]), r)]
+        out[f"far{i}"] = [random_ssv(rng, np.array((rng.uniform(-2.0, 12.0), y, rng.uniform(0.0, 1.5))))]
     return out
 
 
