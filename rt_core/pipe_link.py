@@ -135,14 +135,7 @@ class LoopEnd:
 
     def pump(self, max_read: int = 1 << 20) -> None:
         """Write what fits of the out buffer, read what the pipe holds (both non-blocking)."""
-        if self._out and not self.peer_gone:
-            try:
-                n = os.write(self.write_fd, self._out)
-                del self._out[:n]
-            except BlockingIOError:
-                pass
-            except BrokenPipeError:
-                self.peer_gone = True
+        self._write_some()
         try:
             data = os.read(self.read_fd, max_read)
             if data:
@@ -167,14 +160,23 @@ class LoopEnd:
         """Outside the hard loop (at exit): write the whole out buffer, waiting up to ``timeout_s``."""
         deadline = time.monotonic() + timeout_s
         while self._out and not self.peer_gone and time.monotonic() < deadline:
-            try:
-                n = os.write(self.write_fd, self._out)
-                del self._out[:n]
-            except BlockingIOError:
+            if not self._write_some():
                 select.select([], [self.write_fd], [], 0.01)
-            except BrokenPipeError:
-                self.peer_gone = True
         return not self._out
+
+    def _write_some(self) -> bool:
+        """Write what the pipe takes of the out buffer now; False if it took nothing (full)."""
+        if not self._out or self.peer_gone:
+            return True
+        try:
+            n = os.write(self.write_fd, self._out)
+        except BlockingIOError:
+            return False
+        except BrokenPipeError:
+            self.peer_gone = True
+            return True
+        del self._out[:n]
+        return True
 
     def close(self) -> None:
         _close(self.read_fd, self.write_fd)
