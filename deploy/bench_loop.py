@@ -331,7 +331,7 @@ def format_text(res: dict[str, Any]) -> str:
             continue
         rt = r["realtime"]
         lines.append(f"{head}: {rt['policy']} prio {rt['priority']} cpus {rt['cpus']} mlockall {rt['mlockall']} "
-                     f"gc_frozen {rt['gc_frozen']} dma_latency {rt['dma_latency_us']} slack {rt['timer_slack_ns']} ns"
+                     f"gc_frozen {rt['gc_frozen']} dma_latency {rt['dma_latency_us']} idle_poll_cpu {rt.get('idle_poll_cpu')} slack {rt['timer_slack_ns']} ns"
                      + (f"; warnings: {'; '.join(rt['warnings'])}" if rt["warnings"] else ""))
         lines.append(f"     cycles {r['cycles']}, deadline misses {r['deadline_misses']} ({r['overruns']} overruns), "
                      f"spin {r['spin_fraction'] * 100:.1f} % of the time, {r['preemptions']} preemptions, "

@@ -50,6 +50,7 @@ from pathlib import Path
 from deploy.group import ENV_CERTS, ENV_ROUTER, STANDING_DETAIL, GroupNode
 from deploy.mcap_read import segment_path as recording_segment
 from rt_core import messages as msgs
+from rt_core.rt_loop import cpu_resume_latency, set_cpu_resume_latency
 from rt_core.shm_bus import new_run_id, segment_path
 
 STARTUP_TIMEOUT = 90.0  # s: importing MuJoCo and pinocchio on a loaded 2-core machine takes a while
@@ -146,8 +147,13 @@ def _keep_off_loop_cpu(pid: int) -> None:
     if cpu is None:
         return
     others = set(range(os.cpu_count() or 1)) - {cpu}
+    try:  # every thread: Linux pins one task per call (threads started later inherit)
+        tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+    except OSError:
+        tids = [pid]
     try:
-        os.sched_setaffinity(pid, others)
+        for tid in tids:
+            os.sched_setaffinity(tid, others)
     except OSError as exc:
         print(f"lola launch: cannot keep process {pid} off the loop's CPU {cpu}: {exc}", file=sys.stderr)
 
@@ -169,6 +175,10 @@ class Launcher:
         self._standby: Child | None = None  # the spare recorder of the next segment
         self._run_info: dict | None = None
         self._env = child_env()
+        # the loop's CPU idle setting before the run: the controller turns its idle states off and
+        # back on, but a controller killed with -9 cannot, so the cleanup puts it back
+        lc = loop_cpu() if opts.mode == "realtime" else None
+        self._loop_cpu_idle = (lc, cpu_resume_latency(lc)) if lc is not None else None
         if opts.router:  # every child's GroupNode opens its session as a client of this router
             self._env[ENV_ROUTER] = ",".join(opts.router)
             if opts.certs is not None:
@@ -183,8 +193,14 @@ class Launcher:
             child.proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
                                           stdin=subprocess.DEVNULL if member else subprocess.PIPE,
                                           start_new_session=True, env=self._env)
-        if role != "controller" and self.opts.mode == "realtime":
-            _keep_off_loop_cpu(child.proc.pid)
+        if self.opts.mode == "realtime":
+            if role != "controller":
+                _keep_off_loop_cpu(child.proc.pid)
+            else:  # it inherited the launcher's affinity (off the loop's CPU): it pins itself onto it
+                try:
+                    os.sched_setaffinity(child.proc.pid, range(os.cpu_count() or 1))
+                except OSError as exc:
+                    print(f"lola launch: cannot give the controller every CPU: {exc}", file=sys.stderr)
         if member:
             self.children.append(child)
         else:  # a spare: its imports (about a second of CPU) must take nothing from the walking group
@@ -353,6 +369,8 @@ class Launcher:
         tmp = CURRENT_FILE.with_name(f".current.{os.getpid()}")
         tmp.write_text(str(self.run_dir) + "\n")
         os.replace(tmp, CURRENT_FILE)  # atomic: a reader sees the old path or the new one, never half
+        if o.mode == "realtime":  # the launcher too (its zenoh threads inherit): it ran on the
+            _keep_off_loop_cpu(os.getpid())  # loop's CPU at 7 % and woke it late every 0.1 s
         try:
             self.node = GroupNode("launcher", self.run_dir, router=o.router or None, certs=o.certs)
             for s in (signal.SIGINT, signal.SIGTERM):  # GroupNode installed its own handlers
@@ -473,6 +491,10 @@ class Launcher:
             p.unlink(missing_ok=True)
         for sock in self.run_dir.glob("*.zsock"):
             sock.unlink(missing_ok=True)
+        if self._loop_cpu_idle is not None:
+            cpu, before = self._loop_cpu_idle
+            if before is not None and cpu_resume_latency(cpu) != before:
+                set_cpu_resume_latency(cpu, before)
         if self.failure is None:  # on a failure the logs stay for the reader of the message
             shutil.rmtree(self.run_dir, ignore_errors=True)
         try:

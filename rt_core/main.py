@@ -103,7 +103,7 @@ class BridgeLink:
         os.close(up_r)
         os.close(down_w)
         others = set(os.sched_getaffinity(0)) - {loop_cpu}
-        if loop_cpu is not None and others:  # off the loop's CPU: that one is the loop's and the planner's
+        if loop_cpu is not None and others:  # off the loop's CPU: that one is the loop's alone
             try:
                 os.sched_setaffinity(self.proc.pid, others)
             except OSError as exc:

@@ -1,9 +1,10 @@
 """Real-time process setup and the controller's periodic loop with per-cycle instrumentation.
 
 ``configure_realtime(cpu, priority)`` applies, each where permitted, SCHED_FIFO, CPU pinning,
-``mlockall(MCL_CURRENT | MCL_FUTURE)``, a frozen and disabled garbage collector and a 0 us
-``/dev/cpu_dma_latency`` request (held open for as long as the settings live); whatever is not
-permitted is reported with a warning and the process carries on without it.
+``mlockall(MCL_CURRENT | MCL_FUTURE)``, a frozen and disabled garbage collector and a
+no-idle-states request for the loop's CPU only (its ``pm_qos_resume_latency_us`` set to ``n/a``;
+unpinned: a 0 us ``/dev/cpu_dma_latency`` request, held open for as long as the settings live);
+whatever is not permitted is reported with a warning and the process carries on without it.
 
 ``PeriodicLoop`` runs a cycle function on an absolute deadline grid ``D_k = t0 + k P``:
 
@@ -51,6 +52,8 @@ DEFAULT_CAPACITY = 1 << 16  # cycles kept in the ring buffers (131 s at 2 ms)
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 _CLOCK_MONOTONIC, _TIMER_ABSTIME = 1, 1
 _DMA_LATENCY = "/dev/cpu_dma_latency"
+_CPU_RESUME_LATENCY = "/sys/devices/system/cpu/cpu{cpu}/power/pm_qos_resume_latency_us"
+_NO_IDLE = "n/a"  # written there: the CPU polls when idle, it never halts (0 means no constraint)
 _PR_SET_TIMERSLACK, _PR_GET_TIMERSLACK = 29, 30
 
 # ---------------------------------------------------------------------------------------------
@@ -74,6 +77,7 @@ class RealtimeSettings:
     mlockall: bool = False
     gc_frozen: bool = False
     dma_latency_us: int | None = None  # the value held in /dev/cpu_dma_latency, None if not held
+    idle_poll_cpu: int | None = None  # the CPU whose idle states are off (it polls), None if none
     timer_slack_ns: int | None = None  # prctl(PR_SET_TIMERSLACK) applied, None if not
     warnings: list[str] = field(default_factory=list)
     _dma_fd: int | None = field(default=None, repr=False)
@@ -81,6 +85,7 @@ class RealtimeSettings:
     _prev_sched: tuple[int, int] | None = field(default=None, repr=False)
     _gc_was_enabled: bool = field(default=True, repr=False)
     _prev_slack_ns: int | None = field(default=None, repr=False)
+    _prev_resume_latency: str | None = field(default=None, repr=False)
 
     @property
     def fifo(self) -> bool:
@@ -89,7 +94,8 @@ class RealtimeSettings:
     def as_dict(self) -> dict[str, Any]:
         return {"policy": self.policy, "priority": self.priority, "cpus": list(self.cpus),
                 "mlockall": self.mlockall, "gc_frozen": self.gc_frozen,
-                "dma_latency_us": self.dma_latency_us, "timer_slack_ns": self.timer_slack_ns,
+                "dma_latency_us": self.dma_latency_us, "idle_poll_cpu": self.idle_poll_cpu,
+                "timer_slack_ns": self.timer_slack_ns,
                 "warnings": list(self.warnings)}
 
     def restore(self) -> None:
@@ -122,12 +128,56 @@ class RealtimeSettings:
             os.close(self._dma_fd)
             self._dma_fd = None
             self.dma_latency_us = None
+        if self.idle_poll_cpu is not None and self._prev_resume_latency is not None:
+            set_cpu_resume_latency(self.idle_poll_cpu, self._prev_resume_latency)
+            self.idle_poll_cpu = self._prev_resume_latency = None
         self.policy, self.priority = "SCHED_OTHER", 0
 
 
 def _warn(settings: RealtimeSettings, text: str) -> None:
     settings.warnings.append(text)
     warnings.warn(text, RuntimeWarning, stacklevel=3)
+
+
+def cpu_resume_latency(cpu: int) -> str | None:
+    """The CPU's idle-state constraint as sysfs shows it ('0': none, 'n/a': no idle states, or
+    a latency in us); None where the file is missing or unreadable."""
+    try:
+        with open(_CPU_RESUME_LATENCY.format(cpu=cpu)) as f:
+            return f.read().strip()
+    except OSError:
+        return None
+
+
+def set_cpu_resume_latency(cpu: int, value: str) -> str | None:
+    """Write the CPU's idle-state constraint; returns None on success, else the reason."""
+    try:
+        with open(_CPU_RESUME_LATENCY.format(cpu=cpu), "w") as f:
+            f.write(value)
+        return None
+    except OSError as exc:
+        return exc.strerror or str(exc)
+
+
+def _keep_cpu_out_of_idle(s: RealtimeSettings, cpu: int) -> bool:
+    """Turn the pinned CPU's idle states off (it polls when the loop sleeps); True on success.
+
+    Why per CPU and not ``/dev/cpu_dma_latency``: on a virtual machine the host preempts a vCPU
+    that is busy, and a polling vCPU always looks busy. Measured on this project's 2-vCPU VM, the
+    host takes one busy vCPU for 2.25 ms at a fixed phase of a 100 ms grid: a lone spinner on
+    CPU 1 saw no gap in 10 s with CPU 0 halting when idle, and six 2.25 ms gaps once a held
+    ``/dev/cpu_dma_latency`` (global) made CPU 0 poll too. In the group, the global request gave
+    30-60 late wakes (1.8-2 ms) per 30 s; this one 0-3."""
+    prev = cpu_resume_latency(cpu)
+    if prev is None:
+        return False
+    err = set_cpu_resume_latency(cpu, _NO_IDLE)
+    if err is not None:
+        _warn(s, f"{_CPU_RESUME_LATENCY.format(cpu=cpu)} not writable ({err}): "
+                 f"the loop's CPU may enter idle states while the loop sleeps")
+        return True  # reported; no global request instead (it would make every CPU poll)
+    s._prev_resume_latency, s.idle_poll_cpu = prev, cpu
+    return True
 
 
 def configure_realtime(cpu: int | None, priority: int, *, lock_memory: bool = True,
@@ -141,8 +191,11 @@ def configure_realtime(cpu: int | None, priority: int, *, lock_memory: bool = Tr
     - ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page faults on the loop's memory later;
     - ``gc.freeze()`` then ``gc.disable()``: no collector pauses in the loop (a periodic loop that
       allocates little does not need it; call ``gc.collect()`` outside the hard loop if needed);
-    - ``/dev/cpu_dma_latency`` opened and written with 0 (kept open): the CPU stays out of deep
-      idle states, whose exit latency would add to every wake-up;
+    - no idle states on the loop's CPU (whose exit latency would add to every wake-up, and
+      whose halt lets a VM host take the vCPU): pinned, that CPU's ``pm_qos_resume_latency_us``
+      is set to ``n/a`` (restored by ``restore``; the launcher restores it after a kill -9);
+      unpinned, or where that file does not exist, ``/dev/cpu_dma_latency`` is opened and
+      written with 0 (kept open, for every CPU);
     - timer slack 1 ns (``prctl(PR_SET_TIMERSLACK)``): a SCHED_OTHER thread's timers otherwise
       fire up to 50 us late by design (SCHED_FIFO threads have none); this matters for the
       fallback, whose sleep must end before the spin window does.
@@ -199,7 +252,7 @@ def configure_realtime(cpu: int | None, priority: int, *, lock_memory: bool = Tr
         prev_slack = _libc.prctl(_PR_GET_TIMERSLACK, 0, 0, 0, 0)
         if prev_slack >= 0 and _libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(1), 0, 0, 0) == 0:
             s._prev_slack_ns, s.timer_slack_ns = prev_slack, 1
-    if dma_latency:
+    if dma_latency and not (cpu is not None and s.cpus == (cpu,) and _keep_cpu_out_of_idle(s, cpu)):
         try:
             fd = os.open(_DMA_LATENCY, os.O_WRONLY | os.O_CLOEXEC)
         except OSError as exc:

@@ -12,9 +12,13 @@ Mid-swing of step 2 is t = 3.4 s (step 2: double support 2.8-3.0 s, swing 3.0-3.
 
 from __future__ import annotations
 
+import os
 import time
 
 from fault_group import FaultRun, Outcome, trial
+
+from deploy.launch import loop_cpu
+from rt_core.rt_loop import cpu_resume_latency
 
 FULL = ("--duration", "7.5")  # the walk ends standing at 6.8 s
 STEPS = 5  # 4 steps and the closing step
@@ -38,12 +42,20 @@ def _walked_it_all(out: Outcome) -> None:
 
 
 def test_controller_killed_mid_step_ends_the_group_naming_it_and_the_servos_hold(tmp_path):
+    cpu = loop_cpu()
+    idle_before = cpu_resume_latency(cpu) if cpu is not None else None
+    idle_during = []
+
     def fault(run: FaultRun) -> float:
         t = _mid_swing(run)
+        idle_during.append(cpu_resume_latency(cpu) if cpu is not None else None)
         run.kill("controller")
         return t
 
     out = trial(tmp_path, fault)
+    if idle_before is not None and os.access(f"/sys/devices/system/cpu/cpu{cpu}/power/pm_qos_resume_latency_us", os.W_OK):
+        # the controller kept its CPU out of idle states; killed, it could not undo that: the launcher did
+        assert idle_during == ["n/a"] and cpu_resume_latency(cpu) == idle_before
     assert out.returncode != 0
     assert "process controller exited with signal SIGKILL" in out.err
     assert "servos held the last command" in out.err

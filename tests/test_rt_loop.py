@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from rt_core.rt_loop import PeriodicLoop, configure_realtime, measure_loop, percentiles_us
+from rt_core.rt_loop import PeriodicLoop, configure_realtime, cpu_resume_latency, measure_loop, percentiles_us
 
 SPAWN = mp.get_context("spawn")
 P = 2_000_000  # ns
@@ -210,7 +210,7 @@ def _observe() -> dict:
 
     return {"policy": os.sched_getscheduler(0), "priority": os.sched_getparam(0).sched_priority,
             "cpus": sorted(os.sched_getaffinity(0)), "gc": gc.isenabled(), "vmlck_kb": _vmlck_kb(),
-            "dma": _holds_dma_latency()}
+            "dma": _holds_dma_latency(), "idle": {c: cpu_resume_latency(c) for c in sorted(os.sched_getaffinity(0))}}
 
 
 def _policy_of_a_forked_child() -> int:
@@ -240,8 +240,9 @@ def _rt_child(cpu: int, priority: int, drop_privileges: bool, out) -> None:
         during = _observe()
         during["child_policy"] = _policy_of_a_forked_child()
         cycles = PeriodicLoop(0.002, stages=()).run(None, cycles=20).cycles
+        applied = s.as_dict()
         s.restore()
-        out.put({"settings": s.as_dict() | {"warnings": [str(x.message) for x in w]}, "during": during,
+        out.put({"settings": applied | {"warnings": [str(x.message) for x in w]}, "during": during,
                  "after": _observe(), "cycles": cycles, "uid": os.getuid()})
     except BaseException as exc:
         out.put({"error": f"{type(exc).__name__}: {exc}"})
@@ -257,8 +258,9 @@ def _in_child(*args) -> dict:
     return res
 
 
-def test_configure_realtime_applies_fifo_pinning_mlock_gc_and_dma_latency():
+def test_configure_realtime_applies_fifo_pinning_mlock_gc_and_idle_poll():
     cpu = max(os.sched_getaffinity(0))
+    before = cpu_resume_latency(cpu)
     res = _in_child(cpu, 10, False)
     if any("SCHED_FIFO" in w for w in res["settings"]["warnings"]):
         pytest.skip("SCHED_FIFO not permitted here (the fallback is tested separately)")
@@ -268,11 +270,33 @@ def test_configure_realtime_applies_fifo_pinning_mlock_gc_and_dma_latency():
     assert d["cpus"] == [cpu]
     assert d["gc"] is False
     assert d["vmlck_kb"] > 0
-    assert d["dma"] is True
+    if before is None:  # no per-CPU idle constraint here: the global request instead
+        assert d["dma"] is True
+    else:  # only the loop's CPU stops idling (the global request would make every CPU poll)
+        assert d["dma"] is False and d["idle"][cpu] == "n/a" and res["settings"]["idle_poll_cpu"] == cpu
     assert res["cycles"] == 20
     a = res["after"]
     assert a["policy"] == os.SCHED_OTHER and a["vmlck_kb"] == 0 and a["dma"] is False and a["gc"] is True
     assert len(a["cpus"]) == len(os.sched_getaffinity(0))
+    assert cpu_resume_latency(cpu) == before  # restored
+
+
+def _dma_child(out) -> None:
+    s = configure_realtime(None, 0, lock_memory=False)
+    during = _holds_dma_latency()
+    s.restore()
+    out.put({"during": during, "after": _holds_dma_latency(), "idle_poll_cpu": s.as_dict()["idle_poll_cpu"]})
+
+
+def test_configure_realtime_unpinned_holds_the_global_dma_latency_request():
+    if not os.access("/dev/cpu_dma_latency", os.W_OK):
+        pytest.skip("/dev/cpu_dma_latency not writable here")
+    q = SPAWN.Queue()
+    p = SPAWN.Process(target=_dma_child, args=(q,))
+    p.start()
+    res = q.get(timeout=60)
+    p.join(10)
+    assert res == {"during": True, "after": False, "idle_poll_cpu": None}
 
 
 def test_configure_realtime_falls_back_with_warnings_when_not_permitted():
@@ -283,7 +307,9 @@ def test_configure_realtime_falls_back_with_warnings_when_not_permitted():
     s, d = res["settings"], res["during"]
     assert s["policy"] == "SCHED_OTHER" and d["policy"] == os.SCHED_OTHER
     assert any("SCHED_FIFO priority 10 not permitted" in w for w in s["warnings"])
-    assert any("/dev/cpu_dma_latency not writable" in w for w in s["warnings"]) and not d["dma"]
+    assert any(("/dev/cpu_dma_latency not writable" in w or "pm_qos_resume_latency_us not writable" in w)
+               for w in s["warnings"]) and not d["dma"]
+    assert d["idle"][cpu] == cpu_resume_latency(cpu) != "n/a"  # nothing changed
     assert s["mlockall"] == (d["vmlck_kb"] > 0)
     assert d["cpus"] == [cpu]  # pinning one's own process needs no privilege
     assert res["cycles"] == 20  # the loop still runs
