@@ -44,7 +44,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import pinocchio as pin
+import numpy.polynomial.polynomial as npoly  # imported here: numpy loads it lazily, and that cost
+import pinocchio as pin  # the loop 3-4 ms at the first swing's re-planning
 
 from rt_core.distance import OBSTACLE, SELF, DistanceEngine, PairDistances
 from rt_core.ik import RMRC, SLICE_FOOT, TaskTargets
@@ -109,7 +110,7 @@ def decay_quintic(e0: float, v0: float, a0: float, T: float) -> np.ndarray:
 def _overshoots(c: np.ndarray, T: float, e0: float) -> bool:
     """True if e(s) changes sign against e0, or grows beyond |e0| notably, inside (0, T)."""
     s = np.linspace(0.0, T, 101)[1:-1]
-    e = np.polynomial.polynomial.polyval(s, c)
+    e = npoly.polyval(s, c)
     if e0 == 0.0:
         return bool(np.any(np.abs(e) > 1e-12))
     return bool(np.any(e * math.copysign(1.0, e0) < -1e-12))
