@@ -38,6 +38,12 @@ vectorized numpy bounding-sphere test plus an exact coal distance per candidate 
 1 / 10 / 100 / 1000 / 3000 obstacles cost 7.5 / 7.2 / 9.6 / 23 / 46 us with the tree and
 9.7 / 11.4 / 14.5 / 56 / 105 us with numpy, so the tree is kept. For a handful of shapes
 (<= DIRECT_CULL_MAX_SHAPES) the tree's fixed cost dominates and the query collides with each shape.
+coal's Python binding keeps every object ever registered alive until the tree itself is destroyed
+(``unregisterObject`` does not drop the reference ``registerObject`` took): a moving obstacle,
+re-registered at every perception update, leaked 0.8 kB per update (30 MB in a 10-minute soak).
+So the tree is rebuilt, a new manager with only the live shapes, once the registrations since the
+last rebuild exceed twice the live shapes plus TREE_REBUILD_SLACK (amortized O(1) per update; a
+rebuild costs about 1 us per shape).
 
 coal pitfalls handled here (measured): a GJK-based ``DistanceResult`` that returned d <= 0 keeps that
 minimum in later calls unless cleared; the broadphase ``distance()`` default callback is not used
@@ -73,6 +79,7 @@ BROADPHASE_MARGIN = 1e-6
 #: up to this many obstacle shapes, the BBL query collides with each directly (1 shape: 1.1 us,
 #: 16: 7.2 us, 32: 12.8 us); above it the AABB tree is faster (9.5-10 us at 1-64 shapes, measured)
 DIRECT_CULL_MAX_SHAPES = 20
+TREE_REBUILD_SLACK = 64  # registrations beyond twice the live shapes before the tree is rebuilt
 #: coal's default (1e-6) leaves errors up to ~1e-7 m on nearly degenerate cores; 1e-9 is exact there
 GJK_TOLERANCE = 1e-9
 
@@ -377,6 +384,7 @@ class DistanceEngine:
         # activation distance; collide() runs the exact narrow phase on the tree's candidates
         self._tree = coal.DynamicAABBTreeCollisionManager()
         self._tree_dirty = False
+        self._registered = 0  # registerObject calls on this tree (the binding keeps each object)
         self._owner: dict[int, _Obstacle] = {}  # coal geometry id -> obstacle
         self._query_geom = self._bbl_shape.geometry  # capsule (sphere if the BBL is a point) on the BBL axis
         self._query = coal.CollisionObject(self._query_geom, self._bbl_tf)
@@ -434,6 +442,7 @@ class DistanceEngine:
         for s, obj in zip(shapes, objects):
             self._owner[s.geometry.id()] = ob
             self._tree.registerObject(obj)
+        self._registered += len(objects)
         self._obs_dirty = self._tree_dirty = True
         self._generation += 1
 
@@ -449,7 +458,8 @@ class DistanceEngine:
     def clear_obstacles(self) -> None:
         self._obstacles.clear()
         self._owner.clear()
-        self._tree.clear()
+        self._tree = coal.DynamicAABBTreeCollisionManager()  # clear() would keep the old objects alive
+        self._registered = 0
         self._obs_dirty = True
         self._generation += 1
 
@@ -463,6 +473,17 @@ class DistanceEngine:
             del self._owner[s.geometry.id()]
         self._tree_dirty = True
 
+    def _rebuild_tree(self) -> None:
+        """A new AABB tree holding only the live shapes: destroying the old one frees the objects
+        of removed and moved obstacles, which its binding had kept alive."""
+        tree = coal.DynamicAABBTreeCollisionManager()
+        n = 0
+        for o in self._obstacles.values():
+            for obj in o.objects:
+                tree.registerObject(obj)
+                n += 1
+        self._tree, self._registered, self._tree_dirty = tree, n, True
+
     def _refresh_obstacles(self) -> None:
         """Rebuild the obstacle order, ids and padded index matrices; rebalance the tree."""
         self._obs_order = list(self._obstacles.values())
@@ -470,6 +491,8 @@ class DistanceEngine:
         for i, o in enumerate(self._obs_order):
             o.index = i
         n_shapes = sum(len(o.objects) for o in self._obs_order)
+        if self._registered > 2 * n_shapes + TREE_REBUILD_SLACK:
+            self._rebuild_tree()
         self._direct = True if n_shapes <= DIRECT_CULL_MAX_SHAPES else None
         if self._tree_dirty and not self._direct:
             self._tree.setup()

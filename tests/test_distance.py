@@ -397,6 +397,45 @@ def test_obstacle_set_add_move_remove_clear(lola):
     assert res.obstacles_total == 0 and eng.obstacle_ids == ()
 
 
+def test_moving_obstacles_do_not_keep_their_old_shapes_alive(lola):
+    """coal's binding keeps every object registered in its AABB tree alive until the tree dies;
+    the engine rebuilds the tree, so 40 obstacles moved 3,000 times (the tree path: more than
+    DIRECT_CULL_MAX_SHAPES shapes) leave only a bounded number of dead objects alive, and the
+    distances still equal those of a new engine given the final obstacle set."""
+    import gc
+    import weakref
+
+    rng = np.random.default_rng(7)
+    eng = DistanceEngine(lola, obstacle_activation=0.15)
+    q = random_configuration(lola, rng)
+    obstacles = {f"o{i}": random_obstacle(rng, 1.2) for i in range(40)}
+    for oid, ssvs in obstacles.items():
+        eng.set_obstacle(oid, ssvs)
+    eng.evaluate(q)
+    dropped = []
+    for k in range(3000):
+        oid = f"o{k % 40}"
+        dropped += [weakref.ref(o) for o in eng._obstacles[oid].objects]  # the shapes this move replaces
+        obstacles[oid] = [s.transformed(np.eye(3), rng.normal(0.0, 0.01, 3)) for s in obstacles[oid]]
+        eng.set_obstacle(oid, obstacles[oid])
+        if k % 7 == 0:
+            eng.evaluate(q)
+    res = eng.evaluate(q)
+    gc.collect()
+    alive = sum(w() is not None for w in dropped)
+    n_shapes = sum(len(v) for v in obstacles.values())
+    assert alive <= 2 * n_shapes + 64, f"{alive} of {len(dropped)} replaced shapes still alive"
+    fresh = DistanceEngine(lola, obstacle_activation=0.15)
+    for oid, ssvs in obstacles.items():
+        fresh.set_obstacle(oid, ssvs)
+    ref = fresh.evaluate(q)
+    got = {res.names(i): res.d[i] for i in range(len(res))}
+    want = {ref.names(i): ref.d[i] for i in range(len(ref))}
+    assert got.keys() == want.keys() and any(k[1].startswith("o") for k in got)
+    for k, d in want.items():
+        assert got[k] == pytest.approx(d, abs=1e-12)
+
+
 def _bad_ssv(**fields) -> SSV:
     s = SSV("point", P([0, 0, 0]), 0.1)
     for k, v in fields.items():
