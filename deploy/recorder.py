@@ -37,7 +37,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType, IndexType, Writer
 
 from rt_core import messages as msgs
 
@@ -83,7 +83,11 @@ class RunRecorder:
         self._lock = threading.RLock()
         # a buffered file: mcap wraps an unbuffered one in a BufferedWriter that finish() never flushes
         self._file = open(self.path, "wb")
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp)
+        # every index but the per-channel message indexes: the writer keeps every chunk's index
+        # in memory for the summary, and with message indexes that is about 1.3 kB per chunk
+        # (a chunk every 0.08 s: 8 MB in 10 minutes; 0.2 kB per chunk without). Readers
+        # (deploy.mcap_read, Foxglove) find messages by the chunk indexes and read whole chunks.
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp, index_types=IndexType.ALL & ~IndexType.MESSAGE)
         self._writer.start(profile=PROFILE, library=LIBRARY)
         self._schemas: dict[str, int] = {}
         self._channels: dict[tuple[str, str], int] = {}
