@@ -38,7 +38,8 @@ import numpy as np
 import zenoh
 
 from rt_core.shm_bus import (
-    DEFAULT_LAYOUT, STATUS_LOCKSTEP, BlockReader, BusError, BusLayout, BusLayoutError, check_run_id, new_record,
+    DEFAULT_LAYOUT, STATUS_LOCKSTEP, BlockReader, BusError, BusLayout, BusLayoutError, ControllerEndReads, SimEndReads,
+    check_run_id, new_record,
 )
 
 SCHEMA = "lola.bus/1"
@@ -171,7 +172,7 @@ class _Endpoint:
         self.close()
 
 
-class ZenohSimSide(_Endpoint):
+class ZenohSimSide(_Endpoint, SimEndReads):
     """The simhost's end over zenoh (see ``shm_bus.SimSide``)."""
 
     def __init__(self, run_id: str, config: zenoh.Config, *, lockstep: bool = False,
@@ -183,22 +184,6 @@ class ZenohSimSide(_Endpoint):
     @property
     def state(self) -> np.ndarray:
         return self.out_record
-
-    @property
-    def command(self) -> np.ndarray:
-        return self._reader.record
-
-    @property
-    def command_stale(self) -> int:
-        return self._reader.stale
-
-    @property
-    def command_failed_reads(self) -> int:
-        return self._reader.failed_reads
-
-    @property
-    def state_counter(self) -> int:
-        return self._counter
 
     def publish_state(self, wake: bool = True) -> int:
         """Stamp (counter, publish_ns, STATUS_LOCKSTEP) and send ``state``; ``wake`` is implied."""
@@ -228,7 +213,7 @@ class ZenohSimSide(_Endpoint):
         return self._wait(lambda: int(r.record["state_counter"]) >= answering, timeout_s)
 
 
-class ZenohControllerSide(_Endpoint):
+class ZenohControllerSide(_Endpoint, ControllerEndReads):
     """The controller's end over zenoh (see ``shm_bus.ControllerSide``)."""
 
     def __init__(self, run_id: str, config: zenoh.Config, *, layout: BusLayout = DEFAULT_LAYOUT,
@@ -237,20 +222,8 @@ class ZenohControllerSide(_Endpoint):
         self._counter = 0
 
     @property
-    def state(self) -> np.ndarray:
-        return self._reader.record
-
-    @property
     def command(self) -> np.ndarray:
         return self.out_record
-
-    @property
-    def state_stale(self) -> int:
-        return self._reader.stale
-
-    @property
-    def state_failed_reads(self) -> int:
-        return self._reader.failed_reads
 
     @property
     def lockstep(self) -> bool:

@@ -488,7 +488,54 @@ def _wait_until(reader: BlockReader, fifo: _Fifo, ok: Callable[[], bool], timeou
         fifo.wait(remaining)
 
 
-class SimSide:
+class SimEndReads:
+    """What every simhost end (shared memory here, zenoh in ``bus_zenoh``) reads the same way:
+    the newest command from its ``BlockReader`` (``_reader``) and its own state counter."""
+
+    _reader: BlockReader
+    _counter: int
+
+    @property
+    def command(self) -> np.ndarray:
+        """The private snapshot of the newest command."""
+        return self._reader.record
+
+    @property
+    def command_stale(self) -> int:
+        """Consecutive reads without a new command (watchdog input)."""
+        return self._reader.stale
+
+    @property
+    def command_failed_reads(self) -> int:
+        return self._reader.failed_reads
+
+    @property
+    def state_counter(self) -> int:
+        """Counter of the last published state."""
+        return self._counter
+
+
+class ControllerEndReads:
+    """What every controller end reads the same way: the newest state from its ``_reader``."""
+
+    _reader: BlockReader
+
+    @property
+    def state(self) -> np.ndarray:
+        """The private snapshot of the newest state."""
+        return self._reader.record
+
+    @property
+    def state_stale(self) -> int:
+        """Consecutive ``read_state()`` calls without a new state (watchdog input)."""
+        return self._reader.stale
+
+    @property
+    def state_failed_reads(self) -> int:
+        return self._reader.failed_reads
+
+
+class SimSide(SimEndReads):
     """The simhost's end: writes the state block, reads the command block.
 
     Fill ``state`` (a 0-d structured array: ``state["q"][:] = ...``, ``state["sim_time"] = t``),
@@ -506,23 +553,6 @@ class SimSide:
         self._woken = _Fifo(bus.fifo_to_sim)
         self._counter = self._block.seq // 2  # resume numbering if a simhost re-attaches
         self._lockstep = bus.lockstep and "status" in bus.layout.state_dtype.names
-
-    @property
-    def command(self) -> np.ndarray:
-        return self._reader.record
-
-    @property
-    def command_stale(self) -> int:
-        return self._reader.stale
-
-    @property
-    def command_failed_reads(self) -> int:
-        return self._reader.failed_reads
-
-    @property
-    def state_counter(self) -> int:
-        """Counter of the last published state."""
-        return self._counter
 
     def publish_state(self, wake: bool = True) -> int:
         """Stamp ``state`` (counter, publish_ns, STATUS_LOCKSTEP), publish it, wake the controller.
@@ -566,7 +596,7 @@ class SimSide:
         self._cmd_block.release()
 
 
-class ControllerSide:
+class ControllerSide(ControllerEndReads):
     """The controller's end: reads the state block, writes the command block.
 
     ``state`` is the private snapshot of the newest state; fill ``command`` (``q_ref``, ``qd_ref``,
@@ -584,19 +614,6 @@ class ControllerSide:
         self._wake_peer = _Fifo(bus.fifo_to_sim)
         self._woken = _Fifo(bus.fifo_to_ctrl)
         self._counter = self._block.seq // 2
-
-    @property
-    def state(self) -> np.ndarray:
-        return self._reader.record
-
-    @property
-    def state_stale(self) -> int:
-        """Consecutive ``read_state()`` calls without a new state (watchdog input)."""
-        return self._reader.stale
-
-    @property
-    def state_failed_reads(self) -> int:
-        return self._reader.failed_reads
 
     @property
     def lockstep(self) -> bool:
