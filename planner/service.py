@@ -73,6 +73,8 @@ def _same_walk(new: SSTAResult, old: SSTAResult, first: int) -> bool:
     if len(new.landings) != len(old.landings):
         return False
     for a, b in zip(new.landings[first:], old.landings[first:]):
+        if a is b:  # the commanded tail beyond the horizon, re-used (``SSTA.nominal_walk``)
+            continue
         fa, fb = a.foothold, b.foothold
         if (a.side != b.side or math.hypot(fa.x - fb.x, fa.y - fb.y) > KEEP_FOOTHOLDS or abs(fa.yaw - fb.yaw) > 1e-6
                 or abs(a.step_height - b.step_height) > KEEP_FOOTHOLDS):
@@ -93,18 +95,22 @@ class StepPlanner:
         t0: float = 0.0,
         ssta: bool = True,
         limits: SSTALimits | None = None,
+        horizon: float | None = None,
     ) -> None:
+        """``horizon``: the SSTA's look-ahead in commanded steps (``planner.ssta.SSTA``; None: its default)."""
         self.pattern = WalkingPattern(command, params or PLANNER_PARAMS, t0=t0)
         self.plan_times: list[float] = []
         self.ssta_enabled = bool(ssta)
         self._t0 = self.pattern.sequence[0].t_start
         self.ssta = SSTA(command, self.pattern.sequence.initial_feet,
                          limits or SSTALimits.for_com_height(self.pattern.params.z_c,
-                                                             foothold_margin=FOOTHOLD_MARGIN))
+                                                             foothold_margin=FOOTHOLD_MARGIN),
+                         horizon)
         self._obstacles = ObstacleSet()
         self._planned_obstacles = ObstacleSet()
         self._result: SSTAResult = self.ssta.nominal()
         self._planned = 0  # steps 0 .. _planned - 1 have been planned and are fixed
+        self._replanned_at = 0  # _planned at the last re-planning
         self._pending_time = 0.0
         self.replans = 0
         self._adapted: dict[tuple[int, int], AdaptedSwing] = {}
@@ -123,13 +129,22 @@ class StepPlanner:
     def obstacles(self) -> ObstacleSet:
         return self._obstacles
 
-    def _refresh(self) -> None:
-        if not self.ssta_enabled or self._obstacles.close_to(self._planned_obstacles, REPLAN_TOLERANCE):
+    def _refresh(self, advance: bool = False) -> None:
+        """Re-plan when the obstacle set moved, or (``advance``: for the step about to be planned)
+        when the last re-planning looked only a horizon ahead (``SSTAResult.horizon``) and a step has
+        been planned since: the horizon moves with the walk, so an obstacle that stands still is
+        still seen a horizon ahead of the step planned. The other queries do not move it: a step's
+        start time depends on the steps planned only, and a re-planning with the obstacles the next
+        ``set_obstacles`` replaces would be wasted."""
+        if not self.ssta_enabled:
+            return
+        moved = not self._obstacles.close_to(self._planned_obstacles, REPLAN_TOLERANCE)
+        if not moved and not (advance and self._result.horizon != math.inf and self._planned != self._replanned_at):
             return
         t = time.perf_counter()
         obstacles = self._obstacles
         seq = self.pattern.sequence
-        n_land = sum(1 for s in seq.steps if s.swing is not None)
+        n_land = len(seq.steps) - 1  # every step but the final standing phase lands a foot
         k = self._planned
         if k <= n_land:  # the standing phase is not planned yet: the rest of the walk may change
             res = self.ssta.plan(obstacles, self._result.landings[:k], self._result.progress[:k])
@@ -142,6 +157,7 @@ class StepPlanner:
                     t0=self._t0))
             self._result = res
             self.replans += 1
+        self._replanned_at = k
         self._planned_obstacles = obstacles
         self._pending_time += time.perf_counter() - t
 
@@ -199,7 +215,7 @@ class StepPlanner:
     def plan(self, index: int, state: CoMState | None = None) -> PlanResult:
         t0 = time.perf_counter()
         earlier, self._pending_time = self._pending_time, 0.0
-        self._refresh()
+        self._refresh(advance=True)
         self._pending_time = 0.0  # counted in this call's own time
         n = self.pattern.n_plans
         if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < n:

@@ -242,6 +242,11 @@ class SSTALimits:
 
 #: adapted swings an SSTA keeps (``SSTA.adapted_swing``)
 ADAPTED_KEPT = 16
+#: the look-ahead horizon (``SSTA.horizon``): path length (m) ahead of the front foot within which a
+#: re-planning looks for obstacles, and beyond which the walk to the goal follows the commanded
+#: footholds; at least HORIZON_STEPS commanded steps (module docstring, "Horizon")
+HORIZON_DISTANCE = 3.0
+HORIZON_STEPS = 8.0
 
 
 def _moved(pts: SwingSupportPoints, t_liftoff: float, t_touchdown: float) -> SwingSupportPoints:
@@ -268,6 +273,7 @@ class WalkPath:
         psi0 = math.atan2(math.sin(r.yaw) + math.sin(l.yaw), math.cos(r.yaw) + math.cos(l.yaw))
         self._o = [((r.x + l.x) / 2.0, (r.y + l.y) / 2.0)]
         self._psi = [psi0]
+        self._table: tuple[np.ndarray, ...] | None = None  # (ox, oy, psi, dx, dy) per commanded step, ``frames``
 
     @property
     def straight(self) -> bool:
@@ -290,6 +296,26 @@ class WalkPath:
             return ox, oy, psi
         dx, dy = _rot(psi + self.theta / 2.0, self.L, self.s)
         return ox + f * dx, oy + f * dy, psi + f * self.theta
+
+    def frames(self, us: np.ndarray) -> np.ndarray:
+        """(len(us), 3) array of ``frame(u)`` for every u, bit for bit: the frames F(k) and chords of
+        the commanded steps are tabulated once (growing as the path is asked further), and the
+        fractional part is the same multiply-add numpy does in IEEE double as Python does."""
+        us = np.asarray(us, dtype=float)
+        if us.size == 0:
+            return np.zeros((0, 3))
+        ks = np.maximum(np.floor(us), 0.0).astype(np.int64)
+        need = int(ks.max()) + 1
+        if self._table is None or len(self._table[0]) < need:
+            n = max(need, 2 * (0 if self._table is None else len(self._table[0])), 64)
+            self._frame_k(n)
+            chords = [_rot(p + self.theta / 2.0, self.L, self.s) for p in self._psi[:n]]
+            self._table = (np.array([o[0] for o in self._o[:n]]), np.array([o[1] for o in self._o[:n]]),
+                           np.array(self._psi[:n]), np.array([c[0] for c in chords]), np.array([c[1] for c in chords]))
+        ox, oy, psi, dx, dy = self._table
+        f = us - ks
+        # f == 0: ox + 0 * dx is ox exactly, as ``frame`` returns it
+        return np.column_stack([ox[ks] + f * dx[ks], oy[ks] + f * dy[ks], psi[ks] + f * self.theta])
 
     def lane(self, side: str) -> float:
         """Lateral TCP position of foot ``side`` in its own walking frame: sigma w/2 + delta."""
@@ -368,6 +394,12 @@ class SSTAResult:
     crossings: dict[int, Crossing] = field(default_factory=dict)
     entries: dict[int, list[dict]] = field(default_factory=dict)
     clusters: list[Box] = field(default_factory=list)
+    #: the progress up to which this re-planning looked for obstacles (inf: the whole walk); the
+    #: landings beyond it are the walk's commanded ones, to be re-planned as the robot gets there
+    horizon: float = math.inf
+    #: what the re-planning cost, counted: "landed" (landings placed one by one, the commanded tail
+    #: re-used as it is not counted) and "path_samples" (walking frames evaluated)
+    work: dict[str, int] = field(default_factory=lambda: {"landed": 0, "path_samples": 0})
 
     def add_entry(self, step: int, entry: dict) -> None:
         self.entries.setdefault(step, []).append(entry)
@@ -376,12 +408,20 @@ class SSTAResult:
 class SSTA:
     """Plans the footholds of a walk around an obstacle set (module docstring)."""
 
-    def __init__(self, command: WalkCommand, initial_feet: dict[str, Foothold], limits: SSTALimits | None = None) -> None:
+    def __init__(self, command: WalkCommand, initial_feet: dict[str, Foothold], limits: SSTALimits | None = None,
+                 horizon: float | None = None) -> None:
+        """``horizon``: the look-ahead in progress units (commanded steps; module docstring, "Horizon");
+        None: HORIZON_DISTANCE of path, at least HORIZON_STEPS steps; math.inf: the whole walk."""
         self.command = command
         self.initial_feet = {s: initial_feet[s] for s in SIDES}
         self.limits = limits or SSTALimits()
         self.path = WalkPath(command, self.initial_feet)
         self.goal = float(command.n_steps)
+        if horizon is None:
+            horizon = max(HORIZON_DISTANCE / command.step_length, HORIZON_STEPS) if command.step_length > 0.0 else math.inf
+        if isinstance(horizon, bool) or not isinstance(horizon, (int, float)) or math.isnan(horizon) or horizon < HORIZON_STEPS:
+            raise ValueError(f"SSTA horizon: must be at least {HORIZON_STEPS} commanded steps (or inf), got {horizon!r}")
+        self.horizon = float(horizon)
         for k in (0, 1, SWING_POINTS):  # the swing checks' sample matrices, built once per process
             _spline_sampler(k, CHECK_SAMPLES)
         _spline_sampler(SWING_POINTS, PEAK_SAMPLES)
@@ -457,9 +497,16 @@ class SSTA:
 
     def nominal(self) -> SSTAResult:
         """The commanded walk unchanged: plan_landings, landing k at progress k + 1, the closing one at n."""
+        landings, progress = self.nominal_walk
+        return SSTAResult(list(landings), list(progress))
+
+    @cached_property
+    def nominal_walk(self) -> tuple[tuple[Landing, ...], tuple[float, ...]]:
+        """The commanded landings and their progress, built once: the fitter's walk beyond the horizon
+        re-uses them (the same objects), so a long walk's tail costs no path evaluations."""
         landings = plan_landings(self.command, self.initial_feet)
         progress = [float(k + 1) for k in range(self.command.n_steps)] + [self.goal]
-        return SSTAResult(landings, progress)
+        return tuple(landings), tuple(progress)
 
     # -- the public entry --------------------------------------------------------------------------
     def plan(self, obstacles: ObstacleSet, committed: Sequence[Landing] = (), committed_progress: Sequence[float] = ()) -> SSTAResult:
@@ -612,6 +659,12 @@ class _Fitter:
         self.feet, self.u = feet, u
         self.n_committed = len(committed)
         self.last = committed[-1].side if committed else OTHER[ssta.command.first_swing]
+        # obstacles are looked for up to the horizon ahead of the front foot as planned so far (fixed
+        # for this re-planning); with the goal within it, the fitting is the whole walk's
+        self.u_ahead = max(u.values()) + ssta.horizon
+        self.u_limit = min(self.goal_u, self.u_ahead)
+        self.result.horizon = self.u_ahead if self.u_ahead < self.goal_u else math.inf
+        self.work = self.result.work
         self.lam = ssta.step_reach  # the longest step in progress units
         self.step_height = ssta.command.step_height
         cmd = ssta.command
@@ -629,6 +682,7 @@ class _Fitter:
         if side == self.last:
             raise AssertionError("SSTA: the same foot would swing twice")
         f = foothold if foothold is not None else self.path.foothold(side, u)
+        self.work["landed"] += 1
         self.landings.append(Landing(side, f, self.step_height if height is None else height))
         self.progress.append(u)
         self.feet[side], self.u[side], self.last = f, u, side
@@ -687,7 +741,7 @@ class _Fitter:
         if n == 0:
             return
         u_rear = min(self.u.values())
-        u_hi = max(self.goal_u, u_rear) + 4.0
+        u_hi = min(max(self.goal_u, u_rear), self.u_ahead) + 4.0  # the horizon's end, or the goal's
         if path.straight:
             if self._u_star_raw is None:  # the obstacles' progress: fixed for the whole fitting
                 c = obs.centres()
@@ -698,12 +752,13 @@ class _Fitter:
         else:
             c = obs.centres()
             grid = np.arange(max(u_rear - 2.0, 0.0), u_hi + 0.125, 0.125)
-            fr = np.array([path.frame(float(g))[:2] for g in grid])
+            fr = path.frames(grid)[:, :2]
+            self.work["path_samples"] += len(grid)
             d2 = (c[:, None, 0] - fr[None, :, 0]) ** 2 + (c[:, None, 1] - fr[None, :, 1]) ** 2
             u_star = grid[np.argmin(d2, axis=1)]
         u_star = np.clip(u_star, u_rear - 2.0, u_hi)
         any_blocked, u_f, u_b = self._obstacle_table(u_star)
-        ahead = any_blocked & (u_f < self.goal_u + EPS) & (u_b > u_rear + EPS)
+        ahead = any_blocked & (u_f < self.u_limit + EPS) & (u_b > u_rear + EPS)
         idx = np.flatnonzero(ahead)
         if idx.size == 0:
             return
@@ -736,7 +791,8 @@ class _Fitter:
             ex, ey = _rot(psi0, path.L, path.s)
             b = obs.boxes(ox0 + u_star * ex, oy0 + u_star * ey, np.full(n, psi0))
         else:
-            frames = np.array([path.frame(float(u)) for u in u_star])
+            frames = path.frames(u_star)
+            self.work["path_samples"] += len(u_star)
             b = obs.boxes(frames[:, 0], frames[:, 1], frames[:, 2])
         m = lim.foothold_margin
         keep = (b[:, 5] > 1e-3) & (b[:, 4] <= lim.leg_height)
@@ -789,8 +845,11 @@ class _Fitter:
             else:
                 raise RuntimeError("SSTA: the obstacle handling did not terminate")
         if not stopped:
-            self._walk_to(self.goal_u)
-            self._stop()
+            if self.goal_u - self.u[self.last] > self.ssta.horizon + EPS:
+                self._rejoin()
+            else:
+                self._walk_to(self.goal_u)
+                self._stop()
         if not self.landings:  # nothing to do at all: keep the sequence valid with a step in place
             self._land(self.next_side, self.u[self.next_side], self.feet[self.next_side])
         return self.result
@@ -812,7 +871,42 @@ class _Fitter:
         return "before" if u < 0.5 * (lo + hi) else "passed"
 
     def _pending(self, cl: _Cluster) -> bool:
-        return any(self._status(cl, s) == "before" and cl.u_f[s] < self.goal_u + EPS for s in SIDES)
+        return any(self._status(cl, s) == "before" and cl.u_f[s] < self.u_limit + EPS for s in SIDES)
+
+    def _rejoin(self) -> None:
+        """The walk to a goal beyond the horizon: equal steps (at most one commanded step, at least
+        half of one) from the last landing to the first commanded landing p (at progress p, an
+        integer) that the alternating feet reach with its own foot, then the commanded landings
+        p .. n and the closing one, re-used as they are (``SSTA.nominal_walk``).
+
+        The walk to the goal within the horizon spreads the last landing's offset from the commanded
+        grid over all the remaining steps (``_walk_to``); over a long walk that makes every foothold
+        depend on the goal hundreds of steps away and costs a landing per remaining step in every
+        re-planning. Joining the grid within a few steps keeps both local: every re-planning from
+        these landings (one step on) joins at the same p, and a walk that is on the grid already
+        (no box crossed, or the feet at a commanded landing) continues with the commanded landings.
+        """
+        landings, progress = self.ssta.nominal_walk
+        u0, a, b = self.u[self.last], self.next_side, self.last
+        n = len(landings) - 1  # the closing landing is landings[n]
+        for p in range(max(math.floor(u0 + EPS) + 1, 1), math.floor(u0) + 5):
+            if p > n - 1:
+                break
+            gap = p - u0
+            for k in range(max(1, math.ceil(gap - 1e-9)), math.floor(2.0 * gap + 1e-9) + 1):
+                if (a if k % 2 else b) != landings[p - 1].side:
+                    continue
+                for j in range(1, k):
+                    self._land(self.next_side, u0 + j * gap / k)
+                self.landings.extend(landings[p - 1:])
+                self.progress.extend(progress[p - 1:])
+                end = landings[-1]
+                self.feet[end.side], self.u[end.side], self.last = end.foothold, progress[-1], end.side
+                self.feet[landings[-2].side], self.u[landings[-2].side] = landings[-2].foothold, progress[-2]
+                return
+        # the grid is not reachable (the goal too close to join it): the walk as within the horizon
+        self._walk_to(self.goal_u)
+        self._stop()
 
     def _handle(self, cl: _Cluster) -> bool:
         """Plan the steps past one cluster; False when the walk stops in front of it."""
