@@ -8,11 +8,34 @@ import time
 from pathlib import Path
 
 
+from deploy.launch import loop_cpu
 from deploy.report import build_report
 from deploy.soak import child_pids as _group_processes  # live children of a process
 
 ROOT = Path(__file__).resolve().parents[1]
 LOLA = [sys.executable, "-m", "deploy.cli"]
+
+
+def _cpu_list(text: str) -> set[int]:
+    """'0-2,5' -> {0, 1, 2, 5} (the kernel's Cpus_allowed_list)."""
+    out: set[int] = set()
+    for part in text.strip().split(","):
+        lo, _, hi = part.partition("-")
+        out |= set(range(int(lo), int(hi or lo) + 1))
+    return out
+
+
+def _thread_cpus(pid: int) -> list[set[int]]:
+    """The CPUs each thread of a process may run on."""
+    out = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            for line in (task / "status").read_text().splitlines():
+                if line.startswith("Cpus_allowed_list:"):
+                    out.append(_cpu_list(line.split(":", 1)[1]))
+        except OSError:  # the thread ended
+            pass
+    return out
 
 
 def _leftovers(launcher_pid: int) -> set[str]:
@@ -94,10 +117,23 @@ def test_the_controller_loop_is_alone_in_its_process_and_its_bridge_dies_with_it
     bridge = [pid for pid in _group_processes(ctrl[0]) if "rt_core.bridge" in Path(f"/proc/{pid}/cmdline").read_text()]
     assert bridge, "the controller has no bridge process"
     bridge_threads = len(list(Path(f"/proc/{bridge[0]}/task").iterdir()))
+    cpu = loop_cpu()
+    deadline = time.monotonic() + 60.0
+    while cpu is not None and _thread_cpus(ctrl[0]) != [{cpu}] and time.monotonic() < deadline:
+        time.sleep(0.2)  # the controller pins itself when the run starts
+    time.sleep(0.5)
+    placement = {pid: _thread_cpus(pid) for pid in [proc.pid, *_group_processes(proc.pid), bridge[0]]}
+    names = {pid: Path(f"/proc/{pid}/cmdline").read_text().replace("\0", " ")[:120] for pid in placement}
     os.kill(ctrl[0], signal.SIGKILL)
     out, err = proc.communicate(timeout=60)
     assert threads == 1, f"the controller loop's process runs {threads} threads"
     assert bridge_threads > 1  # zenoh's runtime threads are there, in the bridge
+    if cpu is not None:  # the loop's CPU is the loop's alone: every other thread of the group is kept off it
+        assert placement[ctrl[0]] == [{cpu}]
+        others = {pid: cpus for pid, cpus in placement.items() if pid != ctrl[0]}
+        assert len(others) >= 6  # launcher, bridge, simhost, planner, perception, recorder (and its spare)
+        for pid, cpus in others.items():
+            assert cpus and all(cpu not in c for c in cpus), (names[pid], cpus)
     assert proc.returncode != 0 and "controller" in err
     deadline = time.monotonic() + 10.0
     while Path(f"/proc/{bridge[0]}").exists() and Path(f"/proc/{bridge[0]}/stat").read_text().split()[2] not in "ZX":
