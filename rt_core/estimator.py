@@ -15,6 +15,11 @@ foot slip and sensor error.
 Contact: Fz above ``contact_on`` N switches a foot into contact, below ``contact_off`` out
 (hysteresis).
 
+Velocities are differences over the time since the previous update (``elapsed``; ``dt`` when not
+given), low-pass filtered with the first-order filter discretized for that interval. After a
+stall of the loop (cycles skipped), a difference over one nominal period would read the motion of
+the whole gap as a velocity ten or twenty times too large, and the stabilizer would act on it.
+
 The measured ZMP (centre of pressure of both feet) follows from the F/T readings by the
 moment balance given in ``zmp_from_ft``.
 """
@@ -94,8 +99,12 @@ class BaseEstimator:
         self.velocity = np.zeros(3)
         self.com_prev: np.ndarray | None = None
         self.com_vel = np.zeros(3)
-        a = 2 * np.pi * self.params.velocity_filter_hz * self.dt
-        self.alpha = a / (1 + a)
+        self.alpha = self._filter_gain(self.dt)
+
+    def _filter_gain(self, elapsed: float) -> float:
+        """Gain of the first-order low-pass (backward Euler) over ``elapsed`` s: a / (1 + a), a = 2 pi f elapsed."""
+        a = 2 * np.pi * self.params.velocity_filter_hz * elapsed
+        return a / (1 + a)
 
     def initialize(self, q: np.ndarray) -> None:
         """Start from a known configuration (the standing pose the robot was placed in)."""
@@ -105,8 +114,15 @@ class BaseEstimator:
         self.contact_age = {"r": 0.0, "l": 0.0}
 
     def update(self, joints: np.ndarray, joint_rates: np.ndarray, ft: dict[str, np.ndarray],
-               imu_quat: np.ndarray, gyro: np.ndarray) -> BaseEstimate:
+               imu_quat: np.ndarray, gyro: np.ndarray, elapsed: float | None = None) -> BaseEstimate:
+        """One estimate from the sensors; ``elapsed`` is the time since the previous update (s),
+        ``dt`` if None (bounded to [dt / 10, 0.2 s])."""
         m, d = self.robot.model, self.data
+        if elapsed is None or not np.isfinite(elapsed):
+            h, alpha = self.dt, self.alpha
+        else:
+            h = min(max(float(elapsed), 0.1 * self.dt), 0.2)
+            alpha = self.alpha if h == self.dt else self._filter_gain(h)
         R = _quat_wxyz_to_matrix(imu_quat)
         q = np.empty(m.nq)
         q[:3] = 0.0
@@ -119,7 +135,7 @@ class BaseEstimator:
         for s in ("r", "l"):
             was = self.contact[s]
             self.contact[s] = fz[s] > p.contact_on or (was and fz[s] > p.contact_off)
-            self.contact_age[s] = self.contact_age[s] + self.dt if (self.contact[s] and was) else 0.0
+            self.contact_age[s] = self.contact_age[s] + h if (self.contact[s] and was) else 0.0
         settled = {s for s in ("r", "l") if self.contact[s] and self.contact_age[s] >= p.settle_time}
         if not settled:  # nothing settled yet (e.g. the first cycles): use what is in contact
             settled = {s for s in ("r", "l") if self.contact[s]}
@@ -129,9 +145,9 @@ class BaseEstimator:
             total = sum(weights.values())
             new = sum(w * (self.anchor[s] - rel[s]) for s, w in weights.items()) / total
         else:  # the very first cycle, or flight (should not happen while walking): coast
-            new = self.position + self.velocity * self.dt
-        raw_vel = (new - self.position) / self.dt
-        self.velocity += self.alpha * (raw_vel - self.velocity)
+            new = self.position + self.velocity * h
+        raw_vel = (new - self.position) / h
+        self.velocity += alpha * (raw_vel - self.velocity)
         self.position = new
         for s in ("r", "l"):
             if self.contact[s] and (s not in settled or s not in self.anchor):
@@ -140,7 +156,7 @@ class BaseEstimator:
         # every world position is the base-at-origin one shifted by the base position: no second FK
         com = pin.centerOfMass(m, d, pin.KinematicLevel.POSITION, False) + self.position
         if self.com_prev is not None:
-            self.com_vel += self.alpha * ((com - self.com_prev) / self.dt - self.com_vel)
+            self.com_vel += alpha * ((com - self.com_prev) / h - self.com_vel)
         self.com_prev = com
         shift = pin.SE3(np.eye(3), self.position)
         placements = {s: shift * d.oMf[self.ft[s]] for s in ("r", "l") if self.contact[s]}

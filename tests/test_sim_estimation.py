@@ -82,3 +82,41 @@ def test_estimate_follows_a_weight_shift_onto_one_foot(robot):
         sim.step()
     assert e.contact == {"r": True, "l": False}
     assert worst < 0.01
+
+
+def test_velocity_after_skipped_cycles_uses_the_elapsed_time(robot):
+    """A stalled loop skips cycles: the estimate after the gap must difference over the gap's
+    length. Mid weight shift, 10 cycles are skipped (the simulation runs on); the base velocity
+    then estimated with ``elapsed`` matches MuJoCo's, while one differenced over a nominal
+    period reads the gap's motion as a velocity several times too large."""
+    q0 = standing_configuration(robot)
+    results = {}
+    for mode in ("elapsed", "nominal"):
+        sim = Simulator()
+        sim.reset(q0)
+        ik = RMRC(robot)
+        ik.set_nominal_posture(nominal_joints())
+        ik.q = q0.copy()
+        est = BaseEstimator(robot)
+        est.initialize(q0)
+        ref = standing_targets(COM_HEIGHT, 0.22)
+        gap, last = range(300, 311), 0
+        for k in range(312):
+            t = k * 0.002
+            b = min(t / 1.2, 1.0)
+            b = 10 * b**3 - 15 * b**4 + 6 * b**5
+            ref.com = np.array([0.0, -0.105 * b, COM_HEIGHT])
+            s = sim.read_sensors()
+            if k not in gap:
+                elapsed = (k - last) * 0.002 if mode == "elapsed" else None
+                est.update(s.q, s.qd, s.ft, s.imu_quat, s.gyro, elapsed=elapsed)
+                last = k
+            qdot = ik.step(ref)
+            sim.apply_command(ik.q[7:], qdot[6:])
+            sim.step()
+        results[mode] = (est.velocity.copy(), sim.data.qvel[:3].copy())
+    v_est, v_true = results["elapsed"]
+    assert np.linalg.norm(v_true[:2]) > 0.05  # mid-shift: the base is moving
+    assert np.linalg.norm(v_est - v_true) < 0.25 * np.linalg.norm(v_true)
+    v_nominal, _ = results["nominal"]
+    assert np.linalg.norm(v_nominal - v_true) > 1.0 * np.linalg.norm(v_true)
