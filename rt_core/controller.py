@@ -9,7 +9,8 @@ One call of ``WalkingController.cycle`` is one 2 ms control cycle:
 5. RCA: distances of every collision pair on the IK's reference configuration and, when RCA is
    on, the swing foot's modified reference w1 (``rt_core.rca``); with RCA off the distances are
    still computed (for telemetry and the report) but w1 = w0;
-6. IK: RMRC integrates the reference configuration; its joint angles and rates are the command.
+6. IK: RMRC integrates the reference configuration; its joint angles, plus the servos' predicted
+   deflection under load (``rt_core.servo_ff``), and its rates are the command.
 
 Any non-finite sensor value or IK result switches the command to MODE_HOLD (servos hold their
 last targets) and is counted, so a bad reading never reaches the actuators.
@@ -30,6 +31,7 @@ from rt_core.reference import ReferenceSample
 from rt_core.ik import RMRC, IKParams
 from rt_core.posture import nominal_joints
 from rt_core.rca import RCAParams, ReactiveCollisionAvoidance
+from rt_core.servo_ff import ServoDeflectionFF, ServoFFParams
 from rt_core.robot_model import RobotModel
 from rt_core.stabilizer import Stabilizer, StabilizerParams
 
@@ -56,6 +58,7 @@ class ControllerParams:
     stabilizer: StabilizerParams = field(default_factory=StabilizerParams)
     foothold_correction: bool = True
     rca: RCAParams = field(default_factory=RCAParams)
+    servo_ff: ServoFFParams = field(default_factory=ServoFFParams)
 
 
 @dataclass
@@ -74,6 +77,7 @@ class WalkingController:
         self.footholds = FootholdCorrection(enabled=p.foothold_correction)
         p.rca.dt = p.dt
         self.rca = ReactiveCollisionAvoidance(self.robot, p.rca)
+        self.servo_ff = ServoDeflectionFF(self.robot, dt=p.dt, params=p.servo_ff)
         self.stage_s = np.zeros(len(STAGES))
         self.bad_inputs = 0
         self.last_estimate: BaseEstimate | None = None
@@ -98,6 +102,7 @@ class WalkingController:
         self.ik.q = q0.copy()
         self.estimator.initialize(q0)
         self.stabilizer.reset()
+        self.servo_ff.reset()
         self._hold_q = q0[7:].copy()
 
     def cycle(self, t: float, q: np.ndarray, qd: np.ndarray, ft: dict[str, np.ndarray],
@@ -125,12 +130,14 @@ class WalkingController:
         t5 = clock()
         q_prev = self.ik.q
         qdot = self.ik.step(mod)
+        # the servos' deflection under load, fed forward (the IK's q is where the joints should end up)
+        q_cmd = self.ik.q[7:] + self.servo_ff.update(est.q, ft, qdot)
         t6 = clock()
         self.stage_s[:] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)
         self.last_estimate, self.last_reference = est, ref
-        if not math.isfinite(float(self.ik.q.sum() + qdot.sum())):
+        if not math.isfinite(float(q_cmd.sum() + qdot.sum())):
             self.bad_inputs += 1
             self.ik.q = q_prev
             return Command(self._hold_q, np.zeros_like(self._hold_q), MODE_HOLD)
-        self._hold_q = self.ik.q[7:].copy()
+        self._hold_q = q_cmd
         return Command(self._hold_q, qdot[6:].copy(), MODE_POSITION)

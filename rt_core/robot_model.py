@@ -50,6 +50,18 @@ def joint_speed_limits() -> np.ndarray:
     return np.array([JOINTS[base(n)].speed for n in ACTUATED_JOINTS])
 
 
+def _joint_spec(name: str):
+    b = name[2:] if name[:2] in ("r_", "l_") else name
+    return JOINTS[{"toe_flex": "toe"}.get(b, b)]
+
+
+def servo_stiffness() -> np.ndarray:
+    """Position gain kp (N m/rad) of each actuated joint's servo, in ACTUATED_JOINTS order, from the
+    model's joint table (``rt_core.model.build_mjcf.JOINTS``): the gains the servos are configured
+    with, which the controller needs to predict their deflection under load (``rt_core.servo_ff``)."""
+    return np.array([_joint_spec(n).kp for n in ACTUATED_JOINTS])
+
+
 def mujoco_to_pin_q(qpos: np.ndarray) -> np.ndarray:
     """MuJoCo qpos (pos, quat wxyz, joints) -> pinocchio q (pos, quat xyzw, joints)."""
     q = np.array(qpos, dtype=float, copy=True)

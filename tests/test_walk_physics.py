@@ -58,3 +58,20 @@ def test_lockstep_is_deterministic(robot):
 
     (q1, v1), (q2, v2) = trajectory(), trajectory()
     assert np.array_equal(q1, q2) and np.array_equal(v1, v2)
+
+
+def test_feet_land_on_their_footholds_within_2_5_mm(robot):
+    """The servos' deflection under load is fed forward (``rt_core.servo_ff``): without it the
+    stance hip's adduction servo sagged and every foot of this walk landed 2.8-3.5 mm inside its
+    foothold (3.0-3.6 mm error); with it the errors are 1.3-1.8 mm. Ground truth: the simulator's
+    touchdowns against the planned footholds."""
+    run = LockstepRun(RunOptions(_scenario(steps=4), stand_after=0.5), robot)
+    summary = run.run()
+    assert not summary.fell
+    steps = [s for s in run.planner.pattern.sequence.steps if s.swing is not None]
+    assert len(steps) == 5
+    for s in steps:
+        td = min((td for td in summary.touchdowns if td.side == s.swing), key=lambda td: abs(td.t_contact - s.t_touchdown))
+        dx, dy = td.position[0] - s.swing_to.x, td.position[1] - s.swing_to.y
+        assert abs(dy) < 0.002, f"step {s.index}: lateral landing error {dy * 1e3:.1f} mm"
+        assert np.hypot(dx, dy) < 0.0025, f"step {s.index}: landing error {np.hypot(dx, dy) * 1e3:.1f} mm"
