@@ -16,6 +16,11 @@ re-planning done for it (targets: p99 <= 5 ms with one obstacle, <= 20 ms with 1
 each set either drifting 2 mm further before every step (every step re-planned: above
 ``REPLAN_TOLERANCE``; the footholds mostly kept: below ``KEEP_FOOTHOLDS``) or jumping +-15 mm
 before every step (new footholds, the step sequence rebuilt, every step: the worst case);
+and, on the soak's walk (``rt_core/scenarios/soak.toml``: 600 steps of 0.2 m in circles, 31
+obstacles appearing and vanishing beside the path; obstacles as perception reports them at each
+step's start, every step re-planned), the time of each ``StepPlanner.plan`` at steps 0-49 and
+500-549 and over the whole walk: the SSTA's horizon keeps them alike (before it, a plan re-planned the
+whole rest of the walk: 8-20 ms at the start, 2-3 ms near the end; ``--soak`` 0 skips it);
 and prints the machine (``deploy.machine``: CPU model, cores, kernel) and its load average before
 and after (the figures are wall-clock times: other work on the machine shows in the tails).
 Every timing is given as its median (p50), 99th percentile (p99) and maximum, with the count n.
@@ -106,7 +111,35 @@ def run_ssta(n_obstacles: int, repeat: int, mode: str = "drift") -> dict:
             "replans": replans, "plans": plans, "decisions": sorted(decisions)}
 
 
-def run(repeat: int, samples: int, foot_mass: float = 0.0, ssta_repeat: int = 20) -> dict:
+LONG_WALK_RANGES = ((0, 50), (500, 550))
+
+
+def run_long_walk(scenario: str = "soak") -> dict:
+    """StepPlanner.plan times over a long walk in lockstep order (``deploy.lockstep``'s: the
+    obstacles perception reports at each step's start set before its plan), by step range."""
+    from perception_stub.timeline import Timeline
+    from planner.service import walk_command_from_spec
+    from rt_core.scenario import load_scenario
+
+    sc = load_scenario(scenario)
+    sp = StepPlanner(walk_command_from_spec(sc.walk))
+    timeline = Timeline.from_scenario(sc)
+    times: list[float] = []
+    state = None
+    i = 0
+    while i < sp.n_plans:
+        t = sp.step_start(i) if i else 0.0
+        sp.set_obstacles({o.id: list(o.ssvs) for o in timeline.snapshot(t).obstacles})
+        res = sp.plan(i, state)
+        times.append(res.plan_time)
+        state = CoMState.of_plan_end(res.plan)
+        i += 1
+    ranges = [{"steps": [a, min(b, len(times))], "plan_ms": _pct(times[a:b], 1e3)} for a, b in LONG_WALK_RANGES if a < len(times)]
+    return {"scenario": sc.name, "plans": len(times), "replans": sp.replans, "plan_ms": _pct(times, 1e3),
+            "ranges": ranges, "budget_ms": BUDGET_MS}
+
+
+def run(repeat: int, samples: int, foot_mass: float = 0.0, ssta_repeat: int = 20, soak: int = 1) -> dict:
     load_before = list(os.getloadavg())
     params = PatternParams(foot_mass=foot_mass)
     t0 = time.perf_counter()
@@ -147,6 +180,7 @@ def run(repeat: int, samples: int, foot_mass: float = 0.0, ssta_repeat: int = 20
         size = len(payload)
 
     ssta = [run_ssta(n, ssta_repeat, m) for n in SSTA_OBSTACLES for m in ("drift", "jump")] if ssta_repeat > 0 else []
+    long_walk = run_long_walk() if soak > 0 else None
     return {
         "machine": {"name": machine_name(), "cpu": cpu_model(), "cores": os.cpu_count(), "kernel": platform.release(),
                     "python": platform.python_version()},
@@ -163,6 +197,7 @@ def run(repeat: int, samples: int, foot_mass: float = 0.0, ssta_repeat: int = 20
         "msg_roundtrip_ms": _pct(msg_times, 1e3),
         "msg_bytes": size,
         "ssta": ssta,
+        "long_walk": long_walk,
     }
 
 
@@ -175,13 +210,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="how many times to plan the Exp. 1 walk with SSTA for each obstacle count (default 20; 0: skip)")
     parser.add_argument("--foot-mass", type=float, default=0.0,
                         help="plan with the three-mass correction, this effective mass per leg in kg (default 0: cart-table)")
+    parser.add_argument("--soak", type=int, default=1, choices=(0, 1),
+                        help="plan the soak's 600-step walk once and time it by step range (default 1; 0: skip)")
     args = parser.parse_args(list(argv) if argv is not None else None)
     if args.repeat < 1 or args.samples < 1:
         parser.error("--repeat and --samples must be >= 1")
     if args.ssta_repeat < 0:
         parser.error("--ssta-repeat must be >= 0")
     try:
-        r = run(args.repeat, args.samples, args.foot_mass, args.ssta_repeat)
+        r = run(args.repeat, args.samples, args.foot_mass, args.ssta_repeat, args.soak)
     except ValueError as exc:
         parser.error(str(exc))
     if args.json:
@@ -206,6 +243,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"ssta, {q['obstacles']} obstacle{'s' if q['obstacles'] > 1 else ''} in view, {how} before every step "
               f"({q['replans']} re-plans in {q['plans']} plans): plan per step median {t['p50']:.2f} ms, p99 {t['p99']:.2f} ms, "
               f"max {t['max']:.2f} ms ({what} p99 <= {q['target_p99_ms']:.0f} ms: {verdict}; decisions {', '.join(q['decisions'])})")
+    if r["long_walk"] is not None:
+        w = r["long_walk"]
+        parts = [f"steps {q['steps'][0]}-{q['steps'][1] - 1}: median {q['plan_ms']['p50']:.2f} ms, p99 {q['plan_ms']['p99']:.2f} ms, "
+                 f"max {q['plan_ms']['max']:.2f} ms" for q in w["ranges"]]
+        t = w["plan_ms"]
+        print(f"long walk ({w['scenario']}, {w['plans']} plans, {w['replans']} re-plans): {'; '.join(parts)}; all: median "
+              f"{t['p50']:.2f} ms, p99 {t['p99']:.2f} ms, max {t['max']:.2f} ms (budget {w['budget_ms']:.0f} ms)")
     return 0
 
 
