@@ -85,6 +85,26 @@ Turning paths
     pairs, at worst 25 mm into the 40 mm margin), and a long crossing swing's chord across the
     turn closer to the other foot than min_swing_gap; the RCA has to cover the difference.
 
+Horizon (``SSTA.horizon``, HORIZON_DISTANCE = 3 m of path, at least HORIZON_STEPS = 8 steps)
+    A re-planning looks for obstacles only up to the horizon ahead of the front foot as planned so
+    far (those whose forbidden progress u_f starts before it; on a turning path the search grid
+    for u* ends 4 steps beyond it), and when the goal lies more than a horizon beyond the last
+    landing it walks with equal steps (at most one commanded step, at least half of one) to the
+    first commanded landing its alternating feet reach, and from there re-uses the commanded
+    landings (``_Fitter._rejoin``) instead of spreading its offset over every remaining step. Its
+    work is then bounded by the horizon, not by the walk's length (issue 7's soak: every
+    re-planning landed all 600 steps and sampled the whole path, 8-20 ms per plan at the start).
+    Why it is safe: a plan's walking pattern sees the footholds of its preview only (1.6 s, at most
+    5 steps at the shortest step time), and what decides a crossing lies within two longest steps
+    (1.12 m) behind the box's front (longer clusters are too_large either way); 3 m leaves room for
+    both, and the planner re-plans at every step while a horizon is in use, so a standing obstacle
+    is still seen a horizon ahead. A walk whose goal lies within the horizon (exp1, exp2, late_box:
+    8-10 steps of 0.3 m) is fitted whole, as before. What differs: an obstacle is taken into
+    account when it comes within the horizon, not as soon as it is reported (the approach's steps
+    are evened out over the horizon's steps, not the whole way), and on a path that turns full
+    circles an obstacle's progress u* is sought on the current lap only (the whole path's nearest
+    pass could be a later lap, where the obstacle was then planned for).
+
 Re-planning (``planner.service.StepPlanner``): only steps not yet planned change; the fitter
 starts from the feet where the last planned step leaves them, whatever their state (before a
 box, between the two feet's crossings, or standing in a moved box's margin).
