@@ -73,6 +73,8 @@ SELF, OBSTACLE = 0, 1
 #: -DBL_MAX and NaN normals, which this also catches)
 CORE_CONTACT_EPS = 1e-9
 _Z = np.array([0.0, 0.0, 1.0])
+_NAN_ENDS = np.full((2, 3), np.nan)
+_NAN_ENDS.setflags(write=False)
 #: the broadphase query is inflated by this much more (m), so that coal's collision tolerance can only
 #: add obstacles, never drop one whose distance to the BBL is just below the activation distance
 BROADPHASE_MARGIN = 1e-6
@@ -111,13 +113,13 @@ class PairDistances:
     obstacles_total: int
     obstacles_active: int  # obstacles that passed the BBL check
     element_pairs: int  # narrow-phase calls made (element pairs of all evaluated segment pairs)
+    n_self: int = 0  # self pairs: they are the first n_self pairs
+    #: indices of the pairs whose p1, p2, n and grad were evaluated; None: every pair. The other
+    #: pairs' rows of p1, p2, n and grad are NaN (``evaluate_data(..., detail=...)``)
+    detailed: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.d.shape[0])
-
-    @property
-    def n_self(self) -> int:
-        return int(np.count_nonzero(self.kind == SELF))
 
     @property
     def c1(self) -> np.ndarray:
@@ -238,6 +240,15 @@ class _Layout:
     first: np.ndarray
     second: np.ndarray
     mdiff: np.ndarray  # (P, nv) support mask of body 2 minus body 1 (obstacles: 0)
+    n_self: int = 0
+    thresholds: dict = field(default_factory=dict)  # detail (d_self, d_obstacle) -> (P,) per-pair bound
+
+    def threshold(self, detail: tuple[float, float]) -> np.ndarray:
+        """Per pair: d_self for self pairs, d_obstacle for obstacle pairs (cached per ``detail``)."""
+        t = self.thresholds.get(detail)
+        if t is None:
+            t = self.thresholds[detail] = np.where(self.kind == SELF, float(detail[0]), float(detail[1]))
+        return t
 
 
 def _levi_civita_9() -> np.ndarray:
@@ -515,10 +526,18 @@ class DistanceEngine:
         pin.computeJointJacobians(self.model, self.data, q)
         return self.evaluate_data(self.data)
 
-    def evaluate_data(self, data: pin.Data) -> PairDistances:
+    def evaluate_data(self, data: pin.Data, detail: tuple[float, float] | None = None) -> PairDistances:
         """Evaluate all pairs from pinocchio data of this model (``robot.model``) on which
         ``computeJointJacobians`` has been run for the current configuration: it fills data.oMi and
-        data.J, which is all this reads (the controller's IK data serves as it is)."""
+        data.J, which is all this reads (the controller's IK data serves as it is).
+
+        ``detail = (d_self, d_obstacle)`` (m): witness points, normals and gradients only of the
+        self pairs with d < d_self and the obstacle pairs with d < d_obstacle (``detailed``; the
+        other rows are NaN). Every pair's distance is evaluated either way. For the RCA, whose cost
+        H_coll(d) and its slope are zero at d >= d_a, the detailed pairs are all it needs, and most
+        cycles have none. In this mode the BBL (``bbl_radius``, ``bbl_points``) is only evaluated
+        when there are obstacles to cull (else NaN).
+        """
         prof = self.profile
         t0 = time.perf_counter() if prof else 0.0
         if self._obs_dirty:
@@ -534,11 +553,14 @@ class DistanceEngine:
             tf.setTransform(R, t)
 
         # BBL: axis in the world and the radius enclosing every element
-        verts = np.einsum("vij,vj->vi", H[self._vert_seg, :3, :], self._vert_h)
-        ends = verts[-2:]
-        bbl_r = float(np.max(_point_segment_distance(verts[:-2], ends[0], ends[1]) + self._vert_rad))
-        np.matmul(H[self._bbl_seg], self._bbl_local, out=self._bbl_H)
-        self._bbl_tf.setTransform(self._bbl_R, self._bbl_t)
+        if detail is None or self._obs_order:
+            verts = np.einsum("vij,vj->vi", H[self._vert_seg, :3, :], self._vert_h)
+            ends = verts[-2:]
+            bbl_r = float(np.max(_point_segment_distance(verts[:-2], ends[0], ends[1]) + self._vert_rad))
+            np.matmul(H[self._bbl_seg], self._bbl_local, out=self._bbl_H)
+            self._bbl_tf.setTransform(self._bbl_R, self._bbl_t)
+        else:  # nothing to cull
+            bbl_r, ends = math.nan, _NAN_ENDS
         t1 = time.perf_counter() if prof else 0.0
 
         # hierarchy: obstacles that intersect the BBL inflated by the activation distance
@@ -577,7 +599,10 @@ class DistanceEngine:
         calls = len(raw) - 1 - len(active)
         t3 = time.perf_counter() if prof else 0.0
 
-        result = self._assemble(data, raw, active, active_idx, bbl_r, ends, calls)
+        if detail is None:
+            result = self._assemble(data, raw, active, active_idx, bbl_r, ends, calls)
+        else:
+            result = self._assemble_detail(data, raw, active, active_idx, bbl_r, ends, calls, detail)
         if prof:
             t4 = time.perf_counter()
             p = self.last_profile
@@ -609,6 +634,7 @@ class DistanceEngine:
             first=np.concatenate([self._self_first, np.tile(self._obstacle_segments, len(active))]),
             second=np.concatenate([self._self_second, np.repeat(np.array(active_idx, dtype=int), no)]),
             mdiff=np.concatenate([self._self_mdiff] + [self._obs_mdiff] * len(active)),
+            n_self=self._n_self,
         )
         for a in (lay.kind, lay.first, lay.second):
             a.setflags(write=False)
@@ -658,7 +684,57 @@ class DistanceEngine:
             kind=lay.kind, first=lay.first, second=lay.second, d=d, p1=p1, p2=p2, n=n, grad=grad,
             r1=r1, r2=r2, segment_names=self.segment_names, obstacle_ids=self._obs_ids,
             bbl_radius=bbl_r, bbl_points=ends, obstacles_total=len(self._obs_order),
-            obstacles_active=len(active), element_pairs=calls,
+            obstacles_active=len(active), element_pairs=calls, n_self=lay.n_self,
+        )
+
+    def _assemble_detail(self, data: pin.Data, raw: list[float], active: list[_Obstacle], active_idx: list[int],
+                         bbl_r: float, ends: np.ndarray, calls: int, detail: tuple[float, float]) -> PairDistances:
+        """``_assemble`` for the pairs closer than ``detail`` only: the same per-pair minimum, then
+        witness points, normals and gradient rows of those pairs (NaN rows for the others)."""
+        lay = self._layout(active, active_idx)
+        raw_d = np.array(raw)
+        ok = raw_d + lay.radii > CORE_CONTACT_EPS
+        dist = np.where(ok, raw_d, -lay.radii)
+        best = lay.idx[lay.rows, np.argmin(dist[lay.idx], axis=1)]
+        d = dist[best]
+        rows = np.flatnonzero(d < lay.threshold(detail))
+        P = len(d)
+        p1 = np.full((P, 3), np.nan)
+        p2 = np.full((P, 3), np.nan)
+        n = np.full((P, 3), np.nan)
+        grad = np.full((P, self.nv), np.nan)
+        r1, r2 = lay.r1[best], lay.r2[best]
+        if rows.size:
+            bsel = best[rows]
+            results = lay.results
+            sel = [results[j] for j in bsel.tolist()]
+            p1s = np.array([r.getNearestPoint1() for r in sel]).reshape(-1, 3)
+            ns = np.array([r.normal for r in sel]).reshape(-1, 3)
+            ok_best = ok[bsel]
+            if not ok_best.all() or not math.isfinite(float(ns.sum())):
+                bad = ~ok_best | ~np.isfinite(ns).all(axis=1)
+                self._fallback(np.flatnonzero(bad), bsel, lay, p1s, ns, r1[rows], r2[rows])
+            p1[rows] = p1s
+            p2[rows] = p1s + d[rows, None] * ns
+            n[rows] = ns
+            J = data.J
+            JJ = self._JJ
+            JJ[:3] = J[:3]
+            np.matmul(_LEVI_CIVITA_9, J[3:], out=JJ[3:])
+            coeff = np.concatenate([ns, (p1s[:, :, None] * ns[:, None, :]).reshape(-1, 9)], axis=1)
+            grad[rows] = (coeff @ JJ) * lay.mdiff[rows]
+        stale = np.flatnonzero(~(raw_d > 0.0))  # coal pitfall: see _assemble
+        if len(stale):
+            results = lay.results
+            for j in stale.tolist():
+                results[j].clear()
+        if self.profile:
+            self._t_witness = time.perf_counter()
+        return PairDistances(
+            kind=lay.kind, first=lay.first, second=lay.second, d=d, p1=p1, p2=p2, n=n, grad=grad,
+            r1=r1, r2=r2, segment_names=self.segment_names, obstacle_ids=self._obs_ids,
+            bbl_radius=bbl_r, bbl_points=ends, obstacles_total=len(self._obs_order),
+            obstacles_active=len(active), element_pairs=calls, n_self=lay.n_self, detailed=rows,
         )
 
     def _fallback(self, rows: np.ndarray, best: np.ndarray, lay: _Layout, p1: np.ndarray, n: np.ndarray,

@@ -177,6 +177,13 @@ class ReactiveCollisionAvoidance:
         self.chain_q = self.chain_v + 1  # q has one more entry (quaternion) before the joints
         self.last: PairDistances | None = None
         self._kind_seen: np.ndarray | None = None
+        #: the engine evaluates witness points and gradients only of pairs inside their activation
+        #: distance: the others have H_coll' = 0 and do not enter grad_q H
+        self.detail = (self.params.self_pairs.activation, self.params.obstacle.activation)
+        # per leg: is the segment of that leg (name "r_..." / "l_...")?
+        names = self.engine.segment_names
+        self._leg_segment = {s: np.array([n.startswith(s + "_") for n in names]) for s in ("r", "l")}
+        self._g_zero = True  # the last cost gradient was exactly zero (no active pair, no limit term)
         self._prepare_limits()
         self.min_obstacle = math.inf
         self.min_self = math.inf
@@ -207,6 +214,12 @@ class ReactiveCollisionAvoidance:
         g[self.chain_v] = self._k_band * (np.maximum(0.0, qc - self._hi) - np.maximum(0.0, self._lo - qc))
         return g
 
+    def _limits_quiet(self, q: np.ndarray) -> bool:
+        """True if every chain joint is inside [lo, hi] (the band edges): grad_q H_limit is then
+        exactly zero."""
+        qc = q[self.chain_q]
+        return bool(np.all((qc <= self._hi) & (qc >= self._lo)))
+
     def _prepare_limits(self) -> None:
         p = self.params
         top = self.upper[self.chain_q] - p.limit_margin
@@ -214,25 +227,36 @@ class ReactiveCollisionAvoidance:
         band = p.limit_band * (top - bottom)
         self._hi, self._lo, self._k_band = top - band, bottom + band, p.k_limit / band**2
 
-    def cost_gradient(self, res: PairDistances, q: np.ndarray) -> np.ndarray:
-        """grad_q (H_coll + H_limit) at the reference configuration (nv). Only the pairs closer
-        than their activation distance contribute; their slopes are evaluated one by one (a few
-        pairs: cheaper than masked array arithmetic over all of them)."""
-        g = self.limit_gradient(q)
+    def active_indices(self, res: PairDistances) -> np.ndarray:
+        """Indices of the pairs closer than their activation distance (the only ones with
+        H_coll'(d) != 0); sets ``active_pairs``."""
         if not len(res):
             self.active_pairs = 0
-            return g
+            return np.zeros(0, dtype=int)
         if res.kind is not self._kind_seen:  # the pair set changed: activation distances per pair
             self._kind_seen = res.kind
             self._da = np.where(res.kind == SELF, self.params.self_pairs.activation, self.params.obstacle.activation)
         idx = np.flatnonzero(res.d < self._da)
         self.active_pairs = int(idx.size)
+        return idx
+
+    def cost_gradient(self, res: PairDistances, q: np.ndarray, idx: np.ndarray | None = None) -> np.ndarray:
+        """grad_q (H_coll + H_limit) at the reference configuration (nv). Only the pairs closer
+        than their activation distance contribute (``idx``, default ``active_indices(res)``; a
+        result evaluated with ``detail`` has gradient rows for exactly these); their slopes are
+        evaluated one by one (a few pairs: cheaper than masked array arithmetic over all of them).
+        Sets ``_g_zero`` if the gradient is exactly zero."""
+        if idx is None:
+            idx = self.active_indices(res)
+        quiet = self._limits_quiet(q)
+        g = np.zeros(self.robot.model.nv) if quiet else self.limit_gradient(q)
         if idx.size:
             slopes = np.empty(idx.size)
             for j, i in enumerate(idx):
                 pot = self.params.self_pairs if res.kind[i] == SELF else self.params.obstacle
                 slopes[j] = pot.slope_at(float(res.d[i]))
             g += slopes @ res.grad[idx]
+        self._g_zero = quiet and not idx.size
         return g
 
     # -- one cycle ----------------------------------------------------------------------------------
@@ -244,25 +268,27 @@ class ReactiveCollisionAvoidance:
         """
         p, st = self.params, self.state
         ik.prepare()
-        res = self.engine.evaluate_data(ik.data)
+        res = self.engine.evaluate_data(ik.data, self.detail)
         self.last = res
-        obst = res.kind == OBSTACLE
-        self.min_obstacle = float(res.d[obst].min()) if np.any(obst) else math.inf
-        self.min_self = float(res.d[~obst].min()) if np.any(~obst) else math.inf
+        d, ns = res.d, res.n_self  # the self pairs come first
+        self.min_self = float(d[:ns].min()) if ns else math.inf
+        self.min_obstacle = float(d[ns:].min()) if len(d) > ns else math.inf
         if plan is None or plan.index != st.step_index:
             st.e[:] = 0.0
             st.e_rate[:] = 0.0
             st.v_filtered[:] = 0.0
             st.replan = None
             st.step_index = plan.index if plan is not None else -1
-        g = self.cost_gradient(res, ik.q)
+        idx = self.active_indices(res)
         if not p.enabled or swing is None or plan is None or not (plan.t_liftoff <= t < plan.t_touchdown):
             self.v_avoid[:] = 0.0
             st.e[:] = 0.0
             st.e_rate[:] = 0.0
             return targets
+        g = self.cost_gradient(res, ik.q, idx)
         sl = SLICE_FOOT[swing]
-        v = -ik.pinv_transpose_times(g)[sl]
+        # (J_w#)^T 0 = 0: no projection needed when nothing pushes
+        v = np.zeros(6) if self._g_zero else -ik.pinv_transpose_times(g)[sl]
         self.v_avoid = v
         st.v_filtered += self.alpha * (v - st.v_filtered)
         clear = self._swing_clear(res, swing)
@@ -292,11 +318,11 @@ class ReactiveCollisionAvoidance:
 
     def _swing_clear(self, res: PairDistances, swing: str) -> bool:
         """No obstacle pair of the swing leg's segments within the activation distance."""
-        if not len(res):
+        ns = res.n_self
+        if len(res) == ns:
             return True
-        names = res.segment_names
-        mask = (res.kind == OBSTACLE) & (res.d < self.params.obstacle.activation)
-        return not any(names[i].startswith(swing + "_") for i in res.first[mask])
+        near = res.d[ns:] < self.params.obstacle.activation
+        return not np.any(near & self._leg_segment[swing][res.first[ns:]])
 
     @staticmethod
     def _modified(targets: TaskTargets, swing: str, e: np.ndarray, e_rate: np.ndarray) -> TaskTargets:

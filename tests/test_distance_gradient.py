@@ -124,3 +124,52 @@ def test_floating_base_invariances(lola):
     np.testing.assert_allclose(res.grad[res.kind == SELF, :6], 0.0, atol=1e-12)
     obs = res.kind == OBSTACLE
     np.testing.assert_allclose(res.grad[obs, :3], -res.n[obs] @ R, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_detail_mode_equals_the_full_evaluation(lola, seed):
+    """``evaluate_data(data, detail=(d_self, d_obstacle))`` along a random motion past obstacles at
+    the legs: the same distances and pair set as the full evaluation, witness points, normals and
+    gradients for exactly the pairs closer than their bound (equal to the full ones), NaN rows for
+    the others. The bounds are chosen so that both kinds of rows occur (else the test says so)."""
+    rng = np.random.default_rng(100 + seed)
+    eng = DistanceEngine(lola, obstacle_activation=0.06)
+    for oid, ssvs in leg_obstacles(rng).items():
+        eng.set_obstacle(oid, ssvs)
+    data = lola.model.createData()
+    detail = (0.05, 0.06)
+    q = standing(lola)
+    v = np.zeros(lola.model.nv)
+    seen_detailed = seen_plain = 0
+    for _ in range(40):  # a smooth random motion: bounded joint rates, 2 ms steps of 10 cycles
+        v[6:] = np.clip(v[6:] + rng.normal(size=lola.model.nv - 6) * 0.5, -3.0, 3.0)
+        v[:6] = rng.normal(size=6) * 0.1
+        q = pin.integrate(lola.model, q, v * 0.02)
+        pin.computeJointJacobians(lola.model, data, q)
+        full = eng.evaluate_data(data)
+        det = eng.evaluate_data(data, detail)
+        for f in ("kind", "first", "second", "d", "r1", "r2"):
+            np.testing.assert_array_equal(getattr(det, f), getattr(full, f), err_msg=f)
+        assert det.bbl_radius == full.bbl_radius and det.obstacles_active == full.obstacles_active
+        bound = np.where(full.kind == SELF, detail[0], detail[1])
+        rows = np.flatnonzero(full.d < bound)
+        np.testing.assert_array_equal(det.detailed, rows)
+        plain = np.setdiff1d(np.arange(len(full)), rows)
+        for f in ("p1", "p2", "n", "grad"):
+            np.testing.assert_allclose(getattr(det, f)[rows], getattr(full, f)[rows], rtol=0, atol=1e-12, err_msg=f)
+            assert np.isnan(getattr(det, f)[plain]).all(), f
+        assert det.n_self == full.n_self == int(np.count_nonzero(full.kind == SELF))
+        seen_detailed += rows.size
+        seen_plain += plain.size
+    assert seen_detailed > 0 and seen_plain > 0
+
+
+def test_detail_mode_skips_the_bbl_without_obstacles(lola):
+    eng = DistanceEngine(lola)
+    data = lola.model.createData()
+    pin.computeJointJacobians(lola.model, data, standing(lola))
+    full = eng.evaluate_data(data)
+    det = eng.evaluate_data(data, (0.02, 0.03))
+    assert np.isnan(det.bbl_radius) and np.isnan(det.bbl_points).all()
+    assert full.bbl_radius > 0.2  # the full evaluation does compute it
+    np.testing.assert_array_equal(det.d, full.d)

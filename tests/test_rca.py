@@ -120,3 +120,57 @@ def test_obstacle_gradient_pushes_the_swing_foot_away(robot):
         assert g @ dv == pytest.approx(fd, rel=1e-4, abs=1e-7)
     v = -ik.pinv_transpose_times(g)[SLICE_FOOT["r"]][:3]
     assert v[0] < 0 and np.linalg.norm(v) > 0.05  # pushed back, away from the obstacle ahead
+
+
+def _reference_cost_gradient(rca, res, q):
+    """grad_q H from a full evaluation, summed over every pair with the vectorized potentials
+    (zero slope beyond d_a) plus the limit term: no pair selection at all."""
+    g = rca.limit_gradient(q)
+    for kind, pot in ((0, rca.params.self_pairs), (1, rca.params.obstacle)):
+        m = res.kind == kind
+        g = g + pot.value_and_slope(res.d[m])[1] @ res.grad[m]
+    return g
+
+
+def test_gradient_from_the_detailed_pairs_equals_the_full_gradient(robot):
+    """Along a random motion of the legs past obstacles: the RCA's cycle evaluates witness points and
+    gradients only of the pairs inside their activation distance (``RCA.detail``); its cost gradient
+    equals the gradient over all pairs of a full evaluation to 1e-12, every pair it left out is at
+    or beyond its activation distance, and the swing-leg clearance test agrees with a name-based
+    reference. Cycles with and without active pairs and with the joint-limit term both occur."""
+    from rt_core.distance import OBSTACLE, SELF
+
+    q, ik = _setup(robot)
+    rca = ReactiveCollisionAvoidance(robot, RCAParams())
+    rng = np.random.default_rng(3)
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    toe = data.oMf[robot.frame_id("r_sole")].translation
+    rca.set_obstacles({
+        "ball": [SSV("point", (toe + [0.30, 0.0, 0.05])[None, :], 0.03)],
+        "bar": [SSV("line", np.array([[0.24, -0.3, 0.12], [0.24, 0.3, 0.12]]), 0.03)],
+    })
+    q0, u = q, np.zeros(robot.model.nv)
+    counts = {"active": 0, "quiet": 0, "limit": 0}
+    for _ in range(200):  # a smooth excursion about the standing pose (mean-reverting, 0.07 rad rms)
+        u[6:] = 0.9 * u[6:] + rng.normal(size=robot.model.nv - 6) * 0.03
+        q = pin.integrate(robot.model, q0, u)
+        q[7:] = np.clip(q[7:], robot.model.lowerPositionLimit[7:], robot.model.upperPositionLimit[7:])
+        ik.q = q
+        ik.prepare()
+        det = rca.engine.evaluate_data(ik.data, rca.detail)
+        full = rca.engine.evaluate_data(ik.data)
+        g = rca.cost_gradient(det, q)
+        np.testing.assert_allclose(g, _reference_cost_gradient(rca, full, q), rtol=0, atol=1e-12)
+        da = np.where(full.kind == SELF, rca.params.self_pairs.activation, rca.params.obstacle.activation)
+        left_out = np.setdiff1d(np.arange(len(full)), det.detailed)
+        assert np.all(full.d[left_out] >= da[left_out])
+        assert rca._g_zero == (not np.any(g))
+        for side in ("r", "l"):
+            near = [full.segment_names[full.first[i]] for i in range(len(full))
+                    if full.kind[i] == OBSTACLE and full.d[i] < rca.params.obstacle.activation]
+            assert rca._swing_clear(det, side) == (not any(n.startswith(side + "_") for n in near))
+        counts["active"] += rca.active_pairs > 0
+        counts["quiet"] += rca._g_zero
+        counts["limit"] += bool(np.any(rca.limit_gradient(q)))
+    assert min(counts.values()) > 5, counts
