@@ -81,6 +81,7 @@ class WalkingController:
         self.stage_s = np.zeros(len(STAGES))
         self.bad_inputs = 0
         self.last_estimate: BaseEstimate | None = None
+        self._t_estimate: float | None = None
         self.last_reference: ReferenceSample | None = None
         self._hold_q: np.ndarray | None = None
         # set by the collision avoidance (RCA) when it runs; neutral values without it
@@ -104,6 +105,7 @@ class WalkingController:
         self.stabilizer.reset()
         self.servo_ff.reset()
         self._hold_q = q0[7:].copy()
+        self._t_estimate = None  # time of the last estimate (skipped cycles make gaps)
 
     def cycle(self, t: float, q: np.ndarray, qd: np.ndarray, ft: dict[str, np.ndarray],
               imu_quat: np.ndarray, gyro: np.ndarray) -> Command:
@@ -115,7 +117,9 @@ class WalkingController:
         if not inputs_ok:
             self.bad_inputs += 1
             return Command(self._hold_q, np.zeros_like(self._hold_q), MODE_HOLD)
-        est = self.estimator.update(q, qd, ft, imu_quat, gyro)
+        elapsed = None if self._t_estimate is None else t - self._t_estimate
+        est = self.estimator.update(q, qd, ft, imu_quat, gyro, elapsed=elapsed)
+        self._t_estimate = t
         t2 = clock()
         ref = self.reference(t)
         ref = self.footholds.apply(t, ref, ref.plan, est.sole_pos)

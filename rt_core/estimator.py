@@ -122,7 +122,10 @@ class BaseEstimator:
             h, alpha = self.dt, self.alpha
         else:
             h = min(max(float(elapsed), 0.1 * self.dt), 0.2)
-            alpha = self.alpha if h == self.dt else self._filter_gain(h)
+            if abs(h - self.dt) < 1e-9:  # a regular cycle (times differ in the last bits)
+                h, alpha = self.dt, self.alpha
+            else:
+                alpha = self._filter_gain(h)
         R = _quat_wxyz_to_matrix(imu_quat)
         q = np.empty(m.nq)
         q[:3] = 0.0
