@@ -29,6 +29,7 @@ Every timing is given as its median (p50), 99th percentile (p99) and maximum, wi
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import platform
@@ -46,6 +47,7 @@ from planner.pattern import CoMState, PatternParams, WalkingPattern
 from planner.service import StepPlanner
 from planner.step_plan import StepPlan
 from planner.step_sequence import WalkCommand
+from rt_core.gc_policy import collect_when_idle, freeze_startup_heap
 from rt_core.ssv_model import SSV
 
 BUDGET_MS = 20.0
@@ -116,7 +118,10 @@ LONG_WALK_RANGES = ((0, 50), (500, 550))
 
 def run_long_walk(scenario: str = "soak") -> dict:
     """StepPlanner.plan times over a long walk in lockstep order (``deploy.lockstep``'s: the
-    obstacles perception reports at each step's start set before its plan), by step range."""
+    obstacles perception reports at each step's start set before its plan), by step range, with
+    the planner process's collector policy (``rt_core.gc_policy``: start-up heap frozen, automatic
+    collection off, one collection after each plan; without it a 37 ms full collection fell
+    inside plan 493)."""
     from perception_stub.timeline import Timeline
     from planner.service import walk_command_from_spec
     from rt_core.scenario import load_scenario
@@ -127,13 +132,22 @@ def run_long_walk(scenario: str = "soak") -> dict:
     times: list[float] = []
     state = None
     i = 0
-    while i < sp.n_plans:
-        t = sp.step_start(i) if i else 0.0
-        sp.set_obstacles({o.id: list(o.ssvs) for o in timeline.snapshot(t).obstacles})
-        res = sp.plan(i, state)
-        times.append(res.plan_time)
-        state = CoMState.of_plan_end(res.plan)
-        i += 1
+    was_enabled = gc.isenabled()
+    freeze_startup_heap()
+    gc.disable()
+    try:
+        while i < sp.n_plans:
+            t = sp.step_start(i) if i else 0.0
+            sp.set_obstacles({o.id: list(o.ssvs) for o in timeline.snapshot(t).obstacles})
+            res = sp.plan(i, state)
+            times.append(res.plan_time)
+            state = CoMState.of_plan_end(res.plan)
+            i += 1
+            collect_when_idle()
+    finally:
+        gc.unfreeze()
+        if was_enabled:
+            gc.enable()
     ranges = [{"steps": [a, min(b, len(times))], "plan_ms": _pct(times[a:b], 1e3)} for a, b in LONG_WALK_RANGES if a < len(times)]
     return {"scenario": sc.name, "plans": len(times), "replans": sp.replans, "plan_ms": _pct(times, 1e3),
             "ranges": ranges, "budget_ms": BUDGET_MS}

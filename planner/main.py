@@ -9,6 +9,7 @@ channels every millisecond: a plan is ready within a few ms of the request (budg
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import os
 import sys
@@ -20,6 +21,7 @@ from deploy.group import GroupNode
 from planner.pattern import CoMState
 from planner.service import PLAN_BUDGET_S, StepPlanner, walk_command_from_spec
 from rt_core import messages as msgs
+from rt_core.gc_policy import collect_when_idle, freeze_startup_heap
 from rt_core.scenario import load_scenario
 
 log = logging.getLogger("lola.planner")
@@ -31,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenario", default="flat")
     p.add_argument("--no-ssta", action="store_true")
     p.add_argument("--cpu", type=int, default=None,
-                   help="run on this CPU (the launcher gives it the controller's: the loop leaves ~60 %% of it idle)")
+                   help="run on this CPU (by default the launcher keeps it off the controller loop's CPU)")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s planner %(levelname)s %(message)s")
     if args.cpu is not None:
@@ -45,6 +47,9 @@ def main(argv: list[str] | None = None) -> int:
         planner = StepPlanner(walk_command_from_spec(scenario.walk))
         requests = node.subscribe(msgs.KEY_PLAN_REQUEST, 16)
         obstacles = node.subscribe(msgs.KEY_OBSTACLES, 4)
+        # no automatic collection while planning: one collection after each answered request
+        freeze_startup_heap()
+        gc.disable()
         node.status("ready")
         if node.wait_start() is None:
             node.close()
@@ -70,6 +75,7 @@ def main(argv: list[str] | None = None) -> int:
                 latency = max(0.0, t - float(req["t"]))
                 node.publish(msgs.KEY_PLAN_STATS, msgs.message("plan_stats", t, step_index=i, plan_time=res.plan_time,
                                                                latency=latency, late=latency > PLAN_BUDGET_S))
+                collect_when_idle()  # the next request is a step away
             node.tick()
             time.sleep(0.001)
     except Exception as exc:

@@ -48,6 +48,7 @@ from pathlib import Path
 from deploy.group import GroupNode
 from planner.step_plan import StepPlan
 from rt_core import messages as msgs
+from rt_core.gc_policy import freeze_startup_heap
 from rt_core.pipe_link import BridgeEnd
 from rt_core.watchdog import ObstacleWatch
 
@@ -211,7 +212,9 @@ def main(argv: list[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):  # the loop decides when the controller ends
         signal.signal(sig, signal.SIG_IGN)
     try:
-        return Bridge(node, end).run()
+        bridge = Bridge(node, end)
+        freeze_startup_heap()  # plans pass through here: no full collection of the start-up heap
+        return bridge.run()
     except Exception as exc:  # noqa: BLE001 - reported, then the loop sees the pipe close
         log.exception("bridge failed")
         node.close("failed", f"controller bridge: {type(exc).__name__}: {exc}")

@@ -34,6 +34,7 @@ import numpy as np
 from deploy.group import GroupNode, add_session_arguments
 from perception_stub.objects import RealObject
 from rt_core import messages as msgs
+from rt_core.gc_policy import freeze_startup_heap
 from rt_core.posture import COM_HEIGHT, standing_configuration
 from rt_core.robot_model import RobotModel
 from rt_core.rt_loop import PeriodicLoop
@@ -140,6 +141,7 @@ class SimProcess:
     # -- loops -------------------------------------------------------------------------------------
     def run(self) -> int:
         node = self.node
+        freeze_startup_heap()  # a full collection of the start-up heap would stall the world's clock
         node.status("ready")
         if node.wait_start() is None:
             return 0
