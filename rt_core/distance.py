@@ -114,8 +114,8 @@ class PairDistances:
     obstacles_active: int  # obstacles that passed the BBL check
     element_pairs: int  # narrow-phase calls made (element pairs of all evaluated segment pairs)
     n_self: int = 0  # self pairs: they are the first n_self pairs
-    #: indices of the pairs whose p1, p2, n and grad were evaluated; None: every pair. The other
-    #: pairs' rows of p1, p2, n and grad are NaN (``evaluate_data(..., detail=...)``)
+    #: indices of the pairs whose p1, p2, n, grad, r1 and r2 were evaluated; None: every pair. The
+    #: other pairs' entries of these are NaN (``evaluate_data(..., detail=...)``)
     detailed: np.ndarray | None = None
 
     def __len__(self) -> int:
@@ -241,6 +241,7 @@ class _Layout:
     second: np.ndarray
     mdiff: np.ndarray  # (P, nv) support mask of body 2 minus body 1 (obstacles: 0)
     n_self: int = 0
+    starts: np.ndarray | None = None  # first task index of each pair (a pair's tasks are contiguous)
     thresholds: dict = field(default_factory=dict)  # detail (d_self, d_obstacle) -> (P,) per-pair bound
 
     def threshold(self, detail: tuple[float, float]) -> np.ndarray:
@@ -635,7 +636,11 @@ class DistanceEngine:
             second=np.concatenate([self._self_second, np.repeat(np.array(active_idx, dtype=int), no)]),
             mdiff=np.concatenate([self._self_mdiff] + [self._obs_mdiff] * len(active)),
             n_self=self._n_self,
+            starts=np.array([off + g[0] for b, off in zip(blocks, offsets.tolist()) for g in b.groups], dtype=np.intp),
         )
+        # np.minimum.reduceat over ``starts`` is the per-pair minimum only if each pair's tasks are
+        # contiguous and in order (each block's +inf sentinel may close the last pair's range)
+        assert all(g == list(range(g[0], g[0] + len(g))) for b in blocks for g in b.groups)
         for a in (lay.kind, lay.first, lay.second):
             a.setflags(write=False)
         self._last_layout = lay
@@ -694,39 +699,40 @@ class DistanceEngine:
         lay = self._layout(active, active_idx)
         raw_d = np.array(raw)
         ok = raw_d + lay.radii > CORE_CONTACT_EPS
-        dist = np.where(ok, raw_d, -lay.radii)
-        best = lay.idx[lay.rows, np.argmin(dist[lay.idx], axis=1)]
-        d = dist[best]
+        # intersecting cores (or a failed EPA): d = -(r1 + r2), as in _assemble
+        dist = raw_d if ok.all() else np.where(ok, raw_d, -lay.radii)
+        d = np.minimum.reduceat(dist, lay.starts)  # per pair: the least over its element pairs
         rows = np.flatnonzero(d < lay.threshold(detail))
         P = len(d)
-        p1 = np.full((P, 3), np.nan)
-        p2 = np.full((P, 3), np.nan)
-        n = np.full((P, 3), np.nan)
-        grad = np.full((P, self.nv), np.nan)
-        r1, r2 = lay.r1[best], lay.r2[best]
+        # one NaN block for the per-pair details: p1 | p2 | n | r1 | r2 | grad
+        block = np.full((P, 11 + self.nv), np.nan)
+        p1, p2, n = block[:, 0:3], block[:, 3:6], block[:, 6:9]
+        r1, r2, grad = block[:, 9], block[:, 10], block[:, 11:]
         if rows.size:
-            bsel = best[rows]
+            sub = lay.idx[rows]
+            bsel = sub[np.arange(rows.size), np.argmin(dist[sub], axis=1)]  # the realizing element pair
             results = lay.results
             sel = [results[j] for j in bsel.tolist()]
             p1s = np.array([r.getNearestPoint1() for r in sel]).reshape(-1, 3)
             ns = np.array([r.normal for r in sel]).reshape(-1, 3)
+            r1s, r2s = lay.r1[bsel], lay.r2[bsel]
             ok_best = ok[bsel]
             if not ok_best.all() or not math.isfinite(float(ns.sum())):
                 bad = ~ok_best | ~np.isfinite(ns).all(axis=1)
-                self._fallback(np.flatnonzero(bad), bsel, lay, p1s, ns, r1[rows], r2[rows])
+                self._fallback(np.flatnonzero(bad), bsel, lay, p1s, ns, r1s, r2s)
             p1[rows] = p1s
             p2[rows] = p1s + d[rows, None] * ns
             n[rows] = ns
+            r1[rows], r2[rows] = r1s, r2s
             J = data.J
             JJ = self._JJ
             JJ[:3] = J[:3]
             np.matmul(_LEVI_CIVITA_9, J[3:], out=JJ[3:])
             coeff = np.concatenate([ns, (p1s[:, :, None] * ns[:, None, :]).reshape(-1, 9)], axis=1)
             grad[rows] = (coeff @ JJ) * lay.mdiff[rows]
-        stale = np.flatnonzero(~(raw_d > 0.0))  # coal pitfall: see _assemble
-        if len(stale):
+        if not raw_d.min() > 0.0:  # coal pitfall (see _assemble): clear results that returned d <= 0 (or NaN)
             results = lay.results
-            for j in stale.tolist():
+            for j in np.flatnonzero(~(raw_d > 0.0)).tolist():
                 results[j].clear()
         if self.profile:
             self._t_witness = time.perf_counter()

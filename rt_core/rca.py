@@ -158,6 +158,9 @@ class RCAState:
     clear_time: float = 0.0  # s the swing foot has been out of every obstacle's activation distance
 
 
+_K6 = np.arange(6.0)  # exponents of the quintic
+
+
 class ReactiveCollisionAvoidance:
     def __init__(self, robot: RobotModel, params: RCAParams | None = None,
                  engine: DistanceEngine | None = None) -> None:
@@ -233,10 +236,7 @@ class ReactiveCollisionAvoidance:
         if not len(res):
             self.active_pairs = 0
             return np.zeros(0, dtype=int)
-        if res.kind is not self._kind_seen:  # the pair set changed: activation distances per pair
-            self._kind_seen = res.kind
-            self._da = np.where(res.kind == SELF, self.params.self_pairs.activation, self.params.obstacle.activation)
-        idx = np.flatnonzero(res.d < self._da)
+        idx = np.flatnonzero(res.d < self._activation_of(res))
         self.active_pairs = int(idx.size)
         return idx
 
@@ -279,7 +279,8 @@ class ReactiveCollisionAvoidance:
             st.v_filtered[:] = 0.0
             st.replan = None
             st.step_index = plan.index if plan is not None else -1
-        idx = self.active_indices(res)
+        idx = res.detailed  # evaluated with detail = the activation distances: the active pairs
+        self.active_pairs = int(idx.size)
         if not p.enabled or swing is None or plan is None or not (plan.t_liftoff <= t < plan.t_touchdown):
             self.v_avoid[:] = 0.0
             st.e[:] = 0.0
@@ -291,7 +292,7 @@ class ReactiveCollisionAvoidance:
         v = np.zeros(6) if self._g_zero else -ik.pinv_transpose_times(g)[sl]
         self.v_avoid = v
         st.v_filtered += self.alpha * (v - st.v_filtered)
-        clear = self._swing_clear(res, swing)
+        clear = self._swing_clear(res, swing, idx)
         st.clear_time = st.clear_time + p.dt if clear else 0.0
         late = t >= plan.t_touchdown - p.replan_time
         passed = t >= 0.5 * (plan.t_liftoff + plan.t_touchdown) and st.clear_time >= p.clear_hold
@@ -301,8 +302,9 @@ class ReactiveCollisionAvoidance:
             st.replan_t0, st.replan_T = t, T
         if st.replan is not None:
             s = min(t - st.replan_t0, st.replan_T)
-            powers = s ** np.arange(6)
-            dpowers = np.arange(6) * np.concatenate([[0.0], s ** np.arange(5)])
+            powers = s ** _K6  # s^k
+            dpowers = np.zeros(6)
+            dpowers[1:] = _K6[1:] * powers[:-1]  # k s^(k-1)
             st.e = st.replan @ powers
             st.e_rate = st.replan @ dpowers
         else:
@@ -311,21 +313,35 @@ class ReactiveCollisionAvoidance:
             if st.e[2] < 0.0:  # never below the planned swing height: the floor is an obstacle too
                 st.e[2] = 0.0
                 st.e_rate[2] = max(st.e_rate[2], 0.0)
-            n = np.linalg.norm(st.e[:3])
+            e0, e1, e2 = st.e[:3].tolist()
+            n = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
             if n > p.max_offset:
                 st.e[:3] *= p.max_offset / n
         return self._modified(targets, swing, st.e, st.e_rate)
 
-    def _swing_clear(self, res: PairDistances, swing: str) -> bool:
-        """No obstacle pair of the swing leg's segments within the activation distance."""
+    def _swing_clear(self, res: PairDistances, swing: str, idx: np.ndarray | None = None) -> bool:
+        """No obstacle pair of the swing leg's segments within the activation distance. ``idx``:
+        the active pairs (``active_indices``), if known: the obstacle pairs among them are exactly
+        the obstacle pairs within the activation distance."""
         ns = res.n_self
-        if len(res) == ns:
-            return True
-        near = res.d[ns:] < self.params.obstacle.activation
-        return not np.any(near & self._leg_segment[swing][res.first[ns:]])
+        if idx is None:
+            idx = np.flatnonzero(res.d < self._activation_of(res))
+        leg, first = self._leg_segment[swing], res.first
+        return not any(i >= ns and leg[first[i]] for i in idx.tolist())
+
+    def _activation_of(self, res: PairDistances) -> np.ndarray:
+        """Per pair of ``res``: its activation distance (cached while the pair set is the same)."""
+        if res.kind is not self._kind_seen:
+            self._kind_seen = res.kind
+            self._da = np.where(res.kind == SELF, self.params.self_pairs.activation, self.params.obstacle.activation)
+        return self._da
 
     @staticmethod
     def _modified(targets: TaskTargets, swing: str, e: np.ndarray, e_rate: np.ndarray) -> TaskTargets:
+        """w1 = w0 + e_F (orientation: exp(e_F,rot) R0), w1_dot = w0_dot + e_F_dot. With e_F and
+        its rate exactly zero that is w0 itself (exp(0) = E exactly), so w0 is returned."""
+        if not (e.any() or e_rate.any()):
+            return targets
         out = TaskTargets(targets.com, targets.com_vel, targets.torso_rot, targets.torso_omega, dict(targets.foot_pos),
                           dict(targets.foot_rot), dict(targets.foot_vel), dict(targets.foot_omega))
         out.foot_pos[swing] = targets.foot_pos[swing] + e[:3]

@@ -130,38 +130,44 @@ def test_floating_base_invariances(lola):
 def test_detail_mode_equals_the_full_evaluation(lola, seed):
     """``evaluate_data(data, detail=(d_self, d_obstacle))`` along a random motion past obstacles at
     the legs: the same distances and pair set as the full evaluation, witness points, normals and
-    gradients for exactly the pairs closer than their bound (equal to the full ones), NaN rows for
-    the others. The bounds are chosen so that both kinds of rows occur (else the test says so)."""
+    gradients and radii for exactly the pairs closer than their bound (equal to the full ones), NaN
+    rows for the others. The bounds are chosen so that both kinds of rows occur (else the test says so)."""
     rng = np.random.default_rng(100 + seed)
     eng = DistanceEngine(lola, obstacle_activation=0.06)
     for oid, ssvs in leg_obstacles(rng).items():
         eng.set_obstacle(oid, ssvs)
+    # and one whose core crosses the shanks' cores in the first pose (the intersecting-cores fallback)
     data = lola.model.createData()
-    detail = (0.05, 0.06)
     q = standing(lola)
+    pin.framesForwardKinematics(lola.model, data, q)
+    M = data.oMf[lola.frame_id("r_shank")]
+    mid = (lola.ssv.segments["r_shank"].ssvs[0].points @ M.rotation.T + M.translation).mean(axis=0)
+    eng.set_obstacle("rod", [SSV("line", np.array([mid - [0, 0.3, 0], mid + [0, 0.3, 0]]), 0.01)])
+    detail = (0.05, 0.06)
     v = np.zeros(lola.model.nv)
-    seen_detailed = seen_plain = 0
-    for _ in range(40):  # a smooth random motion: bounded joint rates, 2 ms steps of 10 cycles
-        v[6:] = np.clip(v[6:] + rng.normal(size=lola.model.nv - 6) * 0.5, -3.0, 3.0)
-        v[:6] = rng.normal(size=6) * 0.1
-        q = pin.integrate(lola.model, q, v * 0.02)
+    seen_detailed = seen_plain = seen_crossing = 0
+    for _ in range(40):  # from standing, a smooth random motion: bounded joint rates, steps of 20 ms
         pin.computeJointJacobians(lola.model, data, q)
         full = eng.evaluate_data(data)
         det = eng.evaluate_data(data, detail)
-        for f in ("kind", "first", "second", "d", "r1", "r2"):
+        for f in ("kind", "first", "second", "d"):
             np.testing.assert_array_equal(getattr(det, f), getattr(full, f), err_msg=f)
         assert det.bbl_radius == full.bbl_radius and det.obstacles_active == full.obstacles_active
         bound = np.where(full.kind == SELF, detail[0], detail[1])
         rows = np.flatnonzero(full.d < bound)
         np.testing.assert_array_equal(det.detailed, rows)
         plain = np.setdiff1d(np.arange(len(full)), rows)
-        for f in ("p1", "p2", "n", "grad"):
+        for f in ("p1", "p2", "n", "grad", "r1", "r2"):
             np.testing.assert_allclose(getattr(det, f)[rows], getattr(full, f)[rows], rtol=0, atol=1e-12, err_msg=f)
             assert np.isnan(getattr(det, f)[plain]).all(), f
         assert det.n_self == full.n_self == int(np.count_nonzero(full.kind == SELF))
         seen_detailed += rows.size
         seen_plain += plain.size
-    assert seen_detailed > 0 and seen_plain > 0
+        seen_crossing += int(np.count_nonzero(np.isclose(full.d, -(full.r1 + full.r2))))
+        v[6:] = np.clip(v[6:] + rng.normal(size=lola.model.nv - 6) * 0.5, -3.0, 3.0)
+        v[:6] = rng.normal(size=6) * 0.1
+        q = pin.integrate(lola.model, q, v * 0.02)
+    assert seen_detailed > 0 and seen_plain > 0 and seen_crossing > 0
 
 
 def test_detail_mode_skips_the_bbl_without_obstacles(lola):
