@@ -36,6 +36,13 @@ Which joints, and how much (measured in lockstep, exp1 and the 13-step flat walk
 - a first-order low-pass (``filter_hz``) on tau, so that an impact's force spike does not jerk the
   command within one cycle; ``max_offset`` bounds each joint's offset.
 
+Off by default (``ControllerParams.servo_ff.enabled``): on the soak scenario's circles (lockstep,
+the first 150 s, 149 steps) the touchdown error grew step after step with it, mean 1.6, 3.1, 6.1,
+10.1, 18.8 mm per 30 steps (max 35 mm), against a steady 3.1-3.3 mm (max 4.1 mm) without it; with
+the roll joints only (no hip rotation) it grew the same way over 70 s. Not understood yet; until it
+is, the straight walks' gain (flat 2.7 / 1.9 mm against 5.9 / 4.2, exp2 2.4 / 1.6 against 5.6 / 3.7)
+is not worth a walk that drifts.
+
 With ``dynamic`` the torques are those of the IK's motion (rnea with its joint rates and their
 difference quotient), which adds the swing leg's inertia; for the roll joints it is small.
 """
@@ -52,7 +59,7 @@ from rt_core.robot_model import RobotModel, servo_stiffness
 
 @dataclass
 class ServoFFParams:
-    enabled: bool = True
+    enabled: bool = False  # off: on the soak's circles the landing error grows with it (module docstring)
     gain: float = 0.5  # share of the predicted deflection that is fed forward
     filter_hz: float = 30.0  # low-pass on the predicted torque
     max_offset: float = 0.03  # rad, bound of the offset per joint (a wrong reading must not throw a joint)

@@ -60,12 +60,14 @@ def test_lockstep_is_deterministic(robot):
     assert np.array_equal(q1, q2) and np.array_equal(v1, v2)
 
 
-def test_feet_land_on_their_footholds_within_2_5_mm(robot):
+def test_servo_feed_forward_lands_feet_on_their_footholds_within_2_5_mm(robot):
     """The servos' deflection under load is fed forward (``rt_core.servo_ff``): without it the
     stance hip's adduction servo sagged and every foot of this walk landed 2.8-3.5 mm inside its
     foothold (3.0-3.6 mm error); with it the errors are 1.3-1.8 mm. Ground truth: the simulator's
-    touchdowns against the planned footholds."""
+    touchdowns against the planned footholds. (The feed-forward is off by default, because the
+    soak's circles drift with it: see its module docstring.)"""
     run = LockstepRun(RunOptions(_scenario(steps=4), stand_after=0.5), robot)
+    run.controller.servo_ff.params.enabled = True
     summary = run.run()
     assert not summary.fell
     steps = [s for s in run.planner.pattern.sequence.steps if s.swing is not None]
