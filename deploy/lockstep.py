@@ -29,6 +29,7 @@ from rt_core.plan_reference import PlanQueue
 from rt_core.posture import standing_configuration, standing_targets
 from rt_core.robot_model import RobotModel
 from rt_core.scenario import Scenario
+from rt_core.ssv_model import ssvs_key
 from rt_core.telemetry import TelemetryBuffer
 from simhost.host import SimHost
 
@@ -115,7 +116,7 @@ class LockstepRun:
     def _perceive(self, t: float, record: bool = True) -> None:
         """The perception stub's snapshot, handed to the controller (RCA) and the planner (SSTA) on change."""
         snap = self.timeline.snapshot(t)
-        key = tuple((o.id, tuple(tuple(map(tuple, s.points)) + (s.radius,) for s in o.ssvs)) for o in snap.obstacles)
+        key = tuple((o.id, ssvs_key(o.ssvs)) for o in snap.obstacles)
         if key == self._sensed:
             return
         if record:

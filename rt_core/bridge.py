@@ -50,6 +50,7 @@ from planner.step_plan import StepPlan
 from rt_core import messages as msgs
 from rt_core.gc_policy import freeze_startup_heap
 from rt_core.pipe_link import BridgeEnd
+from rt_core.ssv_model import ssvs_key
 from rt_core.watchdog import ObstacleWatch
 
 log = logging.getLogger("lola.controller.bridge")
@@ -58,11 +59,6 @@ POLL_S = 0.002  # s, longest wait for the loop's frames per turn
 #: the bridge's nice value: above the simulator, perception and recorder (nice 0) for CPU time,
 #: because the plans the loop waits for are decoded here; still a normal (not real-time) process
 BRIDGE_NICE = -10
-
-
-def obstacle_key(ssvs: list) -> tuple:
-    """A comparable form of one obstacle's SSVs (kinds, points, radii)."""
-    return tuple((s.kind, s.points.tobytes(), float(s.radius)) for s in ssvs)
 
 
 class ObstacleDiff:
@@ -74,7 +70,7 @@ class ObstacleDiff:
     def update(self, obstacles: dict[str, list]) -> tuple[dict[str, list], list[str]]:
         changed = {}
         for oid, ssvs in obstacles.items():
-            k = obstacle_key(ssvs)
+            k = ssvs_key(ssvs)
             if self.sent.get(oid) != k:
                 changed[oid] = ssvs
                 self.sent[oid] = k

@@ -16,7 +16,7 @@ import reprlib
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -61,6 +61,12 @@ class SSV:
     def transformed(self, rotation: np.ndarray, translation: np.ndarray) -> "SSV":
         """The same SSV with its core points mapped by p -> R p + t."""
         return SSV(self.kind, self.points @ np.asarray(rotation).T + translation, self.radius)
+
+
+def ssvs_key(ssvs: Sequence[SSV]) -> tuple:
+    """A hashable, comparable form of a list of SSVs (kinds, exact points, radii): equal keys mean
+    the same geometry, so a changed obstacle can be told from a repeated one without comparing arrays."""
+    return tuple((s.kind, np.asarray(s.points, dtype=float).tobytes(), float(s.radius)) for s in ssvs)
 
 
 @dataclass(frozen=True)
