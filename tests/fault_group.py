@@ -167,6 +167,26 @@ class FaultRun:
         self.stopped.remove(pid)
         return t_stop, self.now()
 
+    def pause_group(self, seconds: float) -> int:
+        """SIGSTOP every process of the group (the launcher's descendants, the bridge included) for
+        ``seconds``, then SIGCONT them all: a stall of the whole machine, as a VM host makes them.
+        Returns the number of processes stopped."""
+        from deploy.soak import child_pids
+
+        pids, todo = [], [self.proc.pid]
+        while todo:
+            kids = child_pids(todo.pop())
+            pids += kids
+            todo += kids
+        self.stopped += pids
+        for pid in pids:
+            os.kill(pid, signal.SIGSTOP)
+        time.sleep(seconds)
+        for pid in pids:
+            os.kill(pid, signal.SIGCONT)
+            self.stopped.remove(pid)
+        return len(pids)
+
     @contextlib.contextmanager
     def paused(self, role: str):
         """The role's process SIGSTOPped for the duration of the block."""

@@ -65,6 +65,25 @@ def test_controller_killed_mid_step_ends_the_group_naming_it_and_the_servos_hold
     assert out.report["recording"]["complete"]
 
 
+def test_whole_group_stalled_100ms_mid_step_walks_on(tmp_path):
+    """Every process frozen at once for 100 ms in single support, as when the VM host takes both
+    vCPUs (10-44 ms stalls were seen in realtime runs on this machine): the world's clock jumps
+    with the wall clock when the simulator resumes, the loop skips the cycles in between, and the
+    estimator differences over the gap, not one period. The robot walks on. (Measured once with
+    the same fault: 200 ms walks on too, 300 ms falls.)"""
+    stopped = []
+
+    def fault(run: FaultRun) -> float:
+        t = _mid_swing(run)
+        stopped.append(run.pause_group(0.1))
+        return t
+
+    out = trial(tmp_path, fault, *FULL)
+    assert stopped[0] >= 6  # launcher's children and the bridge
+    _walked_it_all(out)
+    assert out.returncode == 0, out.err
+
+
 def test_controller_paused_200ms_mid_step_walks_on(tmp_path):
     """The controller frozen for 200 ms in single support: the simulator's servos go on along the
     last commanded joint rates for 0.1 s and then hold (simhost --hold-extrapolate); the loop
