@@ -78,6 +78,10 @@ _NAN_ENDS.setflags(write=False)
 #: the broadphase query is inflated by this much more (m), so that coal's collision tolerance can only
 #: add obstacles, never drop one whose distance to the BBL is just below the activation distance
 BROADPHASE_MARGIN = 1e-6
+#: the AABB tree is queried with the inflated BBL grown by this much more (m); until the BBL has moved
+#: or grown by this margin, the obstacles the query found are the candidates, and only they are tested
+#: exactly (``DistanceEngine._cull_tree``)
+CULL_CACHE_MARGIN = 0.25
 #: up to this many obstacle shapes, the BBL query collides with each directly (1 shape: 1.1 us,
 #: 16: 7.2 us, 32: 12.8 us); above it the AABB tree is faster (9.5-10 us at 1-64 shapes, measured)
 DIRECT_CULL_MAX_SHAPES = 20
@@ -389,6 +393,11 @@ class DistanceEngine:
 
         self._obstacle_segments = np.array([seg_index[s] for s in ssv.obstacle_segments], dtype=int)
         self._obs_mdiff = -self._seg_mask[self._obstacle_segments]
+        # coal transforms only of the elements in some pair (the others enter only the BBL radius)
+        used = set(self._self.e1[:-1].tolist()) | set(self._self.e2[:-1].tolist())
+        for seg in self._obstacle_segments:
+            used |= set(self._seg_elems[seg])
+        self._tf_views = [v for e, v in enumerate(self._tf_views) if e in used]
         self._obstacles: dict[str, _Obstacle] = {}
         self._obs_order: list[_Obstacle] = []
         self._obs_ids: tuple[str, ...] = ()
@@ -405,6 +414,9 @@ class DistanceEngine:
         self._callback.data.request.num_max_contacts = 1 << 30  # one contact per colliding shape pair
         self._creq, self._cres = coal.CollisionRequest(), coal.CollisionResult()
         self._direct: bool | None = None  # set when the obstacle set changes: test shapes one by one
+        #: the tree query's candidates: (generation, BBL axis ends (2, 3), inflated radius, obstacles)
+        self._cull_cache: tuple | None = None
+        self.cull_queries = 0  # tree queries made (the others used the cached candidates)
         self._width = self._self.width
         self._self_pad = self._self.pad
         self._obs_dirty = False
@@ -581,13 +593,7 @@ class DistanceEngine:
                             active.append(ob)
                             break
             else:
-                cb = self._callback
-                cb.init()
-                self._tree.collide(self._query, cb)
-                if cb.data.result.numContacts():
-                    owner, qid = self._owner, self._query_id
-                    hit = {owner[(c.o2 if c.o1.id() == qid else c.o1).id()] for c in cb.data.result.getContacts()}
-                    active = sorted(hit, key=lambda o: o.index)
+                active = self._cull_tree(bbl_r + self.activation, ends)
         active_idx = [o.index for o in active]
         t2 = time.perf_counter() if prof else 0.0
 
@@ -611,6 +617,53 @@ class DistanceEngine:
             p.witness, p.gradient = self._t_witness - t3, t4 - self._t_witness
             p.narrow_calls = calls
         return result
+
+    def _cull_tree(self, inflated: float, ends: np.ndarray) -> list[_Obstacle]:
+        """The obstacles (in order) with a shape that intersects the BBL capsule of radius
+        ``inflated`` = R_BBL + d_a (plus BROADPHASE_MARGIN; ``self._query`` is that capsule).
+
+        The tree is queried with the radius grown by CULL_CACHE_MARGIN, and its hits kept as
+        candidates while the cached capsule contains the current one: with the axis ends moved by
+        at most s, every point of the new axis is within s of the old axis (segments interpolate
+        their ends), so capsule(new axis, r) lies inside capsule(old axis, r + s), and a shape
+        outside the cached capsule cannot meet the current one while inflated + s <= the cached
+        radius. The candidates are then tested exactly (one collide() per shape, as for a few
+        shapes), so the result is the exact query's."""
+        c = self._cull_cache
+        if c is not None and c[0] == self._generation:
+            a, b = c[1]
+            shift = max(math.dist(ends[0].tolist(), a), math.dist(ends[1].tolist(), b))
+            if inflated + shift > c[2]:
+                c = None
+        else:
+            c = None
+        query, geom = self._query, self._query_geom
+        if c is None:
+            radius = inflated + CULL_CACHE_MARGIN
+            geom.radius = radius + BROADPHASE_MARGIN
+            geom.computeLocalAABB()
+            query.computeAABB()
+            cb = self._callback
+            cb.init()
+            self._tree.collide(query, cb)
+            self.cull_queries += 1
+            hit: set = set()
+            if cb.data.result.numContacts():
+                owner, qid = self._owner, self._query_id
+                hit = {owner[(k.o2 if k.o1.id() == qid else k.o1).id()] for k in cb.data.result.getContacts()}
+            c = self._cull_cache = (self._generation, ends.tolist(), radius, sorted(hit, key=lambda o: o.index))
+            geom.radius = inflated + BROADPHASE_MARGIN  # back to the exact query
+            geom.computeLocalAABB()
+            query.computeAABB()
+        active = []
+        creq, cres, collide = self._creq, self._cres, coal.collide
+        for ob in c[3]:
+            for obj in ob.objects:
+                cres.clear()
+                if collide(query, obj, creq, cres):
+                    active.append(ob)
+                    break
+        return active
 
     def _layout(self, active: list[_Obstacle], active_idx: list[int]) -> _Layout:
         """The index and metadata arrays of this active set, rebuilt only when the set changes."""

@@ -356,6 +356,52 @@ def test_bbl_check_never_drops_a_pair_within_activation(lola, seed, count):
         assert res.d[i] == pytest.approx(set_distance(segs[a], segs[b]), abs=TOL)
 
 
+
+def test_cached_tree_cull_equals_the_exact_query_along_a_walk(lola):
+    """The tree's candidates are reused while the BBL stays inside the cached query capsule: along a
+    walk (base moving 2.4 m forward, legs and arms moving) past 200 obstacles (tree mode), the active
+    obstacles are those of an uncached query in every configuration, and also those within the
+    activation distance of the BBL by an independent distance; the tree was queried far less often
+    than once per evaluation, but more than once, and obstacles entered and left the active set."""
+    rng = np.random.default_rng(11)
+    eng = DistanceEngine(lola, obstacle_activation=0.05)
+    ref = DistanceEngine(lola, obstacle_activation=0.05)
+    for i in range(200):
+        c = np.array([rng.uniform(-0.5, 3.0), rng.uniform(-0.9, 0.9), rng.uniform(0.0, 1.6)])
+        ssvs = [SSV("point", c[None, :], float(rng.uniform(0.01, 0.08)))]
+        eng.set_obstacle(f"o{i}", ssvs)
+        ref.set_obstacle(f"o{i}", ssvs)
+    q0 = random_configuration(lola, np.random.default_rng(1))
+    q0[7:] = 0.0
+    u = np.zeros(lola.model.nv)
+    data = lola.model.createData()
+    seen: set = set()
+    changes, last = 0, None
+    for k in range(300):
+        u[6:] = 0.97 * u[6:] + rng.normal(size=lola.model.nv - 6) * 0.03
+        q = pin.integrate(lola.model, q0, u)
+        q[0] += 0.008 * k
+        q[7:] = np.clip(q[7:], lola.joint_lower, lola.joint_upper)
+        pin.computeJointJacobians(lola.model, data, q)
+        res = eng.evaluate_data(data, (0.02, 0.05))
+        ref._cull_cache = None  # the reference queries the tree every time
+        full = ref.evaluate_data(data)
+        active = {res.obstacle_ids[j] for j in res.second[res.kind == OBSTACLE]}
+        assert active == {full.obstacle_ids[j] for j in full.second[full.kind == OBSTACLE]}
+        np.testing.assert_array_equal(res.d, full.d)
+        axis = full.bbl_points
+        bbl = SSV("line", axis, full.bbl_radius)
+        for i in rng.choice(200, 10, replace=False):  # spot checks by the independent distance
+            d_bbl = set_distance([bbl], ref._obstacles[f"o{i}"].ssvs)
+            if abs(d_bbl - eng.activation) > 1e-6:
+                assert (f"o{i}" in active) == (d_bbl < eng.activation)
+        seen |= active
+        changes += last is not None and active != last
+        last = active
+    assert 1 < eng.cull_queries < 300 / 5, eng.cull_queries
+    assert ref.cull_queries == 300
+    assert len(seen) > 5 and changes > 5
+
 def test_obstacle_set_add_move_remove_clear(lola):
     eng = DistanceEngine(lola)
     q = lola.neutral()
