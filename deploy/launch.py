@@ -369,8 +369,8 @@ class Launcher:
         tmp = CURRENT_FILE.with_name(f".current.{os.getpid()}")
         tmp.write_text(str(self.run_dir) + "\n")
         os.replace(tmp, CURRENT_FILE)  # atomic: a reader sees the old path or the new one, never half
-        if o.mode == "realtime":  # the launcher too (its zenoh threads inherit): it ran on the
-            _keep_off_loop_cpu(os.getpid())  # loop's CPU at 7 % and woke it late every 0.1 s
+        if o.mode == "realtime":  # the launcher too (its zenoh threads inherit): unpinned, it ran
+            _keep_off_loop_cpu(os.getpid())  # on the loop's CPU at 7 % of it
         try:
             self.node = GroupNode("launcher", self.run_dir, router=o.router or None, certs=o.certs)
             for s in (signal.SIGINT, signal.SIGTERM):  # GroupNode installed its own handlers
