@@ -189,18 +189,6 @@ class _Obstacle:
     pad: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=int))  # block.pad at the global width
 
 
-def _point_segment_distance(P: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distance of each row of P to segment ab: |w - clamp(w.u / u.u, 0, 1) u|, w = p - a, u = b - a."""
-    u = b - a
-    w = P - a
-    uu = float(u @ u)
-    if uu <= 0.0:
-        return np.sqrt(np.einsum("ij,ij->i", w, w))
-    t = np.minimum(np.maximum(w @ (u / uu), 0.0), 1.0)
-    w -= t[:, None] * u
-    return np.sqrt(np.einsum("ij,ij->i", w, w))
-
-
 def validate_obstacle(obstacle_id: object, ssvs: object) -> tuple[str, tuple[SSV, ...]]:
     """Check an obstacle's id and SSVs; raises ValueError naming what is wrong."""
     if not isinstance(obstacle_id, str) or not obstacle_id:
@@ -342,19 +330,28 @@ class DistanceEngine:
                 verts.append(p)
                 vseg.append(elem_seg[e])
                 vrad.append(el.radius)
-        # BBL: a line fixed in its segment's frame; its core as a radius-0 capsule is the broadphase query.
-        # Its two end points ride along as the last two rows of the vertex list.
+        # BBL: a line fixed in its segment's frame; its core as a radius-0 capsule is the broadphase query
+        # (coal's capsule frame: centred on the line, z along it, half length h)
         self._bbl_seg = seg_index[ssv.bbl.segment]
         bbl_points = np.asarray(ssv.bbl.points, dtype=float)
         self._bbl_shape = coal_ssv(SSV("line", bbl_points, 0.0))
         self._bbl_local = jMf[self._bbl_seg] @ self._bbl_shape.placement
-        verts += list(bbl_points)
-        vseg += [self._bbl_seg, self._bbl_seg]
+        g = self._bbl_shape.geometry
+        self._bbl_h = float(g.halfLength) if isinstance(g, coal.Capsule) else 0.0
+        self._bbl_ends = np.array([[0.0, 0.0], [0.0, 0.0], [-self._bbl_h, self._bbl_h], [1.0, 1.0]])
+        # core vertices per segment, homogeneous in the parent joint frame, padded to the same count
+        # with copies of the segment's first vertex (so that the maximum is unchanged): (S, 4, K)
         vseg_a = np.array(vseg, dtype=int)
         vh = np.column_stack([np.array(verts), np.ones(len(verts))])
-        self._vert_h = np.einsum("vij,vj->vi", jMf[vseg_a], vh)  # homogeneous, parent joint frame
-        self._vert_seg = vseg_a
-        self._vert_rad = np.array(vrad)
+        vert_h = np.einsum("vij,vj->vi", jMf[vseg_a], vh)
+        K = max(int(np.count_nonzero(vseg_a == i)) for i in range(S))
+        self._vert_pad = np.zeros((S, 4, K))
+        self._vert_pad_rad = np.zeros((S, K))
+        for i in range(S):
+            mine = np.flatnonzero(vseg_a == i)
+            mine = np.concatenate([mine, np.full(K - len(mine), mine[0])])
+            self._vert_pad[i] = vert_h[mine].T
+            self._vert_pad_rad[i] = np.asarray(vrad)[mine]
         self._bbl_tf = coal.Transform3s()
         self._bbl_H = np.zeros((4, 4))
         self._bbl_R, self._bbl_t = self._bbl_H[:3, :3], self._bbl_H[:3, 3]
@@ -567,10 +564,17 @@ class DistanceEngine:
 
         # BBL: axis in the world and the radius enclosing every element
         if detail is None or self._obs_order:
-            verts = np.einsum("vij,vj->vi", H[self._vert_seg, :3, :], self._vert_h)
-            ends = verts[-2:]
-            bbl_r = float(np.max(_point_segment_distance(verts[:-2], ends[0], ends[1]) + self._vert_rad))
+            # every core vertex relative to the BBL's centre c; with the unit axis z and half length h,
+            # its distance to the axis segment is |w - clamp(w.z, -h, h) z|, w = v - c
             np.matmul(H[self._bbl_seg], self._bbl_local, out=self._bbl_H)
+            z = self._bbl_H[:3, 2]
+            w = np.matmul(H[:, :3, :], self._vert_pad)  # (S, 3, K) world
+            w -= self._bbl_t[:, None]
+            s = np.einsum("j,ijk->ik", z, w)
+            s.clip(-self._bbl_h, self._bbl_h, out=s)
+            w -= z[:, None] * s[:, None, :]
+            bbl_r = float((np.sqrt(np.einsum("ijk,ijk->ik", w, w)) + self._vert_pad_rad).max())
+            ends = (self._bbl_H[:3] @ self._bbl_ends).T  # (2, 3): the axis end points
             self._bbl_tf.setTransform(self._bbl_R, self._bbl_t)
         else:  # nothing to cull
             bbl_r, ends = math.nan, _NAN_ENDS
