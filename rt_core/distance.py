@@ -235,12 +235,17 @@ class _Layout:
     n_self: int = 0
     starts: np.ndarray | None = None  # first task index of each pair (a pair's tasks are contiguous)
     thresholds: dict = field(default_factory=dict)  # detail (d_self, d_obstacle) -> (P,) per-pair bound
+    _last_detail: tuple | None = None
+    _last_threshold: np.ndarray | None = None
 
     def threshold(self, detail: tuple[float, float]) -> np.ndarray:
         """Per pair: d_self for self pairs, d_obstacle for obstacle pairs (cached per ``detail``)."""
+        if detail is self._last_detail:
+            return self._last_threshold
         t = self.thresholds.get(detail)
         if t is None:
             t = self.thresholds[detail] = np.where(self.kind == SELF, float(detail[0]), float(detail[1]))
+        self._last_detail, self._last_threshold = detail, t
         return t
 
 
@@ -570,7 +575,7 @@ class DistanceEngine:
             z = self._bbl_H[:3, 2]
             w = np.matmul(H[:, :3, :], self._vert_pad)  # (S, 3, K) world
             w -= self._bbl_t[:, None]
-            s = np.einsum("j,ijk->ik", z, w)
+            s = z @ w  # (S, K): w.z
             s.clip(-self._bbl_h, self._bbl_h, out=s)
             w -= z[:, None] * s[:, None, :]
             bbl_r = float((np.sqrt(np.einsum("ijk,ijk->ik", w, w)) + self._vert_pad_rad).max())
@@ -759,10 +764,11 @@ class DistanceEngine:
         # intersecting cores (or a failed EPA): d = -(r1 + r2), as in _assemble
         dist = raw_d if ok.all() else np.where(ok, raw_d, -lay.radii)
         d = np.minimum.reduceat(dist, lay.starts)  # per pair: the least over its element pairs
-        rows = np.flatnonzero(d < lay.threshold(detail))
+        rows = (d < lay.threshold(detail)).nonzero()[0]
         P = len(d)
         # one NaN block for the per-pair details: p1 | p2 | n | r1 | r2 | grad
-        block = np.full((P, 11 + self.nv), np.nan)
+        block = np.empty((P, 11 + self.nv))
+        block.fill(np.nan)
         p1, p2, n = block[:, 0:3], block[:, 3:6], block[:, 6:9]
         r1, r2, grad = block[:, 9], block[:, 10], block[:, 11:]
         if rows.size:

@@ -220,8 +220,8 @@ class ReactiveCollisionAvoidance:
     def _limits_quiet(self, q: np.ndarray) -> bool:
         """True if every chain joint is inside [lo, hi] (the band edges): grad_q H_limit is then
         exactly zero."""
-        qc = q[self.chain_q]
-        return bool(np.all((qc <= self._hi) & (qc >= self._lo)))
+        qc = q.take(self.chain_q)
+        return bool((qc <= self._hi).all() and (qc >= self._lo).all())
 
     def _prepare_limits(self) -> None:
         p = self.params
@@ -340,7 +340,7 @@ class ReactiveCollisionAvoidance:
     def _modified(targets: TaskTargets, swing: str, e: np.ndarray, e_rate: np.ndarray) -> TaskTargets:
         """w1 = w0 + e_F (orientation: exp(e_F,rot) R0), w1_dot = w0_dot + e_F_dot. With e_F and
         its rate exactly zero that is w0 itself (exp(0) = E exactly), so w0 is returned."""
-        if not (e.any() or e_rate.any()):
+        if not (np.count_nonzero(e) or np.count_nonzero(e_rate)):
             return targets
         out = TaskTargets(targets.com, targets.com_vel, targets.torso_rot, targets.torso_omega, dict(targets.foot_pos),
                           dict(targets.foot_rot), dict(targets.foot_vel), dict(targets.foot_omega))
