@@ -45,6 +45,20 @@ So the tree is rebuilt, a new manager with only the live shapes, once the regist
 last rebuild exceed twice the live shapes plus TREE_REBUILD_SLACK (amortized O(1) per update; a
 rebuild costs about 1 us per shape).
 
+The tree query is cached: it is made with the inflated BBL grown by CULL_CACHE_MARGIN, and while
+the current inflated BBL lies inside that capsule (axis ends moved by s, radius grown, with
+R_BBL + d_a + s <= the cached radius) its hits are the candidates, each tested exactly by one
+collide() per evaluation (``_cull_tree``): the same obstacles as a query every cycle. With 1000 far
+obstacles the query is then made about once per 0.25 m of BBL motion instead of every cycle.
+
+The controller's RCA needs less than a full evaluation: ``evaluate_data(data, detail=(d_self,
+d_obstacle))`` evaluates every pair's distance (the per-pair minimum over element pairs is one
+``np.minimum.reduceat``), but witness points, normals, radii and gradient rows only of the pairs
+closer than their activation distance (NaN rows for the others), since H_coll and its slope are zero
+beyond it; most cycles have no such pair. The cost is Python and binding overhead: about 80 calls
+into pinocchio and coal (15 placements, 16 transforms, 32 self element pairs, 12 per active
+obstacle) and 30 small array operations per cycle.
+
 coal pitfalls handled here (measured): a GJK-based ``DistanceResult`` that returned d <= 0 keeps that
 minimum in later calls unless cleared; the broadphase ``distance()`` default callback is not used
 (it returns the last pair evaluated); EPA on flat cores returns -DBL_MAX and NaN (see above).
@@ -57,6 +71,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -73,6 +88,8 @@ SELF, OBSTACLE = 0, 1
 #: -DBL_MAX and NaN normals, which this also catches)
 CORE_CONTACT_EPS = 1e-9
 _Z = np.array([0.0, 0.0, 1.0])
+_DISTANCE_CALL = coal.ComputeDistance.__call__  # (functor, tf1, tf2, request, result) -> distance
+_SET_TRANSFORM = coal.Transform3s.setTransform
 _NAN_ENDS = np.full((2, 3), np.nan)
 _NAN_ENDS.setflags(write=False)
 #: the broadphase query is inflated by this much more (m), so that coal's collision tolerance can only
@@ -167,6 +184,13 @@ class _Block:
         self.c2 = c2
         self.width = max([1] + [len(g) for g in groups])
         self.pad = self.padded(self.width)
+        #: the tasks as columns (functor, transform 1, transform 2, request, result), for
+        #: ``map(_DISTANCE_CALL, *columns)``: a quarter cheaper than unpacking each task tuple
+        self.columns: tuple = ()
+
+    def set_request(self, req: coal.DistanceRequest) -> None:
+        t = self.tasks
+        self.columns = ([x[0] for x in t], [x[1] for x in t], [x[2] for x in t], [req] * len(t), [x[3] for x in t])
 
     def padded(self, width: int) -> np.ndarray:
         pad = np.full((len(self.groups), width), self.sentinel, dtype=int)
@@ -389,6 +413,7 @@ class DistanceEngine:
                     e2.append(eb)
             groups.append(g)
         self._self = _Block(tasks, groups, r1, r2, e1, e2, None)
+        self._self.set_request(self._req)
         self._n_self = len(groups)
         # dd/dq = (n^T [I, -[p]x] J_world) * (mask_2 - mask_1): p_2 x n = p_1 x n since p_2 - p_1 = d n
         self._self_mdiff = self._seg_mask[self._self_second] - self._seg_mask[self._self_first]
@@ -400,6 +425,7 @@ class DistanceEngine:
         for seg in self._obstacle_segments:
             used |= set(self._seg_elems[seg])
         self._tf_views = [v for e, v in enumerate(self._tf_views) if e in used]
+        self._tf_columns = tuple(list(c) for c in zip(*self._tf_views))  # transforms, R views, t views
         self._obstacles: dict[str, _Obstacle] = {}
         self._obs_order: list[_Obstacle] = []
         self._obs_ids: tuple[str, ...] = ()
@@ -457,6 +483,7 @@ class DistanceEngine:
                     c2.append(s.placement[:3, 3])
             groups.append(g)
         block = _Block(tasks, groups, r1, r2, e1, None, np.array(c2))
+        block.set_request(self._req)
         objects = []
         for s, tf in zip(shapes, tfs):
             obj = coal.CollisionObject(s.geometry, tf)
@@ -564,8 +591,7 @@ class DistanceEngine:
         for i, j in enumerate(self._seg_joint):
             H[i] = oMi[j].homogeneous
         np.matmul(H[self._elem_seg], self._elem_local, out=self._H_elem)
-        for tf, R, t in self._tf_views:
-            tf.setTransform(R, t)
+        deque(map(_SET_TRANSFORM, *self._tf_columns), 0)
 
         # BBL: axis in the world and the radius enclosing every element
         if detail is None or self._obs_order:
@@ -586,7 +612,6 @@ class DistanceEngine:
         t1 = time.perf_counter() if prof else 0.0
 
         # hierarchy: obstacles that intersect the BBL inflated by the activation distance
-        req = self._req
         active: list[_Obstacle] = []
         if self._obs_order:
             self._query_geom.radius = bbl_r + self.activation + BROADPHASE_MARGIN
@@ -607,10 +632,10 @@ class DistanceEngine:
         t2 = time.perf_counter() if prof else 0.0
 
         # narrow phase: every element pair of every segment pair; +inf closes each block (sentinel)
-        raw = [cd(ta, tb, req, res) for cd, ta, tb, res in self._self.tasks]
+        raw = list(map(_DISTANCE_CALL, *self._self.columns))
         raw.append(math.inf)
         for ob in active:
-            raw += [cd(ta, tb, req, res) for cd, ta, tb, res in ob.block.tasks]
+            raw += map(_DISTANCE_CALL, *ob.block.columns)
             raw.append(math.inf)
         calls = len(raw) - 1 - len(active)
         t3 = time.perf_counter() if prof else 0.0
