@@ -785,9 +785,13 @@ class DistanceEngine:
         witness points, normals and gradient rows of those pairs (NaN rows for the others)."""
         lay = self._layout(active, active_idx)
         raw_d = np.array(raw)
-        ok = raw_d + lay.radii > CORE_CONTACT_EPS
-        # intersecting cores (or a failed EPA): d = -(r1 + r2), as in _assemble
-        dist = raw_d if ok.all() else np.where(ok, raw_d, -lay.radii)
+        # all cores apart by more than CORE_CONTACT_EPS (radii >= 0): no contact, no stale result
+        apart = raw_d.min() > CORE_CONTACT_EPS
+        if apart:
+            ok, dist = None, raw_d
+        else:  # intersecting cores (or a failed EPA): d = -(r1 + r2), as in _assemble
+            ok = raw_d + lay.radii > CORE_CONTACT_EPS
+            dist = np.where(ok, raw_d, -lay.radii)
         d = np.minimum.reduceat(dist, lay.starts)  # per pair: the least over its element pairs
         rows = (d < lay.threshold(detail)).nonzero()[0]
         P = len(d)
@@ -804,9 +808,10 @@ class DistanceEngine:
             p1s = np.array([r.getNearestPoint1() for r in sel]).reshape(-1, 3)
             ns = np.array([r.normal for r in sel]).reshape(-1, 3)
             r1s, r2s = lay.r1[bsel], lay.r2[bsel]
-            ok_best = ok[bsel]
-            if not ok_best.all() or not math.isfinite(float(ns.sum())):
-                bad = ~ok_best | ~np.isfinite(ns).all(axis=1)
+            if not math.isfinite(float(ns.sum())) or (not apart and not ok[bsel].all()):
+                bad = ~np.isfinite(ns).all(axis=1)
+                if not apart:
+                    bad |= ~ok[bsel]
                 self._fallback(np.flatnonzero(bad), bsel, lay, p1s, ns, r1s, r2s)
             p1[rows] = p1s
             p2[rows] = p1s + d[rows, None] * ns
@@ -818,7 +823,7 @@ class DistanceEngine:
             np.matmul(_LEVI_CIVITA_9, J[3:], out=JJ[3:])
             coeff = np.concatenate([ns, (p1s[:, :, None] * ns[:, None, :]).reshape(-1, 9)], axis=1)
             grad[rows] = (coeff @ JJ) * lay.mdiff[rows]
-        if not raw_d.min() > 0.0:  # coal pitfall (see _assemble): clear results that returned d <= 0 (or NaN)
+        if not apart:  # coal pitfall (see _assemble): clear results that returned d <= 0 (or NaN)
             results = lay.results
             for j in np.flatnonzero(~(raw_d > 0.0)).tolist():
                 results[j].clear()

@@ -540,16 +540,21 @@ def test_evaluate_data_matches_evaluate(lola):
     assert len(a.labels()) == len(a)
 
 
-def test_results_follow_the_robot_after_penetration(lola):
+@pytest.mark.parametrize("detail", [None, (100.0, 100.0)])
+def test_results_follow_the_robot_after_penetration(lola, detail):
     """Regression: coal's GJK results keep a negative minimum unless cleared. The same triangle pair
-    evaluated penetrating, then apart, then penetrating again must follow the reference each time."""
+    evaluated penetrating, then apart, then penetrating again must follow the reference each time
+    (also in the RCA's detail mode, here with every pair detailed)."""
     a = SSV("triangle", P([0, 0, 0], [0.3, 0, 0], [0, 0.3, 0]), 0.03)
     b = SSV("triangle", P([0.1, 0.1, 0.02], [0.4, 0.1, 0.02], [0.1, 0.4, 0.05]), 0.02)
-    eng = DistanceEngine(two_segment_robot(lola, [a], [a]), obstacle_activation=100.0)
+    robot = two_segment_robot(lola, [a], [a])
+    eng = DistanceEngine(robot, obstacle_activation=100.0)
     eng.set_obstacle("b", [b])
+    data = robot.model.createData()
     for z in (0.0, 0.5, 0.01, 1.0, -0.02, 0.3):
         M = pin.SE3(np.eye(3), np.array([0.0, 0.0, z]))
-        res = eng.evaluate(base_pose_q(lola, M))
+        pin.computeJointJacobians(robot.model, data, base_pose_q(lola, M))
+        res = eng.evaluate_data(data, detail)
         check_pair(res, 1, [world(a, M)], [b])
 
 
