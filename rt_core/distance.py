@@ -258,6 +258,8 @@ class _Layout:
     mdiff: np.ndarray  # (P, nv) support mask of body 2 minus body 1 (obstacles: 0)
     n_self: int = 0
     starts: np.ndarray | None = None  # first task index of each pair (a pair's tasks are contiguous)
+    tasks_of: list | None = None  # per pair: its task indices (lists)
+    r12: np.ndarray | None = None  # (T, 2): r1, r2 per task
     thresholds: dict = field(default_factory=dict)  # detail (d_self, d_obstacle) -> (P,) per-pair bound
     _last_detail: tuple | None = None
     _last_threshold: np.ndarray | None = None
@@ -724,7 +726,9 @@ class DistanceEngine:
             mdiff=np.concatenate([self._self_mdiff] + [self._obs_mdiff] * len(active)),
             n_self=self._n_self,
             starts=np.array([off + g[0] for b, off in zip(blocks, offsets.tolist()) for g in b.groups], dtype=np.intp),
+            tasks_of=[[off + k for k in g] for b, off in zip(blocks, offsets.tolist()) for g in b.groups],
         )
+        lay.r12 = np.column_stack([lay.r1, lay.r2])
         # np.minimum.reduceat over ``starts`` is the per-pair minimum only if each pair's tasks are
         # contiguous and in order (each block's +inf sentinel may close the last pair's range)
         assert all(g == list(range(g[0], g[0] + len(g))) for b in blocks for g in b.groups)
@@ -801,28 +805,24 @@ class DistanceEngine:
         p1, p2, n = block[:, 0:3], block[:, 3:6], block[:, 6:9]
         r1, r2, grad = block[:, 9], block[:, 10], block[:, 11:]
         if rows.size:
-            sub = lay.idx[rows]
-            bsel = sub[np.arange(rows.size), np.argmin(dist[sub], axis=1)]  # the realizing element pair
+            # the realizing element pair of each detailed pair (a few): the first least, as argmin
+            dl = raw if apart else dist.tolist()
+            tasks_of = lay.tasks_of
+            best = [min(tasks_of[i], key=dl.__getitem__) for i in rows.tolist()]
             results = lay.results
-            sel = [results[j] for j in bsel.tolist()]
+            sel = [results[j] for j in best]
             p1s = np.array([r.getNearestPoint1() for r in sel]).reshape(-1, 3)
             ns = np.array([r.normal for r in sel]).reshape(-1, 3)
-            r1s, r2s = lay.r1[bsel], lay.r2[bsel]
-            if not math.isfinite(float(ns.sum())) or (not apart and not ok[bsel].all()):
+            r12 = lay.r12[best]
+            if not math.isfinite(float(ns.sum())) or (not apart and not ok[best].all()):
                 bad = ~np.isfinite(ns).all(axis=1)
                 if not apart:
-                    bad |= ~ok[bsel]
-                self._fallback(np.flatnonzero(bad), bsel, lay, p1s, ns, r1s, r2s)
-            p1[rows] = p1s
-            p2[rows] = p1s + d[rows, None] * ns
-            n[rows] = ns
-            r1[rows], r2[rows] = r1s, r2s
-            J = data.J
-            JJ = self._JJ
-            JJ[:3] = J[:3]
-            np.matmul(_LEVI_CIVITA_9, J[3:], out=JJ[3:])
-            coeff = np.concatenate([ns, (p1s[:, :, None] * ns[:, None, :]).reshape(-1, 9)], axis=1)
-            grad[rows] = (coeff @ JJ) * lay.mdiff[rows]
+                    bad |= ~ok[best]
+                self._fallback(np.flatnonzero(bad), np.array(best), lay, p1s, ns, r12[:, 0], r12[:, 1])
+            # dd/dq = n^T J_v + (p x n)^T J_w with p x n = vec(p n^T) E, both sides' rows at once
+            pxn = (p1s[:, :, None] * ns[:, None, :]).reshape(-1, 9) @ _LEVI_CIVITA_9
+            g = (np.concatenate([ns, pxn], axis=1) @ data.J) * lay.mdiff[rows]
+            block[rows] = np.concatenate([p1s, p1s + d[rows, None] * ns, ns, r12, g], axis=1)
         if not apart:  # coal pitfall (see _assemble): clear results that returned d <= 0 (or NaN)
             results = lay.results
             for j in np.flatnonzero(~(raw_d > 0.0)).tolist():
