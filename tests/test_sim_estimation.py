@@ -120,3 +120,27 @@ def test_velocity_after_skipped_cycles_uses_the_elapsed_time(robot):
     assert np.linalg.norm(v_est - v_true) < 0.25 * np.linalg.norm(v_true)
     v_nominal, _ = results["nominal"]
     assert np.linalg.norm(v_nominal - v_true) > 1.0 * np.linalg.norm(v_true)
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/status") as f:
+        return int(f.read().split("VmRSS:")[1].split()[0]) / 1024
+
+
+def test_estimator_updates_do_not_grow_the_process(robot):
+    """The realtime controller's resident memory grew 40 kB/s (22 MB in the 10-minute soak): the
+    estimator built pinocchio's base quaternion with pin.Quaternion(R), whose binding leaks 64
+    bytes per call (measured: 6.4 MB per 100,000 calls). 40,000 updates (80 s of the loop) must
+    leave the resident size within 1 MB after a warm-up (the leak: 2.5 MB)."""
+    q0 = standing_configuration(robot)
+    sim = Simulator()
+    sim.reset(q0)
+    est = BaseEstimator(robot)
+    est.initialize(q0)
+    s = sim.read_sensors()
+    for _ in range(2000):
+        est.update(s.q, s.qd, s.ft, s.imu_quat, s.gyro)
+    before = _rss_mb()
+    for _ in range(40000):
+        est.update(s.q, s.qd, s.ft, s.imu_quat, s.gyro)
+    assert _rss_mb() - before < 1.0
