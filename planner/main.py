@@ -25,6 +25,7 @@ from rt_core.gc_policy import collect_when_idle, freeze_startup_heap
 from rt_core.scenario import load_scenario
 
 log = logging.getLogger("lola.planner")
+IDLE_COLLECT_S = 2.0  # s without a plan after which the planner collects anyway (steps are shorter)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -55,6 +56,7 @@ def main(argv: list[str] | None = None) -> int:
             node.close()
             return 0
         node.status("running")
+        collected = time.monotonic()
         while not node.stop_requested:
             snaps = node.receive(obstacles, msgs.KEY_OBSTACLES)
             if snaps and hasattr(planner, "set_obstacles") and not args.no_ssta:
@@ -76,6 +78,10 @@ def main(argv: list[str] | None = None) -> int:
                 node.publish(msgs.KEY_PLAN_STATS, msgs.message("plan_stats", t, step_index=i, plan_time=res.plan_time,
                                                                latency=latency, late=latency > PLAN_BUDGET_S))
                 collect_when_idle()  # the next request is a step away
+                collected = time.monotonic()
+            if time.monotonic() - collected > IDLE_COLLECT_S:  # no requests (standing): the obstacle
+                collect_when_idle()  # snapshots' garbage must still go (+9.8 MB in a soak without this)
+                collected = time.monotonic()
             node.tick()
             time.sleep(0.001)
     except Exception as exc:
