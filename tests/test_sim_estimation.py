@@ -54,32 +54,46 @@ def test_standing_sensors_and_estimate_match_the_truth(robot):
     np.testing.assert_allclose(np.abs(e.q[3:7] @ true_q[3:7]), 1.0, atol=1e-8)
 
 
-def test_estimate_follows_a_weight_shift_onto_one_foot(robot):
-    """Shift the CoM over the right foot and lift the left: the estimated base follows the
-    true one and the contact flags follow the true floor contacts."""
-    q0 = standing_configuration(robot)
-    sim = Simulator()
-    sim.reset(q0)
-    ik = RMRC(robot)
-    ik.set_nominal_posture(nominal_joints())
-    ik.q = q0.copy()
-    est = BaseEstimator(robot)
-    est.initialize(q0)
-    ref = standing_targets(COM_HEIGHT, 0.22)
-    worst = 0.0
-    for k in range(1000):
+class WeightShift:
+    """The standing robot in MuJoCo shifting its CoM over the right foot (1.2 s, quintic blend)
+    under the IK, with a base estimator beside it; ``step(k, lift=...)`` runs cycle k."""
+
+    def __init__(self, robot):
+        q0 = standing_configuration(robot)
+        self.sim = Simulator()
+        self.sim.reset(q0)
+        self.ik = RMRC(robot)
+        self.ik.set_nominal_posture(nominal_joints())
+        self.ik.q = q0.copy()
+        self.est = BaseEstimator(robot)
+        self.est.initialize(q0)
+        self.ref = standing_targets(COM_HEIGHT, 0.22)
+
+    def step(self, k: int, lift_after: float = np.inf, estimate: bool = True, elapsed: float | None = None):
+        """Cycle k: the reference, an estimate from the sensors (unless skipped), the IK, one physics step."""
         t = k * 0.002
         b = min(t / 1.2, 1.0)
         b = 10 * b**3 - 15 * b**4 + 6 * b**5
-        ref.com = np.array([0.0, -0.105 * b, COM_HEIGHT])
-        if t > 1.4:
-            ref.foot_pos["l"] = np.array([0.0, 0.11, min(0.03, 0.1 * (t - 1.4))])
-        s = sim.read_sensors()
-        e = est.update(s.q, s.qd, s.ft, s.imu_quat, s.gyro)
-        worst = max(worst, np.linalg.norm(e.q[:3] - sim.data.qpos[:3]))
-        qdot = ik.step(ref)
-        sim.apply_command(ik.q[7:], qdot[6:])
-        sim.step()
+        self.ref.com = np.array([0.0, -0.105 * b, COM_HEIGHT])
+        if t > lift_after:
+            self.ref.foot_pos["l"] = np.array([0.0, 0.11, min(0.03, 0.1 * (t - lift_after))])
+        s = self.sim.read_sensors()
+        e = self.est.update(s.q, s.qd, s.ft, s.imu_quat, s.gyro, elapsed=elapsed) if estimate else None
+        qdot = self.ik.step(self.ref)
+        self.sim.apply_command(self.ik.q[7:], qdot[6:])
+        self.sim.step()
+        return e
+
+
+def test_estimate_follows_a_weight_shift_onto_one_foot(robot):
+    """Shift the CoM over the right foot and lift the left: the estimated base follows the
+    true one and the contact flags follow the true floor contacts."""
+    rig = WeightShift(robot)
+    worst = 0.0
+    for k in range(1000):
+        qpos = rig.sim.data.qpos[:3].copy()  # the truth the estimate of this cycle is compared with
+        e = rig.step(k, lift_after=1.4)
+        worst = max(worst, np.linalg.norm(e.q[:3] - qpos))
     assert e.contact == {"r": True, "l": False}
     assert worst < 0.01
 
@@ -89,32 +103,16 @@ def test_velocity_after_skipped_cycles_uses_the_elapsed_time(robot):
     length. Mid weight shift, 10 cycles are skipped (the simulation runs on); the base velocity
     then estimated with ``elapsed`` matches MuJoCo's, while one differenced over a nominal
     period reads the gap's motion as a velocity several times too large."""
-    q0 = standing_configuration(robot)
     results = {}
     for mode in ("elapsed", "nominal"):
-        sim = Simulator()
-        sim.reset(q0)
-        ik = RMRC(robot)
-        ik.set_nominal_posture(nominal_joints())
-        ik.q = q0.copy()
-        est = BaseEstimator(robot)
-        est.initialize(q0)
-        ref = standing_targets(COM_HEIGHT, 0.22)
+        rig = WeightShift(robot)
         gap, last = range(300, 311), 0
         for k in range(312):
-            t = k * 0.002
-            b = min(t / 1.2, 1.0)
-            b = 10 * b**3 - 15 * b**4 + 6 * b**5
-            ref.com = np.array([0.0, -0.105 * b, COM_HEIGHT])
-            s = sim.read_sensors()
-            if k not in gap:
-                elapsed = (k - last) * 0.002 if mode == "elapsed" else None
-                est.update(s.q, s.qd, s.ft, s.imu_quat, s.gyro, elapsed=elapsed)
+            skip = k in gap
+            rig.step(k, estimate=not skip, elapsed=(k - last) * 0.002 if mode == "elapsed" and not skip else None)
+            if not skip:
                 last = k
-            qdot = ik.step(ref)
-            sim.apply_command(ik.q[7:], qdot[6:])
-            sim.step()
-        results[mode] = (est.velocity.copy(), sim.data.qvel[:3].copy())
+        results[mode] = (rig.est.velocity.copy(), rig.sim.data.qvel[:3].copy())
     v_est, v_true = results["elapsed"]
     assert np.linalg.norm(v_true[:2]) > 0.05  # mid-shift: the base is moving
     assert np.linalg.norm(v_est - v_true) < 0.25 * np.linalg.norm(v_true)
