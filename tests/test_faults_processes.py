@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import time
+from typing import Callable
 
 from fault_group import FaultRun, Outcome, trial
 
@@ -29,6 +30,15 @@ def _mid_swing(run: FaultRun, index: int = 2) -> float:
     t = (p["t_liftoff"] + p["t_end"]) / 2
     run.until_time(t)
     return t
+
+
+def _paused_mid_swing(role: str, seconds: float) -> Callable[[FaultRun], float]:
+    """The fault: ``role``'s process SIGSTOPped for ``seconds`` mid-swing of step 2 (returns its time)."""
+    def fault(run: FaultRun) -> float:
+        t = _mid_swing(run)
+        run.pause(role, seconds)
+        return t
+    return fault
 
 
 def _walked_it_all(out: Outcome) -> None:
@@ -88,12 +98,7 @@ def test_controller_paused_200ms_mid_step_walks_on(tmp_path):
     """The controller frozen for 200 ms in single support: the simulator's servos go on along the
     last commanded joint rates for 0.1 s and then hold (simhost --hold-extrapolate); the loop
     resumes 200 ms later on its time grid (the cycles in between are skipped, not caught up)."""
-    def fault(run: FaultRun) -> float:
-        t = _mid_swing(run)
-        run.pause("controller", 0.2)
-        return t
-
-    out = trial(tmp_path, fault, *FULL)
+    out = trial(tmp_path, _paused_mid_swing("controller", 0.2), *FULL)
     assert out.returncode == 0, out.err
     _walked_it_all(out)
 
@@ -105,12 +110,7 @@ def test_controller_paused_200ms_mid_step_falls_when_the_servos_hold_at_once(tmp
     two, so the control stalls 350 ms (with the extrapolation the robot walks on after 200 ms)."""
     monkeypatch.setenv("LOLA_HOLD_EXTRAPOLATE", "0")
 
-    def fault(run: FaultRun) -> float:
-        t = _mid_swing(run)
-        run.pause("controller", 0.35)
-        return t
-
-    out = trial(tmp_path, fault, *FULL)
+    out = trial(tmp_path, _paused_mid_swing("controller", 0.35), *FULL)
     assert out.returncode == 0, out.err  # no process failed: the launcher cannot see a fall
     assert out.fell()
 
@@ -172,12 +172,7 @@ def test_simhost_killed_ends_the_group_at_once_naming_it(tmp_path):
 
 
 def test_simhost_paused_200ms_mid_step_the_controller_holds_and_walks_on(tmp_path):
-    def fault(run: FaultRun) -> float:
-        t = _mid_swing(run)
-        run.pause("simhost", 0.2)
-        return t
-
-    out = trial(tmp_path, fault, *FULL)
+    out = trial(tmp_path, _paused_mid_swing("simhost", 0.2), *FULL)
     assert out.returncode == 0, out.err
     # the controller held: no telemetry (no control) while the state was stale
     cycles = [t for b in out.telemetry for t in b["t_cycle"] if 3.45 <= t <= 3.55]
@@ -186,12 +181,7 @@ def test_simhost_paused_200ms_mid_step_the_controller_holds_and_walks_on(tmp_pat
 
 
 def test_simhost_stalled_beyond_the_watchdog_the_controller_gives_up_and_the_group_stops(tmp_path):
-    def fault(run: FaultRun) -> float:
-        t = _mid_swing(run)
-        run.pause("simhost", 1.0)  # longer than STALE_FAIL (250 cycles, 0.5 s)
-        return t
-
-    out = trial(tmp_path, fault)
+    out = trial(tmp_path, _paused_mid_swing("simhost", 1.0))  # longer than STALE_FAIL (250 cycles, 0.5 s)
     assert out.returncode != 0
     assert "process controller failed: no sensor state for 250 cycles: the simulator host stalled or died" in out.err
     failed = [m for m in out.status if m.get("process") == "controller" and m["state"] == "failed"]
@@ -224,12 +214,7 @@ def test_perception_killed_the_robot_stands_once_its_obstacles_are_too_old_then_
 
 
 def test_perception_silent_for_2s_the_robot_stands_and_stays_standing(tmp_path):
-    def fault(run: FaultRun) -> float:
-        t = _mid_swing(run)
-        run.pause("perception", 2.0)
-        return t
-
-    out = trial(tmp_path, fault, *FULL)
+    out = trial(tmp_path, _paused_mid_swing("perception", 2.0), *FULL)
     assert out.returncode == 0, out.err
     assert not out.fell()
     assert out.walking["steps_completed"] == 4
