@@ -173,14 +173,16 @@ def walking_section(run: RunData) -> dict[str, Any]:
     fall_t = min((e["t"] for e in run.events if e["kind"] == "fall"), default=np.inf)
     touchdowns = [e for e in run.events if e["kind"] == "touchdown" and e["t"] < fall_t]
     used: set[int] = set()
-    errors = []
+    errors, step_errors = [], []
     planned = 0
     for p in sorted(run.plans, key=lambda p: p["index"]):
         side = _side(p.get("swing"))
         if side is None:
             continue
         planned += 1
-        target = np.asarray(p["feet_end"][{"r": "right", "l": "left"}[side]][:2], dtype=float)
+        names = {"r": "right", "l": "left"}
+        target = np.asarray(p["feet_end"][names[side]][:2], dtype=float)
+        stance = np.asarray(p["feet_end"][names["l" if side == "r" else "r"]][:2], dtype=float)
         t_td = float(p["t_touchdown"])
         best, best_i = None, None
         for i, e in enumerate(touchdowns):
@@ -193,6 +195,10 @@ def walking_section(run: RunData) -> dict[str, Any]:
         if best is not None:
             used.add(best_i)
             errors.append(best)
+            e = touchdowns[best_i]
+            if e.get("stance_position") is not None:  # the step as the stance foot saw it
+                step = np.asarray(e["position"][:2]) - np.asarray(e["stance_position"][:2])
+                step_errors.append(float(np.linalg.norm(step - (target - stance))))
     # the plans recorded up to the standing phase are the walk as it was finally planned (SSTA may
     # add or drop steps after the start); without the standing phase (a cut run) the launcher's count
     stand = [int(p["index"]) for p in run.plans if p.get("kind") == "stand"]
@@ -213,6 +219,8 @@ def walking_section(run: RunData) -> dict[str, Any]:
         "fell": bool(np.isfinite(fall_t) or any(t.get("fell") for t in run.truth)),
         "touchdown_error_m": {"max": float(max(errors)) if errors else 0.0,
                               "mean": float(np.mean(errors)) if errors else 0.0},
+        "step_error_m": {"max": float(max(step_errors)) if step_errors else 0.0,
+                         "mean": float(np.mean(step_errors)) if step_errors else 0.0},
     }
 
 
@@ -311,6 +319,8 @@ def format_text(r: dict[str, Any]) -> str:
         + (f" ({w['steps_unverified']} not verifiable: outside the recorded segments)" if w.get("steps_unverified") else "")
         + f", fell: {'yes' if w['fell'] else 'no'}, "
         f"touchdown error max {1e3 * w['touchdown_error_m']['max']:.1f} mm, mean {1e3 * w['touchdown_error_m']['mean']:.1f} mm",
+        f"              step error (from the stance foot) max {1e3 * w.get('step_error_m', {}).get('max', 0.0):.1f} mm, "
+        f"mean {1e3 * w.get('step_error_m', {}).get('mean', 0.0):.1f} mm",
         f"  collisions  robot-obstacle contacts {c['robot_obstacle_contacts']}, self contacts {c['self_contacts']}",
         f"              min SSV obstacle distance {_m(c['min_obstacle_distance_m'])}, "
         f"min true clearance {_m(c['min_true_clearance_m'])}, min self distance {_m(c['min_self_distance_m'])}",

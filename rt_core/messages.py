@@ -835,6 +835,8 @@ SCHEMAS: dict[str, Schema] = {
                 "side": Field(Str(choices=("left", "right")), doc="touchdown: which foot", required=False),
                 "position": Field(_coord, "m", "touchdown: the true sole position", required=False),
                 "yaw": Field(Float(-10.0, 10.0), "rad", "touchdown: the true sole yaw", required=False),
+                "stance_position": Field(_coord, "m", "touchdown: the other (stance) sole's true position "
+                                         "at the same instant", required=False),
                 "a": Field(_ident, doc="contact: first body", required=False),
                 "b": Field(_ident, doc="contact: second body or obstacle id", required=False),
                 "contact": Field(Str(choices=("self", "robot_obstacle")), doc="contact: its kind", required=False),

@@ -40,6 +40,7 @@ class Touchdown:
     t_contact: float
     position: np.ndarray  # true sole position, world
     yaw: float
+    stance_position: np.ndarray | None = None  # the other sole's true position at the same instant
 
 
 @dataclass
@@ -138,10 +139,12 @@ class TruthMonitor:
             if s in self._pending and t - self._pending[s] >= p.settle:
                 site = self.sole_site[s]
                 R = data.site_xmat[site].reshape(3, 3)
-                td = Touchdown(s, self._pending.pop(s), data.site_xpos[site].copy(), float(np.arctan2(R[1, 0], R[0, 0])))
+                other = self.sole_site["l" if s == "r" else "r"]
+                td = Touchdown(s, self._pending.pop(s), data.site_xpos[site].copy(), float(np.arctan2(R[1, 0], R[0, 0])),
+                               data.site_xpos[other].copy())
                 self.touchdowns.append(td)
                 self.events_log.append({"t": td.t_contact, "kind": "touchdown", "side": {"r": "right", "l": "left"}[s],
-                                        "position": td.position, "yaw": td.yaw})
+                                        "position": td.position, "yaw": td.yaw, "stance_position": td.stance_position})
         torso_z = float(data.xpos[self.torso][2])
         Rz = data.xmat[self.torso].reshape(3, 3)[2, 2]
         tilt = float(np.arccos(np.clip(Rz, -1.0, 1.0)))

@@ -1,6 +1,7 @@
 """The run report computed from a hand-made recording whose every figure is known."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -41,12 +42,17 @@ def recording(tmp_path):
                                                 plan_time=0.004 if p.index else 0.030, latency=0.005,
                                                 late=p.index == 0))
         # touchdowns: 3 mm and 4 mm off in x, one 5 mm off in y, and one far too late to count
+        # and the stance foot then 3 mm off in x (the same step seen from it: 0 off), on its
+        # foothold (5 mm) and 2 mm off in y (4 mm and 2 mm apart: sqrt(20) mm)
         offsets = [(0.003, 0.0), (0.0, 0.005), (0.004, 0.0)]
-        for p, (dx, dy) in zip(swings, offsets):
+        stance_offsets = [(0.003, 0.0), (0.0, 0.0), (0.0, 0.002)]
+        for p, (dx, dy), (sx, sy) in zip(swings, offsets, stance_offsets):
             x, y = p.feet_end[p.swing][:2]
+            xs, ys = p.feet_end["l" if p.swing == "r" else "r"][:2]
             side = {"r": "right", "l": "left"}[p.swing]
             rec.write(msgs.KEY_EVENTS, _msg(msgs.KEY_EVENTS, p.t_touchdown + 0.02, kind="touchdown", side=side,
-                                            position=[x + dx, y + dy, 0.0], yaw=0.0))
+                                            position=[x + dx, y + dy, 0.0], yaw=0.0,
+                                            stance_position=[xs + sx, ys + sy, 0.0]))
         rec.write(msgs.KEY_EVENTS, _msg(msgs.KEY_EVENTS, 1.0, kind="contact", a="r_foot", b="box", contact="robot_obstacle"))
         rec.write(msgs.KEY_EVENTS, _msg(msgs.KEY_EVENTS, 1.5, kind="contact", a="l_foot", b="r_foot", contact="self"))
         # 1,000 cycles, one skipped (cycle 500 missing), two woken more than 1 ms late
@@ -77,6 +83,8 @@ def test_report_figures(recording):
     assert w["steps_completed"] == 3
     assert w["touchdown_error_m"]["max"] == pytest.approx(0.005)
     assert w["touchdown_error_m"]["mean"] == pytest.approx(0.004)
+    assert w["step_error_m"]["max"] == pytest.approx(0.005)
+    assert w["step_error_m"]["mean"] == pytest.approx((0.0 + 0.005 + math.sqrt(20) * 1e-3) / 3)
     assert not w["fell"]
     c = r["collisions"]
     assert c["robot_obstacle_contacts"] == 1 and c["self_contacts"] == 1
