@@ -31,6 +31,7 @@ from rt_core.robot_model import RobotModel
 from rt_core.scenario import Scenario
 from rt_core.ssv_model import ssvs_key
 from rt_core.telemetry import TelemetryBuffer
+from rt_core.watchdog import PLAN_LEAD
 from simhost.host import SimHost
 
 DT = 0.002
@@ -46,7 +47,7 @@ class RunOptions:
     rca: bool = True
     ssta: bool = True
     stand_after: float = 2.0
-    plan_lead: float = 0.1  # s before a step boundary the next plan is requested
+    plan_lead: float = PLAN_LEAD  # s before a step boundary the next plan is requested (as the controller)
     batch: int = 50  # cycles per telemetry message
     perception_rate: float = 20.0  # Hz at which obstacle snapshots reach the controller and planner
     video: Path | None = None  # render the run to this MP4 file

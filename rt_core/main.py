@@ -10,10 +10,11 @@ without re-validation: the fields are the controller's own arrays).
 
 Group time t = (deadline - first deadline) * 1e-9 s; the first deadline is the launcher's t0.
 
-Plans. Step i is requested ``PLAN_LEAD`` before its start (the end of plan i-1); it must arrive
-within the planner budget (10 cycles). Safe fallback: if the current plan ends and the next one
-has not arrived, the controller plans a standing phase itself from the last plan's end state
-(the same preview-control code the planner uses): the robot finishes its step and stands. Later
+Plans. Step i is requested ``PLAN_LEAD`` (0.3 s, ``rt_core.watchdog``) before its start (the end
+of plan i-1); it should arrive within the planner budget (10 cycles; later ones are counted late).
+Safe fallback: if the current plan ends and the next one has not arrived, the controller plans a
+standing phase itself from the last plan's end state (the same preview-control code the planner
+uses): the robot finishes its step and stands. Later
 plans are then ignored (the walk is over) and the status says why. Plans out of order, duplicated
 or not continuing the previous plan are refused and counted (``rt_core.watchdog.plan_refusal``).
 
@@ -76,11 +77,10 @@ from rt_core.rt_loop import PeriodicLoop, configure_realtime
 from rt_core.scenario import load_scenario
 from rt_core.shm_bus import ShmBus, segment_path
 from rt_core.telemetry import TelemetryBuffer
-from rt_core.watchdog import STANDING_DETAIL, plan_refusal
+from rt_core.watchdog import PLAN_LEAD, STANDING_DETAIL, plan_refusal
 
 log = logging.getLogger("lola.controller")
 DT = 0.002
-PLAN_LEAD = 0.1  # s before a step boundary
 PLAN_BUDGET = PLAN_BUDGET_S  # 10 control cycles, as in the paper
 TELEMETRY_EVERY = 100  # cycles per telemetry message
 STALE_HOLD = 5  # cycles

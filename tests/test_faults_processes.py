@@ -20,6 +20,7 @@ from fault_group import FaultRun, Outcome, trial
 
 from deploy.launch import loop_cpu
 from rt_core.rt_loop import cpu_resume_latency
+from rt_core.watchdog import PLAN_LEAD
 
 FULL = ("--duration", "7.5")  # the walk ends standing at 6.8 s
 STEPS = 5  # 4 steps and the closing step
@@ -120,7 +121,7 @@ def test_controller_paused_200ms_mid_step_falls_when_the_servos_hold_at_once(tmp
 
 def test_planner_killed_the_robot_finishes_its_step_and_stands_then_the_group_ends(tmp_path):
     def fault(run: FaultRun) -> float:
-        t = _mid_swing(run)  # plan 3 is asked for at 3.7 s: nobody answers
+        t = _mid_swing(run)  # plan 3 is asked for at 3.8 s - PLAN_LEAD = 3.5 s: nobody answers
         run.kill("planner")
         return t
 
@@ -136,14 +137,27 @@ def test_planner_killed_the_robot_finishes_its_step_and_stands_then_the_group_en
     assert out.stands_still(t - 0.1, t + 0.3), out.base(t - 0.1, t + 0.3)  # the truth agrees
 
 
-def test_planner_paused_200ms_across_a_request_the_plan_is_late_and_the_robot_stands(tmp_path):
+def _paused_across_request_3(seconds: float) -> Callable[[FaultRun], float]:
+    """The fault: the planner SIGSTOPped for ``seconds`` from 50 ms before plan 3 is asked for
+    (at step 2's end - PLAN_LEAD), so that the request waits in the stopped planner."""
     def fault(run: FaultRun) -> float:
-        p = run.plan(2)
-        run.until_time(p["t_end"] - 0.15)  # plan 3 is asked for at t_end - 0.1: it comes 50 ms after the boundary
-        run.pause("planner", 0.2)
-        return p["t_end"] - 0.15
+        t = run.plan(2)["t_end"] - PLAN_LEAD - 0.05
+        run.until_time(t)
+        run.pause("planner", seconds)
+        return t
+    return fault
 
-    out = trial(tmp_path, fault, *FULL)
+
+def test_planner_paused_200ms_across_a_request_the_plan_is_late_but_in_time_and_the_robot_walks_on(tmp_path):
+    out = trial(tmp_path, _paused_across_request_3(0.2), *FULL)  # plan 3 comes about 0.15 s after its request
+    assert out.returncode == 0, out.err
+    assert out.report["planner"]["late_plans"] >= 1  # over its 20 ms budget, counted
+    assert not any("missed its deadline" in d for d in out.details("controller"))
+    _walked_it_all(out)
+
+
+def test_planner_paused_500ms_across_a_request_the_plan_misses_the_boundary_and_the_robot_stands(tmp_path):
+    out = trial(tmp_path, _paused_across_request_3(0.5), *FULL)  # plan 3 comes about 0.15 s after the boundary
     assert out.returncode == 0, out.err  # nothing died: a late plan is not a failure of the group
     assert not out.fell()
     assert out.walking["steps_completed"] == 3

@@ -28,11 +28,11 @@ from planner.pattern import CoMState
 from planner.service import FOOTHOLD_MARGIN, PLANNER_PARAMS, StepPlanner, walk_command_from_spec
 from planner.ssta import SSTALimits
 from rt_core.scenario import load_scenario
+from rt_core.watchdog import PLAN_LEAD  # the lockstep run asks for step i this long before it starts
 
 SCENARIO = Path(__file__).parent / "scenarios" / "late_box.toml"
 LIM = SSTALimits.for_com_height(PLANNER_PARAMS.z_c, foothold_margin=FOOTHOLD_MARGIN)
 HEEL, TOE, HALF = -0.08, 0.205, 0.065  # the sole about its TCP
-PLAN_LEAD = 0.1  # s: the lockstep run asks for step i this long before it starts
 
 
 def sensed_box(snapshot) -> tuple[float, ...] | None:
