@@ -105,6 +105,12 @@ Horizon (``SSTA.horizon``, HORIZON_DISTANCE = 3 m of path, at least HORIZON_STEP
     circles an obstacle's progress u* is sought on the current lap only (the whole path's nearest
     pass could be a later lap, where the obstacle was then planned for).
 
+Walks without forward progress (stepping in place, sideways, turning on the spot, backward)
+    are not adapted (the progress unit is the step length L): their landings are the commanded
+    ones, up to the first one not yet planned whose sole, or its sweep from where the foot lifts
+    off, comes within the foothold margin of an obstacle's box; there the walk ends, that foot
+    closes beside the other one and the robot stands (too_large, ``SSTA.unadapted``).
+
 Re-planning (``planner.service.StepPlanner``): only steps not yet planned change; the fitter
 starts from the feet where the last planned step leaves them, whatever their state (before a
 box, between the two feet's crossings, or standing in a moved box's margin).
@@ -446,12 +452,14 @@ class SSTA:
             _spline_sampler(k, CHECK_SAMPLES)
         _spline_sampler(SWING_POINTS, PEAK_SAMPLES)
         _timing_table(self.limits.enter_fraction)
-        self.step_reach  # on a turning path a few ms of bisection: here, not in the first plan
+        if self.applicable:
+            self.step_reach  # on a turning path a few ms of bisection: here, not in the first plan
         self._adapted: dict[tuple, AdaptedSwing] = {}
 
     @cached_property
     def step_reach(self) -> float:
-        """The longest step in progress units: longest_step / L on a straight path.
+        """The longest step in progress units: longest_step / L on a straight path (forward walks
+        only: ``applicable``).
 
         On a turning path a foot's step is not the progress it makes times L: the frame turns under
         the feet's lateral offsets, and the outer foot steps further (0.62 m for 2 units of 0.3 m at
@@ -536,10 +544,68 @@ class SSTA:
         """
         if len(committed) != len(committed_progress):
             raise ValueError(f"committed: {len(committed)} landings but {len(committed_progress)} progress values")
-        if not committed and (len(obstacles) == 0 or not self.applicable):
+        if not self.applicable:
+            return self.unadapted(obstacles, len(committed))
+        if not committed and len(obstacles) == 0:
             return self.nominal()
         fit = _Fitter(self, obstacles, list(committed), [float(u) for u in committed_progress])
         return fit.run()
+
+    def unadapted(self, obstacles: ObstacleSet, n_committed: int = 0) -> SSTAResult:
+        """A walk the SSTA does not adapt (no forward progress: in place, sideways, turning on the
+        spot, backward): the commanded landings, up to the first one not yet committed whose sole,
+        or the way its foot sweeps from where it stood, comes within the foothold margin of an
+        obstacle's box (below ``leg_height``). There the walk ends instead: that foot closes beside
+        the other one (or steps in place) and the robot stands, decision too_large.
+
+        The check, per landing, in the landing's own frame (TCP at the origin, x along the sole):
+        the box of every obstacle (``ObstacleSet.boxes``, tight around its SSVs) against the
+        rectangle that holds the sole where it lifts off and where it lands, grown by the margin.
+        """
+        res = self.nominal()
+        if len(obstacles) == 0:
+            return res
+        landings, progress = res.landings, res.progress
+        feet = dict(self.initial_feet)
+        for k, landing in enumerate(landings):
+            start = feet[landing.side]
+            feet[landing.side] = landing.foothold
+            if k < n_committed:
+                continue
+            hit = self._blocking(obstacles, start, landing.foothold)
+            if hit is None:
+                continue
+            other = OTHER[landing.side]
+            close = Landing(landing.side, self.path.beside(feet[other], landing.side), landing.step_height)
+            if self._blocking(obstacles, start, close.foothold) is not None or k == len(landings) - 1:
+                close = Landing(landing.side, start, landing.step_height)  # the closing step: in place
+            out = SSTAResult(landings[:k] + [close], progress[:k] + [progress[k - 1] if k else 0.0])
+            out.add_entry(k, {"step": int(k), "obstacle": hit, "decision": "too_large", "left": "none",
+                              "right": "none", "dy_m": 0.0, "dz_m": 0.0,
+                              "reason": f"stops: the SSTA adapts forward walks only, and step {k} would put the "
+                                        f"{'right' if landing.side == 'r' else 'left'} foot within the foothold "
+                                        f"margin of {hit}"})
+            return out
+        return res
+
+    def _blocking(self, obstacles: ObstacleSet, start: Foothold, end: Foothold) -> str | None:
+        """The id of the first obstacle whose box meets the sole's sweep from ``start`` to ``end``
+        (``unadapted``), or None."""
+        c, s = math.cos(end.yaw), math.sin(end.yaw)
+        xs, ys = [SOLE_HEEL, SOLE_TOE], [-SOLE_HALF_WIDTH, SOLE_HALF_WIDTH]
+        dyaw = start.yaw - end.yaw
+        c0, s0 = math.cos(dyaw), math.sin(dyaw)
+        sx, sy = c * (start.x - end.x) + s * (start.y - end.y), -s * (start.x - end.x) + c * (start.y - end.y)
+        for px in (SOLE_HEEL, SOLE_TOE):  # the start sole's corners in the end sole's frame
+            for py in (-SOLE_HALF_WIDTH, SOLE_HALF_WIDTH):
+                xs.append(sx + c0 * px - s0 * py)
+                ys.append(sy + s0 * px + c0 * py)
+        m = self.limits.foothold_margin
+        b = obstacles.boxes(end.x, end.y, end.yaw)
+        hit = ((b[:, 0] < max(xs) + m) & (b[:, 1] > min(xs) - m) & (b[:, 2] < max(ys) + m) & (b[:, 3] > min(ys) - m)
+               & (b[:, 4] <= self.limits.leg_height) & (b[:, 5] > 0.0))
+        idx = np.flatnonzero(hit)
+        return obstacles.ids[int(idx[0])] if idx.size else None
 
     # -- geometry helpers used by the fitter -------------------------------------------------------------
     def sole_x_range(self, side: str, u: float, box: Box) -> tuple[float, float]:

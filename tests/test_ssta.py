@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 
+from planner.pattern import CoMState
 from planner.obstacle_boxes import ObstacleInputError, ObstacleSet, obstacle_box, ssv_extent
 from planner.service import StepPlanner, walk_command_from_spec
 from planner.ssta import SSTA, SSTALimits, longest_step_for
@@ -368,3 +369,51 @@ def test_the_limits_are_reachable_with_the_joint_reserve_and_beyond_them_not(ik)
     assert err < 1e-6 and margin >= 5.0
     err, margin = ik([0.05, -0.07, 1.0], [0.0, -0.11, 0.0], [0.0, 0.11 + lim.max_sideways + 0.06, 0.05])
     assert margin < 5.0
+
+
+# -- walks the SSTA does not adapt (no forward progress) -------------------------------------------------
+NOT_FORWARD = [WalkCommand(6, 0.0, sideways=0.1), WalkCommand(6, 0.0, turn=0.2), WalkCommand(6, -0.1),
+               WalkCommand(4, 0.0)]
+
+
+def _walk_with_obstacles_from(cmd: WalkCommand, obstacles, at: int) -> StepPlanner:
+    """Every plan of the walk as the group asks for them, the obstacles set before plan ``at``."""
+    sp = StepPlanner(cmd)
+    i, state = 0, None
+    while i < sp.n_plans:  # n_plans shrinks when the walk is stopped
+        if i == at:
+            sp.set_obstacles(obstacles)
+        state = CoMState.of_plan_end(sp.plan(i, state).plan)
+        i += 1
+    return sp
+
+
+@pytest.mark.parametrize("cmd", NOT_FORWARD)
+def test_a_walk_without_forward_progress_is_planned_with_obstacles_far_away(cmd):
+    """It used to divide by its step length of 0 (sideways, turning on the spot) when built."""
+    nominal = plan_landings(cmd, default_initial_feet())
+    far = {"far": [SSV("point", np.array([[3.0, 5.0, 0.2]]), 0.2)]}
+    for at in (0, 2):
+        sp = _walk_with_obstacles_from(cmd, far, at)
+        assert [(s.swing, s.swing_to) for s in sp.sequence.steps if s.swing] == [(n.side, n.foothold) for n in nominal]
+        assert entries(sp) == []
+
+
+@pytest.mark.parametrize("at", [0, 2])
+def test_a_sideways_walk_toward_a_box_stops_before_the_step_into_its_margin(at):
+    cmd = WalkCommand(6, 0.0, sideways=0.1)  # to the left, 0.1 m per step
+    box = (-0.1, 0.1, 0.52, 0.62)  # a 0.2 x 0.1 m box 0.15 m high, beyond the left foot's third step
+    obstacles = {"crate": box_ssv(0.0, 0.57, 0.2, 0.1, 0.15)}
+    sp = _walk_with_obstacles_from(cmd, obstacles, at)
+    steps = [(side, f) for side, f in footholds(sp)]
+    nominal = plan_landings(cmd, default_initial_feet())
+    # the nominal walk would put the left foot into the box's margin at its third step (index 4)
+    assert separation(sole_corners(nominal[4].foothold.x, nominal[4].foothold.y, 0.0), box) < LIM.foothold_margin
+    assert len(steps) < len(nominal)
+    for side, f in steps:  # no planned sole comes within the margin (independent geometry)
+        assert separation(sole_corners(f.x, f.y, f.yaw), box) >= LIM.foothold_margin - 1e-9, (side, f)
+    e = entries(sp)
+    assert len(e) == 1 and e[0]["decision"] == "too_large" and e[0]["obstacle"] == "crate"
+    assert "forward walks only" in e[0]["reason"]
+    # it walked up to there: the steps before the stop are the commanded ones
+    assert [f for _, f in steps[:-1]] == [n.foothold for n in nominal[:len(steps) - 1]]
