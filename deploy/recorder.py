@@ -39,11 +39,21 @@ from typing import Any, Callable, Mapping, Sequence
 
 from mcap.writer import CompressionType, IndexType, Writer
 
+from deploy import chunk_index_store
 from rt_core import messages as msgs
 
 log = logging.getLogger("lola.recorder")
 
 REJECTED_TOPIC = "recorder/rejected"
+
+
+def _mcap_version() -> str:
+    try:
+        from importlib.metadata import version
+        return version("mcap")
+    except Exception:  # noqa: BLE001 - only for a log line
+        return "?"
+
 PROFILE = ""  # JSON channels need no MCAP profile
 LIBRARY = "lola-rca recorder"
 
@@ -88,6 +98,10 @@ class RunRecorder:
         # (a chunk every 0.08 s: 8 MB in 10 minutes; 0.2 kB per chunk without). Readers
         # (deploy.mcap_read, Foxglove) find messages by the chunk indexes and read whole chunks.
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp, index_types=IndexType.ALL & ~IndexType.MESSAGE)
+        # and those chunk indexes packed: 56 instead of about 410 bytes per chunk (3.5 MB in 10 minutes)
+        if not chunk_index_store.install(self._writer):
+            log.warning("mcap %s keeps its chunk indexes elsewhere: they stay unpacked (about 410 B per chunk)",
+                        _mcap_version())
         self._writer.start(profile=PROFILE, library=LIBRARY)
         self._schemas: dict[str, int] = {}
         self._channels: dict[tuple[str, str], int] = {}

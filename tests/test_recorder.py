@@ -148,6 +148,41 @@ def test_large_bursts_are_chunked_by_size(tmp: Path) -> None:
         assert SeekingReader(f).get_summary().statistics.chunk_count > 5
 
 
+def test_chunk_indexes_are_kept_packed_and_the_summary_indexes_every_chunk(tmp: Path) -> None:
+    """The summary's chunk indexes (written from the packed store) locate every chunk: a reader that
+    seeks by them finds every message, and each index matches the chunk record at its offset.
+    And they cost under 100 bytes per chunk in memory (about 410 as mcap's own records)."""
+    import tracemalloc
+
+    from mcap.reader import make_reader
+
+    clock = FakeClock()
+    path = tmp / "run.mcap"
+    n = 2000
+    with RunRecorder(path, flush_interval=0.08, background_flush=False, clock=clock) as rec:
+        rec.write(m.KEY_WALK, walk(0))
+        tracemalloc.start()
+        before = tracemalloc.take_snapshot()
+        for i in range(1, n):
+            clock.now += 0.1  # every message finds the one before older than the flush interval
+            rec.write(m.KEY_WALK, walk(i))
+        after = tracemalloc.take_snapshot()
+        tracemalloc.stop()
+        grown = sum(d.size_diff for d in after.compare_to(before, "filename"))
+    with open(path, "rb") as f:
+        summary = SeekingReader(f).get_summary()
+        indexes = summary.chunk_indexes
+        assert summary.statistics.chunk_count == len(indexes) >= n // 2  # two messages per chunk
+        for ci in indexes[:: max(1, len(indexes) // 50)]:
+            f.seek(ci.chunk_start_offset)
+            assert f.read(1) == b"\x06"  # the chunk record's opcode, where the index says
+        assert all(a.message_start_time <= b.message_start_time for a, b in zip(indexes, indexes[1:]))
+        f.seek(0)
+        steps = [json.loads(msg.data)["steps"] for _, _, msg in make_reader(f).iter_messages()]
+    assert steps == list(range(n))
+    assert grown / len(indexes) < 100, f"{grown / len(indexes):.0f} B per chunk"
+
+
 def test_cut_files_read_up_to_the_last_complete_chunk(tmp: Path) -> None:
     clock = FakeClock()
     path = tmp / "run.mcap"
