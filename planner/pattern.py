@@ -175,6 +175,8 @@ class WalkingPattern:
         if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < self.n_plans:
             raise ValueError(f"plan_step: index must be an integer in [0, {self.n_plans - 1}], got {index!r}")
         step = self.sequence[int(index)]
+        for old in [j for j in self._default_traj if j < index]:  # plans only look ahead: the walk's
+            del self._default_traj[old]  # length must not grow the cache (6.7 kB per step)
         if state is None:
             if index == 0:
                 state = self.initial_state()

@@ -383,3 +383,26 @@ def test_inconsistent_messages_are_rejected(flat):
         StepPlan.from_msg(msg)
     with pytest.raises(ValueError, match="plan: must be a map"):
         StepPlan.from_msg([1, 2, 3])
+
+
+def test_a_long_walk_does_not_grow_the_patterns_memory():
+    """Each plan builds the nominal swings of the steps it previews; those of steps already
+    planned are dropped (they were kept: 6.7 kB per step, 4 MB over the 10-minute soak)."""
+    import gc
+    import tracemalloc
+
+    pattern = WalkingPattern(WalkCommand(n_steps=160, step_length=0.3))
+    state = pattern.initial_state()
+    grown = {}
+    for i in range(pattern.n_plans):
+        if i in (40, 150):
+            gc.collect()
+            if i == 40:
+                tracemalloc.start()
+                before = tracemalloc.take_snapshot()
+            else:
+                after = tracemalloc.take_snapshot()
+                tracemalloc.stop()
+                grown = sum(d.size_diff for d in after.compare_to(before, "filename"))
+        state = CoMState.of_plan_end(pattern.plan_step(i, state))
+    assert grown < 110 * 1000, f"{grown / 110:.0f} B per step"  # 110 steps
