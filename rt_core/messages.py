@@ -106,6 +106,7 @@ MAX_BYTES: dict[str, int] = {
     "run_info": 256 * 1024,
 }
 _MAX_ARRAY = 100_000
+SMALL_ARRAY = 64  # numbers up to which FloatArray checks a nested list in Python (FloatArray._small_valid)
 _MAX_MAP = 4_096
 _MAX_STR = 64 * 1024
 _CONTAINER_BYTES = 16  # at most one list or map per this many payload bytes
@@ -336,6 +337,9 @@ class FloatArray(Spec):
             arr = value.astype(float)
             self._check_shape(arr.shape, where)
         else:
+            arr = self._small_valid(value)
+            if arr is not None:
+                return arr
             arr = self._from_nested(value, where)
         bad = ~np.isfinite(arr)
         if bad.any():
@@ -355,6 +359,44 @@ class FloatArray(Spec):
                     f"{where}{list(i)}: must be {_range_text(self.lo, self.hi, self.lo_open)}, got {float(arr[i])!r}",
                 )
         return arr
+
+    def _small_valid(self, value: Any) -> np.ndarray | None:
+        """The array of a small valid nested list (at most SMALL_ARRAY numbers, one or two levels),
+        checked element by element in Python; None when it is not one (too large, or anything
+        wrong: the general path then names what). An SSV's points (3 x 3) take 2 us this way
+        against 10 us through numpy's reductions, which made a 1,000-obstacle snapshot cost 15 ms."""
+        if type(value) is not list or len(self.shape) > 2:
+            return None
+        n = len(value)
+        if (n != self.shape[0] if self.shape[0] is not None else not self.min_len <= n <= self.max_len):
+            return None
+        if len(self.shape) == 2:
+            m = self.shape[1]
+            if m is None or n * m > SMALL_ARRAY:
+                return None
+            flat = []
+            for row in value:
+                if type(row) is not list or len(row) != m:
+                    return None
+                flat += row
+        else:
+            if n > SMALL_ARRAY:
+                return None
+            flat = value
+        lo, hi, lo_open = self.lo, self.hi, self.lo_open
+        try:
+            for x in flat:
+                tx = type(x)
+                if (tx is not float and tx is not int) or not math.isfinite(x):
+                    return None
+                if lo is not None and (x <= lo if lo_open else x < lo):
+                    return None
+                if hi is not None and x > hi:
+                    return None
+            arr = np.array(flat, dtype=float)
+        except OverflowError:  # an int beyond float's range
+            return None
+        return arr.reshape(n, self.shape[1]) if len(self.shape) == 2 else arr
 
     def _check_shape(self, shape: tuple[int, ...], where: str) -> None:
         if len(shape) != len(self.shape):
@@ -523,13 +565,14 @@ class Struct(Spec):
     doc: str = ""
 
     def check(self, value: Any, where: str) -> dict:
-        if not isinstance(value, Mapping):
+        if type(value) is not dict and not isinstance(value, Mapping):  # (the ABC check is slow)
             raise MessageError("wrong_type", f"{where or 'message'}: must be a map ({self.name}), got {_short(value)}")
         prefix = f"{where}." if where else ""
+        fields = self.fields
         for k in value:
-            if not isinstance(k, str):
+            if type(k) is not str and not isinstance(k, str):
                 raise MessageError("wrong_type", f"{where or 'message'}: field names must be strings, got {_short(k)}")
-            if k not in self.fields:
+            if k not in fields:
                 raise MessageError("unknown_field", f"{prefix}{k}: not a field of {self.name}")
         out: dict[str, Any] = {}
         for name, f in self.fields.items():

@@ -444,3 +444,40 @@ def test_docs_describe_every_channel_and_field() -> None:
                     assert f"| `{name}` |" in text  # the envelope table
                     continue
                 assert f"| `{name}` |" in section, f"{schema.id}: field {name} is not documented"
+
+
+# ------------------------------------------------------------------------ small-array fast path
+
+_ELEMENT = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**400, 10**400),
+                     st.booleans(), st.none(), st.text(max_size=2), st.just([1.0]))
+
+
+def _general_check(spec: m.FloatArray, value, where: str = "x"):
+    """The general path alone (the fast path switched off): an array, or the MessageError's reason."""
+    fast = m.FloatArray._small_valid
+    try:
+        m.FloatArray._small_valid = lambda self, v: None
+        return spec.check(value, where)
+    except m.MessageError as err:
+        return err.reason
+    finally:
+        m.FloatArray._small_valid = fast
+
+
+@settings(max_examples=400, deadline=None)
+@given(rows=st.lists(st.lists(_ELEMENT, min_size=2, max_size=4), min_size=0, max_size=4),
+       spec=st.sampled_from([m.FloatArray((None, 3)), m.FloatArray((3, 3), lo=-10.0, hi=10.0),
+                             m.FloatArray((2, 3)), m.FloatArray((None, 3), min_len=1),
+                             m.FloatArray((None,), lo=0.0, lo_open=True)]))
+def test_the_small_array_path_accepts_and_refuses_what_the_general_one_does(rows, spec):
+    value = [r[0] for r in rows] if len(spec.shape) == 1 else rows
+    want = _general_check(spec, value)
+    try:
+        got = spec.check(value, "x")
+    except m.MessageError as err:
+        got = err.reason
+    if isinstance(want, str):
+        assert got == want
+    else:
+        assert isinstance(got, np.ndarray) and got.dtype == want.dtype and got.shape == want.shape
+        assert np.array_equal(got, want)
