@@ -12,6 +12,10 @@ after ``--warmup`` and at the end, and the growth; and checks the soak's criteri
 - memory growth <= 5 MB per process after the warm-up;
 - a complete recording.
 
+It also runs a ``deploy.stall_probe.StallProbe`` off the loop's CPU and reports how many of the
+deadline misses fell within stalls of the whole machine (the probe stopped too) and how many
+outside them; the criterion is on all misses.
+
 Exit status 0 when every criterion holds, 1 otherwise. Not part of the test suite (it takes the
 scenario's length); docs/reliability.md gives its last figures.
 """
@@ -26,7 +30,11 @@ import sys
 import time
 from pathlib import Path
 
+from deploy.launch import loop_cpu
 from deploy.machine import machine_name
+from deploy.mcap_read import iter_messages
+from deploy.stall_probe import MissAttribution, StallProbe, attribute_misses, miss_times
+from rt_core import messages as msgs
 
 MAX_GROWTH_MB = 5.0
 MAX_MISS_RATE = 0.001
@@ -79,6 +87,32 @@ def sample_group(launcher_pid: int) -> dict[str, float]:
     return out
 
 
+def _attribute(report: dict, stalls: list[tuple[float, float]]) -> MissAttribution | None:
+    """The loop's misses against the probe's stalls, from the recording (None if unreadable)."""
+    segments = report.get("recording", {}).get("segments") or []
+    if not segments:
+        return None
+    t_cycle, cycle, wake, t0_wall = [], [], [], None
+    try:
+        for seg in segments:
+            for m in iter_messages(seg["path"], [msgs.KEY_TELEMETRY, msgs.KEY_START]):
+                d = m.data
+                if not isinstance(d, dict):
+                    continue
+                if m.topic == msgs.KEY_START:
+                    t0_wall = t0_wall if t0_wall is not None else d.get("t0_wall")
+                else:
+                    t_cycle += d["t_cycle"]
+                    cycle += d["cycle"]
+                    wake += d["wake_latency"]
+    except (OSError, KeyError, TypeError, ValueError) as err:
+        print(f"lola soak: cannot attribute the misses to stalls ({err})", file=sys.stderr)
+        return None
+    if t0_wall is None or not t_cycle:
+        return None
+    return attribute_misses(miss_times(t_cycle, cycle, wake), stalls, float(t0_wall), (min(t_cycle), max(t_cycle)))
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="soak", help="scenario file or built-in name (default soak)")
     p.add_argument("--duration", type=float, default=None, help="run length in s (default: the scenario's walk plus 2 s)")
@@ -96,6 +130,8 @@ def run(args: argparse.Namespace) -> int:
         cmd += ["--duration", str(args.duration)]
     if args.record:
         cmd += ["--record", args.record]
+    probe = StallProbe(cpus=set(os.sched_getaffinity(0)) - {loop_cpu()} or None)
+    probe.start()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     t0 = time.monotonic()
     samples: list[tuple[float, dict[str, float]]] = []
@@ -103,11 +139,13 @@ def run(args: argparse.Namespace) -> int:
         time.sleep(args.sample)
         samples.append((time.monotonic() - t0, sample_group(proc.pid)))
     out, err = proc.communicate()
+    stalls = probe.stop()
     try:
         report = json.loads(out)
     except json.JSONDecodeError:
         sys.stderr.write(err)
         raise SystemExit(f"lola soak: the launch printed no report (exit {proc.returncode})")
+    attribution = _attribute(report, stalls)
     memory = {}
     warm = [s for t, s in samples if t >= args.warmup]
     if warm:
@@ -131,6 +169,10 @@ def run(args: argparse.Namespace) -> int:
     }
     summary = {"schema": "lola.soak/1", "machine": machine_name(), "launch_exit": proc.returncode,
                "wall_s": time.monotonic() - t0, "miss_rate": miss_rate, "memory": memory, "checks": checks,
+               "stalls": None if attribution is None else {
+                   "seen": attribution.stalls_seen, "with_misses": attribution.stalls_with_misses,
+                   "longest_s": attribution.longest_stall_s, "misses_in_stalls": attribution.in_stalls,
+                   "misses_outside": attribution.outside, "miss_rate_outside": attribution.outside / cycles},
                "report": report}
     if args.json:
         print(json.dumps(summary, indent=2))
@@ -142,6 +184,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"  collisions  robot-obstacle {c['robot_obstacle_contacts']}, self {c['self_contacts']}")
         print(f"  controller  {ctrl['cycles']} cycles, {ctrl['deadline_misses']} deadline misses ({100 * miss_rate:.3f} %), "
               f"compute p99 {ctrl['compute_us']['p99']:.0f} us, wake p99 {ctrl['wake_latency_us']['p99']:.0f} us")
+        if attribution is not None:
+            a = attribution
+            print(f"              of them {a.in_stalls} in {a.stalls_with_misses} stalls of the whole machine "
+                  f"({a.stalls_seen} seen by the probe, longest {1e3 * a.longest_stall_s:.0f} ms), "
+                  f"{a.outside} ({100 * a.outside / cycles:.3f} %) outside them")
         print(f"  memory (MB, after {args.warmup:.0f} s warm-up -> end, growth):")
         for n, m in memory.items():
             print(f"    {n:<24} {m['after_warmup_mb']:7.1f} -> {m['end_mb']:7.1f}  {m['growth_mb']:+6.1f}")
