@@ -122,9 +122,10 @@ class WalkingController:
         self._t_estimate = t
         t2 = clock()
         ref = self.reference(t)
-        ref = self.footholds.apply(t, ref, ref.plan, est.sole_pos)
+        ref = self.footholds.apply(t, ref, ref.plan, est.sole_pos, est.sole_rot)
         t3 = clock()
-        mod = self.stabilizer.apply(ref.targets, ref.zmp, ref.support, est, ft)
+        # the stabilizer compares the estimate with the references: in the references' frame
+        mod = self.stabilizer.apply(ref.targets, ref.zmp, ref.support, self.footholds.to_reference_frame(est), ft)
         t4 = clock()
         mod = self.rca.apply(t, ref.plan, ref.swing, mod, self.ik)
         rca = self.rca

@@ -77,3 +77,38 @@ def test_servo_feed_forward_lands_feet_on_their_footholds_within_2_5_mm(robot):
         dx, dy = td.position[0] - s.swing_to.x, td.position[1] - s.swing_to.y
         assert abs(dy) < 0.002, f"step {s.index}: lateral landing error {dy * 1e3:.1f} mm"
         assert np.hypot(dx, dy) < 0.0025, f"step {s.index}: landing error {np.hypot(dx, dy) * 1e3:.1f} mm"
+
+
+def _turned_start(run: LockstepRun, angle: float) -> None:
+    """Turn the simulated robot by ``angle`` (rad) about its base's vertical axis before the walk,
+    the controller's reference configuration not: the real walk's yaw against the IK's, as the
+    stance feet's yaw creep builds it up step after step on a turning walk."""
+    import mujoco
+
+    d = run.host.sim.data
+    out = np.empty(4)
+    mujoco.mju_mulQuat(out, np.array((np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2))), d.qpos[3:7].copy())
+    d.qpos[3:7] = out
+    mujoco.mj_forward(run.host.sim.model, d)
+
+
+def test_feet_land_on_their_footholds_when_the_walk_is_turned_against_the_ik(robot):
+    """The foothold correction closes the loop on the yaw too (``rt_core.foothold_correction``):
+    the soak's circles with the servo feed-forward turned the real walk 58 mrad against the IK's
+    in 150 steps (the stance feet creep in yaw), and a translation-only correction then put every
+    foot delta * |foothold - stance| off (35 mm). Here the robot starts turned by 30 mrad: with
+    the yaw correction every step lands within 0.7-1.9 mm of its foothold and within 2.7 mrad of
+    its yaw (the stance foot's creep during the step); translation only: 4.8-11.8 mm and
+    25-31 mrad (measured)."""
+    run = LockstepRun(RunOptions(_scenario(steps=4), stand_after=0.5), robot)
+    run.controller.servo_ff.params.enabled = True
+    _turned_start(run, 0.03)
+    summary = run.run()
+    assert not summary.fell
+    steps = [s for s in run.planner.pattern.sequence.steps if s.swing is not None]
+    assert len(steps) == 5
+    for s in steps:
+        td = min((td for td in summary.touchdowns if td.side == s.swing), key=lambda td: abs(td.t_contact - s.t_touchdown))
+        err = np.hypot(td.position[0] - s.swing_to.x, td.position[1] - s.swing_to.y)
+        assert err < 0.0025, f"step {s.index}: landing error {err * 1e3:.1f} mm"
+        assert abs(td.yaw - s.swing_to.yaw) < 0.004, f"step {s.index}: yaw error {(td.yaw - s.swing_to.yaw) * 1e3:.1f} mrad"

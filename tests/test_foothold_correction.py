@@ -1,0 +1,75 @@
+"""Closed-loop foot placement (``rt_core.foothold_correction``) on a synthetic step, no physics."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from rt_core.foothold_correction import FootholdCorrection
+from rt_core.ik import TaskTargets, rpy_to_matrix
+from rt_core.reference import ReferenceSample
+
+
+def _rz(a: float) -> np.ndarray:
+    return rpy_to_matrix(np.array((0.0, 0.0, a)))
+
+
+def _plan(stance_pose, swing_from, swing_to):
+    """A left-stance step (right foot swinging) of a turning walk: poses (x, y, yaw) in the world."""
+    six = lambda p: (p[0], p[1], 0.0, 0.0, 0.0, p[2])  # noqa: E731
+    return SimpleNamespace(index=3, kind="walk", stance="l", swing="r", t_start=0.0, t_liftoff=0.2,
+                           t_touchdown=1.0, t_end=1.2, feet_start={"l": six(stance_pose), "r": six(swing_from)},
+                           feet_end={"l": six(stance_pose), "r": six(swing_to)})
+
+
+def _sample(plan, t: float) -> ReferenceSample:
+    """The plan's ideal reference at t (the swing foot moved linearly: only its end matters here)."""
+    u = min(max((t - plan.t_liftoff) / (plan.t_touchdown - plan.t_liftoff), 0.0), 1.0)
+    a, b = np.asarray(plan.feet_start["r"]), np.asarray(plan.feet_end["r"])
+    r = a + u * (b - a)
+    pos = {"l": np.array(plan.feet_start["l"][:3]), "r": r[:3].copy()}
+    rot = {"l": _rz(plan.feet_start["l"][5]), "r": _rz(r[5])}
+    z = np.zeros(3)
+    tg = TaskTargets(com=np.array((0.0, 0.0, 0.97)), com_vel=z, torso_rot=np.eye(3), torso_omega=z,
+                     foot_pos=pos, foot_rot=rot, foot_vel={"r": z, "l": z}, foot_omega={"r": z, "l": z})
+    return ReferenceSample(tg, np.zeros(2), "l", plan.index, "r", plan)
+
+
+@pytest.mark.parametrize("delta", [0.0, 0.03, -0.05])
+def test_swing_foot_lands_on_its_foothold_when_the_real_walk_is_turned_against_the_ik(delta):
+    """The real robot is the IK's reference moved by a planar rigid motion (a yaw creep delta of
+    the stance foot plus a slip). A translation-only correction missed by delta * |F_w - S_w|
+    (0.28 m lever: 14 mm at 50 mrad, the soak's drift with the servo feed-forward on); mapped
+    through the same motion, the corrected IK targets must land on the planned foothold, turned
+    as planned."""
+    stance, swing_from, swing_to = (1.0, 2.0, 0.7), (0.8, 1.9, 0.55), (1.1, 1.75, 0.87)
+    plan = _plan(stance, swing_from, swing_to)
+    S_ik = np.array(stance[:2])  # the IK's stance foot is where planned (no earlier offsets)
+    slip = np.array((0.004, -0.003))
+
+    def real(p):  # IK world -> real world: turned by delta about the stance foot, then slipped
+        return S_ik + slip + _rz(delta)[:2, :2] @ (np.asarray(p[:2]) - S_ik)
+
+    est_pos = {"l": np.r_[real(S_ik), 0.0], "r": np.zeros(3)}
+    est_rot = {"l": _rz(stance[2] + delta), "r": np.eye(3)}
+    fc = FootholdCorrection()
+    for t in (0.0, 0.2, 0.6, 1.0):
+        out = fc.apply(t, _sample(plan, t), plan, est_pos, est_rot)
+    tg = out.targets
+    landing = real(tg.foot_pos["r"])
+    np.testing.assert_allclose(landing, swing_to[:2], atol=1e-9)
+    yaw_ik = np.arctan2(tg.foot_rot["r"][1, 0], tg.foot_rot["r"][0, 0])
+    assert yaw_ik + delta == pytest.approx(swing_to[2], abs=1e-9)
+    # the stance foot's reference is untouched in this step (its offsets are those it landed with)
+    np.testing.assert_allclose(tg.foot_pos["l"][:2], stance[:2], atol=1e-12)
+
+
+def test_without_the_yaw_the_correction_is_the_translation_one():
+    """stance_rot None: only o_new = o_s + (S_w - S_est), as before the yaw was corrected."""
+    plan = _plan((1.0, 2.0, 0.7), (0.8, 1.9, 0.55), (1.1, 1.75, 0.87))
+    est_pos = {"l": np.array((1.003, 1.998, 0.0)), "r": np.zeros(3)}
+    fc = FootholdCorrection()
+    for t in (0.0, 0.2, 1.0):
+        out = fc.apply(t, _sample(plan, t), plan, est_pos)
+    np.testing.assert_allclose(out.targets.foot_pos["r"][:2], np.array((1.1, 1.75)) + (-0.003, 0.002), atol=1e-12)
+    assert fc.motion["r"].yaw == 0.0 and fc.motion["l"].yaw == 0.0
