@@ -34,7 +34,7 @@ cancel. On the soak's circles with the servo feed-forward on they did not (+0.45
 net), the walk turned 58 mrad away from the IK's in 150 steps, and a translation-only correction
 put each foot delta |F_w - S_w| (a 0.28 m lever) off: the touchdown error grew to 35 mm
 (docs/control.md, "Servo deflection feed-forward"). The IK's frame now turns with the creep
-(phi accumulates it: -13.5 mrad after the soak's 150 steps with the feed-forward, +14 without),
+(phi accumulates it: -13.5 mrad after the soak's 150 steps with the feed-forward, +23 without),
 so t_f grows with the distance from the origin: it is not bounded, only each step's correction
 is.
 

@@ -36,12 +36,22 @@ Which joints, and how much (measured in lockstep, exp1 and the 13-step flat walk
 - a first-order low-pass (``filter_hz``) on tau, so that an impact's force spike does not jerk the
   command within one cycle; ``max_offset`` bounds each joint's offset.
 
-Off by default (``ControllerParams.servo_ff.enabled``): on the soak scenario's circles (lockstep,
-the first 150 s, 149 steps) the touchdown error grew step after step with it, mean 1.6, 3.1, 6.1,
-10.1, 18.8 mm per 30 steps (max 35 mm), against a steady 3.1-3.3 mm (max 4.1 mm) without it; with
-the roll joints only (no hip rotation) it grew the same way over 70 s. Not understood yet; until it
-is, the straight walks' gain (flat 2.7 / 1.9 mm against 5.9 / 4.2, exp2 2.4 / 1.6 against 5.6 / 3.7)
-is not worth a walk that drifts.
+On by default (``ControllerParams.servo_ff.enabled``). It was off for a while: on the soak
+scenario's circles (lockstep, the first 150 s, 149 steps) the touchdown error grew step after
+step with it, mean 1.6, 3.1, 6.1, 10.1, 18.8 mm per 30 steps (max 35 mm), against a steady
+3.1-3.3 mm without it. The cause was not here (its torques match MuJoCo's actuator forces on the
+turning walk too: stance hip adduction -49.0 against -48.7 N m, rms error 0.3 N m, hip rotation
+within 0.5 N m; there is no frame error for turned feet, the torques are joint-space and the
+Jacobian and wrench both the sensor frame's) but in the foot placement: the stance feet creep
+2-3 mrad in yaw per stance in the simulator (right foot +, left foot -), the foothold correction
+corrected only the position, and on the circles with the feed-forward the creeps did not cancel
+(+0.45 mrad per step net, against +0.04 without): the real walk turned 58 mrad away from the
+IK's, each foot landed delta * |foothold - stance| off and the correction's offset hit its 50 mm
+bound. The estimator was right throughout (true - estimated stance foot within 1-2 mm and
+0.02 mrad). Since the foothold correction turns the references too (``rt_core.foothold_correction``)
+the soak's 150 s land within 1.4 / 1.3 mm (max / mean) with the feed-forward and 3.1 / 2.9 mm
+without it; flat 3.0 / 2.0 mm, exp2 2.3 / 1.6 mm, exp1 15.7 / 7.7 mm, late box 8.8 / 2.2 mm
+(docs/control.md has the table with and without).
 
 With ``dynamic`` the torques are those of the IK's motion (rnea with its joint rates and their
 difference quotient), which adds the swing leg's inertia; for the roll joints it is small.
@@ -59,7 +69,7 @@ from rt_core.robot_model import RobotModel, servo_stiffness
 
 @dataclass
 class ServoFFParams:
-    enabled: bool = False  # off: on the soak's circles the landing error grows with it (module docstring)
+    enabled: bool = True
     gain: float = 0.5  # share of the predicted deflection that is fed forward
     filter_hz: float = 30.0  # low-pass on the predicted torque
     max_offset: float = 0.03  # rad, bound of the offset per joint (a wrong reading must not throw a joint)

@@ -64,8 +64,7 @@ def test_servo_feed_forward_lands_feet_on_their_footholds_within_2_5_mm(robot):
     """The servos' deflection under load is fed forward (``rt_core.servo_ff``): without it the
     stance hip's adduction servo sagged and every foot of this walk landed 2.8-3.5 mm inside its
     foothold (3.0-3.6 mm error); with it the errors are 1.3-1.8 mm. Ground truth: the simulator's
-    touchdowns against the planned footholds. (The feed-forward is off by default, because the
-    soak's circles drift with it: see its module docstring.)"""
+    touchdowns against the planned footholds. (On by default; set here so the test says what it needs.)"""
     run = LockstepRun(RunOptions(_scenario(steps=4), stand_after=0.5), robot)
     run.controller.servo_ff.params.enabled = True
     summary = run.run()
