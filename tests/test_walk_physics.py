@@ -111,3 +111,39 @@ def test_feet_land_on_their_footholds_when_the_walk_is_turned_against_the_ik(rob
         err = np.hypot(td.position[0] - s.swing_to.x, td.position[1] - s.swing_to.y)
         assert err < 0.0025, f"step {s.index}: landing error {err * 1e3:.1f} mm"
         assert abs(td.yaw - s.swing_to.yaw) < 0.004, f"step {s.index}: yaw error {(td.yaw - s.swing_to.yaw) * 1e3:.1f} mrad"
+
+
+def test_servo_feed_forward_torques_match_the_servos_on_turned_stance_feet(robot):
+    """The feed-forward's torques (``ServoDeflectionFF.torques``: the sensor frame's LOCAL Jacobian
+    and wrench, joint-space) against MuJoCo's actuator forces in single support on a turning walk,
+    the stance foot turned 10-30 deg: a frame mixed up for turned feet would show here and not on a
+    straight walk. Measured: rms errors 0.6-1.3 N m (hip adduction carrying about 50 N m); with
+    the Jacobian taken world-aligned instead (the wrench staying in the sensor frame) 3.1-3.5 N m
+    for the hip adductions."""
+    from rt_core.robot_model import ACTUATED_JOINTS
+
+    run = LockstepRun(RunOptions(_scenario(steps=3, turn_per_step_deg=10.0), stand_after=0.5), robot)
+    ctrl, d = run.controller, run.host.sim.data
+    act = run.host.sim.idx.actuators
+    joints = [ACTUATED_JOINTS.index(f"{s}_{j}") for s in ("r", "l") for j in ("hip_add", "hip_rot")]
+    pred, meas = [], []
+    cycle = ctrl.cycle
+
+    def recording(t, q, qd, ft, quat, gyro):
+        cmd = cycle(t, q, qd, ft, quat, gyro)
+        est = ctrl.last_estimate
+        stance = [s for s in ("r", "l") if ft[s][2] > 300.0 and ft["l" if s == "r" else "r"][2] < 20.0]
+        if stance:
+            R = est.sole_rot[stance[0]]
+            if abs(np.arctan2(R[1, 0], R[0, 0])) > np.radians(8.0):
+                pred.append(ctrl.servo_ff.torques(est.q, ft)[joints])
+                meas.append(d.actuator_force[act][joints])
+        return cmd
+
+    ctrl.cycle = recording
+    assert not run.run().fell
+    pred, meas = np.array(pred), np.array(meas)
+    assert len(pred) > 200
+    rms = np.sqrt(np.mean((pred - meas) ** 2, axis=0))
+    assert np.all(rms < 2.0), f"rms torque error (r/l hip_add, hip_rot) {rms.round(2)} N m"
+    assert np.max(np.abs(meas[:, [0, 2]]).mean(axis=0)) > 15.0  # the stance hip adduction carried load
