@@ -146,29 +146,32 @@ class FootholdCorrection:
                 p, v = tg.foot_pos[s], tg.foot_vel[s]
                 tg.foot_pos[s] = (1.0 - b) * m0(p) + b * m1(p)
                 tg.foot_vel[s] = (1.0 - b) * (m0.R @ v) + b * (m1.R @ v) + db / span * (m1(p) - m0(p))
-                yaw, yaw_rate = m0.yaw + b * (m1.yaw - m0.yaw), db / span * (m1.yaw - m0.yaw)
-                self.current[s] = _mix((m0,), (m1,), b)
+                m, yaw_rate = _mix((m0,), (m1,), b), db / span * (m1.yaw - m0.yaw)
             else:
-                m = self.current[s] = self.motion[s]
+                m, yaw_rate = self.motion[s], 0.0
                 tg.foot_pos[s], tg.foot_vel[s] = m(tg.foot_pos[s]), m.R @ tg.foot_vel[s]
-                yaw, yaw_rate = m.yaw, 0.0
-            if yaw != 0.0 or yaw_rate != 0.0:  # R' = Rz(phi) R, omega' = Rz(phi) omega + phi' e_z
-                Rz = _rz(yaw)
-                tg.foot_rot[s] = Rz @ tg.foot_rot[s]
-                tg.foot_omega[s] = Rz @ tg.foot_omega[s] + yaw_rate * E_Z
+            self.current[s] = m
+            if m.yaw != 0.0 or yaw_rate != 0.0:  # R' = Rz(phi) R, omega' = Rz(phi) omega + phi' e_z
+                tg.foot_rot[s] = m.R @ tg.foot_rot[s]
+                tg.foot_omega[s] = m.R @ tg.foot_omega[s] + yaw_rate * E_Z
         # the CoM, ZMP and torso: the supporting feet's motions, blended over the double support
         span_ds = max(plan.t_liftoff - plan.t_start, 1e-9) if swing is not None else max(plan.t_end - plan.t_start, 1e-9)
         b, db = _blend((t - plan.t_start) / span_ds)
-        (c0, v0, z0, y0), (c1, v1, z1, y1) = (_image(ms, tg.com, tg.com_vel, sample.zmp) for ms in (self._com_from, self._com_to))
-        tg.com = (1.0 - b) * c0 + b * c1
-        tg.com_vel = (1.0 - b) * v0 + b * v1 + db / span_ds * (c1 - c0)
-        sample.zmp = (1.0 - b) * z0 + b * z1
-        self.current["com"] = _mix(self._com_from, self._com_to, b)
-        yaw, yaw_rate = y0 + b * (y1 - y0), db / span_ds * (y1 - y0)
-        if yaw != 0.0 or yaw_rate != 0.0:
-            Rz = _rz(yaw)
-            tg.torso_rot = Rz @ tg.torso_rot
-            tg.torso_omega = Rz @ tg.torso_omega + yaw_rate * E_Z
+        m = self.current["com"] = _mix(self._com_from, self._com_to, b)
+        if b >= 1.0 and len(self._com_to) == 1:  # single support: the stance foot's motion alone
+            tg.com, tg.com_vel = m(tg.com), m.R @ tg.com_vel
+            sample.zmp = m(np.array((sample.zmp[0], sample.zmp[1], 0.0)))[:2]
+            yaw_rate = 0.0
+        else:
+            (c0, v0, z0, y0), (c1, v1, z1, y1) = (_image(ms, tg.com, tg.com_vel, sample.zmp)
+                                                  for ms in (self._com_from, self._com_to))
+            tg.com = (1.0 - b) * c0 + b * c1
+            tg.com_vel = (1.0 - b) * v0 + b * v1 + db / span_ds * (c1 - c0)
+            sample.zmp = (1.0 - b) * z0 + b * z1
+            yaw_rate = db / span_ds * (y1 - y0)
+        if m.yaw != 0.0 or yaw_rate != 0.0:
+            tg.torso_rot = m.R @ tg.torso_rot
+            tg.torso_omega = m.R @ tg.torso_omega + yaw_rate * E_Z
         return sample
 
     def to_reference_frame(self, est: BaseEstimate) -> BaseEstimate:
