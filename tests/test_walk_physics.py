@@ -64,8 +64,7 @@ def test_servo_feed_forward_lands_feet_on_their_footholds_within_2_5_mm(robot):
     """The servos' deflection under load is fed forward (``rt_core.servo_ff``): without it the
     stance hip's adduction servo sagged and every foot of this walk landed 2.8-3.5 mm inside its
     foothold (3.0-3.6 mm error); with it the errors are 1.3-1.8 mm. Ground truth: the simulator's
-    touchdowns against the planned footholds. (The feed-forward is off by default, because the
-    soak's circles drift with it: see its module docstring.)"""
+    touchdowns against the planned footholds. (On by default; set here so the test says what it needs.)"""
     run = LockstepRun(RunOptions(_scenario(steps=4), stand_after=0.5), robot)
     run.controller.servo_ff.params.enabled = True
     summary = run.run()
@@ -77,3 +76,74 @@ def test_servo_feed_forward_lands_feet_on_their_footholds_within_2_5_mm(robot):
         dx, dy = td.position[0] - s.swing_to.x, td.position[1] - s.swing_to.y
         assert abs(dy) < 0.002, f"step {s.index}: lateral landing error {dy * 1e3:.1f} mm"
         assert np.hypot(dx, dy) < 0.0025, f"step {s.index}: landing error {np.hypot(dx, dy) * 1e3:.1f} mm"
+
+
+def _turned_start(run: LockstepRun, angle: float) -> None:
+    """Turn the simulated robot by ``angle`` (rad) about its base's vertical axis before the walk,
+    the controller's reference configuration not: the real walk's yaw against the IK's, as the
+    stance feet's yaw creep builds it up step after step on a turning walk."""
+    import mujoco
+
+    d = run.host.sim.data
+    out = np.empty(4)
+    mujoco.mju_mulQuat(out, np.array((np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2))), d.qpos[3:7].copy())
+    d.qpos[3:7] = out
+    mujoco.mj_forward(run.host.sim.model, d)
+
+
+def test_feet_land_on_their_footholds_when_the_walk_is_turned_against_the_ik(robot):
+    """The foothold correction closes the loop on the yaw too (``rt_core.foothold_correction``):
+    the soak's circles with the servo feed-forward turned the real walk 58 mrad against the IK's
+    in 150 steps (the stance feet creep in yaw), and a translation-only correction then put every
+    foot delta * |foothold - stance| off (35 mm). Here the robot starts turned by 30 mrad: with
+    the yaw correction every step lands within 0.7-1.9 mm of its foothold and within 2.7 mrad of
+    its yaw (the stance foot's creep during the step); translation only: 4.8-11.8 mm and
+    25-31 mrad (measured)."""
+    run = LockstepRun(RunOptions(_scenario(steps=4), stand_after=0.5), robot)
+    run.controller.servo_ff.params.enabled = True
+    _turned_start(run, 0.03)
+    summary = run.run()
+    assert not summary.fell
+    steps = [s for s in run.planner.pattern.sequence.steps if s.swing is not None]
+    assert len(steps) == 5
+    for s in steps:
+        td = min((td for td in summary.touchdowns if td.side == s.swing), key=lambda td: abs(td.t_contact - s.t_touchdown))
+        err = np.hypot(td.position[0] - s.swing_to.x, td.position[1] - s.swing_to.y)
+        assert err < 0.0025, f"step {s.index}: landing error {err * 1e3:.1f} mm"
+        assert abs(td.yaw - s.swing_to.yaw) < 0.004, f"step {s.index}: yaw error {(td.yaw - s.swing_to.yaw) * 1e3:.1f} mrad"
+
+
+def test_servo_feed_forward_torques_match_the_servos_on_turned_stance_feet(robot):
+    """The feed-forward's torques (``ServoDeflectionFF.torques``: the sensor frame's LOCAL Jacobian
+    and wrench, joint-space) against MuJoCo's actuator forces in single support on a turning walk,
+    the stance foot turned 10-30 deg: a frame mixed up for turned feet would show here and not on a
+    straight walk. Measured: rms errors 0.6-1.3 N m (hip adduction carrying about 50 N m); with
+    the Jacobian taken world-aligned instead (the wrench staying in the sensor frame) 3.1-3.5 N m
+    for the hip adductions."""
+    from rt_core.robot_model import ACTUATED_JOINTS
+
+    run = LockstepRun(RunOptions(_scenario(steps=3, turn_per_step_deg=10.0), stand_after=0.5), robot)
+    ctrl, d = run.controller, run.host.sim.data
+    act = run.host.sim.idx.actuators
+    joints = [ACTUATED_JOINTS.index(f"{s}_{j}") for s in ("r", "l") for j in ("hip_add", "hip_rot")]
+    pred, meas = [], []
+    cycle = ctrl.cycle
+
+    def recording(t, q, qd, ft, quat, gyro):
+        cmd = cycle(t, q, qd, ft, quat, gyro)
+        est = ctrl.last_estimate
+        stance = [s for s in ("r", "l") if ft[s][2] > 300.0 and ft["l" if s == "r" else "r"][2] < 20.0]
+        if stance:
+            R = est.sole_rot[stance[0]]
+            if abs(np.arctan2(R[1, 0], R[0, 0])) > np.radians(8.0):
+                pred.append(ctrl.servo_ff.torques(est.q, ft)[joints])
+                meas.append(d.actuator_force[act][joints])
+        return cmd
+
+    ctrl.cycle = recording
+    assert not run.run().fell
+    pred, meas = np.array(pred), np.array(meas)
+    assert len(pred) > 200
+    rms = np.sqrt(np.mean((pred - meas) ** 2, axis=0))
+    assert np.all(rms < 2.0), f"rms torque error (r/l hip_add, hip_rot) {rms.round(2)} N m"
+    assert np.max(np.abs(meas[:, [0, 2]]).mean(axis=0)) > 15.0  # the stance hip adduction carried load
