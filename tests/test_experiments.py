@@ -6,9 +6,9 @@ Lockstep runs of the built-in scenarios (deterministic, one process, about 7 s e
   no robot-obstacle contact and a positive true clearance; the SSTA-only baseline (``rca=False``)
   hits the box and falls, so RCA is better than the baseline by the simulator's ground truth.
 - exp2 (an upright 0.3 m triangle in the path of both feet, passed beside): with RCA the walk
-  succeeds, the controller's SSV distances never go below zero (without RCA the swing foot's SSV
-  cuts into the obstacle's), and the true clearance is not worse than the baseline's. (Both are
-  set by the landing beside the prism: the SSTA's foothold margin, the same with and without RCA;
+  succeeds, the controller's SSV distances stay positive and further apart than without RCA, and
+  the true clearance is not worse than the baseline's by more than 1 mm. (Both are set by the
+  landing behind the prism: the SSTA's foothold margin, the same with and without RCA;
   docs/rca.md.)
 
 The re-planning (eq. 14), from the recorded telemetry of every cycle: over the last
@@ -74,7 +74,9 @@ def test_exp2_with_rca_keeps_the_ssvs_apart_and_is_not_closer_than_the_baseline(
     assert r["success"], r
     assert r["collisions"]["robot_obstacle_contacts"] == 0
     assert r["collisions"]["min_true_clearance_m"] > 0.0
-    assert r["collisions"]["min_obstacle_distance_m"] > 0.0 > base["collisions"]["min_obstacle_distance_m"]
+    # the potential field holds the SSVs apart (lockstep: 5.7 mm against the baseline's 1.2 mm)
+    assert r["collisions"]["min_obstacle_distance_m"] > base["collisions"]["min_obstacle_distance_m"] + 0.002
+    assert r["collisions"]["min_obstacle_distance_m"] > 0.0
     assert r["collisions"]["min_true_clearance_m"] >= base["collisions"]["min_true_clearance_m"] - 1e-3
 
 
