@@ -4,13 +4,15 @@ One call of ``WalkingController.cycle`` is one 2 ms control cycle:
 
 1. bus read: the sensor state (joint angles and rates, foot F/T, IMU);
 2. estimation: floating base, contacts, CoM and measured ZMP (``BaseEstimator``);
-3. reference: the ideal task-space reference w0(t) of the current step plan;
+3. reference: the ideal task-space reference w0(t) of the current step plan, with the foot-placement
+   correction (``rt_core.foothold_correction``);
 4. stabilization: w0 is modified with the sensor data (``Stabilizer``);
 5. RCA: distances of every collision pair on the IK's reference configuration and, when RCA is
    on, the swing foot's modified reference w1 (``rt_core.rca``); with RCA off the distances are
    still computed (for telemetry and the report) but w1 = w0;
 6. IK: RMRC integrates the reference configuration; its joint angles, plus the servos' predicted
-   deflection under load (``rt_core.servo_ff``), and its rates are the command.
+   deflection under load (``rt_core.servo_ff``) and, on fast swings, under the motion's inertia
+   (``rt_core.swing_ff``), and its rates are the command.
 
 Any non-finite sensor value or IK result switches the command to MODE_HOLD (servos hold their
 last targets) and is counted, so a bad reading never reaches the actuators.
@@ -27,11 +29,13 @@ import numpy as np
 
 from rt_core.estimator import BaseEstimate, BaseEstimator
 from rt_core.foothold_correction import FootholdCorrection
+from rt_core.plan_reference import peak_swing_descent
 from rt_core.reference import ReferenceSample
 from rt_core.ik import RMRC, IKParams
 from rt_core.posture import nominal_joints
 from rt_core.rca import RCAParams, ReactiveCollisionAvoidance
 from rt_core.servo_ff import ServoDeflectionFF, ServoFFParams
+from rt_core.swing_ff import SwingFFParams, SwingInertiaFF
 from rt_core.robot_model import RobotModel
 from rt_core.stabilizer import Stabilizer, StabilizerParams
 
@@ -59,6 +63,7 @@ class ControllerParams:
     foothold_correction: bool = True
     rca: RCAParams = field(default_factory=RCAParams)
     servo_ff: ServoFFParams = field(default_factory=ServoFFParams)
+    swing_ff: SwingFFParams = field(default_factory=SwingFFParams)
 
 
 @dataclass
@@ -78,12 +83,14 @@ class WalkingController:
         p.rca.dt = p.dt
         self.rca = ReactiveCollisionAvoidance(self.robot, p.rca)
         self.servo_ff = ServoDeflectionFF(self.robot, dt=p.dt, params=p.servo_ff)
+        self.swing_ff = SwingInertiaFF(self.robot, dt=p.dt, params=p.swing_ff)
         self.stage_s = np.zeros(len(STAGES))
         self.bad_inputs = 0
         self.last_estimate: BaseEstimate | None = None
         self._t_estimate: float | None = None
         self.last_reference: ReferenceSample | None = None
         self._hold_q: np.ndarray | None = None
+        self._descent: tuple[object, float] = (None, 0.0)  # (a plan, its swing's peak descent speed)
         # set by the collision avoidance (RCA) when it runs; neutral values without it
         self.e_F = np.zeros(6)  # w1_F - w0_F of the swing foot
         self.min_obstacle_distance = np.inf
@@ -104,6 +111,7 @@ class WalkingController:
         self.estimator.initialize(q0)
         self.stabilizer.reset()
         self.servo_ff.reset()
+        self.swing_ff.reset()
         self._hold_q = q0[7:].copy()
         self._t_estimate = None  # time of the last estimate (skipped cycles make gaps)
 
@@ -122,7 +130,10 @@ class WalkingController:
         self._t_estimate = t
         t2 = clock()
         ref = self.reference(t)
-        ref = self.footholds.apply(t, ref, ref.plan, est.sole_pos)
+        if ref.plan is not None and ref.plan is not self._descent[0]:  # once per plan (50 us)
+            self._descent = (ref.plan, peak_swing_descent(ref.plan))
+        descent = self._descent[1] if ref.plan is not None else 0.0
+        ref = self.footholds.apply(t, ref, ref.plan, est.sole_pos, est.sole_rot, est.contact, descent)
         t3 = clock()
         mod = self.stabilizer.apply(ref.targets, ref.zmp, ref.support, est, ft)
         t4 = clock()
@@ -136,6 +147,11 @@ class WalkingController:
         qdot = self.ik.step(mod)
         # the servos' deflection under load, fed forward (the IK's q is where the joints should end up)
         q_cmd = self.ik.q[7:] + self.servo_ff.update(est.q, ft, qdot)
+        # the inertia feed-forward: fast swings only, while the swing foot is in the air
+        swing = None if ref.support == "double" else ("l" if ref.support == "r" else "r")
+        if swing is not None and (est.contact[swing] or descent < self.swing_ff.params.min_descent):
+            swing = None
+        q_cmd = q_cmd + self.swing_ff.update(self.ik.q, qdot, swing)
         t6 = clock()
         self.stage_s[:] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)
         self.last_estimate, self.last_reference = est, ref

@@ -37,6 +37,19 @@ def targets_from_reference(ref) -> TaskTargets:
                        foot_pos=pos, foot_rot=rot, foot_vel=vel, foot_omega=omega)
 
 
+def peak_swing_descent(plan, samples: int = 41) -> float:
+    """The largest downward speed (m/s) of ``plan``'s swing foot, sampled over its swing from the
+    swing's height quintic; 0 without a swing.
+
+    Tells the fast crossing swings from the ordinary ones: exp1's step over the 0.2 m box descends
+    at up to 1.6 m/s, every other swing of exp1, exp2, late_box, the flat walk and the soak at
+    0.45 m/s or less."""
+    if plan is None or plan.swing is None or plan.swing_traj is None:
+        return 0.0
+    z = plan.swing_traj.curves[2]  # the sole's piecewise quintics are x, y, z, roll, pitch, yaw
+    return float(max(0.0, -min(z.eval(float(t))[1] for t in np.linspace(plan.t_liftoff, plan.t_touchdown, samples))))
+
+
 def _mean_angle(a: float, b: float) -> float:
     return float(a + 0.5 * np.arctan2(np.sin(b - a), np.cos(b - a)))
 
