@@ -38,7 +38,20 @@ put each foot delta |F_w - S_w| (a 0.28 m lever) off: the touchdown error grew t
 so t_f grows with the distance from the origin: it is not bounded, only each step's correction
 is.
 
-Only the horizontal pose is corrected; heights and tilts are the stabilizer's business.
+Early contact, on fast swings (planned peak descent ``early_contact_descent`` or faster; the
+controller passes ``plan_reference.peak_swing_descent``). When the estimator sees the swing foot
+in contact (its F/T sensor's normal force) in the second half of its swing, before the planned
+touchdown, the foot is held where its reference is at that instant: the rest of the planned
+descent is cancelled (the height offset ``dz`` decays, ``t_leak_z``, once the plan has the foot
+on the floor) and, with ``hold_xy``, its horizontal motion stops (the swing's new motion then maps
+the planned foothold onto the held point, and stays the foot's). Measured on exp1's over-step
+(descending at up to 1.6 m/s; contact 28 ms early), with the inertia feed-forward
+(``rt_core.swing_ff``): the impact force peak came down from 930 N to 500 N and the stance foot
+moved 1.5 mm instead of 10. On every swing (not gated: the ordinary swings touch 70-90 ms early at
+0.05-0.08 m/s, still moving 0.1-0.6 m/s horizontally) holding them left feet short, and on the
+soak's circles the offsets grew until the walk fell (lockstep, 51 s, before the yaw correction).
+
+Otherwise only the horizontal pose is corrected; heights and tilts are the stabilizer's business.
 """
 
 from __future__ import annotations
@@ -113,9 +126,17 @@ class FootholdCorrection:
     max_offset: float = 0.05  # m, bound of the stance foot's estimated deviation from its plan per step
     max_yaw_offset: float = 0.05  # rad, the same for its yaw
     correct_yaw: bool = True  # False: translation only (the yaw estimate is ignored)
+    early_contact: bool = True  # hold a fast swing's foot where it touched down early
+    early_contact_descent: float = 0.5  # m/s: ... on swings whose planned descent is this fast
+    hold_xy: bool = True  # ... and stop its horizontal motion
+    capture_after: float = 0.5  # share of the swing after which a contact counts as a touchdown
+    t_leak_z: float = 0.3  # s, decay of a held foot's height offset after its release
     motion: dict[str, Motion] = field(default_factory=lambda: {"r": IDENTITY, "l": IDENTITY})
 
     def __post_init__(self) -> None:
+        self.dz = {"r": 0.0, "l": 0.0}  # height offset of a foot held since an early contact (m)
+        self._held: dict[str, np.ndarray] = {}  # the held point of a foot that touched down early
+        self._t_prev: float | None = None
         self._swing_from: dict[str, Motion] = {}
         self._swing_to: dict[str, Motion] = {}
         self._planned_step = -1
@@ -125,12 +146,17 @@ class FootholdCorrection:
         self.current: dict[str, Motion] = {"r": IDENTITY, "l": IDENTITY, "com": IDENTITY}
 
     def apply(self, t: float, sample: ReferenceSample, plan, stance_estimate: dict[str, np.ndarray],
-              stance_rot: dict[str, np.ndarray] | None = None) -> ReferenceSample:
+              stance_rot: dict[str, np.ndarray] | None = None, contact: dict[str, bool] | None = None,
+              descent: float = np.inf) -> ReferenceSample:
         """Modify ``sample`` (of ``plan``, a planner StepPlan or None) in place and return it;
         ``stance_estimate`` the estimated sole positions (world), ``stance_rot`` their rotations
-        (None: no yaw correction)."""
+        (None: no yaw correction), ``contact`` the estimator's foot contacts (None: no early-contact
+        hold), ``descent`` the plan's peak swing descent speed (``plan_reference.peak_swing_descent``;
+        default: every swing counts as fast)."""
         if not self.enabled or plan is None:
             return sample
+        h = 0.0 if self._t_prev is None else min(max(t - self._t_prev, 0.0), 0.2)
+        self._t_prev = t
         if plan.index != self._planned_step:
             self._new_step(plan)
         swing = plan.swing
@@ -154,6 +180,12 @@ class FootholdCorrection:
             if m.yaw != 0.0 or yaw_rate != 0.0:  # R' = Rz(phi) R, omega' = Rz(phi) omega + phi' e_z
                 tg.foot_rot[s] = m.R @ tg.foot_rot[s]
                 tg.foot_omega[s] = m.R @ tg.foot_omega[s] + yaw_rate * E_Z
+            if s == swing and s in self._swing_to and self._touched_early(t, plan, contact, descent):
+                self._hold(tg, plan)
+            elif s not in self._held:
+                self.dz[s] -= h * self.dz[s] / self.t_leak_z
+                if self.dz[s] != 0.0:
+                    tg.foot_pos[s] = tg.foot_pos[s] + self.dz[s] * E_Z
         # the CoM, ZMP and torso: the supporting feet's motions, blended over the double support
         span_ds = max(plan.t_liftoff - plan.t_start, 1e-9) if swing is not None else max(plan.t_end - plan.t_start, 1e-9)
         b, db = _blend((t - plan.t_start) / span_ds)
@@ -173,6 +205,36 @@ class FootholdCorrection:
             tg.torso_rot = m.R @ tg.torso_rot
             tg.torso_omega = m.R @ tg.torso_omega + yaw_rate * E_Z
         return sample
+
+    def _touched_early(self, t: float, plan, contact: dict[str, bool] | None, descent: float) -> bool:
+        """The swing foot is (or was already) held after an early contact (module docstring)."""
+        swing = plan.swing
+        if not self.early_contact or contact is None or descent < self.early_contact_descent or t >= plan.t_touchdown:
+            return False
+        span = plan.t_touchdown - plan.t_liftoff
+        return t >= plan.t_liftoff + self.capture_after * span and (contact[swing] or swing in self._held)
+
+    def _hold(self, tg, plan) -> None:
+        """Keep the swing foot at the point its reference had when it touched down early: the
+        rest of its descent cancelled, and with ``hold_xy`` its horizontal motion stopped (the
+        swing's new motion maps the planned foothold onto the held point)."""
+        swing = plan.swing
+        if swing not in self._held:
+            self._held[swing] = tg.foot_pos[swing] + self.dz[swing] * E_Z
+            if self.hold_xy:
+                m1 = self._swing_to[swing]
+                f_w = np.array((plan.feet_end[swing][0], plan.feet_end[swing][1], 0.0))
+                shift = self._held[swing] - m1.R @ f_w
+                shift[2] = 0.0
+                self._swing_to[swing] = Motion(m1.yaw, shift)
+        held = self._held[swing]
+        self.dz[swing] = float(held[2] - tg.foot_pos[swing][2])
+        if self.hold_xy:
+            tg.foot_pos[swing] = held.copy()
+            tg.foot_vel[swing] = np.zeros(3)
+        else:
+            tg.foot_pos[swing] = np.array((tg.foot_pos[swing][0], tg.foot_pos[swing][1], held[2]))
+            tg.foot_vel[swing] = np.array((tg.foot_vel[swing][0], tg.foot_vel[swing][1], 0.0))
 
     def to_reference_frame(self, est: BaseEstimate) -> BaseEstimate:
         """The estimate moved into the frame of this cycle's references (after ``apply``).
@@ -219,6 +281,7 @@ class FootholdCorrection:
             self.motion[s] = m
         self._swing_from.clear()
         self._swing_to.clear()
+        self._held.clear()
         self._com_from = self._com_to
         if plan.stance is not None:
             self._com_to = (self.motion[plan.stance],)

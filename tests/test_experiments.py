@@ -14,9 +14,8 @@ Lockstep runs of the built-in scenarios (deterministic, one process, about 7 s e
 The re-planning (eq. 14), from the recorded telemetry of every cycle: over the last
 ``replan_time`` before each planned touchdown no coordinate of e_F = w1_F - w0_F changes sign
 (no overshoot of zero), and at the touchdown e_F is zero, i.e. the modified reference lands on
-the ideal foothold. Where the real foot lands against that foothold is the report's touchdown
-error (the servos' sag and the over-step's slip, docs/control.md), bounded here by what the
-controller achieves, not by the issue's 5 mm: see docs/rca.md.
+the ideal foothold; and the real feet, by the simulator's touchdowns, land within 5 mm of the
+ideal footholds (the issue's bound; docs/control.md for what it takes).
 """
 
 from __future__ import annotations
@@ -101,5 +100,5 @@ def test_replanning_never_overshoots_and_lands_on_the_ideal_foothold(runs, name)
         assert np.abs(ew[-1]).max() < 1e-5, (p["index"], ew[-1])  # one cycle before touchdown
         at_td = (t >= t_td) & (t < t_td + 0.01)
         assert np.all(e[at_td] == 0.0)  # from the touchdown on the reference is the ideal one
-    # where the real feet land (servo sag, the over-step's slip: docs/control.md)
-    assert report["walking"]["touchdown_error_m"]["max"] < 0.02
+    # and where the real feet land against the ideal footholds (the simulator's touchdowns)
+    assert report["walking"]["touchdown_error_m"]["max"] < 0.005

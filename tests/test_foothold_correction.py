@@ -73,3 +73,76 @@ def test_without_the_yaw_the_correction_is_the_translation_one():
         out = fc.apply(t, _sample(plan, t), plan, est_pos)
     np.testing.assert_allclose(out.targets.foot_pos["r"][:2], np.array((1.1, 1.75)) + (-0.003, 0.002), atol=1e-12)
     assert fc.motion["r"].yaw == 0.0 and fc.motion["l"].yaw == 0.0
+
+
+# -- the early-contact hold (fast swings) -------------------------------------------------------------
+T_LIFT, T_TD = 0.2, 1.0
+STANCE_W = np.array([0.0, 0.11, 0.0])  # the left foot stands, the right swings to F_W
+F_W = np.array([0.30, -0.11, 0.0])
+
+
+def _straight_plan():
+    return SimpleNamespace(index=1, kind="walk", swing="r", stance="l", t_start=0.0, t_liftoff=T_LIFT,
+                           t_touchdown=T_TD, t_end=T_TD,
+                           feet_start={"l": (*STANCE_W, 0.0, 0.0, 0.0), "r": (0.0, -0.11, 0.0, 0.0, 0.0, 0.0)},
+                           feet_end={"l": (*STANCE_W, 0.0, 0.0, 0.0), "r": (*F_W, 0.0, 0.0, 0.0)})
+
+
+def _straight_sample(t: float, z_swing: float) -> ReferenceSample:
+    """The plan's reference at t: the swing foot on a straight line to F_W at height z_swing."""
+    u = min(max((t - T_LIFT) / (T_TD - T_LIFT), 0.0), 1.0)
+    r = np.array([0.0, -0.11, 0.0]) + u * (F_W - np.array([0.0, -0.11, 0.0]))
+    r[2] = z_swing
+    tg = TaskTargets(com=np.array([0.1, 0.0, 0.9]), com_vel=np.zeros(3), torso_rot=np.eye(3), torso_omega=np.zeros(3),
+                     foot_pos={"r": r, "l": STANCE_W.copy()}, foot_rot={"r": np.eye(3), "l": np.eye(3)},
+                     foot_vel={"r": np.array([0.3, 0.0, -0.2]), "l": np.zeros(3)},
+                     foot_omega={"r": np.zeros(3), "l": np.zeros(3)})
+    return ReferenceSample(tg, np.zeros(2), "l", 1, "r")
+
+
+def test_an_early_contact_holds_the_swing_foot_where_its_reference_was_and_keeps_it_there():
+    fc = FootholdCorrection()
+    p = _straight_plan()
+    est = ({"l": STANCE_W, "r": np.zeros(3)}, {"l": np.eye(3), "r": np.eye(3)})
+    fc.apply(T_LIFT, _straight_sample(T_LIFT, 0.05), p, *est, contact={"r": False, "l": True})
+    t_c = 0.9
+    at_contact = fc.apply(t_c, _straight_sample(t_c, 0.004), p, *est, contact={"r": True, "l": True}).targets.foot_pos["r"].copy()
+    assert at_contact[0] < F_W[0] - 0.02  # it touched down before reaching its foothold
+    for t in (0.93, 0.97, T_TD - 1e-6):
+        later = fc.apply(t, _straight_sample(t, 0.004 * (T_TD - t) / (T_TD - t_c)), p, *est, contact={"r": True, "l": True})
+        assert np.allclose(later.targets.foot_pos["r"], at_contact, atol=1e-9)
+        assert np.allclose(later.targets.foot_vel["r"], 0.0)
+    # the next step (double support): the held foot stays where it was held, its height offset decays
+    nxt = SimpleNamespace(index=2, kind="walk", swing="l", stance="r", t_start=T_TD, t_liftoff=T_TD + 0.2,
+                          t_touchdown=T_TD + 1.0, t_end=T_TD + 1.0,
+                          feet_start={"l": (*STANCE_W, 0.0, 0.0, 0.0), "r": (*F_W, 0.0, 0.0, 0.0)},
+                          feet_end={"l": (0.6, 0.11, 0.0, 0.0, 0.0, 0.0), "r": (*F_W, 0.0, 0.0, 0.0)})
+    s1 = _straight_sample(T_TD, 0.0)
+    s1.targets.foot_pos["r"] = F_W.copy()
+    first = fc.apply(T_TD + 0.002, s1, nxt, *est, contact={"r": True, "l": True}).targets.foot_pos["r"].copy()
+    np.testing.assert_allclose(first[:2], at_contact[:2], atol=1e-9)
+    assert 0.0 < first[2] <= at_contact[2] + 1e-9
+    for k in range(2, 301):  # 0.6 s of 2 ms cycles: two time constants (t_leak_z 0.3 s)
+        s2 = _straight_sample(T_TD, 0.0)
+        s2.targets.foot_pos["r"] = F_W.copy()
+        late = fc.apply(T_TD + 0.002 * k, s2, nxt, *est, contact={"r": True, "l": True}).targets.foot_pos["r"]
+    assert late[2] == pytest.approx(first[2] * np.exp(-(0.6 - 0.002) / fc.t_leak_z), rel=0.01)
+
+
+def test_a_contact_in_the_first_half_of_the_swing_is_not_a_touchdown():
+    fc = FootholdCorrection()
+    p = _straight_plan()
+    est = ({"l": STANCE_W, "r": np.zeros(3)}, {"l": np.eye(3), "r": np.eye(3)})
+    a = fc.apply(0.3, _straight_sample(0.3, 0.02), p, *est, contact={"r": True, "l": True}).targets.foot_pos["r"].copy()
+    b = fc.apply(0.5, _straight_sample(0.5, 0.05), p, *est, contact={"r": False, "l": True}).targets.foot_pos["r"]
+    assert b[2] - a[2] > 0.02  # the reference kept rising
+
+
+def test_a_slow_swing_is_not_held():
+    fc = FootholdCorrection()
+    p = _straight_plan()
+    est = ({"l": STANCE_W, "r": np.zeros(3)}, {"l": np.eye(3), "r": np.eye(3)})
+    fc.apply(T_LIFT, _straight_sample(T_LIFT, 0.05), p, *est, contact={"r": False, "l": True}, descent=0.3)
+    a = fc.apply(0.9, _straight_sample(0.9, 0.004), p, *est, contact={"r": True, "l": True}, descent=0.3).targets.foot_pos["r"].copy()
+    b = fc.apply(0.95, _straight_sample(0.95, 0.002), p, *est, contact={"r": True, "l": True}, descent=0.3).targets.foot_pos["r"]
+    assert b[0] - a[0] > 0.01  # it went on toward its foothold
