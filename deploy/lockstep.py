@@ -61,6 +61,11 @@ class RunSummary:
     record: str | None = None
     touchdowns: list = field(default_factory=list)
 
+    def touchdown_of(self, step):
+        """The simulator's touchdown of ``step``'s swing foot (a planner Step) nearest its planned
+        touchdown time."""
+        return min((td for td in self.touchdowns if td.side == step.swing), key=lambda td: abs(td.t_contact - step.t_touchdown))
+
 
 class LockstepRun:
     def __init__(self, opts: RunOptions, robot: RobotModel | None = None) -> None:

@@ -33,9 +33,7 @@ def exp1(tmp_path_factory):
 def touchdown_of(run, summary, index: int):
     """Step ``index`` of the walk and the simulator's touchdown of its swing foot nearest its planned time."""
     plan_step = next(s for s in run.planner.pattern.sequence.steps if s.index == index)
-    td = min((td for td in summary.touchdowns if td.side == plan_step.swing),
-             key=lambda td: abs(td.t_contact - plan_step.t_touchdown))
-    return plan_step, td
+    return plan_step, summary.touchdown_of(plan_step)
 
 
 def test_the_over_step_lands_near_its_foothold_and_the_stance_foot_does_not_slide(exp1):

@@ -154,6 +154,6 @@ def test_in_physics_the_late_box_is_avoided(tmp_path):
     # the simulator's touchdowns, one per planned step, each near its foothold
     assert len(summary.touchdowns) == len(steps)
     for s in steps:
-        td = min((td for td in summary.touchdowns if td.side == s.swing), key=lambda td: abs(td.t_contact - s.t_touchdown))
+        td = summary.touchdown_of(s)
         assert abs(td.t_contact - s.t_touchdown) < 0.1
         assert math.hypot(td.position[0] - s.swing_to.x, td.position[1] - s.swing_to.y) < 0.02, s.index

@@ -95,7 +95,7 @@ def test_in_physics_the_feet_land_on_their_footholds(scenario, limit, tmp_path):
     steps = [s for s in run.planner.sequence.steps if s.swing is not None]
     assert len(summary.touchdowns) == len(steps)
     for s in steps:
-        td = min((td for td in summary.touchdowns if td.side == s.swing), key=lambda td: abs(td.t_contact - s.t_touchdown))
+        td = summary.touchdown_of(s)
         assert abs(td.t_contact - s.t_touchdown) < 0.1
         err = math.hypot(td.position[0] - s.swing_to.x, td.position[1] - s.swing_to.y)
         assert err <= limit, f"{scenario} step {s.index}: lands {1e3 * err:.1f} mm off"

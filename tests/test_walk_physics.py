@@ -36,7 +36,7 @@ def test_short_walk_does_not_fall_and_lands_on_its_footholds(robot, tmp_path):
     # the true touchdowns, straight from the simulator, against the planned footholds
     steps = [s for s in run.planner.pattern.sequence.steps if s.swing is not None]
     for s in steps:
-        td = min((td for td in summary.touchdowns if td.side == s.swing), key=lambda td: abs(td.t_contact - s.t_touchdown))
+        td = summary.touchdown_of(s)
         assert abs(td.t_contact - s.t_touchdown) < 0.1
         assert np.hypot(td.position[0] - s.swing_to.x, td.position[1] - s.swing_to.y) < 0.02
     assert run.host.truth.min_torso_height > 0.8 * run.q0[2]
@@ -60,19 +60,27 @@ def test_lockstep_is_deterministic(robot):
     assert np.array_equal(q1, q2) and np.array_equal(v1, v2)
 
 
+def _four_step_landings(robot, turned: float = 0.0) -> list:
+    """(planned step, the simulator's touchdown) of each swing of a 4-step walk with the servo
+    feed-forward on, the robot first turned by ``turned`` rad against the IK (``_turned_start``);
+    asserts it did not fall and made its 5 swings."""
+    run = LockstepRun(RunOptions(_scenario(steps=4), stand_after=0.5), robot)
+    run.controller.servo_ff.params.enabled = True
+    if turned:
+        _turned_start(run, turned)
+    summary = run.run()
+    assert not summary.fell
+    steps = [s for s in run.planner.pattern.sequence.steps if s.swing is not None]
+    assert len(steps) == 5
+    return [(s, summary.touchdown_of(s)) for s in steps]
+
+
 def test_servo_feed_forward_lands_feet_on_their_footholds_within_2_5_mm(robot):
     """The servos' deflection under load is fed forward (``rt_core.servo_ff``): without it the
     stance hip's adduction servo sagged and every foot of this walk landed 2.8-3.5 mm inside its
     foothold (3.0-3.6 mm error); with it the errors are 1.3-1.8 mm. Ground truth: the simulator's
     touchdowns against the planned footholds. (On by default; set here so the test says what it needs.)"""
-    run = LockstepRun(RunOptions(_scenario(steps=4), stand_after=0.5), robot)
-    run.controller.servo_ff.params.enabled = True
-    summary = run.run()
-    assert not summary.fell
-    steps = [s for s in run.planner.pattern.sequence.steps if s.swing is not None]
-    assert len(steps) == 5
-    for s in steps:
-        td = min((td for td in summary.touchdowns if td.side == s.swing), key=lambda td: abs(td.t_contact - s.t_touchdown))
+    for s, td in _four_step_landings(robot):
         dx, dy = td.position[0] - s.swing_to.x, td.position[1] - s.swing_to.y
         assert abs(dy) < 0.002, f"step {s.index}: lateral landing error {dy * 1e3:.1f} mm"
         assert np.hypot(dx, dy) < 0.0025, f"step {s.index}: landing error {np.hypot(dx, dy) * 1e3:.1f} mm"
@@ -99,15 +107,7 @@ def test_feet_land_on_their_footholds_when_the_walk_is_turned_against_the_ik(rob
     the yaw correction every step lands within 0.7-1.9 mm of its foothold and within 2.7 mrad of
     its yaw (the stance foot's creep during the step); translation only: 4.8-11.8 mm and
     25-31 mrad (measured)."""
-    run = LockstepRun(RunOptions(_scenario(steps=4), stand_after=0.5), robot)
-    run.controller.servo_ff.params.enabled = True
-    _turned_start(run, 0.03)
-    summary = run.run()
-    assert not summary.fell
-    steps = [s for s in run.planner.pattern.sequence.steps if s.swing is not None]
-    assert len(steps) == 5
-    for s in steps:
-        td = min((td for td in summary.touchdowns if td.side == s.swing), key=lambda td: abs(td.t_contact - s.t_touchdown))
+    for s, td in _four_step_landings(robot, turned=0.03):
         err = np.hypot(td.position[0] - s.swing_to.x, td.position[1] - s.swing_to.y)
         assert err < 0.0025, f"step {s.index}: landing error {err * 1e3:.1f} mm"
         assert abs(td.yaw - s.swing_to.yaw) < 0.004, f"step {s.index}: yaw error {(td.yaw - s.swing_to.yaw) * 1e3:.1f} mrad"
