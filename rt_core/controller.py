@@ -149,7 +149,7 @@ class WalkingController:
         # the servos' deflection under load, fed forward (the IK's q is where the joints should end up)
         q_cmd = self.ik.q[7:] + self.servo_ff.update(est.q, ft, qdot)
         # the inertia feed-forward: fast swings only, while the swing foot is in the air
-        swing = None if ref.support == "double" else ("l" if ref.support == "r" else "r")
+        swing = ref.swing if ref.support != "double" else None
         if swing is not None and (est.contact[swing] or descent < self.swing_ff.params.min_descent):
             swing = None
         q_cmd = q_cmd + self.swing_ff.update(self.ik.q, qdot, swing)

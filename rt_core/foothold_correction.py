@@ -61,6 +61,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from rt_core.estimator import BaseEstimate
+from rt_core.plan_reference import FAST_SWING_DESCENT
 from rt_core.reference import ReferenceSample
 
 OTHER = {"r": "l", "l": "r"}
@@ -127,7 +128,7 @@ class FootholdCorrection:
     max_yaw_offset: float = 0.05  # rad, the same for its yaw
     correct_yaw: bool = True  # False: translation only (the yaw estimate is ignored)
     early_contact: bool = True  # hold a fast swing's foot where it touched down early
-    early_contact_descent: float = 0.5  # m/s: ... on swings whose planned descent is this fast
+    early_contact_descent: float = FAST_SWING_DESCENT  # m/s: ... on swings whose planned descent is this fast
     hold_xy: bool = True  # ... and stop its horizontal motion
     capture_after: float = 0.5  # share of the swing after which a contact counts as a touchdown
     t_leak_z: float = 0.3  # s, decay of a held foot's height offset after its release

@@ -37,6 +37,12 @@ def targets_from_reference(ref) -> TaskTargets:
                        foot_pos=pos, foot_rot=rot, foot_vel=vel, foot_omega=omega)
 
 
+#: m/s: a swing whose planned peak descent (``peak_swing_descent``) is this fast or faster is a
+#: fast swing, the one threshold of the early-contact hold (``rt_core.foothold_correction``) and
+#: the inertia feed-forward (``rt_core.swing_ff``); why 0.5: the ``swing_ff`` module docstring
+FAST_SWING_DESCENT = 0.5
+
+
 def peak_swing_descent(plan, samples: int = 41) -> float:
     """The largest downward speed (m/s) of ``plan``'s swing foot, sampled over its swing from the
     swing's height quintic; 0 without a swing.

@@ -45,6 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from rt_core.plan_reference import FAST_SWING_DESCENT
 from rt_core.robot_model import ACTUATED_JOINTS, LEG_JOINTS, RobotModel, servo_stiffness
 
 
@@ -55,7 +56,7 @@ class SwingFFParams:
     filter_hz: float = 30.0  # low-pass on the torque (the difference quotient of the IK's rates is rough)
     max_offset: float = 0.03  # rad per joint
     t_leak: float = 0.05  # s: decay of the offset once the foot is on the floor
-    min_descent: float = 0.5  # m/s: only on swings whose planned peak descent speed is this fast
+    min_descent: float = FAST_SWING_DESCENT  # m/s: only on swings whose planned peak descent speed is this fast
     swing_joints: tuple[str, ...] = ("hip_rot", "hip_add", "hip_flex", "knee", "ankle_add", "ankle_flex")
     stance_joints: tuple[str, ...] = ("hip_rot", "hip_add", "hip_flex", "knee")  # the swing leg's reaction
     pelvis: bool = True  # the pelvis joints too
