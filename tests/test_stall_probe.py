@@ -46,9 +46,10 @@ def test_the_probe_sees_a_stop_of_its_process_with_its_length():
     finally:
         proc.kill()
     gaps = json.loads(out.strip().splitlines()[-1])
-    long = [(a, b) for a, b in gaps if b - a > 0.05]
-    assert len(long) == 1, gaps
-    a, b = long[0]
+    # the gaps over the stop (a stall of the VM itself may add others elsewhere: this machine has them)
+    over = [(a, b) for a, b in gaps if a < t_cont and b > t_stop]
+    assert len(over) == 1, gaps
+    a, b = over[0]
     assert b - a == pytest.approx(0.15, abs=0.03)
     assert t_stop - 0.01 <= a + 0.005 and b <= t_cont + 0.05  # where it happened, on the wall clock
 
