@@ -21,13 +21,12 @@ import os
 import platform
 import sys
 import time
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import pinocchio as pin
 
 from deploy.machine import cpu_model
-
 from rt_core.distance import OBSTACLE, DistanceEngine
 from rt_core.robot_model import RobotModel
 from rt_core.ssv_model import SSV
@@ -40,8 +39,6 @@ GAP_TO_TOES = 0.05
 AREA = 10.0  # m, side of the square of random obstacles
 TARGETS_US = {1: {"median_us": 250.0, "p99_us": 500.0}, 1000: {"median_us": 400.0}}
 STAGES = ("robot", "cull", "narrow", "witness", "gradient")
-
-
 
 
 def standing_configuration(robot: RobotModel) -> np.ndarray:
@@ -66,7 +63,9 @@ def toe_front_x(robot: RobotModel, q: np.ndarray) -> float:
     for seg in ("r_foot", "r_toe", "l_foot", "l_toe"):
         M = data.oMf[robot.frame_id(seg)]
         for s in robot.ssv.segments[seg].ssvs:
-            front = max(front, float(np.max((s.points @ M.rotation.T + M.translation)[:, 0])) + s.radius)
+            front = max(
+                front, float(np.max((s.points @ M.rotation.T + M.translation)[:, 0])) + s.radius
+            )
     return front
 
 
@@ -84,8 +83,13 @@ def random_obstacles(n: int, center: np.ndarray, seed: int = 0) -> list[list[SSV
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(n):
-        c = np.array([center[0] + rng.uniform(-AREA / 2, AREA / 2), center[1] + rng.uniform(-AREA / 2, AREA / 2),
-                      rng.uniform(0.0, 1.5)])
+        c = np.array(
+            [
+                center[0] + rng.uniform(-AREA / 2, AREA / 2),
+                center[1] + rng.uniform(-AREA / 2, AREA / 2),
+                rng.uniform(0.0, 1.5),
+            ]
+        )
         out.append([random_ssv(rng, c)])
     return out
 
@@ -102,7 +106,11 @@ def random_ssv(rng: np.random.Generator, c: np.ndarray) -> SSV:
 
 def _stats(t_s: list[float]) -> dict[str, float]:
     a = np.asarray(t_s) * 1e6
-    return {"median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)), "max_us": float(a.max())}
+    return {
+        "median_us": float(np.median(a)),
+        "p99_us": float(np.percentile(a, 99)),
+        "max_us": float(a.max()),
+    }
 
 
 def bench_one(robot: RobotModel, obstacles: list[list[SSV]], evals: int, keep_gc: bool) -> dict:
@@ -113,8 +121,12 @@ def bench_one(robot: RobotModel, obstacles: list[list[SSV]], evals: int, keep_gc
     set_ms = (time.perf_counter() - t0) * 1e3
     q0 = standing_configuration(robot)
     rng = np.random.default_rng(1)
-    qs = [pin.integrate(robot.model, q0, np.r_[np.zeros(6), rng.uniform(-1e-3, 1e-3, robot.model.nv - 6)])
-          for _ in range(16)]
+    qs = [
+        pin.integrate(
+            robot.model, q0, np.r_[np.zeros(6), rng.uniform(-1e-3, 1e-3, robot.model.nv - 6)]
+        )
+        for _ in range(16)
+    ]
     res = eng.evaluate(qs[0])  # first call: obstacle arrays and the broadphase tree are built here
     for q in qs:
         eng.evaluate(q)
@@ -140,9 +152,15 @@ def bench_one(robot: RobotModel, obstacles: list[list[SSV]], evals: int, keep_gc
         for s in STAGES:
             stage[s].append(getattr(p, s))
     calls = eng.last_profile.narrow_calls
-    out = {"obstacles": len(obstacles), **_stats(times), "active_pairs": len(res),
-           "active_obstacles": res.obstacles_active, "narrow_calls": calls, "set_obstacles_ms": set_ms,
-           "stages_median_us": {s: float(np.median(stage[s]) * 1e6) for s in STAGES}}
+    out = {
+        "obstacles": len(obstacles),
+        **_stats(times),
+        "active_pairs": len(res),
+        "active_obstacles": res.obstacles_active,
+        "narrow_calls": calls,
+        "set_obstacles_ms": set_ms,
+        "stages_median_us": {s: float(np.median(stage[s]) * 1e6) for s in STAGES},
+    }
     out["per_call_us"] = out["stages_median_us"]["narrow"] / calls if calls else 0.0
     out["per_pair_us"] = out["median_us"] / len(res)
     obs = res.d[res.kind == OBSTACLE]
@@ -164,8 +182,12 @@ def run(evals: int, keep_gc: bool, counts: Sequence[int] = OBSTACLE_COUNTS) -> d
         "evals": evals,
         "gc_during_timing": keep_gc,
         "targets_us": {str(k): v for k, v in TARGETS_US.items()},
-        "machine": {"cpu": cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(),
-                    "loadavg": list(os.getloadavg())},
+        "machine": {
+            "cpu": cpu_model(),
+            "cores": os.cpu_count(),
+            "python": platform.python_version(),
+            "loadavg": list(os.getloadavg()),
+        },
     }
 
 
@@ -174,14 +196,27 @@ def _meets(r: dict) -> str:
     if not t:
         return ""
     ok = all(r[k] <= v for k, v in t.items())
-    return ("meets" if ok else "MISSES") + " target " + ", ".join(f"{k.split('_')[0]} <= {v:.0f}" for k, v in t.items())
+    return (
+        ("meets" if ok else "MISSES")
+        + " target "
+        + ", ".join(f"{k.split('_')[0]} <= {v:.0f}" for k, v in t.items())
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="lola bench distance", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="lola bench distance", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
-    parser.add_argument("--evals", type=int, default=2000, help="timed evaluations per obstacle count (default 2000)")
-    parser.add_argument("--gc", action="store_true", help="keep the garbage collector on while timing")
+    parser.add_argument(
+        "--evals",
+        type=int,
+        default=2000,
+        help="timed evaluations per obstacle count (default 2000)",
+    )
+    parser.add_argument(
+        "--gc", action="store_true", help="keep the garbage collector on while timing"
+    )
     args = parser.parse_args(list(argv) if argv is not None else None)
     if args.evals < 1:
         parser.error(f"--evals must be >= 1, got {args.evals}")
@@ -190,21 +225,33 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(json.dumps(r, indent=2))
         return 0
     m = r["machine"]
-    print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, load {m['loadavg'][0]:.2f}")
-    print(f"one full evaluation (kinematics, all pairs, witness points, gradients), {r['evals']} evaluations each"
-          f"{'' if r['gc_during_timing'] else ', gc off'}")
-    print(f"{'obstacles':>9} {'active':>6} {'pairs':>5} {'calls':>5} {'median us':>9} {'p99 us':>8} {'max us':>8}"
-          f" {'us/call':>7} {'us/pair':>7}")
+    print(
+        f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, load {m['loadavg'][0]:.2f}"
+    )
+    print(
+        f"one full evaluation (kinematics, all pairs, witness points, gradients), {r['evals']} evaluations each"
+        f"{'' if r['gc_during_timing'] else ', gc off'}"
+    )
+    print(
+        f"{'obstacles':>9} {'active':>6} {'pairs':>5} {'calls':>5} {'median us':>9} {'p99 us':>8} {'max us':>8}"
+        f" {'us/call':>7} {'us/pair':>7}"
+    )
     for x in r["results"]:
-        print(f"{x['obstacles']:>9} {x['active_obstacles']:>6} {x['active_pairs']:>5} {x['narrow_calls']:>5}"
-              f" {x['median_us']:>9.1f} {x['p99_us']:>8.1f} {x['max_us']:>8.1f} {x['per_call_us']:>7.2f}"
-              f" {x['per_pair_us']:>7.2f}  {_meets(x)}")
+        print(
+            f"{x['obstacles']:>9} {x['active_obstacles']:>6} {x['active_pairs']:>5} {x['narrow_calls']:>5}"
+            f" {x['median_us']:>9.1f} {x['p99_us']:>8.1f} {x['max_us']:>8.1f} {x['per_call_us']:>7.2f}"
+            f" {x['per_pair_us']:>7.2f}  {_meets(x)}"
+        )
     print("stage medians (us):  " + "  ".join(f"{s:>8}" for s in STAGES))
     for x in r["results"]:
         st = x["stages_median_us"]
         print(f"  {x['obstacles']:>5} obstacles:    " + "  ".join(f"{st[s]:8.1f}" for s in STAGES))
-    print("active = obstacles past the BBL check, pairs = evaluated pairs (14 self + 8 per active obstacle),")
-    print("calls = coal narrow-phase calls (element pairs), us/call = narrow stage / calls, us/pair = median / pairs")
+    print(
+        "active = obstacles past the BBL check, pairs = evaluated pairs (14 self + 8 per active obstacle),"
+    )
+    print(
+        "calls = coal narrow-phase calls (element pairs), us/call = narrow stage / calls, us/pair = median / pairs"
+    )
     one = next((x for x in r["results"] if x["obstacles"] == 1), None)
     if one and one["min_obstacle_distance_m"] is not None:
         print(f"Exp. 1 obstacle: closest segment {one['min_obstacle_distance_m']:.3f} m")

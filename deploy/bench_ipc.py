@@ -26,7 +26,8 @@ import struct
 import sys
 import tempfile
 import time
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -56,7 +57,9 @@ def machine() -> dict[str, Any]:
     return {
         "cpu": model,
         "cores": os.cpu_count(),
-        "cores_usable": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "cores_usable": len(os.sched_getaffinity(0))
+        if hasattr(os, "sched_getaffinity")
+        else os.cpu_count(),
         "kernel": platform.release(),
         "python": platform.python_version(),
     }
@@ -66,20 +69,33 @@ def sample_messages(batch: int = 50) -> dict[str, dict]:
     """The two payload kinds: a walk command and a telemetry batch of ``batch`` cycles."""
     rng = np.random.default_rng(0)
     n = batch
-    walk = msgs.message("walk_cmd", 12.5, steps=8, step_length=0.3, step_time=1.0, step_width=0.2, stop=False)
+    walk = msgs.message(
+        "walk_cmd", 12.5, steps=8, step_length=0.3, step_time=1.0, step_width=0.2, stop=False
+    )
     tel = msgs.message(
-        "telemetry", 12.5,
-        cycle=np.arange(n) + 1000, t_cycle=12.4 + 0.002 * np.arange(n), wake_latency=rng.uniform(1e-6, 5e-5, n),
+        "telemetry",
+        12.5,
+        cycle=np.arange(n) + 1000,
+        t_cycle=12.4 + 0.002 * np.arange(n),
+        wake_latency=rng.uniform(1e-6, 5e-5, n),
         compute={s: rng.uniform(1e-5, 5e-4, n) for s in ("sense", "rca", "ik", "total")},
-        w0_F=rng.normal(size=(n, 6)), w1_F=rng.normal(size=(n, 6)), e_F=rng.normal(scale=1e-3, size=(n, 6)),
-        d_obstacle=rng.uniform(0.0, 0.5, n), d_self=rng.uniform(0.0, 0.2, n), active_pairs=rng.integers(0, 5, n),
+        w0_F=rng.normal(size=(n, 6)),
+        w1_F=rng.normal(size=(n, 6)),
+        e_F=rng.normal(scale=1e-3, size=(n, 6)),
+        d_obstacle=rng.uniform(0.0, 0.5, n),
+        d_self=rng.uniform(0.0, 0.2, n),
+        active_pairs=rng.integers(0, 5, n),
     )
     return {"small": walk, "telemetry": tel}
 
 
 def _pct(values_s: Sequence[float]) -> dict[str, float]:
     a = np.asarray(values_s) * 1e6
-    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
+    return {
+        "p50": float(np.percentile(a, 50)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+    }
 
 
 # ------------------------------------------------------------------------------------- zenoh
@@ -120,7 +136,9 @@ def _zenoh_receiver(where: Any, lowlatency: bool, count: int, conn: Any) -> None
     conn.send({"lat": lat, "cpu_per_msg": (cpu1 - cpu0) / max(1, len(lat) - 1)})
 
 
-def _run_zenoh(payload: bytes, lowlatency: bool, count: int, period: float, where: Any) -> dict[str, Any]:
+def _run_zenoh(
+    payload: bytes, lowlatency: bool, count: int, period: float, where: Any
+) -> dict[str, Any]:
     import zenoh
 
     from deploy.zenoh_config import one_host_config
@@ -207,8 +225,11 @@ def _recorder_loss(runs: int, rate_hz: float = 500.0, record_s: float = 1.5) -> 
         with tempfile.TemporaryDirectory(prefix="lola-rl-") as d:
             out = os.path.join(d, "run.mcap")
             session = zenoh.open(one_host_config(d, "launcher"))
-            proc = subprocess.Popen([sys.executable, "-m", "deploy.recorder", out, "--run-dir", d], cwd=root,
-                                    stderr=subprocess.DEVNULL)
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "deploy.recorder", out, "--run-dir", d],
+                cwd=root,
+                stderr=subprocess.DEVNULL,
+            )
             try:
                 pub = session.declare_publisher(msgs.KEY_WALK)
                 deadline = time.monotonic() + 30.0
@@ -220,7 +241,13 @@ def _recorder_loss(runs: int, rate_hz: float = 500.0, record_s: float = 1.5) -> 
                 t_end = time.monotonic() + run_s
                 t_next = time.monotonic()
                 while time.monotonic() < t_end:
-                    pub.put(msgs.encode(msgs.message("walk_cmd", time.time(), steps=sent, step_length=0.3, step_time=1.0)))
+                    pub.put(
+                        msgs.encode(
+                            msgs.message(
+                                "walk_cmd", time.time(), steps=sent, step_length=0.3, step_time=1.0
+                            )
+                        )
+                    )
                     sent += 1
                     t_next += 1.0 / rate_hz
                     time.sleep(max(0.0, t_next - time.monotonic()))
@@ -236,8 +263,12 @@ def _recorder_loss(runs: int, rate_hz: float = 500.0, record_s: float = 1.5) -> 
             got = [x for x in rec.messages(msgs.KEY_WALK)]
             windows.append(t_kill - (got[-1].publish_time if got else t_kill - run_s))
             lost.append(sent - len(got))
-    return {"runs": runs, "rate_hz": rate_hz, "loss_window_ms": {"median": 1e3 * statistics.median(windows),
-            "max": 1e3 * max(windows)}, "lost_messages": {"median": statistics.median(lost), "max": max(lost)}}
+    return {
+        "runs": runs,
+        "rate_hz": rate_hz,
+        "loss_window_ms": {"median": 1e3 * statistics.median(windows), "max": 1e3 * max(windows)},
+        "lost_messages": {"median": statistics.median(lost), "max": max(lost)},
+    }
 
 
 # ------------------------------------------------------------------------------------- codec
@@ -255,15 +286,27 @@ def _codec_cost(samples: dict[str, dict], reps: int) -> dict[str, dict[str, floa
         for _ in range(reps):
             msgs.decode(data, key)
         t2 = time.perf_counter()
-        out[name] = {"bytes": len(data), "encode_us": (t1 - t0) / reps * 1e6, "decode_us": (t2 - t1) / reps * 1e6}
+        out[name] = {
+            "bytes": len(data),
+            "encode_us": (t1 - t0) / reps * 1e6,
+            "decode_us": (t2 - t1) / reps * 1e6,
+        }
     return out
 
 
-def run(count: int, period: float, transport: str, cases: Sequence[str], loss_runs: int = 0) -> dict[str, Any]:
+def run(
+    count: int, period: float, transport: str, cases: Sequence[str], loss_runs: int = 0
+) -> dict[str, Any]:
     samples = sample_messages()
-    result: dict[str, Any] = {"schema": "lola.bench_ipc/1", "machine": machine(), "count": count, "period_s": period,
-                              "transport": transport, "codec": _codec_cost(samples, max(20, min(count, 500))),
-                              "zenoh": {}}
+    result: dict[str, Any] = {
+        "schema": "lola.bench_ipc/1",
+        "machine": machine(),
+        "count": count,
+        "period_s": period,
+        "transport": transport,
+        "codec": _codec_cost(samples, max(20, min(count, 500))),
+        "zenoh": {},
+    }
     with tempfile.TemporaryDirectory(prefix="lola-ipc-") as run_dir:
         for lowlatency in (False, True):
             for name in cases:
@@ -300,38 +343,68 @@ def _free_port_base() -> int:
 
 def _print_text(r: dict[str, Any]) -> None:
     m = r["machine"]
-    print(f"machine: {m['cpu']}, {m['cores']} cores ({m['cores_usable']} usable), Linux {m['kernel']}, Python {m['python']}")
-    print(f"{r['count']} messages per case, one every {r['period_s'] * 1e3:g} ms, zenoh over {r['transport']}")
+    print(
+        f"machine: {m['cpu']}, {m['cores']} cores ({m['cores_usable']} usable), Linux {m['kernel']}, Python {m['python']}"
+    )
+    print(
+        f"{r['count']} messages per case, one every {r['period_s'] * 1e3:g} ms, zenoh over {r['transport']}"
+    )
     print()
-    print(f"{'case':28s} {'bytes':>7s} {'recv':>6s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>8s} {'rx CPU us/msg':>14s}")
+    print(
+        f"{'case':28s} {'bytes':>7s} {'recv':>6s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>8s} {'rx CPU us/msg':>14s}"
+    )
     for case, z in r["zenoh"].items():
         lat = z["latency_us"]
-        print(f"zenoh {case:22s} {z['bytes']:7d} {z['received']:6d} {lat['p50']:8.1f} {lat['p99']:8.1f} "
-              f"{lat['max']:8.1f} {z['rx_cpu_us_per_msg']:14.1f}")
+        print(
+            f"zenoh {case:22s} {z['bytes']:7d} {z['received']:6d} {lat['p50']:8.1f} {lat['p99']:8.1f} "
+            f"{lat['max']:8.1f} {z['rx_cpu_us_per_msg']:14.1f}"
+        )
     shm = r["shm_bus"]
     if isinstance(shm, dict):
         lat = shm["latency_us"]
-        print(f"{'shm bus':28s} {'':>7s} {shm['received']:6d} {lat['p50']:8.1f} {lat['p99']:8.1f} {lat['max']:8.1f}")
+        print(
+            f"{'shm bus':28s} {'':>7s} {shm['received']:6d} {lat['p50']:8.1f} {lat['p99']:8.1f} {lat['max']:8.1f}"
+        )
     else:
         print(f"shm bus: not measured ({shm})")
     if "recorder_kill" in r:
         k = r["recorder_kill"]
-        print(f"recorder kill -9 ({k['runs']} runs at {k['rate_hz']:g} msg/s): loss window median "
-              f"{k['loss_window_ms']['median']:.0f} ms, max {k['loss_window_ms']['max']:.0f} ms; "
-              f"lost messages median {k['lost_messages']['median']:g}, max {k['lost_messages']['max']}")
+        print(
+            f"recorder kill -9 ({k['runs']} runs at {k['rate_hz']:g} msg/s): loss window median "
+            f"{k['loss_window_ms']['median']:.0f} ms, max {k['loss_window_ms']['max']:.0f} ms; "
+            f"lost messages median {k['lost_messages']['median']:g}, max {k['lost_messages']['max']}"
+        )
     print()
     for name, c in r["codec"].items():
-        print(f"codec {name:10s} {c['bytes']:7d} B   encode+validate {c['encode_us']:7.1f} us   decode+validate {c['decode_us']:7.1f} us")
+        print(
+            f"codec {name:10s} {c['bytes']:7d} B   encode+validate {c['encode_us']:7.1f} us   decode+validate {c['decode_us']:7.1f} us"
+        )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="lola bench ipc", description=__doc__.splitlines()[0])
-    p.add_argument("--count", type=int, default=1000, help="measured messages per case (default 1000)")
-    p.add_argument("--period", type=float, default=0.002, help="seconds between messages (default 0.002)")
-    p.add_argument("--transport", choices=("unix", "tcp"), default="unix", help="unix sockets or tcp/127.0.0.1")
-    p.add_argument("--case", action="append", choices=("small", "telemetry"), help="payload kind (default both)")
-    p.add_argument("--recorder-loss", type=int, default=0, metavar="RUNS",
-                   help="also kill the recorder process with SIGKILL RUNS times and measure what is lost")
+    p.add_argument(
+        "--count", type=int, default=1000, help="measured messages per case (default 1000)"
+    )
+    p.add_argument(
+        "--period", type=float, default=0.002, help="seconds between messages (default 0.002)"
+    )
+    p.add_argument(
+        "--transport", choices=("unix", "tcp"), default="unix", help="unix sockets or tcp/127.0.0.1"
+    )
+    p.add_argument(
+        "--case",
+        action="append",
+        choices=("small", "telemetry"),
+        help="payload kind (default both)",
+    )
+    p.add_argument(
+        "--recorder-loss",
+        type=int,
+        default=0,
+        metavar="RUNS",
+        help="also kill the recorder process with SIGKILL RUNS times and measure what is lost",
+    )
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     args = p.parse_args(list(argv) if argv is not None else None)
     if args.count < 2:
@@ -340,7 +413,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         p.error("--period must be in (0, 1] s")
     if args.recorder_loss < 0:
         p.error("--recorder-loss must be >= 0")
-    r = run(args.count, args.period, args.transport, args.case or ["small", "telemetry"], args.recorder_loss)
+    r = run(
+        args.count,
+        args.period,
+        args.transport,
+        args.case or ["small", "telemetry"],
+        args.recorder_loss,
+    )
     if args.json:
         json.dump(r, sys.stdout, indent=2)
         print()

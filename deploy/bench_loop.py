@@ -30,7 +30,8 @@ import os
 import platform
 import sys
 import time
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -98,7 +99,9 @@ class SyntheticCycle:
         ctl.command["q_ref"][:] = qd[:24]
         ctl.publish_command(wake=False)
         cycle.mark("bus_write")
-        self._pack.pack({"t": float(ctl.state["sim_time"]), "i": cycle.index, "d": float(dist.min())})
+        self._pack.pack(
+            {"t": float(ctl.state["sim_time"]), "i": cycle.index, "d": float(dist.min())}
+        )
         cycle.mark("publish")
 
     def close(self) -> None:
@@ -161,7 +164,7 @@ class ControllerCycle:
         pass
 
 
-def _run_loop_child(kind: str, opts: dict[str, Any], out: "mp.queues.Queue[Any]") -> None:
+def _run_loop_child(kind: str, opts: dict[str, Any], out: mp.queues.Queue[Any]) -> None:
     try:
         fn = None
         extra: dict[str, Any] = {}
@@ -174,8 +177,15 @@ def _run_loop_child(kind: str, opts: dict[str, Any], out: "mp.queues.Queue[Any]"
             fn = ControllerCycle()
             stages = ControllerCycle.STAGES
         try:
-            rep = measure_loop(fn, opts["period_s"], opts["duration_s"], stages=stages, spin_s=opts["spin_s"],
-                               cpu=opts["cpu"], priority=opts["priority"])
+            rep = measure_loop(
+                fn,
+                opts["period_s"],
+                opts["duration_s"],
+                stages=stages,
+                spin_s=opts["spin_s"],
+                cpu=opts["cpu"],
+                priority=opts["priority"],
+            )
         finally:
             if fn is not None:
                 fn.close()
@@ -184,7 +194,7 @@ def _run_loop_child(kind: str, opts: dict[str, Any], out: "mp.queues.Queue[Any]"
         out.put({"ok": False, "error": f"{type(exc).__name__}: {exc}"})
 
 
-def _run_bus_child(opts: dict[str, Any], out: "mp.queues.Queue[Any]") -> None:
+def _run_bus_child(opts: dict[str, Any], out: mp.queues.Queue[Any]) -> None:
     try:
         from rt_core.shm_bus import measure_one_way_latency
 
@@ -192,12 +202,25 @@ def _run_bus_child(opts: dict[str, Any], out: "mp.queues.Queue[Any]") -> None:
         applied = settings_dict(settings, opts)
         try:
             count = max(10, int(opts["duration_s"] / opts["period_s"]))
-            lat = np.asarray(measure_one_way_latency(count, opts["period_s"], writer_cpu=opts["writer_cpu"],
-                                                     writer_priority=opts["writer_priority"]))
+            lat = np.asarray(
+                measure_one_way_latency(
+                    count,
+                    opts["period_s"],
+                    writer_cpu=opts["writer_cpu"],
+                    writer_priority=opts["writer_priority"],
+                )
+            )
         finally:
             settings.restore()
-        out.put({"ok": True, "sent": count, "received": int(lat.size), "realtime": applied,
-                 "latency_us": percentiles_us(lat * 1e9)})
+        out.put(
+            {
+                "ok": True,
+                "sent": count,
+                "received": int(lat.size),
+                "realtime": applied,
+                "latency_us": percentiles_us(lat * 1e9),
+            }
+        )
     except BaseException as exc:
         out.put({"ok": False, "error": f"{type(exc).__name__}: {exc}"})
 
@@ -240,11 +263,19 @@ def machine_info() -> dict[str, Any]:
     except OSError:
         pass
     u = os.uname()
-    info = {"cpu_model": model, "cpus": os.cpu_count(), "cpus_allowed": sorted(os.sched_getaffinity(0)),
-            "kernel": f"{u.sysname} {u.release}", "kernel_version": u.version, "machine": u.machine,
-            "python": platform.python_version()}
-    for key, path in (("rt_runtime_us", "/proc/sys/kernel/sched_rt_runtime_us"),
-                      ("rt_period_us", "/proc/sys/kernel/sched_rt_period_us")):
+    info = {
+        "cpu_model": model,
+        "cpus": os.cpu_count(),
+        "cpus_allowed": sorted(os.sched_getaffinity(0)),
+        "kernel": f"{u.sysname} {u.release}",
+        "kernel_version": u.version,
+        "machine": u.machine,
+        "python": platform.python_version(),
+    }
+    for key, path in (
+        ("rt_runtime_us", "/proc/sys/kernel/sched_rt_runtime_us"),
+        ("rt_period_us", "/proc/sys/kernel/sched_rt_period_us"),
+    ):
         try:
             info[key] = int(open(path).read())
         except (OSError, ValueError):
@@ -259,17 +290,45 @@ def machine_info() -> dict[str, Any]:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="lola bench loop", description=__doc__.splitlines()[0])
-    p.add_argument("--duration", type=float, default=3.0, metavar="S", help="seconds per loop run (default 3)")
+    p.add_argument(
+        "--duration", type=float, default=3.0, metavar="S", help="seconds per loop run (default 3)"
+    )
     p.add_argument("--period-ms", type=float, default=2.0, help="loop period, ms (default 2)")
-    p.add_argument("--spin-us", type=float, default=300.0, help="spin window before each deadline, us (default 300)")
-    p.add_argument("--work-us", type=float, default=300.0, help="synthetic cycle's compute time, us (default 300)")
-    p.add_argument("--cpu", type=int, default=None, help="CPU to pin the loop to (default: the highest allowed)")
-    p.add_argument("--priority", type=int, default=50, help="SCHED_FIFO priority, 0 for none (default 50)")
-    p.add_argument("--compare-sched", action="store_true", help="also run both loops without SCHED_FIFO")
+    p.add_argument(
+        "--spin-us",
+        type=float,
+        default=300.0,
+        help="spin window before each deadline, us (default 300)",
+    )
+    p.add_argument(
+        "--work-us",
+        type=float,
+        default=300.0,
+        help="synthetic cycle's compute time, us (default 300)",
+    )
+    p.add_argument(
+        "--cpu",
+        type=int,
+        default=None,
+        help="CPU to pin the loop to (default: the highest allowed)",
+    )
+    p.add_argument(
+        "--priority", type=int, default=50, help="SCHED_FIFO priority, 0 for none (default 50)"
+    )
+    p.add_argument(
+        "--compare-sched", action="store_true", help="also run both loops without SCHED_FIFO"
+    )
     p.add_argument("--no-bus", action="store_true", help="skip the shm bus latency measurement")
-    p.add_argument("--no-controller", action="store_true", help="skip the real controller cycle (walking in MuJoCo)")
-    p.add_argument("--writer-rt", action="store_true",
-                   help="run the bus latency writer (the simhost's role) under SCHED_FIFO too, on another CPU")
+    p.add_argument(
+        "--no-controller",
+        action="store_true",
+        help="skip the real controller cycle (walking in MuJoCo)",
+    )
+    p.add_argument(
+        "--writer-rt",
+        action="store_true",
+        help="run the bus latency writer (the simhost's role) under SCHED_FIFO too, on another CPU",
+    )
     p.add_argument("--json", action="store_true", help="print JSON (schema lola.bench.loop/1)")
     return p
 
@@ -293,8 +352,13 @@ def _check_args(p: argparse.ArgumentParser, a: argparse.Namespace) -> None:
 
 def run(a: argparse.Namespace) -> dict[str, Any]:
     cpu = a.cpu if a.cpu is not None else max(os.sched_getaffinity(0))
-    base = {"period_s": a.period_ms * 1e-3, "duration_s": a.duration, "spin_s": a.spin_us * 1e-6,
-            "work_us": a.work_us, "cpu": cpu}
+    base = {
+        "period_s": a.period_ms * 1e-3,
+        "duration_s": a.duration,
+        "spin_s": a.spin_us * 1e-6,
+        "work_us": a.work_us,
+        "cpu": cpu,
+    }
     scheds = [a.priority] + ([0] if a.compare_sched and a.priority else [])
     runs = []
     for prio in scheds:
@@ -302,18 +366,32 @@ def run(a: argparse.Namespace) -> dict[str, Any]:
             opts = {**base, "priority": prio}
             res = _in_child(_run_loop_child, kind, opts, timeout_s=a.duration * 3 + 60)
             runs.append({"name": kind, "requested_priority": prio, **res})
-    out: dict[str, Any] = {"schema": SCHEMA, "machine": machine_info(), "params": base, "runs": runs}
+    out: dict[str, Any] = {
+        "schema": SCHEMA,
+        "machine": machine_info(),
+        "params": base,
+        "runs": runs,
+    }
     if not a.no_bus:
         others = sorted(set(os.sched_getaffinity(0)) - {cpu})
-        opts = {**base, "priority": a.priority, "writer_cpu": others[0] if others else None,
-                "writer_priority": a.priority if a.writer_rt else 0}
+        opts = {
+            **base,
+            "priority": a.priority,
+            "writer_cpu": others[0] if others else None,
+            "writer_priority": a.priority if a.writer_rt else 0,
+        }
         out["bus_one_way"] = _in_child(_run_bus_child, opts, timeout_s=a.duration * 3 + 60)
-        out["bus_one_way"]["writer"] = {"cpu": opts["writer_cpu"], "priority": opts["writer_priority"]}
+        out["bus_one_way"]["writer"] = {
+            "cpu": opts["writer_cpu"],
+            "priority": opts["writer_priority"],
+        }
     return out
 
 
 def _pct(d: dict[str, float]) -> str:
-    return " / ".join(f"{d[k]:8.1f}" if d[k] >= 10 else f"{d[k]:8.2f}" for k in ("p50", "p99", "p999", "max"))
+    return " / ".join(
+        f"{d[k]:8.1f}" if d[k] >= 10 else f"{d[k]:8.2f}" for k in ("p50", "p99", "p999", "max")
+    )
 
 
 def format_text(res: dict[str, Any]) -> str:
@@ -330,13 +408,17 @@ def format_text(res: dict[str, Any]) -> str:
             lines.append(f"{head}: FAILED {r.get('error')}")
             continue
         rt = r["realtime"]
-        lines.append(f"{head}: {rt['policy']} prio {rt['priority']} cpus {rt['cpus']} mlockall {rt['mlockall']} "
-                     f"gc_frozen {rt['gc_frozen']} dma_latency {rt['dma_latency_us']} idle_poll_cpu {rt.get('idle_poll_cpu')} slack {rt['timer_slack_ns']} ns"
-                     + (f"; warnings: {'; '.join(rt['warnings'])}" if rt["warnings"] else ""))
-        lines.append(f"     cycles {r['cycles']}, deadline misses {r['deadline_misses']} ({r['overruns']} overruns), "
-                     f"spin {r['spin_fraction'] * 100:.1f} % of the time, {r['preemptions']} preemptions, "
-                     f"steal {r['steal_ms']:.0f} ms"
-                     + (f", work reps {r['work_reps']}" if "work_reps" in r else ""))
+        lines.append(
+            f"{head}: {rt['policy']} prio {rt['priority']} cpus {rt['cpus']} mlockall {rt['mlockall']} "
+            f"gc_frozen {rt['gc_frozen']} dma_latency {rt['dma_latency_us']} idle_poll_cpu {rt.get('idle_poll_cpu')} slack {rt['timer_slack_ns']} ns"
+            + (f"; warnings: {'; '.join(rt['warnings'])}" if rt["warnings"] else "")
+        )
+        lines.append(
+            f"     cycles {r['cycles']}, deadline misses {r['deadline_misses']} ({r['overruns']} overruns), "
+            f"spin {r['spin_fraction'] * 100:.1f} % of the time, {r['preemptions']} preemptions, "
+            f"steal {r['steal_ms']:.0f} ms"
+            + (f", work reps {r['work_reps']}" if "work_reps" in r else "")
+        )
         lines.append(f"     wake latency  {_pct(r['wake_latency_us'])}")
         lines.append(f"     period        {_pct(r['period_us'])}")
         if r["name"] in ("work", "controller"):
@@ -348,9 +430,11 @@ def format_text(res: dict[str, Any]) -> str:
         if bus.get("ok"):
             rt = bus["realtime"]
             w = bus["writer"]
-            lines.append(f"shm bus one-way (writer process on cpu {w['cpu']} prio {w['priority']} -> FIFO wake -> "
-                         f"consistent copy; reader {rt['policy']} prio {rt['priority']} cpus {rt['cpus']}): "
-                         f"{bus['received']}/{bus['sent']} received")
+            lines.append(
+                f"shm bus one-way (writer process on cpu {w['cpu']} prio {w['priority']} -> FIFO wake -> "
+                f"consistent copy; reader {rt['policy']} prio {rt['priority']} cpus {rt['cpus']}): "
+                f"{bus['received']}/{bus['sent']} received"
+            )
             lines.append(f"     latency       {_pct(bus['latency_us'])}")
         else:
             lines.append(f"shm bus one-way: FAILED {bus.get('error')}")
@@ -364,7 +448,8 @@ def main(argv: Sequence[str]) -> int:
     res = run(a)
     print(json.dumps(res, indent=2) if a.json else format_text(res))
     failed = [r for r in res["runs"] if not r.get("ok")] + (
-        [res["bus_one_way"]] if "bus_one_way" in res and not res["bus_one_way"].get("ok") else [])
+        [res["bus_one_way"]] if "bus_one_way" in res and not res["bus_one_way"].get("ok") else []
+    )
     return 1 if failed else 0
 
 

@@ -35,13 +35,12 @@ import os
 import platform
 import sys
 import time
-from typing import Sequence
+from collections.abc import Sequence
 
 import msgpack
 import numpy as np
 
 from deploy.machine import cpu_model, machine_name
-
 from planner.com_preview import preview_gains
 from planner.pattern import CoMState, PatternParams, WalkingPattern
 from planner.service import StepPlanner
@@ -51,16 +50,23 @@ from rt_core.gc_policy import collect_when_idle, freeze_startup_heap
 from rt_core.ssv_model import SSV
 
 BUDGET_MS = 20.0
-SSTA_TARGET_MS = {1: 5.0, 10: 20.0, 100: 20.0}  # p99 per step (the issue's: <= 5 ms with one, <= 20 ms with up to 100)
+SSTA_TARGET_MS = {
+    1: 5.0,
+    10: 20.0,
+    100: 20.0,
+}  # p99 per step (the issue's: <= 5 ms with one, <= 20 ms with up to 100)
 SSTA_OBSTACLES = (1, 10, 100)
 EXP1_BOX = SSV("line", np.array([[1.20, -0.285, 0.07], [1.20, 0.065, 0.07]]), 0.10)
 
 
-
-
 def _pct(values_s: Sequence[float], scale: float) -> dict[str, float]:
     a = np.asarray(values_s) * scale
-    return {"p50": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(a.max()), "n": int(a.size)}
+    return {
+        "p50": float(np.median(a)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+        "n": int(a.size),
+    }
 
 
 def obstacles_in_view(n: int, seed: int = 0) -> dict[str, list[SSV]]:
@@ -90,7 +96,9 @@ def run_ssta(n_obstacles: int, repeat: int, mode: str = "drift") -> dict:
     if mode not in ("drift", "jump"):
         raise ValueError(f"mode: must be 'drift' or 'jump', got {mode!r}")
     base = obstacles_in_view(n_obstacles)
-    cmd = WalkCommand(8 if n_obstacles == 1 else 12, 0.30, step_time=1.0, ds_fraction=0.2, step_height=0.05)
+    cmd = WalkCommand(
+        8 if n_obstacles == 1 else 12, 0.30, step_time=1.0, ds_fraction=0.2, step_height=0.05
+    )
     times: list[float] = []
     replans = plans = 0
     decisions: set[str] = set()
@@ -100,7 +108,9 @@ def run_ssta(n_obstacles: int, repeat: int, mode: str = "drift") -> dict:
         i = 0
         while i < sp.n_plans:
             d = np.array([0.002 * i if mode == "drift" else 0.015 * (-1) ** i, 0.0, 0.0])
-            sp.set_obstacles({k: [SSV(s.kind, s.points + d, s.radius) for s in v] for k, v in base.items()})
+            sp.set_obstacles(
+                {k: [SSV(s.kind, s.points + d, s.radius) for s in v] for k, v in base.items()}
+            )
             res = sp.plan(i, state)
             state = CoMState.of_plan_end(res.plan)
             times.append(res.plan_time)
@@ -108,9 +118,15 @@ def run_ssta(n_obstacles: int, repeat: int, mode: str = "drift") -> dict:
             i += 1
         replans += sp.replans
         plans += i
-    return {"obstacles": n_obstacles, "mode": mode, "plan_ms": _pct(times, 1e3),
-            "target_p99_ms": SSTA_TARGET_MS[n_obstacles] if mode == "drift" else BUDGET_MS,
-            "replans": replans, "plans": plans, "decisions": sorted(decisions)}
+    return {
+        "obstacles": n_obstacles,
+        "mode": mode,
+        "plan_ms": _pct(times, 1e3),
+        "target_p99_ms": SSTA_TARGET_MS[n_obstacles] if mode == "drift" else BUDGET_MS,
+        "replans": replans,
+        "plans": plans,
+        "decisions": sorted(decisions),
+    }
 
 
 LONG_WALK_RANGES = ((0, 50), (500, 550))
@@ -148,17 +164,36 @@ def run_long_walk(scenario: str = "soak") -> dict:
         gc.unfreeze()
         if was_enabled:
             gc.enable()
-    ranges = [{"steps": [a, min(b, len(times))], "plan_ms": _pct(times[a:b], 1e3)} for a, b in LONG_WALK_RANGES if a < len(times)]
-    return {"scenario": sc.name, "plans": len(times), "replans": sp.replans, "plan_ms": _pct(times, 1e3),
-            "ranges": ranges, "budget_ms": BUDGET_MS}
+    ranges = [
+        {"steps": [a, min(b, len(times))], "plan_ms": _pct(times[a:b], 1e3)}
+        for a, b in LONG_WALK_RANGES
+        if a < len(times)
+    ]
+    return {
+        "scenario": sc.name,
+        "plans": len(times),
+        "replans": sp.replans,
+        "plan_ms": _pct(times, 1e3),
+        "ranges": ranges,
+        "budget_ms": BUDGET_MS,
+    }
 
 
-def run(repeat: int, samples: int, foot_mass: float = 0.0, ssta_repeat: int = 20, soak: int = 1) -> dict:
+def run(
+    repeat: int, samples: int, foot_mass: float = 0.0, ssta_repeat: int = 20, soak: int = 1
+) -> dict:
     load_before = list(os.getloadavg())
     params = PatternParams(foot_mass=foot_mass)
     t0 = time.perf_counter()
     preview_gains.cache_clear()
-    preview_gains(params.preview_height, params.dt, params.preview_horizon, params.zmp_weight, params.jerk_weight, params.g)
+    preview_gains(
+        params.preview_height,
+        params.dt,
+        params.preview_horizon,
+        params.zmp_weight,
+        params.jerk_weight,
+        params.g,
+    )
     gains_ms = (time.perf_counter() - t0) * 1e3
 
     cmd = WalkCommand(12, 0.30, step_time=1.0)
@@ -193,18 +228,33 @@ def run(repeat: int, samples: int, foot_mass: float = 0.0, ssta_repeat: int = 20
         msg_times.append(time.perf_counter() - t1)
         size = len(payload)
 
-    ssta = [run_ssta(n, ssta_repeat, m) for n in SSTA_OBSTACLES for m in ("drift", "jump")] if ssta_repeat > 0 else []
+    ssta = (
+        [run_ssta(n, ssta_repeat, m) for n in SSTA_OBSTACLES for m in ("drift", "jump")]
+        if ssta_repeat > 0
+        else []
+    )
     long_walk = run_long_walk() if soak > 0 else None
     return {
-        "machine": {"name": machine_name(), "cpu": cpu_model(), "cores": os.cpu_count(), "kernel": platform.release(),
-                    "python": platform.python_version()},
+        "machine": {
+            "name": machine_name(),
+            "cpu": cpu_model(),
+            "cores": os.cpu_count(),
+            "kernel": platform.release(),
+            "python": platform.python_version(),
+        },
         "loadavg_1min": {"before": load_before[0], "after": os.getloadavg()[0]},
         "foot_mass_kg": foot_mass,
-        "walk": {"steps": cmd.n_steps, "step_length_m": cmd.step_length, "step_time_s": cmd.step_time,
-                 "plans_per_walk": len(plans), "repeat": repeat},
+        "walk": {
+            "steps": cmd.n_steps,
+            "step_length_m": cmd.step_length,
+            "step_time_s": cmd.step_time,
+            "plans_per_walk": len(plans),
+            "repeat": repeat,
+        },
         "gains_ms": gains_ms,
         "plan_step_ms": _pct(plan_times, 1e3),
-        "first_plan_ms": plan_times[0] * 1e3,  # the process's first plan: cold caches, numpy's first calls
+        "first_plan_ms": plan_times[0]
+        * 1e3,  # the process's first plan: cold caches, numpy's first calls
         "budget_ms": BUDGET_MS,
         "late_plans": int(sum(t * 1e3 > BUDGET_MS for t in plan_times)),
         "sample_us": _pct(sample_times, 1e6),
@@ -218,14 +268,31 @@ def run(repeat: int, samples: int, foot_mass: float = 0.0, ssta_repeat: int = 20
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="lola bench planner", description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
-    parser.add_argument("--repeat", type=int, default=5, help="how many times to plan the whole walk (default 5)")
-    parser.add_argument("--samples", type=int, default=20000, help="sample(t) calls to time (default 20000)")
-    parser.add_argument("--ssta-repeat", type=int, default=20,
-                        help="how many times to plan the Exp. 1 walk with SSTA for each obstacle count (default 20; 0: skip)")
-    parser.add_argument("--foot-mass", type=float, default=0.0,
-                        help="plan with the three-mass correction, this effective mass per leg in kg (default 0: cart-table)")
-    parser.add_argument("--soak", type=int, default=1, choices=(0, 1),
-                        help="plan the soak's 600-step walk once and time it by step range (default 1; 0: skip)")
+    parser.add_argument(
+        "--repeat", type=int, default=5, help="how many times to plan the whole walk (default 5)"
+    )
+    parser.add_argument(
+        "--samples", type=int, default=20000, help="sample(t) calls to time (default 20000)"
+    )
+    parser.add_argument(
+        "--ssta-repeat",
+        type=int,
+        default=20,
+        help="how many times to plan the Exp. 1 walk with SSTA for each obstacle count (default 20; 0: skip)",
+    )
+    parser.add_argument(
+        "--foot-mass",
+        type=float,
+        default=0.0,
+        help="plan with the three-mass correction, this effective mass per leg in kg (default 0: cart-table)",
+    )
+    parser.add_argument(
+        "--soak",
+        type=int,
+        default=1,
+        choices=(0, 1),
+        help="plan the soak's 600-step walk once and time it by step range (default 1; 0: skip)",
+    )
     args = parser.parse_args(list(argv) if argv is not None else None)
     if args.repeat < 1 or args.samples < 1:
         parser.error("--repeat and --samples must be >= 1")
@@ -240,30 +307,47 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     m, p, s, g = r["machine"], r["plan_step_ms"], r["sample_us"], r["msg_roundtrip_ms"]
     load = r["loadavg_1min"]
-    print(f"machine: {m['name']}, Python {m['python']} (load average {load['before']:.2f} before, {load['after']:.2f} after)")
+    print(
+        f"machine: {m['name']}, Python {m['python']} (load average {load['before']:.2f} before, {load['after']:.2f} after)"
+    )
     model = f"three-mass, {r['foot_mass_kg']} kg per leg" if r["foot_mass_kg"] > 0 else "cart-table"
-    print(f"walk: {r['walk']['steps']} steps of {r['walk']['step_length_m']} m, {r['walk']['plans_per_walk']} plans, "
-          f"planned {r['walk']['repeat']} times ({model})")
+    print(
+        f"walk: {r['walk']['steps']} steps of {r['walk']['step_length_m']} m, {r['walk']['plans_per_walk']} plans, "
+        f"planned {r['walk']['repeat']} times ({model})"
+    )
     print(f"preview gains (once): {r['gains_ms']:.2f} ms")
-    print(f"plan_step: median {p['p50']:.2f} ms, p99 {p['p99']:.2f} ms, max {p['max']:.2f} ms over {p['n']} plans "
-          f"(budget {BUDGET_MS:.0f} ms, {r['late_plans']} late; the first, cold one {r['first_plan_ms']:.2f} ms)")
-    print(f"sample(t): median {s['p50']:.1f} us, p99 {s['p99']:.1f} us, max {s['max']:.1f} us over {s['n']} calls")
-    print(f"message: {r['msg_bytes']} bytes; to_msg + pack + unpack + from_msg median {g['p50']:.2f} ms")
+    print(
+        f"plan_step: median {p['p50']:.2f} ms, p99 {p['p99']:.2f} ms, max {p['max']:.2f} ms over {p['n']} plans "
+        f"(budget {BUDGET_MS:.0f} ms, {r['late_plans']} late; the first, cold one {r['first_plan_ms']:.2f} ms)"
+    )
+    print(
+        f"sample(t): median {s['p50']:.1f} us, p99 {s['p99']:.1f} us, max {s['max']:.1f} us over {s['n']} calls"
+    )
+    print(
+        f"message: {r['msg_bytes']} bytes; to_msg + pack + unpack + from_msg median {g['p50']:.2f} ms"
+    )
     for q in r["ssta"]:
         t = q["plan_ms"]
         verdict = "ok" if t["p99"] <= q["target_p99_ms"] else "OVER TARGET"
         how = "drifting 2 mm" if q["mode"] == "drift" else "jumping 15 mm"
         what = "target" if q["mode"] == "drift" else "budget"
-        print(f"ssta, {q['obstacles']} obstacle{'s' if q['obstacles'] > 1 else ''} in view, {how} before every step "
-              f"({q['replans']} re-plans in {q['plans']} plans): plan per step median {t['p50']:.2f} ms, p99 {t['p99']:.2f} ms, "
-              f"max {t['max']:.2f} ms ({what} p99 <= {q['target_p99_ms']:.0f} ms: {verdict}; decisions {', '.join(q['decisions'])})")
+        print(
+            f"ssta, {q['obstacles']} obstacle{'s' if q['obstacles'] > 1 else ''} in view, {how} before every step "
+            f"({q['replans']} re-plans in {q['plans']} plans): plan per step median {t['p50']:.2f} ms, p99 {t['p99']:.2f} ms, "
+            f"max {t['max']:.2f} ms ({what} p99 <= {q['target_p99_ms']:.0f} ms: {verdict}; decisions {', '.join(q['decisions'])})"
+        )
     if r["long_walk"] is not None:
         w = r["long_walk"]
-        parts = [f"steps {q['steps'][0]}-{q['steps'][1] - 1}: median {q['plan_ms']['p50']:.2f} ms, p99 {q['plan_ms']['p99']:.2f} ms, "
-                 f"max {q['plan_ms']['max']:.2f} ms" for q in w["ranges"]]
+        parts = [
+            f"steps {q['steps'][0]}-{q['steps'][1] - 1}: median {q['plan_ms']['p50']:.2f} ms, p99 {q['plan_ms']['p99']:.2f} ms, "
+            f"max {q['plan_ms']['max']:.2f} ms"
+            for q in w["ranges"]
+        ]
         t = w["plan_ms"]
-        print(f"long walk ({w['scenario']}, {w['plans']} plans, {w['replans']} re-plans): {'; '.join(parts)}; all: median "
-              f"{t['p50']:.2f} ms, p99 {t['p99']:.2f} ms, max {t['max']:.2f} ms (budget {w['budget_ms']:.0f} ms)")
+        print(
+            f"long walk ({w['scenario']}, {w['plans']} plans, {w['replans']} re-plans): {'; '.join(parts)}; all: median "
+            f"{t['p50']:.2f} ms, p99 {t['p99']:.2f} ms, max {t['max']:.2f} ms (budget {w['budget_ms']:.0f} ms)"
+        )
     return 0
 
 

@@ -25,7 +25,7 @@ import json
 import os
 import sys
 import time
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -46,13 +46,19 @@ def far_obstacles(n: int, seed: int = 0) -> dict[str, list[SSV]]:
     out: dict[str, list[SSV]] = {}
     for i in range(n):
         y = float(rng.uniform(1.5, 10.0)) * (1.0 if rng.random() < 0.5 else -1.0)
-        out[f"far{i}"] = [random_ssv(rng, np.array((rng.uniform(-2.0, 12.0), y, rng.uniform(0.0, 1.5))))]
+        out[f"far{i}"] = [
+            random_ssv(rng, np.array((rng.uniform(-2.0, 12.0), y, rng.uniform(0.0, 1.5))))
+        ]
     return out
 
 
 def _stats_us(a: np.ndarray) -> dict[str, float]:
     a = np.asarray(a) * 1e6
-    return {"p50_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)), "max_us": float(a.max())}
+    return {
+        "p50_us": float(np.median(a)),
+        "p99_us": float(np.percentile(a, 99)),
+        "max_us": float(a.max()),
+    }
 
 
 def time_scene(scene: str, variant: str, duration: float | None, n_far: int = 0) -> dict:
@@ -90,8 +96,15 @@ def time_scene(scene: str, variant: str, duration: float | None, n_far: int = 0)
         gc.enable()
     skip = min(50, len(compute) // 10)  # the first cycles warm caches
     c, r = np.array(compute[skip:]), np.array(rca[skip:])
-    return {"scene": scene, "variant": variant, "far_obstacles": n_far, "cycles": len(c), "fell": summary.fell,
-            "compute": _stats_us(c), "rca_stage": _stats_us(r)}
+    return {
+        "scene": scene,
+        "variant": variant,
+        "far_obstacles": n_far,
+        "cycles": len(c),
+        "fell": summary.fell,
+        "compute": _stats_us(c),
+        "rca_stage": _stats_us(r),
+    }
 
 
 def run(duration: float | None, n_far: int) -> dict:
@@ -105,17 +118,39 @@ def run(duration: float | None, n_far: int) -> dict:
         base = next(r for r in rows if r["scene"] == scene and r["variant"] == "no RCA")
         full = next(r for r in rows if r["scene"] == scene and r["variant"] == "RCA")
         adds[scene] = full["compute"]["p99_us"] - base["compute"]["p99_us"]
-    return {"schema": "lola.bench.rca/1", "machine": machine_name(), "loadavg": list(os.getloadavg()),
-            "duration_s": duration, "results": rows, "rca_adds_p99_us": adds,
-            "targets": {"rca_adds_p99_us": TARGET_ADDS_US, "compute_p99_us_with_far_obstacles": TARGET_P99_US}}
+    return {
+        "schema": "lola.bench.rca/1",
+        "machine": machine_name(),
+        "loadavg": list(os.getloadavg()),
+        "duration_s": duration,
+        "results": rows,
+        "rca_adds_p99_us": adds,
+        "targets": {
+            "rca_adds_p99_us": TARGET_ADDS_US,
+            "compute_p99_us_with_far_obstacles": TARGET_P99_US,
+        },
+    }
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="lola bench rca", description=__doc__.splitlines()[0])
-    parser.add_argument("--json", action="store_true", help="print the results as JSON (schema lola.bench.rca/1)")
-    parser.add_argument("--duration", type=float, default=None, metavar="S",
-                        help="simulated seconds per walk (default: each scene's whole walk)")
-    parser.add_argument("--obstacles", type=int, default=1000, metavar="N", help="far obstacles in the last run (default 1000)")
+    parser.add_argument(
+        "--json", action="store_true", help="print the results as JSON (schema lola.bench.rca/1)"
+    )
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="simulated seconds per walk (default: each scene's whole walk)",
+    )
+    parser.add_argument(
+        "--obstacles",
+        type=int,
+        default=1000,
+        metavar="N",
+        help="far obstacles in the last run (default 1000)",
+    )
     args = parser.parse_args(list(argv) if argv is not None else None)
     if args.duration is not None and not args.duration > 0:
         parser.error(f"--duration must be > 0 s, got {args.duration}")
@@ -126,20 +161,30 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(json.dumps(r, indent=2))
         return 0
     print(f"machine: {r['machine']}, load {r['loadavg'][0]:.2f}")
-    print("controller cycle compute (estimation, stabilizer, RCA, IK) walking in MuJoCo, lockstep, gc off")
-    print(f"{'scene':>5} {'variant':<26} {'cycles':>6} {'p50 us':>7} {'p99 us':>7} {'max us':>7}   "
-          f"{'rca p50':>7} {'rca p99':>7}  fell")
+    print(
+        "controller cycle compute (estimation, stabilizer, RCA, IK) walking in MuJoCo, lockstep, gc off"
+    )
+    print(
+        f"{'scene':>5} {'variant':<26} {'cycles':>6} {'p50 us':>7} {'p99 us':>7} {'max us':>7}   "
+        f"{'rca p50':>7} {'rca p99':>7}  fell"
+    )
     for x in r["results"]:
         c, s = x["compute"], x["rca_stage"]
-        print(f"{x['scene']:>5} {x['variant']:<26} {x['cycles']:>6} {c['p50_us']:>7.0f} {c['p99_us']:>7.0f} "
-              f"{c['max_us']:>7.0f}   {s['p50_us']:>7.0f} {s['p99_us']:>7.0f}  {'yes' if x['fell'] else 'no'}")
+        print(
+            f"{x['scene']:>5} {x['variant']:<26} {x['cycles']:>6} {c['p50_us']:>7.0f} {c['p99_us']:>7.0f} "
+            f"{c['max_us']:>7.0f}   {s['p50_us']:>7.0f} {s['p99_us']:>7.0f}  {'yes' if x['fell'] else 'no'}"
+        )
     for scene, v in r["rca_adds_p99_us"].items():
         ok = "meets" if v <= TARGET_ADDS_US else "MISSES"
-        print(f"RCA adds {v:5.0f} us to the compute p99 on {scene} ({ok} the {TARGET_ADDS_US:.0f} us target)")
+        print(
+            f"RCA adds {v:5.0f} us to the compute p99 on {scene} ({ok} the {TARGET_ADDS_US:.0f} us target)"
+        )
     far = r["results"][-1]
     ok = "meets" if far["compute"]["p99_us"] <= TARGET_P99_US else "MISSES"
-    print(f"with {far['far_obstacles']} far obstacles the compute p99 is {far['compute']['p99_us']:.0f} us "
-          f"({ok} the {TARGET_P99_US:.0f} us target)")
+    print(
+        f"with {far['far_obstacles']} far obstacles the compute p99 is {far['compute']['p99_us']:.0f} us "
+        f"({ok} the {TARGET_P99_US:.0f} us target)"
+    )
     return 0
 
 

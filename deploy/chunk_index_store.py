@@ -15,13 +15,20 @@ one compression name per file.
 from __future__ import annotations
 
 from array import array
-from typing import Iterator
+from collections.abc import Iterator
 
 from mcap.records import ChunkIndex
 from mcap.writer import Writer
 
-_FIELDS = ("message_start_time", "message_end_time", "chunk_start_offset", "chunk_length",
-           "message_index_length", "compressed_size", "uncompressed_size")
+_FIELDS = (
+    "message_start_time",
+    "message_end_time",
+    "chunk_start_offset",
+    "chunk_length",
+    "message_index_length",
+    "compressed_size",
+    "uncompressed_size",
+)
 _MANGLED = "_Writer__chunk_indices"  # the writer's private list (mcap 1.x)
 
 
@@ -38,7 +45,9 @@ class CompactChunkIndexes:
         if self._compression is None:
             self._compression = index.compression
         elif index.compression != self._compression:
-            raise ValueError(f"one compression per file: {index.compression!r} after {self._compression!r}")
+            raise ValueError(
+                f"one compression per file: {index.compression!r} after {self._compression!r}"
+            )
         self._values.extend(int(getattr(index, f)) for f in _FIELDS)
 
     def __len__(self) -> int:
@@ -47,9 +56,12 @@ class CompactChunkIndexes:
     def __iter__(self) -> Iterator[ChunkIndex]:
         n = len(_FIELDS)
         for k in range(len(self)):
-            v = self._values[k * n:(k + 1) * n]
-            yield ChunkIndex(compression=self._compression or "", message_index_offsets={},
-                             **dict(zip(_FIELDS, v)))
+            v = self._values[k * n : (k + 1) * n]
+            yield ChunkIndex(
+                compression=self._compression or "",
+                message_index_offsets={},
+                **dict(zip(_FIELDS, v)),
+            )
 
     @property
     def nbytes(self) -> int:

@@ -11,24 +11,43 @@ import importlib
 import importlib.util
 import pkgutil
 import sys
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import deploy
 
 #: subcommand -> (module, help); the module has ``add_arguments(parser)`` and ``run(args) -> int``
 COMMANDS: dict[str, tuple[str, str]] = {
-    "launch": ("deploy.launch_cmd", "start the process group on a scenario, record it and print its report"),
+    "launch": (
+        "deploy.launch_cmd",
+        "start the process group on a scenario, record it and print its report",
+    ),
     "report": ("deploy.report_cmd", "timing/jitter and outcome report of a recorded run"),
-    "obstacle": ("deploy.obstacle_cmd", "add, remove, clear or list obstacles on a running group's bus"),
+    "obstacle": (
+        "deploy.obstacle_cmd",
+        "add, remove, clear or list obstacles on a running group's bus",
+    ),
     "model": ("deploy.model_cmd", "summary of the robot model and its SSV collision model"),
-    "soak": ("deploy.soak", "the long realtime run: walk for minutes while obstacles come and go; misses, memory growth, outcome"),
-    "fuzz": ("deploy.fuzz", "feed every decoder generated bad input; count accepted, rejected and crashes per channel"),
-    "certs": ("deploy.certs", "make a CA and per-role TLS certificates for a multi-host group (mutual TLS, access control)"),
+    "soak": (
+        "deploy.soak",
+        "the long realtime run: walk for minutes while obstacles come and go; misses, memory growth, outcome",
+    ),
+    "fuzz": (
+        "deploy.fuzz",
+        "feed every decoder generated bad input; count accepted, rejected and crashes per channel",
+    ),
+    "certs": (
+        "deploy.certs",
+        "make a CA and per-role TLS certificates for a multi-host group (mutual TLS, access control)",
+    ),
 }
 
 
 def bench_names() -> list[str]:
-    return sorted(m.name[len("bench_"):] for m in pkgutil.iter_modules(deploy.__path__) if m.name.startswith("bench_"))
+    return sorted(
+        m.name[len("bench_") :]
+        for m in pkgutil.iter_modules(deploy.__path__)
+        if m.name.startswith("bench_")
+    )
 
 
 def _available(module: str) -> bool:
@@ -46,7 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.set_defaults(_run=importlib.import_module(module).run)
     bench = sub.add_parser("bench", help="micro-benchmarks: " + ", ".join(bench_names()))
     bench.add_argument("name", choices=bench_names())
-    bench.add_argument("args", nargs=argparse.REMAINDER, help="the benchmark's own options (try --help)")
+    bench.add_argument(
+        "args", nargs=argparse.REMAINDER, help="the benchmark's own options (try --help)"
+    )
     bench.set_defaults(_run=_run_bench)
     return parser
 

@@ -44,8 +44,9 @@ import threading
 import time
 import traceback
 import warnings
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any
 
 import msgpack
 import numpy as np
@@ -139,21 +140,124 @@ def _short(data: Any, n: int = 2000) -> str:
 
 #: numbers at and beyond every bound of the schemas, and the non-finite ones
 NASTY_NUMBERS: tuple[Any, ...] = (
-    NAN, INF, -INF, -0.0, 0.0, -1.0, -1e-9, -1e-300, 5e-324, 1e-300, 1e308, -1e308, 1.7976931348623157e308,
-    -1, 0, 1, 2, 3, 4, 7, 65, 1001, 10_001, 100_001, 2**31, 2**31 + 1, 2**53 + 1, 2**62 + 1, 2**63 - 1, -(2**63),
-    2**64 - 1, 1e4 + 1e-6, -1e4 - 1e-6, 100.000001, -100.000001, 1.000002, -1.000002, 3.1416, 60.000001,
-    1e6 + 1.0, 1e10 + 1.0, -1e10 - 1.0, 1e11 + 1.0, 1000.000001, -10.000001, 0.5, 1e-6,
+    NAN,
+    INF,
+    -INF,
+    -0.0,
+    0.0,
+    -1.0,
+    -1e-9,
+    -1e-300,
+    5e-324,
+    1e-300,
+    1e308,
+    -1e308,
+    1.7976931348623157e308,
+    -1,
+    0,
+    1,
+    2,
+    3,
+    4,
+    7,
+    65,
+    1001,
+    10_001,
+    100_001,
+    2**31,
+    2**31 + 1,
+    2**53 + 1,
+    2**62 + 1,
+    2**63 - 1,
+    -(2**63),
+    2**64 - 1,
+    1e4 + 1e-6,
+    -1e4 - 1e-6,
+    100.000001,
+    -100.000001,
+    1.000002,
+    -1.000002,
+    3.1416,
+    60.000001,
+    1e6 + 1.0,
+    1e10 + 1.0,
+    -1e10 - 1.0,
+    1e11 + 1.0,
+    1000.000001,
+    -10.000001,
+    0.5,
+    1e-6,
 )
 #: strings: empty, at and beyond the length limits, odd characters, look-alike choices
 NASTY_STRINGS: tuple[str, ...] = (
-    "", " ", "x", "a" * 64, "a" * 65, "a" * 256, "a" * 257, "a" * 1000, "a" * 1001, "a" * 1025, "Planner",
-    "box", "box ", "left", "LEFT", "right", "none", "point", "line", "triangle", "sphere", "cube", "stand",
-    "walk", "realtime", "lockstep", "lola.obstacles/1", "\x00", "\u00fc\u20ac\U0001f600", "\ud7ff", "nan",
-    "inf", "1.0", "-1", "true", "lola/sys/heartbeat/planner", "not_finite", "../../etc",
+    "",
+    " ",
+    "x",
+    "a" * 64,
+    "a" * 65,
+    "a" * 256,
+    "a" * 257,
+    "a" * 1000,
+    "a" * 1001,
+    "a" * 1025,
+    "Planner",
+    "box",
+    "box ",
+    "left",
+    "LEFT",
+    "right",
+    "none",
+    "point",
+    "line",
+    "triangle",
+    "sphere",
+    "cube",
+    "stand",
+    "walk",
+    "realtime",
+    "lockstep",
+    "lola.obstacles/1",
+    "\x00",
+    "\u00fc\u20ac\U0001f600",
+    "\ud7ff",
+    "nan",
+    "inf",
+    "1.0",
+    "-1",
+    "true",
+    "lola/sys/heartbeat/planner",
+    "not_finite",
+    "../../etc",
 )
 _LEAVES: tuple[Any, ...] = (
-    None, True, False, 0, 1, -1, 2**63 - 1, -(2**63), 2**64 - 1, 0.0, -0.0, NAN, INF, -INF, 1e308, 0.25, "",
-    "x", "lola", "a" * 65, b"", b"\x00\xff", "\u00fc\U0001f600", [], {}, [0.0], [[0.0, 0.0, 0.0]], {"": 0},
+    None,
+    True,
+    False,
+    0,
+    1,
+    -1,
+    2**63 - 1,
+    -(2**63),
+    2**64 - 1,
+    0.0,
+    -0.0,
+    NAN,
+    INF,
+    -INF,
+    1e308,
+    0.25,
+    "",
+    "x",
+    "lola",
+    "a" * 65,
+    b"",
+    b"\x00\xff",
+    "\u00fc\U0001f600",
+    [],
+    {},
+    [0.0],
+    [[0.0, 0.0, 0.0]],
+    {"": 0},
 )
 
 
@@ -163,7 +267,9 @@ def _random_value(rng: random.Random, depth: int = 0, toml: bool = False) -> Any
     if depth >= 3 or r < 0.55:
         v = rng.choice(_LEAVES)
         if toml and (v is None or isinstance(v, bytes)):
-            return rng.choice((_dt.datetime(1979, 5, 27, 7, 32), _dt.date(2024, 2, 29), 10**30, -(10**400)))
+            return rng.choice(
+                (_dt.datetime(1979, 5, 27, 7, 32), _dt.date(2024, 2, 29), 10**30, -(10**400))
+            )
         if r < 0.1:
             return rng.uniform(-1e3, 1e3)
         if r < 0.15:
@@ -171,8 +277,12 @@ def _random_value(rng: random.Random, depth: int = 0, toml: bool = False) -> Any
         return v
     if r < 0.8:
         return [_random_value(rng, depth + 1, toml) for _ in range(rng.randint(0, 4))]
-    return {rng.choice(("a", "id", "type", "points", "radius", "schema", "t", "x", "")):
-            _random_value(rng, depth + 1, toml) for _ in range(rng.randint(0, 3))}
+    return {
+        rng.choice(("a", "id", "type", "points", "radius", "schema", "t", "x", "")): _random_value(
+            rng, depth + 1, toml
+        )
+        for _ in range(rng.randint(0, 3))
+    }
 
 
 def _other_type(rng: random.Random, v: Any, toml: bool = False) -> Any:
@@ -196,7 +306,11 @@ def _pack_str(s: str) -> bytes:
 def _build_huge() -> list[tuple[str, bytes]]:
     """(name, msgpack bytes) of values meant to exhaust a receiver: long, claiming, deep."""
     f = b"\xcb" + struct.pack(">d", 0.5)
-    big_map = b"\xde" + struct.pack(">H", 5000) + b"".join(_pack_str(f"k{i}") + b"\xc0" for i in range(5000))
+    big_map = (
+        b"\xde"
+        + struct.pack(">H", 5000)
+        + b"".join(_pack_str(f"k{i}") + b"\xc0" for i in range(5000))
+    )
     return [
         ("array_100001_floats", b"\xdd" + struct.pack(">I", 100_001) + f * 100_001),
         ("array_1001_floats", b"\xdc" + struct.pack(">H", 1001) + f * 1001),
@@ -259,9 +373,11 @@ class Failure:
     input: str
 
     def text(self, channel: str, seed: int) -> str:
-        return (f"{channel} seed={seed} index={self.index} [{self.kind}] mutation={self.how} key={self.key}\n"
-                f"  error: {self.error}\n  at: {self.where}\n  input: {self.input}\n"
-                f"  reproduce: lola fuzz --seed {seed} --channel {channel} --n {self.index + 1}")
+        return (
+            f"{channel} seed={seed} index={self.index} [{self.kind}] mutation={self.how} key={self.key}\n"
+            f"  error: {self.error}\n  at: {self.where}\n  input: {self.input}\n"
+            f"  reproduce: lola fuzz --seed {seed} --channel {channel} --n {self.index + 1}"
+        )
 
 
 @dataclass
@@ -288,10 +404,18 @@ class ChannelResult:
 
     def failed_checks(self) -> list[str]:
         """The names of the checks this run failed (empty: all passed)."""
-        return [name for name, bad in (
-            ("crashes", self.crashes), ("hangs", self.hangs), ("invalid_accepted", self.invalid_accepted),
-            ("empty_reasons", self.empty_reasons), ("counting", self.counting_errors),
-            ("masked_crashes", self.masked_crashes)) if bad]
+        return [
+            name
+            for name, bad in (
+                ("crashes", self.crashes),
+                ("hangs", self.hangs),
+                ("invalid_accepted", self.invalid_accepted),
+                ("empty_reasons", self.empty_reasons),
+                ("counting", self.counting_errors),
+                ("masked_crashes", self.masked_crashes),
+            )
+            if bad
+        ]
 
     @property
     def ok(self) -> bool:
@@ -299,21 +423,32 @@ class ChannelResult:
 
     def report(self) -> str:
         """Every failure with seed, index and input, for an assertion message."""
-        lines = [f"{self.channel}: {self.crashes} crashes, {self.hangs} hangs, {self.invalid_accepted} invalid "
-                 f"accepted, {self.empty_reasons} empty reasons, {self.masked_crashes} masked crashes of a "
-                 f"registered decoder (seed {self.seed})"]
+        lines = [
+            f"{self.channel}: {self.crashes} crashes, {self.hangs} hangs, {self.invalid_accepted} invalid "
+            f"accepted, {self.empty_reasons} empty reasons, {self.masked_crashes} masked crashes of a "
+            f"registered decoder (seed {self.seed})"
+        ]
         lines += [f.text(self.channel, self.seed) for f in self.failures]
         lines += [f"counting: {c}" for c in self.counting_errors]
         return "\n".join(lines)
 
     def as_dict(self) -> dict[str, Any]:
         return {
-            "channel": self.channel, "seed": self.seed, "inputs": self.inputs, "accepted": self.accepted,
-            "rejected": self.rejected, "rejected_by_reason": dict(sorted(self.rejected_by_reason.items())),
-            "crashes": self.crashes, "hangs": self.hangs, "invalid_accepted": self.invalid_accepted,
-            "empty_reasons": self.empty_reasons, "counting_errors": self.counting_errors,
-            "masked_crashes": self.masked_crashes, "hook_errors": dict(sorted(self.hook_errors.items())),
-            "seconds": round(self.seconds, 3), "slowest_input_s": round(self.slowest_input_s, 6),
+            "channel": self.channel,
+            "seed": self.seed,
+            "inputs": self.inputs,
+            "accepted": self.accepted,
+            "rejected": self.rejected,
+            "rejected_by_reason": dict(sorted(self.rejected_by_reason.items())),
+            "crashes": self.crashes,
+            "hangs": self.hangs,
+            "invalid_accepted": self.invalid_accepted,
+            "empty_reasons": self.empty_reasons,
+            "counting_errors": self.counting_errors,
+            "masked_crashes": self.masked_crashes,
+            "hook_errors": dict(sorted(self.hook_errors.items())),
+            "seconds": round(self.seconds, 3),
+            "slowest_input_s": round(self.slowest_input_s, 6),
             "mutations": dict(sorted(self.mutations.items())),
             "failures": [f.__dict__ for f in self.failures],
         }
@@ -390,8 +525,20 @@ class Target:
             return bytes(b[: rng.randrange(len(b))])
         if r < 0.25:
             i = rng.randint(0, len(b))
-            return bytes(b[:i] + rng.choice((b"\xc1", b"\xdd\xff\xff\xff\xff", b"\x91" * 64, b"\xc0", b"\xd4\x01\x00",
-                                             rng.randbytes(rng.randint(1, 8)))) + b[i:])
+            return bytes(
+                b[:i]
+                + rng.choice(
+                    (
+                        b"\xc1",
+                        b"\xdd\xff\xff\xff\xff",
+                        b"\x91" * 64,
+                        b"\xc0",
+                        b"\xd4\x01\x00",
+                        rng.randbytes(rng.randint(1, 8)),
+                    )
+                )
+                + b[i:]
+            )
         if r < 0.3:
             return bytes(b) + bytes(b)
         for _ in range(rng.randint(1, 6)):
@@ -406,20 +553,36 @@ class Target:
             return self._systematic
         out: list[Case] = []
         wrong_types: tuple[Any, ...] = (
-            ("x", 1, 1.5, True, [1.0], {"a": 1}, _dt.datetime(1979, 5, 27)) if self.toml
-            else ("x", 1, 1.5, True, None, b"\x00", [1.0], {"a": 1}))
+            ("x", 1, 1.5, True, [1.0], {"a": 1}, _dt.datetime(1979, 5, 27))
+            if self.toml
+            else ("x", 1, 1.5, True, None, b"\x00", [1.0], {"a": 1})
+        )
         for j, (ex, key) in enumerate(self.examples):
             for path, v in self._ex_paths[j]:
                 tag = "/".join(map(str, path))
                 if _is_num(v):
                     for bad in (NAN, INF, -INF, -1.0, -1e-300, 1e308):
-                        out.append((self.encode(_set(ex, path, bad)), key, f"sys:number={bad!r}@{tag}"))
+                        out.append(
+                            (self.encode(_set(ex, path, bad)), key, f"sys:number={bad!r}@{tag}")
+                        )
                 for bad in wrong_types:
                     if type(bad) is not type(v):
-                        out.append((self.encode(_set(ex, path, bad)), key, f"sys:type={type(bad).__name__}@{tag}"))
+                        out.append(
+                            (
+                                self.encode(_set(ex, path, bad)),
+                                key,
+                                f"sys:type={type(bad).__name__}@{tag}",
+                            )
+                        )
                 out.append((self.encode(_delete(ex, path)), key, f"sys:delete@{tag}"))
                 if isinstance(v, dict):
-                    out.append((self.encode(_set(ex, path, {**v, "zz_unknown": 1})), key, f"sys:extra@{tag}"))
+                    out.append(
+                        (
+                            self.encode(_set(ex, path, {**v, "zz_unknown": 1})),
+                            key,
+                            f"sys:extra@{tag}",
+                        )
+                    )
                 if isinstance(v, list) and v:
                     out.append((self.encode(_set(ex, path, v + v)), key, f"sys:doubled@{tag}"))
                     out.append((self.encode(_set(ex, path, [])), key, f"sys:emptied@{tag}"))
@@ -471,11 +634,30 @@ class Target:
         path = self.schema_path()
         s = str(_get(ex, path))
         name, _, version = s.partition("/")
-        bad = rng.choice((
-            f"{name}/2", f"{name}/0", f"{name}/999999", f"{name}/1234567", f"{name}/01", f"{name}/-1", f"{name}/1.0",
-            f"{name}/", name, f"{name}/1 ", f"{name.upper()}/{version}", "lola.nothing/1", "lola./1", "", "lola.",
-            f"x{s}", s + "/1", s.replace("lola.", "lola_"), "lola.ssv/1", "lola.bus/1",
-        ))
+        bad = rng.choice(
+            (
+                f"{name}/2",
+                f"{name}/0",
+                f"{name}/999999",
+                f"{name}/1234567",
+                f"{name}/01",
+                f"{name}/-1",
+                f"{name}/1.0",
+                f"{name}/",
+                name,
+                f"{name}/1 ",
+                f"{name.upper()}/{version}",
+                "lola.nothing/1",
+                "lola./1",
+                "",
+                "lola.",
+                f"x{s}",
+                s + "/1",
+                s.replace("lola.", "lola_"),
+                "lola.ssv/1",
+                "lola.bus/1",
+            )
+        )
         return _set(ex, path, bad)
 
     def _huge_case(self, rng: random.Random, j: int) -> Any:
@@ -487,7 +669,9 @@ class Target:
         payload = self.encode(_set(ex, path, _MARK))
         return _splice(payload, blob)
 
-    def _mutate(self, rng: random.Random, obj: Any, paths: list[tuple[Path, Any]]) -> tuple[Any, str]:
+    def _mutate(
+        self, rng: random.Random, obj: Any, paths: list[tuple[Path, Any]]
+    ) -> tuple[Any, str]:
         """One structure-aware mutation of ``obj`` at a path of its example."""
         if not paths:
             return _other_type(rng, obj, self.toml), "type@root"
@@ -508,7 +692,9 @@ class Target:
                 else:
                     try:
                         if x < 0.85:
-                            new = cur * rng.choice((1e-9, 0.5, 1.0000001, 2.0, 10.0, 1e3, 1e6, 1e12))
+                            new = cur * rng.choice(
+                                (1e-9, 0.5, 1.0000001, 2.0, 10.0, 1e3, 1e6, 1e12)
+                            )
                         else:
                             new = float(cur) + rng.uniform(-1.0, 1.0)
                     except OverflowError:  # an integer beyond any float (TOML channels)
@@ -532,8 +718,24 @@ class Target:
                     new = list(reversed(cur))
                 return _set(obj, path, new), f"list@{tag}"
             if isinstance(cur, dict) and r < 0.35:
-                extra = rng.choice(("zz", "", "t", "schema", "id", "stamp", "parts", "radius", "rec", "velocity", "ssv"))
-                return _set(obj, path, {**cur, extra: _random_value(rng, 1, self.toml)}), f"extra@{tag}"
+                extra = rng.choice(
+                    (
+                        "zz",
+                        "",
+                        "t",
+                        "schema",
+                        "id",
+                        "stamp",
+                        "parts",
+                        "radius",
+                        "rec",
+                        "velocity",
+                        "ssv",
+                    )
+                )
+                return _set(
+                    obj, path, {**cur, extra: _random_value(rng, 1, self.toml)}
+                ), f"extra@{tag}"
             if r < 0.6:
                 return _delete(obj, path), f"delete@{tag}"
             if r < 0.7:
@@ -551,7 +753,11 @@ def _pose(x: float, y: float, z: float, yaw: float = 0.0) -> dict:
 
 
 _PART_LINE = {"type": "line", "points": [[1.2, -0.285, 0.07], [1.2, 0.065, 0.07]], "radius": 0.10}
-_PART_TRI = {"type": "triangle", "points": [[2.0, -0.065, 0.0], [2.0, 0.065, 0.0], [2.0, 0.0, 0.3]], "radius": 0.02}
+_PART_TRI = {
+    "type": "triangle",
+    "points": [[2.0, -0.065, 0.0], [2.0, 0.065, 0.0], [2.0, 0.0, 0.3]],
+    "radius": 0.02,
+}
 _PART_POINT = {"type": "point", "points": [[2.0, 0.0, 0.1]], "radius": 0.0}
 
 
@@ -574,16 +780,61 @@ def _tiny_plans() -> list[dict]:
     left0 = [0.7, 0.11, 0.0, 0.0, 0.0, 0.0]
     left1 = [1.3, 0.11, 0.0, 0.0, 0.0, 0.05]
     # z rises to an apex: two segments (the decoder checks continuity at the inner knot); the rest one
-    curves = [PiecewiseQuintic.through((t_lift, 0.005 + t0, t_end), (a, (a + b) / 2 + 0.05, b)) if c == 2
-              else PiecewiseQuintic.through((t_lift, t_end), (a, b)) for c, (a, b) in enumerate(zip(left0, left1))]
-    ssta = [{"step": 4, "obstacle": "box", "decision": "beside", "left": "over", "right": "none",
-             "dy_m": 0.0, "dz_m": 0.12, "reason": "fits"}]
-    walk = StepPlan(4, "walk", "r", "l", t0, t_lift, t_end, t_end, {"r": right0, "l": left0},
-                    {"r": right0, "l": left1}, 0.05, SwingTrajectory(curves), CoMTrajectory(t0, dt, x, y, 0.97),
-                    (1.0, -0.11), (1.0, -0.11), 3.002, ssta)
-    stand = StepPlan(9, "stand", None, None, t0, t0, t0, t0 + 2 * dt, {"r": right0, "l": left0},
-                     {"r": right0, "l": left0}, 0.0, None, CoMTrajectory(t0, dt, x[:3], y[:3], 0.97),
-                     (0.85, 0.0), (0.85, 0.0), t0 + dt)
+    curves = [
+        PiecewiseQuintic.through((t_lift, 0.005 + t0, t_end), (a, (a + b) / 2 + 0.05, b))
+        if c == 2
+        else PiecewiseQuintic.through((t_lift, t_end), (a, b))
+        for c, (a, b) in enumerate(zip(left0, left1))
+    ]
+    ssta = [
+        {
+            "step": 4,
+            "obstacle": "box",
+            "decision": "beside",
+            "left": "over",
+            "right": "none",
+            "dy_m": 0.0,
+            "dz_m": 0.12,
+            "reason": "fits",
+        }
+    ]
+    walk = StepPlan(
+        4,
+        "walk",
+        "r",
+        "l",
+        t0,
+        t_lift,
+        t_end,
+        t_end,
+        {"r": right0, "l": left0},
+        {"r": right0, "l": left1},
+        0.05,
+        SwingTrajectory(curves),
+        CoMTrajectory(t0, dt, x, y, 0.97),
+        (1.0, -0.11),
+        (1.0, -0.11),
+        3.002,
+        ssta,
+    )
+    stand = StepPlan(
+        9,
+        "stand",
+        None,
+        None,
+        t0,
+        t0,
+        t0,
+        t0 + 2 * dt,
+        {"r": right0, "l": left0},
+        {"r": right0, "l": left0},
+        0.0,
+        None,
+        CoMTrajectory(t0, dt, x[:3], y[:3], 0.97),
+        (0.85, 0.0),
+        (0.85, 0.0),
+        t0 + dt,
+    )
     return [walk.to_msg(stamp=3.0), stand.to_msg(stamp=3.0)]
 
 
@@ -594,75 +845,274 @@ def message_examples() -> dict[str, list[tuple[dict, str]]]:
         # two small examples rather than one long one: every field is in one of them, and a decode
         # costs ~40 us per object, which is what bounds the run time
         "world_objects": [
-            ({"schema": "lola.world_objects/1", "t": 0.5, "source": "scenario", "objects": [
-                {"id": "box", "shape": "box", "size": [0.08, 0.35, 0.161], "position": [1.2, -0.11, 0.0], "yaw": 0.0,
-                 "velocity": [-0.1, 0.0, 0.0], "ssv": [_PART_LINE]}]}, msgs.KEY_WORLD_OBJECTS),
-            ({"schema": "lola.world_objects/1", "t": 0.5, "source": "cli", "objects": [
-                {"id": "ball", "shape": "sphere", "size": [0.1], "position": [2.0, 0.0, 0.0], "yaw": 0.3},
-                {"id": "pole", "shape": "cylinder", "size": [0.05, 1.2], "position": [3.0, 0.5, 0.0], "yaw": 0.0}]},
-             msgs.KEY_WORLD_OBJECTS),
+            (
+                {
+                    "schema": "lola.world_objects/1",
+                    "t": 0.5,
+                    "source": "scenario",
+                    "objects": [
+                        {
+                            "id": "box",
+                            "shape": "box",
+                            "size": [0.08, 0.35, 0.161],
+                            "position": [1.2, -0.11, 0.0],
+                            "yaw": 0.0,
+                            "velocity": [-0.1, 0.0, 0.0],
+                            "ssv": [_PART_LINE],
+                        }
+                    ],
+                },
+                msgs.KEY_WORLD_OBJECTS,
+            ),
+            (
+                {
+                    "schema": "lola.world_objects/1",
+                    "t": 0.5,
+                    "source": "cli",
+                    "objects": [
+                        {
+                            "id": "ball",
+                            "shape": "sphere",
+                            "size": [0.1],
+                            "position": [2.0, 0.0, 0.0],
+                            "yaw": 0.3,
+                        },
+                        {
+                            "id": "pole",
+                            "shape": "cylinder",
+                            "size": [0.05, 1.2],
+                            "position": [3.0, 0.5, 0.0],
+                            "yaw": 0.0,
+                        },
+                    ],
+                },
+                msgs.KEY_WORLD_OBJECTS,
+            ),
         ],
         "obstacles": [
-            ({"schema": "lola.obstacles/1", "t": 1.25, "source": "perception",
-              "obstacles": [{"id": "box", "stamp": 1.2, "parts": [_PART_LINE]}]}, msgs.KEY_OBSTACLES),
-            ({"schema": "lola.obstacles/1", "t": 1.25, "source": "cli",
-              "obstacles": [{"id": "tri", "stamp": 1.1, "parts": [_PART_TRI, _PART_POINT]}]}, msgs.KEY_OBSTACLES),
+            (
+                {
+                    "schema": "lola.obstacles/1",
+                    "t": 1.25,
+                    "source": "perception",
+                    "obstacles": [{"id": "box", "stamp": 1.2, "parts": [_PART_LINE]}],
+                },
+                msgs.KEY_OBSTACLES,
+            ),
+            (
+                {
+                    "schema": "lola.obstacles/1",
+                    "t": 1.25,
+                    "source": "cli",
+                    "obstacles": [{"id": "tri", "stamp": 1.1, "parts": [_PART_TRI, _PART_POINT]}],
+                },
+                msgs.KEY_OBSTACLES,
+            ),
         ],
         "walk_cmd": [
-            ({"schema": "lola.walk_cmd/1", "t": 0.0, "steps": 8, "step_length": 0.3, "step_time": 1.0,
-              "step_width": 0.2, "turn": 0.1, "sideways": 0.01, "stop": False}, msgs.KEY_WALK),
+            (
+                {
+                    "schema": "lola.walk_cmd/1",
+                    "t": 0.0,
+                    "steps": 8,
+                    "step_length": 0.3,
+                    "step_time": 1.0,
+                    "step_width": 0.2,
+                    "turn": 0.1,
+                    "sideways": 0.01,
+                    "stop": False,
+                },
+                msgs.KEY_WALK,
+            ),
             ({"schema": "lola.walk_cmd/1", "t": 4.0, "stop": True}, msgs.KEY_WALK),
         ],
-        "plan_request": [({
-            "schema": "lola.plan_request/1", "t": 3.0, "step_index": 4, "t_boundary": 3.02, "swing": "left",
-            "com": {"pos": [0.9, 0.01, 0.85], "vel": [0.3, -0.05, 0.0], "acc": [0.0, 0.4, 0.0]},
-            "feet": {"left": _pose(0.9, 0.1, 0.0, 0.1), "right": _pose(1.2, -0.1, 0.0)}}, msgs.KEY_PLAN_REQUEST)],
+        "plan_request": [
+            (
+                {
+                    "schema": "lola.plan_request/1",
+                    "t": 3.0,
+                    "step_index": 4,
+                    "t_boundary": 3.02,
+                    "swing": "left",
+                    "com": {
+                        "pos": [0.9, 0.01, 0.85],
+                        "vel": [0.3, -0.05, 0.0],
+                        "acc": [0.0, 0.4, 0.0],
+                    },
+                    "feet": {"left": _pose(0.9, 0.1, 0.0, 0.1), "right": _pose(1.2, -0.1, 0.0)},
+                },
+                msgs.KEY_PLAN_REQUEST,
+            )
+        ],
         "plan_step": [(p, msgs.KEY_PLAN_STEP) for p in _tiny_plans()],
         "telemetry": [
-            ({"schema": "lola.telemetry/1", "t": 2.0, "cycle": [1000, 1001, 1002],
-              "t_cycle": [2.0, 2.002, 2.004], "wake_latency": [2e-6, 3e-6, 1.5e-5],
-              "compute": {"rca": [3e-4, 3.1e-4, 2.9e-4], "total": [8e-4, 8.2e-4, 7.9e-4]},
-              "w0_F": [[0.1 * i, 0, 0.05, 0, 0, 0] for i in range(n)],
-              "w1_F": [[0.1 * i, 0, 0.07, 0, 0, 0] for i in range(n)],
-              "e_F": [[0, 0, 0.02, 0, 0, 0] for _ in range(n)],
-              "d_obstacle": [0.3, 0.2, msgs.NO_DISTANCE], "d_self": [0.05, 0.04, 0.05], "active_pairs": [0, 1, 2]},
-             msgs.KEY_TELEMETRY),
-            ({"schema": "lola.telemetry/1", "t": 2.1, "cycle": [7, 8], "t_cycle": [0.014, 0.016],
-              "wake_latency": [0.0, -1e-6], "compute": {"total": [8e-4, 8.2e-4]},
-              "w0_F": [[0.0] * 6] * 2, "w1_F": [[0.0] * 6] * 2, "e_F": [[0.0] * 6] * 2,
-              "d_obstacle": [0.3, 0.2], "d_self": [0.05, 0.04], "active_pairs": [0, 1],
-              "support": [0, 1], "com_ref": [[0.9, 0.0, 0.97]] * 2, "com_est": [[0.9, 0.0, 0.97]] * 2,
-              "zmp_ref": [[0.9, -0.05]] * 2, "zmp_meas": [[0.9, -0.05]] * 2, "r_ref": [[1.0, -0.1, 0.0]] * 2,
-              "l_ref": [[0.7, 0.1, 0.0]] * 2, "r_est": [[1.0, -0.1, 0.0]] * 2, "l_est": [[0.7, 0.1, 0.0]] * 2},
-             msgs.KEY_TELEMETRY),
+            (
+                {
+                    "schema": "lola.telemetry/1",
+                    "t": 2.0,
+                    "cycle": [1000, 1001, 1002],
+                    "t_cycle": [2.0, 2.002, 2.004],
+                    "wake_latency": [2e-6, 3e-6, 1.5e-5],
+                    "compute": {"rca": [3e-4, 3.1e-4, 2.9e-4], "total": [8e-4, 8.2e-4, 7.9e-4]},
+                    "w0_F": [[0.1 * i, 0, 0.05, 0, 0, 0] for i in range(n)],
+                    "w1_F": [[0.1 * i, 0, 0.07, 0, 0, 0] for i in range(n)],
+                    "e_F": [[0, 0, 0.02, 0, 0, 0] for _ in range(n)],
+                    "d_obstacle": [0.3, 0.2, msgs.NO_DISTANCE],
+                    "d_self": [0.05, 0.04, 0.05],
+                    "active_pairs": [0, 1, 2],
+                },
+                msgs.KEY_TELEMETRY,
+            ),
+            (
+                {
+                    "schema": "lola.telemetry/1",
+                    "t": 2.1,
+                    "cycle": [7, 8],
+                    "t_cycle": [0.014, 0.016],
+                    "wake_latency": [0.0, -1e-6],
+                    "compute": {"total": [8e-4, 8.2e-4]},
+                    "w0_F": [[0.0] * 6] * 2,
+                    "w1_F": [[0.0] * 6] * 2,
+                    "e_F": [[0.0] * 6] * 2,
+                    "d_obstacle": [0.3, 0.2],
+                    "d_self": [0.05, 0.04],
+                    "active_pairs": [0, 1],
+                    "support": [0, 1],
+                    "com_ref": [[0.9, 0.0, 0.97]] * 2,
+                    "com_est": [[0.9, 0.0, 0.97]] * 2,
+                    "zmp_ref": [[0.9, -0.05]] * 2,
+                    "zmp_meas": [[0.9, -0.05]] * 2,
+                    "r_ref": [[1.0, -0.1, 0.0]] * 2,
+                    "l_ref": [[0.7, 0.1, 0.0]] * 2,
+                    "r_est": [[1.0, -0.1, 0.0]] * 2,
+                    "l_est": [[0.7, 0.1, 0.0]] * 2,
+                },
+                msgs.KEY_TELEMETRY,
+            ),
         ],
-        "sim_truth": [({
-            "schema": "lola.sim_truth/1", "t": 2.0, "base": _pose(0.5, 0.0, 0.9),
-            "contacts": [{"a": "l_foot", "b": "floor", "kind": "floor", "dist": -0.0005},
-                         {"a": "r_shank", "b": "box", "kind": "obstacle"}],
-            "clearance": -0.001, "fell": False}, msgs.KEY_TRUTH)],
+        "sim_truth": [
+            (
+                {
+                    "schema": "lola.sim_truth/1",
+                    "t": 2.0,
+                    "base": _pose(0.5, 0.0, 0.9),
+                    "contacts": [
+                        {"a": "l_foot", "b": "floor", "kind": "floor", "dist": -0.0005},
+                        {"a": "r_shank", "b": "box", "kind": "obstacle"},
+                    ],
+                    "clearance": -0.001,
+                    "fell": False,
+                },
+                msgs.KEY_TRUTH,
+            )
+        ],
         "sim_event": [
-            ({"schema": "lola.sim_event/1", "t": 2.5, "kind": "touchdown", "side": "left",
-              "position": [1.3, 0.11, 0.0], "yaw": 0.05}, msgs.KEY_EVENTS),
-            ({"schema": "lola.sim_event/1", "t": 2.6, "kind": "contact", "a": "r_shank", "b": "box",
-              "contact": "robot_obstacle"}, msgs.KEY_EVENTS),
+            (
+                {
+                    "schema": "lola.sim_event/1",
+                    "t": 2.5,
+                    "kind": "touchdown",
+                    "side": "left",
+                    "position": [1.3, 0.11, 0.0],
+                    "yaw": 0.05,
+                },
+                msgs.KEY_EVENTS,
+            ),
+            (
+                {
+                    "schema": "lola.sim_event/1",
+                    "t": 2.6,
+                    "kind": "contact",
+                    "a": "r_shank",
+                    "b": "box",
+                    "contact": "robot_obstacle",
+                },
+                msgs.KEY_EVENTS,
+            ),
         ],
-        "plan_stats": [({"schema": "lola.plan_stats/1", "t": 3.01, "step_index": 4, "plan_time": 0.004,
-                         "latency": 0.006, "late": False}, msgs.KEY_PLAN_STATS)],
-        "run_info": [({"schema": "lola.run_info/1", "t": 0.0, "scenario": "exp1", "mode": "realtime", "rca": True,
-                       "ssta": True, "steps_planned": 9, "duration": 12.0, "machine": "Intel Xeon, 2 cores"},
-                      msgs.KEY_RUN_INFO)],
-        "start": [({"schema": "lola.start/1", "t": 0.0, "t0_wall": 1.7e9, "mode": "realtime", "duration": 12.0},
-                   msgs.KEY_START)],
-        "stop": [({"schema": "lola.stop/1", "t": 12.0, "reason": "duration reached"}, msgs.KEY_STOP)],
-        "heartbeat": [({"schema": "lola.heartbeat/1", "t": 5.0, "process": "planner", "pid": 1234, "seq": 5},
-                       "lola/sys/heartbeat/planner")],
-        "status": [({"schema": "lola.status/1", "t": 9.0, "process": "controller", "state": "stopped", "detail": "",
-                     "rejected": {"lola/env/obstacles": {"not_finite": 2, "too_large": 1}}},
-                    "lola/sys/status/controller")],
-        "rejected": [({"schema": "lola.rejected/1", "t": 9.0, "process": "controller", "channel": "lola/env/obstacles",
-                       "reason": "not_finite", "detail": "obstacles[0].parts[0].radius: must be finite, got nan",
-                       "total": 2}, "lola/sys/rejected/controller")],
+        "plan_stats": [
+            (
+                {
+                    "schema": "lola.plan_stats/1",
+                    "t": 3.01,
+                    "step_index": 4,
+                    "plan_time": 0.004,
+                    "latency": 0.006,
+                    "late": False,
+                },
+                msgs.KEY_PLAN_STATS,
+            )
+        ],
+        "run_info": [
+            (
+                {
+                    "schema": "lola.run_info/1",
+                    "t": 0.0,
+                    "scenario": "exp1",
+                    "mode": "realtime",
+                    "rca": True,
+                    "ssta": True,
+                    "steps_planned": 9,
+                    "duration": 12.0,
+                    "machine": "Intel Xeon, 2 cores",
+                },
+                msgs.KEY_RUN_INFO,
+            )
+        ],
+        "start": [
+            (
+                {
+                    "schema": "lola.start/1",
+                    "t": 0.0,
+                    "t0_wall": 1.7e9,
+                    "mode": "realtime",
+                    "duration": 12.0,
+                },
+                msgs.KEY_START,
+            )
+        ],
+        "stop": [
+            ({"schema": "lola.stop/1", "t": 12.0, "reason": "duration reached"}, msgs.KEY_STOP)
+        ],
+        "heartbeat": [
+            (
+                {
+                    "schema": "lola.heartbeat/1",
+                    "t": 5.0,
+                    "process": "planner",
+                    "pid": 1234,
+                    "seq": 5,
+                },
+                "lola/sys/heartbeat/planner",
+            )
+        ],
+        "status": [
+            (
+                {
+                    "schema": "lola.status/1",
+                    "t": 9.0,
+                    "process": "controller",
+                    "state": "stopped",
+                    "detail": "",
+                    "rejected": {"lola/env/obstacles": {"not_finite": 2, "too_large": 1}},
+                },
+                "lola/sys/status/controller",
+            )
+        ],
+        "rejected": [
+            (
+                {
+                    "schema": "lola.rejected/1",
+                    "t": 9.0,
+                    "process": "controller",
+                    "channel": "lola/env/obstacles",
+                    "reason": "not_finite",
+                    "detail": "obstacles[0].parts[0].radius: must be finite, got nan",
+                    "total": 2,
+                },
+                "lola/sys/rejected/controller",
+            )
+        ],
     }
 
 
@@ -679,16 +1129,35 @@ def _message_examples() -> dict[str, list[tuple[dict, str]]]:
 #: the channel of each schema name, written out here again (not read from messages.SCHEMAS) so that
 #: the acceptance check does not trust the code it checks
 _KEY_OF = {
-    "world_objects": "lola/world/objects", "obstacles": "lola/env/obstacles", "walk_cmd": "lola/cmd/walk",
-    "plan_request": "lola/plan/request", "plan_step": "lola/plan/step", "telemetry": "lola/ctrl/telemetry",
-    "sim_truth": "lola/sim/truth", "sim_event": "lola/sim/events", "plan_stats": "lola/plan/stats",
-    "run_info": "lola/run/info", "start": "lola/sys/start", "stop": "lola/sys/stop",
+    "world_objects": "lola/world/objects",
+    "obstacles": "lola/env/obstacles",
+    "walk_cmd": "lola/cmd/walk",
+    "plan_request": "lola/plan/request",
+    "plan_step": "lola/plan/step",
+    "telemetry": "lola/ctrl/telemetry",
+    "sim_truth": "lola/sim/truth",
+    "sim_event": "lola/sim/events",
+    "plan_stats": "lola/plan/stats",
+    "run_info": "lola/run/info",
+    "start": "lola/sys/start",
+    "stop": "lola/sys/stop",
 }
 _SYS_RE = re.compile(r"lola/sys/(heartbeat|status|rejected)/([a-z0-9_\-]{1,64})")
 _WRONG_KEYS = (
-    "lola/sys/heartbeat/Planner", "lola/sys/heartbeat/", "lola/sys/heartbeat/a/b", "lola/sys/status/" + "a" * 65,
-    "lola/sys/status/planner", "lola/sys/rejected/x", "lola/env/obstacles/x", "lola/**", "lola/bus/r1/state", "",
-    "lola/perception/request", "lola/env/obstacle", "LOLA/env/obstacles", "lola/sys/status/\u00fc",
+    "lola/sys/heartbeat/Planner",
+    "lola/sys/heartbeat/",
+    "lola/sys/heartbeat/a/b",
+    "lola/sys/status/" + "a" * 65,
+    "lola/sys/status/planner",
+    "lola/sys/rejected/x",
+    "lola/env/obstacles/x",
+    "lola/**",
+    "lola/bus/r1/state",
+    "",
+    "lola/perception/request",
+    "lola/env/obstacle",
+    "LOLA/env/obstacles",
+    "lola/sys/status/\u00fc",
 )
 
 
@@ -742,7 +1211,9 @@ def _generic_problems(v: Any, where: str = "", depth: int = 0) -> str | None:
     return f"{where}: a {type(v).__name__} in a decoded message"
 
 
-def _part_problem(p: dict, where: str, radius_lo_open: bool = False, coord: float = 1e4, r_max: float = 100.0) -> str | None:
+def _part_problem(
+    p: dict, where: str, radius_lo_open: bool = False, coord: float = 1e4, r_max: float = 100.0
+) -> str | None:
     k = {"point": 1, "line": 2, "triangle": 3}.get(p.get("type"))
     pts = np.asarray(p.get("points"))
     if k is None or pts.shape != (k, 3):
@@ -750,7 +1221,12 @@ def _part_problem(p: dict, where: str, radius_lo_open: bool = False, coord: floa
     if not np.isfinite(pts).all() or np.abs(pts).max() > coord:
         return f"{where}: points {pts.tolist()} beyond +-{coord:g} m"
     r = p.get("radius")
-    if not (isinstance(r, float) and math.isfinite(r) and (r > 0 if radius_lo_open else r >= 0) and r <= r_max):
+    if not (
+        isinstance(r, float)
+        and math.isfinite(r)
+        and (r > 0 if radius_lo_open else r >= 0)
+        and r <= r_max
+    ):
         return f"{where}: radius {r!r}"
     return None
 
@@ -773,7 +1249,12 @@ def _plan_problem(plan: Any) -> str | None:
         return f"plan kind {plan.kind!r}"
     com = plan.com
     for ax in (com.x, com.y):
-        if ax.ndim != 2 or ax.shape[1] != 3 or not 2 <= ax.shape[0] <= 100_000 or not np.isfinite(ax).all():
+        if (
+            ax.ndim != 2
+            or ax.shape[1] != 3
+            or not 2 <= ax.shape[0] <= 100_000
+            or not np.isfinite(ax).all()
+        ):
             return f"com knots of shape {ax.shape}"
     if not (math.isfinite(com.dt) and com.dt > 0 and math.isfinite(com.z)):
         return f"com dt {com.dt}, z {com.z}"
@@ -788,7 +1269,16 @@ def _plan_problem(plan: Any) -> str | None:
     # what the controller does with a plan: sample it; every reference must be finite
     for t in (times[0], times[1], 0.5 * (times[1] + times[2]), times[3]):
         ref = plan.sample(t)
-        for name in ("com_pos", "com_vel", "com_acc", "r_foot", "l_foot", "r_foot_rate", "l_foot_rate", "zmp_ref"):
+        for name in (
+            "com_pos",
+            "com_vel",
+            "com_acc",
+            "r_foot",
+            "l_foot",
+            "r_foot_rate",
+            "l_foot_rate",
+            "zmp_ref",
+        ):
             if not np.isfinite(getattr(ref, name)).all():
                 return f"sample({t}).{name} = {getattr(ref, name).tolist()}"
     return _generic_problems(plan.ssta, "ssta")
@@ -831,7 +1321,9 @@ def _message_problem(out: Any, key: str) -> str | None:
             return "object ids not unique or too many"
         for i, o in enumerate(objs):
             size = o["size"]
-            if size.shape != ({"box": 3, "prism": 3, "cylinder": 2, "sphere": 1}.get(o["shape"], -1),):
+            if size.shape != (
+                {"box": 3, "prism": 3, "cylinder": 2, "sphere": 1}.get(o["shape"], -1),
+            ):
                 return f"objects[{i}]: a {o['shape']!r} with size {size.tolist()}"
             if not ((size > 0).all() and (size <= 100).all()):
                 return f"objects[{i}].size {size.tolist()}"
@@ -861,7 +1353,9 @@ def _message_problem(out: Any, key: str) -> str | None:
         if len(out["contacts"]) > 1000 or not -10.0 <= out["clearance"] <= 1000.0:
             return f"{len(out['contacts'])} contacts, clearance {out['clearance']}"
     elif name == "walk_cmd":
-        if not out["stop"] and (out["steps"] is None or out["step_length"] is None or out["step_time"] is None):
+        if not out["stop"] and (
+            out["steps"] is None or out["step_length"] is None or out["step_time"] is None
+        ):
             return "a walk without steps, step_length or step_time"
         if out["step_time"] is not None and not 0 < out["step_time"] <= 60:
             return f"step_time {out['step_time']}"
@@ -870,7 +1364,9 @@ def _message_problem(out: Any, key: str) -> str | None:
             return f"duration {out['duration']}, mode {out['mode']!r}"
     elif name == "status":
         for ch, per in (out["rejected"] or {}).items():
-            if len(per) > len(msgs.REASONS) or any(not isinstance(c, int) or c < 0 for c in per.values()):
+            if len(per) > len(msgs.REASONS) or any(
+                not isinstance(c, int) or c < 0 for c in per.values()
+            ):
                 return f"rejected[{ch!r}] = {per}"
     elif name in ("heartbeat",):
         if not 0 <= out["pid"] <= 2**31 or out["seq"] < 0:
@@ -916,12 +1412,27 @@ class MessageTarget(Target):
 
     def other_keys(self) -> Sequence[str]:
         own = {k for _, k in self.examples}
-        return [k for k in (*_KEY_OF.values(), "lola/sys/heartbeat/planner", "lola/sys/status/controller",
-                            "lola/sys/rejected/controller", "lola/sys/heartbeat/controller",
-                            "lola/sys/status/planner", *_WRONG_KEYS) if k not in own]
+        return [
+            k
+            for k in (
+                *_KEY_OF.values(),
+                "lola/sys/heartbeat/planner",
+                "lola/sys/status/controller",
+                "lola/sys/rejected/controller",
+                "lola/sys/heartbeat/controller",
+                "lola/sys/status/planner",
+                *_WRONG_KEYS,
+            )
+            if k not in own
+        ]
 
     def other_schemas(self) -> Sequence[Any]:
-        return [ex for name, exs in _message_examples().items() if name != self.schema_name for ex, _ in exs]
+        return [
+            ex
+            for name, exs in _message_examples().items()
+            if name != self.schema_name
+            for ex, _ in exs
+        ]
 
 
 # ---- the perception process's obstacle service ---------------------------------------------------
@@ -938,13 +1449,42 @@ class RequestTarget(Target):
 
         s = rq.REQUEST_SCHEMA
         return [
-            ({"schema": s, "op": "add_object", "object": {"id": "b1", "shape": "box", "size": [0.1, 0.3, 0.2],
-                                                          "position": [1.5, 0.0, 0.0], "yaw": 0.1,
-                                                          "velocity": [0.0, 0.1, 0.0]}}, rq.KEY_REQUEST),
-            ({"schema": s, "op": "add_ssv", "id": "s1", "parts": [
-                {"type": "line", "points": [[1.0, 0.0, 0.1], [1.0, 0.3, 0.1]], "radius": 0.05},
-                {"type": "triangle", "points": [[2.0, 0.0, 0.0], [2.0, 0.2, 0.0], [2.0, 0.0, 0.2]], "radius": 0.01},
-                {"type": "point", "points": [[1.0, 2.0, 3.0]], "radius": 0.2}]}, rq.KEY_REQUEST),
+            (
+                {
+                    "schema": s,
+                    "op": "add_object",
+                    "object": {
+                        "id": "b1",
+                        "shape": "box",
+                        "size": [0.1, 0.3, 0.2],
+                        "position": [1.5, 0.0, 0.0],
+                        "yaw": 0.1,
+                        "velocity": [0.0, 0.1, 0.0],
+                    },
+                },
+                rq.KEY_REQUEST,
+            ),
+            (
+                {
+                    "schema": s,
+                    "op": "add_ssv",
+                    "id": "s1",
+                    "parts": [
+                        {
+                            "type": "line",
+                            "points": [[1.0, 0.0, 0.1], [1.0, 0.3, 0.1]],
+                            "radius": 0.05,
+                        },
+                        {
+                            "type": "triangle",
+                            "points": [[2.0, 0.0, 0.0], [2.0, 0.2, 0.0], [2.0, 0.0, 0.2]],
+                            "radius": 0.01,
+                        },
+                        {"type": "point", "points": [[1.0, 2.0, 3.0]], "radius": 0.2},
+                    ],
+                },
+                rq.KEY_REQUEST,
+            ),
             ({"schema": s, "op": "remove", "id": "box 1"}, rq.KEY_REQUEST),
             ({"schema": s, "op": "clear", "all": True}, rq.KEY_REQUEST),
             ({"schema": s, "op": "list"}, rq.KEY_REQUEST),
@@ -976,14 +1516,21 @@ class RequestTarget(Target):
                 return f"position {o.position}"
             if not (np.isfinite(o.velocity).all() and np.abs(o.velocity).max() <= rq.MAX_SPEED):
                 return f"velocity {o.velocity}"
-            if not (math.isfinite(o.yaw) and abs(o.yaw) <= rq.MAX_YAW) or not rq.ID_RE.fullmatch(o.id):
+            if not (math.isfinite(o.yaw) and abs(o.yaw) <= rq.MAX_YAW) or not rq.ID_RE.fullmatch(
+                o.id
+            ):
                 return f"yaw {o.yaw}, id {o.id!r}"
         elif op == "add_ssv":
             if not rq.ID_RE.fullmatch(out.id) or not 1 <= len(out.parts) <= rq.MAX_REQUEST_PARTS:
                 return f"id {out.id!r}, {len(out.parts)} parts"
             for i, p in enumerate(out.parts):
-                q = _part_problem({"type": p.kind, "points": p.points, "radius": p.radius}, f"parts[{i}]",
-                                  radius_lo_open=True, coord=rq.MAX_POSITION, r_max=rq.MAX_RADIUS)
+                q = _part_problem(
+                    {"type": p.kind, "points": p.points, "radius": p.radius},
+                    f"parts[{i}]",
+                    radius_lo_open=True,
+                    coord=rq.MAX_POSITION,
+                    r_max=rq.MAX_RADIUS,
+                )
                 if q:
                     return q
         elif op == "remove":
@@ -1008,18 +1555,65 @@ class ReplyTarget(Target):
 
         s = rq.REPLY_SCHEMA
         items = [
-            {"id": "box", "kind": "object", "origin": "scenario", "state": "present", "shape": "box",
-             "size": [0.08, 0.35, 0.161], "position": [1.2, -0.11, 0.0], "yaw": 0.0, "velocity": [0.0, 0.0, 0.0],
-             "appear_at": 0.0, "vanish_at": 6.0, "parts": [_PART_LINE]},
-            {"id": "s1", "kind": "ssv", "origin": "runtime", "state": "present", "parts": [_PART_TRI, _PART_POINT]},
+            {
+                "id": "box",
+                "kind": "object",
+                "origin": "scenario",
+                "state": "present",
+                "shape": "box",
+                "size": [0.08, 0.35, 0.161],
+                "position": [1.2, -0.11, 0.0],
+                "yaw": 0.0,
+                "velocity": [0.0, 0.0, 0.0],
+                "appear_at": 0.0,
+                "vanish_at": 6.0,
+                "parts": [_PART_LINE],
+            },
+            {
+                "id": "s1",
+                "kind": "ssv",
+                "origin": "runtime",
+                "state": "present",
+                "parts": [_PART_TRI, _PART_POINT],
+            },
         ]
         return [
-            ({"schema": s, "t": 4.5, "ok": True, "op": "list", "detail": "1 item", "ids": ["box"],
-              "items": items[:1]}, rq.KEY_REQUEST),
-            ({"schema": s, "t": 4.5, "ok": True, "op": "list", "detail": "1 item", "ids": ["s1"],
-              "items": items[1:]}, rq.KEY_REQUEST),
-            ({"schema": s, "t": 4.5, "ok": False, "op": "add_object", "detail": "size[0]: must be >= 0.001",
-              "reason": "out_of_range", "ids": []}, rq.KEY_REQUEST),
+            (
+                {
+                    "schema": s,
+                    "t": 4.5,
+                    "ok": True,
+                    "op": "list",
+                    "detail": "1 item",
+                    "ids": ["box"],
+                    "items": items[:1],
+                },
+                rq.KEY_REQUEST,
+            ),
+            (
+                {
+                    "schema": s,
+                    "t": 4.5,
+                    "ok": True,
+                    "op": "list",
+                    "detail": "1 item",
+                    "ids": ["s1"],
+                    "items": items[1:],
+                },
+                rq.KEY_REQUEST,
+            ),
+            (
+                {
+                    "schema": s,
+                    "t": 4.5,
+                    "ok": False,
+                    "op": "add_object",
+                    "detail": "size[0]: must be >= 0.001",
+                    "reason": "out_of_range",
+                    "ids": [],
+                },
+                rq.KEY_REQUEST,
+            ),
         ]
 
     def encode(self, obj: Any) -> bytes:
@@ -1069,14 +1663,28 @@ class BusTarget(Target):
         self._schema = SCHEMA
         self._decode = decode_record
         self._hash = DEFAULT_LAYOUT.layout_hash
-        self._size = {"state": DEFAULT_LAYOUT.state_dtype.itemsize, "command": DEFAULT_LAYOUT.command_dtype.itemsize}
+        self._size = {
+            "state": DEFAULT_LAYOUT.state_dtype.itemsize,
+            "command": DEFAULT_LAYOUT.command_dtype.itemsize,
+        }
         self._out = {b: np.zeros(n, np.uint8) for b, n in self._size.items()}
         super().__init__()
 
     def make_examples(self) -> list[tuple[Any, str]]:
         rng = random.Random(7)
-        return [({"schema": self._schema, "block": b, "layout": self._hash, "t": 1.7e9 + 0.25,
-                  "rec": rng.randbytes(n)}, b) for b, n in self._size.items()]
+        return [
+            (
+                {
+                    "schema": self._schema,
+                    "block": b,
+                    "layout": self._hash,
+                    "t": 1.7e9 + 0.25,
+                    "rec": rng.randbytes(n),
+                },
+                b,
+            )
+            for b, n in self._size.items()
+        ]
 
     def encode(self, obj: Any) -> bytes:
         return msgpack.packb(obj, use_bin_type=True)
@@ -1092,8 +1700,14 @@ class BusTarget(Target):
 
     def reason(self, err: BaseException) -> str:
         text = str(err)
-        for pattern, name in (("not valid msgpack", "not_msgpack"), ("not a map", "not_a_map"), ("schema", "schema"),
-                              ("arrived on", "block"), ("layout hash", "layout"), ("record is", "record_size")):
+        for pattern, name in (
+            ("not valid msgpack", "not_msgpack"),
+            ("not a map", "not_a_map"),
+            ("schema", "schema"),
+            ("arrived on", "block"),
+            ("layout hash", "layout"),
+            ("record is", "record_size"),
+        ):
             if pattern in text:
                 return name
         return "other"
@@ -1103,9 +1717,16 @@ class BusTarget(Target):
             msg = msgpack.unpackb(data, raw=False, strict_map_key=False)
         except Exception as exc:  # accepted although plain msgpack cannot read it
             return f"accepted a payload msgpack rejects: {type(exc).__name__}"
-        if not isinstance(msg, dict) or msg.get("schema") != self._schema or msg.get("block") != key:
-            return f"accepted schema/block {msg.get('schema')!r}/{msg.get('block')!r} on {key}" if isinstance(msg, dict) \
+        if (
+            not isinstance(msg, dict)
+            or msg.get("schema") != self._schema
+            or msg.get("block") != key
+        ):
+            return (
+                f"accepted schema/block {msg.get('schema')!r}/{msg.get('block')!r} on {key}"
+                if isinstance(msg, dict)
                 else f"accepted a {type(msg).__name__}"
+            )
         lay = msg.get("layout")
         if not isinstance(lay, int) or isinstance(lay, bool) or lay != self._hash:
             return f"accepted layout {lay!r}"
@@ -1117,7 +1738,11 @@ class BusTarget(Target):
 
 # ---- files: scenario (TOML text) and SSV tables ---------------------------------------------------
 
-_TOML_ESCAPES = {i: f"\\u{i:04x}" for i in range(0x20)} | {0x7F: "\\u007f", ord('"'): '\\"', ord("\\"): "\\\\"}
+_TOML_ESCAPES = {i: f"\\u{i:04x}" for i in range(0x20)} | {
+    0x7F: "\\u007f",
+    ord('"'): '\\"',
+    ord("\\"): "\\\\",
+}
 _BARE_KEY = re.compile(r"[A-Za-z0-9_\-]+")
 
 
@@ -1151,7 +1776,13 @@ def toml_value(v: Any, cache: dict[int, str] | None = None) -> str:
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(toml_value(x, cache) for x in v if x is not None) + "]"
     if isinstance(v, dict):
-        return "{" + ", ".join(f"{toml_key(k)} = {toml_value(x, cache)}" for k, x in v.items() if x is not None) + "}"
+        return (
+            "{"
+            + ", ".join(
+                f"{toml_key(k)} = {toml_value(x, cache)}" for k, x in v.items() if x is not None
+            )
+            + "}"
+        )
     if isinstance(v, (_dt.datetime, _dt.date, _dt.time)):
         return v.isoformat()
     if isinstance(v, (bytes, bytearray)):
@@ -1163,7 +1794,9 @@ def toml_doc(d: Any, cache: dict[int, str] | None = None) -> str:
     """A TOML document whose top level is ``d`` (a non-table is put under the key ``value``)."""
     if not isinstance(d, dict):
         return f"value = {toml_value(d, cache)}\n"
-    return "".join(f"{toml_key(k)} = {toml_value(v, cache)}\n" for k, v in d.items() if v is not None)
+    return "".join(
+        f"{toml_key(k)} = {toml_value(v, cache)}\n" for k, v in d.items() if v is not None
+    )
 
 
 #: a valid scenario in the file's own layout (tables, comments), for character-level mutations
@@ -1206,9 +1839,41 @@ yaw = 0.2
 appear_at = 1.0
 """
 
-_TOML_SNIPPETS = ("[", "]", "{", "}", "=", "\"", "'", "\n", "#", ",", ".", "[[object]]\n", "[walk]\n", "nan", "inf",
-                  "-inf", "1e400", "9" * 30, "9" * 5000, "0x7fffffffffffffff", "1979-05-27T07:32:00Z", "\x00", "\\u0000",
-                  "\ud7ff", "true", "steps = 3\n", "name = \"b\"\n", "\"\"\"", "'''", "+", "_", "0b1", "[[walk]]\n")
+_TOML_SNIPPETS = (
+    "[",
+    "]",
+    "{",
+    "}",
+    "=",
+    '"',
+    "'",
+    "\n",
+    "#",
+    ",",
+    ".",
+    "[[object]]\n",
+    "[walk]\n",
+    "nan",
+    "inf",
+    "-inf",
+    "1e400",
+    "9" * 30,
+    "9" * 5000,
+    "0x7fffffffffffffff",
+    "1979-05-27T07:32:00Z",
+    "\x00",
+    "\\u0000",
+    "\ud7ff",
+    "true",
+    "steps = 3\n",
+    'name = "b"\n',
+    '"""',
+    "'''",
+    "+",
+    "_",
+    "0b1",
+    "[[walk]]\n",
+)
 
 
 class ScenarioTarget(Target):
@@ -1233,7 +1898,10 @@ class ScenarioTarget(Target):
     def make_examples(self) -> list[tuple[Any, str]]:
         import tomllib
 
-        return [(tomllib.loads(SCENARIO_TEXT), "fuzz.toml"), (tomllib.loads(SCENARIO_SMALL_TEXT), "small.toml")]
+        return [
+            (tomllib.loads(SCENARIO_TEXT), "fuzz.toml"),
+            (tomllib.loads(SCENARIO_SMALL_TEXT), "small.toml"),
+        ]
 
     def encode(self, obj: Any) -> str:
         return toml_doc(obj, self._cache)
@@ -1259,17 +1927,26 @@ class ScenarioTarget(Target):
             if r < 0.3:
                 s = s[:i] + rng.choice(_TOML_SNIPPETS) + s[i:]
             elif r < 0.6:
-                s = s[:i] + s[i + rng.randint(1, 12):]
+                s = s[:i] + s[i + rng.randint(1, 12) :]
             elif r < 0.8 and s:
-                s = s[:i] + chr(rng.randrange(0x20, 0x7F)) + s[i + 1:]
+                s = s[:i] + chr(rng.randrange(0x20, 0x7F)) + s[i + 1 :]
             else:
                 s = s[:i]
         return s
 
     def _huge_case(self, rng: random.Random, j: int) -> Any:
         ex, _ = self.examples[0]  # the one with an SSV table
-        kind = rng.choice(("deep_array", "deep_table", "long_string", "long_array", "many_objects", "big_int",
-                           "many_parts"))
+        kind = rng.choice(
+            (
+                "deep_array",
+                "deep_table",
+                "long_string",
+                "long_array",
+                "many_objects",
+                "big_int",
+                "many_parts",
+            )
+        )
         if kind == "deep_array":
             d = rng.choice((50, 400, 2000, 20_000))
             return toml_doc(ex).replace("steps = 4", "steps = " + "[" * d + "]" * d)
@@ -1281,11 +1958,21 @@ class ScenarioTarget(Target):
         if kind == "long_array":
             return toml_doc(_set(ex, ("object", 0, "size"), [0.1] * rng.choice((4, 100, 1000))))
         if kind == "many_parts":
-            return toml_doc(_set(ex, ("object", 0, "ssv", "parts"), [_PART_LINE] * rng.choice((64, 65, 200))))
+            return toml_doc(
+                _set(ex, ("object", 0, "ssv", "parts"), [_PART_LINE] * rng.choice((64, 65, 200)))
+            )
         if kind == "big_int":
-            return toml_doc(ex).replace("steps = 4", "steps = " + "9" * rng.choice((20, 400, 4301, 10_000)))
-        ball = self.examples[1][0]["object"][0]  # the 10,001-object case is in the systematic part (0.3 s)
-        return toml_doc(_set(ex, ("object",), [{**ball, "id": f"b{i}"} for i in range(rng.choice((3, 30, 100)))]))
+            return toml_doc(ex).replace(
+                "steps = 4", "steps = " + "9" * rng.choice((20, 400, 4301, 10_000))
+            )
+        ball = self.examples[1][0]["object"][
+            0
+        ]  # the 10,001-object case is in the systematic part (0.3 s)
+        return toml_doc(
+            _set(
+                ex, ("object",), [{**ball, "id": f"b{i}"} for i in range(rng.choice((3, 30, 100)))]
+            )
+        )
 
     def systematic(self) -> list[Case]:
         if self._systematic is None:
@@ -1293,27 +1980,48 @@ class ScenarioTarget(Target):
             ex = self.examples[0][0]
             cases.append((SCENARIO_TEXT, "fuzz.toml", "sys:valid_text"))
             cases.append((SCENARIO_SMALL_TEXT, "small.toml", "sys:valid_text"))
-            for big in ("9" * 25, "9" * 400, "-" + "9" * 400):  # beyond any float: math.isfinite overflows
+            for big in (
+                "9" * 25,
+                "9" * 400,
+                "-" + "9" * 400,
+            ):  # beyond any float: math.isfinite overflows
                 for (exj, key), paths in zip(self.examples, self._ex_paths):
                     for path, v in paths:
                         if _is_num(v):
-                            text = toml_doc(_set(exj, path, 8765432.125)).replace("8765432.125", big)
+                            text = toml_doc(_set(exj, path, 8765432.125)).replace(
+                                "8765432.125", big
+                            )
                             cases.append((text, key, f"sys:bigint@{'/'.join(map(str, path))}"))
             balls = [{**self.examples[1][0]["object"][0], "id": f"b{i}"} for i in range(10_001)]
             cases.append((toml_doc(_set(ex, ("object",), balls)), "fuzz.toml", "sys:10001_objects"))
-            cases.append((toml_doc(ex).replace("steps = 4", "steps = " + "[" * 100_000 + "]" * 100_000),
-                          "fuzz.toml", "sys:deep_100000"))
+            cases.append(
+                (
+                    toml_doc(ex).replace("steps = 4", "steps = " + "[" * 100_000 + "]" * 100_000),
+                    "fuzz.toml",
+                    "sys:deep_100000",
+                )
+            )
             cases.append((b"name = 'x'", "fuzz.toml", "sys:bytes"))
             self._systematic = cases
         return self._systematic
 
     def reason(self, err: BaseException) -> str:
         text = str(err)
-        for pattern, name in (("nested too deeply", "too_deep"), ("not valid TOML", "not_toml"), ("unknown key", "unknown_key"),
-                              (": missing", "missing"), ("finite", "not_finite"), ("duplicate", "duplicate_id"),
-                              ("at most", "too_large"), ("must be in", "out_of_range"), ("must be >", "out_of_range"),
-                              ("must be <", "out_of_range"), ("must be", "bad_value"), ("needs", "bad_value"),
-                              ("must have", "wrong_size")):
+        for pattern, name in (
+            ("nested too deeply", "too_deep"),
+            ("not valid TOML", "not_toml"),
+            ("unknown key", "unknown_key"),
+            (": missing", "missing"),
+            ("finite", "not_finite"),
+            ("duplicate", "duplicate_id"),
+            ("at most", "too_large"),
+            ("must be in", "out_of_range"),
+            ("must be >", "out_of_range"),
+            ("must be <", "out_of_range"),
+            ("must be", "bad_value"),
+            ("needs", "bad_value"),
+            ("must have", "wrong_size"),
+        ):
             if pattern in text:
                 return name
         return "other"
@@ -1329,11 +2037,23 @@ def scenario_problem(sc: Any) -> str | None:
         return f"name of {len(sc.name)} characters"
     if not (isinstance(w.steps, int) and 0 <= w.steps <= 10_000):
         return f"walk.steps {w.steps} (the walk command carries 0..10000)"
-    nums = (w.step_length, w.step_time, w.step_width, w.turn_per_step_deg, w.sideways_step, w.step_height,
-            w.double_support)
+    nums = (
+        w.step_length,
+        w.step_time,
+        w.step_width,
+        w.turn_per_step_deg,
+        w.sideways_step,
+        w.step_height,
+        w.double_support,
+    )
     if not all(isinstance(x, float) and math.isfinite(x) for x in nums):
         return f"walk numbers {nums}"
-    if not (w.step_time > 0 and w.step_width > 0 and 0 <= w.double_support < 1 and abs(w.step_length) <= 1.0):
+    if not (
+        w.step_time > 0
+        and w.step_width > 0
+        and 0 <= w.double_support < 1
+        and abs(w.step_length) <= 1.0
+    ):
         return f"walk {w}"
     if sc.duration is not None and not (math.isfinite(sc.duration) and 0 < sc.duration <= 1e6):
         return f"duration {sc.duration} (lola.start carries (0, 1e6] s)"
@@ -1350,7 +2070,11 @@ def scenario_problem(sc: Any) -> str | None:
             return f"object {o.id!r} velocity {o.velocity}"
         if not (math.isfinite(o.yaw) and abs(o.yaw) <= 100):
             return f"object {o.id!r} yaw {o.yaw}"
-        if not (0 <= o.appear_at <= 1e10 and o.appear_at < o.vanish_at and (o.vanish_at <= 1e10 or o.vanish_at == INF)):
+        if not (
+            0 <= o.appear_at <= 1e10
+            and o.appear_at < o.vanish_at
+            and (o.vanish_at <= 1e10 or o.vanish_at == INF)
+        ):
             return f"object {o.id!r} appear_at {o.appear_at}, vanish_at {o.vanish_at}"
         if o.ssv is not None:
             if not 1 <= len(o.ssv) <= 64:
@@ -1363,7 +2087,9 @@ def scenario_problem(sc: Any) -> str | None:
 
 
 def _ssv_problem(s: Any, where: str) -> str | None:
-    return _part_problem({"type": s.kind, "points": s.points, "radius": s.radius}, where, radius_lo_open=True)
+    return _part_problem(
+        {"type": s.kind, "points": s.points, "radius": s.radius}, where, radius_lo_open=True
+    )
 
 
 class SSVTarget(Target):
@@ -1379,10 +2105,21 @@ class SSVTarget(Target):
         super().__init__()
 
     def make_examples(self) -> list[tuple[Any, str]]:
-        return [({"type": "line", "points": [[0.0, -0.05, 0.02], [0.0, 0.05, 0.02]], "radius": 0.03}, "ssv[0]"),
-                ({"type": "triangle", "points": [[0.1, 0.0, 0.0], [0.0, 0.1, 0.0], [0.0, 0.0, 0.1]], "radius": 0.01},
-                 "ssv[1]"),
-                ({"type": "point", "points": [[0.0, 0.0, 0.3]], "radius": 0.12}, "ssv[2]")]
+        return [
+            (
+                {"type": "line", "points": [[0.0, -0.05, 0.02], [0.0, 0.05, 0.02]], "radius": 0.03},
+                "ssv[0]",
+            ),
+            (
+                {
+                    "type": "triangle",
+                    "points": [[0.1, 0.0, 0.0], [0.0, 0.1, 0.0], [0.0, 0.0, 0.1]],
+                    "radius": 0.01,
+                },
+                "ssv[1]",
+            ),
+            ({"type": "point", "points": [[0.0, 0.0, 0.3]], "radius": 0.12}, "ssv[2]"),
+        ]
 
     def encode(self, obj: Any) -> Any:
         return obj  # parse_ssv takes the parsed table
@@ -1432,9 +2169,16 @@ class SSVTarget(Target):
 
     def reason(self, err: BaseException) -> str:
         text = str(err)
-        for pattern, name in (("unknown key", "unknown_key"), (".type", "bad_type"), (": missing", "missing"),
-                              (".radius", "bad_radius"), ("distinct", "degenerate"), ("collinear", "degenerate"),
-                              (".points", "bad_points"), ("must be a table", "not_a_table")):
+        for pattern, name in (
+            ("unknown key", "unknown_key"),
+            (".type", "bad_type"),
+            (": missing", "missing"),
+            (".radius", "bad_radius"),
+            ("distinct", "degenerate"),
+            ("collinear", "degenerate"),
+            (".points", "bad_points"),
+            ("must be a table", "not_a_table"),
+        ):
             if pattern in text:
                 return name
         return "other"
@@ -1449,9 +2193,26 @@ class SSVTarget(Target):
 
 #: channel name -> how to build its target; the message channels carry their schema's name
 CHANNELS: dict[str, Callable[[], Target]] = {
-    **{name: (lambda name=name: MessageTarget(name)) for name in (
-        "world_objects", "obstacles", "walk_cmd", "plan_request", "plan_step", "telemetry", "sim_truth", "sim_event",
-        "plan_stats", "run_info", "start", "stop", "heartbeat", "status", "rejected")},
+    **{
+        name: (lambda name=name: MessageTarget(name))
+        for name in (
+            "world_objects",
+            "obstacles",
+            "walk_cmd",
+            "plan_request",
+            "plan_step",
+            "telemetry",
+            "sim_truth",
+            "sim_event",
+            "plan_stats",
+            "run_info",
+            "start",
+            "stop",
+            "heartbeat",
+            "status",
+            "rejected",
+        )
+    },
     "perception_request": RequestTarget,
     "perception_reply": ReplyTarget,
     "bus_record": BusTarget,
@@ -1486,7 +2247,7 @@ class _Watchdog:
         self._active = False
         self._old: Any = None
 
-    def __enter__(self) -> "_Watchdog":
+    def __enter__(self) -> _Watchdog:
         if hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread():
             self._old = signal.signal(signal.SIGALRM, self._tick)
             signal.setitimer(signal.ITIMER_REAL, 0.5, 0.5)
@@ -1512,8 +2273,13 @@ def _where(exc: BaseException) -> str:
     return f"{tb[-1].filename}:{tb[-1].lineno} in {tb[-1].name}" if tb else "?"
 
 
-def run_channel(channel: str, n: int = DEFAULT_N, seed: int = DEFAULT_SEED, target: Target | None = None,
-                hang_s: float = HANG_S) -> ChannelResult:
+def run_channel(
+    channel: str,
+    n: int = DEFAULT_N,
+    seed: int = DEFAULT_SEED,
+    target: Target | None = None,
+    hang_s: float = HANG_S,
+) -> ChannelResult:
     """Generate ``n`` inputs for ``channel`` from ``seed`` and decode them; the counts and every failure.
 
     ``target`` replaces the channel's own (the tests pass a deliberately broken decoder to see
@@ -1552,7 +2318,9 @@ def run_channel(channel: str, n: int = DEFAULT_N, seed: int = DEFAULT_SEED, targ
                 res.rejected += 1
                 r = tgt.reason(err)
                 reasons[r] = reasons.get(r, 0) + 1
-                detail = getattr(err, "detail", None) if isinstance(err, msgs.MessageError) else str(err)
+                detail = (
+                    getattr(err, "detail", None) if isinstance(err, msgs.MessageError) else str(err)
+                )
                 if not detail or not str(err).strip():
                     res.empty_reasons += 1
                     failure = ("empty_reason", err, f"{type(err).__name__} without a reason")
@@ -1585,7 +2353,9 @@ def run_channel(channel: str, n: int = DEFAULT_N, seed: int = DEFAULT_SEED, targ
                 slowest = dt
             if failure is not None and len(res.failures) < KEEP_FAILURES:
                 kind, exc, text = failure
-                res.failures.append(Failure(kind, i, how, key, text, _where(exc) if exc else "-", _short(data)))
+                res.failures.append(
+                    Failure(kind, i, how, key, text, _where(exc) if exc else "-", _short(data))
+                )
         dog.index = -1
     res.inputs = n
     res.seconds = clock() - t_start
@@ -1598,19 +2368,25 @@ def run_channel(channel: str, n: int = DEFAULT_N, seed: int = DEFAULT_SEED, targ
 def _check_counting(rej: msgs.Rejections, res: ChannelResult, lines: list[str]) -> None:
     """``Rejections`` counted every rejection, per reason, and logged each reason at least once."""
     if rej.total != res.rejected:
-        res.counting_errors.append(f"Rejections.total {rej.total} != {res.rejected} rejected inputs")
+        res.counting_errors.append(
+            f"Rejections.total {rej.total} != {res.rejected} rejected inputs"
+        )
     per_reason: dict[str, int] = {}
     for per in rej.as_dict().values():
         for r, c in per.items():
             per_reason[r] = per_reason.get(r, 0) + c
     if per_reason != res.rejected_by_reason:
-        res.counting_errors.append(f"Rejections per reason {per_reason} != {res.rejected_by_reason}")
+        res.counting_errors.append(
+            f"Rejections per reason {per_reason} != {res.rejected_by_reason}"
+        )
     for r in per_reason:
         if not any(f": {r}: " in line for line in lines):
             res.counting_errors.append(f"no log line for reason {r}")
 
 
-def run_all(channels: Sequence[str] | None = None, n: int = DEFAULT_N, seed: int = DEFAULT_SEED) -> list[ChannelResult]:
+def run_all(
+    channels: Sequence[str] | None = None, n: int = DEFAULT_N, seed: int = DEFAULT_SEED
+) -> list[ChannelResult]:
     """``run_channel`` for each of ``channels`` (default: all)."""
     return [run_channel(c, n, seed) for c in (channels or list(CHANNELS))]
 
@@ -1621,10 +2397,19 @@ def run_all(channels: Sequence[str] | None = None, n: int = DEFAULT_N, seed: int
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--n", type=int, default=DEFAULT_N, help=f"inputs per channel (default {DEFAULT_N:,})")
-    parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"random seed (default {DEFAULT_SEED})")
-    parser.add_argument("--channel", action="append", choices=list(CHANNELS), metavar="NAME",
-                        help="only this channel (repeatable); one of: " + ", ".join(CHANNELS))
+    parser.add_argument(
+        "--n", type=int, default=DEFAULT_N, help=f"inputs per channel (default {DEFAULT_N:,})"
+    )
+    parser.add_argument(
+        "--seed", type=int, default=DEFAULT_SEED, help=f"random seed (default {DEFAULT_SEED})"
+    )
+    parser.add_argument(
+        "--channel",
+        action="append",
+        choices=list(CHANNELS),
+        metavar="NAME",
+        help="only this channel (repeatable); one of: " + ", ".join(CHANNELS),
+    )
     parser.add_argument("--json", action="store_true", help="print JSON for tools")
 
 
@@ -1636,24 +2421,42 @@ def run(args: argparse.Namespace) -> int:
         return 2
     results = []
     if not args.json:
-        print(f"{'channel':20s} {'inputs':>8s} {'accepted':>8s} {'rejected':>8s} {'crashes':>7s} {'invalid':>7s} "
-              f"{'masked':>6s} {'time s':>7s}  rejected by reason")
+        print(
+            f"{'channel':20s} {'inputs':>8s} {'accepted':>8s} {'rejected':>8s} {'crashes':>7s} {'invalid':>7s} "
+            f"{'masked':>6s} {'time s':>7s}  rejected by reason"
+        )
     for ch in args.channel or list(CHANNELS):
         res = run_channel(ch, args.n, args.seed)
         results.append(res)
         if not args.json:
-            why = ", ".join(f"{k} {v}" for k, v in sorted(res.rejected_by_reason.items(), key=lambda kv: -kv[1]))
-            print(f"{ch:20s} {res.inputs:8d} {res.accepted:8d} {res.rejected:8d} {res.crashes + res.hangs:7d} "
-                  f"{res.invalid_accepted:7d} {res.masked_crashes:6d} {res.seconds:7.1f}  {why}", flush=True)
+            why = ", ".join(
+                f"{k} {v}" for k, v in sorted(res.rejected_by_reason.items(), key=lambda kv: -kv[1])
+            )
+            print(
+                f"{ch:20s} {res.inputs:8d} {res.accepted:8d} {res.rejected:8d} {res.crashes + res.hangs:7d} "
+                f"{res.invalid_accepted:7d} {res.masked_crashes:6d} {res.seconds:7.1f}  {why}",
+                flush=True,
+            )
             if not res.ok:
                 print(res.report(), flush=True)
     ok = all(r.ok for r in results)
     if args.json:
-        print(json.dumps({"schema": "lola.fuzz/1", "seed": args.seed, "n": args.n, "ok": ok,
-                          "seconds": round(sum(r.seconds for r in results), 3),
-                          "channels": [r.as_dict() for r in results]}, indent=2))
+        print(
+            json.dumps(
+                {
+                    "schema": "lola.fuzz/1",
+                    "seed": args.seed,
+                    "n": args.n,
+                    "ok": ok,
+                    "seconds": round(sum(r.seconds for r in results), 3),
+                    "channels": [r.as_dict() for r in results],
+                },
+                indent=2,
+            )
+        )
     else:
-        print(f"total {sum(r.inputs for r in results)} inputs in {sum(r.seconds for r in results):.1f} s, seed "
-              f"{args.seed}: {'no crash' if ok else 'FAILURES above'}")
+        print(
+            f"total {sum(r.inputs for r in results)} inputs in {sum(r.seconds for r in results):.1f} s, seed "
+            f"{args.seed}: {'no crash' if ok else 'FAILURES above'}"
+        )
     return 0 if ok else 1
-

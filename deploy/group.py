@@ -35,12 +35,18 @@ import logging
 import os
 import signal
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import zenoh
 
-from deploy.zenoh_config import ZenohConfigError, client_config, one_host_config, secure_client_config
+from deploy.zenoh_config import (
+    ZenohConfigError,
+    client_config,
+    one_host_config,
+    secure_client_config,
+)
 from rt_core import messages as msgs
 from rt_core.watchdog import STANDING_DETAIL  # noqa: F401 - the launcher's import of it
 
@@ -60,8 +66,14 @@ def router_endpoints(router: str | Sequence[str] | None = None) -> list[str]:
     return [r.strip() for r in router if r and r.strip()]
 
 
-def session_config(role: str, run_dir: str | Path, *, listen: bool | None = None,
-                   router: str | Sequence[str] | None = None, certs: str | Path | None = None) -> zenoh.Config:
+def session_config(
+    role: str,
+    run_dir: str | Path,
+    *,
+    listen: bool | None = None,
+    router: str | Sequence[str] | None = None,
+    certs: str | Path | None = None,
+) -> zenoh.Config:
     """The zenoh configuration of ``role``: one host (run directory), a router, or a TLS router.
 
     ``router`` and ``certs`` default to ``LOLA_ROUTER`` and ``LOLA_CERTS``. Refused
@@ -73,32 +85,55 @@ def session_config(role: str, run_dir: str | Path, *, listen: bool | None = None
         certs = os.environ.get(ENV_CERTS) or None
     if not endpoints:
         if certs is not None:
-            raise ZenohConfigError(f"a certificate directory ({certs}) needs a router endpoint (--router or {ENV_ROUTER})")
+            raise ZenohConfigError(
+                f"a certificate directory ({certs}) needs a router endpoint (--router or {ENV_ROUTER})"
+            )
         return one_host_config(Path(run_dir), role, listen=listen)
     if certs is not None:
         return secure_client_config(endpoints, certs, role)
     if any(ep.startswith("tls/") for ep in endpoints):
-        raise ZenohConfigError(f"router {', '.join(endpoints)}: a tls/ endpoint needs a certificate directory "
-                               f"(--certs or {ENV_CERTS})")
+        raise ZenohConfigError(
+            f"router {', '.join(endpoints)}: a tls/ endpoint needs a certificate directory "
+            f"(--certs or {ENV_CERTS})"
+        )
     return client_config(endpoints)
 
 
 def add_session_arguments(parser: argparse.ArgumentParser) -> None:
     """``--router`` and ``--certs`` for a process's command line (defaults: the environment)."""
-    parser.add_argument("--router", action="append", default=None, metavar="ENDPOINT",
-                        help=f"a multi-host group: the router's endpoint, e.g. tls/10.0.0.5:7447 (repeatable; "
-                             f"default ${ENV_ROUTER}); without it the group is on this host (run directory)")
-    parser.add_argument("--certs", type=Path, default=None, metavar="DIR",
-                        help=f"certificate directory of 'lola certs' for mutual TLS with the router "
-                             f"(default ${ENV_CERTS})")
+    parser.add_argument(
+        "--router",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help=f"a multi-host group: the router's endpoint, e.g. tls/10.0.0.5:7447 (repeatable; "
+        f"default ${ENV_ROUTER}); without it the group is on this host (run directory)",
+    )
+    parser.add_argument(
+        "--certs",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help=f"certificate directory of 'lola certs' for mutual TLS with the router "
+        f"(default ${ENV_CERTS})",
+    )
 
 
 class GroupNode:
-    def __init__(self, role: str, run_dir: str | Path, *, listen: bool | None = None,
-                 router: str | Sequence[str] | None = None, certs: str | Path | None = None) -> None:
+    def __init__(
+        self,
+        role: str,
+        run_dir: str | Path,
+        *,
+        listen: bool | None = None,
+        router: str | Sequence[str] | None = None,
+        certs: str | Path | None = None,
+    ) -> None:
         self.role = role
         self.run_dir = Path(run_dir)
-        self.session = zenoh.open(session_config(role, self.run_dir, listen=listen, router=router, certs=certs))
+        self.session = zenoh.open(
+            session_config(role, self.run_dir, listen=listen, router=router, certs=certs)
+        )
         self.rejections = msgs.Rejections(process=role)
         self.stop_requested = False
         self.stop_reason = ""
@@ -159,7 +194,12 @@ class GroupNode:
             self._hb_next = now + 1.0
             self._hb_seq += 1
             key = msgs.sys_key("heartbeat", self.role)
-            self.publish(key, msgs.message("heartbeat", self.now(), process=self.role, pid=os.getpid(), seq=self._hb_seq))
+            self.publish(
+                key,
+                msgs.message(
+                    "heartbeat", self.now(), process=self.role, pid=os.getpid(), seq=self._hb_seq
+                ),
+            )
         for m in self.receive(self._stop, msgs.KEY_STOP):
             self.stop_requested = True
             self.stop_reason = self.stop_reason or m.get("reason", "stop message")
@@ -187,4 +227,6 @@ class GroupNode:
 
 
 def run_dir_arg(parser) -> None:
-    parser.add_argument("--run-dir", type=Path, required=True, help="the group's run directory (zenoh sockets)")
+    parser.add_argument(
+        "--run-dir", type=Path, required=True, help="the group's run directory (zenoh sockets)"
+    )

@@ -57,9 +57,13 @@ STARTUP_TIMEOUT = 90.0  # s: importing MuJoCo and pinocchio on a loaded 2-core m
 START_DELAY = 0.5  # s between the start message and group time 0
 STOP_GRACE = 5.0  # s
 HEARTBEAT_TIMEOUT = 5.0  # s
-SETTLE_TIMEOUT = 10.0  # s: longest wait for the controller to stand after a planner or perception failure
+SETTLE_TIMEOUT = (
+    10.0  # s: longest wait for the controller to stand after a planner or perception failure
+)
 HOLD_OBSERVE = 1.5  # s the world runs on, servos holding, after the controller failed
-SETTLE_LINGER = 0.4  # s the group runs on once the robot stands, so that the recording shows it at rest
+SETTLE_LINGER = (
+    0.4  # s the group runs on once the robot stands, so that the recording shows it at rest
+)
 MAX_RECORDER_RESTARTS = 3
 CURRENT_FILE = Path("runs") / "current"
 #: what the controller does without each process; the failure message says it
@@ -117,7 +121,9 @@ class LaunchOptions:
     ssta: bool = True
     steps_planned: int = 0
     machine: str = ""
-    router: list[str] = field(default_factory=list)  # a router's endpoints instead of the run directory
+    router: list[str] = field(
+        default_factory=list
+    )  # a router's endpoints instead of the run directory
     certs: Path | None = None  # certificate directory for mutual TLS with the router
 
 
@@ -155,7 +161,10 @@ def _keep_off_loop_cpu(pid: int) -> None:
         for tid in tids:
             os.sched_setaffinity(tid, others)
     except OSError as exc:
-        print(f"lola launch: cannot keep process {pid} off the loop's CPU {cpu}: {exc}", file=sys.stderr)
+        print(
+            f"lola launch: cannot keep process {pid} off the loop's CPU {cpu}: {exc}",
+            file=sys.stderr,
+        )
 
 
 class Launcher:
@@ -185,14 +194,21 @@ class Launcher:
                 self._env[ENV_CERTS] = str(Path(opts.certs).resolve())
 
     # -- children ---------------------------------------------------------------------------------
-    def _spawn(self, role: str, module: str, *args: str, log_name: str | None = None, member: bool = True) -> Child:
+    def _spawn(
+        self, role: str, module: str, *args: str, log_name: str | None = None, member: bool = True
+    ) -> Child:
         log_path = self.run_dir / (log_name or f"{role}.log")
         argv = [sys.executable, "-m", module, *args]
         child = Child(role, argv, log_path)
         with open(log_path, "wb") as log:
-            child.proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
-                                          stdin=subprocess.DEVNULL if member else subprocess.PIPE,
-                                          start_new_session=True, env=self._env)
+            child.proc = subprocess.Popen(
+                argv,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL if member else subprocess.PIPE,
+                start_new_session=True,
+                env=self._env,
+            )
         if self.opts.mode == "realtime":
             if role != "controller":
                 _keep_off_loop_cpu(child.proc.pid)
@@ -200,7 +216,9 @@ class Launcher:
                 try:
                     os.sched_setaffinity(child.proc.pid, range(os.cpu_count() or 1))
                 except OSError as exc:
-                    print(f"lola launch: cannot give the controller every CPU: {exc}", file=sys.stderr)
+                    print(
+                        f"lola launch: cannot give the controller every CPU: {exc}", file=sys.stderr
+                    )
         if member:
             self.children.append(child)
         else:  # a spare: its imports (about a second of CPU) must take nothing from the walking group
@@ -213,19 +231,41 @@ class Launcher:
     def _spawn_recorder(self, n: int, standby: bool = False) -> Child:
         """The recorder of segment ``n``; a standby waits (imported, connected) until it is needed."""
         o = self.opts
-        return self._spawn("recorder", "deploy.recorder", str(recording_segment(o.record, n)),
-                           "--run-dir", str(self.run_dir),
-                           "--meta", f"scenario={o.scenario_name}", "--meta", f"mode={o.mode}",
-                           "--meta", f"run_id={self.run_id}", "--meta", f"segment={n}",
-                           *(["--standby"] if standby else []),
-                           log_name="recorder.log" if n == 0 else f"recorder.{n}.log", member=not standby)
+        return self._spawn(
+            "recorder",
+            "deploy.recorder",
+            str(recording_segment(o.record, n)),
+            "--run-dir",
+            str(self.run_dir),
+            "--meta",
+            f"scenario={o.scenario_name}",
+            "--meta",
+            f"mode={o.mode}",
+            "--meta",
+            f"run_id={self.run_id}",
+            "--meta",
+            f"segment={n}",
+            *(["--standby"] if standby else []),
+            log_name="recorder.log" if n == 0 else f"recorder.{n}.log",
+            member=not standby,
+        )
 
     def _start_children(self) -> None:
         o, d = self.opts, str(self.run_dir)
         self._spawn_recorder(0)
         self._standby = self._spawn_recorder(1, standby=True)
-        self._spawn("simhost", "simhost.main", "--run-dir", d, "--run-id", self.run_id, "--scenario", o.scenario,
-                    "--mode", o.mode)
+        self._spawn(
+            "simhost",
+            "simhost.main",
+            "--run-dir",
+            d,
+            "--run-id",
+            self.run_id,
+            "--scenario",
+            o.scenario,
+            "--mode",
+            o.mode,
+        )
         ctrl = ["--run-dir", d, "--run-id", self.run_id, "--scenario", o.scenario, "--mode", o.mode]
         if o.mode == "realtime" and loop_cpu() is not None:
             ctrl += ["--cpu", str(loop_cpu())]
@@ -259,15 +299,21 @@ class Launcher:
             code = c.proc.poll()
             why = None
             if code is not None and c.state not in ("stopped",):
-                why = (f"process {c.role} exited with {exit_text(code)} "
-                       f"({c.detail or 'no detail'}); the end of its log {c.log_path}:\n{c.log_tail()}")
+                why = (
+                    f"process {c.role} exited with {exit_text(code)} "
+                    f"({c.detail or 'no detail'}); the end of its log {c.log_path}:\n{c.log_tail()}"
+                )
             elif c.state == "failed":
                 why = f"process {c.role} failed: {c.detail}; the end of its log {c.log_path}:\n{c.log_tail()}"
             elif self._running and time.monotonic() - c.last_heartbeat > HEARTBEAT_TIMEOUT:
                 why = f"process {c.role} sent no heartbeat for {HEARTBEAT_TIMEOUT:.0f} s (stalled)"
             if why is None:
                 continue
-            if c.role == "recorder" and self._running and len(self.recorder_restarts) < MAX_RECORDER_RESTARTS:
+            if (
+                c.role == "recorder"
+                and self._running
+                and len(self.recorder_restarts) < MAX_RECORDER_RESTARTS
+            ):
                 self._restart_recorder(c, why.split(";")[0])
                 continue
             raise LaunchError(why, c.role)
@@ -298,7 +344,10 @@ class Launcher:
                 try:  # it imported at the lowest priority; it records at the normal one
                     os.setpriority(os.PRIO_PROCESS, new.proc.pid, 0)
                 except OSError as exc:
-                    print(f"lola launch: the new recorder keeps the lowest CPU priority: {exc}", file=sys.stderr)
+                    print(
+                        f"lola launch: the new recorder keeps the lowest CPU priority: {exc}",
+                        file=sys.stderr,
+                    )
         else:
             new = None
         if new is None:  # no spare (or it died): a new recorder from scratch
@@ -307,7 +356,9 @@ class Launcher:
         self.recorder_restarts.append(note)
         print(f"lola launch: {note}", file=sys.stderr, flush=True)
         new.state = "starting"
-        new.last_heartbeat = time.monotonic() + STARTUP_TIMEOUT - HEARTBEAT_TIMEOUT  # time to import and join
+        new.last_heartbeat = (
+            time.monotonic() + STARTUP_TIMEOUT - HEARTBEAT_TIMEOUT
+        )  # time to import and join
         self._new_recorder = new
         if len(self.recorder_restarts) < MAX_RECORDER_RESTARTS:
             self._standby = self._spawn_recorder(n + 1, standby=True)
@@ -368,7 +419,9 @@ class Launcher:
         CURRENT_FILE.parent.mkdir(parents=True, exist_ok=True)
         tmp = CURRENT_FILE.with_name(f".current.{os.getpid()}")
         tmp.write_text(str(self.run_dir) + "\n")
-        os.replace(tmp, CURRENT_FILE)  # atomic: a reader sees the old path or the new one, never half
+        os.replace(
+            tmp, CURRENT_FILE
+        )  # atomic: a reader sees the old path or the new one, never half
         if o.mode == "realtime":  # the launcher too (its zenoh threads inherit): unpinned, it ran
             _keep_off_loop_cpu(os.getpid())  # on the loop's CPU at 7 % of it
         try:
@@ -378,18 +431,31 @@ class Launcher:
             sub = self._sub = self.node.subscribe("lola/sys/**", 256)
             self._start_children()
             deadline = time.monotonic() + STARTUP_TIMEOUT
-            while not all(c.state == "ready" or (c.role == "recorder" and c.state == "running") for c in self.children):
+            while not all(
+                c.state == "ready" or (c.role == "recorder" and c.state == "running")
+                for c in self.children
+            ):
                 self._poll_status(sub)
                 self._check_children()
                 if self.interrupted:
                     return self._stop("interrupted while starting")
                 if time.monotonic() > deadline:
                     waiting = [c.role for c in self.children if c.state != "ready"]
-                    raise LaunchError(f"processes not ready after {STARTUP_TIMEOUT:.0f} s: {', '.join(waiting)}")
+                    raise LaunchError(
+                        f"processes not ready after {STARTUP_TIMEOUT:.0f} s: {', '.join(waiting)}"
+                    )
                 time.sleep(0.02)
             self._run_info = msgs.message(
-                "run_info", 0.0, scenario=o.scenario_name, mode=o.mode, rca=o.rca, ssta=o.ssta,
-                steps_planned=o.steps_planned, duration=o.duration, machine=o.machine)
+                "run_info",
+                0.0,
+                scenario=o.scenario_name,
+                mode=o.mode,
+                rca=o.rca,
+                ssta=o.ssta,
+                steps_planned=o.steps_planned,
+                duration=o.duration,
+                machine=o.machine,
+            )
             self.node.publish(msgs.KEY_RUN_INFO, self._run_info)
             t0 = time.time() + START_DELAY
             start = msgs.message("start", 0.0, t0_wall=t0, mode=o.mode, duration=o.duration)
@@ -414,12 +480,14 @@ class Launcher:
             self.completed = True
             code = self._stop("interrupted" if self.interrupted else "end of the run")
             if self.recorder_restarts:
-                self.failure = (f"process recorder was replaced {len(self.recorder_restarts)} time(s) "
-                                f"(control was not affected, the run went on to its end): "
-                                + "; ".join(self.recorder_restarts)
-                                + f". The recording is in {len(self.segments)} segments: "
-                                + ", ".join(str(p) for p in self.segments)
-                                + f" ('lola report {self.segments[0]}' reads them all)")
+                self.failure = (
+                    f"process recorder was replaced {len(self.recorder_restarts)} time(s) "
+                    f"(control was not affected, the run went on to its end): "
+                    + "; ".join(self.recorder_restarts)
+                    + f". The recording is in {len(self.segments)} segments: "
+                    + ", ".join(str(p) for p in self.segments)
+                    + f" ('lola report {self.segments[0]}' reads them all)"
+                )
                 return 1
             return code
         except LaunchError as exc:
@@ -431,7 +499,11 @@ class Launcher:
             self.failure = msg
             self._stop(f"failure: {msg.splitlines()[0]}"[:1000])
             if self.recorder_restarts:
-                self.failure += "\n(the recorder was replaced before: " + "; ".join(self.recorder_restarts) + ")"
+                self.failure += (
+                    "\n(the recorder was replaced before: "
+                    + "; ".join(self.recorder_restarts)
+                    + ")"
+                )
             return 1
         finally:
             for s, h in old.items():
@@ -450,7 +522,9 @@ class Launcher:
         for group in (controller, others, recorder):
             if not group:
                 continue
-            if group is controller:  # the stop message reaches everyone at once: the controller gets SIGTERM
+            if (
+                group is controller
+            ):  # the stop message reaches everyone at once: the controller gets SIGTERM
                 for c in group:
                     if c.proc and c.proc.poll() is None:
                         c.proc.send_signal(signal.SIGTERM)
@@ -458,7 +532,9 @@ class Launcher:
                 continue
             if node is not None:
                 try:
-                    node.publish(msgs.KEY_STOP, msgs.message("stop", node.now(), reason=reason[:1000]))
+                    node.publish(
+                        msgs.KEY_STOP, msgs.message("stop", node.now(), reason=reason[:1000])
+                    )
                 except Exception:
                     pass
             if group is recorder:
@@ -470,7 +546,9 @@ class Launcher:
 
     def _cleanup(self) -> None:
         spare, self._standby = self._standby, None
-        if spare is not None and spare.proc.poll() is None:  # end of its stdin: it ends without a file
+        if (
+            spare is not None and spare.proc.poll() is None
+        ):  # end of its stdin: it ends without a file
             try:
                 spare.proc.stdin.close()
                 spare.proc.wait(timeout=STOP_GRACE)

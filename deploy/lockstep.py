@@ -20,8 +20,8 @@ import numpy as np
 
 from deploy.machine import machine_name
 from deploy.recorder import RunRecorder
-from planner.pattern import CoMState
 from perception_stub.timeline import Timeline
+from planner.pattern import CoMState
 from planner.service import PLAN_BUDGET_S, StepPlanner, walk_command_from_spec
 from rt_core import messages as msgs
 from rt_core.controller import WalkingController
@@ -47,7 +47,9 @@ class RunOptions:
     rca: bool = True
     ssta: bool = True
     stand_after: float = 2.0
-    plan_lead: float = PLAN_LEAD  # s before a step boundary the next plan is requested (as the controller)
+    plan_lead: float = (
+        PLAN_LEAD  # s before a step boundary the next plan is requested (as the controller)
+    )
     batch: int = 50  # cycles per telemetry message
     perception_rate: float = 20.0  # Hz at which obstacle snapshots reach the controller and planner
     video: Path | None = None  # render the run to this MP4 file
@@ -64,7 +66,10 @@ class RunSummary:
     def touchdown_of(self, step):
         """The simulator's touchdown of ``step``'s swing foot (a planner Step) nearest its planned
         touchdown time."""
-        return min((td for td in self.touchdowns if td.side == step.swing), key=lambda td: abs(td.t_contact - step.t_touchdown))
+        return min(
+            (td for td in self.touchdowns if td.side == step.swing),
+            key=lambda td: abs(td.t_contact - step.t_touchdown),
+        )
 
 
 class LockstepRun:
@@ -80,8 +85,11 @@ class LockstepRun:
         self.queue = PlanQueue(standing_targets(z_c, width), np.zeros(2))
         self.controller = WalkingController(self.robot, self.queue)
         self.controller.start(self.q0)
-        self.recorder = RunRecorder(opts.record, metadata={"scenario": opts.scenario.name, "mode": "lockstep"}) \
-            if opts.record else None
+        self.recorder = (
+            RunRecorder(opts.record, metadata={"scenario": opts.scenario.name, "mode": "lockstep"})
+            if opts.record
+            else None
+        )
         self._next_plan = 0
         self._objects_on = None
         self.timeline = Timeline.from_scenario(opts.scenario)
@@ -94,9 +102,13 @@ class LockstepRun:
             self.video = VideoRecorder(self.host.sim.model, opts.video)
         self._perceive_every = max(1, int(round(1.0 / (opts.perception_rate * DT))))
         self.controller.rca.params.enabled = opts.rca
-        self._perceive(0.0, record=False)  # what perception sees at the start shapes the walk (SSTA)
+        self._perceive(
+            0.0, record=False
+        )  # what perception sees at the start shapes the walk (SSTA)
         last = self.planner.sequence[-1]
-        self.duration = opts.duration if opts.duration is not None else last.t_end + opts.stand_after
+        self.duration = (
+            opts.duration if opts.duration is not None else last.t_end + opts.stand_after
+        )
         self.steps_planned = sum(1 for s in self.planner.sequence.steps if s.swing is not None)
 
     # -- recording -------------------------------------------------------------------------------
@@ -110,14 +122,28 @@ class LockstepRun:
             i = self._next_plan
             if i > 0 and t < self.planner.step_start(i) - self.opts.plan_lead - 1e-9:
                 return
-            state = None if i == 0 else CoMState.of_plan_end(self.queue.plans[-1] if self.queue.plans else self.queue.current)
+            state = (
+                None
+                if i == 0
+                else CoMState.of_plan_end(
+                    self.queue.plans[-1] if self.queue.plans else self.queue.current
+                )
+            )
             res = self.planner.plan(i, state)
             self.queue.push(res.plan)
             self._next_plan += 1
             if self.recorder is not None:
                 self.recorder.write(msgs.KEY_PLAN_STEP, res.plan.to_msg(stamp=t), t)
-            self._write(msgs.KEY_PLAN_STATS, {"step_index": i, "plan_time": res.plan_time, "latency": res.plan_time,
-                                              "late": res.plan_time > PLAN_BUDGET_S}, t)
+            self._write(
+                msgs.KEY_PLAN_STATS,
+                {
+                    "step_index": i,
+                    "plan_time": res.plan_time,
+                    "latency": res.plan_time,
+                    "late": res.plan_time > PLAN_BUDGET_S,
+                },
+                t,
+            )
 
     def _perceive(self, t: float, record: bool = True) -> None:
         """The perception stub's snapshot, handed to the controller (RCA) and the planner (SSTA) on change."""
@@ -144,9 +170,19 @@ class LockstepRun:
     def run(self) -> RunSummary:
         o = self.opts
         if self.recorder is not None:
-            self._write(msgs.KEY_RUN_INFO, {"scenario": o.scenario.name, "mode": "lockstep", "rca": o.rca,
-                                            "ssta": o.ssta, "steps_planned": self.steps_planned,
-                                            "duration": self.duration, "machine": machine_name()}, 0.0)
+            self._write(
+                msgs.KEY_RUN_INFO,
+                {
+                    "scenario": o.scenario.name,
+                    "mode": "lockstep",
+                    "rca": o.rca,
+                    "ssta": o.ssta,
+                    "steps_planned": self.steps_planned,
+                    "duration": self.duration,
+                    "machine": machine_name(),
+                },
+                0.0,
+            )
         ctrl, host = self.controller, self.host
         n_cycles = int(round(self.duration / DT))
         tel = TelemetryBuffer(o.batch)
@@ -191,12 +227,28 @@ class LockstepRun:
     def _write_truth(self, truth: dict, t: float) -> None:
         tm = self.host.truth
         ids = self._object_ids()
-        contacts = [{"a": a, "b": b, "kind": "obstacle" if (a in ids or b in ids or a.startswith("pool") or b.startswith("pool"))
-                     else "self"} for a, b in truth["contacts"]]
+        contacts = [
+            {
+                "a": a,
+                "b": b,
+                "kind": "obstacle"
+                if (a in ids or b in ids or a.startswith("pool") or b.startswith("pool"))
+                else "self",
+            }
+            for a, b in truth["contacts"]
+        ]
         clearance = min(tm.interval_min_clearance, msgs.NO_DISTANCE)
         tm.interval_min_clearance = np.inf
-        self._write(msgs.KEY_TRUTH, {"base": {"pos": truth["base_pos"], "quat": truth["base_quat"]},
-                                     "contacts": contacts, "clearance": clearance, "fell": truth["fell"]}, t)
+        self._write(
+            msgs.KEY_TRUTH,
+            {
+                "base": {"pos": truth["base_pos"], "quat": truth["base_quat"]},
+                "contacts": contacts,
+                "clearance": clearance,
+                "fell": truth["fell"],
+            },
+            t,
+        )
 
     def _object_ids(self) -> set[str]:
         return {o.id for o in self.opts.scenario.objects}

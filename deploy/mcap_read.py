@@ -16,9 +16,10 @@ from __future__ import annotations
 import json
 import os
 import struct
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Iterator
+from typing import Any
 
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, SeekingReader
@@ -65,7 +66,9 @@ class Recording:
 
     def messages(self, topics: str | Iterable[str] | None = None) -> Iterator[RecordedMessage]:
         """The messages on ``topics`` (all if None) in file order, decoded from JSON."""
-        wanted = [topics] if isinstance(topics, str) else (list(topics) if topics is not None else None)
+        wanted = (
+            [topics] if isinstance(topics, str) else (list(topics) if topics is not None else None)
+        )
         self.count = 0
         self.error = None
         self.metadata = {}
@@ -90,13 +93,17 @@ class Recording:
                     return
                 except _CUT_ERRORS as exc:
                     detail = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-                    self.error = (f"the file ({self.path.stat().st_size} bytes) ends inside a record or is damaged "
-                                  f"after message {self.count} ({detail})")
+                    self.error = (
+                        f"the file ({self.path.stat().st_size} bytes) ends inside a record or is damaged "
+                        f"after message {self.count} ({detail})"
+                    )
                     return
                 self.count += 1
                 yield _decode(schema, channel, message)
 
-    def by_topic(self, topics: str | Iterable[str] | None = None) -> dict[str, list[RecordedMessage]]:
+    def by_topic(
+        self, topics: str | Iterable[str] | None = None
+    ) -> dict[str, list[RecordedMessage]]:
         """All messages grouped by topic (each list in file order)."""
         out: dict[str, list[RecordedMessage]] = {}
         for m in self.messages(topics):
@@ -165,11 +172,15 @@ def recording_segments(first: str | os.PathLike[str]) -> list[Path]:
     run_id = run_metadata(first).get("run_id")
     if not run_id:
         return out
-    while (nxt := segment_path(first, len(out))).is_file() and run_metadata(nxt).get("run_id") == run_id:
+    while (nxt := segment_path(first, len(out))).is_file() and run_metadata(nxt).get(
+        "run_id"
+    ) == run_id:
         out.append(nxt)
     return out
 
 
-def iter_messages(path: str | os.PathLike[str], topics: str | Iterable[str] | None = None) -> Iterator[RecordedMessage]:
+def iter_messages(
+    path: str | os.PathLike[str], topics: str | Iterable[str] | None = None
+) -> Iterator[RecordedMessage]:
     """Shorthand for ``Recording(path).messages(topics)``."""
     return Recording(path).messages(topics)

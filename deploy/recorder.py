@@ -34,8 +34,9 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 from mcap.writer import CompressionType, IndexType, Writer
 
@@ -50,9 +51,11 @@ REJECTED_TOPIC = "recorder/rejected"
 def _mcap_version() -> str:
     try:
         from importlib.metadata import version
+
         return version("mcap")
     except Exception:  # noqa: BLE001 - only for a log line
         return "?"
+
 
 PROFILE = ""  # JSON channels need no MCAP profile
 LIBRARY = "lola-rca recorder"
@@ -81,7 +84,11 @@ class RunRecorder:
             raise ValueError(f"flush_interval must be in (0, 60] s, got {flush_interval}")
         if chunk_size < 1024:
             raise ValueError(f"chunk_size must be >= 1024 bytes, got {chunk_size}")
-        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}.get(compression)
+        comp = {
+            "zstd": CompressionType.ZSTD,
+            "lz4": CompressionType.LZ4,
+            "none": CompressionType.NONE,
+        }.get(compression)
         if comp is None:
             raise ValueError(f"compression must be zstd, lz4 or none, got {compression!r}")
         self.path = Path(path)
@@ -97,11 +104,18 @@ class RunRecorder:
         # in memory for the summary, and with message indexes that is about 1.3 kB per chunk
         # (a chunk every 0.08 s: 8 MB in 10 minutes; 0.2 kB per chunk without). Readers
         # (deploy.mcap_read, Foxglove) find messages by the chunk indexes and read whole chunks.
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp, index_types=IndexType.ALL & ~IndexType.MESSAGE)
+        self._writer = Writer(
+            self._file,
+            chunk_size=chunk_size,
+            compression=comp,
+            index_types=IndexType.ALL & ~IndexType.MESSAGE,
+        )
         # and those chunk indexes packed: 56 instead of about 410 bytes per chunk (3.5 MB in 10 minutes)
         if not chunk_index_store.install(self._writer):
-            log.warning("mcap %s keeps its chunk indexes elsewhere: they stay unpacked (about 410 B per chunk)",
-                        _mcap_version())
+            log.warning(
+                "mcap %s keeps its chunk indexes elsewhere: they stay unpacked (about 410 B per chunk)",
+                _mcap_version(),
+            )
         self._writer.start(profile=PROFILE, library=LIBRARY)
         self._schemas: dict[str, int] = {}
         self._channels: dict[tuple[str, str], int] = {}
@@ -112,7 +126,9 @@ class RunRecorder:
         self._stop = threading.Event()
         self._flusher: threading.Thread | None = None
         if background_flush:
-            self._flusher = threading.Thread(target=self._flush_loop, name="mcap-flush", daemon=True)
+            self._flusher = threading.Thread(
+                target=self._flush_loop, name="mcap-flush", daemon=True
+            )
             self._flusher.start()
 
     # -- writing ----------------------------------------------------------------------------------
@@ -160,21 +176,28 @@ class RunRecorder:
             sid = self._schemas.get(schema_id)
             if sid is None:
                 sid = self._writer.register_schema(
-                    name=schema_id, encoding="jsonschema", data=json.dumps(msgs.json_schema(schema_id)).encode()
+                    name=schema_id,
+                    encoding="jsonschema",
+                    data=json.dumps(msgs.json_schema(schema_id)).encode(),
                 )
                 self._schemas[schema_id] = sid
             cid = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
             self._channels[(topic, schema_id)] = cid
         return cid
 
-    def _add(self, topic: str, schema_id: str, data: bytes, t: float | None, publish_t: float) -> None:
+    def _add(
+        self, topic: str, schema_id: str, data: bytes, t: float | None, publish_t: float
+    ) -> None:
         with self._lock:
             if self._closed:
                 raise RuntimeError(f"{self.path}: the recorder is closed")
             now = self.clock()
             log_t = now if t is None else t
             self._writer.add_message(
-                self._channel(topic, schema_id), log_time=_ns(log_t), data=data, publish_time=_ns(publish_t),
+                self._channel(topic, schema_id),
+                log_time=_ns(log_t),
+                data=data,
+                publish_time=_ns(publish_t),
                 sequence=self.counts.get(topic, 0),
             )
             self.counts[topic] = self.counts.get(topic, 0) + 1
@@ -187,7 +210,11 @@ class RunRecorder:
     def tick(self) -> None:
         """Write out the chunk in progress if it holds a message older than ``flush_interval``."""
         with self._lock:
-            if not self._closed and self._pending_since is not None and self.clock() - self._pending_since >= self.flush_interval:
+            if (
+                not self._closed
+                and self._pending_since is not None
+                and self.clock() - self._pending_since >= self.flush_interval
+            ):
                 self._flush_locked()
 
     def flush(self) -> None:
@@ -216,7 +243,11 @@ class RunRecorder:
 
     def summary(self) -> dict[str, Any]:
         """Messages per topic, rejections per channel and reason, messages dropped before writing."""
-        return {"messages": dict(self.counts), "rejected": self.rejections.as_dict(), "dropped": self.dropped}
+        return {
+            "messages": dict(self.counts),
+            "rejected": self.rejections.as_dict(),
+            "dropped": self.dropped,
+        }
 
     def close(self) -> dict[str, Any]:
         """Write the recorder's summary metadata, the MCAP summary and index; close the file."""
@@ -233,7 +264,7 @@ class RunRecorder:
             self._closed = True
             return s
 
-    def __enter__(self) -> "RunRecorder":
+    def __enter__(self) -> RunRecorder:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -297,7 +328,10 @@ def run_process(
         sub = session.declare_subscriber(key, on_sample)
         pub_status = msgs.sys_key("status", process)
         pub_hb = msgs.sys_key("heartbeat", process)
-        session.put(pub_status, msgs.encode(msgs.message("status", time.time(), process=process, state="running")))
+        session.put(
+            pub_status,
+            msgs.encode(msgs.message("status", time.time(), process=process, state="running")),
+        )
         seq, next_hb = 0, time.monotonic()
         while not stop.is_set():
             try:
@@ -306,7 +340,14 @@ def run_process(
             except queue.Empty:
                 rec.tick()
             if time.monotonic() >= next_hb:
-                session.put(pub_hb, msgs.encode(msgs.message("heartbeat", time.time(), process=process, pid=os.getpid(), seq=seq)))
+                session.put(
+                    pub_hb,
+                    msgs.encode(
+                        msgs.message(
+                            "heartbeat", time.time(), process=process, pid=os.getpid(), seq=seq
+                        )
+                    ),
+                )
                 seq += 1
                 next_hb += heartbeat
         sub.undeclare()
@@ -318,8 +359,14 @@ def run_process(
                 break
             rec.write_payload(topic, payload, t_rx)
         rec.dropped = dropped[0]
-        final = msgs.message("status", time.time(), process=process, state="stopped",
-                             detail=f"{rec.message_count} messages recorded", rejected=rec.rejections.as_dict())
+        final = msgs.message(
+            "status",
+            time.time(),
+            process=process,
+            state="stopped",
+            detail=f"{rec.message_count} messages recorded",
+            rejected=rec.rejections.as_dict(),
+        )
         rec.write(pub_status, final)
         session.put(pub_status, msgs.encode(final))
     finally:
@@ -338,35 +385,72 @@ def _config_from_args(args: argparse.Namespace) -> Any:
 
     if args.port is not None:
         return zc.one_host_config(args.port, args.role, lowlatency=args.lowlatency)
-    if args.lowlatency:  # session_config has no lowlatency variant; the group's processes do not use it
+    if (
+        args.lowlatency
+    ):  # session_config has no lowlatency variant; the group's processes do not use it
         if args.certs is not None or os.environ.get(ENV_CERTS):
             raise zc.ZenohConfigError("--lowlatency is not available with --certs")
         if router_endpoints(args.router):
             return zc.client_config(router_endpoints(args.router), lowlatency=True)
-        return zc.one_host_config(args.run_dir, args.role, lowlatency=True, listen=False if args.standby else None)
+        return zc.one_host_config(
+            args.run_dir, args.role, lowlatency=True, listen=False if args.standby else None
+        )
     # like every process of the group (deploy.group.session_config): the run directory, or a router
     # (--router or LOLA_ROUTER), with mutual TLS as this role when there are certificates. A standby
     # listens on nothing: the recorder it may replace holds (or held) the role's socket.
-    return session_config(args.role, args.run_dir or ".", router=args.router, certs=args.certs,
-                          listen=False if args.standby else None)
+    return session_config(
+        args.role,
+        args.run_dir or ".",
+        router=args.router,
+        certs=args.certs,
+        listen=False if args.standby else None,
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m deploy.recorder", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog="python -m deploy.recorder", description=__doc__.splitlines()[0]
+    )
     p.add_argument("out", type=Path, help="the MCAP file to write")
     where = p.add_mutually_exclusive_group(required=True)
-    where.add_argument("--run-dir", type=Path, help="one host: the run directory holding the unix sockets")
+    where.add_argument(
+        "--run-dir", type=Path, help="one host: the run directory holding the unix sockets"
+    )
     where.add_argument("--port", type=int, help="one host: the group's base tcp port on 127.0.0.1")
-    where.add_argument("--router", action="append", help="several hosts: a router endpoint (repeatable)")
-    p.add_argument("--certs", type=Path, default=None, metavar="DIR",
-                   help="with --router: certificate directory of 'lola certs' (mutual TLS as --role; default $LOLA_CERTS)")
-    p.add_argument("--role", default="recorder", help="the role to listen as on one host, or whose certificate to present (default recorder)")
-    p.add_argument("--lowlatency", action="store_true", help="zenoh lowlatency transport (the whole group must agree)")
+    where.add_argument(
+        "--router", action="append", help="several hosts: a router endpoint (repeatable)"
+    )
+    p.add_argument(
+        "--certs",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="with --router: certificate directory of 'lola certs' (mutual TLS as --role; default $LOLA_CERTS)",
+    )
+    p.add_argument(
+        "--role",
+        default="recorder",
+        help="the role to listen as on one host, or whose certificate to present (default recorder)",
+    )
+    p.add_argument(
+        "--lowlatency",
+        action="store_true",
+        help="zenoh lowlatency transport (the whole group must agree)",
+    )
     p.add_argument("--key", default=msgs.KEY_ALL, help="key expression to record (default lola/**)")
-    p.add_argument("--meta", action="append", default=[], metavar="K=V", help="run metadata for the file (repeatable)")
-    p.add_argument("--standby", action="store_true",
-                   help="a spare recorder: import, open the session (listening on nothing), then wait for a line "
-                        "on stdin before creating the file and recording; end of stdin ends it without a file")
+    p.add_argument(
+        "--meta",
+        action="append",
+        default=[],
+        metavar="K=V",
+        help="run metadata for the file (repeatable)",
+    )
+    p.add_argument(
+        "--standby",
+        action="store_true",
+        help="a spare recorder: import, open the session (listening on nothing), then wait for a line "
+        "on stdin before creating the file and recording; end of stdin ends it without a file",
+    )
     args = p.parse_args(list(argv) if argv is not None else None)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s recorder %(levelname)s %(message)s")
     meta = {}
@@ -377,11 +461,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         meta[k] = v
     wait = None
     if args.standby:
+
         def wait() -> bool:
             line = sys.stdin.readline()
             if line:
                 log.info("standby recorder: recording into %s", args.out)
             return bool(line)
+
     try:
         conf = _config_from_args(args)
         summary = run_process(args.out, conf, key=args.key, metadata=meta, wait=wait)
@@ -390,8 +476,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     if summary is None:
         return 0
-    log.info("wrote %s: %d messages, %d rejected, %d dropped", args.out, sum(summary["messages"].values()),
-             sum(n for per in summary["rejected"].values() for n in per.values()), summary["dropped"])
+    log.info(
+        "wrote %s: %d messages, %d rejected, %d dropped",
+        args.out,
+        sum(summary["messages"].values()),
+        sum(n for per in summary["rejected"].values() for n in per.values()),
+        summary["dropped"],
+    )
     return 0
 
 

@@ -70,7 +70,9 @@ class RunData:
     complete: bool
     note: str
     segments: list[dict] | None = None  # one {"path", "complete", "messages"} per file read
-    gaps: list[tuple[float, float]] = ()  # group time between segments (last truth, first truth of the next)
+    gaps: list[
+        tuple[float, float]
+    ] = ()  # group time between segments (last truth, first truth of the next)
 
 
 def load_run(path: str | Path) -> RunData:
@@ -86,20 +88,35 @@ def load_run(path: str | Path) -> RunData:
             _gather(m, seg, info, plans, stats, truth, events, tel, rejected_by_process)
             if m.topic == msgs.KEY_OBSTACLES:
                 obstacles += 1
-        segments.append({"path": str(seg_path), "complete": not rec.truncated, "messages": rec.count})
+        segments.append(
+            {"path": str(seg_path), "complete": not rec.truncated, "messages": rec.count}
+        )
         notes.append(rec.describe())
         ts = [float(t["t"]) for t in truth[n_truth:] if "t" in t]
         spans.append((min(ts), max(ts)) if ts else None)
     known = [s for s in spans if s is not None]
     gaps = [(a[1], b[0]) for a, b in zip(known, known[1:])]
-    late = run_metadata(path).get("segment", "0") != "0"  # a later segment read alone starts mid-walk
+    late = (
+        run_metadata(path).get("segment", "0") != "0"
+    )  # a later segment read alone starts mid-walk
     if late and known:
         gaps.insert(0, (0.0, known[0][0]))
     if len(segments) > 1:
         notes.insert(0, f"{len(segments)} segments (the recorder was restarted)")
-    return RunData(info, _plan_chain(plans, late), stats, _join_telemetry(tel), truth, events, obstacles,
-                   sum(rejected_by_process.values()), all(s["complete"] for s in segments), "; ".join(notes), segments,
-                   gaps)
+    return RunData(
+        info,
+        _plan_chain(plans, late),
+        stats,
+        _join_telemetry(tel),
+        truth,
+        events,
+        obstacles,
+        sum(rejected_by_process.values()),
+        all(s["complete"] for s in segments),
+        "; ".join(notes),
+        segments,
+        gaps,
+    )
 
 
 def _plan_chain(plans: list, late_start: bool = False) -> list[dict]:
@@ -124,8 +141,17 @@ def _plan_chain(plans: list, late_start: bool = False) -> list[dict]:
     return [p for _, p in chain]
 
 
-def _gather(m, seg: int, info: dict, plans: list, stats: list, truth: list, events: list, tel: list,
-            rejected_by_process: dict) -> None:
+def _gather(
+    m,
+    seg: int,
+    info: dict,
+    plans: list,
+    stats: list,
+    truth: list,
+    events: list,
+    tel: list,
+    rejected_by_process: dict,
+) -> None:
     """Sort one recorded message into the run's lists (``tel`` gets (segment, batch) pairs)."""
     d = m.data
     if isinstance(d, dict):
@@ -142,7 +168,9 @@ def _gather(m, seg: int, info: dict, plans: list, stats: list, truth: list, even
         elif m.topic == msgs.KEY_EVENTS:
             events.append(d)
         elif m.topic.startswith("lola/sys/status/") and d.get("rejected"):
-            rejected_by_process[d.get("process", "?")] = sum(sum(r.values()) for r in d["rejected"].values())
+            rejected_by_process[d.get("process", "?")] = sum(
+                sum(r.values()) for r in d["rejected"].values()
+            )
         elif m.topic.startswith("lola/sys/rejected/"):
             p = d.get("process", "?")
             rejected_by_process[p] = max(rejected_by_process.get(p, 0), int(d.get("total", 0)))
@@ -205,10 +233,19 @@ def walking_section(run: RunData) -> dict[str, Any]:
     finished_planning = bool(stand)
     # plans lost between two recording segments (every index before the standing phase is a swing)
     missing = set(range(min(stand))) - {int(p["index"]) for p in run.plans} if stand else set()
-    steps_planned = planned + len(missing) if finished_planning else int(run.info.get("steps_planned", planned))
+    steps_planned = (
+        planned + len(missing) if finished_planning else int(run.info.get("steps_planned", planned))
+    )
     # steps whose plan or touchdown fell between two segments of the recording: not known either way
-    unverified = len(missing) + _in_gaps(run, [float(p["t_touchdown"]) for p in sorted(run.plans, key=lambda p: p["index"])
-                                               if _side(p.get("swing")) is not None], len(errors))
+    unverified = len(missing) + _in_gaps(
+        run,
+        [
+            float(p["t_touchdown"])
+            for p in sorted(run.plans, key=lambda p: p["index"])
+            if _side(p.get("swing")) is not None
+        ],
+        len(errors),
+    )
     if run.gaps and not finished_planning:  # the plans of the rest of the walk may be in a gap too
         unverified += max(0, steps_planned - planned)
     unverified = min(unverified, max(0, steps_planned - len(errors)))
@@ -217,18 +254,25 @@ def walking_section(run: RunData) -> dict[str, Any]:
         "steps_completed": len(errors),
         "steps_unverified": unverified,
         "fell": bool(np.isfinite(fall_t) or any(t.get("fell") for t in run.truth)),
-        "touchdown_error_m": {"max": float(max(errors)) if errors else 0.0,
-                              "mean": float(np.mean(errors)) if errors else 0.0},
-        "step_error_m": {"max": float(max(step_errors)) if step_errors else 0.0,
-                         "mean": float(np.mean(step_errors)) if step_errors else 0.0},
+        "touchdown_error_m": {
+            "max": float(max(errors)) if errors else 0.0,
+            "mean": float(np.mean(errors)) if errors else 0.0,
+        },
+        "step_error_m": {
+            "max": float(max(step_errors)) if step_errors else 0.0,
+            "mean": float(np.mean(step_errors)) if step_errors else 0.0,
+        },
     }
 
 
 def _in_gaps(run: RunData, touchdowns: list[float], completed: int) -> int:
     """Planned touchdowns whose window overlaps a gap between two recording segments (from the
     last truth of one to the first of the next), at most the steps not found completed."""
-    n = sum(1 for td in touchdowns
-            if any(a < td + TOUCHDOWN_WINDOW[1] and td + TOUCHDOWN_WINDOW[0] < b for a, b in run.gaps))
+    n = sum(
+        1
+        for td in touchdowns
+        if any(a < td + TOUCHDOWN_WINDOW[1] and td + TOUCHDOWN_WINDOW[0] < b for a, b in run.gaps)
+    )
     return min(n, max(0, len(touchdowns) - completed))
 
 
@@ -292,8 +336,11 @@ def build_report(path: str | Path) -> dict[str, Any]:
     walking = walking_section(run)
     collisions = collisions_section(run)
     t = run.telemetry.get("t_cycle", np.zeros(1))
-    success = (collisions["robot_obstacle_contacts"] == 0 and not walking["fell"]
-               and walking["steps_completed"] == walking["steps_planned"])
+    success = (
+        collisions["robot_obstacle_contacts"] == 0
+        and not walking["fell"]
+        and walking["steps_completed"] == walking["steps_planned"]
+    )
     return {
         "schema": SCHEMA,
         "scenario": str(run.info.get("scenario", "?")),
@@ -316,7 +363,11 @@ def format_text(r: dict[str, Any]) -> str:
     lines = [
         f"run {r['scenario']} ({r['mode']}), {r['duration_s']:.2f} s: {'SUCCESS' if r['success'] else 'FAILURE'}",
         f"  walking     {w['steps_completed']}/{w['steps_planned']} steps"
-        + (f" ({w['steps_unverified']} not verifiable: outside the recorded segments)" if w.get("steps_unverified") else "")
+        + (
+            f" ({w['steps_unverified']} not verifiable: outside the recorded segments)"
+            if w.get("steps_unverified")
+            else ""
+        )
         + f", fell: {'yes' if w['fell'] else 'no'}, "
         f"touchdown error max {1e3 * w['touchdown_error_m']['max']:.1f} mm, mean {1e3 * w['touchdown_error_m']['mean']:.1f} mm",
         f"              step error (from the stance foot) max {1e3 * w.get('step_error_m', {}).get('max', 0.0):.1f} mm, "
@@ -332,8 +383,10 @@ def format_text(r: dict[str, Any]) -> str:
         f"  inputs      {r['inputs']['obstacle_messages']} obstacle messages, {r['inputs']['rejected']} rejected",
     ]
     for d in r["ssta"]:
-        lines.append(f"  ssta        step {d['step']} {d['obstacle']}: {d['decision']}, left {d['left']}, right {d['right']}, "
-                     f"dy {d['dy_m']:.3f} m, dz {d['dz_m']:.3f} m")
+        lines.append(
+            f"  ssta        step {d['step']} {d['obstacle']}: {d['decision']}, left {d['left']}, right {d['right']}, "
+            f"dy {d['dy_m']:.3f} m, dz {d['dz_m']:.3f} m"
+        )
     if not r["recording"]["complete"]:
         lines.append(f"  recording   {r['recording']['note']}")
     return "\n".join(lines)

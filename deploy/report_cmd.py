@@ -10,7 +10,9 @@ from pathlib import Path
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("recording", type=Path, help="the run's MCAP file")
-    p.add_argument("--json", action="store_true", help="print the report as JSON (schema lola.report/1)")
+    p.add_argument(
+        "--json", action="store_true", help="print the report as JSON (schema lola.report/1)"
+    )
     p.add_argument("--out", type=Path, default=None, help="also write PNG plots to this directory")
 
 
@@ -23,7 +25,10 @@ def run(args: argparse.Namespace) -> int:
     try:
         report = build_report(args.recording)
     except Exception as exc:  # a damaged file: say what failed, never a traceback
-        print(f"lola report: {args.recording}: cannot be read: {type(exc).__name__}: {exc}", file=sys.stderr)
+        print(
+            f"lola report: {args.recording}: cannot be read: {type(exc).__name__}: {exc}",
+            file=sys.stderr,
+        )
         return 1
     print(json.dumps(report, indent=2) if args.json else format_text(report))
     if args.out is not None:

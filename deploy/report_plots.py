@@ -32,8 +32,13 @@ def _plt():
 
 def _rect(x: float, y: float, yaw: float) -> np.ndarray:
     c, s = np.cos(yaw), np.sin(yaw)
-    pts = [(SUPPORT_X[0], SUPPORT_Y[0]), (SUPPORT_X[1], SUPPORT_Y[0]), (SUPPORT_X[1], SUPPORT_Y[1]),
-           (SUPPORT_X[0], SUPPORT_Y[1]), (SUPPORT_X[0], SUPPORT_Y[0])]
+    pts = [
+        (SUPPORT_X[0], SUPPORT_Y[0]),
+        (SUPPORT_X[1], SUPPORT_Y[0]),
+        (SUPPORT_X[1], SUPPORT_Y[1]),
+        (SUPPORT_X[0], SUPPORT_Y[1]),
+        (SUPPORT_X[0], SUPPORT_Y[0]),
+    ]
     return np.array([(x + c * px - s * py, y + s * px + c * py) for px, py in pts])
 
 
@@ -54,7 +59,15 @@ def write_plots(recording: str | Path, out: str | Path) -> list[Path]:
         for i, (ax, lab) in enumerate(zip(axes, ("x", "y", "z"))):
             for side, color in (("r", "k"), ("l", "g")):
                 ax.plot(t, tel[f"{side}_ref"][:, i], "--", color=color, lw=1, label=f"{side} ideal")
-                ax.plot(t, tel[f"{side}_est"][:, i], "-", color=color, lw=1, alpha=0.7, label=f"{side} measured")
+                ax.plot(
+                    t,
+                    tel[f"{side}_est"][:, i],
+                    "-",
+                    color=color,
+                    lw=1,
+                    alpha=0.7,
+                    label=f"{side} measured",
+                )
             ax.set_ylabel(f"{lab}_F (m)")
             ax.grid(alpha=0.3)
         axes[0].legend(ncol=4, fontsize=8)
@@ -70,9 +83,18 @@ def write_plots(recording: str | Path, out: str | Path) -> list[Path]:
                 r = _rect(x, y, yaw)
                 ax.plot(r[:, 0], r[:, 1], "-", color=color, lw=0.6, alpha=0.5)
         ax.plot(tel["com_ref"][:, 0], tel["com_ref"][:, 1], "b--", lw=1, label="CoM reference")
-        ax.plot(tel["com_est"][:, 0], tel["com_est"][:, 1], "b-", lw=1, alpha=0.6, label="CoM estimate")
+        ax.plot(
+            tel["com_est"][:, 0], tel["com_est"][:, 1], "b-", lw=1, alpha=0.6, label="CoM estimate"
+        )
         ax.plot(tel["zmp_ref"][:, 0], tel["zmp_ref"][:, 1], "r--", lw=1, label="ZMP reference")
-        ax.plot(tel["zmp_meas"][:, 0], tel["zmp_meas"][:, 1], "r-", lw=0.6, alpha=0.5, label="ZMP measured (F/T)")
+        ax.plot(
+            tel["zmp_meas"][:, 0],
+            tel["zmp_meas"][:, 1],
+            "r-",
+            lw=0.6,
+            alpha=0.5,
+            label="ZMP measured (F/T)",
+        )
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
@@ -94,7 +116,9 @@ def write_plots(recording: str | Path, out: str | Path) -> list[Path]:
                 ax.grid(alpha=0.3)
         axes[0].legend(fontsize=8)
         axes[1].set_xlabel("t (s)")
-        fig.suptitle(f"{name}: swing-foot references, ideal (dashed) and modified by the RCA (solid)")
+        fig.suptitle(
+            f"{name}: swing-foot references, ideal (dashed) and modified by the RCA (solid)"
+        )
         files.append(_save(fig, out / "rca.png"))
 
     if "compute.total" in tel:

@@ -15,8 +15,9 @@ not through the planner's classes, so the figure shows what was sent.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -41,8 +42,13 @@ def sole_outline(pose: Sequence[float]) -> np.ndarray:
     """(5, 2) closed outline of the sole at pose (x, y, z, roll, pitch, yaw), world frame."""
     x, y, yaw = float(pose[0]), float(pose[1]), float(pose[5])
     c, s = np.cos(yaw), np.sin(yaw)
-    pts = [(SOLE_HEEL, -SOLE_HALF_WIDTH), (SOLE_TOE, -SOLE_HALF_WIDTH), (SOLE_TOE, SOLE_HALF_WIDTH),
-           (SOLE_HEEL, SOLE_HALF_WIDTH), (SOLE_HEEL, -SOLE_HALF_WIDTH)]
+    pts = [
+        (SOLE_HEEL, -SOLE_HALF_WIDTH),
+        (SOLE_TOE, -SOLE_HALF_WIDTH),
+        (SOLE_TOE, SOLE_HALF_WIDTH),
+        (SOLE_HEEL, SOLE_HALF_WIDTH),
+        (SOLE_HEEL, -SOLE_HALF_WIDTH),
+    ]
     return np.array([(x + c * px - s * py, y + s * px + c * py) for px, py in pts])
 
 
@@ -82,19 +88,31 @@ def obstacle_boxes_world(obstacles: Sequence[Mapping[str, Any]]):
     return list(boxes.values())
 
 
-def write_top_view(run_plans: list[dict], obstacles: list[dict], path: str | Path,
-                   margin: float | None = None, title: str = "") -> Path:
+def write_top_view(
+    run_plans: list[dict],
+    obstacles: list[dict],
+    path: str | Path,
+    margin: float | None = None,
+    title: str = "",
+) -> Path:
     """Draw Fig. 3 (module docstring) into ``path`` (PNG); returns the path."""
     plt = _plt()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     m = SSTALimits().foothold_margin if margin is None else float(margin)
-    fig, (ax, side) = plt.subplots(2, 1, figsize=(12, 7.5), gridspec_kw={"height_ratios": [2.2, 1]}, sharex=True)
+    fig, (ax, side) = plt.subplots(
+        2, 1, figsize=(12, 7.5), gridspec_kw={"height_ratios": [2.2, 1]}, sharex=True
+    )
     seen: set[tuple[str, tuple[float, ...]]] = set()
-    for plan in sorted(run_plans, key=lambda p: (float(p.get("t_start", 0.0)), int(p.get("index", 0)))):
+    for plan in sorted(
+        run_plans, key=lambda p: (float(p.get("t_start", 0.0)), int(p.get("index", 0)))
+    ):
         for which in ("feet_start", "feet_end"):
             for name, pose in plan.get(which, {}).items():
-                key = (name, tuple(round(float(v), 6) for v in pose[:2]) + (round(float(pose[5]), 6),))
+                key = (
+                    name,
+                    tuple(round(float(v), 6) for v in pose[:2]) + (round(float(pose[5]), 6),),
+                )
                 if key in seen:
                     continue
                 seen.add(key)
@@ -107,10 +125,20 @@ def write_top_view(run_plans: list[dict], obstacles: list[dict], path: str | Pat
             ax.plot(p[:, 0], p[:, 1], "--", color=color, lw=1)
             side.plot(p[:, 0], p[:, 2], "--", color=color, lw=1)
         for d in plan.get("ssta", []) or []:
-            if p is not None and d.get("decision") != "too_large" and (d.get("left") != "none" or d.get("right") != "none"):
+            if (
+                p is not None
+                and d.get("decision") != "too_large"
+                and (d.get("left") != "none" or d.get("right") != "none")
+            ):
                 k = int(np.argmax(p[:, 2]))
-                ax.annotate(f"{d['obstacle']}: {d['left'] if d['left'] != 'none' else d['right']}",
-                            (p[k, 0], p[k, 1]), fontsize=7, color="r", textcoords="offset points", xytext=(4, 4))
+                ax.annotate(
+                    f"{d['obstacle']}: {d['left'] if d['left'] != 'none' else d['right']}",
+                    (p[k, 0], p[k, 1]),
+                    fontsize=7,
+                    color="r",
+                    textcoords="offset points",
+                    xytext=(4, 4),
+                )
     for b in obstacle_boxes_world(obstacles):
         c = b.corners_world()
         c = np.vstack([c, c[:1]])

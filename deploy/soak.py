@@ -110,22 +110,46 @@ def _attribute(report: dict, stalls: list[tuple[float, float]]) -> MissAttributi
         return None
     if t0_wall is None or not t_cycle:
         return None
-    return attribute_misses(miss_times(t_cycle, cycle, wake), stalls, float(t0_wall), (min(t_cycle), max(t_cycle)))
+    return attribute_misses(
+        miss_times(t_cycle, cycle, wake), stalls, float(t0_wall), (min(t_cycle), max(t_cycle))
+    )
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", default="soak", help="scenario file or built-in name (default soak)")
-    p.add_argument("--duration", type=float, default=None, help="run length in s (default: the scenario's walk plus 2 s)")
-    p.add_argument("--warmup", type=float, default=60.0, help="s after which memory growth counts (default 60)")
+    p.add_argument(
+        "--scenario", default="soak", help="scenario file or built-in name (default soak)"
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="run length in s (default: the scenario's walk plus 2 s)",
+    )
+    p.add_argument(
+        "--warmup", type=float, default=60.0, help="s after which memory growth counts (default 60)"
+    )
     p.add_argument("--sample", type=float, default=5.0, help="s between memory samples (default 5)")
-    p.add_argument("--record", default=None, help="MCAP file (default: runs/<scenario>-<time>.mcap)")
-    p.add_argument("--json", action="store_true", help="print the summary as JSON (schema lola.soak/1)")
+    p.add_argument(
+        "--record", default=None, help="MCAP file (default: runs/<scenario>-<time>.mcap)"
+    )
+    p.add_argument(
+        "--json", action="store_true", help="print the summary as JSON (schema lola.soak/1)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     if args.warmup < 0 or args.sample <= 0:
         raise SystemExit("lola soak: --warmup must be >= 0 and --sample > 0")
-    cmd = [sys.executable, "-m", "deploy.cli", "launch", args.scenario, "--mode", "realtime", "--json"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "deploy.cli",
+        "launch",
+        args.scenario,
+        "--mode",
+        "realtime",
+        "--json",
+    ]
     if args.duration is not None:
         cmd += ["--duration", str(args.duration)]
     if args.record:
@@ -152,8 +176,12 @@ def run(args: argparse.Namespace) -> int:
         names = sorted(set().union(*warm))
         for n in names:
             vals = [s[n] for s in warm if n in s]
-            memory[n] = {"after_warmup_mb": vals[0], "end_mb": vals[-1], "max_mb": max(vals),
-                         "growth_mb": vals[-1] - vals[0]}
+            memory[n] = {
+                "after_warmup_mb": vals[0],
+                "end_mb": vals[-1],
+                "max_mb": max(vals),
+                "growth_mb": vals[-1] - vals[0],
+            }
     ctrl = report["controller"]
     cycles = max(1, int(ctrl["cycles"]))
     miss_rate = ctrl["deadline_misses"] / cycles
@@ -163,35 +191,60 @@ def run(args: argparse.Namespace) -> int:
         "no robot-obstacle contact": c["robot_obstacle_contacts"] == 0,
         "every step completed": w["steps_completed"] >= w["steps_planned"],
         f"deadline misses <= {MAX_MISS_RATE:.1%}": miss_rate <= MAX_MISS_RATE,
-        f"memory growth <= {MAX_GROWTH_MB:.0f} MB after warm-up": bool(memory) and all(
-            m["growth_mb"] <= MAX_GROWTH_MB for m in memory.values()),
+        f"memory growth <= {MAX_GROWTH_MB:.0f} MB after warm-up": bool(memory)
+        and all(m["growth_mb"] <= MAX_GROWTH_MB for m in memory.values()),
         "complete recording": bool(report.get("recording", {}).get("complete")),
     }
-    summary = {"schema": "lola.soak/1", "machine": machine_name(), "launch_exit": proc.returncode,
-               "wall_s": time.monotonic() - t0, "miss_rate": miss_rate, "memory": memory, "checks": checks,
-               "stalls": None if attribution is None else {
-                   "seen": attribution.stalls_seen, "with_misses": attribution.stalls_with_misses,
-                   "longest_s": attribution.longest_stall_s, "misses_in_stalls": attribution.in_stalls,
-                   "misses_outside": attribution.outside, "miss_rate_outside": attribution.outside / cycles},
-               "report": report}
+    summary = {
+        "schema": "lola.soak/1",
+        "machine": machine_name(),
+        "launch_exit": proc.returncode,
+        "wall_s": time.monotonic() - t0,
+        "miss_rate": miss_rate,
+        "memory": memory,
+        "checks": checks,
+        "stalls": None
+        if attribution is None
+        else {
+            "seen": attribution.stalls_seen,
+            "with_misses": attribution.stalls_with_misses,
+            "longest_s": attribution.longest_stall_s,
+            "misses_in_stalls": attribution.in_stalls,
+            "misses_outside": attribution.outside,
+            "miss_rate_outside": attribution.outside / cycles,
+        },
+        "report": report,
+    }
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
-        print(f"soak {report.get('scenario')} on {summary['machine']}: {summary['wall_s']:.0f} s wall, "
-              f"launch exit {proc.returncode}")
-        print(f"  walking     {w['steps_completed']}/{w['steps_planned']} steps, fell: {'yes' if w['fell'] else 'no'}, "
-              f"touchdown error max {1e3 * w['touchdown_error_m']['max']:.1f} mm")
-        print(f"  collisions  robot-obstacle {c['robot_obstacle_contacts']}, self {c['self_contacts']}")
-        print(f"  controller  {ctrl['cycles']} cycles, {ctrl['deadline_misses']} deadline misses ({100 * miss_rate:.3f} %), "
-              f"compute p99 {ctrl['compute_us']['p99']:.0f} us, wake p99 {ctrl['wake_latency_us']['p99']:.0f} us")
+        print(
+            f"soak {report.get('scenario')} on {summary['machine']}: {summary['wall_s']:.0f} s wall, "
+            f"launch exit {proc.returncode}"
+        )
+        print(
+            f"  walking     {w['steps_completed']}/{w['steps_planned']} steps, fell: {'yes' if w['fell'] else 'no'}, "
+            f"touchdown error max {1e3 * w['touchdown_error_m']['max']:.1f} mm"
+        )
+        print(
+            f"  collisions  robot-obstacle {c['robot_obstacle_contacts']}, self {c['self_contacts']}"
+        )
+        print(
+            f"  controller  {ctrl['cycles']} cycles, {ctrl['deadline_misses']} deadline misses ({100 * miss_rate:.3f} %), "
+            f"compute p99 {ctrl['compute_us']['p99']:.0f} us, wake p99 {ctrl['wake_latency_us']['p99']:.0f} us"
+        )
         if attribution is not None:
             a = attribution
-            print(f"              of them {a.in_stalls} in {a.stalls_with_misses} stalls of the whole machine "
-                  f"({a.stalls_seen} seen by the probe, longest {1e3 * a.longest_stall_s:.0f} ms), "
-                  f"{a.outside} ({100 * a.outside / cycles:.3f} %) outside them")
+            print(
+                f"              of them {a.in_stalls} in {a.stalls_with_misses} stalls of the whole machine "
+                f"({a.stalls_seen} seen by the probe, longest {1e3 * a.longest_stall_s:.0f} ms), "
+                f"{a.outside} ({100 * a.outside / cycles:.3f} %) outside them"
+            )
         print(f"  memory (MB, after {args.warmup:.0f} s warm-up -> end, growth):")
         for n, m in memory.items():
-            print(f"    {n:<24} {m['after_warmup_mb']:7.1f} -> {m['end_mb']:7.1f}  {m['growth_mb']:+6.1f}")
+            print(
+                f"    {n:<24} {m['after_warmup_mb']:7.1f} -> {m['end_mb']:7.1f}  {m['growth_mb']:+6.1f}"
+            )
         for name, ok in checks.items():
             print(f"  {'ok  ' if ok else 'FAIL'} {name}")
     return 0 if all(checks.values()) else 1

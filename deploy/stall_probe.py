@@ -37,7 +37,9 @@ PERIOD = 0.002
 class StallProbe(threading.Thread):
     """Records wake-up gaps longer than ``gap`` seconds as (wall start, wall end) intervals."""
 
-    def __init__(self, cpus: set[int] | None = None, gap: float = GAP_S, tick: float = 0.001) -> None:
+    def __init__(
+        self, cpus: set[int] | None = None, gap: float = GAP_S, tick: float = 0.001
+    ) -> None:
         super().__init__(name="stall-probe", daemon=True)
         self.cpus, self.gap, self.tick = cpus, gap, tick
         self.gaps: list[tuple[float, float]] = []
@@ -55,7 +57,9 @@ class StallProbe(threading.Thread):
             os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(1))
             self.realtime = True
         except (OSError, AttributeError):
-            self.realtime = False  # a normal thread: under load its own wake-ups can look like stalls
+            self.realtime = (
+                False  # a normal thread: under load its own wake-ups can look like stalls
+            )
         last = time.monotonic()
         while not self._stop_event.is_set():
             time.sleep(self.tick)
@@ -96,8 +100,12 @@ def miss_times(t_cycle: np.ndarray, cycle: np.ndarray, wake_latency: np.ndarray)
     return np.sort(np.concatenate(out)) if out else np.zeros(0)
 
 
-def attribute_misses(misses: np.ndarray, gaps_wall: list[tuple[float, float]], t0_wall: float,
-                     run_span: tuple[float, float] | None = None) -> MissAttribution:
+def attribute_misses(
+    misses: np.ndarray,
+    gaps_wall: list[tuple[float, float]],
+    t0_wall: float,
+    run_span: tuple[float, float] | None = None,
+) -> MissAttribution:
     """Split the misses (group times) into those within a probe gap (wall times, group time 0 at
     ``t0_wall``; widened by one period each side) and the rest. ``run_span`` (group times of the
     loop's first and last cycle) leaves out the gaps before and after the loop ran."""
@@ -112,4 +120,6 @@ def attribute_misses(misses: np.ndarray, gaps_wall: list[tuple[float, float]], t
         with_misses += bool(hit.any())
         inside |= hit
     longest = max((b - a - 2 * PERIOD for a, b in spans), default=0.0)
-    return MissAttribution(int(misses.size), int(inside.sum()), len(spans), with_misses, float(longest))
+    return MissAttribution(
+        int(misses.size), int(inside.sum()), len(spans), with_misses, float(longest)
+    )

@@ -34,14 +34,22 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import zenoh
 
 #: the long-lived processes of the group; each listens on its own endpoint on one host
-GROUP_ROLES: tuple[str, ...] = ("launcher", "controller", "planner", "simhost", "perception", "recorder")
+GROUP_ROLES: tuple[str, ...] = (
+    "launcher",
+    "controller",
+    "planner",
+    "simhost",
+    "perception",
+    "recorder",
+)
 
 #: largest message a session accepts from the network (bytes); above every channel's own limit
 MAX_MESSAGE_BYTES = 64 * 1024 * 1024
@@ -71,13 +79,17 @@ def _check_port(port: int) -> None:
 
 def _check_endpoint(endpoint: str) -> None:
     if not isinstance(endpoint, str) or "/" not in endpoint:
-        raise ZenohConfigError(f"endpoint must look like 'tcp/HOST:PORT' or 'unixsock-stream/PATH', got {endpoint!r}")
+        raise ZenohConfigError(
+            f"endpoint must look like 'tcp/HOST:PORT' or 'unixsock-stream/PATH', got {endpoint!r}"
+        )
     proto = endpoint.split("/", 1)[0]
     if proto not in {"tcp", "udp", "tls", "quic", "unixsock-stream", "ws"}:
         raise ZenohConfigError(f"endpoint {endpoint!r}: unknown protocol {proto!r}")
 
 
-def role_endpoint(where: str | os.PathLike[str] | int, role: str, roles: Sequence[str] = GROUP_ROLES) -> str:
+def role_endpoint(
+    where: str | os.PathLike[str] | int, role: str, roles: Sequence[str] = GROUP_ROLES
+) -> str:
     """The endpoint on which ``role`` listens on one host.
 
     ``where`` is either a run directory (unix socket ``<dir>/<role>.zsock``) or a base tcp port
@@ -163,7 +175,7 @@ class TlsFiles:
     key: Path
 
     @classmethod
-    def for_role(cls, cert_dir: str | os.PathLike[str], role: str) -> "TlsFiles":
+    def for_role(cls, cert_dir: str | os.PathLike[str], role: str) -> TlsFiles:
         """``<cert_dir>/ca.pem``, ``<cert_dir>/<role>.pem``, ``<cert_dir>/<role>.key`` (absolute)."""
         _check_role(role)
         d = Path(cert_dir).resolve()
@@ -171,9 +183,15 @@ class TlsFiles:
 
     def check(self) -> None:
         """ZenohConfigError naming a missing file: zenoh's own error at open time does not say which."""
-        for what, path in (("CA certificate", self.ca), ("certificate", self.cert), ("private key", self.key)):
+        for what, path in (
+            ("CA certificate", self.ca),
+            ("certificate", self.cert),
+            ("private key", self.key),
+        ):
             if not Path(path).is_file():
-                raise ZenohConfigError(f"TLS {what} {str(path)!r} does not exist (make it with 'lola certs DIR')")
+                raise ZenohConfigError(
+                    f"TLS {what} {str(path)!r} does not exist (make it with 'lola certs DIR')"
+                )
 
 
 def _check_tls_endpoints(endpoints: Sequence[str]) -> None:
@@ -259,44 +277,94 @@ def group_access_control(
         _check_role(r)
     for r in [service_role, *requesters]:
         if r not in publishes:
-            raise ZenohConfigError(f"role {r!r} of the obstacle service is not one of the roles {roles}")
+            raise ZenohConfigError(
+                f"role {r!r} of the obstacle service is not one of the roles {roles}"
+            )
     for r, keys in publishes.items():
         if isinstance(keys, str):
-            raise ZenohConfigError(f"publishes[{r!r}] must be a list of key expressions, got a string")
+            raise ZenohConfigError(
+                f"publishes[{r!r}] must be a list of key expressions, got a string"
+            )
         for k in keys:
             try:
                 zenoh.KeyExpr(k)
             except Exception as exc:  # zenoh raises ZError for an invalid key expression
-                raise ZenohConfigError(f"publishes[{r!r}]: {k!r} is not a key expression ({exc})") from None
+                raise ZenohConfigError(
+                    f"publishes[{r!r}]: {k!r} is not a key expression ({exc})"
+                ) from None
 
     rules: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
     for r in roles:
         keys = [*publishes[r], *(f"lola/sys/{kind}/{r}" for kind in _SYS_KINDS)]
-        rules.append({"id": f"put-{r}", "permission": "allow", "flows": ["ingress"], "messages": ["put"],
-                      "key_exprs": keys})
+        rules.append(
+            {
+                "id": f"put-{r}",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": ["put"],
+                "key_exprs": keys,
+            }
+        )
         policies.append({"id": f"publish-{r}", "rules": [f"put-{r}"], "subjects": [r]})
     rules += [
         # a client's subscriptions reach the router, the router's samples and declarations reach the client
         # (publishers learn of matching subscribers: rt_core.bus_zenoh waits for that)
-        {"id": "subscribe", "permission": "allow", "flows": ["ingress"], "messages": ["declare_subscriber"],
-         "key_exprs": ["lola/**"]},
-        {"id": "deliver", "permission": "allow", "flows": ["egress"],
-         "messages": ["put", "declare_subscriber", "declare_queryable"], "key_exprs": ["lola/**"]},
-        {"id": "serve-obstacles", "permission": "allow", "flows": ["ingress"],
-         "messages": ["declare_queryable", "reply"], "key_exprs": [OBSTACLE_SERVICE_KEY]},
-        {"id": "forward-obstacle-requests", "permission": "allow", "flows": ["egress"], "messages": ["query"],
-         "key_exprs": [OBSTACLE_SERVICE_KEY]},
-        {"id": "request-obstacles", "permission": "allow", "flows": ["ingress"], "messages": ["query"],
-         "key_exprs": [OBSTACLE_SERVICE_KEY]},
-        {"id": "obstacle-replies", "permission": "allow", "flows": ["egress"], "messages": ["reply"],
-         "key_exprs": [OBSTACLE_SERVICE_KEY]},
+        {
+            "id": "subscribe",
+            "permission": "allow",
+            "flows": ["ingress"],
+            "messages": ["declare_subscriber"],
+            "key_exprs": ["lola/**"],
+        },
+        {
+            "id": "deliver",
+            "permission": "allow",
+            "flows": ["egress"],
+            "messages": ["put", "declare_subscriber", "declare_queryable"],
+            "key_exprs": ["lola/**"],
+        },
+        {
+            "id": "serve-obstacles",
+            "permission": "allow",
+            "flows": ["ingress"],
+            "messages": ["declare_queryable", "reply"],
+            "key_exprs": [OBSTACLE_SERVICE_KEY],
+        },
+        {
+            "id": "forward-obstacle-requests",
+            "permission": "allow",
+            "flows": ["egress"],
+            "messages": ["query"],
+            "key_exprs": [OBSTACLE_SERVICE_KEY],
+        },
+        {
+            "id": "request-obstacles",
+            "permission": "allow",
+            "flows": ["ingress"],
+            "messages": ["query"],
+            "key_exprs": [OBSTACLE_SERVICE_KEY],
+        },
+        {
+            "id": "obstacle-replies",
+            "permission": "allow",
+            "flows": ["egress"],
+            "messages": ["reply"],
+            "key_exprs": [OBSTACLE_SERVICE_KEY],
+        },
     ]
     policies += [
         {"id": "read", "rules": ["subscribe", "deliver"], "subjects": roles},
-        {"id": "obstacle-service", "rules": ["serve-obstacles", "forward-obstacle-requests"], "subjects": [service_role]},
-        {"id": "obstacle-requests", "rules": ["request-obstacles", "obstacle-replies"],
-         "subjects": list(dict.fromkeys(requesters))},
+        {
+            "id": "obstacle-service",
+            "rules": ["serve-obstacles", "forward-obstacle-requests"],
+            "subjects": [service_role],
+        },
+        {
+            "id": "obstacle-requests",
+            "rules": ["request-obstacles", "obstacle-replies"],
+            "subjects": list(dict.fromkeys(requesters)),
+        },
     ]
     return {
         "enabled": True,
@@ -331,7 +399,9 @@ def router_config(
     for ep in listen:
         _check_endpoint(ep)
     if access_control is not None and tls is None:
-        raise ZenohConfigError("access_control names roles by their TLS certificates: it needs tls=TlsFiles(...)")
+        raise ZenohConfigError(
+            "access_control names roles by their TLS certificates: it needs tls=TlsFiles(...)"
+        )
     conf = _base_config("router", lowlatency, shm)
     conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
     conf.insert_json5("connect/endpoints", "[]")
@@ -360,7 +430,9 @@ def client_config(
     the router's certificate must name the host in the endpoint.
     """
     if isinstance(connect, str) or not connect:
-        raise ZenohConfigError(f"connect must be a non-empty list of router endpoints, got {connect!r}")
+        raise ZenohConfigError(
+            f"connect must be a non-empty list of router endpoints, got {connect!r}"
+        )
     for ep in connect:
         _check_endpoint(ep)
     conf = _base_config("client", lowlatency, shm)
@@ -387,8 +459,13 @@ def secure_router_config(
     ``group_access_control()``.
     """
     acl = group_access_control() if access_control is None else access_control
-    return router_config(listen, lowlatency=lowlatency, shm=shm, tls=TlsFiles.for_role(cert_dir, "router"),
-                         access_control=acl)
+    return router_config(
+        listen,
+        lowlatency=lowlatency,
+        shm=shm,
+        tls=TlsFiles.for_role(cert_dir, "router"),
+        access_control=acl,
+    )
 
 
 def secure_client_config(
@@ -400,4 +477,6 @@ def secure_client_config(
     shm: bool = False,
 ) -> zenoh.Config:
     """A client of ``secure_router_config``: presents ``<cert_dir>/<role>.pem``; the router grants what ``role`` may do."""
-    return client_config(connect, lowlatency=lowlatency, shm=shm, tls=TlsFiles.for_role(cert_dir, role))
+    return client_config(
+        connect, lowlatency=lowlatency, shm=shm, tls=TlsFiles.for_role(cert_dir, role)
+    )

@@ -37,14 +37,24 @@ import logging
 import math
 import sys
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
 from perception_stub.requests import (
-    KEY_REQUEST, MAX_RUNTIME_ITEMS, AddObject, AddSSV, Clear, ListItems, Remove, Reply, Request, encode_reply,
+    KEY_REQUEST,
+    MAX_RUNTIME_ITEMS,
+    AddObject,
+    AddSSV,
+    Clear,
+    ListItems,
+    Remove,
+    Reply,
+    Request,
+    encode_reply,
     parse_request,
 )
 from perception_stub.ssv_fit import FitError
@@ -96,22 +106,35 @@ class PerceptionWorld:
         <= 100 m/s, ...): better a clear error at start than a failed publish in the run."""
         for o in self.timeline.objects:
             t = o.appear_at
-            msgs.validate(msgs.message("world_objects", t, source=SOURCE, objects=[o.to_message(t)]), msgs.KEY_WORLD_OBJECTS)
+            msgs.validate(
+                msgs.message("world_objects", t, source=SOURCE, objects=[o.to_message(t)]),
+                msgs.KEY_WORLD_OBJECTS,
+            )
             parts = [msgs.ssv_part(s) for s in self.timeline.true_ssvs(o.id, t)]
             msgs.validate(
-                msgs.message("obstacles", t, source=SOURCE, obstacles=[{"id": o.id, "parts": parts, "stamp": t}]),
+                msgs.message(
+                    "obstacles",
+                    t,
+                    source=SOURCE,
+                    obstacles=[{"id": o.id, "parts": parts, "stamp": t}],
+                ),
                 msgs.KEY_OBSTACLES,
             )
 
     # ---- snapshots -----------------------------------------------------------------------------
 
     def world_message(self, t: float) -> dict:
-        return msgs.message("world_objects", t, source=SOURCE, **self.timeline.world_message_fields(t))
+        return msgs.message(
+            "world_objects", t, source=SOURCE, **self.timeline.world_message_fields(t)
+        )
 
     def obstacles_message(self, t: float) -> dict:
         items = self.timeline.snapshot(t).message_fields()["obstacles"]
         # SSV obstacles are given, not sensed: no latency, no noise, geometry current (stamp = t)
-        items += [{"id": i, "parts": [msgs.ssv_part(s) for s in parts], "stamp": t} for i, parts in self.ssv_obstacles.items()]
+        items += [
+            {"id": i, "parts": [msgs.ssv_part(s) for s in parts], "stamp": t}
+            for i, parts in self.ssv_obstacles.items()
+        ]
         items.sort(key=lambda o: o["id"])
         return msgs.message("obstacles", t, source=SOURCE, obstacles=items)
 
@@ -129,7 +152,9 @@ class PerceptionWorld:
         latency = self.timeline.latency
         for o in self.timeline.objects:
             if o.vanish_at + latency <= t:
-                self.timeline.end(o.id, o.appear_at)  # ending at appear_at deletes it from the timeline
+                self.timeline.end(
+                    o.id, o.appear_at
+                )  # ending at appear_at deletes it from the timeline
                 self.runtime_ids.discard(o.id)
 
     def housekeeping(self, t: float) -> bool:
@@ -141,7 +166,11 @@ class PerceptionWorld:
             if o.exists_at(t) and np.any(o.velocity != 0.0):
                 p = o.position_at(t)
                 if float(np.max(np.abs(p))) > WORLD_LIMIT:
-                    log.warning("object %r left the world (position %s m): it vanishes now", o.id, np.round(p, 1).tolist())
+                    log.warning(
+                        "object %r left the world (position %s m): it vanishes now",
+                        o.id,
+                        np.round(p, 1).tolist(),
+                    )
                     self.timeline.end(o.id, t)
                     changed = True
         return changed
@@ -163,8 +192,10 @@ class PerceptionWorld:
             return None
         if o.vanish_at <= t:
             until = o.vanish_at + self.timeline.latency
-            return (f"id {oid!r} left the world at t = {o.vanish_at:.3f} s but perception senses it until "
-                    f"t = {until:.3f} s (latency); retry after that")
+            return (
+                f"id {oid!r} left the world at t = {o.vanish_at:.3f} s but perception senses it until "
+                f"t = {until:.3f} s (latency); retry after that"
+            )
         origin = "scenario" if oid in self.scenario_ids else "run-time"
         return f"id {oid!r} is already used by a {origin} {o.shape}"
 
@@ -176,7 +207,9 @@ class PerceptionWorld:
         if why:
             return MessageError("duplicate_id", why)
         if self.runtime_count() >= self.max_runtime:
-            fading = [o for o in self.timeline.objects if o.id in self.runtime_ids and o.vanish_at <= t]
+            fading = [
+                o for o in self.timeline.objects if o.id in self.runtime_ids and o.vanish_at <= t
+            ]
             note = ""
             if fading:
                 until = max(o.vanish_at for o in fading) + self.timeline.latency
@@ -199,15 +232,27 @@ class PerceptionWorld:
                 return Reply.refused(req.op, err, t), False
             self.ssv_obstacles[req.id] = req.parts
             kinds = ", ".join(p.kind for p in req.parts)
-            return Reply(True, req.op, f"added SSV obstacle {req.id!r} ({kinds}) at t = {t:.3f} s", t, ids=(req.id,)), True
+            return Reply(
+                True,
+                req.op,
+                f"added SSV obstacle {req.id!r} ({kinds}) at t = {t:.3f} s",
+                t,
+                ids=(req.id,),
+            ), True
         if isinstance(req, Remove):
             return self._remove(req, t)
         if isinstance(req, Clear):
             return self._clear(req, t)
         if isinstance(req, ListItems):
             items = self.list_items(t)
-            return Reply(True, req.op, f"{len(items)} obstacle(s) at t = {t:.3f} s", t,
-                         ids=tuple(i["id"] for i in items), items=tuple(items)), False
+            return Reply(
+                True,
+                req.op,
+                f"{len(items)} obstacle(s) at t = {t:.3f} s",
+                t,
+                ids=tuple(i["id"] for i in items),
+                items=tuple(items),
+            ), False
         raise TypeError(f"not a request: {req!r}")
 
     def _add_object(self, req: AddObject, t: float) -> tuple[Reply, bool]:
@@ -218,11 +263,19 @@ class PerceptionWorld:
         try:
             self.timeline.add(obj)
         except (TimelineError, FitError) as exc:
-            return Reply.refused(req.op, MessageError("bad_value", f"object {obj.id!r}: {exc}"), t), False
+            return Reply.refused(
+                req.op, MessageError("bad_value", f"object {obj.id!r}: {exc}"), t
+            ), False
         self.runtime_ids.add(obj.id)
         parts = len(self.timeline.true_ssvs(obj.id, obj.appear_at))
-        sensed = f", sensed from t = {obj.appear_at + self.timeline.latency:.3f} s" if self.timeline.latency else ""
-        detail = f"added {obj.shape} {obj.id!r} at t = {t:.3f} s ({parts} fitted SSV part(s){sensed})"
+        sensed = (
+            f", sensed from t = {obj.appear_at + self.timeline.latency:.3f} s"
+            if self.timeline.latency
+            else ""
+        )
+        detail = (
+            f"added {obj.shape} {obj.id!r} at t = {t:.3f} s ({parts} fitted SSV part(s){sensed})"
+        )
         return Reply(True, req.op, detail, t, ids=(obj.id,)), True
 
     def _end(self, oid: str, t: float) -> None:
@@ -234,12 +287,16 @@ class PerceptionWorld:
         oid = req.id
         if oid in self.ssv_obstacles:
             del self.ssv_obstacles[oid]
-            return Reply(True, req.op, f"removed SSV obstacle {oid!r} at t = {t:.3f} s", t, ids=(oid,)), True
+            return Reply(
+                True, req.op, f"removed SSV obstacle {oid!r} at t = {t:.3f} s", t, ids=(oid,)
+            ), True
         o = self._object(oid)
         if o is not None and o.vanish_at > t:
             origin = "scenario" if oid in self.scenario_ids else "run-time"
             self._end(oid, t)
-            return Reply(True, req.op, f"removed {origin} {o.shape} {oid!r} at t = {t:.3f} s", t, ids=(oid,)), True
+            return Reply(
+                True, req.op, f"removed {origin} {o.shape} {oid!r} at t = {t:.3f} s", t, ids=(oid,)
+            ), True
         if o is not None:
             why = f"object {oid!r} has already left the world at t = {o.vanish_at:.3f} s"
         else:
@@ -256,12 +313,16 @@ class PerceptionWorld:
         ids = sorted(self.ssv_obstacles)
         self.ssv_obstacles.clear()
         for o in self.timeline.objects:
-            if o.vanish_at > t and (o.id in self.runtime_ids or (req.all and o.id in self.scenario_ids)):
+            if o.vanish_at > t and (
+                o.id in self.runtime_ids or (req.all and o.id in self.scenario_ids)
+            ):
                 self._end(o.id, t)
                 ids.append(o.id)
         ids.sort()
         what = "every obstacle" if req.all else "the run-time obstacles"
-        detail = f"cleared {what}: {len(ids)} removed at t = {t:.3f} s" + (f" ({', '.join(ids)})" if ids else "")
+        detail = f"cleared {what}: {len(ids)} removed at t = {t:.3f} s" + (
+            f" ({', '.join(ids)})" if ids else ""
+        )
         return Reply(True, req.op, detail[: msgs.MAX_DETAIL_LEN], t, ids=tuple(ids)), bool(ids)
 
     def list_items(self, t: float) -> list[dict[str, Any]]:
@@ -271,11 +332,21 @@ class PerceptionWorld:
         items: list[dict[str, Any]] = []
         for o in self.timeline.objects:
             state = "pending" if t < o.appear_at else ("present" if t < o.vanish_at else "vanished")
-            at = min(max(t, o.appear_at), o.vanish_at) if math.isfinite(o.vanish_at) else max(t, o.appear_at)
+            at = (
+                min(max(t, o.appear_at), o.vanish_at)
+                if math.isfinite(o.vanish_at)
+                else max(t, o.appear_at)
+            )
             item: dict[str, Any] = {
-                "id": o.id, "kind": "object", "origin": "scenario" if o.id in self.scenario_ids else "runtime",
-                "state": state, "shape": o.shape, "size": list(o.size), "position": o.position_at(at).tolist(),
-                "yaw": o.yaw, "appear_at": o.appear_at,
+                "id": o.id,
+                "kind": "object",
+                "origin": "scenario" if o.id in self.scenario_ids else "runtime",
+                "state": state,
+                "shape": o.shape,
+                "size": list(o.size),
+                "position": o.position_at(at).tolist(),
+                "yaw": o.yaw,
+                "appear_at": o.appear_at,
             }
             if np.any(o.velocity != 0.0):
                 item["velocity"] = o.velocity.tolist()
@@ -285,8 +356,15 @@ class PerceptionWorld:
                 item["parts"] = [msgs.ssv_part(s) for s in sensed[o.id].ssvs]
             items.append(item)
         for oid, parts in self.ssv_obstacles.items():
-            items.append({"id": oid, "kind": "ssv", "origin": "runtime", "state": "present",
-                          "parts": [msgs.ssv_part(s) for s in parts]})
+            items.append(
+                {
+                    "id": oid,
+                    "kind": "ssv",
+                    "origin": "runtime",
+                    "state": "present",
+                    "parts": [msgs.ssv_part(s) for s in parts],
+                }
+            )
         items.sort(key=lambda i: i["id"])
         return items
 
@@ -298,8 +376,13 @@ class PerceptionProcess:
     """The loop of a running perception process on a GroupNode."""
 
     def __init__(
-        self, node: Any, world: PerceptionWorld, rate: float = DEFAULT_RATE, *,
-        clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep,
+        self,
+        node: Any,
+        world: PerceptionWorld,
+        rate: float = DEFAULT_RATE,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
     ) -> None:
         """``clock`` and ``sleep`` schedule the loop (monotonic seconds); a test passes a simulated pair."""
         if not (MIN_RATE <= rate <= MAX_RATE):
@@ -325,7 +408,10 @@ class PerceptionProcess:
         if now - self._last_rejected_msg >= REJECTED_INTERVAL:
             self._last_rejected_msg = now
             err.channel = err.channel or KEY_REQUEST
-            self.node.publish(msgs.sys_key("rejected", self.node.role), self.node.rejections.rejected_message(t, err))
+            self.node.publish(
+                msgs.sys_key("rejected", self.node.role),
+                self.node.rejections.rejected_message(t, err),
+            )
 
     def serve(self, t: float) -> bool:
         """Answer the queued requests (at most MAX_REQUESTS_PER_POLL); True if one changed the snapshots."""
@@ -345,7 +431,9 @@ class PerceptionProcess:
                     reply, ch = self.world.handle(req, t)
                     changed |= ch
                     if not reply.ok:
-                        self._reject(MessageError(reply.reason or "bad_value", reply.detail, KEY_REQUEST), t)
+                        self._reject(
+                            MessageError(reply.reason or "bad_value", reply.detail, KEY_REQUEST), t
+                        )
                 try:
                     payload = encode_reply(reply)
                 except MessageError as err:  # e.g. a list too long for one reply: say so instead
@@ -361,7 +449,9 @@ class PerceptionProcess:
         import zenoh
 
         node = self.node
-        self._queryable = node.session.declare_queryable(KEY_REQUEST, zenoh.handlers.RingChannel(REQUEST_QUEUE), complete=True)
+        self._queryable = node.session.declare_queryable(
+            KEY_REQUEST, zenoh.handlers.RingChannel(REQUEST_QUEUE), complete=True
+        )
         try:
             t_prev = node.now()
             self.publish(t_prev)
@@ -374,9 +464,15 @@ class PerceptionProcess:
                     changed = True
                 now = self._clock()
                 if changed or now >= next_pub:
-                    self.world.housekeeping(t)  # at the publication rate only: it walks every object
+                    self.world.housekeeping(
+                        t
+                    )  # at the publication rate only: it walks every object
                     self.publish(t)
-                    next_pub = now + self.period if changed or now - next_pub > self.period else next_pub + self.period
+                    next_pub = (
+                        now + self.period
+                        if changed or now - next_pub > self.period
+                        else next_pub + self.period
+                    )
                 t_prev = t
                 wake = min(next_pub, now + POLL_PERIOD)
                 change_in = self.world.next_change(t) - node.now()
@@ -420,20 +516,51 @@ def _count(name: str, lo: int, hi: int):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m perception_stub.main", description=__doc__.splitlines()[0])
-    p.add_argument("--run-dir", type=Path, required=True, help="the group's run directory (zenoh sockets)")
-    p.add_argument("--scenario", required=True, help="scenario file or built-in name (flat, exp1, exp2)")
-    p.add_argument("--rate", type=_bounded("--rate", MIN_RATE, MAX_RATE), default=DEFAULT_RATE,
-                   help=f"publication rate in Hz, {MIN_RATE:g}-{MAX_RATE:g} (default {DEFAULT_RATE:g}); also on every change")
-    p.add_argument("--latency", type=_bounded("--latency", 0.0, MAX_LATENCY), default=0.0,
-                   help="sensing latency in s: obstacles are reported as the world was this long ago (default 0)")
-    p.add_argument("--noise", type=_bounded("--noise", 0.0, MAX_NOISE), default=0.0,
-                   help="std in m of the noise on SSV core points; radii grow by 3 std to stay conservative (default 0)")
-    p.add_argument("--seed", type=_count("--seed", 0, 2**63 - 1), default=0, help="seed of the noise (default 0)")
-    p.add_argument("--max-runtime", type=_count("--max-runtime", 0, 10_000), default=MAX_RUNTIME_ITEMS,
-                   help=f"run-time objects and SSV obstacles held at once (default {MAX_RUNTIME_ITEMS})")
-    p.add_argument("--start-timeout", type=_bounded("--start-timeout", 0.1, 3600.0), default=60.0,
-                   help="s to wait for the launcher's start message (default 60)")
+    p = argparse.ArgumentParser(
+        prog="python -m perception_stub.main", description=__doc__.splitlines()[0]
+    )
+    p.add_argument(
+        "--run-dir", type=Path, required=True, help="the group's run directory (zenoh sockets)"
+    )
+    p.add_argument(
+        "--scenario", required=True, help="scenario file or built-in name (flat, exp1, exp2)"
+    )
+    p.add_argument(
+        "--rate",
+        type=_bounded("--rate", MIN_RATE, MAX_RATE),
+        default=DEFAULT_RATE,
+        help=f"publication rate in Hz, {MIN_RATE:g}-{MAX_RATE:g} (default {DEFAULT_RATE:g}); also on every change",
+    )
+    p.add_argument(
+        "--latency",
+        type=_bounded("--latency", 0.0, MAX_LATENCY),
+        default=0.0,
+        help="sensing latency in s: obstacles are reported as the world was this long ago (default 0)",
+    )
+    p.add_argument(
+        "--noise",
+        type=_bounded("--noise", 0.0, MAX_NOISE),
+        default=0.0,
+        help="std in m of the noise on SSV core points; radii grow by 3 std to stay conservative (default 0)",
+    )
+    p.add_argument(
+        "--seed",
+        type=_count("--seed", 0, 2**63 - 1),
+        default=0,
+        help="seed of the noise (default 0)",
+    )
+    p.add_argument(
+        "--max-runtime",
+        type=_count("--max-runtime", 0, 10_000),
+        default=MAX_RUNTIME_ITEMS,
+        help=f"run-time objects and SSV obstacles held at once (default {MAX_RUNTIME_ITEMS})",
+    )
+    p.add_argument(
+        "--start-timeout",
+        type=_bounded("--start-timeout", 0.1, 3600.0),
+        default=60.0,
+        help="s to wait for the launcher's start message (default 60)",
+    )
     from deploy.group import add_session_arguments
 
     add_session_arguments(p)
@@ -443,7 +570,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Exit status: 0 stopped cleanly, 1 failed while running, 2 bad arguments or scenario."""
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s perception %(levelname)s %(message)s")
+    logging.basicConfig(
+        level=logging.INFO, format="%(asctime)s perception %(levelname)s %(message)s"
+    )
     from deploy.group import GroupNode
     from deploy.zenoh_config import ZenohConfigError
 
@@ -459,7 +588,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         node.status("starting")
         try:
             scenario = load_scenario(args.scenario)
-            timeline = Timeline.from_scenario(scenario, latency=args.latency, noise_std=args.noise, seed=args.seed)
+            timeline = Timeline.from_scenario(
+                scenario, latency=args.latency, noise_std=args.noise, seed=args.seed
+            )
             world = PerceptionWorld(timeline, args.max_runtime)
             world.check_messages()
         except (ScenarioError, TimelineError, FitError, MessageError) as exc:
@@ -479,8 +610,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         proc = PerceptionProcess(node, world, args.rate)
         proc.run()
         node.status("stopping", node.stop_reason)
-        log.info("stopping (%s): %d publications, %d requests, %d rejected", node.stop_reason, proc.published,
-                 proc.requests, node.rejections.total)
+        log.info(
+            "stopping (%s): %d publications, %d requests, %d rejected",
+            node.stop_reason,
+            proc.published,
+            proc.requests,
+            node.rejections.total,
+        )
         node.close("stopped")
         return 0
     except Exception as exc:

@@ -20,8 +20,8 @@ truth for tests and for the simulator host's true clearance.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
-from typing import Mapping
 
 import numpy as np
 
@@ -72,7 +72,9 @@ class RealObject:
         if not isinstance(self.id, str) or not self.id:
             raise ObjectError(f"object id must be a non-empty string, got {self.id!r}")
         if self.shape not in SIZE_LEN:
-            raise ObjectError(f"{where} shape: must be one of {sorted(SIZE_LEN)}, got {self.shape!r}")
+            raise ObjectError(
+                f"{where} shape: must be one of {sorted(SIZE_LEN)}, got {self.shape!r}"
+            )
         size = tuple(self.size)
         if len(size) != SIZE_LEN[self.shape]:
             raise ObjectError(
@@ -86,13 +88,17 @@ class RealObject:
         for name in ("position", "velocity"):
             v = np.array(getattr(self, name), dtype=float)
             if v.shape != (3,) or not np.all(np.isfinite(v)):
-                raise ObjectError(f"{where} {name}: must be 3 finite numbers, got {getattr(self, name)!r}")
+                raise ObjectError(
+                    f"{where} {name}: must be 3 finite numbers, got {getattr(self, name)!r}"
+                )
             v.setflags(write=False)
             object.__setattr__(self, name, v)
         if not _finite(self.yaw):
             raise ObjectError(f"{where} yaw: must be a finite number (rad), got {self.yaw!r}")
         if not _finite(self.appear_at) or self.appear_at < 0.0:
-            raise ObjectError(f"{where} appear_at: must be a finite number >= 0, got {self.appear_at!r}")
+            raise ObjectError(
+                f"{where} appear_at: must be a finite number >= 0, got {self.appear_at!r}"
+            )
         if not (self.vanish_at == math.inf or _finite(self.vanish_at)):
             raise ObjectError(f"{where} vanish_at: must be a finite number, got {self.vanish_at!r}")
         if self.vanish_at <= self.appear_at:
@@ -118,7 +124,7 @@ class RealObject:
         """Footprint centre at time t: position + velocity (t - appear_at)."""
         return self.position + self.velocity * (t - self.appear_at)
 
-    def at(self, t: float) -> "RealObject":
+    def at(self, t: float) -> RealObject:
         """The object as it is at time t (it must exist then): position and hand-made SSVs moved by
         v (t - appear_at), and appear_at = t, so that the result's motion continues the original's."""
         if not self.exists_at(t):
@@ -183,7 +189,9 @@ class RealObject:
         d = local_signed_distance(self.shape, self.size, q)
         return float(d[0]) if single else d
 
-    def contains(self, points: np.ndarray, t: float | None = None, tol: float = 0.0) -> np.ndarray | bool:
+    def contains(
+        self, points: np.ndarray, t: float | None = None, tol: float = 0.0
+    ) -> np.ndarray | bool:
         """True where signed_distance <= tol."""
         d = self.signed_distance(points, t)
         return d <= tol
@@ -204,10 +212,12 @@ class RealObject:
             out["velocity"] = self.velocity.tolist()
         if self.ssv is not None:
             out["ssv"] = {
-                "parts": [{"type": s.kind, "points": s.points.tolist(), "radius": s.radius} for s in self.ssv]
+                "parts": [
+                    {"type": s.kind, "points": s.points.tolist(), "radius": s.radius}
+                    for s in self.ssv
+                ]
             }
         return out
-
 
     def to_message(self, t: float) -> dict:
         """The object at time t as an item of a ``lola/world/objects`` snapshot (rt_core.messages):
@@ -223,11 +233,13 @@ class RealObject:
         if np.any(o.velocity != 0.0):
             out["velocity"] = o.velocity.tolist()
         if o.ssv is not None:
-            out["ssv"] = [{"type": s.kind, "points": s.points.tolist(), "radius": s.radius} for s in o.ssv]
+            out["ssv"] = [
+                {"type": s.kind, "points": s.points.tolist(), "radius": s.radius} for s in o.ssv
+            ]
         return out
 
     @classmethod
-    def from_message(cls, item: Mapping, t: float) -> "RealObject":
+    def from_message(cls, item: Mapping, t: float) -> RealObject:
         """An object from a ``lola/world/objects`` item stamped t: it counts as appearing at t, at
         the item's position, and moves on with the item's velocity."""
         ssv = item.get("ssv")
@@ -240,8 +252,11 @@ class RealObject:
             yaw=float(item.get("yaw") or 0.0),
             appear_at=max(0.0, float(t)),
             velocity=(0.0, 0.0, 0.0) if velocity is None else velocity,
-            ssv=None if not ssv else tuple(SSV(p["type"], p["points"], float(p["radius"])) for p in ssv),
+            ssv=None
+            if not ssv
+            else tuple(SSV(p["type"], p["points"], float(p["radius"])) for p in ssv),
         )
+
 
 # ---- exact signed distances in the local frame ---------------------------------------------------
 

@@ -30,8 +30,9 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import msgpack
 
@@ -75,7 +76,8 @@ class Ident(Spec):
         s = Str(msgs.MAX_ID_LEN).check(value, where)
         if not ID_RE.fullmatch(s):
             raise MessageError(
-                "bad_value", f"{where}: an id is a letter or digit followed by letters, digits, '_', '.', ':' or '-', got {s!r}"
+                "bad_value",
+                f"{where}: an id is a letter or digit followed by letters, digits, '_', '.', ':' or '-', got {s!r}",
             )
         return s
 
@@ -91,7 +93,8 @@ def _check_object_sizes(obj: dict, where: str) -> None:
     got = obj["size"].shape[0]
     if got != n:
         raise MessageError(
-            "wrong_size", f"{where}.size: a {obj['shape']} needs {n} sizes ({', '.join(SIZE_NAMES[obj['shape']])}), got {got}"
+            "wrong_size",
+            f"{where}.size: a {obj['shape']} needs {n} sizes ({', '.join(SIZE_NAMES[obj['shape']])}), got {got}",
         )
 
 
@@ -99,7 +102,9 @@ def _check_part_points(part: dict, where: str) -> None:
     k = CORE_POINTS[part["type"]]
     got = part["points"].shape[0]
     if got != k:
-        raise MessageError("wrong_size", f"{where}.points: a {part['type']} SSV needs {k} points, got {got}")
+        raise MessageError(
+            "wrong_size", f"{where}.points: a {part['type']} SSV needs {k} points, got {got}"
+        )
 
 
 _ID = Ident()
@@ -109,7 +114,9 @@ _OBJECT = Struct(
         "id": Field(_ID),
         "shape": Field(Str(choices=tuple(SIZE_LEN))),
         "size": Field(FloatArray((None,), MIN_SIZE, MAX_SIZE, max_len=3, min_len=1), "m"),
-        "position": Field(FloatArray((3,), -MAX_POSITION, MAX_POSITION), "m", "footprint centre, world frame, now"),
+        "position": Field(
+            FloatArray((3,), -MAX_POSITION, MAX_POSITION), "m", "footprint centre, world frame, now"
+        ),
         "yaw": Field(Float(-MAX_YAW, MAX_YAW), "rad", required=False),
         "velocity": Field(FloatArray((3,), -MAX_SPEED, MAX_SPEED), "m/s", required=False),
     },
@@ -119,7 +126,9 @@ _PART = Struct(
     "runtime_ssv_part",
     {
         "type": Field(Str(choices=tuple(CORE_POINTS))),
-        "points": Field(FloatArray((None, 3), -MAX_POSITION, MAX_POSITION, max_len=3, min_len=1), "m"),
+        "points": Field(
+            FloatArray((None, 3), -MAX_POSITION, MAX_POSITION, max_len=3, min_len=1), "m"
+        ),
         "radius": Field(Float(0.0, MAX_RADIUS, lo_open=True), "m"),
     },
     post=_check_part_points,
@@ -128,7 +137,10 @@ _HEAD = {"schema": Field(Str(64)), "op": Field(Str(choices=OPS))}
 #: op -> the Struct of its request: exactly these fields, nothing else
 _OP_STRUCTS: dict[str, Struct] = {
     "add_object": Struct("add_object_request", _HEAD | {"object": Field(_OBJECT)}),
-    "add_ssv": Struct("add_ssv_request", _HEAD | {"id": Field(_ID), "parts": Field(ListOf(_PART, MAX_REQUEST_PARTS, 1))}),
+    "add_ssv": Struct(
+        "add_ssv_request",
+        _HEAD | {"id": Field(_ID), "parts": Field(ListOf(_PART, MAX_REQUEST_PARTS, 1))},
+    ),
     # any id of the scenario file may be removed, so remove takes any short string
     "remove": Struct("remove_request", _HEAD | {"id": Field(Str(msgs.MAX_ID_LEN))}),
     "clear": Struct("clear_request", _HEAD | {"all": Field(Bool(), required=False)}),
@@ -192,8 +204,13 @@ def validate_request(value: Any) -> Request:
             raise MessageError("unknown_schema", "schema: missing")
         if schema != REQUEST_SCHEMA:
             if isinstance(schema, str) and schema.startswith("lola.obstacle_request/"):
-                raise MessageError("unsupported_version", f"schema: {schema[:64]!r}; this code reads {REQUEST_SCHEMA!r}")
-            raise MessageError("unknown_schema", f"schema: must be {REQUEST_SCHEMA!r}, got {schema!r:.64}")
+                raise MessageError(
+                    "unsupported_version",
+                    f"schema: {schema[:64]!r}; this code reads {REQUEST_SCHEMA!r}",
+                )
+            raise MessageError(
+                "unknown_schema", f"schema: must be {REQUEST_SCHEMA!r}, got {schema!r:.64}"
+            )
         op = value.get("op")
         if op is None:
             raise MessageError("missing_field", f"op: required, one of {list(OPS)}")
@@ -252,11 +269,21 @@ def _pack(obj: Any) -> bytes:
 
 
 def add_object_request(
-    id: str, shape: str, size: Sequence[float], position: Sequence[float], yaw: float = 0.0,
+    id: str,
+    shape: str,
+    size: Sequence[float],
+    position: Sequence[float],
+    yaw: float = 0.0,
     velocity: Sequence[float] | None = None,
 ) -> dict:
     """The request to add a real object (values are not checked here: the perception process does)."""
-    obj: dict[str, Any] = {"id": id, "shape": shape, "size": list(size), "position": list(position), "yaw": yaw}
+    obj: dict[str, Any] = {
+        "id": id,
+        "shape": shape,
+        "size": list(size),
+        "position": list(position),
+        "yaw": yaw,
+    }
     if velocity is not None:
         obj["velocity"] = list(velocity)
     return {"schema": REQUEST_SCHEMA, "op": "add_object", "object": obj}
@@ -283,7 +310,11 @@ def encode_request(request: Mapping[str, Any]) -> bytes:
     """The payload of a request; raises MessageError(too_large) above ``MAX_REQUEST_BYTES``."""
     data = _pack(dict(request))
     if len(data) > MAX_REQUEST_BYTES:
-        raise MessageError("too_large", f"request of {len(data)} bytes exceeds the limit of {MAX_REQUEST_BYTES}", KEY_REQUEST)
+        raise MessageError(
+            "too_large",
+            f"request of {len(data)} bytes exceeds the limit of {MAX_REQUEST_BYTES}",
+            KEY_REQUEST,
+        )
     return data
 
 
@@ -299,7 +330,9 @@ _ITEM_PART = Struct(
     "listed_ssv_part",
     {
         "type": Field(Str(choices=tuple(CORE_POINTS))),
-        "points": Field(FloatArray((None, 3), -msgs.MAX_COORD, msgs.MAX_COORD, max_len=3, min_len=1), "m"),
+        "points": Field(
+            FloatArray((None, 3), -msgs.MAX_COORD, msgs.MAX_COORD, max_len=3, min_len=1), "m"
+        ),
         "radius": Field(Float(0.0, 100.0), "m"),
     },
     post=_check_part_points,
@@ -312,13 +345,22 @@ _ITEM = Struct(
         "origin": Field(Str(choices=ITEM_ORIGINS)),
         "state": Field(Str(choices=ITEM_STATES)),
         "shape": Field(Str(choices=tuple(SIZE_LEN)), required=False),
-        "size": Field(FloatArray((None,), 0.0, 100.0, lo_open=True, max_len=3, min_len=1), "m", required=False),
-        "position": Field(FloatArray((3,), -msgs.MAX_COORD, msgs.MAX_COORD), "m", "now (pending: where it appears)", required=False),
+        "size": Field(
+            FloatArray((None,), 0.0, 100.0, lo_open=True, max_len=3, min_len=1), "m", required=False
+        ),
+        "position": Field(
+            FloatArray((3,), -msgs.MAX_COORD, msgs.MAX_COORD),
+            "m",
+            "now (pending: where it appears)",
+            required=False,
+        ),
         "yaw": Field(Float(-100.0, 100.0), "rad", required=False),
         "velocity": Field(FloatArray((3,), -100.0, 100.0), "m/s", required=False),
         "appear_at": Field(Float(-1.0e10, 1.0e10), "s", required=False),
         "vanish_at": Field(Float(-1.0e10, 1.0e10), "s", required=False),
-        "parts": Field(ListOf(_ITEM_PART, msgs.MAX_PARTS, 1), "", "its SSVs as sensed now", required=False),
+        "parts": Field(
+            ListOf(_ITEM_PART, msgs.MAX_PARTS, 1), "", "its SSVs as sensed now", required=False
+        ),
     },
 )
 _REPLY = Struct(
@@ -350,13 +392,17 @@ class Reply:
     items: tuple[dict, ...] | None = None
 
     @classmethod
-    def refused(cls, op: str, error: MessageError, t: float = 0.0) -> "Reply":
+    def refused(cls, op: str, error: MessageError, t: float = 0.0) -> Reply:
         return cls(False, op, error.detail[: msgs.MAX_DETAIL_LEN], t, error.reason)
 
     def to_message(self) -> dict:
         out: dict[str, Any] = {
-            "schema": REPLY_SCHEMA, "t": float(self.t), "ok": self.ok, "op": self.op,
-            "detail": self.detail[: msgs.MAX_DETAIL_LEN], "ids": list(self.ids),
+            "schema": REPLY_SCHEMA,
+            "t": float(self.t),
+            "ok": self.ok,
+            "op": self.op,
+            "detail": self.detail[: msgs.MAX_DETAIL_LEN],
+            "ids": list(self.ids),
         }
         if self.reason is not None:
             out["reason"] = self.reason
@@ -371,7 +417,11 @@ def encode_reply(reply: Reply) -> bytes:
     _REPLY.check(msg, "")
     data = _pack({k: v for k, v in msg.items() if v is not None})
     if len(data) > MAX_REPLY_BYTES:
-        raise MessageError("too_large", f"reply of {len(data)} bytes exceeds the limit of {MAX_REPLY_BYTES}", KEY_REQUEST)
+        raise MessageError(
+            "too_large",
+            f"reply of {len(data)} bytes exceeds the limit of {MAX_REPLY_BYTES}",
+            KEY_REQUEST,
+        )
     return data
 
 
@@ -382,11 +432,16 @@ def decode_reply(payload: Any) -> Reply:
         if not isinstance(value, Mapping):
             raise MessageError("not_a_map", f"a reply must be a map, got {type(value).__name__}")
         if value.get("schema") != REPLY_SCHEMA:
-            raise MessageError("unknown_schema", f"schema: must be {REPLY_SCHEMA!r}, got {value.get('schema')!r:.64}")
+            raise MessageError(
+                "unknown_schema",
+                f"schema: must be {REPLY_SCHEMA!r}, got {value.get('schema')!r:.64}",
+            )
         body = _REPLY.check(value, "")
     except MessageError as err:
         raise err.on(KEY_REQUEST, REPLY_SCHEMA)
     items = None
     if body["items"] is not None:
         items = tuple({k: v for k, v in it.items() if v is not None} for it in body["items"])
-    return Reply(body["ok"], body["op"], body["detail"], body["t"], body["reason"], tuple(body["ids"]), items)
+    return Reply(
+        body["ok"], body["op"], body["detail"], body["t"], body["reason"], tuple(body["ids"]), items
+    )

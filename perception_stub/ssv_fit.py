@@ -51,8 +51,8 @@ max_ssvs = 1 (eps = 0.045, 122 %, 11 mm). The hand-made SSVs are used as given.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -77,7 +77,10 @@ class Fit:
 def _rectangle(centre: np.ndarray, u: np.ndarray, v: np.ndarray, r: float) -> list[SSV]:
     """Two triangle-SSVs over the rectangle centre +- u +- v."""
     c00, c10, c11, c01 = centre - u - v, centre + u - v, centre + u + v, centre - u + v
-    return [SSV("triangle", np.array([c00, c10, c11]), r), SSV("triangle", np.array([c00, c11, c01]), r)]
+    return [
+        SSV("triangle", np.array([c00, c10, c11]), r),
+        SSV("triangle", np.array([c00, c11, c01]), r),
+    ]
 
 
 def _box_candidates(size: tuple[float, ...], max_ssvs: int) -> list[Fit]:
@@ -129,7 +132,12 @@ def _prism_candidates(size: tuple[float, ...], max_ssvs: int) -> list[Fit]:
         for s in range(n):
             z0, zm = 2 * r * s, 2 * r * s + r
             w0, wm = w * (1.0 - z0 / h), w * (1.0 - zm / h)
-            parts += _rectangle(np.array([0.0, 0.0, zm]), np.array([d / 2, 0.0, 0.0]), np.array([0.0, w0 / 2, 0.0]), r)
+            parts += _rectangle(
+                np.array([0.0, 0.0, zm]),
+                np.array([d / 2, 0.0, 0.0]),
+                np.array([0.0, w0 / 2, 0.0]),
+                r,
+            )
             eps = max(eps, r + (w0 - wm) / 2.0)
         out.append(Fit(tuple(parts), eps, f"{n} rectangle slab(s) across z"))
     return out
@@ -144,25 +152,42 @@ def _cylinder_candidates(size: tuple[float, ...], max_ssvs: int) -> list[Fit]:
             seg = np.array([[0.0, 0.0, R], [0.0, 0.0, h - R]])
             out.append(Fit((SSV("line", seg, r),), r - R, "capsule on the axis"))
         else:
-            out.append(Fit((SSV("point", np.array([[0.0, 0.0, R]]), r),), r - R, "sphere at the centre"))
+            out.append(
+                Fit((SSV("point", np.array([[0.0, 0.0, R]]), r),), r - R, "sphere at the centre")
+            )
     else:
         r = math.hypot(R, h / 2.0)
-        out.append(Fit((SSV("point", np.array([[0.0, 0.0, h / 2.0]]), r),), r - h / 2.0, "sphere at the centre"))
+        out.append(
+            Fit(
+                (SSV("point", np.array([[0.0, 0.0, h / 2.0]]), r),),
+                r - h / 2.0,
+                "sphere at the centre",
+            )
+        )
     n = max_ssvs + 2
     if n >= 4:
         rc = R / math.cos(math.pi / n)  # circumradius of the regular n-gon whose incircle is R
         ang = 2.0 * math.pi * np.arange(n) / n
         poly = np.column_stack([rc * np.cos(ang), rc * np.sin(ang), np.full(n, h / 2.0)])
-        parts = tuple(SSV("triangle", np.array([poly[0], poly[k], poly[k + 1]]), h / 2.0) for k in range(1, n - 1))
+        parts = tuple(
+            SSV("triangle", np.array([poly[0], poly[k], poly[k + 1]]), h / 2.0)
+            for k in range(1, n - 1)
+        )
         out.append(Fit(parts, rc - R + h / 2.0, f"{n}-gon at mid-height"))
     return out
 
 
-def fit_local(shape: str, size: Sequence[float], max_ssvs: int = 2, target_excess: float = 0.0) -> Fit:
+def fit_local(
+    shape: str, size: Sequence[float], max_ssvs: int = 2, target_excess: float = 0.0
+) -> Fit:
     """The best conservative fit of a shape in its local frame (see the module docstring)."""
     if isinstance(max_ssvs, bool) or not isinstance(max_ssvs, int) or max_ssvs < 1:
         raise FitError(f"max_ssvs must be an integer >= 1, got {max_ssvs!r}")
-    if not (isinstance(target_excess, (int, float)) and math.isfinite(target_excess) and target_excess >= 0.0):
+    if not (
+        isinstance(target_excess, (int, float))
+        and math.isfinite(target_excess)
+        and target_excess >= 0.0
+    ):
         raise FitError(f"target_excess must be a finite number >= 0 (m), got {target_excess!r}")
     size = tuple(float(s) for s in size)
     if shape == "box":
@@ -206,7 +231,9 @@ def _point_triangle(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
     a, b, c = tri
     n = np.cross(b - a, c - a)
     n2 = float(n @ n)
-    edges = np.min([_point_segment(p, a, b), _point_segment(p, b, c), _point_segment(p, c, a)], axis=0)
+    edges = np.min(
+        [_point_segment(p, a, b), _point_segment(p, b, c), _point_segment(p, c, a)], axis=0
+    )
     if n2 <= 1e-300:
         return edges
     h = ((p - a) @ n) / n2
@@ -256,7 +283,9 @@ class FitReport:
     samples: int
 
 
-def evaluate_fit(obj: RealObject, ssvs: Sequence[SSV], samples: int = 40000, seed: int = 0) -> FitReport:
+def evaluate_fit(
+    obj: RealObject, ssvs: Sequence[SSV], samples: int = 40000, seed: int = 0
+) -> FitReport:
     """Measure coverage and excess of ``ssvs`` (world frame) for ``obj`` at its appear_at pose.
 
     Object points are drawn uniformly in the object's bounding box and kept where the exact

@@ -32,8 +32,9 @@ from __future__ import annotations
 
 import math
 import zlib
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -59,7 +60,9 @@ class SensedObstacle:
         """An item of a ``lola/env/obstacles`` snapshot: id, parts, stamp."""
         return {
             "id": self.id,
-            "parts": [{"type": s.kind, "points": s.points.tolist(), "radius": s.radius} for s in self.ssvs],
+            "parts": [
+                {"type": s.kind, "points": s.points.tolist(), "radius": s.radius} for s in self.ssvs
+            ],
             "stamp": self.stamp,
         }
 
@@ -90,7 +93,12 @@ class Event:
 
 
 def _nonneg(name: str, value: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0.0:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not math.isfinite(value)
+        or value < 0.0
+    ):
         raise TimelineError(f"{name} must be a finite number >= 0, got {value!r}")
     return float(value)
 
@@ -127,7 +135,7 @@ class Timeline:
             self.add(o)
 
     @classmethod
-    def from_scenario(cls, scenario: Any, **kwargs: Any) -> "Timeline":
+    def from_scenario(cls, scenario: Any, **kwargs: Any) -> Timeline:
         """A timeline over ``scenario.objects`` (an rt_core.scenario.Scenario)."""
         return cls(scenario.objects, **kwargs)
 
@@ -145,7 +153,9 @@ class Timeline:
             raise TimelineError(f"object {obj.id!r} is already on the timeline")
         self._objects[obj.id] = obj
         if obj.ssv is None or not self.use_hand_made:
-            self._local_fits[obj.id] = fit_local(obj.shape, obj.size, self.max_ssvs, self.target_excess).ssvs
+            self._local_fits[obj.id] = fit_local(
+                obj.shape, obj.size, self.max_ssvs, self.target_excess
+            ).ssvs
 
     def end(self, object_id: str, t: float) -> None:
         """Let object ``object_id`` vanish at time t (if it has not vanished earlier)."""
@@ -166,7 +176,9 @@ class Timeline:
 
     def world_message_fields(self, t: float) -> dict[str, Any]:
         """The body of a ``lola/world/objects`` message at t (without schema, t and source)."""
-        return {"objects": [o.to_message(t) for _, o in sorted(self._objects.items()) if o.exists_at(t)]}
+        return {
+            "objects": [o.to_message(t) for _, o in sorted(self._objects.items()) if o.exists_at(t)]
+        }
 
     # ---- perception -----------------------------------------------------------------------------
 
@@ -203,7 +215,9 @@ class Timeline:
             if not obj.exists_at(stamp):
                 continue
             src = "fit" if oid in self._local_fits else "hand"
-            sensed.append(SensedObstacle(oid, self._noisy(oid, stamp, self.true_ssvs(oid, stamp)), stamp, src))
+            sensed.append(
+                SensedObstacle(oid, self._noisy(oid, stamp, self.true_ssvs(oid, stamp)), stamp, src)
+            )
         return Snapshot(float(t), tuple(sensed))
 
     def events(self, t0: float, t1: float) -> list[Event]:
@@ -227,13 +241,17 @@ class Timeline:
 
     def next_change(self, t: float) -> float:
         """The earliest perceived appearance or vanishing strictly after t (inf if none)."""
-        times = [x + self.latency for o in self._objects.values() for x in (o.appear_at, o.vanish_at)]
+        times = [
+            x + self.latency for o in self._objects.values() for x in (o.appear_at, o.vanish_at)
+        ]
         later = [x for x in times if x > t]
         return min(later) if later else math.inf
 
     def change_times(self) -> list[float]:
         """Every finite perceived appearance and vanishing time, sorted, without repeats."""
-        times = {x + self.latency for o in self._objects.values() for x in (o.appear_at, o.vanish_at)}
+        times = {
+            x + self.latency for o in self._objects.values() for x in (o.appear_at, o.vanish_at)
+        }
         return sorted(x for x in times if math.isfinite(x))
 
 

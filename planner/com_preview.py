@@ -66,7 +66,9 @@ G = 9.81
 PREVIEW_BLOCK = 64
 
 
-def cart_table_matrices(dt: float, z_c: float, g: float = G) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def cart_table_matrices(
+    dt: float, z_c: float, g: float = G
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(A, B, C) of the discretized cart-table model (module docstring)."""
     A = np.array([[1.0, dt, dt * dt / 2.0], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
     B = np.array([[dt**3 / 6.0], [dt * dt / 2.0], [dt]])
@@ -74,7 +76,14 @@ def cart_table_matrices(dt: float, z_c: float, g: float = G) -> tuple[np.ndarray
     return A, B, C
 
 
-def solve_dare(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, tol: float = 1e-12, max_iter: int = 100) -> np.ndarray:
+def solve_dare(
+    A: np.ndarray,
+    B: np.ndarray,
+    Q: np.ndarray,
+    R: np.ndarray,
+    tol: float = 1e-12,
+    max_iter: int = 100,
+) -> np.ndarray:
     """Stabilizing solution P of P = A'PA + Q - A'PB (R + B'PB)^-1 B'PA by the structured doubling algorithm.
 
     Iterates A_{k+1} = A_k W A_k, G_{k+1} = G_k + A_k W G_k A_k', H_{k+1} = H_k + A_k' H_k W A_k with
@@ -100,7 +109,9 @@ def solve_dare(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, tol: 
     return Hk
 
 
-def dare_residual(P: np.ndarray, A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> float:
+def dare_residual(
+    P: np.ndarray, A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray
+) -> float:
     """Largest entry of A'PA + Q - A'PB (R + B'PB)^-1 B'PA - P, relative to max |P|."""
     S = R + B.T @ P @ B
     res = A.T @ P @ A + Q - A.T @ P @ B @ np.linalg.solve(S, B.T @ P @ A) - P
@@ -153,14 +164,21 @@ class PreviewGains:
 
 @lru_cache(maxsize=8)
 def preview_gains(
-    z_c: float = 1.0, dt: float = 0.002, horizon: float = 1.6, q: float = 1.0, r: float = 1e-6, g: float = G
+    z_c: float = 1.0,
+    dt: float = 0.002,
+    horizon: float = 1.6,
+    q: float = 1.0,
+    r: float = 1e-6,
+    g: float = G,
 ) -> PreviewGains:
     """Compute (once per parameter set) the feedback K and the preview gains f_1..f_N, N = round(horizon/dt)."""
     for name, v in (("z_c", z_c), ("dt", dt), ("horizon", horizon), ("q", q), ("r", r), ("g", g)):
         if not (math.isfinite(v) and v > 0.0):
             raise ValueError(f"preview_gains: {name} must be finite and > 0, got {v}")
     if horizon < 10 * dt:
-        raise ValueError(f"preview_gains: horizon {horizon} s must cover at least 10 periods of {dt} s")
+        raise ValueError(
+            f"preview_gains: horizon {horizon} s must cover at least 10 periods of {dt} s"
+        )
     A, B, C = cart_table_matrices(dt, z_c, g)
     Qx = q * (C.T @ C)
     Rm = np.array([[r]])
@@ -187,7 +205,9 @@ def preview_gains(
     return gains
 
 
-def run_preview(gains: PreviewGains, state0: tuple[float, float, float], ref: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+def run_preview(
+    gains: PreviewGains, state0: tuple[float, float, float], ref: np.ndarray, n: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Run the preview law for n periods from ``state0`` = (x, x', x'').
 
     ``ref[j]`` is the ZMP reference at sample j (j = 0 .. n + N - 1, the start being j = 0).
@@ -201,7 +221,9 @@ def run_preview(gains: PreviewGains, state0: tuple[float, float, float], ref: np
     return X[:, :, 0], jerk[:, 0]
 
 
-def run_preview_axes(gains: PreviewGains, states0, ref: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+def run_preview_axes(
+    gains: PreviewGains, states0, ref: np.ndarray, n: int
+) -> tuple[np.ndarray, np.ndarray]:
     """``run_preview`` for several axes at once: ``states0`` one (x, x', x'') per axis, ``ref``
     (n + N, axes). Returns the knot states (n+1, 3, axes) and the jerks (n, axes).
 
@@ -211,8 +233,10 @@ def run_preview_axes(gains: PreviewGains, states0, ref: np.ndarray, n: int) -> t
     ref = np.asarray(ref, dtype=float)
     X0 = np.array(states0, dtype=float).T  # (3, axes)
     if ref.ndim != 2 or ref.shape[0] != n + N or X0.shape != (3, ref.shape[1]):
-        raise ValueError(f"run_preview: ref must be (n + N = {n + N}, axes) with one 3-state per axis, got "
-                         f"{ref.shape} and {X0.T.shape}")
+        raise ValueError(
+            f"run_preview: ref must be (n + N = {n + N}, axes) with one 3-state per axis, got "
+            f"{ref.shape} and {X0.T.shape}"
+        )
     m = ref.shape[1]
     ff = np.empty((n, m))
     for a in range(m):
@@ -225,8 +249,8 @@ def run_preview_axes(gains: PreviewGains, states0, ref: np.ndarray, n: int) -> t
     while k < n:
         b = min(M, n - k)
         v[:3] = out[k]
-        v[3:3 + b] = ff[k:k + b]
-        out[k + 1:k + 1 + b] = (W[:3 * b, :3 + b] @ v[:3 + b]).reshape(b, 3, m)
+        v[3 : 3 + b] = ff[k : k + b]
+        out[k + 1 : k + 1 + b] = (W[: 3 * b, : 3 + b] @ v[: 3 + b]).reshape(b, 3, m)
         k += b
     jerk = ff - gains.K @ out[:-1]
     return out, jerk
@@ -247,11 +271,15 @@ class CoMTrajectory:
     controller's loop never does.
     """
 
-    def __init__(self, t0: float, dt: float, x: np.ndarray, y: np.ndarray, z: float, lazy: bool = False) -> None:
+    def __init__(
+        self, t0: float, dt: float, x: np.ndarray, y: np.ndarray, z: float, lazy: bool = False
+    ) -> None:
         x = np.asarray(x, dtype=float)
         y = np.asarray(y, dtype=float)
         if x.ndim != 2 or x.shape[1] != 3 or x.shape[0] < 2 or y.shape != x.shape:
-            raise ValueError(f"CoMTrajectory: x and y must both be (n+1, 3) with n >= 1, got {x.shape} and {y.shape}")
+            raise ValueError(
+                f"CoMTrajectory: x and y must both be (n+1, 3) with n >= 1, got {x.shape} and {y.shape}"
+            )
         for name, arr in (("x", x), ("y", y)):
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"CoMTrajectory: {name} states must be finite")
@@ -284,7 +312,9 @@ class CoMTrajectory:
         u = (t - self.t0) / self.dt
         if u <= 0.0:
             return self._x_start, self._y_start
-        if u >= self.n - 1e-9:  # at (or a rounding error before) the end: the stored end state, exactly
+        if (
+            u >= self.n - 1e-9
+        ):  # at (or a rounding error before) the end: the stored end state, exactly
             return self._x_end, self._y_end
         k = int(u)
         s = u - k
@@ -367,7 +397,9 @@ def three_mass_offset(
     legs' mass is low, the body's high), and a swinging foot adds delta.
     """
     fp, fa = np.asarray(feet_pos, dtype=float), np.asarray(feet_acc, dtype=float)
-    return three_mass_offset_rows(m_total, m_foot, com_xy, z_c, fp.transpose(1, 2, 0), fa.transpose(1, 2, 0), g)
+    return three_mass_offset_rows(
+        m_total, m_foot, com_xy, z_c, fp.transpose(1, 2, 0), fa.transpose(1, 2, 0), g
+    )
 
 
 def three_mass_offset_rows(

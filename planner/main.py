@@ -33,8 +33,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--run-dir", type=Path, required=True)
     p.add_argument("--scenario", default="flat")
     p.add_argument("--no-ssta", action="store_true")
-    p.add_argument("--cpu", type=int, default=None,
-                   help="run on this CPU (by default the launcher keeps it off the controller loop's CPU)")
+    p.add_argument(
+        "--cpu",
+        type=int,
+        default=None,
+        help="run on this CPU (by default the launcher keeps it off the controller loop's CPU)",
+    )
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s planner %(levelname)s %(message)s")
     if args.cpu is not None:
@@ -64,22 +68,41 @@ def main(argv: list[str] | None = None) -> int:
             for req in node.receive(requests, msgs.KEY_PLAN_REQUEST):
                 i = int(req["step_index"])
                 if not 0 <= i < planner.n_plans:
-                    node.rejections.add(msgs.MessageError("out_of_range", f"step_index {i} not in [0, {planner.n_plans})"),
-                                        msgs.KEY_PLAN_REQUEST)
+                    node.rejections.add(
+                        msgs.MessageError(
+                            "out_of_range", f"step_index {i} not in [0, {planner.n_plans})"
+                        ),
+                        msgs.KEY_PLAN_REQUEST,
+                    )
                     continue
                 com = req["com"]
-                state = None if i == 0 else CoMState.from_vectors(com["pos"], com["vel"], com["acc"])
+                state = (
+                    None if i == 0 else CoMState.from_vectors(com["pos"], com["vel"], com["acc"])
+                )
                 res = planner.plan(i, state)
                 t = node.now()
                 # the planner's own output: encoded without re-validating it (2-3 ms of Python for a
                 # 29 KB plan, on the controller's CPU); every receiver validates what it decodes
-                node.session.put(msgs.KEY_PLAN_STEP, msgs.encode(res.plan.to_msg(stamp=t), None, check=False))
+                node.session.put(
+                    msgs.KEY_PLAN_STEP, msgs.encode(res.plan.to_msg(stamp=t), None, check=False)
+                )
                 latency = max(0.0, t - float(req["t"]))
-                node.publish(msgs.KEY_PLAN_STATS, msgs.message("plan_stats", t, step_index=i, plan_time=res.plan_time,
-                                                               latency=latency, late=latency > PLAN_BUDGET_S))
+                node.publish(
+                    msgs.KEY_PLAN_STATS,
+                    msgs.message(
+                        "plan_stats",
+                        t,
+                        step_index=i,
+                        plan_time=res.plan_time,
+                        latency=latency,
+                        late=latency > PLAN_BUDGET_S,
+                    ),
+                )
                 collect_when_idle()  # the next request is a step away
                 collected = time.monotonic()
-            if time.monotonic() - collected > IDLE_COLLECT_S:  # no requests (standing): the obstacle
+            if (
+                time.monotonic() - collected > IDLE_COLLECT_S
+            ):  # no requests (standing): the obstacle
                 collect_when_idle()  # snapshots' garbage must still go (+9.8 MB in a soak without this)
                 collected = time.monotonic()
             node.tick()

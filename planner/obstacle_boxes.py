@@ -21,8 +21,8 @@ obstacle, each in its own frame, cost a handful of numpy calls (100 obstacles in
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
-from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -65,10 +65,16 @@ class Box:
     def height(self) -> float:
         return self.z1
 
-    def inflated(self, margin_xy: float, margin_z: float = 0.0) -> "Box":
+    def inflated(self, margin_xy: float, margin_z: float = 0.0) -> Box:
         """The box grown by margin_xy on every vertical face and by margin_z at the top (the floor stays)."""
-        return replace(self, x0=self.x0 - margin_xy, x1=self.x1 + margin_xy, y0=self.y0 - margin_xy,
-                       y1=self.y1 + margin_xy, z1=self.z1 + margin_z)
+        return replace(
+            self,
+            x0=self.x0 - margin_xy,
+            x1=self.x1 + margin_xy,
+            y0=self.y0 - margin_xy,
+            y1=self.y1 + margin_xy,
+            z1=self.z1 + margin_z,
+        )
 
     def to_frame(self, x: float, y: float) -> tuple[float, float]:
         """Frame coordinates of the world point (x, y): R(-psi) ((x, y) - o)."""
@@ -87,11 +93,18 @@ class Box:
         return np.array([self.to_world(x, y) for x, y in pts])
 
     def to_dict(self) -> dict:
-        return {"ids": list(self.ids), "x": [self.x0, self.x1], "y": [self.y0, self.y1], "z": [self.z0, self.z1],
-                "frame": [self.ox, self.oy, self.psi]}
+        return {
+            "ids": list(self.ids),
+            "x": [self.x0, self.x1],
+            "y": [self.y0, self.y1],
+            "z": [self.z0, self.z1],
+            "frame": [self.ox, self.oy, self.psi],
+        }
 
 
-def ssv_extent(ssvs: Sequence[SSV], ox: float = 0.0, oy: float = 0.0, psi: float = 0.0) -> tuple[float, ...]:
+def ssv_extent(
+    ssvs: Sequence[SSV], ox: float = 0.0, oy: float = 0.0, psi: float = 0.0
+) -> tuple[float, ...]:
     """(x0, x1, y0, y1, z0, z1) of the union of the SSVs in the frame (o, psi), z0 not clipped."""
     pts = np.concatenate([s.points for s in ssvs])
     r = np.concatenate([np.full(len(s.points), s.radius) for s in ssvs])
@@ -99,11 +112,23 @@ def ssv_extent(ssvs: Sequence[SSV], ox: float = 0.0, oy: float = 0.0, psi: float
     dx, dy = pts[:, 0] - ox, pts[:, 1] - oy
     x, y = c * dx + s * dy, -s * dx + c * dy
     z = pts[:, 2]
-    return (float((x - r).min()), float((x + r).max()), float((y - r).min()), float((y + r).max()),
-            float((z - r).min()), float((z + r).max()))
+    return (
+        float((x - r).min()),
+        float((x + r).max()),
+        float((y - r).min()),
+        float((y + r).max()),
+        float((z - r).min()),
+        float((z + r).max()),
+    )
 
 
-def obstacle_box(ids: str | tuple[str, ...], ssvs: Sequence[SSV], ox: float = 0.0, oy: float = 0.0, psi: float = 0.0) -> Box:
+def obstacle_box(
+    ids: str | tuple[str, ...],
+    ssvs: Sequence[SSV],
+    ox: float = 0.0,
+    oy: float = 0.0,
+    psi: float = 0.0,
+) -> Box:
     """The box of one obstacle (or of a cluster, ids a tuple) in the frame (o, psi), standing on the floor."""
     x0, x1, y0, y1, z0, z1 = ssv_extent(ssvs, ox, oy, psi)
     ids_t = (ids,) if isinstance(ids, str) else tuple(ids)
@@ -113,18 +138,28 @@ def obstacle_box(ids: str | tuple[str, ...], ssvs: Sequence[SSV], ox: float = 0.
 def check_obstacles(obstacles: object) -> dict[str, tuple[SSV, ...]]:
     """Validate a Mapping[str, Sequence[SSV]]; ObstacleInputError names the offending obstacle."""
     if not isinstance(obstacles, Mapping):
-        raise ObstacleInputError(f"obstacles: must be a mapping of id -> SSVs, got {type(obstacles).__name__}")
+        raise ObstacleInputError(
+            f"obstacles: must be a mapping of id -> SSVs, got {type(obstacles).__name__}"
+        )
     out: dict[str, tuple[SSV, ...]] = {}
     for oid, ssvs in obstacles.items():
         if not isinstance(oid, str) or not oid:
             raise ObstacleInputError(f"obstacles: ids must be non-empty strings, got {oid!r}")
-        if isinstance(ssvs, SSV) or not isinstance(ssvs, Sequence) or isinstance(ssvs, (str, bytes)):
-            raise ObstacleInputError(f"obstacle {oid!r}: must be a sequence of SSVs, got {type(ssvs).__name__}")
+        if (
+            isinstance(ssvs, SSV)
+            or not isinstance(ssvs, Sequence)
+            or isinstance(ssvs, (str, bytes))
+        ):
+            raise ObstacleInputError(
+                f"obstacle {oid!r}: must be a sequence of SSVs, got {type(ssvs).__name__}"
+            )
         if len(ssvs) == 0:
             raise ObstacleInputError(f"obstacle {oid!r}: has no SSVs")
         for k, s in enumerate(ssvs):
             if not isinstance(s, SSV):
-                raise ObstacleInputError(f"obstacle {oid!r} ssv[{k}]: must be an SSV, got {type(s).__name__}")
+                raise ObstacleInputError(
+                    f"obstacle {oid!r} ssv[{k}]: must be an SSV, got {type(s).__name__}"
+                )
         out[oid] = tuple(ssvs)
     return out
 
@@ -138,7 +173,9 @@ class ObstacleSet:
         pts: list[np.ndarray] = []
         rad: list[float] = []
         owner: list[int] = []
-        for k, oid in enumerate(self.ids):  # per point, as plain lists: one numpy call per array at the end
+        for k, oid in enumerate(
+            self.ids
+        ):  # per point, as plain lists: one numpy call per array at the end
             for s in self.obstacles[oid]:
                 m = len(s.points)
                 pts.append(s.points)
@@ -159,13 +196,20 @@ class ObstacleSet:
     def __len__(self) -> int:
         return len(self.ids)
 
-    def close_to(self, other: "ObstacleSet", tol: float) -> bool:
+    def close_to(self, other: ObstacleSet, tol: float) -> bool:
         """True when both hold the same ids and every SSV point and radius differs by at most tol (m)."""
-        if self.ids != other.ids or self._pts.shape != other._pts.shape or not np.array_equal(self._owner, other._owner):
+        if (
+            self.ids != other.ids
+            or self._pts.shape != other._pts.shape
+            or not np.array_equal(self._owner, other._owner)
+        ):
             return False
         if self._pts.size == 0:
             return True
-        return bool(np.max(np.abs(self._pts - other._pts)) <= tol and np.max(np.abs(self._r - other._r)) <= tol)
+        return bool(
+            np.max(np.abs(self._pts - other._pts)) <= tol
+            and np.max(np.abs(self._r - other._r)) <= tol
+        )
 
     def centres(self) -> np.ndarray:
         """(n, 3) mean of each obstacle's core points."""

@@ -64,15 +64,32 @@ class PatternParams:
     ankle_height: float = 0.10
 
     def __post_init__(self) -> None:
-        limits = {"z_c": (0.3, 2.0), "dt": (1e-4, 0.05), "preview_horizon": (0.2, 5.0),
-                  "zmp_weight": (1e-9, 1e9), "jerk_weight": (1e-15, 1e3), "g": (1.0, 20.0),
-                  "foot_mass": (0.0, 20.0), "total_mass": (1.0, 1000.0), "ankle_height": (0.0, 0.5)}
+        limits = {
+            "z_c": (0.3, 2.0),
+            "dt": (1e-4, 0.05),
+            "preview_horizon": (0.2, 5.0),
+            "zmp_weight": (1e-9, 1e9),
+            "jerk_weight": (1e-15, 1e3),
+            "g": (1.0, 20.0),
+            "foot_mass": (0.0, 20.0),
+            "total_mass": (1.0, 1000.0),
+            "ankle_height": (0.0, 0.5),
+        }
         for name, (lo, hi) in limits.items():
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
-                raise ValueError(f"PatternParams.{name}: must be a finite number in [{lo}, {hi}], got {v!r}")
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not math.isfinite(v)
+                or not lo <= v <= hi
+            ):
+                raise ValueError(
+                    f"PatternParams.{name}: must be a finite number in [{lo}, {hi}], got {v!r}"
+                )
         if 2.0 * self.foot_mass >= 0.5 * self.total_mass:
-            raise ValueError(f"PatternParams.foot_mass: two feet of {self.foot_mass} kg leave too little of {self.total_mass} kg to the body")
+            raise ValueError(
+                f"PatternParams.foot_mass: two feet of {self.foot_mass} kg leave too little of {self.total_mass} kg to the body"
+            )
 
     @property
     def preview_height(self) -> float:
@@ -93,20 +110,22 @@ class CoMState:
         for name in ("x", "y"):
             v = tuple(float(a) for a in getattr(self, name))
             if len(v) != 3 or not all(math.isfinite(a) for a in v):
-                raise ValueError(f"CoMState.{name}: need 3 finite numbers (position, velocity, acceleration), got {v}")
+                raise ValueError(
+                    f"CoMState.{name}: need 3 finite numbers (position, velocity, acceleration), got {v}"
+                )
             object.__setattr__(self, name, v)
 
     @classmethod
-    def at_rest(cls, x: float, y: float) -> "CoMState":
+    def at_rest(cls, x: float, y: float) -> CoMState:
         return cls((x, 0.0, 0.0), (y, 0.0, 0.0))
 
     @classmethod
-    def from_vectors(cls, pos, vel, acc) -> "CoMState":
+    def from_vectors(cls, pos, vel, acc) -> CoMState:
         """From 3-vectors of CoM position, velocity and acceleration (as in lola.plan_request's com); z is ignored."""
         return cls((pos[0], vel[0], acc[0]), (pos[1], vel[1], acc[1]))
 
     @classmethod
-    def of_plan_end(cls, plan: StepPlan) -> "CoMState":
+    def of_plan_end(cls, plan: StepPlan) -> CoMState:
         xs, ys = plan.com_end_state()
         return cls(xs, ys)
 
@@ -126,8 +145,12 @@ class WalkingPattern:
         self.command = command
         self.params = params or PatternParams()
         p = self.params
-        self.gains: PreviewGains = preview_gains(p.preview_height, p.dt, p.preview_horizon, p.zmp_weight, p.jerk_weight, p.g)
-        self.sequence = sequence if sequence is not None else plan_sequence(command, initial_feet, t0)
+        self.gains: PreviewGains = preview_gains(
+            p.preview_height, p.dt, p.preview_horizon, p.zmp_weight, p.jerk_weight, p.g
+        )
+        self.sequence = (
+            sequence if sequence is not None else plan_sequence(command, initial_feet, t0)
+        )
         self._check_grid(self.sequence)
         self._last: StepPlan | None = None
         self._default_traj: dict[int, SwingTrajectory] = {}
@@ -135,8 +158,11 @@ class WalkingPattern:
     def _check_grid(self, seq: StepSequence) -> None:
         dt = self.params.dt
         for s in seq.steps:
-            for what, span in (("double support", s.t_liftoff - s.t_start), ("step", s.t_end - s.t_start),
-                               ("ZMP blend", s.t_zmp_blend_end - s.t_start)):
+            for what, span in (
+                ("double support", s.t_liftoff - s.t_start),
+                ("step", s.t_end - s.t_start),
+                ("ZMP blend", s.t_zmp_blend_end - s.t_start),
+            ):
                 k = span / dt
                 if abs(k - round(k)) > 1e-6:
                     raise ValueError(
@@ -164,18 +190,30 @@ class WalkingPattern:
         s = self.sequence[index]
         if s.swing is None:
             return None
-        return SwingSupportPoints.nominal(s.t_liftoff, s.t_touchdown, s.swing_from.pose6(), s.swing_to.pose6(), s.step_height)
+        return SwingSupportPoints.nominal(
+            s.t_liftoff, s.t_touchdown, s.swing_from.pose6(), s.swing_to.pose6(), s.step_height
+        )
 
-    def plan_step(self, index: int, state: CoMState | None = None, swing: SwingSupportPoints | None = None) -> StepPlan:
+    def plan_step(
+        self, index: int, state: CoMState | None = None, swing: SwingSupportPoints | None = None
+    ) -> StepPlan:
         """The plan of step ``index`` from the CoM ``state`` at its start.
 
         ``state`` None: the initial rest state for step 0, else the end of the plan this generator
         made for step index - 1. ``swing`` None: ``default_swing(index)``.
         """
-        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < self.n_plans:
-            raise ValueError(f"plan_step: index must be an integer in [0, {self.n_plans - 1}], got {index!r}")
+        if (
+            isinstance(index, bool)
+            or not isinstance(index, (int, np.integer))
+            or not 0 <= index < self.n_plans
+        ):
+            raise ValueError(
+                f"plan_step: index must be an integer in [0, {self.n_plans - 1}], got {index!r}"
+            )
         step = self.sequence[int(index)]
-        for old in [j for j in self._default_traj if j < index]:  # plans only look ahead: the walk's
+        for old in [
+            j for j in self._default_traj if j < index
+        ]:  # plans only look ahead: the walk's
             del self._default_traj[old]  # length must not grow the cache (6.7 kB per step)
         if state is None:
             if index == 0:
@@ -183,7 +221,9 @@ class WalkingPattern:
             elif self._last is not None and self._last.index == index - 1:
                 state = CoMState.of_plan_end(self._last)
             else:
-                raise ValueError(f"plan_step: no state given for step {index} and step {index - 1} was not planned last")
+                raise ValueError(
+                    f"plan_step: no state given for step {index} and step {index - 1} was not planned last"
+                )
         dt = self.params.dt
         n = int(round((step.t_end - step.t_start) / dt))
         N = self.gains.horizon_samples
@@ -193,11 +233,20 @@ class WalkingPattern:
         if step.swing is not None:
             nominal = self.default_swing(index)
             pts = swing if swing is not None else nominal
-            if abs(pts.t_liftoff - step.t_liftoff) > 1e-9 or abs(pts.t_touchdown - step.t_touchdown) > 1e-9:
-                raise ValueError(f"plan_step: swing support points span [{pts.t_liftoff}, {pts.t_touchdown}], "
-                                 f"step {index} swings over [{step.t_liftoff}, {step.t_touchdown}]")
+            if (
+                abs(pts.t_liftoff - step.t_liftoff) > 1e-9
+                or abs(pts.t_touchdown - step.t_touchdown) > 1e-9
+            ):
+                raise ValueError(
+                    f"plan_step: swing support points span [{pts.t_liftoff}, {pts.t_touchdown}], "
+                    f"step {index} swings over [{step.t_liftoff}, {step.t_touchdown}]"
+                )
             # the nominal swing was usually built already, for the previous plan's ZMP preview
-            traj = self._default_trajectory(int(index)) if pts == nominal else SwingTrajectory.from_points(pts)
+            traj = (
+                self._default_trajectory(int(index))
+                if pts == nominal
+                else SwingTrajectory.from_points(pts)
+            )
         elif swing is not None:
             raise ValueError(f"plan_step: step {index} is the standing phase and has no swing")
         if self.params.foot_mass > 0.0:
@@ -207,18 +256,33 @@ class WalkingPattern:
         if step.kind == "stand":
             xs = settle_correction(xs, dt, step.zmp_to[0])
             ys = settle_correction(ys, dt, step.zmp_to[1])
-        com = CoMTrajectory(step.t_start, dt, xs, ys, self.params.z_c, lazy=True)  # evaluated by the receiver
+        com = CoMTrajectory(
+            step.t_start, dt, xs, ys, self.params.z_c, lazy=True
+        )  # evaluated by the receiver
         plan = StepPlan(
-            step.index, step.kind, step.stance, step.swing,
-            step.t_start, step.t_liftoff, step.t_touchdown, step.t_end,
+            step.index,
+            step.kind,
+            step.stance,
+            step.swing,
+            step.t_start,
+            step.t_liftoff,
+            step.t_touchdown,
+            step.t_end,
             {s: f.pose6() for s, f in step.feet_start.items()},
             {s: f.pose6() for s, f in step.feet_end.items()},
-            step.step_height, traj, com, step.zmp_from, step.zmp_to, step.t_zmp_blend_end,
+            step.step_height,
+            traj,
+            com,
+            step.zmp_from,
+            step.zmp_to,
+            step.t_zmp_blend_end,
         )
         self._last = plan
         return plan
 
-    def _three_mass_offset(self, ts: np.ndarray, ref: np.ndarray, index: int, traj: SwingTrajectory | None) -> np.ndarray:
+    def _three_mass_offset(
+        self, ts: np.ndarray, ref: np.ndarray, index: int, traj: SwingTrajectory | None
+    ) -> np.ndarray:
         """The feet's ZMP share delta over the samples ts (three-mass model, PatternParams).
 
         The current step uses its own (possibly edited) swing trajectory, later steps their

@@ -25,9 +25,9 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_right
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
-from typing import Sequence
 
 import numpy as np
 
@@ -44,7 +44,9 @@ HERMITE_BASIS = np.array(
 )
 
 
-def hermite_coefficients(h: float, y0: float, v0: float, a0: float, y1: float, v1: float, a1: float) -> np.ndarray:
+def hermite_coefficients(
+    h: float, y0: float, v0: float, a0: float, y1: float, v1: float, a1: float
+) -> np.ndarray:
     """Coefficients (c0..c5) in s = (t - t0)/h of the quintic with the given end states."""
     return HERMITE_BASIS @ np.array([y0, v0 * h, a0 * h * h, y1, v1 * h, a1 * h * h])
 
@@ -83,7 +85,9 @@ def _c4_system(t: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
     (y_0..y_n, v_0, a_0, v_n, a_n): mat @ unknowns = -known @ knowns.
     """
     n = len(t) - 1
-    jerk0, jerk1, snap0, snap1 = _jerk_snap_rows(np.array([b - a for a, b in zip(t, t[1:])]))  # (n, 6) each
+    jerk0, jerk1, snap0, snap1 = _jerk_snap_rows(
+        np.array([b - a for a, b in zip(t, t[1:])])
+    )  # (n, 6) each
     full = np.zeros((2 * (n - 1), n + 1, 3))  # over (y_j, v_j, a_j), j = 0..n
     k = np.arange(1, n)
     for eq, (left, right) in enumerate(((jerk1, jerk0), (snap1, snap0))):
@@ -114,7 +118,9 @@ class PiecewiseQuintic:
             raise ValueError(f"PiecewiseQuintic needs at least 2 knots, got {len(t)}")
         if len(coef) != len(t) - 1 or any(len(row) != 6 for row in coef):
             raise ValueError(f"PiecewiseQuintic needs {len(t) - 1} rows of 6 coefficients")
-        if not all(math.isfinite(v) for v in t) or not all(math.isfinite(c) for row in coef for c in row):
+        if not all(math.isfinite(v) for v in t) or not all(
+            math.isfinite(c) for row in coef for c in row
+        ):
             raise ValueError("PiecewiseQuintic knots and coefficients must be finite")
         if any(b <= a for a, b in zip(t, t[1:])):
             raise ValueError(f"PiecewiseQuintic knots must be strictly increasing, got {t}")
@@ -123,10 +129,16 @@ class PiecewiseQuintic:
         object.__setattr__(self, "_h", tuple(b - a for a, b in zip(t, t[1:])))
         # the end states, stored exactly so that evaluation at and after the last knot is exact
         # h * h, not h ** 2: a float power raises OverflowError where a product gives inf
-        object.__setattr__(self, "_start", (coef[0][0], coef[0][1] / self._h[0], 2.0 * coef[0][2] / (self._h[0] * self._h[0])))
+        object.__setattr__(
+            self,
+            "_start",
+            (coef[0][0], coef[0][1] / self._h[0], 2.0 * coef[0][2] / (self._h[0] * self._h[0])),
+        )
         object.__setattr__(self, "_end", self._eval_segment(len(coef) - 1, 1.0))
         if not all(math.isfinite(v) for v in (*self._h, *self._start, *self._end)):
-            raise ValueError("PiecewiseQuintic: its segment lengths and end states must be finite (knots too far apart?)")
+            raise ValueError(
+                "PiecewiseQuintic: its segment lengths and end states must be finite (knots too far apart?)"
+            )
 
     # -- construction ---------------------------------------------------------------------------
     @classmethod
@@ -136,7 +148,7 @@ class PiecewiseQuintic:
         values: Sequence[float],
         start_rate: tuple[float, float] = (0.0, 0.0),
         end_rate: tuple[float, float] = (0.0, 0.0),
-    ) -> "PiecewiseQuintic":
+    ) -> PiecewiseQuintic:
         """The C4 quintic spline through (times[i], values[i]) with (velocity, acceleration) at both ends.
 
         Unknowns: v_i, a_i at the interior knots. Equations: jerk and snap of segment i-1 at its end
@@ -148,7 +160,12 @@ class PiecewiseQuintic:
             raise ValueError(f"support points: {len(t)} times but {len(y)} values")
         if len(t) < 2:
             raise ValueError(f"support points: need at least 2, got {len(t)}")
-        for name, seq in (("times", t), ("values", y), ("start_rate", start_rate), ("end_rate", end_rate)):
+        for name, seq in (
+            ("times", t),
+            ("values", y),
+            ("start_rate", start_rate),
+            ("end_rate", end_rate),
+        ):
             if not all(math.isfinite(float(v)) for v in seq):
                 raise ValueError(f"support points: {name} must be finite, got {list(seq)}")
         if any(b <= a for a, b in zip(t, t[1:])):
@@ -167,7 +184,9 @@ class PiecewiseQuintic:
             sol = np.linalg.solve(mat, -(known @ np.concatenate([yv, [v0, a0, v1, a1]])))
             v[1:n], a[1:n] = sol[0::2], sol[1::2]
             hs = np.diff(np.array(t))
-            ends = np.column_stack([yv[:-1], v[:-1] * hs, a[:-1] * hs * hs, yv[1:], v[1:] * hs, a[1:] * hs * hs])
+            ends = np.column_stack(
+                [yv[:-1], v[:-1] * hs, a[:-1] * hs * hs, yv[1:], v[1:] * hs, a[1:] * hs * hs]
+            )
             coef = ends @ HERMITE_BASIS.T
         pq = cls._built(tuple(t), coef)
         # exact end values: the stored support values, not the rounded polynomial sums
@@ -176,7 +195,7 @@ class PiecewiseQuintic:
         return pq
 
     @classmethod
-    def _built(cls, t: tuple[float, ...], coef: np.ndarray) -> "PiecewiseQuintic":
+    def _built(cls, t: tuple[float, ...], coef: np.ndarray) -> PiecewiseQuintic:
         """From knots ``through`` has checked (finite, strictly increasing floats) and the (n, 6)
         coefficients it computed: only their finiteness is checked (a singular system gives inf or
         nan), not each entry's type as ``__post_init__`` does for outside input. The end states
@@ -261,7 +280,9 @@ class PiecewiseQuintic:
 
     def support_points(self) -> list[tuple[float, float]]:
         """The (time, value) pairs the curve passes through."""
-        return [(self.t[i], self.coef[i][0]) for i in range(len(self.coef))] + [(self.t[-1], self._end[0])]
+        return [(self.t[i], self.coef[i][0]) for i in range(len(self.coef))] + [
+            (self.t[-1], self._end[0])
+        ]
 
     @property
     def end_state(self) -> tuple[float, float, float]:
@@ -270,8 +291,12 @@ class PiecewiseQuintic:
 
     @classmethod
     def from_parts(
-        cls, t: Sequence[float], coef: Sequence[Sequence[float]], end: Sequence[float], tol: float = 1e-6
-    ) -> "PiecewiseQuintic":
+        cls,
+        t: Sequence[float],
+        coef: Sequence[Sequence[float]],
+        end: Sequence[float],
+        tol: float = 1e-6,
+    ) -> PiecewiseQuintic:
         """Rebuild from knots, coefficients and end state (e.g. a message), checking C2 continuity.
 
         Raises ValueError when value, velocity or acceleration jump at an interior knot or the last
@@ -293,9 +318,13 @@ class PiecewiseQuintic:
                 raise ValueError(f"PiecewiseQuintic knots must be strictly increasing, got {knots}")
             pq = cls._built(knots, c)
             h0 = pq._h[0]
-            object.__setattr__(pq, "_start", (pq.coef[0][0], pq.coef[0][1] / h0, 2.0 * pq.coef[0][2] / (h0 * h0)))
+            object.__setattr__(
+                pq, "_start", (pq.coef[0][0], pq.coef[0][1] / h0, 2.0 * pq.coef[0][2] / (h0 * h0))
+            )
             if not all(math.isfinite(v) for v in (*pq._h, *pq._start)):
-                raise ValueError("PiecewiseQuintic: its segment lengths and end states must be finite (knots too far apart?)")
+                raise ValueError(
+                    "PiecewiseQuintic: its segment lengths and end states must be finite (knots too far apart?)"
+                )
         end = tuple(float(v) for v in end)
         if len(end) != 3 or not all(math.isfinite(v) for v in end):
             raise ValueError(f"end state must be 3 finite numbers, got {end}")
@@ -309,14 +338,21 @@ class PiecewiseQuintic:
         else:  # every interior knot at once: the segment before it at s = 1, the one after at s = 0
             c = np.array(pq.coef)
             h = np.diff(np.array(pq.t))
-            left = np.stack([c[:-1].sum(axis=1), (c[:-1, 1:] @ [1.0, 2.0, 3.0, 4.0, 5.0]) / h[:-1],
-                             (c[:-1, 2:] @ [2.0, 6.0, 12.0, 20.0]) / (h[:-1] * h[:-1])])
+            left = np.stack(
+                [
+                    c[:-1].sum(axis=1),
+                    (c[:-1, 1:] @ [1.0, 2.0, 3.0, 4.0, 5.0]) / h[:-1],
+                    (c[:-1, 2:] @ [2.0, 6.0, 12.0, 20.0]) / (h[:-1] * h[:-1]),
+                ]
+            )
             right = np.stack([c[1:, 0], c[1:, 1] / h[1:], 2.0 * c[1:, 2] / (h[1:] * h[1:])])
             with np.errstate(over="ignore", invalid="ignore"):
                 bad = ~(np.abs(left - right) <= tol * (1.0 + np.abs(left)))
             if bad.any():
                 d, k = (int(v) for v in np.argwhere(bad.T)[0][::-1])
-                raise ValueError(f"{names[d]} discontinuous at knot {k + 1}: {left[d, k]} vs {right[d, k]}")
+                raise ValueError(
+                    f"{names[d]} discontinuous at knot {k + 1}: {left[d, k]} vs {right[d, k]}"
+                )
         for what, lv, rv in zip(names, pq._eval_segment(len(pq.coef) - 1, 1.0), end):
             if abs(lv - rv) > tol * (1.0 + abs(lv)):
                 raise ValueError(f"end {what} {rv} does not match the last segment's {lv}")

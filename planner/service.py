@@ -18,10 +18,11 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Sequence
 
 import numpy as np
+
 from planner.obstacle_boxes import ObstacleSet
 from planner.pattern import CoMState, PatternParams, WalkingPattern
 from planner.ssta import SSTA, AdaptedSwing, SSTALimits, SSTAResult
@@ -55,9 +56,14 @@ REPLAN_TOLERANCE = 0.001
 def walk_command_from_spec(walk) -> WalkCommand:
     """rt_core.scenario.WalkSpec -> planner WalkCommand."""
     return WalkCommand(
-        n_steps=walk.steps, step_length=walk.step_length, step_width=walk.step_width,
-        step_time=walk.step_time, ds_fraction=walk.double_support,
-        turn=math.radians(walk.turn_per_step_deg), sideways=walk.sideways_step, step_height=walk.step_height,
+        n_steps=walk.steps,
+        step_length=walk.step_length,
+        step_width=walk.step_width,
+        step_time=walk.step_time,
+        ds_fraction=walk.double_support,
+        turn=math.radians(walk.turn_per_step_deg),
+        sideways=walk.sideways_step,
+        step_height=walk.step_height,
     )
 
 
@@ -76,13 +82,20 @@ def _same_walk(new: SSTAResult, old: SSTAResult, first: int) -> bool:
         if a is b:  # the commanded tail beyond the horizon, re-used (``SSTA.nominal_walk``)
             continue
         fa, fb = a.foothold, b.foothold
-        if (a.side != b.side or math.hypot(fa.x - fb.x, fa.y - fb.y) > KEEP_FOOTHOLDS or abs(fa.yaw - fb.yaw) > 1e-6
-                or abs(a.step_height - b.step_height) > KEEP_FOOTHOLDS):
+        if (
+            a.side != b.side
+            or math.hypot(fa.x - fb.x, fa.y - fb.y) > KEEP_FOOTHOLDS
+            or abs(fa.yaw - fb.yaw) > 1e-6
+            or abs(a.step_height - b.step_height) > KEEP_FOOTHOLDS
+        ):
             return False
     if new.crossings.keys() != old.crossings.keys():
         return False
-    return all((c.side, c.strategy, c.decision) == (old.crossings[i].side, old.crossings[i].strategy, old.crossings[i].decision)
-               for i, c in new.crossings.items())
+    return all(
+        (c.side, c.strategy, c.decision)
+        == (old.crossings[i].side, old.crossings[i].strategy, old.crossings[i].decision)
+        for i, c in new.crossings.items()
+    )
 
 
 class StepPlanner:
@@ -102,10 +115,13 @@ class StepPlanner:
         self.plan_times: list[float] = []
         self.ssta_enabled = bool(ssta)
         self._t0 = self.pattern.sequence[0].t_start
-        self.ssta = SSTA(command, self.pattern.sequence.initial_feet,
-                         limits or SSTALimits.for_com_height(self.pattern.params.z_c,
-                                                             foothold_margin=FOOTHOLD_MARGIN),
-                         horizon)
+        self.ssta = SSTA(
+            command,
+            self.pattern.sequence.initial_feet,
+            limits
+            or SSTALimits.for_com_height(self.pattern.params.z_c, foothold_margin=FOOTHOLD_MARGIN),
+            horizon,
+        )
         self._obstacles = ObstacleSet()
         self._planned_obstacles = ObstacleSet()
         self._result: SSTAResult = self.ssta.nominal()
@@ -139,7 +155,9 @@ class StepPlanner:
         if not self.ssta_enabled:
             return
         moved = not self._obstacles.close_to(self._planned_obstacles, REPLAN_TOLERANCE)
-        if not moved and not (advance and self._result.horizon != math.inf and self._planned != self._replanned_at):
+        if not moved and not (
+            advance and self._result.horizon != math.inf and self._planned != self._replanned_at
+        ):
             return
         t = time.perf_counter()
         obstacles = self._obstacles
@@ -152,9 +170,17 @@ class StepPlanner:
                 res.landings[:], res.progress[:] = self._result.landings, self._result.progress
             if res.landings != self._result.landings:
                 cmd = self.ssta.command
-                self.pattern.set_sequence(StepSequence.from_landings(
-                    seq.initial_feet, res.landings, cmd.step_time, cmd.ds_fraction, cmd.start_time, cmd.stop_time,
-                    t0=self._t0))
+                self.pattern.set_sequence(
+                    StepSequence.from_landings(
+                        seq.initial_feet,
+                        res.landings,
+                        cmd.step_time,
+                        cmd.ds_fraction,
+                        cmd.start_time,
+                        cmd.stop_time,
+                        t0=self._t0,
+                    )
+                )
             self._result = res
             self.replans += 1
         self._replanned_at = k
@@ -218,7 +244,11 @@ class StepPlanner:
         self._refresh(advance=True)
         self._pending_time = 0.0  # counted in this call's own time
         n = self.pattern.n_plans
-        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < n:
+        if (
+            isinstance(index, bool)
+            or not isinstance(index, (int, np.integer))
+            or not 0 <= index < n
+        ):
             raise ValueError(f"plan: index must be an integer in [0, {n - 1}], got {index!r}")
         index = int(index)
         plan = self.pattern.plan_step(index, state, self.swing_points(index))

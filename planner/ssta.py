@@ -134,13 +134,14 @@ A box seen late (it appeared, or moved, after a foot was planned next to it)
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property, lru_cache
-from typing import Iterator, Sequence
 
 import numpy as np
 
 from planner.obstacle_boxes import Box, ObstacleSet
+from planner.quintic import PiecewiseQuintic
 from planner.step_sequence import (
     OTHER,
     SIDE_SIGN,
@@ -155,7 +156,6 @@ from planner.step_sequence import (
     plan_landings,
     smoothstep5,
 )
-from planner.quintic import PiecewiseQuintic
 from planner.swing import MIN_POINT_SPACING, SwingSupportPoints
 
 DECISIONS = ("beside", "both_feet", "too_large")
@@ -187,7 +187,9 @@ LIMIT_SAFETY = 1e-5
 THIGH, SHANK = 0.44, 0.44  # m
 ANKLE_HEIGHT = 0.10  # m, ankle above the sole
 HIP_BELOW_COM = 0.068  # m, hip joints below the CoM in the standing posture (0.932 m at z_c = 1.0)
-KNEE_STRETCH_LIMIT_DEG = -4.5  # the knee's stretched end (right side); the controller keeps 5 deg off
+KNEE_STRETCH_LIMIT_DEG = (
+    -4.5
+)  # the knee's stretched end (right side); the controller keeps 5 deg off
 JOINT_RESERVE_DEG = 5.0
 
 
@@ -205,7 +207,9 @@ def longest_step_for(z_c: float, reserve: float = 0.015) -> float:
     leg = math.sqrt(THIGH**2 + SHANK**2 + 2.0 * THIGH * SHANK * math.cos(knee))
     h = z_c - HIP_BELOW_COM - ANKLE_HEIGHT
     if h >= leg:
-        raise ValueError(f"z_c = {z_c} m: the legs cannot reach the floor (hips {h:.3f} m above the ankles, legs {leg:.3f} m)")
+        raise ValueError(
+            f"z_c = {z_c} m: the legs cannot reach the floor (hips {h:.3f} m above the ankles, legs {leg:.3f} m)"
+        )
     return min(2.0 * math.sqrt(leg * leg - h * h) - reserve, STEP_LENGTH_RANGE[1])
 
 
@@ -251,17 +255,32 @@ class SSTALimits:
     enter_fraction: float = 0.16
 
     def __post_init__(self) -> None:
-        bounds = {"foothold_margin": (0.0, 0.3), "swing_margin": (0.0, 0.3), "clearance": (0.0, 0.3),
-                  "longest_step": (0.05, STEP_LENGTH_RANGE[1]), "highest_step": (0.0, 0.40),
-                  "max_sideways": (0.0, 0.40), "min_swing_gap": (0.0, 0.3), "extra_room": (0.0, 0.3),
-                  "leg_height": (0.0, 3.0), "enter_fraction": (0.1, 0.4)}
+        bounds = {
+            "foothold_margin": (0.0, 0.3),
+            "swing_margin": (0.0, 0.3),
+            "clearance": (0.0, 0.3),
+            "longest_step": (0.05, STEP_LENGTH_RANGE[1]),
+            "highest_step": (0.0, 0.40),
+            "max_sideways": (0.0, 0.40),
+            "min_swing_gap": (0.0, 0.3),
+            "extra_room": (0.0, 0.3),
+            "leg_height": (0.0, 3.0),
+            "enter_fraction": (0.1, 0.4),
+        }
         for name, (lo, hi) in bounds.items():
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
-                raise ValueError(f"SSTALimits.{name}: must be a finite number in [{lo}, {hi}], got {v!r}")
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not math.isfinite(v)
+                or not lo <= v <= hi
+            ):
+                raise ValueError(
+                    f"SSTALimits.{name}: must be a finite number in [{lo}, {hi}], got {v!r}"
+                )
 
     @classmethod
-    def for_com_height(cls, z_c: float, **overrides: float) -> "SSTALimits":
+    def for_com_height(cls, z_c: float, **overrides: float) -> SSTALimits:
         """The limits for a pattern that keeps the CoM at z_c (the longest step depends on it)."""
         return cls(**{"longest_step": longest_step_for(z_c), **overrides})
 
@@ -279,8 +298,13 @@ def _moved(pts: SwingSupportPoints, t_liftoff: float, t_touchdown: float) -> Swi
     """The support points moved in time to lift off at t_liftoff (and touch down at t_touchdown, which
     differs from the moved touchdown by rounding at most)."""
     shift = t_liftoff - pts.t_liftoff
-    return SwingSupportPoints(t_liftoff, t_touchdown, pts.start, pts.end,
-                              {c: tuple((t + shift, v) for t, v in ps) for c, ps in pts.interior.items()})
+    return SwingSupportPoints(
+        t_liftoff,
+        t_touchdown,
+        pts.start,
+        pts.end,
+        {c: tuple((t + shift, v) for t, v in ps) for c, ps in pts.interior.items()},
+    )
 
 
 # -- the path ------------------------------------------------------------------------------------
@@ -295,11 +319,18 @@ class WalkPath:
     def __init__(self, command: WalkCommand, initial_feet: dict[str, Foothold]) -> None:
         r, l = initial_feet["r"], initial_feet["l"]
         self.command = command
-        self.L, self.s, self.theta, self.w = command.step_length, command.sideways, command.turn, command.step_width
+        self.L, self.s, self.theta, self.w = (
+            command.step_length,
+            command.sideways,
+            command.turn,
+            command.step_width,
+        )
         psi0 = math.atan2(math.sin(r.yaw) + math.sin(l.yaw), math.cos(r.yaw) + math.cos(l.yaw))
         self._o = [((r.x + l.x) / 2.0, (r.y + l.y) / 2.0)]
         self._psi = [psi0]
-        self._table: tuple[np.ndarray, ...] | None = None  # (ox, oy, psi, dx, dy) per commanded step, ``frames``
+        self._table: tuple[np.ndarray, ...] | None = (
+            None  # (ox, oy, psi, dx, dy) per commanded step, ``frames``
+        )
 
     @property
     def straight(self) -> bool:
@@ -336,8 +367,13 @@ class WalkPath:
             n = max(need, 2 * (0 if self._table is None else len(self._table[0])), 64)
             self._frame_k(n)
             chords = [_rot(p + self.theta / 2.0, self.L, self.s) for p in self._psi[:n]]
-            self._table = (np.array([o[0] for o in self._o[:n]]), np.array([o[1] for o in self._o[:n]]),
-                           np.array(self._psi[:n]), np.array([c[0] for c in chords]), np.array([c[1] for c in chords]))
+            self._table = (
+                np.array([o[0] for o in self._o[:n]]),
+                np.array([o[1] for o in self._o[:n]]),
+                np.array(self._psi[:n]),
+                np.array([c[0] for c in chords]),
+                np.array([c[1] for c in chords]),
+            )
         ox, oy, psi, dx, dy = self._table
         f = us - ks
         # f == 0: ox + 0 * dx is ox exactly, as ``frame`` returns it
@@ -378,10 +414,16 @@ class Crossing:
 
     def entry(self) -> dict:
         """The plan message's "ssta" item (architecture.md, report contract)."""
-        return {"step": int(self.step), "obstacle": self.box.label, "decision": self.decision,
-                "left": self.strategy if self.side == "l" else "none",
-                "right": self.strategy if self.side == "r" else "none",
-                "dy_m": float(self.dy), "dz_m": float(self.dz), "reason": self.reason}
+        return {
+            "step": int(self.step),
+            "obstacle": self.box.label,
+            "decision": self.decision,
+            "left": self.strategy if self.side == "l" else "none",
+            "right": self.strategy if self.side == "r" else "none",
+            "dy_m": float(self.dy),
+            "dz_m": float(self.dz),
+            "reason": self.reason,
+        }
 
 
 @dataclass
@@ -434,8 +476,13 @@ class SSTAResult:
 class SSTA:
     """Plans the footholds of a walk around an obstacle set (module docstring)."""
 
-    def __init__(self, command: WalkCommand, initial_feet: dict[str, Foothold], limits: SSTALimits | None = None,
-                 horizon: float | None = None) -> None:
+    def __init__(
+        self,
+        command: WalkCommand,
+        initial_feet: dict[str, Foothold],
+        limits: SSTALimits | None = None,
+        horizon: float | None = None,
+    ) -> None:
         """``horizon``: the look-ahead in progress units (commanded steps; module docstring, "Horizon");
         None: HORIZON_DISTANCE of path, at least HORIZON_STEPS steps; math.inf: the whole walk."""
         self.command = command
@@ -444,9 +491,20 @@ class SSTA:
         self.path = WalkPath(command, self.initial_feet)
         self.goal = float(command.n_steps)
         if horizon is None:
-            horizon = max(HORIZON_DISTANCE / command.step_length, HORIZON_STEPS) if command.step_length > 0.0 else math.inf
-        if isinstance(horizon, bool) or not isinstance(horizon, (int, float)) or math.isnan(horizon) or horizon < HORIZON_STEPS:
-            raise ValueError(f"SSTA horizon: must be at least {HORIZON_STEPS} commanded steps (or inf), got {horizon!r}")
+            horizon = (
+                max(HORIZON_DISTANCE / command.step_length, HORIZON_STEPS)
+                if command.step_length > 0.0
+                else math.inf
+            )
+        if (
+            isinstance(horizon, bool)
+            or not isinstance(horizon, (int, float))
+            or math.isnan(horizon)
+            or horizon < HORIZON_STEPS
+        ):
+            raise ValueError(
+                f"SSTA horizon: must be at least {HORIZON_STEPS} commanded steps (or inf), got {horizon!r}"
+            )
         self.horizon = float(horizon)
         for k in (0, 1, SWING_POINTS):  # the swing checks' sample matrices, built once per process
             _spline_sampler(k, CHECK_SAMPLES)
@@ -492,7 +550,9 @@ class SSTA:
                 reach = min(reach, a)
         return reach
 
-    def adapted_swing(self, pts: SwingSupportPoints, crossing: Crossing, stance: tuple[float, float]) -> AdaptedSwing:
+    def adapted_swing(
+        self, pts: SwingSupportPoints, crossing: Crossing, stance: tuple[float, float]
+    ) -> AdaptedSwing:
         """``adapt_swing`` of the nominal swing ``pts``, kept for the same swing, box and strategy.
 
         The fitter builds and checks every crossing swing it plans (on the step's swing time from
@@ -500,8 +560,19 @@ class SSTA:
         the shares of the swing time only, so the second is the first moved to its lift-off time.
         The newest ADAPTED_KEPT results are kept."""
         T = pts.t_touchdown - pts.t_liftoff
-        key = (round(T, 9), pts.start, pts.end, tuple(v for _, v in pts.interior.get("z", ())), crossing.side,
-               crossing.strategy, crossing.dy, crossing.dz, crossing.limit, crossing.box, stance)
+        key = (
+            round(T, 9),
+            pts.start,
+            pts.end,
+            tuple(v for _, v in pts.interior.get("z", ())),
+            crossing.side,
+            crossing.strategy,
+            crossing.dy,
+            crossing.dz,
+            crossing.limit,
+            crossing.box,
+            stance,
+        )
         unit = self._adapted.get(key)
         if unit is None:
             unit = adapt_swing(_moved(pts, 0.0, T), crossing, self.limits, stance)
@@ -537,13 +608,20 @@ class SSTA:
         return tuple(landings), tuple(progress)
 
     # -- the public entry --------------------------------------------------------------------------
-    def plan(self, obstacles: ObstacleSet, committed: Sequence[Landing] = (), committed_progress: Sequence[float] = ()) -> SSTAResult:
+    def plan(
+        self,
+        obstacles: ObstacleSet,
+        committed: Sequence[Landing] = (),
+        committed_progress: Sequence[float] = (),
+    ) -> SSTAResult:
         """Every landing of the walk: ``committed`` (already planned, kept as they are) and the rest.
 
         ``committed_progress`` gives each committed landing's progress u (from an earlier result).
         """
         if len(committed) != len(committed_progress):
-            raise ValueError(f"committed: {len(committed)} landings but {len(committed_progress)} progress values")
+            raise ValueError(
+                f"committed: {len(committed)} landings but {len(committed_progress)} progress values"
+            )
         if not self.applicable:
             return self.unadapted(obstacles, len(committed))
         if not committed and len(obstacles) == 0:
@@ -576,15 +654,32 @@ class SSTA:
             if hit is None:
                 continue
             other = OTHER[landing.side]
-            close = Landing(landing.side, self.path.beside(feet[other], landing.side), landing.step_height)
-            if self._blocking(obstacles, start, close.foothold) is not None or k == len(landings) - 1:
-                close = Landing(landing.side, start, landing.step_height)  # the closing step: in place
+            close = Landing(
+                landing.side, self.path.beside(feet[other], landing.side), landing.step_height
+            )
+            if (
+                self._blocking(obstacles, start, close.foothold) is not None
+                or k == len(landings) - 1
+            ):
+                close = Landing(
+                    landing.side, start, landing.step_height
+                )  # the closing step: in place
             out = SSTAResult(landings[:k] + [close], progress[:k] + [progress[k - 1] if k else 0.0])
-            out.add_entry(k, {"step": int(k), "obstacle": hit, "decision": "too_large", "left": "none",
-                              "right": "none", "dy_m": 0.0, "dz_m": 0.0,
-                              "reason": f"stops: the SSTA adapts forward walks only, and step {k} would put the "
-                                        f"{'right' if landing.side == 'r' else 'left'} foot within the foothold "
-                                        f"margin of {hit}"})
+            out.add_entry(
+                k,
+                {
+                    "step": int(k),
+                    "obstacle": hit,
+                    "decision": "too_large",
+                    "left": "none",
+                    "right": "none",
+                    "dy_m": 0.0,
+                    "dz_m": 0.0,
+                    "reason": f"stops: the SSTA adapts forward walks only, and step {k} would put the "
+                    f"{'right' if landing.side == 'r' else 'left'} foot within the foothold "
+                    f"margin of {hit}",
+                },
+            )
             return out
         return res
 
@@ -595,15 +690,24 @@ class SSTA:
         xs, ys = [SOLE_HEEL, SOLE_TOE], [-SOLE_HALF_WIDTH, SOLE_HALF_WIDTH]
         dyaw = start.yaw - end.yaw
         c0, s0 = math.cos(dyaw), math.sin(dyaw)
-        sx, sy = c * (start.x - end.x) + s * (start.y - end.y), -s * (start.x - end.x) + c * (start.y - end.y)
+        sx, sy = (
+            c * (start.x - end.x) + s * (start.y - end.y),
+            -s * (start.x - end.x) + c * (start.y - end.y),
+        )
         for px in (SOLE_HEEL, SOLE_TOE):  # the start sole's corners in the end sole's frame
             for py in (-SOLE_HALF_WIDTH, SOLE_HALF_WIDTH):
                 xs.append(sx + c0 * px - s0 * py)
                 ys.append(sy + s0 * px + c0 * py)
         m = self.limits.foothold_margin
         b = obstacles.boxes(end.x, end.y, end.yaw)
-        hit = ((b[:, 0] < max(xs) + m) & (b[:, 1] > min(xs) - m) & (b[:, 2] < max(ys) + m) & (b[:, 3] > min(ys) - m)
-               & (b[:, 4] <= self.limits.leg_height) & (b[:, 5] > 0.0))
+        hit = (
+            (b[:, 0] < max(xs) + m)
+            & (b[:, 1] > min(xs) - m)
+            & (b[:, 2] < max(ys) + m)
+            & (b[:, 3] > min(ys) - m)
+            & (b[:, 4] <= self.limits.leg_height)
+            & (b[:, 5] > 0.0)
+        )
         idx = np.flatnonzero(hit)
         return obstacles.ids[int(idx[0])] if idx.size else None
 
@@ -613,7 +717,11 @@ class SSTA:
         f = self.path.foothold(side, u)
         c, s = math.cos(f.yaw - box.psi), math.sin(f.yaw - box.psi)
         tx, _ = box.to_frame(f.x, f.y)
-        xs = [tx + c * px - s * py for px in (SOLE_HEEL, SOLE_TOE) for py in (-SOLE_HALF_WIDTH, SOLE_HALF_WIDTH)]
+        xs = [
+            tx + c * px - s * py
+            for px in (SOLE_HEEL, SOLE_TOE)
+            for py in (-SOLE_HALF_WIDTH, SOLE_HALF_WIDTH)
+        ]
         return min(xs), max(xs)
 
     def limits_for(self, side: str, box: Box, u_star: float) -> tuple[float, float]:
@@ -622,8 +730,12 @@ class SSTA:
         if self.path.straight:
             L = self.path.L
             return (u_star + (box.x0 - m - SOLE_TOE) / L, u_star + (box.x1 + m - SOLE_HEEL) / L)
-        front = _bisect_edge(lambda u: self.sole_x_range(side, u, box)[1] - (box.x0 - m), u_star, -1.0)
-        back = _bisect_edge(lambda u: (box.x1 + m) - self.sole_x_range(side, u, box)[0], u_star, +1.0)
+        front = _bisect_edge(
+            lambda u: self.sole_x_range(side, u, box)[1] - (box.x0 - m), u_star, -1.0
+        )
+        back = _bisect_edge(
+            lambda u: (box.x1 + m) - self.sole_x_range(side, u, box)[0], u_star, +1.0
+        )
         return front, back
 
     def decide(self, cl: _Cluster) -> Decision:
@@ -639,13 +751,21 @@ class SSTA:
             sigma = SIDE_SIGN[s]
             y = self.path.lane(s)
             lo, hi = y - SOLE_HALF_WIDTH, y + SOLE_HALF_WIDTH
-            out = (box.y1 + lim.swing_margin - lo) if sigma > 0 else (box.y0 - lim.swing_margin - hi)
-            inward = (box.y0 - lim.swing_margin - hi) if sigma > 0 else (box.y1 + lim.swing_margin - lo)
-            if sigma * out <= 0.0 or sigma * inward >= 0.0:  # the lane already clears the box by the swing margin
+            out = (
+                (box.y1 + lim.swing_margin - lo) if sigma > 0 else (box.y0 - lim.swing_margin - hi)
+            )
+            inward = (
+                (box.y0 - lim.swing_margin - hi) if sigma > 0 else (box.y1 + lim.swing_margin - lo)
+            )
+            if (
+                sigma * out <= 0.0 or sigma * inward >= 0.0
+            ):  # the lane already clears the box by the swing margin
                 why.append(f"{_NAME[s]}: passes beside within the foothold margin")
                 continue
             other = self.path.lane(OTHER[s])
-            room_in = (lo - (other + SOLE_HALF_WIDTH)) if sigma > 0 else ((other - SOLE_HALF_WIDTH) - hi)
+            room_in = (
+                (lo - (other + SOLE_HALF_WIDTH)) if sigma > 0 else ((other - SOLE_HALF_WIDTH) - hi)
+            )
             # feasible when the built swing (its plateau's allowance and overshoot included) keeps to the limit
             options = []
             if swing_peak(out) <= lim.max_sideways + EPS:
@@ -663,9 +783,11 @@ class SSTA:
                 strategy[s], limit[s] = "over", lim.highest_step
                 why.append(f"{_NAME[s]}: over at {dz:.3f} m (sideways {shortest:.3f} m)")
             else:
-                infeasible.append(f"{_NAME[s]} foot: over needs {dz:.3f} m > highest step {lim.highest_step:.3f} m "
-                                  f"and sideways {shortest:.3f} m > {lim.max_sideways:.3f} m "
-                                  f"(the swing's allowance and overshoot included: {swing_peak(dz):.3f} and {swing_peak(shortest):.3f} m)")
+                infeasible.append(
+                    f"{_NAME[s]} foot: over needs {dz:.3f} m > highest step {lim.highest_step:.3f} m "
+                    f"and sideways {shortest:.3f} m > {lim.max_sideways:.3f} m "
+                    f"(the swing's allowance and overshoot included: {swing_peak(dz):.3f} and {swing_peak(shortest):.3f} m)"
+                )
         # a step's length from its progress (on a turning path as the outer foot's, ``step_reach``)
         metres = lim.longest_step / self.step_reach
         if infeasible:
@@ -673,14 +795,26 @@ class SSTA:
         if len(blocked) == 2:
             span = max(cl.u_b.values()) - min(cl.u_f.values())
             if not self.fits_one_step(span):
-                return Decision("too_large", strategy, dy, dz,
-                                f"too deep: crossing it needs a step of {span * metres:.3f} m > longest step {lim.longest_step:.3f} m", limit)
+                return Decision(
+                    "too_large",
+                    strategy,
+                    dy,
+                    dz,
+                    f"too deep: crossing it needs a step of {span * metres:.3f} m > longest step {lim.longest_step:.3f} m",
+                    limit,
+                )
             return Decision("both_feet", strategy, dy, dz, "; ".join(why), limit)
         s = blocked[0]
         need = (cl.u_b[s] - cl.u_f[s]) * metres
         if need > 2.0 * lim.longest_step + EPS:
-            return Decision("too_large", strategy, dy, dz,
-                            f"too deep: the {_NAME[s]} foot's crossing needs {need:.3f} m > two longest steps", limit)
+            return Decision(
+                "too_large",
+                strategy,
+                dy,
+                dz,
+                f"too deep: the {_NAME[s]} foot's crossing needs {need:.3f} m > two longest steps",
+                limit,
+            )
         return Decision("beside", strategy, dy, dz, "; ".join(why), limit)
 
 
@@ -731,7 +865,9 @@ def _bisect_edge(f, u0: float, direction: float, span: float = 1.0, iters: int =
 class _Fitter:
     """One re-planning: walks from the committed state to the goal, obstacle cluster by cluster."""
 
-    def __init__(self, ssta: SSTA, obstacles: ObstacleSet, committed: list[Landing], progress: list[float]) -> None:
+    def __init__(
+        self, ssta: SSTA, obstacles: ObstacleSet, committed: list[Landing], progress: list[float]
+    ) -> None:
         self.ssta, self.lim, self.path = ssta, ssta.limits, ssta.path
         self.obstacles = obstacles
         self.landings = list(committed)
@@ -754,7 +890,9 @@ class _Fitter:
         self.lam = ssta.step_reach  # the longest step in progress units
         self.step_height = ssta.command.step_height
         cmd = ssta.command
-        self.swing_time = cmd.step_time * (1.0 - cmd.ds_fraction)  # every step's (StepSequence.from_landings)
+        self.swing_time = cmd.step_time * (
+            1.0 - cmd.ds_fraction
+        )  # every step's (StepSequence.from_landings)
         self._u_star_raw: np.ndarray | None = None
         self._table: tuple[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
         self._cluster_cache: dict[tuple[tuple[int, ...], float], _Cluster] = {}
@@ -764,7 +902,9 @@ class _Fitter:
     def next_side(self) -> str:
         return OTHER[self.last]
 
-    def _land(self, side: str, u: float, foothold: Foothold | None = None, height: float | None = None) -> int:
+    def _land(
+        self, side: str, u: float, foothold: Foothold | None = None, height: float | None = None
+    ) -> int:
         if side == self.last:
             raise AssertionError("SSTA: the same foot would swing twice")
         f = foothold if foothold is not None else self.path.foothold(side, u)
@@ -812,7 +952,12 @@ class _Fitter:
             return None
         s = self.next_side
         committed = self._landing_of(self.last) < self.n_committed
-        if committed and cl is not None and cl.blocked[s] and cl.u_f[s] + EPS < self.u[self.last] < cl.u_b[s] - EPS:
+        if (
+            committed
+            and cl is not None
+            and cl.blocked[s]
+            and cl.u_f[s] + EPS < self.u[self.last] < cl.u_b[s] - EPS
+        ):
             if abs(self.u[s] - cl.u_f[s]) <= self.snap:
                 return None
             return self._land(s, cl.u_f[s], height=height)
@@ -833,7 +978,9 @@ class _Fitter:
                 c = obs.centres()
                 ox0, oy0, psi0 = path.frame(0.0)
                 ex, ey = _rot(psi0, path.L, path.s)
-                self._u_star_raw = ((c[:, 0] - ox0) * ex + (c[:, 1] - oy0) * ey) / (ex * ex + ey * ey)
+                self._u_star_raw = ((c[:, 0] - ox0) * ex + (c[:, 1] - oy0) * ey) / (
+                    ex * ex + ey * ey
+                )
             u_star = self._u_star_raw
         else:
             c = obs.centres()
@@ -885,9 +1032,15 @@ class _Fitter:
         blocked = {}
         for s in SIDES:
             y = path.lane(s)
-            blocked[s] = keep & (y + SOLE_HALF_WIDTH > b[:, 2] - m) & (y - SOLE_HALF_WIDTH < b[:, 3] + m)
+            blocked[s] = (
+                keep & (y + SOLE_HALF_WIDTH > b[:, 2] - m) & (y - SOLE_HALF_WIDTH < b[:, 3] + m)
+            )
         L = path.L
-        table = (blocked["r"] | blocked["l"], u_star + (b[:, 0] - m - SOLE_TOE) / L, u_star + (b[:, 1] + m - SOLE_HEEL) / L)
+        table = (
+            blocked["r"] | blocked["l"],
+            u_star + (b[:, 0] - m - SOLE_TOE) / L,
+            u_star + (b[:, 1] + m - SOLE_HEEL) / L,
+        )
         self._table = (key, table)
         return table
 
@@ -957,7 +1110,9 @@ class _Fitter:
         return "before" if u < 0.5 * (lo + hi) else "passed"
 
     def _pending(self, cl: _Cluster) -> bool:
-        return any(self._status(cl, s) == "before" and cl.u_f[s] < self.u_limit + EPS for s in SIDES)
+        return any(
+            self._status(cl, s) == "before" and cl.u_f[s] < self.u_limit + EPS for s in SIDES
+        )
 
     def _rejoin(self) -> None:
         """The walk to a goal beyond the horizon: equal steps (at most one commanded step, at least
@@ -984,11 +1139,18 @@ class _Fitter:
                     continue
                 for j in range(1, k):
                     self._land(self.next_side, u0 + j * gap / k)
-                self.landings.extend(landings[p - 1:])
-                self.progress.extend(progress[p - 1:])
+                self.landings.extend(landings[p - 1 :])
+                self.progress.extend(progress[p - 1 :])
                 end = landings[-1]
-                self.feet[end.side], self.u[end.side], self.last = end.foothold, progress[-1], end.side
-                self.feet[landings[-2].side], self.u[landings[-2].side] = landings[-2].foothold, progress[-2]
+                self.feet[end.side], self.u[end.side], self.last = (
+                    end.foothold,
+                    progress[-1],
+                    end.side,
+                )
+                self.feet[landings[-2].side], self.u[landings[-2].side] = (
+                    landings[-2].foothold,
+                    progress[-2],
+                )
                 return
         # the grid is not reachable (the goal too close to join it): the walk as within the horizon
         self._walk_to(self.goal_u)
@@ -1006,20 +1168,40 @@ class _Fitter:
         f = before[0]
         return self._cross_one(cl, dec, f, passed_other=status[OTHER[f]] == "passed")
 
-    def _crossing(self, step: int, side: str, cl: _Cluster, dec: Decision, reason: str | None = None) -> None:
+    def _crossing(
+        self, step: int, side: str, cl: _Cluster, dec: Decision, reason: str | None = None
+    ) -> None:
         cr = self._crossing_of(step, side, cl, dec, reason)
         if cr.strategy != "none":
             self.result.crossings[step] = cr
         self.result.add_entry(step, cr.entry())
 
     @staticmethod
-    def _crossing_of(step: int, side: str, cl: _Cluster, dec: Decision, reason: str | None = None) -> Crossing:
+    def _crossing_of(
+        step: int, side: str, cl: _Cluster, dec: Decision, reason: str | None = None
+    ) -> Crossing:
         strat = dec.strategy[side]
-        return Crossing(step, side, dec.kind, strat, dec.dy[side] if strat == "sideways" else 0.0,
-                        dec.dz if strat == "over" else 0.0, cl.box, dec.reason if reason is None else reason,
-                        dec.limit.get(side, math.inf))
+        return Crossing(
+            step,
+            side,
+            dec.kind,
+            strat,
+            dec.dy[side] if strat == "sideways" else 0.0,
+            dec.dz if strat == "over" else 0.0,
+            cl.box,
+            dec.reason if reason is None else reason,
+            dec.limit.get(side, math.inf),
+        )
 
-    def _swing_short(self, side: str, start: Foothold, target: Foothold, stance: Foothold, cl: _Cluster, dec: Decision) -> float:
+    def _swing_short(
+        self,
+        side: str,
+        start: Foothold,
+        target: Foothold,
+        stance: Foothold,
+        cl: _Cluster,
+        dec: Decision,
+    ) -> float:
         """How far (m) the adapted swing of foot ``side`` from ``start`` to ``target`` past the box,
         beside ``stance``, falls short of its strategy (``adapt_swing``; 0 for a foot passing beside).
         The swing is built as the pattern will build it, on the step's swing time from t = 0 (the
@@ -1028,7 +1210,9 @@ class _Fitter:
         cr = self._crossing_of(-1, side, cl, dec)
         if cr.strategy == "none":
             return 0.0
-        pts = SwingSupportPoints.nominal(0.0, self.swing_time, start.pose6(), target.pose6(), self._height(dec, side))
+        pts = SwingSupportPoints.nominal(
+            0.0, self.swing_time, start.pose6(), target.pose6(), self._height(dec, side)
+        )
         l_in, l_out = _toe_and_heel_shares(pts, cl.box, self.lim)
         if self.path.straight and 0.0 < l_in and l_out < 1.0:
             # clear by construction: the sole is over the box's x range only while on the plateau,
@@ -1037,13 +1221,20 @@ class _Fitter:
             return 0.0
         return self.ssta.adapted_swing(pts, cr, (stance.x, stance.y)).short
 
-    def _unswingable(self, swings: Sequence[tuple[str, Foothold, Foothold, Foothold]], cl: _Cluster, dec: Decision) -> str | None:
+    def _unswingable(
+        self,
+        swings: Sequence[tuple[str, Foothold, Foothold, Foothold]],
+        cl: _Cluster,
+        dec: Decision,
+    ) -> str | None:
         """Why one of the crossing swings (side, start, target, stance) cannot clear the box, or None."""
         for side, start, target, stance in swings:
             short = self._swing_short(side, start, target, stance, cl, dec)
             if short > SWING_SHORT_TOLERANCE:
-                return (f"the {_NAME[side]} foot's {dec.strategy[side]} swing cannot clear the box from where it stands "
-                        f"({1e3 * short:.1f} mm short within its limit)")
+                return (
+                    f"the {_NAME[side]} foot's {dec.strategy[side]} swing cannot clear the box from where it stands "
+                    f"({1e3 * short:.1f} mm short within its limit)"
+                )
         return None
 
     def _height(self, dec: Decision, side: str) -> float:
@@ -1057,9 +1248,19 @@ class _Fitter:
             self._walk_to(max(target, self.u[self.last]))
         step = self._stop(cl)
         where = step if step is not None else len(self.landings)
-        self.result.add_entry(where, {"step": int(where), "obstacle": cl.box.label, "decision": "too_large",
-                                      "left": "none", "right": "none", "dy_m": 0.0, "dz_m": 0.0,
-                                      "reason": f"stops in front: {dec.reason}"})
+        self.result.add_entry(
+            where,
+            {
+                "step": int(where),
+                "obstacle": cl.box.label,
+                "decision": "too_large",
+                "left": "none",
+                "right": "none",
+                "dy_m": 0.0,
+                "dz_m": 0.0,
+                "reason": f"stops in front: {dec.reason}",
+            },
+        )
         return False
 
     def _cross_both(self, cl: _Cluster, dec: Decision) -> bool:
@@ -1081,7 +1282,11 @@ class _Fitter:
         a, b = self.next_side, self.last
         u_cross = back + max(0.0, min(room, lam - (back - u_stop)))
         fa = self.path.foothold(a, u_cross)
-        why = self._unswingable([(a, self.feet[a], fa, self.feet[b]), (b, self.feet[b], self.path.beside(fa, b), fa)], cl, dec)
+        why = self._unswingable(
+            [(a, self.feet[a], fa, self.feet[b]), (b, self.feet[b], self.path.beside(fa, b), fa)],
+            cl,
+            dec,
+        )
         if why is not None:
             return self._stuck(cl, dec, why)
         step_a = self._land(a, u_cross, fa, height=self._height(dec, a))
@@ -1103,8 +1308,16 @@ class _Fitter:
                 if passed_other:  # land beside the other foot, or just behind the box
                     target = max(u_b, u_g)
                     if target - u_g > lam + EPS:
-                        return self._stuck(cl, dec, f"the {_NAME[f]} foot cannot reach behind the box ({(target - u_g) * self.path.L:.3f} m)")
-                    to = self.path.beside(self.feet[g], f) if target == u_g else self.path.foothold(f, target)
+                        return self._stuck(
+                            cl,
+                            dec,
+                            f"the {_NAME[f]} foot cannot reach behind the box ({(target - u_g) * self.path.L:.3f} m)",
+                        )
+                    to = (
+                        self.path.beside(self.feet[g], f)
+                        if target == u_g
+                        else self.path.foothold(f, target)
+                    )
                     why = self._unswingable([(f, self.feet[f], to, self.feet[g])], cl, dec)
                     if why is not None:
                         return self._stuck(cl, dec, why)
@@ -1113,7 +1326,9 @@ class _Fitter:
                     return True
                 reach = u_b - u_g
                 if reach <= 1.0 + EPS or (reach <= lam + EPS and u_f - room < u_g):
-                    target = max(u_b + max(0.0, min(room, (1.0 if reach <= 1.0 else lam) - reach)), u_g)
+                    target = max(
+                        u_b + max(0.0, min(room, (1.0 if reach <= 1.0 else lam) - reach)), u_g
+                    )
                     to = self.path.foothold(f, target)
                     why = self._unswingable([(f, self.feet[f], to, self.feet[g])], cl, dec)
                     if why is not None:
@@ -1123,7 +1338,9 @@ class _Fitter:
                     return True
                 pre = min(u_g + 1.0, u_f - min(room, max(0.0, (2.0 * lam - (u_b - u_f)) / 2.0)))
                 if pre < u_g - EPS:
-                    return self._stuck(cl, dec, f"the {_NAME[f]} foot cannot stand in front of the box")
+                    return self._stuck(
+                        cl, dec, f"the {_NAME[f]} foot cannot stand in front of the box"
+                    )
                 self._land(f, pre)
             else:
                 u_ff = self.u[f]
@@ -1134,9 +1351,19 @@ class _Fitter:
                 if span <= 2.0 * lam + EPS and (span <= 2.0 + EPS or u_ff >= u_f - room - EPS):
                     mid = u_ff + span / 2.0
                     step = self._land(g, mid)
-                    self.result.add_entry(step, {"step": int(step), "obstacle": cl.box.label, "decision": dec.kind,
-                                                 "left": "none", "right": "none", "dy_m": 0.0, "dz_m": 0.0,
-                                                 "reason": f"{_NAME[g]} foot lands beside the box"})
+                    self.result.add_entry(
+                        step,
+                        {
+                            "step": int(step),
+                            "obstacle": cl.box.label,
+                            "decision": dec.kind,
+                            "left": "none",
+                            "right": "none",
+                            "dy_m": 0.0,
+                            "dz_m": 0.0,
+                            "reason": f"{_NAME[g]} foot lands beside the box",
+                        },
+                    )
                 else:
                     pre = u_f - min(room, max(0.0, (2.0 * lam - (u_b - u_f)) / 2.0))
                     self._land(g, min(u_ff + 1.0, max(pre, u_ff)))
@@ -1145,24 +1372,44 @@ class _Fitter:
     def _stuck(self, cl: _Cluster, dec: Decision, why: str) -> bool:
         step = self._stop(cl)
         where = step if step is not None else len(self.landings)
-        self.result.add_entry(where, {"step": int(where), "obstacle": cl.box.label, "decision": "too_large",
-                                      "left": "none", "right": "none", "dy_m": 0.0, "dz_m": 0.0,
-                                      "reason": f"stops: {why}"})
+        self.result.add_entry(
+            where,
+            {
+                "step": int(where),
+                "obstacle": cl.box.label,
+                "decision": "too_large",
+                "left": "none",
+                "right": "none",
+                "dy_m": 0.0,
+                "dz_m": 0.0,
+                "reason": f"stops: {why}",
+            },
+        )
         return False
 
 
 # -- swing support points ----------------------------------------------------------------------------
 def _plateau(u_a: float, u_b: float, u: np.ndarray) -> np.ndarray:
     """0 at the ends, 1 over [u_a, u_b], quintic smoothstep ramps over [0, u_a] and [u_b, 1] (C2)."""
-    return np.where(u <= u_a, smoothstep5(u / u_a), np.where(u >= u_b, smoothstep5((1.0 - u) / (1.0 - u_b)), 1.0))
+    return np.where(
+        u <= u_a,
+        smoothstep5(u / u_a),
+        np.where(u >= u_b, smoothstep5((1.0 - u) / (1.0 - u_b)), 1.0),
+    )
 
 
 def _plateau_acc(u_a: float, u_b: float, u: np.ndarray) -> np.ndarray:
     """The second derivative (per share of the swing squared) of ``_plateau``."""
+
     def acc(s: np.ndarray) -> np.ndarray:
         s = np.clip(s, 0.0, 1.0)
         return s * (60.0 + s * (-180.0 + 120.0 * s))
-    return np.where(u <= u_a, acc(u / u_a) / u_a**2, np.where(u >= u_b, acc((1.0 - u) / (1.0 - u_b)) / (1.0 - u_b) ** 2, 0.0))
+
+    return np.where(
+        u <= u_a,
+        acc(u / u_a) / u_a**2,
+        np.where(u >= u_b, acc((1.0 - u) / (1.0 - u_b)) / (1.0 - u_b) ** 2, 0.0),
+    )
 
 
 @dataclass(frozen=True)
@@ -1254,8 +1501,11 @@ def _timing_table(shortest: float) -> _TimingTable:
     """Built once per process (~50 ms): the spline of every candidate for the unit waypoint values."""
     ramps = np.arange(shortest, LONGEST_RAMP + 1e-9, RAMP_STEP)
     u = np.linspace(0.0, 1.0, TIMING_SAMPLES)
-    unit = (_progress_values(0.0, 0.0), _progress_values(1.0, 0.0) - _progress_values(0.0, 0.0),
-            _progress_values(0.0, 1.0) - _progress_values(0.0, 0.0))
+    unit = (
+        _progress_values(0.0, 0.0),
+        _progress_values(1.0, 0.0) - _progress_values(0.0, 0.0),
+        _progress_values(0.0, 1.0) - _progress_values(0.0, 0.0),
+    )
     rise, fall, wps, ps, pas, gs, gas = [], [], [], [], [], [], []
     for a in ramps:
         for b in ramps:
@@ -1269,19 +1519,32 @@ def _timing_table(shortest: float) -> _TimingTable:
             pas.append([e[:, 2] for e in ev])
             gs.append(_plateau(ur, uf, u))
             gas.append(_plateau_acc(ur, uf, u))
-    table = _TimingTable(len(ramps), np.array(rise), np.array(fall), np.array(wps), np.array(ps).transpose(1, 0, 2),
-                         np.array(pas).transpose(1, 0, 2), np.array(gs), np.array(gas))
+    table = _TimingTable(
+        len(ramps),
+        np.array(rise),
+        np.array(fall),
+        np.array(wps),
+        np.array(ps).transpose(1, 0, 2),
+        np.array(pas).transpose(1, 0, 2),
+        np.array(gs),
+        np.array(gas),
+    )
     for a in vars(table).values():
         if isinstance(a, np.ndarray):
             a.setflags(write=False)
     return table
 
 
-def _toe_and_heel_shares(pts: SwingSupportPoints, box: Box, limits: SSTALimits) -> tuple[float, float]:
+def _toe_and_heel_shares(
+    pts: SwingSupportPoints, box: Box, limits: SSTALimits
+) -> tuple[float, float]:
     """(l_in, l_out): the shares of the straight way at which the sole's toe reaches the box's x range
     (swing margin included) and its heel leaves it (0 and 1 when the sole is in it at lift-off or
     touchdown)."""
-    (xs, _), (xe, _) = box.to_frame(pts.start[0], pts.start[1]), box.to_frame(pts.end[0], pts.end[1])
+    (xs, _), (xe, _) = (
+        box.to_frame(pts.start[0], pts.start[1]),
+        box.to_frame(pts.end[0], pts.end[1]),
+    )
     x_in = box.x0 - limits.swing_margin - SOLE_TOE
     x_out = box.x1 + limits.swing_margin - SOLE_HEEL
     span = xe - xs
@@ -1296,8 +1559,12 @@ def _apex_rise(pts: SwingSupportPoints) -> float:
     return max(v for _, v in pts.points("z")) - max(pts.start[2], pts.end[2])
 
 
-def swing_window(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits,
-                 stance: tuple[float, float] | None = None) -> SwingWindow:
+def swing_window(
+    pts: SwingSupportPoints,
+    crossing: Crossing,
+    limits: SSTALimits,
+    stance: tuple[float, float] | None = None,
+) -> SwingWindow:
     """The timing of a crossing swing (``adapt_swing``): the candidate (u_rise, u_fall), each ramp
     between ``enter_fraction`` and LONGEST_RAMP of the swing, whose designed profiles (the progress
     spline and the plateau at the crossing's level) have the least peak cost over the swing:
@@ -1320,7 +1587,9 @@ def swing_window(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits
     span = max(math.hypot(dx, dy), 1e-9)
     over = crossing.strategy == "over"
     ex, ey = -math.sin(box.psi), math.cos(box.psi)
-    vertical = np.where(np.linspace(0.0, 1.0, TIMING_SAMPLES) < 0.5, VERTICAL_WEIGHT, DESCENT_WEIGHT) / (T * T)
+    vertical = np.where(
+        np.linspace(0.0, 1.0, TIMING_SAMPLES) < 0.5, VERTICAL_WEIGHT, DESCENT_WEIGHT
+    ) / (T * T)
     rise = abs(crossing.dz - max(pts.start[2], pts.end[2])) if over else _apex_rise(pts)
 
     def scores(idx: np.ndarray) -> np.ndarray:
@@ -1346,7 +1615,13 @@ def swing_window(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits
     sc = scores(coarse)
     if np.isfinite(sc).any():
         a0, b0 = divmod(int(coarse[int(np.argmin(sc))]), n)
-        fine = np.array([a * n + b for a in range(max(a0 - 1, 0), min(a0 + 2, n)) for b in range(max(b0 - 1, 0), min(b0 + 2, n))])
+        fine = np.array(
+            [
+                a * n + b
+                for a in range(max(a0 - 1, 0), min(a0 + 2, n))
+                for b in range(max(b0 - 1, 0), min(b0 + 2, n))
+            ]
+        )
         i = int(fine[int(np.argmin(scores(fine)))])
     else:  # no candidate keeps the progress within the slack: the one that leaves it least
         p = tab.p[0] + l_in * tab.p[1] + l_out * tab.p[2]
@@ -1378,12 +1653,18 @@ def _sampled(pts: SwingSupportPoints, coord: str, n: int) -> np.ndarray:
     T = pts.t_touchdown - pts.t_liftoff
     k = len(p) - 2
     shares = np.array([(t - pts.t_liftoff) / T for t, _ in p])
-    if k == 0 or float(np.max(np.abs(shares - np.arange(k + 2) / (k + 1)))) <= 1e-9:  # equally spaced
+    if (
+        k == 0 or float(np.max(np.abs(shares - np.arange(k + 2) / (k + 1)))) <= 1e-9
+    ):  # equally spaced
         return _spline_sampler(k, n) @ np.array([v for _, v in p])
-    return PiecewiseQuintic.through(*zip(*p)).eval_many(np.linspace(pts.t_liftoff, pts.t_touchdown, n))[:, 0]
+    return PiecewiseQuintic.through(*zip(*p)).eval_many(
+        np.linspace(pts.t_liftoff, pts.t_touchdown, n)
+    )[:, 0]
 
 
-def _clearance_deficit(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits, n: int = CHECK_SAMPLES) -> float:
+def _clearance_deficit(
+    pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits, n: int = CHECK_SAMPLES
+) -> float:
     """How far (m) the built swing falls short of its strategy: for 'over', the largest depth of the
     sole below dz while the sole is over the box's x range (swing margin included); for 'sideways',
     the largest lateral intrusion of the sole into the box's y range (swing margin included).
@@ -1398,7 +1679,14 @@ def _clearance_deficit(pts: SwingSupportPoints, crossing: Crossing, limits: SSTA
     return _deficit_of(x, y, z, yaw, crossing, limits)
 
 
-def _deficit_of(x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray, crossing: Crossing, limits: SSTALimits) -> float:
+def _deficit_of(
+    x: np.ndarray,
+    y: np.ndarray,
+    z: np.ndarray,
+    yaw: np.ndarray,
+    crossing: Crossing,
+    limits: SSTALimits,
+) -> float:
     """``_clearance_deficit`` of a swing sampled at equally spaced times (lift-off to touchdown)."""
     box = crossing.box
     yaw = yaw - box.psi
@@ -1406,7 +1694,9 @@ def _deficit_of(x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray, cr
     fx = c * (x - box.ox) + s * (y - box.oy)
     fy = -s * (x - box.ox) + c * (y - box.oy)
     cy, sy = np.cos(yaw), np.sin(yaw)
-    corners = [(px, py) for px in (SOLE_HEEL, SOLE_TOE) for py in (-SOLE_HALF_WIDTH, SOLE_HALF_WIDTH)]
+    corners = [
+        (px, py) for px in (SOLE_HEEL, SOLE_TOE) for py in (-SOLE_HALF_WIDTH, SOLE_HALF_WIDTH)
+    ]
     cx_ = np.stack([fx + cy * px - sy * py for px, py in corners])
     cy_ = np.stack([fy + sy * px + cy * py for px, py in corners])
     m = limits.swing_margin
@@ -1433,8 +1723,13 @@ class AdaptedSwing:
     dz: float
     short: float = 0.0
 
-def adapt_swing(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits,
-                stance: tuple[float, float] | None = None) -> AdaptedSwing:
+
+def adapt_swing(
+    pts: SwingSupportPoints,
+    crossing: Crossing,
+    limits: SSTALimits,
+    stance: tuple[float, float] | None = None,
+) -> AdaptedSwing:
     """The swing support points of a crossing step (module docstring); ``pts`` the nominal ones,
     ``stance`` the stance foot's (x, y) (for the timing, ``swing_window``).
 
@@ -1461,14 +1756,18 @@ def adapt_swing(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits,
     short by more than SWING_SHORT_TOLERANCE.
     """
     if crossing.strategy not in STRATEGIES:
-        raise ValueError(f"crossing.strategy: must be one of {STRATEGIES}, got {crossing.strategy!r}")
+        raise ValueError(
+            f"crossing.strategy: must be one of {STRATEGIES}, got {crossing.strategy!r}"
+        )
     if crossing.strategy == "none":
         return AdaptedSwing(pts, 0.0, 0.0)
     box = crossing.box
     win = swing_window(pts, crossing, limits, stance)
     T = pts.t_touchdown - pts.t_liftoff
-    progress = PiecewiseQuintic.through((0.0, *_progress_waypoints(win.u_rise, win.u_fall), 1.0),
-                                        _progress_values(win.l_in, win.l_out))
+    progress = PiecewiseQuintic.through(
+        (0.0, *_progress_waypoints(win.u_rise, win.u_fall), 1.0),
+        _progress_values(win.l_in, win.l_out),
+    )
     k = max(1, min(SWING_POINTS, int(T / (1.5 * MIN_POINT_SPACING)) - 1))
     u = np.arange(1, k + 1) / (k + 1)
     times = (pts.t_liftoff + u * T).tolist()
@@ -1519,6 +1818,7 @@ def adapt_swing(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits,
 
         def interior(v: float) -> dict[str, np.ndarray]:
             return {"x": bx + v * plateau * ex, "y": by + v * plateau * ey, "z": lift}
+
     level = capped(level)
     for _ in range(4):
         built = level
@@ -1530,4 +1830,6 @@ def adapt_swing(pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits,
     adapted = dict(pts.interior)
     adapted.update({c: tuple(zip(times, v.tolist())) for c, v in interior(built).items()})
     out = SwingSupportPoints(pts.t_liftoff, pts.t_touchdown, pts.start, pts.end, adapted)
-    return AdaptedSwing(out, 0.0 if over else built, built if over else 0.0, short)  # the level ``out`` was built with
+    return AdaptedSwing(
+        out, 0.0 if over else built, built if over else 0.0, short
+    )  # the level ``out`` was built with

@@ -30,9 +30,10 @@ the MAX_* constants) and consistency and raises ValueError naming the field (Mes
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from itertools import chain
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -140,7 +141,12 @@ class StepPlan:
     ) -> None:
         """``ssta``: the SSTA decisions of this step (see the module docstring), checked like a message's."""
         self.index, self.kind, self.stance, self.swing = index, kind, stance, swing
-        self.t_start, self.t_liftoff, self.t_touchdown, self.t_end = t_start, t_liftoff, t_touchdown, t_end
+        self.t_start, self.t_liftoff, self.t_touchdown, self.t_end = (
+            t_start,
+            t_liftoff,
+            t_touchdown,
+            t_end,
+        )
         self.feet_start = {s: tuple(float(v) for v in feet_start[s]) for s in SIDES}
         self.feet_end = {s: tuple(float(v) for v in feet_end[s]) for s in SIDES}
         self.step_height = step_height
@@ -162,30 +168,45 @@ class StepPlan:
                 f"{self.t_start}, {self.t_liftoff}, {self.t_touchdown}, {self.t_end}"
             )
         if not self.t_start <= self.t_zmp_blend_end <= self.t_end:
-            raise ValueError(f"zmp_ref.t_blend_end: {self.t_zmp_blend_end} outside the step [{self.t_start}, {self.t_end}]")
+            raise ValueError(
+                f"zmp_ref.t_blend_end: {self.t_zmp_blend_end} outside the step [{self.t_start}, {self.t_end}]"
+            )
         if self.kind == "stand":
             if self.stance is not None or self.swing is not None or self.swing_traj is not None:
-                raise ValueError("stance/swing: a 'stand' plan has no stance, swing or swing trajectory")
+                raise ValueError(
+                    "stance/swing: a 'stand' plan has no stance, swing or swing trajectory"
+                )
         else:
             if self.stance not in SIDES or self.swing not in SIDES or self.stance == self.swing:
-                raise ValueError(f"stance/swing: need one 'r' and one 'l', got {self.stance!r}, {self.swing!r}")
+                raise ValueError(
+                    f"stance/swing: need one 'r' and one 'l', got {self.stance!r}, {self.swing!r}"
+                )
             if self.swing_traj is None:
                 raise ValueError("swing_traj: a stepping plan needs a swing trajectory")
             tr = self.swing_traj
-            if abs(tr.t_liftoff - self.t_liftoff) > 1e-9 or abs(tr.t_touchdown - self.t_touchdown) > 1e-9:
+            if (
+                abs(tr.t_liftoff - self.t_liftoff) > 1e-9
+                or abs(tr.t_touchdown - self.t_touchdown) > 1e-9
+            ):
                 raise ValueError("swing_traj: its span differs from [t_liftoff, t_touchdown]")
             for which, pose, ref in (
                 ("start", tr.start_pose(), self.feet_start[self.swing]),
                 ("end", tr.end_pose(), self.feet_end[self.swing]),
             ):
                 if max(abs(a - b) for a, b in zip(pose, ref)) > 1e-9:
-                    raise ValueError(f"swing_traj: its {which} pose differs from feet_{which}[{self.swing!r}]")
+                    raise ValueError(
+                        f"swing_traj: its {which} pose differs from feet_{which}[{self.swing!r}]"
+                    )
         fixed = SIDES if self.kind == "stand" else (self.stance,)
         for s in fixed:
             if max(abs(a - b) for a, b in zip(self.feet_start[s], self.feet_end[s])) > 1e-12:
-                raise ValueError(f"feet_end[{s!r}]: a supporting foot must not move during the step")
+                raise ValueError(
+                    f"feet_end[{s!r}]: a supporting foot must not move during the step"
+                )
         if abs(self.com.t0 - self.t_start) > 1e-9 or abs(self.com.t_end - self.t_end) > 1e-6:
-            raise ValueError(f"com: spans [{self.com.t0}, {self.com.t_end}], not the step [{self.t_start}, {self.t_end}]")
+            raise ValueError(
+                f"com: spans [{self.com.t0}, {self.com.t_end}], not the step [{self.t_start}, {self.t_end}]"
+            )
 
     # -- queries --------------------------------------------------------------------------------
     @property
@@ -275,7 +296,11 @@ class StepPlan:
                 "x": self.com.x.tolist(),
                 "y": self.com.y.tolist(),
             },
-            "zmp_ref": {"from": list(self.zmp_from), "to": list(self.zmp_to), "t_blend_end": float(self.t_zmp_blend_end)},
+            "zmp_ref": {
+                "from": list(self.zmp_from),
+                "to": list(self.zmp_to),
+                "t_blend_end": float(self.t_zmp_blend_end),
+            },
             "ssta": [dict(e) for e in self.ssta],
         }
         if swing is None:  # absent rather than None: rt_core.messages.encode drops None entries
@@ -283,7 +308,7 @@ class StepPlan:
         return msg
 
     @classmethod
-    def from_msg(cls, d: object) -> "StepPlan":
+    def from_msg(cls, d: object) -> StepPlan:
         """Rebuild a plan from ``to_msg``'s map; ValueError naming the offending field, and for a number
         beyond what a plan of this robot carries (MAX_POSITION, MAX_TIME, ... above) MessageError
         "out_of_range" (a ValueError too)."""
@@ -295,13 +320,23 @@ class StepPlan:
         kind = _choice(m["kind"], "kind", KINDS)
         stance = SIDE_OF_NAME.get(_choice(m["stance"], "stance", ("right", "left", "none")))
         swing = SIDE_OF_NAME.get(_choice(m["swing"], "swing", ("right", "left", "none")))
-        times = {k: _bounded(_float(m[k], k), k, -MAX_TIME, MAX_TIME) for k in ("t_start", "t_liftoff", "t_touchdown", "t_end")}
+        times = {
+            k: _bounded(_float(m[k], k), k, -MAX_TIME, MAX_TIME)
+            for k in ("t_start", "t_liftoff", "t_touchdown", "t_end")
+        }
         feet = {}
         for key in ("feet_start", "feet_end"):
             fm = _map(m[key], key, ("right", "left"))
-            feet[key] = {s: _pose_bounded(_floats(fm[SIDE_NAMES[s]], f"{key}.{SIDE_NAMES[s]}", 6), f"{key}.{SIDE_NAMES[s]}")
-                         for s in SIDES}
-        step_height = _bounded(_float(m["step_height"], "step_height"), "step_height", 0.0, STEP_HEIGHT_LIMIT)
+            feet[key] = {
+                s: _pose_bounded(
+                    _floats(fm[SIDE_NAMES[s]], f"{key}.{SIDE_NAMES[s]}", 6),
+                    f"{key}.{SIDE_NAMES[s]}",
+                )
+                for s in SIDES
+            }
+        step_height = _bounded(
+            _float(m["step_height"], "step_height"), "step_height", 0.0, STEP_HEIGHT_LIMIT
+        )
         traj = None
         if m.get("swing_traj") is not None:
             sm = _map(m["swing_traj"], "swing_traj", COORDS)
@@ -314,12 +349,19 @@ class StepPlan:
                     _bounded(tk, f"{name}.t[{i}]", -MAX_TIME, MAX_TIME)
                 for i, (a, b) in enumerate(zip(t, t[1:])):
                     if not b - a >= MIN_SEGMENT:
-                        raise MessageError("out_of_range", f"{name}.t[{i + 1}]: knots must increase by >= {MIN_SEGMENT:g} s, "
-                                                           f"got {a!r} then {b!r}")
+                        raise MessageError(
+                            "out_of_range",
+                            f"{name}.t[{i + 1}]: knots must increase by >= {MIN_SEGMENT:g} s, "
+                            f"got {a!r} then {b!r}",
+                        )
                 coef_raw = cm["coef"]
                 if not isinstance(coef_raw, list) or len(coef_raw) != len(t) - 1:
-                    raise ValueError(f"{name}.coef: must be a list of {len(t) - 1} rows, one per segment")
-                if len(coef_raw) > 8:  # an adapted swing's 24 segments: numpy; a nominal one's 1-2: plain Python
+                    raise ValueError(
+                        f"{name}.coef: must be a list of {len(t) - 1} rows, one per segment"
+                    )
+                if (
+                    len(coef_raw) > 8
+                ):  # an adapted swing's 24 segments: numpy; a nominal one's 1-2: plain Python
                     coef = _float_rows(coef_raw, f"{name}.coef", 6)
                     _rows_bounded(coef, f"{name}.coef", MAX_COEFFICIENT)
                 else:
@@ -329,7 +371,13 @@ class StepPlan:
                             _bounded(v, f"{name}.coef[{i}][{j}]", -MAX_COEFFICIENT, MAX_COEFFICIENT)
                 end = _floats(cm["end"], f"{name}.end", 3)
                 bound = MAX_POSITION if c in ("x", "y", "z") else MAX_ANGLE
-                for j, (what, lim) in enumerate((("value", bound), ("rate", MAX_SWING_RATE), ("acceleration", MAX_SWING_ACCELERATION))):
+                for j, (what, lim) in enumerate(
+                    (
+                        ("value", bound),
+                        ("rate", MAX_SWING_RATE),
+                        ("acceleration", MAX_SWING_ACCELERATION),
+                    )
+                ):
                     _bounded(end[j], f"{name}.end[{j}] ({what})", -lim, lim)
                 try:
                     curves.append(PiecewiseQuintic.from_parts(t, coef, end))
@@ -356,22 +404,61 @@ class StepPlan:
         if len(axes["x"]) != len(axes["y"]):
             raise ValueError(f"com.y: has {len(axes['y'])} knot states, com.x has {len(axes['x'])}")
         zm = _map(m["zmp_ref"], "zmp_ref", ("from", "to", "t_blend_end"))
-        zmp_from = [_bounded(v, f"zmp_ref.from[{i}]", -MAX_POSITION, MAX_POSITION) for i, v in enumerate(_floats(zm["from"], "zmp_ref.from", 2))]
-        zmp_to = [_bounded(v, f"zmp_ref.to[{i}]", -MAX_POSITION, MAX_POSITION) for i, v in enumerate(_floats(zm["to"], "zmp_ref.to", 2))]
-        t_blend = _bounded(_float(zm["t_blend_end"], "zmp_ref.t_blend_end"), "zmp_ref.t_blend_end", -MAX_TIME, MAX_TIME)
+        zmp_from = [
+            _bounded(v, f"zmp_ref.from[{i}]", -MAX_POSITION, MAX_POSITION)
+            for i, v in enumerate(_floats(zm["from"], "zmp_ref.from", 2))
+        ]
+        zmp_to = [
+            _bounded(v, f"zmp_ref.to[{i}]", -MAX_POSITION, MAX_POSITION)
+            for i, v in enumerate(_floats(zm["to"], "zmp_ref.to", 2))
+        ]
+        t_blend = _bounded(
+            _float(zm["t_blend_end"], "zmp_ref.t_blend_end"),
+            "zmp_ref.t_blend_end",
+            -MAX_TIME,
+            MAX_TIME,
+        )
         com = CoMTrajectory(t0, dt, axes["x"], axes["y"], z)
         ssta = check_ssta_entries(m.get("ssta") if m.get("ssta") is not None else [])
         return cls(
-            index, kind, stance, swing,
-            times["t_start"], times["t_liftoff"], times["t_touchdown"], times["t_end"],
-            feet["feet_start"], feet["feet_end"], step_height, traj, com,
-            (zmp_from[0], zmp_from[1]), (zmp_to[0], zmp_to[1]), t_blend, ssta,
+            index,
+            kind,
+            stance,
+            swing,
+            times["t_start"],
+            times["t_liftoff"],
+            times["t_touchdown"],
+            times["t_end"],
+            feet["feet_start"],
+            feet["feet_end"],
+            step_height,
+            traj,
+            com,
+            (zmp_from[0], zmp_from[1]),
+            (zmp_to[0], zmp_to[1]),
+            t_blend,
+            ssta,
         )
 
 
 _TOP_KEYS = (
-    "schema", "t", "index", "kind", "stance", "swing", "t_start", "t_liftoff", "t_touchdown", "t_end",
-    "feet_start", "feet_end", "step_height", "swing_traj", "com", "zmp_ref", "ssta",
+    "schema",
+    "t",
+    "index",
+    "kind",
+    "stance",
+    "swing",
+    "t_start",
+    "t_liftoff",
+    "t_touchdown",
+    "t_end",
+    "feet_start",
+    "feet_end",
+    "step_height",
+    "swing_traj",
+    "com",
+    "zmp_ref",
+    "ssta",
 )
 
 
@@ -391,8 +478,12 @@ def check_ssta_entries(v: object) -> list[dict]:
             "decision": _choice(m["decision"], f"{name}.decision", SSTA_DECISIONS),
             "left": _choice(m["left"], f"{name}.left", SSTA_STRATEGIES),
             "right": _choice(m["right"], f"{name}.right", SSTA_STRATEGIES),
-            "dy_m": _bounded(_float(m["dy_m"], f"{name}.dy_m"), f"{name}.dy_m", -MAX_POSITION, MAX_POSITION),
-            "dz_m": _bounded(_float(m["dz_m"], f"{name}.dz_m"), f"{name}.dz_m", -MAX_POSITION, MAX_POSITION),
+            "dy_m": _bounded(
+                _float(m["dy_m"], f"{name}.dy_m"), f"{name}.dy_m", -MAX_POSITION, MAX_POSITION
+            ),
+            "dz_m": _bounded(
+                _float(m["dz_m"], f"{name}.dz_m"), f"{name}.dz_m", -MAX_POSITION, MAX_POSITION
+            ),
         }
         if "reason" in m:
             item["reason"] = _text(m["reason"], f"{name}.reason", allow_empty=True)
@@ -402,13 +493,17 @@ def check_ssta_entries(v: object) -> list[dict]:
 
 def _text(v: object, name: str, allow_empty: bool = False) -> str:
     if not isinstance(v, str) or (not v and not allow_empty):
-        raise ValueError(f"{name}: must be a{'' if allow_empty else ' non-empty'} string, got {v!r}")
+        raise ValueError(
+            f"{name}: must be a{'' if allow_empty else ' non-empty'} string, got {v!r}"
+        )
     if len(v) > MAX_SSTA_TEXT:
         raise ValueError(f"{name}: at most {MAX_SSTA_TEXT} characters, got {len(v)}")
     return v
 
 
-def _map(d: object, name: str, keys: tuple[str, ...], optional: tuple[str, ...] = ()) -> Mapping[str, Any]:
+def _map(
+    d: object, name: str, keys: tuple[str, ...], optional: tuple[str, ...] = ()
+) -> Mapping[str, Any]:
     if not isinstance(d, Mapping):
         raise ValueError(f"{name}: must be a map, got {type(d).__name__}")
     missing = [k for k in keys if k not in d and k not in optional]
@@ -453,8 +548,11 @@ def _knots_bounded(states: np.ndarray, name: str) -> None:
     if out.any():
         i, col = (int(v) for v in np.argwhere(out)[0])
         what, lim = ("position", "velocity", "acceleration")[col], float(_KNOT_LIMITS[col])
-        raise MessageError("out_of_range", f"{name}[{i}][{col}] ({what}): must be in [{-lim:g}, {lim:g}], "
-                                           f"got {float(states[i, col])!r}")
+        raise MessageError(
+            "out_of_range",
+            f"{name}[{i}][{col}] ({what}): must be in [{-lim:g}, {lim:g}], "
+            f"got {float(states[i, col])!r}",
+        )
 
 
 def _int(v: object, name: str) -> int:
@@ -471,7 +569,9 @@ def _choice(v: object, name: str, allowed: tuple[str, ...]) -> str:
     return v
 
 
-def _floats(v: object, name: str, length: int | None, min_len: int = 0, max_len: int | None = None) -> list[float]:
+def _floats(
+    v: object, name: str, length: int | None, min_len: int = 0, max_len: int | None = None
+) -> list[float]:
     if not isinstance(v, list):
         raise ValueError(f"{name}: must be a list of numbers, got {type(v).__name__}")
     if length is not None and len(v) != length:
@@ -507,7 +607,10 @@ def _rows_bounded(arr: np.ndarray, name: str, lim: float) -> None:
     bad = np.argwhere(np.abs(arr) > lim)
     if bad.size:
         i, j = (int(v) for v in bad[0])
-        raise MessageError("out_of_range", f"{name}[{i}][{j}]: must be in [{-lim:g}, {lim:g}], got {float(arr[i, j])!r}")
+        raise MessageError(
+            "out_of_range",
+            f"{name}[{i}][{j}]: must be in [{-lim:g}, {lim:g}], got {float(arr[i, j])!r}",
+        )
 
 
 _NUMBER_TYPES = {int, float}
@@ -526,7 +629,11 @@ def _register() -> None:
     try:
         messages.register_decoder(SCHEMA, StepPlan.from_msg)
     except ValueError as exc:
-        warnings.warn(f"planner.step_plan: cannot register the {SCHEMA} decoder: {exc}", RuntimeWarning, stacklevel=2)
+        warnings.warn(
+            f"planner.step_plan: cannot register the {SCHEMA} decoder: {exc}",
+            RuntimeWarning,
+            stacklevel=2,
+        )
 
 
 _register()

@@ -34,9 +34,9 @@ step height), so that a later stage (SSTA) can move, add or remove footholds and
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Sequence
 
 import numpy as np
 
@@ -125,7 +125,9 @@ class Foothold:
         """The single-support ZMP reference: the TCP moved ZMP_FORWARD_OFFSET forward in the foot frame."""
         return self.to_world(ZMP_FORWARD_OFFSET, 0.0)
 
-    def corners(self, xr: tuple[float, float] = SUPPORT_X, yr: tuple[float, float] = SUPPORT_Y) -> np.ndarray:
+    def corners(
+        self, xr: tuple[float, float] = SUPPORT_X, yr: tuple[float, float] = SUPPORT_Y
+    ) -> np.ndarray:
         """(4, 2) world corners of the rectangle xr x yr of the foot frame, counter-clockwise."""
         pts = [(xr[0], yr[0]), (xr[1], yr[0]), (xr[1], yr[1]), (xr[0], yr[1])]
         return np.array([self.to_world(px, py) for px, py in pts])
@@ -188,7 +190,9 @@ class WalkCommand:
         ds = self.step_time * self.ds_fraction
         for name in ("start_time", "stop_time"):
             if getattr(self, name) < ds:
-                raise WalkCommandError(f"{name}: must be at least the double-support time {ds:.3f} s")
+                raise WalkCommandError(
+                    f"{name}: must be at least the double-support time {ds:.3f} s"
+                )
 
     @property
     def ds_time(self) -> float:
@@ -299,7 +303,7 @@ class StepSequence:
         stop_time: float,
         n_closing: int = 1,
         t0: float = 0.0,
-    ) -> "StepSequence":
+    ) -> StepSequence:
         """Steps from a list of foot placements, the first starting at t0; the last ``n_closing`` are 'close'.
 
         Checks that successive landings alternate feet and that the two soles keep MIN_FOOT_GAP in
@@ -307,7 +311,9 @@ class StepSequence:
         """
         feet = {side_name(k, "initial_feet"): v for k, v in initial_feet.items()}
         if set(feet) != set(SIDES):
-            raise WalkCommandError(f"initial_feet: need both 'r' and 'l', got {sorted(initial_feet)}")
+            raise WalkCommandError(
+                f"initial_feet: need both 'r' and 'l', got {sorted(initial_feet)}"
+            )
         _check_gap(feet, "the initial stance")
         ds = step_time * ds_fraction
         steps: list[Step] = []
@@ -327,15 +333,44 @@ class StepSequence:
             zmp_to = feet[stance].zmp_centre()
             kind = "close" if i >= len(landings) - n_closing else "walk"
             steps.append(
-                Step(i, kind, stance, side, t, t_lo, t_end, t_end, dict(feet), new_feet,
-                     _in_range(f"landings[{i}].step_height", land.step_height, *STEP_HEIGHT_RANGE, "m"),
-                     zmp, zmp_to, t_lo)
+                Step(
+                    i,
+                    kind,
+                    stance,
+                    side,
+                    t,
+                    t_lo,
+                    t_end,
+                    t_end,
+                    dict(feet),
+                    new_feet,
+                    _in_range(
+                        f"landings[{i}].step_height", land.step_height, *STEP_HEIGHT_RANGE, "m"
+                    ),
+                    zmp,
+                    zmp_to,
+                    t_lo,
+                )
             )
             feet, zmp, t, prev_side = new_feet, zmp_to, t_end, side
         mid = _midpoint(feet)
         steps.append(
-            Step(len(steps), "stand", None, None, t, t + stop_time, t + stop_time, t + stop_time,
-                 dict(feet), dict(feet), 0.0, zmp, mid, t + min(ds, stop_time))
+            Step(
+                len(steps),
+                "stand",
+                None,
+                None,
+                t,
+                t + stop_time,
+                t + stop_time,
+                t + stop_time,
+                dict(feet),
+                dict(feet),
+                0.0,
+                zmp,
+                mid,
+                t + min(ds, stop_time),
+            )
         )
         return cls(steps, dict(initial_feet))
 
@@ -396,7 +431,12 @@ def _rect_gap(a: Sequence[Sequence[float]], b: Sequence[Sequence[float]]) -> flo
 
 def _outline(f: Foothold) -> list[tuple[float, float]]:
     """The sole's world corners (``Foothold.corners`` of the sole outline, counter-clockwise), as floats."""
-    pts = ((SOLE_HEEL, -SOLE_HALF_WIDTH), (SOLE_TOE, -SOLE_HALF_WIDTH), (SOLE_TOE, SOLE_HALF_WIDTH), (SOLE_HEEL, SOLE_HALF_WIDTH))
+    pts = (
+        (SOLE_HEEL, -SOLE_HALF_WIDTH),
+        (SOLE_TOE, -SOLE_HALF_WIDTH),
+        (SOLE_TOE, SOLE_HALF_WIDTH),
+        (SOLE_HEEL, SOLE_HALF_WIDTH),
+    )
     return [f.to_world(px, py) for px, py in pts]
 
 
@@ -410,13 +450,17 @@ def _feet_gap(r: Foothold, l: Foothold) -> float:
 def _check_gap(feet: dict[str, Foothold], where: str) -> None:
     gap = _feet_gap(feet["r"], feet["l"])
     if gap < MIN_FOOT_GAP:
-        raise WalkCommandError(f"{where}: the soles would be {gap:.3f} m apart (< {MIN_FOOT_GAP} m)")
+        raise WalkCommandError(
+            f"{where}: the soles would be {gap:.3f} m apart (< {MIN_FOOT_GAP} m)"
+        )
     # the right foot must stay on the right of the left foot, in the left foot's frame
     lf = feet["l"]
     c, s = math.cos(lf.yaw), math.sin(lf.yaw)
     dy = -s * (feet["r"].x - lf.x) + c * (feet["r"].y - lf.y)
     if dy >= 0.0:
-        raise WalkCommandError(f"{where}: the feet would cross (right foot {dy:.3f} m left of the left foot)")
+        raise WalkCommandError(
+            f"{where}: the feet would cross (right foot {dy:.3f} m left of the left foot)"
+        )
 
 
 def _rot(psi: float, x: float, y: float) -> tuple[float, float]:
@@ -453,12 +497,20 @@ def default_initial_feet(width: float = 0.22) -> dict[str, Foothold]:
     return {"r": Foothold(0.0, -width / 2.0, 0.0), "l": Foothold(0.0, width / 2.0, 0.0)}
 
 
-def plan_sequence(cmd: WalkCommand, initial_feet: dict[str, Foothold] | None = None, t0: float = 0.0) -> StepSequence:
+def plan_sequence(
+    cmd: WalkCommand, initial_feet: dict[str, Foothold] | None = None, t0: float = 0.0
+) -> StepSequence:
     """The whole step sequence of a walk command, from ``initial_feet`` (default standing pose) at time t0."""
     feet = default_initial_feet() if initial_feet is None else initial_feet
     feet = {side_name(k, "initial_feet"): v for k, v in feet.items()}
     if set(feet) != set(SIDES):
         raise WalkCommandError(f"initial_feet: need both 'r' and 'l', got {sorted(feet)}")
     return StepSequence.from_landings(
-        feet, plan_landings(cmd, feet), cmd.step_time, cmd.ds_fraction, cmd.start_time, cmd.stop_time, t0=t0
+        feet,
+        plan_landings(cmd, feet),
+        cmd.step_time,
+        cmd.ds_fraction,
+        cmd.start_time,
+        cmd.stop_time,
+        t0=t0,
     )

@@ -19,8 +19,8 @@ are always the footholds, so the foot lands exactly on its foothold at the touch
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Mapping, Sequence
 
 from planner.quintic import PiecewiseQuintic
 
@@ -55,7 +55,9 @@ class SwingSupportPoints:
         if not (math.isfinite(t0) and math.isfinite(t1)):
             raise ValueError(f"swing: lift-off and touchdown times must be finite, got {t0}, {t1}")
         if t1 - t0 < 2 * MIN_POINT_SPACING:
-            raise ValueError(f"swing: touchdown {t1} must come at least {2 * MIN_POINT_SPACING} s after lift-off {t0}")
+            raise ValueError(
+                f"swing: touchdown {t1} must come at least {2 * MIN_POINT_SPACING} s after lift-off {t0}"
+            )
         object.__setattr__(self, "t_liftoff", t0)
         object.__setattr__(self, "t_touchdown", t1)
         object.__setattr__(self, "start", _pose6("swing.start", self.start))
@@ -63,12 +65,16 @@ class SwingSupportPoints:
         clean: dict[str, tuple[tuple[float, float], ...]] = {}
         for coord, pts in self.interior.items():
             if coord not in COORDS:
-                raise ValueError(f"swing.interior: unknown coordinate {coord!r} (expected one of {COORDS})")
+                raise ValueError(
+                    f"swing.interior: unknown coordinate {coord!r} (expected one of {COORDS})"
+                )
             out = []
             prev = t0
             for k, p in enumerate(pts):
                 if len(p) != 2:
-                    raise ValueError(f"swing.interior[{coord!r}][{k}]: need (time, value), got {p!r}")
+                    raise ValueError(
+                        f"swing.interior[{coord!r}][{k}]: need (time, value), got {p!r}"
+                    )
                 tk, vk = float(p[0]), float(p[1])
                 if not (math.isfinite(tk) and math.isfinite(vk)):
                     raise ValueError(f"swing.interior[{coord!r}][{k}]: must be finite, got {p!r}")
@@ -85,30 +91,47 @@ class SwingSupportPoints:
 
     # -- construction ---------------------------------------------------------------------------
     @classmethod
-    def nominal(cls, t_liftoff: float, t_touchdown: float, start: Sequence[float], end: Sequence[float], step_height: float) -> "SwingSupportPoints":
+    def nominal(
+        cls,
+        t_liftoff: float,
+        t_touchdown: float,
+        start: Sequence[float],
+        end: Sequence[float],
+        step_height: float,
+    ) -> SwingSupportPoints:
         """Foothold to foothold, with the z apex step_height above the higher foothold at mid-swing."""
         if not (math.isfinite(step_height) and step_height >= 0.0):
             raise ValueError(f"swing: step_height must be finite and >= 0, got {step_height}")
         start6, end6 = _pose6("swing.start", start), _pose6("swing.end", end)
         interior = {}
         if step_height > 0.0:
-            interior["z"] = (((t_liftoff + t_touchdown) / 2.0, max(start6[2], end6[2]) + step_height),)
+            interior["z"] = (
+                ((t_liftoff + t_touchdown) / 2.0, max(start6[2], end6[2]) + step_height),
+            )
         return cls(t_liftoff, t_touchdown, start6, end6, interior)
 
     # -- editing (each returns a new object) -----------------------------------------------------
     def points(self, coord: str) -> list[tuple[float, float]]:
         """All support points of one coordinate, lift-off and touchdown included."""
         i = self._index(coord)
-        return [(self.t_liftoff, self.start[i]), *self.interior.get(coord, ()), (self.t_touchdown, self.end[i])]
+        return [
+            (self.t_liftoff, self.start[i]),
+            *self.interior.get(coord, ()),
+            (self.t_touchdown, self.end[i]),
+        ]
 
-    def with_interior(self, coord: str, points: Sequence[tuple[float, float]]) -> "SwingSupportPoints":
+    def with_interior(
+        self, coord: str, points: Sequence[tuple[float, float]]
+    ) -> SwingSupportPoints:
         """Replace one coordinate's interior points (an empty list: straight, minimum jerk)."""
         self._index(coord)
         interior = dict(self.interior)
         interior[coord] = tuple((float(t), float(v)) for t, v in points)
         return replace(self, interior=interior)
 
-    def shifted(self, coord: str, delta: float, times: Sequence[float] | None = None) -> "SwingSupportPoints":
+    def shifted(
+        self, coord: str, delta: float, times: Sequence[float] | None = None
+    ) -> SwingSupportPoints:
         """Interior points of ``coord`` moved by ``delta`` (e.g. y by an overlap dy).
 
         With ``times``, the points at those times are used (taken from the current curve's support
@@ -125,7 +148,7 @@ class SwingSupportPoints:
             pts.append((float(t), base + float(delta)))
         return self.with_interior(coord, pts)
 
-    def raised(self, height: float, times: Sequence[float] | None = None) -> "SwingSupportPoints":
+    def raised(self, height: float, times: Sequence[float] | None = None) -> SwingSupportPoints:
         """z interior points at ``times`` (default: the existing ones, or mid-swing) lifted to at least ``height``."""
         current = dict(self.interior.get("z", ()))
         if times is None:
@@ -152,16 +175,20 @@ class SwingTrajectory:
 
     def __init__(self, curves: Sequence[PiecewiseQuintic]) -> None:
         if len(curves) != 6:
-            raise ValueError(f"swing trajectory: need 6 curves ({', '.join(COORDS)}), got {len(curves)}")
+            raise ValueError(
+                f"swing trajectory: need 6 curves ({', '.join(COORDS)}), got {len(curves)}"
+            )
         t0, t1 = curves[0].t_start, curves[0].t_end
         for name, c in zip(COORDS, curves):
             if abs(c.t_start - t0) > 1e-9 or abs(c.t_end - t1) > 1e-9:
-                raise ValueError(f"swing trajectory: curve {name!r} spans [{c.t_start}, {c.t_end}], not [{t0}, {t1}]")
+                raise ValueError(
+                    f"swing trajectory: curve {name!r} spans [{c.t_start}, {c.t_end}], not [{t0}, {t1}]"
+                )
         self.curves = tuple(curves)
         self.t_liftoff, self.t_touchdown = t0, t1
 
     @classmethod
-    def from_points(cls, pts: SwingSupportPoints) -> "SwingTrajectory":
+    def from_points(cls, pts: SwingSupportPoints) -> SwingTrajectory:
         curves = []
         for c in COORDS:
             times, values = zip(*pts.points(c))

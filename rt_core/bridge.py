@@ -111,7 +111,10 @@ class Bridge:
             self._plans()
             self._obstacles()
             self._obstacle_age()
-        state, detail = self.final or ("failed", "the controller loop ended without a final status (killed?)")
+        state, detail = self.final or (
+            "failed",
+            "the controller loop ended without a final status (killed?)",
+        )
         node.close(state, detail)
         return 0 if self.final is not None else 1
 
@@ -139,8 +142,12 @@ class Bridge:
             self._hb_next = now + 1.0
             self._hb_seq += 1
             node = self.node
-            node.publish(msgs.sys_key("heartbeat", node.role),
-                         msgs.message("heartbeat", node.now(), process=node.role, pid=os.getppid(), seq=self._hb_seq))
+            node.publish(
+                msgs.sys_key("heartbeat", node.role),
+                msgs.message(
+                    "heartbeat", node.now(), process=node.role, pid=os.getppid(), seq=self._hb_seq
+                ),
+            )
 
     # -- group -> loop ----------------------------------------------------------------------------
     def _sys(self) -> None:
@@ -180,7 +187,6 @@ class Bridge:
         if changed or removed:
             self.end.send(("obstacles", changed, removed))
 
-
     def _obstacle_age(self) -> None:
         """Tell the loop when its obstacles turn stale, and when they are fresh again."""
         if not self.started:
@@ -198,12 +204,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--read-fd", type=int, required=True)
     p.add_argument("--write-fd", type=int, required=True)
     args = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s controller-bridge %(levelname)s %(message)s")
+    logging.basicConfig(
+        level=logging.INFO, format="%(asctime)s controller-bridge %(levelname)s %(message)s"
+    )
     end = BridgeEnd(args.read_fd, args.write_fd)
     try:  # plans pass through here: under load, a fair share of a busy CPU made them 15 ms late
         os.setpriority(os.PRIO_PROCESS, 0, BRIDGE_NICE)
     except OSError as exc:
-        log.warning("bridge keeps its nice value (%s): plans may arrive late when the CPUs are busy", exc)
+        log.warning(
+            "bridge keeps its nice value (%s): plans may arrive late when the CPUs are busy", exc
+        )
     node = GroupNode("controller", args.run_dir)
     for sig in (signal.SIGINT, signal.SIGTERM):  # the loop decides when the controller ends
         signal.signal(sig, signal.SIG_IGN)

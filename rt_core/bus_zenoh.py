@@ -38,8 +38,16 @@ import numpy as np
 import zenoh
 
 from rt_core.shm_bus import (
-    DEFAULT_LAYOUT, STATUS_LOCKSTEP, BlockReader, BusError, BusLayout, BusLayoutError, ControllerEndReads, SimEndReads,
-    check_run_id, new_record,
+    DEFAULT_LAYOUT,
+    STATUS_LOCKSTEP,
+    BlockReader,
+    BusError,
+    BusLayout,
+    BusLayoutError,
+    ControllerEndReads,
+    SimEndReads,
+    check_run_id,
+    new_record,
 )
 
 SCHEMA = "lola.bus/1"
@@ -56,8 +64,16 @@ def bus_keys(run_id: str) -> tuple[str, str]:
 
 def encode_record(block: str, layout_hash: int, record_bytes: np.ndarray) -> bytes:
     """The msgpack message carrying one record (see the module docstring)."""
-    return msgpack.packb({"schema": SCHEMA, "block": block, "layout": layout_hash, "t": time.time(),
-                          "rec": record_bytes.tobytes()}, use_bin_type=True)
+    return msgpack.packb(
+        {
+            "schema": SCHEMA,
+            "block": block,
+            "layout": layout_hash,
+            "t": time.time(),
+            "rec": record_bytes.tobytes(),
+        },
+        use_bin_type=True,
+    )
 
 
 def decode_record(payload: bytes, block: str, layout_hash: int, out: np.ndarray) -> None:
@@ -68,21 +84,35 @@ def decode_record(payload: bytes, block: str, layout_hash: int, out: np.ndarray)
     """
     n = out.size
     try:
-        msg = msgpack.unpackb(payload, raw=False, max_bin_len=len(payload), max_str_len=64, max_array_len=0,
-                              max_map_len=8, max_ext_len=0, strict_map_key=True)
+        msg = msgpack.unpackb(
+            payload,
+            raw=False,
+            max_bin_len=len(payload),
+            max_str_len=64,
+            max_array_len=0,
+            max_map_len=8,
+            max_ext_len=0,
+            strict_map_key=True,
+        )
     except Exception as exc:  # msgpack raises several types (ExtraData, ValueError, ...)
-        raise BusLayoutError(f"{block} message is not valid msgpack of the bus ({type(exc).__name__}: {exc})") from None
+        raise BusLayoutError(
+            f"{block} message is not valid msgpack of the bus ({type(exc).__name__}: {exc})"
+        ) from None
     if not isinstance(msg, dict):
         raise BusLayoutError(f"{block} message is a {type(msg).__name__}, not a map")
     if msg.get("schema") != SCHEMA:
-        raise BusLayoutError(f"{block} message schema {msg.get('schema')!r}, this build reads {SCHEMA!r}")
+        raise BusLayoutError(
+            f"{block} message schema {msg.get('schema')!r}, this build reads {SCHEMA!r}"
+        )
     if msg.get("block") != block:
         raise BusLayoutError(f"message for block {msg.get('block')!r} arrived on the {block} key")
     if msg.get("layout") != layout_hash:
         got = msg.get("layout")
         got_text = f"{got:#018x}" if isinstance(got, int) else repr(got)
-        raise BusLayoutError(f"{block} message layout hash {got_text} differs from this build's {layout_hash:#018x}: "
-                             f"the two sides were built with different field lists or joint orders")
+        raise BusLayoutError(
+            f"{block} message layout hash {got_text} differs from this build's {layout_hash:#018x}: "
+            f"the two sides were built with different field lists or joint orders"
+        )
     rec = msg.get("rec")
     if not isinstance(rec, bytes) or len(rec) != n:
         size = len(rec) if isinstance(rec, (bytes, str)) else type(rec).__name__
@@ -93,8 +123,16 @@ def decode_record(payload: bytes, block: str, layout_hash: int, out: np.ndarray)
 class _Endpoint:
     """A zenoh session with one publisher (our block) and one ring-channel subscriber (the peer's)."""
 
-    def __init__(self, run_id: str, config: zenoh.Config, out_block: str, in_block: str, layout: BusLayout,
-                 ring: int, poll_s: float) -> None:
+    def __init__(
+        self,
+        run_id: str,
+        config: zenoh.Config,
+        out_block: str,
+        in_block: str,
+        layout: BusLayout,
+        ring: int,
+        poll_s: float,
+    ) -> None:
         if not isinstance(ring, int) or ring < 1:
             raise ValueError(f"ring must be a positive int, got {ring!r}")
         if not (isinstance(poll_s, (int, float)) and 0 < poll_s <= 0.1):
@@ -108,9 +146,14 @@ class _Endpoint:
         self.session = zenoh.open(config)
         try:
             self._pub = self.session.declare_publisher(
-                keys[out_block], congestion_control=zenoh.CongestionControl.DROP, express=True,
-                priority=zenoh.Priority.REAL_TIME)
-            self._sub = self.session.declare_subscriber(keys[in_block], zenoh.handlers.RingChannel(ring))
+                keys[out_block],
+                congestion_control=zenoh.CongestionControl.DROP,
+                express=True,
+                priority=zenoh.Priority.REAL_TIME,
+            )
+            self._sub = self.session.declare_subscriber(
+                keys[in_block], zenoh.handlers.RingChannel(ring)
+            )
         except BaseException:
             self.session.close()
             raise
@@ -175,8 +218,16 @@ class _Endpoint:
 class ZenohSimSide(_Endpoint, SimEndReads):
     """The simhost's end over zenoh (see ``shm_bus.SimSide``)."""
 
-    def __init__(self, run_id: str, config: zenoh.Config, *, lockstep: bool = False,
-                 layout: BusLayout = DEFAULT_LAYOUT, ring: int = DEFAULT_RING, poll_s: float = DEFAULT_POLL_S) -> None:
+    def __init__(
+        self,
+        run_id: str,
+        config: zenoh.Config,
+        *,
+        lockstep: bool = False,
+        layout: BusLayout = DEFAULT_LAYOUT,
+        ring: int = DEFAULT_RING,
+        poll_s: float = DEFAULT_POLL_S,
+    ) -> None:
         super().__init__(run_id, config, "state", "command", layout, ring, poll_s)
         self.lockstep = bool(lockstep) and "status" in layout.state_dtype.names
         self._counter = 0
@@ -216,8 +267,15 @@ class ZenohSimSide(_Endpoint, SimEndReads):
 class ZenohControllerSide(_Endpoint, ControllerEndReads):
     """The controller's end over zenoh (see ``shm_bus.ControllerSide``)."""
 
-    def __init__(self, run_id: str, config: zenoh.Config, *, layout: BusLayout = DEFAULT_LAYOUT,
-                 ring: int = DEFAULT_RING, poll_s: float = DEFAULT_POLL_S) -> None:
+    def __init__(
+        self,
+        run_id: str,
+        config: zenoh.Config,
+        *,
+        layout: BusLayout = DEFAULT_LAYOUT,
+        ring: int = DEFAULT_RING,
+        poll_s: float = DEFAULT_POLL_S,
+    ) -> None:
         super().__init__(run_id, config, "command", "state", layout, ring, poll_s)
         self._counter = 0
 
@@ -254,5 +312,14 @@ class ZenohControllerSide(_Endpoint, ControllerEndReads):
         return self._counter
 
 
-__all__ = ["SCHEMA", "KEY_PREFIX", "bus_keys", "encode_record", "decode_record", "ZenohSimSide",
-           "ZenohControllerSide", "BusError", "BusLayoutError"]
+__all__ = [
+    "SCHEMA",
+    "KEY_PREFIX",
+    "bus_keys",
+    "encode_record",
+    "decode_record",
+    "ZenohSimSide",
+    "ZenohControllerSide",
+    "BusError",
+    "BusLayoutError",
+]

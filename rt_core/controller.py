@@ -29,19 +29,18 @@ import numpy as np
 
 from rt_core.estimator import BaseEstimate, BaseEstimator
 from rt_core.foothold_correction import FootholdCorrection
-from rt_core.plan_reference import peak_swing_descent
-from rt_core.reference import ReferenceSample
 from rt_core.ik import RMRC, IKParams
+from rt_core.plan_reference import peak_swing_descent
 from rt_core.posture import nominal_joints
 from rt_core.rca import RCAParams, ReactiveCollisionAvoidance
-from rt_core.servo_ff import ServoDeflectionFF, ServoFFParams
-from rt_core.swing_ff import SwingFFParams, SwingInertiaFF
+from rt_core.reference import ReferenceSample
 from rt_core.robot_model import RobotModel
+from rt_core.servo_ff import ServoDeflectionFF, ServoFFParams
 from rt_core.stabilizer import Stabilizer, StabilizerParams
+from rt_core.swing_ff import SwingFFParams, SwingInertiaFF
 
 MODE_OFF, MODE_POSITION, MODE_HOLD = 0, 1, 2
 STAGES = ("bus_read", "estimation", "reference", "stabilizer", "rca", "ik")
-
 
 
 class ReferenceSource(Protocol):
@@ -90,7 +89,10 @@ class WalkingController:
         self._t_estimate: float | None = None
         self.last_reference: ReferenceSample | None = None
         self._hold_q: np.ndarray | None = None
-        self._descent: tuple[object, float] = (None, 0.0)  # (a plan, its swing's peak descent speed)
+        self._descent: tuple[object, float] = (
+            None,
+            0.0,
+        )  # (a plan, its swing's peak descent speed)
         # set by the collision avoidance (RCA) when it runs; neutral values without it
         self.e_F = np.zeros(6)  # w1_F - w0_F of the swing foot
         self.min_obstacle_distance = np.inf
@@ -115,12 +117,21 @@ class WalkingController:
         self._hold_q = q0[7:].copy()
         self._t_estimate = None  # time of the last estimate (skipped cycles make gaps)
 
-    def cycle(self, t: float, q: np.ndarray, qd: np.ndarray, ft: dict[str, np.ndarray],
-              imu_quat: np.ndarray, gyro: np.ndarray) -> Command:
+    def cycle(
+        self,
+        t: float,
+        q: np.ndarray,
+        qd: np.ndarray,
+        ft: dict[str, np.ndarray],
+        imu_quat: np.ndarray,
+        gyro: np.ndarray,
+    ) -> Command:
         clock = time.perf_counter
         t0 = clock()
         # one sum is finite iff every term is (or it overflowed: a reading of 1e308 is bad too)
-        inputs_ok = math.isfinite(float(q.sum() + qd.sum() + imu_quat.sum() + gyro.sum() + ft["r"].sum() + ft["l"].sum()))
+        inputs_ok = math.isfinite(
+            float(q.sum() + qd.sum() + imu_quat.sum() + gyro.sum() + ft["r"].sum() + ft["l"].sum())
+        )
         t1 = clock()
         if not inputs_ok:
             self.bad_inputs += 1
@@ -133,10 +144,14 @@ class WalkingController:
         if ref.plan is not None and ref.plan is not self._descent[0]:  # once per plan (50 us)
             self._descent = (ref.plan, peak_swing_descent(ref.plan))
         descent = self._descent[1] if ref.plan is not None else 0.0
-        ref = self.footholds.apply(t, ref, ref.plan, est.sole_pos, est.sole_rot, est.contact, descent)
+        ref = self.footholds.apply(
+            t, ref, ref.plan, est.sole_pos, est.sole_rot, est.contact, descent
+        )
         t3 = clock()
         # the stabilizer compares the estimate with the references: in the references' frame
-        mod = self.stabilizer.apply(ref.targets, ref.zmp, ref.support, self.footholds.to_reference_frame(est), ft)
+        mod = self.stabilizer.apply(
+            ref.targets, ref.zmp, ref.support, self.footholds.to_reference_frame(est), ft
+        )
         t4 = clock()
         mod = self.rca.apply(t, ref.plan, ref.swing, mod, self.ik)
         rca = self.rca

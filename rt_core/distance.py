@@ -72,8 +72,8 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import coal
 import numpy as np
@@ -170,8 +170,16 @@ class _Block:
     element of side 1), and side 2 as a robot element ``e2`` (self) or a fixed centroid (obstacle).
     """
 
-    def __init__(self, tasks: list, groups: list[list[int]], r1: list[float], r2: list[float],
-                 e1: list[int], e2: list[int] | None, c2: np.ndarray | None) -> None:
+    def __init__(
+        self,
+        tasks: list,
+        groups: list[list[int]],
+        r1: list[float],
+        r2: list[float],
+        e1: list[int],
+        e2: list[int] | None,
+        c2: np.ndarray | None,
+    ) -> None:
         self.tasks = tasks
         self.results = [t[3] for t in tasks] + [None]  # aligned with the sentinel slot
         self.groups = groups
@@ -190,7 +198,13 @@ class _Block:
 
     def set_request(self, req: coal.DistanceRequest) -> None:
         t = self.tasks
-        self.columns = ([x[0] for x in t], [x[1] for x in t], [x[2] for x in t], [req] * len(t), [x[3] for x in t])
+        self.columns = (
+            [x[0] for x in t],
+            [x[1] for x in t],
+            [x[2] for x in t],
+            [req] * len(t),
+            [x[3] for x in t],
+        )
 
     def padded(self, width: int) -> np.ndarray:
         pad = np.full((len(self.groups), width), self.sentinel, dtype=int)
@@ -210,7 +224,9 @@ class _Obstacle:
     objects: list[coal.CollisionObject]  # registered in the broadphase tree
     block: _Block  # obstacle segments x robot elements x obstacle SSVs
     index: int = -1  # position in the current obstacle order
-    pad: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=int))  # block.pad at the global width
+    pad: np.ndarray = field(
+        default_factory=lambda: np.zeros((0, 0), dtype=int)
+    )  # block.pad at the global width
 
 
 def validate_obstacle(obstacle_id: object, ssvs: object) -> tuple[str, tuple[SSV, ...]]:
@@ -218,7 +234,9 @@ def validate_obstacle(obstacle_id: object, ssvs: object) -> tuple[str, tuple[SSV
     if not isinstance(obstacle_id, str) or not obstacle_id:
         raise ValueError(f"obstacle id must be a non-empty string, got {obstacle_id!r}")
     if isinstance(ssvs, SSV) or not isinstance(ssvs, Sequence) or len(ssvs) == 0:
-        raise ValueError(f"obstacle {obstacle_id!r}: ssvs must be a non-empty list of SSV, got {ssvs!r}")
+        raise ValueError(
+            f"obstacle {obstacle_id!r}: ssvs must be a non-empty list of SSV, got {ssvs!r}"
+        )
     out = []
     for i, s in enumerate(ssvs):
         where = f"obstacle {obstacle_id!r} ssv[{i}]"
@@ -233,7 +251,12 @@ def validate_obstacle(obstacle_id: object, ssvs: object) -> tuple[str, tuple[SSV
         if not np.all(np.isfinite(pts)):
             raise ValueError(f"{where}.points: must be finite, got {pts.tolist()}")
         r = s.radius
-        if isinstance(r, bool) or not isinstance(r, (int, float)) or not math.isfinite(r) or r < 0.0:
+        if (
+            isinstance(r, bool)
+            or not isinstance(r, (int, float))
+            or not math.isfinite(r)
+            or r < 0.0
+        ):
             raise ValueError(f"{where}.radius: must be a finite number >= 0, got {r!r}")
         out.append(s)
     return obstacle_id, tuple(out)
@@ -257,10 +280,14 @@ class _Layout:
     second: np.ndarray
     mdiff: np.ndarray  # (P, nv) support mask of body 2 minus body 1 (obstacles: 0)
     n_self: int = 0
-    starts: np.ndarray | None = None  # first task index of each pair (a pair's tasks are contiguous)
+    starts: np.ndarray | None = (
+        None  # first task index of each pair (a pair's tasks are contiguous)
+    )
     tasks_of: list | None = None  # per pair: its task indices (lists)
     r12: np.ndarray | None = None  # (T, 2): r1, r2 per task
-    thresholds: dict = field(default_factory=dict)  # detail (d_self, d_obstacle) -> (P,) per-pair bound
+    thresholds: dict = field(
+        default_factory=dict
+    )  # detail (d_self, d_obstacle) -> (P,) per-pair bound
     _last_detail: tuple | None = None
     _last_threshold: np.ndarray | None = None
 
@@ -270,7 +297,9 @@ class _Layout:
             return self._last_threshold
         t = self.thresholds.get(detail)
         if t is None:
-            t = self.thresholds[detail] = np.where(self.kind == SELF, float(detail[0]), float(detail[1]))
+            t = self.thresholds[detail] = np.where(
+                self.kind == SELF, float(detail[0]), float(detail[1])
+            )
         self._last_detail, self._last_threshold = detail, t
         return t
 
@@ -308,9 +337,15 @@ class DistanceEngine:
     """
 
     def __init__(self, robot: RobotModel, obstacle_activation: float = 0.15) -> None:
-        if isinstance(obstacle_activation, bool) or not isinstance(obstacle_activation, (int, float)) \
-                or not math.isfinite(obstacle_activation) or obstacle_activation <= 0.0:
-            raise ValueError(f"obstacle_activation must be a finite number > 0 (m), got {obstacle_activation!r}")
+        if (
+            isinstance(obstacle_activation, bool)
+            or not isinstance(obstacle_activation, (int, float))
+            or not math.isfinite(obstacle_activation)
+            or obstacle_activation <= 0.0
+        ):
+            raise ValueError(
+                f"obstacle_activation must be a finite number > 0 (m), got {obstacle_activation!r}"
+            )
         self.robot = robot
         self.model = robot.model
         self.data = robot.model.createData()
@@ -353,7 +388,10 @@ class DistanceEngine:
         self._H_seg = np.zeros((S, 4, 4))
         self._H_elem = np.zeros((E, 4, 4))
         self._elem_tf = [coal.Transform3s() for _ in range(E)]
-        self._tf_views = [(tf, self._H_elem[e, :3, :3], self._H_elem[e, :3, 3]) for e, tf in enumerate(self._elem_tf)]
+        self._tf_views = [
+            (tf, self._H_elem[e, :3, :3], self._H_elem[e, :3, 3])
+            for e, tf in enumerate(self._elem_tf)
+        ]
         # core vertices (link frame) for the BBL radius
         verts, vseg, vrad = [], [], []
         for e, el in enumerate(self._elements):
@@ -407,8 +445,14 @@ class DistanceEngine:
                 for eb in self._seg_elems[seg_index[b]]:
                     A, B = self._elements[ea], self._elements[eb]
                     g.append(len(tasks))
-                    tasks.append((coal.ComputeDistance(A.geometry, B.geometry), self._elem_tf[ea],
-                                  self._elem_tf[eb], coal.DistanceResult()))
+                    tasks.append(
+                        (
+                            coal.ComputeDistance(A.geometry, B.geometry),
+                            self._elem_tf[ea],
+                            self._elem_tf[eb],
+                            coal.DistanceResult(),
+                        )
+                    )
                     r1.append(A.radius)
                     r2.append(B.radius)
                     e1.append(ea)
@@ -427,7 +471,9 @@ class DistanceEngine:
         for seg in self._obstacle_segments:
             used |= set(self._seg_elems[seg])
         self._tf_views = [v for e, v in enumerate(self._tf_views) if e in used]
-        self._tf_columns = tuple(list(c) for c in zip(*self._tf_views))  # transforms, R views, t views
+        self._tf_columns = tuple(
+            list(c) for c in zip(*self._tf_views)
+        )  # transforms, R views, t views
         self._obstacles: dict[str, _Obstacle] = {}
         self._obs_order: list[_Obstacle] = []
         self._obs_ids: tuple[str, ...] = ()
@@ -437,13 +483,19 @@ class DistanceEngine:
         self._tree_dirty = False
         self._registered = 0  # registerObject calls on this tree (the binding keeps each object)
         self._owner: dict[int, _Obstacle] = {}  # coal geometry id -> obstacle
-        self._query_geom = self._bbl_shape.geometry  # capsule (sphere if the BBL is a point) on the BBL axis
+        self._query_geom = (
+            self._bbl_shape.geometry
+        )  # capsule (sphere if the BBL is a point) on the BBL axis
         self._query = coal.CollisionObject(self._query_geom, self._bbl_tf)
         self._query_id = self._query_geom.id()
         self._callback = coal.CollisionCallBackDefault()
-        self._callback.data.request.num_max_contacts = 1 << 30  # one contact per colliding shape pair
+        self._callback.data.request.num_max_contacts = (
+            1 << 30
+        )  # one contact per colliding shape pair
         self._creq, self._cres = coal.CollisionRequest(), coal.CollisionResult()
-        self._direct: bool | None = None  # set when the obstacle set changes: test shapes one by one
+        self._direct: bool | None = (
+            None  # set when the obstacle set changes: test shapes one by one
+        )
         #: the tree query's candidates: (generation, BBL axis ends (2, 3), inflated radius, obstacles)
         self._cull_cache: tuple | None = None
         self.cull_queries = 0  # tree queries made (the others used the cached candidates)
@@ -477,8 +529,14 @@ class DistanceEngine:
                 A = self._elements[ea]
                 for s, tf in zip(shapes, tfs):
                     g.append(len(tasks))
-                    tasks.append((coal.ComputeDistance(A.geometry, s.geometry), self._elem_tf[ea], tf,
-                                  coal.DistanceResult()))
+                    tasks.append(
+                        (
+                            coal.ComputeDistance(A.geometry, s.geometry),
+                            self._elem_tf[ea],
+                            tf,
+                            coal.DistanceResult(),
+                        )
+                    )
                     r1.append(A.radius)
                     r2.append(s.radius)
                     e1.append(ea)
@@ -492,7 +550,9 @@ class DistanceEngine:
             obj.computeAABB()
             objects.append(obj)
         self._drop(oid)
-        ob = _Obstacle(oid=oid, ssvs=ssvs, shapes=shapes, transforms=tfs, objects=objects, block=block)
+        ob = _Obstacle(
+            oid=oid, ssvs=ssvs, shapes=shapes, transforms=tfs, objects=objects, block=block
+        )
         self._obstacles[oid] = ob
         for s, obj in zip(shapes, objects):
             self._owner[s.geometry.id()] = ob
@@ -513,7 +573,9 @@ class DistanceEngine:
     def clear_obstacles(self) -> None:
         self._obstacles.clear()
         self._owner.clear()
-        self._tree = coal.DynamicAABBTreeCollisionManager()  # clear() would keep the old objects alive
+        self._tree = (
+            coal.DynamicAABBTreeCollisionManager()
+        )  # clear() would keep the old objects alive
         self._registered = 0
         self._obs_dirty = True
         self._generation += 1
@@ -566,11 +628,15 @@ class DistanceEngine:
         if q.shape != (self.model.nq,):
             raise ValueError(f"q must have shape ({self.model.nq},), got {q.shape}")
         if not np.all(np.isfinite(q)):
-            raise ValueError(f"q must be finite, got non-finite entries at {np.flatnonzero(~np.isfinite(q)).tolist()}")
+            raise ValueError(
+                f"q must be finite, got non-finite entries at {np.flatnonzero(~np.isfinite(q)).tolist()}"
+            )
         pin.computeJointJacobians(self.model, self.data, q)
         return self.evaluate_data(self.data)
 
-    def evaluate_data(self, data: pin.Data, detail: tuple[float, float] | None = None) -> PairDistances:
+    def evaluate_data(
+        self, data: pin.Data, detail: tuple[float, float] | None = None
+    ) -> PairDistances:
         """Evaluate all pairs from pinocchio data of this model (``robot.model``) on which
         ``computeJointJacobians`` has been run for the current configuration: it fills data.oMi and
         data.J, which is all this reads (the controller's IK data serves as it is).
@@ -645,7 +711,9 @@ class DistanceEngine:
         if detail is None:
             result = self._assemble(data, raw, active, active_idx, bbl_r, ends, calls)
         else:
-            result = self._assemble_detail(data, raw, active, active_idx, bbl_r, ends, calls, detail)
+            result = self._assemble_detail(
+                data, raw, active, active_idx, bbl_r, ends, calls, detail
+            )
         if prof:
             t4 = time.perf_counter()
             p = self.last_profile
@@ -686,8 +754,16 @@ class DistanceEngine:
             hit: set = set()
             if cb.data.result.numContacts():
                 owner, qid = self._owner, self._query_id
-                hit = {owner[(k.o2 if k.o1.id() == qid else k.o1).id()] for k in cb.data.result.getContacts()}
-            c = self._cull_cache = (self._generation, ends.tolist(), radius, sorted(hit, key=lambda o: o.index))
+                hit = {
+                    owner[(k.o2 if k.o1.id() == qid else k.o1).id()]
+                    for k in cb.data.result.getContacts()
+                }
+            c = self._cull_cache = (
+                self._generation,
+                ends.tolist(),
+                radius,
+                sorted(hit, key=lambda o: o.index),
+            )
             geom.radius = inflated + BROADPHASE_MARGIN  # back to the exact query
             geom.computeLocalAABB()
             query.computeAABB()
@@ -714,19 +790,38 @@ class DistanceEngine:
         results: list = []
         for b in blocks:
             results += b.results
-        idx = np.concatenate([self._self_pad] + [ob.pad + off for ob, off in zip(active, offsets[1:])])
+        idx = np.concatenate(
+            [self._self_pad] + [ob.pad + off for ob, off in zip(active, offsets[1:])]
+        )
         lay = _Layout(
-            key=key, blocks=blocks, offsets=offsets, idx=idx, rows=np.arange(len(idx)), results=results,
+            key=key,
+            blocks=blocks,
+            offsets=offsets,
+            idx=idx,
+            rows=np.arange(len(idx)),
+            results=results,
             radii=np.concatenate([b.radii for b in blocks]),
-            r1=np.concatenate([b.r1 for b in blocks]), r2=np.concatenate([b.r2 for b in blocks]),
-            kind=np.concatenate([np.full(self._n_self, SELF, dtype=np.int8),
-                                 np.full(no * len(active), OBSTACLE, dtype=np.int8)]),
+            r1=np.concatenate([b.r1 for b in blocks]),
+            r2=np.concatenate([b.r2 for b in blocks]),
+            kind=np.concatenate(
+                [
+                    np.full(self._n_self, SELF, dtype=np.int8),
+                    np.full(no * len(active), OBSTACLE, dtype=np.int8),
+                ]
+            ),
             first=np.concatenate([self._self_first, np.tile(self._obstacle_segments, len(active))]),
-            second=np.concatenate([self._self_second, np.repeat(np.array(active_idx, dtype=int), no)]),
+            second=np.concatenate(
+                [self._self_second, np.repeat(np.array(active_idx, dtype=int), no)]
+            ),
             mdiff=np.concatenate([self._self_mdiff] + [self._obs_mdiff] * len(active)),
             n_self=self._n_self,
-            starts=np.array([off + g[0] for b, off in zip(blocks, offsets.tolist()) for g in b.groups], dtype=np.intp),
-            tasks_of=[[off + k for k in g] for b, off in zip(blocks, offsets.tolist()) for g in b.groups],
+            starts=np.array(
+                [off + g[0] for b, off in zip(blocks, offsets.tolist()) for g in b.groups],
+                dtype=np.intp,
+            ),
+            tasks_of=[
+                [off + k for k in g] for b, off in zip(blocks, offsets.tolist()) for g in b.groups
+            ],
         )
         lay.r12 = np.column_stack([lay.r1, lay.r2])
         # np.minimum.reduceat over ``starts`` is the per-pair minimum only if each pair's tasks are
@@ -737,8 +832,16 @@ class DistanceEngine:
         self._last_layout = lay
         return lay
 
-    def _assemble(self, data: pin.Data, raw: list[float], active: list[_Obstacle], active_idx: list[int],
-                  bbl_r: float, ends: np.ndarray, calls: int) -> PairDistances:
+    def _assemble(
+        self,
+        data: pin.Data,
+        raw: list[float],
+        active: list[_Obstacle],
+        active_idx: list[int],
+        bbl_r: float,
+        ends: np.ndarray,
+        calls: int,
+    ) -> PairDistances:
         """Per pair: the element pair of least distance, its witness points, normal and gradient."""
         lay = self._layout(active, active_idx)
         raw_d = np.array(raw)
@@ -777,14 +880,37 @@ class DistanceEngine:
         coeff = np.concatenate([n, (p1[:, :, None] * n[:, None, :]).reshape(-1, 9)], axis=1)
         grad = (coeff @ JJ) * lay.mdiff
         return PairDistances(
-            kind=lay.kind, first=lay.first, second=lay.second, d=d, p1=p1, p2=p2, n=n, grad=grad,
-            r1=r1, r2=r2, segment_names=self.segment_names, obstacle_ids=self._obs_ids,
-            bbl_radius=bbl_r, bbl_points=ends, obstacles_total=len(self._obs_order),
-            obstacles_active=len(active), element_pairs=calls, n_self=lay.n_self,
+            kind=lay.kind,
+            first=lay.first,
+            second=lay.second,
+            d=d,
+            p1=p1,
+            p2=p2,
+            n=n,
+            grad=grad,
+            r1=r1,
+            r2=r2,
+            segment_names=self.segment_names,
+            obstacle_ids=self._obs_ids,
+            bbl_radius=bbl_r,
+            bbl_points=ends,
+            obstacles_total=len(self._obs_order),
+            obstacles_active=len(active),
+            element_pairs=calls,
+            n_self=lay.n_self,
         )
 
-    def _assemble_detail(self, data: pin.Data, raw: list[float], active: list[_Obstacle], active_idx: list[int],
-                         bbl_r: float, ends: np.ndarray, calls: int, detail: tuple[float, float]) -> PairDistances:
+    def _assemble_detail(
+        self,
+        data: pin.Data,
+        raw: list[float],
+        active: list[_Obstacle],
+        active_idx: list[int],
+        bbl_r: float,
+        ends: np.ndarray,
+        calls: int,
+        detail: tuple[float, float],
+    ) -> PairDistances:
         """``_assemble`` for the pairs closer than ``detail`` only: the same per-pair minimum, then
         witness points, normals and gradient rows of those pairs (NaN rows for the others)."""
         lay = self._layout(active, active_idx)
@@ -818,7 +944,9 @@ class DistanceEngine:
                 bad = ~np.isfinite(ns).all(axis=1)
                 if not apart:
                     bad |= ~ok[best]
-                self._fallback(np.flatnonzero(bad), np.array(best), lay, p1s, ns, r12[:, 0], r12[:, 1])
+                self._fallback(
+                    np.flatnonzero(bad), np.array(best), lay, p1s, ns, r12[:, 0], r12[:, 1]
+                )
             # dd/dq = n^T J_v + (p x n)^T J_w with p x n = vec(p n^T) E, both sides' rows at once
             pxn = (p1s[:, :, None] * ns[:, None, :]).reshape(-1, 9) @ _LEVI_CIVITA_9
             g = (np.concatenate([ns, pxn], axis=1) @ data.J) * lay.mdiff[rows]
@@ -830,14 +958,37 @@ class DistanceEngine:
         if self.profile:
             self._t_witness = time.perf_counter()
         return PairDistances(
-            kind=lay.kind, first=lay.first, second=lay.second, d=d, p1=p1, p2=p2, n=n, grad=grad,
-            r1=r1, r2=r2, segment_names=self.segment_names, obstacle_ids=self._obs_ids,
-            bbl_radius=bbl_r, bbl_points=ends, obstacles_total=len(self._obs_order),
-            obstacles_active=len(active), element_pairs=calls, n_self=lay.n_self, detailed=rows,
+            kind=lay.kind,
+            first=lay.first,
+            second=lay.second,
+            d=d,
+            p1=p1,
+            p2=p2,
+            n=n,
+            grad=grad,
+            r1=r1,
+            r2=r2,
+            segment_names=self.segment_names,
+            obstacle_ids=self._obs_ids,
+            bbl_radius=bbl_r,
+            bbl_points=ends,
+            obstacles_total=len(self._obs_order),
+            obstacles_active=len(active),
+            element_pairs=calls,
+            n_self=lay.n_self,
+            detailed=rows,
         )
 
-    def _fallback(self, rows: np.ndarray, best: np.ndarray, lay: _Layout, p1: np.ndarray, n: np.ndarray,
-                  r1: np.ndarray, r2: np.ndarray) -> None:
+    def _fallback(
+        self,
+        rows: np.ndarray,
+        best: np.ndarray,
+        lay: _Layout,
+        p1: np.ndarray,
+        n: np.ndarray,
+        r1: np.ndarray,
+        r2: np.ndarray,
+    ) -> None:
         """Intersecting cores: n between the two elements' centroids (z if they coincide); the contact
         point c is coal's (if finite) or the centroids' midpoint; p1 = c + r1 n (and p2 = c - r2 n)."""
         for i in rows.tolist():

@@ -55,10 +55,14 @@ class BaseEstimate:
 
 
 def _quat_wxyz_to_matrix(qw: np.ndarray) -> np.ndarray:
-    return pin.Quaternion(float(qw[0]), float(qw[1]), float(qw[2]), float(qw[3])).normalized().matrix()
+    return (
+        pin.Quaternion(float(qw[0]), float(qw[1]), float(qw[2]), float(qw[3])).normalized().matrix()
+    )
 
 
-def zmp_from_ft(placements: dict[str, pin.SE3], wrenches: dict[str, np.ndarray], floor_z: float = 0.0):
+def zmp_from_ft(
+    placements: dict[str, pin.SE3], wrenches: dict[str, np.ndarray], floor_z: float = 0.0
+):
     """Centre of pressure on the plane z = floor_z of the feet's contact wrenches.
 
     For each foot, the wrench (f, tau) at the sensor origin o (foot frame, rotated to world as F, T)
@@ -113,8 +117,15 @@ class BaseEstimator:
         self.contact = {"r": False, "l": False}
         self.contact_age = {"r": 0.0, "l": 0.0}
 
-    def update(self, joints: np.ndarray, joint_rates: np.ndarray, ft: dict[str, np.ndarray],
-               imu_quat: np.ndarray, gyro: np.ndarray, elapsed: float | None = None) -> BaseEstimate:
+    def update(
+        self,
+        joints: np.ndarray,
+        joint_rates: np.ndarray,
+        ft: dict[str, np.ndarray],
+        imu_quat: np.ndarray,
+        gyro: np.ndarray,
+        elapsed: float | None = None,
+    ) -> BaseEstimate:
         """One estimate from the sensors; ``elapsed`` is the time since the previous update (s),
         ``dt`` if None (bounded to [dt / 10, 0.2 s])."""
         m, d = self.robot.model, self.data
@@ -143,7 +154,9 @@ class BaseEstimator:
             was = self.contact[s]
             self.contact[s] = fz[s] > p.contact_on or (was and fz[s] > p.contact_off)
             self.contact_age[s] = self.contact_age[s] + h if (self.contact[s] and was) else 0.0
-        settled = {s for s in ("r", "l") if self.contact[s] and self.contact_age[s] >= p.settle_time}
+        settled = {
+            s for s in ("r", "l") if self.contact[s] and self.contact_age[s] >= p.settle_time
+        }
         if not settled:  # nothing settled yet (e.g. the first cycles): use what is in contact
             settled = {s for s in ("r", "l") if self.contact[s]}
         # the base from the settled anchors first, then (re-)anchor the feet still settling on it
@@ -172,6 +185,13 @@ class BaseEstimator:
         v[:3] = R.T @ self.velocity  # pinocchio's free-flyer velocity is in the base frame
         v[3:6] = gyro
         v[6:] = joint_rates
-        return BaseEstimate(q=q, v=v, contact=dict(self.contact), com=com, com_vel=self.com_vel.copy(), zmp=zmp,
-                            sole_pos={s: rel[s] + self.position for s in ("r", "l")},
-                            sole_rot={s: d.oMf[f].rotation.copy() for s, f in self.sole.items()})
+        return BaseEstimate(
+            q=q,
+            v=v,
+            contact=dict(self.contact),
+            com=com,
+            com_vel=self.com_vel.copy(),
+            zmp=zmp,
+            sole_pos={s: rel[s] + self.position for s in ("r", "l")},
+            sole_rot={s: d.oMf[f].rotation.copy() for s, f in self.sole.items()},
+        )

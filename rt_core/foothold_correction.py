@@ -117,18 +117,26 @@ def _image(motions: tuple[Motion, ...], p: np.ndarray, v: np.ndarray, zmp: np.nd
     (x, y), and of their yaws."""
     n = len(motions)
     z = np.array((zmp[0], zmp[1], 0.0))
-    return (sum(m(p) for m in motions) / n, sum(m.R @ v for m in motions) / n,
-            sum(m(z)[:2] for m in motions) / n, sum(m.yaw for m in motions) / n)
+    return (
+        sum(m(p) for m in motions) / n,
+        sum(m.R @ v for m in motions) / n,
+        sum(m(z)[:2] for m in motions) / n,
+        sum(m.yaw for m in motions) / n,
+    )
 
 
 @dataclass
 class FootholdCorrection:
     enabled: bool = True
-    max_offset: float = 0.05  # m, bound of the stance foot's estimated deviation from its plan per step
+    max_offset: float = (
+        0.05  # m, bound of the stance foot's estimated deviation from its plan per step
+    )
     max_yaw_offset: float = 0.05  # rad, the same for its yaw
     correct_yaw: bool = True  # False: translation only (the yaw estimate is ignored)
     early_contact: bool = True  # hold a fast swing's foot where it touched down early
-    early_contact_descent: float = FAST_SWING_DESCENT  # m/s: ... on swings whose planned descent is this fast
+    early_contact_descent: float = (
+        FAST_SWING_DESCENT  # m/s: ... on swings whose planned descent is this fast
+    )
     hold_xy: bool = True  # ... and stop its horizontal motion
     capture_after: float = 0.5  # share of the swing after which a contact counts as a touchdown
     t_leak_z: float = 0.3  # s, decay of a held foot's height offset after its release
@@ -146,9 +154,16 @@ class FootholdCorrection:
         #: this cycle's motion of each foot's and of the CoM's reference (``to_reference_frame``)
         self.current: dict[str, Motion] = {"r": IDENTITY, "l": IDENTITY, "com": IDENTITY}
 
-    def apply(self, t: float, sample: ReferenceSample, plan, stance_estimate: dict[str, np.ndarray],
-              stance_rot: dict[str, np.ndarray] | None = None, contact: dict[str, bool] | None = None,
-              descent: float = np.inf) -> ReferenceSample:
+    def apply(
+        self,
+        t: float,
+        sample: ReferenceSample,
+        plan,
+        stance_estimate: dict[str, np.ndarray],
+        stance_rot: dict[str, np.ndarray] | None = None,
+        contact: dict[str, bool] | None = None,
+        descent: float = np.inf,
+    ) -> ReferenceSample:
         """Modify ``sample`` (of ``plan``, a planner StepPlan or None) in place and return it;
         ``stance_estimate`` the estimated sole positions (world), ``stance_rot`` their rotations
         (None: no yaw correction), ``contact`` the estimator's foot contacts (None: no early-contact
@@ -172,7 +187,9 @@ class FootholdCorrection:
                 m0, m1 = self._swing_from[s], self._swing_to[s]
                 p, v = tg.foot_pos[s], tg.foot_vel[s]
                 tg.foot_pos[s] = (1.0 - b) * m0(p) + b * m1(p)
-                tg.foot_vel[s] = (1.0 - b) * (m0.R @ v) + b * (m1.R @ v) + db / span * (m1(p) - m0(p))
+                tg.foot_vel[s] = (
+                    (1.0 - b) * (m0.R @ v) + b * (m1.R @ v) + db / span * (m1(p) - m0(p))
+                )
                 m, yaw_rate = _mix((m0,), (m1,), b), db / span * (m1.yaw - m0.yaw)
             else:
                 m, yaw_rate = self.motion[s], 0.0
@@ -181,14 +198,22 @@ class FootholdCorrection:
             if m.yaw != 0.0 or yaw_rate != 0.0:  # R' = Rz(phi) R, omega' = Rz(phi) omega + phi' e_z
                 tg.foot_rot[s] = m.R @ tg.foot_rot[s]
                 tg.foot_omega[s] = m.R @ tg.foot_omega[s] + yaw_rate * E_Z
-            if s == swing and s in self._swing_to and self._touched_early(t, plan, contact, descent):
+            if (
+                s == swing
+                and s in self._swing_to
+                and self._touched_early(t, plan, contact, descent)
+            ):
                 self._hold(tg, plan)
             elif s not in self._held:
                 self.dz[s] -= h * self.dz[s] / self.t_leak_z
                 if self.dz[s] != 0.0:
                     tg.foot_pos[s] = tg.foot_pos[s] + self.dz[s] * E_Z
         # the CoM, ZMP and torso: the supporting feet's motions, blended over the double support
-        span_ds = max(plan.t_liftoff - plan.t_start, 1e-9) if swing is not None else max(plan.t_end - plan.t_start, 1e-9)
+        span_ds = (
+            max(plan.t_liftoff - plan.t_start, 1e-9)
+            if swing is not None
+            else max(plan.t_end - plan.t_start, 1e-9)
+        )
         b, db = _blend((t - plan.t_start) / span_ds)
         m = self.current["com"] = _mix(self._com_from, self._com_to, b)
         if b >= 1.0 and len(self._com_to) == 1:  # single support: the stance foot's motion alone
@@ -196,8 +221,9 @@ class FootholdCorrection:
             sample.zmp = m(np.array((sample.zmp[0], sample.zmp[1], 0.0)))[:2]
             yaw_rate = 0.0
         else:
-            (c0, v0, z0, y0), (c1, v1, z1, y1) = (_image(ms, tg.com, tg.com_vel, sample.zmp)
-                                                  for ms in (self._com_from, self._com_to))
+            (c0, v0, z0, y0), (c1, v1, z1, y1) = (
+                _image(ms, tg.com, tg.com_vel, sample.zmp) for ms in (self._com_from, self._com_to)
+            )
             tg.com = (1.0 - b) * c0 + b * c1
             tg.com_vel = (1.0 - b) * v0 + b * v1 + db / span_ds * (c1 - c0)
             sample.zmp = (1.0 - b) * z0 + b * z1
@@ -207,13 +233,22 @@ class FootholdCorrection:
             tg.torso_omega = m.R @ tg.torso_omega + yaw_rate * E_Z
         return sample
 
-    def _touched_early(self, t: float, plan, contact: dict[str, bool] | None, descent: float) -> bool:
+    def _touched_early(
+        self, t: float, plan, contact: dict[str, bool] | None, descent: float
+    ) -> bool:
         """The swing foot is (or was already) held after an early contact (module docstring)."""
         swing = plan.swing
-        if not self.early_contact or contact is None or descent < self.early_contact_descent or t >= plan.t_touchdown:
+        if (
+            not self.early_contact
+            or contact is None
+            or descent < self.early_contact_descent
+            or t >= plan.t_touchdown
+        ):
             return False
         span = plan.t_touchdown - plan.t_liftoff
-        return t >= plan.t_liftoff + self.capture_after * span and (contact[swing] or swing in self._held)
+        return t >= plan.t_liftoff + self.capture_after * span and (
+            contact[swing] or swing in self._held
+        )
 
     def _hold(self, tg, plan) -> None:
         """Keep the swing foot at the point its reference had when it touched down early: the
@@ -250,12 +285,18 @@ class FootholdCorrection:
             return est
         c, feet = self.current["com"], self.current
         zmp = None if est.zmp is None else c(np.array((est.zmp[0], est.zmp[1], 0.0)))[:2]
-        return replace(est, com=c(est.com), com_vel=c.R @ est.com_vel, zmp=zmp,
-                       sole_pos={s: feet[s](p) for s, p in est.sole_pos.items()},
-                       sole_rot={s: feet[s].R @ R for s, R in est.sole_rot.items()})
+        return replace(
+            est,
+            com=c(est.com),
+            com_vel=c.R @ est.com_vel,
+            zmp=zmp,
+            sole_pos={s: feet[s](p) for s, p in est.sole_pos.items()},
+            sole_rot={s: feet[s].R @ R for s, R in est.sole_rot.items()},
+        )
 
-    def _landing_motion(self, plan, stance_estimate: dict[str, np.ndarray],
-                        stance_rot: dict[str, np.ndarray] | None) -> Motion:
+    def _landing_motion(
+        self, plan, stance_estimate: dict[str, np.ndarray], stance_rot: dict[str, np.ndarray] | None
+    ) -> Motion:
         """T_new of the swing foot for landing on its planned foothold (module docstring)."""
         stance = plan.stance
         m_s = self.motion[stance]

@@ -57,7 +57,9 @@ class IKParams:
     #: 6 rad/s clamp for all joints, the knee (9 rad/s) and hip (7 rad/s) lagged 47 mm behind the
     #: swing foot's fast descent after crossing exp1's box, and its heel landed on the box.
     speed_fraction: float = 0.95
-    max_joint_rate: float | None = None  # rad/s, one clamp for every joint instead (None: the servos')
+    max_joint_rate: float | None = (
+        None  # rad/s, one clamp for every joint instead (None: the servos')
+    )
     #: weights W (diagonal) on the generalized velocities: base, legs, pelvis, arms
     weight_base: float = 1.0
     weight_leg: float = 1.0
@@ -112,8 +114,11 @@ class RMRC:
         self.w_inv = 1.0 / w
         self.lower, self.upper = m.lowerPositionLimit, m.upperPositionLimit
         p = self.params
-        self.rate_limit = (np.full(len(ACTUATED_JOINTS), p.max_joint_rate) if p.max_joint_rate is not None
-                           else p.speed_fraction * joint_speed_limits())
+        self.rate_limit = (
+            np.full(len(ACTUATED_JOINTS), p.max_joint_rate)
+            if p.max_joint_rate is not None
+            else p.speed_fraction * joint_speed_limits()
+        )
         self.J = np.zeros((TASK_DIM, self.nv))
         self.q = self.robot.neutral()
 

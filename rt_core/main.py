@@ -86,9 +86,13 @@ TELEMETRY_EVERY = 100  # cycles per telemetry message
 STALE_HOLD = 5  # cycles
 STALE_FAIL = 250  # cycles (0.5 s)
 STAGES = ("bus_read", "control", "bus_write", "publish")
-HOUSEKEEPING_BUDGET = 0.7e-3  # s of the period that must be left to decode a frame or apply an obstacle
+HOUSEKEEPING_BUDGET = (
+    0.7e-3  # s of the period that must be left to decode a frame or apply an obstacle
+)
 ALIVE_EVERY = 50  # cycles between "alive" frames to the bridge (its heartbeat follows the loop's)
-BRIDGE_LOST_END_S = 5.0  # s after losing the bridge at the latest, the controller ends (standing by then)
+BRIDGE_LOST_END_S = (
+    5.0  # s after losing the bridge at the latest, the controller ends (standing by then)
+)
 
 
 class BridgeLink:
@@ -97,8 +101,17 @@ class BridgeLink:
 
     def __init__(self, run_dir: Path, loop_cpu: int | None = None) -> None:
         (down_r, down_w), (up_r, up_w) = make_pipes()
-        argv = [sys.executable, "-m", "rt_core.bridge", "--run-dir", str(run_dir),
-                "--read-fd", str(up_r), "--write-fd", str(down_w)]
+        argv = [
+            sys.executable,
+            "-m",
+            "rt_core.bridge",
+            "--run-dir",
+            str(run_dir),
+            "--read-fd",
+            str(up_r),
+            "--write-fd",
+            str(down_w),
+        ]
         self.proc = subprocess.Popen(argv, pass_fds=(up_r, down_w), stdin=subprocess.DEVNULL)
         os.close(up_r)
         os.close(down_w)
@@ -110,10 +123,14 @@ class BridgeLink:
                 log.warning("the bridge may share the loop's CPU: %s", exc)
         self.end = LoopEnd(down_r, up_w)
         self.plans: collections.deque = collections.deque()  # (arrival time, StepPlan)
-        self.obstacle_ops: collections.deque = collections.deque()  # (id, [SSV]) to set, (id, None) to remove
+        self.obstacle_ops: collections.deque = (
+            collections.deque()
+        )  # (id, [SSV]) to set, (id, None) to remove
         self.start_msg: dict | None = None
         self.stop_reason = ""
-        self.obstacles_stale: tuple | None = None  # (age, latest stamp) while the bridge says they are stale
+        self.obstacles_stale: tuple | None = (
+            None  # (age, latest stamp) while the bridge says they are stale
+        )
         self.bad_frames = 0
 
     def send(self, frame: tuple) -> None:
@@ -162,7 +179,12 @@ class BridgeLink:
         """Outside the loop: block until the start message (or a stop, a dead bridge, ``stop()``),
         applying obstacle changes as they come."""
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline and not stop() and not self.stop_reason and not self.end.peer_gone:
+        while (
+            time.monotonic() < deadline
+            and not stop()
+            and not self.stop_reason
+            and not self.end.peer_gone
+        ):
             self.housekeeping(lambda: 1.0, apply_obstacle)
             if self.start_msg is not None:
                 return self.start_msg
@@ -196,8 +218,12 @@ class ControllerProcess:
         # the stand fallback's preview gains (cached), computed here rather than in the loop when it is needed
         WalkingPattern(self.command, dataclasses.replace(PLANNER_PARAMS, z_c=args.com_height))
         robot = RobotModel.load()
-        self.q0 = standing_configuration(robot, com_height=args.com_height, width=scenario.walk.step_width)
-        self.queue = PlanQueue(standing_targets(args.com_height, scenario.walk.step_width), np.zeros(2))
+        self.q0 = standing_configuration(
+            robot, com_height=args.com_height, width=scenario.walk.step_width
+        )
+        self.queue = PlanQueue(
+            standing_targets(args.com_height, scenario.walk.step_width), np.zeros(2)
+        )
         self.ctrl = WalkingController(robot, self.queue)
         self.ctrl.rca.params.enabled = not args.no_rca
         self.ctrl.start(self.q0)
@@ -209,7 +235,9 @@ class ControllerProcess:
         self.last_plan: StepPlan | None = None
         self.fallback = False
         self.late_plans = 0
-        self.plan_latency: list[tuple[float, float]] = []  # (request -> loop, bridge -> loop) per plan, s
+        self.plan_latency: list[
+            tuple[float, float]
+        ] = []  # (request -> loop, bridge -> loop) per plan, s
         self.failed = ""
         self.standing = False  # STANDING_DETAIL reported
 
@@ -221,11 +249,22 @@ class ControllerProcess:
         else:
             (x, xd, xdd), (y, yd, ydd) = prev.com_end_state()
             com = {"pos": [x, y, prev.com.z], "vel": [xd, yd, 0.0], "acc": [xdd, ydd, 0.0]}
-        feet = prev.feet_end if prev is not None else {s: (0.0, (-1 if s == "r" else 1) * 0.11, 0, 0, 0, 0) for s in "rl"}
+        feet = (
+            prev.feet_end
+            if prev is not None
+            else {s: (0.0, (-1 if s == "r" else 1) * 0.11, 0, 0, 0, 0) for s in "rl"}
+        )
         pose = lambda p6: {"pos": list(p6[:3]), "quat": _yaw_quat(p6[5])}  # noqa: E731
         swing = "right" if i % 2 == 0 else "left"
-        msg = msgs.message("plan_request", t, step_index=i, t_boundary=prev.t_end if prev else 0.0, swing=swing,
-                           com=com, feet={"right": pose(feet["r"]), "left": pose(feet["l"])})
+        msg = msgs.message(
+            "plan_request",
+            t,
+            step_index=i,
+            t_boundary=prev.t_end if prev else 0.0,
+            swing=swing,
+            com=com,
+            feet={"right": pose(feet["r"]), "left": pose(feet["l"])},
+        )
         self.link.send(("request", msg))
         self.requested_at[i] = t
         self.next_request = i + 1
@@ -254,12 +293,22 @@ class ControllerProcess:
                 self._request(0, t)
             return
         cur = self.queue.current
-        if (self.link.obstacles_stale is not None and not self.fallback and cur is not None
-                and cur.kind != "stand" and t >= cur.t_end - PLAN_LEAD):
-            age, latest = self.link.obstacles_stale  # no new step on obstacles that are not refreshed
+        if (
+            self.link.obstacles_stale is not None
+            and not self.fallback
+            and cur is not None
+            and cur.kind != "stand"
+            and t >= cur.t_end - PLAN_LEAD
+        ):
+            age, latest = (
+                self.link.obstacles_stale
+            )  # no new step on obstacles that are not refreshed
             self.queue.plans.clear()
-            self._stand_fallback(cur, f"obstacles {age:.2f} s old at t = {t:.3f} s (the newest snapshot is of "
-                                      f"t = {latest:.3f} s): finishing step {cur.index} and standing")
+            self._stand_fallback(
+                cur,
+                f"obstacles {age:.2f} s old at t = {t:.3f} s (the newest snapshot is of "
+                f"t = {latest:.3f} s): finishing step {cur.index} and standing",
+            )
             return
         if lp.kind != "stand" and self.next_request == lp.index + 1 and t >= lp.t_end - PLAN_LEAD:
             self._request(lp.index + 1, t)
@@ -268,16 +317,24 @@ class ControllerProcess:
         if lp.kind == "stand" and not self.standing and t >= lp.t_end:
             self.standing = True
             why = "after the plan fallback" if self.fallback else "at the end of the walk"
-            self.link.send(("status", "running", f"{STANDING_DETAIL} since t = {lp.t_end:.3f} s, {why}"))
+            self.link.send(
+                ("status", "running", f"{STANDING_DETAIL} since t = {lp.t_end:.3f} s, {why}")
+            )
 
     def _stand_fallback(self, last: StepPlan, why: str | None = None) -> None:
         """Finish the step and stand: a standing phase planned here from the last plan's end."""
-        feet = {s: Foothold(last.feet_end[s][0], last.feet_end[s][1], last.feet_end[s][5]) for s in "rl"}
+        feet = {
+            s: Foothold(last.feet_end[s][0], last.feet_end[s][1], last.feet_end[s][5]) for s in "rl"
+        }
         c = self.command
-        seq = StepSequence.from_landings(feet, [], c.step_time, c.ds_fraction, c.start_time, 1.5, t0=last.t_end)
+        seq = StepSequence.from_landings(
+            feet, [], c.step_time, c.ds_fraction, c.start_time, 1.5, t0=last.t_end
+        )
         # the planner's pattern parameters at the CoM height walked so far: with the defaults the
         # CoM reference jumped 3 cm up at the boundary (1.00 instead of 0.97 m) and jolted the robot
-        pattern = WalkingPattern(c, dataclasses.replace(PLANNER_PARAMS, z_c=float(last.com.z)), sequence=seq)
+        pattern = WalkingPattern(
+            c, dataclasses.replace(PLANNER_PARAMS, z_c=float(last.com.z)), sequence=seq
+        )
         plan = pattern.plan_step(0, CoMState.of_plan_end(last))
         self.queue.push(plan)
         self.fallback = True
@@ -299,25 +356,35 @@ class ControllerProcess:
         the plan-missing fallback stands the robot, and once it stands the controller ends as failed."""
         if self.bridge_lost_at is None:
             self.bridge_lost_at = t
-            log.error("the controller's bridge process ended (exit %s) at t = %.3f s: finishing the step and standing",
-                      self.link.proc.poll(), t)
+            log.error(
+                "the controller's bridge process ended (exit %s) at t = %.3f s: finishing the step and standing",
+                self.link.proc.poll(),
+                t,
+            )
         lp = self.last_plan
-        standing = lp is None or (lp.kind == "stand" and t >= lp.t_end) or t >= self.bridge_lost_at + BRIDGE_LOST_END_S
+        standing = (
+            lp is None
+            or (lp.kind == "stand" and t >= lp.t_end)
+            or t >= self.bridge_lost_at + BRIDGE_LOST_END_S
+        )
         if standing:
             self.failed = f"the controller's bridge process ended at t = {self.bridge_lost_at:.3f} s; the robot stopped and stands"
 
     def _stopping(self) -> bool:
         return self.stop_requested or bool(self.link.stop_reason)
 
-    def cycle(self, t: float, mark=lambda s: None, wake_latency: float = 0.0,
-              time_left=lambda: 1.0) -> None:
+    def cycle(
+        self, t: float, mark=lambda s: None, wake_latency: float = 0.0, time_left=lambda: 1.0
+    ) -> None:
         side = self.side
         side.read_state()  # the newest state; a stale one is counted by side.state_stale
         st = side.state
         mark("bus_read")
         c0 = time.perf_counter()
         if side.state_stale >= STALE_FAIL:
-            self.failed = f"no sensor state for {side.state_stale} cycles: the simulator host stalled or died"
+            self.failed = (
+                f"no sensor state for {side.state_stale} cycles: the simulator host stalled or died"
+            )
         if side.state_stale >= STALE_HOLD or int(st["counter"]) == 0:
             side.command["mode"] = MODE_HOLD
             side.publish_command()
@@ -335,7 +402,9 @@ class ControllerProcess:
         self._plans(t)
         k = int(round(t / DT))
         self.tel.add(k, t, self.ctrl, compute, wake_latency)
-        if self.tel.full():  # the fields are the controller's own arrays: sent without re-validation
+        if (
+            self.tel.full()
+        ):  # the fields are the controller's own arrays: sent without re-validation
             self.link.send(("telemetry", msgs.message("telemetry", t, **self.tel.flush())))
         elif k % ALIVE_EVERY == 0:
             self.link.send(("alive",))
@@ -354,8 +423,14 @@ class ControllerProcess:
                 self.failed = "the controller's bridge process ended before the start"
             return 1 if self.failed else 0
         self.t0_wall = float(start["t0_wall"])
-        settings = configure_realtime(self.args.cpu, self.args.priority) if self.args.mode == "realtime" else None
-        link.send(("status", "running", "" if settings is None else f"realtime: {settings.as_dict()}"))
+        settings = (
+            configure_realtime(self.args.cpu, self.args.priority)
+            if self.args.mode == "realtime"
+            else None
+        )
+        link.send(
+            ("status", "running", "" if settings is None else f"realtime: {settings.as_dict()}")
+        )
         duration = float(start["duration"])
         if self.args.mode == "lockstep":
             last = 0
@@ -381,14 +456,23 @@ class ControllerProcess:
                     return
                 t = (ctx.deadline_ns - first) * 1e-9
                 next_deadline = ctx.deadline_ns + period_ns
-                self.cycle(t, ctx.mark, (ctx.wake_ns - ctx.deadline_ns) * 1e-9,
-                           lambda: (next_deadline - time.monotonic_ns()) * 1e-9)
+                self.cycle(
+                    t,
+                    ctx.mark,
+                    (ctx.wake_ns - ctx.deadline_ns) * 1e-9,
+                    lambda: (next_deadline - time.monotonic_ns()) * 1e-9,
+                )
 
             stats = loop.run(cycle, start_ns=first)
-            log.info("controller loop: %d cycles, %d deadline misses, wake p99 %.0f us, compute p99 %.0f us; "
-                     "stages (p99/max us): %s", stats.cycles, stats.deadline_misses, stats.wake_latency_us["p99"],
-                     stats.compute_us["p99"],
-                     ", ".join(f"{k} {v['p99']:.0f}/{v['max']:.0f}" for k, v in stats.stage_us.items()))
+            log.info(
+                "controller loop: %d cycles, %d deadline misses, wake p99 %.0f us, compute p99 %.0f us; "
+                "stages (p99/max us): %s",
+                stats.cycles,
+                stats.deadline_misses,
+                stats.wake_latency_us["p99"],
+                stats.compute_us["p99"],
+                ", ".join(f"{k} {v['p99']:.0f}/{v['max']:.0f}" for k, v in stats.stage_us.items()),
+            )
             if settings is not None:
                 settings.restore()
         if self.tel.n:
@@ -399,15 +483,25 @@ class ControllerProcess:
     def close(self, state: str = "stopped", detail: str = "") -> None:
         if self.plan_latency:
             total, tail = (np.array(x) * 1e3 for x in zip(*self.plan_latency))
-            log.info("plan latency, request -> in the loop: p50 %.1f ms, max %.1f ms; of it bridge -> loop: "
-                     "p50 %.1f ms, max %.1f ms (%d plans)", np.median(total), total.max(), np.median(tail),
-                     tail.max(), len(total))
+            log.info(
+                "plan latency, request -> in the loop: p50 %.1f ms, max %.1f ms; of it bridge -> loop: "
+                "p50 %.1f ms, max %.1f ms (%d plans)",
+                np.median(total),
+                total.max(),
+                np.median(tail),
+                tail.max(),
+                len(total),
+            )
         if self.late_plans and not detail:
             total, tail = max(self.plan_latency)
-            detail = (f"{self.late_plans} plans arrived after the {PLAN_BUDGET * 1e3:.0f} ms budget (latest "
-                      f"{total * 1e3:.0f} ms after its request, {tail * 1e3:.1f} ms of it from the bridge to the loop)")
+            detail = (
+                f"{self.late_plans} plans arrived after the {PLAN_BUDGET * 1e3:.0f} ms budget (latest "
+                f"{total * 1e3:.0f} ms after its request, {tail * 1e3:.1f} ms of it from the bridge to the loop)"
+            )
         if self.link.end.dropped:
-            detail = (detail + "; " if detail else "") + f"{self.link.end.dropped} frames to the bridge dropped"
+            detail = (
+                detail + "; " if detail else ""
+            ) + f"{self.link.end.dropped} frames to the bridge dropped"
         try:
             self.side.close()
             self.bus.close()
@@ -431,7 +525,9 @@ def _attach(run_id: str, timeout_s: float) -> ShmBus:
                 if time.monotonic() > deadline:
                     raise
         elif time.monotonic() > deadline:
-            raise TimeoutError(f"no actuator bus {path} after {timeout_s:.0f} s: is the simulator host running?")
+            raise TimeoutError(
+                f"no actuator bus {path} after {timeout_s:.0f} s: is the simulator host running?"
+            )
         time.sleep(0.05)
 
 
@@ -443,10 +539,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
     p.add_argument("--com-height", type=float, default=COM_HEIGHT, help="walking CoM height, m")
     p.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU")
-    p.add_argument("--priority", type=int, default=80, help="SCHED_FIFO priority where permitted (0: none)")
-    p.add_argument("--no-rca", action="store_true", help="reactive collision avoidance off (distances still computed)")
+    p.add_argument(
+        "--priority", type=int, default=80, help="SCHED_FIFO priority where permitted (0: none)"
+    )
+    p.add_argument(
+        "--no-rca",
+        action="store_true",
+        help="reactive collision avoidance off (distances still computed)",
+    )
     args = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s controller %(levelname)s %(message)s")
+    logging.basicConfig(
+        level=logging.INFO, format="%(asctime)s controller %(levelname)s %(message)s"
+    )
     proc = ControllerProcess(args)
     try:
         code = proc.run()

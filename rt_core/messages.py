@@ -30,8 +30,9 @@ import math
 import re
 import threading
 import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterator, Mapping, Sequence
+from typing import Any
 
 import msgpack
 import numpy as np
@@ -106,7 +107,9 @@ MAX_BYTES: dict[str, int] = {
     "run_info": 256 * 1024,
 }
 _MAX_ARRAY = 100_000
-SMALL_ARRAY = 64  # numbers up to which FloatArray checks a nested list in Python (FloatArray._small_valid)
+SMALL_ARRAY = (
+    64  # numbers up to which FloatArray checks a nested list in Python (FloatArray._small_valid)
+)
 _MAX_MAP = 4_096
 _MAX_STR = 64 * 1024
 _CONTAINER_BYTES = 16  # at most one list or map per this many payload bytes
@@ -145,7 +148,9 @@ REASONS: dict[str, str] = {
 class MessageError(ValueError):
     """A rejected message: ``reason`` is one of ``REASONS``, ``detail`` names the field and the value."""
 
-    def __init__(self, reason: str, detail: str, channel: str | None = None, schema: str | None = None):
+    def __init__(
+        self, reason: str, detail: str, channel: str | None = None, schema: str | None = None
+    ):
         assert reason in REASONS, reason
         self.reason = reason
         self.detail = detail
@@ -157,7 +162,7 @@ class MessageError(ValueError):
         where = f"{self.channel}: " if self.channel else ""
         return f"{where}{self.reason}: {self.detail}"
 
-    def on(self, channel: str | None, schema: str | None = None) -> "MessageError":
+    def on(self, channel: str | None, schema: str | None = None) -> MessageError:
         """The same error, tagged with the channel (and schema) it arrived on."""
         self.channel = channel if self.channel is None else self.channel
         self.schema = schema if self.schema is None else self.schema
@@ -229,7 +234,10 @@ class Float(Spec):
         if (self.lo is not None and (x < self.lo or (self.lo_open and x == self.lo))) or (
             self.hi is not None and x > self.hi
         ):
-            raise MessageError("out_of_range", f"{where}: must be {_range_text(self.lo, self.hi, self.lo_open)}, got {x!r}")
+            raise MessageError(
+                "out_of_range",
+                f"{where}: must be {_range_text(self.lo, self.hi, self.lo_open)}, got {x!r}",
+            )
         return x
 
     def json_schema(self) -> dict:
@@ -255,7 +263,9 @@ class Int(Spec):
             raise MessageError("wrong_type", f"{where}: must be an integer, got {_short(value)}")
         x = int(value)
         if (self.lo is not None and x < self.lo) or (self.hi is not None and x > self.hi):
-            raise MessageError("out_of_range", f"{where}: must be {_range_text(self.lo, self.hi, False)}, got {x}")
+            raise MessageError(
+                "out_of_range", f"{where}: must be {_range_text(self.lo, self.hi, False)}, got {x}"
+            )
         return x
 
     def json_schema(self) -> dict:
@@ -296,12 +306,17 @@ class Str(Spec):
             raise MessageError("wrong_type", f"{where}: must be a string, got {_short(value)}")
         if self.choices is not None:
             if value not in self.choices:
-                raise MessageError("bad_value", f"{where}: must be one of {list(self.choices)}, got {_short(value)}")
+                raise MessageError(
+                    "bad_value",
+                    f"{where}: must be one of {list(self.choices)}, got {_short(value)}",
+                )
             return value
         if not value and not self.allow_empty:
             raise MessageError("bad_value", f"{where}: must not be empty")
         if len(value) > self.max_len:
-            raise MessageError("too_many", f"{where}: at most {self.max_len} characters, got {len(value)}")
+            raise MessageError(
+                "too_many", f"{where}: at most {self.max_len} characters, got {len(value)}"
+            )
         return value
 
     def json_schema(self) -> dict:
@@ -333,7 +348,9 @@ class FloatArray(Spec):
     def check(self, value: Any, where: str) -> np.ndarray:
         if isinstance(value, np.ndarray):
             if value.dtype.kind not in "iuf":
-                raise MessageError("wrong_type", f"{where}: must hold numbers, got an array of {value.dtype}")
+                raise MessageError(
+                    "wrong_type", f"{where}: must hold numbers, got an array of {value.dtype}"
+                )
             arr = value.astype(float)
             self._check_shape(arr.shape, where)
         else:
@@ -368,7 +385,11 @@ class FloatArray(Spec):
         if type(value) is not list or len(self.shape) > 2:
             return None
         n = len(value)
-        if (n != self.shape[0] if self.shape[0] is not None else not self.min_len <= n <= self.max_len):
+        if (
+            n != self.shape[0]
+            if self.shape[0] is not None
+            else not self.min_len <= n <= self.max_len
+        ):
             return None
         if len(self.shape) == 2:
             m = self.shape[1]
@@ -400,15 +421,25 @@ class FloatArray(Spec):
 
     def _check_shape(self, shape: tuple[int, ...], where: str) -> None:
         if len(shape) != len(self.shape):
-            raise MessageError("wrong_size", f"{where}: must be {_dims_text(self.shape, self.max_len)}, got shape {shape}")
+            raise MessageError(
+                "wrong_size",
+                f"{where}: must be {_dims_text(self.shape, self.max_len)}, got shape {shape}",
+            )
         for k, (got, want) in enumerate(zip(shape, self.shape)):
             if want is None:
                 if got > self.max_len:
-                    raise MessageError("too_many", f"{where}: at most {self.max_len} entries, got {got}")
+                    raise MessageError(
+                        "too_many", f"{where}: at most {self.max_len} entries, got {got}"
+                    )
                 if got < self.min_len:
-                    raise MessageError("wrong_size", f"{where}: at least {self.min_len} entries, got {got}")
+                    raise MessageError(
+                        "wrong_size", f"{where}: at least {self.min_len} entries, got {got}"
+                    )
             elif got != want:
-                raise MessageError("wrong_size", f"{where}: must be {_dims_text(self.shape, self.max_len)}, got shape {shape}")
+                raise MessageError(
+                    "wrong_size",
+                    f"{where}: must be {_dims_text(self.shape, self.max_len)}, got shape {shape}",
+                )
 
     def _from_nested(self, value: Any, where: str) -> np.ndarray:
         flat: list[float] = []
@@ -420,16 +451,22 @@ class FloatArray(Spec):
             n = len(v)
             if want is None:
                 if n > self.max_len:
-                    raise MessageError("too_many", f"{path}: at most {self.max_len} entries, got {n}")
+                    raise MessageError(
+                        "too_many", f"{path}: at most {self.max_len} entries, got {n}"
+                    )
                 if n < self.min_len:
-                    raise MessageError("wrong_size", f"{path}: at least {self.min_len} entries, got {n}")
+                    raise MessageError(
+                        "wrong_size", f"{path}: at least {self.min_len} entries, got {n}"
+                    )
             elif n != want:
                 raise MessageError("wrong_size", f"{path}: must have {want} entries, got {n}")
             if depth == len(self.shape) - 1:
                 for i, x in enumerate(v):
                     tx = type(x)
                     if tx is not float and tx is not int and not _is_real(x):
-                        raise MessageError("wrong_type", f"{path}[{i}]: must be a number, got {_short(x)}")
+                        raise MessageError(
+                            "wrong_type", f"{path}[{i}]: must be a number, got {_short(x)}"
+                        )
                 flat.extend(v)
             else:
                 for i, row in enumerate(v):
@@ -472,23 +509,39 @@ class IntArray(Spec):
     def check(self, value: Any, where: str) -> np.ndarray:
         if isinstance(value, np.ndarray):
             if value.dtype.kind not in "iu" or value.ndim != 1:
-                raise MessageError("wrong_type", f"{where}: must be a 1-D integer array, got {value.dtype} {value.shape}")
+                raise MessageError(
+                    "wrong_type",
+                    f"{where}: must be a 1-D integer array, got {value.dtype} {value.shape}",
+                )
             items: Sequence[Any] = value.tolist()
         elif isinstance(value, (list, tuple)):
             items = value
         else:
-            raise MessageError("wrong_type", f"{where}: must be a list of integers, got {_short(value)}")
+            raise MessageError(
+                "wrong_type", f"{where}: must be a list of integers, got {_short(value)}"
+            )
         if len(items) > self.max_len:
-            raise MessageError("too_many", f"{where}: at most {self.max_len} entries, got {len(items)}")
+            raise MessageError(
+                "too_many", f"{where}: at most {self.max_len} entries, got {len(items)}"
+            )
         for i, x in enumerate(items):
             if type(x) is not int and not _is_int(x):
-                raise MessageError("wrong_type", f"{where}[{i}]: must be an integer, got {_short(x)}")
+                raise MessageError(
+                    "wrong_type", f"{where}[{i}]: must be an integer, got {_short(x)}"
+                )
             if not self.lo <= x <= self.hi:
-                raise MessageError("out_of_range", f"{where}[{i}]: must be {_range_text(self.lo, self.hi, False)}, got {x}")
+                raise MessageError(
+                    "out_of_range",
+                    f"{where}[{i}]: must be {_range_text(self.lo, self.hi, False)}, got {x}",
+                )
         return np.array(items, dtype=np.int64)
 
     def json_schema(self) -> dict:
-        return {"type": "array", "items": {"type": "integer", "minimum": self.lo, "maximum": self.hi}, "maxItems": self.max_len}
+        return {
+            "type": "array",
+            "items": {"type": "integer", "minimum": self.lo, "maximum": self.hi},
+            "maxItems": self.max_len,
+        }
 
     def describe(self) -> str:
         return f"int[n<={self.max_len}], {_range_text(self.lo, self.hi, False)}"
@@ -504,9 +557,13 @@ class ListOf(Spec):
         if not isinstance(value, (list, tuple)):
             raise MessageError("wrong_type", f"{where}: must be a list, got {_short(value)}")
         if len(value) > self.max_len:
-            raise MessageError("too_many", f"{where}: at most {self.max_len} entries, got {len(value)}")
+            raise MessageError(
+                "too_many", f"{where}: at most {self.max_len} entries, got {len(value)}"
+            )
         if len(value) < self.min_len:
-            raise MessageError("wrong_size", f"{where}: at least {self.min_len} entries, got {len(value)}")
+            raise MessageError(
+                "wrong_size", f"{where}: at least {self.min_len} entries, got {len(value)}"
+            )
         return [self.item.check(v, f"{where}[{i}]") for i, v in enumerate(value)]
 
     def json_schema(self) -> dict:
@@ -532,16 +589,25 @@ class MapOf(Spec):
         if not isinstance(value, Mapping):
             raise MessageError("wrong_type", f"{where}: must be a map, got {_short(value)}")
         if len(value) > self.max_len:
-            raise MessageError("too_many", f"{where}: at most {self.max_len} entries, got {len(value)}")
+            raise MessageError(
+                "too_many", f"{where}: at most {self.max_len} entries, got {len(value)}"
+            )
         out = {}
         for k, v in value.items():
             if not isinstance(k, str) or not k or len(k) > self.key_max_len:
-                raise MessageError("wrong_type", f"{where}: keys must be strings of 1..{self.key_max_len} chars, got {_short(k)}")
+                raise MessageError(
+                    "wrong_type",
+                    f"{where}: keys must be strings of 1..{self.key_max_len} chars, got {_short(k)}",
+                )
             out[k] = self.value.check(v, f"{where}.{k}")
         return out
 
     def json_schema(self) -> dict:
-        return {"type": "object", "additionalProperties": self.value.json_schema(), "maxProperties": self.max_len}
+        return {
+            "type": "object",
+            "additionalProperties": self.value.json_schema(),
+            "maxProperties": self.max_len,
+        }
 
     def describe(self) -> str:
         return f"map name -> ({self.value.describe()}), <= {self.max_len} entries"
@@ -566,12 +632,18 @@ class Struct(Spec):
 
     def check(self, value: Any, where: str) -> dict:
         if type(value) is not dict and not isinstance(value, Mapping):  # (the ABC check is slow)
-            raise MessageError("wrong_type", f"{where or 'message'}: must be a map ({self.name}), got {_short(value)}")
+            raise MessageError(
+                "wrong_type",
+                f"{where or 'message'}: must be a map ({self.name}), got {_short(value)}",
+            )
         prefix = f"{where}." if where else ""
         fields = self.fields
         for k in value:
             if type(k) is not str and not isinstance(k, str):
-                raise MessageError("wrong_type", f"{where or 'message'}: field names must be strings, got {_short(k)}")
+                raise MessageError(
+                    "wrong_type",
+                    f"{where or 'message'}: field names must be strings, got {_short(k)}",
+                )
             if k not in fields:
                 raise MessageError("unknown_field", f"{prefix}{k}: not a field of {self.name}")
         out: dict[str, Any] = {}
@@ -609,7 +681,7 @@ class Struct(Spec):
     def describe(self) -> str:
         return self.name
 
-    def nested(self) -> Iterator["Struct"]:
+    def nested(self) -> Iterator[Struct]:
         """This struct and every struct reachable from its fields, each once."""
         seen: set[str] = set()
 
@@ -645,14 +717,21 @@ _SIZE_LEN = {"box": 3, "prism": 3, "cylinder": 2, "sphere": 1}
 def _check_part(part: dict, where: str) -> None:
     k = _CORE_POINTS[part["type"]]
     if part["points"].shape[0] != k:
-        raise MessageError("wrong_size", f"{where}.points: a {part['type']} SSV needs {k} points, got {part['points'].shape[0]}")
+        raise MessageError(
+            "wrong_size",
+            f"{where}.points: a {part['type']} SSV needs {k} points, got {part['points'].shape[0]}",
+        )
 
 
 _part = Struct(
     "ssv_part",
     {
         "type": Field(Str(choices=tuple(_CORE_POINTS)), doc="the SSV's core"),
-        "points": Field(FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=3, min_len=1), "m", "core points, world frame: 1, 2 or 3 by type"),
+        "points": Field(
+            FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=3, min_len=1),
+            "m",
+            "core points, world frame: 1, 2 or 3 by type",
+        ),
         "radius": Field(Float(0.0, 100.0), "m", "radius of the swept sphere"),
     },
     post=_check_part,
@@ -664,14 +743,19 @@ def _unique_ids(items: list[dict], where: str, list_name: str) -> None:
     seen: set[str] = set()
     for i, it in enumerate(items):
         if it["id"] in seen:
-            raise MessageError("duplicate_id", f"{where}{list_name}[{i}].id: {it['id']!r} appears twice")
+            raise MessageError(
+                "duplicate_id", f"{where}{list_name}[{i}].id: {it['id']!r} appears twice"
+            )
         seen.add(it["id"])
 
 
 def _check_object(obj: dict, where: str) -> None:
     n = _SIZE_LEN[obj["shape"]]
     if obj["size"].shape[0] != n:
-        raise MessageError("wrong_size", f"{where}.size: a {obj['shape']} has {n} sizes, got {obj['size'].shape[0]}")
+        raise MessageError(
+            "wrong_size",
+            f"{where}.size: a {obj['shape']} has {n} sizes, got {obj['size'].shape[0]}",
+        )
 
 
 _object = Struct(
@@ -686,8 +770,14 @@ _object = Struct(
         ),
         "position": Field(_coord, "m", "centre of the footprint on the floor, world frame"),
         "yaw": Field(Float(-100.0, 100.0), "rad", "rotation about world z"),
-        "velocity": Field(FloatArray((3,), -100.0, 100.0), "m/s", "constant velocity", required=False),
-        "ssv": Field(ListOf(_part, MAX_PARTS, 1), doc="hand-made SSV approximation for perception", required=False),
+        "velocity": Field(
+            FloatArray((3,), -100.0, 100.0), "m/s", "constant velocity", required=False
+        ),
+        "ssv": Field(
+            ListOf(_part, MAX_PARTS, 1),
+            doc="hand-made SSV approximation for perception",
+            required=False,
+        ),
     },
     post=_check_object,
 )
@@ -696,7 +786,11 @@ _pose = Struct(
     "pose",
     {
         "pos": Field(_coord, "m", "position, world frame"),
-        "quat": Field(FloatArray((4,), -1.0 - 1e-6, 1.0 + 1e-6), "1", "orientation quaternion w, x, y, z (unit norm)"),
+        "quat": Field(
+            FloatArray((4,), -1.0 - 1e-6, 1.0 + 1e-6),
+            "1",
+            "orientation quaternion w, x, y, z (unit norm)",
+        ),
     },
     post=lambda p, where: _check_unit(p["quat"], f"{where}.quat"),
 )
@@ -705,34 +799,67 @@ _pose = Struct(
 def _check_unit(q: np.ndarray, where: str) -> None:
     n = float(np.linalg.norm(q))
     if abs(n - 1.0) > 1e-3:
-        raise MessageError("out_of_range", f"{where}: a quaternion must have unit norm, got norm {n:.6g}")
+        raise MessageError(
+            "out_of_range", f"{where}: a quaternion must have unit norm, got norm {n:.6g}"
+        )
 
 
 #: telemetry fields that a controller may add for the report's plots (one entry per cycle)
-_OPTIONAL_PER_CYCLE = ("support", "com_ref", "com_est", "zmp_ref", "zmp_meas", "r_ref", "l_ref", "r_est", "l_est")
+_OPTIONAL_PER_CYCLE = (
+    "support",
+    "com_ref",
+    "com_est",
+    "zmp_ref",
+    "zmp_meas",
+    "r_ref",
+    "l_ref",
+    "r_est",
+    "l_est",
+)
 
 
 def _per_cycle(msg: dict, where: str) -> None:
     n = msg["cycle"].shape[0]
     prefix = f"{where}." if where else ""
-    for name in ("t_cycle", "wake_latency", "w0_F", "w1_F", "e_F", "d_obstacle", "d_self", "active_pairs") + _OPTIONAL_PER_CYCLE:
+    for name in (
+        "t_cycle",
+        "wake_latency",
+        "w0_F",
+        "w1_F",
+        "e_F",
+        "d_obstacle",
+        "d_self",
+        "active_pairs",
+    ) + _OPTIONAL_PER_CYCLE:
         if msg[name] is None:
             continue
         if msg[name].shape[0] != n:
-            raise MessageError("wrong_size", f"{prefix}{name}: one entry per cycle ({n}), got {msg[name].shape[0]}")
+            raise MessageError(
+                "wrong_size", f"{prefix}{name}: one entry per cycle ({n}), got {msg[name].shape[0]}"
+            )
     for stage, arr in msg["compute"].items():
         if arr.shape[0] != n:
-            raise MessageError("wrong_size", f"{prefix}compute.{stage}: one entry per cycle ({n}), got {arr.shape[0]}")
+            raise MessageError(
+                "wrong_size",
+                f"{prefix}compute.{stage}: one entry per cycle ({n}), got {arr.shape[0]}",
+            )
 
 
 def _check_walk(msg: dict, where: str) -> None:
     if not msg["stop"]:
         for name in ("steps", "step_length", "step_time"):
             if msg[name] is None:
-                raise MessageError("missing_field", f"{name}: required by walk_cmd unless stop is true")
+                raise MessageError(
+                    "missing_field", f"{name}: required by walk_cmd unless stop is true"
+                )
 
 
-def _envelope(name: str, fields: dict[str, Field], post: Callable[[dict, str], None] | None = None, doc: str = "") -> Struct:
+def _envelope(
+    name: str,
+    fields: dict[str, Field],
+    post: Callable[[dict, str], None] | None = None,
+    doc: str = "",
+) -> Struct:
     head = {
         "schema": Field(Str(64), doc=f"'lola.{name}/<version>'"),
         "t": Field(_time, "s", "time of the content on the group clock"),
@@ -769,201 +896,495 @@ SCHEMAS: dict[str, Schema] = {
     s.id: s
     for s in [
         Schema(
-            "world_objects", 1, KEY_WORLD_OBJECTS,
-            _envelope("world_objects", {
-                "source": Field(_process, doc="who publishes the snapshot: scenario, cli, ..."),
-                "objects": Field(ListOf(_object, MAX_OBJECTS), doc="every real object of this source now in the world"),
-            }, _ids_post("objects")),
-            "perception (scenario timeline and run-time objects)", "simhost",
+            "world_objects",
+            1,
+            KEY_WORLD_OBJECTS,
+            _envelope(
+                "world_objects",
+                {
+                    "source": Field(_process, doc="who publishes the snapshot: scenario, cli, ..."),
+                    "objects": Field(
+                        ListOf(_object, MAX_OBJECTS),
+                        doc="every real object of this source now in the world",
+                    ),
+                },
+                _ids_post("objects"),
+            ),
+            "perception (scenario timeline and run-time objects)",
+            "simhost",
             "Snapshot of the true geometry of the real objects of one source. Idempotent: the newest "
             "snapshot of a source replaces that source's previous one.",
         ),
         Schema(
-            "obstacles", 1, KEY_OBSTACLES,
-            _envelope("obstacles", {
-                "source": Field(_process, doc="who publishes the snapshot: perception, cli, ..."),
-                "obstacles": Field(ListOf(Struct("obstacle", {
-                    "id": Field(_ident, doc="unique name of the obstacle"),
-                    "parts": Field(ListOf(_part, MAX_PARTS, 1), doc="its SSV approximation"),
-                    "stamp": Field(_time, "s", "when the geometry was sensed; age = t - stamp"),
-                }), MAX_OBSTACLES), doc="every obstacle of this source"),
-            }, _ids_post("obstacles")),
-            "perception (also SSV-only obstacles added with lola obstacle)", "controller, planner",
+            "obstacles",
+            1,
+            KEY_OBSTACLES,
+            _envelope(
+                "obstacles",
+                {
+                    "source": Field(
+                        _process, doc="who publishes the snapshot: perception, cli, ..."
+                    ),
+                    "obstacles": Field(
+                        ListOf(
+                            Struct(
+                                "obstacle",
+                                {
+                                    "id": Field(_ident, doc="unique name of the obstacle"),
+                                    "parts": Field(
+                                        ListOf(_part, MAX_PARTS, 1), doc="its SSV approximation"
+                                    ),
+                                    "stamp": Field(
+                                        _time, "s", "when the geometry was sensed; age = t - stamp"
+                                    ),
+                                },
+                            ),
+                            MAX_OBSTACLES,
+                        ),
+                        doc="every obstacle of this source",
+                    ),
+                },
+                _ids_post("obstacles"),
+            ),
+            "perception (also SSV-only obstacles added with lola obstacle)",
+            "controller, planner",
             "Snapshot of all obstacles of one source as SSVs, in the world frame. Idempotent: the "
             "newest snapshot of a source replaces that source's previous one.",
         ),
         Schema(
-            "walk_cmd", 1, KEY_WALK,
-            _envelope("walk_cmd", {
-                "steps": Field(Int(0, 10_000), "1", "number of steps to walk", required=False),
-                "step_length": Field(Float(-2.0, 2.0), "m", "forward length of each step", required=False),
-                "step_width": Field(Float(0.0, 2.0, lo_open=True), "m", "lateral distance of the feet; absent: the planner's default", required=False),
-                "step_time": Field(Float(0.0, 60.0, lo_open=True), "s", "duration of one step", required=False),
-                "turn": Field(Float(-math.pi, math.pi), "rad", "yaw change per step; absent: 0", required=False),
-                "sideways": Field(Float(-2.0, 2.0), "m", "lateral displacement per step; absent: 0", required=False),
-                "stop": Field(Bool(), doc="stop at the next possible step: the other fields may be absent", required=False),
-            }, _check_walk),
-            "launcher (scenario), user", "planner",
+            "walk_cmd",
+            1,
+            KEY_WALK,
+            _envelope(
+                "walk_cmd",
+                {
+                    "steps": Field(Int(0, 10_000), "1", "number of steps to walk", required=False),
+                    "step_length": Field(
+                        Float(-2.0, 2.0), "m", "forward length of each step", required=False
+                    ),
+                    "step_width": Field(
+                        Float(0.0, 2.0, lo_open=True),
+                        "m",
+                        "lateral distance of the feet; absent: the planner's default",
+                        required=False,
+                    ),
+                    "step_time": Field(
+                        Float(0.0, 60.0, lo_open=True), "s", "duration of one step", required=False
+                    ),
+                    "turn": Field(
+                        Float(-math.pi, math.pi),
+                        "rad",
+                        "yaw change per step; absent: 0",
+                        required=False,
+                    ),
+                    "sideways": Field(
+                        Float(-2.0, 2.0),
+                        "m",
+                        "lateral displacement per step; absent: 0",
+                        required=False,
+                    ),
+                    "stop": Field(
+                        Bool(),
+                        doc="stop at the next possible step: the other fields may be absent",
+                        required=False,
+                    ),
+                },
+                _check_walk,
+            ),
+            "launcher (scenario), user",
+            "planner",
             "High-level walking command. steps, step_length and step_time are required unless stop is true.",
         ),
         Schema(
-            "plan_request", 1, KEY_PLAN_REQUEST,
-            _envelope("plan_request", {
-                "step_index": Field(Int(0, 10_000_000), "1", "index of the step to plan (the one starting at the boundary)"),
-                "t_boundary": Field(_time, "s", "time of the upcoming step boundary"),
-                "swing": Field(Str(choices=("left", "right")), doc="the foot that swings in the requested step"),
-                "com": Field(Struct("com_state", {
-                    "pos": Field(_coord, "m", "centre of mass, world frame"),
-                    "vel": Field(FloatArray((3,), -100.0, 100.0), "m/s"),
-                    "acc": Field(FloatArray((3,), -1000.0, 1000.0), "m/s^2"),
-                }), doc="CoM state expected at the boundary"),
-                "feet": Field(Struct("feet", {"left": Field(_pose), "right": Field(_pose)}), doc="sole poses at the boundary"),
-            }),
-            "controller", "planner",
+            "plan_request",
+            1,
+            KEY_PLAN_REQUEST,
+            _envelope(
+                "plan_request",
+                {
+                    "step_index": Field(
+                        Int(0, 10_000_000),
+                        "1",
+                        "index of the step to plan (the one starting at the boundary)",
+                    ),
+                    "t_boundary": Field(_time, "s", "time of the upcoming step boundary"),
+                    "swing": Field(
+                        Str(choices=("left", "right")),
+                        doc="the foot that swings in the requested step",
+                    ),
+                    "com": Field(
+                        Struct(
+                            "com_state",
+                            {
+                                "pos": Field(_coord, "m", "centre of mass, world frame"),
+                                "vel": Field(FloatArray((3,), -100.0, 100.0), "m/s"),
+                                "acc": Field(FloatArray((3,), -1000.0, 1000.0), "m/s^2"),
+                            },
+                        ),
+                        doc="CoM state expected at the boundary",
+                    ),
+                    "feet": Field(
+                        Struct("feet", {"left": Field(_pose), "right": Field(_pose)}),
+                        doc="sole poses at the boundary",
+                    ),
+                },
+            ),
+            "controller",
+            "planner",
             "The controller's state at the upcoming step boundary, to plan the next step from.",
         ),
         Schema(
-            "plan_step", 1, KEY_PLAN_STEP, None, "planner", "controller",
+            "plan_step",
+            1,
+            KEY_PLAN_STEP,
+            None,
+            "planner",
+            "controller",
             "The next step: footholds, swing polynomials, CoM reference, SSTA decision. Validated by "
             "planner.step_plan.StepPlan.from_msg, registered with register_decoder.",
         ),
         Schema(
-            "telemetry", 1, KEY_TELEMETRY,
-            _envelope("telemetry", {
-                "cycle": Field(IntArray(0, 2**62, MAX_BATCH), "1", "controller cycle index"),
-                "t_cycle": Field(FloatArray((None,), -1.0e10, 1.0e10, max_len=MAX_BATCH), "s", "nominal start of the cycle"),
-                "wake_latency": Field(FloatArray((None,), -1.0, 60.0, max_len=MAX_BATCH), "s", "actual wake-up minus nominal start"),
-                "compute": Field(MapOf(FloatArray((None,), 0.0, 60.0, max_len=MAX_BATCH), MAX_STAGES), "s",
-                                 "compute time of each named stage (e.g. sense, rca, ik, total) per cycle"),
-                "w0_F": Field(FloatArray((None, 6), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH), "m, rad", "ideal swing-foot reference x, y, z, rx, ry, rz"),
-                "w1_F": Field(FloatArray((None, 6), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH), "m, rad", "modified swing-foot reference (after RCA)"),
-                "e_F": Field(FloatArray((None, 6), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH), "m, rad", "w1_F - w0_F"),
-                "d_obstacle": Field(FloatArray((None,), _MIN_DISTANCE, NO_DISTANCE, max_len=MAX_BATCH), "m",
-                                    f"smallest robot-obstacle SSV distance; {NO_DISTANCE:g} when there is no obstacle"),
-                "d_self": Field(FloatArray((None,), _MIN_DISTANCE, NO_DISTANCE, max_len=MAX_BATCH), "m", "smallest self-collision pair distance"),
-                "active_pairs": Field(IntArray(0, 1_000_000, MAX_BATCH), "1", "pairs closer than their activation distance"),
-                "support": Field(IntArray(0, 2, MAX_BATCH), "1", "planned support: 0 double, 1 right, 2 left", required=False),
-                "com_ref": Field(FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH), "m", "CoM reference (after the stabilizer)", required=False),
-                "com_est": Field(FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH), "m", "estimated CoM", required=False),
-                "zmp_ref": Field(FloatArray((None, 2), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH), "m", "ZMP reference of the plan", required=False),
-                "zmp_meas": Field(FloatArray((None, 2), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH), "m", "ZMP measured by the foot F/T sensors", required=False),
-                "r_ref": Field(FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH), "m", "ideal right sole position (plan)", required=False),
-                "l_ref": Field(FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH), "m", "ideal left sole position (plan)", required=False),
-                "r_est": Field(FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH), "m", "measured (estimated) right sole position", required=False),
-                "l_est": Field(FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH), "m", "measured (estimated) left sole position", required=False),
-            }, _per_cycle),
-            "controller", "recorder",
+            "telemetry",
+            1,
+            KEY_TELEMETRY,
+            _envelope(
+                "telemetry",
+                {
+                    "cycle": Field(IntArray(0, 2**62, MAX_BATCH), "1", "controller cycle index"),
+                    "t_cycle": Field(
+                        FloatArray((None,), -1.0e10, 1.0e10, max_len=MAX_BATCH),
+                        "s",
+                        "nominal start of the cycle",
+                    ),
+                    "wake_latency": Field(
+                        FloatArray((None,), -1.0, 60.0, max_len=MAX_BATCH),
+                        "s",
+                        "actual wake-up minus nominal start",
+                    ),
+                    "compute": Field(
+                        MapOf(FloatArray((None,), 0.0, 60.0, max_len=MAX_BATCH), MAX_STAGES),
+                        "s",
+                        "compute time of each named stage (e.g. sense, rca, ik, total) per cycle",
+                    ),
+                    "w0_F": Field(
+                        FloatArray((None, 6), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH),
+                        "m, rad",
+                        "ideal swing-foot reference x, y, z, rx, ry, rz",
+                    ),
+                    "w1_F": Field(
+                        FloatArray((None, 6), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH),
+                        "m, rad",
+                        "modified swing-foot reference (after RCA)",
+                    ),
+                    "e_F": Field(
+                        FloatArray((None, 6), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH),
+                        "m, rad",
+                        "w1_F - w0_F",
+                    ),
+                    "d_obstacle": Field(
+                        FloatArray((None,), _MIN_DISTANCE, NO_DISTANCE, max_len=MAX_BATCH),
+                        "m",
+                        f"smallest robot-obstacle SSV distance; {NO_DISTANCE:g} when there is no obstacle",
+                    ),
+                    "d_self": Field(
+                        FloatArray((None,), _MIN_DISTANCE, NO_DISTANCE, max_len=MAX_BATCH),
+                        "m",
+                        "smallest self-collision pair distance",
+                    ),
+                    "active_pairs": Field(
+                        IntArray(0, 1_000_000, MAX_BATCH),
+                        "1",
+                        "pairs closer than their activation distance",
+                    ),
+                    "support": Field(
+                        IntArray(0, 2, MAX_BATCH),
+                        "1",
+                        "planned support: 0 double, 1 right, 2 left",
+                        required=False,
+                    ),
+                    "com_ref": Field(
+                        FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH),
+                        "m",
+                        "CoM reference (after the stabilizer)",
+                        required=False,
+                    ),
+                    "com_est": Field(
+                        FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH),
+                        "m",
+                        "estimated CoM",
+                        required=False,
+                    ),
+                    "zmp_ref": Field(
+                        FloatArray((None, 2), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH),
+                        "m",
+                        "ZMP reference of the plan",
+                        required=False,
+                    ),
+                    "zmp_meas": Field(
+                        FloatArray((None, 2), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH),
+                        "m",
+                        "ZMP measured by the foot F/T sensors",
+                        required=False,
+                    ),
+                    "r_ref": Field(
+                        FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH),
+                        "m",
+                        "ideal right sole position (plan)",
+                        required=False,
+                    ),
+                    "l_ref": Field(
+                        FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH),
+                        "m",
+                        "ideal left sole position (plan)",
+                        required=False,
+                    ),
+                    "r_est": Field(
+                        FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH),
+                        "m",
+                        "measured (estimated) right sole position",
+                        required=False,
+                    ),
+                    "l_est": Field(
+                        FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH),
+                        "m",
+                        "measured (estimated) left sole position",
+                        required=False,
+                    ),
+                },
+                _per_cycle,
+            ),
+            "controller",
+            "recorder",
             "Per-cycle controller records, batched: every array has one entry per cycle.",
         ),
         Schema(
-            "sim_truth", 1, KEY_TRUTH,
-            _envelope("sim_truth", {
-                "base": Field(_pose, doc="true pose of the robot's base (pelvis free joint)"),
-                "contacts": Field(ListOf(Struct("contact", {
-                    "a": Field(_ident, doc="body name"),
-                    "b": Field(_ident, doc="body name or obstacle id"),
-                    "kind": Field(Str(choices=("self", "obstacle", "floor"))),
-                    "dist": Field(_distance, "m", "smallest signed distance of the pair's contact points (negative: penetration)", required=False),
-                }), MAX_CONTACTS), doc="body pairs in contact now, one entry per pair"),
-                "clearance": Field(_distance, "m", f"true smallest robot-obstacle distance; {NO_DISTANCE:g} when none is in range"),
-                "fell": Field(Bool(), doc="the robot has fallen (latched)"),
-            }),
-            "simhost", "recorder",
+            "sim_truth",
+            1,
+            KEY_TRUTH,
+            _envelope(
+                "sim_truth",
+                {
+                    "base": Field(_pose, doc="true pose of the robot's base (pelvis free joint)"),
+                    "contacts": Field(
+                        ListOf(
+                            Struct(
+                                "contact",
+                                {
+                                    "a": Field(_ident, doc="body name"),
+                                    "b": Field(_ident, doc="body name or obstacle id"),
+                                    "kind": Field(Str(choices=("self", "obstacle", "floor"))),
+                                    "dist": Field(
+                                        _distance,
+                                        "m",
+                                        "smallest signed distance of the pair's contact points (negative: penetration)",
+                                        required=False,
+                                    ),
+                                },
+                            ),
+                            MAX_CONTACTS,
+                        ),
+                        doc="body pairs in contact now, one entry per pair",
+                    ),
+                    "clearance": Field(
+                        _distance,
+                        "m",
+                        f"true smallest robot-obstacle distance; {NO_DISTANCE:g} when none is in range",
+                    ),
+                    "fell": Field(Bool(), doc="the robot has fallen (latched)"),
+                },
+            ),
+            "simhost",
+            "recorder",
             "Ground truth of the simulation.",
         ),
         Schema(
-            "sim_event", 1, KEY_EVENTS,
-            _envelope("sim_event", {
-                "kind": Field(Str(choices=("touchdown", "contact", "fall"))),
-                "side": Field(Str(choices=("left", "right")), doc="touchdown: which foot", required=False),
-                "position": Field(_coord, "m", "touchdown: the true sole position", required=False),
-                "yaw": Field(Float(-10.0, 10.0), "rad", "touchdown: the true sole yaw", required=False),
-                "stance_position": Field(_coord, "m", "touchdown: the other (stance) sole's true position "
-                                         "at the same instant", required=False),
-                "a": Field(_ident, doc="contact: first body", required=False),
-                "b": Field(_ident, doc="contact: second body or obstacle id", required=False),
-                "contact": Field(Str(choices=("self", "robot_obstacle")), doc="contact: its kind", required=False),
-            }),
-            "simhost", "recorder",
+            "sim_event",
+            1,
+            KEY_EVENTS,
+            _envelope(
+                "sim_event",
+                {
+                    "kind": Field(Str(choices=("touchdown", "contact", "fall"))),
+                    "side": Field(
+                        Str(choices=("left", "right")), doc="touchdown: which foot", required=False
+                    ),
+                    "position": Field(
+                        _coord, "m", "touchdown: the true sole position", required=False
+                    ),
+                    "yaw": Field(
+                        Float(-10.0, 10.0), "rad", "touchdown: the true sole yaw", required=False
+                    ),
+                    "stance_position": Field(
+                        _coord,
+                        "m",
+                        "touchdown: the other (stance) sole's true position at the same instant",
+                        required=False,
+                    ),
+                    "a": Field(_ident, doc="contact: first body", required=False),
+                    "b": Field(_ident, doc="contact: second body or obstacle id", required=False),
+                    "contact": Field(
+                        Str(choices=("self", "robot_obstacle")),
+                        doc="contact: its kind",
+                        required=False,
+                    ),
+                },
+            ),
+            "simhost",
+            "recorder",
             "Ground-truth events: a touchdown (onset of a sole's floor contact after a swing), the "
             "onset of a self or robot-obstacle contact, a fall. t is the time of the event.",
         ),
         Schema(
-            "plan_stats", 1, KEY_PLAN_STATS,
-            _envelope("plan_stats", {
-                "step_index": Field(Int(0, 10_000_000), "1", "the planned step"),
-                "plan_time": Field(Float(0.0, 60.0), "s", "computation time of the plan"),
-                "latency": Field(Float(0.0, 60.0), "s", "from the request (its t) to the plan's publication"),
-                "late": Field(Bool(), doc="arrived after the budget (10 control cycles)"),
-            }),
-            "planner", "recorder",
+            "plan_stats",
+            1,
+            KEY_PLAN_STATS,
+            _envelope(
+                "plan_stats",
+                {
+                    "step_index": Field(Int(0, 10_000_000), "1", "the planned step"),
+                    "plan_time": Field(Float(0.0, 60.0), "s", "computation time of the plan"),
+                    "latency": Field(
+                        Float(0.0, 60.0), "s", "from the request (its t) to the plan's publication"
+                    ),
+                    "late": Field(Bool(), doc="arrived after the budget (10 control cycles)"),
+                },
+            ),
+            "planner",
+            "recorder",
             "Timing of one step plan.",
         ),
         Schema(
-            "run_info", 1, KEY_RUN_INFO,
-            _envelope("run_info", {
-                "scenario": Field(Str(256), doc="scenario name"),
-                "mode": Field(Str(choices=("lockstep", "realtime"))),
-                "rca": Field(Bool(), doc="reactive collision avoidance on"),
-                "ssta": Field(Bool(), doc="step-sequence trajectory adaption on"),
-                "steps_planned": Field(Int(0, 10_000_000), "1", "steps of the walk (swings), closing step included"),
-                "duration": Field(Float(0.0, 1.0e6), "s", "planned run length"),
-                "machine": Field(Str(1024, allow_empty=True), doc="CPU model and cores", required=False),
-            }),
-            "launcher", "recorder, report",
+            "run_info",
+            1,
+            KEY_RUN_INFO,
+            _envelope(
+                "run_info",
+                {
+                    "scenario": Field(Str(256), doc="scenario name"),
+                    "mode": Field(Str(choices=("lockstep", "realtime"))),
+                    "rca": Field(Bool(), doc="reactive collision avoidance on"),
+                    "ssta": Field(Bool(), doc="step-sequence trajectory adaption on"),
+                    "steps_planned": Field(
+                        Int(0, 10_000_000), "1", "steps of the walk (swings), closing step included"
+                    ),
+                    "duration": Field(Float(0.0, 1.0e6), "s", "planned run length"),
+                    "machine": Field(
+                        Str(1024, allow_empty=True), doc="CPU model and cores", required=False
+                    ),
+                },
+            ),
+            "launcher",
+            "recorder, report",
             "What was run; written once at the start.",
         ),
         Schema(
-            "start", 1, KEY_START,
-            _envelope("start", {
-                "t0_wall": Field(Float(0.0, 1.0e11), "s", "wall-clock time (Unix epoch) of group time 0"),
-                "mode": Field(Str(choices=("lockstep", "realtime"))),
-                "duration": Field(Float(0.0, 1.0e6, lo_open=True), "s", "planned run length"),
-            }),
-            "launcher", "every process",
+            "start",
+            1,
+            KEY_START,
+            _envelope(
+                "start",
+                {
+                    "t0_wall": Field(
+                        Float(0.0, 1.0e11), "s", "wall-clock time (Unix epoch) of group time 0"
+                    ),
+                    "mode": Field(Str(choices=("lockstep", "realtime"))),
+                    "duration": Field(Float(0.0, 1.0e6, lo_open=True), "s", "planned run length"),
+                },
+            ),
+            "launcher",
+            "every process",
             "Start of the run: every process counts group time from t0_wall. Repeated until every "
             "process reports running; idempotent.",
         ),
         Schema(
-            "stop", 1, KEY_STOP,
-            _envelope("stop", {
-                "reason": Field(Str(MAX_DETAIL_LEN, allow_empty=True), doc="why the group stops"),
-            }),
-            "launcher", "every process",
+            "stop",
+            1,
+            KEY_STOP,
+            _envelope(
+                "stop",
+                {
+                    "reason": Field(
+                        Str(MAX_DETAIL_LEN, allow_empty=True), doc="why the group stops"
+                    ),
+                },
+            ),
+            "launcher",
+            "every process",
             "Stop now: finish the current cycle, report stopped, exit.",
         ),
         Schema(
-            "heartbeat", 1, "lola/sys/heartbeat/*",
-            _envelope("heartbeat", {
-                "process": Field(_process, doc="the sender; equals the last key chunk"),
-                "pid": Field(Int(0, 2**31), doc="operating-system process id"),
-                "seq": Field(Int(0, 2**62), "1", "heartbeat counter"),
-            }),
-            "every process", "launcher",
+            "heartbeat",
+            1,
+            "lola/sys/heartbeat/*",
+            _envelope(
+                "heartbeat",
+                {
+                    "process": Field(_process, doc="the sender; equals the last key chunk"),
+                    "pid": Field(Int(0, 2**31), doc="operating-system process id"),
+                    "seq": Field(Int(0, 2**62), "1", "heartbeat counter"),
+                },
+            ),
+            "every process",
+            "launcher",
             "Alive signal, about once a second.",
         ),
         Schema(
-            "status", 1, "lola/sys/status/*",
-            _envelope("status", {
-                "process": Field(_process),
-                "state": Field(Str(choices=("starting", "ready", "running", "stopping", "stopped", "failed"))),
-                "detail": Field(Str(MAX_DETAIL_LEN, allow_empty=True), doc="free text, e.g. the error of a failure", required=False),
-                "rejected": Field(MapOf(MapOf(Int(0, 2**62), len(REASONS)), 64, 256), "1",
-                                  "cumulative rejected inputs: channel -> reason -> count", required=False),
-            }),
-            "every process", "launcher, recorder",
+            "status",
+            1,
+            "lola/sys/status/*",
+            _envelope(
+                "status",
+                {
+                    "process": Field(_process),
+                    "state": Field(
+                        Str(
+                            choices=(
+                                "starting",
+                                "ready",
+                                "running",
+                                "stopping",
+                                "stopped",
+                                "failed",
+                            )
+                        )
+                    ),
+                    "detail": Field(
+                        Str(MAX_DETAIL_LEN, allow_empty=True),
+                        doc="free text, e.g. the error of a failure",
+                        required=False,
+                    ),
+                    "rejected": Field(
+                        MapOf(MapOf(Int(0, 2**62), len(REASONS)), 64, 256),
+                        "1",
+                        "cumulative rejected inputs: channel -> reason -> count",
+                        required=False,
+                    ),
+                },
+            ),
+            "every process",
+            "launcher, recorder",
             "Life-cycle state changes, and the final counts of rejected input.",
         ),
         Schema(
-            "rejected", 1, "lola/sys/rejected/*",
-            _envelope("rejected", {
-                "process": Field(_process, doc="the process that rejected the input"),
-                "channel": Field(Str(256), doc="the key the input arrived on"),
-                "reason": Field(Str(choices=tuple(REASONS))),
-                "detail": Field(Str(MAX_DETAIL_LEN, allow_empty=True), doc="the field and value"),
-                "total": Field(Int(0, 2**62), "1", "the process's rejections so far, this one included"),
-            }),
-            "every process (rate-limited)", "recorder",
+            "rejected",
+            1,
+            "lola/sys/rejected/*",
+            _envelope(
+                "rejected",
+                {
+                    "process": Field(_process, doc="the process that rejected the input"),
+                    "channel": Field(Str(256), doc="the key the input arrived on"),
+                    "reason": Field(Str(choices=tuple(REASONS))),
+                    "detail": Field(
+                        Str(MAX_DETAIL_LEN, allow_empty=True), doc="the field and value"
+                    ),
+                    "total": Field(
+                        Int(0, 2**62), "1", "the process's rejections so far, this one included"
+                    ),
+                },
+            ),
+            "every process (rate-limited)",
+            "recorder",
             "One rejected input message.",
         ),
     ]
@@ -1002,7 +1423,9 @@ def register_decoder(schema: str, fn: Callable[[dict], Any]) -> None:
     if schema in SCHEMAS and SCHEMAS[schema].body is not None:
         raise ValueError(f"{schema} is a built-in schema with its own validator")
     if m.group(1) not in _NAMES:
-        raise ValueError(f"{schema}: {m.group(1)!r} is no channel's schema; add it to SCHEMAS first")
+        raise ValueError(
+            f"{schema}: {m.group(1)!r} is no channel's schema; add it to SCHEMAS first"
+        )
     if not callable(fn):
         raise TypeError("the decoder must be callable")
     with _reg_lock:
@@ -1031,11 +1454,15 @@ def schema_for_key(key: str) -> Schema:
     name = _EXACT_KEYS.get(key)
     if name is None:
         for prefix, n in _PREFIX_KEYS.items():
-            if key.startswith(prefix) and _PROCESS_RE.fullmatch(key[len(prefix):]):
+            if key.startswith(prefix) and _PROCESS_RE.fullmatch(key[len(prefix) :]):
                 name = n
                 break
     if name is None:
-        raise MessageError("unknown_channel", f"{_short(key)} is not a channel of the group", channel=str(key)[:256])
+        raise MessageError(
+            "unknown_channel",
+            f"{_short(key)} is not a channel of the group",
+            channel=str(key)[:256],
+        )
     return SCHEMAS[f"lola.{name}/{CURRENT[name]}"]
 
 
@@ -1078,7 +1505,9 @@ def unpack(payload: bytes | bytearray | memoryview, max_bytes: int) -> Any:
 
     ``payload`` may also be a ``zenoh.ZBytes`` (anything with ``to_bytes()``): ``sample.payload``.
     """
-    if not isinstance(payload, (bytes, bytearray, memoryview)) and callable(getattr(payload, "to_bytes", None)):
+    if not isinstance(payload, (bytes, bytearray, memoryview)) and callable(
+        getattr(payload, "to_bytes", None)
+    ):
         payload = payload.to_bytes()
     if not isinstance(payload, (bytes, bytearray, memoryview)):
         raise MessageError("not_msgpack", f"payload must be bytes, got {type(payload).__name__}")
@@ -1106,7 +1535,9 @@ def unpack(payload: bytes | bytearray | memoryview, max_bytes: int) -> Any:
     except MessageError:
         raise
     except msgpack.OutOfData:
-        raise MessageError("not_msgpack", f"payload of {n} bytes ends inside a msgpack value") from None
+        raise MessageError(
+            "not_msgpack", f"payload of {n} bytes ends inside a msgpack value"
+        ) from None
     except msgpack.StackError:
         raise MessageError("not_msgpack", "msgpack nesting too deep") from None
     except msgpack.FormatError:
@@ -1116,10 +1547,14 @@ def unpack(payload: bytes | bytearray | memoryview, max_bytes: int) -> Any:
     except ValueError as exc:
         text = str(exc)
         if "max_ext_len" in text:
-            raise MessageError("not_msgpack", "msgpack extension types (timestamps, ...) are not allowed") from None
+            raise MessageError(
+                "not_msgpack", "msgpack extension types (timestamps, ...) are not allowed"
+            ) from None
         reason = "too_large" if "exceeds max" in text else "not_msgpack"
         raise MessageError(reason, f"msgpack: {text or type(exc).__name__}") from None
-    except Exception as exc:  # the C unpacker raises a few other types (TypeError on unhashable keys)
+    except (
+        Exception
+    ) as exc:  # the C unpacker raises a few other types (TypeError on unhashable keys)
         raise MessageError("not_msgpack", f"msgpack: {type(exc).__name__}: {exc}") from None
     if unpacker.tell() != n:
         raise MessageError("not_msgpack", f"{n - unpacker.tell()} bytes after the message")
@@ -1134,13 +1569,17 @@ def _schema_of(msg: Mapping) -> tuple[str, str, int]:
         raise MessageError("unknown_schema", f"schema: must be a string, got {_short(s)}")
     m = _SCHEMA_RE.fullmatch(s)
     if m is None:
-        raise MessageError("unknown_schema", f"schema: must look like 'lola.<name>/<version>', got {_short(s)}")
+        raise MessageError(
+            "unknown_schema", f"schema: must look like 'lola.<name>/<version>', got {_short(s)}"
+        )
     name, version = m.group(1), int(m.group(2))
     if name not in _NAMES:
         raise MessageError("unknown_schema", f"schema: no schema named {name!r}")
     if s not in SCHEMAS:
         known = sorted(v.version for v in SCHEMAS.values() if v.name == name)
-        raise MessageError("unsupported_version", f"schema: {s!r}; this code reads versions {known} of {name!r}")
+        raise MessageError(
+            "unsupported_version", f"schema: {s!r}; this code reads versions {known} of {name!r}"
+        )
     return s, name, version
 
 
@@ -1160,16 +1599,29 @@ def validate(msg: Any, key: str | None = None) -> Any:
         schema_id, name, _ = _schema_of(msg)
         if expected is not None:
             if expected.name != name:
-                raise MessageError("wrong_channel", f"schema {schema_id!r} does not belong on {key} (expects lola.{expected.name}/...)")
+                raise MessageError(
+                    "wrong_channel",
+                    f"schema {schema_id!r} does not belong on {key} (expects lola.{expected.name}/...)",
+                )
         schema = SCHEMAS[schema_id]
         if schema.body is not None:
             out = schema.body.check(msg, "")
-            if key is not None and "process" in out and key.startswith("lola/sys/") and key.rsplit("/", 1)[1] != out["process"]:
-                raise MessageError("wrong_channel", f"process: {out['process']!r} differs from the key's {key.rsplit('/', 1)[1]!r}")
+            if (
+                key is not None
+                and "process" in out
+                and key.startswith("lola/sys/")
+                and key.rsplit("/", 1)[1] != out["process"]
+            ):
+                raise MessageError(
+                    "wrong_channel",
+                    f"process: {out['process']!r} differs from the key's {key.rsplit('/', 1)[1]!r}",
+                )
             return out
         fn = _registered(schema_id, name)
         if fn is None:
-            raise MessageError("no_decoder", f"{schema_id}: no decoder registered (register_decoder)")
+            raise MessageError(
+                "no_decoder", f"{schema_id}: no decoder registered (register_decoder)"
+            )
         if msg.get("t") is None:
             raise MessageError("missing_field", "t: required by every message")
         _time.check(msg["t"], "t")
@@ -1225,10 +1677,17 @@ def encode(msg: Mapping, key: str | None = None, *, check: bool = True) -> bytes
     if check:
         validate(msg, key)
     data = msgpack.packb(
-        {k: v for k, v in msg.items() if v is not None}, default=_pack_default, use_bin_type=True, strict_types=False
+        {k: v for k, v in msg.items() if v is not None},
+        default=_pack_default,
+        use_bin_type=True,
+        strict_types=False,
     )
     if check and key is not None and len(data) > max_bytes_for_key(key):
-        raise MessageError("too_large", f"payload of {len(data)} bytes exceeds the limit of {max_bytes_for_key(key)}", key)
+        raise MessageError(
+            "too_large",
+            f"payload of {len(data)} bytes exceeds the limit of {max_bytes_for_key(key)}",
+            key,
+        )
     return data
 
 
@@ -1253,11 +1712,19 @@ def json_schema(schema_id: str) -> dict:
     """The JSON Schema (draft 2020-12) of a message schema, for MCAP and Foxglove."""
     s = SCHEMAS.get(schema_id)
     if s is None or s.body is None:
-        return {"$schema": "https://json-schema.org/draft/2020-12/schema", "type": "object", "title": schema_id,
-                "description": (s.doc if s else "schema without a built-in description"),
-                "properties": {"schema": {"type": "string"}, "t": {"type": "number"}}}
-    return {"$schema": "https://json-schema.org/draft/2020-12/schema", **s.body.json_schema(), "title": schema_id,
-            "description": s.doc}
+        return {
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "type": "object",
+            "title": schema_id,
+            "description": (s.doc if s else "schema without a built-in description"),
+            "properties": {"schema": {"type": "string"}, "t": {"type": "number"}},
+        }
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        **s.body.json_schema(),
+        "title": schema_id,
+        "description": s.doc,
+    }
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1267,12 +1734,19 @@ def json_schema(schema_id: str) -> dict:
 
 def ssv_part(ssv: SSV) -> dict:
     """The message form of one SSV."""
-    return {"type": ssv.kind, "points": np.asarray(ssv.points, dtype=float), "radius": float(ssv.radius)}
+    return {
+        "type": ssv.kind,
+        "points": np.asarray(ssv.points, dtype=float),
+        "radius": float(ssv.radius),
+    }
 
 
 def obstacle_ssvs(msg: Mapping) -> dict[str, list[SSV]]:
     """Obstacle id -> its SSVs, from a validated obstacles message."""
-    return {o["id"]: [SSV(p["type"], p["points"], p["radius"]) for p in o["parts"]] for o in msg["obstacles"]}
+    return {
+        o["id"]: [SSV(p["type"], p["points"], p["radius"]) for p in o["parts"]]
+        for o in msg["obstacles"]
+    }
 
 
 def distance_for_message(d: float) -> float:
@@ -1320,8 +1794,14 @@ class Rejections:
             more = self._suppressed.pop(k, 0)
             total = self._total_locked()
         extra = f" ({more} more since the last report)" if more else ""
-        self.logger.warning("%srejected input on %s: %s: %s%s", f"{self.process}: " if self.process else "",
-                            ch, error.reason, error.detail, extra)
+        self.logger.warning(
+            "%srejected input on %s: %s: %s%s",
+            f"{self.process}: " if self.process else "",
+            ch,
+            error.reason,
+            error.detail,
+            extra,
+        )
         return total
 
     def decode(self, payload: bytes | bytearray | memoryview, key: str) -> Any | None:
@@ -1335,8 +1815,11 @@ class Rejections:
     def count(self, channel: str | None = None, reason: str | None = None) -> int:
         with self._lock:
             return sum(
-                n for ch, per in self._counts.items() if channel in (None, ch)
-                for r, n in per.items() if reason in (None, r)
+                n
+                for ch, per in self._counts.items()
+                if channel in (None, ch)
+                for r, n in per.items()
+                if reason in (None, r)
             )
 
     def _total_locked(self) -> int:
@@ -1359,6 +1842,11 @@ class Rejections:
     def rejected_message(self, t: float, error: MessageError) -> dict:
         """The ``lola/sys/rejected/<process>`` message for ``error``."""
         return message(
-            "rejected", t, process=self.process, channel=(error.channel or "?")[:256], reason=error.reason,
-            detail=error.detail[:MAX_DETAIL_LEN], total=self.total,
+            "rejected",
+            t,
+            process=self.process,
+            channel=(error.channel or "?")[:256],
+            reason=error.reason,
+            detail=error.detail[:MAX_DETAIL_LEN],
+            total=self.total,
         )

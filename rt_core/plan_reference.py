@@ -12,8 +12,8 @@ from collections import deque
 
 import numpy as np
 
-from rt_core.reference import ReferenceSample
 from rt_core.ik import TaskTargets, rpy_rate_to_omega, rpy_to_matrix
+from rt_core.reference import ReferenceSample
 
 SUPPORT = {"double": "double", "right": "r", "left": "l"}
 EYE = np.eye(3)
@@ -32,9 +32,16 @@ def targets_from_reference(ref) -> TaskTargets:
     yaw = _mean_angle(ref.r_foot[5], ref.l_foot[5])
     yaw_rate = 0.5 * (ref.r_foot_rate[5] + ref.l_foot_rate[5])
     torso_rot = rpy_to_matrix(np.array([0.0, 0.0, yaw]))
-    return TaskTargets(com=np.asarray(ref.com_pos, dtype=float), com_vel=np.asarray(ref.com_vel, dtype=float),
-                       torso_rot=torso_rot, torso_omega=np.array([0.0, 0.0, yaw_rate]),
-                       foot_pos=pos, foot_rot=rot, foot_vel=vel, foot_omega=omega)
+    return TaskTargets(
+        com=np.asarray(ref.com_pos, dtype=float),
+        com_vel=np.asarray(ref.com_vel, dtype=float),
+        torso_rot=torso_rot,
+        torso_omega=np.array([0.0, 0.0, yaw_rate]),
+        foot_pos=pos,
+        foot_rot=rot,
+        foot_vel=vel,
+        foot_omega=omega,
+    )
 
 
 #: m/s: a swing whose planned peak descent (``peak_swing_descent``) is this fast or faster is a
@@ -54,7 +61,14 @@ def peak_swing_descent(plan, samples: int = 41) -> float:
     if plan is None or plan.swing is None or plan.swing_traj is None:
         return 0.0
     z = plan.swing_traj.curves[2]  # the sole's piecewise quintics are x, y, z, roll, pitch, yaw
-    return float(max(0.0, -min(z.eval(float(t))[1] for t in np.linspace(plan.t_liftoff, plan.t_touchdown, samples))))
+    return float(
+        max(
+            0.0,
+            -min(
+                z.eval(float(t))[1] for t in np.linspace(plan.t_liftoff, plan.t_touchdown, samples)
+            ),
+        )
+    )
 
 
 def _mean_angle(a: float, b: float) -> float:
@@ -68,11 +82,15 @@ class PlanQueue:
         self.plans: deque = deque()
         self.current = None
         feet6 = {s: np.concatenate([standing.foot_pos[s], np.zeros(3)]) for s in ("r", "l")}
-        self._hold = ReferenceSample(standing, np.asarray(standing_zmp, dtype=float), "double", feet6=feet6)
+        self._hold = ReferenceSample(
+            standing, np.asarray(standing_zmp, dtype=float), "double", feet6=feet6
+        )
 
     def push(self, plan) -> None:
         if self.plans and plan.t_start < self.plans[-1].t_end - 1e-9:
-            raise ValueError(f"plan {plan.index} starts at {plan.t_start} before the queued plan ends")
+            raise ValueError(
+                f"plan {plan.index} starts at {plan.t_start} before the queued plan ends"
+            )
         self.plans.append(plan)
 
     def __call__(self, t: float) -> ReferenceSample:
@@ -82,9 +100,15 @@ class PlanQueue:
         if plan is None:
             return self._hold
         r = plan.sample(t)
-        sample = ReferenceSample(targets_from_reference(r), np.asarray(r.zmp_ref, dtype=float),
-                                 SUPPORT[r.support], plan.index, plan.swing, plan,
-                                 feet6={"r": np.asarray(r.r_foot, dtype=float), "l": np.asarray(r.l_foot, dtype=float)})
+        sample = ReferenceSample(
+            targets_from_reference(r),
+            np.asarray(r.zmp_ref, dtype=float),
+            SUPPORT[r.support],
+            plan.index,
+            plan.swing,
+            plan,
+            feet6={"r": np.asarray(r.r_foot, dtype=float), "l": np.asarray(r.l_foot, dtype=float)},
+        )
         if t >= plan.t_end:
             self._hold = sample
         return sample

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rt_core.ik import IKParams, RMRC, TaskTargets
+from rt_core.ik import RMRC, IKParams, TaskTargets
 from rt_core.robot_model import ACTUATED_JOINTS, RobotModel
 
 #: the walking CoM height above the floor (m). 1.0 m left the legs too stretched for crossing an
@@ -37,14 +37,24 @@ def nominal_joints() -> np.ndarray:
 def standing_targets(com_height: float, width: float, com_x: float = 0.0) -> TaskTargets:
     eye, zero = np.eye(3), np.zeros(3)
     return TaskTargets(
-        com=np.array([com_x, 0.0, com_height]), com_vel=zero, torso_rot=eye, torso_omega=zero,
+        com=np.array([com_x, 0.0, com_height]),
+        com_vel=zero,
+        torso_rot=eye,
+        torso_omega=zero,
         foot_pos={"r": np.array([0.0, -width / 2, 0.0]), "l": np.array([0.0, width / 2, 0.0])},
-        foot_rot={"r": eye, "l": eye}, foot_vel={"r": zero, "l": zero}, foot_omega={"r": zero, "l": zero},
+        foot_rot={"r": eye, "l": eye},
+        foot_vel={"r": zero, "l": zero},
+        foot_omega={"r": zero, "l": zero},
     )
 
 
-def standing_configuration(robot: RobotModel, com_height: float = COM_HEIGHT, width: float = 0.22,
-                           com_x: float = 0.0, tol: float = 1e-10) -> np.ndarray:
+def standing_configuration(
+    robot: RobotModel,
+    com_height: float = COM_HEIGHT,
+    width: float = 0.22,
+    com_x: float = 0.0,
+    tol: float = 1e-10,
+) -> np.ndarray:
     """Configuration q (pinocchio) with both soles flat at (0, +-width/2, 0), the torso upright and
     the CoM at (com_x, 0, com_height), found by iterating the RMRC to convergence."""
     ik = RMRC(robot, IKParams(gain=1.0 / 0.002 * 0.5, damping=1e-6, max_joint_rate=1e3))
@@ -62,5 +72,7 @@ def standing_configuration(robot: RobotModel, com_height: float = COM_HEIGHT, wi
         if np.max(np.abs(ik.last_error)) < tol:
             break
     else:
-        raise RuntimeError(f"standing configuration did not converge (error {np.max(np.abs(ik.last_error)):.2e})")
+        raise RuntimeError(
+            f"standing configuration did not converge (error {np.max(np.abs(ik.last_error)):.2e})"
+        )
     return ik.q.copy()

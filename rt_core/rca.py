@@ -47,7 +47,7 @@ import numpy as np
 import numpy.polynomial.polynomial as npoly  # imported here: numpy loads it lazily, and that cost
 import pinocchio as pin  # the loop 3-4 ms at the first swing's re-planning
 
-from rt_core.distance import OBSTACLE, SELF, DistanceEngine, PairDistances
+from rt_core.distance import SELF, DistanceEngine, PairDistances
 from rt_core.ik import RMRC, SLICE_FOOT, TaskTargets
 from rt_core.robot_model import LEG_JOINTS, RobotModel
 from rt_core.ssv_model import SSV
@@ -77,9 +77,9 @@ class Potential:
 
     def value_and_slope(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """H(d) and dH/dd, elementwise (method.md eq. 13 reconstructed):
-            d >= d_a           : H = 0
-            t_c d_a <= d < d_a : H = s0 (d_a - d)^3 / (3 (1 - t_c^2) d_a^2)
-            d < t_c d_a        : H = s0 d^2 / ((1 + t_c) d_a) - s0 d + s0 d_a (1 + t_c + t_c^2) / (3 (1 + t_c))
+        d >= d_a           : H = 0
+        t_c d_a <= d < d_a : H = s0 (d_a - d)^3 / (3 (1 - t_c^2) d_a^2)
+        d < t_c d_a        : H = s0 d^2 / ((1 + t_c) d_a) - s0 d + s0 d_a (1 + t_c + t_c^2) / (3 (1 + t_c))
         """
         da, s0, tc = self.activation, self.slope, self.join
         d = np.asarray(d, dtype=float)
@@ -101,7 +101,9 @@ def decay_quintic(e0: float, v0: float, a0: float, T: float) -> np.ndarray:
     e''(0) = a0 and e(T) = e'(T) = e''(T) = 0."""
     c0, c1, c2 = e0, v0, a0 / 2
     # remaining c3..c5 from the three end conditions (a linear system in T)
-    M = np.array([[T**3, T**4, T**5], [3 * T**2, 4 * T**3, 5 * T**4], [6 * T, 12 * T**2, 20 * T**3]])
+    M = np.array(
+        [[T**3, T**4, T**5], [3 * T**2, 4 * T**3, 5 * T**4], [6 * T, 12 * T**2, 20 * T**3]]
+    )
     rhs = -np.array([c0 + c1 * T + c2 * T**2, c1 + 2 * c2 * T, 2 * c2])
     c3, c4, c5 = np.linalg.solve(M, rhs)
     return np.array([c0, c1, c2, c3, c4, c5])
@@ -162,11 +164,17 @@ _K6 = np.arange(6.0)  # exponents of the quintic
 
 
 class ReactiveCollisionAvoidance:
-    def __init__(self, robot: RobotModel, params: RCAParams | None = None,
-                 engine: DistanceEngine | None = None) -> None:
+    def __init__(
+        self,
+        robot: RobotModel,
+        params: RCAParams | None = None,
+        engine: DistanceEngine | None = None,
+    ) -> None:
         self.robot = robot
         self.params = params or RCAParams()
-        self.engine = engine or DistanceEngine(robot, obstacle_activation=self.params.obstacle.activation)
+        self.engine = engine or DistanceEngine(
+            robot, obstacle_activation=self.params.obstacle.activation
+        )
         self.state = RCAState()
         p = self.params
         a = 2 * math.pi * p.filter_hz * p.dt
@@ -174,7 +182,10 @@ class ReactiveCollisionAvoidance:
         self.k_att = np.asarray(p.k_att, dtype=float)
         m = robot.model
         self.lower, self.upper = m.lowerPositionLimit, m.upperPositionLimit
-        leg = {s: [robot.joint_v_index(f"{s}_{j}") for j in LEG_JOINTS if j != "toe_flex"] for s in ("r", "l")}
+        leg = {
+            s: [robot.joint_v_index(f"{s}_{j}") for j in LEG_JOINTS if j != "toe_flex"]
+            for s in ("r", "l")
+        }
         pelvis = [robot.joint_v_index(n) for n in ("pelvis_rot", "pelvis_add")]
         self.chain_v = np.array(sorted(leg["r"] + leg["l"] + pelvis))
         self.chain_q = self.chain_v + 1  # q has one more entry (quaternion) before the joints
@@ -185,8 +196,12 @@ class ReactiveCollisionAvoidance:
         self.detail = (self.params.self_pairs.activation, self.params.obstacle.activation)
         # per leg: is the segment of that leg (name "r_..." / "l_...")?
         names = self.engine.segment_names
-        self._leg_segment = {s: np.array([n.startswith(s + "_") for n in names]) for s in ("r", "l")}
-        self._g_zero = True  # the last cost gradient was exactly zero (no active pair, no limit term)
+        self._leg_segment = {
+            s: np.array([n.startswith(s + "_") for n in names]) for s in ("r", "l")
+        }
+        self._g_zero = (
+            True  # the last cost gradient was exactly zero (no active pair, no limit term)
+        )
         self._prepare_limits()
         self.min_obstacle = math.inf
         self.min_self = math.inf
@@ -214,7 +229,9 @@ class ReactiveCollisionAvoidance:
         """grad_q H_limit (nv), zero outside the chain and away from the limits."""
         g = np.zeros(self.robot.model.nv)
         qc = q[self.chain_q]
-        g[self.chain_v] = self._k_band * (np.maximum(0.0, qc - self._hi) - np.maximum(0.0, self._lo - qc))
+        g[self.chain_v] = self._k_band * (
+            np.maximum(0.0, qc - self._hi) - np.maximum(0.0, self._lo - qc)
+        )
         return g
 
     def _limits_quiet(self, q: np.ndarray) -> bool:
@@ -240,7 +257,9 @@ class ReactiveCollisionAvoidance:
         self.active_pairs = int(idx.size)
         return idx
 
-    def cost_gradient(self, res: PairDistances, q: np.ndarray, idx: np.ndarray | None = None) -> np.ndarray:
+    def cost_gradient(
+        self, res: PairDistances, q: np.ndarray, idx: np.ndarray | None = None
+    ) -> np.ndarray:
         """grad_q (H_coll + H_limit) at the reference configuration (nv). Only the pairs closer
         than their activation distance contribute (``idx``, default ``active_indices(res)``; a
         result evaluated with ``detail`` has gradient rows for exactly these); their slopes are
@@ -260,7 +279,9 @@ class ReactiveCollisionAvoidance:
         return g
 
     # -- one cycle ----------------------------------------------------------------------------------
-    def apply(self, t: float, plan, swing: str | None, targets: TaskTargets, ik: RMRC) -> TaskTargets:
+    def apply(
+        self, t: float, plan, swing: str | None, targets: TaskTargets, ik: RMRC
+    ) -> TaskTargets:
         """Distances on ik's reference configuration and, with a swing foot, the modified reference w1.
 
         ``plan`` is the current step plan (for its lift-off and touchdown times); ``targets`` the
@@ -281,7 +302,12 @@ class ReactiveCollisionAvoidance:
             st.step_index = plan.index if plan is not None else -1
         idx = res.detailed  # evaluated with detail = the activation distances: the active pairs
         self.active_pairs = int(idx.size)
-        if not p.enabled or swing is None or plan is None or not (plan.t_liftoff <= t < plan.t_touchdown):
+        if (
+            not p.enabled
+            or swing is None
+            or plan is None
+            or not (plan.t_liftoff <= t < plan.t_touchdown)
+        ):
             self.v_avoid[:] = 0.0
             st.e[:] = 0.0
             st.e_rate[:] = 0.0
@@ -302,7 +328,7 @@ class ReactiveCollisionAvoidance:
             st.replan_t0, st.replan_T = t, T
         if st.replan is not None:
             s = min(t - st.replan_t0, st.replan_T)
-            powers = s ** _K6  # s^k
+            powers = s**_K6  # s^k
             dpowers = np.zeros(6)
             dpowers[1:] = _K6[1:] * powers[:-1]  # k s^(k-1)
             st.e = st.replan @ powers
@@ -333,17 +359,29 @@ class ReactiveCollisionAvoidance:
         """Per pair of ``res``: its activation distance (cached while the pair set is the same)."""
         if res.kind is not self._kind_seen:
             self._kind_seen = res.kind
-            self._da = np.where(res.kind == SELF, self.params.self_pairs.activation, self.params.obstacle.activation)
+            self._da = np.where(
+                res.kind == SELF, self.params.self_pairs.activation, self.params.obstacle.activation
+            )
         return self._da
 
     @staticmethod
-    def _modified(targets: TaskTargets, swing: str, e: np.ndarray, e_rate: np.ndarray) -> TaskTargets:
+    def _modified(
+        targets: TaskTargets, swing: str, e: np.ndarray, e_rate: np.ndarray
+    ) -> TaskTargets:
         """w1 = w0 + e_F (orientation: exp(e_F,rot) R0), w1_dot = w0_dot + e_F_dot. With e_F and
         its rate exactly zero that is w0 itself (exp(0) = E exactly), so w0 is returned."""
         if not (np.count_nonzero(e) or np.count_nonzero(e_rate)):
             return targets
-        out = TaskTargets(targets.com, targets.com_vel, targets.torso_rot, targets.torso_omega, dict(targets.foot_pos),
-                          dict(targets.foot_rot), dict(targets.foot_vel), dict(targets.foot_omega))
+        out = TaskTargets(
+            targets.com,
+            targets.com_vel,
+            targets.torso_rot,
+            targets.torso_omega,
+            dict(targets.foot_pos),
+            dict(targets.foot_rot),
+            dict(targets.foot_vel),
+            dict(targets.foot_omega),
+        )
         out.foot_pos[swing] = targets.foot_pos[swing] + e[:3]
         out.foot_rot[swing] = pin.exp3(e[3:]) @ targets.foot_rot[swing]
         out.foot_vel[swing] = targets.foot_vel[swing] + e_rate[:3]

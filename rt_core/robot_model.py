@@ -43,6 +43,7 @@ def joint_speed_limits() -> np.ndarray:
     """Servo speed limit (rad/s) of each actuated joint, in ACTUATED_JOINTS order, from the model's
     joint table (``rt_core.model.build_mjcf.JOINTS``; the parameter sheet's 4-9 rad/s). One source
     for the simulator's servo emulation and the IK's rate limits."""
+
     def base(name: str) -> str:
         b = name[2:] if name[:2] in ("r_", "l_") else name
         return {"toe_flex": "toe"}.get(b, b)
@@ -85,7 +86,7 @@ class RobotModel:
     mjcf_path: Path
 
     @classmethod
-    def load(cls, mjcf_path: str | Path = MJCF_FILE, ssv_path: str | Path = SSV_FILE) -> "RobotModel":
+    def load(cls, mjcf_path: str | Path = MJCF_FILE, ssv_path: str | Path = SSV_FILE) -> RobotModel:
         model = pin.buildModelFromMJCF(str(mjcf_path))
         ff = model.joints[model.getJointId("root")]
         lo, hi = model.lowerPositionLimit.copy(), model.upperPositionLimit.copy()
@@ -157,7 +158,9 @@ def _body_parents(model: pin.Model) -> dict[str, str | None]:
         if f.type != pin.FrameType.BODY:
             continue
         j = f.parentJoint
-        if body_of_joint.get(j) != f.name:  # a fixed body merged into its joint's body: not our case
+        if (
+            body_of_joint.get(j) != f.name
+        ):  # a fixed body merged into its joint's body: not our case
             parents[f.name] = body_of_joint[j]
             continue
         pj = model.parents[j]

@@ -39,8 +39,9 @@ import resource
 import struct
 import time
 import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -92,11 +93,17 @@ class RealtimeSettings:
         return self.policy == "SCHED_FIFO"
 
     def as_dict(self) -> dict[str, Any]:
-        return {"policy": self.policy, "priority": self.priority, "cpus": list(self.cpus),
-                "mlockall": self.mlockall, "gc_frozen": self.gc_frozen,
-                "dma_latency_us": self.dma_latency_us, "idle_poll_cpu": self.idle_poll_cpu,
-                "timer_slack_ns": self.timer_slack_ns,
-                "warnings": list(self.warnings)}
+        return {
+            "policy": self.policy,
+            "priority": self.priority,
+            "cpus": list(self.cpus),
+            "mlockall": self.mlockall,
+            "gc_frozen": self.gc_frozen,
+            "dma_latency_us": self.dma_latency_us,
+            "idle_poll_cpu": self.idle_poll_cpu,
+            "timer_slack_ns": self.timer_slack_ns,
+            "warnings": list(self.warnings),
+        }
 
     def restore(self) -> None:
         """Undo what was applied: scheduler, affinity, memory lock, gc, the DMA latency request."""
@@ -173,15 +180,24 @@ def _keep_cpu_out_of_idle(s: RealtimeSettings, cpu: int) -> bool:
         return False
     err = set_cpu_resume_latency(cpu, _NO_IDLE)
     if err is not None:
-        _warn(s, f"{_CPU_RESUME_LATENCY.format(cpu=cpu)} not writable ({err}): "
-                 f"the loop's CPU may enter idle states while the loop sleeps")
+        _warn(
+            s,
+            f"{_CPU_RESUME_LATENCY.format(cpu=cpu)} not writable ({err}): "
+            f"the loop's CPU may enter idle states while the loop sleeps",
+        )
         return True  # reported; no global request instead (it would make every CPU poll)
     s._prev_resume_latency, s.idle_poll_cpu = prev, cpu
     return True
 
 
-def configure_realtime(cpu: int | None, priority: int, *, lock_memory: bool = True,
-                       freeze_gc: bool = True, dma_latency: bool = True) -> RealtimeSettings:
+def configure_realtime(
+    cpu: int | None,
+    priority: int,
+    *,
+    lock_memory: bool = True,
+    freeze_gc: bool = True,
+    dma_latency: bool = True,
+) -> RealtimeSettings:
     """Make this process real-time where permitted; return what was applied.
 
     - ``priority`` in 1..99 requests SCHED_FIFO at that priority (``os.sched_setscheduler``,
@@ -207,7 +223,9 @@ def configure_realtime(cpu: int | None, priority: int, *, lock_memory: bool = Tr
         raise TypeError(f"priority must be an int, got {priority!r}")
     hi = os.sched_get_priority_max(os.SCHED_FIFO)
     if not 0 <= priority <= hi:
-        raise ValueError(f"priority must be 0 (no SCHED_FIFO) or 1..{hi} (SCHED_FIFO), got {priority}")
+        raise ValueError(
+            f"priority must be 0 (no SCHED_FIFO) or 1..{hi} (SCHED_FIFO), got {priority}"
+        )
     allowed = os.sched_getaffinity(0)
     if cpu is not None:
         if isinstance(cpu, bool) or not isinstance(cpu, int):
@@ -220,26 +238,37 @@ def configure_realtime(cpu: int | None, priority: int, *, lock_memory: bool = Tr
             os.sched_setaffinity(0, {cpu})
             s._prev_affinity = allowed
         except OSError as exc:
-            _warn(s, f"CPU pinning to {cpu} not permitted ({exc.strerror}); running on {sorted(allowed)}")
+            _warn(
+                s,
+                f"CPU pinning to {cpu} not permitted ({exc.strerror}); running on {sorted(allowed)}",
+            )
     s.cpus = tuple(sorted(os.sched_getaffinity(0)))
     if priority > 0:
         prev = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
         try:
             # SCHED_RESET_ON_FORK: helper processes this one starts begin under SCHED_OTHER
             # instead of inheriting a real-time priority they were not designed for
-            os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority))
+            os.sched_setscheduler(
+                0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority)
+            )
             s._prev_sched = prev
             s.policy, s.priority = "SCHED_FIFO", priority
         except OSError as exc:
-            _warn(s, f"SCHED_FIFO priority {priority} not permitted ({exc.strerror}): needs root, CAP_SYS_NICE "
-                     f"or RLIMIT_RTPRIO >= {priority}; running under SCHED_OTHER")
+            _warn(
+                s,
+                f"SCHED_FIFO priority {priority} not permitted ({exc.strerror}): needs root, CAP_SYS_NICE "
+                f"or RLIMIT_RTPRIO >= {priority}; running under SCHED_OTHER",
+            )
     if lock_memory:
         if _libc is None:
             _warn(s, "mlockall unavailable (no libc); memory may page-fault")
         elif _libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
             err = ctypes.get_errno()
-            _warn(s, f"mlockall(MCL_CURRENT|MCL_FUTURE) failed ({os.strerror(err)}): raise RLIMIT_MEMLOCK "
-                     f"(ulimit -l) or grant CAP_IPC_LOCK; memory may page-fault")
+            _warn(
+                s,
+                f"mlockall(MCL_CURRENT|MCL_FUTURE) failed ({os.strerror(err)}): raise RLIMIT_MEMLOCK "
+                f"(ulimit -l) or grant CAP_IPC_LOCK; memory may page-fault",
+            )
         else:
             s.mlockall = True
     if freeze_gc:
@@ -256,7 +285,10 @@ def configure_realtime(cpu: int | None, priority: int, *, lock_memory: bool = Tr
         try:
             fd = os.open(_DMA_LATENCY, os.O_WRONLY | os.O_CLOEXEC)
         except OSError as exc:
-            _warn(s, f"{_DMA_LATENCY} not writable ({exc.strerror}): deep CPU idle states stay allowed")
+            _warn(
+                s,
+                f"{_DMA_LATENCY} not writable ({exc.strerror}): deep CPU idle states stay allowed",
+            )
         else:
             try:
                 os.write(fd, struct.pack("<i", 0))
@@ -284,10 +316,12 @@ def make_sleep_until() -> Callable[[int], None]:
     """
     fn = getattr(_libc, "clock_nanosleep", None) if _libc is not None else None
     if fn is None:  # pragma: no cover - glibc and musl have it
+
         def sleep_until_fallback(t_ns: int) -> None:
             dt = t_ns - time.monotonic_ns()
             if dt > 0:
                 time.sleep(dt * 1e-9)
+
         return sleep_until_fallback
     fn.argtypes = (ctypes.c_int, ctypes.c_int, ctypes.POINTER(_Timespec), ctypes.c_void_p)
     fn.restype = ctypes.c_int
@@ -315,7 +349,12 @@ def percentiles_us(values_ns: np.ndarray) -> dict[str, float]:
     if values_ns.size == 0:
         return {k: math.nan for k in PCT_KEYS}
     p = np.percentile(values_ns, [50.0, 99.0, 99.9]) * 1e-3
-    return {"p50": float(p[0]), "p99": float(p[1]), "p999": float(p[2]), "max": float(values_ns.max()) * 1e-3}
+    return {
+        "p50": float(p[0]),
+        "p99": float(p[1]),
+        "p999": float(p[2]),
+        "max": float(values_ns.max()) * 1e-3,
+    }
 
 
 @dataclass
@@ -338,10 +377,19 @@ class LoopStats:
 
     def as_dict(self) -> dict[str, Any]:
         return {
-            "cycles": self.cycles, "deadline_misses": self.deadline_misses, "overruns": self.overruns,
-            "period_s": self.period_s, "spin_s": self.spin_s, "elapsed_s": self.elapsed_s, "window": self.window,
-            "wake_latency_us": self.wake_latency_us, "compute_us": self.compute_us, "period_us": self.period_us,
-            "spin_us": self.spin_us, "stage_us": self.stage_us, "spin_fraction": self.spin_fraction,
+            "cycles": self.cycles,
+            "deadline_misses": self.deadline_misses,
+            "overruns": self.overruns,
+            "period_s": self.period_s,
+            "spin_s": self.spin_s,
+            "elapsed_s": self.elapsed_s,
+            "window": self.window,
+            "wake_latency_us": self.wake_latency_us,
+            "compute_us": self.compute_us,
+            "period_us": self.period_us,
+            "spin_us": self.spin_us,
+            "stage_us": self.stage_us,
+            "spin_fraction": self.spin_fraction,
         }
 
 
@@ -355,7 +403,9 @@ class Cycle:
 
     __slots__ = ("index", "deadline_ns", "wake_ns", "_clock", "_stage_index", "_row", "_last")
 
-    def __init__(self, clock: Callable[[], int], stage_index: dict[str, int], row: np.ndarray) -> None:
+    def __init__(
+        self, clock: Callable[[], int], stage_index: dict[str, int], row: np.ndarray
+    ) -> None:
         self.index = 0
         self.deadline_ns = 0
         self.wake_ns = 0
@@ -370,7 +420,9 @@ class Cycle:
         try:
             self._row[self._stage_index[stage]] += now - self._last
         except KeyError:
-            raise KeyError(f"unknown stage {stage!r}; the loop declares {list(self._stage_index)}") from None
+            raise KeyError(
+                f"unknown stage {stage!r}; the loop declares {list(self._stage_index)}"
+            ) from None
         self._last = now
 
 
@@ -380,9 +432,16 @@ CycleFn = Callable[[Cycle], Any]
 class PeriodicLoop:
     """Absolute-deadline periodic loop: sleep, spin, run, record; see the module docstring."""
 
-    def __init__(self, period_s: float, *, stages: Sequence[str] = DEFAULT_STAGES, spin_s: float = DEFAULT_SPIN_S,
-                 capacity: int = DEFAULT_CAPACITY, clock: Callable[[], int] = time.monotonic_ns,
-                 sleep_until: Callable[[int], None] | None = None) -> None:
+    def __init__(
+        self,
+        period_s: float,
+        *,
+        stages: Sequence[str] = DEFAULT_STAGES,
+        spin_s: float = DEFAULT_SPIN_S,
+        capacity: int = DEFAULT_CAPACITY,
+        clock: Callable[[], int] = time.monotonic_ns,
+        sleep_until: Callable[[int], None] | None = None,
+    ) -> None:
         if not (isinstance(period_s, (int, float)) and math.isfinite(period_s) and period_s > 0):
             raise ValueError(f"period_s must be a positive number of seconds, got {period_s!r}")
         if not (isinstance(spin_s, (int, float)) and 0 <= spin_s < period_s):
@@ -404,8 +463,17 @@ class PeriodicLoop:
         self.spin_ns_ring = np.zeros(capacity, np.int64)
         self.missed = np.zeros(capacity, np.int32)
         self.stage_ns = np.zeros((capacity, max(1, len(stages))), np.int64)
-        for a in (self.deadline_ns, self.wake_ns, self.end_ns, self.spin_ns_ring, self.missed, self.stage_ns):
-            a.fill(0)  # touch every page now: np.zeros maps lazily, first writes in the loop would fault
+        for a in (
+            self.deadline_ns,
+            self.wake_ns,
+            self.end_ns,
+            self.spin_ns_ring,
+            self.missed,
+            self.stage_ns,
+        ):
+            a.fill(
+                0
+            )  # touch every page now: np.zeros maps lazily, first writes in the loop would fault
         self._stage_index = {s: i for i, s in enumerate(stages)}
         self.cycles = 0
         self.deadline_misses = 0
@@ -418,21 +486,39 @@ class PeriodicLoop:
         """Ask the loop to return after the current cycle (safe from a signal handler)."""
         self._stop = True
 
-    def run(self, cycle_fn: CycleFn | None, *, cycles: int | None = None, duration_s: float | None = None,
-            start_ns: int | None = None) -> LoopStats:
+    def run(
+        self,
+        cycle_fn: CycleFn | None,
+        *,
+        cycles: int | None = None,
+        duration_s: float | None = None,
+        start_ns: int | None = None,
+    ) -> LoopStats:
         """Run until ``cycles`` cycles, ``duration_s`` seconds or ``stop()``; return the summary.
 
         ``start_ns`` is the first deadline (CLOCK_MONOTONIC ns); default: one period from now.
         ``cycle_fn=None`` is the bare loop.
         """
-        if cycles is not None and (isinstance(cycles, bool) or not isinstance(cycles, int) or cycles < 0):
+        if cycles is not None and (
+            isinstance(cycles, bool) or not isinstance(cycles, int) or cycles < 0
+        ):
             raise ValueError(f"cycles must be a non-negative int, got {cycles!r}")
-        if duration_s is not None and not (isinstance(duration_s, (int, float)) and duration_s >= 0):
-            raise ValueError(f"duration_s must be a non-negative number of seconds, got {duration_s!r}")
+        if duration_s is not None and not (
+            isinstance(duration_s, (int, float)) and duration_s >= 0
+        ):
+            raise ValueError(
+                f"duration_s must be a non-negative number of seconds, got {duration_s!r}"
+            )
         clock, sleep_until = self._clock, self._sleep_until
         P, spin, cap = self.period_ns, self.spin_ns, self.capacity
         deadline_a, wake_a, end_a, spin_a, missed_a, stage_a = (
-            self.deadline_ns, self.wake_ns, self.end_ns, self.spin_ns_ring, self.missed, self.stage_ns)
+            self.deadline_ns,
+            self.wake_ns,
+            self.end_ns,
+            self.spin_ns_ring,
+            self.missed,
+            self.stage_ns,
+        )
         ctx = Cycle(clock, self._stage_index, stage_a[0])
         now = clock()
         D = now + P if start_ns is None else int(start_ns)
@@ -484,10 +570,17 @@ class PeriodicLoop:
         spin = self.spin_ns_ring[idx]
         elapsed = max(1, self.stop_ns - self.start_ns)
         return LoopStats(
-            cycles=self.cycles, deadline_misses=self.deadline_misses, overruns=self.overruns,
-            period_s=self.period_ns * 1e-9, spin_s=self.spin_ns * 1e-9, elapsed_s=elapsed * 1e-9, window=idx.size,
-            wake_latency_us=percentiles_us(wake - deadline), compute_us=percentiles_us(end - wake),
-            period_us=percentiles_us(np.diff(wake)), spin_us=percentiles_us(spin),
+            cycles=self.cycles,
+            deadline_misses=self.deadline_misses,
+            overruns=self.overruns,
+            period_s=self.period_ns * 1e-9,
+            spin_s=self.spin_ns * 1e-9,
+            elapsed_s=elapsed * 1e-9,
+            window=idx.size,
+            wake_latency_us=percentiles_us(wake - deadline),
+            compute_us=percentiles_us(end - wake),
+            period_us=percentiles_us(np.diff(wake)),
+            spin_us=percentiles_us(spin),
             stage_us={s: percentiles_us(self.stage_ns[idx, j]) for j, s in enumerate(self.stages)},
             spin_fraction=float(spin.sum()) / elapsed if idx.size else 0.0,
         )
@@ -525,14 +618,27 @@ class LoopReport:
     steal_ms: float = math.nan
 
     def as_dict(self) -> dict[str, Any]:
-        return {"realtime": self.realtime, **self.stats.as_dict(), "preemptions": self.preemptions,
-                "voluntary_switches": self.voluntary_switches, "steal_ms": self.steal_ms}
+        return {
+            "realtime": self.realtime,
+            **self.stats.as_dict(),
+            "preemptions": self.preemptions,
+            "voluntary_switches": self.voluntary_switches,
+            "steal_ms": self.steal_ms,
+        }
 
 
-def measure_loop(cycle_fn: CycleFn | None, period_s: float, duration_s: float, *,
-                 stages: Sequence[str] = DEFAULT_STAGES, spin_s: float = DEFAULT_SPIN_S,
-                 cpu: int | None = None, priority: int = 0, lock_memory: bool = True,
-                 warmup_cycles: int = 50) -> LoopReport:
+def measure_loop(
+    cycle_fn: CycleFn | None,
+    period_s: float,
+    duration_s: float,
+    *,
+    stages: Sequence[str] = DEFAULT_STAGES,
+    spin_s: float = DEFAULT_SPIN_S,
+    cpu: int | None = None,
+    priority: int = 0,
+    lock_memory: bool = True,
+    warmup_cycles: int = 50,
+) -> LoopReport:
     """Run ``cycle_fn`` (None: the bare loop) every ``period_s`` for ``duration_s`` and summarise.
 
     Applies ``configure_realtime(cpu, priority)`` for the measurement and restores the process
@@ -543,7 +649,8 @@ def measure_loop(cycle_fn: CycleFn | None, period_s: float, duration_s: float, *
     try:
         if warmup_cycles:
             PeriodicLoop(period_s, stages=stages, spin_s=spin_s, capacity=warmup_cycles).run(
-                cycle_fn, cycles=warmup_cycles)
+                cycle_fn, cycles=warmup_cycles
+            )
         cap = max(16, int(duration_s / period_s) + 16)
         loop = PeriodicLoop(period_s, stages=stages, spin_s=spin_s, capacity=cap)
         cpus = settings.cpus or tuple(sorted(os.sched_getaffinity(0)))
@@ -551,8 +658,12 @@ def measure_loop(cycle_fn: CycleFn | None, period_s: float, duration_s: float, *
         stats = loop.run(cycle_fn, duration_s=duration_s)
         ru1, steal1 = resource.getrusage(resource.RUSAGE_SELF), _steal_ticks(cpus)
         tick = os.sysconf("SC_CLK_TCK")
-        return LoopReport(stats=stats, realtime=settings.as_dict(), preemptions=ru1.ru_nivcsw - ru0.ru_nivcsw,
-                          voluntary_switches=ru1.ru_nvcsw - ru0.ru_nvcsw,
-                          steal_ms=(steal1 - steal0) * 1e3 / tick if steal0 >= 0 and steal1 >= 0 else math.nan)
+        return LoopReport(
+            stats=stats,
+            realtime=settings.as_dict(),
+            preemptions=ru1.ru_nivcsw - ru0.ru_nivcsw,
+            voluntary_switches=ru1.ru_nvcsw - ru0.ru_nvcsw,
+            steal_ms=(steal1 - steal0) * 1e3 / tick if steal0 >= 0 and steal1 >= 0 else math.nan,
+        )
     finally:
         settings.restore()

@@ -39,10 +39,12 @@ ScenarioError that names the file and the key, e.g.
 from __future__ import annotations
 
 import math
-import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
+
+import tomllib
 
 from perception_stub.objects import SIZE_LEN, SIZE_NAMES, ObjectError, RealObject
 from rt_core import messages as msgs
@@ -69,7 +71,17 @@ MAX_YAW = 100.0  #: rad, |yaw|
 MAX_TIME = 1.0e10  #: s, appear_at and vanish_at (the obstacle service's listed items)
 
 TOP_KEYS = {"name", "description", "duration", "walk", "object"}
-OBJECT_KEYS = {"id", "shape", "size", "position", "yaw", "appear_at", "vanish_at", "velocity", "ssv"}
+OBJECT_KEYS = {
+    "id",
+    "shape",
+    "size",
+    "position",
+    "yaw",
+    "appear_at",
+    "vanish_at",
+    "velocity",
+    "ssv",
+}
 
 
 class ScenarioError(ValueError):
@@ -241,24 +253,34 @@ def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
     where = f"object {oid!r}"
     for key in raw:
         if key not in OBJECT_KEYS:
-            raise _fail(src, f"{where} {key}", f"unknown key (known: {', '.join(sorted(OBJECT_KEYS))})")
+            raise _fail(
+                src, f"{where} {key}", f"unknown key (known: {', '.join(sorted(OBJECT_KEYS))})"
+            )
     for key in ("shape", "size", "position"):
         if key not in raw:
             raise _fail(src, f"{where} {key}", "missing")
     shape = raw["shape"]
     if not isinstance(shape, str) or shape not in SIZE_LEN:  # a TOML array or table is unhashable
-        raise _fail(src, f"{where} shape", f"must be one of {', '.join(SIZE_LEN)}, got {shown(shape)}")
+        raise _fail(
+            src, f"{where} shape", f"must be one of {', '.join(SIZE_LEN)}, got {shown(shape)}"
+        )
     n = SIZE_LEN[shape]
     if isinstance(raw["size"], list) and len(raw["size"]) != n:
         raise _fail(
-            src, f"{where} size", f"a {shape} needs {n} entries ({', '.join(SIZE_NAMES[shape])}), got {len(raw['size'])}"
+            src,
+            f"{where} size",
+            f"a {shape} needs {n} entries ({', '.join(SIZE_NAMES[shape])}), got {len(raw['size'])}",
         )
     size = _vec(raw["size"], n, src, f"{where} size", MAX_SIZE)
     for i, s in enumerate(size):
         if s <= 0.0:
             raise _fail(src, f"{where} size[{i}]", f"must be > 0, got {shown(s)}")
     position = _vec(raw["position"], 3, src, f"{where} position", MAX_POSITION)
-    velocity = _vec(raw["velocity"], 3, src, f"{where} velocity", MAX_SPEED) if "velocity" in raw else [0.0, 0.0, 0.0]
+    velocity = (
+        _vec(raw["velocity"], 3, src, f"{where} velocity", MAX_SPEED)
+        if "velocity" in raw
+        else [0.0, 0.0, 0.0]
+    )
     scalars: dict[str, float] = {}
     for key, default in (("yaw", 0.0), ("appear_at", 0.0), ("vanish_at", math.inf)):
         if key not in raw:
@@ -275,7 +297,9 @@ def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
         raise _fail(src, f"{where} appear_at", f"must be >= 0, got {scalars['appear_at']}")
     if scalars["vanish_at"] <= scalars["appear_at"]:
         raise _fail(
-            src, f"{where} vanish_at", f"must be later than appear_at = {scalars['appear_at']}, got {scalars['vanish_at']}"
+            src,
+            f"{where} vanish_at",
+            f"must be later than appear_at = {scalars['appear_at']}, got {scalars['vanish_at']}",
         )
     ssv = None
     if "ssv" in raw:
@@ -287,7 +311,11 @@ def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
                 raise _fail(src, f"{where} ssv.{key}", "unknown key (known: parts)")
         parts = table.get("parts")
         if not isinstance(parts, list) or not parts:
-            raise _fail(src, f"{where} ssv.parts", f"must be a non-empty list of {{type, points, radius}}, got {shown(parts)}")
+            raise _fail(
+                src,
+                f"{where} ssv.parts",
+                f"must be a non-empty list of {{type, points, radius}}, got {shown(parts)}",
+            )
         if len(parts) > MAX_PARTS:
             raise _fail(src, f"{where} ssv.parts", f"at most {MAX_PARTS} parts, got {len(parts)}")
         try:
@@ -317,7 +345,11 @@ def parse_scenario(raw: Mapping[str, Any], src: str = "<memory>") -> Scenario:
         raise _fail(src, "description", f"must be a string, got {shown(description)}")
     duration = raw.get("duration")
     if duration is not None and (not _finite(duration) or not 0.0 < duration <= MAX_DURATION):
-        raise _fail(src, "duration", f"must be a finite number > 0 and <= {MAX_DURATION:g} (s), got {shown(duration)}")
+        raise _fail(
+            src,
+            "duration",
+            f"must be a finite number > 0 and <= {MAX_DURATION:g} (s), got {shown(duration)}",
+        )
     walk = _parse_walk(raw.get("walk"), src)
     raw_objects = raw.get("object", [])
     if not isinstance(raw_objects, list):
@@ -383,13 +415,17 @@ def loads_scenario(text: str, src: str = "<text>") -> Scenario:
     if not isinstance(text, str):
         raise ScenarioError(f"{src}: a scenario is TOML text, got {type(text).__name__}")
     if len(text) > MAX_TEXT:
-        raise ScenarioError(f"{src}: {len(text)} characters; a scenario file has at most {MAX_TEXT}")
+        raise ScenarioError(
+            f"{src}: {len(text)} characters; a scenario file has at most {MAX_TEXT}"
+        )
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{src}: not valid TOML: {exc}") from None
     except RecursionError:  # tomllib parses nested arrays and inline tables recursively
         raise ScenarioError(f"{src}: not valid TOML: arrays or tables nested too deeply") from None
-    except ValueError as exc:  # int(): an integer of more than 4,300 digits (sys.get_int_max_str_digits)
+    except (
+        ValueError
+    ) as exc:  # int(): an integer of more than 4,300 digits (sys.get_int_max_str_digits)
         raise ScenarioError(f"{src}: not valid TOML: {shown(str(exc))}") from None
     return parse_scenario(raw, src)

@@ -72,15 +72,25 @@ class ServoFFParams:
     enabled: bool = True
     gain: float = 0.5  # share of the predicted deflection that is fed forward
     filter_hz: float = 30.0  # low-pass on the predicted torque
-    max_offset: float = 0.03  # rad, bound of the offset per joint (a wrong reading must not throw a joint)
-    dynamic: bool = True  # add the inertial torques of the IK's motion (rnea with its rates and accelerations)
-    joints: tuple[str, ...] = ("hip_add", "pelvis_add", "hip_rot")  # name parts of the joints compensated
+    max_offset: float = (
+        0.03  # rad, bound of the offset per joint (a wrong reading must not throw a joint)
+    )
+    dynamic: bool = (
+        True  # add the inertial torques of the IK's motion (rnea with its rates and accelerations)
+    )
+    joints: tuple[str, ...] = (
+        "hip_add",
+        "pelvis_add",
+        "hip_rot",
+    )  # name parts of the joints compensated
 
 
 class ServoDeflectionFF:
     """The joint offsets that cancel the servos' predicted deflection (``update`` once per cycle)."""
 
-    def __init__(self, robot: RobotModel, dt: float = 0.002, params: ServoFFParams | None = None) -> None:
+    def __init__(
+        self, robot: RobotModel, dt: float = 0.002, params: ServoFFParams | None = None
+    ) -> None:
         self.robot = robot
         self.params = params or ServoFFParams()
         # the model without the masses below the F/T sensors (their load is in the measured wrench)
@@ -92,7 +102,9 @@ class ServoDeflectionFF:
         self.ft = {s: robot.frame_id(f"{s}_ft") for s in ("r", "l")}
         from rt_core.robot_model import ACTUATED_JOINTS
 
-        mask = np.array([any(k in n for k in self.params.joints) for n in ACTUATED_JOINTS], dtype=float)
+        mask = np.array(
+            [any(k in n for k in self.params.joints) for n in ACTUATED_JOINTS], dtype=float
+        )
         self.inv_kp = mask / servo_stiffness()
         self.zero = np.zeros(robot.model.nv)
         a = 2 * np.pi * self.params.filter_hz * dt
@@ -107,12 +119,19 @@ class ServoDeflectionFF:
         self._qdot_prev = None
         self.offset[:] = 0.0
 
-    def torques(self, q: np.ndarray, ft: dict[str, np.ndarray], v: np.ndarray | None = None,
-                a: np.ndarray | None = None) -> np.ndarray:
+    def torques(
+        self,
+        q: np.ndarray,
+        ft: dict[str, np.ndarray],
+        v: np.ndarray | None = None,
+        a: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Joint torques (24) at configuration q (pinocchio, full) under the feet's wrenches, with
         the velocity v and acceleration a (nv) of the motion, or at rest."""
         m, d = self.model, self.data
-        tau = pin.rnea(m, d, q, self.zero if v is None else v, self.zero if a is None else a)[6:].copy()
+        tau = pin.rnea(m, d, q, self.zero if v is None else v, self.zero if a is None else a)[
+            6:
+        ].copy()
         pin.computeJointJacobians(m, d, q)
         pin.updateFramePlacements(m, d)
         for fid, s in zip(self.ft.values(), self.ft):
@@ -120,7 +139,9 @@ class ServoDeflectionFF:
             tau -= (J.T @ ft[s])[6:]
         return tau
 
-    def update(self, q: np.ndarray, ft: dict[str, np.ndarray], qdot: np.ndarray | None = None) -> np.ndarray:
+    def update(
+        self, q: np.ndarray, ft: dict[str, np.ndarray], qdot: np.ndarray | None = None
+    ) -> np.ndarray:
         """The joint offsets (24, rad) to add to the IK's joint angles this cycle; ``qdot`` (nv) the
         IK's rates of this cycle (their difference to the last cycle's is the acceleration)."""
         p = self.params
@@ -131,7 +152,9 @@ class ServoDeflectionFF:
             v = qdot
             a = self.zero if self._qdot_prev is None else (qdot - self._qdot_prev) / self.dt
         tau = self.torques(q, ft, v, a)
-        if not np.isfinite(tau).all():  # a bad reading or IK step: keep the last offsets, not a poisoned filter
+        if not np.isfinite(
+            tau
+        ).all():  # a bad reading or IK step: keep the last offsets, not a poisoned filter
             return self.offset
         if v is not None:
             self._qdot_prev = qdot.copy()

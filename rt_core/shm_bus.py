@@ -83,9 +83,9 @@ import time
 import uuid
 import warnings
 import weakref
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -133,11 +133,21 @@ class Field:
 
 STATE_FIELDS: tuple[Field, ...] = (
     Field("counter", "<u8", (), "state number, 1, 2, ... (set by publish_state)"),
-    Field("publish_ns", "<i8", (), "writer's CLOCK_MONOTONIC at publication, ns (set by publish_state)"),
+    Field(
+        "publish_ns",
+        "<i8",
+        (),
+        "writer's CLOCK_MONOTONIC at publication, ns (set by publish_state)",
+    ),
     Field("sim_time", "<f8", (), "simulation time, s"),
     Field("q", "<f8", (N_ACTUATED,), "joint angles, rad, in ACTUATED_JOINTS order"),
     Field("qd", "<f8", (N_ACTUATED,), "joint rates, rad/s"),
-    Field("foot_ft", "<f8", (2, 6), "rows right, left foot; (fx, fy, fz, tx, ty, tz) in the foot frame, N and N m"),
+    Field(
+        "foot_ft",
+        "<f8",
+        (2, 6),
+        "rows right, left foot; (fx, fy, fz, tx, ty, tz) in the foot frame, N and N m",
+    ),
     Field("imu_quat", "<f8", (4,), "IMU orientation quaternion (w, x, y, z), world <- IMU"),
     Field("gyro", "<f8", (3,), "IMU angular rate, rad/s, IMU frame"),
     Field("accel", "<f8", (3,), "IMU specific force, m/s^2, IMU frame"),
@@ -146,8 +156,18 @@ STATE_FIELDS: tuple[Field, ...] = (
 
 COMMAND_FIELDS: tuple[Field, ...] = (
     Field("counter", "<u8", (), "command number, 1, 2, ... (set by publish_command)"),
-    Field("state_counter", "<u8", (), "counter of the state this command answers (set by publish_command)"),
-    Field("heartbeat", "<i8", (), "controller's CLOCK_MONOTONIC at publication, ns (set by publish_command)"),
+    Field(
+        "state_counter",
+        "<u8",
+        (),
+        "counter of the state this command answers (set by publish_command)",
+    ),
+    Field(
+        "heartbeat",
+        "<i8",
+        (),
+        "controller's CLOCK_MONOTONIC at publication, ns (set by publish_command)",
+    ),
     Field("q_ref", "<f8", (N_ACTUATED,), "joint position targets, rad"),
     Field("qd_ref", "<f8", (N_ACTUATED,), "joint rate targets, rad/s"),
     Field("mode", "<u4", (), "MODE_OFF, MODE_POSITION or MODE_HOLD"),
@@ -210,7 +230,9 @@ def block_dtype(fields: Sequence[Field]) -> np.dtype:
             raise ValueError(f"field name {f.name!r} must match [a-z_][a-z0-9_]*")
         dt = np.dtype(f.dtype)
         if dt.kind not in "uif" or dt.byteorder == ">":
-            raise ValueError(f"field {f.name!r}: dtype {f.dtype!r} must be a little-endian int/uint/float")
+            raise ValueError(
+                f"field {f.name!r}: dtype {f.dtype!r} must be a little-endian int/uint/float"
+            )
     return np.dtype([(f.name, f.dtype, f.shape) for f in fields], align=True)
 
 
@@ -328,14 +350,21 @@ class SeqlockBlock:
     2 n after the n-th write.
     """
 
-    def __init__(self, buf: memoryview | mmap.mmap, offset: int, dtype: np.dtype,
-                 fence: Callable[[], None] | None = None) -> None:
+    def __init__(
+        self,
+        buf: memoryview | mmap.mmap,
+        offset: int,
+        dtype: np.dtype,
+        fence: Callable[[], None] | None = None,
+    ) -> None:
         if offset % CACHE_LINE:
             raise ValueError(f"block offset {offset} is not a multiple of {CACHE_LINE}")
         self.dtype = dtype
         self.nbytes = dtype.itemsize
         self._seq = np.ndarray((1,), dtype="<u8", buffer=buf, offset=offset)
-        self._payload = np.ndarray((dtype.itemsize,), dtype=np.uint8, buffer=buf, offset=offset + CACHE_LINE)
+        self._payload = np.ndarray(
+            (dtype.itemsize,), dtype=np.uint8, buffer=buf, offset=offset + CACHE_LINE
+        )
         self._fence = fence or _select_fence()
         self._wseq = int(self._seq[0]) & ~1
 
@@ -542,10 +571,14 @@ class SimSide(SimEndReads):
     then ``publish_state()``. ``command`` is the private snapshot of the newest command.
     """
 
-    def __init__(self, bus: "ShmBus") -> None:
+    def __init__(self, bus: ShmBus) -> None:
         self._bus = bus
-        self._block = SeqlockBlock(bus._mm, bus.layout.state_offset, bus.layout.state_dtype, bus._fence)
-        self._cmd_block = SeqlockBlock(bus._mm, bus.layout.command_offset, bus.layout.command_dtype, bus._fence)
+        self._block = SeqlockBlock(
+            bus._mm, bus.layout.state_offset, bus.layout.state_dtype, bus._fence
+        )
+        self._cmd_block = SeqlockBlock(
+            bus._mm, bus.layout.command_offset, bus.layout.command_dtype, bus._fence
+        )
         self.state, self._state_bytes = new_record(bus.layout.state_dtype)
         self._stamp_counter, self._stamp_time = self.state["counter"], self.state["publish_ns"]
         self._reader = BlockReader(self._cmd_block.read_into, bus.layout.command_dtype)
@@ -585,9 +618,15 @@ class SimSide(SimEndReads):
         """
         if answering is None:
             last = self._reader.counter
-            return _wait_until(self._reader, self._woken, lambda: self._reader.counter != last, timeout_s)
-        return _wait_until(self._reader, self._woken,
-                           lambda: int(self._reader.record["state_counter"]) >= answering, timeout_s)
+            return _wait_until(
+                self._reader, self._woken, lambda: self._reader.counter != last, timeout_s
+            )
+        return _wait_until(
+            self._reader,
+            self._woken,
+            lambda: int(self._reader.record["state_counter"]) >= answering,
+            timeout_s,
+        )
 
     def close(self) -> None:
         for f in (self._wake_peer, self._woken):
@@ -604,12 +643,20 @@ class ControllerSide(ControllerEndReads):
     last state read) and the heartbeat.
     """
 
-    def __init__(self, bus: "ShmBus") -> None:
+    def __init__(self, bus: ShmBus) -> None:
         self._bus = bus
-        self._block = SeqlockBlock(bus._mm, bus.layout.command_offset, bus.layout.command_dtype, bus._fence)
-        self._state_block = SeqlockBlock(bus._mm, bus.layout.state_offset, bus.layout.state_dtype, bus._fence)
+        self._block = SeqlockBlock(
+            bus._mm, bus.layout.command_offset, bus.layout.command_dtype, bus._fence
+        )
+        self._state_block = SeqlockBlock(
+            bus._mm, bus.layout.state_offset, bus.layout.state_dtype, bus._fence
+        )
         self.command, self._command_bytes = new_record(bus.layout.command_dtype)
-        self._stamp = (self.command["counter"], self.command["state_counter"], self.command["heartbeat"])
+        self._stamp = (
+            self.command["counter"],
+            self.command["state_counter"],
+            self.command["heartbeat"],
+        )
         self._reader = BlockReader(self._state_block.read_into, bus.layout.state_dtype)
         self._wake_peer = _Fifo(bus.fifo_to_sim)
         self._woken = _Fifo(bus.fifo_to_ctrl)
@@ -630,7 +677,9 @@ class ControllerSide(ControllerEndReads):
     def wait_state(self, newer_than: int | None = None, timeout_s: float = 0.1) -> bool:
         """Wait for a state with ``counter > newer_than`` (default: the last delivered one)."""
         last = self._reader.counter if newer_than is None else newer_than
-        return _wait_until(self._reader, self._woken, lambda: self._reader.counter > last, timeout_s)
+        return _wait_until(
+            self._reader, self._woken, lambda: self._reader.counter > last, timeout_s
+        )
 
     def publish_command(self, wake: bool = True) -> int:
         """Stamp and publish ``command``, wake the simhost; return the command counter."""
@@ -665,7 +714,9 @@ def new_run_id() -> str:
 
 def check_run_id(run_id: str) -> None:
     if not isinstance(run_id, str) or not _RUN_ID.fullmatch(run_id) or run_id.startswith("."):
-        raise ValueError(f"run id must be 1-48 characters of [A-Za-z0-9_.-] not starting with '.', got {run_id!r}")
+        raise ValueError(
+            f"run id must be 1-48 characters of [A-Za-z0-9_.-] not starting with '.', got {run_id!r}"
+        )
 
 
 def segment_path(run_id: str, shm_dir: Path | str = DEFAULT_SHM_DIR) -> Path:
@@ -689,7 +740,7 @@ def _creator_alive(pid: int, start: int) -> bool:
     return pid > 0 and _process_start(pid) == start
 
 
-_live_creators: "weakref.WeakSet[ShmBus]" = weakref.WeakSet()
+_live_creators: weakref.WeakSet[ShmBus] = weakref.WeakSet()
 _sigterm_installed = False
 _prev_sigterm: object = None
 
@@ -767,11 +818,20 @@ class ShmBus:
 
     # -- creation ---------------------------------------------------------------------------
     @classmethod
-    def create(cls, run_id: str, *, lockstep: bool = False, period_s: float = DEFAULT_PERIOD_S,
-               layout: BusLayout = DEFAULT_LAYOUT, shm_dir: Path | str = DEFAULT_SHM_DIR) -> "ShmBus":
+    def create(
+        cls,
+        run_id: str,
+        *,
+        lockstep: bool = False,
+        period_s: float = DEFAULT_PERIOD_S,
+        layout: BusLayout = DEFAULT_LAYOUT,
+        shm_dir: Path | str = DEFAULT_SHM_DIR,
+    ) -> ShmBus:
         """Create the segment and its FIFOs; replace a stale one (warning), refuse a live one."""
         if not (isinstance(period_s, (int, float)) and math.isfinite(period_s) and period_s > 0):
-            raise ValueError(f"period_s must be a positive finite number of seconds, got {period_s!r}")
+            raise ValueError(
+                f"period_s must be a positive finite number of seconds, got {period_s!r}"
+            )
         path = segment_path(run_id, shm_dir)
         if path.exists():
             cls._remove_stale(path, layout)
@@ -806,7 +866,9 @@ class ShmBus:
         except FileExistsError:
             mm.close()
             tmp.unlink()
-            raise BusInUseError(f"{path}: another process created this segment at the same moment") from None
+            raise BusInUseError(
+                f"{path}: another process created this segment at the same moment"
+            ) from None
         finally:
             if tmp.exists():
                 tmp.unlink()
@@ -826,11 +888,15 @@ class ShmBus:
             hdr = np.frombuffer(raw, dtype=HEADER_DTYPE)[0]
             pid, start = int(hdr["creator_pid"]), int(hdr["creator_start"])
             if _creator_alive(pid, start) and int(hdr["state"]) != _HDR_CLOSED:
-                raise BusInUseError(f"{path} belongs to the live process {pid}: choose another run id")
+                raise BusInUseError(
+                    f"{path} belongs to the live process {pid}: choose another run id"
+                )
             why = f"its creator (pid {pid}) is gone"
         else:
             why = "it is not a complete lola bus segment"
-        warnings.warn(f"replacing stale actuator bus segment {path}: {why}", RuntimeWarning, stacklevel=3)
+        warnings.warn(
+            f"replacing stale actuator bus segment {path}: {why}", RuntimeWarning, stacklevel=3
+        )
         for p in (path, Path(f"{path}.to-ctrl"), Path(f"{path}.to-sim")):
             try:
                 p.unlink()
@@ -838,8 +904,14 @@ class ShmBus:
                 pass
 
     @classmethod
-    def attach(cls, run_id: str, *, timeout_s: float = 5.0, layout: BusLayout = DEFAULT_LAYOUT,
-               shm_dir: Path | str = DEFAULT_SHM_DIR) -> "ShmBus":
+    def attach(
+        cls,
+        run_id: str,
+        *,
+        timeout_s: float = 5.0,
+        layout: BusLayout = DEFAULT_LAYOUT,
+        shm_dir: Path | str = DEFAULT_SHM_DIR,
+    ) -> ShmBus:
         """Open an existing segment (waiting up to ``timeout_s`` for it) and check its header."""
         path = segment_path(run_id, shm_dir)
         deadline = time.monotonic() + timeout_s
@@ -849,8 +921,10 @@ class ShmBus:
                 break
             except FileNotFoundError:
                 if time.monotonic() >= deadline:
-                    raise BusError(f"{path}: no actuator bus segment appeared within {timeout_s} s "
-                                   f"(is the simhost for run {run_id!r} running?)") from None
+                    raise BusError(
+                        f"{path}: no actuator bus segment appeared within {timeout_s} s "
+                        f"(is the simhost for run {run_id!r} running?)"
+                    ) from None
                 time.sleep(0.01)
         try:
             size = os.fstat(fd).st_size
@@ -870,29 +944,43 @@ class ShmBus:
     def _check_header(path: Path, mm: mmap.mmap, size: int, layout: BusLayout) -> None:
         hdr = np.frombuffer(mm, dtype=HEADER_DTYPE, count=1)[0].copy()
         if hdr["magic"] != MAGIC:
-            raise BusLayoutError(f"{path}: not a lola actuator bus segment (magic {bytes(hdr['magic'])!r}, expected {MAGIC!r})")
+            raise BusLayoutError(
+                f"{path}: not a lola actuator bus segment (magic {bytes(hdr['magic'])!r}, expected {MAGIC!r})"
+            )
         if int(hdr["version"]) != LAYOUT_VERSION:
-            raise BusLayoutError(f"{path}: layout version {int(hdr['version'])}, this build reads version {LAYOUT_VERSION}")
+            raise BusLayoutError(
+                f"{path}: layout version {int(hdr['version'])}, this build reads version {LAYOUT_VERSION}"
+            )
         if int(hdr["layout_hash"]) != layout.layout_hash:
             raise BusLayoutError(
                 f"{path}: layout hash {int(hdr['layout_hash']):#018x} differs from this build's "
-                f"{layout.layout_hash:#018x}: the two sides were built with different field lists or joint orders")
+                f"{layout.layout_hash:#018x}: the two sides were built with different field lists or joint orders"
+            )
         expect = {
-            "header_size": HEADER_SIZE, "total_size": layout.total_size,
-            "state_offset": layout.state_offset, "state_size": layout.state_size,
-            "command_offset": layout.command_offset, "command_size": layout.command_size,
+            "header_size": HEADER_SIZE,
+            "total_size": layout.total_size,
+            "state_offset": layout.state_offset,
+            "state_size": layout.state_size,
+            "command_offset": layout.command_offset,
+            "command_size": layout.command_size,
         }
         for key, value in expect.items():
             if int(hdr[key]) != value:
-                raise BusLayoutError(f"{path}: header {key} = {int(hdr[key])}, this build expects {value}")
+                raise BusLayoutError(
+                    f"{path}: header {key} = {int(hdr[key])}, this build expects {value}"
+                )
         if size < layout.total_size:
-            raise BusLayoutError(f"{path}: file is {size} bytes, the layout needs {layout.total_size}")
+            raise BusLayoutError(
+                f"{path}: file is {size} bytes, the layout needs {layout.total_size}"
+            )
         pid, start = int(hdr["creator_pid"]), int(hdr["creator_start"])
         if int(hdr["state"]) == _HDR_CLOSED:
             raise StaleSegmentError(f"{path}: the creator (pid {pid}) has closed this segment")
         if not _creator_alive(pid, start):
-            raise StaleSegmentError(f"{path}: stale segment, its creator (pid {pid}) is gone; "
-                                    f"restart the simhost (it replaces the segment)")
+            raise StaleSegmentError(
+                f"{path}: stale segment, its creator (pid {pid}) is gone; "
+                f"restart the simhost (it replaces the segment)"
+            )
 
     # -- sides --------------------------------------------------------------------------------
     def sim_side(self) -> SimSide:
@@ -935,7 +1023,7 @@ class ShmBus:
             # one); the files are already unlinked, the mapping goes when the view does
             pass
 
-    def __enter__(self) -> "ShmBus":
+    def __enter__(self) -> ShmBus:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -947,8 +1035,14 @@ class ShmBus:
 # ---------------------------------------------------------------------------------------------
 
 
-def _latency_writer(run_id: str, count: int, period_s: float, cpu: int | None, priority: int,
-                    ready: "mp.synchronize.Event") -> None:
+def _latency_writer(
+    run_id: str,
+    count: int,
+    period_s: float,
+    cpu: int | None,
+    priority: int,
+    ready: mp.synchronize.Event,
+) -> None:
     """Peer process: publish ``count`` states ``period_s`` apart (each stamped with publish_ns).
 
     Runs on ``cpu`` (None: every CPU of the machine, not the affinity inherited from a pinned
@@ -961,7 +1055,9 @@ def _latency_writer(run_id: str, count: int, period_s: float, cpu: int | None, p
         os.sched_setaffinity(0, cpus)
     except OSError:
         pass
-    settings = configure_realtime(None, priority, lock_memory=False, freeze_gc=False, dma_latency=False)
+    settings = configure_realtime(
+        None, priority, lock_memory=False, freeze_gc=False, dma_latency=False
+    )
     bus = ShmBus.attach(run_id, timeout_s=10.0)
     try:
         sim = bus.sim_side()
@@ -977,8 +1073,14 @@ def _latency_writer(run_id: str, count: int, period_s: float, cpu: int | None, p
         settings.restore()
 
 
-def measure_one_way_latency(count: int = 1000, period: float = DEFAULT_PERIOD_S, timeout_s: float = 1.0, *,
-                            writer_cpu: int | None = None, writer_priority: int = 0) -> list[float]:
+def measure_one_way_latency(
+    count: int = 1000,
+    period: float = DEFAULT_PERIOD_S,
+    timeout_s: float = 1.0,
+    *,
+    writer_cpu: int | None = None,
+    writer_priority: int = 0,
+) -> list[float]:
     """One-way bus latency, s: a writer process publishes ``count`` states, this process is woken by the FIFO.
 
     Each value is ``t_read - publish_ns``: from just before the writer's seqlock write to the
@@ -994,15 +1096,20 @@ def measure_one_way_latency(count: int = 1000, period: float = DEFAULT_PERIOD_S,
     bus = ShmBus.create(run_id)
     ctx = mp.get_context("spawn")
     ready = ctx.Event()
-    proc = ctx.Process(target=_latency_writer, args=(run_id, count, period, writer_cpu, writer_priority, ready),
-                       daemon=True)
+    proc = ctx.Process(
+        target=_latency_writer,
+        args=(run_id, count, period, writer_cpu, writer_priority, ready),
+        daemon=True,
+    )
     lat: list[float] = []
     try:
         ctl = bus.controller_side()
         proc.start()
         while not ready.wait(0.1):
             if not proc.is_alive():
-                raise BusError(f"latency writer process exited with status {proc.exitcode} before publishing")
+                raise BusError(
+                    f"latency writer process exited with status {proc.exitcode} before publishing"
+                )
         while ctl._reader.counter < count:
             if not ctl.wait_state(timeout_s=timeout_s):
                 break
@@ -1018,9 +1125,33 @@ def measure_one_way_latency(count: int = 1000, period: float = DEFAULT_PERIOD_S,
 
 
 __all__: Iterable[str] = (
-    "Field", "STATE_FIELDS", "COMMAND_FIELDS", "HEADER_DTYPE", "BusLayout", "DEFAULT_LAYOUT", "block_dtype",
-    "SeqlockBlock", "BlockReader", "new_record", "SimSide", "ControllerSide", "ShmBus", "segment_path", "new_run_id",
-    "BusError", "BusLayoutError", "BusInUseError", "StaleSegmentError", "measure_one_way_latency",
-    "MODE_OFF", "MODE_POSITION", "MODE_HOLD", "STATUS_RUNNING", "STATUS_SERVO_ON", "STATUS_FALLEN",
-    "STATUS_LOCKSTEP", "MAGIC", "LAYOUT_VERSION",
+    "Field",
+    "STATE_FIELDS",
+    "COMMAND_FIELDS",
+    "HEADER_DTYPE",
+    "BusLayout",
+    "DEFAULT_LAYOUT",
+    "block_dtype",
+    "SeqlockBlock",
+    "BlockReader",
+    "new_record",
+    "SimSide",
+    "ControllerSide",
+    "ShmBus",
+    "segment_path",
+    "new_run_id",
+    "BusError",
+    "BusLayoutError",
+    "BusInUseError",
+    "StaleSegmentError",
+    "measure_one_way_latency",
+    "MODE_OFF",
+    "MODE_POSITION",
+    "MODE_HOLD",
+    "STATUS_RUNNING",
+    "STATUS_SERVO_ON",
+    "STATUS_FALLEN",
+    "STATUS_LOCKSTEP",
+    "MAGIC",
+    "LAYOUT_VERSION",
 )

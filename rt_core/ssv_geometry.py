@@ -12,7 +12,7 @@ if TYPE_CHECKING:
     from rt_core.robot_model import RobotModel
 
 
-def world_ssvs(robot: "RobotModel", data: pin.Data) -> list[SSV]:
+def world_ssvs(robot: RobotModel, data: pin.Data) -> list[SSV]:
     """Every SSV element of the robot in world coordinates; ``data.oMf`` must be up to date."""
     out: list[SSV] = []
     for name, seg in robot.ssv.segments.items():

@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import math
 import reprlib
-import tomllib
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping, Sequence
 
 import numpy as np
+import tomllib
 
 SCHEMA = "lola.ssv/1"
 MODEL_DIR = Path(__file__).resolve().parent / "model"
@@ -50,7 +50,9 @@ class SSV:
             raise SSVModelError(f"unknown SSV type {self.kind!r}")
         pts = np.asarray(self.points, dtype=float)
         if pts.shape != (CORE_POINTS[self.kind], 3):
-            raise SSVModelError(f"{self.kind} SSV needs {CORE_POINTS[self.kind]} points of 3 coordinates")
+            raise SSVModelError(
+                f"{self.kind} SSV needs {CORE_POINTS[self.kind]} points of 3 coordinates"
+            )
         if not np.all(np.isfinite(pts)):
             raise SSVModelError("SSV points must be finite")
         if not (math.isfinite(self.radius) and self.radius >= 0.0):
@@ -58,7 +60,7 @@ class SSV:
         pts.setflags(write=False)
         object.__setattr__(self, "points", pts)
 
-    def transformed(self, rotation: np.ndarray, translation: np.ndarray) -> "SSV":
+    def transformed(self, rotation: np.ndarray, translation: np.ndarray) -> SSV:
         """The same SSV with its core points mapped by p -> R p + t."""
         return SSV(self.kind, self.points @ np.asarray(rotation).T + translation, self.radius)
 
@@ -66,7 +68,9 @@ class SSV:
 def ssvs_key(ssvs: Sequence[SSV]) -> tuple:
     """A hashable, comparable form of a list of SSVs (kinds, exact points, radii): equal keys mean
     the same geometry, so a changed obstacle can be told from a repeated one without comparing arrays."""
-    return tuple((s.kind, np.asarray(s.points, dtype=float).tobytes(), float(s.radius)) for s in ssvs)
+    return tuple(
+        (s.kind, np.asarray(s.points, dtype=float).tobytes(), float(s.radius)) for s in ssvs
+    )
 
 
 @dataclass(frozen=True)
@@ -144,7 +148,11 @@ def _finite_vec3_list(value: object, n: int, path: str, where: str) -> np.ndarra
         if not isinstance(p, list) or len(p) != 3 or not all(_finite_number(c) for c in p):
             raise _fail(path, f"{where}[{i}]", f"must be 3 finite numbers, got {shown(p)}")
         if any(abs(c) > MAX_COORD for c in p):
-            raise _fail(path, f"{where}[{i}]", f"coordinates must be within +-{MAX_COORD:g} m, got {shown(p)}")
+            raise _fail(
+                path,
+                f"{where}[{i}]",
+                f"coordinates must be within +-{MAX_COORD:g} m, got {shown(p)}",
+            )
     return np.array(value, dtype=float)
 
 
@@ -157,7 +165,9 @@ def parse_ssv(raw: object, path: str, where: str) -> SSV:
         raise _fail(path, f"{where}.{sorted(unknown)[0]}", "unknown key")
     kind = raw.get("type")
     if not isinstance(kind, str) or kind not in CORE_POINTS:  # a TOML array or table is unhashable
-        raise _fail(path, f"{where}.type", f"must be one of {sorted(CORE_POINTS)}, got {shown(kind)}")
+        raise _fail(
+            path, f"{where}.type", f"must be one of {sorted(CORE_POINTS)}, got {shown(kind)}"
+        )
     if "points" not in raw:
         raise _fail(path, f"{where}.points", "missing")
     pts = _finite_vec3_list(raw["points"], CORE_POINTS[kind], path, f"{where}.points")
@@ -207,7 +217,9 @@ def load_ssv_model(
             raise _fail(name, f"segment[{i}]", "must be a table")
         seg_name = seg.get("name")
         if not isinstance(seg_name, str) or not seg_name:
-            raise _fail(name, f"segment[{i}].name", f"must be a non-empty string, got {shown(seg_name)}")
+            raise _fail(
+                name, f"segment[{i}].name", f"must be a non-empty string, got {shown(seg_name)}"
+            )
         where = f"segment {seg_name!r}"
         unknown = set(seg) - {"name", "ssv"}
         if unknown:
@@ -229,7 +241,11 @@ def load_ssv_model(
     seen: set[frozenset[str]] = set()
     for i, pair in enumerate(raw_pairs):
         where = f"self_pairs[{i}]"
-        if not isinstance(pair, list) or len(pair) != 2 or not all(isinstance(p, str) for p in pair):
+        if (
+            not isinstance(pair, list)
+            or len(pair) != 2
+            or not all(isinstance(p, str) for p in pair)
+        ):
             raise _fail(name, where, f"must be [segment, segment], got {shown(pair)}")
         a, b = pair
         for s in (a, b):

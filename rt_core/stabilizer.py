@@ -78,7 +78,9 @@ class StabilizerState:
     zmp_desired: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
 
-def _clamp_to_rectangle(p: np.ndarray, center: np.ndarray, rot: np.ndarray, margin: float) -> np.ndarray:
+def _clamp_to_rectangle(
+    p: np.ndarray, center: np.ndarray, rot: np.ndarray, margin: float
+) -> np.ndarray:
     local = rot[:2, :2].T @ (p - center[:2])
     local[0] = min(max(local[0], SOLE_X[0] + margin), SOLE_X[1] - margin)
     local[1] = min(max(local[1], SOLE_Y[0] + margin), SOLE_Y[1] - margin)
@@ -97,8 +99,14 @@ class Stabilizer:
     def reset(self) -> None:
         self.state = StabilizerState()
 
-    def apply(self, ref: TaskTargets, zmp_ref: np.ndarray, support: str, est: BaseEstimate,
-              ft: dict[str, np.ndarray]) -> TaskTargets:
+    def apply(
+        self,
+        ref: TaskTargets,
+        zmp_ref: np.ndarray,
+        support: str,
+        est: BaseEstimate,
+        ft: dict[str, np.ndarray],
+    ) -> TaskTargets:
         """Return a modified copy of ``ref``. ``support`` is 'double', 'r' or 'l' (the planned stance);
         ``ft`` the sensor wrenches (foot frame, at the ankle)."""
         p, st = self.params, self.state
@@ -120,12 +128,24 @@ class Stabilizer:
             lam = min(max(float((p_d - a) @ ab / (ab @ ab)), 0.0), 1.0)  # 0 at the right foot
             share_r = 1.0 - lam
             off = p_d - (a + lam * ab)  # the part of p_d across the line between the feet
-            cop_d = {s: _clamp_to_rectangle(ref.foot_pos[s][:2] + off, ref.foot_pos[s], ref.foot_rot[s],
-                                            p.zmp_margin) for s in stance}
+            cop_d = {
+                s: _clamp_to_rectangle(
+                    ref.foot_pos[s][:2] + off, ref.foot_pos[s], ref.foot_rot[s], p.zmp_margin
+                )
+                for s in stance
+            }
         st.zmp_desired = p_d
         # 2. ankle torque compliance of the feet in contact
-        out = TaskTargets(ref.com, ref.com_vel, ref.torso_rot, ref.torso_omega, dict(ref.foot_pos),
-                          dict(ref.foot_rot), ref.foot_vel, ref.foot_omega)
+        out = TaskTargets(
+            ref.com,
+            ref.com_vel,
+            ref.torso_rot,
+            ref.torso_omega,
+            dict(ref.foot_pos),
+            dict(ref.foot_rot),
+            ref.foot_vel,
+            ref.foot_omega,
+        )
         for s in ("r", "l"):
             phi = st.phi[s]
             if s in stance and est.contact[s]:
@@ -144,7 +164,9 @@ class Stabilizer:
                 phi -= self.dt * phi / p.t_leak
             phi[0] = min(max(phi[0], -p.max_tilt), p.max_tilt)
             phi[1] = min(max(phi[1], -p.max_tilt), p.max_tilt)
-            out.foot_rot[s] = ref.foot_rot[s] @ pin.rpy.rpyToMatrix(float(phi[0]), float(phi[1]), 0.0)
+            out.foot_rot[s] = ref.foot_rot[s] @ pin.rpy.rpyToMatrix(
+                float(phi[0]), float(phi[1]), 0.0
+            )
         # 3. normal force distribution in double support
         if len(stance) == 2 and est.contact["r"] and est.contact["l"]:
             fr, fl = float(ft["r"][2]), float(ft["l"][2])

@@ -53,19 +53,37 @@ from rt_core.robot_model import ACTUATED_JOINTS, LEG_JOINTS, RobotModel, servo_s
 class SwingFFParams:
     enabled: bool = True
     gain: float = 1.0  # share of the predicted inertial deflection fed forward
-    filter_hz: float = 30.0  # low-pass on the torque (the difference quotient of the IK's rates is rough)
+    filter_hz: float = (
+        30.0  # low-pass on the torque (the difference quotient of the IK's rates is rough)
+    )
     max_offset: float = 0.03  # rad per joint
     t_leak: float = 0.05  # s: decay of the offset once the foot is on the floor
-    min_descent: float = FAST_SWING_DESCENT  # m/s: only on swings whose planned peak descent speed is this fast
-    swing_joints: tuple[str, ...] = ("hip_rot", "hip_add", "hip_flex", "knee", "ankle_add", "ankle_flex")
-    stance_joints: tuple[str, ...] = ("hip_rot", "hip_add", "hip_flex", "knee")  # the swing leg's reaction
+    min_descent: float = (
+        FAST_SWING_DESCENT  # m/s: only on swings whose planned peak descent speed is this fast
+    )
+    swing_joints: tuple[str, ...] = (
+        "hip_rot",
+        "hip_add",
+        "hip_flex",
+        "knee",
+        "ankle_add",
+        "ankle_flex",
+    )
+    stance_joints: tuple[str, ...] = (
+        "hip_rot",
+        "hip_add",
+        "hip_flex",
+        "knee",
+    )  # the swing leg's reaction
     pelvis: bool = True  # the pelvis joints too
 
 
 class SwingInertiaFF:
     """Joint offsets (24) in single support; ``update`` once per cycle after the IK step."""
 
-    def __init__(self, robot: RobotModel, dt: float = 0.002, params: SwingFFParams | None = None) -> None:
+    def __init__(
+        self, robot: RobotModel, dt: float = 0.002, params: SwingFFParams | None = None
+    ) -> None:
         self.params = params or SwingFFParams()
         self.model = robot.model
         self.data = robot.model.createData()
@@ -79,8 +97,10 @@ class SwingInertiaFF:
             joints = p.swing_joints if name[:2] == f"{swing}_" else p.stance_joints
             return name[2:] in LEG_JOINTS and name[2:] in joints
 
-        self.inv_kp = {s: np.array([inv_kp[k] if on(n, s) else 0.0 for k, n in enumerate(ACTUATED_JOINTS)])
-                       for s in ("r", "l")}
+        self.inv_kp = {
+            s: np.array([inv_kp[k] if on(n, s) else 0.0 for k, n in enumerate(ACTUATED_JOINTS)])
+            for s in ("r", "l")
+        }
         self.sole = {s: robot.frame_id(f"{s}_sole") for s in ("r", "l")}
         a = 2 * np.pi * self.params.filter_hz * dt
         self.alpha = a / (1 + a)
@@ -117,5 +137,7 @@ class SwingInertiaFF:
         if not np.isfinite(tau).all():
             return self.offset
         self.tau += self.alpha * (tau - self.tau)
-        np.clip(p.gain * self.tau * self.inv_kp[swing], -p.max_offset, p.max_offset, out=self.offset)
+        np.clip(
+            p.gain * self.tau * self.inv_kp[swing], -p.max_offset, p.max_offset, out=self.offset
+        )
         return self.offset

@@ -39,7 +39,9 @@ class TelemetryBuffer:
     def full(self) -> bool:
         return self.n == self.size
 
-    def add(self, k: int, t: float, ctrl: WalkingController, compute: float, wake_latency: float = 0.0) -> None:
+    def add(
+        self, k: int, t: float, ctrl: WalkingController, compute: float, wake_latency: float = 0.0
+    ) -> None:
         i = self.n
         ref, est = ctrl.last_reference, ctrl.last_estimate
         self.cycle[i], self.t[i], self.wake[i] = k, t, wake_latency
@@ -67,13 +69,23 @@ class TelemetryBuffer:
         n = self.n
         self.n = 0
         return {
-            "cycle": self.cycle[:n].copy(), "t_cycle": self.t[:n].copy(), "wake_latency": self.wake[:n].copy(),
+            "cycle": self.cycle[:n].copy(),
+            "t_cycle": self.t[:n].copy(),
+            "wake_latency": self.wake[:n].copy(),
             "compute": {s: a[:n].copy() for s, a in self.compute.items()},
-            "w0_F": self.w0[:n].copy(), "w1_F": self.w1[:n].copy(), "e_F": self.e[:n].copy(),
-            "d_obstacle": self.d_obstacle[:n].copy(), "d_self": self.d_self[:n].copy(),
-            "active_pairs": self.active[:n].copy(), "support": self.support[:n].copy(),
-            "com_ref": self.com_ref[:n].copy(), "com_est": self.com_est[:n].copy(),
-            "zmp_ref": self.zmp_ref[:n].copy(), "zmp_meas": self.zmp_meas[:n].copy(),
-            "r_ref": self.feet_ref["r"][:n].copy(), "l_ref": self.feet_ref["l"][:n].copy(),
-            "r_est": self.feet_est["r"][:n].copy(), "l_est": self.feet_est["l"][:n].copy(),
+            "w0_F": self.w0[:n].copy(),
+            "w1_F": self.w1[:n].copy(),
+            "e_F": self.e[:n].copy(),
+            "d_obstacle": self.d_obstacle[:n].copy(),
+            "d_self": self.d_self[:n].copy(),
+            "active_pairs": self.active[:n].copy(),
+            "support": self.support[:n].copy(),
+            "com_ref": self.com_ref[:n].copy(),
+            "com_est": self.com_est[:n].copy(),
+            "zmp_ref": self.zmp_ref[:n].copy(),
+            "zmp_meas": self.zmp_meas[:n].copy(),
+            "r_ref": self.feet_ref["r"][:n].copy(),
+            "l_ref": self.feet_ref["l"][:n].copy(),
+            "r_est": self.feet_est["r"][:n].copy(),
+            "l_est": self.feet_est["l"][:n].copy(),
         }

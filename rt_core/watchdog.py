@@ -34,7 +34,8 @@ Times are group time in s (s since the launcher's t0); no zenoh here, the loop p
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 from rt_core.messages import KEY_OBSTACLES, KEY_PLAN_STEP, MessageError
 
@@ -63,7 +64,9 @@ STANDING_DETAIL = "standing still"
 class ObstacleWatch:
     """The newest snapshot stamp per source; refuses out-of-order, stale and future snapshots."""
 
-    def __init__(self, max_age: float = OBSTACLE_MAX_AGE, future_margin: float = FUTURE_MARGIN) -> None:
+    def __init__(
+        self, max_age: float = OBSTACLE_MAX_AGE, future_margin: float = FUTURE_MARGIN
+    ) -> None:
         self.max_age = max_age
         self.future_margin = future_margin
         self.newest: dict[str, float] = {}
@@ -101,8 +104,16 @@ def plan_refusal(plan: Any, last: Any | None) -> MessageError | None:
     expected = last.index + 1 if last is not None else 0
     if plan.index != expected:
         kind = "a duplicate" if plan.index < expected else "out of order"
-        return MessageError("bad_value", f"index: {plan.index}, expected {expected}: {kind}", KEY_PLAN_STEP)
-    if last is not None and not math.isclose(plan.t_start, last.t_end, rel_tol=0.0, abs_tol=PLAN_CONTINUITY):
-        return MessageError("bad_value", f"t_start: {plan.t_start:.6f} s, but plan {last.index} ends at "
-                                         f"{last.t_end:.6f} s: stale or not of this walk", KEY_PLAN_STEP)
+        return MessageError(
+            "bad_value", f"index: {plan.index}, expected {expected}: {kind}", KEY_PLAN_STEP
+        )
+    if last is not None and not math.isclose(
+        plan.t_start, last.t_end, rel_tol=0.0, abs_tol=PLAN_CONTINUITY
+    ):
+        return MessageError(
+            "bad_value",
+            f"t_start: {plan.t_start:.6f} s, but plan {last.index} ends at "
+            f"{last.t_end:.6f} s: stale or not of this walk",
+            KEY_PLAN_STEP,
+        )
     return None

@@ -8,8 +8,8 @@ snapshots and live in the obstacle pool's mocap bodies.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Iterable
 
 import numpy as np
 
@@ -32,14 +32,21 @@ class SimHost:
         n = self.pool_slots
         known = tuple(self.known_objects)
         self.sim = Simulator(
-            control_dt=self.control_dt, physics_dt=self.physics_dt, noise=self.noise,
-            extra=lambda spec: add_obstacle_pool(spec, boxes=n, cylinders=n, spheres=n, prisms=max(2, n // 4),
-                                                 known=known),
+            control_dt=self.control_dt,
+            physics_dt=self.physics_dt,
+            noise=self.noise,
+            extra=lambda spec: add_obstacle_pool(
+                spec, boxes=n, cylinders=n, spheres=n, prisms=max(2, n // 4), known=known
+            ),
         )
         self.pool = ObstaclePool(self.sim.model, self.sim.data)
         self.sim.reset(self.q0)
-        self.truth = TruthMonitor(self.sim.model, standing_torso_height=float(self.q0[2]), params=TruthParams(),
-                                  obstacle_name=self.pool.object_of_geom)
+        self.truth = TruthMonitor(
+            self.sim.model,
+            standing_torso_height=float(self.q0[2]),
+            params=TruthParams(),
+            obstacle_name=self.pool.object_of_geom,
+        )
         self._objects: dict[str, RealObject] = {}
 
     @property

@@ -39,7 +39,14 @@ from rt_core.posture import COM_HEIGHT, standing_configuration
 from rt_core.robot_model import RobotModel
 from rt_core.rt_loop import PeriodicLoop
 from rt_core.scenario import load_scenario
-from rt_core.shm_bus import MODE_HOLD, MODE_POSITION, STATUS_FALLEN, STATUS_RUNNING, STATUS_SERVO_ON, ShmBus
+from rt_core.shm_bus import (
+    MODE_HOLD,
+    MODE_POSITION,
+    STATUS_FALLEN,
+    STATUS_RUNNING,
+    STATUS_SERVO_ON,
+    ShmBus,
+)
 from simhost.host import SimHost
 
 log = logging.getLogger("lola.simhost")
@@ -55,7 +62,9 @@ class SimProcess:
         self.node = GroupNode("simhost", args.run_dir, router=args.router, certs=args.certs)
         scenario = load_scenario(args.scenario)
         robot = RobotModel.load()
-        self.q0 = standing_configuration(robot, com_height=args.com_height, width=scenario.walk.step_width)
+        self.q0 = standing_configuration(
+            robot, com_height=args.com_height, width=scenario.walk.step_width
+        )
         self.host = SimHost(self.q0, known_objects=tuple(scenario.objects))
         self.bus = ShmBus.create(args.run_id, lockstep=args.mode == "lockstep", period_s=DT)
         self.side = self.bus.sim_side()
@@ -121,14 +130,24 @@ class SimProcess:
         tm = self.host.truth
         t = self.host.time  # group time of the simulation (realtime: it tracks the wall clock)
         ids = set(self.host.pool.placed)
-        contacts = [{"a": a, "b": b, "kind": "obstacle" if (a in ids or b in ids) else "self"}
-                    for a, b in tr["contacts"]]
+        contacts = [
+            {"a": a, "b": b, "kind": "obstacle" if (a in ids or b in ids) else "self"}
+            for a, b in tr["contacts"]
+        ]
         clearance = min(tm.interval_min_clearance, msgs.NO_DISTANCE)
         tm.interval_min_clearance = np.inf
-        self.node.publish(msgs.KEY_TRUTH, msgs.message("sim_truth", t, base={"pos": tr["base_pos"], "quat": tr["base_quat"]},
-                                                       contacts=contacts[: msgs.MAX_CONTACTS], clearance=clearance,
-                                                       fell=bool(tr["fell"])))
-        for ev in tm.events_log[self._events_done:]:
+        self.node.publish(
+            msgs.KEY_TRUTH,
+            msgs.message(
+                "sim_truth",
+                t,
+                base={"pos": tr["base_pos"], "quat": tr["base_quat"]},
+                contacts=contacts[: msgs.MAX_CONTACTS],
+                clearance=clearance,
+                fell=bool(tr["fell"]),
+            ),
+        )
+        for ev in tm.events_log[self._events_done :]:
             body = {k: v for k, v in ev.items() if k != "t"}
             self.node.publish(msgs.KEY_EVENTS, msgs.message("sim_event", ev["t"], **body))
         self._events_done = len(tm.events_log)
@@ -173,9 +192,14 @@ class SimProcess:
                 self.catch_up_cycles += n - 1
 
             stats = loop.run(cycle, start_ns=start)
-            log.info("simhost loop: %d cycles, %d deadline misses, %d physics cycles run to catch up, "
-                     "simulation %.3f s behind the wall clock at the end", stats.cycles, stats.deadline_misses,
-                     self.catch_up_cycles, node.now() - self.host.time)
+            log.info(
+                "simhost loop: %d cycles, %d deadline misses, %d physics cycles run to catch up, "
+                "simulation %.3f s behind the wall clock at the end",
+                stats.cycles,
+                stats.deadline_misses,
+                self.catch_up_cycles,
+                node.now() - self.host.time,
+            )
         self._publish_truth()
         return 0
 
@@ -194,10 +218,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenario", default="flat")
     p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
     p.add_argument("--com-height", type=float, default=COM_HEIGHT, help="walking CoM height, m")
-    p.add_argument("--hold-after", type=int, default=5, help="cycles without a new command before the servos hold")
-    p.add_argument("--hold-extrapolate", type=float, default=float(os.environ.get("LOLA_HOLD_EXTRAPOLATE", HOLD_EXTRAPOLATE)),
-                   help=f"s the servos go on along the last commanded joint rates before they hold "
-                        f"(default $LOLA_HOLD_EXTRAPOLATE or {HOLD_EXTRAPOLATE:g}; 0: hold at once)")
+    p.add_argument(
+        "--hold-after",
+        type=int,
+        default=5,
+        help="cycles without a new command before the servos hold",
+    )
+    p.add_argument(
+        "--hold-extrapolate",
+        type=float,
+        default=float(os.environ.get("LOLA_HOLD_EXTRAPOLATE", HOLD_EXTRAPOLATE)),
+        help=f"s the servos go on along the last commanded joint rates before they hold "
+        f"(default $LOLA_HOLD_EXTRAPOLATE or {HOLD_EXTRAPOLATE:g}; 0: hold at once)",
+    )
     add_session_arguments(p)
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s simhost %(levelname)s %(message)s")

@@ -45,8 +45,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
-from typing import Iterable, Sequence
 
 import mujoco
 import numpy as np
@@ -67,7 +67,12 @@ _GEOM_TYPE = {
     "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
     "prism": mujoco.mjtGeom.mjGEOM_MESH,
 }
-_UNIT_SIZE = {"box": (0.1, 0.1, 0.1), "cylinder": (0.05, 0.1), "sphere": (0.05,), "prism": (0.1, 0.1, 0.1)}
+_UNIT_SIZE = {
+    "box": (0.1, 0.1, 0.1),
+    "cylinder": (0.05, 0.1),
+    "sphere": (0.05,),
+    "prism": (0.1, 0.1, 0.1),
+}
 
 
 class PoolError(ValueError):
@@ -78,7 +83,9 @@ def prism_vertices(size: Sequence[float]) -> np.ndarray:
     """The prism's six vertices in its local frame: for x = -d/2, +d/2 the base corners
     (x, -w/2, 0), (x, w/2, 0) and the apex (x, 0, h)."""
     d, w, h = size
-    return np.array([[sx * d / 2, y, z] for sx in (-1, 1) for (y, z) in ((-w / 2, 0.0), (w / 2, 0.0), (0.0, h))])
+    return np.array(
+        [[sx * d / 2, y, z] for sx in (-1, 1) for (y, z) in ((-w / 2, 0.0), (w / 2, 0.0), (0.0, h))]
+    )
 
 
 def slot_name(shape: str, index: int) -> str:
@@ -104,7 +111,9 @@ def add_obstacle_pool(
     for shape, n in counts.items():
         if isinstance(n, bool) or not isinstance(n, int) or n < 0:
             raise PoolError(f"the number of {shape} slots must be an integer >= 0, got {n!r}")
-    prism_sizes = [tuple(o.size) for o in known if o.shape == "prism"] + [_UNIT_SIZE["prism"]] * prisms
+    prism_sizes = [tuple(o.size) for o in known if o.shape == "prism"] + [
+        _UNIT_SIZE["prism"]
+    ] * prisms
     counts["prism"] = len(prism_sizes)
     for shape in SHAPES:
         for i in range(counts[shape]):
@@ -117,7 +126,9 @@ def add_obstacle_pool(
             body.mass = 1.0
             body.ipos = [0.0, 0.0, 0.0]
             body.inertia = [1e-3, 1e-3, 1e-3]
-            geom = body.add_geom(name=f"{name}_geom", type=_GEOM_TYPE[shape], contype=0, conaffinity=0)
+            geom = body.add_geom(
+                name=f"{name}_geom", type=_GEOM_TYPE[shape], contype=0, conaffinity=0
+            )
             geom.rgba = [rgba[0], rgba[1], rgba[2], 0.0]
             size = prism_sizes[i] if shape == "prism" else _UNIT_SIZE[shape]
             if shape == "prism":
@@ -160,7 +171,9 @@ class ObstaclePool:
         self._placed: dict[str, tuple[_Slot, RealObject]] = {}
         for shape in SHAPES:
             i = 0
-            while (b := mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, slot_name(shape, i))) >= 0:
+            while (
+                b := mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, slot_name(shape, i))
+            ) >= 0:
                 g = int(model.body_geomadr[b])
                 slot = _Slot(shape, b, g, int(model.body_mocapid[b]), (), model.geom_rgba[g].copy())
                 slot.rgba[3] = 1.0
@@ -171,12 +184,18 @@ class ObstaclePool:
                     slot.size = self._compiled_prism_size(slot)
                 else:
                     gs = model.geom_size[g]
-                    slot.size = {"box": tuple(2 * gs), "cylinder": (gs[0], 2 * gs[1]), "sphere": (gs[0],)}[shape]
+                    slot.size = {
+                        "box": tuple(2 * gs),
+                        "cylinder": (gs[0], 2 * gs[1]),
+                        "sphere": (gs[0],),
+                    }[shape]
                 self._slots[shape].append(slot)
                 self._park(slot)
                 i += 1
         if not any(self._slots.values()):
-            raise PoolError("the model has no obstacle pool (add it with add_obstacle_pool before compiling)")
+            raise PoolError(
+                "the model has no obstacle pool (add it with add_obstacle_pool before compiling)"
+            )
 
     # ---- queries --------------------------------------------------------------------------------
 
@@ -229,7 +248,13 @@ class ObstaclePool:
         self._pose(slot, position, obj.yaw)
         return slot.geom
 
-    def move(self, object_id: str, position: Sequence[float], yaw: float | None = None, t: float | None = None) -> None:
+    def move(
+        self,
+        object_id: str,
+        position: Sequence[float],
+        yaw: float | None = None,
+        t: float | None = None,
+    ) -> None:
         """Move a placed object's footprint centre to ``position`` (world) and turn it to ``yaw``.
 
         A moving object continues with its velocity from this pose, which it has at time ``t``
@@ -237,18 +262,31 @@ class ObstaclePool:
         """
         slot, obj = self._placed.get(object_id, (None, None))
         if slot is None or obj is None:
-            raise PoolError(f"no object {object_id!r} in the pool (placed: {sorted(self._placed) or 'none'})")
+            raise PoolError(
+                f"no object {object_id!r} in the pool (placed: {sorted(self._placed) or 'none'})"
+            )
         p = np.asarray(position, dtype=float)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
-            raise PoolError(f"move {object_id!r}: position must be 3 finite numbers, got {position!r}")
+            raise PoolError(
+                f"move {object_id!r}: position must be 3 finite numbers, got {position!r}"
+            )
         y = obj.yaw if yaw is None else float(yaw)
         if not math.isfinite(y):
             raise PoolError(f"move {object_id!r}: yaw must be finite, got {yaw!r}")
         moving = bool(np.any(obj.velocity != 0.0))
         if moving and t is None:
-            raise PoolError(f"move {object_id!r}: the object moves with velocity {obj.velocity.tolist()}: give t")
+            raise PoolError(
+                f"move {object_id!r}: the object moves with velocity {obj.velocity.tolist()}: give t"
+            )
         since = obj.appear_at if t is None else max(0.0, float(t))
-        moved = replace(obj, position=p, yaw=y, appear_at=since, vanish_at=max(obj.vanish_at, math.nextafter(since, math.inf)), ssv=None)
+        moved = replace(
+            obj,
+            position=p,
+            yaw=y,
+            appear_at=since,
+            vanish_at=max(obj.vanish_at, math.nextafter(since, math.inf)),
+            ssv=None,
+        )
         self._placed[object_id] = (slot, moved)
         self._pose(slot, p, y)
 
@@ -262,7 +300,9 @@ class ObstaclePool:
         """Take an object out of the world: its slot is parked and freed."""
         entry = self._placed.pop(object_id, None)
         if entry is None:
-            raise PoolError(f"no object {object_id!r} in the pool (placed: {sorted(self._placed) or 'none'})")
+            raise PoolError(
+                f"no object {object_id!r} in the pool (placed: {sorted(self._placed) or 'none'})"
+            )
         self._park(entry[0])
 
     def clear(self) -> None:
@@ -282,7 +322,9 @@ class ObstaclePool:
 
     def _slot_of(self, object_id: str) -> _Slot:
         if object_id not in self._placed:
-            raise PoolError(f"no object {object_id!r} in the pool (placed: {sorted(self._placed) or 'none'})")
+            raise PoolError(
+                f"no object {object_id!r} in the pool (placed: {sorted(self._placed) or 'none'})"
+            )
         return self._placed[object_id][0]
 
     def _free_slot(self, obj: RealObject) -> _Slot:
@@ -355,7 +397,9 @@ class ObstaclePool:
         R = R.reshape(3, 3)
         P = np.round(R)
         if not (np.allclose(R, P, atol=1e-9) and np.allclose(np.abs(P).sum(axis=0), 1.0)):
-            raise PoolError(f"{slot_name('prism', 0)}-type mesh frame is not axis-aligned: cannot rescale it")
+            raise PoolError(
+                f"{slot_name('prism', 0)}-type mesh frame is not axis-aligned: cannot rescale it"
+            )
         return P
 
     def _mesh_vertices(self, slot: _Slot) -> np.ndarray:
@@ -370,13 +414,17 @@ class ObstaclePool:
         lo, hi = local.min(axis=0), local.max(axis=0)
         size = (float(hi[0] - lo[0]), float(hi[1] - lo[1]), float(hi[2] - lo[2]))
         if len(v) != 6 or not np.allclose(local, prism_vertices(size), atol=1e-6):
-            raise PoolError(f"body {self.model.body(slot.body).name!r}: its mesh is not the pool's prism")
+            raise PoolError(
+                f"body {self.model.body(slot.body).name!r}: its mesh is not the pool's prism"
+            )
         return size
 
     def _resize_prism(self, slot: _Slot, size: tuple[float, ...]) -> None:
         m, g, k = self.model, slot.geom, slot.mesh
         S = np.array(size) / np.array(slot.size)  # scaling in the local frame
-        Mdiag = np.abs(slot.mesh_R.T) @ S  # the same scaling in the mesh frame (R a signed permutation)
+        Mdiag = (
+            np.abs(slot.mesh_R.T) @ S
+        )  # the same scaling in the mesh frame (R a signed permutation)
         verts = self._mesh_vertices(slot)
         verts[:] = (verts.astype(float) * Mdiag).astype(np.float32)
         # polygon normals transform with M^-1
@@ -396,15 +444,21 @@ class ObstaclePool:
         slot.size = tuple(float(s) for s in size)
 
 
-def recompile_cost(spec: mujoco.MjSpec, model: mujoco.MjModel, data: mujoco.MjData, repeats: int = 3) -> float:
+def recompile_cost(
+    spec: mujoco.MjSpec, model: mujoco.MjModel, data: mujoco.MjData, repeats: int = 3
+) -> float:
     """Median wall time (s) of ``spec.recompile`` after adding one prism-mesh mocap body: the cost of
     handling a run-time prism without the pool. ``spec`` is changed (the added bodies stay)."""
     times = []
     for i in range(repeats):
         name = f"recompile_probe_{i}"
-        spec.add_mesh(name=f"{name}_mesh", uservert=prism_vertices((0.1, 0.2, 0.3)).ravel().tolist())
+        spec.add_mesh(
+            name=f"{name}_mesh", uservert=prism_vertices((0.1, 0.2, 0.3)).ravel().tolist()
+        )
         body = spec.worldbody.add_body(name=name, mocap=True, pos=PARK.tolist())
-        body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"{name}_mesh", contype=0, conaffinity=0)
+        body.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"{name}_mesh", contype=0, conaffinity=0
+        )
         t0 = time.perf_counter()
         model, data = spec.recompile(model, data)
         times.append(time.perf_counter() - t0)

@@ -96,7 +96,9 @@ class Simulator:
         self.data.ctrl[self.idx.actuators] = self.target
         mujoco.mj_forward(self.model, self.data)
 
-    def apply_command(self, q_des: np.ndarray, qd_des: np.ndarray, mode: int = MODE_POSITION) -> None:
+    def apply_command(
+        self, q_des: np.ndarray, qd_des: np.ndarray, mode: int = MODE_POSITION
+    ) -> None:
         """Set the servo targets for the next control cycle (see the module docstring)."""
         a = self.idx.actuators
         if mode == MODE_OFF:
@@ -156,5 +158,3 @@ class Simulator:
         if n.accel:
             acc += rng.normal(0, n.accel, 3)
         return SensorState(self.time, q, qd, ft, quat, gyro, acc)
-
-

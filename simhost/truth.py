@@ -16,8 +16,8 @@ Only the simulator host and the report use this; the controller never sees it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import mujoco
 import numpy as np
@@ -48,7 +48,7 @@ class TruthMonitor:
     model: mujoco.MjModel
     standing_torso_height: float
     params: TruthParams = field(default_factory=TruthParams)
-    obstacle_name: Callable[[int], "str | None"] | None = None
+    obstacle_name: Callable[[int], str | None] | None = None
 
     def __post_init__(self) -> None:
         m = self.model
@@ -63,14 +63,30 @@ class TruthMonitor:
                 self.role.append(OBSTACLE)
             else:
                 self.role.append(FLOOR)
-        self.body_name = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}" for b in range(m.nbody)]
-        self.robot_geoms = np.array([g for g in range(m.ngeom) if self.role[m.geom_bodyid[g]] == ROBOT
-                                     and m.geom_contype[g] != 0])
-        self.all_obstacle_geoms = [g for g in range(m.ngeom) if self.role[m.geom_bodyid[g]] == OBSTACLE]
+        self.body_name = [
+            mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}" for b in range(m.nbody)
+        ]
+        self.robot_geoms = np.array(
+            [
+                g
+                for g in range(m.ngeom)
+                if self.role[m.geom_bodyid[g]] == ROBOT and m.geom_contype[g] != 0
+            ]
+        )
+        self.all_obstacle_geoms = [
+            g for g in range(m.ngeom) if self.role[m.geom_bodyid[g]] == OBSTACLE
+        ]
         self.refresh_obstacles()
-        self.sole_site = {s: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{s}_sole") for s in ("r", "l")}
-        foot_bodies = {s: {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{s}_foot"),
-                           mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{s}_toe")} for s in ("r", "l")}
+        self.sole_site = {
+            s: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{s}_sole") for s in ("r", "l")
+        }
+        foot_bodies = {
+            s: {
+                mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{s}_foot"),
+                mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{s}_toe"),
+            }
+            for s in ("r", "l")
+        }
         self.foot_bodies = foot_bodies
         self.active_pairs: set[tuple[str, str]] = set()
         self.events = {"robot_obstacle": 0, "self": 0}
@@ -89,7 +105,9 @@ class TruthMonitor:
 
     def refresh_obstacles(self) -> None:
         """Re-read which obstacle geoms are active (a parked pool slot has contype 0)."""
-        self.obstacle_geoms = [g for g in self.all_obstacle_geoms if self.model.geom_contype[g] != 0]
+        self.obstacle_geoms = [
+            g for g in self.all_obstacle_geoms if self.model.geom_contype[g] != 0
+        ]
 
     def _name(self, body: int, geom: int) -> str:
         if self.role[body] == OBSTACLE and self.obstacle_name is not None:
@@ -116,15 +134,26 @@ class TruthMonitor:
                 continue
             if ROBOT not in (r1, r2):
                 continue
-            kind = "self" if r1 == r2 == ROBOT else ("robot_obstacle" if OBSTACLE in (r1, r2) else None)
+            kind = (
+                "self"
+                if r1 == r2 == ROBOT
+                else ("robot_obstacle" if OBSTACLE in (r1, r2) else None)
+            )
             if kind is None:
                 continue
             key = tuple(sorted((self._name(b1, c.geom1), self._name(b2, c.geom2))))
             kinds_now.add(kind)
             if key not in self.active_pairs and key not in pairs:  # an onset, counted once per pair
                 self.events[kind] += 1
-                self.events_log.append({"t": float(data.time), "kind": "contact", "a": key[0], "b": key[1],
-                                        "contact": kind})
+                self.events_log.append(
+                    {
+                        "t": float(data.time),
+                        "kind": "contact",
+                        "a": key[0],
+                        "b": key[1],
+                        "contact": kind,
+                    }
+                )
             pairs.add(key)
         for kind in kinds_now:
             self.contact_cycles[kind] += 1
@@ -140,25 +169,47 @@ class TruthMonitor:
                 site = self.sole_site[s]
                 R = data.site_xmat[site].reshape(3, 3)
                 other = self.sole_site["l" if s == "r" else "r"]
-                td = Touchdown(s, self._pending.pop(s), data.site_xpos[site].copy(), float(np.arctan2(R[1, 0], R[0, 0])),
-                               data.site_xpos[other].copy())
+                td = Touchdown(
+                    s,
+                    self._pending.pop(s),
+                    data.site_xpos[site].copy(),
+                    float(np.arctan2(R[1, 0], R[0, 0])),
+                    data.site_xpos[other].copy(),
+                )
                 self.touchdowns.append(td)
-                self.events_log.append({"t": td.t_contact, "kind": "touchdown", "side": {"r": "right", "l": "left"}[s],
-                                        "position": td.position, "yaw": td.yaw, "stance_position": td.stance_position})
+                self.events_log.append(
+                    {
+                        "t": td.t_contact,
+                        "kind": "touchdown",
+                        "side": {"r": "right", "l": "left"}[s],
+                        "position": td.position,
+                        "yaw": td.yaw,
+                        "stance_position": td.stance_position,
+                    }
+                )
         torso_z = float(data.xpos[self.torso][2])
         Rz = data.xmat[self.torso].reshape(3, 3)[2, 2]
         tilt = float(np.arccos(np.clip(Rz, -1.0, 1.0)))
         self.min_torso_height = min(self.min_torso_height, torso_z)
-        if not self.fell and (torso_z < p.fall_height_ratio * self.standing_torso_height or tilt > p.fall_tilt):
+        if not self.fell and (
+            torso_z < p.fall_height_ratio * self.standing_torso_height or tilt > p.fall_tilt
+        ):
             self.fell, self.fall_time = True, t
             self.events_log.append({"t": t, "kind": "fall"})
         clearance = self.clearance(data) if with_clearance else np.inf
         self.min_clearance = min(self.min_clearance, clearance)
         self.interval_min_clearance = min(self.interval_min_clearance, clearance)
-        return {"t": t, "torso_z": torso_z, "tilt": tilt, "clearance": clearance,
-                "base_pos": data.qpos[:3].copy(), "base_quat": data.qpos[3:7].copy(),
-                "contacts": sorted(pairs), "fell": self.fell,
-                "feet_on_floor": floor_feet}
+        return {
+            "t": t,
+            "torso_z": torso_z,
+            "tilt": tilt,
+            "clearance": clearance,
+            "base_pos": data.qpos[:3].copy(),
+            "base_quat": data.qpos[3:7].copy(),
+            "contacts": sorted(pairs),
+            "fell": self.fell,
+            "feet_on_floor": floor_feet,
+        }
 
     def clearance(self, data: mujoco.MjData) -> float:
         """Smallest robot-obstacle geom distance (m), inf if none within ``clearance_max``."""

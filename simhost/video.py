@@ -9,8 +9,8 @@ visual meshes), so what is seen is exactly the collision model the controller us
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 import mujoco
 import numpy as np
@@ -22,8 +22,15 @@ ROBOT_GROUP = 3  # the robot's collision geoms (build_mjcf.py)
 
 
 class VideoRecorder:
-    def __init__(self, model: mujoco.MjModel, path: str | Path, fps: int = 30, width: int = 640, height: int = 360,
-                 track_body: str = "torso") -> None:
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        path: str | Path,
+        fps: int = 30,
+        width: int = 640,
+        height: int = 360,
+        track_body: str = "torso",
+    ) -> None:
         import av
 
         self.model = model
@@ -54,7 +61,9 @@ class VideoRecorder:
         if data.time + 1e-9 < self.next_t:
             return
         self.next_t += self.period
-        self.camera.lookat[:] = data.xpos[self.track] * np.array([1.0, 1.0, 0.0]) + np.array([0.0, 0.0, 0.8])
+        self.camera.lookat[:] = data.xpos[self.track] * np.array([1.0, 1.0, 0.0]) + np.array(
+            [0.0, 0.0, 0.8]
+        )
         r = self.renderer
         r.update_scene(data, self.camera, self.option)
         for s in obstacle_ssvs:
@@ -75,8 +84,14 @@ def _add_geom(scene: mujoco.MjvScene, gtype: int, size, pos, mat) -> mujoco.MjvG
     if scene.ngeom >= scene.maxgeom:
         return None
     g = scene.geoms[scene.ngeom]
-    mujoco.mjv_initGeom(g, gtype, np.asarray(size, dtype=float), np.asarray(pos, dtype=float),
-                        np.asarray(mat, dtype=float).ravel(), SSV_RGBA)
+    mujoco.mjv_initGeom(
+        g,
+        gtype,
+        np.asarray(size, dtype=float),
+        np.asarray(pos, dtype=float),
+        np.asarray(mat, dtype=float).ravel(),
+        SSV_RGBA,
+    )
     scene.ngeom += 1
     return g
 
@@ -84,7 +99,13 @@ def _add_geom(scene: mujoco.MjvScene, gtype: int, size, pos, mat) -> mujoco.MjvG
 def _add_capsule(scene: mujoco.MjvScene, a: np.ndarray, b: np.ndarray, r: float) -> None:
     g = _add_geom(scene, mujoco.mjtGeom.mjGEOM_CAPSULE, [r, 0.0, 0.0], np.zeros(3), np.eye(3))
     if g is not None:
-        mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_CAPSULE, r, np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+        mujoco.mjv_connector(
+            g,
+            mujoco.mjtGeom.mjGEOM_CAPSULE,
+            r,
+            np.asarray(a, dtype=float),
+            np.asarray(b, dtype=float),
+        )
         g.rgba[:] = SSV_RGBA
 
 

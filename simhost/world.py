@@ -7,8 +7,8 @@ it touches every robot geom that carries the FLOORED bit and nothing else.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import mujoco
 import numpy as np

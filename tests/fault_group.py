@@ -17,8 +17,9 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import msgpack
 import zenoh
@@ -27,8 +28,13 @@ from deploy.zenoh_config import one_host_config
 
 ROOT = Path(__file__).resolve().parents[1]
 LOLA = [sys.executable, "-m", "deploy.cli"]
-MODULES = {"recorder": "deploy.recorder", "simhost": "simhost.main", "controller": "rt_core.main",
-           "planner": "planner.main", "perception": "perception_stub.main"}
+MODULES = {
+    "recorder": "deploy.recorder",
+    "simhost": "simhost.main",
+    "controller": "rt_core.main",
+    "planner": "planner.main",
+    "perception": "perception_stub.main",
+}
 
 #: a short straight walk: 4 steps and the closing step, the flat scenario's step length and time
 SHORT_WALK = """
@@ -61,7 +67,9 @@ def children_of(pid: int) -> dict[str, int]:
 
 
 class FaultRun:
-    def __init__(self, tmp_path: Path, *args: str, scenario: str = SHORT_WALK, duration: float | None = None) -> None:
+    def __init__(
+        self, tmp_path: Path, *args: str, scenario: str = SHORT_WALK, duration: float | None = None
+    ) -> None:
         self.tmp = tmp_path
         self.record = tmp_path / "run.mcap"
         scen = tmp_path / "short.toml"
@@ -69,8 +77,14 @@ class FaultRun:
         argv = [*LOLA, "launch", str(scen), "--record", str(self.record), "--json", *args]
         if duration is not None:
             argv += ["--duration", str(duration)]
-        self.proc = subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                     env={**os.environ, "PYTHONPATH": str(ROOT)})
+        self.proc = subprocess.Popen(
+            argv,
+            cwd=tmp_path,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={**os.environ, "PYTHONPATH": str(ROOT)},
+        )
         self.session: Any = None
         self.t0_wall: float | None = None
         self.plans: dict[int, dict] = {}
@@ -106,7 +120,9 @@ class FaultRun:
     def _alive(self, deadline: float) -> None:
         if self.proc.poll() is not None:
             self.finish()
-            raise AssertionError(f"the launcher ended while starting ({self.returncode}):\n{self.err}")
+            raise AssertionError(
+                f"the launcher ended while starting ({self.returncode}):\n{self.err}"
+            )
         if time.monotonic() > deadline:
             raise AssertionError("the group did not start in time")
 
@@ -135,11 +151,17 @@ class FaultRun:
                 raise AssertionError(f"timed out waiting for {what}")
             if self.proc.poll() is not None and not cond():
                 self.finish()
-                raise AssertionError(f"the launcher ended ({self.returncode}) while waiting for {what}:\n{self.err}")
+                raise AssertionError(
+                    f"the launcher ended ({self.returncode}) while waiting for {what}:\n{self.err}"
+                )
             time.sleep(0.002)
 
     def until_time(self, t: float) -> None:
-        self.until(lambda: self.now() >= t, timeout=max(1.0, t - self.now() + 30.0), what=f"group time {t:.2f} s")
+        self.until(
+            lambda: self.now() >= t,
+            timeout=max(1.0, t - self.now() + 30.0),
+            what=f"group time {t:.2f} s",
+        )
 
     def plan(self, index: int, timeout: float = 30.0) -> dict:
         self.until(lambda: index in self.plans, timeout, f"plan {index}")
@@ -295,13 +317,19 @@ class Outcome:
         for d in self.details("controller"):
             if d.startswith("standing still since t = "):
                 return float(d.split("t = ", 1)[1].split(" ", 1)[0])
-        raise AssertionError(f"the controller never reported standing: {self.details('controller')}")
+        raise AssertionError(
+            f"the controller never reported standing: {self.details('controller')}"
+        )
 
     def spurious_fallback(self, before: float) -> str | None:
         """A plan-deadline fallback before ``before`` (group time): the machine was too loaded for the run
         to test its fault (the fallback stands the robot; nothing after it is the fault's doing)."""
         for m in self.status:
-            if m.get("process") == "controller" and "missed its deadline" in (m.get("detail") or "") and m["t"] < before:
+            if (
+                m.get("process") == "controller"
+                and "missed its deadline" in (m.get("detail") or "")
+                and m["t"] < before
+            ):
                 return m["detail"]
         return None
 
@@ -313,7 +341,9 @@ class Outcome:
         return out
 
 
-def trial(tmp_path: Path, body: Callable[[FaultRun], float], *args: str, attempts: int = 2, **kw) -> Outcome:
+def trial(
+    tmp_path: Path, body: Callable[[FaultRun], float], *args: str, attempts: int = 2, **kw
+) -> Outcome:
     """Run the group, let ``body`` inject its fault (it returns the group time of the fault), and read
     the run back. A run in which a plan came too late *before* the fault (the shared 2-core machine
     was too busy) is run again, once: that run cannot tell anything about the fault."""
@@ -332,4 +362,6 @@ def trial(tmp_path: Path, body: Callable[[FaultRun], float], *args: str, attempt
         why = out.spurious_fallback(before=t_fault)
         if why is None:
             return out
-    raise AssertionError(f"the machine is too loaded: plans came late before the fault in {attempts} runs ({why})")
+    raise AssertionError(
+        f"the machine is too loaded: plans came late before the fault in {attempts} runs ({why})"
+    )

@@ -57,7 +57,9 @@ def closest_point_triangle(p: Array, tri: Array) -> tuple[float, Array]:
     return best
 
 
-def closest_points_segments(a0: Array, a1: Array, b0: Array, b1: Array) -> tuple[float, Array, Array]:
+def closest_points_segments(
+    a0: Array, a1: Array, b0: Array, b1: Array
+) -> tuple[float, Array, Array]:
     """Closest points of segments a0a1 and b0b1 (distance, point on a, point on b)."""
     cands: list[tuple[float, Array, Array]] = []
     u, v, w0 = a1 - a0, b1 - b0, a0 - b0

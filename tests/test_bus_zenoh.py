@@ -11,8 +11,23 @@ import pytest
 
 from deploy.zenoh_config import one_host_config
 from rt_core import shm_bus as sb
-from rt_core.bus_zenoh import SCHEMA, ZenohControllerSide, ZenohSimSide, bus_keys, decode_record, encode_record
-from rt_core.shm_bus import DEFAULT_LAYOUT, BusLayout, BusLayoutError, Field, STATE_FIELDS, new_record, new_run_id
+from rt_core.bus_zenoh import (
+    SCHEMA,
+    ZenohControllerSide,
+    ZenohSimSide,
+    bus_keys,
+    decode_record,
+    encode_record,
+)
+from rt_core.shm_bus import (
+    DEFAULT_LAYOUT,
+    STATE_FIELDS,
+    BusLayout,
+    BusLayoutError,
+    Field,
+    new_record,
+    new_run_id,
+)
 
 SPAWN = mp.get_context("spawn")
 ROLES = ("controller", "simhost")
@@ -27,31 +42,50 @@ def test_record_survives_encoding_bit_for_bit():
     rec["foot_ft"][0] = [1, 2, 3, 4, 5, 6]
     rec["counter"] = 2**63 + 5
     msg = msgpack.unpackb(encode_record("state", DEFAULT_LAYOUT.layout_hash, raw))
-    assert msg["schema"] == SCHEMA and msg["block"] == "state" and msg["layout"] == DEFAULT_LAYOUT.layout_hash
+    assert (
+        msg["schema"] == SCHEMA
+        and msg["block"] == "state"
+        and msg["layout"] == DEFAULT_LAYOUT.layout_hash
+    )
     # the record is the C struct's bytes: q at offset 24, little-endian doubles
-    assert np.frombuffer(msg["rec"], "<f8", 24, offset=24).tolist() == np.linspace(-3, 3, 24).tolist()
+    assert (
+        np.frombuffer(msg["rec"], "<f8", 24, offset=24).tolist() == np.linspace(-3, 3, 24).tolist()
+    )
     out, out_raw = new_record(DEFAULT_LAYOUT.state_dtype)
-    decode_record(encode_record("state", DEFAULT_LAYOUT.layout_hash, raw), "state", DEFAULT_LAYOUT.layout_hash, out_raw)
+    decode_record(
+        encode_record("state", DEFAULT_LAYOUT.layout_hash, raw),
+        "state",
+        DEFAULT_LAYOUT.layout_hash,
+        out_raw,
+    )
     assert out.tobytes() == rec.tobytes()
 
 
 def _msg(**over) -> bytes:
-    m = {"schema": SCHEMA, "block": "state", "layout": DEFAULT_LAYOUT.layout_hash, "t": 0.0,
-         "rec": bytes(DEFAULT_LAYOUT.state_dtype.itemsize)}
+    m = {
+        "schema": SCHEMA,
+        "block": "state",
+        "layout": DEFAULT_LAYOUT.layout_hash,
+        "t": 0.0,
+        "rec": bytes(DEFAULT_LAYOUT.state_dtype.itemsize),
+    }
     m.update(over)
     return msgpack.packb(m)
 
 
-@pytest.mark.parametrize("payload,message", [
-    (b"\xc1", "not valid msgpack"),
-    (msgpack.packb([1, 2]), "not valid msgpack"),  # arrays are not allowed at all
-    (msgpack.packb(3), "is a int, not a map"),
-    (_msg(schema="lola.bus/2"), "schema 'lola.bus/2', this build reads 'lola.bus/1'"),
-    (_msg(block="command"), "message for block 'command' arrived on the state key"),
-    (_msg(layout=1), "layout hash 0x0000000000000001 differs"),
-    (_msg(rec=b"\0" * 10), "record is 10 bytes, the layout's record is 592"),
-    (_msg(rec="text"), "record is 4 bytes"),
-])
+@pytest.mark.parametrize(
+    "payload,message",
+    [
+        (b"\xc1", "not valid msgpack"),
+        (msgpack.packb([1, 2]), "not valid msgpack"),  # arrays are not allowed at all
+        (msgpack.packb(3), "is a int, not a map"),
+        (_msg(schema="lola.bus/2"), "schema 'lola.bus/2', this build reads 'lola.bus/1'"),
+        (_msg(block="command"), "message for block 'command' arrived on the state key"),
+        (_msg(layout=1), "layout hash 0x0000000000000001 differs"),
+        (_msg(rec=b"\0" * 10), "record is 10 bytes, the layout's record is 592"),
+        (_msg(rec="text"), "record is 4 bytes"),
+    ],
+)
 def test_bad_messages_are_rejected_naming_the_reason(payload, message):
     _, raw = new_record(DEFAULT_LAYOUT.state_dtype)
     with pytest.raises(BusLayoutError, match=message):
@@ -73,7 +107,9 @@ def _zenoh_sim(run_id: str, where: str, n: int, out) -> None:
     answered: list[int] = []
     resent = 0
     try:
-        with ZenohSimSide(run_id, one_host_config(where, "simhost", roles=ROLES), lockstep=True) as sim:
+        with ZenohSimSide(
+            run_id, one_host_config(where, "simhost", roles=ROLES), lockstep=True
+        ) as sim:
             if not sim.wait_peer(30):
                 problems.append("controller never subscribed")
                 return
@@ -95,7 +131,9 @@ def _zenoh_sim(run_id: str, where: str, n: int, out) -> None:
                     break
                 sim.state["q"][:] = k + 1
                 k = sim.publish_state()
-            sim.wait_command(answering=n + 1, timeout_s=0.3)  # let the last message leave before closing
+            sim.wait_command(
+                answering=n + 1, timeout_s=0.3
+            )  # let the last message leave before closing
     except BaseException as exc:
         problems.append(f"{type(exc).__name__}: {exc}")
     finally:
@@ -152,7 +190,9 @@ def test_a_peer_with_another_layout_is_refused_with_the_reason():
         proc = SPAWN.Process(target=_foreign_sim, args=(run_id, where, done))
         proc.start()
         try:
-            with ZenohControllerSide(run_id, one_host_config(where, "controller", roles=ROLES)) as ctl:
+            with ZenohControllerSide(
+                run_id, one_host_config(where, "controller", roles=ROLES)
+            ) as ctl:
                 assert ctl.wait_peer(30)
                 with pytest.raises(BusLayoutError, match="layout hash .* differs"):
                     ctl.wait_state(timeout_s=15)

@@ -84,7 +84,9 @@ def test_preview_agrees_with_a_brute_force_finite_horizon_optimum():
         x = A @ x + B.ravel() * u
         xs_opt.append(x.copy())
     n = 300
-    ref = np.concatenate([ref_full, np.full(n + g.horizon_samples, ref_full[-1])])[: n + g.horizon_samples]
+    ref = np.concatenate([ref_full, np.full(n + g.horizon_samples, ref_full[-1])])[
+        : n + g.horizon_samples
+    ]
     X, jerk = run_preview(g, tuple(x0), ref, n)
     assert np.max(np.abs(X[:, 0] - np.array(xs_opt)[:, 0])) < 1e-5
     assert np.max(np.abs(jerk - u_opt[:n])) < 1e-2 * np.max(np.abs(u_opt[:n]))
@@ -100,7 +102,11 @@ def test_trajectory_between_knots_is_the_cubic_of_the_held_jerk():
         for tau in (0.0, 0.0007, 0.0019):
             x, v, a = X[k]
             u = jerk[k]
-            expect = (x + v * tau + a * tau**2 / 2 + u * tau**3 / 6, v + a * tau + u * tau**2 / 2, a + u * tau)
+            expect = (
+                x + v * tau + a * tau**2 / 2 + u * tau**3 / 6,
+                v + a * tau + u * tau**2 / 2,
+                a + u * tau,
+            )
             got_x, got_y = traj.eval(3.0 + k * 0.002 + tau)
             # 1e-12 m on the position; rates suffer the rounding of 1/dt and 1/dt^2 in the evaluation
             assert got_x == pytest.approx(expect, rel=1e-9, abs=1e-12)
@@ -151,7 +157,9 @@ def test_three_mass_zmp_matches_the_direct_multi_mass_formula():
     t = np.linspace(0.0, 1.0, 11)
     w = 2 * np.pi
     # CoM at constant height; right foot swinging (analytic), left foot still
-    G = np.column_stack([0.3 * t + 0.02 * np.sin(w * t), 0.05 * np.cos(w * t), np.full_like(t, z_c)])
+    G = np.column_stack(
+        [0.3 * t + 0.02 * np.sin(w * t), 0.05 * np.cos(w * t), np.full_like(t, z_c)]
+    )
     Gdd = np.column_stack([-0.02 * w**2 * np.sin(w * t), -0.05 * w**2 * np.cos(w * t), 0 * t])
     fr = np.column_stack([0.6 * t**2, -0.11 + 0.01 * t, 0.1 + 0.08 * np.sin(np.pi * t)])
     fr_dd = np.column_stack([1.2 + 0 * t, 0 * t, -0.08 * np.pi**2 * np.sin(np.pi * t)])
@@ -161,11 +169,19 @@ def test_three_mass_zmp_matches_the_direct_multi_mass_formula():
     body_dd = (M * Gdd - mf * (fr_dd + fl_dd)) / mb
     pts, acc, m = (body, fr, fl), (body_dd, fr_dd, fl_dd), (mb, mf, mf)
     den = sum(mi * (a[:, 2] + G_) for mi, a, G_ in zip(m, acc, (9.81, 9.81, 9.81)))
-    direct = np.column_stack([
-        sum(mi * (p[:, j] * (a[:, 2] + 9.81) - p[:, 2] * a[:, j]) for mi, p, a in zip(m, pts, acc)) / den
-        for j in (0, 1)
-    ])
-    delta = three_mass_offset(M, mf, G[:, :2], z_c, np.stack([fr, fl], axis=1), np.stack([fr_dd, fl_dd], axis=1))
+    direct = np.column_stack(
+        [
+            sum(
+                mi * (p[:, j] * (a[:, 2] + 9.81) - p[:, 2] * a[:, j])
+                for mi, p, a in zip(m, pts, acc)
+            )
+            / den
+            for j in (0, 1)
+        ]
+    )
+    delta = three_mass_offset(
+        M, mf, G[:, :2], z_c, np.stack([fr, fl], axis=1), np.stack([fr_dd, fl_dd], axis=1)
+    )
     z_b = body[:, 2]
     model = G[:, :2] - (z_b / 9.81)[:, None] * Gdd[:, :2] + delta
     assert np.max(np.abs(model - direct)) < 1e-12

@@ -15,12 +15,12 @@ import pinocchio as pin
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from ssv_reference import closest_point_segment, core_closest_points
 
 from rt_core.coal_shapes import DEGENERATE_LENGTH
 from rt_core.distance import OBSTACLE, SELF, DistanceEngine
 from rt_core.robot_model import RobotModel
 from rt_core.ssv_model import SSV, BoundingLine, Segment, SSVModel
-from ssv_reference import closest_point_segment, core_closest_points
 
 KPOINTS = {"point": 1, "line": 2, "triangle": 3}
 TOL = 1e-8
@@ -110,12 +110,26 @@ def near_parallel(a: SSV, b: SSV) -> float:
 
 def check_pair(res, i: int, A: list[SSV], B: list[SSV]) -> None:
     """Pair i of ``res`` is the minimum over the element pairs of A x B (world SSVs)."""
-    refs = [(core_closest_points(a.points, b.points)[0] - a.radius - b.radius, a, b) for a in A for b in B]
+    refs = [
+        (core_closest_points(a.points, b.points)[0] - a.radius - b.radius, a, b)
+        for a in A
+        for b in B
+    ]
     d_ref, a, b = min(refs, key=lambda x: x[0])
-    tol = TOL + max(degeneracy(s) for s in A) + max(degeneracy(s) for s in B) \
-        + max(near_parallel(sa, sb) for sa in A for sb in B) + max(gjk_touching(sa, sb) for sa in A for sb in B)
+    tol = (
+        TOL
+        + max(degeneracy(s) for s in A)
+        + max(degeneracy(s) for s in B)
+        + max(near_parallel(sa, sb) for sa in A for sb in B)
+        + max(gjk_touching(sa, sb) for sa in A for sb in B)
+    )
     d, n, p1, p2 = res.d[i], res.n[i], res.p1[i], res.p2[i]
-    assert np.isfinite(d) and np.all(np.isfinite(n)) and np.all(np.isfinite(p1)) and np.all(np.isfinite(p2))
+    assert (
+        np.isfinite(d)
+        and np.all(np.isfinite(n))
+        and np.all(np.isfinite(p1))
+        and np.all(np.isfinite(p2))
+    )
     assert d == pytest.approx(d_ref, abs=tol)
     assert np.linalg.norm(n) == pytest.approx(1.0, abs=1e-12)
     np.testing.assert_allclose(p2 - p1, d * n, atol=1e-12)
@@ -123,10 +137,14 @@ def check_pair(res, i: int, A: list[SSV], B: list[SSV]) -> None:
     tied = [(ra, rb) for dr, ra, rb in refs if abs(dr - d_ref) <= 2 * tol]
     c1, c2 = res.c1[i], res.c2[i]
     core_ref = d_ref + a.radius + b.radius
-    if core_ref > 1e-6:  # separated cores: c1, c2 are a closest pair of the cores, n points from 1 to 2
+    if (
+        core_ref > 1e-6
+    ):  # separated cores: c1, c2 are a closest pair of the cores, n points from 1 to 2
         assert any(
-            _on_core(c1, ra) < 1e-7 + tol and _on_core(c2, rb) < 1e-7 + tol
-            and res.r1[i] == ra.radius and res.r2[i] == rb.radius
+            _on_core(c1, ra) < 1e-7 + tol
+            and _on_core(c2, rb) < 1e-7 + tol
+            and res.r1[i] == ra.radius
+            and res.r2[i] == rb.radius
             for ra, rb in tied
         ), "witness points are not on the cores of a minimizing element pair"
         assert np.linalg.norm(c2 - c1) == pytest.approx(core_ref, abs=tol)
@@ -171,11 +189,17 @@ def pose_strategy(draw) -> pin.SE3:
     return pin.SE3(pin.Quaternion(q / np.linalg.norm(q)).matrix(), t)
 
 
-KIND_PAIRS = [(a, b) for i, a in enumerate(("point", "line", "triangle")) for b in ("point", "line", "triangle")[i:]]
+KIND_PAIRS = [
+    (a, b)
+    for i, a in enumerate(("point", "line", "triangle"))
+    for b in ("point", "line", "triangle")[i:]
+]
 
 
 @pytest.mark.parametrize("ka,kb", KIND_PAIRS)
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(data=st.data())
 def test_random_element_pairs_match_reference(lola, ka, kb, data):
     a = data.draw(ssv_strategy(ka))
@@ -187,9 +211,14 @@ def test_random_element_pairs_match_reference(lola, ka, kb, data):
     np.testing.assert_allclose(res.d[0], res.d[1], atol=1e-12)
 
 
-@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(A=st.lists(ssv_strategy(), min_size=1, max_size=3), B=st.lists(ssv_strategy(), min_size=1, max_size=3),
-       M=pose_strategy())
+@settings(
+    max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    A=st.lists(ssv_strategy(), min_size=1, max_size=3),
+    B=st.lists(ssv_strategy(), min_size=1, max_size=3),
+    M=pose_strategy(),
+)
 def test_segment_distance_is_minimum_over_element_pairs(lola, A, B, M):
     res, Aw, Bw = evaluate_both(lola, A, B, M)
     check_pair(res, 0, Aw, Bw)
@@ -203,38 +232,107 @@ def P(*rows) -> np.ndarray:
 TRI = P([0, 0, 0], [0.3, 0, 0], [0, 0.3, 0])
 SPECIAL = {
     # parallel and collinear cores
-    "parallel lines": (SSV("line", P([0, 0, 0], [0.3, 0, 0]), 0.02), SSV("line", P([0.1, 0, 0.1], [0.5, 0, 0.1]), 0.03)),
-    "parallel lines penetrating": (SSV("line", P([0, 0, 0], [0.3, 0, 0]), 0.05), SSV("line", P([0.1, 0, 0.06], [0.5, 0, 0.06]), 0.05)),
-    "collinear overlapping lines": (SSV("line", P([0, 0, 0], [0.3, 0, 0]), 0.02), SSV("line", P([0.1, 0, 0], [0.5, 0, 0]), 0.03)),
-    "collinear disjoint lines": (SSV("line", P([0, 0, 0], [0.3, 0, 0]), 0.02), SSV("line", P([0.4, 0, 0], [0.5, 0, 0]), 0.03)),
-    "line parallel to triangle": (SSV("line", P([0.05, 0.05, 0.1], [0.2, 0.05, 0.1]), 0.02), SSV("triangle", TRI, 0.03)),
-    "coplanar parallel triangles": (SSV("triangle", TRI, 0.02), SSV("triangle", TRI + [0.4, 0, 0], 0.03)),
-    "stacked parallel triangles": (SSV("triangle", TRI, 0.02), SSV("triangle", TRI + [0.05, 0.05, 0.04], 0.03)),
+    "parallel lines": (
+        SSV("line", P([0, 0, 0], [0.3, 0, 0]), 0.02),
+        SSV("line", P([0.1, 0, 0.1], [0.5, 0, 0.1]), 0.03),
+    ),
+    "parallel lines penetrating": (
+        SSV("line", P([0, 0, 0], [0.3, 0, 0]), 0.05),
+        SSV("line", P([0.1, 0, 0.06], [0.5, 0, 0.06]), 0.05),
+    ),
+    "collinear overlapping lines": (
+        SSV("line", P([0, 0, 0], [0.3, 0, 0]), 0.02),
+        SSV("line", P([0.1, 0, 0], [0.5, 0, 0]), 0.03),
+    ),
+    "collinear disjoint lines": (
+        SSV("line", P([0, 0, 0], [0.3, 0, 0]), 0.02),
+        SSV("line", P([0.4, 0, 0], [0.5, 0, 0]), 0.03),
+    ),
+    "line parallel to triangle": (
+        SSV("line", P([0.05, 0.05, 0.1], [0.2, 0.05, 0.1]), 0.02),
+        SSV("triangle", TRI, 0.03),
+    ),
+    "coplanar parallel triangles": (
+        SSV("triangle", TRI, 0.02),
+        SSV("triangle", TRI + [0.4, 0, 0], 0.03),
+    ),
+    "stacked parallel triangles": (
+        SSV("triangle", TRI, 0.02),
+        SSV("triangle", TRI + [0.05, 0.05, 0.04], 0.03),
+    ),
     # touching (d = 0) and penetrating with separate cores
     "touching spheres": (SSV("point", P([0, 0, 0]), 0.1), SSV("point", P([0.25, 0, 0]), 0.15)),
-    "touching sphere and triangle": (SSV("point", P([0.1, 0.1, 0.12]), 0.1), SSV("triangle", TRI, 0.02)),
-    "penetrating capsules": (SSV("line", P([0, 0, 0], [0.3, 0, 0]), 0.1), SSV("line", P([0.15, -0.2, 0.05], [0.15, 0.2, 0.05]), 0.1)),
+    "touching sphere and triangle": (
+        SSV("point", P([0.1, 0.1, 0.12]), 0.1),
+        SSV("triangle", TRI, 0.02),
+    ),
+    "penetrating capsules": (
+        SSV("line", P([0, 0, 0], [0.3, 0, 0]), 0.1),
+        SSV("line", P([0.15, -0.2, 0.05], [0.15, 0.2, 0.05]), 0.1),
+    ),
     # intersecting cores: d = -(r1 + r2), normal must still exist
-    "coincident spheres": (SSV("point", P([0.1, 0.1, 0.1]), 0.05), SSV("point", P([0.1, 0.1, 0.1]), 0.02)),
-    "sphere on a line": (SSV("point", P([0.1, 0, 0]), 0.05), SSV("line", P([0, 0, 0], [0.3, 0, 0]), 0.02)),
-    "line nearly along a degenerate triangle": (SSV("line", P([0, 0, 1.1920929e-07], [0.25, 0, 0]), 0.0),
-                                                SSV("triangle", P([0, 0, 0], [0, 0, 0], [0.25, 0, 0]), 0.0)),
-    "crossing lines": (SSV("line", P([0, 0, 0], [0.3, 0, 0]), 0.05), SSV("line", P([0.15, -0.1, 0], [0.15, 0.1, 0]), 0.02)),
+    "coincident spheres": (
+        SSV("point", P([0.1, 0.1, 0.1]), 0.05),
+        SSV("point", P([0.1, 0.1, 0.1]), 0.02),
+    ),
+    "sphere on a line": (
+        SSV("point", P([0.1, 0, 0]), 0.05),
+        SSV("line", P([0, 0, 0], [0.3, 0, 0]), 0.02),
+    ),
+    "line nearly along a degenerate triangle": (
+        SSV("line", P([0, 0, 1.1920929e-07], [0.25, 0, 0]), 0.0),
+        SSV("triangle", P([0, 0, 0], [0, 0, 0], [0.25, 0, 0]), 0.0),
+    ),
+    "crossing lines": (
+        SSV("line", P([0, 0, 0], [0.3, 0, 0]), 0.05),
+        SSV("line", P([0.15, -0.1, 0], [0.15, 0.1, 0]), 0.02),
+    ),
     "point inside triangle": (SSV("point", P([0.1, 0.1, 0]), 0.05), SSV("triangle", TRI, 0.02)),
-    "line through triangle": (SSV("line", P([0.1, 0.1, -0.1], [0.1, 0.1, 0.1]), 0.05), SSV("triangle", TRI, 0.02)),
-    "point on a vertex of a collinear triangle": (SSV("point", P([0, 0, 0]), 0.0),
-                                                  SSV("triangle", P([0, 0.375, 0], [0, 0, 0], [0, 0.25, 0]), 0.0)),
-    "line nearly in a triangle's plane, touching a vertex": (SSV("line", P([5.96046448e-08, 0, 0], [0, 0, 0.25]), 0.0),
-                                                             SSV("triangle", P([0, 0, 0], [0, 0, 0.25], [0, 0.25, 0]), 0.0)),
-    "line in triangle plane": (SSV("line", P([0.05, 0.05, 0], [0.1, 0.05, 0]), 0.05), SSV("triangle", TRI, 0.02)),
-    "crossing triangles": (SSV("triangle", TRI, 0.01), SSV("triangle", P([0.1, 0.1, -0.1], [0.1, 0.1, 0.1], [0.2, 0.05, 0]), 0.01)),
-    "coplanar overlapping triangles": (SSV("triangle", TRI, 0.01), SSV("triangle", TRI + [0.05, 0.05, 0], 0.01)),
+    "line through triangle": (
+        SSV("line", P([0.1, 0.1, -0.1], [0.1, 0.1, 0.1]), 0.05),
+        SSV("triangle", TRI, 0.02),
+    ),
+    "point on a vertex of a collinear triangle": (
+        SSV("point", P([0, 0, 0]), 0.0),
+        SSV("triangle", P([0, 0.375, 0], [0, 0, 0], [0, 0.25, 0]), 0.0),
+    ),
+    "line nearly in a triangle's plane, touching a vertex": (
+        SSV("line", P([5.96046448e-08, 0, 0], [0, 0, 0.25]), 0.0),
+        SSV("triangle", P([0, 0, 0], [0, 0, 0.25], [0, 0.25, 0]), 0.0),
+    ),
+    "line in triangle plane": (
+        SSV("line", P([0.05, 0.05, 0], [0.1, 0.05, 0]), 0.05),
+        SSV("triangle", TRI, 0.02),
+    ),
+    "crossing triangles": (
+        SSV("triangle", TRI, 0.01),
+        SSV("triangle", P([0.1, 0.1, -0.1], [0.1, 0.1, 0.1], [0.2, 0.05, 0]), 0.01),
+    ),
+    "coplanar overlapping triangles": (
+        SSV("triangle", TRI, 0.01),
+        SSV("triangle", TRI + [0.05, 0.05, 0], 0.01),
+    ),
     # degenerate cores
-    "zero-length line": (SSV("line", P([0, 0, 0], [0, 0, 0]), 0.05), SSV("line", P([0.2, -0.1, 0], [0.2, 0.1, 0]), 0.02)),
-    "nearly zero-length line": (SSV("line", P([0, 0, 0], [1e-12, 0, 0]), 0.05), SSV("triangle", TRI + [0, 0, 0.2], 0.02)),
-    "collinear triangle": (SSV("triangle", P([0, 0, 0], [0.1, 0, 0], [0.3, 0, 0]), 0.02), SSV("line", P([0.2, -0.1, 0.1], [0.2, 0.1, 0.1]), 0.02)),
-    "nearly collinear triangle": (SSV("triangle", P([0, 0, 0], [0.1, 1e-7, 0], [0.3, 0, 0]), 0.02), SSV("point", P([0.2, 0.1, 0.0]), 0.02)),
-    "point triangle": (SSV("triangle", P([0.1, 0.1, 0.1], [0.1, 0.1, 0.1], [0.1, 0.1, 0.1]), 0.02), SSV("triangle", TRI, 0.02)),
+    "zero-length line": (
+        SSV("line", P([0, 0, 0], [0, 0, 0]), 0.05),
+        SSV("line", P([0.2, -0.1, 0], [0.2, 0.1, 0]), 0.02),
+    ),
+    "nearly zero-length line": (
+        SSV("line", P([0, 0, 0], [1e-12, 0, 0]), 0.05),
+        SSV("triangle", TRI + [0, 0, 0.2], 0.02),
+    ),
+    "collinear triangle": (
+        SSV("triangle", P([0, 0, 0], [0.1, 0, 0], [0.3, 0, 0]), 0.02),
+        SSV("line", P([0.2, -0.1, 0.1], [0.2, 0.1, 0.1]), 0.02),
+    ),
+    "nearly collinear triangle": (
+        SSV("triangle", P([0, 0, 0], [0.1, 1e-7, 0], [0.3, 0, 0]), 0.02),
+        SSV("point", P([0.2, 0.1, 0.0]), 0.02),
+    ),
+    "point triangle": (
+        SSV("triangle", P([0.1, 0.1, 0.1], [0.1, 0.1, 0.1], [0.1, 0.1, 0.1]), 0.02),
+        SSV("triangle", TRI, 0.02),
+    ),
     "zero radii": (SSV("line", P([0, 0, 0.1], [0.3, 0, 0.1]), 0.0), SSV("triangle", TRI, 0.0)),
 }
 
@@ -289,7 +387,9 @@ def random_obstacle(rng: np.random.Generator, spread: float) -> list[SSV]:
     out = []
     for _ in range(rng.integers(1, 3)):
         kind = ("point", "line", "triangle")[rng.integers(3)]
-        c = np.array([rng.uniform(-spread, spread), rng.uniform(-spread, spread), rng.uniform(0.0, 1.8)])
+        c = np.array(
+            [rng.uniform(-spread, spread), rng.uniform(-spread, spread), rng.uniform(0.0, 1.8)]
+        )
         pts = c + rng.normal(size=(KPOINTS[kind], 3)) * 0.15
         out.append(SSV(kind, pts, float(rng.uniform(0.0, 0.12))))
     return out
@@ -304,7 +404,9 @@ def world_segments(robot: RobotModel, data: pin.Data) -> dict[str, list[SSV]]:
 
 
 def set_distance(A: list[SSV], B: list[SSV]) -> float:
-    return min(core_closest_points(a.points, b.points)[0] - a.radius - b.radius for a in A for b in B)
+    return min(
+        core_closest_points(a.points, b.points)[0] - a.radius - b.radius for a in A for b in B
+    )
 
 
 @pytest.mark.parametrize("seed,count", [(s, 40) for s in range(5)] + [(s, 7) for s in range(5, 9)])
@@ -326,8 +428,12 @@ def test_bbl_check_never_drops_a_pair_within_activation(lola, seed, count):
     M = data.oMf[lola.frame_id(lola.ssv.bbl.segment)]
     axis = lola.ssv.bbl.points @ M.rotation.T + M.translation
     np.testing.assert_allclose(res.bbl_points, axis, atol=1e-12)
-    r_ref = max(closest_point_segment(v, axis[0], axis[1])[0] + s.radius
-                for ssvs in segs.values() for s in ssvs for v in s.points)
+    r_ref = max(
+        closest_point_segment(v, axis[0], axis[1])[0] + s.radius
+        for ssvs in segs.values()
+        for s in ssvs
+        for v in s.points
+    )
     assert res.bbl_radius == pytest.approx(r_ref, abs=1e-12)
 
     # brute force: every (obstacle segment, obstacle) pair
@@ -354,7 +460,6 @@ def test_bbl_check_never_drops_a_pair_within_activation(lola, seed, count):
     for i, (a, b) in enumerate(lola.ssv.self_pairs):
         assert res.names(i) == (a, b)
         assert res.d[i] == pytest.approx(set_distance(segs[a], segs[b]), abs=TOL)
-
 
 
 def test_cached_tree_cull_equals_the_exact_query_along_a_walk(lola):
@@ -401,6 +506,7 @@ def test_cached_tree_cull_equals_the_exact_query_along_a_walk(lola):
     assert 1 < eng.cull_queries < 300 / 5, eng.cull_queries
     assert ref.cull_queries == 300
     assert len(seen) > 5 and changes > 5
+
 
 def test_obstacle_set_add_move_remove_clear(lola):
     eng = DistanceEngine(lola)
@@ -461,8 +567,12 @@ def test_moving_obstacles_do_not_keep_their_old_shapes_alive(lola):
     dropped = []
     for k in range(3000):
         oid = f"o{k % 40}"
-        dropped += [weakref.ref(o) for o in eng._obstacles[oid].objects]  # the shapes this move replaces
-        obstacles[oid] = [s.transformed(np.eye(3), rng.normal(0.0, 0.01, 3)) for s in obstacles[oid]]
+        dropped += [
+            weakref.ref(o) for o in eng._obstacles[oid].objects
+        ]  # the shapes this move replaces
+        obstacles[oid] = [
+            s.transformed(np.eye(3), rng.normal(0.0, 0.01, 3)) for s in obstacles[oid]
+        ]
         eng.set_obstacle(oid, obstacles[oid])
         if k % 7 == 0:
             eng.evaluate(q)
@@ -489,18 +599,29 @@ def _bad_ssv(**fields) -> SSV:
     return s
 
 
-@pytest.mark.parametrize("oid,ssvs,match", [
-    ("", [SSV("point", P([0, 0, 0]), 0.1)], "obstacle id must be a non-empty string"),
-    (3, [SSV("point", P([0, 0, 0]), 0.1)], "obstacle id must be a non-empty string"),
-    ("x", [], "ssvs must be a non-empty list of SSV"),
-    ("x", SSV("point", P([0, 0, 0]), 0.1), "ssvs must be a non-empty list of SSV"),
-    ("x", [{"type": "point"}], r"ssv\[0\]: must be an SSV, got dict"),
-    ("x", [_bad_ssv(radius=-0.1)], r"ssv\[0\].radius: must be a finite number >= 0, got -0.1"),
-    ("x", [_bad_ssv(radius=math.inf)], r"ssv\[0\].radius: must be a finite number >= 0, got inf"),
-    ("x", [_bad_ssv(points=P([math.nan, 0, 0]))], r"ssv\[0\].points: must be finite"),
-    ("x", [_bad_ssv(points=P([0, 0, 0], [1, 0, 0]))], r"ssv\[0\].points: a point needs shape \(1, 3\), got \(2, 3\)"),
-    ("x", [_bad_ssv(kind="box")], r"ssv\[0\].kind: must be point, line or triangle, got 'box'"),
-])
+@pytest.mark.parametrize(
+    "oid,ssvs,match",
+    [
+        ("", [SSV("point", P([0, 0, 0]), 0.1)], "obstacle id must be a non-empty string"),
+        (3, [SSV("point", P([0, 0, 0]), 0.1)], "obstacle id must be a non-empty string"),
+        ("x", [], "ssvs must be a non-empty list of SSV"),
+        ("x", SSV("point", P([0, 0, 0]), 0.1), "ssvs must be a non-empty list of SSV"),
+        ("x", [{"type": "point"}], r"ssv\[0\]: must be an SSV, got dict"),
+        ("x", [_bad_ssv(radius=-0.1)], r"ssv\[0\].radius: must be a finite number >= 0, got -0.1"),
+        (
+            "x",
+            [_bad_ssv(radius=math.inf)],
+            r"ssv\[0\].radius: must be a finite number >= 0, got inf",
+        ),
+        ("x", [_bad_ssv(points=P([math.nan, 0, 0]))], r"ssv\[0\].points: must be finite"),
+        (
+            "x",
+            [_bad_ssv(points=P([0, 0, 0], [1, 0, 0]))],
+            r"ssv\[0\].points: a point needs shape \(1, 3\), got \(2, 3\)",
+        ),
+        ("x", [_bad_ssv(kind="box")], r"ssv\[0\].kind: must be point, line or triangle, got 'box'"),
+    ],
+)
 def test_set_obstacle_rejects_bad_input(lola, oid, ssvs, match):
     eng = DistanceEngine(lola)
     with pytest.raises(ValueError, match=match):
@@ -559,8 +680,12 @@ def test_results_follow_the_robot_after_penetration(lola, detail):
 
 
 def test_model_without_self_pairs(lola):
-    ssv = SSVModel(segments={"torso": Segment("torso", (SSV("point", P([0, 0, 0]), 0.1),))}, self_pairs=(),
-                   obstacle_segments=("torso",), bbl=BoundingLine("torso", P([0, 0, -1], [0, 0, 1])))
+    ssv = SSVModel(
+        segments={"torso": Segment("torso", (SSV("point", P([0, 0, 0]), 0.1),))},
+        self_pairs=(),
+        obstacle_segments=("torso",),
+        bbl=BoundingLine("torso", P([0, 0, -1], [0, 0, 1])),
+    )
     eng = DistanceEngine(RobotModel(model=lola.model, ssv=ssv, mjcf_path=lola.mjcf_path))
     q = base_pose_q(lola, pin.SE3.Identity())
     res = eng.evaluate(q)
@@ -582,13 +707,25 @@ def test_bench_scene_and_output(lola):
         M = data.oMf[lola.frame_id(f"{side}_sole")]
         assert M.translation[2] == pytest.approx(0.0, abs=1e-12)
         np.testing.assert_allclose(M.rotation, np.eye(3), atol=1e-12)
-    assert q[lola.joint_q_index("r_knee")] == pytest.approx(0.4) and q[lola.joint_q_index("l_knee")] == pytest.approx(-0.4)
+    assert q[lola.joint_q_index("r_knee")] == pytest.approx(0.4) and q[
+        lola.joint_q_index("l_knee")
+    ] == pytest.approx(-0.4)
     assert np.all(q[7:] >= lola.joint_lower) and np.all(q[7:] <= lola.joint_upper)
     (line,) = bench.exp1_obstacle(lola, q)
     assert line.radius == 0.10 and np.all(line.points[:, 2] == 0.07)
-    toes = max(float(np.max((s.points @ data.oMf[lola.frame_id(seg)].rotation.T
-                             + data.oMf[lola.frame_id(seg)].translation)[:, 0])) + s.radius
-               for seg in ("r_foot", "r_toe", "l_foot", "l_toe") for s in lola.ssv.segments[seg].ssvs)
+    toes = max(
+        float(
+            np.max(
+                (
+                    s.points @ data.oMf[lola.frame_id(seg)].rotation.T
+                    + data.oMf[lola.frame_id(seg)].translation
+                )[:, 0]
+            )
+        )
+        + s.radius
+        for seg in ("r_foot", "r_toe", "l_foot", "l_toe")
+        for s in lola.ssv.segments[seg].ssvs
+    )
     assert line.points[0, 0] - line.radius - toes == pytest.approx(0.05, abs=1e-12)
     out = bench.run(evals=3, keep_gc=True, counts=(0, 1, 10))
     assert [r["obstacles"] for r in out["results"]] == [0, 1, 10]

@@ -40,7 +40,13 @@ def leg_obstacles(rng: np.random.Generator) -> dict[str, list[SSV]]:
     return {
         "bar": [SSV("line", np.array([[0.22, -0.3, 0.10], [0.22, 0.3, 0.13]]) + j(0.01), 0.05)],
         "ball": [SSV("point", np.array([[0.05, -0.28, 0.35]]) + j(0.01), 0.06)],
-        "plate": [SSV("triangle", np.array([[0.15, 0.05, 0.55], [0.2, 0.25, 0.5], [0.16, 0.15, 0.75]]) + j(0.01), 0.02)],
+        "plate": [
+            SSV(
+                "triangle",
+                np.array([[0.15, 0.05, 0.55], [0.2, 0.25, 0.5], [0.16, 0.15, 0.75]]) + j(0.01),
+                0.02,
+            )
+        ],
     }
 
 
@@ -57,7 +63,12 @@ def finite_difference(eng: DistanceEngine, model: pin.Model, q: np.ndarray, base
         assert len(rp) == len(rm) == P
         fwd, bwd = (rp.d - base.d) / EPS, (base.d - rm.d) / EPS
         central[:, i] = (rp.d - rm.d) / (2 * EPS)
-        jump = np.maximum(np.linalg.norm(rp.p1 - base.p1, axis=1), np.linalg.norm(rm.p1 - base.p1, axis=1)) > 1e-4
+        jump = (
+            np.maximum(
+                np.linalg.norm(rp.p1 - base.p1, axis=1), np.linalg.norm(rm.p1 - base.p1, axis=1)
+            )
+            > 1e-4
+        )
         kink[:, i] = (np.abs(fwd - bwd) > 1e-4) | jump
     return central, kink
 
@@ -146,7 +157,9 @@ def test_detail_mode_equals_the_full_evaluation(lola, seed):
     detail = (0.05, 0.06)
     v = np.zeros(lola.model.nv)
     seen_detailed = seen_plain = seen_crossing = 0
-    for _ in range(40):  # from standing, a smooth random motion: bounded joint rates, steps of 20 ms
+    for _ in range(
+        40
+    ):  # from standing, a smooth random motion: bounded joint rates, steps of 20 ms
         pin.computeJointJacobians(lola.model, data, q)
         full = eng.evaluate_data(data)
         det = eng.evaluate_data(data, detail)
@@ -158,7 +171,9 @@ def test_detail_mode_equals_the_full_evaluation(lola, seed):
         np.testing.assert_array_equal(det.detailed, rows)
         plain = np.setdiff1d(np.arange(len(full)), rows)
         for f in ("p1", "p2", "n", "grad", "r1", "r2"):
-            np.testing.assert_allclose(getattr(det, f)[rows], getattr(full, f)[rows], rtol=0, atol=1e-12, err_msg=f)
+            np.testing.assert_allclose(
+                getattr(det, f)[rows], getattr(full, f)[rows], rtol=0, atol=1e-12, err_msg=f
+            )
             assert np.isnan(getattr(det, f)[plain]).all(), f
         assert det.n_self == full.n_self == int(np.count_nonzero(full.kind == SELF))
         seen_detailed += rows.size

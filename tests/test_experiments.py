@@ -74,9 +74,14 @@ def test_exp2_with_rca_keeps_the_ssvs_apart_and_is_not_closer_than_the_baseline(
     assert r["collisions"]["robot_obstacle_contacts"] == 0
     assert r["collisions"]["min_true_clearance_m"] > 0.0
     # the potential field holds the SSVs apart (lockstep: 5.7 mm against the baseline's 1.2 mm)
-    assert r["collisions"]["min_obstacle_distance_m"] > base["collisions"]["min_obstacle_distance_m"] + 0.002
+    assert (
+        r["collisions"]["min_obstacle_distance_m"]
+        > base["collisions"]["min_obstacle_distance_m"] + 0.002
+    )
     assert r["collisions"]["min_obstacle_distance_m"] > 0.0
-    assert r["collisions"]["min_true_clearance_m"] >= base["collisions"]["min_true_clearance_m"] - 1e-3
+    assert (
+        r["collisions"]["min_true_clearance_m"] >= base["collisions"]["min_true_clearance_m"] - 1e-3
+    )
 
 
 @pytest.mark.parametrize("name", ["exp1", "exp2"])
@@ -84,7 +89,9 @@ def test_replanning_never_overshoots_and_lands_on_the_ideal_foothold(runs, name)
     report, run = runs[name, True]
     tel = run.telemetry
     t, e = tel["t_cycle"], tel["e_F"]
-    assert abs(e).max() > 0.02, "RCA did not modify the swing at all: the check below would be empty"
+    assert abs(e).max() > 0.02, (
+        "RCA did not modify the swing at all: the check below would be empty"
+    )
     swings = [p for p in run.plans if p.get("swing")]
     for p in swings:
         t_td = float(p["t_touchdown"])

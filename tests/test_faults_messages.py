@@ -39,7 +39,9 @@ def _between_the_feet(feet: dict) -> dict:
 
 
 def _snapshot(source: str, t: float, oid: str, part: dict) -> bytes:
-    msg = msgs.message("obstacles", t, source=source, obstacles=[{"id": oid, "parts": [part], "stamp": t}])
+    msg = msgs.message(
+        "obstacles", t, source=source, obstacles=[{"id": oid, "parts": [part], "stamp": t}]
+    )
     return msgs.encode(msg, msgs.KEY_OBSTACLES)
 
 
@@ -48,7 +50,9 @@ def test_duplicate_reordered_stale_and_future_messages_are_refused_and_counted(t
 
     def inject(run: FaultRun) -> float:
         p0, p1 = run.plan(0), run.plan(1)
-        ghost = _between_the_feet(p1["feet_end"])  # where the legs are at t = 3 s (plan 2 starts there)
+        ghost = _between_the_feet(
+            p1["feet_end"]
+        )  # where the legs are at t = 3 s (plan 2 starts there)
         t = run.now()
         dup = dict(p1)
         replay = dict(p0)
@@ -68,17 +72,28 @@ def test_duplicate_reordered_stale_and_future_messages_are_refused_and_counted(t
             time.sleep(0.04)
             put(msgs.KEY_OBSTACLES, _snapshot("faulttest", now, "far", FAR))  # accepted
             time.sleep(0.04)
-            put(msgs.KEY_OBSTACLES, _snapshot("faulttest", now, "far", FAR))  # a duplicate: accepted, no change
+            put(
+                msgs.KEY_OBSTACLES, _snapshot("faulttest", now, "far", FAR)
+            )  # a duplicate: accepted, no change
             time.sleep(0.04)
-            put(msgs.KEY_OBSTACLES, _snapshot("faulttest", now - 0.1, "ghost", ghost))  # out of order
+            put(
+                msgs.KEY_OBSTACLES, _snapshot("faulttest", now - 0.1, "ghost", ghost)
+            )  # out of order
             time.sleep(0.04)
-            put(msgs.KEY_OBSTACLES, _snapshot("perception", now + 5.0, "ghost", ghost))  # from the future
+            put(
+                msgs.KEY_OBSTACLES, _snapshot("perception", now + 5.0, "ghost", ghost)
+            )  # from the future
             time.sleep(0.03)
         run.until_time(7.0)  # the walk is over, the robot stands
         last = run.plans[max(run.plans)]
-        with run.paused("perception"):  # the control obstacle stays until perception's next snapshot
+        with run.paused(
+            "perception"
+        ):  # the control obstacle stays until perception's next snapshot
             marks["control"] = run.now()
-            put(msgs.KEY_OBSTACLES, _snapshot("faulttest", run.now(), "control", _between_the_feet(last["feet_end"])))
+            put(
+                msgs.KEY_OBSTACLES,
+                _snapshot("faulttest", run.now(), "control", _between_the_feet(last["feet_end"])),
+            )
             time.sleep(0.2)
         return t
 
@@ -96,5 +111,8 @@ def test_duplicate_reordered_stale_and_future_messages_are_refused_and_counted(t
     assert after and min(after) < 0.15, min(after)
     final = out.final_status("controller")
     assert final["state"] == "stopped"
-    assert final["rejected"] == {msgs.KEY_PLAN_STEP: {"bad_value": 4}, msgs.KEY_OBSTACLES: {"bad_value": 3}}, final
+    assert final["rejected"] == {
+        msgs.KEY_PLAN_STEP: {"bad_value": 4},
+        msgs.KEY_OBSTACLES: {"bad_value": 3},
+    }, final
     assert out.report["inputs"]["rejected"] >= 7

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import os
 import time
-from typing import Callable
+from collections.abc import Callable
 
 from fault_group import FaultRun, Outcome, trial
 
@@ -35,10 +35,12 @@ def _mid_swing(run: FaultRun, index: int = 2) -> float:
 
 def _paused_mid_swing(role: str, seconds: float) -> Callable[[FaultRun], float]:
     """The fault: ``role``'s process SIGSTOPped for ``seconds`` mid-swing of step 2 (returns its time)."""
+
     def fault(run: FaultRun) -> float:
         t = _mid_swing(run)
         run.pause(role, seconds)
         return t
+
     return fault
 
 
@@ -64,7 +66,9 @@ def test_controller_killed_mid_step_ends_the_group_naming_it_and_the_servos_hold
         return t
 
     out = trial(tmp_path, fault)
-    if idle_before is not None and os.access(f"/sys/devices/system/cpu/cpu{cpu}/power/pm_qos_resume_latency_us", os.W_OK):
+    if idle_before is not None and os.access(
+        f"/sys/devices/system/cpu/cpu{cpu}/power/pm_qos_resume_latency_us", os.W_OK
+    ):
         # the controller kept its CPU out of idle states; killed, it could not undo that: the launcher did
         assert idle_during == ["n/a"] and cpu_resume_latency(cpu) == idle_before
     assert out.returncode != 0
@@ -131,7 +135,9 @@ def test_planner_killed_the_robot_finishes_its_step_and_stands_then_the_group_en
     assert "it stood still" in out.err  # the launcher waited for the stand before stopping
     assert not out.fell()
     assert out.walking["steps_completed"] == 3  # steps 0-2: the ones planned before the kill
-    assert not out.touchdowns(after=3.8 + 0.1), "a foot touched down after the step that was under way"
+    assert not out.touchdowns(after=3.8 + 0.1), (
+        "a foot touched down after the step that was under way"
+    )
     assert any("plan 3 missed its deadline" in d for d in out.details("controller"))
     t = out.standing_since()
     assert out.stands_still(t - 0.1, t + 0.3), out.base(t - 0.1, t + 0.3)  # the truth agrees
@@ -140,31 +146,43 @@ def test_planner_killed_the_robot_finishes_its_step_and_stands_then_the_group_en
 def _paused_across_request_3(seconds: float) -> Callable[[FaultRun], float]:
     """The fault: the planner SIGSTOPped for ``seconds`` from 50 ms before plan 3 is asked for
     (at step 2's end - PLAN_LEAD), so that the request waits in the stopped planner."""
+
     def fault(run: FaultRun) -> float:
         t = run.plan(2)["t_end"] - PLAN_LEAD - 0.05
         run.until_time(t)
         run.pause("planner", seconds)
         return t
+
     return fault
 
 
-def test_planner_paused_200ms_across_a_request_the_plan_is_late_but_in_time_and_the_robot_walks_on(tmp_path):
-    out = trial(tmp_path, _paused_across_request_3(0.2), *FULL)  # plan 3 comes about 0.15 s after its request
+def test_planner_paused_200ms_across_a_request_the_plan_is_late_but_in_time_and_the_robot_walks_on(
+    tmp_path,
+):
+    out = trial(
+        tmp_path, _paused_across_request_3(0.2), *FULL
+    )  # plan 3 comes about 0.15 s after its request
     assert out.returncode == 0, out.err
     assert out.report["planner"]["late_plans"] >= 1  # over its 20 ms budget, counted
     assert not any("missed its deadline" in d for d in out.details("controller"))
     _walked_it_all(out)
 
 
-def test_planner_paused_500ms_across_a_request_the_plan_misses_the_boundary_and_the_robot_stands(tmp_path):
-    out = trial(tmp_path, _paused_across_request_3(0.5), *FULL)  # plan 3 comes about 0.15 s after the boundary
+def test_planner_paused_500ms_across_a_request_the_plan_misses_the_boundary_and_the_robot_stands(
+    tmp_path,
+):
+    out = trial(
+        tmp_path, _paused_across_request_3(0.5), *FULL
+    )  # plan 3 comes about 0.15 s after the boundary
     assert out.returncode == 0, out.err  # nothing died: a late plan is not a failure of the group
     assert not out.fell()
     assert out.walking["steps_completed"] == 3
     assert any("plan 3 missed its deadline" in d for d in out.details("controller"))
     assert not out.touchdowns(after=3.8 + 0.1)
     t = out.standing_since()
-    assert t < 6.0 and out.stands_still(t - 0.1, 7.4)  # and stays: the late plan and later ones are ignored
+    assert t < 6.0 and out.stands_still(
+        t - 0.1, 7.4
+    )  # and stays: the late plan and later ones are ignored
 
 
 # ---- simulator host --------------------------------------------------------------------------------
@@ -191,15 +209,24 @@ def test_simhost_paused_200ms_mid_step_the_controller_holds_and_walks_on(tmp_pat
     # the controller held: no telemetry (no control) while the state was stale
     cycles = [t for b in out.telemetry for t in b["t_cycle"] if 3.45 <= t <= 3.55]
     assert not cycles, "the controller kept computing on a stale state"
-    _walked_it_all(out)  # (the step under way may land some cm off its foothold: docs/reliability.md)
+    _walked_it_all(
+        out
+    )  # (the step under way may land some cm off its foothold: docs/reliability.md)
 
 
 def test_simhost_stalled_beyond_the_watchdog_the_controller_gives_up_and_the_group_stops(tmp_path):
-    out = trial(tmp_path, _paused_mid_swing("simhost", 1.0))  # longer than STALE_FAIL (250 cycles, 0.5 s)
+    out = trial(
+        tmp_path, _paused_mid_swing("simhost", 1.0)
+    )  # longer than STALE_FAIL (250 cycles, 0.5 s)
     assert out.returncode != 0
-    assert "process controller failed: no sensor state for 250 cycles: the simulator host stalled or died" in out.err
+    assert (
+        "process controller failed: no sensor state for 250 cycles: the simulator host stalled or died"
+        in out.err
+    )
     failed = [m for m in out.status if m.get("process") == "controller" and m["state"] == "failed"]
-    assert failed and 3.4 + 0.4 < failed[0]["t"] < 3.4 + 1.0  # the watchdog's 0.5 s, on the controller's clock
+    assert (
+        failed and 3.4 + 0.4 < failed[0]["t"] < 3.4 + 1.0
+    )  # the watchdog's 0.5 s, on the controller's clock
     # what the robot then does (docs/reliability.md, a known limit): the world resumes with the robot
     # held in mid-step by its servos, and it falls about a second later
     assert out.fell()
@@ -208,7 +235,9 @@ def test_simhost_stalled_beyond_the_watchdog_the_controller_gives_up_and_the_gro
 # ---- perception ------------------------------------------------------------------------------------
 
 
-def test_perception_killed_the_robot_stands_once_its_obstacles_are_too_old_then_the_group_ends(tmp_path):
+def test_perception_killed_the_robot_stands_once_its_obstacles_are_too_old_then_the_group_ends(
+    tmp_path,
+):
     def fault(run: FaultRun) -> float:
         t = _mid_swing(run)
         run.kill("perception")
@@ -216,7 +245,9 @@ def test_perception_killed_the_robot_stands_once_its_obstacles_are_too_old_then_
 
     out = trial(tmp_path, fault)
     assert out.returncode != 0
-    assert "process perception exited with signal SIGKILL" in out.err and "it stood still" in out.err
+    assert (
+        "process perception exited with signal SIGKILL" in out.err and "it stood still" in out.err
+    )
     assert not out.fell()
     age = [d for d in out.details("controller") if d.startswith("obstacles ") and "old" in d]
     assert age, out.details("controller")
@@ -234,7 +265,9 @@ def test_perception_silent_for_2s_the_robot_stands_and_stays_standing(tmp_path):
     assert out.walking["steps_completed"] == 4
     assert any(d.startswith("obstacles ") for d in out.details("controller"))
     t = out.standing_since()
-    assert t < 6.8 and out.stands_still(t - 0.1, 7.4)  # perception is back from 5.4 s: the walk does not resume
+    assert t < 6.8 and out.stands_still(
+        t - 0.1, 7.4
+    )  # perception is back from 5.4 s: the walk does not resume
 
 
 # ---- brief stalls that must not matter, and the recorder --------------------------------------------

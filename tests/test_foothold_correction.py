@@ -17,9 +17,18 @@ def _rz(a: float) -> np.ndarray:
 def _plan(stance_pose, swing_from, swing_to):
     """A left-stance step (right foot swinging) of a turning walk: poses (x, y, yaw) in the world."""
     six = lambda p: (p[0], p[1], 0.0, 0.0, 0.0, p[2])  # noqa: E731
-    return SimpleNamespace(index=3, kind="walk", stance="l", swing="r", t_start=0.0, t_liftoff=0.2,
-                           t_touchdown=1.0, t_end=1.2, feet_start={"l": six(stance_pose), "r": six(swing_from)},
-                           feet_end={"l": six(stance_pose), "r": six(swing_to)})
+    return SimpleNamespace(
+        index=3,
+        kind="walk",
+        stance="l",
+        swing="r",
+        t_start=0.0,
+        t_liftoff=0.2,
+        t_touchdown=1.0,
+        t_end=1.2,
+        feet_start={"l": six(stance_pose), "r": six(swing_from)},
+        feet_end={"l": six(stance_pose), "r": six(swing_to)},
+    )
 
 
 def _sample(plan, t: float) -> ReferenceSample:
@@ -30,8 +39,16 @@ def _sample(plan, t: float) -> ReferenceSample:
     pos = {"l": np.array(plan.feet_start["l"][:3]), "r": r[:3].copy()}
     rot = {"l": _rz(plan.feet_start["l"][5]), "r": _rz(r[5])}
     z = np.zeros(3)
-    tg = TaskTargets(com=np.array((0.0, 0.0, 0.97)), com_vel=z, torso_rot=np.eye(3), torso_omega=z,
-                     foot_pos=pos, foot_rot=rot, foot_vel={"r": z, "l": z}, foot_omega={"r": z, "l": z})
+    tg = TaskTargets(
+        com=np.array((0.0, 0.0, 0.97)),
+        com_vel=z,
+        torso_rot=np.eye(3),
+        torso_omega=z,
+        foot_pos=pos,
+        foot_rot=rot,
+        foot_vel={"r": z, "l": z},
+        foot_omega={"r": z, "l": z},
+    )
     return ReferenceSample(tg, np.zeros(2), "l", plan.index, "r", plan)
 
 
@@ -71,7 +88,9 @@ def test_without_the_yaw_the_correction_is_the_translation_one():
     fc = FootholdCorrection()
     for t in (0.0, 0.2, 1.0):
         out = fc.apply(t, _sample(plan, t), plan, est_pos)
-    np.testing.assert_allclose(out.targets.foot_pos["r"][:2], np.array((1.1, 1.75)) + (-0.003, 0.002), atol=1e-12)
+    np.testing.assert_allclose(
+        out.targets.foot_pos["r"][:2], np.array((1.1, 1.75)) + (-0.003, 0.002), atol=1e-12
+    )
     assert fc.motion["r"].yaw == 0.0 and fc.motion["l"].yaw == 0.0
 
 
@@ -82,10 +101,18 @@ F_W = np.array([0.30, -0.11, 0.0])
 
 
 def _straight_plan():
-    return SimpleNamespace(index=1, kind="walk", swing="r", stance="l", t_start=0.0, t_liftoff=T_LIFT,
-                           t_touchdown=T_TD, t_end=T_TD,
-                           feet_start={"l": (*STANCE_W, 0.0, 0.0, 0.0), "r": (0.0, -0.11, 0.0, 0.0, 0.0, 0.0)},
-                           feet_end={"l": (*STANCE_W, 0.0, 0.0, 0.0), "r": (*F_W, 0.0, 0.0, 0.0)})
+    return SimpleNamespace(
+        index=1,
+        kind="walk",
+        swing="r",
+        stance="l",
+        t_start=0.0,
+        t_liftoff=T_LIFT,
+        t_touchdown=T_TD,
+        t_end=T_TD,
+        feet_start={"l": (*STANCE_W, 0.0, 0.0, 0.0), "r": (0.0, -0.11, 0.0, 0.0, 0.0, 0.0)},
+        feet_end={"l": (*STANCE_W, 0.0, 0.0, 0.0), "r": (*F_W, 0.0, 0.0, 0.0)},
+    )
 
 
 def _straight_sample(t: float, z_swing: float) -> ReferenceSample:
@@ -93,10 +120,16 @@ def _straight_sample(t: float, z_swing: float) -> ReferenceSample:
     u = min(max((t - T_LIFT) / (T_TD - T_LIFT), 0.0), 1.0)
     r = np.array([0.0, -0.11, 0.0]) + u * (F_W - np.array([0.0, -0.11, 0.0]))
     r[2] = z_swing
-    tg = TaskTargets(com=np.array([0.1, 0.0, 0.9]), com_vel=np.zeros(3), torso_rot=np.eye(3), torso_omega=np.zeros(3),
-                     foot_pos={"r": r, "l": STANCE_W.copy()}, foot_rot={"r": np.eye(3), "l": np.eye(3)},
-                     foot_vel={"r": np.array([0.3, 0.0, -0.2]), "l": np.zeros(3)},
-                     foot_omega={"r": np.zeros(3), "l": np.zeros(3)})
+    tg = TaskTargets(
+        com=np.array([0.1, 0.0, 0.9]),
+        com_vel=np.zeros(3),
+        torso_rot=np.eye(3),
+        torso_omega=np.zeros(3),
+        foot_pos={"r": r, "l": STANCE_W.copy()},
+        foot_rot={"r": np.eye(3), "l": np.eye(3)},
+        foot_vel={"r": np.array([0.3, 0.0, -0.2]), "l": np.zeros(3)},
+        foot_omega={"r": np.zeros(3), "l": np.zeros(3)},
+    )
     return ReferenceSample(tg, np.zeros(2), "l", 1, "r")
 
 
@@ -106,26 +139,50 @@ def test_an_early_contact_holds_the_swing_foot_where_its_reference_was_and_keeps
     est = ({"l": STANCE_W, "r": np.zeros(3)}, {"l": np.eye(3), "r": np.eye(3)})
     fc.apply(T_LIFT, _straight_sample(T_LIFT, 0.05), p, *est, contact={"r": False, "l": True})
     t_c = 0.9
-    at_contact = fc.apply(t_c, _straight_sample(t_c, 0.004), p, *est, contact={"r": True, "l": True}).targets.foot_pos["r"].copy()
+    at_contact = (
+        fc.apply(t_c, _straight_sample(t_c, 0.004), p, *est, contact={"r": True, "l": True})
+        .targets.foot_pos["r"]
+        .copy()
+    )
     assert at_contact[0] < F_W[0] - 0.02  # it touched down before reaching its foothold
     for t in (0.93, 0.97, T_TD - 1e-6):
-        later = fc.apply(t, _straight_sample(t, 0.004 * (T_TD - t) / (T_TD - t_c)), p, *est, contact={"r": True, "l": True})
+        later = fc.apply(
+            t,
+            _straight_sample(t, 0.004 * (T_TD - t) / (T_TD - t_c)),
+            p,
+            *est,
+            contact={"r": True, "l": True},
+        )
         assert np.allclose(later.targets.foot_pos["r"], at_contact, atol=1e-9)
         assert np.allclose(later.targets.foot_vel["r"], 0.0)
     # the next step (double support): the held foot stays where it was held, its height offset decays
-    nxt = SimpleNamespace(index=2, kind="walk", swing="l", stance="r", t_start=T_TD, t_liftoff=T_TD + 0.2,
-                          t_touchdown=T_TD + 1.0, t_end=T_TD + 1.0,
-                          feet_start={"l": (*STANCE_W, 0.0, 0.0, 0.0), "r": (*F_W, 0.0, 0.0, 0.0)},
-                          feet_end={"l": (0.6, 0.11, 0.0, 0.0, 0.0, 0.0), "r": (*F_W, 0.0, 0.0, 0.0)})
+    nxt = SimpleNamespace(
+        index=2,
+        kind="walk",
+        swing="l",
+        stance="r",
+        t_start=T_TD,
+        t_liftoff=T_TD + 0.2,
+        t_touchdown=T_TD + 1.0,
+        t_end=T_TD + 1.0,
+        feet_start={"l": (*STANCE_W, 0.0, 0.0, 0.0), "r": (*F_W, 0.0, 0.0, 0.0)},
+        feet_end={"l": (0.6, 0.11, 0.0, 0.0, 0.0, 0.0), "r": (*F_W, 0.0, 0.0, 0.0)},
+    )
     s1 = _straight_sample(T_TD, 0.0)
     s1.targets.foot_pos["r"] = F_W.copy()
-    first = fc.apply(T_TD + 0.002, s1, nxt, *est, contact={"r": True, "l": True}).targets.foot_pos["r"].copy()
+    first = (
+        fc.apply(T_TD + 0.002, s1, nxt, *est, contact={"r": True, "l": True})
+        .targets.foot_pos["r"]
+        .copy()
+    )
     np.testing.assert_allclose(first[:2], at_contact[:2], atol=1e-9)
     assert 0.0 < first[2] <= at_contact[2] + 1e-9
     for k in range(2, 301):  # 0.6 s of 2 ms cycles: two time constants (t_leak_z 0.3 s)
         s2 = _straight_sample(T_TD, 0.0)
         s2.targets.foot_pos["r"] = F_W.copy()
-        late = fc.apply(T_TD + 0.002 * k, s2, nxt, *est, contact={"r": True, "l": True}).targets.foot_pos["r"]
+        late = fc.apply(
+            T_TD + 0.002 * k, s2, nxt, *est, contact={"r": True, "l": True}
+        ).targets.foot_pos["r"]
     assert late[2] == pytest.approx(first[2] * np.exp(-(0.6 - 0.002) / fc.t_leak_z), rel=0.01)
 
 
@@ -133,8 +190,14 @@ def test_a_contact_in_the_first_half_of_the_swing_is_not_a_touchdown():
     fc = FootholdCorrection()
     p = _straight_plan()
     est = ({"l": STANCE_W, "r": np.zeros(3)}, {"l": np.eye(3), "r": np.eye(3)})
-    a = fc.apply(0.3, _straight_sample(0.3, 0.02), p, *est, contact={"r": True, "l": True}).targets.foot_pos["r"].copy()
-    b = fc.apply(0.5, _straight_sample(0.5, 0.05), p, *est, contact={"r": False, "l": True}).targets.foot_pos["r"]
+    a = (
+        fc.apply(0.3, _straight_sample(0.3, 0.02), p, *est, contact={"r": True, "l": True})
+        .targets.foot_pos["r"]
+        .copy()
+    )
+    b = fc.apply(
+        0.5, _straight_sample(0.5, 0.05), p, *est, contact={"r": False, "l": True}
+    ).targets.foot_pos["r"]
     assert b[2] - a[2] > 0.02  # the reference kept rising
 
 
@@ -142,7 +205,22 @@ def test_a_slow_swing_is_not_held():
     fc = FootholdCorrection()
     p = _straight_plan()
     est = ({"l": STANCE_W, "r": np.zeros(3)}, {"l": np.eye(3), "r": np.eye(3)})
-    fc.apply(T_LIFT, _straight_sample(T_LIFT, 0.05), p, *est, contact={"r": False, "l": True}, descent=0.3)
-    a = fc.apply(0.9, _straight_sample(0.9, 0.004), p, *est, contact={"r": True, "l": True}, descent=0.3).targets.foot_pos["r"].copy()
-    b = fc.apply(0.95, _straight_sample(0.95, 0.002), p, *est, contact={"r": True, "l": True}, descent=0.3).targets.foot_pos["r"]
+    fc.apply(
+        T_LIFT,
+        _straight_sample(T_LIFT, 0.05),
+        p,
+        *est,
+        contact={"r": False, "l": True},
+        descent=0.3,
+    )
+    a = (
+        fc.apply(
+            0.9, _straight_sample(0.9, 0.004), p, *est, contact={"r": True, "l": True}, descent=0.3
+        )
+        .targets.foot_pos["r"]
+        .copy()
+    )
+    b = fc.apply(
+        0.95, _straight_sample(0.95, 0.002), p, *est, contact={"r": True, "l": True}, descent=0.3
+    ).targets.foot_pos["r"]
     assert b[0] - a[0] > 0.01  # it went on toward its foothold

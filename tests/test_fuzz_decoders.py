@@ -42,8 +42,10 @@ def _result(channel: str) -> fuzz.ChannelResult:
 @pytest.mark.parametrize("channel", list(fuzz.CHANNELS))
 def test_100k_inputs_neither_crash_nor_pass_invalid(channel: str) -> None:
     res = _result(channel)
-    print(f"{channel}: {res.inputs} inputs, {res.accepted} accepted, {res.rejected} rejected, "
-          f"{res.seconds:.1f} s, seed {SEED}")
+    print(
+        f"{channel}: {res.inputs} inputs, {res.accepted} accepted, {res.rejected} rejected, "
+        f"{res.seconds:.1f} s, seed {SEED}"
+    )
     assert res.inputs == N
     failed = res.failed_checks()
     if channel == "plan_step":
@@ -51,8 +53,19 @@ def test_100k_inputs_neither_crash_nor_pass_invalid(channel: str) -> None:
     assert not failed, res.report()
     # not vacuous: both outcomes occur, and every kind of input was generated
     assert res.accepted > 0.02 * N and res.rejected > 0.5 * N, res.as_dict()
-    for kind in ("sys:number", "sys:type", "sys:delete", "raw_bytes", "flipped_bytes", "wrong_type_message",
-                 "huge", "valid", "number", "type", "delete"):
+    for kind in (
+        "sys:number",
+        "sys:type",
+        "sys:delete",
+        "raw_bytes",
+        "flipped_bytes",
+        "wrong_type_message",
+        "huge",
+        "valid",
+        "number",
+        "type",
+        "delete",
+    ):
         assert res.mutations.get(kind, 0) > 0, f"{channel}: no {kind!r} inputs"
 
 
@@ -61,8 +74,19 @@ def test_message_channels_see_every_kind_of_rejection(channel: str) -> None:
     """The generator reaches the checks it is meant to: NaN and infinity, missing and unknown
     fields, wrong types, unknown versions, wrong keys, oversized and deep payloads."""
     reasons = _result(channel).rejected_by_reason
-    expected = {"not_msgpack", "not_a_map", "too_large", "unknown_schema", "unsupported_version", "wrong_channel",
-                "unknown_channel", "missing_field", "unknown_field", "wrong_type", "not_finite"}
+    expected = {
+        "not_msgpack",
+        "not_a_map",
+        "too_large",
+        "unknown_schema",
+        "unsupported_version",
+        "wrong_channel",
+        "unknown_channel",
+        "missing_field",
+        "unknown_field",
+        "wrong_type",
+        "not_finite",
+    }
     if channel == "plan_step":  # its hook reports everything past the envelope as "invalid"
         expected = (expected - {"unknown_field", "wrong_type"}) | {"invalid"}
     assert expected <= set(reasons), sorted(expected - set(reasons))
@@ -129,7 +153,12 @@ def test_a_crashing_decoder_is_reported_with_seed_index_and_input() -> None:
     res = fuzz.run_channel("walk_cmd", 2000, 5, target=_Broken("walk_cmd"))
     assert res.crashes > 0 and not res.ok
     text = res.report()
-    assert "seed=5" in text and "index=" in text and "TypeError: unhashable" in text and "input: bytes[" in text
+    assert (
+        "seed=5" in text
+        and "index=" in text
+        and "TypeError: unhashable" in text
+        and "input: bytes[" in text
+    )
     assert "--seed 5 --channel walk_cmd --n" in text
     # the reported index reproduces: the same seed gives the same input at that index
     f = res.failures[0]
@@ -163,11 +192,26 @@ def test_same_seed_same_inputs_other_seed_other_inputs() -> None:
     strip = ("seconds", "slowest_input_s")
     da, db, dc = ({k: v for k, v in r.as_dict().items() if k not in strip} for r in (a, b, c))
     assert da == db
-    assert da["mutations"] != dc["mutations"] or da["rejected_by_reason"] != dc["rejected_by_reason"]
+    assert (
+        da["mutations"] != dc["mutations"] or da["rejected_by_reason"] != dc["rejected_by_reason"]
+    )
 
 
 def test_the_command_line_prints_counts_per_channel(capsys: pytest.CaptureFixture[str]) -> None:
-    rc = cli.main(["fuzz", "--n", "400", "--seed", "3", "--channel", "walk_cmd", "--channel", "bus_record", "--json"])
+    rc = cli.main(
+        [
+            "fuzz",
+            "--n",
+            "400",
+            "--seed",
+            "3",
+            "--channel",
+            "walk_cmd",
+            "--channel",
+            "bus_record",
+            "--json",
+        ]
+    )
     out = json.loads(capsys.readouterr().out)
     assert rc == 0 and out["ok"] and out["seed"] == 3
     assert [c["channel"] for c in out["channels"]] == ["walk_cmd", "bus_record"]

@@ -7,7 +7,6 @@ import sys
 import time
 from pathlib import Path
 
-
 from deploy.launch import loop_cpu
 from deploy.report import build_report
 from deploy.soak import child_pids as _group_processes  # live children of a process
@@ -44,8 +43,14 @@ def _leftovers(launcher_pid: int) -> set[str]:
 
 
 def _start(tmp_path: Path, *args: str) -> subprocess.Popen:
-    return subprocess.Popen([*LOLA, "launch", *args], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    return subprocess.Popen(
+        [*LOLA, "launch", *args],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
 
 
 def _wait_running(tmp_path: Path, proc: subprocess.Popen, timeout: float = 120.0) -> None:
@@ -67,7 +72,9 @@ def test_a_realtime_run_records_and_leaves_nothing_behind(tmp_path):
     assert proc.returncode == 0, err
     report = build_report(rec)
     assert report["mode"] == "realtime" and report["recording"]["complete"]
-    assert report["controller"]["cycles"] >= 1400  # 3 s at 2 ms, a few lost at start and stop allowed
+    assert (
+        report["controller"]["cycles"] >= 1400
+    )  # 3 s at 2 ms, a few lost at start and stop allowed
     assert not report["walking"]["fell"]
     assert report["planner"]["plans"] >= 2
     assert report["inputs"]["obstacle_messages"] > 0  # perception published while the group ran
@@ -84,8 +91,11 @@ def test_ctrl_c_stops_cleanly_with_a_readable_recording(tmp_path):
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err
-    assert all(not Path(f"/proc/{pid}").exists() or Path(f"/proc/{pid}/stat").read_text().split()[2] in "ZX"
-               for pid in children)
+    assert all(
+        not Path(f"/proc/{pid}").exists()
+        or Path(f"/proc/{pid}/stat").read_text().split()[2] in "ZX"
+        for pid in children
+    )
     assert _leftovers(proc.pid) == set()
     report = build_report(rec)
     assert report["controller"]["cycles"] > 0
@@ -95,7 +105,11 @@ def test_a_killed_child_ends_the_group_with_its_name(tmp_path):
     proc = _start(tmp_path, "flat", "--duration", "60", "--record", str(tmp_path / "run.mcap"))
     _wait_running(tmp_path, proc)
     time.sleep(2.0)
-    planner = [pid for pid in _group_processes(proc.pid) if "planner.main" in Path(f"/proc/{pid}/cmdline").read_text()]
+    planner = [
+        pid
+        for pid in _group_processes(proc.pid)
+        if "planner.main" in Path(f"/proc/{pid}/cmdline").read_text()
+    ]
     assert planner
     os.kill(planner[0], signal.SIGKILL)
     out, err = proc.communicate(timeout=60)
@@ -104,17 +118,24 @@ def test_a_killed_child_ends_the_group_with_its_name(tmp_path):
     assert _leftovers(proc.pid) == set()
 
 
-
 def test_the_controller_loop_is_alone_in_its_process_and_its_bridge_dies_with_it(tmp_path):
     """The hard loop's process runs one thread (no zenoh, no decoder thread: nothing can hold its
     interpreter lock); zenoh lives in its bridge child, which ends when the loop is killed."""
     proc = _start(tmp_path, "flat", "--duration", "60", "--record", str(tmp_path / "run.mcap"))
     _wait_running(tmp_path, proc)
     time.sleep(2.0)
-    ctrl = [pid for pid in _group_processes(proc.pid) if "rt_core.main" in Path(f"/proc/{pid}/cmdline").read_text()]
+    ctrl = [
+        pid
+        for pid in _group_processes(proc.pid)
+        if "rt_core.main" in Path(f"/proc/{pid}/cmdline").read_text()
+    ]
     assert ctrl
     threads = len(list(Path(f"/proc/{ctrl[0]}/task").iterdir()))
-    bridge = [pid for pid in _group_processes(ctrl[0]) if "rt_core.bridge" in Path(f"/proc/{pid}/cmdline").read_text()]
+    bridge = [
+        pid
+        for pid in _group_processes(ctrl[0])
+        if "rt_core.bridge" in Path(f"/proc/{pid}/cmdline").read_text()
+    ]
     assert bridge, "the controller has no bridge process"
     bridge_threads = len(list(Path(f"/proc/{bridge[0]}/task").iterdir()))
     cpu = loop_cpu()
@@ -122,21 +143,32 @@ def test_the_controller_loop_is_alone_in_its_process_and_its_bridge_dies_with_it
     while cpu is not None and _thread_cpus(ctrl[0]) != [{cpu}] and time.monotonic() < deadline:
         time.sleep(0.2)  # the controller pins itself when the run starts
     time.sleep(0.5)
-    placement = {pid: _thread_cpus(pid) for pid in [proc.pid, *_group_processes(proc.pid), bridge[0]]}
-    names = {pid: Path(f"/proc/{pid}/cmdline").read_text().replace("\0", " ")[:120] for pid in placement}
+    placement = {
+        pid: _thread_cpus(pid) for pid in [proc.pid, *_group_processes(proc.pid), bridge[0]]
+    }
+    names = {
+        pid: Path(f"/proc/{pid}/cmdline").read_text().replace("\0", " ")[:120] for pid in placement
+    }
     os.kill(ctrl[0], signal.SIGKILL)
     out, err = proc.communicate(timeout=60)
     assert threads == 1, f"the controller loop's process runs {threads} threads"
     assert bridge_threads > 1  # zenoh's runtime threads are there, in the bridge
-    if cpu is not None:  # the loop's CPU is the loop's alone: every other thread of the group is kept off it
+    if (
+        cpu is not None
+    ):  # the loop's CPU is the loop's alone: every other thread of the group is kept off it
         assert placement[ctrl[0]] == [{cpu}]
         others = {pid: cpus for pid, cpus in placement.items() if pid != ctrl[0]}
-        assert len(others) >= 6  # launcher, bridge, simhost, planner, perception, recorder (and its spare)
+        assert (
+            len(others) >= 6
+        )  # launcher, bridge, simhost, planner, perception, recorder (and its spare)
         for pid, cpus in others.items():
             assert cpus and all(cpu not in c for c in cpus), (names[pid], cpus)
     assert proc.returncode != 0 and "controller" in err
     deadline = time.monotonic() + 10.0
-    while Path(f"/proc/{bridge[0]}").exists() and Path(f"/proc/{bridge[0]}/stat").read_text().split()[2] not in "ZX":
+    while (
+        Path(f"/proc/{bridge[0]}").exists()
+        and Path(f"/proc/{bridge[0]}/stat").read_text().split()[2] not in "ZX"
+    ):
         assert time.monotonic() < deadline, "the bridge outlived its controller"
         time.sleep(0.1)
     assert _leftovers(proc.pid) == set()

@@ -64,9 +64,13 @@ def test_rmrc_tracks_a_moving_swing_foot_and_com(robot):
             nxt = ref_at((k + 1) * dt)
             pos, rot, com = _mujoco_site(robot, ik.q, "l_sole")
             r_pos, r_rot, _ = _mujoco_site(robot, ik.q, "r_sole")
-            worst = max(worst, np.linalg.norm(pos - nxt.foot_pos["l"]),
-                        np.linalg.norm(pin.log3(rot.T @ nxt.foot_rot["l"])),
-                        np.linalg.norm(com - nxt.com), np.linalg.norm(r_pos - nxt.foot_pos["r"]))
+            worst = max(
+                worst,
+                np.linalg.norm(pos - nxt.foot_pos["l"]),
+                np.linalg.norm(pin.log3(rot.T @ nxt.foot_rot["l"])),
+                np.linalg.norm(com - nxt.com),
+                np.linalg.norm(r_pos - nxt.foot_pos["r"]),
+            )
     assert worst < 1e-3, worst
 
 

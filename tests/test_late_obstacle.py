@@ -28,7 +28,9 @@ from planner.pattern import CoMState
 from planner.service import FOOTHOLD_MARGIN, PLANNER_PARAMS, StepPlanner, walk_command_from_spec
 from planner.ssta import SSTALimits
 from rt_core.scenario import load_scenario
-from rt_core.watchdog import PLAN_LEAD  # the lockstep run asks for step i this long before it starts
+from rt_core.watchdog import (
+    PLAN_LEAD,
+)  # the lockstep run asks for step i this long before it starts
 
 SCENARIO = Path(__file__).parent / "scenarios" / "late_box.toml"
 LIM = SSTALimits.for_com_height(PLANNER_PARAMS.z_c, foothold_margin=FOOTHOLD_MARGIN)
@@ -42,8 +44,13 @@ def sensed_box(snapshot) -> tuple[float, ...] | None:
         return None
     pts = np.concatenate([s.points for s in ssvs])
     r = np.concatenate([np.full(len(s.points), s.radius) for s in ssvs])
-    return (float((pts[:, 0] - r).min()), float((pts[:, 0] + r).max()), float((pts[:, 1] - r).min()),
-            float((pts[:, 1] + r).max()), float((pts[:, 2] + r).max()))
+    return (
+        float((pts[:, 0] - r).min()),
+        float((pts[:, 0] + r).max()),
+        float((pts[:, 1] - r).min()),
+        float((pts[:, 1] + r).max()),
+        float((pts[:, 2] + r).max()),
+    )
 
 
 def plan_as_the_run_does():
@@ -82,7 +89,10 @@ def test_the_box_is_first_seen_with_the_left_foot_already_within_its_margin(plan
     box = seen[first]
     assert box == pytest.approx((1.41, 1.59, -0.25, 0.03, 0.08), abs=1e-6)
     left = plans[first - 1].feet_end["l"]
-    assert left[0] == pytest.approx(1.20) and 0.0 < gap_to_box(left[0], left[1], box) < LIM.foothold_margin
+    assert (
+        left[0] == pytest.approx(1.20)
+        and 0.0 < gap_to_box(left[0], left[1], box) < LIM.foothold_margin
+    )
 
 
 def test_footholds_planned_after_the_box_appeared_keep_the_foothold_margin(planned):
@@ -94,7 +104,9 @@ def test_footholds_planned_after_the_box_appeared_keep_the_foothold_margin(plann
             continue
         f = p.feet_end[p.swing]
         gap = gap_to_box(f[0], f[1], box)
-        assert gap >= LIM.foothold_margin - 1e-9, f"step {p.index}: the {p.swing} sole lands {gap:.4f} m from the box"
+        assert gap >= LIM.foothold_margin - 1e-9, (
+            f"step {p.index}: the {p.swing} sole lands {gap:.4f} m from the box"
+        )
     # and the walk still gets past it: both feet end behind it
     assert min(plans[-1].feet_end[s][0] for s in ("r", "l")) + HEEL > box[1]
 
@@ -104,7 +116,9 @@ def test_crossing_swings_clear_the_box_without_rising_far_above_it(planned):
     box = next(b for b in seen if b is not None)
     x0, x1, y0, y1, top = box
     m = LIM.swing_margin
-    crossings = [p for p in plans if any(e["left"] != "none" or e["right"] != "none" for e in p.ssta)]
+    crossings = [
+        p for p in plans if any(e["left"] != "none" or e["right"] != "none" for e in p.ssta)
+    ]
     assert crossings
     for p in crossings:
         tr = p.swing_traj
@@ -112,13 +126,22 @@ def test_crossing_swings_clear_the_box_without_rising_far_above_it(planned):
         x, y, z = (c.eval_many(ts)[:, 0] for c in tr.curves[:3])
         front, back = x + TOE, x + HEEL
         # the sole over the box's x range (swing margin included), once it has left its foothold
-        over = (front > x0 - m) & (back < x1 + m) & (front > front[0] + 1e-3) & (back < back[-1] - 1e-3)
+        over = (
+            (front > x0 - m)
+            & (back < x1 + m)
+            & (front > front[0] + 1e-3)
+            & (back < back[-1] - 1e-3)
+        )
         lane_clear = (y - HALF >= y1 + m - 1e-6) | (y + HALF <= y0 - m + 1e-6)
         high = z >= top + LIM.clearance - 1e-6
         bad = over & ~lane_clear & ~high
-        assert not bad.any(), f"step {p.index}: the sole is in the box's way at t = {ts[bad][0]:.3f} s"
+        assert not bad.any(), (
+            f"step {p.index}: the sole is in the box's way at t = {ts[bad][0]:.3f} s"
+        )
         # no swing far higher than the box needs (it once rose 0.55 m, then 0.25 m)
-        assert z.max() <= top + LIM.clearance + 0.01, f"step {p.index}: the sole rises to {z.max():.3f} m"
+        assert z.max() <= top + LIM.clearance + 0.01, (
+            f"step {p.index}: the sole rises to {z.max():.3f} m"
+        )
 
 
 def test_a_crossing_whose_swing_cannot_clear_the_box_is_not_planned(monkeypatch):
@@ -136,7 +159,10 @@ def test_a_crossing_whose_swing_cannot_clear_the_box_is_not_planned(monkeypatch)
         if p.swing is not None:
             f = p.feet_end[p.swing]
             assert gap_to_box(f[0], f[1], box) >= LIM.foothold_margin - 1e-9, (p.index, f[:2])
-    assert plans[-1].kind == "stand" and max(plans[-1].feet_end[s][0] for s in ("r", "l")) + TOE < box[0]
+    assert (
+        plans[-1].kind == "stand"
+        and max(plans[-1].feet_end[s][0] for s in ("r", "l")) + TOE < box[0]
+    )
 
 
 def test_in_physics_the_late_box_is_avoided(tmp_path):
@@ -156,4 +182,6 @@ def test_in_physics_the_late_box_is_avoided(tmp_path):
     for s in steps:
         td = summary.touchdown_of(s)
         assert abs(td.t_contact - s.t_touchdown) < 0.1
-        assert math.hypot(td.position[0] - s.swing_to.x, td.position[1] - s.swing_to.y) < 0.02, s.index
+        assert math.hypot(td.position[0] - s.swing_to.x, td.position[1] - s.swing_to.y) < 0.02, (
+            s.index
+        )

@@ -28,54 +28,136 @@ def valid_examples() -> dict[str, dict]:
     n = 3
     return {
         m.KEY_WORLD_OBJECTS: {
-            "schema": "lola.world_objects/1", "t": 0.5, "source": "scenario",
+            "schema": "lola.world_objects/1",
+            "t": 0.5,
+            "source": "scenario",
             "objects": [
-                {"id": "box", "shape": "box", "size": [0.08, 0.35, 0.161], "position": [1.2, -0.11, 0.0], "yaw": 0.0,
-                 "ssv": [{"type": "line", "points": [[1.2, -0.285, 0.07], [1.2, 0.065, 0.07]], "radius": 0.10}]},
-                {"id": "ball", "shape": "sphere", "size": [0.1], "position": [2.0, 0.0, 0.0], "yaw": 0.3,
-                 "velocity": [-0.1, 0.0, 0.0]},
+                {
+                    "id": "box",
+                    "shape": "box",
+                    "size": [0.08, 0.35, 0.161],
+                    "position": [1.2, -0.11, 0.0],
+                    "yaw": 0.0,
+                    "ssv": [
+                        {
+                            "type": "line",
+                            "points": [[1.2, -0.285, 0.07], [1.2, 0.065, 0.07]],
+                            "radius": 0.10,
+                        }
+                    ],
+                },
+                {
+                    "id": "ball",
+                    "shape": "sphere",
+                    "size": [0.1],
+                    "position": [2.0, 0.0, 0.0],
+                    "yaw": 0.3,
+                    "velocity": [-0.1, 0.0, 0.0],
+                },
             ],
         },
         m.KEY_OBSTACLES: {
-            "schema": "lola.obstacles/1", "t": 1.25, "source": "perception",
+            "schema": "lola.obstacles/1",
+            "t": 1.25,
+            "source": "perception",
             "obstacles": [
-                {"id": "box", "stamp": 1.2, "parts": [
-                    {"type": "line", "points": [[1.2, -0.285, 0.07], [1.2, 0.065, 0.07]], "radius": 0.10}]},
-                {"id": "tri", "stamp": 1.1, "parts": [
-                    {"type": "triangle", "points": [[2.0, -0.065, 0.0], [2.0, 0.065, 0.0], [2.0, 0.0, 0.3]], "radius": 0.02},
-                    {"type": "point", "points": [[2.0, 0.0, 0.1]], "radius": 0.0}]},
+                {
+                    "id": "box",
+                    "stamp": 1.2,
+                    "parts": [
+                        {
+                            "type": "line",
+                            "points": [[1.2, -0.285, 0.07], [1.2, 0.065, 0.07]],
+                            "radius": 0.10,
+                        }
+                    ],
+                },
+                {
+                    "id": "tri",
+                    "stamp": 1.1,
+                    "parts": [
+                        {
+                            "type": "triangle",
+                            "points": [[2.0, -0.065, 0.0], [2.0, 0.065, 0.0], [2.0, 0.0, 0.3]],
+                            "radius": 0.02,
+                        },
+                        {"type": "point", "points": [[2.0, 0.0, 0.1]], "radius": 0.0},
+                    ],
+                },
             ],
         },
-        m.KEY_WALK: {"schema": "lola.walk_cmd/1", "t": 0.0, "steps": 8, "step_length": 0.3, "step_time": 1.0,
-                     "step_width": 0.2, "turn": 0.0, "sideways": 0.0, "stop": False},
+        m.KEY_WALK: {
+            "schema": "lola.walk_cmd/1",
+            "t": 0.0,
+            "steps": 8,
+            "step_length": 0.3,
+            "step_time": 1.0,
+            "step_width": 0.2,
+            "turn": 0.0,
+            "sideways": 0.0,
+            "stop": False,
+        },
         m.KEY_PLAN_REQUEST: {
-            "schema": "lola.plan_request/1", "t": 3.0, "step_index": 4, "t_boundary": 3.02, "swing": "left",
+            "schema": "lola.plan_request/1",
+            "t": 3.0,
+            "step_index": 4,
+            "t_boundary": 3.02,
+            "swing": "left",
             "com": {"pos": [0.9, 0.01, 0.85], "vel": [0.3, -0.05, 0.0], "acc": [0.0, 0.4, 0.0]},
-            "feet": {"left": {"pos": [0.9, 0.1, 0.0], "quat": _quat_yaw(0.1)},
-                     "right": {"pos": [1.2, -0.1, 0.0], "quat": [1.0, 0.0, 0.0, 0.0]}},
+            "feet": {
+                "left": {"pos": [0.9, 0.1, 0.0], "quat": _quat_yaw(0.1)},
+                "right": {"pos": [1.2, -0.1, 0.0], "quat": [1.0, 0.0, 0.0, 0.0]},
+            },
         },
         m.KEY_TELEMETRY: {
-            "schema": "lola.telemetry/1", "t": 2.0, "cycle": [1000, 1001, 1002],
-            "t_cycle": [2.0, 2.002, 2.004], "wake_latency": [2e-6, 3e-6, 1.5e-5],
+            "schema": "lola.telemetry/1",
+            "t": 2.0,
+            "cycle": [1000, 1001, 1002],
+            "t_cycle": [2.0, 2.002, 2.004],
+            "wake_latency": [2e-6, 3e-6, 1.5e-5],
             "compute": {"rca": [3e-4, 3.1e-4, 2.9e-4], "total": [8e-4, 8.2e-4, 7.9e-4]},
             "w0_F": [[0.1 * i, 0, 0.05, 0, 0, 0] for i in range(n)],
             "w1_F": [[0.1 * i, 0, 0.07, 0, 0, 0] for i in range(n)],
             "e_F": [[0, 0, 0.02, 0, 0, 0] for _ in range(n)],
-            "d_obstacle": [0.3, 0.2, m.NO_DISTANCE], "d_self": [0.05, 0.04, 0.05], "active_pairs": [0, 1, 2],
+            "d_obstacle": [0.3, 0.2, m.NO_DISTANCE],
+            "d_self": [0.05, 0.04, 0.05],
+            "active_pairs": [0, 1, 2],
         },
         m.KEY_TRUTH: {
-            "schema": "lola.sim_truth/1", "t": 2.0,
+            "schema": "lola.sim_truth/1",
+            "t": 2.0,
             "base": {"pos": [0.5, 0.0, 0.9], "quat": [1.0, 0.0, 0.0, 0.0]},
-            "contacts": [{"a": "l_foot", "b": "floor", "kind": "floor", "dist": -0.0005},
-                         {"a": "r_shank", "b": "box", "kind": "obstacle"}],
-            "clearance": -0.001, "fell": False,
+            "contacts": [
+                {"a": "l_foot", "b": "floor", "kind": "floor", "dist": -0.0005},
+                {"a": "r_shank", "b": "box", "kind": "obstacle"},
+            ],
+            "clearance": -0.001,
+            "fell": False,
         },
-        "lola/sys/heartbeat/planner": {"schema": "lola.heartbeat/1", "t": 5.0, "process": "planner", "pid": 1234, "seq": 5},
-        "lola/sys/status/controller": {"schema": "lola.status/1", "t": 9.0, "process": "controller", "state": "stopped",
-                                       "detail": "", "rejected": {"lola/env/obstacles": {"not_finite": 2}}},
-        "lola/sys/rejected/controller": {"schema": "lola.rejected/1", "t": 9.0, "process": "controller",
-                                         "channel": "lola/env/obstacles", "reason": "not_finite",
-                                         "detail": "obstacles[0].parts[0].radius: must be finite, got nan", "total": 2},
+        "lola/sys/heartbeat/planner": {
+            "schema": "lola.heartbeat/1",
+            "t": 5.0,
+            "process": "planner",
+            "pid": 1234,
+            "seq": 5,
+        },
+        "lola/sys/status/controller": {
+            "schema": "lola.status/1",
+            "t": 9.0,
+            "process": "controller",
+            "state": "stopped",
+            "detail": "",
+            "rejected": {"lola/env/obstacles": {"not_finite": 2}},
+        },
+        "lola/sys/rejected/controller": {
+            "schema": "lola.rejected/1",
+            "t": 9.0,
+            "process": "controller",
+            "channel": "lola/env/obstacles",
+            "reason": "not_finite",
+            "detail": "obstacles[0].parts[0].radius: must be finite, got nan",
+            "total": 2,
+        },
     }
 
 
@@ -107,14 +189,23 @@ def test_obstacles_decode_to_the_numbers_sent_and_to_ssvs() -> None:
     ssvs = m.obstacle_ssvs(out)
     assert [s.kind for s in ssvs["tri"]] == ["triangle", "point"]
     assert ssvs["box"][0].radius == 0.10
-    assert np.array_equal(ssvs["box"][0].points, np.array([[1.2, -0.285, 0.07], [1.2, 0.065, 0.07]]))
+    assert np.array_equal(
+        ssvs["box"][0].points, np.array([[1.2, -0.285, 0.07], [1.2, 0.065, 0.07]])
+    )
 
 
 def test_numpy_values_encode_to_the_same_message() -> None:
     msg = m.message(
-        "obstacles", 1.0, source="perception",
-        obstacles=[{"id": "p", "stamp": np.float32(0.5),
-                    "parts": [m.ssv_part(SSV("point", np.array([[1.0, 2.0, 3.0]]), 0.25))]}],
+        "obstacles",
+        1.0,
+        source="perception",
+        obstacles=[
+            {
+                "id": "p",
+                "stamp": np.float32(0.5),
+                "parts": [m.ssv_part(SSV("point", np.array([[1.0, 2.0, 3.0]]), 0.25))],
+            }
+        ],
     )
     out = m.decode(m.encode(msg, m.KEY_OBSTACLES), m.KEY_OBSTACLES)
     part = out["obstacles"][0]["parts"][0]
@@ -178,21 +269,81 @@ def _mutated(key: str, path: tuple, value: object = "__delete__") -> dict:
 @pytest.mark.parametrize(
     "key, path, value, reason, detail",
     [
-        (m.KEY_OBSTACLES, ("obstacles", 0, "parts", 0, "radius"), -0.1, "out_of_range", "obstacles[0].parts[0].radius"),
-        (m.KEY_OBSTACLES, ("obstacles", 0, "parts", 0, "radius"), float("nan"), "not_finite", "radius"),
-        (m.KEY_OBSTACLES, ("obstacles", 1, "parts", 0, "points", 1, 2), float("inf"), "not_finite", "obstacles[1].parts[0].points[1, 2]"),
-        (m.KEY_OBSTACLES, ("obstacles", 0, "parts", 0, "points"), [[1.0, 2.0, 3.0]], "wrong_size", "a line SSV needs 2 points"),
-        (m.KEY_OBSTACLES, ("obstacles", 0, "parts", 0, "points", 0), [1.0, 2.0], "wrong_size", "points[0]"),
-        (m.KEY_OBSTACLES, ("obstacles", 0, "parts", 0, "points", 0, 1), True, "wrong_type", "points[0][1]"),
-        (m.KEY_OBSTACLES, ("obstacles", 0, "parts", 0, "points", 0, 1), "0.5", "wrong_type", "points[0][1]"),
+        (
+            m.KEY_OBSTACLES,
+            ("obstacles", 0, "parts", 0, "radius"),
+            -0.1,
+            "out_of_range",
+            "obstacles[0].parts[0].radius",
+        ),
+        (
+            m.KEY_OBSTACLES,
+            ("obstacles", 0, "parts", 0, "radius"),
+            float("nan"),
+            "not_finite",
+            "radius",
+        ),
+        (
+            m.KEY_OBSTACLES,
+            ("obstacles", 1, "parts", 0, "points", 1, 2),
+            float("inf"),
+            "not_finite",
+            "obstacles[1].parts[0].points[1, 2]",
+        ),
+        (
+            m.KEY_OBSTACLES,
+            ("obstacles", 0, "parts", 0, "points"),
+            [[1.0, 2.0, 3.0]],
+            "wrong_size",
+            "a line SSV needs 2 points",
+        ),
+        (
+            m.KEY_OBSTACLES,
+            ("obstacles", 0, "parts", 0, "points", 0),
+            [1.0, 2.0],
+            "wrong_size",
+            "points[0]",
+        ),
+        (
+            m.KEY_OBSTACLES,
+            ("obstacles", 0, "parts", 0, "points", 0, 1),
+            True,
+            "wrong_type",
+            "points[0][1]",
+        ),
+        (
+            m.KEY_OBSTACLES,
+            ("obstacles", 0, "parts", 0, "points", 0, 1),
+            "0.5",
+            "wrong_type",
+            "points[0][1]",
+        ),
         (m.KEY_OBSTACLES, ("obstacles", 0, "parts", 0, "type"), "capsule", "bad_value", "type"),
         (m.KEY_OBSTACLES, ("obstacles", 0, "parts"), [], "wrong_size", "parts"),
         (m.KEY_OBSTACLES, ("obstacles", 1, "id"), "box", "duplicate_id", "obstacles[1].id"),
-        (m.KEY_OBSTACLES, ("obstacles", 0, "stamp"), "__delete__", "missing_field", "obstacles[0].stamp"),
-        (m.KEY_OBSTACLES, ("obstacles", 0, "colour"), "red", "unknown_field", "obstacles[0].colour"),
+        (
+            m.KEY_OBSTACLES,
+            ("obstacles", 0, "stamp"),
+            "__delete__",
+            "missing_field",
+            "obstacles[0].stamp",
+        ),
+        (
+            m.KEY_OBSTACLES,
+            ("obstacles", 0, "colour"),
+            "red",
+            "unknown_field",
+            "obstacles[0].colour",
+        ),
         (m.KEY_OBSTACLES, ("t",), "__delete__", "missing_field", "t"),
         (m.KEY_OBSTACLES, ("t",), "1.0", "wrong_type", "t"),
-        (m.KEY_WORLD_OBJECTS, ("objects", 0, "size"), [0.1, 0.2], "wrong_size", "a box has 3 sizes"),
+        (
+            m.KEY_WORLD_OBJECTS,
+            ("objects", 0, "size"),
+            [0.1, 0.2],
+            "wrong_size",
+            "a box has 3 sizes",
+        ),
         (m.KEY_WORLD_OBJECTS, ("objects", 1, "size", 0), 0.0, "out_of_range", "objects[1].size[0]"),
         (m.KEY_WORLD_OBJECTS, ("objects", 0, "shape"), "cone", "bad_value", "objects[0].shape"),
         (m.KEY_WORLD_OBJECTS, ("objects", 0, "position", 0), 1e9, "out_of_range", "position"),
@@ -200,10 +351,22 @@ def _mutated(key: str, path: tuple, value: object = "__delete__") -> dict:
         (m.KEY_WALK, ("steps",), 2.5, "wrong_type", "steps"),
         (m.KEY_WALK, ("steps",), "__delete__", "missing_field", "unless stop is true"),
         (m.KEY_WALK, ("stop",), 1, "wrong_type", "stop"),
-        (m.KEY_PLAN_REQUEST, ("feet", "left", "quat"), [1.0, 0.1, 0.0, 0.0], "out_of_range", "unit norm"),
+        (
+            m.KEY_PLAN_REQUEST,
+            ("feet", "left", "quat"),
+            [1.0, 0.1, 0.0, 0.0],
+            "out_of_range",
+            "unit norm",
+        ),
         (m.KEY_PLAN_REQUEST, ("swing",), "both", "bad_value", "swing"),
         (m.KEY_PLAN_REQUEST, ("com", "vel"), [0.0, 0.0], "wrong_size", "com.vel"),
-        (m.KEY_TELEMETRY, ("d_self",), [0.05, 0.04], "wrong_size", "d_self: one entry per cycle (3)"),
+        (
+            m.KEY_TELEMETRY,
+            ("d_self",),
+            [0.05, 0.04],
+            "wrong_size",
+            "d_self: one entry per cycle (3)",
+        ),
         (m.KEY_TELEMETRY, ("compute", "ik"), [1e-4, 1e-4], "wrong_size", "compute.ik"),
         (m.KEY_TELEMETRY, ("compute", "rca", 1), -1e-4, "out_of_range", "compute.rca[1]"),
         (m.KEY_TELEMETRY, ("active_pairs", 0), -1, "out_of_range", "active_pairs[0]"),
@@ -211,11 +374,19 @@ def _mutated(key: str, path: tuple, value: object = "__delete__") -> dict:
         (m.KEY_TELEMETRY, ("cycle",), list(range(m.MAX_BATCH + 1)), "too_many", "cycle"),
         (m.KEY_TRUTH, ("contacts", 0, "kind"), "ground", "bad_value", "contacts[0].kind"),
         (m.KEY_TRUTH, ("fell",), "no", "wrong_type", "fell"),
-        ("lola/sys/heartbeat/planner", ("process",), "simhost", "wrong_channel", "differs from the key"),
+        (
+            "lola/sys/heartbeat/planner",
+            ("process",),
+            "simhost",
+            "wrong_channel",
+            "differs from the key",
+        ),
         ("lola/sys/status/controller", ("state",), "dead", "bad_value", "state"),
     ],
 )
-def test_each_defect_is_rejected_with_its_reason_and_field(key, path, value, reason, detail) -> None:
+def test_each_defect_is_rejected_with_its_reason_and_field(
+    key, path, value, reason, detail
+) -> None:
     err = reject(key, _mutated(key, path, value))
     assert err.reason == reason, err
     assert detail in err.detail, err
@@ -227,16 +398,25 @@ def test_too_many_obstacles_and_parts() -> None:
     many_parts = _mutated(m.KEY_OBSTACLES, ("obstacles", 0, "parts"), [part] * (m.MAX_PARTS + 1))
     assert reject(m.KEY_OBSTACLES, many_parts).reason == "too_many"
     obstacles = [{"id": f"o{i}", "stamp": 0.0, "parts": [part]} for i in range(m.MAX_OBSTACLES + 1)]
-    err = reject(m.KEY_OBSTACLES, {"schema": "lola.obstacles/1", "t": 0.0, "source": "x", "obstacles": obstacles})
+    err = reject(
+        m.KEY_OBSTACLES,
+        {"schema": "lola.obstacles/1", "t": 0.0, "source": "x", "obstacles": obstacles},
+    )
     assert err.reason == "too_many" and "obstacles" in err.detail
 
 
 def test_schema_errors() -> None:
     base = EXAMPLES[m.KEY_OBSTACLES]
-    assert reject(m.KEY_OBSTACLES, {**base, "schema": "lola.obstacles/7"}).reason == "unsupported_version"
+    assert (
+        reject(m.KEY_OBSTACLES, {**base, "schema": "lola.obstacles/7"}).reason
+        == "unsupported_version"
+    )
     assert reject(m.KEY_OBSTACLES, {**base, "schema": "lola.teleport/1"}).reason == "unknown_schema"
     assert reject(m.KEY_OBSTACLES, {**base, "schema": "obstacles"}).reason == "unknown_schema"
-    assert reject(m.KEY_OBSTACLES, {k: v for k, v in base.items() if k != "schema"}).reason == "unknown_schema"
+    assert (
+        reject(m.KEY_OBSTACLES, {k: v for k, v in base.items() if k != "schema"}).reason
+        == "unknown_schema"
+    )
     assert reject(m.KEY_WALK, base).reason == "wrong_channel"
     assert reject("lola/teleport", base).reason == "unknown_channel"
     assert reject(m.KEY_OBSTACLES, [1, 2, 3]).reason == "not_a_map"
@@ -311,7 +491,10 @@ def test_registered_decoder_validates_plan_step(monkeypatch: pytest.MonkeyPatch)
     err = reject(m.KEY_PLAN_STEP, {**good, "index": 8})
     assert err.reason == "invalid" and "index: must be 7" in err.detail
     assert reject(m.KEY_PLAN_STEP, {**good, "t": float("nan")}).reason == "not_finite"
-    assert reject(m.KEY_PLAN_STEP, {k: v for k, v in good.items() if k != "t"}).reason == "missing_field"
+    assert (
+        reject(m.KEY_PLAN_STEP, {k: v for k, v in good.items() if k != "t"}).reason
+        == "missing_field"
+    )
     with pytest.raises(ValueError):
         m.register_decoder("lola.obstacles/1", strict)  # built-in schemas keep their validator
 
@@ -326,16 +509,24 @@ def test_without_a_decoder_plan_steps_are_rejected(monkeypatch: pytest.MonkeyPat
 
 def test_every_reason_is_tested_here() -> None:
     text = Path(__file__).read_text()
-    untested = [r for r in m.REASONS if f'"{r}"' not in text.split("def test_every_reason_is_tested_here")[0]]
+    untested = [
+        r
+        for r in m.REASONS
+        if f'"{r}"' not in text.split("def test_every_reason_is_tested_here")[0]
+    ]
     assert not untested
 
 
 # ---------------------------------------------------------------------------------- rejections
 
 
-def test_rejections_count_per_channel_and_reason_and_log_rate_limited(caplog: pytest.LogCaptureFixture) -> None:
+def test_rejections_count_per_channel_and_reason_and_log_rate_limited(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
     r = m.Rejections(process="controller", log_interval=3600.0)
-    bad_radius = msgpack.packb(_mutated(m.KEY_OBSTACLES, ("obstacles", 0, "parts", 0, "radius"), -1.0))
+    bad_radius = msgpack.packb(
+        _mutated(m.KEY_OBSTACLES, ("obstacles", 0, "parts", 0, "radius"), -1.0)
+    )
     with caplog.at_level(logging.WARNING, logger="rt_core.messages"):
         for _ in range(3):
             assert r.decode(bad_radius, m.KEY_OBSTACLES) is None
@@ -350,16 +541,31 @@ def test_rejections_count_per_channel_and_reason_and_log_rate_limited(caplog: py
     rec = r.rejected_message(10.0, r.last)
     assert m.validate(rec, m.sys_key("rejected", "controller"))["total"] == 4
     status = m.message("status", 11.0, process="controller", state="stopped", rejected=r.as_dict())
-    assert m.validate(status, m.sys_key("status", "controller"))["rejected"][m.KEY_OBSTACLES]["out_of_range"] == 3
+    assert (
+        m.validate(status, m.sys_key("status", "controller"))["rejected"][m.KEY_OBSTACLES][
+            "out_of_range"
+        ]
+        == 3
+    )
 
 
 # ------------------------------------------------------------------------------------- fuzzing
 
 _leaf = st.one_of(
-    st.none(), st.booleans(), st.integers(min_value=-(2**63), max_value=2**64 - 1),
-    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8), st.binary(max_size=8),
+    st.none(),
+    st.booleans(),
+    st.integers(min_value=-(2**63), max_value=2**64 - 1),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=8),
+    st.binary(max_size=8),
 )
-_value = st.recursive(_leaf, lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=4), max_leaves=12)
+_value = st.recursive(
+    _leaf,
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=4)
+    ),
+    max_leaves=12,
+)
 
 
 def _paths(obj: object, prefix: tuple = ()) -> list[tuple]:
@@ -448,8 +654,14 @@ def test_docs_describe_every_channel_and_field() -> None:
 
 # ------------------------------------------------------------------------ small-array fast path
 
-_ELEMENT = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**400, 10**400),
-                     st.booleans(), st.none(), st.text(max_size=2), st.just([1.0]))
+_ELEMENT = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-(10**400), 10**400),
+    st.booleans(),
+    st.none(),
+    st.text(max_size=2),
+    st.just([1.0]),
+)
 
 
 def _general_check(spec: m.FloatArray, value, where: str = "x"):
@@ -465,10 +677,18 @@ def _general_check(spec: m.FloatArray, value, where: str = "x"):
 
 
 @settings(max_examples=400, deadline=None)
-@given(rows=st.lists(st.lists(_ELEMENT, min_size=2, max_size=4), min_size=0, max_size=4),
-       spec=st.sampled_from([m.FloatArray((None, 3)), m.FloatArray((3, 3), lo=-10.0, hi=10.0),
-                             m.FloatArray((2, 3)), m.FloatArray((None, 3), min_len=1),
-                             m.FloatArray((None,), lo=0.0, lo_open=True)]))
+@given(
+    rows=st.lists(st.lists(_ELEMENT, min_size=2, max_size=4), min_size=0, max_size=4),
+    spec=st.sampled_from(
+        [
+            m.FloatArray((None, 3)),
+            m.FloatArray((3, 3), lo=-10.0, hi=10.0),
+            m.FloatArray((2, 3)),
+            m.FloatArray((None, 3), min_len=1),
+            m.FloatArray((None,), lo=0.0, lo_open=True),
+        ]
+    ),
+)
 def test_the_small_array_path_accepts_and_refuses_what_the_general_one_does(rows, spec):
     value = [r[0] for r in rows] if len(spec.shape) == 1 else rows
     want = _general_check(spec, value)

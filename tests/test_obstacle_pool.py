@@ -23,11 +23,19 @@ DELTA = 0.002  # how far the probe penetrates (inside) or stays clear (outside)
 
 def build(known=(), **counts):
     spec = mujoco.MjSpec()
-    add_obstacle_pool(spec, known=known, **({"boxes": 2, "cylinders": 1, "spheres": 1, "prisms": 1} | counts))
+    add_obstacle_pool(
+        spec, known=known, **({"boxes": 2, "cylinders": 1, "spheres": 1, "prisms": 1} | counts)
+    )
     for name, contype, conaff in (("probe", 1, 0), ("floor_probe", 8, 4), ("foot_probe", 4, 0)):
         b = spec.worldbody.add_body(name=name, pos=[50, 50, 50])
         b.add_freejoint()
-        b.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[R_PROBE, 0, 0], contype=contype, conaffinity=conaff)
+        b.add_geom(
+            name=name,
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[R_PROBE, 0, 0],
+            contype=contype,
+            conaffinity=conaff,
+        )
     m = spec.compile()
     d = mujoco.MjData(m)
     return m, d, ObstaclePool(m, d)
@@ -73,11 +81,17 @@ def surface_points(shape, size):
         out = [(c + [s * d / 2, 0, 0], [s, 0, 0]) for s in (-1, 1)]
         out += [(c + [0, s * w / 2, 0], [0, s, 0]) for s in (-1, 1)]
         out += [(np.array([0, 0, h]), [0, 0, 1]), (np.array([0, 0, 0]), [0, 0, -1])]
-        out += [(np.array([d / 2, w / 2, h]), unit([1, 1, 1])), (np.array([-d / 2, w / 2, 0]), unit([-1, 1, -1]))]
+        out += [
+            (np.array([d / 2, w / 2, h]), unit([1, 1, 1])),
+            (np.array([-d / 2, w / 2, 0]), unit([-1, 1, -1])),
+        ]
         return out
     if shape == "cylinder":
         R, h = size
-        out = [(np.array([R * math.cos(a), R * math.sin(a), h / 2]), [math.cos(a), math.sin(a), 0]) for a in (0, 1, 2.5, 4)]
+        out = [
+            (np.array([R * math.cos(a), R * math.sin(a), h / 2]), [math.cos(a), math.sin(a), 0])
+            for a in (0, 1, 2.5, 4)
+        ]
         out += [(np.array([0, 0, h]), [0, 0, 1]), (np.array([0, 0, 0]), [0, 0, -1])]
         out += [(np.array([R, 0, h]), unit([1, 0, 1])), (np.array([0, -R, 0]), unit([0, -1, -1]))]
         return out
@@ -87,7 +101,10 @@ def surface_points(shape, size):
         return [(np.array([0, 0, R]) + R * np.asarray(u), u) for u in dirs]
     d, w, h = size
     n_slant = unit([0, h, w / 2])  # the +y slanted face: h y + (w/2) z = (w/2) h
-    out = [(np.array([0, w / 4, h / 2]), n_slant), (np.array([0.3 * d, -w / 4, h / 2]), n_slant * [1, -1, 1])]
+    out = [
+        (np.array([0, w / 4, h / 2]), n_slant),
+        (np.array([0.3 * d, -w / 4, h / 2]), n_slant * [1, -1, 1]),
+    ]
     out += [(np.array([s * d / 2, 0, h / 3]), [s, 0, 0]) for s in (-1, 1)]
     out += [(np.array([0, 0, 0]), [0, 0, -1]), (np.array([0, 0, h]), [0, 0, 1])]  # the apex ridge
     out += [(np.array([d / 2, w / 2, 0]), unit([1, 1, -1]))]
@@ -101,7 +118,9 @@ def check_surface(probe: Probe, obj: RealObject, geom: int) -> None:
         inside = probe.touches(s_w + n_w * (R_PROBE - DELTA))
         outside = probe.touches(s_w + n_w * (R_PROBE + DELTA))
         assert geom in inside, f"{obj.shape} {obj.size}: no contact just inside at {s} (normal {n})"
-        assert geom not in outside, f"{obj.shape} {obj.size}: contact just outside at {s} (normal {n})"
+        assert geom not in outside, (
+            f"{obj.shape} {obj.size}: contact just outside at {s} (normal {n})"
+        )
 
 
 SIZES = {
@@ -131,7 +150,9 @@ def test_contacts_agree_with_the_true_geometry_at_random_points(shape: str) -> N
     rng = np.random.default_rng(11)
     obj = RealObject("o", shape, SIZES[shape][0], [0.2, 0.1, 0.0], yaw=-0.6)
     pool.place(obj)
-    pool.place(RealObject("o", shape, SIZES[shape][2], [0.2, 0.1, 0.0], yaw=-0.6))  # resized in place
+    pool.place(
+        RealObject("o", shape, SIZES[shape][2], [0.2, 0.1, 0.0], yaw=-0.6)
+    )  # resized in place
     obj = pool.placed["o"]
     half = obj.local_half_extents  # sample around the object: its local box grown by 30 % + 2 cm
     centre = np.array([0.0, 0.0, half[2]])
@@ -175,7 +196,9 @@ def test_moved_object_collides_at_its_new_place_only() -> None:
     pool.move("c", [2.0, 0.5, 0.1])
     assert probe.touches([1.0, 0.0, 0.15]) == []
     assert probe.touches([2.0, 0.5, 0.25]) == [g]
-    assert probe.touches([2.0, 0.5, 0.1 + 0.3 + R_PROBE + DELTA]) == []  # its top moved up by 0.1 too
+    assert (
+        probe.touches([2.0, 0.5, 0.1 + 0.3 + R_PROBE + DELTA]) == []
+    )  # its top moved up by 0.1 too
     with pytest.raises(PoolError, match="position must be 3 finite"):
         pool.move("c", [1, 2])
 
@@ -192,7 +215,9 @@ def test_yaw_turns_the_object() -> None:
 def test_moving_objects_advance_with_their_velocity() -> None:
     m, d, pool = build()
     probe = Probe(m, d)
-    g = pool.place(RealObject("s", "sphere", (0.05,), [0, 0, 0], appear_at=1.0, velocity=[0.5, 0, 0]), t=1.0)
+    g = pool.place(
+        RealObject("s", "sphere", (0.05,), [0, 0, 0], appear_at=1.0, velocity=[0.5, 0, 0]), t=1.0
+    )
     assert probe.touches([0, 0, 0.05]) == [g]
     pool.advance(3.0)  # 2 s at 0.5 m/s
     assert probe.touches([0, 0, 0.05]) == [] and probe.touches([1.0, 0, 0.05]) == [g]
@@ -224,7 +249,9 @@ def test_known_prisms_get_exact_slots_and_runtime_prisms_the_spare() -> None:
     assert g2 != g
     check_surface(probe, late, g2)
     check_surface(probe, exp2, g)  # the first prism is unchanged
-    with pytest.raises(PoolError, match=r"object 'third': all 2 prism slots of the pool are in use"):
+    with pytest.raises(
+        PoolError, match=r"object 'third': all 2 prism slots of the pool are in use"
+    ):
         pool.place(RealObject("third", "prism", (0.1, 0.1, 0.1), [3, 0, 0]))
 
 

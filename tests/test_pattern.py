@@ -112,7 +112,9 @@ def test_cart_table_zmp_stays_inside_the_support_polygon(walk):
                 stance = pl.feet_start["r" if support == "right" else "l"]
                 poly = convex_hull(rectangle(stance))
             margin = inside_margin(poly, zmp)
-            assert margin > 0.0, f"ZMP {zmp} outside the support polygon at t = {t:.3f} s ({support})"
+            assert margin > 0.0, (
+                f"ZMP {zmp} outside the support polygon at t = {t:.3f} s ({support})"
+            )
             worst = min(worst, margin)
     assert worst > 0.01  # at least 1 cm from the edge everywhere
 
@@ -138,7 +140,15 @@ def test_plans_join_continuously_at_step_boundaries(walk):
     for a, b in zip(plans, plans[1:]):
         assert a.t_end == pytest.approx(b.t_start, abs=1e-12)
         ra, rb = a.sample(a.t_end), b.sample(b.t_start)
-        for f in ("com_pos", "com_vel", "com_acc", "r_foot", "l_foot", "r_foot_rate", "l_foot_rate"):
+        for f in (
+            "com_pos",
+            "com_vel",
+            "com_acc",
+            "r_foot",
+            "l_foot",
+            "r_foot_rate",
+            "l_foot_rate",
+        ):
             assert np.max(np.abs(getattr(ra, f) - getattr(rb, f))) <= 1e-12, f
         assert np.max(np.abs(ra.zmp_ref - rb.zmp_ref)) <= 1e-12
 
@@ -175,7 +185,9 @@ def test_support_state_and_zmp_reference(flat):
     assert pl.sample(pl.t_start + 0.01).support == "double"
     assert pl.sample(pl.t_liftoff + 0.01).support == {"r": "right", "l": "left"}[pl.stance]
     stance = pl.feet_start[pl.stance]
-    assert pl.sample(pl.t_liftoff + 0.3).zmp_ref == pytest.approx([stance[0] + 0.02, stance[1]], abs=1e-12)
+    assert pl.sample(pl.t_liftoff + 0.3).zmp_ref == pytest.approx(
+        [stance[0] + 0.02, stance[1]], abs=1e-12
+    )
 
 
 def test_chained_plans_equal_one_uninterrupted_preview_run(flat):
@@ -219,7 +231,9 @@ def test_ssta_edited_swing_passes_the_raised_points_and_still_lands_exactly():
     step = wp.sequence.steps[2]
     pose = pl.sample(pl.t_touchdown).foot(pl.swing)[0]
     assert np.max(np.abs(pose - np.array(step.swing_to.pose6()))) <= 1e-12
-    assert plans[1].sample(plans[1].t_end).com_pos == pytest.approx(pl.sample(pl.t_start).com_pos, abs=1e-15)
+    assert plans[1].sample(plans[1].t_end).com_pos == pytest.approx(
+        pl.sample(pl.t_start).com_pos, abs=1e-15
+    )
     with pytest.raises(ValueError, match="swing support points span"):
         wp.plan_step(3, swing=edited)
 
@@ -252,7 +266,9 @@ def three_mass_zmp(plans, t: float, m_total: float, m_foot: float, ankle: float)
     P0, Pp, Pm = points(t), points(t + DT), points(t - DT)
     A = (Pp - 2 * P0 + Pm) / DT**2
     den = float((m * (A[:, 2] + G)).sum())
-    return np.array([(m * (P0[:, j] * (A[:, 2] + G) - P0[:, 2] * A[:, j])).sum() / den for j in (0, 1)])
+    return np.array(
+        [(m * (P0[:, j] * (A[:, 2] + G) - P0[:, 2] * A[:, j])).sum() / den for j in (0, 1)]
+    )
 
 
 @pytest.mark.parametrize("foot_mass, bound", [(4.0, 0.01), (0.0, None)])
@@ -296,7 +312,16 @@ def test_message_round_trip_through_msgpack(flat):
         back = StepPlan.from_msg(msgpack.unpackb(msgpack.packb(msg), raw=False))
         for t in np.linspace(pl.t_start, pl.t_end, 41):
             a, b = pl.sample(t), back.sample(t)
-            for f in ("com_pos", "com_vel", "com_acc", "r_foot", "l_foot", "r_foot_rate", "l_foot_rate", "zmp_ref"):
+            for f in (
+                "com_pos",
+                "com_vel",
+                "com_acc",
+                "r_foot",
+                "l_foot",
+                "r_foot_rate",
+                "l_foot_rate",
+                "zmp_ref",
+            ):
                 assert np.array_equal(getattr(a, f), getattr(b, f)), f
             assert a.support == b.support
 
@@ -308,8 +333,12 @@ def test_message_round_trip_through_the_bus_codec(flat):
     payload = messages.encode(plans[4].to_msg(), messages.KEY_PLAN_STEP)
     back = messages.decode(payload, messages.KEY_PLAN_STEP)
     assert isinstance(back, StepPlan)
-    assert back.sample(back.t_liftoff + 0.4).r_foot == pytest.approx(plans[4].sample(plans[4].t_liftoff + 0.4).r_foot)
-    stand = messages.decode(messages.encode(plans[-1].to_msg(), messages.KEY_PLAN_STEP), messages.KEY_PLAN_STEP)
+    assert back.sample(back.t_liftoff + 0.4).r_foot == pytest.approx(
+        plans[4].sample(plans[4].t_liftoff + 0.4).r_foot
+    )
+    stand = messages.decode(
+        messages.encode(plans[-1].to_msg(), messages.KEY_PLAN_STEP), messages.KEY_PLAN_STEP
+    )
     assert stand.kind == "stand" and stand.swing_traj is None
 
 
@@ -347,7 +376,9 @@ BAD = [
 ]
 
 
-@pytest.mark.parametrize("path, value, match", BAD, ids=[".".join(map(str, b[0])) + f"={b[1]!r}" for b in BAD])
+@pytest.mark.parametrize(
+    "path, value, match", BAD, ids=[".".join(map(str, b[0])) + f"={b[1]!r}" for b in BAD]
+)
 def test_bad_messages_are_rejected_naming_the_field(flat, path, value, match):
     _, plans = flat
     msg = copy.deepcopy(plans[3].to_msg())

@@ -13,15 +13,16 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import pytest
+from ssv_reference import closest_point_segment, closest_point_triangle
 
 from deploy.group import GroupNode
 from rt_core import messages as msgs
-from ssv_reference import closest_point_segment, closest_point_triangle
 
 ROOT = Path(__file__).resolve().parents[1]
 STATUS_KEY = msgs.sys_key("status", "perception")
@@ -79,9 +80,23 @@ velocity = [0.0, 0.1, 0.0]
 DEFS: dict[str, dict[str, Any]] = {
     "static": dict(shape="box", size=(0.1, 0.3, 0.2), position=(1.5, 0.0, 0.0), yaw=0.3),
     "hand": dict(shape="box", size=(0.08, 0.35, 0.161), position=(1.2, -0.11, 0.0)),
-    "late": dict(shape="cylinder", size=(0.05, 0.2), position=(2.0, 0.5, 0.0), appear_at=0.8, vanish_at=1.6),
-    "mover": dict(shape="sphere", size=(0.1,), position=(0.0, 1.0, 0.0), appear_at=0.3, velocity=(0.2, -0.1, 0.0)),
-    "wedge": dict(shape="prism", size=(0.09, 0.13, 0.3), position=(1.5, -0.4, 0.0), yaw=1.1, velocity=(0.0, 0.1, 0.0)),
+    "late": dict(
+        shape="cylinder", size=(0.05, 0.2), position=(2.0, 0.5, 0.0), appear_at=0.8, vanish_at=1.6
+    ),
+    "mover": dict(
+        shape="sphere",
+        size=(0.1,),
+        position=(0.0, 1.0, 0.0),
+        appear_at=0.3,
+        velocity=(0.2, -0.1, 0.0),
+    ),
+    "wedge": dict(
+        shape="prism",
+        size=(0.09, 0.13, 0.3),
+        position=(1.5, -0.4, 0.0),
+        yaw=1.1,
+        velocity=(0.0, 0.1, 0.0),
+    ),
 }
 
 
@@ -90,19 +105,29 @@ def exists(d: dict, t: float) -> bool:
 
 
 def pose_at(d: dict, t: float) -> np.ndarray:
-    return np.array(d["position"]) + np.array(d.get("velocity", (0.0, 0.0, 0.0))) * (t - d.get("appear_at", 0.0))
+    return np.array(d["position"]) + np.array(d.get("velocity", (0.0, 0.0, 0.0))) * (
+        t - d.get("appear_at", 0.0)
+    )
 
 
 # ---- independent geometry --------------------------------------------------------------------------
 
 
-def object_points(shape: str, size: tuple[float, ...], position: np.ndarray, yaw: float, n: int = 200,
-                  seed: int = 0) -> np.ndarray:
+def object_points(
+    shape: str,
+    size: tuple[float, ...],
+    position: np.ndarray,
+    yaw: float,
+    n: int = 200,
+    seed: int = 0,
+) -> np.ndarray:
     """Points of the solid object (its vertices or rim and random interior points), world frame."""
     rng = np.random.default_rng(seed)
     if shape == "box":
         d, w, h = size
-        corners = np.array([[sx * d / 2, sy * w / 2, z] for sx in (-1, 1) for sy in (-1, 1) for z in (0.0, h)])
+        corners = np.array(
+            [[sx * d / 2, sy * w / 2, z] for sx in (-1, 1) for sy in (-1, 1) for z in (0.0, h)]
+        )
         inner = rng.uniform([-d / 2, -w / 2, 0.0], [d / 2, w / 2, h], (n, 3))
         local = np.vstack([corners, inner])
     elif shape == "prism":
@@ -123,7 +148,9 @@ def object_points(shape: str, size: tuple[float, ...], position: np.ndarray, yaw
         (r,) = size
         k = np.arange(60) + 0.5
         polar, az = np.arccos(1 - 2 * k / 60), np.pi * (1 + 5**0.5) * k
-        surf = r * np.column_stack([np.cos(az) * np.sin(polar), np.sin(az) * np.sin(polar), np.cos(polar)])
+        surf = r * np.column_stack(
+            [np.cos(az) * np.sin(polar), np.sin(az) * np.sin(polar), np.cos(polar)]
+        )
         local = np.vstack([surf, [[0.0, 0.0, 0.0]]]) + [0.0, 0.0, r]
     else:
         raise AssertionError(shape)
@@ -159,23 +186,38 @@ class Group:
     """A launcher GroupNode in this process and a perception subprocess in a fresh run directory;
     collects every world, obstacle and status message with its arrival time."""
 
-    def __init__(self, tmp_path: Path, scenario: str = SCENARIO, extra: tuple[str, ...] = ()) -> None:
+    def __init__(
+        self, tmp_path: Path, scenario: str = SCENARIO, extra: tuple[str, ...] = ()
+    ) -> None:
         self.run_dir = tmp_path / "run"
         self.run_dir.mkdir()
         self.scenario = tmp_path / "scenario.toml"
         self.scenario.write_text(scenario)
         self._signals = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
         self.node = GroupNode("launcher", self.run_dir)
-        self.subs = {k: self.node.subscribe(k, 512) for k in (msgs.KEY_WORLD_OBJECTS, msgs.KEY_OBSTACLES, STATUS_KEY)}
+        self.subs = {
+            k: self.node.subscribe(k, 512)
+            for k in (msgs.KEY_WORLD_OBJECTS, msgs.KEY_OBSTACLES, STATUS_KEY)
+        }
         self.world: list[dict] = []
         self.obstacles: list[dict] = []
         self.status: list[dict] = []
         self.stderr_path = tmp_path / "perception.stderr"
         self._stderr = open(self.stderr_path, "wb")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "perception_stub.main", "--run-dir", str(self.run_dir), "--scenario",
-             str(self.scenario), *extra],
-            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=self._stderr,
+            [
+                sys.executable,
+                "-m",
+                "perception_stub.main",
+                "--run-dir",
+                str(self.run_dir),
+                "--scenario",
+                str(self.scenario),
+                *extra,
+            ],
+            cwd=ROOT,
+            stdout=subprocess.DEVNULL,
+            stderr=self._stderr,
         )
         self.t0_wall: float | None = None
 
@@ -195,12 +237,16 @@ class Group:
         deadline = time.monotonic() + timeout
         while not cond():
             if time.monotonic() > deadline:
-                raise AssertionError(f"timed out waiting for {what}; perception stderr:\n{self.stderr()}")
+                raise AssertionError(
+                    f"timed out waiting for {what}; perception stderr:\n{self.stderr()}"
+                )
             if self.proc.poll() is not None and not cond():
                 self.pump()
                 if cond():
                     return
-                raise AssertionError(f"perception exited ({self.proc.returncode}) while waiting for {what}:\n{self.stderr()}")
+                raise AssertionError(
+                    f"perception exited ({self.proc.returncode}) while waiting for {what}:\n{self.stderr()}"
+                )
             time.sleep(0.02)
             self.pump()
 
@@ -220,7 +266,11 @@ class Group:
     def run_for(self, seconds: float) -> None:
         """Collect until group time ``seconds``."""
         assert self.t0_wall is not None
-        self.until(lambda: time.time() - self.t0_wall >= seconds, timeout=seconds + 20.0, what=f"t = {seconds}")
+        self.until(
+            lambda: time.time() - self.t0_wall >= seconds,
+            timeout=seconds + 20.0,
+            what=f"t = {seconds}",
+        )
 
     def stop(self, how: str = "message", timeout: float = 20.0) -> int:
         """Stop perception by a stop message or SIGTERM; returns its exit status."""
@@ -235,7 +285,11 @@ class Group:
             time.sleep(0.05)
             self.pump()
         rc = self.proc.wait(timeout=5)
-        self.until(lambda: "stopped" in self.states() or "failed" in self.states(), timeout=5.0, what="final status")
+        self.until(
+            lambda: "stopped" in self.states() or "failed" in self.states(),
+            timeout=5.0,
+            what="final status",
+        )
         return rc
 
     def final_status(self) -> dict:
@@ -312,10 +366,16 @@ def test_scenario_objects_appear_move_vanish_and_are_covered(group) -> None:
     assert min(m["t"] for m in obst if "late" in ids_of(m, "obstacles")) <= 0.8 + 4 * PERIOD
 
     # the moving sphere really moved along its velocity
-    mover = [(m["t"], next(o for o in m["objects"] if o["id"] == "mover")) for m in world if "mover" in ids_of(m, "objects")]
+    mover = [
+        (m["t"], next(o for o in m["objects"] if o["id"] == "mover"))
+        for m in world
+        if "mover" in ids_of(m, "objects")
+    ]
     (ta, a), (tb, b) = mover[0], mover[-1]
     assert tb - ta > 1.5
-    np.testing.assert_allclose(np.subtract(b["position"], a["position"]), np.multiply([0.2, -0.1, 0.0], tb - ta), atol=1e-9)
+    np.testing.assert_allclose(
+        np.subtract(b["position"], a["position"]), np.multiply([0.2, -0.1, 0.0], tb - ta), atol=1e-9
+    )
     assert a["velocity"] == pytest.approx([0.2, -0.1, 0.0])
 
     # the SSVs cover the true object (world message of the same time) everywhere
@@ -326,14 +386,22 @@ def test_scenario_objects_appear_move_vanish_and_are_covered(group) -> None:
         truth = {o["id"]: o for o in w["objects"]}
         for o in m["obstacles"]:
             tw = truth[o["id"]]
-            pts = object_points(tw["shape"], tuple(tw["size"]), np.array(tw["position"]), tw["yaw"], seed=checked)
+            pts = object_points(
+                tw["shape"], tuple(tw["size"]), np.array(tw["position"]), tw["yaw"], seed=checked
+            )
             assert uncovered(pts, o["parts"]) == 0.0, (o["id"], m["t"])
             checked += 1
     assert checked > 20
     # the hand-made SSV is used as given
     hand = next(o for o in obst[-1]["obstacles"] if o["id"] == "hand")
-    assert len(hand["parts"]) == 1 and hand["parts"][0]["type"] == "line" and hand["parts"][0]["radius"] == 0.10
-    np.testing.assert_allclose(hand["parts"][0]["points"], [[1.2, -0.285, 0.07], [1.2, 0.065, 0.07]])
+    assert (
+        len(hand["parts"]) == 1
+        and hand["parts"][0]["type"] == "line"
+        and hand["parts"][0]["radius"] == 0.10
+    )
+    np.testing.assert_allclose(
+        hand["parts"][0]["points"], [[1.2, -0.285, 0.07], [1.2, 0.065, 0.07]]
+    )
 
     # rate: 20 Hz, plus a few on-change publications
     r = rate_of(world, 0.1, 2.1)
@@ -365,9 +433,21 @@ velocity = [0.5, 0.0, 0.0]
 
 def test_latency_and_noise_delay_and_inflate_the_sensed_obstacles(group) -> None:
     L, sigma = 0.3, 0.01
-    g = group(LATENCY_SCENARIO, "--latency", str(L), "--noise", str(sigma), "--seed", "3", "--rate", "25")
-    defs = {"late": dict(shape="box", size=(0.2, 0.2, 0.2), position=(1.0, 0.0, 0.0), appear_at=0.4, vanish_at=1.0),
-            "ball": dict(shape="sphere", size=(0.1,), position=(0.0, 0.5, 0.0), velocity=(0.5, 0.0, 0.0))}
+    g = group(
+        LATENCY_SCENARIO, "--latency", str(L), "--noise", str(sigma), "--seed", "3", "--rate", "25"
+    )
+    defs = {
+        "late": dict(
+            shape="box",
+            size=(0.2, 0.2, 0.2),
+            position=(1.0, 0.0, 0.0),
+            appear_at=0.4,
+            vanish_at=1.0,
+        ),
+        "ball": dict(
+            shape="sphere", size=(0.1,), position=(0.0, 0.5, 0.0), velocity=(0.5, 0.0, 0.0)
+        ),
+    }
     g.start()
     g.run_for(1.6)
     assert g.stop("sigterm") == 0, g.stderr()
@@ -384,8 +464,13 @@ def test_latency_and_noise_delay_and_inflate_the_sensed_obstacles(group) -> None
             assert o["stamp"] == pytest.approx(stamp, abs=1e-9)
             d = defs[o["id"]]
             pts = object_points(d["shape"], d["size"], pose_at(d, stamp), 0.0, n=60)
-            assert uncovered(pts, o["parts"]) == 0.0, (o["id"], m["t"])  # noisy, delayed, still conservative
-            if o["id"] == "ball":  # noiseless: the centre point with radius R; noisy: R + 3 sigma, moved <= 3 sigma
+            assert uncovered(pts, o["parts"]) == 0.0, (
+                o["id"],
+                m["t"],
+            )  # noisy, delayed, still conservative
+            if (
+                o["id"] == "ball"
+            ):  # noiseless: the centre point with radius R; noisy: R + 3 sigma, moved <= 3 sigma
                 (part,) = o["parts"]
                 assert part["radius"] == pytest.approx(0.1 + 3 * sigma)
                 e = np.linalg.norm(np.subtract(part["points"][0], pose_at(d, stamp) + [0, 0, 0.1]))
@@ -406,8 +491,13 @@ def test_stop_before_start_and_bad_arguments(group, tmp_path: Path) -> None:
     assert "running" not in g.states()
 
     def run(*args: str) -> subprocess.CompletedProcess:
-        return subprocess.run([sys.executable, "-m", "perception_stub.main", *args], cwd=ROOT, capture_output=True,
-                              text=True, timeout=60)
+        return subprocess.run(
+            [sys.executable, "-m", "perception_stub.main", *args],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
 
     d = tmp_path / "r2"
     d.mkdir()
@@ -448,7 +538,7 @@ class FakeQuery:
         self.replies: list[tuple[str, bytes]] = []
         self.dropped = False
 
-    def __enter__(self) -> "FakeQuery":
+    def __enter__(self) -> FakeQuery:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -463,7 +553,9 @@ class FakeNode:
 
     role = "perception"
 
-    def __init__(self, clock: SimClock, stop_at: float, queries: list[tuple[float, FakeQuery]]) -> None:
+    def __init__(
+        self, clock: SimClock, stop_at: float, queries: list[tuple[float, FakeQuery]]
+    ) -> None:
         self.clock, self.stop_at = clock, stop_at
         self.stop_requested = False
         self.rejections = msgs.Rejections(process="perception")
@@ -506,7 +598,9 @@ def test_loop_publishes_on_the_rate_grid_at_each_change_and_sleeps_between() -> 
     from rt_core.scenario import parse_scenario
 
     clock = SimClock()
-    add = FakeQuery(rq.encode_request(rq.add_object_request("b1", "box", [0.1, 0.1, 0.1], [1.0, 1.0, 0.0])))
+    add = FakeQuery(
+        rq.encode_request(rq.add_object_request("b1", "box", [0.1, 0.1, 0.1], [1.0, 1.0, 0.0]))
+    )
     bad = FakeQuery(b"\xc1")
     node = FakeNode(clock, 2.2, [(1.234, add), (1.5, bad)])
     world = PerceptionWorld(Timeline.from_scenario(parse_scenario(tomllib.loads(SCENARIO))))
@@ -516,11 +610,17 @@ def test_loop_publishes_on_the_rate_grid_at_each_change_and_sleeps_between() -> 
     times = np.array([t for t, _ in pubs])
     assert len(pubs) == len([1 for _, k, _ in node.published if k == msgs.KEY_OBSTACLES])
     # each appearance and vanishing is published within a millisecond, a request within a poll period
-    for c, within, oid, present in ((0.3, 1e-3, "mover", True), (0.8, 1e-3, "late", True),
-                                    (1.6, 1e-3, "late", False), (1.234, POLL_PERIOD + 1e-9, "b1", True)):
+    for c, within, oid, present in (
+        (0.3, 1e-3, "mover", True),
+        (0.8, 1e-3, "late", True),
+        (1.6, 1e-3, "late", False),
+        (1.234, POLL_PERIOD + 1e-9, "b1", True),
+    ):
         near = [(t, m) for t, m in pubs if c <= t <= c + within]
         assert near and (oid in ids_of(near[0][1], "objects")) == present, (c, oid)
-        assert near[0][0] == next(t for t, k, m in node.published if t >= c and k == msgs.KEY_OBSTACLES)
+        assert near[0][0] == next(
+            t for t, k, m in node.published if t >= c and k == msgs.KEY_OBSTACLES
+        )
     # otherwise on the rate grid: no gap longer than one period, most gaps exactly one
     gaps = np.diff(times)
     assert gaps.max() <= PERIOD + 1e-9
@@ -530,7 +630,9 @@ def test_loop_publishes_on_the_rate_grid_at_each_change_and_sleeps_between() -> 
     no = rq.decode_reply(bad.replies[0][1])
     assert not no.ok and no.reason == "not_msgpack" and bad.dropped
     assert node.rejections.as_dict() == {rq.KEY_REQUEST: {"not_msgpack": 1}}
-    assert [m["process"] for t, k, m in node.published if k == msgs.sys_key("rejected", "perception")] == ["perception"]
+    assert [
+        m["process"] for t, k, m in node.published if k == msgs.sys_key("rejected", "perception")
+    ] == ["perception"]
     # it sleeps between wake-ups: about one wake-up per poll period, no busy loop
     sleeps = np.array(clock.sleeps)
     assert len(sleeps) <= 2.2 / POLL_PERIOD * 1.1 + 10

@@ -10,7 +10,16 @@ import time
 import numpy as np
 import pytest
 
-from rt_core.pipe_link import HEADER, MAX_BACKLOG, RAW, BridgeEnd, LinkError, LoopEnd, decode_payload, make_pipes
+from rt_core.pipe_link import (
+    HEADER,
+    MAX_BACKLOG,
+    RAW,
+    BridgeEnd,
+    LinkError,
+    LoopEnd,
+    decode_payload,
+    make_pipes,
+)
 
 
 def _ends() -> tuple[LoopEnd, BridgeEnd]:
@@ -32,7 +41,9 @@ def _drain(loop: LoopEnd, n: int, timeout_s: float = 10.0) -> list:
 def test_frames_of_every_size_arrive_whole_and_in_order_both_ways() -> None:
     loop, bridge = _ends()
     rng = random.Random(4)
-    sizes = [0, 1, 5, 4095, 4096, 4097, 65535, 65536, 300_000] + [rng.randrange(0, 200_000) for _ in range(30)]
+    sizes = [0, 1, 5, 4095, 4096, 4097, 65535, 65536, 300_000] + [
+        rng.randrange(0, 200_000) for _ in range(30)
+    ]
     sent = [("blob", i, np.frombuffer(rng.randbytes(n), np.uint8)) for i, n in enumerate(sizes)]
     # bridge -> loop: the bridge writes (blocking) from a thread, the loop pumps without blocking
     t = threading.Thread(target=lambda: [bridge.send(m) for m in sent])
@@ -92,7 +103,9 @@ def test_a_dead_peer_is_seen_on_both_ends() -> None:
 
 def test_a_malformed_frame_is_an_error_not_a_hang() -> None:
     loop, bridge = _ends()
-    os.write(bridge.write_fd, HEADER.pack(0, 0))  # length 0 is impossible: every frame has its kind byte
+    os.write(
+        bridge.write_fd, HEADER.pack(0, 0)
+    )  # length 0 is impossible: every frame has its kind byte
     loop.pump()
     with pytest.raises(LinkError):
         loop.next_frame()

@@ -18,22 +18,51 @@ import pytest
 
 import planner.pattern as pattern_mod
 import planner.step_sequence as seq_mod
-from planner.com_preview import CoMTrajectory, preview_gains, run_preview, run_preview_axes, three_mass_offset
+from planner.com_preview import (
+    CoMTrajectory,
+    preview_gains,
+    run_preview,
+    run_preview_axes,
+    three_mass_offset,
+)
 from planner.obstacle_boxes import ObstacleSet
 from planner.pattern import CoMState, PatternParams
 from planner.quintic import HERMITE_BASIS, PiecewiseQuintic, hermite_coefficients
 from planner.service import PLANNER_PARAMS, StepPlanner, walk_command_from_spec
-from planner.ssta import SSTA, EPS, _Fitter, _rot
+from planner.ssta import EPS, SSTA, _Fitter, _rot
 from planner.step_plan import StepPlan
-from planner.step_sequence import SIDES, SOLE_HALF_WIDTH, SOLE_HEEL, SOLE_TOE, Foothold, StepSequence, WalkCommand, smoothstep5
+from planner.step_sequence import (
+    SIDES,
+    SOLE_HALF_WIDTH,
+    SOLE_HEEL,
+    SOLE_TOE,
+    Foothold,
+    StepSequence,
+    WalkCommand,
+    smoothstep5,
+)
 from rt_core.scenario import load_scenario
 from rt_core.ssv_model import SSV
 
 TOL = 1e-9
-GAINS = preview_gains(PLANNER_PARAMS.preview_height, PLANNER_PARAMS.dt, PLANNER_PARAMS.preview_horizon,
-                      PLANNER_PARAMS.zmp_weight, PLANNER_PARAMS.jerk_weight, PLANNER_PARAMS.g)
+GAINS = preview_gains(
+    PLANNER_PARAMS.preview_height,
+    PLANNER_PARAMS.dt,
+    PLANNER_PARAMS.preview_horizon,
+    PLANNER_PARAMS.zmp_weight,
+    PLANNER_PARAMS.jerk_weight,
+    PLANNER_PARAMS.g,
+)
 EXP1 = {"box": [SSV("line", np.array([[1.20, -0.285, 0.07], [1.20, 0.065, 0.07]]), 0.10)]}
-EXP2 = {"triangle": [SSV("triangle", np.array([[1.20, -0.065, 0.0], [1.20, 0.065, 0.0], [1.20, 0.0, 0.30]]), 0.045)]}
+EXP2 = {
+    "triangle": [
+        SSV(
+            "triangle",
+            np.array([[1.20, -0.065, 0.0], [1.20, 0.065, 0.0], [1.20, 0.0, 0.30]]),
+            0.045,
+        )
+    ]
+}
 
 
 # -- the references ----------------------------------------------------------------------------------
@@ -62,8 +91,12 @@ def _ref_jerk_snap_rows(h):
     scale = np.array([1.0, h, h * h, 1.0, h, h * h])
     m = HERMITE_BASIS * scale
     c3, c4, c5 = m[3], m[4], m[5]
-    return (6.0 * c3 / h**3, (6.0 * c3 + 24.0 * c4 + 60.0 * c5) / h**3, 24.0 * c4 / h**4,
-            (24.0 * c4 + 120.0 * c5) / h**4)
+    return (
+        6.0 * c3 / h**3,
+        (6.0 * c3 + 24.0 * c4 + 60.0 * c5) / h**3,
+        24.0 * c4 / h**4,
+        (24.0 * c4 + 120.0 * c5) / h**4,
+    )
 
 
 def ref_through(times, values, start_rate=(0.0, 0.0), end_rate=(0.0, 0.0)):
@@ -78,9 +111,15 @@ def ref_through(times, values, start_rate=(0.0, 0.0), end_rate=(0.0, 0.0)):
         mat, rhs = np.zeros((m, m)), np.zeros(m)
         rows = [_ref_jerk_snap_rows(hi) for hi in h]
         for k in range(1, n):
-            for eq, (lrow, rrow) in enumerate(((rows[k - 1][1], rows[k][0]), (rows[k - 1][3], rows[k][2]))):
+            for eq, (lrow, rrow) in enumerate(
+                ((rows[k - 1][1], rows[k][0]), (rows[k - 1][3], rows[k][2]))
+            ):
                 r = 2 * (k - 1) + eq
-                for knot, (cy, cv, ca) in {k - 1: lrow[0:3], k: lrow[3:6] - rrow[0:3], k + 1: -rrow[3:6]}.items():
+                for knot, (cy, cv, ca) in {
+                    k - 1: lrow[0:3],
+                    k: lrow[3:6] - rrow[0:3],
+                    k + 1: -rrow[3:6],
+                }.items():
                     rhs[r] -= cy * y[knot]
                     if 0 < knot < n:
                         mat[r, 2 * (knot - 1)] += cv
@@ -90,7 +129,10 @@ def ref_through(times, values, start_rate=(0.0, 0.0), end_rate=(0.0, 0.0)):
         sol = np.linalg.solve(mat, rhs)
         for k in range(1, n):
             v[k], a[k] = float(sol[2 * (k - 1)]), float(sol[2 * (k - 1) + 1])
-    coef = [hermite_coefficients(h[i], y[i], v[i], a[i], y[i + 1], v[i + 1], a[i + 1]).tolist() for i in range(n)]
+    coef = [
+        hermite_coefficients(h[i], y[i], v[i], a[i], y[i + 1], v[i + 1], a[i + 1]).tolist()
+        for i in range(n)
+    ]
     pq = PiecewiseQuintic(tuple(t), tuple(tuple(c) for c in coef))
     object.__setattr__(pq, "_start", (y[0], float(start_rate[0]), float(start_rate[1])))
     object.__setattr__(pq, "_end", (y[-1], float(end_rate[0]), float(end_rate[1])))
@@ -100,7 +142,9 @@ def ref_through(times, values, start_rate=(0.0, 0.0), end_rate=(0.0, 0.0)):
 def ref_zmp_reference(seq: StepSequence, times) -> np.ndarray:
     ts = np.asarray(times, dtype=float)
     out = np.empty((ts.size, 2))
-    idx = np.clip(np.searchsorted([s.t_start for s in seq.steps], ts, side="right") - 1, 0, len(seq.steps) - 1)
+    idx = np.clip(
+        np.searchsorted([s.t_start for s in seq.steps], ts, side="right") - 1, 0, len(seq.steps) - 1
+    )
     for i in range(int(idx.min()), int(idx.max()) + 1):
         sel = idx == i
         if not sel.any():
@@ -118,7 +162,9 @@ def ref_three_mass_offset(m_total, m_foot, com_xy, z_c, feet_pos, feet_acc, g=9.
     fp, fa = np.asarray(feet_pos), np.asarray(feet_acc)
     body_xy = (m_total * np.asarray(com_xy) - m_foot * fp[:, :, :2].sum(axis=1)) / m_b
     body_z = (m_total * z_c - m_foot * fp[:, :, 2].sum(axis=1)) / m_b
-    terms = (fp[:, :, :2] - body_xy[:, None, :]) * fa[:, :, 2:3] - (fp[:, :, 2] - body_z[:, None])[:, :, None] * fa[:, :, :2]
+    terms = (fp[:, :, :2] - body_xy[:, None, :]) * fa[:, :, 2:3] - (fp[:, :, 2] - body_z[:, None])[
+        :, :, None
+    ] * fa[:, :, :2]
     return m_foot / (m_total * g) * terms.sum(axis=1)
 
 
@@ -128,7 +174,9 @@ def ref_pattern_three_mass(self, ts, ref, index, traj):
     K = ts.size
     pos, acc = np.zeros((K, 2, 3)), np.zeros((K, 2, 3))
     steps = self.sequence.steps
-    idx = np.clip(np.searchsorted([s.t_start for s in steps], ts, side="right") - 1, index, len(steps) - 1)
+    idx = np.clip(
+        np.searchsorted([s.t_start for s in steps], ts, side="right") - 1, index, len(steps) - 1
+    )
     for j in range(int(idx.min()), int(idx.max()) + 1):
         sel = idx == j
         if not sel.any():
@@ -136,7 +184,11 @@ def ref_pattern_three_mass(self, ts, ref, index, traj):
         s = steps[j]
         for k, side in enumerate(("r", "l")):
             if side == s.swing:
-                tr = traj if j == index else pattern_mod.SwingTrajectory.from_points(self.default_swing(int(j)))
+                tr = (
+                    traj
+                    if j == index
+                    else pattern_mod.SwingTrajectory.from_points(self.default_swing(int(j)))
+                )
                 full = np.stack([c.eval_many(ts[sel]) for c in tr.curves[:3]], axis=1)
                 pos[sel, k], acc[sel, k] = full[:, :, 0], full[:, :, 2]
             else:
@@ -179,7 +231,12 @@ def ref_clusters(self):
     else:
         grid = np.arange(max(u_rear - 2.0, 0.0), u_hi + 0.125, 0.125)
         fr = np.array([path.frame(float(g))[:2] for g in grid])
-        u_star = grid[np.argmin((c[:, None, 0] - fr[None, :, 0]) ** 2 + (c[:, None, 1] - fr[None, :, 1]) ** 2, axis=1)]
+        u_star = grid[
+            np.argmin(
+                (c[:, None, 0] - fr[None, :, 0]) ** 2 + (c[:, None, 1] - fr[None, :, 1]) ** 2,
+                axis=1,
+            )
+        ]
     u_star = np.clip(u_star, u_rear - 2.0, u_hi)
     if path.straight:
         b = obs.boxes(ox0 + u_star * ex, oy0 + u_star * ey, np.full(n, psi0))
@@ -188,11 +245,17 @@ def ref_clusters(self):
         b = obs.boxes(frames[:, 0], frames[:, 1], frames[:, 2])
     m = lim.foothold_margin
     keep = (b[:, 5] > 1e-3) & (b[:, 4] <= lim.leg_height)
-    blocked = {s: keep & (path.lane(s) + SOLE_HALF_WIDTH > b[:, 2] - m) & (path.lane(s) - SOLE_HALF_WIDTH < b[:, 3] + m)
-               for s in SIDES}
+    blocked = {
+        s: keep
+        & (path.lane(s) + SOLE_HALF_WIDTH > b[:, 2] - m)
+        & (path.lane(s) - SOLE_HALF_WIDTH < b[:, 3] + m)
+        for s in SIDES
+    }
     u_f = u_star + (b[:, 0] - m - SOLE_TOE) / path.L
     u_b = u_star + (b[:, 1] + m - SOLE_HEEL) / path.L
-    idx = np.flatnonzero((blocked["r"] | blocked["l"]) & (u_f < self.goal_u + EPS) & (u_b > u_rear + EPS))
+    idx = np.flatnonzero(
+        (blocked["r"] | blocked["l"]) & (u_f < self.goal_u + EPS) & (u_b > u_rear + EPS)
+    )
     groups: list[list[int]] = []
     end = -math.inf
     for k in idx[np.argsort(u_f[idx], kind="stable")]:
@@ -218,7 +281,9 @@ def test_block_preview_equals_the_period_by_period_recursion(n):
         assert np.max(np.abs(X[:, :, a] - Xr)) <= TOL
         assert np.max(np.abs(jerk[:, a] - jr)) <= TOL * max(1.0, np.max(np.abs(jr)))
         X1, j1 = run_preview(GAINS, states[a], ref[:, a], n)
-        assert np.max(np.abs(X1 - Xr)) <= TOL and np.max(np.abs(j1 - jr)) <= TOL * max(1.0, np.max(np.abs(jr)))
+        assert np.max(np.abs(X1 - Xr)) <= TOL and np.max(np.abs(j1 - jr)) <= TOL * max(
+            1.0, np.max(np.abs(jr))
+        )
 
 
 def test_the_c4_spline_equals_the_knot_by_knot_assembly():
@@ -227,14 +292,23 @@ def test_the_c4_spline_equals_the_knot_by_knot_assembly():
         k = int(rng.integers(2, 16))
         t = np.cumsum(rng.uniform(0.02, 0.3, k)) + rng.uniform(-2.0, 5.0)
         y = rng.normal(0.0, 0.5, k)
-        ends = (tuple(rng.normal(0.0, 1.0, 2)), tuple(rng.normal(0.0, 1.0, 2))) if trial % 2 else ((0.0, 0.0), (0.0, 0.0))
+        ends = (
+            (tuple(rng.normal(0.0, 1.0, 2)), tuple(rng.normal(0.0, 1.0, 2)))
+            if trial % 2
+            else ((0.0, 0.0), (0.0, 0.0))
+        )
         got, want = PiecewiseQuintic.through(t, y, *ends), ref_through(t, y, *ends)
         assert got.t == want.t
         scale = max(1.0, float(np.max(np.abs(want.coef))))
         assert np.max(np.abs(np.array(got.coef) - np.array(want.coef))) <= TOL * scale
-        assert got.end_state == want.end_state and got.eval(float(t[0]) - 1.0) == want.eval(float(t[0]) - 1.0)
+        assert got.end_state == want.end_state and got.eval(float(t[0]) - 1.0) == want.eval(
+            float(t[0]) - 1.0
+        )
         ts = np.linspace(t[0] - 0.1, t[-1] + 0.1, 97)
-        assert np.max(np.abs(got.eval_many(ts) - want.eval_many(ts))) <= TOL * scale / min(np.diff(t)) ** 2
+        assert (
+            np.max(np.abs(got.eval_many(ts) - want.eval_many(ts)))
+            <= TOL * scale / min(np.diff(t)) ** 2
+        )
         v, acc = got.value_acc(ts)
         full = got.eval_many(ts)
         assert np.array_equal(v, full[:, 0]) and np.array_equal(acc, full[:, 2])
@@ -245,15 +319,31 @@ def test_zmp_reference_equals_the_per_step_masks_for_any_times():
     sp.set_obstacles(EXP1)
     seq = sp.sequence
     rng = np.random.default_rng(1)
-    for ts in (seq[0].t_start + 0.002 * np.arange(1700), rng.uniform(-1.0, seq.t_end + 2.0, 500), np.array([seq[3].t_start])):
+    for ts in (
+        seq[0].t_start + 0.002 * np.arange(1700),
+        rng.uniform(-1.0, seq.t_end + 2.0, 500),
+        np.array([seq[3].t_start]),
+    ):
         assert np.max(np.abs(seq.zmp_reference(ts) - ref_zmp_reference(seq, ts))) <= 1e-12
 
 
 def test_three_mass_rows_equal_the_stacked_formula():
     rng = np.random.default_rng(2)
     K = 300
-    com, pos, acc = rng.normal(0, 1, (K, 2)), rng.normal(0, 0.3, (K, 2, 3)), rng.normal(0, 5, (K, 2, 3))
-    assert np.max(np.abs(three_mass_offset(60.6, 4.0, com, 0.97, pos, acc) - ref_three_mass_offset(60.6, 4.0, com, 0.97, pos, acc))) <= 1e-15
+    com, pos, acc = (
+        rng.normal(0, 1, (K, 2)),
+        rng.normal(0, 0.3, (K, 2, 3)),
+        rng.normal(0, 5, (K, 2, 3)),
+    )
+    assert (
+        np.max(
+            np.abs(
+                three_mass_offset(60.6, 4.0, com, 0.97, pos, acc)
+                - ref_three_mass_offset(60.6, 4.0, com, 0.97, pos, acc)
+            )
+        )
+        <= 1e-15
+    )
 
 
 def test_sole_gap_on_four_axes_equals_all_eight_edge_normals():
@@ -266,13 +356,24 @@ def test_sole_gap_on_four_axes_equals_all_eight_edge_normals():
 
 def test_obstacle_arrays_are_built_as_before():
     rng = np.random.default_rng(4)
-    obs = {f"o{k}": [SSV("line", rng.uniform(-1, 1, (2, 3)), 0.05), SSV("point", rng.uniform(-1, 1, (1, 3)), 0.1 + k)]
-           for k in range(9)}
+    obs = {
+        f"o{k}": [
+            SSV("line", rng.uniform(-1, 1, (2, 3)), 0.05),
+            SSV("point", rng.uniform(-1, 1, (1, 3)), 0.1 + k),
+        ]
+        for k in range(9)
+    }
     s = ObstacleSet(obs)
     pts = np.concatenate([v.points for oid in s.ids for v in obs[oid]])
     rad = np.concatenate([np.full(len(v.points), v.radius) for oid in s.ids for v in obs[oid]])
-    owner = np.concatenate([np.full(len(v.points), k) for k, oid in enumerate(s.ids) for v in obs[oid]])
-    assert np.array_equal(s._pts, pts) and np.array_equal(s._r, rad) and np.array_equal(s._owner, owner)
+    owner = np.concatenate(
+        [np.full(len(v.points), k) for k, oid in enumerate(s.ids) for v in obs[oid]]
+    )
+    assert (
+        np.array_equal(s._pts, pts)
+        and np.array_equal(s._r, rad)
+        and np.array_equal(s._owner, owner)
+    )
 
 
 def test_the_fitters_obstacle_table_and_clusters_follow_the_walks_rear():
@@ -284,7 +385,13 @@ def test_the_fitters_obstacle_table_and_clusters_follow_the_walks_rear():
     obs = dict(_bar_across(cmd))
     for k in range(12):
         f = ssta.path.frame(float(rng.uniform(0.5, 9.5)))
-        obs[f"p{k}"] = [SSV("point", np.array([[f[0] + rng.uniform(-0.1, 0.1), f[1] + rng.uniform(-0.2, 0.2), 0.03]]), 0.03)]
+        obs[f"p{k}"] = [
+            SSV(
+                "point",
+                np.array([[f[0] + rng.uniform(-0.1, 0.1), f[1] + rng.uniform(-0.2, 0.2), 0.03]]),
+                0.03,
+            )
+        ]
     fit = _Fitter(ssta, ObstacleSet(obs), [], [])
     fresh = _Fitter(ssta, ObstacleSet(obs), [], [])
     for u in (0.0, 1.3, 2.6, 2.6, 5.05, 7.9, 3.0):
@@ -301,7 +408,10 @@ def test_the_fitters_obstacle_table_and_clusters_follow_the_walks_rear():
 def test_a_lazily_built_com_evaluates_like_an_eager_one_and_a_decoded_plan_is_eager():
     rng = np.random.default_rng(5)
     x, y = rng.normal(0, 1, (101, 3)), rng.normal(0, 1, (101, 3))
-    lazy, eager = CoMTrajectory(1.0, 0.002, x, y, 0.97, lazy=True), CoMTrajectory(1.0, 0.002, x, y, 0.97)
+    lazy, eager = (
+        CoMTrajectory(1.0, 0.002, x, y, 0.97, lazy=True),
+        CoMTrajectory(1.0, 0.002, x, y, 0.97),
+    )
     assert lazy._cx is None and eager._cx is not None
     for t in rng.uniform(0.99, 1.21, 200):
         assert lazy.eval(float(t)) == eager.eval(float(t))
@@ -312,12 +422,16 @@ def test_a_lazily_built_com_evaluates_like_an_eager_one_and_a_decoded_plan_is_ea
 
 
 # -- end to end ------------------------------------------------------------------------------------------
-def _walk(cmd: WalkCommand, base: dict, drift: float, params: PatternParams | None = None) -> list[dict]:
+def _walk(
+    cmd: WalkCommand, base: dict, drift: float, params: PatternParams | None = None
+) -> list[dict]:
     sp = StepPlanner(cmd, params=params)
     out, state, i = [], None, 0
     while i < sp.n_plans:
         d = np.array([drift * (i if drift > 0 else (-1) ** i), 0.0, 0.0])
-        sp.set_obstacles({k: [SSV(s.kind, s.points + d, s.radius) for s in v] for k, v in base.items()})
+        sp.set_obstacles(
+            {k: [SSV(s.kind, s.points + d, s.radius) for s in v] for k, v in base.items()}
+        )
         res = sp.plan(i, state)
         state = CoMState.of_plan_end(res.plan)
         out.append(res.plan.to_msg())
@@ -342,7 +456,17 @@ def _bar_across(cmd: WalkCommand) -> dict:
     f = SSTA(cmd, seq_mod.default_initial_feet()).path.frame(4.0)
     c, s = math.cos(f[2]), math.sin(f[2])
     cx, cy = f[0] + 0.05 * c, f[1] + 0.05 * s
-    return {"bar": [SSV("line", np.array([[cx - 0.25 * s, cy + 0.25 * c, 0.04], [cx + 0.25 * s, cy - 0.25 * c, 0.04]]), 0.04)]}
+    return {
+        "bar": [
+            SSV(
+                "line",
+                np.array(
+                    [[cx - 0.25 * s, cy + 0.25 * c, 0.04], [cx + 0.25 * s, cy - 0.25 * c, 0.04]]
+                ),
+                0.04,
+            )
+        ]
+    }
 
 
 def _many() -> dict:
@@ -353,10 +477,30 @@ def _many() -> dict:
 
 TURN = WalkCommand(10, 0.25, turn=0.12)
 CASES = {
-    "exp1 drifting, three-mass": (lambda: walk_command_from_spec(load_scenario("exp1").walk), lambda: EXP1, 0.002, None),
-    "exp1 jumping, cart-table": (lambda: walk_command_from_spec(load_scenario("exp1").walk), lambda: EXP1, -0.015, PatternParams(z_c=0.97)),
-    "exp2 standing still": (lambda: walk_command_from_spec(load_scenario("exp2").walk), lambda: EXP2, 0.0, None),
-    "100 obstacles drifting": (lambda: WalkCommand(12, 0.30, step_time=1.0, ds_fraction=0.2, step_height=0.05), _many, 0.002, None),
+    "exp1 drifting, three-mass": (
+        lambda: walk_command_from_spec(load_scenario("exp1").walk),
+        lambda: EXP1,
+        0.002,
+        None,
+    ),
+    "exp1 jumping, cart-table": (
+        lambda: walk_command_from_spec(load_scenario("exp1").walk),
+        lambda: EXP1,
+        -0.015,
+        PatternParams(z_c=0.97),
+    ),
+    "exp2 standing still": (
+        lambda: walk_command_from_spec(load_scenario("exp2").walk),
+        lambda: EXP2,
+        0.0,
+        None,
+    ),
+    "100 obstacles drifting": (
+        lambda: WalkCommand(12, 0.30, step_time=1.0, ds_fraction=0.2, step_height=0.05),
+        _many,
+        0.002,
+        None,
+    ),
     "turning walk over a bar": (lambda: TURN, lambda: _bar_across(TURN), 0.0, None),
 }
 
@@ -372,17 +516,24 @@ def test_whole_walks_plan_as_with_the_straightforward_algorithms(case, monkeypat
         def wrapper(*a, **k):
             calls[name] += 1
             return fn(*a, **k)
+
         return wrapper
 
     monkeypatch.setattr(pattern_mod, "run_preview_axes", counted("preview", ref_run_preview_axes))
-    monkeypatch.setattr(pattern_mod.WalkingPattern, "_three_mass_offset", counted("three_mass", ref_pattern_three_mass))
+    monkeypatch.setattr(
+        pattern_mod.WalkingPattern,
+        "_three_mass_offset",
+        counted("three_mass", ref_pattern_three_mass),
+    )
     monkeypatch.setattr(PiecewiseQuintic, "through", staticmethod(counted("through", ref_through)))
     monkeypatch.setattr(StepSequence, "zmp_reference", counted("zmp", ref_zmp_reference))
     monkeypatch.setattr(seq_mod, "_feet_gap", counted("gap", ref_feet_gap))
     monkeypatch.setattr(_Fitter, "_clusters", counted("clusters", ref_clusters))
     slow = _walk(make_cmd(), make_obs(), drift, params)
 
-    assert calls["preview"] == len(slow) and calls["zmp"] == len(slow) and calls["through"] > len(slow)
+    assert (
+        calls["preview"] == len(slow) and calls["zmp"] == len(slow) and calls["through"] > len(slow)
+    )
     assert calls["gap"] > 0 and calls["clusters"] > 0
     assert calls["three_mass"] == (len(slow) if (params or PLANNER_PARAMS).foot_mass > 0 else 0)
     assert len(fast) == len(slow)

@@ -75,9 +75,13 @@ def test_a_global_quintic_is_reproduced_exactly():
     c = [0.3, -1.0, 0.5, 2.0, -1.2, 0.4]
     p = np.polynomial.Polynomial(c)
     t = [0.0, 0.3, 0.7, 1.1, 1.6]
-    q = PiecewiseQuintic.through(t, p(np.array(t)), (p.deriv(1)(0.0), p.deriv(2)(0.0)), (p.deriv(1)(1.6), p.deriv(2)(1.6)))
+    q = PiecewiseQuintic.through(
+        t, p(np.array(t)), (p.deriv(1)(0.0), p.deriv(2)(0.0)), (p.deriv(1)(1.6), p.deriv(2)(1.6))
+    )
     for tq in np.linspace(0.0, 1.6, 33):
-        assert q.eval(float(tq)) == pytest.approx((p(tq), p.deriv(1)(tq), p.deriv(2)(tq)), abs=1e-10)
+        assert q.eval(float(tq)) == pytest.approx(
+            (p(tq), p.deriv(1)(tq), p.deriv(2)(tq)), abs=1e-10
+        )
 
 
 def test_passes_through_support_points_and_meets_end_conditions():
@@ -98,7 +102,9 @@ def test_continuity_at_interior_knots_from_left_and_right_limits():
     h = 1e-4
     for tk in t[1:-1]:
         left, right = np.array(q.eval(tk - eps)), np.array(q.eval(tk + eps))
-        scale = np.array([1.0, 1.0, 1.0]) * eps * 200  # first-order change over eps, generously bounded
+        scale = (
+            np.array([1.0, 1.0, 1.0]) * eps * 200
+        )  # first-order change over eps, generously bounded
         assert np.all(np.abs(left - right) < scale + 1e-12)
         # jerk continuity (the C4 rule): one-sided differences of the acceleration agree
         jl = (q.eval(tk)[2] - q.eval(tk - h)[2]) / h

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pinocchio as pin
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from rt_core.ik import RMRC, SLICE_FOOT
 from rt_core.posture import nominal_joints, standing_configuration
@@ -19,7 +20,9 @@ def robot():
     return RobotModel.load()
 
 
-@pytest.mark.parametrize("pot", [Potential(0.1, 2.0, 0.5), Potential(0.05, 0.7, 0.2), Potential(0.2, 1.0, 0.8)])
+@pytest.mark.parametrize(
+    "pot", [Potential(0.1, 2.0, 0.5), Potential(0.05, 0.7, 0.2), Potential(0.2, 1.0, 0.8)]
+)
 def test_potential_is_c2_with_the_slope_s0_at_contact(pot):
     da, s0, tc = pot.activation, pot.slope, pot.join
     H, dH = pot.value_and_slope(np.array([0.0, da, 2 * da]))
@@ -66,7 +69,9 @@ def test_decay_quintic_matches_the_textbook_blend_from_rest():
     c = decay_quintic(e0, 0.0, 0.0, T)
     for u in (0.1, 0.5, 0.9):
         s = u * T
-        assert np.polynomial.polynomial.polyval(s, c) == pytest.approx(e0 * (1 - 10 * u**3 + 15 * u**4 - 6 * u**5))
+        assert np.polynomial.polynomial.polyval(s, c) == pytest.approx(
+            e0 * (1 - 10 * u**3 + 15 * u**4 - 6 * u**5)
+        )
 
 
 def _setup(robot):
@@ -116,7 +121,9 @@ def test_obstacle_gradient_pushes_the_swing_foot_away(robot):
         dv = rng.normal(size=robot.model.nv)
         dv /= np.linalg.norm(dv)
         h = 1e-6
-        fd = (H(pin.integrate(robot.model, q0, h * dv)) - H(pin.integrate(robot.model, q0, -h * dv))) / (2 * h)
+        fd = (
+            H(pin.integrate(robot.model, q0, h * dv)) - H(pin.integrate(robot.model, q0, -h * dv))
+        ) / (2 * h)
         assert g @ dv == pytest.approx(fd, rel=1e-4, abs=1e-7)
     v = -ik.pinv_transpose_times(g)[SLICE_FOOT["r"]][:3]
     assert v[0] < 0 and np.linalg.norm(v) > 0.05  # pushed back, away from the obstacle ahead
@@ -146,29 +153,40 @@ def test_gradient_from_the_detailed_pairs_equals_the_full_gradient(robot):
     data = robot.model.createData()
     pin.framesForwardKinematics(robot.model, data, q)
     toe = data.oMf[robot.frame_id("r_sole")].translation
-    rca.set_obstacles({
-        "ball": [SSV("point", (toe + [0.30, 0.0, 0.05])[None, :], 0.03)],
-        "bar": [SSV("line", np.array([[0.24, -0.3, 0.12], [0.24, 0.3, 0.12]]), 0.03)],
-    })
+    rca.set_obstacles(
+        {
+            "ball": [SSV("point", (toe + [0.30, 0.0, 0.05])[None, :], 0.03)],
+            "bar": [SSV("line", np.array([[0.24, -0.3, 0.12], [0.24, 0.3, 0.12]]), 0.03)],
+        }
+    )
     q0, u = q, np.zeros(robot.model.nv)
     counts = {"active": 0, "quiet": 0, "limit": 0}
-    for _ in range(200):  # a smooth excursion about the standing pose (mean-reverting, 0.07 rad rms)
+    for _ in range(
+        200
+    ):  # a smooth excursion about the standing pose (mean-reverting, 0.07 rad rms)
         u[6:] = 0.9 * u[6:] + rng.normal(size=robot.model.nv - 6) * 0.03
         q = pin.integrate(robot.model, q0, u)
-        q[7:] = np.clip(q[7:], robot.model.lowerPositionLimit[7:], robot.model.upperPositionLimit[7:])
+        q[7:] = np.clip(
+            q[7:], robot.model.lowerPositionLimit[7:], robot.model.upperPositionLimit[7:]
+        )
         ik.q = q
         ik.prepare()
         det = rca.engine.evaluate_data(ik.data, rca.detail)
         full = rca.engine.evaluate_data(ik.data)
         g = rca.cost_gradient(det, q)
         np.testing.assert_allclose(g, _reference_cost_gradient(rca, full, q), rtol=0, atol=1e-12)
-        da = np.where(full.kind == SELF, rca.params.self_pairs.activation, rca.params.obstacle.activation)
+        da = np.where(
+            full.kind == SELF, rca.params.self_pairs.activation, rca.params.obstacle.activation
+        )
         left_out = np.setdiff1d(np.arange(len(full)), det.detailed)
         assert np.all(full.d[left_out] >= da[left_out])
         assert rca._g_zero == (not np.any(g))
         for side in ("r", "l"):
-            near = [full.segment_names[full.first[i]] for i in range(len(full))
-                    if full.kind[i] == OBSTACLE and full.d[i] < rca.params.obstacle.activation]
+            near = [
+                full.segment_names[full.first[i]]
+                for i in range(len(full))
+                if full.kind[i] == OBSTACLE and full.d[i] < rca.params.obstacle.activation
+            ]
             assert rca._swing_clear(det, side) == (not any(n.startswith(side + "_") for n in near))
         counts["active"] += rca.active_pairs > 0
         counts["quiet"] += rca._g_zero

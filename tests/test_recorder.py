@@ -9,8 +9,8 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import msgpack
 import pytest
@@ -26,13 +26,34 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def walk(i: int) -> dict:
-    return {"schema": "lola.walk_cmd/1", "t": 100.0 + i, "steps": i, "step_length": 0.3, "step_time": 1.0}
+    return {
+        "schema": "lola.walk_cmd/1",
+        "t": 100.0 + i,
+        "steps": i,
+        "step_length": 0.3,
+        "step_time": 1.0,
+    }
 
 
 def obstacles(t: float) -> dict:
-    return {"schema": "lola.obstacles/1", "t": t, "source": "perception", "obstacles": [
-        {"id": "box", "stamp": t - 0.05,
-         "parts": [{"type": "line", "points": [[1.2, -0.285, 0.07], [1.2, 0.065, 0.07]], "radius": 0.1}]}]}
+    return {
+        "schema": "lola.obstacles/1",
+        "t": t,
+        "source": "perception",
+        "obstacles": [
+            {
+                "id": "box",
+                "stamp": t - 0.05,
+                "parts": [
+                    {
+                        "type": "line",
+                        "points": [[1.2, -0.285, 0.07], [1.2, 0.065, 0.07]],
+                        "radius": 0.1,
+                    }
+                ],
+            }
+        ],
+    }
 
 
 class FakeClock:
@@ -71,7 +92,10 @@ def test_messages_channels_schemas_and_times(tmp: Path) -> None:
             js = json.loads(schema.data)
             assert js["title"] == schema.name and js["type"] == "object"
         assert summary.schemas[channels[m.KEY_OBSTACLES].schema_id].name == "lola.obstacles/1"
-        msgs = [(c.topic, msg.log_time, msg.publish_time, json.loads(msg.data)) for _, c, msg in r.iter_messages(log_time_order=False)]
+        msgs = [
+            (c.topic, msg.log_time, msg.publish_time, json.loads(msg.data))
+            for _, c, msg in r.iter_messages(log_time_order=False)
+        ]
         meta = {x.name: x.metadata for x in r.iter_metadata()}
     assert [x[3]["steps"] for x in msgs if x[0] == m.KEY_WALK] == [0, 1, 2, 3, 4]
     topic, log_ns, pub_ns, data = msgs[5]
@@ -91,13 +115,19 @@ def test_invalid_messages_are_counted_not_recorded_on_their_channel(tmp: Path) -
         assert not rec.write_payload("lola/elsewhere", msgpack.packb(walk(3)), t=4.0)
         assert rec.write_payload(m.KEY_WALK, msgpack.packb(walk(4)), t=5.0)
         summary = rec.summary()
-    assert summary["rejected"] == {m.KEY_WALK: {"out_of_range": 1}, m.KEY_OBSTACLES: {"not_msgpack": 1},
-                                   "lola/elsewhere": {"unknown_channel": 1}}
+    assert summary["rejected"] == {
+        m.KEY_WALK: {"out_of_range": 1},
+        m.KEY_OBSTACLES: {"not_msgpack": 1},
+        "lola/elsewhere": {"unknown_channel": 1},
+    }
     got = Recording(path).by_topic()
     assert [x.data["steps"] for x in got[m.KEY_WALK]] == [1, 4]
     rejected = [x.data for x in got[REJECTED_TOPIC]]
     assert [(r["channel"], r["reason"]) for r in rejected] == [
-        (m.KEY_WALK, "out_of_range"), (m.KEY_OBSTACLES, "not_msgpack"), ("lola/elsewhere", "unknown_channel")]
+        (m.KEY_WALK, "out_of_range"),
+        (m.KEY_OBSTACLES, "not_msgpack"),
+        ("lola/elsewhere", "unknown_channel"),
+    ]
     assert "step_time" in rejected[0]["detail"]
 
 
@@ -113,14 +143,18 @@ def _on_disk(path: Path) -> Recording:
 def test_a_message_stays_in_memory_at_most_one_flush_interval(tmp: Path) -> None:
     clock = FakeClock()
     path = tmp / "run.mcap"
-    rec = RunRecorder(path, flush_interval=0.125, background_flush=False, clock=clock)  # binary-exact times
+    rec = RunRecorder(
+        path, flush_interval=0.125, background_flush=False, clock=clock
+    )  # binary-exact times
     try:
         rec.write(m.KEY_WALK, walk(0))
         clock.now += 0.0625
         rec.write(m.KEY_WALK, walk(1))
         assert _on_disk(path).messages_read == []  # the chunk is still in memory: a kill loses both
         clock.now += 0.0625
-        rec.write(m.KEY_WALK, walk(2))  # the oldest message is one interval old: the chunk goes to disk
+        rec.write(
+            m.KEY_WALK, walk(2)
+        )  # the oldest message is one interval old: the chunk goes to disk
         assert _on_disk(path).messages_read == [0, 1, 2]
         clock.now += 0.0625
         rec.write(m.KEY_WALK, walk(3))
@@ -176,7 +210,9 @@ def test_chunk_indexes_are_kept_packed_and_the_summary_indexes_every_chunk(tmp: 
         for ci in indexes[:: max(1, len(indexes) // 50)]:
             f.seek(ci.chunk_start_offset)
             assert f.read(1) == b"\x06"  # the chunk record's opcode, where the index says
-        assert all(a.message_start_time <= b.message_start_time for a, b in zip(indexes, indexes[1:]))
+        assert all(
+            a.message_start_time <= b.message_start_time for a, b in zip(indexes, indexes[1:])
+        )
         f.seek(0)
         steps = [json.loads(msg.data)["steps"] for _, _, msg in make_reader(f).iter_messages()]
     assert steps == list(range(n))
@@ -202,9 +238,11 @@ def test_cut_files_read_up_to_the_last_complete_chunk(tmp: Path) -> None:
         done = [end_time for end, end_time in ends if end <= cut]
         return int(max(done) // 1_000_000_000) + 1 if done else 0
 
-    offsets = sorted({0, 1, 8, 30, len(data) // 3, len(data) // 2, len(data) - 1, len(data) - 30}
-                     | {end for end, _ in ends[:: max(1, len(ends) // 5)]}
-                     | {end - 1 for end, _ in ends[:: max(1, len(ends) // 5)]})
+    offsets = sorted(
+        {0, 1, 8, 30, len(data) // 3, len(data) // 2, len(data) - 1, len(data) - 30}
+        | {end for end, _ in ends[:: max(1, len(ends) // 5)]}
+        | {end - 1 for end, _ in ends[:: max(1, len(ends) // 5)]}
+    )
     previous = 0
     for cut in offsets:
         p = tmp / f"cut{cut}.mcap"
@@ -251,10 +289,25 @@ def _wait(cond, what: str, timeout: float = 30.0) -> None:
 
 def _record_some(run_dir: Path, out: Path, n: int) -> tuple[subprocess.Popen, zenoh.Session]:
     session = zenoh.open(zc.one_host_config(run_dir, "launcher"))
-    proc = subprocess.Popen([sys.executable, "-m", "deploy.recorder", str(out), "--run-dir", str(run_dir),
-                             "--meta", "scenario=test"], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "deploy.recorder",
+            str(out),
+            "--run-dir",
+            str(run_dir),
+            "--meta",
+            "scenario=test",
+        ],
+        cwd=ROOT,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     pub = session.declare_publisher(m.KEY_WALK)
-    _wait(lambda: pub.matching_status.matching or proc.poll() is not None, "the recorder's subscriber")
+    _wait(
+        lambda: pub.matching_status.matching or proc.poll() is not None, "the recorder's subscriber"
+    )
     assert proc.poll() is None, proc.stderr.read()
     for i in range(n):
         pub.put(m.encode(walk(i), m.KEY_WALK))
@@ -289,10 +342,14 @@ def test_recorder_process_finishes_cleanly_on_sigterm(run_dir: Path, tmp: Path) 
     assert [x.data["reason"] for x in got[REJECTED_TOPIC]] == ["not_finite"]
     states = [x.data["state"] for x in got["lola/sys/status/recorder"]]
     assert states[0] == "running" and states[-1] == "stopped"
-    assert got["lola/sys/status/recorder"][-1].data["rejected"] == {m.KEY_OBSTACLES: {"not_finite": 1}}
+    assert got["lola/sys/status/recorder"][-1].data["rejected"] == {
+        m.KEY_OBSTACLES: {"not_finite": 1}
+    }
     assert rec.metadata["lola.run"] == {"scenario": "test"}
     assert all(x.log_time > 1e9 for x in got[m.KEY_WALK])  # receive time: wall clock
-    assert [x.publish_time for x in got[m.KEY_WALK]] == [pytest.approx(100.0 + i) for i in range(50)]
+    assert [x.publish_time for x in got[m.KEY_WALK]] == [
+        pytest.approx(100.0 + i) for i in range(50)
+    ]
 
 
 def test_recorder_killed_hard_leaves_a_readable_file(run_dir: Path, tmp: Path) -> None:

@@ -10,7 +10,13 @@ import time
 import numpy as np
 import pytest
 
-from rt_core.rt_loop import PeriodicLoop, configure_realtime, cpu_resume_latency, measure_loop, percentiles_us
+from rt_core.rt_loop import (
+    PeriodicLoop,
+    configure_realtime,
+    cpu_resume_latency,
+    measure_loop,
+    percentiles_us,
+)
 
 SPAWN = mp.get_context("spawn")
 P = 2_000_000  # ns
@@ -36,8 +42,14 @@ class ScriptedTime:
 
 
 def _loop(ft: ScriptedTime, stages=("a", "b")) -> PeriodicLoop:
-    return PeriodicLoop(P * 1e-9, stages=stages, spin_s=SPIN * 1e-9, capacity=64, clock=ft.clock,
-                        sleep_until=ft.sleep_until)
+    return PeriodicLoop(
+        P * 1e-9,
+        stages=stages,
+        spin_s=SPIN * 1e-9,
+        capacity=64,
+        clock=ft.clock,
+        sleep_until=ft.sleep_until,
+    )
 
 
 def test_steady_cycles_wake_on_their_deadlines_and_time_each_stage():
@@ -118,8 +130,14 @@ def test_duration_and_stop_end_the_loop():
 
 def test_ring_keeps_the_newest_cycles_and_totals_keep_counting():
     ft = ScriptedTime()
-    loop = PeriodicLoop(P * 1e-9, stages=(), spin_s=SPIN * 1e-9, capacity=8, clock=ft.clock,
-                        sleep_until=ft.sleep_until)
+    loop = PeriodicLoop(
+        P * 1e-9,
+        stages=(),
+        spin_s=SPIN * 1e-9,
+        capacity=8,
+        clock=ft.clock,
+        sleep_until=ft.sleep_until,
+    )
     start = ft.t + P
     st = loop.run(None, cycles=20, start_ns=start)
     assert st.cycles == 20 and st.window == 8
@@ -208,9 +226,15 @@ def _holds_dma_latency() -> bool:
 def _observe() -> dict:
     import gc
 
-    return {"policy": os.sched_getscheduler(0), "priority": os.sched_getparam(0).sched_priority,
-            "cpus": sorted(os.sched_getaffinity(0)), "gc": gc.isenabled(), "vmlck_kb": _vmlck_kb(),
-            "dma": _holds_dma_latency(), "idle": {c: cpu_resume_latency(c) for c in sorted(os.sched_getaffinity(0))}}
+    return {
+        "policy": os.sched_getscheduler(0),
+        "priority": os.sched_getparam(0).sched_priority,
+        "cpus": sorted(os.sched_getaffinity(0)),
+        "gc": gc.isenabled(),
+        "vmlck_kb": _vmlck_kb(),
+        "dma": _holds_dma_latency(),
+        "idle": {c: cpu_resume_latency(c) for c in sorted(os.sched_getaffinity(0))},
+    }
 
 
 def _policy_of_a_forked_child() -> int:
@@ -242,8 +266,15 @@ def _rt_child(cpu: int, priority: int, drop_privileges: bool, out) -> None:
         cycles = PeriodicLoop(0.002, stages=()).run(None, cycles=20).cycles
         applied = s.as_dict()
         s.restore()
-        out.put({"settings": applied | {"warnings": [str(x.message) for x in w]}, "during": during,
-                 "after": _observe(), "cycles": cycles, "uid": os.getuid()})
+        out.put(
+            {
+                "settings": applied | {"warnings": [str(x.message) for x in w]},
+                "during": during,
+                "after": _observe(),
+                "cycles": cycles,
+                "uid": os.getuid(),
+            }
+        )
     except BaseException as exc:
         out.put({"error": f"{type(exc).__name__}: {exc}"})
 
@@ -273,10 +304,19 @@ def test_configure_realtime_applies_fifo_pinning_mlock_gc_and_idle_poll():
     if before is None:  # no per-CPU idle constraint here: the global request instead
         assert d["dma"] is True
     else:  # only the loop's CPU stops idling (the global request would make every CPU poll)
-        assert d["dma"] is False and d["idle"][cpu] == "n/a" and res["settings"]["idle_poll_cpu"] == cpu
+        assert (
+            d["dma"] is False
+            and d["idle"][cpu] == "n/a"
+            and res["settings"]["idle_poll_cpu"] == cpu
+        )
     assert res["cycles"] == 20
     a = res["after"]
-    assert a["policy"] == os.SCHED_OTHER and a["vmlck_kb"] == 0 and a["dma"] is False and a["gc"] is True
+    assert (
+        a["policy"] == os.SCHED_OTHER
+        and a["vmlck_kb"] == 0
+        and a["dma"] is False
+        and a["gc"] is True
+    )
     assert len(a["cpus"]) == len(os.sched_getaffinity(0))
     assert cpu_resume_latency(cpu) == before  # restored
 
@@ -285,7 +325,13 @@ def _dma_child(out) -> None:
     s = configure_realtime(None, 0, lock_memory=False)
     during = _holds_dma_latency()
     s.restore()
-    out.put({"during": during, "after": _holds_dma_latency(), "idle_poll_cpu": s.as_dict()["idle_poll_cpu"]})
+    out.put(
+        {
+            "during": during,
+            "after": _holds_dma_latency(),
+            "idle_poll_cpu": s.as_dict()["idle_poll_cpu"],
+        }
+    )
 
 
 def test_configure_realtime_unpinned_holds_the_global_dma_latency_request():
@@ -307,8 +353,16 @@ def test_configure_realtime_falls_back_with_warnings_when_not_permitted():
     s, d = res["settings"], res["during"]
     assert s["policy"] == "SCHED_OTHER" and d["policy"] == os.SCHED_OTHER
     assert any("SCHED_FIFO priority 10 not permitted" in w for w in s["warnings"])
-    assert any(("/dev/cpu_dma_latency not writable" in w or "pm_qos_resume_latency_us not writable" in w)
-               for w in s["warnings"]) and not d["dma"]
+    assert (
+        any(
+            (
+                "/dev/cpu_dma_latency not writable" in w
+                or "pm_qos_resume_latency_us not writable" in w
+            )
+            for w in s["warnings"]
+        )
+        and not d["dma"]
+    )
     assert d["idle"][cpu] == cpu_resume_latency(cpu) != "n/a"  # nothing changed
     assert s["mlockall"] == (d["vmlck_kb"] > 0)
     assert d["cpus"] == [cpu]  # pinning one's own process needs no privilege

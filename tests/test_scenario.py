@@ -73,19 +73,35 @@ def test_full_file_is_read_with_every_key(tmp_path: Path) -> None:
     assert s.name == "t" and s.description == "test" and s.duration == 9.5
     w = s.walk
     assert (w.steps, w.step_length, w.step_time, w.step_width) == (4, 0.25, 0.9, 0.2)
-    assert (w.turn_per_step_deg, w.sideways_step, w.step_height, w.double_support) == (5.0, 0.01, 0.06, 0.25)
+    assert (w.turn_per_step_deg, w.sideways_step, w.step_height, w.double_support) == (
+        5.0,
+        0.01,
+        0.06,
+        0.25,
+    )
     assert w.walk_time == pytest.approx(3.6)
     box = s.object("box")
     assert box.yaw == 0.1 and box.appear_at == 1.0 and box.vanish_at == 6.0
     np.testing.assert_array_equal(box.velocity, [0.1, 0.0, 0.0])
     ball = s.object("ball")
-    assert ball.yaw == 0.0 and ball.appear_at == 0.0 and ball.vanish_at == math.inf and ball.ssv is None
+    assert (
+        ball.yaw == 0.0
+        and ball.appear_at == 0.0
+        and ball.vanish_at == math.inf
+        and ball.ssv is None
+    )
     assert not ball.velocity.any()
 
 
 def test_defaults_of_optional_walk_keys(tmp_path: Path) -> None:
-    s = load_scenario(write(tmp_path, 'name = "m"\n[walk]\nsteps = 1\nstep_length = 0.3\nstep_time = 1.0\n'))
-    assert s.walk.step_width == 0.22 and s.walk.turn_per_step_deg == 0.0 and s.walk.sideways_step == 0.0
+    s = load_scenario(
+        write(tmp_path, 'name = "m"\n[walk]\nsteps = 1\nstep_length = 0.3\nstep_time = 1.0\n')
+    )
+    assert (
+        s.walk.step_width == 0.22
+        and s.walk.turn_per_step_deg == 0.0
+        and s.walk.sideways_step == 0.0
+    )
     assert s.duration is None and s.objects == () and s.description == ""
 
 
@@ -106,38 +122,82 @@ def test_builtin_to_dict_round_trips() -> None:
 
 BAD = [
     # (replace this, with that, expected message)
-    ('size = [0.08, 0.35, 0.161]', 'size = [0.08, 0.35, -0.161]', r"case\.toml: object 'box' size\[2\]: must be > 0"),
-    ('size = [0.08, 0.35, 0.161]', 'size = [0.08, 0.35]', r"object 'box' size: a box needs 3 entries"),
-    ('size = [0.08, 0.35, 0.161]', 'size = [0.08, 0.35, nan]', r"object 'box' size\[2\]: must be a finite number"),
-    ('size = [0.08, 0.35, 0.161]', 'size = [0.08, "a", 0.1]', r"object 'box' size\[1\]: must be a finite number"),
-    ('size = [0.08, 0.35, 0.161]', 'size = 0.08', r"object 'box' size: must be a list"),
-    ('size = [0.1]', 'size = [0.1, 0.2]', r"object 'ball' size: a sphere needs 1 entries"),
-    ('vanish_at = 6.0', 'vanish_at = 0.5', r"object 'box' vanish_at: must be later than appear_at = 1.0"),
-    ('vanish_at = 6.0', 'vanish_at = inf', r"object 'box' vanish_at: must be a finite number"),
-    ('appear_at = 1.0', 'appear_at = -1.0', r"object 'box' appear_at: must be >= 0"),
-    ('yaw = 0.1', 'yaw = "north"', r"object 'box' yaw: must be a finite number"),
-    ('velocity = [0.1, 0.0, 0.0]', 'velocity = [0.1, 0.0]', r"object 'box' velocity: must have 3 entries"),
-    ('position = [2.0, 0.0, 0.0]', 'position = [2.0, 0.0, nan]', r"object 'ball' position\[2\]: must be a finite"),
-    ('position = [2.0, 0.0, 0.0]', '', r"object 'ball' position: missing"),
-    ('shape = "sphere"', 'shape = "cone"', r"object 'ball' shape: must be one of box, prism, cylinder, sphere"),
+    (
+        "size = [0.08, 0.35, 0.161]",
+        "size = [0.08, 0.35, -0.161]",
+        r"case\.toml: object 'box' size\[2\]: must be > 0",
+    ),
+    (
+        "size = [0.08, 0.35, 0.161]",
+        "size = [0.08, 0.35]",
+        r"object 'box' size: a box needs 3 entries",
+    ),
+    (
+        "size = [0.08, 0.35, 0.161]",
+        "size = [0.08, 0.35, nan]",
+        r"object 'box' size\[2\]: must be a finite number",
+    ),
+    (
+        "size = [0.08, 0.35, 0.161]",
+        'size = [0.08, "a", 0.1]',
+        r"object 'box' size\[1\]: must be a finite number",
+    ),
+    ("size = [0.08, 0.35, 0.161]", "size = 0.08", r"object 'box' size: must be a list"),
+    ("size = [0.1]", "size = [0.1, 0.2]", r"object 'ball' size: a sphere needs 1 entries"),
+    (
+        "vanish_at = 6.0",
+        "vanish_at = 0.5",
+        r"object 'box' vanish_at: must be later than appear_at = 1.0",
+    ),
+    ("vanish_at = 6.0", "vanish_at = inf", r"object 'box' vanish_at: must be a finite number"),
+    ("appear_at = 1.0", "appear_at = -1.0", r"object 'box' appear_at: must be >= 0"),
+    ("yaw = 0.1", 'yaw = "north"', r"object 'box' yaw: must be a finite number"),
+    (
+        "velocity = [0.1, 0.0, 0.0]",
+        "velocity = [0.1, 0.0]",
+        r"object 'box' velocity: must have 3 entries",
+    ),
+    (
+        "position = [2.0, 0.0, 0.0]",
+        "position = [2.0, 0.0, nan]",
+        r"object 'ball' position\[2\]: must be a finite",
+    ),
+    ("position = [2.0, 0.0, 0.0]", "", r"object 'ball' position: missing"),
+    (
+        'shape = "sphere"',
+        'shape = "cone"',
+        r"object 'ball' shape: must be one of box, prism, cylinder, sphere",
+    ),
     ('id = "ball"', 'id = "box"', r"object 'box' id: duplicate id"),
     ('id = "ball"', 'id = ""', r"object\[1\]\.id: must be a non-empty string"),
-    ('yaw = 0.1', 'yaw = 0.1\ncolour = "red"', r"object 'box' colour: unknown key"),
-    ('radius = 0.10', 'radius = -0.10', r"object 'box' ssv\.parts\[0\]\.radius: must be a finite number > 0"),
-    ('type = "line"', 'type = "triangle"', r"object 'box' ssv\.parts\[0\]\.points: must be a list of 3 points"),
-    ('parts = [', 'part = [', r"object 'box' ssv\.part: unknown key"),
-    ('steps = 4', 'steps = 4.5', r"walk\.steps: must be an integer"),
-    ('steps = 4', 'steps = -1', r"walk\.steps: must be >= 0"),
-    ('steps = 4', '', r"walk\.steps: missing"),
-    ('step_time = 0.9', 'step_time = 0.0', r"walk\.step_time: must be in \(0\.0, 10\.0\]"),
-    ('double_support = 0.25', 'double_support = 1.0', r"walk\.double_support: must be in \[0\.0, 1\.0\)"),
-    ('step_width = 0.2', 'step_width = -0.2', r"walk\.step_width: must be in"),
-    ('step_width = 0.2', 'step_width = true', r"walk\.step_width: must be a finite number"),
-    ('step_height = 0.06', 'stepheight = 0.06', r"walk\.stepheight: unknown key"),
-    ('duration = 9.5', 'duration = -3', r"case\.toml: duration: must be a finite number > 0"),
-    ('name = "t"', 'name = 3', r"case\.toml: name: must be a non-empty string"),
+    ("yaw = 0.1", 'yaw = 0.1\ncolour = "red"', r"object 'box' colour: unknown key"),
+    (
+        "radius = 0.10",
+        "radius = -0.10",
+        r"object 'box' ssv\.parts\[0\]\.radius: must be a finite number > 0",
+    ),
+    (
+        'type = "line"',
+        'type = "triangle"',
+        r"object 'box' ssv\.parts\[0\]\.points: must be a list of 3 points",
+    ),
+    ("parts = [", "part = [", r"object 'box' ssv\.part: unknown key"),
+    ("steps = 4", "steps = 4.5", r"walk\.steps: must be an integer"),
+    ("steps = 4", "steps = -1", r"walk\.steps: must be >= 0"),
+    ("steps = 4", "", r"walk\.steps: missing"),
+    ("step_time = 0.9", "step_time = 0.0", r"walk\.step_time: must be in \(0\.0, 10\.0\]"),
+    (
+        "double_support = 0.25",
+        "double_support = 1.0",
+        r"walk\.double_support: must be in \[0\.0, 1\.0\)",
+    ),
+    ("step_width = 0.2", "step_width = -0.2", r"walk\.step_width: must be in"),
+    ("step_width = 0.2", "step_width = true", r"walk\.step_width: must be a finite number"),
+    ("step_height = 0.06", "stepheight = 0.06", r"walk\.stepheight: unknown key"),
+    ("duration = 9.5", "duration = -3", r"case\.toml: duration: must be a finite number > 0"),
+    ('name = "t"', "name = 3", r"case\.toml: name: must be a non-empty string"),
     ('name = "t"', 'name = "t"\nspeed = 1', r"case\.toml: speed: unknown key"),
-    ('[walk]', '[walking]', r"case\.toml: walking: unknown key"),
+    ("[walk]", "[walking]", r"case\.toml: walking: unknown key"),
     ('name = "t"', 'name = "t', r"case\.toml: not valid TOML"),
 ]
 
@@ -157,7 +217,10 @@ def test_missing_walk_table(tmp_path: Path) -> None:
 def test_missing_file_and_unknown_builtin(tmp_path: Path) -> None:
     with pytest.raises(ScenarioError, match=r"nope\.toml: no such scenario file"):
         load_scenario(tmp_path / "nope.toml")
-    with pytest.raises(ScenarioError, match=r"exp3: no such scenario file, and not a built-in scenario \(built-ins: exp1, exp2, flat, soak\)"):
+    with pytest.raises(
+        ScenarioError,
+        match=r"exp3: no such scenario file, and not a built-in scenario \(built-ins: exp1, exp2, flat, soak\)",
+    ):
         load_scenario("exp3")
     with pytest.raises(ScenarioError, match="cannot read"):
         load_scenario(tmp_path)
@@ -167,7 +230,14 @@ def test_parse_scenario_rejects_non_tables() -> None:
     with pytest.raises(ScenarioError, match="must be a table"):
         parse_scenario([1, 2], "msg")  # type: ignore[arg-type]
     with pytest.raises(ScenarioError, match=r"msg: object\[0\]: must be a table"):
-        parse_scenario({"name": "x", "walk": {"steps": 1, "step_length": 0.3, "step_time": 1.0}, "object": [3]}, "msg")
+        parse_scenario(
+            {
+                "name": "x",
+                "walk": {"steps": 1, "step_length": 0.3, "step_time": 1.0},
+                "object": [3],
+            },
+            "msg",
+        )
 
 
 def test_the_soak_keeps_its_obstacles_off_the_path() -> None:
@@ -180,7 +250,9 @@ def test_the_soak_keeps_its_obstacles_off_the_path() -> None:
     soak = load_scenario("soak")
     assert soak.walk.steps * soak.walk.step_time >= 600.0  # ten minutes of walking
     planner = StepPlanner(walk_command_from_spec(soak.walk))
-    feet = np.array([(s.feet_end[s.swing].x, s.feet_end[s.swing].y) for s in planner.sequence.steps if s.swing])
+    feet = np.array(
+        [(s.feet_end[s.swing].x, s.feet_end[s.swing].y) for s in planner.sequence.steps if s.swing]
+    )
     assert len(soak.objects) >= 30 and any(o.vanish_at < 1e9 for o in soak.objects)
     for o in soak.objects:
         half = max(o.size[:2]) if o.shape in ("box", "prism") else o.size[0]

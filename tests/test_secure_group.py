@@ -51,19 +51,31 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _lola(*args: str, env: dict | None = None, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "deploy.cli", *args], capture_output=True, text=True, timeout=60,
-                          cwd=cwd or ROOT, env={**(env or os.environ), "PYTHONPATH": str(ROOT)})
+def _lola(
+    *args: str, env: dict | None = None, cwd: Path | None = None
+) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "deploy.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=cwd or ROOT,
+        env={**(env or os.environ), "PYTHONPATH": str(ROOT)},
+    )
 
 
-def test_session_config_picks_the_router_and_refuses_half_settings(tmp_path: Path, monkeypatch) -> None:
+def test_session_config_picks_the_router_and_refuses_half_settings(
+    tmp_path: Path, monkeypatch
+) -> None:
     monkeypatch.delenv(ENV_ROUTER, raising=False)
     monkeypatch.delenv(ENV_CERTS, raising=False)
     one_host = session_config("planner", tmp_path)
     assert "unixsock-stream" in one_host.get_json("listen/endpoints")
     monkeypatch.setenv(ENV_ROUTER, "tcp/127.0.0.1:7447")
     client = session_config("planner", tmp_path)
-    assert '"client"' in client.get_json("mode") and "tcp/127.0.0.1:7447" in client.get_json("connect/endpoints")
+    assert '"client"' in client.get_json("mode") and "tcp/127.0.0.1:7447" in client.get_json(
+        "connect/endpoints"
+    )
     monkeypatch.setenv(ENV_ROUTER, "tls/127.0.0.1:7447")
     with pytest.raises(zc.ZenohConfigError, match="certificate directory"):
         session_config("planner", tmp_path)  # a tls/ router needs the role's certificate
@@ -90,13 +102,41 @@ def test_perception_planner_and_lola_obstacle_work_through_a_tls_router(tmp_path
     env.pop(ENV_CERTS, None)
     logs = {r: open(tmp_path / f"{r}.log", "wb") for r in ("perception", "planner")}
     perception = subprocess.Popen(
-        [sys.executable, "-m", "perception_stub.main", "--run-dir", str(run_dir), "--scenario", str(scenario),
-         "--router", endpoint, "--certs", str(cert_dir)],
-        cwd=ROOT, env=env, stdout=logs["perception"], stderr=subprocess.STDOUT)
-    planner = subprocess.Popen(  # the planner's command line has no --router: the environment carries it
-        [sys.executable, "-m", "planner.main", "--run-dir", str(run_dir), "--scenario", str(scenario)],
-        cwd=ROOT, env={**env, ENV_ROUTER: endpoint, ENV_CERTS: str(cert_dir)},
-        stdout=logs["planner"], stderr=subprocess.STDOUT)
+        [
+            sys.executable,
+            "-m",
+            "perception_stub.main",
+            "--run-dir",
+            str(run_dir),
+            "--scenario",
+            str(scenario),
+            "--router",
+            endpoint,
+            "--certs",
+            str(cert_dir),
+        ],
+        cwd=ROOT,
+        env=env,
+        stdout=logs["perception"],
+        stderr=subprocess.STDOUT,
+    )
+    planner = (
+        subprocess.Popen(  # the planner's command line has no --router: the environment carries it
+            [
+                sys.executable,
+                "-m",
+                "planner.main",
+                "--run-dir",
+                str(run_dir),
+                "--scenario",
+                str(scenario),
+            ],
+            cwd=ROOT,
+            env={**env, ENV_ROUTER: endpoint, ENV_CERTS: str(cert_dir)},
+            stdout=logs["planner"],
+            stderr=subprocess.STDOUT,
+        )
+    )
     states: dict[str, list[str]] = {"perception": [], "planner": []}
     seen: set[str] = set()
 
@@ -112,13 +152,17 @@ def test_perception_planner_and_lola_obstacle_work_through_a_tls_router(tmp_path
             pump()
             for name, p in (("perception", perception), ("planner", planner)):
                 if p.poll() is not None:
-                    raise AssertionError(f"{name} exited ({p.returncode}) waiting for {what}:\n"
-                                         + (tmp_path / f"{name}.log").read_text(errors="replace"))
+                    raise AssertionError(
+                        f"{name} exited ({p.returncode}) waiting for {what}:\n"
+                        + (tmp_path / f"{name}.log").read_text(errors="replace")
+                    )
             assert time.monotonic() < deadline, f"timed out waiting for {what}"
             time.sleep(0.02)
 
     try:
-        until(lambda: "ready" in states["perception"] and "ready" in states["planner"], "both ready")
+        until(
+            lambda: "ready" in states["perception"] and "ready" in states["planner"], "both ready"
+        )
         start = msgs.message("start", 0.0, t0_wall=time.time(), mode="realtime", duration=30.0)
 
         def running() -> bool:
@@ -129,20 +173,61 @@ def test_perception_planner_and_lola_obstacle_work_through_a_tls_router(tmp_path
         until(lambda: "box" in seen, "the scenario's box from perception")
 
         # lola obstacle as the perception host does it: that certificate may ask the service
-        probe = ["obstacle", "add", "ssv", "--id", "tlsprobe", "--point", "1.0", "0.0", "0.2", "--radius", "0.1",
-                 "--router", endpoint, "--certs", str(cert_dir), "--timeout", "20"]
+        probe = [
+            "obstacle",
+            "add",
+            "ssv",
+            "--id",
+            "tlsprobe",
+            "--point",
+            "1.0",
+            "0.0",
+            "0.2",
+            "--radius",
+            "0.1",
+            "--router",
+            endpoint,
+            "--certs",
+            str(cert_dir),
+            "--timeout",
+            "20",
+        ]
         done = _lola(*probe, env=env, cwd=tmp_path)
         assert done.returncode == 0, done.stderr
         assert "tlsprobe" in done.stdout
         until(lambda: "tlsprobe" in seen, "the added obstacle in perception's snapshot")
 
         # refused: a certificate of the CA whose name is no role (the ACL lets it ask nothing) ...
-        rogue = _lola("obstacle", "add", "ssv", "--id", "rogueprobe", "--point", "1.0", "0.0", "0.2", "--radius",
-                      "0.1", "--router", endpoint, "--certs", str(cert_dir), "--role", "rogue", "--timeout", "2",
-                      env=env, cwd=tmp_path)
-        assert rogue.returncode == 2 and "no perception process answered" in rogue.stderr, rogue.stderr
+        rogue = _lola(
+            "obstacle",
+            "add",
+            "ssv",
+            "--id",
+            "rogueprobe",
+            "--point",
+            "1.0",
+            "0.0",
+            "0.2",
+            "--radius",
+            "0.1",
+            "--router",
+            endpoint,
+            "--certs",
+            str(cert_dir),
+            "--role",
+            "rogue",
+            "--timeout",
+            "2",
+            env=env,
+            cwd=tmp_path,
+        )
+        assert rogue.returncode == 2 and "no perception process answered" in rogue.stderr, (
+            rogue.stderr
+        )
         # ... and no certificate at all: refused before any session opens
-        bare = _lola("obstacle", "list", "--router", endpoint, "--timeout", "2", env=env, cwd=tmp_path)
+        bare = _lola(
+            "obstacle", "list", "--router", endpoint, "--timeout", "2", env=env, cwd=tmp_path
+        )
         assert bare.returncode == 2 and "--certs" in bare.stderr, bare.stderr
         time.sleep(0.5)
         pump()
@@ -179,12 +264,31 @@ def test_lola_launch_runs_the_whole_group_through_a_tls_router(tmp_path: Path) -
     telemetry: list[float] = []
     observer.declare_subscriber(msgs.KEY_TELEMETRY, lambda s: telemetry.append(time.monotonic()))
     scenario = tmp_path / "walk.toml"
-    scenario.write_text('name = "tls-walk"\n[walk]\nsteps = 2\nstep_length = 0.3\nstep_time = 1.0\n')
+    scenario.write_text(
+        'name = "tls-walk"\n[walk]\nsteps = 2\nstep_length = 0.3\nstep_time = 1.0\n'
+    )
     env = {k: v for k, v in os.environ.items() if k not in (ENV_ROUTER, ENV_CERTS)}
-    proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "launch", str(scenario), "--record", "run.mcap",
-                             "--json", "--router", endpoint, "--certs", str(cert_dir)],
-                            cwd=tmp_path, env={**env, "PYTHONPATH": str(ROOT)}, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "deploy.cli",
+            "launch",
+            str(scenario),
+            "--record",
+            "run.mcap",
+            "--json",
+            "--router",
+            endpoint,
+            "--certs",
+            str(cert_dir),
+        ],
+        cwd=tmp_path,
+        env={**env, "PYTHONPATH": str(ROOT)},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     sockets: set[str] = set()
     try:
         deadline = time.monotonic() + WAIT_S
@@ -192,7 +296,9 @@ def test_lola_launch_runs_the_whole_group_through_a_tls_router(tmp_path: Path) -
             current = tmp_path / "runs" / "current"
             if current.exists():
                 try:
-                    sockets.update(p.name for p in Path(current.read_text().strip()).glob("*.zsock"))
+                    sockets.update(
+                        p.name for p in Path(current.read_text().strip()).glob("*.zsock")
+                    )
                 except OSError:
                     pass
             time.sleep(0.1)
@@ -208,4 +314,6 @@ def test_lola_launch_runs_the_whole_group_through_a_tls_router(tmp_path: Path) -
     assert report["success"] and report["recording"]["complete"], report
     assert report["controller"]["cycles"] > 1000
     assert sockets == set(), f"processes listened in the run directory: {sockets}"
-    assert len(telemetry) > 10  # the controller's telemetry, seen through the router by another client
+    assert (
+        len(telemetry) > 10
+    )  # the controller's telemetry, seen through the router by another client

@@ -21,9 +21,9 @@ import sys
 import tempfile
 import textwrap
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
 
 import pytest
 import zenoh
@@ -57,13 +57,17 @@ def _config_violations(conf: zenoh.Config, run_dir: Path | None) -> list[str]:
     out = []
     listen = json.loads(conf.get_json("listen/endpoints"))
     if not isinstance(listen, list):
-        out.append(f"listen/endpoints is {listen!r}: zenoh's default for the mode applies (wildcard address)")
+        out.append(
+            f"listen/endpoints is {listen!r}: zenoh's default for the mode applies (wildcard address)"
+        )
         listen = []
     out += [f"listens on {ep}" for ep in listen if not _endpoint_is_local(ep, run_dir)]
     connect = json.loads(conf.get_json("connect/endpoints")) or []
     out += [f"connects to {ep}" for ep in connect if not _endpoint_is_local(ep, run_dir)]
     if json.loads(conf.get_json("scouting/multicast/enabled")) is not False:
-        out.append("multicast scouting is not off (default on: a UDP socket on the network interface)")
+        out.append(
+            "multicast scouting is not off (default on: a UDP socket on the network interface)"
+        )
     gossip = json.loads(conf.get_json("scouting/gossip/enabled"))
     if gossip is not False and json.loads(conf.get_json("scouting/gossip/multihop")) is True:
         # gossip only passes on the locators that peers listen on, all local (checked above);
@@ -77,14 +81,25 @@ def test_one_host_configs_listen_only_on_local_endpoints(tmp_path: Path) -> None
     for where in (run_dir, 7450):
         for role in (*zc.GROUP_ROLES, "cli"):
             conf = zc.one_host_config(where, role)
-            assert _config_violations(conf, run_dir if where == run_dir else None) == [], (where, role)
+            assert _config_violations(conf, run_dir if where == run_dir else None) == [], (
+                where,
+                role,
+            )
     # the check does find what it looks for (else the assertions above could not fail)
     assert _config_violations(zenoh.Config(), run_dir)
-    assert any("listens on tcp/0.0.0.0" in v for v in _config_violations(zc.router_config(["tcp/0.0.0.0:7447"]), None))
-    assert any("connects to tcp/10.0.0.5" in v for v in _config_violations(zc.client_config(["tcp/10.0.0.5:7447"]), None))
+    assert any(
+        "listens on tcp/0.0.0.0" in v
+        for v in _config_violations(zc.router_config(["tcp/0.0.0.0:7447"]), None)
+    )
+    assert any(
+        "connects to tcp/10.0.0.5" in v
+        for v in _config_violations(zc.client_config(["tcp/10.0.0.5:7447"]), None)
+    )
     with_multicast = zc.one_host_config(run_dir, "planner")
     with_multicast.insert_json5("scouting/multicast/enabled", "true")
-    assert _config_violations(with_multicast, run_dir) == ["multicast scouting is not off (default on: a UDP socket on the network interface)"]
+    assert _config_violations(with_multicast, run_dir) == [
+        "multicast scouting is not off (default on: a UDP socket on the network interface)"
+    ]
     other_dir = zc.one_host_config(run_dir / "elsewhere", "planner")
     assert any("listens on unixsock-stream" in v for v in _config_violations(other_dir, run_dir))
 
@@ -145,7 +160,9 @@ def _proc_sockets(pid: int) -> dict[str, object]:
                 hex_ip, hex_port = parts[1].split(":")
                 raw = bytes.fromhex(hex_ip)
                 # /proc prints the address as 32-bit words in host (little-endian) order
-                ip = ipaddress.ip_address(b"".join(raw[i:i + 4][::-1] for i in range(0, len(raw), 4)))
+                ip = ipaddress.ip_address(
+                    b"".join(raw[i : i + 4][::-1] for i in range(0, len(raw), 4))
+                )
                 inet.append((table, ip, int(hex_port, 16), parts[3]))
     unix_listen = []
     for line in Path(f"/proc/{pid}/net/unix").read_text().splitlines()[1:]:
@@ -160,14 +177,21 @@ def _proc_sockets(pid: int) -> dict[str, object]:
             if len(parts) > col and parts[col] in inodes:
                 seen.add(parts[col])
                 if table == "packet":
-                    inet.append(("packet", None, 0, ""))  # a raw link-layer socket: never acceptable
+                    inet.append(
+                        ("packet", None, 0, "")
+                    )  # a raw link-layer socket: never acceptable
     return {"inet": inet, "unix_listen": sorted(unix_listen), "unknown": sorted(inodes - seen)}
 
 
 @contextmanager
 def _opened(kind: str, where: object) -> Iterator[dict[str, object]]:
-    p = subprocess.Popen([sys.executable, "-c", OPENER, kind, json.dumps(where)], stdin=subprocess.PIPE,
-                         stdout=subprocess.PIPE, text=True, cwd=REPO)
+    p = subprocess.Popen(
+        [sys.executable, "-c", OPENER, kind, json.dumps(where)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+    )
     try:
         line = p.stdout.readline()
         assert line.strip() == "ready", f"the {kind} sessions did not open: {line!r}"
@@ -186,9 +210,13 @@ def test_a_one_host_group_process_holds_only_its_run_dir_sockets() -> None:
     with tempfile.TemporaryDirectory(prefix="lola-sec-", dir="/tmp") as d:
         run_dir = Path(d).resolve()
         with _opened("group", str(run_dir)) as socks:
-            assert socks["inet"] == [], socks["inet"]  # no tcp, no udp (multicast scouting), no raw socket
+            assert socks["inet"] == [], socks[
+                "inet"
+            ]  # no tcp, no udp (multicast scouting), no raw socket
             assert socks["unknown"] == []
-            assert socks["unix_listen"] == sorted(str(run_dir / f"{r}.zsock") for r in zc.GROUP_ROLES)
+            assert socks["unix_listen"] == sorted(
+                str(run_dir / f"{r}.zsock") for r in zc.GROUP_ROLES
+            )
 
 
 def test_a_one_host_group_over_tcp_binds_loopback_only() -> None:
@@ -196,7 +224,9 @@ def test_a_one_host_group_over_tcp_binds_loopback_only() -> None:
     with _opened("group", base) as socks:
         assert socks["unknown"] == [] and socks["unix_listen"] == []
         assert socks["inet"], "expected the roles' tcp sockets"
-        assert all(t in ("tcp", "tcp6") and ip.is_loopback for t, ip, _, _ in socks["inet"]), socks["inet"]
+        assert all(t in ("tcp", "tcp6") and ip.is_loopback for t, ip, _, _ in socks["inet"]), socks[
+            "inet"
+        ]
         listening = sorted(port for _, _, port, st in socks["inet"] if st == _TCP_LISTEN)
         assert listening == [base + i for i in range(len(zc.GROUP_ROLES))]
 
@@ -206,7 +236,9 @@ def test_the_socket_inspection_sees_zenohs_default_exposure() -> None:
     with _opened("default", None) as socks:
         exposed = [s for s in socks["inet"] if s[1] is None or not s[1].is_loopback]
         assert exposed, socks
-        assert any(t.startswith("udp") for t, *_ in socks["inet"]), "multicast scouting's UDP socket expected"
+        assert any(t.startswith("udp") for t, *_ in socks["inet"]), (
+            "multicast scouting's UDP socket expected"
+        )
 
 
 # ================================================================================ several hosts
@@ -278,7 +310,9 @@ class _Net:
             s.close()
 
 
-def _exchange(cert_dir: Path, router_conf_for, *, wait_for_forbidden: bool = False) -> dict[str, object]:
+def _exchange(
+    cert_dir: Path, router_conf_for, *, wait_for_forbidden: bool = False
+) -> dict[str, object]:
     """Allowed and forbidden puts and queries through one router; returns what arrived where.
 
     Collecting ends ``QUIET_S`` after every allowed message (and with ``wait_for_forbidden``, the
@@ -302,19 +336,33 @@ def _exchange(cert_dir: Path, router_conf_for, *, wait_for_forbidden: bool = Fal
         rogue_seen = rog.declare_subscriber("lola/**", zenoh.handlers.FifoChannel(1024))
 
         def serve(session: zenoh.Session, answer: bytes):
-            return session.declare_queryable(zc.OBSTACLE_SERVICE_KEY, lambda q: q.reply(zc.OBSTACLE_SERVICE_KEY, answer))
+            return session.declare_queryable(
+                zc.OBSTACLE_SERVICE_KEY, lambda q: q.reply(zc.OBSTACLE_SERVICE_KEY, answer)
+            )
 
         services = [serve(per, b"perception"), serve(rog, b"rogue-service")]
         cmd, state = f"lola/bus/{RUN_ID}/command", f"lola/bus/{RUN_ID}/state"
-        allowed = [(per, "lola/env/obstacles", b"perception-obstacles"), (per, "lola/world/objects", b"perception-world"),
-                   (ctl, cmd, b"controller-command"), (sim, state, b"simhost-state"), (pla, "lola/plan/step", b"planner-step")]
-        forbidden = [(pla, "lola/env/obstacles", b"planner-obstacles"), (pla, cmd, b"planner-command"),
-                     (pla, state, b"planner-state"), (rog, "lola/env/obstacles", b"rogue-obstacles"),
-                     (rog, "lola/world/objects", b"rogue-world"), (rog, cmd, b"rogue-command")]
+        allowed = [
+            (per, "lola/env/obstacles", b"perception-obstacles"),
+            (per, "lola/world/objects", b"perception-world"),
+            (ctl, cmd, b"controller-command"),
+            (sim, state, b"simhost-state"),
+            (pla, "lola/plan/step", b"planner-step"),
+        ]
+        forbidden = [
+            (pla, "lola/env/obstacles", b"planner-obstacles"),
+            (pla, cmd, b"planner-command"),
+            (pla, state, b"planner-state"),
+            (rog, "lola/env/obstacles", b"rogue-obstacles"),
+            (rog, "lola/world/objects", b"rogue-world"),
+            (rog, cmd, b"rogue-command"),
+        ]
         pubs = {payload: (s.declare_publisher(key), key) for s, key, payload in allowed + forbidden}
         # ready when every group publisher knows of the recorder's subscriber (the rogue may never)
         group_pubs = [pubs[p][0] for s, _, p in allowed + forbidden if s is not rog]
-        assert _wait(lambda: all(p.matching_status.matching for p in group_pubs)), "routes never formed"
+        assert _wait(lambda: all(p.matching_status.matching for p in group_pubs)), (
+            "routes never formed"
+        )
         # the forbidden first: they have at least as long as the allowed ones, plus QUIET_S, to arrive
         for _, _, payload in forbidden:
             pubs[payload][0].put(payload)
@@ -327,7 +375,10 @@ def _exchange(cert_dir: Path, router_conf_for, *, wait_for_forbidden: bool = Fal
         want = {(key, payload) for (_, key, payload) in allowed}
         if wait_for_forbidden:
             want |= {(key, payload) for (_, key, payload) in forbidden}
-            want |= {("lola/env/*", b"rogue-wildcard-obstacles"), ("lola/**", b"rogue-wildcard-all")}
+            want |= {
+                ("lola/env/*", b"rogue-wildcard-obstacles"),
+                ("lola/**", b"rogue-wildcard-all"),
+            }
 
         def drain() -> bool:
             while (s := seen.try_recv()) is not None:
@@ -345,8 +396,12 @@ def _exchange(cert_dir: Path, router_conf_for, *, wait_for_forbidden: bool = Fal
         def ask(session: zenoh.Session) -> list[bytes]:
             # a refused query ends at once (the router answers it with no reply), so a long
             # timeout costs nothing and keeps a slow machine from losing a reply
-            replies = session.get(zc.OBSTACLE_SERVICE_KEY, target=zenoh.QueryTarget.ALL,
-                                  consolidation=zenoh.ConsolidationMode.NONE, timeout=WAIT_S)
+            replies = session.get(
+                zc.OBSTACLE_SERVICE_KEY,
+                target=zenoh.QueryTarget.ALL,
+                consolidation=zenoh.ConsolidationMode.NONE,
+                timeout=WAIT_S,
+            )
             return sorted(r.ok.payload.to_bytes() for r in replies if r.ok is not None)
 
         # the perception host's own tool (lola obstacle) asks with the perception certificate
@@ -372,8 +427,15 @@ def test_access_control_lets_each_role_publish_only_its_own_keys(cert_dir: Path)
     payloads = sorted(p for _, p in r["recorder"])
     # exactly the allowed: perception's obstacles and world, the controller's command, the
     # simhost's state, the planner's step; nothing of the planner's or the rogue's forbidden puts
-    assert payloads == sorted([b"perception-obstacles", b"perception-world", b"controller-command",
-                               b"simhost-state", b"planner-step"])
+    assert payloads == sorted(
+        [
+            b"perception-obstacles",
+            b"perception-world",
+            b"controller-command",
+            b"simhost-state",
+            b"planner-step",
+        ]
+    )
     assert r["rogue_subscriber"] == []  # a certificate that is no role reads nothing either
     # only the perception serves obstacle requests, and only the perception host may send them
     assert r["perception_asks"] == [b"perception"]
@@ -385,10 +447,20 @@ def test_access_control_lets_each_role_publish_only_its_own_keys(cert_dir: Path)
 def test_without_access_control_the_same_exchange_lets_everything_through(cert_dir: Path) -> None:
     """The control experiment: the forbidden messages are really sent and would arrive."""
     tls = zc.TlsFiles.for_role(cert_dir, "router")
-    r = _exchange(cert_dir, lambda listen: zc.router_config(listen, tls=tls), wait_for_forbidden=True)
+    r = _exchange(
+        cert_dir, lambda listen: zc.router_config(listen, tls=tls), wait_for_forbidden=True
+    )
     payloads = {p for _, p in r["recorder"]}
-    assert {b"planner-obstacles", b"planner-command", b"planner-state", b"rogue-obstacles", b"rogue-world",
-            b"rogue-command", b"rogue-wildcard-obstacles", b"rogue-wildcard-all"} <= payloads
+    assert {
+        b"planner-obstacles",
+        b"planner-command",
+        b"planner-state",
+        b"rogue-obstacles",
+        b"rogue-world",
+        b"rogue-command",
+        b"rogue-wildcard-obstacles",
+        b"rogue-wildcard-all",
+    } <= payloads
     assert b"perception-obstacles" in r["rogue_subscriber"]
     assert r["perception_asks"] == [b"perception", b"rogue-service"]
     assert r["planner_asks"] and r["rogue_asks"]
@@ -404,20 +476,25 @@ def _client_tls(endpoint: str, ca: Path, cert: Path | None, key: Path | None) ->
     return conf
 
 
-def test_a_client_without_a_valid_certificate_cannot_connect(cert_dir: Path, forged_dir: Path) -> None:
+def test_a_client_without_a_valid_certificate_cannot_connect(
+    cert_dir: Path, forged_dir: Path
+) -> None:
     net = _Net(lambda listen: zc.secure_router_config(listen, cert_dir))
     try:
         ep = net.endpoint
         ca = cert_dir / "ca.pem"
         attempts = {
             "no certificate": _client_tls(ep, ca, None, None),
-            "a 'perception' certificate of another CA": _client_tls(ep, ca, forged_dir / "perception.pem",
-                                                                    forged_dir / "perception.key"),
-            "a certificate with another role's key": _client_tls(ep, ca, cert_dir / "perception.pem",
-                                                                 cert_dir / "rogue.key"),
+            "a 'perception' certificate of another CA": _client_tls(
+                ep, ca, forged_dir / "perception.pem", forged_dir / "perception.key"
+            ),
+            "a certificate with another role's key": _client_tls(
+                ep, ca, cert_dir / "perception.pem", cert_dir / "rogue.key"
+            ),
             "plain tcp to the TLS port": zc.client_config([ep.replace("tls/", "tcp/")]),
-            "TLS without trusting the group's CA": _client_tls(ep, forged_dir / "ca.pem", cert_dir / "perception.pem",
-                                                               cert_dir / "perception.key"),
+            "TLS without trusting the group's CA": _client_tls(
+                ep, forged_dir / "ca.pem", cert_dir / "perception.pem", cert_dir / "perception.key"
+            ),
         }
         for what, conf in attempts.items():
             t0 = time.monotonic()
@@ -435,10 +512,14 @@ def test_a_client_without_a_valid_certificate_cannot_connect(cert_dir: Path, for
 def test_a_router_name_not_in_its_certificate_is_refused(tmp_path: Path) -> None:
     """Clients verify the router: a router certificate made for another host does not pass."""
     certs.generate(tmp_path, ("router", "perception"), router_names=("router.example",))
-    router = zenoh.open(zc.secure_router_config([f"tls/127.0.0.1:{(port := _free_port())}"], tmp_path))
+    router = zenoh.open(
+        zc.secure_router_config([f"tls/127.0.0.1:{(port := _free_port())}"], tmp_path)
+    )
     try:
         with pytest.raises(zenoh.ZError):
-            zenoh.open(zc.secure_client_config([f"tls/127.0.0.1:{port}"], tmp_path, "perception")).close()
+            zenoh.open(
+                zc.secure_client_config([f"tls/127.0.0.1:{port}"], tmp_path, "perception")
+            ).close()
     finally:
         router.close()
 
@@ -468,22 +549,37 @@ def test_the_publish_table_uses_the_groups_real_keys() -> None:
     assert all(len(o) == 1 for o in owners.values()), owners
     acl = zc.group_access_control()
     assert acl["default_permission"] == "deny"
-    put_rules = {r["id"]: r for r in acl["rules"] if "put" in r["messages"] and r["flows"] == ["ingress"]}
-    assert put_rules["put-recorder"]["key_exprs"] == [msgs.sys_key(k, "recorder") for k in ("heartbeat", "status", "rejected")]
-    assert all(msgs.KEY_OBSTACLES not in r["key_exprs"] for i, r in put_rules.items() if i != "put-perception")
+    put_rules = {
+        r["id"]: r for r in acl["rules"] if "put" in r["messages"] and r["flows"] == ["ingress"]
+    }
+    assert put_rules["put-recorder"]["key_exprs"] == [
+        msgs.sys_key(k, "recorder") for k in ("heartbeat", "status", "rejected")
+    ]
+    assert all(
+        msgs.KEY_OBSTACLES not in r["key_exprs"]
+        for i, r in put_rules.items()
+        if i != "put-perception"
+    )
 
 
 @pytest.mark.parametrize(
     "call, words",
     [
         (lambda: zc.group_access_control({}), "at least one role"),
-        (lambda: zc.group_access_control({"perception": "lola/env/obstacles"}), "list of key expressions"),
+        (
+            lambda: zc.group_access_control({"perception": "lola/env/obstacles"}),
+            "list of key expressions",
+        ),
         (lambda: zc.group_access_control({"perception": ["lola//x"]}), "not a key expression"),
         (lambda: zc.group_access_control({"planner": []}), "obstacle service"),
-        (lambda: zc.router_config(["tls/127.0.0.1:7447"], access_control=zc.group_access_control()), "needs tls"),
+        (
+            lambda: zc.router_config(
+                ["tls/127.0.0.1:7447"], access_control=zc.group_access_control()
+            ),
+            "needs tls",
+        ),
     ],
 )
 def test_impossible_access_control_is_refused_by_name(call, words: str) -> None:
     with pytest.raises(zc.ZenohConfigError, match=words):
         call()
-

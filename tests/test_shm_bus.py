@@ -15,8 +15,21 @@ import pytest
 from rt_core import shm_bus as sb
 from rt_core.robot_model import ACTUATED_JOINTS
 from rt_core.shm_bus import (
-    COMMAND_FIELDS, DEFAULT_LAYOUT, HEADER_DTYPE, STATE_FIELDS, BusError, BusInUseError, BusLayout,
-    BusLayoutError, Field, SeqlockBlock, ShmBus, StaleSegmentError, new_record, new_run_id, segment_path,
+    COMMAND_FIELDS,
+    DEFAULT_LAYOUT,
+    HEADER_DTYPE,
+    STATE_FIELDS,
+    BusError,
+    BusInUseError,
+    BusLayout,
+    BusLayoutError,
+    Field,
+    SeqlockBlock,
+    ShmBus,
+    StaleSegmentError,
+    new_record,
+    new_run_id,
+    segment_path,
 )
 
 SPAWN = mp.get_context("spawn")
@@ -26,7 +39,11 @@ SPAWN = mp.get_context("spawn")
 def run_id() -> str:
     rid = new_run_id()
     yield rid
-    for p in (segment_path(rid), Path(f"{segment_path(rid)}.to-ctrl"), Path(f"{segment_path(rid)}.to-sim")):
+    for p in (
+        segment_path(rid),
+        Path(f"{segment_path(rid)}.to-ctrl"),
+        Path(f"{segment_path(rid)}.to-sim"),
+    ):
         if p.exists():
             p.unlink()
 
@@ -37,14 +54,30 @@ def run_id() -> str:
 def test_state_payload_is_the_c_struct_of_the_field_list():
     """Offsets as a C compiler lays out the struct (8-byte fields, then the trailing u32, padded to 8)."""
     dt = DEFAULT_LAYOUT.state_dtype
-    expect = {"counter": 0, "publish_ns": 8, "sim_time": 16, "q": 24, "qd": 24 + 192, "foot_ft": 408,
-              "imu_quat": 504, "gyro": 536, "accel": 560, "status": 584}
+    expect = {
+        "counter": 0,
+        "publish_ns": 8,
+        "sim_time": 16,
+        "q": 24,
+        "qd": 24 + 192,
+        "foot_ft": 408,
+        "imu_quat": 504,
+        "gyro": 536,
+        "accel": 560,
+        "status": 584,
+    }
     assert {n: dt.fields[n][1] for n in dt.names} == expect
     assert dt.itemsize == 592
     assert dt["q"].shape == (24,) and dt["foot_ft"].shape == (2, 6) and dt["imu_quat"].shape == (4,)
     cd = DEFAULT_LAYOUT.command_dtype
     assert {n: cd.fields[n][1] for n in cd.names} == {
-        "counter": 0, "state_counter": 8, "heartbeat": 16, "q_ref": 24, "qd_ref": 216, "mode": 408}
+        "counter": 0,
+        "state_counter": 8,
+        "heartbeat": 16,
+        "q_ref": 24,
+        "qd_ref": 216,
+        "mode": 408,
+    }
     assert cd.itemsize == 416
 
 
@@ -70,7 +103,10 @@ def test_layout_hash_changes_with_any_field_or_joint_change(change):
         joints = joints[1:] + joints[:1]
     other = BusLayout(tuple(fields), COMMAND_FIELDS, joints)
     assert other.layout_hash != DEFAULT_LAYOUT.layout_hash
-    assert BusLayout(STATE_FIELDS, COMMAND_FIELDS, ACTUATED_JOINTS).layout_hash == DEFAULT_LAYOUT.layout_hash
+    assert (
+        BusLayout(STATE_FIELDS, COMMAND_FIELDS, ACTUATED_JOINTS).layout_hash
+        == DEFAULT_LAYOUT.layout_hash
+    )
 
 
 def test_layout_rejects_bad_field_lists():
@@ -141,8 +177,9 @@ def test_seqlock_reader_retries_when_the_block_changed_during_its_copy():
 
 # ------------------------------------------------------------------- seqlock (two processes)
 
-BIG_LAYOUT = BusLayout(state_fields=(Field("counter", "<u8"), Field("publish_ns", "<i8"),
-                                     Field("big", "<f8", (8192,))))
+BIG_LAYOUT = BusLayout(
+    state_fields=(Field("counter", "<u8"), Field("publish_ns", "<i8"), Field("big", "<f8", (8192,)))
+)
 
 
 def _pattern_writer(run_id: str, big: bool, stop, out) -> None:
@@ -163,9 +200,14 @@ def _pattern_writer(run_id: str, big: bool, stop, out) -> None:
         bus.close()
 
 
-@pytest.mark.parametrize("big,fence", [(False, "auto"), (False, "always"), (True, "auto")],
-                         ids=["state-block", "state-block-libatomic-fence", "64KiB-block"])
-def test_reader_never_sees_a_torn_record_under_a_concurrent_writer_process(run_id, monkeypatch, big, fence):
+@pytest.mark.parametrize(
+    "big,fence",
+    [(False, "auto"), (False, "always"), (True, "auto")],
+    ids=["state-block", "state-block-libatomic-fence", "64KiB-block"],
+)
+def test_reader_never_sees_a_torn_record_under_a_concurrent_writer_process(
+    run_id, monkeypatch, big, fence
+):
     """Every element of every record equals its counter; the reader stops the writer after 500 records."""
     monkeypatch.setenv("LOLA_BUS_FENCE", fence)
     bus = ShmBus.create(run_id, layout=BIG_LAYOUT if big else DEFAULT_LAYOUT)
@@ -195,7 +237,9 @@ def test_reader_never_sees_a_torn_record_under_a_concurrent_writer_process(run_i
         proc.join()
         assert proc.exitcode == 0
         assert torn == []
-        assert seen >= 500 and last == written  # the reader overlapped the writer; the final record is intact
+        assert (
+            seen >= 500 and last == written
+        )  # the reader overlapped the writer; the final record is intact
     finally:
         bus.close()
 
@@ -216,7 +260,9 @@ def test_attach_reads_what_the_creator_wrote(run_id):
         sim = bus.sim_side()
         with ShmBus.attach(run_id) as other:
             ctl = other.controller_side()
-            assert other.lockstep and other.period_s == pytest.approx(0.001) and other.run_id == run_id
+            assert (
+                other.lockstep and other.period_s == pytest.approx(0.001) and other.run_id == run_id
+            )
             sim.state["q"][:] = np.linspace(-1, 1, 24)
             sim.state["foot_ft"][1, 2] = 412.5
             sim.state["imu_quat"][:] = (1, 0, 0, 0)
@@ -224,22 +270,31 @@ def test_attach_reads_what_the_creator_wrote(run_id):
             assert sim.publish_state() == 1
             assert ctl.read_state() is True and ctl.state_stale == 0
             assert np.array_equal(ctl.state["q"], np.linspace(-1, 1, 24))
-            assert ctl.state["foot_ft"][1, 2] == 412.5 and int(ctl.state["status"]) & sb.STATUS_LOCKSTEP
+            assert (
+                ctl.state["foot_ft"][1, 2] == 412.5
+                and int(ctl.state["status"]) & sb.STATUS_LOCKSTEP
+            )
             assert [ctl.read_state() for _ in range(3)] == [False] * 3 and ctl.state_stale == 3
             ctl.command["q_ref"][:] = 0.25
             ctl.command["mode"] = sb.MODE_POSITION
             assert ctl.publish_command() == 1
             assert sim.read_command() is True
-            assert int(sim.command["state_counter"]) == 1 and int(sim.command["mode"]) == sb.MODE_POSITION
+            assert (
+                int(sim.command["state_counter"]) == 1
+                and int(sim.command["mode"]) == sb.MODE_POSITION
+            )
             assert np.all(sim.command["q_ref"] == 0.25)
 
 
-@pytest.mark.parametrize("field,value,message", [
-    ("magic", b"NOTABUS!", "not a lola actuator bus segment"),
-    ("version", 99, "layout version 99, this build reads version 1"),
-    ("layout_hash", 12345, "layout hash 0x0000000000003039 differs"),
-    ("command_size", 64, "header command_size = 64, this build expects 512"),
-])
+@pytest.mark.parametrize(
+    "field,value,message",
+    [
+        ("magic", b"NOTABUS!", "not a lola actuator bus segment"),
+        ("version", 99, "layout version 99, this build reads version 1"),
+        ("layout_hash", 12345, "layout hash 0x0000000000003039 differs"),
+        ("command_size", 64, "header command_size = 64, this build expects 512"),
+    ],
+)
 def test_attach_rejects_a_header_that_differs(run_id, field, value, message):
     with ShmBus.create(run_id) as bus:
         _patch_header(bus.path, field, value)
@@ -297,7 +352,9 @@ def test_segment_of_a_killed_run_is_detected_and_replaced(run_id):
     assert path.exists()  # SIGKILL leaves it behind
     with pytest.raises(StaleSegmentError, match=f"its creator \\(pid {proc.pid}\\) is gone"):
         ShmBus.attach(run_id, timeout_s=0)
-    with pytest.warns(RuntimeWarning, match=f"replacing stale actuator bus segment .*pid {proc.pid}"):
+    with pytest.warns(
+        RuntimeWarning, match=f"replacing stale actuator bus segment .*pid {proc.pid}"
+    ):
         bus = ShmBus.create(run_id)
     with bus:
         hdr = np.fromfile(path, dtype=HEADER_DTYPE, count=1)[0]
@@ -323,7 +380,11 @@ def test_sigterm_unlinks_segment_and_fifos(run_id):
     os.kill(proc.pid, signal.SIGTERM)
     proc.join(10)
     assert proc.exitcode == 128 + signal.SIGTERM
-    assert not path.exists() and not Path(f"{path}.to-ctrl").exists() and not Path(f"{path}.to-sim").exists()
+    assert (
+        not path.exists()
+        and not Path(f"{path}.to-ctrl").exists()
+        and not Path(f"{path}.to-sim").exists()
+    )
 
 
 def test_close_unlinks_and_the_attached_side_sees_it(run_id):

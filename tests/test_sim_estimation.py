@@ -23,8 +23,10 @@ def _true_cop(sim: Simulator) -> np.ndarray:
     f6 = np.zeros(6)
     for i in range(d.ncon):
         c = d.contact[i]
-        if "floor" not in (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, c.geom1),
-                           mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, c.geom2)):
+        if "floor" not in (
+            mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, c.geom1),
+            mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, c.geom2),
+        ):
             continue
         mujoco.mj_contactForce(m, d, i, f6)
         normal_world = c.frame[:3] * f6[0]
@@ -69,7 +71,13 @@ class WeightShift:
         self.est.initialize(q0)
         self.ref = standing_targets(COM_HEIGHT, 0.22)
 
-    def step(self, k: int, lift_after: float = np.inf, estimate: bool = True, elapsed: float | None = None):
+    def step(
+        self,
+        k: int,
+        lift_after: float = np.inf,
+        estimate: bool = True,
+        elapsed: float | None = None,
+    ):
         """Cycle k: the reference, an estimate from the sensors (unless skipped), the IK, one physics step."""
         t = k * 0.002
         b = min(t / 1.2, 1.0)
@@ -78,7 +86,11 @@ class WeightShift:
         if t > lift_after:
             self.ref.foot_pos["l"] = np.array([0.0, 0.11, min(0.03, 0.1 * (t - lift_after))])
         s = self.sim.read_sensors()
-        e = self.est.update(s.q, s.qd, s.ft, s.imu_quat, s.gyro, elapsed=elapsed) if estimate else None
+        e = (
+            self.est.update(s.q, s.qd, s.ft, s.imu_quat, s.gyro, elapsed=elapsed)
+            if estimate
+            else None
+        )
         qdot = self.ik.step(self.ref)
         self.sim.apply_command(self.ik.q[7:], qdot[6:])
         self.sim.step()
@@ -109,7 +121,11 @@ def test_velocity_after_skipped_cycles_uses_the_elapsed_time(robot):
         gap, last = range(300, 311), 0
         for k in range(312):
             skip = k in gap
-            rig.step(k, estimate=not skip, elapsed=(k - last) * 0.002 if mode == "elapsed" and not skip else None)
+            rig.step(
+                k,
+                estimate=not skip,
+                elapsed=(k - last) * 0.002 if mode == "elapsed" and not skip else None,
+            )
             if not skip:
                 last = k
         results[mode] = (rig.est.velocity.copy(), rig.sim.data.qvel[:3].copy())

@@ -12,12 +12,11 @@ import math
 import numpy as np
 import pytest
 
-from planner.pattern import CoMState
 from planner.obstacle_boxes import ObstacleInputError, ObstacleSet, obstacle_box, ssv_extent
-from planner.service import StepPlanner, walk_command_from_spec
+from planner.pattern import CoMState
+from planner.service import FOOTHOLD_MARGIN, PLANNER_PARAMS, StepPlanner, walk_command_from_spec
 from planner.ssta import SSTA, SSTALimits, longest_step_for
 from planner.step_sequence import WalkCommand, default_initial_feet, plan_landings
-from planner.service import FOOTHOLD_MARGIN, PLANNER_PARAMS
 from rt_core.scenario import load_scenario
 from rt_core.ssv_model import SSV
 
@@ -27,7 +26,15 @@ HEEL, TOE, HALF = -0.08, 0.205, 0.065  # the sole about its TCP (rt_core/model: 
 
 # the scenarios' hand-made SSVs (rt_core/scenarios/exp1.toml, exp2.toml)
 EXP1 = {"box": [SSV("line", np.array([[1.20, -0.285, 0.07], [1.20, 0.065, 0.07]]), 0.10)]}
-EXP2 = {"triangle": [SSV("triangle", np.array([[1.20, -0.065, 0.0], [1.20, 0.065, 0.0], [1.20, 0.0, 0.30]]), 0.045)]}
+EXP2 = {
+    "triangle": [
+        SSV(
+            "triangle",
+            np.array([[1.20, -0.065, 0.0], [1.20, 0.065, 0.0], [1.20, 0.0, 0.30]]),
+            0.045,
+        )
+    ]
+}
 # their boxes by hand: the core's extent +- the radius, clipped at the floor
 EXP1_BOX = (1.10, 1.30, -0.385, 0.165, 0.0, 0.17)
 EXP2_BOX = (1.155, 1.245, -0.11, 0.11, 0.0, 0.345)
@@ -46,7 +53,9 @@ def box_ssv(cx: float, cy: float, depth: float, width: float, height: float) -> 
 
 def sole_corners(x: float, y: float, yaw: float) -> np.ndarray:
     c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([(x + c * px - s * py, y + s * px + c * py) for px in (HEEL, TOE) for py in (-HALF, HALF)])
+    return np.array(
+        [(x + c * px - s * py, y + s * px + c * py) for px in (HEEL, TOE) for py in (-HALF, HALF)]
+    )
 
 
 def separation(a: np.ndarray, box: tuple[float, float, float, float]) -> float:
@@ -89,16 +98,25 @@ def test_box_extents_by_hand():
     assert (b.x0, b.x1, b.y0, b.y1, b.z0, b.z1) == pytest.approx(EXP2_BOX, abs=1e-12)
     # a sphere at (1, 1) in a frame at the origin turned by 45 deg: x = sqrt(2) +- r, y = +- r
     ext = ssv_extent([SSV("point", np.array([[1.0, 1.0, 0.3]]), 0.1)], 0.0, 0.0, math.pi / 4)
-    assert ext == pytest.approx((math.sqrt(2) - 0.1, math.sqrt(2) + 0.1, -0.1, 0.1, 0.2, 0.4), abs=1e-12)
+    assert ext == pytest.approx(
+        (math.sqrt(2) - 0.1, math.sqrt(2) + 0.1, -0.1, 0.1, 0.2, 0.4), abs=1e-12
+    )
     # a segment along y seen from a frame at (1, 0) heading +y: it lies along the frame's x axis
-    ext = ssv_extent([SSV("line", np.array([[1.0, 0.5, 0.0], [1.0, 0.9, 0.0]]), 0.02)], 1.0, 0.0, math.pi / 2)
+    ext = ssv_extent(
+        [SSV("line", np.array([[1.0, 0.5, 0.0], [1.0, 0.9, 0.0]]), 0.02)], 1.0, 0.0, math.pi / 2
+    )
     assert ext == pytest.approx((0.48, 0.92, -0.02, 0.02, -0.02, 0.02), abs=1e-12)
 
 
 def test_vectorized_boxes_equal_the_single_ones():
     rng = np.random.default_rng(3)
-    obs = {f"o{k}": [SSV("line", rng.uniform(-1, 1, (2, 3)), 0.05), SSV("point", rng.uniform(-1, 1, (1, 3)), 0.1)]
-           for k in range(7)}
+    obs = {
+        f"o{k}": [
+            SSV("line", rng.uniform(-1, 1, (2, 3)), 0.05),
+            SSV("point", rng.uniform(-1, 1, (1, 3)), 0.1),
+        ]
+        for k in range(7)
+    }
     s = ObstacleSet(obs)
     ox, oy, psi = rng.uniform(-1, 1, 7), rng.uniform(-1, 1, 7), rng.uniform(-3, 3, 7)
     b = s.boxes(ox, oy, psi)
@@ -122,10 +140,15 @@ def test_bad_obstacle_input_names_what_is_wrong():
 
 
 # -- no obstacle in the path -------------------------------------------------------------------------
-@pytest.mark.parametrize("cmd", [WalkCommand(8, 0.3), WalkCommand(6, 0.25, turn=0.2), WalkCommand(5, 0.2, sideways=0.05)])
+@pytest.mark.parametrize(
+    "cmd", [WalkCommand(8, 0.3), WalkCommand(6, 0.25, turn=0.2), WalkCommand(5, 0.2, sideways=0.05)]
+)
 def test_without_obstacles_in_the_path_the_walk_is_the_commanded_one(cmd):
     nominal = plan_landings(cmd, default_initial_feet())
-    far = {"far": [SSV("point", np.array([[0.0, 5.0, 0.2]]), 0.2)], "high": [SSV("point", np.array([[0.6, 0.0, 1.6]]), 0.1)]}
+    far = {
+        "far": [SSV("point", np.array([[0.0, 5.0, 0.2]]), 0.2)],
+        "high": [SSV("point", np.array([[0.6, 0.0, 1.6]]), 0.1)],
+    }
     for obstacles in ({}, far):
         got = [land for land in planned(obstacles, cmd).ssta_result().landings]
         assert [(g.side, g.foothold) for g in got] == [(n.side, n.foothold) for n in nominal]
@@ -137,7 +160,9 @@ def check_clear_of(sp: StepPlanner, box: tuple[float, ...], margin: float) -> No
     x0, x1, y0, y1 = box[:4]
     for side, f in footholds(sp):
         gap = separation(sole_corners(f.x, f.y, f.yaw), (x0, x1, y0, y1))
-        assert gap >= margin - 1e-9, f"{side} foothold at ({f.x:.3f}, {f.y:.3f}) is {gap:.4f} m from the box"
+        assert gap >= margin - 1e-9, (
+            f"{side} foothold at ({f.x:.3f}, {f.y:.3f}) is {gap:.4f} m from the box"
+        )
 
 
 def check_step_lengths(sp: StepPlanner, cmd: WalkCommand) -> None:
@@ -186,7 +211,11 @@ def test_exp1_stops_before_the_box_and_lands_behind_it_within_the_margins():
     seq = sp.sequence
     cross = min(sp.ssta_result().crossings)
     feet = seq.steps[cross].feet_start
-    assert feet["r"].x == pytest.approx(feet["l"].x, abs=1e-12) == pytest.approx(max(before), abs=1e-12)
+    assert (
+        feet["r"].x
+        == pytest.approx(feet["l"].x, abs=1e-12)
+        == pytest.approx(max(before), abs=1e-12)
+    )
 
 
 def test_exp2_both_feet_sideways_outward_and_footholds_outside():
@@ -209,7 +238,12 @@ def test_the_scenario_files_give_the_same_decisions_as_the_hand_made_ssvs():
 
     for name, hand in (("exp1", EXP1), ("exp2", EXP2)):
         sc = load_scenario(name)
-        a = entries(planned(sensed_ssvs(Timeline.from_scenario(sc).snapshot(0.0)), walk_command_from_spec(sc.walk)))
+        a = entries(
+            planned(
+                sensed_ssvs(Timeline.from_scenario(sc).snapshot(0.0)),
+                walk_command_from_spec(sc.walk),
+            )
+        )
         b = entries(planned(hand, walk_command_from_spec(sc.walk)))
         assert a == b
 
@@ -217,7 +251,14 @@ def test_the_scenario_files_give_the_same_decisions_as_the_hand_made_ssvs():
 # -- beside, too_large, clusters, turning ----------------------------------------------------------------
 def test_an_obstacle_in_one_lane_only_is_passed_with_the_other_foot_beside_it():
     cmd = WalkCommand(8, 0.3)
-    box = (1.00, 1.12, -0.20, -0.08, 0.0, 0.10)  # under the right foot only (right lane -0.175..-0.045)
+    box = (
+        1.00,
+        1.12,
+        -0.20,
+        -0.08,
+        0.0,
+        0.10,
+    )  # under the right foot only (right lane -0.175..-0.045)
     obs = {"brick": box_ssv(1.06, -0.14, 0.12, 0.12, 0.10)}
     sp = planned(obs, cmd)
     es = entries(sp)
@@ -244,7 +285,9 @@ def test_a_wall_too_high_and_too_wide_makes_the_robot_stop_in_front_of_it():
     assert seq.steps[-1].kind == "stand"
     end = seq.steps[-1].feet_end
     assert end["r"].x == pytest.approx(end["l"].x, abs=1e-12)  # standing side by side
-    assert end["r"].x + TOE == pytest.approx(wall[0] - LIM.foothold_margin, abs=1e-9)  # right at the margin
+    assert end["r"].x + TOE == pytest.approx(
+        wall[0] - LIM.foothold_margin, abs=1e-9
+    )  # right at the margin
 
 
 def test_a_low_but_deep_obstacle_is_too_large_when_no_step_spans_it():
@@ -284,11 +327,16 @@ def test_a_deep_box_just_beyond_a_foothold_is_crossed_within_the_longest_step():
     m = LIM.foothold_margin
     depth = LIM.longest_step - 0.001 - (TOE - HEEL + 2 * m)
     x0 = 0.93 + (TOE - HEEL + 2 * m) + 0.004
-    obs = {"a": box_ssv(0.90, 0.0, 0.06, 0.6, 0.06), "b": box_ssv(x0 + depth / 2, 0.0, depth, 0.6, 0.06)}
+    obs = {
+        "a": box_ssv(0.90, 0.0, 0.06, 0.6, 0.06),
+        "b": box_ssv(x0 + depth / 2, 0.0, depth, 0.6, 0.06),
+    }
     cmd = WalkCommand(10, 0.3)
     sp = planned(obs, cmd)
     es = entries(sp)
-    assert [e["obstacle"] for e in es] == ["a", "a", "b", "b"] and {e["decision"] for e in es} == {"both_feet"}
+    assert [e["obstacle"] for e in es] == ["a", "a", "b", "b"] and {e["decision"] for e in es} == {
+        "both_feet"
+    }
     check_step_lengths(sp, cmd)
     for box in ((0.87, 0.93, -0.3, 0.3), (x0, x0 + depth, -0.3, 0.3)):
         check_clear_of(sp, box, m)
@@ -300,8 +348,18 @@ def test_on_a_turning_walk_the_footholds_keep_clear_of_the_box():
     f = ssta.path.frame(4.0)  # put a box across the path where the walk will be after 4 steps
     c, s = math.cos(f[2]), math.sin(f[2])
     centre = (f[0] + 0.05 * c, f[1] + 0.05 * s)
-    ssv = [SSV("line", np.array([[centre[0] - 0.25 * s, centre[1] + 0.25 * c, 0.04],
-                                 [centre[0] + 0.25 * s, centre[1] - 0.25 * c, 0.04]]), 0.04)]
+    ssv = [
+        SSV(
+            "line",
+            np.array(
+                [
+                    [centre[0] - 0.25 * s, centre[1] + 0.25 * c, 0.04],
+                    [centre[0] + 0.25 * s, centre[1] - 0.25 * c, 0.04],
+                ]
+            ),
+            0.04,
+        )
+    ]
     sp = planned({"bar": ssv}, cmd)
     es = entries(sp)
     assert {e["decision"] for e in es} == {"both_feet"}
@@ -317,7 +375,9 @@ def test_on_a_turning_walk_the_footholds_keep_clear_of_the_box():
 def test_longest_step_from_the_leg_geometry():
     # legs 0.44 + 0.44 with the knee 0.5 deg off straight; hips 1.0 - 0.068 - 0.10 above the ankles
     leg = math.sqrt(2 * 0.44**2 * (1 + math.cos(math.radians(0.5))))
-    assert longest_step_for(1.0) == pytest.approx(2 * math.sqrt(leg**2 - 0.832**2) - 0.015, abs=1e-12)
+    assert longest_step_for(1.0) == pytest.approx(
+        2 * math.sqrt(leg**2 - 0.832**2) - 0.015, abs=1e-12
+    )
     assert longest_step_for(0.95) > longest_step_for(1.0)  # a lower CoM reaches further
     assert longest_step_for(0.5) == 0.6  # never beyond the WalkCommand's longest step
     with pytest.raises(ValueError, match="cannot reach the floor"):
@@ -326,13 +386,18 @@ def test_longest_step_from_the_leg_geometry():
 
 @pytest.fixture(scope="module")
 def ik():
-    from rt_core.ik import IKParams, RMRC, TaskTargets
+    from rt_core.ik import RMRC, IKParams, TaskTargets
     from rt_core.posture import nominal_joints, standing_configuration
     from rt_core.robot_model import ACTUATED_JOINTS, RobotModel
 
     robot = RobotModel.load()
     q0 = standing_configuration(robot, 1.0, 0.22)
-    legs = np.array([n.startswith(("r_hip", "r_knee", "r_ankle", "l_hip", "l_knee", "l_ankle", "pelvis")) for n in ACTUATED_JOINTS])
+    legs = np.array(
+        [
+            n.startswith(("r_hip", "r_knee", "r_ankle", "l_hip", "l_knee", "l_ankle", "pelvis"))
+            for n in ACTUATED_JOINTS
+        ]
+    )
 
     def solve(com, r, l):
         """Converged RMRC: (largest task error, smallest leg-joint distance to a limit in deg)."""
@@ -340,8 +405,16 @@ def ik():
         solver.set_nominal_posture(nominal_joints())
         solver.q = q0.copy()
         eye, zero = np.eye(3), np.zeros(3)
-        ref = TaskTargets(np.array(com), zero, eye, zero, {"r": np.array(r), "l": np.array(l)},
-                          {"r": eye, "l": eye}, {"r": zero, "l": zero}, {"r": zero, "l": zero})
+        ref = TaskTargets(
+            np.array(com),
+            zero,
+            eye,
+            zero,
+            {"r": np.array(r), "l": np.array(l)},
+            {"r": eye, "l": eye},
+            {"r": zero, "l": zero},
+            {"r": zero, "l": zero},
+        )
         for _ in range(1000):
             solver.step(ref)
         qj = solver.q[7:][legs]
@@ -367,13 +440,19 @@ def test_the_limits_are_reachable_with_the_joint_reserve_and_beyond_them_not(ik)
     # the largest sideways shift at mid-swing (the ankle's adduction is what limits it)
     err, margin = ik([0.05, -0.07, 1.0], [0.0, -0.11, 0.0], [0.3, 0.11 + lim.max_sideways, 0.05])
     assert err < 1e-6 and margin >= 5.0
-    err, margin = ik([0.05, -0.07, 1.0], [0.0, -0.11, 0.0], [0.0, 0.11 + lim.max_sideways + 0.06, 0.05])
+    err, margin = ik(
+        [0.05, -0.07, 1.0], [0.0, -0.11, 0.0], [0.0, 0.11 + lim.max_sideways + 0.06, 0.05]
+    )
     assert margin < 5.0
 
 
 # -- walks the SSTA does not adapt (no forward progress) -------------------------------------------------
-NOT_FORWARD = [WalkCommand(6, 0.0, sideways=0.1), WalkCommand(6, 0.0, turn=0.2), WalkCommand(6, -0.1),
-               WalkCommand(4, 0.0)]
+NOT_FORWARD = [
+    WalkCommand(6, 0.0, sideways=0.1),
+    WalkCommand(6, 0.0, turn=0.2),
+    WalkCommand(6, -0.1),
+    WalkCommand(4, 0.0),
+]
 
 
 def _walk_with_obstacles_from(cmd: WalkCommand, obstacles, at: int) -> StepPlanner:
@@ -395,25 +474,38 @@ def test_a_walk_without_forward_progress_is_planned_with_obstacles_far_away(cmd)
     far = {"far": [SSV("point", np.array([[3.0, 5.0, 0.2]]), 0.2)]}
     for at in (0, 2):
         sp = _walk_with_obstacles_from(cmd, far, at)
-        assert [(s.swing, s.swing_to) for s in sp.sequence.steps if s.swing] == [(n.side, n.foothold) for n in nominal]
+        assert [(s.swing, s.swing_to) for s in sp.sequence.steps if s.swing] == [
+            (n.side, n.foothold) for n in nominal
+        ]
         assert entries(sp) == []
 
 
 @pytest.mark.parametrize("at", [0, 2])
 def test_a_sideways_walk_toward_a_box_stops_before_the_step_into_its_margin(at):
     cmd = WalkCommand(6, 0.0, sideways=0.1)  # to the left, 0.1 m per step
-    box = (-0.1, 0.1, 0.52, 0.62)  # a 0.2 x 0.1 m box 0.15 m high, beyond the left foot's third step
+    box = (
+        -0.1,
+        0.1,
+        0.52,
+        0.62,
+    )  # a 0.2 x 0.1 m box 0.15 m high, beyond the left foot's third step
     obstacles = {"crate": box_ssv(0.0, 0.57, 0.2, 0.1, 0.15)}
     sp = _walk_with_obstacles_from(cmd, obstacles, at)
     steps = [(side, f) for side, f in footholds(sp)]
     nominal = plan_landings(cmd, default_initial_feet())
     # the nominal walk would put the left foot into the box's margin at its third step (index 4)
-    assert separation(sole_corners(nominal[4].foothold.x, nominal[4].foothold.y, 0.0), box) < LIM.foothold_margin
+    assert (
+        separation(sole_corners(nominal[4].foothold.x, nominal[4].foothold.y, 0.0), box)
+        < LIM.foothold_margin
+    )
     assert len(steps) < len(nominal)
     for side, f in steps:  # no planned sole comes within the margin (independent geometry)
-        assert separation(sole_corners(f.x, f.y, f.yaw), box) >= LIM.foothold_margin - 1e-9, (side, f)
+        assert separation(sole_corners(f.x, f.y, f.yaw), box) >= LIM.foothold_margin - 1e-9, (
+            side,
+            f,
+        )
     e = entries(sp)
     assert len(e) == 1 and e[0]["decision"] == "too_large" and e[0]["obstacle"] == "crate"
     assert "forward walks only" in e[0]["reason"]
     # it walked up to there: the steps before the stop are the commanded ones
-    assert [f for _, f in steps[:-1]] == [n.foothold for n in nominal[:len(steps) - 1]]
+    assert [f for _, f in steps[:-1]] == [n.foothold for n in nominal[: len(steps) - 1]]

@@ -22,7 +22,6 @@ from planner.service import StepPlanner
 from planner.ssta import SSTA, WalkPath
 from planner.step_sequence import Landing, WalkCommand, default_initial_feet
 from rt_core.ssv_model import SSV
-
 from tests.test_planner_equivalence import _max_diff
 from tests.test_ssta import box_ssv
 
@@ -35,7 +34,13 @@ def _bar_across(path: WalkPath, u: float) -> list[SSV]:
     """A bar 0.5 m long across the path at progress u, 8 cm high (both feet step over it)."""
     ox, oy, psi = _FRAME(path, u)
     c, s = math.cos(psi), math.sin(psi)
-    return [SSV("line", np.array([[ox - 0.25 * s, oy + 0.25 * c, 0.04], [ox + 0.25 * s, oy - 0.25 * c, 0.04]]), 0.04)]
+    return [
+        SSV(
+            "line",
+            np.array([[ox - 0.25 * s, oy + 0.25 * c, 0.04], [ox + 0.25 * s, oy - 0.25 * c, 0.04]]),
+            0.04,
+        )
+    ]
 
 
 def _progress(sp: StepPlanner, i: int) -> float:
@@ -54,7 +59,13 @@ def _circle_obstacles(u: float, path: WalkPath) -> dict[str, list[SSV]]:
     for j in range(i - 3, i + 7):
         if j > 0:
             ox, oy, psi = _FRAME(path, float(j))
-            obs[f"pillar{j}"] = [SSV("point", np.array([[ox + 0.9 * math.sin(psi), oy - 0.9 * math.cos(psi), 0.3]]), 0.1)]
+            obs[f"pillar{j}"] = [
+                SSV(
+                    "point",
+                    np.array([[ox + 0.9 * math.sin(psi), oy - 0.9 * math.cos(psi), 0.3]]),
+                    0.1,
+                )
+            ]
     for j in range(12, i + 11, 12):
         if j >= i - 3:
             obs[f"bar{j}"] = _bar_across(path, j + 0.5)
@@ -99,10 +110,12 @@ def counted(monkeypatch):
     monkeypatch.setattr(WalkPath, "frame", counted_frame)
     frames = getattr(WalkPath, "frames", None)
     if frames is not None:
+
         def counted_frames(self, us):
             out = frames(self, us)
             work["frames"] += len(out)
             return out
+
         monkeypatch.setattr(WalkPath, "frames", counted_frames)
     return work
 
@@ -120,11 +133,18 @@ def test_the_work_per_plan_does_not_grow_with_the_walks_length(counted):
         sp = StepPlanner(cmd)
         path = WalkPath(cmd, default_initial_feet())
         plans, per_plan = _walk(sp, lambda u: _circle_obstacles(u, path), counted)
-        assert sum("both_feet" == e["decision"] for p in plans for e in p.ssta) >= 2 * (n // 12 - 1)  # the boxes are crossed
+        assert sum("both_feet" == e["decision"] for p in plans for e in p.ssta) >= 2 * (
+            n // 12 - 1
+        )  # the boxes are crossed
         most[n] = {k: max(w.get(k, 0) for w in per_plan) for k in ("landed", "frames")}
-        late = per_plan[len(per_plan) // 2:]
-        assert max(w.get("landed", 0) for w in late) <= 32 and max(w.get("frames", 0) for w in late) <= 800, most
-    assert most[200]["landed"] <= most[40]["landed"] and most[200]["frames"] <= most[40]["frames"], most
+        late = per_plan[len(per_plan) // 2 :]
+        assert (
+            max(w.get("landed", 0) for w in late) <= 32
+            and max(w.get("frames", 0) for w in late) <= 800
+        ), most
+    assert (
+        most[200]["landed"] <= most[40]["landed"] and most[200]["frames"] <= most[40]["frames"]
+    ), most
 
 
 class _WholeWalkFitter(ssta_mod._Fitter):
@@ -154,9 +174,11 @@ def _straight_obstacles(u: float) -> dict[str, list[SSV]]:
     """A 120-step walk of 0.3 m with, each seen from 2.4 m ahead of the robot (inside the horizon,
     3 m) until 1 m behind it: Exp. 1's box (both feet over) at 6.0 m, a block in the right foot's
     path (beside) at 15.1 m, a low slab across both lanes at 24.95 m."""
-    boxes = {"exp1": (6.0, box_ssv(6.0, -0.11, 0.08, 0.35, 0.161)),
-             "beside": (15.1, box_ssv(15.1, -0.13, 0.12, 0.12, 0.06)),
-             "slab": (24.95, box_ssv(24.95, 0.0, 0.06, 0.6, 0.05))}
+    boxes = {
+        "exp1": (6.0, box_ssv(6.0, -0.11, 0.08, 0.35, 0.161)),
+        "beside": (15.1, box_ssv(15.1, -0.13, 0.12, 0.12, 0.06)),
+        "slab": (24.95, box_ssv(24.95, 0.0, 0.06, 0.6, 0.05)),
+    }
     x = 0.3 * u
     return {k: v for k, (bx, v) in boxes.items() if -1.0 < bx - x < 2.4}
 

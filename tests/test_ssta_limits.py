@@ -50,8 +50,14 @@ def world_box(ssvs: list[SSV]) -> tuple[float, ...]:
     """(x0, x1, y0, y1, z0, z1): the core points' extent +- the radius, standing on the floor."""
     pts = np.concatenate([s.points for s in ssvs])
     r = np.concatenate([np.full(len(s.points), s.radius) for s in ssvs])
-    return (float((pts[:, 0] - r).min()), float((pts[:, 0] + r).max()), float((pts[:, 1] - r).min()),
-            float((pts[:, 1] + r).max()), max(float((pts[:, 2] - r).min()), 0.0), float((pts[:, 2] + r).max()))
+    return (
+        float((pts[:, 0] - r).min()),
+        float((pts[:, 0] + r).max()),
+        float((pts[:, 1] - r).min()),
+        float((pts[:, 1] + r).max()),
+        max(float((pts[:, 2] - r).min()), 0.0),
+        float((pts[:, 2] + r).max()),
+    )
 
 
 def in_the_feets_way(box: tuple[float, ...]) -> bool:
@@ -62,7 +68,12 @@ def in_the_feets_way(box: tuple[float, ...]) -> bool:
 def sole(x: float, y: float, yaw: float) -> np.ndarray:
     """The sole's corners in order around it."""
     c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([(x + c * px - s * py, y + s * px + c * py) for px, py in ((HEEL, -HALF), (TOE, -HALF), (TOE, HALF), (HEEL, HALF))])
+    return np.array(
+        [
+            (x + c * px - s * py, y + s * px + c * py)
+            for px, py in ((HEEL, -HALF), (TOE, -HALF), (TOE, HALF), (HEEL, HALF))
+        ]
+    )
 
 
 def separation(a: np.ndarray, box: tuple[float, ...]) -> float:
@@ -74,7 +85,9 @@ def separation(a: np.ndarray, box: tuple[float, ...]) -> float:
     for k in range(len(a)):
         e = a[(k + 1) % len(a)] - a[k]
         axes.append(np.array([e[1], -e[0]]) / np.hypot(*e))
-    return max(max((rect @ n).min() - (a @ n).max(), (a @ n).min() - (rect @ n).max()) for n in axes)
+    return max(
+        max((rect @ n).min() - (a @ n).max(), (a @ n).min() - (rect @ n).max()) for n in axes
+    )
 
 
 # -- the walks ---------------------------------------------------------------------------------------
@@ -83,9 +96,17 @@ def frame(cmd: WalkCommand, u: float) -> tuple[float, float, float]:
     ox, oy, psi = 0.0, 0.0, 0.0
     for _ in range(int(u)):
         a = psi + cmd.turn / 2
-        ox, oy, psi = ox + cmd.step_length * math.cos(a), oy + cmd.step_length * math.sin(a), psi + cmd.turn
+        ox, oy, psi = (
+            ox + cmd.step_length * math.cos(a),
+            oy + cmd.step_length * math.sin(a),
+            psi + cmd.turn,
+        )
     f, a = u - int(u), psi + cmd.turn / 2
-    return ox + f * cmd.step_length * math.cos(a), oy + f * cmd.step_length * math.sin(a), psi + f * cmd.turn
+    return (
+        ox + f * cmd.step_length * math.cos(a),
+        oy + f * cmd.step_length * math.sin(a),
+        psi + f * cmd.turn,
+    )
 
 
 def random_obstacle(rng: np.random.Generator, cmd: WalkCommand, k: int) -> tuple[str, list[SSV]]:
@@ -94,11 +115,18 @@ def random_obstacle(rng: np.random.Generator, cmd: WalkCommand, k: int) -> tuple
     x, y = ox - math.sin(psi) * lateral, oy + math.cos(psi) * lateral
     kind = k % 3 if rng.uniform() < 0.5 else int(rng.integers(0, 3))
     if kind == 0 and cmd.turn == 0.0:
-        return f"box{k}", box_ssv(x, y, rng.uniform(0.02, 0.40), rng.uniform(0.05, 0.80), rng.uniform(0.02, 0.40))
+        return f"box{k}", box_ssv(
+            x, y, rng.uniform(0.02, 0.40), rng.uniform(0.05, 0.80), rng.uniform(0.02, 0.40)
+        )
     if kind == 1:
-        return f"ball{k}", [SSV("point", np.array([[x, y, rng.uniform(0.0, 0.30)]]), rng.uniform(0.02, 0.15))]
+        return f"ball{k}", [
+            SSV("point", np.array([[x, y, rng.uniform(0.0, 0.30)]]), rng.uniform(0.02, 0.15))
+        ]
     a, half = rng.uniform(0.0, math.pi), rng.uniform(0.05, 0.40)
-    c, e = np.array([x, y, rng.uniform(0.0, 0.20)]), half * np.array([math.cos(a), math.sin(a), 0.0])
+    c, e = (
+        np.array([x, y, rng.uniform(0.0, 0.20)]),
+        half * np.array([math.cos(a), math.sin(a), 0.0]),
+    )
     return f"bar{k}", [SSV("line", np.stack([c - e, c + e]), rng.uniform(0.02, 0.10))]
 
 
@@ -106,7 +134,11 @@ def clear_of_the_start(obs: dict[str, list[SSV]]) -> bool:
     """No obstacle within the margin (and 1 cm) of the soles the robot starts on: there the first
     footholds cannot keep the margin whatever the SSTA does."""
     feet = default_initial_feet()
-    return all(separation(sole(f.x, f.y, f.yaw), world_box(v)) >= LIM.foothold_margin + 0.01 for v in obs.values() for f in feet.values())
+    return all(
+        separation(sole(f.x, f.y, f.yaw), world_box(v)) >= LIM.foothold_margin + 0.01
+        for v in obs.values()
+        for f in feet.values()
+    )
 
 
 def slab_pair(rng: np.random.Generator) -> dict[str, list[SSV]]:
@@ -119,12 +151,19 @@ def slab_pair(rng: np.random.Generator) -> dict[str, list[SSV]]:
     d1 = rng.uniform(0.03, 0.15)
     x0b = x1 + (TOE - HEEL + 2 * m) + rng.uniform(-0.003, 0.012)
     d2 = LIM.longest_step - (TOE - HEEL + 2 * m) - rng.uniform(0.0, 0.01)
-    return {"near": box_ssv(x1 - d1 / 2, 0.0, d1, 0.6, rng.uniform(0.03, 0.10)),
-            "deep": box_ssv(x0b + d2 / 2, rng.uniform(-0.05, 0.05), d2, 0.6, rng.uniform(0.03, 0.10))}
+    return {
+        "near": box_ssv(x1 - d1 / 2, 0.0, d1, 0.6, rng.uniform(0.03, 0.10)),
+        "deep": box_ssv(x0b + d2 / 2, rng.uniform(-0.05, 0.05), d2, 0.6, rng.uniform(0.03, 0.10)),
+    }
 
 
-COMMANDS = [WalkCommand(10, 0.30), WalkCommand(10, 0.25), WalkCommand(8, 0.35), WalkCommand(10, 0.25, turn=0.10),
-            WalkCommand(10, 0.30, turn=-0.15)]
+COMMANDS = [
+    WalkCommand(10, 0.30),
+    WalkCommand(10, 0.25),
+    WalkCommand(8, 0.35),
+    WalkCommand(10, 0.25, turn=0.10),
+    WalkCommand(10, 0.30, turn=-0.15),
+]
 
 
 # -- the checks ----------------------------------------------------------------------------------------
@@ -134,8 +173,12 @@ def check_steps(landings: list[Landing], initial=None) -> None:
     for i, land in enumerate(landings):
         st, new = feet["l" if land.side == "r" else "r"], land.foothold
         ahead = math.cos(st.yaw) * (new.x - st.x) + math.sin(st.yaw) * (new.y - st.y)
-        assert -TOL <= ahead <= LIM.longest_step + TOL, f"landing {i}: step {ahead:.4f} m (longest {LIM.longest_step} m)"
-        assert land.step_height <= LIM.highest_step + TOL, f"landing {i}: step height {land.step_height:.4f} m"
+        assert -TOL <= ahead <= LIM.longest_step + TOL, (
+            f"landing {i}: step {ahead:.4f} m (longest {LIM.longest_step} m)"
+        )
+        assert land.step_height <= LIM.highest_step + TOL, (
+            f"landing {i}: step height {land.step_height:.4f} m"
+        )
         feet[land.side] = new
 
 
@@ -150,7 +193,9 @@ def check_footholds(landings: list[Landing], obs: dict[str, list[SSV]]) -> None:
             if not in_the_feets_way(box):
                 continue
             gap = separation(corners, box)
-            assert gap >= LIM.foothold_margin - TOL, f"landing {i} ({land.side}) is {gap:.4f} m from {oid}'s box"
+            assert gap >= LIM.foothold_margin - TOL, (
+                f"landing {i} ({land.side}) is {gap:.4f} m from {oid}'s box"
+            )
 
 
 def check_swings(sp: StepPlanner, straight: bool) -> None:
@@ -168,32 +213,53 @@ def check_swings(sp: StepPlanner, straight: bool) -> None:
         (xs, ys), (xe, ye) = pts.start[:2], pts.end[:2]
         n = np.array([-(ye - ys), xe - xs]) / math.hypot(xe - xs, ye - ys)
         shift = (x - xs) * n[0] + (y - ys) * n[1]
-        assert np.abs(shift).max() <= LIM.max_sideways + TOL, f"step {i}: the sole shifts {np.abs(shift).max():.4f} m"
+        assert np.abs(shift).max() <= LIM.max_sideways + TOL, (
+            f"step {i}: the sole shifts {np.abs(shift).max():.4f} m"
+        )
         for e in sp.ssta_entries(i):
-            assert e["dz_m"] <= LIM.highest_step + TOL and abs(e["dy_m"]) <= LIM.max_sideways + TOL, (i, e)
+            assert (
+                e["dz_m"] <= LIM.highest_step + TOL and abs(e["dy_m"]) <= LIM.max_sideways + TOL
+            ), (i, e)
         st = step.stance_foot
         c, s = math.cos(st.yaw), math.sin(st.yaw)
-        lateral = -s * (x - st.x) + c * (y - st.y)  # the swinging TCP beside the stance foot, in its frame
+        lateral = -s * (x - st.x) + c * (
+            y - st.y
+        )  # the swinging TCP beside the stance foot, in its frame
         sigma = 1.0 if cr.side == "l" else -1.0
-        beside = (np.abs(c * (x - st.x) + s * (y - st.y)) < TOE - HEEL)  # the soles overlap lengthwise
-        if straight and cr.strategy == "sideways" and sigma * cr.dy < 0 and beside.any():  # inward, past the stance foot
+        beside = (
+            np.abs(c * (x - st.x) + s * (y - st.y)) < TOE - HEEL
+        )  # the soles overlap lengthwise
+        if (
+            straight and cr.strategy == "sideways" and sigma * cr.dy < 0 and beside.any()
+        ):  # inward, past the stance foot
             gap = (sigma * lateral[beside]).min() - 2 * HALF
             assert gap >= LIM.min_swing_gap - 1e-6, f"step {i}: the soles pass {gap:.4f} m apart"
         if straight:
             check_clearance(i, cr, x, y, z, tr.curves[5].eval_many(ts)[:, 0])
 
 
-def check_clearance(i: int, cr, x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray) -> None:
+def check_clearance(
+    i: int, cr, x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray
+) -> None:
     """Straight walks: while the sole (its corners) is over the crossing's box's x range (swing
     margin included), having moved forward of where it lifted off and not yet back to where it lands,
     it is dz over the floor ('over') or beside the box by the swing margin ('sideways'), 1 mm given
     for the spline between the samples."""
     b, m = cr.box, LIM.swing_margin
     fx, fy = x - b.ox, y - b.oy  # the frame is the world's, moved (psi = 0 on these walks)
-    cxs = np.stack([fx + np.cos(yaw) * px - np.sin(yaw) * py for px in (HEEL, TOE) for py in (-HALF, HALF)])
-    cys = np.stack([fy + np.sin(yaw) * px + np.cos(yaw) * py for px in (HEEL, TOE) for py in (-HALF, HALF)])
+    cxs = np.stack(
+        [fx + np.cos(yaw) * px - np.sin(yaw) * py for px in (HEEL, TOE) for py in (-HALF, HALF)]
+    )
+    cys = np.stack(
+        [fy + np.sin(yaw) * px + np.cos(yaw) * py for px in (HEEL, TOE) for py in (-HALF, HALF)]
+    )
     front, back = cxs.max(0), cxs.min(0)
-    over = (front > b.x0 - m) & (back < b.x1 + m) & (front > front[0] + 5e-4) & (back < back[-1] - 5e-4)
+    over = (
+        (front > b.x0 - m)
+        & (back < b.x1 + m)
+        & (front > front[0] + 5e-4)
+        & (back < back[-1] - 5e-4)
+    )
     if not over.any():
         return
     if cr.strategy == "over":
@@ -202,7 +268,9 @@ def check_clearance(i: int, cr, x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw
         short = b.y1 + m - cys.min(0)[over].min()
     else:
         short = cys.max(0)[over].max() - (b.y0 - m)
-    assert short <= 1e-3, f"step {i}: the {cr.strategy} swing falls {1e3 * short:.1f} mm short of the box's clearance"
+    assert short <= 1e-3, (
+        f"step {i}: the {cr.strategy} swing falls {1e3 * short:.1f} mm short of the box's clearance"
+    )
 
 
 # -- the properties ----------------------------------------------------------------------------------
@@ -228,7 +296,11 @@ def test_random_placements_keep_every_step_within_the_limits_and_every_foothold_
         res = sp.ssta_result()
         decisions |= {e["decision"] for es in res.entries.values() for e in es}
         crossed += len(res.crossings)
-    assert crossed > 20 and decisions == {"beside", "both_feet", "too_large"}  # the placements do exercise the SSTA
+    assert crossed > 20 and decisions == {
+        "beside",
+        "both_feet",
+        "too_large",
+    }  # the placements do exercise the SSTA
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -258,7 +330,9 @@ def test_replanning_from_the_stop_after_the_slab_moved_a_little_keeps_to_the_lon
         x0 = rng.uniform(0.9, 1.6)
         obs = {"slab": box_ssv(x0 + depth / 2, 0.0, depth, 0.6, 0.06)}
         first = ssta.plan(ObstacleSet(obs))
-        stop = min(first.crossings)  # the first crossing step: the landings before it put the feet at the stop
+        stop = min(
+            first.crossings
+        )  # the first crossing step: the landings before it put the feet at the stop
         dx = rng.uniform(0.0005, 0.0055)
         moved = {"slab": box_ssv(x0 + dx + depth / 2, 0.0, depth, 0.6, 0.06)}
         again = ssta.plan(ObstacleSet(moved), first.landings[:stop], first.progress[:stop])

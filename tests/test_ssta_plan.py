@@ -14,11 +14,10 @@ import numpy as np
 import pytest
 
 from planner.pattern import CoMState
-from planner.service import StepPlanner, walk_command_from_spec
+from planner.service import FOOTHOLD_MARGIN, PLANNER_PARAMS, StepPlanner, walk_command_from_spec
 from planner.ssta import SSTALimits
 from planner.step_plan import StepPlan
 from planner.step_sequence import WalkCommand
-from planner.service import FOOTHOLD_MARGIN, PLANNER_PARAMS
 from rt_core import messages as msgs
 from rt_core.scenario import load_scenario
 from rt_core.ssv_model import SSV
@@ -27,13 +26,24 @@ from rt_core.ssv_model import SSV
 LIM = SSTALimits.for_com_height(PLANNER_PARAMS.z_c, foothold_margin=FOOTHOLD_MARGIN)
 HEEL, TOE, HALF = -0.08, 0.205, 0.065
 EXP1 = {"box": [SSV("line", np.array([[1.20, -0.285, 0.07], [1.20, 0.065, 0.07]]), 0.10)]}
-EXP2 = {"triangle": [SSV("triangle", np.array([[1.20, -0.065, 0.0], [1.20, 0.065, 0.0], [1.20, 0.0, 0.30]]), 0.045)]}
+EXP2 = {
+    "triangle": [
+        SSV(
+            "triangle",
+            np.array([[1.20, -0.065, 0.0], [1.20, 0.065, 0.0], [1.20, 0.0, 0.30]]),
+            0.045,
+        )
+    ]
+}
 EXP1_BOX = (1.10, 1.30, -0.385, 0.165, 0.17)
 EXP2_BOX = (1.155, 1.245, -0.11, 0.11, 0.345)
 
 
 def moved(obs: dict, dx: float) -> dict:
-    return {k: [SSV(s.kind, s.points + np.array([dx, 0.0, 0.0]), s.radius) for s in v] for k, v in obs.items()}
+    return {
+        k: [SSV(s.kind, s.points + np.array([dx, 0.0, 0.0]), s.radius) for s in v]
+        for k, v in obs.items()
+    }
 
 
 def walk(sp: StepPlanner, upto: int | None = None, start: int = 0, state=None) -> list[StepPlan]:
@@ -67,7 +77,9 @@ def crossing_plans(plans):
 
 # -- the swing polynomials -----------------------------------------------------------------------------
 @pytest.mark.parametrize("scenario,obstacles", [("exp1", EXP1), ("exp2", EXP2)])
-def test_adapted_swings_land_exactly_and_are_continuous_in_position_velocity_acceleration(scenario, obstacles):
+def test_adapted_swings_land_exactly_and_are_continuous_in_position_velocity_acceleration(
+    scenario, obstacles
+):
     plans = exp_plans(obstacles, scenario)
     cross = crossing_plans(plans)
     assert len(cross) == 2
@@ -77,7 +89,9 @@ def test_adapted_swings_land_exactly_and_are_continuous_in_position_velocity_acc
             t, coef, end = curve["t"], curve["coef"], curve["end"]
             if c in ("x", "y"):
                 assert len(t) > 3  # adapted coordinates have interior support points
-            for k in range(1, len(t) - 1):  # left segment at s = 1 against right segment at s = 0, in time units
+            for k in range(
+                1, len(t) - 1
+            ):  # left segment at s = 1 against right segment at s = 0, in time units
                 hl, hr = t[k] - t[k - 1], t[k + 1] - t[k]
                 vl, dl, ddl = horner(coef[k - 1], 1.0)
                 vr, dr, ddr = horner(coef[k], 0.0)
@@ -86,7 +100,9 @@ def test_adapted_swings_land_exactly_and_are_continuous_in_position_velocity_acc
                 assert ddl / hl**2 == pytest.approx(ddr / hr**2, abs=1e-5), (c, k)
             v0, d0, dd0 = horner(coef[0], 0.0)
             v1, d1, dd1 = horner(coef[-1], 1.0)
-            assert (d0, dd0) == pytest.approx((0.0, 0.0), abs=1e-9) and (d1, dd1) == pytest.approx((0.0, 0.0), abs=1e-7)
+            assert (d0, dd0) == pytest.approx((0.0, 0.0), abs=1e-9) and (d1, dd1) == pytest.approx(
+                (0.0, 0.0), abs=1e-7
+            )
             assert end == pytest.approx([v1, 0.0, 0.0], abs=1e-9)
         # the foot lifts off from its old foothold and lands exactly on the new one
         pose0, rate0 = p.sample(p.t_liftoff).foot(p.swing)
@@ -101,8 +117,12 @@ def sole_track(p: StepPlan, n: int = 2001):
     ts = np.linspace(p.t_liftoff, p.t_touchdown, n)
     poses = np.array([p.sample(float(t)).foot(p.swing)[0] for t in ts])
     x, y, z, yaw = poses[:, 0], poses[:, 1], poses[:, 2], poses[:, 5]
-    cx = np.stack([x + np.cos(yaw) * a - np.sin(yaw) * b for a in (HEEL, TOE) for b in (-HALF, HALF)])
-    cy = np.stack([y + np.sin(yaw) * a + np.cos(yaw) * b for a in (HEEL, TOE) for b in (-HALF, HALF)])
+    cx = np.stack(
+        [x + np.cos(yaw) * a - np.sin(yaw) * b for a in (HEEL, TOE) for b in (-HALF, HALF)]
+    )
+    cy = np.stack(
+        [y + np.sin(yaw) * a + np.cos(yaw) * b for a in (HEEL, TOE) for b in (-HALF, HALF)]
+    )
     return cx.min(0), cx.max(0), cy.min(0), cy.max(0), z
 
 
@@ -157,7 +177,9 @@ def test_plans_carry_their_decisions_through_the_message_and_the_bus_decoder():
     plans = exp_plans(EXP1, "exp1")
     carried = [e for p in plans for e in p.ssta]
     assert [(e["step"], e["decision"], e["left"], e["right"]) for e in carried] == [
-        (4, "both_feet", "none", "over"), (5, "both_feet", "sideways", "none")]
+        (4, "both_feet", "none", "over"),
+        (5, "both_feet", "sideways", "none"),
+    ]
     for p in plans:
         msg = p.to_msg(stamp=3.0)
         assert msg["ssta"] == p.ssta and all(e["step"] == p.index for e in msg["ssta"])
@@ -172,10 +194,22 @@ def test_plans_without_the_ssta_field_still_decode_and_bad_entries_are_rejected(
     msg = p.to_msg()
     del msg["ssta"]
     assert StepPlan.from_msg(msg).ssta == []
-    good = {"step": 2, "obstacle": "box", "decision": "beside", "left": "none", "right": "over", "dy_m": 0.0, "dz_m": 0.2}
-    for field, value, match in (("decision", "jump", r"ssta\[0\]\.decision"), ("left", "up", r"ssta\[0\]\.left"),
-                                ("dz_m", float("nan"), r"ssta\[0\]\.dz_m"), ("obstacle", "", r"ssta\[0\]\.obstacle"),
-                                ("step", -1, r"ssta\[0\]\.step")):
+    good = {
+        "step": 2,
+        "obstacle": "box",
+        "decision": "beside",
+        "left": "none",
+        "right": "over",
+        "dy_m": 0.0,
+        "dz_m": 0.2,
+    }
+    for field, value, match in (
+        ("decision", "jump", r"ssta\[0\]\.decision"),
+        ("left", "up", r"ssta\[0\]\.left"),
+        ("dz_m", float("nan"), r"ssta\[0\]\.dz_m"),
+        ("obstacle", "", r"ssta\[0\]\.obstacle"),
+        ("step", -1, r"ssta\[0\]\.step"),
+    ):
         bad = dict(msg, ssta=[dict(good, **{field: value})])
         with pytest.raises(ValueError, match=match):
             StepPlan.from_msg(bad)
@@ -197,7 +231,12 @@ def assert_clear(plans, box, margin):
         f = p.feet_end[p.swing]
         xmin, xmax = f[0] + HEEL, f[0] + TOE  # yaw 0 on these straight walks
         ymin, ymax = f[1] - HALF, f[1] + HALF
-        apart = xmax <= x0 - margin + 1e-9 or xmin >= x1 + margin - 1e-9 or ymax <= y0 - margin + 1e-9 or ymin >= y1 + margin - 1e-9
+        apart = (
+            xmax <= x0 - margin + 1e-9
+            or xmin >= x1 + margin - 1e-9
+            or ymax <= y0 - margin + 1e-9
+            or ymin >= y1 + margin - 1e-9
+        )
         assert apart, (p.index, f[:2])
 
 
@@ -210,7 +249,9 @@ def test_an_obstacle_appearing_while_walking_changes_only_the_steps_not_yet_plan
     seq = sp.sequence
     for p in early:  # planned steps are kept exactly
         assert {s: f.pose6() for s, f in seq.steps[p.index].feet_end.items()} == p.feet_end
-    assert rest[0].feet_end["r"][0] != pytest.approx(nominal_third.x)  # the very next step already changed
+    assert rest[0].feet_end["r"][0] != pytest.approx(
+        nominal_third.x
+    )  # the very next step already changed
     assert_clear(early + rest, EXP1_BOX, LIM.foothold_margin)
     assert {e["decision"] for p in rest for e in p.ssta} == {"both_feet"}
     assert rest[-1].kind == "stand" and rest[-1].feet_end["r"][0] == pytest.approx(2.4)
@@ -282,7 +323,7 @@ def test_exp2_plans_are_trackable_by_the_rmrc_at_a_slightly_lower_com():
     (At the default z_c = 1.0 m the second crossing foot's lift-off is out of reach: the CoM is
     0.33 m ahead of it, the legs reach 0.29 m; see the report.)"""
     from planner.pattern import PatternParams
-    from rt_core.ik import IKParams, RMRC, TaskTargets, rpy_rate_to_omega, rpy_to_matrix
+    from rt_core.ik import RMRC, IKParams, TaskTargets, rpy_rate_to_omega, rpy_to_matrix
     from rt_core.posture import nominal_joints, standing_configuration
     from rt_core.robot_model import ACTUATED_JOINTS, RobotModel
 
@@ -292,7 +333,12 @@ def test_exp2_plans_are_trackable_by_the_rmrc_at_a_slightly_lower_com():
     ik = RMRC(robot, IKParams())
     ik.set_nominal_posture(nominal_joints())
     ik.q = standing_configuration(robot, z_c, 0.22)
-    legs = np.array([n.startswith(("r_hip", "r_knee", "r_ankle", "l_hip", "l_knee", "l_ankle")) for n in ACTUATED_JOINTS])
+    legs = np.array(
+        [
+            n.startswith(("r_hip", "r_knee", "r_ankle", "l_hip", "l_knee", "l_ankle"))
+            for n in ACTUATED_JOINTS
+        ]
+    )
     lo, hi = robot.joint_lower[legs], robot.joint_upper[legs]
     eye, zero = np.eye(3), np.zeros(3)
     worst_err, worst_margin = 0.0, math.inf
@@ -303,7 +349,12 @@ def test_exp2_plans_are_trackable_by_the_rmrc_at_a_slightly_lower_com():
             pos, rot, vel, om = {}, {}, {}, {}
             for s in ("r", "l"):
                 pose, rate = ref.foot(s)
-                pos[s], rot[s], vel[s], om[s] = pose[:3], rpy_to_matrix(pose[3:]), rate[:3], rpy_rate_to_omega(pose[3:], rate[3:])
+                pos[s], rot[s], vel[s], om[s] = (
+                    pose[:3],
+                    rpy_to_matrix(pose[3:]),
+                    rate[:3],
+                    rpy_rate_to_omega(pose[3:], rate[3:]),
+                )
             ik.step(TaskTargets(ref.com_pos, ref.com_vel, eye, zero, pos, rot, vel, om))
             worst_err = max(worst_err, float(np.max(np.abs(ik.last_error[6:]))))
             qj = ik.q[7:][legs]
@@ -326,9 +377,18 @@ def test_top_view_is_drawn_and_samples_the_swings_like_the_plans(tmp_path):
     ref = np.array([p.sample(float(t)).foot(p.swing)[0][:3] for t in ts])
     assert np.max(np.abs(mine - ref)) < 1e-9
     assert swing_path(plans[-1].to_msg()) is None  # the standing phase has no swing
-    items = [{"id": "box", "parts": [{"type": "line", "points": EXP1["box"][0].points.tolist(), "radius": 0.1}]}]
+    items = [
+        {
+            "id": "box",
+            "parts": [{"type": "line", "points": EXP1["box"][0].points.tolist(), "radius": 0.1}],
+        }
+    ]
     out = write_top_view(msgs_, items, tmp_path / "fig3.png")
-    assert out.exists() and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
+    assert (
+        out.exists()
+        and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        and out.stat().st_size > 10_000
+    )
     with pytest.raises(ValueError, match="obstacles\\[0\\]"):
         write_top_view(msgs_, [{"id": "x"}], tmp_path / "bad.png")
 

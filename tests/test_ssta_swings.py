@@ -33,7 +33,9 @@ def crossing_swings(scenario: str):
     perception reports at the start (as the lockstep run plans it)."""
     sc = load_scenario(scenario)
     sp = StepPlanner(walk_command_from_spec(sc.walk))
-    sp.set_obstacles({o.id: list(o.ssvs) for o in Timeline.from_scenario(sc).snapshot(0.0).obstacles})
+    sp.set_obstacles(
+        {o.id: list(o.ssvs) for o in Timeline.from_scenario(sc).snapshot(0.0).obstacles}
+    )
     out, state = [], None
     for i in range(sp.n_plans):
         p = sp.plan(i, state).plan
@@ -52,7 +54,9 @@ def sampled(p):
 
 
 @pytest.mark.parametrize("scenario", ["exp1", "exp2"])
-def test_crossing_swings_accelerate_the_foot_half_as_much_and_pull_less_on_the_stance_foot(scenario):
+def test_crossing_swings_accelerate_the_foot_half_as_much_and_pull_less_on_the_stance_foot(
+    scenario,
+):
     for p, (sx, sy) in crossing_swings(scenario):
         x, y, z = sampled(p)
         a_h = np.hypot(x[:, 2], y[:, 2])
@@ -78,7 +82,8 @@ def test_the_sole_leaves_and_reaches_the_floor_steeply(scenario):
         away_start = np.hypot(x[:, 0] - x0, y[:, 0] - y0)[low & half]
         away_end = np.hypot(x[:, 0] - x1, y[:, 0] - y1)[low & ~half]
         assert away_start.max() <= 0.03 and away_end.max() <= 0.03, (
-            f"{scenario} step {p.index}: {1e3 * away_start.max():.1f} / {1e3 * away_end.max():.1f} mm")
+            f"{scenario} step {p.index}: {1e3 * away_start.max():.1f} / {1e3 * away_end.max():.1f} mm"
+        )
 
 
 @pytest.mark.parametrize("scenario,limit", [("exp2", 0.008), ("exp1", 0.018)])
@@ -91,7 +96,10 @@ def test_in_physics_the_feet_land_on_their_footholds(scenario, limit, tmp_path):
     summary = run.run()
     report = build_report(rec)
     assert not summary.fell and report["success"]
-    assert report["collisions"]["robot_obstacle_contacts"] == 0 and report["collisions"]["min_true_clearance_m"] > 0.0
+    assert (
+        report["collisions"]["robot_obstacle_contacts"] == 0
+        and report["collisions"]["min_true_clearance_m"] > 0.0
+    )
     steps = [s for s in run.planner.sequence.steps if s.swing is not None]
     assert len(summary.touchdowns) == len(steps)
     for s in steps:

@@ -60,7 +60,10 @@ def coal_ssv_distance(p: np.ndarray, ssv: SSV) -> float:
         shape, tf = coal.Sphere(ssv.radius), _tf(np.eye(3), pts[0])
     elif ssv.kind == "line":
         L = float(np.linalg.norm(pts[1] - pts[0]))
-        shape, tf = coal.Capsule(ssv.radius, L), _tf(_frame_z(pts[1] - pts[0]), 0.5 * (pts[0] + pts[1]))
+        shape, tf = (
+            coal.Capsule(ssv.radius, L),
+            _tf(_frame_z(pts[1] - pts[0]), 0.5 * (pts[0] + pts[1])),
+        )
     else:
         c = pts.mean(axis=0)
         v = coal.StdVec_Vec3s()
@@ -80,12 +83,16 @@ def in_ssv_set(p: np.ndarray, ssvs, tol: float = 1e-9) -> bool:
 
 def prism_vertices(size) -> np.ndarray:
     d, w, h = size
-    return np.array([[sx * d / 2, y, z] for sx in (-1, 1) for (y, z) in ((-w / 2, 0), (w / 2, 0), (0, h))])
+    return np.array(
+        [[sx * d / 2, y, z] for sx in (-1, 1) for (y, z) in ((-w / 2, 0), (w / 2, 0), (0, h))]
+    )
 
 
 def box_vertices(size) -> np.ndarray:
     d, w, h = size
-    return np.array([[sx * d / 2, sy * w / 2, z] for sx in (-1, 1) for sy in (-1, 1) for z in (0, h)])
+    return np.array(
+        [[sx * d / 2, sy * w / 2, z] for sx in (-1, 1) for sy in (-1, 1) for z in (0, h)]
+    )
 
 
 def local_inside(shape: str, size, q: np.ndarray) -> np.ndarray:
@@ -142,7 +149,11 @@ def sample_surface(shape, size, n, rng) -> np.ndarray:
         a, b = np.where(flip, 1 - a, a), np.where(flip, 1 - b, b)
         tri_y = -w / 2 * (1 - a - b) + w / 2 * a
         tri_z = h * b
-        y = np.select([face == 0, face == 1, face == 2], [-w / 2 + w * s, -w / 2 * (1 - s), w / 2 * (1 - s)], tri_y)
+        y = np.select(
+            [face == 0, face == 1, face == 2],
+            [-w / 2 + w * s, -w / 2 * (1 - s), w / 2 * (1 - s)],
+            tri_y,
+        )
         z = np.select([face == 0, face == 1, face == 2], [np.zeros(n), h * s, h * s], tri_z)
         x = np.where(face == 3, np.sign(rng.uniform(-1, 1, n)) * d / 2, x)
         return np.vstack([V, np.column_stack([x, y, z])])
@@ -151,8 +162,12 @@ def sample_surface(shape, size, n, rng) -> np.ndarray:
         phi = rng.uniform(0, 2 * np.pi, n)
         rho = np.where(rng.uniform(0, 1, n) < 0.5, R, R * np.sqrt(rng.uniform(0, 1, n)))
         z = np.where(rho == R, rng.uniform(0, h, n), np.where(rng.uniform(0, 1, n) < 0.5, 0.0, h))
-        rim = np.column_stack([R * np.cos(phi), R * np.sin(phi), np.where(rng.uniform(0, 1, n) < 0.5, 0.0, h)])
-        return np.vstack([np.column_stack([rho * np.cos(phi), rho * np.sin(phi), z]), rim[: n // 4]])
+        rim = np.column_stack(
+            [R * np.cos(phi), R * np.sin(phi), np.where(rng.uniform(0, 1, n) < 0.5, 0.0, h)]
+        )
+        return np.vstack(
+            [np.column_stack([rho * np.cos(phi), rho * np.sin(phi), z]), rim[: n // 4]]
+        )
     R = size[0]
     u = rng.normal(size=(n, 3))
     return R * u / np.linalg.norm(u, axis=1, keepdims=True) + [0, 0, R]
@@ -201,7 +216,9 @@ def test_signed_distance_outside_matches_coal(obj: RealObject) -> None:
     p = world(obj, q)
     shape, tf = coal_object(obj)
     req, res = coal.DistanceRequest(), coal.DistanceResult()
-    ref = np.array([coal.distance(coal.Sphere(1e-12), _tf(np.eye(3), x), shape, tf, req, res) for x in p])
+    ref = np.array(
+        [coal.distance(coal.Sphere(1e-12), _tf(np.eye(3), x), shape, tf, req, res) for x in p]
+    )
     got = obj.signed_distance(p)
     assert np.all(got > 0)
     np.testing.assert_allclose(got, ref, atol=1e-6)
@@ -242,8 +259,18 @@ def test_object_validation_names_the_field() -> None:
 
 
 def test_motion_and_lifetime() -> None:
-    o = RealObject("m", "sphere", (0.1,), [1.0, 0.0, 0.0], appear_at=2.0, vanish_at=5.0, velocity=[0.5, -0.1, 0.0])
-    assert not o.exists_at(1.999) and o.exists_at(2.0) and o.exists_at(4.999) and not o.exists_at(5.0)
+    o = RealObject(
+        "m",
+        "sphere",
+        (0.1,),
+        [1.0, 0.0, 0.0],
+        appear_at=2.0,
+        vanish_at=5.0,
+        velocity=[0.5, -0.1, 0.0],
+    )
+    assert (
+        not o.exists_at(1.999) and o.exists_at(2.0) and o.exists_at(4.999) and not o.exists_at(5.0)
+    )
     np.testing.assert_allclose(o.position_at(4.0), [2.0, -0.2, 0.0])
     moved = o.at(4.0)
     # the moved object's surface passes through the point 0.1 beyond its centre at t = 4
@@ -262,7 +289,12 @@ def test_fit_covers_sampled_object_points(obj: RealObject, max_ssvs: int) -> Non
     fit = fit_object(obj, max_ssvs=max_ssvs)
     assert 1 <= len(fit.ssvs) <= max_ssvs
     rng = np.random.default_rng(RNG_SEED + max_ssvs)
-    q = np.vstack([sample_inside(obj.shape, obj.size, 150, rng), sample_surface(obj.shape, obj.size, 150, rng)])
+    q = np.vstack(
+        [
+            sample_inside(obj.shape, obj.size, 150, rng),
+            sample_surface(obj.shape, obj.size, 150, rng),
+        ]
+    )
     p = world(obj, q)
     outside = [x for x in p if not in_ssv_set(x, fit.ssvs)]
     assert not outside, f"{len(outside)} of {len(p)} object points outside the fit {fit.method}"
@@ -286,7 +318,11 @@ def test_fit_excess_bound_holds_and_is_reached(obj: RealObject) -> None:
             a, b = rng.uniform(0, 1, (2, n))
             flip = a + b > 1
             a, b = np.where(flip, 1 - a, a), np.where(flip, 1 - b, b)
-            core = s.points[0] + a[:, None] * (s.points[1] - s.points[0]) + b[:, None] * (s.points[2] - s.points[0])
+            core = (
+                s.points[0]
+                + a[:, None] * (s.points[1] - s.points[0])
+                + b[:, None] * (s.points[2] - s.points[0])
+            )
         u = rng.normal(size=(n, 3))
         u /= np.linalg.norm(u, axis=1, keepdims=True)
         pts.append(core + s.radius * u)  # on the sphere of radius r around a core point
@@ -298,12 +334,16 @@ def test_fit_excess_bound_holds_and_is_reached(obj: RealObject) -> None:
 def test_sphere_fit_is_exact_and_exp2_fit_is_the_papers_triangle() -> None:
     ball = SHAPES[-1]
     f = fit_object(ball)
-    assert f.max_excess == 0.0 and f.ssvs[0].kind == "point" and f.ssvs[0].radius == pytest.approx(0.1)
+    assert (
+        f.max_excess == 0.0 and f.ssvs[0].kind == "point" and f.ssvs[0].radius == pytest.approx(0.1)
+    )
     tri = load_scenario("exp2").objects[0]
     f = fit_object(tri, max_ssvs=1)
     assert f.ssvs[0].kind == "triangle" and f.ssvs[0].radius == pytest.approx(0.045)
     hand = tri.ssv[0].points
-    assert sorted(map(tuple, np.round(f.ssvs[0].points, 12))) == sorted(map(tuple, np.round(hand, 12)))
+    assert sorted(map(tuple, np.round(f.ssvs[0].points, 12))) == sorted(
+        map(tuple, np.round(hand, 12))
+    )
 
 
 def test_more_ssvs_never_increase_the_excess() -> None:

@@ -10,11 +10,11 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
+from ssv_reference import core_closest_points
 
 from rt_core.model import build_mjcf
 from rt_core.robot_model import RobotModel, pin_to_mujoco_q
 from rt_core.ssv_model import DEFAULT_SSV_FILE, SSVModelError, load_ssv_model
-from ssv_reference import core_closest_points
 
 GOOD = DEFAULT_SSV_FILE.read_text()
 
@@ -35,36 +35,66 @@ def _sub(old: str, new: str, count: int = 1):
 
 
 BAD_FILES = {
-    "unknown top-level key": (_sub('schema = "lola.ssv/1"', 'schema = "lola.ssv/1"\ncolour = "red"'),
-                              r"^lola_ssv\.toml: colour: unknown key$"),
-    "unknown key in an SSV": (_sub("radius = 0.075 }", "radius = 0.075, mass = 1.0 }"),
-                              r"^lola_ssv\.toml: segment 'r_thigh' ssv\[0\]\.mass: unknown key$"),
-    "unknown key in a segment": (_sub('name = "r_toe"', 'name = "r_toe"\ncolor = 3'),
-                                 r"^lola_ssv\.toml: segment 'r_toe' color: unknown key$"),
-    "negative radius": (_sub("radius = 0.035 }", "radius = -0.035 }"),
-                        r"^lola_ssv\.toml: segment 'r_toe' ssv\[0\]\.radius: must be a finite number > 0, got -0\.035$"),
-    "inf radius": (_sub("radius = 0.12 }", "radius = inf }"),
-                   r"^lola_ssv\.toml: segment 'head' ssv\[0\]\.radius: must be a finite number > 0, got inf$"),
-    "nan radius": (_sub("radius = 0.12 }", "radius = nan }"),
-                   r"^lola_ssv\.toml: segment 'head' ssv\[0\]\.radius: must be a finite number > 0, got nan$"),
-    "nan coordinate": (_sub("[[0.03, 0.0, 0.08]]", "[[nan, 0.0, 0.08]]"),
-                       r"^lola_ssv\.toml: segment 'head' ssv\[0\]\.points\[0\]: must be 3 finite numbers, got \[nan, 0\.0, 0\.08\]$"),
-    "inf coordinate": (_sub("[[0.0, 0.0, -0.05], [0.0, 0.0, -0.38]]", "[[0.0, 0.0, -inf], [0.0, 0.0, -0.38]]"),
-                       r"^lola_ssv\.toml: segment 'r_thigh' ssv\[0\]\.points\[0\]: must be 3 finite numbers"),
-    "wrong point count": (_sub("[[0.03, -0.05, 0.0], [0.03, 0.05, 0.0]]", "[[0.03, -0.05, 0.0]]"),
-                          r"^lola_ssv\.toml: segment 'r_toe' ssv\[0\]\.points: must be a list of 2 points \[x, y, z\]"),
-    "two coordinates": (_sub("[[0.03, 0.0, 0.08]]", "[[0.03, 0.0]]"),
-                        r"^lola_ssv\.toml: segment 'head' ssv\[0\]\.points\[0\]: must be 3 finite numbers, got \[0\.03, 0\.0\]$"),
-    "unknown SSV type": (_sub('type = "point"', 'type = "box"'),
-                         r"^lola_ssv\.toml: segment 'head' ssv\[0\]\.type: must be one of \['line', 'point', 'triangle'\], got 'box'$"),
-    "unknown segment in a pair": (_sub('["r_shank", "l_shank"]', '["r_shank", "r_calf"]'),
-                                  r"^lola_ssv\.toml: self_pairs\[0\]: unknown segment 'r_calf'$"),
-    "adjacent pair": (_sub('["r_shank", "l_shank"]', '["r_thigh", "r_shank"]'),
-                      r"^lola_ssv\.toml: self_pairs\[0\]: 'r_thigh' and 'r_shank' are adjacent links$"),
-    "missing bbl": (lambda t: re.sub(r"\[bbl\]\nsegment = \"torso\"\npoints = .*\n", "", t),
-                    r"^lola_ssv\.toml: bbl: a \[bbl\] table \{segment, points\} is needed$"),
-    "segment that is no body": (_sub('name = "head"', 'name = "helmet"'),
-                                r"^lola_ssv\.toml: segment 'helmet' name: names no body of the kinematic model$"),
+    "unknown top-level key": (
+        _sub('schema = "lola.ssv/1"', 'schema = "lola.ssv/1"\ncolour = "red"'),
+        r"^lola_ssv\.toml: colour: unknown key$",
+    ),
+    "unknown key in an SSV": (
+        _sub("radius = 0.075 }", "radius = 0.075, mass = 1.0 }"),
+        r"^lola_ssv\.toml: segment 'r_thigh' ssv\[0\]\.mass: unknown key$",
+    ),
+    "unknown key in a segment": (
+        _sub('name = "r_toe"', 'name = "r_toe"\ncolor = 3'),
+        r"^lola_ssv\.toml: segment 'r_toe' color: unknown key$",
+    ),
+    "negative radius": (
+        _sub("radius = 0.035 }", "radius = -0.035 }"),
+        r"^lola_ssv\.toml: segment 'r_toe' ssv\[0\]\.radius: must be a finite number > 0, got -0\.035$",
+    ),
+    "inf radius": (
+        _sub("radius = 0.12 }", "radius = inf }"),
+        r"^lola_ssv\.toml: segment 'head' ssv\[0\]\.radius: must be a finite number > 0, got inf$",
+    ),
+    "nan radius": (
+        _sub("radius = 0.12 }", "radius = nan }"),
+        r"^lola_ssv\.toml: segment 'head' ssv\[0\]\.radius: must be a finite number > 0, got nan$",
+    ),
+    "nan coordinate": (
+        _sub("[[0.03, 0.0, 0.08]]", "[[nan, 0.0, 0.08]]"),
+        r"^lola_ssv\.toml: segment 'head' ssv\[0\]\.points\[0\]: must be 3 finite numbers, got \[nan, 0\.0, 0\.08\]$",
+    ),
+    "inf coordinate": (
+        _sub("[[0.0, 0.0, -0.05], [0.0, 0.0, -0.38]]", "[[0.0, 0.0, -inf], [0.0, 0.0, -0.38]]"),
+        r"^lola_ssv\.toml: segment 'r_thigh' ssv\[0\]\.points\[0\]: must be 3 finite numbers",
+    ),
+    "wrong point count": (
+        _sub("[[0.03, -0.05, 0.0], [0.03, 0.05, 0.0]]", "[[0.03, -0.05, 0.0]]"),
+        r"^lola_ssv\.toml: segment 'r_toe' ssv\[0\]\.points: must be a list of 2 points \[x, y, z\]",
+    ),
+    "two coordinates": (
+        _sub("[[0.03, 0.0, 0.08]]", "[[0.03, 0.0]]"),
+        r"^lola_ssv\.toml: segment 'head' ssv\[0\]\.points\[0\]: must be 3 finite numbers, got \[0\.03, 0\.0\]$",
+    ),
+    "unknown SSV type": (
+        _sub('type = "point"', 'type = "box"'),
+        r"^lola_ssv\.toml: segment 'head' ssv\[0\]\.type: must be one of \['line', 'point', 'triangle'\], got 'box'$",
+    ),
+    "unknown segment in a pair": (
+        _sub('["r_shank", "l_shank"]', '["r_shank", "r_calf"]'),
+        r"^lola_ssv\.toml: self_pairs\[0\]: unknown segment 'r_calf'$",
+    ),
+    "adjacent pair": (
+        _sub('["r_shank", "l_shank"]', '["r_thigh", "r_shank"]'),
+        r"^lola_ssv\.toml: self_pairs\[0\]: 'r_thigh' and 'r_shank' are adjacent links$",
+    ),
+    "missing bbl": (
+        lambda t: re.sub(r"\[bbl\]\nsegment = \"torso\"\npoints = .*\n", "", t),
+        r"^lola_ssv\.toml: bbl: a \[bbl\] table \{segment, points\} is needed$",
+    ),
+    "segment that is no body": (
+        _sub('name = "head"', 'name = "helmet"'),
+        r"^lola_ssv\.toml: segment 'helmet' name: names no body of the kinematic model$",
+    ),
 }
 
 
@@ -81,7 +111,9 @@ def test_loader_rejects_bad_file(tmp_path: Path, lola: RobotModel, case: str):
 
 def test_loader_rejects_missing_file(tmp_path: Path):
     missing = tmp_path / "nowhere" / "lola_ssv.toml"
-    with pytest.raises(SSVModelError, match=rf"^{re.escape(str(missing))}: no such collision-model file$"):
+    with pytest.raises(
+        SSVModelError, match=rf"^{re.escape(str(missing))}: no such collision-model file$"
+    ):
         load_ssv_model(missing)
 
 
@@ -132,7 +164,13 @@ def test_mujoco_collision_geoms_are_the_ssvs(lola: RobotModel):
     spec = mujoco.MjSpec.from_file(str(lola.mjcf_path))
     probe_r = 1e-5
     body = spec.worldbody.add_body(name="probe", mocap=True)
-    body.add_geom(name="probe", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[probe_r, 0, 0], contype=0, conaffinity=0)
+    body.add_geom(
+        name="probe",
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=[probe_r, 0, 0],
+        contype=0,
+        conaffinity=0,
+    )
     m = spec.compile()
     d = mujoco.MjData(m)
     probe = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "probe")

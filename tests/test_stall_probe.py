@@ -32,7 +32,12 @@ print(json.dumps(p.stop()), flush=True)
 
 
 def test_the_probe_sees_a_stop_of_its_process_with_its_length():
-    proc = subprocess.Popen([sys.executable, "-c", PROBE_SCRIPT], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", PROBE_SCRIPT],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert proc.stdout.readline().strip() == "ready"
         time.sleep(0.3)
@@ -65,9 +70,14 @@ def test_misses_are_the_skipped_cycles_and_the_late_wakeups():
 def test_misses_within_a_stall_are_told_from_the_others():
     t0_wall = 1000.0
     misses = np.array([1.000, 1.002, 1.004, 2.500, 3.0])  # a 3-cycle gap at 1 s, two lone misses
-    gaps = [(t0_wall + 0.999, t0_wall + 1.005), (t0_wall + 5.0, t0_wall + 5.1)]  # the second: no miss
+    gaps = [
+        (t0_wall + 0.999, t0_wall + 1.005),
+        (t0_wall + 5.0, t0_wall + 5.1),
+    ]  # the second: no miss
     a = attribute_misses(misses, gaps, t0_wall, (0.0, 10.0))
-    assert attribute_misses(misses, gaps, t0_wall, (0.0, 4.0)).stalls_seen == 1  # after the run: not counted
+    assert (
+        attribute_misses(misses, gaps, t0_wall, (0.0, 4.0)).stalls_seen == 1
+    )  # after the run: not counted
     assert (a.total, a.in_stalls, a.outside) == (5, 3, 2)
     assert a.stalls_seen == 2 and a.stalls_with_misses == 1
     assert a.longest_stall_s == pytest.approx(0.1)

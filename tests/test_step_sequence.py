@@ -27,15 +27,22 @@ def test_straight_walk_footholds_and_timing():
     seq = plan_sequence(WalkCommand(4, 0.3))
     assert_landings(
         landed(seq),
-        [("r", 0.3, -0.11, 0.0), ("l", 0.6, 0.11, 0.0), ("r", 0.9, -0.11, 0.0), ("l", 1.2, 0.11, 0.0),
-         ("r", 1.2, -0.11, 0.0)],  # the closing step
+        [
+            ("r", 0.3, -0.11, 0.0),
+            ("l", 0.6, 0.11, 0.0),
+            ("r", 0.9, -0.11, 0.0),
+            ("l", 1.2, 0.11, 0.0),
+            ("r", 1.2, -0.11, 0.0),
+        ],  # the closing step
     )
     kinds = [s.kind for s in seq.steps]
     assert kinds == ["walk"] * 4 + ["close", "stand"]
     # step 0: 1.0 s weight shift, then 0.8 s single support; later steps 0.2 s + 0.8 s; stand 1.0 s
     expect = [(0.0, 1.0, 1.8), (1.8, 2.0, 2.8), (2.8, 3.0, 3.8), (3.8, 4.0, 4.8), (4.8, 5.0, 5.8)]
     for s, (t0, tlo, ttd) in zip(seq.steps, expect):
-        assert (s.t_start, s.t_liftoff, s.t_touchdown, s.t_end) == pytest.approx((t0, tlo, ttd, ttd), abs=1e-12)
+        assert (s.t_start, s.t_liftoff, s.t_touchdown, s.t_end) == pytest.approx(
+            (t0, tlo, ttd, ttd), abs=1e-12
+        )
     stand = seq.steps[-1]
     assert (stand.t_start, stand.t_end) == pytest.approx((5.8, 6.8))
     assert stand.swing is None and stand.stance is None
@@ -44,7 +51,9 @@ def test_straight_walk_footholds_and_timing():
 
 def test_left_foot_first():
     seq = plan_sequence(WalkCommand(2, 0.25, first_swing="left"))
-    assert_landings(landed(seq), [("l", 0.25, 0.11, 0.0), ("r", 0.5, -0.11, 0.0), ("l", 0.5, 0.11, 0.0)])
+    assert_landings(
+        landed(seq), [("l", 0.25, 0.11, 0.0), ("r", 0.5, -0.11, 0.0), ("l", 0.5, 0.11, 0.0)]
+    )
 
 
 def test_turning_10_degrees_per_step():
@@ -84,8 +93,13 @@ def test_sideways_walk_leading_foot_first_and_minimum_width():
     # to the left: the left foot leads out to width 0.22 + 0.2, the right closes to 0.22
     assert_landings(
         landed(seq),
-        [("l", 0.0, 0.31, 0.0), ("r", 0.0, 0.09, 0.0), ("l", 0.0, 0.51, 0.0), ("r", 0.0, 0.29, 0.0),
-         ("l", 0.0, 0.51, 0.0)],
+        [
+            ("l", 0.0, 0.31, 0.0),
+            ("r", 0.0, 0.09, 0.0),
+            ("l", 0.0, 0.51, 0.0),
+            ("r", 0.0, 0.29, 0.0),
+            ("l", 0.0, 0.51, 0.0),
+        ],
     )
     for s in seq.steps:
         width = s.feet_end["l"].y - s.feet_end["r"].y
@@ -93,12 +107,20 @@ def test_sideways_walk_leading_foot_first_and_minimum_width():
     right = plan_sequence(WalkCommand(3, 0.0, sideways=-0.10))
     assert_landings(
         landed(right),
-        [("r", 0.0, -0.31, 0.0), ("l", 0.0, -0.09, 0.0), ("r", 0.0, -0.51, 0.0), ("l", 0.0, -0.29, 0.0)],
+        [
+            ("r", 0.0, -0.31, 0.0),
+            ("l", 0.0, -0.09, 0.0),
+            ("r", 0.0, -0.51, 0.0),
+            ("l", 0.0, -0.29, 0.0),
+        ],
     )
 
 
 def test_sideways_walk_must_start_with_the_leading_foot():
-    with pytest.raises(WalkCommandError, match="first_swing: a sideways walk to the right must start with the leading foot 'r'"):
+    with pytest.raises(
+        WalkCommandError,
+        match="first_swing: a sideways walk to the right must start with the leading foot 'r'",
+    ):
         WalkCommand(3, 0.0, sideways=-0.1, first_swing="l")
 
 
@@ -118,11 +140,16 @@ def test_zmp_reference_blends_in_double_support_and_sits_at_the_stance_foot_in_s
         # and with zero rate at both ends of the blend
         h = 1e-6
         for t in (s.t_start, s.t_liftoff):
-            d = (seq.zmp_reference(np.array([t + h]))[0] - seq.zmp_reference(np.array([t - h]))[0]) / (2 * h)
+            d = (
+                seq.zmp_reference(np.array([t + h]))[0] - seq.zmp_reference(np.array([t - h]))[0]
+            ) / (2 * h)
             assert np.max(np.abs(d)) < 1e-4
     # ends over the final feet's midpoint
     last = seq.steps[-1]
-    mid = ((last.feet_end["r"].x + last.feet_end["l"].x) / 2, (last.feet_end["r"].y + last.feet_end["l"].y) / 2)
+    mid = (
+        (last.feet_end["r"].x + last.feet_end["l"].x) / 2,
+        (last.feet_end["r"].y + last.feet_end["l"].y) / 2,
+    )
     assert seq.zmp_reference(np.array([last.t_end + 5.0]))[0] == pytest.approx(mid, abs=1e-12)
 
 
@@ -172,4 +199,6 @@ def test_overlapping_soles_are_rejected():
     with pytest.raises(WalkCommandError, match="soles would be"):
         plan_sequence(WalkCommand(3, 0.0, step_width=0.16, turn=0.4))
     with pytest.raises(WalkCommandError, match="initial stance"):
-        plan_sequence(WalkCommand(3, 0.3), initial_feet={"r": Foothold(0, 0.05, 0), "l": Foothold(0, 0.0, 0)})
+        plan_sequence(
+            WalkCommand(3, 0.3), initial_feet={"r": Foothold(0, 0.05, 0), "l": Foothold(0, 0.0, 0)}
+        )

@@ -21,8 +21,18 @@ def objects() -> list[RealObject]:
     return [
         RealObject("still", "box", (0.1, 0.3, 0.1), [1.0, 0.0, 0.0], ssv=HAND),
         RealObject("late", "cylinder", (0.05, 0.2), [2.0, 0.5, 0.0], appear_at=1.0, vanish_at=3.0),
-        RealObject("mover", "sphere", (0.1,), [0.0, 1.0, 0.0], yaw=0.3, appear_at=0.5, velocity=[0.2, -0.1, 0.0]),
-        RealObject("yawed", "prism", (0.09, 0.13, 0.3), [1.5, -0.4, 0.0], yaw=1.1, velocity=[0.0, 0.1, 0.0]),
+        RealObject(
+            "mover",
+            "sphere",
+            (0.1,),
+            [0.0, 1.0, 0.0],
+            yaw=0.3,
+            appear_at=0.5,
+            velocity=[0.2, -0.1, 0.0],
+        ),
+        RealObject(
+            "yawed", "prism", (0.09, 0.13, 0.3), [1.5, -0.4, 0.0], yaw=1.1, velocity=[0.0, 0.1, 0.0]
+        ),
     ]
 
 
@@ -46,7 +56,15 @@ def test_pose_is_position_plus_velocity_times_age() -> None:
 
 
 def test_hand_made_ssvs_are_used_and_moved_with_the_object() -> None:
-    moving = RealObject("m", "box", (0.1, 0.3, 0.1), [1.0, 0.0, 0.0], appear_at=1.0, velocity=[0.5, 0.0, 0.1], ssv=HAND)
+    moving = RealObject(
+        "m",
+        "box",
+        (0.1, 0.3, 0.1),
+        [1.0, 0.0, 0.0],
+        appear_at=1.0,
+        velocity=[0.5, 0.0, 0.1],
+        ssv=HAND,
+    )
     tl = Timeline([moving])
     (obs,) = tl.snapshot(3.0).obstacles
     assert obs.source == "hand" and obs.stamp == 3.0
@@ -62,7 +80,9 @@ def test_fitted_ssvs_cover_the_moved_and_yawed_object() -> None:
     c, s = math.cos(1.1), math.sin(1.1)
     R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
     d, w, h = 0.09, 0.13, 0.3
-    local = np.array([[sx * d / 2, y, z] for sx in (-1, 1) for (y, z) in ((-w / 2, 0), (w / 2, 0), (0, h))])
+    local = np.array(
+        [[sx * d / 2, y, z] for sx in (-1, 1) for (y, z) in ((-w / 2, 0), (w / 2, 0), (0, h))]
+    )
     corners = local @ R.T + [1.5, 0.0, 0.0]
     assert np.all(ssv_set_distance(corners, snap["yawed"].ssvs) <= 1e-12)
     # ... and not somewhere else: a point 0.1 m above the apex is outside
@@ -111,7 +131,12 @@ def test_noise_is_gaussian_with_the_given_std_and_reproducible() -> None:
     sigma = 0.02
     obj = [RealObject("ball", "sphere", (0.1,), [0.0, 0.0, 0.0])]
     tl = Timeline(obj, noise_std=sigma, noise_clip=50.0, seed=3)
-    e = np.array([tl.snapshot(t).obstacles[0].ssvs[0].points[0] - [0, 0, 0.1] for t in np.arange(2000) * 0.01])
+    e = np.array(
+        [
+            tl.snapshot(t).obstacles[0].ssvs[0].points[0] - [0, 0, 0.1]
+            for t in np.arange(2000) * 0.01
+        ]
+    )
     assert e.mean(axis=0) == pytest.approx([0, 0, 0], abs=4 * sigma / math.sqrt(2000))
     assert e.std(axis=0) == pytest.approx([sigma] * 3, rel=0.06)
     again = Timeline(obj, noise_std=sigma, noise_clip=50.0, seed=3)
@@ -125,7 +150,12 @@ def test_events_and_next_change() -> None:
     tl = Timeline(objects(), latency=0.1)
     ev = tl.events(0.0, 1.2)
     assert [(e.kind, e.id) for e in ev] == [
-        ("appear", "still"), ("appear", "yawed"), ("appear", "mover"), ("appear", "late"), ("move", "mover"), ("move", "yawed")
+        ("appear", "still"),
+        ("appear", "yawed"),
+        ("appear", "mover"),
+        ("appear", "late"),
+        ("move", "mover"),
+        ("move", "yawed"),
     ]
     assert [e.t for e in ev] == pytest.approx([0.1, 0.1, 0.6, 1.1, 1.2, 1.2])
     assert [(e.kind, e.id) for e in tl.events(1.2, 1.3)] == [("move", "mover"), ("move", "yawed")]
@@ -157,15 +187,21 @@ def test_run_time_objects_can_be_added_and_ended() -> None:
 def test_messages_validate_against_the_channel_schemas() -> None:
     tl = Timeline.from_scenario(load_scenario("exp1"))
     tl.add(RealObject("mover", "cylinder", (0.05, 0.2), [0, 1, 0], velocity=[0.1, 0, 0]))
-    world = messages.message("world_objects", 1.0, source="scenario", **tl.world_message_fields(1.0))
+    world = messages.message(
+        "world_objects", 1.0, source="scenario", **tl.world_message_fields(1.0)
+    )
     got = messages.validate(world, messages.KEY_WORLD_OBJECTS)
     back = {o["id"]: RealObject.from_message(o, 1.0) for o in got["objects"]}
     np.testing.assert_allclose(back["mover"].position, [0.1, 1.0, 0.0])
     np.testing.assert_allclose(back["mover"].position_at(2.0), tl.world_objects(2.0)[1].position)
-    obst = messages.message("obstacles", 1.0, source="perception", **tl.snapshot(1.0).message_fields())
+    obst = messages.message(
+        "obstacles", 1.0, source="perception", **tl.snapshot(1.0).message_fields()
+    )
     got = messages.validate(obst, messages.KEY_OBSTACLES)
     ssvs = messages.obstacle_ssvs(got)
-    np.testing.assert_allclose(ssvs["box"][0].points, load_scenario("exp1").objects[0].ssv[0].points)
+    np.testing.assert_allclose(
+        ssvs["box"][0].points, load_scenario("exp1").objects[0].ssv[0].points
+    )
 
 
 def test_bad_parameters_are_named() -> None:

@@ -25,9 +25,28 @@ def test_video_renders_the_robot_and_the_obstacle_ssvs(tmp_path):
     out = tmp_path / "run.mp4"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env.setdefault("MUJOCO_GL", "egl")
-    res = subprocess.run([sys.executable, "-m", "deploy.cli", "launch", "exp2", "--mode", "lockstep", "--duration", "1.5",
-                          "--record", str(tmp_path / "run.mcap"), "--video", str(out)],
-                         cwd=tmp_path, capture_output=True, text=True, env=env, timeout=600)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "deploy.cli",
+            "launch",
+            "exp2",
+            "--mode",
+            "lockstep",
+            "--duration",
+            "1.5",
+            "--record",
+            str(tmp_path / "run.mcap"),
+            "--video",
+            str(out),
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
     if res.returncode != 0 and ("EGL" in res.stderr or "GL" in res.stderr.split("Error")[-1][:200]):
         pytest.skip(f"no offscreen GL here: {res.stderr[-300:]}")
     assert res.returncode == 0, res.stderr[-2000:]

@@ -43,7 +43,9 @@ def test_short_walk_does_not_fall_and_lands_on_its_footholds(robot, tmp_path):
 
 
 def test_turning_walk_in_physics(robot):
-    run = LockstepRun(RunOptions(_scenario(steps=3, turn_per_step_deg=10.0), stand_after=0.5), robot)
+    run = LockstepRun(
+        RunOptions(_scenario(steps=3, turn_per_step_deg=10.0), stand_after=0.5), robot
+    )
     summary = run.run()
     assert not summary.fell
     yaws = [td.yaw for td in summary.touchdowns]
@@ -83,7 +85,9 @@ def test_servo_feed_forward_lands_feet_on_their_footholds_within_2_5_mm(robot):
     for s, td in _four_step_landings(robot):
         dx, dy = td.position[0] - s.swing_to.x, td.position[1] - s.swing_to.y
         assert abs(dy) < 0.002, f"step {s.index}: lateral landing error {dy * 1e3:.1f} mm"
-        assert np.hypot(dx, dy) < 0.0025, f"step {s.index}: landing error {np.hypot(dx, dy) * 1e3:.1f} mm"
+        assert np.hypot(dx, dy) < 0.0025, (
+            f"step {s.index}: landing error {np.hypot(dx, dy) * 1e3:.1f} mm"
+        )
 
 
 def _turned_start(run: LockstepRun, angle: float) -> None:
@@ -94,7 +98,9 @@ def _turned_start(run: LockstepRun, angle: float) -> None:
 
     d = run.host.sim.data
     out = np.empty(4)
-    mujoco.mju_mulQuat(out, np.array((np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2))), d.qpos[3:7].copy())
+    mujoco.mju_mulQuat(
+        out, np.array((np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2))), d.qpos[3:7].copy()
+    )
     d.qpos[3:7] = out
     mujoco.mj_forward(run.host.sim.model, d)
 
@@ -110,7 +116,9 @@ def test_feet_land_on_their_footholds_when_the_walk_is_turned_against_the_ik(rob
     for s, td in _four_step_landings(robot, turned=0.03):
         err = np.hypot(td.position[0] - s.swing_to.x, td.position[1] - s.swing_to.y)
         assert err < 0.0025, f"step {s.index}: landing error {err * 1e3:.1f} mm"
-        assert abs(td.yaw - s.swing_to.yaw) < 0.004, f"step {s.index}: yaw error {(td.yaw - s.swing_to.yaw) * 1e3:.1f} mrad"
+        assert abs(td.yaw - s.swing_to.yaw) < 0.004, (
+            f"step {s.index}: yaw error {(td.yaw - s.swing_to.yaw) * 1e3:.1f} mrad"
+        )
 
 
 def test_servo_feed_forward_torques_match_the_servos_on_turned_stance_feet(robot):
@@ -122,7 +130,9 @@ def test_servo_feed_forward_torques_match_the_servos_on_turned_stance_feet(robot
     for the hip adductions."""
     from rt_core.robot_model import ACTUATED_JOINTS
 
-    run = LockstepRun(RunOptions(_scenario(steps=3, turn_per_step_deg=10.0), stand_after=0.5), robot)
+    run = LockstepRun(
+        RunOptions(_scenario(steps=3, turn_per_step_deg=10.0), stand_after=0.5), robot
+    )
     ctrl, d = run.controller, run.host.sim.data
     act = run.host.sim.idx.actuators
     joints = [ACTUATED_JOINTS.index(f"{s}_{j}") for s in ("r", "l") for j in ("hip_add", "hip_rot")]
@@ -132,7 +142,9 @@ def test_servo_feed_forward_torques_match_the_servos_on_turned_stance_feet(robot
     def recording(t, q, qd, ft, quat, gyro):
         cmd = cycle(t, q, qd, ft, quat, gyro)
         est = ctrl.last_estimate
-        stance = [s for s in ("r", "l") if ft[s][2] > 300.0 and ft["l" if s == "r" else "r"][2] < 20.0]
+        stance = [
+            s for s in ("r", "l") if ft[s][2] > 300.0 and ft["l" if s == "r" else "r"][2] < 20.0
+        ]
         if stance:
             R = est.sole_rot[stance[0]]
             if abs(np.arctan2(R[1, 0], R[0, 0])) > np.radians(8.0):
@@ -146,4 +158,6 @@ def test_servo_feed_forward_torques_match_the_servos_on_turned_stance_feet(robot
     assert len(pred) > 200
     rms = np.sqrt(np.mean((pred - meas) ** 2, axis=0))
     assert np.all(rms < 2.0), f"rms torque error (r/l hip_add, hip_rot) {rms.round(2)} N m"
-    assert np.max(np.abs(meas[:, [0, 2]]).mean(axis=0)) > 15.0  # the stance hip adduction carried load
+    assert (
+        np.max(np.abs(meas[:, [0, 2]]).mean(axis=0)) > 15.0
+    )  # the stance hip adduction carried load

@@ -78,13 +78,18 @@ def test_segments_are_found_by_name_and_run_id(tmp_path):
     first = tmp_path / "run.mcap"
     assert segment_path(first, 0) == first and segment_path(first, 2) == tmp_path / "run.2.mcap"
     for n, run_id in ((0, "a"), (1, "a"), (2, "b")):
-        RunRecorder(segment_path(first, n), metadata={"run_id": run_id, "segment": str(n)},
-                    background_flush=False).close()
+        RunRecorder(
+            segment_path(first, n),
+            metadata={"run_id": run_id, "segment": str(n)},
+            background_flush=False,
+        ).close()
     assert recording_segments(first) == [first, tmp_path / "run.1.mcap"]  # run.2 is another run's
     cut = tmp_path / "cut.mcap"
     rec = RunRecorder(cut, metadata={"run_id": "c", "segment": "0"}, background_flush=False)
     rec.flush()  # never closed, as after a kill -9: no summary, the metadata is still read
-    RunRecorder(segment_path(cut, 1), metadata={"run_id": "c", "segment": "1"}, background_flush=False).close()
+    RunRecorder(
+        segment_path(cut, 1), metadata={"run_id": "c", "segment": "1"}, background_flush=False
+    ).close()
     assert recording_segments(cut) == [cut, tmp_path / "cut.1.mcap"]
     RunRecorder(tmp_path / "old.mcap", background_flush=False).close()  # no run id: never merged
     RunRecorder(tmp_path / "old.1.mcap", background_flush=False).close()

@@ -10,8 +10,8 @@ import sys
 import tempfile
 import textwrap
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import pytest
 import zenoh
@@ -48,7 +48,10 @@ def _start(kind: str, arg: object, role: str = "planner") -> subprocess.Popen:
 
     p = subprocess.Popen(
         [sys.executable, "-c", ECHO, kind, json.dumps(arg), role],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=Path(__file__).resolve().parents[1],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=Path(__file__).resolve().parents[1],
     )
     line = p.stdout.readline()
     assert line.strip() == "ready", f"the {kind} process did not start: {line!r}"
@@ -76,8 +79,12 @@ def _ping_pong(session: zenoh.Session, payloads: list[bytes], timeout: float = 3
             deadline = time.monotonic() + timeout
             last_put = 0.0
             while True:
-                assert time.monotonic() < deadline, f"payload {i} ({len(payload)} bytes) never came back"
-                if time.monotonic() - last_put > 0.2:  # repeat until the peers have discovered each other
+                assert time.monotonic() < deadline, (
+                    f"payload {i} ({len(payload)} bytes) never came back"
+                )
+                if (
+                    time.monotonic() - last_put > 0.2
+                ):  # repeat until the peers have discovered each other
                     session.put(f"lola/test/ping/{i}", payload)
                     last_put = time.monotonic()
                 sample = sub.try_recv()
@@ -135,7 +142,10 @@ def _inet_sockets() -> list[tuple[str, str, str]]:
     return out
 
 
-_LOOPBACK = {"0100007F", "00000000000000000000000001000000"}  # 127.0.0.1 and ::1 as /proc prints them
+_LOOPBACK = {
+    "0100007F",
+    "00000000000000000000000001000000",
+}  # 127.0.0.1 and ::1 as /proc prints them
 
 
 @pytest.fixture
@@ -154,7 +164,10 @@ def test_one_host_settings(run_dir: Path) -> None:
     assert conf.get_json("transport/unicast/qos/enabled") == "false"
     assert conf.get_json("transport/unicast/lowlatency") == "false"
     assert conf.get_json("transport/shared_memory/enabled") == "false"
-    assert conf.get_json("listen/endpoints") == f'["unixsock-stream/{run_dir.resolve()}/planner.zsock"]'
+    assert (
+        conf.get_json("listen/endpoints")
+        == f'["unixsock-stream/{run_dir.resolve()}/planner.zsock"]'
+    )
     connect = conf.get_json("connect/endpoints")
     for other in set(zc.GROUP_ROLES) - {"planner"}:
         assert f"{other}.zsock" in connect
@@ -206,7 +219,9 @@ def test_default_zenoh_listens_on_every_interface_and_ours_on_none(run_dir: Path
         wildcard = [x for x in _inet_sockets() if x[1].split(":")[0] not in _LOOPBACK]
     finally:
         s.close()
-    assert wildcard, "the default configuration was expected to listen on the network (test reference)"
+    assert wildcard, (
+        "the default configuration was expected to listen on the network (test reference)"
+    )
 
     s = zenoh.open(zc.one_host_config(run_dir, "planner"))
     try:
@@ -305,7 +320,9 @@ def test_secure_router_and_client_settings(cert_dir: Path) -> None:
     assert tls["enable_mtls"] is True and tls["close_link_on_expiration"] is True
     acl = json.loads(router.get_json("access_control"))
     assert acl["enabled"] is True and acl["default_permission"] == "deny"
-    assert {s["id"]: s["cert_common_names"] for s in acl["subjects"]} == {r: [r] for r in zc.GROUP_ROLES}
+    assert {s["id"]: s["cert_common_names"] for s in acl["subjects"]} == {
+        r: [r] for r in zc.GROUP_ROLES
+    }
 
     client = zc.secure_client_config(["tls/10.0.0.5:7447"], cert_dir, "controller")
     assert client.get_json("mode") == '"client"' and client.get_json("listen/endpoints") == "[]"
@@ -319,7 +336,10 @@ def test_plain_router_and_client_keep_their_settings() -> None:
     """Without tls the multi-host functions are what they were (the recorder's --router uses them)."""
     import json
 
-    for conf in (zc.router_config(["tcp/127.0.0.1:7447"]), zc.client_config(["tcp/127.0.0.1:7447"])):
+    for conf in (
+        zc.router_config(["tcp/127.0.0.1:7447"]),
+        zc.client_config(["tcp/127.0.0.1:7447"]),
+    ):
         assert json.loads(conf.get_json("transport/link/tls"))["root_ca_certificate"] is None
         assert conf.get_json("transport/link/protocols") == "null"
         assert json.loads(conf.get_json("access_control"))["enabled"] is False
@@ -329,12 +349,21 @@ def test_plain_router_and_client_keep_their_settings() -> None:
     "call, words",
     [
         (lambda d: zc.secure_router_config(["tcp/0.0.0.0:7447"], d), "must be 'tls/"),
-        (lambda d: zc.secure_client_config(["tls/127.0.0.1:7447", "tcp/127.0.0.1:7448"], d, "controller"), "must be 'tls/"),
+        (
+            lambda d: zc.secure_client_config(
+                ["tls/127.0.0.1:7447", "tcp/127.0.0.1:7448"], d, "controller"
+            ),
+            "must be 'tls/",
+        ),
         (lambda d: zc.secure_client_config(["tls/127.0.0.1:7447"], d, "planner"), "planner.pem"),
         (lambda d: zc.secure_router_config(["tls/127.0.0.1:7447"], d / "missing"), "ca.pem"),
         (lambda d: zc.secure_client_config(["tls/127.0.0.1:7447"], d, "Planner!"), "role"),
-        (lambda d: zc.secure_router_config(["tls/127.0.0.1:7447"], d, access_control={"enabled": True, "bogus": 1}),
-         "refused by zenoh"),
+        (
+            lambda d: zc.secure_router_config(
+                ["tls/127.0.0.1:7447"], d, access_control={"enabled": True, "bogus": 1}
+            ),
+            "refused by zenoh",
+        ),
     ],
 )
 def test_impossible_secure_requests_are_refused_by_name(cert_dir: Path, call, words: str) -> None:

@@ -112,7 +112,9 @@ class _Builder:
         self.ssv = load_ssv_model(DEFAULT_SSV_FILE)
         self.root = ET.Element("mujoco", model="lola")
         ET.SubElement(self.root, "compiler", angle="radian", autolimits="true")
-        ET.SubElement(self.root, "option", timestep="0.001", integrator="implicitfast", cone="elliptic")
+        ET.SubElement(
+            self.root, "option", timestep="0.001", integrator="implicitfast", cone="elliptic"
+        )
         self.asset = ET.SubElement(self.root, "asset")
         self.defaults = ET.SubElement(self.root, "default")
         self._defaults()
@@ -125,8 +127,18 @@ class _Builder:
 
     def _defaults(self) -> None:
         d = ET.SubElement(self.defaults, "default", attrib={"class": "robot"})
-        ET.SubElement(d, "geom", contype=str(BIT_FLOORED), conaffinity="0", condim="3", friction="1.0 0.02 0.002",
-                      solref="0.004 1", solimp="0.95 0.99 0.001", rgba="0.7 0.7 0.75 0.6", group="3")
+        ET.SubElement(
+            d,
+            "geom",
+            contype=str(BIT_FLOORED),
+            conaffinity="0",
+            condim="3",
+            friction="1.0 0.02 0.002",
+            solref="0.004 1",
+            solimp="0.95 0.99 0.001",
+            rgba="0.7 0.7 0.75 0.6",
+            group="3",
+        )
         ET.SubElement(d, "site", group="4", size="0.01")
 
     # -- bodies ---------------------------------------------------------------------------------
@@ -144,10 +156,26 @@ class _Builder:
         if side == "l" and kind in PITCH_JOINTS:
             lo, hi = -hi, -lo
         ax = tuple(sign * a for a in AXES[axis])
-        ET.SubElement(body, "joint", name=name, type="hinge", axis=_vec(ax), range=f"{_f(lo)} {_f(hi)}",
-                      armature=_f(spec.armature), damping=_f(spec.damping))
-        ET.SubElement(self.actuators, "position", name=name, joint=name, kp=_f(spec.kp), kv=_f(spec.kv),
-                      forcerange=f"{_f(-spec.torque)} {_f(spec.torque)}", ctrlrange=f"{_f(lo)} {_f(hi)}")
+        ET.SubElement(
+            body,
+            "joint",
+            name=name,
+            type="hinge",
+            axis=_vec(ax),
+            range=f"{_f(lo)} {_f(hi)}",
+            armature=_f(spec.armature),
+            damping=_f(spec.damping),
+        )
+        ET.SubElement(
+            self.actuators,
+            "position",
+            name=name,
+            joint=name,
+            kp=_f(spec.kp),
+            kv=_f(spec.kv),
+            forcerange=f"{_f(-spec.torque)} {_f(spec.torque)}",
+            ctrlrange=f"{_f(lo)} {_f(hi)}",
+        )
         ET.SubElement(self.sensors, "jointpos", name=f"{name}_pos", joint=name)
         ET.SubElement(self.sensors, "jointvel", name=f"{name}_vel", joint=name)
         self.joint_order.append(name)
@@ -160,7 +188,9 @@ class _Builder:
         self.geoms_of[seg].append(name)
 
     def _capsule(self, body, seg, a, b, r, floored=True) -> None:
-        self._geom(body, seg, floored, type="capsule", fromto=_vec(np.concatenate([a, b])), size=_f(r))
+        self._geom(
+            body, seg, floored, type="capsule", fromto=_vec(np.concatenate([a, b])), size=_f(r)
+        )
 
     def _collision_geoms(self, body: ET.Element, seg: str) -> None:
         ssvs = list(self.ssv.segments[seg].ssvs)
@@ -168,10 +198,19 @@ class _Builder:
         if rect is not None:
             center, axes, half, r = rect
             quat = _quat_from_matrix(np.column_stack(axes))
-            self._geom(body, seg, True, type="box", pos=_vec(center), quat=_vec(quat),
-                       size=_vec([half[0], half[1], r]))
-            corners = [center + sx * half[0] * axes[0] + sy * half[1] * axes[1]
-                       for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+            self._geom(
+                body,
+                seg,
+                True,
+                type="box",
+                pos=_vec(center),
+                quat=_vec(quat),
+                size=_vec([half[0], half[1], r]),
+            )
+            corners = [
+                center + sx * half[0] * axes[0] + sy * half[1] * axes[1]
+                for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))
+            ]
             for i in range(4):
                 self._capsule(body, seg, corners[i], corners[(i + 1) % 4], r, floored=False)
             return
@@ -203,24 +242,47 @@ class _Builder:
 
     # -- the robot --------------------------------------------------------------------------------
     def build(self) -> ET.Element:
-        ET.SubElement(self.asset, "texture", name="grid", type="2d", builtin="checker", width="512", height="512",
-                      rgb1="0.82 0.84 0.86", rgb2="0.72 0.74 0.76")
-        torso = self.body(self.world, "torso", (0, 0, STANDING_TORSO_Z), 22.0, (0, 0, 0.25),
-                          _box_inertia(22.0, 0.25, 0.35, 0.45))
+        ET.SubElement(
+            self.asset,
+            "texture",
+            name="grid",
+            type="2d",
+            builtin="checker",
+            width="512",
+            height="512",
+            rgb1="0.82 0.84 0.86",
+            rgb2="0.72 0.74 0.76",
+        )
+        torso = self.body(
+            self.world,
+            "torso",
+            (0, 0, STANDING_TORSO_Z),
+            22.0,
+            (0, 0, 0.25),
+            _box_inertia(22.0, 0.25, 0.35, 0.45),
+        )
         ET.SubElement(torso, "freejoint", name="root")
         ET.SubElement(torso, "site", name="imu", pos="0 0 0.30")
         # Tree (and so joint) order: pelvis, right leg, left leg, right arm, left arm, head.
-        pelvis_rot = self.body(torso, "pelvis_rot_link", (0, 0, 0), 1.0, (0, 0, 0), (4e-3, 4e-3, 4e-3))
+        pelvis_rot = self.body(
+            torso, "pelvis_rot_link", (0, 0, 0), 1.0, (0, 0, 0), (4e-3, 4e-3, 4e-3)
+        )
         self.joint(pelvis_rot, "pelvis_rot", "pelvis_rot", "z", None)
-        pelvis = self.body(pelvis_rot, "pelvis", (0, 0, 0), 5.8, (0, 0, -0.06), _box_inertia(5.8, 0.2, 0.3, 0.12))
+        pelvis = self.body(
+            pelvis_rot, "pelvis", (0, 0, 0), 5.8, (0, 0, -0.06), _box_inertia(5.8, 0.2, 0.3, 0.12)
+        )
         self.joint(pelvis, "pelvis_add", "pelvis_add", "x", None)
         self._leg(pelvis, "r")
         self._leg(pelvis, "l")
         self._arm(torso, "r")
         self._arm(torso, "l")
-        head_pan = self.body(torso, "head_pan_link", (0, 0, HEAD_PAN_Z), 0.2, (0, 0, 0.02), (2e-4, 2e-4, 2e-4))
+        head_pan = self.body(
+            torso, "head_pan_link", (0, 0, HEAD_PAN_Z), 0.2, (0, 0, 0.02), (2e-4, 2e-4, 2e-4)
+        )
         self.joint(head_pan, "head_pan", "head_pan", "z", None)
-        head = self.body(head_pan, "head", (0, 0, 0), 1.8, (0.03, 0, 0.08), _box_inertia(1.8, 0.2, 0.22, 0.2))
+        head = self.body(
+            head_pan, "head", (0, 0, 0), 1.8, (0.03, 0, 0.08), _box_inertia(1.8, 0.2, 0.22, 0.2)
+        )
         self.joint(head, "head_tilt", "head_tilt", "y", None)
         ET.SubElement(head, "site", name="camera", pos="0.10 0 0.02")
         self.self_pairs()
@@ -228,35 +290,82 @@ class _Builder:
 
     def _leg(self, pelvis: ET.Element, side: str) -> None:
         y = HIP_Y if side == "l" else -HIP_Y
-        hip_rot = self.body(pelvis, f"{side}_hip_rot_link", (0, y, HIP_Z), 1.2, (0, 0, 0.02), (2e-3, 2e-3, 2e-3))
+        hip_rot = self.body(
+            pelvis, f"{side}_hip_rot_link", (0, y, HIP_Z), 1.2, (0, 0, 0.02), (2e-3, 2e-3, 2e-3)
+        )
         self.joint(hip_rot, f"{side}_hip_rot", "hip_rot", "z", side)
-        hip_add = self.body(hip_rot, f"{side}_hip_add_link", (0, 0, 0), 1.5, (0, 0, 0), (3e-3, 3e-3, 3e-3))
+        hip_add = self.body(
+            hip_rot, f"{side}_hip_add_link", (0, 0, 0), 1.5, (0, 0, 0), (3e-3, 3e-3, 3e-3)
+        )
         self.joint(hip_add, f"{side}_hip_add", "hip_add", "x", side)
-        thigh = self.body(hip_add, f"{side}_thigh", (0, 0, 0), 4.0, (0, 0, -0.15), _cyl_inertia(4.0, 0.06, 0.40))
+        thigh = self.body(
+            hip_add, f"{side}_thigh", (0, 0, 0), 4.0, (0, 0, -0.15), _cyl_inertia(4.0, 0.06, 0.40)
+        )
         self.joint(thigh, f"{side}_hip_flex", "hip_flex", "y", side)
-        shank = self.body(thigh, f"{side}_shank", (0, 0, -THIGH_LEN), 2.8, (-0.01, 0, -0.12),
-                          _cyl_inertia(2.8, 0.05, 0.40))
+        shank = self.body(
+            thigh,
+            f"{side}_shank",
+            (0, 0, -THIGH_LEN),
+            2.8,
+            (-0.01, 0, -0.12),
+            _cyl_inertia(2.8, 0.05, 0.40),
+        )
         self.joint(shank, f"{side}_knee", "knee", "y", side)
-        ankle = self.body(shank, f"{side}_ankle", (0, 0, -SHANK_LEN), 0.3, (0, 0, 0), (3e-4, 3e-4, 3e-4))
+        ankle = self.body(
+            shank, f"{side}_ankle", (0, 0, -SHANK_LEN), 0.3, (0, 0, 0), (3e-4, 3e-4, 3e-4)
+        )
         self.joint(ankle, f"{side}_ankle_add", "ankle_add", "x", side)
-        foot = self.body(ankle, f"{side}_foot", (0, 0, 0), 1.5, (0.03, 0, -0.07), _box_inertia(1.5, 0.22, 0.13, 0.06))
+        foot = self.body(
+            ankle,
+            f"{side}_foot",
+            (0, 0, 0),
+            1.5,
+            (0.03, 0, -0.07),
+            _box_inertia(1.5, 0.22, 0.13, 0.06),
+        )
         self.joint(foot, f"{side}_ankle_flex", "ankle_flex", "y", side)
         ET.SubElement(foot, "site", name=f"{side}_ft", pos="0 0 0")
         ET.SubElement(foot, "site", name=f"{side}_sole", pos=f"0 0 {_f(-ANKLE_TO_SOLE)}")
         ET.SubElement(self.sensors, "force", name=f"{side}_ft_force", site=f"{side}_ft")
         ET.SubElement(self.sensors, "torque", name=f"{side}_ft_torque", site=f"{side}_ft")
-        toe = self.body(foot, f"{side}_toe", TOE_JOINT, 0.3, (0.03, 0, -0.01), _box_inertia(0.3, 0.06, 0.12, 0.04))
+        toe = self.body(
+            foot,
+            f"{side}_toe",
+            TOE_JOINT,
+            0.3,
+            (0.03, 0, -0.01),
+            _box_inertia(0.3, 0.06, 0.12, 0.04),
+        )
         self.joint(toe, f"{side}_toe_flex", "toe", "y", side)
 
     def _arm(self, torso: ET.Element, side: str) -> None:
         y = SHOULDER[1] if side == "l" else -SHOULDER[1]
-        shoulder = self.body(torso, f"{side}_shoulder_link", (SHOULDER[0], y, SHOULDER[2]), 0.2, (0, 0, 0),
-                             (2e-4, 2e-4, 2e-4))
+        shoulder = self.body(
+            torso,
+            f"{side}_shoulder_link",
+            (SHOULDER[0], y, SHOULDER[2]),
+            0.2,
+            (0, 0, 0),
+            (2e-4, 2e-4, 2e-4),
+        )
         self.joint(shoulder, f"{side}_shoulder_flex", "shoulder_flex", "y", side)
-        upper = self.body(shoulder, f"{side}_upper_arm", (0, 0, 0), 2.3, (0, 0, -0.12), _cyl_inertia(2.3, 0.045, 0.28))
+        upper = self.body(
+            shoulder,
+            f"{side}_upper_arm",
+            (0, 0, 0),
+            2.3,
+            (0, 0, -0.12),
+            _cyl_inertia(2.3, 0.045, 0.28),
+        )
         self.joint(upper, f"{side}_shoulder_add", "shoulder_add", "x", side)
-        fore = self.body(upper, f"{side}_forearm", (0, 0, -UPPER_ARM_LEN), 0.8, (0, 0, -0.13),
-                         _cyl_inertia(0.8, 0.04, 0.28))
+        fore = self.body(
+            upper,
+            f"{side}_forearm",
+            (0, 0, -UPPER_ARM_LEN),
+            0.8,
+            (0, 0, -0.13),
+            _cyl_inertia(0.8, 0.04, 0.28),
+        )
         self.joint(fore, f"{side}_elbow", "elbow", "y", side)
 
     def finish(self) -> None:
@@ -268,7 +377,11 @@ class _Builder:
 def _rectangle_of(ssvs: list[SSV]):
     """If ``ssvs`` are two triangles of equal radius that tile one rectangle, return
     (centre, (u, v, n) unit axes, (half_u, half_v), r); otherwise None."""
-    if len(ssvs) != 2 or any(s.kind != "triangle" for s in ssvs) or ssvs[0].radius != ssvs[1].radius:
+    if (
+        len(ssvs) != 2
+        or any(s.kind != "triangle" for s in ssvs)
+        or ssvs[0].radius != ssvs[1].radius
+    ):
         return None
     pts = np.unique(np.round(np.vstack([s.points for s in ssvs]), 12), axis=0)
     if len(pts) != 4:
@@ -287,13 +400,19 @@ def _rectangle_of(ssvs: list[SSV]):
     ang = np.arctan2((pts - center) @ v0, (pts - center) @ u0)
     c = pts[np.argsort(ang)]
     e1, e2 = c[1] - c[0], c[2] - c[1]
-    is_rectangle = abs(e1 @ e2) < 1e-9 and np.linalg.norm(c[3] - c[2] + e1) < 1e-9 \
+    is_rectangle = (
+        abs(e1 @ e2) < 1e-9
+        and np.linalg.norm(c[3] - c[2] + e1) < 1e-9
         and np.linalg.norm(c[0] - c[3] + e2) < 1e-9
+    )
     if not is_rectangle:
         return None
     u, v = e1 / np.linalg.norm(e1), e2 / np.linalg.norm(e2)
     # the two triangles must cover the rectangle: their areas add up to its area
-    area = sum(0.5 * np.linalg.norm(np.cross(s.points[1] - s.points[0], s.points[2] - s.points[0])) for s in ssvs)
+    area = sum(
+        0.5 * np.linalg.norm(np.cross(s.points[1] - s.points[0], s.points[2] - s.points[0]))
+        for s in ssvs
+    )
     if abs(area - np.linalg.norm(e1) * np.linalg.norm(e2)) > 1e-9:
         return None
     w = np.cross(u, v)
@@ -325,8 +444,10 @@ def build_xml() -> str:
     b.build()
     b.finish()
     ET.indent(b.root, space="  ")
-    header = ("<!-- Generated by rt_core/model/build_mjcf.py from lola_ssv.toml and the parameter sheet; "
-              "do not edit by hand. -->\n")
+    header = (
+        "<!-- Generated by rt_core/model/build_mjcf.py from lola_ssv.toml and the parameter sheet; "
+        "do not edit by hand. -->\n"
+    )
     return header + ET.tostring(b.root, encoding="unicode") + "\n"
 
 
