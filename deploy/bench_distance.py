@@ -27,9 +27,9 @@ import numpy as np
 import pinocchio as pin
 
 from deploy.machine import cpu_model
-from rt_core.distance import OBSTACLE, DistanceEngine
-from rt_core.robot_model import RobotModel
-from rt_core.ssv_model import SSV
+from rt_core.controller.distance import OBSTACLE, DistanceEngine
+from rt_core.model.robot_model import RobotModel
+from rt_core.model.ssv_model import SSV
 
 OBSTACLE_COUNTS = (0, 1, 10, 100, 1000)
 #: the paper's Exp. 1 obstacle (scenarios/exp1.toml): line-SSV, world frame

@@ -6,9 +6,9 @@ subtracts it from its own reading at delivery, so the figure is one-way, not hal
 The receiver's CPU time per message is its process CPU time (all threads, zenoh's included)
 over the measured messages divided by their number: the cost a subscriber pays per message.
 
-Cases: the one-host zenoh configuration (``deploy.zenoh_config.one_host_config``) with and
+Cases: the one-host zenoh configuration (``rt_core.zenoh_config.one_host_config``) with and
 without ``lowlatency``, each for a small message (a walk command, ~100 B) and a telemetry batch
-(50 controller cycles, ~12 KB); a blocking ``recv()`` on a FIFO handler. If ``rt_core.shm_bus``
+(50 controller cycles, ~12 KB); a blocking ``recv()`` on a FIFO handler. If ``rt_core.bus.shm_bus``
 exists, its one-way latency is measured too through its own API. Also the in-process cost of
 encoding and decoding (validating) the two messages.
 """
@@ -105,7 +105,7 @@ def _zenoh_receiver(where: Any, lowlatency: bool, count: int, conn: Any) -> None
     """Child: receive ``count`` measured messages, send back latencies (s) and CPU per message (s)."""
     import zenoh
 
-    from deploy.zenoh_config import one_host_config
+    from rt_core.zenoh_config import one_host_config
 
     session = zenoh.open(one_host_config(where, "bench_rx", roles=_ROLES, lowlatency=lowlatency))
     sub = session.declare_subscriber(_KEY, zenoh.handlers.FifoChannel(4096))
@@ -141,7 +141,7 @@ def _run_zenoh(
 ) -> dict[str, Any]:
     import zenoh
 
-    from deploy.zenoh_config import one_host_config
+    from rt_core.zenoh_config import one_host_config
 
     ctx = mp.get_context("spawn")
     parent, child = ctx.Pipe()
@@ -188,12 +188,14 @@ def _run_zenoh(
 
 
 def _run_shm_bus(count: int, period: float) -> dict[str, Any] | str:
-    """The actuator bus, through whatever API rt_core.shm_bus offers; a reason string if unusable."""
-    if importlib.util.find_spec("rt_core.shm_bus") is None:
-        return "rt_core/shm_bus.py does not exist yet"
-    bench = getattr(importlib.import_module("rt_core.shm_bus"), "measure_one_way_latency", None)
+    """The actuator bus, through whatever API rt_core.bus.shm_bus offers; a reason string if unusable."""
+    if importlib.util.find_spec("rt_core.bus.shm_bus") is None:
+        return "rt_core/bus/shm_bus.py does not exist yet"
+    bench = getattr(importlib.import_module("rt_core.bus.shm_bus"), "measure_one_way_latency", None)
     if bench is None:
-        return "rt_core.shm_bus has no measure_one_way_latency(count, period) -> list of seconds"
+        return (
+            "rt_core.bus.shm_bus has no measure_one_way_latency(count, period) -> list of seconds"
+        )
     lat = bench(count, period)
     return {"received": len(lat), "latency_us": _pct(lat)}
 
@@ -214,7 +216,7 @@ def _recorder_loss(runs: int, rate_hz: float = 500.0, record_s: float = 1.5) -> 
     import zenoh
 
     from deploy.mcap_read import Recording
-    from deploy.zenoh_config import one_host_config
+    from rt_core.zenoh_config import one_host_config
 
     windows, lost = [], []
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

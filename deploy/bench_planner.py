@@ -41,13 +41,13 @@ import msgpack
 import numpy as np
 
 from deploy.machine import cpu_model, machine_name
-from planner.com_preview import preview_gains
-from planner.pattern import CoMState, PatternParams, WalkingPattern
 from planner.service import StepPlanner
-from planner.step_plan import StepPlan
-from planner.step_sequence import WalkCommand
 from rt_core.gc_policy import collect_when_idle, freeze_startup_heap
-from rt_core.ssv_model import SSV
+from rt_core.model.ssv_model import SSV
+from rt_core.walking.com_preview import preview_gains
+from rt_core.walking.pattern import CoMState, PatternParams, WalkingPattern
+from rt_core.walking.step_plan import StepPlan
+from rt_core.walking.step_sequence import WalkCommand
 
 BUDGET_MS = 20.0
 SSTA_TARGET_MS = {
@@ -139,8 +139,8 @@ def run_long_walk(scenario: str = "soak") -> dict:
     collection off, one collection after each plan; without it a 37 ms full collection fell
     inside plan 493)."""
     from perception_stub.timeline import Timeline
-    from planner.service import walk_command_from_spec
-    from rt_core.scenario import load_scenario
+    from rt_core.walking.step_sequence import walk_command_from_spec
+    from rt_core.world.scenario import load_scenario
 
     sc = load_scenario(scenario)
     sp = StepPlanner(walk_command_from_spec(sc.walk))

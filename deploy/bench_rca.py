@@ -31,8 +31,8 @@ import numpy as np
 
 from deploy.bench_distance import random_ssv
 from deploy.machine import machine_name
-from rt_core.controller import STAGES
-from rt_core.ssv_model import SSV
+from rt_core.controller.walking_controller import STAGES
+from rt_core.model.ssv_model import SSV
 
 SCENES = ("flat", "exp1", "exp2")
 TARGET_ADDS_US = 300.0
@@ -64,7 +64,7 @@ def _stats_us(a: np.ndarray) -> dict[str, float]:
 def time_scene(scene: str, variant: str, duration: float | None, n_far: int = 0) -> dict:
     """One lockstep walk of ``scene``; per-cycle compute and RCA-stage times."""
     from deploy.lockstep import LockstepRun, RunOptions
-    from rt_core.scenario import load_scenario
+    from rt_core.world.scenario import load_scenario
 
     run = LockstepRun(RunOptions(load_scenario(scene), duration=duration))
     ctrl = run.controller

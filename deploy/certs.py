@@ -2,7 +2,7 @@
 
     lola certs DIR [--roles ROLE ...] [--router-name NAME ...] [--days N]
 
-Why: over a network, the group's zenoh router (``deploy.zenoh_config.secure_router_config``)
+Why: over a network, the group's zenoh router (``rt_core.zenoh_config.secure_router_config``)
 accepts only clients that present a certificate signed by the group's CA (mutual TLS), and its
 access-control rules name the roles by the certificate's common name (CN). So each host needs
 the CA certificate, and its own role's certificate and key; nothing else.
@@ -39,7 +39,7 @@ from pathlib import Path
 
 #: the role whose certificate is the router's (TLS server) certificate
 ROUTER_ROLE = "router"
-#: default roles: every long-lived process of the group (deploy.zenoh_config.GROUP_ROLES) and the router
+#: default roles: every long-lived process of the group (rt_core.zenoh_config.GROUP_ROLES) and the router
 DEFAULT_ROLES: tuple[str, ...] = (
     "router",
     "launcher",

@@ -767,10 +767,10 @@ def _tiny_plans() -> list[dict]:
     Built with the planner's own classes so that they pass StepPlan.from_msg; short, so that
     100,000 decodes take seconds (a real plan carries ~1,500 CoM knots).
     """
-    from planner.com_preview import CoMTrajectory
-    from planner.quintic import PiecewiseQuintic
-    from planner.step_plan import StepPlan
-    from planner.swing import SwingTrajectory
+    from rt_core.walking.com_preview import CoMTrajectory
+    from rt_core.walking.quintic import PiecewiseQuintic
+    from rt_core.walking.step_plan import StepPlan
+    from rt_core.walking.swing import SwingTrajectory
 
     dt = 0.002
     t0, t_lift, t_end = 3.0, 3.002, 3.008
@@ -1651,13 +1651,13 @@ class ReplyTarget(Target):
 
 
 class BusTarget(Target):
-    """``rt_core.bus_zenoh.decode_record``: one actuator-bus record (state or command) over zenoh."""
+    """``rt_core.bus.zenoh_transport.decode_record``: one actuator-bus record (state or command) over zenoh."""
 
     name = "bus_record"
 
     def __init__(self) -> None:
-        from rt_core.bus_zenoh import SCHEMA, decode_record
-        from rt_core.shm_bus import DEFAULT_LAYOUT, BusLayoutError
+        from rt_core.bus.shm_bus import DEFAULT_LAYOUT, BusLayoutError
+        from rt_core.bus.zenoh_transport import SCHEMA, decode_record
 
         self.errors = (BusLayoutError,)
         self._schema = SCHEMA
@@ -1877,13 +1877,13 @@ _TOML_SNIPPETS = (
 
 
 class ScenarioTarget(Target):
-    """``rt_core.scenario.loads_scenario``: a scenario file's text, as a person may have typed it."""
+    """``rt_core.world.scenario.loads_scenario``: a scenario file's text, as a person may have typed it."""
 
     name = "scenario"
     toml = True
 
     def __init__(self) -> None:
-        from rt_core.scenario import ScenarioError
+        from rt_core.world.scenario import ScenarioError
 
         self.errors = (ScenarioError,)
         self._cache: dict[int, str] = {}
@@ -1907,7 +1907,7 @@ class ScenarioTarget(Target):
         return toml_doc(obj, self._cache)
 
     def decode(self, data: Any, key: str) -> Any:
-        from rt_core.scenario import loads_scenario
+        from rt_core.world.scenario import loads_scenario
 
         return loads_scenario(data, key)
 
@@ -2093,13 +2093,13 @@ def _ssv_problem(s: Any, where: str) -> str | None:
 
 
 class SSVTarget(Target):
-    """``rt_core.ssv_model.parse_ssv``: one SSV table {type, points, radius} of a TOML file."""
+    """``rt_core.model.ssv_model.parse_ssv``: one SSV table {type, points, radius} of a TOML file."""
 
     name = "ssv_table"
     toml = True
 
     def __init__(self) -> None:
-        from rt_core.ssv_model import SSVModelError
+        from rt_core.model.ssv_model import SSVModelError
 
         self.errors = (SSVModelError,)
         super().__init__()
@@ -2125,7 +2125,7 @@ class SSVTarget(Target):
         return obj  # parse_ssv takes the parsed table
 
     def decode(self, data: Any, key: str) -> Any:
-        from rt_core.ssv_model import parse_ssv
+        from rt_core.model.ssv_model import parse_ssv
 
         return parse_ssv(data, "fuzz.toml", key)
 

@@ -47,11 +47,12 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from deploy.group import ENV_CERTS, ENV_ROUTER, STANDING_DETAIL, GroupNode
 from deploy.mcap_read import segment_path as recording_segment
 from rt_core import messages as msgs
+from rt_core.bus.shm_bus import new_run_id, segment_path
+from rt_core.controller.watchdog import STANDING_DETAIL
+from rt_core.group import ENV_CERTS, ENV_ROUTER, GroupNode
 from rt_core.rt_loop import cpu_resume_latency, set_cpu_resume_latency
-from rt_core.shm_bus import new_run_id, segment_path
 
 STARTUP_TIMEOUT = 90.0  # s: importing MuJoCo and pinocchio on a loaded 2-core machine takes a while
 START_DELAY = 0.5  # s between the start message and group time 0
@@ -271,7 +272,7 @@ class Launcher:
             ctrl += ["--cpu", str(loop_cpu())]
         if not o.rca:
             ctrl.append("--no-rca")
-        self._spawn("controller", "rt_core.main", *ctrl)
+        self._spawn("controller", "rt_core.controller.main", *ctrl)
         # the planner, like every process but the controller, stays off the loop's CPU (_spawn): sharing
         # it with the loop (which spins before each deadline and evicts its caches every 2 ms) made a
         # 1.1 ms plan take 7-8 ms (p50) and 5-13 of 14 plans reach the loop after 20 ms; on CPU 0 beside

@@ -9,7 +9,7 @@ only the recorder failed and was replaced, the run went on to its end: the repor
 recording's segments) is printed as well, then the message.
 
 ``--router ENDPOINT [--certs DIR]``: every process of the group opens its zenoh session as a client
-of that router (with mutual TLS as its role, ``deploy.group.session_config``) instead of the
+of that router (with mutual TLS as its role, ``rt_core.group.session_config``) instead of the
 one-host peers in the run directory; the router must be running (``secure_router_config``).
 """
 
@@ -79,7 +79,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rt_core.scenario import ScenarioError, load_scenario
+    from rt_core.world.scenario import ScenarioError, load_scenario
 
     try:
         scenario = load_scenario(args.scenario)
@@ -157,7 +157,8 @@ def _run_group(args: argparse.Namespace, scenario, record: Path) -> tuple[int, s
     from deploy.launch import Launcher, LaunchOptions
     from deploy.machine import machine_name
     from perception_stub.timeline import Timeline
-    from planner.service import StepPlanner, walk_command_from_spec
+    from planner.service import StepPlanner
+    from rt_core.walking.step_sequence import walk_command_from_spec
 
     planner = StepPlanner(walk_command_from_spec(scenario.walk), ssta=not args.no_ssta)
     # size the run for the walk as SSTA will plan it around what perception sees at the start

@@ -21,17 +21,18 @@ import numpy as np
 from deploy.machine import machine_name
 from deploy.recorder import RunRecorder
 from perception_stub.timeline import Timeline
-from planner.pattern import CoMState
-from planner.service import PLAN_BUDGET_S, StepPlanner, walk_command_from_spec
+from planner.service import StepPlanner
 from rt_core import messages as msgs
-from rt_core.controller import WalkingController
-from rt_core.plan_reference import PlanQueue
-from rt_core.posture import standing_configuration, standing_targets
-from rt_core.robot_model import RobotModel
-from rt_core.scenario import Scenario
-from rt_core.ssv_model import ssvs_key
-from rt_core.telemetry import TelemetryBuffer
-from rt_core.watchdog import PLAN_LEAD
+from rt_core.controller.plan_reference import PlanQueue
+from rt_core.controller.telemetry import TelemetryBuffer
+from rt_core.controller.walking_controller import WalkingController
+from rt_core.controller.watchdog import PLAN_LEAD
+from rt_core.model.posture import standing_configuration, standing_targets
+from rt_core.model.robot_model import RobotModel
+from rt_core.model.ssv_model import ssvs_key
+from rt_core.walking.pattern import PLAN_BUDGET_S, CoMState
+from rt_core.walking.step_sequence import walk_command_from_spec
+from rt_core.world.scenario import Scenario
 from simhost.host import SimHost
 
 DT = 0.002

@@ -15,7 +15,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def summary() -> dict:
     """Figures of the model as loaded by pinocchio (kinematics) and the SSV loader."""
-    from rt_core.robot_model import ACTUATED_JOINTS, RobotModel
+    from rt_core.model.robot_model import ACTUATED_JOINTS, RobotModel
 
     robot = RobotModel.load()
     model, data = robot.model, robot.model.createData()

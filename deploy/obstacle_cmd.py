@@ -271,14 +271,14 @@ def ask(
     """
     import zenoh
 
-    from deploy.zenoh_config import (
+    from perception_stub import requests as rq
+    from rt_core.messages import MessageError
+    from rt_core.zenoh_config import (
         ZenohConfigError,
         client_config,
         one_host_config,
         secure_client_config,
     )
-    from perception_stub import requests as rq
-    from rt_core.messages import MessageError
 
     if not (0.0 < timeout <= MAX_TIMEOUT):
         raise ObstacleCmdError(f"--timeout must be in (0, {MAX_TIMEOUT:g}] s, got {timeout}")
@@ -372,7 +372,7 @@ def run(args: argparse.Namespace) -> int:
     from rt_core.messages import to_jsonable
 
     try:
-        from deploy.group import ENV_CERTS, router_endpoints
+        from rt_core.group import ENV_CERTS, router_endpoints
 
         request = build_request(args)
         router = router_endpoints(args.router)

@@ -380,8 +380,8 @@ def run_process(
 
 
 def _config_from_args(args: argparse.Namespace) -> Any:
-    from deploy import zenoh_config as zc
-    from deploy.group import ENV_CERTS, router_endpoints, session_config
+    from rt_core import zenoh_config as zc
+    from rt_core.group import ENV_CERTS, router_endpoints, session_config
 
     if args.port is not None:
         return zc.one_host_config(args.port, args.role, lowlatency=args.lowlatency)
@@ -395,7 +395,7 @@ def _config_from_args(args: argparse.Namespace) -> Any:
         return zc.one_host_config(
             args.run_dir, args.role, lowlatency=True, listen=False if args.standby else None
         )
-    # like every process of the group (deploy.group.session_config): the run directory, or a router
+    # like every process of the group (rt_core.group.session_config): the run directory, or a router
     # (--router or LOLA_ROUTER), with mutual TLS as this role when there are certificates. A standby
     # listens on nothing: the recorder it may replace holds (or held) the role's socket.
     return session_config(

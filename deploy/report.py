@@ -38,7 +38,7 @@ import numpy as np
 
 from deploy.mcap_read import Recording, recording_segments, run_metadata
 from rt_core import messages as msgs
-from rt_core.watchdog import PLAN_CONTINUITY
+from rt_core.controller.watchdog import PLAN_CONTINUITY
 
 SCHEMA = "lola.report/1"
 TOUCHDOWN_WINDOW = (-0.3, 0.5)  # s around the planned touchdown
@@ -120,7 +120,7 @@ def load_run(path: str | Path) -> RunData:
 
 
 def _plan_chain(plans: list, late_start: bool = False) -> list[dict]:
-    """The recorded step plans the controller could have used, by its rules (``rt_core.watchdog``):
+    """The recorded step plans the controller could have used, by its rules (``rt_core.controller.watchdog``):
     in order, each the next index and starting where the one before ends; a duplicate, a replay, an
     out-of-order or stale plan on the bus is not part of the walk. Across a gap between recording
     segments indices may be missing, and a recording that starts late (``late_start``: a later

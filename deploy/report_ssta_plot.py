@@ -23,8 +23,8 @@ import numpy as np
 
 from planner.obstacle_boxes import obstacle_box
 from planner.ssta import SSTALimits
-from planner.step_sequence import SOLE_HALF_WIDTH, SOLE_HEEL, SOLE_TOE
-from rt_core.ssv_model import SSV
+from rt_core.model.ssv_model import SSV
+from rt_core.walking.step_sequence import SOLE_HALF_WIDTH, SOLE_HEEL, SOLE_TOE
 
 COLOR = {"left": "g", "right": "k"}
 

@@ -3,7 +3,7 @@
     python -m perception_stub.main --run-dir DIR --scenario NAME_OR_PATH [--rate HZ] [--latency S]
                                    [--noise S] [--seed N] [--max-runtime N] [--start-timeout S]
 
-It is a member of the process group (``deploy.group.GroupNode``, role "perception"): it loads the
+It is a member of the process group (``rt_core.group.GroupNode``, role "perception"): it loads the
 scenario, reports ready, waits for the launcher's start message and then, until a stop,
 publishes two snapshots with ``source = "perception"``:
 
@@ -61,8 +61,8 @@ from perception_stub.ssv_fit import FitError
 from perception_stub.timeline import Timeline, TimelineError
 from rt_core import messages as msgs
 from rt_core.messages import MessageError
-from rt_core.scenario import ScenarioError, load_scenario
-from rt_core.ssv_model import SSV
+from rt_core.model.ssv_model import SSV
+from rt_core.world.scenario import ScenarioError, load_scenario
 
 log = logging.getLogger("lola.perception")
 
@@ -561,7 +561,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=60.0,
         help="s to wait for the launcher's start message (default 60)",
     )
-    from deploy.group import add_session_arguments
+    from rt_core.group import add_session_arguments
 
     add_session_arguments(p)
     return p
@@ -573,8 +573,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s perception %(levelname)s %(message)s"
     )
-    from deploy.group import GroupNode
-    from deploy.zenoh_config import ZenohConfigError
+    from rt_core.group import GroupNode
+    from rt_core.zenoh_config import ZenohConfigError
 
     try:
         node = GroupNode(ROLE, args.run_dir, router=args.router, certs=args.certs)

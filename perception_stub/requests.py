@@ -22,8 +22,8 @@ included) and reports the refusal, so that every refused request is also counted
 perception process's rejections and reaches the run report.
 
 The field checks reuse the message schemas' building blocks (``rt_core.messages.Struct`` ...);
-the object itself goes through ``rt_core.scenario.parse_object`` and SSV parts through
-``rt_core.ssv_model.parse_ssv``, so a run-time object obeys exactly the scenario file's rules.
+the object itself goes through ``rt_core.world.scenario.parse_object`` and SSV parts through
+``rt_core.model.ssv_model.parse_ssv``, so a run-time object obeys exactly the scenario file's rules.
 """
 
 from __future__ import annotations
@@ -36,11 +36,11 @@ from typing import Any
 
 import msgpack
 
-from perception_stub.objects import SIZE_LEN, SIZE_NAMES, RealObject
 from rt_core import messages as msgs
 from rt_core.messages import Bool, Field, Float, FloatArray, ListOf, MessageError, Spec, Str, Struct
-from rt_core.scenario import ScenarioError, parse_object
-from rt_core.ssv_model import CORE_POINTS, SSV, SSVModelError, parse_ssv
+from rt_core.model.ssv_model import CORE_POINTS, SSV, SSVModelError, parse_ssv
+from rt_core.world.objects import SIZE_LEN, SIZE_NAMES, RealObject
+from rt_core.world.scenario import ScenarioError, parse_object
 
 #: the queryable of the perception process
 KEY_REQUEST = "lola/perception/request"

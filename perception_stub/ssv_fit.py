@@ -7,7 +7,7 @@ around) the object, which gives eps in closed form; the fitter picks, among the 
 most ``max_ssvs`` SSVs, the one with the smallest eps (fewest SSVs on ties), or the fewest SSVs
 that reach ``target_excess``.
 
-Candidates, in the object's local frame (see ``perception_stub.objects``):
+Candidates, in the object's local frame (see ``rt_core.world.objects``):
 
 - box (half extents a_x, a_y, a_z, centre at z = a_z)
   * rectangle slabs along axis k: split the box into n slabs of thickness 2 a_k / n; each slab's
@@ -56,8 +56,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from perception_stub.objects import RealObject, local_signed_distance, prism_triangle_yz
-from rt_core.ssv_model import SSV
+from rt_core.model.ssv_model import SSV
+from rt_core.world.objects import RealObject, local_signed_distance, prism_triangle_yz
 
 
 class FitError(ValueError):

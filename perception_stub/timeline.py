@@ -38,9 +38,9 @@ from typing import Any
 
 import numpy as np
 
-from perception_stub.objects import RealObject
 from perception_stub.ssv_fit import fit_local
-from rt_core.ssv_model import SSV
+from rt_core.model.ssv_model import SSV
+from rt_core.world.objects import RealObject
 
 
 class TimelineError(ValueError):
@@ -136,7 +136,7 @@ class Timeline:
 
     @classmethod
     def from_scenario(cls, scenario: Any, **kwargs: Any) -> Timeline:
-        """A timeline over ``scenario.objects`` (an rt_core.scenario.Scenario)."""
+        """A timeline over ``scenario.objects`` (an rt_core.world.scenario.Scenario)."""
         return cls(scenario.objects, **kwargs)
 
     # ---- the set of objects ---------------------------------------------------------------------

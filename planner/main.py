@@ -17,12 +17,13 @@ import time
 import traceback
 from pathlib import Path
 
-from deploy.group import GroupNode
-from planner.pattern import CoMState
-from planner.service import PLAN_BUDGET_S, StepPlanner, walk_command_from_spec
+from planner.service import StepPlanner
 from rt_core import messages as msgs
 from rt_core.gc_policy import collect_when_idle, freeze_startup_heap
-from rt_core.scenario import load_scenario
+from rt_core.group import GroupNode
+from rt_core.walking.pattern import PLAN_BUDGET_S, CoMState
+from rt_core.walking.step_sequence import walk_command_from_spec
+from rt_core.world.scenario import load_scenario
 
 log = logging.getLogger("lola.planner")
 IDLE_COLLECT_S = 2.0  # s without a plan after which the planner collects anyway (steps are shorter)

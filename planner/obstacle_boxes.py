@@ -26,7 +26,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from rt_core.ssv_model import SSV
+from rt_core.model.ssv_model import SSV
 
 
 class ObstacleInputError(ValueError):

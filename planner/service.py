@@ -24,25 +24,23 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.obstacle_boxes import ObstacleSet
-from planner.pattern import CoMState, PatternParams, WalkingPattern
 from planner.ssta import SSTA, AdaptedSwing, SSTALimits, SSTAResult
-from planner.step_plan import StepPlan, check_ssta_entries
-from planner.step_sequence import StepSequence, WalkCommand
-from planner.swing import SwingSupportPoints
-from rt_core.posture import COM_HEIGHT
-from rt_core.ssv_model import SSV
+from rt_core.model.ssv_model import SSV
+from rt_core.walking.pattern import (
+    PLANNER_PARAMS,
+    CoMState,
+    PatternParams,
+    WalkingPattern,
+)
+from rt_core.walking.step_plan import StepPlan, check_ssta_entries
+from rt_core.walking.step_sequence import StepSequence, WalkCommand
+from rt_core.walking.swing import SwingSupportPoints
 
-PLAN_BUDGET_S = 0.020
 #: footholds (m) of the steps not yet planned are kept when re-planning moves none of them further
 #: than this and leaves the crossings as they were (same steps, feet and strategies): the swings
 #: are still adapted to the newest boxes, but a slowly drifting obstacle does not rebuild the
 #: sequence every step. Smaller than the foothold margin (0.03 m), which it may use up partly.
 KEEP_FOOTHOLDS = 0.01
-#: the group's walking-pattern parameters: the three-mass correction on (4 kg per leg at the ankle,
-#: fitted against the model's multibody ZMP). With the plain cart-table model the swing leg's
-#: lateral excursion around an obstacle rolled the robot over its stance foot (exp2 fell after 9
-#: of 12 steps; with the correction it walks all 12); it costs about 1 ms more per plan.
-PLANNER_PARAMS = PatternParams(foot_mass=4.0, z_c=COM_HEIGHT)
 #: stance soles keep 0.04 m from an obstacle's box: 0.03 m covers the foot SSV's radius, 1 cm is
 #: for the landing error (with 0.03 m exp2's right heel landed 1 cm from the prism and touched it
 #: at its next lift-off; with 0.04 m exp2 is collision-free, true clearance +10 mm)
@@ -51,20 +49,6 @@ FOOTHOLD_MARGIN = 0.04
 #: re-planned for: perception noise of a few millimetres must not shuffle the footholds, and the
 #: SSTA's margins (>= 15 mm) cover it; a slow drift accumulates until it exceeds this
 REPLAN_TOLERANCE = 0.001
-
-
-def walk_command_from_spec(walk) -> WalkCommand:
-    """rt_core.scenario.WalkSpec -> planner WalkCommand."""
-    return WalkCommand(
-        n_steps=walk.steps,
-        step_length=walk.step_length,
-        step_width=walk.step_width,
-        step_time=walk.step_time,
-        ds_fraction=walk.double_support,
-        turn=math.radians(walk.turn_per_step_deg),
-        sideways=walk.sideways_step,
-        step_height=walk.step_height,
-    )
 
 
 @dataclass

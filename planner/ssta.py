@@ -141,8 +141,8 @@ from functools import cached_property, lru_cache
 import numpy as np
 
 from planner.obstacle_boxes import Box, ObstacleSet
-from planner.quintic import PiecewiseQuintic
-from planner.step_sequence import (
+from rt_core.walking.quintic import PiecewiseQuintic
+from rt_core.walking.step_sequence import (
     OTHER,
     SIDE_SIGN,
     SIDES,
@@ -156,7 +156,7 @@ from planner.step_sequence import (
     plan_landings,
     smoothstep5,
 )
-from planner.swing import MIN_POINT_SPACING, SwingSupportPoints
+from rt_core.walking.swing import MIN_POINT_SPACING, SwingSupportPoints
 
 DECISIONS = ("beside", "both_feet", "too_large")
 #: a step shorter than this (m) toward a target is not taken, and feet this close in progress

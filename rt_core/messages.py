@@ -19,7 +19,7 @@ its own size.
 
 Plan messages (``lola/plan/step``) are validated by the planner's code: it registers its decoder
 with ``register_decoder("lola.plan_step/1", fn)``; when nobody has registered yet, the decoder
-imports ``planner.step_plan`` once, which is expected to register itself.
+imports ``rt_core.walking.step_plan`` once, which is expected to register itself.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from rt_core.ssv_model import SSV
+from rt_core.model.ssv_model import SSV
 
 log = logging.getLogger(__name__)
 
@@ -1041,7 +1041,7 @@ SCHEMAS: dict[str, Schema] = {
             "planner",
             "controller",
             "The next step: footholds, swing polynomials, CoM reference, SSTA decision. Validated by "
-            "planner.step_plan.StepPlan.from_msg, registered with register_decoder.",
+            "rt_core.walking.step_plan.StepPlan.from_msg, registered with register_decoder.",
         ),
         Schema(
             "telemetry",
@@ -1403,7 +1403,7 @@ _PREFIX_KEYS = {s.key[:-1]: s.name for s in SCHEMAS.values() if s.key.endswith("
 # ---------------------------------------------------------------------------------------------
 
 #: schema name -> module expected to register that schema's decoder on import
-_PROVIDERS = {"plan_step": "planner.step_plan"}
+_PROVIDERS = {"plan_step": "rt_core.walking.step_plan"}
 _decoders: dict[str, Callable[[dict], Any]] = {}
 _provider_tried: set[str] = set()
 _reg_lock = threading.Lock()

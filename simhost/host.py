@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from perception_stub.objects import RealObject
+from rt_core.world.objects import RealObject
 from simhost.obstacle_pool import ObstaclePool, add_obstacle_pool
 from simhost.simulator import SensorNoise, SensorState, Simulator
 from simhost.truth import TruthMonitor, TruthParams

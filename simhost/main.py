@@ -31,15 +31,8 @@ import traceback
 
 import numpy as np
 
-from deploy.group import GroupNode, add_session_arguments
-from perception_stub.objects import RealObject
 from rt_core import messages as msgs
-from rt_core.gc_policy import freeze_startup_heap
-from rt_core.posture import COM_HEIGHT, standing_configuration
-from rt_core.robot_model import RobotModel
-from rt_core.rt_loop import PeriodicLoop
-from rt_core.scenario import load_scenario
-from rt_core.shm_bus import (
+from rt_core.bus.shm_bus import (
     MODE_HOLD,
     MODE_POSITION,
     STATUS_FALLEN,
@@ -47,6 +40,13 @@ from rt_core.shm_bus import (
     STATUS_SERVO_ON,
     ShmBus,
 )
+from rt_core.gc_policy import freeze_startup_heap
+from rt_core.group import GroupNode, add_session_arguments
+from rt_core.model.posture import COM_HEIGHT, standing_configuration
+from rt_core.model.robot_model import RobotModel
+from rt_core.rt_loop import PeriodicLoop
+from rt_core.world.objects import RealObject
+from rt_core.world.scenario import load_scenario
 from simhost.host import SimHost
 
 log = logging.getLogger("lola.simhost")

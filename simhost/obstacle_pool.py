@@ -51,8 +51,8 @@ from dataclasses import dataclass, replace
 import mujoco
 import numpy as np
 
-from perception_stub.objects import RealObject
-from rt_core.model.build_mjcf import BIT_FLOORED, BIT_OBSTACLE, BIT_ROBOT
+from rt_core.model.spec import BIT_FLOORED, BIT_OBSTACLE, BIT_ROBOT
+from rt_core.world.objects import RealObject
 
 SHAPES = ("box", "cylinder", "sphere", "prism")
 PREFIX = "pool"

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from rt_core.robot_model import N_ACTUATED, joint_speed_limits, pin_to_mujoco_q
+from rt_core.model.robot_model import N_ACTUATED, joint_speed_limits, pin_to_mujoco_q
 from simhost.world import SpecHook, WorldIndex, build_world_spec, index_world
 
 MODE_OFF, MODE_POSITION, MODE_HOLD = 0, 1, 2

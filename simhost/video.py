@@ -15,7 +15,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from rt_core.ssv_model import SSV
+from rt_core.model.ssv_model import SSV
 
 SSV_RGBA = np.array([0.2, 0.8, 0.3, 0.35], dtype=np.float32)
 ROBOT_GROUP = 3  # the robot's collision geoms (build_mjcf.py)

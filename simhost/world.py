@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from rt_core.model.build_mjcf import BIT_FLOOR, BIT_FLOORED
-from rt_core.robot_model import ACTUATED_JOINTS, MJCF_FILE
+from rt_core.model.robot_model import ACTUATED_JOINTS, MJCF_FILE
+from rt_core.model.spec import BIT_FLOOR, BIT_FLOORED
 
 SpecHook = Callable[[mujoco.MjSpec], None]
 

@@ -24,14 +24,14 @@ from typing import Any
 import msgpack
 import zenoh
 
-from deploy.zenoh_config import one_host_config
+from rt_core.zenoh_config import one_host_config
 
 ROOT = Path(__file__).resolve().parents[1]
 LOLA = [sys.executable, "-m", "deploy.cli"]
 MODULES = {
     "recorder": "deploy.recorder",
     "simhost": "simhost.main",
-    "controller": "rt_core.main",
+    "controller": "rt_core.controller.main",
     "planner": "planner.main",
     "perception": "perception_stub.main",
 }

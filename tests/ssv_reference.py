@@ -1,6 +1,6 @@
 """An independent, deliberately simple numpy reference for SSV core distances (tests only).
 
-It shares no code with ``rt_core.distance`` (which uses coal). Every routine is an exhaustive
+It shares no code with ``rt_core.controller.distance`` (which uses coal). Every routine is an exhaustive
 feature enumeration whose correctness is easy to argue:
 
 - point-segment: clamp the projection parameter to [0, 1];

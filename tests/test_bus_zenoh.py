@@ -9,17 +9,8 @@ import msgpack
 import numpy as np
 import pytest
 
-from deploy.zenoh_config import one_host_config
-from rt_core import shm_bus as sb
-from rt_core.bus_zenoh import (
-    SCHEMA,
-    ZenohControllerSide,
-    ZenohSimSide,
-    bus_keys,
-    decode_record,
-    encode_record,
-)
-from rt_core.shm_bus import (
+from rt_core.bus import shm_bus as sb
+from rt_core.bus.shm_bus import (
     DEFAULT_LAYOUT,
     STATE_FIELDS,
     BusLayout,
@@ -28,6 +19,15 @@ from rt_core.shm_bus import (
     new_record,
     new_run_id,
 )
+from rt_core.bus.zenoh_transport import (
+    SCHEMA,
+    ZenohControllerSide,
+    ZenohSimSide,
+    bus_keys,
+    decode_record,
+    encode_record,
+)
+from rt_core.zenoh_config import one_host_config
 
 SPAWN = mp.get_context("spawn")
 ROLES = ("controller", "simhost")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner.com_preview import (
+from rt_core.walking.com_preview import (
     CoMTrajectory,
     cart_table_matrices,
     preview_gains,

@@ -17,10 +17,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from ssv_reference import closest_point_segment, core_closest_points
 
-from rt_core.coal_shapes import DEGENERATE_LENGTH
-from rt_core.distance import OBSTACLE, SELF, DistanceEngine
-from rt_core.robot_model import RobotModel
-from rt_core.ssv_model import SSV, BoundingLine, Segment, SSVModel
+from rt_core.controller.distance import OBSTACLE, SELF, DistanceEngine
+from rt_core.model.coal_shapes import DEGENERATE_LENGTH
+from rt_core.model.robot_model import RobotModel
+from rt_core.model.ssv_model import SSV, BoundingLine, Segment, SSVModel
 
 KPOINTS = {"point": 1, "line": 2, "triangle": 3}
 TOL = 1e-8
@@ -54,7 +54,7 @@ def world(s: SSV, M: pin.SE3) -> SSV:
 
 
 def degeneracy(s: SSV) -> float:
-    """The documented extra error of a nearly degenerate core (rt_core.coal_shapes): the length of a
+    """The documented extra error of a nearly degenerate core (rt_core.model.coal_shapes): the length of a
     line, or the height of a triangle over its longest edge, when below DEGENERATE_LENGTH."""
     p = s.points
     if s.kind == "line":

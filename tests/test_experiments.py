@@ -25,9 +25,9 @@ import pytest
 
 from deploy.lockstep import LockstepRun, RunOptions
 from deploy.report import build_report, load_run
-from rt_core.rca import RCAParams
-from rt_core.robot_model import RobotModel
-from rt_core.scenario import load_scenario
+from rt_core.controller.rca import RCAParams
+from rt_core.model.robot_model import RobotModel
+from rt_core.world.scenario import load_scenario
 
 REPLAN_TIME = RCAParams().replan_time
 

@@ -19,8 +19,8 @@ from collections.abc import Callable
 from fault_group import FaultRun, Outcome, trial
 
 from deploy.launch import loop_cpu
+from rt_core.controller.watchdog import PLAN_LEAD
 from rt_core.rt_loop import cpu_resume_latency
-from rt_core.watchdog import PLAN_LEAD
 
 FULL = ("--duration", "7.5")  # the walk ends standing at 6.8 s
 STEPS = 5  # 4 steps and the closing step

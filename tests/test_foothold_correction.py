@@ -1,13 +1,13 @@
-"""Closed-loop foot placement (``rt_core.foothold_correction``) on a synthetic step, no physics."""
+"""Closed-loop foot placement (``rt_core.controller.foothold_correction``) on a synthetic step, no physics."""
 
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from rt_core.foothold_correction import FootholdCorrection
-from rt_core.ik import TaskTargets, rpy_to_matrix
-from rt_core.reference import ReferenceSample
+from rt_core.controller.foothold_correction import FootholdCorrection
+from rt_core.controller.reference import ReferenceSample
+from rt_core.model.ik import TaskTargets, rpy_to_matrix
 
 
 def _rz(a: float) -> np.ndarray:

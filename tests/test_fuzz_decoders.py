@@ -25,7 +25,7 @@ from rt_core import messages as msgs
 SEED = int(os.environ.get("LOLA_FUZZ_SEED", fuzz.DEFAULT_SEED))
 N = 100_000
 MESSAGE_CHANNELS = [c for c in fuzz.CHANNELS if c in fuzz.message_examples()]
-#: defects of the planner's decoder (planner/step_plan.py StepPlan.from_msg) found by this fuzzer,
+#: defects of the planner's decoder (rt_core/walking/step_plan.py StepPlan.from_msg) found by this fuzzer,
 #: owned by the planner; plan_step's test expects them until they are fixed (xfail, strict)
 PLANNER_DEFECTS = ("invalid_accepted", "masked_crashes")
 

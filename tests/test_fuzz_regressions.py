@@ -14,9 +14,9 @@ import pytest
 
 from perception_stub import requests as rq
 from rt_core import messages as msgs
-from rt_core import scenario as sc
-from rt_core.scenario import ScenarioError, loads_scenario
-from rt_core.ssv_model import MAX_COORD, MAX_RADIUS, SSVModelError, parse_ssv
+from rt_core.model.ssv_model import MAX_COORD, MAX_RADIUS, SSVModelError, parse_ssv
+from rt_core.world import scenario as sc
+from rt_core.world.scenario import ScenarioError, loads_scenario
 
 LINE = {"type": "line", "points": [[0.0, -0.05, 0.02], [0.0, 0.05, 0.02]], "radius": 0.03}
 

@@ -127,14 +127,14 @@ def test_the_controller_loop_is_alone_in_its_process_and_its_bridge_dies_with_it
     ctrl = [
         pid
         for pid in _group_processes(proc.pid)
-        if "rt_core.main" in Path(f"/proc/{pid}/cmdline").read_text()
+        if "rt_core.controller.main" in Path(f"/proc/{pid}/cmdline").read_text()
     ]
     assert ctrl
     threads = len(list(Path(f"/proc/{ctrl[0]}/task").iterdir()))
     bridge = [
         pid
         for pid in _group_processes(ctrl[0])
-        if "rt_core.bridge" in Path(f"/proc/{pid}/cmdline").read_text()
+        if "rt_core.controller.bridge" in Path(f"/proc/{pid}/cmdline").read_text()
     ]
     assert bridge, "the controller has no bridge process"
     bridge_threads = len(list(Path(f"/proc/{bridge[0]}/task").iterdir()))

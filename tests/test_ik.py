@@ -5,9 +5,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from rt_core.ik import RMRC, IKParams, rpy_rate_to_omega, rpy_to_matrix
-from rt_core.posture import nominal_joints, standing_configuration, standing_targets
-from rt_core.robot_model import RobotModel, pin_to_mujoco_q
+from rt_core.model.ik import RMRC, IKParams, rpy_rate_to_omega, rpy_to_matrix
+from rt_core.model.posture import nominal_joints, standing_configuration, standing_targets
+from rt_core.model.robot_model import RobotModel, pin_to_mujoco_q
 
 
 @pytest.fixture(scope="module")

@@ -1,8 +1,8 @@
 """exp1's over-step lands without unloading and sliding the stance foot (lockstep, MuJoCo ground truth).
 
 The 0.565 m step over the 0.2 m box (plan index 4, right foot) descends fast at the end; without
-the single-support inertia feed-forward (``rt_core.swing_ff``) and the early-contact hold
-(``rt_core.foothold_correction``), both only on such fast swings, it touched 13 mm short of the
+the single-support inertia feed-forward (``rt_core.controller.swing_ff``) and the early-contact hold
+(``rt_core.controller.foothold_correction``), both only on such fast swings, it touched 13 mm short of the
 foothold, the servos spread the legs, the unloaded left foot slid 10 mm back, and every later
 step inherited that (docs/control.md, "Touchdown errors"): touchdown error 15.7 mm max, 8.5 mm
 mean. With them (and the servo feed-forward and the yaw-correcting foot placement) every landing
@@ -17,7 +17,7 @@ import pytest
 
 from deploy.lockstep import LockstepRun, RunOptions
 from deploy.report import build_report
-from rt_core.scenario import load_scenario
+from rt_core.world.scenario import load_scenario
 
 OVER_STEP = 4
 

@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rt_core import messages as m
-from rt_core.ssv_model import SSV
+from rt_core.model.ssv_model import SSV
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "channels.md"
 

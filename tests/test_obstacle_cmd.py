@@ -527,8 +527,8 @@ def test_obstacle_commands_change_what_perception_publishes(
 
 def test_service_latency_states_id_reuse_bounds_and_leaving_the_world() -> None:
     from perception_stub.main import PerceptionWorld
-    from perception_stub.objects import RealObject
     from perception_stub.timeline import Timeline
+    from rt_core.world.objects import RealObject
 
     def do(world, request: dict, t: float) -> rq.Reply:
         return world.handle(rq.validate_request(request), t)[0]

@@ -13,8 +13,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from perception_stub.objects import RealObject
-from rt_core.scenario import load_scenario
+from rt_core.world.objects import RealObject
+from rt_core.world.scenario import load_scenario
 from simhost.obstacle_pool import PARK, ObstaclePool, PoolError, add_obstacle_pool
 
 R_PROBE = 0.005

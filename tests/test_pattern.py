@@ -10,10 +10,10 @@ import msgpack
 import numpy as np
 import pytest
 
-from planner.com_preview import preview_gains, run_preview
-from planner.pattern import CoMState, PatternParams, WalkingPattern
-from planner.step_plan import SCHEMA, StepPlan
-from planner.step_sequence import WalkCommand
+from rt_core.walking.com_preview import preview_gains, run_preview
+from rt_core.walking.pattern import CoMState, PatternParams, WalkingPattern
+from rt_core.walking.step_plan import SCHEMA, StepPlan
+from rt_core.walking.step_sequence import WalkCommand
 
 DT = 0.002
 Z_C = 1.0
@@ -296,7 +296,7 @@ def test_three_mass_correction_makes_the_three_mass_zmp_follow_the_reference(foo
 
 
 def test_default_total_mass_is_the_robot_models():
-    from rt_core.robot_model import RobotModel
+    from rt_core.model.robot_model import RobotModel
 
     assert PatternParams().total_mass == pytest.approx(RobotModel.load().mass, abs=0.05)
 

@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 from ssv_reference import closest_point_segment, closest_point_triangle
 
-from deploy.group import GroupNode
 from rt_core import messages as msgs
+from rt_core.group import GroupNode
 
 ROOT = Path(__file__).resolve().parents[1]
 STATUS_KEY = msgs.sys_key("status", "perception")
@@ -595,7 +595,7 @@ def test_loop_publishes_on_the_rate_grid_at_each_change_and_sleeps_between() -> 
     from perception_stub import requests as rq
     from perception_stub.main import POLL_PERIOD, PerceptionProcess, PerceptionWorld
     from perception_stub.timeline import Timeline
-    from rt_core.scenario import parse_scenario
+    from rt_core.world.scenario import parse_scenario
 
     clock = SimClock()
     add = FakeQuery(

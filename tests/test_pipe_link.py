@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from rt_core.pipe_link import (
+from rt_core.controller.pipe_link import (
     HEADER,
     MAX_BACKLOG,
     RAW,

@@ -16,22 +16,23 @@ import math
 import numpy as np
 import pytest
 
-import planner.pattern as pattern_mod
-import planner.step_sequence as seq_mod
-from planner.com_preview import (
+import rt_core.walking.pattern as pattern_mod
+import rt_core.walking.step_sequence as seq_mod
+from planner.obstacle_boxes import ObstacleSet
+from planner.service import StepPlanner
+from planner.ssta import EPS, SSTA, _Fitter, _rot
+from rt_core.model.ssv_model import SSV
+from rt_core.walking.com_preview import (
     CoMTrajectory,
     preview_gains,
     run_preview,
     run_preview_axes,
     three_mass_offset,
 )
-from planner.obstacle_boxes import ObstacleSet
-from planner.pattern import CoMState, PatternParams
-from planner.quintic import HERMITE_BASIS, PiecewiseQuintic, hermite_coefficients
-from planner.service import PLANNER_PARAMS, StepPlanner, walk_command_from_spec
-from planner.ssta import EPS, SSTA, _Fitter, _rot
-from planner.step_plan import StepPlan
-from planner.step_sequence import (
+from rt_core.walking.pattern import PLANNER_PARAMS, CoMState, PatternParams
+from rt_core.walking.quintic import HERMITE_BASIS, PiecewiseQuintic, hermite_coefficients
+from rt_core.walking.step_plan import StepPlan
+from rt_core.walking.step_sequence import (
     SIDES,
     SOLE_HALF_WIDTH,
     SOLE_HEEL,
@@ -40,9 +41,9 @@ from planner.step_sequence import (
     StepSequence,
     WalkCommand,
     smoothstep5,
+    walk_command_from_spec,
 )
-from rt_core.scenario import load_scenario
-from rt_core.ssv_model import SSV
+from rt_core.world.scenario import load_scenario
 
 TOL = 1e-9
 GAINS = preview_gains(

@@ -1,4 +1,4 @@
-"""StepPlan.from_msg bounds what a plan may carry (planner/step_plan.py, the MAX_* constants).
+"""StepPlan.from_msg bounds what a plan may carry (rt_core/walking/step_plan.py, the MAX_* constants).
 
 Found by ``lola fuzz``: a plan whose CoM knots held 1e308 decoded and then sampled to an infinite
 velocity and acceleration, and a swing knot at 1e308 s or com.dt = 1e308 overflowed inside the
@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 from planner.service import StepPlanner
-from planner.step_plan import StepPlan
-from planner.step_sequence import WalkCommand
 from rt_core import messages as msgs
+from rt_core.walking.step_plan import StepPlan
+from rt_core.walking.step_sequence import WalkCommand
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planner.quintic import PiecewiseQuintic
+from rt_core.walking.quintic import PiecewiseQuintic
 
 
 def reference_spline(t: list[float], y: list[float], start=(0.0, 0.0), end=(0.0, 0.0)):

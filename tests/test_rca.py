@@ -8,11 +8,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rt_core.ik import RMRC, SLICE_FOOT
-from rt_core.posture import nominal_joints, standing_configuration
-from rt_core.rca import Potential, RCAParams, ReactiveCollisionAvoidance, decay_quintic, plan_decay
-from rt_core.robot_model import RobotModel
-from rt_core.ssv_model import SSV
+from rt_core.controller.rca import (
+    Potential,
+    RCAParams,
+    ReactiveCollisionAvoidance,
+    decay_quintic,
+    plan_decay,
+)
+from rt_core.model.ik import RMRC, SLICE_FOOT
+from rt_core.model.posture import nominal_joints, standing_configuration
+from rt_core.model.robot_model import RobotModel
+from rt_core.model.ssv_model import SSV
 
 
 @pytest.fixture(scope="module")
@@ -145,7 +151,7 @@ def test_gradient_from_the_detailed_pairs_equals_the_full_gradient(robot):
     equals the gradient over all pairs of a full evaluation to 1e-12, every pair it left out is at
     or beyond its activation distance, and the swing-leg clearance test agrees with a name-based
     reference. Cycles with and without active pairs and with the joint-limit term both occur."""
-    from rt_core.distance import OBSTACLE, SELF
+    from rt_core.controller.distance import OBSTACLE, SELF
 
     q, ik = _setup(robot)
     rca = ReactiveCollisionAvoidance(robot, RCAParams())

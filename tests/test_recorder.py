@@ -17,10 +17,10 @@ import pytest
 import zenoh
 from mcap.reader import SeekingReader
 
-from deploy import zenoh_config as zc
 from deploy.mcap_read import Recording
 from deploy.recorder import REJECTED_TOPIC, RunRecorder
 from rt_core import messages as m
+from rt_core import zenoh_config as zc
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -8,9 +8,9 @@ import pytest
 
 from deploy.recorder import RunRecorder
 from deploy.report import build_report, format_text
-from planner.pattern import plan_walk
-from planner.step_sequence import WalkCommand
 from rt_core import messages as msgs
+from rt_core.walking.pattern import plan_walk
+from rt_core.walking.step_sequence import WalkCommand
 
 SCHEMA = {s.key: s.id for s in msgs.SCHEMAS.values()}
 

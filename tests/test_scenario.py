@@ -9,7 +9,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from rt_core.scenario import ScenarioError, builtin_names, load_scenario, parse_scenario
+from rt_core.world.scenario import ScenarioError, builtin_names, load_scenario, parse_scenario
 
 BASE = """\
 name = "t"
@@ -245,7 +245,8 @@ def test_the_soak_keeps_its_obstacles_off_the_path() -> None:
     own half-size) from every object, so the soak exercises appear/vanish/move without crossings."""
     import numpy as np
 
-    from planner.service import StepPlanner, walk_command_from_spec
+    from planner.service import StepPlanner
+    from rt_core.walking.step_sequence import walk_command_from_spec
 
     soak = load_scenario("soak")
     assert soak.walk.steps * soak.walk.step_time >= 600.0  # ten minutes of walking

@@ -24,9 +24,9 @@ import pytest
 import zenoh
 
 from deploy import certs
-from deploy import zenoh_config as zc
-from deploy.group import ENV_CERTS, ENV_ROUTER, GroupNode, session_config
 from rt_core import messages as msgs
+from rt_core import zenoh_config as zc
+from rt_core.group import ENV_CERTS, ENV_ROUTER, GroupNode, session_config
 
 ROOT = Path(__file__).resolve().parents[1]
 WAIT_S = 60.0  # process start-up on a loaded 2-core machine

@@ -29,7 +29,7 @@ import pytest
 import zenoh
 
 from deploy import certs
-from deploy import zenoh_config as zc
+from rt_core import zenoh_config as zc
 
 REPO = Path(__file__).resolve().parents[1]
 RUN_ID = "r1"
@@ -109,7 +109,7 @@ def test_one_host_configs_listen_only_on_local_endpoints(tmp_path: Path) -> None
 OPENER = textwrap.dedent(
     """
     import json, sys, threading, zenoh
-    from deploy import zenoh_config as zc
+    from rt_core import zenoh_config as zc
     kind, where = sys.argv[1], json.loads(sys.argv[2])
     if kind == "group":
         confs = [zc.one_host_config(where, r) for r in zc.GROUP_ROLES] + [zc.one_host_config(where, "cli")]
@@ -531,7 +531,7 @@ def test_the_publish_table_uses_the_groups_real_keys() -> None:
     """GROUP_PUBLISHES holds literal keys (to keep zenoh_config light): they must be the modules' keys."""
     from perception_stub.requests import KEY_REQUEST
     from rt_core import messages as msgs
-    from rt_core.bus_zenoh import bus_keys
+    from rt_core.bus.zenoh_transport import bus_keys
 
     state, command = bus_keys(RUN_ID)
     assert zc.OBSTACLE_SERVICE_KEY == KEY_REQUEST

@@ -12,9 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rt_core import shm_bus as sb
-from rt_core.robot_model import ACTUATED_JOINTS
-from rt_core.shm_bus import (
+from rt_core.bus import shm_bus as sb
+from rt_core.bus.shm_bus import (
     COMMAND_FIELDS,
     DEFAULT_LAYOUT,
     HEADER_DTYPE,
@@ -31,6 +30,7 @@ from rt_core.shm_bus import (
     new_run_id,
     segment_path,
 )
+from rt_core.model.robot_model import ACTUATED_JOINTS
 
 SPAWN = mp.get_context("spawn")
 

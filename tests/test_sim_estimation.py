@@ -4,10 +4,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from rt_core.estimator import BaseEstimator
-from rt_core.ik import RMRC
-from rt_core.posture import COM_HEIGHT, nominal_joints, standing_configuration, standing_targets
-from rt_core.robot_model import RobotModel, mujoco_to_pin_q
+from rt_core.controller.estimator import BaseEstimator
+from rt_core.model.ik import RMRC
+from rt_core.model.posture import (
+    COM_HEIGHT,
+    nominal_joints,
+    standing_configuration,
+    standing_targets,
+)
+from rt_core.model.robot_model import RobotModel, mujoco_to_pin_q
 from simhost.simulator import Simulator
 
 

@@ -13,12 +13,17 @@ import numpy as np
 import pytest
 
 from planner.obstacle_boxes import ObstacleInputError, ObstacleSet, obstacle_box, ssv_extent
-from planner.pattern import CoMState
-from planner.service import FOOTHOLD_MARGIN, PLANNER_PARAMS, StepPlanner, walk_command_from_spec
+from planner.service import FOOTHOLD_MARGIN, StepPlanner
 from planner.ssta import SSTA, SSTALimits, longest_step_for
-from planner.step_sequence import WalkCommand, default_initial_feet, plan_landings
-from rt_core.scenario import load_scenario
-from rt_core.ssv_model import SSV
+from rt_core.model.ssv_model import SSV
+from rt_core.walking.pattern import PLANNER_PARAMS, CoMState
+from rt_core.walking.step_sequence import (
+    WalkCommand,
+    default_initial_feet,
+    plan_landings,
+    walk_command_from_spec,
+)
+from rt_core.world.scenario import load_scenario
 
 # the limits the group's planner plans with (its CoM height and foothold margin, planner/service.py)
 LIM = SSTALimits.for_com_height(PLANNER_PARAMS.z_c, foothold_margin=FOOTHOLD_MARGIN)
@@ -386,9 +391,9 @@ def test_longest_step_from_the_leg_geometry():
 
 @pytest.fixture(scope="module")
 def ik():
-    from rt_core.ik import RMRC, IKParams, TaskTargets
-    from rt_core.posture import nominal_joints, standing_configuration
-    from rt_core.robot_model import ACTUATED_JOINTS, RobotModel
+    from rt_core.model.ik import RMRC, IKParams, TaskTargets
+    from rt_core.model.posture import nominal_joints, standing_configuration
+    from rt_core.model.robot_model import ACTUATED_JOINTS, RobotModel
 
     robot = RobotModel.load()
     q0 = standing_configuration(robot, 1.0, 0.22)

@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 
 import planner.ssta as ssta_mod
-from planner.pattern import CoMState
 from planner.service import StepPlanner
 from planner.ssta import SSTA, WalkPath
-from planner.step_sequence import Landing, WalkCommand, default_initial_feet
-from rt_core.ssv_model import SSV
+from rt_core.model.ssv_model import SSV
+from rt_core.walking.pattern import CoMState
+from rt_core.walking.step_sequence import Landing, WalkCommand, default_initial_feet
 from tests.test_planner_equivalence import _max_diff
 from tests.test_ssta import box_ssv
 

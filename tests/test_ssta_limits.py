@@ -22,11 +22,12 @@ import numpy as np
 import pytest
 
 from planner.obstacle_boxes import ObstacleSet
-from planner.service import FOOTHOLD_MARGIN, PLANNER_PARAMS, StepPlanner
+from planner.service import FOOTHOLD_MARGIN, StepPlanner
 from planner.ssta import SSTA, SSTALimits
-from planner.step_sequence import Landing, WalkCommand, default_initial_feet
-from planner.swing import SwingTrajectory
-from rt_core.ssv_model import SSV
+from rt_core.model.ssv_model import SSV
+from rt_core.walking.pattern import PLANNER_PARAMS
+from rt_core.walking.step_sequence import Landing, WalkCommand, default_initial_feet
+from rt_core.walking.swing import SwingTrajectory
 
 LIM = SSTALimits.for_com_height(PLANNER_PARAMS.z_c, foothold_margin=FOOTHOLD_MARGIN)
 HEEL, TOE, HALF = -0.08, 0.205, 0.065  # the sole about its TCP

@@ -13,14 +13,14 @@ import msgpack
 import numpy as np
 import pytest
 
-from planner.pattern import CoMState
-from planner.service import FOOTHOLD_MARGIN, PLANNER_PARAMS, StepPlanner, walk_command_from_spec
+from planner.service import FOOTHOLD_MARGIN, StepPlanner
 from planner.ssta import SSTALimits
-from planner.step_plan import StepPlan
-from planner.step_sequence import WalkCommand
 from rt_core import messages as msgs
-from rt_core.scenario import load_scenario
-from rt_core.ssv_model import SSV
+from rt_core.model.ssv_model import SSV
+from rt_core.walking.pattern import PLANNER_PARAMS, CoMState
+from rt_core.walking.step_plan import StepPlan
+from rt_core.walking.step_sequence import WalkCommand, walk_command_from_spec
+from rt_core.world.scenario import load_scenario
 
 # the limits the group's planner plans with (its CoM height and foothold margin, planner/service.py)
 LIM = SSTALimits.for_com_height(PLANNER_PARAMS.z_c, foothold_margin=FOOTHOLD_MARGIN)
@@ -322,10 +322,10 @@ def test_exp2_plans_are_trackable_by_the_rmrc_at_a_slightly_lower_com():
 
     (At the default z_c = 1.0 m the second crossing foot's lift-off is out of reach: the CoM is
     0.33 m ahead of it, the legs reach 0.29 m; see the report.)"""
-    from planner.pattern import PatternParams
-    from rt_core.ik import RMRC, IKParams, TaskTargets, rpy_rate_to_omega, rpy_to_matrix
-    from rt_core.posture import nominal_joints, standing_configuration
-    from rt_core.robot_model import ACTUATED_JOINTS, RobotModel
+    from rt_core.model.ik import RMRC, IKParams, TaskTargets, rpy_rate_to_omega, rpy_to_matrix
+    from rt_core.model.posture import nominal_joints, standing_configuration
+    from rt_core.model.robot_model import ACTUATED_JOINTS, RobotModel
+    from rt_core.walking.pattern import PatternParams
 
     z_c = 0.97
     plans = exp_plans(EXP2, "exp2", params=PatternParams(z_c=z_c))

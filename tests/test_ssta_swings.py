@@ -21,9 +21,10 @@ import pytest
 from deploy.lockstep import LockstepRun, RunOptions
 from deploy.report import build_report
 from perception_stub.timeline import Timeline
-from planner.pattern import CoMState
-from planner.service import StepPlanner, walk_command_from_spec
-from rt_core.scenario import load_scenario
+from planner.service import StepPlanner
+from rt_core.walking.pattern import CoMState
+from rt_core.walking.step_sequence import walk_command_from_spec
+from rt_core.world.scenario import load_scenario
 
 SAMPLES = 4001
 

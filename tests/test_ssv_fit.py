@@ -13,10 +13,10 @@ import coal
 import numpy as np
 import pytest
 
-from perception_stub.objects import ObjectError, RealObject
 from perception_stub.ssv_fit import FitError, evaluate_fit, fit_local, fit_object
-from rt_core.scenario import load_scenario
-from rt_core.ssv_model import SSV
+from rt_core.model.ssv_model import SSV
+from rt_core.world.objects import ObjectError, RealObject
+from rt_core.world.scenario import load_scenario
 
 RNG_SEED = 1234
 

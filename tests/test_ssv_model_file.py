@@ -13,8 +13,8 @@ import pytest
 from ssv_reference import core_closest_points
 
 from rt_core.model import build_mjcf
-from rt_core.robot_model import RobotModel, pin_to_mujoco_q
-from rt_core.ssv_model import DEFAULT_SSV_FILE, SSVModelError, load_ssv_model
+from rt_core.model.robot_model import RobotModel, pin_to_mujoco_q
+from rt_core.model.ssv_model import DEFAULT_SSV_FILE, SSVModelError, load_ssv_model
 
 GOOD = DEFAULT_SSV_FILE.read_text()
 

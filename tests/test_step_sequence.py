@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from planner.step_sequence import Foothold, WalkCommand, WalkCommandError, plan_sequence
+from rt_core.walking.step_sequence import Foothold, WalkCommand, WalkCommandError, plan_sequence
 
 
 def landed(seq):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner.swing import COORDS, SwingSupportPoints, SwingTrajectory
+from rt_core.walking.swing import COORDS, SwingSupportPoints, SwingTrajectory
 
 T0, T1 = 1.2, 2.0
 START = (0.0, -0.11, 0.0, 0.0, 0.0, 0.0)

@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from perception_stub.objects import RealObject
 from perception_stub.ssv_fit import ssv_set_distance
 from perception_stub.timeline import Timeline, TimelineError
 from rt_core import messages
-from rt_core.scenario import load_scenario
-from rt_core.ssv_model import SSV
+from rt_core.model.ssv_model import SSV
+from rt_core.world.objects import RealObject
+from rt_core.world.scenario import load_scenario
 
 HAND = (SSV("line", np.array([[1.0, -0.1, 0.05], [1.0, 0.1, 0.05]]), 0.08),)
 

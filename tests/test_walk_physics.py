@@ -7,8 +7,8 @@ import pytest
 
 from deploy.lockstep import LockstepRun, RunOptions
 from deploy.report import build_report
-from rt_core.robot_model import RobotModel
-from rt_core.scenario import load_scenario
+from rt_core.model.robot_model import RobotModel
+from rt_core.world.scenario import load_scenario
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +78,7 @@ def _four_step_landings(robot, turned: float = 0.0) -> list:
 
 
 def test_servo_feed_forward_lands_feet_on_their_footholds_within_2_5_mm(robot):
-    """The servos' deflection under load is fed forward (``rt_core.servo_ff``): without it the
+    """The servos' deflection under load is fed forward (``rt_core.controller.servo_ff``): without it the
     stance hip's adduction servo sagged and every foot of this walk landed 2.8-3.5 mm inside its
     foothold (3.0-3.6 mm error); with it the errors are 1.3-1.8 mm. Ground truth: the simulator's
     touchdowns against the planned footholds. (On by default; set here so the test says what it needs.)"""
@@ -106,7 +106,7 @@ def _turned_start(run: LockstepRun, angle: float) -> None:
 
 
 def test_feet_land_on_their_footholds_when_the_walk_is_turned_against_the_ik(robot):
-    """The foothold correction closes the loop on the yaw too (``rt_core.foothold_correction``):
+    """The foothold correction closes the loop on the yaw too (``rt_core.controller.foothold_correction``):
     the soak's circles with the servo feed-forward turned the real walk 58 mrad against the IK's
     in 150 steps (the stance feet creep in yaw), and a translation-only correction then put every
     foot delta * |foothold - stance| off (35 mm). Here the robot starts turned by 30 mrad: with
@@ -128,7 +128,7 @@ def test_servo_feed_forward_torques_match_the_servos_on_turned_stance_feet(robot
     straight walk. Measured: rms errors 0.6-1.3 N m (hip adduction carrying about 50 N m); with
     the Jacobian taken world-aligned instead (the wrench staying in the sensor frame) 3.1-3.5 N m
     for the hip adductions."""
-    from rt_core.robot_model import ACTUATED_JOINTS
+    from rt_core.model.robot_model import ACTUATED_JOINTS
 
     run = LockstepRun(
         RunOptions(_scenario(steps=3, turn_per_step_deg=10.0), stand_after=0.5), robot

@@ -1,4 +1,4 @@
-"""The controller's input watchdogs (rt_core/watchdog.py) and the report's reading of plans and
+"""The controller's input watchdogs (rt_core/controller/watchdog.py) and the report's reading of plans and
 segments (deploy/report.py, deploy/mcap_read.py), on hand-made inputs. The same rules with the
 real processes: tests/test_faults_messages.py and tests/test_faults_processes.py."""
 
@@ -9,7 +9,7 @@ from types import SimpleNamespace
 from deploy.mcap_read import recording_segments, segment_path
 from deploy.recorder import RunRecorder
 from deploy.report import _plan_chain
-from rt_core.watchdog import OBSTACLE_MAX_AGE, ObstacleWatch, plan_refusal
+from rt_core.controller.watchdog import OBSTACLE_MAX_AGE, ObstacleWatch, plan_refusal
 
 
 def _snap(t: float, source: str = "perception") -> dict:

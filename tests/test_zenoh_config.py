@@ -16,14 +16,14 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from deploy import zenoh_config as zc
+from rt_core import zenoh_config as zc
 
 # A peer for the tests: opens the configuration named on its command line, answers every
 # ping/<n> with pong carrying the sha256 of the ping, and ends when its stdin closes.
 ECHO = textwrap.dedent(
     """
     import hashlib, json, sys, threading, zenoh
-    from deploy import zenoh_config as zc
+    from rt_core import zenoh_config as zc
     kind, arg, role = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
     conf = {"peer": lambda: zc.one_host_config(arg, role),
             "client": lambda: zc.client_config(arg),

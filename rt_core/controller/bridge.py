@@ -1,0 +1,233 @@
+"""The controller's bridge process: everything zenoh of the controller, so the hard loop has none.
+
+``python -m rt_core.controller.bridge --run-dir D --read-fd R --write-fd W`` is started by the controller
+process (``rt_core/controller/main.py``) with the two pipes of ``rt_core/controller/pipe_link.py``. It opens the
+controller's group session (role ``controller``: its status, heartbeat and rejected-input counts
+are the controller's) and relays:
+
+to the loop (frames ``(kind, ...)``):
+    ("start", start_msg)                    the launcher's start message (t0_wall, duration)
+    ("stop", reason)                        a stop message arrived
+    ("plan", t_arrival_monotonic, StepPlan) a step plan, decoded and validated here
+    ("obstacles", changed, removed)         the obstacle set changed: {id: [SSV]} added or moved,
+                                            [id] gone (perception repeats its snapshot at 20 Hz;
+                                            only changes are sent, so the loop's work is
+                                            proportional to the change)
+    ("obstacle_age", stale, age, latest)    the obstacles turned stale (True: the newest accepted
+                                            snapshot, stamped ``latest``, is ``age`` s old, more
+                                            than ``rt_core.controller.watchdog.OBSTACLE_MAX_AGE``) or fresh
+                                            again (False); snapshots out of order, stale on
+                                            arrival or from the future are refused here
+                                            (``rt_core.controller.watchdog.ObstacleWatch``)
+
+from the loop:
+    ("status", state, detail)               published as the controller's status
+    ("request", plan_request_msg)           validated and published
+    ("telemetry", telemetry_msg)            encoded without re-validation (the loop's own arrays)
+    ("alive",)                              the loop is running (sent a few times a second)
+    ("rejected", channel, reason, detail)   an input the loop refused (a plan out of order, ...),
+                                            counted in the controller's rejected inputs
+    ("close", state, detail)                the loop's final state; the bridge then ends
+
+Heartbeats go out only while the loop is heard from (a frame within ``LOOP_SILENT_S``): a frozen
+loop must not look alive. The bridge ignores SIGINT and SIGTERM (Ctrl-C reaches the whole
+process group): it ends when the loop closes its pipe, after publishing the loop's final status,
+or "failed" if the loop ended without one (killed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+from rt_core import messages as msgs
+from rt_core.controller.pipe_link import BridgeEnd
+from rt_core.controller.watchdog import ObstacleWatch
+from rt_core.gc_policy import freeze_startup_heap
+from rt_core.group import GroupNode
+from rt_core.model.ssv_model import ssvs_key
+from rt_core.walking.step_plan import StepPlan
+
+log = logging.getLogger("lola.controller.bridge")
+LOOP_SILENT_S = 1.0  # s without a frame from the loop: no more heartbeats
+POLL_S = 0.002  # s, longest wait for the loop's frames per turn
+#: the bridge's nice value: above the simulator, perception and recorder (nice 0) for CPU time,
+#: because the plans the loop waits for are decoded here; still a normal (not real-time) process
+BRIDGE_NICE = -10
+
+
+class ObstacleDiff:
+    """The changes between the obstacle sets sent so far and a new snapshot."""
+
+    def __init__(self) -> None:
+        self.sent: dict[str, tuple] = {}
+
+    def update(self, obstacles: dict[str, list]) -> tuple[dict[str, list], list[str]]:
+        changed = {}
+        for oid, ssvs in obstacles.items():
+            k = ssvs_key(ssvs)
+            if self.sent.get(oid) != k:
+                changed[oid] = ssvs
+                self.sent[oid] = k
+        removed = [oid for oid in self.sent if oid not in obstacles]
+        for oid in removed:
+            del self.sent[oid]
+        return changed, removed
+
+
+class Bridge:
+    def __init__(self, node: GroupNode, end: BridgeEnd) -> None:
+        self.node = node
+        self.end = end
+        self.plan_sub = node.subscribe(msgs.KEY_PLAN_STEP, 16)
+        self.obstacle_sub = node.subscribe(msgs.KEY_OBSTACLES, 4)
+        self.start_sub = node.subscribe(msgs.KEY_START, 8)
+        self.stop_sub = node.subscribe(msgs.KEY_STOP, 8)
+        self.diff = ObstacleDiff()
+        self.watch = ObstacleWatch()
+        self.stale_sent = False  # the loop was last told: the obstacles are stale
+        self.started = False
+        self.stop_sent = False
+        self.final: tuple[str, str] | None = None
+        self.heard = time.monotonic()
+        self._hb_next = 0.0
+        self._hb_seq = 0
+
+    def run(self) -> int:
+        node, end = self.node, self.end
+        while not end.peer_gone:
+            for frame in end.receive(POLL_S):
+                self.heard = time.monotonic()
+                self._from_loop(frame)
+            if end.peer_gone:
+                break
+            self._heartbeat()
+            self._sys()
+            self._plans()
+            self._obstacles()
+            self._obstacle_age()
+        state, detail = self.final or (
+            "failed",
+            "the controller loop ended without a final status (killed?)",
+        )
+        node.close(state, detail)
+        return 0 if self.final is not None else 1
+
+    # -- loop -> group ----------------------------------------------------------------------------
+    def _from_loop(self, frame: tuple) -> None:
+        kind = frame[0]
+        node = self.node
+        if kind == "status":
+            node.status(frame[1], frame[2])
+        elif kind == "request":
+            node.publish(msgs.KEY_PLAN_REQUEST, frame[1])
+        elif kind == "telemetry":
+            node.session.put(msgs.KEY_TELEMETRY, msgs.encode(frame[1], None, check=False))
+        elif kind == "close":
+            self.final = (frame[1], frame[2])
+        elif kind == "rejected":
+            reason = frame[2] if frame[2] in msgs.REASONS else "invalid"
+            node.rejections.add(msgs.MessageError(reason, str(frame[3]), frame[1]), frame[1])
+        elif kind != "alive":
+            log.warning("unknown frame from the controller loop: %r", kind)
+
+    def _heartbeat(self) -> None:
+        now = time.monotonic()
+        if now >= self._hb_next and now - self.heard <= LOOP_SILENT_S:
+            self._hb_next = now + 1.0
+            self._hb_seq += 1
+            node = self.node
+            node.publish(
+                msgs.sys_key("heartbeat", node.role),
+                msgs.message(
+                    "heartbeat", node.now(), process=node.role, pid=os.getppid(), seq=self._hb_seq
+                ),
+            )
+
+    # -- group -> loop ----------------------------------------------------------------------------
+    def _sys(self) -> None:
+        node, end = self.node, self.end
+        if not self.started:
+            for m in node.receive(self.start_sub, msgs.KEY_START):
+                node.t0_wall = float(m["t0_wall"])
+                self.started = True
+                end.send(("start", m))
+                break
+        if not self.stop_sent:
+            for m in node.receive(self.stop_sub, msgs.KEY_STOP):
+                self.stop_sent = True
+                end.send(("stop", m.get("reason", "stop message")))
+                break
+
+    def _plans(self) -> None:
+        while (sample := self.plan_sub.try_recv()) is not None:
+            plan = self.node.rejections.decode(sample.payload.to_bytes(), msgs.KEY_PLAN_STEP)
+            if isinstance(plan, StepPlan):
+                self.end.send(("plan", time.monotonic(), plan))
+
+    def _obstacles(self) -> None:
+        snap = None
+        while (s := self.obstacle_sub.try_recv()) is not None:
+            snap = s  # only the newest counts (snapshots are idempotent)
+        if snap is None:
+            return
+        msg = self.node.rejections.decode(snap.payload.to_bytes(), msgs.KEY_OBSTACLES)
+        if msg is None:
+            return
+        err = self.watch.check(msg, self.node.now())
+        if err is not None:
+            self.node.rejections.add(err, msgs.KEY_OBSTACLES)
+            return
+        changed, removed = self.diff.update(msgs.obstacle_ssvs(msg))
+        if changed or removed:
+            self.end.send(("obstacles", changed, removed))
+
+    def _obstacle_age(self) -> None:
+        """Tell the loop when its obstacles turn stale, and when they are fresh again."""
+        if not self.started:
+            return
+        now = self.node.now()
+        stale = self.watch.stale(now)
+        if stale != self.stale_sent:
+            self.stale_sent = stale
+            self.end.send(("obstacle_age", stale, self.watch.age(now), self.watch.latest))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="bridge", description=__doc__.splitlines()[0])
+    p.add_argument("--run-dir", type=Path, required=True)
+    p.add_argument("--read-fd", type=int, required=True)
+    p.add_argument("--write-fd", type=int, required=True)
+    args = p.parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO, format="%(asctime)s controller-bridge %(levelname)s %(message)s"
+    )
+    end = BridgeEnd(args.read_fd, args.write_fd)
+    try:  # plans pass through here: under load, a fair share of a busy CPU made them 15 ms late
+        os.setpriority(os.PRIO_PROCESS, 0, BRIDGE_NICE)
+    except OSError as exc:
+        log.warning(
+            "bridge keeps its nice value (%s): plans may arrive late when the CPUs are busy", exc
+        )
+    node = GroupNode("controller", args.run_dir)
+    for sig in (signal.SIGINT, signal.SIGTERM):  # the loop decides when the controller ends
+        signal.signal(sig, signal.SIG_IGN)
+    try:
+        bridge = Bridge(node, end)
+        freeze_startup_heap()  # plans pass through here: no full collection of the start-up heap
+        return bridge.run()
+    except Exception as exc:  # noqa: BLE001 - reported, then the loop sees the pipe close
+        log.exception("bridge failed")
+        node.close("failed", f"controller bridge: {type(exc).__name__}: {exc}")
+        return 1
+    finally:
+        end.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,332 @@
+"""Closed-loop foot placement: the swing foot lands on the planned world foothold and yaw as estimated.
+
+The IK integrates its own reference configuration; the real robot differs from it by servo
+deflection and small slips, and the difference adds up step after step (measured: about 1.5 mm
+per step forward on the flat walk, 18 mm after 12 steps). Here each foot f's reference is the
+plan's moved by a planar rigid motion T_f(p) = Rz(phi_f) p + t_f (world frame; the pose's yaw
+turned by phi_f), and the CoM's, ZMP's and torso's references are moved by the supporting feet's,
+so the IK's references stay continuous while the real feet land where planned:
+
+- At lift-off of a step, the stance foot stands in the IK at S_ik = T_s(S_w) with the yaw
+  psi_w + phi_s (S_w, psi_w planned), in reality at S_est, psi_est (estimated). The map from IK
+  to real coordinates is  p -> S_est + Rz(delta) (p - S_ik),  delta = psi_est - psi_w - phi_s,
+  so the real foot lands on its planned foothold, turned as planned, when the IK moves the plan by
+
+      T_new(p) = S_ik + Rz(-delta) (p - S_est):   phi_new = -delta,  t_new = S_ik - Rz(-delta) S_est
+
+  (without yaw, delta = 0: t_new = t_s + (S_w - S_est), the offset added to every point).
+  The stance foot's deviation from its plan, S_est - S_w and psi_est - psi_w, is bounded by
+  ``max_offset`` and ``max_yaw_offset`` (a larger one means the estimate is wrong).
+- During the swing the swing foot's reference blends from the old motion's image of the plan to
+  the new one's, (1 - b) T_old(p) + b T_new(p), with the quintic blend b = 10u^3 - 15u^4 + 6u^5
+  (zero rate at lift-off and touchdown, so the landing is unchanged); its yaw the same.
+- The CoM, the ZMP and the torso's yaw take the stance foot's motion in single support and blend
+  from the old stance foot's to the new one's over each double-support phase, as the weight moves.
+- The estimate is in the real world's frame and the references in the IK's: whatever compares
+  the two (the stabilizer's DCM and CoP errors) takes the estimate moved by this cycle's motions,
+  ``to_reference_frame``. Before, the stabilizer compared points of the two frames, wrong by the
+  whole offset t (5 mm on the soak's circles without the feed-forward, 50 mm with it).
+
+Why the yaw: nothing else closes the loop on it (the torso IMU sees the real yaw, but the IK's
+references were the plan's). The real stance foot creeps in yaw in the simulator, 2-3 mrad per
+stance (right foot +, left foot - on the soak's left turn); on a straight walk the feet's creeps
+cancel. On the soak's circles with the servo feed-forward on they did not (+0.45 mrad per step
+net), the walk turned 58 mrad away from the IK's in 150 steps, and a translation-only correction
+put each foot delta |F_w - S_w| (a 0.28 m lever) off: the touchdown error grew to 35 mm
+(docs/control.md, "Servo deflection feed-forward"). The IK's frame now turns with the creep
+(phi accumulates it: -13.5 mrad after the soak's 150 steps with the feed-forward, +23 without),
+so t_f grows with the distance from the origin: it is not bounded, only each step's correction
+is.
+
+Early contact, on fast swings (planned peak descent ``early_contact_descent`` or faster; the
+controller passes ``plan_reference.peak_swing_descent``). When the estimator sees the swing foot
+in contact (its F/T sensor's normal force) in the second half of its swing, before the planned
+touchdown, the foot is held where its reference is at that instant: the rest of the planned
+descent is cancelled (the height offset ``dz`` decays, ``t_leak_z``, once the plan has the foot
+on the floor) and, with ``hold_xy``, its horizontal motion stops (the swing's new motion then maps
+the planned foothold onto the held point, and stays the foot's). Measured on exp1's over-step
+(descending at up to 1.6 m/s; contact 28 ms early), with the inertia feed-forward
+(``rt_core.controller.swing_ff``): the impact force peak came down from 930 N to 500 N and the stance foot
+moved 1.5 mm instead of 10. On every swing (not gated: the ordinary swings touch 70-90 ms early at
+0.05-0.08 m/s, still moving 0.1-0.6 m/s horizontally) holding them left feet short, and on the
+soak's circles the offsets grew until the walk fell (lockstep, 51 s, before the yaw correction).
+
+Otherwise only the horizontal pose is corrected; heights and tilts are the stabilizer's business.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from rt_core.controller.estimator import BaseEstimate
+from rt_core.controller.plan_reference import FAST_SWING_DESCENT
+from rt_core.controller.reference import ReferenceSample
+
+OTHER = {"r": "l", "l": "r"}
+E_Z = np.array((0.0, 0.0, 1.0))
+
+
+def _blend(u: float) -> tuple[float, float]:
+    """Quintic blend b(u) and db/du on u clipped to [0, 1]."""
+    u = min(max(u, 0.0), 1.0)
+    return u * u * u * (10.0 + u * (-15.0 + 6.0 * u)), 30.0 * u * u * (1.0 - u) ** 2
+
+
+def _rz(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0)))
+
+
+def _wrap(a: float) -> float:
+    return float(np.arctan2(np.sin(a), np.cos(a)))
+
+
+@dataclass
+class Motion:
+    """A planar rigid motion p -> Rz(yaw) p + shift (shift horizontal, world frame)."""
+
+    yaw: float = 0.0
+    shift: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self) -> None:
+        self.R = _rz(self.yaw)
+
+    def __call__(self, p: np.ndarray) -> np.ndarray:
+        return self.R @ p + self.shift
+
+
+IDENTITY = Motion()
+
+
+def _mix(motions0: tuple[Motion, ...], motions1: tuple[Motion, ...], b: float) -> Motion:
+    """The motion between the means of two sets of motions, at the blend b (its yaw and shift
+    blended: within O(yaw difference^2) of blending the images)."""
+    if len(motions0) == len(motions1) == 1 and (b <= 0.0 or b >= 1.0 or motions0[0] is motions1[0]):
+        return motions0[0] if b <= 0.0 else motions1[0]
+    y0 = sum(m.yaw for m in motions0) / len(motions0)
+    y1 = sum(m.yaw for m in motions1) / len(motions1)
+    s0 = sum(m.shift for m in motions0) / len(motions0)
+    s1 = sum(m.shift for m in motions1) / len(motions1)
+    return Motion(y0 + b * (y1 - y0), s0 + b * (s1 - s0))
+
+
+def _image(motions: tuple[Motion, ...], p: np.ndarray, v: np.ndarray, zmp: np.ndarray):
+    """Mean over ``motions`` of the images of the point p, the velocity v and the floor point zmp
+    (x, y), and of their yaws."""
+    n = len(motions)
+    z = np.array((zmp[0], zmp[1], 0.0))
+    return (
+        sum(m(p) for m in motions) / n,
+        sum(m.R @ v for m in motions) / n,
+        sum(m(z)[:2] for m in motions) / n,
+        sum(m.yaw for m in motions) / n,
+    )
+
+
+@dataclass
+class FootholdCorrection:
+    enabled: bool = True
+    max_offset: float = (
+        0.05  # m, bound of the stance foot's estimated deviation from its plan per step
+    )
+    max_yaw_offset: float = 0.05  # rad, the same for its yaw
+    correct_yaw: bool = True  # False: translation only (the yaw estimate is ignored)
+    early_contact: bool = True  # hold a fast swing's foot where it touched down early
+    early_contact_descent: float = (
+        FAST_SWING_DESCENT  # m/s: ... on swings whose planned descent is this fast
+    )
+    hold_xy: bool = True  # ... and stop its horizontal motion
+    capture_after: float = 0.5  # share of the swing after which a contact counts as a touchdown
+    t_leak_z: float = 0.3  # s, decay of a held foot's height offset after its release
+    motion: dict[str, Motion] = field(default_factory=lambda: {"r": IDENTITY, "l": IDENTITY})
+
+    def __post_init__(self) -> None:
+        self.dz = {"r": 0.0, "l": 0.0}  # height offset of a foot held since an early contact (m)
+        self._held: dict[str, np.ndarray] = {}  # the held point of a foot that touched down early
+        self._t_prev: float | None = None
+        self._swing_from: dict[str, Motion] = {}
+        self._swing_to: dict[str, Motion] = {}
+        self._planned_step = -1
+        self._com_from: tuple[Motion, ...] = (IDENTITY,)
+        self._com_to: tuple[Motion, ...] = (IDENTITY,)
+        #: this cycle's motion of each foot's and of the CoM's reference (``to_reference_frame``)
+        self.current: dict[str, Motion] = {"r": IDENTITY, "l": IDENTITY, "com": IDENTITY}
+
+    def apply(
+        self,
+        t: float,
+        sample: ReferenceSample,
+        plan,
+        stance_estimate: dict[str, np.ndarray],
+        stance_rot: dict[str, np.ndarray] | None = None,
+        contact: dict[str, bool] | None = None,
+        descent: float = np.inf,
+    ) -> ReferenceSample:
+        """Modify ``sample`` (of ``plan``, a planner StepPlan or None) in place and return it;
+        ``stance_estimate`` the estimated sole positions (world), ``stance_rot`` their rotations
+        (None: no yaw correction), ``contact`` the estimator's foot contacts (None: no early-contact
+        hold), ``descent`` the plan's peak swing descent speed (``plan_reference.peak_swing_descent``;
+        default: every swing counts as fast)."""
+        if not self.enabled or plan is None:
+            return sample
+        h = 0.0 if self._t_prev is None else min(max(t - self._t_prev, 0.0), 0.2)
+        self._t_prev = t
+        if plan.index != self._planned_step:
+            self._new_step(plan)
+        swing = plan.swing
+        if swing is not None and t >= plan.t_liftoff and swing not in self._swing_to:
+            self._swing_from[swing] = self.motion[swing]
+            self._swing_to[swing] = self._landing_motion(plan, stance_estimate, stance_rot)
+        tg = sample.targets
+        for s in ("r", "l"):
+            if s == swing and s in self._swing_to:
+                span = max(plan.t_touchdown - plan.t_liftoff, 1e-9)
+                b, db = _blend((t - plan.t_liftoff) / span)
+                m0, m1 = self._swing_from[s], self._swing_to[s]
+                p, v = tg.foot_pos[s], tg.foot_vel[s]
+                tg.foot_pos[s] = (1.0 - b) * m0(p) + b * m1(p)
+                tg.foot_vel[s] = (
+                    (1.0 - b) * (m0.R @ v) + b * (m1.R @ v) + db / span * (m1(p) - m0(p))
+                )
+                m, yaw_rate = _mix((m0,), (m1,), b), db / span * (m1.yaw - m0.yaw)
+            else:
+                m, yaw_rate = self.motion[s], 0.0
+                tg.foot_pos[s], tg.foot_vel[s] = m(tg.foot_pos[s]), m.R @ tg.foot_vel[s]
+            self.current[s] = m
+            if m.yaw != 0.0 or yaw_rate != 0.0:  # R' = Rz(phi) R, omega' = Rz(phi) omega + phi' e_z
+                tg.foot_rot[s] = m.R @ tg.foot_rot[s]
+                tg.foot_omega[s] = m.R @ tg.foot_omega[s] + yaw_rate * E_Z
+            if (
+                s == swing
+                and s in self._swing_to
+                and self._touched_early(t, plan, contact, descent)
+            ):
+                self._hold(tg, plan)
+            elif s not in self._held:
+                self.dz[s] -= h * self.dz[s] / self.t_leak_z
+                if self.dz[s] != 0.0:
+                    tg.foot_pos[s] = tg.foot_pos[s] + self.dz[s] * E_Z
+        # the CoM, ZMP and torso: the supporting feet's motions, blended over the double support
+        span_ds = (
+            max(plan.t_liftoff - plan.t_start, 1e-9)
+            if swing is not None
+            else max(plan.t_end - plan.t_start, 1e-9)
+        )
+        b, db = _blend((t - plan.t_start) / span_ds)
+        m = self.current["com"] = _mix(self._com_from, self._com_to, b)
+        if b >= 1.0 and len(self._com_to) == 1:  # single support: the stance foot's motion alone
+            tg.com, tg.com_vel = m(tg.com), m.R @ tg.com_vel
+            sample.zmp = m(np.array((sample.zmp[0], sample.zmp[1], 0.0)))[:2]
+            yaw_rate = 0.0
+        else:
+            (c0, v0, z0, y0), (c1, v1, z1, y1) = (
+                _image(ms, tg.com, tg.com_vel, sample.zmp) for ms in (self._com_from, self._com_to)
+            )
+            tg.com = (1.0 - b) * c0 + b * c1
+            tg.com_vel = (1.0 - b) * v0 + b * v1 + db / span_ds * (c1 - c0)
+            sample.zmp = (1.0 - b) * z0 + b * z1
+            yaw_rate = db / span_ds * (y1 - y0)
+        if m.yaw != 0.0 or yaw_rate != 0.0:
+            tg.torso_rot = m.R @ tg.torso_rot
+            tg.torso_omega = m.R @ tg.torso_omega + yaw_rate * E_Z
+        return sample
+
+    def _touched_early(
+        self, t: float, plan, contact: dict[str, bool] | None, descent: float
+    ) -> bool:
+        """The swing foot is (or was already) held after an early contact (module docstring)."""
+        swing = plan.swing
+        if (
+            not self.early_contact
+            or contact is None
+            or descent < self.early_contact_descent
+            or t >= plan.t_touchdown
+        ):
+            return False
+        span = plan.t_touchdown - plan.t_liftoff
+        return t >= plan.t_liftoff + self.capture_after * span and (
+            contact[swing] or swing in self._held
+        )
+
+    def _hold(self, tg, plan) -> None:
+        """Keep the swing foot at the point its reference had when it touched down early: the
+        rest of its descent cancelled, and with ``hold_xy`` its horizontal motion stopped (the
+        swing's new motion maps the planned foothold onto the held point)."""
+        swing = plan.swing
+        if swing not in self._held:
+            self._held[swing] = tg.foot_pos[swing] + self.dz[swing] * E_Z
+            if self.hold_xy:
+                m1 = self._swing_to[swing]
+                f_w = np.array((plan.feet_end[swing][0], plan.feet_end[swing][1], 0.0))
+                shift = self._held[swing] - m1.R @ f_w
+                shift[2] = 0.0
+                self._swing_to[swing] = Motion(m1.yaw, shift)
+        held = self._held[swing]
+        self.dz[swing] = float(held[2] - tg.foot_pos[swing][2])
+        if self.hold_xy:
+            tg.foot_pos[swing] = held.copy()
+            tg.foot_vel[swing] = np.zeros(3)
+        else:
+            tg.foot_pos[swing] = np.array((tg.foot_pos[swing][0], tg.foot_pos[swing][1], held[2]))
+            tg.foot_vel[swing] = np.array((tg.foot_vel[swing][0], tg.foot_vel[swing][1], 0.0))
+
+    def to_reference_frame(self, est: BaseEstimate) -> BaseEstimate:
+        """The estimate moved into the frame of this cycle's references (after ``apply``).
+
+        The references are the plan moved by the motions T; the real robot stands where planned
+        up to the last step's slip, so T maps its estimate into the IK's frame: the stabilizer
+        compares the estimated CoM, DCM and soles with the references, and without this it
+        compared points of two frames, wrong by the whole offset (tens of mm once the IK's frame
+        has turned against the world's, module docstring). Positions by T, rotations and
+        velocities by its rotation."""
+        if not self.enabled:
+            return est
+        c, feet = self.current["com"], self.current
+        zmp = None if est.zmp is None else c(np.array((est.zmp[0], est.zmp[1], 0.0)))[:2]
+        return replace(
+            est,
+            com=c(est.com),
+            com_vel=c.R @ est.com_vel,
+            zmp=zmp,
+            sole_pos={s: feet[s](p) for s, p in est.sole_pos.items()},
+            sole_rot={s: feet[s].R @ R for s, R in est.sole_rot.items()},
+        )
+
+    def _landing_motion(
+        self, plan, stance_estimate: dict[str, np.ndarray], stance_rot: dict[str, np.ndarray] | None
+    ) -> Motion:
+        """T_new of the swing foot for landing on its planned foothold (module docstring)."""
+        stance = plan.stance
+        m_s = self.motion[stance]
+        S_w = np.array((plan.feet_start[stance][0], plan.feet_start[stance][1], 0.0))
+        e = np.array((stance_estimate[stance][0], stance_estimate[stance][1], 0.0)) - S_w
+        n = np.linalg.norm(e)
+        if n > self.max_offset:
+            e *= self.max_offset / n
+        e_yaw = 0.0
+        if stance_rot is not None and self.correct_yaw:
+            R = stance_rot[stance]
+            e_yaw = _wrap(float(np.arctan2(R[1, 0], R[0, 0])) - plan.feet_start[stance][5])
+            e_yaw = float(np.clip(e_yaw, -self.max_yaw_offset, self.max_yaw_offset))
+        # delta = psi_est - psi_w - phi_s; T_new(p) = S_ik + Rz(-delta) (p - S_est)
+        yaw = m_s.yaw - e_yaw
+        R = _rz(yaw)
+        shift = m_s(S_w) - R @ (S_w + e)
+        shift[2] = 0.0
+        return Motion(yaw, shift)
+
+    def _new_step(self, plan) -> None:
+        """At a plan boundary: the last swing's motion is final; the CoM and torso move to the new stance's."""
+        for s, m in self._swing_to.items():
+            self.motion[s] = m
+        self._swing_from.clear()
+        self._swing_to.clear()
+        self._held.clear()
+        self._com_from = self._com_to
+        if plan.stance is not None:
+            self._com_to = (self.motion[plan.stance],)
+        else:  # standing: between both feet
+            self._com_to = (self.motion["r"], self.motion["l"])
+        self._planned_step = plan.index

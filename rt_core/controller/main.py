@@ -1,0 +1,565 @@
+"""The controller process: ``python -m rt_core.controller.main --run-dir D --run-id ID --scenario S --mode M``.
+
+The hard 2 ms loop. Every cycle (``rt_core.rt_loop.PeriodicLoop``, absolute deadlines, SCHED_FIFO
+where permitted): read the newest sensor state from the actuator bus, run the controller
+(estimation, stabilizer, RCA, IK), write the joint command, then the cheap zenoh duties, all
+non-blocking: take arrived step plans and the newest obstacle snapshot (decoded by the worker
+thread), send the next plan request
+when it is due, and every ``TELEMETRY_EVERY`` cycles one batched telemetry message (encoded
+without re-validation: the fields are the controller's own arrays).
+
+Group time t = (deadline - first deadline) * 1e-9 s; the first deadline is the launcher's t0.
+
+Plans. Step i is requested ``PLAN_LEAD`` (0.3 s, ``rt_core.controller.watchdog``) before its start (the end
+of plan i-1); it should arrive within the planner budget (10 cycles; later ones are counted late).
+Safe fallback: if the current plan ends and the next one has not arrived, the controller plans a
+standing phase itself from the last plan's end state (the same preview-control code the planner
+uses): the robot finishes its step and stands. Later
+plans are then ignored (the walk is over) and the status says why. Plans out of order, duplicated
+or not continuing the previous plan are refused and counted (``rt_core.controller.watchdog.plan_refusal``).
+
+Obstacle age (``rt_core.controller.watchdog``): when the bridge reports that the newest obstacle snapshot is
+older than ``OBSTACLE_MAX_AGE`` (perception silent), the plans queued after the current one are
+dropped and the robot finishes its step and stands, as for a missing plan. When it stands still
+at the end of its last plan, the status detail starts with ``STANDING_DETAIL``.
+
+The loop's process has one thread and no zenoh session: any other thread holding the
+interpreter lock when the loop wakes delays it (msgpack's unpack of a 29 KB plan holds it for
+0.7 ms). Everything zenoh lives in the bridge process (``rt_core/controller/bridge.py``), started here
+and connected by two pipes (``rt_core/controller/pipe_link.py``): it decodes and validates arriving plans
+and obstacle changes, and encodes and sends what the loop queues (status, plan requests,
+telemetry). The loop pumps the pipes every cycle without blocking, and unpickles a received
+frame (a plan: about 0.2 ms) only while at least ``HOUSEKEEPING_BUDGET`` of the period is left;
+obstacle changes are applied one obstacle at a time within the same budget. If the bridge dies,
+the loop finishes its step, stands and reports failed.
+
+Watchdog: when the sensor state has not changed for ``STALE_HOLD`` cycles (simhost stalled or
+dead) the command switches to MODE_HOLD (the link to the bridge is still pumped, so a stop is
+seen); after ``STALE_FAIL`` cycles the controller reports failed and exits, so the launcher stops
+the group.
+
+Lockstep: instead of the timer, the controller waits for each new state and answers it; t is
+the state's simulation time.
+"""
+
+from __future__ import annotations
+
+import os
+
+# before numpy loads: no BLAS thread pool in the hard loop's process (it must run one thread)
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse
+import collections
+import dataclasses
+import logging
+import signal
+import subprocess
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+from rt_core import messages as msgs
+from rt_core.bus.shm_bus import ShmBus, segment_path
+from rt_core.controller.pipe_link import LinkError, LoopEnd, decode_payload, make_pipes
+from rt_core.controller.plan_reference import PlanQueue
+from rt_core.controller.telemetry import TelemetryBuffer
+from rt_core.controller.walking_controller import MODE_HOLD, WalkingController
+from rt_core.controller.watchdog import PLAN_LEAD, STANDING_DETAIL, plan_refusal
+from rt_core.model.posture import COM_HEIGHT, standing_configuration, standing_targets
+from rt_core.model.robot_model import RobotModel
+from rt_core.rt_loop import PeriodicLoop, configure_realtime
+from rt_core.walking.pattern import PLAN_BUDGET_S, PLANNER_PARAMS, CoMState, WalkingPattern
+from rt_core.walking.step_plan import StepPlan
+from rt_core.walking.step_sequence import Foothold, StepSequence, walk_command_from_spec
+from rt_core.world.scenario import load_scenario
+
+log = logging.getLogger("lola.controller")
+DT = 0.002
+PLAN_BUDGET = PLAN_BUDGET_S  # 10 control cycles, as in the paper
+TELEMETRY_EVERY = 100  # cycles per telemetry message
+STALE_HOLD = 5  # cycles
+STALE_FAIL = 250  # cycles (0.5 s)
+STAGES = ("bus_read", "control", "bus_write", "publish")
+HOUSEKEEPING_BUDGET = (
+    0.7e-3  # s of the period that must be left to decode a frame or apply an obstacle
+)
+ALIVE_EVERY = 50  # cycles between "alive" frames to the bridge (its heartbeat follows the loop's)
+BRIDGE_LOST_END_S = (
+    5.0  # s after losing the bridge at the latest, the controller ends (standing by then)
+)
+
+
+class BridgeLink:
+    """The loop's end of the bridge (``rt_core/controller/bridge.py``): the bridge process, its pipes, and
+    what arrived from it, decoded only when the loop has time (``housekeeping``)."""
+
+    def __init__(self, run_dir: Path, loop_cpu: int | None = None) -> None:
+        (down_r, down_w), (up_r, up_w) = make_pipes()
+        argv = [
+            sys.executable,
+            "-m",
+            "rt_core.controller.bridge",
+            "--run-dir",
+            str(run_dir),
+            "--read-fd",
+            str(up_r),
+            "--write-fd",
+            str(down_w),
+        ]
+        self.proc = subprocess.Popen(argv, pass_fds=(up_r, down_w), stdin=subprocess.DEVNULL)
+        os.close(up_r)
+        os.close(down_w)
+        others = set(os.sched_getaffinity(0)) - {loop_cpu}
+        if loop_cpu is not None and others:  # off the loop's CPU: that one is the loop's alone
+            try:
+                os.sched_setaffinity(self.proc.pid, others)
+            except OSError as exc:
+                log.warning("the bridge may share the loop's CPU: %s", exc)
+        self.end = LoopEnd(down_r, up_w)
+        self.plans: collections.deque = collections.deque()  # (arrival time, StepPlan)
+        self.obstacle_ops: collections.deque = (
+            collections.deque()
+        )  # (id, [SSV]) to set, (id, None) to remove
+        self.start_msg: dict | None = None
+        self.stop_reason = ""
+        self.obstacles_stale: tuple | None = (
+            None  # (age, latest stamp) while the bridge says they are stale
+        )
+        self.bad_frames = 0
+
+    def send(self, frame: tuple) -> None:
+        self.end.send(frame)
+
+    def _handle(self, frame: tuple) -> None:
+        kind = frame[0]
+        if kind == "plan":
+            self.plans.append((frame[1], frame[2]))
+        elif kind == "obstacles":
+            self.obstacle_ops.extend(frame[1].items())
+            self.obstacle_ops.extend((oid, None) for oid in frame[2])
+        elif kind == "start":
+            self.start_msg = frame[1]
+        elif kind == "stop":
+            self.stop_reason = self.stop_reason or str(frame[1])
+        elif kind == "obstacle_age":
+            self.obstacles_stale = (frame[2], frame[3]) if frame[1] else None
+        else:
+            self.bad_frames += 1
+
+    def housekeeping(self, time_left, apply_obstacle) -> None:
+        """Pump the pipes; then, while ``time_left()`` (s) exceeds the budget, decode one frame at a
+        time and apply obstacle changes one at a time (``apply_obstacle(id, ssvs or None)``)."""
+        end = self.end
+        end.pump()
+        while time_left() > HOUSEKEEPING_BUDGET:
+            if self.obstacle_ops:
+                apply_obstacle(*self.obstacle_ops.popleft())
+                continue
+            try:
+                f = end.next_frame()
+            except LinkError as exc:
+                log.error("bridge link: %s", exc)
+                end.peer_gone = True
+                return
+            if f is None:
+                return
+            try:
+                self._handle(decode_payload(*f))
+            except Exception as exc:  # noqa: BLE001 - a frame we cannot read is counted, not fatal
+                self.bad_frames += 1
+                log.error("bridge frame not readable: %s", exc)
+
+    def wait_start(self, stop, apply_obstacle, timeout_s: float = 60.0) -> dict | None:
+        """Outside the loop: block until the start message (or a stop, a dead bridge, ``stop()``),
+        applying obstacle changes as they come."""
+        deadline = time.monotonic() + timeout_s
+        while (
+            time.monotonic() < deadline
+            and not stop()
+            and not self.stop_reason
+            and not self.end.peer_gone
+        ):
+            self.housekeeping(lambda: 1.0, apply_obstacle)
+            if self.start_msg is not None:
+                return self.start_msg
+            time.sleep(0.005)
+        return None
+
+    def close(self, state: str, detail: str) -> None:
+        """Hand the bridge the final state and wait for it to publish it and end."""
+        self.end.send(("close", state, detail))
+        self.end.flush(1.0)
+        self.end.close()
+        try:
+            self.proc.wait(timeout=3.0)
+        except subprocess.TimeoutExpired:
+            log.warning("the bridge did not end: killing it")
+            self.proc.kill()
+            self.proc.wait()
+
+
+class ControllerProcess:
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        self.stop_requested = False
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, self._on_signal)
+        self.link = BridgeLink(args.run_dir, args.cpu if args.mode == "realtime" else None)
+        self.t0_wall: float | None = None
+        self.bridge_lost_at: float | None = None
+        scenario = load_scenario(args.scenario)
+        self.command = walk_command_from_spec(scenario.walk)
+        # the stand fallback's preview gains (cached), computed here rather than in the loop when it is needed
+        WalkingPattern(self.command, dataclasses.replace(PLANNER_PARAMS, z_c=args.com_height))
+        robot = RobotModel.load()
+        self.q0 = standing_configuration(
+            robot, com_height=args.com_height, width=scenario.walk.step_width
+        )
+        self.queue = PlanQueue(
+            standing_targets(args.com_height, scenario.walk.step_width), np.zeros(2)
+        )
+        self.ctrl = WalkingController(robot, self.queue)
+        self.ctrl.rca.params.enabled = not args.no_rca
+        self.ctrl.start(self.q0)
+        self.bus = _attach(args.run_id, timeout_s=30.0)
+        self.side = self.bus.controller_side()
+        self.tel = TelemetryBuffer(TELEMETRY_EVERY)
+        self.next_request = 0  # index of the next step to request
+        self.requested_at: dict[int, float] = {}
+        self.last_plan: StepPlan | None = None
+        self.fallback = False
+        self.late_plans = 0
+        self.plan_latency: list[
+            tuple[float, float]
+        ] = []  # (request -> loop, bridge -> loop) per plan, s
+        self.failed = ""
+        self.standing = False  # STANDING_DETAIL reported
+
+    # -- plans ------------------------------------------------------------------------------------
+    def _request(self, i: int, t: float) -> None:
+        prev = self.last_plan
+        if prev is None:
+            com = {"pos": [0.0, 0.0, self.args.com_height], "vel": [0.0] * 3, "acc": [0.0] * 3}
+        else:
+            (x, xd, xdd), (y, yd, ydd) = prev.com_end_state()
+            com = {"pos": [x, y, prev.com.z], "vel": [xd, yd, 0.0], "acc": [xdd, ydd, 0.0]}
+        feet = (
+            prev.feet_end
+            if prev is not None
+            else {s: (0.0, (-1 if s == "r" else 1) * 0.11, 0, 0, 0, 0) for s in "rl"}
+        )
+        pose = lambda p6: {"pos": list(p6[:3]), "quat": _yaw_quat(p6[5])}  # noqa: E731
+        swing = "right" if i % 2 == 0 else "left"
+        msg = msgs.message(
+            "plan_request",
+            t,
+            step_index=i,
+            t_boundary=prev.t_end if prev else 0.0,
+            swing=swing,
+            com=com,
+            feet={"right": pose(feet["r"]), "left": pose(feet["l"])},
+        )
+        self.link.send(("request", msg))
+        self.requested_at[i] = t
+        self.next_request = i + 1
+
+    def _plans(self, t: float) -> None:
+        while self.link.plans:
+            at_bridge, plan = self.link.plans.popleft()
+            if self.fallback or not isinstance(plan, StepPlan):
+                continue
+            refused = plan_refusal(plan, self.last_plan)
+            if refused is not None:  # a duplicate, out of order or stale plan: counted, not used
+                self.link.send(("rejected", refused.channel, refused.reason, refused.detail))
+                continue
+            asked = self.requested_at.get(plan.index, t)
+            # request -> in the loop, and of it the bridge's decoding, the pipe and the loop's pickup
+            self.plan_latency.append((t - asked, time.monotonic() - at_bridge))
+            if t - asked > PLAN_BUDGET + 1e-9:
+                self.late_plans += 1
+            if self.last_plan is not None and plan.t_start < t - 1e-9 and t > self.last_plan.t_end:
+                continue  # arrived after its start: the fallback has taken over
+            self.queue.push(plan)
+            self.last_plan = plan
+        lp = self.last_plan
+        if lp is None:
+            if self.next_request == 0:
+                self._request(0, t)
+            return
+        cur = self.queue.current
+        if (
+            self.link.obstacles_stale is not None
+            and not self.fallback
+            and cur is not None
+            and cur.kind != "stand"
+            and t >= cur.t_end - PLAN_LEAD
+        ):
+            age, latest = (
+                self.link.obstacles_stale
+            )  # no new step on obstacles that are not refreshed
+            self.queue.plans.clear()
+            self._stand_fallback(
+                cur,
+                f"obstacles {age:.2f} s old at t = {t:.3f} s (the newest snapshot is of "
+                f"t = {latest:.3f} s): finishing step {cur.index} and standing",
+            )
+            return
+        if lp.kind != "stand" and self.next_request == lp.index + 1 and t >= lp.t_end - PLAN_LEAD:
+            self._request(lp.index + 1, t)
+        if lp.kind != "stand" and not self.fallback and t >= lp.t_end - DT and not self.queue.plans:
+            self._stand_fallback(lp)  # the next plan is not here at the boundary
+        if lp.kind == "stand" and not self.standing and t >= lp.t_end:
+            self.standing = True
+            why = "after the plan fallback" if self.fallback else "at the end of the walk"
+            self.link.send(
+                ("status", "running", f"{STANDING_DETAIL} since t = {lp.t_end:.3f} s, {why}")
+            )
+
+    def _stand_fallback(self, last: StepPlan, why: str | None = None) -> None:
+        """Finish the step and stand: a standing phase planned here from the last plan's end."""
+        feet = {
+            s: Foothold(last.feet_end[s][0], last.feet_end[s][1], last.feet_end[s][5]) for s in "rl"
+        }
+        c = self.command
+        seq = StepSequence.from_landings(
+            feet, [], c.step_time, c.ds_fraction, c.start_time, 1.5, t0=last.t_end
+        )
+        # the planner's pattern parameters at the CoM height walked so far: with the defaults the
+        # CoM reference jumped 3 cm up at the boundary (1.00 instead of 0.97 m) and jolted the robot
+        pattern = WalkingPattern(
+            c, dataclasses.replace(PLANNER_PARAMS, z_c=float(last.com.z)), sequence=seq
+        )
+        plan = pattern.plan_step(0, CoMState.of_plan_end(last))
+        self.queue.push(plan)
+        self.fallback = True
+        self.last_plan = plan
+        why = why or f"plan {last.index + 1} missed its deadline: standing"
+        log.warning("%s", why)
+        self.link.send(("status", "running", why))
+
+    # -- one cycle --------------------------------------------------------------------------------
+    def _on_signal(self, signum: int, _frame: object) -> None:
+        self.stop_requested = True
+        self.link.stop_reason = self.link.stop_reason or f"signal {signal.Signals(signum).name}"
+
+    def _apply_obstacle(self, oid: str, ssvs) -> None:
+        self.ctrl.update_obstacle(oid, ssvs)
+
+    def _bridge_gone(self, t: float) -> None:
+        """No bridge: no more plans, no reports. The walk goes on to the end of the plans it has,
+        the plan-missing fallback stands the robot, and once it stands the controller ends as failed."""
+        if self.bridge_lost_at is None:
+            self.bridge_lost_at = t
+            log.error(
+                "the controller's bridge process ended (exit %s) at t = %.3f s: finishing the step and standing",
+                self.link.proc.poll(),
+                t,
+            )
+        lp = self.last_plan
+        standing = (
+            lp is None
+            or (lp.kind == "stand" and t >= lp.t_end)
+            or t >= self.bridge_lost_at + BRIDGE_LOST_END_S
+        )
+        if standing:
+            self.failed = f"the controller's bridge process ended at t = {self.bridge_lost_at:.3f} s; the robot stopped and stands"
+
+    def _stopping(self) -> bool:
+        return self.stop_requested or bool(self.link.stop_reason)
+
+    def cycle(
+        self, t: float, mark=lambda s: None, wake_latency: float = 0.0, time_left=lambda: 1.0
+    ) -> None:
+        side = self.side
+        side.read_state()  # the newest state; a stale one is counted by side.state_stale
+        st = side.state
+        mark("bus_read")
+        c0 = time.perf_counter()
+        if side.state_stale >= STALE_FAIL:
+            self.failed = (
+                f"no sensor state for {side.state_stale} cycles: the simulator host stalled or died"
+            )
+        if side.state_stale >= STALE_HOLD or int(st["counter"]) == 0:
+            side.command["mode"] = MODE_HOLD
+            side.publish_command()
+            self.link.housekeeping(time_left, self._apply_obstacle)  # still hear a stop
+            return
+        ft = {"r": st["foot_ft"][0], "l": st["foot_ft"][1]}
+        cmd = self.ctrl.cycle(t, st["q"], st["qd"], ft, st["imu_quat"], st["gyro"])
+        compute = time.perf_counter() - c0
+        mark("control")
+        side.command["q_ref"][:] = cmd.q
+        side.command["qd_ref"][:] = cmd.qd
+        side.command["mode"] = cmd.mode
+        side.publish_command()
+        mark("bus_write")
+        self._plans(t)
+        k = int(round(t / DT))
+        self.tel.add(k, t, self.ctrl, compute, wake_latency)
+        if (
+            self.tel.full()
+        ):  # the fields are the controller's own arrays: sent without re-validation
+            self.link.send(("telemetry", msgs.message("telemetry", t, **self.tel.flush())))
+        elif k % ALIVE_EVERY == 0:
+            self.link.send(("alive",))
+        self.link.housekeeping(time_left, self._apply_obstacle)
+        if self.link.end.peer_gone and not self.failed:
+            self._bridge_gone(t)
+        mark("publish")
+
+    # -- loops ------------------------------------------------------------------------------------
+    def run(self) -> int:
+        link = self.link
+        link.send(("status", "ready", ""))
+        start = link.wait_start(lambda: self.stop_requested, self._apply_obstacle)
+        if start is None:
+            if link.end.peer_gone:
+                self.failed = "the controller's bridge process ended before the start"
+            return 1 if self.failed else 0
+        self.t0_wall = float(start["t0_wall"])
+        settings = (
+            configure_realtime(self.args.cpu, self.args.priority)
+            if self.args.mode == "realtime"
+            else None
+        )
+        link.send(
+            ("status", "running", "" if settings is None else f"realtime: {settings.as_dict()}")
+        )
+        duration = float(start["duration"])
+        if self.args.mode == "lockstep":
+            last = 0
+            while not self._stopping() and not self.failed:
+                if not self.side.wait_state(newer_than=last, timeout_s=0.1):
+                    link.housekeeping(lambda: 1.0, self._apply_obstacle)
+                    if link.end.peer_gone:
+                        self.failed = "the controller's bridge process ended"
+                    continue
+                last = int(self.side.state["counter"])
+                t = float(self.side.state["sim_time"])
+                self.cycle(t)
+                if t >= duration:
+                    break
+        else:
+            loop = PeriodicLoop(DT, stages=STAGES)
+            period_ns = int(round(DT * 1e9))
+            first = time.monotonic_ns() + int(max(0.0, self.t0_wall - time.time()) * 1e9)
+
+            def cycle(ctx) -> None:
+                if self._stopping() or self.failed:
+                    loop.stop()
+                    return
+                t = (ctx.deadline_ns - first) * 1e-9
+                next_deadline = ctx.deadline_ns + period_ns
+                self.cycle(
+                    t,
+                    ctx.mark,
+                    (ctx.wake_ns - ctx.deadline_ns) * 1e-9,
+                    lambda: (next_deadline - time.monotonic_ns()) * 1e-9,
+                )
+
+            stats = loop.run(cycle, start_ns=first)
+            log.info(
+                "controller loop: %d cycles, %d deadline misses, wake p99 %.0f us, compute p99 %.0f us; "
+                "stages (p99/max us): %s",
+                stats.cycles,
+                stats.deadline_misses,
+                stats.wake_latency_us["p99"],
+                stats.compute_us["p99"],
+                ", ".join(f"{k} {v['p99']:.0f}/{v['max']:.0f}" for k, v in stats.stage_us.items()),
+            )
+            if settings is not None:
+                settings.restore()
+        if self.tel.n:
+            t_last = float(self.tel.t[self.tel.n - 1])  # the last recorded cycle's time
+            link.send(("telemetry", msgs.message("telemetry", t_last, **self.tel.flush())))
+        return 1 if self.failed else 0
+
+    def close(self, state: str = "stopped", detail: str = "") -> None:
+        if self.plan_latency:
+            total, tail = (np.array(x) * 1e3 for x in zip(*self.plan_latency))
+            log.info(
+                "plan latency, request -> in the loop: p50 %.1f ms, max %.1f ms; of it bridge -> loop: "
+                "p50 %.1f ms, max %.1f ms (%d plans)",
+                np.median(total),
+                total.max(),
+                np.median(tail),
+                tail.max(),
+                len(total),
+            )
+        if self.late_plans and not detail:
+            total, tail = max(self.plan_latency)
+            detail = (
+                f"{self.late_plans} plans arrived after the {PLAN_BUDGET * 1e3:.0f} ms budget (latest "
+                f"{total * 1e3:.0f} ms after its request, {tail * 1e3:.1f} ms of it from the bridge to the loop)"
+            )
+        if self.link.end.dropped:
+            detail = (
+                detail + "; " if detail else ""
+            ) + f"{self.link.end.dropped} frames to the bridge dropped"
+        try:
+            self.side.close()
+            self.bus.close()
+        finally:
+            self.link.close("failed" if self.failed else state, self.failed or detail)
+
+
+def _yaw_quat(yaw: float) -> list[float]:
+    return [float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2))]
+
+
+def _attach(run_id: str, timeout_s: float) -> ShmBus:
+    """Attach to the simhost's bus, waiting for it to appear."""
+    deadline = time.monotonic() + timeout_s
+    path = segment_path(run_id)
+    while True:
+        if path.exists():
+            try:
+                return ShmBus.attach(run_id)
+            except Exception:
+                if time.monotonic() > deadline:
+                    raise
+        elif time.monotonic() > deadline:
+            raise TimeoutError(
+                f"no actuator bus {path} after {timeout_s:.0f} s: is the simulator host running?"
+            )
+        time.sleep(0.05)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="controller", description=__doc__.splitlines()[0])
+    p.add_argument("--run-dir", type=Path, required=True)
+    p.add_argument("--run-id", required=True)
+    p.add_argument("--scenario", default="flat")
+    p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
+    p.add_argument("--com-height", type=float, default=COM_HEIGHT, help="walking CoM height, m")
+    p.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU")
+    p.add_argument(
+        "--priority", type=int, default=80, help="SCHED_FIFO priority where permitted (0: none)"
+    )
+    p.add_argument(
+        "--no-rca",
+        action="store_true",
+        help="reactive collision avoidance off (distances still computed)",
+    )
+    args = p.parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO, format="%(asctime)s controller %(levelname)s %(message)s"
+    )
+    proc = ControllerProcess(args)
+    try:
+        code = proc.run()
+    except Exception as exc:
+        traceback.print_exc()
+        proc.failed = proc.failed or f"{type(exc).__name__}: {exc}"
+        code = 1
+    proc.close()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

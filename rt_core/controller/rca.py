@@ -1,0 +1,389 @@
+"""Reactive 3D collision avoidance (RCA): the paper's potential-field modification of the swing foot (III-C).
+
+Every cycle, on the IK's reference configuration q (method.md section 3):
+
+1. distances d_l of every self pair and every (segment, obstacle) pair that passes the BBL check,
+   with their gradients dd_l/dq (``rt_core.controller.distance``);
+2. the cost H = H_coll + H_limit (+ H_att in task space) and its gradient
+       grad_q H = sum_l H_coll'(d_l) dd_l/dq + grad_q H_limit;
+3. its image in the swing foot's task space, eq. (12):
+       v_avoid = -S (J_w#)^T grad_q H,       (J_w#)^T = (J W^-1 J^T)^-1 J W^-1,
+   low-pass filtered (first order, ``filter_hz``) because the SSV gradient jumps where witness
+   points jump;
+4. the attractor H_att = 1/2 e_F^T K_att e_F, e_F = w1_F - w0_F, pulls the modified reference back:
+       e_F_dot = v_avoid,filtered - K_att e_F,   e_F integrated every cycle;
+5. re-planning, eq. (14): once the swing foot has passed the obstacles (past mid-swing and no
+   obstacle pair of the swing leg inside its activation distance for ``clear_hold``), and at the
+   latest ``replan_time`` before the planned touchdown, the modification stops and e_F follows a
+   quintic from its current value (and rate, and acceleration where possible) to
+   exactly zero, never crossing zero (``decay_quintic``), so the foot lands on the ideal foothold
+   with the ideal orientation at the ideal time.
+
+The height coordinate of e_F is kept >= 0: the modification may lift the swing foot but never
+lower it below its planned trajectory, which ends on the floor (a lowered foot touches down early,
+off its foothold: measured 1.5 cm on a sideways step before this rule).
+
+w1_F = w0_F + e_F is the swing foot's reference for the ordinary feedback control and IK (its
+rate w0_F_dot + e_F_dot). Orientation coordinates of e_F are a rotation vector (world frame).
+In double support there is no swing foot and e_F is zero.
+
+H_coll per pair (13), with separate (d_a, s0, t_c) for obstacle and self pairs, is the C2
+piecewise cubic/quadratic of method.md: zero beyond d_a, slope -s0 at contact.
+
+H_limit (III-C-3) acts only on the kinematic chain from the stance foot to the swing foot
+(stance leg, pelvis, swing leg; arms, head and toes excluded) and only near the limits: with the
+usable range [lo + m, hi - m] (the controller keeps m = 5 deg away) and a band b inside it
+(b = ``limit_band`` of the usable range: the pelvis's +-15 deg would have no interior left with a
+fixed 10 deg band),
+    H_limit = 1/2 k sum_i (max(0, q_i - (hi - m - b)) / b)^2 + (max(0, (lo + m + b) - q_i) / b)^2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.polynomial.polynomial as npoly  # imported here: numpy loads it lazily, and that cost
+import pinocchio as pin  # the loop 3-4 ms at the first swing's re-planning
+
+from rt_core.controller.distance import SELF, DistanceEngine, PairDistances
+from rt_core.model.ik import RMRC, SLICE_FOOT, TaskTargets
+from rt_core.model.robot_model import LEG_JOINTS, RobotModel
+from rt_core.model.ssv_model import SSV
+
+
+@dataclass(frozen=True)
+class Potential:
+    """H_coll of one pair class: activation distance d_a (m), slope s0 at contact (dH/dd = -s0),
+    and t_c in (0, 1), the fraction of d_a where the cubic joins the quadratic."""
+
+    activation: float
+    slope: float
+    join: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not (self.activation > 0 and self.slope >= 0 and 0 < self.join < 1):
+            raise ValueError(f"potential: need d_a > 0, s0 >= 0, 0 < t_c < 1, got {self}")
+
+    def slope_at(self, d: float) -> float:
+        """dH/dd at one distance (the scalar form of ``value_and_slope``)."""
+        da, s0, tc = self.activation, self.slope, self.join
+        if d >= da:
+            return 0.0
+        if d >= tc * da:
+            return -s0 * (da - d) ** 2 / ((1 - tc**2) * da**2)
+        return 2 * s0 * d / ((1 + tc) * da) - s0
+
+    def value_and_slope(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """H(d) and dH/dd, elementwise (method.md eq. 13 reconstructed):
+        d >= d_a           : H = 0
+        t_c d_a <= d < d_a : H = s0 (d_a - d)^3 / (3 (1 - t_c^2) d_a^2)
+        d < t_c d_a        : H = s0 d^2 / ((1 + t_c) d_a) - s0 d + s0 d_a (1 + t_c + t_c^2) / (3 (1 + t_c))
+        """
+        da, s0, tc = self.activation, self.slope, self.join
+        d = np.asarray(d, dtype=float)
+        H = np.zeros_like(d)
+        dH = np.zeros_like(d)
+        cubic = (d >= tc * da) & (d < da)
+        u = da - d[cubic]
+        H[cubic] = s0 * u**3 / (3 * (1 - tc**2) * da**2)
+        dH[cubic] = -s0 * u**2 / ((1 - tc**2) * da**2)
+        quad = d < tc * da
+        x = d[quad]
+        H[quad] = s0 * x**2 / ((1 + tc) * da) - s0 * x + s0 * da * (1 + tc + tc**2) / (3 * (1 + tc))
+        dH[quad] = 2 * s0 * x / ((1 + tc) * da) - s0
+        return H, dH
+
+
+def decay_quintic(e0: float, v0: float, a0: float, T: float) -> np.ndarray:
+    """Coefficients c (e(s) = sum c_k s^k, s in [0, T]) of the quintic with e(0) = e0, e'(0) = v0,
+    e''(0) = a0 and e(T) = e'(T) = e''(T) = 0."""
+    c0, c1, c2 = e0, v0, a0 / 2
+    # remaining c3..c5 from the three end conditions (a linear system in T)
+    M = np.array(
+        [[T**3, T**4, T**5], [3 * T**2, 4 * T**3, 5 * T**4], [6 * T, 12 * T**2, 20 * T**3]]
+    )
+    rhs = -np.array([c0 + c1 * T + c2 * T**2, c1 + 2 * c2 * T, 2 * c2])
+    c3, c4, c5 = np.linalg.solve(M, rhs)
+    return np.array([c0, c1, c2, c3, c4, c5])
+
+
+def _overshoots(c: np.ndarray, T: float, e0: float) -> bool:
+    """True if e(s) changes sign against e0, or grows beyond |e0| notably, inside (0, T)."""
+    s = np.linspace(0.0, T, 101)[1:-1]
+    e = npoly.polyval(s, c)
+    if e0 == 0.0:
+        return bool(np.any(np.abs(e) > 1e-12))
+    return bool(np.any(e * math.copysign(1.0, e0) < -1e-12))
+
+
+def plan_decay(e0: np.ndarray, v0: np.ndarray, a0: np.ndarray, T: float) -> np.ndarray:
+    """Per coordinate (rows) the quintic that brings e to exactly zero at T without overshoot:
+    matching the rate and acceleration where that does not overshoot, else the rate alone, else
+    starting at rest (the plain blend e0 (1 - 10 s^3 + 15 s^4 - 6 s^5), which never overshoots)."""
+    out = np.zeros((len(e0), 6))
+    for i in range(len(e0)):
+        for v, a in ((v0[i], a0[i]), (v0[i], 0.0), (0.0, 0.0)):
+            c = decay_quintic(float(e0[i]), float(v), float(a), T)
+            if not _overshoots(c, T, float(e0[i])):
+                break
+        out[i] = c
+    return out
+
+
+@dataclass
+class RCAParams:
+    enabled: bool = True
+    obstacle: Potential = field(default_factory=lambda: Potential(0.03, 1.0, 0.5))
+    self_pairs: Potential = field(default_factory=lambda: Potential(0.02, 0.5, 0.5))
+    k_limit: float = 0.02
+    limit_margin: float = math.radians(5.0)
+    limit_band: float = 0.1  # share of the usable range
+    k_att: tuple[float, ...] = (4.0, 4.0, 4.0, 4.0, 4.0, 4.0)  # 1/s
+    filter_hz: float = 15.0
+    replan_time: float = 0.1  # s before touchdown: re-planning starts at the latest here
+    clear_hold: float = 0.04  # s the swing foot must be clear of every obstacle before re-planning
+    max_offset: float = 0.25  # m (and rad): |e_F| beyond this means something is wrong
+    dt: float = 0.002
+
+
+@dataclass
+class RCAState:
+    e: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    e_rate: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    v_filtered: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    step_index: int = -1
+    replan: np.ndarray | None = None  # (6, 6) quintic coefficients
+    replan_t0: float = 0.0
+    replan_T: float = 0.0
+    clear_time: float = 0.0  # s the swing foot has been out of every obstacle's activation distance
+
+
+_K6 = np.arange(6.0)  # exponents of the quintic
+
+
+class ReactiveCollisionAvoidance:
+    def __init__(
+        self,
+        robot: RobotModel,
+        params: RCAParams | None = None,
+        engine: DistanceEngine | None = None,
+    ) -> None:
+        self.robot = robot
+        self.params = params or RCAParams()
+        self.engine = engine or DistanceEngine(
+            robot, obstacle_activation=self.params.obstacle.activation
+        )
+        self.state = RCAState()
+        p = self.params
+        a = 2 * math.pi * p.filter_hz * p.dt
+        self.alpha = a / (1 + a)
+        self.k_att = np.asarray(p.k_att, dtype=float)
+        m = robot.model
+        self.lower, self.upper = m.lowerPositionLimit, m.upperPositionLimit
+        leg = {
+            s: [robot.joint_v_index(f"{s}_{j}") for j in LEG_JOINTS if j != "toe_flex"]
+            for s in ("r", "l")
+        }
+        pelvis = [robot.joint_v_index(n) for n in ("pelvis_rot", "pelvis_add")]
+        self.chain_v = np.array(sorted(leg["r"] + leg["l"] + pelvis))
+        self.chain_q = self.chain_v + 1  # q has one more entry (quaternion) before the joints
+        self.last: PairDistances | None = None
+        self._kind_seen: np.ndarray | None = None
+        #: the engine evaluates witness points and gradients only of pairs inside their activation
+        #: distance: the others have H_coll' = 0 and do not enter grad_q H
+        self.detail = (self.params.self_pairs.activation, self.params.obstacle.activation)
+        # per leg: is the segment of that leg (name "r_..." / "l_...")?
+        names = self.engine.segment_names
+        self._leg_segment = {
+            s: np.array([n.startswith(s + "_") for n in names]) for s in ("r", "l")
+        }
+        self._g_zero = (
+            True  # the last cost gradient was exactly zero (no active pair, no limit term)
+        )
+        self._prepare_limits()
+        self.min_obstacle = math.inf
+        self.min_self = math.inf
+        self.active_pairs = 0
+        self.v_avoid = np.zeros(6)
+
+    # -- obstacles --------------------------------------------------------------------------------
+    def set_obstacles(self, obstacles: dict[str, list[SSV]]) -> None:
+        """Make the engine's obstacle set exactly ``obstacles`` (world frame SSVs by id)."""
+        for oid in set(self.engine.obstacle_ids) - set(obstacles):
+            self.engine.remove_obstacle(oid)
+        for oid, ssvs in obstacles.items():
+            self.engine.set_obstacle(oid, ssvs)
+
+    def update_obstacle(self, obstacle_id: str, ssvs: list[SSV] | None) -> None:
+        """Add or move one obstacle, or remove it (``ssvs`` None; an unknown id is ignored)."""
+        if ssvs is None:
+            if obstacle_id in self.engine.obstacle_ids:
+                self.engine.remove_obstacle(obstacle_id)
+        else:
+            self.engine.set_obstacle(obstacle_id, ssvs)
+
+    # -- the cost -----------------------------------------------------------------------------------
+    def limit_gradient(self, q: np.ndarray) -> np.ndarray:
+        """grad_q H_limit (nv), zero outside the chain and away from the limits."""
+        g = np.zeros(self.robot.model.nv)
+        qc = q[self.chain_q]
+        g[self.chain_v] = self._k_band * (
+            np.maximum(0.0, qc - self._hi) - np.maximum(0.0, self._lo - qc)
+        )
+        return g
+
+    def _limits_quiet(self, q: np.ndarray) -> bool:
+        """True if every chain joint is inside [lo, hi] (the band edges): grad_q H_limit is then
+        exactly zero."""
+        qc = q.take(self.chain_q)
+        return bool((qc <= self._hi).all() and (qc >= self._lo).all())
+
+    def _prepare_limits(self) -> None:
+        p = self.params
+        top = self.upper[self.chain_q] - p.limit_margin
+        bottom = self.lower[self.chain_q] + p.limit_margin
+        band = p.limit_band * (top - bottom)
+        self._hi, self._lo, self._k_band = top - band, bottom + band, p.k_limit / band**2
+
+    def active_indices(self, res: PairDistances) -> np.ndarray:
+        """Indices of the pairs closer than their activation distance (the only ones with
+        H_coll'(d) != 0); sets ``active_pairs``."""
+        if not len(res):
+            self.active_pairs = 0
+            return np.zeros(0, dtype=int)
+        idx = np.flatnonzero(res.d < self._activation_of(res))
+        self.active_pairs = int(idx.size)
+        return idx
+
+    def cost_gradient(
+        self, res: PairDistances, q: np.ndarray, idx: np.ndarray | None = None
+    ) -> np.ndarray:
+        """grad_q (H_coll + H_limit) at the reference configuration (nv). Only the pairs closer
+        than their activation distance contribute (``idx``, default ``active_indices(res)``; a
+        result evaluated with ``detail`` has gradient rows for exactly these); their slopes are
+        evaluated one by one (a few pairs: cheaper than masked array arithmetic over all of them).
+        Sets ``_g_zero`` if the gradient is exactly zero."""
+        if idx is None:
+            idx = self.active_indices(res)
+        quiet = self._limits_quiet(q)
+        g = np.zeros(self.robot.model.nv) if quiet else self.limit_gradient(q)
+        if idx.size:
+            slopes = np.empty(idx.size)
+            for j, i in enumerate(idx):
+                pot = self.params.self_pairs if res.kind[i] == SELF else self.params.obstacle
+                slopes[j] = pot.slope_at(float(res.d[i]))
+            g += slopes @ res.grad[idx]
+        self._g_zero = quiet and not idx.size
+        return g
+
+    # -- one cycle ----------------------------------------------------------------------------------
+    def apply(
+        self, t: float, plan, swing: str | None, targets: TaskTargets, ik: RMRC
+    ) -> TaskTargets:
+        """Distances on ik's reference configuration and, with a swing foot, the modified reference w1.
+
+        ``plan`` is the current step plan (for its lift-off and touchdown times); ``targets`` the
+        reference after the stabilizer (w0 plus balance corrections). Returns w1.
+        """
+        p, st = self.params, self.state
+        ik.prepare()
+        res = self.engine.evaluate_data(ik.data, self.detail)
+        self.last = res
+        d, ns = res.d, res.n_self  # the self pairs come first
+        self.min_self = float(d[:ns].min()) if ns else math.inf
+        self.min_obstacle = float(d[ns:].min()) if len(d) > ns else math.inf
+        if plan is None or plan.index != st.step_index:
+            st.e[:] = 0.0
+            st.e_rate[:] = 0.0
+            st.v_filtered[:] = 0.0
+            st.replan = None
+            st.step_index = plan.index if plan is not None else -1
+        idx = res.detailed  # evaluated with detail = the activation distances: the active pairs
+        self.active_pairs = int(idx.size)
+        if (
+            not p.enabled
+            or swing is None
+            or plan is None
+            or not (plan.t_liftoff <= t < plan.t_touchdown)
+        ):
+            self.v_avoid[:] = 0.0
+            st.e[:] = 0.0
+            st.e_rate[:] = 0.0
+            return targets
+        g = self.cost_gradient(res, ik.q, idx)
+        sl = SLICE_FOOT[swing]
+        # (J_w#)^T 0 = 0: no projection needed when nothing pushes
+        v = np.zeros(6) if self._g_zero else -ik.pinv_transpose_times(g)[sl]
+        self.v_avoid = v
+        st.v_filtered += self.alpha * (v - st.v_filtered)
+        clear = self._swing_clear(res, swing, idx)
+        st.clear_time = st.clear_time + p.dt if clear else 0.0
+        late = t >= plan.t_touchdown - p.replan_time
+        passed = t >= 0.5 * (plan.t_liftoff + plan.t_touchdown) and st.clear_time >= p.clear_hold
+        if st.replan is None and (late or passed):
+            T = max(plan.t_touchdown - t, p.dt)
+            st.replan = plan_decay(st.e, st.e_rate, np.zeros(6), T)
+            st.replan_t0, st.replan_T = t, T
+        if st.replan is not None:
+            s = min(t - st.replan_t0, st.replan_T)
+            powers = s**_K6  # s^k
+            dpowers = np.zeros(6)
+            dpowers[1:] = _K6[1:] * powers[:-1]  # k s^(k-1)
+            st.e = st.replan @ powers
+            st.e_rate = st.replan @ dpowers
+        else:
+            st.e_rate = st.v_filtered - self.k_att * st.e
+            st.e = st.e + p.dt * st.e_rate
+            if st.e[2] < 0.0:  # never below the planned swing height: the floor is an obstacle too
+                st.e[2] = 0.0
+                st.e_rate[2] = max(st.e_rate[2], 0.0)
+            e0, e1, e2 = st.e[:3].tolist()
+            n = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            if n > p.max_offset:
+                st.e[:3] *= p.max_offset / n
+        return self._modified(targets, swing, st.e, st.e_rate)
+
+    def _swing_clear(self, res: PairDistances, swing: str, idx: np.ndarray | None = None) -> bool:
+        """No obstacle pair of the swing leg's segments within the activation distance. ``idx``:
+        the active pairs (``active_indices``), if known: the obstacle pairs among them are exactly
+        the obstacle pairs within the activation distance."""
+        ns = res.n_self
+        if idx is None:
+            idx = np.flatnonzero(res.d < self._activation_of(res))
+        leg, first = self._leg_segment[swing], res.first
+        return not any(i >= ns and leg[first[i]] for i in idx.tolist())
+
+    def _activation_of(self, res: PairDistances) -> np.ndarray:
+        """Per pair of ``res``: its activation distance (cached while the pair set is the same)."""
+        if res.kind is not self._kind_seen:
+            self._kind_seen = res.kind
+            self._da = np.where(
+                res.kind == SELF, self.params.self_pairs.activation, self.params.obstacle.activation
+            )
+        return self._da
+
+    @staticmethod
+    def _modified(
+        targets: TaskTargets, swing: str, e: np.ndarray, e_rate: np.ndarray
+    ) -> TaskTargets:
+        """w1 = w0 + e_F (orientation: exp(e_F,rot) R0), w1_dot = w0_dot + e_F_dot. With e_F and
+        its rate exactly zero that is w0 itself (exp(0) = E exactly), so w0 is returned."""
+        if not (np.count_nonzero(e) or np.count_nonzero(e_rate)):
+            return targets
+        out = TaskTargets(
+            targets.com,
+            targets.com_vel,
+            targets.torso_rot,
+            targets.torso_omega,
+            dict(targets.foot_pos),
+            dict(targets.foot_rot),
+            dict(targets.foot_vel),
+            dict(targets.foot_omega),
+        )
+        out.foot_pos[swing] = targets.foot_pos[swing] + e[:3]
+        out.foot_rot[swing] = pin.exp3(e[3:]) @ targets.foot_rot[swing]
+        out.foot_vel[swing] = targets.foot_vel[swing] + e_rate[:3]
+        out.foot_omega[swing] = targets.foot_omega[swing] + e_rate[3:]
+        return out

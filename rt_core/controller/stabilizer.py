@@ -1,0 +1,187 @@
+"""Balance stabilization in the spirit of Lola's hybrid position/force control.
+
+The joints are position-controlled; balance is kept by modifying the task-space references of the
+feet and the CoM with the measured foot wrenches and the estimated CoM (Buschmann et al.: foot
+forces modify the foot trajectories). Three parts, each a small first-order law:
+
+1. DCM feedback (where the ZMP should be). With omega = sqrt(g / z_c) and the divergent
+   component of motion xi = c + cdot / omega (horizontal),
+
+       p_d = p_ref + (1 + k_dcm / omega) (xi_meas - xi_ref),
+
+   clamped to the support polygon shrunk by a margin. It is realized by the feet (parts 2-3).
+
+2. Foot torque (ankle) compliance. Each foot in contact has a desired centre of pressure
+   (in single support p_d itself, in double support each foot's share); with the measured
+   contact torque tau_m about the sole point and the desired tau_d = (p_d - sole) x f,
+   the foot's reference orientation gets an offset phi (roll, pitch, in the foot frame):
+
+       phi_dot = k_tau (tau_m - tau_d) - phi / T_leak.
+
+   A centre of pressure ahead of the desired one raises the toe, one to the left raises the
+   left edge, so the pressure moves where it is wanted.
+
+3. Normal force distribution in double support. The desired force difference
+   dF_d = F_r,d - F_l,d follows from where p_d lies between the feet; the feet's reference
+   heights differ by dz (right foot +dz/2, left -dz/2):
+
+       dz_dot = k_z ((F_r - F_l)_meas - dF_d) - dz / T_leak.
+
+   This also damps the lateral rocking of a stiffly position-controlled robot in double support.
+
+4. Landing search. A foot that the plan has on the floor but the estimator sees without
+   contact (a late touchdown: the real robot stands a millimetre or two off the IK's model) is
+   lowered at ``search_speed`` until it touches, so the double-support phase keeps its length;
+   the offset then decays.
+
+All offsets decay to zero (T_leak) when the robot is balanced, so the feet land on the planned
+footholds. The swing foot gets no torque control; its orientation offset decays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from rt_core.controller.estimator import BaseEstimate
+from rt_core.model.ik import TaskTargets
+from rt_core.model.posture import COM_HEIGHT
+
+G = 9.81
+SOLE_X = (-0.07, 0.19)  # support rectangle of a sole in its TCP frame (x), m
+SOLE_Y = (-0.06, 0.06)
+
+
+@dataclass
+class StabilizerParams:
+    enabled: bool = True
+    com_height: float = COM_HEIGHT
+    k_dcm: float = 2.0  # 1/s
+    zmp_margin: float = 0.015  # m kept inside the support polygon
+    k_tau: float = 0.004  # rad / (N m s)
+    k_z: float = 1e-4  # m / (N s)
+    t_leak: float = 0.4  # s
+    max_tilt: float = 0.10  # rad, limit of the foot orientation offsets
+    max_dz: float = 0.03  # m
+    ankle_to_sole: float = 0.10  # m, F/T sensor origin above the sole point
+    search_speed: float = 0.10  # m/s
+    max_search: float = 0.02  # m
+
+
+@dataclass
+class StabilizerState:
+    phi: dict[str, np.ndarray] = field(default_factory=lambda: {"r": np.zeros(2), "l": np.zeros(2)})
+    dz: float = 0.0
+    search: dict[str, float] = field(default_factory=lambda: {"r": 0.0, "l": 0.0})
+    zmp_desired: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+
+def _clamp_to_rectangle(
+    p: np.ndarray, center: np.ndarray, rot: np.ndarray, margin: float
+) -> np.ndarray:
+    local = rot[:2, :2].T @ (p - center[:2])
+    local[0] = min(max(local[0], SOLE_X[0] + margin), SOLE_X[1] - margin)
+    local[1] = min(max(local[1], SOLE_Y[0] + margin), SOLE_Y[1] - margin)
+    return center[:2] + rot[:2, :2] @ local
+
+
+@dataclass
+class Stabilizer:
+    dt: float = 0.002
+    params: StabilizerParams = field(default_factory=StabilizerParams)
+
+    def __post_init__(self) -> None:
+        self.state = StabilizerState()
+        self.omega = np.sqrt(G / self.params.com_height)
+
+    def reset(self) -> None:
+        self.state = StabilizerState()
+
+    def apply(
+        self,
+        ref: TaskTargets,
+        zmp_ref: np.ndarray,
+        support: str,
+        est: BaseEstimate,
+        ft: dict[str, np.ndarray],
+    ) -> TaskTargets:
+        """Return a modified copy of ``ref``. ``support`` is 'double', 'r' or 'l' (the planned stance);
+        ``ft`` the sensor wrenches (foot frame, at the ankle)."""
+        p, st = self.params, self.state
+        if not p.enabled:
+            return ref
+        # 1. where the ZMP should be
+        xi_m = est.com[:2] + est.com_vel[:2] / self.omega
+        xi_r = ref.com[:2] + ref.com_vel[:2] / self.omega
+        p_d = zmp_ref + (1.0 + p.k_dcm / self.omega) * (xi_m - xi_r)
+        stance = ("r", "l") if support == "double" else (support,)
+        if len(stance) == 1:
+            s = stance[0]
+            p_d = _clamp_to_rectangle(p_d, ref.foot_pos[s], ref.foot_rot[s], p.zmp_margin)
+            cop_d = {s: p_d}
+            share_r = 1.0 if s == "r" else 0.0
+        else:
+            a, b = ref.foot_pos["r"][:2], ref.foot_pos["l"][:2]
+            ab = b - a
+            lam = min(max(float((p_d - a) @ ab / (ab @ ab)), 0.0), 1.0)  # 0 at the right foot
+            share_r = 1.0 - lam
+            off = p_d - (a + lam * ab)  # the part of p_d across the line between the feet
+            cop_d = {
+                s: _clamp_to_rectangle(
+                    ref.foot_pos[s][:2] + off, ref.foot_pos[s], ref.foot_rot[s], p.zmp_margin
+                )
+                for s in stance
+            }
+        st.zmp_desired = p_d
+        # 2. ankle torque compliance of the feet in contact
+        out = TaskTargets(
+            ref.com,
+            ref.com_vel,
+            ref.torso_rot,
+            ref.torso_omega,
+            dict(ref.foot_pos),
+            dict(ref.foot_rot),
+            ref.foot_vel,
+            ref.foot_omega,
+        )
+        for s in ("r", "l"):
+            phi = st.phi[s]
+            if s in stance and est.contact[s]:
+                fx, fy, fz, tx, ty = (float(v) for v in ft[s][:5])
+                # torque about the sole point (foot frame): tau_sole = tau_ankle + (o - sole) x f,
+                # with o - sole = (0, 0, h): (tx - h fy, ty + h fx)
+                h = p.ankle_to_sole
+                R = est.sole_rot[s]
+                d = cop_d[s] - est.sole_pos[s][:2]
+                cx = R[0, 0] * d[0] + R[1, 0] * d[1]  # the desired CoP in the foot frame, R^T d
+                cy = R[0, 1] * d[0] + R[1, 1] * d[1]
+                # desired torque of a pure normal force at the CoP: c x (0, 0, fz) = (cy fz, -cx fz)
+                phi[0] += self.dt * (p.k_tau * ((tx - h * fy) - cy * fz) - phi[0] / p.t_leak)
+                phi[1] += self.dt * (p.k_tau * ((ty + h * fx) + cx * fz) - phi[1] / p.t_leak)
+            else:
+                phi -= self.dt * phi / p.t_leak
+            phi[0] = min(max(phi[0], -p.max_tilt), p.max_tilt)
+            phi[1] = min(max(phi[1], -p.max_tilt), p.max_tilt)
+            out.foot_rot[s] = ref.foot_rot[s] @ pin.rpy.rpyToMatrix(
+                float(phi[0]), float(phi[1]), 0.0
+            )
+        # 3. normal force distribution in double support
+        if len(stance) == 2 and est.contact["r"] and est.contact["l"]:
+            fr, fl = float(ft["r"][2]), float(ft["l"][2])
+            total = fr + fl
+            df_d = (2.0 * share_r - 1.0) * total
+            st.dz += self.dt * (p.k_z * ((fr - fl) - df_d) - st.dz / p.t_leak)
+        else:
+            st.dz -= self.dt * st.dz / p.t_leak
+        st.dz = min(max(float(st.dz), -p.max_dz), p.max_dz)
+        # 4. landing search
+        for s in ("r", "l"):
+            if s in stance and not est.contact[s]:
+                st.search[s] = max(st.search[s] - p.search_speed * self.dt, -p.max_search)
+            else:
+                st.search[s] -= self.dt * st.search[s] / p.t_leak
+        out.foot_pos["r"] = ref.foot_pos["r"] + np.array([0.0, 0.0, 0.5 * st.dz + st.search["r"]])
+        out.foot_pos["l"] = ref.foot_pos["l"] + np.array([0.0, 0.0, -0.5 * st.dz + st.search["l"]])
+        return out

@@ -1,0 +1,179 @@
+"""The walking controller's cycle: estimation, stabilization, (collision avoidance,) inverse kinematics.
+
+One call of ``WalkingController.cycle`` is one 2 ms control cycle:
+
+1. bus read: the sensor state (joint angles and rates, foot F/T, IMU);
+2. estimation: floating base, contacts, CoM and measured ZMP (``BaseEstimator``);
+3. reference: the ideal task-space reference w0(t) of the current step plan, with the foot-placement
+   correction (``rt_core.controller.foothold_correction``);
+4. stabilization: w0 is modified with the sensor data (``Stabilizer``);
+5. RCA: distances of every collision pair on the IK's reference configuration and, when RCA is
+   on, the swing foot's modified reference w1 (``rt_core.controller.rca``); with RCA off the distances are
+   still computed (for telemetry and the report) but w1 = w0;
+6. IK: RMRC integrates the reference configuration; its joint angles, plus the servos' predicted
+   deflection under load (``rt_core.controller.servo_ff``) and, on fast swings, under the motion's inertia
+   (``rt_core.controller.swing_ff``), and its rates are the command.
+
+Any non-finite sensor value or IK result switches the command to MODE_HOLD (servos hold their
+last targets) and is counted, so a bad reading never reaches the actuators.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from rt_core.controller.estimator import BaseEstimate, BaseEstimator
+from rt_core.controller.foothold_correction import FootholdCorrection
+from rt_core.controller.plan_reference import peak_swing_descent
+from rt_core.controller.rca import RCAParams, ReactiveCollisionAvoidance
+from rt_core.controller.reference import ReferenceSample
+from rt_core.controller.servo_ff import ServoDeflectionFF, ServoFFParams
+from rt_core.controller.stabilizer import Stabilizer, StabilizerParams
+from rt_core.controller.swing_ff import SwingFFParams, SwingInertiaFF
+from rt_core.model.ik import RMRC, IKParams
+from rt_core.model.posture import nominal_joints
+from rt_core.model.robot_model import RobotModel
+
+MODE_OFF, MODE_POSITION, MODE_HOLD = 0, 1, 2
+STAGES = ("bus_read", "estimation", "reference", "stabilizer", "rca", "ik")
+
+
+class ReferenceSource(Protocol):
+    def __call__(self, t: float) -> ReferenceSample: ...
+
+
+@dataclass
+class Command:
+    q: np.ndarray
+    qd: np.ndarray
+    mode: int
+
+
+@dataclass
+class ControllerParams:
+    dt: float = 0.002
+    ik: IKParams = field(default_factory=IKParams)
+    stabilizer: StabilizerParams = field(default_factory=StabilizerParams)
+    foothold_correction: bool = True
+    rca: RCAParams = field(default_factory=RCAParams)
+    servo_ff: ServoFFParams = field(default_factory=ServoFFParams)
+    swing_ff: SwingFFParams = field(default_factory=SwingFFParams)
+
+
+@dataclass
+class WalkingController:
+    robot: RobotModel
+    reference: ReferenceSource
+    params: ControllerParams = field(default_factory=ControllerParams)
+
+    def __post_init__(self) -> None:
+        p = self.params
+        p.ik.dt = p.dt
+        self.ik = RMRC(self.robot, p.ik)
+        self.ik.set_nominal_posture(nominal_joints())
+        self.estimator = BaseEstimator(self.robot, dt=p.dt)
+        self.stabilizer = Stabilizer(dt=p.dt, params=p.stabilizer)
+        self.footholds = FootholdCorrection(enabled=p.foothold_correction)
+        p.rca.dt = p.dt
+        self.rca = ReactiveCollisionAvoidance(self.robot, p.rca)
+        self.servo_ff = ServoDeflectionFF(self.robot, dt=p.dt, params=p.servo_ff)
+        self.swing_ff = SwingInertiaFF(self.robot, dt=p.dt, params=p.swing_ff)
+        self.stage_s = np.zeros(len(STAGES))
+        self.bad_inputs = 0
+        self.last_estimate: BaseEstimate | None = None
+        self._t_estimate: float | None = None
+        self.last_reference: ReferenceSample | None = None
+        self._hold_q: np.ndarray | None = None
+        self._descent: tuple[object, float] = (
+            None,
+            0.0,
+        )  # (a plan, its swing's peak descent speed)
+        # set by the collision avoidance (RCA) when it runs; neutral values without it
+        self.e_F = np.zeros(6)  # w1_F - w0_F of the swing foot
+        self.min_obstacle_distance = np.inf
+        self.min_self_distance = np.inf
+        self.active_pairs = 0
+
+    def set_obstacles(self, obstacles: dict) -> None:
+        """The obstacle set as SSVs by id (world frame); replaces the previous set."""
+        self.rca.set_obstacles(obstacles)
+
+    def update_obstacle(self, obstacle_id: str, ssvs: list | None) -> None:
+        """Add or move one obstacle (SSVs in the world frame), or remove it (``ssvs`` None)."""
+        self.rca.update_obstacle(obstacle_id, ssvs)
+
+    def start(self, q0: np.ndarray) -> None:
+        """Begin from the configuration the robot stands in (pinocchio convention)."""
+        self.ik.q = q0.copy()
+        self.estimator.initialize(q0)
+        self.stabilizer.reset()
+        self.servo_ff.reset()
+        self.swing_ff.reset()
+        self._hold_q = q0[7:].copy()
+        self._t_estimate = None  # time of the last estimate (skipped cycles make gaps)
+
+    def cycle(
+        self,
+        t: float,
+        q: np.ndarray,
+        qd: np.ndarray,
+        ft: dict[str, np.ndarray],
+        imu_quat: np.ndarray,
+        gyro: np.ndarray,
+    ) -> Command:
+        clock = time.perf_counter
+        t0 = clock()
+        # one sum is finite iff every term is (or it overflowed: a reading of 1e308 is bad too)
+        inputs_ok = math.isfinite(
+            float(q.sum() + qd.sum() + imu_quat.sum() + gyro.sum() + ft["r"].sum() + ft["l"].sum())
+        )
+        t1 = clock()
+        if not inputs_ok:
+            self.bad_inputs += 1
+            return Command(self._hold_q, np.zeros_like(self._hold_q), MODE_HOLD)
+        elapsed = None if self._t_estimate is None else t - self._t_estimate
+        est = self.estimator.update(q, qd, ft, imu_quat, gyro, elapsed=elapsed)
+        self._t_estimate = t
+        t2 = clock()
+        ref = self.reference(t)
+        if ref.plan is not None and ref.plan is not self._descent[0]:  # once per plan (50 us)
+            self._descent = (ref.plan, peak_swing_descent(ref.plan))
+        descent = self._descent[1] if ref.plan is not None else 0.0
+        ref = self.footholds.apply(
+            t, ref, ref.plan, est.sole_pos, est.sole_rot, est.contact, descent
+        )
+        t3 = clock()
+        # the stabilizer compares the estimate with the references: in the references' frame
+        mod = self.stabilizer.apply(
+            ref.targets, ref.zmp, ref.support, self.footholds.to_reference_frame(est), ft
+        )
+        t4 = clock()
+        mod = self.rca.apply(t, ref.plan, ref.swing, mod, self.ik)
+        rca = self.rca
+        self.e_F = rca.state.e
+        self.min_obstacle_distance, self.min_self_distance = rca.min_obstacle, rca.min_self
+        self.active_pairs = rca.active_pairs
+        t5 = clock()
+        q_prev = self.ik.q
+        qdot = self.ik.step(mod)
+        # the servos' deflection under load, fed forward (the IK's q is where the joints should end up)
+        q_cmd = self.ik.q[7:] + self.servo_ff.update(est.q, ft, qdot)
+        # the inertia feed-forward: fast swings only, while the swing foot is in the air
+        swing = ref.swing if ref.support != "double" else None
+        if swing is not None and (est.contact[swing] or descent < self.swing_ff.params.min_descent):
+            swing = None
+        q_cmd = q_cmd + self.swing_ff.update(self.ik.q, qdot, swing)
+        t6 = clock()
+        self.stage_s[:] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)
+        self.last_estimate, self.last_reference = est, ref
+        if not math.isfinite(float(q_cmd.sum() + qdot.sum())):
+            self.bad_inputs += 1
+            self.ik.q = q_prev
+            return Command(self._hold_q, np.zeros_like(self._hold_q), MODE_HOLD)
+        self._hold_q = q_cmd
+        return Command(self._hold_q, qdot[6:].copy(), MODE_POSITION)

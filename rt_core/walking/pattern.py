@@ -1,0 +1,350 @@
+"""The walking-pattern generator: one ``StepPlan`` per step, from the step sequence, the swing support points
+and the CoM state at the step boundary.
+
+Per step i (``WalkingPattern.plan_step``):
+1. the ZMP reference of the whole sequence is sampled every dt over the step and the preview
+   horizon beyond it (the future footholds are known at planning time; after the walk's end the
+   reference holds the feet's midpoint); with the optional three-mass correction
+   (PatternParams.foot_mass > 0) the feet's share of the ZMP is subtracted from it and the
+   preview controller plans on the body's height;
+2. the preview controller (``com_preview``) runs from the boundary state, the previous plan's end
+   CoM (x, x', x''), (y, y', y''), giving the CoM knots of the step; chaining plans this way gives
+   exactly the trajectory of one uninterrupted preview run;
+3. in the final standing phase the residual motion is removed by ``settle_correction`` so that the
+   last plan ends at rest with the CoM exactly over the feet's midpoint;
+4. the swing foot's trajectory is built from ``default_swing(i)`` or from edited support points
+   (SSTA), and everything is packed into a StepPlan.
+
+All phase durations must be whole multiples of the controller period dt, so that every plan's
+CoM knots fall on the controller's 2 ms grid.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from rt_core.model.posture import COM_HEIGHT
+from rt_core.walking.com_preview import (
+    CoMTrajectory,
+    PreviewGains,
+    preview_gains,
+    run_preview_axes,
+    settle_correction,
+    three_mass_body_height,
+    three_mass_offset_rows,
+)
+from rt_core.walking.step_plan import StepPlan
+from rt_core.walking.step_sequence import Foothold, StepSequence, WalkCommand, plan_sequence
+from rt_core.walking.swing import SwingSupportPoints, SwingTrajectory
+
+
+@dataclass(frozen=True)
+class PatternParams:
+    """Walking-pattern parameters: CoM height z_c (m), controller period dt (s), preview horizon (s),
+    the preview controller's weights on ZMP error (1/m^2) and jerk (s^6/m^2), gravity (m/s^2).
+
+    ``foot_mass`` > 0 turns on the three-mass correction (``com_preview.three_mass_offset``): each
+    leg's effective mass (kg) lumped at its ankle, ``ankle_height`` above the TCP, the rest of
+    ``total_mass`` in the body. The CoM is then planned so that the three-mass ZMP, not the
+    cart-table one, follows the reference. 0 (the default) plans with the plain cart-table model.
+    Fitted offline against the multibody ZMP of the model in rt_core/model (60.6 kg; the RMRC
+    tracking the flat walk): 4 kg per leg.
+    """
+
+    z_c: float = 1.00
+    dt: float = 0.002
+    preview_horizon: float = 1.6
+    zmp_weight: float = 1.0
+    jerk_weight: float = 1e-6
+    g: float = 9.81
+    foot_mass: float = 0.0
+    total_mass: float = 60.6
+    ankle_height: float = 0.10
+
+    def __post_init__(self) -> None:
+        limits = {
+            "z_c": (0.3, 2.0),
+            "dt": (1e-4, 0.05),
+            "preview_horizon": (0.2, 5.0),
+            "zmp_weight": (1e-9, 1e9),
+            "jerk_weight": (1e-15, 1e3),
+            "g": (1.0, 20.0),
+            "foot_mass": (0.0, 20.0),
+            "total_mass": (1.0, 1000.0),
+            "ankle_height": (0.0, 0.5),
+        }
+        for name, (lo, hi) in limits.items():
+            v = getattr(self, name)
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not math.isfinite(v)
+                or not lo <= v <= hi
+            ):
+                raise ValueError(
+                    f"PatternParams.{name}: must be a finite number in [{lo}, {hi}], got {v!r}"
+                )
+        if 2.0 * self.foot_mass >= 0.5 * self.total_mass:
+            raise ValueError(
+                f"PatternParams.foot_mass: two feet of {self.foot_mass} kg leave too little of {self.total_mass} kg to the body"
+            )
+
+    @property
+    def preview_height(self) -> float:
+        """The height of the cart-table the preview controller plans with: z_c, or the three-mass body height."""
+        if self.foot_mass == 0.0:
+            return self.z_c
+        return three_mass_body_height(self.total_mass, self.foot_mass, self.z_c, self.ankle_height)
+
+
+@dataclass(frozen=True)
+class CoMState:
+    """Horizontal CoM state at a step boundary: (position, velocity, acceleration) in x and in y (SI)."""
+
+    x: tuple[float, float, float]
+    y: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        for name in ("x", "y"):
+            v = tuple(float(a) for a in getattr(self, name))
+            if len(v) != 3 or not all(math.isfinite(a) for a in v):
+                raise ValueError(
+                    f"CoMState.{name}: need 3 finite numbers (position, velocity, acceleration), got {v}"
+                )
+            object.__setattr__(self, name, v)
+
+    @classmethod
+    def at_rest(cls, x: float, y: float) -> CoMState:
+        return cls((x, 0.0, 0.0), (y, 0.0, 0.0))
+
+    @classmethod
+    def from_vectors(cls, pos, vel, acc) -> CoMState:
+        """From 3-vectors of CoM position, velocity and acceleration (as in lola.plan_request's com); z is ignored."""
+        return cls((pos[0], vel[0], acc[0]), (pos[1], vel[1], acc[1]))
+
+    @classmethod
+    def of_plan_end(cls, plan: StepPlan) -> CoMState:
+        xs, ys = plan.com_end_state()
+        return cls(xs, ys)
+
+
+class WalkingPattern:
+    """Plans a walk step by step (see the module docstring)."""
+
+    def __init__(
+        self,
+        command: WalkCommand,
+        params: PatternParams | None = None,
+        initial_feet: dict[str, Foothold] | None = None,
+        sequence: StepSequence | None = None,
+        t0: float = 0.0,
+    ) -> None:
+        """``t0``: the walk's start on the group's clock (all plan times are absolute)."""
+        self.command = command
+        self.params = params or PatternParams()
+        p = self.params
+        self.gains: PreviewGains = preview_gains(
+            p.preview_height, p.dt, p.preview_horizon, p.zmp_weight, p.jerk_weight, p.g
+        )
+        self.sequence = (
+            sequence if sequence is not None else plan_sequence(command, initial_feet, t0)
+        )
+        self._check_grid(self.sequence)
+        self._last: StepPlan | None = None
+        self._default_traj: dict[int, SwingTrajectory] = {}
+
+    def _check_grid(self, seq: StepSequence) -> None:
+        dt = self.params.dt
+        for s in seq.steps:
+            for what, span in (
+                ("double support", s.t_liftoff - s.t_start),
+                ("step", s.t_end - s.t_start),
+                ("ZMP blend", s.t_zmp_blend_end - s.t_start),
+            ):
+                k = span / dt
+                if abs(k - round(k)) > 1e-6:
+                    raise ValueError(
+                        f"step {s.index}: the {what} time {span:.6f} s is not a whole multiple of the "
+                        f"controller period {dt} s (choose step_time, ds_fraction, start_time, stop_time accordingly)"
+                    )
+
+    def set_sequence(self, sequence: StepSequence) -> None:
+        """Replace the step sequence (e.g. after SSTA moved footholds); later plans use the new one."""
+        self._check_grid(sequence)
+        self.sequence = sequence
+        self._default_traj.clear()
+
+    # -- per step -------------------------------------------------------------------------------
+    @property
+    def n_plans(self) -> int:
+        return len(self.sequence)
+
+    def initial_state(self) -> CoMState:
+        """The CoM at rest over the initial feet's midpoint."""
+        return CoMState.at_rest(*self.sequence[0].zmp_from)
+
+    def default_swing(self, index: int) -> SwingSupportPoints | None:
+        """The nominal swing support points of step ``index`` (None for the standing phase)."""
+        s = self.sequence[index]
+        if s.swing is None:
+            return None
+        return SwingSupportPoints.nominal(
+            s.t_liftoff, s.t_touchdown, s.swing_from.pose6(), s.swing_to.pose6(), s.step_height
+        )
+
+    def plan_step(
+        self, index: int, state: CoMState | None = None, swing: SwingSupportPoints | None = None
+    ) -> StepPlan:
+        """The plan of step ``index`` from the CoM ``state`` at its start.
+
+        ``state`` None: the initial rest state for step 0, else the end of the plan this generator
+        made for step index - 1. ``swing`` None: ``default_swing(index)``.
+        """
+        if (
+            isinstance(index, bool)
+            or not isinstance(index, (int, np.integer))
+            or not 0 <= index < self.n_plans
+        ):
+            raise ValueError(
+                f"plan_step: index must be an integer in [0, {self.n_plans - 1}], got {index!r}"
+            )
+        step = self.sequence[int(index)]
+        for old in [
+            j for j in self._default_traj if j < index
+        ]:  # plans only look ahead: the walk's
+            del self._default_traj[old]  # length must not grow the cache (6.7 kB per step)
+        if state is None:
+            if index == 0:
+                state = self.initial_state()
+            elif self._last is not None and self._last.index == index - 1:
+                state = CoMState.of_plan_end(self._last)
+            else:
+                raise ValueError(
+                    f"plan_step: no state given for step {index} and step {index - 1} was not planned last"
+                )
+        dt = self.params.dt
+        n = int(round((step.t_end - step.t_start) / dt))
+        N = self.gains.horizon_samples
+        ts = step.t_start + dt * np.arange(n + N)
+        ref = self.sequence.zmp_reference(ts)
+        traj = None
+        if step.swing is not None:
+            nominal = self.default_swing(index)
+            pts = swing if swing is not None else nominal
+            if (
+                abs(pts.t_liftoff - step.t_liftoff) > 1e-9
+                or abs(pts.t_touchdown - step.t_touchdown) > 1e-9
+            ):
+                raise ValueError(
+                    f"plan_step: swing support points span [{pts.t_liftoff}, {pts.t_touchdown}], "
+                    f"step {index} swings over [{step.t_liftoff}, {step.t_touchdown}]"
+                )
+            # the nominal swing was usually built already, for the previous plan's ZMP preview
+            traj = (
+                self._default_trajectory(int(index))
+                if pts == nominal
+                else SwingTrajectory.from_points(pts)
+            )
+        elif swing is not None:
+            raise ValueError(f"plan_step: step {index} is the standing phase and has no swing")
+        if self.params.foot_mass > 0.0:
+            ref = ref - self._three_mass_offset(ts, ref, int(index), traj)
+        X, _ = run_preview_axes(self.gains, (state.x, state.y), ref, n)
+        xs, ys = X[:, :, 0], X[:, :, 1]
+        if step.kind == "stand":
+            xs = settle_correction(xs, dt, step.zmp_to[0])
+            ys = settle_correction(ys, dt, step.zmp_to[1])
+        com = CoMTrajectory(
+            step.t_start, dt, xs, ys, self.params.z_c, lazy=True
+        )  # evaluated by the receiver
+        plan = StepPlan(
+            step.index,
+            step.kind,
+            step.stance,
+            step.swing,
+            step.t_start,
+            step.t_liftoff,
+            step.t_touchdown,
+            step.t_end,
+            {s: f.pose6() for s, f in step.feet_start.items()},
+            {s: f.pose6() for s, f in step.feet_end.items()},
+            step.step_height,
+            traj,
+            com,
+            step.zmp_from,
+            step.zmp_to,
+            step.t_zmp_blend_end,
+        )
+        self._last = plan
+        return plan
+
+    def _three_mass_offset(
+        self, ts: np.ndarray, ref: np.ndarray, index: int, traj: SwingTrajectory | None
+    ) -> np.ndarray:
+        """The feet's ZMP share delta over the samples ts (three-mass model, PatternParams).
+
+        The current step uses its own (possibly edited) swing trajectory, later steps their
+        nominal ones. The body's horizontal position in delta needs the CoM, which is not known
+        yet: the ZMP reference stands in for it (the CoM stays within a few cm of it; the error
+        this makes in delta is about m_f/(M g) * 5 cm * |z_f''| ~ 2 mm).
+        """
+        p = self.params
+        K = ts.size
+        pos = np.zeros((2, 3, K))  # (foot r/l, coordinate x/y/z, sample)
+        acc = np.zeros((2, 3, K))
+        steps = self.sequence.steps
+        # samples [first[j], first[j + 1]) fall in step j (ts ascending; before step ``index``: in it)
+        first = np.searchsorted(ts, [s.t_start for s in steps], side="left")
+        for j in range(index, len(steps)):
+            lo = 0 if j == index else int(first[j])
+            hi = K if j == len(steps) - 1 else int(first[j + 1])
+            if lo >= K:
+                break
+            if hi <= lo:
+                continue
+            s = steps[j]
+            t = ts[lo:hi]
+            for k, side in enumerate(("r", "l")):
+                if side == s.swing:
+                    tr = traj if j == index else self._default_trajectory(int(j))
+                    for c in range(3):
+                        pos[k, c, lo:hi], acc[k, c, lo:hi] = tr.curves[c].value_acc(t)
+                else:
+                    f = s.feet_start[side] if s.swing is not None else s.feet_end[side]
+                    pos[k, 0, lo:hi], pos[k, 1, lo:hi] = f.x, f.y
+        pos[:, 2] += p.ankle_height
+        return three_mass_offset_rows(p.total_mass, p.foot_mass, ref, p.z_c, pos, acc, p.g)
+
+    def _default_trajectory(self, index: int) -> SwingTrajectory:
+        tr = self._default_traj.get(index)
+        if tr is None:
+            tr = SwingTrajectory.from_points(self.default_swing(index))
+            self._default_traj[index] = tr
+        return tr
+
+    def plan_all(self) -> list[StepPlan]:
+        """Every plan of the walk in order, each starting from the previous one's end state."""
+        plans: list[StepPlan] = []
+        state = self.initial_state()
+        for i in range(self.n_plans):
+            plan = self.plan_step(i, state)
+            state = CoMState.of_plan_end(plan)
+            plans.append(plan)
+        return plans
+
+
+def plan_walk(command: WalkCommand, params: PatternParams | None = None) -> list[StepPlan]:
+    """Convenience: all plans of a walk from the default standing start."""
+    return WalkingPattern(command, params).plan_all()
+
+
+#: the planner's budget per step plan (s): 10 control cycles, as in the paper
+PLAN_BUDGET_S = 0.020
+#: the group's walking-pattern parameters: the three-mass correction on (4 kg per leg at the ankle,
+#: fitted against the model's multibody ZMP). With the plain cart-table model the swing leg's
+#: lateral excursion around an obstacle rolled the robot over its stance foot (exp2 fell after 9
+#: of 12 steps; with the correction it walks all 12); it costs about 1 ms more per plan.
+PLANNER_PARAMS = PatternParams(foot_mass=4.0, z_c=COM_HEIGHT)

@@ -1,0 +1,431 @@
+"""Scenario files (TOML): the walk to perform and the real objects of the simulated world.
+
+The format is a public contract (architecture.md, "Scenario file"):
+
+    name = "exp1"                  # required, at most 256 characters
+    description = "..."            # optional
+    duration = 12.0                # optional run length (s, <= 1e6); otherwise the launcher decides
+    [walk]
+    steps = 8                      # required, integer 0..10000
+    step_length = 0.30             # required, m (negative walks backwards), |.| <= 1
+    step_time = 1.0                # required, s, > 0
+    step_width = 0.22              # optional, m, lateral distance of the feet, > 0
+    turn_per_step_deg = 0.0        # optional, deg, |.| <= 90
+    sideways_step = 0.0            # optional, m (y left), |.| <= 0.5
+    step_height = 0.05             # optional, m, swing-foot apex on flat ground, >= 0
+    double_support = 0.2           # optional, share of step_time in double support, [0, 1)
+    [[object]]                     # zero or more real objects
+    id = "box"                     # unique, non-empty
+    shape = "box"                  # box | prism | cylinder | sphere
+    size = [0.08, 0.35, 0.161]     # box: depth x, width y, height z; prism: depth, base width,
+                                   # height; cylinder: radius, height; sphere: radius (m, > 0)
+    position = [1.2, -0.11, 0.0]   # centre of the footprint, world frame (m)
+    yaw = 0.0                      # rad about z, optional (0)
+    appear_at = 0.0                # s, optional (0), >= 0
+    vanish_at = 5.0                # s, optional, > appear_at
+    velocity = [0.0, 0.0, 0.0]     # m/s, optional
+    [object.ssv]                   # optional hand-made SSVs, world frame at appear_at
+    parts = [{ type = "line", points = [[...], [...]], radius = 0.10 }]
+
+Sizes, positions, speeds, yaws, times, ids and counts are bounded by what the group's channels
+carry (``MAX_*`` below: e.g. sizes <= 100 m, |position| <= 1e4 m, at most 10,000 objects), so
+that a scenario that loads can also be published. Unknown keys and impossible values raise a
+ScenarioError that names the file and the key, e.g.
+``exp1.toml: object 'box' size[2]: must be > 0, got -0.1``. Built-in scenarios (``flat``,
+``exp1``, ``exp2``, and ``soak``, ten minutes of circles for ``lola soak``) ship in
+``rt_core/scenarios/``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import tomllib
+
+from rt_core import messages as msgs
+from rt_core.model.ssv_model import SSVModelError, parse_ssv, shown
+from rt_core.world.objects import SIZE_LEN, SIZE_NAMES, ObjectError, RealObject
+
+BUILTIN_DIR = Path(__file__).resolve().parents[1] / "scenarios"
+
+#: characters of a scenario file: 10,000 objects of ~200 characters each, with room to spare
+MAX_TEXT = 16 * 1024 * 1024
+
+#: bounds of a scenario's values: what the group's channels carry (rt_core/messages.py), so that
+#: a scenario that loads can also be announced (lola.run_info, lola.start), walked (lola.walk_cmd)
+#: and published (lola.world_objects); beyond them the launcher or perception would fail later
+MAX_NAME_LEN = 256  #: characters of the name (run_info.scenario)
+MAX_DURATION = 1.0e6  #: s, run length (start.duration)
+MAX_STEPS = 10_000  #: steps of the walk (walk_cmd.steps)
+MAX_ID_LEN = msgs.MAX_ID_LEN  #: characters of an object id
+MAX_OBJECTS = msgs.MAX_OBJECTS  #: objects of one scenario (one world_objects snapshot)
+MAX_PARTS = msgs.MAX_PARTS  #: hand-made SSV parts of one object
+MAX_SIZE = 100.0  #: m, a size entry (world_object.size)
+MAX_POSITION = msgs.MAX_COORD  #: m, |coordinate| of a position
+MAX_SPEED = 100.0  #: m/s, |velocity component|
+MAX_YAW = 100.0  #: rad, |yaw|
+MAX_TIME = 1.0e10  #: s, appear_at and vanish_at (the obstacle service's listed items)
+
+TOP_KEYS = {"name", "description", "duration", "walk", "object"}
+OBJECT_KEYS = {
+    "id",
+    "shape",
+    "size",
+    "position",
+    "yaw",
+    "appear_at",
+    "vanish_at",
+    "velocity",
+    "ssv",
+}
+
+
+class ScenarioError(ValueError):
+    """A scenario file is missing or malformed; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class WalkSpec:
+    """The walking command of a scenario (SI units; angles in degrees as in the file)."""
+
+    steps: int
+    step_length: float
+    step_time: float
+    step_width: float = 0.22
+    turn_per_step_deg: float = 0.0
+    sideways_step: float = 0.0
+    step_height: float = 0.05
+    double_support: float = 0.2
+
+    @property
+    def walk_time(self) -> float:
+        """steps x step_time (s)."""
+        return self.steps * self.step_time
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "steps": self.steps,
+            "step_length": self.step_length,
+            "step_time": self.step_time,
+            "step_width": self.step_width,
+            "turn_per_step_deg": self.turn_per_step_deg,
+            "sideways_step": self.sideways_step,
+            "step_height": self.step_height,
+            "double_support": self.double_support,
+        }
+
+
+#: [walk] key -> (required, check(value) -> error text or None)
+def _real(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False):
+    def check(v: object) -> str | None:
+        if not _finite(v):
+            return f"must be a finite number, got {shown(v)}"
+        if v < lo or (lo_open and v == lo) or v > hi or (hi_open and v == hi):
+            lb = "(" if lo_open else "["
+            rb = ")" if hi_open else "]"
+            return f"must be in {lb}{lo}, {hi}{rb}, got {shown(v)}"
+        return None
+
+    return check
+
+
+def _steps(v: object) -> str | None:
+    if isinstance(v, bool) or not isinstance(v, int):
+        return f"must be an integer, got {shown(v)}"
+    if v < 0:
+        return f"must be >= 0, got {v}"
+    if v > MAX_STEPS:
+        return f"must be <= {MAX_STEPS}, got {shown(v)}"
+    return None
+
+
+WALK_KEYS: dict[str, tuple[bool, Any]] = {
+    "steps": (True, _steps),
+    "step_length": (True, _real(-1.0, 1.0)),
+    "step_time": (True, _real(0.0, 10.0, lo_open=True)),
+    "step_width": (False, _real(0.0, 1.0, lo_open=True)),
+    "turn_per_step_deg": (False, _real(-90.0, 90.0)),
+    "sideways_step": (False, _real(-0.5, 0.5)),
+    "step_height": (False, _real(0.0, 0.5)),
+    "double_support": (False, _real(0.0, 1.0, hi_open=True)),
+}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A loaded scenario: name, walk, real objects (ids unique) and where it came from."""
+
+    name: str
+    walk: WalkSpec
+    objects: tuple[RealObject, ...] = ()
+    description: str = ""
+    duration: float | None = None
+    source: str = "<memory>"
+
+    def object(self, object_id: str) -> RealObject:
+        for o in self.objects:
+            if o.id == object_id:
+                return o
+        raise KeyError(f"scenario {self.name!r} has no object {object_id!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The scenario as plain data in the file's own layout (msgpack/TOML-safe); parse_scenario
+        reads it back to an equal scenario."""
+        out: dict[str, Any] = {"name": self.name}
+        if self.description:
+            out["description"] = self.description
+        if self.duration is not None:
+            out["duration"] = self.duration
+        out["walk"] = self.walk.to_dict()
+        if self.objects:
+            out["object"] = [o.to_dict() for o in self.objects]
+        return out
+
+
+def _fail(src: str, where: str, msg: str) -> ScenarioError:
+    return ScenarioError(f"{src}: {where}: {msg}")
+
+
+def _number(v: object) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _finite(v: object) -> bool:
+    """A number (not a bool) that is finite as a float.
+
+    TOML integers have no size limit and ``math.isfinite(10**400)`` raises OverflowError: an
+    integer beyond the float range counts as not finite.
+    """
+    if not _number(v):
+        return False
+    try:
+        return math.isfinite(v)  # type: ignore[arg-type]
+    except OverflowError:
+        return False
+
+
+def _vec(value: object, n: int, src: str, where: str, bound: float) -> list[float]:
+    """``n`` finite numbers of magnitude at most ``bound``."""
+    if not isinstance(value, list):
+        raise _fail(src, where, f"must be a list of {n} numbers, got {shown(value)}")
+    if len(value) != n:
+        raise _fail(src, where, f"must have {n} entries, got {len(value)}")
+    for i, c in enumerate(value):
+        if not _finite(c):
+            raise _fail(src, f"{where}[{i}]", f"must be a finite number, got {shown(c)}")
+        if abs(c) > bound:  # type: ignore[arg-type]
+            raise _fail(src, f"{where}[{i}]", f"must be within +-{bound:g}, got {shown(c)}")
+    return [float(c) for c in value]
+
+
+def _parse_walk(raw: object, src: str) -> WalkSpec:
+    if not isinstance(raw, dict):
+        raise _fail(src, "walk", "a [walk] table with steps, step_length and step_time is needed")
+    for key in raw:
+        if key not in WALK_KEYS:
+            raise _fail(src, f"walk.{key}", f"unknown key (known: {', '.join(WALK_KEYS)})")
+    values: dict[str, Any] = {}
+    for key, (required, check) in WALK_KEYS.items():
+        if key not in raw:
+            if required:
+                raise _fail(src, f"walk.{key}", "missing")
+            continue
+        err = check(raw[key])
+        if err:
+            raise _fail(src, f"walk.{key}", err)
+        values[key] = raw[key] if key == "steps" else float(raw[key])
+    return WalkSpec(**values)
+
+
+def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
+    """One [[object]] table (also the format of ``lola/world/objects`` messages) -> RealObject."""
+    if not isinstance(raw, dict):
+        raise _fail(src, f"object[{index}]", f"must be a table, got {shown(raw)}")
+    oid = raw.get("id")
+    if not isinstance(oid, str) or not oid:
+        raise _fail(src, f"object[{index}].id", f"must be a non-empty string, got {shown(oid)}")
+    if len(oid) > MAX_ID_LEN:
+        raise _fail(src, f"object[{index}].id", f"at most {MAX_ID_LEN} characters, got {len(oid)}")
+    where = f"object {oid!r}"
+    for key in raw:
+        if key not in OBJECT_KEYS:
+            raise _fail(
+                src, f"{where} {key}", f"unknown key (known: {', '.join(sorted(OBJECT_KEYS))})"
+            )
+    for key in ("shape", "size", "position"):
+        if key not in raw:
+            raise _fail(src, f"{where} {key}", "missing")
+    shape = raw["shape"]
+    if not isinstance(shape, str) or shape not in SIZE_LEN:  # a TOML array or table is unhashable
+        raise _fail(
+            src, f"{where} shape", f"must be one of {', '.join(SIZE_LEN)}, got {shown(shape)}"
+        )
+    n = SIZE_LEN[shape]
+    if isinstance(raw["size"], list) and len(raw["size"]) != n:
+        raise _fail(
+            src,
+            f"{where} size",
+            f"a {shape} needs {n} entries ({', '.join(SIZE_NAMES[shape])}), got {len(raw['size'])}",
+        )
+    size = _vec(raw["size"], n, src, f"{where} size", MAX_SIZE)
+    for i, s in enumerate(size):
+        if s <= 0.0:
+            raise _fail(src, f"{where} size[{i}]", f"must be > 0, got {shown(s)}")
+    position = _vec(raw["position"], 3, src, f"{where} position", MAX_POSITION)
+    velocity = (
+        _vec(raw["velocity"], 3, src, f"{where} velocity", MAX_SPEED)
+        if "velocity" in raw
+        else [0.0, 0.0, 0.0]
+    )
+    scalars: dict[str, float] = {}
+    for key, default in (("yaw", 0.0), ("appear_at", 0.0), ("vanish_at", math.inf)):
+        if key not in raw:
+            scalars[key] = default
+            continue
+        v = raw[key]
+        if not _finite(v):
+            raise _fail(src, f"{where} {key}", f"must be a finite number, got {shown(v)}")
+        bound = MAX_YAW if key == "yaw" else MAX_TIME
+        if abs(v) > bound:
+            raise _fail(src, f"{where} {key}", f"must be within +-{bound:g}, got {shown(v)}")
+        scalars[key] = float(v)
+    if scalars["appear_at"] < 0.0:
+        raise _fail(src, f"{where} appear_at", f"must be >= 0, got {scalars['appear_at']}")
+    if scalars["vanish_at"] <= scalars["appear_at"]:
+        raise _fail(
+            src,
+            f"{where} vanish_at",
+            f"must be later than appear_at = {scalars['appear_at']}, got {scalars['vanish_at']}",
+        )
+    ssv = None
+    if "ssv" in raw:
+        table = raw["ssv"]
+        if not isinstance(table, dict):
+            raise _fail(src, f"{where} ssv", "must be a table with a 'parts' list")
+        for key in table:
+            if key != "parts":
+                raise _fail(src, f"{where} ssv.{key}", "unknown key (known: parts)")
+        parts = table.get("parts")
+        if not isinstance(parts, list) or not parts:
+            raise _fail(
+                src,
+                f"{where} ssv.parts",
+                f"must be a non-empty list of {{type, points, radius}}, got {shown(parts)}",
+            )
+        if len(parts) > MAX_PARTS:
+            raise _fail(src, f"{where} ssv.parts", f"at most {MAX_PARTS} parts, got {len(parts)}")
+        try:
+            ssv = tuple(parse_ssv(p, src, f"{where} ssv.parts[{j}]") for j, p in enumerate(parts))
+        except SSVModelError as exc:
+            raise ScenarioError(str(exc)) from None
+    try:
+        return RealObject(oid, shape, tuple(size), position, velocity=velocity, ssv=ssv, **scalars)
+    except ObjectError as exc:  # every check above should have caught it first
+        raise ScenarioError(f"{src}: {exc}") from None
+
+
+def parse_scenario(raw: Mapping[str, Any], src: str = "<memory>") -> Scenario:
+    """Validate a scenario given as plain data (a parsed TOML file or ``Scenario.to_dict()``)."""
+    if not isinstance(raw, Mapping):
+        raise ScenarioError(f"{src}: a scenario must be a table, got {type(raw).__name__}")
+    for key in raw:
+        if key not in TOP_KEYS:
+            raise _fail(src, key, f"unknown key (known: {', '.join(sorted(TOP_KEYS))})")
+    name = raw.get("name")
+    if not isinstance(name, str) or not name.strip():
+        raise _fail(src, "name", f"must be a non-empty string, got {shown(name)}")
+    if len(name) > MAX_NAME_LEN:
+        raise _fail(src, "name", f"at most {MAX_NAME_LEN} characters, got {len(name)}")
+    description = raw.get("description", "")
+    if not isinstance(description, str):
+        raise _fail(src, "description", f"must be a string, got {shown(description)}")
+    duration = raw.get("duration")
+    if duration is not None and (not _finite(duration) or not 0.0 < duration <= MAX_DURATION):
+        raise _fail(
+            src,
+            "duration",
+            f"must be a finite number > 0 and <= {MAX_DURATION:g} (s), got {shown(duration)}",
+        )
+    walk = _parse_walk(raw.get("walk"), src)
+    raw_objects = raw.get("object", [])
+    if not isinstance(raw_objects, list):
+        raise _fail(src, "object", "must be an array of tables ([[object]])")
+    if len(raw_objects) > MAX_OBJECTS:
+        raise _fail(src, "object", f"at most {MAX_OBJECTS} objects, got {len(raw_objects)}")
+    objects: list[RealObject] = []
+    seen: set[str] = set()
+    for i, ro in enumerate(raw_objects):
+        obj = parse_object(ro, src, i)
+        if obj.id in seen:
+            raise _fail(src, f"object {obj.id!r} id", "duplicate id")
+        seen.add(obj.id)
+        objects.append(obj)
+    return Scenario(
+        name=name,
+        walk=walk,
+        objects=tuple(objects),
+        description=description,
+        duration=None if duration is None else float(duration),
+        source=src,
+    )
+
+
+def builtin_names() -> list[str]:
+    """Names of the scenarios shipped with the package."""
+    return sorted(p.stem for p in BUILTIN_DIR.glob("*.toml"))
+
+
+def resolve_scenario_path(path_or_name: str | Path) -> Path:
+    """A built-in name (``flat``, ``exp1``, ``exp2``) or a path -> the file's path."""
+    s = str(path_or_name)
+    p = Path(s)
+    if isinstance(path_or_name, Path) or p.suffix == ".toml" or "/" in s or p.exists():
+        return p
+    builtin = BUILTIN_DIR / f"{s}.toml"
+    if builtin.is_file():
+        return builtin
+    raise ScenarioError(
+        f"{s}: no such scenario file, and not a built-in scenario (built-ins: {', '.join(builtin_names())})"
+    )
+
+
+def load_scenario(path_or_name: str | Path) -> Scenario:
+    """Load and validate a scenario file, or a built-in scenario by name."""
+    path = resolve_scenario_path(path_or_name)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such scenario file") from None
+    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{path}: cannot read the scenario file: {exc}") from None
+    scenario = loads_scenario(text, path.name)
+    return replace(scenario, source=str(path))
+
+
+def loads_scenario(text: str, src: str = "<text>") -> Scenario:
+    """Load and validate a scenario from its TOML text; errors name ``src`` (a file name) and the key.
+
+    The one path from text to Scenario: ``load_scenario`` reads a file through it, and the
+    fuzzer (``lola fuzz --channel scenario``) feeds it what a person might have typed.
+    """
+    if not isinstance(text, str):
+        raise ScenarioError(f"{src}: a scenario is TOML text, got {type(text).__name__}")
+    if len(text) > MAX_TEXT:
+        raise ScenarioError(
+            f"{src}: {len(text)} characters; a scenario file has at most {MAX_TEXT}"
+        )
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{src}: not valid TOML: {exc}") from None
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise ScenarioError(f"{src}: not valid TOML: arrays or tables nested too deeply") from None
+    except (
+        ValueError
+    ) as exc:  # int(): an integer of more than 4,300 digits (sys.get_int_max_str_digits)
+        raise ScenarioError(f"{src}: not valid TOML: {shown(str(exc))}") from None
+    return parse_scenario(raw, src)
