@@ -27,6 +27,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "add, remove, clear or list obstacles on a running group's bus",
     ),
     "model": ("deploy.model_cmd", "summary of the robot model and its SSV collision model"),
+    "config": (
+        "deploy.config_cmd",
+        "the effective configuration of a run: defaults, a scenario's [params], the flags",
+    ),
     "soak": (
         "deploy.soak",
         "the long realtime run: walk for minutes while obstacles come and go; misses, memory growth, outcome",

@@ -50,6 +50,7 @@ from pathlib import Path
 from deploy.mcap_read import segment_path as recording_segment
 from rt_core import messages as msgs
 from rt_core.bus.shm_bus import new_run_id, segment_path
+from rt_core.config import Config, save_config
 from rt_core.controller.watchdog import STANDING_DETAIL
 from rt_core.group import ENV_CERTS, ENV_ROUTER, GroupNode
 from rt_core.rt_loop import cpu_resume_latency, set_cpu_resume_latency
@@ -126,6 +127,8 @@ class LaunchOptions:
         default_factory=list
     )  # a router's endpoints instead of the run directory
     certs: Path | None = None  # certificate directory for mutual TLS with the router
+    #: the run's configuration, handed to every process (None: the scenario's defaults)
+    config: Config | None = None
 
 
 #: BLAS thread pools off in every child: on two cores a pool thread only competes with the hard
@@ -246,10 +249,20 @@ class Launcher:
             f"run_id={self.run_id}",
             "--meta",
             f"segment={n}",
+            *self._config_args(),
             *(["--standby"] if standby else []),
             log_name="recorder.log" if n == 0 else f"recorder.{n}.log",
             member=not standby,
         )
+
+    def _config_args(self) -> list[str]:
+        """``--config FILE`` of the run's configuration, written once into the run directory."""
+        if self.opts.config is None:
+            return []
+        path = self.run_dir / "config.json"
+        if not path.exists():
+            save_config(self.opts.config, path)
+        return ["--config", str(path)]
 
     def _start_children(self) -> None:
         o, d = self.opts, str(self.run_dir)
@@ -266,8 +279,10 @@ class Launcher:
             o.scenario,
             "--mode",
             o.mode,
+            *self._config_args(),
         )
         ctrl = ["--run-dir", d, "--run-id", self.run_id, "--scenario", o.scenario, "--mode", o.mode]
+        ctrl += self._config_args()
         if o.mode == "realtime" and loop_cpu() is not None:
             ctrl += ["--cpu", str(loop_cpu())]
         if not o.rca:
@@ -278,6 +293,7 @@ class Launcher:
         # 1.1 ms plan take 7-8 ms (p50) and 5-13 of 14 plans reach the loop after 20 ms; on CPU 0 beside
         # the simulator host (22 %), the recorder (7 %), the bridge and perception: 2.3-2.8 ms, 0-1 late
         planner = ["--run-dir", d, "--scenario", o.scenario] + ([] if o.ssta else ["--no-ssta"])
+        planner += self._config_args()
         self._spawn("planner", "planner.main", *planner)
         self._spawn("perception", "perception_stub.main", "--run-dir", d, "--scenario", o.scenario)
 

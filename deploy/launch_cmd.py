@@ -22,6 +22,8 @@ import sys
 import time
 from pathlib import Path
 
+from deploy.config_cmd import add_config_flags, config_of
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
@@ -51,6 +53,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--no-ssta", action="store_true", help="switch the step sequence trajectory adaption off"
     )
+    add_config_flags(p)
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument("--viewer", action="store_true", help="open MuJoCo's viewer (needs a display)")
     p.add_argument(
@@ -79,11 +82,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from rt_core.config import ConfigError
     from rt_core.world.scenario import ScenarioError, load_scenario
 
     try:
         scenario = load_scenario(args.scenario)
-    except (ScenarioError, FileNotFoundError) as exc:
+        config = config_of(args, scenario)
+    except (ScenarioError, ConfigError, ValueError, FileNotFoundError) as exc:
         print(f"lola launch: {exc}", file=sys.stderr)
         return 2
     if args.duration is not None and not (0.0 < args.duration < 1e6):
@@ -122,6 +127,7 @@ def run(args: argparse.Namespace) -> int:
             rca=not args.no_rca,
             ssta=not args.no_ssta,
             video=args.video,
+            config=config,
         )
         summary = LockstepRun(opts).run()
         where = f"{summary.cycles} cycles in {summary.wall_time:.1f} s wall time, one process"
@@ -129,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
         if args.certs is not None and not args.router:
             print("lola launch: --certs needs --router ENDPOINT", file=sys.stderr)
             return 2
-        code, where, failure = _run_group(args, scenario, record)
+        code, where, failure = _run_group(args, scenario, record, config)
         if code != 0:
             if (
                 where is not None
@@ -151,7 +157,9 @@ def _print_report(args: argparse.Namespace, report: dict, record: Path, where: s
         print(f"  recorded    {record} ({where})")
 
 
-def _run_group(args: argparse.Namespace, scenario, record: Path) -> tuple[int, str | None, str]:
+def _run_group(
+    args: argparse.Namespace, scenario, record: Path, config
+) -> tuple[int, str | None, str]:
     """The process group: (exit status, a note on the run or None if it did not go on to its end,
     the failure message)."""
     from deploy.launch import Launcher, LaunchOptions
@@ -160,7 +168,9 @@ def _run_group(args: argparse.Namespace, scenario, record: Path) -> tuple[int, s
     from planner.service import StepPlanner
     from rt_core.walking.step_sequence import walk_command_from_spec
 
-    planner = StepPlanner(walk_command_from_spec(scenario.walk), ssta=not args.no_ssta)
+    planner = StepPlanner(
+        walk_command_from_spec(scenario.walk), ssta=not args.no_ssta, config=config.planner
+    )
     # size the run for the walk as SSTA will plan it around what perception sees at the start
     planner.set_obstacles(
         {o.id: list(o.ssvs) for o in Timeline.from_scenario(scenario).snapshot(0.0).obstacles}
@@ -180,6 +190,7 @@ def _run_group(args: argparse.Namespace, scenario, record: Path) -> tuple[int, s
             machine=machine_name(),
             router=list(args.router or []),
             certs=args.certs,
+            config=config,
         )
     )
     t0 = time.monotonic()

@@ -23,19 +23,18 @@ from deploy.recorder import RunRecorder
 from perception_stub.timeline import Timeline
 from planner.service import StepPlanner
 from rt_core import messages as msgs
+from rt_core.config import Config, load_config
 from rt_core.controller.plan_reference import PlanQueue
 from rt_core.controller.telemetry import TelemetryBuffer
 from rt_core.controller.walking_controller import WalkingController
-from rt_core.controller.watchdog import PLAN_LEAD
 from rt_core.model.posture import standing_configuration, standing_targets
 from rt_core.model.robot_model import RobotModel
 from rt_core.model.ssv_model import ssvs_key
-from rt_core.walking.pattern import PLAN_BUDGET_S, CoMState
+from rt_core.walking.pattern import CoMState
 from rt_core.walking.step_sequence import walk_command_from_spec
 from rt_core.world.scenario import Scenario
 from simhost.host import SimHost
 
-DT = 0.002
 SIDE_NAME = {"r": "right", "l": "left"}
 SCHEMA_OF_KEY = {s.key: s.id for s in msgs.SCHEMAS.values()}
 
@@ -48,12 +47,20 @@ class RunOptions:
     rca: bool = True
     ssta: bool = True
     stand_after: float = 2.0
-    plan_lead: float = (
-        PLAN_LEAD  # s before a step boundary the next plan is requested (as the controller)
-    )
+    #: s before a step boundary the next plan is requested; None: the configuration's
+    plan_lead: float | None = None
     batch: int = 50  # cycles per telemetry message
     perception_rate: float = 20.0  # Hz at which obstacle snapshots reach the controller and planner
     video: Path | None = None  # render the run to this MP4 file
+    #: the run's configuration; None: the shipped one with the scenario's [params]
+    config: Config | None = None
+
+    def resolved_config(self) -> Config:
+        """The configuration the run uses: ``config`` or the scenario's, with ``rca`` applied."""
+        cfg = self.config or load_config(self.scenario.params)
+        if self.rca != cfg.controller.rca.enabled:
+            cfg = cfg.with_changes({"controller": {"rca": {"enabled": self.rca}}})
+        return cfg
 
 
 @dataclass
@@ -78,16 +85,25 @@ class LockstepRun:
         self.opts = opts
         self.robot = robot or RobotModel.load()
         walk = opts.scenario.walk
-        self.planner = StepPlanner(walk_command_from_spec(walk), ssta=opts.ssta)
+        self.config = cfg = opts.resolved_config()
+        self.dt = cfg.controller.period
+        self.plan_lead = cfg.controller.plan_lead if opts.plan_lead is None else opts.plan_lead
+        self.planner = StepPlanner(walk_command_from_spec(walk), ssta=opts.ssta, config=cfg.planner)
         z_c = self.planner.pattern.params.z_c
         width = walk.step_width
         self.q0 = standing_configuration(self.robot, com_height=z_c, width=width)
-        self.host = SimHost(self.q0, known_objects=tuple(opts.scenario.objects))
+        self.host = SimHost(
+            self.q0, known_objects=tuple(opts.scenario.objects), params=cfg.simulator
+        )
         self.queue = PlanQueue(standing_targets(z_c, width), np.zeros(2))
-        self.controller = WalkingController(self.robot, self.queue)
+        self.controller = WalkingController(self.robot, self.queue, cfg.controller)
         self.controller.start(self.q0)
         self.recorder = (
-            RunRecorder(opts.record, metadata={"scenario": opts.scenario.name, "mode": "lockstep"})
+            RunRecorder(
+                opts.record,
+                metadata={"scenario": opts.scenario.name, "mode": "lockstep"},
+                config=cfg,
+            )
             if opts.record
             else None
         )
@@ -101,8 +117,7 @@ class LockstepRun:
             from simhost.video import VideoRecorder
 
             self.video = VideoRecorder(self.host.sim.model, opts.video)
-        self._perceive_every = max(1, int(round(1.0 / (opts.perception_rate * DT))))
-        self.controller.rca.params.enabled = opts.rca
+        self._perceive_every = max(1, int(round(1.0 / (opts.perception_rate * self.dt))))
         self._perceive(
             0.0, record=False
         )  # what perception sees at the start shapes the walk (SSTA)
@@ -121,7 +136,7 @@ class LockstepRun:
         """Plan step i once t reaches its start minus the lead (step 0 at once)."""
         while self._next_plan < self.planner.n_plans:
             i = self._next_plan
-            if i > 0 and t < self.planner.step_start(i) - self.opts.plan_lead - 1e-9:
+            if i > 0 and t < self.planner.step_start(i) - self.plan_lead - 1e-9:
                 return
             state = (
                 None
@@ -141,7 +156,7 @@ class LockstepRun:
                     "step_index": i,
                     "plan_time": res.plan_time,
                     "latency": res.plan_time,
-                    "late": res.plan_time > PLAN_BUDGET_S,
+                    "late": res.plan_time > self.config.planner.plan_budget,
                 },
                 t,
             )
@@ -185,13 +200,13 @@ class LockstepRun:
                 0.0,
             )
         ctrl, host = self.controller, self.host
-        n_cycles = int(round(self.duration / DT))
+        n_cycles = int(round(self.duration / self.dt))
         tel = TelemetryBuffer(o.batch)
         wall0 = time.perf_counter()
         n_events = 0
         summary = RunSummary()
         for k in range(n_cycles):
-            t = k * DT
+            t = k * self.dt
             if k % self._perceive_every == 0:
                 self._perceive(t)
             self._request_plans(t)

@@ -147,16 +147,16 @@ def segment_path(first: str | os.PathLike[str], n: int) -> Path:
     return first.with_name(f"{first.name}.{n}")
 
 
-def run_metadata(path: str | os.PathLike[str]) -> dict[str, str]:
-    """The ``lola.run`` metadata record of a recording ({} if none): the recorder writes it first,
-    so it reads from a cut file too."""
+def run_metadata(path: str | os.PathLike[str], name: str = "lola.run") -> dict[str, str]:
+    """The metadata record ``name`` of a recording ({} if none): the recorder writes ``lola.run``
+    and ``lola.config`` first, so they read from a cut file too."""
     from mcap.records import Chunk, Message, Metadata
     from mcap.stream_reader import StreamReader
 
     try:
         with open(path, "rb") as f:
             for record in StreamReader(f, emit_chunks=True).records:
-                if isinstance(record, Metadata) and record.name == "lola.run":
+                if isinstance(record, Metadata) and record.name == name:
                     return dict(record.metadata)
                 if isinstance(record, (Chunk, Message)):
                     break

@@ -42,7 +42,10 @@ from mcap.writer import CompressionType, IndexType, Writer
 
 from deploy import chunk_index_store
 from rt_core import messages as msgs
+from rt_core.config import Config, load_config_file
 
+#: the MCAP metadata record that holds the run's configuration (its JSON and digest)
+CONFIG_METADATA = "lola.config"
 log = logging.getLogger("lola.recorder")
 
 REJECTED_TOPIC = "recorder/rejected"
@@ -74,6 +77,7 @@ class RunRecorder:
         path: str | os.PathLike[str],
         *,
         metadata: Mapping[str, str] | None = None,
+        config: Config | None = None,
         chunk_size: int = 64 * 1024,
         flush_interval: float = 0.08,
         compression: str = "zstd",
@@ -123,6 +127,15 @@ class RunRecorder:
         self._closed = False
         if metadata:
             self._writer.add_metadata("lola.run", {str(k): str(v) for k, v in metadata.items()})
+        if config is not None:  # what ran: lola report names it (deploy.report.config_section)
+            self._writer.add_metadata(
+                CONFIG_METADATA,
+                {
+                    "json": config.to_json(),
+                    "digest": config.digest(),
+                    "changes": json.dumps(config.changes(), sort_keys=True),
+                },
+            )
         self._stop = threading.Event()
         self._flusher: threading.Thread | None = None
         if background_flush:
@@ -285,6 +298,7 @@ def run_process(
     *,
     key: str = msgs.KEY_ALL,
     metadata: Mapping[str, str] | None = None,
+    config: Config | None = None,
     queue_size: int = 100_000,
     heartbeat: float = 1.0,
     process: str = "recorder",
@@ -319,7 +333,7 @@ def run_process(
             signal.signal(s, h)
         return None
     try:
-        rec = RunRecorder(out, metadata=metadata)
+        rec = RunRecorder(out, metadata=metadata, config=config)
     except BaseException:
         session.close()
         raise
@@ -446,6 +460,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="run metadata for the file (repeatable)",
     )
     p.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="the run's configuration file (the launcher's): recorded in the file's metadata",
+    )
+    p.add_argument(
         "--standby",
         action="store_true",
         help="a spare recorder: import, open the session (listening on nothing), then wait for a line "
@@ -459,6 +479,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not sep or not k:
             p.error(f"--meta takes KEY=VALUE, got {kv!r}")
         meta[k] = v
+    run_config = load_config_file(args.config) if args.config is not None else None
     wait = None
     if args.standby:
 
@@ -470,7 +491,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         conf = _config_from_args(args)
-        summary = run_process(args.out, conf, key=args.key, metadata=meta, wait=wait)
+        summary = run_process(
+            args.out, conf, key=args.key, metadata=meta, wait=wait, config=run_config
+        )
     except Exception as exc:
         log.error("%s: %s", type(exc).__name__, exc)
         return 1

@@ -30,6 +30,7 @@ Definitions:
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from deploy.mcap_read import Recording, recording_segments, run_metadata
+from deploy.recorder import CONFIG_METADATA
 from rt_core import messages as msgs
 from rt_core.controller.watchdog import PLAN_CONTINUITY
 
@@ -354,7 +356,21 @@ def build_report(path: str | Path) -> dict[str, Any]:
         "planner": planner_section(run),
         "inputs": {"obstacle_messages": run.obstacle_messages, "rejected": run.rejected},
         "recording": {"complete": run.complete, "note": run.note, "segments": run.segments or []},
+        "config": config_section(path),
     }
+
+
+def config_section(path: str | Path) -> dict[str, Any]:
+    """What ran: the digest of the run's configuration and the values that differed from the
+    shipped defaults when it was recorded (digest None: a recording without its configuration)."""
+    meta = run_metadata(path, CONFIG_METADATA)
+    if not meta:
+        return {"digest": None, "changes": {}}
+    try:
+        changes = json.loads(meta.get("changes", "{}"))
+    except ValueError:
+        changes = {}
+    return {"digest": meta.get("digest"), "changes": changes}
 
 
 def format_text(r: dict[str, Any]) -> str:
@@ -387,6 +403,10 @@ def format_text(r: dict[str, Any]) -> str:
             f"  ssta        step {d['step']} {d['obstacle']}: {d['decision']}, left {d['left']}, right {d['right']}, "
             f"dy {d['dy_m']:.3f} m, dz {d['dz_m']:.3f} m"
         )
+    cfg = r.get("config") or {}
+    if cfg.get("digest"):
+        changed = ", ".join(f"{k} = {v}" for k, v in cfg.get("changes", {}).items()) or "none"
+        lines.append(f"  config      {cfg['digest'][:12]}, changed from the defaults: {changed}")
     if not r["recording"]["complete"]:
         lines.append(f"  recording   {r['recording']['note']}")
     return "\n".join(lines)

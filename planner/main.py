@@ -19,9 +19,10 @@ from pathlib import Path
 
 from planner.service import StepPlanner
 from rt_core import messages as msgs
+from rt_core.config import add_config_argument, resolve_config
 from rt_core.gc_policy import collect_when_idle, freeze_startup_heap
 from rt_core.group import GroupNode
-from rt_core.walking.pattern import PLAN_BUDGET_S, CoMState
+from rt_core.walking.pattern import CoMState
 from rt_core.walking.step_sequence import walk_command_from_spec
 from rt_core.world.scenario import load_scenario
 
@@ -34,6 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--run-dir", type=Path, required=True)
     p.add_argument("--scenario", default="flat")
     p.add_argument("--no-ssta", action="store_true")
+    add_config_argument(p)
     p.add_argument(
         "--cpu",
         type=int,
@@ -50,7 +52,8 @@ def main(argv: list[str] | None = None) -> int:
     node = GroupNode("planner", args.run_dir)
     try:
         scenario = load_scenario(args.scenario)
-        planner = StepPlanner(walk_command_from_spec(scenario.walk))
+        cfg = resolve_config(args.config, scenario.params)
+        planner = StepPlanner(walk_command_from_spec(scenario.walk), config=cfg.planner)
         requests = node.subscribe(msgs.KEY_PLAN_REQUEST, 16)
         obstacles = node.subscribe(msgs.KEY_OBSTACLES, 4)
         # no automatic collection while planning: one collection after each answered request
@@ -96,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
                         step_index=i,
                         plan_time=res.plan_time,
                         latency=latency,
-                        late=latency > PLAN_BUDGET_S,
+                        late=latency > cfg.planner.plan_budget,
                     ),
                 )
                 collect_when_idle()  # the next request is a step away

@@ -8,9 +8,9 @@ Obstacles (SSTA, ``planner.ssta``): ``set_obstacles`` replaces the obstacle set 
 When it differs from the one planned with, the footholds of the steps not yet planned are
 re-planned around it before the next query that depends on them (``plan``, ``n_plans``,
 ``step_start``, ``sequence``); steps already planned never change, so re-planning starts from the
-feet where the last planned step puts them. Sets within ``REPLAN_TOLERANCE`` of the one planned
+feet where the last planned step puts them. Sets within ``replan_tolerance`` of the one planned
 with are not re-planned for, and footholds that a re-planning would move by less than
-``KEEP_FOOTHOLDS`` stay where they were (the crossing swings follow the newest boxes). A plan's ``plan_time`` includes the re-planning done
+``keep_footholds`` (PlannerParams) stay where they were (the crossing swings follow the newest boxes). A plan's ``plan_time`` includes the re-planning done
 since the previous plan. With ``ssta=False`` the obstacles are kept but the walk is never adapted.
 """
 
@@ -25,30 +25,12 @@ import numpy as np
 
 from planner.obstacle_boxes import ObstacleSet
 from planner.ssta import SSTA, AdaptedSwing, SSTALimits, SSTAResult
+from rt_core.config import PatternParams, PlannerParams, default_config
 from rt_core.model.ssv_model import SSV
-from rt_core.walking.pattern import (
-    PLANNER_PARAMS,
-    CoMState,
-    PatternParams,
-    WalkingPattern,
-)
+from rt_core.walking.pattern import CoMState, WalkingPattern
 from rt_core.walking.step_plan import StepPlan, check_ssta_entries
 from rt_core.walking.step_sequence import StepSequence, WalkCommand
 from rt_core.walking.swing import SwingSupportPoints
-
-#: footholds (m) of the steps not yet planned are kept when re-planning moves none of them further
-#: than this and leaves the crossings as they were (same steps, feet and strategies): the swings
-#: are still adapted to the newest boxes, but a slowly drifting obstacle does not rebuild the
-#: sequence every step. Smaller than the foothold margin (0.03 m), which it may use up partly.
-KEEP_FOOTHOLDS = 0.01
-#: stance soles keep 0.04 m from an obstacle's box: 0.03 m covers the foot SSV's radius, 1 cm is
-#: for the landing error (with 0.03 m exp2's right heel landed 1 cm from the prism and touched it
-#: at its next lift-off; with 0.04 m exp2 is collision-free, true clearance +10 mm)
-FOOTHOLD_MARGIN = 0.04
-#: an obstacle set within this (m, every SSV point and radius) of the one planned with is not
-#: re-planned for: perception noise of a few millimetres must not shuffle the footholds, and the
-#: SSTA's margins (>= 15 mm) cover it; a slow drift accumulates until it exceeds this
-REPLAN_TOLERANCE = 0.001
 
 
 @dataclass
@@ -57,9 +39,9 @@ class PlanResult:
     plan_time: float  # s of computation (the step's plan and the SSTA re-planning done for it)
 
 
-def _same_walk(new: SSTAResult, old: SSTAResult, first: int) -> bool:
+def _same_walk(new: SSTAResult, old: SSTAResult, first: int, keep: float) -> bool:
     """True when ``new`` differs from ``old`` after landing ``first`` only by footholds within
-    KEEP_FOOTHOLDS (and step heights within it), with the same crossings."""
+    ``keep`` (PlannerParams.keep_footholds; step heights too), with the same crossings."""
     if len(new.landings) != len(old.landings):
         return False
     for a, b in zip(new.landings[first:], old.landings[first:]):
@@ -68,9 +50,9 @@ def _same_walk(new: SSTAResult, old: SSTAResult, first: int) -> bool:
         fa, fb = a.foothold, b.foothold
         if (
             a.side != b.side
-            or math.hypot(fa.x - fb.x, fa.y - fb.y) > KEEP_FOOTHOLDS
+            or math.hypot(fa.x - fb.x, fa.y - fb.y) > keep
             or abs(fa.yaw - fb.yaw) > 1e-6
-            or abs(a.step_height - b.step_height) > KEEP_FOOTHOLDS
+            or abs(a.step_height - b.step_height) > keep
         ):
             return False
     if new.crossings.keys() != old.crossings.keys():
@@ -93,9 +75,11 @@ class StepPlanner:
         ssta: bool = True,
         limits: SSTALimits | None = None,
         horizon: float | None = None,
+        config: PlannerParams | None = None,
     ) -> None:
         """``horizon``: the SSTA's look-ahead in commanded steps (``planner.ssta.SSTA``; None: its default)."""
-        self.pattern = WalkingPattern(command, params or PLANNER_PARAMS, t0=t0)
+        self.config = config or default_config().planner
+        self.pattern = WalkingPattern(command, params or self.config.pattern, t0=t0)
         self.plan_times: list[float] = []
         self.ssta_enabled = bool(ssta)
         self._t0 = self.pattern.sequence[0].t_start
@@ -103,7 +87,9 @@ class StepPlanner:
             command,
             self.pattern.sequence.initial_feet,
             limits
-            or SSTALimits.for_com_height(self.pattern.params.z_c, foothold_margin=FOOTHOLD_MARGIN),
+            or SSTALimits.for_com_height(
+                self.pattern.params.z_c, foothold_margin=self.config.foothold_margin
+            ),
             horizon,
         )
         self._obstacles = ObstacleSet()
@@ -138,7 +124,7 @@ class StepPlanner:
         ``set_obstacles`` replaces would be wasted."""
         if not self.ssta_enabled:
             return
-        moved = not self._obstacles.close_to(self._planned_obstacles, REPLAN_TOLERANCE)
+        moved = not self._obstacles.close_to(self._planned_obstacles, self.config.replan_tolerance)
         if not moved and not (
             advance and self._result.horizon != math.inf and self._planned != self._replanned_at
         ):
@@ -150,7 +136,7 @@ class StepPlanner:
         k = self._planned
         if k <= n_land:  # the standing phase is not planned yet: the rest of the walk may change
             res = self.ssta.plan(obstacles, self._result.landings[:k], self._result.progress[:k])
-            if _same_walk(res, self._result, k):
+            if _same_walk(res, self._result, k, self.config.keep_footholds):
                 res.landings[:], res.progress[:] = self._result.landings, self._result.progress
             if res.landings != self._result.landings:
                 cmd = self.ssta.command

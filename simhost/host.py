@@ -13,10 +13,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from rt_core.config import SimulatorParams, default_config
 from rt_core.world.objects import RealObject
 from simhost.obstacle_pool import ObstaclePool, add_obstacle_pool
 from simhost.simulator import SensorNoise, SensorState, Simulator
-from simhost.truth import TruthMonitor, TruthParams
+from simhost.truth import TruthMonitor
 
 
 @dataclass
@@ -24,7 +25,7 @@ class SimHost:
     q0: np.ndarray  # initial configuration (pinocchio convention)
     known_objects: tuple[RealObject, ...] = ()
     noise: SensorNoise = field(default_factory=SensorNoise)
-    control_dt: float = 0.002
+    params: SimulatorParams = field(default_factory=lambda: default_config().simulator)
     physics_dt: float = 0.001
     pool_slots: int = 8  # per primitive shape
 
@@ -32,7 +33,7 @@ class SimHost:
         n = self.pool_slots
         known = tuple(self.known_objects)
         self.sim = Simulator(
-            control_dt=self.control_dt,
+            control_dt=self.params.control_period,
             physics_dt=self.physics_dt,
             noise=self.noise,
             extra=lambda spec: add_obstacle_pool(
@@ -44,7 +45,7 @@ class SimHost:
         self.truth = TruthMonitor(
             self.sim.model,
             standing_torso_height=float(self.q0[2]),
-            params=TruthParams(),
+            params=self.params.truth,
             obstacle_name=self.pool.object_of_geom,
         )
         self._objects: dict[str, RealObject] = {}

@@ -40,9 +40,10 @@ from rt_core.bus.shm_bus import (
     STATUS_SERVO_ON,
     ShmBus,
 )
+from rt_core.config import add_config_argument, resolve_config
 from rt_core.gc_policy import freeze_startup_heap
 from rt_core.group import GroupNode, add_session_arguments
-from rt_core.model.posture import COM_HEIGHT, standing_configuration
+from rt_core.model.posture import standing_configuration
 from rt_core.model.robot_model import RobotModel
 from rt_core.rt_loop import PeriodicLoop
 from rt_core.world.objects import RealObject
@@ -50,10 +51,7 @@ from rt_core.world.scenario import load_scenario
 from simhost.host import SimHost
 
 log = logging.getLogger("lola.simhost")
-DT = 0.002
-TRUTH_EVERY = 50  # cycles
 CATCH_UP = 10  # most physics cycles run in one period to catch up with the wall clock
-HOLD_EXTRAPOLATE = 0.1  # s the servos continue the last commanded motion when commands stop
 
 
 class SimProcess:
@@ -61,12 +59,20 @@ class SimProcess:
         self.args = args
         self.node = GroupNode("simhost", args.run_dir, router=args.router, certs=args.certs)
         scenario = load_scenario(args.scenario)
+        self.config = cfg = resolve_config(args.config, scenario.params)
+        self.dt = cfg.controller.period
+        self.truth_every = cfg.simulator.truth_every
+        self.hold_extrapolate = (
+            cfg.simulator.hold_extrapolate
+            if args.hold_extrapolate is None
+            else args.hold_extrapolate
+        )
         robot = RobotModel.load()
         self.q0 = standing_configuration(
-            robot, com_height=args.com_height, width=scenario.walk.step_width
+            robot, com_height=cfg.robot.com_height, width=scenario.walk.step_width
         )
-        self.host = SimHost(self.q0, known_objects=tuple(scenario.objects))
-        self.bus = ShmBus.create(args.run_id, lockstep=args.mode == "lockstep", period_s=DT)
+        self.host = SimHost(self.q0, known_objects=tuple(scenario.objects), params=cfg.simulator)
+        self.bus = ShmBus.create(args.run_id, lockstep=args.mode == "lockstep", period_s=self.dt)
         self.side = self.bus.sim_side()
         self.objects_sub = self.node.subscribe(msgs.KEY_WORLD_OBJECTS, 16)
         self._events_done = 0
@@ -101,8 +107,8 @@ class SimProcess:
         elif not fresh and self.side.command_stale >= self.args.hold_after:
             # the controller stalled or died: the last commanded motion goes on for a bounded time
             # (the servo's own speed limit applies), then the servos hold where it ended
-            stale_s = self.side.command_stale * DT
-            if stale_s <= self.args.hold_extrapolate and int(cmd["mode"]) == MODE_POSITION:
+            stale_s = self.side.command_stale * self.dt
+            if stale_s <= self.hold_extrapolate and int(cmd["mode"]) == MODE_POSITION:
                 q, qd, mode = cmd["q_ref"] + cmd["qd_ref"] * stale_s, cmd["qd_ref"], MODE_POSITION
             else:
                 q, qd, mode = cmd["q_ref"], np.zeros(24), MODE_HOLD
@@ -171,10 +177,10 @@ class SimProcess:
                     node.tick()
                     continue
                 self._step()
-                if self._cycle % TRUTH_EVERY == 0:
+                if self._cycle % self.truth_every == 0:
                     self._housekeeping()
         else:
-            loop = PeriodicLoop(DT, stages=("step",), capacity=1024)
+            loop = PeriodicLoop(self.dt, stages=("step",), capacity=1024)
             start = time.monotonic_ns() + int(max(0.0, -node.now()) * 1e9)
 
             def cycle(ctx) -> None:
@@ -184,10 +190,10 @@ class SimProcess:
                 # the world does not wait: after a late wake-up or an overrun, the physics catches up
                 # with the wall clock (at most CATCH_UP cycles at once, then it lags and says so)
                 behind = node.now() - self.host.time
-                n = 1 + min(CATCH_UP - 1, max(0, int(behind / DT) - 1))
+                n = 1 + min(CATCH_UP - 1, max(0, int(behind / self.dt) - 1))
                 for _ in range(n):
                     self._step()
-                    if self._cycle % TRUTH_EVERY == 0:
+                    if self._cycle % self.truth_every == 0:
                         self._housekeeping()
                 self.catch_up_cycles += n - 1
 
@@ -217,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--run-id", required=True)
     p.add_argument("--scenario", default="flat")
     p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
-    p.add_argument("--com-height", type=float, default=COM_HEIGHT, help="walking CoM height, m")
+    add_config_argument(p)
     p.add_argument(
         "--hold-after",
         type=int,
@@ -227,9 +233,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--hold-extrapolate",
         type=float,
-        default=float(os.environ.get("LOLA_HOLD_EXTRAPOLATE", HOLD_EXTRAPOLATE)),
-        help=f"s the servos go on along the last commanded joint rates before they hold "
-        f"(default $LOLA_HOLD_EXTRAPOLATE or {HOLD_EXTRAPOLATE:g}; 0: hold at once)",
+        default=(
+            float(os.environ["LOLA_HOLD_EXTRAPOLATE"])
+            if "LOLA_HOLD_EXTRAPOLATE" in os.environ
+            else None
+        ),
+        help="s the servos go on along the last commanded joint rates before they hold "
+        "(default $LOLA_HOLD_EXTRAPOLATE or simulator.hold_extrapolate; 0: hold at once)",
     )
     add_session_arguments(p)
     args = p.parse_args(argv)

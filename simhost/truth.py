@@ -22,16 +22,9 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from rt_core.config import TruthParams, default_config
+
 ROBOT, FLOOR, OBSTACLE = "robot", "floor", "obstacle"
-
-
-@dataclass
-class TruthParams:
-    fall_height_ratio: float = 0.8
-    fall_tilt: float = 0.6  # rad
-    clearance_max: float = 0.5  # m
-    min_swing: float = 0.2  # s
-    settle: float = 0.05  # s
 
 
 @dataclass
@@ -47,7 +40,7 @@ class Touchdown:
 class TruthMonitor:
     model: mujoco.MjModel
     standing_torso_height: float
-    params: TruthParams = field(default_factory=TruthParams)
+    params: TruthParams = field(default_factory=lambda: default_config().simulator.truth)
     obstacle_name: Callable[[int], str | None] | None = None
 
     def __post_init__(self) -> None:

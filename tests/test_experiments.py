@@ -22,14 +22,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from params import CONFIG
 
 from deploy.lockstep import LockstepRun, RunOptions
 from deploy.report import build_report, load_run
-from rt_core.controller.rca import RCAParams
 from rt_core.model.robot_model import RobotModel
 from rt_core.world.scenario import load_scenario
 
-REPLAN_TIME = RCAParams().replan_time
+REPLAN_TIME = CONFIG.controller.rca.replan_time
 
 
 @pytest.fixture(scope="module")

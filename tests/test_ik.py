@@ -4,8 +4,9 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
+from params import CONFIG
 
-from rt_core.model.ik import RMRC, IKParams, rpy_rate_to_omega, rpy_to_matrix
+from rt_core.model.ik import RMRC, rpy_rate_to_omega, rpy_to_matrix
 from rt_core.model.posture import nominal_joints, standing_configuration, standing_targets
 from rt_core.model.robot_model import RobotModel, pin_to_mujoco_q
 
@@ -40,7 +41,7 @@ def test_rmrc_tracks_a_moving_swing_foot_and_com(robot):
     """A swing-like motion: the left foot moves on a smooth curve while the CoM sways; the tracking
     error of every task (measured by MuJoCo's kinematics) stays within a millimetre."""
     q0 = standing_configuration(robot, com_height=1.0)
-    ik = RMRC(robot, IKParams())
+    ik = RMRC(robot, CONFIG.controller.ik)
     ik.set_nominal_posture(nominal_joints())
     ik.q = q0.copy()
     dt, T = 0.002, 1.0

@@ -19,22 +19,25 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from params import CONFIG
 
 import planner.ssta as ssta_mod
 from deploy.lockstep import LockstepRun, RunOptions
 from deploy.report import build_report
 from perception_stub.timeline import Timeline
-from planner.service import FOOTHOLD_MARGIN, StepPlanner
+from planner.service import StepPlanner
 from planner.ssta import SSTALimits
 from rt_core.controller.watchdog import (
     PLAN_LEAD,
 )  # the lockstep run asks for step i this long before it starts
-from rt_core.walking.pattern import PLANNER_PARAMS, CoMState
+from rt_core.walking.pattern import CoMState
 from rt_core.walking.step_sequence import walk_command_from_spec
 from rt_core.world.scenario import load_scenario
 
 SCENARIO = Path(__file__).parent / "scenarios" / "late_box.toml"
-LIM = SSTALimits.for_com_height(PLANNER_PARAMS.z_c, foothold_margin=FOOTHOLD_MARGIN)
+LIM = SSTALimits.for_com_height(
+    CONFIG.planner.pattern.z_c, foothold_margin=CONFIG.planner.foothold_margin
+)
 HEEL, TOE, HALF = -0.08, 0.205, 0.065  # the sole about its TCP
 
 

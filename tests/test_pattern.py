@@ -9,9 +9,11 @@ import math
 import msgpack
 import numpy as np
 import pytest
+from params import PLAIN_PATTERN, pattern
 
+from rt_core.config import ConfigError, load_config
 from rt_core.walking.com_preview import preview_gains, run_preview
-from rt_core.walking.pattern import CoMState, PatternParams, WalkingPattern
+from rt_core.walking.pattern import CoMState, WalkingPattern
 from rt_core.walking.step_plan import SCHEMA, StepPlan
 from rt_core.walking.step_sequence import WalkCommand
 
@@ -29,13 +31,13 @@ WALKS = {
 
 @pytest.fixture(scope="module", params=sorted(WALKS))
 def walk(request):
-    wp = WalkingPattern(WALKS[request.param])
+    wp = WalkingPattern(WALKS[request.param], PLAIN_PATTERN)
     return wp, wp.plan_all()
 
 
 @pytest.fixture(scope="module")
 def flat():
-    wp = WalkingPattern(WALKS["flat"])
+    wp = WalkingPattern(WALKS["flat"], PLAIN_PATTERN)
     return wp, wp.plan_all()
 
 
@@ -204,7 +206,7 @@ def test_chained_plans_equal_one_uninterrupted_preview_run(flat):
 
 
 def test_plan_step_uses_the_boundary_state_and_remembers_the_last_plan():
-    wp = WalkingPattern(WalkCommand(3, 0.3))
+    wp = WalkingPattern(WalkCommand(3, 0.3), PLAIN_PATTERN)
     p0 = wp.plan_step(0)
     p1 = wp.plan_step(1)  # state: the end of p0
     assert p1.sample(p1.t_start).com_pos == pytest.approx(p0.sample(p0.t_end).com_pos, abs=1e-15)
@@ -220,7 +222,7 @@ def test_plan_step_uses_the_boundary_state_and_remembers_the_last_plan():
 
 
 def test_ssta_edited_swing_passes_the_raised_points_and_still_lands_exactly():
-    wp = WalkingPattern(WalkCommand(4, 0.3))
+    wp = WalkingPattern(WalkCommand(4, 0.3), PLAIN_PATTERN)
     plans = [wp.plan_step(0), wp.plan_step(1)]
     pts = wp.default_swing(2)
     t_a, t_b = pts.t_liftoff + 0.25, pts.t_touchdown - 0.25
@@ -240,14 +242,16 @@ def test_ssta_edited_swing_passes_the_raised_points_and_still_lands_exactly():
 
 def test_step_times_off_the_controller_grid_are_rejected():
     with pytest.raises(ValueError, match="not a whole multiple of the controller period"):
-        WalkingPattern(WalkCommand(3, 0.3, step_time=0.9, ds_fraction=0.25))
+        WalkingPattern(WalkCommand(3, 0.3, step_time=0.9, ds_fraction=0.25), PLAIN_PATTERN)
 
 
 def test_bad_pattern_parameters_are_rejected():
-    with pytest.raises(ValueError, match="PatternParams.z_c"):
-        PatternParams(z_c=float("nan"))
-    with pytest.raises(ValueError, match="PatternParams.dt"):
-        PatternParams(dt=0.0)
+    with pytest.raises(ConfigError, match="robot.com_height: must be finite"):
+        load_config({"robot": {"com_height": float("nan")}})
+    with pytest.raises(ConfigError, match="planner.pattern.preview_horizon: must be in"):
+        load_config({"planner": {"pattern": {"preview_horizon": 0.0}}})
+    with pytest.raises(ConfigError, match="two feet of 20.0 kg"):
+        load_config({"planner": {"pattern": {"foot_mass": 20.0}}})
     with pytest.raises(ValueError, match="CoMState.x"):
         CoMState((0.0, float("inf"), 0.0), (0.0, 0.0, 0.0))
 
@@ -275,7 +279,7 @@ def three_mass_zmp(plans, t: float, m_total: float, m_foot: float, ankle: float)
 def test_three_mass_correction_makes_the_three_mass_zmp_follow_the_reference(foot_mass, bound):
     """With the correction the three-mass ZMP stays within 1 cm of the reference in single support
     (and inside the support polygon); without it, it is more than 2 cm off."""
-    params = PatternParams(foot_mass=foot_mass)
+    params = pattern(z_c=1.0, foot_mass=foot_mass)
     plans = WalkingPattern(WalkCommand(4, 0.30), params).plan_all()
     worst_err, worst_margin = 0.0, math.inf
     for pl in plans[1:-2]:
@@ -298,7 +302,7 @@ def test_three_mass_correction_makes_the_three_mass_zmp_follow_the_reference(foo
 def test_default_total_mass_is_the_robot_models():
     from rt_core.model.robot_model import RobotModel
 
-    assert PatternParams().total_mass == pytest.approx(RobotModel.load().mass, abs=0.05)
+    assert pattern().total_mass == pytest.approx(RobotModel.load().mass, abs=1e-9)
 
 
 # -- messages ----------------------------------------------------------------------------------------
@@ -422,7 +426,7 @@ def test_a_long_walk_does_not_grow_the_patterns_memory():
     import gc
     import tracemalloc
 
-    pattern = WalkingPattern(WalkCommand(n_steps=160, step_length=0.3))
+    pattern = WalkingPattern(WalkCommand(n_steps=160, step_length=0.3), PLAIN_PATTERN)
     state = pattern.initial_state()
     grown = {}
     for i in range(pattern.n_plans):

@@ -15,12 +15,14 @@ import math
 
 import numpy as np
 import pytest
+from params import CONFIG, pattern
 
 import rt_core.walking.pattern as pattern_mod
 import rt_core.walking.step_sequence as seq_mod
 from planner.obstacle_boxes import ObstacleSet
 from planner.service import StepPlanner
 from planner.ssta import EPS, SSTA, _Fitter, _rot
+from rt_core.config import PatternParams
 from rt_core.model.ssv_model import SSV
 from rt_core.walking.com_preview import (
     CoMTrajectory,
@@ -29,7 +31,7 @@ from rt_core.walking.com_preview import (
     run_preview_axes,
     three_mass_offset,
 )
-from rt_core.walking.pattern import PLANNER_PARAMS, CoMState, PatternParams
+from rt_core.walking.pattern import CoMState, preview_height
 from rt_core.walking.quintic import HERMITE_BASIS, PiecewiseQuintic, hermite_coefficients
 from rt_core.walking.step_plan import StepPlan
 from rt_core.walking.step_sequence import (
@@ -47,12 +49,12 @@ from rt_core.world.scenario import load_scenario
 
 TOL = 1e-9
 GAINS = preview_gains(
-    PLANNER_PARAMS.preview_height,
-    PLANNER_PARAMS.dt,
-    PLANNER_PARAMS.preview_horizon,
-    PLANNER_PARAMS.zmp_weight,
-    PLANNER_PARAMS.jerk_weight,
-    PLANNER_PARAMS.g,
+    preview_height(CONFIG.planner.pattern),
+    CONFIG.planner.pattern.dt,
+    CONFIG.planner.pattern.preview_horizon,
+    CONFIG.planner.pattern.zmp_weight,
+    CONFIG.planner.pattern.jerk_weight,
+    CONFIG.planner.pattern.g,
 )
 EXP1 = {"box": [SSV("line", np.array([[1.20, -0.285, 0.07], [1.20, 0.065, 0.07]]), 0.10)]}
 EXP2 = {
@@ -488,7 +490,7 @@ CASES = {
         lambda: walk_command_from_spec(load_scenario("exp1").walk),
         lambda: EXP1,
         -0.015,
-        PatternParams(z_c=0.97),
+        pattern(foot_mass=0.0),
     ),
     "exp2 standing still": (
         lambda: walk_command_from_spec(load_scenario("exp2").walk),
@@ -536,7 +538,9 @@ def test_whole_walks_plan_as_with_the_straightforward_algorithms(case, monkeypat
         calls["preview"] == len(slow) and calls["zmp"] == len(slow) and calls["through"] > len(slow)
     )
     assert calls["gap"] > 0 and calls["clusters"] > 0
-    assert calls["three_mass"] == (len(slow) if (params or PLANNER_PARAMS).foot_mass > 0 else 0)
+    assert calls["three_mass"] == (
+        len(slow) if (params or CONFIG.planner.pattern).foot_mass > 0 else 0
+    )
     assert len(fast) == len(slow)
     worst = max(_max_diff(a, b) for a, b in zip(fast, slow))
     assert worst <= TOL, f"{case}: the optimized plans differ by {worst:.3g}"

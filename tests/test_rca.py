@@ -7,10 +7,10 @@ import pinocchio as pin
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from params import CONFIG
 
 from rt_core.controller.rca import (
     Potential,
-    RCAParams,
     ReactiveCollisionAvoidance,
     decay_quintic,
     plan_decay,
@@ -104,7 +104,7 @@ def test_obstacle_gradient_pushes_the_swing_foot_away(robot):
     foot points away from it (against the obstacle's direction), and its cost gradient matches
     finite differences of H through the kinematics."""
     q0, ik = _setup(robot)
-    rca = ReactiveCollisionAvoidance(robot, RCAParams())
+    rca = ReactiveCollisionAvoidance(robot, CONFIG.controller.rca)
     data = robot.model.createData()
     pin.framesForwardKinematics(robot.model, data, q0)
     toe = data.oMf[robot.frame_id("r_sole")].translation + np.array([0.25, 0.0, 0.03])
@@ -117,7 +117,7 @@ def test_obstacle_gradient_pushes_the_swing_foot_away(robot):
     def H(q):
         r = rca.engine.evaluate(q)
         total = 0.0
-        for kind, pot in ((0, rca.params.self_pairs), (1, rca.params.obstacle)):
+        for kind, pot in ((0, rca.self_potential), (1, rca.obstacle_potential)):
             m = r.kind == kind
             total += pot.value_and_slope(r.d[m])[0].sum()
         return total
@@ -139,7 +139,7 @@ def _reference_cost_gradient(rca, res, q):
     """grad_q H from a full evaluation, summed over every pair with the vectorized potentials
     (zero slope beyond d_a) plus the limit term: no pair selection at all."""
     g = rca.limit_gradient(q)
-    for kind, pot in ((0, rca.params.self_pairs), (1, rca.params.obstacle)):
+    for kind, pot in ((0, rca.self_potential), (1, rca.obstacle_potential)):
         m = res.kind == kind
         g = g + pot.value_and_slope(res.d[m])[1] @ res.grad[m]
     return g
@@ -154,7 +154,7 @@ def test_gradient_from_the_detailed_pairs_equals_the_full_gradient(robot):
     from rt_core.controller.distance import OBSTACLE, SELF
 
     q, ik = _setup(robot)
-    rca = ReactiveCollisionAvoidance(robot, RCAParams())
+    rca = ReactiveCollisionAvoidance(robot, CONFIG.controller.rca)
     rng = np.random.default_rng(3)
     data = robot.model.createData()
     pin.framesForwardKinematics(robot.model, data, q)

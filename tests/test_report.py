@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from params import PLAIN_PATTERN
 
 from deploy.recorder import RunRecorder
 from deploy.report import build_report, format_text
@@ -42,7 +43,7 @@ def _telemetry(cycles, wake):
 
 @pytest.fixture()
 def recording(tmp_path):
-    plans = plan_walk(WalkCommand(n_steps=2, step_length=0.3))
+    plans = plan_walk(WalkCommand(n_steps=2, step_length=0.3), PLAIN_PATTERN)
     swings = [p for p in plans if p.swing]
     path = tmp_path / "run.mcap"
     with RunRecorder(path, background_flush=False) as rec:

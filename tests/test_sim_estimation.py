@@ -3,15 +3,11 @@
 import mujoco
 import numpy as np
 import pytest
+from params import CONFIG
 
 from rt_core.controller.estimator import BaseEstimator
 from rt_core.model.ik import RMRC
-from rt_core.model.posture import (
-    COM_HEIGHT,
-    nominal_joints,
-    standing_configuration,
-    standing_targets,
-)
+from rt_core.model.posture import nominal_joints, standing_configuration, standing_targets
 from rt_core.model.robot_model import RobotModel, mujoco_to_pin_q
 from simhost.simulator import Simulator
 
@@ -74,7 +70,7 @@ class WeightShift:
         self.ik.q = q0.copy()
         self.est = BaseEstimator(robot)
         self.est.initialize(q0)
-        self.ref = standing_targets(COM_HEIGHT, 0.22)
+        self.ref = standing_targets(CONFIG.robot.com_height, 0.22)
 
     def step(
         self,
@@ -87,7 +83,7 @@ class WeightShift:
         t = k * 0.002
         b = min(t / 1.2, 1.0)
         b = 10 * b**3 - 15 * b**4 + 6 * b**5
-        self.ref.com = np.array([0.0, -0.105 * b, COM_HEIGHT])
+        self.ref.com = np.array([0.0, -0.105 * b, CONFIG.robot.com_height])
         if t > lift_after:
             self.ref.foot_pos["l"] = np.array([0.0, 0.11, min(0.03, 0.1 * (t - lift_after))])
         s = self.sim.read_sensors()

@@ -11,12 +11,13 @@ import math
 
 import numpy as np
 import pytest
+from params import CONFIG
 
 from planner.obstacle_boxes import ObstacleInputError, ObstacleSet, obstacle_box, ssv_extent
-from planner.service import FOOTHOLD_MARGIN, StepPlanner
+from planner.service import StepPlanner
 from planner.ssta import SSTA, SSTALimits, longest_step_for
 from rt_core.model.ssv_model import SSV
-from rt_core.walking.pattern import PLANNER_PARAMS, CoMState
+from rt_core.walking.pattern import CoMState
 from rt_core.walking.step_sequence import (
     WalkCommand,
     default_initial_feet,
@@ -26,7 +27,9 @@ from rt_core.walking.step_sequence import (
 from rt_core.world.scenario import load_scenario
 
 # the limits the group's planner plans with (its CoM height and foothold margin, planner/service.py)
-LIM = SSTALimits.for_com_height(PLANNER_PARAMS.z_c, foothold_margin=FOOTHOLD_MARGIN)
+LIM = SSTALimits.for_com_height(
+    CONFIG.planner.pattern.z_c, foothold_margin=CONFIG.planner.foothold_margin
+)
 HEEL, TOE, HALF = -0.08, 0.205, 0.065  # the sole about its TCP (rt_core/model: sole 0.285 x 0.13 m)
 
 # the scenarios' hand-made SSVs (rt_core/scenarios/exp1.toml, exp2.toml)
@@ -391,7 +394,9 @@ def test_longest_step_from_the_leg_geometry():
 
 @pytest.fixture(scope="module")
 def ik():
-    from rt_core.model.ik import RMRC, IKParams, TaskTargets
+    from dataclasses import replace
+
+    from rt_core.model.ik import RMRC, TaskTargets
     from rt_core.model.posture import nominal_joints, standing_configuration
     from rt_core.model.robot_model import ACTUATED_JOINTS, RobotModel
 
@@ -406,7 +411,9 @@ def ik():
 
     def solve(com, r, l):
         """Converged RMRC: (largest task error, smallest leg-joint distance to a limit in deg)."""
-        solver = RMRC(robot, IKParams(gain=250.0, damping=1e-4, max_joint_rate=1e3))
+        solver = RMRC(
+            robot, replace(CONFIG.controller.ik, gain=250.0, damping=1e-4, max_joint_rate=1e3)
+        )
         solver.set_nominal_posture(nominal_joints())
         solver.q = q0.copy()
         eye, zero = np.eye(3), np.zeros(3)

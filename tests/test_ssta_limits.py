@@ -20,16 +20,18 @@ import math
 
 import numpy as np
 import pytest
+from params import CONFIG
 
 from planner.obstacle_boxes import ObstacleSet
-from planner.service import FOOTHOLD_MARGIN, StepPlanner
+from planner.service import StepPlanner
 from planner.ssta import SSTA, SSTALimits
 from rt_core.model.ssv_model import SSV
-from rt_core.walking.pattern import PLANNER_PARAMS
 from rt_core.walking.step_sequence import Landing, WalkCommand, default_initial_feet
 from rt_core.walking.swing import SwingTrajectory
 
-LIM = SSTALimits.for_com_height(PLANNER_PARAMS.z_c, foothold_margin=FOOTHOLD_MARGIN)
+LIM = SSTALimits.for_com_height(
+    CONFIG.planner.pattern.z_c, foothold_margin=CONFIG.planner.foothold_margin
+)
 HEEL, TOE, HALF = -0.08, 0.205, 0.065  # the sole about its TCP
 TOL = 1e-9
 SWING_SAMPLES = 801

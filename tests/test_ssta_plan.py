@@ -12,18 +12,21 @@ import math
 import msgpack
 import numpy as np
 import pytest
+from params import CONFIG, pattern
 
-from planner.service import FOOTHOLD_MARGIN, StepPlanner
+from planner.service import StepPlanner
 from planner.ssta import SSTALimits
 from rt_core import messages as msgs
 from rt_core.model.ssv_model import SSV
-from rt_core.walking.pattern import PLANNER_PARAMS, CoMState
+from rt_core.walking.pattern import CoMState
 from rt_core.walking.step_plan import StepPlan
 from rt_core.walking.step_sequence import WalkCommand, walk_command_from_spec
 from rt_core.world.scenario import load_scenario
 
 # the limits the group's planner plans with (its CoM height and foothold margin, planner/service.py)
-LIM = SSTALimits.for_com_height(PLANNER_PARAMS.z_c, foothold_margin=FOOTHOLD_MARGIN)
+LIM = SSTALimits.for_com_height(
+    CONFIG.planner.pattern.z_c, foothold_margin=CONFIG.planner.foothold_margin
+)
 HEEL, TOE, HALF = -0.08, 0.205, 0.065
 EXP1 = {"box": [SSV("line", np.array([[1.20, -0.285, 0.07], [1.20, 0.065, 0.07]]), 0.10)]}
 EXP2 = {
@@ -322,15 +325,14 @@ def test_exp2_plans_are_trackable_by_the_rmrc_at_a_slightly_lower_com():
 
     (At the default z_c = 1.0 m the second crossing foot's lift-off is out of reach: the CoM is
     0.33 m ahead of it, the legs reach 0.29 m; see the report.)"""
-    from rt_core.model.ik import RMRC, IKParams, TaskTargets, rpy_rate_to_omega, rpy_to_matrix
+    from rt_core.model.ik import RMRC, TaskTargets, rpy_rate_to_omega, rpy_to_matrix
     from rt_core.model.posture import nominal_joints, standing_configuration
     from rt_core.model.robot_model import ACTUATED_JOINTS, RobotModel
-    from rt_core.walking.pattern import PatternParams
 
     z_c = 0.97
-    plans = exp_plans(EXP2, "exp2", params=PatternParams(z_c=z_c))
+    plans = exp_plans(EXP2, "exp2", params=pattern(z_c=z_c, foot_mass=0.0))
     robot = RobotModel.load()
-    ik = RMRC(robot, IKParams())
+    ik = RMRC(robot, CONFIG.controller.ik)
     ik.set_nominal_posture(nominal_joints())
     ik.q = standing_configuration(robot, z_c, 0.22)
     legs = np.array(
@@ -394,16 +396,15 @@ def test_top_view_is_drawn_and_samples_the_swings_like_the_plans(tmp_path):
 
 
 def test_an_obstacle_reported_a_little_off_every_step_does_not_add_steps():
-    """Perception noise below REPLAN_TOLERANCE is ignored; beyond it the walk is re-planned but a
+    """Perception noise below CONFIG.planner.replan_tolerance is ignored; beyond it the walk is re-planned but a
     box creeping 2 mm per step toward the robot must not make it step in place before the box."""
-    from planner.service import REPLAN_TOLERANCE
 
     cmd = walk_command_from_spec(load_scenario("exp1").walk)
     sp = StepPlanner(cmd)
     sp.set_obstacles(EXP1)
     n0 = sp.n_plans
     for i, d in enumerate((0.3, -0.4, 0.2)):
-        sp.set_obstacles(moved(EXP1, d * REPLAN_TOLERANCE))
+        sp.set_obstacles(moved(EXP1, d * CONFIG.planner.replan_tolerance))
         assert sp.n_plans == n0 and sp.replans == 1
     sp = StepPlanner(cmd)
     state, i, plans = None, 0, []
@@ -418,17 +419,16 @@ def test_an_obstacle_reported_a_little_off_every_step_does_not_add_steps():
 
 
 def test_footholds_stay_when_the_box_moves_less_than_the_keep_distance_but_the_swings_follow_it():
-    from planner.service import KEEP_FOOTHOLDS, REPLAN_TOLERANCE
 
     sp = StepPlanner(walk_command_from_spec(load_scenario("exp1").walk))
     sp.set_obstacles(EXP1)
     before = [(land.side, land.foothold) for land in sp.ssta_result().landings]
     cross = min(sp.ssta_result().crossings)
     swing_before = sp.swing_points(cross)
-    d = 0.5 * (REPLAN_TOLERANCE + KEEP_FOOTHOLDS)
+    d = 0.5 * (CONFIG.planner.replan_tolerance + CONFIG.planner.keep_footholds)
     sp.set_obstacles(moved(EXP1, d))
     assert sp.n_plans and sp.replans == 2
     assert [(land.side, land.foothold) for land in sp.ssta_result().landings] == before
     assert sp.swing_points(cross) != swing_before  # adapted to the box where it is now
-    sp.set_obstacles(moved(EXP1, 3 * KEEP_FOOTHOLDS))
+    sp.set_obstacles(moved(EXP1, 3 * CONFIG.planner.keep_footholds))
     assert [(land.side, land.foothold) for land in sp.ssta_result().landings] != before

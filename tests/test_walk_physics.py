@@ -67,7 +67,8 @@ def _four_step_landings(robot, turned: float = 0.0) -> list:
     feed-forward on, the robot first turned by ``turned`` rad against the IK (``_turned_start``);
     asserts it did not fall and made its 5 swings."""
     run = LockstepRun(RunOptions(_scenario(steps=4), stand_after=0.5), robot)
-    run.controller.servo_ff.params.enabled = True
+    ff = run.controller.servo_ff
+    ff.params = dataclasses.replace(ff.params, enabled=True)
     if turned:
         _turned_start(run, turned)
     summary = run.run()

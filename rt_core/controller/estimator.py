@@ -31,15 +31,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from rt_core.config import EstimatorParams, default_config
 from rt_core.model.robot_model import RobotModel
-
-
-@dataclass
-class EstimatorParams:
-    contact_on: float = 80.0  # N
-    contact_off: float = 40.0  # N
-    velocity_filter_hz: float = 30.0
-    settle_time: float = 0.08  # s
 
 
 @dataclass
@@ -89,8 +82,8 @@ def zmp_from_ft(
 @dataclass
 class BaseEstimator:
     robot: RobotModel
-    dt: float = 0.002
-    params: EstimatorParams = field(default_factory=EstimatorParams)
+    dt: float = field(default_factory=lambda: default_config().controller.period)
+    params: EstimatorParams = field(default_factory=lambda: default_config().controller.estimator)
 
     def __post_init__(self) -> None:
         self.data = self.robot.model.createData()

@@ -60,8 +60,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from rt_core.config import FootholdParams, default_config
 from rt_core.controller.estimator import BaseEstimate
-from rt_core.controller.plan_reference import FAST_SWING_DESCENT
 from rt_core.controller.reference import ReferenceSample
 
 OTHER = {"r": "l", "l": "r"}
@@ -127,19 +127,7 @@ def _image(motions: tuple[Motion, ...], p: np.ndarray, v: np.ndarray, zmp: np.nd
 
 @dataclass
 class FootholdCorrection:
-    enabled: bool = True
-    max_offset: float = (
-        0.05  # m, bound of the stance foot's estimated deviation from its plan per step
-    )
-    max_yaw_offset: float = 0.05  # rad, the same for its yaw
-    correct_yaw: bool = True  # False: translation only (the yaw estimate is ignored)
-    early_contact: bool = True  # hold a fast swing's foot where it touched down early
-    early_contact_descent: float = (
-        FAST_SWING_DESCENT  # m/s: ... on swings whose planned descent is this fast
-    )
-    hold_xy: bool = True  # ... and stop its horizontal motion
-    capture_after: float = 0.5  # share of the swing after which a contact counts as a touchdown
-    t_leak_z: float = 0.3  # s, decay of a held foot's height offset after its release
+    params: FootholdParams = field(default_factory=lambda: default_config().controller.footholds)
     motion: dict[str, Motion] = field(default_factory=lambda: {"r": IDENTITY, "l": IDENTITY})
 
     def __post_init__(self) -> None:
@@ -169,7 +157,7 @@ class FootholdCorrection:
         (None: no yaw correction), ``contact`` the estimator's foot contacts (None: no early-contact
         hold), ``descent`` the plan's peak swing descent speed (``plan_reference.peak_swing_descent``;
         default: every swing counts as fast)."""
-        if not self.enabled or plan is None:
+        if not self.params.enabled or plan is None:
             return sample
         h = 0.0 if self._t_prev is None else min(max(t - self._t_prev, 0.0), 0.2)
         self._t_prev = t
@@ -205,7 +193,7 @@ class FootholdCorrection:
             ):
                 self._hold(tg, plan)
             elif s not in self._held:
-                self.dz[s] -= h * self.dz[s] / self.t_leak_z
+                self.dz[s] -= h * self.dz[s] / self.params.t_leak_z
                 if self.dz[s] != 0.0:
                     tg.foot_pos[s] = tg.foot_pos[s] + self.dz[s] * E_Z
         # the CoM, ZMP and torso: the supporting feet's motions, blended over the double support
@@ -239,14 +227,14 @@ class FootholdCorrection:
         """The swing foot is (or was already) held after an early contact (module docstring)."""
         swing = plan.swing
         if (
-            not self.early_contact
+            not self.params.early_contact
             or contact is None
-            or descent < self.early_contact_descent
+            or descent < self.params.early_contact_descent
             or t >= plan.t_touchdown
         ):
             return False
         span = plan.t_touchdown - plan.t_liftoff
-        return t >= plan.t_liftoff + self.capture_after * span and (
+        return t >= plan.t_liftoff + self.params.capture_after * span and (
             contact[swing] or swing in self._held
         )
 
@@ -257,7 +245,7 @@ class FootholdCorrection:
         swing = plan.swing
         if swing not in self._held:
             self._held[swing] = tg.foot_pos[swing] + self.dz[swing] * E_Z
-            if self.hold_xy:
+            if self.params.hold_xy:
                 m1 = self._swing_to[swing]
                 f_w = np.array((plan.feet_end[swing][0], plan.feet_end[swing][1], 0.0))
                 shift = self._held[swing] - m1.R @ f_w
@@ -265,7 +253,7 @@ class FootholdCorrection:
                 self._swing_to[swing] = Motion(m1.yaw, shift)
         held = self._held[swing]
         self.dz[swing] = float(held[2] - tg.foot_pos[swing][2])
-        if self.hold_xy:
+        if self.params.hold_xy:
             tg.foot_pos[swing] = held.copy()
             tg.foot_vel[swing] = np.zeros(3)
         else:
@@ -281,7 +269,7 @@ class FootholdCorrection:
         compared points of two frames, wrong by the whole offset (tens of mm once the IK's frame
         has turned against the world's, module docstring). Positions by T, rotations and
         velocities by its rotation."""
-        if not self.enabled:
+        if not self.params.enabled:
             return est
         c, feet = self.current["com"], self.current
         zmp = None if est.zmp is None else c(np.array((est.zmp[0], est.zmp[1], 0.0)))[:2]
@@ -303,13 +291,13 @@ class FootholdCorrection:
         S_w = np.array((plan.feet_start[stance][0], plan.feet_start[stance][1], 0.0))
         e = np.array((stance_estimate[stance][0], stance_estimate[stance][1], 0.0)) - S_w
         n = np.linalg.norm(e)
-        if n > self.max_offset:
-            e *= self.max_offset / n
+        if n > self.params.max_offset:
+            e *= self.params.max_offset / n
         e_yaw = 0.0
-        if stance_rot is not None and self.correct_yaw:
+        if stance_rot is not None and self.params.correct_yaw:
             R = stance_rot[stance]
             e_yaw = _wrap(float(np.arctan2(R[1, 0], R[0, 0])) - plan.feet_start[stance][5])
-            e_yaw = float(np.clip(e_yaw, -self.max_yaw_offset, self.max_yaw_offset))
+            e_yaw = float(np.clip(e_yaw, -self.params.max_yaw_offset, self.params.max_yaw_offset))
         # delta = psi_est - psi_w - phi_s; T_new(p) = S_ik + Rz(-delta) (p - S_est)
         yaw = m_s.yaw - e_yaw
         R = _rz(yaw)

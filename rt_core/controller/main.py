@@ -10,7 +10,7 @@ without re-validation: the fields are the controller's own arrays).
 
 Group time t = (deadline - first deadline) * 1e-9 s; the first deadline is the launcher's t0.
 
-Plans. Step i is requested ``PLAN_LEAD`` (0.3 s, ``rt_core.controller.watchdog``) before its start (the end
+Plans. Step i is requested ``controller.plan_lead`` (the configuration) before its start (the end
 of plan i-1); it should arrive within the planner budget (10 cycles; later ones are counted late).
 Safe fallback: if the current plan ends and the next one has not arrived, the controller plans a
 standing phase itself from the last plan's end state (the same preview-control code the planner
@@ -65,22 +65,21 @@ import numpy as np
 
 from rt_core import messages as msgs
 from rt_core.bus.shm_bus import ShmBus, segment_path
+from rt_core.config import add_config_argument, resolve_config
 from rt_core.controller.pipe_link import LinkError, LoopEnd, decode_payload, make_pipes
 from rt_core.controller.plan_reference import PlanQueue
 from rt_core.controller.telemetry import TelemetryBuffer
 from rt_core.controller.walking_controller import MODE_HOLD, WalkingController
-from rt_core.controller.watchdog import PLAN_LEAD, STANDING_DETAIL, plan_refusal
-from rt_core.model.posture import COM_HEIGHT, standing_configuration, standing_targets
+from rt_core.controller.watchdog import STANDING_DETAIL, plan_refusal
+from rt_core.model.posture import standing_configuration, standing_targets
 from rt_core.model.robot_model import RobotModel
 from rt_core.rt_loop import PeriodicLoop, configure_realtime
-from rt_core.walking.pattern import PLAN_BUDGET_S, PLANNER_PARAMS, CoMState, WalkingPattern
+from rt_core.walking.pattern import CoMState, WalkingPattern
 from rt_core.walking.step_plan import StepPlan
 from rt_core.walking.step_sequence import Foothold, StepSequence, walk_command_from_spec
 from rt_core.world.scenario import load_scenario
 
 log = logging.getLogger("lola.controller")
-DT = 0.002
-PLAN_BUDGET = PLAN_BUDGET_S  # 10 control cycles, as in the paper
 TELEMETRY_EVERY = 100  # cycles per telemetry message
 STALE_HOLD = 5  # cycles
 STALE_FAIL = 250  # cycles (0.5 s)
@@ -213,18 +212,21 @@ class ControllerProcess:
         self.t0_wall: float | None = None
         self.bridge_lost_at: float | None = None
         scenario = load_scenario(args.scenario)
+        overrides = {"controller": {"rca": {"enabled": False}}} if args.no_rca else None
+        self.config = cfg = resolve_config(args.config, scenario.params, overrides)
+        self.dt = cfg.controller.period
+        self.plan_lead = cfg.controller.plan_lead
+        self.plan_budget = cfg.planner.plan_budget
+        self.com_height = com_height = cfg.robot.com_height
         self.command = walk_command_from_spec(scenario.walk)
         # the stand fallback's preview gains (cached), computed here rather than in the loop when it is needed
-        WalkingPattern(self.command, dataclasses.replace(PLANNER_PARAMS, z_c=args.com_height))
+        WalkingPattern(self.command, cfg.planner.pattern)
         robot = RobotModel.load()
         self.q0 = standing_configuration(
-            robot, com_height=args.com_height, width=scenario.walk.step_width
+            robot, com_height=com_height, width=scenario.walk.step_width
         )
-        self.queue = PlanQueue(
-            standing_targets(args.com_height, scenario.walk.step_width), np.zeros(2)
-        )
-        self.ctrl = WalkingController(robot, self.queue)
-        self.ctrl.rca.params.enabled = not args.no_rca
+        self.queue = PlanQueue(standing_targets(com_height, scenario.walk.step_width), np.zeros(2))
+        self.ctrl = WalkingController(robot, self.queue, cfg.controller)
         self.ctrl.start(self.q0)
         self.bus = _attach(args.run_id, timeout_s=30.0)
         self.side = self.bus.controller_side()
@@ -244,7 +246,7 @@ class ControllerProcess:
     def _request(self, i: int, t: float) -> None:
         prev = self.last_plan
         if prev is None:
-            com = {"pos": [0.0, 0.0, self.args.com_height], "vel": [0.0] * 3, "acc": [0.0] * 3}
+            com = {"pos": [0.0, 0.0, self.com_height], "vel": [0.0] * 3, "acc": [0.0] * 3}
         else:
             (x, xd, xdd), (y, yd, ydd) = prev.com_end_state()
             com = {"pos": [x, y, prev.com.z], "vel": [xd, yd, 0.0], "acc": [xdd, ydd, 0.0]}
@@ -280,7 +282,7 @@ class ControllerProcess:
             asked = self.requested_at.get(plan.index, t)
             # request -> in the loop, and of it the bridge's decoding, the pipe and the loop's pickup
             self.plan_latency.append((t - asked, time.monotonic() - at_bridge))
-            if t - asked > PLAN_BUDGET + 1e-9:
+            if t - asked > self.plan_budget + 1e-9:
                 self.late_plans += 1
             if self.last_plan is not None and plan.t_start < t - 1e-9 and t > self.last_plan.t_end:
                 continue  # arrived after its start: the fallback has taken over
@@ -297,7 +299,7 @@ class ControllerProcess:
             and not self.fallback
             and cur is not None
             and cur.kind != "stand"
-            and t >= cur.t_end - PLAN_LEAD
+            and t >= cur.t_end - self.plan_lead
         ):
             age, latest = (
                 self.link.obstacles_stale
@@ -309,9 +311,18 @@ class ControllerProcess:
                 f"t = {latest:.3f} s): finishing step {cur.index} and standing",
             )
             return
-        if lp.kind != "stand" and self.next_request == lp.index + 1 and t >= lp.t_end - PLAN_LEAD:
+        if (
+            lp.kind != "stand"
+            and self.next_request == lp.index + 1
+            and t >= lp.t_end - self.plan_lead
+        ):
             self._request(lp.index + 1, t)
-        if lp.kind != "stand" and not self.fallback and t >= lp.t_end - DT and not self.queue.plans:
+        if (
+            lp.kind != "stand"
+            and not self.fallback
+            and t >= lp.t_end - self.dt
+            and not self.queue.plans
+        ):
             self._stand_fallback(lp)  # the next plan is not here at the boundary
         if lp.kind == "stand" and not self.standing and t >= lp.t_end:
             self.standing = True
@@ -332,7 +343,7 @@ class ControllerProcess:
         # the planner's pattern parameters at the CoM height walked so far: with the defaults the
         # CoM reference jumped 3 cm up at the boundary (1.00 instead of 0.97 m) and jolted the robot
         pattern = WalkingPattern(
-            c, dataclasses.replace(PLANNER_PARAMS, z_c=float(last.com.z)), sequence=seq
+            c, dataclasses.replace(self.config.planner.pattern, z_c=float(last.com.z)), sequence=seq
         )
         plan = pattern.plan_step(0, CoMState.of_plan_end(last))
         self.queue.push(plan)
@@ -399,7 +410,7 @@ class ControllerProcess:
         side.publish_command()
         mark("bus_write")
         self._plans(t)
-        k = int(round(t / DT))
+        k = int(round(t / self.dt))
         self.tel.add(k, t, self.ctrl, compute, wake_latency)
         if (
             self.tel.full()
@@ -445,8 +456,8 @@ class ControllerProcess:
                 if t >= duration:
                     break
         else:
-            loop = PeriodicLoop(DT, stages=STAGES)
-            period_ns = int(round(DT * 1e9))
+            loop = PeriodicLoop(self.dt, stages=STAGES)
+            period_ns = int(round(self.dt * 1e9))
             first = time.monotonic_ns() + int(max(0.0, self.t0_wall - time.time()) * 1e9)
 
             def cycle(ctx) -> None:
@@ -494,7 +505,7 @@ class ControllerProcess:
         if self.late_plans and not detail:
             total, tail = max(self.plan_latency)
             detail = (
-                f"{self.late_plans} plans arrived after the {PLAN_BUDGET * 1e3:.0f} ms budget (latest "
+                f"{self.late_plans} plans arrived after the {self.plan_budget * 1e3:.0f} ms budget (latest "
                 f"{total * 1e3:.0f} ms after its request, {tail * 1e3:.1f} ms of it from the bridge to the loop)"
             )
         if self.link.end.dropped:
@@ -536,7 +547,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--run-id", required=True)
     p.add_argument("--scenario", default="flat")
     p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
-    p.add_argument("--com-height", type=float, default=COM_HEIGHT, help="walking CoM height, m")
+    add_config_argument(p)
     p.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU")
     p.add_argument(
         "--priority", type=int, default=80, help="SCHED_FIFO priority where permitted (0: none)"

@@ -44,12 +44,6 @@ def targets_from_reference(ref) -> TaskTargets:
     )
 
 
-#: m/s: a swing whose planned peak descent (``peak_swing_descent``) is this fast or faster is a
-#: fast swing, the one threshold of the early-contact hold (``rt_core.controller.foothold_correction``) and
-#: the inertia feed-forward (``rt_core.controller.swing_ff``); why 0.5: the ``swing_ff`` module docstring
-FAST_SWING_DESCENT = 0.5
-
-
 def peak_swing_descent(plan, samples: int = 41) -> float:
     """The largest downward speed (m/s) of ``plan``'s swing foot, sampled over its swing from the
     swing's height quintic; 0 without a swing.

@@ -47,6 +47,7 @@ import numpy as np
 import numpy.polynomial.polynomial as npoly  # imported here: numpy loads it lazily, and that cost
 import pinocchio as pin  # the loop 3-4 ms at the first swing's re-planning
 
+from rt_core.config import PotentialParams, RCAParams, default_config
 from rt_core.controller.distance import SELF, DistanceEngine, PairDistances
 from rt_core.model.ik import RMRC, SLICE_FOOT, TaskTargets
 from rt_core.model.robot_model import LEG_JOINTS, RobotModel
@@ -65,6 +66,10 @@ class Potential:
     def __post_init__(self) -> None:
         if not (self.activation > 0 and self.slope >= 0 and 0 < self.join < 1):
             raise ValueError(f"potential: need d_a > 0, s0 >= 0, 0 < t_c < 1, got {self}")
+
+    @classmethod
+    def of(cls, params: PotentialParams) -> Potential:
+        return cls(params.activation, params.slope, params.join)
 
     def slope_at(self, d: float) -> float:
         """dH/dd at one distance (the scalar form of ``value_and_slope``)."""
@@ -133,22 +138,6 @@ def plan_decay(e0: np.ndarray, v0: np.ndarray, a0: np.ndarray, T: float) -> np.n
 
 
 @dataclass
-class RCAParams:
-    enabled: bool = True
-    obstacle: Potential = field(default_factory=lambda: Potential(0.03, 1.0, 0.5))
-    self_pairs: Potential = field(default_factory=lambda: Potential(0.02, 0.5, 0.5))
-    k_limit: float = 0.02
-    limit_margin: float = math.radians(5.0)
-    limit_band: float = 0.1  # share of the usable range
-    k_att: tuple[float, ...] = (4.0, 4.0, 4.0, 4.0, 4.0, 4.0)  # 1/s
-    filter_hz: float = 15.0
-    replan_time: float = 0.1  # s before touchdown: re-planning starts at the latest here
-    clear_hold: float = 0.04  # s the swing foot must be clear of every obstacle before re-planning
-    max_offset: float = 0.25  # m (and rad): |e_F| beyond this means something is wrong
-    dt: float = 0.002
-
-
-@dataclass
 class RCAState:
     e: np.ndarray = field(default_factory=lambda: np.zeros(6))
     e_rate: np.ndarray = field(default_factory=lambda: np.zeros(6))
@@ -171,7 +160,10 @@ class ReactiveCollisionAvoidance:
         engine: DistanceEngine | None = None,
     ) -> None:
         self.robot = robot
-        self.params = params or RCAParams()
+        self.params = params or default_config().controller.rca
+        #: H_coll of the robot's own pairs and of robot-obstacle pairs
+        self.self_potential = Potential.of(self.params.self_pairs)
+        self.obstacle_potential = Potential.of(self.params.obstacle)
         self.engine = engine or DistanceEngine(
             robot, obstacle_activation=self.params.obstacle.activation
         )
@@ -272,7 +264,7 @@ class ReactiveCollisionAvoidance:
         if idx.size:
             slopes = np.empty(idx.size)
             for j, i in enumerate(idx):
-                pot = self.params.self_pairs if res.kind[i] == SELF else self.params.obstacle
+                pot = self.self_potential if res.kind[i] == SELF else self.obstacle_potential
                 slopes[j] = pot.slope_at(float(res.d[i]))
             g += slopes @ res.grad[idx]
         self._g_zero = quiet and not idx.size

@@ -59,40 +59,22 @@ difference quotient), which adds the swing leg's inertia; for the roll joints it
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pinocchio as pin
 
+from rt_core.config import ServoFFParams, default_config
 from rt_core.model.robot_model import RobotModel, servo_stiffness
-
-
-@dataclass
-class ServoFFParams:
-    enabled: bool = True
-    gain: float = 0.5  # share of the predicted deflection that is fed forward
-    filter_hz: float = 30.0  # low-pass on the predicted torque
-    max_offset: float = (
-        0.03  # rad, bound of the offset per joint (a wrong reading must not throw a joint)
-    )
-    dynamic: bool = (
-        True  # add the inertial torques of the IK's motion (rnea with its rates and accelerations)
-    )
-    joints: tuple[str, ...] = (
-        "hip_add",
-        "pelvis_add",
-        "hip_rot",
-    )  # name parts of the joints compensated
 
 
 class ServoDeflectionFF:
     """The joint offsets that cancel the servos' predicted deflection (``update`` once per cycle)."""
 
     def __init__(
-        self, robot: RobotModel, dt: float = 0.002, params: ServoFFParams | None = None
+        self, robot: RobotModel, dt: float | None = None, params: ServoFFParams | None = None
     ) -> None:
         self.robot = robot
-        self.params = params or ServoFFParams()
+        self.params = params or default_config().controller.servo_ff
+        dt = default_config().controller.period if dt is None else dt
         # the model without the masses below the F/T sensors (their load is in the measured wrench)
         self.model = robot.model.copy()
         for s in ("r", "l"):

@@ -45,29 +45,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from rt_core.config import StabilizerParams, default_config
 from rt_core.controller.estimator import BaseEstimate
 from rt_core.model.ik import TaskTargets
-from rt_core.model.posture import COM_HEIGHT
+from rt_core.model.spec import SUPPORT_X, SUPPORT_Y
 
 G = 9.81
-SOLE_X = (-0.07, 0.19)  # support rectangle of a sole in its TCP frame (x), m
-SOLE_Y = (-0.06, 0.06)
-
-
-@dataclass
-class StabilizerParams:
-    enabled: bool = True
-    com_height: float = COM_HEIGHT
-    k_dcm: float = 2.0  # 1/s
-    zmp_margin: float = 0.015  # m kept inside the support polygon
-    k_tau: float = 0.004  # rad / (N m s)
-    k_z: float = 1e-4  # m / (N s)
-    t_leak: float = 0.4  # s
-    max_tilt: float = 0.10  # rad, limit of the foot orientation offsets
-    max_dz: float = 0.03  # m
-    ankle_to_sole: float = 0.10  # m, F/T sensor origin above the sole point
-    search_speed: float = 0.10  # m/s
-    max_search: float = 0.02  # m
+SOLE_X, SOLE_Y = SUPPORT_X, SUPPORT_Y  # a sole's support rectangle in its TCP frame, m
 
 
 @dataclass
@@ -89,8 +73,8 @@ def _clamp_to_rectangle(
 
 @dataclass
 class Stabilizer:
-    dt: float = 0.002
-    params: StabilizerParams = field(default_factory=StabilizerParams)
+    dt: float = field(default_factory=lambda: default_config().controller.period)
+    params: StabilizerParams = field(default_factory=lambda: default_config().controller.stabilizer)
 
     def __post_init__(self) -> None:
         self.state = StabilizerState()

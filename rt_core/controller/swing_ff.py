@@ -40,51 +40,21 @@ it with ``plan_reference.peak_swing_descent``). Measured in lockstep (ground tru
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pinocchio as pin
 
-from rt_core.controller.plan_reference import FAST_SWING_DESCENT
+from rt_core.config import SwingFFParams, default_config
 from rt_core.model.robot_model import ACTUATED_JOINTS, LEG_JOINTS, RobotModel, servo_stiffness
-
-
-@dataclass
-class SwingFFParams:
-    enabled: bool = True
-    gain: float = 1.0  # share of the predicted inertial deflection fed forward
-    filter_hz: float = (
-        30.0  # low-pass on the torque (the difference quotient of the IK's rates is rough)
-    )
-    max_offset: float = 0.03  # rad per joint
-    t_leak: float = 0.05  # s: decay of the offset once the foot is on the floor
-    min_descent: float = (
-        FAST_SWING_DESCENT  # m/s: only on swings whose planned peak descent speed is this fast
-    )
-    swing_joints: tuple[str, ...] = (
-        "hip_rot",
-        "hip_add",
-        "hip_flex",
-        "knee",
-        "ankle_add",
-        "ankle_flex",
-    )
-    stance_joints: tuple[str, ...] = (
-        "hip_rot",
-        "hip_add",
-        "hip_flex",
-        "knee",
-    )  # the swing leg's reaction
-    pelvis: bool = True  # the pelvis joints too
 
 
 class SwingInertiaFF:
     """Joint offsets (24) in single support; ``update`` once per cycle after the IK step."""
 
     def __init__(
-        self, robot: RobotModel, dt: float = 0.002, params: SwingFFParams | None = None
+        self, robot: RobotModel, dt: float | None = None, params: SwingFFParams | None = None
     ) -> None:
-        self.params = params or SwingFFParams()
+        self.params = params or default_config().controller.swing_ff
+        dt = default_config().controller.period if dt is None else dt
         self.model = robot.model
         self.data = robot.model.createData()
         self.dt = dt

@@ -27,15 +27,16 @@ from typing import Protocol
 
 import numpy as np
 
+from rt_core.config import ControllerParams, default_config
 from rt_core.controller.estimator import BaseEstimate, BaseEstimator
 from rt_core.controller.foothold_correction import FootholdCorrection
 from rt_core.controller.plan_reference import peak_swing_descent
-from rt_core.controller.rca import RCAParams, ReactiveCollisionAvoidance
+from rt_core.controller.rca import ReactiveCollisionAvoidance
 from rt_core.controller.reference import ReferenceSample
-from rt_core.controller.servo_ff import ServoDeflectionFF, ServoFFParams
-from rt_core.controller.stabilizer import Stabilizer, StabilizerParams
-from rt_core.controller.swing_ff import SwingFFParams, SwingInertiaFF
-from rt_core.model.ik import RMRC, IKParams
+from rt_core.controller.servo_ff import ServoDeflectionFF
+from rt_core.controller.stabilizer import Stabilizer
+from rt_core.controller.swing_ff import SwingInertiaFF
+from rt_core.model.ik import RMRC
 from rt_core.model.posture import nominal_joints
 from rt_core.model.robot_model import RobotModel
 
@@ -55,34 +56,21 @@ class Command:
 
 
 @dataclass
-class ControllerParams:
-    dt: float = 0.002
-    ik: IKParams = field(default_factory=IKParams)
-    stabilizer: StabilizerParams = field(default_factory=StabilizerParams)
-    foothold_correction: bool = True
-    rca: RCAParams = field(default_factory=RCAParams)
-    servo_ff: ServoFFParams = field(default_factory=ServoFFParams)
-    swing_ff: SwingFFParams = field(default_factory=SwingFFParams)
-
-
-@dataclass
 class WalkingController:
     robot: RobotModel
     reference: ReferenceSource
-    params: ControllerParams = field(default_factory=ControllerParams)
+    params: ControllerParams = field(default_factory=lambda: default_config().controller)
 
     def __post_init__(self) -> None:
         p = self.params
-        p.ik.dt = p.dt
         self.ik = RMRC(self.robot, p.ik)
         self.ik.set_nominal_posture(nominal_joints())
-        self.estimator = BaseEstimator(self.robot, dt=p.dt)
-        self.stabilizer = Stabilizer(dt=p.dt, params=p.stabilizer)
-        self.footholds = FootholdCorrection(enabled=p.foothold_correction)
-        p.rca.dt = p.dt
+        self.estimator = BaseEstimator(self.robot, dt=p.period, params=p.estimator)
+        self.stabilizer = Stabilizer(dt=p.period, params=p.stabilizer)
+        self.footholds = FootholdCorrection(params=p.footholds)
         self.rca = ReactiveCollisionAvoidance(self.robot, p.rca)
-        self.servo_ff = ServoDeflectionFF(self.robot, dt=p.dt, params=p.servo_ff)
-        self.swing_ff = SwingInertiaFF(self.robot, dt=p.dt, params=p.swing_ff)
+        self.servo_ff = ServoDeflectionFF(self.robot, dt=p.period, params=p.servo_ff)
+        self.swing_ff = SwingInertiaFF(self.robot, dt=p.period, params=p.swing_ff)
         self.stage_s = np.zeros(len(STAGES))
         self.bad_inputs = 0
         self.last_estimate: BaseEstimate | None = None

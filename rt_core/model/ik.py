@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from rt_core.config import IKParams, default_config
 from rt_core.model.robot_model import ACTUATED_JOINTS, RobotModel, joint_speed_limits
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -46,27 +47,6 @@ class TaskTargets:
     foot_omega: dict[str, np.ndarray]
 
 
-@dataclass
-class IKParams:
-    dt: float = 0.002
-    gain: float = 40.0  # 1/s, closed-loop gain K on the task error
-    damping: float = 1e-3  # lambda
-    posture_gain: float = 2.0  # 1/s, k_post on the redundant joints
-    #: joint rates are clamped to this fraction of each servo's speed limit (``joint_speed_limits``):
-    #: a rate the servo cannot follow only makes the reference run away from the robot. With one
-    #: 6 rad/s clamp for all joints, the knee (9 rad/s) and hip (7 rad/s) lagged 47 mm behind the
-    #: swing foot's fast descent after crossing exp1's box, and its heel landed on the box.
-    speed_fraction: float = 0.95
-    max_joint_rate: float | None = (
-        None  # rad/s, one clamp for every joint instead (None: the servos')
-    )
-    #: weights W (diagonal) on the generalized velocities: base, legs, pelvis, arms
-    weight_base: float = 1.0
-    weight_leg: float = 1.0
-    weight_pelvis: float = 5.0
-    weight_arm: float = 10.0
-
-
 def rpy_to_matrix(rpy: np.ndarray) -> np.ndarray:
     """R = Rz(yaw) Ry(pitch) Rx(roll)."""
     return pin.rpy.rpyToMatrix(float(rpy[0]), float(rpy[1]), float(rpy[2]))
@@ -85,7 +65,7 @@ class RMRC:
     """The IK integrator: holds its reference configuration q and advances it one cycle at a time."""
 
     robot: RobotModel
-    params: IKParams = field(default_factory=IKParams)
+    params: IKParams = field(default_factory=lambda: default_config().controller.ik)
 
     def __post_init__(self) -> None:
         m = self.robot.model

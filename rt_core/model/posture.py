@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
-from rt_core.model.ik import RMRC, IKParams, TaskTargets
+from rt_core.config import default_config
+from rt_core.model.ik import RMRC, TaskTargets
 from rt_core.model.robot_model import ACTUATED_JOINTS, RobotModel
-
-#: the walking CoM height above the floor (m). 1.0 m left the legs too stretched for crossing an
-#: obstacle: in exp1 and exp2 the second foot lifts off 0.44-0.55 m behind the stance foot, out of
-#: reach at 1.0 m (the robot fell in both); at 0.97 m both walk through (0.95 m and lower make the
-#: knees bend so far that the step over exp1's box fails again).
-COM_HEIGHT = 0.97
 
 #: nominal angles (rad) of the redundant joints, right side; the left side follows by the mirror
 #: rule of the model (left axes negated: pitch angles change sign, roll and yaw keep theirs)
@@ -50,14 +47,18 @@ def standing_targets(com_height: float, width: float, com_x: float = 0.0) -> Tas
 
 def standing_configuration(
     robot: RobotModel,
-    com_height: float = COM_HEIGHT,
+    com_height: float | None = None,
     width: float = 0.22,
     com_x: float = 0.0,
     tol: float = 1e-10,
 ) -> np.ndarray:
     """Configuration q (pinocchio) with both soles flat at (0, +-width/2, 0), the torso upright and
     the CoM at (com_x, 0, com_height), found by iterating the RMRC to convergence."""
-    ik = RMRC(robot, IKParams(gain=1.0 / 0.002 * 0.5, damping=1e-6, max_joint_rate=1e3))
+    nominal = default_config().controller.ik
+    com_height = default_config().robot.com_height if com_height is None else com_height
+    # a stiff, lightly damped solver run to convergence (not the walking IK's tracking gains)
+    params = replace(nominal, gain=1.0 / nominal.dt * 0.5, damping=1e-6, max_joint_rate=1e3)
+    ik = RMRC(robot, params)
     ik.set_nominal_posture(nominal_joints())
     q = robot.neutral()
     q[7:] = nominal_joints()

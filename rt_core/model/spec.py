@@ -7,7 +7,10 @@ the robot model read them from here, never from the generator script.
 
 from __future__ import annotations
 
+import functools
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from pathlib import Path
 
 BIT_ROBOT, BIT_OBSTACLE, BIT_FLOORED, BIT_FLOOR = 1, 2, 4, 8
 
@@ -57,3 +60,17 @@ JOINTS: dict[str, JointSpec] = {
 }
 AXES = {"z": (0, 0, 1), "x": (1, 0, 0), "y": (0, 1, 0)}
 PITCH_JOINTS = {"hip_flex", "knee", "ankle_flex", "toe", "shoulder_flex", "elbow"}
+
+
+MJCF_FILE = Path(__file__).resolve().parent / "lola.xml"
+#: the sole's support rectangle in its TCP frame (m): x from heel to toe, y across
+SUPPORT_X = (-0.07, 0.19)
+SUPPORT_Y = (-0.06, 0.06)
+
+
+@functools.cache
+def total_mass() -> float:
+    """The robot's mass (kg): the sum of the bodies' masses in ``lola.xml``."""
+    root = ET.parse(MJCF_FILE).getroot()
+    masses = (float(i.get("mass", 0.0)) for i in root.iter("inertial"))
+    return round(sum(masses), 9)  # the file gives 6 digits: drop the summation's last bits

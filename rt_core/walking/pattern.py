@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rt_core.model.posture import COM_HEIGHT
+from rt_core.config import PatternParams, default_config
 from rt_core.walking.com_preview import (
     CoMTrajectory,
     PreviewGains,
@@ -41,63 +41,12 @@ from rt_core.walking.step_sequence import Foothold, StepSequence, WalkCommand, p
 from rt_core.walking.swing import SwingSupportPoints, SwingTrajectory
 
 
-@dataclass(frozen=True)
-class PatternParams:
-    """Walking-pattern parameters: CoM height z_c (m), controller period dt (s), preview horizon (s),
-    the preview controller's weights on ZMP error (1/m^2) and jerk (s^6/m^2), gravity (m/s^2).
-
-    ``foot_mass`` > 0 turns on the three-mass correction (``com_preview.three_mass_offset``): each
-    leg's effective mass (kg) lumped at its ankle, ``ankle_height`` above the TCP, the rest of
-    ``total_mass`` in the body. The CoM is then planned so that the three-mass ZMP, not the
-    cart-table one, follows the reference. 0 (the default) plans with the plain cart-table model.
-    Fitted offline against the multibody ZMP of the model in rt_core/model (60.6 kg; the RMRC
-    tracking the flat walk): 4 kg per leg.
-    """
-
-    z_c: float = 1.00
-    dt: float = 0.002
-    preview_horizon: float = 1.6
-    zmp_weight: float = 1.0
-    jerk_weight: float = 1e-6
-    g: float = 9.81
-    foot_mass: float = 0.0
-    total_mass: float = 60.6
-    ankle_height: float = 0.10
-
-    def __post_init__(self) -> None:
-        limits = {
-            "z_c": (0.3, 2.0),
-            "dt": (1e-4, 0.05),
-            "preview_horizon": (0.2, 5.0),
-            "zmp_weight": (1e-9, 1e9),
-            "jerk_weight": (1e-15, 1e3),
-            "g": (1.0, 20.0),
-            "foot_mass": (0.0, 20.0),
-            "total_mass": (1.0, 1000.0),
-            "ankle_height": (0.0, 0.5),
-        }
-        for name, (lo, hi) in limits.items():
-            v = getattr(self, name)
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, (int, float))
-                or not math.isfinite(v)
-                or not lo <= v <= hi
-            ):
-                raise ValueError(
-                    f"PatternParams.{name}: must be a finite number in [{lo}, {hi}], got {v!r}"
-                )
-        if 2.0 * self.foot_mass >= 0.5 * self.total_mass:
-            raise ValueError(
-                f"PatternParams.foot_mass: two feet of {self.foot_mass} kg leave too little of {self.total_mass} kg to the body"
-            )
-
-    @property
-    def preview_height(self) -> float:
-        """The height of the cart-table the preview controller plans with: z_c, or the three-mass body height."""
-        if self.foot_mass == 0.0:
-            return self.z_c
-        return three_mass_body_height(self.total_mass, self.foot_mass, self.z_c, self.ankle_height)
+def preview_height(p: PatternParams) -> float:
+    """The height of the cart-table the preview controller plans with: z_c, or the three-mass
+    body height."""
+    if p.foot_mass == 0.0:
+        return p.z_c
+    return three_mass_body_height(p.total_mass, p.foot_mass, p.z_c, p.ankle_height)
 
 
 @dataclass(frozen=True)
@@ -144,10 +93,10 @@ class WalkingPattern:
     ) -> None:
         """``t0``: the walk's start on the group's clock (all plan times are absolute)."""
         self.command = command
-        self.params = params or PatternParams()
+        self.params = params or default_config().planner.pattern
         p = self.params
         self.gains: PreviewGains = preview_gains(
-            p.preview_height, p.dt, p.preview_horizon, p.zmp_weight, p.jerk_weight, p.g
+            preview_height(p), p.dt, p.preview_horizon, p.zmp_weight, p.jerk_weight, p.g
         )
         self.sequence = (
             sequence if sequence is not None else plan_sequence(command, initial_feet, t0)
@@ -339,12 +288,3 @@ class WalkingPattern:
 def plan_walk(command: WalkCommand, params: PatternParams | None = None) -> list[StepPlan]:
     """Convenience: all plans of a walk from the default standing start."""
     return WalkingPattern(command, params).plan_all()
-
-
-#: the planner's budget per step plan (s): 10 control cycles, as in the paper
-PLAN_BUDGET_S = 0.020
-#: the group's walking-pattern parameters: the three-mass correction on (4 kg per leg at the ankle,
-#: fitted against the model's multibody ZMP). With the plain cart-table model the swing leg's
-#: lateral excursion around an obstacle rolled the robot over its stance foot (exp2 fell after 9
-#: of 12 steps; with the correction it walks all 12); it costs about 1 ms more per plan.
-PLANNER_PARAMS = PatternParams(foot_mass=4.0, z_c=COM_HEIGHT)

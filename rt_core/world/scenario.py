@@ -40,13 +40,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import tomllib
 
 from rt_core import messages as msgs
+from rt_core.config import ConfigError, load_config
 from rt_core.model.ssv_model import SSVModelError, parse_ssv, shown
 from rt_core.world.objects import SIZE_LEN, SIZE_NAMES, ObjectError, RealObject
 
@@ -70,7 +71,7 @@ MAX_SPEED = 100.0  #: m/s, |velocity component|
 MAX_YAW = 100.0  #: rad, |yaw|
 MAX_TIME = 1.0e10  #: s, appear_at and vanish_at (the obstacle service's listed items)
 
-TOP_KEYS = {"name", "description", "duration", "walk", "object"}
+TOP_KEYS = {"name", "description", "duration", "walk", "object", "params"}
 OBJECT_KEYS = {
     "id",
     "shape",
@@ -165,6 +166,8 @@ class Scenario:
     description: str = ""
     duration: float | None = None
     source: str = "<memory>"
+    #: the scenario's changes to the configuration (``[params]``, checked by rt_core.config)
+    params: Mapping[str, Any] = field(default_factory=dict)
 
     def object(self, object_id: str) -> RealObject:
         for o in self.objects:
@@ -183,6 +186,8 @@ class Scenario:
         out["walk"] = self.walk.to_dict()
         if self.objects:
             out["object"] = [o.to_dict() for o in self.objects]
+        if self.params:
+            out["params"] = _plain(self.params)
         return out
 
 
@@ -351,6 +356,7 @@ def parse_scenario(raw: Mapping[str, Any], src: str = "<memory>") -> Scenario:
             f"must be a finite number > 0 and <= {MAX_DURATION:g} (s), got {shown(duration)}",
         )
     walk = _parse_walk(raw.get("walk"), src)
+    params = _parse_params(raw.get("params", {}), src)
     raw_objects = raw.get("object", [])
     if not isinstance(raw_objects, list):
         raise _fail(src, "object", "must be an array of tables ([[object]])")
@@ -371,7 +377,28 @@ def parse_scenario(raw: Mapping[str, Any], src: str = "<memory>") -> Scenario:
         description=description,
         duration=None if duration is None else float(duration),
         source=src,
+        params=params,
     )
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, Mapping):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v
+
+
+def _parse_params(raw: Any, src: str) -> dict[str, Any]:
+    """The ``[params]`` table: a partial configuration, checked against the whole tree (every
+    problem named with its key) so that a scenario with a bad parameter never starts a run."""
+    if not isinstance(raw, Mapping):
+        raise _fail(src, "params", "must be a table ([params])")
+    try:
+        load_config(raw)
+    except ConfigError as exc:
+        raise ScenarioError("\n".join(f"{src}: params.{e}" for e in exc.errors[:20])) from None
+    return _plain(raw)
 
 
 def builtin_names() -> list[str]:

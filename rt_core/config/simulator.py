@@ -1,0 +1,28 @@
+"""The simulator host's parameters: ground truth and what the servos do when commands stop."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rt_core.config.typed import derived, param
+
+
+@dataclass(frozen=True)
+class TruthParams:
+    """Ground truth: a fall is the torso below ``fall_height_ratio`` of its standing height or
+    tilted beyond ``fall_tilt``; clearance is computed within ``clearance_max``; a touchdown is a
+    sole contact after ``min_swing`` in the air, held for ``settle``."""
+
+    fall_height_ratio: float = param(0, 1)
+    fall_tilt: float = param(0, 3.2, "rad")
+    clearance_max: float = param(0, None, "m")
+    min_swing: float = param(0, None, "s")
+    settle: float = param(0, None, "s")
+
+
+@dataclass(frozen=True)
+class SimulatorParams:
+    control_period: float = derived("controller.period")
+    truth_every: int = param(1, None, "cycles", "between ground-truth messages")
+    hold_extrapolate: float = param(0, 1, "s", "servos continue the last command's rates")
+    truth: TruthParams = param()
