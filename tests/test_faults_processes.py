@@ -17,9 +17,9 @@ import time
 from collections.abc import Callable
 
 from fault_group import FaultRun, Outcome, trial
+from params import CONFIG
 
 from deploy.launch import loop_cpu
-from rt_core.controller.watchdog import PLAN_LEAD
 from rt_core.rt_loop import cpu_resume_latency
 
 FULL = ("--duration", "7.5")  # the walk ends standing at 6.8 s
@@ -125,7 +125,9 @@ def test_controller_paused_200ms_mid_step_falls_when_the_servos_hold_at_once(tmp
 
 def test_planner_killed_the_robot_finishes_its_step_and_stands_then_the_group_ends(tmp_path):
     def fault(run: FaultRun) -> float:
-        t = _mid_swing(run)  # plan 3 is asked for at 3.8 s - PLAN_LEAD = 3.5 s: nobody answers
+        t = _mid_swing(
+            run
+        )  # plan 3 is asked for at 3.8 s - CONFIG.controller.plan_lead = 3.5 s: nobody answers
         run.kill("planner")
         return t
 
@@ -145,10 +147,10 @@ def test_planner_killed_the_robot_finishes_its_step_and_stands_then_the_group_en
 
 def _paused_across_request_3(seconds: float) -> Callable[[FaultRun], float]:
     """The fault: the planner SIGSTOPped for ``seconds`` from 50 ms before plan 3 is asked for
-    (at step 2's end - PLAN_LEAD), so that the request waits in the stopped planner."""
+    (at step 2's end - CONFIG.controller.plan_lead), so that the request waits in the stopped planner."""
 
     def fault(run: FaultRun) -> float:
-        t = run.plan(2)["t_end"] - PLAN_LEAD - 0.05
+        t = run.plan(2)["t_end"] - CONFIG.controller.plan_lead - 0.05
         run.until_time(t)
         run.pause("planner", seconds)
         return t

@@ -27,9 +27,6 @@ from deploy.report import build_report
 from perception_stub.timeline import Timeline
 from planner.service import StepPlanner
 from planner.ssta import SSTALimits
-from rt_core.controller.watchdog import (
-    PLAN_LEAD,
-)  # the lockstep run asks for step i this long before it starts
 from rt_core.walking.pattern import CoMState
 from rt_core.walking.step_sequence import walk_command_from_spec
 from rt_core.world.scenario import load_scenario
@@ -64,7 +61,7 @@ def plan_as_the_run_does():
     sp = StepPlanner(walk_command_from_spec(sc.walk))
     plans, seen, state, i = [], [], None, 0
     while i < sp.n_plans:
-        t = 0.0 if i == 0 else sp.step_start(i) - PLAN_LEAD
+        t = 0.0 if i == 0 else sp.step_start(i) - CONFIG.controller.plan_lead
         snap = timeline.snapshot(t)
         sp.set_obstacles({o.id: list(o.ssvs) for o in snap.obstacles})
         res = sp.plan(i, state)

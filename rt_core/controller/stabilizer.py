@@ -51,7 +51,6 @@ from rt_core.model.ik import TaskTargets
 from rt_core.model.spec import SUPPORT_X, SUPPORT_Y
 
 G = 9.81
-SOLE_X, SOLE_Y = SUPPORT_X, SUPPORT_Y  # a sole's support rectangle in its TCP frame, m
 
 
 @dataclass
@@ -66,8 +65,8 @@ def _clamp_to_rectangle(
     p: np.ndarray, center: np.ndarray, rot: np.ndarray, margin: float
 ) -> np.ndarray:
     local = rot[:2, :2].T @ (p - center[:2])
-    local[0] = min(max(local[0], SOLE_X[0] + margin), SOLE_X[1] - margin)
-    local[1] = min(max(local[1], SOLE_Y[0] + margin), SOLE_Y[1] - margin)
+    local[0] = min(max(local[0], SUPPORT_X[0] + margin), SUPPORT_X[1] - margin)
+    local[1] = min(max(local[1], SUPPORT_Y[0] + margin), SUPPORT_Y[1] - margin)
     return center[:2] + rot[:2, :2] @ local
 
 

@@ -10,32 +10,11 @@ LOCAL Jacobian (J_b the 6 x 6 base block),
     joint rows:  tau = b_j - J_j^T f
 
 and the feed-forward is the dynamic part only, tau_dyn = tau(q, v, a) - tau(q, 0, 0) (the static
-part is the servo deflection feed-forward's business, ``rt_core.controller.servo_ff``). It
-covers the swing leg's inertia and its reaction on the pelvis, which the stance hip carries. The
-command is q_ik + gain * tau_dyn / kp on the legs' and pelvis' joints (not the stance ankle: its
-torque is the stabilizer's ankle compliance loop) while the swing foot is in the air; the offset
-decays (``t_leak``) once the foot is measured or planned on the floor.
-
-Only on fast swings (``min_descent``: the planned swing's peak descent speed, the controller gates
-it with ``plan_reference.peak_swing_descent``). Measured in lockstep (ground truth):
-
-- exp1's 0.565 m step over the 0.2 m box descends at up to 1.6 m/s; in the last 60 ms before
-  contact both hips ran ahead of their targets (the swing hip 8-12 mrad as it decelerated the
-  leg, the stance hip 5 mrad and its rotation 10 mrad under the reaction), which put the foot 13 mm
-  behind the IK's at contact (3.8 mm lower): once it was on the floor, the servos pushed the legs
-  apart by those 13 mm, the unloaded stance foot slid 10 mm back, and the over-step landed 15.7 mm
-  off. With this feed-forward (and the early-contact hold, ``rt_core.controller.foothold_correction``) it
-  lands 6.6 mm off, the stance foot moves 2 mm.
-- on every swing (not gated) it moved the flat walk's landings back by 0.8 mm per step (11.0 mm
-  max after 12 steps against 5.7 mm) and the soak's circles drifted (60 s: 12.7 mm max against
-  4.1 mm); a rigid-body prediction of 2-3 mrad on those swings is not worth what it does to the
-  stance foot. On the fast swing its offsets reach 8 mrad (hip flexion) and 9 mrad (stance hip
-  rotation).
-- the gate, 0.5 m/s: it takes in the late box's two crossing swings (0.52, 0.81 m/s; the left
-  foot's landed 8.5 mm short without, the walk's max 8.8 -> 5.3 mm) and leaves out every ordinary
-  swing (0.22 m/s straight, at most 0.45 m/s on exp1's and exp2's sideways steps); at 0.4 m/s
-  exp1's sideways step after the over-step came in too and exp1 went from 3.5 to 6.6 mm.
-  (Measured with the servo feed-forward and the yaw-correcting foot placement on.)
+part is ``rt_core.controller.servo_ff``'s). The command is q_ik + gain * tau_dyn / kp on the legs'
+and pelvis' joints (not the stance ankle: the stabilizer's compliance loop) while the swing foot
+is in the air; the offset decays (``t_leak``) once the foot is on the floor. Only on swings whose
+planned peak descent reaches ``controller.fast_swing_descent``: on every swing it made ordinary
+walks drift (docs/control.md has the measurements).
 """
 
 from __future__ import annotations

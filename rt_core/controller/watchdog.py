@@ -39,16 +39,6 @@ from typing import Any
 
 from rt_core.messages import KEY_OBSTACLES, KEY_PLAN_STEP, MessageError
 
-#: s before a step boundary the controller asks for the next step's plan. The plan must arrive
-#: within the planner's budget (10 cycles) to count as on time, and it is used if it arrives
-#: before the boundary. 0.3 s, not 0.1 s: in a 10-minute realtime soak on the 2-core VM a
-#: 130 ms whole-machine stall and a 41 ms one straddled a request sent 0.1 s ahead, the plan
-#: came 45 ms after the boundary and the walk ended standing. A step's plan depends only on the
-#: previous plan's end and the obstacles known at the request, so asking earlier costs only
-#: 0.2 s of obstacle news for that step (the RCA still reacts to them in the loop, and the next
-#: step's plan sees them).
-PLAN_LEAD = 0.3
-
 #: s: obstacles older than this stop the walk at the next step boundary (10 periods at 20 Hz,
 #: 5 at perception's slowest rate of 10 Hz; a 200 ms perception stall does not stop the walk)
 OBSTACLE_MAX_AGE = 0.5

@@ -40,6 +40,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from rt_core.model.spec import SUPPORT_X, SUPPORT_Y
+
 SIDES = ("r", "l")
 SIDE_SIGN = {"r": -1.0, "l": 1.0}
 OTHER = {"r": "l", "l": "r"}
@@ -47,8 +49,6 @@ OTHER = {"r": "l", "l": "r"}
 #: the sole outline in the TCP frame (toe at zero), m: x in [HEEL, TOE], y in [-HALF_WIDTH, HALF_WIDTH]
 SOLE_HEEL, SOLE_TOE, SOLE_HALF_WIDTH = -0.08, 0.205, 0.065
 #: the support rectangle used for ZMP checks, TCP frame, m
-SUPPORT_X = (-0.07, 0.19)
-SUPPORT_Y = (-0.06, 0.06)
 #: the ZMP reference in single support: the stance TCP moved forward by this much (foot frame), m
 ZMP_FORWARD_OFFSET = 0.02
 
