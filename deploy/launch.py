@@ -126,6 +126,8 @@ class LaunchOptions:
         default_factory=list
     )  # a router's endpoints instead of the run directory
     certs: Path | None = None  # certificate directory for mutual TLS with the router
+    plant: str = "ideal"  # the simulated plant's profile and seed (simhost.plant)
+    plant_seed: int = 0
 
 
 #: BLAS thread pools off in every child: on two cores a pool thread only competes with the hard
@@ -245,6 +247,10 @@ class Launcher:
             "--meta",
             f"run_id={self.run_id}",
             "--meta",
+            f"plant={o.plant}",
+            "--meta",
+            f"plant_seed={o.plant_seed}",
+            "--meta",
             f"segment={n}",
             *(["--standby"] if standby else []),
             log_name="recorder.log" if n == 0 else f"recorder.{n}.log",
@@ -266,6 +272,10 @@ class Launcher:
             o.scenario,
             "--mode",
             o.mode,
+            "--plant",
+            o.plant,
+            "--plant-seed",
+            str(o.plant_seed),
         )
         ctrl = ["--run-dir", d, "--run-id", self.run_id, "--scenario", o.scenario, "--mode", o.mode]
         if o.mode == "realtime" and loop_cpu() is not None:

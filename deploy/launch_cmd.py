@@ -1,4 +1,5 @@
-"""``lola launch [SCENARIO] [--mode realtime|lockstep] [--duration S] [--record RUN.mcap] [--no-rca] [--no-ssta]``.
+"""``lola launch [SCENARIO] [--mode realtime|lockstep] [--duration S] [--record RUN.mcap] [--no-rca]
+[--no-ssta] [--plant ideal|realistic|harsh] [--plant-seed N]``.
 
 Runs a scenario, records it, prints its report and exits 0 when the run completed and every part
 ended cleanly (the report's ``success`` is printed, not the exit status: a robot that fell still
@@ -11,6 +12,9 @@ recording's segments) is printed as well, then the message.
 ``--router ENDPOINT [--certs DIR]``: every process of the group opens its zenoh session as a client
 of that router (with mutual TLS as its role, ``rt_core.group.session_config``) instead of the
 one-host peers in the run directory; the router must be running (``secure_router_config``).
+
+``--plant P --plant-seed N``: the simulated plant (``simhost.plant``, docs/plant.md); each flag
+overrides the scenario's [plant] table, whose absence means ideal with seed 0.
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ import os
 import sys
 import time
 from pathlib import Path
+
+from rt_core.world.scenario import PLANT_PROFILES
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -51,6 +57,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--no-ssta", action="store_true", help="switch the step sequence trajectory adaption off"
     )
+    p.add_argument(
+        "--plant",
+        choices=PLANT_PROFILES,
+        default=None,
+        help="the simulated plant's profile (default: the scenario's [plant] table, else ideal)",
+    )
+    p.add_argument(
+        "--plant-seed",
+        type=int,
+        default=None,
+        metavar="N",
+        help="seed of the drawn plant, an integer >= 0 (default: the scenario's, else 0)",
+    )
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument("--viewer", action="store_true", help="open MuJoCo's viewer (needs a display)")
     p.add_argument(
@@ -79,10 +98,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rt_core.world.scenario import ScenarioError, load_scenario
+    from rt_core.world.scenario import ScenarioError, load_scenario, resolve_plant
 
     try:
         scenario = load_scenario(args.scenario)
+        plant = resolve_plant(scenario, args.plant, args.plant_seed)
     except (ScenarioError, FileNotFoundError) as exc:
         print(f"lola launch: {exc}", file=sys.stderr)
         return 2
@@ -122,6 +142,8 @@ def run(args: argparse.Namespace) -> int:
             rca=not args.no_rca,
             ssta=not args.no_ssta,
             video=args.video,
+            plant=plant.profile,
+            plant_seed=plant.seed,
         )
         summary = LockstepRun(opts).run()
         where = f"{summary.cycles} cycles in {summary.wall_time:.1f} s wall time, one process"
@@ -129,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
         if args.certs is not None and not args.router:
             print("lola launch: --certs needs --router ENDPOINT", file=sys.stderr)
             return 2
-        code, where, failure = _run_group(args, scenario, record)
+        code, where, failure = _run_group(args, scenario, record, plant)
         if code != 0:
             if (
                 where is not None
@@ -151,7 +173,9 @@ def _print_report(args: argparse.Namespace, report: dict, record: Path, where: s
         print(f"  recorded    {record} ({where})")
 
 
-def _run_group(args: argparse.Namespace, scenario, record: Path) -> tuple[int, str | None, str]:
+def _run_group(
+    args: argparse.Namespace, scenario, record: Path, plant
+) -> tuple[int, str | None, str]:
     """The process group: (exit status, a note on the run or None if it did not go on to its end,
     the failure message)."""
     from deploy.launch import Launcher, LaunchOptions
@@ -180,6 +204,8 @@ def _run_group(args: argparse.Namespace, scenario, record: Path) -> tuple[int, s
             machine=machine_name(),
             router=list(args.router or []),
             certs=args.certs,
+            plant=plant.profile,
+            plant_seed=plant.seed,
         )
     )
     t0 = time.monotonic()

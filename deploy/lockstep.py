@@ -32,8 +32,9 @@ from rt_core.model.robot_model import RobotModel
 from rt_core.model.ssv_model import ssvs_key
 from rt_core.walking.pattern import PLAN_BUDGET_S, CoMState
 from rt_core.walking.step_sequence import walk_command_from_spec
-from rt_core.world.scenario import Scenario
+from rt_core.world.scenario import Scenario, resolve_plant
 from simhost.host import SimHost
+from simhost.plant import draw_plant
 
 DT = 0.002
 SIDE_NAME = {"r": "right", "l": "left"}
@@ -54,6 +55,10 @@ class RunOptions:
     batch: int = 50  # cycles per telemetry message
     perception_rate: float = 20.0  # Hz at which obstacle snapshots reach the controller and planner
     video: Path | None = None  # render the run to this MP4 file
+    #: the simulated plant's profile (ideal, realistic, harsh) and seed (simhost.plant); None: the
+    #: scenario's [plant] table, else ideal and 0
+    plant: str | None = None
+    plant_seed: int | None = None
 
 
 @dataclass
@@ -82,15 +87,19 @@ class LockstepRun:
         z_c = self.planner.pattern.params.z_c
         width = walk.step_width
         self.q0 = standing_configuration(self.robot, com_height=z_c, width=width)
-        self.host = SimHost(self.q0, known_objects=tuple(opts.scenario.objects))
+        self.plant_spec = resolve_plant(opts.scenario, opts.plant, opts.plant_seed)
+        self.plant = draw_plant(self.plant_spec.profile, self.plant_spec.seed)
+        self.host = SimHost(self.q0, known_objects=tuple(opts.scenario.objects), plant=self.plant)
         self.queue = PlanQueue(standing_targets(z_c, width), np.zeros(2))
         self.controller = WalkingController(self.robot, self.queue)
         self.controller.start(self.q0)
-        self.recorder = (
-            RunRecorder(opts.record, metadata={"scenario": opts.scenario.name, "mode": "lockstep"})
-            if opts.record
-            else None
-        )
+        meta = {
+            "scenario": opts.scenario.name,
+            "mode": "lockstep",
+            "plant": self.plant_spec.profile,
+            "plant_seed": str(self.plant_spec.seed),
+        }
+        self.recorder = RunRecorder(opts.record, metadata=meta) if opts.record else None
         self._next_plan = 0
         self._objects_on = None
         self.timeline = Timeline.from_scenario(opts.scenario)

@@ -331,6 +331,17 @@ def ssta_section(run: RunData) -> list[dict]:
     return out
 
 
+def plant_section(path: str | Path) -> dict[str, Any]:
+    """The simulated plant of the run, from the recording's ``lola.run`` metadata (the launcher's
+    and the lockstep run's); a recording from before plant profiles had the ideal plant."""
+    meta = run_metadata(path)
+    try:
+        seed = int(meta.get("plant_seed", "0"))
+    except ValueError:
+        seed = 0
+    return {"profile": str(meta.get("plant", "ideal")), "seed": seed}
+
+
 def build_report(path: str | Path) -> dict[str, Any]:
     run = load_run(path)
     walking = walking_section(run)
@@ -345,6 +356,7 @@ def build_report(path: str | Path) -> dict[str, Any]:
         "schema": SCHEMA,
         "scenario": str(run.info.get("scenario", "?")),
         "mode": str(run.info.get("mode", "?")),
+        "plant": plant_section(path),
         "duration_s": float(t[-1] - t[0] + 0.002) if t.size else 0.0,
         "success": bool(success),
         "walking": walking,
@@ -382,6 +394,8 @@ def format_text(r: dict[str, Any]) -> str:
         f"  planner     {p['plans']} plans, {p['late_plans']} late, plan time ms {_pct(p['plan_time_ms'])}",
         f"  inputs      {r['inputs']['obstacle_messages']} obstacle messages, {r['inputs']['rejected']} rejected",
     ]
+    if "plant" in r:
+        lines.insert(1, f"  plant       {r['plant']['profile']}, seed {r['plant']['seed']}")
     for d in r["ssta"]:
         lines.append(
             f"  ssta        step {d['step']} {d['obstacle']}: {d['decision']}, left {d['left']}, right {d['right']}, "

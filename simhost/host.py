@@ -15,6 +15,7 @@ import numpy as np
 
 from rt_core.world.objects import RealObject
 from simhost.obstacle_pool import ObstaclePool, add_obstacle_pool
+from simhost.plant import PlantInstance
 from simhost.simulator import SensorNoise, SensorState, Simulator
 from simhost.truth import TruthMonitor, TruthParams
 
@@ -27,6 +28,7 @@ class SimHost:
     control_dt: float = 0.002
     physics_dt: float = 0.001
     pool_slots: int = 8  # per primitive shape
+    plant: PlantInstance | None = None  # None: the nominal plant with ``noise``
 
     def __post_init__(self) -> None:
         n = self.pool_slots
@@ -35,6 +37,7 @@ class SimHost:
             control_dt=self.control_dt,
             physics_dt=self.physics_dt,
             noise=self.noise,
+            plant=self.plant,
             extra=lambda spec: add_obstacle_pool(
                 spec, boxes=n, cylinders=n, spheres=n, prisms=max(2, n // 4), known=known
             ),

@@ -1,7 +1,8 @@
 """The simulator host process: ``python -m simhost.main --run-dir D --run-id ID --scenario S --mode M``.
 
-It creates the actuator bus (shared memory), emulates the robot in MuJoCo and publishes ground
-truth on zenoh. Real objects arrive as ``lola/world/objects`` snapshots (the perception stub plays
+It creates the actuator bus (shared memory), emulates the robot in MuJoCo (the plant of
+``--plant``/``--plant-seed`` or the scenario's [plant] table, ``simhost.plant``) and publishes
+ground truth on zenoh. Real objects arrive as ``lola/world/objects`` snapshots (the perception stub plays
 the scenario's timeline) and are placed in the obstacle pool.
 
 - realtime: the physics advances one control cycle (2 ms) per period of its own periodic loop,
@@ -46,8 +47,9 @@ from rt_core.model.posture import COM_HEIGHT, standing_configuration
 from rt_core.model.robot_model import RobotModel
 from rt_core.rt_loop import PeriodicLoop
 from rt_core.world.objects import RealObject
-from rt_core.world.scenario import load_scenario
+from rt_core.world.scenario import PLANT_PROFILES, load_scenario, resolve_plant
 from simhost.host import SimHost
+from simhost.plant import draw_plant
 
 log = logging.getLogger("lola.simhost")
 DT = 0.002
@@ -65,7 +67,10 @@ class SimProcess:
         self.q0 = standing_configuration(
             robot, com_height=args.com_height, width=scenario.walk.step_width
         )
-        self.host = SimHost(self.q0, known_objects=tuple(scenario.objects))
+        plant = resolve_plant(scenario, args.plant, args.plant_seed)
+        self.plant = draw_plant(plant.profile, plant.seed)
+        log.info("plant %s, seed %d", plant.profile, plant.seed)
+        self.host = SimHost(self.q0, known_objects=tuple(scenario.objects), plant=self.plant)
         self.bus = ShmBus.create(args.run_id, lockstep=args.mode == "lockstep", period_s=DT)
         self.side = self.bus.sim_side()
         self.objects_sub = self.node.subscribe(msgs.KEY_WORLD_OBJECTS, 16)
@@ -217,6 +222,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--run-id", required=True)
     p.add_argument("--scenario", default="flat")
     p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
+    p.add_argument(
+        "--plant",
+        choices=PLANT_PROFILES,
+        default=None,
+        help="plant profile (default: the scenario's [plant] table, else ideal)",
+    )
+    p.add_argument(
+        "--plant-seed", type=int, default=None, help="plant seed (default: the scenario's, else 0)"
+    )
     p.add_argument("--com-height", type=float, default=COM_HEIGHT, help="walking CoM height, m")
     p.add_argument(
         "--hold-after",

@@ -11,17 +11,27 @@ speed limit). Mode 0 (servo off) leaves only damping; mode 2 (hold) freezes the 
 
 Sensors (what a real Lola has, nothing else): joint angles and rates, both feet's 6-axis F/T in
 the foot frame (force and torque that the foot exerts on the ankle... see ``read_sensors``), the
-torso IMU's orientation, angular rate and specific force, each with optional Gaussian noise.
+torso IMU's orientation, angular rate and specific force, each with optional Gaussian noise, a
+constant bias (F/T, IMU) and the joint encoders' quantization.
+
+Plant (``simhost.plant``): a drawn ``PlantInstance`` changes the compiled model (link masses,
+inertias and CoMs, servo gains, the floor contacts' friction), sets the sensor noise and delays
+every command by its latency: a FIFO of ``latency_cycles`` commands, so the command given at
+cycle k drives the servos during cycle k + N (before the first N: hold the initial posture).
 """
 
 from __future__ import annotations
 
+from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
-from rt_core.model.robot_model import N_ACTUATED, joint_speed_limits, pin_to_mujoco_q
+from rt_core.model.robot_model import N_ACTUATED, SIDES, joint_speed_limits, pin_to_mujoco_q
+from rt_core.model.spec import BIT_FLOORED
+from simhost.plant import PlantInstance
 from simhost.world import SpecHook, WorldIndex, build_world_spec, index_world
 
 MODE_OFF, MODE_POSITION, MODE_HOLD = 0, 1, 2
@@ -29,7 +39,9 @@ MODE_OFF, MODE_POSITION, MODE_HOLD = 0, 1, 2
 
 @dataclass
 class SensorNoise:
-    """Standard deviations of additive Gaussian sensor noise (SI units)."""
+    """Standard deviations of additive Gaussian sensor noise (SI units), constant biases and the
+    encoders' quantization. A reading is (truth + bias + noise), joint angles then rounded to the
+    nearest multiple of 2 pi / encoder_cpr."""
 
     joint_angle: float = 0.0
     joint_rate: float = 0.0
@@ -38,7 +50,39 @@ class SensorNoise:
     imu_angle: float = 0.0  # rad, as a small random rotation
     gyro: float = 0.0
     accel: float = 0.0
-    seed: int = 0
+    seed: int | Sequence[int] = 0
+    ft_bias: dict[str, np.ndarray] | None = None  # side -> (fx, fy, fz, tx, ty, tz) added
+    imu_angle_bias: np.ndarray | None = None  # rotation vector (rad) of a fixed misalignment
+    gyro_bias: np.ndarray | None = None
+    accel_bias: np.ndarray | None = None
+    encoder_cpr: int = 0  # counts per revolution; 0: no quantization
+
+    @classmethod
+    def of_plant(cls, plant: PlantInstance) -> SensorNoise:
+        p = plant.profile
+        return cls(
+            joint_angle=p.joint_angle_noise,
+            joint_rate=p.joint_rate_noise,
+            force=p.force_noise,
+            torque=p.torque_noise,
+            imu_angle=p.imu_angle_noise,
+            gyro=p.gyro_noise,
+            accel=p.accel_noise,
+            seed=plant.noise_seed,
+            ft_bias=plant.ft_bias if (p.force_bias or p.torque_bias) else None,
+            imu_angle_bias=plant.imu_angle_bias if p.imu_angle_bias else None,
+            gyro_bias=plant.gyro_bias if p.gyro_bias else None,
+            accel_bias=plant.accel_bias if p.accel_bias else None,
+            encoder_cpr=p.encoder_cpr,
+        )
+
+
+def _small_rotation(quat: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``quat`` turned by the small rotation vector ``v`` (rad) in its own frame."""
+    dq = np.concatenate([[1.0], 0.5 * v])
+    out = np.empty(4)
+    mujoco.mju_mulQuat(out, quat, dq / np.linalg.norm(dq))
+    return out
 
 
 @dataclass
@@ -58,12 +102,13 @@ class SensorState:
 @dataclass
 class Simulator:
     """MuJoCo world stepped at ``physics_dt``; the controller exchanges commands and sensor states
-    every ``control_dt``."""
+    every ``control_dt``. With a ``plant``, its sensor noise replaces ``noise``."""
 
     control_dt: float = 0.002
     physics_dt: float = 0.001
     noise: SensorNoise = field(default_factory=SensorNoise)
     extra: SpecHook | None = None
+    plant: PlantInstance | None = None
 
     def __post_init__(self) -> None:
         spec = build_world_spec(self.extra, timestep=self.physics_dt)
@@ -74,6 +119,10 @@ class Simulator:
         self.substeps = int(round(self.control_dt / self.physics_dt))
         if abs(self.substeps * self.physics_dt - self.control_dt) > 1e-12:
             raise ValueError("control_dt must be a whole multiple of physics_dt")
+        if self.plant is not None:
+            self.noise = SensorNoise.of_plant(self.plant)
+            if self.plant.changes_model:
+                self._apply_plant(self.plant)
         a = self.idx.actuators
         self.kp = self.model.actuator_gainprm[a, 0].copy()
         self.kv = -self.model.actuator_biasprm[a, 2].copy()
@@ -83,6 +132,56 @@ class Simulator:
         self.target = np.zeros(N_ACTUATED)
         self.rng = np.random.default_rng(self.noise.seed)
         self._servo_on = True
+        self.latency = self.plant.profile.latency_cycles if self.plant is not None else 0
+        self._pending: deque = deque()
+        self._fill_pending()
+
+    def _apply_plant(self, plant: PlantInstance) -> None:
+        """Write the drawn links, servos and floor friction into the compiled model.
+
+        Gains: kp in gainprm[0] and -kp in biasprm[1], -kv in biasprm[2] (a position actuator).
+        Friction: a contact takes the larger sliding friction of its two geoms, so both the floor
+        and every robot geom that touches it get the drawn value; robot-obstacle contacts keep
+        the obstacles' 1.0 and self contacts their pairs' own. Then ``mj_setConst`` recomputes
+        what MuJoCo derives from the masses (subtree masses, the constraint solver's weights).
+        """
+        m = self.model
+        for name, ms, js, dc in zip(
+            plant.bodies, plant.mass_scale, plant.inertia_scale, plant.com_offset
+        ):
+            b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+            if b < 0:
+                raise ValueError(f"the plant's body {name!r} is not in the simulated model")
+            m.body_mass[b] *= ms
+            m.body_inertia[b] *= js
+            m.body_ipos[b] += dc
+        a = self.idx.actuators
+        kp = m.actuator_gainprm[a, 0] * plant.kp_scale
+        kv = -m.actuator_biasprm[a, 2] * plant.kv_scale
+        m.actuator_gainprm[a, 0] = kp
+        m.actuator_biasprm[a, 1] = -kp
+        m.actuator_biasprm[a, 2] = -kv
+        for g in self.floor_contact_geoms():
+            m.geom_friction[g, 0] = plant.friction
+        mujoco.mj_setConst(m, self.data)
+
+    def floor_contact_geoms(self) -> list[int]:
+        """The floor geom and every robot geom that can touch it (contact bits, world.py)."""
+        m = self.model
+        floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+        robot = set(self.idx.robot_bodies.tolist())
+        floored = [
+            g
+            for g in range(m.ngeom)
+            if int(m.geom_bodyid[g]) in robot and m.geom_contype[g] & BIT_FLOORED
+        ]
+        return [floor, *floored]
+
+    def _fill_pending(self) -> None:
+        """The latency FIFO before the first commands arrive: hold the current targets."""
+        self._pending.clear()
+        for _ in range(self.latency):
+            self._pending.append((self.target.copy(), np.zeros(N_ACTUATED), MODE_HOLD))
 
     @property
     def time(self) -> float:
@@ -94,12 +193,19 @@ class Simulator:
         self.data.qpos[:] = pin_to_mujoco_q(q_pin)
         self.target = q_pin[7:].copy()
         self.data.ctrl[self.idx.actuators] = self.target
+        self._fill_pending()
         mujoco.mj_forward(self.model, self.data)
 
     def apply_command(
         self, q_des: np.ndarray, qd_des: np.ndarray, mode: int = MODE_POSITION
     ) -> None:
-        """Set the servo targets for the next control cycle (see the module docstring)."""
+        """Set the servo targets for the next control cycle (see the module docstring); with a
+        latency of N cycles, those of the command given N calls before."""
+        if self.latency:
+            self._pending.append(
+                (np.array(q_des, dtype=float), np.array(qd_des, dtype=float), mode)
+            )
+            q_des, qd_des, mode = self._pending.popleft()
         a = self.idx.actuators
         if mode == MODE_OFF:
             if self._servo_on:
@@ -141,20 +247,28 @@ class Simulator:
         acc = d.sensordata[s["imu_acc"]].copy()
         if n.joint_angle:
             q += rng.normal(0, n.joint_angle, q.shape)
+        if n.encoder_cpr:
+            step = 2.0 * np.pi / n.encoder_cpr
+            q = np.round(q / step) * step
         if n.joint_rate:
             qd += rng.normal(0, n.joint_rate, qd.shape)
-        for side in ft:
+        for side in SIDES:
+            if n.ft_bias is not None:
+                ft[side] += n.ft_bias[side]
             if n.force:
                 ft[side][:3] += rng.normal(0, n.force, 3)
             if n.torque:
                 ft[side][3:] += rng.normal(0, n.torque, 3)
+        if n.imu_angle_bias is not None:
+            quat = _small_rotation(quat, n.imu_angle_bias)
         if n.imu_angle:
-            dq = np.concatenate([[1.0], 0.5 * rng.normal(0, n.imu_angle, 3)])
-            out = np.empty(4)
-            mujoco.mju_mulQuat(out, quat, dq / np.linalg.norm(dq))
-            quat = out
+            quat = _small_rotation(quat, rng.normal(0, n.imu_angle, 3))
+        if n.gyro_bias is not None:
+            gyro += n.gyro_bias
         if n.gyro:
             gyro += rng.normal(0, n.gyro, 3)
+        if n.accel_bias is not None:
+            acc += n.accel_bias
         if n.accel:
             acc += rng.normal(0, n.accel, 3)
         return SensorState(self.time, q, qd, ft, quat, gyro, acc)

@@ -26,6 +26,9 @@ The format is a public contract (architecture.md, "Scenario file"):
     velocity = [0.0, 0.0, 0.0]     # m/s, optional
     [object.ssv]                   # optional hand-made SSVs, world frame at appear_at
     parts = [{ type = "line", points = [[...], [...]], radius = 0.10 }]
+    [plant]                        # optional: the simulated plant (docs/plant.md)
+    profile = "realistic"          # ideal | realistic | harsh (default ideal)
+    seed = 7                       # integer 0..2^63-1 (default 0)
 
 Sizes, positions, speeds, yaws, times, ids and counts are bounded by what the group's channels
 carry (``MAX_*`` below: e.g. sizes <= 100 m, |position| <= 1e4 m, at most 10,000 objects), so
@@ -70,7 +73,11 @@ MAX_SPEED = 100.0  #: m/s, |velocity component|
 MAX_YAW = 100.0  #: rad, |yaw|
 MAX_TIME = 1.0e10  #: s, appear_at and vanish_at (the obstacle service's listed items)
 
-TOP_KEYS = {"name", "description", "duration", "walk", "object"}
+TOP_KEYS = {"name", "description", "duration", "walk", "object", "plant"}
+#: the simulator host's plant profiles (``simhost.plant``), the names a [plant] table may give
+PLANT_PROFILES = ("ideal", "realistic", "harsh")
+PLANT_KEYS = ("profile", "seed")
+MAX_PLANT_SEED = 2**63 - 1  #: a seed fits a signed 64-bit integer (msgpack, MCAP metadata)
 OBJECT_KEYS = {
     "id",
     "shape",
@@ -156,6 +163,32 @@ WALK_KEYS: dict[str, tuple[bool, Any]] = {
 
 
 @dataclass(frozen=True)
+class PlantSpec:
+    """A scenario's [plant] table: which plant profile the simulator host draws, with which seed."""
+
+    profile: str = "ideal"
+    seed: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"profile": self.profile, "seed": self.seed}
+
+
+def resolve_plant(
+    scenario: Scenario, profile: str | None = None, seed: int | None = None
+) -> PlantSpec:
+    """The plant of a run: ``profile`` and ``seed`` where given (command-line flags), else the
+    scenario's [plant] table, else ideal with seed 0."""
+    base = scenario.plant or PlantSpec()
+    spec = PlantSpec(
+        base.profile if profile is None else profile, base.seed if seed is None else seed
+    )
+    err = _plant_profile(spec.profile) or _plant_seed(spec.seed)
+    if err:
+        raise ScenarioError(f"{scenario.source}: plant: {err}")
+    return spec
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A loaded scenario: name, walk, real objects (ids unique) and where it came from."""
 
@@ -165,6 +198,7 @@ class Scenario:
     description: str = ""
     duration: float | None = None
     source: str = "<memory>"
+    plant: PlantSpec | None = None  # the [plant] table, if the file has one
 
     def object(self, object_id: str) -> RealObject:
         for o in self.objects:
@@ -183,6 +217,8 @@ class Scenario:
         out["walk"] = self.walk.to_dict()
         if self.objects:
             out["object"] = [o.to_dict() for o in self.objects]
+        if self.plant is not None:
+            out["plant"] = self.plant.to_dict()
         return out
 
 
@@ -239,6 +275,32 @@ def _parse_walk(raw: object, src: str) -> WalkSpec:
             raise _fail(src, f"walk.{key}", err)
         values[key] = raw[key] if key == "steps" else float(raw[key])
     return WalkSpec(**values)
+
+
+def _plant_profile(v: object) -> str | None:
+    if not isinstance(v, str) or v not in PLANT_PROFILES:
+        return f"must be one of {', '.join(PLANT_PROFILES)}, got {shown(v)}"
+    return None
+
+
+def _plant_seed(v: object) -> str | None:
+    if isinstance(v, bool) or not isinstance(v, int):
+        return f"must be an integer, got {shown(v)}"
+    if not 0 <= v <= MAX_PLANT_SEED:
+        return f"must be in [0, 2^63 - 1], got {shown(v)}"
+    return None
+
+
+def _parse_plant(raw: object, src: str) -> PlantSpec:
+    if not isinstance(raw, dict):
+        raise _fail(src, "plant", f"must be a table (profile, seed), got {shown(raw)}")
+    for key in raw:
+        if key not in PLANT_KEYS:
+            raise _fail(src, f"plant.{key}", f"unknown key (known: {', '.join(PLANT_KEYS)})")
+    for key, check in (("profile", _plant_profile), ("seed", _plant_seed)):
+        if key in raw and (err := check(raw[key])):
+            raise _fail(src, f"plant.{key}", err)
+    return PlantSpec(raw.get("profile", "ideal"), raw.get("seed", 0))
 
 
 def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
@@ -364,6 +426,7 @@ def parse_scenario(raw: Mapping[str, Any], src: str = "<memory>") -> Scenario:
             raise _fail(src, f"object {obj.id!r} id", "duplicate id")
         seen.add(obj.id)
         objects.append(obj)
+    plant = _parse_plant(raw["plant"], src) if "plant" in raw else None
     return Scenario(
         name=name,
         walk=walk,
@@ -371,6 +434,7 @@ def parse_scenario(raw: Mapping[str, Any], src: str = "<memory>") -> Scenario:
         description=description,
         duration=None if duration is None else float(duration),
         source=src,
+        plant=plant,
     )
 
 
