@@ -1837,6 +1837,9 @@ size = [0.1]
 position = [2.0, 0.0, 0.0]
 yaw = 0.2
 appear_at = 1.0
+[plant]
+profile = "harsh"
+seed = 7
 """
 
 _TOML_SNIPPETS = (
@@ -2057,6 +2060,12 @@ def scenario_problem(sc: Any) -> str | None:
         return f"walk {w}"
     if sc.duration is not None and not (math.isfinite(sc.duration) and 0 < sc.duration <= 1e6):
         return f"duration {sc.duration} (lola.start carries (0, 1e6] s)"
+    if sc.plant is not None:
+        p = sc.plant
+        if p.profile not in ("ideal", "realistic", "harsh"):
+            return f"plant profile {p.profile!r}"
+        if isinstance(p.seed, bool) or not isinstance(p.seed, int) or not 0 <= p.seed < 2**63:
+            return f"plant seed {p.seed!r} (a signed 64-bit integer >= 0)"
     if len(sc.objects) > 10_000 or len({o.id for o in sc.objects}) != len(sc.objects):
         return f"{len(sc.objects)} objects, ids not unique or too many"
     for o in sc.objects:
