@@ -2,8 +2,8 @@
 
 It creates the actuator bus (shared memory), emulates the robot in MuJoCo (the plant of
 ``--plant``/``--plant-seed`` or the scenario's [plant] table, ``simhost.plant``) and publishes
-ground truth on zenoh. Real objects arrive as ``lola/world/objects`` snapshots (the perception stub plays
-the scenario's timeline) and are placed in the obstacle pool.
+ground truth on zenoh. Real objects arrive as ``lola/world/objects`` snapshots (the perception
+stub plays the scenario's timeline) and are placed in the obstacle pool.
 
 - realtime: the physics advances one control cycle (2 ms) per period of its own periodic loop,
   with the newest command on the bus, and catches up with the wall clock after a late period
