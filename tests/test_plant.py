@@ -409,3 +409,44 @@ def test_lola_launch_rejects_a_bad_plant_seed(capsys) -> None:
 
     assert main(["launch", "flat", "--mode", "lockstep", "--plant-seed", "-2"]) == 2
     assert "plant: must be in" in capsys.readouterr().err
+
+
+def test_the_launcher_passes_the_plant_to_the_simhost_and_the_recording(tmp_path) -> None:
+    import shutil
+
+    from deploy.launch import Launcher, LaunchOptions
+
+    opts = LaunchOptions("flat", "flat", "lockstep", 1.0, tmp_path / "r.mcap")
+    launcher = Launcher(replace(opts, plant="harsh", plant_seed=3))
+    spawned = {}
+    launcher._spawn = lambda role, module, *args, **kw: spawned.setdefault(role, args)
+    try:
+        launcher._start_children()
+    finally:
+        shutil.rmtree(launcher.run_dir, ignore_errors=True)
+    sim = list(spawned["simhost"])
+    assert sim[sim.index("--plant") + 1] == "harsh" and sim[sim.index("--plant-seed") + 1] == "3"
+    assert {"plant=harsh", "plant_seed=3"} <= set(spawned["recorder"])
+
+
+def test_the_simhost_process_takes_the_plant_flags(monkeypatch) -> None:
+    import simhost.main as sm
+
+    seen = {}
+
+    class Stub:
+        def __init__(self, args) -> None:
+            seen.update(vars(args))
+
+        def run(self) -> int:
+            return 0
+
+        def close(self, *a) -> None:
+            pass
+
+    monkeypatch.setattr(sm, "SimProcess", Stub)
+    argv = ["--run-dir", "/tmp/x", "--run-id", "i", "--plant", "realistic", "--plant-seed", "5"]
+    assert sm.main(argv) == 0
+    assert (seen["plant"], seen["plant_seed"]) == ("realistic", 5)
+    with pytest.raises(SystemExit):
+        sm.main([*argv[:4], "--plant", "rough"])
