@@ -129,6 +129,8 @@ class LaunchOptions:
     certs: Path | None = None  # certificate directory for mutual TLS with the router
     #: the run's configuration, handed to every process (None: the scenario's defaults)
     config: Config | None = None
+    plant: str = "ideal"  # the simulated plant's profile and seed (simhost.plant)
+    plant_seed: int = 0
 
 
 #: BLAS thread pools off in every child: on two cores a pool thread only competes with the hard
@@ -248,6 +250,10 @@ class Launcher:
             "--meta",
             f"run_id={self.run_id}",
             "--meta",
+            f"plant={o.plant}",
+            "--meta",
+            f"plant_seed={o.plant_seed}",
+            "--meta",
             f"segment={n}",
             *self._config_args(),
             *(["--standby"] if standby else []),
@@ -280,6 +286,10 @@ class Launcher:
             "--mode",
             o.mode,
             *self._config_args(),
+            "--plant",
+            o.plant,
+            "--plant-seed",
+            str(o.plant_seed),
         )
         ctrl = ["--run-dir", d, "--run-id", self.run_id, "--scenario", o.scenario, "--mode", o.mode]
         ctrl += self._config_args()

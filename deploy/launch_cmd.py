@@ -1,4 +1,5 @@
-"""``lola launch [SCENARIO] [--mode realtime|lockstep] [--duration S] [--record RUN.mcap] [--no-rca] [--no-ssta]``.
+"""``lola launch [SCENARIO] [--mode realtime|lockstep] [--duration S] [--record RUN.mcap] [--no-rca]
+[--no-ssta] [--plant ideal|realistic|harsh] [--plant-seed N]``.
 
 Runs a scenario, records it, prints its report and exits 0 when the run completed and every part
 ended cleanly (the report's ``success`` is printed, not the exit status: a robot that fell still
@@ -11,6 +12,9 @@ recording's segments) is printed as well, then the message.
 ``--router ENDPOINT [--certs DIR]``: every process of the group opens its zenoh session as a client
 of that router (with mutual TLS as its role, ``rt_core.group.session_config``) instead of the
 one-host peers in the run directory; the router must be running (``secure_router_config``).
+
+``--plant P --plant-seed N``: the simulated plant (``simhost.plant``, docs/plant.md); each flag
+overrides the scenario's [plant] table, whose absence means ideal with seed 0.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ import time
 from pathlib import Path
 
 from deploy.config_cmd import add_config_flags, config_of
+from rt_core.world.scenario import PLANT_PROFILES
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -54,6 +59,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--no-ssta", action="store_true", help="switch the step sequence trajectory adaption off"
     )
     add_config_flags(p)
+    p.add_argument(
+        "--plant",
+        choices=PLANT_PROFILES,
+        default=None,
+        help="the simulated plant's profile (default: the scenario's [plant] table, else ideal)",
+    )
+    p.add_argument(
+        "--plant-seed",
+        type=int,
+        default=None,
+        metavar="N",
+        help="seed of the drawn plant, an integer >= 0 (default: the scenario's, else 0)",
+    )
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument("--viewer", action="store_true", help="open MuJoCo's viewer (needs a display)")
     p.add_argument(
@@ -83,11 +101,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from rt_core.config import ConfigError
-    from rt_core.world.scenario import ScenarioError, load_scenario
+    from rt_core.world.scenario import ScenarioError, load_scenario, resolve_plant
 
     try:
         scenario = load_scenario(args.scenario)
         config = config_of(args, scenario)
+        plant = resolve_plant(scenario, args.plant, args.plant_seed)
     except (ScenarioError, ConfigError, ValueError, FileNotFoundError) as exc:
         print(f"lola launch: {exc}", file=sys.stderr)
         return 2
@@ -128,6 +147,8 @@ def run(args: argparse.Namespace) -> int:
             ssta=not args.no_ssta,
             video=args.video,
             config=config,
+            plant=plant.profile,
+            plant_seed=plant.seed,
         )
         summary = LockstepRun(opts).run()
         where = f"{summary.cycles} cycles in {summary.wall_time:.1f} s wall time, one process"
@@ -135,7 +156,7 @@ def run(args: argparse.Namespace) -> int:
         if args.certs is not None and not args.router:
             print("lola launch: --certs needs --router ENDPOINT", file=sys.stderr)
             return 2
-        code, where, failure = _run_group(args, scenario, record, config)
+        code, where, failure = _run_group(args, scenario, record, config, plant)
         if code != 0:
             if (
                 where is not None
@@ -158,7 +179,7 @@ def _print_report(args: argparse.Namespace, report: dict, record: Path, where: s
 
 
 def _run_group(
-    args: argparse.Namespace, scenario, record: Path, config
+    args: argparse.Namespace, scenario, record: Path, config, plant
 ) -> tuple[int, str | None, str]:
     """The process group: (exit status, a note on the run or None if it did not go on to its end,
     the failure message)."""
@@ -191,6 +212,8 @@ def _run_group(
             router=list(args.router or []),
             certs=args.certs,
             config=config,
+            plant=plant.profile,
+            plant_seed=plant.seed,
         )
     )
     t0 = time.monotonic()

@@ -16,6 +16,7 @@ import numpy as np
 from rt_core.config import SimulatorParams, default_config
 from rt_core.world.objects import RealObject
 from simhost.obstacle_pool import ObstaclePool, add_obstacle_pool
+from simhost.plant import PlantInstance
 from simhost.simulator import SensorNoise, SensorState, Simulator
 from simhost.truth import TruthMonitor
 
@@ -28,6 +29,7 @@ class SimHost:
     params: SimulatorParams = field(default_factory=lambda: default_config().simulator)
     physics_dt: float = 0.001
     pool_slots: int = 8  # per primitive shape
+    plant: PlantInstance | None = None  # None: the nominal plant with ``noise``
 
     def __post_init__(self) -> None:
         n = self.pool_slots
@@ -36,6 +38,7 @@ class SimHost:
             control_dt=self.params.control_period,
             physics_dt=self.physics_dt,
             noise=self.noise,
+            plant=self.plant,
             extra=lambda spec: add_obstacle_pool(
                 spec, boxes=n, cylinders=n, spheres=n, prisms=max(2, n // 4), known=known
             ),
