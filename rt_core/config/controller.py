@@ -32,9 +32,13 @@ class IKParams:
 
 @dataclass(frozen=True)
 class EstimatorParams:
-    """Contact hysteresis on the F/T normal force (N), base-velocity low-pass (Hz), the time a
-    new contact needs before it counts as stance (s)."""
+    """The torso attitude filter (``rt_core.controller.attitude``) and the IMU's noise it is
+    derived from (its specification, per reading), contact hysteresis on the F/T normal force
+    (N), base-velocity low-pass (Hz), the time a new contact needs before it counts as stance (s)."""
 
+    attitude_filter: bool = param()
+    imu_orientation_noise: float = param(1e-6, 1.0, "rad")
+    gyro_noise: float = param(1e-6, 10.0, "rad/s")
     contact_on: float = param(0, None, "N")
     contact_off: float = param(0, None, "N")
     velocity_filter_hz: float = param(0, None, "Hz")

@@ -32,6 +32,7 @@ import numpy as np
 import pinocchio as pin
 
 from rt_core.config import EstimatorParams, default_config
+from rt_core.controller.attitude import AttitudeFilter
 from rt_core.model.robot_model import RobotModel
 
 
@@ -51,6 +52,25 @@ def _quat_wxyz_to_matrix(qw: np.ndarray) -> np.ndarray:
     return (
         pin.Quaternion(float(qw[0]), float(qw[1]), float(qw[2]), float(qw[3])).normalized().matrix()
     )
+
+
+def _matrix_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w) of a rotation matrix (Shepperd: from the largest of w, x, y,
+    z). Not pin.Quaternion(R): its binding leaks 64 bytes per call."""
+    t = np.trace(R)
+    if t > 0.0:
+        s = 2.0 * np.sqrt(t + 1.0)
+        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s]
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
+        q = [0.0, 0.0, 0.0, (R[k, j] - R[j, k]) / s]
+        q[i] = 0.25 * s
+        q[j] = (R[j, i] + R[i, j]) / s
+        q[k] = (R[k, i] + R[i, k]) / s
+    out = np.array(q)
+    return out / np.linalg.norm(out)
 
 
 def zmp_from_ft(
@@ -97,6 +117,10 @@ class BaseEstimator:
         self.com_prev: np.ndarray | None = None
         self.com_vel = np.zeros(3)
         self.alpha = self._filter_gain(self.dt)
+        p = self.params
+        self.attitude = (
+            AttitudeFilter(p.imu_orientation_noise, p.gyro_noise) if p.attitude_filter else None
+        )
 
     def _filter_gain(self, elapsed: float) -> float:
         """Gain of the first-order low-pass (backward Euler) over ``elapsed`` s: a / (1 + a), a = 2 pi f elapsed."""
@@ -109,6 +133,8 @@ class BaseEstimator:
         self.anchor = {}
         self.contact = {"r": False, "l": False}
         self.contact_age = {"r": 0.0, "l": 0.0}
+        if self.attitude is not None:
+            self.attitude.reset()
 
     def update(
         self,
@@ -133,11 +159,12 @@ class BaseEstimator:
         R = _quat_wxyz_to_matrix(imu_quat)
         q = np.empty(m.nq)
         q[:3] = 0.0
-        # pinocchio's (x, y, z, w) straight from the IMU's (w, x, y, z): pin.Quaternion(R) from the
-        # matrix leaks 64 bytes per call in its binding (6.4 MB per 100,000 calls, measured; the
-        # realtime controller's RSS grew 40 kB/s with it)
-        w = np.asarray(imu_quat, dtype=float)
-        q[3:7] = w[[1, 2, 3, 0]] / np.linalg.norm(w)
+        if self.attitude is not None:
+            R, gyro = self.attitude.update(R, gyro, h)
+            q[3:7] = _matrix_to_quat_xyzw(R)
+        else:  # pinocchio's (x, y, z, w) straight from the IMU's (w, x, y, z)
+            w = np.asarray(imu_quat, dtype=float)
+            q[3:7] = w[[1, 2, 3, 0]] / np.linalg.norm(w)
         q[7:] = joints
         pin.framesForwardKinematics(m, d, q)  # base at the origin: relative sole positions
         rel = {s: d.oMf[f].translation.copy() for s, f in self.sole.items()}
