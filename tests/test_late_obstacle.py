@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from params import CONFIG
 
-import planner.ssta as ssta_mod
+import planner.ssta.adapt as adapt_mod
 from deploy.lockstep import LockstepRun, RunOptions
 from deploy.report import build_report
 from perception_stub.timeline import Timeline
@@ -149,7 +149,7 @@ def test_a_crossing_whose_swing_cannot_clear_the_box_is_not_planned(monkeypatch)
     """If no swing of the chosen strategy clears the box (here: every built swing reported 5 cm
     short), the robot stops in front of it (too_large), keeping the margins, rather than planning
     the crossing anyway."""
-    monkeypatch.setattr(ssta_mod, "_deficit_of", lambda *a, **k: 0.05)
+    monkeypatch.setattr(adapt_mod, "_deficit_of", lambda *a, **k: 0.05)
     plans, seen = plan_as_the_run_does()
     first = next(i for i, b in enumerate(seen) if b is not None)
     box = seen[first]

@@ -21,7 +21,9 @@ import rt_core.walking.pattern as pattern_mod
 import rt_core.walking.step_sequence as seq_mod
 from planner.obstacle_boxes import ObstacleSet
 from planner.service import StepPlanner
-from planner.ssta import EPS, SSTA, _Fitter, _rot
+from planner.ssta import EPS, SSTA
+from planner.ssta.fitter import Fitter
+from planner.ssta.path import rot
 from rt_core.config import PatternParams
 from rt_core.model.ssv_model import SSV
 from rt_core.walking.com_preview import (
@@ -219,7 +221,7 @@ def ref_feet_gap(r: Foothold, l: Foothold) -> float:
 
 
 def ref_clusters(self):
-    """_Fitter._clusters as it was: every obstacle's box and limits rebuilt, every cluster built, per call."""
+    """Fitter._clusters as it was: every obstacle's box and limits rebuilt, every cluster built, per call."""
     obs, path, lim = self.obstacles, self.path, self.lim
     n = len(obs)
     if n == 0:
@@ -229,7 +231,7 @@ def ref_clusters(self):
     c = obs.centres()
     if path.straight:
         ox0, oy0, psi0 = path.frame(0.0)
-        ex, ey = _rot(psi0, path.L, path.s)
+        ex, ey = rot(psi0, path.L, path.s)
         u_star = ((c[:, 0] - ox0) * ex + (c[:, 1] - oy0) * ey) / (ex * ex + ey * ey)
     else:
         grid = np.arange(max(u_rear - 2.0, 0.0), u_hi + 0.125, 0.125)
@@ -395,8 +397,8 @@ def test_the_fitters_obstacle_table_and_clusters_follow_the_walks_rear():
                 0.03,
             )
         ]
-    fit = _Fitter(ssta, ObstacleSet(obs), [], [])
-    fresh = _Fitter(ssta, ObstacleSet(obs), [], [])
+    fit = Fitter(ssta, ObstacleSet(obs), [], [])
+    fresh = Fitter(ssta, ObstacleSet(obs), [], [])
     for u in (0.0, 1.3, 2.6, 2.6, 5.05, 7.9, 3.0):
         fit.u = {"r": u, "l": u + 0.5}
         u_star = np.clip(rng.uniform(-1.0, 12.0, len(obs)), u - 2.0, 14.0)
@@ -531,7 +533,7 @@ def test_whole_walks_plan_as_with_the_straightforward_algorithms(case, monkeypat
     monkeypatch.setattr(PiecewiseQuintic, "through", staticmethod(counted("through", ref_through)))
     monkeypatch.setattr(StepSequence, "zmp_reference", counted("zmp", ref_zmp_reference))
     monkeypatch.setattr(seq_mod, "_feet_gap", counted("gap", ref_feet_gap))
-    monkeypatch.setattr(_Fitter, "_clusters", counted("clusters", ref_clusters))
+    monkeypatch.setattr(Fitter, "_clusters", counted("clusters", ref_clusters))
     slow = _walk(make_cmd(), make_obs(), drift, params)
 
     assert (

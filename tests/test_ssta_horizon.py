@@ -16,9 +16,10 @@ from collections import Counter
 import numpy as np
 import pytest
 
-import planner.ssta as ssta_mod
+import planner.ssta.walk as walk_mod
 from planner.service import StepPlanner
 from planner.ssta import SSTA, WalkPath
+from planner.ssta.fitter import Fitter
 from rt_core.model.ssv_model import SSV
 from rt_core.walking.pattern import CoMState
 from rt_core.walking.step_sequence import Landing, WalkCommand, default_initial_feet
@@ -93,10 +94,10 @@ def _walk(sp: StepPlanner, obstacles_at, work: Counter | None = None) -> list:
 
 @pytest.fixture
 def counted(monkeypatch):
-    """Counts every landing the fitter places (``_Fitter._land``) and every walking frame evaluated
+    """Counts every landing the fitter places (``Fitter._land``) and every walking frame evaluated
     (``WalkPath.frame``, and each of the frames ``WalkPath.frames`` returns)."""
     work: Counter = Counter()
-    land, frame = ssta_mod._Fitter._land, WalkPath.frame
+    land, frame = Fitter._land, WalkPath.frame
 
     def counted_land(self, *a, **kw):
         work["landed"] += 1
@@ -106,7 +107,7 @@ def counted(monkeypatch):
         work["frames"] += 1
         return frame(self, u)
 
-    monkeypatch.setattr(ssta_mod._Fitter, "_land", counted_land)
+    monkeypatch.setattr(Fitter, "_land", counted_land)
     monkeypatch.setattr(WalkPath, "frame", counted_frame)
     frames = getattr(WalkPath, "frames", None)
     if frames is not None:
@@ -147,7 +148,7 @@ def test_the_work_per_plan_does_not_grow_with_the_walks_length(counted):
     ), most
 
 
-class _WholeWalkFitter(ssta_mod._Fitter):
+class _WholeWalkFitter(Fitter):
     """The uncapped algorithm: every obstacle of the walk considered (no horizon for them), and the
     walk to the goal placed landing by landing (no commanded landings re-used)."""
 
@@ -190,7 +191,7 @@ def test_a_long_walk_plans_as_the_uncapped_algorithm_where_it_sees_every_box_in_
     (the uncapped one lands the whole rest of the walk every time)."""
     cmd = WalkCommand(120, 0.30)
     capped = _walk(StepPlanner(cmd), _straight_obstacles)
-    monkeypatch.setattr(ssta_mod, "_Fitter", _WholeWalkFitter)
+    monkeypatch.setattr(walk_mod, "Fitter", _WholeWalkFitter)
     whole = _walk(StepPlanner(cmd), _straight_obstacles)
     assert len(capped) == len(whole) > 121  # the crossings added steps
     decisions = Counter(e["decision"] for p in capped for e in p.ssta)

@@ -11,7 +11,7 @@ swings sampled from their polynomials.
 On turning walks only the limits of the steps and swings are checked: there the SSTA takes an
 obstacle's box and the feet's lanes in the walking frame where the path passes it, and a foot
 beside the box at another progress, or a long swing's chord across the turn, can come a few
-millimetres closer than the margins (``planner.ssta``, "Turning paths").
+millimetres closer than the margins (docs/rca.md, "SSTA", turning paths).
 """
 
 from __future__ import annotations
