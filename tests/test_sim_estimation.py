@@ -9,6 +9,7 @@ from rt_core.controller.estimator import BaseEstimator
 from rt_core.model.ik import RMRC
 from rt_core.model.posture import nominal_joints, standing_configuration, standing_targets
 from rt_core.model.robot_model import RobotModel, mujoco_to_pin_q
+from rt_core.walking.step_sequence import smoothstep5
 from simhost.simulator import Simulator
 
 
@@ -81,8 +82,7 @@ class WeightShift:
     ):
         """Cycle k: the reference, an estimate from the sensors (unless skipped), the IK, one physics step."""
         t = k * 0.002
-        b = min(t / 1.2, 1.0)
-        b = 10 * b**3 - 15 * b**4 + 6 * b**5
+        b = smoothstep5(t / 1.2)
         self.ref.com = np.array([0.0, -0.105 * b, CONFIG.robot.com_height])
         if t > lift_after:
             self.ref.foot_pos["l"] = np.array([0.0, 0.11, min(0.03, 0.1 * (t - lift_after))])

@@ -63,15 +63,16 @@ import numpy as np
 from rt_core.config import FootholdParams, default_config
 from rt_core.controller.estimator import BaseEstimate
 from rt_core.controller.reference import ReferenceSample
+from rt_core.walking.step_sequence import smoothstep5
 
 OTHER = {"r": "l", "l": "r"}
 E_Z = np.array((0.0, 0.0, 1.0))
 
 
 def _blend(u: float) -> tuple[float, float]:
-    """Quintic blend b(u) and db/du on u clipped to [0, 1]."""
+    """``smoothstep5`` b(u) and db/du = 30 u^2 (1 - u)^2 on u clipped to [0, 1]."""
     u = min(max(u, 0.0), 1.0)
-    return u * u * u * (10.0 + u * (-15.0 + 6.0 * u)), 30.0 * u * u * (1.0 - u) ** 2
+    return smoothstep5(u), 30.0 * u * u * (1.0 - u) ** 2
 
 
 def _rz(a: float) -> np.ndarray:

@@ -40,7 +40,7 @@ import numpy as np
 from rt_core.messages import MessageError
 from rt_core.walking.com_preview import CoMTrajectory
 from rt_core.walking.quintic import PiecewiseQuintic
-from rt_core.walking.step_sequence import SIDES
+from rt_core.walking.step_sequence import SIDES, smoothstep5
 from rt_core.walking.swing import COORDS, SwingTrajectory
 
 SCHEMA = "lola.plan_step/1"  # the name rt_core.messages gives channel lola/plan/step
@@ -220,10 +220,9 @@ class StepPlan:
         return SUPPORT_NAMES[self.stance]
 
     def zmp_ref_at(self, t: float) -> tuple[float, float]:
-        """Smoothstep blend 10u^3 - 15u^4 + 6u^5 from zmp_from to zmp_to over [t_start, t_zmp_blend_end]."""
+        """``smoothstep5`` blend from zmp_from to zmp_to over [t_start, t_zmp_blend_end]."""
         span = self.t_zmp_blend_end - self.t_start
-        u = 1.0 if span <= 0.0 else min(max((t - self.t_start) / span, 0.0), 1.0)
-        b = u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
+        b = 1.0 if span <= 0.0 else smoothstep5((t - self.t_start) / span)
         (x0, y0), (x1, y1) = self.zmp_from, self.zmp_to
         return x0 + b * (x1 - x0), y0 + b * (y1 - y0)
 

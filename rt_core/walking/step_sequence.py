@@ -261,8 +261,9 @@ class Step:
 
 
 def smoothstep5(u: np.ndarray | float) -> np.ndarray | float:
-    """Quintic blend 10u^3 - 15u^4 + 6u^5 on u clipped to [0, 1]: zero rate and curvature at both ends."""
-    u = np.clip(u, 0.0, 1.0)
+    """Quintic blend 10u^3 - 15u^4 + 6u^5 on u clipped to [0, 1]: zero rate and curvature at both
+    ends. A scalar is clipped with min and max (the controller's cycle calls it: no numpy call)."""
+    u = np.clip(u, 0.0, 1.0) if isinstance(u, np.ndarray) else min(max(u, 0.0), 1.0)
     return u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
 
 
