@@ -183,7 +183,9 @@ def test_an_early_contact_holds_the_swing_foot_where_its_reference_was_and_keeps
         late = fc.apply(
             T_TD + 0.002 * k, s2, nxt, *est, contact={"r": True, "l": True}
         ).targets.foot_pos["r"]
-    assert late[2] == pytest.approx(first[2] * np.exp(-(0.6 - 0.002) / fc.t_leak_z), rel=0.01)
+    assert late[2] == pytest.approx(
+        first[2] * np.exp(-(0.6 - 0.002) / fc.params.t_leak_z), rel=0.01
+    )
 
 
 def test_a_contact_in_the_first_half_of_the_swing_is_not_a_touchdown():
