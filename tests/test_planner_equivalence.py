@@ -70,7 +70,7 @@ EXP2 = {
 }
 
 
-# -- the references ----------------------------------------------------------------------------------
+# -- the references --------------------------------------------------------------------------------
 def ref_run_preview(gains, state0, ref, n):
     """u_k = ff_k - K X_k, X_{k+1} = A X_k + B u_k, one period at a time."""
     ff = np.correlate(np.asarray(ref, dtype=float)[1:], gains.f, mode="valid").tolist()
@@ -105,7 +105,8 @@ def _ref_jerk_snap_rows(h):
 
 
 def ref_through(times, values, start_rate=(0.0, 0.0), end_rate=(0.0, 0.0)):
-    """The C4 spline: jerk and snap equal at every interior knot, the system assembled knot by knot."""
+    """The C4 spline: jerk and snap equal at every interior knot, the system assembled knot by
+    knot."""
     t, y = [float(v) for v in times], [float(v) for v in values]
     n = len(t) - 1
     h = [b - a for a, b in zip(t, t[1:])]
@@ -174,7 +175,8 @@ def ref_three_mass_offset(m_total, m_foot, com_xy, z_c, feet_pos, feet_acc, g=9.
 
 
 def ref_pattern_three_mass(self, ts, ref, index, traj):
-    """WalkingPattern._three_mass_offset as it was: every sample's step by mask, (K, 2, 3) arrays."""
+    """WalkingPattern._three_mass_offset as it was: every sample's step by mask, (K, 2, 3)
+    arrays."""
     p = self.params
     K = ts.size
     pos, acc = np.zeros((K, 2, 3)), np.zeros((K, 2, 3))
@@ -221,7 +223,8 @@ def ref_feet_gap(r: Foothold, l: Foothold) -> float:
 
 
 def ref_clusters(self):
-    """Fitter._clusters as it was: every obstacle's box and limits rebuilt, every cluster built, per call."""
+    """Fitter._clusters as it was: every obstacle's box and limits rebuilt, every cluster built,
+    per call."""
     obs, path, lim = self.obstacles, self.path, self.lim
     n = len(obs)
     if n == 0:
@@ -273,7 +276,7 @@ def ref_clusters(self):
     return [self._build_cluster(g, float(np.mean(u_star[g]))) for g in groups]
 
 
-# -- unit by unit --------------------------------------------------------------------------------------
+# -- unit by unit ----------------------------------------------------------------------------------
 @pytest.mark.parametrize("n", [1, 2, 63, 64, 65, 129, 500, 901])
 def test_block_preview_equals_the_period_by_period_recursion(n):
     rng = np.random.default_rng(n)
@@ -399,6 +402,10 @@ def test_the_fitters_obstacle_table_and_clusters_follow_the_walks_rear():
         ]
     fit = Fitter(ssta, ObstacleSet(obs), [], [])
     fresh = Fitter(ssta, ObstacleSet(obs), [], [])
+
+    def key(cs):
+        return [(c.members, c.u_star, c.box, c.blocked, c.u_f, c.u_b) for c in cs]
+
     for u in (0.0, 1.3, 2.6, 2.6, 5.05, 7.9, 3.0):
         fit.u = {"r": u, "l": u + 0.5}
         u_star = np.clip(rng.uniform(-1.0, 12.0, len(obs)), u - 2.0, 14.0)
@@ -406,7 +413,6 @@ def test_the_fitters_obstacle_table_and_clusters_follow_the_walks_rear():
         fresh._table = None
         want = fresh._obstacle_table(u_star)
         assert all(np.array_equal(a, b) for a, b in zip(got, want))
-        key = lambda cs: [(c.members, c.u_star, c.box, c.blocked, c.u_f, c.u_b) for c in cs]  # noqa: E731
         assert key(fit._clusters()) == key(ref_clusters(fit))
 
 
@@ -426,7 +432,7 @@ def test_a_lazily_built_com_evaluates_like_an_eager_one_and_a_decoded_plan_is_ea
     assert decoded.com._cx is not None  # built in the decoding thread, not in the controller's loop
 
 
-# -- end to end ------------------------------------------------------------------------------------------
+# -- end to end ------------------------------------------------------------------------------------
 def _walk(
     cmd: WalkCommand, base: dict, drift: float, params: PatternParams | None = None
 ) -> list[dict]:

@@ -1,4 +1,4 @@
-"""SSTA footholds and decisions: boxes from SSVs, beside / both_feet / too_large, margins, the limits.
+"""SSTA footholds and decisions: boxes from SSVs, beside / both_feet / too_large, margins, limits.
 
 References are independent of the planner's code: boxes are computed by hand from the SSVs'
 numbers, foothold clearances by separating-axis tests on the sole rectangles written out here,
@@ -98,7 +98,7 @@ def entries(sp: StepPlanner) -> list[dict]:
     return [e for i in sorted(res.entries) for e in res.entries[i]]
 
 
-# -- boxes -------------------------------------------------------------------------------------------
+# -- boxes -----------------------------------------------------------------------------------------
 def test_box_extents_by_hand():
     b = obstacle_box("box", EXP1["box"])
     assert (b.x0, b.x1, b.y0, b.y1, b.z0, b.z1) == pytest.approx(EXP1_BOX, abs=1e-12)
@@ -147,7 +147,7 @@ def test_bad_obstacle_input_names_what_is_wrong():
         SSTALimits(clearance=-0.1)
 
 
-# -- no obstacle in the path -------------------------------------------------------------------------
+# -- no obstacle in the path -----------------------------------------------------------------------
 @pytest.mark.parametrize(
     "cmd", [WalkCommand(8, 0.3), WalkCommand(6, 0.25, turn=0.2), WalkCommand(5, 0.2, sideways=0.05)]
 )
@@ -163,7 +163,7 @@ def test_without_obstacles_in_the_path_the_walk_is_the_commanded_one(cmd):
         assert entries(planned(obstacles, cmd)) == []
 
 
-# -- the paper's experiments ---------------------------------------------------------------------------
+# -- the paper's experiments -----------------------------------------------------------------------
 def check_clear_of(sp: StepPlanner, box: tuple[float, ...], margin: float) -> None:
     x0, x1, y0, y1 = box[:4]
     for side, f in footholds(sp):
@@ -195,10 +195,12 @@ def test_exp1_both_feet_right_over_left_sideways_and_footholds_outside_the_infla
     over = [e for e in es if e["right"] == "over"]
     side = [e for e in es if e["left"] == "sideways"]
     assert len(over) == 1 and len(side) == 1
-    # over: the sole raised to the box's top plus the clearance (the real box is 0.161 m, its SSV 0.17 m)
+    # over: the sole raised to the box's top plus the clearance (the real box is 0.161 m, its SSV
+    # 0.17 m)
     assert over[0]["dz_m"] == pytest.approx(0.17 + LIM.clearance, abs=1e-9)
     assert abs(over[0]["dz_m"] - (0.161 + LIM.clearance)) <= 0.02
-    # sideways: the left sole's inner edge (0.11 - 0.065) moved past the box's side (0.165) plus the swing margin
+    # sideways: the left sole's inner edge (0.11 - 0.065) moved past the box's side (0.165) plus the
+    # swing margin
     assert side[0]["dy_m"] == pytest.approx(0.165 + LIM.swing_margin - (0.11 - 0.065), abs=1e-9)
     check_clear_of(sp, EXP1_BOX, LIM.foothold_margin)
     check_step_lengths(sp, cmd)
@@ -234,7 +236,8 @@ def test_exp2_both_feet_sideways_outward_and_footholds_outside():
     left = [e for e in es if e["left"] != "none"]
     right = [e for e in es if e["right"] != "none"]
     assert [e["left"] for e in left] == ["sideways"] and [e["right"] for e in right] == ["sideways"]
-    # outward: the left foot to the left, the right foot to the right, past the triangle's +-0.11 plus the margin
+    # outward: the left foot to the left, the right foot to the right, past the triangle's +-0.11
+    # plus the margin
     assert left[0]["dy_m"] == pytest.approx(0.11 + LIM.swing_margin - 0.045, abs=1e-9)
     assert right[0]["dy_m"] == pytest.approx(-(0.11 + LIM.swing_margin - 0.045), abs=1e-9)
     check_clear_of(sp, EXP2_BOX, LIM.foothold_margin)
@@ -256,7 +259,7 @@ def test_the_scenario_files_give_the_same_decisions_as_the_hand_made_ssvs():
         assert a == b
 
 
-# -- beside, too_large, clusters, turning ----------------------------------------------------------------
+# -- beside, too_large, clusters, turning ----------------------------------------------------------
 def test_an_obstacle_in_one_lane_only_is_passed_with_the_other_foot_beside_it():
     cmd = WalkCommand(8, 0.3)
     box = (
@@ -330,8 +333,9 @@ def test_obstacles_in_sequence_are_each_crossed():
 def test_a_deep_box_just_beyond_a_foothold_is_crossed_within_the_longest_step():
     """Two slabs across the path, the gap between them one sole and two foothold margins plus 4 mm:
     the feet stop behind the first one 4 mm short of the second one's front limit (less than
-    SNAP_DISTANCE), and the second one needs a crossing step 1 mm short of the longest step. Crossing
-    from where the feet stand would take a step of 0.603 m > 0.6 m; the feet must move up first."""
+    SNAP_DISTANCE), and the second one needs a crossing step 1 mm short of the longest step.
+    Crossing from where the feet stand would take a step of 0.603 m > 0.6 m; the feet must move up
+    first."""
     m = LIM.foothold_margin
     depth = LIM.longest_step - 0.001 - (TOE - HEEL + 2 * m)
     x0 = 0.93 + (TOE - HEEL + 2 * m) + 0.004
@@ -371,7 +375,8 @@ def test_on_a_turning_walk_the_footholds_keep_clear_of_the_box():
     sp = planned({"bar": ssv}, cmd)
     es = entries(sp)
     assert {e["decision"] for e in es} == {"both_feet"}
-    # check in the bar's own frame (its axis along the frame's y): the bar's footprint is a rectangle there
+    # check in the bar's own frame (its axis along the frame's y): the bar's footprint is a
+    # rectangle there
     for side, fh in footholds(sp):
         dx, dy = fh.x - centre[0], fh.y - centre[1]
         local = sole_corners(c * dx + s * dy, -s * dx + c * dy, fh.yaw - f[2])
@@ -379,7 +384,7 @@ def test_on_a_turning_walk_the_footholds_keep_clear_of_the_box():
         assert gap >= LIM.foothold_margin - 1e-6, (side, gap)
 
 
-# -- the limits ------------------------------------------------------------------------------------------
+# -- the limits ------------------------------------------------------------------------------------
 def test_longest_step_from_the_leg_geometry():
     # legs 0.44 + 0.44 with the knee 0.5 deg off straight; hips 1.0 - 0.068 - 0.10 above the ankles
     leg = math.sqrt(2 * 0.44**2 * (1 + math.cos(math.radians(0.5))))
@@ -458,7 +463,7 @@ def test_the_limits_are_reachable_with_the_joint_reserve_and_beyond_them_not(ik)
     assert margin < 5.0
 
 
-# -- walks the SSTA does not adapt (no forward progress) -------------------------------------------------
+# -- walks the SSTA does not adapt (no forward progress) -------------------------------------------
 NOT_FORWARD = [
     WalkCommand(6, 0.0, sideways=0.1),
     WalkCommand(6, 0.0, turn=0.2),

@@ -6,7 +6,8 @@ at its start and one 83 ms in realtime when every re-planning landed all 600 ste
 whole path). Checked here with counters, not clocks: the landings the fitter places one by one and
 the walking frames it evaluates, per plan, are bounded by the horizon on a 40-step and a 400-step
 walk alike; and a long walk with boxes seen inside the horizon plans, every step, what the
-uncapped algorithm plans (every obstacle of the walk considered, every landing placed one by one)."""
+uncapped algorithm plans (every obstacle of the walk considered, every landing placed one by
+one)."""
 
 from __future__ import annotations
 
@@ -123,11 +124,12 @@ def counted(monkeypatch):
 
 def test_the_work_per_plan_does_not_grow_with_the_walks_length(counted):
     """The soak's circles, 40 and 200 steps, pillars beside the path and a bar to step over every 12
-    steps: per plan, at most a horizon's worth of landings (15 steps at 0.2 m, the crossing's and the
-    join to the commanded grid: 28 measured, 32 allowed) and of walking frames (the search grid over
-    the horizon, 8 per step, and the crossing's edge bisections: 594 measured, 800 allowed), and the
-    long walk's most no more than the short one's. The old fitter landed every remaining step and
-    sampled the whole path each time: 200 landings and 1700 frames in the long walk's first plan."""
+    steps: per plan, at most a horizon's worth of landings (15 steps at 0.2 m, the crossing's and
+    the join to the commanded grid: 28 measured, 32 allowed) and of walking frames (the search grid
+    over the horizon, 8 per step, and the crossing's edge bisections: 594 measured, 800 allowed),
+    and the long walk's most no more than the short one's. The old fitter landed every remaining
+    step and sampled the whole path each time: 200 landings and 1700 frames in the long walk's first
+    plan."""
     most = {}
     for n in (40, 200):
         cmd = WalkCommand(n, SOAK_STEP, turn=SOAK_TURN)
@@ -201,10 +203,10 @@ def test_a_long_walk_plans_as_the_uncapped_algorithm_where_it_sees_every_box_in_
 
 
 def test_the_default_horizon_covers_the_short_scenarios_whole():
-    """3 m, at least 8 steps: Exp. 1, Exp. 2 and late_box (8-10 steps of 0.3 m) are fitted whole from
-    their first plan (their plans are the ones before the horizon, bit for bit), the soak's 0.2 m
-    steps look 15 steps ahead, a walk of 0.6 m steps 8; fewer than 8 steps are refused (a plan's
-    preview sees up to 5 steps ahead at the shortest step time)."""
+    """3 m, at least 8 steps: Exp. 1, Exp. 2 and late_box (8-10 steps of 0.3 m) are fitted whole
+    from their first plan (their plans are the ones before the horizon, bit for bit), the soak's
+    0.2 m steps look 15 steps ahead, a walk of 0.6 m steps 8; fewer than 8 steps are refused (a
+    plan's preview sees up to 5 steps ahead at the shortest step time)."""
     feet = default_initial_feet()
     assert SSTA(WalkCommand(10, 0.30), feet).horizon == pytest.approx(10.0)
     assert SSTA(WalkCommand(600, SOAK_STEP, turn=SOAK_TURN), feet).horizon == pytest.approx(15.0)

@@ -37,7 +37,7 @@ TOL = 1e-9
 SWING_SAMPLES = 801
 
 
-# -- geometry ---------------------------------------------------------------------------------------
+# -- geometry --------------------------------------------------------------------------------------
 def box_ssv(cx: float, cy: float, depth: float, width: float, height: float) -> list[SSV]:
     """A box-like obstacle: two triangles of radius 5 mm over its top and two over its bottom."""
     r = 0.005
@@ -93,9 +93,10 @@ def separation(a: np.ndarray, box: tuple[float, ...]) -> float:
     )
 
 
-# -- the walks ---------------------------------------------------------------------------------------
+# -- the walks -------------------------------------------------------------------------------------
 def frame(cmd: WalkCommand, u: float) -> tuple[float, float, float]:
-    """The walking frame after u commanded steps (step_sequence's rule: o_k = o_{k-1} + R(psi_{k-1} + theta/2) (L, 0))."""
+    """The walking frame after u commanded steps (step_sequence's rule:
+    o_k = o_{k-1} + R(psi_{k-1} + theta/2) (L, 0))."""
     ox, oy, psi = 0.0, 0.0, 0.0
     for _ in range(int(u)):
         a = psi + cmd.turn / 2
@@ -145,10 +146,10 @@ def clear_of_the_start(obs: dict[str, list[SSV]]) -> bool:
 
 
 def slab_pair(rng: np.random.Generator) -> dict[str, list[SSV]]:
-    """A shallow slab, then a deep one across both lanes: the gap between them one sole and two margins
-    give or take a centimetre (the feet stop right after the first one, a few mm short of the
-    second's front limit, or the two are crossed as one), the second within 1 cm of the deepest the
-    longest step crosses."""
+    """A shallow slab, then a deep one across both lanes: the gap between them one sole and two
+    margins give or take a centimetre (the feet stop right after the first one, a few mm short of
+    the second's front limit, or the two are crossed as one), the second within 1 cm of the deepest
+    the longest step crosses."""
     m = LIM.foothold_margin
     x1 = rng.uniform(0.6, 1.4)
     d1 = rng.uniform(0.03, 0.15)
@@ -169,9 +170,10 @@ COMMANDS = [
 ]
 
 
-# -- the checks ----------------------------------------------------------------------------------------
+# -- the checks ------------------------------------------------------------------------------------
 def check_steps(landings: list[Landing], initial=None) -> None:
-    """Every step forward of the stance foot (in its frame) by 0 .. longest step; heights <= highest step."""
+    """Every step forward of the stance foot (in its frame) by 0 .. longest step; heights <= highest
+    step."""
     feet = dict(initial or default_initial_feet())
     for i, land in enumerate(landings):
         st, new = feet["l" if land.side == "r" else "r"], land.foothold
@@ -202,8 +204,8 @@ def check_footholds(landings: list[Landing], obs: dict[str, list[SSV]]) -> None:
 
 
 def check_swings(sp: StepPlanner, straight: bool) -> None:
-    """Crossing swings: the sole no higher than the highest step, shifted sideways no further than the
-    largest shift, and (straight walks) when passing inward no closer than min_swing_gap to the
+    """Crossing swings: the sole no higher than the highest step, shifted sideways no further than
+    the largest shift, and (straight walks) when passing inward no closer than min_swing_gap to the
     stance foot's sole, and clear of the box it crosses (``check_clearance``)."""
     seq, res = sp.sequence, sp.ssta_result()
     for i, cr in res.crossings.items():
@@ -245,9 +247,9 @@ def check_clearance(
     i: int, cr, x: np.ndarray, y: np.ndarray, z: np.ndarray, yaw: np.ndarray
 ) -> None:
     """Straight walks: while the sole (its corners) is over the crossing's box's x range (swing
-    margin included), having moved forward of where it lifted off and not yet back to where it lands,
-    it is dz over the floor ('over') or beside the box by the swing margin ('sideways'), 1 mm given
-    for the spline between the samples."""
+    margin included), having moved forward of where it lifted off and not yet back to where it
+    lands, it is dz over the floor ('over') or beside the box by the swing margin ('sideways'), 1 mm
+    given for the spline between the samples."""
     b, m = cr.box, LIM.swing_margin
     fx, fy = x - b.ox, y - b.oy  # the frame is the world's, moved (psi = 0 on these walks)
     cxs = np.stack(
@@ -276,7 +278,7 @@ def check_clearance(
     )
 
 
-# -- the properties ----------------------------------------------------------------------------------
+# -- the properties --------------------------------------------------------------------------------
 @pytest.mark.parametrize("seed", range(6))
 def test_random_placements_keep_every_step_within_the_limits_and_every_foothold_outside(seed):
     rng = np.random.default_rng(1000 + seed)

@@ -78,7 +78,7 @@ def crossing_plans(plans):
     return [p for p in plans if any(e["left"] != "none" or e["right"] != "none" for e in p.ssta)]
 
 
-# -- the swing polynomials -----------------------------------------------------------------------------
+# -- the swing polynomials -------------------------------------------------------------------------
 @pytest.mark.parametrize("scenario,obstacles", [("exp1", EXP1), ("exp2", EXP2)])
 def test_adapted_swings_land_exactly_and_are_continuous_in_position_velocity_acceleration(
     scenario, obstacles
@@ -175,7 +175,7 @@ def test_unmodified_steps_keep_their_nominal_swings():
             assert sp.swing_points(i) == sp.pattern.default_swing(i)
 
 
-# -- messages ----------------------------------------------------------------------------------------
+# -- messages --------------------------------------------------------------------------------------
 def test_plans_carry_their_decisions_through_the_message_and_the_bus_decoder():
     plans = exp_plans(EXP1, "exp1")
     carried = [e for p in plans for e in p.ssta]
@@ -221,7 +221,7 @@ def test_plans_without_the_ssta_field_still_decode_and_bad_entries_are_rejected(
     assert StepPlan.from_msg(dict(msg, ssta=[good])).ssta == [good]
 
 
-# -- re-planning ---------------------------------------------------------------------------------------
+# -- re-planning -----------------------------------------------------------------------------------
 def feet_of(plans):
     return [(p.index, p.feet_end) for p in plans]
 
@@ -319,7 +319,7 @@ def test_a_hundred_obstacles_in_view_are_planned_around():
         assert_clear(plans, (lo[0], hi[0], lo[1], hi[1]), LIM.foothold_margin)
 
 
-# -- kinematic plausibility ----------------------------------------------------------------------------
+# -- kinematic plausibility ------------------------------------------------------------------------
 def test_exp2_plans_are_trackable_by_the_rmrc_at_a_slightly_lower_com():
     """Kinematic replay (no dynamics): RMRC on the model follows every exp2 plan at z_c = 0.97 m.
 
@@ -366,7 +366,7 @@ def test_exp2_plans_are_trackable_by_the_rmrc_at_a_slightly_lower_com():
     assert worst_margin > 5.0
 
 
-# -- Fig. 3 ------------------------------------------------------------------------------------------------
+# -- Fig. 3 ----------------------------------------------------------------------------------------
 def test_top_view_is_drawn_and_samples_the_swings_like_the_plans(tmp_path):
     from deploy.report_ssta_plot import sample_curve, swing_path, write_top_view
 
@@ -396,8 +396,9 @@ def test_top_view_is_drawn_and_samples_the_swings_like_the_plans(tmp_path):
 
 
 def test_an_obstacle_reported_a_little_off_every_step_does_not_add_steps():
-    """Perception noise below CONFIG.planner.replan_tolerance is ignored; beyond it the walk is re-planned but a
-    box creeping 2 mm per step toward the robot must not make it step in place before the box."""
+    """Perception noise below CONFIG.planner.replan_tolerance is ignored; beyond it the walk is
+    re-planned but a box creeping 2 mm per step toward the robot must not make it step in place
+    before the box."""
 
     cmd = walk_command_from_spec(load_scenario("exp1").walk)
     sp = StepPlanner(cmd)

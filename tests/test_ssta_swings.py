@@ -63,7 +63,8 @@ def test_crossing_swings_accelerate_the_foot_half_as_much_and_pull_less_on_the_s
         a_h = np.hypot(x[:, 2], y[:, 2])
         # before: 41.8 (exp1, both feet) and 32.1 m/s^2 (exp2)
         assert a_h.max() <= 21.0, f"{scenario} step {p.index}: {a_h.max():.1f} m/s^2"
-        # (r x a)_z per kilogram about the stance foot; before: 9.2 and 15.0 (exp1), 9.7 (exp2) m^2/s^2
+        # (r x a)_z per kilogram about the stance foot; before: 9.2 and 15.0 (exp1), 9.7 (exp2)
+        # m^2/s^2
         yaw = np.abs((x[:, 0] - sx) * y[:, 2] - (y[:, 0] - sy) * x[:, 2])
         assert yaw.max() <= 7.0, f"{scenario} step {p.index}: {yaw.max():.2f} m^2/s^2"
         assert z[:, 0].min() >= -1e-9
@@ -83,7 +84,8 @@ def test_the_sole_leaves_and_reaches_the_floor_steeply(scenario):
         away_start = np.hypot(x[:, 0] - x0, y[:, 0] - y0)[low & half]
         away_end = np.hypot(x[:, 0] - x1, y[:, 0] - y1)[low & ~half]
         assert away_start.max() <= 0.03 and away_end.max() <= 0.03, (
-            f"{scenario} step {p.index}: {1e3 * away_start.max():.1f} / {1e3 * away_end.max():.1f} mm"
+            f"{scenario} step {p.index}: {1e3 * away_start.max():.1f} / "
+            f"{1e3 * away_end.max():.1f} mm"
         )
 
 
