@@ -32,7 +32,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "the long realtime run: walk for minutes while obstacles come and go; misses, memory growth, outcome",
     ),
     "fuzz": (
-        "deploy.fuzz",
+        "deploy.fuzz.run",
         "feed every decoder generated bad input; count accepted, rejected and crashes per channel",
     ),
     "certs": (

@@ -1,4 +1,4 @@
-"""100,000 generated inputs per channel into every decoder (``deploy/fuzz.py``, also ``lola fuzz``).
+"""100,000 generated inputs per channel into every decoder (``deploy/fuzz/``, also ``lola fuzz``).
 
 Each channel's decoder must return a valid value or raise its own error type with a reason;
 what it accepts must pass independent checks; ``Rejections`` must count and log every
@@ -19,27 +19,30 @@ from typing import Any
 import msgpack
 import pytest
 
-from deploy import cli, fuzz
+from deploy import cli
+from deploy.fuzz.examples import message_examples
+from deploy.fuzz.run import DEFAULT_SEED, ChannelResult, run_channel
+from deploy.fuzz.targets import CHANNELS, MessageTarget
 from rt_core import messages as msgs
 
-SEED = int(os.environ.get("LOLA_FUZZ_SEED", fuzz.DEFAULT_SEED))
+SEED = int(os.environ.get("LOLA_FUZZ_SEED", DEFAULT_SEED))
 N = 100_000
-MESSAGE_CHANNELS = [c for c in fuzz.CHANNELS if c in fuzz.message_examples()]
+MESSAGE_CHANNELS = [c for c in CHANNELS if c in message_examples()]
 #: defects of the planner's decoder (rt_core/walking/step_plan.py StepPlan.from_msg) found by this fuzzer,
 #: owned by the planner; plan_step's test expects them until they are fixed (xfail, strict)
 PLANNER_DEFECTS = ("invalid_accepted", "masked_crashes")
 
-_results: dict[str, fuzz.ChannelResult] = {}
+_results: dict[str, ChannelResult] = {}
 
 
-def _result(channel: str) -> fuzz.ChannelResult:
+def _result(channel: str) -> ChannelResult:
     """One 100k run per channel per session, shared by the tests that look at it."""
     if channel not in _results:
-        _results[channel] = fuzz.run_channel(channel, N, SEED)
+        _results[channel] = run_channel(channel, N, SEED)
     return _results[channel]
 
 
-@pytest.mark.parametrize("channel", list(fuzz.CHANNELS))
+@pytest.mark.parametrize("channel", list(CHANNELS))
 def test_100k_inputs_neither_crash_nor_pass_invalid(channel: str) -> None:
     res = _result(channel)
     print(
@@ -111,7 +114,7 @@ def test_file_loaders_refuse_absurd_values() -> None:
 # ------------------------------------------------------------------------------ the harness
 
 
-class _Broken(fuzz.MessageTarget):
+class _Broken(MessageTarget):
     """walk_cmd with a decoder that crashes on a stop command, like a forgotten isinstance."""
 
     def decode(self, data: Any, key: str) -> Any:
@@ -121,7 +124,7 @@ class _Broken(fuzz.MessageTarget):
         return out
 
 
-class _Lenient(fuzz.MessageTarget):
+class _Lenient(MessageTarget):
     """obstacles with a decoder that only unpacks: everything it accepts is unchecked."""
 
     def decode(self, data: Any, key: str) -> Any:
@@ -139,7 +142,7 @@ class _LossyRejections(msgs.Rejections):
         return self.total if self._seen % 10 == 0 else super().add(error, channel)
 
 
-class _Hanging(fuzz.MessageTarget):
+class _Hanging(MessageTarget):
     """stop with a decoder that never returns on its 41st input (index 40)."""
 
     def decode(self, data: Any, key: str) -> Any:
@@ -150,7 +153,7 @@ class _Hanging(fuzz.MessageTarget):
 
 
 def test_a_crashing_decoder_is_reported_with_seed_index_and_input() -> None:
-    res = fuzz.run_channel("walk_cmd", 2000, 5, target=_Broken("walk_cmd"))
+    res = run_channel("walk_cmd", 2000, 5, target=_Broken("walk_cmd"))
     assert res.crashes > 0 and not res.ok
     text = res.report()
     assert (
@@ -162,19 +165,19 @@ def test_a_crashing_decoder_is_reported_with_seed_index_and_input() -> None:
     assert "--seed 5 --channel walk_cmd --n" in text
     # the reported index reproduces: the same seed gives the same input at that index
     f = res.failures[0]
-    again = fuzz.run_channel("walk_cmd", f.index + 1, 5, target=_Broken("walk_cmd"))
+    again = run_channel("walk_cmd", f.index + 1, 5, target=_Broken("walk_cmd"))
     assert again.failures[-1].index == f.index and again.failures[-1].input == f.input
 
 
 def test_an_unchecked_acceptance_is_reported() -> None:
-    res = fuzz.run_channel("obstacles", 2000, 5, target=_Lenient("obstacles"))
+    res = run_channel("obstacles", 2000, 5, target=_Lenient("obstacles"))
     assert res.invalid_accepted > 100 and res.failures[0].kind == "invalid_accepted"
 
 
 def test_lost_rejection_counts_are_reported() -> None:
-    t = fuzz.MessageTarget("stop")
+    t = MessageTarget("stop")
     t.rejections = _LossyRejections(process="fuzz", logger=logging.getLogger("test"))
-    res = fuzz.run_channel("stop", 500, 5, target=t)
+    res = run_channel("stop", 500, 5, target=t)
     assert res.counting_errors and "Rejections.total" in res.counting_errors[0]
 
 
@@ -182,13 +185,13 @@ def test_a_hanging_decoder_is_reported() -> None:
     t = _Hanging("stop")
     t._n = 0
     t0 = time.monotonic()
-    res = fuzz.run_channel("stop", 100, 5, target=t, hang_s=0.6)
+    res = run_channel("stop", 100, 5, target=t, hang_s=0.6)
     assert res.hangs == 1 and res.failures[0].kind == "hang" and res.failures[0].index == 40
     assert time.monotonic() - t0 < 5
 
 
 def test_same_seed_same_inputs_other_seed_other_inputs() -> None:
-    a, b, c = (fuzz.run_channel("sim_truth", 3000, s) for s in (1, 1, 2))
+    a, b, c = (run_channel("sim_truth", 3000, s) for s in (1, 1, 2))
     strip = ("seconds", "slowest_input_s")
     da, db, dc = ({k: v for k, v in r.as_dict().items() if k not in strip} for r in (a, b, c))
     assert da == db
