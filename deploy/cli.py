@@ -1,7 +1,7 @@
 """The ``lola`` command line: one entry point for launching, reporting, obstacles, the model and benchmarks.
 
 Each subcommand lives in its own module and is imported only when used, so that ``lola model``
-does not pay for zenoh or MuJoCo. ``lola bench NAME`` runs ``deploy/bench_NAME.py``'s ``main``.
+does not pay for zenoh or MuJoCo. ``lola bench NAME`` runs ``deploy/bench/NAME.py``'s ``main``.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import pkgutil
 import sys
 from collections.abc import Callable, Sequence
 
-import deploy
+import deploy.bench
 
 #: subcommand -> (module, help); the module has ``add_arguments(parser)`` and ``run(args) -> int``
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -21,14 +21,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "deploy.launch_cmd",
         "start the process group on a scenario, record it and print its report",
     ),
-    "report": ("deploy.report_cmd", "timing/jitter and outcome report of a recorded run"),
+    "report": ("deploy.report.cmd", "timing/jitter and outcome report of a recorded run"),
     "obstacle": (
         "deploy.obstacle_cmd",
         "add, remove, clear or list obstacles on a running group's bus",
     ),
     "model": ("deploy.model_cmd", "summary of the robot model and its SSV collision model"),
     "soak": (
-        "deploy.soak",
+        "deploy.soak.cmd",
         "the long realtime run: walk for minutes while obstacles come and go; misses, memory growth, outcome",
     ),
     "fuzz": (
@@ -43,11 +43,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 
 def bench_names() -> list[str]:
-    return sorted(
-        m.name[len("bench_") :]
-        for m in pkgutil.iter_modules(deploy.__path__)
-        if m.name.startswith("bench_")
-    )
+    return sorted(m.name for m in pkgutil.iter_modules(deploy.bench.__path__))
 
 
 def _available(module: str) -> bool:
@@ -73,7 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _run_bench(args: argparse.Namespace) -> int:
-    main: Callable[[Sequence[str]], int] = importlib.import_module(f"deploy.bench_{args.name}").main
+    main: Callable[[Sequence[str]], int] = importlib.import_module(f"deploy.bench.{args.name}").main
     return main(args.args)
 
 

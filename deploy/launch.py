@@ -18,7 +18,7 @@ log in the run directory). The launcher waits until every child reports ``ready`
   - simulator host: nothing moves any more; stopped at once.
 - the recorder exits or stalls while the group runs: control is not affected, so the group is
   not stopped; a new recorder is started into the next segment file (``run.mcap``,
-  ``run.1.mcap``, ``run.2.mcap``, ... see ``deploy.mcap_read.segment_path``), the run's
+  ``run.1.mcap``, ``run.2.mcap``, ... see ``deploy.record.mcap_read.segment_path``), the run's
   ``lola/run/info`` is sent again so that each segment reads on its own, and the launcher says
   so at once and in its final message, and exits non-zero. After ``MAX_RECORDER_RESTARTS``
   restarts the group is stopped as for any other failure.
@@ -47,7 +47,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from deploy.mcap_read import segment_path as recording_segment
+from deploy.record.mcap_read import segment_path as recording_segment
 from rt_core import messages as msgs
 from rt_core.bus.shm_bus import new_run_id, segment_path
 from rt_core.controller.watchdog import STANDING_DETAIL
@@ -234,7 +234,7 @@ class Launcher:
         o = self.opts
         return self._spawn(
             "recorder",
-            "deploy.recorder",
+            "deploy.record.recorder",
             str(recording_segment(o.record, n)),
             "--run-dir",
             str(self.run_dir),

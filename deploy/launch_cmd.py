@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
     record = args.record or Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
     record.parent.mkdir(parents=True, exist_ok=True)
 
-    from deploy.report import build_report
+    from deploy.report.build import build_report
 
     if args.mode == "lockstep" and not args.group:
         if args.video is not None:  # MuJoCo picks its GL backend when it is imported
@@ -142,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _print_report(args: argparse.Namespace, report: dict, record: Path, where: str) -> None:
-    from deploy.report import format_text
+    from deploy.report.build import format_text
 
     if args.json:
         print(json.dumps(report, indent=2))

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from deploy.machine import machine_name
-from deploy.recorder import RunRecorder
+from deploy.record.recorder import RunRecorder
 from perception_stub.timeline import Timeline
 from planner.service import StepPlanner
 from rt_core import messages as msgs

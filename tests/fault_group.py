@@ -29,7 +29,7 @@ from rt_core.zenoh_config import one_host_config
 ROOT = Path(__file__).resolve().parents[1]
 LOLA = [sys.executable, "-m", "deploy.cli"]
 MODULES = {
-    "recorder": "deploy.recorder",
+    "recorder": "deploy.record.recorder",
     "simhost": "simhost.main",
     "controller": "rt_core.controller.main",
     "planner": "planner.main",
@@ -193,7 +193,7 @@ class FaultRun:
         """SIGSTOP every process of the group (the launcher's descendants, the bridge included) for
         ``seconds``, then SIGCONT them all: a stall of the whole machine, as a VM host makes them.
         Returns the number of processes stopped."""
-        from deploy.soak import child_pids
+        from deploy.procfs import child_pids
 
         pids, todo = [], [self.proc.pid]
         while todo:
@@ -262,8 +262,8 @@ class Outcome:
     """What a finished run recorded: the report (all segments) and the raw channels of interest."""
 
     def __init__(self, run: FaultRun) -> None:
-        from deploy.mcap_read import Recording, recording_segments
-        from deploy.report import build_report
+        from deploy.record.mcap_read import Recording, recording_segments
+        from deploy.report.build import build_report
 
         self.run = run
         self.returncode = run.returncode

@@ -698,7 +698,7 @@ def test_model_without_self_pairs(lola):
 def test_bench_scene_and_output(lola):
     """``lola bench distance``: standing pose with flat feet on the floor, the Exp. 1 line 0.05 m in
     front of the toes (and so active), and the JSON fields the contract names."""
-    from deploy import bench_distance as bench
+    from deploy.bench import distance as bench
 
     q = bench.standing_configuration(lola)
     data = lola.model.createData()

@@ -8,7 +8,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from deploy.bench_distance import standing_configuration
+from deploy.bench.distance import standing_configuration
 from rt_core.controller.distance import OBSTACLE, SELF, DistanceEngine
 from rt_core.model.robot_model import RobotModel
 from rt_core.model.ssv_model import SSV

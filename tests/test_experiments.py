@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 from deploy.lockstep import LockstepRun, RunOptions
-from deploy.report import build_report, load_run
+from deploy.report.build import build_report, load_run
 from rt_core.controller.rca import RCAParams
 from rt_core.model.robot_model import RobotModel
 from rt_core.world.scenario import load_scenario

@@ -306,7 +306,7 @@ def test_recorder_killed_is_replaced_and_the_robot_walks_on(tmp_path):
     # the launcher printed the report (of both segments) too: the run went on to its end
     assert '"steps_planned": 5' in out.run.out
     # each segment reads on its own
-    from deploy.report import build_report
+    from deploy.report.build import build_report
 
     second = build_report(out.run.record.with_name("run.1.mcap"))
     assert second["scenario"] == "short" and second["walking"]["steps_completed"] >= 1

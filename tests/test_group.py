@@ -8,8 +8,8 @@ import time
 from pathlib import Path
 
 from deploy.launch import loop_cpu
-from deploy.report import build_report
-from deploy.soak import child_pids as _group_processes  # live children of a process
+from deploy.procfs import child_pids as _group_processes  # live children of a process
+from deploy.report.build import build_report
 
 ROOT = Path(__file__).resolve().parents[1]
 LOLA = [sys.executable, "-m", "deploy.cli"]

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from deploy.lockstep import LockstepRun, RunOptions
-from deploy.report import build_report
+from deploy.report.build import build_report
 from rt_core.world.scenario import load_scenario
 
 OVER_STEP = 4

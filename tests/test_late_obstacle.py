@@ -22,7 +22,7 @@ import pytest
 
 import planner.ssta as ssta_mod
 from deploy.lockstep import LockstepRun, RunOptions
-from deploy.report import build_report
+from deploy.report.build import build_report
 from perception_stub.timeline import Timeline
 from planner.service import FOOTHOLD_MARGIN, StepPlanner
 from planner.ssta import SSTALimits

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 
-from deploy import bench_planner
+from deploy.bench import planner as bench_planner
 from deploy.machine import machine_name
 
 

@@ -471,7 +471,7 @@ def _bar_across(cmd: WalkCommand) -> dict:
 
 
 def _many() -> dict:
-    from deploy.bench_planner import obstacles_in_view
+    from deploy.bench.planner import obstacles_in_view
 
     return obstacles_in_view(100)
 

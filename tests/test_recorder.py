@@ -17,8 +17,8 @@ import pytest
 import zenoh
 from mcap.reader import SeekingReader
 
-from deploy.mcap_read import Recording
-from deploy.recorder import REJECTED_TOPIC, RunRecorder
+from deploy.record.mcap_read import Recording
+from deploy.record.recorder import REJECTED_TOPIC, RunRecorder
 from rt_core import messages as m
 from rt_core import zenoh_config as zc
 
@@ -293,7 +293,7 @@ def _record_some(run_dir: Path, out: Path, n: int) -> tuple[subprocess.Popen, ze
         [
             sys.executable,
             "-m",
-            "deploy.recorder",
+            "deploy.record.recorder",
             str(out),
             "--run-dir",
             str(run_dir),

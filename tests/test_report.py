@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from deploy.recorder import RunRecorder
-from deploy.report import build_report, format_text
+from deploy.record.recorder import RunRecorder
+from deploy.report.build import build_report, format_text
 from rt_core import messages as msgs
 from rt_core.walking.pattern import plan_walk
 from rt_core.walking.step_sequence import WalkCommand

@@ -366,7 +366,7 @@ def test_exp2_plans_are_trackable_by_the_rmrc_at_a_slightly_lower_com():
 
 # -- Fig. 3 ------------------------------------------------------------------------------------------------
 def test_top_view_is_drawn_and_samples_the_swings_like_the_plans(tmp_path):
-    from deploy.report_ssta_plot import sample_curve, swing_path, write_top_view
+    from deploy.report.ssta_plot import sample_curve, swing_path, write_top_view
 
     plans = exp_plans(EXP1, "exp1")
     msgs_ = [p.to_msg() for p in plans]

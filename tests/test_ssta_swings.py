@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from deploy.lockstep import LockstepRun, RunOptions
-from deploy.report import build_report
+from deploy.report.build import build_report
 from perception_stub.timeline import Timeline
 from planner.service import StepPlanner
 from rt_core.walking.pattern import CoMState

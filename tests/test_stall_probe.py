@@ -18,11 +18,11 @@ import time
 import numpy as np
 import pytest
 
-from deploy.stall_probe import GAP_S, attribute_misses, miss_times
+from deploy.soak.stall_probe import GAP_S, attribute_misses, miss_times
 
 PROBE_SCRIPT = """
 import json, sys, time
-from deploy.stall_probe import StallProbe
+from deploy.soak.stall_probe import StallProbe
 p = StallProbe()
 p.start()
 print("ready", flush=True)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from deploy.lockstep import LockstepRun, RunOptions
-from deploy.report import build_report
+from deploy.report.build import build_report
 from rt_core.model.robot_model import RobotModel
 from rt_core.world.scenario import load_scenario
 

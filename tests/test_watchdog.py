@@ -1,14 +1,14 @@
 """The controller's input watchdogs (rt_core/controller/watchdog.py) and the report's reading of plans and
-segments (deploy/report.py, deploy/mcap_read.py), on hand-made inputs. The same rules with the
+segments (deploy/report/build.py, deploy/record/mcap_read.py), on hand-made inputs. The same rules with the
 real processes: tests/test_faults_messages.py and tests/test_faults_processes.py."""
 
 from __future__ import annotations
 
 from types import SimpleNamespace
 
-from deploy.mcap_read import recording_segments, segment_path
-from deploy.recorder import RunRecorder
-from deploy.report import _plan_chain
+from deploy.record.mcap_read import recording_segments, segment_path
+from deploy.record.recorder import RunRecorder
+from deploy.report.build import _plan_chain
 from rt_core.controller.watchdog import OBSTACLE_MAX_AGE, ObstacleWatch, plan_refusal
 
 

@@ -12,7 +12,7 @@ after ``--warmup`` and at the end, and the growth; and checks the soak's criteri
 - memory growth <= 5 MB per process after the warm-up;
 - a complete recording.
 
-It also runs a ``deploy.stall_probe.StallProbe`` off the loop's CPU and reports how many of the
+It also runs a ``deploy.soak.stall_probe.StallProbe`` off the loop's CPU and reports how many of the
 deadline misses fell within stalls of the whole machine (the probe stopped too) and how many
 outside them; the criterion is on all misses.
 
@@ -28,63 +28,16 @@ import os
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 from deploy.launch import loop_cpu
 from deploy.machine import machine_name
-from deploy.mcap_read import iter_messages
-from deploy.stall_probe import MissAttribution, StallProbe, attribute_misses, miss_times
+from deploy.procfs import sample_group
+from deploy.record.mcap_read import iter_messages
+from deploy.soak.stall_probe import MissAttribution, StallProbe, attribute_misses, miss_times
 from rt_core import messages as msgs
 
 MAX_GROWTH_MB = 5.0
 MAX_MISS_RATE = 0.001
-
-
-def child_pids(pid: int) -> list[int]:
-    """Live (not zombie) processes whose parent is ``pid``."""
-    out = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid and fields[0] not in ("Z", "X"):
-            out.append(int(stat.parent.name))
-    return out
-
-
-def _name(pid: int) -> str:
-    """The module a group process runs (``python -m MODULE``), else its program."""
-    try:
-        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-    except OSError:
-        return "?"
-    if b"-m" in argv[:-1]:
-        return argv[argv.index(b"-m") + 1].decode()
-    return argv[0].decode()
-
-
-def _rss_mb(pid: int) -> float | None:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
-        return None
-    return None
-
-
-def sample_group(launcher_pid: int) -> dict[str, float]:
-    """RSS (MB) of every descendant of the launcher, by module name."""
-    out: dict[str, float] = {}
-    todo = child_pids(launcher_pid)
-    while todo:
-        pid = todo.pop()
-        rss = _rss_mb(pid)
-        if rss is not None:
-            out[_name(pid)] = rss
-        todo += child_pids(pid)
-    return out
 
 
 def _attribute(report: dict, stalls: list[tuple[float, float]]) -> MissAttribution | None:

@@ -12,7 +12,7 @@ of a 10-minute soak's deadline misses (docs/reliability.md). They say nothing ab
   is the whole machine stopping, not the loop. (Without real-time priority, other load on its
   CPU delays it too: 31 gaps in 25 s with two simulations running beside the group);
 - ``attribute_misses``: the loop's misses (skipped cycles and wake-ups more than 1 ms late, as
-  ``deploy.report`` counts them) that fall within a probe gap (group time, +- one period) and
+  ``deploy.report.build`` counts them) that fall within a probe gap (group time, +- one period) and
   those that do not.
 
 The probe can only under-count stalls (a stall shorter than ``gap`` is not seen), so the misses
@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from deploy.report import MISS_LATENCY
+from deploy.report.build import MISS_LATENCY
 
 GAP_S = 0.004
 PERIOD = 0.002

@@ -215,7 +215,7 @@ def _recorder_loss(runs: int, rate_hz: float = 500.0, record_s: float = 1.5) -> 
 
     import zenoh
 
-    from deploy.mcap_read import Recording
+    from deploy.record.mcap_read import Recording
     from rt_core.zenoh_config import one_host_config
 
     windows, lost = [], []
@@ -228,7 +228,7 @@ def _recorder_loss(runs: int, rate_hz: float = 500.0, record_s: float = 1.5) -> 
             out = os.path.join(d, "run.mcap")
             session = zenoh.open(one_host_config(d, "launcher"))
             proc = subprocess.Popen(
-                [sys.executable, "-m", "deploy.recorder", out, "--run-dir", d],
+                [sys.executable, "-m", "deploy.record.recorder", out, "--run-dir", d],
                 cwd=root,
                 stderr=subprocess.DEVNULL,
             )

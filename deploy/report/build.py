@@ -1,7 +1,7 @@
 """The run report (contract ``lola.report/1``, architecture.md): computed from a recording alone.
 
 A recording in segments (the launcher restarted a dead recorder: ``run.mcap``, ``run.1.mcap``,
-...; ``deploy.mcap_read.recording_segments``) is read as one run when the first file is given:
+...; ``deploy.record.mcap_read.recording_segments``) is read as one run when the first file is given:
 the segments in order; a cut segment up to its cut. Given a later segment, the report is of that
 segment alone (each segment holds ``lola/run/info``). Messages lost between two segments are not
 counted as skipped controller cycles.
@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from deploy.mcap_read import Recording, recording_segments, run_metadata
+from deploy.record.mcap_read import Recording, recording_segments, run_metadata
 from rt_core import messages as msgs
 from rt_core.controller.watchdog import PLAN_CONTINUITY
 

@@ -9,14 +9,14 @@ Loss on kill -9: MCAP keeps the current chunk in memory. Chunks are small (``chu
 chunk holding a message older than ``flush_interval`` is written out and the file flushed, by
 the next ``write`` or by a background thread, so a killed recorder loses at most about
 ``flush_interval`` + the thread's tick (0.08 s + 0.02 s by default). What is on disk reads with
-``deploy.mcap_read`` even without the summary.
+``deploy.record.mcap_read`` even without the summary.
 
 Invalid input is not written on its channel: the recorder counts it (``rejections``) and writes
 a ``lola.rejected/1`` record on the topic ``recorder/rejected`` (outside ``lola/``, so that it
 is not mistaken for the group's own rejections, which arrive on ``lola/sys/rejected/*``).
 
 ``RunRecorder`` is the writer; the ``lola`` launcher may use it in-process (lockstep runs) by
-calling ``write(topic, msg, t)``; ``python -m deploy.recorder OUT.mcap --run-dir DIR`` runs it
+calling ``write(topic, msg, t)``; ``python -m deploy.record.recorder OUT.mcap --run-dir DIR`` runs it
 as the group's recorder process on zenoh (``lola/**``), ending cleanly on SIGINT or SIGTERM.
 With ``--standby`` it is the launcher's spare: imported and connected, it waits for a line on
 stdin before it creates OUT.mcap and subscribes, so that replacing a dead recorder loses little
@@ -40,7 +40,7 @@ from typing import Any
 
 from mcap.writer import CompressionType, IndexType, Writer
 
-from deploy import chunk_index_store
+from deploy.record import chunk_index_store
 from rt_core import messages as msgs
 
 log = logging.getLogger("lola.recorder")
@@ -103,7 +103,7 @@ class RunRecorder:
         # every index but the per-channel message indexes: the writer keeps every chunk's index
         # in memory for the summary, and with message indexes that is about 1.3 kB per chunk
         # (a chunk every 0.08 s: 8 MB in 10 minutes; 0.2 kB per chunk without). Readers
-        # (deploy.mcap_read, Foxglove) find messages by the chunk indexes and read whole chunks.
+        # (deploy.record.mcap_read, Foxglove) find messages by the chunk indexes and read whole chunks.
         self._writer = Writer(
             self._file,
             chunk_size=chunk_size,
@@ -409,7 +409,7 @@ def _config_from_args(args: argparse.Namespace) -> Any:
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(
-        prog="python -m deploy.recorder", description=__doc__.splitlines()[0]
+        prog="python -m deploy.record.recorder", description=__doc__.splitlines()[0]
     )
     p.add_argument("out", type=Path, help="the MCAP file to write")
     where = p.add_mutually_exclusive_group(required=True)

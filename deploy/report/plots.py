@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.report import load_run
+from deploy.report.build import load_run
 
 SUPPORT_X = (-0.07, 0.19)  # the sole's support rectangle in its TCP frame (m)
 SUPPORT_Y = (-0.06, 0.06)

@@ -17,7 +17,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.report import build_report, format_text
+    from deploy.report.build import build_report, format_text
 
     if not args.recording.is_file():
         print(f"lola report: {args.recording}: no such recording", file=sys.stderr)
@@ -32,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
         return 1
     print(json.dumps(report, indent=2) if args.json else format_text(report))
     if args.out is not None:
-        from deploy.report_plots import write_plots
+        from deploy.report.plots import write_plots
 
         files = write_plots(args.recording, args.out)
         if not args.json:

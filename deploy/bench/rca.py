@@ -29,7 +29,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from deploy.bench_distance import random_ssv
+from deploy.bench.distance import random_ssv
 from deploy.machine import machine_name
 from rt_core.controller.walking_controller import STAGES
 from rt_core.model.ssv_model import SSV
