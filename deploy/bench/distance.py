@@ -1,15 +1,16 @@
 """``lola bench distance [--json] [--evals N]``: cost of one full distance evaluation of the RCA.
 
-One evaluation = joint Jacobians for q, all self pairs, all (segment, obstacle) pairs that survive the
-BBL check, witness points, normals and all gradients (``DistanceEngine.evaluate``), for 0, 1, 10, 100
-and 1000 obstacles, with the robot standing (knees slightly bent, feet flat) and q jittered by
-1e-3 rad between evaluations. Obstacle 1 is the paper's Exp. 1 line-SSV (radius 0.10 m, axis 0.07 m
-above the floor, across the walking direction) moved to lie 0.05 m in front of the toes; the others
-are seeded random capsules and spheres in a 10 m x 10 m area centred on the robot. The garbage
-collector is off while timing, as in the controller (``--gc`` keeps it on).
+One evaluation = joint Jacobians for q, all self pairs, all (segment, obstacle) pairs that survive
+the BBL check, witness points, normals and all gradients (``DistanceEngine.evaluate``), for 0, 1,
+10, 100 and 1000 obstacles, with the robot standing (knees slightly bent, feet flat) and q jittered
+by 1e-3 rad between evaluations. Obstacle 1 is the paper's Exp. 1 line-SSV (radius 0.10 m, axis
+0.07 m above the floor, across the walking direction) moved to lie 0.05 m in front of the toes; the
+others are seeded random capsules and spheres in a 10 m x 10 m area centred on the robot. The
+garbage collector is off while timing, as in the controller (``--gc`` keeps it on).
 
-Prints median, p99 and max (us), the active pairs, the per-pair cost (narrow-phase time per coal call,
-and the whole evaluation per pair), and a breakdown of the stages from a separate profiled pass.
+Prints median, p99 and max (us), the active pairs, the per-pair cost (narrow-phase time per coal
+call, and the whole evaluation per pair), and a breakdown of the stages from a separate profiled
+pass.
 """
 
 from __future__ import annotations
@@ -42,8 +43,8 @@ STAGES = ("robot", "cull", "narrow", "witness", "gradient")
 
 
 def standing_configuration(robot: RobotModel) -> np.ndarray:
-    """hip_flex/knee/ankle_flex = -0.2/0.4/-0.2 rad on the right, mirrored signs on the left (its pitch
-    axes are negated), so the feet stay flat; the base height puts the soles on z = 0."""
+    """hip_flex/knee/ankle_flex = -0.2/0.4/-0.2 rad on the right, mirrored signs on the left (its
+    pitch axes are negated), so the feet stay flat; the base height puts the soles on z = 0."""
     q = robot.neutral()
     for side, sign in (("r", 1.0), ("l", -1.0)):
         q[robot.joint_q_index(f"{side}_hip_flex")] = -0.2 * sign
@@ -56,7 +57,7 @@ def standing_configuration(robot: RobotModel) -> np.ndarray:
 
 
 def toe_front_x(robot: RobotModel, q: np.ndarray) -> float:
-    """Foremost x of the feet and toes' SSVs (max over core vertices of x, plus the radius: exact)."""
+    """Foremost x of the feet and toes' SSVs (max over core vertices of x, plus radius: exact)."""
     data = robot.model.createData()
     pin.framesForwardKinematics(robot.model, data, q)
     front = -np.inf
@@ -78,8 +79,8 @@ def exp1_obstacle(robot: RobotModel, q: np.ndarray) -> list[SSV]:
 
 
 def random_obstacles(n: int, center: np.ndarray, seed: int = 0) -> list[list[SSV]]:
-    """n capsules and spheres, centres uniform in the AREA x AREA square around ``center`` and 0-1.5 m
-    high, radius 0.03-0.25 m, capsules 0.1-1.0 m long in a random direction."""
+    """n capsules and spheres, centres uniform in the AREA x AREA square around ``center`` and
+    0-1.5 m high, radius 0.03-0.25 m, capsules 0.1-1.0 m long in a random direction."""
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(n):
@@ -95,7 +96,8 @@ def random_obstacles(n: int, center: np.ndarray, seed: int = 0) -> list[list[SSV
 
 
 def random_ssv(rng: np.random.Generator, c: np.ndarray) -> SSV:
-    """A sphere or (even odds) a capsule 0.1-1.0 m long in a random direction, centred on c, radius 0.03-0.25 m."""
+    """A sphere or (even odds) a capsule 0.1-1.0 m long in a random direction, centred on c, radius
+    0.03-0.25 m."""
     r = float(rng.uniform(0.03, 0.25))
     if rng.random() < 0.5:
         return SSV("point", c[None], r)
@@ -229,17 +231,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, load {m['loadavg'][0]:.2f}"
     )
     print(
-        f"one full evaluation (kinematics, all pairs, witness points, gradients), {r['evals']} evaluations each"
+        f"one full evaluation (kinematics, all pairs, witness points, gradients), {r['evals']} "
+        "evaluations each"
         f"{'' if r['gc_during_timing'] else ', gc off'}"
     )
     print(
-        f"{'obstacles':>9} {'active':>6} {'pairs':>5} {'calls':>5} {'median us':>9} {'p99 us':>8} {'max us':>8}"
+        f"{'obstacles':>9} {'active':>6} {'pairs':>5} {'calls':>5} {'median us':>9} "
+        f"{'p99 us':>8} {'max us':>8}"
         f" {'us/call':>7} {'us/pair':>7}"
     )
     for x in r["results"]:
         print(
-            f"{x['obstacles']:>9} {x['active_obstacles']:>6} {x['active_pairs']:>5} {x['narrow_calls']:>5}"
-            f" {x['median_us']:>9.1f} {x['p99_us']:>8.1f} {x['max_us']:>8.1f} {x['per_call_us']:>7.2f}"
+            f"{x['obstacles']:>9} {x['active_obstacles']:>6} {x['active_pairs']:>5} "
+            f"{x['narrow_calls']:>5}"
+            f" {x['median_us']:>9.1f} {x['p99_us']:>8.1f} {x['max_us']:>8.1f} "
+            f"{x['per_call_us']:>7.2f}"
             f" {x['per_pair_us']:>7.2f}  {_meets(x)}"
         )
     print("stage medians (us):  " + "  ".join(f"{s:>8}" for s in STAGES))
@@ -247,10 +253,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         st = x["stages_median_us"]
         print(f"  {x['obstacles']:>5} obstacles:    " + "  ".join(f"{st[s]:8.1f}" for s in STAGES))
     print(
-        "active = obstacles past the BBL check, pairs = evaluated pairs (14 self + 8 per active obstacle),"
+        "active = obstacles past the BBL check, pairs = evaluated pairs (14 self + 8 per active "
+        "obstacle),"
     )
     print(
-        "calls = coal narrow-phase calls (element pairs), us/call = narrow stage / calls, us/pair = median / pairs"
+        "calls = coal narrow-phase calls (element pairs), us/call = narrow stage / calls, "
+        "us/pair = median / pairs"
     )
     one = next((x for x in r["results"] if x["obstacles"] == 1), None)
     if one and one["min_obstacle_distance_m"] is not None:

@@ -102,7 +102,7 @@ def _pct(values_s: Sequence[float]) -> dict[str, float]:
 
 
 def _zenoh_receiver(where: Any, lowlatency: bool, count: int, conn: Any) -> None:
-    """Child: receive ``count`` measured messages, send back latencies (s) and CPU per message (s)."""
+    """Child: receive ``count`` measured messages, send back latencies and CPU per message (s)."""
     import zenoh
 
     from rt_core.zenoh_config import one_host_config
@@ -188,7 +188,7 @@ def _run_zenoh(
 
 
 def _run_shm_bus(count: int, period: float) -> dict[str, Any] | str:
-    """The actuator bus, through whatever API rt_core.bus.shm_bus offers; a reason string if unusable."""
+    """The actuator bus, through whatever API rt_core.bus.shm_bus offers; a reason if unusable."""
     if importlib.util.find_spec("rt_core.bus.shm_bus") is None:
         return "rt_core/bus/shm_bus.py does not exist yet"
     bench = getattr(importlib.import_module("rt_core.bus.shm_bus"), "measure_one_way_latency", None)
@@ -346,26 +346,31 @@ def _free_port_base() -> int:
 def _print_text(r: dict[str, Any]) -> None:
     m = r["machine"]
     print(
-        f"machine: {m['cpu']}, {m['cores']} cores ({m['cores_usable']} usable), Linux {m['kernel']}, Python {m['python']}"
+        f"machine: {m['cpu']}, {m['cores']} cores ({m['cores_usable']} usable), Linux "
+        f"{m['kernel']}, Python {m['python']}"
     )
     print(
-        f"{r['count']} messages per case, one every {r['period_s'] * 1e3:g} ms, zenoh over {r['transport']}"
+        f"{r['count']} messages per case, one every {r['period_s'] * 1e3:g} ms, zenoh over "
+        f"{r['transport']}"
     )
     print()
     print(
-        f"{'case':28s} {'bytes':>7s} {'recv':>6s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>8s} {'rx CPU us/msg':>14s}"
+        f"{'case':28s} {'bytes':>7s} {'recv':>6s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>8s} "
+        f"{'rx CPU us/msg':>14s}"
     )
     for case, z in r["zenoh"].items():
         lat = z["latency_us"]
         print(
-            f"zenoh {case:22s} {z['bytes']:7d} {z['received']:6d} {lat['p50']:8.1f} {lat['p99']:8.1f} "
+            f"zenoh {case:22s} {z['bytes']:7d} {z['received']:6d} {lat['p50']:8.1f} "
+            f"{lat['p99']:8.1f} "
             f"{lat['max']:8.1f} {z['rx_cpu_us_per_msg']:14.1f}"
         )
     shm = r["shm_bus"]
     if isinstance(shm, dict):
         lat = shm["latency_us"]
         print(
-            f"{'shm bus':28s} {'':>7s} {shm['received']:6d} {lat['p50']:8.1f} {lat['p99']:8.1f} {lat['max']:8.1f}"
+            f"{'shm bus':28s} {'':>7s} {shm['received']:6d} {lat['p50']:8.1f} {lat['p99']:8.1f} "
+            f"{lat['max']:8.1f}"
         )
     else:
         print(f"shm bus: not measured ({shm})")
@@ -374,12 +379,14 @@ def _print_text(r: dict[str, Any]) -> None:
         print(
             f"recorder kill -9 ({k['runs']} runs at {k['rate_hz']:g} msg/s): loss window median "
             f"{k['loss_window_ms']['median']:.0f} ms, max {k['loss_window_ms']['max']:.0f} ms; "
-            f"lost messages median {k['lost_messages']['median']:g}, max {k['lost_messages']['max']}"
+            f"lost messages median {k['lost_messages']['median']:g}, max "
+            f"{k['lost_messages']['max']}"
         )
     print()
     for name, c in r["codec"].items():
         print(
-            f"codec {name:10s} {c['bytes']:7d} B   encode+validate {c['encode_us']:7.1f} us   decode+validate {c['decode_us']:7.1f} us"
+            f"codec {name:10s} {c['bytes']:7d} B   encode+validate {c['encode_us']:7.1f} us   "
+            f"decode+validate {c['decode_us']:7.1f} us"
         )
 
 

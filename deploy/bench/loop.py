@@ -1,4 +1,4 @@
-"""``lola bench loop``: the hard 2 ms loop's timing on this machine, bare and with work, and the bus latency.
+"""``lola bench loop``: the hard 2 ms loop's timing here, bare and with work, and the bus latency.
 
 In one invocation, each in a fresh process (so that real-time settings never leak between runs):
 
@@ -398,9 +398,11 @@ def format_text(res: dict[str, Any]) -> str:
     m, pr = res["machine"], res["params"]
     lines = [
         f"machine: {m['cpu_model']}, {m['cpus']} CPUs (allowed {m['cpus_allowed']}), {m['kernel']} "
-        f"({m['kernel_version']}), Python {m['python']}; RT throttling {m.get('rt_runtime_us')}/{m.get('rt_period_us')} us",
+        f"({m['kernel_version']}), Python {m['python']}; RT throttling "
+        f"{m.get('rt_runtime_us')}/{m.get('rt_period_us')} us",
         f"loop: period {pr['period_s'] * 1e6:.0f} us, spin window {pr['spin_s'] * 1e6:.0f} us, "
-        f"{pr['duration_s']:g} s per run, pinned to CPU {pr['cpu']}; times in us as p50 / p99 / p999 / max",
+        f"{pr['duration_s']:g} s per run, pinned to CPU {pr['cpu']}; times in us as p50 / p99 / "
+        "p999 / max",
     ]
     for r in res["runs"]:
         head = f"{r['name']:>4} (priority {r['requested_priority']})"
@@ -409,12 +411,15 @@ def format_text(res: dict[str, Any]) -> str:
             continue
         rt = r["realtime"]
         lines.append(
-            f"{head}: {rt['policy']} prio {rt['priority']} cpus {rt['cpus']} mlockall {rt['mlockall']} "
-            f"gc_frozen {rt['gc_frozen']} dma_latency {rt['dma_latency_us']} idle_poll_cpu {rt.get('idle_poll_cpu')} slack {rt['timer_slack_ns']} ns"
+            f"{head}: {rt['policy']} prio {rt['priority']} cpus {rt['cpus']} mlockall "
+            f"{rt['mlockall']} "
+            f"gc_frozen {rt['gc_frozen']} dma_latency {rt['dma_latency_us']} idle_poll_cpu "
+            f"{rt.get('idle_poll_cpu')} slack {rt['timer_slack_ns']} ns"
             + (f"; warnings: {'; '.join(rt['warnings'])}" if rt["warnings"] else "")
         )
         lines.append(
-            f"     cycles {r['cycles']}, deadline misses {r['deadline_misses']} ({r['overruns']} overruns), "
+            f"     cycles {r['cycles']}, deadline misses {r['deadline_misses']} ({r['overruns']} "
+            "overruns), "
             f"spin {r['spin_fraction'] * 100:.1f} % of the time, {r['preemptions']} preemptions, "
             f"steal {r['steal_ms']:.0f} ms"
             + (f", work reps {r['work_reps']}" if "work_reps" in r else "")
@@ -431,7 +436,8 @@ def format_text(res: dict[str, Any]) -> str:
             rt = bus["realtime"]
             w = bus["writer"]
             lines.append(
-                f"shm bus one-way (writer process on cpu {w['cpu']} prio {w['priority']} -> FIFO wake -> "
+                f"shm bus one-way (writer process on cpu {w['cpu']} prio {w['priority']} -> FIFO "
+                "wake -> "
                 f"consistent copy; reader {rt['policy']} prio {rt['priority']} cpus {rt['cpus']}): "
                 f"{bus['received']}/{bus['sent']} received"
             )

@@ -5,10 +5,10 @@ Measures, on the 12-step flat walk (0.30 m steps, 1 s step time) planned ``--rep
   the process's first plan is also shown alone: it pays for cold caches),
 - the one-off preview-gain computation (DARE + gains) in ms,
 - one ``StepPlan.sample(t)`` at random times (median, p99 in us),
-- ``to_msg`` + msgpack pack and unpack + ``StepPlan.from_msg`` of one plan (ms) and its size (bytes),
-and, through ``StepPlanner`` with SSTA on the Exp. 1 walk (8 steps of 0.30 m, the paper's box in the
-path, planned ``--ssta-repeat`` times), the time of each ``StepPlanner.plan`` including the SSTA
-re-planning done for it (targets: p99 <= 5 ms with one obstacle, <= 20 ms with 100):
+- ``to_msg`` + msgpack pack and unpack + ``StepPlan.from_msg`` of one plan (ms), and its size,
+and, through ``StepPlanner`` with SSTA on the Exp. 1 walk (8 steps of 0.30 m, the paper's box in
+the path, planned ``--ssta-repeat`` times), the time of each ``StepPlanner.plan`` including the
+SSTA re-planning done for it (targets: p99 <= 5 ms with one obstacle, <= 20 ms with 100):
 - one obstacle: the Exp. 1 box;
 - 10 or 100 obstacles in view, on a 12-step walk: the box, a pebble in the right foot's path at
   x = 2.1 m (passed beside), one in both feet's path at x = 2.9 m, and 7 or 97 spheres and capsules
@@ -19,8 +19,7 @@ before every step (new footholds, the step sequence rebuilt, every step: the wor
 and, on the soak's walk (``rt_core/scenarios/soak.toml``: 600 steps of 0.2 m in circles, 31
 obstacles appearing and vanishing beside the path; obstacles as perception reports them at each
 step's start, every step re-planned), the time of each ``StepPlanner.plan`` at steps 0-49 and
-500-549 and over the whole walk: the SSTA's horizon keeps them alike (before it, a plan re-planned the
-whole rest of the walk: 8-20 ms at the start, 2-3 ms near the end; ``--soak`` 0 skips it);
+500-549 and over the whole walk, which the SSTA's horizon keeps alike (``--soak 0`` skips it);
 and prints the machine (``deploy.machine``: CPU model, cores, kernel) and its load average before
 and after (the figures are wall-clock times: other work on the machine shows in the tails).
 Every timing is given as its median (p50), 99th percentile (p99) and maximum, with the count n.
@@ -136,8 +135,7 @@ def run_long_walk(scenario: str = "soak") -> dict:
     """StepPlanner.plan times over a long walk in lockstep order (``deploy.lockstep``'s: the
     obstacles perception reports at each step's start set before its plan), by step range, with
     the planner process's collector policy (``rt_core.gc_policy``: start-up heap frozen, automatic
-    collection off, one collection after each plan; without it a 37 ms full collection fell
-    inside plan 493)."""
+    collection off, one collection after each plan)."""
     from perception_stub.timeline import Timeline
     from rt_core.walking.step_sequence import walk_command_from_spec
     from rt_core.world.scenario import load_scenario
@@ -278,13 +276,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--ssta-repeat",
         type=int,
         default=20,
-        help="how many times to plan the Exp. 1 walk with SSTA for each obstacle count (default 20; 0: skip)",
+        help=(
+            "how many times to plan the Exp. 1 walk with SSTA for each obstacle count (default "
+            "20; 0: skip)"
+        ),
     )
     parser.add_argument(
         "--foot-mass",
         type=float,
         default=0.0,
-        help="plan with the three-mass correction, this effective mass per leg in kg (default 0: cart-table)",
+        help=(
+            "plan with the three-mass correction, this effective mass per leg in kg (default 0: "
+            "cart-table)"
+        ),
     )
     parser.add_argument(
         "--soak",
@@ -308,23 +312,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     m, p, s, g = r["machine"], r["plan_step_ms"], r["sample_us"], r["msg_roundtrip_ms"]
     load = r["loadavg_1min"]
     print(
-        f"machine: {m['name']}, Python {m['python']} (load average {load['before']:.2f} before, {load['after']:.2f} after)"
+        f"machine: {m['name']}, Python {m['python']} (load average {load['before']:.2f} before, "
+        f"{load['after']:.2f} after)"
     )
     model = f"three-mass, {r['foot_mass_kg']} kg per leg" if r["foot_mass_kg"] > 0 else "cart-table"
     print(
-        f"walk: {r['walk']['steps']} steps of {r['walk']['step_length_m']} m, {r['walk']['plans_per_walk']} plans, "
+        f"walk: {r['walk']['steps']} steps of {r['walk']['step_length_m']} m, "
+        f"{r['walk']['plans_per_walk']} plans, "
         f"planned {r['walk']['repeat']} times ({model})"
     )
     print(f"preview gains (once): {r['gains_ms']:.2f} ms")
     print(
-        f"plan_step: median {p['p50']:.2f} ms, p99 {p['p99']:.2f} ms, max {p['max']:.2f} ms over {p['n']} plans "
-        f"(budget {BUDGET_MS:.0f} ms, {r['late_plans']} late; the first, cold one {r['first_plan_ms']:.2f} ms)"
+        f"plan_step: median {p['p50']:.2f} ms, p99 {p['p99']:.2f} ms, max {p['max']:.2f} ms over "
+        f"{p['n']} plans "
+        f"(budget {BUDGET_MS:.0f} ms, {r['late_plans']} late; the first, cold one "
+        f"{r['first_plan_ms']:.2f} ms)"
     )
     print(
-        f"sample(t): median {s['p50']:.1f} us, p99 {s['p99']:.1f} us, max {s['max']:.1f} us over {s['n']} calls"
+        f"sample(t): median {s['p50']:.1f} us, p99 {s['p99']:.1f} us, max {s['max']:.1f} us over "
+        f"{s['n']} calls"
     )
     print(
-        f"message: {r['msg_bytes']} bytes; to_msg + pack + unpack + from_msg median {g['p50']:.2f} ms"
+        f"message: {r['msg_bytes']} bytes; to_msg + pack + unpack + from_msg median "
+        f"{g['p50']:.2f} ms"
     )
     for q in r["ssta"]:
         t = q["plan_ms"]
@@ -332,21 +342,27 @@ def main(argv: Sequence[str] | None = None) -> int:
         how = "drifting 2 mm" if q["mode"] == "drift" else "jumping 15 mm"
         what = "target" if q["mode"] == "drift" else "budget"
         print(
-            f"ssta, {q['obstacles']} obstacle{'s' if q['obstacles'] > 1 else ''} in view, {how} before every step "
-            f"({q['replans']} re-plans in {q['plans']} plans): plan per step median {t['p50']:.2f} ms, p99 {t['p99']:.2f} ms, "
-            f"max {t['max']:.2f} ms ({what} p99 <= {q['target_p99_ms']:.0f} ms: {verdict}; decisions {', '.join(q['decisions'])})"
+            f"ssta, {q['obstacles']} obstacle{'s' if q['obstacles'] > 1 else ''} in view, {how} "
+            "before every step "
+            f"({q['replans']} re-plans in {q['plans']} plans): plan per step median "
+            f"{t['p50']:.2f} ms, p99 {t['p99']:.2f} ms, "
+            f"max {t['max']:.2f} ms ({what} p99 <= {q['target_p99_ms']:.0f} ms: {verdict}; "
+            f"decisions {', '.join(q['decisions'])})"
         )
     if r["long_walk"] is not None:
         w = r["long_walk"]
         parts = [
-            f"steps {q['steps'][0]}-{q['steps'][1] - 1}: median {q['plan_ms']['p50']:.2f} ms, p99 {q['plan_ms']['p99']:.2f} ms, "
+            f"steps {q['steps'][0]}-{q['steps'][1] - 1}: median {q['plan_ms']['p50']:.2f} ms, "
+            f"p99 {q['plan_ms']['p99']:.2f} ms, "
             f"max {q['plan_ms']['max']:.2f} ms"
             for q in w["ranges"]
         ]
         t = w["plan_ms"]
         print(
-            f"long walk ({w['scenario']}, {w['plans']} plans, {w['replans']} re-plans): {'; '.join(parts)}; all: median "
-            f"{t['p50']:.2f} ms, p99 {t['p99']:.2f} ms, max {t['max']:.2f} ms (budget {w['budget_ms']:.0f} ms)"
+            f"long walk ({w['scenario']}, {w['plans']} plans, {w['replans']} re-plans): "
+            f"{'; '.join(parts)}; all: median "
+            f"{t['p50']:.2f} ms, p99 {t['p99']:.2f} ms, max {t['max']:.2f} ms (budget "
+            f"{w['budget_ms']:.0f} ms)"
         )
     return 0
 

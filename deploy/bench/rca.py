@@ -1,4 +1,4 @@
-"""``lola bench rca [--json] [--duration S] [--obstacles N]``: what the RCA costs in the real controller cycle.
+"""``lola bench rca [--json] [--duration S] [--obstacles N]``: the RCA's cost in the cycle.
 
 The controller cycle (estimation, stabilizer, RCA, IK; ``WalkingController.cycle``) is timed while
 it walks the paper's scenes in MuJoCo physics (a lockstep run: the simulator and the planner are
@@ -69,7 +69,8 @@ def time_scene(scene: str, variant: str, duration: float | None, n_far: int = 0)
     run = LockstepRun(RunOptions(load_scenario(scene), duration=duration))
     ctrl = run.controller
     if variant == "no RCA":
-        ctrl.rca.apply = lambda t, plan, swing, targets, ik: targets  # noqa: E731  the stage skipped
+        # the stage skipped
+        ctrl.rca.apply = lambda t, plan, swing, targets, ik: targets  # noqa: E731
     if n_far:
         extra = far_obstacles(n_far)
         set_obstacles = ctrl.set_obstacles
@@ -162,7 +163,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     print(f"machine: {r['machine']}, load {r['loadavg'][0]:.2f}")
     print(
-        "controller cycle compute (estimation, stabilizer, RCA, IK) walking in MuJoCo, lockstep, gc off"
+        "controller cycle compute (estimation, stabilizer, RCA, IK) walking in MuJoCo, lockstep, "
+        "gc off"
     )
     print(
         f"{'scene':>5} {'variant':<26} {'cycles':>6} {'p50 us':>7} {'p99 us':>7} {'max us':>7}   "
@@ -171,18 +173,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     for x in r["results"]:
         c, s = x["compute"], x["rca_stage"]
         print(
-            f"{x['scene']:>5} {x['variant']:<26} {x['cycles']:>6} {c['p50_us']:>7.0f} {c['p99_us']:>7.0f} "
-            f"{c['max_us']:>7.0f}   {s['p50_us']:>7.0f} {s['p99_us']:>7.0f}  {'yes' if x['fell'] else 'no'}"
+            f"{x['scene']:>5} {x['variant']:<26} {x['cycles']:>6} {c['p50_us']:>7.0f} "
+            f"{c['p99_us']:>7.0f} "
+            f"{c['max_us']:>7.0f}   {s['p50_us']:>7.0f} {s['p99_us']:>7.0f}  "
+            f"{'yes' if x['fell'] else 'no'}"
         )
     for scene, v in r["rca_adds_p99_us"].items():
         ok = "meets" if v <= TARGET_ADDS_US else "MISSES"
         print(
-            f"RCA adds {v:5.0f} us to the compute p99 on {scene} ({ok} the {TARGET_ADDS_US:.0f} us target)"
+            f"RCA adds {v:5.0f} us to the compute p99 on {scene} ({ok} the {TARGET_ADDS_US:.0f} "
+            "us target)"
         )
     far = r["results"][-1]
     ok = "meets" if far["compute"]["p99_us"] <= TARGET_P99_US else "MISSES"
     print(
-        f"with {far['far_obstacles']} far obstacles the compute p99 is {far['compute']['p99_us']:.0f} us "
+        f"with {far['far_obstacles']} far obstacles the compute p99 is "
+        f"{far['compute']['p99_us']:.0f} us "
         f"({ok} the {TARGET_P99_US:.0f} us target)"
     )
     return 0

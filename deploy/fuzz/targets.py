@@ -337,9 +337,8 @@ class ScenarioTarget(Target):
             return toml_doc(ex).replace(
                 "steps = 4", "steps = " + "9" * rng.choice((20, 400, 4301, 10_000))
             )
-        ball = self.examples[1][0]["object"][
-            0
-        ]  # the 10,001-object case is in the systematic part (0.3 s)
+        # a few balls; the 10,001-object case is in the systematic part (0.3 s)
+        ball = self.examples[1][0]["object"][0]
         return toml_doc(
             set_at(
                 ex, ("object",), [{**ball, "id": f"b{i}"} for i in range(rng.choice((3, 30, 100)))]

@@ -1,4 +1,4 @@
-"""Reading recordings back: the messages of an MCAP file by topic, as dicts, from complete and cut files.
+"""Reading recordings back: an MCAP file's messages by topic, as dicts, from complete and cut files.
 
 A complete file (the recorder closed it) is read with mcap's seeking reader through its summary
 and index. A file cut short (the recorder was killed, the disk filled up) has no summary and
@@ -30,7 +30,7 @@ _CUT_ERRORS = (McapError, struct.error, EOFError, ValueError, KeyError, IndexErr
 
 @dataclass(frozen=True)
 class RecordedMessage:
-    """One recorded message: its topic, times (s) and content (the JSON decoded; None if not JSON)."""
+    """One recorded message: its topic, times (s) and content (the JSON decoded; None if not)."""
 
     topic: str
     log_time: float  # when the recorder received it
@@ -41,10 +41,11 @@ class RecordedMessage:
 
 
 class Recording:
-    """An MCAP recording. Iterate ``messages()``; afterwards ``count``, ``truncated`` and ``error`` say what was read.
+    """An MCAP recording, read by iterating ``messages()``.
 
-    ``truncated`` is True when the file has no valid summary/footer: the messages up to the cut
-    are still delivered. ``error`` names what stopped the reading (None for a complete read).
+    Afterwards ``count``, ``truncated`` and ``error`` say what was read. ``truncated`` is True
+    when the file has no valid summary/footer: the messages up to the cut are still delivered.
+    ``error`` names what stopped the reading (None for a complete read).
     """
 
     def __init__(self, path: str | os.PathLike[str]):
@@ -94,7 +95,8 @@ class Recording:
                 except _CUT_ERRORS as exc:
                     detail = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
                     self.error = (
-                        f"the file ({self.path.stat().st_size} bytes) ends inside a record or is damaged "
+                        f"the file ({self.path.stat().st_size} bytes) ends inside a record or is "
+                        "damaged "
                         f"after message {self.count} ({detail})"
                     )
                     return

@@ -1,4 +1,4 @@
-"""The recorder: every message of the group's bus into one MCAP file, readable by Foxglove and ``lola report``.
+"""The recorder: every message of the group's bus into one MCAP file (Foxglove, ``lola report``).
 
 Format: one MCAP channel per (key expression, schema); message encoding JSON (msgpack maps
 converted, numpy arrays as lists), with the schema's JSON Schema (``rt_core.messages.json_schema``)
@@ -16,8 +16,9 @@ a ``lola.rejected/1`` record on the topic ``recorder/rejected`` (outside ``lola/
 is not mistaken for the group's own rejections, which arrive on ``lola/sys/rejected/*``).
 
 ``RunRecorder`` is the writer; the ``lola`` launcher may use it in-process (lockstep runs) by
-calling ``write(topic, msg, t)``; ``python -m deploy.record.recorder OUT.mcap --run-dir DIR`` runs it
-as the group's recorder process on zenoh (``lola/**``), ending cleanly on SIGINT or SIGTERM.
+calling ``write(topic, msg, t)``; ``python -m deploy.record.recorder OUT.mcap --run-dir DIR``
+runs it as the group's recorder process on zenoh (``lola/**``), ending cleanly on SIGINT or
+SIGTERM.
 With ``--standby`` it is the launcher's spare: imported and connected, it waits for a line on
 stdin before it creates OUT.mcap and subscribes, so that replacing a dead recorder loses little
 (docs/reliability.md).
@@ -98,22 +99,26 @@ class RunRecorder:
         self.counts: dict[str, int] = {}
         self.dropped = 0  # messages lost before reaching write (the process's queue was full)
         self._lock = threading.RLock()
-        # a buffered file: mcap wraps an unbuffered one in a BufferedWriter that finish() never flushes
+        # a buffered file: mcap wraps an unbuffered one in a BufferedWriter that finish() never
+        # flushes
         self._file = open(self.path, "wb")
         # every index but the per-channel message indexes: the writer keeps every chunk's index
         # in memory for the summary, and with message indexes that is about 1.3 kB per chunk
         # (a chunk every 0.08 s: 8 MB in 10 minutes; 0.2 kB per chunk without). Readers
-        # (deploy.record.mcap_read, Foxglove) find messages by the chunk indexes and read whole chunks.
+        # (deploy.record.mcap_read, Foxglove) find messages by the chunk indexes and read whole
+        # chunks.
         self._writer = Writer(
             self._file,
             chunk_size=chunk_size,
             compression=comp,
             index_types=IndexType.ALL & ~IndexType.MESSAGE,
         )
-        # and those chunk indexes packed: 56 instead of about 410 bytes per chunk (3.5 MB in 10 minutes)
+        # and those chunk indexes packed: 56 instead of about 410 bytes per chunk (3.5 MB in 10
+        # minutes)
         if not chunk_index_store.install(self._writer):
             log.warning(
-                "mcap %s keeps its chunk indexes elsewhere: they stay unpacked (about 410 B per chunk)",
+                "mcap %s keeps its chunk indexes elsewhere: they stay unpacked (about 410 B per "
+                "chunk)",
                 _mcap_version(),
             )
         self._writer.start(profile=PROFILE, library=LIBRARY)
@@ -133,7 +138,7 @@ class RunRecorder:
 
     # -- writing ----------------------------------------------------------------------------------
     def write(self, topic: str, msg: Mapping[str, Any], t: float | None = None) -> bool:
-        """Validate ``msg`` for channel ``topic`` and record it with log time ``t`` (s; default now).
+        """Validate ``msg`` for channel ``topic``; record it with log time ``t`` (s; default now).
 
         Returns False (and records the rejection) when the message is invalid.
         """
@@ -224,7 +229,8 @@ class RunRecorder:
                 self._flush_locked()
 
     def _flush_locked(self) -> None:
-        self._writer.flush()  # ends the chunk, writes it and its message indexes, flushes the stream
+        # ends the chunk, writes it and its message indexes, flushes the stream
+        self._writer.flush()
         self._pending_since = None
 
     def _flush_loop(self) -> None:
@@ -242,7 +248,7 @@ class RunRecorder:
         return sum(self.counts.values())
 
     def summary(self) -> dict[str, Any]:
-        """Messages per topic, rejections per channel and reason, messages dropped before writing."""
+        """Messages per topic, rejections per channel and reason, messages dropped unwritten."""
         return {
             "messages": dict(self.counts),
             "rejected": self.rejections.as_dict(),
@@ -425,12 +431,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         type=Path,
         default=None,
         metavar="DIR",
-        help="with --router: certificate directory of 'lola certs' (mutual TLS as --role; default $LOLA_CERTS)",
+        help=(
+            "with --router: certificate directory of 'lola certs' (mutual TLS as --role; "
+            "default $LOLA_CERTS)"
+        ),
     )
     p.add_argument(
         "--role",
         default="recorder",
-        help="the role to listen as on one host, or whose certificate to present (default recorder)",
+        help=(
+            "the role to listen as on one host, or whose certificate to present (default recorder)"
+        ),
     )
     p.add_argument(
         "--lowlatency",
@@ -448,8 +459,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument(
         "--standby",
         action="store_true",
-        help="a spare recorder: import, open the session (listening on nothing), then wait for a line "
-        "on stdin before creating the file and recording; end of stdin ends it without a file",
+        help="a spare recorder: import, open the session (listening on nothing), then wait for a "
+        "line on stdin before creating the file and recording; end of stdin ends it without a file",
     )
     args = p.parse_args(list(argv) if argv is not None else None)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s recorder %(levelname)s %(message)s")

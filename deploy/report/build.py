@@ -1,31 +1,20 @@
 """The run report (contract ``lola.report/1``, architecture.md): computed from a recording alone.
 
-A recording in segments (the launcher restarted a dead recorder: ``run.mcap``, ``run.1.mcap``,
-...; ``deploy.record.mcap_read.recording_segments``) is read as one run when the first file is given:
-the segments in order; a cut segment up to its cut. Given a later segment, the report is of that
-segment alone (each segment holds ``lola/run/info``). Messages lost between two segments are not
-counted as skipped controller cycles.
+A recording in segments (the launcher restarted a dead recorder: ``run.mcap``, ``run.1.mcap``, ...;
+``deploy.record.mcap_read.recording_segments``) is read as one run when the first file is given: the
+segments in order; a cut segment up to its cut. Given a later segment, the report is of that segment
+alone (each segment holds ``lola/run/info``). Messages lost between two segments are not counted as
+skipped controller cycles.
 
 Sources, by channel: ``lola/run/info`` (scenario, mode, steps planned), ``lola/plan/step`` (the
-planned footholds and the SSTA decisions), ``lola/plan/stats`` (plan times), ``lola/ctrl/telemetry``
-(timing, SSV distances), ``lola/sim/truth`` (clearance, falls), ``lola/sim/events`` (touchdowns,
-contact onsets, the fall), ``lola/env/obstacles`` and ``lola/sys/status`` (inputs and rejections).
+planned footholds and the SSTA decisions), ``lola/plan/stats`` (plan times),
+``lola/ctrl/telemetry`` (timing, SSV distances), ``lola/sim/truth`` (clearance, falls),
+``lola/sim/events`` (touchdowns, contact onsets, the fall), ``lola/env/obstacles`` and
+``lola/sys/status`` (inputs and rejections).
 
-Definitions:
-- the plans are the chain of recorded step plans the controller could use (next index, starting
-  where the previous plan ends): duplicated, replayed, out-of-order or stale plans on the bus are
-  not steps of the walk;
-- a planned step is *completed* when, before any fall, that foot touches down within
-  ``TOUCHDOWN_WINDOW`` of its planned touchdown time; its touchdown error is the horizontal distance
-  between the true sole position at touchdown and the planned foothold;
-- ``robot_obstacle_contacts`` and ``self_contacts`` count contact onsets of body pairs;
-- ``min_true_clearance_m`` is the simulator's smallest robot-obstacle geom distance (1000 when no
-  obstacle was ever within range);
-- ``success``: no robot-obstacle contact, no fall, every planned step completed;
-- ``steps_unverified``: planned steps whose plan or touchdown was lost between two recording
-  segments (the recorder was replaced): neither completed nor known to have failed; a fall in
-  such a gap is still seen, the simulator's ``fell`` is latched;
-- a deadline miss is a cycle that started more than ``MISS_LATENCY`` late, or a skipped cycle.
+docs/contracts.md defines every figure; here, a step is completed when its foot touches down
+before any fall and within ``TOUCHDOWN_WINDOW`` of the planned time, and a deadline miss is a
+cycle that started more than ``MISS_LATENCY`` late, or a skipped one.
 """
 
 from __future__ import annotations
@@ -120,11 +109,14 @@ def load_run(path: str | Path) -> RunData:
 
 
 def _plan_chain(plans: list, late_start: bool = False) -> list[dict]:
-    """The recorded step plans the controller could have used, by its rules (``rt_core.controller.watchdog``):
-    in order, each the next index and starting where the one before ends; a duplicate, a replay, an
-    out-of-order or stale plan on the bus is not part of the walk. Across a gap between recording
-    segments indices may be missing, and a recording that starts late (``late_start``: a later
-    segment read alone) may start at any index. ``plans`` holds (segment, plan) in recording order."""
+    """The recorded step plans the controller could have used, by its rules.
+
+    Those of ``rt_core.controller.watchdog``: in order, each the next index and starting where the
+    one before ends; a duplicate, a replay, an out-of-order or stale plan on the bus is not part of
+    the walk. Across a gap between recording segments indices may be missing, and a recording
+    that starts late (``late_start``: a later segment read alone) may start at any index.
+    ``plans`` holds (segment, plan) in recording order.
+    """
     chain: list[tuple[int, dict]] = []
     for seg, p in plans:
         i = int(p["index"])
@@ -227,8 +219,9 @@ def walking_section(run: RunData) -> dict[str, Any]:
             if e.get("stance_position") is not None:  # the step as the stance foot saw it
                 step = np.asarray(e["position"][:2]) - np.asarray(e["stance_position"][:2])
                 step_errors.append(float(np.linalg.norm(step - (target - stance))))
-    # the plans recorded up to the standing phase are the walk as it was finally planned (SSTA may
-    # add or drop steps after the start); without the standing phase (a cut run) the launcher's count
+    # the plans recorded up to the standing phase are the walk as it was finally planned (SSTA
+    # may add or drop steps after the start); without the standing phase (a cut run) the
+    # launcher's count
     stand = [int(p["index"]) for p in run.plans if p.get("kind") == "stand"]
     finished_planning = bool(stand)
     # plans lost between two recording segments (every index before the standing phase is a swing)
@@ -361,7 +354,8 @@ def format_text(r: dict[str, Any]) -> str:
     """The report for people."""
     w, c, k, p = r["walking"], r["collisions"], r["controller"], r["planner"]
     lines = [
-        f"run {r['scenario']} ({r['mode']}), {r['duration_s']:.2f} s: {'SUCCESS' if r['success'] else 'FAILURE'}",
+        f"run {r['scenario']} ({r['mode']}), {r['duration_s']:.2f} s: "
+        f"{'SUCCESS' if r['success'] else 'FAILURE'}",
         f"  walking     {w['steps_completed']}/{w['steps_planned']} steps"
         + (
             f" ({w['steps_unverified']} not verifiable: outside the recorded segments)"
@@ -369,22 +363,29 @@ def format_text(r: dict[str, Any]) -> str:
             else ""
         )
         + f", fell: {'yes' if w['fell'] else 'no'}, "
-        f"touchdown error max {1e3 * w['touchdown_error_m']['max']:.1f} mm, mean {1e3 * w['touchdown_error_m']['mean']:.1f} mm",
-        f"              step error (from the stance foot) max {1e3 * w.get('step_error_m', {}).get('max', 0.0):.1f} mm, "
+        f"touchdown error max {1e3 * w['touchdown_error_m']['max']:.1f} mm, mean "
+        f"{1e3 * w['touchdown_error_m']['mean']:.1f} mm",
+        "              step error (from the stance foot) max "
+        f"{1e3 * w.get('step_error_m', {}).get('max', 0.0):.1f} mm, "
         f"mean {1e3 * w.get('step_error_m', {}).get('mean', 0.0):.1f} mm",
-        f"  collisions  robot-obstacle contacts {c['robot_obstacle_contacts']}, self contacts {c['self_contacts']}",
+        f"  collisions  robot-obstacle contacts {c['robot_obstacle_contacts']}, self contacts "
+        f"{c['self_contacts']}",
         f"              min SSV obstacle distance {_m(c['min_obstacle_distance_m'])}, "
-        f"min true clearance {_m(c['min_true_clearance_m'])}, min self distance {_m(c['min_self_distance_m'])}",
+        f"min true clearance {_m(c['min_true_clearance_m'])}, min self distance "
+        f"{_m(c['min_self_distance_m'])}",
         f"  controller  {k['cycles']} cycles, deadline misses {k['deadline_misses']}",
         f"              period us     {_pct(k['period_us'])}",
         f"              wake lat. us  {_pct(k['wake_latency_us'])}",
         f"              compute us    {_pct(k['compute_us'])}",
-        f"  planner     {p['plans']} plans, {p['late_plans']} late, plan time ms {_pct(p['plan_time_ms'])}",
-        f"  inputs      {r['inputs']['obstacle_messages']} obstacle messages, {r['inputs']['rejected']} rejected",
+        f"  planner     {p['plans']} plans, {p['late_plans']} late, plan time ms "
+        f"{_pct(p['plan_time_ms'])}",
+        f"  inputs      {r['inputs']['obstacle_messages']} obstacle messages, "
+        f"{r['inputs']['rejected']} rejected",
     ]
     for d in r["ssta"]:
         lines.append(
-            f"  ssta        step {d['step']} {d['obstacle']}: {d['decision']}, left {d['left']}, right {d['right']}, "
+            f"  ssta        step {d['step']} {d['obstacle']}: {d['decision']}, left {d['left']}, "
+            f"right {d['right']}, "
             f"dy {d['dy_m']:.3f} m, dz {d['dz_m']:.3f} m"
         )
     if not r["recording"]["complete"]:

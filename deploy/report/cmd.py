@@ -1,4 +1,4 @@
-"""``lola report RUN.mcap [--json] [--out DIR]``: the timing/jitter and outcome report of a recorded run."""
+"""``lola report RUN.mcap [--json] [--out DIR]``: the timing/jitter and outcome report of a run."""
 
 from __future__ import annotations
 

@@ -75,7 +75,7 @@ def swing_path(plan: Mapping[str, Any], n: int = 120) -> np.ndarray | None:
 
 
 def obstacle_boxes_world(obstacles: Sequence[Mapping[str, Any]]):
-    """World-frame boxes of obstacle items {"id", "parts"} (later items with the same id replace earlier ones)."""
+    """World-frame boxes of obstacle items {"id", "parts"} (a later item replaces one of its id)."""
     boxes = {}
     for k, o in enumerate(obstacles):
         if not isinstance(o, Mapping) or "parts" not in o:

@@ -1,4 +1,4 @@
-"""``lola soak [--scenario soak] [--duration S] [--warmup S] [--json]``: the long realtime run of the reliability issue.
+"""``lola soak [--scenario soak] [--duration S] [--warmup S] [--json]``: the long realtime run.
 
 Runs ``lola launch SCENARIO --mode realtime --json`` (default: the built-in ``soak`` scenario,
 ten minutes of walking in circles while 31 obstacles appear, vanish and move 0.8-1 m off the
@@ -172,31 +172,38 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(summary, indent=2))
     else:
         print(
-            f"soak {report.get('scenario')} on {summary['machine']}: {summary['wall_s']:.0f} s wall, "
+            f"soak {report.get('scenario')} on {summary['machine']}: {summary['wall_s']:.0f} s "
+            "wall, "
             f"launch exit {proc.returncode}"
         )
         print(
-            f"  walking     {w['steps_completed']}/{w['steps_planned']} steps, fell: {'yes' if w['fell'] else 'no'}, "
+            f"  walking     {w['steps_completed']}/{w['steps_planned']} steps, fell: "
+            f"{'yes' if w['fell'] else 'no'}, "
             f"touchdown error max {1e3 * w['touchdown_error_m']['max']:.1f} mm"
         )
         print(
-            f"  collisions  robot-obstacle {c['robot_obstacle_contacts']}, self {c['self_contacts']}"
+            f"  collisions  robot-obstacle {c['robot_obstacle_contacts']}, self "
+            f"{c['self_contacts']}"
         )
         print(
-            f"  controller  {ctrl['cycles']} cycles, {ctrl['deadline_misses']} deadline misses ({100 * miss_rate:.3f} %), "
-            f"compute p99 {ctrl['compute_us']['p99']:.0f} us, wake p99 {ctrl['wake_latency_us']['p99']:.0f} us"
+            f"  controller  {ctrl['cycles']} cycles, {ctrl['deadline_misses']} deadline misses "
+            f"({100 * miss_rate:.3f} %), "
+            f"compute p99 {ctrl['compute_us']['p99']:.0f} us, wake p99 "
+            f"{ctrl['wake_latency_us']['p99']:.0f} us"
         )
         if attribution is not None:
             a = attribution
             print(
-                f"              of them {a.in_stalls} in {a.stalls_with_misses} stalls of the whole machine "
+                f"              of them {a.in_stalls} in {a.stalls_with_misses} stalls of the "
+                "whole machine "
                 f"({a.stalls_seen} seen by the probe, longest {1e3 * a.longest_stall_s:.0f} ms), "
                 f"{a.outside} ({100 * a.outside / cycles:.3f} %) outside them"
             )
         print(f"  memory (MB, after {args.warmup:.0f} s warm-up -> end, growth):")
         for n, m in memory.items():
             print(
-                f"    {n:<24} {m['after_warmup_mb']:7.1f} -> {m['end_mb']:7.1f}  {m['growth_mb']:+6.1f}"
+                f"    {n:<24} {m['after_warmup_mb']:7.1f} -> {m['end_mb']:7.1f}  "
+                f"{m['growth_mb']:+6.1f}"
             )
         for name, ok in checks.items():
             print(f"  {'ok  ' if ok else 'FAIL'} {name}")

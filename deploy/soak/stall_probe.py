@@ -1,16 +1,16 @@
-"""Whole-machine stalls: a probe thread off the loop's CPU, and the loop's misses attributed to them.
+"""Whole-machine stalls: a probe thread off the loop's CPU, and the loop's misses put down to them.
 
-On the project's 2-vCPU VM the host stops the whole machine now and then for 5-130 ms: every
-process freezes at once, the loop skips the cycles in between, and these skipped cycles are most
-of a 10-minute soak's deadline misses (docs/reliability.md). They say nothing about the loop, so
-``lola soak`` tells them apart:
+On the project's 2-vCPU VM the host stops the whole machine now and then, for milliseconds to
+over a hundred: every process freezes at once, the loop skips the cycles in between, and these
+skipped cycles are most of a 10-minute soak's deadline misses (docs/reliability.md has the
+figures). They say nothing about the loop, so ``lola soak`` tells them apart:
 
 - ``StallProbe``: a thread pinned to the CPUs other than the loop's, at the lowest SCHED_FIFO
   priority where permitted, that sleeps 1 ms at a time and records every wake-up more than
   ``gap`` (4 ms) late, as wall-clock intervals. As a real-time thread it is woken within about
   0.1 ms whatever else its CPU runs, so a 4 ms gap on the other CPU at the time the loop missed
-  is the whole machine stopping, not the loop. (Without real-time priority, other load on its
-  CPU delays it too: 31 gaps in 25 s with two simulations running beside the group);
+  is the whole machine stopping, not the loop (without real-time priority, other load on its CPU
+  delays it too);
 - ``attribute_misses``: the loop's misses (skipped cycles and wake-ups more than 1 ms late, as
   ``deploy.report.build`` counts them) that fall within a probe gap (group time, +- one period) and
   those that do not.
@@ -53,13 +53,13 @@ class StallProbe(threading.Thread):
                 os.sched_setaffinity(tid, self.cpus)
             except OSError:
                 pass  # anywhere is still a probe, only a less certain one
-        try:  # the lowest real-time priority: other work on its CPU cannot delay it (a wake-up a ms)
+        # the lowest real-time priority: other work on its CPU cannot delay it (a wake-up a ms)
+        try:
             os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(1))
             self.realtime = True
         except (OSError, AttributeError):
-            self.realtime = (
-                False  # a normal thread: under load its own wake-ups can look like stalls
-            )
+            # a normal thread: under load its own wake-ups can look like stalls
+            self.realtime = False
         last = time.monotonic()
         while not self._stop_event.is_set():
             time.sleep(self.tick)
