@@ -1,7 +1,8 @@
 """The valid inputs every channel's mutations start from: messages, requests, files.
 
-Small on purpose: a decode costs ~40 us per object and a plan's CoM knots dominate its decode,
-so short examples that together hold every field keep 100,000 inputs per channel to seconds.
+Small on purpose: a decode's cost grows with the objects and knots it holds (a real plan carries
+~1,500 CoM knots), so short examples that together hold every field keep 100,000 inputs per
+channel to seconds.
 """
 
 from __future__ import annotations

@@ -40,8 +40,7 @@ from rt_core import messages as msgs
 
 # ---- zenoh message channels -------------------------------------------------------------------
 
-#: keys of no channel of the group, or of another process (wrong_key mutations)
-
+#: keys of no channel of the group, or another process's (wrong_key mutations)
 _WRONG_KEYS = (
     "lola/sys/heartbeat/Planner",
     "lola/sys/heartbeat/",
