@@ -25,7 +25,7 @@ import pytest
 from params import CONFIG
 
 from deploy.lockstep import LockstepRun, RunOptions
-from deploy.report import build_report, load_run
+from deploy.report.build import build_report, load_run
 from rt_core.model.robot_model import RobotModel
 from rt_core.world.scenario import load_scenario
 

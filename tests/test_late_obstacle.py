@@ -23,7 +23,7 @@ from params import CONFIG
 
 import planner.ssta.adapt as adapt_mod
 from deploy.lockstep import LockstepRun, RunOptions
-from deploy.report import build_report
+from deploy.report.build import build_report
 from perception_stub.timeline import Timeline
 from planner.service import StepPlanner
 from planner.ssta import SSTALimits

@@ -389,7 +389,7 @@ def test_flags_override_the_scenarios_plant() -> None:
 
 def test_the_report_names_the_runs_plant(tmp_path) -> None:
     from deploy.lockstep import LockstepRun, RunOptions
-    from deploy.report import build_report
+    from deploy.report.build import build_report
 
     sc = loads_scenario(BASE + '[plant]\nprofile = "harsh"\nseed = 9\n')
     out = tmp_path / "a.mcap"
