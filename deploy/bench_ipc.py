@@ -8,15 +8,14 @@ over the measured messages divided by their number: the cost a subscriber pays p
 
 Cases: the one-host zenoh configuration (``rt_core.zenoh_config.one_host_config``) with and
 without ``lowlatency``, each for a small message (a walk command, ~100 B) and a telemetry batch
-(50 controller cycles, ~12 KB); a blocking ``recv()`` on a FIFO handler. If ``rt_core.bus.shm_bus``
-exists, its one-way latency is measured too through its own API. Also the in-process cost of
-encoding and decoding (validating) the two messages.
+(50 controller cycles, ~12 KB); a blocking ``recv()`` on a FIFO handler; the shared-memory
+actuator bus (``measure_one_way_latency``). Also the in-process cost of encoding and decoding
+(validating) the two messages.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import multiprocessing as mp
 import os
@@ -187,16 +186,105 @@ def _run_zenoh(
 # ----------------------------------------------------------------------------------- shm bus
 
 
-def _run_shm_bus(count: int, period: float) -> dict[str, Any] | str:
-    """The actuator bus, through whatever API rt_core.bus.shm_bus offers; a reason string if unusable."""
-    if importlib.util.find_spec("rt_core.bus.shm_bus") is None:
-        return "rt_core/bus/shm_bus.py does not exist yet"
-    bench = getattr(importlib.import_module("rt_core.bus.shm_bus"), "measure_one_way_latency", None)
-    if bench is None:
-        return (
-            "rt_core.bus.shm_bus has no measure_one_way_latency(count, period) -> list of seconds"
-        )
-    lat = bench(count, period)
+def _latency_writer(
+    run_id: str,
+    count: int,
+    period_s: float,
+    cpu: int | None,
+    priority: int,
+    ready: mp.synchronize.Event,
+) -> None:
+    """Peer process: publish ``count`` states ``period_s`` apart (each stamped with publish_ns).
+
+    Runs on ``cpu`` (None: every CPU of the machine, not the affinity inherited from a pinned
+    parent) under SCHED_FIFO ``priority`` (0: SCHED_OTHER).
+    """
+    from rt_core.bus.segment import ShmBus
+    from rt_core.rt_loop import configure_realtime
+
+    cpus = {cpu} if cpu is not None else set(range(os.cpu_count() or 1))
+    try:
+        os.sched_setaffinity(0, cpus)
+    except OSError:
+        pass
+    settings = configure_realtime(
+        None, priority, lock_memory=False, freeze_gc=False, dma_latency=False
+    )
+    bus = ShmBus.attach(run_id, timeout_s=10.0)
+    try:
+        sim = bus.sim_side()
+        ready.set()
+        t = time.monotonic()
+        for i in range(count):
+            t += period_s
+            time.sleep(max(0.0, t - time.monotonic()))
+            sim.state["sim_time"] = i * period_s
+            sim.publish_state()
+    finally:
+        bus.close()
+        settings.restore()
+
+
+def measure_one_way_latency(
+    count: int = 1000,
+    period: float | None = None,
+    timeout_s: float = 1.0,
+    *,
+    writer_cpu: int | None = None,
+    writer_priority: int = 0,
+) -> list[float]:
+    """One-way actuator bus latency, s: a writer process publishes ``count`` states, this process
+    is woken by the FIFO.
+
+    Each value is ``t_read - publish_ns``: from just before the writer's seqlock write to the
+    moment this process holds a consistent copy after its FIFO wake-up (both CLOCK_MONOTONIC).
+    A state overwritten before this side woke up is not seen (free-running semantics: the reader
+    gets the newest), so the list can be shorter than ``count``. The reader runs with this
+    process's scheduling; the writer on ``writer_cpu`` at ``writer_priority`` (see
+    ``_latency_writer``). ``period`` defaults to the bus's (``DEFAULT_PERIOD_S``).
+    """
+    from rt_core.bus.errors import BusError
+    from rt_core.bus.layout import DEFAULT_PERIOD_S
+    from rt_core.bus.segment import ShmBus, new_run_id
+
+    period = DEFAULT_PERIOD_S if period is None else period
+    if count < 1 or not period > 0:
+        raise ValueError(f"count must be >= 1 and period > 0, got {count!r}, {period!r}")
+    run_id = new_run_id()
+    bus = ShmBus.create(run_id)
+    ctx = mp.get_context("spawn")
+    ready = ctx.Event()
+    proc = ctx.Process(
+        target=_latency_writer,
+        args=(run_id, count, period, writer_cpu, writer_priority, ready),
+        daemon=True,
+    )
+    lat: list[float] = []
+    try:
+        ctl = bus.controller_side()
+        proc.start()
+        while not ready.wait(0.1):
+            if not proc.is_alive():
+                raise BusError(
+                    f"latency writer process exited with status {proc.exitcode} before publishing"
+                )
+        while int(ctl.state["counter"]) < count:
+            if not ctl.wait_state(timeout_s=timeout_s):
+                break
+            lat.append((time.monotonic_ns() - int(ctl.state["publish_ns"])) * 1e-9)
+    finally:
+        if proc.pid is not None:
+            proc.join(timeout=5.0)
+            if proc.is_alive():
+                proc.kill()
+                proc.join()
+        bus.close()
+    return lat
+
+
+def _run_shm_bus(count: int, period: float) -> dict[str, Any]:
+    """The actuator bus's one-way latency (``measure_one_way_latency``)."""
+    lat = measure_one_way_latency(count, period)
     return {"received": len(lat), "latency_us": _pct(lat)}
 
 

@@ -14,7 +14,7 @@ In one invocation, each in a fresh process (so that real-time settings never lea
 - the actuator bus's one-way latency: a writer process (the simhost's role, on another CPU,
   SCHED_OTHER unless ``--writer-rt``) publishes a state every period, the reader (the controller's
   role, pinned, SCHED_FIFO) sleeps on the FIFO and takes a consistent copy
-  (``rt_core.bus.shm_bus.measure_one_way_latency``).
+  (``deploy.bench_ipc.measure_one_way_latency``).
 
 To time the real controller cycle, call ``rt_core.rt_loop.measure_loop(cycle_fn, period_s,
 duration_s, stages=..., cpu=..., priority=...)`` with a function that calls ``cycle.mark(stage)``
@@ -60,7 +60,7 @@ class SyntheticCycle:
     def __init__(self, reps: int = 1, seed: int = 0) -> None:
         import msgpack
 
-        from rt_core.bus.shm_bus import ShmBus, new_run_id
+        from rt_core.bus.segment import ShmBus, new_run_id
 
         self.reps = max(1, int(reps))
         rng = np.random.default_rng(seed)
@@ -196,7 +196,7 @@ def _run_loop_child(kind: str, opts: dict[str, Any], out: mp.queues.Queue[Any]) 
 
 def _run_bus_child(opts: dict[str, Any], out: mp.queues.Queue[Any]) -> None:
     try:
-        from rt_core.bus.shm_bus import measure_one_way_latency
+        from deploy.bench_ipc import measure_one_way_latency
 
         settings = configure_realtime(opts["cpu"], opts["priority"], lock_memory=False)
         applied = settings_dict(settings, opts)

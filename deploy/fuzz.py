@@ -1656,7 +1656,8 @@ class BusTarget(Target):
     name = "bus_record"
 
     def __init__(self) -> None:
-        from rt_core.bus.shm_bus import DEFAULT_LAYOUT, BusLayoutError
+        from rt_core.bus.errors import BusLayoutError
+        from rt_core.bus.layout import DEFAULT_LAYOUT
         from rt_core.bus.zenoh_transport import SCHEMA, decode_record
 
         self.errors = (BusLayoutError,)

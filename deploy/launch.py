@@ -49,7 +49,7 @@ from pathlib import Path
 
 from deploy.mcap_read import segment_path as recording_segment
 from rt_core import messages as msgs
-from rt_core.bus.shm_bus import new_run_id, segment_path
+from rt_core.bus.segment import new_run_id, segment_path
 from rt_core.controller.watchdog import STANDING_DETAIL
 from rt_core.group import ENV_CERTS, ENV_ROUTER, GroupNode
 from rt_core.rt_loop import cpu_resume_latency, set_cpu_resume_latency

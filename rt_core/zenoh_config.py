@@ -14,7 +14,7 @@ Why these settings (measured on the project's 2-core VM with zenoh 1.10, see doc
   default; ``lola bench ipc`` measures what it is worth (see docs/channels.md).
 - Shared memory transport is off by default: its ``/dev/shm/*.zenoh`` files outlive killed
   processes, and the group's messages are small. The hard 2 ms path does not use zenoh at all
-  (the actuator bus is ``rt_core/bus/shm_bus.py``).
+  (the actuator bus is ``rt_core/bus/``).
 - The largest accepted network message is bounded (``MAX_MESSAGE_BYTES``) so that a peer cannot
   make a process allocate a gigabyte; the message decoders bound each channel further.
 - Several hosts: one zenoh *router* (a Python session opened in router mode is enough) listens on

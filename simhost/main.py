@@ -32,14 +32,14 @@ import traceback
 import numpy as np
 
 from rt_core import messages as msgs
-from rt_core.bus.shm_bus import (
+from rt_core.bus.layout import (
     MODE_HOLD,
     MODE_POSITION,
     STATUS_FALLEN,
     STATUS_RUNNING,
     STATUS_SERVO_ON,
-    ShmBus,
 )
+from rt_core.bus.segment import ShmBus
 from rt_core.gc_policy import freeze_startup_heap
 from rt_core.group import GroupNode, add_session_arguments
 from rt_core.model.posture import COM_HEIGHT, standing_configuration

@@ -9,16 +9,10 @@ import msgpack
 import numpy as np
 import pytest
 
-from rt_core.bus import shm_bus as sb
-from rt_core.bus.shm_bus import (
-    DEFAULT_LAYOUT,
-    STATE_FIELDS,
-    BusLayout,
-    BusLayoutError,
-    Field,
-    new_record,
-    new_run_id,
-)
+from rt_core.bus.errors import BusLayoutError
+from rt_core.bus.layout import DEFAULT_LAYOUT, MODE_POSITION, STATE_FIELDS, BusLayout, Field
+from rt_core.bus.segment import new_run_id
+from rt_core.bus.sides import new_record
 from rt_core.bus.zenoh_transport import (
     SCHEMA,
     ZenohControllerSide,
@@ -170,7 +164,7 @@ def test_lockstep_round_trip_between_two_processes():
                     seen.append(k)
                     last = k
                     ctl.command["q_ref"][:] = 10.0 * k
-                    ctl.command["mode"] = sb.MODE_POSITION
+                    ctl.command["mode"] = MODE_POSITION
                     ctl.publish_command()
                 assert ctl.lockstep
             assert ctl.session.is_closed()

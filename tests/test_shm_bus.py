@@ -12,24 +12,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rt_core.bus import shm_bus as sb
-from rt_core.bus.shm_bus import (
+from rt_core.bus.errors import BusError, BusInUseError, BusLayoutError, StaleSegmentError
+from rt_core.bus.layout import (
     COMMAND_FIELDS,
     DEFAULT_LAYOUT,
     HEADER_DTYPE,
+    MODE_POSITION,
     STATE_FIELDS,
-    BusError,
-    BusInUseError,
+    STATUS_LOCKSTEP,
     BusLayout,
-    BusLayoutError,
     Field,
-    SeqlockBlock,
-    ShmBus,
-    StaleSegmentError,
-    new_record,
-    new_run_id,
-    segment_path,
 )
+from rt_core.bus.segment import ShmBus, new_run_id, segment_path
+from rt_core.bus.seqlock import SeqlockBlock, select_fence
+from rt_core.bus.sides import BlockReader, new_record
 from rt_core.model.robot_model import ACTUATED_JOINTS
 
 SPAWN = mp.get_context("spawn")
@@ -147,7 +143,7 @@ def test_seqlock_reader_refuses_a_block_held_odd_by_a_dead_writer():
     seq[0] = int(seq[0]) + 1  # writer died between its two increments
     dst = np.zeros(blk.nbytes, np.uint8)
     assert blk.read_into(dst, max_retries=50) == -1
-    reader = sb.BlockReader(lambda d: blk.read_into(d, max_retries=50), blk.dtype)
+    reader = BlockReader(lambda d: blk.read_into(d, max_retries=50), blk.dtype)
     assert reader.read() is False
     assert reader.failed_reads == 1 and reader.stale == 1 and int(reader.record["counter"]) == 0
 
@@ -271,17 +267,15 @@ def test_attach_reads_what_the_creator_wrote(run_id):
             assert ctl.read_state() is True and ctl.state_stale == 0
             assert np.array_equal(ctl.state["q"], np.linspace(-1, 1, 24))
             assert (
-                ctl.state["foot_ft"][1, 2] == 412.5
-                and int(ctl.state["status"]) & sb.STATUS_LOCKSTEP
+                ctl.state["foot_ft"][1, 2] == 412.5 and int(ctl.state["status"]) & STATUS_LOCKSTEP
             )
             assert [ctl.read_state() for _ in range(3)] == [False] * 3 and ctl.state_stale == 3
             ctl.command["q_ref"][:] = 0.25
-            ctl.command["mode"] = sb.MODE_POSITION
+            ctl.command["mode"] = MODE_POSITION
             assert ctl.publish_command() == 1
             assert sim.read_command() is True
             assert (
-                int(sim.command["state_counter"]) == 1
-                and int(sim.command["mode"]) == sb.MODE_POSITION
+                int(sim.command["state_counter"]) == 1 and int(sim.command["mode"]) == MODE_POSITION
             )
             assert np.all(sim.command["q_ref"] == 0.25)
 
@@ -324,7 +318,7 @@ def test_bad_arguments_are_named(run_id):
     with pytest.raises(BusError, match="no actuator bus segment appeared within 0 s"):
         ShmBus.attach(run_id, timeout_s=0)
     with pytest.raises(BusError, match="LOLA_BUS_FENCE"):
-        sb._select_fence("sometimes")
+        select_fence("sometimes")
 
 
 # ----------------------------------------------------------------- lifetime and stale segments
@@ -458,7 +452,7 @@ def test_lockstep_exchange_between_two_processes_loses_and_repeats_no_cycle(run_
                 seen.append(k)
                 last = k
                 ctl.command["q_ref"][:] = 10.0 * k
-                ctl.command["mode"] = sb.MODE_POSITION
+                ctl.command["mode"] = MODE_POSITION
                 ctl.publish_command()
         answered, problems = q.get(timeout=30)
     finally:
@@ -480,6 +474,8 @@ def test_wait_times_out_and_counts_as_stale(run_id):
 
 
 def test_one_way_latency_is_measured_up_to_the_last_message():
-    lat = sb.measure_one_way_latency(count=100, period=0.001)
+    from deploy.bench_ipc import measure_one_way_latency
+
+    lat = measure_one_way_latency(count=100, period=0.001)
     assert 0 < len(lat) <= 100  # states overwritten before the reader woke are not seen
     assert all(x > 0 for x in lat)

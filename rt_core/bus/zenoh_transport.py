@@ -1,7 +1,8 @@
-"""The actuator bus over zenoh, for a simulator on another host: the same two sides as ``shm_bus``.
+"""The actuator bus over zenoh, for a simulator on another host: the same two ends as over shared
+memory.
 
 ``ZenohSimSide`` and ``ZenohControllerSide`` have the attributes and methods of
-``shm_bus.SimSide`` and ``shm_bus.ControllerSide`` (``state``, ``command``, ``publish_state``,
+``sides.SimSide`` and ``sides.ControllerSide`` (``state``, ``command``, ``publish_state``,
 ``read_command``, ``wait_command``, ``read_state``, ``wait_state``, ``publish_command``, the
 staleness counters, ``close``), so the controller and the simhost run unchanged on either bus.
 
@@ -37,18 +38,10 @@ import msgpack
 import numpy as np
 import zenoh
 
-from rt_core.bus.shm_bus import (
-    DEFAULT_LAYOUT,
-    STATUS_LOCKSTEP,
-    BlockReader,
-    BusError,
-    BusLayout,
-    BusLayoutError,
-    ControllerEndReads,
-    SimEndReads,
-    check_run_id,
-    new_record,
-)
+from rt_core.bus.errors import BusError, BusLayoutError
+from rt_core.bus.layout import DEFAULT_LAYOUT, STATUS_LOCKSTEP, BusLayout
+from rt_core.bus.segment import check_run_id
+from rt_core.bus.sides import BlockReader, ControllerEndReads, SimEndReads, new_record
 
 SCHEMA = "lola.bus/1"
 KEY_PREFIX = "lola/bus"
@@ -110,8 +103,9 @@ def decode_record(payload: bytes, block: str, layout_hash: int, out: np.ndarray)
         got = msg.get("layout")
         got_text = f"{got:#018x}" if isinstance(got, int) else repr(got)
         raise BusLayoutError(
-            f"{block} message layout hash {got_text} differs from this build's {layout_hash:#018x}: "
-            f"the two sides were built with different field lists or joint orders"
+            f"{block} message layout hash {got_text} differs from this build's "
+            f"{layout_hash:#018x}: the two sides were built with different field lists or joint "
+            "orders"
         )
     rec = msg.get("rec")
     if not isinstance(rec, bytes) or len(rec) != n:
@@ -121,7 +115,8 @@ def decode_record(payload: bytes, block: str, layout_hash: int, out: np.ndarray)
 
 
 class _Endpoint:
-    """A zenoh session with one publisher (our block) and one ring-channel subscriber (the peer's)."""
+    """A zenoh session with one publisher (our block) and one ring-channel subscriber (the
+    peer's)."""
 
     def __init__(
         self,
@@ -189,7 +184,8 @@ class _Endpoint:
             time.sleep(min(self._poll_s, remaining))
 
     def wait_peer(self, timeout_s: float = 10.0) -> bool:
-        """Wait until the peer's subscriber to our block is known (then nothing we publish lacks a route)."""
+        """Wait until the peer's subscriber to our block is known (then nothing we publish lacks a
+        route)."""
         deadline = time.monotonic() + timeout_s
         while not self._pub.matching_status.matching:
             if time.monotonic() >= deadline:
@@ -216,7 +212,7 @@ class _Endpoint:
 
 
 class ZenohSimSide(_Endpoint, SimEndReads):
-    """The simhost's end over zenoh (see ``shm_bus.SimSide``)."""
+    """The simhost's end over zenoh (see ``sides.SimSide``)."""
 
     def __init__(
         self,
@@ -256,7 +252,7 @@ class ZenohSimSide(_Endpoint, SimEndReads):
         return self._reader.read()
 
     def wait_command(self, answering: int | None = None, timeout_s: float = 0.1) -> bool:
-        """As ``shm_bus.SimSide.wait_command``: a command answering ``answering``, or any new one."""
+        """As ``sides.SimSide.wait_command``: a command answering ``answering``, or any new one."""
         r = self._reader
         if answering is None:
             last = r.counter
@@ -265,7 +261,7 @@ class ZenohSimSide(_Endpoint, SimEndReads):
 
 
 class ZenohControllerSide(_Endpoint, ControllerEndReads):
-    """The controller's end over zenoh (see ``shm_bus.ControllerSide``)."""
+    """The controller's end over zenoh (see ``sides.ControllerSide``)."""
 
     def __init__(
         self,

@@ -64,7 +64,7 @@ from pathlib import Path
 import numpy as np
 
 from rt_core import messages as msgs
-from rt_core.bus.shm_bus import ShmBus, segment_path
+from rt_core.bus.segment import ShmBus, segment_path
 from rt_core.controller.pipe_link import LinkError, LoopEnd, decode_payload, make_pipes
 from rt_core.controller.plan_reference import PlanQueue
 from rt_core.controller.telemetry import TelemetryBuffer
