@@ -27,7 +27,8 @@ import numpy as np
 import pinocchio as pin
 
 from deploy.machine import cpu_model
-from rt_core.controller.distance import OBSTACLE, DistanceEngine
+from rt_core.controller.distance.engine import DistanceEngine
+from rt_core.controller.distance.pairs import OBSTACLE
 from rt_core.model.robot_model import RobotModel
 from rt_core.model.ssv_model import SSV
 

@@ -17,7 +17,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from ssv_reference import closest_point_segment, core_closest_points
 
-from rt_core.controller.distance import OBSTACLE, SELF, DistanceEngine
+from rt_core.controller.distance.engine import DistanceEngine
+from rt_core.controller.distance.pairs import OBSTACLE, SELF
 from rt_core.model.coal_shapes import DEGENERATE_LENGTH
 from rt_core.model.robot_model import RobotModel
 from rt_core.model.ssv_model import SSV, BoundingLine, Segment, SSVModel
@@ -489,7 +490,7 @@ def test_cached_tree_cull_equals_the_exact_query_along_a_walk(lola):
         q[7:] = np.clip(q[7:], lola.joint_lower, lola.joint_upper)
         pin.computeJointJacobians(lola.model, data, q)
         res = eng.evaluate_data(data, (0.02, 0.05))
-        ref._cull_cache = None  # the reference queries the tree every time
+        ref._broadphase.cache = None  # the reference queries the tree every time
         full = ref.evaluate_data(data)
         active = {res.obstacle_ids[j] for j in res.second[res.kind == OBSTACLE]}
         assert active == {full.obstacle_ids[j] for j in full.second[full.kind == OBSTACLE]}

@@ -9,7 +9,8 @@ import pinocchio as pin
 import pytest
 
 from deploy.bench_distance import standing_configuration
-from rt_core.controller.distance import OBSTACLE, SELF, DistanceEngine
+from rt_core.controller.distance.engine import DistanceEngine
+from rt_core.controller.distance.pairs import OBSTACLE, SELF
 from rt_core.model.robot_model import RobotModel
 from rt_core.model.ssv_model import SSV
 
@@ -84,7 +85,8 @@ def test_gradient_matches_finite_differences(lola, seed):
     assert res.obstacles_active == 3, "the obstacles must be active for the test to mean anything"
     central, kink = finite_difference(eng, lola.model, q, res)
     # pairs whose cores intersect have d = -(r1 + r2), constant: there the engine returns the
-    # push-apart fallback direction, not a derivative (documented in rt_core/controller/distance.py)
+    # push-apart fallback direction, not a derivative (documented in
+    # rt_core/controller/distance/witness.py)
     crossing = res.d <= -(res.r1 + res.r2) + 1e-9
     kink[crossing] = True
     compared = ~kink

@@ -151,7 +151,7 @@ def test_gradient_from_the_detailed_pairs_equals_the_full_gradient(robot):
     equals the gradient over all pairs of a full evaluation to 1e-12, every pair it left out is at
     or beyond its activation distance, and the swing-leg clearance test agrees with a name-based
     reference. Cycles with and without active pairs and with the joint-limit term both occur."""
-    from rt_core.controller.distance import OBSTACLE, SELF
+    from rt_core.controller.distance.pairs import OBSTACLE, SELF
 
     q, ik = _setup(robot)
     rca = ReactiveCollisionAvoidance(robot, RCAParams())

@@ -47,7 +47,8 @@ import numpy as np
 import numpy.polynomial.polynomial as npoly  # imported here: numpy loads it lazily, and that cost
 import pinocchio as pin  # the loop 3-4 ms at the first swing's re-planning
 
-from rt_core.controller.distance import SELF, DistanceEngine, PairDistances
+from rt_core.controller.distance.engine import DistanceEngine
+from rt_core.controller.distance.pairs import SELF, PairDistances
 from rt_core.model.ik import RMRC, SLICE_FOOT, TaskTargets
 from rt_core.model.robot_model import LEG_JOINTS, RobotModel
 from rt_core.model.ssv_model import SSV
