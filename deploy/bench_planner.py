@@ -42,8 +42,8 @@ import numpy as np
 
 from deploy.machine import cpu_model, machine_name
 from planner.service import StepPlanner
-from rt_core.gc_policy import collect_when_idle, freeze_startup_heap
 from rt_core.model.ssv_model import SSV
+from rt_core.process_startup import collect_when_idle, freeze_startup_heap
 from rt_core.walking.com_preview import preview_gains
 from rt_core.walking.pattern import CoMState, PatternParams, WalkingPattern
 from rt_core.walking.step_plan import StepPlan
@@ -135,7 +135,7 @@ LONG_WALK_RANGES = ((0, 50), (500, 550))
 def run_long_walk(scenario: str = "soak") -> dict:
     """StepPlanner.plan times over a long walk in lockstep order (``deploy.lockstep``'s: the
     obstacles perception reports at each step's start set before its plan), by step range, with
-    the planner process's collector policy (``rt_core.gc_policy``: start-up heap frozen, automatic
+    the planner process's collector policy (``rt_core.process_startup``: start-up heap frozen, automatic
     collection off, one collection after each plan; without it a 37 ms full collection fell
     inside plan 493)."""
     from perception_stub.timeline import Timeline

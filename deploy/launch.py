@@ -52,6 +52,7 @@ from rt_core import messages as msgs
 from rt_core.bus.segment import new_run_id, segment_path
 from rt_core.controller.watchdog import STANDING_DETAIL
 from rt_core.group import ENV_CERTS, ENV_ROUTER, GroupNode
+from rt_core.process_startup import SINGLE_THREAD_BLAS
 from rt_core.rt_loop import cpu_resume_latency, set_cpu_resume_latency
 
 STARTUP_TIMEOUT = 90.0  # s: importing MuJoCo and pinocchio on a loaded 2-core machine takes a while
@@ -126,11 +127,6 @@ class LaunchOptions:
         default_factory=list
     )  # a router's endpoints instead of the run directory
     certs: Path | None = None  # certificate directory for mutual TLS with the router
-
-
-#: BLAS thread pools off in every child: on two cores a pool thread only competes with the hard
-#: loop, and a BLAS call split across threads makes the caller wait for the slowest of them
-SINGLE_THREAD_BLAS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 def child_env() -> dict[str, str]:

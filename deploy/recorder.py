@@ -42,6 +42,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 
 from deploy import chunk_index_store
 from rt_core import messages as msgs
+from rt_core.process_startup import start_process
 
 log = logging.getLogger("lola.recorder")
 
@@ -452,7 +453,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "on stdin before creating the file and recording; end of stdin ends it without a file",
     )
     args = p.parse_args(list(argv) if argv is not None else None)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s recorder %(levelname)s %(message)s")
+    start_process("recorder")
     meta = {}
     for kv in args.meta:
         k, sep, v = kv.partition("=")

@@ -570,9 +570,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Exit status: 0 stopped cleanly, 1 failed while running, 2 bad arguments or scenario."""
     args = build_parser().parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO, format="%(asctime)s perception %(levelname)s %(message)s"
-    )
+    from rt_core.process_startup import start_process
+
+    start_process("perception")
     from rt_core.group import GroupNode
     from rt_core.zenoh_config import ZenohConfigError
 

@@ -9,9 +9,7 @@ channels every millisecond: a plan is ready within a few ms of the request (budg
 from __future__ import annotations
 
 import argparse
-import gc
 import logging
-import os
 import sys
 import time
 import traceback
@@ -19,8 +17,8 @@ from pathlib import Path
 
 from planner.service import StepPlanner
 from rt_core import messages as msgs
-from rt_core.gc_policy import collect_when_idle, freeze_startup_heap
 from rt_core.group import GroupNode
+from rt_core.process_startup import GcPolicy, collect_when_idle, start_process
 from rt_core.walking.pattern import PLAN_BUDGET_S, CoMState
 from rt_core.walking.step_sequence import walk_command_from_spec
 from rt_core.world.scenario import load_scenario
@@ -41,21 +39,19 @@ def main(argv: list[str] | None = None) -> int:
         help="run on this CPU (by default the launcher keeps it off the controller loop's CPU)",
     )
     args = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s planner %(levelname)s %(message)s")
-    if args.cpu is not None:
-        try:
-            os.sched_setaffinity(0, {args.cpu})
-        except OSError as exc:
-            log.warning("cannot pin the planner to CPU %d: %s", args.cpu, exc)
+    # no automatic collection while planning: one collection after each answered request
+    startup = start_process(
+        "planner",
+        gc_policy=GcPolicy.COLLECT_WHEN_IDLE,
+        cpus=None if args.cpu is None else {args.cpu},
+    )
     node = GroupNode("planner", args.run_dir)
     try:
         scenario = load_scenario(args.scenario)
         planner = StepPlanner(walk_command_from_spec(scenario.walk))
         requests = node.subscribe(msgs.KEY_PLAN_REQUEST, 16)
         obstacles = node.subscribe(msgs.KEY_OBSTACLES, 4)
-        # no automatic collection while planning: one collection after each answered request
-        freeze_startup_heap()
-        gc.disable()
+        startup.heap_built()
         node.status("ready")
         if node.wait_start() is None:
             node.close()

@@ -40,10 +40,10 @@ from rt_core.bus.layout import (
     STATUS_SERVO_ON,
 )
 from rt_core.bus.segment import ShmBus
-from rt_core.gc_policy import freeze_startup_heap
 from rt_core.group import GroupNode, add_session_arguments
 from rt_core.model.posture import COM_HEIGHT, standing_configuration
 from rt_core.model.robot_model import RobotModel
+from rt_core.process_startup import GcPolicy, start_process
 from rt_core.rt_loop import PeriodicLoop
 from rt_core.world.objects import RealObject
 from rt_core.world.scenario import load_scenario
@@ -160,7 +160,6 @@ class SimProcess:
     # -- loops -------------------------------------------------------------------------------------
     def run(self) -> int:
         node = self.node
-        freeze_startup_heap()  # a full collection of the start-up heap would stall the world's clock
         node.status("ready")
         if node.wait_start() is None:
             return 0
@@ -233,9 +232,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     add_session_arguments(p)
     args = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s simhost %(levelname)s %(message)s")
+    # a full collection of the start-up heap would stall the world's clock
+    startup = start_process("simhost", gc_policy=GcPolicy.FROZEN)
     proc = SimProcess(args)
     try:
+        startup.heap_built()
         code = proc.run()
     except Exception as exc:
         traceback.print_exc()

@@ -48,9 +48,9 @@ from pathlib import Path
 from rt_core import messages as msgs
 from rt_core.controller.pipe_link import BridgeEnd
 from rt_core.controller.watchdog import ObstacleWatch
-from rt_core.gc_policy import freeze_startup_heap
 from rt_core.group import GroupNode
 from rt_core.model.ssv_model import ssvs_key
+from rt_core.process_startup import GcPolicy, start_process
 from rt_core.walking.step_plan import StepPlan
 
 log = logging.getLogger("lola.controller.bridge")
@@ -204,22 +204,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--read-fd", type=int, required=True)
     p.add_argument("--write-fd", type=int, required=True)
     args = p.parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO, format="%(asctime)s controller-bridge %(levelname)s %(message)s"
-    )
+    # plans pass through here: under load, a fair share of a busy CPU made them 15 ms late (nice),
+    # and no full collection of the start-up heap may delay one (frozen)
+    startup = start_process("controller-bridge", gc_policy=GcPolicy.FROZEN, nice=BRIDGE_NICE)
     end = BridgeEnd(args.read_fd, args.write_fd)
-    try:  # plans pass through here: under load, a fair share of a busy CPU made them 15 ms late
-        os.setpriority(os.PRIO_PROCESS, 0, BRIDGE_NICE)
-    except OSError as exc:
-        log.warning(
-            "bridge keeps its nice value (%s): plans may arrive late when the CPUs are busy", exc
-        )
     node = GroupNode("controller", args.run_dir)
     for sig in (signal.SIGINT, signal.SIGTERM):  # the loop decides when the controller ends
         signal.signal(sig, signal.SIG_IGN)
     try:
         bridge = Bridge(node, end)
-        freeze_startup_heap()  # plans pass through here: no full collection of the start-up heap
+        startup.heap_built()
         return bridge.run()
     except Exception as exc:  # noqa: BLE001 - reported, then the loop sees the pipe close
         log.exception("bridge failed")

@@ -44,16 +44,16 @@ the state's simulation time.
 
 from __future__ import annotations
 
-import os
+from rt_core.process_startup import limit_blas_threads, start_process
 
 # before numpy loads: no BLAS thread pool in the hard loop's process (it must run one thread)
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+limit_blas_threads()
 
 import argparse
 import collections
 import dataclasses
 import logging
+import os
 import signal
 import subprocess
 import sys
@@ -547,9 +547,8 @@ def main(argv: list[str] | None = None) -> int:
         help="reactive collision avoidance off (distances still computed)",
     )
     args = p.parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO, format="%(asctime)s controller %(levelname)s %(message)s"
-    )
+    # the collector, CPU and SCHED_FIFO of the loop: configure_realtime when it starts (run)
+    start_process("controller")
     proc = ControllerProcess(args)
     try:
         code = proc.run()
