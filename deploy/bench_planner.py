@@ -135,9 +135,9 @@ LONG_WALK_RANGES = ((0, 50), (500, 550))
 def run_long_walk(scenario: str = "soak") -> dict:
     """StepPlanner.plan times over a long walk in lockstep order (``deploy.lockstep``'s: the
     obstacles perception reports at each step's start set before its plan), by step range, with
-    the planner process's collector policy (``rt_core.process_startup``: start-up heap frozen, automatic
-    collection off, one collection after each plan; without it a 37 ms full collection fell
-    inside plan 493)."""
+    the planner process's collector policy (``rt_core.process_startup``: start-up heap frozen,
+    automatic collection off, one collection after each plan; without it a 37 ms full collection
+    fell inside plan 493)."""
     from perception_stub.timeline import Timeline
     from rt_core.walking.step_sequence import walk_command_from_spec
     from rt_core.world.scenario import load_scenario

@@ -33,7 +33,8 @@ def lola() -> RobotModel:
 
 
 def two_segment_robot(base: RobotModel, a: list[SSV], b: list[SSV]) -> RobotModel:
-    """The robot with only torso (SSVs a) and pelvis (SSVs b), self-paired; torso also meets obstacles."""
+    """The robot with only torso (SSVs a) and pelvis (SSVs b), self-paired; torso also meets
+    obstacles."""
     ssv = SSVModel(
         segments={"torso": Segment("torso", tuple(a)), "pelvis": Segment("pelvis", tuple(b))},
         self_pairs=(("torso", "pelvis"),),
@@ -55,8 +56,9 @@ def world(s: SSV, M: pin.SE3) -> SSV:
 
 
 def degeneracy(s: SSV) -> float:
-    """The documented extra error of a nearly degenerate core (rt_core.model.coal_shapes): the length of a
-    line, or the height of a triangle over its longest edge, when below DEGENERATE_LENGTH."""
+    """The documented extra error of a nearly degenerate core (rt_core.model.coal_shapes): the
+    length of a line, or the height of a triangle over its longest edge, when below
+    DEGENERATE_LENGTH."""
     p = s.points
     if s.kind == "line":
         L = float(np.linalg.norm(p[1] - p[0]))
@@ -150,7 +152,7 @@ def check_pair(res, i: int, A: list[SSV], B: list[SSV]) -> None:
         ), "witness points are not on the cores of a minimizing element pair"
         assert np.linalg.norm(c2 - c1) == pytest.approx(core_ref, abs=tol)
         np.testing.assert_allclose(n, (c2 - c1) / np.linalg.norm(c2 - c1), atol=1e-7)
-    else:  # (nearly) intersecting cores: d >= -(r1 + r2) and the normal still exists (checked above)
+    else:  # (nearly) intersecting cores: d >= -(r1 + r2), the normal still exists (checked above)
         assert d >= -(res.r1[i] + res.r2[i]) - 1e-15
 
 
@@ -169,7 +171,7 @@ def evaluate_both(base: RobotModel, A: list[SSV], B: list[SSV], M: pin.SE3):
     return res, [world(a, M) for a in A], [world(b, M) for b in B]
 
 
-# -- hypothesis strategies --------------------------------------------------------------------------
+# -- hypothesis strategies -------------------------------------------------------------------
 coord = st.floats(-0.4, 0.4, allow_nan=False, allow_infinity=False)
 radius = st.floats(0.0, 0.15, allow_nan=False, allow_infinity=False)
 
@@ -369,12 +371,13 @@ def test_analytic_sphere_pair_and_gradient_sign(lola):
     np.testing.assert_allclose(res.n, [[1, 0, 0], [1, 0, 0]], atol=1e-15)
     np.testing.assert_allclose(res.p1[1], [0.1, 0, 0], atol=1e-15)
     np.testing.assert_allclose(res.p2[1], [0.3, 0, 0], atol=1e-15)
-    # moving the base (both torso and pelvis) along +x: self distance unchanged, obstacle distance -1
+    # moving the base (both torso and pelvis) along +x: self distance unchanged, obstacle distance
+    # -1
     assert res.grad[0, 0] == pytest.approx(0.0, abs=1e-15)
     assert res.grad[1, 0] == pytest.approx(-1.0, abs=1e-15)
 
 
-# -- the real model: hierarchy and API --------------------------------------------------------------
+# -- the real model: hierarchy and API ---------------------------------------------------------
 def random_configuration(robot: RobotModel, rng: np.random.Generator) -> np.ndarray:
     q = robot.neutral()
     q[7:] = rng.uniform(robot.joint_lower, robot.joint_upper)
@@ -412,7 +415,8 @@ def set_distance(A: list[SSV], B: list[SSV]) -> float:
 
 @pytest.mark.parametrize("seed,count", [(s, 40) for s in range(5)] + [(s, 7) for s in range(5, 9)])
 def test_bbl_check_never_drops_a_pair_within_activation(lola, seed, count):
-    """41 obstacles use the broadphase tree, 8 (at most 15 shapes) the direct collide() per shape."""
+    """41 obstacles use the broadphase tree, 8 (at most 15 shapes) the direct collide() per
+    shape."""
     rng = np.random.default_rng(seed)
     eng = DistanceEngine(lola, obstacle_activation=0.15)
     q = random_configuration(lola, rng)
@@ -464,11 +468,12 @@ def test_bbl_check_never_drops_a_pair_within_activation(lola, seed, count):
 
 
 def test_cached_tree_cull_equals_the_exact_query_along_a_walk(lola):
-    """The tree's candidates are reused while the BBL stays inside the cached query capsule: along a
-    walk (base moving 2.4 m forward, legs and arms moving) past 200 obstacles (tree mode), the active
-    obstacles are those of an uncached query in every configuration, and also those within the
-    activation distance of the BBL by an independent distance; the tree was queried far less often
-    than once per evaluation, but more than once, and obstacles entered and left the active set."""
+    """The tree's candidates are reused while the BBL stays inside the cached query capsule: along
+    a walk (base moving 2.4 m forward, legs and arms moving) past 200 obstacles (tree mode), the
+    active obstacles are those of an uncached query in every configuration, and also those within
+    the activation distance of the BBL by an independent distance; the tree was queried far less
+    often than once per evaluation, but more than once, and obstacles entered and left the active
+    set."""
     rng = np.random.default_rng(11)
     eng = DistanceEngine(lola, obstacle_activation=0.05)
     ref = DistanceEngine(lola, obstacle_activation=0.05)

@@ -143,13 +143,15 @@ def test_floating_base_invariances(lola):
 def test_detail_mode_equals_the_full_evaluation(lola, seed):
     """``evaluate_data(data, detail=(d_self, d_obstacle))`` along a random motion past obstacles at
     the legs: the same distances and pair set as the full evaluation, witness points, normals and
-    gradients and radii for exactly the pairs closer than their bound (equal to the full ones), NaN
-    rows for the others. The bounds are chosen so that both kinds of rows occur (else the test says so)."""
+    gradients and radii for exactly the pairs closer than their bound (equal to the full ones),
+    NaN rows for the others. The bounds are chosen so that both kinds of rows occur (else the test
+    says so)."""
     rng = np.random.default_rng(100 + seed)
     eng = DistanceEngine(lola, obstacle_activation=0.06)
     for oid, ssvs in leg_obstacles(rng).items():
         eng.set_obstacle(oid, ssvs)
-    # and one whose core crosses the shanks' cores in the first pose (the intersecting-cores fallback)
+    # and one whose core crosses the shanks' cores in the first pose (the intersecting-cores
+    # fallback)
     data = lola.model.createData()
     q = standing(lola)
     pin.framesForwardKinematics(lola.model, data, q)

@@ -48,7 +48,8 @@ def run_id() -> str:
 
 
 def test_state_payload_is_the_c_struct_of_the_field_list():
-    """Offsets as a C compiler lays out the struct (8-byte fields, then the trailing u32, padded to 8)."""
+    """Offsets as a C compiler lays out the struct (8-byte fields, then the trailing u32, padded to
+    8)."""
     dt = DEFAULT_LAYOUT.state_dtype
     expect = {
         "counter": 0,
@@ -204,7 +205,8 @@ def _pattern_writer(run_id: str, big: bool, stop, out) -> None:
 def test_reader_never_sees_a_torn_record_under_a_concurrent_writer_process(
     run_id, monkeypatch, big, fence
 ):
-    """Every element of every record equals its counter; the reader stops the writer after 500 records."""
+    """Every element of every record equals its counter; the reader stops the writer after 500
+    records."""
     monkeypatch.setenv("LOLA_BUS_FENCE", fence)
     bus = ShmBus.create(run_id, layout=BIG_LAYOUT if big else DEFAULT_LAYOUT)
     try:
