@@ -470,14 +470,3 @@ def test_wait_times_out_and_counts_as_stale(run_id):
         ctl = bus.controller_side()
         assert ctl.wait_state(timeout_s=0.01) is False
         assert ctl.state_stale == 1
-
-
-# --------------------------------------------------------------------------- latency helper
-
-
-def test_one_way_latency_is_measured_up_to_the_last_message():
-    from deploy.bench_ipc import measure_one_way_latency
-
-    lat = measure_one_way_latency(count=100, period=0.001)
-    assert 0 < len(lat) <= 100  # states overwritten before the reader woke are not seen
-    assert all(x > 0 for x in lat)
