@@ -42,8 +42,11 @@ from mcap.writer import CompressionType, IndexType, Writer
 
 from deploy import chunk_index_store
 from rt_core import messages as msgs
+from rt_core.config import Config, load_config_file
 from rt_core.process_startup import start_process
 
+#: the MCAP metadata record that holds the run's configuration (its JSON and digest)
+CONFIG_METADATA = "lola.config"
 log = logging.getLogger("lola.recorder")
 
 REJECTED_TOPIC = "recorder/rejected"
@@ -75,6 +78,7 @@ class RunRecorder:
         path: str | os.PathLike[str],
         *,
         metadata: Mapping[str, str] | None = None,
+        config: Config | None = None,
         chunk_size: int = 64 * 1024,
         flush_interval: float = 0.08,
         compression: str = "zstd",
@@ -124,6 +128,15 @@ class RunRecorder:
         self._closed = False
         if metadata:
             self._writer.add_metadata("lola.run", {str(k): str(v) for k, v in metadata.items()})
+        if config is not None:  # what ran: lola report names it (deploy.report.config_section)
+            self._writer.add_metadata(
+                CONFIG_METADATA,
+                {
+                    "json": config.to_json(),
+                    "digest": config.digest(),
+                    "changes": json.dumps(config.changes(), sort_keys=True),
+                },
+            )
         self._stop = threading.Event()
         self._flusher: threading.Thread | None = None
         if background_flush:
@@ -286,6 +299,7 @@ def run_process(
     *,
     key: str = msgs.KEY_ALL,
     metadata: Mapping[str, str] | None = None,
+    config: Config | None = None,
     queue_size: int = 100_000,
     heartbeat: float = 1.0,
     process: str = "recorder",
@@ -320,7 +334,7 @@ def run_process(
             signal.signal(s, h)
         return None
     try:
-        rec = RunRecorder(out, metadata=metadata)
+        rec = RunRecorder(out, metadata=metadata, config=config)
     except BaseException:
         session.close()
         raise
@@ -447,6 +461,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="run metadata for the file (repeatable)",
     )
     p.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="the run's configuration file (the launcher's): recorded in the file's metadata",
+    )
+    p.add_argument(
         "--standby",
         action="store_true",
         help="a spare recorder: import, open the session (listening on nothing), then wait for a line "
@@ -460,6 +480,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not sep or not k:
             p.error(f"--meta takes KEY=VALUE, got {kv!r}")
         meta[k] = v
+    run_config = load_config_file(args.config) if args.config is not None else None
     wait = None
     if args.standby:
 
@@ -471,7 +492,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         conf = _config_from_args(args)
-        summary = run_process(args.out, conf, key=args.key, metadata=meta, wait=wait)
+        summary = run_process(
+            args.out, conf, key=args.key, metadata=meta, wait=wait, config=run_config
+        )
     except Exception as exc:
         log.error("%s: %s", type(exc).__name__, exc)
         return 1

@@ -30,6 +30,7 @@ Definitions:
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from deploy.mcap_read import Recording, recording_segments, run_metadata
+from deploy.recorder import CONFIG_METADATA
 from rt_core import messages as msgs
 from rt_core.controller.watchdog import PLAN_CONTINUITY
 
@@ -331,6 +333,17 @@ def ssta_section(run: RunData) -> list[dict]:
     return out
 
 
+def plant_section(path: str | Path) -> dict[str, Any]:
+    """The simulated plant of the run, from the recording's ``lola.run`` metadata (the launcher's
+    and the lockstep run's); a recording from before plant profiles had the ideal plant."""
+    meta = run_metadata(path)
+    try:
+        seed = int(meta.get("plant_seed", "0"))
+    except ValueError:
+        seed = 0
+    return {"profile": str(meta.get("plant", "ideal")), "seed": seed}
+
+
 def build_report(path: str | Path) -> dict[str, Any]:
     run = load_run(path)
     walking = walking_section(run)
@@ -345,6 +358,7 @@ def build_report(path: str | Path) -> dict[str, Any]:
         "schema": SCHEMA,
         "scenario": str(run.info.get("scenario", "?")),
         "mode": str(run.info.get("mode", "?")),
+        "plant": plant_section(path),
         "duration_s": float(t[-1] - t[0] + 0.002) if t.size else 0.0,
         "success": bool(success),
         "walking": walking,
@@ -354,7 +368,21 @@ def build_report(path: str | Path) -> dict[str, Any]:
         "planner": planner_section(run),
         "inputs": {"obstacle_messages": run.obstacle_messages, "rejected": run.rejected},
         "recording": {"complete": run.complete, "note": run.note, "segments": run.segments or []},
+        "config": config_section(path),
     }
+
+
+def config_section(path: str | Path) -> dict[str, Any]:
+    """What ran: the digest of the run's configuration and the values that differed from the
+    shipped defaults when it was recorded (digest None: a recording without its configuration)."""
+    meta = run_metadata(path, CONFIG_METADATA)
+    if not meta:
+        return {"digest": None, "changes": {}}
+    try:
+        changes = json.loads(meta.get("changes", "{}"))
+    except ValueError:
+        changes = {}
+    return {"digest": meta.get("digest"), "changes": changes}
 
 
 def format_text(r: dict[str, Any]) -> str:
@@ -382,11 +410,17 @@ def format_text(r: dict[str, Any]) -> str:
         f"  planner     {p['plans']} plans, {p['late_plans']} late, plan time ms {_pct(p['plan_time_ms'])}",
         f"  inputs      {r['inputs']['obstacle_messages']} obstacle messages, {r['inputs']['rejected']} rejected",
     ]
+    if "plant" in r:
+        lines.insert(1, f"  plant       {r['plant']['profile']}, seed {r['plant']['seed']}")
     for d in r["ssta"]:
         lines.append(
             f"  ssta        step {d['step']} {d['obstacle']}: {d['decision']}, left {d['left']}, right {d['right']}, "
             f"dy {d['dy_m']:.3f} m, dz {d['dz_m']:.3f} m"
         )
+    cfg = r.get("config") or {}
+    if cfg.get("digest"):
+        changed = ", ".join(f"{k} = {v}" for k, v in cfg.get("changes", {}).items()) or "none"
+        lines.append(f"  config      {cfg['digest'][:12]}, changed from the defaults: {changed}")
     if not r["recording"]["complete"]:
         lines.append(f"  recording   {r['recording']['note']}")
     return "\n".join(lines)

@@ -13,10 +13,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from rt_core.config import SimulatorParams, default_config
 from rt_core.world.objects import RealObject
 from simhost.obstacle_pool import ObstaclePool, add_obstacle_pool
+from simhost.plant import PlantInstance
 from simhost.simulator import SensorNoise, SensorState, Simulator
-from simhost.truth import TruthMonitor, TruthParams
+from simhost.truth import TruthMonitor
 
 
 @dataclass
@@ -24,17 +26,19 @@ class SimHost:
     q0: np.ndarray  # initial configuration (pinocchio convention)
     known_objects: tuple[RealObject, ...] = ()
     noise: SensorNoise = field(default_factory=SensorNoise)
-    control_dt: float = 0.002
+    params: SimulatorParams = field(default_factory=lambda: default_config().simulator)
     physics_dt: float = 0.001
     pool_slots: int = 8  # per primitive shape
+    plant: PlantInstance | None = None  # None: the nominal plant with ``noise``
 
     def __post_init__(self) -> None:
         n = self.pool_slots
         known = tuple(self.known_objects)
         self.sim = Simulator(
-            control_dt=self.control_dt,
+            control_dt=self.params.control_period,
             physics_dt=self.physics_dt,
             noise=self.noise,
+            plant=self.plant,
             extra=lambda spec: add_obstacle_pool(
                 spec, boxes=n, cylinders=n, spheres=n, prisms=max(2, n // 4), known=known
             ),
@@ -44,7 +48,7 @@ class SimHost:
         self.truth = TruthMonitor(
             self.sim.model,
             standing_torso_height=float(self.q0[2]),
-            params=TruthParams(),
+            params=self.params.truth,
             obstacle_name=self.pool.object_of_geom,
         )
         self._objects: dict[str, RealObject] = {}
