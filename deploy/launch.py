@@ -49,10 +49,11 @@ from pathlib import Path
 
 from deploy.record.mcap_read import segment_path as recording_segment
 from rt_core import messages as msgs
-from rt_core.bus.shm_bus import new_run_id, segment_path
+from rt_core.bus.segment import new_run_id, segment_path
 from rt_core.config import Config, save_config
 from rt_core.controller.watchdog import STANDING_DETAIL
 from rt_core.group import ENV_CERTS, ENV_ROUTER, GroupNode
+from rt_core.process_startup import SINGLE_THREAD_BLAS
 from rt_core.rt_loop import cpu_resume_latency, set_cpu_resume_latency
 
 STARTUP_TIMEOUT = 90.0  # s: importing MuJoCo and pinocchio on a loaded 2-core machine takes a while
@@ -131,11 +132,6 @@ class LaunchOptions:
     config: Config | None = None
     plant: str = "ideal"  # the simulated plant's profile and seed (simhost.plant)
     plant_seed: int = 0
-
-
-#: BLAS thread pools off in every child: on two cores a pool thread only competes with the hard
-#: loop, and a BLAS call split across threads makes the caller wait for the slowest of them
-SINGLE_THREAD_BLAS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 def child_env() -> dict[str, str]:

@@ -33,19 +33,19 @@ import traceback
 import numpy as np
 
 from rt_core import messages as msgs
-from rt_core.bus.shm_bus import (
+from rt_core.bus.layout import (
     MODE_HOLD,
     MODE_POSITION,
     STATUS_FALLEN,
     STATUS_RUNNING,
     STATUS_SERVO_ON,
-    ShmBus,
 )
+from rt_core.bus.segment import ShmBus
 from rt_core.config import add_config_argument, resolve_config
-from rt_core.gc_policy import freeze_startup_heap
 from rt_core.group import GroupNode, add_session_arguments
 from rt_core.model.posture import standing_configuration
 from rt_core.model.robot_model import RobotModel
+from rt_core.process_startup import GcPolicy, start_process
 from rt_core.rt_loop import PeriodicLoop
 from rt_core.world.objects import RealObject
 from rt_core.world.scenario import PLANT_PROFILES, load_scenario, resolve_plant
@@ -173,7 +173,6 @@ class SimProcess:
     # -- loops -------------------------------------------------------------------------------------
     def run(self) -> int:
         node = self.node
-        freeze_startup_heap()  # a full collection of the start-up heap would stall the world's clock
         node.status("ready")
         if node.wait_start() is None:
             return 0
@@ -259,9 +258,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     add_session_arguments(p)
     args = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s simhost %(levelname)s %(message)s")
+    # a full collection of the start-up heap would stall the world's clock
+    startup = start_process("simhost", gc_policy=GcPolicy.FROZEN)
     proc = SimProcess(args)
     try:
+        startup.heap_built()
         code = proc.run()
     except Exception as exc:
         traceback.print_exc()

@@ -44,6 +44,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 from deploy.record import chunk_index_store
 from rt_core import messages as msgs
 from rt_core.config import Config, load_config_file
+from rt_core.process_startup import start_process
 
 #: the MCAP metadata record that holds the run's configuration (its JSON and digest)
 CONFIG_METADATA = "lola.config"
@@ -483,7 +484,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "line on stdin before creating the file and recording; end of stdin ends it without a file",
     )
     args = p.parse_args(list(argv) if argv is not None else None)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s recorder %(levelname)s %(message)s")
+    start_process("recorder")
     meta = {}
     for kv in args.meta:
         k, sep, v = kv.partition("=")

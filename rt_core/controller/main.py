@@ -44,16 +44,16 @@ the state's simulation time.
 
 from __future__ import annotations
 
-import os
+from rt_core.process_startup import limit_blas_threads, start_process
 
 # before numpy loads: no BLAS thread pool in the hard loop's process (it must run one thread)
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+limit_blas_threads()
 
 import argparse
 import collections
 import dataclasses
 import logging
+import os
 import signal
 import subprocess
 import sys
@@ -64,7 +64,7 @@ from pathlib import Path
 import numpy as np
 
 from rt_core import messages as msgs
-from rt_core.bus.shm_bus import ShmBus, segment_path
+from rt_core.bus.segment import ShmBus, segment_path
 from rt_core.config import add_config_argument, resolve_config
 from rt_core.controller.pipe_link import LinkError, LoopEnd, decode_payload, make_pipes
 from rt_core.controller.plan_reference import PlanQueue
@@ -558,9 +558,8 @@ def main(argv: list[str] | None = None) -> int:
         help="reactive collision avoidance off (distances still computed)",
     )
     args = p.parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO, format="%(asctime)s controller %(levelname)s %(message)s"
-    )
+    # the collector, CPU and SCHED_FIFO of the loop: configure_realtime when it starts (run)
+    start_process("controller")
     proc = ControllerProcess(args)
     try:
         code = proc.run()
