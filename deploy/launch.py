@@ -59,13 +59,11 @@ STARTUP_TIMEOUT = 90.0  # s: importing MuJoCo and pinocchio on a loaded 2-core m
 START_DELAY = 0.5  # s between the start message and group time 0
 STOP_GRACE = 5.0  # s
 HEARTBEAT_TIMEOUT = 5.0  # s
-SETTLE_TIMEOUT = (
-    10.0  # s: longest wait for the controller to stand after a planner or perception failure
-)
+# s: longest wait for the controller to stand after a planner or perception failure
+SETTLE_TIMEOUT = 10.0
 HOLD_OBSERVE = 1.5  # s the world runs on, servos holding, after the controller failed
-SETTLE_LINGER = (
-    0.4  # s the group runs on once the robot stands, so that the recording shows it at rest
-)
+# s the group runs on once the robot stands, so that the recording shows it at rest
+SETTLE_LINGER = 0.4
 MAX_RECORDER_RESTARTS = 3
 CURRENT_FILE = Path("runs") / "current"
 #: what the controller does without each process; the failure message says it
@@ -123,9 +121,8 @@ class LaunchOptions:
     ssta: bool = True
     steps_planned: int = 0
     machine: str = ""
-    router: list[str] = field(
-        default_factory=list
-    )  # a router's endpoints instead of the run directory
+    # a router's endpoints instead of the run directory
+    router: list[str] = field(default_factory=list)
     certs: Path | None = None  # certificate directory for mutual TLS with the router
     #: the run's configuration, handed to every process (None: the scenario's defaults)
     config: Config | None = None
@@ -373,9 +370,8 @@ class Launcher:
         self.recorder_restarts.append(note)
         print(f"lola launch: {note}", file=sys.stderr, flush=True)
         new.state = "starting"
-        new.last_heartbeat = (
-            time.monotonic() + STARTUP_TIMEOUT - HEARTBEAT_TIMEOUT
-        )  # time to import and join
+        # time to import and join
+        new.last_heartbeat = time.monotonic() + STARTUP_TIMEOUT - HEARTBEAT_TIMEOUT
         self._new_recorder = new
         if len(self.recorder_restarts) < MAX_RECORDER_RESTARTS:
             self._standby = self._spawn_recorder(n + 1, standby=True)
@@ -436,9 +432,8 @@ class Launcher:
         CURRENT_FILE.parent.mkdir(parents=True, exist_ok=True)
         tmp = CURRENT_FILE.with_name(f".current.{os.getpid()}")
         tmp.write_text(str(self.run_dir) + "\n")
-        os.replace(
-            tmp, CURRENT_FILE
-        )  # atomic: a reader sees the old path or the new one, never half
+        # atomic: a reader sees the old path or the new one, never half
+        os.replace(tmp, CURRENT_FILE)
         if o.mode == "realtime":  # the launcher too (its zenoh threads inherit): unpinned, it ran
             _keep_off_loop_cpu(os.getpid())  # on the loop's CPU at 7 % of it
         try:
@@ -539,9 +534,8 @@ class Launcher:
         for group in (controller, others, recorder):
             if not group:
                 continue
-            if (
-                group is controller
-            ):  # the stop message reaches everyone at once: the controller gets SIGTERM
+            # the stop message reaches everyone at once: the controller gets SIGTERM
+            if group is controller:
                 for c in group:
                     if c.proc and c.proc.poll() is None:
                         c.proc.send_signal(signal.SIGTERM)
@@ -563,9 +557,8 @@ class Launcher:
 
     def _cleanup(self) -> None:
         spare, self._standby = self._standby, None
-        if (
-            spare is not None and spare.proc.poll() is None
-        ):  # end of its stdin: it ends without a file
+        # end of its stdin: it ends without a file
+        if spare is not None and spare.proc.poll() is None:
             try:
                 spare.proc.stdin.close()
                 spare.proc.wait(timeout=STOP_GRACE)

@@ -137,9 +137,8 @@ def run(args: argparse.Namespace) -> int:
             return 2
         code, where, failure = _run_group(args, scenario, record, config)
         if code != 0:
-            if (
-                where is not None
-            ):  # the run went on to its end (a replaced recorder): the report, then why
+            # the run went on to its end (a replaced recorder): the report, then why
+            if where is not None:
                 _print_report(args, build_report(record), record, where)
             print(f"lola launch: {failure}", file=sys.stderr)
             return code

@@ -118,9 +118,8 @@ class LockstepRun:
 
             self.video = VideoRecorder(self.host.sim.model, opts.video)
         self._perceive_every = max(1, int(round(1.0 / (opts.perception_rate * self.dt))))
-        self._perceive(
-            0.0, record=False
-        )  # what perception sees at the start shapes the walk (SSTA)
+        # what perception sees at the start shapes the walk (SSTA)
+        self._perceive(0.0, record=False)
         last = self.planner.sequence[-1]
         self.duration = (
             opts.duration if opts.duration is not None else last.t_end + opts.stand_after

@@ -152,9 +152,8 @@ class PerceptionWorld:
         latency = self.timeline.latency
         for o in self.timeline.objects:
             if o.vanish_at + latency <= t:
-                self.timeline.end(
-                    o.id, o.appear_at
-                )  # ending at appear_at deletes it from the timeline
+                # ending at appear_at deletes it from the timeline
+                self.timeline.end(o.id, o.appear_at)
                 self.runtime_ids.discard(o.id)
 
     def housekeeping(self, t: float) -> bool:
@@ -464,9 +463,8 @@ class PerceptionProcess:
                     changed = True
                 now = self._clock()
                 if changed or now >= next_pub:
-                    self.world.housekeeping(
-                        t
-                    )  # at the publication rate only: it walks every object
+                    # at the publication rate only: it walks every object
+                    self.world.housekeeping(t)
                     self.publish(t)
                     next_pub = (
                         now + self.period

@@ -471,9 +471,8 @@ class PeriodicLoop:
             self.missed,
             self.stage_ns,
         ):
-            a.fill(
-                0
-            )  # touch every page now: np.zeros maps lazily, first writes in the loop would fault
+            # touch every page now: np.zeros maps lazily, first writes in the loop would fault
+            a.fill(0)
         self._stage_index = {s: i for i, s in enumerate(stages)}
         self.cycles = 0
         self.deadline_misses = 0

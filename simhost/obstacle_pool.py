@@ -422,9 +422,8 @@ class ObstaclePool:
     def _resize_prism(self, slot: _Slot, size: tuple[float, ...]) -> None:
         m, g, k = self.model, slot.geom, slot.mesh
         S = np.array(size) / np.array(slot.size)  # scaling in the local frame
-        Mdiag = (
-            np.abs(slot.mesh_R.T) @ S
-        )  # the same scaling in the mesh frame (R a signed permutation)
+        # the same scaling in the mesh frame (R a signed permutation)
+        Mdiag = np.abs(slot.mesh_R.T) @ S
         verts = self._mesh_vertices(slot)
         verts[:] = (verts.astype(float) * Mdiag).astype(np.float32)
         # polygon normals transform with M^-1

@@ -131,9 +131,8 @@ def _zenoh_sim(run_id: str, where: str, n: int, out) -> None:
                     break
                 sim.state["q"][:] = k + 1
                 k = sim.publish_state()
-            sim.wait_command(
-                answering=n + 1, timeout_s=0.3
-            )  # let the last message leave before closing
+            # let the last message leave before closing
+            sim.wait_command(answering=n + 1, timeout_s=0.3)
     except BaseException as exc:
         problems.append(f"{type(exc).__name__}: {exc}")
     finally:

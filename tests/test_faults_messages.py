@@ -50,9 +50,8 @@ def test_duplicate_reordered_stale_and_future_messages_are_refused_and_counted(t
 
     def inject(run: FaultRun) -> float:
         p0, p1 = run.plan(0), run.plan(1)
-        ghost = _between_the_feet(
-            p1["feet_end"]
-        )  # where the legs are at t = 3 s (plan 2 starts there)
+        # where the legs are at t = 3 s (plan 2 starts there)
+        ghost = _between_the_feet(p1["feet_end"])
         t = run.now()
         dup = dict(p1)
         replay = dict(p0)
@@ -72,23 +71,19 @@ def test_duplicate_reordered_stale_and_future_messages_are_refused_and_counted(t
             time.sleep(0.04)
             put(msgs.KEY_OBSTACLES, _snapshot("faulttest", now, "far", FAR))  # accepted
             time.sleep(0.04)
-            put(
-                msgs.KEY_OBSTACLES, _snapshot("faulttest", now, "far", FAR)
-            )  # a duplicate: accepted, no change
+            # a duplicate: accepted, no change
+            put(msgs.KEY_OBSTACLES, _snapshot("faulttest", now, "far", FAR))
             time.sleep(0.04)
-            put(
-                msgs.KEY_OBSTACLES, _snapshot("faulttest", now - 0.1, "ghost", ghost)
-            )  # out of order
+            # out of order
+            put(msgs.KEY_OBSTACLES, _snapshot("faulttest", now - 0.1, "ghost", ghost))
             time.sleep(0.04)
-            put(
-                msgs.KEY_OBSTACLES, _snapshot("perception", now + 5.0, "ghost", ghost)
-            )  # from the future
+            # from the future
+            put(msgs.KEY_OBSTACLES, _snapshot("perception", now + 5.0, "ghost", ghost))
             time.sleep(0.03)
         run.until_time(7.0)  # the walk is over, the robot stands
         last = run.plans[max(run.plans)]
-        with run.paused(
-            "perception"
-        ):  # the control obstacle stays until perception's next snapshot
+        # the control obstacle stays until perception's next snapshot
+        with run.paused("perception"):
             marks["control"] = run.now()
             put(
                 msgs.KEY_OBSTACLES,

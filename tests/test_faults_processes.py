@@ -125,9 +125,8 @@ def test_controller_paused_200ms_mid_step_falls_when_the_servos_hold_at_once(tmp
 
 def test_planner_killed_the_robot_finishes_its_step_and_stands_then_the_group_ends(tmp_path):
     def fault(run: FaultRun) -> float:
-        t = _mid_swing(
-            run
-        )  # plan 3 is asked for at 3.8 s - CONFIG.controller.plan_lead = 3.5 s: nobody answers
+        # plan 3 is asked for at 3.8 s - CONFIG.controller.plan_lead = 3.5 s: nobody answers
+        t = _mid_swing(run)
         run.kill("planner")
         return t
 
@@ -161,9 +160,8 @@ def _paused_across_request_3(seconds: float) -> Callable[[FaultRun], float]:
 def test_planner_paused_200ms_across_a_request_the_plan_is_late_but_in_time_and_the_robot_walks_on(
     tmp_path,
 ):
-    out = trial(
-        tmp_path, _paused_across_request_3(0.2), *FULL
-    )  # plan 3 comes about 0.15 s after its request
+    # plan 3 comes about 0.15 s after its request
+    out = trial(tmp_path, _paused_across_request_3(0.2), *FULL)
     assert out.returncode == 0, out.err
     assert out.report["planner"]["late_plans"] >= 1  # over its 20 ms budget, counted
     assert not any("missed its deadline" in d for d in out.details("controller"))
@@ -173,18 +171,16 @@ def test_planner_paused_200ms_across_a_request_the_plan_is_late_but_in_time_and_
 def test_planner_paused_500ms_across_a_request_the_plan_misses_the_boundary_and_the_robot_stands(
     tmp_path,
 ):
-    out = trial(
-        tmp_path, _paused_across_request_3(0.5), *FULL
-    )  # plan 3 comes about 0.15 s after the boundary
+    # plan 3 comes about 0.15 s after the boundary
+    out = trial(tmp_path, _paused_across_request_3(0.5), *FULL)
     assert out.returncode == 0, out.err  # nothing died: a late plan is not a failure of the group
     assert not out.fell()
     assert out.walking["steps_completed"] == 3
     assert any("plan 3 missed its deadline" in d for d in out.details("controller"))
     assert not out.touchdowns(after=3.8 + 0.1)
     t = out.standing_since()
-    assert t < 6.0 and out.stands_still(
-        t - 0.1, 7.4
-    )  # and stays: the late plan and later ones are ignored
+    # and stays: the late plan and later ones are ignored
+    assert t < 6.0 and out.stands_still(t - 0.1, 7.4)
 
 
 # ---- simulator host --------------------------------------------------------------------------------
@@ -211,24 +207,21 @@ def test_simhost_paused_200ms_mid_step_the_controller_holds_and_walks_on(tmp_pat
     # the controller held: no telemetry (no control) while the state was stale
     cycles = [t for b in out.telemetry for t in b["t_cycle"] if 3.45 <= t <= 3.55]
     assert not cycles, "the controller kept computing on a stale state"
-    _walked_it_all(
-        out
-    )  # (the step under way may land some cm off its foothold: docs/reliability.md)
+    # (the step under way may land some cm off its foothold: docs/reliability.md)
+    _walked_it_all(out)
 
 
 def test_simhost_stalled_beyond_the_watchdog_the_controller_gives_up_and_the_group_stops(tmp_path):
-    out = trial(
-        tmp_path, _paused_mid_swing("simhost", 1.0)
-    )  # longer than STALE_FAIL (250 cycles, 0.5 s)
+    # longer than STALE_FAIL (250 cycles, 0.5 s)
+    out = trial(tmp_path, _paused_mid_swing("simhost", 1.0))
     assert out.returncode != 0
     assert (
         "process controller failed: no sensor state for 250 cycles: the simulator host stalled or died"
         in out.err
     )
     failed = [m for m in out.status if m.get("process") == "controller" and m["state"] == "failed"]
-    assert (
-        failed and 3.4 + 0.4 < failed[0]["t"] < 3.4 + 1.0
-    )  # the watchdog's 0.5 s, on the controller's clock
+    # the watchdog's 0.5 s, on the controller's clock
+    assert failed and 3.4 + 0.4 < failed[0]["t"] < 3.4 + 1.0
     # what the robot then does (docs/reliability.md, a known limit): the world resumes with the robot
     # held in mid-step by its servos, and it falls about a second later
     assert out.fell()
@@ -267,9 +260,8 @@ def test_perception_silent_for_2s_the_robot_stands_and_stays_standing(tmp_path):
     assert out.walking["steps_completed"] == 4
     assert any(d.startswith("obstacles ") for d in out.details("controller"))
     t = out.standing_since()
-    assert t < 6.8 and out.stands_still(
-        t - 0.1, 7.4
-    )  # perception is back from 5.4 s: the walk does not resume
+    # perception is back from 5.4 s: the walk does not resume
+    assert t < 6.8 and out.stands_still(t - 0.1, 7.4)
 
 
 # ---- brief stalls that must not matter, and the recorder --------------------------------------------

@@ -72,9 +72,8 @@ def test_a_realtime_run_records_and_leaves_nothing_behind(tmp_path):
     assert proc.returncode == 0, err
     report = build_report(rec)
     assert report["mode"] == "realtime" and report["recording"]["complete"]
-    assert (
-        report["controller"]["cycles"] >= 1400
-    )  # 3 s at 2 ms, a few lost at start and stop allowed
+    # 3 s at 2 ms, a few lost at start and stop allowed
+    assert report["controller"]["cycles"] >= 1400
     assert not report["walking"]["fell"]
     assert report["planner"]["plans"] >= 2
     assert report["inputs"]["obstacle_messages"] > 0  # perception published while the group ran
@@ -153,14 +152,12 @@ def test_the_controller_loop_is_alone_in_its_process_and_its_bridge_dies_with_it
     out, err = proc.communicate(timeout=60)
     assert threads == 1, f"the controller loop's process runs {threads} threads"
     assert bridge_threads > 1  # zenoh's runtime threads are there, in the bridge
-    if (
-        cpu is not None
-    ):  # the loop's CPU is the loop's alone: every other thread of the group is kept off it
+    # the loop's CPU is the loop's alone: every other thread of the group is kept off it
+    if cpu is not None:
         assert placement[ctrl[0]] == [{cpu}]
         others = {pid: cpus for pid, cpus in placement.items() if pid != ctrl[0]}
-        assert (
-            len(others) >= 6
-        )  # launcher, bridge, simhost, planner, perception, recorder (and its spare)
+        # launcher, bridge, simhost, planner, perception, recorder (and its spare)
+        assert len(others) >= 6
         for pid, cpus in others.items():
             assert cpus and all(cpu not in c for c in cpus), (names[pid], cpus)
     assert proc.returncode != 0 and "controller" in err

@@ -59,9 +59,8 @@ def test_valid_requests_parse_to_what_was_asked() -> None:
     assert [p.kind for p in req.parts] == ["line", "triangle", "point"]
     assert [p.radius for p in req.parts] == [0.1, 0.05, 0.2]
     np.testing.assert_array_equal(req.parts[0].points, LINE["points"])
-    assert rq.parse_request(rq.encode_request(rq.remove_request("box 1"))) == rq.Remove(
-        "box 1"
-    )  # scenario ids are free-form
+    # scenario ids are free-form
+    assert rq.parse_request(rq.encode_request(rq.remove_request("box 1"))) == rq.Remove("box 1")
     assert rq.parse_request(rq.encode_request(rq.clear_request(True))) == rq.Clear(True)
     assert rq.parse_request(
         rq.encode_request({"schema": rq.REQUEST_SCHEMA, "op": "clear"})
@@ -395,9 +394,8 @@ def test_obstacle_commands_change_what_perception_publishes(
     )
     assert [(p["type"], p["radius"]) for p in s["parts"]] == [("point", 0.08), ("line", 0.08)]
     np.testing.assert_allclose(s["parts"][1]["points"], [[2, 0, 0.1], [2, 0.6, 0.1]])
-    assert "s1" not in ids_of(
-        next(m for m in g.world if m["t"] == t_ssv), "objects"
-    )  # an SSV obstacle has no true geometry
+    # an SSV obstacle has no true geometry
+    assert "s1" not in ids_of(next(m for m in g.world if m["t"] == t_ssv), "objects")
 
     # "late" vanishes at 1.6 s group time: list only after that (the commands above may be quicker)
     g.until(lambda: any(m["t"] > 1.65 for m in g.world), what="group time past late's vanishing")
@@ -572,10 +570,8 @@ def test_service_latency_states_id_reuse_bounds_and_leaving_the_world() -> None:
     no = do(w, rq.add_ssv_request("s2", [LINE]), 2.6)
     assert (no.ok, no.reason) == (False, "too_many")
     no = do(w, rq.add_ssv_request("s1", [LINE]), 2.6)
-    assert (no.ok, no.reason) == (
-        False,
-        "duplicate_id",
-    )  # a duplicate is named as such even when full
+    # a duplicate is named as such even when full
+    assert (no.ok, no.reason) == (False, "duplicate_id")
     # removing a scenario object before it appears: it never does
     assert do(w, rq.remove_request("soon"), 3.0).ok
     assert "soon" not in ids_of(w.world_message(6.0), "objects")

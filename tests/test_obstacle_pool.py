@@ -150,9 +150,8 @@ def test_contacts_agree_with_the_true_geometry_at_random_points(shape: str) -> N
     rng = np.random.default_rng(11)
     obj = RealObject("o", shape, SIZES[shape][0], [0.2, 0.1, 0.0], yaw=-0.6)
     pool.place(obj)
-    pool.place(
-        RealObject("o", shape, SIZES[shape][2], [0.2, 0.1, 0.0], yaw=-0.6)
-    )  # resized in place
+    # resized in place
+    pool.place(RealObject("o", shape, SIZES[shape][2], [0.2, 0.1, 0.0], yaw=-0.6))
     obj = pool.placed["o"]
     half = obj.local_half_extents  # sample around the object: its local box grown by 30 % + 2 cm
     centre = np.array([0.0, 0.0, half[2]])
@@ -196,9 +195,8 @@ def test_moved_object_collides_at_its_new_place_only() -> None:
     pool.move("c", [2.0, 0.5, 0.1])
     assert probe.touches([1.0, 0.0, 0.15]) == []
     assert probe.touches([2.0, 0.5, 0.25]) == [g]
-    assert (
-        probe.touches([2.0, 0.5, 0.1 + 0.3 + R_PROBE + DELTA]) == []
-    )  # its top moved up by 0.1 too
+    # its top moved up by 0.1 too
+    assert probe.touches([2.0, 0.5, 0.1 + 0.3 + R_PROBE + DELTA]) == []
     with pytest.raises(PoolError, match="position must be 3 finite"):
         pool.move("c", [1, 2])
 

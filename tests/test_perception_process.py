@@ -464,13 +464,10 @@ def test_latency_and_noise_delay_and_inflate_the_sensed_obstacles(group) -> None
             assert o["stamp"] == pytest.approx(stamp, abs=1e-9)
             d = defs[o["id"]]
             pts = object_points(d["shape"], d["size"], pose_at(d, stamp), 0.0, n=60)
-            assert uncovered(pts, o["parts"]) == 0.0, (
-                o["id"],
-                m["t"],
-            )  # noisy, delayed, still conservative
-            if (
-                o["id"] == "ball"
-            ):  # noiseless: the centre point with radius R; noisy: R + 3 sigma, moved <= 3 sigma
+            # noisy, delayed, still conservative
+            assert uncovered(pts, o["parts"]) == 0.0, (o["id"], m["t"])
+            # noiseless: the centre point with radius R; noisy: R + 3 sigma, moved <= 3 sigma
+            if o["id"] == "ball":
                 (part,) = o["parts"]
                 assert part["radius"] == pytest.approx(0.1 + 3 * sigma)
                 e = np.linalg.norm(np.subtract(part["points"][0], pose_at(d, stamp) + [0, 0, 0.1]))

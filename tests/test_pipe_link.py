@@ -103,9 +103,8 @@ def test_a_dead_peer_is_seen_on_both_ends() -> None:
 
 def test_a_malformed_frame_is_an_error_not_a_hang() -> None:
     loop, bridge = _ends()
-    os.write(
-        bridge.write_fd, HEADER.pack(0, 0)
-    )  # length 0 is impossible: every frame has its kind byte
+    # length 0 is impossible: every frame has its kind byte
+    os.write(bridge.write_fd, HEADER.pack(0, 0))
     loop.pump()
     with pytest.raises(LinkError):
         loop.next_frame()

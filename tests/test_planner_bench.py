@@ -31,9 +31,8 @@ def test_the_json_names_the_machine_and_gives_medians_and_tails(capsys):
         10: 20.0,
         100: 20.0,
     }
-    assert all(
-        q["replans"] == q["plans"] for q in r["ssta"]
-    )  # every step re-planned, as the bench intends
+    # every step re-planned, as the bench intends
+    assert all(q["replans"] == q["plans"] for q in r["ssta"])
     w = r["long_walk"]  # the soak's walk, timed by step range
     assert (
         w["scenario"] == "soak"

@@ -102,9 +102,8 @@ def test_continuity_at_interior_knots_from_left_and_right_limits():
     h = 1e-4
     for tk in t[1:-1]:
         left, right = np.array(q.eval(tk - eps)), np.array(q.eval(tk + eps))
-        scale = (
-            np.array([1.0, 1.0, 1.0]) * eps * 200
-        )  # first-order change over eps, generously bounded
+        # first-order change over eps, generously bounded
+        scale = np.array([1.0, 1.0, 1.0]) * eps * 200
         assert np.all(np.abs(left - right) < scale + 1e-12)
         # jerk continuity (the C4 rule): one-sided differences of the acceleration agree
         jl = (q.eval(tk)[2] - q.eval(tk - h)[2]) / h

@@ -167,9 +167,8 @@ def test_gradient_from_the_detailed_pairs_equals_the_full_gradient(robot):
     )
     q0, u = q, np.zeros(robot.model.nv)
     counts = {"active": 0, "quiet": 0, "limit": 0}
-    for _ in range(
-        200
-    ):  # a smooth excursion about the standing pose (mean-reverting, 0.07 rad rms)
+    # a smooth excursion about the standing pose (mean-reverting, 0.07 rad rms)
+    for _ in range(200):
         u[6:] = 0.9 * u[6:] + rng.normal(size=robot.model.nv - 6) * 0.03
         q = pin.integrate(robot.model, q0, u)
         q[7:] = np.clip(

@@ -143,18 +143,16 @@ def _on_disk(path: Path) -> Recording:
 def test_a_message_stays_in_memory_at_most_one_flush_interval(tmp: Path) -> None:
     clock = FakeClock()
     path = tmp / "run.mcap"
-    rec = RunRecorder(
-        path, flush_interval=0.125, background_flush=False, clock=clock
-    )  # binary-exact times
+    # binary-exact times
+    rec = RunRecorder(path, flush_interval=0.125, background_flush=False, clock=clock)
     try:
         rec.write(m.KEY_WALK, walk(0))
         clock.now += 0.0625
         rec.write(m.KEY_WALK, walk(1))
         assert _on_disk(path).messages_read == []  # the chunk is still in memory: a kill loses both
         clock.now += 0.0625
-        rec.write(
-            m.KEY_WALK, walk(2)
-        )  # the oldest message is one interval old: the chunk goes to disk
+        # the oldest message is one interval old: the chunk goes to disk
+        rec.write(m.KEY_WALK, walk(2))
         assert _on_disk(path).messages_read == [0, 1, 2]
         clock.now += 0.0625
         rec.write(m.KEY_WALK, walk(3))

@@ -124,9 +124,8 @@ def recording(tmp_path):
             )
         obst = _msg(msgs.KEY_OBSTACLES, 0.5, source="perception", obstacles=[])
         rec.write(msgs.KEY_OBSTACLES, obst)
-        rec.write(
-            msgs.KEY_OBSTACLES, {**obst, "obstacles": "bad"}
-        )  # rejected by the recorder, not counted
+        # rejected by the recorder, not counted
+        rec.write(msgs.KEY_OBSTACLES, {**obst, "obstacles": "bad"})
         key = msgs.sys_key("status", "controller")
         assert rec.write(
             key,

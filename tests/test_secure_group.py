@@ -314,6 +314,5 @@ def test_lola_launch_runs_the_whole_group_through_a_tls_router(tmp_path: Path) -
     assert report["success"] and report["recording"]["complete"], report
     assert report["controller"]["cycles"] > 1000
     assert sockets == set(), f"processes listened in the run directory: {sockets}"
-    assert (
-        len(telemetry) > 10
-    )  # the controller's telemetry, seen through the router by another client
+    # the controller's telemetry, seen through the router by another client
+    assert len(telemetry) > 10

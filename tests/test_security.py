@@ -177,9 +177,8 @@ def _proc_sockets(pid: int) -> dict[str, object]:
             if len(parts) > col and parts[col] in inodes:
                 seen.add(parts[col])
                 if table == "packet":
-                    inet.append(
-                        ("packet", None, 0, "")
-                    )  # a raw link-layer socket: never acceptable
+                    # a raw link-layer socket: never acceptable
+                    inet.append(("packet", None, 0, ""))
     return {"inet": inet, "unix_listen": sorted(unix_listen), "unknown": sorted(inodes - seen)}
 
 
@@ -210,9 +209,8 @@ def test_a_one_host_group_process_holds_only_its_run_dir_sockets() -> None:
     with tempfile.TemporaryDirectory(prefix="lola-sec-", dir="/tmp") as d:
         run_dir = Path(d).resolve()
         with _opened("group", str(run_dir)) as socks:
-            assert socks["inet"] == [], socks[
-                "inet"
-            ]  # no tcp, no udp (multicast scouting), no raw socket
+            # no tcp, no udp (multicast scouting), no raw socket
+            assert socks["inet"] == [], socks["inet"]
             assert socks["unknown"] == []
             assert socks["unix_listen"] == sorted(
                 str(run_dir / f"{r}.zsock") for r in zc.GROUP_ROLES

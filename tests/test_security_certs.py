@@ -36,9 +36,8 @@ def test_each_role_gets_a_certificate_of_the_ca_named_by_its_role(tmp_path: Path
     )
     assert result.ca_created
     for role, rc in result.roles.items():
-        assert (
-            certs.common_name(rc.cert) == role
-        )  # what the access control's cert_common_names match
+        # what the access control's cert_common_names match
+        assert certs.common_name(rc.cert) == role
         assert _verifies(result.ca_cert, rc.cert)
         assert stat.S_IMODE(os.stat(rc.key).st_mode) == 0o600
     assert stat.S_IMODE(os.stat(result.ca_key).st_mode) == 0o600

@@ -70,14 +70,11 @@ def test_misses_are_the_skipped_cycles_and_the_late_wakeups():
 def test_misses_within_a_stall_are_told_from_the_others():
     t0_wall = 1000.0
     misses = np.array([1.000, 1.002, 1.004, 2.500, 3.0])  # a 3-cycle gap at 1 s, two lone misses
-    gaps = [
-        (t0_wall + 0.999, t0_wall + 1.005),
-        (t0_wall + 5.0, t0_wall + 5.1),
-    ]  # the second: no miss
+    # the second: no miss
+    gaps = [(t0_wall + 0.999, t0_wall + 1.005), (t0_wall + 5.0, t0_wall + 5.1)]
     a = attribute_misses(misses, gaps, t0_wall, (0.0, 10.0))
-    assert (
-        attribute_misses(misses, gaps, t0_wall, (0.0, 4.0)).stalls_seen == 1
-    )  # after the run: not counted
+    # after the run: not counted
+    assert attribute_misses(misses, gaps, t0_wall, (0.0, 4.0)).stalls_seen == 1
     assert (a.total, a.in_stalls, a.outside) == (5, 3, 2)
     assert a.stalls_seen == 2 and a.stalls_with_misses == 1
     assert a.longest_stall_s == pytest.approx(0.1)

@@ -32,8 +32,8 @@ def test_straight_walk_footholds_and_timing():
             ("l", 0.6, 0.11, 0.0),
             ("r", 0.9, -0.11, 0.0),
             ("l", 1.2, 0.11, 0.0),
-            ("r", 1.2, -0.11, 0.0),
-        ],  # the closing step
+            ("r", 1.2, -0.11, 0.0),  # the closing step
+        ],
     )
     kinds = [s.kind for s in seq.steps]
     assert kinds == ["walk"] * 4 + ["close", "stand"]

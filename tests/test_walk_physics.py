@@ -159,6 +159,5 @@ def test_servo_feed_forward_torques_match_the_servos_on_turned_stance_feet(robot
     assert len(pred) > 200
     rms = np.sqrt(np.mean((pred - meas) ** 2, axis=0))
     assert np.all(rms < 2.0), f"rms torque error (r/l hip_add, hip_rot) {rms.round(2)} N m"
-    assert (
-        np.max(np.abs(meas[:, [0, 2]]).mean(axis=0)) > 15.0
-    )  # the stance hip adduction carried load
+    # the stance hip adduction carried load
+    assert np.max(np.abs(meas[:, [0, 2]]).mean(axis=0)) > 15.0

@@ -82,9 +82,8 @@ def _ping_pong(session: zenoh.Session, payloads: list[bytes], timeout: float = 3
                 assert time.monotonic() < deadline, (
                     f"payload {i} ({len(payload)} bytes) never came back"
                 )
-                if (
-                    time.monotonic() - last_put > 0.2
-                ):  # repeat until the peers have discovered each other
+                # repeat until the peers have discovered each other
+                if time.monotonic() - last_put > 0.2:
                     session.put(f"lola/test/ping/{i}", payload)
                     last_put = time.monotonic()
                 sample = sub.try_recv()
@@ -142,10 +141,8 @@ def _inet_sockets() -> list[tuple[str, str, str]]:
     return out
 
 
-_LOOPBACK = {
-    "0100007F",
-    "00000000000000000000000001000000",
-}  # 127.0.0.1 and ::1 as /proc prints them
+# 127.0.0.1 and ::1 as /proc prints them
+_LOOPBACK = {"0100007F", "00000000000000000000000001000000"}
 
 
 @pytest.fixture

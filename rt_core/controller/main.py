@@ -84,13 +84,11 @@ TELEMETRY_EVERY = 100  # cycles per telemetry message
 STALE_HOLD = 5  # cycles
 STALE_FAIL = 250  # cycles (0.5 s)
 STAGES = ("bus_read", "control", "bus_write", "publish")
-HOUSEKEEPING_BUDGET = (
-    0.7e-3  # s of the period that must be left to decode a frame or apply an obstacle
-)
+# s of the period that must be left to decode a frame or apply an obstacle
+HOUSEKEEPING_BUDGET = 0.7e-3
 ALIVE_EVERY = 50  # cycles between "alive" frames to the bridge (its heartbeat follows the loop's)
-BRIDGE_LOST_END_S = (
-    5.0  # s after losing the bridge at the latest, the controller ends (standing by then)
-)
+# s after losing the bridge at the latest, the controller ends (standing by then)
+BRIDGE_LOST_END_S = 5.0
 
 
 class BridgeLink:
@@ -121,14 +119,12 @@ class BridgeLink:
                 log.warning("the bridge may share the loop's CPU: %s", exc)
         self.end = LoopEnd(down_r, up_w)
         self.plans: collections.deque = collections.deque()  # (arrival time, StepPlan)
-        self.obstacle_ops: collections.deque = (
-            collections.deque()
-        )  # (id, [SSV]) to set, (id, None) to remove
+        # (id, [SSV]) to set, (id, None) to remove
+        self.obstacle_ops: collections.deque = collections.deque()
         self.start_msg: dict | None = None
         self.stop_reason = ""
-        self.obstacles_stale: tuple | None = (
-            None  # (age, latest stamp) while the bridge says they are stale
-        )
+        # (age, latest stamp) while the bridge says they are stale
+        self.obstacles_stale: tuple | None = None
         self.bad_frames = 0
 
     def send(self, frame: tuple) -> None:
@@ -301,9 +297,8 @@ class ControllerProcess:
             and cur.kind != "stand"
             and t >= cur.t_end - self.plan_lead
         ):
-            age, latest = (
-                self.link.obstacles_stale
-            )  # no new step on obstacles that are not refreshed
+            # no new step on obstacles that are not refreshed
+            age, latest = self.link.obstacles_stale
             self.queue.plans.clear()
             self._stand_fallback(
                 cur,
@@ -412,9 +407,8 @@ class ControllerProcess:
         self._plans(t)
         k = int(round(t / self.dt))
         self.tel.add(k, t, self.ctrl, compute, wake_latency)
-        if (
-            self.tel.full()
-        ):  # the fields are the controller's own arrays: sent without re-validation
+        # the fields are the controller's own arrays: sent without re-validation
+        if self.tel.full():
             self.link.send(("telemetry", msgs.message("telemetry", t, **self.tel.flush())))
         elif k % ALIVE_EVERY == 0:
             self.link.send(("alive",))

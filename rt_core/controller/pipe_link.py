@@ -34,9 +34,8 @@ import time
 from typing import Any
 
 HEADER = struct.Struct("<IB")
-MAX_FRAME = (
-    16 * 1024 * 1024
-)  # bytes: far above any message of the group (a plan pickles to ~150 KB)
+# bytes: far above any message of the group (a plan pickles to ~150 KB)
+MAX_FRAME = 16 * 1024 * 1024
 PIPE_BYTES = 1024 * 1024  # requested pipe capacity (F_SETPIPE_SZ); the kernel may grant less
 MAX_BACKLOG = 4 * 1024 * 1024  # bytes waiting in the loop's out buffer before frames are dropped
 _F_SETPIPE_SZ = 1031  # linux/fcntl.h

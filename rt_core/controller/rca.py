@@ -191,9 +191,8 @@ class ReactiveCollisionAvoidance:
         self._leg_segment = {
             s: np.array([n.startswith(s + "_") for n in names]) for s in ("r", "l")
         }
-        self._g_zero = (
-            True  # the last cost gradient was exactly zero (no active pair, no limit term)
-        )
+        # the last cost gradient was exactly zero (no active pair, no limit term)
+        self._g_zero = True
         self._prepare_limits()
         self.min_obstacle = math.inf
         self.min_self = math.inf

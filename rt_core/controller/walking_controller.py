@@ -77,10 +77,8 @@ class WalkingController:
         self._t_estimate: float | None = None
         self.last_reference: ReferenceSample | None = None
         self._hold_q: np.ndarray | None = None
-        self._descent: tuple[object, float] = (
-            None,
-            0.0,
-        )  # (a plan, its swing's peak descent speed)
+        # (a plan, its swing's peak descent speed)
+        self._descent: tuple[object, float] = (None, 0.0)
         # set by the collision avoidance (RCA) when it runs; neutral values without it
         self.e_F = np.zeros(6)  # w1_F - w0_F of the swing foot
         self.min_obstacle_distance = np.inf

@@ -164,9 +164,8 @@ def _body_parents(model: pin.Model) -> dict[str, str | None]:
         if f.type != pin.FrameType.BODY:
             continue
         j = f.parentJoint
-        if (
-            body_of_joint.get(j) != f.name
-        ):  # a fixed body merged into its joint's body: not our case
+        # a fixed body merged into its joint's body: not our case
+        if body_of_joint.get(j) != f.name:
             parents[f.name] = body_of_joint[j]
             continue
         pj = model.parents[j]

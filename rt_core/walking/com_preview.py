@@ -312,9 +312,8 @@ class CoMTrajectory:
         u = (t - self.t0) / self.dt
         if u <= 0.0:
             return self._x_start, self._y_start
-        if (
-            u >= self.n - 1e-9
-        ):  # at (or a rounding error before) the end: the stored end state, exactly
+        # at (or a rounding error before) the end: the stored end state, exactly
+        if u >= self.n - 1e-9:
             return self._x_end, self._y_end
         k = int(u)
         s = u - k

@@ -161,10 +161,9 @@ class WalkingPattern:
                 f"plan_step: index must be an integer in [0, {self.n_plans - 1}], got {index!r}"
             )
         step = self.sequence[int(index)]
-        for old in [
-            j for j in self._default_traj if j < index
-        ]:  # plans only look ahead: the walk's
-            del self._default_traj[old]  # length must not grow the cache (6.7 kB per step)
+        # plans only look ahead: the walk's length must not grow the cache (6.7 kB per step)
+        for old in [j for j in self._default_traj if j < index]:
+            del self._default_traj[old]
         if state is None:
             if index == 0:
                 state = self.initial_state()
@@ -206,9 +205,8 @@ class WalkingPattern:
         if step.kind == "stand":
             xs = settle_correction(xs, dt, step.zmp_to[0])
             ys = settle_correction(ys, dt, step.zmp_to[1])
-        com = CoMTrajectory(
-            step.t_start, dt, xs, ys, self.params.z_c, lazy=True
-        )  # evaluated by the receiver
+        # evaluated by the receiver
+        com = CoMTrajectory(step.t_start, dt, xs, ys, self.params.z_c, lazy=True)
         plan = StepPlan(
             step.index,
             step.kind,

@@ -85,9 +85,8 @@ def _c4_system(t: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
     (y_0..y_n, v_0, a_0, v_n, a_n): mat @ unknowns = -known @ knowns.
     """
     n = len(t) - 1
-    jerk0, jerk1, snap0, snap1 = _jerk_snap_rows(
-        np.array([b - a for a, b in zip(t, t[1:])])
-    )  # (n, 6) each
+    # (n, 6) each
+    jerk0, jerk1, snap0, snap1 = _jerk_snap_rows(np.array([b - a for a, b in zip(t, t[1:])]))
     full = np.zeros((2 * (n - 1), n + 1, 3))  # over (y_j, v_j, a_j), j = 0..n
     k = np.arange(1, n)
     for eq, (left, right) in enumerate(((jerk1, jerk0), (snap1, snap0))):

@@ -359,9 +359,8 @@ class StepPlan:
                     raise ValueError(
                         f"{name}.coef: must be a list of {len(t) - 1} rows, one per segment"
                     )
-                if (
-                    len(coef_raw) > 8
-                ):  # an adapted swing's 24 segments: numpy; a nominal one's 1-2: plain Python
+                # an adapted swing's 24 segments: numpy; a nominal one's 1-2: plain Python
+                if len(coef_raw) > 8:
                     coef = _float_rows(coef_raw, f"{name}.coef", 6)
                     _rows_bounded(coef, f"{name}.coef", MAX_COEFFICIENT)
                 else:
