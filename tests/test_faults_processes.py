@@ -110,9 +110,8 @@ def test_controller_paused_200ms_mid_step_walks_on(tmp_path):
 
 def test_controller_paused_200ms_mid_step_falls_when_the_servos_hold_at_once(tmp_path, monkeypatch):
     """The control for the test above: a stall with the servos frozen at once (--hold-extrapolate 0,
-    through the simhost's environment default) makes the robot fall. At 200 ms it fell in every
-    run until the estimator differenced over the real gap (2026-12-14); since, it fell in one of
-    two, so the control stalls 350 ms (with the extrapolation the robot walks on after 200 ms)."""
+    through the simhost's environment default) makes the robot fall. It stalls 350 ms: at 200 ms
+    the robot no longer falls in every run (docs/reliability.md)."""
     monkeypatch.setenv("LOLA_HOLD_EXTRAPOLATE", "0")
 
     out = trial(tmp_path, _paused_mid_swing("controller", 0.35), *FULL)

@@ -107,13 +107,10 @@ def _turned_start(run: LockstepRun, angle: float) -> None:
 
 
 def test_feet_land_on_their_footholds_when_the_walk_is_turned_against_the_ik(robot):
-    """The foothold correction closes the loop on the yaw too (``rt_core.controller.foothold_correction``):
-    the soak's circles with the servo feed-forward turned the real walk 58 mrad against the IK's
-    in 150 steps (the stance feet creep in yaw), and a translation-only correction then put every
-    foot delta * |foothold - stance| off (35 mm). Here the robot starts turned by 30 mrad: with
-    the yaw correction every step lands within 0.7-1.9 mm of its foothold and within 2.7 mrad of
-    its yaw (the stance foot's creep during the step); translation only: 4.8-11.8 mm and
-    25-31 mrad (measured)."""
+    """The foothold correction closes the loop on the yaw too (docs/control.md, "Foot placement"):
+    the robot starts turned by 30 mrad against the IK, and every step lands within 2.5 mm of its
+    foothold and 4 mrad of its yaw (measured 0.7-1.9 mm and 2.7 mrad, the stance foot's creep
+    during the step; with a translation-only correction 4.8-11.8 mm and 25-31 mrad)."""
     for s, td in _four_step_landings(robot, turned=0.03):
         err = np.hypot(td.position[0] - s.swing_to.x, td.position[1] - s.swing_to.y)
         assert err < 0.0025, f"step {s.index}: landing error {err * 1e3:.1f} mm"

@@ -1,39 +1,15 @@
 """The controller's bridge process: everything zenoh of the controller, so the hard loop has none.
 
-``python -m rt_core.controller.bridge --run-dir D --read-fd R --write-fd W`` is started by the controller
-process (``rt_core/controller/main.py``) with the two pipes of ``rt_core/controller/pipe_link.py``. It opens the
-controller's group session (role ``controller``: its status, heartbeat and rejected-input counts
-are the controller's) and relays:
+    python -m rt_core.controller.bridge --run-dir D --read-fd R --write-fd W
 
-to the loop (frames ``(kind, ...)``):
-    ("start", start_msg)                    the launcher's start message (t0_wall, duration)
-    ("stop", reason)                        a stop message arrived
-    ("plan", t_arrival_monotonic, StepPlan) a step plan, decoded and validated here
-    ("obstacles", changed, removed)         the obstacle set changed: {id: [SSV]} added or moved,
-                                            [id] gone (perception repeats its snapshot at 20 Hz;
-                                            only changes are sent, so the loop's work is
-                                            proportional to the change)
-    ("obstacle_age", stale, age, latest)    the obstacles turned stale (True: the newest accepted
-                                            snapshot, stamped ``latest``, is ``age`` s old, more
-                                            than ``rt_core.controller.watchdog.OBSTACLE_MAX_AGE``) or fresh
-                                            again (False); snapshots out of order, stale on
-                                            arrival or from the future are refused here
-                                            (``rt_core.controller.watchdog.ObstacleWatch``)
-
-from the loop:
-    ("status", state, detail)               published as the controller's status
-    ("request", plan_request_msg)           validated and published
-    ("telemetry", telemetry_msg)            encoded without re-validation (the loop's own arrays)
-    ("alive",)                              the loop is running (sent a few times a second)
-    ("rejected", channel, reason, detail)   an input the loop refused (a plan out of order, ...),
-                                            counted in the controller's rejected inputs
-    ("close", state, detail)                the loop's final state; the bridge then ends
-
-Heartbeats go out only while the loop is heard from (a frame within ``LOOP_SILENT_S``): a frozen
-loop must not look alive. The bridge ignores SIGINT and SIGTERM (Ctrl-C reaches the whole
-process group): it ends when the loop closes its pipe, after publishing the loop's final status,
-or "failed" if the loop ended without one (killed).
-"""
+The controller process (``main.py``) starts it with the two pipes of ``pipe_link.py``. It opens
+the controller's group session (role ``controller``), decodes and validates plans and obstacle
+snapshots and sends the loop only changes (``("plan", ...)``, ``("obstacles", changed,
+removed)``, ``("obstacle_age", ...)``), and publishes what the loop sends (status, plan
+requests, telemetry, rejections). It heartbeats only while the loop is heard from (a frame
+within ``LOOP_SILENT_S``), ignores SIGINT and SIGTERM, and ends when the loop closes its pipe,
+after publishing the loop's final status ("failed" if there was none). The frames:
+docs/architecture.md, "The hard loop"."""
 
 from __future__ import annotations
 

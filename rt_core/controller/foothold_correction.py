@@ -1,58 +1,15 @@
-"""Closed-loop foot placement: the swing foot lands on the planned world foothold and yaw as estimated.
+"""Closed-loop foot placement: the swing foot lands on its planned foothold and yaw (as estimated).
 
-The IK integrates its own reference configuration; the real robot differs from it by servo
-deflection and small slips, and the difference adds up step after step (measured: about 1.5 mm
-per step forward on the flat walk, 18 mm after 12 steps). Here each foot f's reference is the
-plan's moved by a planar rigid motion T_f(p) = Rz(phi_f) p + t_f (world frame; the pose's yaw
-turned by phi_f), and the CoM's, ZMP's and torso's references are moved by the supporting feet's,
-so the IK's references stay continuous while the real feet land where planned:
+Each foot f's reference is the plan's moved by a planar rigid motion T_f(p) = Rz(phi_f) p + t_f.
+At lift-off the swing foot's new motion maps the estimated stance foot (S_est, psi_est) onto its
+place in the IK (S_ik, psi_w + phi_s):
 
-- At lift-off of a step, the stance foot stands in the IK at S_ik = T_s(S_w) with the yaw
-  psi_w + phi_s (S_w, psi_w planned), in reality at S_est, psi_est (estimated). The map from IK
-  to real coordinates is  p -> S_est + Rz(delta) (p - S_ik),  delta = psi_est - psi_w - phi_s,
-  so the real foot lands on its planned foothold, turned as planned, when the IK moves the plan by
+    T_new(p) = S_ik + Rz(-delta) (p - S_est),   delta = psi_est - psi_w - phi_s,
 
-      T_new(p) = S_ik + Rz(-delta) (p - S_est):   phi_new = -delta,  t_new = S_ik - Rz(-delta) S_est
-
-  (without yaw, delta = 0: t_new = t_s + (S_w - S_est), the offset added to every point).
-  The stance foot's deviation from its plan, S_est - S_w and psi_est - psi_w, is bounded by
-  ``max_offset`` and ``max_yaw_offset`` (a larger one means the estimate is wrong).
-- During the swing the swing foot's reference blends from the old motion's image of the plan to
-  the new one's, (1 - b) T_old(p) + b T_new(p), with the quintic blend b = 10u^3 - 15u^4 + 6u^5
-  (zero rate at lift-off and touchdown, so the landing is unchanged); its yaw the same.
-- The CoM, the ZMP and the torso's yaw take the stance foot's motion in single support and blend
-  from the old stance foot's to the new one's over each double-support phase, as the weight moves.
-- The estimate is in the real world's frame and the references in the IK's: whatever compares
-  the two (the stabilizer's DCM and CoP errors) takes the estimate moved by this cycle's motions,
-  ``to_reference_frame``. Before, the stabilizer compared points of the two frames, wrong by the
-  whole offset t (5 mm on the soak's circles without the feed-forward, 50 mm with it).
-
-Why the yaw: nothing else closes the loop on it (the torso IMU sees the real yaw, but the IK's
-references were the plan's). The real stance foot creeps in yaw in the simulator, 2-3 mrad per
-stance (right foot +, left foot - on the soak's left turn); on a straight walk the feet's creeps
-cancel. On the soak's circles with the servo feed-forward on they did not (+0.45 mrad per step
-net), the walk turned 58 mrad away from the IK's in 150 steps, and a translation-only correction
-put each foot delta |F_w - S_w| (a 0.28 m lever) off: the touchdown error grew to 35 mm
-(docs/control.md, "Servo deflection feed-forward"). The IK's frame now turns with the creep
-(phi accumulates it: -13.5 mrad after the soak's 150 steps with the feed-forward, +23 without),
-so t_f grows with the distance from the origin: it is not bounded, only each step's correction
-is.
-
-Early contact, on fast swings (planned peak descent ``early_contact_descent`` or faster; the
-controller passes ``plan_reference.peak_swing_descent``). When the estimator sees the swing foot
-in contact (its F/T sensor's normal force) in the second half of its swing, before the planned
-touchdown, the foot is held where its reference is at that instant: the rest of the planned
-descent is cancelled (the height offset ``dz`` decays, ``t_leak_z``, once the plan has the foot
-on the floor) and, with ``hold_xy``, its horizontal motion stops (the swing's new motion then maps
-the planned foothold onto the held point, and stays the foot's). Measured on exp1's over-step
-(descending at up to 1.6 m/s; contact 28 ms early), with the inertia feed-forward
-(``rt_core.controller.swing_ff``): the impact force peak came down from 930 N to 500 N and the stance foot
-moved 1.5 mm instead of 10. On every swing (not gated: the ordinary swings touch 70-90 ms early at
-0.05-0.08 m/s, still moving 0.1-0.6 m/s horizontally) holding them left feet short, and on the
-soak's circles the offsets grew until the walk fell (lockstep, 51 s, before the yaw correction).
-
-Otherwise only the horizontal pose is corrected; heights and tilts are the stabilizer's business.
-"""
+blended in from T_old over the swing with b = 10u^3 - 15u^4 + 6u^5 (zero rate at both ends). The
+CoM, ZMP and torso yaw follow the supporting feet's motions; ``to_reference_frame`` moves the
+estimate into the references' frame. A fast swing that touches the floor early is held where its
+reference is. Why, the derivation and the measurements: docs/control.md, "Foot placement"."""
 
 from __future__ import annotations
 

@@ -1,46 +1,18 @@
-"""The controller process: ``python -m rt_core.controller.main --run-dir D --run-id ID --scenario S --mode M``.
+"""The controller process: the hard 2 ms loop.
 
-The hard 2 ms loop. Every cycle (``rt_core.rt_loop.PeriodicLoop``, absolute deadlines, SCHED_FIFO
-where permitted): read the newest sensor state from the actuator bus, run the controller
-(estimation, stabilizer, RCA, IK), write the joint command, then the cheap zenoh duties, all
-non-blocking: take arrived step plans and the newest obstacle snapshot (decoded by the worker
-thread), send the next plan request
-when it is due, and every ``TELEMETRY_EVERY`` cycles one batched telemetry message (encoded
-without re-validation: the fields are the controller's own arrays).
+    python -m rt_core.controller.main --run-dir D --run-id ID --scenario S --mode M
 
-Group time t = (deadline - first deadline) * 1e-9 s; the first deadline is the launcher's t0.
-
-Plans. Step i is requested ``controller.plan_lead`` (the configuration) before its start (the end
-of plan i-1); it should arrive within the planner budget (10 cycles; later ones are counted late).
-Safe fallback: if the current plan ends and the next one has not arrived, the controller plans a
-standing phase itself from the last plan's end state (the same preview-control code the planner
-uses): the robot finishes its step and stands. Later
-plans are then ignored (the walk is over) and the status says why. Plans out of order, duplicated
-or not continuing the previous plan are refused and counted (``rt_core.controller.watchdog.plan_refusal``).
-
-Obstacle age (``rt_core.controller.watchdog``): when the bridge reports that the newest obstacle snapshot is
-older than ``OBSTACLE_MAX_AGE`` (perception silent), the plans queued after the current one are
-dropped and the robot finishes its step and stands, as for a missing plan. When it stands still
-at the end of its last plan, the status detail starts with ``STANDING_DETAIL``.
-
-The loop's process has one thread and no zenoh session: any other thread holding the
-interpreter lock when the loop wakes delays it (msgpack's unpack of a 29 KB plan holds it for
-0.7 ms). Everything zenoh lives in the bridge process (``rt_core/controller/bridge.py``), started here
-and connected by two pipes (``rt_core/controller/pipe_link.py``): it decodes and validates arriving plans
-and obstacle changes, and encodes and sends what the loop queues (status, plan requests,
-telemetry). The loop pumps the pipes every cycle without blocking, and unpickles a received
-frame (a plan: about 0.2 ms) only while at least ``HOUSEKEEPING_BUDGET`` of the period is left;
-obstacle changes are applied one obstacle at a time within the same budget. If the bridge dies,
-the loop finishes its step, stands and reports failed.
-
-Watchdog: when the sensor state has not changed for ``STALE_HOLD`` cycles (simhost stalled or
-dead) the command switches to MODE_HOLD (the link to the bridge is still pumped, so a stop is
-seen); after ``STALE_FAIL`` cycles the controller reports failed and exits, so the launcher stops
-the group.
-
-Lockstep: instead of the timer, the controller waits for each new state and answers it; t is
-the state's simulation time.
-"""
+Every cycle (``rt_core.rt_loop.PeriodicLoop``, group time t = (deadline - first deadline) * 1e-9
+s): read the newest sensor state from the actuator bus, run the controller, write the joint
+command, then pump the pipes to the zenoh bridge process (``bridge.py``) without blocking; a
+frame is decoded or an obstacle change applied only while ``HOUSEKEEPING_BUDGET`` of the period
+is left. Step i is requested ``controller.plan_lead`` before it starts (later than
+``planner.plan_budget`` counts as late). A plan missing at its boundary, obstacles older than
+``OBSTACLE_MAX_AGE`` or a dead bridge make the robot finish its step and stand
+(``_stand_fallback``; then the status detail starts with ``STANDING_DETAIL``); a sensor state
+unchanged for ``STALE_HOLD`` cycles holds the command, for ``STALE_FAIL`` ends the process
+failed. Lockstep answers each new state instead of a timer. Why the loop has one thread and no
+zenoh session: docs/architecture.md, "The hard loop"; the watchdogs: docs/reliability.md."""
 
 from __future__ import annotations
 

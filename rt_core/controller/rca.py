@@ -1,42 +1,15 @@
-"""Reactive 3D collision avoidance (RCA): the paper's potential-field modification of the swing foot (III-C).
+"""Reactive 3D collision avoidance (RCA): the potential-field modification of the swing foot.
 
-Every cycle, on the IK's reference configuration q (method.md section 3):
+Every cycle, on the IK's reference configuration q (paper III-C, eq. 12-14):
 
-1. distances d_l of every self pair and every (segment, obstacle) pair that passes the BBL check,
-   with their gradients dd_l/dq (``rt_core.controller.distance``);
-2. the cost H = H_coll + H_limit (+ H_att in task space) and its gradient
-       grad_q H = sum_l H_coll'(d_l) dd_l/dq + grad_q H_limit;
-3. its image in the swing foot's task space, eq. (12):
-       v_avoid = -S (J_w#)^T grad_q H,       (J_w#)^T = (J W^-1 J^T)^-1 J W^-1,
-   low-pass filtered (first order, ``filter_hz``) because the SSV gradient jumps where witness
-   points jump;
-4. the attractor H_att = 1/2 e_F^T K_att e_F, e_F = w1_F - w0_F, pulls the modified reference back:
-       e_F_dot = v_avoid,filtered - K_att e_F,   e_F integrated every cycle;
-5. re-planning, eq. (14): once the swing foot has passed the obstacles (past mid-swing and no
-   obstacle pair of the swing leg inside its activation distance for ``clear_hold``), and at the
-   latest ``replan_time`` before the planned touchdown, the modification stops and e_F follows a
-   quintic from its current value (and rate, and acceleration where possible) to
-   exactly zero, never crossing zero (``decay_quintic``), so the foot lands on the ideal foothold
-   with the ideal orientation at the ideal time.
+    grad_q H = sum_l H_coll'(d_l) dd_l/dq + grad_q H_limit,
+    v_avoid  = -S (J_w#)^T grad_q H,   (J_w#)^T = (J W^-1 J^T)^-1 J W^-1,   low-passed,
+    e_F_dot  = v_avoid - K_att e_F,   w1_F = w0_F + e_F,
 
-The height coordinate of e_F is kept >= 0: the modification may lift the swing foot but never
-lower it below its planned trajectory, which ends on the floor (a lowered foot touches down early,
-off its foothold: measured 1.5 cm on a sideways step before this rule).
-
-w1_F = w0_F + e_F is the swing foot's reference for the ordinary feedback control and IK (its
-rate w0_F_dot + e_F_dot). Orientation coordinates of e_F are a rotation vector (world frame).
-In double support there is no swing foot and e_F is zero.
-
-H_coll per pair (13), with separate (d_a, s0, t_c) for obstacle and self pairs, is the C2
-piecewise cubic/quadratic of method.md: zero beyond d_a, slope -s0 at contact.
-
-H_limit (III-C-3) acts only on the kinematic chain from the stance foot to the swing foot
-(stance leg, pelvis, swing leg; arms, head and toes excluded) and only near the limits: with the
-usable range [lo + m, hi - m] (the controller keeps m = 5 deg away) and a band b inside it
-(b = ``limit_band`` of the usable range: the pelvis's +-15 deg would have no interior left with a
-fixed 10 deg band),
-    H_limit = 1/2 k sum_i (max(0, q_i - (hi - m - b)) / b)^2 + (max(0, (lo + m + b) - q_i) / b)^2.
-"""
+with the distances and gradients from ``rt_core.controller.distance``. Once the foot has passed
+the obstacles, at the latest ``replan_time`` before touchdown, e_F follows a quintic to exactly
+zero (``decay_quintic``). The height of e_F stays >= 0 (the foot is never lowered below its
+plan); in double support e_F is zero. H_coll, H_limit and the parameters: docs/rca.md."""
 
 from __future__ import annotations
 
@@ -44,8 +17,10 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import numpy.polynomial.polynomial as npoly  # imported here: numpy loads it lazily, and that cost
-import pinocchio as pin  # the loop 3-4 ms at the first swing's re-planning
+
+# imported here: numpy loads it lazily, and that cost the loop 3-4 ms at the first re-planning
+import numpy.polynomial.polynomial as npoly
+import pinocchio as pin
 
 from rt_core.config import PotentialParams, RCAParams, default_config
 from rt_core.controller.distance import SELF, DistanceEngine, PairDistances

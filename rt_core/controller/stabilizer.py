@@ -1,42 +1,19 @@
 """Balance stabilization in the spirit of Lola's hybrid position/force control.
 
-The joints are position-controlled; balance is kept by modifying the task-space references of the
-feet and the CoM with the measured foot wrenches and the estimated CoM (Buschmann et al.: foot
-forces modify the foot trajectories). Three parts, each a small first-order law:
+The joints are position-controlled; the measured foot wrenches and the estimated CoM modify the
+feet's and the CoM's task-space references (Buschmann et al.), each by a first-order law:
 
-1. DCM feedback (where the ZMP should be). With omega = sqrt(g / z_c) and the divergent
-   component of motion xi = c + cdot / omega (horizontal),
+1. DCM feedback, xi = c + cdot / omega, omega = sqrt(g / z_c):
+   p_d = p_ref + (1 + k_dcm / omega) (xi_meas - xi_ref), clamped into the shrunk support polygon;
+2. ankle torque compliance of each foot in contact, tau_d = (p_d - sole) x f:
+   phi_dot = k_tau (tau_m - tau_d) - phi / T_leak (the roll and pitch of the foot's reference);
+3. double-support force distribution, right foot +dz/2, left -dz/2:
+   dz_dot = k_z ((F_r - F_l)_meas - dF_d) - dz / T_leak;
+4. landing search: a foot the plan has on the floor but that has no contact is lowered at
+   ``search_speed`` until it touches.
 
-       p_d = p_ref + (1 + k_dcm / omega) (xi_meas - xi_ref),
-
-   clamped to the support polygon shrunk by a margin. It is realized by the feet (parts 2-3).
-
-2. Foot torque (ankle) compliance. Each foot in contact has a desired centre of pressure
-   (in single support p_d itself, in double support each foot's share); with the measured
-   contact torque tau_m about the sole point and the desired tau_d = (p_d - sole) x f,
-   the foot's reference orientation gets an offset phi (roll, pitch, in the foot frame):
-
-       phi_dot = k_tau (tau_m - tau_d) - phi / T_leak.
-
-   A centre of pressure ahead of the desired one raises the toe, one to the left raises the
-   left edge, so the pressure moves where it is wanted.
-
-3. Normal force distribution in double support. The desired force difference
-   dF_d = F_r,d - F_l,d follows from where p_d lies between the feet; the feet's reference
-   heights differ by dz (right foot +dz/2, left -dz/2):
-
-       dz_dot = k_z ((F_r - F_l)_meas - dF_d) - dz / T_leak.
-
-   This also damps the lateral rocking of a stiffly position-controlled robot in double support.
-
-4. Landing search. A foot that the plan has on the floor but the estimator sees without
-   contact (a late touchdown: the real robot stands a millimetre or two off the IK's model) is
-   lowered at ``search_speed`` until it touches, so the double-support phase keeps its length;
-   the offset then decays.
-
-All offsets decay to zero (T_leak) when the robot is balanced, so the feet land on the planned
-footholds. The swing foot gets no torque control; its orientation offset decays.
-"""
+The offsets decay (T_leak) when the robot is balanced, so the feet land on the planned footholds.
+What each part is for: docs/control.md, "Stabilizer"."""
 
 from __future__ import annotations
 

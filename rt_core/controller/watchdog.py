@@ -1,35 +1,13 @@
-"""The controller's input watchdogs: how old its obstacles are, and which arriving plans it must not use.
+"""The controller's input watchdogs: how old its obstacles are, and which arriving plans it refuses.
 
-Policy (docs/reliability.md, "Watchdogs and safe behaviour"):
-
-- Obstacles. Perception publishes a snapshot at 10-30 Hz (20 Hz by default) and on every change.
-  The controller keeps using the last obstacles it has while they age; when the newest accepted
-  snapshot is older than ``OBSTACLE_MAX_AGE`` (perception silent, dead or cut off) the controller
-  finishes the step in progress and stands: no new step starts on obstacles it no longer sees
-  refreshed. The walk does not resume when perception comes back (a new walk needs a new
-  command). A snapshot is refused (counted as rejected input, ``bad_value``) when it is older
-  than the newest one of its source (out of order: it would bring back obstacles that have
-  moved), older than ``OBSTACLE_MAX_AGE`` on arrival (stale), or stamped more than
-  ``FUTURE_MARGIN`` ahead of the group clock (it would keep the obstacles "fresh" for ever and
-  make every real snapshot look out of order). An equal stamp is a duplicate and harmless
-  (snapshots are idempotent).
-- Plans. The controller takes step plans in order: the next index only (a duplicate or
-  out-of-order plan is refused), and only one that starts where the previous plan ends (a stale
-  plan, e.g. one replayed from another walk, would otherwise make the plan queue raise and end
-  the loop). Refused plans are counted as rejected input; the plan that is still missing at the
-  step boundary makes the controller stand (``rt_core/controller/main.py``, ``_stand_fallback``).
-
-Why the obstacle policy is in the controller and not in the planner: the controller is the one
-process that must stay up for the robot to stay up, it already owns the fallback that stands the
-robot when plans stop, and only it knows the step boundaries as they are executed; a planner-side
-rule would not act when the planner is the process that is dead or late, and the plans already
-queued in the controller would still be walked. The age is measured in the controller's bridge
-(which decodes the snapshots) on the group's wall clock (``GroupNode.now``, the clock perception
-stamps with), in realtime and in lockstep mode alike; the loop is told when the obstacles turn
-stale or fresh again and applies the policy at the next step boundary.
-
-Times are group time in s (s since the launcher's t0); no zenoh here, the loop process imports it.
-"""
+Obstacles: when the newest accepted snapshot is older than ``OBSTACLE_MAX_AGE`` the controller
+finishes the step in progress and stands (no new step on obstacles it no longer sees refreshed);
+a snapshot older than the newest of its source, stale on arrival or stamped more than
+``FUTURE_MARGIN`` ahead is refused (an equal stamp is a harmless duplicate). Plans: only the next
+index, and only one that starts where the previous plan ends. The bridge measures the age on the
+group's wall clock (``GroupNode.now``); the loop applies the policy at the next step boundary.
+Why in the controller and not the planner: docs/reliability.md, "Watchdogs and safe behaviour".
+Times are group time in s; no zenoh here, the loop process imports it."""
 
 from __future__ import annotations
 

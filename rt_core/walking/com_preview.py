@@ -1,55 +1,20 @@
 """CoM trajectory by ZMP preview control (Kajita et al. 2003) on the cart-table model.
 
-Model, per horizontal axis, CoM at constant height z_c (g = 9.81 m/s^2):
+Per horizontal axis, CoM at constant height z_c, the jerk u held over each period dt:
 
-    p = x - (z_c / g) x'',        the cart-table ZMP,
+    p = x - (z_c / g) x'',   X = (x, x', x''),   X_{k+1} = A X_k + B u_k,   p_k = C X_k,
+    A = [[1, dt, dt^2/2], [0, 1, dt], [0, 0, 1]],   B = (dt^3/6, dt^2/2, dt),   C = (1, 0, -z_c/g).
 
-discretized exactly with the jerk u held over each period dt (state X = (x, x', x'')):
+The LQ tracking law (weights Q = 1, R = 1e-6: Kajita's) with N samples of preview,
 
-    X_{k+1} = A X_k + B u_k,   A = [[1, dt, dt^2/2], [0, 1, dt], [0, 0, 1]],
-    B = (dt^3/6, dt^2/2, dt),  p_k = C X_k,  C = (1, 0, -z_c/g).
+    u_k = -K X_k + sum_{j=1..N} f_j p_ref,{k+j},   K = (R + B'PB)^-1 B'PA,
+    f_j = (R + B'PB)^-1 B' ((A - BK)')^{j-1} C' Q,   P the DARE's solution (structured doubling),
 
-Controller: the LQ tracking law minimizing sum_k Q (p_k - p_ref,k)^2 + R u_k^2 with N samples of
-preview,
-
-    u_k = -K X_k + sum_{j=1..N} f_j p_ref,{k+j},
-    K   = (R + B'PB)^-1 B'PA,
-    f_j = (R + B'PB)^-1 B' ((A - BK)')^{j-1} C' Q,
-
-where P solves the discrete algebraic Riccati equation (DARE)
-P = A'PA + C'QC - A'PB (R + B'PB)^-1 B'PA. It is solved here by the structured doubling
-algorithm (quadratic convergence) and checked by its residual. Weights: Q = 1 (per m^2 of ZMP
-error), R = 1e-6 (per (m/s^3)^2 of jerk), Kajita's values.
-
-The slowest closed-loop pole mirrors the cart-table's unstable pole, exp(-omega dt) with
-omega = sqrt(g/z_c), so the preview gains decay only like exp(-omega t): after 1.6 s at z_c = 1 m
-to about 0.7 % of their peak. Truncating them there would leave a steady-state ZMP error of about
-1.4 % of the reference. Instead the infinite tail is lumped onto the last gain, assuming that the
-reference holds its last previewed value:
-
-    f_N += (R + B'PB)^-1 B' ((A - BK)')^N (I - (A - BK)')^-1 C' Q.
-
-The state is the plain CoM position, velocity and acceleration (there is no integral-of-error
-state, as in Kajita's augmented form), so a plan can start from the previous plan's end state.
-With the lumped tail, a constant reference is tracked exactly in steady state: the plant's
-equilibria are the states (c, 0, 0), and the optimal one makes the cost vanish, c = p_ref.
-
-The resulting CoM is piecewise cubic in time (the jerk is constant over each period), which
-``CoMTrajectory`` stores as the knot states and evaluates exactly.
-
-Running the law (``run_preview``). With the feed-forward ff_k = sum_j f_j p_ref,{k+j} (one
-correlation of the reference with f) the closed loop is the linear recursion
-
-    X_{k+1} = A_c X_k + B ff_k,   A_c = A - B K,   u_k = ff_k - K X_k,
-
-so M periods at a time follow from one matrix product (``PreviewGains.block``):
-
-    X_{k0+i} = A_c^i X_{k0} + sum_{j<i} A_c^{i-1-j} B ff_{k0+j},   i = 1..M.
-
-This is the recursion period by period, regrouped (agreement ~1e-14 m; the poles of A_c lie
-inside the unit circle, so the regrouping's rounding does not grow), at a fraction of the cost of
-a Python loop over the periods.
-"""
+with the infinite tail of f lumped onto f_N (the reference held at its last value), so that a
+constant reference is tracked exactly. The closed loop runs M periods per matrix product
+(``PreviewGains.block``): X_{k0+i} = A_c^i X_{k0} + sum_{j<i} A_c^{i-1-j} B ff_{k0+j}, A_c = A - BK.
+The CoM is piecewise cubic (``CoMTrajectory``). Why, and the tail's formula: docs/control.md,
+"The walking pattern"."""
 
 from __future__ import annotations
 

@@ -1,35 +1,16 @@
 """Step sequence: from a walk command to every step's foothold and timing.
 
-Walking frame. The robot starts standing; the walking frame F_0 sits at the midpoint of the feet
-with the mean of their yaws as heading. Each ordinary step k = 1..n advances it along a chord of a
-circular arc and turns it by the turn per step theta:
+The walking frame (o_k, psi_k) starts at the midpoint of the standing feet and advances along
+chords of a circular arc, turning theta per step; the foot that swings in step k lands at
 
-    psi_k = psi_{k-1} + theta,
-    o_k   = o_{k-1} + R(psi_{k-1} + theta/2) (L, s),
+    psi_k = psi_{k-1} + theta,   o_k = o_{k-1} + R(psi_{k-1} + theta/2) (L, s),
+    foothold o_k + R(psi_k) (0, sigma w/2 + delta_k), yaw psi_k,
 
-(L the step length, s the sideways step; for theta != 0 the origins lie on a circle of radius
-|L| / (2 sin(|theta|/2)) when s = 0). The foot that swings in step k lands at
-
-    o_k + R(psi_k) (0, sigma w/2 + delta_k),   yaw psi_k,
-
-with sigma = +1 for the left foot, -1 for the right, w the step width, and delta_k = s when the
-swinging foot leads the sideways motion (sigma s > 0), else 0. So in a sideways walk the leading
-foot steps out to width w + 2|s| and the trailing foot closes to width w: the feet are never nearer
-than w, and the robot moves s per step on average. A sideways walk must start with the leading foot.
-
-After the n ordinary steps a closing step brings the other foot beside the last stance foot (at
-lateral distance w in that foot's frame, same yaw), and a standing double-support phase of
-``stop_time`` follows, during which the CoM returns over the feet's midpoint.
-
-Timing. A step of duration T_S is a double-support phase (T_S * ds_fraction, the weight shifts onto
-the new stance foot) followed by single support while the other foot swings; touchdown ends the
-step. The first step's double-support phase is the initial weight shift from standing and lasts
-``start_time`` instead.
-
-The sequence is a plain list of ``Step`` objects built from a list of ``Landing`` (side, foothold,
-step height), so that a later stage (SSTA) can move, add or remove footholds and rebuild it with
-``StepSequence.from_landings``.
-"""
+sigma = +1 left, -1 right, delta_k = s when the swinging foot leads the sideways step s, else 0
+(the feet are never nearer than the step width w). A closing step and a standing phase end the
+walk. A step is double support (the first: ``start_time``) then single support. The sequence is
+rebuilt from ``Landing``s (``StepSequence.from_landings``) when the SSTA moves footholds.
+docs/control.md, "The walking pattern", has the details."""
 
 from __future__ import annotations
 
@@ -48,7 +29,6 @@ OTHER = {"r": "l", "l": "r"}
 
 #: the sole outline in the TCP frame (toe at zero), m: x in [HEEL, TOE], y in [-HALF_WIDTH, HALF_WIDTH]
 SOLE_HEEL, SOLE_TOE, SOLE_HALF_WIDTH = -0.08, 0.205, 0.065
-#: the support rectangle used for ZMP checks, TCP frame, m
 #: the ZMP reference in single support: the stance TCP moved forward by this much (foot frame), m
 ZMP_FORWARD_OFFSET = 0.02
 
