@@ -1,39 +1,16 @@
 """The launcher: starts the process group, runs a scenario, stops everything cleanly, reports.
 
-Order: recorder, simulator host, controller, planner, perception (each a child process with its
-log in the run directory). The launcher waits until every child reports ``ready`` on
-``lola/sys/status/<role>``, publishes the run's ``lola/run/info`` and then ``lola/sys/start`` with
-``t0_wall`` a little in the future (repeated until all report ``running``), and supervises:
-
-- the run ends after its duration: ``lola/sys/stop`` to everyone, then wait for their exit;
-- Ctrl-C (SIGINT) or SIGTERM: the same clean stop; exit status 0 (a clean shutdown);
-- a child exits before the end, reports failed, or stops sending heartbeats: the group is
-  stopped and the launcher exits non-zero, naming the process and showing the end of its log.
-  Before the stop, the robot is brought to rest where that is possible (``_settle``):
-  - planner or perception: the controller finishes its step and stands on its own (the plan
-    fallback; the obstacle-age policy, docs/reliability.md); the launcher waits until the
-    controller reports ``STANDING_DETAIL`` (at most ``SETTLE_TIMEOUT``), then stops;
-  - controller: the simulator host's servos hold the last command; the launcher lets the world
-    run on for ``HOLD_OBSERVE`` s, so the recording shows what the robot does then;
-  - simulator host: nothing moves any more; stopped at once.
-- the recorder exits or stalls while the group runs: control is not affected, so the group is
-  not stopped; a new recorder is started into the next segment file (``run.mcap``,
-  ``run.1.mcap``, ``run.2.mcap``, ... see ``deploy.mcap_read.segment_path``), the run's
-  ``lola/run/info`` is sent again so that each segment reads on its own, and the launcher says
-  so at once and in its final message, and exits non-zero. After ``MAX_RECORDER_RESTARTS``
-  restarts the group is stopped as for any other failure.
-
-Children that do not exit within ``STOP_GRACE`` s get SIGTERM, then SIGKILL. The stop goes to
-the controller first (the simulator host then holds the servos; a simulator host stopped first
-would leave the controller without sensor state, which it reports as a failure), then to the
-others, and to the recorder last, so it records everybody's final status. Afterwards the run
-directory's sockets and any actuator-bus files of this run are removed, so nothing is left
-behind.
-
-The run directory (zenoh unix sockets, logs) lives under /tmp because a unix socket path is
-limited to 107 bytes; ``runs/current`` (in the working directory) holds its path while the group
-runs, for ``lola obstacle``.
-"""
+Order: recorder, simulator host, controller, planner, perception (each a child with its log in the
+run directory). Once every child reports ``ready`` it publishes ``lola/run/info`` and
+``lola/sys/start`` (``t0_wall`` ``START_DELAY`` ahead, repeated until all run), then supervises:
+the end of the duration, Ctrl-C or SIGTERM stop the group cleanly (exit 0); a child that exits,
+fails or stops its heartbeat stops it with a non-zero exit naming the child, after bringing the
+robot to rest where it can (``_settle``); a dead or stalled recorder is replaced by its spare
+writing the next segment (at most ``MAX_RECORDER_RESTARTS``). The stop goes to the controller
+first and to the recorder last; the run directory (under /tmp: socket paths are limited to 107
+bytes) is cleaned up, and ``runs/current`` names it while the group runs. Why this order and what
+the robot does in each failure: docs/architecture.md, "Life cycle and clock", and
+docs/reliability.md."""
 
 from __future__ import annotations
 

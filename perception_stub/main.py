@@ -3,32 +3,12 @@
     python -m perception_stub.main --run-dir DIR --scenario NAME_OR_PATH [--rate HZ] [--latency S]
                                    [--noise S] [--seed N] [--max-runtime N] [--start-timeout S]
 
-It is a member of the process group (``rt_core.group.GroupNode``, role "perception"): it loads the
-scenario, reports ready, waits for the launcher's start message and then, until a stop,
-publishes two snapshots with ``source = "perception"``:
-
-- ``lola/world/objects``: the true geometry of every real object that exists now (the
-  scenario's, which appear, move and vanish at their times in group time, and those added at run
-  time), for the simulator host;
-- ``lola/env/obstacles``: the same objects as perception senses them (hand-made or fitted SSVs,
-  ``--latency`` late and with ``--noise``, see ``perception_stub.timeline``), plus the SSV-only
-  obstacles added at run time, for the controller and the planner.
-
-Both go out at ``--rate`` (10-30 Hz) and at once on a change: an appearance or vanishing (true or
-perceived), or a request that changed something. Between publications the process sleeps; it
-wakes every ``POLL_PERIOD`` to answer requests and to send its heartbeat, and exactly at the next
-appearance or vanishing. It is not a hard real-time process, and the 2-core machine it shares
-with the 2 ms controller and the simulator is why it sleeps rather than spins.
-
-Requests arrive on a zenoh queryable (``perception_stub.requests.KEY_REQUEST``) with a
-ring-channel handler that the loop polls: no callback does work on zenoh's threads, and a flood
-of requests loses the oldest ones instead of blocking zenoh. Every refused request is counted in
-the node's ``Rejections`` (channel ``lola/perception/request``), which the final status message
-carries to the run report.
-
-Group time: every ``t`` and ``stamp`` is group time (s since the start message's ``t0_wall``),
-the clock the scenario's appear_at and vanish_at count in.
-"""
+A group member (role "perception") that publishes ``lola/world/objects`` (the true objects, for
+the simulator host) and ``lola/env/obstacles`` (their SSVs as sensed, ``perception_stub.timeline``)
+at ``--rate`` and at once on a change, sleeping in between (it shares two cores with the 2 ms
+loop). Requests arrive on a polled ring-channel queryable, so no callback works on zenoh's
+threads; refusals are counted in the node's ``Rejections``. Times are group time. The options,
+what is published when, and the service's rules: docs/perception.md."""
 
 from __future__ import annotations
 

@@ -1,52 +1,15 @@
 """Conservative SSV approximations of real objects, and a Monte-Carlo measure of their excess.
 
-A fit is *conservative*: the union of its SSVs contains the whole object. Its *excess* eps is the
-one-sided Hausdorff distance from the SSV set to the object, i.e. no point of the set lies farther
-than eps from the object. Every candidate below has its core inside (or, for the polygon, just
-around) the object, which gives eps in closed form; the fitter picks, among the candidates with at
-most ``max_ssvs`` SSVs, the one with the smallest eps (fewest SSVs on ties), or the fewest SSVs
-that reach ``target_excess``.
-
-Candidates, in the object's local frame (see ``rt_core.world.objects``):
-
-- box (half extents a_x, a_y, a_z, centre at z = a_z)
-  * rectangle slabs along axis k: split the box into n slabs of thickness 2 a_k / n; each slab's
-    mid-section rectangle (two triangle-SSVs) with r = a_k / n covers the slab, because every
-    point of the slab lies within r of the mid-section. eps = r. Uses 2 n SSVs.
-  * capsule along axis k: the segment through the centre from -a_k to a_k, r = sqrt(a_i^2 + a_j^2)
-    (the cross-section's circumradius; the end faces' corners lie exactly r from the endpoints).
-    eps = r (reached on the axis beyond an end face). Uses 1 SSV.
-- prism (depth d along x, triangle of base w and height h in y-z)
-  * n triangle slabs along x, each the full cross-section at a slab's mid-plane with
-    r = d / (2 n). eps = r. n = 1 reproduces the paper's Exp. 2 SSV.
-  * a capsule along x on the centre of the cross-section's smallest enclosing circle (the
-    circumcircle, or the base's circle when the apex angle is >= 90 deg), r its radius. eps = r.
-  * n horizontal rectangle slabs: the slab [z0, z1] lies in the box of its bottom width w(z0),
-    covered by the rectangle at mid-height zm with r = (z1 - z0) / 2 (two triangle-SSVs).
-    eps <= r + (w(z0) - w(zm)) / 2 (a bound: the rectangle overhangs the slanted faces).
-- cylinder (radius R, height h): a capsule on the axis with radius r >= R and its endpoints
-  e = sqrt(r^2 - R^2) inside the end faces, so that the rim circles lie on the end spheres.
-  eps(r) = r - min(R, e): the side sticks out r - R, the caps r - e. The minimum is r = R sqrt 2
-  (eps = (sqrt 2 - 1) R) when h >= 2 R; a squat cylinder gets the sphere r = sqrt(R^2 + h^2 / 4)
-  about its centre (eps = r - h / 2), or, if it does better, a circumscribed regular n-gon at
-  mid-height (n - 2 triangle-SSVs, r = h / 2, eps = R (sec(pi / n) - 1) + h / 2).
-- sphere: the point-SSV at its centre, eps = 0.
-
-``evaluate_fit`` measures, by sampling that is independent of the fit's construction, the
-coverage (the share of sampled object points inside the SSV set: 1 for a conservative fit), the
-volume excess above the footprint plane (the floor; below it the robot cannot be), and the mean
-and largest distance of sampled SSV-set points to the object.
-
-The paper's hand-made Exp. 1 line-SSV (box 0.08 deep, 0.35 wide, 0.161 high, footprint centre y =
--0.11; axis at z = 0.07 from y = -0.285 to 0.065, r = 0.10) *does* cover the box, contrary to a
-remark that its top edges stick out: the top edges lie sqrt(0.04^2 + 0.091^2) = 0.0994 m from the
-axis, 0.6 mm inside the radius, and the end faces are covered by the end spheres the same way. The
-margin is thin: an axis 1 mm lower (0.069) would leave the top edges 0.3 mm outside. Its excess is
-eps = 0.10 (beyond the end faces); ``evaluate_fit`` (200,000 samples) gives a volume excess of
-208 % above the floor and a mean excess of 22 mm, while the fitted two-triangle rectangle
-(max_ssvs = 2) has eps = 0.04, 40 % and 5 mm. The paper's Exp. 2 triangle is exactly the fit with
-max_ssvs = 1 (eps = 0.045, 122 %, 11 mm). The hand-made SSVs are used as given.
-"""
+A fit is conservative (the union of its SSVs contains the object); its excess eps is the
+one-sided Hausdorff distance from the SSV set to the object. Every candidate's core lies inside
+(the polygon: just around) the object, which gives eps in closed form; the fitter picks, among
+the candidates with at most ``max_ssvs`` SSVs, the smallest eps (fewest SSVs on ties), or the
+fewest SSVs that reach ``target_excess``. Candidates, in the object's local frame: a box's slabs
+(rectangles, r = a_k / n) or axis capsule; a prism's slabs along x or z, or a capsule; a
+cylinder's axis capsule (best eps = (sqrt 2 - 1) R), or for a squat one a sphere or an n-gon; a
+sphere's point. ``evaluate_fit`` measures coverage and excess by sampling, independently of the
+construction. Each candidate's bound, and the paper's hand-made SSVs measured: docs/perception.md,
+"What perception senses"."""
 
 from __future__ import annotations
 

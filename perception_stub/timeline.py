@@ -1,32 +1,13 @@
-"""The perception timeline: which real objects exist at time t, where they are, and how they are sensed.
+"""The perception timeline: which real objects exist at time t, where, and how they are sensed.
 
-Two views of the same objects:
-
-- the world (ground truth, for the simulator host and the ``lola/world/objects`` channel):
-  ``world_objects(t)`` are the objects with appear_at <= t < vanish_at, each at
-  position + velocity (t - appear_at);
-- the sensed obstacles (for ``lola/env/obstacles``): ``snapshot(t)`` gives each object's SSVs as
-  perception reports them at time t. The hand-made SSVs of the scenario, moved with the object,
-  are used when present (``use_hand_made``), otherwise a conservative fit
-  (``perception_stub.ssv_fit``), computed once per object in its local frame and placed at its
-  current pose.
-
-Latency L: the sensed geometry is the world as it was at t - L (``stamp``), so an object is
-reported L after it appears, at its position of L ago, and L after it vanishes.
-
-Noise (std sigma, seed): every SSV core point is displaced by a Gaussian vector e ~ N(0, sigma^2 I)
-whose length is clipped to k sigma (``noise_clip`` = k, default 3: 2.9 % of 3D Gaussian draws are
-longer), and the radius is inflated by k sigma. This keeps the noisy SSV conservative: a point
-sum_i l_i p_i of the true core (l_i >= 0, sum l_i = 1) has the noisy core point sum_i l_i (p_i + e_i)
-within |sum_i l_i e_i| <= max_i |e_i| <= k sigma, so the true SSV lies inside the noisy core swept
-by r + k sigma. The draws depend only on (seed, object id, stamp), so a snapshot is a pure
-function of t.
-
-Publishing (10-30 Hz and on change): the perception process calls ``events(t_prev, t)`` each tick
-and publishes at once when it returns anything, sleeping no later than ``next_change(t)`` so that an
-appearance or a vanishing is published when it happens. Moving objects produce a "move" event
-on every tick.
-"""
+``world_objects(t)``: the objects with appear_at <= t < vanish_at, each at
+position + velocity (t - appear_at) (ground truth). ``snapshot(t)``: their SSVs as perception
+reports them, the hand-made ones moved with the object or a conservative fit
+(``perception_stub.ssv_fit``), as the world was at t - latency, with noise: each core point moved
+by e ~ N(0, sigma^2 I) clipped to |e| <= k sigma and the radius grown by k sigma, which keeps the
+SSV conservative. The draws depend only on (seed, object id, stamp): a snapshot is a pure
+function of t. ``events`` and ``next_change`` tell the process when to publish. Why the noise is
+conservative: docs/perception.md, "What perception senses"."""
 
 from __future__ import annotations
 

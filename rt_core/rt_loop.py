@@ -170,11 +170,8 @@ def _keep_cpu_out_of_idle(s: RealtimeSettings, cpu: int) -> bool:
     """Turn the pinned CPU's idle states off (it polls when the loop sleeps); True on success.
 
     Why per CPU and not ``/dev/cpu_dma_latency``: on a virtual machine the host preempts a vCPU
-    that is busy, and a polling vCPU always looks busy. Measured on this project's 2-vCPU VM, the
-    host takes one busy vCPU for 2.25 ms at a fixed phase of a 100 ms grid: a lone spinner on
-    CPU 1 saw no gap in 10 s with CPU 0 halting when idle, and six 2.25 ms gaps once a held
-    ``/dev/cpu_dma_latency`` (global) made CPU 0 poll too. In the group, the global request gave
-    30-60 late wakes (1.8-2 ms) per 30 s; this one 0-3."""
+    that is busy, and a polling vCPU always looks busy; with every CPU polling the host must take
+    one of them, often the loop's (measured: docs/architecture.md, "The hard loop")."""
     prev = cpu_resume_latency(cpu)
     if prev is None:
         return False

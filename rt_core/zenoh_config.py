@@ -1,34 +1,12 @@
-"""Zenoh configurations for the process group: one host (peers on private endpoints) and several hosts (a router).
+"""Zenoh configurations for the process group: one host (peers) and several hosts (a router).
 
-Why these settings (measured on the project's 2-core VM with zenoh 1.10, see docs/channels.md):
-
-- Multicast scouting is off everywhere. It would open a UDP socket on the network interface and
-  let any zenoh process on the LAN join the bus; the group knows its endpoints in advance.
-- One host: every long-lived process is a *peer* that listens on its own endpoint only, a unix
-  socket in the run directory (or ``tcp/127.0.0.1:<port>``), and connects to the endpoints of the
-  other roles. Nothing listens on a network interface. Start order does not matter: a peer whose
-  partners are not up yet opens anyway (it waits about 0.5 s once) and the later one connects.
-- ``transport/unicast/lowlatency`` requires QoS off. It removes batching and priority queues, but
-  it also removes fragmentation: a message larger than one batch (64 KiB) is dropped *silently*.
-  Obstacle snapshots with many obstacles exceed that, so lowlatency is an option, not the
-  default; ``lola bench ipc`` measures what it is worth (see docs/channels.md).
-- Shared memory transport is off by default: its ``/dev/shm/*.zenoh`` files outlive killed
-  processes, and the group's messages are small. The hard 2 ms path does not use zenoh at all
-  (the actuator bus is ``rt_core/bus/shm_bus.py``).
-- The largest accepted network message is bounded (``MAX_MESSAGE_BYTES``) so that a peer cannot
-  make a process allocate a gigabyte; the message decoders bound each channel further.
-- Several hosts: one zenoh *router* (a Python session opened in router mode is enough) listens on
-  the hosts' network; every process is a *client* connecting to it. A client fails at once with
-  a clear error when no router answers.
-- Several hosts on a network that is not trusted (``secure_router_config``,
-  ``secure_client_config``): the router listens on ``tls/`` endpoints only and accepts only
-  clients with a certificate signed by the group's CA (mutual TLS; ``lola certs`` makes them);
-  clients verify the router's name. The router's access control (default deny) names each role
-  by its certificate's common name and lets it put only on the keys it owns
-  (``GROUP_PUBLISHES``): only the perception may publish obstacles and serve obstacle requests,
-  only the controller may put actuator commands, only the simhost actuator state. Gossip
-  scouting is off there too: a client has nothing to learn but the router's address.
-"""
+One host: every process is a peer listening only on its own unix socket in the run directory (or
+``tcp/127.0.0.1:<port>``), multicast scouting off, so nothing listens on a network interface.
+Several hosts: clients of one router; ``secure_router_config`` and ``secure_client_config`` add
+mutual TLS and the router's access control by certificate CN (``GROUP_PUBLISHES``). lowlatency
+and shared memory are off by default (lowlatency silently drops messages over 64 KiB), and
+``MAX_MESSAGE_BYTES`` bounds what a peer can make a process allocate. Why each setting, measured:
+docs/channels.md, "Zenoh configuration"."""
 
 from __future__ import annotations
 

@@ -1,45 +1,13 @@
 """MuJoCo's obstacle pool: mocap bodies for the real objects, resized and moved at run time.
 
-A compiled MjModel cannot gain bodies, so ``add_obstacle_pool`` adds to the MjSpec, before it is
-compiled, a fixed number of mocap bodies per shape, each with one geom (box, cylinder, sphere, or a
-convex triangular-prism mesh). ``ObstaclePool`` then puts objects into free slots of their shape at
-run time: ``place(obj)``, ``move(id, position, yaw)``, ``remove(id)``, ``sync(objects, t)``.
-
-Contact bits (``rt_core/model/build_mjcf.py``): an active obstacle geom has contype 2 and
-conaffinity 1|4 = 5, so it touches every robot geom (contype 1 or 4) and neither the floor
-(contype 8, conaffinity 4) nor other obstacles. A free slot is parked: contype = conaffinity = 0,
-fully transparent, and its body moved to ``PARK`` below the floor.
-
-Resizing a primitive geom at run time needs, besides ``geom_size``, every value MuJoCo derived
-from the size at compile time, or contacts are silently missed (measured here: with geom_size
-alone, or with geom_size and geom_rbound, a probe inside the grown box makes no contact; adding
-geom_aabb finds it). The pool writes geom_size, geom_pos (the geom sits on its footprint),
-geom_rbound, geom_aabb, the body's bvh_aabb node and body_contype/body_conaffinity (the
-broadphase filters bodies by the OR of their geoms' bits, so toggling a geom's bits alone does
-not re-enable it).
-
-Prisms: a mesh's vertices are baked into the model, and MuJoCo recentres a mesh on its centroid
-and rotates it to its principal axes (mesh_pos, mesh_quat, folded into geom_pos/geom_quat). A
-prism slot keeps its compiled hull topology and is resized by rewriting its six vertices: the new
-prism is an axis-aligned scaling S of the compiled one about the footprint origin, so in the
-mesh frame it is the diagonal scaling M = R^T S R (R a signed permutation, checked) of every
-vertex, polygon-normal (M^-1 n, renormalised), mesh-BVH box and geom AABB, and its centroid
-moves to (0, 0, h/3). Hull topology (faces, graph, polygons) is invariant under such a map.
-Scenario-known prisms get a slot compiled at their exact size (``known``); ``prisms`` spare
-slots serve prisms that arrive at run time. The alternative, ``MjSpec.recompile`` with a new
-mesh body, replaces MjModel and MjData (every holder of the old ones, e.g. a viewer or index
-arrays, must be refreshed) and costs a compile of the whole world: ``recompile_cost`` measured
-2.5 ms (median) for the robot, floor and a 14-slot pool (40 bodies) on this 2-core VM, against
-about 45 us for rewriting a prism slot and 14 us for a move, with mj_step at about 33 us.
-
-Measured on MuJoCo 4.0.1, which bounds are needed: without geom_aabb (or without both body bits)
-contacts inside a grown geom are missed; the body's bvh_aabb node of a single-geom body and the
-prism's polygon normals and mesh BVH made no difference to contact detection here, but are
-written anyway, because other MuJoCo versions and the multi-contact path read them.
-
-Moving objects: a mocap body is moved kinematically (``advance``), so the contact solver sees a
-static body at each step: a moving obstacle pushes the robot by penetration, not by its velocity.
-"""
+A compiled MjModel cannot gain bodies, so ``add_obstacle_pool`` adds to the MjSpec a fixed number
+of mocap bodies per shape, one geom each; ``ObstaclePool`` puts objects into free slots of their
+shape (``place``, ``move``, ``remove``, ``sync``). An active geom has contype 2, conaffinity 5 (it
+touches every robot geom); a free slot is parked (bits 0, transparent, below the floor). A resize
+writes every value MuJoCo derived from the size (geom_size, geom_pos, geom_rbound, geom_aabb, the
+body's bvh_aabb and bits), or contacts are silently missed; a prism slot is rescaled vertex by
+vertex with M = R^T S R in the mesh frame instead of recompiling the world. Why each, and the
+measurements: docs/model.md, "Obstacles in the simulator"."""
 
 from __future__ import annotations
 

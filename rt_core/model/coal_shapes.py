@@ -3,25 +3,14 @@
 - point    -> ``Sphere(r)`` centred on the point;
 - line     -> ``Capsule(r, L)``: coal's capsule lies along its local z axis, centred at the origin,
   and takes the *full* core length L = |b - a|; it is placed at (a + b)/2 with z along b - a;
-- triangle -> a 3-vertex ``Convex`` with ``setSweptSphereRadius(r)`` (``TriangleP`` has no distance
-  in coal), vertices given relative to the centroid, which is the shape's placement.
+- triangle -> a 3-vertex ``Convex`` with ``setSweptSphereRadius(r)`` (``TriangleP`` has no
+  distance in coal), vertices given relative to the centroid, which is the shape's placement.
 
-Nearly degenerate cores are replaced by the lower-dimensional core, with a distance error of at most
-``DEGENERATE_LENGTH`` (1 um): a line shorter than that becomes a sphere at its midpoint (error <= L/2),
-a triangle whose height over its longest edge is below it becomes the capsule of that edge (error <=
-the height). Measured reasons: coal's analytic capsule routines treat capsules shorter than about
-1e-7 m as a sphere at one end, and GJK on a 2-vertex Convex of 1e-7 m misses a shared end point by
-the full length; flat shapes whose cores touch make EPA return -DBL_MAX and NaN normals.
-
-coal's analytic capsule-capsule distance treats nearly parallel lines (angle below about 1e-5 rad)
-as parallel, with an error up to (L_1 + L_2) sin(angle), i.e. below 1e-5 m for these link sizes.
-
-Measured on this machine (ComputeDistance functor, signed distance on): sphere-sphere 0.2 us,
-capsule-capsule 0.2 us (analytic), sphere-capsule 0.4 us, capsule/sphere-triangle 0.5-0.7 us,
-triangle-triangle 0.7 us (GJK); separated cores agree with an exhaustive numpy reference to 1e-15,
-except where GJK meets nearly coplanar cores that touch: it stops up to ~3e-8 m short (a line from
-(6e-8, 0, 0) to a vertex of a triangle in the plane x = 0 came out 3e-8 m apart).
-"""
+Nearly degenerate cores are replaced by the lower-dimensional core, with a distance error of at
+most ``DEGENERATE_LENGTH`` (1 um): a line shorter than that becomes a sphere at its midpoint
+(error <= L/2), a triangle whose height over its longest edge is below it becomes the capsule of
+that edge (error <= the height). Why (coal's failures on such cores), its accuracy and costs:
+docs/model.md, "SSVs in coal"."""
 
 from __future__ import annotations
 

@@ -1,40 +1,11 @@
 """Scenario files (TOML): the walk to perform and the real objects of the simulated world.
 
-The format is a public contract (architecture.md, "Scenario file"):
-
-    name = "exp1"                  # required, at most 256 characters
-    description = "..."            # optional
-    duration = 12.0                # optional run length (s, <= 1e6); otherwise the launcher decides
-    [walk]
-    steps = 8                      # required, integer 0..10000
-    step_length = 0.30             # required, m (negative walks backwards), |.| <= 1
-    step_time = 1.0                # required, s, > 0
-    step_width = 0.22              # optional, m, lateral distance of the feet, > 0
-    turn_per_step_deg = 0.0        # optional, deg, |.| <= 90
-    sideways_step = 0.0            # optional, m (y left), |.| <= 0.5
-    step_height = 0.05             # optional, m, swing-foot apex on flat ground, >= 0
-    double_support = 0.2           # optional, share of step_time in double support, [0, 1)
-    [[object]]                     # zero or more real objects
-    id = "box"                     # unique, non-empty
-    shape = "box"                  # box | prism | cylinder | sphere
-    size = [0.08, 0.35, 0.161]     # box: depth x, width y, height z; prism: depth, base width,
-                                   # height; cylinder: radius, height; sphere: radius (m, > 0)
-    position = [1.2, -0.11, 0.0]   # centre of the footprint, world frame (m)
-    yaw = 0.0                      # rad about z, optional (0)
-    appear_at = 0.0                # s, optional (0), >= 0
-    vanish_at = 5.0                # s, optional, > appear_at
-    velocity = [0.0, 0.0, 0.0]     # m/s, optional
-    [object.ssv]                   # optional hand-made SSVs, world frame at appear_at
-    parts = [{ type = "line", points = [[...], [...]], radius = 0.10 }]
-
-Sizes, positions, speeds, yaws, times, ids and counts are bounded by what the group's channels
-carry (``MAX_*`` below: e.g. sizes <= 100 m, |position| <= 1e4 m, at most 10,000 objects), so
-that a scenario that loads can also be published. Unknown keys and impossible values raise a
+The format is a public contract (docs/contracts.md, "Scenario file", lists every key, its unit
+and range). Values are bounded by what the group's channels carry (``MAX_*`` below), so that a
+scenario that loads can also be published. Unknown keys and impossible values raise a
 ScenarioError that names the file and the key, e.g.
-``exp1.toml: object 'box' size[2]: must be > 0, got -0.1``. Built-in scenarios (``flat``,
-``exp1``, ``exp2``, and ``soak``, ten minutes of circles for ``lola soak``) ship in
-``rt_core/scenarios/``.
-"""
+``exp1.toml: object 'box' size[2]: must be > 0, got -0.1``. Built-in scenarios ship in
+``rt_core/scenarios/``."""
 
 from __future__ import annotations
 
