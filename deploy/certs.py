@@ -1,4 +1,5 @@
-"""``lola certs DIR``: a certificate authority and one TLS certificate per role, for a multi-host group.
+"""``lola certs DIR``: a certificate authority and one TLS certificate per role, for a multi-host
+group.
 
     lola certs DIR [--roles ROLE ...] [--router-name NAME ...] [--days N]
 
@@ -39,7 +40,8 @@ from pathlib import Path
 
 #: the role whose certificate is the router's (TLS server) certificate
 ROUTER_ROLE = "router"
-#: default roles: every long-lived process of the group (rt_core.zenoh_config.GROUP_ROLES) and the router
+#: default roles: every long-lived process of the group (rt_core.zenoh_config.GROUP_ROLES) and the
+#: router
 DEFAULT_ROLES: tuple[str, ...] = (
     "router",
     "launcher",
@@ -113,12 +115,14 @@ def _run(openssl: str, args: Sequence[str]) -> None:
 def _check_role(role: str) -> None:
     if not isinstance(role, str) or not _ROLE_RE.fullmatch(role):
         raise CertError(
-            f"role must be 1-64 characters of [a-z0-9_-] (it becomes the certificate's CN), got {role!r}"
+            "role must be 1-64 characters of [a-z0-9_-] (it "
+            f"becomes the certificate's CN), got {role!r}"
         )
 
 
 def _san_entry(name: str) -> str:
-    """``IP:...`` or ``DNS:...`` for one router name; CertError for anything else (no injection into openssl)."""
+    """``IP:...`` or ``DNS:...`` for one router name; CertError for anything else
+    (no injection into openssl)."""
     try:
         return f"IP:{ipaddress.ip_address(name)}"
     except ValueError:
@@ -129,7 +133,7 @@ def _san_entry(name: str) -> str:
 
 
 def _new_key(openssl: str, key: Path) -> None:
-    """An ECDSA P-256 private key (PKCS#8 PEM), created with mode 0600 before any byte is written."""
+    """An ECDSA P-256 private key (PKCS#8 PEM), created with mode 0600 before a byte is written."""
     fd = os.open(key, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     os.close(fd)
     os.chmod(key, 0o600)
@@ -251,7 +255,8 @@ def generate(
         openssl = find_openssl()
     elif not (os.path.isfile(openssl) and os.access(openssl, os.X_OK)):
         raise CertError(
-            f"the 'openssl' command was not found at {openssl!r}; install it, e.g. 'apt-get install openssl'"
+            f"the 'openssl' command was not found at {openssl!r}; "
+            "install it, e.g. 'apt-get install openssl'"
         )
 
     d = Path(directory)
@@ -334,11 +339,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"lola certs: {exc}")
         return 2
     print(
-        f"{'new' if result.ca_created else 'existing'} CA: {result.ca_cert} (keep {result.ca_key.name} off the robot's hosts)"
+        f"{'new' if result.ca_created else 'existing'} CA: "
+        f"{result.ca_cert} (keep {result.ca_key.name} off the robot's hosts)"
     )
     for rc in result.roles.values():
         print(f"  {rc.role}: {rc.cert} {rc.key}")
     print(
-        "copy ca.pem and the host's own <role>.pem/.key to each host; see docs/channels.md, 'Multi-host security'"
+        "copy ca.pem and the host's own <role>.pem/.key to "
+        "each host; see docs/channels.md, 'Multi-host security'"
     )
     return 0

@@ -1,4 +1,4 @@
-"""The ``lola`` command line: one entry point for launching, reporting, obstacles, the model and benchmarks.
+"""The ``lola`` command line: one entry point for launching, reports, obstacles, the model, benches.
 
 Each subcommand lives in its own module and is imported only when used, so that ``lola model``
 does not pay for zenoh or MuJoCo. ``lola bench NAME`` runs ``deploy/bench_NAME.py``'s ``main``.
@@ -33,7 +33,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "soak": (
         "deploy.soak",
-        "the long realtime run: walk for minutes while obstacles come and go; misses, memory growth, outcome",
+        "the long realtime run: walk for minutes while "
+        "obstacles come and go; misses, memory growth, outcome",
     ),
     "fuzz": (
         "deploy.fuzz",
@@ -41,7 +42,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "certs": (
         "deploy.certs",
-        "make a CA and per-role TLS certificates for a multi-host group (mutual TLS, access control)",
+        "make a CA and per-role TLS certificates for a "
+        "multi-host group (mutual TLS, access control)",
     ),
 }
 

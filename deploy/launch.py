@@ -190,7 +190,7 @@ class Launcher:
         if self.opts.mode == "realtime":
             if role != "controller":
                 _keep_off_loop_cpu(child.proc.pid)
-            else:  # it inherited the launcher's affinity (off the loop's CPU): it pins itself onto it
+            else:  # it inherited the launcher's affinity (off the loop's CPU): it pins itself
                 try:
                     os.sched_setaffinity(child.proc.pid, range(os.cpu_count() or 1))
                 except OSError as exc:
@@ -199,7 +199,7 @@ class Launcher:
                     )
         if member:
             self.children.append(child)
-        else:  # a spare: its imports (about a second of CPU) must take nothing from the walking group
+        else:  # a spare: its imports (a second of CPU) must take nothing from the walking group
             try:  # (set from here: a preexec_fn is unsafe with the launcher's zenoh threads)
                 os.setpriority(os.PRIO_PROCESS, child.proc.pid, 19)
             except OSError:
@@ -207,7 +207,7 @@ class Launcher:
         return child
 
     def _spawn_recorder(self, n: int, standby: bool = False) -> Child:
-        """The recorder of segment ``n``; a standby waits (imported, connected) until it is needed."""
+        """The recorder of segment ``n``; a standby waits (imported, connected) until needed."""
         o = self.opts
         return self._spawn(
             "recorder",
@@ -262,10 +262,9 @@ class Launcher:
         if not o.rca:
             ctrl.append("--no-rca")
         self._spawn("controller", "rt_core.controller.main", *ctrl)
-        # the planner, like every process but the controller, stays off the loop's CPU (_spawn): sharing
-        # it with the loop (which spins before each deadline and evicts its caches every 2 ms) made a
-        # 1.1 ms plan take 7-8 ms (p50) and 5-13 of 14 plans reach the loop after 20 ms; on CPU 0 beside
-        # the simulator host (22 %), the recorder (7 %), the bridge and perception: 2.3-2.8 ms, 0-1 late
+        # the planner, like every process but the controller, stays off the loop's CPU (_spawn):
+        # the loop spins before each deadline and evicts its caches every 2 ms, and a plan took
+        # three times as long beside it (docs/architecture.md, "The hard loop")
         planner = ["--run-dir", d, "--scenario", o.scenario] + ([] if o.ssta else ["--no-ssta"])
         planner += self._config_args()
         self._spawn("planner", "planner.main", *planner)
@@ -295,7 +294,10 @@ class Launcher:
                     f"({c.detail or 'no detail'}); the end of its log {c.log_path}:\n{c.log_tail()}"
                 )
             elif c.state == "failed":
-                why = f"process {c.role} failed: {c.detail}; the end of its log {c.log_path}:\n{c.log_tail()}"
+                why = (
+                    f"process {c.role} failed: {c.detail}; the "
+                    f"end of its log {c.log_path}:\n{c.log_tail()}"
+                )
             elif self._running and time.monotonic() - c.last_heartbeat > HEARTBEAT_TIMEOUT:
                 why = f"process {c.role} sent no heartbeat for {HEARTBEAT_TIMEOUT:.0f} s (stalled)"
             if why is None:
@@ -354,7 +356,7 @@ class Launcher:
             self._standby = self._spawn_recorder(n + 1, standby=True)
 
     def _recorder_joined(self) -> None:
-        """Once a restarted recorder runs: the run's info again and a launcher status, into its segment."""
+        """Once a restarted recorder runs: the run's info again and a launcher status for it."""
         new = self._new_recorder
         if new is None or new.state != "running" or self.node is None:
             return
@@ -385,9 +387,15 @@ class Launcher:
                 if ctrl.standing:
                     waited = self.node.now() - t0
                     time.sleep(SETTLE_LINGER)
-                    return f"{_SETTLE[role]}: it stood still {waited:.1f} s later, then the group stopped"
+                    return (
+                        f"{_SETTLE[role]}: it stood still "
+                        f"{waited:.1f} s later, then the group stopped"
+                    )
                 if not (alive(ctrl) and alive(sim)):
-                    return f"{_SETTLE[role]}, but the {'controller' if not alive(ctrl) else 'simhost'} ended first"
+                    return (
+                        f"{_SETTLE[role]}, but the "
+                        f"{'controller' if not alive(ctrl) else 'simhost'} ended first"
+                    )
                 self.node.tick()
                 time.sleep(0.05)
             return f"{_SETTLE[role]}, but it did not report standing within {SETTLE_TIMEOUT:.0f} s"
@@ -397,7 +405,10 @@ class Launcher:
                 self._poll_status(self._sub)
                 self.node.tick()
                 time.sleep(0.05)
-            return f"the simulator's servos held the last command for {HOLD_OBSERVE:.1f} s before the stop"
+            return (
+                "the simulator's servos held the last command "
+                f"for {HOLD_OBSERVE:.1f} s before the stop"
+            )
         return ""
 
     # -- the run ----------------------------------------------------------------------------------
@@ -503,7 +514,7 @@ class Launcher:
         self.interrupted = True
 
     def _stop(self, reason: str) -> int:
-        """Stop every child (the controller first, the recorder last), escalating to SIGTERM and SIGKILL."""
+        """Stop every child (controller first, recorder last), escalating to SIGTERM, SIGKILL."""
         node = self.node
         controller = [c for c in self.children if c.role == "controller"]
         others = [c for c in self.children if c.role not in ("recorder", "controller")]

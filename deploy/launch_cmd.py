@@ -1,8 +1,11 @@
-"""``lola launch [SCENARIO] [--mode realtime|lockstep] [--duration S] [--record RUN.mcap] [--no-rca] [--no-ssta]``.
+"""``lola launch``: run a scenario, record it, print its report.
 
-Runs a scenario, records it, prints its report and exits 0 when the run completed and every part
-ended cleanly (the report's ``success`` is printed, not the exit status: a robot that fell still
-ran correctly). SCENARIO is a scenario file or a built-in name (flat, exp1, exp2, soak; default flat).
+    lola launch [SCENARIO] [--mode realtime|lockstep] [--duration S] [--record RUN.mcap] [--no-rca]
+                [--no-ssta]
+
+Exits 0 when the run completed and every part ended cleanly (the report's ``success`` is printed,
+not the exit status: a robot that fell still ran correctly). SCENARIO is a scenario file or a
+built-in name (flat, exp1, exp2, soak; default flat).
 
 When a process failed the exit status is 1 and the message names it (``deploy.launch``); when
 only the recorder failed and was replaced, the run went on to its end: the report (of all the
@@ -77,7 +80,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=Path,
         default=None,
         metavar="DIR",
-        help="with --router: certificate directory of 'lola certs' (mutual TLS, each process as its role)",
+        help=(
+            "with --router: certificate directory of 'lola "
+            "certs' (mutual TLS, each process as its role)"
+        ),
     )
 
 

@@ -72,8 +72,7 @@ class RunSummary:
     touchdowns: list = field(default_factory=list)
 
     def touchdown_of(self, step):
-        """The simulator's touchdown of ``step``'s swing foot (a planner Step) nearest its planned
-        touchdown time."""
+        """The simulator's touchdown of ``step``'s swing foot nearest its planned time."""
         return min(
             (td for td in self.touchdowns if td.side == step.swing),
             key=lambda td: abs(td.t_contact - step.t_touchdown),
@@ -161,7 +160,7 @@ class LockstepRun:
             )
 
     def _perceive(self, t: float, record: bool = True) -> None:
-        """The perception stub's snapshot, handed to the controller (RCA) and the planner (SSTA) on change."""
+        """The perception stub's snapshot, to the controller (RCA) and planner (SSTA) on change."""
         snap = self.timeline.snapshot(t)
         key = tuple((o.id, ssvs_key(o.ssvs)) for o in snap.obstacles)
         if key == self._sensed:

@@ -1,4 +1,5 @@
-"""What machine a figure was measured on: CPU model, cores, kernel (for benchmarks and run reports)."""
+"""What machine a figure was measured on: CPU model, cores, kernel
+(for benchmarks and run reports)."""
 
 from __future__ import annotations
 

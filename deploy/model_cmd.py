@@ -56,13 +56,15 @@ def run(args: argparse.Namespace) -> int:
         return 0
     print(f"Lola-like robot model  {s['model_file']}")
     print(
-        f"  actuated DoF     {s['actuated_dof']}  (nq {s['nq']}, nv {s['nv']} with the floating base)"
+        f"  actuated DoF     {s['actuated_dof']}  (nq "
+        f"{s['nq']}, nv {s['nv']} with the floating base)"
     )
     print(f"  mass             {s['mass_kg']:.2f} kg")
     print(f"  height           {s['height_m']:.3f} m (zero pose, top of the collision model)")
     print(f"  CoM height       {s['com_height_zero_pose_m']:.3f} m (zero pose)")
     print(
-        f"  SSV model        {s['segments']} segments, {s['ssv_elements']} elements {s['ssv_kinds']}"
+        f"  SSV model        {s['segments']} segments, "
+        f"{s['ssv_elements']} elements {s['ssv_kinds']}"
     )
     print(f"  self pairs       {s['self_pairs']} segment pairs")
     print(f"  obstacle pairs   segments {', '.join(s['obstacle_segments'])}")

@@ -1,4 +1,5 @@
-"""``lola obstacle add|remove|clear|list``: put real objects or SSV obstacles on a running group's bus.
+"""``lola obstacle add|remove|clear|list``: put real objects or SSV obstacles on a running group's
+bus.
 
     lola obstacle add box|prism|cylinder|sphere --id ID --size S.. --position X Y Z [--yaw RAD]
                                                 [--velocity VX VY VZ]
@@ -39,7 +40,8 @@ from typing import Any
 
 #: the file, relative to the working directory, that names the running group's run directory
 CURRENT_RUN_FILE = Path("runs") / "current"
-#: the certificate ``lola obstacle`` presents to a TLS router: the only role its ACL lets ask the service
+#: the certificate ``lola obstacle`` presents to a TLS router: the only role its ACL lets ask the
+#: service
 OBSTACLE_CERT_ROLE = "perception"
 DEFAULT_TIMEOUT = 3.0  #: s to wait for the perception process's answer
 MAX_TIMEOUT = 60.0
@@ -76,14 +78,20 @@ def _common(p: argparse.ArgumentParser) -> None:
         action="append",
         default=None,
         metavar="ENDPOINT",
-        help="a multi-host group: the router's endpoint, e.g. tls/10.0.0.5:7447 (default $LOLA_ROUTER)",
+        help=(
+            "a multi-host group: the router's endpoint, "
+            "e.g. tls/10.0.0.5:7447 (default $LOLA_ROUTER)"
+        ),
     )
     p.add_argument(
         "--certs",
         type=Path,
         default=None,
         metavar="DIR",
-        help="certificate directory of 'lola certs' for mutual TLS with the router (default $LOLA_CERTS)",
+        help=(
+            "certificate directory of 'lola certs' for "
+            "mutual TLS with the router (default $LOLA_CERTS)"
+        ),
     )
     p.add_argument(
         "--role",
@@ -93,10 +101,14 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.description = "Put real objects or SSV obstacles on a running group's bus (through its perception process)."
+    parser.description = (
+        "Put real objects or SSV obstacles on a running "
+        "group's bus (through its perception process)."
+    )
     parser.epilog = (
-        f"The group: --run-dir DIR, or the run directory named in {CURRENT_RUN_FILE} of the working "
-        "directory. Exit status: 0 done, 1 refused by perception, 2 bad arguments or no group answering."
+        "The group: --run-dir DIR, or the run directory named in "
+        f"{CURRENT_RUN_FILE} of the working directory. Exit status: 0 done, "
+        "1 refused by perception, 2 bad arguments or no group answering."
     )
     actions = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
     add = actions.add_parser("add", help="add a real object or an SSV obstacle")
@@ -178,7 +190,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def find_run_dir(option: Path | None, cwd: Path | None = None) -> Path:
-    """``--run-dir`` if given, else the directory named in ``runs/current``; ObstacleCmdError if neither."""
+    """``--run-dir`` if given, else the directory in ``runs/current``; else ObstacleCmdError."""
     cwd = Path.cwd() if cwd is None else cwd
     if option is not None:
         run_dir = option
@@ -191,8 +203,8 @@ def find_run_dir(option: Path | None, cwd: Path | None = None) -> Path:
             text = current.read_text(encoding="utf-8")
         except FileNotFoundError:
             raise ObstacleCmdError(
-                f"no running group found: give --run-dir DIR, or run from the directory where the launcher "
-                f"writes {CURRENT_RUN_FILE} (not found in {cwd})"
+                "no running group found: give --run-dir DIR, or run from the directory "
+                f"where the launcher writes {CURRENT_RUN_FILE} (not found in {cwd})"
             ) from None
         except (OSError, UnicodeDecodeError) as exc:
             raise ObstacleCmdError(f"cannot read {current}: {exc}") from None
@@ -210,7 +222,7 @@ def find_run_dir(option: Path | None, cwd: Path | None = None) -> Path:
     return run_dir
 
 
-# ---- the request ----------------------------------------------------------------------------------
+# ---- the request ---------------------------------------------------------------------------------
 
 
 def build_request(args: argparse.Namespace) -> dict:
@@ -239,7 +251,8 @@ def build_request(args: argparse.Namespace) -> dict:
         n = len(SHAPE_SIZES[args.kind].split())
         if len(args.size) != n:
             raise ObstacleCmdError(
-                f"--size: a {args.kind} needs {n} number(s) ({SHAPE_SIZES[args.kind]}), got {len(args.size)}"
+                f"--size: a {args.kind} needs {n} number(s) "
+                f"({SHAPE_SIZES[args.kind]}), got {len(args.size)}"
             )
         return rq.add_object_request(
             args.id, args.kind, args.size, args.position, args.yaw, args.velocity
@@ -264,10 +277,10 @@ def ask(
 
     Opens a connect-only zenoh session (role "cli") to the perception process's endpoint alone,
     so the tool never listens and opens in milliseconds; or, with ``router`` endpoints, a client
-    session of that router (with ``certs``: mutual TLS presenting ``role``'s certificate). While a query
-    ends without any reply (no queryable matched: the group is starting, or perception is gone)
-    it retries until ``timeout``; the service answers every query it takes, so a request it has
-    applied is not sent again. ObstacleCmdError when no valid answer arrives.
+    session of that router (with ``certs``: mutual TLS presenting ``role``'s certificate). While a
+    query ends without any reply (no queryable matched: the group is starting, or perception is
+    gone) it retries until ``timeout``; the service answers every query it takes, so a request it
+    has applied is not sent again. ObstacleCmdError when no valid answer arrives.
     """
     import zenoh
 
@@ -298,7 +311,8 @@ def ask(
                 "--certs needs --router ENDPOINT (the certificates are for a router)"
             )
         else:
-            # only perception's endpoint: opening towards all six roles waits 0.5 s for the absent ones
+            # only perception's endpoint: opening towards all six roles waits 0.5 s for the absent
+            # ones
             conf = one_host_config(run_dir, "cli", roles=("perception",))
     except ZenohConfigError as exc:
         raise ObstacleCmdError(str(exc)) from None
@@ -317,7 +331,8 @@ def ask(
             for r in replies:
                 if r.ok is None:
                     raise ObstacleCmdError(
-                        f"the perception process answered with an error: {r.err.payload.to_bytes()[:200]!r}"
+                        "the perception process answered with an "
+                        f"error: {r.err.payload.to_bytes()[:200]!r}"
                     )
                 try:
                     return rq.decode_reply(r.ok.payload)
@@ -337,7 +352,7 @@ def ask(
     )
 
 
-# ---- output ---------------------------------------------------------------------------------------
+# ---- output --------------------------------------------------------------------------------------
 
 
 def _fmt_vec(v: Any) -> str:

@@ -128,7 +128,7 @@ class PerceptionWorld:
         return best
 
     def purge(self, t: float) -> None:
-        """Forget objects perception no longer senses (vanish_at + latency <= t): their ids are free again."""
+        """Forget objects no longer sensed (vanish_at + latency <= t): their ids are free again."""
         latency = self.timeline.latency
         for o in self.timeline.objects:
             if o.vanish_at + latency <= t:
@@ -137,8 +137,9 @@ class PerceptionWorld:
                 self.runtime_ids.discard(o.id)
 
     def housekeeping(self, t: float) -> bool:
-        """Purge, and end moving objects that have left the world (``WORLD_LIMIT``), which the channels'
-        coordinate bounds would otherwise reject. Returns True when the published snapshots change."""
+        """Purge, and end moving objects that have left the world (``WORLD_LIMIT``), which the
+        channels' coordinate bounds would otherwise reject. Returns True when the published
+        snapshots change."""
         self.purge(t)
         changed = False
         for o in self.timeline.objects:
@@ -172,8 +173,8 @@ class PerceptionWorld:
         if o.vanish_at <= t:
             until = o.vanish_at + self.timeline.latency
             return (
-                f"id {oid!r} left the world at t = {o.vanish_at:.3f} s but perception senses it until "
-                f"t = {until:.3f} s (latency); retry after that"
+                f"id {oid!r} left the world at t = {o.vanish_at:.3f} s but perception "
+                f"senses it until t = {until:.3f} s (latency); retry after that"
             )
         origin = "scenario" if oid in self.scenario_ids else "run-time"
         return f"id {oid!r} is already used by a {origin} {o.shape}"
@@ -192,16 +193,21 @@ class PerceptionWorld:
             note = ""
             if fading:
                 until = max(o.vanish_at for o in fading) + self.timeline.latency
-                note = f" ({len(fading)} removed but still sensed until t = {until:.3f} s because of the latency)"
+                note = (
+                    f" ({len(fading)} removed but still sensed "
+                    f"until t = {until:.3f} s because of the latency)"
+                )
             return MessageError(
                 "too_many",
-                f"at most {self.max_runtime} run-time objects and SSV obstacles at a time, and {self.runtime_count()} "
-                f"are held{note}; remove some first (lola obstacle remove ID, lola obstacle clear)",
+                f"at most {self.max_runtime} run-time objects and SSV obstacles "
+                f"at a time, and {self.runtime_count()} are held{note}; remove "
+                "some first (lola obstacle remove ID, lola obstacle clear)",
             )
         return None
 
     def handle(self, req: Request, t: float) -> tuple[Reply, bool]:
-        """Apply one validated request at group time t: (the reply, whether the snapshots changed)."""
+        """Apply one validated request at group time t:
+        (the reply, whether the snapshots changed)."""
         self.purge(t)  # an id whose object perception no longer senses is free
         if isinstance(req, AddObject):
             return self._add_object(req, t)
@@ -348,7 +354,7 @@ class PerceptionWorld:
         return items
 
 
-# ---- the process -----------------------------------------------------------------------------------
+# ---- the process ---------------------------------------------------------------------------------
 
 
 class PerceptionProcess:
@@ -363,7 +369,7 @@ class PerceptionProcess:
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
-        """``clock`` and ``sleep`` schedule the loop (monotonic seconds); a test passes a simulated pair."""
+        """``clock`` and ``sleep`` schedule the loop (monotonic s); tests pass simulated ones."""
         if not (MIN_RATE <= rate <= MAX_RATE):
             raise ValueError(f"rate must be in [{MIN_RATE:g}, {MAX_RATE:g}] Hz, got {rate!r}")
         self.node = node
@@ -393,7 +399,7 @@ class PerceptionProcess:
             )
 
     def serve(self, t: float) -> bool:
-        """Answer the queued requests (at most MAX_REQUESTS_PER_POLL); True if one changed the snapshots."""
+        """Serve queued requests (<= MAX_REQUESTS_PER_POLL); True if one changed the snapshots."""
         changed = False
         for _ in range(MAX_REQUESTS_PER_POLL):
             query = self._queryable.try_recv()
@@ -464,7 +470,7 @@ class PerceptionProcess:
                 pass
 
 
-# ---- command line ------------------------------------------------------------------------------------
+# ---- command line --------------------------------------------------------------------------------
 
 
 def _bounded(name: str, lo: float, hi: float):
@@ -507,19 +513,28 @@ def build_parser() -> argparse.ArgumentParser:
         "--rate",
         type=_bounded("--rate", MIN_RATE, MAX_RATE),
         default=DEFAULT_RATE,
-        help=f"publication rate in Hz, {MIN_RATE:g}-{MAX_RATE:g} (default {DEFAULT_RATE:g}); also on every change",
+        help=(
+            f"publication rate in Hz, {MIN_RATE:g}-{MAX_RATE:g} "
+            f"(default {DEFAULT_RATE:g}); also on every change"
+        ),
     )
     p.add_argument(
         "--latency",
         type=_bounded("--latency", 0.0, MAX_LATENCY),
         default=0.0,
-        help="sensing latency in s: obstacles are reported as the world was this long ago (default 0)",
+        help=(
+            "sensing latency in s: obstacles are reported "
+            "as the world was this long ago (default 0)"
+        ),
     )
     p.add_argument(
         "--noise",
         type=_bounded("--noise", 0.0, MAX_NOISE),
         default=0.0,
-        help="std in m of the noise on SSV core points; radii grow by 3 std to stay conservative (default 0)",
+        help=(
+            "std in m of the noise on SSV core points; radii "
+            "grow by 3 std to stay conservative (default 0)"
+        ),
     )
     p.add_argument(
         "--seed",

@@ -1,4 +1,5 @@
-"""The obstacle service's requests and replies: what ``lola obstacle`` asks the perception process, validated.
+"""The obstacle service's requests and replies: what ``lola obstacle`` asks the perception process,
+validated.
 
 The perception process answers on a zenoh queryable (``KEY_REQUEST``); a request is the payload of
 a ``get``, a reply the payload of the single answer. Both are msgpack maps with a ``schema``:
@@ -7,11 +8,12 @@ a ``get``, a reply the payload of the single answer. Both are msgpack maps with 
       add_object  "object": {id, shape, size, position, yaw?, velocity?}  (the scenario's [[object]]
                   table without appear_at, vanish_at and ssv: the object appears when the request
                   arrives, at ``position``, and perception fits its SSVs)
-      add_ssv     "id", "parts": [{type, points, radius}, ...]  (an obstacle that exists only as SSVs)
+      add_ssv     "id", "parts": [{type, points, radius}, ...]  (an obstacle of SSVs only)
       remove      "id"
       clear       "all"? (false: the run-time objects and SSV obstacles; true: the scenario's too)
       list
-    reply    {"schema": "lola.obstacle_reply/1", "t", "ok", "op", "detail", "reason"?, "ids", "items"?}
+    reply    {"schema": "lola.obstacle_reply/1", "t", "ok", "op", "detail", "reason"?, "ids",
+              "items"?}
 
 Why so strict: a request changes what the controller avoids and what the simulator holds, so
 every field is typed, finite and bounded (``MIN_SIZE``..``MAX_SIZE``, ``MAX_POSITION``, ...), an
@@ -54,7 +56,8 @@ OPS: tuple[str, ...] = ("add_object", "add_ssv", "remove", "clear", "list")
 
 MAX_REQUEST_BYTES = 64 * 1024  #: one request payload; a full add_ssv request is < 2 KiB
 MAX_REPLY_BYTES = 8 * 1024 * 1024  #: one reply payload (a list of every scenario object fits)
-MAX_RUNTIME_ITEMS = 16  #: objects and SSV obstacles added at run time and held at once (default; simhost pools ~26 objects)
+#: objects and SSV obstacles added at run time and held at once (default; simhost pools ~26 objects)
+MAX_RUNTIME_ITEMS = 16
 MAX_REQUEST_PARTS = 16  #: SSV parts of one run-time SSV obstacle
 MIN_SIZE = 0.001  #: m, smallest size entry of an object: below a millimetre it is a typo
 MAX_SIZE = 5.0  #: m, largest size entry: larger than any lab obstacle, smaller than the world
@@ -77,7 +80,8 @@ class Ident(Spec):
         if not ID_RE.fullmatch(s):
             raise MessageError(
                 "bad_value",
-                f"{where}: an id is a letter or digit followed by letters, digits, '_', '.', ':' or '-', got {s!r}",
+                f"{where}: an id is a letter or digit followed by "
+                f"letters, digits, '_', '.', ':' or '-', got {s!r}",
             )
         return s
 
@@ -94,7 +98,8 @@ def _check_object_sizes(obj: dict, where: str) -> None:
     if got != n:
         raise MessageError(
             "wrong_size",
-            f"{where}.size: a {obj['shape']} needs {n} sizes ({', '.join(SIZE_NAMES[obj['shape']])}), got {got}",
+            f"{where}.size: a {obj['shape']} needs {n} sizes "
+            f"({', '.join(SIZE_NAMES[obj['shape']])}), got {got}",
         )
 
 
@@ -195,7 +200,7 @@ def _lists(v: Any) -> Any:
 
 
 def validate_request(value: Any) -> Request:
-    """A request from its unpacked form; MessageError (channel ``KEY_REQUEST``) names what is wrong."""
+    """A request from its unpacked form; MessageError (``KEY_REQUEST``) says what is wrong."""
     try:
         if not isinstance(value, Mapping):
             raise MessageError("not_a_map", f"a request must be a map, got {type(value).__name__}")
@@ -242,7 +247,7 @@ def validate_request(value: Any) -> Request:
 
 
 def parse_request(payload: Any) -> Request:
-    """Unpack (bounded) and validate one request payload (bytes or zenoh ZBytes); raises MessageError."""
+    """Unpack (bounded) and validate a request payload (bytes or zenoh ZBytes), or MessageError."""
     if payload is None:
         raise MessageError("not_msgpack", "the query carries no payload", KEY_REQUEST)
     try:
@@ -252,7 +257,7 @@ def parse_request(payload: Any) -> Request:
     return validate_request(value)
 
 
-# ---- building requests (the client side) -----------------------------------------------------------
+# ---- building requests (the client side) ---------------------------------------------------------
 
 
 def _plain(obj: Any) -> Any:
@@ -276,7 +281,7 @@ def add_object_request(
     yaw: float = 0.0,
     velocity: Sequence[float] | None = None,
 ) -> dict:
-    """The request to add a real object (values are not checked here: the perception process does)."""
+    """The request to add a real object (its values are checked by the perception process)."""
     obj: dict[str, Any] = {
         "id": id,
         "shape": shape,
@@ -323,7 +328,8 @@ def encode_request(request: Mapping[str, Any]) -> bytes:
 #: what a listed item is
 ITEM_KINDS = ("object", "ssv")
 ITEM_ORIGINS = ("scenario", "runtime")
-#: pending: appears later; present: in the world; vanished: gone from the world, still sensed (latency)
+#: pending: appears later; present: in the world; vanished: gone from the world, still sensed
+#: (latency)
 ITEM_STATES = ("pending", "present", "vanished")
 
 _ITEM_PART = Struct(

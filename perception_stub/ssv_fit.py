@@ -177,7 +177,7 @@ def fit_object(obj: RealObject, max_ssvs: int = 2, target_excess: float = 0.0) -
     return Fit(tuple(s.transformed(R, t) for s in f.ssvs), f.max_excess, f.method)
 
 
-# ---- point-to-SSV distances (vectorised) ----------------------------------------------------------
+# ---- point-to-SSV distances (vectorised) ---------------------------------------------------------
 
 
 def _point_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -231,7 +231,7 @@ def ssv_set_bounds(ssvs: Sequence[SSV]) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
-# ---- Monte-Carlo evaluation -----------------------------------------------------------------------
+# ---- Monte-Carlo evaluation ----------------------------------------------------------------------
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ class TimelineError(ValueError):
 
 @dataclass(frozen=True)
 class SensedObstacle:
-    """One obstacle as perception reports it: world-frame SSVs, the time they describe, their origin."""
+    """One obstacle as perception reports it: world-frame SSVs, the time they show, their origin."""
 
     id: str
     ssvs: tuple[SSV, ...]
@@ -164,8 +164,8 @@ class Timeline:
     # ---- perception -----------------------------------------------------------------------------
 
     def true_ssvs(self, object_id: str, t: float) -> tuple[SSV, ...]:
-        """The noiseless SSVs of an object at world time t: hand-made ones moved by v (t - appear_at),
-        or its local fit placed at its pose at t."""
+        """The noiseless SSVs of an object at world time t: hand-made ones moved by v
+        (t - appear_at), or its local fit placed at its pose at t."""
         obj = self._objects[object_id]
         if obj.id not in self._local_fits:
             shift = obj.velocity * (t - obj.appear_at)

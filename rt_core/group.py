@@ -85,7 +85,8 @@ def session_config(
     if not endpoints:
         if certs is not None:
             raise ZenohConfigError(
-                f"a certificate directory ({certs}) needs a router endpoint (--router or {ENV_ROUTER})"
+                f"a certificate directory ({certs}) needs a "
+                f"router endpoint (--router or {ENV_ROUTER})"
             )
         return one_host_config(Path(run_dir), role, listen=listen)
     if certs is not None:
@@ -163,7 +164,7 @@ class GroupNode:
         pub.put(msgs.encode(msg, key))
 
     def receive(self, sub, key: str) -> list:
-        """Every pending sample of ``sub`` decoded; malformed ones are counted and logged, not returned."""
+        """Every pending sample of ``sub`` decoded; malformed ones are counted, logged, left out."""
         out = []
         while True:
             sample = sub.try_recv()
@@ -204,7 +205,7 @@ class GroupNode:
             self.stop_reason = self.stop_reason or m.get("reason", "stop message")
 
     def wait_start(self, timeout_s: float = 60.0) -> dict | None:
-        """Block until the launcher's start message (or a stop); returns it, None on stop/timeout."""
+        """Wait for the launcher's start message and return it; None on a stop or timeout."""
         deadline = time.monotonic() + timeout_s
         while not self.stop_requested and time.monotonic() < deadline:
             for m in self.receive(self._sys, msgs.KEY_START):

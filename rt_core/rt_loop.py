@@ -237,7 +237,8 @@ def configure_realtime(
         except OSError as exc:
             _warn(
                 s,
-                f"CPU pinning to {cpu} not permitted ({exc.strerror}); running on {sorted(allowed)}",
+                f"CPU pinning to {cpu} not permitted "
+                f"({exc.strerror}); running on {sorted(allowed)}",
             )
     s.cpus = tuple(sorted(os.sched_getaffinity(0)))
     if priority > 0:
@@ -253,8 +254,8 @@ def configure_realtime(
         except OSError as exc:
             _warn(
                 s,
-                f"SCHED_FIFO priority {priority} not permitted ({exc.strerror}): needs root, CAP_SYS_NICE "
-                f"or RLIMIT_RTPRIO >= {priority}; running under SCHED_OTHER",
+                f"SCHED_FIFO priority {priority} not permitted ({exc.strerror}): needs root, "
+                f"CAP_SYS_NICE or RLIMIT_RTPRIO >= {priority}; running under SCHED_OTHER",
             )
     if lock_memory:
         if _libc is None:
@@ -263,8 +264,8 @@ def configure_realtime(
             err = ctypes.get_errno()
             _warn(
                 s,
-                f"mlockall(MCL_CURRENT|MCL_FUTURE) failed ({os.strerror(err)}): raise RLIMIT_MEMLOCK "
-                f"(ulimit -l) or grant CAP_IPC_LOCK; memory may page-fault",
+                f"mlockall(MCL_CURRENT|MCL_FUTURE) failed ({os.strerror(err)}): raise "
+                "RLIMIT_MEMLOCK (ulimit -l) or grant CAP_IPC_LOCK; memory may page-fault",
             )
         else:
             s.mlockall = True
@@ -306,7 +307,8 @@ class _Timespec(ctypes.Structure):
 
 
 def make_sleep_until() -> Callable[[int], None]:
-    """``sleep_until(t_ns)``: sleep until CLOCK_MONOTONIC reaches ``t_ns`` (the clock of time.monotonic_ns).
+    """``sleep_until(t_ns)``: sleep until CLOCK_MONOTONIC reaches ``t_ns``
+    (the clock of time.monotonic_ns).
 
     Uses ``clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`` through ctypes (which releases the
     GIL), retried on EINTR with the same absolute deadline; falls back to ``time.sleep``.
@@ -412,7 +414,7 @@ class Cycle:
         self._last = 0
 
     def mark(self, stage: str) -> None:
-        """End of ``stage``: the time since the previous mark (or the cycle's start) is added to it."""
+        """End of ``stage``: the time since the previous mark (or the cycle's start) goes to it."""
         now = self._clock()
         try:
             self._row[self._stage_index[stage]] += now - self._last

@@ -154,13 +154,13 @@ class TlsFiles:
 
     @classmethod
     def for_role(cls, cert_dir: str | os.PathLike[str], role: str) -> TlsFiles:
-        """``<cert_dir>/ca.pem``, ``<cert_dir>/<role>.pem``, ``<cert_dir>/<role>.key`` (absolute)."""
+        """``<cert_dir>/ca.pem``, ``<cert_dir>/<role>.pem``, ``<cert_dir>/<role>.key``, absolute."""
         _check_role(role)
         d = Path(cert_dir).resolve()
         return cls(d / "ca.pem", d / f"{role}.pem", d / f"{role}.key")
 
     def check(self) -> None:
-        """ZenohConfigError naming a missing file: zenoh's own error at open time does not say which."""
+        """ZenohConfigError naming a missing file (zenoh's own error at open does not say which)."""
         for what, path in (
             ("CA certificate", self.ca),
             ("certificate", self.cert),
@@ -176,13 +176,14 @@ def _check_tls_endpoints(endpoints: Sequence[str]) -> None:
     for ep in endpoints:
         if not ep.startswith("tls/"):
             raise ZenohConfigError(
-                f"endpoint {ep!r}: with TLS every endpoint must be 'tls/HOST:PORT' (any other protocol would "
-                f"carry unauthenticated, unencrypted traffic past the certificate checks)"
+                f"endpoint {ep!r}: with TLS every endpoint must be "
+                "'tls/HOST:PORT' (any other protocol would carry "
+                "unauthenticated, unencrypted traffic past the certificate checks)"
             )
 
 
 def _apply_tls(conf: zenoh.Config, tls: TlsFiles, side: str) -> None:
-    """Mutual TLS, the only protocol of the session; ``side`` is "listen" (router) or "connect" (client)."""
+    """Mutual TLS, the session's only protocol; ``side`` "listen" (router) or "connect" (client)."""
     tls.check()
     settings: dict[str, Any] = {
         "root_ca_certificate": str(tls.ca),
@@ -205,7 +206,8 @@ def _apply_tls(conf: zenoh.Config, tls: TlsFiles, side: str) -> None:
 
 # ------------------------------------------------------------------------ access control (router)
 
-#: the obstacle service of the perception process (perception_stub.requests.KEY_REQUEST): a queryable
+#: the obstacle service of the perception process (perception_stub.requests.KEY_REQUEST): a
+#: queryable
 OBSTACLE_SERVICE_KEY = "lola/perception/request"
 #: the only role that may serve the obstacle service (declare its queryable, reply)
 OBSTACLE_SERVICE_ROLE = "perception"
@@ -286,8 +288,9 @@ def group_access_control(
         )
         policies.append({"id": f"publish-{r}", "rules": [f"put-{r}"], "subjects": [r]})
     rules += [
-        # a client's subscriptions reach the router, the router's samples and declarations reach the client
-        # (publishers learn of matching subscribers: rt_core.bus.zenoh_transport waits for that)
+        # a client's subscriptions reach the router, the router's samples and declarations reach the
+        # client (publishers learn of matching subscribers: rt_core.bus.zenoh_transport waits for
+        # that)
         {
             "id": "subscribe",
             "permission": "allow",
@@ -401,7 +404,8 @@ def client_config(
     shm: bool = False,
     tls: TlsFiles | None = None,
 ) -> zenoh.Config:
-    """Client configuration for a process on any host of a multi-host group: connects to the router(s).
+    """Client configuration for a process on any host of a multi-host group: connects to the
+    router(s).
 
     A client listens on nothing; opening it raises ``zenoh.ZError`` at once if no router answers
     (also when the router refuses its certificate). With ``tls`` every endpoint is ``tls/`` and
@@ -430,7 +434,8 @@ def secure_router_config(
     shm: bool = False,
     access_control: Mapping[str, Any] | None = None,
 ) -> zenoh.Config:
-    """The router of a multi-host group on an untrusted network: mutual TLS and the group's access control.
+    """The router of a multi-host group on an untrusted network: mutual TLS and the group's access
+    control.
 
     ``cert_dir`` holds ``ca.pem``, ``router.pem`` and ``router.key`` (``lola certs``);
     ``listen`` e.g. ``["tls/10.0.0.5:7447"]``. ``access_control`` defaults to
@@ -454,7 +459,8 @@ def secure_client_config(
     lowlatency: bool = LOWLATENCY_DEFAULT,
     shm: bool = False,
 ) -> zenoh.Config:
-    """A client of ``secure_router_config``: presents ``<cert_dir>/<role>.pem``; the router grants what ``role`` may do."""
+    """A client of ``secure_router_config``: presents ``<cert_dir>/<role>.pem``; the router grants
+    what ``role`` may do."""
     return client_config(
         connect, lowlatency=lowlatency, shm=shm, tls=TlsFiles.for_role(cert_dir, role)
     )

@@ -190,7 +190,8 @@ class ObstaclePool:
     # ---- operations -----------------------------------------------------------------------------
 
     def place(self, obj: RealObject, t: float | None = None) -> int:
-        """Put ``obj`` in the world at its pose at time t (default: its ``position``); returns the geom id.
+        """Put ``obj`` in the world at its pose at time t (default: its ``position``); returns the
+        geom id.
 
         An id already placed is replaced (resized and moved; re-slotted if its shape changed).
         """
@@ -244,7 +245,8 @@ class ObstaclePool:
         moving = bool(np.any(obj.velocity != 0.0))
         if moving and t is None:
             raise PoolError(
-                f"move {object_id!r}: the object moves with velocity {obj.velocity.tolist()}: give t"
+                f"move {object_id!r}: the object moves with "
+                f"velocity {obj.velocity.tolist()}: give t"
             )
         since = obj.appear_at if t is None else max(0.0, float(t))
         moved = replace(
@@ -259,7 +261,8 @@ class ObstaclePool:
         self._pose(slot, p, y)
 
     def advance(self, t: float) -> None:
-        """Move every placed object with a velocity to its pose at time t (call once per physics step)."""
+        """Move every placed object with a velocity to its pose at time t
+        (call once per physics step)."""
         for slot, obj in self._placed.values():
             if np.any(obj.velocity != 0.0):
                 self._pose(slot, obj.position_at(t), obj.yaw)
@@ -299,8 +302,8 @@ class ObstaclePool:
         free = [s for s in self._slots[obj.shape] if s.object_id is None]
         if not free:
             raise PoolError(
-                f"object {obj.id!r}: all {len(self._slots[obj.shape])} {obj.shape} slots of the pool are in use "
-                f"(add more with add_obstacle_pool({obj.shape}s=...))"
+                f"object {obj.id!r}: all {len(self._slots[obj.shape])} {obj.shape} slots "
+                f"of the pool are in use (add more with add_obstacle_pool({obj.shape}s=...))"
             )
         exact = [s for s in free if np.allclose(s.size, obj.size, rtol=0.0, atol=1e-7)]
         return (exact or free)[0]
@@ -414,8 +417,8 @@ class ObstaclePool:
 def recompile_cost(
     spec: mujoco.MjSpec, model: mujoco.MjModel, data: mujoco.MjData, repeats: int = 3
 ) -> float:
-    """Median wall time (s) of ``spec.recompile`` after adding one prism-mesh mocap body: the cost of
-    handling a run-time prism without the pool. ``spec`` is changed (the added bodies stay)."""
+    """Median wall time (s) of ``spec.recompile`` after adding one prism-mesh mocap body: the cost
+    of handling a run-time prism without the pool. ``spec`` is changed (the added bodies stay)."""
     times = []
     for i in range(repeats):
         name = f"recompile_probe_{i}"

@@ -1,11 +1,12 @@
-"""Ground truth from the simulator: contacts per body pair, falls, true clearance, the robot's true pose.
+"""Ground truth from the simulator: contacts per body pair, falls, true clearance, the robot's true
+pose.
 
 Only the simulator host and the report use this; the controller never sees it.
 
 - Contacts are classified by the bodies' roles: robot, floor (world body geoms), obstacle (the
   obstacle pool's bodies, named ``pool_*``); an obstacle is named by its object id
-  (``obstacle_name(geom)``) when the pool knows it. A contact *event* is the onset of contact of a body pair;
-  the report counts events, and the monitor also counts the cycles in contact.
+  (``obstacle_name(geom)``) when the pool knows it. A contact *event* is the onset of contact of a
+  body pair; the report counts events, and the monitor also counts the cycles in contact.
 - A fall: the torso origin lower than ``fall_height_ratio`` of its standing height, or the torso
   tilted more than ``fall_tilt`` rad.
 - True clearance: the smallest signed distance between any robot geom and any obstacle geom

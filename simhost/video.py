@@ -2,9 +2,10 @@
 obstacles (true geometry, solid) with the SSVs perception made of them (translucent green).
 
 Rendering runs on the CPU through MuJoCo's EGL or OSMesa backend: ``MUJOCO_GL`` must be set
-before mujoco is first imported (``lola launch --video`` sets egl unless it is set). Frames are encoded to MP4 (H.264, or MPEG-4 part 2 where the
-FFmpeg build lacks libx264) with PyAV. The robot's geoms are its SSVs (the model has no separate
-visual meshes), so what is seen is exactly the collision model the controller uses.
+before mujoco is first imported (``lola launch --video`` sets egl unless it is set). Frames are
+encoded to MP4 (H.264, or MPEG-4 part 2 where the FFmpeg build lacks libx264) with PyAV. The robot's
+geoms are its SSVs (the model has no separate visual meshes), so what is seen is exactly the
+collision model the controller uses.
 """
 
 from __future__ import annotations

@@ -94,7 +94,7 @@ class FaultRun:
         self.out = self.err = ""
         self.returncode: int | None = None
 
-    # -- joining ------------------------------------------------------------------------------------
+    # -- joining -----------------------------------------------------------------------------------
     def join(self, timeout: float = 120.0) -> None:
         """Until the group runs: the run directory exists, this peer hears the start message."""
         deadline = time.monotonic() + timeout
@@ -104,7 +104,8 @@ class FaultRun:
             time.sleep(0.05)
         run_dir = Path(current.read_text().strip())
         self.run_dir = run_dir
-        # this peer listens on nothing: it must connect once every role listens, or it misses the early messages
+        # this peer listens on nothing: it must connect once every role listens, or it misses the
+        # early messages
         roles = ("launcher", "controller", "planner", "simhost", "perception", "recorder")
         while not all((run_dir / f"{r}.zsock").exists() for r in roles):
             self._alive(deadline)
@@ -138,7 +139,7 @@ class FaultRun:
     def _on_status(self, sample: Any) -> None:
         self.status.append(msgpack.unpackb(sample.payload.to_bytes()))
 
-    # -- time and waiting ---------------------------------------------------------------------------
+    # -- time and waiting --------------------------------------------------------------------------
     def now(self) -> float:
         """Group time (s since t0)."""
         assert self.t0_wall is not None
@@ -167,7 +168,7 @@ class FaultRun:
         self.until(lambda: index in self.plans, timeout, f"plan {index}")
         return self.plans[index]
 
-    # -- faults -------------------------------------------------------------------------------------
+    # -- faults ------------------------------------------------------------------------------------
     def pid(self, role: str) -> int:
         pids = children_of(self.proc.pid)
         assert role in pids, f"no {role} among the launcher's children {pids}"
@@ -179,7 +180,7 @@ class FaultRun:
         return pid
 
     def pause(self, role: str, seconds: float) -> tuple[float, float]:
-        """SIGSTOP the role's process for ``seconds``, then SIGCONT; returns the group times of both."""
+        """SIGSTOP the role's process for ``seconds``, then SIGCONT; returns both group times."""
         pid = self.pid(role)
         self.stopped.append(pid)
         os.kill(pid, signal.SIGSTOP)
@@ -224,7 +225,7 @@ class FaultRun:
     def put(self, key: str, msg: dict) -> None:
         self.session.put(key, msgpack.packb(msg, use_bin_type=True))
 
-    # -- the end ------------------------------------------------------------------------------------
+    # -- the end -----------------------------------------------------------------------------------
     def finish(self, timeout: float = 120.0) -> int:
         if self.returncode is None:
             try:
@@ -255,7 +256,7 @@ class FaultRun:
             self.session = None
 
 
-# ---- reading a run back (the simulator's truth, the report, the statuses) -----------------------------
+# ---- reading a run back (the simulator's truth, the report, the statuses) ------------------------
 
 
 class Outcome:
@@ -313,7 +314,8 @@ class Outcome:
         return max(xs) - min(xs) < tol and max(ys) - min(ys) < tol and min(zs) > 0.9
 
     def standing_since(self) -> float:
-        """When the controller reported standing still (its status detail; the truth is checked apart)."""
+        """When the controller reported standing still
+        (its status detail; the truth is checked apart)."""
         for d in self.details("controller"):
             if d.startswith("standing still since t = "):
                 return float(d.split("t = ", 1)[1].split(" ", 1)[0])
@@ -322,8 +324,9 @@ class Outcome:
         )
 
     def spurious_fallback(self, before: float) -> str | None:
-        """A plan-deadline fallback before ``before`` (group time): the machine was too loaded for the run
-        to test its fault (the fallback stands the robot; nothing after it is the fault's doing)."""
+        """A plan-deadline fallback before ``before`` (group time): the machine was too loaded for
+        the run to test its fault (the fallback stands the robot; nothing after it is the fault's
+        doing)."""
         for m in self.status:
             if (
                 m.get("process") == "controller"
@@ -334,7 +337,7 @@ class Outcome:
         return None
 
     def d_obstacle(self, t0: float = -1.0, t1: float = 1e9) -> list[float]:
-        """The controller's smallest robot-obstacle SSV distance per cycle in [t0, t1] (1000: none)."""
+        """The controller's least robot-obstacle SSV distance per cycle in [t0, t1] (1000: none)."""
         out = []
         for b in self.telemetry:
             out += [d for t, d in zip(b["t_cycle"], b["d_obstacle"]) if t0 <= t <= t1]
@@ -344,9 +347,10 @@ class Outcome:
 def trial(
     tmp_path: Path, body: Callable[[FaultRun], float], *args: str, attempts: int = 2, **kw
 ) -> Outcome:
-    """Run the group, let ``body`` inject its fault (it returns the group time of the fault), and read
-    the run back. A run in which a plan came too late *before* the fault (the shared 2-core machine
-    was too busy) is run again, once: that run cannot tell anything about the fault."""
+    """Run the group, let ``body`` inject its fault (it returns the group time of the fault), and
+    read the run back. A run in which a plan came too late *before* the fault
+    (the shared 2-core machine was too busy) is run again, once: that run cannot tell anything about
+    the fault."""
     why = ""
     for k in range(attempts):
         d = tmp_path / f"try{k}"

@@ -1,7 +1,7 @@
 """An independent, deliberately simple numpy reference for SSV core distances (tests only).
 
-It shares no code with ``rt_core.controller.distance`` (which uses coal). Every routine is an exhaustive
-feature enumeration whose correctness is easy to argue:
+It shares no code with ``rt_core.controller.distance`` (which uses coal). Every routine is an
+exhaustive feature enumeration whose correctness is easy to argue:
 
 - point-segment: clamp the projection parameter to [0, 1];
 - point-triangle: the plane projection if it falls inside the triangle (barycentric test),
@@ -25,7 +25,7 @@ Array = np.ndarray
 
 
 def closest_point_segment(p: Array, a: Array, b: Array) -> tuple[float, Array]:
-    """Closest point to ``p`` on segment ab: parameter t = clamp((p - a).(b - a) / |b - a|^2, 0, 1)."""
+    """Closest point to ``p`` on segment ab, at t = clamp((p - a).(b - a) / |b - a|^2, 0, 1)."""
     ab = b - a
     L2 = float(ab @ ab)
     t = 0.0 if L2 == 0.0 else min(1.0, max(0.0, float((p - a) @ ab) / L2))
@@ -82,12 +82,13 @@ def closest_points_segments(
 
 
 def segment_triangle_intersection(a: Array, b: Array, tri: Array) -> Array | None:
-    """The point where segment ab pierces the triangle's interior or boundary, else None (non-coplanar)."""
+    """Where segment ab pierces the triangle's interior or boundary, else None (non-coplanar)."""
     p0, p1, p2 = tri
     n = np.cross(p1 - p0, p2 - p0)
     da, db = float((a - p0) @ n), float((b - p0) @ n)
     if da * db > 0.0 or da == db:
-        return None  # both on one side, or parallel to the plane (the edge tests cover coplanar contact)
+        # both on one side, or parallel to the plane (the edge tests cover coplanar contact)
+        return None
     x = a + (da / (da - db)) * (b - a)
     d, _ = closest_point_triangle(x, tri)
     scale = max(1.0, float(np.max(np.abs(tri))))

@@ -102,7 +102,7 @@ def test_keys_carry_the_run_id_and_reject_bad_ones():
 
 
 def _zenoh_sim(run_id: str, where: str, n: int, out) -> None:
-    """Lockstep simhost over zenoh: state k, wait for the command answering k, check it, state k+1."""
+    """Lockstep simhost over zenoh: state k, wait for the command answering k, check, state k+1."""
     problems: list[str] = []
     answered: list[int] = []
     resent = 0

@@ -61,7 +61,8 @@ def test_steady_state_tracking_of_a_constant_reference(z_c):
 
 
 def test_preview_agrees_with_a_brute_force_finite_horizon_optimum():
-    """Minimize sum Q (C x_k - r_k)^2 + R u_k^2 directly (least squares over all jerks of a long horizon)."""
+    """Minimize sum Q (C x_k - r_k)^2 + R u_k^2 directly
+    (least squares over all jerks of a long horizon)."""
     dt, z_c, q, r = 0.01, 1.0, 1.0, 1e-6
     g = preview_gains(z_c, dt, horizon=2.0, q=q, r=r)
     A, B, C = cart_table_matrices(dt, z_c, G)
@@ -108,7 +109,8 @@ def test_trajectory_between_knots_is_the_cubic_of_the_held_jerk():
                 a + u * tau,
             )
             got_x, got_y = traj.eval(3.0 + k * 0.002 + tau)
-            # 1e-12 m on the position; rates suffer the rounding of 1/dt and 1/dt^2 in the evaluation
+            # 1e-12 m on the position; rates suffer the rounding of 1/dt and 1/dt^2 in the
+            # evaluation
             assert got_x == pytest.approx(expect, rel=1e-9, abs=1e-12)
             assert got_y == pytest.approx(tuple(0.5 * e for e in expect), rel=1e-9, abs=1e-12)
 
@@ -151,7 +153,8 @@ def test_bad_reference_length_and_bad_states_are_rejected():
 
 
 def test_three_mass_zmp_matches_the_direct_multi_mass_formula():
-    """p = [sum m_i x_i (z_i'' + g) - sum m_i z_i x_i''] / sum m_i (z_i'' + g) with analytic point-mass motions."""
+    """p = [sum m_i x_i (z_i'' + g) - sum m_i z_i x_i''] / sum m_i (z_i'' + g) with analytic
+    point-mass motions."""
     M, mf, z_c = 60.0, 4.0, 1.0
     mb = M - 2 * mf
     t = np.linspace(0.0, 1.0, 11)

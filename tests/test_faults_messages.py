@@ -101,7 +101,8 @@ def test_duplicate_reordered_stale_and_future_messages_are_refused_and_counted(t
     # no refused obstacle was ever used: no distance to any obstacle before the control (1000: none)
     before = out.d_obstacle(0.0, marks["control"])
     assert before and min(before) == 1000.0, min(before)
-    # the control: the same kind of snapshot, fresh, is used at once (and dropped at perception's next one)
+    # the control: the same kind of snapshot, fresh, is used at once
+    # (and dropped at perception's next one)
     after = out.d_obstacle(marks["control"], marks["control"] + 0.5)
     assert after and min(after) < 0.15, min(after)
     final = out.final_status("controller")

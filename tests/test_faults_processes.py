@@ -34,7 +34,8 @@ def _mid_swing(run: FaultRun, index: int = 2) -> float:
 
 
 def _paused_mid_swing(role: str, seconds: float) -> Callable[[FaultRun], float]:
-    """The fault: ``role``'s process SIGSTOPped for ``seconds`` mid-swing of step 2 (returns its time)."""
+    """The fault: ``role``'s process SIGSTOPped for ``seconds`` mid-swing of step 2
+    (returns its time)."""
 
     def fault(run: FaultRun) -> float:
         t = _mid_swing(run)
@@ -51,7 +52,7 @@ def _walked_it_all(out: Outcome) -> None:
     assert out.standing_since() <= 7.0 and out.stands_still(7.0, 7.4), out.base(7.0, 7.4)
 
 
-# ---- controller ------------------------------------------------------------------------------------
+# ---- controller ----------------------------------------------------------------------------------
 
 
 def test_controller_killed_mid_step_ends_the_group_naming_it_and_the_servos_hold(tmp_path):
@@ -69,12 +70,14 @@ def test_controller_killed_mid_step_ends_the_group_naming_it_and_the_servos_hold
     if idle_before is not None and os.access(
         f"/sys/devices/system/cpu/cpu{cpu}/power/pm_qos_resume_latency_us", os.W_OK
     ):
-        # the controller kept its CPU out of idle states; killed, it could not undo that: the launcher did
+        # the controller kept its CPU out of idle states; killed, it could not undo that: the
+        # launcher did
         assert idle_during == ["n/a"] and cpu_resume_latency(cpu) == idle_before
     assert out.returncode != 0
     assert "process controller exited with signal SIGKILL" in out.err
     assert "servos held the last command" in out.err
-    # the world ran on after the kill (so the recording shows what the robot did with its servos holding)
+    # the world ran on after the kill (so the recording shows what the robot did with its servos
+    # holding)
     assert out.base(3.4 + 1.0, 99.0), "no truth after the kill"
     assert not out.fell(), "the robot fell with its servos holding"
     assert out.report["recording"]["complete"]
@@ -119,7 +122,7 @@ def test_controller_paused_200ms_mid_step_falls_when_the_servos_hold_at_once(tmp
     assert out.fell()
 
 
-# ---- planner ---------------------------------------------------------------------------------------
+# ---- planner -------------------------------------------------------------------------------------
 
 
 def test_planner_killed_the_robot_finishes_its_step_and_stands_then_the_group_ends(tmp_path):
@@ -145,7 +148,8 @@ def test_planner_killed_the_robot_finishes_its_step_and_stands_then_the_group_en
 
 def _paused_across_request_3(seconds: float) -> Callable[[FaultRun], float]:
     """The fault: the planner SIGSTOPped for ``seconds`` from 50 ms before plan 3 is asked for
-    (at step 2's end - CONFIG.controller.plan_lead), so that the request waits in the stopped planner."""
+    (at step 2's end - CONFIG.controller.plan_lead), so that the request waits in the stopped
+    planner."""
 
     def fault(run: FaultRun) -> float:
         t = run.plan(2)["t_end"] - CONFIG.controller.plan_lead - 0.05
@@ -182,7 +186,7 @@ def test_planner_paused_500ms_across_a_request_the_plan_misses_the_boundary_and_
     assert t < 6.0 and out.stands_still(t - 0.1, 7.4)
 
 
-# ---- simulator host --------------------------------------------------------------------------------
+# ---- simulator host ------------------------------------------------------------------------------
 
 
 def test_simhost_killed_ends_the_group_at_once_naming_it(tmp_path):
@@ -215,18 +219,18 @@ def test_simhost_stalled_beyond_the_watchdog_the_controller_gives_up_and_the_gro
     out = trial(tmp_path, _paused_mid_swing("simhost", 1.0))
     assert out.returncode != 0
     assert (
-        "process controller failed: no sensor state for 250 cycles: the simulator host stalled or died"
-        in out.err
+        "process controller failed: no sensor state for "
+        "250 cycles: the simulator host stalled or died" in out.err
     )
     failed = [m for m in out.status if m.get("process") == "controller" and m["state"] == "failed"]
     # the watchdog's 0.5 s, on the controller's clock
     assert failed and 3.4 + 0.4 < failed[0]["t"] < 3.4 + 1.0
-    # what the robot then does (docs/reliability.md, a known limit): the world resumes with the robot
-    # held in mid-step by its servos, and it falls about a second later
+    # what the robot then does (docs/reliability.md, a known limit): the world resumes with the
+    # robot held in mid-step by its servos, and it falls about a second later
     assert out.fell()
 
 
-# ---- perception ------------------------------------------------------------------------------------
+# ---- perception ----------------------------------------------------------------------------------
 
 
 def test_perception_killed_the_robot_stands_once_its_obstacles_are_too_old_then_the_group_ends(
@@ -263,7 +267,7 @@ def test_perception_silent_for_2s_the_robot_stands_and_stays_standing(tmp_path):
     assert t < 6.8 and out.stands_still(t - 0.1, 7.4)
 
 
-# ---- brief stalls that must not matter, and the recorder --------------------------------------------
+# ---- brief stalls that must not matter, and the recorder -----------------------------------------
 
 
 def test_perception_and_recorder_paused_200ms_change_nothing(tmp_path):

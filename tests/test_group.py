@@ -1,4 +1,4 @@
-"""The process group with real processes: a run, Ctrl-C, a killed child; nothing may be left behind."""
+"""The process group with real processes: a run, Ctrl-C, a killed child; nothing left behind."""
 
 import os
 import signal

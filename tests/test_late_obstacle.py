@@ -1,4 +1,5 @@
-"""An obstacle that appears about 1.5 s before the robot reaches it (the RCA issue's acceptance case).
+"""An obstacle that appears about 1.5 s before the robot reaches it
+(the RCA issue's acceptance case).
 
 ``tests/scenarios/late_box.toml``: a 0.08 m high box in the right foot's path appears at t = 4.3 s,
 after the step that puts the left foot at x = 1.20 m was planned; perception's fit (a rectangle SSV

@@ -37,7 +37,7 @@ def with_object(**changes) -> dict:
     return dict(BOX, object={k: v for k, v in obj.items() if v is not None})
 
 
-# ---- the request format ---------------------------------------------------------------------------
+# ---- the request format --------------------------------------------------------------------------
 
 
 def test_valid_requests_parse_to_what_was_asked() -> None:
@@ -216,7 +216,7 @@ def test_reply_round_trip_and_malformed_replies() -> None:
         rq.decode_reply(msgpack.packb({"schema": "lola.other/1"}))
 
 
-# ---- the run directory ------------------------------------------------------------------------------
+# ---- the run directory ---------------------------------------------------------------------------
 
 
 def test_run_dir_from_option_or_runs_current(tmp_path: Path) -> None:
@@ -294,7 +294,7 @@ def test_bad_arguments_and_no_group_exit_2(tmp_path: Path, monkeypatch, capsys) 
     assert "no perception process answered" in capsys.readouterr().err
 
 
-# ---- against a real perception process ------------------------------------------------------------------
+# ---- against a real perception process -----------------------------------------------------------
 
 
 def lola(capsys, *args: str) -> tuple[int, str, str]:
@@ -520,7 +520,7 @@ def test_obstacle_commands_change_what_perception_publishes(
     assert final["rejected"] == {rq.KEY_REQUEST: refused}
 
 
-# ---- the service's rules, in-process ----------------------------------------------------------------------
+# ---- the service's rules, in-process -------------------------------------------------------------
 
 
 def test_service_latency_states_id_reuse_bounds_and_leaving_the_world() -> None:

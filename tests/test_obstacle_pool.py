@@ -74,7 +74,7 @@ def unit(v):
 
 
 def surface_points(shape, size):
-    """(point, outward normal) pairs on the true surface in the local frame, from the definitions."""
+    """(point, outward normal) pairs on the true surface, local frame, from the definitions."""
     if shape == "box":
         d, w, h = size
         c = np.array([0, 0, h / 2])

@@ -1,5 +1,6 @@
-"""The walking-pattern generator and its StepPlans: ZMP inside the support polygon (computed independently
-from the sampled CoM), exact touchdown, continuity across steps, derivatives, SSTA edits, messages."""
+"""The walking-pattern generator and its StepPlans: ZMP inside the support polygon
+(computed independently from the sampled CoM), exact touchdown, continuity across steps,
+derivatives, SSTA edits, messages."""
 
 from __future__ import annotations
 
@@ -41,7 +42,7 @@ def flat():
     return wp, wp.plan_all()
 
 
-# -- independent geometry for the ZMP check ----------------------------------------------------------
+# -- independent geometry for the ZMP check --------------------------------------------------------
 
 
 def rectangle(pose6) -> np.ndarray:
@@ -89,11 +90,11 @@ def sample_walk(plans, t: float):
     return plans[-1].sample(t) if t > plans[-1].t_end else plans[0].sample(t)
 
 
-# -- tests -------------------------------------------------------------------------------------------
+# -- tests -----------------------------------------------------------------------------------------
 
 
 def test_cart_table_zmp_stays_inside_the_support_polygon(walk):
-    """At every 2 ms sample: ZMP = x - z_c/g x'' with x'' by central differences of the sampled CoM."""
+    """At every 2 ms sample: ZMP = x - z_c/g x'', x'' by central differences of the sampled CoM."""
     _, plans = walk
     t_end = plans[-1].t_end
     worst = math.inf
@@ -257,8 +258,9 @@ def test_bad_pattern_parameters_are_rejected():
 
 
 def three_mass_zmp(plans, t: float, m_total: float, m_foot: float, ankle: float) -> np.ndarray:
-    """Independent three-mass ZMP: body placed so that the total CoM is the sampled one, feet masses at
-    the ankles, accelerations by central differences, p = [sum m x (z'' + g) - sum m z x''] / sum m (z'' + g)."""
+    """Independent three-mass ZMP: body placed so that the total CoM is the sampled one, feet masses
+    at the ankles, accelerations by central differences,
+    p = [sum m x (z'' + g) - sum m z x''] / sum m (z'' + g)."""
 
     def points(tt):
         r = sample_walk(plans, tt)
@@ -305,7 +307,7 @@ def test_default_total_mass_is_the_robot_models():
     assert pattern().total_mass == pytest.approx(RobotModel.load().mass, abs=1e-9)
 
 
-# -- messages ----------------------------------------------------------------------------------------
+# -- messages --------------------------------------------------------------------------------------
 
 
 def test_message_round_trip_through_msgpack(flat):

@@ -110,7 +110,7 @@ def pose_at(d: dict, t: float) -> np.ndarray:
     )
 
 
-# ---- independent geometry --------------------------------------------------------------------------
+# ---- independent geometry ------------------------------------------------------------------------
 
 
 def object_points(
@@ -179,7 +179,7 @@ def uncovered(points: np.ndarray, parts: list[dict], tol: float = 1e-9) -> float
     return worst if worst > tol else 0.0
 
 
-# ---- the group: this test as the launcher, perception as a subprocess ---------------------------------
+# ---- the group: this test as the launcher, perception as a subprocess ----------------------------
 
 
 class Group:
@@ -245,14 +245,16 @@ class Group:
                 if cond():
                     return
                 raise AssertionError(
-                    f"perception exited ({self.proc.returncode}) while waiting for {what}:\n{self.stderr()}"
+                    f"perception exited ({self.proc.returncode}) "
+                    f"while waiting for {what}:\n{self.stderr()}"
                 )
             time.sleep(0.02)
             self.pump()
 
     def start(self) -> None:
-        """Once perception is ready, as the launcher does, publish the start message (the same t0_wall
-        each time) until it reports running: group time 0 is then close to its start."""
+        """Once perception is ready, as the launcher does, publish the start message
+        (the same t0_wall each time) until it reports running: group time 0 is then close to its
+        start."""
         self.until(lambda: "ready" in self.states(), what="status ready")
         self.t0_wall = time.time()
         start = msgs.message("start", 0.0, t0_wall=self.t0_wall, mode="realtime", duration=5.0)
@@ -330,7 +332,7 @@ def rate_of(msgs_: list[dict], t0: float, t1: float) -> float:
     return (len(ts) - 1) / (ts[-1] - ts[0])
 
 
-# ---- tests ---------------------------------------------------------------------------------------------
+# ---- tests ---------------------------------------------------------------------------------------
 
 
 def test_scenario_objects_appear_move_vanish_and_are_covered(group) -> None:
@@ -510,7 +512,7 @@ def test_stop_before_start_and_bad_arguments(group, tmp_path: Path) -> None:
     assert p.returncode == 2 and "velocity" in p.stderr and "100" in p.stderr, p.stderr
 
 
-# ---- the loop on a simulated clock: exact schedule, no wall time -----------------------------------------
+# ---- the loop on a simulated clock: exact schedule, no wall time ---------------------------------
 
 
 class SimClock:
@@ -606,7 +608,8 @@ def test_loop_publishes_on_the_rate_grid_at_each_change_and_sleeps_between() -> 
     pubs = [(t, m) for t, k, m in node.published if k == msgs.KEY_WORLD_OBJECTS]
     times = np.array([t for t, _ in pubs])
     assert len(pubs) == len([1 for _, k, _ in node.published if k == msgs.KEY_OBSTACLES])
-    # each appearance and vanishing is published within a millisecond, a request within a poll period
+    # each appearance and vanishing is published within a millisecond, a request within a poll
+    # period
     for c, within, oid, present in (
         (0.3, 1e-3, "mover", True),
         (0.8, 1e-3, "late", True),

@@ -1,4 +1,4 @@
-"""The loop <-> bridge pipes: frames arrive whole and in order, the loop's end never blocks, a dead peer is seen."""
+"""The loop <-> bridge pipes: whole frames in order, a never-blocking loop end, dead peers seen."""
 
 from __future__ import annotations
 
@@ -67,7 +67,7 @@ def test_frames_of_every_size_arrive_whole_and_in_order_both_ways() -> None:
 
 
 def test_the_loop_end_never_blocks_and_counts_what_it_drops() -> None:
-    """A bridge that reads nothing: sends and pumps stay fast, and past the backlog frames are dropped."""
+    """A bridge that reads nothing: sends and pumps stay fast; past the backlog frames drop."""
     loop, bridge = _ends()
     blob = bytes(100_000)
     worst = 0.0

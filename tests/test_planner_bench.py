@@ -1,5 +1,6 @@
-"""``lola bench planner --json``: every timing as median, tail and maximum, the machine named, the SSTA
-with 1, 10 and 100 obstacles (a short run: the figures themselves are not checked, their form is)."""
+"""``lola bench planner --json``: every timing as median, tail and maximum, the machine named, the
+SSTA with 1, 10 and 100 obstacles (a short run: the figures themselves are not checked, their form
+is)."""
 
 from __future__ import annotations
 

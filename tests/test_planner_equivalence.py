@@ -68,7 +68,7 @@ EXP2 = {
 }
 
 
-# -- the references ----------------------------------------------------------------------------------
+# -- the references --------------------------------------------------------------------------------
 def ref_run_preview(gains, state0, ref, n):
     """u_k = ff_k - K X_k, X_{k+1} = A X_k + B u_k, one period at a time."""
     ff = np.correlate(np.asarray(ref, dtype=float)[1:], gains.f, mode="valid").tolist()
@@ -103,7 +103,7 @@ def _ref_jerk_snap_rows(h):
 
 
 def ref_through(times, values, start_rate=(0.0, 0.0), end_rate=(0.0, 0.0)):
-    """The C4 spline: jerk and snap equal at every interior knot, the system assembled knot by knot."""
+    """The C4 spline: jerk and snap equal at every interior knot, the system built knot by knot."""
     t, y = [float(v) for v in times], [float(v) for v in values]
     n = len(t) - 1
     h = [b - a for a, b in zip(t, t[1:])]
@@ -172,7 +172,7 @@ def ref_three_mass_offset(m_total, m_foot, com_xy, z_c, feet_pos, feet_acc, g=9.
 
 
 def ref_pattern_three_mass(self, ts, ref, index, traj):
-    """WalkingPattern._three_mass_offset as it was: every sample's step by mask, (K, 2, 3) arrays."""
+    """WalkingPattern._three_mass_offset as it was: each sample's step by mask, (K, 2, 3) arrays."""
     p = self.params
     K = ts.size
     pos, acc = np.zeros((K, 2, 3)), np.zeros((K, 2, 3))
@@ -219,7 +219,7 @@ def ref_feet_gap(r: Foothold, l: Foothold) -> float:
 
 
 def ref_clusters(self):
-    """_Fitter._clusters as it was: every obstacle's box and limits rebuilt, every cluster built, per call."""
+    """_Fitter._clusters as it was: every obstacle's box, limits and cluster rebuilt per call."""
     obs, path, lim = self.obstacles, self.path, self.lim
     n = len(obs)
     if n == 0:
@@ -271,7 +271,7 @@ def ref_clusters(self):
     return [self._build_cluster(g, float(np.mean(u_star[g]))) for g in groups]
 
 
-# -- unit by unit --------------------------------------------------------------------------------------
+# -- unit by unit ----------------------------------------------------------------------------------
 @pytest.mark.parametrize("n", [1, 2, 63, 64, 65, 129, 500, 901])
 def test_block_preview_equals_the_period_by_period_recursion(n):
     rng = np.random.default_rng(n)
@@ -424,7 +424,7 @@ def test_a_lazily_built_com_evaluates_like_an_eager_one_and_a_decoded_plan_is_ea
     assert decoded.com._cx is not None  # built in the decoding thread, not in the controller's loop
 
 
-# -- end to end ------------------------------------------------------------------------------------------
+# -- end to end ------------------------------------------------------------------------------------
 def _walk(
     cmd: WalkCommand, base: dict, drift: float, params: PatternParams | None = None
 ) -> list[dict]:

@@ -1,4 +1,5 @@
-"""StepPlan.from_msg bounds what a plan may carry (rt_core/walking/step_plan.py, the MAX_* constants).
+"""StepPlan.from_msg bounds what a plan may carry
+(rt_core/walking/step_plan.py, the MAX_* constants).
 
 Found by ``lola fuzz``: a plan whose CoM knots held 1e308 decoded and then sampled to an infinite
 velocity and acceleration, and a swing knot at 1e308 s or com.dt = 1e308 overflowed inside the

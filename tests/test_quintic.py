@@ -1,5 +1,6 @@
-"""Piecewise quintic splines: interpolation, end conditions, continuity, and two independent references
-(the analytic minimum-jerk polynomial, and a separate global linear solve of the C4 quintic spline)."""
+"""Piecewise quintic splines: interpolation, end conditions, continuity, and two independent
+references (the analytic minimum-jerk polynomial, and a separate global linear solve of the C4
+quintic spline)."""
 
 from __future__ import annotations
 
@@ -14,8 +15,8 @@ from rt_core.walking.quintic import PiecewiseQuintic
 
 
 def reference_spline(t: list[float], y: list[float], start=(0.0, 0.0), end=(0.0, 0.0)):
-    """Independent C4 quintic spline: all 6n monomial coefficients (in global time about each segment's
-    start) from one dense linear system; returns a function t -> (value, velocity, acceleration)."""
+    """Independent C4 quintic spline: all 6n monomial coefficients (in global time about each
+    segment's start) from one dense linear system; returns t -> (value, velocity, acceleration)."""
     n = len(t) - 1
     rows, rhs = [], []
 
@@ -71,7 +72,8 @@ def test_matches_an_independent_global_solve():
 
 
 def test_a_global_quintic_is_reproduced_exactly():
-    # a single quintic polynomial is C-infinity, so it is the unique C4 spline through its own samples
+    # a single quintic polynomial is C-infinity, so it is the unique C4 spline through its own
+    # samples
     c = [0.3, -1.0, 0.5, 2.0, -1.2, 0.4]
     p = np.polynomial.Polynomial(c)
     t = [0.0, 0.3, 0.7, 1.1, 1.6]

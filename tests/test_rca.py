@@ -1,4 +1,4 @@
-"""The RCA's cost functions, projection and re-planning against analytic references and finite differences."""
+"""The RCA's costs, projection, re-planning against analytic references and finite differences."""
 
 import math
 
@@ -146,11 +146,12 @@ def _reference_cost_gradient(rca, res, q):
 
 
 def test_gradient_from_the_detailed_pairs_equals_the_full_gradient(robot):
-    """Along a random motion of the legs past obstacles: the RCA's cycle evaluates witness points and
-    gradients only of the pairs inside their activation distance (``RCA.detail``); its cost gradient
-    equals the gradient over all pairs of a full evaluation to 1e-12, every pair it left out is at
-    or beyond its activation distance, and the swing-leg clearance test agrees with a name-based
-    reference. Cycles with and without active pairs and with the joint-limit term both occur."""
+    """Along a random motion of the legs past obstacles: the RCA's cycle evaluates witness points
+    and gradients only of the pairs inside their activation distance (``RCA.detail``); its cost
+    gradient equals the gradient over all pairs of a full evaluation to 1e-12, every pair it left
+    out is at or beyond its activation distance, and the swing-leg clearance test agrees with a
+    name-based reference. Cycles with and without active pairs and with the joint-limit term both
+    occur."""
     from rt_core.controller.distance import OBSTACLE, SELF
 
     q, ik = _setup(robot)

@@ -1,4 +1,4 @@
-"""The recorder: MCAP content, flushing that bounds the loss, reading cut files, and the real process."""
+"""The recorder: MCAP content, flushing that bounds the loss, reading cut files, the process."""
 
 from __future__ import annotations
 
@@ -228,7 +228,8 @@ def test_cut_files_read_up_to_the_last_complete_chunk(tmp: Path) -> None:
     data = path.read_bytes()
     with open(path, "rb") as f:
         chunks = SeekingReader(f).get_summary().chunk_indexes
-    # independent expectation from mcap's index: a cut keeps the messages of every chunk that ends before it
+    # independent expectation from mcap's index: a cut keeps the messages of every chunk that ends
+    # before it
     ends = [(c.chunk_start_offset + c.chunk_length, c.message_end_time) for c in chunks]
     assert len(ends) > 10
 

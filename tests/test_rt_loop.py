@@ -1,5 +1,6 @@
 """The periodic loop's deadline arithmetic and overrun policy (on a scripted clock and on the real
-monotonic clock) and the real-time setup with its fallback, each checked by what the kernel reports."""
+monotonic clock) and the real-time setup with its fallback, each checked by what the kernel
+reports."""
 
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ SPIN = 300_000  # ns
 
 
 class ScriptedTime:
-    """A monotonic clock that moves 1 ns per reading, by the sleeps, and by the cycle's scripted work."""
+    """A monotonic clock moving 1 ns per reading, by the sleeps and by the cycle's scripted work."""
 
     def __init__(self, t0: int = 10**12, oversleep: int = 10_000) -> None:
         self.t = t0
@@ -145,7 +146,7 @@ def test_ring_keeps_the_newest_cycles_and_totals_keep_counting():
 
 
 def test_real_clock_overrun_policy_against_the_cycles_own_timestamps():
-    """On time.monotonic_ns: the grid, no early start, and realignment to the first future deadline."""
+    """On time.monotonic_ns: the grid, no early start, realignment to the first future deadline."""
     loop = PeriodicLoop(P * 1e-9, stages=(), spin_s=SPIN * 1e-9, capacity=64)
     t_start: list[int] = []
     t_end: list[int] = []

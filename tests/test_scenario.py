@@ -219,7 +219,10 @@ def test_missing_file_and_unknown_builtin(tmp_path: Path) -> None:
         load_scenario(tmp_path / "nope.toml")
     with pytest.raises(
         ScenarioError,
-        match=r"exp3: no such scenario file, and not a built-in scenario \(built-ins: exp1, exp2, flat, soak\)",
+        match=(
+            r"exp3: no such scenario file, and not a built-in "
+            r"scenario \(built-ins: exp1, exp2, flat, soak\)"
+        ),
     ):
         load_scenario("exp3")
     with pytest.raises(ScenarioError, match="cannot read"):

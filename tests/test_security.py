@@ -1,4 +1,5 @@
-"""Security of the deployment: what the one-host group exposes, and the multi-host router's TLS and access control.
+"""Security of the deployment: what the one-host group exposes, and the multi-host router's TLS and
+access control.
 
 One host: the configurations' endpoints are checked as data, and then the sockets of a process
 that has opened every role's session are read from /proc, so that the test does not only
@@ -40,7 +41,8 @@ QUIET_S = 0.5  #: how long to keep listening for something that should not arriv
 
 
 def _endpoint_is_local(endpoint: str, run_dir: Path | None) -> bool:
-    """True for a unix socket (inside ``run_dir`` when given) or a tcp/udp/tls endpoint on a loopback address."""
+    """True for a unix socket (inside ``run_dir`` when given) or a tcp/udp/tls endpoint on a
+    loopback address."""
     proto, _, addr = endpoint.partition("/")
     addr = addr.split("#", 1)[0].split("?", 1)[0]
     if proto == "unixsock-stream":
@@ -53,12 +55,13 @@ def _endpoint_is_local(endpoint: str, run_dir: Path | None) -> bool:
 
 
 def _config_violations(conf: zenoh.Config, run_dir: Path | None) -> list[str]:
-    """What makes a configuration reachable from, or chatty on, the network; [] when all is local."""
+    """What makes a configuration reachable from, or chatty on, the network; [] if all is local."""
     out = []
     listen = json.loads(conf.get_json("listen/endpoints"))
     if not isinstance(listen, list):
         out.append(
-            f"listen/endpoints is {listen!r}: zenoh's default for the mode applies (wildcard address)"
+            f"listen/endpoints is {listen!r}: zenoh's "
+            "default for the mode applies (wildcard address)"
         )
         listen = []
     out += [f"listens on {ep}" for ep in listen if not _endpoint_is_local(ep, run_dir)]
@@ -112,7 +115,7 @@ OPENER = textwrap.dedent(
     from rt_core import zenoh_config as zc
     kind, where = sys.argv[1], json.loads(sys.argv[2])
     if kind == "group":
-        confs = [zc.one_host_config(where, r) for r in zc.GROUP_ROLES] + [zc.one_host_config(where, "cli")]
+        confs = [zc.one_host_config(where, r) for r in (*zc.GROUP_ROLES, "cli")]
     else:
         confs = [zenoh.Config()]  # zenoh's defaults: the reference
     sessions = [None] * len(confs)
@@ -205,7 +208,8 @@ def _opened(kind: str, where: object) -> Iterator[dict[str, object]]:
 
 
 def test_a_one_host_group_process_holds_only_its_run_dir_sockets() -> None:
-    """Every role's session open in one process: no inet socket at all, listeners = the roles' run-dir sockets."""
+    """Every role's session open in one process: no inet socket at all, listeners = the roles'
+    run-dir sockets."""
     with tempfile.TemporaryDirectory(prefix="lola-sec-", dir="/tmp") as d:
         run_dir = Path(d).resolve()
         with _opened("group", str(run_dir)) as socks:
@@ -230,7 +234,7 @@ def test_a_one_host_group_over_tcp_binds_loopback_only() -> None:
 
 
 def test_the_socket_inspection_sees_zenohs_default_exposure() -> None:
-    """The reference: zenoh's default peer listens on the wildcard address and opens multicast UDP."""
+    """The reference: zenoh's default peer listens on the wildcard address and opens multicast."""
     with _opened("default", None) as socks:
         exposed = [s for s in socks["inet"] if s[1] is None or not s[1].is_loopback]
         assert exposed, socks
@@ -361,7 +365,8 @@ def _exchange(
         assert _wait(lambda: all(p.matching_status.matching for p in group_pubs)), (
             "routes never formed"
         )
-        # the forbidden first: they have at least as long as the allowed ones, plus QUIET_S, to arrive
+        # the forbidden first: they have at least as long as the allowed ones, plus QUIET_S, to
+        # arrive
         for _, _, payload in forbidden:
             pubs[payload][0].put(payload)
         rog.put("lola/env/*", b"rogue-wildcard-obstacles")
@@ -501,7 +506,8 @@ def test_a_client_without_a_valid_certificate_cannot_connect(
                 s.close()
                 pytest.fail(f"{what}: the session opened")
             assert time.monotonic() - t0 < WAIT_S, what
-        # the router is still up and serves a client with a valid certificate (the refusals were specific)
+        # the router is still up and serves a client with a valid certificate
+        # (the refusals were specific)
         net.client(cert_dir, "perception")
     finally:
         net.close()
@@ -526,7 +532,7 @@ def test_a_router_name_not_in_its_certificate_is_refused(tmp_path: Path) -> None
 
 
 def test_the_publish_table_uses_the_groups_real_keys() -> None:
-    """GROUP_PUBLISHES holds literal keys (to keep zenoh_config light): they must be the modules' keys."""
+    """GROUP_PUBLISHES holds literal keys (zenoh_config stays light): they must be the modules'."""
     from perception_stub.requests import KEY_REQUEST
     from rt_core import messages as msgs
     from rt_core.bus.zenoh_transport import bus_keys

@@ -1,4 +1,5 @@
-"""``lola certs``: the CA and role certificates that the multi-host router's mutual TLS and access control rely on."""
+"""``lola certs``: the CA and role certificates that the multi-host router's mutual TLS and access
+control rely on."""
 
 from __future__ import annotations
 

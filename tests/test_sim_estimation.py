@@ -79,7 +79,7 @@ class WeightShift:
         estimate: bool = True,
         elapsed: float | None = None,
     ):
-        """Cycle k: the reference, an estimate from the sensors (unless skipped), the IK, one physics step."""
+        """Cycle k: the reference, an estimate (unless skipped), the IK, one physics step."""
         t = k * 0.002
         b = min(t / 1.2, 1.0)
         b = 10 * b**3 - 15 * b**4 + 6 * b**5

@@ -21,7 +21,7 @@ from rt_core.world.scenario import load_scenario
 RNG_SEED = 1234
 
 
-# ---- independent references -----------------------------------------------------------------------
+# ---- independent references ----------------------------------------------------------------------
 
 
 def _rot(yaw: float) -> np.ndarray:
@@ -52,7 +52,8 @@ def _frame_z(axis: np.ndarray) -> np.ndarray:
 
 
 def coal_ssv_distance(p: np.ndarray, ssv: SSV) -> float:
-    """Distance of point p to the SSV, computed by coal (core shape with swept sphere or capsule)."""
+    """Distance of point p to the SSV, computed by coal
+    (core shape with swept sphere or capsule)."""
     probe = coal.Sphere(1e-12)
     req, res = coal.DistanceRequest(), coal.DistanceResult()
     pts = ssv.points
@@ -191,7 +192,7 @@ def world(obj: RealObject, q: np.ndarray) -> np.ndarray:
     return q @ _rot(obj.yaw).T + obj.position
 
 
-# ---- true geometry ------------------------------------------------------------------------------------
+# ---- true geometry -------------------------------------------------------------------------------
 
 
 def coal_object(obj: RealObject):
@@ -280,7 +281,7 @@ def test_motion_and_lifetime() -> None:
         o.at(6.0)
 
 
-# ---- fits cover the object -------------------------------------------------------------------------------
+# ---- fits cover the object -----------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("max_ssvs", [1, 2, 4])
@@ -368,7 +369,7 @@ def test_fit_options_are_checked() -> None:
         fit_local("torus", (1, 1))
 
 
-# ---- the paper's hand-made SSVs ------------------------------------------------------------------------
+# ---- the paper's hand-made SSVs ------------------------------------------------------------------
 
 
 def test_exp1_hand_made_line_ssv_covers_the_box_with_a_thin_margin() -> None:
@@ -393,7 +394,7 @@ def test_exp2_hand_made_triangle_ssv_covers_the_prism() -> None:
     assert max(coal_ssv_distance(c, prism.ssv[0]) for c in corners) <= 1e-12
 
 
-# ---- evaluate_fit against closed forms -------------------------------------------------------------------
+# ---- evaluate_fit against closed forms -----------------------------------------------------------
 
 
 def test_evaluate_fit_coverage_and_volume_against_closed_forms() -> None:

@@ -49,7 +49,8 @@ BAD_FILES = {
     ),
     "negative radius": (
         _sub("radius = 0.035 }", "radius = -0.035 }"),
-        r"^lola_ssv\.toml: segment 'r_toe' ssv\[0\]\.radius: must be a finite number > 0, got -0\.035$",
+        r"^lola_ssv\.toml: segment 'r_toe' ssv\[0\]\.radius: "
+        r"must be a finite number > 0, got -0\.035$",
     ),
     "inf radius": (
         _sub("radius = 0.12 }", "radius = inf }"),
@@ -61,7 +62,8 @@ BAD_FILES = {
     ),
     "nan coordinate": (
         _sub("[[0.03, 0.0, 0.08]]", "[[nan, 0.0, 0.08]]"),
-        r"^lola_ssv\.toml: segment 'head' ssv\[0\]\.points\[0\]: must be 3 finite numbers, got \[nan, 0\.0, 0\.08\]$",
+        r"^lola_ssv\.toml: segment 'head' ssv\[0\]\.points\[0\]: "
+        r"must be 3 finite numbers, got \[nan, 0\.0, 0\.08\]$",
     ),
     "inf coordinate": (
         _sub("[[0.0, 0.0, -0.05], [0.0, 0.0, -0.38]]", "[[0.0, 0.0, -inf], [0.0, 0.0, -0.38]]"),
@@ -69,15 +71,18 @@ BAD_FILES = {
     ),
     "wrong point count": (
         _sub("[[0.03, -0.05, 0.0], [0.03, 0.05, 0.0]]", "[[0.03, -0.05, 0.0]]"),
-        r"^lola_ssv\.toml: segment 'r_toe' ssv\[0\]\.points: must be a list of 2 points \[x, y, z\]",
+        r"^lola_ssv\.toml: segment 'r_toe' ssv\[0\]\.points: "
+        r"must be a list of 2 points \[x, y, z\]",
     ),
     "two coordinates": (
         _sub("[[0.03, 0.0, 0.08]]", "[[0.03, 0.0]]"),
-        r"^lola_ssv\.toml: segment 'head' ssv\[0\]\.points\[0\]: must be 3 finite numbers, got \[0\.03, 0\.0\]$",
+        r"^lola_ssv\.toml: segment 'head' ssv\[0\]\.points\[0\]: "
+        r"must be 3 finite numbers, got \[0\.03, 0\.0\]$",
     ),
     "unknown SSV type": (
         _sub('type = "point"', 'type = "box"'),
-        r"^lola_ssv\.toml: segment 'head' ssv\[0\]\.type: must be one of \['line', 'point', 'triangle'\], got 'box'$",
+        r"^lola_ssv\.toml: segment 'head' ssv\[0\]\.type: must "
+        r"be one of \['line', 'point', 'triangle'\], got 'box'$",
     ),
     "unknown segment in a pair": (
         _sub('["r_shank", "l_shank"]', '["r_shank", "r_calf"]'),
@@ -123,7 +128,7 @@ def test_loader_is_a_value_error_and_accepts_the_committed_file(lola: RobotModel
     assert ssv.element_count == 20 and len(ssv.self_pairs) == 14 and ssv.bbl.segment == "torso"
 
 
-# -- MuJoCo and pinocchio describe the same robot ---------------------------------------------------
+# -- MuJoCo and pinocchio describe the same robot --------------------------------------------------
 def random_q(robot: RobotModel, rng: np.random.Generator) -> np.ndarray:
     q = robot.neutral()
     q[7:] = rng.uniform(robot.joint_lower, robot.joint_upper)
@@ -159,8 +164,9 @@ def test_mujoco_and_pinocchio_agree_on_mass_com_and_frames(lola: RobotModel):
 
 
 def test_mujoco_collision_geoms_are_the_ssvs(lola: RobotModel):
-    """For probe points around every segment, the distance to the segment's MuJoCo geoms (mj_geomDistance
-    to a tiny probe sphere) equals the distance to its SSVs outside, and both are <= 0 inside."""
+    """For probe points around every segment, the distance to the segment's MuJoCo geoms
+    (mj_geomDistance to a tiny probe sphere) equals the distance to its SSVs outside, and both are
+    <= 0 inside."""
     spec = mujoco.MjSpec.from_file(str(lola.mjcf_path))
     probe_r = 1e-5
     body = spec.worldbody.add_body(name="probe", mocap=True)

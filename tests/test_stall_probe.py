@@ -51,7 +51,8 @@ def test_the_probe_sees_a_stop_of_its_process_with_its_length():
     finally:
         proc.kill()
     gaps = json.loads(out.strip().splitlines()[-1])
-    # the gaps over the stop (a stall of the VM itself may add others elsewhere: this machine has them)
+    # the gaps over the stop (a stall of the VM itself may add others elsewhere: this machine has
+    # them)
     over = [(a, b) for a, b in gaps if a < t_cont and b > t_stop]
     assert len(over) == 1, gaps
     a, b = over[0]

@@ -1,4 +1,4 @@
-"""Swing-foot trajectories: exact lift-off and touchdown, apex, rest at contact, editable support points."""
+"""Swing-foot trajectories: exact lift-off and touchdown, apex, rest at contact, editable points."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""The perception timeline: lifetimes, motion, latency, noise and change events, against hand-computed values."""
+"""The perception timeline: lifetimes, motion, latency, noise and change events, against
+hand-computed values."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Walking in MuJoCo physics through the whole controller, judged by the simulator's ground truth."""
+"""Walking in MuJoCo physics through the whole controller, judged by the simulator's truth."""
 
 import dataclasses
 
@@ -79,10 +79,11 @@ def _four_step_landings(robot, turned: float = 0.0) -> list:
 
 
 def test_servo_feed_forward_lands_feet_on_their_footholds_within_2_5_mm(robot):
-    """The servos' deflection under load is fed forward (``rt_core.controller.servo_ff``): without it the
-    stance hip's adduction servo sagged and every foot of this walk landed 2.8-3.5 mm inside its
-    foothold (3.0-3.6 mm error); with it the errors are 1.3-1.8 mm. Ground truth: the simulator's
-    touchdowns against the planned footholds. (On by default; set here so the test says what it needs.)"""
+    """The servos' deflection under load is fed forward (``rt_core.controller.servo_ff``): without
+    it the stance hip's adduction servo sagged and every foot of this walk landed 2.8-3.5 mm inside
+    its foothold (3.0-3.6 mm error); with it the errors are 1.3-1.8 mm. Ground truth: the
+    simulator's touchdowns against the planned footholds.
+    (On by default; set here so the test says what it needs.)"""
     for s, td in _four_step_landings(robot):
         dx, dy = td.position[0] - s.swing_to.x, td.position[1] - s.swing_to.y
         assert abs(dy) < 0.002, f"step {s.index}: lateral landing error {dy * 1e3:.1f} mm"

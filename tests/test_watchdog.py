@@ -1,6 +1,6 @@
-"""The controller's input watchdogs (rt_core/controller/watchdog.py) and the report's reading of plans and
-segments (deploy/report.py, deploy/mcap_read.py), on hand-made inputs. The same rules with the
-real processes: tests/test_faults_messages.py and tests/test_faults_processes.py."""
+"""The controller's input watchdogs (rt_core/controller/watchdog.py) and the report's reading of
+plans and segments (deploy/report.py, deploy/mcap_read.py), on hand-made inputs. The same rules with
+the real processes: tests/test_faults_messages.py and tests/test_faults_processes.py."""
 
 from __future__ import annotations
 

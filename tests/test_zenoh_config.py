@@ -1,4 +1,4 @@
-"""Zenoh configurations: their settings, what they listen on, and real messages between processes."""
+"""Zenoh configurations: their settings, what they listen on, real messages between processes."""
 
 from __future__ import annotations
 
@@ -210,7 +210,7 @@ def test_impossible_requests_are_refused_by_name(call, words: str) -> None:
 
 
 def test_default_zenoh_listens_on_every_interface_and_ours_on_none(run_dir: Path) -> None:
-    """The reference: zenoh's default peer listens on the wildcard address; the one-host config does not."""
+    """The reference: zenoh's default peer listens on the wildcard address; one-host does not."""
     s = zenoh.open(zenoh.Config())
     try:
         wildcard = [x for x in _inet_sockets() if x[1].split(":")[0] not in _LOOPBACK]
@@ -330,7 +330,8 @@ def test_secure_router_and_client_settings(cert_dir: Path) -> None:
 
 
 def test_plain_router_and_client_keep_their_settings() -> None:
-    """Without tls the multi-host functions are what they were (the recorder's --router uses them)."""
+    """Without tls the multi-host functions are what they were
+    (the recorder's --router uses them)."""
     import json
 
     for conf in (

@@ -99,7 +99,8 @@ class BaseEstimator:
         self.alpha = self._filter_gain(self.dt)
 
     def _filter_gain(self, elapsed: float) -> float:
-        """Gain of the first-order low-pass (backward Euler) over ``elapsed`` s: a / (1 + a), a = 2 pi f elapsed."""
+        """Gain of the first-order low-pass (backward Euler) over ``elapsed`` s: a / (1 + a),
+        a = 2 pi f elapsed."""
         a = 2 * np.pi * self.params.velocity_filter_hz * elapsed
         return a / (1 + a)
 

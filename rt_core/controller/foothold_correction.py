@@ -112,8 +112,8 @@ class FootholdCorrection:
         """Modify ``sample`` (of ``plan``, a planner StepPlan or None) in place and return it;
         ``stance_estimate`` the estimated sole positions (world), ``stance_rot`` their rotations
         (None: no yaw correction), ``contact`` the estimator's foot contacts (None: no early-contact
-        hold), ``descent`` the plan's peak swing descent speed (``plan_reference.peak_swing_descent``;
-        default: every swing counts as fast)."""
+        hold), ``descent`` the plan's peak swing descent speed
+        (``plan_reference.peak_swing_descent``; default: every swing counts as fast)."""
         if not self.params.enabled or plan is None:
             return sample
         h = 0.0 if self._t_prev is None else min(max(t - self._t_prev, 0.0), 0.2)
@@ -263,7 +263,7 @@ class FootholdCorrection:
         return Motion(yaw, shift)
 
     def _new_step(self, plan) -> None:
-        """At a plan boundary: the last swing's motion is final; the CoM and torso move to the new stance's."""
+        """At a plan boundary: the last swing's motion is final; CoM and torso follow the stance."""
         for s, m in self._swing_to.items():
             self.motion[s] = m
         self._swing_from.clear()

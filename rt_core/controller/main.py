@@ -64,8 +64,8 @@ BRIDGE_LOST_END_S = 5.0
 
 
 class BridgeLink:
-    """The loop's end of the bridge (``rt_core/controller/bridge.py``): the bridge process, its pipes, and
-    what arrived from it, decoded only when the loop has time (``housekeeping``)."""
+    """The loop's end of the bridge (``rt_core/controller/bridge.py``): the bridge process, its
+    pipes, and what arrived from it, decoded only when the loop has time (``housekeeping``)."""
 
     def __init__(self, run_dir: Path, loop_cpu: int | None = None) -> None:
         (down_r, down_w), (up_r, up_w) = make_pipes()
@@ -187,7 +187,8 @@ class ControllerProcess:
         self.plan_budget = cfg.planner.plan_budget
         self.com_height = com_height = cfg.robot.com_height
         self.command = walk_command_from_spec(scenario.walk)
-        # the stand fallback's preview gains (cached), computed here rather than in the loop when it is needed
+        # the stand fallback's preview gains (cached), computed here rather than in the loop when it
+        # is needed
         WalkingPattern(self.command, cfg.planner.pattern)
         robot = RobotModel.load()
         self.q0 = standing_configuration(
@@ -248,7 +249,8 @@ class ControllerProcess:
                 self.link.send(("rejected", refused.channel, refused.reason, refused.detail))
                 continue
             asked = self.requested_at.get(plan.index, t)
-            # request -> in the loop, and of it the bridge's decoding, the pipe and the loop's pickup
+            # request -> in the loop, and of it the bridge's decoding, the pipe and the loop's
+            # pickup
             self.plan_latency.append((t - asked, time.monotonic() - at_bridge))
             if t - asked > self.plan_budget + 1e-9:
                 self.late_plans += 1
@@ -330,11 +332,13 @@ class ControllerProcess:
 
     def _bridge_gone(self, t: float) -> None:
         """No bridge: no more plans, no reports. The walk goes on to the end of the plans it has,
-        the plan-missing fallback stands the robot, and once it stands the controller ends as failed."""
+        the plan-missing fallback stands the robot, and once it stands the controller ends as
+        failed."""
         if self.bridge_lost_at is None:
             self.bridge_lost_at = t
             log.error(
-                "the controller's bridge process ended (exit %s) at t = %.3f s: finishing the step and standing",
+                "the controller's bridge process ended (exit %s) "
+                "at t = %.3f s: finishing the step and standing",
                 self.link.proc.poll(),
                 t,
             )
@@ -345,7 +349,10 @@ class ControllerProcess:
             or t >= self.bridge_lost_at + BRIDGE_LOST_END_S
         )
         if standing:
-            self.failed = f"the controller's bridge process ended at t = {self.bridge_lost_at:.3f} s; the robot stopped and stands"
+            self.failed = (
+                "the controller's bridge process ended at t = "
+                f"{self.bridge_lost_at:.3f} s; the robot stopped and stands"
+            )
 
     def _stopping(self) -> bool:
         return self.stop_requested or bool(self.link.stop_reason)
@@ -441,8 +448,8 @@ class ControllerProcess:
 
             stats = loop.run(cycle, start_ns=first)
             log.info(
-                "controller loop: %d cycles, %d deadline misses, wake p99 %.0f us, compute p99 %.0f us; "
-                "stages (p99/max us): %s",
+                "controller loop: %d cycles, %d deadline misses, wake p99 %.0f us, "
+                "compute p99 %.0f us; stages (p99/max us): %s",
                 stats.cycles,
                 stats.deadline_misses,
                 stats.wake_latency_us["p99"],
@@ -460,8 +467,8 @@ class ControllerProcess:
         if self.plan_latency:
             total, tail = (np.array(x) * 1e3 for x in zip(*self.plan_latency))
             log.info(
-                "plan latency, request -> in the loop: p50 %.1f ms, max %.1f ms; of it bridge -> loop: "
-                "p50 %.1f ms, max %.1f ms (%d plans)",
+                "plan latency, request -> in the loop: p50 %.1f ms, max %.1f ms; "
+                "of it bridge -> loop: p50 %.1f ms, max %.1f ms (%d plans)",
                 np.median(total),
                 total.max(),
                 np.median(tail),
@@ -471,8 +478,9 @@ class ControllerProcess:
         if self.late_plans and not detail:
             total, tail = max(self.plan_latency)
             detail = (
-                f"{self.late_plans} plans arrived after the {self.plan_budget * 1e3:.0f} ms budget (latest "
-                f"{total * 1e3:.0f} ms after its request, {tail * 1e3:.1f} ms of it from the bridge to the loop)"
+                f"{self.late_plans} plans arrived after the {self.plan_budget * 1e3:.0f} "
+                f"ms budget (latest {total * 1e3:.0f} ms after its request, "
+                f"{tail * 1e3:.1f} ms of it from the bridge to the loop)"
             )
         if self.link.end.dropped:
             detail = (

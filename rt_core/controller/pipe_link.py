@@ -3,8 +3,8 @@
 Why: the hard loop's process must not share its interpreter with zenoh's threads or with a
 decoding thread. Any other thread that holds the interpreter lock when the loop wakes (a C call
 such as msgpack's unpack of a 29 KB plan takes 0.7 ms and cannot be interrupted) delays the
-loop. So the controller is two processes (``rt_core/controller/bridge.py``): the loop, one thread, no
-zenoh; and the bridge, which owns the zenoh session, decodes and validates what arrives, encodes
+loop. So the controller is two processes (``rt_core/controller/bridge.py``): the loop, one thread,
+no zenoh; and the bridge, which owns the zenoh session, decodes and validates what arrives, encodes
 and sends what the loop produces. They talk through two anonymous pipes.
 
 Frames: ``<u32 length><u8 kind><payload>``, little-endian, length = 1 + len(payload), at most
@@ -56,7 +56,8 @@ def _enlarge(fd: int) -> None:
 
 
 def make_pipes() -> tuple[tuple[int, int], tuple[int, int]]:
-    """Two pipes: (loop reads, bridge writes) and (bridge reads, loop writes), each (read fd, write fd)."""
+    """Two pipes: (loop reads, bridge writes) and (bridge reads, loop writes), each
+    (read fd, write fd)."""
     down, up = os.pipe(), os.pipe()
     for fd in (*down, *up):
         _enlarge(fd)
@@ -126,7 +127,8 @@ class LoopEnd:
         self.frames_out = 0
 
     def send(self, obj: Any, kind: int = PICKLE) -> bool:
-        """Queue a frame (written by this or a later ``pump``). False if dropped (backlog full, peer gone)."""
+        """Queue a frame (written by this or a later ``pump``). False if dropped
+        (backlog full, peer gone)."""
         if self.peer_gone or len(self._out) > MAX_BACKLOG:
             self.dropped += 1
             return False
@@ -147,7 +149,7 @@ class LoopEnd:
             pass
 
     def next_frame(self) -> tuple[int, bytes] | None:
-        """The next complete frame received (kind, payload), undecoded: the caller decides when to pay for it."""
+        """The next complete frame (kind, payload), undecoded: the caller decides when to decode."""
         f = self._reader.next()
         if f is not None:
             self.frames_in += 1
@@ -158,7 +160,7 @@ class LoopEnd:
         return len(self._out)
 
     def flush(self, timeout_s: float = 1.0) -> bool:
-        """Outside the hard loop (at exit): write the whole out buffer, waiting up to ``timeout_s``."""
+        """Outside the hard loop (at exit): write the whole out buffer, within ``timeout_s``."""
         deadline = time.monotonic() + timeout_s
         while self._out and not self.peer_gone and time.monotonic() < deadline:
             if not self._write_some():

@@ -21,7 +21,8 @@ ZERO = np.zeros(3)
 
 
 def targets_from_reference(ref) -> TaskTargets:
-    """rt_core.walking.step_plan.TaskReference -> rt_core.model.ik.TaskTargets (torso upright, facing the feet's mean yaw)."""
+    """rt_core.walking.step_plan.TaskReference -> rt_core.model.ik.TaskTargets
+    (torso upright, facing the feet's mean yaw)."""
     pos, rot, vel, omega = {}, {}, {}, {}
     for s in ("r", "l"):
         pose, rate = ref.foot(s)

@@ -59,7 +59,8 @@ class Potential:
         """H(d) and dH/dd, elementwise (method.md eq. 13 reconstructed):
         d >= d_a           : H = 0
         t_c d_a <= d < d_a : H = s0 (d_a - d)^3 / (3 (1 - t_c^2) d_a^2)
-        d < t_c d_a        : H = s0 d^2 / ((1 + t_c) d_a) - s0 d + s0 d_a (1 + t_c + t_c^2) / (3 (1 + t_c))
+        d < t_c d_a        : H = s0 d^2 / ((1 + t_c) d_a) - s0 d
+                                 + s0 d_a (1 + t_c + t_c^2) / (3 (1 + t_c))
         """
         da, s0, tc = self.activation, self.slope, self.join
         d = np.asarray(d, dtype=float)
@@ -190,7 +191,7 @@ class ReactiveCollisionAvoidance:
         else:
             self.engine.set_obstacle(obstacle_id, ssvs)
 
-    # -- the cost -----------------------------------------------------------------------------------
+    # -- the cost ----------------------------------------------------------------------------------
     def limit_gradient(self, q: np.ndarray) -> np.ndarray:
         """grad_q H_limit (nv), zero outside the chain and away from the limits."""
         g = np.zeros(self.robot.model.nv)
@@ -201,8 +202,7 @@ class ReactiveCollisionAvoidance:
         return g
 
     def _limits_quiet(self, q: np.ndarray) -> bool:
-        """True if every chain joint is inside [lo, hi] (the band edges): grad_q H_limit is then
-        exactly zero."""
+        """True if every chain joint is inside [lo, hi] (the band edges), so grad_q H_limit = 0."""
         qc = q.take(self.chain_q)
         return bool((qc <= self._hi).all() and (qc >= self._lo).all())
 
@@ -244,11 +244,12 @@ class ReactiveCollisionAvoidance:
         self._g_zero = quiet and not idx.size
         return g
 
-    # -- one cycle ----------------------------------------------------------------------------------
+    # -- one cycle ---------------------------------------------------------------------------------
     def apply(
         self, t: float, plan, swing: str | None, targets: TaskTargets, ik: RMRC
     ) -> TaskTargets:
-        """Distances on ik's reference configuration and, with a swing foot, the modified reference w1.
+        """Distances on ik's reference configuration and, with a swing foot, the modified reference
+        w1.
 
         ``plan`` is the current step plan (for its lift-off and touchdown times); ``targets`` the
         reference after the stabilizer (w0 plus balance corrections). Returns w1.

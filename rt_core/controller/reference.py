@@ -11,7 +11,7 @@ from rt_core.model.ik import TaskTargets
 
 @dataclass
 class ReferenceSample:
-    """The ideal reference at one instant: task targets, the ZMP reference and the planned support."""
+    """The ideal reference at one instant: task targets, ZMP reference and the planned support."""
 
     targets: TaskTargets
     zmp: np.ndarray

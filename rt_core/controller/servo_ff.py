@@ -1,4 +1,5 @@
-"""Servo deflection feed-forward: command each joint where it has to be so that it ends up at the IK's angle.
+"""Servo deflection feed-forward: command each joint where it has to be so that it ends up at the
+IK's angle.
 
 A position servo of stiffness kp that must deliver the torque tau stands tau / kp behind its
 target. The feed-forward is the static joint torque from the model and the foot F/T sensors (the
@@ -27,7 +28,8 @@ from rt_core.model.robot_model import RobotModel, servo_stiffness
 
 
 class ServoDeflectionFF:
-    """The joint offsets that cancel the servos' predicted deflection (``update`` once per cycle)."""
+    """The joint offsets that cancel the servos' predicted deflection
+    (``update`` once per cycle)."""
 
     def __init__(
         self, robot: RobotModel, dt: float | None = None, params: ServoFFParams | None = None

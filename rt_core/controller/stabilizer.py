@@ -67,8 +67,8 @@ class Stabilizer:
         est: BaseEstimate,
         ft: dict[str, np.ndarray],
     ) -> TaskTargets:
-        """Return a modified copy of ``ref``. ``support`` is 'double', 'r' or 'l' (the planned stance);
-        ``ft`` the sensor wrenches (foot frame, at the ankle)."""
+        """Return a modified copy of ``ref``. ``support`` is 'double', 'r' or 'l'
+        (the planned stance); ``ft`` the sensor wrenches (foot frame, at the ankle)."""
         p, st = self.params, self.state
         if not p.enabled:
             return ref

@@ -1,4 +1,5 @@
-"""Single-support inertia feed-forward: on fast swings the joints are commanded ahead by their inertial torque / kp.
+"""Single-support inertia feed-forward: on fast swings the joints are commanded ahead by their
+inertial torque / kp.
 
 A position servo of stiffness kp that must accelerate its load stands tau / kp off its target. In
 single support the joint torques of the IK's motion (q, v the reference configuration and rates,

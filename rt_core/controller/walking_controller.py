@@ -1,4 +1,5 @@
-"""The walking controller's cycle: estimation, stabilization, (collision avoidance,) inverse kinematics.
+"""The walking controller's cycle: estimation, stabilization, (collision avoidance,) inverse
+kinematics.
 
 One call of ``WalkingController.cycle`` is one 2 ms control cycle:
 
@@ -8,11 +9,11 @@ One call of ``WalkingController.cycle`` is one 2 ms control cycle:
    correction (``rt_core.controller.foothold_correction``);
 4. stabilization: w0 is modified with the sensor data (``Stabilizer``);
 5. RCA: distances of every collision pair on the IK's reference configuration and, when RCA is
-   on, the swing foot's modified reference w1 (``rt_core.controller.rca``); with RCA off the distances are
-   still computed (for telemetry and the report) but w1 = w0;
+   on, the swing foot's modified reference w1 (``rt_core.controller.rca``); with RCA off the
+   distances are still computed (for telemetry and the report) but w1 = w0;
 6. IK: RMRC integrates the reference configuration; its joint angles, plus the servos' predicted
-   deflection under load (``rt_core.controller.servo_ff``) and, on fast swings, under the motion's inertia
-   (``rt_core.controller.swing_ff``), and its rates are the command.
+   deflection under load (``rt_core.controller.servo_ff``) and, on fast swings, under the motion's
+   inertia (``rt_core.controller.swing_ff``), and its rates are the command.
 
 Any non-finite sensor value or IK result switches the command to MODE_HOLD (servos hold their
 last targets) and is counted, so a bad reading never reaches the actuators.
@@ -147,7 +148,8 @@ class WalkingController:
         t5 = clock()
         q_prev = self.ik.q
         qdot = self.ik.step(mod)
-        # the servos' deflection under load, fed forward (the IK's q is where the joints should end up)
+        # the servos' deflection under load, fed forward
+        # (the IK's q is where the joints should end up)
         q_cmd = self.ik.q[7:] + self.servo_ff.update(est.q, ft, qdot)
         # the inertia feed-forward: fast swings only, while the swing foot is in the air
         swing = ref.swing if ref.support != "double" else None

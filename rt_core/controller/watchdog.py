@@ -49,9 +49,15 @@ class ObstacleWatch:
         if t > now + self.future_margin:
             why = f"t: {t:.3f} s is {t - now:.3f} s ahead of the group clock (now {now:.3f} s)"
         elif prev is not None and t < prev:
-            why = f"t: {t:.3f} s is older than the newest snapshot of source {src!r} ({prev:.3f} s): out of order"
+            why = (
+                f"t: {t:.3f} s is older than the newest snapshot "
+                f"of source {src!r} ({prev:.3f} s): out of order"
+            )
         elif now - t > self.max_age:
-            why = f"t: {t:.3f} s is {now - t:.3f} s old on arrival (at most {self.max_age:g} s): stale"
+            why = (
+                f"t: {t:.3f} s is {now - t:.3f} s old on "
+                f"arrival (at most {self.max_age:g} s): stale"
+            )
         if why is not None:
             return MessageError("bad_value", why, KEY_OBSTACLES)
         self.newest[src] = t

@@ -1,4 +1,5 @@
-"""Generates ``lola.xml``, the MJCF model of the Lola-like robot, from the parameter sheet and the SSV file.
+"""Generates ``lola.xml``, the MJCF model of the Lola-like robot, from the parameter sheet and the
+SSV file.
 
 Run ``python -m rt_core.model.build_mjcf`` after changing this file or ``lola_ssv.toml``; the test
 suite checks that the committed ``lola.xml`` is what this script writes.
@@ -20,7 +21,8 @@ the same robot: a point becomes a sphere, a line a capsule, and a triangle its e
   other by bitmask; self contacts come only from explicit ``<pair>`` entries for the SSV self pairs,
 - the sole box and the toe capsule (and every other robot geom but the sole's edge capsules)
   carry FLOORED and so touch the floor (contype 8, conaffinity 4),
-- obstacles (added by the simulator host) take contype 2, conaffinity 1|4, touching every robot geom.
+- obstacles (added by the simulator host) take contype 2, conaffinity 1|4, touching every robot
+  geom.
 """
 
 from __future__ import annotations
@@ -69,7 +71,7 @@ def _box_inertia(m: float, sx: float, sy: float, sz: float) -> tuple[float, floa
 
 
 def _cyl_inertia(m: float, r: float, h: float) -> tuple[float, float, float]:
-    """Principal inertia of a solid cylinder along z: m (3 r^2 + h^2) / 12 across, m r^2 / 2 along."""
+    """Solid cylinder along z, principal inertia: m (3 r^2 + h^2) / 12 across, m r^2 / 2 along."""
     ixx = m * (3 * r**2 + h**2) / 12
     return (ixx, ixx, m * r**2 / 2)
 
@@ -190,7 +192,7 @@ class _Builder:
                 self._triangle(body, seg, s)
 
     def _triangle(self, body: ET.Element, seg: str, s: SSV) -> None:
-        """Exact triangle-SSV: a prism (the triangle swept +-r along its normal) and three edge capsules."""
+        """Exact triangle-SSV: a prism (the triangle swept +-r along its normal), edge capsules."""
         p = s.points
         n = np.cross(p[1] - p[0], p[2] - p[0])
         n /= np.linalg.norm(n)

@@ -14,7 +14,8 @@ which is sent to the servos; sensors act through the stabilizer, which modifies 
 n = 30 (6 floating-base + 24 joint rates). The toes and the head are not used by the tasks (their
 Jacobian columns are zeroed); the null-space gradient y drives them, the pelvis and the arms to a
 nominal posture, ``y_i = k_post (q_i - q_nominal,i)``. ``lambda`` is a small damping that keeps the
-solution bounded near stretched-knee singularities. Joint rates are clamped to the servos' speed limits.
+solution bounded near stretched-knee singularities. Joint rates are clamped to the servos' speed
+limits.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ SLICE_FOOT = {"r": slice(6, 12), "l": slice(12, 18)}
 
 @dataclass
 class TaskTargets:
-    """Reference of the task vector at one instant: positions, rotations and their rates (world frame)."""
+    """The task vector's reference at one instant: positions, rotations, rates (world frame)."""
 
     com: np.ndarray
     com_vel: np.ndarray
@@ -53,7 +54,8 @@ def rpy_to_matrix(rpy: np.ndarray) -> np.ndarray:
 
 
 def rpy_rate_to_omega(rpy: np.ndarray, rpy_rate: np.ndarray) -> np.ndarray:
-    """World angular velocity of R = Rz(y) Ry(p) Rx(r): omega = rdot Rz Ry e_x + pdot Rz e_y + ydot e_z."""
+    """World angular velocity of R = Rz(y) Ry(p) Rx(r):
+    omega = rdot Rz Ry e_x + pdot Rz e_y + ydot e_z."""
     r, p, y = rpy
     cy, sy, cp, sp = np.cos(y), np.sin(y), np.cos(p), np.sin(p)
     E = np.array([[cy * cp, -sy, 0.0], [sy * cp, cy, 0.0], [-sp, 0.0, 1.0]])
@@ -62,7 +64,7 @@ def rpy_rate_to_omega(rpy: np.ndarray, rpy_rate: np.ndarray) -> np.ndarray:
 
 @dataclass
 class RMRC:
-    """The IK integrator: holds its reference configuration q and advances it one cycle at a time."""
+    """The IK integrator: holds its reference configuration q and advances it cycle by cycle."""
 
     robot: RobotModel
     params: IKParams = field(default_factory=lambda: default_config().controller.ik)
@@ -103,7 +105,7 @@ class RMRC:
         self.q = self.robot.neutral()
 
     def set_nominal_posture(self, q_joints: np.ndarray) -> None:
-        """Joint angles (24) that the redundant joints (pelvis, arms, toes, head) are pulled toward."""
+        """Joint angles (24) that the redundant joints (pelvis, arms, toes, head) are pulled to."""
         self.nominal = np.asarray(q_joints, dtype=float).copy()
 
     def task_values(self, q: np.ndarray | None = None) -> dict:
@@ -140,7 +142,7 @@ class RMRC:
         self._prepared_for = q
 
     def pinv_transpose_times(self, g: np.ndarray) -> np.ndarray:
-        """(J_w#)^T g = A^-1 J W^-1 g for a joint-space vector g (nv): its image in task space (18)."""
+        """(J_w#)^T g = A^-1 J W^-1 g for a joint-space vector g (nv): its task-space image (18)."""
         return np.linalg.solve(self.A, self.JWi @ g)
 
     def step(self, ref: TaskTargets, wdot_extra: np.ndarray | None = None) -> np.ndarray:

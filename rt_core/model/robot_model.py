@@ -1,4 +1,5 @@
-"""The Lola-like robot's kinematic model (pinocchio) and the name and ordering conventions shared by all processes.
+"""The Lola-like robot's kinematic model (pinocchio) and the name and ordering conventions shared by
+all processes.
 
 Both MuJoCo and pinocchio load the same MJCF file (``rt_core/model/lola.xml``). They order the 24
 actuated joints identically (depth-first over the body tree: pelvis, right leg, left leg, right arm,
@@ -59,7 +60,8 @@ def _joint_spec(name: str):
 def servo_stiffness() -> np.ndarray:
     """Position gain kp (N m/rad) of each actuated joint's servo, in ACTUATED_JOINTS order, from the
     model's joint table (``rt_core.model.build_mjcf.JOINTS``): the gains the servos are configured
-    with, which the controller needs to predict their deflection under load (``rt_core.controller.servo_ff``)."""
+    with, which the controller needs to predict their deflection under load
+    (``rt_core.controller.servo_ff``)."""
     return np.array([_joint_spec(n).kp for n in ACTUATED_JOINTS])
 
 

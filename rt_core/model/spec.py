@@ -40,8 +40,8 @@ class JointSpec:
     speed: float
 
 
-# Servo parameters: kp ~ I_eff (2 pi f)^2 with f about 10-25 Hz for the link inertia plus the rotor's
-# reflected inertia (armature); kv gives a damping ratio of about 0.7.
+# Servo parameters: kp ~ I_eff (2 pi f)^2 with f about 10-25 Hz for the link inertia plus the
+# rotor's reflected inertia (armature); kv gives a damping ratio of about 0.7.
 JOINTS: dict[str, JointSpec] = {
     "pelvis_rot": JointSpec(-19.4, 19.4, 0.2, 2.0, 6000, 80, 60, 6),
     "pelvis_add": JointSpec(-15.1, 14.7, 0.3, 2.0, 15000, 200, 150, 6),

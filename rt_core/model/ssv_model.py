@@ -39,7 +39,7 @@ class SSVModelError(ValueError):
 
 @dataclass(frozen=True)
 class SSV:
-    """One swept-sphere volume: ``kind`` in {point, line, triangle}, ``points`` (k x 3), ``radius`` (m)."""
+    """One swept-sphere volume: ``kind`` (point, line, triangle), ``points`` (k x 3), ``radius``."""
 
     kind: str
     points: np.ndarray
@@ -67,7 +67,8 @@ class SSV:
 
 def ssvs_key(ssvs: Sequence[SSV]) -> tuple:
     """A hashable, comparable form of a list of SSVs (kinds, exact points, radii): equal keys mean
-    the same geometry, so a changed obstacle can be told from a repeated one without comparing arrays."""
+    the same geometry, so a changed obstacle can be told from a repeated one without comparing
+    arrays."""
     return tuple(
         (s.kind, np.asarray(s.points, dtype=float).tobytes(), float(s.radius)) for s in ssvs
     )
@@ -83,7 +84,7 @@ class Segment:
 
 @dataclass(frozen=True)
 class BoundingLine:
-    """The whole-robot bounding line-SSV: a line fixed in ``segment``'s frame; radius found per evaluation."""
+    """The whole-robot bounding line-SSV: fixed in ``segment``'s frame, radius per evaluation."""
 
     segment: str
     points: np.ndarray  # 2 x 3, link frame

@@ -49,10 +49,11 @@ def solve_dare(
     tol: float = 1e-12,
     max_iter: int = 100,
 ) -> np.ndarray:
-    """Stabilizing solution P of P = A'PA + Q - A'PB (R + B'PB)^-1 B'PA by the structured doubling algorithm.
+    """Stabilizing solution P of P = A'PA + Q - A'PB (R + B'PB)^-1 B'PA by the structured doubling
+    algorithm.
 
-    Iterates A_{k+1} = A_k W A_k, G_{k+1} = G_k + A_k W G_k A_k', H_{k+1} = H_k + A_k' H_k W A_k with
-    W = (I + G_k H_k)^-1, from A_0 = A, G_0 = B R^-1 B', H_0 = Q; H_k -> P quadratically.
+    Iterates A_{k+1} = A_k W A_k, G_{k+1} = G_k + A_k W G_k A_k', H_{k+1} = H_k + A_k' H_k W A_k
+    with W = (I + G_k H_k)^-1, from A_0 = A, G_0 = B R^-1 B', H_0 = Q; H_k -> P quadratically.
     """
     n = A.shape[0]
     Ak = A.copy()
@@ -106,9 +107,10 @@ class PreviewGains:
 
     @cached_property
     def block(self) -> np.ndarray:
-        """(3 M, 3 + M) matrix, M = PREVIEW_BLOCK: [X_{k0+1}; ...; X_{k0+M}] = block @ [X_{k0}; ff_{k0..k0+M-1}]
-        (module docstring). Rows 3(i-1)..3i-1 are [A_c^i, A_c^{i-1} B, ..., A_c B, B, 0, ...]; the
-        first 3 m rows and 3 + m columns alone propagate a shorter block of m periods."""
+        """(3 M, 3 + M) matrix, M = PREVIEW_BLOCK: [X_{k0+1}; ...; X_{k0+M}] = block @
+        [X_{k0}; ff_{k0..k0+M-1}] (module docstring). Rows 3(i-1)..3i-1 are
+        [A_c^i, A_c^{i-1} B, ..., A_c B, B, 0, ...]; the first 3 m rows and 3 + m columns alone
+        propagate a shorter block of m periods."""
         M = PREVIEW_BLOCK
         Ac = self.closed_loop()
         _, B, _ = cart_table_matrices(self.dt, self.z_c, self.g)
@@ -136,7 +138,8 @@ def preview_gains(
     r: float = 1e-6,
     g: float = G,
 ) -> PreviewGains:
-    """Compute (once per parameter set) the feedback K and the preview gains f_1..f_N, N = round(horizon/dt)."""
+    """Compute (once per parameter set) the feedback K and the preview gains f_1..f_N,
+    N = round(horizon/dt)."""
     for name, v in (("z_c", z_c), ("dt", dt), ("horizon", horizon), ("q", q), ("r", r), ("g", g)):
         if not (math.isfinite(v) and v > 0.0):
             raise ValueError(f"preview_gains: {name} must be finite and > 0, got {v}")
@@ -226,8 +229,9 @@ class CoMTrajectory:
 
     Between knots the CoM is the quintic Hermite interpolant of the knot states (x, x', x''),
     which reproduces the preview controller's piecewise-cubic CoM exactly and stays C2 for any
-    consistent knot data (e.g. after a correction). Before t0 / after the end the end states are held;
-    within 1e-9 dt of the end the stored end state is returned, so that consecutive plans join exactly.
+    consistent knot data (e.g. after a correction). Before t0 / after the end the end states are
+    held; within 1e-9 dt of the end the stored end state is returned, so that consecutive plans join
+    exactly.
 
     ``lazy``: build the per-interval coefficients at the first ``eval`` rather than here. The
     planner never evaluates the plans it sends (the message carries the knots), and building and
@@ -243,7 +247,8 @@ class CoMTrajectory:
         y = np.asarray(y, dtype=float)
         if x.ndim != 2 or x.shape[1] != 3 or x.shape[0] < 2 or y.shape != x.shape:
             raise ValueError(
-                f"CoMTrajectory: x and y must both be (n+1, 3) with n >= 1, got {x.shape} and {y.shape}"
+                "CoMTrajectory: x and y must both be (n+1, 3) with n >= 1, "
+                f"got {x.shape} and {y.shape}"
             )
         for name, arr in (("x", x), ("y", y)):
             if not np.all(np.isfinite(arr)):
@@ -292,7 +297,8 @@ class CoMTrajectory:
 def _hermite_rows(states: np.ndarray, h: float) -> list[list[float]]:
     """Per-interval quintic coefficients in s from the knot states (vectorized Hermite basis).
 
-    Plain lists of floats: ``eval`` unpacks one row per call, cheaper from a list than from numpy."""
+    Plain lists of floats: ``eval`` unpacks one row per call, cheaper from a list than from
+    numpy."""
     ends = np.hstack([states[:-1], states[1:]])  # (n, 6): y0 v0 a0 y1 v1 a1
     scale = np.array([1.0, h, h * h, 1.0, h, h * h])
     return ((ends * scale) @ HERMITE_BASIS.T).tolist()
@@ -309,9 +315,9 @@ def _horner(c: list[float], s: float, h: float) -> tuple[float, float, float]:
 def settle_correction(states: np.ndarray, dt: float, target: float) -> np.ndarray:
     """Knot states minus a quintic blend e(t) that makes the last state exactly (target, 0, 0).
 
-    e starts at rest (e = e' = e'' = 0 at the first knot) and ends at (x_n - target, x'_n, x''_n), so
-    the corrected trajectory keeps the first state and ends at rest on ``target``. Used at the end
-    of the walk, where the preview controller would only approach the final ZMP asymptotically.
+    e starts at rest (e = e' = e'' = 0 at the first knot) and ends at (x_n - target, x'_n, x''_n),
+    so the corrected trajectory keeps the first state and ends at rest on ``target``. Used at the
+    end of the walk, where the preview controller would only approach the final ZMP asymptotically.
     """
     n = states.shape[0] - 1
     T = n * dt
@@ -333,7 +339,7 @@ def settle_correction(states: np.ndarray, dt: float, target: float) -> np.ndarra
 
 
 def three_mass_body_height(m_total: float, m_foot: float, z_c: float, ankle_height: float) -> float:
-    """Height z_b of the body mass with both feet's masses on the floor: (M z_c - 2 m_f h_a) / (M - 2 m_f)."""
+    """Body mass height with both feet's masses on the floor: (M z_c - 2 m_f h_a) / (M - 2 m_f)."""
     return (m_total * z_c - 2.0 * m_foot * ankle_height) / (m_total - 2.0 * m_foot)
 
 
@@ -346,10 +352,10 @@ def three_mass_offset(
     feet_acc: np.ndarray,
     g: float = G,
 ) -> np.ndarray:
-    """The feet's share delta (K, 2) of the three-mass ZMP, which is then p = x_G - (z_b/g) x_G'' + delta.
+    """The feet's share delta (K, 2) of the three-mass ZMP p = x_G - (z_b/g) x_G'' + delta.
 
-    Three masses: one point mass m_f per foot (at its ankle; ``feet_pos``/``feet_acc`` are (K, 2, 3),
-    right and left) and the body m_b = M - 2 m_f, placed so that the total CoM is x_G
+    Three masses: one point mass m_f per foot (at its ankle; ``feet_pos``/``feet_acc`` are
+    (K, 2, 3), right and left) and the body m_b = M - 2 m_f, placed so that the total CoM is x_G
     (``com_xy`` (K, 2)) at the constant height z_c. With sum_i m_i z_i'' = 0 the ZMP
     p = [sum m_i x_i (z_i'' + g) - sum m_i z_i x_i''] / (M g) becomes
 

@@ -1,5 +1,5 @@
-"""The walking-pattern generator: one ``StepPlan`` per step, from the step sequence, the swing support points
-and the CoM state at the step boundary.
+"""The walking-pattern generator: one ``StepPlan`` per step, from the step sequence, the swing
+support points and the CoM state at the step boundary.
 
 Per step i (``WalkingPattern.plan_step``):
 1. the ZMP reference of the whole sequence is sampled every dt over the step and the preview
@@ -42,8 +42,7 @@ from rt_core.walking.swing import SwingSupportPoints, SwingTrajectory
 
 
 def preview_height(p: PatternParams) -> float:
-    """The height of the cart-table the preview controller plans with: z_c, or the three-mass
-    body height."""
+    """The cart-table height of the preview controller: z_c, or the three-mass body height."""
     if p.foot_mass == 0.0:
         return p.z_c
     return three_mass_body_height(p.total_mass, p.foot_mass, p.z_c, p.ankle_height)
@@ -51,7 +50,7 @@ def preview_height(p: PatternParams) -> float:
 
 @dataclass(frozen=True)
 class CoMState:
-    """Horizontal CoM state at a step boundary: (position, velocity, acceleration) in x and in y (SI)."""
+    """Horizontal CoM state at a step boundary: (position, velocity, acceleration) in x and y."""
 
     x: tuple[float, float, float]
     y: tuple[float, float, float]
@@ -61,7 +60,8 @@ class CoMState:
             v = tuple(float(a) for a in getattr(self, name))
             if len(v) != 3 or not all(math.isfinite(a) for a in v):
                 raise ValueError(
-                    f"CoMState.{name}: need 3 finite numbers (position, velocity, acceleration), got {v}"
+                    f"CoMState.{name}: need 3 finite numbers "
+                    f"(position, velocity, acceleration), got {v}"
                 )
             object.__setattr__(self, name, v)
 
@@ -71,7 +71,8 @@ class CoMState:
 
     @classmethod
     def from_vectors(cls, pos, vel, acc) -> CoMState:
-        """From 3-vectors of CoM position, velocity and acceleration (as in lola.plan_request's com); z is ignored."""
+        """From 3-vectors of CoM position, velocity and acceleration
+        (as in lola.plan_request's com); z is ignored."""
         return cls((pos[0], vel[0], acc[0]), (pos[1], vel[1], acc[1]))
 
     @classmethod
@@ -116,12 +117,13 @@ class WalkingPattern:
                 k = span / dt
                 if abs(k - round(k)) > 1e-6:
                     raise ValueError(
-                        f"step {s.index}: the {what} time {span:.6f} s is not a whole multiple of the "
-                        f"controller period {dt} s (choose step_time, ds_fraction, start_time, stop_time accordingly)"
+                        f"step {s.index}: the {what} time {span:.6f} s is not a "
+                        f"whole multiple of the controller period {dt} s (choose "
+                        "step_time, ds_fraction, start_time, stop_time accordingly)"
                     )
 
     def set_sequence(self, sequence: StepSequence) -> None:
-        """Replace the step sequence (e.g. after SSTA moved footholds); later plans use the new one."""
+        """Replace the step sequence (e.g. after SSTA moved footholds) for the later plans."""
         self._check_grid(sequence)
         self.sequence = sequence
         self._default_traj.clear()
@@ -171,7 +173,8 @@ class WalkingPattern:
                 state = CoMState.of_plan_end(self._last)
             else:
                 raise ValueError(
-                    f"plan_step: no state given for step {index} and step {index - 1} was not planned last"
+                    f"plan_step: no state given for step {index} "
+                    f"and step {index - 1} was not planned last"
                 )
         dt = self.params.dt
         n = int(round((step.t_end - step.t_start) / dt))
@@ -243,7 +246,8 @@ class WalkingPattern:
         pos = np.zeros((2, 3, K))  # (foot r/l, coordinate x/y/z, sample)
         acc = np.zeros((2, 3, K))
         steps = self.sequence.steps
-        # samples [first[j], first[j + 1]) fall in step j (ts ascending; before step ``index``: in it)
+        # samples [first[j], first[j + 1]) fall in step j
+        # (ts ascending; before step ``index``: in it)
         first = np.searchsorted(ts, [s.t_start for s in steps], side="left")
         for j in range(index, len(steps)):
             lo = 0 if j == index else int(first[j])

@@ -52,7 +52,8 @@ def hermite_coefficients(
 
 
 #: jerk and snap at s = 0 and s = 1 of the quintic with scaled end states (y0, V0, A0, y1, V1, A1),
-#: times h^3 (jerk) or h^4 (snap): 6 c3, 6 c3 + 24 c4 + 60 c5, 24 c4, 24 c4 + 120 c5 (exact constants)
+#: times h^3 (jerk) or h^4 (snap): 6 c3, 6 c3 + 24 c4 + 60 c5, 24 c4, 24 c4 + 120 c5
+#: (exact constants)
 _JERK0 = 6.0 * HERMITE_BASIS[3]
 _JERK1 = 6.0 * HERMITE_BASIS[3] + 24.0 * HERMITE_BASIS[4] + 60.0 * HERMITE_BASIS[5]
 _SNAP0 = 24.0 * HERMITE_BASIS[4]
@@ -105,7 +106,7 @@ def _c4_system(t: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True)
 class PiecewiseQuintic:
-    """A C2 piecewise quintic: knots ``t`` (n+1, strictly increasing) and per-segment coefficients (n x 6) in s."""
+    """A C2 piecewise quintic: knots ``t`` (n+1, strictly increasing), coefficients (n x 6) in s."""
 
     t: tuple[float, ...]
     coef: tuple[tuple[float, ...], ...]
@@ -136,7 +137,8 @@ class PiecewiseQuintic:
         object.__setattr__(self, "_end", self._eval_segment(len(coef) - 1, 1.0))
         if not all(math.isfinite(v) for v in (*self._h, *self._start, *self._end)):
             raise ValueError(
-                "PiecewiseQuintic: its segment lengths and end states must be finite (knots too far apart?)"
+                "PiecewiseQuintic: its segment lengths and end "
+                "states must be finite (knots too far apart?)"
             )
 
     # -- construction ---------------------------------------------------------------------------
@@ -148,7 +150,8 @@ class PiecewiseQuintic:
         start_rate: tuple[float, float] = (0.0, 0.0),
         end_rate: tuple[float, float] = (0.0, 0.0),
     ) -> PiecewiseQuintic:
-        """The C4 quintic spline through (times[i], values[i]) with (velocity, acceleration) at both ends.
+        """The C4 quintic spline through (times[i], values[i]) with (velocity, acceleration) at both
+        ends.
 
         Unknowns: v_i, a_i at the interior knots. Equations: jerk and snap of segment i-1 at its end
         equal those of segment i at its start (a block-tridiagonal system of size 2(n-1)).
@@ -239,12 +242,12 @@ class PiecewiseQuintic:
 
     @cached_property
     def _arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Knots (n+1,), coefficients (n, 6) and segment lengths (n,) as arrays, built on first use."""
+        """Knots (n+1,), coefficients (n, 6), segment lengths (n,) as arrays, built at first use."""
         knots = np.asarray(self.t)
         return knots, np.asarray(self.coef), np.diff(knots)
 
     def _segments(self, ts: np.ndarray) -> tuple[object, object, object]:
-        """Per time: (coefficient columns c0..c5, local s, segment length h), scalars for one segment."""
+        """Per time: (coefficient columns c0..c5, local s, segment length h); scalars for one."""
         knots, coef, h = self._arrays
         if len(h) == 1:
             return coef[0], (ts - knots[0]) / h[0], h[0]
@@ -252,7 +255,8 @@ class PiecewiseQuintic:
         return coef[i].T, (ts - knots[i]) / h[i], h[i]
 
     def eval_many(self, times: np.ndarray) -> np.ndarray:
-        """(len(times), 3) array of value, velocity, acceleration (vectorized numpy Horner; same holds as eval)."""
+        """(len(times), 3) array of value, velocity, acceleration
+        (vectorized numpy Horner; same holds as eval)."""
         ts = np.asarray(times, dtype=float).ravel()
         (c0, c1, c2, c3, c4, c5), s, h = self._segments(ts)
         p = c0 + s * (c1 + s * (c2 + s * (c3 + s * (c4 + s * c5))))
@@ -303,7 +307,7 @@ class PiecewiseQuintic:
         """
         if len(coef) <= 8:  # a few segments: one by one (numpy's overhead is more than the work)
             pq = cls(tuple(t), tuple(tuple(c) for c in coef))
-        else:  # many (an adapted swing's 24): checked as arrays, as __post_init__ checks entry by entry
+        else:  # many (an adapted swing's 24): checked as arrays, as __post_init__ checks entries
             knots = tuple(float(v) for v in t)
             try:
                 c = np.asarray(coef, dtype=float)
@@ -322,7 +326,8 @@ class PiecewiseQuintic:
             )
             if not all(math.isfinite(v) for v in (*pq._h, *pq._start)):
                 raise ValueError(
-                    "PiecewiseQuintic: its segment lengths and end states must be finite (knots too far apart?)"
+                    "PiecewiseQuintic: its segment lengths and end "
+                    "states must be finite (knots too far apart?)"
                 )
         end = tuple(float(v) for v in end)
         if len(end) != 3 or not all(math.isfinite(v) for v in end):

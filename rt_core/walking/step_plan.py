@@ -1,4 +1,5 @@
-"""The per-step plan (``StepPlan``): everything the controller tracks over one step, its sampling and message form.
+"""The per-step plan (``StepPlan``): everything the controller tracks over one step, its sampling
+and message form.
 
 Content of one step over [t_start, t_end]:
 - timing: double support [t_start, t_liftoff], single support [t_liftoff, t_touchdown]
@@ -56,9 +57,10 @@ SSTA_STRATEGIES = ("none", "sideways", "over")
 SSTA_KEYS = ("step", "obstacle", "decision", "left", "right", "dy_m", "dz_m")
 MAX_SSTA_ENTRIES = 64
 MAX_SSTA_TEXT = 1000
-# -- what a decoded plan may carry (``from_msg``; beyond it: MessageError "out_of_range"). Physically
-# meaningful bounds, far beyond any plan of this robot but small enough that sampling a plan stays
-# finite (a CoM knot of 1e308 sampled to an infinite acceleration, a knot time of 1e308 overflowed):
+# -- what a decoded plan may carry (``from_msg``; beyond it: MessageError "out_of_range").
+# Physically meaningful bounds, far beyond any plan of this robot but small enough that sampling a
+# plan stays finite (a CoM knot of 1e308 sampled to an infinite acceleration, a knot time of 1e308
+# overflowed):
 #: m, |coordinate| of a foot, the CoM, the ZMP (the scenario's positions are within 1e4 m too)
 MAX_POSITION = 1.0e4
 #: rad, |roll|, |pitch|, |yaw| of a foot (the yaw adds up over a turning walk)
@@ -78,7 +80,8 @@ MAX_SWING_RATE, MAX_SWING_ACCELERATION = 100.0, 1.0e4
 #: |coefficient| of a swing segment in its local s in [0, 1] (c0 a position, c1..c5 what the
 #: segment moves by): with segments >= MIN_SEGMENT long its velocity and acceleration stay finite
 MAX_COEFFICIENT = 1.0e4
-#: m, the plan's step height (its apex over the higher foothold: step_sequence.STEP_HEIGHT_RANGE is 0-0.4)
+#: m, the plan's step height (its apex over the higher foothold: step_sequence.STEP_HEIGHT_RANGE is
+#: 0-0.4)
 STEP_HEIGHT_LIMIT = 10.0
 
 Vec6 = list[float]
@@ -117,7 +120,7 @@ _ZERO6 = (0.0,) * 6
 
 
 class StepPlan:
-    """One step's plan; see the module docstring. Build it with ``WalkingPattern`` or ``from_msg``."""
+    """One step's plan (module docstring); built by ``WalkingPattern`` or ``from_msg``."""
 
     def __init__(
         self,
@@ -139,7 +142,7 @@ class StepPlan:
         t_zmp_blend_end: float,
         ssta: list[dict] | None = None,
     ) -> None:
-        """``ssta``: the SSTA decisions of this step (see the module docstring), checked like a message's."""
+        """``ssta``: this step's SSTA decisions (module docstring), checked like a message's."""
         self.index, self.kind, self.stance, self.swing = index, kind, stance, swing
         self.t_start, self.t_liftoff, self.t_touchdown, self.t_end = (
             t_start,
@@ -169,7 +172,8 @@ class StepPlan:
             )
         if not self.t_start <= self.t_zmp_blend_end <= self.t_end:
             raise ValueError(
-                f"zmp_ref.t_blend_end: {self.t_zmp_blend_end} outside the step [{self.t_start}, {self.t_end}]"
+                f"zmp_ref.t_blend_end: {self.t_zmp_blend_end} "
+                f"outside the step [{self.t_start}, {self.t_end}]"
             )
         if self.kind == "stand":
             if self.stance is not None or self.swing is not None or self.swing_traj is not None:
@@ -205,7 +209,8 @@ class StepPlan:
                 )
         if abs(self.com.t0 - self.t_start) > 1e-9 or abs(self.com.t_end - self.t_end) > 1e-6:
             raise ValueError(
-                f"com: spans [{self.com.t0}, {self.com.t_end}], not the step [{self.t_start}, {self.t_end}]"
+                f"com: spans [{self.com.t0}, {self.com.t_end}], "
+                f"not the step [{self.t_start}, {self.t_end}]"
             )
 
     # -- queries --------------------------------------------------------------------------------
@@ -220,7 +225,8 @@ class StepPlan:
         return SUPPORT_NAMES[self.stance]
 
     def zmp_ref_at(self, t: float) -> tuple[float, float]:
-        """Smoothstep blend 10u^3 - 15u^4 + 6u^5 from zmp_from to zmp_to over [t_start, t_zmp_blend_end]."""
+        """Smoothstep blend 10u^3 - 15u^4 + 6u^5 from zmp_from to zmp_to over
+        [t_start, t_zmp_blend_end]."""
         span = self.t_zmp_blend_end - self.t_start
         u = 1.0 if span <= 0.0 else min(max((t - self.t_start) / span, 0.0), 1.0)
         b = u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
@@ -309,9 +315,9 @@ class StepPlan:
 
     @classmethod
     def from_msg(cls, d: object) -> StepPlan:
-        """Rebuild a plan from ``to_msg``'s map; ValueError naming the offending field, and for a number
-        beyond what a plan of this robot carries (MAX_POSITION, MAX_TIME, ... above) MessageError
-        "out_of_range" (a ValueError too)."""
+        """Rebuild a plan from ``to_msg``'s map; ValueError naming the offending field, and for a
+        number beyond what a plan of this robot carries (MAX_POSITION, MAX_TIME, ... above)
+        MessageError "out_of_range" (a ValueError too)."""
         m = _map(d, "plan", _TOP_KEYS, optional=("swing_traj", "ssta"))
         if m["schema"] != SCHEMA:
             raise ValueError(f"schema: expected {SCHEMA!r}, got {m['schema']!r}")
@@ -602,7 +608,7 @@ def _float_rows(rows: list, name: str, width: int) -> np.ndarray:
 
 
 def _rows_bounded(arr: np.ndarray, name: str, lim: float) -> None:
-    """Every entry of the (n, w) array within +-lim, else MessageError "out_of_range" naming the first."""
+    """Every entry of the (n, w) array within +-lim, or MessageError "out_of_range" on the first."""
     bad = np.argwhere(np.abs(arr) > lim)
     if bad.size:
         i, j = (int(v) for v in bad[0])

@@ -27,7 +27,8 @@ SIDES = ("r", "l")
 SIDE_SIGN = {"r": -1.0, "l": 1.0}
 OTHER = {"r": "l", "l": "r"}
 
-#: the sole outline in the TCP frame (toe at zero), m: x in [HEEL, TOE], y in [-HALF_WIDTH, HALF_WIDTH]
+#: the sole outline in the TCP frame (toe at zero), m: x in [HEEL, TOE], y in
+#: [-HALF_WIDTH, HALF_WIDTH]
 SOLE_HEEL, SOLE_TOE, SOLE_HALF_WIDTH = -0.08, 0.205, 0.065
 #: the ZMP reference in single support: the stance TCP moved forward by this much (foot frame), m
 ZMP_FORWARD_OFFSET = 0.02
@@ -102,7 +103,7 @@ class Foothold:
         return (self.x + c * dx - s * dy, self.y + s * dx + c * dy)
 
     def zmp_centre(self) -> tuple[float, float]:
-        """The single-support ZMP reference: the TCP moved ZMP_FORWARD_OFFSET forward in the foot frame."""
+        """The single-support ZMP reference: the TCP moved ZMP_FORWARD_OFFSET forward."""
         return self.to_world(ZMP_FORWARD_OFFSET, 0.0)
 
     def corners(
@@ -163,8 +164,8 @@ class WalkCommand:
             first = side_name(self.first_swing, "first_swing")
             if lead is not None and first != lead:
                 raise WalkCommandError(
-                    f"first_swing: a sideways walk to the {'left' if lead == 'l' else 'right'} must start "
-                    f"with the leading foot {lead!r}, got {first!r}"
+                    f"first_swing: a sideways walk to the {'left' if lead == 'l' else 'right'} "
+                    f"must start with the leading foot {lead!r}, got {first!r}"
                 )
             object.__setattr__(self, "first_swing", first)
         ds = self.step_time * self.ds_fraction
@@ -185,7 +186,7 @@ class WalkCommand:
 
 @dataclass(frozen=True)
 class Landing:
-    """One foot placement: which foot, where, and its swing's nominal apex height above the floor."""
+    """One foot placement: which foot, where, and its swing's nominal apex above the floor."""
 
     side: str
     foothold: Foothold
@@ -241,7 +242,7 @@ class Step:
 
 
 def smoothstep5(u: np.ndarray | float) -> np.ndarray | float:
-    """Quintic blend 10u^3 - 15u^4 + 6u^5 on u clipped to [0, 1]: zero rate and curvature at both ends."""
+    """Quintic blend 10u^3 - 15u^4 + 6u^5 of u clipped to [0, 1]: no rate nor curvature at 0, 1."""
     u = np.clip(u, 0.0, 1.0)
     return u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
 
@@ -284,7 +285,8 @@ class StepSequence:
         n_closing: int = 1,
         t0: float = 0.0,
     ) -> StepSequence:
-        """Steps from a list of foot placements, the first starting at t0; the last ``n_closing`` are 'close'.
+        """Steps from a list of foot placements, the first starting at t0; the last ``n_closing``
+        are 'close'.
 
         Checks that successive landings alternate feet and that the two soles keep MIN_FOOT_GAP in
         every double-support configuration.
@@ -410,7 +412,7 @@ def _rect_gap(a: Sequence[Sequence[float]], b: Sequence[Sequence[float]]) -> flo
 
 
 def _outline(f: Foothold) -> list[tuple[float, float]]:
-    """The sole's world corners (``Foothold.corners`` of the sole outline, counter-clockwise), as floats."""
+    """The sole's world corners (``Foothold.corners`` of the outline, anticlockwise), floats."""
     pts = (
         (SOLE_HEEL, -SOLE_HALF_WIDTH),
         (SOLE_TOE, -SOLE_HALF_WIDTH),
@@ -480,7 +482,7 @@ def default_initial_feet(width: float = 0.22) -> dict[str, Foothold]:
 def plan_sequence(
     cmd: WalkCommand, initial_feet: dict[str, Foothold] | None = None, t0: float = 0.0
 ) -> StepSequence:
-    """The whole step sequence of a walk command, from ``initial_feet`` (default standing pose) at time t0."""
+    """A walk command's whole step sequence from ``initial_feet`` (default: standing) at time t0."""
     feet = default_initial_feet() if initial_feet is None else initial_feet
     feet = {side_name(k, "initial_feet"): v for k, v in feet.items()}
     if set(feet) != set(SIDES):

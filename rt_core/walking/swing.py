@@ -1,4 +1,5 @@
-"""Swing-foot trajectories: each of the 6 task coordinates of the swinging foot's TCP is a piecewise quintic.
+"""Swing-foot trajectories: each of the 6 task coordinates of the swinging foot's TCP is a piecewise
+quintic.
 
 Coordinates (COORDS): x, y, z (m, world) and roll, pitch, yaw (rad). Per coordinate the curve runs
 through support points
@@ -42,7 +43,7 @@ def _pose6(name: str, values: Sequence[float]) -> Pose6:
 
 @dataclass(frozen=True)
 class SwingSupportPoints:
-    """Lift-off and touchdown poses and times, plus interior (time, value) support points per coordinate."""
+    """Lift-off and touchdown poses and times, plus interior (time, value) points per coordinate."""
 
     t_liftoff: float
     t_touchdown: float
@@ -56,7 +57,8 @@ class SwingSupportPoints:
             raise ValueError(f"swing: lift-off and touchdown times must be finite, got {t0}, {t1}")
         if t1 - t0 < 2 * MIN_POINT_SPACING:
             raise ValueError(
-                f"swing: touchdown {t1} must come at least {2 * MIN_POINT_SPACING} s after lift-off {t0}"
+                f"swing: touchdown {t1} must come at least "
+                f"{2 * MIN_POINT_SPACING} s after lift-off {t0}"
             )
         object.__setattr__(self, "t_liftoff", t0)
         object.__setattr__(self, "t_touchdown", t1)
@@ -99,7 +101,7 @@ class SwingSupportPoints:
         end: Sequence[float],
         step_height: float,
     ) -> SwingSupportPoints:
-        """Foothold to foothold, with the z apex step_height above the higher foothold at mid-swing."""
+        """Foothold to foothold, the z apex step_height above the higher foothold at mid-swing."""
         if not (math.isfinite(step_height) and step_height >= 0.0):
             raise ValueError(f"swing: step_height must be finite and >= 0, got {step_height}")
         start6, end6 = _pose6("swing.start", start), _pose6("swing.end", end)
@@ -149,7 +151,8 @@ class SwingSupportPoints:
         return self.with_interior(coord, pts)
 
     def raised(self, height: float, times: Sequence[float] | None = None) -> SwingSupportPoints:
-        """z interior points at ``times`` (default: the existing ones, or mid-swing) lifted to at least ``height``."""
+        """z interior points at ``times`` (default: the existing ones, or mid-swing) lifted to at
+        least ``height``."""
         current = dict(self.interior.get("z", ()))
         if times is None:
             times = sorted(current) or [(self.t_liftoff + self.t_touchdown) / 2.0]
@@ -171,7 +174,7 @@ class SwingSupportPoints:
 
 
 class SwingTrajectory:
-    """The six piecewise quintics of one swing; holds the lift-off / touchdown pose outside its span."""
+    """The six piecewise quintics of one swing; the lift-off / touchdown pose held outside it."""
 
     def __init__(self, curves: Sequence[PiecewiseQuintic]) -> None:
         if len(curves) != 6:
@@ -182,7 +185,8 @@ class SwingTrajectory:
         for name, c in zip(COORDS, curves):
             if abs(c.t_start - t0) > 1e-9 or abs(c.t_end - t1) > 1e-9:
                 raise ValueError(
-                    f"swing trajectory: curve {name!r} spans [{c.t_start}, {c.t_end}], not [{t0}, {t1}]"
+                    f"swing trajectory: curve {name!r} spans "
+                    f"[{c.t_start}, {c.t_end}], not [{t0}, {t1}]"
                 )
         self.curves = tuple(curves)
         self.t_liftoff, self.t_touchdown = t0, t1
@@ -196,7 +200,8 @@ class SwingTrajectory:
         return cls(curves)
 
     def eval(self, t: float) -> tuple[list[float], list[float]]:
-        """(pose6, rate6) at time t: the coordinates and their time derivatives (Euler-angle rates)."""
+        """(pose6, rate6) at time t: the coordinates and their time derivatives
+        (Euler-angle rates)."""
         pose, rate = [], []
         for c in self.curves:
             p, v, _ = c.eval(t)

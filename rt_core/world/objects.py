@@ -103,7 +103,8 @@ class RealObject:
             raise ObjectError(f"{where} vanish_at: must be a finite number, got {self.vanish_at!r}")
         if self.vanish_at <= self.appear_at:
             raise ObjectError(
-                f"{where} vanish_at: must be later than appear_at = {self.appear_at}, got {self.vanish_at}"
+                f"{where} vanish_at: must be later than appear_at "
+                f"= {self.appear_at}, got {self.vanish_at}"
             )
         if self.ssv is not None:
             parts = tuple(self.ssv)
@@ -126,10 +127,12 @@ class RealObject:
 
     def at(self, t: float) -> RealObject:
         """The object as it is at time t (it must exist then): position and hand-made SSVs moved by
-        v (t - appear_at), and appear_at = t, so that the result's motion continues the original's."""
+        v (t - appear_at), and appear_at = t, so that the result's motion continues the
+        original's."""
         if not self.exists_at(t):
             raise ObjectError(
-                f"object {self.id!r} does not exist at t = {t} (it exists for {self.appear_at} <= t < {self.vanish_at})"
+                f"object {self.id!r} does not exist at t = {t} (it "
+                f"exists for {self.appear_at} <= t < {self.vanish_at})"
             )
         shift = self.velocity * (t - self.appear_at)
         ssv = None
@@ -292,7 +295,7 @@ def _triangle_sdf_2d(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
 
 
 def prism_triangle_yz(size: tuple[float, ...]) -> np.ndarray:
-    """The prism's cross-section in the local (y, z) plane, counter-clockwise: base corners and apex."""
+    """The prism's cross-section in the local (y, z) plane, anticlockwise: base corners, apex."""
     _, w, h = size
     return np.array([[-w / 2, 0.0], [w / 2, 0.0], [0.0, h]])
 

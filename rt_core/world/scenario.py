@@ -387,7 +387,8 @@ def resolve_scenario_path(path_or_name: str | Path) -> Path:
     if builtin.is_file():
         return builtin
     raise ScenarioError(
-        f"{s}: no such scenario file, and not a built-in scenario (built-ins: {', '.join(builtin_names())})"
+        f"{s}: no such scenario file, and not a built-in "
+        f"scenario (built-ins: {', '.join(builtin_names())})"
     )
 
 
@@ -405,7 +406,8 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
 
 
 def loads_scenario(text: str, src: str = "<text>") -> Scenario:
-    """Load and validate a scenario from its TOML text; errors name ``src`` (a file name) and the key.
+    """Load and validate a scenario from its TOML text; errors name ``src`` (a file name) and the
+    key.
 
     The one path from text to Scenario: ``load_scenario`` reads a file through it, and the
     fuzzer (``lola fuzz --channel scenario``) feeds it what a person might have typed.
