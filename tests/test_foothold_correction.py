@@ -1,4 +1,4 @@
-"""Closed-loop foot placement (``rt_core.controller.foothold_correction``) on a synthetic step, no physics."""
+"""Closed-loop foot placement (``rt_core.controller.foothold_correction``), synthetic step."""
 
 from types import SimpleNamespace
 
@@ -15,7 +15,7 @@ def _rz(a: float) -> np.ndarray:
 
 
 def _plan(stance_pose, swing_from, swing_to):
-    """A left-stance step (right foot swinging) of a turning walk: poses (x, y, yaw) in the world."""
+    """A left-stance step (right foot swinging) of a turning walk: poses (x, y, yaw), world."""
     six = lambda p: (p[0], p[1], 0.0, 0.0, 0.0, p[2])  # noqa: E731
     return SimpleNamespace(
         index=3,
@@ -32,7 +32,7 @@ def _plan(stance_pose, swing_from, swing_to):
 
 
 def _sample(plan, t: float) -> ReferenceSample:
-    """The plan's ideal reference at t (the swing foot moved linearly: only its end matters here)."""
+    """The plan's ideal reference at t (the swing foot moved linearly: only its end matters)."""
     u = min(max((t - plan.t_liftoff) / (plan.t_touchdown - plan.t_liftoff), 0.0), 1.0)
     a, b = np.asarray(plan.feet_start["r"]), np.asarray(plan.feet_end["r"])
     r = a + u * (b - a)
@@ -94,7 +94,7 @@ def test_without_the_yaw_the_correction_is_the_translation_one():
     assert fc.motion["r"].yaw == 0.0 and fc.motion["l"].yaw == 0.0
 
 
-# -- the early-contact hold (fast swings) -------------------------------------------------------------
+# -- the early-contact hold (fast swings) ----------------------------------------------------------
 T_LIFT, T_TD = 0.2, 1.0
 STANCE_W = np.array([0.0, 0.11, 0.0])  # the left foot stands, the right swings to F_W
 F_W = np.array([0.30, -0.11, 0.0])
@@ -155,7 +155,8 @@ def test_an_early_contact_holds_the_swing_foot_where_its_reference_was_and_keeps
         )
         assert np.allclose(later.targets.foot_pos["r"], at_contact, atol=1e-9)
         assert np.allclose(later.targets.foot_vel["r"], 0.0)
-    # the next step (double support): the held foot stays where it was held, its height offset decays
+    # the next step (double support): the held foot stays where it was held, its height offset
+    # decays
     nxt = SimpleNamespace(
         index=2,
         kind="walk",
@@ -183,7 +184,9 @@ def test_an_early_contact_holds_the_swing_foot_where_its_reference_was_and_keeps
         late = fc.apply(
             T_TD + 0.002 * k, s2, nxt, *est, contact={"r": True, "l": True}
         ).targets.foot_pos["r"]
-    assert late[2] == pytest.approx(first[2] * np.exp(-(0.6 - 0.002) / fc.t_leak_z), rel=0.01)
+    assert late[2] == pytest.approx(
+        first[2] * np.exp(-(0.6 - 0.002) / fc.params.t_leak_z), rel=0.01
+    )
 
 
 def test_a_contact_in_the_first_half_of_the_swing_is_not_a_touchdown():
