@@ -1,9 +1,11 @@
-"""``lola launch [SCENARIO] [--mode realtime|lockstep] [--duration S] [--record RUN.mcap] [--no-rca]
-[--no-ssta] [--plant ideal|realistic|harsh] [--plant-seed N]``.
+"""``lola launch``: run a scenario, record it, print its report.
 
-Runs a scenario, records it, prints its report and exits 0 when the run completed and every part
-ended cleanly (the report's ``success`` is printed, not the exit status: a robot that fell still
-ran correctly). SCENARIO is a scenario file or a built-in name (flat, exp1, exp2, soak; default flat).
+    lola launch [SCENARIO] [--mode realtime|lockstep] [--duration S] [--record RUN.mcap] [--no-rca]
+                [--no-ssta] [--plant P] [--plant-seed N] [--com-height M] [--set KEY=VALUE ...]
+
+Exits 0 when the run completed and every part ended cleanly (the report's ``success`` is printed,
+not the exit status: a robot that fell still ran correctly). SCENARIO is a scenario file or a
+built-in name (flat, exp1, exp2, soak; default flat).
 
 When a process failed the exit status is 1 and the message names it (``deploy.launch``); when
 only the recorder failed and was replaced, the run went on to its end: the report (of all the
@@ -15,6 +17,7 @@ one-host peers in the run directory; the router must be running (``secure_router
 
 ``--plant P --plant-seed N``: the simulated plant (``simhost.plant``, docs/plant.md); each flag
 overrides the scenario's [plant] table, whose absence means ideal with seed 0.
+``--com-height``, ``--set``: the configuration's overrides (``deploy.config_cmd``).
 """
 
 from __future__ import annotations
@@ -95,7 +98,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=Path,
         default=None,
         metavar="DIR",
-        help="with --router: certificate directory of 'lola certs' (mutual TLS, each process as its role)",
+        help=(
+            "with --router: certificate directory of 'lola "
+            "certs' (mutual TLS, each process as its role)"
+        ),
     )
 
 
@@ -158,9 +164,8 @@ def run(args: argparse.Namespace) -> int:
             return 2
         code, where, failure = _run_group(args, scenario, record, config, plant)
         if code != 0:
-            if (
-                where is not None
-            ):  # the run went on to its end (a replaced recorder): the report, then why
+            # the run went on to its end (a replaced recorder): the report, then why
+            if where is not None:
                 _print_report(args, build_report(record), record, where)
             print(f"lola launch: {failure}", file=sys.stderr)
             return code

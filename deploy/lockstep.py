@@ -78,8 +78,7 @@ class RunSummary:
     touchdowns: list = field(default_factory=list)
 
     def touchdown_of(self, step):
-        """The simulator's touchdown of ``step``'s swing foot (a planner Step) nearest its planned
-        touchdown time."""
+        """The simulator's touchdown of ``step``'s swing foot nearest its planned time."""
         return min(
             (td for td in self.touchdowns if td.side == step.swing),
             key=lambda td: abs(td.t_contact - step.t_touchdown),
@@ -127,9 +126,8 @@ class LockstepRun:
 
             self.video = VideoRecorder(self.host.sim.model, opts.video)
         self._perceive_every = max(1, int(round(1.0 / (opts.perception_rate * self.dt))))
-        self._perceive(
-            0.0, record=False
-        )  # what perception sees at the start shapes the walk (SSTA)
+        # what perception sees at the start shapes the walk (SSTA)
+        self._perceive(0.0, record=False)
         last = self.planner.sequence[-1]
         self.duration = (
             opts.duration if opts.duration is not None else last.t_end + opts.stand_after
@@ -171,7 +169,7 @@ class LockstepRun:
             )
 
     def _perceive(self, t: float, record: bool = True) -> None:
-        """The perception stub's snapshot, handed to the controller (RCA) and the planner (SSTA) on change."""
+        """The perception stub's snapshot, to the controller (RCA) and planner (SSTA) on change."""
         snap = self.timeline.snapshot(t)
         key = tuple((o.id, ssvs_key(o.ssvs)) for o in snap.obstacles)
         if key == self._sensed:

@@ -96,8 +96,7 @@ def test_keys_carry_the_run_id_and_reject_bad_ones():
 
 
 def _zenoh_sim(run_id: str, where: str, n: int, out) -> None:
-    """Lockstep simhost over zenoh: state k, wait for the command answering k, check it, state
-    k+1."""
+    """Lockstep simhost over zenoh: state k, wait for the command answering k, check, state k+1."""
     problems: list[str] = []
     answered: list[int] = []
     resent = 0
@@ -126,9 +125,8 @@ def _zenoh_sim(run_id: str, where: str, n: int, out) -> None:
                     break
                 sim.state["q"][:] = k + 1
                 k = sim.publish_state()
-            sim.wait_command(
-                answering=n + 1, timeout_s=0.3
-            )  # let the last message leave before closing
+            # let the last message leave before closing
+            sim.wait_command(answering=n + 1, timeout_s=0.3)
     except BaseException as exc:
         problems.append(f"{type(exc).__name__}: {exc}")
     finally:

@@ -34,7 +34,8 @@ def _mid_swing(run: FaultRun, index: int = 2) -> float:
 
 
 def _paused_mid_swing(role: str, seconds: float) -> Callable[[FaultRun], float]:
-    """The fault: ``role``'s process SIGSTOPped for ``seconds`` mid-swing of step 2 (returns its time)."""
+    """The fault: ``role``'s process SIGSTOPped for ``seconds`` mid-swing of step 2
+    (returns its time)."""
 
     def fault(run: FaultRun) -> float:
         t = _mid_swing(run)
@@ -51,7 +52,7 @@ def _walked_it_all(out: Outcome) -> None:
     assert out.standing_since() <= 7.0 and out.stands_still(7.0, 7.4), out.base(7.0, 7.4)
 
 
-# ---- controller ------------------------------------------------------------------------------------
+# ---- controller ----------------------------------------------------------------------------------
 
 
 def test_controller_killed_mid_step_ends_the_group_naming_it_and_the_servos_hold(tmp_path):
@@ -69,12 +70,14 @@ def test_controller_killed_mid_step_ends_the_group_naming_it_and_the_servos_hold
     if idle_before is not None and os.access(
         f"/sys/devices/system/cpu/cpu{cpu}/power/pm_qos_resume_latency_us", os.W_OK
     ):
-        # the controller kept its CPU out of idle states; killed, it could not undo that: the launcher did
+        # the controller kept its CPU out of idle states; killed, it could not undo that: the
+        # launcher did
         assert idle_during == ["n/a"] and cpu_resume_latency(cpu) == idle_before
     assert out.returncode != 0
     assert "process controller exited with signal SIGKILL" in out.err
     assert "servos held the last command" in out.err
-    # the world ran on after the kill (so the recording shows what the robot did with its servos holding)
+    # the world ran on after the kill (so the recording shows what the robot did with its servos
+    # holding)
     assert out.base(3.4 + 1.0, 99.0), "no truth after the kill"
     assert not out.fell(), "the robot fell with its servos holding"
     assert out.report["recording"]["complete"]
@@ -110,9 +113,8 @@ def test_controller_paused_200ms_mid_step_walks_on(tmp_path):
 
 def test_controller_paused_200ms_mid_step_falls_when_the_servos_hold_at_once(tmp_path, monkeypatch):
     """The control for the test above: a stall with the servos frozen at once (--hold-extrapolate 0,
-    through the simhost's environment default) makes the robot fall. At 200 ms it fell in every
-    run until the estimator differenced over the real gap (2026-12-14); since, it fell in one of
-    two, so the control stalls 350 ms (with the extrapolation the robot walks on after 200 ms)."""
+    through the simhost's environment default) makes the robot fall. It stalls 350 ms: at 200 ms
+    the robot no longer falls in every run (docs/reliability.md)."""
     monkeypatch.setenv("LOLA_HOLD_EXTRAPOLATE", "0")
 
     out = trial(tmp_path, _paused_mid_swing("controller", 0.35), *FULL)
@@ -120,14 +122,13 @@ def test_controller_paused_200ms_mid_step_falls_when_the_servos_hold_at_once(tmp
     assert out.fell()
 
 
-# ---- planner ---------------------------------------------------------------------------------------
+# ---- planner -------------------------------------------------------------------------------------
 
 
 def test_planner_killed_the_robot_finishes_its_step_and_stands_then_the_group_ends(tmp_path):
     def fault(run: FaultRun) -> float:
-        t = _mid_swing(
-            run
-        )  # plan 3 is asked for at 3.8 s - CONFIG.controller.plan_lead = 3.5 s: nobody answers
+        # plan 3 is asked for at 3.8 s - CONFIG.controller.plan_lead = 3.5 s: nobody answers
+        t = _mid_swing(run)
         run.kill("planner")
         return t
 
@@ -147,7 +148,8 @@ def test_planner_killed_the_robot_finishes_its_step_and_stands_then_the_group_en
 
 def _paused_across_request_3(seconds: float) -> Callable[[FaultRun], float]:
     """The fault: the planner SIGSTOPped for ``seconds`` from 50 ms before plan 3 is asked for
-    (at step 2's end - CONFIG.controller.plan_lead), so that the request waits in the stopped planner."""
+    (at step 2's end - CONFIG.controller.plan_lead), so that the request waits in the stopped
+    planner."""
 
     def fault(run: FaultRun) -> float:
         t = run.plan(2)["t_end"] - CONFIG.controller.plan_lead - 0.05
@@ -161,9 +163,8 @@ def _paused_across_request_3(seconds: float) -> Callable[[FaultRun], float]:
 def test_planner_paused_200ms_across_a_request_the_plan_is_late_but_in_time_and_the_robot_walks_on(
     tmp_path,
 ):
-    out = trial(
-        tmp_path, _paused_across_request_3(0.2), *FULL
-    )  # plan 3 comes about 0.15 s after its request
+    # plan 3 comes about 0.15 s after its request
+    out = trial(tmp_path, _paused_across_request_3(0.2), *FULL)
     assert out.returncode == 0, out.err
     assert out.report["planner"]["late_plans"] >= 1  # over its 20 ms budget, counted
     assert not any("missed its deadline" in d for d in out.details("controller"))
@@ -173,21 +174,19 @@ def test_planner_paused_200ms_across_a_request_the_plan_is_late_but_in_time_and_
 def test_planner_paused_500ms_across_a_request_the_plan_misses_the_boundary_and_the_robot_stands(
     tmp_path,
 ):
-    out = trial(
-        tmp_path, _paused_across_request_3(0.5), *FULL
-    )  # plan 3 comes about 0.15 s after the boundary
+    # plan 3 comes about 0.15 s after the boundary
+    out = trial(tmp_path, _paused_across_request_3(0.5), *FULL)
     assert out.returncode == 0, out.err  # nothing died: a late plan is not a failure of the group
     assert not out.fell()
     assert out.walking["steps_completed"] == 3
     assert any("plan 3 missed its deadline" in d for d in out.details("controller"))
     assert not out.touchdowns(after=3.8 + 0.1)
     t = out.standing_since()
-    assert t < 6.0 and out.stands_still(
-        t - 0.1, 7.4
-    )  # and stays: the late plan and later ones are ignored
+    # and stays: the late plan and later ones are ignored
+    assert t < 6.0 and out.stands_still(t - 0.1, 7.4)
 
 
-# ---- simulator host --------------------------------------------------------------------------------
+# ---- simulator host ------------------------------------------------------------------------------
 
 
 def test_simhost_killed_ends_the_group_at_once_naming_it(tmp_path):
@@ -211,30 +210,27 @@ def test_simhost_paused_200ms_mid_step_the_controller_holds_and_walks_on(tmp_pat
     # the controller held: no telemetry (no control) while the state was stale
     cycles = [t for b in out.telemetry for t in b["t_cycle"] if 3.45 <= t <= 3.55]
     assert not cycles, "the controller kept computing on a stale state"
-    _walked_it_all(
-        out
-    )  # (the step under way may land some cm off its foothold: docs/reliability.md)
+    # (the step under way may land some cm off its foothold: docs/reliability.md)
+    _walked_it_all(out)
 
 
 def test_simhost_stalled_beyond_the_watchdog_the_controller_gives_up_and_the_group_stops(tmp_path):
-    out = trial(
-        tmp_path, _paused_mid_swing("simhost", 1.0)
-    )  # longer than STALE_FAIL (250 cycles, 0.5 s)
+    # longer than STALE_FAIL (250 cycles, 0.5 s)
+    out = trial(tmp_path, _paused_mid_swing("simhost", 1.0))
     assert out.returncode != 0
     assert (
-        "process controller failed: no sensor state for 250 cycles: the simulator host stalled or died"
-        in out.err
+        "process controller failed: no sensor state for "
+        "250 cycles: the simulator host stalled or died" in out.err
     )
     failed = [m for m in out.status if m.get("process") == "controller" and m["state"] == "failed"]
-    assert (
-        failed and 3.4 + 0.4 < failed[0]["t"] < 3.4 + 1.0
-    )  # the watchdog's 0.5 s, on the controller's clock
-    # what the robot then does (docs/reliability.md, a known limit): the world resumes with the robot
-    # held in mid-step by its servos, and it falls about a second later
+    # the watchdog's 0.5 s, on the controller's clock
+    assert failed and 3.4 + 0.4 < failed[0]["t"] < 3.4 + 1.0
+    # what the robot then does (docs/reliability.md, a known limit): the world resumes with the
+    # robot held in mid-step by its servos, and it falls about a second later
     assert out.fell()
 
 
-# ---- perception ------------------------------------------------------------------------------------
+# ---- perception ----------------------------------------------------------------------------------
 
 
 def test_perception_killed_the_robot_stands_once_its_obstacles_are_too_old_then_the_group_ends(
@@ -267,12 +263,11 @@ def test_perception_silent_for_2s_the_robot_stands_and_stays_standing(tmp_path):
     assert out.walking["steps_completed"] == 4
     assert any(d.startswith("obstacles ") for d in out.details("controller"))
     t = out.standing_since()
-    assert t < 6.8 and out.stands_still(
-        t - 0.1, 7.4
-    )  # perception is back from 5.4 s: the walk does not resume
+    # perception is back from 5.4 s: the walk does not resume
+    assert t < 6.8 and out.stands_still(t - 0.1, 7.4)
 
 
-# ---- brief stalls that must not matter, and the recorder --------------------------------------------
+# ---- brief stalls that must not matter, and the recorder -----------------------------------------
 
 
 def test_perception_and_recorder_paused_200ms_change_nothing(tmp_path):

@@ -1,4 +1,4 @@
-"""The loop <-> bridge pipes: frames arrive whole and in order, the loop's end never blocks, a dead peer is seen."""
+"""The loop <-> bridge pipes: whole frames in order, a never-blocking loop end, dead peers seen."""
 
 from __future__ import annotations
 
@@ -67,7 +67,7 @@ def test_frames_of_every_size_arrive_whole_and_in_order_both_ways() -> None:
 
 
 def test_the_loop_end_never_blocks_and_counts_what_it_drops() -> None:
-    """A bridge that reads nothing: sends and pumps stay fast, and past the backlog frames are dropped."""
+    """A bridge that reads nothing: sends and pumps stay fast; past the backlog frames drop."""
     loop, bridge = _ends()
     blob = bytes(100_000)
     worst = 0.0
@@ -103,9 +103,8 @@ def test_a_dead_peer_is_seen_on_both_ends() -> None:
 
 def test_a_malformed_frame_is_an_error_not_a_hang() -> None:
     loop, bridge = _ends()
-    os.write(
-        bridge.write_fd, HEADER.pack(0, 0)
-    )  # length 0 is impossible: every frame has its kind byte
+    # length 0 is impossible: every frame has its kind byte
+    os.write(bridge.write_fd, HEADER.pack(0, 0))
     loop.pump()
     with pytest.raises(LinkError):
         loop.next_frame()

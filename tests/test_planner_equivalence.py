@@ -105,8 +105,7 @@ def _ref_jerk_snap_rows(h):
 
 
 def ref_through(times, values, start_rate=(0.0, 0.0), end_rate=(0.0, 0.0)):
-    """The C4 spline: jerk and snap equal at every interior knot, the system assembled knot by
-    knot."""
+    """The C4 spline: jerk and snap equal at every interior knot, the system built knot by knot."""
     t, y = [float(v) for v in times], [float(v) for v in values]
     n = len(t) - 1
     h = [b - a for a, b in zip(t, t[1:])]
@@ -175,8 +174,7 @@ def ref_three_mass_offset(m_total, m_foot, com_xy, z_c, feet_pos, feet_acc, g=9.
 
 
 def ref_pattern_three_mass(self, ts, ref, index, traj):
-    """WalkingPattern._three_mass_offset as it was: every sample's step by mask, (K, 2, 3)
-    arrays."""
+    """WalkingPattern._three_mass_offset as it was: each sample's step by mask, (K, 2, 3) arrays."""
     p = self.params
     K = ts.size
     pos, acc = np.zeros((K, 2, 3)), np.zeros((K, 2, 3))

@@ -80,7 +80,7 @@ class WeightShift:
         estimate: bool = True,
         elapsed: float | None = None,
     ):
-        """Cycle k: the reference, an estimate from the sensors (unless skipped), the IK, one physics step."""
+        """Cycle k: the reference, an estimate (unless skipped), the IK, one physics step."""
         t = k * 0.002
         b = smoothstep5(t / 1.2)
         self.ref.com = np.array([0.0, -0.105 * b, CONFIG.robot.com_height])

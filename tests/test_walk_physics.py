@@ -1,4 +1,4 @@
-"""Walking in MuJoCo physics through the whole controller, judged by the simulator's ground truth."""
+"""Walking in MuJoCo physics through the whole controller, judged by the simulator's truth."""
 
 import dataclasses
 
@@ -79,10 +79,11 @@ def _four_step_landings(robot, turned: float = 0.0) -> list:
 
 
 def test_servo_feed_forward_lands_feet_on_their_footholds_within_2_5_mm(robot):
-    """The servos' deflection under load is fed forward (``rt_core.controller.servo_ff``): without it the
-    stance hip's adduction servo sagged and every foot of this walk landed 2.8-3.5 mm inside its
-    foothold (3.0-3.6 mm error); with it the errors are 1.3-1.8 mm. Ground truth: the simulator's
-    touchdowns against the planned footholds. (On by default; set here so the test says what it needs.)"""
+    """The servos' deflection under load is fed forward (``rt_core.controller.servo_ff``): without
+    it the stance hip's adduction servo sagged and every foot of this walk landed 2.8-3.5 mm inside
+    its foothold (3.0-3.6 mm error); with it the errors are 1.3-1.8 mm. Ground truth: the
+    simulator's touchdowns against the planned footholds.
+    (On by default; set here so the test says what it needs.)"""
     for s, td in _four_step_landings(robot):
         dx, dy = td.position[0] - s.swing_to.x, td.position[1] - s.swing_to.y
         assert abs(dy) < 0.002, f"step {s.index}: lateral landing error {dy * 1e3:.1f} mm"
@@ -107,13 +108,10 @@ def _turned_start(run: LockstepRun, angle: float) -> None:
 
 
 def test_feet_land_on_their_footholds_when_the_walk_is_turned_against_the_ik(robot):
-    """The foothold correction closes the loop on the yaw too (``rt_core.controller.foothold_correction``):
-    the soak's circles with the servo feed-forward turned the real walk 58 mrad against the IK's
-    in 150 steps (the stance feet creep in yaw), and a translation-only correction then put every
-    foot delta * |foothold - stance| off (35 mm). Here the robot starts turned by 30 mrad: with
-    the yaw correction every step lands within 0.7-1.9 mm of its foothold and within 2.7 mrad of
-    its yaw (the stance foot's creep during the step); translation only: 4.8-11.8 mm and
-    25-31 mrad (measured)."""
+    """The foothold correction closes the loop on the yaw too (docs/control.md, "Foot placement"):
+    the robot starts turned by 30 mrad against the IK, and every step lands within 2.5 mm of its
+    foothold and 4 mrad of its yaw (measured 0.7-1.9 mm and 2.7 mrad, the stance foot's creep
+    during the step; with a translation-only correction 4.8-11.8 mm and 25-31 mrad)."""
     for s, td in _four_step_landings(robot, turned=0.03):
         err = np.hypot(td.position[0] - s.swing_to.x, td.position[1] - s.swing_to.y)
         assert err < 0.0025, f"step {s.index}: landing error {err * 1e3:.1f} mm"
@@ -159,6 +157,5 @@ def test_servo_feed_forward_torques_match_the_servos_on_turned_stance_feet(robot
     assert len(pred) > 200
     rms = np.sqrt(np.mean((pred - meas) ** 2, axis=0))
     assert np.all(rms < 2.0), f"rms torque error (r/l hip_add, hip_rot) {rms.round(2)} N m"
-    assert (
-        np.max(np.abs(meas[:, [0, 2]]).mean(axis=0)) > 15.0
-    )  # the stance hip adduction carried load
+    # the stance hip adduction carried load
+    assert np.max(np.abs(meas[:, [0, 2]]).mean(axis=0)) > 15.0

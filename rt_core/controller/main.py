@@ -1,46 +1,18 @@
-"""The controller process: ``python -m rt_core.controller.main --run-dir D --run-id ID --scenario S --mode M``.
+"""The controller process: the hard 2 ms loop.
 
-The hard 2 ms loop. Every cycle (``rt_core.rt_loop.PeriodicLoop``, absolute deadlines, SCHED_FIFO
-where permitted): read the newest sensor state from the actuator bus, run the controller
-(estimation, stabilizer, RCA, IK), write the joint command, then the cheap zenoh duties, all
-non-blocking: take arrived step plans and the newest obstacle snapshot (decoded by the worker
-thread), send the next plan request
-when it is due, and every ``TELEMETRY_EVERY`` cycles one batched telemetry message (encoded
-without re-validation: the fields are the controller's own arrays).
+    python -m rt_core.controller.main --run-dir D --run-id ID --scenario S --mode M
 
-Group time t = (deadline - first deadline) * 1e-9 s; the first deadline is the launcher's t0.
-
-Plans. Step i is requested ``controller.plan_lead`` (the configuration) before its start (the end
-of plan i-1); it should arrive within the planner budget (10 cycles; later ones are counted late).
-Safe fallback: if the current plan ends and the next one has not arrived, the controller plans a
-standing phase itself from the last plan's end state (the same preview-control code the planner
-uses): the robot finishes its step and stands. Later
-plans are then ignored (the walk is over) and the status says why. Plans out of order, duplicated
-or not continuing the previous plan are refused and counted (``rt_core.controller.watchdog.plan_refusal``).
-
-Obstacle age (``rt_core.controller.watchdog``): when the bridge reports that the newest obstacle snapshot is
-older than ``OBSTACLE_MAX_AGE`` (perception silent), the plans queued after the current one are
-dropped and the robot finishes its step and stands, as for a missing plan. When it stands still
-at the end of its last plan, the status detail starts with ``STANDING_DETAIL``.
-
-The loop's process has one thread and no zenoh session: any other thread holding the
-interpreter lock when the loop wakes delays it (msgpack's unpack of a 29 KB plan holds it for
-0.7 ms). Everything zenoh lives in the bridge process (``rt_core/controller/bridge.py``), started here
-and connected by two pipes (``rt_core/controller/pipe_link.py``): it decodes and validates arriving plans
-and obstacle changes, and encodes and sends what the loop queues (status, plan requests,
-telemetry). The loop pumps the pipes every cycle without blocking, and unpickles a received
-frame (a plan: about 0.2 ms) only while at least ``HOUSEKEEPING_BUDGET`` of the period is left;
-obstacle changes are applied one obstacle at a time within the same budget. If the bridge dies,
-the loop finishes its step, stands and reports failed.
-
-Watchdog: when the sensor state has not changed for ``STALE_HOLD`` cycles (simhost stalled or
-dead) the command switches to MODE_HOLD (the link to the bridge is still pumped, so a stop is
-seen); after ``STALE_FAIL`` cycles the controller reports failed and exits, so the launcher stops
-the group.
-
-Lockstep: instead of the timer, the controller waits for each new state and answers it; t is
-the state's simulation time.
-"""
+Every cycle (``rt_core.rt_loop.PeriodicLoop``, group time t = (deadline - first deadline) * 1e-9
+s): read the newest sensor state from the actuator bus, run the controller, write the joint
+command, then pump the pipes to the zenoh bridge process (``bridge.py``) without blocking; a
+frame is decoded or an obstacle change applied only while ``HOUSEKEEPING_BUDGET`` of the period
+is left. Step i is requested ``controller.plan_lead`` before it starts (later than
+``planner.plan_budget`` counts as late). A plan missing at its boundary, obstacles older than
+``OBSTACLE_MAX_AGE`` or a dead bridge make the robot finish its step and stand
+(``_stand_fallback``; then the status detail starts with ``STANDING_DETAIL``); a sensor state
+unchanged for ``STALE_HOLD`` cycles holds the command, for ``STALE_FAIL`` ends the process
+failed. Lockstep answers each new state instead of a timer. Why the loop has one thread and no
+zenoh session: docs/architecture.md, "The hard loop"; the watchdogs: docs/reliability.md."""
 
 from __future__ import annotations
 
@@ -84,18 +56,16 @@ TELEMETRY_EVERY = 100  # cycles per telemetry message
 STALE_HOLD = 5  # cycles
 STALE_FAIL = 250  # cycles (0.5 s)
 STAGES = ("bus_read", "control", "bus_write", "publish")
-HOUSEKEEPING_BUDGET = (
-    0.7e-3  # s of the period that must be left to decode a frame or apply an obstacle
-)
+# s of the period that must be left to decode a frame or apply an obstacle
+HOUSEKEEPING_BUDGET = 0.7e-3
 ALIVE_EVERY = 50  # cycles between "alive" frames to the bridge (its heartbeat follows the loop's)
-BRIDGE_LOST_END_S = (
-    5.0  # s after losing the bridge at the latest, the controller ends (standing by then)
-)
+# s after losing the bridge at the latest, the controller ends (standing by then)
+BRIDGE_LOST_END_S = 5.0
 
 
 class BridgeLink:
-    """The loop's end of the bridge (``rt_core/controller/bridge.py``): the bridge process, its pipes, and
-    what arrived from it, decoded only when the loop has time (``housekeeping``)."""
+    """The loop's end of the bridge (``rt_core/controller/bridge.py``): the bridge process, its
+    pipes, and what arrived from it, decoded only when the loop has time (``housekeeping``)."""
 
     def __init__(self, run_dir: Path, loop_cpu: int | None = None) -> None:
         (down_r, down_w), (up_r, up_w) = make_pipes()
@@ -121,14 +91,12 @@ class BridgeLink:
                 log.warning("the bridge may share the loop's CPU: %s", exc)
         self.end = LoopEnd(down_r, up_w)
         self.plans: collections.deque = collections.deque()  # (arrival time, StepPlan)
-        self.obstacle_ops: collections.deque = (
-            collections.deque()
-        )  # (id, [SSV]) to set, (id, None) to remove
+        # (id, [SSV]) to set, (id, None) to remove
+        self.obstacle_ops: collections.deque = collections.deque()
         self.start_msg: dict | None = None
         self.stop_reason = ""
-        self.obstacles_stale: tuple | None = (
-            None  # (age, latest stamp) while the bridge says they are stale
-        )
+        # (age, latest stamp) while the bridge says they are stale
+        self.obstacles_stale: tuple | None = None
         self.bad_frames = 0
 
     def send(self, frame: tuple) -> None:
@@ -219,7 +187,8 @@ class ControllerProcess:
         self.plan_budget = cfg.planner.plan_budget
         self.com_height = com_height = cfg.robot.com_height
         self.command = walk_command_from_spec(scenario.walk)
-        # the stand fallback's preview gains (cached), computed here rather than in the loop when it is needed
+        # the stand fallback's preview gains (cached), computed here rather than in the loop when it
+        # is needed
         WalkingPattern(self.command, cfg.planner.pattern)
         robot = RobotModel.load()
         self.q0 = standing_configuration(
@@ -280,7 +249,8 @@ class ControllerProcess:
                 self.link.send(("rejected", refused.channel, refused.reason, refused.detail))
                 continue
             asked = self.requested_at.get(plan.index, t)
-            # request -> in the loop, and of it the bridge's decoding, the pipe and the loop's pickup
+            # request -> in the loop, and of it the bridge's decoding, the pipe and the loop's
+            # pickup
             self.plan_latency.append((t - asked, time.monotonic() - at_bridge))
             if t - asked > self.plan_budget + 1e-9:
                 self.late_plans += 1
@@ -301,9 +271,8 @@ class ControllerProcess:
             and cur.kind != "stand"
             and t >= cur.t_end - self.plan_lead
         ):
-            age, latest = (
-                self.link.obstacles_stale
-            )  # no new step on obstacles that are not refreshed
+            # no new step on obstacles that are not refreshed
+            age, latest = self.link.obstacles_stale
             self.queue.plans.clear()
             self._stand_fallback(
                 cur,
@@ -363,11 +332,13 @@ class ControllerProcess:
 
     def _bridge_gone(self, t: float) -> None:
         """No bridge: no more plans, no reports. The walk goes on to the end of the plans it has,
-        the plan-missing fallback stands the robot, and once it stands the controller ends as failed."""
+        the plan-missing fallback stands the robot, and once it stands the controller ends as
+        failed."""
         if self.bridge_lost_at is None:
             self.bridge_lost_at = t
             log.error(
-                "the controller's bridge process ended (exit %s) at t = %.3f s: finishing the step and standing",
+                "the controller's bridge process ended (exit %s) "
+                "at t = %.3f s: finishing the step and standing",
                 self.link.proc.poll(),
                 t,
             )
@@ -378,7 +349,10 @@ class ControllerProcess:
             or t >= self.bridge_lost_at + BRIDGE_LOST_END_S
         )
         if standing:
-            self.failed = f"the controller's bridge process ended at t = {self.bridge_lost_at:.3f} s; the robot stopped and stands"
+            self.failed = (
+                "the controller's bridge process ended at t = "
+                f"{self.bridge_lost_at:.3f} s; the robot stopped and stands"
+            )
 
     def _stopping(self) -> bool:
         return self.stop_requested or bool(self.link.stop_reason)
@@ -412,9 +386,8 @@ class ControllerProcess:
         self._plans(t)
         k = int(round(t / self.dt))
         self.tel.add(k, t, self.ctrl, compute, wake_latency)
-        if (
-            self.tel.full()
-        ):  # the fields are the controller's own arrays: sent without re-validation
+        # the fields are the controller's own arrays: sent without re-validation
+        if self.tel.full():
             self.link.send(("telemetry", msgs.message("telemetry", t, **self.tel.flush())))
         elif k % ALIVE_EVERY == 0:
             self.link.send(("alive",))
@@ -475,8 +448,8 @@ class ControllerProcess:
 
             stats = loop.run(cycle, start_ns=first)
             log.info(
-                "controller loop: %d cycles, %d deadline misses, wake p99 %.0f us, compute p99 %.0f us; "
-                "stages (p99/max us): %s",
+                "controller loop: %d cycles, %d deadline misses, wake p99 %.0f us, "
+                "compute p99 %.0f us; stages (p99/max us): %s",
                 stats.cycles,
                 stats.deadline_misses,
                 stats.wake_latency_us["p99"],
@@ -494,8 +467,8 @@ class ControllerProcess:
         if self.plan_latency:
             total, tail = (np.array(x) * 1e3 for x in zip(*self.plan_latency))
             log.info(
-                "plan latency, request -> in the loop: p50 %.1f ms, max %.1f ms; of it bridge -> loop: "
-                "p50 %.1f ms, max %.1f ms (%d plans)",
+                "plan latency, request -> in the loop: p50 %.1f ms, max %.1f ms; "
+                "of it bridge -> loop: p50 %.1f ms, max %.1f ms (%d plans)",
                 np.median(total),
                 total.max(),
                 np.median(tail),
@@ -505,8 +478,9 @@ class ControllerProcess:
         if self.late_plans and not detail:
             total, tail = max(self.plan_latency)
             detail = (
-                f"{self.late_plans} plans arrived after the {self.plan_budget * 1e3:.0f} ms budget (latest "
-                f"{total * 1e3:.0f} ms after its request, {tail * 1e3:.1f} ms of it from the bridge to the loop)"
+                f"{self.late_plans} plans arrived after the {self.plan_budget * 1e3:.0f} "
+                f"ms budget (latest {total * 1e3:.0f} ms after its request, "
+                f"{tail * 1e3:.1f} ms of it from the bridge to the loop)"
             )
         if self.link.end.dropped:
             detail = (
