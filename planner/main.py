@@ -103,7 +103,8 @@ def main(argv: list[str] | None = None) -> int:
             if (
                 time.monotonic() - collected > IDLE_COLLECT_S
             ):  # no requests (standing): the obstacle
-                collect_when_idle()  # snapshots' garbage must still go (+9.8 MB in a soak without this)
+                # the snapshots' garbage must still go
+                collect_when_idle()
                 collected = time.monotonic()
             node.tick()
             time.sleep(0.001)

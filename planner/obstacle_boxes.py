@@ -35,7 +35,8 @@ class ObstacleInputError(ValueError):
 
 @dataclass(frozen=True)
 class Box:
-    """An axis-aligned box [x0, x1] x [y0, y1] x [z0, z1] in the walking frame (origin (ox, oy), heading psi)."""
+    """An axis-aligned box [x0, x1] x [y0, y1] x [z0, z1] in the walking frame (origin (ox, oy),
+    heading psi)."""
 
     ids: tuple[str, ...]
     x0: float
@@ -66,7 +67,8 @@ class Box:
         return self.z1
 
     def inflated(self, margin_xy: float, margin_z: float = 0.0) -> Box:
-        """The box grown by margin_xy on every vertical face and by margin_z at the top (the floor stays)."""
+        """The box grown by margin_xy on every vertical face and by margin_z at the top (the floor
+        stays)."""
         return replace(
             self,
             x0=self.x0 - margin_xy,
@@ -129,7 +131,8 @@ def obstacle_box(
     oy: float = 0.0,
     psi: float = 0.0,
 ) -> Box:
-    """The box of one obstacle (or of a cluster, ids a tuple) in the frame (o, psi), standing on the floor."""
+    """The box of one obstacle (or of a cluster, ids a tuple) in the frame (o, psi), standing on
+    the floor."""
     x0, x1, y0, y1, z0, z1 = ssv_extent(ssvs, ox, oy, psi)
     ids_t = (ids,) if isinstance(ids, str) else tuple(ids)
     return Box(ids_t, x0, x1, y0, y1, max(z0, 0.0), z1, ox, oy, psi)
@@ -197,7 +200,8 @@ class ObstacleSet:
         return len(self.ids)
 
     def close_to(self, other: ObstacleSet, tol: float) -> bool:
-        """True when both hold the same ids and every SSV point and radius differs by at most tol (m)."""
+        """True when both hold the same ids and every SSV point and radius differs by at most tol
+        (m)."""
         if (
             self.ids != other.ids
             or self._pts.shape != other._pts.shape
@@ -220,7 +224,8 @@ class ObstacleSet:
         return sums / counts[:, None]
 
     def boxes(self, ox: np.ndarray, oy: np.ndarray, psi: np.ndarray) -> np.ndarray:
-        """(n, 6) boxes (x0, x1, y0, y1, z0, z1) of every obstacle k in its own frame (ox[k], oy[k], psi[k]); z0 clipped at 0."""
+        """(n, 6) boxes (x0, x1, y0, y1, z0, z1) of every obstacle k in its own frame (ox[k], oy[k],
+        psi[k]); z0 clipped at 0."""
         n = len(self.ids)
         if n == 0:
             return np.zeros((0, 6))
@@ -240,7 +245,8 @@ class ObstacleSet:
         return out
 
     def box(self, index_or_ids: int | Sequence[int], ox: float, oy: float, psi: float) -> Box:
-        """The Box of one obstacle (an index) or of the union of several (indices) in the frame (o, psi)."""
+        """The Box of one obstacle (an index) or of the union of several (indices) in the frame
+        (o, psi)."""
         idx = [index_or_ids] if isinstance(index_or_ids, (int, np.integer)) else list(index_or_ids)
         ssvs = [s for i in idx for s in self.obstacles[self.ids[i]]]
         return obstacle_box(tuple(self.ids[i] for i in idx), ssvs, ox, oy, psi)

@@ -10,7 +10,8 @@ re-planned around it before the next query that depends on them (``plan``, ``n_p
 ``step_start``, ``sequence``); steps already planned never change, so re-planning starts from the
 feet where the last planned step puts them. Sets within ``replan_tolerance`` of the one planned
 with are not re-planned for, and footholds that a re-planning would move by less than
-``keep_footholds`` (PlannerParams) stay where they were (the crossing swings follow the newest boxes). A plan's ``plan_time`` includes the re-planning done
+``keep_footholds`` (PlannerParams) stay where they were (the crossing swings follow the newest
+boxes). A plan's ``plan_time`` includes the re-planning done
 since the previous plan. With ``ssta=False`` the obstacles are kept but the walk is never adapted.
 """
 
@@ -77,7 +78,8 @@ class StepPlanner:
         horizon: float | None = None,
         config: PlannerParams | None = None,
     ) -> None:
-        """``horizon``: the SSTA's look-ahead in commanded steps (``planner.ssta.SSTA``; None: its default)."""
+        """``horizon``: the SSTA's look-ahead in commanded steps (``planner.ssta.SSTA``; None: its
+        default)."""
         self.config = config or default_config().planner
         self.pattern = WalkingPattern(command, params or self.config.pattern, t0=t0)
         self.plan_times: list[float] = []
@@ -117,7 +119,8 @@ class StepPlanner:
 
     def _refresh(self, advance: bool = False) -> None:
         """Re-plan when the obstacle set moved, or (``advance``: for the step about to be planned)
-        when the last re-planning looked only a horizon ahead (``SSTAResult.horizon``) and a step has
+        when the last re-planning looked only a horizon ahead (``SSTAResult.horizon``) and a step
+        has
         been planned since: the horizon moves with the walk, so an obstacle that stands still is
         still seen a horizon ahead of the step planned. The other queries do not move it: a step's
         start time depends on the steps planned only, and a re-planning with the obstacles the next
@@ -157,7 +160,7 @@ class StepPlanner:
         self._planned_obstacles = obstacles
         self._pending_time += time.perf_counter() - t
 
-    # -- queries -------------------------------------------------------------------------------------
+    # -- queries ----------------------------------------------------------------------------------
     @property
     def sequence(self) -> StepSequence:
         """The step sequence as planned with the newest obstacle set."""

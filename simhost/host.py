@@ -1,4 +1,4 @@
-"""The simulator host: the MuJoCo world with the robot and the scenario's real objects, stepped per control cycle.
+"""The simulator host: the MuJoCo world with the robot and the scenario's objects, per cycle.
 
 What the controller may see leaves through ``sensors()`` (joint angles and rates, foot F/T, IMU);
 what only the report may see (contacts, clearance, falls, touchdowns, the true pose) through the

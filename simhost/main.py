@@ -1,4 +1,4 @@
-"""The simulator host process: ``python -m simhost.main --run-dir D --run-id ID --scenario S --mode M``.
+"""The simulator host process: ``python -m simhost.main --run-dir D --run-id ID --scenario S``.
 
 It creates the actuator bus (shared memory), emulates the robot in MuJoCo (the plant of
 ``--plant``/``--plant-seed`` or the scenario's [plant] table, ``simhost.plant``) and publishes
@@ -193,7 +193,7 @@ class SimProcess:
                 if node.stop_requested:
                     loop.stop()
                     return
-                # the world does not wait: after a late wake-up or an overrun, the physics catches up
+                # the world does not wait: after a late wake-up or an overrun, physics catches up
                 # with the wall clock (at most CATCH_UP cycles at once, then it lags and says so)
                 behind = node.now() - self.host.time
                 n = 1 + min(CATCH_UP - 1, max(0, int(behind / self.dt) - 1))

@@ -1,4 +1,4 @@
-"""The simulated world: the robot's MJCF plus a floor, light and (optionally) obstacle bodies, composed with MjSpec.
+"""The simulated world: the robot's MJCF, a floor, light and obstacle bodies, composed with MjSpec.
 
 The robot file stays free of world things so that pinocchio loads exactly the robot. The floor
 uses the contact bits documented in ``rt_core/model/build_mjcf.py`` (contype 8, conaffinity 4):

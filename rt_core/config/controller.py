@@ -34,7 +34,8 @@ class IKParams:
 class EstimatorParams:
     """The torso attitude filter (``rt_core.controller.attitude``) and the IMU's noise it is
     derived from (its specification, per reading), contact hysteresis on the F/T normal force
-    (N), base-velocity low-pass (Hz), the time a new contact needs before it counts as stance (s)."""
+    (N), base-velocity low-pass (Hz), the time a new contact needs before it counts as stance
+    (s)."""
 
     attitude_filter: bool = param()
     imu_orientation_noise: float = param(1e-6, 1.0, "rad")
