@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from rt_core.config import default_config
 from rt_core.model.robot_model import N_ACTUATED, SIDES, joint_speed_limits, pin_to_mujoco_q
 from rt_core.model.spec import BIT_FLOORED
 from simhost.plant import PlantInstance
@@ -104,7 +105,7 @@ class Simulator:
     """MuJoCo world stepped at ``physics_dt``; the controller exchanges commands and sensor states
     every ``control_dt``. With a ``plant``, its sensor noise replaces ``noise``."""
 
-    control_dt: float = 0.002
+    control_dt: float = field(default_factory=lambda: default_config().controller.period)
     physics_dt: float = 0.001
     noise: SensorNoise = field(default_factory=SensorNoise)
     extra: SpecHook | None = None

@@ -150,7 +150,7 @@ class ControllerCycle:
         self.k = 0
 
     def __call__(self, cycle: Cycle) -> None:
-        r, t = self.run, self.k * 0.002
+        r, t = self.run, self.k * self.run.dt
         r._request_plans(t)
         s = r.host.sensors()
         cycle.mark("sense")

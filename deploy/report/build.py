@@ -29,6 +29,7 @@ import numpy as np
 from deploy.record.mcap_read import Recording, recording_segments, run_metadata
 from deploy.record.recorder import CONFIG_METADATA
 from rt_core import messages as msgs
+from rt_core.config import default_config
 from rt_core.controller.watchdog import PLAN_CONTINUITY
 
 SCHEMA = "lola.report/1"
@@ -286,7 +287,7 @@ def collisions_section(run: RunData) -> dict[str, Any]:
     }
 
 
-def controller_section(run: RunData, period: float = 0.002) -> dict[str, Any]:
+def controller_section(run: RunData, period: float) -> dict[str, Any]:
     tel = run.telemetry
     t = tel.get("t_cycle", np.zeros(0))
     wake = tel.get("wake_latency", np.zeros(0))
@@ -341,6 +342,7 @@ def build_report(path: str | Path) -> dict[str, Any]:
     run = load_run(path)
     walking = walking_section(run)
     collisions = collisions_section(run)
+    period = recorded_period(path)
     t = run.telemetry.get("t_cycle", np.zeros(1))
     success = (
         collisions["robot_obstacle_contacts"] == 0
@@ -352,17 +354,26 @@ def build_report(path: str | Path) -> dict[str, Any]:
         "scenario": str(run.info.get("scenario", "?")),
         "mode": str(run.info.get("mode", "?")),
         "plant": plant_section(path),
-        "duration_s": float(t[-1] - t[0] + 0.002) if t.size else 0.0,
+        "duration_s": float(t[-1] - t[0] + period) if t.size else 0.0,
         "success": bool(success),
         "walking": walking,
         "collisions": collisions,
         "ssta": ssta_section(run),
-        "controller": controller_section(run),
+        "controller": controller_section(run, period),
         "planner": planner_section(run),
         "inputs": {"obstacle_messages": run.obstacle_messages, "rejected": run.rejected},
         "recording": {"complete": run.complete, "note": run.note, "segments": run.segments or []},
         "config": config_section(path),
     }
+
+
+def recorded_period(path: str | Path) -> float:
+    """The controller period the run was recorded with (its configuration), else today's."""
+    meta = run_metadata(path, CONFIG_METADATA)
+    try:
+        return float(json.loads(meta["json"])["controller"]["period"])
+    except (KeyError, ValueError, TypeError):
+        return default_config().controller.period
 
 
 def config_section(path: str | Path) -> dict[str, Any]:

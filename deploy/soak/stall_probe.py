@@ -29,9 +29,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from deploy.report.build import MISS_LATENCY
+from rt_core.config import default_config
 
 GAP_S = 0.004
-PERIOD = 0.002
+PERIOD = default_config().controller.period
 
 
 class StallProbe(threading.Thread):

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rt_core.config import default_config
 from rt_core.model.robot_model import ACTUATED_JOINTS, N_ACTUATED
 
 MAGIC = b"LOLABUS1"
@@ -47,7 +48,7 @@ HDR_READY = 1
 HDR_CLOSED = 2
 
 #: free-running default: the simhost's publication period
-DEFAULT_PERIOD_S = 0.002
+DEFAULT_PERIOD_S = default_config().controller.period
 
 
 @dataclass(frozen=True)
