@@ -35,19 +35,19 @@ def test_components_of_modules() -> None:
 
 def test_an_upward_import_fails_the_check(tmp_path: Path) -> None:
     root = _copy_tree(tmp_path)
-    f = root / "rt_core" / "messages.py"
+    f = root / "rt_core" / "messages" / "codec.py"
     f.write_text(f.read_text() + "\n\ndef _late():\n    from deploy import cli\n    return cli\n")
     g = root / "planner" / "service.py"
     g.write_text(g.read_text() + "\nimport simhost.host  # noqa\n")
     bad = layer_violations(root)
     assert len(bad) == 2, bad
-    assert any("rt_core/messages.py" in b and "deploy.cli" in b for b in bad)
+    assert any("rt_core/messages/codec.py" in b and "deploy.cli" in b for b in bad)
     assert any("planner/service.py" in b and "simhost.host" in b for b in bad)
 
 
 def test_a_type_checking_import_does_not_count(tmp_path: Path) -> None:
     root = _copy_tree(tmp_path)
-    f = root / "rt_core" / "messages.py"
+    f = root / "rt_core" / "messages" / "codec.py"
     f.write_text(
         f.read_text()
         + "\nfrom typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import deploy.cli\n"

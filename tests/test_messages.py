@@ -14,6 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rt_core import messages as m
+from rt_core.messages import codec
 from rt_core.model.ssv_model import SSV
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "channels.md"
@@ -179,6 +180,21 @@ def test_valid_example_decodes_on_its_channel(key: str) -> None:
     out = m.decode(msgpack.packb(EXAMPLES[key]), key)
     assert out["schema"] == EXAMPLES[key]["schema"]
     assert out["t"] == EXAMPLES[key]["t"]
+
+
+@pytest.mark.parametrize("key", KEYS)
+def test_what_encode_writes_takes_the_fast_path_to_the_same_message(key: str) -> None:
+    payload = m.encode(EXAMPLES[key], key)
+    fast = codec._fast_decoder(m.schema_for_key(key)).decode(payload)
+    assert fast is not None, "encode's form is decoded by msgspec"
+    assert _same(fast, _general(payload, key))
+    # "t" twice (the last wins in msgspec): only the general path can tell, and refuses it
+    n = len(payload and m.unpack(payload, 1 << 24))
+    if payload[0] == 0x80 | n and n < 15:
+        dup = bytes((0x80 | (n + 1),)) + payload[1:] + msgpack.packb("t") + msgpack.packb(0.5)
+        assert codec._fast_decoder(m.schema_for_key(key)).decode(dup) is None
+        with pytest.raises(m.MessageError, match="duplicate_key"):
+            m.decode(dup, key)
 
 
 def test_obstacles_decode_to_the_numbers_sent_and_to_ssvs() -> None:
@@ -483,7 +499,7 @@ def test_registered_decoder_validates_plan_step(monkeypatch: pytest.MonkeyPatch)
             raise ValueError(f"index: must be 7, got {msg.get('index')!r}")
         return "plan-7"
 
-    monkeypatch.setattr(m, "_decoders", {})
+    monkeypatch.setattr(m.decoders, "_decoders", {})
     m.register_decoder("lola.plan_step/1", strict)
     good = {"schema": "lola.plan_step/1", "t": 1.0, "index": 7}
     assert m.decode(msgpack.packb(good), m.KEY_PLAN_STEP) == "plan-7"
@@ -500,9 +516,9 @@ def test_registered_decoder_validates_plan_step(monkeypatch: pytest.MonkeyPatch)
 
 
 def test_without_a_decoder_plan_steps_are_rejected(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(m, "_decoders", {})
-    monkeypatch.setattr(m, "_PROVIDERS", {"plan_step": "no_such_module_for_tests"})
-    monkeypatch.setattr(m, "_provider_tried", set())
+    monkeypatch.setattr(m.decoders, "_decoders", {})
+    monkeypatch.setattr(m.decoders, "_PROVIDERS", {"plan_step": "no_such_module_for_tests"})
+    monkeypatch.setattr(m.decoders, "_provider_tried", set())
     err = reject(m.KEY_PLAN_STEP, {"schema": "lola.plan_step/1", "t": 1.0})
     assert err.reason == "no_decoder"
 
@@ -579,12 +595,42 @@ def _paths(obj: object, prefix: tuple = ()) -> list[tuple]:
     return out
 
 
+def _general(payload: bytes, key: str) -> object:
+    """What the general path alone (msgspec's fast path off) makes of the payload."""
+    codec.FAST = False
+    try:
+        return m.decode(payload, key)
+    except m.MessageError as err:
+        return err
+    finally:
+        codec.FAST = True
+
+
+def _same(a: object, b: object) -> bool:
+    if isinstance(a, dict):
+        return isinstance(b, dict) and list(a) == list(b) and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list):
+        return isinstance(b, list) and len(a) == len(b) and all(map(_same, a, b))
+    if isinstance(a, np.ndarray):
+        return (
+            isinstance(b, np.ndarray)
+            and (a.dtype, a.shape) == (b.dtype, b.shape)
+            and np.array_equal(a, b)
+        )
+    return type(a) is type(b) and a == b
+
+
 def _check_decodes_or_rejects(payload: bytes, key: str) -> None:
+    general = _general(payload, key)
     try:
         out = m.decode(payload, key)
     except m.MessageError as err:
         assert err.reason in m.REASONS
+        assert isinstance(general, m.MessageError) and str(general) == str(err)
         return
+    # the fast path accepts only what the general one accepts, and to the same values
+    if key != m.KEY_PLAN_STEP:
+        assert _same(out, general), (out, general)
     # what decodes is valid: it encodes and decodes again to the same JSON form
     again = m.decode(m.encode(out, key), key)
     assert m.to_jsonable(again) == m.to_jsonable(out)
@@ -623,7 +669,8 @@ def test_mutated_messages_never_crash_a_decoder(key: str, data: st.DataObject) -
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(key=st.sampled_from(KEYS), data=st.data())
 def test_flipped_bytes_never_crash_a_decoder(key: str, data: st.DataObject) -> None:
-    payload = bytearray(msgpack.packb(EXAMPLES[key]))
+    # the encoder's own form, which the fast path decodes: a flip there reaches it
+    payload = bytearray(m.encode(EXAMPLES[key], key))
     for _ in range(data.draw(st.integers(1, 4))):
         i = data.draw(st.integers(0, len(payload) - 1))
         payload[i] = data.draw(st.integers(0, 255))

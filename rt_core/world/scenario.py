@@ -55,7 +55,7 @@ BUILTIN_DIR = Path(__file__).resolve().parents[1] / "scenarios"
 #: characters of a scenario file: 10,000 objects of ~200 characters each, with room to spare
 MAX_TEXT = 16 * 1024 * 1024
 
-#: bounds of a scenario's values: what the group's channels carry (rt_core/messages.py), so that
+#: bounds of a scenario's values: what the group's channels carry (rt_core/messages/), so that
 #: a scenario that loads can also be announced (lola.run_info, lola.start), walked (lola.walk_cmd)
 #: and published (lola.world_objects); beyond them the launcher or perception would fail later
 MAX_NAME_LEN = 256  #: characters of the name (run_info.scenario)

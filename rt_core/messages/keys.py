@@ -1,0 +1,32 @@
+"""The group's zenoh key expressions (channels) and the names that may appear in them."""
+
+from __future__ import annotations
+
+import re
+
+KEY_WORLD_OBJECTS = "lola/world/objects"
+KEY_OBSTACLES = "lola/env/obstacles"
+KEY_WALK = "lola/cmd/walk"
+KEY_PLAN_REQUEST = "lola/plan/request"
+KEY_PLAN_STEP = "lola/plan/step"
+KEY_TELEMETRY = "lola/ctrl/telemetry"
+KEY_TRUTH = "lola/sim/truth"
+KEY_EVENTS = "lola/sim/events"
+KEY_PLAN_STATS = "lola/plan/stats"
+KEY_RUN_INFO = "lola/run/info"
+KEY_START = "lola/sys/start"
+KEY_STOP = "lola/sys/stop"
+KEY_ALL = "lola/**"
+_SYS_KINDS = ("heartbeat", "status", "rejected")
+
+_PROCESS_RE = re.compile(r"[a-z0-9_\-]{1,64}")
+_SCHEMA_RE = re.compile(r"lola\.([a-z][a-z0-9_]*)/([0-9]{1,6})")
+
+
+def sys_key(kind: str, process: str) -> str:
+    """``lola/sys/<kind>/<process>`` for kind in heartbeat, status, rejected."""
+    if kind not in _SYS_KINDS:
+        raise ValueError(f"sys key kind must be one of {_SYS_KINDS}, got {kind!r}")
+    if not _PROCESS_RE.fullmatch(process or ""):
+        raise ValueError(f"process name must match {_PROCESS_RE.pattern}, got {process!r}")
+    return f"lola/sys/{kind}/{process}"
