@@ -158,7 +158,7 @@ class RunRecorder:
 
     def _write_valid(self, topic: str, raw: Mapping[str, Any], norm: Any, t: float | None) -> None:
         schema_id = str(raw["schema"])
-        builtin = msgs.SCHEMAS[schema_id].body is not None
+        builtin = msgs.SCHEMAS[schema_id].owner is None  # else norm is the built object
         body = msgs.to_jsonable(norm if builtin else raw)
         data = json.dumps(body, separators=(",", ":"), allow_nan=False).encode()
         self._add(topic, schema_id, data, t, float(raw["t"]))

@@ -87,8 +87,8 @@ def test_message_channels_see_every_kind_of_rejection(channel: str) -> None:
         "wrong_type",
         "not_finite",
     }
-    if channel == "plan_step":  # its hook reports everything past the envelope as "invalid"
-        expected = (expected - {"unknown_field", "wrong_type"}) | {"invalid"}
+    if channel == "plan_step":  # and what spans fields, which its decoder checks: "invalid"
+        expected |= {"invalid"}
     assert expected <= set(reasons), sorted(expected - set(reasons))
 
 

@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rt_core import messages as m
-from rt_core.messages import codec
+from rt_core.messages import codec, docs
 from rt_core.model.ssv_model import SSV
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "channels.md"
@@ -304,7 +304,7 @@ def _mutated(key: str, path: tuple, value: object = "__delete__") -> dict:
             ("obstacles", 1, "parts", 0, "points", 1, 2),
             float("inf"),
             "not_finite",
-            "obstacles[1].parts[0].points[1, 2]",
+            "obstacles[1].parts[0].points[1][2]",
         ),
         (
             m.KEY_OBSTACLES,
@@ -479,7 +479,7 @@ def test_in_process_numpy_input_is_checked_too() -> None:
     msg["w0_F"][1, 4] = np.nan
     with pytest.raises(m.MessageError) as info:
         m.encode(msg, m.KEY_TELEMETRY)
-    assert info.value.reason == "not_finite" and "w0_F[1, 4]" in info.value.detail
+    assert info.value.reason == "not_finite" and "w0_F[1][4]" in info.value.detail
     msg["w0_F"] = np.zeros((3, 5))
     with pytest.raises(m.MessageError) as info:
         m.encode(msg, m.KEY_TELEMETRY)
@@ -490,29 +490,37 @@ def test_in_process_numpy_input_is_checked_too() -> None:
     assert info.value.reason == "wrong_type"
 
 
-def test_registered_decoder_validates_plan_step(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_registered_decoder_builds_plan_steps_from_the_validated_message(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from deploy.fuzz import _tiny_plans
+
+    good = _tiny_plans()[0]  # (imports the plan's owner, which registers its own decoder)
     seen = []
 
     def strict(msg: dict) -> str:
         seen.append(msg)
-        if msg.get("index") != 7:
-            raise ValueError(f"index: must be 7, got {msg.get('index')!r}")
-        return "plan-7"
+        if msg["index"] != 4:
+            raise ValueError(f"index: must be 4, got {msg['index']!r}")
+        return "plan-4"
 
     monkeypatch.setattr(m.decoders, "_decoders", {})
     m.register_decoder("lola.plan_step/1", strict)
-    good = {"schema": "lola.plan_step/1", "t": 1.0, "index": 7}
-    assert m.decode(msgpack.packb(good), m.KEY_PLAN_STEP) == "plan-7"
-    assert seen[0] == good  # the hook receives the whole message, envelope included
+    for payload in (m.encode(good, None, check=False), msgpack.packb(good)):  # fast, general
+        assert m.decode(payload, m.KEY_PLAN_STEP) == "plan-4"
+    # the decoder receives the validated message: every field, arrays as numpy arrays
+    assert seen[0]["t"] == good["t"] and isinstance(seen[0]["com"]["x"], np.ndarray)
+    assert _same(seen[0], seen[1])
     err = reject(m.KEY_PLAN_STEP, {**good, "index": 8})
-    assert err.reason == "invalid" and "index: must be 7" in err.detail
+    assert err.reason == "invalid" and "index: must be 4" in err.detail
     assert reject(m.KEY_PLAN_STEP, {**good, "t": float("nan")}).reason == "not_finite"
     assert (
         reject(m.KEY_PLAN_STEP, {k: v for k, v in good.items() if k != "t"}).reason
         == "missing_field"
     )
+    assert len(seen) == 3  # the declared schema refused the NaN and the missing t itself
     with pytest.raises(ValueError):
-        m.register_decoder("lola.obstacles/1", strict)  # built-in schemas keep their validator
+        m.register_decoder("lola.obstacles/1", strict)  # no owner: the dict is the result
 
 
 def test_without_a_decoder_plan_steps_are_rejected(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -680,23 +688,20 @@ def test_flipped_bytes_never_crash_a_decoder(key: str, data: st.DataObject) -> N
 # ---------------------------------------------------------------------------------------- docs
 
 
-def test_docs_describe_every_channel_and_field() -> None:
+def test_docs_hold_the_schema_sections_the_declarations_write() -> None:
     text = DOCS.read_text()
-    sections = {s.split("\n", 1)[0]: s for s in text.split("\n### ")[1:]}
     for reason in m.REASONS:
         assert f"| `{reason}` |" in text, f"reason {reason} is not documented"
-    for schema in m.SCHEMAS.values():
-        heads = [h for h in sections if f"`{schema.id}`" in h and f"`{schema.key}`" in h]
-        assert heads, f"no section for {schema.key} ({schema.id})"
-        if schema.body is None:
-            continue
-        section = sections[heads[0]]
+    assert docs.schemas_text() in text, (
+        "docs/channels.md differs from the schemas: python -m rt_core.messages.docs --write "
+        "docs/channels.md"
+    )
+    for schema in m.SCHEMAS.values():  # every field has a row in its schema's section
+        sec = docs.section(schema)
         for struct in schema.body.nested():
             for name in struct.fields:
-                if struct is schema.body and name in ("schema", "t"):
-                    assert f"| `{name}` |" in text  # the envelope table
-                    continue
-                assert f"| `{name}` |" in section, f"{schema.id}: field {name} is not documented"
+                if not (struct is schema.body and name in ("schema", "t")):
+                    assert f"| `{name}` |" in sec, f"{schema.id}: field {name}"
 
 
 # ------------------------------------------------------------------------ small-array fast path

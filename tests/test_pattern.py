@@ -355,7 +355,7 @@ def _delete(d: dict, path: tuple):
 
 
 BAD = [
-    (("schema",), "lola.plan_step/2", "schema: expected"),
+    (("schema",), "lola.plan_step/2", "unsupported_version: schema"),
     (("t",), float("nan"), "t: must be finite"),
     (("index",), "3", "index: must be an integer"),
     (("index",), True, "index: must be an integer"),
@@ -367,12 +367,12 @@ BAD = [
     (("feet_start", "right", 2), float("nan"), r"feet_start.right\[2\]: must be finite"),
     (("com", "x", 7), [0.0, 0.0], r"com.x\[7\]: must have 3 entries"),
     (("com", "y", 3, 1), float("nan"), r"com.y\[3\]\[1\]: must be finite"),
-    (("com", "dt"), -0.002, "com.dt: must be > 0"),
+    (("com", "dt"), -0.002, "com.dt: must be >= 0.0001 and <= 0.1"),
     (("com", "x"), "oops", "com.x: must be a list"),
     (("swing_traj", "z", "coef", 0), [0.0] * 5, r"swing_traj.z.coef\[0\]: must have 6 entries"),
-    (("swing_traj", "y", "t"), [0.0], "swing_traj.y.t: must have at least 2 entries"),
+    (("swing_traj", "y", "t"), [0.0], "swing_traj.y.t: at least 2 entries"),
     (("zmp_ref", "to"), [0.0, 0.0, 0.0], "zmp_ref.to: must have 2 entries"),
-    (("com", "extra"), 1.0, "com: unknown field"),
+    (("com", "extra"), 1.0, "com.extra: not a field of com_knots"),
 ]
 
 
@@ -392,7 +392,7 @@ def test_inconsistent_messages_are_rejected(flat):
     base = plans[3].to_msg()
     msg = copy.deepcopy(base)
     _delete(msg, ("com",))
-    with pytest.raises(ValueError, match="plan: missing field"):
+    with pytest.raises(ValueError, match="com: required by plan_step"):
         StepPlan.from_msg(msg)
     msg = copy.deepcopy(base)
     msg["com"]["y"] = msg["com"]["y"][:-1]
@@ -412,7 +412,7 @@ def test_inconsistent_messages_are_rejected(flat):
     msg["feet_end"][stance][1] += 0.01
     with pytest.raises(ValueError, match="must not move"):
         StepPlan.from_msg(msg)
-    with pytest.raises(ValueError, match="plan: must be a map"):
+    with pytest.raises(ValueError, match="not_a_map: a message must be a map"):
         StepPlan.from_msg([1, 2, 3])
 
 

@@ -213,7 +213,7 @@ def test_plans_without_the_ssta_field_still_decode_and_bad_entries_are_rejected(
         bad = dict(msg, ssta=[dict(good, **{field: value})])
         with pytest.raises(ValueError, match=match):
             StepPlan.from_msg(bad)
-    with pytest.raises(ValueError, match=r"ssta\[0\]: unknown field"):
+    with pytest.raises(ValueError, match=r"ssta\[0\]\.colour: not a field"):
         StepPlan.from_msg(dict(msg, ssta=[dict(good, colour="red")]))
     assert StepPlan.from_msg(dict(msg, ssta=[good])).ssta == [good]
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import msgpack
@@ -19,7 +19,6 @@ from rt_core.messages.schemas import (
     CURRENT,
     SCHEMAS,
     Schema,
-    _time,
     max_bytes_for_key,
     schema_for_key,
 )
@@ -140,9 +139,9 @@ def _schema_of(msg: Mapping) -> tuple[str, str, int]:
 def validate(msg: Any, key: str | None = None) -> Any:
     """Validate one message (an unpacked payload or an in-process dict, numpy arrays allowed).
 
-    Returns the normalized message: for the built-in schemas a dict with every field (absent
-    optional ones None), numbers as float/int and arrays as numpy arrays; for a schema with a
-    registered decoder, whatever that decoder returns. ``key``, when given, must be the
+    Returns the normalized message: a dict with every field (absent optional ones None),
+    numbers as float/int and arrays as numpy arrays; for a schema with an owner, what the
+    registered decoder builds from that dict. ``key``, when given, must be the
     channel of the message's schema. Raises MessageError.
     """
     schema_id: str | None = None
@@ -158,35 +157,41 @@ def validate(msg: Any, key: str | None = None) -> Any:
                     f"schema {schema_id!r} does not belong on {key} (expects lola.{expected.name}/...)",
                 )
         schema = SCHEMAS[schema_id]
-        if schema.body is not None:
-            out = schema.body.check(msg, "")
-            if (
-                key is not None
-                and "process" in out
-                and key.startswith("lola/sys/")
-                and key.rsplit("/", 1)[1] != out["process"]
-            ):
-                raise MessageError(
-                    "wrong_channel",
-                    f"process: {out['process']!r} differs from the key's {key.rsplit('/', 1)[1]!r}",
-                )
-            return out
-        fn = decoders.registered(schema_id, name)
-        if fn is None:
+        fn = _builder(schema)
+        out = schema.body.check(msg, "")
+        if (
+            key is not None
+            and "process" in out
+            and key.startswith("lola/sys/")
+            and key.rsplit("/", 1)[1] != out["process"]
+        ):
             raise MessageError(
-                "no_decoder", f"{schema_id}: no decoder registered (register_decoder)"
+                "wrong_channel",
+                f"process: {out['process']!r} differs from the key's {key.rsplit('/', 1)[1]!r}",
             )
-        if msg.get("t") is None:
-            raise MessageError("missing_field", "t: required by every message")
-        _time.check(msg["t"], "t")
-        try:
-            return fn(dict(msg))
-        except MessageError:
-            raise
-        except Exception as exc:  # a hook must never crash the receiving process
-            raise MessageError("invalid", f"{type(exc).__name__}: {exc}") from None
+        return out if fn is None else _build(fn, out)
     except MessageError as err:
         raise err.on(key, schema_id)
+
+
+def _builder(schema: Schema) -> Callable[[dict], Any] | None:
+    """The registered decoder of a schema with an owner (MessageError no_decoder if there is
+    none), None for a schema without one."""
+    if schema.owner is None:
+        return None
+    fn = decoders.registered(schema.id, schema.name)
+    if fn is None:
+        raise MessageError("no_decoder", f"{schema.id}: no decoder registered (register_decoder)")
+    return fn
+
+
+def _build(fn: Callable[[dict], Any], out: dict) -> Any:
+    try:
+        return fn(out)
+    except MessageError:
+        raise
+    except Exception as exc:  # a hook must never crash the receiving process
+        raise MessageError("invalid", f"{type(exc).__name__}: {exc}") from None
 
 
 #: decode through the msgspec types compiled from the schemas (``fast``) where they are sure;
@@ -214,7 +219,7 @@ def decode(payload: bytes | bytearray | memoryview, key: str) -> Any:
         limit = schema.max_bytes
     except MessageError as err:
         raise err.on(key)
-    if FAST and schema.body is not None:
+    if FAST:
         data = payload
         if not isinstance(data, (bytes, bytearray, memoryview)) and callable(
             getattr(data, "to_bytes", None)
@@ -227,7 +232,12 @@ def decode(payload: bytes | bytearray | memoryview, key: str) -> Any:
                 or not key.startswith("lola/sys/")
                 or key.rsplit("/", 1)[1] == out["process"]
             ):
-                return out
+                if schema.owner is None:
+                    return out
+                try:
+                    return _build(_builder(schema), out)
+                except MessageError as err:
+                    raise err.on(key, schema.id)
     try:
         value = unpack(payload, limit)
     except MessageError as err:

@@ -14,28 +14,32 @@ from rt_core.messages.schemas import _NAMES, SCHEMAS
 log = logging.getLogger("rt_core.messages")
 
 #: schema name -> module expected to register that schema's decoder on import
-_PROVIDERS = {"plan_step": "rt_core.walking.step_plan"}
+_PROVIDERS = {s.name: s.owner for s in SCHEMAS.values() if s.owner is not None}
 _decoders: dict[str, Callable[[dict], Any]] = {}
 _provider_tried: set[str] = set()
 _reg_lock = threading.Lock()
 
 
 def register_decoder(schema: str, fn: Callable[[dict], Any]) -> None:
-    """Let ``fn`` validate messages of ``schema`` (e.g. ``"lola.plan_step/1"``).
+    """Let ``fn`` build the object of each message of ``schema`` (e.g. ``"lola.plan_step/1"``).
 
-    ``fn`` receives the whole unpacked message (a dict with "schema" and "t", numbers as Python
-    int/float, arrays as lists) and returns the decoded value; it raises ``MessageError`` or
-    ``ValueError``/``TypeError``/``KeyError`` with a message naming the field. Registering the
-    same schema again replaces the earlier decoder.
+    ``fn`` receives the message as ``validate`` returns it for the schema's declared body (a dict
+    with every field, absent optional ones None, numbers as float/int, numeric arrays as numpy
+    arrays) and returns the decoded value; it raises ``MessageError`` or
+    ``ValueError``/``TypeError``/``KeyError`` with a message naming the field for what the
+    declaration cannot say (consistency across fields). Only a schema with an ``owner`` takes
+    a decoder; registering the same schema again replaces the earlier decoder.
     """
     m = _SCHEMA_RE.fullmatch(schema) if isinstance(schema, str) else None
     if m is None:
         raise ValueError(f"schema must look like 'lola.<name>/<version>', got {schema!r}")
-    if schema in SCHEMAS and SCHEMAS[schema].body is not None:
-        raise ValueError(f"{schema} is a built-in schema with its own validator")
     if m.group(1) not in _NAMES:
         raise ValueError(
             f"{schema}: {m.group(1)!r} is no channel's schema; add it to SCHEMAS first"
+        )
+    if schema not in SCHEMAS or SCHEMAS[schema].owner is None:
+        raise ValueError(
+            f"{schema} is a schema without an owner: its validated message is the result"
         )
     if not callable(fn):
         raise TypeError("the decoder must be callable")

@@ -39,6 +39,7 @@ from rt_core.messages.spec import (
     Spec,
     Str,
     Struct,
+    _bound_at,
 )
 
 _FMAX = sys.float_info.max
@@ -70,24 +71,34 @@ def _lengths(min_len: int, max_len: int | None) -> msgspec.Meta:
 
 
 def _array(spec: FloatArray) -> Compiled:
-    t = _float_type(spec.lo, spec.hi, spec.lo_open)
-    for dim in reversed(spec.shape):
+    dims = spec.shape
+    if isinstance(spec.lo, tuple) or isinstance(spec.hi, tuple):  # bounds per column: a tuple
+        cols = [
+            _float_type(_bound_at(spec.lo, k), _bound_at(spec.hi, k), spec.lo_open)
+            for k in range(dims[-1])
+        ]
+        t = tuple[tuple(cols)]
+        dims = dims[:-1]
+    else:
+        t = _float_type(spec.lo, spec.hi, spec.lo_open)
+    for dim in reversed(dims):
         meta = _lengths(spec.min_len, spec.max_len) if dim is None else _lengths(dim, dim)
         t = Annotated[list[t], meta]
     rest = tuple(d for d in spec.shape[1:])
     array = np.array
 
+    # msgspec gives floats only: numpy makes float64 of them without being told (0.2 us less)
     if len(spec.shape) == 1:
 
         def convert(v: list) -> np.ndarray:
-            return array(v, dtype=float)
+            return array(v) if v else np.zeros(0)
 
         def count(v: list) -> int:
             return 1
     elif len(spec.shape) == 2:
 
         def convert(v: list) -> np.ndarray:
-            return array(v, dtype=float) if v else np.zeros((0, *rest))
+            return array(v) if v else np.zeros((0, *rest))
 
         def count(v: list) -> int:
             return 1 + len(v)
@@ -121,29 +132,44 @@ def _struct(spec: Struct) -> Compiled:
         forbid_unknown_fields=True,
         omit_defaults=True,
         rename=rename or None,
+        gc=False,  # no cycles: the collector need not track a snapshot's thousands of structs
     )
-    post = spec.post
-    converting = [(n, a, cv) for n, a, cv, _ in plan]
-    counting = [(a, ct) for _, a, _, ct in plan if ct is not None]
+    return Compiled(cls, *_struct_functions(spec, plan))
 
-    def convert(s: Any) -> dict:
-        out = {}
-        for name, attr, cv in converting:
-            v = getattr(s, attr)
-            out[name] = v if cv is None or v is None else cv(v)
-        if post is not None:
-            post(out, "")
-        return out
 
-    def count(s: Any) -> int:
-        n = 1
-        for attr, ct in counting:
-            v = getattr(s, attr)
-            if v is not None:
-                n += ct(v)
-        return n
-
-    return Compiled(cls, convert, count)
+def _struct_functions(
+    spec: Struct, plan: list[tuple[str, str, Convert | None, Count | None]]
+) -> tuple[Convert, Count]:
+    """The struct's converter and counter, written out as code per struct (a loop over the
+    fields cost 1 of a 1,000-obstacle snapshot's 2 ms)."""
+    ns: dict[str, Any] = {"post": spec.post}
+    items, counts = [], ["1"]
+    for k, (name, attr, cv, ct) in enumerate(plan):
+        required = spec.fields[name].required
+        if cv is None:
+            items.append(f"{name!r}: s.{attr}")
+        else:
+            ns[f"cv{k}"] = cv
+            items.append(
+                f"{name!r}: cv{k}(s.{attr})"
+                if required
+                else f"{name!r}: None if (v{k} := s.{attr}) is None else cv{k}(v{k})"
+            )
+        if ct is not None:
+            ns[f"ct{k}"] = ct
+            counts.append(
+                f"ct{k}(s.{attr})"
+                if required
+                else f"(0 if (w{k} := s.{attr}) is None else ct{k}(w{k}))"
+            )
+    body = "    out = {" + ", ".join(items) + "}\n"
+    if spec.post is not None:
+        body += '    post(out, "")\n'
+    src = (
+        f"def convert(s):\n{body}    return out\n\ndef count(s):\n    return {' + '.join(counts)}\n"
+    )
+    exec(compile(src, f"<rt_core.messages.fast: {spec.name}>", "exec"), ns)  # noqa: S102
+    return ns["convert"], ns["count"]
 
 
 def compile_spec(spec: Spec) -> Compiled:
@@ -170,8 +196,8 @@ def compile_spec(spec: Spec) -> Compiled:
         c = compile_spec(spec.item)
         t = Annotated[list[c.type], _lengths(spec.min_len, spec.max_len)]
         cv, ct = c.convert, c.count
-        convert = None if cv is None else (lambda v: [cv(x) for x in v])
-        count = _one if ct is None else (lambda v: 1 + sum(ct(x) for x in v))
+        convert = None if cv is None else (lambda v: list(map(cv, v)))
+        count = _one if ct is None else (lambda v: 1 + sum(map(ct, v)))
         return Compiled(t, convert, count)
     if isinstance(spec, MapOf):
         c = compile_spec(spec.value)
@@ -179,7 +205,7 @@ def compile_spec(spec: Spec) -> Compiled:
         t = Annotated[dict[key, c.type], _lengths(0, spec.max_len)]
         cv, ct = c.convert, c.count
         convert = None if cv is None else (lambda v: {k: cv(x) for k, x in v.items()})
-        count = _one if ct is None else (lambda v: 1 + sum(ct(x) for x in v.values()))
+        count = _one if ct is None else (lambda v: 1 + sum(map(ct, v.values())))
         return Compiled(t, convert, count)
     if isinstance(spec, Struct):
         return _struct(spec)

@@ -45,6 +45,7 @@ from rt_core.messages.limits import (
     MIN_DISTANCE,
     NO_DISTANCE,
 )
+from rt_core.messages.plan import PLAN_STEP_FIELDS
 from rt_core.messages.spec import (
     Bool,
     Field,
@@ -227,10 +228,13 @@ class Schema:
     name: str
     version: int
     key: str  # the channel; a trailing '*' stands for one chunk (the process name)
-    body: Struct | None  # None: validated by a registered decoder
+    body: Struct
     publishers: str
     subscribers: str
     doc: str
+    #: the module that registers a decoder building the message's object from the validated
+    #: message (``register_decoder``); None: the validated message (a dict) is the result
+    owner: str | None = None
 
     @property
     def id(self) -> str:
@@ -390,11 +394,16 @@ SCHEMAS: dict[str, Schema] = {
             "plan_step",
             1,
             KEY_PLAN_STEP,
-            None,
+            _envelope("plan_step", PLAN_STEP_FIELDS),
             "planner",
             "controller",
-            "The next step: footholds, swing polynomials, CoM reference, SSTA decision. Validated by "
-            "rt_core.walking.step_plan.StepPlan.from_msg, registered with register_decoder.",
+            "The next step: footholds, swing polynomials, CoM reference, SSTA decisions. Written "
+            "by rt_core.walking.step_plan.StepPlan.to_msg; the decoder StepPlan.from_checked "
+            "(registered with register_decoder) builds the plan from the validated message and "
+            "checks what spans fields (times in order, the swing's ends at the footholds, the "
+            "stance foot still): reason invalid. The byte limit holds about 19,000 CoM knots, a "
+            "step of 38 s at 2 ms.",
+            owner="rt_core.walking.step_plan",
         ),
         Schema(
             "telemetry",
@@ -646,8 +655,8 @@ SCHEMAS: dict[str, Schema] = {
             ),
             "launcher",
             "every process",
-            "Start of the run: every process counts group time from t0_wall. Repeated until every "
-            "process reports running; idempotent.",
+            "Start of the run: every process counts group time from t0_wall. Repeated by the "
+            "launcher until every process reports running; idempotent.",
         ),
         Schema(
             "stop",

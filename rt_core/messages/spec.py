@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from itertools import chain
 from typing import Any
 
 import numpy as np
@@ -19,6 +20,7 @@ import numpy as np
 from rt_core.messages.errors import MessageError, _short
 from rt_core.messages.limits import _MAX_ARRAY, MAX_ID_LEN, SMALL_ARRAY
 
+_PLAIN_NUMBERS = {int, float}
 _INT_TYPES = (int, np.integer)
 _REAL_TYPES = (int, float, np.integer, np.floating)
 
@@ -174,13 +176,27 @@ def _dims_text(shape: tuple[int | None, ...], max_len: int) -> str:
     return " x ".join(f"n<={max_len}" if d is None else str(d) for d in shape)
 
 
+Bound = float | tuple[float, ...] | None
+
+
+def _bound_at(b: Bound, col: int) -> float | None:
+    return b[col] if isinstance(b, tuple) else b
+
+
+def _index_text(i: tuple[int, ...]) -> str:
+    return "".join(f"[{k}]" for k in i)
+
+
 @dataclass(frozen=True)
 class FloatArray(Spec):
-    """A numeric array of a fixed shape; the first dimension may be variable (None). -> float64 ndarray."""
+    """A numeric array of a fixed shape; the first dimension may be variable (None). -> float64 ndarray.
+
+    ``lo`` and ``hi`` bound every entry, or, as tuples, each column of the last dimension (a CoM
+    knot's position, velocity and acceleration)."""
 
     shape: tuple[int | None, ...]
-    lo: float | None = None
-    hi: float | None = None
+    lo: Bound = None
+    hi: Bound = None
     lo_open: bool = False
     max_len: int = _MAX_ARRAY
     min_len: int = 0
@@ -197,23 +213,30 @@ class FloatArray(Spec):
             arr = self._small_valid(value)
             if arr is not None:
                 return arr
-            arr = self._from_nested(value, where)
+            arr = self._large_list(value)
+            if arr is None:
+                arr = self._from_nested(value, where)
         bad = ~np.isfinite(arr)
         if bad.any():
             i = tuple(int(k) for k in np.argwhere(bad)[0])
-            raise MessageError("not_finite", f"{where}{list(i)}: must be finite, got {arr[i]!r}")
+            raise MessageError(
+                "not_finite", f"{where}{_index_text(i)}: must be finite, got {float(arr[i])!r}"
+            )
         for limit, is_lo in ((self.lo, True), (self.hi, False)):
             if limit is None:
                 continue
+            lim = np.asarray(limit, dtype=float)
             if is_lo:
-                bad = arr <= limit if self.lo_open else arr < limit
+                bad = arr <= lim if self.lo_open else arr < lim
             else:
-                bad = arr > limit
+                bad = arr > lim
             if bad.any():
                 i = tuple(int(k) for k in np.argwhere(bad)[0])
+                lo, hi = _bound_at(self.lo, i[-1]), _bound_at(self.hi, i[-1])
                 raise MessageError(
                     "out_of_range",
-                    f"{where}{list(i)}: must be {_range_text(self.lo, self.hi, self.lo_open)}, got {float(arr[i])!r}",
+                    f"{where}{_index_text(i)}: must be {_range_text(lo, hi, self.lo_open)}, "
+                    f"got {float(arr[i])!r}",
                 )
         return arr
 
@@ -245,11 +268,14 @@ class FloatArray(Spec):
                 return None
             flat = value
         lo, hi, lo_open = self.lo, self.hi, self.lo_open
+        columns = isinstance(lo, tuple) or isinstance(hi, tuple)
         try:
             for x in flat:
                 tx = type(x)
                 if (tx is not float and tx is not int) or not math.isfinite(x):
                     return None
+                if columns:
+                    continue
                 if lo is not None and (x <= lo if lo_open else x < lo):
                     return None
                 if hi is not None and x > hi:
@@ -257,7 +283,39 @@ class FloatArray(Spec):
             arr = np.array(flat, dtype=float)
         except OverflowError:  # an int beyond float's range
             return None
-        return arr.reshape(n, self.shape[1]) if len(self.shape) == 2 else arr
+        arr = arr.reshape(n, self.shape[1]) if len(self.shape) == 2 else arr
+        if columns and not self._within(arr):
+            return None
+        return arr
+
+    def _within(self, arr: np.ndarray) -> bool:
+        ok = True
+        if self.lo is not None:
+            lo = np.asarray(self.lo, dtype=float)
+            ok = bool(np.all(arr > lo if self.lo_open else arr >= lo))
+        if ok and self.hi is not None:
+            ok = bool(np.all(arr <= np.asarray(self.hi, dtype=float)))
+        return ok
+
+    def _large_list(self, value: Any) -> np.ndarray | None:
+        """A list of rows of plain numbers of the declared shape as an array, checked with numpy
+        in one go (a plan's 1,500 CoM knot numbers: 0.1 ms against 1 ms one by one); None for
+        anything else, which the element-wise path then names. Finiteness and bounds are
+        checked by the caller."""
+        if type(value) is not list or len(self.shape) != 2 or self.shape[1] is None:
+            return None
+        n, m = len(value), self.shape[1]
+        if not self.min_len <= n <= self.max_len if self.shape[0] is None else n != self.shape[0]:
+            return None
+        for row in value:
+            if type(row) is not list or len(row) != m:
+                return None
+        if not set(map(type, chain.from_iterable(value))) <= _PLAIN_NUMBERS:
+            return None
+        try:
+            return np.array(value, dtype=float).reshape(n, m)
+        except OverflowError:  # an int beyond float's range
+            return None
 
     def _check_shape(self, shape: tuple[int, ...], where: str) -> None:
         if len(shape) != len(self.shape):
@@ -323,7 +381,19 @@ class FloatArray(Spec):
 
     def json_schema(self) -> dict:
         s: dict[str, Any] = {"type": "number"}
-        for dim in reversed(self.shape):
+        last = self.shape[-1]
+        if isinstance(self.lo, tuple) or isinstance(self.hi, tuple):
+            cols = [
+                Float(_bound_at(self.lo, k), _bound_at(self.hi, k), self.lo_open).json_schema()
+                for k in range(last)
+            ]
+            s = {"type": "array", "prefixItems": cols, "items": False}
+            s["minItems"] = s["maxItems"] = last
+            dims = self.shape[:-1]
+        else:
+            s = Float(self.lo, self.hi, self.lo_open).json_schema()
+            dims = self.shape
+        for dim in reversed(dims):
             s = {"type": "array", "items": s}
             if dim is None:
                 s["maxItems"] = self.max_len
@@ -334,8 +404,17 @@ class FloatArray(Spec):
         return s
 
     def describe(self) -> str:
+        head = f"float[{_dims_text(self.shape, self.max_len)}]"
+        if isinstance(self.lo, tuple) or isinstance(self.hi, tuple):
+            cols = [
+                _range_text(_bound_at(self.lo, k), _bound_at(self.hi, k), self.lo_open)
+                for k in range(self.shape[-1])
+            ]
+            if len(set(cols)) > 1:
+                return f"{head}, by column: {'; '.join(cols)}"
+            return f"{head}, {cols[0]}"
         r = _range_text(self.lo, self.hi, self.lo_open)
-        return f"float[{_dims_text(self.shape, self.max_len)}]" + (f", {r}" if r else "")
+        return head + (f", {r}" if r else "")
 
 
 @dataclass(frozen=True)
