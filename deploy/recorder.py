@@ -148,8 +148,11 @@ class RunRecorder:
     def write_payload(self, topic: str, payload: bytes, t: float | None = None) -> bool:
         """Decode a msgpack payload received on ``topic`` (bounded, validated) and record it."""
         try:
-            raw = msgs.unpack(payload, msgs.max_bytes_for_key(topic))
-            norm = msgs.validate(raw, topic)
+            if msgs.schema_for_key(topic).owner is None:  # the validated dict is what is recorded
+                raw = norm = msgs.decode(payload, topic)
+            else:  # a plan: recorded as sent, after its decoder accepted it
+                raw = msgs.unpack(payload, msgs.max_bytes_for_key(topic))
+                norm = msgs.validate(raw, topic)
         except msgs.MessageError as err:
             self._reject(topic, err.on(topic), t)
             return False

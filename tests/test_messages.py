@@ -490,6 +490,13 @@ def test_in_process_numpy_input_is_checked_too() -> None:
     assert info.value.reason == "wrong_type"
 
 
+def test_an_int_beyond_floats_is_out_of_range_not_a_crash() -> None:
+    msg = m.message("walk_cmd", 0.0, stop=True, step_length=10**400)
+    with pytest.raises(m.MessageError) as info:
+        m.validate(msg, m.KEY_WALK)
+    assert info.value.reason == "out_of_range" and "step_length" in info.value.detail
+
+
 def test_registered_decoder_builds_plan_steps_from_the_validated_message(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:

@@ -12,7 +12,7 @@ byte the msgpack encoding of what msgspec decoded (so no key appeared twice, no 
 no nil stood for an absent field); its lists and maps must fit the unpacker's container budget
 (``codec.unpack``); and the cross-field checks (``Struct.post``) run on the converted result.
 A sender that writes floats as float32 or integers where floats are declared only takes the
-general path. Measured by ``lola bench messages`` (docs/channels.md, "Decoding cost").
+general path. Measured by ``lola bench messages`` (docs/channels.md, "Decoding").
 """
 
 from __future__ import annotations

@@ -70,7 +70,10 @@ class Float(Spec):
     def check(self, value: Any, where: str) -> float:
         if not _is_real(value):
             raise MessageError("wrong_type", f"{where}: must be a number, got {_short(value)}")
-        x = float(value)
+        try:
+            x = float(value)
+        except OverflowError:  # an in-process int beyond float's range (msgpack holds none)
+            raise MessageError("out_of_range", f"{where}: a number is too large") from None
         if not math.isfinite(x):
             raise MessageError("not_finite", f"{where}: must be finite, got {x!r}")
         if (self.lo is not None and (x < self.lo or (self.lo_open and x == self.lo))) or (
