@@ -267,7 +267,7 @@ class CoMTrajectory:
     ``lazy``: build the per-interval coefficients at the first ``eval`` rather than here. The
     planner never evaluates the plans it sends (the message carries the knots), and building and
     freeing the 2 x 500 coefficient rows of a step costs about 0.25 ms of its plan time; a decoded
-    plan (``StepPlan.from_msg``, in the controller's worker thread) builds them at once, so the
+    plan (``StepPlan.from_checked``, in the controller's bridge) builds them at once, so the
     controller's loop never does.
     """
 
