@@ -764,7 +764,7 @@ _PART_POINT = {"type": "point", "points": [[2.0, 0.0, 0.1]], "radius": 0.0}
 def _tiny_plans() -> list[dict]:
     """Two valid plan_step messages (a walking step and a standing phase) of a few 2 ms knots.
 
-    Built with the planner's own classes so that they pass the plan's decoder; short, so that
+    Built with the planner's own classes so that they pass StepPlan.from_msg; short, so that
     100,000 decodes take seconds (a real plan carries ~1,500 CoM knots).
     """
     from rt_core.walking.com_preview import CoMTrajectory
