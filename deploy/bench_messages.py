@@ -4,7 +4,8 @@ Times ``messages.decode(payload, key)`` (unpack, validate, and for a plan build 
 on the 1,000-obstacle snapshot (one SSV part each, points, lines and triangles in turn, as
 perception writes them: about 120 KB) and the 29 KB plan (step 1 of an 8-step walk of 0.3 m
 steps, ``StepPlanner``, as the planner writes it), each both ways, interleaved so that the
-machine's load falls on both alike:
+machine's load falls on both alike; and, for the small ones, a walk command and a 50-cycle
+telemetry batch:
 
 - ``general``: ``unpack`` + the declared schema's Python check (``rt_core.messages.spec``);
 - ``msgspec``: the fast path (``rt_core.messages.fast``: msgspec's typed decoder compiled from
@@ -62,6 +63,33 @@ def plan_payload() -> bytes:
     return msgs.encode(sp.plan(1).plan.to_msg(stamp=1.0), None, check=False)
 
 
+def small_messages() -> dict[str, tuple[bytes, str]]:
+    """A walk command (~140 B) and a telemetry batch of 50 cycles (~12 KB), as encode writes them."""
+    rng = np.random.default_rng(0)
+    n = 50
+    walk = msgs.message(
+        "walk_cmd", 12.5, steps=8, step_length=0.3, step_time=1.0, step_width=0.2, stop=False
+    )
+    tel = msgs.message(
+        "telemetry",
+        12.5,
+        cycle=np.arange(n) + 1000,
+        t_cycle=12.4 + 0.002 * np.arange(n),
+        wake_latency=rng.uniform(1e-6, 5e-5, n),
+        compute={s: rng.uniform(1e-5, 5e-4, n) for s in ("sense", "rca", "ik", "total")},
+        w0_F=rng.normal(size=(n, 6)),
+        w1_F=rng.normal(size=(n, 6)),
+        e_F=rng.normal(scale=1e-3, size=(n, 6)),
+        d_obstacle=rng.uniform(0.0, 0.5, n),
+        d_self=rng.uniform(0.0, 0.2, n),
+        active_pairs=rng.integers(0, 5, n),
+    )
+    return {
+        "walk_cmd": (msgs.encode(walk, msgs.KEY_WALK), msgs.KEY_WALK),
+        "telemetry_50": (msgs.encode(tel, msgs.KEY_TELEMETRY), msgs.KEY_TELEMETRY),
+    }
+
+
 def _stats(wall: list[float], cpu: list[float]) -> dict[str, float]:
     w, c = np.asarray(wall) * 1e3, np.asarray(cpu) * 1e3
     return {
@@ -106,6 +134,7 @@ def run(n: int) -> dict[str, Any]:
             msgs.KEY_OBSTACLES,
         ),
         "plan_29kb": (plan_payload(), msgs.KEY_PLAN_STEP),
+        **small_messages(),
     }
     out: dict[str, Any] = {
         "schema": "lola.bench.messages/1",

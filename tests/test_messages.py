@@ -724,15 +724,16 @@ _ELEMENT = st.one_of(
 
 
 def _general_check(spec: m.FloatArray, value, where: str = "x"):
-    """The general path alone (the fast path switched off): an array, or the MessageError's reason."""
-    fast = m.FloatArray._small_valid
+    """The element-wise path alone (the small-list and large-list paths switched off): an array,
+    or the MessageError's reason."""
+    small, large = m.FloatArray._small_valid, m.FloatArray._large_list
     try:
-        m.FloatArray._small_valid = lambda self, v: None
+        m.FloatArray._small_valid = m.FloatArray._large_list = lambda self, v: None
         return spec.check(value, where)
     except m.MessageError as err:
         return err.reason
     finally:
-        m.FloatArray._small_valid = fast
+        m.FloatArray._small_valid, m.FloatArray._large_list = small, large
 
 
 @settings(max_examples=400, deadline=None)
@@ -745,11 +746,15 @@ def _general_check(spec: m.FloatArray, value, where: str = "x"):
             m.FloatArray((2, 3)),
             m.FloatArray((None, 3), min_len=1),
             m.FloatArray((None,), lo=0.0, lo_open=True),
+            m.FloatArray((None, 3), lo=(-1.0, -2.0, -3.0), hi=(1.0, 2.0, 3.0), min_len=1),
         ]
     ),
+    reps=st.sampled_from([1, 30]),  # 30: past SMALL_ARRAY numbers, the large-list path
 )
-def test_the_small_array_path_accepts_and_refuses_what_the_general_one_does(rows, spec):
-    value = [r[0] for r in rows] if len(spec.shape) == 1 else rows
+def test_the_small_and_large_list_paths_accept_and_refuse_what_the_general_one_does(
+    rows, spec, reps
+):
+    value = [r[0] for r in rows] * reps if len(spec.shape) == 1 else rows * reps
     want = _general_check(spec, value)
     try:
         got = spec.check(value, "x")
