@@ -14,8 +14,9 @@ telemetry batch:
 
 Prints per message and path the median (p50) and 99th percentile (p99) in ms of the wall-clock
 time and of the thread's CPU time (which a loaded machine does not stretch), the ratios
-general / msgspec, the payload size, the machine and its load average. Run against a tree without the fast path
-(no ``codec.FAST``) it times ``decode`` alone, as ``today`` (``PYTHONPATH=<that tree>``).
+general / msgspec, the payload size, the machine and its load average. Run against a tree without
+the fast path (no ``codec.FAST``; from that tree's directory) it times ``decode`` alone, as
+``today``.
 """
 
 from __future__ import annotations
@@ -54,7 +55,8 @@ def obstacle_snapshot(n: int = 1000) -> dict:
 
 
 def plan_payload() -> bytes:
-    """The planner's payload of step 1 of an 8-step walk (29 KB), encoded as planner/main.py does."""
+    """The planner's payload of step 1 of an 8-step walk (29 KB), encoded as planner/main.py
+    does."""
     from planner.service import StepPlanner
     from rt_core.walking.step_sequence import WalkCommand
 
@@ -64,7 +66,8 @@ def plan_payload() -> bytes:
 
 
 def small_messages() -> dict[str, tuple[bytes, str]]:
-    """A walk command (~140 B) and a telemetry batch of 50 cycles (~12 KB), as encode writes them."""
+    """A walk command (~110 B) and a telemetry batch of 50 cycles (~12 KB), as encode writes
+    them."""
     rng = np.random.default_rng(0)
     n = 50
     walk = msgs.message(

@@ -154,7 +154,8 @@ def validate(msg: Any, key: str | None = None) -> Any:
             if expected.name != name:
                 raise MessageError(
                     "wrong_channel",
-                    f"schema {schema_id!r} does not belong on {key} (expects lola.{expected.name}/...)",
+                    f"schema {schema_id!r} does not belong on {key} "
+                    f"(expects lola.{expected.name}/...)",
                 )
         schema = SCHEMAS[schema_id]
         fn = _builder(schema)
@@ -308,7 +309,8 @@ def encode(msg: Mapping, key: str | None = None, *, check: bool = True) -> bytes
 
 
 def to_jsonable(obj: Any) -> Any:
-    """The message as JSON-ready values: numpy -> lists, tuples -> lists; None-valued map entries dropped."""
+    """The message as JSON-ready values: numpy arrays and tuples as lists, None-valued map entries
+    dropped."""
     if isinstance(obj, Mapping):
         return {str(k): to_jsonable(v) for k, v in obj.items() if v is not None}
     if isinstance(obj, np.ndarray):

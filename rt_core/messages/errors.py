@@ -11,7 +11,9 @@ REASONS: dict[str, str] = {
     "unknown_channel": "the key expression is not a channel of the group",
     "unknown_schema": "the schema field is missing, malformed or names no known schema",
     "unsupported_version": "a known schema, but a version this code does not read",
-    "wrong_channel": "the schema does not belong on this channel (or the process in the key differs)",
+    "wrong_channel": (
+        "the schema does not belong on this channel (or the process in the key differs)"
+    ),
     "missing_field": "a required field is absent",
     "unknown_field": "a field the schema does not define",
     "wrong_type": "a field has the wrong type",
@@ -27,7 +29,8 @@ REASONS: dict[str, str] = {
 
 
 class MessageError(ValueError):
-    """A rejected message: ``reason`` is one of ``REASONS``, ``detail`` names the field and the value."""
+    """A rejected message: ``reason`` is one of ``REASONS``, ``detail`` names the field and the
+    value."""
 
     def __init__(
         self, reason: str, detail: str, channel: str | None = None, schema: str | None = None

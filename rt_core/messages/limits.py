@@ -1,4 +1,4 @@
-"""Bounds of the channels: element counts of the schemas, byte limits per payload, unpacker limits."""
+"""Bounds of the channels: element counts of the schemas, byte limits, the unpacker's limits."""
 
 from __future__ import annotations
 

@@ -61,7 +61,7 @@ class Rejections:
         return total
 
     def decode(self, payload: bytes | bytearray | memoryview, key: str) -> Any | None:
-        """``decode(payload, key)``, counting and logging a rejection and returning None instead of raising."""
+        """``decode(payload, key)``; a rejection is counted and logged, and None returned."""
         try:
             return decode(payload, key)
         except MessageError as err:

@@ -120,7 +120,8 @@ _object = Struct(
         "size": Field(
             FloatArray((None,), 0.0, 100.0, lo_open=True, max_len=3, min_len=1),
             "m",
-            "box: depth x, width y, height z; prism: depth, base width, height; cylinder: radius, height; sphere: radius",
+            "box: depth x, width y, height z; prism: depth, base width, height; "
+            "cylinder: radius, height; sphere: radius",
         ),
         "position": Field(_coord, "m", "centre of the footprint on the floor, world frame"),
         "yaw": Field(Float(-100.0, 100.0), "rad", "rotation about world z"),
@@ -269,8 +270,8 @@ SCHEMAS: dict[str, Schema] = {
             ),
             "perception (scenario timeline and run-time objects)",
             "simhost",
-            "Snapshot of the true geometry of the real objects of one source. Idempotent: the newest "
-            "snapshot of a source replaces that source's previous one.",
+            "Snapshot of the true geometry of the real objects of one source. Idempotent: the "
+            "newest snapshot of a source replaces that source's previous one.",
         ),
         Schema(
             "obstacles",
@@ -350,7 +351,8 @@ SCHEMAS: dict[str, Schema] = {
             ),
             "launcher (scenario), user",
             "planner",
-            "High-level walking command. steps, step_length and step_time are required unless stop is true.",
+            "High-level walking command. steps, step_length and step_time are required unless "
+            "stop is true.",
         ),
         Schema(
             "plan_request",
@@ -446,7 +448,8 @@ SCHEMAS: dict[str, Schema] = {
                     "d_obstacle": Field(
                         FloatArray((None,), MIN_DISTANCE, NO_DISTANCE, max_len=MAX_BATCH),
                         "m",
-                        f"smallest robot-obstacle SSV distance; {NO_DISTANCE:g} when there is no obstacle",
+                        f"smallest robot-obstacle SSV distance; {NO_DISTANCE:g} when there is "
+                        "no obstacle",
                     ),
                     "d_self": Field(
                         FloatArray((None,), MIN_DISTANCE, NO_DISTANCE, max_len=MAX_BATCH),
@@ -538,7 +541,8 @@ SCHEMAS: dict[str, Schema] = {
                                     "dist": Field(
                                         _distance,
                                         "m",
-                                        "smallest signed distance of the pair's contact points (negative: penetration)",
+                                        "smallest signed distance of the pair's contact "
+                                        "points (negative: penetration)",
                                         required=False,
                                     ),
                                 },
@@ -550,7 +554,8 @@ SCHEMAS: dict[str, Schema] = {
                     "clearance": Field(
                         _distance,
                         "m",
-                        f"true smallest robot-obstacle distance; {NO_DISTANCE:g} when none is in range",
+                        f"true smallest robot-obstacle distance; {NO_DISTANCE:g} when none is "
+                        "in range",
                     ),
                     "fell": Field(Bool(), doc="the robot has fallen (latched)"),
                 },

@@ -192,7 +192,8 @@ def _index_text(i: tuple[int, ...]) -> str:
 
 @dataclass(frozen=True)
 class FloatArray(Spec):
-    """A numeric array of a fixed shape; the first dimension may be variable (None). -> float64 ndarray.
+    """A numeric array of a fixed shape, the first dimension possibly variable (None): a float64
+    ndarray.
 
     ``lo`` and ``hi`` bound every entry, or, as tuples, each column of the last dimension (a CoM
     knot's position, velocity and acceleration)."""
@@ -247,7 +248,7 @@ class FloatArray(Spec):
         """The array of a small valid nested list (at most SMALL_ARRAY numbers, one or two levels),
         checked element by element in Python; None when it is not one (too large, or anything
         wrong: the general path then names what). An SSV's points (3 x 3) take 2 us this way
-        against 10 us through numpy's reductions, which made a 1,000-obstacle snapshot cost 15 ms."""
+        against 10 us through numpy's reductions (15 ms for a 1,000-obstacle snapshot)."""
         if type(value) is not list or len(self.shape) > 2:
             return None
         n = len(value)
@@ -519,7 +520,8 @@ class MapOf(Spec):
             if not isinstance(k, str) or not k or len(k) > self.key_max_len:
                 raise MessageError(
                     "wrong_type",
-                    f"{where}: keys must be strings of 1..{self.key_max_len} chars, got {_short(k)}",
+                    f"{where}: keys must be strings of 1..{self.key_max_len} chars, "
+                    f"got {_short(k)}",
                 )
             out[k] = self.value.check(v, f"{where}.{k}")
         return out
@@ -545,7 +547,8 @@ class Field:
 
 @dataclass(frozen=True)
 class Struct(Spec):
-    """A map with named fields; absent optional fields come out as None. ``post`` checks across fields."""
+    """A map with named fields; absent optional fields come out as None. ``post`` checks across
+    fields."""
 
     name: str
     fields: dict[str, Field]

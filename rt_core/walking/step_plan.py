@@ -1,4 +1,5 @@
-"""The per-step plan (``StepPlan``): everything the controller tracks over one step, its sampling and message form.
+"""The per-step plan (``StepPlan``): what the controller tracks over one step, its sampling and
+message form.
 
 Content of one step over [t_start, t_end]:
 - timing: double support [t_start, t_liftoff], single support [t_liftoff, t_touchdown]
@@ -107,7 +108,7 @@ _ZERO6 = (0.0,) * 6
 
 
 class StepPlan:
-    """One step's plan; see the module docstring. Build it with ``WalkingPattern`` or ``from_msg``."""
+    """One step's plan; see the module docstring. Built by ``WalkingPattern`` or ``from_msg``."""
 
     def __init__(
         self,
