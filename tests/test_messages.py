@@ -14,6 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rt_core import messages as m
+from rt_core.messages import codec, docs
 from rt_core.model.ssv_model import SSV
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "channels.md"
@@ -181,6 +182,21 @@ def test_valid_example_decodes_on_its_channel(key: str) -> None:
     assert out["t"] == EXAMPLES[key]["t"]
 
 
+@pytest.mark.parametrize("key", KEYS)
+def test_what_encode_writes_takes_the_fast_path_to_the_same_message(key: str) -> None:
+    payload = m.encode(EXAMPLES[key], key)
+    fast = codec._fast_decoder(m.schema_for_key(key)).decode(payload)
+    assert fast is not None, "encode's form is decoded by msgspec"
+    assert _same(fast, _general(payload, key))
+    # "t" twice (the last wins in msgspec): only the general path can tell, and refuses it
+    n = len(payload and m.unpack(payload, 1 << 24))
+    if payload[0] == 0x80 | n and n < 15:
+        dup = bytes((0x80 | (n + 1),)) + payload[1:] + msgpack.packb("t") + msgpack.packb(0.5)
+        assert codec._fast_decoder(m.schema_for_key(key)).decode(dup) is None
+        with pytest.raises(m.MessageError, match="duplicate_key"):
+            m.decode(dup, key)
+
+
 def test_obstacles_decode_to_the_numbers_sent_and_to_ssvs() -> None:
     out = m.decode(msgpack.packb(EXAMPLES[m.KEY_OBSTACLES]), m.KEY_OBSTACLES)
     tri = out["obstacles"][1]["parts"][0]
@@ -288,7 +304,7 @@ def _mutated(key: str, path: tuple, value: object = "__delete__") -> dict:
             ("obstacles", 1, "parts", 0, "points", 1, 2),
             float("inf"),
             "not_finite",
-            "obstacles[1].parts[0].points[1, 2]",
+            "obstacles[1].parts[0].points[1][2]",
         ),
         (
             m.KEY_OBSTACLES,
@@ -463,7 +479,7 @@ def test_in_process_numpy_input_is_checked_too() -> None:
     msg["w0_F"][1, 4] = np.nan
     with pytest.raises(m.MessageError) as info:
         m.encode(msg, m.KEY_TELEMETRY)
-    assert info.value.reason == "not_finite" and "w0_F[1, 4]" in info.value.detail
+    assert info.value.reason == "not_finite" and "w0_F[1][4]" in info.value.detail
     msg["w0_F"] = np.zeros((3, 5))
     with pytest.raises(m.MessageError) as info:
         m.encode(msg, m.KEY_TELEMETRY)
@@ -474,35 +490,50 @@ def test_in_process_numpy_input_is_checked_too() -> None:
     assert info.value.reason == "wrong_type"
 
 
-def test_registered_decoder_validates_plan_step(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_an_int_beyond_floats_is_out_of_range_not_a_crash() -> None:
+    msg = m.message("walk_cmd", 0.0, stop=True, step_length=10**400)
+    with pytest.raises(m.MessageError) as info:
+        m.validate(msg, m.KEY_WALK)
+    assert info.value.reason == "out_of_range" and "step_length" in info.value.detail
+
+
+def test_registered_decoder_builds_plan_steps_from_the_validated_message(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from deploy.fuzz.examples import _tiny_plans
+
+    good = _tiny_plans()[0]  # (imports the plan's owner, which registers its own decoder)
     seen = []
 
     def strict(msg: dict) -> str:
         seen.append(msg)
-        if msg.get("index") != 7:
-            raise ValueError(f"index: must be 7, got {msg.get('index')!r}")
-        return "plan-7"
+        if msg["index"] != 4:
+            raise ValueError(f"index: must be 4, got {msg['index']!r}")
+        return "plan-4"
 
-    monkeypatch.setattr(m, "_decoders", {})
+    monkeypatch.setattr(m.decoders, "_decoders", {})
     m.register_decoder("lola.plan_step/1", strict)
-    good = {"schema": "lola.plan_step/1", "t": 1.0, "index": 7}
-    assert m.decode(msgpack.packb(good), m.KEY_PLAN_STEP) == "plan-7"
-    assert seen[0] == good  # the hook receives the whole message, envelope included
+    for payload in (m.encode(good, None, check=False), msgpack.packb(good)):  # fast, general
+        assert m.decode(payload, m.KEY_PLAN_STEP) == "plan-4"
+    # the decoder receives the validated message: every field, arrays as numpy arrays
+    assert seen[0]["t"] == good["t"] and isinstance(seen[0]["com"]["x"], np.ndarray)
+    assert _same(seen[0], seen[1])
     err = reject(m.KEY_PLAN_STEP, {**good, "index": 8})
-    assert err.reason == "invalid" and "index: must be 7" in err.detail
+    assert err.reason == "invalid" and "index: must be 4" in err.detail
     assert reject(m.KEY_PLAN_STEP, {**good, "t": float("nan")}).reason == "not_finite"
     assert (
         reject(m.KEY_PLAN_STEP, {k: v for k, v in good.items() if k != "t"}).reason
         == "missing_field"
     )
+    assert len(seen) == 3  # the declared schema refused the NaN and the missing t itself
     with pytest.raises(ValueError):
-        m.register_decoder("lola.obstacles/1", strict)  # built-in schemas keep their validator
+        m.register_decoder("lola.obstacles/1", strict)  # no owner: the dict is the result
 
 
 def test_without_a_decoder_plan_steps_are_rejected(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(m, "_decoders", {})
-    monkeypatch.setattr(m, "_PROVIDERS", {"plan_step": "no_such_module_for_tests"})
-    monkeypatch.setattr(m, "_provider_tried", set())
+    monkeypatch.setattr(m.decoders, "_decoders", {})
+    monkeypatch.setattr(m.decoders, "_PROVIDERS", {"plan_step": "no_such_module_for_tests"})
+    monkeypatch.setattr(m.decoders, "_provider_tried", set())
     err = reject(m.KEY_PLAN_STEP, {"schema": "lola.plan_step/1", "t": 1.0})
     assert err.reason == "no_decoder"
 
@@ -579,12 +610,42 @@ def _paths(obj: object, prefix: tuple = ()) -> list[tuple]:
     return out
 
 
+def _general(payload: bytes, key: str) -> object:
+    """What the general path alone (msgspec's fast path off) makes of the payload."""
+    codec.FAST = False
+    try:
+        return m.decode(payload, key)
+    except m.MessageError as err:
+        return err
+    finally:
+        codec.FAST = True
+
+
+def _same(a: object, b: object) -> bool:
+    if isinstance(a, dict):
+        return isinstance(b, dict) and list(a) == list(b) and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list):
+        return isinstance(b, list) and len(a) == len(b) and all(map(_same, a, b))
+    if isinstance(a, np.ndarray):
+        return (
+            isinstance(b, np.ndarray)
+            and (a.dtype, a.shape) == (b.dtype, b.shape)
+            and np.array_equal(a, b)
+        )
+    return type(a) is type(b) and a == b
+
+
 def _check_decodes_or_rejects(payload: bytes, key: str) -> None:
+    general = _general(payload, key)
     try:
         out = m.decode(payload, key)
     except m.MessageError as err:
         assert err.reason in m.REASONS
+        assert isinstance(general, m.MessageError) and str(general) == str(err)
         return
+    # the fast path accepts only what the general one accepts, and to the same values
+    if key != m.KEY_PLAN_STEP:
+        assert _same(out, general), (out, general)
     # what decodes is valid: it encodes and decodes again to the same JSON form
     again = m.decode(m.encode(out, key), key)
     assert m.to_jsonable(again) == m.to_jsonable(out)
@@ -623,7 +684,8 @@ def test_mutated_messages_never_crash_a_decoder(key: str, data: st.DataObject) -
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(key=st.sampled_from(KEYS), data=st.data())
 def test_flipped_bytes_never_crash_a_decoder(key: str, data: st.DataObject) -> None:
-    payload = bytearray(msgpack.packb(EXAMPLES[key]))
+    # the encoder's own form, which the fast path decodes: a flip there reaches it
+    payload = bytearray(m.encode(EXAMPLES[key], key))
     for _ in range(data.draw(st.integers(1, 4))):
         i = data.draw(st.integers(0, len(payload) - 1))
         payload[i] = data.draw(st.integers(0, 255))
@@ -633,23 +695,20 @@ def test_flipped_bytes_never_crash_a_decoder(key: str, data: st.DataObject) -> N
 # ---------------------------------------------------------------------------------------- docs
 
 
-def test_docs_describe_every_channel_and_field() -> None:
+def test_docs_hold_the_schema_sections_the_declarations_write() -> None:
     text = DOCS.read_text()
-    sections = {s.split("\n", 1)[0]: s for s in text.split("\n### ")[1:]}
     for reason in m.REASONS:
         assert f"| `{reason}` |" in text, f"reason {reason} is not documented"
-    for schema in m.SCHEMAS.values():
-        heads = [h for h in sections if f"`{schema.id}`" in h and f"`{schema.key}`" in h]
-        assert heads, f"no section for {schema.key} ({schema.id})"
-        if schema.body is None:
-            continue
-        section = sections[heads[0]]
+    assert docs.schemas_text() in text, (
+        "docs/channels.md differs from the schemas: python -m rt_core.messages.docs --write "
+        "docs/channels.md"
+    )
+    for schema in m.SCHEMAS.values():  # every field has a row in its schema's section
+        sec = docs.section(schema)
         for struct in schema.body.nested():
             for name in struct.fields:
-                if struct is schema.body and name in ("schema", "t"):
-                    assert f"| `{name}` |" in text  # the envelope table
-                    continue
-                assert f"| `{name}` |" in section, f"{schema.id}: field {name} is not documented"
+                if not (struct is schema.body and name in ("schema", "t")):
+                    assert f"| `{name}` |" in sec, f"{schema.id}: field {name}"
 
 
 # ------------------------------------------------------------------------ small-array fast path
@@ -665,15 +724,16 @@ _ELEMENT = st.one_of(
 
 
 def _general_check(spec: m.FloatArray, value, where: str = "x"):
-    """The general path alone (the fast path switched off): an array, or the MessageError's reason."""
-    fast = m.FloatArray._small_valid
+    """The element-wise path alone (the small-list and large-list paths switched off): an array,
+    or the MessageError's reason."""
+    small, large = m.FloatArray._small_valid, m.FloatArray._large_list
     try:
-        m.FloatArray._small_valid = lambda self, v: None
+        m.FloatArray._small_valid = m.FloatArray._large_list = lambda self, v: None
         return spec.check(value, where)
     except m.MessageError as err:
         return err.reason
     finally:
-        m.FloatArray._small_valid = fast
+        m.FloatArray._small_valid, m.FloatArray._large_list = small, large
 
 
 @settings(max_examples=400, deadline=None)
@@ -686,11 +746,15 @@ def _general_check(spec: m.FloatArray, value, where: str = "x"):
             m.FloatArray((2, 3)),
             m.FloatArray((None, 3), min_len=1),
             m.FloatArray((None,), lo=0.0, lo_open=True),
+            m.FloatArray((None, 3), lo=(-1.0, -2.0, -3.0), hi=(1.0, 2.0, 3.0), min_len=1),
         ]
     ),
+    reps=st.sampled_from([1, 30]),  # 30: past SMALL_ARRAY numbers, the large-list path
 )
-def test_the_small_array_path_accepts_and_refuses_what_the_general_one_does(rows, spec):
-    value = [r[0] for r in rows] if len(spec.shape) == 1 else rows
+def test_the_small_and_large_list_paths_accept_and_refuse_what_the_general_one_does(
+    rows, spec, reps
+):
+    value = [r[0] for r in rows] * reps if len(spec.shape) == 1 else rows * reps
     want = _general_check(spec, value)
     try:
         got = spec.check(value, "x")

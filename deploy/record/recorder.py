@@ -167,8 +167,11 @@ class RunRecorder:
     def write_payload(self, topic: str, payload: bytes, t: float | None = None) -> bool:
         """Decode a msgpack payload received on ``topic`` (bounded, validated) and record it."""
         try:
-            raw = msgs.unpack(payload, msgs.max_bytes_for_key(topic))
-            norm = msgs.validate(raw, topic)
+            if msgs.schema_for_key(topic).owner is None:  # the validated dict is what is recorded
+                raw = norm = msgs.decode(payload, topic)
+            else:  # a plan: recorded as sent, after its decoder accepted it
+                raw = msgs.unpack(payload, msgs.max_bytes_for_key(topic))
+                norm = msgs.validate(raw, topic)
         except msgs.MessageError as err:
             self._reject(topic, err.on(topic), t)
             return False
@@ -177,7 +180,7 @@ class RunRecorder:
 
     def _write_valid(self, topic: str, raw: Mapping[str, Any], norm: Any, t: float | None) -> None:
         schema_id = str(raw["schema"])
-        builtin = msgs.SCHEMAS[schema_id].body is not None
+        builtin = msgs.SCHEMAS[schema_id].owner is None  # else norm is the built object
         body = msgs.to_jsonable(norm if builtin else raw)
         data = json.dumps(body, separators=(",", ":"), allow_nan=False).encode()
         self._add(topic, schema_id, data, t, float(raw["t"]))
