@@ -5,7 +5,8 @@
 
 Exits 0 when the run completed and every part ended cleanly (the report's ``success`` is printed,
 not the exit status: a robot that fell still ran correctly). SCENARIO is a scenario file or a
-built-in name (flat, exp1, exp2, soak; default flat).
+built-in name (``rt_core.world.scenario.builtin_names``: flat, exp1, exp2, exp1_paper,
+exp2_paper, soak; default flat).
 
 When a process failed the exit status is 1 and the message names it (``deploy.launch``); when
 only the recorder failed and was replaced, the run went on to its end: the report (of all the
@@ -30,7 +31,7 @@ import time
 from pathlib import Path
 
 from deploy.config_cmd import add_config_flags, config_of
-from rt_core.world.scenario import PLANT_PROFILES
+from rt_core.world.scenario import PLANT_PROFILES, builtin_names
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -38,7 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "scenario",
         nargs="?",
         default="flat",
-        help="scenario file or built-in name (flat, exp1, exp2, soak)",
+        help=f"scenario file or built-in name ({', '.join(builtin_names())})",
     )
     p.add_argument(
         "--mode",

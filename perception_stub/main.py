@@ -42,7 +42,7 @@ from perception_stub.timeline import Timeline, TimelineError
 from rt_core import messages as msgs
 from rt_core.messages import MessageError
 from rt_core.model.ssv_model import SSV
-from rt_core.world.scenario import ScenarioError, load_scenario
+from rt_core.world.scenario import ScenarioError, builtin_names, load_scenario
 
 log = logging.getLogger("lola.perception")
 
@@ -507,7 +507,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--run-dir", type=Path, required=True, help="the group's run directory (zenoh sockets)"
     )
     p.add_argument(
-        "--scenario", required=True, help="scenario file or built-in name (flat, exp1, exp2)"
+        "--scenario",
+        required=True,
+        help=f"scenario file or built-in name ({', '.join(builtin_names())})",
     )
     p.add_argument(
         "--rate",

@@ -439,7 +439,7 @@ def builtin_names() -> list[str]:
 
 
 def resolve_scenario_path(path_or_name: str | Path) -> Path:
-    """A built-in name (``flat``, ``exp1``, ``exp2``) or a path -> the file's path."""
+    """A built-in name (``builtin_names``: ``flat``, ``exp1``, ...) or a path -> the file's path."""
     s = str(path_or_name)
     p = Path(s)
     if isinstance(path_or_name, Path) or p.suffix == ".toml" or "/" in s or p.exists():
