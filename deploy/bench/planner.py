@@ -28,6 +28,7 @@ Every timing is given as its median (p50), 99th percentile (p99) and maximum, wi
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import gc
 import json
 import os
@@ -44,7 +45,8 @@ from planner.service import StepPlanner
 from rt_core.model.ssv_model import SSV
 from rt_core.process_startup import collect_when_idle, freeze_startup_heap
 from rt_core.walking.com_preview import preview_gains
-from rt_core.walking.pattern import CoMState, PatternParams, WalkingPattern
+from rt_core.config import default_config
+from rt_core.walking.pattern import CoMState, WalkingPattern, preview_height
 from rt_core.walking.step_plan import StepPlan
 from rt_core.walking.step_sequence import WalkCommand
 
@@ -181,11 +183,11 @@ def run(
     repeat: int, samples: int, foot_mass: float = 0.0, ssta_repeat: int = 20, soak: int = 1
 ) -> dict:
     load_before = list(os.getloadavg())
-    params = PatternParams(foot_mass=foot_mass)
+    params = dataclasses.replace(default_config().planner.pattern, foot_mass=foot_mass)
     t0 = time.perf_counter()
     preview_gains.cache_clear()
     preview_gains(
-        params.preview_height,
+        preview_height(params),
         params.dt,
         params.preview_horizon,
         params.zmp_weight,
