@@ -28,7 +28,8 @@ from rt_core import messages as msgs
 SEED = int(os.environ.get("LOLA_FUZZ_SEED", DEFAULT_SEED))
 N = 100_000
 MESSAGE_CHANNELS = [c for c in CHANNELS if c in message_examples()]
-#: defects of the planner's decoder (rt_core/walking/step_plan.py StepPlan.from_msg) found by this fuzzer,
+#: defects of the planner's decoder (StepPlan.from_msg, rt_core/walking/step_plan.py) found by
+#: this fuzzer,
 #: owned by the planner; plan_step's test expects them until they are fixed (xfail, strict)
 PLANNER_DEFECTS = ("invalid_accepted", "masked_crashes")
 

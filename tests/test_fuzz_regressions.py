@@ -231,7 +231,8 @@ def test_a_scenario_at_every_bound_loads_and_can_be_sent() -> None:
         .replace("size = [0.08, 0.35, 0.161]", f"size = [{sc.MAX_SIZE}, 0.35, 0.161]")
         .replace(
             "position = [1.2, -0.11, 0.0]",
-            f"position = [{sc.MAX_POSITION}, -0.11, 0.0]\nyaw = {sc.MAX_YAW}\nvelocity = [{sc.MAX_SPEED}, 0, 0]",
+            f"position = [{sc.MAX_POSITION}, -0.11, 0.0]\nyaw = {sc.MAX_YAW}\n"
+            f"velocity = [{sc.MAX_SPEED}, 0, 0]",
         )
     )
     s = loads_scenario(text, "s.toml")
@@ -284,7 +285,7 @@ def test_a_scenario_at_every_bound_loads_and_can_be_sent() -> None:
     assert math.isfinite(o.vanish_at) is False  # no vanish_at: the object stays
 
 
-# ------------------------------------------------------------------------------ the obstacle service
+# ------------------------------------------------------------------------------ obstacle service
 
 
 @pytest.mark.parametrize("op", [[1], {"a": 1}])

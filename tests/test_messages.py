@@ -1,4 +1,4 @@
-"""Message schemas: round trips, every rejection reason, bounded unpacking, and fuzzing of the decoders."""
+"""Message schemas: round trips, every rejection reason, bounded unpacking, fuzzing the decoders."""
 
 from __future__ import annotations
 

@@ -42,10 +42,10 @@ import numpy as np
 
 from deploy.machine import cpu_model, machine_name
 from planner.service import StepPlanner
+from rt_core.config import default_config
 from rt_core.model.ssv_model import SSV
 from rt_core.process_startup import collect_when_idle, freeze_startup_heap
 from rt_core.walking.com_preview import preview_gains
-from rt_core.config import default_config
 from rt_core.walking.pattern import CoMState, WalkingPattern, preview_height
 from rt_core.walking.step_plan import StepPlan
 from rt_core.walking.step_sequence import WalkCommand
