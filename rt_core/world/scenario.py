@@ -426,6 +426,8 @@ def _parse_params(raw: Any, src: str) -> dict[str, Any]:
     problem named with its key) so that a scenario with a bad parameter never starts a run."""
     if not isinstance(raw, Mapping):
         raise _fail(src, "params", "must be a table ([params])")
+    if not raw:
+        return {}
     try:
         load_config(raw)
     except ConfigError as exc:
