@@ -116,6 +116,7 @@ class LockstepRun:
         }
         self.recorder = RunRecorder(opts.record, metadata=meta, config=cfg) if opts.record else None
         self._next_plan = 0
+        self._plan_state: CoMState | None = None  # the CoM state the last plan started from
         self._objects_on = None
         self.timeline = Timeline.from_scenario(opts.scenario)
         self._sensed: tuple | None = None
@@ -155,18 +156,34 @@ class LockstepRun:
             res = self.planner.plan(i, state)
             self.queue.push(res.plan)
             self._next_plan += 1
-            if self.recorder is not None:
-                self.recorder.write(msgs.KEY_PLAN_STEP, res.plan.to_msg(stamp=t), t)
-            self._write(
-                msgs.KEY_PLAN_STATS,
-                {
-                    "step_index": i,
-                    "plan_time": res.plan_time,
-                    "latency": res.plan_time,
-                    "late": res.plan_time > self.config.planner.plan_budget,
-                },
-                t,
-            )
+            self._plan_state = state
+            self._record_plan(res, t)
+
+    def _revise_queued(self, t: float) -> None:
+        """The queued plan of a step not begun, re-planned for the obstacles just seen, while it
+        can still reach the controller within the planner's budget (as the planner process)."""
+        q = self.queue.plans
+        if not q or t + self.config.planner.plan_budget >= q[-1].t_start:
+            return
+        res = self.planner.revise(q[-1], self._plan_state)
+        if res is not None:
+            q[-1] = res.plan
+            self._record_plan(res, t)
+
+    def _record_plan(self, res, t: float) -> None:
+        i = res.plan.index
+        if self.recorder is not None:
+            self.recorder.write(msgs.KEY_PLAN_STEP, res.plan.to_msg(stamp=t), t)
+        self._write(
+            msgs.KEY_PLAN_STATS,
+            {
+                "step_index": i,
+                "plan_time": res.plan_time,
+                "latency": res.plan_time,
+                "late": res.plan_time > self.config.planner.plan_budget,
+            },
+            t,
+        )
 
     def _perceive(self, t: float, record: bool = True) -> None:
         """The perception stub's snapshot, to the controller (RCA) and planner (SSTA) on change."""
@@ -180,6 +197,8 @@ class LockstepRun:
         self._obstacle_ssvs = [s for ssvs in obstacles.values() for s in ssvs]
         self.controller.set_obstacles(obstacles)
         self.planner.set_obstacles(obstacles)
+        if record:
+            self._revise_queued(t)
         self._write(msgs.KEY_OBSTACLES, {"source": "perception", **snap.message_fields()}, t)
 
     def _sync_objects(self, t: float) -> None:

@@ -61,10 +61,40 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         node.status("running")
         collected = time.monotonic()
+        last: tuple | None = None  # (the last plan sent, the CoM state it started from)
+        budget = cfg.planner.plan_budget
+
+        def send(plan, plan_time: float, asked: float, i: int) -> None:
+            t = node.now()
+            # the planner's own output: encoded without re-validating it (2-3 ms of Python for a
+            # 29 KB plan, on the controller's CPU); every receiver validates what it decodes
+            node.session.put(
+                msgs.KEY_PLAN_STEP, msgs.encode(plan.to_msg(stamp=t), None, check=False)
+            )
+            latency = max(0.0, t - asked)
+            node.publish(
+                msgs.KEY_PLAN_STATS,
+                msgs.message(
+                    "plan_stats",
+                    t,
+                    step_index=i,
+                    plan_time=plan_time,
+                    latency=latency,
+                    late=latency > budget,
+                ),
+            )
+
         while not node.stop_requested:
             snaps = node.receive(obstacles, msgs.KEY_OBSTACLES)
             if snaps and hasattr(planner, "set_obstacles") and not args.no_ssta:
                 planner.set_obstacles(msgs.obstacle_ssvs(snaps[-1]))
+                # the last plan sent, while its step has not begun: re-planned for what is new
+                now = node.now()
+                if last is not None and now + budget < last[0].t_start:
+                    rev = planner.revise(*last)
+                    if rev is not None:
+                        last = (rev.plan, last[1])
+                        send(rev.plan, rev.plan_time, now, rev.plan.index)
             for req in node.receive(requests, msgs.KEY_PLAN_REQUEST):
                 i = int(req["step_index"])
                 if not 0 <= i < planner.n_plans:
@@ -80,24 +110,8 @@ def main(argv: list[str] | None = None) -> int:
                     None if i == 0 else CoMState.from_vectors(com["pos"], com["vel"], com["acc"])
                 )
                 res = planner.plan(i, state)
-                t = node.now()
-                # the planner's own output: encoded without re-validating it (2-3 ms of Python for a
-                # 29 KB plan, on the controller's CPU); every receiver validates what it decodes
-                node.session.put(
-                    msgs.KEY_PLAN_STEP, msgs.encode(res.plan.to_msg(stamp=t), None, check=False)
-                )
-                latency = max(0.0, t - float(req["t"]))
-                node.publish(
-                    msgs.KEY_PLAN_STATS,
-                    msgs.message(
-                        "plan_stats",
-                        t,
-                        step_index=i,
-                        plan_time=res.plan_time,
-                        latency=latency,
-                        late=latency > cfg.planner.plan_budget,
-                    ),
-                )
+                last = (res.plan, state)
+                send(res.plan, res.plan_time, float(req["t"]), i)
                 collect_when_idle()  # the next request is a step away
                 collected = time.monotonic()
             if (

@@ -65,6 +65,22 @@ def _same_walk(new: SSTAResult, old: SSTAResult, first: int, keep: float) -> boo
     )
 
 
+def _same_step(a: StepPlan, b: StepPlan) -> bool:
+    """The two plans of one step land the same foot at the same place, at the same time, over
+    the same swing (1e-9)."""
+    if (a.kind, a.swing, a.t_end, a.t_touchdown) != (b.kind, b.swing, b.t_end, b.t_touchdown):
+        return False
+    if any(abs(x - y) > 1e-9 for s in ("r", "l") for x, y in zip(a.feet_end[s], b.feet_end[s])):
+        return False
+    if (a.swing_traj is None) != (b.swing_traj is None):
+        return False
+    if a.swing_traj is not None:
+        for t in np.linspace(a.t_liftoff, a.t_touchdown, 25):
+            if np.max(np.abs(np.subtract(a.swing_traj.eval(t)[0], b.swing_traj.eval(t)[0]))) > 1e-9:
+                return False
+    return True
+
+
 class StepPlanner:
     """Plans one step per request from the walk command and the newest obstacle set."""
 
@@ -216,6 +232,35 @@ class StepPlanner:
         earlier, self._pending_time = self._pending_time, 0.0
         self._refresh(advance=True)
         self._pending_time = 0.0  # counted in this call's own time
+        return self._plan(index, state, t0, earlier)
+
+    def revise(self, plan: StepPlan, state: CoMState | None) -> PlanResult | None:
+        """A new plan of ``plan``'s step (the last one planned, not yet started) when the obstacles
+        changed it, else None. ``state`` is the CoM state the plan started from (its request's).
+
+        Steps already planned are fixed because the controller holds them; a queued plan whose
+        step has not begun can still be replaced (``rt_core.controller.watchdog.plan_refusal``),
+        so an obstacle seen after that plan was sent still shapes the step that reaches it."""
+        index = plan.index
+        if not (self.ssta_enabled and self.config.revise_plans) or index != self._planned - 1:
+            return None
+        moved = not self._obstacles.close_to(self._planned_obstacles, self.config.replan_tolerance)
+        if not moved:
+            return None
+        t0 = time.perf_counter()
+        earlier, self._pending_time = self._pending_time, 0.0
+        self._planned = index
+        self._refresh()
+        self._pending_time = 0.0
+        res = self._plan(index, state, t0, earlier)
+        new = res.plan
+        if _same_step(new, plan):  # the queued plan stays; the later steps follow the new obstacles
+            self.plan_times.pop()
+            return None
+        new.revision = plan.revision + 1
+        return res
+
+    def _plan(self, index, state, t0: float, earlier: float) -> PlanResult:
         n = self.pattern.n_plans
         if (
             isinstance(index, bool)

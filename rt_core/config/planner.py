@@ -41,10 +41,12 @@ class PatternParams:
 @dataclass(frozen=True)
 class PlannerParams:
     """The planner process: its budget per plan (the paper's 10 cycles), the stance soles' margin
-    to an obstacle's box, and when a changed obstacle set leads to re-planning (rca.md)."""
+    to an obstacle's box, when a changed obstacle set leads to re-planning (rca.md), and whether
+    the queued plan of a step not yet begun is revised for obstacles seen after it was sent."""
 
     plan_budget: float = param(1e-3, 1.0, "s")
     foothold_margin: float = param(0, 0.5, "m")
     replan_tolerance: float = param(0, 0.1, "m")
     keep_footholds: float = param(0, 0.1, "m")
+    revise_plans: bool = param()
     pattern: PatternParams = param()

@@ -42,7 +42,7 @@ from rt_core.controller.pipe_link import LinkError, LoopEnd, decode_payload, mak
 from rt_core.controller.plan_reference import PlanQueue
 from rt_core.controller.telemetry import TelemetryBuffer
 from rt_core.controller.walking_controller import MODE_HOLD, WalkingController
-from rt_core.controller.watchdog import STANDING_DETAIL, plan_refusal
+from rt_core.controller.watchdog import STANDING_DETAIL, is_revision, plan_refusal
 from rt_core.model.posture import standing_configuration, standing_targets
 from rt_core.model.robot_model import RobotModel
 from rt_core.rt_loop import PeriodicLoop, configure_realtime
@@ -207,6 +207,8 @@ class ControllerProcess:
         self.last_plan: StepPlan | None = None
         self.fallback = False
         self.late_plans = 0
+        self.revisions = 0  # queued plans replaced by the planner's revision before their step
+        self.late_revisions = 0  # revisions that came after their step had begun (not used)
         self.plan_latency: list[
             tuple[float, float]
         ] = []  # (request -> loop, bridge -> loop) per plan, s
@@ -245,6 +247,15 @@ class ControllerProcess:
         while self.link.plans:
             at_bridge, plan = self.link.plans.popleft()
             if self.fallback or not isinstance(plan, StepPlan):
+                continue
+            if is_revision(plan, self.last_plan):
+                q = self.queue.plans
+                if q and q[-1] is self.last_plan and t < plan.t_start - self.dt:
+                    q[-1] = plan  # its step has not begun: the revised plan replaces it
+                    self.last_plan = plan
+                    self.revisions += 1
+                else:
+                    self.late_revisions += 1  # it began with the plan it had: kept
                 continue
             refused = plan_refusal(plan, self.last_plan)
             if refused is not None:  # a duplicate, out of order or stale plan: counted, not used

@@ -72,9 +72,21 @@ class ObstacleWatch:
         return self.age(now) > self.max_age
 
 
+def is_revision(plan: Any, last: Any | None) -> bool:
+    """``plan`` replaces ``last``: the same step, a higher revision, the same start (the planner
+    re-planned a step not yet begun for obstacles it saw after sending it)."""
+    return (
+        last is not None
+        and plan.index == last.index
+        and getattr(plan, "revision", 0) > getattr(last, "revision", 0)
+        and math.isclose(plan.t_start, last.t_start, rel_tol=0.0, abs_tol=PLAN_CONTINUITY)
+    )
+
+
 def plan_refusal(plan: Any, last: Any | None) -> MessageError | None:
     """Why the controller must not queue ``plan`` after ``last`` (None: it may), for plans with
-    ``index``, ``t_start`` and ``t_end``."""
+    ``index``, ``t_start`` and ``t_end``; a revision of ``last`` (``is_revision``) is judged by
+    the caller, who knows whether ``last`` has begun."""
     expected = last.index + 1 if last is not None else 0
     if plan.index != expected:
         kind = "a duplicate" if plan.index < expected else "out of order"

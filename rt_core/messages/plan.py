@@ -14,6 +14,9 @@ import numpy as np
 from rt_core.messages.errors import MessageError
 from rt_core.messages.spec import Field, Float, FloatArray, Int, ListOf, Str, Struct
 
+#: revisions of one step's plan: far beyond the few a step's half-second window can hold
+MAX_REVISION = 1000
+
 KINDS = ("walk", "close", "stand")
 SIDE_CHOICES = ("right", "left", "none")
 #: the swing polynomials' coordinates (rt_core.walking.swing.COORDS)
@@ -166,6 +169,13 @@ SSTA_LIST = ListOf(SSTA_DECISION, MAX_SSTA_ENTRIES)
 #: the plan's fields after the envelope, in the order StepPlan.to_msg writes them
 PLAN_STEP_FIELDS: dict[str, Field] = {
     "index": Field(Int(0), "1", "the step's index in the walk"),
+    "revision": Field(
+        Int(0, MAX_REVISION),
+        "1",
+        "0, or higher for a plan that replaces a queued plan of the same step not yet started "
+        "(the obstacles changed); absent: 0",
+        required=False,
+    ),
     "kind": Field(Str(choices=KINDS), doc="a step, the closing step or the standing phase"),
     "stance": Field(Str(choices=SIDE_CHOICES), doc="the supporting foot; none when standing"),
     "swing": Field(Str(choices=SIDE_CHOICES), doc="the swinging foot; none when standing"),

@@ -130,10 +130,13 @@ class StepPlan:
         t_zmp_blend_end: float,
         ssta: list[dict] | None = None,
         checked: bool = False,
+        revision: int = 0,
     ) -> None:
         """``ssta``: the SSTA decisions of this step (see the module docstring), checked like a
         message's unless ``checked`` (they come from a validated message)."""
         self.index, self.kind, self.stance, self.swing = index, kind, stance, swing
+        #: 0; higher for a plan that replaces the queued, not yet started plan of the same step
+        self.revision = int(revision)
         self.t_start, self.t_liftoff, self.t_touchdown, self.t_end = (
             t_start,
             t_liftoff,
@@ -298,6 +301,8 @@ class StepPlan:
             },
             "ssta": [dict(e) for e in self.ssta],
         }
+        if self.revision:
+            msg["revision"] = int(self.revision)
         if swing is None:  # absent rather than None: rt_core.messages.encode drops None entries
             del msg["swing_traj"]
         return msg
@@ -354,6 +359,7 @@ class StepPlan:
             zm["t_blend_end"],
             _ssta_items(m["ssta"] or []),
             checked=True,
+            revision=m.get("revision") or 0,
         )
 
 

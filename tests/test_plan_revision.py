@@ -1,0 +1,126 @@
+"""Plan revisions: an obstacle seen after the plan of the step into it was sent, while that step
+has not begun, re-plans the step; the controller, the report and the lockstep run take the revised
+plan by the same rule."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+from params import CONFIG
+
+from deploy.report.build import _plan_chain
+from planner.service import StepPlanner
+from rt_core.controller.watchdog import is_revision, plan_refusal
+from rt_core.model.ssv_model import SSV
+from rt_core.walking.pattern import CoMState
+from rt_core.walking.step_sequence import WalkCommand
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = ROOT / "tests" / "scenarios" / "late_after_request.toml"
+
+
+def _box_ssv(x: float, y: float, half_w: float = 0.3, h: float = 0.05) -> list[SSV]:
+    """A low line-SSV across the path at x (a box seen by perception)."""
+    pts = np.array([[x, y - half_w, h / 2], [x, y + half_w, h / 2]])
+    return [SSV("line", pts, h / 2)]
+
+
+def _planned(sp: StepPlanner, n: int):
+    plans, state = [], None
+    for i in range(n):
+        res = sp.plan(i, state)
+        plans.append((res.plan, state))
+        state = CoMState.of_plan_end(res.plan)
+    return plans
+
+
+def test_a_new_obstacle_before_the_queued_step_begins_replans_it():
+    sp = StepPlanner(WalkCommand(10, 0.3))
+    plans = _planned(sp, 4)
+    last, state = plans[-1]
+    swing = last.swing
+    # an obstacle right where that step's swing foot lands
+    x, y = last.feet_end[swing][0], last.feet_end[swing][1]
+    sp.set_obstacles({"late": _box_ssv(x, y)})
+    rev = sp.revise(last, state)
+    assert rev is not None and rev.plan.index == last.index and rev.plan.revision == 1
+    assert rev.plan.t_start == last.t_start and rev.plan.feet_start == last.feet_start
+    moved = np.hypot(*np.subtract(rev.plan.feet_end[swing][:2], last.feet_end[swing][:2]))
+    assert moved > 0.05  # the landing left the obstacle
+    assert sp.revise(rev.plan, state) is None  # nothing new since: no second revision
+
+
+def test_no_revision_without_a_change_of_the_step_or_when_switched_off():
+    sp = StepPlanner(WalkCommand(10, 0.3))
+    last, state = _planned(sp, 4)[-1]
+    far = {"far": _box_ssv(last.feet_end["r"][0] + 3.0, 0.0)}
+    sp.set_obstacles(far)
+    assert sp.revise(last, state) is None  # far ahead: this step is unchanged
+    off = StepPlanner(WalkCommand(10, 0.3), config=replace(CONFIG.planner, revise_plans=False))
+    last, state = _planned(off, 4)[-1]
+    off.set_obstacles(
+        {"late": _box_ssv(last.feet_end[last.swing][0], last.feet_end[last.swing][1])}
+    )
+    assert off.revise(last, state) is None
+
+
+def test_only_the_last_plan_sent_can_be_revised():
+    sp = StepPlanner(WalkCommand(10, 0.3))
+    plans = _planned(sp, 4)
+    earlier, state = plans[-2]
+    sp.set_obstacles({"late": _box_ssv(earlier.feet_end[earlier.swing][0], 0.0)})
+    assert sp.revise(earlier, state) is None
+
+
+def _p(index, t_start, t_end, revision=0, t=0.0):
+    return SimpleNamespace(index=index, t_start=t_start, t_end=t_end, revision=revision, t=t)
+
+
+def test_the_controllers_rule_for_a_revision():
+    last = _p(3, 3.0, 4.0)
+    assert is_revision(_p(3, 3.0, 4.2, revision=1), last)
+    assert not is_revision(_p(3, 3.0, 4.0, revision=0), last)  # a duplicate
+    assert not is_revision(_p(3, 3.1, 4.0, revision=1), last)  # not the same step's start
+    assert plan_refusal(_p(3, 3.0, 4.0, revision=0), last) is not None  # duplicates still refused
+
+
+def test_the_report_takes_a_revision_sent_before_its_step_began():
+    msg = lambda i, ts, te, rev, t: {  # noqa: E731
+        "index": i,
+        "t_start": ts,
+        "t_end": te,
+        "revision": rev,
+        "t": t,
+    }
+    base = [(0, msg(0, 0.0, 1.0, 0, 0.0)), (0, msg(1, 1.0, 2.0, 0, 0.7))]
+    in_time = _plan_chain(base + [(0, msg(1, 1.0, 2.5, 1, 0.9)), (0, msg(2, 2.5, 3.0, 0, 2.2))])
+    assert [(p["index"], p["revision"]) for p in in_time] == [(0, 0), (1, 1), (2, 0)]
+    late = _plan_chain(base + [(0, msg(1, 1.0, 2.5, 1, 1.1)), (0, msg(2, 2.0, 3.0, 0, 1.7))])
+    assert [(p["index"], p["revision"]) for p in late] == [(0, 0), (1, 0), (2, 0)]
+
+
+def test_lockstep_a_box_seen_after_the_plan_was_sent_is_avoided_only_with_revisions(tmp_path):
+    out = {}
+    for flag in ("true", "false"):
+        rec = tmp_path / f"{flag}.mcap"
+        run = subprocess.run(
+            [sys.executable, "-m", "deploy.cli", "launch", str(SCENARIO), "--mode", "lockstep"]
+            + ["--json", "--record", str(rec), "--set", f"planner.revise_plans={flag}"],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            check=True,
+        )
+        out[flag] = json.loads(run.stdout)
+    assert out["false"]["collisions"]["robot_obstacle_contacts"] > 0  # the case is real
+    on = out["true"]
+    assert on["collisions"]["robot_obstacle_contacts"] == 0
+    assert on["collisions"]["min_true_clearance_m"] > 0.0
+    assert not on["walking"]["fell"]
+    assert on["walking"]["steps_completed"] == on["walking"]["steps_planned"]
