@@ -35,6 +35,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "deploy.fuzz",
         "feed every decoder generated bad input; count accepted, rejected and crashes per channel",
     ),
+    "campaign": (
+        "deploy.campaign.cmd",
+        "draw seeded scenes, run them in lockstep in parallel and count how each ended",
+    ),
     "certs": (
         "deploy.certs",
         "make a CA and per-role TLS certificates for a multi-host group (mutual TLS, access control)",

@@ -37,7 +37,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="realtime: the process group on the wall clock; lockstep: deterministic, one process",
     )
     p.add_argument(
-        "--duration", type=float, default=None, help="run length in s (default: the walk plus 2 s)"
+        "--duration",
+        type=float,
+        default=None,
+        help="run length in s (default: the scenario's duration, else the walk plus 2 s)",
     )
     p.add_argument(
         "--record",
@@ -117,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
 
         opts = RunOptions(
             scenario,
-            duration=args.duration,
+            duration=args.duration if args.duration is not None else scenario.duration,
             record=record,
             rca=not args.no_rca,
             ssta=not args.no_ssta,
@@ -166,7 +169,9 @@ def _run_group(args: argparse.Namespace, scenario, record: Path) -> tuple[int, s
         {o.id: list(o.ssvs) for o in Timeline.from_scenario(scenario).snapshot(0.0).obstacles}
     )
     seq = planner.sequence
-    duration = args.duration if args.duration is not None else seq[-1].t_end + 2.0
+    duration = args.duration if args.duration is not None else scenario.duration
+    if duration is None:
+        duration = seq[-1].t_end + 2.0
     launcher = Launcher(
         LaunchOptions(
             scenario=args.scenario,

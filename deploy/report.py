@@ -197,7 +197,11 @@ def _side(name: str | None) -> str | None:
     return {"right": "r", "left": "l", "r": "r", "l": "l"}.get(name) if name else None
 
 
-def walking_section(run: RunData) -> dict[str, Any]:
+def touchdown_matches(run: RunData) -> tuple[list[float], list[float], int]:
+    """(touchdown errors, step errors, swings planned): every planned swing matched to the nearest
+    unused touchdown of that foot within TOUCHDOWN_WINDOW of its planned touchdown, before any
+    fall; the errors in plan order (m), one per completed step (a step error only where the
+    touchdown carries the stance foot's position)."""
     fall_t = min((e["t"] for e in run.events if e["kind"] == "fall"), default=np.inf)
     touchdowns = [e for e in run.events if e["kind"] == "touchdown" and e["t"] < fall_t]
     used: set[int] = set()
@@ -227,6 +231,12 @@ def walking_section(run: RunData) -> dict[str, Any]:
             if e.get("stance_position") is not None:  # the step as the stance foot saw it
                 step = np.asarray(e["position"][:2]) - np.asarray(e["stance_position"][:2])
                 step_errors.append(float(np.linalg.norm(step - (target - stance))))
+    return errors, step_errors, planned
+
+
+def walking_section(run: RunData) -> dict[str, Any]:
+    fall_t = min((e["t"] for e in run.events if e["kind"] == "fall"), default=np.inf)
+    errors, step_errors, planned = touchdown_matches(run)
     # the plans recorded up to the standing phase are the walk as it was finally planned (SSTA may
     # add or drop steps after the start); without the standing phase (a cut run) the launcher's count
     stand = [int(p["index"]) for p in run.plans if p.get("kind") == "stand"]
@@ -332,7 +342,11 @@ def ssta_section(run: RunData) -> list[dict]:
 
 
 def build_report(path: str | Path) -> dict[str, Any]:
-    run = load_run(path)
+    return report_of(load_run(path))
+
+
+def report_of(run: RunData) -> dict[str, Any]:
+    """The report of a recording already read (``load_run``)."""
     walking = walking_section(run)
     collisions = collisions_section(run)
     t = run.telemetry.get("t_cycle", np.zeros(1))

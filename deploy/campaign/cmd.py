@@ -1,0 +1,118 @@
+"""``lola campaign [--n N] [--seed S] [--plant P] [--plant-seed-base K] [--no-rca] [--jobs J]
+[--json] [--out DIR] [--kinds static,late,turning,moving]``.
+
+Draws N scenes (scene i from seed S + i, docs/campaign.md), runs each in lockstep in a pool of J
+worker processes, classifies it, and prints the campaign's summary (text, or ``lola.campaign/1``
+JSON). ``--out`` (default ``runs/campaign-<S>/``) gets ``campaign.json``, every failed scene's
+scenario file and recording, and the plots. Exit 0 when every scene ran, 1 when one ended in an
+exception (class ``error``), 2 for bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+MAX_SCENES = 100_000
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from deploy.campaign import KINDS
+
+    p.add_argument("--n", type=int, default=40, help="number of scenes (default 40)")
+    p.add_argument(
+        "--seed", type=int, default=0, help="campaign seed S: scene i uses seed S + i (default 0)"
+    )
+    p.add_argument(
+        "--plant", default="ideal", help="simulated plant profile (default ideal: today's plant)"
+    )
+    p.add_argument(
+        "--plant-seed-base",
+        type=int,
+        default=0,
+        metavar="K",
+        help="scene i's plant is drawn from seed K + i (default 0)",
+    )
+    p.add_argument(
+        "--no-rca", action="store_true", help="switch the reactive collision avoidance off"
+    )
+    p.add_argument(
+        "--jobs", type=int, default=None, help="worker processes (default: the machine's cores)"
+    )
+    p.add_argument("--json", action="store_true", help="print the lola.campaign/1 JSON")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="directory for the JSON, failed scenes and plots (default runs/campaign-<seed>/)",
+    )
+    p.add_argument(
+        "--kinds",
+        default=",".join(KINDS),
+        help=f"comma-separated scene kinds to draw from (default {','.join(KINDS)})",
+    )
+
+
+def _fail(msg: str) -> int:
+    print(f"lola campaign: {msg}", file=sys.stderr)
+    return 2
+
+
+def run(args: argparse.Namespace) -> int:
+    from deploy.campaign import plant as plant_mod
+    from deploy.campaign import plots, summary
+    from deploy.campaign.progress import Progress
+    from deploy.campaign.run import campaign_tasks, default_jobs, run_tasks
+    from deploy.campaign.scenes import GENERATOR, SceneError, parse_kinds
+
+    if not 1 <= args.n <= MAX_SCENES:
+        return _fail(f"--n must be in 1..{MAX_SCENES}, got {args.n}")
+    if args.seed < 0 or args.plant_seed_base < 0:
+        return _fail("--seed and --plant-seed-base must be >= 0")
+    jobs = default_jobs() if args.jobs is None else args.jobs
+    if jobs < 1:
+        return _fail(f"--jobs must be >= 1, got {jobs}")
+    jobs = min(jobs, args.n)
+    try:
+        kinds = parse_kinds(args.kinds)
+    except SceneError as exc:
+        return _fail(f"--kinds: {exc}")
+    try:
+        plant_mod.check(args.plant)
+    except plant_mod.PlantError as exc:
+        return _fail(str(exc))
+    out = args.out if args.out is not None else Path("runs") / f"campaign-{args.seed}"
+    out.mkdir(parents=True, exist_ok=True)
+    rca = not args.no_rca
+    tasks = campaign_tasks(args.n, args.seed, kinds, args.plant, args.plant_seed_base, rca, out)
+    progress = Progress(args.n, enabled=not args.json and sys.stdout.isatty())
+    t0 = time.monotonic()
+    try:
+        records = run_tasks(tasks, jobs, on_result=lambda r: progress.update(r["outcome"]))
+    finally:
+        progress.close()
+    result = summary.build(
+        records,
+        seed=args.seed,
+        kinds=kinds,
+        plant=args.plant,
+        plant_seed_base=args.plant_seed_base,
+        rca=rca,
+        jobs=jobs,
+        out=str(out),
+        wall_time_s=time.monotonic() - t0,
+        generator=GENERATOR,
+    )
+    (out / "campaign.json").write_text(json.dumps(result, indent=2) + "\n")
+    if plots.available():
+        plots.write(result, out)
+    else:
+        print(plots.MISSING, file=sys.stderr)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(summary.format_text(result))
+    return 1 if result["outcomes"]["error"] else 0

@@ -1,0 +1,241 @@
+"""Running a campaign's scenes in lockstep, each in a worker process of a pool.
+
+A scene runs exactly as ``lola launch FILE --mode lockstep`` runs its file: the scene is written
+as TOML, read back with the scenario loader, and run with ``LockstepRun(RunOptions(scenario,
+duration=scenario.duration, rca=...))`` into a recording; its report is ``deploy.report``'s, and its
+class ``classify``'s. A failed scene's file and recording go into the output directory, the file's
+header naming its outcome and the command that replays it. Workers are spawned (not forked) with
+single-threaded BLAS, as the launcher runs the group's processes, so a scene's numbers do not
+depend on which process or how many threads ran it.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import time
+import traceback
+from collections.abc import Callable, Iterable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from deploy.campaign import plant as plant_mod
+from deploy.campaign.classify import FAILED, classify, walk_end
+from deploy.campaign.scene_file import dumps
+from deploy.campaign.scenes import GENERATOR, generate
+
+#: s the robot stands after its walk (as ``lola launch``), and step times added for late objects
+STAND_AFTER = 2.0
+EXTRA_STEPS = 4
+SINGLE_THREAD_BLAS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+@dataclass(frozen=True)
+class SceneTask:
+    """What a worker needs to draw, run and judge one scene (picklable)."""
+
+    index: int
+    seed: int
+    kinds: tuple[str, ...]
+    plant: str
+    plant_seed: int
+    rca: bool
+    out: str  # directory for failed scenes
+
+
+def replay_command(file: str | Path, rca: bool) -> str:
+    return f"lola launch {file} --mode lockstep" + ("" if rca else " --no-rca")
+
+
+def scene_duration(scenario) -> float:
+    """The run length (s) a scene file gets: the walk as the SSTA plans it around what perception
+    sees at t = 0 (as ``lola launch`` sizes a run), plus STAND_AFTER, plus EXTRA_STEPS step times
+    when an object appears later or moves (the SSTA may then add steps: a stop, a crossing)."""
+    from perception_stub.timeline import Timeline
+    from planner.service import StepPlanner
+    from rt_core.walking.step_sequence import walk_command_from_spec
+
+    planner = StepPlanner(walk_command_from_spec(scenario.walk))
+    snap = Timeline.from_scenario(scenario).snapshot(0.0)
+    planner.set_obstacles({o.id: list(o.ssvs) for o in snap.obstacles})
+    extra = any(o.appear_at > 0.0 or any(o.velocity) for o in scenario.objects)
+    t = planner.sequence[-1].t_end + STAND_AFTER
+    return round(t + (EXTRA_STEPS * scenario.walk.step_time if extra else 0.0), 2)
+
+
+def scene_file_text(task: SceneTask) -> tuple[Any, dict[str, Any], list[str]]:
+    """(the Scene, its scenario in the file's layout with its duration, the header comments)."""
+    from rt_core.world.scenario import parse_scenario
+
+    scene = generate(task.seed, task.kinds)
+    raw = dict(scene.raw)
+    raw["duration"] = scene_duration(parse_scenario(scene.raw, f"{scene.name}.toml"))
+    comments = [
+        f"lola campaign scene: seed {task.seed} (kinds {','.join(task.kinds)}, {GENERATOR}), "
+        f"kind {scene.kind}, plant {task.plant} seed {task.plant_seed}, "
+        f"rca {'on' if task.rca else 'off'}"
+    ]
+    return scene, raw, comments
+
+
+def run_scene(task: SceneTask) -> dict[str, Any]:
+    """Draw, run and classify one scene; an exception anywhere makes it ``error`` with its message.
+
+    The record: index, seed, kind, outcome, file (written for failed scenes, else None), record
+    (the failed scene's recording), the report's figures, the SSTA decisions, the objects as drawn,
+    ``touchdown_errors_m`` (every completed step's, for the campaign's percentiles), wall time.
+    """
+    from deploy.lockstep import LockstepRun, RunOptions
+    from deploy.report import load_run, report_of, touchdown_matches
+    from rt_core.world.scenario import loads_scenario
+
+    t0 = time.perf_counter()
+    rec: dict[str, Any] = {
+        "index": task.index,
+        "seed": task.seed,
+        "plant_seed": task.plant_seed,
+        "kind": None,
+        "outcome": "error",
+        "file": None,
+        "record": None,
+    }
+    scene = raw = None
+    comments: list[str] = []
+    tmp = tempfile.mkdtemp(prefix=f"lola-campaign-{task.seed}-")
+    mcap = Path(tmp) / "run.mcap"
+    try:
+        table = plant_mod.table(task.plant, task.plant_seed)
+        scene, raw, comments = scene_file_text(task)
+        rec["kind"] = scene.kind
+        rec["objects"] = list(scene.objects)
+        scenario = loads_scenario(dumps(raw, table, comments), f"{scene.name}.toml")
+        opts = RunOptions(
+            scenario,
+            duration=scenario.duration,
+            record=mcap,
+            rca=task.rca,
+            **plant_mod.run_options(task.plant, task.plant_seed),
+        )
+        summary = LockstepRun(opts).run()
+        run = load_run(mcap)
+        report = report_of(run)
+        end = walk_end(run.plans, scenario.walk)
+        outcome = classify(report, end)
+        w, c = report["walking"], report["collisions"]
+        rec.update(
+            outcome=outcome,
+            duration_s=scenario.duration,
+            steps_planned=w["steps_planned"],
+            steps_completed=w["steps_completed"],
+            fell=w["fell"],
+            contacts=c["robot_obstacle_contacts"],
+            self_contacts=c["self_contacts"],
+            min_true_clearance_m=c["min_true_clearance_m"],
+            min_obstacle_distance_m=c["min_obstacle_distance_m"],
+            touchdown_error_max_m=w["touchdown_error_m"]["max"],
+            touchdown_error_mean_m=w["touchdown_error_m"]["mean"],
+            walk_finished=end["finished"],
+            goal_shortfall_m=end["goal_shortfall_m"],
+            ssta=report["ssta"],
+            sim_time_s=summary.cycles * 0.002,
+            touchdown_errors_m=touchdown_matches(run)[0],
+        )
+    except Exception as exc:  # the class 'error' keeps the message and where it came from
+        tb = traceback.extract_tb(exc.__traceback__)
+        where = f" ({tb[-1].filename}:{tb[-1].lineno})" if tb else ""
+        rec["error"] = f"{type(exc).__name__}: {exc}{where}"
+    try:
+        if rec["outcome"] in FAILED and raw is not None:
+            out = Path(task.out)
+            out.mkdir(parents=True, exist_ok=True)
+            path = out / f"{scene.name}.toml"
+            rec["file"] = str(path)
+            rec["replay"] = replay_command(path, task.rca)
+            notes = [f"outcome in the campaign: {rec['outcome']}", "replay: " + rec["replay"]]
+            table = plant_mod.table(task.plant, task.plant_seed)
+            path.write_text(dumps(raw, table, comments + notes))
+            if mcap.is_file():
+                kept = out / f"{scene.name}.mcap"
+                shutil.move(str(mcap), kept)
+                rec["record"] = str(kept)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    rec["wall_time_s"] = time.perf_counter() - t0
+    return rec
+
+
+def default_jobs() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def run_tasks(
+    tasks: Iterable[SceneTask],
+    jobs: int,
+    on_result: Callable[[dict[str, Any]], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Run every task in a pool of ``jobs`` spawned workers; the records in task order.
+
+    A worker that dies (a crash of the interpreter, not an exception) makes its scene ``error``.
+    """
+    tasks = list(tasks)
+    saved = {k: os.environ.get(k) for k in SINGLE_THREAD_BLAS}
+    os.environ.update(SINGLE_THREAD_BLAS)  # spawned workers inherit it before numpy loads
+    results: dict[int, dict[str, Any]] = {}
+    try:
+        with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=get_context("spawn")) as pool:
+            pending: dict[Future, SceneTask] = {pool.submit(run_scene, t): t for t in tasks}
+            try:
+                while pending:
+                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        task = pending.pop(fut)
+                        try:
+                            rec = fut.result()
+                        except Exception as exc:
+                            rec = {
+                                **asdict(task),
+                                "kind": None,
+                                "outcome": "error",
+                                "file": None,
+                                "record": None,
+                                "error": f"worker failed: {type(exc).__name__}: {exc}",
+                            }
+                            for k in ("kinds", "plant", "rca", "out"):
+                                rec.pop(k, None)
+                        results[task.index] = rec
+                        if on_result is not None:
+                            on_result(rec)
+            except BaseException:
+                for fut in pending:
+                    fut.cancel()
+                raise
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    return [results[t.index] for t in tasks]
+
+
+def campaign_tasks(
+    n: int,
+    seed: int,
+    kinds: tuple[str, ...],
+    plant: str,
+    plant_seed_base: int,
+    rca: bool,
+    out: str | Path,
+) -> list[SceneTask]:
+    """Scene i: seed + i, plant seed plant_seed_base + i."""
+    return [
+        SceneTask(i, seed + i, tuple(kinds), plant, plant_seed_base + i, bool(rca), str(out))
+        for i in range(n)
+    ]

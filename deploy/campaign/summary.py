@@ -1,0 +1,144 @@
+"""The campaign's result: the ``lola.campaign/1`` JSON (docs/contracts.md) and its text."""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import Any
+
+import numpy as np
+
+from deploy.campaign.classify import FAILED, OUTCOMES
+from deploy.report import NO_VALUE
+
+SCHEMA = "lola.campaign/1"
+#: per-scene fields kept for the parent only (the percentiles), not written to the JSON
+PRIVATE = ("touchdown_errors_m",)
+WORST = 10  # scenes listed in the text
+
+
+def _rate(num: int, den: int) -> float | None:
+    return None if den == 0 else num / den
+
+
+def build(
+    records: list[dict[str, Any]],
+    *,
+    seed: int,
+    kinds: tuple[str, ...],
+    plant: str,
+    plant_seed_base: int,
+    rca: bool,
+    jobs: int,
+    out: str,
+    wall_time_s: float,
+    generator: str,
+) -> dict[str, Any]:
+    n = len(records)
+    counts = Counter(r["outcome"] for r in records)
+    outcomes = {k: counts.get(k, 0) for k in OUTCOMES}
+    landings = np.array([e for r in records for e in r.get("touchdown_errors_m", [])], dtype=float)
+    if landings.size:
+        p50, p95 = np.percentile(landings, [50, 95])
+        td = {"p50": float(p50), "p95": float(p95), "max": float(landings.max())}
+    else:
+        td = {"p50": 0.0, "p95": 0.0, "max": 0.0}
+    td["landings"] = int(landings.size)
+    clear = np.array(
+        [
+            r["min_true_clearance_m"]
+            for r in records
+            if r.get("min_true_clearance_m") is not None and r["min_true_clearance_m"] < NO_VALUE
+        ],
+        dtype=float,
+    )
+    clearance = (
+        {
+            "min": float(clear.min()),
+            "p05": float(np.percentile(clear, 5)),
+            "p50": float(np.percentile(clear, 50)),
+            "scenes": int(clear.size),
+        }
+        if clear.size
+        else {"min": NO_VALUE, "p05": NO_VALUE, "p50": NO_VALUE, "scenes": 0}
+    )
+    safe = outcomes["passed"] + outcomes["stopped_safely"]
+    return {
+        "schema": SCHEMA,
+        "n": n,
+        "seed": seed,
+        "plant": plant,
+        "plant_seed_base": plant_seed_base,
+        "rca": rca,
+        "kinds": list(kinds),
+        "generator": generator,
+        "outcomes": outcomes,
+        "safe_rate": _rate(safe, n),
+        "pass_rate": _rate(outcomes["passed"], n - outcomes["stopped_safely"]),
+        "touchdown_error_m": td,
+        "true_clearance_m": clearance,
+        "jobs": jobs,
+        "wall_time_s": wall_time_s,
+        "out": out,
+        "scenes": [{k: v for k, v in r.items() if k not in PRIVATE} for r in records],
+    }
+
+
+def _mm(v: float | None) -> str:
+    return "-" if v is None else f"{1e3 * v:.1f} mm"
+
+
+def _clear(v: float | None) -> str:
+    return "none" if v is None or v >= NO_VALUE else f"{1e3 * v:+.1f} mm"
+
+
+def _rate_text(v: float | None) -> str:
+    return "-" if v is None else f"{v:.3f}"
+
+
+def _clock(s: float) -> str:
+    s = int(round(s))
+    return f"{s // 60}:{s % 60:02d}"
+
+
+def _scene_line(r: dict[str, Any]) -> str:
+    what = f"{r['outcome']:<14} seed {r['seed']} {r.get('kind') or '?':<8}"
+    if r["outcome"] == "error":
+        return f"{what} {r.get('error', '')}  {r.get('file') or ''}".rstrip()
+    decisions = ",".join(sorted({d["decision"] for d in r.get("ssta", [])})) or "no ssta"
+    return (
+        f"{what} contacts {r.get('contacts', 0)}, "
+        f"clearance {_clear(r.get('min_true_clearance_m'))}, "
+        f"steps {r.get('steps_completed', 0)}/{r.get('steps_planned', 0)}, {decisions}"
+        + (f"  {r['file']}" if r.get("file") else "")
+    )
+
+
+def format_text(s: dict[str, Any]) -> str:
+    o = s["outcomes"]
+    cross = s["n"] - o["stopped_safely"]
+    td, cl = s["touchdown_error_m"], s["true_clearance_m"]
+    lines = [
+        f"campaign seed {s['seed']}, {s['n']} scenes ({','.join(s['kinds'])}), plant {s['plant']}, "
+        f"rca {'on' if s['rca'] else 'off'}: {_clock(s['wall_time_s'])} wall time, "
+        f"{s['jobs']} jobs",
+        "  outcomes    " + "  ".join(f"{k} {o[k]}" for k in OUTCOMES),
+        f"  safe rate   {_rate_text(s['safe_rate'])} (passed + stopped_safely of {s['n']})",
+        f"  pass rate   {_rate_text(s['pass_rate'])} (passed of the {cross} the SSTA would cross)",
+        f"  touchdown   error p50 {_mm(td['p50'])}, p95 {_mm(td['p95'])}, max {_mm(td['max'])} "
+        f"over {td['landings']} landings",
+        f"  clearance   min true clearance per scene: min {_clear(cl['min'])}, "
+        f"p05 {_clear(cl['p05'])}, "
+        f"p50 {_clear(cl['p50'])} ({cl['scenes']} scenes with an obstacle in range)",
+    ]
+    failed = [r for r in s["scenes"] if r["outcome"] in FAILED]
+    for r in failed[:WORST]:
+        lines.append("  failed      " + _scene_line(r))
+    if len(failed) > WORST:
+        lines.append(f"              ... and {len(failed) - WORST} more (the JSON lists them all)")
+    safe = [r for r in s["scenes"] if r["outcome"] not in FAILED]
+    closest = sorted(safe, key=lambda r: r.get("min_true_clearance_m", NO_VALUE))[:3]
+    for r in closest:
+        if r.get("min_true_clearance_m", NO_VALUE) < NO_VALUE:
+            lines.append("  closest     " + _scene_line(r))
+    lines.append(f"  written     {s['out']}")
+    return "\n".join(lines)
