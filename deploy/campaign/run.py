@@ -26,7 +26,7 @@ from typing import Any
 from deploy.campaign import plant as plant_mod
 from deploy.campaign.classify import FAILED, classify, walk_end
 from deploy.campaign.scene_file import dumps
-from deploy.campaign.scenes import GENERATOR, generate
+from deploy.campaign.scenes import GENERATOR, Scene, generate
 
 #: s the robot stands after its walk (as ``lola launch``), and step times added for late objects
 STAND_AFTER = 2.0
@@ -67,11 +67,12 @@ def scene_duration(scenario) -> float:
     return round(t + (EXTRA_STEPS * scenario.walk.step_time if extra else 0.0), 2)
 
 
-def scene_file_text(task: SceneTask) -> tuple[Any, dict[str, Any], list[str]]:
-    """(the Scene, its scenario in the file's layout with its duration, the header comments)."""
+def scene_file_text(task: SceneTask, scene: Scene | None = None) -> tuple[Scene, dict, list[str]]:
+    """(the Scene, its scenario in the file's layout with its duration, the header comments);
+    ``scene``: this one instead of the task's seed's."""
     from rt_core.world.scenario import parse_scenario
 
-    scene = generate(task.seed, task.kinds)
+    scene = generate(task.seed, task.kinds) if scene is None else scene
     raw = dict(scene.raw)
     raw["duration"] = scene_duration(parse_scenario(scene.raw, f"{scene.name}.toml"))
     comments = [
@@ -82,8 +83,9 @@ def scene_file_text(task: SceneTask) -> tuple[Any, dict[str, Any], list[str]]:
     return scene, raw, comments
 
 
-def run_scene(task: SceneTask) -> dict[str, Any]:
-    """Draw, run and classify one scene; an exception anywhere makes it ``error`` with its message.
+def run_scene(task: SceneTask, scene: Scene | None = None) -> dict[str, Any]:
+    """Draw, run and classify one scene (``scene``: run this one instead of drawing the task's);
+    an exception anywhere makes it ``error`` with its message.
 
     The record: index, seed, kind, outcome, file (written for failed scenes, else None), record
     (the failed scene's recording), the report's figures, the SSTA decisions, the objects as drawn,
@@ -103,13 +105,13 @@ def run_scene(task: SceneTask) -> dict[str, Any]:
         "file": None,
         "record": None,
     }
-    scene = raw = None
+    raw = None
     comments: list[str] = []
     tmp = tempfile.mkdtemp(prefix=f"lola-campaign-{task.seed}-")
     mcap = Path(tmp) / "run.mcap"
     try:
         table = plant_mod.table(task.plant, task.plant_seed)
-        scene, raw, comments = scene_file_text(task)
+        scene, raw, comments = scene_file_text(task, scene)
         rec["kind"] = scene.kind
         rec["objects"] = list(scene.objects)
         scenario = loads_scenario(dumps(raw, table, comments), f"{scene.name}.toml")

@@ -1,0 +1,355 @@
+"""``lola campaign`` (deploy/campaign, docs/campaign.md): the scene generator keeps to its documented
+ranges and is deterministic per seed; scene files load back to the scene that was run; each outcome
+class comes out of the classification (from report JSONs, and from short real lockstep runs where
+they are cheap); a failed scene's written file replays through ``lola launch`` to the same outcome;
+and ``lola campaign --n 4 --jobs 2 --json`` runs end to end as ``lola.campaign/1``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from deploy.campaign import plant as plant_mod
+from deploy.campaign import scenes as sc
+from deploy.campaign.classify import OUTCOMES, STOP_SHORTFALL, classify, walk_end
+from deploy.campaign.run import SceneTask, campaign_tasks, run_scene, scene_file_text
+from deploy.campaign.scene_file import dumps
+from deploy.campaign.scenes import Scene, generate, parse_kinds
+from planner.ssta import WalkPath
+from rt_core.walking.step_sequence import default_initial_feet, walk_command_from_spec
+from rt_core.world.scenario import loads_scenario, parse_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+SEEDS = range(7000, 7400)
+
+
+def within(v: float, rng: tuple[float, float], tol: float = 1e-9) -> bool:
+    return rng[0] - tol <= v <= rng[1] + tol
+
+
+# -- the generator ---------------------------------------------------------------------------------
+
+
+def test_draws_stay_within_the_documented_ranges():
+    kinds_seen = set()
+    for seed in SEEDS:
+        s = generate(seed)
+        kinds_seen.add(s.kind)
+        w = s.raw["walk"]
+        assert sc.STEPS[0] <= w["steps"] <= sc.STEPS[1]
+        assert within(w["step_length"], sc.STEP_LENGTH) and within(w["step_time"], sc.STEP_TIME)
+        turn = w["turn_per_step_deg"]
+        assert (within(abs(turn), sc.TURN_DEG)) if s.kind == "turning" else turn == 0.0
+        objs = s.raw["object"]
+        assert sc.OBJECTS[0] <= len(objs) <= sc.OBJECTS[1] and len(objs) == len(s.objects)
+        scenario = parse_scenario(s.raw, "x.toml")  # the loader accepts every scene
+        path = WalkPath(walk_command_from_spec(scenario.walk), default_initial_feet(0.22))
+        for o, m in zip(objs, s.objects):
+            size = o["size"]
+            if o["shape"] in ("box", "prism"):
+                assert within(size[0], sc.DEPTH) and within(size[1], sc.WIDTH)
+                assert within(size[2], sc.HEIGHT)
+            elif o["shape"] == "cylinder":
+                assert within(size[0], sc.CYLINDER_RADIUS) and within(size[1], sc.HEIGHT)
+            else:
+                assert o["shape"] == "sphere" and within(size[0], sc.SPHERE_RADIUS)
+            assert within(m["height_m"], (0.02, 0.30))
+            top = min(sc.AHEAD[1], w["steps"] * w["step_length"])
+            assert within(m["ahead_m"], (sc.AHEAD[0], top))
+            assert within(m["lateral_m"], sc.LATERAL) and within(m["yaw_deg"], sc.YAW_DEG, 0.01)
+            # the object stands where its draws say, in the walking frame at its progress (at
+            # t_reach, for a moving one)
+            ox, oy, psi = path.frame(m["ahead_m"] / w["step_length"])
+            v = o.get("velocity", [0.0, 0.0, 0.0])
+            t = m["t_reach_s"] - o.get("appear_at", 0.0)
+            px, py = o["position"][0] + v[0] * t, o["position"][1] + v[1] * t
+            assert (
+                math.hypot(
+                    px - (ox - math.sin(psi) * m["lateral_m"]),
+                    py - (oy + math.cos(psi) * m["lateral_m"]),
+                )
+                < 0.003
+            )
+            rel = math.remainder(o["yaw"] - psi, 2 * math.pi)
+            assert abs(math.degrees(rel) - m["yaw_deg"]) < 0.02
+            if s.kind == "late" and "appear_at" in o:
+                lead = m["t_reach_s"] - o["appear_at"]
+                assert within(lead, sc.LATE_LEAD, 1e-3) or (o["appear_at"] == 0.0 and lead < 2.5)
+            else:
+                assert "appear_at" not in o
+            if "velocity" in o:
+                assert s.kind == "moving" and within(math.hypot(*v[:2]), sc.SPEED, 1e-3)
+                assert v[2] == 0.0
+                assert math.hypot(*o["position"][:2]) >= sc.START_GAP  # not on the robot
+        if s.kind == "late":
+            assert "appear_at" in objs[0]  # the first object of a late scene is late
+    assert kinds_seen == set(sc.KINDS)
+
+
+def test_each_seed_gives_one_scene_whatever_else_is_drawn():
+    for seed in range(7000, 7040):
+        a, b = generate(seed, "static,late"), generate(seed, ("late", "static"))
+        assert a == b and a.raw == generate(seed, "late,static").raw
+        # the kind decides which draws are used, never the geometry
+        s, t = generate(seed, "static"), generate(seed, "turning")
+        assert [o["size"] for o in s.raw["object"]] == [o["size"] for o in t.raw["object"]]
+    tasks = campaign_tasks(5, 7000, ("static", "moving"), "ideal", 40, True, "/tmp")
+    assert [t.seed for t in tasks] == list(range(7000, 7005))
+    assert [t.plant_seed for t in tasks] == list(range(40, 45))
+    with pytest.raises(sc.SceneError, match="unknown kind"):
+        parse_kinds("static,flying")
+    with pytest.raises(sc.SceneError):
+        generate(-1)
+
+
+def test_a_scene_file_loads_to_the_scene_that_was_drawn():
+    for seed in range(7000, 7060):
+        s = generate(seed)
+        text = dumps(s.raw, comments=["a comment", "another"])
+        assert loads_scenario(text, "f.toml").to_dict() == s.scenario().to_dict()
+    plant = {"profile": "realistic", "seed": 7}
+    assert '[plant]\nprofile = "realistic"\nseed = 7\n' in dumps(generate(7000).raw, plant)
+
+
+def test_a_lying_cylinder_is_not_drawn():
+    """The scenario format has only vertical cylinders (docs/campaign.md says so)."""
+    shapes = {o["shape"] for seed in SEEDS for o in generate(seed).raw["object"]}
+    assert shapes == {"box", "prism", "cylinder", "sphere"}
+
+
+# -- the classification ----------------------------------------------------------------------------
+
+
+def report(contacts=0, fell=False, planned=8, completed=8, decisions=()):
+    return {
+        "walking": {"fell": fell, "steps_planned": planned, "steps_completed": completed},
+        "collisions": {"robot_obstacle_contacts": contacts},
+        "ssta": [{"decision": d} for d in decisions],
+    }
+
+
+END = {"finished": True, "goal_shortfall_m": 0.0}
+SHORT = {"finished": True, "goal_shortfall_m": 1.2}
+
+
+def test_each_class_from_its_report():
+    assert classify(report(), END) == "passed"
+    assert classify(report(decisions=("beside", "both_feet")), END) == "passed"
+    assert classify(report(planned=5, completed=5, decisions=("too_large",)), SHORT) == (
+        "stopped_safely"
+    )
+    # a refusal the walk did not keep to (the goal was reached): passed
+    assert classify(report(decisions=("too_large",)), END) == "passed"
+    assert classify(report(contacts=2, decisions=("too_large",)), SHORT) == "collided"
+    assert classify(report(contacts=1, fell=True, completed=3), END) == "collided"
+    assert classify(report(fell=True, completed=3), END) == "fell"
+    assert classify(report(completed=7), END) == "incomplete"
+    assert classify(report(), {"finished": False, "goal_shortfall_m": None}) == "incomplete"
+    assert classify(report(planned=5, completed=4, decisions=("too_large",)), SHORT) == (
+        "incomplete"
+    )
+    assert set(OUTCOMES) >= {"passed", "stopped_safely", "collided", "fell", "error"}
+
+
+def test_walk_end_measures_the_shortfall_from_the_commanded_goal():
+    scenario = generate(7000).scenario()
+    walk = scenario.walk
+    plans = [{"kind": "walk"}]
+    assert walk_end(plans, walk) == {"finished": False, "goal_shortfall_m": None}
+    from deploy.campaign.classify import commanded_goal
+
+    gx, gy = commanded_goal(walk)
+    stand = {
+        "kind": "stand",
+        "feet_end": {"right": [gx - 0.5, gy - 0.11], "left": [gx - 0.5, gy + 0.11]},
+    }
+    end = walk_end(plans + [stand], walk)
+    assert end["finished"] and abs(end["goal_shortfall_m"] - 0.5) < 1e-9 > 0
+    assert end["goal_shortfall_m"] > STOP_SHORTFALL
+
+
+def hand_scene(name: str, walk: dict, objects: list[dict], kind: str = "static") -> Scene:
+    meta = tuple(
+        {
+            "id": o["id"],
+            "shape": o["shape"],
+            "size": o["size"],
+            "height_m": o["size"][-1],
+            "width_m": o["size"][1],
+            "lateral_m": o["position"][1],
+        }
+        for o in objects
+    )
+    return Scene(0, kind, {"name": name, "walk": walk, "object": objects}, meta)
+
+
+def task(tmp_path: Path, rca: bool = True) -> SceneTask:
+    return SceneTask(0, 0, ("static",), "ideal", 0, rca, str(tmp_path))
+
+
+WALK4 = {"steps": 4, "step_length": 0.3, "step_time": 1.0, "step_width": 0.22}
+
+
+def test_real_runs_passed_and_stopped_safely(tmp_path):
+    clear = hand_scene(
+        "aside",
+        {**WALK4, "steps": 3},
+        [{"id": "box1", "shape": "box", "size": [0.2, 0.2, 0.1], "position": [0.6, 0.8, 0.0]}],
+    )
+    rec = run_scene(task(tmp_path), clear)
+    assert rec["outcome"] == "passed", rec
+    assert rec["file"] is None and rec["touchdown_errors_m"] and rec["contacts"] == 0
+    wall = hand_scene(
+        "wall",
+        WALK4,
+        [{"id": "wall1", "shape": "box", "size": [0.1, 1.0, 0.3], "position": [0.75, 0.0, 0.0]}],
+    )
+    rec = run_scene(task(tmp_path), wall)
+    assert rec["outcome"] == "stopped_safely", rec
+    assert any(d["decision"] == "too_large" for d in rec["ssta"])
+    assert rec["goal_shortfall_m"] > STOP_SHORTFALL and rec["contacts"] == 0
+
+
+def test_a_failed_scene_replays_to_the_same_outcome(tmp_path):
+    """A box that appears under the right foot 0.1 s before it lands (nothing can avoid it): the
+    campaign writes the scene and its recording; ``lola launch FILE --mode lockstep`` runs the
+    file to the same outcome."""
+    late = hand_scene(
+        "under_foot",
+        WALK4,
+        [
+            {
+                "id": "box1",
+                "shape": "box",
+                "size": [0.3, 0.16, 0.05],
+                "position": [0.9, -0.11, 0.0],
+                "appear_at": 3.7,
+            }
+        ],
+        kind="late",
+    )
+    rec = run_scene(task(tmp_path), late)
+    assert rec["outcome"] in ("collided", "fell"), rec
+    assert rec["file"] and Path(rec["file"]).is_file() and Path(rec["record"]).is_file()
+    text = Path(rec["file"]).read_text()
+    assert f"outcome in the campaign: {rec['outcome']}" in text and rec["replay"] in text
+    from deploy.report import load_run, report_of
+
+    replay = tmp_path / "replay.mcap"
+    from deploy.cli import main
+
+    assert (
+        main(["launch", rec["file"], "--mode", "lockstep", "--record", str(replay), "--json"]) == 0
+    )
+    run = load_run(replay)
+    scenario = loads_scenario(text, "f.toml")
+    assert classify(report_of(run), walk_end(run.plans, scenario.walk)) == rec["outcome"]
+    assert report_of(run)["collisions"]["robot_obstacle_contacts"] == rec["contacts"]
+
+
+def test_an_exception_is_the_class_error(tmp_path, monkeypatch):
+    import deploy.lockstep
+
+    def boom(self):
+        raise RuntimeError("the simulator broke")
+
+    monkeypatch.setattr(deploy.lockstep.LockstepRun, "run", boom)
+    rec = run_scene(task(tmp_path), generate(7001, "static"))
+    assert rec["outcome"] == "error" and "RuntimeError: the simulator broke" in rec["error"]
+    assert Path(rec["file"]).is_file()  # the scene is written, for its replay
+
+
+# -- the command ------------------------------------------------------------------------------------
+
+
+def test_a_plant_this_tree_cannot_run_is_refused(capsys):
+    if plant_mod.run_options_support() and plant_mod.file_support():
+        pytest.skip("this tree has plant profiles")
+    with pytest.raises(plant_mod.PlantError, match="only 'ideal'"):
+        plant_mod.check("realistic")
+    assert plant_mod.run_options("ideal", 3) == {} and plant_mod.table("ideal", 3) is None
+    from deploy.cli import main
+
+    assert main(["campaign", "--n", "1", "--plant", "realistic"]) == 2
+    assert "only 'ideal'" in capsys.readouterr().err
+
+
+def test_the_summary_and_the_missing_plots_extra(tmp_path, monkeypatch, capsys):
+    """The command's summary from stand-in scene records (no runs), and one line instead of the
+    plots when matplotlib is missing."""
+    import deploy.campaign.plots as plots
+    import deploy.campaign.run as run_mod
+
+    outcomes = ["passed", "stopped_safely", "collided", "passed"]
+
+    def fake(tasks, jobs, on_result=None):
+        recs = []
+        for t, oc in zip(tasks, outcomes):
+            scene, _, _ = scene_file_text(t)
+            r = {
+                "index": t.index,
+                "seed": t.seed,
+                "kind": scene.kind,
+                "outcome": oc,
+                "file": None,
+                "objects": list(scene.objects),
+                "ssta": [],
+                "min_true_clearance_m": 0.01 * t.index,
+                "touchdown_errors_m": [0.001 * t.index],
+            }
+            recs.append(r)
+            on_result(r)
+        return recs
+
+    monkeypatch.setattr(run_mod, "run_tasks", fake)
+    monkeypatch.setattr(plots, "available", lambda: False)
+    from deploy.cli import main
+
+    assert main(["campaign", "--n", "4", "--seed", "7000", "--json", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr()
+    s = json.loads(out.out)
+    assert s["outcomes"]["passed"] == 2 and s["safe_rate"] == 0.75
+    assert s["pass_rate"] == pytest.approx(2 / 3)
+    assert s["touchdown_error_m"]["max"] == pytest.approx(0.003)
+    assert out.err.strip().count("\n") == 0 and "'plots'" in out.err
+    assert json.loads((tmp_path / "campaign.json").read_text())["n"] == 4
+
+
+def test_lola_campaign_end_to_end(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cmd = [
+        sys.executable,
+        "-m",
+        "deploy.cli",
+        "campaign",
+        "--n",
+        "4",
+        "--jobs",
+        "2",
+        "--json",
+        "--seed",
+        "7000",
+        "--kinds",
+        "static",
+        "--out",
+        str(tmp_path / "c"),
+    ]
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
+    assert p.returncode == 0, p.stderr
+    s = json.loads(p.stdout)
+    assert s["schema"] == "lola.campaign/1" and s["n"] == 4 and s["kinds"] == ["static"]
+    assert sum(s["outcomes"].values()) == 4 and s["outcomes"]["error"] == 0
+    assert [r["seed"] for r in s["scenes"]] == [7000, 7001, 7002, 7003]
+    for key in ("safe_rate", "pass_rate", "touchdown_error_m", "plant", "rca", "seed"):
+        assert key in s
+    for r in s["scenes"]:
+        assert r["outcome"] in OUTCOMES and "min_true_clearance_m" in r and "ssta" in r
+        assert r["kind"] == "static" and "touchdown_errors_m" not in r
+    assert (tmp_path / "c" / "campaign.json").is_file()
