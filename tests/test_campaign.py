@@ -1,8 +1,9 @@
-"""``lola campaign`` (deploy/campaign, docs/campaign.md): the scene generator keeps to its documented
-ranges and is deterministic per seed; scene files load back to the scene that was run; each outcome
-class comes out of the classification (from report JSONs, and from short real lockstep runs where
-they are cheap); a failed scene's written file replays through ``lola launch`` to the same outcome;
-and ``lola campaign --n 4 --jobs 2 --json`` runs end to end as ``lola.campaign/1``.
+"""``lola campaign`` (deploy/campaign, docs/campaign.md): the scene generator keeps to its
+documented ranges and is deterministic per seed; scene files load back to the scene that was run;
+each outcome class comes out of the classification (from report JSONs, and from short real
+lockstep runs where they are cheap); a failed scene's written file replays through ``lola
+launch`` to the same outcome; ``lola campaign --n 4 --jobs 2 --json`` runs end to end as
+``lola.campaign/1``; and ``--cluster`` runs scenes on a Dask LocalCluster (when installed).
 """
 
 from __future__ import annotations
@@ -217,25 +218,22 @@ def test_real_runs_passed_and_stopped_safely(tmp_path):
     assert rec["goal_shortfall_m"] > STOP_SHORTFALL and rec["contacts"] == 0
 
 
+def under_foot() -> Scene:
+    """A box that appears under the right foot 0.1 s before it lands: nothing can avoid it."""
+    box = {
+        "id": "box1",
+        "shape": "box",
+        "size": [0.3, 0.16, 0.05],
+        "position": [0.9, -0.11, 0.0],
+        "appear_at": 3.7,
+    }
+    return hand_scene("under_foot", WALK4, [box], kind="late")
+
+
 def test_a_failed_scene_replays_to_the_same_outcome(tmp_path):
-    """A box that appears under the right foot 0.1 s before it lands (nothing can avoid it): the
-    campaign writes the scene and its recording; ``lola launch FILE --mode lockstep`` runs the
-    file to the same outcome."""
-    late = hand_scene(
-        "under_foot",
-        WALK4,
-        [
-            {
-                "id": "box1",
-                "shape": "box",
-                "size": [0.3, 0.16, 0.05],
-                "position": [0.9, -0.11, 0.0],
-                "appear_at": 3.7,
-            }
-        ],
-        kind="late",
-    )
-    rec = run_scene(task(tmp_path), late)
+    """The campaign writes a failed scene and its recording; ``lola launch FILE --mode lockstep``
+    runs the file to the same outcome."""
+    rec = run_scene(task(tmp_path), under_foot())
     assert rec["outcome"] in ("collided", "fell"), rec
     assert rec["file"] and Path(rec["file"]).is_file() and Path(rec["record"]).is_file()
     text = Path(rec["file"]).read_text()
@@ -266,7 +264,7 @@ def test_an_exception_is_the_class_error(tmp_path, monkeypatch):
     assert Path(rec["file"]).is_file()  # the scene is written, for its replay
 
 
-# -- the command ------------------------------------------------------------------------------------
+# -- the command -----------------------------------------------------------------------------------
 
 
 def test_a_plant_this_tree_cannot_run_is_refused(capsys):
@@ -353,3 +351,50 @@ def test_lola_campaign_end_to_end(tmp_path):
         assert r["outcome"] in OUTCOMES and "min_true_clearance_m" in r and "ssta" in r
         assert r["kind"] == "static" and "touchdown_errors_m" not in r
     assert (tmp_path / "c" / "campaign.json").is_file()
+
+
+def test_the_progress_line():
+    import io
+
+    from deploy.campaign.progress import Progress
+
+    buf = io.StringIO()
+    p = Progress(3, enabled=True, stream=buf)
+    p.update("passed")
+    p.update("collided")
+    p.close()
+    lines = buf.getvalue().split("\r")
+    assert lines[-1].startswith("campaign 2/3  pass 1 coll 1") and lines[-1].endswith("\n")
+    quiet = io.StringIO()
+    q = Progress(3, enabled=False, stream=quiet)
+    q.update("passed")
+    q.close()
+    assert quiet.getvalue() == ""
+
+
+def test_the_same_scenes_on_a_dask_local_cluster(tmp_path):
+    """``--cluster``: the scenes run on a distributed.LocalCluster's workers; the failed ones'
+    files come back and are written here (the hand-made failure of the replay test, through
+    ``compute_scene`` on the cluster)."""
+    distributed = pytest.importorskip("distributed")
+    from deploy.campaign import cluster as cluster_mod
+    from deploy.cli import main
+
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as lc:
+        tasks = [SceneTask(0, 0, ("static",), "ideal", 0, True, str(tmp_path / "f"))]
+        with distributed.Client(lc.scheduler_address) as client:
+            # on one worker while the command's scene runs on the other
+            fut = client.submit(cluster_mod.compute_scene, tasks[0], under_foot(), pure=False)
+            out = tmp_path / "c"
+            args = ["campaign", "--n", "1", "--seed", "7001", "--kinds", "static", "--json"]
+            assert main(args + ["--out", str(out), "--cluster", lc.scheduler_address]) == 0
+            rec = fut.result()
+    assert rec["outcome"] in ("collided", "fell") and "_file_text" in rec
+    stored = cluster_mod.store(rec, tasks[0].out)
+    assert Path(stored["file"]).is_file() and Path(stored["record"]).is_file()
+    s = json.loads((out / "campaign.json").read_text())
+    assert s["engine"].startswith("dask ") and s["jobs"] == 2
+    assert [r["seed"] for r in s["scenes"]] == [7001]
+    assert all(r["outcome"] in OUTCOMES and r["outcome"] != "error" for r in s["scenes"])

@@ -1,10 +1,11 @@
 """``lola campaign [--n N] [--seed S] [--plant P] [--plant-seed-base K] [--no-rca] [--jobs J]
-[--json] [--out DIR] [--kinds static,late,turning,moving]``.
+[--json] [--out DIR] [--kinds static,late,turning,moving] [--cluster ADDRESS]``.
 
 Draws N scenes (scene i from seed S + i, docs/campaign.md), runs each in lockstep in a pool of J
-worker processes, classifies it, and prints the campaign's summary (text, or ``lola.campaign/1``
-JSON). ``--out`` (default ``runs/campaign-<S>/``) gets ``campaign.json``, every failed scene's
-scenario file and recording, and the plots. Exit 0 when every scene ran, 1 when one ended in an
+worker processes (or, with ``--cluster``, on a Dask distributed scheduler), classifies it, and
+prints the campaign's summary (text, or ``lola.campaign/1`` JSON). ``--out`` (default
+``runs/campaign-<S>/``) gets ``campaign.json``, every failed scene's scenario file and recording,
+and the plots. Exit 0 when every scene ran, 1 when one ended in an
 exception (class ``error``), 2 for bad arguments.
 """
 
@@ -54,6 +55,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=",".join(KINDS),
         help=f"comma-separated scene kinds to draw from (default {','.join(KINDS)})",
     )
+    p.add_argument(
+        "--cluster",
+        default=None,
+        metavar="ADDRESS",
+        help="run the scenes on this Dask distributed scheduler (e.g. tcp://host:8786) instead "
+        "of local worker processes (the optional extra 'cluster')",
+    )
 
 
 def _fail(msg: str) -> int:
@@ -76,6 +84,13 @@ def run(args: argparse.Namespace) -> int:
     if jobs < 1:
         return _fail(f"--jobs must be >= 1, got {jobs}")
     jobs = min(jobs, args.n)
+    if args.cluster is not None:
+        from deploy.campaign import cluster
+
+        if args.jobs is not None:
+            return _fail("--jobs is for local worker processes; a --cluster has its own workers")
+        if not cluster.available():
+            return _fail(cluster.MISSING)
     try:
         kinds = parse_kinds(args.kinds)
     except SceneError as exc:
@@ -90,8 +105,15 @@ def run(args: argparse.Namespace) -> int:
     tasks = campaign_tasks(args.n, args.seed, kinds, args.plant, args.plant_seed_base, rca, out)
     progress = Progress(args.n, enabled=not args.json and sys.stdout.isatty())
     t0 = time.monotonic()
+    engine = "pool"
     try:
-        records = run_tasks(tasks, jobs, on_result=lambda r: progress.update(r["outcome"]))
+        if args.cluster is not None:
+            records, jobs = cluster.run_tasks_on(
+                args.cluster, tasks, on_result=lambda r: progress.update(r["outcome"])
+            )
+            engine = f"dask {args.cluster}"
+        else:
+            records = run_tasks(tasks, jobs, on_result=lambda r: progress.update(r["outcome"]))
     finally:
         progress.close()
     result = summary.build(
@@ -102,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
         plant_seed_base=args.plant_seed_base,
         rca=rca,
         jobs=jobs,
+        engine=engine,
         out=str(out),
         wall_time_s=time.monotonic() - t0,
         generator=GENERATOR,

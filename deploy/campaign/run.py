@@ -18,7 +18,7 @@ import time
 import traceback
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -84,12 +84,19 @@ def scene_file_text(task: SceneTask, scene: Scene | None = None) -> tuple[Scene,
 
 
 def run_scene(task: SceneTask, scene: Scene | None = None) -> dict[str, Any]:
-    """Draw, run and classify one scene (``scene``: run this one instead of drawing the task's);
-    an exception anywhere makes it ``error`` with its message.
+    """``compute_scene`` and ``store`` in this process (what the pool's two sides do)."""
+    return store(compute_scene(task, scene), task.out)
 
-    The record: index, seed, kind, outcome, file (written for failed scenes, else None), record
-    (the failed scene's recording), the report's figures, the SSTA decisions, the objects as drawn,
-    ``touchdown_errors_m`` (every completed step's, for the campaign's percentiles), wall time.
+
+def compute_scene(task: SceneTask, scene: Scene | None = None) -> dict[str, Any]:
+    """Draw, run and classify one scene (``scene``: run this one instead of drawing the task's);
+    an exception anywhere makes it ``error`` with its message. Nothing is written: a failed
+    scene's file text and recording travel in the record (``store`` writes them), so a worker on
+    another machine needs no shared file system.
+
+    The record: index, seed, kind, outcome, the report's figures, the SSTA decisions, the objects
+    as drawn, ``touchdown_errors_m`` (every completed step's, for the campaign's percentiles),
+    wall time; for a failed scene ``_file_text`` and ``_record_bytes``.
     """
     from deploy.lockstep import LockstepRun, RunOptions
     from deploy.report import load_run, report_of, touchdown_matches
@@ -105,16 +112,17 @@ def run_scene(task: SceneTask, scene: Scene | None = None) -> dict[str, Any]:
         "file": None,
         "record": None,
     }
-    raw = None
+    raw = name = None
     comments: list[str] = []
     tmp = tempfile.mkdtemp(prefix=f"lola-campaign-{task.seed}-")
     mcap = Path(tmp) / "run.mcap"
     try:
         table = plant_mod.table(task.plant, task.plant_seed)
         scene, raw, comments = scene_file_text(task, scene)
+        name = scene.name
         rec["kind"] = scene.kind
         rec["objects"] = list(scene.objects)
-        scenario = loads_scenario(dumps(raw, table, comments), f"{scene.name}.toml")
+        scenario = loads_scenario(dumps(raw, table, comments), f"{name}.toml")
         opts = RunOptions(
             scenario,
             duration=scenario.duration,
@@ -152,22 +160,54 @@ def run_scene(task: SceneTask, scene: Scene | None = None) -> dict[str, Any]:
         rec["error"] = f"{type(exc).__name__}: {exc}{where}"
     try:
         if rec["outcome"] in FAILED and raw is not None:
-            out = Path(task.out)
-            out.mkdir(parents=True, exist_ok=True)
-            path = out / f"{scene.name}.toml"
-            rec["file"] = str(path)
+            path = Path(task.out) / f"{name}.toml"
             rec["replay"] = replay_command(path, task.rca)
             notes = [f"outcome in the campaign: {rec['outcome']}", "replay: " + rec["replay"]]
             table = plant_mod.table(task.plant, task.plant_seed)
-            path.write_text(dumps(raw, table, comments + notes))
+            rec["_name"] = name
+            rec["_file_text"] = dumps(raw, table, comments + notes)
             if mcap.is_file():
-                kept = out / f"{scene.name}.mcap"
-                shutil.move(str(mcap), kept)
-                rec["record"] = str(kept)
+                rec["_record_bytes"] = mcap.read_bytes()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     rec["wall_time_s"] = time.perf_counter() - t0
     return rec
+
+
+def store(rec: dict[str, Any], out: str | Path) -> dict[str, Any]:
+    """Write a failed scene's file and recording into ``out`` (``campaign-<seed>.toml`` and
+    ``.mcap``) and set the record's ``file`` and ``record``; the record without its payload."""
+    text, data, name = (
+        rec.pop("_file_text", None),
+        rec.pop("_record_bytes", None),
+        rec.pop("_name", None),
+    )
+    if text is None:
+        return rec
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{name}.toml"
+    path.write_text(text)
+    rec["file"] = str(path)
+    if data is not None:
+        kept = out / f"{name}.mcap"
+        kept.write_bytes(data)
+        rec["record"] = str(kept)
+    return rec
+
+
+def error_record(task: SceneTask, message: str) -> dict[str, Any]:
+    """The record of a scene whose worker failed (it died, or the engine lost it)."""
+    return {
+        "index": task.index,
+        "seed": task.seed,
+        "plant_seed": task.plant_seed,
+        "kind": None,
+        "outcome": "error",
+        "file": None,
+        "record": None,
+        "error": message,
+    }
 
 
 def default_jobs() -> int:
@@ -192,25 +232,16 @@ def run_tasks(
     results: dict[int, dict[str, Any]] = {}
     try:
         with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=get_context("spawn")) as pool:
-            pending: dict[Future, SceneTask] = {pool.submit(run_scene, t): t for t in tasks}
+            pending: dict[Future, SceneTask] = {pool.submit(compute_scene, t): t for t in tasks}
             try:
                 while pending:
                     done, _ = wait(pending, return_when=FIRST_COMPLETED)
                     for fut in done:
                         task = pending.pop(fut)
                         try:
-                            rec = fut.result()
+                            rec = store(fut.result(), task.out)
                         except Exception as exc:
-                            rec = {
-                                **asdict(task),
-                                "kind": None,
-                                "outcome": "error",
-                                "file": None,
-                                "record": None,
-                                "error": f"worker failed: {type(exc).__name__}: {exc}",
-                            }
-                            for k in ("kinds", "plant", "rca", "out"):
-                                rec.pop(k, None)
+                            rec = error_record(task, f"worker failed: {type(exc).__name__}: {exc}")
                         results[task.index] = rec
                         if on_result is not None:
                             on_result(rec)

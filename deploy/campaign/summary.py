@@ -30,6 +30,7 @@ def build(
     rca: bool,
     jobs: int,
     out: str,
+    engine: str = "pool",
     wall_time_s: float,
     generator: str,
 ) -> dict[str, Any]:
@@ -77,6 +78,7 @@ def build(
         "touchdown_error_m": td,
         "true_clearance_m": clearance,
         "jobs": jobs,
+        "engine": engine,
         "wall_time_s": wall_time_s,
         "out": out,
         "scenes": [{k: v for k, v in r.items() if k not in PRIVATE} for r in records],
@@ -120,7 +122,7 @@ def format_text(s: dict[str, Any]) -> str:
     lines = [
         f"campaign seed {s['seed']}, {s['n']} scenes ({','.join(s['kinds'])}), plant {s['plant']}, "
         f"rca {'on' if s['rca'] else 'off'}: {_clock(s['wall_time_s'])} wall time, "
-        f"{s['jobs']} jobs",
+        f"{s['jobs']} jobs" + ("" if s.get("engine", "pool") == "pool" else f" ({s['engine']})"),
         "  outcomes    " + "  ".join(f"{k} {o[k]}" for k in OUTCOMES),
         f"  safe rate   {_rate_text(s['safe_rate'])} (passed + stopped_safely of {s['n']})",
         f"  pass rate   {_rate_text(s['pass_rate'])} (passed of the {cross} the SSTA would cross)",
