@@ -157,6 +157,10 @@ def test_each_class_from_its_report():
         "incomplete"
     )
     assert set(OUTCOMES) >= {"passed", "stopped_safely", "collided", "fell", "error"}
+    from deploy.campaign.classify import refusal
+
+    deep = {"decision": "too_large", "reason": "stops in front: too deep: crossing it needs ..."}
+    assert refusal([{"decision": "beside"}, deep]) == "too_deep" and refusal([]) is None
 
 
 def test_walk_end_measures_the_shortfall_from_the_commanded_goal():

@@ -62,6 +62,26 @@ def refused(report: dict[str, Any]) -> bool:
     return any(d.get("decision") == "too_large" for d in report.get("ssta", []))
 
 
+#: (substring of an SSTA too_large reason, its category), first match wins (planner/ssta.py)
+REFUSALS = (
+    ("too deep", "too_deep"),
+    ("highest step", "too_high_and_wide"),
+    ("adapts forward walks only", "not_adapted"),
+)
+
+
+def refusal(ssta: list[dict[str, Any]]) -> str | None:
+    """The category of the first too_large decision: too_deep (the crossing step would pass the
+    longest step), too_high_and_wide (neither over nor sideways within the limits), not_adapted
+    (a walk without forward progress), other (e.g. a crossing swing that cannot be built); None
+    without one."""
+    for d in ssta:
+        if d.get("decision") == "too_large":
+            reason = str(d.get("reason", ""))
+            return next((cat for key, cat in REFUSALS if key in reason), "other")
+    return None
+
+
 def classify(report: dict[str, Any], end: dict[str, Any]) -> str:
     """The outcome class (module docstring) of a scene's report and its ``walk_end``."""
     w, c = report["walking"], report["collisions"]

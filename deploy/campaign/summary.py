@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from deploy.campaign.classify import FAILED, OUTCOMES
+from deploy.campaign.classify import FAILED, OUTCOMES, refusal
 from deploy.report import NO_VALUE
 
 SCHEMA = "lola.campaign/1"
@@ -63,6 +63,9 @@ def build(
         else {"min": NO_VALUE, "p05": NO_VALUE, "p50": NO_VALUE, "scenes": 0}
     )
     safe = outcomes["passed"] + outcomes["stopped_safely"]
+    stops = Counter(
+        refusal(r.get("ssta", [])) or "none" for r in records if r["outcome"] == "stopped_safely"
+    )
     return {
         "schema": SCHEMA,
         "n": n,
@@ -75,6 +78,7 @@ def build(
         "outcomes": outcomes,
         "safe_rate": _rate(safe, n),
         "pass_rate": _rate(outcomes["passed"], n - outcomes["stopped_safely"]),
+        "stop_reasons": dict(sorted(stops.items())),
         "touchdown_error_m": td,
         "true_clearance_m": clearance,
         "jobs": jobs,
@@ -126,6 +130,8 @@ def format_text(s: dict[str, Any]) -> str:
         "  outcomes    " + "  ".join(f"{k} {o[k]}" for k in OUTCOMES),
         f"  safe rate   {_rate_text(s['safe_rate'])} (passed + stopped_safely of {s['n']})",
         f"  pass rate   {_rate_text(s['pass_rate'])} (passed of the {cross} the SSTA would cross)",
+        "  stops       "
+        + (", ".join(f"{k} {v}" for k, v in s.get("stop_reasons", {}).items()) or "none"),
         f"  touchdown   error p50 {_mm(td['p50'])}, p95 {_mm(td['p95'])}, max {_mm(td['max'])} "
         f"over {td['landings']} landings",
         f"  clearance   min true clearance per scene: min {_clear(cl['min'])}, "
