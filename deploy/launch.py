@@ -1,39 +1,16 @@
 """The launcher: starts the process group, runs a scenario, stops everything cleanly, reports.
 
-Order: recorder, simulator host, controller, planner, perception (each a child process with its
-log in the run directory). The launcher waits until every child reports ``ready`` on
-``lola/sys/status/<role>``, publishes the run's ``lola/run/info`` and then ``lola/sys/start`` with
-``t0_wall`` a little in the future (repeated until all report ``running``), and supervises:
-
-- the run ends after its duration: ``lola/sys/stop`` to everyone, then wait for their exit;
-- Ctrl-C (SIGINT) or SIGTERM: the same clean stop; exit status 0 (a clean shutdown);
-- a child exits before the end, reports failed, or stops sending heartbeats: the group is
-  stopped and the launcher exits non-zero, naming the process and showing the end of its log.
-  Before the stop, the robot is brought to rest where that is possible (``_settle``):
-  - planner or perception: the controller finishes its step and stands on its own (the plan
-    fallback; the obstacle-age policy, docs/reliability.md); the launcher waits until the
-    controller reports ``STANDING_DETAIL`` (at most ``SETTLE_TIMEOUT``), then stops;
-  - controller: the simulator host's servos hold the last command; the launcher lets the world
-    run on for ``HOLD_OBSERVE`` s, so the recording shows what the robot does then;
-  - simulator host: nothing moves any more; stopped at once.
-- the recorder exits or stalls while the group runs: control is not affected, so the group is
-  not stopped; a new recorder is started into the next segment file (``run.mcap``,
-  ``run.1.mcap``, ``run.2.mcap``, ... see ``deploy.mcap_read.segment_path``), the run's
-  ``lola/run/info`` is sent again so that each segment reads on its own, and the launcher says
-  so at once and in its final message, and exits non-zero. After ``MAX_RECORDER_RESTARTS``
-  restarts the group is stopped as for any other failure.
-
-Children that do not exit within ``STOP_GRACE`` s get SIGTERM, then SIGKILL. The stop goes to
-the controller first (the simulator host then holds the servos; a simulator host stopped first
-would leave the controller without sensor state, which it reports as a failure), then to the
-others, and to the recorder last, so it records everybody's final status. Afterwards the run
-directory's sockets and any actuator-bus files of this run are removed, so nothing is left
-behind.
-
-The run directory (zenoh unix sockets, logs) lives under /tmp because a unix socket path is
-limited to 107 bytes; ``runs/current`` (in the working directory) holds its path while the group
-runs, for ``lola obstacle``.
-"""
+Order: recorder, simulator host, controller, planner, perception (each a child with its log in the
+run directory). Once every child reports ``ready`` it publishes ``lola/run/info`` and
+``lola/sys/start`` (``t0_wall`` ``START_DELAY`` ahead, repeated until all run), then supervises:
+the end of the duration, Ctrl-C or SIGTERM stop the group cleanly (exit 0); a child that exits,
+fails or stops its heartbeat stops it with a non-zero exit naming the child, after bringing the
+robot to rest where it can (``_settle``); a dead or stalled recorder is replaced by its spare
+writing the next segment (at most ``MAX_RECORDER_RESTARTS``). The stop goes to the controller
+first and to the recorder last; the run directory (under /tmp: socket paths are limited to 107
+bytes) is cleaned up, and ``runs/current`` names it while the group runs. Why this order and what
+the robot does in each failure: docs/architecture.md, "Life cycle and clock", and
+docs/reliability.md."""
 
 from __future__ import annotations
 
@@ -47,24 +24,24 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from deploy.mcap_read import segment_path as recording_segment
+from deploy.record.mcap_read import segment_path as recording_segment
 from rt_core import messages as msgs
-from rt_core.bus.shm_bus import new_run_id, segment_path
+from rt_core.bus.segment import new_run_id, segment_path
+from rt_core.config import Config, save_config
 from rt_core.controller.watchdog import STANDING_DETAIL
 from rt_core.group import ENV_CERTS, ENV_ROUTER, GroupNode
+from rt_core.process_startup import SINGLE_THREAD_BLAS
 from rt_core.rt_loop import cpu_resume_latency, set_cpu_resume_latency
 
 STARTUP_TIMEOUT = 90.0  # s: importing MuJoCo and pinocchio on a loaded 2-core machine takes a while
 START_DELAY = 0.5  # s between the start message and group time 0
 STOP_GRACE = 5.0  # s
 HEARTBEAT_TIMEOUT = 5.0  # s
-SETTLE_TIMEOUT = (
-    10.0  # s: longest wait for the controller to stand after a planner or perception failure
-)
+# s: longest wait for the controller to stand after a planner or perception failure
+SETTLE_TIMEOUT = 10.0
 HOLD_OBSERVE = 1.5  # s the world runs on, servos holding, after the controller failed
-SETTLE_LINGER = (
-    0.4  # s the group runs on once the robot stands, so that the recording shows it at rest
-)
+# s the group runs on once the robot stands, so that the recording shows it at rest
+SETTLE_LINGER = 0.4
 MAX_RECORDER_RESTARTS = 3
 CURRENT_FILE = Path("runs") / "current"
 #: what the controller does without each process; the failure message says it
@@ -122,15 +99,13 @@ class LaunchOptions:
     ssta: bool = True
     steps_planned: int = 0
     machine: str = ""
-    router: list[str] = field(
-        default_factory=list
-    )  # a router's endpoints instead of the run directory
+    # a router's endpoints instead of the run directory
+    router: list[str] = field(default_factory=list)
     certs: Path | None = None  # certificate directory for mutual TLS with the router
-
-
-#: BLAS thread pools off in every child: on two cores a pool thread only competes with the hard
-#: loop, and a BLAS call split across threads makes the caller wait for the slowest of them
-SINGLE_THREAD_BLAS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    #: the run's configuration, handed to every process (None: the scenario's defaults)
+    config: Config | None = None
+    plant: str = "ideal"  # the simulated plant's profile and seed (simhost.plant)
+    plant_seed: int = 0
 
 
 def child_env() -> dict[str, str]:
@@ -213,7 +188,7 @@ class Launcher:
         if self.opts.mode == "realtime":
             if role != "controller":
                 _keep_off_loop_cpu(child.proc.pid)
-            else:  # it inherited the launcher's affinity (off the loop's CPU): it pins itself onto it
+            else:  # it inherited the launcher's affinity (off the loop's CPU): it pins itself
                 try:
                     os.sched_setaffinity(child.proc.pid, range(os.cpu_count() or 1))
                 except OSError as exc:
@@ -222,7 +197,7 @@ class Launcher:
                     )
         if member:
             self.children.append(child)
-        else:  # a spare: its imports (about a second of CPU) must take nothing from the walking group
+        else:  # a spare: its imports (a second of CPU) must take nothing from the walking group
             try:  # (set from here: a preexec_fn is unsafe with the launcher's zenoh threads)
                 os.setpriority(os.PRIO_PROCESS, child.proc.pid, 19)
             except OSError:
@@ -230,11 +205,11 @@ class Launcher:
         return child
 
     def _spawn_recorder(self, n: int, standby: bool = False) -> Child:
-        """The recorder of segment ``n``; a standby waits (imported, connected) until it is needed."""
+        """The recorder of segment ``n``; a standby waits (imported, connected) until needed."""
         o = self.opts
         return self._spawn(
             "recorder",
-            "deploy.recorder",
+            "deploy.record.recorder",
             str(recording_segment(o.record, n)),
             "--run-dir",
             str(self.run_dir),
@@ -245,11 +220,25 @@ class Launcher:
             "--meta",
             f"run_id={self.run_id}",
             "--meta",
+            f"plant={o.plant}",
+            "--meta",
+            f"plant_seed={o.plant_seed}",
+            "--meta",
             f"segment={n}",
+            *self._config_args(),
             *(["--standby"] if standby else []),
             log_name="recorder.log" if n == 0 else f"recorder.{n}.log",
             member=not standby,
         )
+
+    def _config_args(self) -> list[str]:
+        """``--config FILE`` of the run's configuration, written once into the run directory."""
+        if self.opts.config is None:
+            return []
+        path = self.run_dir / "config.json"
+        if not path.exists():
+            save_config(self.opts.config, path)
+        return ["--config", str(path)]
 
     def _start_children(self) -> None:
         o, d = self.opts, str(self.run_dir)
@@ -266,18 +255,24 @@ class Launcher:
             o.scenario,
             "--mode",
             o.mode,
+            *self._config_args(),
+            "--plant",
+            o.plant,
+            "--plant-seed",
+            str(o.plant_seed),
         )
         ctrl = ["--run-dir", d, "--run-id", self.run_id, "--scenario", o.scenario, "--mode", o.mode]
+        ctrl += self._config_args()
         if o.mode == "realtime" and loop_cpu() is not None:
             ctrl += ["--cpu", str(loop_cpu())]
         if not o.rca:
             ctrl.append("--no-rca")
         self._spawn("controller", "rt_core.controller.main", *ctrl)
-        # the planner, like every process but the controller, stays off the loop's CPU (_spawn): sharing
-        # it with the loop (which spins before each deadline and evicts its caches every 2 ms) made a
-        # 1.1 ms plan take 7-8 ms (p50) and 5-13 of 14 plans reach the loop after 20 ms; on CPU 0 beside
-        # the simulator host (22 %), the recorder (7 %), the bridge and perception: 2.3-2.8 ms, 0-1 late
+        # the planner, like every process but the controller, stays off the loop's CPU (_spawn):
+        # the loop spins before each deadline and evicts its caches every 2 ms, and a plan took
+        # three times as long beside it (docs/architecture.md, "The hard loop")
         planner = ["--run-dir", d, "--scenario", o.scenario] + ([] if o.ssta else ["--no-ssta"])
+        planner += self._config_args()
         self._spawn("planner", "planner.main", *planner)
         self._spawn("perception", "perception_stub.main", "--run-dir", d, "--scenario", o.scenario)
 
@@ -305,7 +300,10 @@ class Launcher:
                     f"({c.detail or 'no detail'}); the end of its log {c.log_path}:\n{c.log_tail()}"
                 )
             elif c.state == "failed":
-                why = f"process {c.role} failed: {c.detail}; the end of its log {c.log_path}:\n{c.log_tail()}"
+                why = (
+                    f"process {c.role} failed: {c.detail}; the "
+                    f"end of its log {c.log_path}:\n{c.log_tail()}"
+                )
             elif self._running and time.monotonic() - c.last_heartbeat > HEARTBEAT_TIMEOUT:
                 why = f"process {c.role} sent no heartbeat for {HEARTBEAT_TIMEOUT:.0f} s (stalled)"
             if why is None:
@@ -357,15 +355,14 @@ class Launcher:
         self.recorder_restarts.append(note)
         print(f"lola launch: {note}", file=sys.stderr, flush=True)
         new.state = "starting"
-        new.last_heartbeat = (
-            time.monotonic() + STARTUP_TIMEOUT - HEARTBEAT_TIMEOUT
-        )  # time to import and join
+        # time to import and join
+        new.last_heartbeat = time.monotonic() + STARTUP_TIMEOUT - HEARTBEAT_TIMEOUT
         self._new_recorder = new
         if len(self.recorder_restarts) < MAX_RECORDER_RESTARTS:
             self._standby = self._spawn_recorder(n + 1, standby=True)
 
     def _recorder_joined(self) -> None:
-        """Once a restarted recorder runs: the run's info again and a launcher status, into its segment."""
+        """Once a restarted recorder runs: the run's info again and a launcher status for it."""
         new = self._new_recorder
         if new is None or new.state != "running" or self.node is None:
             return
@@ -396,9 +393,15 @@ class Launcher:
                 if ctrl.standing:
                     waited = self.node.now() - t0
                     time.sleep(SETTLE_LINGER)
-                    return f"{_SETTLE[role]}: it stood still {waited:.1f} s later, then the group stopped"
+                    return (
+                        f"{_SETTLE[role]}: it stood still "
+                        f"{waited:.1f} s later, then the group stopped"
+                    )
                 if not (alive(ctrl) and alive(sim)):
-                    return f"{_SETTLE[role]}, but the {'controller' if not alive(ctrl) else 'simhost'} ended first"
+                    return (
+                        f"{_SETTLE[role]}, but the "
+                        f"{'controller' if not alive(ctrl) else 'simhost'} ended first"
+                    )
                 self.node.tick()
                 time.sleep(0.05)
             return f"{_SETTLE[role]}, but it did not report standing within {SETTLE_TIMEOUT:.0f} s"
@@ -408,7 +411,10 @@ class Launcher:
                 self._poll_status(self._sub)
                 self.node.tick()
                 time.sleep(0.05)
-            return f"the simulator's servos held the last command for {HOLD_OBSERVE:.1f} s before the stop"
+            return (
+                "the simulator's servos held the last command "
+                f"for {HOLD_OBSERVE:.1f} s before the stop"
+            )
         return ""
 
     # -- the run ----------------------------------------------------------------------------------
@@ -420,9 +426,8 @@ class Launcher:
         CURRENT_FILE.parent.mkdir(parents=True, exist_ok=True)
         tmp = CURRENT_FILE.with_name(f".current.{os.getpid()}")
         tmp.write_text(str(self.run_dir) + "\n")
-        os.replace(
-            tmp, CURRENT_FILE
-        )  # atomic: a reader sees the old path or the new one, never half
+        # atomic: a reader sees the old path or the new one, never half
+        os.replace(tmp, CURRENT_FILE)
         if o.mode == "realtime":  # the launcher too (its zenoh threads inherit): unpinned, it ran
             _keep_off_loop_cpu(os.getpid())  # on the loop's CPU at 7 % of it
         try:
@@ -515,7 +520,7 @@ class Launcher:
         self.interrupted = True
 
     def _stop(self, reason: str) -> int:
-        """Stop every child (the controller first, the recorder last), escalating to SIGTERM and SIGKILL."""
+        """Stop every child (controller first, recorder last), escalating to SIGTERM, SIGKILL."""
         node = self.node
         controller = [c for c in self.children if c.role == "controller"]
         others = [c for c in self.children if c.role not in ("recorder", "controller")]
@@ -523,9 +528,8 @@ class Launcher:
         for group in (controller, others, recorder):
             if not group:
                 continue
-            if (
-                group is controller
-            ):  # the stop message reaches everyone at once: the controller gets SIGTERM
+            # the stop message reaches everyone at once: the controller gets SIGTERM
+            if group is controller:
                 for c in group:
                     if c.proc and c.proc.poll() is None:
                         c.proc.send_signal(signal.SIGTERM)
@@ -547,9 +551,8 @@ class Launcher:
 
     def _cleanup(self) -> None:
         spare, self._standby = self._standby, None
-        if (
-            spare is not None and spare.proc.poll() is None
-        ):  # end of its stdin: it ends without a file
+        # end of its stdin: it ends without a file
+        if spare is not None and spare.proc.poll() is None:
             try:
                 spare.proc.stdin.close()
                 spare.proc.wait(timeout=STOP_GRACE)

@@ -1,8 +1,11 @@
-"""``lola launch [SCENARIO] [--mode realtime|lockstep] [--duration S] [--record RUN.mcap] [--no-rca] [--no-ssta]``.
+"""``lola launch``: run a scenario, record it, print its report.
 
-Runs a scenario, records it, prints its report and exits 0 when the run completed and every part
-ended cleanly (the report's ``success`` is printed, not the exit status: a robot that fell still
-ran correctly). SCENARIO is a scenario file or a built-in name (flat, exp1, exp2, soak; default flat).
+    lola launch [SCENARIO] [--mode realtime|lockstep] [--duration S] [--record RUN.mcap] [--no-rca]
+                [--no-ssta] [--plant P] [--plant-seed N] [--com-height M] [--set KEY=VALUE ...]
+
+Exits 0 when the run completed and every part ended cleanly (the report's ``success`` is printed,
+not the exit status: a robot that fell still ran correctly). SCENARIO is a scenario file or a
+built-in name (flat, exp1, exp2, soak; default flat).
 
 When a process failed the exit status is 1 and the message names it (``deploy.launch``); when
 only the recorder failed and was replaced, the run went on to its end: the report (of all the
@@ -11,6 +14,10 @@ recording's segments) is printed as well, then the message.
 ``--router ENDPOINT [--certs DIR]``: every process of the group opens its zenoh session as a client
 of that router (with mutual TLS as its role, ``rt_core.group.session_config``) instead of the
 one-host peers in the run directory; the router must be running (``secure_router_config``).
+
+``--plant P --plant-seed N``: the simulated plant (``simhost.plant``, docs/plant.md); each flag
+overrides the scenario's [plant] table, whose absence means ideal with seed 0.
+``--com-height``, ``--set``: the configuration's overrides (``deploy.config_cmd``).
 """
 
 from __future__ import annotations
@@ -21,6 +28,9 @@ import os
 import sys
 import time
 from pathlib import Path
+
+from deploy.config_cmd import add_config_flags, config_of
+from rt_core.world.scenario import PLANT_PROFILES
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -54,6 +64,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--no-ssta", action="store_true", help="switch the step sequence trajectory adaption off"
     )
+    add_config_flags(p)
+    p.add_argument(
+        "--plant",
+        choices=PLANT_PROFILES,
+        default=None,
+        help="the simulated plant's profile (default: the scenario's [plant] table, else ideal)",
+    )
+    p.add_argument(
+        "--plant-seed",
+        type=int,
+        default=None,
+        metavar="N",
+        help="seed of the drawn plant, an integer >= 0 (default: the scenario's, else 0)",
+    )
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument("--viewer", action="store_true", help="open MuJoCo's viewer (needs a display)")
     p.add_argument(
@@ -77,16 +101,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=Path,
         default=None,
         metavar="DIR",
-        help="with --router: certificate directory of 'lola certs' (mutual TLS, each process as its role)",
+        help=(
+            "with --router: certificate directory of 'lola "
+            "certs' (mutual TLS, each process as its role)"
+        ),
     )
 
 
 def run(args: argparse.Namespace) -> int:
-    from rt_core.world.scenario import ScenarioError, load_scenario
+    from rt_core.config import ConfigError
+    from rt_core.world.scenario import ScenarioError, load_scenario, resolve_plant
 
     try:
         scenario = load_scenario(args.scenario)
-    except (ScenarioError, FileNotFoundError) as exc:
+        config = config_of(args, scenario)
+        plant = resolve_plant(scenario, args.plant, args.plant_seed)
+    except (ScenarioError, ConfigError, ValueError, FileNotFoundError) as exc:
         print(f"lola launch: {exc}", file=sys.stderr)
         return 2
     if args.duration is not None and not (0.0 < args.duration < 1e6):
@@ -111,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
     record = args.record or Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
     record.parent.mkdir(parents=True, exist_ok=True)
 
-    from deploy.report import build_report
+    from deploy.report.build import build_report
 
     if args.mode == "lockstep" and not args.group:
         if args.video is not None:  # MuJoCo picks its GL backend when it is imported
@@ -125,6 +155,9 @@ def run(args: argparse.Namespace) -> int:
             rca=not args.no_rca,
             ssta=not args.no_ssta,
             video=args.video,
+            config=config,
+            plant=plant.profile,
+            plant_seed=plant.seed,
         )
         summary = LockstepRun(opts).run()
         where = f"{summary.cycles} cycles in {summary.wall_time:.1f} s wall time, one process"
@@ -132,11 +165,10 @@ def run(args: argparse.Namespace) -> int:
         if args.certs is not None and not args.router:
             print("lola launch: --certs needs --router ENDPOINT", file=sys.stderr)
             return 2
-        code, where, failure = _run_group(args, scenario, record)
+        code, where, failure = _run_group(args, scenario, record, config, plant)
         if code != 0:
-            if (
-                where is not None
-            ):  # the run went on to its end (a replaced recorder): the report, then why
+            # the run went on to its end (a replaced recorder): the report, then why
+            if where is not None:
                 _print_report(args, build_report(record), record, where)
             print(f"lola launch: {failure}", file=sys.stderr)
             return code
@@ -145,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _print_report(args: argparse.Namespace, report: dict, record: Path, where: str) -> None:
-    from deploy.report import format_text
+    from deploy.report.build import format_text
 
     if args.json:
         print(json.dumps(report, indent=2))
@@ -154,7 +186,9 @@ def _print_report(args: argparse.Namespace, report: dict, record: Path, where: s
         print(f"  recorded    {record} ({where})")
 
 
-def _run_group(args: argparse.Namespace, scenario, record: Path) -> tuple[int, str | None, str]:
+def _run_group(
+    args: argparse.Namespace, scenario, record: Path, config, plant
+) -> tuple[int, str | None, str]:
     """The process group: (exit status, a note on the run or None if it did not go on to its end,
     the failure message)."""
     from deploy.launch import Launcher, LaunchOptions
@@ -163,7 +197,9 @@ def _run_group(args: argparse.Namespace, scenario, record: Path) -> tuple[int, s
     from planner.service import StepPlanner
     from rt_core.walking.step_sequence import walk_command_from_spec
 
-    planner = StepPlanner(walk_command_from_spec(scenario.walk), ssta=not args.no_ssta)
+    planner = StepPlanner(
+        walk_command_from_spec(scenario.walk), ssta=not args.no_ssta, config=config.planner
+    )
     # size the run for the walk as SSTA will plan it around what perception sees at the start
     planner.set_obstacles(
         {o.id: list(o.ssvs) for o in Timeline.from_scenario(scenario).snapshot(0.0).obstacles}
@@ -185,6 +221,9 @@ def _run_group(args: argparse.Namespace, scenario, record: Path) -> tuple[int, s
             machine=machine_name(),
             router=list(args.router or []),
             certs=args.certs,
+            config=config,
+            plant=plant.profile,
+            plant_seed=plant.seed,
         )
     )
     t0 = time.monotonic()

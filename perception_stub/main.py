@@ -3,32 +3,12 @@
     python -m perception_stub.main --run-dir DIR --scenario NAME_OR_PATH [--rate HZ] [--latency S]
                                    [--noise S] [--seed N] [--max-runtime N] [--start-timeout S]
 
-It is a member of the process group (``rt_core.group.GroupNode``, role "perception"): it loads the
-scenario, reports ready, waits for the launcher's start message and then, until a stop,
-publishes two snapshots with ``source = "perception"``:
-
-- ``lola/world/objects``: the true geometry of every real object that exists now (the
-  scenario's, which appear, move and vanish at their times in group time, and those added at run
-  time), for the simulator host;
-- ``lola/env/obstacles``: the same objects as perception senses them (hand-made or fitted SSVs,
-  ``--latency`` late and with ``--noise``, see ``perception_stub.timeline``), plus the SSV-only
-  obstacles added at run time, for the controller and the planner.
-
-Both go out at ``--rate`` (10-30 Hz) and at once on a change: an appearance or vanishing (true or
-perceived), or a request that changed something. Between publications the process sleeps; it
-wakes every ``POLL_PERIOD`` to answer requests and to send its heartbeat, and exactly at the next
-appearance or vanishing. It is not a hard real-time process, and the 2-core machine it shares
-with the 2 ms controller and the simulator is why it sleeps rather than spins.
-
-Requests arrive on a zenoh queryable (``perception_stub.requests.KEY_REQUEST``) with a
-ring-channel handler that the loop polls: no callback does work on zenoh's threads, and a flood
-of requests loses the oldest ones instead of blocking zenoh. Every refused request is counted in
-the node's ``Rejections`` (channel ``lola/perception/request``), which the final status message
-carries to the run report.
-
-Group time: every ``t`` and ``stamp`` is group time (s since the start message's ``t0_wall``),
-the clock the scenario's appear_at and vanish_at count in.
-"""
+A group member (role "perception") that publishes ``lola/world/objects`` (the true objects, for
+the simulator host) and ``lola/env/obstacles`` (their SSVs as sensed, ``perception_stub.timeline``)
+at ``--rate`` and at once on a change, sleeping in between (it shares two cores with the 2 ms
+loop). Requests arrive on a polled ring-channel queryable, so no callback works on zenoh's
+threads; refusals are counted in the node's ``Rejections``. Times are group time. The options,
+what is published when, and the service's rules: docs/perception.md."""
 
 from __future__ import annotations
 
@@ -148,18 +128,18 @@ class PerceptionWorld:
         return best
 
     def purge(self, t: float) -> None:
-        """Forget objects perception no longer senses (vanish_at + latency <= t): their ids are free again."""
+        """Forget objects no longer sensed (vanish_at + latency <= t): their ids are free again."""
         latency = self.timeline.latency
         for o in self.timeline.objects:
             if o.vanish_at + latency <= t:
-                self.timeline.end(
-                    o.id, o.appear_at
-                )  # ending at appear_at deletes it from the timeline
+                # ending at appear_at deletes it from the timeline
+                self.timeline.end(o.id, o.appear_at)
                 self.runtime_ids.discard(o.id)
 
     def housekeeping(self, t: float) -> bool:
-        """Purge, and end moving objects that have left the world (``WORLD_LIMIT``), which the channels'
-        coordinate bounds would otherwise reject. Returns True when the published snapshots change."""
+        """Purge, and end moving objects that have left the world (``WORLD_LIMIT``), which the
+        channels' coordinate bounds would otherwise reject. Returns True when the published
+        snapshots change."""
         self.purge(t)
         changed = False
         for o in self.timeline.objects:
@@ -193,8 +173,8 @@ class PerceptionWorld:
         if o.vanish_at <= t:
             until = o.vanish_at + self.timeline.latency
             return (
-                f"id {oid!r} left the world at t = {o.vanish_at:.3f} s but perception senses it until "
-                f"t = {until:.3f} s (latency); retry after that"
+                f"id {oid!r} left the world at t = {o.vanish_at:.3f} s but perception "
+                f"senses it until t = {until:.3f} s (latency); retry after that"
             )
         origin = "scenario" if oid in self.scenario_ids else "run-time"
         return f"id {oid!r} is already used by a {origin} {o.shape}"
@@ -213,16 +193,21 @@ class PerceptionWorld:
             note = ""
             if fading:
                 until = max(o.vanish_at for o in fading) + self.timeline.latency
-                note = f" ({len(fading)} removed but still sensed until t = {until:.3f} s because of the latency)"
+                note = (
+                    f" ({len(fading)} removed but still sensed "
+                    f"until t = {until:.3f} s because of the latency)"
+                )
             return MessageError(
                 "too_many",
-                f"at most {self.max_runtime} run-time objects and SSV obstacles at a time, and {self.runtime_count()} "
-                f"are held{note}; remove some first (lola obstacle remove ID, lola obstacle clear)",
+                f"at most {self.max_runtime} run-time objects and SSV obstacles "
+                f"at a time, and {self.runtime_count()} are held{note}; remove "
+                "some first (lola obstacle remove ID, lola obstacle clear)",
             )
         return None
 
     def handle(self, req: Request, t: float) -> tuple[Reply, bool]:
-        """Apply one validated request at group time t: (the reply, whether the snapshots changed)."""
+        """Apply one validated request at group time t:
+        (the reply, whether the snapshots changed)."""
         self.purge(t)  # an id whose object perception no longer senses is free
         if isinstance(req, AddObject):
             return self._add_object(req, t)
@@ -369,7 +354,7 @@ class PerceptionWorld:
         return items
 
 
-# ---- the process -----------------------------------------------------------------------------------
+# ---- the process ---------------------------------------------------------------------------------
 
 
 class PerceptionProcess:
@@ -384,7 +369,7 @@ class PerceptionProcess:
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
-        """``clock`` and ``sleep`` schedule the loop (monotonic seconds); a test passes a simulated pair."""
+        """``clock`` and ``sleep`` schedule the loop (monotonic s); tests pass simulated ones."""
         if not (MIN_RATE <= rate <= MAX_RATE):
             raise ValueError(f"rate must be in [{MIN_RATE:g}, {MAX_RATE:g}] Hz, got {rate!r}")
         self.node = node
@@ -414,7 +399,7 @@ class PerceptionProcess:
             )
 
     def serve(self, t: float) -> bool:
-        """Answer the queued requests (at most MAX_REQUESTS_PER_POLL); True if one changed the snapshots."""
+        """Serve queued requests (<= MAX_REQUESTS_PER_POLL); True if one changed the snapshots."""
         changed = False
         for _ in range(MAX_REQUESTS_PER_POLL):
             query = self._queryable.try_recv()
@@ -464,9 +449,8 @@ class PerceptionProcess:
                     changed = True
                 now = self._clock()
                 if changed or now >= next_pub:
-                    self.world.housekeeping(
-                        t
-                    )  # at the publication rate only: it walks every object
+                    # at the publication rate only: it walks every object
+                    self.world.housekeeping(t)
                     self.publish(t)
                     next_pub = (
                         now + self.period
@@ -486,7 +470,7 @@ class PerceptionProcess:
                 pass
 
 
-# ---- command line ------------------------------------------------------------------------------------
+# ---- command line --------------------------------------------------------------------------------
 
 
 def _bounded(name: str, lo: float, hi: float):
@@ -529,19 +513,28 @@ def build_parser() -> argparse.ArgumentParser:
         "--rate",
         type=_bounded("--rate", MIN_RATE, MAX_RATE),
         default=DEFAULT_RATE,
-        help=f"publication rate in Hz, {MIN_RATE:g}-{MAX_RATE:g} (default {DEFAULT_RATE:g}); also on every change",
+        help=(
+            f"publication rate in Hz, {MIN_RATE:g}-{MAX_RATE:g} "
+            f"(default {DEFAULT_RATE:g}); also on every change"
+        ),
     )
     p.add_argument(
         "--latency",
         type=_bounded("--latency", 0.0, MAX_LATENCY),
         default=0.0,
-        help="sensing latency in s: obstacles are reported as the world was this long ago (default 0)",
+        help=(
+            "sensing latency in s: obstacles are reported "
+            "as the world was this long ago (default 0)"
+        ),
     )
     p.add_argument(
         "--noise",
         type=_bounded("--noise", 0.0, MAX_NOISE),
         default=0.0,
-        help="std in m of the noise on SSV core points; radii grow by 3 std to stay conservative (default 0)",
+        help=(
+            "std in m of the noise on SSV core points; radii "
+            "grow by 3 std to stay conservative (default 0)"
+        ),
     )
     p.add_argument(
         "--seed",
@@ -570,9 +563,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Exit status: 0 stopped cleanly, 1 failed while running, 2 bad arguments or scenario."""
     args = build_parser().parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO, format="%(asctime)s perception %(levelname)s %(message)s"
-    )
+    from rt_core.process_startup import start_process
+
+    start_process("perception")
     from rt_core.group import GroupNode
     from rt_core.zenoh_config import ZenohConfigError
 

@@ -170,11 +170,8 @@ def _keep_cpu_out_of_idle(s: RealtimeSettings, cpu: int) -> bool:
     """Turn the pinned CPU's idle states off (it polls when the loop sleeps); True on success.
 
     Why per CPU and not ``/dev/cpu_dma_latency``: on a virtual machine the host preempts a vCPU
-    that is busy, and a polling vCPU always looks busy. Measured on this project's 2-vCPU VM, the
-    host takes one busy vCPU for 2.25 ms at a fixed phase of a 100 ms grid: a lone spinner on
-    CPU 1 saw no gap in 10 s with CPU 0 halting when idle, and six 2.25 ms gaps once a held
-    ``/dev/cpu_dma_latency`` (global) made CPU 0 poll too. In the group, the global request gave
-    30-60 late wakes (1.8-2 ms) per 30 s; this one 0-3."""
+    that is busy, and a polling vCPU always looks busy; with every CPU polling the host must take
+    one of them, often the loop's (measured: docs/architecture.md, "The hard loop")."""
     prev = cpu_resume_latency(cpu)
     if prev is None:
         return False
@@ -240,7 +237,8 @@ def configure_realtime(
         except OSError as exc:
             _warn(
                 s,
-                f"CPU pinning to {cpu} not permitted ({exc.strerror}); running on {sorted(allowed)}",
+                f"CPU pinning to {cpu} not permitted "
+                f"({exc.strerror}); running on {sorted(allowed)}",
             )
     s.cpus = tuple(sorted(os.sched_getaffinity(0)))
     if priority > 0:
@@ -256,8 +254,8 @@ def configure_realtime(
         except OSError as exc:
             _warn(
                 s,
-                f"SCHED_FIFO priority {priority} not permitted ({exc.strerror}): needs root, CAP_SYS_NICE "
-                f"or RLIMIT_RTPRIO >= {priority}; running under SCHED_OTHER",
+                f"SCHED_FIFO priority {priority} not permitted ({exc.strerror}): needs root, "
+                f"CAP_SYS_NICE or RLIMIT_RTPRIO >= {priority}; running under SCHED_OTHER",
             )
     if lock_memory:
         if _libc is None:
@@ -266,8 +264,8 @@ def configure_realtime(
             err = ctypes.get_errno()
             _warn(
                 s,
-                f"mlockall(MCL_CURRENT|MCL_FUTURE) failed ({os.strerror(err)}): raise RLIMIT_MEMLOCK "
-                f"(ulimit -l) or grant CAP_IPC_LOCK; memory may page-fault",
+                f"mlockall(MCL_CURRENT|MCL_FUTURE) failed ({os.strerror(err)}): raise "
+                "RLIMIT_MEMLOCK (ulimit -l) or grant CAP_IPC_LOCK; memory may page-fault",
             )
         else:
             s.mlockall = True
@@ -309,7 +307,8 @@ class _Timespec(ctypes.Structure):
 
 
 def make_sleep_until() -> Callable[[int], None]:
-    """``sleep_until(t_ns)``: sleep until CLOCK_MONOTONIC reaches ``t_ns`` (the clock of time.monotonic_ns).
+    """``sleep_until(t_ns)``: sleep until CLOCK_MONOTONIC reaches ``t_ns``
+    (the clock of time.monotonic_ns).
 
     Uses ``clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`` through ctypes (which releases the
     GIL), retried on EINTR with the same absolute deadline; falls back to ``time.sleep``.
@@ -415,7 +414,7 @@ class Cycle:
         self._last = 0
 
     def mark(self, stage: str) -> None:
-        """End of ``stage``: the time since the previous mark (or the cycle's start) is added to it."""
+        """End of ``stage``: the time since the previous mark (or the cycle's start) goes to it."""
         now = self._clock()
         try:
             self._row[self._stage_index[stage]] += now - self._last
@@ -471,9 +470,8 @@ class PeriodicLoop:
             self.missed,
             self.stage_ns,
         ):
-            a.fill(
-                0
-            )  # touch every page now: np.zeros maps lazily, first writes in the loop would fault
+            # touch every page now: np.zeros maps lazily, first writes in the loop would fault
+            a.fill(0)
         self._stage_index = {s: i for i, s in enumerate(stages)}
         self.cycles = 0
         self.deadline_misses = 0

@@ -1,34 +1,12 @@
-"""Zenoh configurations for the process group: one host (peers on private endpoints) and several hosts (a router).
+"""Zenoh configurations for the process group: one host (peers) and several hosts (a router).
 
-Why these settings (measured on the project's 2-core VM with zenoh 1.10, see docs/channels.md):
-
-- Multicast scouting is off everywhere. It would open a UDP socket on the network interface and
-  let any zenoh process on the LAN join the bus; the group knows its endpoints in advance.
-- One host: every long-lived process is a *peer* that listens on its own endpoint only, a unix
-  socket in the run directory (or ``tcp/127.0.0.1:<port>``), and connects to the endpoints of the
-  other roles. Nothing listens on a network interface. Start order does not matter: a peer whose
-  partners are not up yet opens anyway (it waits about 0.5 s once) and the later one connects.
-- ``transport/unicast/lowlatency`` requires QoS off. It removes batching and priority queues, but
-  it also removes fragmentation: a message larger than one batch (64 KiB) is dropped *silently*.
-  Obstacle snapshots with many obstacles exceed that, so lowlatency is an option, not the
-  default; ``lola bench ipc`` measures what it is worth (see docs/channels.md).
-- Shared memory transport is off by default: its ``/dev/shm/*.zenoh`` files outlive killed
-  processes, and the group's messages are small. The hard 2 ms path does not use zenoh at all
-  (the actuator bus is ``rt_core/bus/shm_bus.py``).
-- The largest accepted network message is bounded (``MAX_MESSAGE_BYTES``) so that a peer cannot
-  make a process allocate a gigabyte; the message decoders bound each channel further.
-- Several hosts: one zenoh *router* (a Python session opened in router mode is enough) listens on
-  the hosts' network; every process is a *client* connecting to it. A client fails at once with
-  a clear error when no router answers.
-- Several hosts on a network that is not trusted (``secure_router_config``,
-  ``secure_client_config``): the router listens on ``tls/`` endpoints only and accepts only
-  clients with a certificate signed by the group's CA (mutual TLS; ``lola certs`` makes them);
-  clients verify the router's name. The router's access control (default deny) names each role
-  by its certificate's common name and lets it put only on the keys it owns
-  (``GROUP_PUBLISHES``): only the perception may publish obstacles and serve obstacle requests,
-  only the controller may put actuator commands, only the simhost actuator state. Gossip
-  scouting is off there too: a client has nothing to learn but the router's address.
-"""
+One host: every process is a peer listening only on its own unix socket in the run directory (or
+``tcp/127.0.0.1:<port>``), multicast scouting off, so nothing listens on a network interface.
+Several hosts: clients of one router; ``secure_router_config`` and ``secure_client_config`` add
+mutual TLS and the router's access control by certificate CN (``GROUP_PUBLISHES``). lowlatency
+and shared memory are off by default (lowlatency silently drops messages over 64 KiB), and
+``MAX_MESSAGE_BYTES`` bounds what a peer can make a process allocate. Why each setting, measured:
+docs/channels.md, "Zenoh configuration"."""
 
 from __future__ import annotations
 
@@ -176,13 +154,13 @@ class TlsFiles:
 
     @classmethod
     def for_role(cls, cert_dir: str | os.PathLike[str], role: str) -> TlsFiles:
-        """``<cert_dir>/ca.pem``, ``<cert_dir>/<role>.pem``, ``<cert_dir>/<role>.key`` (absolute)."""
+        """``<cert_dir>/ca.pem``, ``<cert_dir>/<role>.pem``, ``<cert_dir>/<role>.key``, absolute."""
         _check_role(role)
         d = Path(cert_dir).resolve()
         return cls(d / "ca.pem", d / f"{role}.pem", d / f"{role}.key")
 
     def check(self) -> None:
-        """ZenohConfigError naming a missing file: zenoh's own error at open time does not say which."""
+        """ZenohConfigError naming a missing file (zenoh's own error at open does not say which)."""
         for what, path in (
             ("CA certificate", self.ca),
             ("certificate", self.cert),
@@ -198,13 +176,14 @@ def _check_tls_endpoints(endpoints: Sequence[str]) -> None:
     for ep in endpoints:
         if not ep.startswith("tls/"):
             raise ZenohConfigError(
-                f"endpoint {ep!r}: with TLS every endpoint must be 'tls/HOST:PORT' (any other protocol would "
-                f"carry unauthenticated, unencrypted traffic past the certificate checks)"
+                f"endpoint {ep!r}: with TLS every endpoint must be "
+                "'tls/HOST:PORT' (any other protocol would carry "
+                "unauthenticated, unencrypted traffic past the certificate checks)"
             )
 
 
 def _apply_tls(conf: zenoh.Config, tls: TlsFiles, side: str) -> None:
-    """Mutual TLS, the only protocol of the session; ``side`` is "listen" (router) or "connect" (client)."""
+    """Mutual TLS, the session's only protocol; ``side`` "listen" (router) or "connect" (client)."""
     tls.check()
     settings: dict[str, Any] = {
         "root_ca_certificate": str(tls.ca),
@@ -227,7 +206,8 @@ def _apply_tls(conf: zenoh.Config, tls: TlsFiles, side: str) -> None:
 
 # ------------------------------------------------------------------------ access control (router)
 
-#: the obstacle service of the perception process (perception_stub.requests.KEY_REQUEST): a queryable
+#: the obstacle service of the perception process (perception_stub.requests.KEY_REQUEST): a
+#: queryable
 OBSTACLE_SERVICE_KEY = "lola/perception/request"
 #: the only role that may serve the obstacle service (declare its queryable, reply)
 OBSTACLE_SERVICE_ROLE = "perception"
@@ -308,8 +288,9 @@ def group_access_control(
         )
         policies.append({"id": f"publish-{r}", "rules": [f"put-{r}"], "subjects": [r]})
     rules += [
-        # a client's subscriptions reach the router, the router's samples and declarations reach the client
-        # (publishers learn of matching subscribers: rt_core.bus.zenoh_transport waits for that)
+        # a client's subscriptions reach the router, the router's samples and declarations reach the
+        # client (publishers learn of matching subscribers: rt_core.bus.zenoh_transport waits for
+        # that)
         {
             "id": "subscribe",
             "permission": "allow",
@@ -423,7 +404,8 @@ def client_config(
     shm: bool = False,
     tls: TlsFiles | None = None,
 ) -> zenoh.Config:
-    """Client configuration for a process on any host of a multi-host group: connects to the router(s).
+    """Client configuration for a process on any host of a multi-host group: connects to the
+    router(s).
 
     A client listens on nothing; opening it raises ``zenoh.ZError`` at once if no router answers
     (also when the router refuses its certificate). With ``tls`` every endpoint is ``tls/`` and
@@ -452,7 +434,8 @@ def secure_router_config(
     shm: bool = False,
     access_control: Mapping[str, Any] | None = None,
 ) -> zenoh.Config:
-    """The router of a multi-host group on an untrusted network: mutual TLS and the group's access control.
+    """The router of a multi-host group on an untrusted network: mutual TLS and the group's access
+    control.
 
     ``cert_dir`` holds ``ca.pem``, ``router.pem`` and ``router.key`` (``lola certs``);
     ``listen`` e.g. ``["tls/10.0.0.5:7447"]``. ``access_control`` defaults to
@@ -476,7 +459,8 @@ def secure_client_config(
     lowlatency: bool = LOWLATENCY_DEFAULT,
     shm: bool = False,
 ) -> zenoh.Config:
-    """A client of ``secure_router_config``: presents ``<cert_dir>/<role>.pem``; the router grants what ``role`` may do."""
+    """A client of ``secure_router_config``: presents ``<cert_dir>/<role>.pem``; the router grants
+    what ``role`` may do."""
     return client_config(
         connect, lowlatency=lowlatency, shm=shm, tls=TlsFiles.for_role(cert_dir, role)
     )

@@ -1,11 +1,12 @@
-"""Ground truth from the simulator: contacts per body pair, falls, true clearance, the robot's true pose.
+"""Ground truth from the simulator: contacts per body pair, falls, true clearance, the robot's true
+pose.
 
 Only the simulator host and the report use this; the controller never sees it.
 
 - Contacts are classified by the bodies' roles: robot, floor (world body geoms), obstacle (the
   obstacle pool's bodies, named ``pool_*``); an obstacle is named by its object id
-  (``obstacle_name(geom)``) when the pool knows it. A contact *event* is the onset of contact of a body pair;
-  the report counts events, and the monitor also counts the cycles in contact.
+  (``obstacle_name(geom)``) when the pool knows it. A contact *event* is the onset of contact of a
+  body pair; the report counts events, and the monitor also counts the cycles in contact.
 - A fall: the torso origin lower than ``fall_height_ratio`` of its standing height, or the torso
   tilted more than ``fall_tilt`` rad.
 - True clearance: the smallest signed distance between any robot geom and any obstacle geom
@@ -22,16 +23,9 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from rt_core.config import TruthParams, default_config
+
 ROBOT, FLOOR, OBSTACLE = "robot", "floor", "obstacle"
-
-
-@dataclass
-class TruthParams:
-    fall_height_ratio: float = 0.8
-    fall_tilt: float = 0.6  # rad
-    clearance_max: float = 0.5  # m
-    min_swing: float = 0.2  # s
-    settle: float = 0.05  # s
 
 
 @dataclass
@@ -47,7 +41,7 @@ class Touchdown:
 class TruthMonitor:
     model: mujoco.MjModel
     standing_torso_height: float
-    params: TruthParams = field(default_factory=TruthParams)
+    params: TruthParams = field(default_factory=lambda: default_config().simulator.truth)
     obstacle_name: Callable[[int], str | None] | None = None
 
     def __post_init__(self) -> None:

@@ -9,16 +9,10 @@ import msgpack
 import numpy as np
 import pytest
 
-from rt_core.bus import shm_bus as sb
-from rt_core.bus.shm_bus import (
-    DEFAULT_LAYOUT,
-    STATE_FIELDS,
-    BusLayout,
-    BusLayoutError,
-    Field,
-    new_record,
-    new_run_id,
-)
+from rt_core.bus.errors import BusLayoutError
+from rt_core.bus.layout import DEFAULT_LAYOUT, MODE_POSITION, STATE_FIELDS, BusLayout, Field
+from rt_core.bus.segment import new_run_id
+from rt_core.bus.sides import new_record
 from rt_core.bus.zenoh_transport import (
     SCHEMA,
     ZenohControllerSide,
@@ -102,7 +96,7 @@ def test_keys_carry_the_run_id_and_reject_bad_ones():
 
 
 def _zenoh_sim(run_id: str, where: str, n: int, out) -> None:
-    """Lockstep simhost over zenoh: state k, wait for the command answering k, check it, state k+1."""
+    """Lockstep simhost over zenoh: state k, wait for the command answering k, check, state k+1."""
     problems: list[str] = []
     answered: list[int] = []
     resent = 0
@@ -131,9 +125,8 @@ def _zenoh_sim(run_id: str, where: str, n: int, out) -> None:
                     break
                 sim.state["q"][:] = k + 1
                 k = sim.publish_state()
-            sim.wait_command(
-                answering=n + 1, timeout_s=0.3
-            )  # let the last message leave before closing
+            # let the last message leave before closing
+            sim.wait_command(answering=n + 1, timeout_s=0.3)
     except BaseException as exc:
         problems.append(f"{type(exc).__name__}: {exc}")
     finally:
@@ -170,7 +163,7 @@ def test_lockstep_round_trip_between_two_processes():
                     seen.append(k)
                     last = k
                     ctl.command["q_ref"][:] = 10.0 * k
-                    ctl.command["mode"] = sb.MODE_POSITION
+                    ctl.command["mode"] = MODE_POSITION
                     ctl.publish_command()
                 assert ctl.lockstep
             assert ctl.session.is_closed()

@@ -195,8 +195,8 @@ def hand_scene(name: str, walk: dict, objects: list[dict], kind: str = "static")
     return Scene(0, kind, {"name": name, "walk": walk, "object": objects}, meta)
 
 
-def task(tmp_path: Path, rca: bool = True) -> SceneTask:
-    return SceneTask(0, 0, ("static",), "ideal", 0, rca, str(tmp_path))
+def task(tmp_path: Path, rca: bool = True, plant: str = "ideal", seed: int = 0) -> SceneTask:
+    return SceneTask(0, 0, ("static",), plant, seed, rca, str(tmp_path))
 
 
 WALK4 = {"steps": 4, "step_length": 0.3, "step_time": 1.0, "step_width": 0.22}
@@ -236,13 +236,18 @@ def under_foot() -> Scene:
 
 def test_a_failed_scene_replays_to_the_same_outcome(tmp_path):
     """The campaign writes a failed scene and its recording; ``lola launch FILE --mode lockstep``
-    runs the file to the same outcome."""
-    rec = run_scene(task(tmp_path), under_foot())
+    runs the file to the same outcome (on the realistic plant where the tree has plant profiles:
+    the file's [plant] table carries it)."""
+    profiled = plant_mod.run_options_support() and plant_mod.file_support()
+    plant = "realistic" if profiled else "ideal"
+    rec = run_scene(task(tmp_path, plant=plant, seed=3), under_foot())
     assert rec["outcome"] in ("collided", "fell"), rec
     assert rec["file"] and Path(rec["file"]).is_file() and Path(rec["record"]).is_file()
     text = Path(rec["file"]).read_text()
     assert f"outcome in the campaign: {rec['outcome']}" in text and rec["replay"] in text
-    from deploy.report import load_run, report_of
+    if profiled:
+        assert '[plant]\nprofile = "realistic"\nseed = 3\n' in text
+    from deploy.report.build import load_run, report_of
 
     replay = tmp_path / "replay.mcap"
     from deploy.cli import main
@@ -252,8 +257,13 @@ def test_a_failed_scene_replays_to_the_same_outcome(tmp_path):
     )
     run = load_run(replay)
     scenario = loads_scenario(text, "f.toml")
-    assert classify(report_of(run), walk_end(run.plans, scenario.walk)) == rec["outcome"]
-    assert report_of(run)["collisions"]["robot_obstacle_contacts"] == rec["contacts"]
+    again = report_of(run, replay)
+    assert classify(again, walk_end(run.plans, scenario.walk)) == rec["outcome"]
+    first = report_of(load_run(rec["record"]), rec["record"])
+    for key in ("walking", "collisions", "ssta"):  # bit for bit
+        assert again[key] == first[key], key
+    if profiled:
+        assert again["plant"] == {"profile": "realistic", "seed": 3}
 
 
 def test_an_exception_is_the_class_error(tmp_path, monkeypatch):
@@ -271,16 +281,22 @@ def test_an_exception_is_the_class_error(tmp_path, monkeypatch):
 # -- the command -----------------------------------------------------------------------------------
 
 
-def test_a_plant_this_tree_cannot_run_is_refused(capsys):
-    if plant_mod.run_options_support() and plant_mod.file_support():
-        pytest.skip("this tree has plant profiles")
-    with pytest.raises(plant_mod.PlantError, match="only 'ideal'"):
-        plant_mod.check("realistic")
-    assert plant_mod.run_options("ideal", 3) == {} and plant_mod.table("ideal", 3) is None
+def test_the_plant_goes_into_the_run_and_the_file(capsys):
     from deploy.cli import main
 
-    assert main(["campaign", "--n", "1", "--plant", "realistic"]) == 2
-    assert "only 'ideal'" in capsys.readouterr().err
+    if not (plant_mod.run_options_support() and plant_mod.file_support()):
+        with pytest.raises(plant_mod.PlantError, match="only 'ideal'"):
+            plant_mod.check("realistic")
+        assert plant_mod.run_options("ideal", 3) == {} and plant_mod.table("ideal", 3) is None
+        assert main(["campaign", "--n", "1", "--plant", "realistic"]) == 2
+        assert "only 'ideal'" in capsys.readouterr().err
+        return
+    assert plant_mod.run_options("harsh", 7) == {"plant": "harsh", "plant_seed": 7}
+    assert plant_mod.table("ideal", 3) == {"profile": "ideal", "seed": 3}
+    with pytest.raises(plant_mod.PlantError, match="unknown plant"):
+        plant_mod.check("wobbly")
+    assert main(["campaign", "--n", "1", "--plant", "wobbly"]) == 2
+    assert "unknown plant 'wobbly'" in capsys.readouterr().err
 
 
 def test_the_summary_and_the_missing_plots_extra(tmp_path, monkeypatch, capsys):

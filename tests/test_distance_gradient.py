@@ -8,8 +8,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from deploy.bench_distance import standing_configuration
-from rt_core.controller.distance import OBSTACLE, SELF, DistanceEngine
+from deploy.bench.distance import standing_configuration
+from rt_core.controller.distance.engine import DistanceEngine
+from rt_core.controller.distance.pairs import OBSTACLE, SELF
 from rt_core.model.robot_model import RobotModel
 from rt_core.model.ssv_model import SSV
 
@@ -84,7 +85,8 @@ def test_gradient_matches_finite_differences(lola, seed):
     assert res.obstacles_active == 3, "the obstacles must be active for the test to mean anything"
     central, kink = finite_difference(eng, lola.model, q, res)
     # pairs whose cores intersect have d = -(r1 + r2), constant: there the engine returns the
-    # push-apart fallback direction, not a derivative (documented in rt_core/controller/distance.py)
+    # push-apart fallback direction, not a derivative (documented in
+    # rt_core/controller/distance/witness.py)
     crossing = res.d <= -(res.r1 + res.r2) + 1e-9
     kink[crossing] = True
     compared = ~kink
@@ -141,13 +143,15 @@ def test_floating_base_invariances(lola):
 def test_detail_mode_equals_the_full_evaluation(lola, seed):
     """``evaluate_data(data, detail=(d_self, d_obstacle))`` along a random motion past obstacles at
     the legs: the same distances and pair set as the full evaluation, witness points, normals and
-    gradients and radii for exactly the pairs closer than their bound (equal to the full ones), NaN
-    rows for the others. The bounds are chosen so that both kinds of rows occur (else the test says so)."""
+    gradients and radii for exactly the pairs closer than their bound (equal to the full ones),
+    NaN rows for the others. The bounds are chosen so that both kinds of rows occur (else the test
+    says so)."""
     rng = np.random.default_rng(100 + seed)
     eng = DistanceEngine(lola, obstacle_activation=0.06)
     for oid, ssvs in leg_obstacles(rng).items():
         eng.set_obstacle(oid, ssvs)
-    # and one whose core crosses the shanks' cores in the first pose (the intersecting-cores fallback)
+    # and one whose core crosses the shanks' cores in the first pose (the intersecting-cores
+    # fallback)
     data = lola.model.createData()
     q = standing(lola)
     pin.framesForwardKinematics(lola.model, data, q)

@@ -1,11 +1,12 @@
-"""``lola bench planner --json``: every timing as median, tail and maximum, the machine named, the SSTA
-with 1, 10 and 100 obstacles (a short run: the figures themselves are not checked, their form is)."""
+"""``lola bench planner --json``: every timing as median, tail and maximum, the machine named, the
+SSTA with 1, 10 and 100 obstacles (a short run: the figures themselves are not checked, their form
+is)."""
 
 from __future__ import annotations
 
 import json
 
-from deploy import bench_planner
+from deploy.bench import planner as bench_planner
 from deploy.machine import machine_name
 
 
@@ -31,9 +32,8 @@ def test_the_json_names_the_machine_and_gives_medians_and_tails(capsys):
         10: 20.0,
         100: 20.0,
     }
-    assert all(
-        q["replans"] == q["plans"] for q in r["ssta"]
-    )  # every step re-planned, as the bench intends
+    # every step re-planned, as the bench intends
+    assert all(q["replans"] == q["plans"] for q in r["ssta"])
     w = r["long_walk"]  # the soak's walk, timed by step range
     assert (
         w["scenario"] == "soak"

@@ -15,12 +15,16 @@ import math
 
 import numpy as np
 import pytest
+from params import CONFIG, pattern
 
 import rt_core.walking.pattern as pattern_mod
 import rt_core.walking.step_sequence as seq_mod
 from planner.obstacle_boxes import ObstacleSet
 from planner.service import StepPlanner
-from planner.ssta import EPS, SSTA, _Fitter, _rot
+from planner.ssta import EPS, SSTA
+from planner.ssta.fitter import Fitter
+from planner.ssta.path import rot
+from rt_core.config import PatternParams
 from rt_core.model.ssv_model import SSV
 from rt_core.walking.com_preview import (
     CoMTrajectory,
@@ -29,7 +33,7 @@ from rt_core.walking.com_preview import (
     run_preview_axes,
     three_mass_offset,
 )
-from rt_core.walking.pattern import PLANNER_PARAMS, CoMState, PatternParams
+from rt_core.walking.pattern import CoMState, preview_height
 from rt_core.walking.quintic import HERMITE_BASIS, PiecewiseQuintic, hermite_coefficients
 from rt_core.walking.step_plan import StepPlan
 from rt_core.walking.step_sequence import (
@@ -47,12 +51,12 @@ from rt_core.world.scenario import load_scenario
 
 TOL = 1e-9
 GAINS = preview_gains(
-    PLANNER_PARAMS.preview_height,
-    PLANNER_PARAMS.dt,
-    PLANNER_PARAMS.preview_horizon,
-    PLANNER_PARAMS.zmp_weight,
-    PLANNER_PARAMS.jerk_weight,
-    PLANNER_PARAMS.g,
+    preview_height(CONFIG.planner.pattern),
+    CONFIG.planner.pattern.dt,
+    CONFIG.planner.pattern.preview_horizon,
+    CONFIG.planner.pattern.zmp_weight,
+    CONFIG.planner.pattern.jerk_weight,
+    CONFIG.planner.pattern.g,
 )
 EXP1 = {"box": [SSV("line", np.array([[1.20, -0.285, 0.07], [1.20, 0.065, 0.07]]), 0.10)]}
 EXP2 = {
@@ -66,7 +70,7 @@ EXP2 = {
 }
 
 
-# -- the references ----------------------------------------------------------------------------------
+# -- the references --------------------------------------------------------------------------------
 def ref_run_preview(gains, state0, ref, n):
     """u_k = ff_k - K X_k, X_{k+1} = A X_k + B u_k, one period at a time."""
     ff = np.correlate(np.asarray(ref, dtype=float)[1:], gains.f, mode="valid").tolist()
@@ -101,7 +105,7 @@ def _ref_jerk_snap_rows(h):
 
 
 def ref_through(times, values, start_rate=(0.0, 0.0), end_rate=(0.0, 0.0)):
-    """The C4 spline: jerk and snap equal at every interior knot, the system assembled knot by knot."""
+    """The C4 spline: jerk and snap equal at every interior knot, the system built knot by knot."""
     t, y = [float(v) for v in times], [float(v) for v in values]
     n = len(t) - 1
     h = [b - a for a, b in zip(t, t[1:])]
@@ -170,7 +174,7 @@ def ref_three_mass_offset(m_total, m_foot, com_xy, z_c, feet_pos, feet_acc, g=9.
 
 
 def ref_pattern_three_mass(self, ts, ref, index, traj):
-    """WalkingPattern._three_mass_offset as it was: every sample's step by mask, (K, 2, 3) arrays."""
+    """WalkingPattern._three_mass_offset as it was: each sample's step by mask, (K, 2, 3) arrays."""
     p = self.params
     K = ts.size
     pos, acc = np.zeros((K, 2, 3)), np.zeros((K, 2, 3))
@@ -217,7 +221,8 @@ def ref_feet_gap(r: Foothold, l: Foothold) -> float:
 
 
 def ref_clusters(self):
-    """_Fitter._clusters as it was: every obstacle's box and limits rebuilt, every cluster built, per call."""
+    """Fitter._clusters as it was: every obstacle's box and limits rebuilt, every cluster built,
+    per call."""
     obs, path, lim = self.obstacles, self.path, self.lim
     n = len(obs)
     if n == 0:
@@ -227,7 +232,7 @@ def ref_clusters(self):
     c = obs.centres()
     if path.straight:
         ox0, oy0, psi0 = path.frame(0.0)
-        ex, ey = _rot(psi0, path.L, path.s)
+        ex, ey = rot(psi0, path.L, path.s)
         u_star = ((c[:, 0] - ox0) * ex + (c[:, 1] - oy0) * ey) / (ex * ex + ey * ey)
     else:
         grid = np.arange(max(u_rear - 2.0, 0.0), u_hi + 0.125, 0.125)
@@ -269,7 +274,7 @@ def ref_clusters(self):
     return [self._build_cluster(g, float(np.mean(u_star[g]))) for g in groups]
 
 
-# -- unit by unit --------------------------------------------------------------------------------------
+# -- unit by unit ----------------------------------------------------------------------------------
 @pytest.mark.parametrize("n", [1, 2, 63, 64, 65, 129, 500, 901])
 def test_block_preview_equals_the_period_by_period_recursion(n):
     rng = np.random.default_rng(n)
@@ -393,8 +398,12 @@ def test_the_fitters_obstacle_table_and_clusters_follow_the_walks_rear():
                 0.03,
             )
         ]
-    fit = _Fitter(ssta, ObstacleSet(obs), [], [])
-    fresh = _Fitter(ssta, ObstacleSet(obs), [], [])
+    fit = Fitter(ssta, ObstacleSet(obs), [], [])
+    fresh = Fitter(ssta, ObstacleSet(obs), [], [])
+
+    def key(cs):
+        return [(c.members, c.u_star, c.box, c.blocked, c.u_f, c.u_b) for c in cs]
+
     for u in (0.0, 1.3, 2.6, 2.6, 5.05, 7.9, 3.0):
         fit.u = {"r": u, "l": u + 0.5}
         u_star = np.clip(rng.uniform(-1.0, 12.0, len(obs)), u - 2.0, 14.0)
@@ -402,7 +411,6 @@ def test_the_fitters_obstacle_table_and_clusters_follow_the_walks_rear():
         fresh._table = None
         want = fresh._obstacle_table(u_star)
         assert all(np.array_equal(a, b) for a, b in zip(got, want))
-        key = lambda cs: [(c.members, c.u_star, c.box, c.blocked, c.u_f, c.u_b) for c in cs]  # noqa: E731
         assert key(fit._clusters()) == key(ref_clusters(fit))
 
 
@@ -422,7 +430,7 @@ def test_a_lazily_built_com_evaluates_like_an_eager_one_and_a_decoded_plan_is_ea
     assert decoded.com._cx is not None  # built in the decoding thread, not in the controller's loop
 
 
-# -- end to end ------------------------------------------------------------------------------------------
+# -- end to end ------------------------------------------------------------------------------------
 def _walk(
     cmd: WalkCommand, base: dict, drift: float, params: PatternParams | None = None
 ) -> list[dict]:
@@ -471,7 +479,7 @@ def _bar_across(cmd: WalkCommand) -> dict:
 
 
 def _many() -> dict:
-    from deploy.bench_planner import obstacles_in_view
+    from deploy.bench.planner import obstacles_in_view
 
     return obstacles_in_view(100)
 
@@ -488,7 +496,7 @@ CASES = {
         lambda: walk_command_from_spec(load_scenario("exp1").walk),
         lambda: EXP1,
         -0.015,
-        PatternParams(z_c=0.97),
+        pattern(foot_mass=0.0),
     ),
     "exp2 standing still": (
         lambda: walk_command_from_spec(load_scenario("exp2").walk),
@@ -529,14 +537,16 @@ def test_whole_walks_plan_as_with_the_straightforward_algorithms(case, monkeypat
     monkeypatch.setattr(PiecewiseQuintic, "through", staticmethod(counted("through", ref_through)))
     monkeypatch.setattr(StepSequence, "zmp_reference", counted("zmp", ref_zmp_reference))
     monkeypatch.setattr(seq_mod, "_feet_gap", counted("gap", ref_feet_gap))
-    monkeypatch.setattr(_Fitter, "_clusters", counted("clusters", ref_clusters))
+    monkeypatch.setattr(Fitter, "_clusters", counted("clusters", ref_clusters))
     slow = _walk(make_cmd(), make_obs(), drift, params)
 
     assert (
         calls["preview"] == len(slow) and calls["zmp"] == len(slow) and calls["through"] > len(slow)
     )
     assert calls["gap"] > 0 and calls["clusters"] > 0
-    assert calls["three_mass"] == (len(slow) if (params or PLANNER_PARAMS).foot_mass > 0 else 0)
+    assert calls["three_mass"] == (
+        len(slow) if (params or CONFIG.planner.pattern).foot_mass > 0 else 0
+    )
     assert len(fast) == len(slow)
     worst = max(_max_diff(a, b) for a, b in zip(fast, slow))
     assert worst <= TOL, f"{case}: the optimized plans differ by {worst:.3g}"

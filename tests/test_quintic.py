@@ -1,5 +1,6 @@
-"""Piecewise quintic splines: interpolation, end conditions, continuity, and two independent references
-(the analytic minimum-jerk polynomial, and a separate global linear solve of the C4 quintic spline)."""
+"""Piecewise quintic splines: interpolation, end conditions, continuity, and two independent
+references (the analytic minimum-jerk polynomial, and a separate global linear solve of the C4
+quintic spline)."""
 
 from __future__ import annotations
 
@@ -14,8 +15,8 @@ from rt_core.walking.quintic import PiecewiseQuintic
 
 
 def reference_spline(t: list[float], y: list[float], start=(0.0, 0.0), end=(0.0, 0.0)):
-    """Independent C4 quintic spline: all 6n monomial coefficients (in global time about each segment's
-    start) from one dense linear system; returns a function t -> (value, velocity, acceleration)."""
+    """Independent C4 quintic spline: all 6n monomial coefficients (in global time about each
+    segment's start) from one dense linear system; returns t -> (value, velocity, acceleration)."""
     n = len(t) - 1
     rows, rhs = [], []
 
@@ -71,7 +72,8 @@ def test_matches_an_independent_global_solve():
 
 
 def test_a_global_quintic_is_reproduced_exactly():
-    # a single quintic polynomial is C-infinity, so it is the unique C4 spline through its own samples
+    # a single quintic polynomial is C-infinity, so it is the unique C4 spline through its own
+    # samples
     c = [0.3, -1.0, 0.5, 2.0, -1.2, 0.4]
     p = np.polynomial.Polynomial(c)
     t = [0.0, 0.3, 0.7, 1.1, 1.6]
@@ -102,9 +104,8 @@ def test_continuity_at_interior_knots_from_left_and_right_limits():
     h = 1e-4
     for tk in t[1:-1]:
         left, right = np.array(q.eval(tk - eps)), np.array(q.eval(tk + eps))
-        scale = (
-            np.array([1.0, 1.0, 1.0]) * eps * 200
-        )  # first-order change over eps, generously bounded
+        # first-order change over eps, generously bounded
+        scale = np.array([1.0, 1.0, 1.0]) * eps * 200
         assert np.all(np.abs(left - right) < scale + 1e-12)
         # jerk continuity (the C4 rule): one-sided differences of the acceleration agree
         jl = (q.eval(tk)[2] - q.eval(tk - h)[2]) / h

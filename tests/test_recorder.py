@@ -1,4 +1,4 @@
-"""The recorder: MCAP content, flushing that bounds the loss, reading cut files, and the real process."""
+"""The recorder: MCAP content, flushing that bounds the loss, reading cut files, the process."""
 
 from __future__ import annotations
 
@@ -17,8 +17,8 @@ import pytest
 import zenoh
 from mcap.reader import SeekingReader
 
-from deploy.mcap_read import Recording
-from deploy.recorder import REJECTED_TOPIC, RunRecorder
+from deploy.record.mcap_read import Recording
+from deploy.record.recorder import REJECTED_TOPIC, RunRecorder
 from rt_core import messages as m
 from rt_core import zenoh_config as zc
 
@@ -143,18 +143,16 @@ def _on_disk(path: Path) -> Recording:
 def test_a_message_stays_in_memory_at_most_one_flush_interval(tmp: Path) -> None:
     clock = FakeClock()
     path = tmp / "run.mcap"
-    rec = RunRecorder(
-        path, flush_interval=0.125, background_flush=False, clock=clock
-    )  # binary-exact times
+    # binary-exact times
+    rec = RunRecorder(path, flush_interval=0.125, background_flush=False, clock=clock)
     try:
         rec.write(m.KEY_WALK, walk(0))
         clock.now += 0.0625
         rec.write(m.KEY_WALK, walk(1))
         assert _on_disk(path).messages_read == []  # the chunk is still in memory: a kill loses both
         clock.now += 0.0625
-        rec.write(
-            m.KEY_WALK, walk(2)
-        )  # the oldest message is one interval old: the chunk goes to disk
+        # the oldest message is one interval old: the chunk goes to disk
+        rec.write(m.KEY_WALK, walk(2))
         assert _on_disk(path).messages_read == [0, 1, 2]
         clock.now += 0.0625
         rec.write(m.KEY_WALK, walk(3))
@@ -230,7 +228,8 @@ def test_cut_files_read_up_to_the_last_complete_chunk(tmp: Path) -> None:
     data = path.read_bytes()
     with open(path, "rb") as f:
         chunks = SeekingReader(f).get_summary().chunk_indexes
-    # independent expectation from mcap's index: a cut keeps the messages of every chunk that ends before it
+    # independent expectation from mcap's index: a cut keeps the messages of every chunk that ends
+    # before it
     ends = [(c.chunk_start_offset + c.chunk_length, c.message_end_time) for c in chunks]
     assert len(ends) > 10
 
@@ -293,7 +292,7 @@ def _record_some(run_dir: Path, out: Path, n: int) -> tuple[subprocess.Popen, ze
         [
             sys.executable,
             "-m",
-            "deploy.recorder",
+            "deploy.record.recorder",
             str(out),
             "--run-dir",
             str(run_dir),

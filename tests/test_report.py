@@ -5,9 +5,10 @@ import math
 
 import numpy as np
 import pytest
+from params import PLAIN_PATTERN
 
-from deploy.recorder import RunRecorder
-from deploy.report import build_report, format_text
+from deploy.record.recorder import RunRecorder
+from deploy.report.build import build_report, format_text
 from rt_core import messages as msgs
 from rt_core.walking.pattern import plan_walk
 from rt_core.walking.step_sequence import WalkCommand
@@ -42,7 +43,7 @@ def _telemetry(cycles, wake):
 
 @pytest.fixture()
 def recording(tmp_path):
-    plans = plan_walk(WalkCommand(n_steps=2, step_length=0.3))
+    plans = plan_walk(WalkCommand(n_steps=2, step_length=0.3), PLAIN_PATTERN)
     swings = [p for p in plans if p.swing]
     path = tmp_path / "run.mcap"
     with RunRecorder(path, background_flush=False) as rec:
@@ -123,9 +124,8 @@ def recording(tmp_path):
             )
         obst = _msg(msgs.KEY_OBSTACLES, 0.5, source="perception", obstacles=[])
         rec.write(msgs.KEY_OBSTACLES, obst)
-        rec.write(
-            msgs.KEY_OBSTACLES, {**obst, "obstacles": "bad"}
-        )  # rejected by the recorder, not counted
+        # rejected by the recorder, not counted
+        rec.write(msgs.KEY_OBSTACLES, {**obst, "obstacles": "bad"})
         key = msgs.sys_key("status", "controller")
         assert rec.write(
             key,

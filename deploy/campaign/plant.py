@@ -12,8 +12,14 @@ import dataclasses
 from typing import Any
 
 IDEAL = "ideal"
-#: the profiles issue 14 names; the tree's own list wins when it has one
+#: the profiles issue 14 names; the tree's own list (the scenario loader's) wins when it has one
 KNOWN_PROFILES = ("ideal", "realistic", "harsh")
+
+
+def profiles() -> tuple[str, ...]:
+    from rt_core.world import scenario
+
+    return tuple(getattr(scenario, "PLANT_PROFILES", KNOWN_PROFILES))
 
 
 class PlantError(ValueError):
@@ -53,8 +59,8 @@ def check(profile: str) -> None:
             "missing, so neither the run nor a replay of its files could select it); "
             "only 'ideal' runs here"
         )
-    if profile not in KNOWN_PROFILES:
-        raise PlantError(f"unknown plant {profile!r} (known: {', '.join(KNOWN_PROFILES)})")
+    if profile not in profiles():
+        raise PlantError(f"unknown plant {profile!r} (known: {', '.join(profiles())})")
 
 
 def run_options(profile: str, seed: int) -> dict[str, Any]:

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from deploy.campaign.classify import OUTCOMES
-from deploy.report import NO_VALUE
+from deploy.report.build import NO_VALUE
 
 COLOURS = {
     "passed": "tab:green",

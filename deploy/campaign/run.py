@@ -57,9 +57,11 @@ def scene_duration(scenario) -> float:
     when an object appears later or moves (the SSTA may then add steps: a stop, a crossing)."""
     from perception_stub.timeline import Timeline
     from planner.service import StepPlanner
+    from rt_core.config import load_config
     from rt_core.walking.step_sequence import walk_command_from_spec
 
-    planner = StepPlanner(walk_command_from_spec(scenario.walk))
+    config = load_config(scenario.params)
+    planner = StepPlanner(walk_command_from_spec(scenario.walk), config=config.planner)
     snap = Timeline.from_scenario(scenario).snapshot(0.0)
     planner.set_obstacles({o.id: list(o.ssvs) for o in snap.obstacles})
     extra = any(o.appear_at > 0.0 or any(o.velocity) for o in scenario.objects)
@@ -99,7 +101,7 @@ def compute_scene(task: SceneTask, scene: Scene | None = None) -> dict[str, Any]
     wall time; for a failed scene ``_file_text`` and ``_record_bytes``.
     """
     from deploy.lockstep import LockstepRun, RunOptions
-    from deploy.report import load_run, report_of, touchdown_matches
+    from deploy.report.build import load_run, report_of, touchdown_matches
     from rt_core.world.scenario import loads_scenario
 
     t0 = time.perf_counter()

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from deploy.campaign.classify import FAILED, OUTCOMES, refusal
-from deploy.report import NO_VALUE
+from deploy.report.build import NO_VALUE
 
 SCHEMA = "lola.campaign/1"
 #: per-scene fields kept for the parent only (the percentiles), not written to the JSON

@@ -1,39 +1,15 @@
 """The controller's bridge process: everything zenoh of the controller, so the hard loop has none.
 
-``python -m rt_core.controller.bridge --run-dir D --read-fd R --write-fd W`` is started by the controller
-process (``rt_core/controller/main.py``) with the two pipes of ``rt_core/controller/pipe_link.py``. It opens the
-controller's group session (role ``controller``: its status, heartbeat and rejected-input counts
-are the controller's) and relays:
+    python -m rt_core.controller.bridge --run-dir D --read-fd R --write-fd W
 
-to the loop (frames ``(kind, ...)``):
-    ("start", start_msg)                    the launcher's start message (t0_wall, duration)
-    ("stop", reason)                        a stop message arrived
-    ("plan", t_arrival_monotonic, StepPlan) a step plan, decoded and validated here
-    ("obstacles", changed, removed)         the obstacle set changed: {id: [SSV]} added or moved,
-                                            [id] gone (perception repeats its snapshot at 20 Hz;
-                                            only changes are sent, so the loop's work is
-                                            proportional to the change)
-    ("obstacle_age", stale, age, latest)    the obstacles turned stale (True: the newest accepted
-                                            snapshot, stamped ``latest``, is ``age`` s old, more
-                                            than ``rt_core.controller.watchdog.OBSTACLE_MAX_AGE``) or fresh
-                                            again (False); snapshots out of order, stale on
-                                            arrival or from the future are refused here
-                                            (``rt_core.controller.watchdog.ObstacleWatch``)
-
-from the loop:
-    ("status", state, detail)               published as the controller's status
-    ("request", plan_request_msg)           validated and published
-    ("telemetry", telemetry_msg)            encoded without re-validation (the loop's own arrays)
-    ("alive",)                              the loop is running (sent a few times a second)
-    ("rejected", channel, reason, detail)   an input the loop refused (a plan out of order, ...),
-                                            counted in the controller's rejected inputs
-    ("close", state, detail)                the loop's final state; the bridge then ends
-
-Heartbeats go out only while the loop is heard from (a frame within ``LOOP_SILENT_S``): a frozen
-loop must not look alive. The bridge ignores SIGINT and SIGTERM (Ctrl-C reaches the whole
-process group): it ends when the loop closes its pipe, after publishing the loop's final status,
-or "failed" if the loop ended without one (killed).
-"""
+The controller process (``main.py``) starts it with the two pipes of ``pipe_link.py``. It opens
+the controller's group session (role ``controller``), decodes and validates plans and obstacle
+snapshots and sends the loop only changes (``("plan", ...)``, ``("obstacles", changed,
+removed)``, ``("obstacle_age", ...)``), and publishes what the loop sends (status, plan
+requests, telemetry, rejections). It heartbeats only while the loop is heard from (a frame
+within ``LOOP_SILENT_S``), ignores SIGINT and SIGTERM, and ends when the loop closes its pipe,
+after publishing the loop's final status ("failed" if there was none). The frames:
+docs/architecture.md, "The hard loop"."""
 
 from __future__ import annotations
 
@@ -48,9 +24,9 @@ from pathlib import Path
 from rt_core import messages as msgs
 from rt_core.controller.pipe_link import BridgeEnd
 from rt_core.controller.watchdog import ObstacleWatch
-from rt_core.gc_policy import freeze_startup_heap
 from rt_core.group import GroupNode
 from rt_core.model.ssv_model import ssvs_key
+from rt_core.process_startup import GcPolicy, start_process
 from rt_core.walking.step_plan import StepPlan
 
 log = logging.getLogger("lola.controller.bridge")
@@ -204,22 +180,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--read-fd", type=int, required=True)
     p.add_argument("--write-fd", type=int, required=True)
     args = p.parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO, format="%(asctime)s controller-bridge %(levelname)s %(message)s"
-    )
+    # plans pass through here: under load, a fair share of a busy CPU made them 15 ms late (nice),
+    # and no full collection of the start-up heap may delay one (frozen)
+    startup = start_process("controller-bridge", gc_policy=GcPolicy.FROZEN, nice=BRIDGE_NICE)
     end = BridgeEnd(args.read_fd, args.write_fd)
-    try:  # plans pass through here: under load, a fair share of a busy CPU made them 15 ms late
-        os.setpriority(os.PRIO_PROCESS, 0, BRIDGE_NICE)
-    except OSError as exc:
-        log.warning(
-            "bridge keeps its nice value (%s): plans may arrive late when the CPUs are busy", exc
-        )
     node = GroupNode("controller", args.run_dir)
     for sig in (signal.SIGINT, signal.SIGTERM):  # the loop decides when the controller ends
         signal.signal(sig, signal.SIG_IGN)
     try:
         bridge = Bridge(node, end)
-        freeze_startup_heap()  # plans pass through here: no full collection of the start-up heap
+        startup.heap_built()
         return bridge.run()
     except Exception as exc:  # noqa: BLE001 - reported, then the loop sees the pipe close
         log.exception("bridge failed")

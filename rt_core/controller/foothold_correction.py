@@ -1,58 +1,15 @@
-"""Closed-loop foot placement: the swing foot lands on the planned world foothold and yaw as estimated.
+"""Closed-loop foot placement: the swing foot lands on its planned foothold and yaw (as estimated).
 
-The IK integrates its own reference configuration; the real robot differs from it by servo
-deflection and small slips, and the difference adds up step after step (measured: about 1.5 mm
-per step forward on the flat walk, 18 mm after 12 steps). Here each foot f's reference is the
-plan's moved by a planar rigid motion T_f(p) = Rz(phi_f) p + t_f (world frame; the pose's yaw
-turned by phi_f), and the CoM's, ZMP's and torso's references are moved by the supporting feet's,
-so the IK's references stay continuous while the real feet land where planned:
+Each foot f's reference is the plan's moved by a planar rigid motion T_f(p) = Rz(phi_f) p + t_f.
+At lift-off the swing foot's new motion maps the estimated stance foot (S_est, psi_est) onto its
+place in the IK (S_ik, psi_w + phi_s):
 
-- At lift-off of a step, the stance foot stands in the IK at S_ik = T_s(S_w) with the yaw
-  psi_w + phi_s (S_w, psi_w planned), in reality at S_est, psi_est (estimated). The map from IK
-  to real coordinates is  p -> S_est + Rz(delta) (p - S_ik),  delta = psi_est - psi_w - phi_s,
-  so the real foot lands on its planned foothold, turned as planned, when the IK moves the plan by
+    T_new(p) = S_ik + Rz(-delta) (p - S_est),   delta = psi_est - psi_w - phi_s,
 
-      T_new(p) = S_ik + Rz(-delta) (p - S_est):   phi_new = -delta,  t_new = S_ik - Rz(-delta) S_est
-
-  (without yaw, delta = 0: t_new = t_s + (S_w - S_est), the offset added to every point).
-  The stance foot's deviation from its plan, S_est - S_w and psi_est - psi_w, is bounded by
-  ``max_offset`` and ``max_yaw_offset`` (a larger one means the estimate is wrong).
-- During the swing the swing foot's reference blends from the old motion's image of the plan to
-  the new one's, (1 - b) T_old(p) + b T_new(p), with the quintic blend b = 10u^3 - 15u^4 + 6u^5
-  (zero rate at lift-off and touchdown, so the landing is unchanged); its yaw the same.
-- The CoM, the ZMP and the torso's yaw take the stance foot's motion in single support and blend
-  from the old stance foot's to the new one's over each double-support phase, as the weight moves.
-- The estimate is in the real world's frame and the references in the IK's: whatever compares
-  the two (the stabilizer's DCM and CoP errors) takes the estimate moved by this cycle's motions,
-  ``to_reference_frame``. Before, the stabilizer compared points of the two frames, wrong by the
-  whole offset t (5 mm on the soak's circles without the feed-forward, 50 mm with it).
-
-Why the yaw: nothing else closes the loop on it (the torso IMU sees the real yaw, but the IK's
-references were the plan's). The real stance foot creeps in yaw in the simulator, 2-3 mrad per
-stance (right foot +, left foot - on the soak's left turn); on a straight walk the feet's creeps
-cancel. On the soak's circles with the servo feed-forward on they did not (+0.45 mrad per step
-net), the walk turned 58 mrad away from the IK's in 150 steps, and a translation-only correction
-put each foot delta |F_w - S_w| (a 0.28 m lever) off: the touchdown error grew to 35 mm
-(docs/control.md, "Servo deflection feed-forward"). The IK's frame now turns with the creep
-(phi accumulates it: -13.5 mrad after the soak's 150 steps with the feed-forward, +23 without),
-so t_f grows with the distance from the origin: it is not bounded, only each step's correction
-is.
-
-Early contact, on fast swings (planned peak descent ``early_contact_descent`` or faster; the
-controller passes ``plan_reference.peak_swing_descent``). When the estimator sees the swing foot
-in contact (its F/T sensor's normal force) in the second half of its swing, before the planned
-touchdown, the foot is held where its reference is at that instant: the rest of the planned
-descent is cancelled (the height offset ``dz`` decays, ``t_leak_z``, once the plan has the foot
-on the floor) and, with ``hold_xy``, its horizontal motion stops (the swing's new motion then maps
-the planned foothold onto the held point, and stays the foot's). Measured on exp1's over-step
-(descending at up to 1.6 m/s; contact 28 ms early), with the inertia feed-forward
-(``rt_core.controller.swing_ff``): the impact force peak came down from 930 N to 500 N and the stance foot
-moved 1.5 mm instead of 10. On every swing (not gated: the ordinary swings touch 70-90 ms early at
-0.05-0.08 m/s, still moving 0.1-0.6 m/s horizontally) holding them left feet short, and on the
-soak's circles the offsets grew until the walk fell (lockstep, 51 s, before the yaw correction).
-
-Otherwise only the horizontal pose is corrected; heights and tilts are the stabilizer's business.
-"""
+blended in from T_old over the swing with b = 10u^3 - 15u^4 + 6u^5 (zero rate at both ends). The
+CoM, ZMP and torso yaw follow the supporting feet's motions; ``to_reference_frame`` moves the
+estimate into the references' frame. A fast swing that touches the floor early is held where its
+reference is. Why, the derivation and the measurements: docs/control.md, "Foot placement"."""
 
 from __future__ import annotations
 
@@ -60,18 +17,19 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from rt_core.config import FootholdParams, default_config
 from rt_core.controller.estimator import BaseEstimate
-from rt_core.controller.plan_reference import FAST_SWING_DESCENT
 from rt_core.controller.reference import ReferenceSample
+from rt_core.walking.step_sequence import smoothstep5
 
 OTHER = {"r": "l", "l": "r"}
 E_Z = np.array((0.0, 0.0, 1.0))
 
 
 def _blend(u: float) -> tuple[float, float]:
-    """Quintic blend b(u) and db/du on u clipped to [0, 1]."""
+    """``smoothstep5`` b(u) and db/du = 30 u^2 (1 - u)^2 on u clipped to [0, 1]."""
     u = min(max(u, 0.0), 1.0)
-    return u * u * u * (10.0 + u * (-15.0 + 6.0 * u)), 30.0 * u * u * (1.0 - u) ** 2
+    return smoothstep5(u), 30.0 * u * u * (1.0 - u) ** 2
 
 
 def _rz(a: float) -> np.ndarray:
@@ -127,19 +85,7 @@ def _image(motions: tuple[Motion, ...], p: np.ndarray, v: np.ndarray, zmp: np.nd
 
 @dataclass
 class FootholdCorrection:
-    enabled: bool = True
-    max_offset: float = (
-        0.05  # m, bound of the stance foot's estimated deviation from its plan per step
-    )
-    max_yaw_offset: float = 0.05  # rad, the same for its yaw
-    correct_yaw: bool = True  # False: translation only (the yaw estimate is ignored)
-    early_contact: bool = True  # hold a fast swing's foot where it touched down early
-    early_contact_descent: float = (
-        FAST_SWING_DESCENT  # m/s: ... on swings whose planned descent is this fast
-    )
-    hold_xy: bool = True  # ... and stop its horizontal motion
-    capture_after: float = 0.5  # share of the swing after which a contact counts as a touchdown
-    t_leak_z: float = 0.3  # s, decay of a held foot's height offset after its release
+    params: FootholdParams = field(default_factory=lambda: default_config().controller.footholds)
     motion: dict[str, Motion] = field(default_factory=lambda: {"r": IDENTITY, "l": IDENTITY})
 
     def __post_init__(self) -> None:
@@ -167,9 +113,9 @@ class FootholdCorrection:
         """Modify ``sample`` (of ``plan``, a planner StepPlan or None) in place and return it;
         ``stance_estimate`` the estimated sole positions (world), ``stance_rot`` their rotations
         (None: no yaw correction), ``contact`` the estimator's foot contacts (None: no early-contact
-        hold), ``descent`` the plan's peak swing descent speed (``plan_reference.peak_swing_descent``;
-        default: every swing counts as fast)."""
-        if not self.enabled or plan is None:
+        hold), ``descent`` the plan's peak swing descent speed
+        (``plan_reference.peak_swing_descent``; default: every swing counts as fast)."""
+        if not self.params.enabled or plan is None:
             return sample
         h = 0.0 if self._t_prev is None else min(max(t - self._t_prev, 0.0), 0.2)
         self._t_prev = t
@@ -205,7 +151,7 @@ class FootholdCorrection:
             ):
                 self._hold(tg, plan)
             elif s not in self._held:
-                self.dz[s] -= h * self.dz[s] / self.t_leak_z
+                self.dz[s] -= h * self.dz[s] / self.params.t_leak_z
                 if self.dz[s] != 0.0:
                     tg.foot_pos[s] = tg.foot_pos[s] + self.dz[s] * E_Z
         # the CoM, ZMP and torso: the supporting feet's motions, blended over the double support
@@ -239,14 +185,14 @@ class FootholdCorrection:
         """The swing foot is (or was already) held after an early contact (module docstring)."""
         swing = plan.swing
         if (
-            not self.early_contact
+            not self.params.early_contact
             or contact is None
-            or descent < self.early_contact_descent
+            or descent < self.params.early_contact_descent
             or t >= plan.t_touchdown
         ):
             return False
         span = plan.t_touchdown - plan.t_liftoff
-        return t >= plan.t_liftoff + self.capture_after * span and (
+        return t >= plan.t_liftoff + self.params.capture_after * span and (
             contact[swing] or swing in self._held
         )
 
@@ -257,7 +203,7 @@ class FootholdCorrection:
         swing = plan.swing
         if swing not in self._held:
             self._held[swing] = tg.foot_pos[swing] + self.dz[swing] * E_Z
-            if self.hold_xy:
+            if self.params.hold_xy:
                 m1 = self._swing_to[swing]
                 f_w = np.array((plan.feet_end[swing][0], plan.feet_end[swing][1], 0.0))
                 shift = self._held[swing] - m1.R @ f_w
@@ -265,7 +211,7 @@ class FootholdCorrection:
                 self._swing_to[swing] = Motion(m1.yaw, shift)
         held = self._held[swing]
         self.dz[swing] = float(held[2] - tg.foot_pos[swing][2])
-        if self.hold_xy:
+        if self.params.hold_xy:
             tg.foot_pos[swing] = held.copy()
             tg.foot_vel[swing] = np.zeros(3)
         else:
@@ -281,7 +227,7 @@ class FootholdCorrection:
         compared points of two frames, wrong by the whole offset (tens of mm once the IK's frame
         has turned against the world's, module docstring). Positions by T, rotations and
         velocities by its rotation."""
-        if not self.enabled:
+        if not self.params.enabled:
             return est
         c, feet = self.current["com"], self.current
         zmp = None if est.zmp is None else c(np.array((est.zmp[0], est.zmp[1], 0.0)))[:2]
@@ -303,13 +249,13 @@ class FootholdCorrection:
         S_w = np.array((plan.feet_start[stance][0], plan.feet_start[stance][1], 0.0))
         e = np.array((stance_estimate[stance][0], stance_estimate[stance][1], 0.0)) - S_w
         n = np.linalg.norm(e)
-        if n > self.max_offset:
-            e *= self.max_offset / n
+        if n > self.params.max_offset:
+            e *= self.params.max_offset / n
         e_yaw = 0.0
-        if stance_rot is not None and self.correct_yaw:
+        if stance_rot is not None and self.params.correct_yaw:
             R = stance_rot[stance]
             e_yaw = _wrap(float(np.arctan2(R[1, 0], R[0, 0])) - plan.feet_start[stance][5])
-            e_yaw = float(np.clip(e_yaw, -self.max_yaw_offset, self.max_yaw_offset))
+            e_yaw = float(np.clip(e_yaw, -self.params.max_yaw_offset, self.params.max_yaw_offset))
         # delta = psi_est - psi_w - phi_s; T_new(p) = S_ik + Rz(-delta) (p - S_est)
         yaw = m_s.yaw - e_yaw
         R = _rz(yaw)
@@ -318,7 +264,7 @@ class FootholdCorrection:
         return Motion(yaw, shift)
 
     def _new_step(self, plan) -> None:
-        """At a plan boundary: the last swing's motion is final; the CoM and torso move to the new stance's."""
+        """At a plan boundary: the last swing's motion is final; CoM and torso follow the stance."""
         for s, m in self._swing_to.items():
             self.motion[s] = m
         self._swing_from.clear()

@@ -1,59 +1,31 @@
-"""The controller process: ``python -m rt_core.controller.main --run-dir D --run-id ID --scenario S --mode M``.
+"""The controller process: the hard 2 ms loop.
 
-The hard 2 ms loop. Every cycle (``rt_core.rt_loop.PeriodicLoop``, absolute deadlines, SCHED_FIFO
-where permitted): read the newest sensor state from the actuator bus, run the controller
-(estimation, stabilizer, RCA, IK), write the joint command, then the cheap zenoh duties, all
-non-blocking: take arrived step plans and the newest obstacle snapshot (decoded by the worker
-thread), send the next plan request
-when it is due, and every ``TELEMETRY_EVERY`` cycles one batched telemetry message (encoded
-without re-validation: the fields are the controller's own arrays).
+    python -m rt_core.controller.main --run-dir D --run-id ID --scenario S --mode M
 
-Group time t = (deadline - first deadline) * 1e-9 s; the first deadline is the launcher's t0.
-
-Plans. Step i is requested ``PLAN_LEAD`` (0.3 s, ``rt_core.controller.watchdog``) before its start (the end
-of plan i-1); it should arrive within the planner budget (10 cycles; later ones are counted late).
-Safe fallback: if the current plan ends and the next one has not arrived, the controller plans a
-standing phase itself from the last plan's end state (the same preview-control code the planner
-uses): the robot finishes its step and stands. Later
-plans are then ignored (the walk is over) and the status says why. Plans out of order, duplicated
-or not continuing the previous plan are refused and counted (``rt_core.controller.watchdog.plan_refusal``).
-
-Obstacle age (``rt_core.controller.watchdog``): when the bridge reports that the newest obstacle snapshot is
-older than ``OBSTACLE_MAX_AGE`` (perception silent), the plans queued after the current one are
-dropped and the robot finishes its step and stands, as for a missing plan. When it stands still
-at the end of its last plan, the status detail starts with ``STANDING_DETAIL``.
-
-The loop's process has one thread and no zenoh session: any other thread holding the
-interpreter lock when the loop wakes delays it (msgpack's unpack of a 29 KB plan holds it for
-0.7 ms). Everything zenoh lives in the bridge process (``rt_core/controller/bridge.py``), started here
-and connected by two pipes (``rt_core/controller/pipe_link.py``): it decodes and validates arriving plans
-and obstacle changes, and encodes and sends what the loop queues (status, plan requests,
-telemetry). The loop pumps the pipes every cycle without blocking, and unpickles a received
-frame (a plan: about 0.2 ms) only while at least ``HOUSEKEEPING_BUDGET`` of the period is left;
-obstacle changes are applied one obstacle at a time within the same budget. If the bridge dies,
-the loop finishes its step, stands and reports failed.
-
-Watchdog: when the sensor state has not changed for ``STALE_HOLD`` cycles (simhost stalled or
-dead) the command switches to MODE_HOLD (the link to the bridge is still pumped, so a stop is
-seen); after ``STALE_FAIL`` cycles the controller reports failed and exits, so the launcher stops
-the group.
-
-Lockstep: instead of the timer, the controller waits for each new state and answers it; t is
-the state's simulation time.
-"""
+Every cycle (``rt_core.rt_loop.PeriodicLoop``, group time t = (deadline - first deadline) * 1e-9
+s): read the newest sensor state from the actuator bus, run the controller, write the joint
+command, then pump the pipes to the zenoh bridge process (``bridge.py``) without blocking; a
+frame is decoded or an obstacle change applied only while ``HOUSEKEEPING_BUDGET`` of the period
+is left. Step i is requested ``controller.plan_lead`` before it starts (later than
+``planner.plan_budget`` counts as late). A plan missing at its boundary, obstacles older than
+``OBSTACLE_MAX_AGE`` or a dead bridge make the robot finish its step and stand
+(``_stand_fallback``; then the status detail starts with ``STANDING_DETAIL``); a sensor state
+unchanged for ``STALE_HOLD`` cycles holds the command, for ``STALE_FAIL`` ends the process
+failed. Lockstep answers each new state instead of a timer. Why the loop has one thread and no
+zenoh session: docs/architecture.md, "The hard loop"; the watchdogs: docs/reliability.md."""
 
 from __future__ import annotations
 
-import os
+from rt_core.process_startup import limit_blas_threads, start_process
 
 # before numpy loads: no BLAS thread pool in the hard loop's process (it must run one thread)
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+limit_blas_threads()
 
 import argparse
 import collections
 import dataclasses
 import logging
+import os
 import signal
 import subprocess
 import sys
@@ -64,39 +36,36 @@ from pathlib import Path
 import numpy as np
 
 from rt_core import messages as msgs
-from rt_core.bus.shm_bus import ShmBus, segment_path
+from rt_core.bus.segment import ShmBus, segment_path
+from rt_core.config import add_config_argument, resolve_config
 from rt_core.controller.pipe_link import LinkError, LoopEnd, decode_payload, make_pipes
 from rt_core.controller.plan_reference import PlanQueue
 from rt_core.controller.telemetry import TelemetryBuffer
 from rt_core.controller.walking_controller import MODE_HOLD, WalkingController
-from rt_core.controller.watchdog import PLAN_LEAD, STANDING_DETAIL, plan_refusal
-from rt_core.model.posture import COM_HEIGHT, standing_configuration, standing_targets
+from rt_core.controller.watchdog import STANDING_DETAIL, plan_refusal
+from rt_core.model.posture import standing_configuration, standing_targets
 from rt_core.model.robot_model import RobotModel
 from rt_core.rt_loop import PeriodicLoop, configure_realtime
-from rt_core.walking.pattern import PLAN_BUDGET_S, PLANNER_PARAMS, CoMState, WalkingPattern
+from rt_core.walking.pattern import CoMState, WalkingPattern
 from rt_core.walking.step_plan import StepPlan
 from rt_core.walking.step_sequence import Foothold, StepSequence, walk_command_from_spec
 from rt_core.world.scenario import load_scenario
 
 log = logging.getLogger("lola.controller")
-DT = 0.002
-PLAN_BUDGET = PLAN_BUDGET_S  # 10 control cycles, as in the paper
 TELEMETRY_EVERY = 100  # cycles per telemetry message
 STALE_HOLD = 5  # cycles
 STALE_FAIL = 250  # cycles (0.5 s)
 STAGES = ("bus_read", "control", "bus_write", "publish")
-HOUSEKEEPING_BUDGET = (
-    0.7e-3  # s of the period that must be left to decode a frame or apply an obstacle
-)
+# s of the period that must be left to decode a frame or apply an obstacle
+HOUSEKEEPING_BUDGET = 0.7e-3
 ALIVE_EVERY = 50  # cycles between "alive" frames to the bridge (its heartbeat follows the loop's)
-BRIDGE_LOST_END_S = (
-    5.0  # s after losing the bridge at the latest, the controller ends (standing by then)
-)
+# s after losing the bridge at the latest, the controller ends (standing by then)
+BRIDGE_LOST_END_S = 5.0
 
 
 class BridgeLink:
-    """The loop's end of the bridge (``rt_core/controller/bridge.py``): the bridge process, its pipes, and
-    what arrived from it, decoded only when the loop has time (``housekeeping``)."""
+    """The loop's end of the bridge (``rt_core/controller/bridge.py``): the bridge process, its
+    pipes, and what arrived from it, decoded only when the loop has time (``housekeeping``)."""
 
     def __init__(self, run_dir: Path, loop_cpu: int | None = None) -> None:
         (down_r, down_w), (up_r, up_w) = make_pipes()
@@ -122,14 +91,12 @@ class BridgeLink:
                 log.warning("the bridge may share the loop's CPU: %s", exc)
         self.end = LoopEnd(down_r, up_w)
         self.plans: collections.deque = collections.deque()  # (arrival time, StepPlan)
-        self.obstacle_ops: collections.deque = (
-            collections.deque()
-        )  # (id, [SSV]) to set, (id, None) to remove
+        # (id, [SSV]) to set, (id, None) to remove
+        self.obstacle_ops: collections.deque = collections.deque()
         self.start_msg: dict | None = None
         self.stop_reason = ""
-        self.obstacles_stale: tuple | None = (
-            None  # (age, latest stamp) while the bridge says they are stale
-        )
+        # (age, latest stamp) while the bridge says they are stale
+        self.obstacles_stale: tuple | None = None
         self.bad_frames = 0
 
     def send(self, frame: tuple) -> None:
@@ -213,18 +180,22 @@ class ControllerProcess:
         self.t0_wall: float | None = None
         self.bridge_lost_at: float | None = None
         scenario = load_scenario(args.scenario)
+        overrides = {"controller": {"rca": {"enabled": False}}} if args.no_rca else None
+        self.config = cfg = resolve_config(args.config, scenario.params, overrides)
+        self.dt = cfg.controller.period
+        self.plan_lead = cfg.controller.plan_lead
+        self.plan_budget = cfg.planner.plan_budget
+        self.com_height = com_height = cfg.robot.com_height
         self.command = walk_command_from_spec(scenario.walk)
-        # the stand fallback's preview gains (cached), computed here rather than in the loop when it is needed
-        WalkingPattern(self.command, dataclasses.replace(PLANNER_PARAMS, z_c=args.com_height))
+        # the stand fallback's preview gains (cached), computed here rather than in the loop when it
+        # is needed
+        WalkingPattern(self.command, cfg.planner.pattern)
         robot = RobotModel.load()
         self.q0 = standing_configuration(
-            robot, com_height=args.com_height, width=scenario.walk.step_width
+            robot, com_height=com_height, width=scenario.walk.step_width
         )
-        self.queue = PlanQueue(
-            standing_targets(args.com_height, scenario.walk.step_width), np.zeros(2)
-        )
-        self.ctrl = WalkingController(robot, self.queue)
-        self.ctrl.rca.params.enabled = not args.no_rca
+        self.queue = PlanQueue(standing_targets(com_height, scenario.walk.step_width), np.zeros(2))
+        self.ctrl = WalkingController(robot, self.queue, cfg.controller)
         self.ctrl.start(self.q0)
         self.bus = _attach(args.run_id, timeout_s=30.0)
         self.side = self.bus.controller_side()
@@ -244,7 +215,7 @@ class ControllerProcess:
     def _request(self, i: int, t: float) -> None:
         prev = self.last_plan
         if prev is None:
-            com = {"pos": [0.0, 0.0, self.args.com_height], "vel": [0.0] * 3, "acc": [0.0] * 3}
+            com = {"pos": [0.0, 0.0, self.com_height], "vel": [0.0] * 3, "acc": [0.0] * 3}
         else:
             (x, xd, xdd), (y, yd, ydd) = prev.com_end_state()
             com = {"pos": [x, y, prev.com.z], "vel": [xd, yd, 0.0], "acc": [xdd, ydd, 0.0]}
@@ -278,9 +249,10 @@ class ControllerProcess:
                 self.link.send(("rejected", refused.channel, refused.reason, refused.detail))
                 continue
             asked = self.requested_at.get(plan.index, t)
-            # request -> in the loop, and of it the bridge's decoding, the pipe and the loop's pickup
+            # request -> in the loop, and of it the bridge's decoding, the pipe and the loop's
+            # pickup
             self.plan_latency.append((t - asked, time.monotonic() - at_bridge))
-            if t - asked > PLAN_BUDGET + 1e-9:
+            if t - asked > self.plan_budget + 1e-9:
                 self.late_plans += 1
             if self.last_plan is not None and plan.t_start < t - 1e-9 and t > self.last_plan.t_end:
                 continue  # arrived after its start: the fallback has taken over
@@ -297,11 +269,10 @@ class ControllerProcess:
             and not self.fallback
             and cur is not None
             and cur.kind != "stand"
-            and t >= cur.t_end - PLAN_LEAD
+            and t >= cur.t_end - self.plan_lead
         ):
-            age, latest = (
-                self.link.obstacles_stale
-            )  # no new step on obstacles that are not refreshed
+            # no new step on obstacles that are not refreshed
+            age, latest = self.link.obstacles_stale
             self.queue.plans.clear()
             self._stand_fallback(
                 cur,
@@ -309,9 +280,18 @@ class ControllerProcess:
                 f"t = {latest:.3f} s): finishing step {cur.index} and standing",
             )
             return
-        if lp.kind != "stand" and self.next_request == lp.index + 1 and t >= lp.t_end - PLAN_LEAD:
+        if (
+            lp.kind != "stand"
+            and self.next_request == lp.index + 1
+            and t >= lp.t_end - self.plan_lead
+        ):
             self._request(lp.index + 1, t)
-        if lp.kind != "stand" and not self.fallback and t >= lp.t_end - DT and not self.queue.plans:
+        if (
+            lp.kind != "stand"
+            and not self.fallback
+            and t >= lp.t_end - self.dt
+            and not self.queue.plans
+        ):
             self._stand_fallback(lp)  # the next plan is not here at the boundary
         if lp.kind == "stand" and not self.standing and t >= lp.t_end:
             self.standing = True
@@ -332,7 +312,7 @@ class ControllerProcess:
         # the planner's pattern parameters at the CoM height walked so far: with the defaults the
         # CoM reference jumped 3 cm up at the boundary (1.00 instead of 0.97 m) and jolted the robot
         pattern = WalkingPattern(
-            c, dataclasses.replace(PLANNER_PARAMS, z_c=float(last.com.z)), sequence=seq
+            c, dataclasses.replace(self.config.planner.pattern, z_c=float(last.com.z)), sequence=seq
         )
         plan = pattern.plan_step(0, CoMState.of_plan_end(last))
         self.queue.push(plan)
@@ -352,11 +332,13 @@ class ControllerProcess:
 
     def _bridge_gone(self, t: float) -> None:
         """No bridge: no more plans, no reports. The walk goes on to the end of the plans it has,
-        the plan-missing fallback stands the robot, and once it stands the controller ends as failed."""
+        the plan-missing fallback stands the robot, and once it stands the controller ends as
+        failed."""
         if self.bridge_lost_at is None:
             self.bridge_lost_at = t
             log.error(
-                "the controller's bridge process ended (exit %s) at t = %.3f s: finishing the step and standing",
+                "the controller's bridge process ended (exit %s) "
+                "at t = %.3f s: finishing the step and standing",
                 self.link.proc.poll(),
                 t,
             )
@@ -367,7 +349,10 @@ class ControllerProcess:
             or t >= self.bridge_lost_at + BRIDGE_LOST_END_S
         )
         if standing:
-            self.failed = f"the controller's bridge process ended at t = {self.bridge_lost_at:.3f} s; the robot stopped and stands"
+            self.failed = (
+                "the controller's bridge process ended at t = "
+                f"{self.bridge_lost_at:.3f} s; the robot stopped and stands"
+            )
 
     def _stopping(self) -> bool:
         return self.stop_requested or bool(self.link.stop_reason)
@@ -399,11 +384,10 @@ class ControllerProcess:
         side.publish_command()
         mark("bus_write")
         self._plans(t)
-        k = int(round(t / DT))
+        k = int(round(t / self.dt))
         self.tel.add(k, t, self.ctrl, compute, wake_latency)
-        if (
-            self.tel.full()
-        ):  # the fields are the controller's own arrays: sent without re-validation
+        # the fields are the controller's own arrays: sent without re-validation
+        if self.tel.full():
             self.link.send(("telemetry", msgs.message("telemetry", t, **self.tel.flush())))
         elif k % ALIVE_EVERY == 0:
             self.link.send(("alive",))
@@ -445,8 +429,8 @@ class ControllerProcess:
                 if t >= duration:
                     break
         else:
-            loop = PeriodicLoop(DT, stages=STAGES)
-            period_ns = int(round(DT * 1e9))
+            loop = PeriodicLoop(self.dt, stages=STAGES)
+            period_ns = int(round(self.dt * 1e9))
             first = time.monotonic_ns() + int(max(0.0, self.t0_wall - time.time()) * 1e9)
 
             def cycle(ctx) -> None:
@@ -464,8 +448,8 @@ class ControllerProcess:
 
             stats = loop.run(cycle, start_ns=first)
             log.info(
-                "controller loop: %d cycles, %d deadline misses, wake p99 %.0f us, compute p99 %.0f us; "
-                "stages (p99/max us): %s",
+                "controller loop: %d cycles, %d deadline misses, wake p99 %.0f us, "
+                "compute p99 %.0f us; stages (p99/max us): %s",
                 stats.cycles,
                 stats.deadline_misses,
                 stats.wake_latency_us["p99"],
@@ -483,8 +467,8 @@ class ControllerProcess:
         if self.plan_latency:
             total, tail = (np.array(x) * 1e3 for x in zip(*self.plan_latency))
             log.info(
-                "plan latency, request -> in the loop: p50 %.1f ms, max %.1f ms; of it bridge -> loop: "
-                "p50 %.1f ms, max %.1f ms (%d plans)",
+                "plan latency, request -> in the loop: p50 %.1f ms, max %.1f ms; "
+                "of it bridge -> loop: p50 %.1f ms, max %.1f ms (%d plans)",
                 np.median(total),
                 total.max(),
                 np.median(tail),
@@ -494,8 +478,9 @@ class ControllerProcess:
         if self.late_plans and not detail:
             total, tail = max(self.plan_latency)
             detail = (
-                f"{self.late_plans} plans arrived after the {PLAN_BUDGET * 1e3:.0f} ms budget (latest "
-                f"{total * 1e3:.0f} ms after its request, {tail * 1e3:.1f} ms of it from the bridge to the loop)"
+                f"{self.late_plans} plans arrived after the {self.plan_budget * 1e3:.0f} "
+                f"ms budget (latest {total * 1e3:.0f} ms after its request, "
+                f"{tail * 1e3:.1f} ms of it from the bridge to the loop)"
             )
         if self.link.end.dropped:
             detail = (
@@ -536,7 +521,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--run-id", required=True)
     p.add_argument("--scenario", default="flat")
     p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
-    p.add_argument("--com-height", type=float, default=COM_HEIGHT, help="walking CoM height, m")
+    add_config_argument(p)
     p.add_argument("--cpu", type=int, default=None, help="pin the loop to this CPU")
     p.add_argument(
         "--priority", type=int, default=80, help="SCHED_FIFO priority where permitted (0: none)"
@@ -547,9 +532,8 @@ def main(argv: list[str] | None = None) -> int:
         help="reactive collision avoidance off (distances still computed)",
     )
     args = p.parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO, format="%(asctime)s controller %(levelname)s %(message)s"
-    )
+    # the collector, CPU and SCHED_FIFO of the loop: configure_realtime when it starts (run)
+    start_process("controller")
     proc = ControllerProcess(args)
     try:
         code = proc.run()

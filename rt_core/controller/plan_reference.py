@@ -21,7 +21,8 @@ ZERO = np.zeros(3)
 
 
 def targets_from_reference(ref) -> TaskTargets:
-    """rt_core.walking.step_plan.TaskReference -> rt_core.model.ik.TaskTargets (torso upright, facing the feet's mean yaw)."""
+    """rt_core.walking.step_plan.TaskReference -> rt_core.model.ik.TaskTargets
+    (torso upright, facing the feet's mean yaw)."""
     pos, rot, vel, omega = {}, {}, {}, {}
     for s in ("r", "l"):
         pose, rate = ref.foot(s)
@@ -42,12 +43,6 @@ def targets_from_reference(ref) -> TaskTargets:
         foot_vel=vel,
         foot_omega=omega,
     )
-
-
-#: m/s: a swing whose planned peak descent (``peak_swing_descent``) is this fast or faster is a
-#: fast swing, the one threshold of the early-contact hold (``rt_core.controller.foothold_correction``) and
-#: the inertia feed-forward (``rt_core.controller.swing_ff``); why 0.5: the ``swing_ff`` module docstring
-FAST_SWING_DESCENT = 0.5
 
 
 def peak_swing_descent(plan, samples: int = 41) -> float:

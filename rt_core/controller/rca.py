@@ -1,42 +1,15 @@
-"""Reactive 3D collision avoidance (RCA): the paper's potential-field modification of the swing foot (III-C).
+"""Reactive 3D collision avoidance (RCA): the potential-field modification of the swing foot.
 
-Every cycle, on the IK's reference configuration q (method.md section 3):
+Every cycle, on the IK's reference configuration q (paper III-C, eq. 12-14):
 
-1. distances d_l of every self pair and every (segment, obstacle) pair that passes the BBL check,
-   with their gradients dd_l/dq (``rt_core.controller.distance``);
-2. the cost H = H_coll + H_limit (+ H_att in task space) and its gradient
-       grad_q H = sum_l H_coll'(d_l) dd_l/dq + grad_q H_limit;
-3. its image in the swing foot's task space, eq. (12):
-       v_avoid = -S (J_w#)^T grad_q H,       (J_w#)^T = (J W^-1 J^T)^-1 J W^-1,
-   low-pass filtered (first order, ``filter_hz``) because the SSV gradient jumps where witness
-   points jump;
-4. the attractor H_att = 1/2 e_F^T K_att e_F, e_F = w1_F - w0_F, pulls the modified reference back:
-       e_F_dot = v_avoid,filtered - K_att e_F,   e_F integrated every cycle;
-5. re-planning, eq. (14): once the swing foot has passed the obstacles (past mid-swing and no
-   obstacle pair of the swing leg inside its activation distance for ``clear_hold``), and at the
-   latest ``replan_time`` before the planned touchdown, the modification stops and e_F follows a
-   quintic from its current value (and rate, and acceleration where possible) to
-   exactly zero, never crossing zero (``decay_quintic``), so the foot lands on the ideal foothold
-   with the ideal orientation at the ideal time.
+    grad_q H = sum_l H_coll'(d_l) dd_l/dq + grad_q H_limit,
+    v_avoid  = -S (J_w#)^T grad_q H,   (J_w#)^T = (J W^-1 J^T)^-1 J W^-1,   low-passed,
+    e_F_dot  = v_avoid - K_att e_F,   w1_F = w0_F + e_F,
 
-The height coordinate of e_F is kept >= 0: the modification may lift the swing foot but never
-lower it below its planned trajectory, which ends on the floor (a lowered foot touches down early,
-off its foothold: measured 1.5 cm on a sideways step before this rule).
-
-w1_F = w0_F + e_F is the swing foot's reference for the ordinary feedback control and IK (its
-rate w0_F_dot + e_F_dot). Orientation coordinates of e_F are a rotation vector (world frame).
-In double support there is no swing foot and e_F is zero.
-
-H_coll per pair (13), with separate (d_a, s0, t_c) for obstacle and self pairs, is the C2
-piecewise cubic/quadratic of method.md: zero beyond d_a, slope -s0 at contact.
-
-H_limit (III-C-3) acts only on the kinematic chain from the stance foot to the swing foot
-(stance leg, pelvis, swing leg; arms, head and toes excluded) and only near the limits: with the
-usable range [lo + m, hi - m] (the controller keeps m = 5 deg away) and a band b inside it
-(b = ``limit_band`` of the usable range: the pelvis's +-15 deg would have no interior left with a
-fixed 10 deg band),
-    H_limit = 1/2 k sum_i (max(0, q_i - (hi - m - b)) / b)^2 + (max(0, (lo + m + b) - q_i) / b)^2.
-"""
+with the distances and gradients from ``rt_core.controller.distance``. Once the foot has passed
+the obstacles, at the latest ``replan_time`` before touchdown, e_F follows a quintic to exactly
+zero (``decay_quintic``). The height of e_F stays >= 0 (the foot is never lowered below its
+plan); in double support e_F is zero. H_coll, H_limit and the parameters: docs/rca.md."""
 
 from __future__ import annotations
 
@@ -44,10 +17,14 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import numpy.polynomial.polynomial as npoly  # imported here: numpy loads it lazily, and that cost
-import pinocchio as pin  # the loop 3-4 ms at the first swing's re-planning
 
-from rt_core.controller.distance import SELF, DistanceEngine, PairDistances
+# imported here: numpy loads it lazily, and that cost the loop 3-4 ms at the first re-planning
+import numpy.polynomial.polynomial as npoly
+import pinocchio as pin
+
+from rt_core.config import PotentialParams, RCAParams, default_config
+from rt_core.controller.distance.engine import DistanceEngine
+from rt_core.controller.distance.pairs import SELF, PairDistances
 from rt_core.model.ik import RMRC, SLICE_FOOT, TaskTargets
 from rt_core.model.robot_model import LEG_JOINTS, RobotModel
 from rt_core.model.ssv_model import SSV
@@ -66,6 +43,10 @@ class Potential:
         if not (self.activation > 0 and self.slope >= 0 and 0 < self.join < 1):
             raise ValueError(f"potential: need d_a > 0, s0 >= 0, 0 < t_c < 1, got {self}")
 
+    @classmethod
+    def of(cls, params: PotentialParams) -> Potential:
+        return cls(params.activation, params.slope, params.join)
+
     def slope_at(self, d: float) -> float:
         """dH/dd at one distance (the scalar form of ``value_and_slope``)."""
         da, s0, tc = self.activation, self.slope, self.join
@@ -79,7 +60,8 @@ class Potential:
         """H(d) and dH/dd, elementwise (method.md eq. 13 reconstructed):
         d >= d_a           : H = 0
         t_c d_a <= d < d_a : H = s0 (d_a - d)^3 / (3 (1 - t_c^2) d_a^2)
-        d < t_c d_a        : H = s0 d^2 / ((1 + t_c) d_a) - s0 d + s0 d_a (1 + t_c + t_c^2) / (3 (1 + t_c))
+        d < t_c d_a        : H = s0 d^2 / ((1 + t_c) d_a) - s0 d
+                                 + s0 d_a (1 + t_c + t_c^2) / (3 (1 + t_c))
         """
         da, s0, tc = self.activation, self.slope, self.join
         d = np.asarray(d, dtype=float)
@@ -133,22 +115,6 @@ def plan_decay(e0: np.ndarray, v0: np.ndarray, a0: np.ndarray, T: float) -> np.n
 
 
 @dataclass
-class RCAParams:
-    enabled: bool = True
-    obstacle: Potential = field(default_factory=lambda: Potential(0.03, 1.0, 0.5))
-    self_pairs: Potential = field(default_factory=lambda: Potential(0.02, 0.5, 0.5))
-    k_limit: float = 0.02
-    limit_margin: float = math.radians(5.0)
-    limit_band: float = 0.1  # share of the usable range
-    k_att: tuple[float, ...] = (4.0, 4.0, 4.0, 4.0, 4.0, 4.0)  # 1/s
-    filter_hz: float = 15.0
-    replan_time: float = 0.1  # s before touchdown: re-planning starts at the latest here
-    clear_hold: float = 0.04  # s the swing foot must be clear of every obstacle before re-planning
-    max_offset: float = 0.25  # m (and rad): |e_F| beyond this means something is wrong
-    dt: float = 0.002
-
-
-@dataclass
 class RCAState:
     e: np.ndarray = field(default_factory=lambda: np.zeros(6))
     e_rate: np.ndarray = field(default_factory=lambda: np.zeros(6))
@@ -171,7 +137,10 @@ class ReactiveCollisionAvoidance:
         engine: DistanceEngine | None = None,
     ) -> None:
         self.robot = robot
-        self.params = params or RCAParams()
+        self.params = params or default_config().controller.rca
+        #: H_coll of the robot's own pairs and of robot-obstacle pairs
+        self.self_potential = Potential.of(self.params.self_pairs)
+        self.obstacle_potential = Potential.of(self.params.obstacle)
         self.engine = engine or DistanceEngine(
             robot, obstacle_activation=self.params.obstacle.activation
         )
@@ -199,9 +168,8 @@ class ReactiveCollisionAvoidance:
         self._leg_segment = {
             s: np.array([n.startswith(s + "_") for n in names]) for s in ("r", "l")
         }
-        self._g_zero = (
-            True  # the last cost gradient was exactly zero (no active pair, no limit term)
-        )
+        # the last cost gradient was exactly zero (no active pair, no limit term)
+        self._g_zero = True
         self._prepare_limits()
         self.min_obstacle = math.inf
         self.min_self = math.inf
@@ -224,7 +192,7 @@ class ReactiveCollisionAvoidance:
         else:
             self.engine.set_obstacle(obstacle_id, ssvs)
 
-    # -- the cost -----------------------------------------------------------------------------------
+    # -- the cost ----------------------------------------------------------------------------------
     def limit_gradient(self, q: np.ndarray) -> np.ndarray:
         """grad_q H_limit (nv), zero outside the chain and away from the limits."""
         g = np.zeros(self.robot.model.nv)
@@ -235,8 +203,7 @@ class ReactiveCollisionAvoidance:
         return g
 
     def _limits_quiet(self, q: np.ndarray) -> bool:
-        """True if every chain joint is inside [lo, hi] (the band edges): grad_q H_limit is then
-        exactly zero."""
+        """True if every chain joint is inside [lo, hi] (the band edges), so grad_q H_limit = 0."""
         qc = q.take(self.chain_q)
         return bool((qc <= self._hi).all() and (qc >= self._lo).all())
 
@@ -272,17 +239,18 @@ class ReactiveCollisionAvoidance:
         if idx.size:
             slopes = np.empty(idx.size)
             for j, i in enumerate(idx):
-                pot = self.params.self_pairs if res.kind[i] == SELF else self.params.obstacle
+                pot = self.self_potential if res.kind[i] == SELF else self.obstacle_potential
                 slopes[j] = pot.slope_at(float(res.d[i]))
             g += slopes @ res.grad[idx]
         self._g_zero = quiet and not idx.size
         return g
 
-    # -- one cycle ----------------------------------------------------------------------------------
+    # -- one cycle ---------------------------------------------------------------------------------
     def apply(
         self, t: float, plan, swing: str | None, targets: TaskTargets, ik: RMRC
     ) -> TaskTargets:
-        """Distances on ik's reference configuration and, with a swing foot, the modified reference w1.
+        """Distances on ik's reference configuration and, with a swing foot, the modified reference
+        w1.
 
         ``plan`` is the current step plan (for its lift-off and touchdown times); ``targets`` the
         reference after the stabilizer (w0 plus balance corrections). Returns w1.

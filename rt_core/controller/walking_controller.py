@@ -1,4 +1,5 @@
-"""The walking controller's cycle: estimation, stabilization, (collision avoidance,) inverse kinematics.
+"""The walking controller's cycle: estimation, stabilization, (collision avoidance,) inverse
+kinematics.
 
 One call of ``WalkingController.cycle`` is one 2 ms control cycle:
 
@@ -8,11 +9,11 @@ One call of ``WalkingController.cycle`` is one 2 ms control cycle:
    correction (``rt_core.controller.foothold_correction``);
 4. stabilization: w0 is modified with the sensor data (``Stabilizer``);
 5. RCA: distances of every collision pair on the IK's reference configuration and, when RCA is
-   on, the swing foot's modified reference w1 (``rt_core.controller.rca``); with RCA off the distances are
-   still computed (for telemetry and the report) but w1 = w0;
+   on, the swing foot's modified reference w1 (``rt_core.controller.rca``); with RCA off the
+   distances are still computed (for telemetry and the report) but w1 = w0;
 6. IK: RMRC integrates the reference configuration; its joint angles, plus the servos' predicted
-   deflection under load (``rt_core.controller.servo_ff``) and, on fast swings, under the motion's inertia
-   (``rt_core.controller.swing_ff``), and its rates are the command.
+   deflection under load (``rt_core.controller.servo_ff``) and, on fast swings, under the motion's
+   inertia (``rt_core.controller.swing_ff``), and its rates are the command.
 
 Any non-finite sensor value or IK result switches the command to MODE_HOLD (servos hold their
 last targets) and is counted, so a bad reading never reaches the actuators.
@@ -27,15 +28,16 @@ from typing import Protocol
 
 import numpy as np
 
+from rt_core.config import ControllerParams, default_config
 from rt_core.controller.estimator import BaseEstimate, BaseEstimator
 from rt_core.controller.foothold_correction import FootholdCorrection
 from rt_core.controller.plan_reference import peak_swing_descent
-from rt_core.controller.rca import RCAParams, ReactiveCollisionAvoidance
+from rt_core.controller.rca import ReactiveCollisionAvoidance
 from rt_core.controller.reference import ReferenceSample
-from rt_core.controller.servo_ff import ServoDeflectionFF, ServoFFParams
-from rt_core.controller.stabilizer import Stabilizer, StabilizerParams
-from rt_core.controller.swing_ff import SwingFFParams, SwingInertiaFF
-from rt_core.model.ik import RMRC, IKParams
+from rt_core.controller.servo_ff import ServoDeflectionFF
+from rt_core.controller.stabilizer import Stabilizer
+from rt_core.controller.swing_ff import SwingInertiaFF
+from rt_core.model.ik import RMRC
 from rt_core.model.posture import nominal_joints
 from rt_core.model.robot_model import RobotModel
 
@@ -55,44 +57,29 @@ class Command:
 
 
 @dataclass
-class ControllerParams:
-    dt: float = 0.002
-    ik: IKParams = field(default_factory=IKParams)
-    stabilizer: StabilizerParams = field(default_factory=StabilizerParams)
-    foothold_correction: bool = True
-    rca: RCAParams = field(default_factory=RCAParams)
-    servo_ff: ServoFFParams = field(default_factory=ServoFFParams)
-    swing_ff: SwingFFParams = field(default_factory=SwingFFParams)
-
-
-@dataclass
 class WalkingController:
     robot: RobotModel
     reference: ReferenceSource
-    params: ControllerParams = field(default_factory=ControllerParams)
+    params: ControllerParams = field(default_factory=lambda: default_config().controller)
 
     def __post_init__(self) -> None:
         p = self.params
-        p.ik.dt = p.dt
         self.ik = RMRC(self.robot, p.ik)
         self.ik.set_nominal_posture(nominal_joints())
-        self.estimator = BaseEstimator(self.robot, dt=p.dt)
-        self.stabilizer = Stabilizer(dt=p.dt, params=p.stabilizer)
-        self.footholds = FootholdCorrection(enabled=p.foothold_correction)
-        p.rca.dt = p.dt
+        self.estimator = BaseEstimator(self.robot, dt=p.period, params=p.estimator)
+        self.stabilizer = Stabilizer(dt=p.period, params=p.stabilizer)
+        self.footholds = FootholdCorrection(params=p.footholds)
         self.rca = ReactiveCollisionAvoidance(self.robot, p.rca)
-        self.servo_ff = ServoDeflectionFF(self.robot, dt=p.dt, params=p.servo_ff)
-        self.swing_ff = SwingInertiaFF(self.robot, dt=p.dt, params=p.swing_ff)
+        self.servo_ff = ServoDeflectionFF(self.robot, dt=p.period, params=p.servo_ff)
+        self.swing_ff = SwingInertiaFF(self.robot, dt=p.period, params=p.swing_ff)
         self.stage_s = np.zeros(len(STAGES))
         self.bad_inputs = 0
         self.last_estimate: BaseEstimate | None = None
         self._t_estimate: float | None = None
         self.last_reference: ReferenceSample | None = None
         self._hold_q: np.ndarray | None = None
-        self._descent: tuple[object, float] = (
-            None,
-            0.0,
-        )  # (a plan, its swing's peak descent speed)
+        # (a plan, its swing's peak descent speed)
+        self._descent: tuple[object, float] = (None, 0.0)
         # set by the collision avoidance (RCA) when it runs; neutral values without it
         self.e_F = np.zeros(6)  # w1_F - w0_F of the swing foot
         self.min_obstacle_distance = np.inf
@@ -161,7 +148,8 @@ class WalkingController:
         t5 = clock()
         q_prev = self.ik.q
         qdot = self.ik.step(mod)
-        # the servos' deflection under load, fed forward (the IK's q is where the joints should end up)
+        # the servos' deflection under load, fed forward
+        # (the IK's q is where the joints should end up)
         q_cmd = self.ik.q[7:] + self.servo_ff.update(est.q, ft, qdot)
         # the inertia feed-forward: fast swings only, while the swing foot is in the air
         swing = ref.swing if ref.support != "double" else None

@@ -1,5 +1,5 @@
-"""The walking-pattern generator: one ``StepPlan`` per step, from the step sequence, the swing support points
-and the CoM state at the step boundary.
+"""The walking-pattern generator: one ``StepPlan`` per step, from the step sequence, the swing
+support points and the CoM state at the step boundary.
 
 Per step i (``WalkingPattern.plan_step``):
 1. the ZMP reference of the whole sequence is sampled every dt over the step and the preview
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rt_core.model.posture import COM_HEIGHT
+from rt_core.config import PatternParams, default_config
 from rt_core.walking.com_preview import (
     CoMTrajectory,
     PreviewGains,
@@ -41,68 +41,16 @@ from rt_core.walking.step_sequence import Foothold, StepSequence, WalkCommand, p
 from rt_core.walking.swing import SwingSupportPoints, SwingTrajectory
 
 
-@dataclass(frozen=True)
-class PatternParams:
-    """Walking-pattern parameters: CoM height z_c (m), controller period dt (s), preview horizon (s),
-    the preview controller's weights on ZMP error (1/m^2) and jerk (s^6/m^2), gravity (m/s^2).
-
-    ``foot_mass`` > 0 turns on the three-mass correction (``com_preview.three_mass_offset``): each
-    leg's effective mass (kg) lumped at its ankle, ``ankle_height`` above the TCP, the rest of
-    ``total_mass`` in the body. The CoM is then planned so that the three-mass ZMP, not the
-    cart-table one, follows the reference. 0 (the default) plans with the plain cart-table model.
-    Fitted offline against the multibody ZMP of the model in rt_core/model (60.6 kg; the RMRC
-    tracking the flat walk): 4 kg per leg.
-    """
-
-    z_c: float = 1.00
-    dt: float = 0.002
-    preview_horizon: float = 1.6
-    zmp_weight: float = 1.0
-    jerk_weight: float = 1e-6
-    g: float = 9.81
-    foot_mass: float = 0.0
-    total_mass: float = 60.6
-    ankle_height: float = 0.10
-
-    def __post_init__(self) -> None:
-        limits = {
-            "z_c": (0.3, 2.0),
-            "dt": (1e-4, 0.05),
-            "preview_horizon": (0.2, 5.0),
-            "zmp_weight": (1e-9, 1e9),
-            "jerk_weight": (1e-15, 1e3),
-            "g": (1.0, 20.0),
-            "foot_mass": (0.0, 20.0),
-            "total_mass": (1.0, 1000.0),
-            "ankle_height": (0.0, 0.5),
-        }
-        for name, (lo, hi) in limits.items():
-            v = getattr(self, name)
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, (int, float))
-                or not math.isfinite(v)
-                or not lo <= v <= hi
-            ):
-                raise ValueError(
-                    f"PatternParams.{name}: must be a finite number in [{lo}, {hi}], got {v!r}"
-                )
-        if 2.0 * self.foot_mass >= 0.5 * self.total_mass:
-            raise ValueError(
-                f"PatternParams.foot_mass: two feet of {self.foot_mass} kg leave too little of {self.total_mass} kg to the body"
-            )
-
-    @property
-    def preview_height(self) -> float:
-        """The height of the cart-table the preview controller plans with: z_c, or the three-mass body height."""
-        if self.foot_mass == 0.0:
-            return self.z_c
-        return three_mass_body_height(self.total_mass, self.foot_mass, self.z_c, self.ankle_height)
+def preview_height(p: PatternParams) -> float:
+    """The cart-table height of the preview controller: z_c, or the three-mass body height."""
+    if p.foot_mass == 0.0:
+        return p.z_c
+    return three_mass_body_height(p.total_mass, p.foot_mass, p.z_c, p.ankle_height)
 
 
 @dataclass(frozen=True)
 class CoMState:
-    """Horizontal CoM state at a step boundary: (position, velocity, acceleration) in x and in y (SI)."""
+    """Horizontal CoM state at a step boundary: (position, velocity, acceleration) in x and y."""
 
     x: tuple[float, float, float]
     y: tuple[float, float, float]
@@ -112,7 +60,8 @@ class CoMState:
             v = tuple(float(a) for a in getattr(self, name))
             if len(v) != 3 or not all(math.isfinite(a) for a in v):
                 raise ValueError(
-                    f"CoMState.{name}: need 3 finite numbers (position, velocity, acceleration), got {v}"
+                    f"CoMState.{name}: need 3 finite numbers "
+                    f"(position, velocity, acceleration), got {v}"
                 )
             object.__setattr__(self, name, v)
 
@@ -122,7 +71,8 @@ class CoMState:
 
     @classmethod
     def from_vectors(cls, pos, vel, acc) -> CoMState:
-        """From 3-vectors of CoM position, velocity and acceleration (as in lola.plan_request's com); z is ignored."""
+        """From 3-vectors of CoM position, velocity and acceleration
+        (as in lola.plan_request's com); z is ignored."""
         return cls((pos[0], vel[0], acc[0]), (pos[1], vel[1], acc[1]))
 
     @classmethod
@@ -144,10 +94,10 @@ class WalkingPattern:
     ) -> None:
         """``t0``: the walk's start on the group's clock (all plan times are absolute)."""
         self.command = command
-        self.params = params or PatternParams()
+        self.params = params or default_config().planner.pattern
         p = self.params
         self.gains: PreviewGains = preview_gains(
-            p.preview_height, p.dt, p.preview_horizon, p.zmp_weight, p.jerk_weight, p.g
+            preview_height(p), p.dt, p.preview_horizon, p.zmp_weight, p.jerk_weight, p.g
         )
         self.sequence = (
             sequence if sequence is not None else plan_sequence(command, initial_feet, t0)
@@ -167,12 +117,13 @@ class WalkingPattern:
                 k = span / dt
                 if abs(k - round(k)) > 1e-6:
                     raise ValueError(
-                        f"step {s.index}: the {what} time {span:.6f} s is not a whole multiple of the "
-                        f"controller period {dt} s (choose step_time, ds_fraction, start_time, stop_time accordingly)"
+                        f"step {s.index}: the {what} time {span:.6f} s is not a "
+                        f"whole multiple of the controller period {dt} s (choose "
+                        "step_time, ds_fraction, start_time, stop_time accordingly)"
                     )
 
     def set_sequence(self, sequence: StepSequence) -> None:
-        """Replace the step sequence (e.g. after SSTA moved footholds); later plans use the new one."""
+        """Replace the step sequence (e.g. after SSTA moved footholds) for the later plans."""
         self._check_grid(sequence)
         self.sequence = sequence
         self._default_traj.clear()
@@ -212,10 +163,9 @@ class WalkingPattern:
                 f"plan_step: index must be an integer in [0, {self.n_plans - 1}], got {index!r}"
             )
         step = self.sequence[int(index)]
-        for old in [
-            j for j in self._default_traj if j < index
-        ]:  # plans only look ahead: the walk's
-            del self._default_traj[old]  # length must not grow the cache (6.7 kB per step)
+        # plans only look ahead: the walk's length must not grow the cache (6.7 kB per step)
+        for old in [j for j in self._default_traj if j < index]:
+            del self._default_traj[old]
         if state is None:
             if index == 0:
                 state = self.initial_state()
@@ -223,7 +173,8 @@ class WalkingPattern:
                 state = CoMState.of_plan_end(self._last)
             else:
                 raise ValueError(
-                    f"plan_step: no state given for step {index} and step {index - 1} was not planned last"
+                    f"plan_step: no state given for step {index} "
+                    f"and step {index - 1} was not planned last"
                 )
         dt = self.params.dt
         n = int(round((step.t_end - step.t_start) / dt))
@@ -257,9 +208,8 @@ class WalkingPattern:
         if step.kind == "stand":
             xs = settle_correction(xs, dt, step.zmp_to[0])
             ys = settle_correction(ys, dt, step.zmp_to[1])
-        com = CoMTrajectory(
-            step.t_start, dt, xs, ys, self.params.z_c, lazy=True
-        )  # evaluated by the receiver
+        # evaluated by the receiver
+        com = CoMTrajectory(step.t_start, dt, xs, ys, self.params.z_c, lazy=True)
         plan = StepPlan(
             step.index,
             step.kind,
@@ -296,7 +246,8 @@ class WalkingPattern:
         pos = np.zeros((2, 3, K))  # (foot r/l, coordinate x/y/z, sample)
         acc = np.zeros((2, 3, K))
         steps = self.sequence.steps
-        # samples [first[j], first[j + 1]) fall in step j (ts ascending; before step ``index``: in it)
+        # samples [first[j], first[j + 1]) fall in step j
+        # (ts ascending; before step ``index``: in it)
         first = np.searchsorted(ts, [s.t_start for s in steps], side="left")
         for j in range(index, len(steps)):
             lo = 0 if j == index else int(first[j])
@@ -339,12 +290,3 @@ class WalkingPattern:
 def plan_walk(command: WalkCommand, params: PatternParams | None = None) -> list[StepPlan]:
     """Convenience: all plans of a walk from the default standing start."""
     return WalkingPattern(command, params).plan_all()
-
-
-#: the planner's budget per step plan (s): 10 control cycles, as in the paper
-PLAN_BUDGET_S = 0.020
-#: the group's walking-pattern parameters: the three-mass correction on (4 kg per leg at the ankle,
-#: fitted against the model's multibody ZMP). With the plain cart-table model the swing leg's
-#: lateral excursion around an obstacle rolled the robot over its stance foot (exp2 fell after 9
-#: of 12 steps; with the correction it walks all 12); it costs about 1 ms more per plan.
-PLANNER_PARAMS = PatternParams(foot_mass=4.0, z_c=COM_HEIGHT)

@@ -1,52 +1,24 @@
 """Scenario files (TOML): the walk to perform and the real objects of the simulated world.
 
-The format is a public contract (architecture.md, "Scenario file"):
-
-    name = "exp1"                  # required, at most 256 characters
-    description = "..."            # optional
-    duration = 12.0                # optional run length (s, <= 1e6); otherwise the launcher decides
-    [walk]
-    steps = 8                      # required, integer 0..10000
-    step_length = 0.30             # required, m (negative walks backwards), |.| <= 1
-    step_time = 1.0                # required, s, > 0
-    step_width = 0.22              # optional, m, lateral distance of the feet, > 0
-    turn_per_step_deg = 0.0        # optional, deg, |.| <= 90
-    sideways_step = 0.0            # optional, m (y left), |.| <= 0.5
-    step_height = 0.05             # optional, m, swing-foot apex on flat ground, >= 0
-    double_support = 0.2           # optional, share of step_time in double support, [0, 1)
-    [[object]]                     # zero or more real objects
-    id = "box"                     # unique, non-empty
-    shape = "box"                  # box | prism | cylinder | sphere
-    size = [0.08, 0.35, 0.161]     # box: depth x, width y, height z; prism: depth, base width,
-                                   # height; cylinder: radius, height; sphere: radius (m, > 0)
-    position = [1.2, -0.11, 0.0]   # centre of the footprint, world frame (m)
-    yaw = 0.0                      # rad about z, optional (0)
-    appear_at = 0.0                # s, optional (0), >= 0
-    vanish_at = 5.0                # s, optional, > appear_at
-    velocity = [0.0, 0.0, 0.0]     # m/s, optional
-    [object.ssv]                   # optional hand-made SSVs, world frame at appear_at
-    parts = [{ type = "line", points = [[...], [...]], radius = 0.10 }]
-
-Sizes, positions, speeds, yaws, times, ids and counts are bounded by what the group's channels
-carry (``MAX_*`` below: e.g. sizes <= 100 m, |position| <= 1e4 m, at most 10,000 objects), so
-that a scenario that loads can also be published. Unknown keys and impossible values raise a
+The format is a public contract (docs/contracts.md, "Scenario file", lists every key, its unit
+and range). Values are bounded by what the group's channels carry (``MAX_*`` below), so that a
+scenario that loads can also be published. Unknown keys and impossible values raise a
 ScenarioError that names the file and the key, e.g.
-``exp1.toml: object 'box' size[2]: must be > 0, got -0.1``. Built-in scenarios (``flat``,
-``exp1``, ``exp2``, and ``soak``, ten minutes of circles for ``lola soak``) ship in
-``rt_core/scenarios/``.
-"""
+``exp1.toml: object 'box' size[2]: must be > 0, got -0.1``. Built-in scenarios ship in
+``rt_core/scenarios/``."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import tomllib
 
 from rt_core import messages as msgs
+from rt_core.config import ConfigError, load_config
 from rt_core.model.ssv_model import SSVModelError, parse_ssv, shown
 from rt_core.world.objects import SIZE_LEN, SIZE_NAMES, ObjectError, RealObject
 
@@ -70,7 +42,11 @@ MAX_SPEED = 100.0  #: m/s, |velocity component|
 MAX_YAW = 100.0  #: rad, |yaw|
 MAX_TIME = 1.0e10  #: s, appear_at and vanish_at (the obstacle service's listed items)
 
-TOP_KEYS = {"name", "description", "duration", "walk", "object"}
+TOP_KEYS = {"name", "description", "duration", "walk", "object", "params", "plant"}
+#: the simulator host's plant profiles (``simhost.plant``), the names a [plant] table may give
+PLANT_PROFILES = ("ideal", "realistic", "harsh")
+PLANT_KEYS = ("profile", "seed")
+MAX_PLANT_SEED = 2**63 - 1  #: a seed fits a signed 64-bit integer (msgpack, MCAP metadata)
 OBJECT_KEYS = {
     "id",
     "shape",
@@ -156,6 +132,32 @@ WALK_KEYS: dict[str, tuple[bool, Any]] = {
 
 
 @dataclass(frozen=True)
+class PlantSpec:
+    """A scenario's [plant] table: which plant profile the simulator host draws, with which seed."""
+
+    profile: str = "ideal"
+    seed: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"profile": self.profile, "seed": self.seed}
+
+
+def resolve_plant(
+    scenario: Scenario, profile: str | None = None, seed: int | None = None
+) -> PlantSpec:
+    """The plant of a run: ``profile`` and ``seed`` where given (command-line flags), else the
+    scenario's [plant] table, else ideal with seed 0."""
+    base = scenario.plant or PlantSpec()
+    spec = PlantSpec(
+        base.profile if profile is None else profile, base.seed if seed is None else seed
+    )
+    err = _plant_profile(spec.profile) or _plant_seed(spec.seed)
+    if err:
+        raise ScenarioError(f"{scenario.source}: plant: {err}")
+    return spec
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A loaded scenario: name, walk, real objects (ids unique) and where it came from."""
 
@@ -165,6 +167,9 @@ class Scenario:
     description: str = ""
     duration: float | None = None
     source: str = "<memory>"
+    #: the scenario's changes to the configuration (``[params]``, checked by rt_core.config)
+    params: Mapping[str, Any] = field(default_factory=dict)
+    plant: PlantSpec | None = None  # the [plant] table, if the file has one
 
     def object(self, object_id: str) -> RealObject:
         for o in self.objects:
@@ -183,6 +188,10 @@ class Scenario:
         out["walk"] = self.walk.to_dict()
         if self.objects:
             out["object"] = [o.to_dict() for o in self.objects]
+        if self.params:
+            out["params"] = _plain(self.params)
+        if self.plant is not None:
+            out["plant"] = self.plant.to_dict()
         return out
 
 
@@ -239,6 +248,32 @@ def _parse_walk(raw: object, src: str) -> WalkSpec:
             raise _fail(src, f"walk.{key}", err)
         values[key] = raw[key] if key == "steps" else float(raw[key])
     return WalkSpec(**values)
+
+
+def _plant_profile(v: object) -> str | None:
+    if not isinstance(v, str) or v not in PLANT_PROFILES:
+        return f"must be one of {', '.join(PLANT_PROFILES)}, got {shown(v)}"
+    return None
+
+
+def _plant_seed(v: object) -> str | None:
+    if isinstance(v, bool) or not isinstance(v, int):
+        return f"must be an integer, got {shown(v)}"
+    if not 0 <= v <= MAX_PLANT_SEED:
+        return f"must be in [0, 2^63 - 1], got {shown(v)}"
+    return None
+
+
+def _parse_plant(raw: object, src: str) -> PlantSpec:
+    if not isinstance(raw, dict):
+        raise _fail(src, "plant", f"must be a table (profile, seed), got {shown(raw)}")
+    for key in raw:
+        if key not in PLANT_KEYS:
+            raise _fail(src, f"plant.{key}", f"unknown key (known: {', '.join(PLANT_KEYS)})")
+    for key, check in (("profile", _plant_profile), ("seed", _plant_seed)):
+        if key in raw and (err := check(raw[key])):
+            raise _fail(src, f"plant.{key}", err)
+    return PlantSpec(raw.get("profile", "ideal"), raw.get("seed", 0))
 
 
 def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
@@ -351,6 +386,7 @@ def parse_scenario(raw: Mapping[str, Any], src: str = "<memory>") -> Scenario:
             f"must be a finite number > 0 and <= {MAX_DURATION:g} (s), got {shown(duration)}",
         )
     walk = _parse_walk(raw.get("walk"), src)
+    params = _parse_params(raw.get("params", {}), src)
     raw_objects = raw.get("object", [])
     if not isinstance(raw_objects, list):
         raise _fail(src, "object", "must be an array of tables ([[object]])")
@@ -364,6 +400,7 @@ def parse_scenario(raw: Mapping[str, Any], src: str = "<memory>") -> Scenario:
             raise _fail(src, f"object {obj.id!r} id", "duplicate id")
         seen.add(obj.id)
         objects.append(obj)
+    plant = _parse_plant(raw["plant"], src) if "plant" in raw else None
     return Scenario(
         name=name,
         walk=walk,
@@ -371,7 +408,29 @@ def parse_scenario(raw: Mapping[str, Any], src: str = "<memory>") -> Scenario:
         description=description,
         duration=None if duration is None else float(duration),
         source=src,
+        params=params,
+        plant=plant,
     )
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, Mapping):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v
+
+
+def _parse_params(raw: Any, src: str) -> dict[str, Any]:
+    """The ``[params]`` table: a partial configuration, checked against the whole tree (every
+    problem named with its key) so that a scenario with a bad parameter never starts a run."""
+    if not isinstance(raw, Mapping):
+        raise _fail(src, "params", "must be a table ([params])")
+    try:
+        load_config(raw)
+    except ConfigError as exc:
+        raise ScenarioError("\n".join(f"{src}: params.{e}" for e in exc.errors[:20])) from None
+    return _plain(raw)
 
 
 def builtin_names() -> list[str]:
@@ -389,7 +448,8 @@ def resolve_scenario_path(path_or_name: str | Path) -> Path:
     if builtin.is_file():
         return builtin
     raise ScenarioError(
-        f"{s}: no such scenario file, and not a built-in scenario (built-ins: {', '.join(builtin_names())})"
+        f"{s}: no such scenario file, and not a built-in "
+        f"scenario (built-ins: {', '.join(builtin_names())})"
     )
 
 
@@ -407,7 +467,8 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
 
 
 def loads_scenario(text: str, src: str = "<text>") -> Scenario:
-    """Load and validate a scenario from its TOML text; errors name ``src`` (a file name) and the key.
+    """Load and validate a scenario from its TOML text; errors name ``src`` (a file name) and the
+    key.
 
     The one path from text to Scenario: ``load_scenario`` reads a file through it, and the
     fuzzer (``lola fuzz --channel scenario``) feeds it what a person might have typed.
