@@ -134,7 +134,7 @@ def compute_scene(task: SceneTask, scene: Scene | None = None) -> dict[str, Any]
         )
         summary = LockstepRun(opts).run()
         run = load_run(mcap)
-        report = report_of(run)
+        report = report_of(run, mcap)
         end = walk_end(run.plans, scenario.walk)
         outcome = classify(report, end)
         w, c = report["walking"], report["collisions"]
