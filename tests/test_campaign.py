@@ -418,3 +418,18 @@ def test_the_same_scenes_on_a_dask_local_cluster(tmp_path):
     assert s["engine"].startswith("dask ") and s["jobs"] == 2
     assert [r["seed"] for r in s["scenes"]] == [7001]
     assert all(r["outcome"] in OUTCOMES and r["outcome"] != "error" for r in s["scenes"])
+
+
+def test_a_scene_runs_long_enough_for_its_walk():
+    """A scene's duration covers the walk planned at t = 0, 2 s of standing, and for late and
+    moving objects 4 step times more; with a moving object at least the unobstructed walk (an
+    object in the way at t = 0 may move off it, and the walk then goes on)."""
+    from deploy.campaign.run import scene_duration
+    from rt_core.walking.step_sequence import plan_sequence
+
+    for seed in range(7000, 7012):
+        s = generate(seed, "moving").scenario()
+        w = s.walk
+        nominal = plan_sequence(walk_command_from_spec(w), default_initial_feet(w.step_width))
+        assert any(any(o.velocity) for o in s.objects)
+        assert scene_duration(s) >= nominal[-1].t_end + 2.0 + 4 * w.step_time - 0.01

@@ -53,19 +53,31 @@ def replay_command(file: str | Path, rca: bool) -> str:
 
 def scene_duration(scenario) -> float:
     """The run length (s) a scene file gets: the walk as the SSTA plans it around what perception
-    sees at t = 0 (as ``lola launch`` sizes a run), plus STAND_AFTER, plus EXTRA_STEPS step times
-    when an object appears later or moves (the SSTA may then add steps: a stop, a crossing)."""
+    sees at t = 0 (as ``lola launch`` sizes a run; when an object moves, at least the walk without
+    obstacles: one in the way at t = 0 may move off it), plus STAND_AFTER, plus EXTRA_STEPS step
+    times when an object appears later or moves (the SSTA may then add steps: a stop, a
+    crossing)."""
     from perception_stub.timeline import Timeline
     from planner.service import StepPlanner
     from rt_core.config import load_config
-    from rt_core.walking.step_sequence import walk_command_from_spec
+    from rt_core.walking.step_sequence import (
+        default_initial_feet,
+        plan_sequence,
+        walk_command_from_spec,
+    )
 
     config = load_config(scenario.params)
     planner = StepPlanner(walk_command_from_spec(scenario.walk), config=config.planner)
     snap = Timeline.from_scenario(scenario).snapshot(0.0)
     planner.set_obstacles({o.id: list(o.ssvs) for o in snap.obstacles})
-    extra = any(o.appear_at > 0.0 or any(o.velocity) for o in scenario.objects)
-    t = planner.sequence[-1].t_end + STAND_AFTER
+    moving = any(any(o.velocity) for o in scenario.objects)
+    extra = moving or any(o.appear_at > 0.0 for o in scenario.objects)
+    t = planner.sequence[-1].t_end
+    if moving:
+        cmd = walk_command_from_spec(scenario.walk)
+        nominal = plan_sequence(cmd, default_initial_feet(scenario.walk.step_width))
+        t = max(t, nominal[-1].t_end)
+    t += STAND_AFTER
     return round(t + (EXTRA_STEPS * scenario.walk.step_time if extra else 0.0), 2)
 
 
