@@ -67,29 +67,13 @@ def plan_payload() -> bytes:
 
 def small_messages() -> dict[str, tuple[bytes, str]]:
     """A walk command (~110 B) and a telemetry batch of 50 cycles (~12 KB), as encode writes
-    them."""
-    rng = np.random.default_rng(0)
-    n = 50
-    walk = msgs.message(
-        "walk_cmd", 12.5, steps=8, step_length=0.3, step_time=1.0, step_width=0.2, stop=False
-    )
-    tel = msgs.message(
-        "telemetry",
-        12.5,
-        cycle=np.arange(n) + 1000,
-        t_cycle=12.4 + 0.002 * np.arange(n),
-        wake_latency=rng.uniform(1e-6, 5e-5, n),
-        compute={s: rng.uniform(1e-5, 5e-4, n) for s in ("sense", "rca", "ik", "total")},
-        w0_F=rng.normal(size=(n, 6)),
-        w1_F=rng.normal(size=(n, 6)),
-        e_F=rng.normal(scale=1e-3, size=(n, 6)),
-        d_obstacle=rng.uniform(0.0, 0.5, n),
-        d_self=rng.uniform(0.0, 0.2, n),
-        active_pairs=rng.integers(0, 5, n),
-    )
+    them (the payloads of ``lola bench ipc``)."""
+    from deploy.bench.ipc import sample_messages
+
+    m = sample_messages(50)
     return {
-        "walk_cmd": (msgs.encode(walk, msgs.KEY_WALK), msgs.KEY_WALK),
-        "telemetry_50": (msgs.encode(tel, msgs.KEY_TELEMETRY), msgs.KEY_TELEMETRY),
+        "walk_cmd": (msgs.encode(m["small"], msgs.KEY_WALK), msgs.KEY_WALK),
+        "telemetry_50": (msgs.encode(m["telemetry"], msgs.KEY_TELEMETRY), msgs.KEY_TELEMETRY),
     }
 
 
