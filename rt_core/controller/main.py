@@ -159,7 +159,7 @@ class BridgeLink:
 
     def close(self, state: str, detail: str) -> None:
         """Hand the bridge the final state and wait for it to publish it and end."""
-        self.end.send(("close", state, detail))
+        self.end.send(("close", state, detail), always=True)
         # a loaded machine can keep the bridge from reading for a second or more: the final
         # status must still reach it (the launcher reports a controller without one as killed)
         self.end.flush(3.0)

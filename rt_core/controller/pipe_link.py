@@ -126,10 +126,10 @@ class LoopEnd:
         self.frames_in = 0
         self.frames_out = 0
 
-    def send(self, obj: Any, kind: int = PICKLE) -> bool:
+    def send(self, obj: Any, kind: int = PICKLE, always: bool = False) -> bool:
         """Queue a frame (written by this or a later ``pump``). False if dropped
-        (backlog full, peer gone)."""
-        if self.peer_gone or len(self._out) > MAX_BACKLOG:
+        (backlog full, peer gone); ``always``: queued even over a full backlog (the final status)."""
+        if self.peer_gone or (len(self._out) > MAX_BACKLOG and not always):
             self.dropped += 1
             return False
         self._out += encode_frame(obj, kind)
