@@ -128,7 +128,7 @@ class LoopEnd:
 
     def send(self, obj: Any, kind: int = PICKLE, always: bool = False) -> bool:
         """Queue a frame (written by this or a later ``pump``). False if dropped
-        (backlog full, peer gone); ``always``: queued even over a full backlog (the final status)."""
+        (backlog full, peer gone); ``always``: queued over a full backlog too (the final status)."""
         if self.peer_gone or (len(self._out) > MAX_BACKLOG and not always):
             self.dropped += 1
             return False
