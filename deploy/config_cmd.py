@@ -33,16 +33,15 @@ def add_config_flags(p: argparse.ArgumentParser) -> None:
 
 def overrides_of(args: argparse.Namespace) -> dict[str, Any]:
     """The partial configuration document the flags stand for; ValueError names a bad ``--set``."""
+    from rt_core.config.typed import set_key
+
     out: dict[str, Any] = {}
 
     def put(dotted: str, value: Any) -> None:
-        node = out
-        parts = dotted.split(".")
-        for part in parts[:-1]:
-            node = node.setdefault(part, {})
-            if not isinstance(node, dict):
-                raise ValueError(f"--set {dotted}: {part} is a value, not a table")
-        node[parts[-1]] = value
+        try:
+            set_key(out, dotted, value)
+        except TypeError as exc:
+            raise ValueError(f"--set {exc}") from None
 
     for item in getattr(args, "set_params", []) or []:
         key, sep, text = item.partition("=")

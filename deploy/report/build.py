@@ -364,7 +364,8 @@ def report_of(run: RunData, path: str | Path) -> dict[str, Any]:
     """The report of the recording at ``path``, already read (``load_run``)."""
     walking = walking_section(run)
     collisions = collisions_section(run)
-    period = recorded_period(path)
+    config_meta = run_metadata(path, CONFIG_METADATA)  # read once: period and config section
+    period = recorded_period(config_meta)
     t = run.telemetry.get("t_cycle", np.zeros(1))
     success = (
         collisions["robot_obstacle_contacts"] == 0
@@ -385,23 +386,23 @@ def report_of(run: RunData, path: str | Path) -> dict[str, Any]:
         "planner": planner_section(run),
         "inputs": {"obstacle_messages": run.obstacle_messages, "rejected": run.rejected},
         "recording": {"complete": run.complete, "note": run.note, "segments": run.segments or []},
-        "config": config_section(path),
+        "config": config_section(config_meta),
     }
 
 
-def recorded_period(path: str | Path) -> float:
-    """The controller period the run was recorded with (its configuration), else today's."""
-    meta = run_metadata(path, CONFIG_METADATA)
+def recorded_period(meta: dict[str, str]) -> float:
+    """The controller period the run was recorded with (its ``lola.config`` metadata ``meta``),
+    else today's."""
     try:
         return float(json.loads(meta["json"])["controller"]["period"])
     except (KeyError, ValueError, TypeError):
         return default_config().controller.period
 
 
-def config_section(path: str | Path) -> dict[str, Any]:
-    """What ran: the digest of the run's configuration and the values that differed from the
-    shipped defaults when it was recorded (digest None: a recording without its configuration)."""
-    meta = run_metadata(path, CONFIG_METADATA)
+def config_section(meta: dict[str, str]) -> dict[str, Any]:
+    """What ran, from the ``lola.config`` metadata ``meta``: the digest of the run's configuration
+    and the values that differed from the shipped defaults when it was recorded (digest None: a
+    recording without its configuration)."""
     if not meta:
         return {"digest": None, "changes": {}}
     try:

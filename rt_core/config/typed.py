@@ -182,10 +182,14 @@ def get_key(data: Mapping[str, Any], dotted: str) -> Any:
 
 
 def set_key(data: dict[str, Any], dotted: str, value: Any) -> None:
+    """``data[a][b]... = value`` for ``dotted`` = "a.b...", making the tables on the way;
+    TypeError when one of them is a value."""
     parts = dotted.split(".")
     node = data
     for part in parts[:-1]:
         node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise TypeError(f"{dotted}: {part} is a value, not a table")
     node[parts[-1]] = value
 
 
@@ -198,7 +202,7 @@ def build(
     """``cls`` from ``data`` (derived fields filled in from ``data`` or ``facts``, values that are
     not configured, e.g. the robot model's mass); ConfigError listing every problem."""
     errors: list[str] = []
-    doc = _deep_copy(data)
+    doc = plain_copy(data)
     lookup = merge(doc, facts or {})
     for key, src in derived_keys(cls).items():
         try:
@@ -214,7 +218,7 @@ def build(
             continue
         try:
             set_key(doc, key, value)
-        except (AttributeError, TypeError):
+        except TypeError:
             pass  # the table that holds it is not a table: _build says so
     out = _build(cls, doc, "", errors) if not errors else None
     if errors or out is None:
@@ -224,20 +228,21 @@ def build(
 
 def merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     """``base`` with ``over`` laid on top, table by table (a table replaces no sibling key)."""
-    out = _deep_copy(base)
+    out = plain_copy(base)
     for k, v in over.items():
         if isinstance(v, Mapping) and isinstance(out.get(k), dict):
             out[k] = merge(out[k], v)
         else:
-            out[k] = _deep_copy(v)
+            out[k] = plain_copy(v)
     return out
 
 
-def _deep_copy(v: Any) -> Any:
+def plain_copy(v: Any) -> Any:
+    """A document as plain dicts (str keys) and lists, sharing nothing with ``v``."""
     if isinstance(v, Mapping):
-        return {str(k): _deep_copy(x) for k, x in v.items()}
+        return {str(k): plain_copy(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
-        return [_deep_copy(x) for x in v]
+        return [plain_copy(x) for x in v]
     return v
 
 

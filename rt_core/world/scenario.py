@@ -19,6 +19,7 @@ import tomllib
 
 from rt_core import messages as msgs
 from rt_core.config import ConfigError, load_config
+from rt_core.config.typed import plain_copy
 from rt_core.model.ssv_model import SSVModelError, parse_ssv, shown
 from rt_core.world.objects import SIZE_LEN, SIZE_NAMES, ObjectError, RealObject
 
@@ -189,7 +190,7 @@ class Scenario:
         if self.objects:
             out["object"] = [o.to_dict() for o in self.objects]
         if self.params:
-            out["params"] = _plain(self.params)
+            out["params"] = plain_copy(self.params)
         if self.plant is not None:
             out["plant"] = self.plant.to_dict()
         return out
@@ -413,14 +414,6 @@ def parse_scenario(raw: Mapping[str, Any], src: str = "<memory>") -> Scenario:
     )
 
 
-def _plain(v: Any) -> Any:
-    if isinstance(v, Mapping):
-        return {str(k): _plain(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_plain(x) for x in v]
-    return v
-
-
 def _parse_params(raw: Any, src: str) -> dict[str, Any]:
     """The ``[params]`` table: a partial configuration, checked against the whole tree (every
     problem named with its key) so that a scenario with a bad parameter never starts a run."""
@@ -432,7 +425,7 @@ def _parse_params(raw: Any, src: str) -> dict[str, Any]:
         load_config(raw)
     except ConfigError as exc:
         raise ScenarioError("\n".join(f"{src}: params.{e}" for e in exc.errors[:20])) from None
-    return _plain(raw)
+    return plain_copy(raw)
 
 
 def builtin_names() -> list[str]:
