@@ -160,15 +160,21 @@ class LockstepRun:
             self._record_plan(res, t)
 
     def _revise_queued(self, t: float) -> None:
-        """The queued plan of a step not begun, re-planned for the obstacles just seen, while it
-        can still reach the controller within the planner's budget (as the planner process)."""
+        """The last plan, re-planned for the obstacles just seen (as the planner process does):
+        a queued plan while its revision can still reach the controller within the planner's
+        budget, the running one from a revision time after that (``StepPlanner.revise``)."""
         q = self.queue.plans
-        if not q or t + self.config.planner.plan_budget >= q[-1].t_start:
+        last = q[-1] if q else self.queue.current
+        if last is None or (not q and self._next_plan != last.index + 1):
             return
-        res = self.planner.revise(q[-1], self._plan_state)
-        if res is not None:
+        res = self.planner.revise(last, self._plan_state, t)
+        if res is None:
+            return
+        if q:
             q[-1] = res.plan
-            self._record_plan(res, t)
+        else:
+            self.queue.current = res.plan
+        self._record_plan(res, t)
 
     def _record_plan(self, res, t: float) -> None:
         i = res.plan.index

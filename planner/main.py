@@ -88,10 +88,11 @@ def main(argv: list[str] | None = None) -> int:
             snaps = node.receive(obstacles, msgs.KEY_OBSTACLES)
             if snaps and hasattr(planner, "set_obstacles") and not args.no_ssta:
                 planner.set_obstacles(msgs.obstacle_ssvs(snaps[-1]))
-                # the last plan sent, while its step has not begun: re-planned for what is new
+                # the last plan sent, re-planned for what is new: before its step begins, or from
+                # a revision time within it (StepPlanner.revise)
                 now = node.now()
-                if last is not None and now + budget < last[0].t_start:
-                    rev = planner.revise(*last)
+                if last is not None and now < last[0].t_touchdown:
+                    rev = planner.revise(*last, now)
                     if rev is not None:
                         last = (rev.plan, last[1])
                         send(rev.plan, rev.plan_time, now, rev.plan.index)

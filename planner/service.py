@@ -32,6 +32,7 @@ from rt_core.walking.pattern import CoMState, WalkingPattern
 from rt_core.walking.step_plan import StepPlan, check_ssta_entries
 from rt_core.walking.step_sequence import StepSequence, WalkCommand
 from rt_core.walking.swing import SwingSupportPoints
+from rt_core.walking.swing_blend import peak_acceleration
 
 
 @dataclass
@@ -234,24 +235,49 @@ class StepPlanner:
         self._pending_time = 0.0  # counted in this call's own time
         return self._plan(index, state, t0, earlier)
 
-    def revise(self, plan: StepPlan, state: CoMState | None) -> PlanResult | None:
-        """A new plan of ``plan``'s step (the last one planned, not yet started) when the obstacles
-        changed it, else None. ``state`` is the CoM state the plan started from (its request's).
+    def revise(
+        self, plan: StepPlan, state: CoMState | None, now: float | None = None
+    ) -> PlanResult | None:
+        """A new plan of ``plan``'s step (the last one planned) when the obstacles changed it, else
+        None. ``state`` is the CoM state the plan started from (its request's); ``now`` the
+        group's time (None: before the step begins).
 
-        Steps already planned are fixed because the controller holds them; a queued plan whose
-        step has not begun can still be replaced (``rt_core.controller.watchdog.plan_refusal``),
-        so an obstacle seen after that plan was sent still shapes the step that reaches it."""
+        Steps already planned are fixed because the controller holds them, with two exceptions.
+        A queued plan whose step has not begun can still be replaced
+        (``rt_core.controller.watchdog.plan_refusal``), so an obstacle seen after that plan was
+        sent still shapes the step that reaches it. And once the step has begun (``now`` +
+        plan_budget after its start) its landing is re-planned too, from t_r = that time on the
+        dt grid (``WalkingPattern.revise_step``): the swing foot turns to the new landing (a
+        shorter step, a stop) if the turn needs no more acceleration than
+        ``revise_max_swing_acceleration``; otherwise the step stays as it was and the steps after
+        it follow the new obstacles."""
         index = plan.index
         if not (self.ssta_enabled and self.config.revise_plans) or index != self._planned - 1:
             return None
         moved = not self._obstacles.close_to(self._planned_obstacles, self.config.replan_tolerance)
         if not moved:
             return None
+        dt = self.pattern.params.dt
+        t_r = plan.t_start
+        if now is not None and now + self.config.plan_budget > plan.t_start:
+            t_r = plan.t_start + dt * math.ceil((now + self.config.plan_budget - plan.t_start) / dt)
+            if plan.swing is None or t_r >= plan.t_touchdown - dt:
+                return None
         t0 = time.perf_counter()
         earlier, self._pending_time = self._pending_time, 0.0
+        kept = (self._result, self.pattern.sequence, self._planned_obstacles)
         self._planned = index
         self._refresh()
         self._pending_time = 0.0
+        if t_r > plan.t_start:
+            res = self._revise_begun(plan, t_r, t0, earlier)
+            if res is None:  # the step stays: plan the rest of the walk after it as it is
+                self._result, seq, self._planned_obstacles = kept
+                self.pattern.set_sequence(seq)
+                self._planned = index + 1
+                self._refresh()
+                self._pending_time += time.perf_counter() - t0 + earlier
+            return res
         res = self._plan(index, state, t0, earlier)
         new = res.plan
         if _same_step(new, plan):  # the queued plan stays; the later steps follow the new obstacles
@@ -259,6 +285,29 @@ class StepPlanner:
             return None
         new.revision = plan.revision + 1
         return res
+
+    def _revise_begun(
+        self, plan: StepPlan, t_r: float, t0: float, earlier: float
+    ) -> PlanResult | None:
+        """``revise`` of a step that has begun (see there); None when it stays as it was."""
+        index = plan.index
+        step = self.pattern.sequence[index]
+        if step.swing != plan.swing or all(
+            abs(a - b) <= 1e-9
+            for s in ("r", "l")
+            for a, b in zip(step.feet_end[s].pose6(), plan.feet_end[s])
+        ):
+            return None
+        try:
+            new = self.pattern.revise_step(plan, t_r, self.swing_points(index))
+        except ValueError:  # its times changed (steps added before it cannot be): it stays
+            return None
+        if peak_acceleration(new.swing_traj, t_r) > self.config.revise_max_swing_acceleration:
+            return None
+        new.ssta = self.ssta_entries(index)
+        dt = time.perf_counter() - t0 + earlier
+        self.plan_times.append(dt)
+        return PlanResult(new, dt)
 
     def _plan(self, index, state, t0: float, earlier: float) -> PlanResult:
         n = self.pattern.n_plans

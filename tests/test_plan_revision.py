@@ -124,3 +124,42 @@ def test_lockstep_a_box_seen_after_the_plan_was_sent_is_avoided_only_with_revisi
     assert on["collisions"]["min_true_clearance_m"] > 0.0
     assert not on["walking"]["fell"]
     assert on["walking"]["steps_completed"] == on["walking"]["steps_planned"]
+
+
+def test_a_new_obstacle_on_the_landing_of_a_step_in_the_air_turns_its_swing():
+    sp = StepPlanner(WalkCommand(10, 0.3))
+    plans = _planned(sp, 4)
+    last, state = plans[-1]
+    swing = last.swing
+    x, y = last.feet_end[swing][0], last.feet_end[swing][1]
+    sp.set_obstacles({"late": _box_ssv(x + 0.05, y, h=0.25)})  # too high to step over
+    now = last.t_liftoff + 0.1
+    rev = sp.revise(last, state, now)
+    assert rev is not None and rev.plan.revision == 1
+    t_r = rev.plan.t_revision
+    budget = CONFIG.planner.plan_budget
+    assert now + budget <= t_r < now + budget + 0.002 + 1e-9  # the next cycle after the budget
+    assert rev.plan.feet_end[swing][0] < x - 0.05  # a shorter step, short of the box
+    ts = np.linspace(last.t_liftoff, t_r, 50)
+    for a, b in zip(last.swing_traj.curves, rev.plan.swing_traj.curves):
+        np.testing.assert_allclose(b.eval_many(ts), a.eval_many(ts), atol=1e-9)
+    # the next step starts where the revised one lands
+    nxt = sp.plan(last.index + 1, CoMState.of_plan_end(rev.plan)).plan
+    assert nxt.feet_start[swing] == rev.plan.feet_end[swing]
+
+
+def test_a_step_in_the_air_too_late_to_turn_stays_and_the_next_step_follows_it():
+    def revised(limit: float):
+        config = replace(CONFIG.planner, revise_max_swing_acceleration=limit)
+        sp = StepPlanner(WalkCommand(10, 0.3), config=config)
+        last, state = _planned(sp, 4)[-1]
+        x, y = last.feet_end[last.swing][0], last.feet_end[last.swing][1]
+        sp.set_obstacles({"late": _box_ssv(x + 0.05, y, h=0.25)})
+        # 120 ms before touchdown: a 0.1 s turn of the foot's 0.3 m stride
+        return sp, last, sp.revise(last, state, last.t_touchdown - 0.12)
+
+    sp, last, rev = revised(CONFIG.planner.revise_max_swing_acceleration)
+    assert rev is None  # the turn would need more acceleration than the bound
+    nxt = sp.plan(last.index + 1, CoMState.of_plan_end(last)).plan
+    assert nxt.feet_start[last.swing] == last.feet_end[last.swing]
+    assert revised(1.0e3)[2] is not None  # with a bound far above it, the same turn is made

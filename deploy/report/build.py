@@ -127,11 +127,11 @@ def _plan_chain(plans: list, late_start: bool = False) -> list[dict]:
             ok = i == 0 or seg > 0 or late_start
         else:
             last_seg, last = chain[-1]
-            if (  # a revision of the last plan sent before its step began replaces it
+            if (  # a revision of the last plan, sent before the time from which it differs
                 i == int(last["index"])
                 and int(p.get("revision", 0) or 0) > int(last.get("revision", 0) or 0)
                 and abs(float(p["t_start"]) - float(last["t_start"])) <= PLAN_CONTINUITY
-                and float(p["t"]) < float(p["t_start"])
+                and float(p["t"]) < float(p.get("t_revision") or p["t_start"])
             ):
                 chain[-1] = (seg, p)
                 continue

@@ -49,4 +49,5 @@ class PlannerParams:
     replan_tolerance: float = param(0, 0.1, "m")
     keep_footholds: float = param(0, 0.1, "m")
     revise_plans: bool = param()
+    revise_max_swing_acceleration: float = param(0, 1000, "m/s^2")
     pattern: PatternParams = param()

@@ -249,13 +249,21 @@ class ControllerProcess:
             if self.fallback or not isinstance(plan, StepPlan):
                 continue
             if is_revision(plan, self.last_plan):
+                # the revised plan equals the one it replaces before t_revision (the step's start
+                # unless the step had begun when the planner revised it): taken before then
                 q = self.queue.plans
-                if q and q[-1] is self.last_plan and t < plan.t_start - self.dt:
-                    q[-1] = plan  # its step has not begun: the revised plan replaces it
+                if t < plan.t_revision - self.dt and (
+                    (q and q[-1] is self.last_plan)
+                    or (not q and self.queue.current is self.last_plan)
+                ):
+                    if q:
+                        q[-1] = plan
+                    else:
+                        self.queue.current = plan
                     self.last_plan = plan
                     self.revisions += 1
                 else:
-                    self.late_revisions += 1  # it began with the plan it had: kept
+                    self.late_revisions += 1  # too late: the step goes on with the plan it has
                 continue
             refused = plan_refusal(plan, self.last_plan)
             if refused is not None:  # a duplicate, out of order or stale plan: counted, not used

@@ -176,6 +176,13 @@ PLAN_STEP_FIELDS: dict[str, Field] = {
         "(the obstacles changed); absent: 0",
         required=False,
     ),
+    "t_revision": Field(
+        _time,
+        "s",
+        "a revision equals the plan it replaces before this time: set when the step had begun "
+        "(its swing foot turns to the new landing from then on); absent: t_start",
+        required=False,
+    ),
     "kind": Field(Str(choices=KINDS), doc="a step, the closing step or the standing phase"),
     "stance": Field(Str(choices=SIDE_CHOICES), doc="the supporting foot; none when standing"),
     "swing": Field(Str(choices=SIDE_CHOICES), doc="the swinging foot; none when standing"),

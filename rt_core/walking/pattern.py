@@ -39,6 +39,7 @@ from rt_core.walking.com_preview import (
 from rt_core.walking.step_plan import StepPlan
 from rt_core.walking.step_sequence import Foothold, StepSequence, WalkCommand, plan_sequence
 from rt_core.walking.swing import SwingSupportPoints, SwingTrajectory
+from rt_core.walking.swing_blend import blend_swing
 
 
 def preview_height(p: PatternParams) -> float:
@@ -227,6 +228,89 @@ class WalkingPattern:
             step.zmp_from,
             step.zmp_to,
             step.t_zmp_blend_end,
+        )
+        self._last = plan
+        return plan
+
+    def revise_step(
+        self, old: StepPlan, t_r: float, swing: SwingSupportPoints | None = None
+    ) -> StepPlan:
+        """Step ``old.index`` re-planned from ``t_r`` on (a step that has begun; ``t_r`` on the
+        dt grid, before its touchdown), for the sequence as it is now: the same times and feet,
+        but where the swing foot lands (and so the ZMP reference after it).
+
+        Before t_r the plan is ``old``: its CoM knots, its swing. From t_r the preview controller
+        runs on from old's CoM state at t_r with the new ZMP reference (chaining preview runs so
+        gives exactly the uninterrupted run's continuation where the reference did not change),
+        and the swing turns into the new one by touchdown (``swing_blend.blend_swing``).
+        ValueError when the sequence's step differs from ``old`` in anything but its landing."""
+        step = self.sequence[old.index]
+        same = (
+            step.kind in ("walk", "close")
+            and old.swing is not None
+            and (step.stance, step.swing) == (old.stance, old.swing)
+            and all(
+                abs(a - b) <= 1e-9
+                for a, b in (
+                    (step.t_start, old.t_start),
+                    (step.t_liftoff, old.t_liftoff),
+                    (step.t_touchdown, old.t_touchdown),
+                    (step.t_end, old.t_end),
+                    (step.t_zmp_blend_end, old.t_zmp_blend_end),
+                    *zip(step.zmp_from, old.zmp_from),
+                    *zip(step.zmp_to, old.zmp_to),
+                )
+            )
+        )
+        if not same:
+            raise ValueError(
+                f"revise_step: step {old.index} of the sequence differs from the plan in more "
+                "than its landing"
+            )
+        dt = self.params.dt
+        k = int(round((t_r - step.t_start) / dt))
+        n = int(round((step.t_end - step.t_start) / dt))
+        if (
+            abs(step.t_start + k * dt - t_r) > 1e-9
+            or not 0 < k
+            or step.t_start + k * dt >= (step.t_touchdown - 1e-9)
+        ):
+            raise ValueError(
+                f"revise_step: t_r = {t_r} must be on the {dt} s grid within step {old.index}'s "
+                f"[t_start, t_touchdown) = [{step.t_start}, {step.t_touchdown})"
+            )
+        pts = swing if swing is not None else self.default_swing(old.index)
+        new_swing = SwingTrajectory.from_points(pts)
+        traj = blend_swing(old.swing_traj, new_swing, t_r)
+        N = self.gains.horizon_samples
+        ts = step.t_start + dt * np.arange(k, n + N)
+        ref = self.sequence.zmp_reference(ts)
+        if self.params.foot_mass > 0.0:
+            ref = ref - self._three_mass_offset(ts, ref, int(old.index), traj)
+        x_old, y_old = np.asarray(old.com.x), np.asarray(old.com.y)
+        X, _ = run_preview_axes(self.gains, (x_old[k], y_old[k]), ref, n - k)
+        xs = np.vstack([x_old[:k], X[:, :, 0]])
+        ys = np.vstack([y_old[:k], X[:, :, 1]])
+        com = CoMTrajectory(step.t_start, dt, xs, ys, self.params.z_c, lazy=True)
+        plan = StepPlan(
+            step.index,
+            step.kind,
+            step.stance,
+            step.swing,
+            step.t_start,
+            step.t_liftoff,
+            step.t_touchdown,
+            step.t_end,
+            {s: f.pose6() for s, f in step.feet_start.items()},
+            {s: f.pose6() for s, f in step.feet_end.items()},
+            step.step_height,
+            traj,
+            com,
+            step.zmp_from,
+            step.zmp_to,
+            step.t_zmp_blend_end,
+            revision=old.revision + 1,
+            t_revision=t_r,
         )
         self._last = plan
         return plan

@@ -131,12 +131,17 @@ class StepPlan:
         ssta: list[dict] | None = None,
         checked: bool = False,
         revision: int = 0,
+        t_revision: float | None = None,
     ) -> None:
         """``ssta``: the SSTA decisions of this step (see the module docstring), checked like a
         message's unless ``checked`` (they come from a validated message)."""
         self.index, self.kind, self.stance, self.swing = index, kind, stance, swing
         #: 0; higher for a plan that replaces the queued, not yet started plan of the same step
         self.revision = int(revision)
+        #: a revision equals the plan it replaces before this time (t_start unless the step had
+        #: begun when it was revised: ``WalkingPattern.revise_step``); the controller takes it
+        #: only before then
+        self.t_revision = float(t_start if t_revision is None else t_revision)
         self.t_start, self.t_liftoff, self.t_touchdown, self.t_end = (
             t_start,
             t_liftoff,
@@ -163,6 +168,11 @@ class StepPlan:
             raise ValueError(
                 f"t_start..t_end: need t_start <= t_liftoff <= t_touchdown <= t_end, got "
                 f"{self.t_start}, {self.t_liftoff}, {self.t_touchdown}, {self.t_end}"
+            )
+        if not self.t_start <= self.t_revision <= max(self.t_start, self.t_touchdown):
+            raise ValueError(
+                f"t_revision: {self.t_revision} outside the step's "
+                f"[t_start, t_touchdown] = [{self.t_start}, {self.t_touchdown}]"
             )
         if not self.t_start <= self.t_zmp_blend_end <= self.t_end:
             raise ValueError(
@@ -303,6 +313,8 @@ class StepPlan:
         }
         if self.revision:
             msg["revision"] = int(self.revision)
+        if self.t_revision > self.t_start:
+            msg["t_revision"] = float(self.t_revision)
         if swing is None:  # absent rather than None: rt_core.messages.encode drops None entries
             del msg["swing_traj"]
         return msg
@@ -360,6 +372,7 @@ class StepPlan:
             _ssta_items(m["ssta"] or []),
             checked=True,
             revision=m.get("revision") or 0,
+            t_revision=m.get("t_revision"),
         )
 
 
