@@ -104,7 +104,7 @@ class LaunchOptions:
     certs: Path | None = None  # certificate directory for mutual TLS with the router
     #: the run's configuration, handed to every process (None: the scenario's defaults)
     config: Config | None = None
-    plant: str = "ideal"  # the simulated plant's profile and seed (simhost.plant)
+    plant: str = "realistic"  # the simulated plant's profile and seed (simhost.plant)
     plant_seed: int = 0
 
 

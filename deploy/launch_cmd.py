@@ -17,7 +17,7 @@ of that router (with mutual TLS as its role, ``rt_core.group.session_config``) i
 one-host peers in the run directory; the router must be running (``secure_router_config``).
 
 ``--plant P --plant-seed N``: the simulated plant (``simhost.plant``, docs/plant.md); each flag
-overrides the scenario's [plant] table, whose absence means ideal with seed 0.
+overrides the scenario's [plant] table, whose absence means realistic with seed 0.
 ``--com-height``, ``--set``: the configuration's overrides (``deploy.config_cmd``).
 """
 
@@ -70,7 +70,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--plant",
         choices=PLANT_PROFILES,
         default=None,
-        help="the simulated plant's profile (default: the scenario's [plant] table, else ideal)",
+        help="the simulated plant's profile (default: the scenario's [plant] table, else realistic)",
     )
     p.add_argument(
         "--plant-seed",

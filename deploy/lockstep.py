@@ -64,7 +64,7 @@ class RunOptions:
         return cfg
 
     #: the simulated plant's profile (ideal, realistic, harsh) and seed (simhost.plant); None: the
-    #: scenario's [plant] table, else ideal and 0
+    #: scenario's [plant] table, else realistic and 0
     plant: str | None = None
     plant_seed: int | None = None
 

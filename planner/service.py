@@ -246,9 +246,10 @@ class StepPlanner:
         A queued plan whose step has not begun can still be replaced
         (``rt_core.controller.watchdog.plan_refusal``), so an obstacle seen after that plan was
         sent still shapes the step that reaches it. And once the step has begun (``now`` +
-        plan_budget after its start) its landing is re-planned too, from t_r = that time on the
-        dt grid (``WalkingPattern.revise_step``): the swing foot turns to the new landing (a
-        shorter step, a stop) if the turn needs no more acceleration than
+        plan_budget after its start), if the sole's way from lift-off to its landing comes within
+        the foothold margin of an obstacle's box, its landing is re-planned too, from t_r = that
+        time on the dt grid (``WalkingPattern.revise_step``): the swing foot turns to the new
+        landing (a shorter step, a stop, a raised swing) if the turn needs no more acceleration than
         ``revise_max_swing_acceleration``; otherwise the step stays as it was and the steps after
         it follow the new obstacles."""
         index = plan.index
@@ -262,6 +263,10 @@ class StepPlanner:
         if now is not None and now + self.config.plan_budget > plan.t_start:
             t_r = plan.t_start + dt * math.ceil((now + self.config.plan_budget - plan.t_start) / dt)
             if plan.swing is None or t_r >= plan.t_touchdown - dt:
+                return None
+        if t_r > plan.t_start:  # a foot in the air turns only if it would meet an obstacle
+            step = self.pattern.sequence[index]
+            if self.ssta.blocking(self._obstacles, step.swing_from, step.swing_to) is None:
                 return None
         t0 = time.perf_counter()
         earlier, self._pending_time = self._pending_time, 0.0
@@ -292,10 +297,13 @@ class StepPlanner:
         """``revise`` of a step that has begun (see there); None when it stays as it was."""
         index = plan.index
         step = self.pattern.sequence[index]
-        if step.swing != plan.swing or all(
-            abs(a - b) <= 1e-9
-            for s in ("r", "l")
-            for a, b in zip(step.feet_end[s].pose6(), plan.feet_end[s])
+        if step.swing != plan.swing or (
+            index not in self._result.crossings
+            and all(
+                abs(a - b) <= 1e-9
+                for s in ("r", "l")
+                for a, b in zip(step.feet_end[s].pose6(), plan.feet_end[s])
+            )
         ):
             return None
         try:

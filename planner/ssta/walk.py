@@ -198,7 +198,7 @@ class SSTA:
             feet[landing.side] = landing.foothold
             if k < n_committed:
                 continue
-            hit = self._blocking(obstacles, start, landing.foothold)
+            hit = self.blocking(obstacles, start, landing.foothold)
             if hit is None:
                 continue
             other = OTHER[landing.side]
@@ -206,7 +206,7 @@ class SSTA:
                 landing.side, self.path.beside(feet[other], landing.side), landing.step_height
             )
             if (
-                self._blocking(obstacles, start, close.foothold) is not None
+                self.blocking(obstacles, start, close.foothold) is not None
                 or k == len(landings) - 1
             ):  # the closing step: in place
                 close = Landing(landing.side, start, landing.step_height)
@@ -219,7 +219,7 @@ class SSTA:
             return out
         return res
 
-    def _blocking(self, obstacles: ObstacleSet, start: Foothold, end: Foothold) -> str | None:
+    def blocking(self, obstacles: ObstacleSet, start: Foothold, end: Foothold) -> str | None:
         """The id of the first obstacle whose box meets the sole's sweep from ``start`` to ``end``
         (``unadapted``), or None."""
         c, s = math.cos(end.yaw), math.sin(end.yaw)

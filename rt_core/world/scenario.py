@@ -136,7 +136,7 @@ WALK_KEYS: dict[str, tuple[bool, Any]] = {
 class PlantSpec:
     """A scenario's [plant] table: which plant profile the simulator host draws, with which seed."""
 
-    profile: str = "ideal"
+    profile: str = "realistic"
     seed: int = 0
 
     def to_dict(self) -> dict[str, Any]:
@@ -147,7 +147,8 @@ def resolve_plant(
     scenario: Scenario, profile: str | None = None, seed: int | None = None
 ) -> PlantSpec:
     """The plant of a run: ``profile`` and ``seed`` where given (command-line flags), else the
-    scenario's [plant] table, else ideal with seed 0."""
+    scenario's [plant] table, else ``PlantSpec()``: realistic with seed 0 (issue 14: runs meet
+    sensor noise, model errors and latency unless they ask for the ideal plant)."""
     base = scenario.plant or PlantSpec()
     spec = PlantSpec(
         base.profile if profile is None else profile, base.seed if seed is None else seed
@@ -274,7 +275,7 @@ def _parse_plant(raw: object, src: str) -> PlantSpec:
     for key, check in (("profile", _plant_profile), ("seed", _plant_seed)):
         if key in raw and (err := check(raw[key])):
             raise _fail(src, f"plant.{key}", err)
-    return PlantSpec(raw.get("profile", "ideal"), raw.get("seed", 0))
+    return PlantSpec(raw.get("profile", PlantSpec.profile), raw.get("seed", 0))
 
 
 def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
