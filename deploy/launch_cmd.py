@@ -70,7 +70,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--plant",
         choices=PLANT_PROFILES,
         default=None,
-        help="the simulated plant's profile (default: the scenario's [plant] table, else realistic)",
+        help="the simulated plant's profile (default: the scenario's [plant] table, "
+        "else realistic)",
     )
     p.add_argument(
         "--plant-seed",

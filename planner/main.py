@@ -22,6 +22,7 @@ from rt_core.group import GroupNode
 from rt_core.process_startup import GcPolicy, collect_when_idle, start_process
 from rt_core.walking.pattern import CoMState
 from rt_core.walking.step_sequence import walk_command_from_spec
+from rt_core.world.obstacle_watch import ObstacleWatch
 from rt_core.world.scenario import load_scenario
 
 log = logging.getLogger("lola.planner")
@@ -84,8 +85,15 @@ def main(argv: list[str] | None = None) -> int:
                 ),
             )
 
+        watch = ObstacleWatch()  # the controller's rule: no planning around a refused snapshot
         while not node.stop_requested:
-            snaps = node.receive(obstacles, msgs.KEY_OBSTACLES)
+            snaps = []
+            for snap in node.receive(obstacles, msgs.KEY_OBSTACLES):
+                refused = watch.check(snap, node.now())
+                if refused is None:
+                    snaps.append(snap)
+                else:
+                    node.rejections.add(refused, msgs.KEY_OBSTACLES)
             if snaps and hasattr(planner, "set_obstacles") and not args.no_ssta:
                 planner.set_obstacles(msgs.obstacle_ssvs(snaps[-1]))
                 # the last plan sent, re-planned for what is new: before its step begins, or from

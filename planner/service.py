@@ -313,6 +313,7 @@ class StepPlanner:
         if peak_acceleration(new.swing_traj, t_r) > self.config.revise_max_swing_acceleration:
             return None
         new.ssta = self.ssta_entries(index)
+        self._planned = index + 1  # fixed again: the controller holds it
         dt = time.perf_counter() - t0 + earlier
         self.plan_times.append(dt)
         return PlanResult(new, dt)

@@ -44,7 +44,9 @@ def runs(robot, tmp_path_factory):
     for name in ("exp1", "exp2"):
         for rca in (True, False):
             rec = tmp_path_factory.mktemp(f"{name}-{rca}") / "run.mcap"
-            LockstepRun(RunOptions(load_scenario(name), record=rec, rca=rca), robot).run()
+            # the ideal plant: these are the deterministic figures of the paper's experiments
+            opts = RunOptions(load_scenario(name), record=rec, rca=rca, plant="ideal")
+            LockstepRun(opts, robot).run()
             out[name, rca] = build_report(rec), load_run(rec)
     return out
 

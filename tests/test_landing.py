@@ -26,7 +26,7 @@ OVER_STEP = 4
 @pytest.fixture(scope="module")
 def exp1(tmp_path_factory):
     rec = tmp_path_factory.mktemp("landing") / "exp1.mcap"
-    run = LockstepRun(RunOptions(load_scenario("exp1"), record=rec))
+    run = LockstepRun(RunOptions(load_scenario("exp1"), record=rec, plant="ideal"))  # its figures
     summary = run.run()
     return run, summary, build_report(rec)
 

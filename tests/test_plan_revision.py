@@ -143,7 +143,11 @@ def test_a_new_obstacle_on_the_landing_of_a_step_in_the_air_turns_its_swing():
     ts = np.linspace(last.t_liftoff, t_r, 50)
     for a, b in zip(last.swing_traj.curves, rev.plan.swing_traj.curves):
         np.testing.assert_allclose(b.eval_many(ts), a.eval_many(ts), atol=1e-9)
-    # the next step starts where the revised one lands
+    # the next step starts where the revised one lands, even when the box has gone again: the
+    # revised step is fixed as the controller holds it
+    assert sp.revise(rev.plan, state, t_r + 0.1) is None  # nothing new
+    sp.set_obstacles({})
+    assert sp.revise(rev.plan, state, t_r + 0.1) is None  # gone: nothing blocks the landing
     nxt = sp.plan(last.index + 1, CoMState.of_plan_end(rev.plan)).plan
     assert nxt.feet_start[swing] == rev.plan.feet_end[swing]
 

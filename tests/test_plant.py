@@ -344,9 +344,10 @@ def test_the_plant_table_is_read_and_written_back() -> None:
     sc = loads_scenario(BASE + '[plant]\nprofile = "realistic"\nseed = 7\n', "t.toml")
     assert sc.plant == PlantSpec("realistic", 7)
     assert parse_scenario(sc.to_dict()).plant == sc.plant
-    assert loads_scenario(BASE + "[plant]\nseed = 3\n").plant == PlantSpec("ideal", 3)
+    # a table without a profile: the default profile
+    assert loads_scenario(BASE + "[plant]\nseed = 3\n").plant == PlantSpec("realistic", 3)
     assert loads_scenario(BASE).plant is None and "plant" not in loads_scenario(BASE).to_dict()
-    assert load_scenario("exp1").plant is None  # the built-ins keep the ideal plant
+    assert load_scenario("exp1").plant is None  # the built-ins run on the default plant
 
 
 @pytest.mark.parametrize(
@@ -377,7 +378,7 @@ def test_flags_override_the_scenarios_plant() -> None:
     assert resolve_plant(sc) == PlantSpec("harsh", 7)
     assert resolve_plant(sc, "realistic") == PlantSpec("realistic", 7)
     assert resolve_plant(sc, None, 2) == PlantSpec("harsh", 2)
-    assert resolve_plant(loads_scenario(BASE)) == PlantSpec("ideal", 0)
+    assert resolve_plant(loads_scenario(BASE)) == PlantSpec("realistic", 0)  # the default
     with pytest.raises(ScenarioError, match="plant: must be an integer >= 0|must be in"):
         resolve_plant(sc, None, -3)
     with pytest.raises(ScenarioError, match="must be one of"):

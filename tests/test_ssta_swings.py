@@ -95,7 +95,7 @@ def test_in_physics_the_feet_land_on_their_footholds(scenario, limit, tmp_path):
     Before: exp2 28 mm (the left foot's sideways swing), exp1 24 mm. exp1's over-step (a 0.565 m
     step from 0.2 m high, the knee at its speed limit in the descent) still lands 15 mm short."""
     rec = tmp_path / f"{scenario}.mcap"
-    run = LockstepRun(RunOptions(load_scenario(scenario), record=rec))
+    run = LockstepRun(RunOptions(load_scenario(scenario), record=rec, plant="ideal"))  # figures
     summary = run.run()
     report = build_report(rec)
     assert not summary.fell and report["success"]

@@ -8,7 +8,7 @@ import pytest
 from deploy.lockstep import LockstepRun, RunOptions
 from deploy.report.build import build_report
 from rt_core.model.robot_model import RobotModel
-from rt_core.world.scenario import load_scenario
+from rt_core.world.scenario import PlantSpec, load_scenario
 
 
 @pytest.fixture(scope="module")
@@ -17,8 +17,12 @@ def robot():
 
 
 def _scenario(**walk):
+    """The flat walk with ``walk``'s changes, on the ideal plant: these tests measure the
+    controller's mechanisms to the millimetre, which the realistic plant's noise would hide."""
     s = load_scenario("flat")
-    return dataclasses.replace(s, walk=dataclasses.replace(s.walk, **walk))
+    return dataclasses.replace(
+        s, walk=dataclasses.replace(s.walk, **walk), plant=PlantSpec("ideal", 0)
+    )
 
 
 def test_short_walk_does_not_fall_and_lands_on_its_footholds(robot, tmp_path):
