@@ -1,9 +1,12 @@
 """``lola campaign [--n N] [--seed S] [--plant P] [--plant-seed-base K] [--no-rca] [--jobs J]
-[--json] [--out DIR] [--kinds static,late,turning,moving] [--cluster ADDRESS]``.
+[--json] [--out DIR] [--kinds static,late,turning,moving] [--cluster ADDRESS] [--com-height M]
+[--set KEY=VALUE ...]``.
 
 Draws N scenes (scene i from seed S + i, docs/campaign.md), runs each in lockstep in a pool of J
 worker processes (or, with ``--cluster``, on a Dask distributed scheduler), classifies it, and
-prints the campaign's summary (text, or ``lola.campaign/1`` JSON). ``--out`` (default
+prints the campaign's summary (text, or ``lola.campaign/1`` JSON). ``--com-height`` and ``--set``
+change the configuration as on ``lola launch`` (``deploy.config_cmd``): every scene runs with them
+and every written scene file carries them in its ``[params]`` table. ``--out`` (default
 ``runs/campaign-<S>/``) gets ``campaign.json``, every failed scene's scenario file and recording,
 and the plots. Exit 0 when every scene ran, 1 when one ended in an
 exception (class ``error``), 2 for bad arguments.
@@ -16,6 +19,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 MAX_SCENES = 100_000
 
@@ -62,11 +66,50 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="run the scenes on this Dask distributed scheduler (e.g. tcp://host:8786) instead "
         "of local worker processes (the optional extra 'cluster')",
     )
+    from deploy.config_cmd import add_config_flags
+
+    add_config_flags(p)
 
 
 def _fail(msg: str) -> int:
     print(f"lola campaign: {msg}", file=sys.stderr)
     return 2
+
+
+def configuration(args: argparse.Namespace) -> tuple[dict[str, Any], Any, bool]:
+    """(the overrides as a partial document: every scene's ``[params]``, the scenes' configuration
+    as a run resolves it, whether RCA runs); ValueError naming every problem of the flags.
+
+    ``--no-rca`` stays a flag (of the run and of the replay command), not a parameter, as on
+    ``lola launch``; ``--set controller.rca.enabled=false`` is the same as ``--no-rca``. The
+    generator's scenes have no ``[params]`` of their own, so one configuration holds for all.
+    """
+    from deploy.config_cmd import overrides_of
+    from rt_core.config import ConfigError, load_config
+
+    errors: list[str] = []
+    good: list[str] = []
+    for item in args.set_params:  # each --set alone first: every bad one is named
+        try:
+            overrides_of(argparse.Namespace(set_params=[item]))
+        except ValueError as exc:
+            errors.append(str(exc))
+        else:
+            good.append(item)
+    flags = argparse.Namespace(set_params=good, com_height=args.com_height)
+    try:
+        params = overrides_of(flags)
+        cfg = load_config(None, params, source="--set/--com-height")
+    except ConfigError as exc:
+        errors += [f"--set/--com-height: {e}" for e in exc.errors]
+    except ValueError as exc:
+        errors.append(str(exc))
+    if errors:
+        raise ValueError("\n".join(errors))
+    rca = cfg.controller.rca.enabled and not args.no_rca
+    if rca != cfg.controller.rca.enabled:  # as RunOptions.resolved_config applies it
+        cfg = cfg.with_changes({"controller": {"rca": {"enabled": rca}}})
+    return params, cfg, rca
 
 
 def run(args: argparse.Namespace) -> int:
@@ -99,10 +142,17 @@ def run(args: argparse.Namespace) -> int:
         plant_mod.check(args.plant)
     except plant_mod.PlantError as exc:
         return _fail(str(exc))
+    try:
+        params, config, rca = configuration(args)
+    except ValueError as exc:
+        for line in str(exc).splitlines():
+            _fail(line)
+        return 2
     out = args.out if args.out is not None else Path("runs") / f"campaign-{args.seed}"
     out.mkdir(parents=True, exist_ok=True)
-    rca = not args.no_rca
-    tasks = campaign_tasks(args.n, args.seed, kinds, args.plant, args.plant_seed_base, rca, out)
+    tasks = campaign_tasks(
+        args.n, args.seed, kinds, args.plant, args.plant_seed_base, rca, out, params
+    )
     progress = Progress(args.n, enabled=not args.json and sys.stdout.isatty())
     t0 = time.monotonic()
     engine = "pool"
@@ -123,6 +173,7 @@ def run(args: argparse.Namespace) -> int:
         plant=args.plant,
         plant_seed_base=args.plant_seed_base,
         rca=rca,
+        config={"digest": config.digest(), "changes": config.changes()},
         jobs=jobs,
         engine=engine,
         out=str(out),

@@ -1,12 +1,13 @@
 """Running a campaign's scenes in lockstep, each in a worker process of a pool.
 
-A scene runs exactly as ``lola launch FILE --mode lockstep`` runs its file: the scene is written
-as TOML, read back with the scenario loader, and run with ``LockstepRun(RunOptions(scenario,
-duration=scenario.duration, rca=...))`` into a recording; its report is ``deploy.report``'s, and its
-class ``classify``'s. A failed scene's file and recording go into the output directory, the file's
-header naming its outcome and the command that replays it. Workers are spawned (not forked) with
-single-threaded BLAS, as the launcher runs the group's processes, so a scene's numbers do not
-depend on which process or how many threads ran it.
+A scene runs exactly as ``lola launch FILE --mode lockstep`` runs its file: the scene, with the
+campaign's configuration overrides as its ``[params]`` table, is written as TOML, read back with
+the scenario loader, and run with ``LockstepRun(RunOptions(scenario, duration=scenario.duration,
+rca=..., config=load_config(scenario.params)))`` into a recording; its report is
+``deploy.report``'s, and its class ``classify``'s. A failed scene's file and recording go into the
+output directory, the file's header naming its outcome and the command that replays it. Workers
+are spawned (not forked) with single-threaded BLAS, as the launcher runs the group's processes, so
+a scene's numbers do not depend on which process or how many threads ran it.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import time
 import traceback
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -45,6 +46,9 @@ class SceneTask:
     plant_seed: int
     rca: bool
     out: str  # directory for failed scenes
+    #: the campaign's configuration overrides (a partial document, ``--set`` / ``--com-height``):
+    #: the scene file's ``[params]`` table
+    params: dict[str, Any] = field(default_factory=dict, hash=False)
 
 
 def replay_command(file: str | Path, rca: bool) -> str:
@@ -84,11 +88,14 @@ def scene_duration(scenario) -> float:
 def scene_file_text(task: SceneTask, scene: Scene | None = None) -> tuple[Scene, dict, list[str]]:
     """(the Scene, its scenario in the file's layout with its duration, the header comments);
     ``scene``: this one instead of the task's seed's."""
+    from rt_core.config.typed import plain_copy
     from rt_core.world.scenario import parse_scenario
 
     scene = generate(task.seed, task.kinds) if scene is None else scene
     raw = dict(scene.raw)
-    raw["duration"] = scene_duration(parse_scenario(scene.raw, f"{scene.name}.toml"))
+    if task.params:  # sized with them too: the planner's parameters decide the walk
+        raw["params"] = plain_copy(task.params)
+    raw["duration"] = scene_duration(parse_scenario(raw, f"{scene.name}.toml"))
     comments = [
         f"lola campaign scene: seed {task.seed} (kinds {','.join(task.kinds)}, {GENERATOR}), "
         f"kind {scene.kind}, plant {task.plant} seed {task.plant_seed}, "
@@ -108,12 +115,14 @@ def compute_scene(task: SceneTask, scene: Scene | None = None) -> dict[str, Any]
     scene's file text and recording travel in the record (``store`` writes them), so a worker on
     another machine needs no shared file system.
 
-    The record: index, seed, kind, outcome, the report's figures, the SSTA decisions, the objects
-    as drawn, ``touchdown_errors_m`` (every completed step's, for the campaign's percentiles),
-    wall time; for a failed scene ``_file_text`` and ``_record_bytes``.
+    The record: index, seed, kind, outcome, the report's figures, the SSTA decisions, the
+    digest of the configuration the recording says ran, the objects as drawn,
+    ``touchdown_errors_m`` (every completed step's, for the campaign's percentiles), wall time;
+    for a failed scene ``_file_text`` and ``_record_bytes``.
     """
     from deploy.lockstep import LockstepRun, RunOptions
     from deploy.report.build import load_run, report_of, touchdown_matches
+    from rt_core.config import load_config
     from rt_core.world.scenario import loads_scenario
 
     t0 = time.perf_counter()
@@ -142,6 +151,7 @@ def compute_scene(task: SceneTask, scene: Scene | None = None) -> dict[str, Any]
             duration=scenario.duration,
             record=mcap,
             rca=task.rca,
+            config=load_config(scenario.params, source=scenario.name),  # as lola launch FILE
             **plant_mod.run_options(task.plant, task.plant_seed),
         )
         summary = LockstepRun(opts).run()
@@ -165,6 +175,7 @@ def compute_scene(task: SceneTask, scene: Scene | None = None) -> dict[str, Any]
             walk_finished=end["finished"],
             goal_shortfall_m=end["goal_shortfall_m"],
             ssta=report["ssta"],
+            config_digest=report["config"]["digest"],
             sim_time_s=summary.cycles * 0.002,
             touchdown_errors_m=touchdown_matches(run)[0],
         )
@@ -280,9 +291,13 @@ def campaign_tasks(
     plant_seed_base: int,
     rca: bool,
     out: str | Path,
+    params: dict[str, Any] | None = None,
 ) -> list[SceneTask]:
-    """Scene i: seed + i, plant seed plant_seed_base + i."""
+    """Scene i: seed + i, plant seed plant_seed_base + i; every scene with ``params``."""
+    from rt_core.config.typed import plain_copy
+
+    doc = plain_copy(params or {})
     return [
-        SceneTask(i, seed + i, tuple(kinds), plant, plant_seed_base + i, bool(rca), str(out))
+        SceneTask(i, seed + i, tuple(kinds), plant, plant_seed_base + i, bool(rca), str(out), doc)
         for i in range(n)
     ]

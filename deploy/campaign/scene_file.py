@@ -2,13 +2,15 @@
 
 Floats are written with ``repr``, which TOML reads back to the same double, so the file loads to
 exactly the scenario that was run. Leading ``#`` comment lines (what the campaign saw) do not
-change what loads. The ``[plant]`` table (``profile``, ``seed``) is written when given.
+change what loads. The ``[plant]`` table (``profile``, ``seed``) is written when given, and a
+scenario's ``params`` (a partial configuration) as its ``[params]`` table, one dotted key a line.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -24,6 +26,7 @@ WALK_ORDER = (
     "double_support",
 )
 OBJECT_ORDER = ("id", "shape", "size", "position", "yaw", "appear_at", "vanish_at", "velocity")
+BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
 
 
 class SceneFileError(ValueError):
@@ -50,6 +53,20 @@ def _value(v: Any) -> str:
     raise SceneFileError(f"cannot write {type(v).__name__} {v!r}")
 
 
+def _key(dotted: tuple[str, ...]) -> str:
+    """A TOML dotted key; a part that is not a bare key is quoted (a JSON string)."""
+    return ".".join(p if BARE_KEY.fullmatch(p) else json.dumps(p) for p in dotted)
+
+
+def _leaves(data: Mapping[str, Any], prefix: tuple[str, ...] = ()):
+    """(the key path, the value) of every leaf of a nested table, in order."""
+    for k, v in data.items():
+        if isinstance(v, Mapping):
+            yield from _leaves(v, (*prefix, str(k)))
+        else:
+            yield (*prefix, str(k)), v
+
+
 def _table(lines: list[str], data: Mapping[str, Any], order: Sequence[str]) -> None:
     keys = [k for k in order if k in data] + [k for k in data if k not in order]
     for k in keys:
@@ -62,12 +79,17 @@ def dumps(
     plant: Mapping[str, Any] | None = None,
     comments: Sequence[str] = (),
 ) -> str:
-    """TOML text of a scenario given in the file's layout, with an optional ``[plant]`` table."""
+    """TOML text of a scenario given in the file's layout (its ``params`` as ``[params]``), with an
+    optional ``[plant]`` table."""
     lines = [f"# {c}" for c in comments]
-    skip = ("walk", "object") if plant is None else ("walk", "object", "plant")
+    skip = ("walk", "object", "params") + (() if plant is None else ("plant",))
     _table(lines, {k: raw[k] for k in raw if k not in skip}, TOP_ORDER)
     lines += ["", "[walk]"]
     _table(lines, raw["walk"], WALK_ORDER)
+    params = list(_leaves(raw.get("params") or {}))
+    if params:
+        lines += ["", "[params]"]
+        lines += [f"{_key(k)} = {_value(v)}" for k, v in params]
     if plant is not None:
         lines += ["", "[plant]"]
         _table(lines, plant, ("profile", "seed"))

@@ -28,6 +28,7 @@ def build(
     plant: str,
     plant_seed_base: int,
     rca: bool,
+    config: dict[str, Any] | None = None,
     jobs: int,
     out: str,
     engine: str = "pool",
@@ -73,6 +74,7 @@ def build(
         "plant": plant,
         "plant_seed_base": plant_seed_base,
         "rca": rca,
+        "config": config or {"digest": None, "changes": {}},
         "kinds": list(kinds),
         "generator": generator,
         "outcomes": outcomes,
@@ -138,6 +140,21 @@ def format_text(s: dict[str, Any]) -> str:
         f"p05 {_clear(cl['p05'])}, "
         f"p50 {_clear(cl['p50'])} ({cl['scenes']} scenes with an obstacle in range)",
     ]
+    cfg = s.get("config") or {}
+    if cfg.get("digest"):
+        changed = ", ".join(f"{k} = {v}" for k, v in cfg.get("changes", {}).items()) or "none"
+        lines.append(f"  config      {cfg['digest'][:12]}, changed from the defaults: {changed}")
+        other = [
+            r
+            for r in s["scenes"]
+            if r.get("config_digest") is not None and r["config_digest"] != cfg["digest"]
+        ]
+        if other:  # e.g. a cluster worker with another version of lola.toml
+            lines.append(
+                f"              {len(other)} scenes recorded another configuration "
+                f"(seeds {', '.join(str(r['seed']) for r in other[:5])}"
+                + (", ...)" if len(other) > 5 else ")")
+            )
     failed = [r for r in s["scenes"] if r["outcome"] in FAILED]
     for r in failed[:WORST]:
         lines.append("  failed      " + _scene_line(r))
