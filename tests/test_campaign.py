@@ -3,7 +3,9 @@ documented ranges and is deterministic per seed; scene files load back to the sc
 each outcome class comes out of the classification (from report JSONs, and from short real
 lockstep runs where they are cheap); a failed scene's written file replays through ``lola
 launch`` to the same outcome; ``lola campaign --n 4 --jobs 2 --json`` runs end to end as
-``lola.campaign/1``; and ``--cluster`` runs scenes on a Dask LocalCluster (when installed).
+``lola.campaign/1``; ``--set``/``--com-height`` overrides are checked before anything runs, reach
+every scene's recording and its written file, whose replay gives the same report; and
+``--cluster`` runs scenes on a Dask LocalCluster (when installed).
 """
 
 from __future__ import annotations
@@ -117,6 +119,15 @@ def test_a_scene_file_loads_to_the_scene_that_was_drawn():
         assert loads_scenario(text, "f.toml").to_dict() == s.scenario().to_dict()
     plant = {"profile": "realistic", "seed": 7}
     assert '[plant]\nprofile = "realistic"\nseed = 7\n' in dumps(generate(7000).raw, plant)
+    # the campaign's overrides: a [params] table of dotted keys, loaded back to the same document
+    params = {
+        "controller": {"rca": {"obstacle": {"activation": 0.04}}},
+        "robot": {"com_height": 0.9},
+    }
+    raw = {**generate(7000).raw, "params": params}
+    text = dumps(raw, plant)
+    assert "[params]\ncontroller.rca.obstacle.activation = 0.04\nrobot.com_height = 0.9\n" in text
+    assert loads_scenario(text, "f.toml").params == params
 
 
 def test_a_lying_cylinder_is_not_drawn():
@@ -266,6 +277,105 @@ def test_a_failed_scene_replays_to_the_same_outcome(tmp_path):
         assert again["plant"] == {"profile": "realistic", "seed": 3}
 
 
+OVERRIDES = ["controller.rca.obstacle.activation=0.04", "planner.foothold_margin=0.05"]
+PARAMS = {
+    "controller": {"rca": {"obstacle": {"activation": 0.04}}},
+    "planner": {"foothold_margin": 0.05},
+}
+CHANGES = {"controller.rca.obstacle.activation": 0.04, "planner.foothold_margin": 0.05}
+#: the report's fields that measure the machine, not the run (and the recording's own path)
+TIMING = {"controller": ("compute_us",), "planner": ("plan_time_ms", "late_plans")}
+
+
+def without_timing(r: dict) -> dict:
+    r = {k: dict(v) if k in TIMING else v for k, v in r.items() if k != "recording"}
+    for section, keys in TIMING.items():
+        for k in keys:
+            r[section].pop(k)
+    return r
+
+
+def test_a_failed_scene_with_overrides_replays_bit_for_bit(tmp_path):
+    """The overrides are the scene file's [params] table and the recording's configuration;
+    ``lola launch FILE --mode lockstep`` replays the file to the same report (timing aside)."""
+    from deploy.cli import main
+    from deploy.report.build import build_report
+    from rt_core.config import load_config
+
+    t = SceneTask(0, 0, ("static",), "ideal", 0, True, str(tmp_path), PARAMS)
+    rec = run_scene(t, under_foot())
+    assert rec["outcome"] in ("collided", "fell"), rec
+    text = Path(rec["file"]).read_text()
+    table = "controller.rca.obstacle.activation = 0.04\nplanner.foothold_margin = 0.05\n"
+    assert f"[params]\n{table}" in text
+    assert rec["replay"] == f"lola launch {rec['file']} --mode lockstep"  # the file holds them
+    first = build_report(rec["record"])
+    assert first["config"] == {"digest": load_config(None, PARAMS).digest(), "changes": CHANGES}
+    assert rec["config_digest"] == first["config"]["digest"]
+    replay = tmp_path / "replay.mcap"
+    assert main(["launch", rec["file"], "--mode", "lockstep", "--record", str(replay)]) == 0
+    assert without_timing(build_report(replay)) == without_timing(first)
+
+
+def test_bad_overrides_are_refused_before_any_scene_runs(tmp_path, monkeypatch, capsys):
+    import argparse
+
+    import deploy.campaign.run as run_mod
+    from deploy.campaign.cmd import configuration
+    from deploy.cli import main
+
+    def never(*a, **k):
+        raise AssertionError("a scene ran")
+
+    monkeypatch.setattr(run_mod, "run_tasks", never)
+    out = tmp_path / "c"
+    bad = ["controller.rca.nope=1", "planner.foothold_margin=-5", "bad", "planner.x=[1,"]
+    args = ["campaign", "--n", "1", "--out", str(out), "--com-height", "9"]
+    assert main(args + [a for b in bad for a in ("--set", b)]) == 2
+    err = capsys.readouterr().err
+    for what in (
+        "controller.rca.nope: unknown key",
+        "planner.foothold_margin: must be in [0, 0.5] m, got -5",
+        "--set takes KEY=VALUE with a dotted key, got 'bad'",
+        "--set planner.x: '[1,' is not a TOML value",
+        "robot.com_height: must be in [0.5, 1.2] m, got 9",
+    ):
+        assert what in err, what
+    assert all(line.startswith("lola campaign: ") for line in err.splitlines())
+    assert not out.exists()
+
+    def conf(*sets, no_rca=False, com_height=None):
+        ns = argparse.Namespace(set_params=list(sets), com_height=com_height, no_rca=no_rca)
+        params, cfg, rca = configuration(ns)
+        return params, cfg.changes(), rca
+
+    assert conf() == ({}, {}, True)
+    assert conf(no_rca=True) == ({}, {"controller.rca.enabled": False}, False)  # a flag, no param
+    off = {"controller": {"rca": {"enabled": False}}}
+    assert conf("controller.rca.enabled=false") == (off, {"controller.rca.enabled": False}, False)
+    assert conf(*OVERRIDES, com_height=0.9) == (
+        {**PARAMS, "robot": {"com_height": 0.9}},
+        {**CHANGES, "robot.com_height": 0.9},
+        True,
+    )
+
+
+def test_every_scene_of_a_campaign_runs_with_the_overrides(tmp_path):
+    """Through the pool's (spawned) worker: the recording's configuration is the campaign's."""
+    from deploy.cli import main
+    from rt_core.config import load_config
+
+    sets = [a for o in OVERRIDES for a in ("--set", o)] + ["--com-height", "0.96"]
+    args = ["campaign", "--n", "1", "--seed", "7001", "--kinds", "static", "--jobs", "1"]
+    assert main(args + ["--json", "--out", str(tmp_path)] + sets) == 0
+    s = json.loads((tmp_path / "campaign.json").read_text())
+    cfg = load_config(None, {**PARAMS, "robot": {"com_height": 0.96}})
+    assert s["config"] == {"digest": cfg.digest(), "changes": cfg.changes()}
+    assert s["config"]["changes"] == {**CHANGES, "robot.com_height": 0.96}
+    assert [r["config_digest"] for r in s["scenes"]] == [cfg.digest()]
+    assert s["scenes"][0]["outcome"] != "error", s["scenes"][0]
+
+
 def test_an_exception_is_the_class_error(tmp_path, monkeypatch):
     import deploy.lockstep
 
@@ -367,6 +477,10 @@ def test_lola_campaign_end_to_end(tmp_path):
     assert [r["seed"] for r in s["scenes"]] == [7000, 7001, 7002, 7003]
     for key in ("safe_rate", "pass_rate", "touchdown_error_m", "plant", "rca", "seed"):
         assert key in s
+    from rt_core.config import default_config
+
+    assert s["config"] == {"digest": default_config().digest(), "changes": {}}
+    assert {r["config_digest"] for r in s["scenes"]} == {s["config"]["digest"]}
     for r in s["scenes"]:
         assert r["outcome"] in OUTCOMES and "min_true_clearance_m" in r and "ssta" in r
         assert r["kind"] == "static" and "touchdown_errors_m" not in r
@@ -409,7 +523,8 @@ def test_the_same_scenes_on_a_dask_local_cluster(tmp_path):
             fut = client.submit(cluster_mod.compute_scene, tasks[0], under_foot(), pure=False)
             out = tmp_path / "c"
             args = ["campaign", "--n", "1", "--seed", "7001", "--kinds", "static", "--json"]
-            assert main(args + ["--out", str(out), "--cluster", lc.scheduler_address]) == 0
+            args += ["--set", OVERRIDES[0], "--out", str(out)]
+            assert main(args + ["--cluster", lc.scheduler_address]) == 0
             rec = fut.result()
     assert rec["outcome"] in ("collided", "fell") and "_file_text" in rec
     stored = cluster_mod.store(rec, tasks[0].out)
@@ -418,6 +533,9 @@ def test_the_same_scenes_on_a_dask_local_cluster(tmp_path):
     assert s["engine"].startswith("dask ") and s["jobs"] == 2
     assert [r["seed"] for r in s["scenes"]] == [7001]
     assert all(r["outcome"] in OUTCOMES and r["outcome"] != "error" for r in s["scenes"])
+    # the override reached the cluster's worker: its recording ran the campaign's configuration
+    assert s["config"]["changes"] == {"controller.rca.obstacle.activation": 0.04}
+    assert [r["config_digest"] for r in s["scenes"]] == [s["config"]["digest"]]
 
 
 def test_a_scene_runs_long_enough_for_its_walk():
