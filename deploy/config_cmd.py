@@ -17,7 +17,7 @@ import tomllib
 
 
 def add_config_flags(p: argparse.ArgumentParser) -> None:
-    """The command-line overrides of the configuration (``lola launch``, ``lola config``)."""
+    """The command-line overrides of the configuration (lola launch, config and campaign)."""
     p.add_argument(
         "--com-height", type=float, default=None, help="walking CoM height, m (robot.com_height)"
     )
