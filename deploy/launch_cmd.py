@@ -154,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
             scenario,
             duration=args.duration if args.duration is not None else scenario.duration,
             record=record,
-            rca=not args.no_rca,
+            rca=config.controller.rca.enabled,  # --no-rca and --set alike
             ssta=not args.no_ssta,
             video=args.video,
             config=config,
@@ -217,7 +217,7 @@ def _run_group(
             mode=args.mode,
             duration=duration,
             record=record,
-            rca=not args.no_rca,
+            rca=config.controller.rca.enabled,  # --no-rca and --set alike
             ssta=not args.no_ssta,
             steps_planned=sum(1 for s in seq.steps if s.swing is not None),
             machine=machine_name(),

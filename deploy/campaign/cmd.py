@@ -32,7 +32,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--seed", type=int, default=0, help="campaign seed S: scene i uses seed S + i (default 0)"
     )
     p.add_argument(
-        "--plant", default="ideal", help="simulated plant profile (default ideal: today's plant)"
+        "--plant",
+        default="realistic",
+        help="simulated plant profile (default realistic, as lola launch; ideal: the nominal plant)",
     )
     p.add_argument(
         "--plant-seed-base",
