@@ -31,3 +31,16 @@ def test_the_scene_walks_collision_free_on_the_realistic_plant(scene, tmp_path):
     assert c["robot_obstacle_contacts"] == 0 and c["self_contacts"] == 0
     assert c["min_true_clearance_m"] > 0.0
     assert w["touchdown_error_m"]["max"] < 0.020, w
+
+
+def test_rca_sphere_collides_with_the_ssta_alone_and_not_with_the_rca(tmp_path):
+    """The built-in scene where RCA's 3D model matters (docs/rca.md, "RCA's value")."""
+    out = {}
+    for rca in (True, False):
+        rec = tmp_path / f"rca-{rca}.mcap"
+        LockstepRun(RunOptions(load_scenario("rca_sphere"), record=rec, rca=rca)).run()
+        out[rca] = build_report(rec)
+    assert out[False]["collisions"]["robot_obstacle_contacts"] > 0  # the case is real
+    on = out[True]
+    assert on["success"] and on["collisions"]["robot_obstacle_contacts"] == 0
+    assert on["collisions"]["min_true_clearance_m"] > 0.0
