@@ -107,7 +107,9 @@ class StepPlanner:
             self.pattern.sequence.initial_feet,
             limits
             or SSTALimits.for_com_height(
-                self.pattern.params.z_c, foothold_margin=self.config.foothold_margin
+                self.pattern.params.z_c,
+                foothold_margin=self.config.foothold_margin,
+                swing_margin=self.config.swing_margin,
             ),
             horizon,
         )

@@ -112,3 +112,7 @@ def test_duplicate_reordered_stale_and_future_messages_are_refused_and_counted(t
         msgs.KEY_OBSTACLES: {"bad_value": 3},
     }, final
     assert out.report["inputs"]["rejected"] >= 7
+    # the planner refuses the same snapshots: no plan was shaped by the refused ghost
+    planner = out.final_status("planner")
+    assert planner["rejected"].get(msgs.KEY_OBSTACLES) == {"bad_value": 3}, planner
+    assert not any(e["obstacle"] == "ghost" for e in out.report["ssta"]), out.report["ssta"]

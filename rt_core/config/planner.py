@@ -46,6 +46,7 @@ class PlannerParams:
 
     plan_budget: float = param(1e-3, 1.0, "s")
     foothold_margin: float = param(0, 0.5, "m")
+    swing_margin: float = param(0, 0.3, "m")
     replan_tolerance: float = param(0, 0.1, "m")
     keep_footholds: float = param(0, 0.1, "m")
     revise_plans: bool = param()
