@@ -28,6 +28,7 @@ import json
 import os
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from deploy.config_cmd import add_config_flags, config_of
@@ -193,36 +194,81 @@ def _run_group(
 ) -> tuple[int, str | None, str]:
     """The process group: (exit status, a note on the run or None if it did not go on to its end,
     the failure message)."""
+    r = run_group(
+        args.scenario,
+        scenario,
+        record,
+        config,
+        plant,
+        mode=args.mode,
+        duration=args.duration,
+        ssta=not args.no_ssta,
+        router=args.router,
+        certs=args.certs,
+    )
+    return r.code, r.where, r.failure
+
+
+@dataclass(frozen=True)
+class GroupRun:
+    """What ``run_group`` gives back: the exit status, a note on the run (None when it did not
+    go on to its end), the launcher's failure message ('' when none), whether Ctrl-C or SIGTERM
+    stopped it."""
+
+    code: int
+    where: str | None
+    failure: str
+    interrupted: bool
+
+
+def run_group(
+    scenario_arg: str,
+    scenario,
+    record: Path,
+    config,
+    plant,
+    *,
+    mode: str = "realtime",
+    duration: float | None = None,
+    ssta: bool = True,
+    router: list[str] | None = None,
+    certs: Path | None = None,
+) -> GroupRun:
+    """Run ``scenario`` (loaded from ``scenario_arg``, a file or built-in name the group's
+    processes load again) in the process group, as ``lola launch`` does, into ``record``.
+
+    ``duration`` None: the scenario's, else the walk as the SSTA plans it around what perception
+    sees at the start, plus 2 s. ``lola campaign --mode realtime`` runs its scenes with it.
+    """
     from deploy.launch import Launcher, LaunchOptions
     from deploy.machine import machine_name
     from perception_stub.timeline import Timeline
     from planner.service import StepPlanner
     from rt_core.walking.step_sequence import walk_command_from_spec
 
-    planner = StepPlanner(
-        walk_command_from_spec(scenario.walk), ssta=not args.no_ssta, config=config.planner
-    )
+    planner = StepPlanner(walk_command_from_spec(scenario.walk), ssta=ssta, config=config.planner)
     # size the run for the walk as SSTA will plan it around what perception sees at the start
     planner.set_obstacles(
         {o.id: list(o.ssvs) for o in Timeline.from_scenario(scenario).snapshot(0.0).obstacles}
     )
     seq = planner.sequence
-    duration = args.duration if args.duration is not None else scenario.duration
+    if duration is None:
+        duration = scenario.duration
     if duration is None:
         duration = seq[-1].t_end + 2.0
     launcher = Launcher(
         LaunchOptions(
-            scenario=args.scenario,
+            scenario=scenario_arg,
             scenario_name=scenario.name,
-            mode=args.mode,
+            mode=mode,
             duration=duration,
             record=record,
             rca=config.controller.rca.enabled,  # --no-rca and --set alike
-            ssta=not args.no_ssta,
+            ssta=ssta,
             steps_planned=sum(1 for s in seq.steps if s.swing is not None),
             machine=machine_name(),
-            router=list(args.router or []),
-            certs=args.certs,
+            router=list(router or []),
+            certs=certs,
             config=config,
             plant=plant.profile,
             plant_seed=plant.seed,
@@ -235,5 +281,6 @@ def _run_group(
     if len(launcher.segments) > 1:
         where += f", {len(launcher.segments)} recording segments"
     if code != 0:
-        return code, where if launcher.completed else None, launcher.failure or "failed"
-    return 0, where, ""
+        failure = launcher.failure or "failed"
+        return GroupRun(code, where if launcher.completed else None, failure, launcher.interrupted)
+    return GroupRun(0, where, "", launcher.interrupted)

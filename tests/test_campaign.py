@@ -551,3 +551,187 @@ def test_a_scene_runs_long_enough_for_its_walk():
         nominal = plan_sequence(walk_command_from_spec(w), default_initial_feet(w.step_width))
         assert any(any(o.velocity) for o in s.objects)
         assert scene_duration(s) >= nominal[-1].t_end + 2.0 + 4 * w.step_time - 0.01
+
+
+# -- realtime mode ---------------------------------------------------------------------------------
+
+#: a generated static scene with a short run (5.8 s: the SSTA stops in front after two steps)
+SHORT_SEED = 7081
+
+
+def test_realtime_mode_refuses_jobs_and_cluster(tmp_path, monkeypatch, capsys):
+    """One scene at a time on this machine: --jobs other than 1 and --cluster are refused before
+    anything runs; --jobs 1 runs the scenes in turn (not in the pool), and the JSON says so."""
+    import deploy.campaign.plots as plots
+    import deploy.campaign.run as run_mod
+    from deploy.cli import main
+
+    def never(*a, **k):
+        raise AssertionError("the pool ran")
+
+    monkeypatch.setattr(plots, "available", lambda: False)
+
+    monkeypatch.setattr(run_mod, "run_tasks", never)
+    out = tmp_path / "c"
+    base = ["campaign", "--n", "2", "--mode", "realtime", "--out", str(out)]
+    assert main(base + ["--jobs", "2"]) == 2
+    assert "--jobs must be 1, got 2" in capsys.readouterr().err
+    assert main(base + ["--cluster", "tcp://127.0.0.1:1"]) == 2
+    assert "takes no --cluster" in capsys.readouterr().err
+    assert not out.exists()
+    seen = []
+
+    def in_turn(tasks, on_result=None):
+        recs = []
+        for t in tasks:
+            seen.append(t)
+            recs.append({"index": t.index, "seed": t.seed, "kind": "static", "outcome": "passed"})
+        return recs
+
+    monkeypatch.setattr(run_mod, "run_tasks_in_turn", in_turn)
+    assert main(base + ["--jobs", "1", "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["mode"] == "realtime" and s["engine"] == "group" and s["jobs"] == 1
+    assert [t.mode for t in seen] == ["realtime", "realtime"]
+    assert s["realtime"] == {
+        "scenes": 0,
+        "cycles": 0,
+        "deadline_misses": 0,
+        "compute_us_p99_max": 0.0,
+    }
+    # and lockstep, the default, says so too
+    monkeypatch.setattr(run_mod, "run_tasks", lambda tasks, jobs, on_result=None: in_turn(tasks))
+    assert main(["campaign", "--n", "1", "--out", str(out), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["mode"] == "lockstep" and s["engine"] == "pool" and "realtime" not in s
+
+
+def test_a_failed_realtime_group_is_the_class_error_and_the_campaign_goes_on(
+    tmp_path, monkeypatch, capsys
+):
+    """The launcher's failure message becomes the scene's error; the scene's file is written
+    with the realtime replay command (``lola launch FILE``); the next scene still runs."""
+    import shutil
+
+    import deploy.launch
+    from deploy.cli import main
+
+    calls = []
+
+    def dies(self):
+        calls.append(self.opts)
+        shutil.rmtree(self.run_dir, ignore_errors=True)
+        self.failure = "process controller exited with status 1 (no detail); the end of its log:"
+        self.failure += "\n    boom"
+        return 1
+
+    monkeypatch.setattr(deploy.launch.Launcher, "run", dies)
+    out = tmp_path / "c"
+    args = ["campaign", "--n", "2", "--seed", str(SHORT_SEED), "--kinds", "static"]
+    assert main(args + ["--mode", "realtime", "--out", str(out), "--no-rca"]) == 1
+    text = capsys.readouterr().out
+    s = json.loads((out / "campaign.json").read_text())
+    assert s["outcomes"]["error"] == 2 and len(calls) == 2
+    for r, opts in zip(s["scenes"], calls):
+        assert r["error"].startswith("the process group failed: process controller exited")
+        assert r["error"].endswith("boom")
+        assert r["replay"] == f"lola launch {r['file']} --no-rca"
+        header = Path(r["file"]).read_text()
+        assert "replay: " + r["replay"] in header and ", realtime" in header
+        # launched as lola launch FILE --no-rca: the file, its duration, plant and configuration
+        scenario = loads_scenario(header, "f.toml")
+        assert opts.mode == "realtime" and opts.duration == scenario.duration
+        assert Path(opts.scenario).name == Path(r["file"]).name
+        assert (opts.plant, opts.plant_seed) == ("realistic", r["plant_seed"])
+        assert opts.rca is False and opts.config.controller.rca.enabled is False
+    assert "the process group failed: process controller exited" in text and "boom" not in text
+
+
+def test_a_realtime_scene_end_to_end(tmp_path):
+    """``lola campaign --mode realtime``: the scene runs in the process group (its recording says
+    realtime and has the loop's timing), is classified from that recording, and compares with the
+    same scene in lockstep (the same settings and configuration). Checks the mechanism, not the
+    timing; a failure under machine load: re-run it alone."""
+    from deploy.cli import main
+    from rt_core.config import default_config
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    base = [sys.executable, "-m", "deploy.cli", "campaign", "--n", "1", "--seed", str(SHORT_SEED)]
+    base += ["--kinds", "static", "--json"]
+    rt, ls = tmp_path / "rt", tmp_path / "ls"
+    cmd = base + ["--mode", "realtime", "--out", str(rt)]
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
+    assert p.returncode == 0, p.stderr
+    s = json.loads(p.stdout)
+    assert s["mode"] == "realtime" and s["engine"] == "group" and s["jobs"] == 1
+    r = s["scenes"][0]
+    assert r["outcome"] in OUTCOMES and r["outcome"] != "error", r
+    assert r["recorded_mode"] == "realtime"  # the report of the recording that was classified
+    assert r["cycles"] > 0 and isinstance(r["deadline_misses"], int) and r["deadline_misses"] >= 0
+    assert r["compute_us_p99"] > 0 and r["compute_us_max"] >= r["compute_us_p99"]
+    assert s["realtime"]["cycles"] == r["cycles"]
+    assert s["realtime"]["deadline_misses"] == r["deadline_misses"]
+    assert r["config_digest"] == s["config"]["digest"] == default_config().digest()
+    t = SceneTask(0, SHORT_SEED, ("static",), "realistic", 0, True, str(tmp_path))
+    assert r["duration_s"] == scene_file_text(t)[1]["duration"]  # the lockstep scene's
+    assert not (tmp_path / "runs" / "current").exists()
+    # the same scene in lockstep; the two campaigns compare scene by scene
+    p = subprocess.run(
+        base + ["--jobs", "1", "--out", str(ls)],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stderr
+    lock = json.loads(p.stdout)
+    assert lock["mode"] == "lockstep" and lock["scenes"][0]["recorded_mode"] == "lockstep"
+    assert "cycles" not in lock["scenes"][0]
+    assert (
+        main(
+            ["campaign", "compare", str(ls / "campaign.json"), str(rt / "campaign.json"), "--json"]
+        )
+        == 0
+    )
+
+
+def campaign_doc(outcomes: dict[int, str], **settings) -> dict:
+    doc = {"schema": "lola.campaign/1", "mode": "lockstep", "n": len(outcomes), "kinds": ["static"]}
+    doc.update(generator="lola.campaign.scenes/1", plant="realistic", plant_seed_base=0, rca=True)
+    doc["config"] = {"digest": "d0", "changes": {}}
+    doc.update(settings)
+    doc["scenes"] = [{"seed": k, "kind": "static", "outcome": v} for k, v in outcomes.items()]
+    return doc
+
+
+def test_campaign_compare(tmp_path, capsys):
+    from deploy.cli import main
+
+    a = tmp_path / "a.json"
+    b = tmp_path / "b.json"
+    a.write_text(json.dumps(campaign_doc({1: "passed", 2: "collided", 3: "stopped_safely"})))
+    other = campaign_doc({2: "passed", 3: "stopped_safely", 4: "fell"}, mode="realtime")
+    b.write_text(json.dumps(other))
+    assert main(["campaign", "compare", str(a), str(b), "--json"]) == 0
+    c = json.loads(capsys.readouterr().out)
+    assert c["schema"] == "lola.campaign-compare/1" and c["scenes"] == 2 and c["agree"] == 1
+    assert (c["a"]["mode"], c["b"]["mode"]) == ("lockstep", "realtime")
+    assert c["only_a"] == [1] and c["only_b"] == [4] and c["settings_differ"] == []
+    assert c["rows"][0] == {
+        "seed": 2,
+        "kind": "static",
+        "a": "collided",
+        "b": "passed",
+        "agree": False,
+    }
+    assert main(["campaign", "compare", str(a), str(b)]) == 0
+    text = capsys.readouterr().out
+    assert "agree       1 of 2 scenes" in text and "seed 2 static: A collided, B passed" in text
+    b.write_text(json.dumps(campaign_doc({1: "passed"}, plant="ideal", config={"digest": "d1"})))
+    assert main(["campaign", "compare", str(a), str(b)]) == 0
+    assert "differ in plant, config: not the same scenes" in capsys.readouterr().out
+    b.write_text("{}")
+    assert main(["campaign", "compare", str(a), str(b)]) == 2
+    assert "not a lola.campaign/1 JSON" in capsys.readouterr().err
+    assert main(["campaign", "compare", str(a), str(tmp_path / "none.json")]) == 2

@@ -1,15 +1,18 @@
 """``lola campaign [--n N] [--seed S] [--plant P] [--plant-seed-base K] [--no-rca] [--jobs J]
 [--json] [--out DIR] [--kinds static,late,turning,moving] [--cluster ADDRESS] [--com-height M]
-[--set KEY=VALUE ...]``.
+[--set KEY=VALUE ...] [--mode lockstep|realtime]``; ``lola campaign compare A.json B.json``.
 
 Draws N scenes (scene i from seed S + i, docs/campaign.md), runs each in lockstep in a pool of J
 worker processes (or, with ``--cluster``, on a Dask distributed scheduler), classifies it, and
-prints the campaign's summary (text, or ``lola.campaign/1`` JSON). ``--com-height`` and ``--set``
-change the configuration as on ``lola launch`` (``deploy.config_cmd``): every scene runs with them
-and every written scene file carries them in its ``[params]`` table. ``--out`` (default
-``runs/campaign-<S>/``) gets ``campaign.json``, every failed scene's scenario file and recording,
-and the plots. Exit 0 when every scene ran, 1 when one ended in an
-exception (class ``error``), 2 for bad arguments.
+prints the campaign's summary (text, or ``lola.campaign/1`` JSON). ``--mode realtime`` runs the
+same scene files one at a time in the realtime process group, as ``lola launch FILE`` does
+(``--jobs`` other than 1 and ``--cluster`` are refused: the group needs the machine).
+``--com-height`` and ``--set`` change the configuration as on ``lola launch``
+(``deploy.config_cmd``): every scene runs with them and every written scene file carries them in
+its ``[params]`` table. ``--out`` (default ``runs/campaign-<S>/``) gets ``campaign.json``, every
+failed scene's scenario file and recording, and the plots. Exit 0 when every scene ran, 1 when
+one ended in an exception or its group failed (class ``error``), 2 for bad arguments.
+``compare``: ``deploy.campaign.compare``.
 """
 
 from __future__ import annotations
@@ -34,7 +37,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--plant",
         default="realistic",
-        help="simulated plant profile (default realistic, as lola launch; ideal: the nominal plant)",
+        help="simulated plant profile (default realistic, as lola launch; "
+        "ideal: the nominal plant)",
     )
     p.add_argument(
         "--plant-seed-base",
@@ -68,9 +72,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="run the scenes on this Dask distributed scheduler (e.g. tcp://host:8786) instead "
         "of local worker processes (the optional extra 'cluster')",
     )
+    p.add_argument(
+        "--mode",
+        choices=("lockstep", "realtime"),
+        default="lockstep",
+        help="lockstep (default): deterministic, in parallel; realtime: each scene in the process "
+        "group on the wall clock, one at a time (as lola launch FILE)",
+    )
     from deploy.config_cmd import add_config_flags
 
     add_config_flags(p)
+    sub = p.add_subparsers(dest="campaign_command", metavar="[compare]", required=False)
+    from deploy.campaign import compare
+
+    compare.add_arguments(
+        sub.add_parser("compare", help="compare two campaign JSONs scene by scene (outcomes)")
+    )
 
 
 def _fail(msg: str) -> int:
@@ -118,14 +135,29 @@ def run(args: argparse.Namespace) -> int:
     from deploy.campaign import plant as plant_mod
     from deploy.campaign import plots, summary
     from deploy.campaign.progress import Progress
-    from deploy.campaign.run import campaign_tasks, default_jobs, run_tasks
+    from deploy.campaign.run import REALTIME, campaign_tasks, default_jobs, run_tasks
     from deploy.campaign.scenes import GENERATOR, SceneError, parse_kinds
 
+    if getattr(args, "campaign_command", None) == "compare":
+        from deploy.campaign import compare
+
+        return compare.run(args)
     if not 1 <= args.n <= MAX_SCENES:
         return _fail(f"--n must be in 1..{MAX_SCENES}, got {args.n}")
     if args.seed < 0 or args.plant_seed_base < 0:
         return _fail("--seed and --plant-seed-base must be >= 0")
-    jobs = default_jobs() if args.jobs is None else args.jobs
+    realtime = args.mode == REALTIME
+    if realtime and args.cluster is not None:
+        return _fail(
+            "--mode realtime runs its scenes on this machine, one at a time (the process group "
+            "needs the whole machine): it takes no --cluster"
+        )
+    if realtime and args.jobs not in (None, 1):
+        return _fail(
+            f"--mode realtime runs one scene at a time (the process group needs the whole "
+            f"machine): --jobs must be 1, got {args.jobs}"
+        )
+    jobs = 1 if realtime else default_jobs() if args.jobs is None else args.jobs
     if jobs < 1:
         return _fail(f"--jobs must be >= 1, got {jobs}")
     jobs = min(jobs, args.n)
@@ -153,7 +185,7 @@ def run(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else Path("runs") / f"campaign-{args.seed}"
     out.mkdir(parents=True, exist_ok=True)
     tasks = campaign_tasks(
-        args.n, args.seed, kinds, args.plant, args.plant_seed_base, rca, out, params
+        args.n, args.seed, kinds, args.plant, args.plant_seed_base, rca, out, params, args.mode
     )
     progress = Progress(args.n, enabled=not args.json and sys.stdout.isatty())
     t0 = time.monotonic()
@@ -164,6 +196,11 @@ def run(args: argparse.Namespace) -> int:
                 args.cluster, tasks, on_result=lambda r: progress.update(r["outcome"])
             )
             engine = f"dask {args.cluster}"
+        elif realtime:
+            from deploy.campaign.run import run_tasks_in_turn
+
+            records = run_tasks_in_turn(tasks, on_result=lambda r: progress.update(r["outcome"]))
+            engine = "group"
         else:
             records = run_tasks(tasks, jobs, on_result=lambda r: progress.update(r["outcome"]))
     finally:
@@ -181,6 +218,7 @@ def run(args: argparse.Namespace) -> int:
         out=str(out),
         wall_time_s=time.monotonic() - t0,
         generator=GENERATOR,
+        mode=args.mode,
     )
     (out / "campaign.json").write_text(json.dumps(result, indent=2) + "\n")
     if plots.available():

@@ -1,4 +1,5 @@
-"""Running a campaign's scenes in lockstep, each in a worker process of a pool.
+"""Running a campaign's scenes: in lockstep, each in a worker process of a pool, or one at a time
+in the realtime process group.
 
 A scene runs exactly as ``lola launch FILE --mode lockstep`` runs its file: the scene, with the
 campaign's configuration overrides as its ``[params]`` table, is written as TOML, read back with
@@ -8,6 +9,10 @@ rca=..., config=load_config(scenario.params)))`` into a recording; its report is
 output directory, the file's header naming its outcome and the command that replays it. Workers
 are spawned (not forked) with single-threaded BLAS, as the launcher runs the group's processes, so
 a scene's numbers do not depend on which process or how many threads ran it.
+
+In realtime mode (``SceneTask.mode``) the file is written into a temporary directory and run as
+``lola launch FILE`` runs it (``deploy.launch_cmd.run_group``: the file's ``[plant]`` table and
+``[params]``, its duration), in this process, one scene at a time: the group needs the machine.
 """
 
 from __future__ import annotations
@@ -33,6 +38,12 @@ from deploy.campaign.scenes import GENERATOR, Scene, generate
 STAND_AFTER = 2.0
 EXTRA_STEPS = 4
 SINGLE_THREAD_BLAS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+LOCKSTEP, REALTIME = "lockstep", "realtime"
+MODES = (LOCKSTEP, REALTIME)
+
+
+class GroupFailed(RuntimeError):
+    """The realtime group did not start, or one of its processes died: the launcher's message."""
 
 
 @dataclass(frozen=True)
@@ -49,10 +60,13 @@ class SceneTask:
     #: the campaign's configuration overrides (a partial document, ``--set`` / ``--com-height``):
     #: the scene file's ``[params]`` table
     params: dict[str, Any] = field(default_factory=dict, hash=False)
+    mode: str = LOCKSTEP  # LOCKSTEP (one process, deterministic) or REALTIME (the process group)
 
 
-def replay_command(file: str | Path, rca: bool) -> str:
-    return f"lola launch {file} --mode lockstep" + ("" if rca else " --no-rca")
+def replay_command(file: str | Path, rca: bool, mode: str = LOCKSTEP) -> str:
+    """The ``lola launch`` command that runs a written scene file as the campaign ran it."""
+    launch = f"lola launch {file}" + ("" if mode == REALTIME else " --mode lockstep")
+    return launch + ("" if rca else " --no-rca")
 
 
 def scene_duration(scenario) -> float:
@@ -99,7 +113,7 @@ def scene_file_text(task: SceneTask, scene: Scene | None = None) -> tuple[Scene,
     comments = [
         f"lola campaign scene: seed {task.seed} (kinds {','.join(task.kinds)}, {GENERATOR}), "
         f"kind {scene.kind}, plant {task.plant} seed {task.plant_seed}, "
-        f"rca {'on' if task.rca else 'off'}"
+        f"rca {'on' if task.rca else 'off'}" + (", realtime" if task.mode == REALTIME else "")
     ]
     return scene, raw, comments
 
@@ -116,9 +130,11 @@ def compute_scene(task: SceneTask, scene: Scene | None = None) -> dict[str, Any]
     another machine needs no shared file system.
 
     The record: index, seed, kind, outcome, the report's figures, the SSTA decisions, the
-    digest of the configuration the recording says ran, the objects as drawn,
+    digest of the configuration and the mode the recording says ran, the objects as drawn,
     ``touchdown_errors_m`` (every completed step's, for the campaign's percentiles), wall time;
-    for a failed scene ``_file_text`` and ``_record_bytes``.
+    in realtime mode the report's timing figures (``REALTIME_FIGURES``); for a failed scene
+    ``_file_text`` and ``_record_bytes``. A realtime group that fails is ``error`` with the
+    launcher's message.
     """
     from deploy.lockstep import LockstepRun, RunOptions
     from deploy.report.build import load_run, report_of, touchdown_matches
@@ -145,16 +161,23 @@ def compute_scene(task: SceneTask, scene: Scene | None = None) -> dict[str, Any]
         name = scene.name
         rec["kind"] = scene.kind
         rec["objects"] = list(scene.objects)
-        scenario = loads_scenario(dumps(raw, table, comments), f"{name}.toml")
-        opts = RunOptions(
-            scenario,
-            duration=scenario.duration,
-            record=mcap,
-            rca=task.rca,
-            config=load_config(scenario.params, source=scenario.name),  # as lola launch FILE
-            **plant_mod.run_options(task.plant, task.plant_seed),
-        )
-        summary = LockstepRun(opts).run()
+        text = dumps(raw, table, comments)
+        scenario = loads_scenario(text, f"{name}.toml")
+        if task.mode == REALTIME:
+            file = Path(tmp) / f"{name}.toml"
+            file.write_text(text)
+            run_realtime(file, scenario, mcap, task.rca)
+            cycles = None
+        else:
+            opts = RunOptions(
+                scenario,
+                duration=scenario.duration,
+                record=mcap,
+                rca=task.rca,
+                config=load_config(scenario.params, source=scenario.name),  # as lola launch FILE
+                **plant_mod.run_options(task.plant, task.plant_seed),
+            )
+            cycles = LockstepRun(opts).run().cycles
         run = load_run(mcap)
         report = report_of(run, mcap)
         end = walk_end(run.plans, scenario.walk)
@@ -176,17 +199,25 @@ def compute_scene(task: SceneTask, scene: Scene | None = None) -> dict[str, Any]
             goal_shortfall_m=end["goal_shortfall_m"],
             ssta=report["ssta"],
             config_digest=report["config"]["digest"],
-            sim_time_s=summary.cycles * 0.002,
+            recorded_mode=report["mode"],
+            sim_time_s=report["duration_s"] if cycles is None else cycles * 0.002,
             touchdown_errors_m=touchdown_matches(run)[0],
         )
+        if task.mode == REALTIME:
+            rec.update(realtime_figures(report))
+    except GroupFailed as exc:
+        rec["error"] = f"the process group failed: {exc}"
     except Exception as exc:  # the class 'error' keeps the message and where it came from
         tb = traceback.extract_tb(exc.__traceback__)
         where = f" ({tb[-1].filename}:{tb[-1].lineno})" if tb else ""
         rec["error"] = f"{type(exc).__name__}: {exc}{where}"
+    except BaseException:  # Ctrl-C: nothing of the scene is kept
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
     try:
         if rec["outcome"] in FAILED and raw is not None:
             path = Path(task.out) / f"{name}.toml"
-            rec["replay"] = replay_command(path, task.rca)
+            rec["replay"] = replay_command(path, task.rca, task.mode)
             notes = [f"outcome in the campaign: {rec['outcome']}", "replay: " + rec["replay"]]
             table = plant_mod.table(task.plant, task.plant_seed)
             rec["_name"] = name
@@ -197,6 +228,64 @@ def compute_scene(task: SceneTask, scene: Scene | None = None) -> dict[str, Any]
         shutil.rmtree(tmp, ignore_errors=True)
     rec["wall_time_s"] = time.perf_counter() - t0
     return rec
+
+
+#: the realtime run's figures a scene's record takes from its report (``lola.report/1``)
+REALTIME_FIGURES = (
+    "cycles",
+    "deadline_misses",
+    "compute_us_p99",
+    "compute_us_max",
+    "wake_latency_us_p99",
+    "late_plans",
+)
+
+
+def realtime_figures(report: dict[str, Any]) -> dict[str, Any]:
+    """The report's timing figures of a realtime run (``REALTIME_FIGURES``)."""
+    k = report["controller"]
+    return {
+        "cycles": k["cycles"],
+        "deadline_misses": k["deadline_misses"],
+        "compute_us_p99": k["compute_us"]["p99"],
+        "compute_us_max": k["compute_us"]["max"],
+        "wake_latency_us_p99": k["wake_latency_us"]["p99"],
+        "late_plans": report["planner"]["late_plans"],
+    }
+
+
+def run_realtime(file: Path, scenario, record: Path, rca: bool) -> None:
+    """Run the scene file ``file`` (loaded: ``scenario``) in the realtime process group into
+    ``record``, as ``lola launch FILE`` (``--no-rca`` when not ``rca``) does: its configuration
+    (``[params]``), its plant (``[plant]``), its duration. GroupFailed with the launcher's
+    message when the group did not run cleanly to its end; KeyboardInterrupt when Ctrl-C or
+    SIGTERM stopped it. The launcher keeps this process off the controller loop's CPU."""
+    import argparse
+
+    from deploy.config_cmd import config_of
+    from deploy.launch_cmd import run_group
+    from rt_core.world.scenario import resolve_plant
+
+    flags = argparse.Namespace(set_params=[], com_height=None, no_rca=not rca)
+    config = config_of(flags, scenario)
+    result = run_group(str(file), scenario, record, config, resolve_plant(scenario))
+    if result.interrupted:
+        raise KeyboardInterrupt
+    if result.code != 0:
+        raise GroupFailed(result.failure)
+
+
+def run_tasks_in_turn(
+    tasks: Iterable[SceneTask], on_result: Callable[[dict[str, Any]], None] | None = None
+) -> list[dict[str, Any]]:
+    """Run the tasks one after the other in this process (realtime mode); the records in order."""
+    records = []
+    for task in tasks:
+        rec = store(compute_scene(task), task.out)
+        records.append(rec)
+        if on_result is not None:
+            on_result(rec)
+    return records
 
 
 def store(rec: dict[str, Any], out: str | Path) -> dict[str, Any]:
@@ -292,12 +381,15 @@ def campaign_tasks(
     rca: bool,
     out: str | Path,
     params: dict[str, Any] | None = None,
+    mode: str = LOCKSTEP,
 ) -> list[SceneTask]:
     """Scene i: seed + i, plant seed plant_seed_base + i; every scene with ``params``."""
     from rt_core.config.typed import plain_copy
 
     doc = plain_copy(params or {})
     return [
-        SceneTask(i, seed + i, tuple(kinds), plant, plant_seed_base + i, bool(rca), str(out), doc)
+        SceneTask(
+            i, seed + i, tuple(kinds), plant, plant_seed_base + i, bool(rca), str(out), doc, mode
+        )
         for i in range(n)
     ]

@@ -34,6 +34,7 @@ def build(
     engine: str = "pool",
     wall_time_s: float,
     generator: str,
+    mode: str = "lockstep",
 ) -> dict[str, Any]:
     n = len(records)
     counts = Counter(r["outcome"] for r in records)
@@ -69,6 +70,7 @@ def build(
     )
     return {
         "schema": SCHEMA,
+        "mode": mode,
         "n": n,
         "seed": seed,
         "plant": plant,
@@ -83,11 +85,24 @@ def build(
         "stop_reasons": dict(sorted(stops.items())),
         "touchdown_error_m": td,
         "true_clearance_m": clearance,
+        **({"realtime": realtime_totals(records)} if mode == "realtime" else {}),
         "jobs": jobs,
         "engine": engine,
         "wall_time_s": wall_time_s,
         "out": out,
         "scenes": [{k: v for k, v in r.items() if k not in PRIVATE} for r in records],
+    }
+
+
+def realtime_totals(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Over the scenes that ran in the group: their controller cycles and deadline misses summed,
+    and the largest of their compute p99s (us)."""
+    ran = [r for r in records if r.get("cycles") is not None]
+    return {
+        "scenes": len(ran),
+        "cycles": sum(int(r["cycles"]) for r in ran),
+        "deadline_misses": sum(int(r["deadline_misses"]) for r in ran),
+        "compute_us_p99_max": max((float(r["compute_us_p99"]) for r in ran), default=0.0),
     }
 
 
@@ -110,8 +125,9 @@ def _clock(s: float) -> str:
 
 def _scene_line(r: dict[str, Any]) -> str:
     what = f"{r['outcome']:<14} seed {r['seed']} {r.get('kind') or '?':<8}"
-    if r["outcome"] == "error":
-        return f"{what} {r.get('error', '')}  {r.get('file') or ''}".rstrip()
+    if r["outcome"] == "error":  # a group's failure message goes on with the log's end
+        error = (r.get("error") or "").split("\n")[0]
+        return f"{what} {error}  {r.get('file') or ''}".rstrip()
     decisions = ",".join(sorted({d["decision"] for d in r.get("ssta", [])})) or "no ssta"
     return (
         f"{what} contacts {r.get('contacts', 0)}, "
@@ -128,7 +144,9 @@ def format_text(s: dict[str, Any]) -> str:
     lines = [
         f"campaign seed {s['seed']}, {s['n']} scenes ({','.join(s['kinds'])}), plant {s['plant']}, "
         f"rca {'on' if s['rca'] else 'off'}: {_clock(s['wall_time_s'])} wall time, "
-        f"{s['jobs']} jobs" + ("" if s.get("engine", "pool") == "pool" else f" ({s['engine']})"),
+        f"{s['jobs']} jobs"
+        + ("" if s.get("engine", "pool") == "pool" else f" ({s['engine']})")
+        + (", realtime" if s.get("mode") == "realtime" else ""),
         "  outcomes    " + "  ".join(f"{k} {o[k]}" for k in OUTCOMES),
         f"  safe rate   {_rate_text(s['safe_rate'])} (passed + stopped_safely of {s['n']})",
         f"  pass rate   {_rate_text(s['pass_rate'])} (passed of the {cross} the SSTA would cross)",
@@ -140,6 +158,14 @@ def format_text(s: dict[str, Any]) -> str:
         f"p05 {_clear(cl['p05'])}, "
         f"p50 {_clear(cl['p50'])} ({cl['scenes']} scenes with an obstacle in range)",
     ]
+    rt = s.get("realtime")
+    if rt is not None:
+        share = rt["deadline_misses"] / rt["cycles"] if rt["cycles"] else 0.0
+        lines.append(
+            f"  realtime    deadline misses {rt['deadline_misses']} of {rt['cycles']} cycles "
+            f"({100 * share:.2f} %) in {rt['scenes']} scenes, "
+            f"compute p99 at most {rt['compute_us_p99_max']:.0f} us"
+        )
     cfg = s.get("config") or {}
     if cfg.get("digest"):
         changed = ", ".join(f"{k} = {v}" for k, v in cfg.get("changes", {}).items()) or "none"
