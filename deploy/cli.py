@@ -42,7 +42,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "campaign": (
         "deploy.campaign.cmd",
-        "draw seeded scenes, run them in lockstep in parallel and count how each ended",
+        "draw seeded scenes, run them in lockstep in parallel (or in the realtime group) "
+        "and count how each ended; compare two campaigns",
     ),
     "certs": (
         "deploy.certs",
