@@ -4,8 +4,10 @@ each outcome class comes out of the classification (from report JSONs, and from 
 lockstep runs where they are cheap); a failed scene's written file replays through ``lola
 launch`` to the same outcome; ``lola campaign --n 4 --jobs 2 --json`` runs end to end as
 ``lola.campaign/1``; ``--set``/``--com-height`` overrides are checked before anything runs, reach
-every scene's recording and its written file, whose replay gives the same report; and
-``--cluster`` runs scenes on a Dask LocalCluster (when installed).
+every scene's recording and its written file, whose replay gives the same report;
+``--cluster`` runs scenes on a Dask LocalCluster (when installed); ``--mode realtime`` refuses
+``--jobs`` and ``--cluster``, makes a failed group the class ``error`` and runs a short scene in
+the process group end to end; ``lola campaign compare`` matches two campaigns by seed.
 """
 
 from __future__ import annotations
