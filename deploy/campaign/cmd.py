@@ -37,8 +37,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--plant",
         default="realistic",
-        help="simulated plant profile (default realistic, as lola launch; "
-        "ideal: the nominal plant)",
+        help="simulated plant profile (default realistic, as lola launch; ideal: nominal)",
     )
     p.add_argument(
         "--plant-seed-base",
