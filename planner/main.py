@@ -118,7 +118,10 @@ def main(argv: list[str] | None = None) -> int:
                 state = (
                     None if i == 0 else CoMState.from_vectors(com["pos"], com["vel"], com["acc"])
                 )
-                res = planner.plan(i, state)
+                held = {  # where the controller's plans put the feet: a refused revision shows
+                    s: req["feet"][name]["pos"][:2] for s, name in (("r", "right"), ("l", "left"))
+                }
+                res = planner.plan(i, state, None if i == 0 else held)
                 last = (res.plan, state)
                 send(res.plan, res.plan_time, float(req["t"]), i)
                 collect_when_idle()  # the next request is a step away

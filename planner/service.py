@@ -120,6 +120,10 @@ class StepPlanner:
         self._replanned_at = 0  # _planned at the last re-planning
         self._pending_time = 0.0
         self.replans = 0
+        #: revisions the controller did not take (``plan``'s ``held_feet`` showed the old landing)
+        self.refused_revisions = 0
+        #: the last revision sent: (its step, the plan it replaced, the walk before it)
+        self._unrevised: tuple[int, StepPlan, tuple] | None = None
         self._adapted: dict[tuple[int, int], AdaptedSwing] = {}
 
     # -- obstacles ---------------------------------------------------------------------------------
@@ -230,12 +234,43 @@ class StepPlanner:
                     e["dy_m"], e["dz_m"] = float(adapted.dy), float(adapted.dz)
         return check_ssta_entries(entries)
 
-    def plan(self, index: int, state: CoMState | None = None) -> PlanResult:
+    def plan(
+        self,
+        index: int,
+        state: CoMState | None = None,
+        held_feet: Mapping[str, Sequence[float]] | None = None,
+    ) -> PlanResult:
+        """The plan of step ``index`` from the CoM ``state`` at its start. ``held_feet`` (side ->
+        x, y; the plan request's feet): where the controller's plans put the feet at that start.
+        When they show that the controller kept the plan the last revision was to replace (it
+        came too late), the planner goes back to the walk before that revision."""
         t0 = time.perf_counter()
         earlier, self._pending_time = self._pending_time, 0.0
+        self._take_back_refused_revision(index, held_feet)
         self._refresh(advance=True)
         self._pending_time = 0.0  # counted in this call's own time
         return self._plan(index, state, t0, earlier)
+
+    def _take_back_refused_revision(
+        self, index: int, held_feet: Mapping[str, Sequence[float]] | None
+    ) -> None:
+        un, self._unrevised = self._unrevised, None
+        if held_feet is None or un is None or un[0] != index - 1:
+            return
+        old = un[1]
+
+        def at(feet: Mapping[str, Sequence[float]]) -> bool:
+            return all(
+                math.hypot(held_feet[s][0] - feet[s][0], held_feet[s][1] - feet[s][1]) <= 1e-6
+                for s in ("r", "l")
+            )
+
+        revised = self.pattern.sequence[index - 1].feet_end
+        if at(old.feet_end) and not at({s: (f.x, f.y) for s, f in revised.items()}):
+            self._result, seq, self._planned_obstacles = un[2]
+            self.pattern.set_sequence(seq)
+            self._planned = index
+            self.refused_revisions += 1
 
     def revise(
         self, plan: StepPlan, state: CoMState | None, now: float | None = None
@@ -284,6 +319,8 @@ class StepPlanner:
                 self._planned = index + 1
                 self._refresh()
                 self._pending_time += time.perf_counter() - t0 + earlier
+            else:
+                self._unrevised = (index, plan, kept)
             return res
         res = self._plan(index, state, t0, earlier)
         new = res.plan
@@ -291,6 +328,7 @@ class StepPlanner:
             self.plan_times.pop()
             return None
         new.revision = plan.revision + 1
+        self._unrevised = (index, plan, kept)
         return res
 
     def _revise_begun(

@@ -167,3 +167,20 @@ def test_a_step_in_the_air_too_late_to_turn_stays_and_the_next_step_follows_it()
     nxt = sp.plan(last.index + 1, CoMState.of_plan_end(last)).plan
     assert nxt.feet_start[last.swing] == last.feet_end[last.swing]
     assert revised(1.0e3)[2] is not None  # with a bound far above it, the same turn is made
+
+
+def test_a_revision_the_controller_did_not_take_is_taken_back_at_the_next_request():
+    """The controller keeps its plan when a revision comes too late; its next plan request says
+    where that plan put the feet, and the planner plans on from there."""
+    for taken in (True, False):
+        sp = StepPlanner(WalkCommand(10, 0.3))
+        last, state = _planned(sp, 4)[-1]
+        swing = last.swing
+        x, y = last.feet_end[swing][0], last.feet_end[swing][1]
+        sp.set_obstacles({"late": _box_ssv(x + 0.05, y, h=0.25)})
+        rev = sp.revise(last, state, last.t_liftoff + 0.1).plan
+        held_plan = rev if taken else last
+        held = {s: held_plan.feet_end[s][:2] for s in ("r", "l")}
+        nxt = sp.plan(last.index + 1, CoMState.of_plan_end(held_plan), held).plan
+        assert nxt.feet_start[swing] == held_plan.feet_end[swing]
+        assert sp.refused_revisions == (0 if taken else 1)
