@@ -146,13 +146,7 @@ class LockstepRun:
             i = self._next_plan
             if i > 0 and t < self.planner.step_start(i) - self.plan_lead - 1e-9:
                 return
-            state = (
-                None
-                if i == 0
-                else CoMState.of_plan_end(
-                    self.queue.plans[-1] if self.queue.plans else self.queue.current
-                )
-            )
+            state = None if i == 0 else CoMState.of_plan_end(self.queue.last)
             res = self.planner.plan(i, state)
             self.queue.push(res.plan)
             self._next_plan += 1
@@ -163,18 +157,13 @@ class LockstepRun:
         """The last plan, re-planned for the obstacles just seen (as the planner process does):
         a queued plan while its revision can still reach the controller within the planner's
         budget, the running one from a revision time after that (``StepPlanner.revise``)."""
-        q = self.queue.plans
-        last = q[-1] if q else self.queue.current
-        if last is None or (not q and self._next_plan != last.index + 1):
+        last = self.queue.last
+        if last is None or last.index != self._next_plan - 1:
             return
         res = self.planner.revise(last, self._plan_state, t)
-        if res is None:
-            return
-        if q:
-            q[-1] = res.plan
-        else:
-            self.queue.current = res.plan
-        self._record_plan(res, t)
+        if res is not None:
+            self.queue.replace_last(res.plan)
+            self._record_plan(res, t)
 
     def _record_plan(self, res, t: float) -> None:
         i = res.plan.index

@@ -251,15 +251,8 @@ class ControllerProcess:
             if is_revision(plan, self.last_plan):
                 # the revised plan equals the one it replaces before t_revision (the step's start
                 # unless the step had begun when the planner revised it): taken before then
-                q = self.queue.plans
-                if t < plan.t_revision - self.dt and (
-                    (q and q[-1] is self.last_plan)
-                    or (not q and self.queue.current is self.last_plan)
-                ):
-                    if q:
-                        q[-1] = plan
-                    else:
-                        self.queue.current = plan
+                if t < plan.t_revision - self.dt and self.queue.last is self.last_plan:
+                    self.queue.replace_last(plan)
                     self.last_plan = plan
                     self.revisions += 1
                 else:

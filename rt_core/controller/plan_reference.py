@@ -88,6 +88,19 @@ class PlanQueue:
             )
         self.plans.append(plan)
 
+    @property
+    def last(self):
+        """The plan queued last, or the current one when none is queued (None before any)."""
+        return self.plans[-1] if self.plans else self.current
+
+    def replace_last(self, plan) -> None:
+        """Put a revision of ``last`` in its place (``StepPlanner.revise``: it equals ``last``
+        before its ``t_revision``, so a running plan is replaced without a jump)."""
+        if self.plans:
+            self.plans[-1] = plan
+        else:
+            self.current = plan
+
     def __call__(self, t: float) -> ReferenceSample:
         while self.plans and t >= self.plans[0].t_start - 1e-9:  # queued plans never overlap (push)
             self.current = self.plans.popleft()
