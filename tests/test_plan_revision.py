@@ -184,3 +184,27 @@ def test_a_revision_the_controller_did_not_take_is_taken_back_at_the_next_reques
         nxt = sp.plan(last.index + 1, CoMState.of_plan_end(held_plan), held).plan
         assert nxt.feet_start[swing] == held_plan.feet_end[swing]
         assert sp.refused_revisions == (0 if taken else 1)
+
+
+def test_lockstep_a_box_that_appears_under_a_foot_in_the_air_is_avoided_only_by_turning_it(
+    tmp_path,
+):
+    scene = ROOT / "tests" / "scenarios" / "late_in_swing.toml"
+    out = {}
+    for bound in ("38.0", "0.0"):  # the shipped bound; 0: no step in the air is ever turned
+        run = subprocess.run(
+            [sys.executable, "-m", "deploy.cli", "launch", str(scene), "--mode", "lockstep"]
+            + ["--json", "--record", str(tmp_path / f"{bound}.mcap")]
+            + ["--set", f"planner.revise_max_swing_acceleration={bound}"],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            check=True,
+        )
+        out[bound] = json.loads(run.stdout)
+    assert out["0.0"]["collisions"]["robot_obstacle_contacts"] > 0  # the case is real
+    on = out["38.0"]
+    assert on["collisions"]["robot_obstacle_contacts"] == 0
+    assert on["collisions"]["min_true_clearance_m"] > 0.0
+    assert not on["walking"]["fell"]
+    assert on["walking"]["steps_completed"] == on["walking"]["steps_planned"]
