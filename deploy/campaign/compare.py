@@ -93,13 +93,24 @@ def format_text(c: dict[str, Any]) -> str:
         )
     for side in ("only_a", "only_b"):
         if c[side]:
-            lines.append(f"  {side:<11} seeds {', '.join(str(s) for s in c[side])}")
+            lines.append(f"  {side:<11} {len(c[side])} seeds: {_seed_ranges(c[side])}")
     for r in c["rows"]:
         if not r["agree"]:
             lines.append(
                 f"  differs     seed {r['seed']} {r['kind'] or '?'}: A {r['a']}, B {r['b']}"
             )
     return "\n".join(lines)
+
+
+def _seed_ranges(seeds: list[int]) -> str:
+    """Sorted seeds as runs of consecutive ones: "1020-1499" or "7, 9-11"."""
+    runs: list[list[int]] = []
+    for s in sorted(seeds):
+        if runs and s == runs[-1][1] + 1:
+            runs[-1][1] = s
+        else:
+            runs.append([s, s])
+    return ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in runs)
 
 
 def run(args: argparse.Namespace) -> int:
