@@ -737,3 +737,11 @@ def test_campaign_compare(tmp_path, capsys):
     assert main(["campaign", "compare", str(a), str(b)]) == 2
     assert "not a lola.campaign/1 JSON" in capsys.readouterr().err
     assert main(["campaign", "compare", str(a), str(tmp_path / "none.json")]) == 2
+
+
+def test_compare_prints_the_seeds_only_one_campaign_has_as_ranges():
+    from deploy.campaign.compare import _seed_ranges
+
+    assert _seed_ranges([1499, *range(1020, 1499)]) == "1020-1499"
+    assert _seed_ranges([11, 7, 9, 10]) == "7, 9-11"
+    assert _seed_ranges([3]) == "3"
