@@ -51,8 +51,16 @@ def write(tmp_path: Path, text: str, name: str = "case.toml") -> Path:
     return p
 
 
-def test_builtins_are_the_papers_experiments_and_the_soak() -> None:
-    assert builtin_names() == ["exp1", "exp1_paper", "exp2", "exp2_paper", "flat", "soak"]
+def test_builtins_are_the_papers_experiments_rca_sphere_and_the_soak() -> None:
+    assert builtin_names() == [
+        "exp1",
+        "exp1_paper",
+        "exp2",
+        "exp2_paper",
+        "flat",
+        "rca_sphere",
+        "soak",
+    ]
     flat = load_scenario("flat")
     assert flat.objects == () and flat.walk.steps == 12 and flat.walk.step_time == 1.0
     exp1 = load_scenario("exp1")
@@ -221,7 +229,7 @@ def test_missing_file_and_unknown_builtin(tmp_path: Path) -> None:
         ScenarioError,
         match=(
             r"exp3: no such scenario file, and not a built-in "
-            r"scenario \(built-ins: exp1, exp1_paper, exp2, exp2_paper, flat, soak\)"
+            r"scenario \(built-ins: exp1, exp1_paper, exp2, exp2_paper, flat, rca_sphere, soak\)"
         ),
     ):
         load_scenario("exp3")
