@@ -172,8 +172,8 @@ PLAN_STEP_FIELDS: dict[str, Field] = {
     "revision": Field(
         Int(0, MAX_REVISION),
         "1",
-        "0, or higher for a plan that replaces a queued plan of the same step not yet started "
-        "(the obstacles changed); absent: 0",
+        "0, or higher for a plan that replaces the last plan of the same step (the obstacles "
+        "changed): before its step starts, or from t_revision on; absent: 0",
         required=False,
     ),
     "t_revision": Field(
