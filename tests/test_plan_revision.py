@@ -105,25 +105,34 @@ def test_the_report_takes_a_revision_sent_before_its_step_began():
     assert [(p["index"], p["revision"]) for p in late] == [(0, 0), (1, 0), (2, 0)]
 
 
+def _launch(scene: Path, record: Path, setting: str) -> dict:
+    """The report JSON of ``lola launch scene --mode lockstep --set setting``."""
+    run = subprocess.run(
+        [sys.executable, "-m", "deploy.cli", "launch", str(scene), "--mode", "lockstep"]
+        + ["--json", "--record", str(record), "--set", setting],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        check=True,
+    )
+    return json.loads(run.stdout)
+
+
+def _avoided(report: dict) -> None:
+    """The walk was completed without touching an obstacle (the simulator's truth)."""
+    assert report["collisions"]["robot_obstacle_contacts"] == 0
+    assert report["collisions"]["min_true_clearance_m"] > 0.0
+    assert not report["walking"]["fell"]
+    assert report["walking"]["steps_completed"] == report["walking"]["steps_planned"]
+
+
 def test_lockstep_a_box_seen_after_the_plan_was_sent_is_avoided_only_with_revisions(tmp_path):
-    out = {}
-    for flag in ("true", "false"):
-        rec = tmp_path / f"{flag}.mcap"
-        run = subprocess.run(
-            [sys.executable, "-m", "deploy.cli", "launch", str(SCENARIO), "--mode", "lockstep"]
-            + ["--json", "--record", str(rec), "--set", f"planner.revise_plans={flag}"],
-            capture_output=True,
-            text=True,
-            cwd=ROOT,
-            check=True,
-        )
-        out[flag] = json.loads(run.stdout)
+    out = {
+        flag: _launch(SCENARIO, tmp_path / f"{flag}.mcap", f"planner.revise_plans={flag}")
+        for flag in ("true", "false")
+    }
     assert out["false"]["collisions"]["robot_obstacle_contacts"] > 0  # the case is real
-    on = out["true"]
-    assert on["collisions"]["robot_obstacle_contacts"] == 0
-    assert on["collisions"]["min_true_clearance_m"] > 0.0
-    assert not on["walking"]["fell"]
-    assert on["walking"]["steps_completed"] == on["walking"]["steps_planned"]
+    _avoided(out["true"])
 
 
 def test_a_new_obstacle_on_the_landing_of_a_step_in_the_air_turns_its_swing():
@@ -190,21 +199,11 @@ def test_lockstep_a_box_that_appears_under_a_foot_in_the_air_is_avoided_only_by_
     tmp_path,
 ):
     scene = ROOT / "tests" / "scenarios" / "late_in_swing.toml"
-    out = {}
-    for bound in ("38.0", "0.0"):  # the shipped bound; 0: no step in the air is ever turned
-        run = subprocess.run(
-            [sys.executable, "-m", "deploy.cli", "launch", str(scene), "--mode", "lockstep"]
-            + ["--json", "--record", str(tmp_path / f"{bound}.mcap")]
-            + ["--set", f"planner.revise_max_swing_acceleration={bound}"],
-            capture_output=True,
-            text=True,
-            cwd=ROOT,
-            check=True,
+    out = {  # the shipped bound; 0: no step in the air is ever turned
+        bound: _launch(
+            scene, tmp_path / f"{bound}.mcap", f"planner.revise_max_swing_acceleration={bound}"
         )
-        out[bound] = json.loads(run.stdout)
+        for bound in ("38.0", "0.0")
+    }
     assert out["0.0"]["collisions"]["robot_obstacle_contacts"] > 0  # the case is real
-    on = out["38.0"]
-    assert on["collisions"]["robot_obstacle_contacts"] == 0
-    assert on["collisions"]["min_true_clearance_m"] > 0.0
-    assert not on["walking"]["fell"]
-    assert on["walking"]["steps_completed"] == on["walking"]["steps_planned"]
+    _avoided(out["38.0"])

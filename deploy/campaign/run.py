@@ -132,7 +132,7 @@ def compute_scene(task: SceneTask, scene: Scene | None = None) -> dict[str, Any]
     The record: index, seed, kind, outcome, the report's figures, the SSTA decisions, the
     digest of the configuration and the mode the recording says ran, the objects as drawn,
     ``touchdown_errors_m`` (every completed step's, for the campaign's percentiles), wall time;
-    in realtime mode the report's timing figures (``REALTIME_FIGURES``); for a failed scene
+    in realtime mode the report's timing figures (``realtime_figures``); for a failed scene
     ``_file_text`` and ``_record_bytes``. A realtime group that fails is ``error`` with the
     launcher's message.
     """
@@ -230,19 +230,8 @@ def compute_scene(task: SceneTask, scene: Scene | None = None) -> dict[str, Any]
     return rec
 
 
-#: the realtime run's figures a scene's record takes from its report (``lola.report/1``)
-REALTIME_FIGURES = (
-    "cycles",
-    "deadline_misses",
-    "compute_us_p99",
-    "compute_us_max",
-    "wake_latency_us_p99",
-    "late_plans",
-)
-
-
 def realtime_figures(report: dict[str, Any]) -> dict[str, Any]:
-    """The report's timing figures of a realtime run (``REALTIME_FIGURES``)."""
+    """The report's timing figures of a realtime run, as a scene's record takes them."""
     k = report["controller"]
     return {
         "cycles": k["cycles"],

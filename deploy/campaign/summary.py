@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from deploy.campaign.classify import FAILED, OUTCOMES, refusal
-from deploy.report.build import NO_VALUE
+from deploy.report.build import NO_VALUE, config_line
 
 SCHEMA = "lola.campaign/1"
 #: per-scene fields kept for the parent only (the percentiles), not written to the JSON
@@ -168,8 +168,7 @@ def format_text(s: dict[str, Any]) -> str:
         )
     cfg = s.get("config") or {}
     if cfg.get("digest"):
-        changed = ", ".join(f"{k} = {v}" for k, v in cfg.get("changes", {}).items()) or "none"
-        lines.append(f"  config      {cfg['digest'][:12]}, changed from the defaults: {changed}")
+        lines.append(config_line(cfg))
         other = [
             r
             for r in s["scenes"]

@@ -412,6 +412,12 @@ def config_section(meta: dict[str, str]) -> dict[str, Any]:
     return {"digest": meta.get("digest"), "changes": changes}
 
 
+def config_line(cfg: dict[str, Any]) -> str:
+    """The text line of a ``config`` section ({digest, changes}: a report's or a campaign's)."""
+    changed = ", ".join(f"{k} = {v}" for k, v in cfg.get("changes", {}).items()) or "none"
+    return f"  config      {cfg['digest'][:12]}, changed from the defaults: {changed}"
+
+
 def format_text(r: dict[str, Any]) -> str:
     """The report for people."""
     w, c, k, p = r["walking"], r["collisions"], r["controller"], r["planner"]
@@ -454,8 +460,7 @@ def format_text(r: dict[str, Any]) -> str:
         )
     cfg = r.get("config") or {}
     if cfg.get("digest"):
-        changed = ", ".join(f"{k} = {v}" for k, v in cfg.get("changes", {}).items()) or "none"
-        lines.append(f"  config      {cfg['digest'][:12]}, changed from the defaults: {changed}")
+        lines.append(config_line(cfg))
     if not r["recording"]["complete"]:
         lines.append(f"  recording   {r['recording']['note']}")
     return "\n".join(lines)

@@ -209,28 +209,7 @@ class WalkingPattern:
         if step.kind == "stand":
             xs = settle_correction(xs, dt, step.zmp_to[0])
             ys = settle_correction(ys, dt, step.zmp_to[1])
-        # evaluated by the receiver
-        com = CoMTrajectory(step.t_start, dt, xs, ys, self.params.z_c, lazy=True)
-        plan = StepPlan(
-            step.index,
-            step.kind,
-            step.stance,
-            step.swing,
-            step.t_start,
-            step.t_liftoff,
-            step.t_touchdown,
-            step.t_end,
-            {s: f.pose6() for s, f in step.feet_start.items()},
-            {s: f.pose6() for s, f in step.feet_end.items()},
-            step.step_height,
-            traj,
-            com,
-            step.zmp_from,
-            step.zmp_to,
-            step.t_zmp_blend_end,
-        )
-        self._last = plan
-        return plan
+        return self._packed(step, traj, xs, ys)
 
     def revise_step(
         self, old: StepPlan, t_r: float, swing: SwingSupportPoints | None = None
@@ -291,7 +270,13 @@ class WalkingPattern:
         X, _ = run_preview_axes(self.gains, (x_old[k], y_old[k]), ref, n - k)
         xs = np.vstack([x_old[:k], X[:, :, 0]])
         ys = np.vstack([y_old[:k], X[:, :, 1]])
-        com = CoMTrajectory(step.t_start, dt, xs, ys, self.params.z_c, lazy=True)
+        return self._packed(step, traj, xs, ys, revision=old.revision + 1, t_revision=t_r)
+
+    def _packed(self, step, traj, xs: np.ndarray, ys: np.ndarray, **revision) -> StepPlan:
+        """The StepPlan of sequence step ``step`` with swing ``traj`` and CoM knots ``xs``,
+        ``ys`` (kept as the last plan made); ``revision``: StepPlan's revision and t_revision."""
+        # evaluated by the receiver
+        com = CoMTrajectory(step.t_start, self.params.dt, xs, ys, self.params.z_c, lazy=True)
         plan = StepPlan(
             step.index,
             step.kind,
@@ -309,8 +294,7 @@ class WalkingPattern:
             step.zmp_from,
             step.zmp_to,
             step.t_zmp_blend_end,
-            revision=old.revision + 1,
-            t_revision=t_r,
+            **revision,
         )
         self._last = plan
         return plan

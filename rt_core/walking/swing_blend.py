@@ -21,6 +21,7 @@ import math
 import numpy as np
 
 from rt_core.walking.quintic import PiecewiseQuintic, hermite_coefficients
+from rt_core.walking.step_sequence import smoothstep5
 from rt_core.walking.swing import SwingTrajectory
 
 #: s, the longest Hermite segment after the revision time
@@ -32,7 +33,7 @@ MAX_KNOTS = 64
 def _blend_weight(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """smoothstep5 and its first two derivatives in s."""
     s = np.clip(s, 0.0, 1.0)
-    w = s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+    w = smoothstep5(s)
     dw = 30.0 * s * s * (1.0 - s) ** 2
     ddw = 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s)
     return w, dw, ddw
@@ -40,7 +41,7 @@ def _blend_weight(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _curve(a: PiecewiseQuintic, b: PiecewiseQuintic, t_r: float) -> PiecewiseQuintic:
     """One coordinate of the blended swing (module docstring)."""
-    t0, t1 = a.t_start, a.t_end
+    t1 = a.t_end
     head_t = [t for t in a.t if t < t_r - 1e-12]
     head_coef: list[np.ndarray] = []
     for i, t in enumerate(head_t):
@@ -65,9 +66,7 @@ def _curve(a: PiecewiseQuintic, b: PiecewiseQuintic, t_r: float) -> PiecewiseQui
     )
     f[-1] = b.end_state  # lands exactly as b
     tail = [hermite_coefficients(knots[k + 1] - knots[k], *f[k], *f[k + 1]) for k in range(n)]
-    t_all = [*head_t, *knots.tolist()] if head_t else knots.tolist()
-    if head_t and abs(t_all[0] - t0) > 1e-12:
-        raise ValueError("swing blend: the head does not start at the swing's lift-off")
+    t_all = [*head_t, *knots.tolist()]
     return PiecewiseQuintic.from_parts(t_all, [*head_coef, *tail], f[-1].tolist())
 
 
