@@ -1,9 +1,10 @@
 """The planner process: ``python -m planner.main --run-dir D --scenario S``.
 
 Answers the controller's ``lola/plan/request`` (step index, CoM state at the boundary) with the
-step's plan on ``lola/plan/step`` and its timing on ``lola/plan/stats``; keeps the newest obstacle
-set from ``lola/env/obstacles`` for SSTA (when the planner supports it). It polls its ring
-channels every millisecond: a plan is ready within a few ms of the request (budget 20 ms).
+step's plan on ``lola/plan/step`` and its timing on ``lola/plan/stats``; keeps the union over
+sources of the ``lola/env/obstacles`` snapshots for SSTA (``rt_core.world.obstacle_union``, the
+controller's rule). It polls its ring channels every millisecond: a plan is ready within a few
+ms of the request (budget 20 ms).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from rt_core.group import GroupNode
 from rt_core.process_startup import GcPolicy, collect_when_idle, start_process
 from rt_core.walking.pattern import CoMState
 from rt_core.walking.step_sequence import walk_command_from_spec
-from rt_core.world.obstacle_watch import ObstacleWatch
+from rt_core.world.obstacle_union import obstacle_union
 from rt_core.world.scenario import load_scenario
 
 log = logging.getLogger("lola.planner")
@@ -85,17 +86,17 @@ def main(argv: list[str] | None = None) -> int:
                 ),
             )
 
-        watch = ObstacleWatch()  # the controller's rule: no planning around a refused snapshot
+        union = obstacle_union()  # the controller's rule: no planning around a refused snapshot
         while not node.stop_requested:
-            snaps = []
             for snap in node.receive(obstacles, msgs.KEY_OBSTACLES):
-                refused = watch.check(snap, node.now())
-                if refused is None:
-                    snaps.append(snap)
-                else:
+                refused = union.offer(snap, node.now())
+                if refused is not None:
                     node.rejections.add(refused, msgs.KEY_OBSTACLES)
-            if snaps and hasattr(planner, "set_obstacles") and not args.no_ssta:
-                planner.set_obstacles(msgs.obstacle_ssvs(snaps[-1]))
+            update = union.update(node.now())
+            for err in update.conflicts if update is not None else ():
+                node.rejections.add(err, msgs.KEY_OBSTACLES)
+            if update is not None and hasattr(planner, "set_obstacles") and not args.no_ssta:
+                planner.set_obstacles(update.items)
                 # the last plan sent, re-planned for what is new: before its step begins, or from
                 # a revision time within it (StepPlanner.revise)
                 now = node.now()

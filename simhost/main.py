@@ -3,7 +3,8 @@
 It creates the actuator bus (shared memory), emulates the robot in MuJoCo (the plant of
 ``--plant``/``--plant-seed`` or the scenario's [plant] table, ``simhost.plant``) and publishes
 ground truth on zenoh. Real objects arrive as ``lola/world/objects`` snapshots (the perception
-stub plays the scenario's timeline) and are placed in the obstacle pool.
+stub plays the scenario's timeline); the union over their sources (``rt_core.world.obstacle_union``)
+is placed in the obstacle pool.
 
 - realtime: the physics advances one control cycle (2 ms) per period of its own periodic loop,
   with the newest command on the bus, and catches up with the wall clock after a late period
@@ -47,7 +48,7 @@ from rt_core.model.posture import standing_configuration
 from rt_core.model.robot_model import RobotModel
 from rt_core.process_startup import GcPolicy, start_process
 from rt_core.rt_loop import PeriodicLoop
-from rt_core.world.objects import RealObject
+from rt_core.world.obstacle_union import world_union
 from rt_core.world.scenario import PLANT_PROFILES, load_scenario, resolve_plant
 from simhost.host import SimHost
 from simhost.plant import draw_plant
@@ -82,6 +83,7 @@ class SimProcess:
         self.bus = ShmBus.create(args.run_id, lockstep=args.mode == "lockstep", period_s=self.dt)
         self.side = self.bus.sim_side()
         self.objects_sub = self.node.subscribe(msgs.KEY_WORLD_OBJECTS, 16)
+        self.world = world_union()  # the real objects: the union over the sources' snapshots
         self._events_done = 0
         self._cycle = 0
         self._last_truth: dict | None = None
@@ -130,11 +132,16 @@ class SimProcess:
 
     # -- zenoh side ------------------------------------------------------------------------------
     def _sync_objects(self) -> None:
-        snaps = self.node.receive(self.objects_sub, msgs.KEY_WORLD_OBJECTS)
-        if snaps:
-            t = self.node.now()
-            objs = [RealObject.from_message(o, t) for o in snaps[-1]["objects"]]
-            self.host.set_objects(objs)
+        node, key = self.node, msgs.KEY_WORLD_OBJECTS
+        t = node.now()
+        for snap in node.receive(self.objects_sub, key):
+            if (err := self.world.offer(snap, t)) is not None:
+                node.rejections.add(err, key)
+        update = self.world.update(t)
+        if update is not None:
+            for err in update.conflicts:
+                node.rejections.add(err, key)
+            self.host.set_objects(list(update.items.values()))
 
     def _publish_truth(self) -> None:
         tr = self._last_truth

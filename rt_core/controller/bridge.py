@@ -23,11 +23,11 @@ from pathlib import Path
 
 from rt_core import messages as msgs
 from rt_core.controller.pipe_link import BridgeEnd
-from rt_core.controller.watchdog import ObstacleWatch
 from rt_core.group import GroupNode
 from rt_core.model.ssv_model import ssvs_key
 from rt_core.process_startup import GcPolicy, start_process
 from rt_core.walking.step_plan import StepPlan
+from rt_core.world.obstacle_union import obstacle_union
 
 log = logging.getLogger("lola.controller.bridge")
 LOOP_SILENT_S = 1.0  # s without a frame from the loop: no more heartbeats
@@ -65,7 +65,7 @@ class Bridge:
         self.start_sub = node.subscribe(msgs.KEY_START, 8)
         self.stop_sub = node.subscribe(msgs.KEY_STOP, 8)
         self.diff = ObstacleDiff()
-        self.watch = ObstacleWatch()
+        self.union = obstacle_union()  # each source's newest snapshot; their union goes to the loop
         self.stale_sent = False  # the loop was last told: the obstacles are stale
         self.started = False
         self.stop_sent = False
@@ -147,19 +147,19 @@ class Bridge:
                 self.end.send(("plan", time.monotonic(), plan))
 
     def _obstacles(self) -> None:
-        snap = None
+        """Every snapshot offered to the union (each source's newest counts: a later one of the
+        same source replaces it); the loop gets the union's changes."""
+        rejections, now = self.node.rejections, self.node.now()
         while (s := self.obstacle_sub.try_recv()) is not None:
-            snap = s  # only the newest counts (snapshots are idempotent)
-        if snap is None:
+            msg = rejections.decode(s.payload.to_bytes(), msgs.KEY_OBSTACLES)
+            if msg is not None and (err := self.union.offer(msg, now)) is not None:
+                rejections.add(err, msgs.KEY_OBSTACLES)
+        update = self.union.update(now)
+        if update is None:
             return
-        msg = self.node.rejections.decode(snap.payload.to_bytes(), msgs.KEY_OBSTACLES)
-        if msg is None:
-            return
-        err = self.watch.check(msg, self.node.now())
-        if err is not None:
-            self.node.rejections.add(err, msgs.KEY_OBSTACLES)
-            return
-        changed, removed = self.diff.update(msgs.obstacle_ssvs(msg))
+        for err in update.conflicts:
+            rejections.add(err, msgs.KEY_OBSTACLES)
+        changed, removed = self.diff.update(update.items)
         if changed or removed:
             self.end.send(("obstacles", changed, removed))
 
@@ -168,10 +168,10 @@ class Bridge:
         if not self.started:
             return
         now = self.node.now()
-        stale = self.watch.stale(now)
+        stale = self.union.stale(now)
         if stale != self.stale_sent:
             self.stale_sent = stale
-            self.end.send(("obstacle_age", stale, self.watch.age(now), self.watch.latest))
+            self.end.send(("obstacle_age", stale, self.union.age(now), self.union.latest))
 
 
 def main(argv: list[str] | None = None) -> int:

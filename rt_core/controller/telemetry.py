@@ -30,6 +30,7 @@ class TelemetryBuffer:
         self.w0, self.w1, self.e = z(6), z(6), z(6)
         self.d_obstacle, self.d_self = z(), z()
         self.active = np.zeros(size, dtype=np.int64)
+        self.obstacles = np.zeros(size, dtype=np.int64)
         self.support = np.zeros(size, dtype=np.int64)
         self.com_ref, self.com_est = z(3), z(3)
         self.zmp_ref, self.zmp_meas = z(2), z(2)
@@ -55,6 +56,7 @@ class TelemetryBuffer:
         self.d_obstacle[i] = min(ctrl.min_obstacle_distance, msgs.NO_DISTANCE)
         self.d_self[i] = min(ctrl.min_self_distance, msgs.NO_DISTANCE)
         self.active[i] = ctrl.active_pairs
+        self.obstacles[i] = ctrl.rca.engine.obstacle_count
         self.support[i] = SUPPORT_CODE[ref.support]
         self.com_ref[i] = ref.targets.com
         self.com_est[i] = est.com
@@ -79,6 +81,7 @@ class TelemetryBuffer:
             "d_obstacle": self.d_obstacle[:n].copy(),
             "d_self": self.d_self[:n].copy(),
             "active_pairs": self.active[:n].copy(),
+            "obstacles": self.obstacles[:n].copy(),
             "support": self.support[:n].copy(),
             "com_ref": self.com_ref[:n].copy(),
             "com_est": self.com_est[:n].copy(),

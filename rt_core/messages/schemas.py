@@ -161,6 +161,7 @@ def _check_unit(q: np.ndarray, where: str) -> None:
 
 #: telemetry fields that a controller may add for the report's plots (one entry per cycle)
 _OPTIONAL_PER_CYCLE = (
+    "obstacles",
     "support",
     "com_ref",
     "com_est",
@@ -460,6 +461,12 @@ SCHEMAS: dict[str, Schema] = {
                         IntArray(0, 1_000_000, MAX_BATCH),
                         "1",
                         "pairs closer than their activation distance",
+                    ),
+                    "obstacles": Field(
+                        IntArray(0, 1_000_000, MAX_BATCH),
+                        "1",
+                        "obstacles in the controller's set: the union over sources",
+                        required=False,
                     ),
                     "support": Field(
                         IntArray(0, 2, MAX_BATCH),

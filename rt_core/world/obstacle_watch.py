@@ -4,8 +4,9 @@ A snapshot older than the newest of its source (out of order), older than ``OBST
 on arrival (stale) or stamped more than ``FUTURE_MARGIN`` ahead of the receiver's clock is
 refused; an equal stamp is a harmless duplicate. The controller's bridge and the planner apply
 the same rule, so that the SSTA never plans (nor revises a step in the air) around a snapshot the
-controller refuses. Times are group time in s (docs/reliability.md, "Watchdogs and safe
-behaviour").
+controller refuses; the simulator host applies it to ``lola/world/objects``. What a receiver
+does with the accepted snapshots of several sources: ``rt_core.world.obstacle_union``. Times are
+group time in s (docs/reliability.md, "Watchdogs and safe behaviour").
 """
 
 from __future__ import annotations
@@ -26,16 +27,20 @@ class ObstacleWatch:
     """The newest snapshot stamp per source; refuses out-of-order, stale and future snapshots."""
 
     def __init__(
-        self, max_age: float = OBSTACLE_MAX_AGE, future_margin: float = FUTURE_MARGIN
+        self,
+        max_age: float = OBSTACLE_MAX_AGE,
+        future_margin: float = FUTURE_MARGIN,
+        channel: str = KEY_OBSTACLES,
     ) -> None:
         self.max_age = max_age
         self.future_margin = future_margin
+        self.channel = channel
         self.newest: dict[str, float] = {}
         self.latest = 0.0  # the newest accepted stamp over all sources; 0 = the group's start
 
     def check(self, msg: Mapping[str, Any], now: float) -> MessageError | None:
         """None and the stamp recorded if the snapshot ``msg`` (decoded) may be used at group time
-        ``now``; otherwise the reason (``bad_value`` on ``lola/env/obstacles``)."""
+        ``now``; otherwise the reason (``bad_value`` on the watch's channel)."""
         src, t = str(msg["source"]), float(msg["t"])
         prev = self.newest.get(src)
         why = None
@@ -52,7 +57,7 @@ class ObstacleWatch:
                 f"arrival (at most {self.max_age:g} s): stale"
             )
         if why is not None:
-            return MessageError("bad_value", why, KEY_OBSTACLES)
+            return MessageError("bad_value", why, self.channel)
         self.newest[src] = t
         self.latest = max(self.latest, t)
         return None

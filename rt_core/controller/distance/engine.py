@@ -241,6 +241,10 @@ class DistanceEngine:
         return tuple(self._obstacles)
 
     @property
+    def obstacle_count(self) -> int:
+        return len(self._obstacles)
+
+    @property
     def cull_queries(self) -> int:
         """Broadphase tree queries made (the others used the cached candidates)."""
         return self._broadphase.queries
