@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 from params import PLAIN_PATTERN
 
+from deploy import cli
 from deploy.record.recorder import RunRecorder
-from deploy.report.build import build_report, format_text
+from deploy.report.build import ObstaclesRead, build_report, format_text
 from rt_core import messages as msgs
 from rt_core.walking.pattern import plan_walk
 from rt_core.walking.step_sequence import WalkCommand
@@ -43,9 +44,13 @@ def _telemetry(cycles, wake):
 
 @pytest.fixture()
 def recording(tmp_path):
+    return write_recording(tmp_path / "run.mcap")
+
+
+def write_recording(path, contact: bool = True):
+    """The hand-made run: 3 steps, 1,000 cycles; with ``contact`` a robot-obstacle contact."""
     plans = plan_walk(WalkCommand(n_steps=2, step_length=0.3), PLAIN_PATTERN)
     swings = [p for p in plans if p.swing]
-    path = tmp_path / "run.mcap"
     with RunRecorder(path, background_flush=False) as rec:
         rec.write(
             msgs.KEY_RUN_INFO,
@@ -94,12 +99,18 @@ def recording(tmp_path):
                     stance_position=[xs + sx, ys + sy, 0.0],
                 ),
             )
-        rec.write(
-            msgs.KEY_EVENTS,
-            _msg(
-                msgs.KEY_EVENTS, 1.0, kind="contact", a="r_foot", b="box", contact="robot_obstacle"
-            ),
-        )
+        if contact:
+            rec.write(
+                msgs.KEY_EVENTS,
+                _msg(
+                    msgs.KEY_EVENTS,
+                    1.0,
+                    kind="contact",
+                    a="r_foot",
+                    b="box",
+                    contact="robot_obstacle",
+                ),
+            )
         rec.write(
             msgs.KEY_EVENTS,
             _msg(msgs.KEY_EVENTS, 1.5, kind="contact", a="l_foot", b="r_foot", contact="self"),
@@ -169,7 +180,12 @@ def test_report_figures(recording):
     p = r["planner"]
     assert p["plans"] == 4 and p["late_plans"] == 1
     assert p["plan_time_ms"]["max"] == pytest.approx(30.0)
-    assert r["inputs"] == {"obstacle_messages": 1, "rejected": 3}
+    assert r["inputs"] == {
+        "obstacle_messages": 1,
+        "rejected": 3,
+        "obstacle_sources": {"perception": 1},
+        "obstacle_conflicts": 0,
+    }
     assert "FAILURE" in format_text(r)
 
 
@@ -181,3 +197,137 @@ def test_a_truncated_recording_still_reports(recording, tmp_path):
     r = build_report(cut)
     assert r["recording"]["complete"] is False
     assert r["scenario"] == "handmade"
+
+
+# ---- lola report: what it refuses, and its exit status ------------------------------------------
+
+
+def _report(path, capsys) -> tuple[int, str, str]:
+    code = cli.main(["report", str(path)])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def _mcap_without_our_metadata(path) -> None:
+    """A valid MCAP file of someone else's: one JSON channel, no lola.run, no lola topics."""
+    from mcap.writer import Writer
+
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile="", library="someone else")
+        schema = w.register_schema("point", "jsonschema", b"{}")
+        ch = w.register_channel("/points", "json", schema)
+        for i in range(10):
+            w.add_message(ch, log_time=i, data=json.dumps({"x": i}).encode(), publish_time=i)
+        w.add_metadata("other", {"k": "v"})
+        w.finish()
+
+
+def _only_run_info(path) -> None:
+    """Our recording of a group that never ran: the run information, no controller cycles."""
+    with RunRecorder(path, metadata={"scenario": "flat"}, background_flush=False) as rec:
+        rec.write(
+            msgs.KEY_RUN_INFO,
+            _msg(
+                msgs.KEY_RUN_INFO,
+                0.0,
+                scenario="flat",
+                mode="realtime",
+                rca=True,
+                ssta=True,
+                steps_planned=3,
+                duration=5.0,
+            ),
+        )
+
+
+@pytest.mark.parametrize(
+    "make, words",
+    [
+        (lambda p, real: p.write_bytes(b""), "empty file"),
+        (lambda p, real: p.write_text("hello\n"), "not an MCAP recording"),
+        (lambda p, real: p.write_text(""), "empty file"),
+        (lambda p, real: p.write_bytes(real[:4]), "truncated MCAP header"),
+        (lambda p, real: p.write_bytes(real[:8]), "truncated MCAP header"),
+        (lambda p, real: p.write_bytes(real[:13]), "truncated MCAP header"),
+        (lambda p, real: p.write_bytes(real[:24]), "truncated MCAP header"),
+        (lambda p, real: p.write_bytes(real[:400]), "no run metadata"),
+        (lambda p, real: p.write_bytes(b"\x89MCAP0\r\n\x02" + bytes(40)), "no header record"),
+        (lambda p, real: _mcap_without_our_metadata(p), "no run metadata"),
+        (lambda p, real: _only_run_info(p), "no controller cycles"),
+    ],
+    ids=[
+        "empty",
+        "text",
+        "empty-text",
+        "cut-4",
+        "cut-8",
+        "cut-13",
+        "cut-24",
+        "cut-400",
+        "bad-record",
+        "foreign-mcap",
+        "no-cycles",
+    ],
+)
+def test_report_refuses_what_is_no_recording_of_a_run(tmp_path, capsys, make, words) -> None:
+    real = write_recording(tmp_path / "real.mcap", contact=False)[0].read_bytes()
+    bad = tmp_path / "bad.mcap"
+    make(bad, real)
+    code, out, err = _report(bad, capsys)
+    assert code == 2, (code, out, err)
+    assert out == "" and "SUCCESS" not in err
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"lola report: {bad}: "), err
+    assert words in err, err
+
+
+def test_report_exit_status_says_success_or_failure(tmp_path, capsys) -> None:
+    ok, _ = write_recording(tmp_path / "ok.mcap", contact=False)
+    code, out, _ = _report(ok, capsys)
+    assert code == 0 and "SUCCESS" in out
+    failed, _ = write_recording(tmp_path / "contact.mcap", contact=True)
+    code, out, _ = _report(failed, capsys)
+    assert code == 1 and "FAILURE" in out
+    code, _, err = _report(tmp_path / "nowhere.mcap", capsys)
+    assert code == 2 and "no such recording" in err
+
+
+def test_success_needs_a_walk_the_recording_shows(tmp_path) -> None:
+    """Cycles but no truth, or no step planned: not a success, even with nothing going wrong."""
+    path = tmp_path / "bare.mcap"
+    with RunRecorder(path, background_flush=False) as rec:
+        rec.write(
+            msgs.KEY_RUN_INFO,
+            _msg(
+                msgs.KEY_RUN_INFO,
+                0.0,
+                scenario="bare",
+                mode="realtime",
+                rca=True,
+                ssta=True,
+                steps_planned=0,
+                duration=5.0,
+            ),
+        )
+        rec.write(msgs.KEY_TELEMETRY, _telemetry(list(range(100)), np.zeros(100)))
+    r = build_report(path)
+    assert r["walking"]["steps_planned"] == 0 and r["controller"]["cycles"] == 100
+    assert r["success"] is False
+
+
+def test_the_report_reads_obstacles_as_the_union_over_sources() -> None:
+    """Per-source counts, and a conflict when two sources claim one id at once (counted once)."""
+    read = ObstaclesRead()
+
+    def snap(source, t, *ids):
+        return {"source": source, "t": t, "obstacles": [{"id": i} for i in ids]}
+
+    for k in range(10):
+        t = 0.05 * k
+        read.add(snap("perception", t, "box"))
+        read.add(snap("eco", t + 0.01, "eco-1", "box" if k >= 5 else "eco-2"))
+    assert read.messages == 20 and read.sources == {"perception": 10, "eco": 10}
+    assert read.union.conflicts == 1
+    items, owner = read.union.union()
+    assert owner == {"box": "eco", "eco-1": "eco"}  # "eco" sorts before "perception"

@@ -20,7 +20,7 @@ cycle that started more than ``MISS_LATENCY`` late, or a skipped one.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +31,7 @@ from deploy.record.recorder import CONFIG_METADATA
 from rt_core import messages as msgs
 from rt_core.config import default_config
 from rt_core.controller.watchdog import PLAN_CONTINUITY
+from rt_core.world.obstacle_union import SnapshotUnion
 
 SCHEMA = "lola.report/1"
 TOUCHDOWN_WINDOW = (-0.3, 0.5)  # s around the planned touchdown
@@ -65,12 +66,37 @@ class RunData:
     gaps: list[
         tuple[float, float]
     ] = ()  # group time between segments (last truth, first truth of the next)
+    obstacle_sources: dict[str, int] = field(default_factory=dict)  # source -> snapshots
+    obstacle_conflicts: int = 0  # ids claimed by two sources (obstacles_read)
+
+
+class ObstaclesRead:
+    """The report's reading of ``lola/env/obstacles``: the snapshots per source, replayed through
+    the receivers' union (``rt_core.world.obstacle_union``) at their own stamps, which counts the
+    ids two sources claimed at once (only ids matter here, not the geometry)."""
+
+    def __init__(self) -> None:
+        self.messages = 0
+        self.sources: dict[str, int] = {}
+        self.union: SnapshotUnion = SnapshotUnion(
+            lambda msg, _now: {str(o.get("id")): None for o in msg.get("obstacles") or ()}
+        )
+
+    def add(self, d: Any) -> None:
+        self.messages += 1
+        if not isinstance(d, dict) or "source" not in d or "t" not in d:
+            return
+        src = str(d["source"])
+        self.sources[src] = self.sources.get(src, 0) + 1
+        t = float(d["t"])
+        if self.union.offer(d, t) is None:
+            self.union.update(t)
 
 
 def load_run(path: str | Path) -> RunData:
     info: dict = {}
     plans, stats, truth, events, tel = [], [], [], [], []
-    obstacles = 0
+    obstacles = ObstaclesRead()
     rejected_by_process: dict[str, int] = {}
     segments, notes, spans = [], [], []
     for seg, seg_path in enumerate(recording_segments(path)):
@@ -79,7 +105,7 @@ def load_run(path: str | Path) -> RunData:
         for m in rec.messages():
             _gather(m, seg, info, plans, stats, truth, events, tel, rejected_by_process)
             if m.topic == msgs.KEY_OBSTACLES:
-                obstacles += 1
+                obstacles.add(m.data)
         segments.append(
             {"path": str(seg_path), "complete": not rec.truncated, "messages": rec.count}
         )
@@ -102,12 +128,14 @@ def load_run(path: str | Path) -> RunData:
         _join_telemetry(tel),
         truth,
         events,
-        obstacles,
+        obstacles.messages,
         sum(rejected_by_process.values()),
         all(s["complete"] for s in segments),
         "; ".join(notes),
         segments,
         gaps,
+        obstacles.sources,
+        obstacles.union.conflicts,
     )
 
 
@@ -367,10 +395,12 @@ def report_of(run: RunData, path: str | Path) -> dict[str, Any]:
     config_meta = run_metadata(path, CONFIG_METADATA)  # read once: period and config section
     period = recorded_period(config_meta)
     t = run.telemetry.get("t_cycle", np.zeros(1))
+    controller = controller_section(run, period)
     success = (
         collisions["robot_obstacle_contacts"] == 0
         and not walking["fell"]
         and walking["steps_completed"] == walking["steps_planned"]
+        and shows_a_walk(run, walking, controller)
     )
     return {
         "schema": SCHEMA,
@@ -382,12 +412,78 @@ def report_of(run: RunData, path: str | Path) -> dict[str, Any]:
         "walking": walking,
         "collisions": collisions,
         "ssta": ssta_section(run),
-        "controller": controller_section(run, period),
+        "controller": controller,
         "planner": planner_section(run),
-        "inputs": {"obstacle_messages": run.obstacle_messages, "rejected": run.rejected},
+        "inputs": {
+            "obstacle_messages": run.obstacle_messages,
+            "rejected": run.rejected,
+            "obstacle_sources": dict(run.obstacle_sources),
+            "obstacle_conflicts": run.obstacle_conflicts,
+        },
         "recording": {"complete": run.complete, "note": run.note, "segments": run.segments or []},
         "config": config_section(config_meta),
     }
+
+
+def shows_a_walk(run: RunData, walking: dict[str, Any], controller: dict[str, Any]) -> bool:
+    """The recording can show a completed walk at all: the run's information, controller cycles,
+    the simulator's truth and at least one planned step (without them ``success`` is false)."""
+    return (
+        bool(run.info)
+        and controller["cycles"] > 0
+        and bool(run.truth)
+        and walking["steps_planned"] > 0
+    )
+
+
+class UnusableRecording(ValueError):
+    """The file is not a recording of this project that a report can be made of (one line)."""
+
+
+#: the first bytes of every MCAP file (the MCAP specification's magic)
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def check_file(path: str | Path) -> None:
+    """UnusableRecording unless ``path`` is a file that starts with a whole MCAP header: the magic,
+    then the Header record (opcode 0x01, a little-endian uint64 length, that many bytes)."""
+    p = Path(path)
+    if not p.is_file():
+        raise UnusableRecording("no such recording")
+    size = p.stat().st_size
+    if size == 0:
+        raise UnusableRecording("empty file: not an MCAP recording")
+    n = len(MCAP_MAGIC)
+    with open(p, "rb") as f:
+        head = f.read(n + 9)
+    cut = UnusableRecording(f"truncated MCAP header: the file ends after {size} bytes")
+    if head[:n] != MCAP_MAGIC:
+        if len(head) < n and MCAP_MAGIC.startswith(head):
+            raise cut
+        raise UnusableRecording(
+            f"not an MCAP recording: it starts with {head[:n]!r}, not the MCAP magic"
+        )
+    if len(head) < n + 9:
+        raise cut
+    if head[n] != 0x01:
+        raise UnusableRecording("not an MCAP recording: no header record after the MCAP magic")
+    if size < n + 9 + int.from_bytes(head[n + 1 :], "little"):
+        raise cut
+
+
+def check_run(run: RunData, path: str | Path) -> None:
+    """UnusableRecording unless the recording read as ``run`` is one of this project's runs: its
+    run metadata (the ``lola.run`` record or a ``lola/run/info`` message) and controller cycles."""
+    read = f"{sum(s['messages'] for s in run.segments or ())} messages read"
+    if not run.info and not run_metadata(path):
+        raise UnusableRecording(
+            "no run metadata (no lola.run record, no lola/run/info message): "
+            f"not a recording of a lola run ({read})"
+        )
+    if run.telemetry.get("cycle", np.zeros(0)).size == 0:
+        raise UnusableRecording(
+            f"no controller cycles (no lola/ctrl/telemetry message): nothing to report ({read})"
+        )
 
 
 def recorded_period(meta: dict[str, str]) -> float:
@@ -447,8 +543,9 @@ def format_text(r: dict[str, Any]) -> str:
         f"              compute us    {_pct(k['compute_us'])}",
         f"  planner     {p['plans']} plans, {p['late_plans']} late, plan time ms "
         f"{_pct(p['plan_time_ms'])}",
-        f"  inputs      {r['inputs']['obstacle_messages']} obstacle messages, "
-        f"{r['inputs']['rejected']} rejected",
+        f"  inputs      {r['inputs']['obstacle_messages']} obstacle messages"
+        + _sources(r["inputs"])
+        + f", {r['inputs']['rejected']} rejected",
     ]
     if "plant" in r:
         lines.insert(1, f"  plant       {r['plant']['profile']}, seed {r['plant']['seed']}")
@@ -464,6 +561,16 @@ def format_text(r: dict[str, Any]) -> str:
     if not r["recording"]["complete"]:
         lines.append(f"  recording   {r['recording']['note']}")
     return "\n".join(lines)
+
+
+def _sources(inputs: dict[str, Any]) -> str:
+    """ " (perception 120, eco 80; 1 id conflict)" when more than one source published."""
+    src = inputs.get("obstacle_sources") or {}
+    if len(src) < 2 and not inputs.get("obstacle_conflicts"):
+        return ""
+    shown = ", ".join(f"{k} {v}" for k, v in sorted(src.items()))
+    n = inputs.get("obstacle_conflicts", 0)
+    return f" ({shown}; {n} id conflict{'' if n == 1 else 's'})"
 
 
 def _m(v: float) -> str:
