@@ -2,15 +2,15 @@
 
 Order: recorder, simulator host, controller, planner, perception (each a child with its log in the
 run directory). Once every child reports ``ready`` it publishes ``lola/run/info`` and
-``lola/sys/start`` (``t0_wall`` ``START_DELAY`` ahead, repeated until all run), then supervises:
-the end of the duration, Ctrl-C or SIGTERM stop the group cleanly (exit 0); a child that exits,
-fails or stops its heartbeat stops it with a non-zero exit naming the child, after bringing the
-robot to rest where it can (``_settle``); a dead or stalled recorder is replaced by its spare
-writing the next segment (at most ``MAX_RECORDER_RESTARTS``). The stop goes to the controller
-first and to the recorder last; the run directory (under /tmp: socket paths are limited to 107
-bytes) is cleaned up, and ``runs/current`` names it while the group runs. Why this order and what
-the robot does in each failure: docs/architecture.md, "Life cycle and clock", and
-docs/reliability.md."""
+``lola/sys/start`` (``t0_wall`` ``START_DELAY`` ahead, repeated until all run, then every
+``START_REPEAT`` for clients that join late), then supervises: the end of the duration, Ctrl-C
+or SIGTERM stop the group cleanly (exit 0); a child that exits, fails or stops its heartbeat
+stops it with a non-zero exit naming the child, after bringing the robot to rest where it can
+(``_settle``); a dead or stalled recorder is replaced by its spare writing the next segment (at
+most ``MAX_RECORDER_RESTARTS``). The stop goes to the controller first and to the recorder last;
+the run directory (under /tmp: socket paths are limited to 107 bytes) is cleaned up, and
+``runs/current`` names it while the group runs. Why this order and what the robot does in each
+failure: docs/architecture.md, "Life cycle and clock", and docs/reliability.md."""
 
 from __future__ import annotations
 
@@ -35,6 +35,9 @@ from rt_core.rt_loop import cpu_resume_latency, set_cpu_resume_latency
 
 STARTUP_TIMEOUT = 90.0  # s: importing MuJoCo and pinocchio on a loaded 2-core machine takes a while
 START_DELAY = 0.5  # s between the start message and group time 0
+#: s between repeats of the start message while the group runs: a client that joins late learns
+#: t0 from it (docs/channels.md, "Clients from outside the group")
+START_REPEAT = 1.0
 STOP_GRACE = 5.0  # s
 HEARTBEAT_TIMEOUT = 5.0  # s
 # s: longest wait for the controller to stand after a planner or perception failure
@@ -477,11 +480,15 @@ class Launcher:
             for c in self.children:
                 c.last_heartbeat = time.monotonic()
             end_wall = t0 + o.duration
+            repeat = time.monotonic() + START_REPEAT
             while time.time() < end_wall and not self.interrupted:
                 self._poll_status(sub)
                 self._check_children()
                 self._recorder_joined()
                 self.node.tick()
+                if time.monotonic() >= repeat:  # for late joiners: the group's t0
+                    repeat += START_REPEAT
+                    self.node.publish(msgs.KEY_START, start)
                 time.sleep(0.05)
             self.completed = True
             code = self._stop("interrupted" if self.interrupted else "end of the run")

@@ -48,7 +48,7 @@ from rt_core.model.posture import standing_configuration
 from rt_core.model.robot_model import RobotModel
 from rt_core.process_startup import GcPolicy, start_process
 from rt_core.rt_loop import PeriodicLoop
-from rt_core.world.obstacle_union import world_union
+from rt_core.world.obstacle_union import newest_per_source, world_union
 from rt_core.world.scenario import PLANT_PROFILES, load_scenario, resolve_plant
 from simhost.host import SimHost
 from simhost.plant import draw_plant
@@ -134,7 +134,7 @@ class SimProcess:
     def _sync_objects(self) -> None:
         node, key = self.node, msgs.KEY_WORLD_OBJECTS
         t = node.now()
-        for snap in node.receive(self.objects_sub, key):
+        for snap in newest_per_source(node.receive(self.objects_sub, key)):
             if (err := self.world.offer(snap, t)) is not None:
                 node.rejections.add(err, key)
         update = self.world.update(t)

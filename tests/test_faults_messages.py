@@ -61,9 +61,8 @@ def test_duplicate_reordered_stale_and_future_messages_are_refused_and_counted(t
             run.put(msgs.KEY_PLAN_STEP, m)
         run.until_time(3.0)
         put = run.session.put
-        # perception is held for these 0.25 s (its obstacles stay younger than the 0.5 s limit): its
-        # snapshots would otherwise land in the same 2 ms turn of the controller's bridge as one of
-        # these, and the bridge looks at the newest snapshot of each turn only
+        # perception is held for these 0.25 s (its obstacles stay younger than the 0.5 s limit), so
+        # that the sequence of snapshots each receiver sees is exactly this one
         with run.paused("perception"):
             time.sleep(0.06)
             marks["obstacles"] = now = run.now()
@@ -82,7 +81,7 @@ def test_duplicate_reordered_stale_and_future_messages_are_refused_and_counted(t
             time.sleep(0.03)
         run.until_time(7.0)  # the walk is over, the robot stands
         last = run.plans[max(run.plans)]
-        # the control obstacle stays until perception's next snapshot
+        # the control obstacle stays until its source expires (0.5 s: the union over sources)
         with run.paused("perception"):
             marks["control"] = run.now()
             put(
@@ -102,7 +101,6 @@ def test_duplicate_reordered_stale_and_future_messages_are_refused_and_counted(t
     before = out.d_obstacle(0.0, marks["control"])
     assert before and min(before) == 1000.0, min(before)
     # the control: the same kind of snapshot, fresh, is used at once
-    # (and dropped at perception's next one)
     after = out.d_obstacle(marks["control"], marks["control"] + 0.5)
     assert after and min(after) < 0.15, min(after)
     final = out.final_status("controller")

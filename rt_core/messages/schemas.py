@@ -666,9 +666,10 @@ SCHEMAS: dict[str, Schema] = {
                 },
             ),
             "launcher",
-            "every process",
+            "every process, outside clients",
             "Start of the run: every process counts group time from t0_wall. Repeated by the "
-            "launcher until every process reports running; idempotent.",
+            "launcher until every process reports running, then once a second while the group "
+            "runs (a client that joins late learns t0 from it); idempotent.",
         ),
         Schema(
             "stop",

@@ -152,6 +152,20 @@ class SnapshotUnion(Generic[T]):
         return self.watch.latest
 
 
+def newest_per_source(snaps: list[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    """Of a batch of decoded snapshots, each source's newest (the highest ``t``, the later one of
+    equal stamps), in the order of their sources' first appearance: the others are superseded
+    before they could be used, so they are neither offered nor refused. The simulator host reads
+    its world snapshots so: perception publishes from the start message on, half a second before
+    the simulation's first cycle, and the queued early ones would count as stale."""
+    out: dict[str, Mapping[str, Any]] = {}
+    for m in snaps:
+        s = str(m["source"])
+        if s not in out or float(m["t"]) >= float(out[s]["t"]):
+            out[s] = m
+    return list(out.values())
+
+
 def obstacle_union(**kw: Any) -> SnapshotUnion:
     """The union of ``lola/env/obstacles`` snapshots: obstacle id -> its SSVs."""
     return SnapshotUnion(lambda msg, _now: obstacle_ssvs(msg), KEY_OBSTACLES, **kw)
