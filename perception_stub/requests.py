@@ -226,8 +226,8 @@ def validate_request(value: Any) -> Request:
             raw = {k: _lists(v) for k, v in body["object"].items() if v is not None}
             try:
                 return AddObject(parse_object(raw, "request"))
-            except ScenarioError as exc:
-                raise MessageError("bad_value", str(exc)) from None
+            except ScenarioError as exc:  # every problem, on one line
+                raise MessageError("bad_value", "; ".join(str(exc).splitlines())) from None
         if op == "add_ssv":
             try:
                 parts = tuple(
@@ -235,7 +235,7 @@ def validate_request(value: Any) -> Request:
                     for i, p in enumerate(body["parts"])
                 )
             except SSVModelError as exc:
-                raise MessageError("bad_value", str(exc)) from None
+                raise MessageError("bad_value", "; ".join(str(exc).splitlines())) from None
             return AddSSV(body["id"], parts)
         if op == "remove":
             return Remove(body["id"])

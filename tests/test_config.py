@@ -13,7 +13,7 @@ import pytest
 import tomllib
 from mcap.reader import make_reader
 
-from rt_core.config import ConfigError, default_config, load_config
+from rt_core.config import ConfigError, default_config, load_config, load_config_file
 from rt_core.config.tree import DEFAULTS_FILE
 from rt_core.config.typed import flatten
 from rt_core.world.scenario import ScenarioError, loads_scenario
@@ -178,3 +178,18 @@ def test_the_process_group_hands_every_process_the_same_configuration(tmp_path):
     z96, z97 = (standing_configuration(robot, com_height=h)[2] for h in (0.96, 0.97))
     torso_z = first["lola/sim/truth"]["base"]["pos"][2]  # the simulator host started at 0.96
     assert abs(torso_z - z96) < abs(torso_z - z97)
+
+
+def test_a_configuration_file_with_three_errors_names_the_file_and_each_key(tmp_path):
+    doc = json.loads(default_config().to_json())
+    doc["robot"]["com_height"] = 3.0
+    doc["controller"]["rca"]["colour"] = "red"
+    doc["controller"]["rca"]["obstacle"]["activation"] = "far"
+    path = tmp_path / "run.json"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(ConfigError) as info:
+        load_config_file(path)
+    lines = str(info.value).splitlines()
+    assert len(lines) == 3 and all(line.startswith(f"{path}: ") for line in lines), lines
+    for key in ("robot.com_height", "controller.rca.colour", "controller.rca.obstacle.activation"):
+        assert any(line.startswith(f"{path}: {key}: ") for line in lines), (key, lines)

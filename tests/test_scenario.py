@@ -271,3 +271,35 @@ def test_the_soak_keeps_its_obstacles_off_the_path() -> None:
         for t in (o.appear_at, min(o.vanish_at, soak.walk.steps * soak.walk.step_time)):
             c = np.asarray(o.position[:2]) + np.asarray(o.velocity[:2]) * (t - o.appear_at)
             assert np.min(np.linalg.norm(feet - c, axis=1)) - half > 0.7, o.id
+
+
+def test_a_file_with_three_different_errors_names_all_three(tmp_path: Path) -> None:
+    """An unknown key, a negative size and a value of the wrong type: one error each, all named
+    with the file and the key (issue 18: the loader used to stop at the first)."""
+    text = (
+        BASE.replace("yaw = 0.1", 'yaw = 0.1\ncolour = "red"', 1)
+        .replace("size = [0.1]", "size = [-0.1]", 1)
+        .replace("steps = 4", 'steps = "four"', 1)
+    )
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(write(tmp_path, text))
+    lines = str(info.value).splitlines()
+    assert lines == info.value.errors and len(lines) == 3, lines
+    assert any(e.startswith("case.toml: object 'box' colour: unknown key") for e in lines)
+    assert any(e.startswith("case.toml: object 'ball' size[0]: must be > 0") for e in lines)
+    assert any(e.startswith("case.toml: walk.steps: must be an integer") for e in lines)
+
+
+def test_every_problem_is_collected_and_the_message_lists_twenty(tmp_path: Path) -> None:
+    objects = "".join(
+        f'[[object]]\nid = "o{i}"\nshape = "box"\nsize = [0.1, -0.2, 0.1]\nposition = [1, 0, 0]\n'
+        for i in range(25)
+    )
+    text = BASE.split("[[object]]")[0] + objects + '[plant]\nprofile = "soft"\n'
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(write(tmp_path, text))
+    errs = info.value.errors
+    assert len(errs) == 26 and errs[-1].startswith("case.toml: plant.profile: must be one of")
+    lines = str(info.value).splitlines()
+    assert len(lines) == 21 and lines[-1] == "case.toml: ... and 6 more", lines[-3:]
+    assert all(f"object 'o{i}' size[1]: must be > 0" in lines[i] for i in range(20))

@@ -211,3 +211,18 @@ def test_mujoco_collision_geoms_are_the_ssvs(lola: RobotModel):
 
 def test_generated_mjcf_equals_committed_file(lola: RobotModel):
     assert build_mjcf.build_xml() == lola.mjcf_path.read_text()
+
+
+def test_a_file_with_three_errors_names_all_three(tmp_path: Path, lola: RobotModel):
+    bad = _sub("radius = 0.035 }", "radius = -0.035 }")(GOOD)
+    bad = _sub('type = "point"', 'type = "box"')(bad)
+    bad = _sub('schema = "lola.ssv/1"', 'schema = "lola.ssv/1"\ncolour = "red"')(bad)
+    path = tmp_path / "lola_ssv.toml"
+    path.write_text(bad)
+    with pytest.raises(SSVModelError) as info:
+        load_ssv_model(path, parent_of=lola.body_parent)
+    lines = str(info.value).splitlines()
+    assert len(lines) == 3 and lines == info.value.errors, lines
+    assert "lola_ssv.toml: colour: unknown key" in lines
+    assert any(e.startswith("lola_ssv.toml: segment 'r_toe' ssv[0].radius: must be") for e in lines)
+    assert any(e.startswith("lola_ssv.toml: segment 'head' ssv[0].type: must be") for e in lines)

@@ -18,7 +18,16 @@ from collections.abc import Mapping
 from typing import Any, TypeVar
 
 T = TypeVar("T")
+#: errors listed at most by a file's error message (configuration, scenario and SSV files)
 MAX_ERRORS = 20
+
+
+def listed(lines: list[str], source: str) -> str:
+    """The first ``MAX_ERRORS`` of ``lines``, one per line, then "<source>: ... and N more"."""
+    shown = lines[:MAX_ERRORS]
+    if len(lines) > len(shown):
+        shown = [*shown, f"{source}: ... and {len(lines) - len(shown)} more"]
+    return "\n".join(shown)
 
 
 class ConfigError(ValueError):
@@ -27,12 +36,7 @@ class ConfigError(ValueError):
     def __init__(self, errors: list[str], source: str = "configuration") -> None:
         self.errors = list(errors)
         self.source = source
-        shown = self.errors[:MAX_ERRORS]
-        more = len(self.errors) - len(shown)
-        lines = [f"{source}: {e}" for e in shown]
-        if more > 0:
-            lines.append(f"{source}: ... and {more} more")
-        super().__init__("\n".join(lines))
+        super().__init__(listed([f"{source}: {e}" for e in self.errors], source))
 
 
 def param(lo: float | None = None, hi: float | None = None, unit: str = "", doc: str = "") -> Any:

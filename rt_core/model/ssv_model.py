@@ -6,7 +6,8 @@ few SSVs given in the link frame. The file also lists the self-collision pairs, 
 paired with obstacles, and the whole-robot bounding line (BBL).
 
 Errors name the file, the segment and the field, e.g.
-``lola_ssv.toml: segment 'r_foot' ssv[1].radius: must be a finite number > 0, got -0.03``.
+``lola_ssv.toml: segment 'r_foot' ssv[1].radius: must be a finite number > 0, got -0.03``; a
+file's every problem is listed at once (the first ``MAX_ERRORS``, one per line).
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 import tomllib
+
+from rt_core.config.typed import listed
 
 SCHEMA = "lola.ssv/1"
 MODEL_DIR = Path(__file__).resolve().parent
@@ -34,7 +37,12 @@ MAX_RADIUS = 100.0
 
 
 class SSVModelError(ValueError):
-    """A collision-model file is malformed; the message names file, segment and field."""
+    """A collision-model file is malformed: ``errors`` holds every problem found, each naming file,
+    segment and field; the message lists the first ``MAX_ERRORS``, one per line."""
+
+    def __init__(self, message: str | list[str], source: str = "") -> None:
+        self.errors = [message] if isinstance(message, str) else list(message)
+        super().__init__(listed(self.errors, source or "collision model"))
 
 
 @dataclass(frozen=True)
@@ -105,10 +113,6 @@ class SSVModel:
         return sum(len(s.ssvs) for s in self.segments.values())
 
 
-def _fail(path: str, where: str, msg: str) -> SSVModelError:
-    return SSVModelError(f"{path}: {where}: {msg}")
-
-
 _SHOWN = reprlib.Repr()
 _SHOWN.maxstring = _SHOWN.maxother = 80
 _SHOWN.maxlist = _SHOWN.maxtuple = 8
@@ -142,45 +146,70 @@ def _finite_number(x: object) -> bool:
         return False
 
 
-def _finite_vec3_list(value: object, n: int, path: str, where: str) -> np.ndarray:
+def _finite_vec3_list(
+    value: object, n: int, path: str, where: str, errs: list[str]
+) -> np.ndarray | None:
+    """``n`` points of 3 finite coordinates within +-MAX_COORD; None (problems added) otherwise."""
     if not isinstance(value, list) or len(value) != n:
-        raise _fail(path, where, f"must be a list of {n} points [x, y, z], got {shown(value)}")
+        errs.append(f"{path}: {where}: must be a list of {n} points [x, y, z], got {shown(value)}")
+        return None
+    ok = True
     for i, p in enumerate(value):
         if not isinstance(p, list) or len(p) != 3 or not all(_finite_number(c) for c in p):
-            raise _fail(path, f"{where}[{i}]", f"must be 3 finite numbers, got {shown(p)}")
-        if any(abs(c) > MAX_COORD for c in p):
-            raise _fail(
-                path,
-                f"{where}[{i}]",
-                f"coordinates must be within +-{MAX_COORD:g} m, got {shown(p)}",
+            errs.append(f"{path}: {where}[{i}]: must be 3 finite numbers, got {shown(p)}")
+            ok = False
+        elif any(abs(c) > MAX_COORD for c in p):
+            errs.append(
+                f"{path}: {where}[{i}]: coordinates must be within +-{MAX_COORD:g} m, "
+                f"got {shown(p)}"
             )
-    return np.array(value, dtype=float)
+            ok = False
+    return np.array(value, dtype=float) if ok else None
 
 
 def parse_ssv(raw: object, path: str, where: str) -> SSV:
-    """One SSV from its table form {type, points, radius}; errors name ``path`` and ``where``."""
+    """One SSV from its table form {type, points, radius}; SSVModelError listing every problem,
+    each naming ``path`` and ``where``."""
+    errs: list[str] = []
+    ssv = ssv_problems(raw, path, where, errs)
+    if ssv is None:
+        raise SSVModelError(errs, path)
+    return ssv
+
+
+def ssv_problems(raw: object, path: str, where: str, errs: list[str]) -> SSV | None:
+    """The SSV of the table ``raw``, or None with every problem appended to ``errs`` (lines
+    "<path>: <where>...: <what>")."""
+    n = len(errs)
+
+    def fail(at: str, msg: str) -> None:
+        errs.append(f"{path}: {at}: {msg}")
+
     if not isinstance(raw, dict):
-        raise _fail(path, where, f"must be a table {{type, points, radius}}, got {shown(raw)}")
-    unknown = set(raw) - {"type", "points", "radius"}
-    if unknown:
-        raise _fail(path, f"{where}.{sorted(unknown)[0]}", "unknown key")
+        fail(where, f"must be a table {{type, points, radius}}, got {shown(raw)}")
+        return None
+    for key in sorted(set(raw) - {"type", "points", "radius"}, key=str):
+        fail(f"{where}.{key}", "unknown key")
     kind = raw.get("type")
-    if not isinstance(kind, str) or kind not in CORE_POINTS:  # a TOML array or table is unhashable
-        raise _fail(
-            path, f"{where}.type", f"must be one of {sorted(CORE_POINTS)}, got {shown(kind)}"
-        )
-    if "points" not in raw:
-        raise _fail(path, f"{where}.points", "missing")
-    pts = _finite_vec3_list(raw["points"], CORE_POINTS[kind], path, f"{where}.points")
+    pts = None
+    if not isinstance(kind, str) or kind not in CORE_POINTS:  # a TOML array or table: unhashable
+        fail(f"{where}.type", f"must be one of {sorted(CORE_POINTS)}, got {shown(kind)}")
+    elif "points" not in raw:
+        fail(f"{where}.points", "missing")
+    else:
+        pts = _finite_vec3_list(raw["points"], CORE_POINTS[kind], path, f"{where}.points", errs)
     r = raw.get("radius")
     if not _finite_number(r) or r <= 0.0:
-        raise _fail(path, f"{where}.radius", f"must be a finite number > 0, got {shown(r)}")
-    if r > MAX_RADIUS:
-        raise _fail(path, f"{where}.radius", f"must be <= {MAX_RADIUS:g} m, got {shown(r)}")
-    if kind == "line" and np.linalg.norm(pts[1] - pts[0]) < 1e-9:
-        raise _fail(path, f"{where}.points", "a line needs two distinct points (use a point SSV)")
-    if kind == "triangle" and np.linalg.norm(np.cross(pts[1] - pts[0], pts[2] - pts[0])) < 1e-12:
-        raise _fail(path, f"{where}.points", "the triangle's points are collinear")
+        fail(f"{where}.radius", f"must be a finite number > 0, got {shown(r)}")
+    elif r > MAX_RADIUS:
+        fail(f"{where}.radius", f"must be <= {MAX_RADIUS:g} m, got {shown(r)}")
+    if pts is not None and kind == "line" and np.linalg.norm(pts[1] - pts[0]) < 1e-9:
+        fail(f"{where}.points", "a line needs two distinct points (use a point SSV)")
+    if pts is not None and kind == "triangle":
+        if np.linalg.norm(np.cross(pts[1] - pts[0], pts[2] - pts[0])) < 1e-12:
+            fail(f"{where}.points", "the triangle's points are collinear")
+    if len(errs) > n:
+        return None
     return SSV(kind, pts, float(r))
 
 
@@ -202,43 +231,52 @@ def load_ssv_model(
         raise SSVModelError(f"{path}: no such collision-model file") from None
     except tomllib.TOMLDecodeError as exc:
         raise SSVModelError(f"{name}: not valid TOML: {exc}") from None
+    errs: list[str] = []
 
-    unknown = set(raw) - {"schema", "segment", "self_pairs", "obstacle_segments", "bbl"}
-    if unknown:
-        raise _fail(name, sorted(unknown)[0], "unknown key")
+    def fail(where: str, msg: str) -> None:
+        errs.append(f"{name}: {where}: {msg}")
+
+    for key in sorted(set(raw) - {"schema", "segment", "self_pairs", "obstacle_segments", "bbl"}):
+        fail(key, "unknown key")
     if raw.get("schema") != SCHEMA:
-        raise _fail(name, "schema", f"must be {SCHEMA!r}, got {shown(raw.get('schema'))}")
+        fail("schema", f"must be {SCHEMA!r}, got {shown(raw.get('schema'))}")
 
     segments: dict[str, Segment] = {}
+    named: set[str] = set()  # every segment name given, also of segments with problems
     raw_segments = raw.get("segment")
     if not isinstance(raw_segments, list) or not raw_segments:
-        raise _fail(name, "segment", "at least one [[segment]] table is needed")
+        fail("segment", "at least one [[segment]] table is needed")
+        raw_segments = []
     for i, seg in enumerate(raw_segments):
         if not isinstance(seg, dict):
-            raise _fail(name, f"segment[{i}]", "must be a table")
+            fail(f"segment[{i}]", "must be a table")
+            continue
         seg_name = seg.get("name")
         if not isinstance(seg_name, str) or not seg_name:
-            raise _fail(
-                name, f"segment[{i}].name", f"must be a non-empty string, got {shown(seg_name)}"
-            )
+            fail(f"segment[{i}].name", f"must be a non-empty string, got {shown(seg_name)}")
+            continue
         where = f"segment {seg_name!r}"
-        unknown = set(seg) - {"name", "ssv"}
-        if unknown:
-            raise _fail(name, f"{where} {sorted(unknown)[0]}", "unknown key")
-        if seg_name in segments:
-            raise _fail(name, f"{where} name", "duplicate segment")
+        n = len(errs)
+        for key in sorted(set(seg) - {"name", "ssv"}, key=str):
+            fail(f"{where} {key}", "unknown key")
+        if seg_name in named:
+            fail(f"{where} name", "duplicate segment")
+        named.add(seg_name)
         if parent_of is not None and seg_name not in parent_of:
-            raise _fail(name, f"{where} name", "names no body of the kinematic model")
+            fail(f"{where} name", "names no body of the kinematic model")
         raw_ssvs = seg.get("ssv")
         if not isinstance(raw_ssvs, list) or not raw_ssvs:
-            raise _fail(name, f"{where} ssv", "must be a non-empty list of SSVs")
-        ssvs = tuple(parse_ssv(s, name, f"{where} ssv[{j}]") for j, s in enumerate(raw_ssvs))
-        segments[seg_name] = Segment(seg_name, ssvs)
+            fail(f"{where} ssv", "must be a non-empty list of SSVs")
+            continue
+        ssvs = [ssv_problems(s, name, f"{where} ssv[{j}]", errs) for j, s in enumerate(raw_ssvs)]
+        if len(errs) == n:
+            segments[seg_name] = Segment(seg_name, tuple(ssvs))
 
     pairs: list[tuple[str, str]] = []
     raw_pairs = raw.get("self_pairs", [])
     if not isinstance(raw_pairs, list):
-        raise _fail(name, "self_pairs", "must be a list of [segment, segment]")
+        fail("self_pairs", "must be a list of [segment, segment]")
+        raw_pairs = []
     seen: set[frozenset[str]] = set()
     for i, pair in enumerate(raw_pairs):
         where = f"self_pairs[{i}]"
@@ -247,36 +285,46 @@ def load_ssv_model(
             or len(pair) != 2
             or not all(isinstance(p, str) for p in pair)
         ):
-            raise _fail(name, where, f"must be [segment, segment], got {shown(pair)}")
+            fail(where, f"must be [segment, segment], got {shown(pair)}")
+            continue
         a, b = pair
-        for s in (a, b):
-            if s not in segments:
-                raise _fail(name, where, f"unknown segment {s!r}")
+        unknown = [s for s in (a, b) if s not in named]
+        for s in unknown:
+            fail(where, f"unknown segment {s!r}")
+        if unknown:
+            continue
         if a == b:
-            raise _fail(name, where, f"pairs segment {a!r} with itself")
-        if parent_of is not None and (parent_of.get(a) == b or parent_of.get(b) == a):
-            raise _fail(name, where, f"{a!r} and {b!r} are adjacent links")
-        key = frozenset((a, b))
-        if key in seen:
-            raise _fail(name, where, f"duplicate pair {a!r}-{b!r}")
-        seen.add(key)
-        pairs.append((a, b))
+            fail(where, f"pairs segment {a!r} with itself")
+        elif parent_of is not None and (parent_of.get(a) == b or parent_of.get(b) == a):
+            fail(where, f"{a!r} and {b!r} are adjacent links")
+        elif frozenset((a, b)) in seen:
+            fail(where, f"duplicate pair {a!r}-{b!r}")
+        else:
+            seen.add(frozenset((a, b)))
+            pairs.append((a, b))
 
     obst = raw.get("obstacle_segments", [])
     if not isinstance(obst, list) or not all(isinstance(s, str) for s in obst):
-        raise _fail(name, "obstacle_segments", "must be a list of segment names")
+        fail("obstacle_segments", "must be a list of segment names")
+        obst = []
     for s in obst:
-        if s not in segments:
-            raise _fail(name, "obstacle_segments", f"unknown segment {s!r}")
+        if s not in named:
+            fail("obstacle_segments", f"unknown segment {s!r}")
     if len(set(obst)) != len(obst):
-        raise _fail(name, "obstacle_segments", "lists a segment twice")
+        fail("obstacle_segments", "lists a segment twice")
 
     raw_bbl = raw.get("bbl")
+    bbl_pts = None
     if not isinstance(raw_bbl, dict):
-        raise _fail(name, "bbl", "a [bbl] table {segment, points} is needed")
-    if raw_bbl.get("segment") not in segments:
-        raise _fail(name, "bbl.segment", f"unknown segment {raw_bbl.get('segment')!r}")
-    bbl_pts = _finite_vec3_list(raw_bbl.get("points"), 2, name, "bbl.points")
+        fail("bbl", "a [bbl] table {segment, points} is needed")
+    else:
+        bbl_seg = raw_bbl.get("segment")
+        if not isinstance(bbl_seg, str) or bbl_seg not in named:
+            fail("bbl.segment", f"unknown segment {shown(bbl_seg)}")
+        bbl_pts = _finite_vec3_list(raw_bbl.get("points"), 2, name, "bbl.points", errs)
+    if errs:
+        raise SSVModelError(errs, name)
+    assert isinstance(raw_bbl, dict) and bbl_pts is not None
     bbl_pts.setflags(write=False)
 
     return SSVModel(

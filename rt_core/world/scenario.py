@@ -3,9 +3,9 @@
 The format is a public contract (docs/contracts.md, "Scenario file", lists every key, its unit
 and range). Values are bounded by what the group's channels carry (``MAX_*`` below), so that a
 scenario that loads can also be published. Unknown keys and impossible values raise a
-ScenarioError that names the file and the key, e.g.
-``exp1.toml: object 'box' size[2]: must be > 0, got -0.1``. Built-in scenarios ship in
-``rt_core/scenarios/``."""
+ScenarioError that lists every problem of the file (the first ``MAX_ERRORS``), each naming the
+file and the key, e.g. ``exp1.toml: object 'box' size[2]: must be > 0, got -0.1``. Built-in
+scenarios ship in ``rt_core/scenarios/``."""
 
 from __future__ import annotations
 
@@ -19,8 +19,8 @@ import tomllib
 
 from rt_core import messages as msgs
 from rt_core.config import ConfigError, load_config
-from rt_core.config.typed import plain_copy
-from rt_core.model.ssv_model import SSVModelError, parse_ssv, shown
+from rt_core.config.typed import listed, plain_copy
+from rt_core.model.ssv_model import shown, ssv_problems
 from rt_core.world.objects import SIZE_LEN, SIZE_NAMES, ObjectError, RealObject
 
 BUILTIN_DIR = Path(__file__).resolve().parents[1] / "scenarios"
@@ -62,7 +62,27 @@ OBJECT_KEYS = {
 
 
 class ScenarioError(ValueError):
-    """A scenario file is missing or malformed; the message names the file and the key."""
+    """A scenario file is missing or malformed: ``errors`` holds every problem found, each naming
+    the file and the key; the message lists the first ``MAX_ERRORS`` of them, one per line."""
+
+    def __init__(self, message: str | list[str], source: str = "") -> None:
+        self.errors = [message] if isinstance(message, str) else list(message)
+        super().__init__(listed(self.errors, source or "scenario"))
+
+
+class _Problems:
+    """The problems of one document, collected so that all of them are reported at once."""
+
+    def __init__(self, src: str) -> None:
+        self.src = src
+        self.lines: list[str] = []
+
+    def add(self, where: str, msg: str) -> None:
+        self.lines.append(f"{self.src}: {where}: {msg}")
+
+    def raise_if_any(self) -> None:
+        if self.lines:
+            raise ScenarioError(self.lines, self.src)
 
 
 @dataclass(frozen=True)
@@ -197,10 +217,6 @@ class Scenario:
         return out
 
 
-def _fail(src: str, where: str, msg: str) -> ScenarioError:
-    return ScenarioError(f"{src}: {where}: {msg}")
-
-
 def _number(v: object) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
@@ -219,37 +235,45 @@ def _finite(v: object) -> bool:
         return False
 
 
-def _vec(value: object, n: int, src: str, where: str, bound: float) -> list[float]:
-    """``n`` finite numbers of magnitude at most ``bound``."""
+def _vec(value: object, n: int, where: str, bound: float, errs: _Problems) -> list[float] | None:
+    """``n`` finite numbers of magnitude at most ``bound``; None (and the problems) otherwise."""
     if not isinstance(value, list):
-        raise _fail(src, where, f"must be a list of {n} numbers, got {shown(value)}")
+        errs.add(where, f"must be a list of {n} numbers, got {shown(value)}")
+        return None
     if len(value) != n:
-        raise _fail(src, where, f"must have {n} entries, got {len(value)}")
+        errs.add(where, f"must have {n} entries, got {len(value)}")
+        return None
+    ok = True
     for i, c in enumerate(value):
         if not _finite(c):
-            raise _fail(src, f"{where}[{i}]", f"must be a finite number, got {shown(c)}")
-        if abs(c) > bound:  # type: ignore[arg-type]
-            raise _fail(src, f"{where}[{i}]", f"must be within +-{bound:g}, got {shown(c)}")
-    return [float(c) for c in value]
+            errs.add(f"{where}[{i}]", f"must be a finite number, got {shown(c)}")
+            ok = False
+        elif abs(c) > bound:  # type: ignore[arg-type]
+            errs.add(f"{where}[{i}]", f"must be within +-{bound:g}, got {shown(c)}")
+            ok = False
+    return [float(c) for c in value] if ok else None
 
 
-def _parse_walk(raw: object, src: str) -> WalkSpec:
+def _parse_walk(raw: object, errs: _Problems) -> WalkSpec | None:
     if not isinstance(raw, dict):
-        raise _fail(src, "walk", "a [walk] table with steps, step_length and step_time is needed")
+        errs.add("walk", "a [walk] table with steps, step_length and step_time is needed")
+        return None
+    n = len(errs.lines)
     for key in raw:
         if key not in WALK_KEYS:
-            raise _fail(src, f"walk.{key}", f"unknown key (known: {', '.join(WALK_KEYS)})")
+            errs.add(f"walk.{key}", f"unknown key (known: {', '.join(WALK_KEYS)})")
     values: dict[str, Any] = {}
     for key, (required, check) in WALK_KEYS.items():
         if key not in raw:
             if required:
-                raise _fail(src, f"walk.{key}", "missing")
+                errs.add(f"walk.{key}", "missing")
             continue
         err = check(raw[key])
         if err:
-            raise _fail(src, f"walk.{key}", err)
+            errs.add(f"walk.{key}", err)
+            continue
         values[key] = raw[key] if key == "steps" else float(raw[key])
-    return WalkSpec(**values)
+    return WalkSpec(**values) if len(errs.lines) == n else None
 
 
 def _plant_profile(v: object) -> str | None:
@@ -266,55 +290,78 @@ def _plant_seed(v: object) -> str | None:
     return None
 
 
-def _parse_plant(raw: object, src: str) -> PlantSpec:
+def _parse_plant(raw: object, errs: _Problems) -> PlantSpec | None:
     if not isinstance(raw, dict):
-        raise _fail(src, "plant", f"must be a table (profile, seed), got {shown(raw)}")
+        errs.add("plant", f"must be a table (profile, seed), got {shown(raw)}")
+        return None
+    n = len(errs.lines)
     for key in raw:
         if key not in PLANT_KEYS:
-            raise _fail(src, f"plant.{key}", f"unknown key (known: {', '.join(PLANT_KEYS)})")
+            errs.add(f"plant.{key}", f"unknown key (known: {', '.join(PLANT_KEYS)})")
     for key, check in (("profile", _plant_profile), ("seed", _plant_seed)):
         if key in raw and (err := check(raw[key])):
-            raise _fail(src, f"plant.{key}", err)
+            errs.add(f"plant.{key}", err)
+    if len(errs.lines) > n:
+        return None
     return PlantSpec(raw.get("profile", PlantSpec.profile), raw.get("seed", 0))
 
 
 def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
-    """One [[object]] table (also the format of ``lola/world/objects`` messages) -> RealObject."""
+    """One [[object]] table (also the format of ``lola/world/objects`` messages) -> RealObject;
+    ScenarioError listing every problem of the table."""
+    errs = _Problems(src)
+    obj = _object(raw, index, errs)
+    errs.raise_if_any()
+    assert obj is not None
+    return obj
+
+
+def _object(raw: object, index: int, errs: _Problems) -> RealObject | None:
+    """The object of one [[object]] table, or None with its problems added to ``errs``."""
     if not isinstance(raw, dict):
-        raise _fail(src, f"object[{index}]", f"must be a table, got {shown(raw)}")
+        errs.add(f"object[{index}]", f"must be a table, got {shown(raw)}")
+        return None
     oid = raw.get("id")
     if not isinstance(oid, str) or not oid:
-        raise _fail(src, f"object[{index}].id", f"must be a non-empty string, got {shown(oid)}")
+        errs.add(f"object[{index}].id", f"must be a non-empty string, got {shown(oid)}")
+        return None
     if len(oid) > MAX_ID_LEN:
-        raise _fail(src, f"object[{index}].id", f"at most {MAX_ID_LEN} characters, got {len(oid)}")
+        errs.add(f"object[{index}].id", f"at most {MAX_ID_LEN} characters, got {len(oid)}")
+        return None
+    n = len(errs.lines)
     where = f"object {oid!r}"
     for key in raw:
         if key not in OBJECT_KEYS:
-            raise _fail(
-                src, f"{where} {key}", f"unknown key (known: {', '.join(sorted(OBJECT_KEYS))})"
-            )
+            errs.add(f"{where} {key}", f"unknown key (known: {', '.join(sorted(OBJECT_KEYS))})")
     for key in ("shape", "size", "position"):
         if key not in raw:
-            raise _fail(src, f"{where} {key}", "missing")
-    shape = raw["shape"]
-    if not isinstance(shape, str) or shape not in SIZE_LEN:  # a TOML array or table is unhashable
-        raise _fail(
-            src, f"{where} shape", f"must be one of {', '.join(SIZE_LEN)}, got {shown(shape)}"
-        )
-    n = SIZE_LEN[shape]
-    if isinstance(raw["size"], list) and len(raw["size"]) != n:
-        raise _fail(
-            src,
-            f"{where} size",
-            f"a {shape} needs {n} entries ({', '.join(SIZE_NAMES[shape])}), got {len(raw['size'])}",
-        )
-    size = _vec(raw["size"], n, src, f"{where} size", MAX_SIZE)
-    for i, s in enumerate(size):
-        if s <= 0.0:
-            raise _fail(src, f"{where} size[{i}]", f"must be > 0, got {shown(s)}")
-    position = _vec(raw["position"], 3, src, f"{where} position", MAX_POSITION)
+            errs.add(f"{where} {key}", "missing")
+    shape = raw.get("shape")
+    size = None
+    if "shape" not in raw:
+        pass
+    elif not isinstance(shape, str) or shape not in SIZE_LEN:  # a TOML array or table: unhashable
+        errs.add(f"{where} shape", f"must be one of {', '.join(SIZE_LEN)}, got {shown(shape)}")
+    elif "size" in raw:
+        k = SIZE_LEN[shape]
+        if isinstance(raw["size"], list) and len(raw["size"]) != k:
+            errs.add(
+                f"{where} size",
+                f"a {shape} needs {k} entries ({', '.join(SIZE_NAMES[shape])}), "
+                f"got {len(raw['size'])}",
+            )
+        else:
+            size = _vec(raw["size"], k, f"{where} size", MAX_SIZE, errs)
+            for i, v in enumerate(size or ()):
+                if v <= 0.0:
+                    errs.add(f"{where} size[{i}]", f"must be > 0, got {shown(v)}")
+    position = (
+        _vec(raw["position"], 3, f"{where} position", MAX_POSITION, errs)
+        if "position" in raw
+        else None
+    )
     velocity = (
-        _vec(raw["velocity"], 3, src, f"{where} velocity", MAX_SPEED)
+        _vec(raw["velocity"], 3, f"{where} velocity", MAX_SPEED, errs)
         if "velocity" in raw
         else [0.0, 0.0, 0.0]
     )
@@ -324,85 +371,98 @@ def parse_object(raw: object, src: str, index: int = 0) -> RealObject:
             scalars[key] = default
             continue
         v = raw[key]
-        if not _finite(v):
-            raise _fail(src, f"{where} {key}", f"must be a finite number, got {shown(v)}")
         bound = MAX_YAW if key == "yaw" else MAX_TIME
-        if abs(v) > bound:
-            raise _fail(src, f"{where} {key}", f"must be within +-{bound:g}, got {shown(v)}")
-        scalars[key] = float(v)
-    if scalars["appear_at"] < 0.0:
-        raise _fail(src, f"{where} appear_at", f"must be >= 0, got {scalars['appear_at']}")
-    if scalars["vanish_at"] <= scalars["appear_at"]:
-        raise _fail(
-            src,
-            f"{where} vanish_at",
-            f"must be later than appear_at = {scalars['appear_at']}, got {scalars['vanish_at']}",
-        )
-    ssv = None
-    if "ssv" in raw:
-        table = raw["ssv"]
-        if not isinstance(table, dict):
-            raise _fail(src, f"{where} ssv", "must be a table with a 'parts' list")
-        for key in table:
-            if key != "parts":
-                raise _fail(src, f"{where} ssv.{key}", "unknown key (known: parts)")
-        parts = table.get("parts")
-        if not isinstance(parts, list) or not parts:
-            raise _fail(
-                src,
-                f"{where} ssv.parts",
-                f"must be a non-empty list of {{type, points, radius}}, got {shown(parts)}",
-            )
-        if len(parts) > MAX_PARTS:
-            raise _fail(src, f"{where} ssv.parts", f"at most {MAX_PARTS} parts, got {len(parts)}")
-        try:
-            ssv = tuple(parse_ssv(p, src, f"{where} ssv.parts[{j}]") for j, p in enumerate(parts))
-        except SSVModelError as exc:
-            raise ScenarioError(str(exc)) from None
+        if not _finite(v):
+            errs.add(f"{where} {key}", f"must be a finite number, got {shown(v)}")
+        elif abs(v) > bound:
+            errs.add(f"{where} {key}", f"must be within +-{bound:g}, got {shown(v)}")
+        else:
+            scalars[key] = float(v)
+    appear, vanish = scalars.get("appear_at"), scalars.get("vanish_at")
+    if appear is not None and appear < 0.0:
+        errs.add(f"{where} appear_at", f"must be >= 0, got {appear}")
+    elif appear is not None and vanish is not None and vanish <= appear:
+        errs.add(f"{where} vanish_at", f"must be later than appear_at = {appear}, got {vanish}")
+    ssv = _object_ssv(raw["ssv"], where, errs) if "ssv" in raw else None
+    if len(errs.lines) > n:
+        return None
+    assert size is not None and position is not None and velocity is not None
     try:
         return RealObject(oid, shape, tuple(size), position, velocity=velocity, ssv=ssv, **scalars)
     except ObjectError as exc:  # every check above should have caught it first
-        raise ScenarioError(f"{src}: {exc}") from None
+        errs.add(where, str(exc))
+        return None
+
+
+def _object_ssv(table: object, where: str, errs: _Problems) -> tuple | None:
+    """An object's hand-made SSVs ([object.ssv] with its parts list), or None (problems added)."""
+    if not isinstance(table, dict):
+        errs.add(f"{where} ssv", "must be a table with a 'parts' list")
+        return None
+    for key in table:
+        if key != "parts":
+            errs.add(f"{where} ssv.{key}", "unknown key (known: parts)")
+    parts = table.get("parts")
+    if not isinstance(parts, list) or not parts:
+        errs.add(
+            f"{where} ssv.parts",
+            f"must be a non-empty list of {{type, points, radius}}, got {shown(parts)}",
+        )
+        return None
+    if len(parts) > MAX_PARTS:
+        errs.add(f"{where} ssv.parts", f"at most {MAX_PARTS} parts, got {len(parts)}")
+        return None
+    out = [
+        ssv_problems(p, errs.src, f"{where} ssv.parts[{j}]", errs.lines)
+        for j, p in enumerate(parts)
+    ]
+    return tuple(out) if all(s is not None for s in out) else None
 
 
 def parse_scenario(raw: Mapping[str, Any], src: str = "<memory>") -> Scenario:
-    """Validate a scenario given as plain data (a parsed TOML file or ``Scenario.to_dict()``)."""
+    """Validate a scenario given as plain data (a parsed TOML file or ``Scenario.to_dict()``);
+    ScenarioError listing every problem found."""
     if not isinstance(raw, Mapping):
-        raise ScenarioError(f"{src}: a scenario must be a table, got {type(raw).__name__}")
+        raise ScenarioError(f"{src}: a scenario must be a table, got {type(raw).__name__}", src)
+    errs = _Problems(src)
     for key in raw:
         if key not in TOP_KEYS:
-            raise _fail(src, key, f"unknown key (known: {', '.join(sorted(TOP_KEYS))})")
+            errs.add(key, f"unknown key (known: {', '.join(sorted(TOP_KEYS))})")
     name = raw.get("name")
     if not isinstance(name, str) or not name.strip():
-        raise _fail(src, "name", f"must be a non-empty string, got {shown(name)}")
-    if len(name) > MAX_NAME_LEN:
-        raise _fail(src, "name", f"at most {MAX_NAME_LEN} characters, got {len(name)}")
+        errs.add("name", f"must be a non-empty string, got {shown(name)}")
+    elif len(name) > MAX_NAME_LEN:
+        errs.add("name", f"at most {MAX_NAME_LEN} characters, got {len(name)}")
     description = raw.get("description", "")
     if not isinstance(description, str):
-        raise _fail(src, "description", f"must be a string, got {shown(description)}")
+        errs.add("description", f"must be a string, got {shown(description)}")
     duration = raw.get("duration")
     if duration is not None and (not _finite(duration) or not 0.0 < duration <= MAX_DURATION):
-        raise _fail(
-            src,
+        errs.add(
             "duration",
             f"must be a finite number > 0 and <= {MAX_DURATION:g} (s), got {shown(duration)}",
         )
-    walk = _parse_walk(raw.get("walk"), src)
-    params = _parse_params(raw.get("params", {}), src)
+    walk = _parse_walk(raw.get("walk"), errs)
+    params = _parse_params(raw.get("params", {}), errs)
     raw_objects = raw.get("object", [])
-    if not isinstance(raw_objects, list):
-        raise _fail(src, "object", "must be an array of tables ([[object]])")
-    if len(raw_objects) > MAX_OBJECTS:
-        raise _fail(src, "object", f"at most {MAX_OBJECTS} objects, got {len(raw_objects)}")
     objects: list[RealObject] = []
-    seen: set[str] = set()
-    for i, ro in enumerate(raw_objects):
-        obj = parse_object(ro, src, i)
-        if obj.id in seen:
-            raise _fail(src, f"object {obj.id!r} id", "duplicate id")
-        seen.add(obj.id)
-        objects.append(obj)
-    plant = _parse_plant(raw["plant"], src) if "plant" in raw else None
+    if not isinstance(raw_objects, list):
+        errs.add("object", "must be an array of tables ([[object]])")
+    elif len(raw_objects) > MAX_OBJECTS:
+        errs.add("object", f"at most {MAX_OBJECTS} objects, got {len(raw_objects)}")
+    else:
+        seen: set[str] = set()
+        for i, ro in enumerate(raw_objects):
+            obj = _object(ro, i, errs)
+            if obj is None:
+                continue
+            if obj.id in seen:
+                errs.add(f"object {obj.id!r} id", "duplicate id")
+            seen.add(obj.id)
+            objects.append(obj)
+    plant = _parse_plant(raw["plant"], errs) if "plant" in raw else None
+    errs.raise_if_any()
+    assert walk is not None
     return Scenario(
         name=name,
         walk=walk,
@@ -415,17 +475,19 @@ def parse_scenario(raw: Mapping[str, Any], src: str = "<memory>") -> Scenario:
     )
 
 
-def _parse_params(raw: Any, src: str) -> dict[str, Any]:
+def _parse_params(raw: Any, errs: _Problems) -> dict[str, Any]:
     """The ``[params]`` table: a partial configuration, checked against the whole tree (every
     problem named with its key) so that a scenario with a bad parameter never starts a run."""
     if not isinstance(raw, Mapping):
-        raise _fail(src, "params", "must be a table ([params])")
+        errs.add("params", "must be a table ([params])")
+        return {}
     if not raw:
         return {}
     try:
         load_config(raw)
     except ConfigError as exc:
-        raise ScenarioError("\n".join(f"{src}: params.{e}" for e in exc.errors[:20])) from None
+        errs.lines += [f"{errs.src}: params.{e}" for e in exc.errors]
+        return {}
     return plain_copy(raw)
 
 
