@@ -1,6 +1,6 @@
 """Publish one obstacle into a running lola group from outside: plain zenoh and msgpack only.
 
-    python publish_obstacle.py --run-dir /tmp/lola-XXXX --source eco --id eco-bar \
+    taskset -c 0 python publish_obstacle.py --run-dir /tmp/lola-XXXX --source eco --id eco-bar \
         --line 1.05 -0.22 0.04 1.05 -0.02 0.04 --radius 0.04 --rate 20 --until 8.0
 
     python publish_obstacle.py --router tcp/10.0.0.5:7447 ...      # a group on a router
@@ -17,7 +17,8 @@ refusals of this client's snapshots are printed as they are published on
 ``lola/sys/rejected/<process>``. Exit status 0 when it published until the end, 1 when the group
 never started (no ``lola/sys/start`` within ``--wait`` s), 2 for bad arguments.
 
-No import of the project: this is what a client written from the documentation looks like.
+On the robot's host, run it off the controller loop's CPU (the last one; ``taskset -c 0`` on two
+CPUs). No import of the project: this is what a client written from the documentation looks like.
 """
 
 from __future__ import annotations
