@@ -4,12 +4,12 @@
 
 The controller process (``main.py``) starts it with the two pipes of ``pipe_link.py``. It opens
 the controller's group session (role ``controller``), decodes and validates plans and obstacle
-snapshots and sends the loop only changes (``("plan", ...)``, ``("obstacles", changed,
-removed)``, ``("obstacle_age", ...)``), and publishes what the loop sends (status, plan
-requests, telemetry, rejections). It heartbeats only while the loop is heard from (a frame
-within ``LOOP_SILENT_S``), ignores SIGINT and SIGTERM, and ends when the loop closes its pipe,
-after publishing the loop's final status ("failed" if there was none). The frames:
-docs/architecture.md, "The hard loop"."""
+snapshots (their union over sources: ``rt_core.world.obstacle_union``) and sends the loop only
+changes (``("plan", ...)``, ``("obstacles", changed, removed)``, ``("obstacle_age", ...)``), and
+publishes what the loop sends (status, plan requests, telemetry, rejections). It heartbeats only
+while the loop is heard from (a frame within ``LOOP_SILENT_S``), ignores SIGINT and SIGTERM, and
+ends when the loop closes its pipe, after publishing the loop's final status ("failed" if there
+was none). The frames: docs/architecture.md, "The hard loop"."""
 
 from __future__ import annotations
 
