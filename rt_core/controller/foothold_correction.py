@@ -99,6 +99,8 @@ class FootholdCorrection:
         self._com_to: tuple[Motion, ...] = (IDENTITY,)
         #: this cycle's motion of each foot's and of the CoM's reference (``to_reference_frame``)
         self.current: dict[str, Motion] = {"r": IDENTITY, "l": IDENTITY, "com": IDENTITY}
+        #: the map from the (estimated) world into the IK's frame (``world_to_reference``)
+        self.world_map: Motion = IDENTITY
 
     def apply(
         self,
@@ -125,6 +127,7 @@ class FootholdCorrection:
         if swing is not None and t >= plan.t_liftoff and swing not in self._swing_to:
             self._swing_from[swing] = self.motion[swing]
             self._swing_to[swing] = self._landing_motion(plan, stance_estimate, stance_rot)
+            self.world_map = self._swing_to[swing]
         tg = sample.targets
         for s in ("r", "l"):
             if s == swing and s in self._swing_to:
@@ -217,6 +220,15 @@ class FootholdCorrection:
         else:
             tg.foot_pos[swing] = np.array((tg.foot_pos[swing][0], tg.foot_pos[swing][1], held[2]))
             tg.foot_vel[swing] = np.array((tg.foot_vel[swing][0], tg.foot_vel[swing][1], 0.0))
+
+    def world_to_reference(self) -> Motion:
+        """The map from the estimated world into the IK's frame: T_new of the last lift-off,
+        S_est -> S_ik (module docstring). The real robot stands on its stance foot as the IK's on
+        its own, so it is the IK's robot moved by the inverse of this map: whatever compares the
+        IK's configuration with objects of the world (the RCA's distances) moves one of the two.
+        It holds from a lift-off until the next (the stance foot stands still), identity before
+        the first."""
+        return self.world_map
 
     def to_reference_frame(self, est: BaseEstimate) -> BaseEstimate:
         """The estimate moved into the frame of this cycle's references (after ``apply``).

@@ -175,6 +175,7 @@ class ReactiveCollisionAvoidance:
         self.min_self = math.inf
         self.active_pairs = 0
         self.v_avoid = np.zeros(6)
+        self._data_w = robot.model.createData()  # the IK's configuration in the world
 
     # -- obstacles --------------------------------------------------------------------------------
     def set_obstacles(self, obstacles: dict[str, list[SSV]]) -> None:
@@ -246,18 +247,44 @@ class ReactiveCollisionAvoidance:
         return g
 
     # -- one cycle ---------------------------------------------------------------------------------
+    def _world_data(self, q: np.ndarray, world_map) -> pin.Data:
+        """Kinematics of the IK's configuration q moved into the world by the inverse of
+        ``world_map`` (the foothold correction's p -> R p + t, world into the IK's frame): the base
+        placement becomes M^-1 oMb = (R^T, -R^T t) oMb. The distances to the world's obstacles are
+        then those of the real robot standing where it is estimated, and their gradients in q are
+        unchanged, since n^T J is invariant under one rotation of both."""
+        R = world_map.R
+        inv = pin.SE3(R.T, -R.T @ world_map.shift)
+        qw = q.copy()
+        qw[:7] = pin.SE3ToXYZQUAT(inv * pin.XYZQUATToSE3(q[:7]))
+        pin.computeJointJacobians(self.robot.model, self._data_w, qw)
+        return self._data_w
+
     def apply(
-        self, t: float, plan, swing: str | None, targets: TaskTargets, ik: RMRC
+        self,
+        t: float,
+        plan,
+        swing: str | None,
+        targets: TaskTargets,
+        ik: RMRC,
+        world_map=None,
     ) -> TaskTargets:
         """Distances on ik's reference configuration and, with a swing foot, the modified reference
         w1.
 
         ``plan`` is the current step plan (for its lift-off and touchdown times); ``targets`` the
-        reference after the stabilizer (w0 plus balance corrections). Returns w1.
+        reference after the stabilizer (w0 plus balance corrections); ``world_map`` the map from
+        the world into the IK's frame (``FootholdCorrection.world_to_reference``; None: the same
+        frame), by which the obstacles are compared with the robot where it really stands.
+        Returns w1.
         """
         p, st = self.params, self.state
         ik.prepare()
-        res = self.engine.evaluate_data(ik.data, self.detail)
+        if world_map is None or (world_map.yaw == 0.0 and not world_map.shift.any()):
+            data = ik.data
+        else:
+            data = self._world_data(ik.q, world_map)
+        res = self.engine.evaluate_data(data, self.detail)
         self.last = res
         d, ns = res.d, res.n_self  # the self pairs come first
         self.min_self = float(d[:ns].min()) if ns else math.inf

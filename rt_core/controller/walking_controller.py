@@ -140,7 +140,9 @@ class WalkingController:
             ref.targets, ref.zmp, ref.support, self.footholds.to_reference_frame(est), ft
         )
         t4 = clock()
-        mod = self.rca.apply(t, ref.plan, ref.swing, mod, self.ik)
+        mod = self.rca.apply(
+            t, ref.plan, ref.swing, mod, self.ik, self.footholds.world_to_reference()
+        )
         rca = self.rca
         self.e_F = rca.state.e
         self.min_obstacle_distance, self.min_self_distance = rca.min_obstacle, rca.min_self
