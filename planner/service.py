@@ -110,6 +110,7 @@ class StepPlanner:
                 self.pattern.params.z_c,
                 foothold_margin=self.config.foothold_margin,
                 swing_margin=self.config.swing_margin,
+                max_swing_acceleration=self.config.max_swing_acceleration,
             ),
             horizon,
         )

@@ -32,7 +32,8 @@ from rt_core.walking.step_sequence import (
     Foothold,
     Landing,
 )
-from rt_core.walking.swing import SwingSupportPoints
+from rt_core.walking.swing import SwingSupportPoints, SwingTrajectory
+from rt_core.walking.swing_blend import peak_acceleration
 
 if TYPE_CHECKING:
     from planner.ssta.walk import SSTA
@@ -133,16 +134,18 @@ class Fitter:
             self._land(self.next_side, target if j == k else u0 + j * d)
 
     def _stop(self, cl: Cluster | None = None, height: float | None = None) -> int | None:
-        """The next foot joins the last one: beside it, or, when the last foot was planned before
-        this re-planning (the box appeared or moved next to it since) and beside it would be inside
-        the foothold margin of ``cl``, at the margin's front edge u_f instead: behind the last foot
-        (stepping back if it stands further ahead, staying if it stands there already)."""
+        """The next foot joins the last one: beside it, or, when beside it would be inside the
+        foothold margin of ``cl``, at the margin's front edge u_f instead: behind the last foot
+        (stepping back if it stands further ahead, staying if it stands there already). The last
+        foot stands beside the box when it was planned before this re-planning (the box appeared or
+        moved next to it since) or, on a straight walk, when it passed beside the box before the
+        other foot's crossing was found not to fly (``_swing_fault``)."""
         if self._side_by_side():
             return None
         s = self.next_side
         committed = self._landing_of(self.last) < self.n_committed
         if (
-            committed
+            (committed or self.path.straight)
             and cl is not None
             and cl.blocked[s]
             and cl.u_f[s] + EPS < self.u[self.last] < cl.u_b[s] - EPS
@@ -378,7 +381,7 @@ class Fitter:
             dec.limit.get(side, math.inf),
         )
 
-    def _swing_short(
+    def _swing_fault(
         self,
         side: str,
         start: Foothold,
@@ -386,25 +389,43 @@ class Fitter:
         stance: Foothold,
         cl: Cluster,
         dec: Decision,
-    ) -> float:
-        """How far (m) the adapted swing of foot ``side`` from ``start`` to ``target`` past the
-        box, beside ``stance``, falls short of its strategy (``adapt_swing``; 0 for a foot passing
-        beside). The swing is built as the pattern will build it, on the step's swing time from
-        t = 0 (the adapted profiles depend on the shares of the swing time only), unless it lifts
-        off and lands outside the box's x range (swing margin included) on a straight path."""
+    ) -> str | None:
+        """Why the adapted swing of foot ``side`` from ``start`` to ``target`` past the box, beside
+        ``stance``, cannot be flown, or None (a foot passing beside: None). The swing is built as
+        the pattern will build it, on the step's swing time from t = 0 (the adapted profiles depend
+        on the shares of the swing time only):
+
+        - it falls short of its strategy (``adapt_swing``: clearance over the box or the shift
+          beside it) by more than SWING_SHORT_TOLERANCE; a swing that lifts off and lands outside
+          the box's x range (swing margin included) on a straight path is clear by construction
+          (it is over the box's x range only on its plateau, within the limit: ``decide``);
+        - its foot accelerates by more than ``max_swing_acceleration``: the servos and the IK's
+          rate limits do not follow such a swing, and the real foot leaves its path by centimetres
+          where it passes closest to the box (a rise or shift-out squeezed into the start of the
+          swing by a foothold just in front of the box)."""
         cr = self._crossing_of(-1, side, cl, dec)
         if cr.strategy == "none":
-            return 0.0
+            return None
         pts = SwingSupportPoints.nominal(
             0.0, self.swing_time, start.pose6(), target.pose6(), self._height(dec, side)
         )
+        swing = self.ssta.adapted_swing(pts, cr, (stance.x, stance.y))
+        what = f"the {SIDE_NAMES[side]} foot's {dec.strategy[side]} swing"
         l_in, l_out = toe_and_heel_shares(pts, cl.box, self.lim)
-        if self.path.straight and 0.0 < l_in and l_out < 1.0:
-            # clear by construction: the sole is over the box's x range only while on the plateau,
-            # which keeps its level there within 0.24 % (less than PLATEAU_ALLOWANCE), within the
-            # limit (``decide``); the planner builds and checks the swing when it plans the step
-            return 0.0
-        return self.ssta.adapted_swing(pts, cr, (stance.x, stance.y)).short
+        clear = self.path.straight and 0.0 < l_in and l_out < 1.0
+        if not clear and swing.short > SWING_SHORT_TOLERANCE:
+            return (
+                f"{what} cannot clear the box from where it stands ({1e3 * swing.short:.1f} mm "
+                f"short within its limit)"
+            )
+        acc = peak_acceleration(SwingTrajectory.from_points(swing.points), 0.0)
+        if acc > self.lim.max_swing_acceleration:
+            return (
+                f"{what} would accelerate the foot by {acc:.0f} m/s^2 > "
+                f"{self.lim.max_swing_acceleration:.0f} m/s^2 (the foot stands too close to the "
+                f"box, or the step is too short in time, for its rise or shift)"
+            )
+        return None
 
     def _unswingable(
         self,
@@ -412,15 +433,12 @@ class Fitter:
         cl: Cluster,
         dec: Decision,
     ) -> str | None:
-        """Why one of the crossing swings (side, start, target, stance) cannot clear the box, or
+        """Why one of the crossing swings (side, start, target, stance) cannot be flown, or
         None."""
         for side, start, target, stance in swings:
-            short = self._swing_short(side, start, target, stance, cl, dec)
-            if short > SWING_SHORT_TOLERANCE:
-                return (
-                    f"the {SIDE_NAMES[side]} foot's {dec.strategy[side]} swing cannot clear the "
-                    f"box from where it stands ({1e3 * short:.1f} mm short within its limit)"
-                )
+            why = self._swing_fault(side, start, target, stance, cl, dec)
+            if why is not None:
+                return why
         return None
 
     def _height(self, dec: Decision, side: str) -> float:

@@ -66,6 +66,8 @@ class SSTALimits:
     - leg_height: boxes whose bottom is higher do not block the feet (hip height).
     - enter_fraction: the shortest share of the swing an adapted swing may take to rise or shift
       before the box, or to come back after it (``swing_window`` searches up to LONGEST_RAMP).
+    - max_swing_acceleration: the largest acceleration (m/s^2) of a crossing swing's foot, as
+      built; a faster one is not planned (``Fitter._swing_fault``; 1000: no limit).
     """
 
     foothold_margin: float = 0.03
@@ -78,6 +80,7 @@ class SSTALimits:
     extra_room: float = 0.0
     leg_height: float = 0.93
     enter_fraction: float = 0.16
+    max_swing_acceleration: float = 1000.0
 
     def __post_init__(self) -> None:
         bounds = {
@@ -91,6 +94,7 @@ class SSTALimits:
             "extra_room": (0.0, 0.3),
             "leg_height": (0.0, 3.0),
             "enter_fraction": (0.1, 0.4),
+            "max_swing_acceleration": (1.0, 1000.0),
         }
         for name, (lo, hi) in bounds.items():
             v = getattr(self, name)

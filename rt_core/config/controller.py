@@ -67,11 +67,13 @@ class StabilizerParams:
 @dataclass(frozen=True)
 class PotentialParams:
     """H_coll of one pair class: activation distance d_a (m), slope s0 at contact (dH/dd = -s0),
-    and t_c in (0, 1), the fraction of d_a where the cubic joins the quadratic (rca.md)."""
+    t_c in (0, 1), the fraction of d_a where the cubic joins the quadratic, and the margin m by
+    which the distances are taken less (rca.md)."""
 
     activation: float = param(1e-6, None, "m")
     slope: float = param(0, None)
     join: float = param(1e-6, 1 - 1e-6)
+    margin: float = param(0, None, "m", "distances are taken less this (tracking error)")
 
 
 @dataclass(frozen=True)

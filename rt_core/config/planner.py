@@ -51,4 +51,5 @@ class PlannerParams:
     keep_footholds: float = param(0, 0.1, "m")
     revise_plans: bool = param()
     revise_max_swing_acceleration: float = param(0, 1000, "m/s^2")
+    max_swing_acceleration: float = param(1, 1000, "m/s^2", "of a crossing swing as planned")
     pattern: PatternParams = param()

@@ -33,23 +33,34 @@ from rt_core.model.ssv_model import SSV
 @dataclass(frozen=True)
 class Potential:
     """H_coll of one pair class: activation distance d_a (m), slope s0 at contact (dH/dd = -s0),
-    and t_c in (0, 1), the fraction of d_a where the cubic joins the quadratic."""
+    t_c in (0, 1), the fraction of d_a where the cubic joins the quadratic, and a margin m >= 0
+    (m): H is taken at d - m, so it acts from d_a + m on and reaches its contact slope m before
+    the SSVs touch (the real robot may be that far from the IK's reference)."""
 
     activation: float
     slope: float
     join: float = 0.5
+    margin: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (self.activation > 0 and self.slope >= 0 and 0 < self.join < 1):
-            raise ValueError(f"potential: need d_a > 0, s0 >= 0, 0 < t_c < 1, got {self}")
+        if not (
+            self.activation > 0 and self.slope >= 0 and 0 < self.join < 1 and self.margin >= 0
+        ):
+            raise ValueError(f"potential: need d_a > 0, s0 >= 0, 0 < t_c < 1, m >= 0, got {self}")
 
     @classmethod
     def of(cls, params: PotentialParams) -> Potential:
-        return cls(params.activation, params.slope, params.join)
+        return cls(params.activation, params.slope, params.join, params.margin)
+
+    @property
+    def reach(self) -> float:
+        """The distance below which H acts: d_a + m."""
+        return self.activation + self.margin
 
     def slope_at(self, d: float) -> float:
         """dH/dd at one distance (the scalar form of ``value_and_slope``)."""
         da, s0, tc = self.activation, self.slope, self.join
+        d = d - self.margin
         if d >= da:
             return 0.0
         if d >= tc * da:
@@ -57,14 +68,14 @@ class Potential:
         return 2 * s0 * d / ((1 + tc) * da) - s0
 
     def value_and_slope(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """H(d) and dH/dd, elementwise (method.md eq. 13 reconstructed):
+        """H(d) and dH/dd, elementwise (method.md eq. 13 reconstructed; d less the margin):
         d >= d_a           : H = 0
         t_c d_a <= d < d_a : H = s0 (d_a - d)^3 / (3 (1 - t_c^2) d_a^2)
         d < t_c d_a        : H = s0 d^2 / ((1 + t_c) d_a) - s0 d
                                  + s0 d_a (1 + t_c + t_c^2) / (3 (1 + t_c))
         """
         da, s0, tc = self.activation, self.slope, self.join
-        d = np.asarray(d, dtype=float)
+        d = np.asarray(d, dtype=float) - self.margin
         H = np.zeros_like(d)
         dH = np.zeros_like(d)
         cubic = (d >= tc * da) & (d < da)
@@ -142,7 +153,7 @@ class ReactiveCollisionAvoidance:
         self.self_potential = Potential.of(self.params.self_pairs)
         self.obstacle_potential = Potential.of(self.params.obstacle)
         self.engine = engine or DistanceEngine(
-            robot, obstacle_activation=self.params.obstacle.activation
+            robot, obstacle_activation=self.obstacle_potential.reach
         )
         self.state = RCAState()
         p = self.params
@@ -162,7 +173,7 @@ class ReactiveCollisionAvoidance:
         self._kind_seen: np.ndarray | None = None
         #: the engine evaluates witness points and gradients only of pairs inside their activation
         #: distance: the others have H_coll' = 0 and do not enter grad_q H
-        self.detail = (self.params.self_pairs.activation, self.params.obstacle.activation)
+        self.detail = (self.self_potential.reach, self.obstacle_potential.reach)
         # per leg: is the segment of that leg (name "r_..." / "l_...")?
         names = self.engine.segment_names
         self._leg_segment = {
@@ -355,7 +366,7 @@ class ReactiveCollisionAvoidance:
         if res.kind is not self._kind_seen:
             self._kind_seen = res.kind
             self._da = np.where(
-                res.kind == SELF, self.params.self_pairs.activation, self.params.obstacle.activation
+                res.kind == SELF, self.self_potential.reach, self.obstacle_potential.reach
             )
         return self._da
 
