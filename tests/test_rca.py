@@ -198,3 +198,42 @@ def test_gradient_from_the_detailed_pairs_equals_the_full_gradient(robot):
         counts["quiet"] += rca._g_zero
         counts["limit"] += bool(np.any(rca.limit_gradient(q)))
     assert min(counts.values()) > 5, counts
+
+
+def test_distances_are_taken_with_the_robot_where_it_stands_in_the_world(robot):
+    """The IK's frame is the world moved by the foothold correction's map M (p -> R p + t): the RCA
+    compares the IK's robot with world obstacles after moving it back by M^-1. Independent
+    reference: the same distances and cost gradient with the robot in the IK's frame and the
+    obstacle moved into it by M instead."""
+    from rt_core.controller.foothold_correction import Motion
+
+    q0, ik = _setup(robot)
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q0)
+    toe = data.oMf[robot.frame_id("r_sole")].translation + np.array([0.24, -0.01, 0.03])
+    world_map = Motion(0.02, np.array((0.015, -0.01, 0.0)))
+    ball = [SSV("point", toe[None, :], 0.03)]
+    moved = [SSV("point", world_map(toe)[None, :], 0.03)]
+    a = ReactiveCollisionAvoidance(robot, CONFIG.controller.rca)
+    b = ReactiveCollisionAvoidance(robot, CONFIG.controller.rca)
+    a.set_obstacles({"ball": ball})
+    b.set_obstacles({"ball": moved})
+    ik.prepare()
+    ra = a.engine.evaluate_data(a._world_data(ik.q, world_map))
+    rb = b.engine.evaluate_data(ik.data)
+    np.testing.assert_allclose(ra.d, rb.d, atol=1e-9)
+    assert ra.d[ra.n_self :].min() < CONFIG.controller.rca.obstacle.activation
+    np.testing.assert_allclose(a.cost_gradient(ra, ik.q), b.cost_gradient(rb, ik.q), atol=1e-8)
+    # the map moves the distance: without it the same obstacle is measured elsewhere
+    rc = a.engine.evaluate_data(ik.data)
+    assert abs(rc.d[rc.n_self :].min() - ra.d[ra.n_self :].min()) > 1e-3
+
+
+def test_a_margin_shifts_the_potential_by_its_width():
+    """H with margin m at d is H without it at d - m, and it acts from d_a + m on."""
+    plain, wide = Potential(0.03, 1.0, 0.5), Potential(0.03, 1.0, 0.5, margin=0.01)
+    d = np.linspace(-0.02, 0.06, 81)
+    np.testing.assert_allclose(wide.value_and_slope(d)[0], plain.value_and_slope(d - 0.01)[0])
+    assert wide.reach == pytest.approx(0.04)
+    assert wide.slope_at(0.035) < 0.0 == plain.slope_at(0.035)
+    assert wide.slope_at(0.01) == pytest.approx(-1.0)
