@@ -43,9 +43,7 @@ class Potential:
     margin: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (
-            self.activation > 0 and self.slope >= 0 and 0 < self.join < 1 and self.margin >= 0
-        ):
+        if not (self.activation > 0 and self.slope >= 0 and 0 < self.join < 1 and self.margin >= 0):
             raise ValueError(f"potential: need d_a > 0, s0 >= 0, 0 < t_c < 1, m >= 0, got {self}")
 
     @classmethod
