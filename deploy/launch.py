@@ -21,8 +21,11 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from deploy.record.mcap_read import segment_path as recording_segment
 from rt_core import messages as msgs
@@ -106,6 +109,36 @@ class LaunchOptions:
     config: Config | None = None
     plant: str = "realistic"  # the simulated plant's profile and seed (simhost.plant)
     plant_seed: int = 0
+    viewer: float | None = None  # the simhost opens MuJoCo's viewer, synced at this rate (Hz)
+    #: called every supervision pass (50 ms) while the group runs, with its progress
+    on_progress: Callable[[GroupProgress], None] | None = None
+
+
+#: a cycle that started later than this is a deadline miss (as deploy.report.build counts them)
+MISS_LATENCY = 1e-3  # s
+
+
+@dataclass
+class GroupProgress:
+    """A running group as its telemetry and events show it: the controller's last cycle time (s),
+    touchdowns, deadline misses (late or skipped cycles) so far, wall time since the start (s)."""
+
+    t: float = 0.0
+    steps_walked: int = 0
+    misses: int = 0
+    wall: float = 0.0
+    _last_cycle: int | None = None
+
+    def add_telemetry(self, tel: dict) -> None:
+        cycles = np.asarray(tel["cycle"])
+        if not cycles.size:
+            return
+        prev = self._last_cycle
+        joined = cycles if prev is None else np.concatenate([[prev], cycles])
+        self.misses += int(np.sum(np.maximum(np.diff(joined) - 1, 0)))
+        self.misses += int(np.sum(np.asarray(tel["wake_latency"]) > MISS_LATENCY))
+        self._last_cycle = int(cycles[-1])
+        self.t = float(tel["t_cycle"][-1])
 
 
 def child_env() -> dict[str, str]:
@@ -260,6 +293,7 @@ class Launcher:
             o.plant,
             "--plant-seed",
             str(o.plant_seed),
+            *(["--viewer", str(o.viewer)] if o.viewer is not None else []),
         )
         ctrl = ["--run-dir", d, "--run-id", self.run_id, "--scenario", o.scenario, "--mode", o.mode]
         ctrl += self._config_args()
@@ -477,10 +511,13 @@ class Launcher:
             for c in self.children:
                 c.last_heartbeat = time.monotonic()
             end_wall = t0 + o.duration
+            watch = self._watch() if o.on_progress is not None else None
             while time.time() < end_wall and not self.interrupted:
                 self._poll_status(sub)
                 self._check_children()
                 self._recorder_joined()
+                if watch is not None:
+                    o.on_progress(watch())
                 self.node.tick()
                 time.sleep(0.05)
             self.completed = True
@@ -515,6 +552,23 @@ class Launcher:
             for s, h in old.items():
                 signal.signal(s, h)
             self._cleanup()
+
+    def _watch(self) -> Callable[[], GroupProgress]:
+        """A poll of the controller's telemetry and the simulator's events for ``on_progress``."""
+        node, progress = self.node, GroupProgress()
+        tel_sub = node.subscribe(msgs.KEY_TELEMETRY, 64)
+        ev_sub = node.subscribe(msgs.KEY_EVENTS, 256)
+        t_start = time.monotonic()
+
+        def poll() -> GroupProgress:
+            for tel in node.receive(tel_sub, msgs.KEY_TELEMETRY):
+                progress.add_telemetry(tel)
+            events = node.receive(ev_sub, msgs.KEY_EVENTS)
+            progress.steps_walked += sum(1 for e in events if e.get("kind") == "touchdown")
+            progress.wall = time.monotonic() - t_start
+            return progress
+
+        return poll
 
     def _on_signal(self, signum: int, _frame: object) -> None:
         self.interrupted = True

@@ -19,6 +19,12 @@ one-host peers in the run directory; the router must be running (``secure_router
 ``--plant P --plant-seed N``: the simulated plant (``simhost.plant``, docs/plant.md); each flag
 overrides the scenario's [plant] table, whose absence means realistic with seed 0.
 ``--com-height``, ``--set``: the configuration's overrides (``deploy.config_cmd``).
+
+``--viewer [HZ]``: MuJoCo's viewer on the simulator, synced HZ (default 30) times a second by a
+thread of the simulator's process (``simhost.viewer``); in the one-process lockstep run, which is
+then paced to real time. ``--video OUT.mp4``: the one-process lockstep run rendered offscreen
+(``simhost.video``). On a terminal a progress line on stderr shows the simulation time, the steps
+walked and (realtime) the deadline misses so far (``deploy.progress``).
 """
 
 from __future__ import annotations
@@ -28,11 +34,18 @@ import json
 import os
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from deploy import extras
 from deploy.config_cmd import add_config_flags, config_of
+from deploy.progress import ProgressLine, add_progress_flag, run_text, wanted
 from rt_core.world.scenario import PLANT_PROFILES, builtin_names
+
+if TYPE_CHECKING:
+    from deploy.launch import GroupProgress
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -82,7 +95,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="seed of the drawn plant, an integer >= 0 (default: the scenario's, else 0)",
     )
     p.add_argument("--json", action="store_true", help="print the report as JSON")
-    p.add_argument("--viewer", action="store_true", help="open MuJoCo's viewer (needs a display)")
+    p.add_argument(
+        "--viewer",
+        type=float,
+        nargs="?",
+        const=VIEWER_RATE,
+        default=None,
+        metavar="HZ",
+        help=f"open MuJoCo's viewer on the simulator, synced HZ times a second (default "
+        f"{VIEWER_RATE:g}; needs a display; lockstep: paced to real time)",
+    )
     p.add_argument(
         "--video", type=Path, default=None, help="render the run offscreen to this MP4 file"
     )
@@ -109,6 +131,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
             "certs' (mutual TLS, each process as its role)"
         ),
     )
+    add_progress_flag(p)
+
+
+VIEWER_RATE = 30.0  # Hz (simhost.viewer.DEFAULT_RATE; not imported: it would import MuJoCo)
+
+
+def _viewer_problem(args: argparse.Namespace) -> str | None:
+    """Why ``--viewer`` cannot be used here, or None."""
+    if args.viewer is None:
+        return None
+    if not (0.0 < args.viewer <= 240.0):
+        return f"--viewer HZ must be a rate in (0, 240] Hz, got {args.viewer:g}"
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return (
+            "--viewer needs a display and DISPLAY is not set: run where one is, or under "
+            "xvfb-run for a virtual one; --video OUT.mp4 renders offscreen instead"
+        )
+    return None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -128,12 +168,9 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
-    if args.viewer:
-        print(
-            "lola launch: --viewer needs a display, and this version has no interactive viewer; "
-            "use --video OUT.mp4 (offscreen)",
-            file=sys.stderr,
-        )
+    problem = _viewer_problem(args)
+    if problem is not None:
+        print(f"lola launch: {problem}", file=sys.stderr)
         return 2
     if args.video is not None and not (args.mode == "lockstep" and not args.group):
         print(
@@ -141,15 +178,26 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    if args.video is not None and (problem := extras.missing("av", "--video")):
+        print(f"lola launch: {problem}", file=sys.stderr)
+        return 2
     record = args.record or Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
     record.parent.mkdir(parents=True, exist_ok=True)
 
     from deploy.report.build import build_report
 
+    line = ProgressLine(wanted(args))
+    name = f"{scenario.name} {args.mode}"
     if args.mode == "lockstep" and not args.group:
-        if args.video is not None:  # MuJoCo picks its GL backend when it is imported
+        if args.viewer is not None:  # a window: GLFW for the offscreen video's context too
+            os.environ["MUJOCO_GL"] = "glfw"
+        elif args.video is not None:  # MuJoCo picks its GL backend when it is imported
             os.environ.setdefault("MUJOCO_GL", "egl")
         from deploy.lockstep import LockstepRun, RunOptions
+        from simhost.viewer import ViewerError
+
+        def on_progress(p) -> None:
+            line.show(run_text(name, p.t, p.duration, p.steps_walked, p.steps_planned, p.wall))
 
         opts = RunOptions(
             scenario,
@@ -161,14 +209,27 @@ def run(args: argparse.Namespace) -> int:
             config=config,
             plant=plant.profile,
             plant_seed=plant.seed,
+            viewer=args.viewer,
+            on_progress=on_progress if line.enabled else None,
         )
-        summary = LockstepRun(opts).run()
+        try:
+            summary = LockstepRun(opts).run()
+        except ViewerError as exc:
+            print(f"lola launch: --viewer: {exc}", file=sys.stderr)
+            return 1
+        finally:
+            line.close()
         where = f"{summary.cycles} cycles in {summary.wall_time:.1f} s wall time, one process"
     else:
         if args.certs is not None and not args.router:
             print("lola launch: --certs needs --router ENDPOINT", file=sys.stderr)
             return 2
-        code, where, failure = _run_group(args, scenario, record, config, plant)
+        if args.viewer is not None:  # the simulator's process opens a window
+            os.environ["MUJOCO_GL"] = "glfw"
+        try:
+            code, where, failure = _run_group(args, scenario, record, config, plant, line)
+        finally:
+            line.close()
         if code != 0:
             # the run went on to its end (a replaced recorder): the report, then why
             if where is not None:
@@ -190,10 +251,15 @@ def _print_report(args: argparse.Namespace, report: dict, record: Path, where: s
 
 
 def _run_group(
-    args: argparse.Namespace, scenario, record: Path, config, plant
+    args: argparse.Namespace, scenario, record: Path, config, plant, line: ProgressLine
 ) -> tuple[int, str | None, str]:
     """The process group: (exit status, a note on the run or None if it did not go on to its end,
     the failure message)."""
+    name = f"{scenario.name} {args.mode}"
+
+    def on_progress(p, duration: float, steps_planned: int) -> None:
+        line.show(run_text(name, p.t, duration, p.steps_walked, steps_planned, p.wall, p.misses))
+
     r = run_group(
         args.scenario,
         scenario,
@@ -205,6 +271,8 @@ def _run_group(
         ssta=not args.no_ssta,
         router=args.router,
         certs=args.certs,
+        viewer=args.viewer,
+        on_progress=on_progress if line.enabled else None,
     )
     return r.code, r.where, r.failure
 
@@ -233,12 +301,16 @@ def run_group(
     ssta: bool = True,
     router: list[str] | None = None,
     certs: Path | None = None,
+    viewer: float | None = None,
+    on_progress: Callable[[GroupProgress, float, int], None] | None = None,
 ) -> GroupRun:
     """Run ``scenario`` (loaded from ``scenario_arg``, a file or built-in name the group's
     processes load again) in the process group, as ``lola launch`` does, into ``record``.
 
     ``duration`` None: the scenario's, else the walk as the SSTA plans it around what perception
     sees at the start, plus 2 s. ``lola campaign --mode realtime`` runs its scenes with it.
+    ``viewer``: the simulator's process opens MuJoCo's viewer at this rate (Hz); ``on_progress``
+    gets the group's progress, the run's length (s) and the steps planned while it runs.
     """
     from deploy.launch import Launcher, LaunchOptions
     from deploy.machine import machine_name
@@ -256,6 +328,7 @@ def run_group(
         duration = scenario.duration
     if duration is None:
         duration = seq[-1].t_end + 2.0
+    steps_planned = sum(1 for s in seq.steps if s.swing is not None)
     launcher = Launcher(
         LaunchOptions(
             scenario=scenario_arg,
@@ -265,13 +338,17 @@ def run_group(
             record=record,
             rca=config.controller.rca.enabled,  # --no-rca and --set alike
             ssta=ssta,
-            steps_planned=sum(1 for s in seq.steps if s.swing is not None),
+            steps_planned=steps_planned,
             machine=machine_name(),
             router=list(router or []),
             certs=certs,
             config=config,
             plant=plant.profile,
             plant_seed=plant.seed,
+            viewer=viewer,
+            on_progress=None
+            if on_progress is None
+            else lambda p: on_progress(p, duration, steps_planned),
         )
     )
     t0 = time.monotonic()

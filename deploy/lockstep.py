@@ -7,12 +7,15 @@ the process group would publish is written to the recording with the same schema
 ``lola report`` reads lockstep and realtime runs alike.
 
 Same scenario, same options -> the same trajectory, bit for bit: nothing here depends on wall
-time (compute times are measured and recorded but never fed back).
+time (compute times are measured and recorded but never fed back). With MuJoCo's viewer
+(``viewer``, ``simhost.viewer``) the run is paced to real time, so that it can be watched; the
+viewer reads a copy of the state from its own thread and the trajectory stays the same.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -53,6 +56,9 @@ class RunOptions:
     batch: int = 50  # cycles per telemetry message
     perception_rate: float = 20.0  # Hz at which obstacle snapshots reach the controller and planner
     video: Path | None = None  # render the run to this MP4 file
+    viewer: float | None = None  # open MuJoCo's viewer, synced at this rate (Hz)
+    #: called about 5 times a second of wall time with the run's progress (``LockstepProgress``)
+    on_progress: Callable[[LockstepProgress], None] | None = None
     #: the run's configuration; None: the shipped one with the scenario's [params]
     config: Config | None = None
 
@@ -67,6 +73,23 @@ class RunOptions:
     #: scenario's [plant] table, else realistic and 0
     plant: str | None = None
     plant_seed: int | None = None
+
+
+@dataclass(frozen=True)
+class LockstepProgress:
+    """Where a lockstep run is: simulation time and length (s), touchdowns so far, steps planned,
+    wall time since the start (s)."""
+
+    t: float
+    duration: float
+    steps_walked: int
+    steps_planned: int
+    wall: float
+
+
+PROGRESS_EVERY = 100  # cycles between two looks at the wall clock for ``on_progress``
+PROGRESS_PERIOD = 0.2  # s of wall time between two ``on_progress`` calls
+PACE_SLACK = 0.005  # s the paced run may be ahead of the wall clock before it sleeps
 
 
 @dataclass
@@ -126,6 +149,12 @@ class LockstepRun:
             from simhost.video import VideoRecorder
 
             self.video = VideoRecorder(self.host.sim.model, opts.video)
+        self.viewer = None
+        if opts.viewer is not None:
+            from simhost.viewer import SimViewer
+
+            sim = self.host.sim
+            self.viewer = SimViewer(sim.model, sim.data, self.host.use_lock(), rate=opts.viewer)
         self._perceive_every = max(1, int(round(1.0 / (opts.perception_rate * self.dt))))
         # what perception sees at the start shapes the walk (SSTA)
         self._perceive(0.0, record=False)
@@ -205,6 +234,13 @@ class LockstepRun:
 
     # -- the run -----------------------------------------------------------------------------------
     def run(self) -> RunSummary:
+        try:
+            return self._run()
+        finally:
+            if self.viewer is not None:
+                self.viewer.close()
+
+    def _run(self) -> RunSummary:
         o = self.opts
         if self.recorder is not None:
             self._write(
@@ -225,6 +261,7 @@ class LockstepRun:
         tel = TelemetryBuffer(o.batch)
         wall0 = time.perf_counter()
         n_events = 0
+        last_progress = -PROGRESS_PERIOD
         summary = RunSummary()
         for k in range(n_cycles):
             t = k * self.dt
@@ -247,6 +284,19 @@ class LockstepRun:
             summary.cycles = k + 1
             if truth["fell"]:
                 break
+            if self.viewer is not None:  # watched: not ahead of real time
+                ahead = t - (time.perf_counter() - wall0)
+                if ahead > PACE_SLACK:
+                    time.sleep(ahead)
+            if o.on_progress is not None and k % PROGRESS_EVERY == 0:
+                wall = time.perf_counter() - wall0
+                if wall - last_progress >= PROGRESS_PERIOD:
+                    last_progress = wall
+                    o.on_progress(
+                        LockstepProgress(
+                            t, self.duration, len(host.truth.touchdowns), self.steps_planned, wall
+                        )
+                    )
         if tel.n:
             self._write(msgs.KEY_TELEMETRY, tel.flush(), t)
         self._write_truth(truth, t)

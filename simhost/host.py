@@ -4,10 +4,15 @@ What the controller may see leaves through ``sensors()`` (joint angles and rates
 what only the report may see (contacts, clearance, falls, touchdowns, the true pose) through the
 ground-truth monitor. Real objects come from a scenario timeline or from ``lola/world/objects``
 snapshots and live in the obstacle pool's mocap bodies.
+
+``lock``: what changes the world (a step, new objects) holds it; a viewer thread copies the state
+under it (``simhost.viewer``). It is a no-op until ``use_lock`` makes it a real lock.
 """
 
 from __future__ import annotations
 
+import contextlib
+import threading
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
@@ -52,6 +57,13 @@ class SimHost:
             obstacle_name=self.pool.object_of_geom,
         )
         self._objects: dict[str, RealObject] = {}
+        self.lock: contextlib.AbstractContextManager = contextlib.nullcontext()
+
+    def use_lock(self) -> threading.Lock:
+        """Make ``lock`` a real lock (for a reader in another thread) and return it."""
+        if isinstance(self.lock, contextlib.nullcontext):
+            self.lock = threading.Lock()
+        return self.lock
 
     @property
     def time(self) -> float:
@@ -60,7 +72,8 @@ class SimHost:
     def set_objects(self, objects: Iterable[RealObject]) -> None:
         """Make the world's real objects exactly ``objects`` (at their poses of now)."""
         objs = list(objects)
-        self.pool.sync(objs, self.time)
+        with self.lock:
+            self.pool.sync(objs, self.time)
         self._objects = {o.id: o for o in objs}
         self.truth.refresh_obstacles()
 
@@ -69,8 +82,9 @@ class SimHost:
 
     def step(self, q_des: np.ndarray, qd_des: np.ndarray, mode: int) -> dict:
         """Apply a command for one control cycle, advance the physics, return the truth record."""
-        self.sim.apply_command(q_des, qd_des, mode)
-        if self._objects:
-            self.pool.advance(self.time)
-        self.sim.step()
+        with self.lock:
+            self.sim.apply_command(q_des, qd_des, mode)
+            if self._objects:
+                self.pool.advance(self.time)
+            self.sim.step()
         return self.truth.update(self.sim.data, with_clearance=bool(self._objects))

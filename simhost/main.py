@@ -19,6 +19,9 @@ joints frozen, a 200 ms stall of the controller in mid-step made the robot fall;
 last motion for 0.1 s, it walked on (the runs are in docs/reliability.md). Only a position command
 is continued: a controller that was itself holding stays held. Truth (10 Hz) and events go to
 ``lola/sim/truth`` and ``lola/sim/events``.
+
+``--viewer HZ``: MuJoCo's viewer on the world, synced by a thread of its own (``simhost.viewer``),
+opened before the host reports ready (a viewer that cannot open fails the start).
 """
 
 from __future__ import annotations
@@ -79,6 +82,17 @@ class SimProcess:
         self.host = SimHost(
             self.q0, known_objects=tuple(scenario.objects), params=cfg.simulator, plant=self.plant
         )
+        self.viewer = None
+        if args.viewer is not None:
+            from simhost.viewer import SimViewer, ViewerError
+
+            sim = self.host.sim
+            try:
+                self.viewer = SimViewer(sim.model, sim.data, self.host.use_lock(), args.viewer)
+            except ViewerError as exc:  # the launcher names the process and this detail
+                log.error("%s", exc)
+                self.node.close("failed", str(exc))
+                raise SystemExit(1) from None
         self.bus = ShmBus.create(args.run_id, lockstep=args.mode == "lockstep", period_s=self.dt)
         self.side = self.bus.sim_side()
         self.objects_sub = self.node.subscribe(msgs.KEY_WORLD_OBJECTS, 16)
@@ -217,6 +231,9 @@ class SimProcess:
 
     def close(self, state: str = "stopped", detail: str = "") -> None:
         try:
+            if self.viewer is not None:
+                self.viewer.close()
+                log.info("viewer closed after %d syncs", self.viewer.syncs)
             self.side.close()
             self.bus.close()
         finally:
@@ -255,6 +272,13 @@ def main(argv: list[str] | None = None) -> int:
         ),
         help="s the servos go on along the last commanded joint rates before they hold "
         "(default $LOLA_HOLD_EXTRAPOLATE or simulator.hold_extrapolate; 0: hold at once)",
+    )
+    p.add_argument(
+        "--viewer",
+        type=float,
+        default=None,
+        metavar="HZ",
+        help="open MuJoCo's viewer on the world, synced HZ times a second (needs a display)",
     )
     add_session_arguments(p)
     args = p.parse_args(argv)
