@@ -33,6 +33,7 @@ import re
 import secrets
 import shutil
 import subprocess
+import sys
 import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -336,7 +337,7 @@ def run(args: argparse.Namespace) -> int:
             days=args.days,
         )
     except CertError as exc:
-        print(f"lola certs: {exc}")
+        print(f"lola certs: {exc}", file=sys.stderr)
         return 2
     print(
         f"{'new' if result.ca_created else 'existing'} CA: "

@@ -2,6 +2,9 @@
 
 Each subcommand lives in its own module and is imported only when used, so that ``lola model``
 does not pay for zenoh or MuJoCo. ``lola bench NAME`` runs ``deploy/bench/NAME.py``'s ``main``.
+``lola --version`` prints the installed distribution's version. Errors go to stderr; a missing
+optional package (``deploy.extras``) ends a command with the one line that names its extra and
+exit status 2, never a traceback.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 import deploy.bench
+from deploy import extras
 
 #: subcommand -> (module, help); the module has ``add_arguments(parser)`` and ``run(args) -> int``
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -63,6 +67,7 @@ def _available(module: str) -> bool:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lola", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"lola {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_text) in COMMANDS.items():
         if not _available(module):
@@ -77,6 +82,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.set_defaults(_run=_run_bench)
     return parser
+
+
+def version() -> str:
+    """The version of the installed distribution (its metadata), or where it runs from."""
+    from importlib import metadata
+
+    try:
+        return metadata.version(extras.DISTRIBUTION)
+    except metadata.PackageNotFoundError:
+        return "(not installed: no package metadata)"
 
 
 def _run_bench(args: argparse.Namespace) -> int:
@@ -94,6 +109,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args._run(args) or 0)
     except KeyboardInterrupt:
         return 130
+    except ModuleNotFoundError as exc:
+        module = extras.extra_of(exc)
+        if module is None:
+            raise
+        print(f"lola {args.command}: {extras.text(module, 'this')}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

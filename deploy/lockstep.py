@@ -274,8 +274,8 @@ class LockstepRun:
             cmd = ctrl.cycle(t, s.q, s.qd, s.ft, s.imu_quat, s.gyro)
             compute = time.perf_counter() - c0
             truth = host.step(cmd.q, cmd.qd, cmd.mode)
-            if self.video is not None:
-                self.video.capture(host.sim.data, self._obstacle_ssvs)
+            if self.video is not None and self.video.due(host.sim.data.time):
+                self.video.capture(host.sim.data, self._obstacle_ssvs, self._footholds(t))
             tel.add(k, t, ctrl, compute)
             if tel.full():
                 self._write(msgs.KEY_TELEMETRY, tel.flush(), t)
@@ -310,6 +310,18 @@ class LockstepRun:
             self.recorder.close()
             summary.record = str(o.record)
         return summary
+
+    def _footholds(self, t: float) -> list:
+        """Every landing of the walk as last planned, for the video (read without re-planning:
+        the planner's lazy refresh must happen when it would without a video)."""
+        from simhost.video import Foothold
+
+        out = []
+        for s in self.planner.pattern.sequence.steps:
+            if s.swing is not None:
+                f = s.feet_end[s.swing]
+                out.append(Foothold(s.swing, f.x, f.y, f.yaw, walked=s.t_touchdown <= t))
+        return out
 
     def _write_truth(self, truth: dict, t: float) -> None:
         tm = self.host.truth

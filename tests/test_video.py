@@ -1,9 +1,10 @@
 """``lola launch --video``: the run rendered offscreen (CPU), checked by decoding the file.
 
-A 1.5 s lockstep run of exp2 (the prism stands 1.2 m ahead from the start) at 30 frames/s:
-the MP4 must hold about 45 frames of the configured size, the robot must be drawn (the frames
-are not the empty floor: they change as it moves), and the obstacle's SSV must be drawn in its
-translucent green over the scene (pixels with green clearly above red and blue).
+A 1.5 s lockstep run of exp2 (the prism stands 1.2 m ahead from the start) at 30 frames/s: the MP4
+must hold about 45 frames of 1280 x 720; the robot must be drawn (the frames change as it moves);
+the sky, not black, above the floor; the floor a checker (light and dark squares); the planned
+footholds (red and blue); the obstacle's SSV in translucent green over the scene, and the prism
+itself, orange, seen through it.
 """
 
 from __future__ import annotations
@@ -54,10 +55,24 @@ def test_video_renders_the_robot_and_the_obstacle_ssvs(tmp_path):
         frames = [f.to_ndarray(format="rgb24").astype(int) for f in c.decode(video=0)]
     assert 40 <= len(frames) <= 50, len(frames)
     h, w, _ = frames[0].shape
-    assert (w, h) == (640, 360)
+    assert (w, h) == (1280, 720)
     # the robot moves (it starts walking at t = 0): first and last frames differ clearly
     assert np.abs(frames[-1] - frames[0]).mean() > 1.0
-    # the prism's triangle SSV, translucent green (0.2, 0.8, 0.3): green well above red and blue
     f = frames[len(frames) // 2]
-    greenish = (f[..., 1] > f[..., 0] + 40) & (f[..., 1] > f[..., 2] + 40)
+    r, g, b = f[..., 0], f[..., 1], f[..., 2]
+    # no black band: the top rows are the sky
+    assert f[: h // 20].mean() > 100, f[: h // 20].mean()
+    # the checker: the floor in the lower quarter has light and dark squares, each a good share
+    floor = f[3 * h // 4 :].mean(axis=2)
+    light, dark = (floor > 190).mean(), (floor < 170).mean()
+    assert light > 0.2 and dark > 0.2, (light, dark)
+    # the footholds: saturated red and blue patches
+    red = (r > g + 80) & (r > b + 80) & (abs(g - b) < 40)
+    blue = (b > r + 80) & (b > g + 50)
+    assert red.sum() > 300 and blue.sum() > 300, (red.sum(), blue.sum())
+    # the prism's triangle SSV, translucent green (0.2, 0.85, 0.35): green above red and blue
+    greenish = (g > r + 20) & (g > b + 15)
     assert greenish.sum() > 200, greenish.sum()
+    # the prism itself (orange) through it: red over green over blue
+    orange = (r > g + 40) & (g > b + 30)
+    assert orange.sum() > 100, orange.sum()

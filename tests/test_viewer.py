@@ -2,10 +2,10 @@
 
 Each test starts its own Xvfb on a free display (``-displayfd``) whose screen is a file in XWD
 format (``-fbdir``), so the screenshots need no other X tool. While the launch runs the screen is
-read a few times a second: the viewer's window must show a scene (the pixels vary, and they change
-as the robot walks); the launch must exit 0 without a Python error, and afterwards the screen is
-black again (the window was closed). Without Xvfb (Debian's package ``xvfb``; .ci/run installs it)
-the tests skip.
+read a few times a second: the viewer's window must show a scene (the pixels vary), the robot in
+it (pixels of its blue-grey among the world's neutral greys), changing as it walks; the launch must
+exit 0 without a Python error, and afterwards the screen is black again (the window was closed).
+Without Xvfb (Debian's package ``xvfb``; .ci/run installs it) the tests skip.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 XVFB = shutil.which("Xvfb")
 #: a window drawing a lit floor and the robot: far more varied than the black root window
 MIN_STD = 15.0
+MIN_ROBOT_PIXELS = 500  # the robot seen whole in a 640 x 480 window covers a few thousand
 
 
 def read_xwd(path: Path) -> np.ndarray:
@@ -95,16 +96,25 @@ def _watch(display, tmp_path, *launch_args: str, timeout: float = 300.0):
     return proc.returncode, out, err, shots, read_xwd(screen)
 
 
+def robot_pixels(shot: np.ndarray) -> int:
+    """Pixels of the robot's colour: its geoms are a slightly blue grey (0.7, 0.7, 0.75), the
+    floor, the sky and the black root window neutral greys."""
+    return int(np.sum(shot[..., 2] - shot[..., 0] >= 6))
+
+
 def _check(code, out, err, shots, after, tmp_path):
     assert code == 0, err[-3000:]
     assert "Traceback" not in err and "X Error" not in err, err[-3000:]
     drawn = [s for s in shots if s.std() > MIN_STD]
     assert len(drawn) >= 2, f"the viewer drew nothing: stds {[round(s.std(), 1) for s in shots]}"
-    # the robot walks (the camera follows it): the picture changes between the first and last
-    assert np.abs(drawn[-1] - drawn[0]).mean() > 1.0
+    counts = [robot_pixels(s) for s in drawn]
+    with_robot = [s for s, n in zip(drawn, counts) if n >= MIN_ROBOT_PIXELS]
+    assert len(with_robot) >= 2, f"no robot in the viewer's window: robot pixels {counts}"
+    # the robot walks (the camera follows it): the picture changes while it is shown
+    assert np.abs(with_robot[-1] - with_robot[0]).mean() > 0.5
     from PIL import Image
 
-    best = max(drawn, key=lambda s: s.std())
+    best = max(with_robot, key=robot_pixels)
     Image.fromarray(best.astype(np.uint8)).save(tmp_path / "viewer.png")
     # closed: the root window is black again
     assert after.std() < 1.0 and after.mean() < 5.0, (after.std(), after.mean())

@@ -17,12 +17,10 @@ import uuid
 from collections.abc import Callable, Iterable
 from typing import Any
 
+from deploy import extras
 from deploy.campaign.run import SceneTask, compute_scene, error_record, store
 
-MISSING = (
-    "--cluster needs Dask distributed: "
-    "install the optional extra 'cluster' (pip install -e '.[cluster]')"
-)
+MISSING = extras.text("distributed", "--cluster")
 
 
 def available() -> bool:

@@ -24,6 +24,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from deploy.progress import add_progress_flag, wanted
+
 MAX_SCENES = 100_000
 
 
@@ -53,6 +55,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--jobs", type=int, default=None, help="worker processes (default: the machine's cores)"
     )
     p.add_argument("--json", action="store_true", help="print the lola.campaign/1 JSON")
+    add_progress_flag(p)
     p.add_argument(
         "--out",
         type=Path,
@@ -186,7 +189,7 @@ def run(args: argparse.Namespace) -> int:
     tasks = campaign_tasks(
         args.n, args.seed, kinds, args.plant, args.plant_seed_base, rca, out, params, args.mode
     )
-    progress = Progress(args.n, enabled=not args.json and sys.stdout.isatty())
+    progress = Progress(args.n, enabled=wanted(args))
     t0 = time.monotonic()
     engine = "pool"
     try:

@@ -12,6 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from deploy import extras
 from deploy.campaign.classify import OUTCOMES
 from deploy.report.build import NO_VALUE
 
@@ -24,10 +25,7 @@ COLOURS = {
     "error": "black",
 }
 MARKERS = {"box": "s", "prism": "^", "cylinder": "o", "sphere": "*"}
-MISSING = (
-    "plots skipped: matplotlib is missing; "
-    "install the optional extra 'plots' (pip install -e '.[plots]')"
-)
+MISSING = "plots skipped: " + extras.text("matplotlib", "the plots")
 
 
 def available() -> bool:

@@ -1,7 +1,8 @@
 """The campaign's one-line progress display: scenes done, counts per class, elapsed and left.
 
-Redrawn in place (carriage return) on a terminal; nothing at all when disabled (``--json``, or
-stdout not a terminal), so piped output holds only the result.
+Redrawn in place (carriage return) on stderr when it is a terminal; nothing at all when disabled
+(``--json``, or stderr not a terminal: ``deploy.progress.wanted``), so that output holds only the
+result.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from collections import Counter
 from typing import TextIO
 
 from deploy.campaign.classify import OUTCOMES
+from deploy.progress import clock
 
 SHORT = {
     "passed": "pass",
@@ -23,18 +25,11 @@ SHORT = {
 }
 
 
-def _clock(s: float) -> str:
-    s = int(round(s))
-    return (
-        f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
-    )
-
-
 class Progress:
     def __init__(self, total: int, enabled: bool, stream: TextIO | None = None) -> None:
         self.total = total
         self.enabled = enabled
-        self.stream = stream or sys.stdout
+        self.stream = stream or sys.stderr
         self.done = 0
         self.counts: Counter[str] = Counter()
         self.t0 = time.monotonic()
@@ -45,8 +40,8 @@ class Progress:
         elapsed = time.monotonic() - self.t0
         left = elapsed / self.done * (self.total - self.done) if self.done else None
         counts = " ".join(f"{SHORT[k]} {self.counts[k]}" for k in OUTCOMES if self.counts[k])
-        eta = f", ~{_clock(left)} left" if left is not None and self.done < self.total else ""
-        return f"campaign {self.done}/{self.total}  {counts or '-'}  {_clock(elapsed)}{eta}"
+        eta = f", ~{clock(left)} left" if left is not None and self.done < self.total else ""
+        return f"campaign {self.done}/{self.total}  {counts or '-'}  {clock(elapsed)}{eta}"
 
     def draw(self) -> None:
         if not self.enabled:

@@ -16,16 +16,18 @@ import json
 import logging
 import random
 import signal
+import sys
 import threading
 import time
 import traceback
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 from deploy.fuzz.oracles import HOOK_ERRORS
 from deploy.fuzz.targets import CHANNELS, MessageTarget, Target
+from deploy.progress import ProgressLine, add_progress_flag, clock, wanted
 from rt_core import messages as msgs
 
 #: the seed of ``lola fuzz`` and of the test suite, unless given
@@ -36,6 +38,8 @@ DEFAULT_N = 100_000
 HANG_S = 5.0
 #: failures kept per channel with their full input
 KEEP_FAILURES = 5
+#: inputs between two calls of ``run_channel``'s ``on_progress``
+PROGRESS_EVERY = 500
 
 
 def _short(data: Any, n: int = 2000) -> str:
@@ -210,12 +214,14 @@ def run_channel(
     seed: int = DEFAULT_SEED,
     target: Target | None = None,
     hang_s: float = HANG_S,
+    on_progress: Callable[[int, ChannelResult], None] | None = None,
 ) -> ChannelResult:
     """Generate ``n`` inputs for ``channel`` from ``seed`` and decode them: counts and failures.
 
     ``target`` replaces the channel's own (the tests pass a deliberately broken decoder to see
     that the run notices). Numpy floating-point warnings count as crashes: a decoder that
-    computes with overflowing numbers has accepted something absurd.
+    computes with overflowing numbers has accepted something absurd. ``on_progress(i, result)``
+    is called every ``PROGRESS_EVERY`` inputs.
     """
     tgt = target if target is not None else CHANNELS[channel]()
     res = ChannelResult(channel, seed)
@@ -237,6 +243,8 @@ def run_channel(
     with _Watchdog(hang_s) as dog, warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
         for i in range(n):
+            if on_progress is not None and i % PROGRESS_EVERY == 0:
+                on_progress(i, res)
             data, key, how = tgt.case(rng, i)
             cat = how.split("@", 1)[0].split("=", 1)[0]
             mutations[cat] = mutations.get(cat, 0) + 1
@@ -341,13 +349,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="only this channel (repeatable); one of: " + ", ".join(CHANNELS),
     )
     parser.add_argument("--json", action="store_true", help="print JSON for tools")
+    add_progress_flag(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     """Fuzz the chosen channels; exit 1 when any input crashed or hung, was accepted although
     invalid, or made a registered decoder fail with an undocumented exception (column "masked")."""
     if args.n < 1:
-        print(f"lola fuzz: --n must be >= 1, got {args.n}")
+        print(f"lola fuzz: --n must be >= 1, got {args.n}", file=sys.stderr)
         return 2
     results = []
     if not args.json:
@@ -355,8 +364,23 @@ def run(args: argparse.Namespace) -> int:
             f"{'channel':20s} {'inputs':>8s} {'accepted':>8s} {'rejected':>8s} "
             f"{'crashes':>7s} {'invalid':>7s} {'masked':>6s} {'time s':>7s}  rejected by reason"
         )
-    for ch in args.channel or list(CHANNELS):
-        res = run_channel(ch, args.n, args.seed)
+    channels = args.channel or list(CHANNELS)
+    line = ProgressLine(wanted(args))
+
+    def show(k: int, ch: str, i: int, res: ChannelResult) -> None:
+        bad = sum(r.crashes + r.hangs + r.invalid_accepted for r in results)
+        bad += res.crashes + res.hangs + res.invalid_accepted
+        line.show(
+            f"fuzz {k + 1}/{len(channels)} {ch}  {i}/{args.n} inputs  failures {bad}  "
+            f"{clock(line.elapsed)}"
+        )
+
+    for k, ch in enumerate(channels):
+        progress = (lambda i, r, k=k, ch=ch: show(k, ch, i, r)) if line.enabled else None
+        try:
+            res = run_channel(ch, args.n, args.seed, on_progress=progress)
+        finally:
+            line.close()
         results.append(res)
         if not args.json:
             why = ", ".join(

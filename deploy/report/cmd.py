@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from deploy import extras
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("recording", type=Path, help="the run's MCAP file")
@@ -21,6 +23,9 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.recording.is_file():
         print(f"lola report: {args.recording}: no such recording", file=sys.stderr)
+        return 2
+    if args.out is not None and (problem := extras.missing("matplotlib", "--out (the plots)")):
+        print(f"lola report: {problem}", file=sys.stderr)
         return 2
     try:
         report = build_report(args.recording)

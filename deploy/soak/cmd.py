@@ -32,6 +32,7 @@ import time
 from deploy.launch import loop_cpu
 from deploy.machine import machine_name
 from deploy.procfs import sample_group
+from deploy.progress import add_progress_flag, wanted
 from deploy.record.mcap_read import iter_messages
 from deploy.soak.stall_probe import MissAttribution, StallProbe, attribute_misses, miss_times
 from rt_core import messages as msgs
@@ -88,11 +89,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--json", action="store_true", help="print the summary as JSON (schema lola.soak/1)"
     )
+    add_progress_flag(p)
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.warmup < 0 or args.sample <= 0:
-        raise SystemExit("lola soak: --warmup must be >= 0 and --sample > 0")
+    if not (args.warmup >= 0 and args.sample > 0):
+        print(
+            f"lola soak: --warmup must be >= 0 and --sample > 0, got {args.warmup:g} and "
+            f"{args.sample:g}",
+            file=sys.stderr,
+        )
+        return 2
     cmd = [
         sys.executable,
         "-m",
@@ -107,9 +114,15 @@ def run(args: argparse.Namespace) -> int:
         cmd += ["--duration", str(args.duration)]
     if args.record:
         cmd += ["--record", args.record]
+    # the launch's own progress line (steps, misses), straight to this terminal
+    progress = wanted(args)
+    if progress:
+        cmd.append("--progress")
     probe = StallProbe(cpus=set(os.sched_getaffinity(0)) - {loop_cpu()} or None)
     probe.start()
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=None if progress else subprocess.PIPE, text=True
+    )
     t0 = time.monotonic()
     samples: list[tuple[float, dict[str, float]]] = []
     while proc.poll() is None:
@@ -120,8 +133,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         report = json.loads(out)
     except json.JSONDecodeError:
-        sys.stderr.write(err)
-        raise SystemExit(f"lola soak: the launch printed no report (exit {proc.returncode})")
+        sys.stderr.write(err or "")
+        print(f"lola soak: the launch printed no report (exit {proc.returncode})", file=sys.stderr)
+        return 1
     attribution = _attribute(report, stalls)
     memory = {}
     warm = [s for t, s in samples if t >= args.warmup]

@@ -17,6 +17,8 @@ import typing
 from collections.abc import Mapping
 from typing import Any, TypeVar
 
+from rt_core.plain import plain_repr
+
 T = TypeVar("T")
 MAX_ERRORS = 20
 
@@ -56,13 +58,15 @@ def _is_params(tp: Any) -> bool:
 
 def _number(value: Any, key: str, errors: list[str], integer: bool) -> float | int | None:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        errors.append(f"{key}: must be {'an integer' if integer else 'a number'}, got {value!r}")
+        errors.append(
+            f"{key}: must be {'an integer' if integer else 'a number'}, got {plain_repr(value)}"
+        )
         return None
     if integer and not isinstance(value, int):
-        errors.append(f"{key}: must be an integer, got {value!r}")
+        errors.append(f"{key}: must be an integer, got {plain_repr(value)}")
         return None
     if not math.isfinite(value):
-        errors.append(f"{key}: must be finite, got {value!r}")
+        errors.append(f"{key}: must be finite, got {plain_repr(value)}")
         return None
     return int(value) if integer else float(value)
 
@@ -77,25 +81,25 @@ def _convert(tp: Any, value: Any, key: str, errors: list[str]) -> Any:
         return _convert(inner[0], value, key, errors)
     if _is_params(tp):
         if not isinstance(value, Mapping):
-            errors.append(f"{key}: must be a table, got {value!r}")
+            errors.append(f"{key}: must be a table, got {plain_repr(value)}")
             return None
         return _build(tp, value, key, errors)
     if tp is bool:
         if not isinstance(value, bool):
-            errors.append(f"{key}: must be true or false, got {value!r}")
+            errors.append(f"{key}: must be true or false, got {plain_repr(value)}")
             return None
         return value
     if tp is float or tp is int:
         return _number(value, key, errors, integer=tp is int)
     if tp is str:
         if not isinstance(value, str):
-            errors.append(f"{key}: must be a string, got {value!r}")
+            errors.append(f"{key}: must be a string, got {plain_repr(value)}")
             return None
         return value
     if origin is tuple:
         args = typing.get_args(tp)
         if not isinstance(value, (list, tuple)):
-            errors.append(f"{key}: must be an array, got {value!r}")
+            errors.append(f"{key}: must be an array, got {plain_repr(value)}")
             return None
         if len(args) == 2 and args[1] is Ellipsis:
             items = [_convert(args[0], v, f"{key}[{i}]", errors) for i, v in enumerate(value)]

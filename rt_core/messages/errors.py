@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from rt_core.plain import plain_repr
+
 #: every rejection reason, with what it means
 REASONS: dict[str, str] = {
     "too_large": "payload larger than the channel's byte limit, or too many elements",
@@ -55,5 +57,5 @@ class MessageError(ValueError):
 
 
 def _short(x: object, n: int = 60) -> str:
-    s = repr(x)
+    s = plain_repr(x)
     return s if len(s) <= n else s[: n - 3] + "..."

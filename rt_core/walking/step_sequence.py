@@ -22,6 +22,7 @@ from functools import lru_cache
 import numpy as np
 
 from rt_core.model.spec import SUPPORT_X, SUPPORT_Y
+from rt_core.plain import plain_repr
 
 SIDES = ("r", "l")
 SIDE_SIGN = {"r": -1.0, "l": 1.0}
@@ -56,7 +57,7 @@ class WalkCommandError(ValueError):
 
 def _finite(name: str, value: object) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise WalkCommandError(f"{name}: must be a number, got {value!r}")
+        raise WalkCommandError(f"{name}: must be a number, got {plain_repr(value)}")
     v = float(value)
     if not math.isfinite(v):
         raise WalkCommandError(f"{name}: must be finite, got {v}")
@@ -78,7 +79,9 @@ def side_name(value: object, field_name: str = "side") -> str:
             return "r"
         if v in ("l", "left"):
             return "l"
-    raise WalkCommandError(f"{field_name}: must be 'r'/'right' or 'l'/'left', got {value!r}")
+    raise WalkCommandError(
+        f"{field_name}: must be 'r'/'right' or 'l'/'left', got {plain_repr(value)}"
+    )
 
 
 @dataclass(frozen=True)
@@ -135,7 +138,7 @@ class WalkCommand:
 
     def __post_init__(self) -> None:
         if isinstance(self.n_steps, bool) or not isinstance(self.n_steps, (int, np.integer)):
-            raise WalkCommandError(f"n_steps: must be an integer, got {self.n_steps!r}")
+            raise WalkCommandError(f"n_steps: must be an integer, got {plain_repr(self.n_steps)}")
         if not 1 <= int(self.n_steps) <= MAX_STEPS:
             raise WalkCommandError(f"n_steps: must be in [1, {MAX_STEPS}], got {self.n_steps}")
         object.__setattr__(self, "n_steps", int(self.n_steps))

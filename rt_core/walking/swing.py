@@ -23,6 +23,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
+from rt_core.plain import plain_repr
 from rt_core.walking.quintic import PiecewiseQuintic
 
 COORDS = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -75,11 +76,13 @@ class SwingSupportPoints:
             for k, p in enumerate(pts):
                 if len(p) != 2:
                     raise ValueError(
-                        f"swing.interior[{coord!r}][{k}]: need (time, value), got {p!r}"
+                        f"swing.interior[{coord!r}][{k}]: need (time, value), got {plain_repr(p)}"
                     )
                 tk, vk = float(p[0]), float(p[1])
                 if not (math.isfinite(tk) and math.isfinite(vk)):
-                    raise ValueError(f"swing.interior[{coord!r}][{k}]: must be finite, got {p!r}")
+                    raise ValueError(
+                        f"swing.interior[{coord!r}][{k}]: must be finite, got {plain_repr(p)}"
+                    )
                 if tk - prev < MIN_POINT_SPACING or t1 - tk < MIN_POINT_SPACING:
                     raise ValueError(
                         f"swing.interior[{coord!r}][{k}]: time {tk} must increase and lie inside "

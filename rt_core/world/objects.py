@@ -26,6 +26,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from rt_core.model.ssv_model import SSV
+from rt_core.plain import plain_repr
 
 #: number of size entries of each shape
 SIZE_LEN = {"box": 3, "prism": 3, "cylinder": 2, "sphere": 1}
@@ -83,24 +84,27 @@ class RealObject:
             )
         for i, s in enumerate(size):
             if not _finite(s) or s <= 0.0:
-                raise ObjectError(f"{where} size[{i}]: must be > 0, got {s!r}")
+                raise ObjectError(f"{where} size[{i}]: must be > 0, got {plain_repr(s)}")
         object.__setattr__(self, "size", tuple(float(s) for s in size))
         for name in ("position", "velocity"):
             v = np.array(getattr(self, name), dtype=float)
             if v.shape != (3,) or not np.all(np.isfinite(v)):
-                raise ObjectError(
-                    f"{where} {name}: must be 3 finite numbers, got {getattr(self, name)!r}"
-                )
+                got = plain_repr(getattr(self, name))
+                raise ObjectError(f"{where} {name}: must be 3 finite numbers, got {got}")
             v.setflags(write=False)
             object.__setattr__(self, name, v)
         if not _finite(self.yaw):
-            raise ObjectError(f"{where} yaw: must be a finite number (rad), got {self.yaw!r}")
+            raise ObjectError(
+                f"{where} yaw: must be a finite number (rad), got {plain_repr(self.yaw)}"
+            )
         if not _finite(self.appear_at) or self.appear_at < 0.0:
             raise ObjectError(
-                f"{where} appear_at: must be a finite number >= 0, got {self.appear_at!r}"
+                f"{where} appear_at: must be a finite number >= 0, got {plain_repr(self.appear_at)}"
             )
         if not (self.vanish_at == math.inf or _finite(self.vanish_at)):
-            raise ObjectError(f"{where} vanish_at: must be a finite number, got {self.vanish_at!r}")
+            raise ObjectError(
+                f"{where} vanish_at: must be a finite number, got {plain_repr(self.vanish_at)}"
+            )
         if self.vanish_at <= self.appear_at:
             raise ObjectError(
                 f"{where} vanish_at: must be later than appear_at "
