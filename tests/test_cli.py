@@ -215,11 +215,41 @@ def test_fuzz_shows_progress_on_a_terminal(tmp_path):
     assert "\r" not in out and "total 3000 inputs" in out
 
 
-def test_campaign_progress_goes_to_stderr():
-    from deploy.campaign.progress import Progress
+def test_campaign_shows_progress_on_the_terminal_not_stdout(tmp_path):
+    code, out, term = lola_on_a_terminal(
+        "campaign",
+        "--n",
+        "1",
+        "--jobs",
+        "1",
+        "--kinds",
+        "static",
+        "--out",
+        str(tmp_path / "c"),
+        cwd=tmp_path,
+    )
+    assert code == 0, term[-2000:]
+    assert "\rcampaign 0/1  -  " in term and "\rcampaign 1/1  " in term, term[-2000:]
+    assert "campaign 0/1" not in out and "\r" not in out
 
-    p = Progress(2, enabled=False)
-    assert p.stream is sys.stderr
+
+def test_soak_shows_the_launch_progress(tmp_path):
+    """``lola soak`` passes ``--progress`` to its launch, whose stderr is this terminal."""
+    code, out, term = lola_on_a_terminal(
+        "soak",
+        "--duration",
+        "3",
+        "--warmup",
+        "0",
+        "--sample",
+        "1",
+        "--record",
+        str(tmp_path / "s.mcap"),
+        cwd=tmp_path,
+    )
+    assert code in (0, 1), term[-2000:]  # 1: a 3 s soak does not walk every step
+    assert "\rsoak realtime  t " in term and "misses " in term, term[-2000:]
+    assert out.startswith("soak soak on "), out[:500]
 
 
 def test_when_progress_is_wanted():
