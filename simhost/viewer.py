@@ -19,8 +19,10 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import re
 import threading
 import time
+import warnings
 
 import mujoco
 import numpy as np
@@ -64,9 +66,18 @@ class SimViewer:
         if not rate > 0.0:
             raise ValueError(f"the viewer's rate must be > 0 Hz, got {rate}")
         try:
+            import glfw
             import mujoco.viewer
         except Exception as exc:  # glfw missing or without its library
             raise ViewerError(f"cannot load MuJoCo's viewer: {exc}") from exc
+        # the viewer's thread would end the process (MuJoCo's fatal error) without a display
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            started = glfw.init()
+        if not started:
+            why = "; ".join(str(w.message) for w in caught) or "glfw.init() failed"
+            why = re.sub(r"b'(.*?)'", r"\1", why)  # GLFW's bytes, as text
+            raise ViewerError(f"cannot open MuJoCo's viewer: GLFW could not start: {why}")
         self.src_model, self.src_data, self.lock = model, data, lock
         self.period = 1.0 / rate
         self.model = copy.copy(model)

@@ -145,3 +145,22 @@ def test_viewer_without_a_display_is_refused(tmp_path):
     assert res.stdout == ""
     assert res.stderr.startswith("lola launch: --viewer needs a display"), res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_a_display_that_does_not_open_is_one_line(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "DISPLAY": ":4711"}
+    env.pop("WAYLAND_DISPLAY", None)
+    args = ["launch", "flat", "--mode", "lockstep", "--duration", "1", "--viewer"]
+    res = subprocess.run(
+        [sys.executable, "-m", "deploy.cli", *args, "--record", str(tmp_path / "r.mcap")],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 1
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert lines[0].startswith("lola launch: --viewer: cannot open MuJoCo's viewer: GLFW could not")
+    assert ":4711" in lines[0]
