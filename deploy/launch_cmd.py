@@ -257,8 +257,11 @@ def _run_group(
     the failure message)."""
     name = f"{scenario.name} {args.mode}"
 
+    realtime = args.mode == "realtime"  # lockstep on the bus: no deadlines, the speed instead
+
     def on_progress(p, duration: float, steps_planned: int) -> None:
-        line.show(run_text(name, p.t, duration, p.steps_walked, steps_planned, p.wall, p.misses))
+        misses = p.misses if realtime else None
+        line.show(run_text(name, p.t, duration, p.steps_walked, steps_planned, p.wall, misses))
 
     r = run_group(
         args.scenario,
