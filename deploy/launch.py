@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from deploy.record.mcap_read import segment_path as recording_segment
+from deploy.report.build import MISS_LATENCY
 from rt_core import messages as msgs
 from rt_core.bus.segment import new_run_id, segment_path
 from rt_core.config import Config, save_config
@@ -114,14 +115,11 @@ class LaunchOptions:
     on_progress: Callable[[GroupProgress], None] | None = None
 
 
-#: a cycle that started later than this is a deadline miss (as deploy.report.build counts them)
-MISS_LATENCY = 1e-3  # s
-
-
 @dataclass
 class GroupProgress:
     """A running group as its telemetry and events show it: the controller's last cycle time (s),
-    touchdowns, deadline misses (late or skipped cycles) so far, wall time since the start (s)."""
+    touchdowns, deadline misses so far (late or skipped cycles, as the report counts them), wall
+    time since the start (s)."""
 
     t: float = 0.0
     steps_walked: int = 0

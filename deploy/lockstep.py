@@ -149,12 +149,7 @@ class LockstepRun:
             from simhost.video import VideoRecorder
 
             self.video = VideoRecorder(self.host.sim.model, opts.video)
-        self.viewer = None
-        if opts.viewer is not None:
-            from simhost.viewer import SimViewer
-
-            sim = self.host.sim
-            self.viewer = SimViewer(sim.model, sim.data, self.host.use_lock(), rate=opts.viewer)
+        self.viewer = None  # opened by run()
         self._perceive_every = max(1, int(round(1.0 / (opts.perception_rate * self.dt))))
         # what perception sees at the start shapes the walk (SSTA)
         self._perceive(0.0, record=False)
@@ -234,6 +229,13 @@ class LockstepRun:
 
     # -- the run -----------------------------------------------------------------------------------
     def run(self) -> RunSummary:
+        """The run; with ``viewer``, MuJoCo's viewer is open while it lasts (``ViewerError`` when
+        it cannot open)."""
+        if self.opts.viewer is not None:
+            from simhost.viewer import SimViewer
+
+            sim = self.host.sim
+            self.viewer = SimViewer(sim.model, sim.data, self.host.use_lock(), self.opts.viewer)
         try:
             return self._run()
         finally:
