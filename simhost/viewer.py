@@ -3,16 +3,17 @@
 The viewer (``mujoco.viewer.launch_passive``) draws a copy of the world: its own ``MjModel`` and
 ``MjData``. A thread of its own (``SimViewer``), ``rate`` times a second, copies the simulator's
 state into it under the host's lock (``SimHost.lock``: joint and mocap state, time, and the model
-fields the obstacle pool changes at run time; tens of microseconds, the only time the stepping
-code can wait for the viewer), computes the copy's kinematics and contacts (``mj_forward``) and
+fields the obstacle pool changes at run time: about 10 us warm, the only time the stepping code
+can wait for the viewer), computes the copy's kinematics and contacts (``mj_forward``) and
 calls ``sync``. The stepping code never calls the viewer, and nothing done in the viewer reaches
 the physics (a mouse perturbation or an option changed in its panels acts on the copy): lockstep
 runs stay deterministic.
 
 Between two syncs the thread holds the viewer's own lock, so that its render loop draws one frame
-per sync instead of as many as it can: without a GPU (Xvfb, a VM) a frame costs about 50 ms of CPU,
-and unthrottled the viewer took 1.8 of this machine's 2 cores. Its panels start hidden (Tab and
-Shift-Tab show them); the camera follows the torso.
+per sync instead of as many as it can (unthrottled it kept every core busy): without a GPU (Xvfb,
+a VM) a frame costs about 50 ms of CPU, so ``rate`` frames a second cost ``rate`` x 5 % of a core,
+taken from the group's other processes in realtime mode (``--viewer 5`` on such a machine). Its
+panels start hidden (Tab and Shift-Tab show them); the camera follows the torso.
 """
 
 from __future__ import annotations
