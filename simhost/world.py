@@ -94,7 +94,7 @@ def _add_looks(spec: mujoco.MjSpec, floor: mujoco.MjsGeom, light: mujoco.MjsLigh
     sky = spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX)
     sky.builtin = mujoco.mjtBuiltin.mjBUILTIN_GRADIENT
     sky.rgb1, sky.rgb2 = [0.92, 0.92, 0.92], [0.55, 0.55, 0.55]
-    sky.width, sky.height = 512, 3072
+    sky.width, sky.height = 64, 6 * 64  # a smooth gradient needs few texels (6 faces)
 
 
 def index_world(model: mujoco.MjModel) -> WorldIndex:
