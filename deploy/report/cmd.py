@@ -11,6 +11,8 @@ import json
 import sys
 from pathlib import Path
 
+from deploy import extras
+
 #: exit status: the run succeeded, failed, or the input is not a usable recording
 EXIT_SUCCESS, EXIT_FAILED, EXIT_UNUSABLE = 0, 1, 2
 
@@ -34,6 +36,9 @@ def run(args: argparse.Namespace) -> int:
     )
 
     path = args.recording
+    if args.out is not None and (problem := extras.missing("matplotlib", "--out (the plots)")):
+        print(f"lola report: {problem}", file=sys.stderr)
+        return EXIT_UNUSABLE
     try:
         check_file(path)
         data = load_run(path)
