@@ -5,7 +5,7 @@ format (``-fbdir``), so the screenshots need no other X tool. While the launch r
 read a few times a second: the viewer's window must show a scene (the pixels vary), the robot in
 it (pixels of its blue-grey among the world's neutral greys), changing as it walks; the launch must
 exit 0 without a Python error, and afterwards the screen is black again (the window was closed).
-Without Xvfb (Debian's package ``xvfb``; .ci/run installs it) the tests skip.
+Without Xvfb (Debian's package ``xvfb``; deploy/test installs it where it can) the tests skip.
 """
 
 from __future__ import annotations
