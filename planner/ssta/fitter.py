@@ -21,7 +21,7 @@ from planner.ssta.decide import Cluster, Decision, decide
 from planner.ssta.limits import EPS
 from planner.ssta.path import rot
 from planner.ssta.result import Crossing, SSTAResult
-from planner.ssta.timing import toe_and_heel_shares
+from planner.ssta.timing import designed_peak_acceleration, swing_window, toe_and_heel_shares
 from rt_core.walking.step_plan import SIDE_NAMES
 from rt_core.walking.step_sequence import (
     OTHER,
@@ -32,8 +32,7 @@ from rt_core.walking.step_sequence import (
     Foothold,
     Landing,
 )
-from rt_core.walking.swing import SwingSupportPoints, SwingTrajectory
-from rt_core.walking.swing_blend import peak_acceleration
+from rt_core.walking.swing import SwingSupportPoints
 
 if TYPE_CHECKING:
     from planner.ssta.walk import SSTA
@@ -399,26 +398,28 @@ class Fitter:
           beside it) by more than SWING_SHORT_TOLERANCE; a swing that lifts off and lands outside
           the box's x range (swing margin included) on a straight path is clear by construction
           (it is over the box's x range only on its plateau, within the limit: ``decide``);
-        - its foot accelerates by more than ``max_swing_acceleration``: the servos and the IK's
-          rate limits do not follow such a swing, and the real foot leaves its path by centimetres
-          where it passes closest to the box (a rise or shift-out squeezed into the start of the
-          swing by a foothold just in front of the box)."""
+        - its foot accelerates by more than ``max_swing_acceleration`` (in its designed profiles,
+          ``designed_peak_acceleration``; the built spline rings a few per cent above it): the
+          servos and the IK's rate limits do not follow such a swing, and the real foot leaves its
+          path by centimetres where it passes closest to the box (a rise or shift-out squeezed
+          into the start of the swing by a foothold just in front of the box)."""
         cr = self._crossing_of(-1, side, cl, dec)
         if cr.strategy == "none":
             return None
         pts = SwingSupportPoints.nominal(
             0.0, self.swing_time, start.pose6(), target.pose6(), self._height(dec, side)
         )
-        swing = self.ssta.adapted_swing(pts, cr, (stance.x, stance.y))
         what = f"the {SIDE_NAMES[side]} foot's {dec.strategy[side]} swing"
         l_in, l_out = toe_and_heel_shares(pts, cl.box, self.lim)
-        clear = self.path.straight and 0.0 < l_in and l_out < 1.0
-        if not clear and swing.short > SWING_SHORT_TOLERANCE:
-            return (
-                f"{what} cannot clear the box from where it stands ({1e3 * swing.short:.1f} mm "
-                f"short within its limit)"
-            )
-        acc = peak_acceleration(SwingTrajectory.from_points(swing.points), 0.0)
+        if not (self.path.straight and 0.0 < l_in and l_out < 1.0):
+            short = self.ssta.adapted_swing(pts, cr, (stance.x, stance.y)).short
+            if short > SWING_SHORT_TOLERANCE:
+                return (
+                    f"{what} cannot clear the box from where it stands ({1e3 * short:.1f} mm "
+                    f"short within its limit)"
+                )
+        window = swing_window(pts, cr, self.lim, (stance.x, stance.y))
+        acc = designed_peak_acceleration(pts, cr, self.lim, window)
         if acc > self.lim.max_swing_acceleration:
             return (
                 f"{what} would accelerate the foot by {acc:.0f} m/s^2 > "

@@ -257,3 +257,34 @@ def swing_window(
         i = int(np.argmin(np.maximum(-p.min(axis=1), p.max(axis=1) - 1.0)))
     u_rise, u_fall = float(tab.u_rise[i]), float(tab.u_fall[i])
     return SwingWindow(u_rise, u_rise + ENTRY_LEAD, u_fall - ENTRY_LEAD, u_fall, l_in, l_out)
+
+
+def designed_peak_acceleration(
+    pts: SwingSupportPoints, crossing: Crossing, limits: SSTALimits, window: SwingWindow
+) -> float:
+    """The largest |acceleration| (m/s^2) of the sole in the designed profiles of ``window``
+    (``swing_window``'s candidate, at its TIMING_SAMPLES shares): the progress along the chord and
+    the plateau at the crossing's level (over: the rise to dz; sideways: the shift dy along the
+    box frame's y and the nominal apex on the same ramps). The built swing, the C4 spline through
+    samples of these profiles, rings a few per cent above them (74 designed, 78 m/s^2 built in
+    tests/scenarios/fast_crossing.toml)."""
+    tab = timing_table(limits.enter_fraction)
+    i = int(
+        np.flatnonzero(
+            np.isclose(tab.u_rise, window.u_rise) & np.isclose(tab.u_fall, window.u_fall)
+        )[0]
+    )
+    T = pts.t_touchdown - pts.t_liftoff
+    (x0, y0), (x1, y1) = pts.start[:2], pts.end[:2]
+    p_acc = (tab.p_acc[0, i] + window.l_in * tab.p_acc[1, i] + window.l_out * tab.p_acc[2, i]) / (
+        T * T
+    )
+    g_acc = tab.g_acc[i] / (T * T)
+    ax, ay = p_acc * (x1 - x0), p_acc * (y1 - y0)
+    if crossing.strategy == "over":
+        az = abs(crossing.dz - max(pts.start[2], pts.end[2])) * g_acc
+    else:
+        psi = crossing.box.psi
+        ax, ay = ax - crossing.dy * g_acc * math.sin(psi), ay + crossing.dy * g_acc * math.cos(psi)
+        az = apex_rise(pts) * g_acc
+    return float(np.sqrt(ax * ax + ay * ay + az * az).max())
