@@ -7,22 +7,27 @@ the process group would publish is written to the recording with the same schema
 ``lola report`` reads lockstep and realtime runs alike.
 
 Same scenario, same options -> the same trajectory, bit for bit: nothing here depends on wall
-time (compute times are measured and recorded but never fed back).
+time (compute times are measured and recorded but never fed back). The recording's times are the
+wall-clock time of the run's start (``epoch``) plus group time, as in the process group, and the
+Foxglove scene is derived and recorded as the recorder process does (``deploy.foxglove.scene``).
 """
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from deploy.foxglove.scene import RECORDED_IN_SCENE, SceneDeriver
 from deploy.machine import machine_name
 from deploy.record.recorder import RunRecorder
 from perception_stub.timeline import Timeline
 from planner.service import StepPlanner
 from rt_core import messages as msgs
+from rt_core.bus.segment import new_run_id
 from rt_core.config import Config, load_config
 from rt_core.controller.plan_reference import PlanQueue
 from rt_core.controller.telemetry import TelemetryBuffer
@@ -35,6 +40,7 @@ from rt_core.walking.step_sequence import walk_command_from_spec
 from rt_core.world.scenario import Scenario, resolve_plant
 from simhost.host import SimHost
 from simhost.plant import draw_plant
+from simhost.samples import TruthSamples
 
 SIDE_NAME = {"r": "right", "l": "left"}
 SCHEMA_OF_KEY = {s.key: s.id for s in msgs.SCHEMAS.values()}
@@ -55,6 +61,8 @@ class RunOptions:
     video: Path | None = None  # render the run to this MP4 file
     #: the run's configuration; None: the shipped one with the scenario's [params]
     config: Config | None = None
+    scene: bool = True  # record the Foxglove scene too (deploy.foxglove.scene)
+    foxglove: int | None = None  # also serve it live over the Foxglove WebSocket on this port
 
     def resolved_config(self) -> Config:
         """The configuration the run uses: ``config`` or the scenario's, with ``rca`` applied."""
@@ -113,8 +121,30 @@ class LockstepRun:
             "mode": "lockstep",
             "plant": self.plant_spec.profile,
             "plant_seed": str(self.plant_spec.seed),
+            "run_id": new_run_id(),
         }
-        self.recorder = RunRecorder(opts.record, metadata=meta, config=cfg) if opts.record else None
+        self.epoch = time.time()  # group time 0 on the wall clock: the recording's time base
+        self.scene = self.live = None
+        if opts.record and opts.scene or opts.foxglove is not None:
+            self.scene = SceneDeriver(epoch=self.epoch)
+        if opts.foxglove is not None:
+            from deploy.foxglove.live import LiveServer
+
+            self.live = LiveServer(opts.foxglove)
+        self.recorder = (
+            RunRecorder(
+                opts.record,
+                metadata=meta,
+                config=cfg,
+                epoch=self.epoch,
+                attachments=self.scene.attachments() if self.scene and opts.scene else (),
+                latched=self.scene.latched if self.scene and opts.scene else None,
+                leave_out=RECORDED_IN_SCENE if self.scene and opts.scene else None,
+            )
+            if opts.record
+            else None
+        )
+        self.samples = TruthSamples(opts.batch)
         self._next_plan = 0
         self._plan_state: CoMState | None = None  # the CoM state the last plan started from
         self._objects_on = None
@@ -137,8 +167,26 @@ class LockstepRun:
 
     # -- recording -------------------------------------------------------------------------------
     def _write(self, key: str, body: dict, t: float) -> None:
-        if self.recorder is not None:
-            self.recorder.write(key, {"schema": SCHEMA_OF_KEY[key], "t": t, **body}, t)
+        self._emit(key, {"schema": SCHEMA_OF_KEY[key], "t": t, **body}, t)
+
+    def _emit(self, key: str, msg: dict, t: float) -> None:
+        """Record ``msg`` (group time ``t``) and the scene's messages it gives."""
+        wall = self.epoch + t
+        if self.recorder is not None and not self.recorder.write(key, msg, wall):
+            return
+        if self.scene is not None:  # the message as built here (the recorder validated it)
+            self._derived(self.scene.feed(key, msg, wall))
+
+    def _derived(self, items: list) -> None:
+        for item in items:
+            if self.recorder is not None and self.opts.scene:
+                self.recorder.add_derived(*item)
+            if self.live is not None:
+                self.live.log(*item)
+
+    def _log_line(self, line: tuple) -> None:
+        if self.scene is not None:
+            self._derived(self.scene.log_lines([line]))
 
     def _request_plans(self, t: float) -> None:
         """Plan step i once t reaches its start minus the lead (step 0 at once)."""
@@ -167,8 +215,7 @@ class LockstepRun:
 
     def _record_plan(self, res, t: float) -> None:
         i = res.plan.index
-        if self.recorder is not None:
-            self.recorder.write(msgs.KEY_PLAN_STEP, res.plan.to_msg(stamp=t), t)
+        self._emit(msgs.KEY_PLAN_STEP, res.plan.to_msg(stamp=t), t)
         self._write(
             msgs.KEY_PLAN_STATS,
             {
@@ -202,6 +249,22 @@ class LockstepRun:
         if ids != self._objects_on:
             self.host.set_objects([o.at(t) for o in objs])
             self._objects_on = ids
+            self._record_objects(t, objs)
+        elif (
+            objs
+            and int(round(t / self.dt)) % self._perceive_every == 0
+            and any(np.any(o.velocity) for o in objs)
+        ):
+            self._record_objects(t, objs)  # moving objects: at the perception's rate
+
+    def _record_objects(self, t: float, objs: tuple) -> None:
+        """The true objects for the scene (the group's perception publishes them to the simulator
+        on lola/world/objects; here the host is set directly and the channel is not recorded)."""
+        if self.scene is not None:
+            msg = msgs.message(
+                "world_objects", t, source="scenario", objects=[o.to_message(t) for o in objs]
+            )
+            self._derived(self.scene.feed(msgs.KEY_WORLD_OBJECTS, msg, self.epoch + t))
 
     # -- the run -----------------------------------------------------------------------------------
     def run(self) -> RunSummary:
@@ -220,9 +283,23 @@ class LockstepRun:
                 },
                 0.0,
             )
-        ctrl, host = self.controller, self.host
         n_cycles = int(round(self.duration / self.dt))
         tel = TelemetryBuffer(o.batch)
+        handler = None
+        if self.scene is not None:  # the run's log lines, as foxglove.Log
+            from deploy.foxglove.logs import RecorderLogHandler
+
+            handler = RecorderLogHandler(self._log_line)
+            logging.getLogger().addHandler(handler)
+        try:
+            return self._cycles(tel, n_cycles)
+        finally:
+            if handler is not None:
+                logging.getLogger().removeHandler(handler)
+
+    def _cycles(self, tel: TelemetryBuffer, n_cycles: int) -> RunSummary:
+        o = self.opts
+        ctrl, host = self.controller, self.host
         wall0 = time.perf_counter()
         n_events = 0
         summary = RunSummary()
@@ -237,6 +314,7 @@ class LockstepRun:
             cmd = ctrl.cycle(t, s.q, s.qd, s.ft, s.imu_quat, s.gyro)
             compute = time.perf_counter() - c0
             truth = host.step(cmd.q, cmd.qd, cmd.mode)
+            self.samples.add(host.sim)
             if self.video is not None:
                 self.video.capture(host.sim.data, self._obstacle_ssvs)
             tel.add(k, t, ctrl, compute)
@@ -259,6 +337,8 @@ class LockstepRun:
         if self.recorder is not None:
             self.recorder.close()
             summary.record = str(o.record)
+        if self.live is not None:
+            self.live.close()
         return summary
 
     def _write_truth(self, truth: dict, t: float) -> None:
@@ -276,6 +356,7 @@ class LockstepRun:
         ]
         clearance = min(tm.interval_min_clearance, msgs.NO_DISTANCE)
         tm.interval_min_clearance = np.inf
+        samples = self.samples.flush()
         self._write(
             msgs.KEY_TRUTH,
             {
@@ -283,6 +364,7 @@ class LockstepRun:
                 "contacts": contacts,
                 "clearance": clearance,
                 "fell": truth["fell"],
+                **({"samples": samples} if samples is not None else {}),
             },
             t,
         )

@@ -17,8 +17,8 @@ drive that interpolates its set points continues the last segment), then hold th
 with ``--hold-extrapolate 0`` they hold their last targets at once. Why not hold at once: with the
 joints frozen, a 200 ms stall of the controller in mid-step made the robot fall; continuing the
 last motion for 0.1 s, it walked on (the runs are in docs/reliability.md). Only a position command
-is continued: a controller that was itself holding stays held. Truth (10 Hz) and events go to
-``lola/sim/truth`` and ``lola/sim/events``.
+is continued: a controller that was itself holding stays held. Truth (10 Hz, with every cycle's
+true joint state in ``samples``) and events go to ``lola/sim/truth`` and ``lola/sim/events``.
 """
 
 from __future__ import annotations
@@ -51,6 +51,7 @@ from rt_core.world.objects import RealObject
 from rt_core.world.scenario import PLANT_PROFILES, load_scenario, resolve_plant
 from simhost.host import SimHost
 from simhost.plant import draw_plant
+from simhost.samples import TruthSamples
 
 log = logging.getLogger("lola.simhost")
 CATCH_UP = 10  # most physics cycles run in one period to catch up with the wall clock
@@ -85,6 +86,7 @@ class SimProcess:
         self._events_done = 0
         self._cycle = 0
         self._last_truth: dict | None = None
+        self.samples = TruthSamples(self.truth_every)
         self.catch_up_cycles = 0
         self._fill_state()
         self.side.publish_state()
@@ -124,6 +126,7 @@ class SimProcess:
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
             q, qd, mode = self.host.sim.target, np.zeros(24), MODE_HOLD
         self._last_truth = self.host.step(np.array(q), np.array(qd), mode)
+        self.samples.add(self.host.sim)
         self._fill_state()
         self.side.publish_state()
         self._cycle += 1
@@ -149,6 +152,7 @@ class SimProcess:
         ]
         clearance = min(tm.interval_min_clearance, msgs.NO_DISTANCE)
         tm.interval_min_clearance = np.inf
+        samples = self.samples.flush()
         self.node.publish(
             msgs.KEY_TRUTH,
             msgs.message(
@@ -158,6 +162,7 @@ class SimProcess:
                 contacts=contacts[: msgs.MAX_CONTACTS],
                 clearance=clearance,
                 fell=bool(tr["fell"]),
+                **({"samples": samples} if samples is not None else {}),
             ),
         )
         for ev in tm.events_log[self._events_done :]:

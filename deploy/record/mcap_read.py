@@ -33,8 +33,8 @@ class RecordedMessage:
     """One recorded message: its topic, times (s) and content (the JSON decoded; None if not)."""
 
     topic: str
-    log_time: float  # when the recorder received it
-    publish_time: float  # the message's own t
+    log_time: float  # when the recorder received it (wall clock; lockstep: epoch + group time)
+    publish_time: float  # the message's own t (the record's publish time if it has none)
     schema: str  # the MCAP schema name: the message schema id, e.g. "lola.telemetry/1"
     data: Any
     raw: bytes
@@ -65,8 +65,13 @@ class Recording:
             except _CUT_ERRORS:
                 return False
 
-    def messages(self, topics: str | Iterable[str] | None = None) -> Iterator[RecordedMessage]:
-        """The messages on ``topics`` (all if None) in file order, decoded from JSON."""
+    def messages(
+        self, topics: str | Iterable[str] | None = None, *, group_only: bool = False
+    ) -> Iterator[RecordedMessage]:
+        """The messages on ``topics`` (all if None) in file order, decoded from JSON.
+
+        ``group_only``: only the group's channels and the recorder's (``lola/...``,
+        ``recorder/...``), not the Foxglove scene's (``/...``: neither decoded nor counted)."""
         wanted = (
             [topics] if isinstance(topics, str) else (list(topics) if topics is not None else None)
         )
@@ -80,6 +85,8 @@ class Recording:
                 reader: Any = SeekingReader(f, validate_crcs=True)
                 it = reader.iter_messages(topics=wanted, log_time_order=False)
                 for schema, channel, message in it:
+                    if group_only and channel.topic.startswith("/"):
+                        continue
                     self.count += 1
                     yield _decode(schema, channel, message)
                 self.metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
@@ -100,6 +107,8 @@ class Recording:
                         f"after message {self.count} ({detail})"
                     )
                     return
+                if group_only and channel.topic.startswith("/"):
+                    continue
                 self.count += 1
                 yield _decode(schema, channel, message)
 
@@ -126,10 +135,15 @@ def _decode(schema: Any, channel: Any, message: Any) -> RecordedMessage:
             data = json.loads(message.data)
         except ValueError:
             data = None
+    # the message's own t (group time) where it has one: the record's publish time is on the
+    # wall clock (the recorder maps group time to it)
+    own_t = data.get("t") if isinstance(data, dict) else None
     return RecordedMessage(
         topic=channel.topic,
         log_time=message.log_time * 1e-9,
-        publish_time=message.publish_time * 1e-9,
+        publish_time=float(own_t)
+        if isinstance(own_t, (int, float))
+        else message.publish_time * 1e-9,
         schema=schema.name if schema is not None else "",
         data=data,
         raw=bytes(message.data),

@@ -76,7 +76,7 @@ def load_run(path: str | Path) -> RunData:
     for seg, seg_path in enumerate(recording_segments(path)):
         rec = Recording(seg_path)
         n_truth = len(truth)
-        for m in rec.messages():
+        for m in rec.messages(group_only=True):
             _gather(m, seg, info, plans, stats, truth, events, tel, rejected_by_process)
             if m.topic == msgs.KEY_OBSTACLES:
                 obstacles += 1
@@ -86,15 +86,21 @@ def load_run(path: str | Path) -> RunData:
         notes.append(rec.describe())
         ts = [float(t["t"]) for t in truth[n_truth:] if "t" in t]
         spans.append((min(ts), max(ts)) if ts else None)
-    known = [s for s in spans if s is not None]
-    gaps = [(a[1], b[0]) for a, b in zip(known, known[1:])]
+    # a segment the recorder started itself (its index budget: ``continues``) follows the one
+    # before without a loss: no gap between the two
+    cont = [run_metadata(p).get("continues") == "1" for p in recording_segments(path)]
+    known = [(s, c) for s, c in zip(spans, cont) if s is not None]
+    gaps = [(a[1], b[0]) for (a, _), (b, c) in zip(known, known[1:]) if not c]
+    known = [s for s, _ in known]
     late = (
         run_metadata(path).get("segment", "0") != "0"
     )  # a later segment read alone starts mid-walk
     if late and known:
         gaps.insert(0, (0.0, known[0][0]))
     if len(segments) > 1:
-        notes.insert(0, f"{len(segments)} segments (the recorder was restarted)")
+        restarted = sum(1 for c in cont[1:] if not c)
+        why = "the recorder was restarted" if restarted else "the recorder's index budget"
+        notes.insert(0, f"{len(segments)} segments ({why})")
     return RunData(
         info,
         _plan_chain(plans, late),

@@ -3,7 +3,10 @@
 ``add`` stores one cycle; ``flush`` returns the pending cycles as the body of a
 ``lola.telemetry/1`` message (every per-cycle field filled: the schema rejects NaN). Batching
 keeps the message rate at a few per second (architecture.md: a zenoh message costs 130-150 us of
-receiver CPU).
+receiver CPU). The joint fields (measured and commanded angles and rates) and the estimated base
+pose are what the recorder draws the estimated robot and plots the joints from
+(``deploy.foxglove.scene``); storing them costs the loop a few row copies per cycle
+(docs/foxglove.md has the figure).
 """
 
 from __future__ import annotations
@@ -35,6 +38,8 @@ class TelemetryBuffer:
         self.zmp_ref, self.zmp_meas = z(2), z(2)
         self.feet_ref = {"r": z(3), "l": z(3)}
         self.feet_est = {"r": z(3), "l": z(3)}
+        self.q, self.qd, self.q_cmd, self.qd_cmd = z(24), z(24), z(24), z(24)
+        self.base_pos, self.base_quat = z(3), z(4)
 
     def full(self) -> bool:
         return self.n == self.size
@@ -63,6 +68,15 @@ class TelemetryBuffer:
         for s in ("r", "l"):
             self.feet_ref[s][i] = ref.targets.foot_pos[s]
             self.feet_est[s][i] = est.sole_pos[s]
+        eq = est.q
+        self.q[i] = eq[7:]
+        self.qd[i] = est.v[6:]
+        self.base_pos[i] = eq[:3]
+        self.base_quat[i] = eq[6], eq[3], eq[4], eq[5]  # pinocchio's x, y, z, w -> w, x, y, z
+        cmd = ctrl.last_command
+        if cmd is not None:
+            self.q_cmd[i] = cmd.q
+            self.qd_cmd[i] = cmd.qd
         self.n += 1
 
     def flush(self) -> dict:
@@ -88,4 +102,10 @@ class TelemetryBuffer:
             "l_ref": self.feet_ref["l"][:n].copy(),
             "r_est": self.feet_est["r"][:n].copy(),
             "l_est": self.feet_est["l"][:n].copy(),
+            "q": self.q[:n].copy(),
+            "qd": self.qd[:n].copy(),
+            "q_cmd": self.q_cmd[:n].copy(),
+            "qd_cmd": self.qd_cmd[:n].copy(),
+            "base_pos_est": self.base_pos[:n].copy(),
+            "base_quat_est": self.base_quat[:n].copy(),
         }

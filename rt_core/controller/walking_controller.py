@@ -78,6 +78,7 @@ class WalkingController:
         self._t_estimate: float | None = None
         self.last_reference: ReferenceSample | None = None
         self._hold_q: np.ndarray | None = None
+        self.last_command: Command | None = None  # what the last cycle returned (telemetry)
         # (a plan, its swing's peak descent speed)
         self._descent: tuple[object, float] = (None, 0.0)
         # set by the collision avoidance (RCA) when it runs; neutral values without it
@@ -105,6 +106,18 @@ class WalkingController:
         self._t_estimate = None  # time of the last estimate (skipped cycles make gaps)
 
     def cycle(
+        self,
+        t: float,
+        q: np.ndarray,
+        qd: np.ndarray,
+        ft: dict[str, np.ndarray],
+        imu_quat: np.ndarray,
+        gyro: np.ndarray,
+    ) -> Command:
+        cmd = self.last_command = self._cycle(t, q, qd, ft, imu_quat, gyro)
+        return cmd
+
+    def _cycle(
         self,
         t: float,
         q: np.ndarray,

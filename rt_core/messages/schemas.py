@@ -170,7 +170,15 @@ _OPTIONAL_PER_CYCLE = (
     "l_ref",
     "r_est",
     "l_est",
+    "q",
+    "qd",
+    "q_cmd",
+    "qd_cmd",
+    "base_pos_est",
+    "base_quat_est",
 )
+#: joints per row of the joint fields (rt_core.model.robot_model.ACTUATED_JOINTS)
+N_JOINTS = 24
 
 
 def _per_cycle(msg: dict, where: str) -> None:
@@ -198,6 +206,57 @@ def _per_cycle(msg: dict, where: str) -> None:
                 "wrong_size",
                 f"{prefix}compute.{stage}: one entry per cycle ({n}), got {arr.shape[0]}",
             )
+
+
+def _same_rows(names: tuple[str, ...]) -> Callable[[dict, str], None]:
+    def check(msg: dict, where: str) -> None:
+        n = msg[names[0]].shape[0]
+        prefix = f"{where}." if where else ""
+        for name in names[1:]:
+            if msg[name].shape[0] != n:
+                raise MessageError(
+                    "wrong_size", f"{prefix}{name}: one row per sample ({n}), got "
+                    f"{msg[name].shape[0]}"
+                )
+
+    return check
+
+
+_truth_samples = Struct(
+    "truth_samples",
+    {
+        "t": Field(
+            FloatArray((None,), -1.0e10, 1.0e10, max_len=MAX_BATCH), "s", "simulation time"
+        ),
+        "base_pos": Field(
+            FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH),
+            "m",
+            "true base (torso) position, world",
+        ),
+        "base_quat": Field(
+            FloatArray((None, 4), -1.0, 1.0, max_len=MAX_BATCH),
+            "1",
+            "true base orientation, quaternion w, x, y, z",
+        ),
+        "q": Field(
+            FloatArray((None, N_JOINTS), -100.0, 100.0, max_len=MAX_BATCH),
+            "rad",
+            "true joint angles, actuated joints in the model's order",
+        ),
+        "qd": Field(
+            FloatArray((None, N_JOINTS), -1000.0, 1000.0, max_len=MAX_BATCH),
+            "rad/s",
+            "true joint rates",
+        ),
+        "tau": Field(
+            FloatArray((None, N_JOINTS), -1.0e5, 1.0e5, max_len=MAX_BATCH),
+            "N m",
+            "joint torques of the servos",
+        ),
+    },
+    _same_rows(("t", "base_pos", "base_quat", "q", "qd", "tau")),
+    "One row per simulated control cycle.",
+)
 
 
 def _check_walk(msg: dict, where: str) -> None:
@@ -515,6 +574,43 @@ SCHEMAS: dict[str, Schema] = {
                         "measured (estimated) left sole position",
                         required=False,
                     ),
+                    "q": Field(
+                        FloatArray((None, N_JOINTS), -100.0, 100.0, max_len=MAX_BATCH),
+                        "rad",
+                        "measured joint angles (the sensors the cycle read), actuated joints in "
+                        "the model's order",
+                        required=False,
+                    ),
+                    "qd": Field(
+                        FloatArray((None, N_JOINTS), -1000.0, 1000.0, max_len=MAX_BATCH),
+                        "rad/s",
+                        "measured joint rates",
+                        required=False,
+                    ),
+                    "q_cmd": Field(
+                        FloatArray((None, N_JOINTS), -100.0, 100.0, max_len=MAX_BATCH),
+                        "rad",
+                        "commanded joint angles (what the cycle wrote to the bus)",
+                        required=False,
+                    ),
+                    "qd_cmd": Field(
+                        FloatArray((None, N_JOINTS), -1000.0, 1000.0, max_len=MAX_BATCH),
+                        "rad/s",
+                        "commanded joint rates",
+                        required=False,
+                    ),
+                    "base_pos_est": Field(
+                        FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH),
+                        "m",
+                        "estimated base (torso) position, world",
+                        required=False,
+                    ),
+                    "base_quat_est": Field(
+                        FloatArray((None, 4), -1.0, 1.0, max_len=MAX_BATCH),
+                        "1",
+                        "estimated base orientation, quaternion w, x, y, z",
+                        required=False,
+                    ),
                 },
                 _per_cycle,
             ),
@@ -558,6 +654,11 @@ SCHEMAS: dict[str, Schema] = {
                         "in range",
                     ),
                     "fell": Field(Bool(), doc="the robot has fallen (latched)"),
+                    "samples": Field(
+                        _truth_samples,
+                        doc="the true state of every cycle since the previous message",
+                        required=False,
+                    ),
                 },
             ),
             "simhost",
