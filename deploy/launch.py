@@ -106,6 +106,8 @@ class LaunchOptions:
     config: Config | None = None
     plant: str = "realistic"  # the simulated plant's profile and seed (simhost.plant)
     plant_seed: int = 0
+    #: serve the Foxglove scene live from the recorder on this port (deploy.foxglove.live)
+    foxglove: int | None = None
 
 
 def child_env() -> dict[str, str]:
@@ -210,7 +212,9 @@ class Launcher:
         return self._spawn(
             "recorder",
             "deploy.record.recorder",
-            str(recording_segment(o.record, n)),
+            str(o.record),
+            "--segment",
+            str(n),
             "--run-dir",
             str(self.run_dir),
             "--meta",
@@ -223,10 +227,9 @@ class Launcher:
             f"plant={o.plant}",
             "--meta",
             f"plant_seed={o.plant_seed}",
-            "--meta",
-            f"segment={n}",
             *self._config_args(),
             *(["--standby"] if standby else []),
+            *(["--foxglove", str(o.foxglove)] if o.foxglove is not None else []),
             log_name="recorder.log" if n == 0 else f"recorder.{n}.log",
             member=not standby,
         )
@@ -329,12 +332,15 @@ class Launcher:
         self.children.remove(old)
         t = self.node.now() if self.node is not None else 0.0
         (self.run_dir / "recorder.zsock").unlink(missing_ok=True)  # the dead peer's socket file
+        self.segments = self._recorded_segments()  # the dead one may have started new segments
         n = len(self.segments)
+        while recording_segment(self.opts.record, n).exists():
+            n += 1
         self.segments.append(recording_segment(self.opts.record, n))
         new, self._standby = self._standby, None
         if new is not None and new.proc.poll() is None:  # the spare, imported and connected: go
             try:
-                new.proc.stdin.write(b"go\n")
+                new.proc.stdin.write(f"{n}\n".encode())
                 new.proc.stdin.flush()
                 self.children.append(new)
             except OSError:
@@ -360,6 +366,29 @@ class Launcher:
         self._new_recorder = new
         if len(self.recorder_restarts) < MAX_RECORDER_RESTARTS:
             self._standby = self._spawn_recorder(n + 1, standby=True)
+
+    def _recorded_segments(self) -> list[Path]:
+        """The recording's files so far: those named as segments that carry this run's id (a
+        recorder starts a new segment itself when its index budget is reached)."""
+        from deploy.record.mcap_read import recording_segments
+
+        found = recording_segments(self.opts.record) if self.opts.record.exists() else []
+        return found if len(found) >= len(self.segments) else list(self.segments)
+
+    def _repair_cut_segments(self) -> None:
+        """Rewrite every segment cut short (its recorder was killed) with a summary, so that
+        indexed readers (Foxglove's) open it too (deploy.record.repair)."""
+        from deploy.record.repair import repair
+
+        for path in self.segments:
+            try:
+                if path.exists() and repair(path) is not None:
+                    print(
+                        f"lola launch: {path} was cut short: rewritten with its index",
+                        file=sys.stderr,
+                    )
+            except Exception as exc:  # noqa: BLE001 - the cut file still reads as it is
+                print(f"lola launch: {path}: cannot repair it: {exc}", file=sys.stderr)
 
     def _recorder_joined(self) -> None:
         """Once a restarted recorder runs: the run's info again and a launcher status for it."""
@@ -485,7 +514,9 @@ class Launcher:
                 time.sleep(0.05)
             self.completed = True
             code = self._stop("interrupted" if self.interrupted else "end of the run")
+            self.segments = self._recorded_segments()
             if self.recorder_restarts:
+                self._repair_cut_segments()
                 self.failure = (
                     f"process recorder was replaced {len(self.recorder_restarts)} time(s) "
                     f"(control was not affected, the run went on to its end): "

@@ -82,6 +82,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="seed of the drawn plant, an integer >= 0 (default: the scenario's, else 0)",
     )
     p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument(
+        "--foxglove",
+        type=int,
+        nargs="?",
+        const=8765,
+        default=None,
+        metavar="PORT",
+        help="serve the run live to Foxglove or Lichtblick over the Foxglove WebSocket protocol "
+        "(ws://localhost:PORT, default 8765; needs the foxglove extra: docs/foxglove.md)",
+    )
     p.add_argument("--viewer", action="store_true", help="open MuJoCo's viewer (needs a display)")
     p.add_argument(
         "--video", type=Path, default=None, help="render the run offscreen to this MP4 file"
@@ -161,6 +171,7 @@ def run(args: argparse.Namespace) -> int:
             config=config,
             plant=plant.profile,
             plant_seed=plant.seed,
+            foxglove=args.foxglove,
         )
         summary = LockstepRun(opts).run()
         where = f"{summary.cycles} cycles in {summary.wall_time:.1f} s wall time, one process"
@@ -205,6 +216,7 @@ def _run_group(
         ssta=not args.no_ssta,
         router=args.router,
         certs=args.certs,
+        foxglove=args.foxglove,
     )
     return r.code, r.where, r.failure
 
@@ -233,6 +245,7 @@ def run_group(
     ssta: bool = True,
     router: list[str] | None = None,
     certs: Path | None = None,
+    foxglove: int | None = None,
 ) -> GroupRun:
     """Run ``scenario`` (loaded from ``scenario_arg``, a file or built-in name the group's
     processes load again) in the process group, as ``lola launch`` does, into ``record``.
@@ -272,6 +285,7 @@ def run_group(
             config=config,
             plant=plant.profile,
             plant_seed=plant.seed,
+            foxglove=foxglove,
         )
     )
     t0 = time.monotonic()

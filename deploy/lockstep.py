@@ -63,6 +63,8 @@ class RunOptions:
     config: Config | None = None
     scene: bool = True  # record the Foxglove scene too (deploy.foxglove.scene)
     foxglove: int | None = None  # also serve it live over the Foxglove WebSocket on this port
+    #: bytes of chunk index a recording segment may hold (None: the recorder's INDEX_BUDGET)
+    index_budget: int | None = None
 
     def resolved_config(self) -> Config:
         """The configuration the run uses: ``config`` or the scenario's, with ``rca`` applied."""
@@ -137,6 +139,7 @@ class LockstepRun:
                 metadata=meta,
                 config=cfg,
                 epoch=self.epoch,
+                **({"index_budget": opts.index_budget} if opts.index_budget else {}),
                 attachments=self.scene.attachments() if self.scene and opts.scene else (),
                 latched=self.scene.latched if self.scene and opts.scene else None,
                 leave_out=RECORDED_IN_SCENE if self.scene and opts.scene else None,

@@ -90,6 +90,13 @@ class Recording:
                     self.count += 1
                     yield _decode(schema, channel, message)
                 self.metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+                fix = self.metadata.get("lola.repair")  # deploy.record.repair: complete again
+                if fix is not None:
+                    self.truncated = True
+                    self.error = (
+                        f"the file was cut at {fix.get('cut_bytes', '?')} bytes and repaired "
+                        f"({fix.get('error', '')})"
+                    )
                 return
             reader = NonSeekingReader(f, validate_crcs=True)
             it = reader.iter_messages(topics=wanted, log_time_order=False)
