@@ -294,11 +294,23 @@ class LockstepRun:
 
             handler = RecorderLogHandler(self._log_line)
             logging.getLogger().addHandler(handler)
+        self._log_line(
+            (
+                self.epoch,
+                2,
+                "lockstep",
+                f"lockstep run of {o.scenario.name}: {self.duration:.2f} s, plant "
+                f"{self.plant_spec.profile} (seed {self.plant_spec.seed}), rca {o.rca}, "
+                f"ssta {o.ssta}",
+                "",
+            )
+        )
         try:
-            return self._cycles(tel, n_cycles)
+            summary = self._cycles(tel, n_cycles)
         finally:
             if handler is not None:
                 logging.getLogger().removeHandler(handler)
+        return summary
 
     def _cycles(self, tel: TelemetryBuffer, n_cycles: int) -> RunSummary:
         o = self.opts
@@ -335,6 +347,16 @@ class LockstepRun:
         summary.wall_time = time.perf_counter() - wall0
         summary.fell = host.truth.fell
         summary.touchdowns = host.truth.touchdowns
+        self._log_line(
+            (
+                self.epoch + (summary.cycles - 1) * self.dt,
+                4 if summary.fell else 2,
+                "lockstep",
+                f"{summary.cycles} cycles in {summary.wall_time:.1f} s wall time"
+                + (", the robot fell" if summary.fell else ""),
+                "",
+            )
+        )
         if self.video is not None:
             self.video.close()
         if self.recorder is not None:
