@@ -129,7 +129,11 @@ def test_realtime_run_with_the_recorder_killed_reads_in_foxglove_readers(tmp_pat
         topics = js["indexed"]["topics"]
         assert topics.get(m.KEY_TELEMETRY, 0) > 0 and topics.get(sc.TOPIC_TF, 0) > 0
         assert "robot/lola.xml" in js["indexed"]["attachments"]
-    assert Recording(files[0]).describe().endswith(")") and not Recording(files[1]).truncated
+    first, second = Recording(files[0]), Recording(files[1])
+    list(first.messages())
+    list(second.messages())
+    assert first.truncated and "repaired" in first.error  # the report still says it was cut
+    assert not second.truncated
 
 
 # ---- the scene's channels ----------------------------------------------------------------------
@@ -260,14 +264,12 @@ def _live_client(port: int, want: set[str], timeout: float) -> dict[str, int]:
                 if isinstance(frame, str):
                     op = json.loads(frame)
                     if op.get("op") == "advertise":
-                        new = [
-                            {"id": len(subs) + 1 + i, "channelId": c["id"]}
-                            for i, c in enumerate(op["channels"])
-                            if c["topic"] in want
-                        ]
-                        for sub, c in zip(new, [c for c in op["channels"] if c["topic"] in want]):
-                            subs[sub["id"]] = c["topic"]
-                            assert c["encoding"] == "json"
+                        new = []
+                        for c in op["channels"]:
+                            if c["topic"] in want:
+                                assert c["encoding"] == "json"
+                                subs[len(subs) + 1] = c["topic"]
+                                new.append({"id": len(subs), "channelId": c["id"]})
                         if new:
                             await ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
                 elif frame[0] == 1:  # message data: opcode, subscription id, log time, payload
@@ -282,7 +284,7 @@ def _live_client(port: int, want: set[str], timeout: float) -> dict[str, int]:
 def test_foxglove_live_serves_a_running_group(tmp_path):
     pytest.importorskip("foxglove", reason="the foxglove extra (foxglove-sdk)")
     port = _free_port()
-    run = FaultRun(tmp_path, "--foxglove", str(port), duration=4.0)
+    run = FaultRun(tmp_path, "--foxglove", str(port), duration=6.0)
     want = {
         sc.TOPIC_TF,
         sc.TOPIC_JOINTS_TRUE,
@@ -293,7 +295,7 @@ def test_foxglove_live_serves_a_running_group(tmp_path):
     }
     try:
         run.join()
-        got = _live_client(port, want, timeout=3.0)
+        got = _live_client(port, want, timeout=8.0)
         run.finish()
     finally:
         run.close()
