@@ -215,8 +215,8 @@ def _same_rows(names: tuple[str, ...]) -> Callable[[dict, str], None]:
         for name in names[1:]:
             if msg[name].shape[0] != n:
                 raise MessageError(
-                    "wrong_size", f"{prefix}{name}: one row per sample ({n}), got "
-                    f"{msg[name].shape[0]}"
+                    "wrong_size",
+                    f"{prefix}{name}: one row per sample ({n}), got {msg[name].shape[0]}",
                 )
 
     return check
@@ -225,9 +225,7 @@ def _same_rows(names: tuple[str, ...]) -> Callable[[dict, str], None]:
 _truth_samples = Struct(
     "truth_samples",
     {
-        "t": Field(
-            FloatArray((None,), -1.0e10, 1.0e10, max_len=MAX_BATCH), "s", "simulation time"
-        ),
+        "t": Field(FloatArray((None,), -1.0e10, 1.0e10, max_len=MAX_BATCH), "s", "simulation time"),
         "base_pos": Field(
             FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH),
             "m",
