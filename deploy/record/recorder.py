@@ -63,6 +63,10 @@ def _mcap_version() -> str:
         return "?"
 
 
+#: bytes of messages (uncompressed) after which a chunk is closed: large enough that the flush
+#: timer (``flush_interval``), not the size, closes the chunks of a realtime run with the scene
+#: (about 4 MB/s of JSON), so that a segment holds fewer chunk indexes
+CHUNK_SIZE = 1024 * 1024
 #: bytes of packed chunk indexes a segment may hold in memory before the next segment starts:
 #: about 8 minutes of a realtime run with the scene's channels (docs/foxglove.md)
 INDEX_BUDGET = 4 * 1024 * 1024
@@ -100,7 +104,7 @@ class RunRecorder:
         *,
         metadata: Mapping[str, str] | None = None,
         config: Config | None = None,
-        chunk_size: int = 64 * 1024,
+        chunk_size: int = CHUNK_SIZE,
         flush_interval: float = 0.08,
         compression: str = "zstd",
         background_flush: bool = True,
