@@ -46,7 +46,8 @@ def recording(tmp_path):
     plans = plan_walk(WalkCommand(n_steps=2, step_length=0.3), PLAIN_PATTERN)
     swings = [p for p in plans if p.swing]
     path = tmp_path / "run.mcap"
-    with RunRecorder(path, background_flush=False) as rec:
+    # small chunks: a cut at 70 % keeps the first ones (a realtime run closes one every 0.08 s)
+    with RunRecorder(path, background_flush=False, chunk_size=64 * 1024) as rec:
         rec.write(
             msgs.KEY_RUN_INFO,
             _msg(
