@@ -71,6 +71,11 @@ CHUNK_SIZE = 1024 * 1024
 #: about 8 minutes of a realtime run with the scene's channels (docs/foxglove.md)
 INDEX_BUDGET = 4 * 1024 * 1024
 
+#: the recorder process's nice value: below the simulator, planner and perception (0) for CPU
+#: time. Deriving and writing the Foxglove scene more than doubled its CPU time (1.1 -> 2.6 s in a
+#: 17 s realtime flat walk); its queue absorbs the delay, and control does not wait for it.
+RECORDER_NICE = 5
+
 PROFILE = ""  # JSON channels need no MCAP profile
 LIBRARY = "lola-rca recorder"
 
@@ -725,7 +730,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="also serve the scene live over the Foxglove WebSocket protocol on PORT",
     )
     args = p.parse_args(list(argv) if argv is not None else None)
-    start_process("recorder")
+    start_process("recorder", nice=RECORDER_NICE)
     meta = {}
     for kv in args.meta:
         k, sep, v = kv.partition("=")
