@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from deploy.record.mcap_read import segment_path as recording_segment
+from deploy.record.recorder import RECORDER_NICE
 from rt_core import messages as msgs
 from rt_core.bus.segment import new_run_id, segment_path
 from rt_core.config import Config, save_config
@@ -346,8 +347,8 @@ class Launcher:
             except OSError:
                 new = None
             else:
-                try:  # it imported at the lowest priority; it records at the normal one
-                    os.setpriority(os.PRIO_PROCESS, new.proc.pid, 0)
+                try:  # it imported at the lowest priority; it records at the recorder's
+                    os.setpriority(os.PRIO_PROCESS, new.proc.pid, RECORDER_NICE)
                 except OSError as exc:
                     print(
                         f"lola launch: the new recorder keeps the lowest CPU priority: {exc}",
