@@ -233,52 +233,14 @@ def _free_port() -> int:
 
 
 def _live_client(port: int, want: set[str], timeout: float) -> dict[str, int]:
-    """A plain websocket client of the Foxglove WebSocket protocol: subscribe to every channel
-    advertised whose topic is in ``want``; count the message frames per topic."""
+    """A plain websocket client of the Foxglove WebSocket protocol (deploy.foxglove.client):
+    messages per topic of ``want`` until each has 3 or ``timeout`` passed."""
     import asyncio
 
-    websockets = pytest.importorskip("websockets")
+    pytest.importorskip("websockets", reason="the test extra's websockets")
+    from deploy.foxglove.client import count_messages
 
-    async def main() -> dict[str, int]:
-        got: Counter = Counter()
-        subs: dict[int, str] = {}
-        deadline = time.monotonic() + timeout
-        while True:
-            try:
-                ws = await websockets.connect(
-                    f"ws://127.0.0.1:{port}",
-                    subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"],
-                    max_size=None,
-                )
-                break
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise
-                await asyncio.sleep(0.2)
-        async with ws:
-            while time.monotonic() < deadline and not all(got[t] >= 3 for t in want):
-                try:
-                    frame = await asyncio.wait_for(ws.recv(), timeout=1.0)
-                except asyncio.TimeoutError:
-                    continue
-                if isinstance(frame, str):
-                    op = json.loads(frame)
-                    if op.get("op") == "advertise":
-                        new = []
-                        for c in op["channels"]:
-                            if c["topic"] in want:
-                                assert c["encoding"] == "json"
-                                subs[len(subs) + 1] = c["topic"]
-                                new.append({"id": len(subs), "channelId": c["id"]})
-                        if new:
-                            await ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
-                elif frame[0] == 1:  # message data: opcode, subscription id, log time, payload
-                    sub = int.from_bytes(frame[1:5], "little")
-                    json.loads(frame[13:])
-                    got[subs[sub]] += 1
-        return dict(got)
-
-    return asyncio.run(main())
+    return asyncio.run(count_messages(port, want, seconds=timeout, enough=3))
 
 
 def test_foxglove_live_serves_a_running_group(tmp_path):
