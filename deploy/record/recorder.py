@@ -501,6 +501,12 @@ def run_process(
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     session = zenoh.open(conf)
+    deriver = live = tail = None
+    # the scene's models are loaded before a standby waits: taking over must be quick
+    if scene:
+        from deploy.foxglove.scene import RECORDED_IN_SCENE, SceneDeriver
+
+        deriver = SceneDeriver()
     if wait is not None:
         go = wait()
         if go is False:
@@ -510,12 +516,7 @@ def run_process(
             return None
         if not isinstance(go, bool):
             segment = int(go)
-    deriver = live = tail = None
     try:
-        if scene:
-            from deploy.foxglove.scene import RECORDED_IN_SCENE, SceneDeriver
-
-            deriver = SceneDeriver()
         rec = RunRecorder(
             out,
             metadata=metadata,
