@@ -54,6 +54,8 @@ async def count_messages(
                 frame = await asyncio.wait_for(ws.recv(), timeout=0.5)
             except asyncio.TimeoutError:
                 continue
+            except websockets.exceptions.ConnectionClosed:  # the server ended (the run did)
+                break
             if isinstance(frame, str):
                 op = json.loads(frame)
                 if op.get("op") != "advertise":
