@@ -2,8 +2,9 @@
 ``tests/node/package.json`` (pinned), installed once into a cache under the temporary directory.
 
 ``node_modules()`` returns the cache's ``node_modules`` directory, installing it with npm if it is
-not there (CI has the npm registry), and skips the test with the reason when node or npm is
-missing or the install fails. ``read_mcap(path)`` runs ``tests/node/read_mcap.cjs`` on a file.
+not there (CI has the npm registry); it skips the test, saying why, only when node or npm is not
+installed, and fails it when the install fails. ``read_mcap(path)`` runs
+``tests/node/read_mcap.cjs`` on a file.
 """
 
 from __future__ import annotations
@@ -44,8 +45,8 @@ def node_modules() -> Path:
             text=True,
             timeout=300,
         )
-        if r.returncode != 0:
-            pytest.skip(f"npm could not install {PACKAGE.name}'s packages: {r.stderr[-500:]}")
+        if r.returncode != 0:  # CI reaches the npm registry: a failed install is a failure
+            pytest.fail(f"npm could not install {PACKAGE.name}'s packages: {r.stderr[-500:]}")
         done.write_text("ok\n")
     return cache / "node_modules"
 
