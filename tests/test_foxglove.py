@@ -147,6 +147,15 @@ def exp1(tmp_path_factory) -> Path:
     return path
 
 
+def test_the_scene_names_the_models_joints_and_files():
+    """The scene reads joint names and files without pinocchio: they are robot_model's."""
+    from rt_core.model.robot_model import ACTUATED_JOINTS, MJCF_FILE, SSV_FILE
+
+    kin = sc.Kinematics()
+    assert kin.joints == list(ACTUATED_JOINTS)
+    assert (sc.MJCF_FILE, sc.SSV_FILE) == (MJCF_FILE, SSV_FILE)
+
+
 def test_vendored_schemas_are_foxglove_s():
     theirs = run_node(NODE_DIR / "dump_schemas.cjs", *NAMES)
     for name in NAMES:

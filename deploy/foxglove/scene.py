@@ -21,8 +21,12 @@ import numpy as np
 
 from deploy.foxglove.schemas import CYCLE_SCHEMA, CYCLE_SCHEMA_NAME, foxglove_schema
 from rt_core import messages as msgs
-from rt_core.model.robot_model import ACTUATED_JOINTS, MJCF_FILE, SSV_FILE
-from rt_core.model.ssv_model import SSV, load_ssv_model
+from rt_core.model.ssv_model import MODEL_DIR, SSV, load_ssv_model
+
+# rt_core.model.robot_model's files, named here so that the recorder need not import pinocchio
+MJCF_FILE = MODEL_DIR / "lola.xml"
+SSV_FILE = MODEL_DIR / "lola_ssv.toml"
+N_JOINTS = 24
 
 TF_EVERY = 5  # cycles between two frame transforms of one source (2 ms cycles: 100 Hz)
 FOOT_SIZE = (0.22, 0.13)  # m: the sole's rectangle drawn at a foothold (the foot box, lola.xml)
@@ -294,8 +298,10 @@ class Kinematics:
         every = [self.model.body(i).name for i in range(1, self.model.nbody)]
         self.bodies = list(every if bodies is None else bodies)
         self._ids = np.array([every.index(b) + 1 for b in self.bodies], dtype=int)
-        if self.model.nq != 7 + len(ACTUATED_JOINTS):
+        if self.model.nq != 7 + N_JOINTS:
             raise ValueError(f"{MJCF_FILE}: {self.model.nq} coordinates, expected 31")
+        # the actuated joints after the free joint, in qpos order: ACTUATED_JOINTS
+        self.joints = [self.model.joint(i).name for i in range(1, self.model.njnt)]
 
     def frames(
         self, base_pos: np.ndarray, base_quat_wxyz: np.ndarray, q: np.ndarray
@@ -321,15 +327,11 @@ def _tf_template(prefix: str, bodies: Iterable[str]) -> str:
     return '{"transforms":[' + ",".join(one % (FRAME_WORLD, prefix + b) for b in bodies) + "]}"
 
 
-def _joints_template(effort: bool) -> str:
+def _joints_template(names: Iterable[str], effort: bool) -> str:
     """A foxglove.JointStates message with %-fields: sec, nsec, then per joint angle (1 urad),
     rate (10 urad/s) and, with ``effort``, torque (1 mN m)."""
     one = '{"name":"%s","position":%%.6f,"velocity":%%.5f' + (',"effort":%%.3f}' if effort else "}")
-    return (
-        '{"timestamp":{"sec":%d,"nsec":%d},"joints":['
-        + ",".join(one % n for n in ACTUATED_JOINTS)
-        + "]}"
-    )
+    return '{"timestamp":{"sec":%d,"nsec":%d},"joints":[' + ",".join(one % n for n in names) + "]}"
 
 
 def _dump(body: Mapping[str, Any]) -> bytes:
@@ -347,8 +349,8 @@ class SceneDeriver:
         self._tf_template = {
             prefix: _tf_template(prefix, self.kin.bodies) for prefix in (TRUTH_PREFIX, EST_PREFIX)
         }
-        self._joints_effort = _joints_template(True)
-        self._joints_plain = _joints_template(False)
+        self._joints_effort = _joints_template(self.kin.joints, True)
+        self._joints_plain = _joints_template(self.kin.joints, False)
         self._cycle_template: tuple[tuple[str, ...], str] | None = None
         self._schemas: dict[str, Mapping[str, Any]] = {
             name: (CYCLE_SCHEMA if name == CYCLE_SCHEMA_NAME else foxglove_schema(name))
