@@ -145,6 +145,18 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    if args.foxglove is not None:
+        import importlib.util
+
+        if importlib.util.find_spec("foxglove") is None:
+            print(
+                "lola launch: --foxglove needs foxglove-sdk: pip install 'lola-rca[foxglove]'",
+                file=sys.stderr,
+            )
+            return 2
+        if not 0 < args.foxglove < 65536:
+            print(f"lola launch: --foxglove takes a port, got {args.foxglove}", file=sys.stderr)
+            return 2
     if args.video is not None and not (args.mode == "lockstep" and not args.group):
         print(
             "lola launch: --video renders inside the one-process lockstep run: add --mode lockstep",
