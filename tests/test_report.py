@@ -51,7 +51,8 @@ def write_recording(path, contact: bool = True):
     """The hand-made run: 3 steps, 1,000 cycles; with ``contact`` a robot-obstacle contact."""
     plans = plan_walk(WalkCommand(n_steps=2, step_length=0.3), PLAIN_PATTERN)
     swings = [p for p in plans if p.swing]
-    with RunRecorder(path, background_flush=False) as rec:
+    # small chunks: a cut at 70 % keeps the first ones (a realtime run closes one every 0.08 s)
+    with RunRecorder(path, background_flush=False, chunk_size=64 * 1024) as rec:
         rec.write(
             msgs.KEY_RUN_INFO,
             _msg(
