@@ -1,16 +1,24 @@
-"""``lola bench distance [--json] [--evals N]``: cost of one full distance evaluation of the RCA.
+"""``lola bench distance [--json] [--evals N]``: cost of one distance evaluation, beside the peer.
 
-One evaluation = joint Jacobians for q, all self pairs, all (segment, obstacle) pairs that survive
-the BBL check, witness points, normals and all gradients (``DistanceEngine.evaluate``), for 0, 1,
-10, 100 and 1000 obstacles, with the robot standing (knees slightly bent, feet flat) and q jittered
-by 1e-3 rad between evaluations. Obstacle 1 is the paper's Exp. 1 line-SSV (radius 0.10 m, axis
-0.07 m above the floor, across the walking direction) moved to lie 0.05 m in front of the toes; the
-others are seeded random capsules and spheres in a 10 m x 10 m area centred on the robot. The
-garbage collector is off while timing, as in the controller (``--gc`` keeps it on).
+A full evaluation = joint Jacobians for q, all self pairs, all (segment, obstacle) pairs that
+survive the BBL check, witness points, normals and every pair's gradient
+(``DistanceEngine.evaluate``); the RCA's evaluation = the same with the RCA's activation distances
+(``controller.rca``), gradients only of the pairs inside them (``evaluate_data(data, detail)``
+after ``computeJointJacobians``). The peer is what a user would otherwise write: a pinocchio
+GeometryModel of the same coal shapes with the same element pairs (the ones the engine evaluated
+at the standing pose), ``pin.computeDistances(model, data, gm, gd, q)`` and
+``pin.computeJointJacobians``, built here; it gives distances and nearest points but no
+per-pair minimum, witness points on the SSVs' surfaces or gradients. The three are timed in turn
+in one loop, so that the machine's load hits them alike; ratio = ours / peer at the median. For 0,
+1, 10, 100 and 1000 obstacles, with the robot standing (knees slightly bent, feet flat) and q
+jittered by 1e-3 rad between evaluations. Obstacle 1 is the paper's Exp. 1 line-SSV (radius
+0.10 m, axis 0.07 m above the floor, across the walking direction) moved to lie 0.05 m in front of
+the toes; the others are seeded random capsules and spheres in a 10 m x 10 m area centred on the
+robot. The garbage collector is off while timing, as in the controller (``--gc`` keeps it on).
 
 Prints median, p99 and max (us), the active pairs, the per-pair cost (narrow-phase time per coal
-call, and the whole evaluation per pair), and a breakdown of the stages from a separate profiled
-pass.
+call, and the whole evaluation per pair), the peer and the ratios, and a breakdown of the stages
+from a separate profiled pass.
 """
 
 from __future__ import annotations
@@ -28,8 +36,9 @@ import numpy as np
 import pinocchio as pin
 
 from deploy.machine import cpu_model
+from rt_core.config import default_config
 from rt_core.controller.distance.engine import DistanceEngine
-from rt_core.controller.distance.pairs import OBSTACLE
+from rt_core.controller.distance.pairs import OBSTACLE, configure_request
 from rt_core.model.robot_model import RobotModel
 from rt_core.model.ssv_model import SSV
 
@@ -40,6 +49,9 @@ EXP1_RADIUS = 0.10
 GAP_TO_TOES = 0.05
 AREA = 10.0  # m, side of the square of random obstacles
 TARGETS_US = {1: {"median_us": 250.0, "p99_us": 500.0}, 1000: {"median_us": 400.0}}
+#: ours / peer at the median, 1 obstacle (issue 16): the full evaluation, the RCA's
+TARGET_RATIO = {"full": 2.0, "rca": 1.5}
+TARGET_1000_OVER_1 = 3.0  # the 1,000-obstacle full evaluation within this factor of 1 obstacle
 STAGES = ("robot", "cull", "narrow", "witness", "gradient")
 
 
@@ -116,12 +128,55 @@ def _stats(t_s: list[float]) -> dict[str, float]:
     }
 
 
+def peer_geometry(eng: DistanceEngine) -> tuple[pin.GeometryModel, pin.GeometryData]:
+    """The peer: one GeometryModel of the robot elements and the active obstacles' shapes with the
+    element pairs ``eng`` evaluated last (self pairs, then per active obstacle), coal's signed
+    distances as the engine asks for them."""
+    lay = eng._last_layout
+    gm = pin.GeometryModel()
+    slot: dict = {}
+    for e, el in enumerate(eng._elements):
+        H = eng._elem_local[e]
+        go = pin.GeometryObject(
+            f"e{e}",
+            int(eng._elem_joint[e]),
+            pin.SE3(H[:3, :3].copy(), H[:3, 3].copy()),
+            el.geometry,
+        )
+        slot[("e", e)] = gm.addGeometryObject(go)
+    for b_i, block in enumerate(lay.blocks):
+        if block.e2 is not None:  # the self pairs
+            for a, c in zip(block.e1.tolist(), block.e2.tolist()):
+                gm.addCollisionPair(pin.CollisionPair(slot[("e", a)], slot[("e", c)]))
+            continue
+        ob = next(o for o in eng._obs_order if o.block is block)
+        ids = []
+        for k, sh in enumerate(ob.shapes):
+            H = sh.placement
+            go = pin.GeometryObject(
+                f"{ob.oid}.{k}", 0, pin.SE3(H[:3, :3].copy(), H[:3, 3].copy()), sh.geometry
+            )
+            ids.append(gm.addGeometryObject(go))
+        n_sh = len(ob.shapes)
+        for t, a in enumerate(block.e1.tolist()):
+            gm.addCollisionPair(pin.CollisionPair(slot[("e", a)], ids[t % n_sh]))
+    gd = pin.GeometryData(gm)
+    for req in gd.distanceRequests:
+        configure_request(req)
+    return gm, gd
+
+
 def bench_one(robot: RobotModel, obstacles: list[list[SSV]], evals: int, keep_gc: bool) -> dict:
+    rca = default_config().controller.rca
+    detail = (rca.self_pairs.activation, rca.obstacle.activation)
     eng = DistanceEngine(robot)
+    eng_rca = DistanceEngine(robot, obstacle_activation=rca.obstacle.activation)
     t0 = time.perf_counter()
     for i, ssvs in enumerate(obstacles):
         eng.set_obstacle(f"o{i}", ssvs)
     set_ms = (time.perf_counter() - t0) * 1e3
+    for i, ssvs in enumerate(obstacles):
+        eng_rca.set_obstacle(f"o{i}", ssvs)
     q0 = standing_configuration(robot)
     rng = np.random.default_rng(1)
     qs = [
@@ -131,19 +186,42 @@ def bench_one(robot: RobotModel, obstacles: list[list[SSV]], evals: int, keep_gc
         for _ in range(16)
     ]
     res = eng.evaluate(qs[0])  # first call: obstacle arrays and the broadphase tree are built here
+    model, data_rca = robot.model, eng_rca.data
     for q in qs:
         eng.evaluate(q)
+        pin.computeJointJacobians(model, data_rca, q)
+        eng_rca.evaluate_data(data_rca, detail)
+    eng.evaluate(q0)
+    gm, gd = peer_geometry(eng)
+    data_peer = model.createData()
     times: list[float] = []
+    times_rca: list[float] = []
+    times_peer: list[float] = []
     gc.collect()
     if not keep_gc:
         gc.disable()
     try:
         pc = time.perf_counter
+        jac, dist, evaluate, evaluate_data = (
+            pin.computeJointJacobians,
+            pin.computeDistances,
+            eng.evaluate,
+            eng_rca.evaluate_data,
+        )
         for k in range(evals):
             q = qs[k & 15]
             t = pc()
-            eng.evaluate(q)
-            times.append(pc() - t)
+            evaluate(q)
+            t1 = pc()
+            jac(model, data_rca, q)
+            evaluate_data(data_rca, detail)
+            t2 = pc()
+            dist(model, data_peer, gm, gd, q)
+            jac(model, data_peer, q)
+            t3 = pc()
+            times.append(t1 - t)
+            times_rca.append(t2 - t1)
+            times_peer.append(t3 - t2)
     finally:
         gc.enable()
     # a separate profiled pass for the stage breakdown
@@ -158,12 +236,18 @@ def bench_one(robot: RobotModel, obstacles: list[list[SSV]], evals: int, keep_gc
     out = {
         "obstacles": len(obstacles),
         **_stats(times),
+        "rca": _stats(times_rca),
+        "peer": _stats(times_peer),
+        "peer_pairs": len(gm.collisionPairs),
         "active_pairs": len(res),
         "active_obstacles": res.obstacles_active,
         "narrow_calls": calls,
         "set_obstacles_ms": set_ms,
         "stages_median_us": {s: float(np.median(stage[s]) * 1e6) for s in STAGES},
+        "compiled": eng.use_fast,
     }
+    out["ratio_full"] = out["median_us"] / out["peer"]["median_us"]
+    out["ratio_rca"] = out["rca"]["median_us"] / out["peer"]["median_us"]
     out["per_call_us"] = out["stages_median_us"]["narrow"] / calls if calls else 0.0
     out["per_pair_us"] = out["median_us"] / len(res)
     obs = res.d[res.kind == OBSTACLE]
@@ -180,8 +264,13 @@ def run(evals: int, keep_gc: bool, counts: Sequence[int] = OBSTACLE_COUNTS) -> d
     for n in counts:
         obstacles = ([first] + others[: n - 1]) if n else []
         results.append(bench_one(robot, obstacles, evals, keep_gc))
+    by = {r["obstacles"]: r for r in results}
     return {
         "results": results,
+        "ratio_1000_over_1": (
+            by[1000]["median_us"] / by[1]["median_us"] if 1 in by and 1000 in by else None
+        ),
+        "target_ratio": TARGET_RATIO,
         "evals": evals,
         "gc_during_timing": keep_gc,
         "targets_us": {str(k): v for k, v in TARGETS_US.items()},
@@ -249,6 +338,38 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{x['per_call_us']:>7.2f}"
             f" {x['per_pair_us']:>7.2f}  {_meets(x)}"
         )
+    print(
+        f"{'obstacles':>9} {'peer pairs':>10} {'peer med':>8} {'peer p99':>8} {'RCA med':>8} "
+        f"{'RCA p99':>8} {'full/peer':>9} {'RCA/peer':>8}"
+    )
+    for x in r["results"]:
+        print(
+            f"{x['obstacles']:>9} {x['peer_pairs']:>10} {x['peer']['median_us']:>8.1f} "
+            f"{x['peer']['p99_us']:>8.1f} {x['rca']['median_us']:>8.1f} {x['rca']['p99_us']:>8.1f}"
+            f" {x['ratio_full']:>9.2f} {x['ratio_rca']:>8.2f}"
+        )
+    one = next((x for x in r["results"] if x["obstacles"] == 1), None)
+    if one:
+        t = r["target_ratio"]
+        ok = one["ratio_full"] <= t["full"] and one["ratio_rca"] <= t["rca"]
+        print(
+            f"1 obstacle: full/peer {one['ratio_full']:.2f} (target <= {t['full']}), RCA/peer "
+            f"{one['ratio_rca']:.2f} (<= {t['rca']}): {'meets' if ok else 'MISSES'}"
+        )
+    if r["ratio_1000_over_1"] is not None:
+        x = r["ratio_1000_over_1"]
+        print(
+            f"1000 obstacles / 1 obstacle (full, median): {x:.2f} (target <= "
+            f"{TARGET_1000_OVER_1}): {'meets' if x <= TARGET_1000_OVER_1 else 'MISSES'}"
+        )
+    print(
+        "peer = pin.computeDistances(model, data, gm, gd, q) + pin.computeJointJacobians on the "
+        "same element pairs;"
+    )
+    print(
+        "RCA = computeJointJacobians + evaluate_data(data, (d_self, d_obstacle)) with the RCA's "
+        f"activation distances; compiled loops: {'yes' if one and one['compiled'] else 'no'}"
+    )
     print("stage medians (us):  " + "  ".join(f"{s:>8}" for s in STAGES))
     for x in r["results"]:
         st = x["stages_median_us"]
@@ -261,7 +382,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         "calls = coal narrow-phase calls (element pairs), us/call = narrow stage / calls, "
         "us/pair = median / pairs"
     )
-    one = next((x for x in r["results"] if x["obstacles"] == 1), None)
     if one and one["min_obstacle_distance_m"] is not None:
         print(f"Exp. 1 obstacle: closest segment {one['min_obstacle_distance_m']:.3f} m")
     return 0

@@ -20,17 +20,21 @@ The hierarchy (III-C-2): the whole-robot bounding line (BBL) is a line fixed in 
 frame; per evaluation its radius is the smallest that encloses every robot SSV, max over all core
 vertices v of dist(v, axis) + r(v) (exact: the distance to a segment is convex and a core is the
 hull of its vertices). An obstacle is paired with the segments only if its distance to the BBL
-is < the activation distance d_a (``broadphase``). The engine reads only ``data.oMi`` and
-``data.J``: ``computeJointJacobians(model, data, q)`` is all ``evaluate_data`` needs. Placements
-fixed in a body frame are stored in its parent joint's frame. Costs and coal pitfalls:
-docs/rca.md, "Distances".
+is < the activation distance d_a (``broadphase``).
+
+The element pairs are collision pairs of pinocchio GeometryModels of the coal shapes: one for the
+self pairs, one per obstacle (its shapes on the universe joint); an evaluation is one
+``updateGeometryPlacements`` and one ``computeDistances`` per block (the self pairs and each
+active obstacle), and the results are read through views of the result vectors (``views``). The
+engine reads only ``data.oMi`` and ``data.J``: ``computeJointJacobians(model, data, q)`` is all
+``evaluate_data`` needs. Placements fixed in a body frame are stored in its parent joint's frame.
+Costs and coal pitfalls: docs/rca.md, "Distances".
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -38,25 +42,29 @@ import coal
 import numpy as np
 import pinocchio as pin
 
+from rt_core.controller.distance import views
 from rt_core.controller.distance.broadphase import ObstacleBroadphase
+from rt_core.controller.distance.fast import _fast
 from rt_core.controller.distance.obstacles import Obstacle, collision_objects, validate_obstacle
 from rt_core.controller.distance.pairs import (
-    DISTANCE_CALL,
     ActiveLayout,
     FixedPairs,
+    PairBlock,
     PairDistances,
-    distance_request,
+    narrow_of,
     obstacle_pair_block,
+    robot_geometry,
     self_pair_block,
 )
-from rt_core.controller.distance.witness import assemble_all, assemble_detail
+from rt_core.controller.distance.witness import assemble, pair_minima
 from rt_core.model.coal_shapes import CoalSSV, coal_ssv, transform_of
 from rt_core.model.robot_model import RobotModel
 from rt_core.model.ssv_model import SSV, SSVModel
 
-_SET_TRANSFORM = coal.Transform3s.setTransform
 _NAN_ENDS = np.full((2, 3), np.nan)
 _NAN_ENDS.setflags(write=False)
+#: views of data.oMi kept per pinocchio Data (the engine's own and the IK's, in the controller)
+_MAX_DATA_VIEWS = 4
 
 
 @dataclass
@@ -106,10 +114,11 @@ class DistanceEngine:
         jMf = self._init_segments(robot)
         self._init_elements(ssv, jMf)
         self._init_bbl(ssv, jMf, seg_index)
-        self._req = distance_request()
         self._fixed = self._init_pairs(ssv, seg_index)
-        self._tf_columns = self._transforms_in_pairs()
         self._init_obstacles()
+        self._data_views: dict[int, tuple[pin.Data, np.ndarray | None]] = {}
+        #: the compiled loops (``fast``); False: the numpy path (``witness``)
+        self.use_fast = _fast is not None
 
     # -- construction ---------------------------------------------------------------------------
     def _init_segments(self, robot: RobotModel) -> np.ndarray:
@@ -120,9 +129,9 @@ class DistanceEngine:
         (jMf folded in), because data.oMi is cheaper to read than data.oMf and is filled by
         computeJointJacobians alone."""
         frames = [self.model.frames[robot.frame_id(s)] for s in self.segment_names]
-        self._seg_joint = [f.parentJoint for f in frames]
+        self._seg_joint = np.array([f.parentJoint for f in frames], dtype=np.intp)
         self._seg_mask = np.zeros((len(self.segment_names), self.nv))
-        for i, joint in enumerate(self._seg_joint):
+        for i, joint in enumerate(self._seg_joint.tolist()):
             for j in self.model.supports[joint]:
                 if j == 0:
                     continue
@@ -131,7 +140,7 @@ class DistanceEngine:
         return np.stack([f.placement.homogeneous for f in frames])
 
     def _init_elements(self, ssv: SSVModel, jMf: np.ndarray) -> None:
-        """Robot elements: shapes, their placement in the link, persistent world transforms."""
+        """Robot elements: shapes and their placement in their segment's parent joint's frame."""
         S = len(self.segment_names)
         self._elements: list[CoalSSV] = []
         elem_seg: list[int] = []
@@ -142,12 +151,12 @@ class DistanceEngine:
                 self._elements.append(coal_ssv(s))
                 elem_seg.append(i)
         self._elem_seg = np.array(elem_seg, dtype=int)
+        self._elem_joint = self._seg_joint[self._elem_seg]
         self._elem_radius = np.array([e.radius for e in self._elements])
         self._elem_local = jMf[self._elem_seg] @ np.stack([e.placement for e in self._elements])
-        E = len(self._elements)
+        # the segments' world placements (only the BBL reads them); row 3 stays (0, 0, 0, 1)
         self._H_seg = np.zeros((S, 4, 4))
-        self._H_elem = np.zeros((E, 4, 4))
-        self._elem_tf = [coal.Transform3s() for _ in range(E)]
+        self._H_seg[:, 3, 3] = 1.0
 
     def _init_bbl(self, ssv: SSVModel, jMf: np.ndarray, seg_index: dict[str, int]) -> None:
         """The BBL: a line fixed in its segment's frame, whose core as a radius-0 capsule is the
@@ -181,6 +190,11 @@ class DistanceEngine:
             mine = np.concatenate([mine, np.full(K - len(mine), mine[0])])
             self._vert_pad[i] = vert_h[mine].T
             self._vert_pad_rad[i] = np.asarray(vrad)[mine]
+        # the same vertices for the compiled loop: (S K, 3), K per segment
+        self._verts_flat = np.ascontiguousarray(self._vert_pad.transpose(0, 2, 1)[:, :, :3])
+        self._verts_flat = self._verts_flat.reshape(-1, 3)
+        self._vrad_flat = np.ascontiguousarray(self._vert_pad_rad.ravel())
+        self._bbl_joint = int(self._seg_joint[self._bbl_seg])
         self._bbl_tf = coal.Transform3s()
         self._bbl_H = np.zeros((4, 4))
         self._bbl_R, self._bbl_t = self._bbl_H[:3, :3], self._bbl_H[:3, 3]
@@ -193,10 +207,9 @@ class DistanceEngine:
             [(seg_index[a], seg_index[b]) for a, b in ssv.self_pairs],
             self._seg_elems,
             self._elements,
-            self._elem_tf,
-            self._req,
         )
         segments = np.array([seg_index[s] for s in ssv.obstacle_segments], dtype=int)
+        robot = robot_geometry(self._elements, self._elem_joint, self._elem_local)
         return FixedPairs(
             block=block,
             first=first,
@@ -204,22 +217,9 @@ class DistanceEngine:
             mdiff=self._seg_mask[second] - self._seg_mask[first],
             obstacle_segments=segments,
             obstacle_mdiff=-self._seg_mask[segments],
+            robot=robot,
+            narrow=narrow_of(robot, [block]),
         )
-
-    def _transforms_in_pairs(self) -> tuple:
-        """The coal transforms of the elements in some pair, with views of their rotation and
-        translation in ``_H_elem``, as columns for ``map`` (the other elements enter only the
-        BBL radius)."""
-        fixed = self._fixed
-        used = set(fixed.block.e1[:-1].tolist()) | set(fixed.block.e2[:-1].tolist())
-        for seg in fixed.obstacle_segments:
-            used |= set(self._seg_elems[seg])
-        views = [
-            (tf, self._H_elem[e, :3, :3], self._H_elem[e, :3, 3])
-            for e, tf in enumerate(self._elem_tf)
-            if e in used
-        ]
-        return tuple(list(c) for c in zip(*views))  # transforms, R views, t views
 
     def _init_obstacles(self) -> None:
         """No obstacles yet; the broadphase queries with the BBL core's capsule."""
@@ -227,13 +227,9 @@ class DistanceEngine:
         self._obs_order: list[Obstacle] = []
         self._obs_ids: tuple[str, ...] = ()
         self._broadphase = ObstacleBroadphase(self._bbl_shape.geometry, self._bbl_tf)
-        self._width = self._fixed.block.width
-        self._self_pad = self._fixed.block.pad
         self._obs_dirty = False
         self._generation = 0
         self._last_layout: ActiveLayout | None = None
-        self._JJ = np.zeros((12, self.nv))
-        self._t_witness = 0.0
 
     # -- obstacles ------------------------------------------------------------------------------
     @property
@@ -252,13 +248,7 @@ class DistanceEngine:
         shapes = [coal_ssv(s) for s in ssvs]
         tfs = [transform_of(s.placement) for s in shapes]
         block = obstacle_pair_block(
-            self._fixed.obstacle_segments,
-            self._seg_elems,
-            self._elements,
-            self._elem_tf,
-            shapes,
-            tfs,
-            self._req,
+            self._fixed.obstacle_segments, self._seg_elems, self._elements, shapes
         )
         objects = collision_objects(shapes, tfs)
         self._drop(oid)
@@ -293,17 +283,12 @@ class DistanceEngine:
         self._broadphase.remove(ob)
 
     def _refresh_obstacles(self) -> None:
-        """Rebuild the obstacle order, ids and padded index matrices; rebalance the tree."""
+        """Rebuild the obstacle order and ids; rebalance the tree."""
         self._obs_order = list(self._obstacles.values())
         self._obs_ids = tuple(self._obstacles)
         for i, o in enumerate(self._obs_order):
             o.index = i
         self._broadphase.rebalance(self._obs_order)
-        self._width = max([self._fixed.block.width] + [o.block.width for o in self._obs_order])
-        self._self_pad = self._fixed.block.padded(self._width)
-        for o in self._obs_order:
-            if o.pad.shape[1:] != (self._width,):
-                o.pad = o.block.padded(self._width)
         self._obs_dirty = False
 
     # -- evaluation -----------------------------------------------------------------------------
@@ -312,13 +297,67 @@ class DistanceEngine:
         q = np.asarray(q, dtype=float)
         if q.shape != (self.model.nq,):
             raise ValueError(f"q must have shape ({self.model.nq},), got {q.shape}")
-        if not np.all(np.isfinite(q)):
+        if not math.isfinite(q @ q):  # one reduction instead of isfinite + all
             raise ValueError(
                 "q must be finite, got non-finite entries at "
                 f"{np.flatnonzero(~np.isfinite(q)).tolist()}"
             )
         pin.computeJointJacobians(self.model, self.data, q)
         return self.evaluate_data(self.data)
+
+    def _placements(self, data: pin.Data) -> np.ndarray | None:
+        """The (njoints, 12) view of data.oMi (``views.placements_view``), made once per Data."""
+        entry = self._data_views.get(id(data))
+        if entry is None or entry[0] is not data:
+            if len(self._data_views) >= _MAX_DATA_VIEWS:
+                self._data_views.clear()
+            entry = self._data_views[id(data)] = (data, views.placements_view(data))
+        return entry[1]
+
+    def _segment_placements(self, data: pin.Data) -> np.ndarray:
+        """The segments' world placements (S, 4, 4), read from data.oMi."""
+        H = self._H_seg
+        v = self._placements(data)
+        if v is None:
+            oMi = data.oMi
+            for i, j in enumerate(self._seg_joint.tolist()):
+                H[i] = oMi[j].homogeneous
+        else:
+            rows = v[self._seg_joint]
+            H[:, :3, :3] = rows[:, :9].reshape(-1, 3, 3).transpose(0, 2, 1)
+            H[:, :3, 3] = rows[:, 9:]
+        return H
+
+    def _bbl(self, data: pin.Data) -> tuple[float, np.ndarray]:
+        """The BBL's radius and axis end points (2, 3); sets the broadphase query's transform.
+
+        Every core vertex relative to the BBL's centre c; with the unit axis z and half length h,
+        its distance to the axis segment is |w - clamp(w.z, -h, h) z|, w = v - c."""
+        H = self._segment_placements(data)
+        np.matmul(H[self._bbl_seg], self._bbl_local, out=self._bbl_H)
+        z = self._bbl_H[:3, 2]
+        w = np.matmul(H[:, :3, :], self._vert_pad)  # (S, 3, K) world
+        w -= self._bbl_t[:, None]
+        s = z @ w  # (S, K): w.z
+        s.clip(-self._bbl_h, self._bbl_h, out=s)
+        w -= z[:, None] * s[:, None, :]
+        bbl_r = float((np.sqrt(np.einsum("ijk,ijk->ik", w, w)) + self._vert_pad_rad).max())
+        ends = (self._bbl_H[:3] @ self._bbl_ends).T  # (2, 3): the axis end points
+        self._bbl_tf.setTransform(self._bbl_R, self._bbl_t)
+        return bbl_r, ends
+
+    def _centroids(self, data: pin.Data):
+        """For the contact fallback: task k of a block -> the world centroids of its elements."""
+
+        def of(block: PairBlock, k: int) -> tuple[np.ndarray, np.ndarray]:
+            def world(e: int) -> np.ndarray:
+                return (data.oMi[int(self._elem_joint[e])].homogeneous @ self._elem_local[e])[:3, 3]
+
+            a = world(int(block.e1[k]))
+            c2 = world(int(block.e2[k])) if block.e2 is not None else block.c2[k]
+            return a, c2
+
+        return of
 
     def evaluate_data(
         self, data: pin.Data, detail: tuple[float, float] | None = None
@@ -338,61 +377,64 @@ class DistanceEngine:
         t0 = time.perf_counter() if prof else 0.0
         if self._obs_dirty:
             self._refresh_obstacles()
-
-        # segment and element placements
-        oMi = data.oMi.tolist()  # references into data, no copies: faster than indexing data.oMi
-        H = self._H_seg
-        for i, j in enumerate(self._seg_joint):
-            H[i] = oMi[j].homogeneous
-        np.matmul(H[self._elem_seg], self._elem_local, out=self._H_elem)
-        deque(map(_SET_TRANSFORM, *self._tf_columns), 0)
-
-        # BBL: axis in the world and the radius enclosing every element
-        if detail is None or self._obs_order:
-            # every core vertex relative to the BBL's centre c; with the unit axis z and half
-            # length h, its distance to the axis segment is |w - clamp(w.z, -h, h) z|, w = v - c
-            np.matmul(H[self._bbl_seg], self._bbl_local, out=self._bbl_H)
-            z = self._bbl_H[:3, 2]
-            w = np.matmul(H[:, :3, :], self._vert_pad)  # (S, 3, K) world
-            w -= self._bbl_t[:, None]
-            s = z @ w  # (S, K): w.z
-            s.clip(-self._bbl_h, self._bbl_h, out=s)
-            w -= z[:, None] * s[:, None, :]
-            bbl_r = float((np.sqrt(np.einsum("ijk,ijk->ik", w, w)) + self._vert_pad_rad).max())
-            ends = (self._bbl_H[:3] @ self._bbl_ends).T  # (2, 3): the axis end points
-            self._bbl_tf.setTransform(self._bbl_R, self._bbl_t)
-        else:  # nothing to cull
+        model = self.model
+        oMi = self._placements(data) if self.use_fast else None
+        if not (detail is None or self._obs_order):  # nothing to cull
             bbl_r, ends = math.nan, _NAN_ENDS
+        elif oMi is not None:
+            ends = np.empty((2, 3))
+            bbl_r = _fast.bbl(
+                oMi,
+                self._seg_joint,
+                self._verts_flat,
+                self._vrad_flat,
+                self._vert_pad.shape[2],
+                self._bbl_joint,
+                self._bbl_local,
+                self._bbl_h,
+                self._bbl_H,
+                ends,
+            )
+            self._bbl_tf.setTransform(self._bbl_R, self._bbl_t)
+        else:
+            bbl_r, ends = self._bbl(data)
         t1 = time.perf_counter() if prof else 0.0
 
         # hierarchy: obstacles that intersect the BBL inflated by the activation distance
         active = self._broadphase.active(
             self._obs_order, bbl_r + self.activation, self._bbl_tf, ends, self._generation
         )
-        active_idx = [o.index for o in active]
         t2 = time.perf_counter() if prof else 0.0
 
-        # narrow phase: every element pair of every segment pair; +inf closes each block (sentinel)
-        raw = list(map(DISTANCE_CALL, *self._fixed.block.columns))
-        raw.append(math.inf)
-        for ob in active:
-            raw += map(DISTANCE_CALL, *ob.block.columns)
-            raw.append(math.inf)
-        calls = len(raw) - 1 - len(active)
+        # narrow phase: every element pair of the self pairs and of each active obstacle, one
+        # GeometryModel per active set
+        lay = self._layout(active)
+        raw = lay.narrow.run(model, data)
         t3 = time.perf_counter() if prof else 0.0
-
-        lay = self._layout(active, active_idx)
-        if detail is None:
-            d, p1, p2, n, grad, r1, r2, t_witness = assemble_all(
-                data, raw, lay, self._JJ, self._H_elem, prof
+        J = data.J
+        k = -1
+        if oMi is not None:
+            out = np.empty((len(lay.starts), 12 + self.nv))
+            thr = None if detail is None else lay.threshold(detail)
+            k = _fast.pairs(
+                (raw,),
+                lay.radii,
+                lay.r1,
+                lay.r2,
+                lay.starts_end,
+                thr,
+                J,
+                lay.mdiff,
+                out,
+                lay.rows_buf,
             )
-            rows = None
+        if k >= 0:
+            d, p1, p2, n = out[:, 0], out[:, 1:4], out[:, 4:7], out[:, 7:10]
+            r1, r2, grad = out[:, 10], out[:, 11], out[:, 12:]
+            rows = None if detail is None else lay.rows_buf[:k].copy()
         else:
-            d, p1, p2, n, grad, r1, r2, rows, t_witness = assemble_detail(
-                data, raw, lay, detail, self.nv, self._H_elem, prof
-            )
-        if prof:
-            self._t_witness = t_witness
+            d, p1, p2, n, r1, r2, grad, rows = self._assemble_numpy(data, raw, lay, detail)
+        t4 = time.perf_counter() if prof else 0.0
         result = PairDistances(
             kind=lay.kind,
             first=lay.first,
@@ -410,24 +452,50 @@ class DistanceEngine:
             bbl_points=ends,
             obstacles_total=len(self._obs_order),
             obstacles_active=len(active),
-            element_pairs=calls,
+            element_pairs=len(lay.radii),
             n_self=lay.n_self,
             detailed=rows,
         )
         if prof:
-            t4 = time.perf_counter()
+            t5 = time.perf_counter()
             p = self.last_profile
             p.robot, p.cull, p.narrow = t1 - t0, t2 - t1, t3 - t2
-            p.witness, p.gradient = self._t_witness - t3, t4 - self._t_witness
-            p.narrow_calls = calls
+            p.witness, p.gradient = t4 - t3, t5 - t4
+            p.narrow_calls = len(lay.radii)
         return result
 
-    def _layout(self, active: list[Obstacle], active_idx: list[int]) -> ActiveLayout:
-        """The index and metadata arrays of this active set, rebuilt only when the set changes."""
-        key = (self._generation, tuple(active_idx))
+    def _assemble_numpy(self, data: pin.Data, raw: np.ndarray, lay: ActiveLayout, detail) -> tuple:
+        """The numpy path of ``evaluate_data``'s per-pair results (``witness``)."""
+        d, dist, apart = pair_minima(raw, lay)
+        J = data.J
+        if detail is None:
+            rows = None
+            p1, p2, n, r1, r2, grad = assemble(
+                J, raw, lay, None, d, dist, apart, self._centroids(data)
+            )
+        else:
+            rows = (d < lay.threshold(detail)).nonzero()[0]
+            # one NaN block for the per-pair details: p1 | p2 | n | r1 | r2 | grad
+            block = np.empty((len(d), 11 + self.nv))
+            block.fill(np.nan)
+            p1, p2, n = block[:, 0:3], block[:, 3:6], block[:, 6:9]
+            r1, r2, grad = block[:, 9], block[:, 10], block[:, 11:]
+            if rows.size:
+                parts = assemble(J, raw, lay, rows, d, dist, apart, self._centroids(data))
+                block[rows] = np.concatenate(
+                    [parts[0], parts[1], parts[2], parts[3][:, None], parts[4][:, None], parts[5]],
+                    axis=1,
+                )
+        return d, p1, p2, n, r1, r2, grad, rows
+
+    def _layout(self, active: list[Obstacle]) -> ActiveLayout:
+        """The index and metadata arrays and the GeometryModel of this active set, rebuilt only
+        when the set changes (the key holds the obstacles, so their ids stay unique)."""
+        active_idx = [o.index for o in active]
+        key = (tuple(active_idx), tuple(active))
         lay = self._last_layout
         if lay is not None and lay.key == key:
             return lay
-        lay = ActiveLayout.build(key, self._fixed, self._self_pad, active, active_idx)
+        lay = ActiveLayout.build(key, self._fixed, active, active_idx)
         self._last_layout = lay
         return lay

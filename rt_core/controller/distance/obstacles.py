@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import coal
 import numpy as np
@@ -25,8 +25,6 @@ class Obstacle:
     objects: list[coal.CollisionObject]  # registered in the broadphase tree
     block: PairBlock  # obstacle segments x robot elements x obstacle SSVs
     index: int = -1  # position in the current obstacle order
-    #: block.pad at the global width
-    pad: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=int))
 
 
 def collision_objects(

@@ -2,37 +2,45 @@
 work of a run of pairs (``PairBlock``), and the index arrays of one active set (``ActiveLayout``).
 
 A pair is a segment pair (self) or an (obstacle segment, obstacle) pair; its distance is the
-minimum over its element pairs, each one coal ``ComputeDistance`` call (a task). A block's tasks
-are numbered in order, so each pair's tasks are contiguous and ``np.minimum.reduceat`` over the
-pairs' first tasks gives the per-pair minima.
+minimum over its element pairs (tasks), each one collision pair of the block's pinocchio
+GeometryModel. A block's tasks are numbered in order, so each pair's tasks are contiguous and
+``np.minimum.reduceat`` over the pairs' first tasks gives the per-pair minima.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import coal
 import numpy as np
+import pinocchio as pin
 
+from rt_core.controller.distance import views
 from rt_core.model.coal_shapes import CoalSSV
 
 SELF, OBSTACLE = 0, 1
 #: coal's default (1e-6) leaves errors up to ~1e-7 m on nearly degenerate cores; 1e-9 is exact there
 GJK_TOLERANCE = 1e-9
-DISTANCE_CALL = coal.ComputeDistance.__call__  # (functor, tf1, tf2, request, result) -> distance
 
 
-def distance_request() -> coal.DistanceRequest:
-    """Signed distances; coal's GJK is exact for these polytope/analytic cores."""
-    req = coal.DistanceRequest()
+def configure_request(req: coal.DistanceRequest) -> coal.DistanceRequest:
+    """Signed distances; coal's GJK is exact for these polytope/analytic cores. No warm start
+    (pinocchio's GeometryData asks for the last result's guess): an evaluation depends only on
+    its configuration, as a fresh request's does."""
     req.enable_signed_distance = True
     req.gjk_tolerance = GJK_TOLERANCE
+    with warnings.catch_warnings():  # deprecated in coal 3 for gjk_initial_guess, still read
+        warnings.simplefilter("ignore", DeprecationWarning)
+        req.enable_cached_gjk_guess = False
+    req.gjk_initial_guess = coal.GJKInitialGuess.DefaultGuess
     return req
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class PairDistances:
-    """All evaluated pairs of one evaluation, as arrays (P pairs, nv tangent dimensions).
+    """All evaluated pairs of one evaluation, as arrays (P pairs, nv tangent dimensions); read-only
+    by convention (a plain slotted class: a frozen dataclass's construction costs 2-3 us).
 
     Pairs are ordered: the model's self pairs first (in file order), then per active obstacle (in
     the order obstacles were last set) one pair per obstacle segment (in ``obstacle_segments``
@@ -86,68 +94,108 @@ class PairDistances:
         return ["%s|%s" % self.names(i) for i in range(len(self))]
 
 
-class PairBlock:
-    """Element-pair narrow-phase work for a run of pairs (the self pairs, or one obstacle's pairs).
+class Narrow:
+    """A GeometryModel of element pairs and its GeometryData: one ``updateGeometryPlacements`` and
+    one ``computeDistances`` evaluate them all, and a view of the data's results reads them
+    (``views.results_view``; None: through the bindings)."""
 
-    ``tasks[k] = (ComputeDistance, transform 1, transform 2, result)``; pair i's element pairs are
-    the tasks listed in row i of ``pad`` (padded with the sentinel index ``len(tasks)``, whose
-    distance is +inf). Per task (and the sentinel): ``radii`` = r_1 + r_2, ``r1``, ``r2``, ``e1``
-    (robot element of side 1), and side 2 as a robot element ``e2`` (self) or a fixed centroid
-    (obstacle).
+    def __init__(self, gm: pin.GeometryModel) -> None:
+        self.gm = gm
+        self.gd = pin.GeometryData(gm)
+        for req in self.gd.distanceRequests:
+            configure_request(req)
+        self.view = views.results_view(self.gd)
+        self._checked = self.view is None
+
+    def run(self, model: pin.Model, data: pin.Data) -> np.ndarray:
+        """Evaluate every pair for data's placements; returns the (T, 10) results d | n | p1 | p2
+        (a view where possible: valid until the next run). The view is checked against the
+        bindings on first use."""
+        pin.updateGeometryPlacements(model, data, self.gm, self.gd)
+        pin.computeDistances(self.gm, self.gd)
+        if not self._checked:
+            self._checked = True
+            if not views.check_results(self.view, self.gd):
+                self.view = None
+        if self.view is None:
+            return views.read_results(self.gd)
+        return self.view
+
+
+class PairBlock:
+    """The element pairs of a run of pairs (the self pairs, or one obstacle's pairs).
+
+    Pair i's element pairs are tasks ``groups[i]`` (contiguous, in order); task k is the collision
+    pair of geometries ``g1[k]`` (a robot element) and ``g2[k]`` (a robot element, or for an
+    obstacle the index of its shape in ``shapes``). Per task: ``r1``, ``r2``, ``radii`` = r_1 +
+    r_2, ``e1`` (robot element of side 1), and side 2 as a robot element ``e2`` (self) or a fixed
+    centroid ``c2`` (obstacle).
     """
 
     def __init__(
         self,
-        tasks: list,
         groups: list[list[int]],
+        g2: list[int],
         r1: list[float],
         r2: list[float],
         e1: list[int],
         e2: list[int] | None,
         c2: np.ndarray | None,
+        shapes: list[CoalSSV] | None = None,
     ) -> None:
-        self.tasks = tasks
-        self.results = [t[3] for t in tasks] + [None]  # aligned with the sentinel slot
         self.groups = groups
-        self.sentinel = len(tasks)
-        self.r1 = np.array(r1 + [np.inf])
-        self.r2 = np.array(r2 + [np.inf])
+        self.size = len(r1)
+        self.g1 = list(e1)
+        self.g2 = g2
+        self.r1 = np.array(r1, dtype=float)
+        self.r2 = np.array(r2, dtype=float)
         self.radii = self.r1 + self.r2
-        self.e1 = np.array(e1 + [0], dtype=int)
-        self.e2 = None if e2 is None else np.array(e2 + [0], dtype=int)
+        self.e1 = np.array(e1, dtype=int)
+        self.e2 = None if e2 is None else np.array(e2, dtype=int)
         self.c2 = c2
+        self.shapes = shapes
         self.width = max([1] + [len(g) for g in groups])
-        self.pad = self.padded(self.width)
-        #: the tasks as columns (functor, transform 1, transform 2, request, result), for
-        #: ``map(DISTANCE_CALL, *columns)``: a quarter cheaper than unpacking each task tuple
-        self.columns: tuple = ()
 
-    def set_request(self, req: coal.DistanceRequest) -> None:
-        t = self.tasks
-        self.columns = (
-            [x[0] for x in t],
-            [x[1] for x in t],
-            [x[2] for x in t],
-            [req] * len(t),
-            [x[3] for x in t],
-        )
 
-    def padded(self, width: int) -> np.ndarray:
-        pad = np.full((len(self.groups), width), self.sentinel, dtype=int)
-        for i, g in enumerate(self.groups):
-            pad[i, : len(g)] = g
-        return pad
+def _geometry_object(name: str, joint: int, H: np.ndarray, geometry) -> pin.GeometryObject:
+    M = pin.SE3(np.ascontiguousarray(H[:3, :3]), np.ascontiguousarray(H[:3, 3]))
+    return pin.GeometryObject(name, int(joint), M, geometry)
+
+
+def robot_geometry(
+    elements: list[CoalSSV], elem_joint: np.ndarray, elem_local: np.ndarray
+) -> pin.GeometryModel:
+    """A GeometryModel of the robot elements (geometry e is element e), each on its segment's
+    parent joint at its placement in that joint's frame."""
+    gm = pin.GeometryModel()
+    for e, el in enumerate(elements):
+        gm.addGeometryObject(_geometry_object(f"e{e}", elem_joint[e], elem_local[e], el.geometry))
+    return gm
+
+
+def narrow_of(robot: pin.GeometryModel, blocks: list[PairBlock]) -> Narrow:
+    """The GeometryModel of the robot elements (a copy of ``robot``), the obstacle blocks'
+    shapes (on the universe joint at their world placements) and every block's tasks as
+    collision pairs, in block order."""
+    gm = pin.GeometryModel(robot)
+    for b, block in enumerate(blocks):
+        if block.shapes is None:
+            g2 = block.g2
+        else:
+            ids = [
+                gm.addGeometryObject(_geometry_object(f"b{b}.{i}", 0, s.placement, s.geometry))
+                for i, s in enumerate(block.shapes)
+            ]
+            g2 = [ids[k] for k in block.g2]
+        for a, c in zip(block.g1, g2):
+            gm.addCollisionPair(pin.CollisionPair(a, c))
+    return Narrow(gm)
 
 
 def self_pair_block(
-    pairs: list[tuple[int, int]],
-    seg_elems: list[list[int]],
-    elements: list[CoalSSV],
-    elem_tf: list[coal.Transform3s],
-    req: coal.DistanceRequest,
+    pairs: list[tuple[int, int]], seg_elems: list[list[int]], elements: list[CoalSSV]
 ) -> PairBlock:
     """The self pairs' block: all element pairs of each (segment a, segment b) in ``pairs``."""
-    tasks: list = []
     groups: list[list[int]] = []
     r1: list[float] = []
     r2: list[float] = []
@@ -157,39 +205,24 @@ def self_pair_block(
         g = []
         for ea in seg_elems[a]:
             for eb in seg_elems[b]:
-                A, B = elements[ea], elements[eb]
-                g.append(len(tasks))
-                tasks.append(
-                    (
-                        coal.ComputeDistance(A.geometry, B.geometry),
-                        elem_tf[ea],
-                        elem_tf[eb],
-                        coal.DistanceResult(),
-                    )
-                )
-                r1.append(A.radius)
-                r2.append(B.radius)
+                g.append(len(r1))
+                r1.append(elements[ea].radius)
+                r2.append(elements[eb].radius)
                 e1.append(ea)
                 e2.append(eb)
         groups.append(g)
-    block = PairBlock(tasks, groups, r1, r2, e1, e2, None)
-    block.set_request(req)
-    return block
+    return PairBlock(groups, list(e2), r1, r2, e1, e2, None)
 
 
 def obstacle_pair_block(
     segments: np.ndarray,
     seg_elems: list[list[int]],
     elements: list[CoalSSV],
-    elem_tf: list[coal.Transform3s],
     shapes: list[CoalSSV],
-    tfs: list[coal.Transform3s],
-    req: coal.DistanceRequest,
 ) -> PairBlock:
-    """One obstacle's block: per obstacle segment, its elements x the obstacle's shapes (fixed
-    world transforms ``tfs``)."""
-    tasks: list = []
+    """One obstacle's block: per obstacle segment, its elements x the obstacle's shapes."""
     groups: list[list[int]] = []
+    g2: list[int] = []
     r1: list[float] = []
     r2: list[float] = []
     e1: list[int] = []
@@ -197,25 +230,15 @@ def obstacle_pair_block(
     for seg in segments:
         g = []
         for ea in seg_elems[seg]:
-            A = elements[ea]
-            for s, tf in zip(shapes, tfs):
-                g.append(len(tasks))
-                tasks.append(
-                    (
-                        coal.ComputeDistance(A.geometry, s.geometry),
-                        elem_tf[ea],
-                        tf,
-                        coal.DistanceResult(),
-                    )
-                )
-                r1.append(A.radius)
+            for i, s in enumerate(shapes):
+                g.append(len(r1))
+                g2.append(i)
+                r1.append(elements[ea].radius)
                 r2.append(s.radius)
                 e1.append(ea)
                 c2.append(s.placement[:3, 3])
         groups.append(g)
-    block = PairBlock(tasks, groups, r1, r2, e1, None, np.array(c2))
-    block.set_request(req)
-    return block
+    return PairBlock(groups, g2, r1, r2, e1, None, np.array(c2), shapes)
 
 
 @dataclass(frozen=True)
@@ -231,6 +254,8 @@ class FixedPairs:
     mdiff: np.ndarray
     obstacle_segments: np.ndarray
     obstacle_mdiff: np.ndarray  # (segments, nv) minus the obstacle segments' masks
+    robot: pin.GeometryModel  # the robot elements (geometry e is element e)
+    narrow: Narrow  # the robot elements and the self pairs
 
     @property
     def n_self(self) -> int:
@@ -239,61 +264,66 @@ class FixedPairs:
 
 @dataclass
 class ActiveLayout:
-    """Index and metadata arrays of one active set (the self pairs plus the active obstacles)."""
+    """Index and metadata arrays of one active set (the self pairs plus the active obstacles);
+    its tasks are the blocks' element pairs, concatenated in block order (T in all)."""
 
     key: tuple
     blocks: list[PairBlock]
     offsets: np.ndarray  # start of each block in the concatenated task list
-    idx: np.ndarray  # (P, W) padded task indices per pair
+    #: (P, W) task indices per pair, padded with the sentinel T (whose distance is +inf)
+    idx: np.ndarray
     rows: np.ndarray  # arange(P)
-    results: list  # coal results, aligned with the task indices
-    radii: np.ndarray
+    radii: np.ndarray  # (T,) r1 + r2
     r1: np.ndarray
     r2: np.ndarray
     kind: np.ndarray
     first: np.ndarray
     second: np.ndarray
     mdiff: np.ndarray  # (P, nv) support mask of body 2 minus body 1 (obstacles: 0)
+    starts: np.ndarray  # first task index of each pair (a pair's tasks are contiguous)
+    r12: np.ndarray  # (T, 2): r1, r2 per task
+    narrow: Narrow  # the GeometryModel of all these tasks
+    dist: np.ndarray  # (T + 1,) scratch: the tasks' distances and the sentinel's +inf
+    starts_end: np.ndarray  # (P + 1,) int64: ``starts`` and T (the compiled loop's)
+    rows_buf: np.ndarray  # (P,) int64 scratch: the detailed pairs (the compiled loop's)
     n_self: int = 0
-    #: first task index of each pair (a pair's tasks are contiguous)
-    starts: np.ndarray | None = None
-    tasks_of: list | None = None  # per pair: its task indices (lists)
-    r12: np.ndarray | None = None  # (T, 2): r1, r2 per task
     #: detail (d_self, d_obstacle) -> (P,) per-pair bound
     thresholds: dict = field(default_factory=dict)
     _last_detail: tuple | None = None
     _last_threshold: np.ndarray | None = None
 
     @classmethod
-    def build(
-        cls,
-        key: tuple,
-        fixed: FixedPairs,
-        self_pad: np.ndarray,
-        active: list,
-        active_idx: list[int],
-    ) -> ActiveLayout:
-        """The layout of the self pairs (padded as ``self_pad``) and the ``active`` obstacles
-        (``Obstacle``s, at positions ``active_idx`` of the obstacle order)."""
-        sb = fixed.block
-        blocks = [sb] + [ob.block for ob in active]
-        offsets = np.cumsum([0] + [b.sentinel + 1 for b in blocks[:-1]])
-        no = len(fixed.obstacle_segments)
-        results: list = []
-        for b in blocks:
-            results += b.results
-        idx = np.concatenate([self_pad] + [ob.pad + off for ob, off in zip(active, offsets[1:])])
-        n_self = fixed.n_self
+    def build(cls, key: tuple, fixed: FixedPairs, active: list, active_idx: list[int]):
+        """The layout of the self pairs and the ``active`` obstacles (``Obstacle``s, at
+        positions ``active_idx`` of the obstacle order)."""
+        blocks = [fixed.block] + [ob.block for ob in active]
+        offsets = np.cumsum([0] + [b.size for b in blocks])
+        T = int(offsets[-1])
+        groups = [
+            [off + k for k in g] for b, off in zip(blocks, offsets.tolist()) for g in b.groups
+        ]
+        W = max(b.width for b in blocks)
+        idx = np.full((len(groups), W), T, dtype=np.intp)
+        for i, g in enumerate(groups):
+            idx[i, : len(g)] = g
+        # np.minimum.reduceat over ``starts`` is the per-pair minimum only if each pair's tasks
+        # are contiguous, in order, and together cover all tasks
+        assert all(g == list(range(g[0], g[0] + len(g))) for g in groups)
+        assert sum(len(g) for g in groups) == T
+        n_self, no = fixed.n_self, len(fixed.obstacle_segments)
+        r1 = np.concatenate([b.r1 for b in blocks])
+        r2 = np.concatenate([b.r2 for b in blocks])
+        dist = np.empty(T + 1)
+        dist[T] = np.inf
         lay = cls(
             key=key,
             blocks=blocks,
             offsets=offsets,
             idx=idx,
             rows=np.arange(len(idx)),
-            results=results,
-            radii=np.concatenate([b.radii for b in blocks]),
-            r1=np.concatenate([b.r1 for b in blocks]),
-            r2=np.concatenate([b.r2 for b in blocks]),
+            radii=r1 + r2,
+            r1=r1,
+            r2=r2,
             kind=np.concatenate(
                 [
                     np.full(n_self, SELF, dtype=np.int8),
@@ -303,19 +333,14 @@ class ActiveLayout:
             first=np.concatenate([fixed.first, np.tile(fixed.obstacle_segments, len(active))]),
             second=np.concatenate([fixed.second, np.repeat(np.array(active_idx, dtype=int), no)]),
             mdiff=np.concatenate([fixed.mdiff] + [fixed.obstacle_mdiff] * len(active)),
+            starts=np.array([g[0] for g in groups], dtype=np.intp),
+            r12=np.column_stack([r1, r2]),
+            narrow=fixed.narrow if not active else narrow_of(fixed.robot, blocks),
+            dist=dist,
+            starts_end=np.array([g[0] for g in groups] + [T], dtype=np.int64),
+            rows_buf=np.zeros(len(groups), dtype=np.int64),
             n_self=n_self,
-            starts=np.array(
-                [off + g[0] for b, off in zip(blocks, offsets.tolist()) for g in b.groups],
-                dtype=np.intp,
-            ),
-            tasks_of=[
-                [off + k for k in g] for b, off in zip(blocks, offsets.tolist()) for g in b.groups
-            ],
         )
-        lay.r12 = np.column_stack([lay.r1, lay.r2])
-        # np.minimum.reduceat over ``starts`` is the per-pair minimum only if each pair's tasks are
-        # contiguous and in order (each block's +inf sentinel may close the last pair's range)
-        assert all(g == list(range(g[0], g[0] + len(g))) for b in blocks for g in b.groups)
         for a in (lay.kind, lay.first, lay.second):
             a.setflags(write=False)
         return lay

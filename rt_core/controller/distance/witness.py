@@ -1,31 +1,28 @@
-"""From the narrow phase's raw distances to each pair's distance, witness points, normal and
-gradient.
+"""From the element pairs' results to each pair's distance, witness points, normal and gradient.
 
-Per pair the element pair of least distance realizes it. With coal's nearest point c_1 and unit
-normal n, p_1 = c_1 + r_1 n and p_2 = p_1 + d n. The gradient row of a pair is
+Per pair the element pair of least distance realizes it (the first, on ties). With coal's
+nearest point p_1 on the surface of body 1 and unit normal n, p_2 = p_1 + d n. The gradient row of
+a pair is
 
-    n^T J_p = n^T J_v + (p x n)^T J_w = [n, vec(p n^T)] [J_v; E J_w]     (E: 9 x 3 Levi-Civita)
+    n^T J_p = n^T J_v + (p x n)^T J_w = [n, p x n] J,    p x n = vec(p n^T) E   (E: 9 x 3)
 
 (``DistanceEngine`` gives the derivation), masked by the pair's support difference.
 
 If the cores intersect (distance at or below CORE_CONTACT_EPS, which also catches EPA's -DBL_MAX
 and NaN normals on flat cores) d = -(r_1 + r_2) and n falls back to the direction between the two
 elements' centroids (z if they coincide): d is locally constant there, the fallback only gives a
-deterministic push-apart direction.
-
-coal pitfall (measured): a GJK-based ``DistanceResult`` that returned d <= 0 keeps that minimum in
-later calls unless cleared, so those results are cleared after use.
+deterministic push-apart direction. (pinocchio clears each result before its computation, so no
+stale minimum survives a contact.)
 """
 
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
-import pinocchio as pin
 
 from rt_core.controller.distance.pairs import ActiveLayout
+from rt_core.controller.distance.views import P1, D, N
 
 #: a core distance at or below this (m) counts as intersecting cores (EPA on flat cores returns
 #: -DBL_MAX and NaN normals, which this also catches)
@@ -45,139 +42,80 @@ def _levi_civita_9() -> np.ndarray:
 LEVI_CIVITA_9 = _levi_civita_9()
 
 
-def assemble_all(
-    data: pin.Data,
-    raw: list[float],
+def pair_minima(raw: np.ndarray, lay: ActiveLayout) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Per pair the least distance over its element pairs. ``raw`` (T, 10) is the blocks' results
+    (``views``). Returns (d (P,), the tasks' distances with the sentinel (T + 1,), apart): apart
+    if no cores intersect; else intersecting cores (or a failed EPA: -DBL_MAX, NaN) count as
+    d = -(r1 + r2)."""
+    dist = lay.dist
+    T = len(dist) - 1
+    dist[:T] = raw[:, D]
+    apart = bool(dist[:T].min() > CORE_CONTACT_EPS)  # radii >= 0: no contact anywhere
+    if not apart:
+        tasks = dist[:T]
+        bad = ~(tasks + lay.radii > CORE_CONTACT_EPS)
+        tasks[bad] = -lay.radii[bad]
+    return np.minimum.reduceat(dist[:T], lay.starts), dist, apart
+
+
+def assemble(
+    J: np.ndarray,
+    raw: np.ndarray,
     lay: ActiveLayout,
-    JJ: np.ndarray,
-    H_elem: np.ndarray,
-    profile: bool,
+    rows: np.ndarray | None,
+    d: np.ndarray,
+    dist: np.ndarray,
+    apart: bool,
+    centroids,
 ) -> tuple:
-    """Per pair: the element pair of least distance, its witness points, normal and gradient.
+    """Witness points, normals, radii and gradient rows of the pairs ``rows`` (None: every pair).
 
-    Returns (d, p1, p2, n, grad, r1, r2, t_witness); ``JJ`` (12 x nv) is scratch, ``H_elem`` the
-    elements' world placements; t_witness is the time the gradients began (profile only, else 0).
-    """
-    raw_d = np.array(raw)
-    # intersecting cores (or a failed EPA on flat cores: -DBL_MAX, NaN): d = -(r1 + r2)
-    ok = raw_d + lay.radii > CORE_CONTACT_EPS
-    dist = np.where(ok, raw_d, -lay.radii)
-    best = lay.idx[lay.rows, np.argmin(dist[lay.idx], axis=1)]
-    d = dist[best]
-    sel = [lay.results[j] for j in best.tolist()]
-    p1 = np.array([r.getNearestPoint1() for r in sel]).reshape(-1, 3)
-    n = np.array([r.normal for r in sel]).reshape(-1, 3)
-    r1, r2 = lay.r1[best], lay.r2[best]
-    # coal's normal is unit whenever the cores are apart by more than CORE_CONTACT_EPS (ok); NaN
-    # or zero normals (EPA on flat cores, crossing capsules) only come with intersecting cores
-    ok_best = ok[best]
-    if not ok_best.all() or not math.isfinite(float(n.sum())):
-        bad = ~ok_best | ~np.isfinite(n).all(axis=1)
-        fallback(np.flatnonzero(bad), best, lay, H_elem, p1, n, r1, r2)
-    p2 = p1 + d[:, None] * n
-    # coal pitfall (measured): after a call that returned d <= 0, a GJK-based result keeps that
-    # minimum in later calls unless cleared; clear those results before they are used again
-    stale = np.flatnonzero(~(raw_d > 0.0))
-    if len(stale):
-        results = lay.results
-        for j in stale.tolist():
-            results[j].clear()
-    t_witness = time.perf_counter() if profile else 0.0
-
-    # gradients: n^T J_p = n^T J_v + (p x n)^T J_w with p x n = vec(p n^T) E (E: 9 x 3
-    # Levi-Civita), so all rows are [n, vec(p n^T)] @ [J_v; E J_w], masked by (support_2 -
-    # support_1)
-    J = data.J
-    JJ[:3] = J[:3]
-    np.matmul(LEVI_CIVITA_9, J[3:], out=JJ[3:])
-    coeff = np.concatenate([n, (p1[:, :, None] * n[:, None, :]).reshape(-1, 9)], axis=1)
-    grad = (coeff @ JJ) * lay.mdiff
-    return d, p1, p2, n, grad, r1, r2, t_witness
-
-
-def assemble_detail(
-    data: pin.Data,
-    raw: list[float],
-    lay: ActiveLayout,
-    detail: tuple[float, float],
-    nv: int,
-    H_elem: np.ndarray,
-    profile: bool,
-) -> tuple:
-    """``assemble_all`` for the pairs closer than ``detail`` only: the same per-pair minimum, then
-    witness points, normals and gradient rows of those pairs (NaN rows for the others).
-
-    Returns (d, p1, p2, n, grad, r1, r2, rows, t_witness), ``rows`` the detailed pairs.
-    """
-    raw_d = np.array(raw)
-    # all cores apart by more than CORE_CONTACT_EPS (radii >= 0): no contact, no stale result
-    apart = raw_d.min() > CORE_CONTACT_EPS
-    if apart:
-        ok, dist = None, raw_d
-    else:  # intersecting cores (or a failed EPA): d = -(r1 + r2), as in assemble_all
-        ok = raw_d + lay.radii > CORE_CONTACT_EPS
-        dist = np.where(ok, raw_d, -lay.radii)
-    d = np.minimum.reduceat(dist, lay.starts)  # per pair: the least over its element pairs
-    rows = (d < lay.threshold(detail)).nonzero()[0]
-    P = len(d)
-    # one NaN block for the per-pair details: p1 | p2 | n | r1 | r2 | grad
-    block = np.empty((P, 11 + nv))
-    block.fill(np.nan)
-    p1, p2, n = block[:, 0:3], block[:, 3:6], block[:, 6:9]
-    r1, r2, grad = block[:, 9], block[:, 10], block[:, 11:]
-    if rows.size:
-        # the realizing element pair of each detailed pair (a few): the first least, as argmin
-        dl = raw if apart else dist.tolist()
-        tasks_of = lay.tasks_of
-        best = [min(tasks_of[i], key=dl.__getitem__) for i in rows.tolist()]
-        results = lay.results
-        sel = [results[j] for j in best]
-        p1s = np.array([r.getNearestPoint1() for r in sel]).reshape(-1, 3)
-        ns = np.array([r.normal for r in sel]).reshape(-1, 3)
-        r12 = lay.r12[best]
-        if not math.isfinite(float(ns.sum())) or (not apart and not ok[best].all()):
-            bad = ~np.isfinite(ns).all(axis=1)
-            if not apart:
-                bad |= ~ok[best]
-            fallback(
-                np.flatnonzero(bad), np.array(best), lay, H_elem, p1s, ns, r12[:, 0], r12[:, 1]
-            )
-        # dd/dq = n^T J_v + (p x n)^T J_w with p x n = vec(p n^T) E, both sides' rows at once
-        pxn = (p1s[:, :, None] * ns[:, None, :]).reshape(-1, 9) @ LEVI_CIVITA_9
-        g = (np.concatenate([ns, pxn], axis=1) @ data.J) * lay.mdiff[rows]
-        block[rows] = np.concatenate([p1s, p1s + d[rows, None] * ns, ns, r12, g], axis=1)
-    if not apart:  # coal pitfall (see assemble_all): clear results that returned d <= 0 (or NaN)
-        results = lay.results
-        for j in np.flatnonzero(~(raw_d > 0.0)).tolist():
-            results[j].clear()
-    t_witness = time.perf_counter() if profile else 0.0
-    return d, p1, p2, n, grad, r1, r2, rows, t_witness
+    Returns (p1, p2, n, r1, r2, grad) of those rows; ``J`` is pinocchio's data.J (6 x nv, WORLD),
+    ``centroids(block, k)`` the world centroids of task k's two elements (the fallback's)."""
+    idx = lay.idx if rows is None else lay.idx[rows]
+    best = idx[np.arange(len(idx)), np.argmin(dist[idx], axis=1)]
+    sel = raw[best]
+    p1, n = sel[:, P1], sel[:, N]
+    r12 = lay.r12[best]
+    r1, r2 = r12[:, 0], r12[:, 1]
+    dr = d if rows is None else d[rows]
+    # coal's normal is unit whenever the cores are apart by more than CORE_CONTACT_EPS; NaN or
+    # zero normals (EPA on flat cores, crossing capsules) only come with intersecting cores
+    if not apart or not math.isfinite(float(n.sum())):
+        bad = ~np.isfinite(n).all(axis=1)
+        if not apart:
+            bad |= ~(raw[best, D] + lay.radii[best] > CORE_CONTACT_EPS)
+        p1, n = p1.copy(), n.copy()
+        fallback(np.flatnonzero(bad), best, lay, raw, centroids, p1, n, r1)
+    p2 = p1 + dr[:, None] * n
+    # dd/dq = n^T J_v + (p x n)^T J_w with p x n = vec(p n^T) E, both sides' rows at once
+    pxn = (p1[:, :, None] * n[:, None, :]).reshape(-1, 9) @ LEVI_CIVITA_9
+    mdiff = lay.mdiff if rows is None else lay.mdiff[rows]
+    grad = (np.concatenate([n, pxn], axis=1) @ J) * mdiff
+    return p1, p2, n, r1, r2, grad
 
 
 def fallback(
-    rows: np.ndarray,
+    bad: np.ndarray,
     best: np.ndarray,
     lay: ActiveLayout,
-    H_elem: np.ndarray,
+    raw: np.ndarray,
+    centroids,
     p1: np.ndarray,
     n: np.ndarray,
     r1: np.ndarray,
-    r2: np.ndarray,
 ) -> None:
     """Intersecting cores: n between the two elements' centroids (z if they coincide); the
     contact point c is coal's (if finite) or the centroids' midpoint; p1 = c + r1 n (and
     p2 = c - r2 n)."""
-    for i in rows.tolist():
+    for i in bad.tolist():
         j = int(best[i])
         b = int(np.searchsorted(lay.offsets, j, side="right")) - 1
-        block, k = lay.blocks[b], j - int(lay.offsets[b])
-        a = H_elem[block.e1[k], :3, 3]
-        c2 = H_elem[block.e2[k], :3, 3] if block.e2 is not None else block.c2[k]
+        a, c2 = centroids(lay.blocks[b], j - int(lay.offsets[b]))
         v = c2 - a
         L = float(np.linalg.norm(v))
         ni = v / L if L > 1e-12 else _Z
-        res = block.results[k]
-        c = 0.5 * (res.getNearestPoint1() + res.getNearestPoint2())
+        c = 0.5 * (raw[j, 4:7] + raw[j, 7:10])
         if not np.all(np.isfinite(c)):
             c = 0.5 * (a + c2)
         n[i] = ni
