@@ -1,9 +1,9 @@
 """``lola config [SCENARIO] [--json] [--set KEY=VALUE ...]``: the effective configuration of a run.
 
 The shipped ``rt_core/config/lola.toml``, the scenario's ``[params]`` and the command line's
-``--com-height``, ``--no-rca`` and ``--set`` (any key, e.g. ``--set controller.rca.obstacle.
-activation=0.04``; the value in TOML syntax), in that order; the same flags exist on ``lola launch``
-and ``lola campaign``, so what this prints is what those run.
+``--com-height``, ``--period``, ``--no-rca`` and ``--set`` (any key, e.g. ``--set
+controller.rca.obstacle.activation=0.04``; the value in TOML syntax), in that order; the same flags
+exist on ``lola launch`` and ``lola campaign``, so what this prints is what those run.
 """
 
 from __future__ import annotations
@@ -20,6 +20,14 @@ def add_config_flags(p: argparse.ArgumentParser) -> None:
     """The command-line overrides of the configuration (lola launch, config and campaign)."""
     p.add_argument(
         "--com-height", type=float, default=None, help="walking CoM height, m (robot.com_height)"
+    )
+    p.add_argument(
+        "--period",
+        type=float,
+        default=None,
+        metavar="S",
+        help="the controller's period, s: 0.002 (default) or 0.001 (controller.period; the bus "
+        "and the simulator's exchange follow it, the planner keeps planner.period)",
     )
     p.add_argument(
         "--set",
@@ -55,6 +63,8 @@ def overrides_of(args: argparse.Namespace) -> dict[str, Any]:
         put(key, value)
     if getattr(args, "com_height", None) is not None:
         put("robot.com_height", args.com_height)
+    if getattr(args, "period", None) is not None:
+        put("controller.period", args.period)
     if getattr(args, "no_rca", False):
         put("controller.rca.enabled", False)
     return out

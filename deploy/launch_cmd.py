@@ -163,7 +163,11 @@ def run(args: argparse.Namespace) -> int:
             plant_seed=plant.seed,
         )
         summary = LockstepRun(opts).run()
-        where = f"{summary.cycles} cycles in {summary.wall_time:.1f} s wall time, one process"
+        sim_rate = summary.cycles * config.controller.period / max(summary.wall_time, 1e-9)
+        where = (
+            f"{summary.cycles} cycles in {summary.wall_time:.1f} s wall time, one process, "
+            f"{sim_rate:.1f} simulated s per wall s"
+        )
     else:
         if args.certs is not None and not args.router:
             print("lola launch: --certs needs --router ENDPOINT", file=sys.stderr)
@@ -175,7 +179,10 @@ def run(args: argparse.Namespace) -> int:
                 _print_report(args, build_report(record), record, where)
             print(f"lola launch: {failure}", file=sys.stderr)
             return code
-    _print_report(args, build_report(record), record, where)
+    report = build_report(record)
+    if args.mode == "lockstep" and not args.group:
+        report["sim_rate"] = sim_rate  # simulated seconds per wall second
+    _print_report(args, report, record, where)
     return 0
 
 

@@ -424,6 +424,19 @@ class Cycle:
             ) from None
         self._last = now
 
+    def split(self, stage: str, parts: Sequence[tuple[str, float]]) -> None:
+        """End of ``stage``, whose time is partly accounted to the sub-stages ``parts`` ((stage,
+        seconds) measured inside it): ``stage`` gets the rest."""
+        now = self._clock()
+        idx, row = self._stage_index, self._row
+        inner = 0
+        for name, sec in parts:
+            ns = int(sec * 1e9)
+            row[idx[name]] += ns
+            inner += ns
+        row[idx[stage]] += now - self._last - inner
+        self._last = now
+
 
 CycleFn = Callable[[Cycle], Any]
 

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from rt_core.controller.walking_controller import DETAIL_STAGES
 from rt_core.rt_loop import DEFAULT_STAGES, Cycle, configure_realtime, measure_loop, percentiles_us
 
 SCHEMA = "lola.bench.loop/1"
@@ -136,11 +137,13 @@ class _NullCycle:
 
 
 class ControllerCycle:
-    """The real controller cycle (estimation, stabilizer, RCA distances and IK) on the flat walk,
-    with the MuJoCo simulation stepped in the same cycle as its own stage ``sim`` (the process
-    group steps it in the simhost process instead), so the robot really walks while it is timed."""
+    """The real controller cycle (estimation, reference, foothold correction, stabilizer, RCA
+    distances, IK and the feed-forwards, each its own stage: ``DETAIL_STAGES``; ``control`` is the
+    rest of the controller's call) on the flat walk, with the MuJoCo simulation stepped in the same
+    cycle as its own stage ``sim`` (the process group steps it in the simhost process instead), so
+    the robot really walks while it is timed."""
 
-    STAGES = ("sense", "control", "sim")
+    STAGES = ("sense",) + DETAIL_STAGES + ("control", "sim")
 
     def __init__(self) -> None:
         from deploy.lockstep import LockstepRun, RunOptions
@@ -154,8 +157,9 @@ class ControllerCycle:
         r._request_plans(t)
         s = r.host.sensors()
         cycle.mark("sense")
-        cmd = r.controller.cycle(t, s.q, s.qd, s.ft, s.imu_quat, s.gyro)
-        cycle.mark("control")
+        ctrl = r.controller
+        cmd = ctrl.cycle(t, s.q, s.qd, s.ft, s.imu_quat, s.gyro)
+        cycle.split("control", tuple(zip(DETAIL_STAGES, ctrl.stage_detail_s.tolist())))
         r.host.step(cmd.q, cmd.qd, cmd.mode)
         cycle.mark("sim")
         self.k += 1

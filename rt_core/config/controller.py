@@ -145,9 +145,9 @@ class ControllerParams:
     """The controller process: its period, when it asks for plans, the fast-swing threshold the
     early-contact hold and the inertia feed-forward share, and its stages' parameters."""
 
-    #: the hard loop's period; only 2 ms is supported so far (the bus, the simulator's substeps and
-    #: the report assume it)
-    period: float = param(0.002, 0.002, "s")
+    #: the hard loop's period, that of the bus and of the simulator's exchange: 2 ms or 1 ms (a
+    #: whole number of the simulator's 1 ms physics steps; ``lola launch --period``)
+    period: float = param(0.001, 0.002, "s")
     plan_lead: float = param(0, None, "s", "before a step boundary the next plan is requested")
     fast_swing_descent: float = param(0, None, "m/s")
     ik: IKParams = param()

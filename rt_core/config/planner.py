@@ -21,7 +21,7 @@ class PatternParams:
     """
 
     z_c: float = derived("robot.com_height")
-    dt: float = derived("controller.period")
+    dt: float = derived("planner.period")
     total_mass: float = derived("model.total_mass")
     ankle_height: float = derived("model.ankle_to_sole")
     preview_horizon: float = param(0.2, 5.0, "s")
@@ -45,6 +45,9 @@ class PlannerParams:
     the queued plan of a step not yet begun is revised for obstacles seen after it was sent."""
 
     plan_budget: float = param(1e-3, 1.0, "s")
+    #: the walking pattern's period: the preview control's step and the CoM knots' spacing, not
+    #: the controller's (its cycles interpolate the knots exactly, at 2 ms or 1 ms)
+    period: float = param(1e-3, 0.01, "s")
     foothold_margin: float = param(0, 0.5, "m")
     swing_margin: float = param(0, 0.3, "m")
     replan_tolerance: float = param(0, 0.1, "m")

@@ -1,4 +1,4 @@
-"""The controller process: the hard 2 ms loop.
+"""The controller process: the hard loop (``controller.period``: 2 ms, or 1 ms).
 
     python -m rt_core.controller.main --run-dir D --run-id ID --scenario S --mode M
 
@@ -6,13 +6,13 @@ Every cycle (``rt_core.rt_loop.PeriodicLoop``, group time t = (deadline - first 
 s): read the newest sensor state from the actuator bus, run the controller, write the joint
 command, then pump the pipes to the zenoh bridge process (``bridge.py``) without blocking; a
 frame is decoded or an obstacle change applied only while ``HOUSEKEEPING_BUDGET`` of the period
-is left. Step i is requested ``controller.plan_lead`` before it starts (later than
-``planner.plan_budget`` counts as late). A plan missing at its boundary, obstacles older than
-``OBSTACLE_MAX_AGE`` or a dead bridge make the robot finish its step and stand
-(``_stand_fallback``; then the status detail starts with ``STANDING_DETAIL``); a sensor state
-unchanged for ``STALE_HOLD`` cycles holds the command, for ``STALE_FAIL`` ends the process
-failed. Lockstep answers each new state instead of a timer. Why the loop has one thread and no
-zenoh session: docs/architecture.md, "The hard loop"; the watchdogs: docs/reliability.md."""
+is left (at most ``HOUSEKEEPING_SHARE`` of it). Step i is requested ``controller.plan_lead``
+before it starts (later than ``planner.plan_budget`` counts as late). A plan missing at its
+boundary, obstacles older than ``OBSTACLE_MAX_AGE`` or a dead bridge make the robot finish its
+step and stand (``_stand_fallback``; then the status detail starts with ``STANDING_DETAIL``); a
+sensor state unchanged for ``STALE_HOLD_S`` holds the command, for ``STALE_FAIL_S`` ends the
+process failed. Lockstep answers each new state instead of a timer. Why the loop has one thread
+and no zenoh session: docs/architecture.md, "The hard loop"; the watchdogs: docs/reliability.md."""
 
 from __future__ import annotations
 
@@ -53,11 +53,13 @@ from rt_core.world.scenario import load_scenario
 
 log = logging.getLogger("lola.controller")
 TELEMETRY_EVERY = 100  # cycles per telemetry message
-STALE_HOLD = 5  # cycles
-STALE_FAIL = 250  # cycles (0.5 s)
+STALE_HOLD_S = 0.010  # s of unchanged sensor state (5 cycles at 2 ms) before the command holds
+STALE_FAIL_S = 0.5  # s of it before the controller ends
 STAGES = ("bus_read", "control", "bus_write", "publish")
-# s of the period that must be left to decode a frame or apply an obstacle
+# s of the period that must be left to decode a frame or apply an obstacle: 0.7 ms, at most this
+# share of a shorter period (a plan's decoding takes about 0.2 ms)
 HOUSEKEEPING_BUDGET = 0.7e-3
+HOUSEKEEPING_SHARE = 0.35
 ALIVE_EVERY = 50  # cycles between "alive" frames to the bridge (its heartbeat follows the loop's)
 # s after losing the bridge at the latest, the controller ends (standing by then)
 BRIDGE_LOST_END_S = 5.0
@@ -118,12 +120,12 @@ class BridgeLink:
         else:
             self.bad_frames += 1
 
-    def housekeeping(self, time_left, apply_obstacle) -> None:
-        """Pump the pipes; then, while ``time_left()`` (s) exceeds the budget, decode one frame at a
+    def housekeeping(self, time_left, apply_obstacle, budget: float = HOUSEKEEPING_BUDGET) -> None:
+        """Pump the pipes; then, while ``time_left()`` (s) exceeds ``budget``, decode one frame at a
         time and apply obstacle changes one at a time (``apply_obstacle(id, ssvs or None)``)."""
         end = self.end
         end.pump()
-        while time_left() > HOUSEKEEPING_BUDGET:
+        while time_left() > budget:
             if self.obstacle_ops:
                 apply_obstacle(*self.obstacle_ops.popleft())
                 continue
@@ -185,6 +187,9 @@ class ControllerProcess:
         overrides = {"controller": {"rca": {"enabled": False}}} if args.no_rca else None
         self.config = cfg = resolve_config(args.config, scenario.params, overrides)
         self.dt = cfg.controller.period
+        self.stale_hold = max(1, round(STALE_HOLD_S / self.dt))  # cycles
+        self.stale_fail = max(1, round(STALE_FAIL_S / self.dt))
+        self.housekeeping_budget = min(HOUSEKEEPING_BUDGET, HOUSEKEEPING_SHARE * self.dt)
         self.plan_lead = cfg.controller.plan_lead
         self.plan_budget = cfg.planner.plan_budget
         self.com_height = com_height = cfg.robot.com_height
@@ -379,14 +384,15 @@ class ControllerProcess:
         st = side.state
         mark("bus_read")
         c0 = time.perf_counter()
-        if side.state_stale >= STALE_FAIL:
+        if side.state_stale >= self.stale_fail:
             self.failed = (
                 f"no sensor state for {side.state_stale} cycles: the simulator host stalled or died"
             )
-        if side.state_stale >= STALE_HOLD or int(st["counter"]) == 0:
+        if side.state_stale >= self.stale_hold or int(st["counter"]) == 0:
             side.command["mode"] = MODE_HOLD
             side.publish_command()
-            self.link.housekeeping(time_left, self._apply_obstacle)  # still hear a stop
+            # still hear a stop
+            self.link.housekeeping(time_left, self._apply_obstacle, self.housekeeping_budget)
             return
         ft = {"r": st["foot_ft"][0], "l": st["foot_ft"][1]}
         cmd = self.ctrl.cycle(t, st["q"], st["qd"], ft, st["imu_quat"], st["gyro"])
@@ -405,7 +411,7 @@ class ControllerProcess:
             self.link.send(("telemetry", msgs.message("telemetry", t, **self.tel.flush())))
         elif k % ALIVE_EVERY == 0:
             self.link.send(("alive",))
-        self.link.housekeeping(time_left, self._apply_obstacle)
+        self.link.housekeeping(time_left, self._apply_obstacle, self.housekeeping_budget)
         if self.link.end.peer_gone and not self.failed:
             self._bridge_gone(t)
         mark("publish")

@@ -43,6 +43,18 @@ from rt_core.model.robot_model import RobotModel
 
 MODE_OFF, MODE_POSITION, MODE_HOLD = 0, 1, 2
 STAGES = ("bus_read", "estimation", "reference", "stabilizer", "rca", "ik")
+#: the cycle's stages one by one (``stage_detail_s``; ``lola bench loop``): STAGES' reference is
+#: reference + footholds, its ik is ik + feedforward (the servo and swing feed-forwards)
+DETAIL_STAGES = (
+    "check",
+    "estimation",
+    "reference",
+    "footholds",
+    "stabilizer",
+    "rca",
+    "ik",
+    "feedforward",
+)
 
 
 class ReferenceSource(Protocol):
@@ -73,6 +85,7 @@ class WalkingController:
         self.servo_ff = ServoDeflectionFF(self.robot, dt=p.period, params=p.servo_ff)
         self.swing_ff = SwingInertiaFF(self.robot, dt=p.period, params=p.swing_ff)
         self.stage_s = np.zeros(len(STAGES))
+        self.stage_detail_s = np.zeros(len(DETAIL_STAGES))
         self.bad_inputs = 0
         self.last_estimate: BaseEstimate | None = None
         self._t_estimate: float | None = None
@@ -128,6 +141,7 @@ class WalkingController:
         self._t_estimate = t
         t2 = clock()
         ref = self.reference(t)
+        t2r = clock()
         if ref.plan is not None and ref.plan is not self._descent[0]:  # once per plan (50 us)
             self._descent = (ref.plan, peak_swing_descent(ref.plan))
         descent = self._descent[1] if ref.plan is not None else 0.0
@@ -148,6 +162,7 @@ class WalkingController:
         t5 = clock()
         q_prev = self.ik.q
         qdot = self.ik.step(mod)
+        t5i = clock()
         # the servos' deflection under load, fed forward
         # (the IK's q is where the joints should end up)
         q_cmd = self.ik.q[7:] + self.servo_ff.update(est.q, ft, qdot)
@@ -158,6 +173,16 @@ class WalkingController:
         q_cmd = q_cmd + self.swing_ff.update(self.ik.q, qdot, swing)
         t6 = clock()
         self.stage_s[:] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)
+        self.stage_detail_s[:] = (
+            t1 - t0,
+            t2 - t1,
+            t2r - t2,
+            t3 - t2r,
+            t4 - t3,
+            t5 - t4,
+            t5i - t5,
+            t6 - t5i,
+        )
         self.last_estimate, self.last_reference = est, ref
         if not math.isfinite(float(q_cmd.sum() + qdot.sum())):
             self.bad_inputs += 1

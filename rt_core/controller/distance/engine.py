@@ -34,6 +34,7 @@ Costs and coal pitfalls: docs/rca.md, "Distances".
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -117,8 +118,9 @@ class DistanceEngine:
         self._fixed = self._init_pairs(ssv, seg_index)
         self._init_obstacles()
         self._data_views: dict[int, tuple[pin.Data, np.ndarray | None]] = {}
-        #: the compiled loops (``fast``); False: the numpy path (``witness``)
-        self.use_fast = _fast is not None
+        #: the compiled loops (``fast``); False: the numpy path (``witness``; also where the
+        #: environment sets LOLA_DISTANCE_NUMPY=1)
+        self.use_fast = _fast is not None and os.environ.get("LOLA_DISTANCE_NUMPY") != "1"
 
     # -- construction ---------------------------------------------------------------------------
     def _init_segments(self, robot: RobotModel) -> np.ndarray:
