@@ -246,30 +246,47 @@ class Simulator:
         quat = d.sensordata[s["imu_quat"]].copy()
         gyro = d.sensordata[s["imu_gyro"]].copy()
         acc = d.sensordata[s["imu_acc"]].copy()
+        # every draw of this cycle at once, in the order they were drawn one by one (the same
+        # stream, the same numbers: rng.normal(0, s, k) is s * k standard normals + 0)
+        draws = (
+            (q.shape[0] if n.joint_angle else 0)
+            + (qd.shape[0] if n.joint_rate else 0)
+            + len(SIDES) * (3 * bool(n.force) + 3 * bool(n.torque))
+            + 3 * (bool(n.imu_angle) + bool(n.gyro) + bool(n.accel))
+        )
+        z = rng.standard_normal(draws) if draws else None
+        k = 0
+
+        def draw(sigma: float, size: int) -> np.ndarray:
+            nonlocal k
+            out = sigma * z[k : k + size] + 0.0
+            k += size
+            return out
+
         if n.joint_angle:
-            q += rng.normal(0, n.joint_angle, q.shape)
+            q += draw(n.joint_angle, q.shape[0])
         if n.encoder_cpr:
             step = 2.0 * np.pi / n.encoder_cpr
             q = np.round(q / step) * step
         if n.joint_rate:
-            qd += rng.normal(0, n.joint_rate, qd.shape)
+            qd += draw(n.joint_rate, qd.shape[0])
         for side in SIDES:
             if n.ft_bias is not None:
                 ft[side] += n.ft_bias[side]
             if n.force:
-                ft[side][:3] += rng.normal(0, n.force, 3)
+                ft[side][:3] += draw(n.force, 3)
             if n.torque:
-                ft[side][3:] += rng.normal(0, n.torque, 3)
+                ft[side][3:] += draw(n.torque, 3)
         if n.imu_angle_bias is not None:
             quat = _small_rotation(quat, n.imu_angle_bias)
         if n.imu_angle:
-            quat = _small_rotation(quat, rng.normal(0, n.imu_angle, 3))
+            quat = _small_rotation(quat, draw(n.imu_angle, 3))
         if n.gyro_bias is not None:
             gyro += n.gyro_bias
         if n.gyro:
-            gyro += rng.normal(0, n.gyro, 3)
+            gyro += draw(n.gyro, 3)
         if n.accel_bias is not None:
             acc += n.accel_bias
         if n.accel:
-            acc += rng.normal(0, n.accel, 3)
+            acc += draw(n.accel, 3)
         return SensorState(self.time, q, qd, ft, quat, gyro, acc)

@@ -82,6 +82,18 @@ class TruthMonitor:
             for s in ("r", "l")
         }
         self.foot_bodies = foot_bodies
+        # per geom, for the vectorized pass over the contacts: its body's role (0 robot, 1 floor,
+        # 2 obstacle) and the foot it belongs to (0 none, 1 right, 2 left)
+        code = {ROBOT: 0, FLOOR: 1, OBSTACLE: 2}
+        body = m.geom_bodyid
+        self._geom_role = np.array([code[self.role[body[g]]] for g in range(m.ngeom)], dtype=int)
+        self._geom_foot = np.array(
+            [
+                1 if body[g] in foot_bodies["r"] else 2 if body[g] in foot_bodies["l"] else 0
+                for g in range(m.ngeom)
+            ],
+            dtype=int,
+        )
         self.active_pairs: set[tuple[str, str]] = set()
         self.events = {"robot_obstacle": 0, "self": 0}
         self.contact_cycles = {"robot_obstacle": 0, "self": 0}
@@ -116,18 +128,21 @@ class TruthMonitor:
         pairs: set[tuple[str, str]] = set()
         floor_feet = {"r": False, "l": False}
         kinds_now = set()
-        for i in range(data.ncon):
+        rest: list[int] = []
+        if data.ncon:
+            # robot-floor contacts (most of them) at once: which feet are on the floor
+            geoms = data.contact.geom
+            role = self._geom_role[geoms]
+            robot = role == 0
+            floor = robot[:, ::-1] & (role == 1)  # the robot geom's partner is the floor
+            feet = self._geom_foot[geoms[floor[:, ::-1]]]
+            floor_feet["r"], floor_feet["l"] = bool((feet == 1).any()), bool((feet == 2).any())
+            # the others with the robot in them, one by one
+            rest = np.flatnonzero(robot.any(axis=1) & ~floor.any(axis=1)).tolist()
+        for i in rest:
             c = data.contact[i]
             b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
             r1, r2 = self.role[b1], self.role[b2]
-            if {r1, r2} == {ROBOT, FLOOR}:
-                rb = b1 if r1 == ROBOT else b2
-                for s in ("r", "l"):
-                    if rb in self.foot_bodies[s]:
-                        floor_feet[s] = True
-                continue
-            if ROBOT not in (r1, r2):
-                continue
             kind = (
                 "self"
                 if r1 == r2 == ROBOT

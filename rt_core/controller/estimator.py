@@ -109,6 +109,8 @@ class BaseEstimator:
         self.data = self.robot.model.createData()
         self.sole = {s: self.robot.frame_id(f"{s}_sole") for s in ("r", "l")}
         self.ft = {s: self.robot.frame_id(f"{s}_ft") for s in ("r", "l")}
+        #: the frames the estimate reads (the model has many more)
+        self._frames = tuple(self.sole.values()) + tuple(self.ft.values())
         self.contact = {"r": False, "l": False}
         self.contact_age = {"r": 0.0, "l": 0.0}
         self.anchor: dict[str, np.ndarray] = {}
@@ -167,7 +169,9 @@ class BaseEstimator:
             w = np.asarray(imu_quat, dtype=float)
             q[3:7] = w[[1, 2, 3, 0]] / np.linalg.norm(w)
         q[7:] = joints
-        pin.framesForwardKinematics(m, d, q)  # base at the origin: relative sole positions
+        pin.forwardKinematics(m, d, q)  # base at the origin: relative sole positions
+        for f in self._frames:  # only these frames: as framesForwardKinematics places them
+            pin.updateFramePlacement(m, d, f)
         rel = {s: d.oMf[f].translation.copy() for s, f in self.sole.items()}
         fz = {s: float(ft[s][2]) for s in ("r", "l")}
         p = self.params

@@ -44,6 +44,14 @@ class ServoDeflectionFF:
                 self.model.inertias[self.model.getJointId(j)] = pin.Inertia.Zero()
         self.data = self.model.createData()
         self.ft = {s: robot.frame_id(f"{s}_ft") for s in ("r", "l")}
+        # the F/T frames' parent joints and placements in them: a sensor wrench w (its frame) acts
+        # on the joint as jMf.act(w), which rnea takes as an external force (fext)
+        frames = {s: self.model.frames[f] for s, f in self.ft.items()}
+        self._ft_joint = {s: int(f.parentJoint) for s, f in frames.items()}
+        self._ft_placement = {s: f.placement for s, f in frames.items()}
+        self._fext = pin.StdVec_Force()
+        for _ in range(self.model.njoints):
+            self._fext.append(pin.Force.Zero())
         from rt_core.model.robot_model import ACTUATED_JOINTS
 
         mask = np.array(
@@ -71,16 +79,15 @@ class ServoDeflectionFF:
         a: np.ndarray | None = None,
     ) -> np.ndarray:
         """Joint torques (24) at configuration q (pinocchio, full) under the feet's wrenches, with
-        the velocity v and acceleration a (nv) of the motion, or at rest."""
-        m, d = self.model, self.data
-        tau = pin.rnea(m, d, q, self.zero if v is None else v, self.zero if a is None else a)[
+        the velocity v and acceleration a (nv) of the motion, or at rest:
+        tau = rnea(q, v, a) - sum_f J_f^T w_f, one rnea pass with the wrenches as external forces
+        on the F/T frames' joints (J_f^T w_f = J_j^T jMf.act(w_f), J_f LOCAL)."""
+        m, d, fext = self.model, self.data, self._fext
+        for s, j in self._ft_joint.items():
+            fext[j] = self._ft_placement[s].act(pin.Force(ft[s]))
+        tau = pin.rnea(m, d, q, self.zero if v is None else v, self.zero if a is None else a, fext)[
             6:
         ].copy()
-        pin.computeJointJacobians(m, d, q)
-        pin.updateFramePlacements(m, d)
-        for fid, s in zip(self.ft.values(), self.ft):
-            J = pin.getFrameJacobian(m, d, fid, pin.LOCAL)
-            tau -= (J.T @ ft[s])[6:]
         return tau
 
     def update(

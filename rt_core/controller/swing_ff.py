@@ -64,9 +64,13 @@ class SwingInertiaFF:
         self.tau[:] = 0.0
         self._qdot_prev = None
 
-    def update(self, q: np.ndarray, qdot: np.ndarray, swing: str | None) -> np.ndarray:
+    def update(
+        self, q: np.ndarray, qdot: np.ndarray, swing: str | None, kinematics: pin.Data | None = None
+    ) -> np.ndarray:
         """``q`` the IK's configuration, ``qdot`` (nv) its rates of this cycle, ``swing`` the side
-        whose foot is in the air (None: both on the floor)."""
+        whose foot is in the air (None: both on the floor); ``kinematics``: data on which
+        ``computeJointJacobians`` and the stance sole's placement were computed for q (the IK's,
+        prepared for its next cycle), else they are computed here."""
         p = self.params
         prev, self._qdot_prev = self._qdot_prev, qdot.copy()
         if not p.enabled:
@@ -78,9 +82,11 @@ class SwingInertiaFF:
         a = (qdot - prev) / self.dt
         m, d = self.model, self.data
         stance = "l" if swing == "r" else "r"
-        pin.computeJointJacobians(m, d, q)
-        pin.updateFramePlacements(m, d)
-        J = pin.getFrameJacobian(m, d, self.sole[stance], pin.LOCAL)
+        if kinematics is None:
+            pin.computeJointJacobians(m, d, q)
+            pin.updateFramePlacement(m, d, self.sole[stance])
+            kinematics = d
+        J = pin.getFrameJacobian(m, kinematics, self.sole[stance], pin.LOCAL)
         b = pin.rnea(m, d, q, qdot, a) - pin.rnea(m, d, q, self.zero, self.zero)
         f = np.linalg.solve(J[:, :6].T, b[:6])
         tau = b[6:] - J[:, 6:].T @ f

@@ -170,7 +170,13 @@ class WalkingController:
         swing = ref.swing if ref.support != "double" else None
         if swing is not None and (est.contact[swing] or descent < self.swing_ff.params.min_descent):
             swing = None
-        q_cmd = q_cmd + self.swing_ff.update(self.ik.q, qdot, swing)
+        if swing is not None and self.swing_ff.params.enabled:
+            # the next cycle's kinematics now (the RCA and the IK use them as they are): the
+            # swing feed-forward reads its stance sole's Jacobian from them
+            self.ik.prepare()
+            q_cmd = q_cmd + self.swing_ff.update(self.ik.q, qdot, swing, self.ik.data)
+        else:
+            q_cmd = q_cmd + self.swing_ff.update(self.ik.q, qdot, swing)
         t6 = clock()
         self.stage_s[:] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)
         self.stage_detail_s[:] = (

@@ -75,6 +75,7 @@ class RMRC:
         self.nv = m.nv
         self.fid = {s: self.robot.frame_id(f"{s}_sole") for s in ("r", "l")}
         self.torso_fid = self.robot.frame_id("torso")
+        self._task_frames = (self.torso_fid, *self.fid.values())
         w = np.ones(self.nv)
         w[:6] = self.params.weight_base
         self.free_cols = np.zeros(self.nv, dtype=bool)  # joints left to the null space only
@@ -124,10 +125,15 @@ class RMRC:
     def prepare(self) -> None:
         """Kinematics of the reference configuration q: joint Jacobians (``data.J``, also what the
         distance engine reads), frame placements, the task Jacobian ``J`` (18 x nv) and
-        ``A = J W^-1 J^T + lambda^2 E``. ``step`` calls it unless it was called for this q."""
+        ``A = J W^-1 J^T + lambda^2 E``. Once per q: a second call for the same q (the same array)
+        does nothing (``step`` and the RCA call it; the controller calls it right after the step,
+        so that the swing feed-forward reads these Jacobians)."""
+        if getattr(self, "_prepared_for", None) is self.q:
+            return
         m, d, q, p = self.robot.model, self.data, self.q, self.params
         pin.computeJointJacobians(m, d, q)
-        pin.updateFramePlacements(m, d)
+        for f in self._task_frames:  # the frames the tasks read (the model has many more)
+            pin.updateFramePlacement(m, d, f)
         self.com = pin.centerOfMass(m, d, q, False)
         J = self.J
         J[SLICE_COM] = pin.jacobianCenterOfMass(m, d, q, False)
