@@ -128,7 +128,7 @@ def test_views_read_what_the_bindings_return(lola):
         np.testing.assert_array_equal(oMi[j, 9:], M.translation)
     # without the views (another coal or pinocchio build): the bindings, the same results
     nar.view = None
-    eng._data_views[id(eng.data)] = (eng.data, None)
+    eng._data_views[id(eng.data)] = eng._last_view = (eng.data, None)
     _assert_same(eng.evaluate(q0), res, tol=1e-14)  # the numpy path: rounding only
 
 
@@ -156,3 +156,46 @@ def test_witness_points_follow_a_growing_distance(lola):
     fresh = DistanceEngine(lola)
     fresh.set_obstacle("line", ssvs)
     _assert_same(new.evaluate(back), fresh.evaluate(back), tol=0.0)
+
+
+@pytest.mark.skipif(_fast is None, reason="compiled loops not built (python -m deploy.build_ext)")
+def test_compiled_cull_matches_the_independent_core_distance():
+    """The broadphase's compiled exact test (``Cores``): an obstacle is active iff one of its
+    shapes' cores is closer to the BBL axis segment than the inflated radius plus its radius, by
+    the independent reference distance (tests/ssv_reference.py), on random points, lines and
+    triangles (flat and thin ones included) and random axis segments."""
+    from rt_core.controller.distance.broadphase import Cores
+    from rt_core.controller.distance.obstacles import Obstacle
+    from rt_core.model.coal_shapes import coal_ssv
+    from rt_core.model.ssv_model import SSV
+    from ssv_reference import core_closest_points
+
+    rng = np.random.default_rng(11)
+    checked = 0
+    for trial in range(300):
+        obstacles = []
+        for i in range(int(rng.integers(1, 5))):
+            ssvs = []
+            for _ in range(int(rng.integers(1, 3))):
+                kind = ("point", "line", "triangle")[int(rng.integers(0, 3))]
+                k = {"point": 1, "line": 2, "triangle": 3}[kind]
+                pts = rng.normal(size=(k, 3)) * 0.5
+                if kind == "triangle" and trial % 5 == 0:  # a thin one
+                    pts[2] = pts[0] + 0.5 * (pts[1] - pts[0]) + 1e-4 * rng.normal(size=3)
+                ssvs.append(SSV(kind, pts, float(rng.uniform(0.0, 0.2))))
+            obstacles.append(
+                Obstacle(f"o{i}", tuple(ssvs), [coal_ssv(s) for s in ssvs], [], [], None)
+            )
+        ends = rng.normal(size=(2, 3)) * 0.6
+        radius = float(rng.uniform(0.0, 0.6))
+        got = Cores(obstacles).active(ends, radius)
+        for ob in obstacles:
+            gaps = [
+                core_closest_points(ends, np.asarray(s.points))[0] - s.radius - radius
+                for s in ob.ssvs
+            ]
+            if min(abs(g) for g in gaps) < 1e-6:  # on the boundary: either answer is right
+                continue
+            checked += 1
+            assert (ob in got) == (min(gaps) < 0.0), (trial, ob.oid, gaps)
+    assert checked > 500

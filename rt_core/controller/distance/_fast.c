@@ -219,9 +219,156 @@ done:
     return ret;
 }
 
+
+/* --- exact distances of the BBL axis segment to SSV cores (the broadphase's direct test) --- */
+
+static double dot3(const double *a, const double *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+static void sub3(const double *a, const double *b, double *o) {
+    o[0] = a[0] - b[0], o[1] = a[1] - b[1], o[2] = a[2] - b[2];
+}
+static double clamp01(double x) { return x < 0.0 ? 0.0 : (x > 1.0 ? 1.0 : x); }
+
+/* squared distance of point p to segment ab */
+static double d2_point_segment(const double *p, const double *a, const double *b) {
+    double ab[3], ap[3], c[3];
+    sub3(b, a, ab), sub3(p, a, ap);
+    double L = dot3(ab, ab), t = L > 0.0 ? clamp01(dot3(ap, ab) / L) : 0.0;
+    for (int i = 0; i < 3; i++) c[i] = ap[i] - t * ab[i];
+    return dot3(c, c);
+}
+
+/* squared distance of segments p1q1 and p2q2 (Ericson, Real-Time Collision Detection 5.1.9) */
+static double d2_segment_segment(const double *p1, const double *q1, const double *p2,
+                                 const double *q2) {
+    double d1[3], d2[3], r[3];
+    sub3(q1, p1, d1), sub3(q2, p2, d2), sub3(p1, p2, r);
+    double a = dot3(d1, d1), e = dot3(d2, d2), f = dot3(d2, r), s, t;
+    const double eps = 1e-300;
+    if (a <= eps && e <= eps) return dot3(r, r);
+    if (a <= eps) {
+        s = 0.0, t = clamp01(f / e);
+    } else {
+        double c = dot3(d1, r);
+        if (e <= eps) {
+            t = 0.0, s = clamp01(-c / a);
+        } else {
+            double b = dot3(d1, d2), den = a * e - b * b;
+            s = den > 0.0 ? clamp01((b * f - c * e) / den) : 0.0;
+            t = (b * s + f) / e;
+            if (t < 0.0) t = 0.0, s = clamp01(-c / a);
+            else if (t > 1.0) t = 1.0, s = clamp01((b - c) / a);
+        }
+    }
+    double w[3];
+    for (int i = 0; i < 3; i++) w[i] = (p1[i] + d1[i] * s) - (p2[i] + d2[i] * t);
+    return dot3(w, w);
+}
+
+/* squared distance of point p to triangle abc (Ericson 5.1.5) */
+static double d2_point_triangle(const double *p, const double *a, const double *b,
+                                const double *c) {
+    double ab[3], ac[3], ap[3], bp[3], cp[3], q[3];
+    sub3(b, a, ab), sub3(c, a, ac), sub3(p, a, ap);
+    double d1 = dot3(ab, ap), d2 = dot3(ac, ap);
+    if (d1 <= 0.0 && d2 <= 0.0) return dot3(ap, ap);
+    sub3(p, b, bp);
+    double d3 = dot3(ab, bp), d4 = dot3(ac, bp);
+    if (d3 >= 0.0 && d4 <= d3) return dot3(bp, bp);
+    double vc = d1 * d4 - d3 * d2;
+    if (vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0) return d2_point_segment(p, a, b);
+    sub3(p, c, cp);
+    double d5 = dot3(ab, cp), d6 = dot3(ac, cp);
+    if (d6 >= 0.0 && d5 <= d6) return dot3(cp, cp);
+    double vb = d5 * d2 - d1 * d6;
+    if (vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0) return d2_point_segment(p, a, c);
+    double va = d3 * d6 - d5 * d4;
+    if (va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0) return d2_point_segment(p, b, c);
+    double den = va + vb + vc;
+    if (!(den > 0.0)) { /* degenerate triangle: its edges */
+        double x = d2_point_segment(p, a, b), y = d2_point_segment(p, b, c),
+               z = d2_point_segment(p, a, c);
+        return x < y ? (x < z ? x : z) : (y < z ? y : z);
+    }
+    double v = vb / den, w = vc / den;
+    for (int i = 0; i < 3; i++) q[i] = a[i] + ab[i] * v + ac[i] * w - p[i];
+    return dot3(q, q);
+}
+
+/* does segment pq cross triangle abc (its interior or boundary)? */
+static int segment_crosses_triangle(const double *p, const double *q, const double *a,
+                                    const double *b, const double *c) {
+    double ab[3], ac[3], n[3], ap[3], qp[3];
+    sub3(b, a, ab), sub3(c, a, ac);
+    n[0] = ab[1] * ac[2] - ab[2] * ac[1];
+    n[1] = ab[2] * ac[0] - ab[0] * ac[2];
+    n[2] = ab[0] * ac[1] - ab[1] * ac[0];
+    sub3(p, a, ap), sub3(q, a, qp);
+    double sp = dot3(n, ap), sq = dot3(n, qp);
+    if ((sp > 0.0 && sq > 0.0) || (sp < 0.0 && sq < 0.0) || sp == sq) return 0;
+    double t = sp / (sp - sq), x[3];
+    for (int i = 0; i < 3; i++) x[i] = p[i] + t * (q[i] - p[i]);
+    return d2_point_triangle(x, a, b, c) <= 0.0;
+}
+
+/* distance of segment pq to a core of k = 1, 2, 3 points v (k x 3) */
+static double segment_core_distance(const double *p, const double *q, const double *v, int k) {
+    if (k == 1) return sqrt(d2_point_segment(v, p, q));
+    if (k == 2) return sqrt(d2_segment_segment(p, q, v, v + 3));
+    const double *a = v, *b = v + 3, *c = v + 6;
+    if (segment_crosses_triangle(p, q, a, b, c)) return 0.0;
+    double m = d2_point_triangle(p, a, b, c), x;
+    if ((x = d2_point_triangle(q, a, b, c)) < m) m = x;
+    if ((x = d2_segment_segment(p, q, a, b)) < m) m = x;
+    if ((x = d2_segment_segment(p, q, b, c)) < m) m = x;
+    if ((x = d2_segment_segment(p, q, c, a)) < m) m = x;
+    return sqrt(m);
+}
+
+/* cull(ends (2, 3), radius, cores (N, 9), counts (N,) int64, radii (N,), owner (N,) int64,
+ * out (n_obstacles,) int64) -> the number of obstacles with a core closer to the axis segment
+ * than radius + its radius; their indices (owner's values, ascending as given) into out. Shapes
+ * of one obstacle are consecutive. */
+static PyObject *cull(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError, "cull takes 7 arguments");
+        return NULL;
+    }
+    Buf ends = {0}, cores = {0}, counts = {0}, radii = {0}, owner = {0}, out = {0};
+    PyObject *ret = NULL;
+    double R = PyFloat_AsDouble(args[1]);
+    if (PyErr_Occurred()) return NULL;
+    if (get(args[0], &ends, 0, 2, "ends") || get(args[2], &cores, 0, 2, "cores") ||
+        get(args[3], &counts, 0, 1, "counts") || get(args[4], &radii, 0, 1, "radii") ||
+        get(args[5], &owner, 0, 1, "owner") || get(args[6], &out, 1, 1, "out"))
+        goto done;
+    {
+        double p[3], q[3], v[9];
+        for (int i = 0; i < 3; i++) p[i] = AT2(ends, 0, i), q[i] = AT2(ends, 1, i);
+        Py_ssize_t N = cores.b.shape[0];
+        long n = 0;
+        long long last = -1;
+        for (Py_ssize_t k = 0; k < N; k++) {
+            long long o = IAT1(owner, k);
+            if (o == last) continue; /* this obstacle is in already */
+            int cnt = (int)IAT1(counts, k);
+            for (int i = 0; i < 3 * cnt; i++) v[i] = AT2(cores, k, i);
+            if (segment_core_distance(p, q, v, cnt) - AT1(radii, k) < R) {
+                IAT1(out, n) = o;
+                n++;
+                last = o;
+            }
+        }
+        ret = PyLong_FromLong(n);
+    }
+done:
+    rel(&ends), rel(&cores), rel(&counts), rel(&radii), rel(&owner), rel(&out);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
     {"bbl", (PyCFunction)(void (*)(void))bbl, METH_FASTCALL, "BBL radius (see fast.py)"},
     {"pairs", (PyCFunction)(void (*)(void))pairs, METH_FASTCALL, "pair minima and details"},
+    {"cull", (PyCFunction)(void (*)(void))cull, METH_FASTCALL, "BBL vs obstacle cores"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_fast", NULL, -1, methods};

@@ -4,7 +4,10 @@ line (BBL) inflated by the activation distance d_a.
 The obstacles' shapes sit in a coal AABB tree; one ``collide()`` of the inflated BBL capsule
 against it finds them, running coal's exact narrow phase on the tree's candidates. For a handful
 of shapes (<= DIRECT_CULL_MAX_SHAPES) the tree's fixed cost dominates and the query collides with
-each shape instead. The tree query is cached (``ObstacleBroadphase._cull_tree``). coal's binding
+each shape instead. The tree query is cached (``ObstacleBroadphase._cull_tree``). The exact
+tests (every shape of a few, the tree's candidates) are one compiled call where ``_fast`` is built:
+the distance of the BBL axis segment to each shape's core, as coal places it (``Cores``), against
+the inflated radius plus the shape's. coal's binding
 keeps every object registered in a tree alive until the tree dies, so the tree is rebuilt with
 only the live shapes once the registrations exceed twice those plus TREE_REBUILD_SLACK
 (amortized O(1) per update). The measurements behind these choices: docs/rca.md, "Distances".
@@ -17,6 +20,7 @@ import math
 import coal
 import numpy as np
 
+from rt_core.controller.distance.fast import _fast
 from rt_core.controller.distance.obstacles import Obstacle
 
 #: the broadphase query is inflated by this much more (m), so that coal's collision tolerance can
@@ -31,6 +35,44 @@ CULL_CACHE_MARGIN = 0.25
 #: tree is faster
 DIRECT_CULL_MAX_SHAPES = 20
 TREE_REBUILD_SLACK = 64  # registrations beyond twice the live shapes before the tree is rebuilt
+
+
+class Cores:
+    """The obstacles' shapes as cores for ``_fast.cull``: per shape its 1-3 core points (world, as
+    the coal shape places them: a sphere's centre, a capsule's two ends, a triangle's vertices),
+    its radius and its obstacle's position in ``obstacles``."""
+
+    def __init__(self, obstacles: list[Obstacle]) -> None:
+        self.obstacles = obstacles
+        rows, counts, radii, owner = [], [], [], []
+        for i, ob in enumerate(obstacles):
+            for s in ob.shapes:
+                H, g = s.placement, s.geometry
+                if isinstance(g, coal.Sphere):
+                    pts = H[:3, 3][None]
+                elif isinstance(g, coal.Capsule):
+                    h = float(g.halfLength)
+                    pts = np.array([H[:3, 3] - h * H[:3, 2], H[:3, 3] + h * H[:3, 2]])
+                else:  # a triangle's Convex: its vertices as given
+                    pts = np.asarray(s.core_points, dtype=float)
+                row = np.zeros(9)
+                row[: pts.size] = pts.ravel()
+                rows.append(row)
+                counts.append(len(pts))
+                radii.append(s.radius)
+                owner.append(i)
+        self.cores = np.array(rows).reshape(-1, 9)
+        self.counts = np.array(counts, dtype=np.int64)
+        self.radii = np.array(radii, dtype=float)
+        self.owner = np.array(owner, dtype=np.int64)
+        self.out = np.zeros(len(obstacles), dtype=np.int64)
+
+    def active(self, ends: np.ndarray, radius: float) -> list[Obstacle]:
+        """The obstacles with a shape whose core is closer than radius + its radius to the axis
+        segment ``ends`` (2, 3), in order."""
+        n = _fast.cull(ends, radius, self.cores, self.counts, self.radii, self.owner, self.out)
+        obs = self.obstacles
+        return [obs[i] for i in self.out[:n].tolist()]
 
 
 class ObstacleBroadphase:
@@ -58,6 +100,9 @@ class ObstacleBroadphase:
         #: obstacles)
         self.cache: tuple | None = None
         self.queries = 0  # tree queries made (the others used the cached candidates)
+        #: the compiled exact test (``Cores``) of the shapes last tested, or None (coal's collide)
+        self.use_fast = _fast is not None
+        self._cores: Cores | None = None
 
     # -- the obstacle set ---------------------------------------------------------------------
     def add(self, ob: Obstacle) -> None:
@@ -113,6 +158,8 @@ class ObstacleBroadphase:
         radius ``inflated`` = R_BBL + d_a (plus BROADPHASE_MARGIN); ``ends`` are the BBL axis's
         end points, ``generation`` numbers the obstacle set (the cache's key)."""
         active: list[Obstacle] = []
+        if obstacles and self.use_fast and self._direct is not None:
+            return self._exact(obstacles, ends, inflated)
         if obstacles:
             self._query_geom.radius = inflated + BROADPHASE_MARGIN
             self._query_geom.computeLocalAABB()
@@ -174,6 +221,8 @@ class ObstacleBroadphase:
             geom.radius = inflated + BROADPHASE_MARGIN  # back to the exact query
             geom.computeLocalAABB()
             query.computeAABB()
+        if self.use_fast:
+            return self._exact(c[3], ends, inflated)
         active = []
         creq, cres, collide = self._creq, self._cres, coal.collide
         for ob in c[3]:
@@ -183,3 +232,11 @@ class ObstacleBroadphase:
                     active.append(ob)
                     break
         return active
+
+    def _exact(self, obstacles: list[Obstacle], ends: np.ndarray, inflated: float) -> list:
+        """The exact test of ``obstacles`` in one compiled call (their cores packed once per list).
+        The same margin as coal's query: an obstacle on the boundary is kept."""
+        cores = self._cores
+        if cores is None or cores.obstacles is not obstacles:
+            cores = self._cores = Cores(obstacles)
+        return cores.active(ends, inflated + BROADPHASE_MARGIN)

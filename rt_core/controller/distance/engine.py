@@ -118,6 +118,7 @@ class DistanceEngine:
         self._fixed = self._init_pairs(ssv, seg_index)
         self._init_obstacles()
         self._data_views: dict[int, tuple[pin.Data, np.ndarray | None]] = {}
+        self._last_view: tuple[pin.Data, np.ndarray | None] | None = None
         #: the compiled loops (``fast``); False: the numpy path (``witness``; also where the
         #: environment sets LOLA_DISTANCE_NUMPY=1)
         self.use_fast = _fast is not None and os.environ.get("LOLA_DISTANCE_NUMPY") != "1"
@@ -292,6 +293,7 @@ class DistanceEngine:
             o.index = i
         self._broadphase.rebalance(self._obs_order)
         self._obs_dirty = False
+        self._last_layout = None  # the obstacles' positions may have changed
 
     # -- evaluation -----------------------------------------------------------------------------
     def evaluate(self, q: np.ndarray) -> PairDistances:
@@ -309,11 +311,15 @@ class DistanceEngine:
 
     def _placements(self, data: pin.Data) -> np.ndarray | None:
         """The (njoints, 12) view of data.oMi (``views.placements_view``), made once per Data."""
+        last = self._last_view
+        if last is not None and last[0] is data:
+            return last[1]
         entry = self._data_views.get(id(data))
         if entry is None or entry[0] is not data:
             if len(self._data_views) >= _MAX_DATA_VIEWS:
                 self._data_views.clear()
             entry = self._data_views[id(data)] = (data, views.placements_view(data))
+        self._last_view = entry
         return entry[1]
 
     def _segment_placements(self, data: pin.Data) -> np.ndarray:
@@ -493,11 +499,12 @@ class DistanceEngine:
     def _layout(self, active: list[Obstacle]) -> ActiveLayout:
         """The index and metadata arrays and the GeometryModel of this active set, rebuilt only
         when the set changes (the key holds the obstacles, so their ids stay unique)."""
+        lay = self._last_layout
+        if lay is not None and lay.active == active:  # Obstacle compares by identity
+            return lay
         active_idx = [o.index for o in active]
         key = (tuple(active_idx), tuple(active))
-        lay = self._last_layout
-        if lay is not None and lay.key == key:
-            return lay
         lay = ActiveLayout.build(key, self._fixed, active, active_idx)
+        lay.active = list(active)
         self._last_layout = lay
         return lay

@@ -287,6 +287,7 @@ class ActiveLayout:
     starts_end: np.ndarray  # (P + 1,) int64: ``starts`` and T (the compiled loop's)
     rows_buf: np.ndarray  # (P,) int64 scratch: the detailed pairs (the compiled loop's)
     n_self: int = 0
+    active: list = field(default_factory=list)  # the active obstacles (in order)
     #: detail (d_self, d_obstacle) -> (P,) per-pair bound
     thresholds: dict = field(default_factory=dict)
     _last_detail: tuple | None = None
