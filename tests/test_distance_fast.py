@@ -164,11 +164,12 @@ def test_compiled_cull_matches_the_independent_core_distance():
     shapes' cores is closer to the BBL axis segment than the inflated radius plus its radius, by
     the independent reference distance (tests/ssv_reference.py), on random points, lines and
     triangles (flat and thin ones included) and random axis segments."""
+    from ssv_reference import core_closest_points
+
     from rt_core.controller.distance.broadphase import Cores
     from rt_core.controller.distance.obstacles import Obstacle
     from rt_core.model.coal_shapes import coal_ssv
     from rt_core.model.ssv_model import SSV
-    from ssv_reference import core_closest_points
 
     rng = np.random.default_rng(11)
     checked = 0
