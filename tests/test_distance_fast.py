@@ -128,7 +128,7 @@ def test_views_read_what_the_bindings_return(lola):
         np.testing.assert_array_equal(oMi[j, 9:], M.translation)
     # without the views (another coal or pinocchio build): the bindings, the same results
     nar.view = None
-    eng._data_views[id(eng.data)] = eng._last_view = (eng.data, None)
+    eng._data_views[id(eng.data)] = eng._last_view = (eng.data, None, eng.data.J)
     _assert_same(eng.evaluate(q0), res, tol=1e-14)  # the numpy path: rounding only
 
 

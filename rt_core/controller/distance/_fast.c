@@ -34,12 +34,29 @@ static void rel(Buf *x) {
 #define AT2(x, i, j) (*(double *)((char *)(x).b.buf + (i) * (x).b.strides[0] + (j) * (x).b.strides[1]))
 #define IAT1(x, i) (*(long long *)((char *)(x).b.buf + (i) * (x).b.strides[0]))
 
+static long cull_cores(const double *p, const double *q, double R, Buf *cores, Buf *counts,
+                       Buf *radii, Buf *owner, Buf *out);
+
 /* bbl(oMi (nj, 12), seg_joint (S,) int64, verts (S*K, 3), vrad (S*K,), K, bbl_joint, bbl_local
- * (4, 4), h, out_H (4, 4), out_ends (2, 3)) -> radius */
+ * (4, 4), h, out_H (4, 4), out_ends (2, 3)[, extra, cores, counts, radii, owner, out]) -> radius,
+ * or with the six cull arguments (radius, the number of obstacles within radius + extra:
+ * ``cull``'s test in the same call) */
 static PyObject *bbl(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
-    if (nargs != 10) {
-        PyErr_SetString(PyExc_TypeError, "bbl takes 10 arguments");
+    if (nargs != 10 && nargs != 16) {
+        PyErr_SetString(PyExc_TypeError, "bbl takes 10 or 16 arguments");
         return NULL;
+    }
+    Buf cores = {0}, counts = {0}, radii = {0}, owner = {0}, cout = {0};
+    double extra = 0.0;
+    if (nargs == 16) {
+        extra = PyFloat_AsDouble(args[10]);
+        if (PyErr_Occurred()) return NULL;
+        if (get(args[11], &cores, 0, 2, "cores") || get(args[12], &counts, 0, 1, "counts") ||
+            get(args[13], &radii, 0, 1, "radii") || get(args[14], &owner, 0, 1, "owner") ||
+            get(args[15], &cout, 1, 1, "out")) {
+            rel(&cores), rel(&counts), rel(&radii), rel(&owner), rel(&cout);
+            return NULL;
+        }
     }
     Buf oMi = {0}, sj = {0}, verts = {0}, vrad = {0}, loc = {0}, outH = {0}, ends = {0};
     PyObject *ret = NULL;
@@ -94,10 +111,18 @@ static PyObject *bbl(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
                 if (r > rmax) rmax = r;
             }
         }
-        ret = PyFloat_FromDouble(rmax);
+        if (nargs == 16) {
+            double p[3], q[3];
+            for (int i = 0; i < 3; i++) p[i] = AT2(ends, 0, i), q[i] = AT2(ends, 1, i);
+            long n = cull_cores(p, q, rmax + extra, &cores, &counts, &radii, &owner, &cout);
+            ret = Py_BuildValue("(dl)", rmax, n);
+        } else {
+            ret = PyFloat_FromDouble(rmax);
+        }
     }
 done:
     rel(&oMi), rel(&sj), rel(&verts), rel(&vrad), rel(&loc), rel(&outH), rel(&ends);
+    rel(&cores), rel(&counts), rel(&radii), rel(&owner), rel(&cout);
     return ret;
 }
 
@@ -324,6 +349,26 @@ static double segment_core_distance(const double *p, const double *q, const doub
     return sqrt(m);
 }
 
+static long cull_cores(const double *p, const double *q, double R, Buf *cores, Buf *counts,
+                       Buf *radii, Buf *owner, Buf *out) {
+    double v[9];
+    Py_ssize_t N = cores->b.shape[0];
+    long n = 0;
+    long long last = -1;
+    for (Py_ssize_t k = 0; k < N; k++) {
+        long long o = IAT1(*owner, k);
+        if (o == last) continue; /* this obstacle is in already */
+        int cnt = (int)IAT1(*counts, k);
+        for (int i = 0; i < 3 * cnt; i++) v[i] = AT2(*cores, k, i);
+        if (segment_core_distance(p, q, v, cnt) - AT1(*radii, k) < R) {
+            IAT1(*out, n) = o;
+            n++;
+            last = o;
+        }
+    }
+    return n;
+}
+
 /* cull(ends (2, 3), radius, cores (N, 9), counts (N,) int64, radii (N,), owner (N,) int64,
  * out (n_obstacles,) int64) -> the number of obstacles with a core closer to the axis segment
  * than radius + its radius; their indices (owner's values, ascending as given) into out. Shapes
@@ -342,23 +387,9 @@ static PyObject *cull(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
         get(args[5], &owner, 0, 1, "owner") || get(args[6], &out, 1, 1, "out"))
         goto done;
     {
-        double p[3], q[3], v[9];
+        double p[3], q[3];
         for (int i = 0; i < 3; i++) p[i] = AT2(ends, 0, i), q[i] = AT2(ends, 1, i);
-        Py_ssize_t N = cores.b.shape[0];
-        long n = 0;
-        long long last = -1;
-        for (Py_ssize_t k = 0; k < N; k++) {
-            long long o = IAT1(owner, k);
-            if (o == last) continue; /* this obstacle is in already */
-            int cnt = (int)IAT1(counts, k);
-            for (int i = 0; i < 3 * cnt; i++) v[i] = AT2(cores, k, i);
-            if (segment_core_distance(p, q, v, cnt) - AT1(radii, k) < R) {
-                IAT1(out, n) = o;
-                n++;
-                last = o;
-            }
-        }
-        ret = PyLong_FromLong(n);
+        ret = PyLong_FromLong(cull_cores(p, q, R, &cores, &counts, &radii, &owner, &out));
     }
 done:
     rel(&ends), rel(&cores), rel(&counts), rel(&radii), rel(&owner), rel(&out);

@@ -67,6 +67,11 @@ class Cores:
         self.owner = np.array(owner, dtype=np.int64)
         self.out = np.zeros(len(obstacles), dtype=np.int64)
 
+    def pick(self, n: int) -> list[Obstacle]:
+        """The obstacles of the last test's first n results (``_fast.cull``, ``_fast.bbl``)."""
+        obs = self.obstacles
+        return [obs[i] for i in self.out[:n].tolist()]
+
     def active(self, ends: np.ndarray, radius: float) -> list[Obstacle]:
         """The obstacles with a shape whose core is closer than radius + its radius to the axis
         segment ``ends`` (2, 3), in order."""
@@ -103,6 +108,22 @@ class ObstacleBroadphase:
         #: the compiled exact test (``Cores``) of the shapes last tested, or None (coal's collide)
         self.use_fast = _fast is not None
         self._cores: Cores | None = None
+
+    def direct_cores(self, obstacles: list[Obstacle]) -> Cores | None:
+        """The cores for the compiled exact test when it decides alone (a few obstacles), else
+        None (the tree, or coal's collide)."""
+        if not (self.use_fast and self._direct is not None and obstacles):
+            return None
+        cores = self._cores
+        if cores is None or cores.obstacles is not obstacles:
+            cores = self._cores = Cores(obstacles)
+        return cores
+
+    @property
+    def needs_transform(self) -> bool:
+        """Whether the next query uses the BBL's coal transform (not for the compiled test of a
+        few obstacles)."""
+        return not (self.use_fast and self._direct is not None)
 
     # -- the obstacle set ---------------------------------------------------------------------
     def add(self, ob: Obstacle) -> None:

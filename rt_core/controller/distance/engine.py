@@ -44,7 +44,7 @@ import numpy as np
 import pinocchio as pin
 
 from rt_core.controller.distance import views
-from rt_core.controller.distance.broadphase import ObstacleBroadphase
+from rt_core.controller.distance.broadphase import BROADPHASE_MARGIN, ObstacleBroadphase
 from rt_core.controller.distance.fast import _fast
 from rt_core.controller.distance.obstacles import Obstacle, collision_objects, validate_obstacle
 from rt_core.controller.distance.pairs import (
@@ -117,8 +117,9 @@ class DistanceEngine:
         self._init_bbl(ssv, jMf, seg_index)
         self._fixed = self._init_pairs(ssv, seg_index)
         self._init_obstacles()
-        self._data_views: dict[int, tuple[pin.Data, np.ndarray | None]] = {}
-        self._last_view: tuple[pin.Data, np.ndarray | None] | None = None
+        #: per Data: (data, the view of its oMi or None, its J: a view of the same memory always)
+        self._data_views: dict[int, tuple] = {}
+        self._last_view: tuple | None = None
         #: the compiled loops (``fast``); False: the numpy path (``witness``; also where the
         #: environment sets LOLA_DISTANCE_NUMPY=1)
         self.use_fast = _fast is not None and os.environ.get("LOLA_DISTANCE_NUMPY") != "1"
@@ -197,6 +198,7 @@ class DistanceEngine:
         self._verts_flat = np.ascontiguousarray(self._vert_pad.transpose(0, 2, 1)[:, :, :3])
         self._verts_flat = self._verts_flat.reshape(-1, 3)
         self._vrad_flat = np.ascontiguousarray(self._vert_pad_rad.ravel())
+        self._verts_per_segment = int(self._vert_pad.shape[2])
         self._bbl_joint = int(self._seg_joint[self._bbl_seg])
         self._bbl_tf = coal.Transform3s()
         self._bbl_H = np.zeros((4, 4))
@@ -318,7 +320,7 @@ class DistanceEngine:
         if entry is None or entry[0] is not data:
             if len(self._data_views) >= _MAX_DATA_VIEWS:
                 self._data_views.clear()
-            entry = self._data_views[id(data)] = (data, views.placements_view(data))
+            entry = self._data_views[id(data)] = (data, views.placements_view(data), data.J)
         self._last_view = entry
         return entry[1]
 
@@ -387,31 +389,48 @@ class DistanceEngine:
             self._refresh_obstacles()
         model = self.model
         oMi = self._placements(data) if self.use_fast else None
+        active = None
         if not (detail is None or self._obs_order):  # nothing to cull
             bbl_r, ends = math.nan, _NAN_ENDS
         elif oMi is not None:
             ends = np.empty((2, 3))
-            bbl_r = _fast.bbl(
+            args = (
                 oMi,
                 self._seg_joint,
                 self._verts_flat,
                 self._vrad_flat,
-                self._vert_pad.shape[2],
+                self._verts_per_segment,
                 self._bbl_joint,
                 self._bbl_local,
                 self._bbl_h,
                 self._bbl_H,
                 ends,
             )
-            self._bbl_tf.setTransform(self._bbl_R, self._bbl_t)
+            cores = self._broadphase.direct_cores(self._obs_order)
+            if cores is not None:  # the BBL and the exact test of a few obstacles in one call
+                bbl_r, n = _fast.bbl(
+                    *args,
+                    self.activation + BROADPHASE_MARGIN,
+                    cores.cores,
+                    cores.counts,
+                    cores.radii,
+                    cores.owner,
+                    cores.out,
+                )
+                active = cores.pick(n)
+            else:
+                bbl_r = _fast.bbl(*args)
+                if self._broadphase.needs_transform:  # coal's query
+                    self._bbl_tf.setTransform(self._bbl_R, self._bbl_t)
         else:
             bbl_r, ends = self._bbl(data)
         t1 = time.perf_counter() if prof else 0.0
 
         # hierarchy: obstacles that intersect the BBL inflated by the activation distance
-        active = self._broadphase.active(
-            self._obs_order, bbl_r + self.activation, self._bbl_tf, ends, self._generation
-        )
+        if active is None:
+            active = self._broadphase.active(
+                self._obs_order, bbl_r + self.activation, self._bbl_tf, ends, self._generation
+            )
         t2 = time.perf_counter() if prof else 0.0
 
         # narrow phase: every element pair of the self pairs and of each active obstacle, one
@@ -419,10 +438,10 @@ class DistanceEngine:
         lay = self._layout(active)
         raw = lay.narrow.run(model, data)
         t3 = time.perf_counter() if prof else 0.0
-        J = data.J
+        J = self._last_view[2] if oMi is not None else data.J  # the same view of data.J
         k = -1
         if oMi is not None:
-            out = np.empty((len(lay.starts), 12 + self.nv))
+            out = np.empty((lay.n_pairs, 12 + self.nv))
             thr = None if detail is None else lay.threshold(detail)
             k = _fast.pairs(
                 (raw,),

@@ -287,6 +287,7 @@ class ActiveLayout:
     starts_end: np.ndarray  # (P + 1,) int64: ``starts`` and T (the compiled loop's)
     rows_buf: np.ndarray  # (P,) int64 scratch: the detailed pairs (the compiled loop's)
     n_self: int = 0
+    n_pairs: int = 0
     active: list = field(default_factory=list)  # the active obstacles (in order)
     #: detail (d_self, d_obstacle) -> (P,) per-pair bound
     thresholds: dict = field(default_factory=dict)
@@ -341,6 +342,7 @@ class ActiveLayout:
             starts_end=np.array([g[0] for g in groups] + [T], dtype=np.int64),
             rows_buf=np.zeros(len(groups), dtype=np.int64),
             n_self=n_self,
+            n_pairs=len(groups),
         )
         for a in (lay.kind, lay.first, lay.second):
             a.setflags(write=False)
