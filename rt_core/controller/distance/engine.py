@@ -64,6 +64,8 @@ from rt_core.model.ssv_model import SSV, SSVModel
 
 _NAN_ENDS = np.full((2, 3), np.nan)
 _NAN_ENDS.setflags(write=False)
+#: active sets whose layouts are kept until the obstacles change
+MAX_LAYOUTS = 16
 #: views of data.oMi kept per pinocchio Data (the engine's own and the IK's, in the controller)
 _MAX_DATA_VIEWS = 4
 
@@ -235,6 +237,7 @@ class DistanceEngine:
         self._obs_dirty = False
         self._generation = 0
         self._last_layout: ActiveLayout | None = None
+        self._layouts: dict[tuple, ActiveLayout] = {}
 
     # -- obstacles ------------------------------------------------------------------------------
     @property
@@ -296,6 +299,7 @@ class DistanceEngine:
         self._broadphase.rebalance(self._obs_order)
         self._obs_dirty = False
         self._last_layout = None  # the obstacles' positions may have changed
+        self._layouts.clear()
 
     # -- evaluation -----------------------------------------------------------------------------
     def evaluate(self, q: np.ndarray) -> PairDistances:
@@ -516,14 +520,20 @@ class DistanceEngine:
         return d, p1, p2, n, r1, r2, grad, rows
 
     def _layout(self, active: list[Obstacle]) -> ActiveLayout:
-        """The index and metadata arrays and the GeometryModel of this active set, rebuilt only
-        when the set changes (the key holds the obstacles, so their ids stay unique)."""
+        """The index and metadata arrays and the GeometryModel of this active set (about 100 us to
+        build): the last one, or one of the sets seen since the obstacles last changed (an
+        obstacle on the edge of the inflated BBL comes and goes from cycle to cycle)."""
         lay = self._last_layout
         if lay is not None and lay.active == active:  # Obstacle compares by identity
             return lay
-        active_idx = [o.index for o in active]
-        key = (tuple(active_idx), tuple(active))
-        lay = ActiveLayout.build(key, self._fixed, active, active_idx)
-        lay.active = list(active)
+        key = tuple(active)
+        lay = self._layouts.get(key)
+        if lay is None:
+            if len(self._layouts) >= MAX_LAYOUTS:
+                self._layouts.clear()
+            active_idx = [o.index for o in active]
+            lay = ActiveLayout.build((tuple(active_idx), key), self._fixed, active, active_idx)
+            lay.active = list(active)
+            self._layouts[key] = lay
         self._last_layout = lay
         return lay
