@@ -119,7 +119,7 @@ def test_views_read_what_the_bindings_return(lola):
     eng.set_obstacle("line", exp1_obstacle(lola, q0))
     res = eng.evaluate(q0)
     nar = eng._last_layout.narrow
-    assert nar.view is not None and views.check_results(nar.view, nar.gd)
+    assert nar.view is not None and views.check_results(nar.view, nar.gd, every=True)
     np.testing.assert_array_equal(nar.view, views.read_results(nar.gd))
     oMi = views.placements_view(eng.data)
     assert oMi is not None

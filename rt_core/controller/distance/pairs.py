@@ -37,6 +37,22 @@ def configure_request(req: coal.DistanceRequest) -> coal.DistanceRequest:
     return req
 
 
+_REQUESTS: dict[int, coal.StdVec_DistanceRequest] = {}
+
+
+def configure_requests(gd: pin.GeometryData) -> None:
+    """``configure_request`` for every pair of ``gd``: one assignment of a vector of configured
+    requests (cached per size; 44 requests set one by one cost about 30 us)."""
+    n = len(gd.distanceRequests)
+    v = _REQUESTS.get(n)
+    if v is None:
+        req = configure_request(coal.DistanceRequest())
+        v = _REQUESTS[n] = coal.StdVec_DistanceRequest()
+        for _ in range(n):
+            v.append(req)
+    gd.distanceRequests = v
+
+
 @dataclass(slots=True)
 class PairDistances:
     """All evaluated pairs of one evaluation, as arrays (P pairs, nv tangent dimensions); read-only
@@ -102,8 +118,7 @@ class Narrow:
     def __init__(self, gm: pin.GeometryModel) -> None:
         self.gm = gm
         self.gd = pin.GeometryData(gm)
-        for req in self.gd.distanceRequests:
-            configure_request(req)
+        configure_requests(self.gd)
         self.view = views.results_view(self.gd)
         self._checked = self.view is None
 

@@ -79,15 +79,18 @@ def results_view(gd: pin.GeometryData) -> np.ndarray | None:
     ``P2``), or None where the layout is not known. Checked against the bindings' values once
     distances have been computed (``check_results``)."""
     lay = probe()
-    res = list(gd.distanceResults)
-    if lay is None or not res:
+    res = gd.distanceResults
+    P = len(res)
+    if lay is None or not P:
         return None
     start, cols = lay
-    addr = [_address(r.normal) for r in res]
-    stride = addr[1] - addr[0] if len(addr) > 1 else 80
-    if stride < 80 or any(a != addr[0] + k * stride for k, a in enumerate(addr)):
+    # a std::vector is contiguous: the first two and the last element give its stride
+    ks = sorted({0, min(1, P - 1), P - 1})
+    addr = {k: _address(res[k].normal) for k in ks}
+    stride = addr[1] - addr[0] if P > 1 else 80
+    if stride < 80 or any(addr[k] != addr[0] + k * stride for k in ks):
         return None
-    raw = _strided(addr[0] + start, len(res), stride, 10)
+    raw = _strided(addr[0] + start, P, stride, 10)
     order = np.empty(10, dtype=np.intp)  # memory column of each output column
     for field, width, col in zip((D, N.start, P1.start, P2.start), (1, 3, 3, 3), cols):
         order[field : field + width] = np.arange(col, col + width)
@@ -96,9 +99,13 @@ def results_view(gd: pin.GeometryData) -> np.ndarray | None:
     return None  # another order: read through the bindings
 
 
-def check_results(view: np.ndarray, gd: pin.GeometryData) -> bool:
-    """True if the view shows exactly what the bindings return for every result."""
-    for k, r in enumerate(gd.distanceResults):
+def check_results(view: np.ndarray, gd: pin.GeometryData, every: bool = False) -> bool:
+    """True if the view shows exactly what the bindings return for the first and the last
+    result (``every``: for every result; the rows between share the layout and the stride)."""
+    res = gd.distanceResults
+    P = len(res)
+    for k in range(P) if every else sorted({0, P - 1}):
+        r = res[k]
         row = view[k]
         if not (
             row[D] == r.min_distance
