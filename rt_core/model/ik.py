@@ -134,9 +134,10 @@ class RMRC:
         pin.computeJointJacobians(m, d, q)
         for f in self._task_frames:  # the frames the tasks read (the model has many more)
             pin.updateFramePlacement(m, d, f)
-        self.com = pin.centerOfMass(m, d, q, False)
         J = self.J
-        J[SLICE_COM] = pin.jacobianCenterOfMass(m, d, q, False)
+        # from the kinematics just computed (the q variants run them twice more); the CoM too
+        J[SLICE_COM] = pin.jacobianCenterOfMass(m, d, False)
+        self.com = d.com[0].copy()
         J[SLICE_TORSO] = pin.getFrameJacobian(m, d, self.torso_fid, LWA)[3:]
         for s, sl in SLICE_FOOT.items():
             J[sl] = pin.getFrameJacobian(m, d, self.fid[s], LWA)
