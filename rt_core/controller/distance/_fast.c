@@ -126,14 +126,14 @@ done:
     return ret;
 }
 
-/* pairs(blocks (tuple of (n_b, 10) views: d | n | p1 | p2), radii (T,), r1 (T,), r2 (T,),
+/* pairs(blocks (tuple of (n_b, 10) views: d | n | p1 | p2), radii (T, 3): r1 + r2 | r1 | r2,
  * starts (P + 1,) int64, thr (P,) or None, J (6, nv), mdiff (P, nv), out (P, 12 + nv),
  * rows (P,) int64) -> number of detailed rows, or -1 if a core contact or a non-finite normal
  * needs the numpy path. out row: d | p1 | p2 | n | r1 | r2 | grad; rows not detailed are NaN
  * after d. */
 static PyObject *pairs(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
-    if (nargs != 10) {
-        PyErr_SetString(PyExc_TypeError, "pairs takes 10 arguments");
+    if (nargs != 8) {
+        PyErr_SetString(PyExc_TypeError, "pairs takes 8 arguments");
         return NULL;
     }
     PyObject *blocks = args[0];
@@ -154,25 +154,23 @@ static PyObject *pairs(PyObject *self, PyObject *const *args, Py_ssize_t nargs) 
             return PyErr_NoMemory();
         }
     }
-    Buf radii = {0}, r1 = {0}, r2 = {0}, starts = {0}, thr = {0}, J = {0}, md = {0}, out = {0},
-        rows = {0};
+    Buf radii = {0}, starts = {0}, thr = {0}, J = {0}, md = {0}, out = {0}, rows = {0};
     PyObject *ret = NULL;
-    int have_thr = args[5] != Py_None;
+    int have_thr = args[3] != Py_None;
     Py_ssize_t got = 0;
     bstart[0] = 0;
     for (; got < nb; got++) {
         if (get(PyTuple_GET_ITEM(blocks, got), &bl[got], 0, 2, "block")) goto done;
         bstart[got + 1] = bstart[got] + bl[got].b.shape[0];
     }
-    if (get(args[1], &radii, 0, 1, "radii") || get(args[2], &r1, 0, 1, "r1") ||
-        get(args[3], &r2, 0, 1, "r2") || get(args[4], &starts, 0, 1, "starts") ||
-        (have_thr && get(args[5], &thr, 0, 1, "thr")) || get(args[6], &J, 0, 2, "J") ||
-        get(args[7], &md, 0, 2, "mdiff") || get(args[8], &out, 1, 2, "out") ||
-        get(args[9], &rows, 1, 1, "rows"))
+    if (get(args[1], &radii, 0, 2, "radii") || get(args[2], &starts, 0, 1, "starts") ||
+        (have_thr && get(args[3], &thr, 0, 1, "thr")) || get(args[4], &J, 0, 2, "J") ||
+        get(args[5], &md, 0, 2, "mdiff") || get(args[6], &out, 1, 2, "out") ||
+        get(args[7], &rows, 1, 1, "rows"))
         goto done;
     {
         Py_ssize_t P = starts.b.shape[0] - 1, nv = J.b.shape[1], T = bstart[nb];
-        if (radii.b.shape[0] != T || out.b.shape[0] != P || out.b.shape[1] != 12 + nv ||
+        if (radii.b.shape[0] != T || radii.b.shape[1] != 3 || out.b.shape[0] != P || out.b.shape[1] != 12 + nv ||
             md.b.shape[0] != P || md.b.shape[1] != nv || rows.b.shape[0] < P ||
             J.b.shape[0] != 6 || IAT1(starts, P) != T) {
             PyErr_SetString(PyExc_ValueError, "pairs: inconsistent shapes");
@@ -187,7 +185,7 @@ static PyObject *pairs(PyObject *self, PyObject *const *args, Py_ssize_t nargs) 
             for (Py_ssize_t t = t0; t < t1; t++) {
                 while (t >= bstart[b + 1]) b++;
                 double d = AT2(bl[b], t - bstart[b], 0);
-                if (!(d + AT1(radii, t) > CORE_CONTACT_EPS)) { /* intersecting cores, NaN */
+                if (!(d + AT2(radii, t, 0) > CORE_CONTACT_EPS)) { /* intersecting cores, NaN */
                     ret = PyLong_FromLong(-1);
                     goto done;
                 }
@@ -219,8 +217,8 @@ static PyObject *pairs(PyObject *self, PyObject *const *args, Py_ssize_t nargs) 
                 o[4 + a] = q[a] + dmin * n[a];
                 o[7 + a] = n[a];
             }
-            o[10] = AT1(r1, best);
-            o[11] = AT1(r2, best);
+            o[10] = AT2(radii, best, 1);
+            o[11] = AT2(radii, best, 2);
             for (Py_ssize_t v = 0; v < nv; v++) {
                 double m = AT2(md, p, v);
                 if (m == 0.0) {
@@ -238,8 +236,7 @@ static PyObject *pairs(PyObject *self, PyObject *const *args, Py_ssize_t nargs) 
     }
 done:
     for (Py_ssize_t i = 0; i < got; i++) rel(&bl[i]);
-    rel(&radii), rel(&r1), rel(&r2), rel(&starts), rel(&thr), rel(&J), rel(&md), rel(&out),
-        rel(&rows);
+    rel(&radii), rel(&starts), rel(&thr), rel(&J), rel(&md), rel(&out), rel(&rows);
     if (bl != bl_stack) PyMem_Free(bl), PyMem_Free(bstart);
     return ret;
 }

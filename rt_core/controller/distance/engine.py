@@ -449,9 +449,7 @@ class DistanceEngine:
             thr = None if detail is None else lay.threshold(detail)
             k = _fast.pairs(
                 (raw,),
-                lay.radii,
-                lay.r1,
-                lay.r2,
+                lay.r3,
                 lay.starts_end,
                 thr,
                 J,
@@ -460,23 +458,20 @@ class DistanceEngine:
                 lay.rows_buf,
             )
         if k >= 0:
-            d, p1, p2, n = out[:, 0], out[:, 1:4], out[:, 4:7], out[:, 7:10]
-            r1, r2, grad = out[:, 10], out[:, 11], out[:, 12:]
+            d, grad = out[:, 0], out[:, 12:]
             rows = None if detail is None else lay.rows_buf[:k].copy()
         else:
             d, p1, p2, n, r1, r2, grad, rows = self._assemble_numpy(data, raw, lay, detail)
+            out = np.concatenate([d[:, None], p1, p2, n, r1[:, None], r2[:, None], grad], axis=1)
+            d, grad = out[:, 0], out[:, 12:]
         t4 = time.perf_counter() if prof else 0.0
         result = PairDistances(
             kind=lay.kind,
             first=lay.first,
             second=lay.second,
             d=d,
-            p1=p1,
-            p2=p2,
-            n=n,
             grad=grad,
-            r1=r1,
-            r2=r2,
+            block=out,
             segment_names=self.segment_names,
             obstacle_ids=self._obs_ids,
             bbl_radius=bbl_r,

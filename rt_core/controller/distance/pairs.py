@@ -70,12 +70,10 @@ class PairDistances:
     first: np.ndarray  # (P,) int
     second: np.ndarray  # (P,) int
     d: np.ndarray  # (P,) signed distance (m)
-    p1: np.ndarray  # (P, 3) witness point on the first body (world, m)
-    p2: np.ndarray  # (P, 3) witness point on the second body or obstacle (world, m)
-    n: np.ndarray  # (P, 3) unit normal, core 1 -> core 2
     grad: np.ndarray  # (P, nv) dd/dq (m per unit tangent displacement)
-    r1: np.ndarray  # (P,) radius of the element of body 1 that realizes d
-    r2: np.ndarray  # (P,) radius of the element of body 2 that realizes d
+    #: (P, 12 + nv): d | p1 | p2 | n | r1 | r2 | grad, whose columns ``p1``, ``p2``, ``n``, ``r1``
+    #: and ``r2`` give (views made when asked for: the RCA reads only d and grad)
+    block: np.ndarray
     segment_names: tuple[str, ...]
     obstacle_ids: tuple[str, ...]
     bbl_radius: float  # radius of the bounding line in this configuration (m)
@@ -90,6 +88,31 @@ class PairDistances:
 
     def __len__(self) -> int:
         return int(self.d.shape[0])
+
+    @property
+    def p1(self) -> np.ndarray:
+        """(P, 3) witness point on the first body (world, m)."""
+        return self.block[:, 1:4]
+
+    @property
+    def p2(self) -> np.ndarray:
+        """(P, 3) witness point on the second body or obstacle (world, m)."""
+        return self.block[:, 4:7]
+
+    @property
+    def n(self) -> np.ndarray:
+        """(P, 3) unit normal, core 1 -> core 2."""
+        return self.block[:, 7:10]
+
+    @property
+    def r1(self) -> np.ndarray:
+        """(P,) radius of the element of body 1 that realizes d."""
+        return self.block[:, 10]
+
+    @property
+    def r2(self) -> np.ndarray:
+        """(P,) radius of the element of body 2 that realizes d."""
+        return self.block[:, 11]
 
     @property
     def c1(self) -> np.ndarray:
@@ -301,6 +324,7 @@ class ActiveLayout:
     dist: np.ndarray  # (T + 1,) scratch: the tasks' distances and the sentinel's +inf
     starts_end: np.ndarray  # (P + 1,) int64: ``starts`` and T (the compiled loop's)
     rows_buf: np.ndarray  # (P,) int64 scratch: the detailed pairs (the compiled loop's)
+    r3: np.ndarray  # (T, 3): radii, r1, r2 (the compiled loop's)
     n_self: int = 0
     n_pairs: int = 0
     active: list = field(default_factory=list)  # the active obstacles (in order)
@@ -356,6 +380,7 @@ class ActiveLayout:
             dist=dist,
             starts_end=np.array([g[0] for g in groups] + [T], dtype=np.int64),
             rows_buf=np.zeros(len(groups), dtype=np.int64),
+            r3=np.column_stack([r1 + r2, r1, r2]),
             n_self=n_self,
             n_pairs=len(groups),
         )
