@@ -26,6 +26,7 @@ moment balance given in ``zmp_from_ft``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -57,18 +58,20 @@ def _quat_wxyz_to_matrix(qw: np.ndarray) -> np.ndarray:
 def _matrix_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
     """Unit quaternion (x, y, z, w) of a rotation matrix (Shepperd: from the largest of w, x, y,
     z). Not pin.Quaternion(R): its binding leaks 64 bytes per call."""
-    t = np.trace(R)
+    r = R.tolist()  # floats: the same IEEE arithmetic as numpy's scalars, without their cost
+    t = r[0][0] + r[1][1] + r[2][2]
     if t > 0.0:
-        s = 2.0 * np.sqrt(t + 1.0)
-        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s]
+        s = 2.0 * math.sqrt(t + 1.0)
+        q = [(r[2][1] - r[1][2]) / s, (r[0][2] - r[2][0]) / s, (r[1][0] - r[0][1]) / s, 0.25 * s]
     else:
-        i = int(np.argmax(np.diag(R)))
+        diag = (r[0][0], r[1][1], r[2][2])
+        i = diag.index(max(diag))  # the first largest, as argmax
         j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
-        q = [0.0, 0.0, 0.0, (R[k, j] - R[j, k]) / s]
+        s = 2.0 * math.sqrt(1.0 + r[i][i] - r[j][j] - r[k][k])
+        q = [0.0, 0.0, 0.0, (r[k][j] - r[j][k]) / s]
         q[i] = 0.25 * s
-        q[j] = (R[j, i] + R[i, j]) / s
-        q[k] = (R[k, i] + R[i, k]) / s
+        q[j] = (r[j][i] + r[i][j]) / s
+        q[k] = (r[k][i] + r[i][k]) / s
     out = np.array(q)
     return out / np.linalg.norm(out)
 
@@ -84,15 +87,24 @@ def zmp_from_ft(
         p_x = sum(o_x F_z - (o_z - z) F_x - T_y) / sum F_z
         p_y = sum(o_y F_z - (o_z - z) F_y + T_x) / sum F_z
     """
+    return _zmp(
+        [(M.rotation, M.translation) for M in placements.values()],
+        [wrenches[s] for s in placements],
+        floor_z,
+    )
+
+
+def _zmp(frames, wrenches, floor_z: float = 0.0):
+    """``zmp_from_ft`` of (rotation, origin) pairs and their wrenches, in floats (the same
+    arithmetic as on numpy scalars)."""
     num_x = num_y = fz = 0.0
-    for side, M in placements.items():
-        w = wrenches[side]
-        F = M.rotation @ w[:3]
-        T = M.rotation @ w[3:]
-        o = M.translation
-        h = o[2] - floor_z
-        num_x += o[0] * F[2] - h * F[0] - T[1]
-        num_y += o[1] * F[2] - h * F[1] + T[0]
+    for (R, o), w in zip(frames, wrenches):
+        F = (R @ w[:3]).tolist()
+        T = (R @ w[3:]).tolist()
+        ox, oy, oz = o.tolist()
+        h = oz - floor_z
+        num_x += ox * F[2] - h * F[0] - T[1]
+        num_y += oy * F[2] - h * F[1] + T[0]
         fz += F[2]
     if fz < 1.0:
         return None
@@ -203,9 +215,13 @@ class BaseEstimator:
         if self.com_prev is not None:
             self.com_vel += alpha * ((com - self.com_prev) / h - self.com_vel)
         self.com_prev = com
-        shift = pin.SE3(np.eye(3), self.position)
-        placements = {s: shift * d.oMf[self.ft[s]] for s in ("r", "l") if self.contact[s]}
-        zmp = zmp_from_ft(placements, ft) if placements else None
+        # the F/T frames moved by the base position (the identity rotation leaves theirs exact)
+        feet = [s for s in ("r", "l") if self.contact[s]]
+        frames = []
+        for s in feet:
+            M = d.oMf[self.ft[s]]
+            frames.append((M.rotation, M.translation + self.position))
+        zmp = _zmp(frames, [ft[s] for s in feet]) if feet else None
         v = np.zeros(m.nv)
         v[:3] = R.T @ self.velocity  # pinocchio's free-flyer velocity is in the base frame
         v[3:6] = gyro
