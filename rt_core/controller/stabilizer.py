@@ -106,27 +106,29 @@ class Stabilizer:
             ref.foot_vel,
             ref.foot_omega,
         )
+        dt, t_leak, tilt = self.dt, p.t_leak, p.max_tilt
         for s in ("r", "l"):
             phi = st.phi[s]
+            p0, p1 = phi.tolist()  # floats: the same IEEE arithmetic as numpy's scalars
             if s in stance and est.contact[s]:
-                fx, fy, fz, tx, ty = (float(v) for v in ft[s][:5])
+                fx, fy, fz, tx, ty = ft[s][:5].tolist()
                 # torque about the sole point (foot frame): tau_sole = tau_ankle + (o - sole) x f,
                 # with o - sole = (0, 0, h): (tx - h fy, ty + h fx)
                 h = p.ankle_to_sole
-                R = est.sole_rot[s]
-                d = cop_d[s] - est.sole_pos[s][:2]
-                cx = R[0, 0] * d[0] + R[1, 0] * d[1]  # the desired CoP in the foot frame, R^T d
-                cy = R[0, 1] * d[0] + R[1, 1] * d[1]
+                R = est.sole_rot[s].tolist()
+                d0, d1 = (cop_d[s] - est.sole_pos[s][:2]).tolist()
+                cx = R[0][0] * d0 + R[1][0] * d1  # the desired CoP in the foot frame, R^T d
+                cy = R[0][1] * d0 + R[1][1] * d1
                 # desired torque of a pure normal force at the CoP: c x (0, 0, fz) = (cy fz, -cx fz)
-                phi[0] += self.dt * (p.k_tau * ((tx - h * fy) - cy * fz) - phi[0] / p.t_leak)
-                phi[1] += self.dt * (p.k_tau * ((ty + h * fx) + cx * fz) - phi[1] / p.t_leak)
+                p0 += dt * (p.k_tau * ((tx - h * fy) - cy * fz) - p0 / t_leak)
+                p1 += dt * (p.k_tau * ((ty + h * fx) + cx * fz) - p1 / t_leak)
             else:
-                phi -= self.dt * phi / p.t_leak
-            phi[0] = min(max(phi[0], -p.max_tilt), p.max_tilt)
-            phi[1] = min(max(phi[1], -p.max_tilt), p.max_tilt)
-            out.foot_rot[s] = ref.foot_rot[s] @ pin.rpy.rpyToMatrix(
-                float(phi[0]), float(phi[1]), 0.0
-            )
+                p0 -= dt * p0 / t_leak
+                p1 -= dt * p1 / t_leak
+            p0 = min(max(p0, -tilt), tilt)
+            p1 = min(max(p1, -tilt), tilt)
+            phi[0], phi[1] = p0, p1
+            out.foot_rot[s] = ref.foot_rot[s] @ pin.rpy.rpyToMatrix(p0, p1, 0.0)
         # 3. normal force distribution in double support
         if len(stance) == 2 and est.contact["r"] and est.contact["l"]:
             fr, fl = float(ft["r"][2]), float(ft["l"][2])
