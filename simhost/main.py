@@ -63,7 +63,7 @@ class SimProcess:
         scenario = load_scenario(args.scenario)
         self.config = cfg = resolve_config(args.config, scenario.params)
         self.dt = cfg.controller.period
-        self.truth_every = cfg.simulator.truth_every
+        self.truth_every = max(1, round(cfg.simulator.truth_interval / self.dt))  # cycles
         self.hold_extrapolate = (
             cfg.simulator.hold_extrapolate
             if args.hold_extrapolate is None

@@ -71,7 +71,7 @@ def test_a_document_with_three_errors_names_all_three():
         ),
         ({"controller": {"rca": {"enabled": 1}}}, "controller.rca.enabled: must be true or false"),
         ({"controller": {"rca": {"k_att": [1.0, 2.0]}}}, "controller.rca.k_att: must have 6"),
-        ({"simulator": {"truth_every": 2.5}}, "simulator.truth_every: must be an integer"),
+        ({"simulator": {"truth_interval": "0.1"}}, "simulator.truth_interval: must be a number"),
         ({"planner": {"foothold_margin": float("inf")}}, "planner.foothold_margin: must be finite"),
         ({"controller": {"stabilizer": 3}}, "controller.stabilizer: must be a table"),
     ],

@@ -23,6 +23,8 @@ class TruthParams:
 @dataclass(frozen=True)
 class SimulatorParams:
     control_period: float = derived("controller.period")
-    truth_every: int = param(1, None, "cycles", "between ground-truth messages")
+    #: between ground-truth messages (and the simulator host's zenoh housekeeping), whatever the
+    #: controller's period
+    truth_interval: float = param(1e-3, 10.0, "s")
     hold_extrapolate: float = param(0, 1, "s", "servos continue the last command's rates")
     truth: TruthParams = param()
