@@ -49,6 +49,8 @@ def pair_minima(raw: np.ndarray, lay: ActiveLayout) -> tuple[np.ndarray, np.ndar
     d = -(r1 + r2)."""
     dist = lay.dist
     T = len(dist) - 1
+    if T == 0:  # no pairs at all (a model without self pairs, no active obstacle)
+        return np.zeros(0), dist, True
     dist[:T] = raw[:, D]
     apart = bool(dist[:T].min() > CORE_CONTACT_EPS)  # radii >= 0: no contact anywhere
     if not apart:
