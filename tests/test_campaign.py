@@ -448,7 +448,7 @@ def test_the_summary_and_the_missing_plots_extra(tmp_path, monkeypatch, capsys):
     assert s["outcomes"]["passed"] == 2 and s["safe_rate"] == 0.75
     assert s["pass_rate"] == pytest.approx(2 / 3)
     assert s["touchdown_error_m"]["max"] == pytest.approx(0.003)
-    assert out.err.strip().count("\n") == 0 and "'plots'" in out.err
+    assert out.err.strip().count("\n") == 0 and "[plots]" in out.err
     assert json.loads((tmp_path / "campaign.json").read_text())["n"] == 4
 
 
