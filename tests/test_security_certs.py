@@ -124,4 +124,4 @@ def test_lola_certs_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     ]
     assert "IP Address:10.0.0.5" in _text(d / "router.pem")
     assert cli.main(["certs", str(d), "--roles", "Bad!"]) == 2
-    assert "role must be" in capsys.readouterr().out
+    assert "role must be" in capsys.readouterr().err  # errors go to stderr
