@@ -17,6 +17,7 @@ from rt_core.rt_loop import (
     cpu_resume_latency,
     measure_loop,
     percentiles_us,
+    set_cpu_resume_latency,
 )
 
 SPAWN = mp.get_context("spawn")
@@ -348,7 +349,18 @@ def test_configure_realtime_unpinned_holds_the_global_dma_latency_request():
 
 def test_configure_realtime_falls_back_with_warnings_when_not_permitted():
     cpu = max(os.sched_getaffinity(0))
-    res = _in_child(cpu, 10, True)
+    # a group killed with -9 earlier (a test, a session) can leave the CPU at 'n/a'; the check
+    # below needs a baseline the unprivileged child could not have written
+    before = baseline = cpu_resume_latency(cpu)
+    if before == "n/a":
+        if set_cpu_resume_latency(cpu, "0") is not None:
+            pytest.skip("the CPU's idle states are off and cannot be turned on here")
+        baseline = "0"
+    try:
+        res = _in_child(cpu, 10, True)
+    finally:
+        if before is not None:
+            set_cpu_resume_latency(cpu, before)
     if res["uid"] == 0:
         pytest.skip("could not drop privileges")
     s, d = res["settings"], res["during"]
@@ -364,7 +376,7 @@ def test_configure_realtime_falls_back_with_warnings_when_not_permitted():
         )
         and not d["dma"]
     )
-    assert d["idle"][cpu] == cpu_resume_latency(cpu) != "n/a"  # nothing changed
+    assert d["idle"][cpu] == baseline != "n/a"  # nothing changed
     assert s["mlockall"] == (d["vmlck_kb"] > 0)
     assert d["cpus"] == [cpu]  # pinning one's own process needs no privilege
     assert res["cycles"] == 20  # the loop still runs
