@@ -274,7 +274,15 @@ class Launcher:
         planner = ["--run-dir", d, "--scenario", o.scenario] + ([] if o.ssta else ["--no-ssta"])
         planner += self._config_args()
         self._spawn("planner", "planner.main", *planner)
-        self._spawn("perception", "perception_stub.main", "--run-dir", d, "--scenario", o.scenario)
+        self._spawn(
+            "perception",
+            "perception_stub.main",
+            "--run-dir",
+            d,
+            "--scenario",
+            o.scenario,
+            *self._config_args(),
+        )
 
     def _poll_status(self, sub) -> None:
         for m in self.node.receive(sub, "lola/sys/**"):

@@ -42,6 +42,7 @@ from perception_stub.timeline import Timeline, TimelineError
 from rt_core import messages as msgs
 from rt_core.messages import MessageError
 from rt_core.model.ssv_model import SSV
+from rt_core.world.pool_capacity import mocap_demand, mocap_slots, static_objects
 from rt_core.world.scenario import ScenarioError, builtin_names, load_scenario
 
 log = logging.getLogger("lola.perception")
@@ -70,12 +71,25 @@ class PerceptionWorld:
     reused before then; afterwards it is purged and the id is free again.
     """
 
-    def __init__(self, timeline: Timeline, max_runtime: int = MAX_RUNTIME_ITEMS) -> None:
+    def __init__(
+        self,
+        timeline: Timeline,
+        max_runtime: int = MAX_RUNTIME_ITEMS,
+        pool_headroom: int | None = None,
+    ) -> None:
+        """``pool_headroom``: the simulator's mocap slots per shape beyond the scenario's
+        (``simulator.runtime_slots``); a run-time object that would find none free is refused
+        (``rt_core.world.pool_capacity``). None: no such limit (no simulator to fill)."""
         if isinstance(max_runtime, bool) or not isinstance(max_runtime, int) or max_runtime < 0:
             raise ValueError(f"max_runtime must be an integer >= 0, got {max_runtime!r}")
         self.timeline = timeline
         self.max_runtime = max_runtime
         self.scenario_ids: set[str] = {o.id for o in timeline.objects}
+        self.static_ids = {o.id for o in static_objects(timeline.objects)}
+        self.pool_headroom = pool_headroom
+        self.pool_slots = (
+            None if pool_headroom is None else mocap_slots(timeline.objects, pool_headroom)
+        )
         self.runtime_ids: set[str] = set()
         self.ssv_obstacles: dict[str, tuple[SSV, ...]] = {}
 
@@ -240,8 +254,24 @@ class PerceptionWorld:
             ), False
         raise TypeError(f"not a request: {req!r}")
 
+    def _check_slot(self, shape: str, t: float) -> MessageError | None:
+        """Why the simulator could not hold one more run-time ``shape`` now, or None."""
+        if self.pool_slots is None:
+            return None
+        held = mocap_demand(self.timeline.objects, t, self.static_ids - self.runtime_ids)[shape]
+        n = self.pool_slots[shape]
+        if held < n:
+            return None
+        return MessageError(
+            "too_many",
+            f"the simulator's obstacle pool has {n} {shape} slot(s) for run-time and moving "
+            f"objects and all are taken ({held} held or still to appear); remove one first "
+            "(lola obstacle remove ID), or give the group more (lola launch --set "
+            f"simulator.runtime_slots=N; now {self.pool_headroom} per shape)",
+        )
+
     def _add_object(self, req: AddObject, t: float) -> tuple[Reply, bool]:
-        err = self._check_new(req.obj.id, t)
+        err = self._check_new(req.obj.id, t) or self._check_slot(req.obj.shape, t)
         if err:
             return Reply.refused(req.op, err, t), False
         obj = replace(req.obj, appear_at=max(0.0, t))
@@ -547,9 +577,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--max-runtime",
         type=_count("--max-runtime", 0, 10_000),
-        default=MAX_RUNTIME_ITEMS,
-        help=f"run-time objects and SSV obstacles held at once (default {MAX_RUNTIME_ITEMS})",
+        default=None,
+        help="run-time objects and SSV obstacles held at once (default: the simulator's "
+        "run-time slots, 4 x simulator.runtime_slots)",
     )
+    from rt_core.config import add_config_argument
+
+    add_config_argument(p)
     p.add_argument(
         "--start-timeout",
         type=_bounded("--start-timeout", 0.1, 3600.0),
@@ -568,6 +602,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from rt_core.process_startup import start_process
 
     start_process("perception")
+    from rt_core.config import ConfigError, resolve_config
     from rt_core.group import GroupNode
     from rt_core.zenoh_config import ZenohConfigError
 
@@ -583,12 +618,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         node.status("starting")
         try:
             scenario = load_scenario(args.scenario)
+            slots = resolve_config(args.config, scenario.params).simulator.runtime_slots
             timeline = Timeline.from_scenario(
                 scenario, latency=args.latency, noise_std=args.noise, seed=args.seed
             )
-            world = PerceptionWorld(timeline, args.max_runtime)
+            max_runtime = 4 * slots if args.max_runtime is None else args.max_runtime
+            world = PerceptionWorld(timeline, max_runtime, pool_headroom=slots)
             world.check_messages()
-        except (ScenarioError, TimelineError, FitError, MessageError) as exc:
+        except (ScenarioError, TimelineError, FitError, MessageError, ConfigError) as exc:
             print(f"perception: scenario {args.scenario}: {exc}", file=sys.stderr)
             node.close("failed", f"scenario {args.scenario}: {exc}")
             return 2

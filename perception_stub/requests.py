@@ -56,7 +56,8 @@ OPS: tuple[str, ...] = ("add_object", "add_ssv", "remove", "clear", "list")
 
 MAX_REQUEST_BYTES = 64 * 1024  #: one request payload; a full add_ssv request is < 2 KiB
 MAX_REPLY_BYTES = 8 * 1024 * 1024  #: one reply payload (a list of every scenario object fits)
-#: objects and SSV obstacles added at run time and held at once (default; simhost pools ~26 objects)
+#: objects and SSV obstacles added at run time and held at once (``PerceptionWorld``'s default;
+#: the process's is the simulator's run-time slots, 4 x simulator.runtime_slots)
 MAX_RUNTIME_ITEMS = 16
 MAX_REQUEST_PARTS = 16  #: SSV parts of one run-time SSV obstacle
 MIN_SIZE = 0.001  #: m, smallest size entry of an object: below a millimetre it is a typo

@@ -15,6 +15,7 @@ import numpy as np
 
 from rt_core.config import SimulatorParams, default_config
 from rt_core.world.objects import RealObject
+from rt_core.world.pool_capacity import is_static, mocap_slots, static_objects
 from simhost.obstacle_pool import ObstaclePool, add_obstacle_pool
 from simhost.plant import PlantInstance
 from simhost.simulator import SensorNoise, SensorState, Simulator
@@ -28,22 +29,35 @@ class SimHost:
     noise: SensorNoise = field(default_factory=SensorNoise)
     params: SimulatorParams = field(default_factory=lambda: default_config().simulator)
     physics_dt: float = 0.001
-    pool_slots: int = 8  # per primitive shape
+    #: mocap slots per shape for run-time objects; None: ``params.runtime_slots``
+    pool_slots: int | None = None
     plant: PlantInstance | None = None  # None: the nominal plant with ``noise``
 
     def __post_init__(self) -> None:
-        n = self.pool_slots
+        """The pool from the scenario (``known_objects``): a static slot for each object that
+        never moves, a mocap slot for each other one, and ``pool_slots`` more per shape
+        (``rt_core.world.pool_capacity``)."""
+        n = self.params.runtime_slots if self.pool_slots is None else self.pool_slots
         known = tuple(self.known_objects)
+        static = static_objects(known)
+        moving = tuple(o for o in known if not is_static(o))
+        counts = mocap_slots(known, n)
         self.sim = Simulator(
             control_dt=self.params.control_period,
             physics_dt=self.physics_dt,
             noise=self.noise,
             plant=self.plant,
             extra=lambda spec: add_obstacle_pool(
-                spec, boxes=n, cylinders=n, spheres=n, prisms=max(2, n // 4), known=known
+                spec,
+                boxes=counts["box"],
+                cylinders=counts["cylinder"],
+                spheres=counts["sphere"],
+                prisms=n,
+                known=moving,
+                static=static,
             ),
         )
-        self.pool = ObstaclePool(self.sim.model, self.sim.data)
+        self.pool = ObstaclePool(self.sim.model, self.sim.data, static=static)
         self.sim.reset(self.q0)
         self.truth = TruthMonitor(
             self.sim.model,
@@ -57,12 +71,14 @@ class SimHost:
     def time(self) -> float:
         return self.sim.time
 
-    def set_objects(self, objects: Iterable[RealObject]) -> None:
-        """Make the world's real objects exactly ``objects`` (at their poses of now)."""
+    def set_objects(self, objects: Iterable[RealObject]) -> list[str]:
+        """Make the world's real objects ``objects`` (at their poses of now); returns why an
+        object was left out (no free slot), one line each."""
         objs = list(objects)
-        self.pool.sync(objs, self.time)
+        refused = self.pool.sync(objs, self.time)
         self._objects = {o.id: o for o in objs}
         self.truth.refresh_obstacles()
+        return refused
 
     def sensors(self) -> SensorState:
         return self.sim.read_sensors()

@@ -1,13 +1,23 @@
-"""MuJoCo's obstacle pool: mocap bodies for the real objects, resized and moved at run time.
+"""MuJoCo's obstacle pool: the world's real objects as geoms, enabled, resized and moved.
 
-A compiled MjModel cannot gain bodies, so ``add_obstacle_pool`` adds to the MjSpec a fixed number
-of mocap bodies per shape, one geom each; ``ObstaclePool`` puts objects into free slots of their
-shape (``place``, ``move``, ``remove``, ``sync``). An active geom has contype 2, conaffinity 5 (it
-touches every robot geom); a free slot is parked (bits 0, transparent, below the floor). A resize
-writes every value MuJoCo derived from the size (geom_size, geom_pos, geom_rbound, geom_aabb, the
-body's bvh_aabb and bits), or contacts are silently missed; a prism slot is rescaled vertex by
-vertex with M = R^T S R in the mesh frame instead of recompiling the world. Why each, and the
-measurements: docs/model.md, "Obstacles in the simulator"."""
+A compiled MjModel cannot gain bodies or geoms, so ``add_obstacle_pool`` adds them to the MjSpec:
+
+- a *static slot* per scenario object that never moves (``static``): a geom of the world body,
+  compiled at the object's exact shape, size and pose, disabled until the object appears. The
+  world body's BVH holds them, so the robot's contacts with thousands of them cost about what
+  one costs, and they add no body to the dynamics (a mocap body costs about 65 ns per body in
+  every ``mj_step``: docs/world.md);
+- *mocap slots* per shape, one geom each, for moving objects and those added at run time; a
+  free one is parked (bits 0, transparent, below the floor).
+
+``ObstaclePool`` puts objects into slots (``place``, ``move``, ``remove``, ``sync``): an object
+whose id has a static slot and that is exactly the object it was compiled for takes that slot,
+any other one a free mocap slot of its shape. An active geom has contype 2, conaffinity 5 (it
+touches every robot geom). A mocap resize writes every value MuJoCo derived from the size
+(geom_size, geom_pos, geom_rbound, geom_aabb, the body's bvh_aabb and bits), or contacts are
+silently missed; a prism slot is rescaled vertex by vertex with M = R^T S R in the mesh frame
+instead of recompiling the world. Why each, and the measurements: docs/model.md, "Obstacles in
+the simulator", and docs/world.md."""
 
 from __future__ import annotations
 
@@ -21,14 +31,17 @@ import numpy as np
 
 from rt_core.model.spec import BIT_FLOORED, BIT_OBSTACLE, BIT_ROBOT
 from rt_core.world.objects import RealObject
+from rt_core.world.pool_capacity import SHAPES, is_static
 
-SHAPES = ("box", "cylinder", "sphere", "prism")
 PREFIX = "pool"
+STATIC_PREFIX = f"{PREFIX}_static_"
 #: where a free slot's body waits: below the floor, out of every camera's view
 PARK = np.array([0.0, 0.0, -20.0])
 OBSTACLE_CONTYPE = BIT_OBSTACLE
 OBSTACLE_CONAFFINITY = BIT_ROBOT | BIT_FLOORED
 DEFAULT_RGBA = (0.85, 0.35, 0.2, 1.0)
+#: m and rad: an object within this of a static slot's object is that object
+SAME = 1e-9
 _GEOM_TYPE = {
     "box": mujoco.mjtGeom.mjGEOM_BOX,
     "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
@@ -60,6 +73,43 @@ def slot_name(shape: str, index: int) -> str:
     return f"{PREFIX}_{shape}_{index}"
 
 
+def static_name(object_id: str) -> str:
+    """The static slot's geom name of a scenario object."""
+    return f"{STATIC_PREFIX}{object_id}"
+
+
+def _primitive(geom, shape: str, size: Sequence[float]) -> None:
+    """A primitive geom's size and its position on its footprint, in its frame."""
+    if shape == "box":
+        geom.size, geom.pos = [s / 2 for s in size], [0.0, 0.0, size[2] / 2]
+    elif shape == "cylinder":
+        geom.size, geom.pos = [size[0], size[1] / 2, 0.0], [0.0, 0.0, size[1] / 2]
+    else:
+        geom.size, geom.pos = [size[0], 0.0, 0.0], [0.0, 0.0, size[0]]
+
+
+def _add_static(spec: mujoco.MjSpec, obj: RealObject, rgba: Sequence[float]) -> None:
+    """A world geom for a static object, at its pose, disabled (bits 0, transparent)."""
+    if not is_static(obj):
+        raise PoolError(f"object {obj.id!r} moves: it needs a mocap slot, not a static one")
+    name = static_name(obj.id)
+    if spec.geom(name) is not None:
+        raise PoolError(f"the spec already has a geom {name!r}: add each object once")
+    geom = spec.worldbody.add_geom(name=name, type=_GEOM_TYPE[obj.shape], contype=0, conaffinity=0)
+    geom.rgba = [rgba[0], rgba[1], rgba[2], 0.0]
+    R = obj.rotation
+    if obj.shape == "prism":
+        spec.add_mesh(
+            name=f"{name}_mesh", uservert=(prism_vertices(obj.size) @ R.T).ravel().tolist()
+        )
+        geom.meshname = f"{name}_mesh"
+        geom.pos = obj.position.tolist()
+        return
+    _primitive(geom, obj.shape, obj.size)
+    geom.pos = (obj.position + R @ np.asarray(geom.pos)).tolist()
+    geom.quat = yaw_quat(obj.yaw).tolist()
+
+
 def add_obstacle_pool(
     spec: mujoco.MjSpec,
     *,
@@ -68,17 +118,21 @@ def add_obstacle_pool(
     spheres: int = 4,
     prisms: int = 2,
     known: Iterable[RealObject] = (),
+    static: Iterable[RealObject] = (),
     rgba: Sequence[float] = DEFAULT_RGBA,
 ) -> dict[str, int]:
-    """Add the pool's mocap bodies to ``spec`` (before compiling); returns the slot count per shape.
+    """Add the pool to ``spec`` (before compiling); returns the mocap slot count per shape.
 
-    ``known`` objects' prisms each get a slot compiled at their exact size, in addition to
-    ``prisms`` spare prism slots (compiled at 0.1 m and rewritten when used).
+    ``static`` objects (that never move) each get a static slot. ``known`` objects' prisms each
+    get a mocap slot compiled at their exact size, in addition to ``prisms`` spare prism slots
+    (compiled at 0.1 m and rewritten when used).
     """
     counts = {"box": boxes, "cylinder": cylinders, "sphere": spheres, "prism": prisms}
     for shape, n in counts.items():
         if isinstance(n, bool) or not isinstance(n, int) or n < 0:
             raise PoolError(f"the number of {shape} slots must be an integer >= 0, got {n!r}")
+    for obj in static:
+        _add_static(spec, obj, rgba)
     prism_sizes = [tuple(o.size) for o in known if o.shape == "prism"] + [
         _UNIT_SIZE["prism"]
     ] * prisms
@@ -103,12 +157,7 @@ def add_obstacle_pool(
                 spec.add_mesh(name=f"{name}_mesh", uservert=prism_vertices(size).ravel().tolist())
                 geom.meshname = f"{name}_mesh"
             else:
-                if shape == "box":
-                    geom.size, geom.pos = [s / 2 for s in size], [0.0, 0.0, size[2] / 2]
-                elif shape == "cylinder":
-                    geom.size, geom.pos = [size[0], size[1] / 2, 0.0], [0.0, 0.0, size[1] / 2]
-                else:
-                    geom.size, geom.pos = [size[0], 0.0, 0.0], [0.0, 0.0, size[0]]
+                _primitive(geom, shape, size)
     return counts
 
 
@@ -117,26 +166,65 @@ def yaw_quat(yaw: float) -> np.ndarray:
     return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
 
 
-@dataclass
+@dataclass(eq=False)
 class _Slot:
     shape: str
-    body: int
+    body: int  # 0 for a static slot
     geom: int
-    mocap: int
+    mocap: int  # -1 for a static slot
     size: tuple[float, ...]  # the size its geometry currently has
     rgba: np.ndarray
     mesh: int = -1
     mesh_R: np.ndarray | None = None  # mesh frame -> local prism frame (geom_quat), prisms only
     object_id: str | None = None
+    static: RealObject | None = None  # the object a static slot was compiled for
+
+
+def _same_yaw(a: float, b: float) -> bool:
+    return abs(math.remainder(a - b, 2.0 * math.pi)) <= SAME
+
+
+def _fits_static(obj: RealObject, slot: _Slot, t: float | None) -> bool:
+    """``obj`` at time t is exactly the object the static slot was compiled for."""
+    st = slot.static
+    if st is None or obj.shape != st.shape or not is_static(obj):
+        return False
+    p = obj.position if t is None else obj.position_at(t)
+    return (
+        all(abs(a - b) <= SAME for a, b in zip(obj.size, st.size))
+        and bool(np.all(np.abs(p - st.position) <= SAME))
+        and _same_yaw(obj.yaw, st.yaw)
+    )
+
+
+def _same_motion(a: RealObject, b: RealObject, t: float | None) -> bool:
+    """``a`` and ``b`` are the same object at time t: shape, size, yaw, velocity, pose."""
+    if a.shape != b.shape or a.size != b.size or a.yaw != b.yaw:
+        return False
+    v = a.velocity.tolist()  # lists: a snapshot of thousands compares in a few ms
+    if v != b.velocity.tolist():
+        return False
+    if t is None or v == [0.0, 0.0, 0.0]:
+        return a.position.tolist() == b.position.tolist()
+    return bool(np.all(np.abs(a.position_at(t) - b.position_at(t)) <= SAME))
 
 
 class ObstaclePool:
-    """Run-time access to the pool of a compiled model: place, move and remove objects."""
+    """Run-time access to the pool of a compiled model: place, move and remove objects.
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    ``static``: the objects ``add_obstacle_pool`` compiled static slots for (their ids name the
+    geoms)."""
+
+    def __init__(
+        self, model: mujoco.MjModel, data: mujoco.MjData, static: Iterable[RealObject] = ()
+    ) -> None:
         self.model, self.data = model, data
         self._slots: dict[str, list[_Slot]] = {s: [] for s in SHAPES}
+        self._free: dict[str, list[_Slot]] = {s: [] for s in SHAPES}
+        self._static: dict[str, _Slot] = {}
         self._placed: dict[str, tuple[_Slot, RealObject]] = {}
+        self._moving: dict[str, tuple[_Slot, RealObject]] = {}
+        self._by_geom: dict[int, str] = {}
         for shape in SHAPES:
             i = 0
             while (
@@ -160,7 +248,18 @@ class ObstaclePool:
                 self._slots[shape].append(slot)
                 self._park(slot)
                 i += 1
-        if not any(self._slots.values()):
+        for obj in static:
+            g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, static_name(obj.id))
+            if g < 0 or int(model.geom_bodyid[g]) != 0:
+                raise PoolError(f"object {obj.id!r}: the model has no static slot for it")
+            slot = _Slot(obj.shape, 0, g, -1, obj.size, model.geom_rgba[g].copy(), static=obj)
+            slot.rgba[3] = 1.0
+            self._static[obj.id] = slot
+            self._disable(slot)
+        if self._static:  # the broadphase filters the world body by its bits too
+            model.body_contype[0] |= OBSTACLE_CONTYPE
+            model.body_conaffinity[0] |= OBSTACLE_CONAFFINITY
+        if not any(self._slots.values()) and not self._static:
             raise PoolError(
                 "the model has no obstacle pool (add it with add_obstacle_pool before compiling)"
             )
@@ -169,12 +268,22 @@ class ObstaclePool:
 
     @property
     def capacity(self) -> dict[str, int]:
+        """Mocap slots per shape (static slots are the scenario's: ``static_ids``)."""
         return {s: len(v) for s, v in self._slots.items()}
+
+    @property
+    def static_ids(self) -> frozenset[str]:
+        return frozenset(self._static)
 
     @property
     def placed(self) -> dict[str, RealObject]:
         """Object id -> the object as last placed or moved."""
         return {k: o for k, (_, o) in self._placed.items()}
+
+    @property
+    def ids(self):
+        """The ids placed (a live view)."""
+        return self._placed.keys()
 
     def geom_of(self, object_id: str) -> int:
         """The geom id that carries object ``object_id``."""
@@ -182,10 +291,13 @@ class ObstaclePool:
 
     def object_of_geom(self, geom_id: int) -> str | None:
         """The object id a geom carries, or None (not a pool geom, or a free slot)."""
-        for slot, obj in self._placed.values():
-            if slot.geom == geom_id:
-                return obj.id
-        return None
+        return self._by_geom.get(int(geom_id))
+
+    def obstacle_geoms(self) -> list[int]:
+        """Every geom of the pool, static and mocap slots, in use or not."""
+        return [s.geom for s in self._static.values()] + [
+            s.geom for v in self._slots.values() for s in v
+        ]
 
     # ---- operations -----------------------------------------------------------------------------
 
@@ -193,27 +305,32 @@ class ObstaclePool:
         """Put ``obj`` in the world at its pose at time t (default: its ``position``); returns the
         geom id.
 
-        An id already placed is replaced (resized and moved; re-slotted if its shape changed).
+        An id already placed is replaced (resized and moved; re-slotted if its shape changed, or
+        when it moves into or out of its static slot).
         """
         if not isinstance(obj, RealObject):
             raise PoolError(f"place needs a RealObject, got {type(obj).__name__}")
-        if obj.id in self._placed and self._placed[obj.id][0].shape != obj.shape:
+        st = self._static.get(obj.id)
+        if st is not None and _fits_static(obj, st, t):
+            if obj.id in self._placed and self._placed[obj.id][0] is not st:
+                self.remove(obj.id)
+            self._enable(st, obj.id)
+            self._placed[obj.id] = (st, obj)
+            return st.geom
+        current = self._placed.get(obj.id, (None,))[0]
+        if current is not None and (current.static is not None or current.shape != obj.shape):
             self.remove(obj.id)
-        if obj.id in self._placed:
-            slot = self._placed[obj.id][0]
-        else:
-            slot = self._free_slot(obj)
+            current = None
+        slot = current if current is not None else self._free_slot(obj)
         if not np.allclose(slot.size, obj.size, rtol=0.0, atol=1e-7):
             self._resize(slot, obj.size)
-        slot.object_id = obj.id
-        m = self.model
-        m.geom_contype[slot.geom] = OBSTACLE_CONTYPE
-        m.geom_conaffinity[slot.geom] = OBSTACLE_CONAFFINITY
-        m.body_contype[slot.body] = OBSTACLE_CONTYPE
-        m.body_conaffinity[slot.body] = OBSTACLE_CONAFFINITY
-        m.geom_rgba[slot.geom] = slot.rgba
+        self._enable(slot, obj.id)
         position = obj.position if t is None else obj.position_at(t)
         self._placed[obj.id] = (slot, obj)
+        if is_static(obj):
+            self._moving.pop(obj.id, None)
+        else:
+            self._moving[obj.id] = (slot, obj)
         self._pose(slot, position, obj.yaw)
         return slot.geom
 
@@ -231,9 +348,7 @@ class ObstaclePool:
         """
         slot, obj = self._placed.get(object_id, (None, None))
         if slot is None or obj is None:
-            raise PoolError(
-                f"no object {object_id!r} in the pool (placed: {sorted(self._placed) or 'none'})"
-            )
+            raise PoolError(f"no object {object_id!r} in the pool (placed: {self._shown_ids()})")
         p = np.asarray(position, dtype=float)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
             raise PoolError(
@@ -242,7 +357,7 @@ class ObstaclePool:
         y = obj.yaw if yaw is None else float(yaw)
         if not math.isfinite(y):
             raise PoolError(f"move {object_id!r}: yaw must be finite, got {yaw!r}")
-        moving = bool(np.any(obj.velocity != 0.0))
+        moving = not is_static(obj)
         if moving and t is None:
             raise PoolError(
                 f"move {object_id!r}: the object moves with "
@@ -257,56 +372,101 @@ class ObstaclePool:
             vanish_at=max(obj.vanish_at, math.nextafter(since, math.inf)),
             ssv=None,
         )
+        if slot.static is not None or object_id in self._static:
+            self.place(moved)  # into or out of its static slot
+            return
         self._placed[object_id] = (slot, moved)
+        if moving:
+            self._moving[object_id] = (slot, moved)
         self._pose(slot, p, y)
 
     def advance(self, t: float) -> None:
         """Move every placed object with a velocity to its pose at time t
         (call once per physics step)."""
-        for slot, obj in self._placed.values():
-            if np.any(obj.velocity != 0.0):
-                self._pose(slot, obj.position_at(t), obj.yaw)
+        for slot, obj in self._moving.values():
+            self._pose(slot, obj.position_at(t), obj.yaw)
 
     def remove(self, object_id: str) -> None:
-        """Take an object out of the world: its slot is parked and freed."""
+        """Take an object out of the world: its slot is disabled (a mocap slot parked) and freed."""
         entry = self._placed.pop(object_id, None)
         if entry is None:
-            raise PoolError(
-                f"no object {object_id!r} in the pool (placed: {sorted(self._placed) or 'none'})"
-            )
-        self._park(entry[0])
+            raise PoolError(f"no object {object_id!r} in the pool (placed: {self._shown_ids()})")
+        self._moving.pop(object_id, None)
+        slot = entry[0]
+        if slot.static is not None:
+            self._disable(slot)
+        else:
+            self._park(slot)
 
     def clear(self) -> None:
         for oid in list(self._placed):
             self.remove(oid)
 
-    def sync(self, objects: Iterable[RealObject], t: float | None = None) -> None:
-        """Make the pool hold exactly ``objects`` (an idempotent world snapshot) at time t."""
+    def sync(self, objects: Iterable[RealObject], t: float | None = None) -> list[str]:
+        """Make the pool hold ``objects`` (an idempotent world snapshot) at time t: objects gone
+        are removed, new and changed ones placed, the others left as they are. An object that
+        finds no free slot is left out; returns why, one line each (empty: all placed)."""
         objs = list(objects)
         wanted = {o.id for o in objs}
         for oid in [k for k in self._placed if k not in wanted]:
             self.remove(oid)
+        refused = []
         for o in objs:
-            self.place(o, t)
+            held = self._placed.get(o.id)
+            if held is not None and (held[1] is o or _same_motion(o, held[1], t)):
+                continue
+            try:
+                self.place(o, t)
+            except PoolError as exc:
+                refused.append(str(exc))
+        return refused
 
     # ---- internals ------------------------------------------------------------------------------
 
+    def _shown_ids(self) -> str:
+        ids = sorted(self._placed)
+        if not ids:
+            return "none"
+        return ", ".join(ids[:10]) + (f", ... ({len(ids)} in all)" if len(ids) > 10 else "")
+
     def _slot_of(self, object_id: str) -> _Slot:
         if object_id not in self._placed:
-            raise PoolError(
-                f"no object {object_id!r} in the pool (placed: {sorted(self._placed) or 'none'})"
-            )
+            raise PoolError(f"no object {object_id!r} in the pool (placed: {self._shown_ids()})")
         return self._placed[object_id][0]
 
     def _free_slot(self, obj: RealObject) -> _Slot:
-        free = [s for s in self._slots[obj.shape] if s.object_id is None]
+        free = self._free[obj.shape]
         if not free:
+            n = len(self._slots[obj.shape])
             raise PoolError(
-                f"object {obj.id!r}: all {len(self._slots[obj.shape])} {obj.shape} slots "
-                f"of the pool are in use (add more with add_obstacle_pool({obj.shape}s=...))"
+                f"object {obj.id!r}: all {n} {obj.shape} slots of the pool are in use "
+                "(the scenario's moving objects and simulator.runtime_slots per shape)"
             )
-        exact = [s for s in free if np.allclose(s.size, obj.size, rtol=0.0, atol=1e-7)]
-        return (exact or free)[0]
+        for k, s in enumerate(free):
+            if np.allclose(s.size, obj.size, rtol=0.0, atol=1e-7):
+                return free.pop(k)
+        return free.pop(0)
+
+    def _enable(self, slot: _Slot, object_id: str) -> None:
+        if slot.object_id is not None and slot.object_id != object_id:
+            self._by_geom.pop(slot.geom, None)
+        slot.object_id = object_id
+        self._by_geom[slot.geom] = object_id
+        m = self.model
+        m.geom_contype[slot.geom] = OBSTACLE_CONTYPE
+        m.geom_conaffinity[slot.geom] = OBSTACLE_CONAFFINITY
+        if slot.static is None:
+            m.body_contype[slot.body] = OBSTACLE_CONTYPE
+            m.body_conaffinity[slot.body] = OBSTACLE_CONAFFINITY
+        m.geom_rgba[slot.geom] = slot.rgba
+
+    def _disable(self, slot: _Slot) -> None:
+        m = self.model
+        m.geom_contype[slot.geom] = 0
+        m.geom_conaffinity[slot.geom] = 0
+        m.geom_rgba[slot.geom, 3] = 0.0
+        self._by_geom.pop(slot.geom, None)
+        slot.object_id = None
 
     def _pose(self, slot: _Slot, position: np.ndarray, yaw: float) -> None:
         self.data.mocap_pos[slot.mocap] = position
@@ -314,13 +474,14 @@ class ObstaclePool:
 
     def _park(self, slot: _Slot) -> None:
         m = self.model
-        m.geom_contype[slot.geom] = 0
-        m.geom_conaffinity[slot.geom] = 0
+        self._disable(slot)
         m.body_contype[slot.body] = 0
         m.body_conaffinity[slot.body] = 0
-        m.geom_rgba[slot.geom, 3] = 0.0
-        slot.object_id = None
         self._pose(slot, PARK, 0.0)
+        free = self._free[slot.shape]
+        if slot not in free:
+            free.append(slot)
+            free.sort(key=lambda s: s.geom)  # the lowest free slot first, as before
 
     def _set_body_bvh(self, slot: _Slot) -> None:
         """The body's BVH node: the geom's AABB in the body frame (= its inertial frame here)."""

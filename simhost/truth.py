@@ -3,14 +3,17 @@ pose.
 
 Only the simulator host and the report use this; the controller never sees it.
 
-- Contacts are classified by the bodies' roles: robot, floor (world body geoms), obstacle (the
-  obstacle pool's bodies, named ``pool_*``); an obstacle is named by its object id
-  (``obstacle_name(geom)``) when the pool knows it. A contact *event* is the onset of contact of a
-  body pair; the report counts events, and the monitor also counts the cycles in contact.
+- Contacts are classified by the geoms' roles: robot, obstacle (the obstacle pool's: the geoms of
+  its bodies, named ``pool_*``, and its static slots on the world body, ``pool_static_*``), floor
+  (the other world geoms); an obstacle is named by its object id (``obstacle_name(geom)``) when
+  the pool knows it. A contact *event* is the onset of contact of a body pair; the report counts
+  events, and the monitor also counts the cycles in contact.
 - A fall: the torso origin lower than ``fall_height_ratio`` of its standing height, or the torso
   tilted more than ``fall_tilt`` rad.
 - True clearance: the smallest signed distance between any robot geom and any obstacle geom
-  (mj_geomDistance, exact for MuJoCo's primitives; searched up to ``clearance_max``).
+  (mj_geomDistance, exact for MuJoCo's primitives; searched up to ``clearance_max``). Only pairs
+  whose bounding spheres come within ``clearance_max`` are asked (``clearance``), so thousands
+  of far objects cost a few vectorized operations.
 - Touchdowns: the onset of a sole's floor contact after a swing (the foot off the floor for at
   least ``min_swing`` s); recorded with the true sole pose ``settle`` s after the onset.
 """
@@ -26,6 +29,8 @@ import numpy as np
 from rt_core.config import TruthParams, default_config
 
 ROBOT, FLOOR, OBSTACLE = "robot", "floor", "obstacle"
+#: m the robot's bounding box may move before the static obstacles near it are looked up again
+NEAR_SLACK = 0.25
 
 
 @dataclass
@@ -57,19 +62,21 @@ class TruthMonitor:
                 self.role.append(OBSTACLE)
             else:
                 self.role.append(FLOOR)
+        self.geom_role = [self.role[m.geom_bodyid[g]] for g in range(m.ngeom)]
+        for g in range(m.ngeom):
+            if (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or "").startswith("pool_static_"):
+                self.geom_role[g] = OBSTACLE
         self.body_name = [
             mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}" for b in range(m.nbody)
         ]
         self.robot_geoms = np.array(
-            [
-                g
-                for g in range(m.ngeom)
-                if self.role[m.geom_bodyid[g]] == ROBOT and m.geom_contype[g] != 0
-            ]
+            [g for g in range(m.ngeom) if self.geom_role[g] == ROBOT and m.geom_contype[g] != 0],
+            dtype=int,
         )
-        self.all_obstacle_geoms = [
-            g for g in range(m.ngeom) if self.role[m.geom_bodyid[g]] == OBSTACLE
-        ]
+        self.all_obstacle_geoms = np.array(
+            [g for g in range(m.ngeom) if self.geom_role[g] == OBSTACLE], dtype=int
+        )
+        self._robot_rbound = m.geom_rbound[self.robot_geoms]
         self.refresh_obstacles()
         self.sole_site = {
             s: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{s}_sole") for s in ("r", "l")
@@ -98,16 +105,55 @@ class TruthMonitor:
         self._fromto = np.zeros(6)
 
     def refresh_obstacles(self) -> None:
-        """Re-read which obstacle geoms are active (a parked pool slot has contype 0)."""
-        self.obstacle_geoms = [
-            g for g in self.all_obstacle_geoms if self.model.geom_contype[g] != 0
-        ]
+        """Re-read which obstacle geoms are active (a free pool slot has contype 0)."""
+        m = self.model
+        g = self.all_obstacle_geoms
+        self.obstacle_geoms = g = g[m.geom_contype[g] != 0]
+        fixed = m.geom_bodyid[g] == 0  # static slots: world geoms, their positions never change
+        self._fixed, self._moving = g[fixed], g[~fixed]
+        self._fixed_rbound = m.geom_rbound[self._fixed]
+        self._moving_rbound = m.geom_rbound[self._moving]
+        self._fixed_pos: np.ndarray | None = None
+        self._near_box: tuple[np.ndarray, np.ndarray] | None = None
+        self._near_fixed = self._fixed[:0]
+
+    def _candidates(self, data: mujoco.MjData, lo: np.ndarray, hi: np.ndarray, reach: float):
+        """The obstacle geoms (and their bounding radii) whose bounding spheres come within
+        ``reach`` of the box [lo, hi]. The static slots' test is kept while the box stays within
+        NEAR_SLACK of the box it was made for (a point within reach of the box then lies within
+        reach + NEAR_SLACK of that one), so that thousands of them cost nothing most cycles."""
+        if len(self._fixed):
+            ref = self._near_box
+            if (
+                ref is None
+                or max(np.abs(lo - ref[0]).max(), np.abs(hi - ref[1]).max()) > NEAR_SLACK
+            ):
+                if self._fixed_pos is None:
+                    self._fixed_pos = data.geom_xpos[self._fixed].copy()
+                gap = np.maximum(lo - self._fixed_pos, 0.0) + np.maximum(self._fixed_pos - hi, 0.0)
+                r = reach + NEAR_SLACK + self._fixed_rbound
+                self._near_fixed = np.flatnonzero(np.einsum("ij,ij->i", gap, gap) < r * r)
+                self._near_box = (lo.copy(), hi.copy())
+        idx = self._near_fixed
+        geoms = np.concatenate([self._fixed[idx], self._moving])
+        rb = np.concatenate([self._fixed_rbound[idx], self._moving_rbound])
+        if len(geoms) == 0:
+            return geoms, rb
+        p = data.geom_xpos[geoms]
+        gap = np.maximum(lo - p, 0.0) + np.maximum(p - hi, 0.0)
+        near = np.einsum("ij,ij->i", gap, gap) < (reach + rb) ** 2
+        return geoms[near], rb[near]
 
     def _name(self, body: int, geom: int) -> str:
-        if self.role[body] == OBSTACLE and self.obstacle_name is not None:
-            name = self.obstacle_name(geom)
-            if name is not None:
-                return name
+        if self.geom_role[geom] == OBSTACLE:
+            if self.obstacle_name is not None:
+                name = self.obstacle_name(geom)
+                if name is not None:
+                    return name
+            if body == 0:  # a static slot's geom
+                return (
+                    mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, geom) or f"geom{geom}"
+                )
         return self.body_name[body]
 
     def update(self, data: mujoco.MjData, with_clearance: bool = True) -> dict:
@@ -119,7 +165,7 @@ class TruthMonitor:
         for i in range(data.ncon):
             c = data.contact[i]
             b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
-            r1, r2 = self.role[b1], self.role[b2]
+            r1, r2 = self.geom_role[c.geom1], self.geom_role[c.geom2]
             if {r1, r2} == {ROBOT, FLOOR}:
                 rb = b1 if r1 == ROBOT else b2
                 for s in ("r", "l"):
@@ -206,12 +252,33 @@ class TruthMonitor:
         }
 
     def clearance(self, data: mujoco.MjData) -> float:
-        """Smallest robot-obstacle geom distance (m), inf if none within ``clearance_max``."""
-        best = np.inf
+        """Smallest robot-obstacle geom distance (m), clearance_max if none is nearer, inf if there
+        is no obstacle.
+
+        mj_geomDistance of a pair farther than clearance_max returns clearance_max, and a pair's
+        bounding spheres (centre geom_xpos, radius geom_rbound) give the lower bound
+        |c_r - c_o| - r_r - r_o of its distance; so only pairs whose bound is below clearance_max
+        are asked, the obstacles first tested against the robot's bounding box."""
+        obs = self.obstacle_geoms
+        if len(obs) == 0:
+            return float(np.inf)
         dmax = self.params.clearance_max
-        for go in self.obstacle_geoms:
-            for gr in self.robot_geoms:
-                d = mujoco.mj_geomDistance(self.model, data, int(gr), int(go), dmax, self._fromto)
-                if d < best:
-                    best = d
+        reach = dmax + 1e-6  # the bounds' rounding must not drop a pair at dmax
+        xpos = data.geom_xpos
+        rob = self.robot_geoms
+        pr = xpos[rob]
+        lo = (pr - self._robot_rbound[:, None]).min(axis=0)
+        hi = (pr + self._robot_rbound[:, None]).max(axis=0)
+        cand, rc = self._candidates(data, lo, hi, reach)
+        if len(cand) == 0:
+            return float(dmax)
+        diff = pr[:, None, :] - xpos[cand][None, :, :]
+        bound = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff)) - self._robot_rbound[:, None] - rc
+        best = dmax
+        for i, j in zip(*np.nonzero(bound < reach)):
+            d = mujoco.mj_geomDistance(
+                self.model, data, int(rob[i]), int(cand[j]), dmax, self._fromto
+            )
+            if d < best:
+                best = d
         return float(best)

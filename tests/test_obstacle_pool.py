@@ -21,10 +21,13 @@ R_PROBE = 0.005
 DELTA = 0.002  # how far the probe penetrates (inside) or stays clear (outside)
 
 
-def build(known=(), **counts):
+def build(known=(), static=(), **counts):
     spec = mujoco.MjSpec()
     add_obstacle_pool(
-        spec, known=known, **({"boxes": 2, "cylinders": 1, "spheres": 1, "prisms": 1} | counts)
+        spec,
+        known=known,
+        static=static,
+        **({"boxes": 2, "cylinders": 1, "spheres": 1, "prisms": 1} | counts),
     )
     for name, contype, conaff in (("probe", 1, 0), ("floor_probe", 8, 4), ("foot_probe", 4, 0)):
         b = spec.worldbody.add_body(name=name, pos=[50, 50, 50])
@@ -38,7 +41,7 @@ def build(known=(), **counts):
         )
     m = spec.compile()
     d = mujoco.MjData(m)
-    return m, d, ObstaclePool(m, d)
+    return m, d, ObstaclePool(m, d, static=static)
 
 
 class Probe:
@@ -276,3 +279,55 @@ def test_pool_is_added_once_and_counts_are_checked() -> None:
     empty = mujoco.MjSpec().compile()
     with pytest.raises(PoolError, match="no obstacle pool"):
         ObstaclePool(empty, mujoco.MjData(empty))
+
+
+@pytest.mark.parametrize("shape", list(SIZES))
+def test_static_slots_hold_their_object_exactly(shape: str) -> None:
+    """A static slot (a world geom compiled at the object's pose) makes contact where the object
+    is, only once placed, and not after it is removed; it takes no mocap slot."""
+    objs = [
+        RealObject(f"s{i}", shape, size, [0.5 + 0.7 * i, -0.3 * i, 0.0], yaw=0.4 - 0.9 * i)
+        for i, size in enumerate(SIZES[shape])
+    ]
+    m, d, pool = build(static=objs)
+    probe = Probe(m, d)
+    s, n = surface_points(shape, objs[0].size)[0]
+    R = rot(objs[0].yaw)
+    just_inside = objs[0].position + R @ (s + np.asarray(n) * (R_PROBE - DELTA))
+    assert probe.touches(just_inside) == []  # not there before it appears
+    for o in objs:
+        g = pool.place(o)
+        assert m.geom_bodyid[g] == 0 and pool.object_of_geom(g) == o.id
+        check_surface(probe, o, g)
+    assert pool.capacity == {"box": 2, "cylinder": 1, "sphere": 1, "prism": 1}
+    assert all(slot.object_id is None for v in pool._slots.values() for slot in v)
+    pool.remove(objs[0].id)
+    assert probe.touches(just_inside) == []
+
+
+def test_an_object_that_is_not_its_static_slot_object_takes_a_mocap_slot() -> None:
+    box = RealObject("b", "box", (0.2, 0.2, 0.2), [1.0, 0.0, 0.0])
+    m, d, pool = build(static=[box])
+    probe = Probe(m, d)
+    g_static = pool.place(box)
+    moved = RealObject("b", "box", (0.2, 0.2, 0.2), [2.0, 0.0, 0.0])
+    g = pool.place(moved)  # the same id elsewhere: a mocap slot, the static one off
+    assert g != g_static and m.geom_bodyid[g] != 0
+    assert probe.touches([1.0, 0.0, 0.1]) == [] and probe.touches([2.0, 0.0, 0.1]) == [g]
+    assert pool.place(box) == g_static  # back where it was compiled: the static slot again
+    assert probe.touches([2.0, 0.0, 0.1]) == [] and probe.touches([1.0, 0.0, 0.1]) == [g_static]
+    pool.move("b", [3.0, 0.0, 0.0])
+    assert probe.touches([3.0, 0.0, 0.1]) == [pool.geom_of("b")] != [g_static]
+    rolling = RealObject("b", "box", (0.2, 0.2, 0.2), [1.0, 0.0, 0.0], velocity=[0.1, 0, 0])
+    assert pool.place(rolling, t=0.0) != g_static  # a moving object never takes a static slot
+
+
+def test_sync_leaves_out_what_finds_no_slot_and_says_why() -> None:
+    m, d, pool = build(boxes=1, cylinders=0, spheres=0, prisms=0)
+    a = RealObject("a", "box", (0.2, 0.2, 0.2), [0, 0, 0])
+    b = RealObject("b", "box", (0.1, 0.1, 0.1), [1, 0, 0])
+    refused = pool.sync([a, b])
+    assert set(pool.placed) == {"a"}
+    assert len(refused) == 1 and "object 'b': all 1 box slots" in refused[0]
+    assert pool.sync([a, b]) == refused  # a is unchanged, b still has no slot
+    assert pool.sync([b]) == [] and set(pool.placed) == {"b"}  # a's slot freed first

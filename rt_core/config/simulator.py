@@ -25,4 +25,5 @@ class SimulatorParams:
     control_period: float = derived("controller.period")
     truth_every: int = param(1, None, "cycles", "between ground-truth messages")
     hold_extrapolate: float = param(0, 1, "s", "servos continue the last command's rates")
+    runtime_slots: int = param(0, 4096, "", "obstacle-pool slots per shape for run-time objects")
     truth: TruthParams = param()
