@@ -45,6 +45,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "draw seeded scenes, run them in lockstep in parallel (or in the realtime group) "
         "and count how each ended; compare two campaigns",
     ),
+    "crowd": (
+        "deploy.crowd",
+        "write a crowded test world: a straight walk among hundreds to thousands of objects",
+    ),
     "certs": (
         "deploy.certs",
         "make a CA and per-role TLS certificates for a "

@@ -13,6 +13,7 @@ what is published when, and the service's rules: docs/perception.md."""
 from __future__ import annotations
 
 import argparse
+import bisect
 import logging
 import math
 import sys
@@ -24,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from perception_stub.payloads import SnapshotPayloads
 from perception_stub.requests import (
     KEY_REQUEST,
     MAX_RUNTIME_ITEMS,
@@ -42,6 +44,7 @@ from perception_stub.timeline import Timeline, TimelineError
 from rt_core import messages as msgs
 from rt_core.messages import MessageError
 from rt_core.model.ssv_model import SSV
+from rt_core.world.objects import RealObject
 from rt_core.world.pool_capacity import mocap_demand, mocap_slots, static_objects
 from rt_core.world.scenario import ScenarioError, builtin_names, load_scenario
 
@@ -92,6 +95,7 @@ class PerceptionWorld:
         )
         self.runtime_ids: set[str] = set()
         self.ssv_obstacles: dict[str, tuple[SSV, ...]] = {}
+        self._kept_for: tuple[int, tuple] = (-1, ())
 
     # ---- checks --------------------------------------------------------------------------------
 
@@ -132,19 +136,32 @@ class PerceptionWorld:
         items.sort(key=lambda o: o["id"])
         return msgs.message("obstacles", t, source=SOURCE, obstacles=items)
 
+    def _kept(self) -> tuple[list[float], list[RealObject], list[RealObject]]:
+        """For the timeline's version: the true appearance and vanishing times (sorted), the
+        objects that vanish at all and the moving ones (a world of thousands of static objects
+        is not walked at every wake-up)."""
+        tl = self.timeline
+        if self._kept_for[0] != tl.version:
+            objs = tl.objects
+            times = sorted(
+                {x for o in objs for x in (o.appear_at, o.vanish_at) if math.isfinite(x)}
+            )
+            ending = [o for o in objs if math.isfinite(o.vanish_at)]
+            moving = [o for o in objs if np.any(o.velocity != 0.0)]
+            self._kept_for = (tl.version, (times, ending, moving))
+        return self._kept_for[1]
+
     def next_change(self, t: float) -> float:
         """The earliest true or perceived appearance or vanishing strictly after t (inf if none)."""
         best = self.timeline.next_change(t)
-        for o in self.timeline.objects:
-            for x in (o.appear_at, o.vanish_at):
-                if t < x < best:
-                    best = x
-        return best
+        times = self._kept()[0]
+        k = bisect.bisect_right(times, t)
+        return min(best, times[k]) if k < len(times) else best
 
     def purge(self, t: float) -> None:
         """Forget objects no longer sensed (vanish_at + latency <= t): their ids are free again."""
         latency = self.timeline.latency
-        for o in self.timeline.objects:
+        for o in self._kept()[1]:
             if o.vanish_at + latency <= t:
                 # ending at appear_at deletes it from the timeline
                 self.timeline.end(o.id, o.appear_at)
@@ -156,8 +173,8 @@ class PerceptionWorld:
         snapshots change."""
         self.purge(t)
         changed = False
-        for o in self.timeline.objects:
-            if o.exists_at(t) and np.any(o.velocity != 0.0):
+        for o in self._kept()[2]:
+            if o.exists_at(t):
                 p = o.position_at(t)
                 if float(np.max(np.abs(p))) > WORLD_LIMIT:
                     log.warning(
@@ -411,10 +428,13 @@ class PerceptionProcess:
         self.requests = 0
         self._last_rejected_msg = -math.inf
         self._queryable = None
+        self.payloads = SnapshotPayloads(world, SOURCE)
 
     def publish(self, t: float) -> None:
-        self.node.publish(msgs.KEY_WORLD_OBJECTS, self.world.world_message(t))
-        self.node.publish(msgs.KEY_OBSTACLES, self.world.obstacles_message(t))
+        """Both snapshots at t, from the kept encodings of unchanged objects
+        (``perception_stub.payloads``: the same bytes as encoding the whole messages)."""
+        self.node.publish_payload(msgs.KEY_WORLD_OBJECTS, self.payloads.world_payload(t))
+        self.node.publish_payload(msgs.KEY_OBSTACLES, self.payloads.obstacles_payload(t))
         self.published += 1
 
     def _reject(self, err: MessageError, t: float) -> None:

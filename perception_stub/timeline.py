@@ -11,6 +11,7 @@ conservative: docs/perception.md, "What perception senses"."""
 
 from __future__ import annotations
 
+import bisect
 import math
 import zlib
 from collections.abc import Iterable, Sequence
@@ -112,6 +113,12 @@ class Timeline:
         self.target_excess = target_excess
         self._objects: dict[str, RealObject] = {}
         self._local_fits: dict[str, tuple[SSV, ...]] = {}
+        #: counts the changes of the set of objects: what is kept of it (sorted ids, change times,
+        #: the noiseless SSVs of static objects) is valid for one version
+        self.version = 0
+        self._ids: tuple[int, list[str]] = (-1, [])
+        self._times: tuple[int, list[float]] = (-1, [])
+        self._static_ssvs: dict[str, tuple[RealObject, tuple[SSV, ...]]] = {}
         for o in objects:
             self.add(o)
 
@@ -133,6 +140,7 @@ class Timeline:
         if obj.id in self._objects:
             raise TimelineError(f"object {obj.id!r} is already on the timeline")
         self._objects[obj.id] = obj
+        self.version += 1
         if obj.ssv is None or not self.use_hand_made:
             self._local_fits[obj.id] = fit_local(
                 obj.shape, obj.size, self.max_ssvs, self.target_excess
@@ -146,8 +154,20 @@ class Timeline:
         if t <= obj.appear_at:
             del self._objects[object_id]
             self._local_fits.pop(object_id, None)
+            self._static_ssvs.pop(object_id, None)
+            self.version += 1
         elif t < obj.vanish_at:
             self._objects[object_id] = replace(obj, vanish_at=float(t))
+            self.version += 1
+
+    def get(self, object_id: str) -> RealObject | None:
+        return self._objects.get(object_id)
+
+    def sorted_ids(self) -> list[str]:
+        """Every object's id, sorted (kept for the version)."""
+        if self._ids[0] != self.version:
+            self._ids = (self.version, sorted(self._objects))
+        return self._ids[1]
 
     # ---- the world ------------------------------------------------------------------------------
 
@@ -167,11 +187,20 @@ class Timeline:
         """The noiseless SSVs of an object at world time t: hand-made ones moved by v
         (t - appear_at), or its local fit placed at its pose at t."""
         obj = self._objects[object_id]
+        static = not np.any(obj.velocity != 0.0)
+        if static:  # the same at every t: built once per object
+            kept = self._static_ssvs.get(object_id)
+            if kept is not None and kept[0] is obj:
+                return kept[1]
         if obj.id not in self._local_fits:
             shift = obj.velocity * (t - obj.appear_at)
-            return tuple(SSV(s.kind, s.points + shift, s.radius) for s in obj.ssv or ())
-        R, p = obj.rotation, obj.position_at(t)
-        return tuple(s.transformed(R, p) for s in self._local_fits[obj.id])
+            out = tuple(SSV(s.kind, s.points + shift, s.radius) for s in obj.ssv or ())
+        else:
+            R, p = obj.rotation, obj.position_at(t)
+            out = tuple(s.transformed(R, p) for s in self._local_fits[obj.id])
+        if static:
+            self._static_ssvs[object_id] = (obj, out)
+        return out
 
     def _noisy(self, object_id: str, stamp: float, ssvs: tuple[SSV, ...]) -> tuple[SSV, ...]:
         if self.noise_std == 0.0:
@@ -192,14 +221,16 @@ class Timeline:
         that time, with noise (sorted by id)."""
         stamp = t - self.latency
         sensed = []
-        for oid, obj in sorted(self._objects.items()):
-            if not obj.exists_at(stamp):
-                continue
-            src = "fit" if oid in self._local_fits else "hand"
-            sensed.append(
-                SensedObstacle(oid, self._noisy(oid, stamp, self.true_ssvs(oid, stamp)), stamp, src)
-            )
+        for oid in self.sorted_ids():
+            if self._objects[oid].exists_at(stamp):
+                sensed.append(self.sensed(oid, stamp))
         return Snapshot(float(t), tuple(sensed))
+
+    def sensed(self, object_id: str, stamp: float) -> SensedObstacle:
+        """One object as perception reports it for the world at ``stamp`` (it must exist then)."""
+        src = "fit" if object_id in self._local_fits else "hand"
+        ssvs = self._noisy(object_id, stamp, self.true_ssvs(object_id, stamp))
+        return SensedObstacle(object_id, ssvs, stamp, src)
 
     def events(self, t0: float, t1: float) -> list[Event]:
         """Changes perception sees in (t0, t1]: appearances and vanishings at their (delayed) times,
@@ -222,18 +253,21 @@ class Timeline:
 
     def next_change(self, t: float) -> float:
         """The earliest perceived appearance or vanishing strictly after t (inf if none)."""
-        times = [
-            x + self.latency for o in self._objects.values() for x in (o.appear_at, o.vanish_at)
-        ]
-        later = [x for x in times if x > t]
-        return min(later) if later else math.inf
+        times = self._change_times()
+        k = bisect.bisect_right(times, t)
+        return times[k] if k < len(times) else math.inf
 
     def change_times(self) -> list[float]:
         """Every finite perceived appearance and vanishing time, sorted, without repeats."""
-        times = {
-            x + self.latency for o in self._objects.values() for x in (o.appear_at, o.vanish_at)
-        }
-        return sorted(x for x in times if math.isfinite(x))
+        return list(self._change_times())
+
+    def _change_times(self) -> list[float]:
+        if self._times[0] != self.version:
+            times = {
+                x + self.latency for o in self._objects.values() for x in (o.appear_at, o.vanish_at)
+            }
+            self._times = (self.version, sorted(x for x in times if math.isfinite(x)))
+        return self._times[1]
 
 
 def sensed_ssvs(snapshot: Snapshot) -> dict[str, Sequence[SSV]]:

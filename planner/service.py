@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner.corridor import Corridor
 from planner.obstacle_boxes import ObstacleSet
 from planner.ssta import SSTA, AdaptedSwing, SSTALimits, SSTAResult
 from rt_core.config import PatternParams, PlannerParams, default_config
@@ -113,6 +114,13 @@ class StepPlanner:
             ),
             horizon,
         )
+        #: the obstacles the feet can meet (``planner.corridor``); None: every obstacle counts
+        self.corridor = (
+            Corridor(self.ssta.path, self.ssta.goal, self.ssta.limits.foothold_margin)
+            if self.ssta.applicable
+            else None
+        )
+        self.obstacles_given = 0  #: obstacles in the last set, before the corridor's choice
         self._obstacles = ObstacleSet()
         self._planned_obstacles = ObstacleSet()
         self._result: SSTAResult = self.ssta.nominal()
@@ -130,10 +138,19 @@ class StepPlanner:
     def set_obstacles(self, obstacles: Mapping[str, Sequence[SSV]]) -> None:
         """Replace the obstacle set (id -> world-frame SSVs); ObstacleInputError names bad input.
 
+        Only the obstacles the feet can meet are kept (``planner.corridor``: the others never
+        change a decision, and a world of thousands then costs the SSTA what its path's costs).
         Takes effect for the steps not yet planned, at the next query.
         """
         t = time.perf_counter()
-        self._obstacles = ObstacleSet(obstacles)
+        kept = obstacles
+        if self.corridor is not None:
+            try:
+                kept = self.corridor.keep(obstacles)
+            except (TypeError, AttributeError, ValueError, IndexError):
+                kept = obstacles  # malformed: ObstacleSet says what is wrong
+        self._obstacles = ObstacleSet(kept)
+        self.obstacles_given = len(obstacles)
         self._pending_time += time.perf_counter() - t
 
     @property

@@ -163,6 +163,13 @@ class GroupNode:
             pub = self._publishers[key] = self.session.declare_publisher(key)
         pub.put(msgs.encode(msg, key))
 
+    def publish_payload(self, key: str, payload: bytes) -> None:
+        """Put a payload already encoded and checked (``messages.encode_items``) on ``key``."""
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self._publishers[key] = self.session.declare_publisher(key)
+        pub.put(payload)
+
     def receive(self, sub, key: str) -> list:
         """Every pending sample of ``sub`` decoded; malformed ones are counted, logged, left out."""
         out = []

@@ -587,6 +587,9 @@ class FakeNode:
         msgs.encode(msg, key)  # every publication is valid on its channel
         self.published.append((self.clock.t, key, msg))
 
+    def publish_payload(self, key: str, payload: bytes) -> None:
+        self.published.append((self.clock.t, key, msgs.decode(payload, key)))  # valid, decoded
+
 
 def test_loop_publishes_on_the_rate_grid_at_each_change_and_sleeps_between() -> None:
     import tomllib

@@ -25,6 +25,8 @@ from __future__ import annotations
 from rt_core.messages.codec import (
     decode,
     encode,
+    encode_item,
+    encode_items,
     message,
     to_jsonable,
     unpack,
@@ -134,6 +136,8 @@ __all__ = [
     "decode",
     "distance_for_message",
     "encode",
+    "encode_item",
+    "encode_items",
     "json_schema",
     "max_bytes_for_key",
     "message",

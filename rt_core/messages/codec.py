@@ -308,6 +308,52 @@ def encode(msg: Mapping, key: str | None = None, *, check: bool = True) -> bytes
     return data
 
 
+def encode_item(msg: Mapping, key: str, field: str) -> bytes:
+    """The bytes ``encode(msg, key)`` writes for the one item of the list ``msg[field]``
+    (``msg`` is validated): a sender that repeats an unchanged item keeps them (``encode_items``).
+    """
+    out = validate(msg, key)
+    items = out.get(field) if type(out) is dict else None
+    if not isinstance(items, list) or len(items) != 1:
+        raise ValueError(f"encode_item: {field!r} must be a list of one item")
+    return msgpack.packb(_plain(items[0]), use_bin_type=True)
+
+
+def encode_items(
+    head: Mapping, key: str, field: str, items: list[bytes], count: int | None = None
+) -> bytes:
+    """``encode`` of ``head`` with its list ``field`` (given empty, the last field of the schema's
+    order) holding the items whose encodings are ``items`` (``encode_item``), byte for byte as
+    ``encode`` would write the whole message. The head and the payload's size are checked; the
+    items are not validated again, so the caller answers for every check across items (ids
+    unique, ...). ``count``: the number of items when ``items`` joins several into one (their
+    bytes are concatenated anyway).
+
+    msgpack writes a list as its length and then each item's encoding in turn, so the payload is
+    the head's with its empty list's header replaced by the full list's header and the items."""
+    if head.get(field) != []:
+        raise ValueError(f"encode_items: {field!r} must be given as an empty list")
+    out = validate(head, key)
+    if type(out) is not dict or next(reversed(out)) != field:
+        raise ValueError(f"encode_items: {field!r} must be the last field of {key}'s schema")
+    data = msgpack.packb(_plain(out), use_bin_type=True)
+    n = len(items) if count is None else count
+    if n < 16:
+        size = bytes((0x90 | n,))
+    elif n < 1 << 16:
+        size = b"\xdc" + n.to_bytes(2, "big")
+    else:
+        size = b"\xdd" + n.to_bytes(4, "big")
+    data = data[:-1] + size + b"".join(items)
+    if len(data) > max_bytes_for_key(key):
+        raise MessageError(
+            "too_large",
+            f"payload of {len(data)} bytes exceeds the limit of {max_bytes_for_key(key)}",
+            key,
+        )
+    return data
+
+
 def to_jsonable(obj: Any) -> Any:
     """The message as JSON-ready values: numpy arrays and tuples as lists, None-valued map entries
     dropped."""

@@ -20,9 +20,11 @@ def ssv_part(ssv: SSV) -> dict:
 
 
 def obstacle_ssvs(msg: Mapping) -> dict[str, list[SSV]]:
-    """Obstacle id -> its SSVs, from a validated obstacles message."""
+    """Obstacle id -> its SSVs, from a validated obstacles message (its parts' types, points and
+    radii are checked already: ``SSV.validated``)."""
+    make = SSV.validated
     return {
-        o["id"]: [SSV(p["type"], p["points"], p["radius"]) for p in o["parts"]]
+        o["id"]: [make(p["type"], p["points"], p["radius"]) for p in o["parts"]]
         for o in msg["obstacles"]
     }
 

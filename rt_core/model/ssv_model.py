@@ -60,6 +60,19 @@ class SSV:
         pts.setflags(write=False)
         object.__setattr__(self, "points", pts)
 
+    @classmethod
+    def validated(cls, kind: str, points: np.ndarray, radius: float) -> SSV:
+        """An SSV of values a message schema has already checked (a known kind, a float64 array
+        of its number of points by 3, finite, a finite radius >= 0), without checking them
+        again: the checks of ``__post_init__`` cost most of building a 5,000-obstacle
+        snapshot's SSVs. ``points`` becomes read-only and is kept, not copied."""
+        s = object.__new__(cls)
+        points.setflags(write=False)
+        object.__setattr__(s, "kind", kind)
+        object.__setattr__(s, "points", points)
+        object.__setattr__(s, "radius", radius)
+        return s
+
     def transformed(self, rotation: np.ndarray, translation: np.ndarray) -> SSV:
         """The same SSV with its core points mapped by p -> R p + t."""
         return SSV(self.kind, self.points @ np.asarray(rotation).T + translation, self.radius)

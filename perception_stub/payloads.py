@@ -1,0 +1,142 @@
+"""The perception process's two snapshots as payloads, from the encodings of unchanged objects.
+
+Perception repeats the whole world at 20 Hz (``lola/world/objects`` for the simulator host,
+``lola/env/obstacles`` for the controller and planner). Building and validating every object's
+message item anew cost about 60 ms per publication with 1,000 objects and 450 ms with 5,000
+(docs/world.md). Here each object's item is validated and encoded once and its bytes kept while
+the object (the same ``RealObject``: the timeline replaces an object it changes) stays the same:
+
+- ``lola/world/objects``: the item of a static object does not depend on t;
+- ``lola/env/obstacles``: the item of a static object without sensing noise differs from one
+  publication to the next only in its ``stamp``, its last field: the bytes before it are kept and
+  the stamp's nine bytes (a msgpack float64) appended.
+
+Moving objects and noisy SSVs are encoded anew each time. ``encode_items`` assembles the payload
+byte for byte as ``messages.encode`` would write the whole message (``tests/test_crowd.py``
+compares them), so receivers see no difference. What the items' checks across the list ask
+(unique ids) holds by construction: the timeline's ids are unique and an SSV obstacle's id is
+never a timeline object's (``PerceptionWorld``)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import msgpack
+import numpy as np
+
+from rt_core import messages as msgs
+from rt_core.world.pool_capacity import is_static
+
+if TYPE_CHECKING:
+    from perception_stub.main import PerceptionWorld
+
+STAMP_BYTES = 9  #: a msgpack float64: 0xcb and eight bytes
+
+
+class _Plan:
+    """The timeline of one version as arrays: sorted ids, objects, lifetimes, and the kept bytes
+    of each object's items (None: not kept)."""
+
+    def __init__(self, timeline, old: _Plan | None) -> None:
+        self.version = timeline.version
+        self.ids = list(timeline.sorted_ids())
+        self.id_array = np.array(self.ids, dtype=str)
+        self.objs = [timeline.get(i) for i in self.ids]
+        self.appear = np.array([o.appear_at for o in self.objs], dtype=float)
+        self.vanish = np.array([o.vanish_at for o in self.objs], dtype=float)
+        self.world = np.full(len(self.ids), None, dtype=object)
+        self.sensed = np.full(len(self.ids), None, dtype=object)
+        if old is not None:  # keep what is still valid: the same object under the same id
+            where = {oid: k for k, oid in enumerate(old.ids)}
+            for k, (oid, o) in enumerate(zip(self.ids, self.objs)):
+                j = where.get(oid)
+                if j is not None and old.objs[j] is o:
+                    self.world[k], self.sensed[k] = old.world[j], old.sensed[j]
+
+
+class SnapshotPayloads:
+    """Builds the payloads of a ``PerceptionWorld``'s snapshots, keeping unchanged items."""
+
+    def __init__(self, world: PerceptionWorld, source: str) -> None:
+        self.world = world
+        self.source = source
+        self._plan: _Plan | None = None
+        self._ssv_items: dict[str, tuple[object, bytes]] = {}
+        self.encoded = 0  #: items encoded anew (the rest came from the kept bytes)
+
+    def _current(self) -> _Plan:
+        tl = self.world.timeline
+        if self._plan is None or self._plan.version != tl.version:
+            self._plan = _Plan(tl, self._plan)
+        return self._plan
+
+    def world_payload(self, t: float) -> bytes:
+        """The ``lola/world/objects`` payload at group time t."""
+        plan = self._current()
+        idx = np.flatnonzero((plan.appear <= t) & (t < plan.vanish))
+        items = plan.world[idx]
+        for j in np.flatnonzero(np.equal(items, None)):
+            k = idx[j]
+            o = plan.objs[k]
+            head = msgs.message("world_objects", t, source=self.source, objects=[])
+            head["objects"] = [o.to_message(t)]
+            items[j] = msgs.encode_item(head, msgs.KEY_WORLD_OBJECTS, "objects")
+            self.encoded += 1
+            if is_static(o):
+                plan.world[k] = items[j]
+        head = msgs.message("world_objects", t, source=self.source, objects=[])
+        return msgs.encode_items(head, msgs.KEY_WORLD_OBJECTS, "objects", items.tolist())
+
+    def _encode(self, item: dict, t: float) -> bytes:
+        """The bytes of one obstacles item without its stamp's nine."""
+        head = msgs.message("obstacles", t, source=self.source, obstacles=[item])
+        b = msgs.encode_item(head, msgs.KEY_OBSTACLES, "obstacles")
+        self.encoded += 1
+        stamp = msgpack.packb(float(item["stamp"]))
+        if len(stamp) != STAMP_BYTES or not b.endswith(stamp):
+            raise AssertionError("an obstacles item must end with its stamp")  # the schema's order
+        return b[:-STAMP_BYTES]
+
+    def obstacles_payload(self, t: float) -> bytes:
+        """The ``lola/env/obstacles`` payload at group time t: the timeline's objects as sensed
+        at t - latency, and the SSV obstacles stamped t, sorted by id."""
+        w, tl = self.world, self.world.timeline
+        plan = self._current()
+        stamp = t - tl.latency
+        s_stamp, s_now = msgpack.packb(float(stamp)), msgpack.packb(float(t))
+        idx = np.flatnonzero((plan.appear <= stamp) & (stamp < plan.vanish))
+        items = plan.sensed[idx]
+        noiseless = tl.noise_std == 0.0
+        for j in np.flatnonzero(np.equal(items, None)):
+            k = idx[j]
+            o, oid = plan.objs[k], plan.ids[k]
+            items[j] = self._encode(tl.sensed(oid, stamp).to_message(), t)
+            if noiseless and is_static(o):
+                plan.sensed[k] = items[j]
+        head = msgs.message("obstacles", t, source=self.source, obstacles=[])
+        if not w.ssv_obstacles:
+            body = [s_stamp.join(items.tolist()) + s_stamp] if len(items) else []
+            return msgs.encode_items(head, msgs.KEY_OBSTACLES, "obstacles", body, len(items))
+        given = []
+        for oid in sorted(w.ssv_obstacles):
+            parts = w.ssv_obstacles[oid]
+            k = self._ssv_items.get(oid)
+            if k is None or k[0] is not parts:
+                item = {"id": oid, "parts": [msgs.ssv_part(p) for p in parts], "stamp": t}
+                k = self._ssv_items[oid] = (parts, self._encode(item, t))
+            given.append((oid, k[1] + s_now))
+        if len(self._ssv_items) > len(given):
+            self._ssv_items = {i: k for i, k in self._ssv_items.items() if i in w.ssv_obstacles}
+        # each SSV obstacle where its id falls among the sensed ones (ids are distinct)
+        at = np.searchsorted(plan.id_array[idx], [oid for oid, _ in given]).tolist()
+        body, a = [], 0
+        for b, (_, g) in zip(at, given):
+            if b > a:
+                body.append(s_stamp.join(items[a:b].tolist()) + s_stamp)
+            body.append(g)
+            a = b
+        if len(items) > a:
+            body.append(s_stamp.join(items[a:].tolist()) + s_stamp)
+        return msgs.encode_items(
+            head, msgs.KEY_OBSTACLES, "obstacles", body, len(items) + len(given)
+        )
