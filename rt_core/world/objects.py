@@ -243,22 +243,40 @@ class RealObject:
 
     @classmethod
     def from_message(cls, item: Mapping, t: float) -> RealObject:
-        """An object from a ``lola/world/objects`` item stamped t: it counts as appearing at t, at
-        the item's position, and moves on with the item's velocity."""
+        """An object from an item of a validated ``lola/world/objects`` snapshot stamped t: it
+        counts as appearing at t, at the item's position, and moves on with the item's velocity.
+
+        The schema has checked what ``__post_init__`` checks (shape, size count and sign, finite
+        position, velocity and yaw), so the object is built without checking again: 5,000 of them
+        cost about 60 ms through ``__init__``."""
         ssv = item.get("ssv")
         velocity = item.get("velocity")
-        return cls(
-            id=item["id"],
-            shape=item["shape"],
-            size=tuple(float(s) for s in item["size"]),
-            position=item["position"],
-            yaw=float(item.get("yaw") or 0.0),
-            appear_at=max(0.0, float(t)),
-            velocity=(0.0, 0.0, 0.0) if velocity is None else velocity,
-            ssv=None
-            if not ssv
-            else tuple(SSV(p["type"], p["points"], float(p["radius"])) for p in ssv),
-        )
+        position = np.array(item["position"], dtype=float)
+        position.setflags(write=False)
+        v = np.zeros(3) if velocity is None else np.array(velocity, dtype=float)
+        v.setflags(write=False)
+        obj = object.__new__(cls)
+        for name, value in (
+            ("id", item["id"]),
+            ("shape", item["shape"]),
+            ("size", tuple(float(s) for s in item["size"])),
+            ("position", position),
+            ("yaw", float(item.get("yaw") or 0.0)),
+            ("appear_at", max(0.0, float(t))),
+            ("vanish_at", math.inf),
+            ("velocity", v),
+            (
+                "ssv",
+                None
+                if not ssv
+                else tuple(
+                    SSV.validated(p["type"], np.array(p["points"], dtype=float), float(p["radius"]))
+                    for p in ssv
+                ),
+            ),
+        ):
+            object.__setattr__(obj, name, value)
+        return obj
 
 
 # ---- exact signed distances in the local frame ---------------------------------------------------
