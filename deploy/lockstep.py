@@ -12,6 +12,8 @@ time (compute times are measured and recorded but never fed back).
 
 from __future__ import annotations
 
+import bisect
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -118,6 +120,10 @@ class LockstepRun:
         self._next_plan = 0
         self._plan_state: CoMState | None = None  # the CoM state the last plan started from
         self._objects_on = None
+        self._objects_next = -math.inf
+        self._change_times = sorted(
+            {x for o in opts.scenario.objects for x in (o.appear_at, o.vanish_at)} - {math.inf}
+        )
         self.timeline = Timeline.from_scenario(opts.scenario)
         self._sensed: tuple | None = None
         self._obstacle_ssvs: list = []
@@ -197,6 +203,13 @@ class LockstepRun:
         self._write(msgs.KEY_OBSTACLES, {"source": "perception", **snap.message_fields()}, t)
 
     def _sync_objects(self, t: float) -> None:
+        # the set can change only at an appearance or vanishing: a crowded world is not walked
+        # every cycle
+        if self._objects_on is not None and t < self._objects_next:
+            return
+        times = self._change_times
+        k = bisect.bisect_right(times, t)
+        self._objects_next = times[k] if k < len(times) else math.inf
         objs = tuple(o for o in self.opts.scenario.objects if o.exists_at(t))
         ids = tuple(o.id for o in objs)
         if ids != self._objects_on:

@@ -1,7 +1,9 @@
-"""The group's processes as /proc shows them: children, the module each runs, resident memory."""
+"""The group's processes as /proc shows them: children, the module each runs, resident memory,
+CPU time."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 
@@ -49,5 +51,25 @@ def sample_group(launcher_pid: int) -> dict[str, float]:
         rss = rss_mb(pid)
         if rss is not None:
             out[process_module(pid)] = rss
+        todo += child_pids(pid)
+    return out
+
+
+def cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time (s) the process has used; None when it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def group_processes(launcher_pid: int) -> dict[int, str]:
+    """Every live descendant of the launcher: pid -> module name."""
+    out: dict[int, str] = {}
+    todo = child_pids(launcher_pid)
+    while todo:
+        pid = todo.pop()
+        out[pid] = process_module(pid)
         todo += child_pids(pid)
     return out

@@ -59,6 +59,8 @@ STAGES = ("bus_read", "control", "bus_write", "publish")
 # s of the period that must be left to decode a frame or apply an obstacle
 HOUSEKEEPING_BUDGET = 0.7e-3
 ALIVE_EVERY = 50  # cycles between "alive" frames to the bridge (its heartbeat follows the loop's)
+#: ns before the first deadline the obstacles arrived since the start stop being applied
+PRELOAD_MARGIN_NS = 30_000_000
 # s after losing the bridge at the latest, the controller ends (standing by then)
 BRIDGE_LOST_END_S = 5.0
 
@@ -156,6 +158,16 @@ class BridgeLink:
                 return self.start_msg
             time.sleep(0.005)
         return None
+
+    def preload(self, until_ns: int, stop, apply_obstacle) -> None:
+        """Between the start message and the first cycle: decode the frames and apply the obstacle
+        changes that arrive until ``until_ns`` (monotonic). Perception publishes from the start
+        message on, 0.5 s before the first deadline; a crowded world's first snapshot applied in
+        the loop's slack would take hundreds of cycles, each of which rebuilds the distance
+        engine's obstacle order (docs/world.md)."""
+        while time.monotonic_ns() < until_ns and not stop() and not self.end.peer_gone:
+            self.housekeeping(lambda: (until_ns - time.monotonic_ns()) * 1e-9, apply_obstacle)
+            time.sleep(0.002)
 
     def close(self, state: str, detail: str) -> None:
         """Hand the bridge the final state and wait for it to publish it and end."""
@@ -446,6 +458,8 @@ class ControllerProcess:
             loop = PeriodicLoop(self.dt, stages=STAGES)
             period_ns = int(round(self.dt * 1e9))
             first = time.monotonic_ns() + int(max(0.0, self.t0_wall - time.time()) * 1e9)
+            link.preload(first - PRELOAD_MARGIN_NS, self._stopping, self._apply_obstacle)
+            self.ctrl.rca.engine.evaluate(self.q0)  # the obstacles' order built before the loop
 
             def cycle(ctx) -> None:
                 if self._stopping() or self.failed:
