@@ -35,6 +35,10 @@ from rt_core.rt_loop import cpu_resume_latency, set_cpu_resume_latency
 
 STARTUP_TIMEOUT = 90.0  # s: importing MuJoCo and pinocchio on a loaded 2-core machine takes a while
 START_DELAY = 0.5  # s between the start message and group time 0
+#: s per scenario object the start message comes earlier than that: perception publishes from it
+#: on, and the controller applies the first snapshot's obstacles before its first cycle (about
+#: 0.2 ms each; 5,000 objects: 2.5 s; docs/world.md)
+START_DELAY_PER_OBJECT = 0.5e-3
 STOP_GRACE = 5.0  # s
 HEARTBEAT_TIMEOUT = 5.0  # s
 # s: longest wait for the controller to stand after a planner or perception failure
@@ -106,6 +110,12 @@ class LaunchOptions:
     config: Config | None = None
     plant: str = "realistic"  # the simulated plant's profile and seed (simhost.plant)
     plant_seed: int = 0
+    objects: int = 0  # the scenario's real objects (the start's delay grows with them)
+
+    @property
+    def start_delay(self) -> float:
+        """s between the start message and group time 0."""
+        return max(START_DELAY, START_DELAY_PER_OBJECT * self.objects)
 
 
 def child_env() -> dict[str, str]:
@@ -471,7 +481,7 @@ class Launcher:
                 machine=o.machine,
             )
             self.node.publish(msgs.KEY_RUN_INFO, self._run_info)
-            t0 = time.time() + START_DELAY
+            t0 = time.time() + o.start_delay
             start = msgs.message("start", 0.0, t0_wall=t0, mode=o.mode, duration=o.duration)
             self.node.t0_wall = t0
             while not all(c.state == "running" for c in self.children):

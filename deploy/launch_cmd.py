@@ -272,6 +272,7 @@ def run_group(
             config=config,
             plant=plant.profile,
             plant_seed=plant.seed,
+            objects=len(scenario.objects),
         )
     )
     t0 = time.monotonic()

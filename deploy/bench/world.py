@@ -9,6 +9,8 @@ reach of the feet, the rest beside the path) with the given numbers of objects.
   cycle: two physics steps, the moving objects' poses and the ground truth with its clearance),
   and, for comparison, ``mj_step`` with every object in a mocap slot of its own (the pool's
   former layout; ``None`` where MuJoCo's arena cannot hold it);
+- *planner* (in this process): the plan time of every step of the walk, the obstacle snapshot
+  set before each plan, with the corridor (``planner.corridor``) and with every obstacle;
 - *group*: ``lola launch SCENE --mode realtime`` per scene, the CPU time of every process of the
   group read from ``/proc/PID/stat`` every ``--sample`` s; a process's share of one core is its
   CPU time over the walk (from 2 s after the controller's loop starts, seen as its CPU rate rising
@@ -126,6 +128,41 @@ def physics(n: int, seed: int = 0, cycles: int = 1500) -> dict[str, Any]:
     return out
 
 
+def planner(n: int, seed: int = 0) -> dict[str, Any]:
+    """Plan time per step of the crowd walk with ``n`` objects, the obstacle snapshot set before
+    every plan (the planner process sets each one it receives): with the corridor, and with every
+    obstacle (``StepPlanner.corridor = None``, the former planner)."""
+    from perception_stub.timeline import Timeline
+    from planner.service import StepPlanner
+    from rt_core.walking.pattern import CoMState
+    from rt_core.walking.step_sequence import walk_command_from_spec
+
+    sc = crowd_scenario(n, seed)
+    snap = {o.id: list(o.ssvs) for o in Timeline.from_scenario(sc).snapshot(0.0).obstacles}
+    out: dict[str, Any] = {"objects": n}
+    for name, corridor in (("corridor", True), ("every", False)):
+        sp = StepPlanner(walk_command_from_spec(sc.walk))
+        if not corridor:
+            sp.corridor = None
+        times, state, i = [], None, 0
+        while True:
+            sp.set_obstacles(snap)
+            if i >= sp.n_plans:
+                break
+            res = sp.plan(i, state)
+            times.append(res.plan_time)
+            state = CoMState.of_plan_end(res.plan)
+            i += 1
+        ms = np.asarray(times) * 1e3
+        out[name] = {
+            "plans": len(times),
+            "p50_ms": float(np.percentile(ms, 50)),
+            "p99_ms": float(np.percentile(ms, 99)),
+            "kept": len(sp.obstacles),
+        }
+    return out
+
+
 def _rates(samples: list[tuple[float, dict[int, tuple[str, float]]]], pid: int) -> list[float]:
     rates = []
     for (ta, a), (tb, b) in zip(samples, samples[1:]):
@@ -214,6 +251,16 @@ def _print(results: dict[str, Any]) -> None:
                 f" {r['host_step_us']['p50']:>8.0f} / {r['host_step_us']['p99']:<5.0f}"
                 f" {mocap:>16}  {r['build_s']:.2f} s"
             )
+    plans = results.get("planner") or []
+    if plans:
+        print("\nplanner, in one process (ms per plan, p50 / p99; obstacles planned with):")
+        print(f"{'objects':>8} {'corridor':>22} {'every obstacle':>22}")
+        for r in plans:
+            cells = [
+                f"{r[k]['p50_ms']:.1f} / {r[k]['p99_ms']:.1f} ({r[k]['kept']})"
+                for k in ("corridor", "every")
+            ]
+            print(f"{r['objects']:>8} {cells[0]:>22} {cells[1]:>22}")
     runs = results.get("group") or []
     if runs:
         print("\ngroup, realtime (CPU as % of one core over the walk):")
@@ -252,7 +299,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="seed of the crowd scenes (default 0)")
     only = p.add_mutually_exclusive_group()
     only.add_argument("--physics-only", action="store_true", help="no group runs")
-    only.add_argument("--group-only", action="store_true", help="no physics timing")
+    only.add_argument("--group-only", action="store_true", help="no physics or planner timing")
     p.add_argument("--sample", type=float, default=0.5, help="s between CPU samples (0.5)")
     p.add_argument("--out", type=Path, default=None, help="directory for scenes and recordings")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
@@ -268,6 +315,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     }
     if not args.group_only:
         results["physics"] = [physics(n, args.seed) for n in counts]
+        results["planner"] = [planner(n, args.seed) for n in counts]
     if not args.physics_only:
         work = args.out or Path(tempfile.mkdtemp(prefix="lola-bench-world-"))
         work.mkdir(parents=True, exist_ok=True)
