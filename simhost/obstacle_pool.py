@@ -89,13 +89,22 @@ def _primitive(geom, shape: str, size: Sequence[float]) -> None:
 
 
 def _add_static(spec: mujoco.MjSpec, obj: RealObject, rgba: Sequence[float]) -> None:
-    """A world geom for a static object, at its pose, disabled (bits 0, transparent)."""
+    """A world geom for a static object, at its pose, transparent. It is compiled with the
+    obstacle bits and disabled by ``ObstaclePool`` afterwards: one compiled without bits is left
+    out of the world body's BVH, and then, with a floor plane in the world body, an enabled one
+    made no contact at all (MuJoCo 4.2; without the plane 5,000 of them cost mj_collision
+    99 us instead of 3 us)."""
     if not is_static(obj):
         raise PoolError(f"object {obj.id!r} moves: it needs a mocap slot, not a static one")
     name = static_name(obj.id)
     if spec.geom(name) is not None:
         raise PoolError(f"the spec already has a geom {name!r}: add each object once")
-    geom = spec.worldbody.add_geom(name=name, type=_GEOM_TYPE[obj.shape], contype=0, conaffinity=0)
+    geom = spec.worldbody.add_geom(
+        name=name,
+        type=_GEOM_TYPE[obj.shape],
+        contype=OBSTACLE_CONTYPE,
+        conaffinity=OBSTACLE_CONAFFINITY,
+    )
     geom.rgba = [rgba[0], rgba[1], rgba[2], 0.0]
     R = obj.rotation
     if obj.shape == "prism":

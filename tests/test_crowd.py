@@ -208,3 +208,18 @@ def test_the_truth_clearance_equals_the_loop_over_every_pair(q0) -> None:
             for r in tr.robot_geoms
         )
         assert tr.clearance(d) == every, k
+
+
+def test_the_robot_touches_a_static_slot_in_the_simulated_world(q0) -> None:
+    """The simulated world's floor plane shares the world body with the static slots: a slot
+    compiled without contact bits and enabled later made no contact there (MuJoCo 4.2)."""
+    box = RealObject("box", "box", (0.4, 0.6, 0.3), [0.05, 0.0, 0.0], appear_at=1.0)
+    host = SimHost(q0, known_objects=(box,))
+    assert host.sim.model.geom_bodyid[host.pool._static["box"].geom] == 0
+    m, d = host.sim.model, host.sim.data
+    mujoco.mj_forward(m, d)
+    assert host.truth.update(d)["contacts"] == []  # not there before it appears
+    host.set_objects([box.at(1.0)])
+    mujoco.mj_forward(m, d)
+    contacts = host.truth.update(d)["contacts"]
+    assert contacts and all("box" in pair for pair in contacts)

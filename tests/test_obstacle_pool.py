@@ -1,8 +1,9 @@
 """The MuJoCo obstacle pool, with the simulator's own contact detection as the reference.
 
-A tiny model of our own: the pool plus small free probe bodies (a sphere with the robot's contact
-bit, and a sphere with the floor's bits). A probe is put just inside or just outside a surface
-point computed here from the shape's definition, and ``mj_forward`` + ``data.contact`` must agree.
+A tiny model of our own: a floor plane as the simulated world's, the pool, and small free probe
+bodies (a sphere with the robot's contact bit, and a sphere with the floor's bits). A probe is put
+just inside or just outside a surface point computed here from the shape's definition, and
+``mj_forward`` + ``data.contact`` must agree.
 """
 
 from __future__ import annotations
@@ -23,6 +24,11 @@ DELTA = 0.002  # how far the probe penetrates (inside) or stays clear (outside)
 
 def build(known=(), static=(), **counts):
     spec = mujoco.MjSpec()
+    floor = spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1])
+    floor.contype, floor.conaffinity = (
+        8,
+        4,
+    )  # the simulated world's floor: static slots share its body
     add_obstacle_pool(
         spec,
         known=known,
