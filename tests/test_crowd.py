@@ -223,3 +223,51 @@ def test_the_robot_touches_a_static_slot_in_the_simulated_world(q0) -> None:
     mujoco.mj_forward(m, d)
     contacts = host.truth.update(d)["contacts"]
     assert contacts and all("box" in pair for pair in contacts)
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, dict):
+        return isinstance(b, dict) and list(a) == list(b) and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list):
+        return isinstance(b, list) and len(a) == len(b) and all(map(_same, a, b))
+    if isinstance(a, np.ndarray):
+        return isinstance(b, np.ndarray) and a.dtype == b.dtype and np.array_equal(a, b)
+    return type(a) is type(b) and a == b
+
+
+def test_a_repeated_snapshot_decodes_as_in_full() -> None:
+    from rt_core.messages import codec, repeats
+
+    w = PerceptionWorld(Timeline(list(crowd_scenario(80, seed=2).objects), latency=0.1))
+    w.ssv_obstacles["zz"] = (SSV("point", np.array([[1.0, 2.0, 0.3]]), 0.1),)
+    p = SnapshotPayloads(w, SOURCE)
+    r = repeats.REPEATS
+    r.clear()
+    for key, make in (
+        (msgs.KEY_OBSTACLES, p.obstacles_payload),
+        (msgs.KEY_WORLD_OBJECTS, p.world_payload),
+    ):
+        hits = r.hits
+        for k in range(4):
+            payload = make(1.0 + 0.05 * k)
+            got = msgs.decode(payload, key)
+            codec.REPEATS = False
+            try:
+                full = msgs.decode(payload, key)
+            finally:
+                codec.REPEATS = True
+            assert _same(got, full), (key, k)
+        assert r.hits == hits + 3  # every one after the first came from the kept one
+        # a snapshot that differs elsewhere than in its times is decoded in full
+        w.ssv_obstacles["zz"] = (SSV("point", np.array([[1.0, 2.5, 0.3]]), 0.1),)
+        w.timeline.end("far0002", 1.2)
+        changed = make(1.25)
+        assert _same(msgs.decode(changed, key), msgs.decode(changed, key))
+    # a bad time in a repeat is refused as the full decoding refuses it
+    payload = p.obstacles_payload(2.0)
+    msgs.decode(payload, msgs.KEY_OBSTACLES)
+    again = bytearray(p.obstacles_payload(2.05))
+    k = bytes(again).find(b"\xa5stamp\xcb") + 7
+    again[k : k + 8] = b"\x7f\xf8\x00\x00\x00\x00\x00\x00"  # NaN
+    with pytest.raises(msgs.MessageError):
+        msgs.decode(bytes(again), msgs.KEY_OBSTACLES)

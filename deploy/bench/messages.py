@@ -115,6 +115,8 @@ def run(n: int) -> dict[str, Any]:
     except ImportError:  # a tree from before rt_core/messages/ (one module)
         codec = None
     has_fast = codec is not None and hasattr(codec, "FAST")
+    if codec is not None and hasattr(codec, "REPEATS"):
+        codec.REPEATS = False  # the same payload over and over: it would come from the kept one
     cases = {
         "obstacles_1000": (
             msgs.encode(obstacle_snapshot(), msgs.KEY_OBSTACLES),

@@ -9,7 +9,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from rt_core.messages import decoders
+from rt_core.messages import decoders, repeats
 from rt_core.messages.errors import MessageError, _short
 from rt_core.messages.fast import FastDecoder
 from rt_core.messages.keys import _SCHEMA_RE
@@ -198,6 +198,8 @@ def _build(fn: Callable[[dict], Any], out: dict) -> Any:
 #: decode through the msgspec types compiled from the schemas (``fast``) where they are sure;
 #: ``lola bench messages`` switches it off to time the general path alone
 FAST = True
+#: snapshots that repeat their source's last one are decoded from it (``messages.repeats``)
+REPEATS = True
 _fast: dict[str, FastDecoder] = {}
 
 
@@ -227,7 +229,13 @@ def decode(payload: bytes | bytearray | memoryview, key: str) -> Any:
         ):
             data = payload = data.to_bytes()
         if isinstance(data, (bytes, bytearray, memoryview)) and 0 < len(data) <= limit:
+            if REPEATS and key in repeats.CHANNELS:  # a snapshot that repeats its last one
+                out = repeats.REPEATS.lookup(key, bytes(data))
+                if out is not None:
+                    return out
             out = _fast_decoder(schema).decode(data)
+            if REPEATS and out is not None and key in repeats.CHANNELS:
+                repeats.REPEATS.keep(key, bytes(data), out)
             if out is not None and (
                 "process" not in out
                 or not key.startswith("lola/sys/")

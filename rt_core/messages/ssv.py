@@ -19,14 +19,27 @@ def ssv_part(ssv: SSV) -> dict:
     }
 
 
+#: obstacle id -> (the parts list of the last message, its SSVs): a repeated snapshot decoded from
+#: its predecessor (``messages.repeats``) shares its parts lists, and its SSVs are the same
+_last_ssvs: dict[str, tuple[list, list[SSV]]] = {}
+
+
 def obstacle_ssvs(msg: Mapping) -> dict[str, list[SSV]]:
     """Obstacle id -> its SSVs, from a validated obstacles message (its parts' types, points and
-    radii are checked already: ``SSV.validated``)."""
+    radii are checked already: ``SSV.validated``); an obstacle whose parts are the very list the
+    last call had (a repeat) gets the SSVs built then (SSVs are immutable)."""
+    global _last_ssvs
     make = SSV.validated
-    return {
-        o["id"]: [make(p["type"], p["points"], p["radius"]) for p in o["parts"]]
-        for o in msg["obstacles"]
-    }
+    last, kept, out = _last_ssvs, {}, {}
+    for o in msg["obstacles"]:
+        oid, parts = o["id"], o["parts"]
+        k = last.get(oid)
+        if k is None or k[0] is not parts:
+            k = (parts, [make(p["type"], p["points"], p["radius"]) for p in parts])
+        kept[oid] = k
+        out[oid] = list(k[1])
+    _last_ssvs = kept
+    return out
 
 
 def distance_for_message(d: float) -> float:
