@@ -54,19 +54,7 @@ from simhost.plant import draw_plant
 
 log = logging.getLogger("lola.simhost")
 CATCH_UP = 10  # most physics cycles run in one period to catch up with the wall clock
-
-
-def _item_key(item: dict) -> tuple:
-    """What the pool holds of an object of a world snapshot, as a comparable value (its motion
-    and geometry; a moving object's position changes with every snapshot)."""
-    v = item.get("velocity")
-    return (
-        item["shape"],
-        tuple(item["size"]),
-        tuple(item["position"]),
-        item["yaw"],
-        None if v is None else tuple(v),
-    )
+MAX_OBJECTS_KEPT = msgs.MAX_OBJECTS  # snapshot items whose objects are kept (then forgotten)
 
 
 class SimProcess:
@@ -98,8 +86,7 @@ class SimProcess:
         self.bus = ShmBus.create(args.run_id, lockstep=args.mode == "lockstep", period_s=self.dt)
         self.side = self.bus.sim_side()
         self.objects_sub = self.node.subscribe(msgs.KEY_WORLD_OBJECTS, 16)
-        self._world_bytes: bytes | None = None  # the last snapshot used, its stamp cut out
-        self._world_items: dict[str, tuple[tuple, RealObject]] = {}
+        self._world_items: dict[str, tuple[dict, RealObject]] = {}  # id -> (item, its object)
         self._events_done = 0
         self._cycle = 0
         self._last_truth: dict | None = None
@@ -148,35 +135,26 @@ class SimProcess:
 
     # -- zenoh side ------------------------------------------------------------------------------
     def _sync_objects(self) -> None:
-        """The newest world snapshot into the pool. Perception repeats it at 20 Hz: one that
-        differs from the last used only in its stamp is skipped undecoded, and of a new one only
-        the objects that changed are built again (a static world of 5,000 objects then costs a
-        comparison of its bytes per snapshot, not 20-50 ms)."""
-        sample = None
-        while (s := self.objects_sub.try_recv()) is not None:
-            sample = s  # snapshots are idempotent: only the newest counts
-        if sample is None:
-            return
-        payload = sample.payload.to_bytes()
-        k = payload.find(b"\xa1t\xcb")  # the stamp: "t" and its float64, after the schema
-        body = payload[:k] + payload[k + 11 :] if k >= 0 else None
-        if body is not None and body == self._world_bytes:
-            return
-        snap = self.node.rejections.decode(payload, msgs.KEY_WORLD_OBJECTS)
-        if snap is None:
-            return
-        self._world_bytes = body
-        t = self.node.now()
-        objs, items = [], {}
-        for o in snap["objects"]:
-            key = _item_key(o)
-            held = self._world_items.get(o["id"])
-            obj = held[1] if held is not None and held[0] == key else RealObject.from_message(o, t)
-            items[o["id"]] = (key, obj)
-            objs.append(obj)
-        self._world_items = items
-        for why in self.host.set_objects(objs):
-            log.error("world snapshot: %s", why)
+        snaps = self.node.receive(self.objects_sub, msgs.KEY_WORLD_OBJECTS)
+        if snaps:
+            t = self.node.now()
+            objs = [self._object(o, t) for o in snaps[-1]["objects"]]
+            for why in self.host.set_objects(objs):
+                log.error("world snapshot: %s", why)
+
+    def _object(self, item: dict, t: float) -> RealObject:
+        """The object of a snapshot item; the one built before for the very same item, which a
+        repeated snapshot shares with its predecessor (``messages.repeats``): then the pool
+        finds it unchanged at once, and a static world of 5,000 objects costs a few ms per
+        snapshot, not 20-50."""
+        held = self._world_items.get(item["id"])
+        if held is not None and held[0] is item:
+            return held[1]
+        obj = RealObject.from_message(item, t)
+        self._world_items[item["id"]] = (item, obj)
+        if len(self._world_items) > 2 * MAX_OBJECTS_KEPT:
+            self._world_items = {}
+        return obj
 
     def _publish_truth(self) -> None:
         tr = self._last_truth
