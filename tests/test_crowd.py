@@ -271,3 +271,25 @@ def test_a_repeated_snapshot_decodes_as_in_full() -> None:
     again[k : k + 8] = b"\x7f\xf8\x00\x00\x00\x00\x00\x00"  # NaN
     with pytest.raises(msgs.MessageError):
         msgs.decode(bytes(again), msgs.KEY_OBSTACLES)
+
+
+def test_the_recorder_writes_repeated_snapshots_as_json_dumps_does() -> None:
+    import json
+
+    from deploy.record.snapshot_json import SnapshotJSON
+
+    w = PerceptionWorld(Timeline(list(crowd_scenario(50, seed=5).objects), latency=0.05))
+    w.ssv_obstacles["b"] = (SSV("line", np.array([[1.0, 0.0, 0.1], [1.0, 0.2, 0.1]]), 0.05),)
+    p, sj = SnapshotPayloads(w, SOURCE), SnapshotJSON()
+    for k in range(5):
+        if k == 3:
+            w.timeline.end("near03", 1.1)
+        t = 1.0 + 0.05 * k
+        for key, payload in (
+            (msgs.KEY_OBSTACLES, p.obstacles_payload(t)),
+            (msgs.KEY_WORLD_OBJECTS, p.world_payload(t)),
+        ):
+            msg = msgs.decode(payload, key)
+            want = json.dumps(msgs.to_jsonable(msg), separators=(",", ":"), allow_nan=False)
+            assert sj.dumps(key, msg) == want, (key, k)
+    assert sj.dumps(msgs.KEY_TRUTH, {"schema": "x"}) is None

@@ -42,6 +42,7 @@ from typing import Any
 from mcap.writer import CompressionType, IndexType, Writer
 
 from deploy.record import chunk_index_store
+from deploy.record.snapshot_json import SnapshotJSON
 from rt_core import messages as msgs
 from rt_core.config import Config, load_config_file
 from rt_core.process_startup import start_process
@@ -103,6 +104,7 @@ class RunRecorder:
         self.rejections = msgs.Rejections(process="recorder")
         self.counts: dict[str, int] = {}
         self.dropped = 0  # messages lost before reaching write (the process's queue was full)
+        self._snapshots = SnapshotJSON()  # the repeated snapshots' item texts
         self._lock = threading.RLock()
         # a buffered file: mcap wraps an unbuffered one in a BufferedWriter that finish() never
         # flushes
@@ -181,8 +183,12 @@ class RunRecorder:
     def _write_valid(self, topic: str, raw: Mapping[str, Any], norm: Any, t: float | None) -> None:
         schema_id = str(raw["schema"])
         builtin = msgs.SCHEMAS[schema_id].owner is None  # else norm is the built object
-        body = msgs.to_jsonable(norm if builtin else raw)
-        data = json.dumps(body, separators=(",", ":"), allow_nan=False).encode()
+        text = self._snapshots.dumps(topic, norm) if builtin else None  # repeated items kept
+        if text is None:
+            text = json.dumps(
+                msgs.to_jsonable(norm if builtin else raw), separators=(",", ":"), allow_nan=False
+            )
+        data = text.encode()
         self._add(topic, schema_id, data, t, float(raw["t"]))
 
     def _reject(self, topic: str, err: msgs.MessageError, t: float | None) -> None:

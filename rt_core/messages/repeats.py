@@ -33,6 +33,7 @@ _SOURCE = b"\xa6source"
 #: the channels whose snapshots repeat, and whether their items carry stamps
 CHANNELS = {KEY_WORLD_OBJECTS: None, KEY_OBSTACLES: "obstacles"}
 TIME_BOUND = 1.0e10  #: s, |t| and |stamp| (the schemas' ``_time``)
+_ITEM = ["id", "parts", "stamp"]  #: an obstacle item's fields, in the schema's order
 
 
 @dataclass
@@ -97,9 +98,10 @@ class Repeats:
             out = dict(old)
             out["t"] = float(times[0])
             field = CHANNELS[key]
-            if field is not None:
+            if field is not None:  # the obstacle items: id, parts, stamp (keep checked that)
                 out[field] = [
-                    {**item, "stamp": s} for item, s in zip(old[field], times[1:].tolist())
+                    {"id": it["id"], "parts": it["parts"], "stamp": s}
+                    for it, s in zip(old[field], times[1:].tolist())
                 ]
             else:
                 out["objects"] = list(old["objects"])
@@ -118,8 +120,9 @@ class Repeats:
         field = CHANNELS[key]
         if field is not None:
             stamps = [m.end() for m in _STAMP.finditer(payload, where[0] + 8)]
-            if len(stamps) != len(result[field]):
-                return  # a chance marker: not kept (decoded in full every time)
+            items = result[field]
+            if len(stamps) != len(items) or any(list(it) != _ITEM for it in items):
+                return  # a chance marker, or another item layout: decoded in full every time
             windows += stamps
         top = dict(result)  # the caller's own dict and list may change: not these
         list_field = field or "objects"
