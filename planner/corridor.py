@@ -23,6 +23,7 @@ distance. Walks the SSTA does not adapt (no forward progress) keep every obstacl
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -79,6 +80,7 @@ class Corridor:
         gy = lo[1] + h * (np.arange(self._shape[1]) + 0.5)
         cells = np.stack(np.meshgrid(gx, gy, indexing="ij"), axis=-1).reshape(-1, 2)
         self._dist = _segment_distance(cells, self._a, self._b).reshape(self._shape)
+        self._last: dict[str, tuple[tuple[SSV, ...], bool]] = {}
 
     def near(self, centre: np.ndarray, half: np.ndarray) -> np.ndarray:
         """Boolean mask of the boxes (horizontal centre (n, 2), half-diagonal (n,)) that may come
@@ -95,9 +97,29 @@ class Corridor:
         return keep
 
     def keep(self, obstacles: Mapping[str, Sequence[SSV]]) -> dict[str, Sequence[SSV]]:
-        """The obstacles (id -> world-frame SSVs) that the feet may meet, in their order."""
+        """The obstacles (id -> world-frame SSVs) that the feet may meet, in their order. An
+        obstacle whose SSVs are the very objects of the last call (a repeated snapshot's:
+        ``messages.obstacle_ssvs``; SSVs are immutable) keeps that call's answer."""
         if not obstacles:
+            self._last = {}
             return {}
+        last, answers = self._last, {}
+        todo = []
+        for oid, ssvs in obstacles.items():
+            k = last.get(oid)
+            if k is not None and len(ssvs) == len(k[0]) and all(map(operator.is_, ssvs, k[0])):
+                answers[oid] = k
+            else:
+                todo.append(oid)
+        if todo:
+            fresh = self._near_of({oid: obstacles[oid] for oid in todo})
+            for oid in todo:
+                answers[oid] = (tuple(obstacles[oid]), fresh[oid])
+        self._last = answers
+        return {oid: ssvs for oid, ssvs in obstacles.items() if answers[oid][1]}
+
+    def _near_of(self, obstacles: Mapping[str, Sequence[SSV]]) -> dict[str, bool]:
+        """Per obstacle: may the feet meet it (vectorized over all of them)."""
         ids = list(obstacles)
         groups = list(obstacles.values())
         ssvs = [s for g in groups for s in g]
@@ -119,4 +141,4 @@ class Corridor:
         present = owner[starts]  # obstacles without SSVs have no row: ObstacleSet refuses them
         keep = np.ones(len(ids), dtype=bool)
         keep[present] = near
-        return {ids[k]: groups[k] for k in np.flatnonzero(keep)}
+        return dict(zip(ids, keep.tolist()))

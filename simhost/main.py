@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import operator
 import os
 import sys
 import time
@@ -87,6 +88,7 @@ class SimProcess:
         self.side = self.bus.sim_side()
         self.objects_sub = self.node.subscribe(msgs.KEY_WORLD_OBJECTS, 16)
         self._world_items: dict[str, tuple[dict, RealObject]] = {}  # id -> (item, its object)
+        self._last_items: list = []  # the last snapshot's items
         self._events_done = 0
         self._cycle = 0
         self._last_truth: dict | None = None
@@ -137,8 +139,12 @@ class SimProcess:
     def _sync_objects(self) -> None:
         snaps = self.node.receive(self.objects_sub, msgs.KEY_WORLD_OBJECTS)
         if snaps:
+            items = snaps[-1]["objects"]
+            last, self._last_items = self._last_items, items
+            if len(items) == len(last) and all(map(operator.is_, items, last)):
+                return  # a repeat of the last one (messages.repeats): its very items
             t = self.node.now()
-            objs = [self._object(o, t) for o in snaps[-1]["objects"]]
+            objs = [self._object(o, t) for o in items]
             for why in self.host.set_objects(objs):
                 log.error("world snapshot: %s", why)
 

@@ -78,13 +78,19 @@ class SSV:
         return SSV(self.kind, self.points @ np.asarray(rotation).T + translation, self.radius)
 
 
+def _key(s: SSV) -> tuple:
+    k = s.__dict__.get("_key")
+    if k is None:  # kept on the (immutable) SSV: a repeated snapshot's SSVs are the same objects
+        k = (s.kind, np.asarray(s.points, dtype=float).tobytes(), float(s.radius))
+        object.__setattr__(s, "_key", k)
+    return k
+
+
 def ssvs_key(ssvs: Sequence[SSV]) -> tuple:
     """A hashable, comparable form of a list of SSVs (kinds, exact points, radii): equal keys mean
     the same geometry, so a changed obstacle can be told from a repeated one without comparing
     arrays."""
-    return tuple(
-        (s.kind, np.asarray(s.points, dtype=float).tobytes(), float(s.radius)) for s in ssvs
-    )
+    return tuple(map(_key, ssvs))
 
 
 @dataclass(frozen=True)
