@@ -415,8 +415,10 @@ class PerceptionProcess:
         *,
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
+        payloads: SnapshotPayloads | None = None,
     ) -> None:
-        """``clock`` and ``sleep`` schedule the loop (monotonic s); tests pass simulated ones."""
+        """``clock`` and ``sleep`` schedule the loop (monotonic s); tests pass simulated ones.
+        ``payloads``: the world's, made (and filled) before the start."""
         if not (MIN_RATE <= rate <= MAX_RATE):
             raise ValueError(f"rate must be in [{MIN_RATE:g}, {MAX_RATE:g}] Hz, got {rate!r}")
         self.node = node
@@ -428,7 +430,7 @@ class PerceptionProcess:
         self.requests = 0
         self._last_rejected_msg = -math.inf
         self._queryable = None
-        self.payloads = SnapshotPayloads(world, SOURCE)
+        self.payloads = payloads or SnapshotPayloads(world, SOURCE)
 
     def publish(self, t: float) -> None:
         """Both snapshots at t, from the kept encodings of unchanged objects
@@ -645,6 +647,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             max_runtime = 4 * slots if args.max_runtime is None else args.max_runtime
             world = PerceptionWorld(timeline, max_runtime, pool_headroom=slots)
             world.check_messages()
+            # the objects there at the start encoded before it (5,000: about 0.3 s)
+            payloads = SnapshotPayloads(world, SOURCE)
+            payloads.world_payload(0.0)
+            payloads.obstacles_payload(0.0)
         except (ScenarioError, TimelineError, FitError, MessageError, ConfigError) as exc:
             print(f"perception: scenario {args.scenario}: {exc}", file=sys.stderr)
             node.close("failed", f"scenario {args.scenario}: {exc}")
@@ -659,7 +665,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"perception: no start message within {args.start_timeout:g} s", file=sys.stderr)
             return 1
         node.status("running")
-        proc = PerceptionProcess(node, world, args.rate)
+        proc = PerceptionProcess(node, world, args.rate, payloads=payloads)
         proc.run()
         node.status("stopping", node.stop_reason)
         log.info(
