@@ -2,15 +2,15 @@
 
 Order: recorder, simulator host, controller, planner, perception (each a child with its log in the
 run directory). Once every child reports ``ready`` it publishes ``lola/run/info`` and
-``lola/sys/start`` (``t0_wall`` ``START_DELAY`` ahead, repeated until all run), then supervises:
-the end of the duration, Ctrl-C or SIGTERM stop the group cleanly (exit 0); a child that exits,
-fails or stops its heartbeat stops it with a non-zero exit naming the child, after bringing the
-robot to rest where it can (``_settle``); a dead or stalled recorder is replaced by its spare
-writing the next segment (at most ``MAX_RECORDER_RESTARTS``). The stop goes to the controller
-first and to the recorder last; the run directory (under /tmp: socket paths are limited to 107
-bytes) is cleaned up, and ``runs/current`` names it while the group runs. Why this order and what
-the robot does in each failure: docs/architecture.md, "Life cycle and clock", and
-docs/reliability.md."""
+``lola/sys/start`` (``t0_wall`` ``START_DELAY`` ahead, repeated until all run, then every
+``START_REPEAT`` for clients that join late), then supervises: the end of the duration, Ctrl-C
+or SIGTERM stop the group cleanly (exit 0); a child that exits, fails or stops its heartbeat
+stops it with a non-zero exit naming the child, after bringing the robot to rest where it can
+(``_settle``); a dead or stalled recorder is replaced by its spare writing the next segment (at
+most ``MAX_RECORDER_RESTARTS``). The stop goes to the controller first and to the recorder last;
+the run directory (under /tmp: socket paths are limited to 107 bytes) is cleaned up, and
+``runs/current`` names it while the group runs. Why this order and what the robot does in each
+failure: docs/architecture.md, "Life cycle and clock", and docs/reliability.md."""
 
 from __future__ import annotations
 
@@ -21,10 +21,14 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from deploy.record.mcap_read import segment_path as recording_segment
+from deploy.report.build import MISS_LATENCY
 from rt_core import messages as msgs
 from rt_core.bus.segment import new_run_id, segment_path
 from rt_core.config import Config, save_config
@@ -39,6 +43,9 @@ START_DELAY = 0.5  # s between the start message and group time 0
 #: on, and the controller applies the first snapshot's obstacles before its first cycle (about
 #: 0.2 ms each; 5,000 objects: 2.5 s; docs/world.md)
 START_DELAY_PER_OBJECT = 0.5e-3
+#: s between repeats of the start message while the group runs: a client that joins late learns
+#: t0 from it (docs/channels.md, "Clients from outside the group")
+START_REPEAT = 1.0
 STOP_GRACE = 5.0  # s
 HEARTBEAT_TIMEOUT = 5.0  # s
 # s: longest wait for the controller to stand after a planner or perception failure
@@ -111,11 +118,38 @@ class LaunchOptions:
     plant: str = "realistic"  # the simulated plant's profile and seed (simhost.plant)
     plant_seed: int = 0
     objects: int = 0  # the scenario's real objects (the start's delay grows with them)
+    viewer: float | None = None  # the simhost opens MuJoCo's viewer, synced at this rate (Hz)
+    #: called every supervision pass (50 ms) while the group runs, with its progress
+    on_progress: Callable[[GroupProgress], None] | None = None
 
     @property
     def start_delay(self) -> float:
         """s between the start message and group time 0."""
         return max(START_DELAY, START_DELAY_PER_OBJECT * self.objects)
+
+
+@dataclass
+class GroupProgress:
+    """A running group as its telemetry and events show it: the controller's last cycle time (s),
+    touchdowns, deadline misses so far (late or skipped cycles, as the report counts them), wall
+    time since the start (s)."""
+
+    t: float = 0.0
+    steps_walked: int = 0
+    misses: int = 0
+    wall: float = 0.0
+    _last_cycle: int | None = None
+
+    def add_telemetry(self, tel: dict) -> None:
+        cycles = np.asarray(tel["cycle"])
+        if not cycles.size:
+            return
+        prev = self._last_cycle
+        joined = cycles if prev is None else np.concatenate([[prev], cycles])
+        self.misses += int(np.sum(np.maximum(np.diff(joined) - 1, 0)))
+        self.misses += int(np.sum(np.asarray(tel["wake_latency"]) > MISS_LATENCY))
+        self._last_cycle = int(cycles[-1])
+        self.t = float(tel["t_cycle"][-1])
 
 
 def child_env() -> dict[str, str]:
@@ -270,6 +304,7 @@ class Launcher:
             o.plant,
             "--plant-seed",
             str(o.plant_seed),
+            *(["--viewer", str(o.viewer)] if o.viewer is not None else []),
         )
         ctrl = ["--run-dir", d, "--run-id", self.run_id, "--scenario", o.scenario, "--mode", o.mode]
         ctrl += self._config_args()
@@ -495,11 +530,18 @@ class Launcher:
             for c in self.children:
                 c.last_heartbeat = time.monotonic()
             end_wall = t0 + o.duration
+            repeat = time.monotonic() + START_REPEAT
+            watch = self._watch() if o.on_progress is not None else None
             while time.time() < end_wall and not self.interrupted:
                 self._poll_status(sub)
                 self._check_children()
                 self._recorder_joined()
+                if watch is not None:
+                    o.on_progress(watch())
                 self.node.tick()
+                if time.monotonic() >= repeat:  # for late joiners: the group's t0
+                    repeat += START_REPEAT
+                    self.node.publish(msgs.KEY_START, start)
                 time.sleep(0.05)
             self.completed = True
             code = self._stop("interrupted" if self.interrupted else "end of the run")
@@ -533,6 +575,23 @@ class Launcher:
             for s, h in old.items():
                 signal.signal(s, h)
             self._cleanup()
+
+    def _watch(self) -> Callable[[], GroupProgress]:
+        """A poll of the controller's telemetry and the simulator's events for ``on_progress``."""
+        node, progress = self.node, GroupProgress()
+        tel_sub = node.subscribe(msgs.KEY_TELEMETRY, 64)
+        ev_sub = node.subscribe(msgs.KEY_EVENTS, 256)
+        t_start = time.monotonic()
+
+        def poll() -> GroupProgress:
+            for tel in node.receive(tel_sub, msgs.KEY_TELEMETRY):
+                progress.add_telemetry(tel)
+            events = node.receive(ev_sub, msgs.KEY_EVENTS)
+            progress.steps_walked += sum(1 for e in events if e.get("kind") == "touchdown")
+            progress.wall = time.monotonic() - t_start
+            return progress
+
+        return poll
 
     def _on_signal(self, signum: int, _frame: object) -> None:
         self.interrupted = True

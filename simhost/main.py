@@ -3,7 +3,8 @@
 It creates the actuator bus (shared memory), emulates the robot in MuJoCo (the plant of
 ``--plant``/``--plant-seed`` or the scenario's [plant] table, ``simhost.plant``) and publishes
 ground truth on zenoh. Real objects arrive as ``lola/world/objects`` snapshots (the perception
-stub plays the scenario's timeline) and are placed in the obstacle pool.
+stub plays the scenario's timeline); the union over their sources (``rt_core.world.obstacle_union``)
+is placed in the obstacle pool.
 
 - realtime: the physics advances one control cycle (2 ms) per period of its own periodic loop,
   with the newest command on the bus, and catches up with the wall clock after a late period
@@ -19,13 +20,15 @@ joints frozen, a 200 ms stall of the controller in mid-step made the robot fall;
 last motion for 0.1 s, it walked on (the runs are in docs/reliability.md). Only a position command
 is continued: a controller that was itself holding stays held. Truth (10 Hz) and events go to
 ``lola/sim/truth`` and ``lola/sim/events``.
+
+``--viewer HZ``: MuJoCo's viewer on the world, synced by a thread of its own (``simhost.viewer``),
+opened before the host reports ready (a viewer that cannot open fails the start).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
-import operator
 import os
 import sys
 import time
@@ -48,14 +51,13 @@ from rt_core.model.posture import standing_configuration
 from rt_core.model.robot_model import RobotModel
 from rt_core.process_startup import GcPolicy, start_process
 from rt_core.rt_loop import PeriodicLoop
-from rt_core.world.objects import RealObject
+from rt_core.world.obstacle_union import newest_per_source, world_union
 from rt_core.world.scenario import PLANT_PROFILES, load_scenario, resolve_plant
 from simhost.host import SimHost
 from simhost.plant import draw_plant
 
 log = logging.getLogger("lola.simhost")
 CATCH_UP = 10  # most physics cycles run in one period to catch up with the wall clock
-MAX_OBJECTS_KEPT = msgs.MAX_OBJECTS  # snapshot items whose objects are kept (then forgotten)
 
 
 class SimProcess:
@@ -84,11 +86,21 @@ class SimProcess:
         # the world at t = 0 before the clock starts: the first snapshot then changes nothing
         # (enabling thousands of objects takes 0.1-0.2 s, which must not stall the running world)
         self.host.set_objects([o.at(0.0) for o in scenario.objects if o.exists_at(0.0)])
+        self.viewer = None
+        if args.viewer is not None:
+            from simhost.viewer import SimViewer, ViewerError
+
+            sim = self.host.sim
+            try:
+                self.viewer = SimViewer(sim.model, sim.data, self.host.use_lock(), args.viewer)
+            except ViewerError as exc:  # the launcher names the process and this detail
+                log.error("%s", exc)
+                self.node.close("failed", str(exc))
+                raise SystemExit(1) from None
         self.bus = ShmBus.create(args.run_id, lockstep=args.mode == "lockstep", period_s=self.dt)
         self.side = self.bus.sim_side()
         self.objects_sub = self.node.subscribe(msgs.KEY_WORLD_OBJECTS, 16)
-        self._world_items: dict[str, tuple[dict, RealObject]] = {}  # id -> (item, its object)
-        self._last_items: list = []  # the last snapshot's items
+        self.world = world_union()  # the real objects: the union over the sources' snapshots
         self._events_done = 0
         self._cycle = 0
         self._last_truth: dict | None = None
@@ -137,30 +149,17 @@ class SimProcess:
 
     # -- zenoh side ------------------------------------------------------------------------------
     def _sync_objects(self) -> None:
-        snaps = self.node.receive(self.objects_sub, msgs.KEY_WORLD_OBJECTS)
-        if snaps:
-            items = snaps[-1]["objects"]
-            last, self._last_items = self._last_items, items
-            if len(items) == len(last) and all(map(operator.is_, items, last)):
-                return  # a repeat of the last one (messages.repeats): its very items
-            t = self.node.now()
-            objs = [self._object(o, t) for o in items]
-            for why in self.host.set_objects(objs):
+        node, key = self.node, msgs.KEY_WORLD_OBJECTS
+        t = node.now()
+        for snap in newest_per_source(node.receive(self.objects_sub, key)):
+            if (err := self.world.offer(snap, t)) is not None:
+                node.rejections.add(err, key)
+        update = self.world.update(t)
+        if update is not None:
+            for err in update.conflicts:
+                node.rejections.add(err, key)
+            for why in self.host.set_objects(list(update.items.values())):
                 log.error("world snapshot: %s", why)
-
-    def _object(self, item: dict, t: float) -> RealObject:
-        """The object of a snapshot item; the one built before for the very same item, which a
-        repeated snapshot shares with its predecessor (``messages.repeats``): then the pool
-        finds it unchanged at once, and a static world of 5,000 objects costs a few ms per
-        snapshot, not 20-50."""
-        held = self._world_items.get(item["id"])
-        if held is not None and held[0] is item:
-            return held[1]
-        obj = RealObject.from_message(item, t)
-        self._world_items[item["id"]] = (item, obj)
-        if len(self._world_items) > 2 * MAX_OBJECTS_KEPT:
-            self._world_items = {}
-        return obj
 
     def _publish_truth(self) -> None:
         tr = self._last_truth
@@ -243,6 +242,9 @@ class SimProcess:
 
     def close(self, state: str = "stopped", detail: str = "") -> None:
         try:
+            if self.viewer is not None:
+                self.viewer.close()
+                log.info("viewer closed after %d syncs", self.viewer.syncs)
             self.side.close()
             self.bus.close()
         finally:
@@ -281,6 +283,13 @@ def main(argv: list[str] | None = None) -> int:
         ),
         help="s the servos go on along the last commanded joint rates before they hold "
         "(default $LOLA_HOLD_EXTRAPOLATE or simulator.hold_extrapolate; 0: hold at once)",
+    )
+    p.add_argument(
+        "--viewer",
+        type=float,
+        default=None,
+        metavar="HZ",
+        help="open MuJoCo's viewer on the world, synced HZ times a second (needs a display)",
     )
     add_session_arguments(p)
     args = p.parse_args(argv)

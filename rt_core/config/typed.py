@@ -17,8 +17,19 @@ import typing
 from collections.abc import Mapping
 from typing import Any, TypeVar
 
+from rt_core.plain import plain_repr
+
 T = TypeVar("T")
+#: errors listed at most by a file's error message (configuration, scenario and SSV files)
 MAX_ERRORS = 20
+
+
+def listed(lines: list[str], source: str) -> str:
+    """The first ``MAX_ERRORS`` of ``lines``, one per line, then "<source>: ... and N more"."""
+    shown = lines[:MAX_ERRORS]
+    if len(lines) > len(shown):
+        shown = [*shown, f"{source}: ... and {len(lines) - len(shown)} more"]
+    return "\n".join(shown)
 
 
 class ConfigError(ValueError):
@@ -27,12 +38,7 @@ class ConfigError(ValueError):
     def __init__(self, errors: list[str], source: str = "configuration") -> None:
         self.errors = list(errors)
         self.source = source
-        shown = self.errors[:MAX_ERRORS]
-        more = len(self.errors) - len(shown)
-        lines = [f"{source}: {e}" for e in shown]
-        if more > 0:
-            lines.append(f"{source}: ... and {more} more")
-        super().__init__("\n".join(lines))
+        super().__init__(listed([f"{source}: {e}" for e in self.errors], source))
 
 
 def param(lo: float | None = None, hi: float | None = None, unit: str = "", doc: str = "") -> Any:
@@ -56,13 +62,15 @@ def _is_params(tp: Any) -> bool:
 
 def _number(value: Any, key: str, errors: list[str], integer: bool) -> float | int | None:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        errors.append(f"{key}: must be {'an integer' if integer else 'a number'}, got {value!r}")
+        errors.append(
+            f"{key}: must be {'an integer' if integer else 'a number'}, got {plain_repr(value)}"
+        )
         return None
     if integer and not isinstance(value, int):
-        errors.append(f"{key}: must be an integer, got {value!r}")
+        errors.append(f"{key}: must be an integer, got {plain_repr(value)}")
         return None
     if not math.isfinite(value):
-        errors.append(f"{key}: must be finite, got {value!r}")
+        errors.append(f"{key}: must be finite, got {plain_repr(value)}")
         return None
     return int(value) if integer else float(value)
 
@@ -77,25 +85,25 @@ def _convert(tp: Any, value: Any, key: str, errors: list[str]) -> Any:
         return _convert(inner[0], value, key, errors)
     if _is_params(tp):
         if not isinstance(value, Mapping):
-            errors.append(f"{key}: must be a table, got {value!r}")
+            errors.append(f"{key}: must be a table, got {plain_repr(value)}")
             return None
         return _build(tp, value, key, errors)
     if tp is bool:
         if not isinstance(value, bool):
-            errors.append(f"{key}: must be true or false, got {value!r}")
+            errors.append(f"{key}: must be true or false, got {plain_repr(value)}")
             return None
         return value
     if tp is float or tp is int:
         return _number(value, key, errors, integer=tp is int)
     if tp is str:
         if not isinstance(value, str):
-            errors.append(f"{key}: must be a string, got {value!r}")
+            errors.append(f"{key}: must be a string, got {plain_repr(value)}")
             return None
         return value
     if origin is tuple:
         args = typing.get_args(tp)
         if not isinstance(value, (list, tuple)):
-            errors.append(f"{key}: must be an array, got {value!r}")
+            errors.append(f"{key}: must be an array, got {plain_repr(value)}")
             return None
         if len(args) == 2 and args[1] is Ellipsis:
             items = [_convert(args[0], v, f"{key}[{i}]", errors) for i, v in enumerate(value)]

@@ -33,23 +33,32 @@ from rt_core.model.ssv_model import SSV
 @dataclass(frozen=True)
 class Potential:
     """H_coll of one pair class: activation distance d_a (m), slope s0 at contact (dH/dd = -s0),
-    and t_c in (0, 1), the fraction of d_a where the cubic joins the quadratic."""
+    t_c in (0, 1), the fraction of d_a where the cubic joins the quadratic, and a margin m >= 0
+    (m): H is taken at d - m, so it acts from d_a + m on and reaches its contact slope m before
+    the SSVs touch (the real robot may be that far from the IK's reference)."""
 
     activation: float
     slope: float
     join: float = 0.5
+    margin: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (self.activation > 0 and self.slope >= 0 and 0 < self.join < 1):
-            raise ValueError(f"potential: need d_a > 0, s0 >= 0, 0 < t_c < 1, got {self}")
+        if not (self.activation > 0 and self.slope >= 0 and 0 < self.join < 1 and self.margin >= 0):
+            raise ValueError(f"potential: need d_a > 0, s0 >= 0, 0 < t_c < 1, m >= 0, got {self}")
 
     @classmethod
     def of(cls, params: PotentialParams) -> Potential:
-        return cls(params.activation, params.slope, params.join)
+        return cls(params.activation, params.slope, params.join, params.margin)
+
+    @property
+    def reach(self) -> float:
+        """The distance below which H acts: d_a + m."""
+        return self.activation + self.margin
 
     def slope_at(self, d: float) -> float:
         """dH/dd at one distance (the scalar form of ``value_and_slope``)."""
         da, s0, tc = self.activation, self.slope, self.join
+        d = d - self.margin
         if d >= da:
             return 0.0
         if d >= tc * da:
@@ -57,14 +66,14 @@ class Potential:
         return 2 * s0 * d / ((1 + tc) * da) - s0
 
     def value_and_slope(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """H(d) and dH/dd, elementwise (method.md eq. 13 reconstructed):
+        """H(d) and dH/dd, elementwise (method.md eq. 13 reconstructed; d less the margin):
         d >= d_a           : H = 0
         t_c d_a <= d < d_a : H = s0 (d_a - d)^3 / (3 (1 - t_c^2) d_a^2)
         d < t_c d_a        : H = s0 d^2 / ((1 + t_c) d_a) - s0 d
                                  + s0 d_a (1 + t_c + t_c^2) / (3 (1 + t_c))
         """
         da, s0, tc = self.activation, self.slope, self.join
-        d = np.asarray(d, dtype=float)
+        d = np.asarray(d, dtype=float) - self.margin
         H = np.zeros_like(d)
         dH = np.zeros_like(d)
         cubic = (d >= tc * da) & (d < da)
@@ -142,7 +151,7 @@ class ReactiveCollisionAvoidance:
         self.self_potential = Potential.of(self.params.self_pairs)
         self.obstacle_potential = Potential.of(self.params.obstacle)
         self.engine = engine or DistanceEngine(
-            robot, obstacle_activation=self.params.obstacle.activation
+            robot, obstacle_activation=self.obstacle_potential.reach
         )
         self.state = RCAState()
         p = self.params
@@ -162,7 +171,7 @@ class ReactiveCollisionAvoidance:
         self._kind_seen: np.ndarray | None = None
         #: the engine evaluates witness points and gradients only of pairs inside their activation
         #: distance: the others have H_coll' = 0 and do not enter grad_q H
-        self.detail = (self.params.self_pairs.activation, self.params.obstacle.activation)
+        self.detail = (self.self_potential.reach, self.obstacle_potential.reach)
         # per leg: is the segment of that leg (name "r_..." / "l_...")?
         names = self.engine.segment_names
         self._leg_segment = {
@@ -175,6 +184,7 @@ class ReactiveCollisionAvoidance:
         self.min_self = math.inf
         self.active_pairs = 0
         self.v_avoid = np.zeros(6)
+        self._data_w = robot.model.createData()  # the IK's configuration in the world
 
     # -- obstacles --------------------------------------------------------------------------------
     def set_obstacles(self, obstacles: dict[str, list[SSV]]) -> None:
@@ -246,18 +256,44 @@ class ReactiveCollisionAvoidance:
         return g
 
     # -- one cycle ---------------------------------------------------------------------------------
+    def _world_data(self, q: np.ndarray, world_map) -> pin.Data:
+        """Kinematics of the IK's configuration q moved into the world by the inverse of
+        ``world_map`` (the foothold correction's p -> R p + t, world into the IK's frame): the base
+        placement becomes M^-1 oMb = (R^T, -R^T t) oMb. The distances to the world's obstacles are
+        then those of the real robot standing where it is estimated, and their gradients in q are
+        unchanged, since n^T J is invariant under one rotation of both."""
+        R = world_map.R
+        inv = pin.SE3(R.T, -R.T @ world_map.shift)
+        qw = q.copy()
+        qw[:7] = pin.SE3ToXYZQUAT(inv * pin.XYZQUATToSE3(q[:7]))
+        pin.computeJointJacobians(self.robot.model, self._data_w, qw)
+        return self._data_w
+
     def apply(
-        self, t: float, plan, swing: str | None, targets: TaskTargets, ik: RMRC
+        self,
+        t: float,
+        plan,
+        swing: str | None,
+        targets: TaskTargets,
+        ik: RMRC,
+        world_map=None,
     ) -> TaskTargets:
         """Distances on ik's reference configuration and, with a swing foot, the modified reference
         w1.
 
         ``plan`` is the current step plan (for its lift-off and touchdown times); ``targets`` the
-        reference after the stabilizer (w0 plus balance corrections). Returns w1.
+        reference after the stabilizer (w0 plus balance corrections); ``world_map`` the map from
+        the world into the IK's frame (``FootholdCorrection.world_to_reference``; None: the same
+        frame), by which the obstacles are compared with the robot where it really stands.
+        Returns w1.
         """
         p, st = self.params, self.state
         ik.prepare()
-        res = self.engine.evaluate_data(ik.data, self.detail)
+        if world_map is None or (world_map.yaw == 0.0 and not world_map.shift.any()):
+            data = ik.data
+        else:
+            data = self._world_data(ik.q, world_map)
+        res = self.engine.evaluate_data(data, self.detail)
         self.last = res
         d, ns = res.d, res.n_self  # the self pairs come first
         self.min_self = float(d[:ns].min()) if ns else math.inf
@@ -328,7 +364,7 @@ class ReactiveCollisionAvoidance:
         if res.kind is not self._kind_seen:
             self._kind_seen = res.kind
             self._da = np.where(
-                res.kind == SELF, self.params.self_pairs.activation, self.params.obstacle.activation
+                res.kind == SELF, self.self_potential.reach, self.obstacle_potential.reach
             )
         return self._da
 

@@ -161,6 +161,7 @@ def _check_unit(q: np.ndarray, where: str) -> None:
 
 #: telemetry fields that a controller may add for the report's plots (one entry per cycle)
 _OPTIONAL_PER_CYCLE = (
+    "obstacles",
     "support",
     "com_ref",
     "com_est",
@@ -461,6 +462,12 @@ SCHEMAS: dict[str, Schema] = {
                         "1",
                         "pairs closer than their activation distance",
                     ),
+                    "obstacles": Field(
+                        IntArray(0, 1_000_000, MAX_BATCH),
+                        "1",
+                        "obstacles in the controller's set: the union over sources",
+                        required=False,
+                    ),
                     "support": Field(
                         IntArray(0, 2, MAX_BATCH),
                         "1",
@@ -659,9 +666,10 @@ SCHEMAS: dict[str, Schema] = {
                 },
             ),
             "launcher",
-            "every process",
+            "every process, outside clients",
             "Start of the run: every process counts group time from t0_wall. Repeated by the "
-            "launcher until every process reports running; idempotent.",
+            "launcher until every process reports running, then once a second while the group "
+            "runs (a client that joins late learns t0 from it); idempotent.",
         ),
         Schema(
             "stop",
