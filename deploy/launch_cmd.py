@@ -106,6 +106,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         f"{VIEWER_RATE:g}; needs a display; lockstep: paced to real time)",
     )
     p.add_argument(
+        "--foxglove",
+        type=int,
+        nargs="?",
+        const=8765,
+        default=None,
+        metavar="PORT",
+        help="serve the run live to Foxglove or Lichtblick over the Foxglove WebSocket protocol "
+        "(ws://localhost:PORT, default 8765; needs the foxglove extra: docs/foxglove.md)",
+    )
+    p.add_argument(
         "--video", type=Path, default=None, help="render the run offscreen to this MP4 file"
     )
     p.add_argument(
@@ -172,6 +182,18 @@ def run(args: argparse.Namespace) -> int:
     if problem is not None:
         print(f"lola launch: {problem}", file=sys.stderr)
         return 2
+    if args.foxglove is not None:
+        import importlib.util
+
+        if importlib.util.find_spec("foxglove") is None:
+            print(
+                "lola launch: --foxglove needs foxglove-sdk: pip install 'lola-rca[foxglove]'",
+                file=sys.stderr,
+            )
+            return 2
+        if not 0 < args.foxglove < 65536:
+            print(f"lola launch: --foxglove takes a port, got {args.foxglove}", file=sys.stderr)
+            return 2
     if args.video is not None and not (args.mode == "lockstep" and not args.group):
         print(
             "lola launch: --video renders inside the one-process lockstep run: add --mode lockstep",
@@ -211,6 +233,7 @@ def run(args: argparse.Namespace) -> int:
             plant_seed=plant.seed,
             viewer=args.viewer,
             on_progress=on_progress if line.enabled else None,
+            foxglove=args.foxglove,
         )
         try:
             summary = LockstepRun(opts).run()
@@ -276,6 +299,7 @@ def _run_group(
         certs=args.certs,
         viewer=args.viewer,
         on_progress=on_progress if line.enabled else None,
+        foxglove=args.foxglove,
     )
     return r.code, r.where, r.failure
 
@@ -306,6 +330,7 @@ def run_group(
     certs: Path | None = None,
     viewer: float | None = None,
     on_progress: Callable[[GroupProgress, float, int], None] | None = None,
+    foxglove: int | None = None,
 ) -> GroupRun:
     """Run ``scenario`` (loaded from ``scenario_arg``, a file or built-in name the group's
     processes load again) in the process group, as ``lola launch`` does, into ``record``.
@@ -353,6 +378,7 @@ def run_group(
             on_progress=None
             if on_progress is None
             else lambda p: on_progress(p, duration, steps_planned),
+            foxglove=foxglove,
         )
     )
     t0 = time.monotonic()

@@ -13,6 +13,7 @@ commas; ``tests/test_crowd.py`` compares them). Any other message gives None: th
 from __future__ import annotations
 
 import json
+import operator
 from collections.abc import Mapping
 from typing import Any
 
@@ -31,6 +32,28 @@ class SnapshotJSON:
 
     def __init__(self) -> None:
         self._kept: dict[str, dict[str, tuple[object, str]]] = {t: {} for t in TOPICS}
+        #: topic -> (the last message's items, or their parts lists; their texts in order)
+        self._last: dict[str, tuple[list, list[str]]] = {}
+
+    def _repeat(self, topic: str, items: list) -> str | None:
+        """The items' joined text when they are the very items (parts lists) of the last
+        message, in the same order, and (obstacles) all stamped alike; else None."""
+        last = self._last.get(topic)
+        if last is None or len(last[0]) != len(items):
+            return None
+        try:
+            if TOPICS[topic] != "obstacles":
+                same = all(map(operator.is_, items, last[0]))
+                return ",".join(last[1]) if same else None
+            if not all(map(operator.is_, [it["parts"] for it in items], last[0])):
+                return None
+            stamps = {it["stamp"] for it in items}
+        except (KeyError, TypeError):
+            return None
+        if len(stamps) != 1:
+            return None
+        tx = _dumps(next(iter(stamps))) + "}"
+        return tx.join(last[1]) + tx
 
     def dumps(self, topic: str, msg: Mapping[str, Any]) -> str | None:
         """The JSON text of the decoded snapshot ``msg`` of ``topic``, or None (not one of the
@@ -41,6 +64,11 @@ class SnapshotJSON:
         items = msg[field]
         if not isinstance(items, list):
             return None
+        head = _dumps({k: v for k, v in msg.items() if k != field})
+        sep = "," if head != "{}" else ""
+        body = self._repeat(topic, items)
+        if body is not None:
+            return f'{head[:-1]}{sep}"{field}":[{body}]}}'
         kept, new = self._kept[topic], {}
         texts = []
         stamped = field == "obstacles"
@@ -68,6 +96,8 @@ class SnapshotJSON:
             else:
                 texts.append(k[1])
         self._kept[topic] = new
-        head = _dumps({k: v for k, v in msg.items() if k != field})
-        sep = "," if head != "{}" else ""
+        self._last[topic] = (
+            [it.get("parts") if stamped else it for it in items],
+            [new[it.get("id")][1] for it in items],
+        )
         return f'{head[:-1]}{sep}"{field}":[{",".join(texts)}]}}'
