@@ -18,6 +18,7 @@ since the previous plan. With ``ssta=False`` the obstacles are kept but the walk
 from __future__ import annotations
 
 import math
+import operator
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -122,6 +123,7 @@ class StepPlanner:
             else None
         )
         self.obstacles_given = 0  #: obstacles in the last set, before the corridor's choice
+        self._given: Mapping[str, Sequence[SSV]] | None = None  # the last set, as given
         self._obstacles = ObstacleSet()
         self._planned_obstacles = ObstacleSet()
         self._result: SSTAResult = self.ssta.nominal()
@@ -143,6 +145,13 @@ class StepPlanner:
         change a decision, and a world of thousands then costs the SSTA what its path's costs).
         Takes effect for the steps not yet planned, at the next query.
         """
+        given, self._given = self._given, obstacles
+        if (
+            given is not None
+            and given.keys() == obstacles.keys()
+            and all(map(operator.is_, given.values(), obstacles.values()))
+        ):
+            return  # the very SSVs of the last set (a repeated snapshot: messages.obstacle_ssvs)
         t = time.perf_counter()
         kept = obstacles
         if self.corridor is not None:

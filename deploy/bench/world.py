@@ -9,8 +9,9 @@ reach of the feet, the rest beside the path) with the given numbers of objects.
   cycle: two physics steps, the moving objects' poses and the ground truth with its clearance),
   and, for comparison, ``mj_step`` with every object in a mocap slot of its own (the pool's
   former layout; ``None`` where MuJoCo's arena cannot hold it);
-- *planner* (in this process): the plan time of every step of the walk, the obstacle snapshot
-  set before each plan, with the corridor (``planner.corridor``) and with every obstacle;
+- *planner* (in this process): the plan time of every step of the walk, a changed obstacle
+  snapshot set before each plan, with the corridor (``planner.corridor``) and with every
+  obstacle;
 - *group*: ``lola launch SCENE --mode realtime`` per scene, the CPU time of every process of the
   group read from ``/proc/PID/stat`` every ``--sample`` s; a process's share of one core is its
   CPU time over the walk (from 2 s after the controller's loop starts, seen as its CPU rate rising
@@ -129,9 +130,10 @@ def physics(n: int, seed: int = 0, cycles: int = 1500) -> dict[str, Any]:
 
 
 def planner(n: int, seed: int = 0) -> dict[str, Any]:
-    """Plan time per step of the crowd walk with ``n`` objects, the obstacle snapshot set before
-    every plan (the planner process sets each one it receives): with the corridor, and with every
-    obstacle (``StepPlanner.corridor = None``, the former planner)."""
+    """Plan time per step of the crowd walk with ``n`` objects, a snapshot set before every plan
+    as a changed one (new SSV tuples: a repeated snapshot's very SSVs are not looked at again,
+    ``StepPlanner.set_obstacles``): with the corridor, and with every obstacle
+    (``StepPlanner.corridor = None``, the former planner)."""
     from perception_stub.timeline import Timeline
     from planner.service import StepPlanner
     from rt_core.walking.pattern import CoMState
@@ -146,7 +148,7 @@ def planner(n: int, seed: int = 0) -> dict[str, Any]:
             sp.corridor = None
         times, state, i = [], None, 0
         while True:
-            sp.set_obstacles(snap)
+            sp.set_obstacles({k: tuple(v) for k, v in snap.items()})  # new: not a repeat
             if i >= sp.n_plans:
                 break
             res = sp.plan(i, state)

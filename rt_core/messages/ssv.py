@@ -21,13 +21,14 @@ def ssv_part(ssv: SSV) -> dict:
 
 #: obstacle id -> (the parts list of the last message, its SSVs): a repeated snapshot decoded from
 #: its predecessor (``messages.repeats``) shares its parts lists, and its SSVs are the same
-_last_ssvs: dict[str, tuple[list, list[SSV]]] = {}
+_last_ssvs: dict[str, tuple[list, tuple[SSV, ...]]] = {}
 
 
-def obstacle_ssvs(msg: Mapping) -> dict[str, list[SSV]]:
+def obstacle_ssvs(msg: Mapping) -> dict[str, tuple[SSV, ...]]:
     """Obstacle id -> its SSVs, from a validated obstacles message (its parts' types, points and
-    radii are checked already: ``SSV.validated``); an obstacle whose parts are the very list the
-    last call had (a repeat) gets the SSVs built then (SSVs are immutable)."""
+    radii are checked already: ``SSV.validated``). An obstacle whose parts are the very list the
+    last call had (a repeat) gets the very tuple built then, so that a receiver can tell an
+    unchanged obstacle by identity (SSVs and tuples are immutable)."""
     global _last_ssvs
     make = SSV.validated
     last, kept, out = _last_ssvs, {}, {}
@@ -35,9 +36,9 @@ def obstacle_ssvs(msg: Mapping) -> dict[str, list[SSV]]:
         oid, parts = o["id"], o["parts"]
         k = last.get(oid)
         if k is None or k[0] is not parts:
-            k = (parts, [make(p["type"], p["points"], p["radius"]) for p in parts])
+            k = (parts, tuple(make(p["type"], p["points"], p["radius"]) for p in parts))
         kept[oid] = k
-        out[oid] = list(k[1])
+        out[oid] = k[1]
     _last_ssvs = kept
     return out
 
