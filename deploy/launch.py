@@ -42,8 +42,9 @@ STARTUP_TIMEOUT = 90.0  # s: importing MuJoCo and pinocchio on a loaded 2-core m
 START_DELAY = 0.5  # s between the start message and group time 0
 #: s per scenario object the start message comes earlier than that: perception publishes from it
 #: on, and the controller applies the first snapshot's obstacles before its first cycle (about
-#: 0.2 ms each; 5,000 objects: 2.5 s; docs/world.md)
-START_DELAY_PER_OBJECT = 0.5e-3
+#: 0.2 ms each, after the bridge has decoded the snapshot and piped them over; 1,000 objects:
+#: 1 s; docs/world.md)
+START_DELAY_PER_OBJECT = 1.0e-3
 #: s between repeats of the start message while the group runs: a client that joins late learns
 #: t0 from it (docs/channels.md, "Clients from outside the group")
 START_REPEAT = 1.0

@@ -165,9 +165,20 @@ class BridgeLink:
         message on, 0.5 s before the first deadline; a crowded world's first snapshot applied in
         the loop's slack would take hundreds of cycles, each of which rebuilds the distance
         engine's obstacle order (docs/world.md)."""
+        applied = [0]
+
+        def apply(oid: str, ssvs) -> None:
+            apply_obstacle(oid, ssvs)
+            applied[0] += 1
+
         while time.monotonic_ns() < until_ns and not stop() and not self.end.peer_gone:
-            self.housekeeping(lambda: (until_ns - time.monotonic_ns()) * 1e-9, apply_obstacle)
+            self.housekeeping(lambda: (until_ns - time.monotonic_ns()) * 1e-9, apply)
             time.sleep(0.002)
+        log.info(
+            "before the first cycle: %d obstacle change(s) applied, %d waiting",
+            applied[0],
+            len(self.obstacle_ops),
+        )
 
     def close(self, state: str, detail: str) -> None:
         """Hand the bridge the final state and wait for it to publish it and end."""
