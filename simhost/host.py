@@ -87,10 +87,12 @@ class SimHost:
         """Make the world's real objects ``objects`` (at their poses of now); returns why an
         object was left out (no free slot), one line each."""
         objs = list(objects)
+        version = self.pool.version
         with self.lock:
             refused = self.pool.sync(objs, self.time)
         self._objects = {o.id: o for o in objs}
-        self.truth.refresh_obstacles()
+        if self.pool.version != version:  # a repeated snapshot changes nothing
+            self.truth.refresh_obstacles()
         return refused
 
     def sensors(self) -> SensorState:

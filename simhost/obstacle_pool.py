@@ -22,6 +22,7 @@ the simulator", and docs/world.md."""
 from __future__ import annotations
 
 import math
+import operator
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
@@ -234,6 +235,8 @@ class ObstaclePool:
         self._placed: dict[str, tuple[_Slot, RealObject]] = {}
         self._moving: dict[str, tuple[_Slot, RealObject]] = {}
         self._by_geom: dict[int, str] = {}
+        self.version = 0  #: counts the changes of what the pool holds
+        self._last_sync: tuple[list, int, list[str]] | None = None
         for shape in SHAPES:
             i = 0
             while (
@@ -416,6 +419,14 @@ class ObstaclePool:
         are removed, new and changed ones placed, the others left as they are. An object that
         finds no free slot is left out; returns why, one line each (empty: all placed)."""
         objs = list(objects)
+        last = self._last_sync
+        if (
+            last is not None
+            and last[1] == self.version
+            and len(objs) == len(last[0])
+            and all(map(operator.is_, objs, last[0]))
+        ):
+            return list(last[2])  # the very objects of the last sync, and the pool as it left it
         wanted = {o.id for o in objs}
         for oid in [k for k in self._placed if k not in wanted]:
             self.remove(oid)
@@ -428,7 +439,8 @@ class ObstaclePool:
                 self.place(o, t)
             except PoolError as exc:
                 refused.append(str(exc))
-        return refused
+        self._last_sync = (objs, self.version, refused)
+        return list(refused)
 
     # ---- internals ------------------------------------------------------------------------------
 
@@ -457,6 +469,7 @@ class ObstaclePool:
         return free.pop(0)
 
     def _enable(self, slot: _Slot, object_id: str) -> None:
+        self.version += 1
         if slot.object_id is not None and slot.object_id != object_id:
             self._by_geom.pop(slot.geom, None)
         slot.object_id = object_id
@@ -470,6 +483,7 @@ class ObstaclePool:
         m.geom_rgba[slot.geom] = slot.rgba
 
     def _disable(self, slot: _Slot) -> None:
+        self.version += 1
         m = self.model
         m.geom_contype[slot.geom] = 0
         m.geom_conaffinity[slot.geom] = 0

@@ -42,10 +42,15 @@ class ObstacleDiff:
 
     def __init__(self) -> None:
         self.sent: dict[str, tuple] = {}
+        self._seen: dict[str, object] = {}  # id -> the SSVs last compared (a repeat's are these)
 
     def update(self, obstacles: dict[str, list]) -> tuple[dict[str, list], list[str]]:
         changed = {}
+        seen = self._seen
         for oid, ssvs in obstacles.items():
+            if seen.get(oid) is ssvs:  # the very tuple of a repeated snapshot: unchanged
+                continue
+            seen[oid] = ssvs
             k = ssvs_key(ssvs)
             if self.sent.get(oid) != k:
                 changed[oid] = ssvs
@@ -53,6 +58,7 @@ class ObstacleDiff:
         removed = [oid for oid in self.sent if oid not in obstacles]
         for oid in removed:
             del self.sent[oid]
+            seen.pop(oid, None)
         return changed, removed
 
 

@@ -18,6 +18,7 @@ replays the recorded snapshots through it (``deploy/report/build.py``).
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
@@ -102,13 +103,16 @@ class SnapshotUnion(Generic[T]):
         if not self._dirty:
             return None
         self._dirty = False
-        items, owner = self.union()
-        conflicting = {
-            (oid, s)
-            for s in sorted(self.sources)
-            for oid in self.sources[s].items
-            if owner[oid] != s
-        }
+        if len(self.sources) == 1:  # one source claims no id another claims: its items as they are
+            items, conflicting = dict(next(iter(self.sources.values())).items), set()
+        else:
+            items, owner = self.union()
+            conflicting = {
+                (oid, s)
+                for s in sorted(self.sources)
+                for oid in self.sources[s].items
+                if owner[oid] != s
+            }
         conflicts = [
             MessageError(
                 "duplicate_id",
@@ -179,16 +183,23 @@ def world_union(**kw: Any) -> SnapshotUnion:
     same at any time; a moving one's item changes with every snapshot), which the simulator's pool
     finds unchanged at once: 5,000 objects are not built anew 20 times a second."""
     kept: dict[str, dict[str, tuple[Mapping, RealObject]]] = {}
+    last_items: dict[str, tuple[list, dict[str, RealObject]]] = {}  # source -> its last snapshot
 
     def items_of(msg: Mapping[str, Any], now: float) -> dict[str, RealObject]:
-        last, mine, out = kept.get(str(msg["source"]), {}), {}, {}
-        for o in msg["objects"]:
+        src, objects = str(msg["source"]), msg["objects"]
+        whole = last_items.get(src)
+        if whole is not None and len(whole[0]) == len(objects):
+            if all(map(operator.is_, objects, whole[0])):  # every item the last one's
+                return dict(whole[1])
+        last, mine, out = kept.get(src, {}), {}, {}
+        for o in objects:
             k = last.get(o["id"])
             if k is None or k[0] is not o:
                 k = (o, RealObject.from_message(o, now))
             mine[o["id"]] = k
             out[o["id"]] = k[1]
-        kept[str(msg["source"])] = mine
-        return out
+        kept[src] = mine
+        last_items[src] = (list(objects), out)
+        return dict(out)
 
     return SnapshotUnion(items_of, KEY_WORLD_OBJECTS, **kw)
