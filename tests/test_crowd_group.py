@@ -89,6 +89,9 @@ def test_200_objects_added_one_by_one_and_removed_none_lost(tmp_path, capsys) ->
         rc, listed, _ = _ask(capsys, run.run_dir, "list")
         assert rc == 0 and not [it for it in listed["items"] if it["origin"] == "runtime"]
         time.sleep(0.5)
+        # the simhost's log while the group runs (the launcher removes the run directory after a
+        # clean end): an object without a slot would be logged there
+        simhost_log = (run.run_dir / "simhost.log").read_text()
         run.proc.send_signal(signal.SIGINT)  # the end of the run, as Ctrl-C
         assert run.finish(timeout=120.0) == 0, run.err[-2000:]
     finally:
@@ -109,6 +112,5 @@ def test_200_objects_added_one_by_one_and_removed_none_lost(tmp_path, capsys) ->
                 seen |= now
                 most = max(most, len(now))
     assert seen == set(ids) and most == N
-    logs = "".join(p.read_text() for p in run.run_dir.glob("simhost*.log"))
-    assert "world snapshot:" not in logs  # every object found its slot
+    assert "plant " in simhost_log and "world snapshot:" not in simhost_log
     print(f"200 adds in {t_add:.1f} s; {ctrl['deadline_misses']} misses in {ctrl['cycles']} cycles")
