@@ -43,8 +43,10 @@ START_DELAY = 0.5  # s between the start message and group time 0
 #: s per scenario object the start message comes earlier than that: perception publishes from it
 #: on, and the controller applies the first snapshot's obstacles before its first cycle (about
 #: 0.2 ms each, after the bridge has decoded the snapshot and piped them over; 1,000 objects:
-#: 1 s; docs/world.md)
+#: 1 s; docs/world.md), at most START_DELAY_MAX: a process waiting for group time 0 sends no
+#: heartbeat (HEARTBEAT_TIMEOUT)
 START_DELAY_PER_OBJECT = 1.0e-3
+START_DELAY_MAX = 3.0
 #: s between repeats of the start message while the group runs: a client that joins late learns
 #: t0 from it (docs/channels.md, "Clients from outside the group")
 START_REPEAT = 1.0
@@ -129,7 +131,7 @@ class LaunchOptions:
     @property
     def start_delay(self) -> float:
         """s between the start message and group time 0."""
-        return max(START_DELAY, START_DELAY_PER_OBJECT * self.objects)
+        return min(START_DELAY_MAX, max(START_DELAY, START_DELAY_PER_OBJECT * self.objects))
 
 
 @dataclass
