@@ -48,6 +48,8 @@ from rt_core import messages as msgs
 from rt_core.config import Config, load_config_file
 from rt_core.process_startup import start_process
 
+#: s the recorder waits at its end for the scene thread to draw what it still has
+SCENE_DRAIN_S = 3.0
 #: the MCAP metadata record that holds the run's configuration (its JSON and digest)
 CONFIG_METADATA = "lola.config"
 log = logging.getLogger("lola.recorder")
@@ -559,6 +561,30 @@ def run_process(
             if live is not None:
                 live.log(topic, schema_name, schema, data, t)
 
+    # the scene is derived in a thread of its own, every call of the deriver through its queue: a
+    # snapshot of thousands of obstacles takes it seconds, which must delay neither the
+    # recording nor the heartbeat (docs/world.md)
+    scene_jobs: queue.Queue = queue.Queue()
+
+    def scene_loop() -> None:
+        while (job := scene_jobs.get()) is not None:
+            try:
+                derived(job())
+            except Exception:  # noqa: BLE001 - a scene the deriver cannot draw: the recording goes on
+                log.exception("the Foxglove scene")
+
+    scene_thread = None
+    if deriver is not None:
+        scene_thread = threading.Thread(target=scene_loop, name="scene", daemon=True)
+        scene_thread.start()
+
+    def log_job(lines: list) -> Callable[[], list]:
+        return lambda: deriver.log_lines(lines)
+
+    def set_epoch(epoch: float) -> list:
+        deriver.epoch = epoch
+        return []
+
     def record(topic: str, payload: bytes, t_rx: float) -> None:
         msg = rec.write_payload(topic, payload, t_rx)
         if msg is None:
@@ -566,9 +592,9 @@ def run_process(
         if topic == msgs.KEY_START and rec.epoch is None:
             rec.epoch = float(msg["t0_wall"])
             if deriver is not None:
-                deriver.epoch = rec.epoch
+                scene_jobs.put(lambda e=rec.epoch: set_epoch(e))
         if deriver is not None:
-            derived(deriver.feed(topic, msg, t_rx))
+            scene_jobs.put(lambda: deriver.feed(topic, msg, t_rx))
 
     sub = None
     next_tail = 0.0
@@ -589,7 +615,7 @@ def run_process(
                 rec.tick()
             if tail is not None and time.monotonic() >= next_tail:
                 next_tail = time.monotonic() + 0.1
-                derived(deriver.log_lines(tail.read()))
+                scene_jobs.put(log_job(tail.read()))
             if time.monotonic() >= next_hb:
                 session.put(
                     pub_hb,
@@ -610,7 +636,10 @@ def run_process(
                 break
             record(topic, payload, t_rx)
         if tail is not None:
-            derived(deriver.log_lines(tail.read()))
+            scene_jobs.put(log_job(tail.read()))
+        if scene_thread is not None:  # the scene's backlog, within the launcher's grace
+            scene_jobs.put(None)
+            scene_thread.join(SCENE_DRAIN_S)
         rec.dropped = dropped[0]
         final = msgs.message(
             "status",
