@@ -40,7 +40,7 @@ from perception_stub.requests import (
     parse_request,
 )
 from perception_stub.ssv_fit import FitError
-from perception_stub.timeline import Timeline, TimelineError
+from perception_stub.timeline import Timeline, TimelineError, content_time
 from rt_core import messages as msgs
 from rt_core.messages import MessageError
 from rt_core.model.ssv_model import SSV
@@ -122,15 +122,22 @@ class PerceptionWorld:
     # ---- snapshots -----------------------------------------------------------------------------
 
     def world_message(self, t: float) -> dict:
+        """The world snapshot published at t: the world as it is at t, before group time 0 as it
+        is at 0 (``content_time``)."""
         return msgs.message(
-            "world_objects", t, source=SOURCE, **self.timeline.world_message_fields(t)
+            "world_objects",
+            t,
+            source=SOURCE,
+            **self.timeline.world_message_fields(content_time(t)),
         )
 
     def obstacles_message(self, t: float) -> dict:
-        items = self.timeline.snapshot(t).message_fields()["obstacles"]
+        """The obstacles snapshot published at t, its content as at ``content_time(t)``."""
+        tc = content_time(t)
+        items = self.timeline.snapshot(tc).message_fields()["obstacles"]
         # SSV obstacles are given, not sensed: no latency, no noise, geometry current (stamp = t)
         items += [
-            {"id": i, "parts": [msgs.ssv_part(s) for s in parts], "stamp": t}
+            {"id": i, "parts": [msgs.ssv_part(s) for s in parts], "stamp": tc}
             for i, parts in self.ssv_obstacles.items()
         ]
         items.sort(key=lambda o: o["id"])

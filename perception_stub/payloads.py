@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING
 import msgpack
 import numpy as np
 
+from perception_stub.timeline import content_time
 from rt_core import messages as msgs
 from rt_core.world.pool_capacity import is_static
 
@@ -71,15 +72,16 @@ class SnapshotPayloads:
         return self._plan
 
     def world_payload(self, t: float) -> bytes:
-        """The ``lola/world/objects`` payload at group time t."""
+        """The ``lola/world/objects`` payload at group time t (content as at ``content_time``)."""
         plan = self._current()
-        idx = np.flatnonzero((plan.appear <= t) & (t < plan.vanish))
+        tc = content_time(t)
+        idx = np.flatnonzero((plan.appear <= tc) & (tc < plan.vanish))
         items = plan.world[idx]
         for j in np.flatnonzero(np.equal(items, None)):
             k = idx[j]
             o = plan.objs[k]
             head = msgs.message("world_objects", t, source=self.source, objects=[])
-            head["objects"] = [o.to_message(t)]
+            head["objects"] = [o.to_message(tc)]
             items[j] = msgs.encode_item(head, msgs.KEY_WORLD_OBJECTS, "objects")
             self.encoded += 1
             if is_static(o):
@@ -102,8 +104,9 @@ class SnapshotPayloads:
         at t - latency, and the SSV obstacles stamped t, sorted by id."""
         w, tl = self.world, self.world.timeline
         plan = self._current()
-        stamp = t - tl.latency
-        s_stamp, s_now = msgpack.packb(float(stamp)), msgpack.packb(float(t))
+        tc = content_time(t)
+        stamp = tc - tl.latency
+        s_stamp, s_now = msgpack.packb(float(stamp)), msgpack.packb(float(tc))
         idx = np.flatnonzero((plan.appear <= stamp) & (stamp < plan.vanish))
         items = plan.sensed[idx]
         noiseless = tl.noise_std == 0.0
@@ -122,7 +125,7 @@ class SnapshotPayloads:
             parts = w.ssv_obstacles[oid]
             k = self._ssv_items.get(oid)
             if k is None or k[0] is not parts:
-                item = {"id": oid, "parts": [msgs.ssv_part(p) for p in parts], "stamp": t}
+                item = {"id": oid, "parts": [msgs.ssv_part(p) for p in parts], "stamp": tc}
                 k = self._ssv_items[oid] = (parts, self._encode(item, t))
             given.append((oid, k[1] + s_now))
         if len(self._ssv_items) > len(given):

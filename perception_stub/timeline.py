@@ -25,6 +25,15 @@ from rt_core.model.ssv_model import SSV
 from rt_core.world.objects import RealObject
 
 
+def content_time(t: float) -> float:
+    """The time whose world a snapshot published at group time t shows: t, and 0 before 0.
+    Perception publishes from the start message on, up to 3 s before group time 0
+    (``deploy.launch``), so that the controller and the planner hold the world of the start
+    before the first cycle (a crowded world's thousands of obstacles cannot be applied in the
+    loop's slack at once: docs/world.md); the objects of a scenario appear at 0 at the earliest."""
+    return t if t > 0.0 else 0.0
+
+
 class TimelineError(ValueError):
     """Bad timeline parameters or operations; the message names the parameter or object."""
 

@@ -109,7 +109,7 @@ def test_perception_payloads_are_the_encoded_messages(latency: float) -> None:
         0.70: Remove("far0003"),
         0.80: Remove("aaa"),
     }
-    for k in range(20):
+    for k in range(-3, 20):  # from before group time 0: the world of 0 is published then
         t = round(0.05 * k, 2)
         if t in requests:
             assert w.handle(requests[t], t)[0].ok
@@ -117,7 +117,11 @@ def test_perception_payloads_are_the_encoded_messages(latency: float) -> None:
         obstacles = msgs.encode(w.obstacles_message(t), msgs.KEY_OBSTACLES)
         assert p.world_payload(t) == world, t
         assert p.obstacles_payload(t) == obstacles, t
-    assert p.encoded < 3 * 64 + 2 * 20  # the static objects once each, the moving one each time
+    assert p.encoded < 3 * 64 + 2 * 23  # the static objects once each, the moving one each time
+    early = msgs.decode(p.obstacles_payload(-1.0), msgs.KEY_OBSTACLES)
+    ids = {o["id"] for o in early["obstacles"]}
+    assert early["t"] == -1.0  # the world of 0, sensed as at 0 (with a latency: not yet)
+    assert {"near00", "far0000"} <= ids if latency == 0.0 else not ids & {"near00", "far0000"}
 
 
 def _plans(sp: StepPlanner, snapshots) -> list:
