@@ -12,6 +12,10 @@ reach of the feet, the rest beside the path) with the given numbers of objects.
 - *planner* (in this process): the plan time of every step of the walk, a changed obstacle
   snapshot set before each plan, with the corridor (``planner.corridor``) and with every
   obstacle;
+- *snapshots* (in this process): the CPU time per snapshot at 20 Hz of every process that
+  touches one (perception building both payloads, the bridge, the planner and the simulator host
+  decoding and taking it, the recorder writing it, the Foxglove scene), the first one and the
+  median of ten repeats;
 - *group*: ``lola launch SCENE --mode realtime`` per scene, the CPU time of every process of the
   group read from ``/proc/PID/stat`` every ``--sample`` s; a process's share of one core is its
   CPU time over the walk (from 2 s after the controller's loop starts, seen as its CPU rate rising
@@ -165,6 +169,95 @@ def planner(n: int, seed: int = 0) -> dict[str, Any]:
     return out
 
 
+def snapshots(n: int, seed: int = 0, repeats: int = 10) -> dict[str, Any]:
+    """CPU (thread time) per snapshot and process at 20 Hz with ``n`` objects: the first and the
+    median of ``repeats`` repeats 50 ms apart (perception builds both payloads; the bridge, the
+    planner and the simulator host decode, offer to their union and take its update; the recorder
+    writes both; the Foxglove scene derives both)."""
+    import gc
+
+    from deploy.foxglove.scene import SceneDeriver
+    from deploy.record.recorder import RunRecorder
+    from perception_stub.main import SOURCE, PerceptionWorld
+    from perception_stub.payloads import SnapshotPayloads
+    from perception_stub.timeline import Timeline
+    from planner.service import StepPlanner
+    from rt_core import messages as msgs
+    from rt_core.controller.bridge import ObstacleDiff
+    from rt_core.model.posture import standing_configuration
+    from rt_core.model.robot_model import RobotModel
+    from rt_core.walking.step_sequence import walk_command_from_spec
+    from rt_core.world.obstacle_union import obstacle_union, world_union
+    from simhost.host import SimHost
+
+    sc = crowd_scenario(n, seed)
+    world = PerceptionWorld(Timeline.from_scenario(sc))
+    pay = SnapshotPayloads(world, SOURCE)
+    diff, u_bridge, u_planner, u_world = (
+        ObstacleDiff(),
+        obstacle_union(),
+        obstacle_union(),
+        world_union(),
+    )
+    planner_ = StepPlanner(walk_command_from_spec(sc.walk))
+    q0 = standing_configuration(RobotModel.load(), com_height=0.97, width=sc.walk.step_width)
+    host = SimHost(q0, known_objects=tuple(sc.objects))
+    host.set_objects([o.at(0.0) for o in sc.objects])
+    deriver = SceneDeriver()
+    KO, KW = msgs.KEY_OBSTACLES, msgs.KEY_WORLD_OBJECTS
+
+    def bridge(wp: bytes, op: bytes, t: float) -> None:
+        u_bridge.offer(msgs.decode(op, KO), t)
+        if (u := u_bridge.update(t)) is not None:
+            diff.update(u.items)
+
+    def planner_step(wp: bytes, op: bytes, t: float) -> None:
+        u_planner.offer(msgs.decode(op, KO), t)
+        if (u := u_planner.update(t)) is not None:
+            planner_.set_obstacles(u.items)
+
+    def simhost(wp: bytes, op: bytes, t: float) -> None:
+        u_world.offer(msgs.decode(wp, KW), t)
+        if (u := u_world.update(t)) is not None:
+            host.set_objects(list(u.items.values()))
+
+    def scene(wp: bytes, op: bytes, t: float) -> None:
+        for key, payload in ((KW, wp), (KO, op)):
+            deriver.feed(key, msgs.decode(payload, key), t)
+
+    rows: dict[str, list[float]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = RunRecorder(Path(tmp) / "snapshots.mcap", metadata={})
+
+        def recorder(wp: bytes, op: bytes, t: float) -> None:
+            rec.write_payload(KW, wp, t)
+            rec.write_payload(KO, op, t)
+
+        steps = {"bridge": bridge, "planner": planner_step, "simhost": simhost}
+        steps |= {"recorder": recorder, "scene": scene}
+        gc.disable()
+        try:
+            for k in range(repeats + 1):
+                t = 1.0 + 0.05 * k
+                a = time.thread_time()
+                wp, op = pay.world_payload(t), pay.obstacles_payload(t)
+                rows.setdefault("perception", []).append(time.thread_time() - a)
+                for name, f in steps.items():
+                    a = time.thread_time()
+                    f(wp, op, t)
+                    rows.setdefault(name, []).append(time.thread_time() - a)
+        finally:
+            gc.enable()
+            rec.close()
+    return {
+        "objects": n,
+        **{
+            k: {"first_ms": 1e3 * v[0], "repeat_ms": 1e3 * float(np.median(v[1:]))}
+            for k, v in rows.items()
+        },
+    }
+
+
 def _rates(samples: list[tuple[float, dict[int, tuple[str, float]]]], pid: int) -> list[float]:
     rates = []
     for (ta, a), (tb, b) in zip(samples, samples[1:]):
@@ -253,6 +346,14 @@ def _print(results: dict[str, Any]) -> None:
                 f" {r['host_step_us']['p50']:>8.0f} / {r['host_step_us']['p99']:<5.0f}"
                 f" {mocap:>16}  {r['build_s']:.2f} s"
             )
+    snaps = results.get("snapshots") or []
+    if snaps:
+        print("\nper snapshot, CPU ms (the first / a repeat):")
+        names = ["perception", "bridge", "planner", "simhost", "recorder", "scene"]
+        print(f"{'objects':>8}" + "".join(f"{n:>16}" for n in names))
+        for r in snaps:
+            cells = [f"{r[n]['first_ms']:.1f} / {r[n]['repeat_ms']:.2f}" for n in names]
+            print(f"{r['objects']:>8}" + "".join(f"{c:>16}" for c in cells))
     plans = results.get("planner") or []
     if plans:
         print("\nplanner, in one process (ms per plan, p50 / p99; obstacles planned with):")
@@ -318,6 +419,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.group_only:
         results["physics"] = [physics(n, args.seed) for n in counts]
         results["planner"] = [planner(n, args.seed) for n in counts]
+        results["snapshots"] = [snapshots(n, args.seed) for n in counts]
     if not args.physics_only:
         work = args.out or Path(tempfile.mkdtemp(prefix="lola-bench-world-"))
         work.mkdir(parents=True, exist_ok=True)
