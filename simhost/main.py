@@ -103,6 +103,7 @@ class SimProcess:
         self.side = self.bus.sim_side()
         self.objects_sub = self.node.subscribe(msgs.KEY_WORLD_OBJECTS, 16)
         self.world = world_union()  # the real objects: the union over the sources' snapshots
+        self._refused: set[str] = set()  # the world's objects without a slot, logged once
         self._events_done = 0
         self._cycle = 0
         self._last_truth: dict | None = None
@@ -162,8 +163,10 @@ class SimProcess:
         if update is not None:
             for err in update.conflicts:
                 node.rejections.add(err, key)
-            for why in self.host.set_objects(list(update.items.values())):
+            refused = set(self.host.set_objects(list(update.items.values())))
+            for why in sorted(refused - self._refused):  # each once, not at every snapshot
                 log.error("world snapshot: %s", why)
+            self._refused = refused
 
     def _publish_truth(self) -> None:
         tr = self._last_truth

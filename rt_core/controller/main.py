@@ -163,8 +163,8 @@ class BridgeLink:
 
     def preload(self, until_ns: int, stop, apply_obstacle) -> None:
         """Between the start message and the first cycle: decode the frames and apply the obstacle
-        changes that arrive until ``until_ns`` (monotonic). Perception publishes from the start
-        message on, 0.5 s before the first deadline; a crowded world's first snapshot applied in
+        changes that arrive until ``until_ns`` (monotonic). Perception publishes the world of group
+        time 0 from the start message on, 0.5-3 s before it; a crowded world's first snapshot in
         the loop's slack would take hundreds of cycles, each of which rebuilds the distance
         engine's obstacle order (docs/world.md)."""
         applied = [0]
