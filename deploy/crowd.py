@@ -1,10 +1,11 @@
 """``lola crowd``: a crowded test world, a straight walk among hundreds to thousands of objects.
 
 ``crowd_scene(objects, seed)`` draws, with ``random.Random(seed)``, a straight walk of ``steps``
-steps along world x and ``objects`` static objects (boxes, cylinders and spheres in turn):
+steps along world x (Exp. 1's: 8 of 0.3 m) and ``objects`` static objects (boxes, cylinders and
+spheres in turn):
 
-- ``near`` of them within reach of the feet along the path: ``crossings`` low boxes across both
-  feet lanes to step over (every few steps, from 1.2 m on), the rest beside the lanes
+- ``near`` of them within reach of the feet along the path: ``crossings`` boxes in the path to
+  step over (the paper's Exp. 1 box at 1.2 m, further ones 3 m apart), the rest beside the lanes
   (``NEAR_LATERAL`` from the path's centre line, so that a foot that strays meets them) at
   heights up to ``NEAR_HEIGHT``;
 - the others beside the path, ``FAR_LATERAL`` m or more from it on either side, spread over the
@@ -29,10 +30,22 @@ from rt_core.world.scenario import Scenario, parse_scenario
 
 SHAPES = ("box", "cylinder", "sphere")
 NEAR = 20  #: objects within reach of the feet (crossings included)
-CROSSINGS = 2  #: of the near objects: low boxes across both lanes, stepped over
-CROSSING_SIZE = (0.08, 0.40, 0.05)  #: m, depth, width, height of a crossing box
-CROSSING_FIRST = 1.2  #: m along the path of the first crossing's centre
-NEAR_LATERAL = (0.38, 0.75)  #: m, |offset| of a near object's centre from the path's centre line
+CROSSINGS = 1  #: of the near objects: boxes in the path, stepped over
+#: m, depth, width, height and lateral offset of a crossing box: the paper's Exp. 1 box at its
+#: place on Exp. 1's walk (the right foot steps over it, the left one beside it), which the
+#: realtime group walks over: the crowd's cost, not a new crossing, is what the scene measures (a
+#: low box across both lanes, both feet over it, made the robot touch it in 3 of 3 realtime runs,
+#: on main as well, on a loaded machine; two Exp. 1 boxes on a 16-step walk cleared by 1.3 mm in
+#: lockstep)
+CROSSING_SIZE = (0.08, 0.35, 0.161)
+CROSSING_Y = -0.11
+CROSSING_FIRST = (
+    1.2  #: m along the path of the first crossing's centre (Exp. 1's box); 3 m between them
+)
+NEAR_LATERAL = (0.45, 0.8)  #: m, |offset| of a near object's centre from the path's centre line
+#: m along the path a near object keeps from a crossing: the foot that passes beside the box
+#: swings out by up to 0.14 m there
+NEAR_CLEAR_OF_CROSSING = 0.5
 NEAR_HEIGHT = 0.45  #: m, tallest near object
 FAR_LATERAL = 1.5  #: m, least |offset| of a far object's centre from the path
 FAR_MARGIN = 5.0  #: m, far objects also stand this far behind the start and beyond the end
@@ -57,7 +70,7 @@ def crowd_scene(
     *,
     near: int = NEAR,
     crossings: int = CROSSINGS,
-    steps: int = 16,
+    steps: int = 8,
     step_length: float = 0.3,
     step_time: float = 1.0,
 ) -> dict[str, Any]:
@@ -69,30 +82,45 @@ def crowd_scene(
     rng = random.Random(seed)
     length = steps * step_length
     out: list[dict[str, Any]] = []
-    gap = max(1.0, (length - CROSSING_FIRST - 0.6) / max(1, crossings))
+    gap = 3.0
     for k in range(crossings):
+        x = _r(CROSSING_FIRST + k * gap)
+        half = CROSSING_SIZE[1] / 2
         out.append(
             {
                 "id": f"cross{k:02d}",
                 "shape": "box",
                 "size": list(CROSSING_SIZE),
-                "position": [_r(CROSSING_FIRST + k * gap), 0.0, 0.0],
+                "position": [x, CROSSING_Y, 0.0],
                 "yaw": 0.0,
+                # Exp. 1's hand-made SSV: one line of radius 0.10 m whose axis is 0.07 m up
+                "ssv": {
+                    "parts": [
+                        {
+                            "type": "line",
+                            "points": [
+                                [x, _r(CROSSING_Y - half), 0.07],
+                                [x, _r(CROSSING_Y + half), 0.07],
+                            ],
+                            "radius": 0.10,
+                        }
+                    ]
+                },
             }
         )
+    crossing_x = [o["position"][0] for o in out]
     for k in range(near - crossings):
         shape = SHAPES[k % 3]
         side = 1.0 if k % 2 else -1.0
+        x = rng.uniform(0.3, length)
+        while any(abs(x - c) < NEAR_CLEAR_OF_CROSSING for c in crossing_x):
+            x = rng.uniform(0.3, length)
         out.append(
             {
                 "id": f"near{k:02d}",
                 "shape": shape,
                 "size": _size(rng, shape, NEAR_HEIGHT),
-                "position": [
-                    _r(rng.uniform(0.3, length)),
-                    _r(side * rng.uniform(*NEAR_LATERAL)),
-                    0.0,
-                ],
+                "position": [_r(x), _r(side * rng.uniform(*NEAR_LATERAL)), 0.0],
                 "yaw": _r(rng.uniform(-math.pi, math.pi)),
             }
         )
@@ -151,7 +179,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=CROSSINGS,
         help=f"of the near ones: low boxes to step over (default {CROSSINGS})",
     )
-    p.add_argument("--steps", type=int, default=16, help="steps of the walk (default 16)")
+    p.add_argument("--steps", type=int, default=8, help="steps of the walk (default 8)")
     p.add_argument("--seed", type=int, default=0, help="seed of the draw (default 0)")
     p.add_argument(
         "--out", type=Path, default=None, help="scenario file to write (default crowdN.toml)"

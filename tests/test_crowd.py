@@ -49,8 +49,8 @@ def test_the_crowd_scene_puts_its_objects_near_the_path_and_beside_it() -> None:
     assert len(objs) == 1000 and len({o["id"] for o in objs}) == 1000
     lateral = np.array([abs(o["position"][1]) for o in objs])
     near = [o for o in objs if not o["id"].startswith("far")]
-    assert len(near) == 20 and sum(o["id"].startswith("cross") for o in near) == 2
-    assert np.all(lateral[20:] >= 1.5) and np.all(lateral[2:20] <= 0.75)
+    assert len(near) == 20 and sum(o["id"].startswith("cross") for o in near) == 1
+    assert np.all(lateral[20:] >= 1.5) and np.all(lateral[2:20] <= 0.8)
     assert {o["shape"] for o in objs} == {"box", "cylinder", "sphere"}
     assert crowd_scenario(100, seed=3).name == "crowd100"
 
