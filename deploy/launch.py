@@ -40,6 +40,13 @@ from rt_core.rt_loop import cpu_resume_latency, set_cpu_resume_latency
 
 STARTUP_TIMEOUT = 90.0  # s: importing MuJoCo and pinocchio on a loaded 2-core machine takes a while
 START_DELAY = 0.5  # s between the start message and group time 0
+#: s per scenario object the start message comes earlier than that: perception publishes from it
+#: on, and the controller applies the first snapshot's obstacles before its first cycle (about
+#: 0.2 ms each, after the bridge has decoded the snapshot and piped them over; 1,000 objects:
+#: 1 s; docs/world.md), at most START_DELAY_MAX: a process waiting for group time 0 sends no
+#: heartbeat (HEARTBEAT_TIMEOUT)
+START_DELAY_PER_OBJECT = 1.0e-3
+START_DELAY_MAX = 3.0
 #: s between repeats of the start message while the group runs: a client that joins late learns
 #: t0 from it (docs/channels.md, "Clients from outside the group")
 START_REPEAT = 1.0
@@ -114,11 +121,17 @@ class LaunchOptions:
     config: Config | None = None
     plant: str = "realistic"  # the simulated plant's profile and seed (simhost.plant)
     plant_seed: int = 0
+    objects: int = 0  # the scenario's real objects (the start's delay grows with them)
     viewer: float | None = None  # the simhost opens MuJoCo's viewer, synced at this rate (Hz)
     #: serve the Foxglove scene live from the recorder on this port (deploy.foxglove.live)
     foxglove: int | None = None
     #: called every supervision pass (50 ms) while the group runs, with its progress
     on_progress: Callable[[GroupProgress], None] | None = None
+
+    @property
+    def start_delay(self) -> float:
+        """s between the start message and group time 0."""
+        return min(START_DELAY_MAX, max(START_DELAY, START_DELAY_PER_OBJECT * self.objects))
 
 
 @dataclass
@@ -313,7 +326,15 @@ class Launcher:
         planner = ["--run-dir", d, "--scenario", o.scenario] + ([] if o.ssta else ["--no-ssta"])
         planner += self._config_args()
         self._spawn("planner", "planner.main", *planner)
-        self._spawn("perception", "perception_stub.main", "--run-dir", d, "--scenario", o.scenario)
+        self._spawn(
+            "perception",
+            "perception_stub.main",
+            "--run-dir",
+            d,
+            "--scenario",
+            o.scenario,
+            *self._config_args(),
+        )
 
     def _poll_status(self, sub) -> None:
         for m in self.node.receive(sub, "lola/sys/**"):
@@ -528,7 +549,7 @@ class Launcher:
                 machine=o.machine,
             )
             self.node.publish(msgs.KEY_RUN_INFO, self._run_info)
-            t0 = time.time() + START_DELAY
+            t0 = time.time() + o.start_delay
             start = msgs.message("start", 0.0, t0_wall=t0, mode=o.mode, duration=o.duration)
             self.node.t0_wall = t0
             while not all(c.state == "running" for c in self.children):

@@ -380,6 +380,7 @@ def run_group(
             config=config,
             plant=plant.profile,
             plant_seed=plant.seed,
+            objects=len(scenario.objects),
             viewer=viewer,
             on_progress=None
             if on_progress is None

@@ -13,6 +13,7 @@ what is published when, and the service's rules: docs/perception.md."""
 from __future__ import annotations
 
 import argparse
+import bisect
 import logging
 import math
 import sys
@@ -24,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from perception_stub.payloads import SnapshotPayloads
 from perception_stub.requests import (
     KEY_REQUEST,
     MAX_RUNTIME_ITEMS,
@@ -38,10 +40,12 @@ from perception_stub.requests import (
     parse_request,
 )
 from perception_stub.ssv_fit import FitError
-from perception_stub.timeline import Timeline, TimelineError
+from perception_stub.timeline import Timeline, TimelineError, content_time
 from rt_core import messages as msgs
 from rt_core.messages import MessageError
 from rt_core.model.ssv_model import SSV
+from rt_core.world.objects import RealObject
+from rt_core.world.pool_capacity import mocap_demand, mocap_slots, static_objects
 from rt_core.world.scenario import ScenarioError, builtin_names, load_scenario
 
 log = logging.getLogger("lola.perception")
@@ -70,14 +74,28 @@ class PerceptionWorld:
     reused before then; afterwards it is purged and the id is free again.
     """
 
-    def __init__(self, timeline: Timeline, max_runtime: int = MAX_RUNTIME_ITEMS) -> None:
+    def __init__(
+        self,
+        timeline: Timeline,
+        max_runtime: int = MAX_RUNTIME_ITEMS,
+        pool_headroom: int | None = None,
+    ) -> None:
+        """``pool_headroom``: the simulator's mocap slots per shape beyond the scenario's
+        (``simulator.runtime_slots``); a run-time object that would find none free is refused
+        (``rt_core.world.pool_capacity``). None: no such limit (no simulator to fill)."""
         if isinstance(max_runtime, bool) or not isinstance(max_runtime, int) or max_runtime < 0:
             raise ValueError(f"max_runtime must be an integer >= 0, got {max_runtime!r}")
         self.timeline = timeline
         self.max_runtime = max_runtime
         self.scenario_ids: set[str] = {o.id for o in timeline.objects}
+        self.static_ids = {o.id for o in static_objects(timeline.objects)}
+        self.pool_headroom = pool_headroom
+        self.pool_slots = (
+            None if pool_headroom is None else mocap_slots(timeline.objects, pool_headroom)
+        )
         self.runtime_ids: set[str] = set()
         self.ssv_obstacles: dict[str, tuple[SSV, ...]] = {}
+        self._kept_for: tuple[int, tuple] = (-1, ())
 
     # ---- checks --------------------------------------------------------------------------------
 
@@ -104,33 +122,53 @@ class PerceptionWorld:
     # ---- snapshots -----------------------------------------------------------------------------
 
     def world_message(self, t: float) -> dict:
+        """The world snapshot published at t: the world as it is at t, before group time 0 as it
+        is at 0 (``content_time``)."""
         return msgs.message(
-            "world_objects", t, source=SOURCE, **self.timeline.world_message_fields(t)
+            "world_objects",
+            t,
+            source=SOURCE,
+            **self.timeline.world_message_fields(content_time(t)),
         )
 
     def obstacles_message(self, t: float) -> dict:
-        items = self.timeline.snapshot(t).message_fields()["obstacles"]
+        """The obstacles snapshot published at t, its content as at ``content_time(t)``."""
+        tc = content_time(t)
+        items = self.timeline.snapshot(tc).message_fields()["obstacles"]
         # SSV obstacles are given, not sensed: no latency, no noise, geometry current (stamp = t)
         items += [
-            {"id": i, "parts": [msgs.ssv_part(s) for s in parts], "stamp": t}
+            {"id": i, "parts": [msgs.ssv_part(s) for s in parts], "stamp": tc}
             for i, parts in self.ssv_obstacles.items()
         ]
         items.sort(key=lambda o: o["id"])
         return msgs.message("obstacles", t, source=SOURCE, obstacles=items)
 
+    def _kept(self) -> tuple[list[float], list[RealObject], list[RealObject]]:
+        """For the timeline's version: the true appearance and vanishing times (sorted), the
+        objects that vanish at all and the moving ones (a world of thousands of static objects
+        is not walked at every wake-up)."""
+        tl = self.timeline
+        if self._kept_for[0] != tl.version:
+            objs = tl.objects
+            times = sorted(
+                {x for o in objs for x in (o.appear_at, o.vanish_at) if math.isfinite(x)}
+            )
+            ending = [o for o in objs if math.isfinite(o.vanish_at)]
+            moving = [o for o in objs if np.any(o.velocity != 0.0)]
+            self._kept_for = (tl.version, (times, ending, moving))
+        return self._kept_for[1]
+
     def next_change(self, t: float) -> float:
         """The earliest true or perceived appearance or vanishing strictly after t (inf if none)."""
         best = self.timeline.next_change(t)
-        for o in self.timeline.objects:
-            for x in (o.appear_at, o.vanish_at):
-                if t < x < best:
-                    best = x
-        return best
+        times = self._kept()[0]
+        k = bisect.bisect_right(times, t)
+        return min(best, times[k]) if k < len(times) else best
 
     def purge(self, t: float) -> None:
         """Forget objects no longer sensed (vanish_at + latency <= t): their ids are free again."""
         latency = self.timeline.latency
-        for o in self.timeline.objects:
+        for o in self._kept()[1]:
             if o.vanish_at + latency <= t:
                 # ending at appear_at deletes it from the timeline
                 self.timeline.end(o.id, o.appear_at)
@@ -142,8 +180,8 @@ class PerceptionWorld:
         snapshots change."""
         self.purge(t)
         changed = False
-        for o in self.timeline.objects:
-            if o.exists_at(t) and np.any(o.velocity != 0.0):
+        for o in self._kept()[2]:
+            if o.exists_at(t):
                 p = o.position_at(t)
                 if float(np.max(np.abs(p))) > WORLD_LIMIT:
                     log.warning(
@@ -240,8 +278,24 @@ class PerceptionWorld:
             ), False
         raise TypeError(f"not a request: {req!r}")
 
+    def _check_slot(self, shape: str, t: float) -> MessageError | None:
+        """Why the simulator could not hold one more run-time ``shape`` now, or None."""
+        if self.pool_slots is None:
+            return None
+        held = mocap_demand(self.timeline.objects, t, self.static_ids - self.runtime_ids)[shape]
+        n = self.pool_slots[shape]
+        if held < n:
+            return None
+        return MessageError(
+            "too_many",
+            f"the simulator's obstacle pool has {n} {shape} slot(s) for run-time and moving "
+            f"objects and all are taken ({held} held or still to appear); remove one first "
+            "(lola obstacle remove ID), or give the group more (lola launch --set "
+            f"simulator.runtime_slots=N; now {self.pool_headroom} per shape)",
+        )
+
     def _add_object(self, req: AddObject, t: float) -> tuple[Reply, bool]:
-        err = self._check_new(req.obj.id, t)
+        err = self._check_new(req.obj.id, t) or self._check_slot(req.obj.shape, t)
         if err:
             return Reply.refused(req.op, err, t), False
         obj = replace(req.obj, appear_at=max(0.0, t))
@@ -368,8 +422,10 @@ class PerceptionProcess:
         *,
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
+        payloads: SnapshotPayloads | None = None,
     ) -> None:
-        """``clock`` and ``sleep`` schedule the loop (monotonic s); tests pass simulated ones."""
+        """``clock`` and ``sleep`` schedule the loop (monotonic s); tests pass simulated ones.
+        ``payloads``: the world's, made (and filled) before the start."""
         if not (MIN_RATE <= rate <= MAX_RATE):
             raise ValueError(f"rate must be in [{MIN_RATE:g}, {MAX_RATE:g}] Hz, got {rate!r}")
         self.node = node
@@ -381,10 +437,13 @@ class PerceptionProcess:
         self.requests = 0
         self._last_rejected_msg = -math.inf
         self._queryable = None
+        self.payloads = payloads or SnapshotPayloads(world, SOURCE)
 
     def publish(self, t: float) -> None:
-        self.node.publish(msgs.KEY_WORLD_OBJECTS, self.world.world_message(t))
-        self.node.publish(msgs.KEY_OBSTACLES, self.world.obstacles_message(t))
+        """Both snapshots at t, from the kept encodings of unchanged objects
+        (``perception_stub.payloads``: the same bytes as encoding the whole messages)."""
+        self.node.publish_payload(msgs.KEY_WORLD_OBJECTS, self.payloads.world_payload(t))
+        self.node.publish_payload(msgs.KEY_OBSTACLES, self.payloads.obstacles_payload(t))
         self.published += 1
 
     def _reject(self, err: MessageError, t: float) -> None:
@@ -547,9 +606,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--max-runtime",
         type=_count("--max-runtime", 0, 10_000),
-        default=MAX_RUNTIME_ITEMS,
-        help=f"run-time objects and SSV obstacles held at once (default {MAX_RUNTIME_ITEMS})",
+        default=None,
+        help="run-time objects and SSV obstacles held at once (default: the simulator's "
+        "run-time slots, 4 x simulator.runtime_slots)",
     )
+    from rt_core.config import add_config_argument
+
+    add_config_argument(p)
     p.add_argument(
         "--start-timeout",
         type=_bounded("--start-timeout", 0.1, 3600.0),
@@ -568,6 +631,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from rt_core.process_startup import start_process
 
     start_process("perception")
+    from rt_core.config import ConfigError, resolve_config
     from rt_core.group import GroupNode
     from rt_core.zenoh_config import ZenohConfigError
 
@@ -583,12 +647,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         node.status("starting")
         try:
             scenario = load_scenario(args.scenario)
+            slots = resolve_config(args.config, scenario.params).simulator.runtime_slots
             timeline = Timeline.from_scenario(
                 scenario, latency=args.latency, noise_std=args.noise, seed=args.seed
             )
-            world = PerceptionWorld(timeline, args.max_runtime)
+            max_runtime = 4 * slots if args.max_runtime is None else args.max_runtime
+            world = PerceptionWorld(timeline, max_runtime, pool_headroom=slots)
             world.check_messages()
-        except (ScenarioError, TimelineError, FitError, MessageError) as exc:
+            # the objects there at the start encoded before it (5,000: about 0.3 s)
+            payloads = SnapshotPayloads(world, SOURCE)
+            payloads.world_payload(0.0)
+            payloads.obstacles_payload(0.0)
+        except (ScenarioError, TimelineError, FitError, MessageError, ConfigError) as exc:
             print(f"perception: scenario {args.scenario}: {exc}", file=sys.stderr)
             node.close("failed", f"scenario {args.scenario}: {exc}")
             return 2
@@ -602,7 +672,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"perception: no start message within {args.start_timeout:g} s", file=sys.stderr)
             return 1
         node.status("running")
-        proc = PerceptionProcess(node, world, args.rate)
+        proc = PerceptionProcess(node, world, args.rate, payloads=payloads)
         proc.run()
         node.status("stopping", node.stop_reason)
         log.info(

@@ -18,12 +18,14 @@ since the previous plan. With ``ssta=False`` the obstacles are kept but the walk
 from __future__ import annotations
 
 import math
+import operator
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from planner.corridor import Corridor
 from planner.obstacle_boxes import ObstacleSet
 from planner.ssta import SSTA, AdaptedSwing, SSTALimits, SSTAResult
 from rt_core.config import PatternParams, PlannerParams, default_config
@@ -114,6 +116,14 @@ class StepPlanner:
             ),
             horizon,
         )
+        #: the obstacles the feet can meet (``planner.corridor``); None: every obstacle counts
+        self.corridor = (
+            Corridor(self.ssta.path, self.ssta.goal, self.ssta.limits.foothold_margin)
+            if self.ssta.applicable
+            else None
+        )
+        self.obstacles_given = 0  #: obstacles in the last set, before the corridor's choice
+        self._given: Mapping[str, Sequence[SSV]] | None = None  # the last set, as given
         self._obstacles = ObstacleSet()
         self._planned_obstacles = ObstacleSet()
         self._result: SSTAResult = self.ssta.nominal()
@@ -131,10 +141,26 @@ class StepPlanner:
     def set_obstacles(self, obstacles: Mapping[str, Sequence[SSV]]) -> None:
         """Replace the obstacle set (id -> world-frame SSVs); ObstacleInputError names bad input.
 
+        Only the obstacles the feet can meet are kept (``planner.corridor``: the others never
+        change a decision, and a world of thousands then costs the SSTA what its path's costs).
         Takes effect for the steps not yet planned, at the next query.
         """
+        given, self._given = self._given, obstacles
+        if (
+            given is not None
+            and given.keys() == obstacles.keys()
+            and all(map(operator.is_, given.values(), obstacles.values()))
+        ):
+            return  # the very SSVs of the last set (a repeated snapshot: messages.obstacle_ssvs)
         t = time.perf_counter()
-        self._obstacles = ObstacleSet(obstacles)
+        kept = obstacles
+        if self.corridor is not None:
+            try:
+                kept = self.corridor.keep(obstacles)
+            except (TypeError, AttributeError, ValueError, IndexError):
+                kept = obstacles  # malformed: ObstacleSet says what is wrong
+        self._obstacles = ObstacleSet(kept)
+        self.obstacles_given = len(obstacles)
         self._pending_time += time.perf_counter() - t
 
     @property

@@ -85,6 +85,9 @@ class SimProcess:
         self.host = SimHost(
             self.q0, known_objects=tuple(scenario.objects), params=cfg.simulator, plant=self.plant
         )
+        # the world at t = 0 before the clock starts: the first snapshot then changes nothing
+        # (enabling thousands of objects takes 0.1-0.2 s, which must not stall the running world)
+        self.host.set_objects([o.at(0.0) for o in scenario.objects if o.exists_at(0.0)])
         self.viewer = None
         if args.viewer is not None:
             from simhost.viewer import SimViewer, ViewerError
@@ -100,6 +103,7 @@ class SimProcess:
         self.side = self.bus.sim_side()
         self.objects_sub = self.node.subscribe(msgs.KEY_WORLD_OBJECTS, 16)
         self.world = world_union()  # the real objects: the union over the sources' snapshots
+        self._refused: set[str] = set()  # the world's objects without a slot, logged once
         self._events_done = 0
         self._cycle = 0
         self._last_truth: dict | None = None
@@ -159,7 +163,10 @@ class SimProcess:
         if update is not None:
             for err in update.conflicts:
                 node.rejections.add(err, key)
-            self.host.set_objects(list(update.items.values()))
+            refused = set(self.host.set_objects(list(update.items.values())))
+            for why in sorted(refused - self._refused):  # each once, not at every snapshot
+                log.error("world snapshot: %s", why)
+            self._refused = refused
 
     def _publish_truth(self) -> None:
         tr = self._last_truth
@@ -167,7 +174,7 @@ class SimProcess:
             return
         tm = self.host.truth
         t = self.host.time  # group time of the simulation (realtime: it tracks the wall clock)
-        ids = set(self.host.pool.placed)
+        ids = self.host.pool.ids
         contacts = [
             {"a": a, "b": b, "kind": "obstacle" if (a in ids or b in ids) else "self"}
             for a, b in tr["contacts"]

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import operator
 from collections.abc import Iterable, Mapping
 from typing import Any
 
@@ -361,6 +362,8 @@ class SceneDeriver:
         self._plans: dict[int, Any] = {}  # step index -> the newest StepPlan
         self._obstacles: dict[str, dict[str, list[SSV]]] = {}  # source -> id -> SSVs
         self._objects: dict[str, list[Mapping[str, Any]]] = {}  # source -> world objects
+        self._last_items: dict[tuple[str, str], list] = {}  # (channel, source) -> last items
+        self._boxes_heading: float | None = None  # the heading the boxes were last drawn in
         self._heading = 0.0  # the walk's heading (rad): the SSTA's boxes are drawn in it
         self._trail: dict[str, list] = {"w0": [], "w1": []}
         self._trail_index = 0
@@ -592,7 +595,19 @@ class SceneDeriver:
         return [self._scene(TOPIC_SWING_RCA, [ent], t, replace_all=False)]
 
     # -- the world ---------------------------------------------------------------------------------
+    def _repeats(self, key: tuple[str, str], items: list) -> bool:
+        """``items`` (a snapshot's ``parts`` lists, or its world objects) are the very objects of
+        the last snapshot of the source on the channel (``key``): a repeat
+        (``messages.repeats``), whose scene is the one already sent (its entities live until
+        replaced). Thousands of objects are then not drawn again 20 times a second."""
+        last = self._last_items.get(key)
+        self._last_items[key] = items
+        return last is not None and len(last) == len(items) and all(map(operator.is_, items, last))
+
     def _obstacle_ssvs(self, m: Mapping[str, Any], t: float) -> list[Derived]:
+        src = str(m["source"])
+        if self._repeats(("obstacles", src), [o["parts"] for o in m["obstacles"]]):
+            return []
         self._obstacles[str(m["source"])] = {
             str(o["id"]): [
                 SSV(str(p["type"]), np.asarray(p["points"], dtype=float), float(p["radius"]))
@@ -611,7 +626,7 @@ class SceneDeriver:
         from planner.obstacle_boxes import obstacle_box
 
         ents = []
-        psi = self._heading
+        psi = self._boxes_heading = self._heading
         for src, obs in self._obstacles.items():
             for oid, ssvs in obs.items():
                 if not ssvs:
@@ -629,6 +644,8 @@ class SceneDeriver:
         return self._scene(TOPIC_BOXES, ents, t)
 
     def _world_objects(self, m: Mapping[str, Any], t: float) -> list[Derived]:
+        if self._repeats(("objects", str(m["source"])), list(m["objects"])):
+            return []
         self._objects[str(m["source"])] = list(m["objects"])
         ents = [
             entity(t, FRAME_WORLD, f"{src}/{o['id']}", **object_primitives(o))
@@ -686,6 +703,6 @@ class SceneDeriver:
             }
             paths.append(entity(t, FRAME_WORLD, f"step{p.index}", lines=[line]))
         out = [self._scene(TOPIC_FOOTHOLDS, feet, t), self._scene(TOPIC_SWING_IDEAL, paths, t)]
-        if self._obstacles:
+        if self._obstacles and self._heading != self._boxes_heading:  # else they stand as drawn
             out.append(self._boxes(t))
         return out

@@ -27,4 +27,5 @@ class SimulatorParams:
     #: controller's period
     truth_interval: float = param(1e-3, 10.0, "s")
     hold_extrapolate: float = param(0, 1, "s", "servos continue the last command's rates")
+    runtime_slots: int = param(0, 4096, "", "obstacle-pool slots per shape for run-time objects")
     truth: TruthParams = param()

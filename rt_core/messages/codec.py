@@ -9,7 +9,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from rt_core.messages import decoders
+from rt_core.messages import decoders, repeats
 from rt_core.messages.errors import MessageError, _short
 from rt_core.messages.fast import FastDecoder
 from rt_core.messages.keys import _SCHEMA_RE
@@ -198,6 +198,8 @@ def _build(fn: Callable[[dict], Any], out: dict) -> Any:
 #: decode through the msgspec types compiled from the schemas (``fast``) where they are sure;
 #: ``lola bench messages`` switches it off to time the general path alone
 FAST = True
+#: snapshots that repeat their source's last one are decoded from it (``messages.repeats``)
+REPEATS = True
 _fast: dict[str, FastDecoder] = {}
 
 
@@ -227,7 +229,13 @@ def decode(payload: bytes | bytearray | memoryview, key: str) -> Any:
         ):
             data = payload = data.to_bytes()
         if isinstance(data, (bytes, bytearray, memoryview)) and 0 < len(data) <= limit:
+            if REPEATS and key in repeats.CHANNELS:  # a snapshot that repeats its last one
+                out = repeats.REPEATS.lookup(key, bytes(data))
+                if out is not None:
+                    return out
             out = _fast_decoder(schema).decode(data)
+            if REPEATS and out is not None and key in repeats.CHANNELS:
+                repeats.REPEATS.keep(key, bytes(data), out)
             if out is not None and (
                 "process" not in out
                 or not key.startswith("lola/sys/")
@@ -300,6 +308,52 @@ def encode(msg: Mapping, key: str | None = None, *, check: bool = True) -> bytes
             strict_types=False,
         )
     if check and key is not None and len(data) > max_bytes_for_key(key):
+        raise MessageError(
+            "too_large",
+            f"payload of {len(data)} bytes exceeds the limit of {max_bytes_for_key(key)}",
+            key,
+        )
+    return data
+
+
+def encode_item(msg: Mapping, key: str, field: str) -> bytes:
+    """The bytes ``encode(msg, key)`` writes for the one item of the list ``msg[field]``
+    (``msg`` is validated): a sender that repeats an unchanged item keeps them (``encode_items``).
+    """
+    out = validate(msg, key)
+    items = out.get(field) if type(out) is dict else None
+    if not isinstance(items, list) or len(items) != 1:
+        raise ValueError(f"encode_item: {field!r} must be a list of one item")
+    return msgpack.packb(_plain(items[0]), use_bin_type=True)
+
+
+def encode_items(
+    head: Mapping, key: str, field: str, items: list[bytes], count: int | None = None
+) -> bytes:
+    """``encode`` of ``head`` with its list ``field`` (given empty, the last field of the schema's
+    order) holding the items whose encodings are ``items`` (``encode_item``), byte for byte as
+    ``encode`` would write the whole message. The head and the payload's size are checked; the
+    items are not validated again, so the caller answers for every check across items (ids
+    unique, ...). ``count``: the number of items when ``items`` joins several into one (their
+    bytes are concatenated anyway).
+
+    msgpack writes a list as its length and then each item's encoding in turn, so the payload is
+    the head's with its empty list's header replaced by the full list's header and the items."""
+    if head.get(field) != []:
+        raise ValueError(f"encode_items: {field!r} must be given as an empty list")
+    out = validate(head, key)
+    if type(out) is not dict or next(reversed(out)) != field:
+        raise ValueError(f"encode_items: {field!r} must be the last field of {key}'s schema")
+    data = msgpack.packb(_plain(out), use_bin_type=True)
+    n = len(items) if count is None else count
+    if n < 16:
+        size = bytes((0x90 | n,))
+    elif n < 1 << 16:
+        size = b"\xdc" + n.to_bytes(2, "big")
+    else:
+        size = b"\xdd" + n.to_bytes(4, "big")
+    data = data[:-1] + size + b"".join(items)
+    if len(data) > max_bytes_for_key(key):
         raise MessageError(
             "too_large",
             f"payload of {len(data)} bytes exceeds the limit of {max_bytes_for_key(key)}",

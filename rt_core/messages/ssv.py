@@ -19,12 +19,28 @@ def ssv_part(ssv: SSV) -> dict:
     }
 
 
-def obstacle_ssvs(msg: Mapping) -> dict[str, list[SSV]]:
-    """Obstacle id -> its SSVs, from a validated obstacles message."""
-    return {
-        o["id"]: [SSV(p["type"], p["points"], p["radius"]) for p in o["parts"]]
-        for o in msg["obstacles"]
-    }
+#: obstacle id -> (the parts list of the last message, its SSVs): a repeated snapshot decoded from
+#: its predecessor (``messages.repeats``) shares its parts lists, and its SSVs are the same
+_last_ssvs: dict[str, tuple[list, tuple[SSV, ...]]] = {}
+
+
+def obstacle_ssvs(msg: Mapping) -> dict[str, tuple[SSV, ...]]:
+    """Obstacle id -> its SSVs, from a validated obstacles message (its parts' types, points and
+    radii are checked already: ``SSV.validated``). An obstacle whose parts are the very list the
+    last call had (a repeat) gets the very tuple built then, so that a receiver can tell an
+    unchanged obstacle by identity (SSVs and tuples are immutable)."""
+    global _last_ssvs
+    make = SSV.validated
+    last, kept, out = _last_ssvs, {}, {}
+    for o in msg["obstacles"]:
+        oid, parts = o["id"], o["parts"]
+        k = last.get(oid)
+        if k is None or k[0] is not parts:
+            k = (parts, tuple(make(p["type"], p["points"], p["radius"]) for p in parts))
+        kept[oid] = k
+        out[oid] = k[1]
+    _last_ssvs = kept
+    return out
 
 
 def distance_for_message(d: float) -> float:

@@ -68,18 +68,40 @@ class SSV:
         pts.setflags(write=False)
         object.__setattr__(self, "points", pts)
 
+    @classmethod
+    def validated(cls, kind: str, points: np.ndarray, radius: float) -> SSV:
+        """An SSV of values a message schema has already checked (a known kind, a float64 array
+        of its number of points by 3, finite, a finite radius >= 0), without checking them
+        again: the checks of ``__post_init__`` cost most of building a 5,000-obstacle
+        snapshot's SSVs. ``points`` becomes read-only and is kept, not copied; anything but a
+        float64 array goes through the checks."""
+        if type(points) is not np.ndarray or points.dtype != np.float64:
+            return cls(kind, points, radius)
+        s = object.__new__(cls)
+        points.setflags(write=False)
+        object.__setattr__(s, "kind", kind)
+        object.__setattr__(s, "points", points)
+        object.__setattr__(s, "radius", radius)
+        return s
+
     def transformed(self, rotation: np.ndarray, translation: np.ndarray) -> SSV:
         """The same SSV with its core points mapped by p -> R p + t."""
         return SSV(self.kind, self.points @ np.asarray(rotation).T + translation, self.radius)
+
+
+def _key(s: SSV) -> tuple:
+    k = s.__dict__.get("_key")
+    if k is None:  # kept on the (immutable) SSV: a repeated snapshot's SSVs are the same objects
+        k = (s.kind, np.asarray(s.points, dtype=float).tobytes(), float(s.radius))
+        object.__setattr__(s, "_key", k)
+    return k
 
 
 def ssvs_key(ssvs: Sequence[SSV]) -> tuple:
     """A hashable, comparable form of a list of SSVs (kinds, exact points, radii): equal keys mean
     the same geometry, so a changed obstacle can be told from a repeated one without comparing
     arrays."""
-    return tuple(
-        (s.kind, np.asarray(s.points, dtype=float).tobytes(), float(s.radius)) for s in ssvs
-    )
+    return tuple(map(_key, ssvs))
 
 
 @dataclass(frozen=True)
