@@ -145,13 +145,15 @@ class StepPlanner:
         change a decision, and a world of thousands then costs the SSTA what its path's costs).
         Takes effect for the steps not yet planned, at the next query.
         """
-        given, self._given = self._given, obstacles
+        given = self._given
         if (
             given is not None
+            and isinstance(obstacles, Mapping)
             and given.keys() == obstacles.keys()
             and all(map(operator.is_, given.values(), obstacles.values()))
         ):
             return  # the very SSVs of the last set (a repeated snapshot: messages.obstacle_ssvs)
+        self._given = None  # a set that fails its check is not the last good one
         t = time.perf_counter()
         kept = obstacles
         if self.corridor is not None:
@@ -160,6 +162,7 @@ class StepPlanner:
             except (TypeError, AttributeError, ValueError, IndexError):
                 kept = obstacles  # malformed: ObstacleSet says what is wrong
         self._obstacles = ObstacleSet(kept)
+        self._given = obstacles
         self.obstacles_given = len(obstacles)
         self._pending_time += time.perf_counter() - t
 

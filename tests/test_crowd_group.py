@@ -16,6 +16,7 @@ import json
 import signal
 import time
 
+import pytest
 from fault_group import FaultRun, Outcome
 
 from deploy import cli
@@ -44,6 +45,9 @@ def _ask(capsys, run_dir, *args: str) -> tuple[int, dict, str]:
     return rc, json.loads(out.out), out.err
 
 
+# three minutes of a realtime group beside 400 in-process CLI calls; on a quiet 2-core VM the loop
+# missed 1.2 % of its deadlines here (docs/world.md), so it is an acceptance run, not a CI test
+@pytest.mark.acceptance
 def test_200_objects_added_one_by_one_and_removed_none_lost(tmp_path, capsys) -> None:
     run = FaultRun(tmp_path, "--set", "simulator.runtime_slots=50", scenario=WALK, duration=600.0)
     try:

@@ -63,6 +63,16 @@ def _wait_running(tmp_path: Path, proc: subprocess.Popen, timeout: float = 120.0
     while len(_group_processes(proc.pid)) < 5:
         assert time.monotonic() < deadline
         time.sleep(0.1)
+    # the children import for seconds on a loaded machine: wait for the loop itself, whose log
+    # says what it applied just before its first cycle (rt_core/controller/main.py)
+    current = (tmp_path / "runs" / "current").read_text().strip()
+    ctrl_log = (
+        Path(current if Path(current).is_absolute() else tmp_path / current) / "controller.log"
+    )
+    while not (ctrl_log.exists() and "before the first cycle" in ctrl_log.read_text()):
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "the controller loop did not start"
+        time.sleep(0.1)
 
 
 def test_a_realtime_run_records_and_leaves_nothing_behind(tmp_path):
