@@ -153,7 +153,6 @@ class StepPlanner:
             and all(map(operator.is_, given.values(), obstacles.values()))
         ):
             return  # the very SSVs of the last set (a repeated snapshot: messages.obstacle_ssvs)
-        self._given = None  # a set that fails its check is not the last good one
         t = time.perf_counter()
         kept = obstacles
         if self.corridor is not None:
@@ -162,7 +161,7 @@ class StepPlanner:
             except (TypeError, AttributeError, ValueError, IndexError):
                 kept = obstacles  # malformed: ObstacleSet says what is wrong
         self._obstacles = ObstacleSet(kept)
-        self._given = obstacles
+        self._given = obstacles  # only once it passed: a refused set leaves both as they were
         self.obstacles_given = len(obstacles)
         self._pending_time += time.perf_counter() - t
 
