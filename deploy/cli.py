@@ -49,6 +49,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "draw seeded scenes, run them in lockstep in parallel (or in the realtime group) "
         "and count how each ended; compare two campaigns",
     ),
+    "fault-campaign": (
+        "deploy.fault_campaign",
+        "pause the controller for 20-120 ms at seeded instants of a walk, in lockstep; "
+        "falls and landing errors per gap length",
+    ),
     "crowd": (
         "deploy.crowd",
         "write a crowded test world: a straight walk among hundreds to thousands of objects",

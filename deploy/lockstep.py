@@ -13,6 +13,11 @@ Foxglove scene is derived and recorded as the recorder process does (``deploy.fo
 With MuJoCo's viewer (``viewer``, ``simhost.viewer``) the run is paced to real time, so that it can
 be watched; the viewer reads a copy of the state from its own thread and the trajectory stays the
 same.
+
+A pause (``RunOptions.pauses``) is a controller that stalls: for its cycles the controller is not
+run and sends nothing (no command, no plan request, no telemetry) while the simulation steps on,
+its servos playing the last command as the simulator host's do (``simhost.servo_command``); the
+controller then resumes on its time grid, as a SIGSTOPped loop does.
 """
 
 from __future__ import annotations
@@ -47,6 +52,7 @@ from rt_core.world.scenario import Scenario, resolve_plant
 from simhost.host import SimHost
 from simhost.plant import draw_plant
 from simhost.samples import TruthSamples
+from simhost.servo_command import ServoCommandPlayer
 
 SIDE_NAME = {"r": "right", "l": "left"}
 SCHEMA_OF_KEY = {s.key: s.id for s in msgs.SCHEMAS.values()}
@@ -63,7 +69,6 @@ class RunOptions:
     #: s before a step boundary the next plan is requested; None: the configuration's
     plan_lead: float | None = None
     batch: int = 50  # cycles per telemetry message
-    perception_rate: float = 20.0  # Hz at which obstacle snapshots reach the controller and planner
     video: Path | None = None  # render the run to this MP4 file
     viewer: float | None = None  # open MuJoCo's viewer, synced at this rate (Hz)
     #: called about 5 times a second of wall time with the run's progress (``LockstepProgress``)
@@ -86,6 +91,9 @@ class RunOptions:
     #: scenario's [plant] table, else realistic and 0
     plant: str | None = None
     plant_seed: int | None = None
+    #: controller stalls: (start s, length s) each; the cycles from the first at or after start,
+    #: round(length / period) of them, are skipped by the controller
+    pauses: tuple[tuple[float, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -112,6 +120,7 @@ class RunSummary:
     wall_time: float = 0.0
     record: str | None = None
     touchdowns: list = field(default_factory=list)
+    paused_cycles: int = 0  # cycles the controller skipped (RunOptions.pauses)
 
     def touchdown_of(self, step):
         """The simulator's touchdown of ``step``'s swing foot nearest its planned time."""
@@ -181,7 +190,10 @@ class LockstepRun:
         self._change_times = sorted(
             {x for o in opts.scenario.objects for x in (o.appear_at, o.vanish_at)} - {math.inf}
         )
-        self.timeline = Timeline.from_scenario(opts.scenario)
+        sensing = cfg.perception  # as the group's perception process senses
+        self.timeline = Timeline.from_scenario(
+            opts.scenario, latency=sensing.latency, noise_std=sensing.noise, seed=sensing.seed
+        )
         self._sensed: tuple | None = None
         self._obstacle_ssvs: list = []
         self.video = None
@@ -190,7 +202,7 @@ class LockstepRun:
 
             self.video = VideoRecorder(self.host.sim.model, opts.video)
         self.viewer = None  # opened by run()
-        self._perceive_every = max(1, int(round(1.0 / (opts.perception_rate * self.dt))))
+        self._perceive_every = max(1, int(round(1.0 / (sensing.rate * self.dt))))
         # what perception sees at the start shapes the walk (SSTA)
         self._perceive(0.0, record=False)
         last = self.planner.sequence[-1]
@@ -198,6 +210,22 @@ class LockstepRun:
             opts.duration if opts.duration is not None else last.t_end + opts.stand_after
         )
         self.steps_planned = sum(1 for s in self.planner.sequence.steps if s.swing is not None)
+        self.paused = self._paused_cycles(opts.pauses)
+        #: called with the cycle index at the top of every cycle (``deploy.fault_campaign`` forks
+        #: the run there); the run ends before cycle ``end_cycle`` when it is set
+        self.on_cycle = None
+        self.end_cycle: int | None = None
+        self.player = ServoCommandPlayer(self.dt, cfg.simulator.stop_time)
+
+    def _paused_cycles(self, pauses) -> frozenset[int]:
+        out: set[int] = set()
+        for start, length in pauses:
+            if start < 0 or length < 0:
+                raise ValueError(f"a pause needs start >= 0 and length >= 0, got {start}, {length}")
+            k0 = int(np.ceil(start / self.dt - 1e-9))
+            out.update(range(k0, k0 + int(round(length / self.dt))))
+        out.discard(0)  # the first cycle gives the servos their first command
+        return frozenset(out)
 
     # -- recording -------------------------------------------------------------------------------
     def _write(self, key: str, body: dict, t: float) -> None:
@@ -371,21 +399,37 @@ class LockstepRun:
         n_events = 0
         last_progress = -PROGRESS_PERIOD
         summary = RunSummary()
+        cmd, stale = None, 0
         for k in range(n_cycles):
+            if self.on_cycle is not None:
+                self.on_cycle(k)
+            if self.end_cycle is not None and k >= self.end_cycle:
+                break
             t = k * self.dt
+            paused = k in self.paused and cmd is not None
             if k % self._perceive_every == 0:
                 self._perceive(t)
-            self._request_plans(t)
+            if not paused:
+                self._request_plans(t)
             self._sync_objects(t)
-            s = host.sensors()
-            c0 = time.perf_counter()
-            cmd = ctrl.cycle(t, s.q, s.qd, s.ft, s.imu_quat, s.gyro)
-            compute = time.perf_counter() - c0
-            truth = host.step(cmd.q, cmd.qd, cmd.mode)
+            s = host.sensors()  # published every cycle, read or not
+            if paused:  # the controller is stalled: the servos play its last command
+                stale += 1
+                summary.paused_cycles += 1
+                q, qd, mode = self.player.targets(
+                    cmd.q, cmd.qd, cmd.mode, stale, cmd.horizon, cmd.horizon_dt
+                )
+                truth = host.step(q, qd, mode)
+            else:
+                c0 = time.perf_counter()
+                cmd = ctrl.cycle(t, s.q, s.qd, s.ft, s.imu_quat, s.gyro)
+                compute = time.perf_counter() - c0
+                stale = 0
+                truth = host.step(cmd.q, cmd.qd, cmd.mode)
+                tel.add(k, t, ctrl, compute)
             self.samples.add(host.sim)
             if self.video is not None and self.video.due(host.sim.data.time):
                 self.video.capture(host.sim.data, self._obstacle_ssvs, self._footholds(t))
-            tel.add(k, t, ctrl, compute)
             if tel.full():
                 self._write(msgs.KEY_TELEMETRY, tel.flush(), t)
                 self._write_truth(truth, t)

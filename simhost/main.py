@@ -12,15 +12,14 @@ is placed in the obstacle pool.
 - lockstep: state k is published, the host waits for the command that answers it, steps, and
   publishes state k + 1: simulation time then runs as fast as the controller answers.
 
-Watchdog (a dead or stalled controller): after ``--hold-after`` cycles without a new command the
-servos go on along the last commanded joint rates for at most ``--hold-extrapolate`` s (as a servo
-drive that interpolates its set points continues the last segment), then hold there (MODE_HOLD);
-with ``--hold-extrapolate 0`` they hold their last targets at once. Why not hold at once: with the
-joints frozen, a 200 ms stall of the controller in mid-step made the robot fall; continuing the
-last motion for 0.1 s, it walked on (the runs are in docs/reliability.md). Only a position command
-is continued: a controller that was itself holding stays held. Truth (10 Hz, with every cycle's
-true joint state in ``samples``) and events go to ``lola/sim/truth`` and ``lola/sim/events``.
-
+Command loss (a dead or stalled controller): from the first cycle without a new command the
+servos play the last command's horizon of set points (the plan's joint reference the controller
+sent with it), then ramp its last rates to zero in ``simulator.stop_time`` and hold there
+(``simhost.servo_command``); a command without a horizon (``controller.horizon = 0``) has its
+own rates ramped to zero at once. Only a
+position command is played: a controller that was itself holding stays held. Truth (10 Hz) and
+events go to ``lola/sim/truth`` and ``lola/sim/events``, with every cycle's true joint state in
+``samples``.
 
 ``--viewer HZ``: MuJoCo's viewer on the world, synced by a thread of its own (``simhost.viewer``),
 opened before the host reports ready (a viewer that cannot open fails the start).
@@ -30,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import sys
 import time
 import traceback
@@ -39,8 +37,8 @@ import numpy as np
 
 from rt_core import messages as msgs
 from rt_core.bus.layout import (
+    HORIZON_KNOTS,
     MODE_HOLD,
-    MODE_POSITION,
     STATUS_FALLEN,
     STATUS_RUNNING,
     STATUS_SERVO_ON,
@@ -57,6 +55,7 @@ from rt_core.world.scenario import PLANT_PROFILES, load_scenario, resolve_plant
 from simhost.host import SimHost
 from simhost.plant import draw_plant
 from simhost.samples import TruthSamples
+from simhost.servo_command import ServoCommandPlayer
 
 log = logging.getLogger("lola.simhost")
 CATCH_UP = 10  # most physics cycles run in one period to catch up with the wall clock
@@ -70,11 +69,7 @@ class SimProcess:
         self.config = cfg = resolve_config(args.config, scenario.params)
         self.dt = cfg.controller.period
         self.truth_every = max(1, round(cfg.simulator.truth_interval / self.dt))  # cycles
-        self.hold_extrapolate = (
-            cfg.simulator.hold_extrapolate
-            if args.hold_extrapolate is None
-            else args.hold_extrapolate
-        )
+        self.player = ServoCommandPlayer(self.dt, cfg.simulator.stop_time)
         robot = RobotModel.load()
         self.q0 = standing_configuration(
             robot, com_height=cfg.robot.com_height, width=scenario.walk.step_width
@@ -130,20 +125,20 @@ class SimProcess:
         st["status"] = status
 
     def _step(self) -> None:
-        fresh = self.side.read_command()
+        self.side.read_command()
         cmd = self.side.command
         if int(cmd["counter"]) == 0:  # no command yet: hold the initial posture
             q, qd, mode = self.q0[7:], np.zeros(24), MODE_HOLD
-        elif not fresh and self.side.command_stale >= self.args.hold_after:
-            # the controller stalled or died: the last commanded motion goes on for a bounded time
-            # (the servo's own speed limit applies), then the servos hold where it ended
-            stale_s = self.side.command_stale * self.dt
-            if stale_s <= self.hold_extrapolate and int(cmd["mode"]) == MODE_POSITION:
-                q, qd, mode = cmd["q_ref"] + cmd["qd_ref"] * stale_s, cmd["qd_ref"], MODE_POSITION
-            else:
-                q, qd, mode = cmd["q_ref"], np.zeros(24), MODE_HOLD
-        else:
-            q, qd, mode = cmd["q_ref"], cmd["qd_ref"], int(cmd["mode"])
+        else:  # a command not followed by a newer one: its horizon, then a stop
+            n = min(int(cmd["horizon_n"]), HORIZON_KNOTS)
+            q, qd, mode = self.player.targets(
+                cmd["q_ref"],
+                cmd["qd_ref"],
+                int(cmd["mode"]),
+                self.side.command_stale,
+                cmd["q_horizon"][:n],
+                float(cmd["horizon_dt"]),
+            )
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
             q, qd, mode = self.host.sim.target, np.zeros(24), MODE_HOLD
         self._last_truth = self.host.step(np.array(q), np.array(qd), mode)
@@ -275,23 +270,6 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument(
         "--plant-seed", type=int, default=None, help="plant seed (default: the scenario's, else 0)"
-    )
-    p.add_argument(
-        "--hold-after",
-        type=int,
-        default=5,
-        help="cycles without a new command before the servos hold",
-    )
-    p.add_argument(
-        "--hold-extrapolate",
-        type=float,
-        default=(
-            float(os.environ["LOLA_HOLD_EXTRAPOLATE"])
-            if "LOLA_HOLD_EXTRAPOLATE" in os.environ
-            else None
-        ),
-        help="s the servos go on along the last commanded joint rates before they hold "
-        "(default $LOLA_HOLD_EXTRAPOLATE or simulator.hold_extrapolate; 0: hold at once)",
     )
     p.add_argument(
         "--viewer",

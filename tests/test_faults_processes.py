@@ -16,11 +16,13 @@ import os
 import time
 from collections.abc import Callable
 
-from fault_group import FaultRun, Outcome, trial
+from fault_group import REALTIME_RERUNS, FaultRun, Outcome, trial
 from params import CONFIG
 
 from deploy.launch import loop_cpu
 from rt_core.rt_loop import cpu_resume_latency
+
+pytestmark = REALTIME_RERUNS
 
 FULL = ("--duration", "7.5")  # the walk ends standing at 6.8 s
 STEPS = 5  # 4 steps and the closing step
@@ -103,21 +105,21 @@ def test_whole_group_stalled_100ms_mid_step_walks_on(tmp_path):
 
 
 def test_controller_paused_200ms_mid_step_walks_on(tmp_path):
-    """The controller frozen for 200 ms in single support: the simulator's servos go on along the
-    last commanded joint rates for 0.1 s and then hold (simhost --hold-extrapolate); the loop
-    resumes 200 ms later on its time grid (the cycles in between are skipped, not caught up)."""
+    """The controller frozen for 200 ms in single support: the simulator's servos play the last
+    command's horizon (the plan's joint reference for the next 0.2 s, simhost.servo_command); the
+    loop resumes 200 ms later on its time grid (the cycles in between are skipped, not caught
+    up), its IK going on from where the horizon took the servos."""
     out = trial(tmp_path, _paused_mid_swing("controller", 0.2), *FULL)
     assert out.returncode == 0, out.err
     _walked_it_all(out)
 
 
-def test_controller_paused_200ms_mid_step_falls_when_the_servos_hold_at_once(tmp_path, monkeypatch):
-    """The control for the test above: a stall with the servos frozen at once (--hold-extrapolate 0,
-    through the simhost's environment default) makes the robot fall. It stalls 350 ms: at 200 ms
-    the robot no longer falls in every run (docs/reliability.md)."""
-    monkeypatch.setenv("LOLA_HOLD_EXTRAPOLATE", "0")
-
-    out = trial(tmp_path, _paused_mid_swing("controller", 0.35), *FULL)
+def test_controller_paused_200ms_mid_step_falls_when_the_servos_hold_at_once(tmp_path):
+    """The control for the test above: a stall with the servos stopped at once (commands without
+    a horizon, controller.horizon = 0: the last rates ramp to zero in 4 ms) makes the robot fall.
+    It stalls 350 ms: at 200 ms the robot no longer fell in every run (docs/reliability.md)."""
+    no_horizon = ("--set", "controller.horizon=0")
+    out = trial(tmp_path, _paused_mid_swing("controller", 0.35), *FULL, *no_horizon)
     assert out.returncode == 0, out.err  # no process failed: the launcher cannot see a fall
     assert out.fell()
 

@@ -17,6 +17,7 @@ from rt_core.bus.layout import (
     COMMAND_FIELDS,
     DEFAULT_LAYOUT,
     HEADER_DTYPE,
+    HORIZON_KNOTS,
     MODE_POSITION,
     STATE_FIELDS,
     STATUS_LOCKSTEP,
@@ -74,15 +75,20 @@ def test_state_payload_is_the_c_struct_of_the_field_list():
         "q_ref": 24,
         "qd_ref": 216,
         "mode": 408,
+        "horizon_n": 412,
+        "horizon_dt": 416,
+        "q_horizon": 424,
     }
-    assert cd.itemsize == 416
+    assert cd["q_horizon"].shape == (HORIZON_KNOTS, 24)
+    assert cd.itemsize == 424 + 8 * 24 * HORIZON_KNOTS
 
 
 def test_segment_offsets_put_each_block_on_its_own_cache_lines():
     L = DEFAULT_LAYOUT
     assert L.state_offset == 256 and L.state_size == 64 + 640
-    assert L.command_offset == 256 + 704 and L.command_size == 64 + 448
-    assert L.total_size == 256 + 704 + 512
+    payload = -(-L.command_dtype.itemsize // 64) * 64  # the command payload in whole lines
+    assert L.command_offset == 256 + 704 and L.command_size == 64 + payload
+    assert L.total_size == 256 + 704 + 64 + payload
     assert HEADER_DTYPE.itemsize <= 256
 
 
@@ -288,7 +294,11 @@ def test_attach_reads_what_the_creator_wrote(run_id):
         ("magic", b"NOTABUS!", "not a lola actuator bus segment"),
         ("version", 99, "layout version 99, this build reads version 1"),
         ("layout_hash", 12345, "layout hash 0x0000000000003039 differs"),
-        ("command_size", 64, "header command_size = 64, this build expects 512"),
+        (
+            "command_size",
+            64,
+            f"header command_size = 64, this build expects {DEFAULT_LAYOUT.command_size}",
+        ),
     ],
 )
 def test_attach_rejects_a_header_that_differs(run_id, field, value, message):

@@ -37,6 +37,9 @@ MODE_OFF = 0  # servo off / damping
 MODE_POSITION = 1  # position control on q_ref (with qd_ref as rate feed-forward)
 MODE_HOLD = 2  # hold the last position targets
 
+#: knots a command's horizon of set points holds at most (``COMMAND_FIELDS`` ``q_horizon``)
+HORIZON_KNOTS = 30
+
 #: state ``status`` word: bit flags set by the simhost
 STATUS_RUNNING = 1 << 0  # the simulation is stepping
 STATUS_SERVO_ON = 1 << 1  # actuators follow commands (not in MODE_OFF)
@@ -101,6 +104,15 @@ COMMAND_FIELDS: tuple[Field, ...] = (
     Field("q_ref", "<f8", (N_ACTUATED,), "joint position targets, rad"),
     Field("qd_ref", "<f8", (N_ACTUATED,), "joint rate targets, rad/s"),
     Field("mode", "<u4", (), "MODE_OFF, MODE_POSITION or MODE_HOLD"),
+    Field("horizon_n", "<u4", (), "knots of q_horizon in use (0: no horizon)"),
+    Field("horizon_dt", "<f8", (), "s between the horizon's knots, from q_ref's cycle"),
+    Field(
+        "q_horizon",
+        "<f8",
+        (HORIZON_KNOTS, N_ACTUATED),
+        "joint targets (rad) at horizon_dt, 2 horizon_dt, ... after q_ref's cycle, played by the "
+        "servos while no newer command arrives (simhost.servo_command)",
+    ),
 )
 
 HEADER_DTYPE = np.dtype(

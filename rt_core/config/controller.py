@@ -152,6 +152,10 @@ class ControllerParams:
     period: float = param(0.001, 0.002, "s")
     plan_lead: float = param(0, None, "s", "before a step boundary the next plan is requested")
     fast_swing_descent: float = param(0, None, "m/s")
+    #: the command's horizon of set points (``rt_core.controller.horizon``): how far ahead
+    #: (0: none) and the spacing of its knots, a whole multiple of the period
+    horizon: float = param(0, 0.3, "s", "of the plan's joint reference sent with each command")
+    horizon_step: float = param(0.002, 0.05, "s", "between the horizon's knots")
     ik: IKParams = param()
     estimator: EstimatorParams = param()
     stabilizer: StabilizerParams = param()

@@ -26,6 +26,8 @@ class SimulatorParams:
     #: between ground-truth messages (and the simulator host's zenoh housekeeping), whatever the
     #: controller's period
     truth_interval: float = param(1e-3, 10.0, "s")
-    hold_extrapolate: float = param(0, 1, "s", "servos continue the last command's rates")
+    #: s in which the servos ramp the rates of a command that is not followed by another to zero
+    #: at the end of its horizon of set points (``simhost.servo_command``)
+    stop_time: float = param(0, 0.1, "s", "servos ramp the last rates to zero when commands stop")
     runtime_slots: int = param(0, 4096, "", "obstacle-pool slots per shape for run-time objects")
     truth: TruthParams = param()

@@ -80,6 +80,16 @@ class PlanQueue:
         self._hold = ReferenceSample(
             standing, np.asarray(standing_zmp, dtype=float), "double", feet6=feet6
         )
+        self._changed: float | None = None  # earliest instant whose reference changed
+
+    def _change(self, t: float) -> None:
+        self._changed = t if self._changed is None else min(self._changed, t)
+
+    def take_change(self) -> float | None:
+        """The earliest instant whose reference changed (a plan pushed or replaced) since the
+        last call, or None (the command horizon rebuilds its knots from there)."""
+        t, self._changed = self._changed, None
+        return t
 
     def push(self, plan) -> None:
         if self.plans and plan.t_start < self.plans[-1].t_end - 1e-9:
@@ -87,6 +97,7 @@ class PlanQueue:
                 f"plan {plan.index} starts at {plan.t_start} before the queued plan ends"
             )
         self.plans.append(plan)
+        self._change(plan.t_start)
 
     @property
     def last(self):
@@ -100,6 +111,24 @@ class PlanQueue:
             self.plans[-1] = plan
         else:
             self.current = plan
+        self._change(plan.t_revision)
+
+    def plan_at(self, t: float):
+        """The plan ``__call__(t)`` would sample (None: standing before any), without advancing
+        the queue."""
+        plan = self.current
+        for p in self.plans:
+            if t < p.t_start - 1e-9:
+                break
+            plan = p
+        return plan
+
+    def peek(self, t: float) -> TaskTargets:
+        """The task targets at t as ``__call__`` would give them, without advancing the queue."""
+        plan = self.plan_at(t)
+        if plan is None:
+            return self._hold.targets
+        return targets_from_reference(plan.sample(t))
 
     def __call__(self, t: float) -> ReferenceSample:
         while self.plans and t >= self.plans[0].t_start - 1e-9:  # queued plans never overlap (push)

@@ -64,6 +64,33 @@ class SwingInertiaFF:
         self.tau[:] = 0.0
         self._qdot_prev = None
 
+    def dynamic_torques(
+        self,
+        q: np.ndarray,
+        qdot: np.ndarray,
+        a: np.ndarray,
+        swing: str,
+        kinematics: pin.Data | None = None,
+    ) -> np.ndarray:
+        """tau_dyn (24) of the motion (q, qdot, a) with ``swing``'s foot in the air (the
+        module's equations); ``kinematics``: a pinocchio Data with this q's joint Jacobians and
+        the stance sole's placement already computed (the cycle's), else they are computed."""
+        m, d = self.model, self.data
+        stance = "l" if swing == "r" else "r"
+        if kinematics is None:
+            pin.computeJointJacobians(m, d, q)
+            pin.updateFramePlacement(m, d, self.sole[stance])
+            kinematics = d
+        J = pin.getFrameJacobian(m, kinematics, self.sole[stance], pin.LOCAL)
+        b = pin.rnea(m, d, q, qdot, a) - pin.rnea(m, d, q, self.zero, self.zero)
+        f = np.linalg.solve(J[:, :6].T, b[:6])
+        return b[6:] - J[:, 6:].T @ f
+
+    def offsets_of(self, tau: np.ndarray, swing: str) -> np.ndarray:
+        """The joint offsets (24, rad) the torques ``tau`` call for (gain, 1 / kp, bound)."""
+        p = self.params
+        return np.clip(p.gain * tau * self.inv_kp[swing], -p.max_offset, p.max_offset)
+
     def update(
         self, q: np.ndarray, qdot: np.ndarray, swing: str | None, kinematics: pin.Data | None = None
     ) -> np.ndarray:
@@ -79,17 +106,7 @@ class SwingInertiaFF:
             self.tau *= 0.0
             self.offset -= self.dt / p.t_leak * self.offset
             return self.offset
-        a = (qdot - prev) / self.dt
-        m, d = self.model, self.data
-        stance = "l" if swing == "r" else "r"
-        if kinematics is None:
-            pin.computeJointJacobians(m, d, q)
-            pin.updateFramePlacement(m, d, self.sole[stance])
-            kinematics = d
-        J = pin.getFrameJacobian(m, kinematics, self.sole[stance], pin.LOCAL)
-        b = pin.rnea(m, d, q, qdot, a) - pin.rnea(m, d, q, self.zero, self.zero)
-        f = np.linalg.solve(J[:, :6].T, b[:6])
-        tau = b[6:] - J[:, 6:].T @ f
+        tau = self.dynamic_torques(q, qdot, (qdot - prev) / self.dt, swing, kinematics)
         if not np.isfinite(tau).all():
             return self.offset
         self.tau += self.alpha * (tau - self.tau)

@@ -13,7 +13,10 @@ One call of ``WalkingController.cycle`` is one 2 ms control cycle:
    distances are still computed (for telemetry and the report) but w1 = w0;
 6. IK: RMRC integrates the reference configuration; its joint angles, plus the servos' predicted
    deflection under load (``rt_core.controller.servo_ff``) and, on fast swings, under the motion's
-   inertia (``rt_core.controller.swing_ff``), and its rates are the command.
+   inertia (``rt_core.controller.swing_ff``), and its rates are the command, with the plan's joint
+   reference for the next ``horizon`` s (``rt_core.controller.horizon``), which the servos play
+   while no newer command arrives. After skipped cycles the IK goes on from where that horizon
+   took the servos.
 
 Any non-finite sensor value or IK result switches the command to MODE_HOLD (servos hold their
 last targets) and is counted, so a bad reading never reaches the actuators.
@@ -27,10 +30,12 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
+import pinocchio as pin
 
 from rt_core.config import ControllerParams, default_config
 from rt_core.controller.estimator import BaseEstimate, BaseEstimator
 from rt_core.controller.foothold_correction import FootholdCorrection
+from rt_core.controller.horizon import CommandHorizon, Now
 from rt_core.controller.plan_reference import peak_swing_descent
 from rt_core.controller.rca import ReactiveCollisionAvoidance
 from rt_core.controller.reference import ReferenceSample
@@ -66,6 +71,9 @@ class Command:
     q: np.ndarray
     qd: np.ndarray
     mode: int
+    #: joint targets (n x 24) at horizon_dt, 2 horizon_dt, ... after this cycle's (none: 0 rows)
+    horizon: np.ndarray | None = None
+    horizon_dt: float = 0.0
 
 
 @dataclass
@@ -84,6 +92,13 @@ class WalkingController:
         self.rca = ReactiveCollisionAvoidance(self.robot, p.rca)
         self.servo_ff = ServoDeflectionFF(self.robot, dt=p.period, params=p.servo_ff)
         self.swing_ff = SwingInertiaFF(self.robot, dt=p.period, params=p.swing_ff)
+        self.horizon = (
+            CommandHorizon(self.robot, p, self.reference)
+            if p.horizon > 0 and hasattr(self.reference, "peek")
+            else None
+        )
+        self._horizon_played = False  # the last command's horizon may have been played since
+        self.horizon_resyncs = 0  # gaps after which the IK went on along the horizon
         self.stage_s = np.zeros(len(STAGES))
         self.stage_detail_s = np.zeros(len(DETAIL_STAGES))
         self.bad_inputs = 0
@@ -117,6 +132,26 @@ class WalkingController:
         self.swing_ff.reset()
         self._hold_q = q0[7:].copy()
         self._t_estimate = None  # time of the last estimate (skipped cycles make gaps)
+        if self.horizon is not None:
+            self.horizon.reset(q0)
+        self._horizon_played = False
+
+    def commands_held(self) -> None:
+        """The servos were sent hold commands (the loop's own, e.g. without sensor state): after
+        the gap the IK goes on from where it stopped, not along the last horizon."""
+        self._horizon_played = False
+
+    def _follow_horizon(self, t_last: float, elapsed: float) -> None:
+        """After ``elapsed`` s since the last cycle (at ``t_last``) the servos played the last
+        command's horizon for the cycles in between: move the IK's configuration by the
+        shadow's motion over them (up to the horizon's end)."""
+        skipped = int(round(elapsed / self.params.period)) - 1
+        if skipped <= 0 or self.horizon is None or not self._horizon_played:
+            return
+        t_cmd = t_last + self.params.period
+        dq = self.horizon.motion(t_cmd, t_cmd + skipped * self.params.period)
+        self.ik.q = pin.integrate(self.robot.model, self.ik.q, dq)
+        self.horizon_resyncs += 1
 
     def cycle(
         self,
@@ -148,8 +183,11 @@ class WalkingController:
         t1 = clock()
         if not inputs_ok:
             self.bad_inputs += 1
+            self._horizon_played = False
             return Command(self._hold_q, np.zeros_like(self._hold_q), MODE_HOLD)
         elapsed = None if self._t_estimate is None else t - self._t_estimate
+        if elapsed is not None:
+            self._follow_horizon(self._t_estimate, elapsed)
         est = self.estimator.update(q, qd, ft, imu_quat, gyro, elapsed=elapsed)
         self._t_estimate = t
         t2 = clock()
@@ -158,6 +196,7 @@ class WalkingController:
         if ref.plan is not None and ref.plan is not self._descent[0]:  # once per plan (50 us)
             self._descent = (ref.plan, peak_swing_descent(ref.plan))
         descent = self._descent[1] if ref.plan is not None else 0.0
+        planned = ref.targets  # w0, before the foothold correction
         ref = self.footholds.apply(
             t, ref, ref.plan, est.sole_pos, est.sole_rot, est.contact, descent
         )
@@ -192,6 +231,11 @@ class WalkingController:
             q_cmd = q_cmd + self.swing_ff.update(self.ik.q, qdot, swing, self.ik.data)
         else:
             q_cmd = q_cmd + self.swing_ff.update(self.ik.q, qdot, swing)
+        ok = math.isfinite(float(q_cmd.sum() + qdot.sum()))
+        horizon = None
+        if ok and self.horizon is not None:
+            now = Now(self.ik.q, qdot, self.swing_ff.offset, planned, mod)
+            horizon = self.horizon.update(t, q_cmd, now)
         t6 = clock()
         self.stage_s[:] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)
         self.stage_detail_s[:] = (
@@ -205,9 +249,12 @@ class WalkingController:
             t6 - t5i,
         )
         self.last_estimate, self.last_reference = est, ref
-        if not math.isfinite(float(q_cmd.sum() + qdot.sum())):
+        if not ok:
             self.bad_inputs += 1
             self.ik.q = q_prev
+            self._horizon_played = False
             return Command(self._hold_q, np.zeros_like(self._hold_q), MODE_HOLD)
         self._hold_q = q_cmd
-        return Command(self._hold_q, qdot[6:].copy(), MODE_POSITION)
+        self._horizon_played = horizon is not None and len(horizon) > 0
+        h = self.horizon.h if horizon is not None else 0.0
+        return Command(self._hold_q, qdot[6:].copy(), MODE_POSITION, horizon, h)
