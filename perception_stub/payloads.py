@@ -19,6 +19,7 @@ never a timeline object's (``PerceptionWorld``)."""
 
 from __future__ import annotations
 
+import bisect
 from typing import TYPE_CHECKING
 
 import msgpack
@@ -64,6 +65,8 @@ class SnapshotPayloads:
         self._plan: _Plan | None = None
         self._ssv_items: dict[str, tuple[object, bytes]] = {}
         self.encoded = 0  #: items encoded anew (the rest came from the kept bytes)
+        self.changed_items = 0  #: items sent in change messages
+        self._sent: dict[str, bytes] = {}  # id -> item bytes (no stamp) of the last set sent
 
     def _current(self) -> _Plan:
         tl = self.world.timeline
@@ -99,9 +102,10 @@ class SnapshotPayloads:
             raise AssertionError("an obstacles item must end with its stamp")  # the schema's order
         return b[:-STAMP_BYTES]
 
-    def obstacles_payload(self, t: float) -> bytes:
-        """The ``lola/env/obstacles`` payload at group time t: the timeline's objects as sensed
-        at t - latency, and the SSV obstacles stamped t, sorted by id."""
+    def obstacle_items(self, t: float) -> tuple[list[str], list[bytes], list[bytes]]:
+        """The obstacles at group time t, sorted by id: their ids, the bytes of each item without
+        its stamp (the very bytes object while the item is unchanged) and each stamp's bytes. The
+        timeline's objects are as sensed at t - latency, the SSV obstacles are stamped t."""
         w, tl = self.world, self.world.timeline
         plan = self._current()
         tc = content_time(t)
@@ -116,10 +120,10 @@ class SnapshotPayloads:
             items[j] = self._encode(tl.sensed(oid, stamp).to_message(), t)
             if noiseless and is_static(o):
                 plan.sensed[k] = items[j]
-        head = msgs.message("obstacles", t, source=self.source, obstacles=[])
+        ids, body = plan.id_array[idx].tolist(), items.tolist()
+        stamps = [s_stamp] * len(body)
         if not w.ssv_obstacles:
-            body = [s_stamp.join(items.tolist()) + s_stamp] if len(items) else []
-            return msgs.encode_items(head, msgs.KEY_OBSTACLES, "obstacles", body, len(items))
+            return ids, body, stamps
         given = []
         for oid in sorted(w.ssv_obstacles):
             parts = w.ssv_obstacles[oid]
@@ -127,19 +131,54 @@ class SnapshotPayloads:
             if k is None or k[0] is not parts:
                 item = {"id": oid, "parts": [msgs.ssv_part(p) for p in parts], "stamp": tc}
                 k = self._ssv_items[oid] = (parts, self._encode(item, t))
-            given.append((oid, k[1] + s_now))
+            given.append((oid, k[1]))
         if len(self._ssv_items) > len(given):
             self._ssv_items = {i: k for i, k in self._ssv_items.items() if i in w.ssv_obstacles}
         # each SSV obstacle where its id falls among the sensed ones (ids are distinct)
-        at = np.searchsorted(plan.id_array[idx], [oid for oid, _ in given]).tolist()
-        body, a = [], 0
-        for b, (_, g) in zip(at, given):
-            if b > a:
-                body.append(s_stamp.join(items[a:b].tolist()) + s_stamp)
-            body.append(g)
-            a = b
-        if len(items) > a:
-            body.append(s_stamp.join(items[a:].tolist()) + s_stamp)
-        return msgs.encode_items(
-            head, msgs.KEY_OBSTACLES, "obstacles", body, len(items) + len(given)
+        for oid, b in reversed(given):
+            at = bisect.bisect_left(ids, oid)
+            ids.insert(at, oid)
+            body.insert(at, b)
+            stamps.insert(at, s_now)
+        return ids, body, stamps
+
+    def obstacles_payload(self, t: float, seq: int | None = None) -> bytes:
+        """The ``lola/env/obstacles`` payload at group time t (``obstacle_items``); ``seq``: the
+        source's sequence number, for a source that sends changes too."""
+        ids, body, stamps = self.obstacle_items(t)
+        self._sent = dict(zip(ids, body))
+        return self._snapshot(t, seq, body, stamps)
+
+    def _snapshot(self, t: float, seq: int | None, body: list[bytes], stamps: list[bytes]) -> bytes:
+        head = msgs.message("obstacles", t, source=self.source, obstacles=[])
+        if seq is not None:
+            head = msgs.message("obstacles", t, source=self.source, seq=seq, obstacles=[])
+        if len(set(stamps)) == 1:  # one stamp: joined in one go (1,000 items: 0.1 ms)
+            joined = [stamps[0].join(body) + stamps[0]]
+        else:
+            joined = [b + st for b, st in zip(body, stamps)]
+        return msgs.encode_items(head, msgs.KEY_OBSTACLES, "obstacles", joined, len(body))
+
+    def changes_payload(self, t: float, seq: int, base: int) -> bytes:
+        """The ``lola/env/obstacle_changes`` payload at group time t: what differs from the set
+        of the last payload (``obstacles_payload`` or this): the items whose bytes differ (their
+        stamp aside; a static object's are the kept ones) and the ids gone. Unchanged items are
+        not sent, so a receiver keeps their earlier stamp. O(n) here, at the sender; the
+        receivers' work is O(changed)."""
+        ids, body, stamps = self.obstacle_items(t)
+        sent = self._sent
+        put = [b + st for oid, b, st in zip(ids, body, stamps) if sent.get(oid) != b]
+        now = dict(zip(ids, body))
+        removed = [oid for oid in sent if oid not in now]
+        self._sent = now
+        self.changed_items += len(put)
+        head = msgs.message(
+            "obstacle_changes",
+            t,
+            source=self.source,
+            seq=seq,
+            base=base,
+            removed=sorted(removed),
+            obstacles=[],
         )
+        return msgs.encode_items(head, msgs.KEY_OBSTACLE_CHANGES, "obstacles", put)

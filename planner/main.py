@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = resolve_config(args.config, scenario.params)
         planner = StepPlanner(walk_command_from_spec(scenario.walk), config=cfg.planner)
         requests = node.subscribe(msgs.KEY_PLAN_REQUEST, 16)
-        obstacles = node.subscribe(msgs.KEY_OBSTACLES, 4)
+        obstacles = node.subscribe(msgs.KEY_OBSTACLES_ALL, 16)  # snapshots and changes, in order
         startup.heap_built()
         node.status("ready")
         if node.wait_start() is None:
@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
             for snap in node.receive(obstacles, msgs.KEY_OBSTACLES):
                 refused = union.offer(snap, node.now())
                 if refused is not None:
-                    node.rejections.add(refused, msgs.KEY_OBSTACLES)
+                    node.rejections.add(refused, refused.channel or msgs.KEY_OBSTACLES)
             update = union.update(node.now())
             for err in update.conflicts if update is not None else ():
                 node.rejections.add(err, msgs.KEY_OBSTACLES)

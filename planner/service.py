@@ -153,6 +153,7 @@ class StepPlanner:
             and all(map(operator.is_, given.values(), obstacles.values()))
         ):
             return  # the very SSVs of the last set (a repeated snapshot: messages.obstacle_ssvs)
+        self._given = None  # a set that fails its check is not the last good one
         t = time.perf_counter()
         kept = obstacles
         if self.corridor is not None:

@@ -224,7 +224,7 @@ GROUP_PUBLISHES: dict[str, tuple[str, ...]] = {
     "controller": ("lola/plan/request", "lola/ctrl/telemetry", "lola/bus/*/command"),
     "planner": ("lola/plan/step", "lola/plan/stats"),
     "simhost": ("lola/sim/truth", "lola/sim/events", "lola/bus/*/state"),
-    "perception": ("lola/world/objects", "lola/env/obstacles"),
+    "perception": ("lola/world/objects", "lola/env/obstacles", "lola/env/obstacles/changes"),
     "recorder": (),
 }
 

@@ -6,8 +6,8 @@ misses at most 0.1 % of its deadlines.
 The group runs ``lola launch`` in a subprocess (``tests/fault_group.FaultRun``) with
 ``simulator.runtime_slots = 50``: 50 slots of each of the four shapes, and perception's run-time
 limit 4 x 50 = 200. The objects stand 2-6 m beside a short walk. What reached whom is read back
-from the recording (every published obstacle snapshot) and the simulator host's log (an object
-without a slot is logged there).
+from the recording (every published obstacle snapshot and change) and the simulator host's log
+(an object without a slot is logged there).
 """
 
 from __future__ import annotations
@@ -109,12 +109,20 @@ def test_200_objects_added_one_by_one_and_removed_none_lost(tmp_path, capsys) ->
 
     seen: set[str] = set()
     most = 0
+    held: set[str] | None = None  # perception's set: its snapshots, its changes replayed here
     for seg in recording_segments(run.record):
         for m in Recording(seg).messages():
+            if m.data.get("source") != "perception":
+                continue
             if m.topic == "lola/env/obstacles":
-                now = {o["id"] for o in m.data["obstacles"]} & set(ids)
-                seen |= now
-                most = max(most, len(now))
+                held = {o["id"] for o in m.data["obstacles"]}
+            elif m.topic == "lola/env/obstacles/changes" and held is not None:
+                held = (held - set(m.data["removed"])) | {o["id"] for o in m.data["obstacles"]}
+            else:
+                continue
+            now = held & set(ids)
+            seen |= now
+            most = max(most, len(now))
     assert seen == set(ids) and most == N
     assert "plant " in simhost_log and "world snapshot:" not in simhost_log
     print(f"200 adds in {t_add:.1f} s; {ctrl['deadline_misses']} misses in {ctrl['cycles']} cycles")

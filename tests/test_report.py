@@ -186,6 +186,7 @@ def test_report_figures(recording):
         "rejected": 3,
         "obstacle_sources": {"perception": 1},
         "obstacle_conflicts": 0,
+        "obstacle_changes": {},
     }
     assert "FAILURE" in format_text(r)
 

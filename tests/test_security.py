@@ -541,7 +541,11 @@ def test_the_publish_table_uses_the_groups_real_keys() -> None:
     assert zc.OBSTACLE_SERVICE_KEY == KEY_REQUEST
     p = zc.GROUP_PUBLISHES
     assert set(p) == set(zc.GROUP_ROLES)
-    assert set(p["perception"]) == {msgs.KEY_OBSTACLES, msgs.KEY_WORLD_OBJECTS}
+    assert set(p["perception"]) == {
+        msgs.KEY_OBSTACLES,
+        msgs.KEY_OBSTACLE_CHANGES,
+        msgs.KEY_WORLD_OBJECTS,
+    }
     assert zenoh.KeyExpr(command).intersects(zenoh.KeyExpr("lola/bus/*/command"))
     assert zenoh.KeyExpr(state).intersects(zenoh.KeyExpr("lola/bus/*/state"))
     assert set(p["controller"]) == {msgs.KEY_PLAN_REQUEST, msgs.KEY_TELEMETRY, "lola/bus/*/command"}

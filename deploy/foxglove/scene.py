@@ -361,6 +361,7 @@ class SceneDeriver:
         self._latched: dict[str, Derived] = {}  # topic -> its newest whole-state SceneUpdate
         self._plans: dict[int, Any] = {}  # step index -> the newest StepPlan
         self._obstacles: dict[str, dict[str, list[SSV]]] = {}  # source -> id -> SSVs
+        self._obstacle_seq: dict[str, int | None] = {}  # source -> seq of what is shown
         self._objects: dict[str, list[Mapping[str, Any]]] = {}  # source -> world objects
         self._last_items: dict[tuple[str, str], list] = {}  # (channel, source) -> last items
         self._boxes_heading: float | None = None  # the heading the boxes were last drawn in
@@ -411,7 +412,7 @@ class SceneDeriver:
         elif topic == msgs.KEY_TRUTH:
             if msg.get("samples") is not None:
                 out += self._truth(msg["samples"])
-        elif topic == msgs.KEY_OBSTACLES:
+        elif topic in (msgs.KEY_OBSTACLES, msgs.KEY_OBSTACLE_CHANGES):
             out += self._obstacle_ssvs(msg, t_msg)
         elif topic == msgs.KEY_WORLD_OBJECTS:
             out += self._world_objects(msg, t_msg)
@@ -605,16 +606,33 @@ class SceneDeriver:
         return last is not None and len(last) == len(items) and all(map(operator.is_, items, last))
 
     def _obstacle_ssvs(self, m: Mapping[str, Any], t: float) -> list[Derived]:
+        """A source's snapshot replaces its obstacles; its changes (``lola/env/obstacles/changes``)
+        are applied to them when they build on what is shown (a change after a gap waits, as in
+        the receivers, for the next snapshot)."""
         src = str(m["source"])
-        if self._repeats(("obstacles", src), [o["parts"] for o in m["obstacles"]]):
-            return []
-        self._obstacles[str(m["source"])] = {
+        given = {
             str(o["id"]): [
                 SSV(str(p["type"]), np.asarray(p["points"], dtype=float), float(p["radius"]))
                 for p in o["parts"]
             ]
             for o in m["obstacles"]
         }
+        if "removed" in m:  # changes
+            shown = self._obstacles.get(src)
+            if shown is None or self._obstacle_seq.get(src) != m["base"]:
+                self._obstacle_seq.pop(src, None)
+                return []
+            self._obstacle_seq[src] = m["seq"]
+            if not m["removed"] and not given:
+                return []
+            for oid in m["removed"]:
+                shown.pop(str(oid), None)
+            shown.update(given)
+        else:
+            self._obstacle_seq[src] = m.get("seq")
+            if self._repeats(("obstacles", src), [o["parts"] for o in m["obstacles"]]):
+                return []
+            self._obstacles[src] = given
         ents = [
             entity(t, FRAME_WORLD, f"{src}/{oid}", **ssv_primitives(ssvs, C_OBSTACLE_SSV))
             for src, obs in self._obstacles.items()

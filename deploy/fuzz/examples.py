@@ -172,9 +172,36 @@ def message_examples() -> dict[str, list[tuple[dict, str]]]:
                     "schema": "lola.obstacles/1",
                     "t": 1.25,
                     "source": "cli",
+                    "seq": 40,
                     "obstacles": [{"id": "tri", "stamp": 1.1, "parts": [PART_TRI, PART_POINT]}],
                 },
                 msgs.KEY_OBSTACLES,
+            ),
+        ],
+        "obstacle_changes": [
+            (
+                {
+                    "schema": "lola.obstacle_changes/1",
+                    "t": 1.3,
+                    "source": "perception",
+                    "seq": 41,
+                    "base": 40,
+                    "removed": ["tri", "box-2"],
+                    "obstacles": [{"id": "box", "stamp": 1.3, "parts": [PART_LINE]}],
+                },
+                msgs.KEY_OBSTACLE_CHANGES,
+            ),
+            (
+                {
+                    "schema": "lola.obstacle_changes/1",
+                    "t": 1.35,
+                    "source": "perception",
+                    "seq": 42,
+                    "base": 41,
+                    "removed": [],
+                    "obstacles": [],
+                },
+                msgs.KEY_OBSTACLE_CHANGES,
             ),
         ],
         "walk_cmd": [

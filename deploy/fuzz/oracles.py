@@ -32,6 +32,7 @@ HOOK_ERRORS = ("MessageError", "ValueError", "TypeError", "KeyError")
 KEY_OF = {
     "world_objects": "lola/world/objects",
     "obstacles": "lola/env/obstacles",
+    "obstacle_changes": "lola/env/obstacles/changes",
     "walk_cmd": "lola/cmd/walk",
     "plan_request": "lola/plan/request",
     "plan_step": "lola/plan/step",
@@ -189,10 +190,25 @@ def message_problem(out: Any, key: str) -> str | None:
     p = _generic_problems(out)
     if p:
         return p
-    if name == "obstacles":
+    if name in ("obstacles", "obstacle_changes"):
         obs = out["obstacles"]
         if len(obs) > 10_000 or len({o["id"] for o in obs}) != len(obs):
             return f"{len(obs)} obstacles, ids not unique or too many"
+        seq = out.get("seq")
+        if seq is not None and not (isinstance(seq, int) and 0 <= seq <= 2**62):
+            return f"seq {seq!r}"
+        if name == "obstacle_changes":
+            gone = out["removed"]
+            if not (isinstance(out["base"], int) and 0 <= out["base"] < seq):
+                return (
+                    f"base {out['base']!r} with seq {seq!r}: a change must build on an earlier one"
+                )
+            if len(gone) > 10_000 or len(set(gone)) != len(gone):
+                return f"{len(gone)} removed ids, not unique or too many"
+            if not all(isinstance(r, str) and 1 <= len(r) <= 64 for r in gone):
+                return "a removed id that is no id"
+            if set(gone) & {o["id"] for o in obs}:
+                return "an id both removed and given"
         for i, o in enumerate(obs):
             if not 1 <= len(o["parts"]) <= 64:
                 return f"obstacles[{i}]: {len(o['parts'])} parts"

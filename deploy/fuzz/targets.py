@@ -1,6 +1,6 @@
 """One target per decoder of outside input: how to encode its examples, decode, classify, check.
 
-``CHANNELS`` names them: the 15 zenoh message schemas (through ``messages.Rejections.decode``,
+``CHANNELS`` names them: the 16 zenoh message schemas (through ``messages.Rejections.decode``,
 as a receiving process decodes), the perception process's obstacle-service request and reply,
 the actuator-bus record over zenoh, scenario text and SSV tables. A decoder must return a
 valid value or raise one of its target's ``errors`` with a reason; ``reason`` names the
@@ -493,6 +493,7 @@ CHANNELS: dict[str, Callable[[], Target]] = {
         for name in (
             "world_objects",
             "obstacles",
+            "obstacle_changes",
             "walk_cmd",
             "plan_request",
             "plan_step",

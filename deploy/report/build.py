@@ -68,6 +68,7 @@ class RunData:
     ] = ()  # group time between segments (last truth, first truth of the next)
     obstacle_sources: dict[str, int] = field(default_factory=dict)  # source -> snapshots
     obstacle_conflicts: int = 0  # ids claimed by two sources (obstacles_read)
+    obstacle_changes: dict[str, int] = field(default_factory=dict)  # source -> change messages
 
 
 class ObstaclesRead:
@@ -78,8 +79,13 @@ class ObstaclesRead:
     def __init__(self) -> None:
         self.messages = 0
         self.sources: dict[str, int] = {}
+        self.changes: dict[str, int] = {}  # source -> change messages
         self.union: SnapshotUnion = SnapshotUnion(
-            lambda msg, _now: {str(o.get("id")): None for o in msg.get("obstacles") or ()}
+            lambda msg, _now: {str(o.get("id")): None for o in msg.get("obstacles") or ()},
+            changes_of=lambda msg, _now: (
+                {str(o.get("id")): None for o in msg.get("obstacles") or ()},
+                [str(r) for r in msg.get("removed") or ()],
+            ),
         )
 
     def add(self, d: Any) -> None:
@@ -88,6 +94,17 @@ class ObstaclesRead:
             return
         src = str(d["source"])
         self.sources[src] = self.sources.get(src, 0) + 1
+        t = float(d["t"])
+        if self.union.offer(d, t) is None:
+            self.union.update(t)
+
+    def add_changes(self, d: Any) -> None:
+        """A change message (``lola/env/obstacles/changes``): applied to its source's ids, so that
+        a conflict that begins or ends with a change is counted too; not a snapshot."""
+        if not isinstance(d, dict) or not {"source", "t", "seq", "base"} <= set(d):
+            return
+        src = str(d["source"])
+        self.changes[src] = self.changes.get(src, 0) + 1
         t = float(d["t"])
         if self.union.offer(d, t) is None:
             self.union.update(t)
@@ -106,6 +123,8 @@ def load_run(path: str | Path) -> RunData:
             _gather(m, seg, info, plans, stats, truth, events, tel, rejected_by_process)
             if m.topic == msgs.KEY_OBSTACLES:
                 obstacles.add(m.data)
+            elif m.topic == msgs.KEY_OBSTACLE_CHANGES:
+                obstacles.add_changes(m.data)
         segments.append(
             {"path": str(seg_path), "complete": not rec.truncated, "messages": rec.count}
         )
@@ -142,6 +161,7 @@ def load_run(path: str | Path) -> RunData:
         gaps,
         obstacles.sources,
         obstacles.union.conflicts,
+        obstacles.changes,
     )
 
 
@@ -425,6 +445,7 @@ def report_of(run: RunData, path: str | Path) -> dict[str, Any]:
             "rejected": run.rejected,
             "obstacle_sources": dict(run.obstacle_sources),
             "obstacle_conflicts": run.obstacle_conflicts,
+            "obstacle_changes": dict(run.obstacle_changes),
         },
         "recording": {"complete": run.complete, "note": run.note, "segments": run.segments or []},
         "config": config_section(config_meta),

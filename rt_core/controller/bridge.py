@@ -61,13 +61,30 @@ class ObstacleDiff:
             seen.pop(oid, None)
         return changed, removed
 
+    def apply(self, put: dict[str, list], gone: list[str]) -> tuple[dict[str, list], list[str]]:
+        """The same for an update that says what differs (``Update.changed``, ``removed``): only
+        those ids are looked at, O(changed) instead of the whole set."""
+        changed = {}
+        for oid, ssvs in put.items():
+            self._seen[oid] = ssvs
+            k = ssvs_key(ssvs)
+            if self.sent.get(oid) != k:
+                changed[oid] = ssvs
+                self.sent[oid] = k
+        removed = [oid for oid in gone if self.sent.pop(oid, None) is not None]
+        for oid in gone:
+            self._seen.pop(oid, None)
+        return changed, removed
+
 
 class Bridge:
     def __init__(self, node: GroupNode, end: BridgeEnd) -> None:
         self.node = node
         self.end = end
         self.plan_sub = node.subscribe(msgs.KEY_PLAN_STEP, 16)
-        self.obstacle_sub = node.subscribe(msgs.KEY_OBSTACLES, 4)
+        # snapshots and changes in one queue, in the order each source sent them (a change read
+        # before the snapshot it builds on would look like a gap); changes come 20 a second
+        self.obstacle_sub = node.subscribe(msgs.KEY_OBSTACLES_ALL, 16)
         self.start_sub = node.subscribe(msgs.KEY_START, 8)
         self.stop_sub = node.subscribe(msgs.KEY_STOP, 8)
         self.diff = ObstacleDiff()
@@ -153,19 +170,23 @@ class Bridge:
                 self.end.send(("plan", time.monotonic(), plan))
 
     def _obstacles(self) -> None:
-        """Every snapshot offered to the union (each source's newest counts: a later one of the
-        same source replaces it); the loop gets the union's changes."""
+        """Every snapshot and change message offered to the union (each source's newest snapshot
+        counts: a later one of the same source replaces it); the loop gets the union's changes."""
         rejections, now = self.node.rejections, self.node.now()
         while (s := self.obstacle_sub.try_recv()) is not None:
-            msg = rejections.decode(s.payload.to_bytes(), msgs.KEY_OBSTACLES)
+            key = str(s.key_expr)
+            msg = rejections.decode(s.payload.to_bytes(), key)
             if msg is not None and (err := self.union.offer(msg, now)) is not None:
-                rejections.add(err, msgs.KEY_OBSTACLES)
-        update = self.union.update(now)
+                rejections.add(err, err.channel or key)
+        update = self.union.update(now, items=False)
         if update is None:
             return
         for err in update.conflicts:
             rejections.add(err, msgs.KEY_OBSTACLES)
-        changed, removed = self.diff.update(update.items)
+        if update.changed is not None:  # made by change messages alone: O(changed)
+            changed, removed = self.diff.apply(update.changed, update.removed)
+        else:
+            changed, removed = self.diff.update(update.items)
         if changed or removed:
             self.end.send(("obstacles", changed, removed))
 

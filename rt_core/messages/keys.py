@@ -6,6 +6,10 @@ import re
 
 KEY_WORLD_OBJECTS = "lola/world/objects"
 KEY_OBSTACLES = "lola/env/obstacles"
+#: a source's changes of its obstacle set since its last message (below the snapshots' key, so
+#: that one subscriber on ``KEY_OBSTACLES_ALL`` gets a source's snapshots and changes in order)
+KEY_OBSTACLE_CHANGES = "lola/env/obstacles/changes"
+KEY_OBSTACLES_ALL = "lola/env/obstacles/**"  #: both: ``**`` matches zero chunks too
 KEY_WALK = "lola/cmd/walk"
 KEY_PLAN_REQUEST = "lola/plan/request"
 KEY_PLAN_STEP = "lola/plan/step"

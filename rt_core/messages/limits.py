@@ -8,6 +8,7 @@ MAX_OBJECTS = 10_000  #: real objects in one world snapshot
 MAX_BATCH = 1_000  #: controller cycles in one telemetry message (2 s at 2 ms)
 MAX_STAGES = 16  #: named compute stages in telemetry
 MAX_CONTACTS = 1_000  #: body pairs in one truth message
+MAX_SEQ = 2**62  #: a source's message sequence number
 MAX_ID_LEN = 64  #: characters of an id, process or body name
 MAX_DETAIL_LEN = 1_000  #: characters of a free-text detail
 MAX_COORD = 1.0e4  #: |coordinate| in m: anything farther is a unit or frame error
@@ -20,6 +21,7 @@ MIN_DISTANCE = -10.0  #: m: deeper penetration than this is impossible for a 1.8
 MAX_BYTES: dict[str, int] = {
     "world_objects": 8 * 1024 * 1024,
     "obstacles": 8 * 1024 * 1024,
+    "obstacle_changes": 8 * 1024 * 1024,
     "walk_cmd": 4 * 1024,
     "plan_request": 4 * 1024,
     "plan_step": 1024 * 1024,

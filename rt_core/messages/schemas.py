@@ -19,6 +19,7 @@ from rt_core.messages.errors import REASONS, MessageError, _short
 from rt_core.messages.keys import (
     _PROCESS_RE,
     KEY_EVENTS,
+    KEY_OBSTACLE_CHANGES,
     KEY_OBSTACLES,
     KEY_PLAN_REQUEST,
     KEY_PLAN_STATS,
@@ -41,6 +42,7 @@ from rt_core.messages.limits import (
     MAX_OBJECTS,
     MAX_OBSTACLES,
     MAX_PARTS,
+    MAX_SEQ,
     MAX_STAGES,
     MIN_DISTANCE,
     NO_DISTANCE,
@@ -308,6 +310,38 @@ def _ids_post(list_name: str) -> Callable[[dict, str], None]:
     return lambda msg, where: _unique_ids(msg[list_name], f"{where}." if where else "", list_name)
 
 
+_seq = Int(0, MAX_SEQ)
+_obstacle = Struct(
+    "obstacle",
+    {
+        "id": Field(_ident, doc="unique name of the obstacle"),
+        "parts": Field(ListOf(_part, MAX_PARTS, 1), doc="its SSV approximation"),
+        "stamp": Field(_time, "s", "when the geometry was sensed; age = t - stamp"),
+    },
+)
+
+
+def _check_changes(msg: dict, where: str) -> None:
+    """seq > base; ids unique in each list, and no id both removed and given."""
+    prefix = f"{where}." if where else ""
+    if msg["seq"] <= msg["base"]:
+        raise MessageError(
+            "bad_value", f"{prefix}seq: must be greater than base ({msg['base']}), got {msg['seq']}"
+        )
+    _unique_ids(msg["obstacles"], prefix, "obstacles")
+    gone: set[str] = set()
+    for i, oid in enumerate(msg["removed"]):
+        if oid in gone:
+            raise MessageError("duplicate_id", f"{prefix}removed[{i}]: {oid!r} appears twice")
+        gone.add(oid)
+    for i, it in enumerate(msg["obstacles"]):
+        if it["id"] in gone:
+            raise MessageError(
+                "duplicate_id",
+                f"{prefix}obstacles[{i}].id: {it['id']!r} is removed by the same message",
+            )
+
+
 SCHEMAS: dict[str, Schema] = {
     s.id: s
     for s in [
@@ -341,22 +375,16 @@ SCHEMAS: dict[str, Schema] = {
                     "source": Field(
                         _process, doc="who publishes the snapshot: perception, cli, ..."
                     ),
+                    "seq": Field(
+                        _seq,
+                        "1",
+                        "the source's sequence number of this message, counted over its "
+                        "snapshots and its lola/env/obstacles/changes; absent: a source that "
+                        "sends no changes",
+                        required=False,
+                    ),
                     "obstacles": Field(
-                        ListOf(
-                            Struct(
-                                "obstacle",
-                                {
-                                    "id": Field(_ident, doc="unique name of the obstacle"),
-                                    "parts": Field(
-                                        ListOf(_part, MAX_PARTS, 1), doc="its SSV approximation"
-                                    ),
-                                    "stamp": Field(
-                                        _time, "s", "when the geometry was sensed; age = t - stamp"
-                                    ),
-                                },
-                            ),
-                            MAX_OBSTACLES,
-                        ),
+                        ListOf(_obstacle, MAX_OBSTACLES),
                         doc="every obstacle of this source",
                     ),
                 },
@@ -366,6 +394,40 @@ SCHEMAS: dict[str, Schema] = {
             "controller, planner",
             "Snapshot of all obstacles of one source as SSVs, in the world frame. Idempotent: the "
             "newest snapshot of a source replaces that source's previous one.",
+        ),
+        Schema(
+            "obstacle_changes",
+            1,
+            KEY_OBSTACLE_CHANGES,
+            _envelope(
+                "obstacle_changes",
+                {
+                    "source": Field(_process, doc="who publishes the changes: perception, ..."),
+                    "seq": Field(_seq, "1", "the source's sequence number of this message"),
+                    "base": Field(
+                        _seq,
+                        "1",
+                        "the seq of the source's message (snapshot or changes) these changes "
+                        "apply to: its previous one; less than seq",
+                    ),
+                    "removed": Field(
+                        ListOf(_ident, MAX_OBSTACLES),
+                        doc="ids of the obstacles that left the source's set",
+                    ),
+                    "obstacles": Field(
+                        ListOf(_obstacle, MAX_OBSTACLES),
+                        doc="the obstacles added or changed (moved, re-sensed): each replaces "
+                        "the source's obstacle of its id, or joins the set",
+                    ),
+                },
+                _check_changes,
+            ),
+            "perception",
+            "controller, planner",
+            "Changes of one source's obstacle set since its message base: the set after them is "
+            "the set at base without the removed ids, with the given obstacles put in. A receiver "
+            "applies them only to the set it holds at base (docs/channels.md, 'Changes of "
+            "obstacle sets'); the source's snapshots on lola/env/obstacles carry the same seq.",
         ),
         Schema(
             "walk_cmd",
