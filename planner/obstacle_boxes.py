@@ -244,6 +244,47 @@ class ObstacleSet:
         out[:, 5] = np.maximum.reduceat(z + r, st)
         return out
 
+    def strip_extents(
+        self, members: Sequence[int], frames: np.ndarray, y_lo: float, y_hi: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(x0, x1), each (len(frames),): the x range, in each frame (ox, oy, psi) of ``frames``,
+        of the part of the members' SSVs that lies in the strip y in [y_lo, y_hi] of that frame;
+        x0 = +inf, x1 = -inf where none does.
+
+        Conservative and tight for a thin strip across a slanted obstacle (a lane through it): a
+        point p of an SSV with p_y in the strip is c + d, c in the core, |d| <= r, so c_y lies in
+        [y_lo - r, y_hi + r] and p_x in [c_x - r, c_x + r]. The core (1-3 points: a point, a
+        segment, a triangle) clipped to that widened strip is convex, its x range comes from the
+        core points inside it and the crossings of its edges with the two strip lines.
+        """
+        frames = np.asarray(frames, dtype=float).reshape(-1, 3)
+        c, s = np.cos(frames[:, 2])[:, None], np.sin(frames[:, 2])[:, None]
+        x0 = np.full(len(frames), np.inf)
+        x1 = np.full(len(frames), -np.inf)
+        for i in members:
+            for ssv in self.obstacles[self.ids[i]]:
+                r = float(ssv.radius)
+                dx = ssv.points[None, :, 0] - frames[:, 0:1]
+                dy = ssv.points[None, :, 1] - frames[:, 1:2]
+                px, py = c * dx + s * dy, -s * dx + c * dy  # (N, k)
+                lo, hi = y_lo - r, y_hi + r
+                cand_x = [np.where((py >= lo) & (py <= hi), px, np.nan)]
+                k = px.shape[1]
+                edges = [(0, 1)] if k == 2 else ([(0, 1), (1, 2), (2, 0)] if k == 3 else [])
+                for a, b in edges:
+                    ya, yb, xa, xb = py[:, a], py[:, b], px[:, a], px[:, b]
+                    d = yb - ya
+                    for line in (lo, hi):
+                        t = (line - ya) / np.where(d != 0.0, d, 1.0)
+                        ok = (d != 0.0) & (t >= 0.0) & (t <= 1.0)
+                        cand_x.append(np.where(ok, xa + t * (xb - xa), np.nan)[:, None])
+                xs = np.concatenate(cand_x, axis=1)
+                has = ~np.all(np.isnan(xs), axis=1)
+                if has.any():
+                    x0[has] = np.minimum(x0[has], np.nanmin(xs[has], axis=1) - r)
+                    x1[has] = np.maximum(x1[has], np.nanmax(xs[has], axis=1) + r)
+        return x0, x1
+
     def box(self, index_or_ids: int | Sequence[int], ox: float, oy: float, psi: float) -> Box:
         """The Box of one obstacle (an index) or of the union of several (indices) in the frame
         (o, psi)."""

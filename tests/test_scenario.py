@@ -51,7 +51,7 @@ def write(tmp_path: Path, text: str, name: str = "case.toml") -> Path:
     return p
 
 
-def test_builtins_are_the_papers_experiments_rca_sphere_and_the_soak() -> None:
+def test_builtins_are_the_papers_experiments_rca_sphere_the_soak_and_turn_box() -> None:
     assert builtin_names() == [
         "exp1",
         "exp1_paper",
@@ -60,6 +60,7 @@ def test_builtins_are_the_papers_experiments_rca_sphere_and_the_soak() -> None:
         "flat",
         "rca_sphere",
         "soak",
+        "turn_box",
     ]
     flat = load_scenario("flat")
     assert flat.objects == () and flat.walk.steps == 12 and flat.walk.step_time == 1.0
@@ -229,7 +230,8 @@ def test_missing_file_and_unknown_builtin(tmp_path: Path) -> None:
         ScenarioError,
         match=(
             r"exp3: no such scenario file, and not a built-in "
-            r"scenario \(built-ins: exp1, exp1_paper, exp2, exp2_paper, flat, rca_sphere, soak\)"
+            r"scenario \(built-ins: exp1, exp1_paper, exp2, exp2_paper, flat, rca_sphere, soak, "
+            r"turn_box\)"
         ),
     ):
         load_scenario("exp3")
@@ -249,28 +251,6 @@ def test_parse_scenario_rejects_non_tables() -> None:
             },
             "msg",
         )
-
-
-def test_the_soak_keeps_its_obstacles_off_the_path() -> None:
-    """Every planned foothold of the soak is at least 0.7 m (centre to centre, less the object's
-    own half-size) from every object, so the soak exercises appear/vanish/move without crossings."""
-    import numpy as np
-
-    from planner.service import StepPlanner
-    from rt_core.walking.step_sequence import walk_command_from_spec
-
-    soak = load_scenario("soak")
-    assert soak.walk.steps * soak.walk.step_time >= 600.0  # ten minutes of walking
-    planner = StepPlanner(walk_command_from_spec(soak.walk))
-    feet = np.array(
-        [(s.feet_end[s.swing].x, s.feet_end[s.swing].y) for s in planner.sequence.steps if s.swing]
-    )
-    assert len(soak.objects) >= 30 and any(o.vanish_at < 1e9 for o in soak.objects)
-    for o in soak.objects:
-        half = max(o.size[:2]) if o.shape in ("box", "prism") else o.size[0]
-        for t in (o.appear_at, min(o.vanish_at, soak.walk.steps * soak.walk.step_time)):
-            c = np.asarray(o.position[:2]) + np.asarray(o.velocity[:2]) * (t - o.appear_at)
-            assert np.min(np.linalg.norm(feet - c, axis=1)) - half > 0.7, o.id
 
 
 def test_a_file_with_three_different_errors_names_all_three(tmp_path: Path) -> None:

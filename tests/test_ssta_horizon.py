@@ -125,8 +125,8 @@ def counted(monkeypatch):
 def test_the_work_per_plan_does_not_grow_with_the_walks_length(counted):
     """The soak's circles, 40 and 200 steps, pillars beside the path and a bar to step over every 12
     steps: per plan, at most a horizon's worth of landings (15 steps at 0.2 m, the crossing's and
-    the join to the commanded grid: 28 measured, 32 allowed) and of walking frames (the search grid
-    over the horizon, 8 per step, and the crossing's edge bisections: 594 measured, 800 allowed),
+    the join to the commanded grid: 29 measured, 32 allowed) and of walking frames (the search grid
+    over the horizon, 8 per step, and the crossings' sampled zones: 696 measured, 800 allowed),
     and the long walk's most no more than the short one's. The old fitter landed every remaining
     step and sampled the whole path each time: 200 landings and 1700 frames in the long walk's first
     plan."""

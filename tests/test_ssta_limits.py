@@ -8,10 +8,11 @@ where the feet stand after such a slab moved a few millimetres. Checked with geo
 here: steps in the stance foot's frame, sole rectangles against the boxes (separating axes), the
 swings sampled from their polynomials.
 
-On turning walks only the limits of the steps and swings are checked: there the SSTA takes an
-obstacle's box and the feet's lanes in the walking frame where the path passes it, and a foot
-beside the box at another progress, or a long swing's chord across the turn, can come a few
-millimetres closer than the margins (docs/rca.md, "SSTA", turning paths).
+On turning walks the steps' and swings' limits are checked, and every foothold against the
+obstacles' SSVs themselves (balls and bars: the sole rectangle's plan-view distance to the core,
+less the radius), each foothold where it stands: there the SSTA takes each candidate foothold in
+its own frame (docs/rca.md, "SSTA", turning paths). A long swing's chord across the turn can
+still come a few millimetres closer to the other foot than min_swing_gap (not checked).
 """
 
 from __future__ import annotations
@@ -203,6 +204,35 @@ def check_footholds(landings: list[Landing], obs: dict[str, list[SSV]]) -> None:
             )
 
 
+def ssv_gap(x: float, y: float, yaw: float, ssv: SSV) -> float:
+    """Plan-view distance (m) from the sole at (x, y, yaw) to a point or line SSV: the core (a line
+    sampled every 0.2 mm) against the sole rectangle in the sole's frame, less the radius."""
+    p = ssv.points[:, :2]
+    if len(p) == 2:
+        n = int(np.linalg.norm(p[1] - p[0]) / 2e-4) + 2
+        p = p[0] + np.linspace(0.0, 1.0, n)[:, None] * (p[1] - p[0])
+    c, s = math.cos(yaw), math.sin(yaw)
+    dx, dy = p[:, 0] - x, p[:, 1] - y
+    fx, fy = c * dx + s * dy, -s * dx + c * dy
+    ox = np.maximum(np.maximum(HEEL - fx, fx - TOE), 0.0)
+    oy = np.maximum(np.abs(fy) - HALF, 0.0)
+    return float(np.min(np.hypot(ox, oy))) - ssv.radius
+
+
+def check_footholds_turning(landings: list[Landing], obs: dict[str, list[SSV]]) -> None:
+    """Turning walks (balls and bars): every foothold at least the foothold margin from every
+    obstacle in the feet's way (``ssv_gap``; 0.01 mm for the sampling)."""
+    for i, land in enumerate(landings):
+        f = land.foothold
+        for oid, ssvs in obs.items():
+            if not in_the_feets_way(world_box(ssvs)):
+                continue
+            gap = min(ssv_gap(f.x, f.y, f.yaw, s) for s in ssvs)
+            assert gap >= LIM.foothold_margin - 1e-5, (
+                f"landing {i} ({land.side}) is {gap:.4f} m from {oid}"
+            )
+
+
 def check_swings(sp: StepPlanner, straight: bool) -> None:
     """Crossing swings: the sole no higher than the highest step, shifted sideways no further than
     the largest shift, and (straight walks) when passing inward no closer than min_swing_gap to the
@@ -297,6 +327,8 @@ def test_random_placements_keep_every_step_within_the_limits_and_every_foothold_
         check_steps(landings)
         if straight:
             check_footholds(landings, obs)
+        else:
+            check_footholds_turning(landings, obs)
         check_swings(sp, straight)
         res = sp.ssta_result()
         decisions |= {e["decision"] for es in res.entries.values() for e in es}

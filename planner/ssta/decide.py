@@ -48,9 +48,13 @@ def _fits_one_step(span: float, path: WalkPath, lim: SSTALimits, step_reach: flo
     return span <= step_reach + EPS
 
 
-def decide(cl: Cluster, path: WalkPath, limits: SSTALimits, step_reach: float) -> Decision:
+def decide(
+    cl: Cluster, path: WalkPath, limits: SSTALimits, step_reach: float, staggered: bool = False
+) -> Decision:
     """The decision for a cluster and the strategy, shift and limit of each blocked foot;
-    ``step_reach``: the longest step in progress units."""
+    ``step_reach``: the longest step in progress units. ``staggered``: both feet blocked, the
+    robot stops with each foot at its own zone's front (``Fitter._cross_both``), so the crossing
+    step spans max u_b - max u_f instead of max u_b - min u_f."""
     lim, box = limits, cl.box
     blocked = [s for s in SIDES if cl.blocked[s]]
     dz = box.z1 + lim.clearance
@@ -107,7 +111,7 @@ def decide(cl: Cluster, path: WalkPath, limits: SSTALimits, step_reach: float) -
     if infeasible:
         return made("too_large", "; ".join(infeasible))
     if len(blocked) == 2:
-        span = max(cl.u_b.values()) - min(cl.u_f.values())
+        span = max(cl.u_b.values()) - (max if staggered else min)(cl.u_f.values())
         if not _fits_one_step(span, path, lim, step_reach):
             return made(
                 "too_large",
@@ -123,3 +127,20 @@ def decide(cl: Cluster, path: WalkPath, limits: SSTALimits, step_reach: float) -
             f"too deep: the {SIDE_NAMES[s]} foot's crossing needs {need:.3f} m > two longest steps",
         )
     return made("beside", "; ".join(why))
+
+
+def over_instead(dec: Decision, limits: SSTALimits) -> Decision | None:
+    """``dec`` with every sideways foot stepping over instead, when stepping over keeps to the
+    highest step (``Fitter._handle``: on a turning path a slanted obstacle's part beside the
+    lane lies elsewhere along it, and a sideways swing that cannot clear it may still step over
+    it); None when no foot goes sideways or over is out of reach."""
+    sideways = [s for s in SIDES if dec.strategy[s] == "sideways"]
+    if not sideways or swing_peak(dec.dz) > limits.highest_step + EPS:
+        return None
+    strategy = {s: ("over" if s in sideways else v) for s, v in dec.strategy.items()}
+    limit = {**dec.limit, **{s: limits.highest_step for s in sideways}}
+    reason = "; ".join(
+        f"{SIDE_NAMES[s]}: over at {dec.dz:.3f} m (its sideways swing does not clear the box)"
+        for s in sideways
+    )
+    return Decision(dec.kind, strategy, {s: 0.0 for s in SIDES}, dec.dz, reason, limit)

@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator, Sequence
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from planner.obstacle_boxes import ObstacleSet
-from planner.ssta.decide import Cluster, Decision, decide
-from planner.ssta.limits import EPS
+from planner.obstacle_boxes import Box, ObstacleSet
+from planner.ssta.decide import Cluster, Decision, decide, over_instead
+from planner.ssta.limits import EPS, PLATEAU_ALLOWANCE
 from planner.ssta.path import rot
 from planner.ssta.result import Crossing, SSTAResult
 from planner.ssta.timing import designed_peak_acceleration, swing_window, toe_and_heel_shares
@@ -50,6 +51,23 @@ CREEP_DISTANCE = 0.05
 #: (``adapt_swing``: clearance over the box, or the shift beside it), within its limit, is not
 #: planned: the robot stops in front of the box instead (too_large)
 SWING_SHORT_TOLERANCE = 0.001
+
+#: m an obstacle may lie beside a lane in F(u*) on a turning path and still be checked against
+#: each foothold (``WalkPath.lane_forbidden``): at 8 deg per step of 0.2 m a lane leaves the
+#: frame's x axis by 6 cm within a step and a half of u*, the sole's toe turns by 3 cm more
+TURN_LANE_PAD = 0.10
+#: progress units of the foot's sweep before its zone and after it that ``Fitter._swing_box``
+#: takes the strip from (its last foothold before the box and its first behind it lie within one
+#: step of the zone's edges)
+LANE_SWEEP = 1.0
+
+
+def _zones_meet(a: Cluster, b: Cluster) -> bool:
+    """No foothold fits between the two clusters: for some foot, b's zone starts before a's ends,
+    or a foot blocked by one of them would stand between them within the other's zone."""
+    fronts = [b.u_f[s] for s in SIDES if b.blocked[s]]
+    backs = [a.u_b[s] for s in SIDES if a.blocked[s]]
+    return bool(fronts and backs) and min(fronts) < max(backs) + EPS
 
 
 class Fitter:
@@ -85,6 +103,7 @@ class Fitter:
         self._u_star_raw: np.ndarray | None = None
         self._table: tuple[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
         self._cluster_cache: dict[tuple[tuple[int, ...], float], Cluster] = {}
+        self._swing_boxes: dict[tuple, Box] = {}
 
     # -- landings ----------------------------------------------------------------------------------
     @property
@@ -137,15 +156,14 @@ class Fitter:
         foothold margin of ``cl``, at the margin's front edge u_f instead: behind the last foot
         (stepping back if it stands further ahead, staying if it stands there already). The last
         foot stands beside the box when it was planned before this re-planning (the box appeared or
-        moved next to it since) or, on a straight walk, when it passed beside the box before the
-        other foot's crossing was found not to fly (``_swing_fault``)."""
+        moved next to it since), when it passed beside the box before the other foot's crossing
+        was found not to fly (``_swing_fault``), or on a turning path when the zones of the two
+        feet differ (each foothold in its own frame, ``WalkPath.lane_forbidden``)."""
         if self._side_by_side():
             return None
         s = self.next_side
-        committed = self._landing_of(self.last) < self.n_committed
         if (
-            (committed or self.path.straight)
-            and cl is not None
+            cl is not None
             and cl.blocked[s]
             and cl.u_f[s] + EPS < self.u[self.last] < cl.u_b[s] - EPS
         ):
@@ -196,8 +214,25 @@ class Fitter:
             else:
                 groups.append([int(k)])
                 end = u_b[k]
-        for g in groups:
-            yield self._make_cluster(g, float(np.mean(u_star[g])))
+        if path.straight:
+            for g in groups:
+                yield self._make_cluster(g, float(np.mean(u_star[g])))
+            return
+        # on a turning path the table's zones are estimates: neighbours whose exact zones
+        # (``WalkPath.lane_forbidden``) overlap, for either foot, are one cluster
+        i = 0
+        while i < len(groups):
+            g = list(groups[i])
+            cl = self._make_cluster(g, float(np.mean(u_star[g])))
+            while i + 1 < len(groups):
+                nxt = self._make_cluster(groups[i + 1], float(np.mean(u_star[groups[i + 1]])))
+                if not _zones_meet(cl, nxt):
+                    break
+                i += 1
+                g = g + list(groups[i])
+                cl = self._make_cluster(g, float(np.mean(u_star[g])))
+            i += 1
+            yield cl
 
     def _obstacle_table(self, u_star: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per obstacle, each boxed in the frame at its progress u_star: in some foot's path, and
@@ -219,12 +254,17 @@ class Fitter:
             self.work["path_samples"] += len(u_star)
             b = obs.boxes(frames[:, 0], frames[:, 1], frames[:, 2])
         m = lim.foothold_margin
+        # on a turning path the lanes bend away from F(u*): an obstacle just beside a lane there
+        # is a candidate, the cluster's footholds decide (``WalkPath.lane_forbidden``)
+        pad = 0.0 if path.straight else TURN_LANE_PAD
         keep = (b[:, 5] > 1e-3) & (b[:, 4] <= lim.leg_height)
         blocked = {}
         for s in SIDES:
             y = path.lane(s)
             blocked[s] = (
-                keep & (y + SOLE_HALF_WIDTH > b[:, 2] - m) & (y - SOLE_HALF_WIDTH < b[:, 3] + m)
+                keep
+                & (y + SOLE_HALF_WIDTH > b[:, 2] - m - pad)
+                & (y - SOLE_HALF_WIDTH < b[:, 3] + m + pad)
             )
         L = path.L
         table = (
@@ -250,11 +290,45 @@ class Fitter:
         m = self.lim.foothold_margin
         blocked, u_f, u_b = {}, {}, {}
         for s in SIDES:
+            if not self.path.straight:  # each foothold in its own frame
+                zone = self.path.lane_forbidden(s, self.obstacles, members, u_star, m)
+                blocked[s] = zone is not None
+                if zone is not None:
+                    u_f[s], u_b[s] = zone
+                continue
             y = self.path.lane(s)
             blocked[s] = (y + SOLE_HALF_WIDTH > box.y0 - m) and (y - SOLE_HALF_WIDTH < box.y1 + m)
             if blocked[s]:
                 u_f[s], u_b[s] = self.path.forbidden(s, box, u_star, m)
         return Cluster(members, u_star, box, blocked, u_f, u_b)
+
+    def _swing_box(self, cl: Cluster, side: str, dec: Decision) -> Box:
+        """The box a crossing swing of foot ``side`` is built and checked against: on a straight
+        path the cluster's; on a turning path (``lane_forbidden``) its part in the strip of F(u*)
+        that the foot's sole sweeps, from its last foothold before the box to its first behind it
+        (LANE_SWEEP units beyond each), plus the swing margin and a sideways swing's shift: a
+        slanted obstacle is crossed where the foot passes it, as its footholds are placed."""
+        box = cl.box
+        if self.path.straight or not cl.blocked[side] or dec.strategy[side] == "none":
+            return box
+        key = (tuple(cl.members), cl.u_star, side, dec.strategy[side], dec.dy[side])
+        got = self._swing_boxes.get(key)
+        if got is not None:
+            return got
+        us = np.linspace(cl.u_f[side] - LANE_SWEEP, cl.u_b[side] + LANE_SWEEP, 33)
+        lo, hi = self.path.sole_y_range(side, us, box)
+        lo, hi = lo - self.lim.swing_margin, hi + self.lim.swing_margin
+        if dec.strategy[side] == "sideways":
+            shift = dec.dy[side] + math.copysign(2.0 * PLATEAU_ALLOWANCE, dec.dy[side])
+            lo, hi = min(lo, lo + shift), max(hi, hi + shift)
+        x0, x1 = self.obstacles.strip_extents(
+            cl.members, np.array([[box.ox, box.oy, box.psi]]), lo, hi
+        )
+        got = box
+        if x0[0] <= x1[0]:
+            got = replace(box, x0=max(box.x0, float(x0[0])), x1=min(box.x1, float(x1[0])))
+        self._swing_boxes[key] = got
+        return got
 
     @property
     def goal_u(self) -> float:
@@ -348,8 +422,41 @@ class Fitter:
         self._stop()
 
     def _handle(self, cl: Cluster) -> bool:
-        """Plan the steps past one cluster; False when the walk stops in front of it."""
-        dec = decide(cl, self.path, self.lim, self.lam)
+        """Plan the steps past one cluster; False when the walk stops in front of it. On a turning
+        path a crossing with a sideways swing that cannot be flown is planned again stepping over
+        (``over_instead``) before the walk stops."""
+        dec = decide(cl, self.path, self.lim, self.lam, self._staggered(cl))
+        alt = None if self.path.straight or dec.kind == "too_large" else over_instead(dec, self.lim)
+        if alt is None:
+            return self._handle_with(cl, dec)
+        saved = self._save()
+        if self._handle_with(cl, dec):
+            return True
+        self._restore(saved)
+        return self._handle_with(cl, alt)
+
+    def _save(self) -> tuple:
+        r = self.result
+        return (
+            len(self.landings),
+            dict(self.feet),
+            dict(self.u),
+            self.last,
+            dict(r.crossings),
+            {k: list(v) for k, v in r.entries.items()},
+        )
+
+    def _restore(self, saved: tuple) -> None:
+        n, feet, u, last, crossings, entries = saved
+        del self.landings[n:]
+        del self.progress[n:]
+        self.feet, self.u, self.last = feet, u, last
+        self.result.crossings.clear()
+        self.result.crossings.update(crossings)
+        self.result.entries.clear()
+        self.result.entries.update(entries)
+
+    def _handle_with(self, cl: Cluster, dec: Decision) -> bool:
         status = {s: self._status(cl, s) for s in SIDES}
         before = [s for s in SIDES if status[s] == "before"]
         if dec.kind == "too_large":
@@ -365,8 +472,7 @@ class Fitter:
             self.result.crossings[step] = cr
         self.result.add_entry(step, cr.entry())
 
-    @staticmethod
-    def _crossing_of(step: int, side: str, cl: Cluster, dec: Decision) -> Crossing:
+    def _crossing_of(self, step: int, side: str, cl: Cluster, dec: Decision) -> Crossing:
         strat = dec.strategy[side]
         return Crossing(
             step,
@@ -375,7 +481,7 @@ class Fitter:
             strat,
             dec.dy[side] if strat == "sideways" else 0.0,
             dec.dz if strat == "over" else 0.0,
-            cl.box,
+            self._swing_box(cl, side, dec),
             dec.reason,
             dec.limit.get(side, math.inf),
         )
@@ -410,7 +516,7 @@ class Fitter:
             0.0, self.swing_time, start.pose6(), target.pose6(), self._height(dec, side)
         )
         what = f"the {SIDE_NAMES[side]} foot's {dec.strategy[side]} swing"
-        l_in, l_out = toe_and_heel_shares(pts, cl.box, self.lim)
+        l_in, l_out = toe_and_heel_shares(pts, cr.box, self.lim)
         if not (self.path.straight and 0.0 < l_in and l_out < 1.0):
             short = self.ssta.adapted_swing(pts, cr, (stance.x, stance.y)).short
             if short > SWING_SHORT_TOLERANCE:
@@ -454,8 +560,55 @@ class Fitter:
             self._walk_to(max(target, self.u[self.last]))
         return self._stuck(cl, dec.reason, "stops in front")
 
+    def _staggered(self, cl: Cluster) -> bool:
+        """Both feet blocked on a turning path, their zones' fronts more than SNAP_DISTANCE and at
+        most one commanded step apart (a slanted obstacle, each foothold in its own frame): the
+        feet stop at their own fronts (``_cross_both``)."""
+        if self.path.straight or not all(cl.blocked.values()):
+            return False
+        stagger = max(cl.u_f.values()) - min(cl.u_f.values())
+        return self.snap < stagger <= 1.0
+
+    def _stop_staggered(self, cl: Cluster) -> str:
+        """Walk up to a slanted obstacle (``_staggered``): the foot whose zone starts later (b)
+        stands last, at its zone's front u_f[b] (within SNAP_DISTANCE), the other (a, the one to
+        cross first) at or behind its own front; a crossing then spans max u_b - u_f[b]
+        (``decide``). Feet that stand so already take no step. Returns a."""
+        b = max(SIDES, key=lambda s: cl.u_f[s])
+        a = OTHER[b]
+        tb = cl.u_f[b]
+        if self.last == b and abs(self.u[b] - tb) <= self.snap and self.u[a] <= cl.u_f[a] + EPS:
+            return a
+        if self.u[self.last] < cl.u_f[a]:
+            self._walk_to(cl.u_f[a])
+        if self.last == b:  # a comes up to b, but not into its own zone
+            ua = min(self.u[b], cl.u_f[a])
+            self._land(a, ua, self.path.beside(self.feet[b], a) if ua == self.u[b] else None)
+        self._land(b, max(tb, self.u[b]))
+        return a
+
     def _cross_both(self, cl: Cluster, dec: Decision) -> bool:
         lam, room = self.lam, self.lim.extra_room / self.path.L
+        if self._staggered(cl) and all(self.u[s] <= cl.u_f[s] + EPS for s in SIDES):
+            saved = self._save()
+            a = self._stop_staggered(cl)
+            b = OTHER[a]
+            back = max(cl.u_b.values())
+            u_cross = back + max(0.0, min(room, lam - (back - self.u[b])))
+            fa = self.path.foothold(a, u_cross)
+            why = self._unswingable(
+                [
+                    (a, self.feet[a], fa, self.feet[b]),
+                    (b, self.feet[b], self.path.beside(fa, b), fa),
+                ],
+                cl,
+                dec,
+            )
+            if why is not None:  # no staggered stop: the feet stop together before the front
+                self._restore(saved)
+                self._walk_to(max(min(cl.u_f.values()), self.u[self.last]))
+                return self._stuck(cl, why)
+            return self._cross_then_beside(cl, dec, a, b, u_cross, fa)
         front, back = min(cl.u_f.values()), max(cl.u_b.values())
         slack = lam - (back - front)
         u_now = self.u[self.last]
@@ -480,6 +633,13 @@ class Fitter:
         )
         if why is not None:
             return self._stuck(cl, why)
+        return self._cross_then_beside(cl, dec, a, b, u_cross, fa)
+
+    def _cross_then_beside(
+        self, cl: Cluster, dec: Decision, a: str, b: str, u_cross: float, fa
+    ) -> bool:
+        """Foot a crosses to its foothold ``fa`` (at progress u_cross), then foot b lands beside
+        it, each swing adapted to the cluster."""
         step_a = self._land(a, u_cross, fa, height=self._height(dec, a))
         self._crossing(step_a, a, cl, dec)
         step_b = self._land_beside(height=self._height(dec, b))

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from planner.obstacle_boxes import Box
+from planner.obstacle_boxes import Box, ObstacleSet
 from rt_core.walking.step_sequence import (
     OTHER,
     SIDE_SIGN,
@@ -161,6 +161,74 @@ class WalkPath:
         ]
         return min(xs), max(xs)
 
+    def sole_frames(self, side: str, us: np.ndarray) -> np.ndarray:
+        """(len(us), 3): foot ``side``'s foothold (x, y, yaw) at every progress in ``us``, its
+        own frame (TCP at the origin, x along the sole)."""
+        fr = self.frames(us)
+        y = self.lane(side)
+        out = fr.copy()
+        out[:, 0] -= np.sin(fr[:, 2]) * y
+        out[:, 1] += np.cos(fr[:, 2]) * y
+        return out
+
+    def sole_meets(
+        self, side: str, obstacles: ObstacleSet, members: list[int], us: np.ndarray, m: float
+    ) -> np.ndarray:
+        """Per progress in ``us``: foot ``side`` standing there comes within m of the members'
+        SSVs, in the sole's own frame: the part of them within the sole's width plus m
+        (``ObstacleSet.strip_extents``) reaches into the sole's length plus m."""
+        x0, x1 = obstacles.strip_extents(
+            members, self.sole_frames(side, us), -SOLE_HALF_WIDTH - m, SOLE_HALF_WIDTH + m
+        )
+        return (x1 > SOLE_HEEL - m) & (x0 < SOLE_TOE + m)
+
+    def lane_forbidden(
+        self, side: str, obstacles: ObstacleSet, members: list[int], u_star: float, m: float
+    ) -> tuple[float, float] | None:
+        """(u_f, u_b) of foot ``side`` for the members' SSVs (turning paths), each foothold taken
+        in its own frame, or None when no foothold of that foot along the path comes within m.
+
+        Where ``forbidden`` takes the box in F(u*) (its x range over the whole lane), this takes
+        each candidate sole where it stands: a slanted obstacle is as deep as its part in the
+        sole's width, and an obstacle beside the lane at u* that the turning lane meets further on
+        counts. The zone is the hull of the grid points (LANE_GRID) within LANE_SPAN of u* whose
+        sole meets it, its edges refined (``_first_free``)."""
+        span = LANE_SPAN
+        for _ in range(3):
+            us = u_star + np.arange(-span, span + 0.5 * LANE_GRID, LANE_GRID)
+            hit = self.sole_meets(side, obstacles, members, us, m)
+            if not hit.any():
+                return None
+            i0, i1 = int(np.argmax(hit)), len(hit) - 1 - int(np.argmax(hit[::-1]))
+            if i0 > 0 and i1 < len(hit) - 1:
+                break
+            span *= 2.0
+        else:
+            raise ValueError("SSTA: no foothold clears the obstacle along the path")
+
+        def meets(u: np.ndarray) -> np.ndarray:
+            return self.sole_meets(side, obstacles, members, u, m)
+
+        front, back = _first_free(
+            meets, [(float(us[i0 - 1]), float(us[i0])), (float(us[i1 + 1]), float(us[i1]))]
+        )
+        return front, back
+
+    def sole_y_range(self, side: str, us: np.ndarray, box: Box) -> tuple[float, float]:
+        """(min, max) y, in the box's frame, of foot ``side``'s sole corners at the progresses
+        ``us``."""
+        f = self.sole_frames(side, us)
+        cb, sb = math.cos(box.psi), math.sin(box.psi)
+        dx, dy = f[:, 0] - box.ox, f[:, 1] - box.oy
+        ty = -sb * dx + cb * dy
+        rel = f[:, 2] - box.psi
+        ys = [
+            ty + np.sin(rel) * px + np.cos(rel) * py
+            for px in (SOLE_HEEL, SOLE_TOE)
+            for py in (-SOLE_HALF_WIDTH, SOLE_HALF_WIDTH)
+        ]
+        return float(np.min(ys)), float(np.max(ys))
+
     def forbidden(self, side: str, box: Box, u_star: float, m: float) -> tuple[float, float]:
         """(u_f, u_b): foot ``side`` may not stand at a progress in between, for the box taken in
         F(u_star) and the foothold margin m (module docstring)."""
@@ -174,6 +242,27 @@ class WalkPath:
             lambda u: (box.x1 + m) - self.sole_x_range(side, u, box)[0], u_star, +1.0
         )
         return front, back
+
+
+#: the grid (progress units) on which ``WalkPath.lane_forbidden`` looks for a sole meeting an
+#: obstacle, and how far from u* it looks first (widened twice when the obstacle reaches its end)
+LANE_GRID = 1.0 / 16.0
+LANE_SPAN = 2.0
+#: points per refinement of a zone's edge (two refinements: the edge within 1/16/16/16 units)
+LANE_REFINE = 17
+
+
+def _first_free(meets, edges: list[tuple[float, float]]) -> list[float]:
+    """Per edge (free, bad) between a progress where the sole is clear and one where it meets the
+    obstacle, the free progress next to it, by two grids of LANE_REFINE points each (all edges in
+    one call of ``meets`` per grid): within 2.5e-4 progress units (0.1 mm at L = 0.35 m)."""
+    n = LANE_REFINE
+    for _ in range(2):
+        grids = [np.linspace(free, bad, n) for free, bad in edges]
+        hit = meets(np.concatenate(grids)).reshape(len(edges), n)
+        js = [int(np.argmax(h)) for h in hit]  # the first sample that meets (bad itself does)
+        edges = [(float(g[j - 1]), float(g[j])) for g, j in zip(grids, js)]
+    return [free for free, _ in edges]
 
 
 def _bisect_edge(f, u0: float, direction: float, span: float = 1.0, iters: int = 48) -> float:
