@@ -1,16 +1,20 @@
 """``lola soak [--scenario soak] [--duration S] [--warmup S] [--json]``: the long realtime run.
 
 Runs ``lola launch SCENARIO --mode realtime --json`` (default: the built-in ``soak`` scenario,
-ten minutes of walking in circles while 31 obstacles appear, vanish and move 0.8-1 m off the
-path) and, while it runs, samples every group process's resident memory (VmRSS of the
-launcher's children and their children, such as the controller's bridge) every
-``--sample`` seconds. At the end it prints the run's report figures and, per process, the RSS
-after ``--warmup`` and at the end, and the growth; and checks the soak's criteria:
+ten minutes of walking in circles that meet 44 obstacles along the path: stepped over, in one
+foot's lane, beside it, appearing late, moving away; ``deploy.soak.course``) and, while it
+runs, samples every group process's resident memory (VmRSS of the launcher's children and their
+children, such as the controller's bridge) every ``--sample`` seconds. At the end it prints the
+run's report figures and, per process, the RSS after ``--warmup`` and at the end, and the
+growth; and checks the soak's criteria:
 
 - no fall, no robot-obstacle contact, every step completed;
 - deadline misses <= 0.1 % of the cycles;
 - memory growth <= 5 MB per process after the warm-up;
 - a complete recording.
+
+The summary counts the SSTA's decisions (``ssta_decisions``: entries and obstacles per decision,
+swings per strategy), so that a soak whose walk met nothing is seen as such.
 
 It also runs a ``deploy.soak.stall_probe.StallProbe`` off the loop's CPU and reports how many of the
 deadline misses fell within stalls of the whole machine (the probe stopped too) and how many
@@ -67,6 +71,29 @@ def _attribute(report: dict, stalls: list[tuple[float, float]]) -> MissAttributi
     return attribute_misses(
         miss_times(t_cycle, cycle, wake), stalls, float(t0_wall), (min(t_cycle), max(t_cycle))
     )
+
+
+def ssta_counts(entries: list[dict]) -> dict:
+    """The report's SSTA entries counted: per decision the entries and the obstacles (each once),
+    and the crossing swings per strategy (``over``, ``sideways``)."""
+    by: dict[str, int] = {}
+    obstacles: dict[str, set] = {}
+    swings: dict[str, int] = {}
+    for e in entries:
+        d = str(e.get("decision"))
+        by[d] = by.get(d, 0) + 1
+        obstacles.setdefault(d, set()).add(e.get("obstacle"))
+        for side in ("left", "right"):
+            s = e.get(side)
+            if s not in (None, "none"):
+                swings[s] = swings.get(s, 0) + 1
+    return {
+        "entries": len(entries),
+        "by_decision": dict(sorted(by.items())),
+        "obstacles_by_decision": {d: len(o) for d, o in sorted(obstacles.items())},
+        "obstacles": len({e.get("obstacle") for e in entries}),
+        "swings_by_strategy": dict(sorted(swings.items())),
+    }
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -170,6 +197,7 @@ def run(args: argparse.Namespace) -> int:
         "miss_rate": miss_rate,
         "memory": memory,
         "checks": checks,
+        "ssta_decisions": ssta_counts(report.get("ssta") or []),
         "stalls": None
         if attribution is None
         else {
@@ -197,7 +225,15 @@ def run(args: argparse.Namespace) -> int:
         )
         print(
             f"  collisions  robot-obstacle {c['robot_obstacle_contacts']}, self "
-            f"{c['self_contacts']}"
+            f"{c['self_contacts']}, min true clearance "
+            f"{1e3 * c['min_true_clearance_m']:.1f} mm"
+        )
+        sd = summary["ssta_decisions"]
+        print(
+            f"  SSTA        {sd['obstacles']} obstacles decided on: "
+            + ", ".join(f"{d} {n}" for d, n in sd["obstacles_by_decision"].items())
+            + "; swings "
+            + ", ".join(f"{k} {n}" for k, n in sd["swings_by_strategy"].items())
         )
         print(
             f"  controller  {ctrl['cycles']} cycles, {ctrl['deadline_misses']} deadline misses "
