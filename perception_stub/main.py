@@ -4,7 +4,8 @@
                                    [--noise S] [--seed N] [--max-runtime N] [--start-timeout S]
 
 A group member (role "perception") that publishes ``lola/world/objects`` (the true objects, for
-the simulator host) and ``lola/env/obstacles`` (their SSVs as sensed, ``perception_stub.timeline``)
+the simulator host) and ``lola/env/obstacles`` (their SSVs as sensed, ``perception_stub.timeline``;
+a full snapshot every ``--full-period``, the changes on ``lola/env/obstacles/changes`` in between)
 at ``--rate`` and at once on a change, sleeping in between (it shares two cores with the 2 ms
 loop). Requests arrive on a polled ring-channel queryable, so no callback works on zenoh's
 threads; refusals are counted in the node's ``Rejections``. Times are group time. The options,
@@ -19,7 +20,7 @@ import math
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +43,8 @@ from perception_stub.requests import (
 from perception_stub.ssv_fit import FitError
 from perception_stub.timeline import Timeline, TimelineError, content_time
 from rt_core import messages as msgs
+from rt_core.config import PerceptionParams, default_config
+from rt_core.config.typed import param_range
 from rt_core.messages import MessageError
 from rt_core.model.ssv_model import SSV
 from rt_core.world.objects import RealObject
@@ -52,10 +55,11 @@ log = logging.getLogger("lola.perception")
 
 ROLE = "perception"
 SOURCE = "perception"
-DEFAULT_RATE = 20.0  #: Hz
-MIN_RATE, MAX_RATE = 10.0, 30.0  #: Hz, the architecture's band for perception
-MAX_LATENCY = 5.0  #: s; longer than a step or two makes no sense for a walking robot
-MAX_NOISE = 0.1  #: m, std of the sensing noise; SSV radii grow by 3 std
+#: the parameters' ranges, declared once in the configuration (rt_core.config.perception)
+MIN_RATE, MAX_RATE = param_range(PerceptionParams, "rate")  #: Hz
+MAX_LATENCY = param_range(PerceptionParams, "latency")[1]  #: s
+MAX_NOISE = param_range(PerceptionParams, "noise")[1]  #: m
+MAX_FULL_PERIOD = param_range(PerceptionParams, "full_period")[1]  #: s
 POLL_PERIOD = 0.01  #: s between polls of the request queue: the service's reply delay
 MAX_REQUESTS_PER_POLL = 32  #: requests handled per wake-up; the rest wait (the ring holds 16 more)
 REQUEST_QUEUE = 16  #: ring-channel size of the queryable
@@ -418,16 +422,30 @@ class PerceptionProcess:
         self,
         node: Any,
         world: PerceptionWorld,
-        rate: float = DEFAULT_RATE,
+        rate: float | None = None,
         *,
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
         payloads: SnapshotPayloads | None = None,
+        full_period: float | None = None,
     ) -> None:
         """``clock`` and ``sleep`` schedule the loop (monotonic s); tests pass simulated ones.
-        ``payloads``: the world's, made (and filled) before the start."""
+        ``payloads``: the world's, made (and filled) before the start. ``rate`` (Hz) and
+        ``full_period`` (s between full obstacle snapshots, changes in between; 0: snapshots
+        only) default to the shipped configuration's ``perception`` values."""
+        shipped = default_config().perception
+        rate = shipped.rate if rate is None else rate
+        full_period = shipped.full_period if full_period is None else full_period
         if not (MIN_RATE <= rate <= MAX_RATE):
             raise ValueError(f"rate must be in [{MIN_RATE:g}, {MAX_RATE:g}] Hz, got {rate!r}")
+        if not (0.0 <= full_period <= MAX_FULL_PERIOD):
+            raise ValueError(
+                f"full_period must be in [0, {MAX_FULL_PERIOD:g}] s, got {full_period!r}"
+            )
+        self.full_period = full_period
+        self.seq = -1  # of the last obstacles message (snapshot or changes)
+        self._last_full = -math.inf  # group time of the last full snapshot
+        self.changes = 0  # change messages published
         self.node = node
         self.world = world
         self.period = 1.0 / rate
@@ -441,9 +459,23 @@ class PerceptionProcess:
 
     def publish(self, t: float) -> None:
         """Both snapshots at t, from the kept encodings of unchanged objects
-        (``perception_stub.payloads``: the same bytes as encoding the whole messages)."""
-        self.node.publish_payload(msgs.KEY_WORLD_OBJECTS, self.payloads.world_payload(t))
-        self.node.publish_payload(msgs.KEY_OBSTACLES, self.payloads.obstacles_payload(t))
+        (``perception_stub.payloads``: the same bytes as encoding the whole messages); with a
+        ``full_period``, the obstacles as changes since the last publication, a full snapshot
+        (numbered as the changes) once per period (docs/channels.md, "Changes of obstacle sets")."""
+        node, pay = self.node, self.payloads
+        node.publish_payload(msgs.KEY_WORLD_OBJECTS, pay.world_payload(t))
+        if self.full_period <= 0.0:
+            node.publish_payload(msgs.KEY_OBSTACLES, pay.obstacles_payload(t))
+        elif self.seq < 0 or t - self._last_full >= self.full_period - 1e-9:
+            self.seq += 1
+            self._last_full = t
+            node.publish_payload(msgs.KEY_OBSTACLES, pay.obstacles_payload(t, self.seq))
+        else:
+            self.seq += 1
+            node.publish_payload(
+                msgs.KEY_OBSTACLE_CHANGES, pay.changes_payload(t, self.seq, self.seq - 1)
+            )
+            self.changes += 1
         self.published += 1
 
     def _reject(self, err: MessageError, t: float) -> None:
@@ -573,35 +605,45 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--rate",
         type=_bounded("--rate", MIN_RATE, MAX_RATE),
-        default=DEFAULT_RATE,
+        default=None,
         help=(
-            f"publication rate in Hz, {MIN_RATE:g}-{MAX_RATE:g} "
-            f"(default {DEFAULT_RATE:g}); also on every change"
+            f"publication rate in Hz, {MIN_RATE:g}-{MAX_RATE:g}; also on every change "
+            "(default: the configuration's perception.rate)"
+        ),
+    )
+    p.add_argument(
+        "--full-period",
+        type=_bounded("--full-period", 0.0, MAX_FULL_PERIOD),
+        default=None,
+        help=(
+            "s between full obstacle snapshots; the publications in between send the changes "
+            "(lola/env/obstacles/changes); 0: a full snapshot every time (default: "
+            "perception.full_period)"
         ),
     )
     p.add_argument(
         "--latency",
         type=_bounded("--latency", 0.0, MAX_LATENCY),
-        default=0.0,
+        default=None,
         help=(
             "sensing latency in s: obstacles are reported "
-            "as the world was this long ago (default 0)"
+            "as the world was this long ago (default: perception.latency)"
         ),
     )
     p.add_argument(
         "--noise",
         type=_bounded("--noise", 0.0, MAX_NOISE),
-        default=0.0,
+        default=None,
         help=(
             "std in m of the noise on SSV core points; radii "
-            "grow by 3 std to stay conservative (default 0)"
+            "grow by 3 std to stay conservative (default: perception.noise)"
         ),
     )
     p.add_argument(
         "--seed",
         type=_count("--seed", 0, 2**63 - 1),
-        default=0,
-        help="seed of the noise (default 0)",
+        default=None,
+        help="seed of the noise (default: perception.seed)",
     )
     p.add_argument(
         "--max-runtime",
@@ -647,9 +689,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         node.status("starting")
         try:
             scenario = load_scenario(args.scenario)
-            slots = resolve_config(args.config, scenario.params).simulator.runtime_slots
+            # the command line's options (named as the parameters) over the run's configuration
+            names = [f.name for f in fields(PerceptionParams)]
+            given = {k: getattr(args, k, None) for k in names if getattr(args, k, None) is not None}
+            cfg = resolve_config(
+                args.config, scenario.params, {"perception": given} if given else None
+            )
+            slots, sensing = cfg.simulator.runtime_slots, cfg.perception
             timeline = Timeline.from_scenario(
-                scenario, latency=args.latency, noise_std=args.noise, seed=args.seed
+                scenario, latency=sensing.latency, noise_std=sensing.noise, seed=sensing.seed
             )
             max_runtime = 4 * slots if args.max_runtime is None else args.max_runtime
             world = PerceptionWorld(timeline, max_runtime, pool_headroom=slots)
@@ -672,13 +720,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"perception: no start message within {args.start_timeout:g} s", file=sys.stderr)
             return 1
         node.status("running")
-        proc = PerceptionProcess(node, world, args.rate, payloads=payloads)
+        proc = PerceptionProcess(
+            node, world, sensing.rate, payloads=payloads, full_period=sensing.full_period
+        )
         proc.run()
         node.status("stopping", node.stop_reason)
         log.info(
-            "stopping (%s): %d publications, %d requests, %d rejected",
+            "stopping (%s): %d publications (%d of obstacle changes), %d requests, %d rejected",
             node.stop_reason,
             proc.published,
+            proc.changes,
             proc.requests,
             node.rejections.total,
         )

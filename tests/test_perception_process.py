@@ -197,10 +197,12 @@ class Group:
         self.node = GroupNode("launcher", self.run_dir)
         self.subs = {
             k: self.node.subscribe(k, 512)
-            for k in (msgs.KEY_WORLD_OBJECTS, msgs.KEY_OBSTACLES, STATUS_KEY)
+            for k in (msgs.KEY_WORLD_OBJECTS, msgs.KEY_OBSTACLES_ALL, STATUS_KEY)
         }
         self.world: list[dict] = []
-        self.obstacles: list[dict] = []
+        self.obstacles: list[dict] = []  # each message's whole set (changes replayed: _replay)
+        self.changes = 0  # change messages among them
+        self._held: dict[str, dict] = {}
         self.status: list[dict] = []
         self.stderr_path = tmp_path / "perception.stderr"
         self._stderr = open(self.stderr_path, "wb")
@@ -227,8 +229,28 @@ class Group:
 
     def pump(self) -> None:
         self.world += self.node.receive(self.subs[msgs.KEY_WORLD_OBJECTS], msgs.KEY_WORLD_OBJECTS)
-        self.obstacles += self.node.receive(self.subs[msgs.KEY_OBSTACLES], msgs.KEY_OBSTACLES)
+        for m in self.node.receive(self.subs[msgs.KEY_OBSTACLES_ALL], msgs.KEY_OBSTACLES):
+            self.obstacles.append(self._replay(m))
         self.status += self.node.receive(self.subs[STATUS_KEY], STATUS_KEY)
+
+    def _replay(self, m: dict) -> dict:
+        """The source's set after ``m``: a snapshot is it; changes remove their ids from the set
+        of the message they build on and put their items in (none may be lost on loopback).
+        ``sent``: the ids the message itself carried."""
+        if m["schema"] == "lola.obstacle_changes/1":
+            prev = self._held[m["source"]]
+            assert m["base"] == prev["seq"] and m["seq"] == m["base"] + 1, (m["base"], prev["seq"])
+            items = {o["id"]: o for o in prev["obstacles"]}
+            for oid in m["removed"]:
+                del items[oid]
+            items.update({o["id"]: o for o in m["obstacles"]})
+            self.changes += 1
+            sent = {o["id"] for o in m["obstacles"]}
+            m = dict(m, obstacles=sorted(items.values(), key=lambda o: o["id"]), sent=sent)
+        else:
+            m = dict(m, sent={o["id"] for o in m["obstacles"]})
+        self._held[m["source"]] = m
+        return m
 
     def states(self) -> list[str]:
         return [m["state"] for m in self.status]
@@ -347,6 +369,15 @@ def test_scenario_objects_appear_move_vanish_and_are_covered(group) -> None:
     world = [m for m in g.world if m["source"] == "perception"]
     obst = [m for m in g.obstacles if m["source"] == "perception"]
     assert len(world) > 30 and len(obst) > 30
+    # a full snapshot a second (numbered as the changes), the changes in between
+    full = [m["t"] for m in obst if "removed" not in m]
+    assert 2 <= len(full) <= 4 and g.changes == len(obst) - len(full), (full, g.changes)
+    assert [m["seq"] for m in obst] == list(range(len(obst)))
+    # moving objects are in every change message, the static ones only when they appear
+    for m in obst:
+        if "removed" in m:
+            assert {"mover", "wedge"} & ids_of(m, "obstacles") <= m["sent"], m["t"]
+            assert "static" not in m["sent"] and "hand" not in m["sent"], m["t"]
     # content follows the scenario exactly at each message's own time
     for m in world:
         assert ids_of(m, "objects") == {k for k, d in DEFS.items() if exists(d, m["t"])}, m["t"]
@@ -358,7 +389,10 @@ def test_scenario_objects_appear_move_vanish_and_are_covered(group) -> None:
             assert o["yaw"] == pytest.approx(d.get("yaw", 0.0))
     for m in obst:
         assert ids_of(m, "obstacles") == {k for k, d in DEFS.items() if exists(d, m["t"])}, m["t"]
-        assert all(o["stamp"] == m["t"] for o in m["obstacles"])  # no latency
+        # no latency: what a message carries is stamped with its time (an unchanged item of a
+        # change message keeps the stamp of the message that last carried it)
+        assert all(o["stamp"] == m["t"] for o in m["obstacles"] if o["id"] in m["sent"])
+        assert all(o["stamp"] <= m["t"] for o in m["obstacles"])
 
     # appearance and vanishing are published within a few publication periods of their time
     first_late = min(m["t"] for m in world if "late" in ids_of(m, "objects"))
@@ -479,6 +513,29 @@ def test_latency_and_noise_delay_and_inflate_the_sensed_obstacles(group) -> None
     first = min(m["t"] for m in g.obstacles if "late" in ids_of(m, "obstacles"))
     assert 0.4 + L <= first <= 0.4 + L + 4 / 25
     assert 10.0 <= rate_of(g.obstacles, 0.1, 1.5) <= 30.0
+
+
+def test_the_configurations_perception_values_are_used_and_the_flags_override_them(
+    group, tmp_path: Path
+) -> None:
+    """The run's configuration file (as the launcher writes it) sets the latency and the rate;
+    the command line's ``--rate`` wins over the file's. The stamps lag by the file's latency,
+    the publications come at the flag's rate (not the file's 10 Hz nor the default 20)."""
+    from rt_core.config import default_config, save_config
+
+    L = 0.2
+    cfg = default_config().with_changes({"perception": {"latency": L, "rate": 10.0}})
+    path = save_config(cfg, tmp_path / "config.json")
+    g = group(LATENCY_SCENARIO, "--config", str(path), "--rate", "30")
+    g.start()
+    g.run_for(1.6)
+    assert g.stop("sigterm") == 0, g.stderr()
+    # the moving ball is sensed anew at every publication: its stamp is the publication's time
+    # less the latency (a late wake-up on a busy machine publishes the same stamp later)
+    lag = [m["t"] - o["stamp"] for m in g.obstacles for o in m["obstacles"] if o["id"] == "ball"]
+    assert len(lag) > 20 and min(lag) >= L - 1e-9, lag
+    assert float(np.median(lag)) == pytest.approx(L, abs=0.01), lag
+    assert 27.0 <= rate_of(g.world, 0.1, 1.5) <= 33.0
 
 
 def test_stop_before_start_and_bad_arguments(group, tmp_path: Path) -> None:
@@ -610,7 +667,8 @@ def test_loop_publishes_on_the_rate_grid_at_each_change_and_sleeps_between() -> 
 
     pubs = [(t, m) for t, k, m in node.published if k == msgs.KEY_WORLD_OBJECTS]
     times = np.array([t for t, _ in pubs])
-    assert len(pubs) == len([1 for _, k, _ in node.published if k == msgs.KEY_OBSTACLES])
+    obstacle_keys = (msgs.KEY_OBSTACLES, msgs.KEY_OBSTACLE_CHANGES)
+    assert len(pubs) == len([1 for _, k, _ in node.published if k in obstacle_keys])
     # each appearance and vanishing is published within a millisecond, a request within a poll
     # period
     for c, within, oid, present in (
@@ -621,9 +679,7 @@ def test_loop_publishes_on_the_rate_grid_at_each_change_and_sleeps_between() -> 
     ):
         near = [(t, m) for t, m in pubs if c <= t <= c + within]
         assert near and (oid in ids_of(near[0][1], "objects")) == present, (c, oid)
-        assert near[0][0] == next(
-            t for t, k, m in node.published if t >= c and k == msgs.KEY_OBSTACLES
-        )
+        assert near[0][0] == next(t for t, k, m in node.published if t >= c and k in obstacle_keys)
     # otherwise on the rate grid: no gap longer than one period, most gaps exactly one
     gaps = np.diff(times)
     assert gaps.max() <= PERIOD + 1e-9
@@ -640,3 +696,49 @@ def test_loop_publishes_on_the_rate_grid_at_each_change_and_sleeps_between() -> 
     sleeps = np.array(clock.sleeps)
     assert len(sleeps) <= 2.2 / POLL_PERIOD * 1.1 + 10
     assert np.sum(sleeps < 1e-4) <= 10
+
+
+@pytest.mark.parametrize("full_period", [0.0, 0.5])
+def test_full_period_numbers_snapshots_and_changes_or_sends_plain_snapshots(full_period) -> None:
+    """``--full-period``: 0 gives a plain snapshot (no seq) at every publication, as before
+    changes; otherwise a numbered snapshot every period and numbered changes in between, each
+    building on the one before, whose replay is the snapshot perception would send then."""
+    import tomllib
+
+    from perception_stub.main import PerceptionProcess, PerceptionWorld
+    from perception_stub.timeline import Timeline
+    from rt_core.world.scenario import parse_scenario
+
+    clock = SimClock()
+    node = FakeNode(clock, 2.2, [])
+    world = PerceptionWorld(Timeline.from_scenario(parse_scenario(tomllib.loads(SCENARIO))))
+    PerceptionProcess(
+        node, world, RATE, clock=clock, sleep=clock.sleep, full_period=full_period
+    ).run()
+    obst = [(t, k, m) for t, k, m in node.published if k.startswith("lola/env/obstacles")]
+    fresh = PerceptionWorld(Timeline.from_scenario(parse_scenario(tomllib.loads(SCENARIO))))
+    if full_period == 0.0:
+        assert {k for _, k, _ in obst} == {msgs.KEY_OBSTACLES}
+        assert all(m["seq"] is None for _, _, m in obst)
+        return
+    assert [m["seq"] for _, _, m in obst] == list(range(len(obst)))
+    full = [t for t, k, _ in obst if k == msgs.KEY_OBSTACLES]
+    assert len(full) == 5 and np.all(np.diff(full) >= full_period - 1e-9), full  # 0, 0.5, ... 2.0
+    held: dict = {}
+    for t, k, m in obst:
+        if k == msgs.KEY_OBSTACLES:
+            held = {o["id"]: o for o in m["obstacles"]}
+        else:
+            assert m["base"] == m["seq"] - 1
+            for oid in m["removed"]:
+                del held[oid]
+            held.update({o["id"]: o for o in m["obstacles"]})
+        # the ids from the scenario's numbers; the geometry from a fresh perception's snapshot
+        # (this one's timeline forgets objects once they are gone)
+        assert set(held) == {oid for oid, d in DEFS.items() if exists(d, m["t"])}, m["t"]
+        expect = fresh.obstacles_message(m["t"])["obstacles"]
+        assert sorted(held) == [o["id"] for o in expect], m["t"]
+        for o in expect:
+            for a, b in zip(held[o["id"]]["parts"], o["parts"]):
+                np.testing.assert_allclose(a["points"], b["points"], atol=1e-12)
+                assert a["radius"] == b["radius"]

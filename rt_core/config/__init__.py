@@ -11,6 +11,7 @@ from rt_core.config.controller import (
     StabilizerParams,
     SwingFFParams,
 )
+from rt_core.config.perception import PerceptionParams
 from rt_core.config.planner import PatternParams, PlannerParams
 from rt_core.config.robot import RobotParams
 from rt_core.config.simulator import SimulatorParams, TruthParams
@@ -33,6 +34,7 @@ __all__ = [
     "FootholdParams",
     "IKParams",
     "PatternParams",
+    "PerceptionParams",
     "PlannerParams",
     "PotentialParams",
     "RCAParams",

@@ -1,4 +1,4 @@
-"""The one configuration of a run: robot, controller, planner, simulator.
+"""The one configuration of a run: robot, controller, planner, simulator, perception.
 
 ``load_config()`` reads ``lola.toml`` (shipped beside this file: every value in use, each with its
 comment), lays a scenario's ``[params]`` table and the command line's overrides on top, fills the
@@ -20,6 +20,7 @@ from typing import Any
 import tomllib
 
 from rt_core.config.controller import ControllerParams
+from rt_core.config.perception import PerceptionParams
 from rt_core.config.planner import PlannerParams
 from rt_core.config.robot import RobotParams
 from rt_core.config.simulator import SimulatorParams
@@ -34,6 +35,7 @@ class Config:
     controller: ControllerParams = param()
     planner: PlannerParams = param()
     simulator: SimulatorParams = param()
+    perception: PerceptionParams = param()
 
     def to_data(self) -> dict[str, Any]:
         """The configuration as a document (the derived fields left out)."""

@@ -47,6 +47,14 @@ def param(lo: float | None = None, hi: float | None = None, unit: str = "", doc:
     return dataclasses.field(metadata={"range": (lo, hi), "unit": unit, "doc": doc})
 
 
+def param_range(cls: type, name: str) -> tuple[float | None, float | None]:
+    """The range [lo, hi] a parameter class declares for its field ``name``."""
+    for f in dataclasses.fields(cls):
+        if f.name == name:
+            return f.metadata["range"]
+    raise KeyError(f"{cls.__name__} has no parameter {name!r}")
+
+
 def derived(source: str, doc: str = "") -> Any:
     """A field filled from the dotted key ``source`` of the same document, never set itself."""
     return dataclasses.field(metadata={"derived": source, "doc": doc})

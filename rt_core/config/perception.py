@@ -1,0 +1,24 @@
+"""The perception stub's parameters: how often and how well it senses the scenario's objects."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rt_core.config.typed import param
+
+
+@dataclass(frozen=True)
+class PerceptionParams:
+    """What the stub publishes and how: at ``rate`` (and once more on every change), a full
+    snapshot every ``full_period`` with the changes in between, each obstacle as the world was
+    ``latency`` ago, its SSV core points with Gaussian noise of std ``noise`` (radii grown by 3
+    std to stay conservative) drawn from ``seed``. Lockstep runs sense the same way, at the same
+    rate."""
+
+    rate: float = param(10.0, 30.0, "Hz", "obstacle publications per second, and one per change")
+    full_period: float = param(
+        0.0, 10.0, "s", "between full obstacle snapshots, changes in between; 0: snapshots only"
+    )
+    latency: float = param(0.0, 5.0, "s", "obstacles reported as the world was this long ago")
+    noise: float = param(0.0, 0.1, "m", "std of the noise on SSV core points")
+    seed: int = param(0, 2**63 - 1, "", "seed of the noise")
