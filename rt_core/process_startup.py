@@ -1,5 +1,6 @@
-"""One start-up for every process of the group: logging, BLAS threads, CPU placement and the
-garbage collector's policy (the hard loop's own real-time settings are ``rt_loop``'s).
+"""One start-up for every process of the group: logging, BLAS threads, the heap kept, CPU
+placement and the garbage collector's policy (the hard loop's own real-time settings are
+``rt_loop``'s).
 
 ``start_process(name, ...)`` at the top of a process's ``main``; ``heap_built()`` on what it
 returns once the process has built what it keeps for its lifetime.
@@ -21,6 +22,8 @@ are never collected, and start-up objects do not become garbage). The policies:
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import enum
 import gc
 import logging
@@ -32,6 +35,26 @@ log = logging.getLogger("lola.startup")
 #: BLAS thread pools off: on two cores a pool thread only competes with the hard loop, and a BLAS
 #: call split across threads makes the caller wait for the slowest of them
 SINGLE_THREAD_BLAS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+_M_TRIM_THRESHOLD, _M_MMAP_MAX = -1, -4  # mallopt parameters (malloc.h)
+
+
+def keep_heap() -> bool:
+    """Tell glibc's malloc never to give memory back to the kernel: no trimming of the heap's
+    top (``M_TRIM_THRESHOLD`` at its maximum) and no mapping of its own for a large block
+    (``M_MMAP_MAX`` 0), whatever the environment asked for. A group process allocates and frees
+    the same sizes every cycle or message; memory given back is faulted in again at the next
+    allocation, and under the loop's ``mlockall(MCL_FUTURE)`` locked synchronously. Inherited
+    ``MALLOC_TRIM_THRESHOLD_=65536`` (dask's LocalCluster puts it into its parent's environment)
+    made the 2 ms loop miss 40 and 854 of 4,400 deadlines where it missed 3-10 (docs/speed.md,
+    "The heap"). True if glibc took both settings."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):  # not glibc
+        return False
+    return bool(mallopt(_M_TRIM_THRESHOLD, 2**31 - 1)) and bool(mallopt(_M_MMAP_MAX, 0))
 
 
 class GcPolicy(enum.Enum):
@@ -84,12 +107,15 @@ def start_process(
     cpus: Iterable[int] | None = None,
     nice: int | None = None,
 ) -> ProcessStartup:
-    """Set up a group process: BLAS threads (``limit_blas_threads``), log lines
+    """Set up a group process: BLAS threads (``limit_blas_threads``), the heap kept
+    (``keep_heap``), log lines
     ``<time> <name> <level> <message>`` at INFO, the CPUs it runs on (None: as inherited; the
     launcher keeps every process but the controller off the loop's CPU) and its nice value (None:
     as inherited). Failing to pin or to renice is a warning, not an error."""
     limit_blas_threads()
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {name} %(levelname)s %(message)s")
+    if not keep_heap():
+        log.warning("the %s's malloc may give memory back (no glibc mallopt)", name)
     if cpus is not None:
         cpus = set(cpus)
         try:

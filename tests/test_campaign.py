@@ -508,7 +508,19 @@ def test_the_progress_line():
     assert quiet.getvalue() == ""
 
 
-def test_the_same_scenes_on_a_dask_local_cluster(tmp_path):
+@pytest.fixture
+def environment_put_back():
+    """This process's environment as it was, after the test: dask's LocalCluster writes its
+    workers' settings into its parent's (MALLOC_TRIM_THRESHOLD_=65536, OMP_NUM_THREADS=1, ...),
+    and every later test's process group inherited them (with the trim threshold the 2 ms loop
+    missed up to 38 % of its cycles in the fault tests that ran after this one)."""
+    saved = dict(os.environ)
+    yield
+    os.environ.clear()
+    os.environ.update(saved)
+
+
+def test_the_same_scenes_on_a_dask_local_cluster(tmp_path, environment_put_back):
     """``--cluster``: the scenes run on a distributed.LocalCluster's workers; the failed ones'
     files come back and are written here (the hand-made failure of the replay test, through
     ``compute_scene`` on the cluster)."""

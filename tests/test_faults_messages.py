@@ -23,9 +23,11 @@ from __future__ import annotations
 
 import time
 
-from fault_group import FaultRun, trial
+from fault_group import REALTIME_RERUNS, FaultRun, trial
 
 from rt_core import messages as msgs
+
+pytestmark = REALTIME_RERUNS
 
 FAR = {"type": "point", "points": [[50.0, 50.0, 0.2]], "radius": 0.1}
 

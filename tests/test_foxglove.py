@@ -25,7 +25,7 @@ from deploy.record.repair import repair
 from deploy.report.build import build_report
 from rt_core import messages as m
 from rt_core.world.scenario import load_scenario
-from tests.fault_group import FaultRun
+from tests.fault_group import REALTIME_RERUNS, FaultRun, trial
 from tests.node_tools import HERE as NODE_DIR
 from tests.node_tools import read_mcap, run_node
 
@@ -109,18 +109,19 @@ def test_a_killed_recorders_file_reads_streaming_and_indexed_after_repair(tmp_pa
     assert repair(cut) is None  # complete now: left as it is
 
 
+@REALTIME_RERUNS
 def test_realtime_run_with_the_recorder_killed_reads_in_foxglove_readers(tmp_path):
     """A realtime group run whose recorder is killed mid-walk: the first segment (cut, repaired
     by the launcher) and the replacement's segment open in every reader."""
-    run = FaultRun(tmp_path, duration=5.0)
-    try:
-        run.join()
+
+    def kill_mid_swing(run) -> float:
         p = run.plan(2)
-        run.until_time((p["t_liftoff"] + p["t_end"]) / 2)
+        t = (p["t_liftoff"] + p["t_end"]) / 2
+        run.until_time(t)
         run.kill("recorder")
-        run.finish()
-    finally:
-        run.close()
+        return t
+
+    run = trial(tmp_path, kill_mid_swing, "--duration", "5.0").run
     assert "recorder" in run.err and "rewritten with its index" in run.err, run.err[-3000:]
     files = recording_segments(run.record)
     assert [f.name for f in files] == ["run.mcap", "run.1.mcap"]
@@ -241,37 +242,84 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _live_client(port: int, want: set[str], timeout: float) -> dict[str, int]:
-    """A plain websocket client of the Foxglove WebSocket protocol (deploy.foxglove.client):
-    messages per topic of ``want`` until each has 3 or ``timeout`` passed."""
+def _live_clients(port: int, wants: list[set[str]], timeout: float) -> dict[str, int]:
+    """Plain websocket clients of the Foxglove WebSocket protocol (deploy.foxglove.client), one
+    per topic set, at once: messages per topic until each has 3 or ``timeout`` passed."""
     import asyncio
 
     pytest.importorskip("websockets", reason="the test extra's websockets")
     from deploy.foxglove.client import count_messages
 
-    return asyncio.run(count_messages(port, want, seconds=timeout, enough=3))
+    async def all_of() -> list[dict[str, int]]:
+        runs = (count_messages(port, w, seconds=timeout, enough=3) for w in wants)
+        return await asyncio.gather(*runs)
+
+    got: dict[str, int] = {}
+    for counts in asyncio.run(all_of()):
+        got.update(counts)
+    return got
 
 
 def test_foxglove_live_serves_a_running_group(tmp_path):
+    """Every wanted topic reaches a live client. The seldom topics (footholds once per plan, log
+    lines) have a client of their own: the server keeps 1,024 messages per client and drops the
+    oldest, so a client slower than the 2 ms channels (a Python client on a loaded machine) loses
+    old messages of every topic, a seldom one's all of them (in one CI run the footholds)."""
     pytest.importorskip("foxglove", reason="the foxglove extra (foxglove-sdk)")
     port = _free_port()
     run = FaultRun(tmp_path, "--foxglove", str(port), duration=6.0)
-    want = {
-        sc.TOPIC_TF,
-        sc.TOPIC_JOINTS_TRUE,
-        sc.TOPIC_JOINTS_MEASURED,
-        sc.TOPIC_CYCLE,
-        sc.TOPIC_FOOTHOLDS,
-        sc.TOPIC_LOG,
-    }
+    frequent = {sc.TOPIC_TF, sc.TOPIC_JOINTS_TRUE, sc.TOPIC_JOINTS_MEASURED, sc.TOPIC_CYCLE}
+    seldom = {sc.TOPIC_FOOTHOLDS, sc.TOPIC_LOG}
     try:
         run.join()
-        got = _live_client(port, want, timeout=8.0)
+        got = _live_clients(port, [frequent, seldom], timeout=8.0)
         run.finish()
     finally:
         run.close()
     assert run.returncode == 0, run.err[-2000:]
-    assert all(got.get(t, 0) >= 1 for t in want), got
+    missing = sorted(t for t in frequent | seldom if got.get(t, 0) < 1)
+    assert not missing, f"no message on {missing}; got {sorted(got.items())}"
+
+
+def test_live_channels_are_latched_a_late_subscriber_gets_the_latest_message():
+    """A channel's first message advertises it, so it has no subscriber yet; a seldom channel
+    (footholds: once per plan) would reach a client only at its next message. The server sends
+    each new subscriber the channel's latest message: a client that connects after the last
+    message of a topic still gets that one (and not the older one)."""
+    pytest.importorskip("foxglove", reason="the foxglove extra (foxglove-sdk)")
+    pytest.importorskip("websockets", reason="the test extra's websockets")
+    import asyncio
+
+    import websockets
+
+    from deploy.foxglove.live import LiveServer
+
+    live = LiveServer(_free_port())
+    try:
+        schema = {"type": "object"}
+        live.log("/seldom", "S", schema, json.dumps({"n": 1}).encode(), 10.0)
+        live.log("/seldom", "S", schema, json.dumps({"n": 2}).encode(), 11.0)
+
+        async def first_message() -> tuple[int, dict]:
+            url = f"ws://127.0.0.1:{live.port}"
+            async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"]) as ws:
+                while True:
+                    frame = await asyncio.wait_for(ws.recv(), timeout=10.0)
+                    if isinstance(frame, str):
+                        op = json.loads(frame)
+                        if op.get("op") == "advertise":
+                            ch = op["channels"][0]["id"]
+                            sub = {"op": "subscribe", "subscriptions": [{"id": 7, "channelId": ch}]}
+                            await ws.send(json.dumps(sub))
+                    elif frame[0] == 1:
+                        assert int.from_bytes(frame[1:5], "little") == 7
+                        return int.from_bytes(frame[5:13], "little"), json.loads(frame[13:])
+
+        stamp, body = asyncio.run(first_message())
+    finally:
+        live.close()
+    assert body == {"n": 2} and stamp == 11_000_000_000
+    assert live.latched == 1
 
 
 def test_lockstep_live_server_is_closed_after_the_run(tmp_path):

@@ -82,8 +82,10 @@ def test_a_realtime_run_records_and_leaves_nothing_behind(tmp_path):
     assert proc.returncode == 0, err
     report = build_report(rec)
     assert report["mode"] == "realtime" and report["recording"]["complete"]
-    # 3 s at 2 ms, a few lost at start and stop allowed
-    assert report["controller"]["cycles"] >= 1400
+    # 3 s at 2 ms: every period run or counted as missed (a skipped cycle is a miss), a few lost
+    # at start and stop allowed
+    k = report["controller"]
+    assert k["cycles"] + k["deadline_misses"] >= 1400, k
     assert not report["walking"]["fell"]
     assert report["planner"]["plans"] >= 2
     assert report["inputs"]["obstacle_messages"] > 0  # perception published while the group ran

@@ -22,11 +22,13 @@ import subprocess
 import sys
 
 import numpy as np
-from fault_group import ROOT, trial
+from fault_group import REALTIME_RERUNS, ROOT, trial
 
 from deploy.record.mcap_read import Recording
 from rt_core import messages as msgs
 from rt_core.world.obstacle_watch import OBSTACLE_MAX_AGE
+
+pytestmark = REALTIME_RERUNS
 
 EXAMPLE = ROOT / "docs" / "examples" / "publish_obstacle.py"
 #: the project's packages: none of them may be imported by the client
@@ -53,6 +55,17 @@ step_time = 1.0
 BAR = ["--line", "1.05", "-0.22", "0.04", "1.05", "-0.02", "0.04", "--radius", "0.04"]
 T_FROM, T_UNTIL = 2.5, 7.0  # group time of the client's first and last snapshots
 LAG = 0.05  # s the controller may take to hold a new snapshot (bridge, pipe, one cycle)
+#: s the first hold may come after the first snapshot's stamp: LAG, or a whole-machine stall of
+#: the VM (up to 0.22 s seen) on the way; the presence after it is what these tests are about
+FIRST_HOLD = 0.3
+
+
+def _life(t: np.ndarray, held: np.ndarray, first: float, last: float) -> np.ndarray:
+    """The cycles of the obstacle's lifetime: from the controller's first hold (within FIRST_HOLD
+    of the first snapshot's stamp, else the test fails here) to the last snapshot's stamp."""
+    on = t[(t >= first) & (held == 1)]
+    assert on.size and on[0] <= first + FIRST_HOLD, (first, on[:1])
+    return (t >= max(on[0], first + LAG)) & (t <= last)
 
 
 def test_the_example_client_imports_only_zenoh_msgpack_and_the_standard_library():
@@ -127,7 +140,7 @@ def test_an_outside_client_obstacle_is_held_in_every_cycle_next_to_perception(tm
     t, held, eco = _held(out)
     first, last = min(eco), max(eco)
     assert len(eco) >= 0.9 * 20 * (T_UNTIL - T_FROM), len(eco)
-    life = (t >= first + LAG) & (t <= last)
+    life = _life(t, held, first, last)
     presence = float(np.mean(held[life] == 1))
     print(f"eco: {len(eco)} snapshots in {first:.3f}..{last:.3f} s; held in {presence:.1%} of the")
     print(f"  {int(life.sum())} cycles of its lifetime; inputs {r['inputs']}; least SSV distance")
@@ -169,7 +182,7 @@ def test_an_id_two_outside_sources_claim_is_one_counted_conflict_the_first_by_na
     assert out.returncode == 0, out.err
     r = out.report
     t, held, eco = _held(out)
-    life = (t >= min(eco) + LAG) & (t <= max(eco))
+    life = _life(t, held, min(eco), max(eco))
     assert np.all(held[life] == 1)  # one id, one obstacle
     assert any(d["obstacle"] == "eco-bar" and d["right"] == "over" for d in r["ssta"]), r["ssta"]
     for role in ("controller", "planner"):

@@ -115,3 +115,42 @@ def test_a_malformed_frame_is_an_error_not_a_hang() -> None:
         loop2.next_frame()
     for e in (loop, bridge, loop2, bridge2):
         e.close()
+
+
+def test_an_overloaded_loop_still_takes_a_frame_every_max_defer_cycles() -> None:
+    """The loop's housekeeping decodes frames only while the cycle has time to spare; on a loop
+    that never has any, every ``HOUSEKEEPING_MAX_DEFER``-th call still takes one unit, so a plan
+    behind two obstacle changes arrives after 3 x (HOUSEKEEPING_MAX_DEFER + 1) calls, in order.
+    With time to spare everything is taken at once, and nothing is forced."""
+    from rt_core.controller.main import HOUSEKEEPING_MAX_DEFER, BridgeLink
+
+    def link_with(frames: list) -> tuple[BridgeLink, BridgeEnd]:
+        loop, bridge = _ends()
+        for fr in frames:
+            bridge.send(fr)
+        return BridgeLink(loop), bridge
+
+    frames = [("obstacles", {"a": [1]}, []), ("obstacles", {"b": [2]}, []), ("plan", 1.0, "p1")]
+    applied: list = []
+    link, bridge = link_with(frames)
+    calls = 0
+    while not link.plans:
+        link.housekeeping(lambda: 0.0, lambda oid, ssvs: applied.append(oid))
+        calls += 1
+        assert calls <= 10 * (HOUSEKEEPING_MAX_DEFER + 1)
+    # three frames, each after a run of HOUSEKEEPING_MAX_DEFER calls that did nothing; the two
+    # obstacle frames' changes are units of their own
+    n_units = 3 + 2
+    assert calls == n_units * (HOUSEKEEPING_MAX_DEFER + 1)
+    assert applied == ["a", "b"] and list(link.plans) == [(1.0, "p1")]
+    assert link.forced == n_units
+    for _ in range(3 * HOUSEKEEPING_MAX_DEFER):  # nothing waits: nothing is forced
+        link.housekeeping(lambda: 0.0, lambda oid, ssvs: None)
+    assert link.forced == n_units
+    bridge.close()
+
+    applied.clear()
+    link, bridge = link_with(frames)
+    link.housekeeping(lambda: 1.0, lambda oid, ssvs: applied.append(oid))
+    assert applied == ["a", "b"] and list(link.plans) == [(1.0, "p1")] and link.forced == 0
+    bridge.close()

@@ -22,8 +22,9 @@ import shutil
 import tempfile
 import time
 import traceback
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
@@ -33,13 +34,30 @@ from deploy.campaign import plant as plant_mod
 from deploy.campaign.classify import FAILED, classify, walk_end
 from deploy.campaign.scene_file import dumps
 from deploy.campaign.scenes import GENERATOR, Scene, generate
+from rt_core.process_startup import SINGLE_THREAD_BLAS
 
 #: s the robot stands after its walk (as ``lola launch``), and step times added for late objects
 STAND_AFTER = 2.0
 EXTRA_STEPS = 4
-SINGLE_THREAD_BLAS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 LOCKSTEP, REALTIME = "lockstep", "realtime"
 MODES = (LOCKSTEP, REALTIME)
+
+
+@contextmanager
+def single_thread_blas() -> Iterator[None]:
+    """The process's environment with single-threaded BLAS while the block runs, then as it was:
+    processes spawned in it inherit it before numpy loads (a scene is one thread; two BLAS pools
+    per worker would only contend for the cores the jobs already fill)."""
+    saved = {k: os.environ.get(k) for k in SINGLE_THREAD_BLAS}
+    os.environ.update(SINGLE_THREAD_BLAS)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 class GroupFailed(RuntimeError):
@@ -330,10 +348,8 @@ def run_tasks(
     A worker that dies (a crash of the interpreter, not an exception) makes its scene ``error``.
     """
     tasks = list(tasks)
-    saved = {k: os.environ.get(k) for k in SINGLE_THREAD_BLAS}
-    os.environ.update(SINGLE_THREAD_BLAS)  # spawned workers inherit it before numpy loads
     results: dict[int, dict[str, Any]] = {}
-    try:
+    with single_thread_blas():
         with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=get_context("spawn")) as pool:
             pending: dict[Future, SceneTask] = {pool.submit(compute_scene, t): t for t in tasks}
             try:
@@ -352,12 +368,6 @@ def run_tasks(
                 for fut in pending:
                     fut.cancel()
                 raise
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
     return [results[t.index] for t in tasks]
 
 

@@ -60,6 +60,13 @@ STAGES = ("bus_read", "control", "bus_write", "publish")
 # share of a shorter period (a plan's decoding takes about 0.2 ms)
 HOUSEKEEPING_BUDGET = 0.7e-3
 HOUSEKEEPING_SHARE = 0.35
+#: cycles in a row that may leave waiting frames undone for lack of time; the next one does one
+#: unit (a frame or an obstacle change) anyway. On a core slowed to compute near the period, no
+#: cycle had the budget left and a plan waited in the pipe past its deadline (the robot stood,
+#: docs/reliability.md, "Fault injection"). A plan behind k units arrives within
+#: (k + 1) x 11 cycles (22 ms each unit): before plan_lead (0.3 s) for up to 12 of them; forcing
+#: costs at most one decode (0.2 ms) in eleven cycles.
+HOUSEKEEPING_MAX_DEFER = 10
 ALIVE_EVERY = 50  # cycles between "alive" frames to the bridge (its heartbeat follows the loop's)
 #: ns before the first deadline the obstacles arrived since the start stop being applied
 PRELOAD_MARGIN_NS = 30_000_000
@@ -71,7 +78,23 @@ class BridgeLink:
     """The loop's end of the bridge (``rt_core/controller/bridge.py``): the bridge process, its
     pipes, and what arrived from it, decoded only when the loop has time (``housekeeping``)."""
 
-    def __init__(self, run_dir: Path, loop_cpu: int | None = None) -> None:
+    def __init__(self, end: LoopEnd, proc: subprocess.Popen | None = None) -> None:
+        self.proc = proc
+        self.end = end
+        self.plans: collections.deque = collections.deque()  # (arrival time, StepPlan)
+        # (id, [SSV]) to set, (id, None) to remove
+        self.obstacle_ops: collections.deque = collections.deque()
+        self.start_msg: dict | None = None
+        self.stop_reason = ""
+        # (age, latest stamp) while the bridge says they are stale
+        self.obstacles_stale: tuple | None = None
+        self.bad_frames = 0
+        self.deferred = 0  # cycles in a row that left waiting work undone
+        self.forced = 0  # units done without the time budget (HOUSEKEEPING_MAX_DEFER)
+
+    @classmethod
+    def spawn(cls, run_dir: Path, loop_cpu: int | None = None) -> BridgeLink:
+        """Start the bridge process on a pair of pipes, off the loop's CPU."""
         (down_r, down_w), (up_r, up_w) = make_pipes()
         argv = [
             sys.executable,
@@ -84,24 +107,16 @@ class BridgeLink:
             "--write-fd",
             str(down_w),
         ]
-        self.proc = subprocess.Popen(argv, pass_fds=(up_r, down_w), stdin=subprocess.DEVNULL)
+        proc = subprocess.Popen(argv, pass_fds=(up_r, down_w), stdin=subprocess.DEVNULL)
         os.close(up_r)
         os.close(down_w)
         others = set(os.sched_getaffinity(0)) - {loop_cpu}
         if loop_cpu is not None and others:  # off the loop's CPU: that one is the loop's alone
             try:
-                os.sched_setaffinity(self.proc.pid, others)
+                os.sched_setaffinity(proc.pid, others)
             except OSError as exc:
                 log.warning("the bridge may share the loop's CPU: %s", exc)
-        self.end = LoopEnd(down_r, up_w)
-        self.plans: collections.deque = collections.deque()  # (arrival time, StepPlan)
-        # (id, [SSV]) to set, (id, None) to remove
-        self.obstacle_ops: collections.deque = collections.deque()
-        self.start_msg: dict | None = None
-        self.stop_reason = ""
-        # (age, latest stamp) while the bridge says they are stale
-        self.obstacles_stale: tuple | None = None
-        self.bad_frames = 0
+        return cls(LoopEnd(down_r, up_w), proc)
 
     def send(self, frame: tuple) -> None:
         self.end.send(frame)
@@ -124,26 +139,44 @@ class BridgeLink:
 
     def housekeeping(self, time_left, apply_obstacle, budget: float = HOUSEKEEPING_BUDGET) -> None:
         """Pump the pipes; then, while ``time_left()`` (s) exceeds ``budget``, decode one frame at a
-        time and apply obstacle changes one at a time (``apply_obstacle(id, ssvs or None)``)."""
+        time and apply obstacle changes one at a time (``apply_obstacle(id, ssvs or None)``).
+        After ``HOUSEKEEPING_MAX_DEFER`` calls in a row that left work waiting, one unit is done
+        whatever the time left: what waits still moves when no cycle has time to spare."""
         end = self.end
         end.pump()
-        while time_left() > budget:
-            if self.obstacle_ops:
-                apply_obstacle(*self.obstacle_ops.popleft())
-                continue
-            try:
-                f = end.next_frame()
-            except LinkError as exc:
-                log.error("bridge link: %s", exc)
-                end.peer_gone = True
-                return
-            if f is None:
-                return
-            try:
-                self._handle(decode_payload(*f))
-            except Exception as exc:  # noqa: BLE001 - a frame we cannot read is counted, not fatal
-                self.bad_frames += 1
-                log.error("bridge frame not readable: %s", exc)
+        force = self.deferred >= HOUSEKEEPING_MAX_DEFER
+        done = False
+        while force or time_left() > budget:
+            if not self._one_unit(apply_obstacle):
+                break
+            done = True
+            if force:
+                self.forced += 1
+                force = False
+        waiting = bool(self.obstacle_ops) or end.pending > 0
+        self.deferred = self.deferred + 1 if waiting and not done else 0
+
+    def _one_unit(self, apply_obstacle) -> bool:
+        """Apply one obstacle change, else decode and handle one frame; False if none waits (or
+        the link broke)."""
+        if self.obstacle_ops:
+            apply_obstacle(*self.obstacle_ops.popleft())
+            return True
+        end = self.end
+        try:
+            f = end.next_frame()
+        except LinkError as exc:
+            log.error("bridge link: %s", exc)
+            end.peer_gone = True
+            return False
+        if f is None:
+            return False
+        try:
+            self._handle(decode_payload(*f))
+        except Exception as exc:  # noqa: BLE001 - a frame we cannot read is counted, not fatal
+            self.bad_frames += 1
+            log.error("bridge frame not readable: %s", exc)
+        return True
 
     def wait_start(self, stop, apply_obstacle, timeout_s: float = 60.0) -> dict | None:
         """Outside the loop: block until the start message (or a stop, a dead bridge, ``stop()``),
@@ -189,6 +222,8 @@ class BridgeLink:
         # status must still reach it (the launcher reports a controller without one as killed)
         self.end.flush(3.0)
         self.end.close()
+        if self.proc is None:
+            return
         try:
             self.proc.wait(timeout=3.0)
         except subprocess.TimeoutExpired:
@@ -203,7 +238,7 @@ class ControllerProcess:
         self.stop_requested = False
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, self._on_signal)
-        self.link = BridgeLink(args.run_dir, args.cpu if args.mode == "realtime" else None)
+        self.link = BridgeLink.spawn(args.run_dir, args.cpu if args.mode == "realtime" else None)
         self.t0_wall: float | None = None
         self.bridge_lost_at: float | None = None
         scenario = load_scenario(args.scenario)
@@ -413,7 +448,9 @@ class ControllerProcess:
             )
         if side.state_stale >= self.stale_hold or int(st["counter"]) == 0:
             side.command["mode"] = MODE_HOLD
+            side.command["horizon_n"] = 0
             side.publish_command()
+            self.ctrl.commands_held()
             # still hear a stop
             self.link.housekeeping(time_left, self._apply_obstacle, self.housekeeping_budget)
             return
@@ -424,6 +461,11 @@ class ControllerProcess:
         side.command["q_ref"][:] = cmd.q
         side.command["qd_ref"][:] = cmd.qd
         side.command["mode"] = cmd.mode
+        n = 0 if cmd.horizon is None else len(cmd.horizon)
+        if n:
+            side.command["q_horizon"][:n] = cmd.horizon
+        side.command["horizon_n"] = n
+        side.command["horizon_dt"] = cmd.horizon_dt
         side.publish_command()
         mark("bus_write")
         self._plans(t)
@@ -519,6 +561,13 @@ class ControllerProcess:
                 np.median(tail),
                 tail.max(),
                 len(total),
+            )
+        if self.link.forced:
+            log.warning(
+                "%d frames or obstacle changes handled without the time to spare for them "
+                "(the loop was overloaded: %d cycles in a row without time left for them)",
+                self.link.forced,
+                HOUSEKEEPING_MAX_DEFER,
             )
         if self.late_plans and not detail:
             total, tail = max(self.plan_latency)

@@ -159,6 +159,11 @@ class LoopEnd:
     def backlog(self) -> int:
         return len(self._out)
 
+    @property
+    def pending(self) -> int:
+        """Bytes read from the pipe and not yet taken as frames (a frame may be partial)."""
+        return self._reader.pending
+
     def flush(self, timeout_s: float = 1.0) -> bool:
         """Outside the hard loop (at exit): write the whole out buffer, within ``timeout_s``."""
         deadline = time.monotonic() + timeout_s
