@@ -35,6 +35,7 @@ import numpy as np
 from deploy.foxglove.scene import RECORDED_IN_SCENE, SceneDeriver
 from deploy.machine import machine_name
 from deploy.record.recorder import RunRecorder
+from perception_stub.odometry_frame import FrameMap
 from perception_stub.timeline import Timeline
 from planner.service import StepPlanner
 from rt_core import messages as msgs
@@ -196,6 +197,12 @@ class LockstepRun:
         )
         self._sensed: tuple | None = None
         self._obstacle_ssvs: list = []
+        #: the odometry frame (``perception.frame``): the newest pairing of a true base pose with
+        #: the controller's estimate of it, made at the group's truth rate as its perception
+        #: process gets them (``perception_stub.odometry_frame``); None: the world frame
+        self._odometry = sensing.frame == "odometry"
+        self._frame_pair: FrameMap | None = None
+        self._truth_every = max(1, round(cfg.simulator.truth_interval / self.dt))
         self.video = None
         if opts.video is not None:
             from simhost.video import VideoRecorder
@@ -290,7 +297,13 @@ class LockstepRun:
         )
 
     def _perceive(self, t: float, record: bool = True) -> None:
-        """The perception stub's snapshot, to the controller (RCA) and planner (SSTA) on change."""
+        """The perception stub's snapshot, to the controller (RCA) and planner (SSTA) on change;
+        in the odometry frame re-mapped as the perception process does (``_follow_estimate``)."""
+        new, tl = self._frame_pair, self.timeline
+        if new is not None:
+            old = tl.frame if tl.frame is not None else FrameMap.identity()
+            if new.shift(old) > self.config.perception.frame_tolerance:
+                tl.set_frame(new)
         snap = self.timeline.snapshot(t)
         key = tuple((o.id, ssvs_key(o.ssvs)) for o in snap.obstacles)
         if key == self._sensed:
@@ -421,10 +434,18 @@ class LockstepRun:
                 )
                 truth = host.step(q, qd, mode)
             else:
+                pair = self._odometry and k % self._truth_every == 0
+                if pair:  # the true pose the sensors show, before the step
+                    base = host.sim.data.qpos[:7].copy()
                 c0 = time.perf_counter()
                 cmd = ctrl.cycle(t, s.q, s.qd, s.ft, s.imu_quat, s.gyro)
                 compute = time.perf_counter() - c0
                 stale = 0
+                if pair:
+                    eq = ctrl.last_estimate.q  # pinocchio's quaternion: x, y, z, w
+                    self._frame_pair = FrameMap.between(
+                        base[:3], base[3:7], eq[:3], (eq[6], eq[3], eq[4], eq[5])
+                    )
                 truth = host.step(cmd.q, cmd.qd, cmd.mode)
                 tel.add(k, t, ctrl, compute)
             self.samples.add(host.sim)

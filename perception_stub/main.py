@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from perception_stub.odometry_frame import EstimatePairing, FrameMap
 from perception_stub.payloads import SnapshotPayloads
 from perception_stub.requests import (
     KEY_REQUEST,
@@ -141,11 +142,19 @@ class PerceptionWorld:
         items = self.timeline.snapshot(tc).message_fields()["obstacles"]
         # SSV obstacles are given, not sensed: no latency, no noise, geometry current (stamp = t)
         items += [
-            {"id": i, "parts": [msgs.ssv_part(s) for s in parts], "stamp": tc}
+            {"id": i, "parts": [msgs.ssv_part(s) for s in self.in_frame(parts)], "stamp": tc}
             for i, parts in self.ssv_obstacles.items()
         ]
         items.sort(key=lambda o: o["id"])
         return msgs.message("obstacles", t, source=SOURCE, obstacles=items)
+
+    def in_frame(self, ssvs: Sequence[SSV]) -> tuple[SSV, ...]:
+        """Given (world-frame) SSVs in the frame the obstacles are reported in: an SSV obstacle
+        is placed where the robot would place it, as sensed ones are."""
+        frame = self.timeline.frame
+        if frame is None:
+            return tuple(ssvs)
+        return tuple(SSV(s.kind, frame.apply(s.points), s.radius) for s in ssvs)
 
     def _kept(self) -> tuple[list[float], list[RealObject], list[RealObject]]:
         """For the timeline's version: the true appearance and vanishing times (sorted), the
@@ -428,14 +437,26 @@ class PerceptionProcess:
         sleep: Callable[[float], None] = time.sleep,
         payloads: SnapshotPayloads | None = None,
         full_period: float | None = None,
+        frame: str | None = None,
+        frame_tolerance: float | None = None,
     ) -> None:
         """``clock`` and ``sleep`` schedule the loop (monotonic s); tests pass simulated ones.
-        ``payloads``: the world's, made (and filled) before the start. ``rate`` (Hz) and
+        ``payloads``: the world's, made (and filled) before the start. ``rate`` (Hz),
         ``full_period`` (s between full obstacle snapshots, changes in between; 0: snapshots
-        only) default to the shipped configuration's ``perception`` values."""
+        only), ``frame`` and ``frame_tolerance`` (the odometry frame: ``_follow_estimate``)
+        default to the shipped configuration's ``perception`` values."""
         shipped = default_config().perception
         rate = shipped.rate if rate is None else rate
         full_period = shipped.full_period if full_period is None else full_period
+        frame = shipped.frame if frame is None else frame
+        if frame not in PerceptionParams.FRAMES:
+            raise ValueError(f"frame must be one of {PerceptionParams.FRAMES}, got {frame!r}")
+        self.frame_tolerance = (
+            shipped.frame_tolerance if frame_tolerance is None else frame_tolerance
+        )
+        #: the odometry frame: true and estimated base poses paired (None: the world frame)
+        self.pairing = EstimatePairing() if frame == "odometry" else None
+        self.remaps = 0  #: changes of the odometry frame's map
         if not (MIN_RATE <= rate <= MAX_RATE):
             raise ValueError(f"rate must be in [{MIN_RATE:g}, {MAX_RATE:g}] Hz, got {rate!r}")
         if not (0.0 <= full_period <= MAX_FULL_PERIOD):
@@ -477,6 +498,26 @@ class PerceptionProcess:
             )
             self.changes += 1
         self.published += 1
+
+    def _follow_estimate(self) -> bool:
+        """The odometry frame: take the simulator's true base poses and the controller's estimates
+        that arrived, and re-map the obstacles when the newest pairing moves a point within
+        ``REACH`` of the robot by more than ``frame_tolerance`` (True: re-mapped)."""
+        node, pairing = self.node, self.pairing
+        for m in node.receive(self._truth_sub, msgs.KEY_TRUTH):
+            pairing.add_truth(m["t"], m["base"]["pos"], m["base"]["quat"])
+        for m in node.receive(self._telemetry_sub, msgs.KEY_TELEMETRY):
+            if m.get("base_pos_est") is not None and m.get("base_quat_est") is not None:
+                pairing.add_estimates(m["t_cycle"], m["base_pos_est"], m["base_quat_est"])
+        new, tl = pairing.latest, self.world.timeline
+        if new is None:
+            return False
+        old = tl.frame if tl.frame is not None else FrameMap.identity()
+        if new.shift(old) <= self.frame_tolerance:
+            return False
+        tl.set_frame(new)
+        self.remaps += 1
+        return True
 
     def _reject(self, err: MessageError, t: float) -> None:
         self.node.rejections.add(err, KEY_REQUEST)
@@ -528,6 +569,9 @@ class PerceptionProcess:
         self._queryable = node.session.declare_queryable(
             KEY_REQUEST, zenoh.handlers.RingChannel(REQUEST_QUEUE), complete=True
         )
+        if self.pairing is not None:
+            self._truth_sub = node.subscribe(msgs.KEY_TRUTH, 16)
+            self._telemetry_sub = node.subscribe(msgs.KEY_TELEMETRY, 64)
         try:
             t_prev = node.now()
             self.publish(t_prev)
@@ -536,6 +580,8 @@ class PerceptionProcess:
                 node.tick()
                 t = node.now()
                 changed = self.serve(t)
+                if self.pairing is not None:
+                    changed |= self._follow_estimate()
                 if self.world.next_change(t_prev) <= t:
                     changed = True
                 now = self._clock()
@@ -721,17 +767,26 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 1
         node.status("running")
         proc = PerceptionProcess(
-            node, world, sensing.rate, payloads=payloads, full_period=sensing.full_period
+            node,
+            world,
+            sensing.rate,
+            payloads=payloads,
+            full_period=sensing.full_period,
+            frame=sensing.frame,
+            frame_tolerance=sensing.frame_tolerance,
         )
         proc.run()
         node.status("stopping", node.stop_reason)
         log.info(
-            "stopping (%s): %d publications (%d of obstacle changes), %d requests, %d rejected",
+            "stopping (%s): %d publications (%d of obstacle changes), %d requests, %d rejected%s",
             node.stop_reason,
             proc.published,
             proc.changes,
             proc.requests,
             node.rejections.total,
+            ""
+            if proc.pairing is None
+            else f", odometry frame re-mapped {proc.remaps} times ({proc.pairing.paired} pairings)",
         )
         node.close("stopped")
         return 0

@@ -11,7 +11,8 @@ the object (the same ``RealObject``: the timeline replaces an object it changes)
   publication to the next only in its ``stamp``, its last field: the bytes before it are kept and
   the stamp's nine bytes (a msgpack float64) appended.
 
-Moving objects and noisy SSVs are encoded anew each time. ``encode_items`` assembles the payload
+Moving objects and noisy SSVs are encoded anew each time, and every obstacle once the odometry
+frame is re-mapped (``perception_stub.odometry_frame``). ``encode_items`` assembles the payload
 byte for byte as ``messages.encode`` would write the whole message (``tests/test_crowd.py``
 compares them), so receivers see no difference. What the items' checks across the list ask
 (unique ids) holds by construction: the timeline's ids are unique and an SSV obstacle's id is
@@ -41,6 +42,7 @@ class _Plan:
 
     def __init__(self, timeline, old: _Plan | None) -> None:
         self.version = timeline.version
+        self.frame_version = timeline.frame_version
         self.ids = list(timeline.sorted_ids())
         self.id_array = np.array(self.ids, dtype=str)
         self.objs = [timeline.get(i) for i in self.ids]
@@ -53,7 +55,9 @@ class _Plan:
             for k, (oid, o) in enumerate(zip(self.ids, self.objs)):
                 j = where.get(oid)
                 if j is not None and old.objs[j] is o:
-                    self.world[k], self.sensed[k] = old.world[j], old.sensed[j]
+                    self.world[k] = old.world[j]
+                    if old.frame_version == self.frame_version:
+                        self.sensed[k] = old.sensed[j]
 
 
 class SnapshotPayloads:
@@ -63,7 +67,7 @@ class SnapshotPayloads:
         self.world = world
         self.source = source
         self._plan: _Plan | None = None
-        self._ssv_items: dict[str, tuple[object, bytes]] = {}
+        self._ssv_items: dict[str, tuple[object, int, bytes]] = {}  # parts, frame version, bytes
         self.encoded = 0  #: items encoded anew (the rest came from the kept bytes)
         self.changed_items = 0  #: items sent in change messages
         self._sent: dict[str, bytes] = {}  # id -> item bytes (no stamp) of the last set sent
@@ -72,6 +76,9 @@ class SnapshotPayloads:
         tl = self.world.timeline
         if self._plan is None or self._plan.version != tl.version:
             self._plan = _Plan(tl, self._plan)
+        elif self._plan.frame_version != tl.frame_version:  # re-mapped: every SSV moved
+            self._plan.sensed[:] = None
+            self._plan.frame_version = tl.frame_version
         return self._plan
 
     def world_payload(self, t: float) -> bytes:
@@ -128,10 +135,11 @@ class SnapshotPayloads:
         for oid in sorted(w.ssv_obstacles):
             parts = w.ssv_obstacles[oid]
             k = self._ssv_items.get(oid)
-            if k is None or k[0] is not parts:
-                item = {"id": oid, "parts": [msgs.ssv_part(p) for p in parts], "stamp": tc}
-                k = self._ssv_items[oid] = (parts, self._encode(item, t))
-            given.append((oid, k[1]))
+            if k is None or k[0] is not parts or k[1] != tl.frame_version:
+                mapped = w.in_frame(parts)
+                item = {"id": oid, "parts": [msgs.ssv_part(p) for p in mapped], "stamp": tc}
+                k = self._ssv_items[oid] = (parts, tl.frame_version, self._encode(item, t))
+            given.append((oid, k[2]))
         if len(self._ssv_items) > len(given):
             self._ssv_items = {i: k for i, k in self._ssv_items.items() if i in w.ssv_obstacles}
         # each SSV obstacle where its id falls among the sensed ones (ids are distinct)

@@ -6,8 +6,9 @@ reports them, the hand-made ones moved with the object or a conservative fit
 (``perception_stub.ssv_fit``), as the world was at t - latency, with noise: each core point moved
 by e ~ N(0, sigma^2 I) clipped to |e| <= k sigma and the radius grown by k sigma, which keeps the
 SSV conservative. The draws depend only on (seed, object id, stamp): a snapshot is a pure
-function of t. ``events`` and ``next_change`` tell the process when to publish. Why the noise is
-conservative: docs/perception.md, "What perception senses"."""
+function of t and ``frame`` (world or the robot's odometry frame,
+``perception_stub.odometry_frame``). ``events`` and ``next_change`` tell the process when to
+publish. Why the noise is conservative: docs/perception.md, "What perception senses"."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from perception_stub.odometry_frame import FrameMap
 from perception_stub.ssv_fit import fit_local
 from rt_core.model.ssv_model import SSV
 from rt_core.world.objects import RealObject
@@ -40,7 +42,8 @@ class TimelineError(ValueError):
 
 @dataclass(frozen=True)
 class SensedObstacle:
-    """One obstacle as perception reports it: world-frame SSVs, the time they show, their origin."""
+    """One obstacle as perception reports it: its SSVs (in the timeline's frame), the time they
+    show, their origin."""
 
     id: str
     ssvs: tuple[SSV, ...]
@@ -128,6 +131,10 @@ class Timeline:
         self._ids: tuple[int, list[str]] = (-1, [])
         self._times: tuple[int, list[float]] = (-1, [])
         self._static_ssvs: dict[str, tuple[RealObject, tuple[SSV, ...]]] = {}
+        #: the map into the frame obstacles are reported in (None: the world frame) and its count
+        #: of changes: what is kept of sensed SSVs is valid for one frame version
+        self.frame: FrameMap | None = None
+        self.frame_version = 0
         for o in objects:
             self.add(o)
 
@@ -177,6 +184,11 @@ class Timeline:
         if self._ids[0] != self.version:
             self._ids = (self.version, sorted(self._objects))
         return self._ids[1]
+
+    def set_frame(self, frame: FrameMap | None) -> None:
+        """Report obstacles mapped by ``frame`` from now on (``perception_stub.odometry_frame``)."""
+        self.frame = frame
+        self.frame_version += 1
 
     # ---- the world ------------------------------------------------------------------------------
 
@@ -238,7 +250,10 @@ class Timeline:
     def sensed(self, object_id: str, stamp: float) -> SensedObstacle:
         """One object as perception reports it for the world at ``stamp`` (it must exist then)."""
         src = "fit" if object_id in self._local_fits else "hand"
-        ssvs = self._noisy(object_id, stamp, self.true_ssvs(object_id, stamp))
+        ssvs = self.true_ssvs(object_id, stamp)
+        if self.frame is not None:
+            ssvs = tuple(SSV(s.kind, self.frame.apply(s.points), s.radius) for s in ssvs)
+        ssvs = self._noisy(object_id, stamp, ssvs)
         return SensedObstacle(object_id, ssvs, stamp, src)
 
     def events(self, t0: float, t1: float) -> list[Event]:

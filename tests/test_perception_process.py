@@ -742,3 +742,121 @@ def test_full_period_numbers_snapshots_and_changes_or_sends_plain_snapshots(full
             for a, b in zip(held[o["id"]]["parts"], o["parts"]):
                 np.testing.assert_allclose(a["points"], b["points"], atol=1e-12)
                 assert a["radius"] == b["radius"]
+
+
+# ---- the odometry frame ------------------------------------------------------------------------
+
+
+def _yaw_matrix(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _telemetry(t: float, pos: np.ndarray, yaw: float, n: int = 10) -> dict:
+    """A controller telemetry batch of n cycles ending at t, every cycle estimating pos, yaw."""
+    z = np.zeros(n)
+    return msgs.message(
+        "telemetry",
+        t,
+        cycle=np.arange(n),
+        t_cycle=t - 0.002 * np.arange(n)[::-1],
+        wake_latency=z,
+        compute={s: z for s in ("sense", "rca", "ik", "total")},
+        w0_F=np.zeros((n, 6)),
+        w1_F=np.zeros((n, 6)),
+        e_F=np.zeros((n, 6)),
+        d_obstacle=z + 1.0,
+        d_self=z + 1.0,
+        active_pairs=np.zeros(n, dtype=int),
+        base_pos_est=np.tile(pos, (n, 1)),
+        base_quat_est=np.tile([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)], (n, 1)),
+    )
+
+
+def test_odometry_frame_places_the_obstacles_where_the_robot_believes_it_stands(
+    group, tmp_path: Path
+) -> None:
+    """``perception.frame = "odometry"``: this test, as the simulator host and the controller,
+    publishes a true base pose and an estimate off by 30 mm and 0.02 rad; every obstacle then
+    comes mapped so that, relative to the estimated base, it is where the true object is
+    relative to the true base (the scenario's numbers, not perception's fits, are the
+    reference). Before any estimate arrives the world frame holds; an estimate moved by 0.4 mm
+    (under the 1 mm tolerance) re-sends nothing, one moved by 5 mm re-maps."""
+    from rt_core.config import default_config, save_config
+
+    cfg = default_config().with_changes({"perception": {"frame": "odometry"}})
+    g = group(SCENARIO, "--config", str(save_config(cfg, tmp_path / "config.json")))
+    g.start()
+    p_true, yaw_true = np.array([0.5, 0.2, 0.9]), 0.1
+
+    def publish(p_est: np.ndarray, yaw_est: float) -> None:
+        t = time.time() - g.t0_wall
+        g.node.publish(msgs.KEY_TELEMETRY, _telemetry(t, p_est, yaw_est))
+        quat = [math.cos(yaw_true / 2), 0.0, 0.0, math.sin(yaw_true / 2)]
+        g.node.publish(
+            msgs.KEY_TRUTH,
+            msgs.message(
+                "sim_truth",
+                t - 0.001,
+                base={"pos": p_true, "quat": quat},
+                contacts=[],
+                clearance=1.0,
+                fell=False,
+            ),
+        )
+
+    def relative_hand(m: dict, p_base: np.ndarray, yaw_base: float) -> np.ndarray:
+        (o,) = [o for o in m["obstacles"] if o["id"] == "hand"]
+        return (np.asarray(o["parts"][0]["points"]) - p_base) @ _yaw_matrix(yaw_base)
+
+    hand_world = np.array([[1.2, -0.285, 0.07], [1.2, 0.065, 0.07]])
+    hand_rel_true = (hand_world - p_true) @ _yaw_matrix(yaw_true)
+
+    def mapped_for(p_est: np.ndarray, yaw_est: float) -> Callable[[dict], bool]:
+        def ok(m: dict) -> bool:
+            return np.allclose(relative_hand(m, p_est, yaw_est), hand_rel_true, atol=1e-9)
+
+        return ok
+
+    # before any estimate: the world frame
+    g.run_for(0.5)
+    before = len(g.obstacles)
+    assert before > 3
+    for m in g.obstacles:
+        np.testing.assert_allclose(
+            [o for o in m["obstacles"] if o["id"] == "hand"][0]["parts"][0]["points"],
+            hand_world,
+            atol=1e-12,
+        )
+
+    def until_mapped(p_est: np.ndarray, yaw_est: float, what: str) -> int:
+        ok = mapped_for(p_est, yaw_est)
+
+        def seen() -> bool:
+            publish(p_est, yaw_est)
+            return bool(g.obstacles) and ok(g.obstacles[-1])
+
+        g.until(seen, what=what)
+        return len(g.obstacles)
+
+    p1, yaw1 = p_true + [0.03, -0.02, 0.004], yaw_true + 0.02
+    k1 = until_mapped(p1, yaw1, "the obstacles mapped into the estimated frame")
+    # every object is covered where it stands relative to the estimated base
+    D_R = _yaw_matrix(yaw1) @ _yaw_matrix(yaw_true).T
+    D_t = p1 - D_R @ p_true
+    m = g.obstacles[-1]
+    t_content = m["obstacles"][0]["stamp"]
+    for o in m["obstacles"]:
+        d = DEFS[o["id"]]
+        pts = object_points(d["shape"], d["size"], pose_at(d, t_content), d.get("yaw", 0.0), n=60)
+        assert uncovered(pts @ D_R.T + D_t, o["parts"]) == 0.0, o["id"]
+    # an estimate 0.4 mm off the mapped one: below the tolerance, nothing moves
+    p_small = p1 + [0.0004, 0.0, 0.0]
+    g.until(lambda: (publish(p_small, yaw1), len(g.obstacles) >= k1 + 8)[1], what="8 publications")
+    for m in g.obstacles[k1:]:
+        assert mapped_for(p1, yaw1)(m), m["t"]
+    # 5 mm: re-mapped
+    p2 = p1 + [0.0, 0.005, 0.0]
+    until_mapped(p2, yaw1, "the obstacles re-mapped after a 5 mm change of the estimate")
+    assert g.stop("sigterm") == 0, g.stderr()
+    assert "odometry frame re-mapped 2 times" in g.stderr(), g.stderr()

@@ -393,7 +393,11 @@ SCHEMAS: dict[str, Schema] = {
             "perception (also SSV-only obstacles added with lola obstacle)",
             "controller, planner",
             "Snapshot of all obstacles of one source as SSVs, in the world frame. Idempotent: the "
-            "newest snapshot of a source replaces that source's previous one.",
+            "newest snapshot of a source replaces that source's previous one. The world frame is "
+            'the one the controller\'s estimate is in: with perception.frame = "odometry" the '
+            "perception process maps its obstacles into the robot's estimate of it (as a sensor "
+            "on the robot would see them; docs/perception.md, Frame); another source's points "
+            "are taken as they come.",
         ),
         Schema(
             "obstacle_changes",

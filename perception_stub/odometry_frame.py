@@ -1,0 +1,135 @@
+"""Obstacles as a sensor on the robot reports them: in the frame the robot believes it stands in.
+
+A sensor fixed to the robot measures a world point p relative to the robot's true base pose,
+r = T_true^-1 p, and the robot places it with its estimate of that pose (leg odometry and IMU):
+p' = T_est r = D p, with the rigid map
+
+    D = T_est T_true^-1:   R_D = R_est R_true^T,   t_D = p_est - R_D p_true.
+
+The controller and the planner work in the estimated frame, so obstacles given in the true world
+frame are off by the estimate's error (tens of millimetres after minutes of walking,
+docs/reliability.md, "Soak"), while obstacles mapped by D are where they are *relative to the
+robot*, the geometry that matters for a collision. D is rigid: SSV radii are unchanged.
+
+``FrameMap`` is D; ``EstimatePairing`` builds it in the group from the simulator host's true
+base poses (``lola/sim/truth``) and the controller's estimate of the same cycle
+(``lola/ctrl/telemetry``).
+Perception re-maps its obstacles only when D has moved a point within ``REACH`` of the robot by
+more than a tolerance, so that the estimate's millimetre jitter does not re-send every obstacle
+at every publication (docs/perception.md, "Frame")."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+#: m: the neighbourhood of the base whose points a map change is measured on: what the RCA acts
+#: on (its activation distances are centimetres) and the next two steps' footholds (0.4 m each)
+REACH = 1.0
+
+
+def quat_to_matrix(quat_wxyz) -> np.ndarray:
+    """The rotation matrix of a quaternion (w, x, y, z); normalized first."""
+    w, x, y, z = np.asarray(quat_wxyz, dtype=float) / np.linalg.norm(quat_wxyz)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+@dataclass(frozen=True)
+class FrameMap:
+    """The rigid map p -> R p + t from the true world frame to the robot's estimated one."""
+
+    R: np.ndarray
+    t: np.ndarray
+    #: the true base position D was made at: the centre of the neighbourhood ``shift`` measures
+    centre: np.ndarray
+
+    @classmethod
+    def identity(cls) -> FrameMap:
+        return cls(np.eye(3), np.zeros(3), np.zeros(3))
+
+    @classmethod
+    def between(cls, true_pos, true_quat_wxyz, est_pos, est_quat_wxyz) -> FrameMap:
+        """D = T_est T_true^-1 for one instant's true and estimated base poses."""
+        R = quat_to_matrix(est_quat_wxyz) @ quat_to_matrix(true_quat_wxyz).T
+        p_true = np.asarray(true_pos, dtype=float)
+        return cls(R, np.asarray(est_pos, dtype=float) - R @ p_true, p_true.copy())
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        """Points (n, 3) mapped."""
+        return np.asarray(points, dtype=float) @ self.R.T + self.t
+
+    def shift(self, other: FrameMap, reach: float = REACH) -> float:
+        """An upper bound of |D q - D' q| over the points q within ``reach`` of this map's centre
+        c: with q = c + u, |(R - R') c + t - t'| + ||R - R'|| reach, where the spectral norm of
+        R - R' is 2 sin(theta / 2) for the angle theta of R R'^T."""
+        dR = self.R - other.R
+        at_centre = np.linalg.norm(dR @ self.centre + self.t - other.t)
+        cos = (np.trace(self.R @ other.R.T) - 1.0) / 2.0
+        theta = math.acos(min(1.0, max(-1.0, cos)))
+        return float(at_centre + 2.0 * math.sin(theta / 2.0) * reach)
+
+
+class EstimatePairing:
+    """Pairs the true base poses of ``lola/sim/truth`` with the controller's estimate of the same
+    instant from ``lola/ctrl/telemetry`` (one entry per cycle, batched) into ``FrameMap``s.
+
+    A truth sample at time t is paired once estimates of cycles on both sides of t have arrived:
+    the estimated position is interpolated linearly at t, the orientation is the nearer cycle's
+    (the base turns by under 1 mrad per 2 ms cycle). The newest pairing is ``latest``."""
+
+    def __init__(self, keep: float = 2.0) -> None:
+        self.keep = keep  #: s of estimates kept
+        self._est: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
+        #: truth samples waiting for their cycle's estimate (10 Hz: 5 s of them at most)
+        self._truth: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=50)
+        self.latest: FrameMap | None = None
+        self.latest_t = -math.inf  #: the time of the truth sample ``latest`` was made from
+        self.paired = 0
+
+    def add_truth(self, t: float, pos, quat_wxyz) -> None:
+        if t > self.latest_t:
+            self._truth.append((float(t), np.asarray(pos, float), np.asarray(quat_wxyz, float)))
+        self._pair()
+
+    def add_estimates(self, t_cycle, pos, quat_wxyz) -> None:
+        """A telemetry batch: cycle times (n,), estimated base positions (n, 3) and orientations
+        (n, 4)."""
+        t_cycle = np.asarray(t_cycle, float)
+        pos, quat = np.asarray(pos, float), np.asarray(quat_wxyz, float)
+        for k in range(len(t_cycle)):
+            if not self._est or t_cycle[k] > self._est[-1][0]:
+                self._est.append((float(t_cycle[k]), pos[k], quat[k]))
+        self._pair()
+
+    def _pair(self) -> None:
+        est = self._est
+        while self._truth and est:
+            t, p_true, q_true = self._truth[0]
+            if t < est[0][0]:  # older than every estimate kept: it cannot be paired any more
+                self._truth.popleft()
+                continue
+            if t > est[-1][0]:  # the estimate of its cycle has not arrived yet
+                break
+            self._truth.popleft()
+            k = next(i for i in range(len(est)) if est[i][0] >= t)
+            t1, p1, q1 = est[k]
+            t0, p0, q0 = est[k - 1] if k > 0 else est[k]
+            a = 0.0 if t1 == t0 else (t - t0) / (t1 - t0)
+            p_est = (1.0 - a) * p0 + a * p1
+            q_est = q1 if a >= 0.5 else q0
+            self.latest = FrameMap.between(p_true, q_true, p_est, q_est)
+            self.latest_t = t
+            self.paired += 1
+        if est:
+            horizon = est[-1][0] - self.keep
+            while est and est[0][0] < horizon:
+                est.popleft()

@@ -1,0 +1,223 @@
+"""The odometry frame (perception_stub.odometry_frame): the map D = T_est T_true^-1 against
+pinocchio's SE3 and MuJoCo's quaternions, its shift bound against sampled points, the pairing of
+truth samples with batched estimates, and a lockstep run whose recorded obstacles sit, relative
+to the robot's estimated base, where the true obstacles sit relative to its true base."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from perception_stub.odometry_frame import REACH, EstimatePairing, FrameMap, quat_to_matrix
+
+
+def random_quat(rng) -> np.ndarray:
+    q = rng.normal(size=4)
+    return q / np.linalg.norm(q)
+
+
+def mj_matrix(quat_wxyz) -> np.ndarray:
+    out = np.zeros(9)
+    mujoco.mju_quat2Mat(out, np.asarray(quat_wxyz, float) / np.linalg.norm(quat_wxyz))
+    return out.reshape(3, 3)
+
+
+def se3(pos, quat_wxyz) -> pin.SE3:
+    w, x, y, z = quat_wxyz
+    return pin.SE3(pin.Quaternion(w, x, y, z).normalized().matrix(), np.asarray(pos, float))
+
+
+def yaw_quat(yaw: float) -> np.ndarray:
+    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+
+
+def test_quaternions_give_mujocos_rotation_matrices() -> None:
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        q = random_quat(rng) * rng.uniform(0.5, 2.0)  # not unit: normalized first
+        np.testing.assert_allclose(quat_to_matrix(q), mj_matrix(q), atol=1e-12)
+
+
+def test_the_map_is_pinocchios_t_est_times_t_true_inverse() -> None:
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        p_t, q_t = rng.normal(size=3), random_quat(rng)
+        p_e, q_e = rng.normal(size=3), random_quat(rng)
+        D = FrameMap.between(p_t, q_t, p_e, q_e)
+        ref = se3(p_e, q_e) * se3(p_t, q_t).inverse()
+        pts = rng.normal(size=(7, 3))
+        np.testing.assert_allclose(D.apply(pts), [ref.act(p) for p in pts], atol=1e-12)
+
+
+def test_a_point_keeps_its_place_relative_to_the_base() -> None:
+    """What the robot-mounted sensor preserves: the point in the estimated base's frame is the
+    point in the true base's frame."""
+    rng = np.random.default_rng(3)
+    p_t, q_t, p_e, q_e = rng.normal(size=3), random_quat(rng), rng.normal(size=3), random_quat(rng)
+    D = FrameMap.between(p_t, q_t, p_e, q_e)
+    p = rng.normal(size=(5, 3))
+    rel_true = (p - p_t) @ mj_matrix(q_t)
+    rel_est = (D.apply(p) - p_e) @ mj_matrix(q_e)
+    np.testing.assert_allclose(rel_est, rel_true, atol=1e-12)
+
+
+def test_equal_poses_map_nothing() -> None:
+    q = yaw_quat(0.7)
+    D = FrameMap.between([1.0, 2.0, 0.9], q, [1.0, 2.0, 0.9], q)
+    pts = np.array([[0.3, -1.0, 0.2], [4.0, 5.0, 6.0]])
+    np.testing.assert_allclose(D.apply(pts), pts, atol=1e-12)
+    assert D.shift(FrameMap.identity()) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_shift_bounds_every_point_near_the_base_and_is_exact_in_the_pure_cases() -> None:
+    rng = np.random.default_rng(4)
+    c = np.array([0.4, -0.3, 0.9])
+    # a pure translation moves every point by the same length
+    a = FrameMap.between(c, yaw_quat(0.2), c + [0.01, -0.02, 0.005], yaw_quat(0.2))
+    b = FrameMap.between(c, yaw_quat(0.2), c, yaw_quat(0.2))
+    assert a.shift(b) == pytest.approx(math.sqrt(0.01**2 + 0.02**2 + 0.005**2), rel=1e-9)
+    # a pure yaw about the centre moves a point REACH away from the axis by 2 sin(theta/2) REACH
+    theta = 0.01
+    r = FrameMap.between(c, yaw_quat(0.0), c, yaw_quat(theta))
+    far = c + [REACH, 0.0, 0.0]
+    moved = np.linalg.norm(r.apply(far[None])[0] - far)
+    assert r.shift(FrameMap.between(c, yaw_quat(0), c, yaw_quat(0))) == pytest.approx(moved)
+    # in general an upper bound, and within a factor of two of the sampled maximum
+    for _ in range(20):
+        d1 = FrameMap.between(c, random_quat(rng), c + rng.normal(scale=0.02, size=3), yaw_quat(0))
+        q2 = random_quat(rng)
+        d2 = FrameMap.between(c, q2, c + rng.normal(scale=0.02, size=3), q2)
+        u = rng.normal(size=(2000, 3))
+        u *= REACH * rng.uniform(0, 1, (2000, 1)) ** (1 / 3) / np.linalg.norm(u, axis=1)[:, None]
+        pts = c + u
+        sampled = np.max(np.linalg.norm(d1.apply(pts) - d2.apply(pts), axis=1))
+        bound = d1.shift(d2)
+        assert sampled <= bound + 1e-12
+        assert bound <= 2.5 * sampled  # the bound is at most twice the true maximum
+
+
+def drift(t: float) -> tuple[np.ndarray, np.ndarray]:
+    """A known estimate error at time t: a translation growing 10 mm/s and a yaw of 2 mrad/s."""
+    return np.array([0.01 * t, -0.004 * t, 0.0]), yaw_quat(0.002 * t)
+
+
+def true_pose(t: float) -> tuple[np.ndarray, np.ndarray]:
+    """A base walking at 0.4 m/s and turning 0.2 rad/s."""
+    return np.array([0.4 * t, 0.05 * math.sin(3 * t), 0.9]), yaw_quat(0.2 * t)
+
+
+def estimated_pose(t: float) -> tuple[np.ndarray, np.ndarray]:
+    """T_drift(t) T_true(t): the estimate whose map is the drift."""
+    (dp, dq), (p, q) = drift(t), true_pose(t)
+    T = se3(dp, dq) * se3(p, q)
+    quat = pin.Quaternion(T.rotation)
+    return T.translation.copy(), np.array([quat.w, quat.x, quat.y, quat.z])
+
+
+def test_pairing_gives_the_drift_at_the_newest_truth_sample_whatever_comes_first() -> None:
+    pairing = EstimatePairing()
+    dt, batch = 0.002, 50
+    # the truth samples (every 0.1 s) run ahead of the telemetry batches (0.1 s each)
+    for t_truth in (0.0, 0.1, 0.2):
+        pairing.add_truth(t_truth, *true_pose(t_truth))
+    assert pairing.latest is None  # nothing to pair with yet
+    for b in range(4):
+        ts = (b * batch + np.arange(batch)) * dt
+        poses = [estimated_pose(t) for t in ts]
+        pairing.add_estimates(ts, [p for p, _ in poses], [q for _, q in poses])
+        if b == 0:
+            assert pairing.latest_t == pytest.approx(0.0)  # 0.1 needs the cycles after it
+    assert pairing.latest_t == pytest.approx(0.2)
+    assert pairing.paired == 3
+    pairing.add_truth(0.3, *true_pose(0.3))  # its estimates came before it
+    assert pairing.latest_t == pytest.approx(0.3)
+    ref = se3(*drift(0.3))
+    pts = np.array([[1.5, 0.2, 0.0], [0.1, -0.3, 0.5]])
+    np.testing.assert_allclose(pairing.latest.apply(pts), [ref.act(p) for p in pts], atol=1e-6)
+
+
+def test_a_truth_sample_between_cycles_is_paired_with_the_interpolated_estimate() -> None:
+    pairing = EstimatePairing()
+    ts = np.array([1.000, 1.002])
+    pos = np.array([[1.0, 0.0, 0.9], [1.002, 0.0, 0.9]])  # 1 m/s forward
+    pairing.add_estimates(ts, pos, [yaw_quat(0.0)] * 2)
+    pairing.add_truth(1.0015, [0.5, 0.0, 0.9], yaw_quat(0.0))
+    # the estimate at 1.0015 is 1.0015 m: the map shifts everything by 0.5015 m along x
+    np.testing.assert_allclose(pairing.latest.t, [0.5015, 0.0, 0.0], atol=1e-12)
+
+
+def test_old_truth_samples_are_dropped_not_paired_with_a_later_cycle() -> None:
+    pairing = EstimatePairing()
+    pairing.add_truth(0.5, [0.0, 0.0, 0.9], yaw_quat(0.0))
+    pairing.add_estimates([1.0, 1.002], [[0.3, 0, 0.9], [0.3, 0, 0.9]], [yaw_quat(0)] * 2)
+    assert pairing.latest is None and pairing.paired == 0
+
+
+# ---- a lockstep run ------------------------------------------------------------------------------
+
+
+def _recorded(path) -> tuple[dict, dict, list]:
+    """From the MCAP file (read with the mcap library and json, not the project's reader): the
+    true base pose of every simulated cycle (time after the step -> pos, quat), the estimate of
+    every controller cycle (cycle time -> pos, quat) and the obstacles messages."""
+    import json
+
+    from mcap.reader import make_reader
+
+    truth, est, obstacles = {}, {}, []
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            if channel.topic == "lola/sim/truth":
+                s = json.loads(message.data).get("samples")  # None: none since the last
+                for t, p, q in zip(*(s[k] for k in ("t", "base_pos", "base_quat"))) if s else ():
+                    truth[round(t / 0.002)] = (np.array(p), np.array(q))
+            elif channel.topic == "lola/ctrl/telemetry":
+                m = json.loads(message.data)
+                for t, p, q in zip(m["t_cycle"], m["base_pos_est"], m["base_quat_est"]):
+                    est[round(t / 0.002)] = (np.array(p), np.array(q))
+            elif channel.topic == "lola/env/obstacles":
+                obstacles.append(json.loads(message.data))
+    return truth, est, obstacles
+
+
+def test_lockstep_odometry_frame_keeps_the_box_where_it_is_relative_to_the_robot(tmp_path) -> None:
+    """exp1 on the realistic plant (noisy sensors, a drawn model error) with perception in the
+    odometry frame: at every obstacles message the box's recorded SSV points, relative to the
+    estimated base of that cycle, are within 3 mm of the scenario's box line relative to the true
+    base (the 1 mm re-map tolerance, the pairing up to 0.1 s old), while the estimate itself is
+    farther from the truth than that at some message (so the check can tell the frames apart)."""
+    from deploy.lockstep import LockstepRun, RunOptions
+    from rt_core.config import load_config
+    from rt_core.world.scenario import load_scenario
+
+    sc = load_scenario("exp1")
+    cfg = load_config(sc.params).with_changes({"perception": {"frame": "odometry"}})
+    rec = tmp_path / "exp1.mcap"
+    summary = LockstepRun(
+        RunOptions(
+            sc, duration=7.0, record=rec, config=cfg, plant="realistic", plant_seed=3, scene=False
+        )
+    ).run()
+    assert not summary.fell
+    truth, est, obstacles = _recorded(rec)
+    box = np.array([[1.20, -0.285, 0.07], [1.20, 0.065, 0.07]])
+    rel_err, est_err = [], []
+    for m in obstacles:
+        k = round(m["t"] / 0.002)
+        if k - 1 not in est or k - 1 not in truth:
+            continue  # the messages before the first cycle: the world frame, est = start pose
+        p_e, q_e = est[k - 1]  # the last estimate before cycle k's perception, of the state
+        p_t, q_t = truth[k - 1]  # the host had at time (k - 1) dt
+        (o,) = m["obstacles"]
+        pts = np.asarray(o["parts"][0]["points"])
+        rel_est = (pts - p_e) @ mj_matrix(q_e)
+        rel_true = (box - p_t) @ mj_matrix(q_t)
+        rel_err.append(np.max(np.linalg.norm(rel_est - rel_true, axis=1)))
+        est_err.append(np.linalg.norm(p_e - p_t))
+    assert len(rel_err) >= 3  # re-mapped (each re-map is one message: the box is static)
+    assert max(rel_err) < 0.003, max(rel_err)
+    assert max(est_err) > 0.003, max(est_err)
