@@ -1,22 +1,26 @@
 """Obstacles as a sensor on the robot reports them: in the frame the robot believes it stands in.
 
-A sensor fixed to the robot measures a world point p relative to the robot's true base pose,
-r = T_true^-1 p, and the robot places it with its estimate of that pose (leg odometry and IMU):
-p' = T_est r = D p, with the rigid map
+A sensor fixed to the robot measures a world point p relative to the robot's true pose, and the
+robot places it with its estimate of that pose (leg odometry and IMU). The walking controller
+works in a gravity-aligned frame whose floor is z = 0 (its IK's), placed on the floor by the
+estimate's horizontal position and heading (the foothold correction is a planar motion,
+``rt_core.controller.foothold_correction``); the estimate's height and tilt do not move it (its
+height drifts by decimetres over ten minutes and nothing in the walk reads it). So the pose that
+places what is sensed is the planar one, P(T) = (Rz(heading), (x, y, 0)), and
 
-    D = T_est T_true^-1:   R_D = R_est R_true^T,   t_D = p_est - R_D p_true.
+    p' = D p,   D = P(T_est) P(T_true)^-1:   R_D = Rz(psi_est - psi_true),
+                t_D = (x, y, 0)_est - R_D (x, y, 0)_true,
 
-The controller and the planner work in the estimated frame, so obstacles given in the true world
-frame are off by the estimate's error (tens of millimetres after minutes of walking,
-docs/reliability.md, "Soak"), while obstacles mapped by D are where they are *relative to the
-robot*, the geometry that matters for a collision. D is rigid: SSV radii are unchanged.
+with psi the heading of the base's x axis. The controller and the planner then see an obstacle,
+relative to the robot, where the true object is relative to the true robot, and the estimate's
+horizontal drift (tens of millimetres after minutes of walking, docs/reliability.md, "Soak") no
+longer comes out of the margins. D is rigid: SSV radii are unchanged.
 
 ``FrameMap`` is D; ``EstimatePairing`` builds it in the group from the simulator host's true
 base poses (``lola/sim/truth``) and the controller's estimate of the same cycle
-(``lola/ctrl/telemetry``).
-Perception re-maps its obstacles only when D has moved a point within ``REACH`` of the robot by
-more than a tolerance, so that the estimate's millimetre jitter does not re-send every obstacle
-at every publication (docs/perception.md, "Frame")."""
+(``lola/ctrl/telemetry``). Perception re-maps its obstacles only when D has moved a point within
+``REACH`` of the robot by more than a tolerance, so that the estimate's millimetre jitter does not
+re-send every obstacle at every publication (docs/perception.md, "Frame")."""
 
 from __future__ import annotations
 
@@ -29,6 +33,17 @@ import numpy as np
 #: m: the neighbourhood of the base whose points a map change is measured on: what the RCA acts
 #: on (its activation distances are centimetres) and the next two steps' footholds (0.4 m each)
 REACH = 1.0
+
+
+def heading(quat_wxyz) -> float:
+    """The heading of a base orientation: the yaw of its x axis projected on the floor."""
+    R = quat_to_matrix(quat_wxyz)
+    return math.atan2(R[1, 0], R[0, 0])
+
+
+def _rz(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def quat_to_matrix(quat_wxyz) -> np.ndarray:
@@ -58,10 +73,11 @@ class FrameMap:
 
     @classmethod
     def between(cls, true_pos, true_quat_wxyz, est_pos, est_quat_wxyz) -> FrameMap:
-        """D = T_est T_true^-1 for one instant's true and estimated base poses."""
-        R = quat_to_matrix(est_quat_wxyz) @ quat_to_matrix(true_quat_wxyz).T
-        p_true = np.asarray(true_pos, dtype=float)
-        return cls(R, np.asarray(est_pos, dtype=float) - R @ p_true, p_true.copy())
+        """D = P(T_est) P(T_true)^-1 for one instant's true and estimated base poses."""
+        R = _rz(heading(est_quat_wxyz) - heading(true_quat_wxyz))
+        p_true = np.array([true_pos[0], true_pos[1], 0.0], dtype=float)
+        p_est = np.array([est_pos[0], est_pos[1], 0.0], dtype=float)
+        return cls(R, p_est - R @ p_true, np.asarray(true_pos, dtype=float).copy())
 
     def apply(self, points: np.ndarray) -> np.ndarray:
         """Points (n, 3) mapped."""

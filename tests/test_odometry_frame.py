@@ -1,7 +1,7 @@
-"""The odometry frame (perception_stub.odometry_frame): the map D = T_est T_true^-1 against
-pinocchio's SE3 and MuJoCo's quaternions, its shift bound against sampled points, the pairing of
-truth samples with batched estimates, and a lockstep run whose recorded obstacles sit, relative
-to the robot's estimated base, where the true obstacles sit relative to its true base."""
+"""The odometry frame (perception_stub.odometry_frame): the planar map D = P(T_est) P(T_true)^-1
+against pinocchio's SE3 and MuJoCo's quaternions, its shift bound against sampled points, the
+pairing of truth samples with batched estimates, and a lockstep run whose recorded obstacles sit,
+relative to the robot's estimated base, where the true obstacles sit relative to its true base."""
 
 from __future__ import annotations
 
@@ -13,6 +13,8 @@ import pinocchio as pin
 import pytest
 
 from perception_stub.odometry_frame import REACH, EstimatePairing, FrameMap, quat_to_matrix
+
+Z = np.array([0.0, 0.0, 1.0])
 
 
 def random_quat(rng) -> np.ndarray:
@@ -35,6 +37,17 @@ def yaw_quat(yaw: float) -> np.ndarray:
     return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
 
 
+def planar(pos, quat_wxyz) -> pin.SE3:
+    """The pose on the floor below a base pose: its heading (from MuJoCo's matrix) and (x, y, 0)."""
+    M = mj_matrix(quat_wxyz)
+    return pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, math.atan2(M[1, 0], M[0, 0])), np.r_[pos[:2], 0])
+
+
+def in_heading_frame(p: np.ndarray, pos, quat_wxyz) -> np.ndarray:
+    """Points relative to the planar pose below a base: horizontal offsets and height."""
+    return np.array([planar(pos, quat_wxyz).actInv(x) for x in p])
+
+
 def test_quaternions_give_mujocos_rotation_matrices() -> None:
     rng = np.random.default_rng(1)
     for _ in range(50):
@@ -42,27 +55,35 @@ def test_quaternions_give_mujocos_rotation_matrices() -> None:
         np.testing.assert_allclose(quat_to_matrix(q), mj_matrix(q), atol=1e-12)
 
 
-def test_the_map_is_pinocchios_t_est_times_t_true_inverse() -> None:
+def test_the_map_is_pinocchios_planar_t_est_times_t_true_inverse() -> None:
     rng = np.random.default_rng(2)
     for _ in range(20):
         p_t, q_t = rng.normal(size=3), random_quat(rng)
         p_e, q_e = rng.normal(size=3), random_quat(rng)
         D = FrameMap.between(p_t, q_t, p_e, q_e)
-        ref = se3(p_e, q_e) * se3(p_t, q_t).inverse()
+        ref = planar(p_e, q_e) * planar(p_t, q_t).inverse()
         pts = rng.normal(size=(7, 3))
         np.testing.assert_allclose(D.apply(pts), [ref.act(p) for p in pts], atol=1e-12)
 
 
-def test_a_point_keeps_its_place_relative_to_the_base() -> None:
-    """What the robot-mounted sensor preserves: the point in the estimated base's frame is the
-    point in the true base's frame."""
+def test_a_point_keeps_its_place_relative_to_the_base_on_the_floor() -> None:
+    """What the robot-mounted sensor preserves: relative to the estimated base's heading and
+    position on the floor the point is where it is relative to the true base's; its height
+    above the floor stays (neither the estimate's height nor its tilt moves it)."""
     rng = np.random.default_rng(3)
-    p_t, q_t, p_e, q_e = rng.normal(size=3), random_quat(rng), rng.normal(size=3), random_quat(rng)
-    D = FrameMap.between(p_t, q_t, p_e, q_e)
-    p = rng.normal(size=(5, 3))
-    rel_true = (p - p_t) @ mj_matrix(q_t)
-    rel_est = (D.apply(p) - p_e) @ mj_matrix(q_e)
-    np.testing.assert_allclose(rel_est, rel_true, atol=1e-12)
+    for _ in range(10):
+        p_t, q_t = rng.normal(size=3), yaw_quat(rng.uniform(-3, 3))
+        tilt = pin.Quaternion(pin.utils.rpyToMatrix(*rng.normal(scale=0.05, size=2), 0.0))
+        q_e = yaw_quat(rng.uniform(-3, 3))
+        q_e = (pin.Quaternion(*q_e) * tilt).normalized()  # w, x, y, z order of pinocchio's ctor
+        q_e = np.array([q_e.w, q_e.x, q_e.y, q_e.z])
+        p_e = rng.normal(size=3)
+        D = FrameMap.between(p_t, q_t, p_e, q_e)
+        p = rng.normal(size=(5, 3))
+        np.testing.assert_allclose(
+            in_heading_frame(D.apply(p), p_e, q_e), in_heading_frame(p, p_t, q_t), atol=1e-12
+        )
+        np.testing.assert_allclose(D.apply(p)[:, 2], p[:, 2], atol=1e-12)
 
 
 def test_equal_poses_map_nothing() -> None:
@@ -76,10 +97,10 @@ def test_equal_poses_map_nothing() -> None:
 def test_shift_bounds_every_point_near_the_base_and_is_exact_in_the_pure_cases() -> None:
     rng = np.random.default_rng(4)
     c = np.array([0.4, -0.3, 0.9])
-    # a pure translation moves every point by the same length
+    # a pure translation moves every point by the same length (its height is not the map's)
     a = FrameMap.between(c, yaw_quat(0.2), c + [0.01, -0.02, 0.005], yaw_quat(0.2))
     b = FrameMap.between(c, yaw_quat(0.2), c, yaw_quat(0.2))
-    assert a.shift(b) == pytest.approx(math.sqrt(0.01**2 + 0.02**2 + 0.005**2), rel=1e-9)
+    assert a.shift(b) == pytest.approx(math.sqrt(0.01**2 + 0.02**2), rel=1e-9)
     # a pure yaw about the centre moves a point REACH away from the axis by 2 sin(theta/2) REACH
     theta = 0.01
     r = FrameMap.between(c, yaw_quat(0.0), c, yaw_quat(theta))
@@ -135,7 +156,7 @@ def test_pairing_gives_the_drift_at_the_newest_truth_sample_whatever_comes_first
     assert pairing.paired == 3
     pairing.add_truth(0.3, *true_pose(0.3))  # its estimates came before it
     assert pairing.latest_t == pytest.approx(0.3)
-    ref = se3(*drift(0.3))
+    ref = se3(*drift(0.3))  # a planar drift: the planar map is all of it
     pts = np.array([[1.5, 0.2, 0.0], [0.1, -0.3, 0.5]])
     np.testing.assert_allclose(pairing.latest.apply(pts), [ref.act(p) for p in pts], atol=1e-6)
 
@@ -187,9 +208,10 @@ def _recorded(path) -> tuple[dict, dict, list]:
 def test_lockstep_odometry_frame_keeps_the_box_where_it_is_relative_to_the_robot(tmp_path) -> None:
     """exp1 on the realistic plant (noisy sensors, a drawn model error) with perception in the
     odometry frame: at every obstacles message the box's recorded SSV points, relative to the
-    estimated base of that cycle, are within 3 mm of the scenario's box line relative to the true
-    base (the 1 mm re-map tolerance, the pairing up to 0.1 s old), while the estimate itself is
-    farther from the truth than that at some message (so the check can tell the frames apart)."""
+    estimated base of that cycle on the floor, are within 3 mm of the scenario's box line relative
+    to the true base (the 1 mm re-map tolerance, the pairing up to 0.1 s old), while the estimate
+    itself is farther from the truth than that at some message (so the check can tell the frames
+    apart)."""
     from deploy.lockstep import LockstepRun, RunOptions
     from rt_core.config import load_config
     from rt_core.world.scenario import load_scenario
@@ -214,10 +236,10 @@ def test_lockstep_odometry_frame_keeps_the_box_where_it_is_relative_to_the_robot
         p_t, q_t = truth[k - 1]  # the host had at time (k - 1) dt
         (o,) = m["obstacles"]
         pts = np.asarray(o["parts"][0]["points"])
-        rel_est = (pts - p_e) @ mj_matrix(q_e)
-        rel_true = (box - p_t) @ mj_matrix(q_t)
+        rel_est = in_heading_frame(pts, p_e, q_e)
+        rel_true = in_heading_frame(box, p_t, q_t)
         rel_err.append(np.max(np.linalg.norm(rel_est - rel_true, axis=1)))
-        est_err.append(np.linalg.norm(p_e - p_t))
+        est_err.append(np.linalg.norm(p_e[:2] - p_t[:2]))
     assert len(rel_err) >= 3  # re-mapped (each re-map is one message: the box is static)
     assert max(rel_err) < 0.003, max(rel_err)
     assert max(est_err) > 0.003, max(est_err)

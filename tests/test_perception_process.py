@@ -777,11 +777,12 @@ def test_odometry_frame_places_the_obstacles_where_the_robot_believes_it_stands(
     group, tmp_path: Path
 ) -> None:
     """``perception.frame = "odometry"``: this test, as the simulator host and the controller,
-    publishes a true base pose and an estimate off by 30 mm and 0.02 rad; every obstacle then
-    comes mapped so that, relative to the estimated base, it is where the true object is
-    relative to the true base (the scenario's numbers, not perception's fits, are the
-    reference). Before any estimate arrives the world frame holds; an estimate moved by 0.4 mm
-    (under the 1 mm tolerance) re-sends nothing, one moved by 5 mm re-maps."""
+    publishes a true base pose and an estimate off by 36 mm horizontally, 4 mm in height and
+    0.02 rad in heading; every obstacle then comes mapped so that, relative to the estimated
+    base on the floor, it is where the true object is relative to the true base, at its own
+    height (the scenario's numbers, not perception's fits, are the reference). Before any
+    estimate arrives the world frame holds; an estimate moved by 0.4 mm (under the 1 mm
+    tolerance) re-sends nothing, one moved by 5 mm re-maps."""
     from rt_core.config import default_config, save_config
 
     cfg = default_config().with_changes({"perception": {"frame": "odometry"}})
@@ -806,11 +807,13 @@ def test_odometry_frame_places_the_obstacles_where_the_robot_believes_it_stands(
         )
 
     def relative_hand(m: dict, p_base: np.ndarray, yaw_base: float) -> np.ndarray:
+        """The hand-made line relative to the point below the base, in its heading's axes."""
         (o,) = [o for o in m["obstacles"] if o["id"] == "hand"]
-        return (np.asarray(o["parts"][0]["points"]) - p_base) @ _yaw_matrix(yaw_base)
+        below = np.array([p_base[0], p_base[1], 0.0])
+        return (np.asarray(o["parts"][0]["points"]) - below) @ _yaw_matrix(yaw_base)
 
     hand_world = np.array([[1.2, -0.285, 0.07], [1.2, 0.065, 0.07]])
-    hand_rel_true = (hand_world - p_true) @ _yaw_matrix(yaw_true)
+    hand_rel_true = (hand_world - [p_true[0], p_true[1], 0.0]) @ _yaw_matrix(yaw_true)
 
     def mapped_for(p_est: np.ndarray, yaw_est: float) -> Callable[[dict], bool]:
         def ok(m: dict) -> bool:
@@ -843,7 +846,7 @@ def test_odometry_frame_places_the_obstacles_where_the_robot_believes_it_stands(
     k1 = until_mapped(p1, yaw1, "the obstacles mapped into the estimated frame")
     # every object is covered where it stands relative to the estimated base
     D_R = _yaw_matrix(yaw1) @ _yaw_matrix(yaw_true).T
-    D_t = p1 - D_R @ p_true
+    D_t = np.r_[p1[:2], 0.0] - D_R @ np.r_[p_true[:2], 0.0]
     m = g.obstacles[-1]
     t_content = m["obstacles"][0]["stamp"]
     for o in m["obstacles"]:
