@@ -506,9 +506,8 @@ class PerceptionProcess:
         node, pairing = self.node, self.pairing
         for m in node.receive(self._truth_sub, msgs.KEY_TRUTH):
             pairing.add_truth(m["t"], m["base"]["pos"], m["base"]["quat"])
-        for m in node.receive(self._telemetry_sub, msgs.KEY_TELEMETRY):
-            if m.get("base_pos_est") is not None and m.get("base_quat_est") is not None:
-                pairing.add_estimates(m["t_cycle"], m["base_pos_est"], m["base_quat_est"])
+        for m in node.receive(self._estimate_sub, msgs.KEY_POSE_ESTIMATE):
+            pairing.add_estimates(m["t_cycle"], m["base_pos_est"], m["base_quat_est"])
         new, tl = pairing.latest, self.world.timeline
         if new is None:
             return False
@@ -571,7 +570,9 @@ class PerceptionProcess:
         )
         if self.pairing is not None:
             self._truth_sub = node.subscribe(msgs.KEY_TRUTH, 16)
-            self._telemetry_sub = node.subscribe(msgs.KEY_TELEMETRY, 64)
+            # the pose estimates, not the whole telemetry: a second subscriber of the 80 kB
+            # telemetry batches starved the controller bridge's links (docs/perception.md)
+            self._estimate_sub = node.subscribe(msgs.KEY_POSE_ESTIMATE, 64)
         try:
             t_prev = node.now()
             self.publish(t_prev)

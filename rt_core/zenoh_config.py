@@ -221,7 +221,12 @@ OBSTACLE_REQUEST_ROLES: tuple[str, ...] = ("perception",)
 #: tests/test_security.py checks that they equal those modules' keys.
 GROUP_PUBLISHES: dict[str, tuple[str, ...]] = {
     "launcher": ("lola/cmd/walk", "lola/run/info", "lola/sys/start", "lola/sys/stop"),
-    "controller": ("lola/plan/request", "lola/ctrl/telemetry", "lola/bus/*/command"),
+    "controller": (
+        "lola/plan/request",
+        "lola/ctrl/telemetry",
+        "lola/ctrl/pose",
+        "lola/bus/*/command",
+    ),
     "planner": ("lola/plan/step", "lola/plan/stats"),
     "simhost": ("lola/sim/truth", "lola/sim/events", "lola/bus/*/state"),
     "perception": ("lola/world/objects", "lola/env/obstacles", "lola/env/obstacles/changes"),

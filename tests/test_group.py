@@ -42,6 +42,19 @@ def _leftovers(launcher_pid: int) -> set[str]:
     return {p.name for p in Path("/dev/shm").glob(f"lola-bus-{launcher_pid}-*")}
 
 
+def _topics(path: Path, topics: tuple[str, ...]) -> dict[str, list[dict]]:
+    """The recorded messages of ``topics``, decoded (MCAP's reader and json, not the project's)."""
+    import json
+
+    from mcap.reader import make_reader
+
+    out: dict[str, list[dict]] = {t: [] for t in topics}
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(topics=list(topics)):
+            out[channel.topic].append(json.loads(message.data))
+    return out
+
+
 def _start(tmp_path: Path, *args: str) -> subprocess.Popen:
     return subprocess.Popen(
         [*LOLA, "launch", *args],
@@ -89,6 +102,15 @@ def test_a_realtime_run_records_and_leaves_nothing_behind(tmp_path):
     assert not report["walking"]["fell"]
     assert report["planner"]["plans"] >= 2
     assert report["inputs"]["obstacle_messages"] > 0  # perception published while the group ran
+    # the bridge publishes each telemetry batch's pose estimates beside it (lola/ctrl/pose)
+    topics = _topics(rec, ("lola/ctrl/telemetry", "lola/ctrl/pose"))
+    tel, pose = topics["lola/ctrl/telemetry"], topics["lola/ctrl/pose"]
+    assert len(pose) == len(tel) >= 10
+    for a, b in zip(tel, pose):
+        assert a["t_cycle"] == b["t_cycle"]
+        assert len(b["base_pos_est"]) == len(b["base_quat_est"]) == len(b["t_cycle"])
+    for q in (q for b in pose for q in b["base_quat_est"]):
+        assert abs(sum(x * x for x in q) - 1.0) < 1e-6
     assert _leftovers(proc.pid) == set()
     assert not (tmp_path / "runs" / "current").exists()
 

@@ -752,22 +752,12 @@ def _yaw_matrix(yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def _telemetry(t: float, pos: np.ndarray, yaw: float, n: int = 10) -> dict:
-    """A controller telemetry batch of n cycles ending at t, every cycle estimating pos, yaw."""
-    z = np.zeros(n)
+def _pose_estimate(t: float, pos: np.ndarray, yaw: float, n: int = 10) -> dict:
+    """A controller pose estimate batch of n cycles ending at t, every cycle estimating pos, yaw."""
     return msgs.message(
-        "telemetry",
+        "pose_estimate",
         t,
-        cycle=np.arange(n),
         t_cycle=t - 0.002 * np.arange(n)[::-1],
-        wake_latency=z,
-        compute={s: z for s in ("sense", "rca", "ik", "total")},
-        w0_F=np.zeros((n, 6)),
-        w1_F=np.zeros((n, 6)),
-        e_F=np.zeros((n, 6)),
-        d_obstacle=z + 1.0,
-        d_self=z + 1.0,
-        active_pairs=np.zeros(n, dtype=int),
         base_pos_est=np.tile(pos, (n, 1)),
         base_quat_est=np.tile([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)], (n, 1)),
     )
@@ -792,7 +782,7 @@ def test_odometry_frame_places_the_obstacles_where_the_robot_believes_it_stands(
 
     def publish(p_est: np.ndarray, yaw_est: float) -> None:
         t = time.time() - g.t0_wall
-        g.node.publish(msgs.KEY_TELEMETRY, _telemetry(t, p_est, yaw_est))
+        g.node.publish(msgs.KEY_POSE_ESTIMATE, _pose_estimate(t, p_est, yaw_est))
         quat = [math.cos(yaw_true / 2), 0.0, 0.0, math.sin(yaw_true / 2)]
         g.node.publish(
             msgs.KEY_TRUTH,

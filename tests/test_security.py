@@ -548,7 +548,12 @@ def test_the_publish_table_uses_the_groups_real_keys() -> None:
     }
     assert zenoh.KeyExpr(command).intersects(zenoh.KeyExpr("lola/bus/*/command"))
     assert zenoh.KeyExpr(state).intersects(zenoh.KeyExpr("lola/bus/*/state"))
-    assert set(p["controller"]) == {msgs.KEY_PLAN_REQUEST, msgs.KEY_TELEMETRY, "lola/bus/*/command"}
+    assert set(p["controller"]) == {
+        msgs.KEY_PLAN_REQUEST,
+        msgs.KEY_TELEMETRY,
+        msgs.KEY_POSE_ESTIMATE,
+        "lola/bus/*/command",
+    }
     assert set(p["simhost"]) == {msgs.KEY_TRUTH, msgs.KEY_EVENTS, "lola/bus/*/state"}
     assert set(p["planner"]) == {msgs.KEY_PLAN_STEP, msgs.KEY_PLAN_STATS}
     assert set(p["launcher"]) == {msgs.KEY_WALK, msgs.KEY_RUN_INFO, msgs.KEY_START, msgs.KEY_STOP}

@@ -6,7 +6,8 @@ The controller process (``main.py``) starts it with the two pipes of ``pipe_link
 the controller's group session (role ``controller``), decodes and validates plans and obstacle
 snapshots (their union over sources: ``rt_core.world.obstacle_union``) and sends the loop only
 changes (``("plan", ...)``, ``("obstacles", changed, removed)``, ``("obstacle_age", ...)``), and
-publishes what the loop sends (status, plan requests, telemetry, rejections). It heartbeats only
+publishes what the loop sends (status, plan requests, telemetry and its pose estimates,
+rejections). It heartbeats only
 while the loop is heard from (a frame within ``LOOP_SILENT_S``), ignores SIGINT and SIGTERM, and
 ends when the loop closes its pipe, after publishing the loop's final status ("failed" if there
 was none). The frames: docs/architecture.md, "The hard loop"."""
@@ -126,7 +127,15 @@ class Bridge:
         elif kind == "request":
             node.publish(msgs.KEY_PLAN_REQUEST, frame[1])
         elif kind == "telemetry":
-            node.session.put(msgs.KEY_TELEMETRY, msgs.encode(frame[1], None, check=False))
+            tel = frame[1]
+            node.session.put(msgs.KEY_TELEMETRY, msgs.encode(tel, None, check=False))
+            if tel.get("base_pos_est") is not None and tel.get("base_quat_est") is not None:
+                pose = msgs.message(
+                    "pose_estimate",
+                    tel["t"],
+                    **{k: tel[k] for k in ("t_cycle", "base_pos_est", "base_quat_est")},
+                )
+                node.session.put(msgs.KEY_POSE_ESTIMATE, msgs.encode(pose, None, check=False))
         elif kind == "close":
             self.final = (frame[1], frame[2])
         elif kind == "rejected":

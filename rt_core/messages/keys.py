@@ -14,6 +14,9 @@ KEY_WALK = "lola/cmd/walk"
 KEY_PLAN_REQUEST = "lola/plan/request"
 KEY_PLAN_STEP = "lola/plan/step"
 KEY_TELEMETRY = "lola/ctrl/telemetry"
+#: the controller's base pose estimate of each cycle, batched as the telemetry (a few kB where a
+#: telemetry batch is about 80 kB: what perception's odometry frame reads)
+KEY_POSE_ESTIMATE = "lola/ctrl/pose"
 KEY_TRUTH = "lola/sim/truth"
 KEY_EVENTS = "lola/sim/events"
 KEY_PLAN_STATS = "lola/plan/stats"

@@ -26,6 +26,7 @@ MAX_BYTES: dict[str, int] = {
     "plan_request": 4 * 1024,
     "plan_step": 1024 * 1024,
     "telemetry": 4 * 1024 * 1024,
+    "pose_estimate": 256 * 1024,
     "sim_truth": 1024 * 1024,
     "heartbeat": 4 * 1024,
     "status": 256 * 1024,

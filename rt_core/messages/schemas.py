@@ -24,6 +24,7 @@ from rt_core.messages.keys import (
     KEY_PLAN_REQUEST,
     KEY_PLAN_STATS,
     KEY_PLAN_STEP,
+    KEY_POSE_ESTIMATE,
     KEY_RUN_INFO,
     KEY_START,
     KEY_STOP,
@@ -182,6 +183,16 @@ _OPTIONAL_PER_CYCLE = (
 )
 #: joints per row of the joint fields (rt_core.model.robot_model.ACTUATED_JOINTS)
 N_JOINTS = 24
+
+
+def _per_cycle_pose(msg: dict, where: str) -> None:
+    n = msg["t_cycle"].shape[0]
+    prefix = f"{where}." if where else ""
+    for name in ("base_pos_est", "base_quat_est"):
+        if msg[name].shape[0] != n:
+            raise MessageError(
+                "wrong_size", f"{prefix}{name}: one entry per cycle ({n}), got {msg[name].shape[0]}"
+            )
 
 
 def _per_cycle(msg: dict, where: str) -> None:
@@ -688,6 +699,37 @@ SCHEMAS: dict[str, Schema] = {
             "controller",
             "recorder",
             "Per-cycle controller records, batched: every array has one entry per cycle.",
+        ),
+        Schema(
+            "pose_estimate",
+            1,
+            KEY_POSE_ESTIMATE,
+            _envelope(
+                "pose_estimate",
+                {
+                    "t_cycle": Field(
+                        FloatArray((None,), -1.0e10, 1.0e10, max_len=MAX_BATCH),
+                        "s",
+                        "nominal start of the cycle",
+                    ),
+                    "base_pos_est": Field(
+                        FloatArray((None, 3), -MAX_COORD, MAX_COORD, max_len=MAX_BATCH),
+                        "m",
+                        "estimated base (torso) position, world",
+                    ),
+                    "base_quat_est": Field(
+                        FloatArray((None, 4), -1.0, 1.0, max_len=MAX_BATCH),
+                        "1",
+                        "estimated base orientation, quaternion w, x, y, z",
+                    ),
+                },
+                _per_cycle_pose,
+            ),
+            "controller",
+            "perception",
+            "The base pose the controller estimated in each cycle of a telemetry batch, published "
+            "with it: what perception's odometry frame pairs with the true pose "
+            "(docs/perception.md, Frame), a few kB instead of the whole telemetry.",
         ),
         Schema(
             "sim_truth",
