@@ -35,7 +35,7 @@ import numpy as np
 from deploy.foxglove.scene import RECORDED_IN_SCENE, SceneDeriver
 from deploy.machine import machine_name
 from deploy.record.recorder import RunRecorder
-from perception_stub.odometry_frame import FrameMap
+from perception_stub.odometry_frame import FrameMap, MedianMap
 from perception_stub.timeline import Timeline
 from planner.service import StepPlanner
 from rt_core import messages as msgs
@@ -202,6 +202,7 @@ class LockstepRun:
         #: process gets them (``perception_stub.odometry_frame``); None: the world frame
         self._odometry = sensing.frame == "odometry"
         self._frame_pair: FrameMap | None = None
+        self._frame_median = MedianMap(sensing.frame_window)
         self._truth_every = max(1, round(cfg.simulator.truth_interval / self.dt))
         self.video = None
         if opts.video is not None:
@@ -443,8 +444,9 @@ class LockstepRun:
                 stale = 0
                 if pair:
                     eq = ctrl.last_estimate.q  # pinocchio's quaternion: x, y, z, w
-                    self._frame_pair = FrameMap.between(
-                        base[:3], base[3:7], eq[:3], (eq[6], eq[3], eq[4], eq[5])
+                    self._frame_pair = self._frame_median.add(
+                        t,
+                        FrameMap.between(base[:3], base[3:7], eq[:3], (eq[6], eq[3], eq[4], eq[5])),
                     )
                 truth = host.step(cmd.q, cmd.qd, cmd.mode)
                 tel.add(k, t, ctrl, compute)

@@ -439,11 +439,13 @@ class PerceptionProcess:
         full_period: float | None = None,
         frame: str | None = None,
         frame_tolerance: float | None = None,
+        frame_window: float | None = None,
     ) -> None:
         """``clock`` and ``sleep`` schedule the loop (monotonic s); tests pass simulated ones.
         ``payloads``: the world's, made (and filled) before the start. ``rate`` (Hz),
         ``full_period`` (s between full obstacle snapshots, changes in between; 0: snapshots
-        only), ``frame`` and ``frame_tolerance`` (the odometry frame: ``_follow_estimate``)
+        only), ``frame``, ``frame_tolerance`` and ``frame_window`` (the odometry frame:
+        ``_follow_estimate``)
         default to the shipped configuration's ``perception`` values."""
         shipped = default_config().perception
         rate = shipped.rate if rate is None else rate
@@ -455,7 +457,8 @@ class PerceptionProcess:
             shipped.frame_tolerance if frame_tolerance is None else frame_tolerance
         )
         #: the odometry frame: true and estimated base poses paired (None: the world frame)
-        self.pairing = EstimatePairing() if frame == "odometry" else None
+        window = shipped.frame_window if frame_window is None else frame_window
+        self.pairing = EstimatePairing(window) if frame == "odometry" else None
         self.remaps = 0  #: changes of the odometry frame's map
         if not (MIN_RATE <= rate <= MAX_RATE):
             raise ValueError(f"rate must be in [{MIN_RATE:g}, {MAX_RATE:g}] Hz, got {rate!r}")
@@ -775,6 +778,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             full_period=sensing.full_period,
             frame=sensing.frame,
             frame_tolerance=sensing.frame_tolerance,
+            frame_window=sensing.frame_window,
         )
         proc.run()
         node.status("stopping", node.stop_reason)

@@ -79,6 +79,16 @@ class FrameMap:
         p_est = np.array([est_pos[0], est_pos[1], 0.0], dtype=float)
         return cls(R, p_est - R @ p_true, np.asarray(true_pos, dtype=float).copy())
 
+    @classmethod
+    def planar(cls, yaw: float, shift_xy, centre) -> FrameMap:
+        """The map p -> Rz(yaw) p + (shift_xy, 0) (measured near ``centre``)."""
+        t = np.array([shift_xy[0], shift_xy[1], 0.0], dtype=float)
+        return cls(_rz(yaw), t, np.asarray(centre, dtype=float).copy())
+
+    @property
+    def yaw(self) -> float:
+        return math.atan2(self.R[1, 0], self.R[0, 0])
+
     def apply(self, points: np.ndarray) -> np.ndarray:
         """Points (n, 3) mapped."""
         return np.asarray(points, dtype=float) @ self.R.T + self.t
@@ -94,16 +104,52 @@ class FrameMap:
         return float(at_centre + 2.0 * math.sin(theta / 2.0) * reach)
 
 
+class MedianMap:
+    """The component-wise median (heading change, x, y shift) of the maps of the last ``window``
+    seconds. The estimate's drift grows by millimetres per ten seconds, while its transients
+    last tenths of a second and reach 40-57 mm in the realtime group (an over-step's fast
+    swing, a touchdown: docs/perception.md, "Frame"); a median over a window longer than twice
+    a transient follows the drift, half a window late, and drops the transients. ``window`` 0:
+    the newest map."""
+
+    def __init__(self, window: float) -> None:
+        if not (isinstance(window, (int, float)) and 0.0 <= window <= 60.0):
+            raise ValueError(f"window must be in [0, 60] s, got {window!r}")
+        self.window = float(window)
+        self._maps: deque[tuple[float, FrameMap]] = deque()
+        self.value: FrameMap | None = None
+
+    def add(self, t: float, m: FrameMap) -> FrameMap:
+        maps = self._maps
+        maps.append((float(t), m))
+        while maps[0][0] < t - self.window:
+            maps.popleft()
+        if len(maps) == 1:
+            self.value = m
+        else:
+            yaw0 = m.yaw  # the medians of yaw differences to the newest: no wrap-around
+            yaw = yaw0 + float(np.median([_wrap(x.yaw - yaw0) for _, x in maps]))
+            shift = np.median([x.t[:2] for _, x in maps], axis=0)
+            self.value = FrameMap.planar(yaw, shift, m.centre)
+        return self.value
+
+
+def _wrap(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
+
+
 class EstimatePairing:
     """Pairs the true base poses of ``lola/sim/truth`` with the controller's estimate of the same
     instant from ``lola/ctrl/telemetry`` (one entry per cycle, batched) into ``FrameMap``s.
 
     A truth sample at time t is paired once estimates of cycles on both sides of t have arrived:
     the estimated position is interpolated linearly at t, the orientation is the nearer cycle's
-    (the base turns by under 1 mrad per 2 ms cycle). The newest pairing is ``latest``."""
+    (the base turns by under 1 mrad per 2 ms cycle). ``latest`` is the median of the pairings
+    of the last ``window`` seconds (``MedianMap``)."""
 
-    def __init__(self, keep: float = 2.0) -> None:
+    def __init__(self, window: float = 0.0, keep: float = 2.0) -> None:
         self.keep = keep  #: s of estimates kept
+        self.median = MedianMap(window)
         self._est: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         #: truth samples waiting for their cycle's estimate (10 Hz: 5 s of them at most)
         self._truth: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=50)
@@ -142,7 +188,7 @@ class EstimatePairing:
             a = 0.0 if t1 == t0 else (t - t0) / (t1 - t0)
             p_est = (1.0 - a) * p0 + a * p1
             q_est = q1 if a >= 0.5 else q0
-            self.latest = FrameMap.between(p_true, q_true, p_est, q_est)
+            self.latest = self.median.add(t, FrameMap.between(p_true, q_true, p_est, q_est))
             self.latest_t = t
             self.paired += 1
         if est:

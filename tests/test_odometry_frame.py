@@ -12,7 +12,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from perception_stub.odometry_frame import REACH, EstimatePairing, FrameMap, quat_to_matrix
+from perception_stub.odometry_frame import (
+    REACH,
+    EstimatePairing,
+    FrameMap,
+    MedianMap,
+    quat_to_matrix,
+)
 
 Z = np.array([0.0, 0.0, 1.0])
 
@@ -176,6 +182,42 @@ def test_old_truth_samples_are_dropped_not_paired_with_a_later_cycle() -> None:
     pairing.add_truth(0.5, [0.0, 0.0, 0.9], yaw_quat(0.0))
     pairing.add_estimates([1.0, 1.002], [[0.3, 0, 0.9], [0.3, 0, 0.9]], [yaw_quat(0)] * 2)
     assert pairing.latest is None and pairing.paired == 0
+
+
+def test_the_median_drops_a_transient_and_follows_a_step_half_a_window_late() -> None:
+    """Pairings every 0.1 s, window 1 s: a 50 mm, 0.3 s transient of the estimate leaves the map
+    where it was; a lasting 10 mm step (and a heading step across +-pi) is the map once it fills
+    more than half the window."""
+    c = np.array([1.0, 2.0, 0.9])
+    base = FrameMap.planar(math.pi - 0.01, (0.003, -0.002), c)
+    jump = FrameMap.planar(math.pi - 0.01, (0.053, -0.002), c)
+    after = FrameMap.planar(-math.pi + 0.01, (0.013, -0.002), c)  # 0.02 rad on, across the cut
+    med = MedianMap(1.0)
+    for k in range(10):
+        v = med.add(0.1 * k, base)
+    for k in range(10, 13):  # the transient
+        v = med.add(0.1 * k, jump)
+        assert v.shift(base) < 1e-12
+    for k in range(13, 18):
+        v = med.add(0.1 * k, base)
+    seen = []
+    for k in range(18, 30):
+        v = med.add(0.1 * k, after)
+        seen.append(v.shift(after) < 1e-9)
+    # the window holds 11 pairings (t - 1 s to t): the median is the new map from the 6th on
+    assert seen == [False] * 5 + [True] * 7, seen
+    assert after.yaw == pytest.approx(-math.pi + 0.01)
+    np.testing.assert_allclose(v.t, after.t, atol=1e-12)
+
+
+def test_window_zero_is_the_newest_map() -> None:
+    med = MedianMap(0.0)
+    a = FrameMap.planar(0.1, (0.0, 0.0), np.zeros(3))
+    b = FrameMap.planar(0.2, (1.0, 0.0), np.zeros(3))
+    med.add(0.0, a)
+    assert med.add(0.1, b).shift(b) < 1e-12
+    with pytest.raises(ValueError, match="window"):
+        MedianMap(-1.0)
 
 
 # ---- a lockstep run ------------------------------------------------------------------------------

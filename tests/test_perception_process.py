@@ -775,7 +775,8 @@ def test_odometry_frame_places_the_obstacles_where_the_robot_believes_it_stands(
     tolerance) re-sends nothing, one moved by 5 mm re-maps."""
     from rt_core.config import default_config, save_config
 
-    cfg = default_config().with_changes({"perception": {"frame": "odometry"}})
+    # the newest pairing is the map (no median window: what the tolerance does, alone)
+    cfg = default_config().with_changes({"perception": {"frame": "odometry", "frame_window": 0.0}})
     g = group(SCENARIO, "--config", str(save_config(cfg, tmp_path / "config.json")))
     g.start()
     p_true, yaw_true = np.array([0.5, 0.2, 0.9]), 0.1

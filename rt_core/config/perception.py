@@ -14,9 +14,9 @@ class PerceptionParams:
     ``latency`` ago, its SSV core points with Gaussian noise of std ``noise`` (radii grown by 3
     std to stay conservative) drawn from ``seed``, in the ``frame`` given: "world" (the
     simulation's) or "odometry" (as a sensor on the robot reports them, relative to its true pose
-    and placed with its estimate, re-mapped when that moves a point near the robot by more than
-    ``frame_tolerance``; perception_stub.odometry_frame). Lockstep runs sense the same way, at
-    the same rate."""
+    and placed with its estimate: the median map of ``frame_window``, re-mapped when that moves
+    a point near the robot by more than ``frame_tolerance``; perception_stub.odometry_frame).
+    Lockstep runs sense the same way, at the same rate."""
 
     FRAMES = ("world", "odometry")
 
@@ -30,6 +30,9 @@ class PerceptionParams:
     frame: str = param(doc='of the obstacles: "world" or "odometry" (the robot\'s estimated frame)')
     frame_tolerance: float = param(
         0.0, 0.05, "m", "odometry frame: re-mapped when a point near the robot would move more"
+    )
+    frame_window: float = param(
+        0.0, 60.0, "s", "odometry frame: the median of the pairings of this window is the map"
     )
 
     def __post_init__(self) -> None:
