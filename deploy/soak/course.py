@@ -303,10 +303,6 @@ def _raw(objects: list[dict[str, Any]], duration: float | None) -> dict[str, Any
         "walk": _walk(),
         "object": objects,
     }
-    # ten minutes of leg odometry drift by centimetres: the obstacles come as a sensor on the
-    # robot reports them (docs/perception.md, "Frame"); the layout is planned without physics,
-    # where the estimate is the truth and both frames are one
-    raw["params"] = {"perception": {"frame": "odometry"}}
     if duration is not None:
         raw["duration"] = _ceil3(duration)
     return raw
