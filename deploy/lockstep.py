@@ -300,11 +300,8 @@ class LockstepRun:
     def _perceive(self, t: float, record: bool = True) -> None:
         """The perception stub's snapshot, to the controller (RCA) and planner (SSTA) on change;
         in the odometry frame re-mapped as the perception process does (``_follow_estimate``)."""
-        new, tl = self._frame_pair, self.timeline
-        if new is not None:
-            old = tl.frame if tl.frame is not None else FrameMap.identity()
-            if new.shift(old) > self.config.perception.frame_tolerance:
-                tl.set_frame(new)
+        if self._frame_pair is not None:
+            self.timeline.follow_frame(self._frame_pair, self.config.perception.frame_tolerance)
         snap = self.timeline.snapshot(t)
         key = tuple((o.id, ssvs_key(o.ssvs)) for o in snap.obstacles)
         if key == self._sensed:

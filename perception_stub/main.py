@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from perception_stub.odometry_frame import EstimatePairing, FrameMap
+from perception_stub.odometry_frame import EstimatePairing
 from perception_stub.payloads import SnapshotPayloads
 from perception_stub.requests import (
     KEY_REQUEST,
@@ -142,19 +142,15 @@ class PerceptionWorld:
         items = self.timeline.snapshot(tc).message_fields()["obstacles"]
         # SSV obstacles are given, not sensed: no latency, no noise, geometry current (stamp = t)
         items += [
-            {"id": i, "parts": [msgs.ssv_part(s) for s in self.in_frame(parts)], "stamp": tc}
+            {
+                "id": i,
+                "parts": [msgs.ssv_part(s) for s in self.timeline.in_frame(parts)],
+                "stamp": tc,
+            }
             for i, parts in self.ssv_obstacles.items()
         ]
         items.sort(key=lambda o: o["id"])
         return msgs.message("obstacles", t, source=SOURCE, obstacles=items)
-
-    def in_frame(self, ssvs: Sequence[SSV]) -> tuple[SSV, ...]:
-        """Given (world-frame) SSVs in the frame the obstacles are reported in: an SSV obstacle
-        is placed where the robot would place it, as sensed ones are."""
-        frame = self.timeline.frame
-        if frame is None:
-            return tuple(ssvs)
-        return tuple(SSV(s.kind, frame.apply(s.points), s.radius) for s in ssvs)
 
     def _kept(self) -> tuple[list[float], list[RealObject], list[RealObject]]:
         """For the timeline's version: the true appearance and vanishing times (sorted), the
@@ -511,13 +507,10 @@ class PerceptionProcess:
             pairing.add_truth(m["t"], m["base"]["pos"], m["base"]["quat"])
         for m in node.receive(self._estimate_sub, msgs.KEY_POSE_ESTIMATE):
             pairing.add_estimates(m["t_cycle"], m["base_pos_est"], m["base_quat_est"])
-        new, tl = pairing.latest, self.world.timeline
-        if new is None:
+        if pairing.latest is None or not self.world.timeline.follow_frame(
+            pairing.latest, self.frame_tolerance
+        ):
             return False
-        old = tl.frame if tl.frame is not None else FrameMap.identity()
-        if new.shift(old) <= self.frame_tolerance:
-            return False
-        tl.set_frame(new)
         self.remaps += 1
         return True
 

@@ -182,9 +182,13 @@ class EstimatePairing:
             if t > est[-1][0]:  # the estimate of its cycle has not arrived yet
                 break
             self._truth.popleft()
-            k = next(i for i in range(len(est)) if est[i][0] >= t)
-            t1, p1, q1 = est[k]
-            t0, p0, q0 = est[k - 1] if k > 0 else est[k]
+            # the cycles around t, searched from the newest: t is a batch or two behind it
+            (t1, p1, q1) = (t0, p0, q0) = est[-1]
+            for e in reversed(est):
+                if e[0] < t:
+                    t0, p0, q0 = e
+                    break
+                t1, p1, q1 = (t0, p0, q0) = e
             a = 0.0 if t1 == t0 else (t - t0) / (t1 - t0)
             p_est = (1.0 - a) * p0 + a * p1
             q_est = q1 if a >= 0.5 else q0

@@ -136,7 +136,7 @@ class SnapshotPayloads:
             parts = w.ssv_obstacles[oid]
             k = self._ssv_items.get(oid)
             if k is None or k[0] is not parts or k[1] != tl.frame_version:
-                mapped = w.in_frame(parts)
+                mapped = tl.in_frame(parts)
                 item = {"id": oid, "parts": [msgs.ssv_part(p) for p in mapped], "stamp": tc}
                 k = self._ssv_items[oid] = (parts, tl.frame_version, self._encode(item, t))
             given.append((oid, k[2]))

@@ -190,6 +190,21 @@ class Timeline:
         self.frame = frame
         self.frame_version += 1
 
+    def follow_frame(self, new: FrameMap, tolerance: float) -> bool:
+        """Map by ``new`` from now on if it moves a point near the robot by more than
+        ``tolerance`` from the map in use (``FrameMap.shift``); True: re-mapped."""
+        old = self.frame if self.frame is not None else FrameMap.identity()
+        if new.shift(old) <= tolerance:
+            return False
+        self.set_frame(new)
+        return True
+
+    def in_frame(self, ssvs: Iterable[SSV]) -> tuple[SSV, ...]:
+        """World-frame SSVs in the frame obstacles are reported in (rigid: radii unchanged)."""
+        if self.frame is None:
+            return tuple(ssvs)
+        return tuple(SSV(s.kind, self.frame.apply(s.points), s.radius) for s in ssvs)
+
     # ---- the world ------------------------------------------------------------------------------
 
     def world_objects(self, t: float) -> list[RealObject]:
@@ -250,10 +265,7 @@ class Timeline:
     def sensed(self, object_id: str, stamp: float) -> SensedObstacle:
         """One object as perception reports it for the world at ``stamp`` (it must exist then)."""
         src = "fit" if object_id in self._local_fits else "hand"
-        ssvs = self.true_ssvs(object_id, stamp)
-        if self.frame is not None:
-            ssvs = tuple(SSV(s.kind, self.frame.apply(s.points), s.radius) for s in ssvs)
-        ssvs = self._noisy(object_id, stamp, ssvs)
+        ssvs = self._noisy(object_id, stamp, self.in_frame(self.true_ssvs(object_id, stamp)))
         return SensedObstacle(object_id, ssvs, stamp, src)
 
     def events(self, t0: float, t1: float) -> list[Event]:
