@@ -20,11 +20,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from lockstep_walk import walk_clear
 from params import CONFIG
 
 import planner.ssta.adapt as adapt_mod
-from deploy.lockstep import LockstepRun, RunOptions
-from deploy.report.build import build_report
 from perception_stub.timeline import Timeline
 from planner.service import StepPlanner
 from planner.ssta import SSTALimits
@@ -168,18 +167,10 @@ def test_a_crossing_whose_swing_cannot_clear_the_box_is_not_planned(monkeypatch)
 
 
 def test_in_physics_the_late_box_is_avoided(tmp_path):
-    rec = tmp_path / "late_box.mcap"
-    run = LockstepRun(RunOptions(load_scenario(SCENARIO), record=rec))
-    summary = run.run()
-    report = build_report(rec)
-    assert not summary.fell and not report["walking"]["fell"]
-    assert report["collisions"]["robot_obstacle_contacts"] == 0
-    assert report["collisions"]["min_true_clearance_m"] > 0.0
-    steps = [s for s in run.planner.sequence.steps if s.swing is not None]
-    assert report["walking"]["steps_completed"] == report["walking"]["steps_planned"] == len(steps)
-    assert report["success"]
+    run, summary, report = walk_clear(SCENARIO, tmp_path / "late_box.mcap")
     assert any(e["right"] == "over" for e in report["ssta"])  # the walk did cross the box
     # the simulator's touchdowns, one per planned step, each near its foothold
+    steps = [s for s in run.planner.sequence.steps if s.swing is not None]
     assert len(summary.touchdowns) == len(steps)
     for s in steps:
         td = summary.touchdown_of(s)

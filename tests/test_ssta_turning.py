@@ -12,10 +12,9 @@ import math
 
 import numpy as np
 import pytest
+from lockstep_walk import walk_clear
 from params import CONFIG
 
-from deploy.lockstep import LockstepRun, RunOptions
-from deploy.report.build import build_report
 from planner.obstacle_boxes import ObstacleSet
 from planner.service import StepPlanner
 from rt_core.model.ssv_model import SSV
@@ -25,7 +24,6 @@ from rt_core.walking.step_sequence import (
     SOLE_TOE,
     WalkCommand,
 )
-from rt_core.world.scenario import load_scenario
 
 TURN = math.radians(5.0)
 COMMAND = WalkCommand(12, 0.30, turn=TURN)
@@ -142,16 +140,7 @@ def test_straight_walks_take_the_box_in_the_frame_where_the_path_passes_it():
 
 
 def test_in_physics_turn_box_is_crossed_without_contact(tmp_path):
-    rec = tmp_path / "turn_box.mcap"
-    run = LockstepRun(RunOptions(load_scenario("turn_box"), record=rec))
-    summary = run.run()
-    report = build_report(rec)
-    assert not summary.fell and not report["walking"]["fell"]
-    assert report["collisions"]["robot_obstacle_contacts"] == 0
-    assert report["collisions"]["min_true_clearance_m"] > 0.0
-    steps = [s for s in run.planner.sequence.steps if s.swing is not None]
-    assert report["walking"]["steps_completed"] == report["walking"]["steps_planned"] == len(steps)
-    assert report["success"]
+    run, _, report = walk_clear("turn_box", tmp_path / "turn_box.mcap")
     decisions = {e["decision"] for e in report["ssta"]}
     assert decisions == {"both_feet"}
     # the walk ended at the commanded goal: 12 steps of 5 deg
