@@ -193,7 +193,11 @@ class LockstepRun:
         )
         sensing = cfg.perception  # as the group's perception process senses
         self.timeline = Timeline.from_scenario(
-            opts.scenario, latency=sensing.latency, noise_std=sensing.noise, seed=sensing.seed
+            opts.scenario,
+            latency=sensing.latency,
+            noise_std=sensing.noise,
+            seed=sensing.seed,
+            velocity_window=sensing.velocity_window,
         )
         self._sensed: tuple | None = None
         self._obstacle_ssvs: list = []
@@ -308,7 +312,7 @@ class LockstepRun:
             return
         if record:
             self._sensed = key
-        obstacles = {o.id: list(o.ssvs) for o in snap.obstacles}
+        obstacles = {o.id: o.moving_ssvs for o in snap.obstacles}
         self._obstacle_ssvs = [s for ssvs in obstacles.values() for s in ssvs]
         self.controller.set_obstacles(obstacles)
         self.planner.set_obstacles(obstacles)

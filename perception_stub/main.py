@@ -740,7 +740,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
             slots, sensing = cfg.simulator.runtime_slots, cfg.perception
             timeline = Timeline.from_scenario(
-                scenario, latency=sensing.latency, noise_std=sensing.noise, seed=sensing.seed
+                scenario,
+                latency=sensing.latency,
+                noise_std=sensing.noise,
+                seed=sensing.seed,
+                velocity_window=sensing.velocity_window,
             )
             max_runtime = 4 * slots if args.max_runtime is None else args.max_runtime
             world = PerceptionWorld(timeline, max_runtime, pool_headroom=slots)

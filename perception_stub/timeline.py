@@ -23,6 +23,7 @@ import numpy as np
 
 from perception_stub.odometry_frame import FrameMap
 from perception_stub.ssv_fit import fit_local
+from rt_core.model.obstacle_motion import moving
 from rt_core.model.ssv_model import SSV
 from rt_core.world.objects import RealObject
 
@@ -49,16 +50,27 @@ class SensedObstacle:
     ssvs: tuple[SSV, ...]
     stamp: float
     source: str  # "hand" (the scenario's SSVs) or "fit"
+    #: m/s in the timeline's frame, as perception estimates it (``Timeline.velocity``); None:
+    #: standing, or not estimated
+    velocity: tuple[float, float, float] | None = None
 
     def to_message(self) -> dict[str, Any]:
-        """An item of a ``lola/env/obstacles`` snapshot: id, parts, stamp."""
-        return {
+        """An item of a ``lola/env/obstacles`` snapshot: id, parts, stamp (and velocity)."""
+        item: dict[str, Any] = {
             "id": self.id,
             "parts": [
                 {"type": s.kind, "points": s.points.tolist(), "radius": s.radius} for s in self.ssvs
             ],
             "stamp": self.stamp,
         }
+        if self.velocity is not None:
+            item["velocity"] = list(self.velocity)
+        return item
+
+    @property
+    def moving_ssvs(self) -> tuple[SSV, ...]:
+        """The SSVs as receivers decode them: with the velocity, a ``MovingSSVs``."""
+        return moving(self.ssvs, self.stamp, self.velocity)
 
 
 @dataclass(frozen=True)
@@ -111,8 +123,10 @@ class Timeline:
         use_hand_made: bool = True,
         max_ssvs: int = 2,
         target_excess: float = 0.0,
+        velocity_window: float = 0.0,
     ) -> None:
         self.latency = _nonneg("latency", latency)
+        self.velocity_window = _nonneg("velocity_window", velocity_window)
         self.noise_std = _nonneg("noise_std", noise_std)
         self.noise_clip = _nonneg("noise_clip", noise_clip)
         if self.noise_clip == 0.0 and self.noise_std > 0.0:
@@ -266,7 +280,32 @@ class Timeline:
         """One object as perception reports it for the world at ``stamp`` (it must exist then)."""
         src = "fit" if object_id in self._local_fits else "hand"
         ssvs = self._noisy(object_id, stamp, self.in_frame(self.true_ssvs(object_id, stamp)))
-        return SensedObstacle(object_id, ssvs, stamp, src)
+        return SensedObstacle(object_id, ssvs, stamp, src, self.velocity(object_id, stamp, ssvs))
+
+    def velocity(
+        self, object_id: str, stamp: float, ssvs: tuple[SSV, ...] | None = None
+    ) -> tuple[float, float, float] | None:
+        """Perception's estimate of an object's velocity at ``stamp``: the displacement of the
+        mean of its sensed core points over the last ``velocity_window`` (shorter since it
+        appeared, none under a tenth of the window or with the window 0), a finite difference of
+        two sensings, noise and all. A standing object's sensings are the same without noise:
+        None."""
+        w = min(self.velocity_window, stamp - self._objects[object_id].appear_at)
+        if not w >= 0.1 * self.velocity_window or w <= 0.0:
+            return None
+        obj = self._objects[object_id]
+        if self.noise_std == 0.0 and not np.any(obj.velocity != 0.0):
+            return None
+        if ssvs is None:
+            ssvs = self._noisy(object_id, stamp, self.in_frame(self.true_ssvs(object_id, stamp)))
+        then = self._noisy(
+            object_id, stamp - w, self.in_frame(self.true_ssvs(object_id, stamp - w))
+        )
+        d = np.mean(np.concatenate([s.points for s in ssvs]), axis=0) - np.mean(
+            np.concatenate([s.points for s in then]), axis=0
+        )
+        v = d / w
+        return None if not np.any(v != 0.0) else (float(v[0]), float(v[1]), float(v[2]))
 
     def events(self, t0: float, t1: float) -> list[Event]:
         """Changes perception sees in (t0, t1]: appearances and vanishings at their (delayed) times,

@@ -26,13 +26,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.corridor import Corridor
+from planner.moving_obstacles import Schedule, has_motion, planned_volumes
 from planner.obstacle_boxes import ObstacleSet
 from planner.ssta import SSTA, AdaptedSwing, SSTALimits, SSTAResult
 from rt_core.config import PatternParams, PlannerParams, default_config
 from rt_core.model.ssv_model import SSV
 from rt_core.walking.pattern import CoMState, WalkingPattern
 from rt_core.walking.step_plan import StepPlan, check_ssta_entries
-from rt_core.walking.step_sequence import StepSequence, WalkCommand
+from rt_core.walking.step_sequence import OTHER, SOLE_TOE, StepSequence, WalkCommand
 from rt_core.walking.swing import SwingSupportPoints
 from rt_core.walking.swing_blend import peak_acceleration
 
@@ -126,6 +127,8 @@ class StepPlanner:
         self._given: Mapping[str, Sequence[SSV]] | None = None  # the last set, as given
         self._obstacles = ObstacleSet()
         self._planned_obstacles = ObstacleSet()
+        #: _planned when the moving obstacles' volumes were swept (None: no moving obstacle)
+        self._swept_for: int | None = None
         self._result: SSTAResult = self.ssta.nominal()
         self._planned = 0  # steps 0 .. _planned - 1 have been planned and are fixed
         self._replanned_at = 0  # _planned at the last re-planning
@@ -155,16 +158,71 @@ class StepPlanner:
             return  # the very SSVs of the last set (a repeated snapshot: messages.obstacle_ssvs)
         self._given = None  # a set that fails its check is not the last good one
         t = time.perf_counter()
+        self._obstacles = self._planned_set(obstacles)
+        self._given = obstacles  # only once it passed: a refused set leaves both as they were
+        self.obstacles_given = len(obstacles)
+        self._pending_time += time.perf_counter() - t
+
+    def _planned_set(self, obstacles: Mapping[str, Sequence[SSV]]) -> ObstacleSet:
+        """The set the SSTA plans with: moving obstacles as the volumes they sweep while the
+        feet can reach them (``planner.moving_obstacles``, for the schedule of the steps planned
+        now), then only those the feet can meet (the corridor)."""
+        moving = isinstance(obstacles, Mapping) and has_motion(obstacles)
+        if moving:
+            lim = self.ssta.limits
+            obstacles = planned_volumes(
+                obstacles,
+                self._schedule(),
+                SOLE_TOE + lim.max_sideways + lim.foothold_margin,
+                -math.inf,
+            )
+        self._swept_for = self._planned if moving else None
         kept = obstacles
         if self.corridor is not None:
             try:
                 kept = self.corridor.keep(obstacles)
             except (TypeError, AttributeError, ValueError, IndexError):
                 kept = obstacles  # malformed: ObstacleSet says what is wrong
-        self._obstacles = ObstacleSet(kept)
-        self._given = obstacles  # only once it passed: a refused set leaves both as they were
-        self.obstacles_given = len(obstacles)
-        self._pending_time += time.perf_counter() - t
+        return ObstacleSet(kept)
+
+    def _schedule(self) -> Schedule:
+        """The feet over time as ``planner.moving_obstacles`` reads them: the steps planned so
+        far (each from its start to its touchdown), then the commanded walk on from the last
+        planned landing, one commanded step per step time to the goal, then standing."""
+        seq, cmd, path = self.pattern.sequence, self.ssta.command, self.ssta.path
+        n = min(self._planned, len(seq.steps) - 1)
+        rows = []
+        feet = dict(seq.initial_feet)
+        t = seq.steps[0].t_start
+        for st in seq.steps[:n]:
+            if st.swing is None:
+                rows.append((st.t_start, st.t_end, feet["r"], feet["r"], feet["l"]))
+            else:
+                rows.append((st.t_start, st.t_end, st.swing_from, st.swing_to, st.stance_foot))
+            feet, t = dict(st.feet_end), st.t_end
+        u = self._result.progress[n - 1] if 0 < n <= len(self._result.progress) else 0.0
+        side = self._result.landings[n - 1].side if 0 < n <= len(self._result.landings) else None
+        goal = self.ssta.goal
+        while u < goal:
+            side = OTHER[side] if side is not None else (cmd.first_swing or "r")
+            u = min(u + 1.0, goal)
+            to = path.foothold(side, u)
+            rows.append((t, t + cmd.step_time, feet[side], to, feet[OTHER[side]]))
+            feet[side], t = to, t + cmd.step_time
+        rows.append((t, t + cmd.step_time, feet["r"], feet["r"], feet["l"]))
+        xy = lambda f: (f.x, f.y)  # noqa: E731
+        return Schedule(
+            np.array([r[0] for r in rows]),
+            np.array([r[1] for r in rows]),
+            np.array([xy(r[2]) for r in rows]),
+            np.array([xy(r[3]) for r in rows]),
+            np.array([xy(r[4]) for r in rows]),
+        )
+
+    def _follow_schedule(self) -> None:
+        """A moving obstacle's volume was swept for the schedule of fewer planned steps: again."""
+        if self._swept_for is not None and self._swept_for != self._planned and self._given:
+            self._obstacles = self._planned_set(self._given)
 
     @property
     def obstacles(self) -> ObstacleSet:
@@ -180,6 +238,7 @@ class StepPlanner:
         ``set_obstacles`` replaces would be wasted."""
         if not self.ssta_enabled:
             return
+        self._follow_schedule()
         moved = not self._obstacles.close_to(self._planned_obstacles, self.config.replan_tolerance)
         if not moved and not (
             advance and self._result.horizon != math.inf and self._planned != self._replanned_at
@@ -322,6 +381,7 @@ class StepPlanner:
         index = plan.index
         if not (self.ssta_enabled and self.config.revise_plans) or index != self._planned - 1:
             return None
+        self._follow_schedule()
         moved = not self._obstacles.close_to(self._planned_obstacles, self.config.replan_tolerance)
         if not moved:
             return None

@@ -93,6 +93,10 @@ class RCAParams:
     replan_time: float = param(0, None, "s", "before touchdown: re-planning starts at the latest")
     clear_hold: float = param(0, None, "s", "swing foot clear of every obstacle before re-planning")
     max_offset: float = param(0, None, "m", "|e_F| beyond this means something is wrong")
+    #: a moving obstacle is held as the volume it sweeps from its stamp until perception's next
+    #: report (latency + 1 / rate after it: ``RCA.held``)
+    perception_rate: float = derived("perception.rate")
+    perception_latency: float = derived("perception.latency")
 
 
 @dataclass(frozen=True)

@@ -13,10 +13,11 @@ class PerceptionParams:
     snapshot every ``full_period`` with the changes in between, each obstacle as the world was
     ``latency`` ago, its SSV core points with Gaussian noise of std ``noise`` (radii grown by 3
     std to stay conservative) drawn from ``seed``, in the ``frame`` given: "world" (the
-    simulation's) or "odometry" (as a sensor on the robot reports them, relative to its true pose
-    and placed with its estimate: the median map of ``frame_window``, re-mapped when that moves
-    a point near the robot by more than ``frame_tolerance``; perception_stub.odometry_frame).
-    Lockstep runs sense the same way, at the same rate."""
+    simulation's) or "odometry" (as a sensor on the robot reports them, relative to its true
+    pose and placed with its estimate: the median map of ``frame_window``, re-mapped when that
+    moves a point near the robot by more than ``frame_tolerance``;
+    perception_stub.odometry_frame), each moving obstacle with its velocity estimated over
+    ``velocity_window`` (0: none reported). Lockstep runs sense the same way, at the same rate."""
 
     FRAMES = ("world", "odometry")
 
@@ -33,6 +34,9 @@ class PerceptionParams:
     )
     frame_window: float = param(
         0.0, 60.0, "s", "odometry frame: the median of the pairings of this window is the map"
+    )
+    velocity_window: float = param(
+        0.0, 5.0, "s", "a moving obstacle's velocity: its sensed displacement over this; 0: none"
     )
 
     def __post_init__(self) -> None:

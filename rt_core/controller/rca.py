@@ -14,6 +14,7 @@ plan); in double support e_F is zero. H_coll, H_limit and the parameters: docs/r
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,6 +27,7 @@ from rt_core.config import PotentialParams, RCAParams, default_config
 from rt_core.controller.distance.engine import DistanceEngine
 from rt_core.controller.distance.pairs import SELF, PairDistances
 from rt_core.model.ik import RMRC, SLICE_FOOT, TaskTargets
+from rt_core.model.obstacle_motion import motion_of
 from rt_core.model.robot_model import LEG_JOINTS, RobotModel
 from rt_core.model.ssv_model import SSV
 
@@ -192,7 +194,7 @@ class ReactiveCollisionAvoidance:
         for oid in set(self.engine.obstacle_ids) - set(obstacles):
             self.engine.remove_obstacle(oid)
         for oid, ssvs in obstacles.items():
-            self.engine.set_obstacle(oid, ssvs)
+            self.engine.set_obstacle(oid, self.held(ssvs))
 
     def update_obstacle(self, obstacle_id: str, ssvs: list[SSV] | None) -> None:
         """Add or move one obstacle, or remove it (``ssvs`` None; an unknown id is ignored)."""
@@ -200,7 +202,18 @@ class ReactiveCollisionAvoidance:
             if obstacle_id in self.engine.obstacle_ids:
                 self.engine.remove_obstacle(obstacle_id)
         else:
-            self.engine.set_obstacle(obstacle_id, ssvs)
+            self.engine.set_obstacle(obstacle_id, self.held(ssvs))
+
+    def held(self, ssvs: Sequence[SSV]) -> Sequence[SSV]:
+        """What the potential keeps the robot from: a standing obstacle's SSVs; a moving one's
+        (``MovingSSVs``) covering the volume it sweeps from its stamp until the next report
+        (perception's latency + 1 / rate later), as many SSVs as it has
+        (``MovingSSVs.covering``: the middle copy, radius grown by half the way)."""
+        m = motion_of(ssvs)
+        if m is None:
+            return ssvs
+        p = self.params
+        return m.covering(m.stamp, m.stamp + p.perception_latency + 1.0 / p.perception_rate)
 
     # -- the cost ----------------------------------------------------------------------------------
     def limit_gradient(self, q: np.ndarray) -> np.ndarray:

@@ -61,6 +61,7 @@ from rt_core.messages.spec import (
     Str,
     Struct,
 )
+from rt_core.model.obstacle_motion import MAX_OBSTACLE_SPEED
 
 _coord = FloatArray((3,), -MAX_COORD, MAX_COORD)
 _time = Float(-1.0e10, 1.0e10)
@@ -328,6 +329,13 @@ _obstacle = Struct(
         "id": Field(_ident, doc="unique name of the obstacle"),
         "parts": Field(ListOf(_part, MAX_PARTS, 1), doc="its SSV approximation"),
         "stamp": Field(_time, "s", "when the geometry was sensed; age = t - stamp"),
+        "velocity": Field(
+            FloatArray((3,), -MAX_OBSTACLE_SPEED, MAX_OBSTACLE_SPEED),
+            "m/s",
+            "in the parts' frame: they move rigidly at it, at time t they are the parts moved by "
+            "velocity (t - stamp); absent: the obstacle stands still",
+            required=False,
+        ),
     },
 )
 
