@@ -182,3 +182,33 @@ def test_the_planner_does_not_re_plan_for_a_motion_it_predicted() -> None:
     planner.set_obstacles({"ball": MovingSSVs(report(0.5)["ball"], 0.5, [0.0, 0.3, 0.0])})
     planner.sequence
     assert planner.replans == replans + 1
+
+
+def test_perception_payloads_carry_the_velocity_and_standing_snapshots_still_repeat() -> None:
+    """The process's own encoding (items spliced with their stamps): a moving object decodes as
+    ``MovingSSVs`` with its true velocity, in snapshots and in changes; a world of standing
+    objects still takes the repeats' fast path."""
+    from perception_stub.main import PerceptionWorld
+    from perception_stub.payloads import SnapshotPayloads
+    from rt_core.messages import repeats
+
+    v = np.array([0.1, -0.05, 0.0])
+    objs = [
+        RealObject("ball", "sphere", (0.1,), np.array([1.0, 0.5, 0.0]), velocity=v),
+        RealObject("box", "box", (0.2, 0.3, 0.1), np.array([2.0, -0.5, 0.0])),
+    ]
+    p = SnapshotPayloads(PerceptionWorld(Timeline(objs, velocity_window=0.5)), "perception")
+    snap = msgs.obstacle_ssvs(msgs.decode(p.obstacles_payload(2.0, seq=1), msgs.KEY_OBSTACLES))
+    assert isinstance(snap["ball"], MovingSSVs) and not isinstance(snap["box"], MovingSSVs)
+    np.testing.assert_allclose(snap["ball"].velocity, v, atol=1e-12)
+    change = msgs.decode(p.changes_payload(2.05, 2, 1), msgs.KEY_OBSTACLE_CHANGES)
+    moved = msgs.obstacle_ssvs(change)["ball"]
+    np.testing.assert_allclose(moved.velocity, v, atol=1e-12)
+    assert moved.stamp == pytest.approx(2.05)
+
+    still = SnapshotPayloads(PerceptionWorld(Timeline(objs[1:], velocity_window=0.5)), "p")
+    repeats.REPEATS.clear()
+    hits = repeats.REPEATS.hits
+    for k in range(3):
+        msgs.decode(still.obstacles_payload(2.0 + 0.05 * k), msgs.KEY_OBSTACLES)
+    assert repeats.REPEATS.hits == hits + 2

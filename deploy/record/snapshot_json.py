@@ -21,6 +21,9 @@ from rt_core import messages as msgs
 
 #: topic -> the list field of its items
 TOPICS = {msgs.KEY_WORLD_OBJECTS: "objects", msgs.KEY_OBSTACLES: "obstacles"}
+#: the key orders of an obstacle item whose text is kept: a standing one (velocity None, which the
+#: JSON leaves out, or absent)
+ITEM_KEYS = (["id", "parts", "velocity", "stamp"], ["id", "parts", "stamp"])
 
 
 def _dumps(value: Any) -> str:
@@ -78,10 +81,12 @@ class SnapshotJSON:
                 return None
             oid = item.get("id")
             what = item.get("parts") if stamped else item
+            if stamped and item.get("velocity") is not None:
+                return None  # a moving obstacle: its text is not kept (``ITEM_KEYS``)
             k = kept.get(oid)
             if k is None or k[0] is not what:
                 if stamped:
-                    if list(item) != ["id", "parts", "stamp"]:
+                    if list(item) not in ITEM_KEYS:
                         return None
                     k = (what, _dumps({"id": oid, "parts": what})[:-1] + ',"stamp":')
                 else:

@@ -33,7 +33,8 @@ _SOURCE = b"\xa6source"
 #: the channels whose snapshots repeat, and whether their items carry stamps
 CHANNELS = {KEY_WORLD_OBJECTS: None, KEY_OBSTACLES: "obstacles"}
 TIME_BOUND = 1.0e10  #: s, |t| and |stamp| (the schemas' ``_time``)
-_ITEM = ["id", "parts", "stamp"]  #: an obstacle item's fields, in the schema's order
+#: an obstacle item's fields, in the schema's order; only standing ones (velocity None) repeat
+_ITEM = ["id", "parts", "velocity", "stamp"]
 
 
 @dataclass
@@ -98,9 +99,9 @@ class Repeats:
             out = dict(old)
             out["t"] = float(times[0])
             field = CHANNELS[key]
-            if field is not None:  # the obstacle items: id, parts, stamp (keep checked that)
+            if field is not None:  # standing obstacle items: id, parts, stamp (``keep`` checked)
                 out[field] = [
-                    {"id": it["id"], "parts": it["parts"], "stamp": s}
+                    {"id": it["id"], "parts": it["parts"], "velocity": None, "stamp": s}
                     for it, s in zip(old[field], times[1:].tolist())
                 ]
             else:
@@ -121,7 +122,9 @@ class Repeats:
         if field is not None:
             stamps = [m.end() for m in _STAMP.finditer(payload, where[0] + 8)]
             items = result[field]
-            if len(stamps) != len(items) or any(list(it) != _ITEM for it in items):
+            if len(stamps) != len(items) or any(
+                list(it) != _ITEM or it["velocity"] is not None for it in items
+            ):
                 return  # a chance marker, or another item layout: decoded in full every time
             windows += stamps
         top = dict(result)  # the caller's own dict and list may change: not these

@@ -328,7 +328,6 @@ _obstacle = Struct(
     {
         "id": Field(_ident, doc="unique name of the obstacle"),
         "parts": Field(ListOf(_part, MAX_PARTS, 1), doc="its SSV approximation"),
-        "stamp": Field(_time, "s", "when the geometry was sensed; age = t - stamp"),
         "velocity": Field(
             FloatArray((3,), -MAX_OBSTACLE_SPEED, MAX_OBSTACLE_SPEED),
             "m/s",
@@ -336,6 +335,7 @@ _obstacle = Struct(
             "velocity (t - stamp); absent: the obstacle stands still",
             required=False,
         ),
+        "stamp": Field(_time, "s", "when the geometry was sensed; age = t - stamp"),
     },
 )
 
