@@ -6,7 +6,7 @@
 Exits 0 when the run completed and every part ended cleanly (the report's ``success`` is printed,
 not the exit status: a robot that fell still ran correctly). SCENARIO is a scenario file or a
 built-in name (``rt_core.world.scenario.builtin_names``: flat, exp1, exp2, exp1_paper,
-exp2_paper, rca_sphere, soak, turn_box; default flat).
+exp2_paper, moving_box, rca_sphere, soak, turn_box; default flat).
 
 When a process failed the exit status is 1 and the message names it (``deploy.launch``); when
 only the recorder failed and was replaced, the run went on to its end: the report (of all the

@@ -188,7 +188,8 @@ class StepPlanner:
     def _schedule(self) -> Schedule:
         """The feet over time as ``planner.moving_obstacles`` reads them: the steps planned so
         far (each from its start to its touchdown), then the commanded walk on from the last
-        planned landing, one commanded step per step time to the goal, then standing."""
+        planned landing, one commanded step per step time to the goal or the SSTA's horizon
+        (whichever comes first: beyond it nothing is planned), then standing."""
         seq, cmd, path = self.pattern.sequence, self.ssta.command, self.ssta.path
         n = min(self._planned, len(seq.steps) - 1)
         rows = []
@@ -202,7 +203,7 @@ class StepPlanner:
             feet, t = dict(st.feet_end), st.t_end
         u = self._result.progress[n - 1] if 0 < n <= len(self._result.progress) else 0.0
         side = self._result.landings[n - 1].side if 0 < n <= len(self._result.landings) else None
-        goal = self.ssta.goal
+        goal = min(self.ssta.goal, u + self.ssta.horizon)  # what the SSTA looks at
         while u < goal:
             side = OTHER[side] if side is not None else (cmd.first_swing or "r")
             u = min(u + 1.0, goal)

@@ -212,3 +212,23 @@ def test_perception_payloads_carry_the_velocity_and_standing_snapshots_still_rep
     for k in range(3):
         msgs.decode(still.obstacles_payload(2.0 + 0.05 * k), msgs.KEY_OBSTACLES)
     assert repeats.REPEATS.hits == hits + 2
+
+
+def test_in_physics_moving_box_is_crossed_with_its_velocity_and_hit_without(tmp_path) -> None:
+    """The built-in scene in lockstep on the realistic plant, against the simulator's truth:
+    with the velocity every step completes without contact; planned from each snapshot's
+    position alone (no velocity reported) the feet meet the box."""
+    from lockstep_walk import walk_clear
+
+    from deploy.lockstep import LockstepRun, RunOptions
+    from deploy.report.build import build_report
+    from rt_core.config import load_config
+    from rt_core.world.scenario import load_scenario
+
+    _, _, report = walk_clear("moving_box", tmp_path / "moving_box.mcap")
+    assert {e["decision"] for e in report["ssta"]} <= {"both_feet", "beside"}
+    sc = load_scenario("moving_box")
+    cfg = load_config(sc.params).with_changes({"perception": {"velocity_window": 0.0}})
+    rec = tmp_path / "no_velocity.mcap"
+    LockstepRun(RunOptions(sc, record=rec, config=cfg)).run()
+    assert build_report(rec)["collisions"]["robot_obstacle_contacts"] > 0

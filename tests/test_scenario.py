@@ -58,6 +58,7 @@ def test_builtins_are_the_papers_experiments_rca_sphere_the_soak_and_turn_box() 
         "exp2",
         "exp2_paper",
         "flat",
+        "moving_box",
         "rca_sphere",
         "soak",
         "turn_box",
@@ -230,8 +231,8 @@ def test_missing_file_and_unknown_builtin(tmp_path: Path) -> None:
         ScenarioError,
         match=(
             r"exp3: no such scenario file, and not a built-in "
-            r"scenario \(built-ins: exp1, exp1_paper, exp2, exp2_paper, flat, rca_sphere, soak, "
-            r"turn_box\)"
+            r"scenario \(built-ins: exp1, exp1_paper, exp2, exp2_paper, flat, moving_box, "
+            r"rca_sphere, soak, turn_box\)"
         ),
     ):
         load_scenario("exp3")
