@@ -25,6 +25,7 @@ from rt_core.model.obstacle_motion import MovingSSVs, moving, swept
 from rt_core.model.ssv_model import SSV
 from rt_core.walking.step_sequence import WalkCommand
 from rt_core.world.objects import RealObject
+from rt_core.world.obstacle_union import obstacle_union
 
 RNG = np.random.default_rng(7)
 
@@ -205,6 +206,20 @@ def test_perception_payloads_carry_the_velocity_and_standing_snapshots_still_rep
     moved = msgs.obstacle_ssvs(change)["ball"]
     np.testing.assert_allclose(moved.velocity, v, atol=1e-12)
     assert moved.stamp == pytest.approx(2.05)
+    # through the receivers' union (bridge, planner): the snapshot, then the change
+    union = obstacle_union()
+    assert (
+        union.offer(msgs.decode(p.obstacles_payload(2.1, seq=3), msgs.KEY_OBSTACLES), 2.1) is None
+    )
+    union.update(2.1)
+    assert (
+        union.offer(msgs.decode(p.changes_payload(2.15, 4, 3), msgs.KEY_OBSTACLE_CHANGES), 2.15)
+        is None
+    )
+    up = union.update(2.15)
+    held = (up.items or up.changed)["ball"]
+    assert isinstance(held, MovingSSVs) and held.stamp == pytest.approx(2.15)
+    np.testing.assert_allclose(held.velocity, v, atol=1e-12)
 
     still = SnapshotPayloads(PerceptionWorld(Timeline(objs[1:], velocity_window=0.5)), "p")
     repeats.REPEATS.clear()

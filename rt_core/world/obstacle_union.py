@@ -40,6 +40,7 @@ from rt_core.messages import (
     MessageError,
     obstacle_ssvs,
 )
+from rt_core.model.obstacle_motion import moving
 from rt_core.model.ssv_model import SSV
 from rt_core.world.objects import RealObject
 from rt_core.world.obstacle_watch import FUTURE_MARGIN, OBSTACLE_MAX_AGE, ObstacleWatch
@@ -327,7 +328,11 @@ def changed_ssvs(msg: Mapping[str, Any], _now: float) -> tuple[dict[str, tuple],
     whose memory of the last snapshot's parts a change message would replace."""
     make = SSV.validated
     put = {
-        o["id"]: tuple(make(p["type"], p["points"], p["radius"]) for p in o["parts"])
+        o["id"]: moving(
+            tuple(make(p["type"], p["points"], p["radius"]) for p in o["parts"]),
+            o["stamp"],
+            o.get("velocity"),
+        )
         for o in msg["obstacles"]
     }
     return put, list(msg["removed"])
