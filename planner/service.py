@@ -127,7 +127,10 @@ class StepPlanner:
         self._given: Mapping[str, Sequence[SSV]] | None = None  # the last set, as given
         self._obstacles = ObstacleSet()
         self._planned_obstacles = ObstacleSet()
-        #: _planned when the moving obstacles' volumes were swept (None: no moving obstacle)
+        #: the steps the moving obstacles' schedule holds: the most ever planned (a revision
+        #: re-plans the last one without taking it out of the schedule), and that count when
+        #: their volumes were swept (None: no moving obstacle)
+        self._scheduled = 0
         self._swept_for: int | None = None
         self._result: SSTAResult = self.ssta.nominal()
         self._planned = 0  # steps 0 .. _planned - 1 have been planned and are fixed
@@ -176,7 +179,8 @@ class StepPlanner:
                 SOLE_TOE + lim.max_sideways + lim.foothold_margin,
                 -math.inf,
             )
-        self._swept_for = self._planned if moving else None
+        self._scheduled = max(self._scheduled, self._planned)
+        self._swept_for = self._scheduled if moving else None
         kept = obstacles
         if self.corridor is not None:
             try:
@@ -191,7 +195,7 @@ class StepPlanner:
         planned landing, one commanded step per step time to the goal or the SSTA's horizon
         (whichever comes first: beyond it nothing is planned), then standing."""
         seq, cmd, path = self.pattern.sequence, self.ssta.command, self.ssta.path
-        n = min(self._planned, len(seq.steps) - 1)
+        n = min(self._scheduled, len(seq.steps) - 1)
         rows = []
         feet = dict(seq.initial_feet)
         t = seq.steps[0].t_start
@@ -221,8 +225,10 @@ class StepPlanner:
         )
 
     def _follow_schedule(self) -> None:
-        """A moving obstacle's volume was swept for the schedule of fewer planned steps: again."""
-        if self._swept_for is not None and self._swept_for != self._planned and self._given:
+        """A moving obstacle's volume was swept for the schedule of fewer planned steps: again.
+        The schedule never loses a step: a revision that re-plans the step last planned must
+        not change the volumes it re-plans around (else each revision would call for another)."""
+        if self._swept_for is not None and self._planned > self._swept_for and self._given:
             self._obstacles = self._planned_set(self._given)
 
     @property

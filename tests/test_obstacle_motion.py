@@ -247,3 +247,35 @@ def test_in_physics_moving_box_is_crossed_with_its_velocity_and_hit_without(tmp_
     rec = tmp_path / "no_velocity.mcap"
     LockstepRun(RunOptions(sc, record=rec, config=cfg)).run()
     assert build_report(rec)["collisions"]["robot_obstacle_contacts"] > 0
+
+
+def test_a_moving_obstacle_revises_a_step_once_not_at_every_report() -> None:
+    """``moving_box`` planned as the lockstep run plans it: each step's plan 0.3 s before it
+    begins, and at every 20 Hz report of the box the last plan offered for revision
+    (``StepPlanner.revise`` with the time). Reports of one motion must not revise a step again
+    and again; a changed plan may come once per step, when the schedule moves. (The process
+    group revised each crossing step 15 times before the schedule stopped losing the step a
+    revision re-plans; this in-process flow did not show that.)"""
+    from rt_core.walking.pattern import CoMState
+    from rt_core.walking.step_sequence import walk_command_from_spec
+    from rt_core.world.scenario import load_scenario
+
+    sc = load_scenario("moving_box")
+    cfg = default_config()
+    planner = StepPlanner(walk_command_from_spec(sc.walk), config=cfg.planner)
+    tl = Timeline(sc.objects, velocity_window=cfg.perception.velocity_window)
+    revisions: dict[int, int] = {}
+    t, index, last, state = 0.0, 0, None, None
+    while index < planner.n_plans and t < 20.0:
+        if index == 0 or planner.step_start(index) - 0.3 <= t:
+            state = None if index == 0 else CoMState.of_plan_end(last)
+            last = planner.plan(index, state).plan
+            index += 1
+        planner.set_obstacles({o.id: o.moving_ssvs for o in tl.snapshot(t).obstacles})
+        res = planner.revise(last, state, t)
+        if res is not None:
+            last = res.plan
+            revisions[last.index] = revisions.get(last.index, 0) + 1
+        t = round(t + 0.05, 9)
+    assert index == planner.n_plans  # the whole walk planned
+    assert revisions and max(revisions.values()) <= 1, revisions
