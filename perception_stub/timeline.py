@@ -279,8 +279,12 @@ class Timeline:
     def sensed(self, object_id: str, stamp: float) -> SensedObstacle:
         """One object as perception reports it for the world at ``stamp`` (it must exist then)."""
         src = "fit" if object_id in self._local_fits else "hand"
-        ssvs = self._noisy(object_id, stamp, self.in_frame(self.true_ssvs(object_id, stamp)))
+        ssvs = self._sensing(object_id, stamp)
         return SensedObstacle(object_id, ssvs, stamp, src, self.velocity(object_id, stamp, ssvs))
+
+    def _sensing(self, object_id: str, stamp: float) -> tuple[SSV, ...]:
+        """The object's SSVs as sensed for the world at ``stamp``: in the reporting frame, noisy."""
+        return self._noisy(object_id, stamp, self.in_frame(self.true_ssvs(object_id, stamp)))
 
     def velocity(
         self, object_id: str, stamp: float, ssvs: tuple[SSV, ...] | None = None
@@ -290,17 +294,15 @@ class Timeline:
         appeared, none under a tenth of the window or with the window 0), a finite difference of
         two sensings, noise and all. A standing object's sensings are the same without noise:
         None."""
-        w = min(self.velocity_window, stamp - self._objects[object_id].appear_at)
+        obj = self._objects[object_id]
+        w = min(self.velocity_window, stamp - obj.appear_at)
         if not w >= 0.1 * self.velocity_window or w <= 0.0:
             return None
-        obj = self._objects[object_id]
         if self.noise_std == 0.0 and not np.any(obj.velocity != 0.0):
             return None
         if ssvs is None:
-            ssvs = self._noisy(object_id, stamp, self.in_frame(self.true_ssvs(object_id, stamp)))
-        then = self._noisy(
-            object_id, stamp - w, self.in_frame(self.true_ssvs(object_id, stamp - w))
-        )
+            ssvs = self._sensing(object_id, stamp)
+        then = self._sensing(object_id, stamp - w)
         d = np.mean(np.concatenate([s.points for s in ssvs]), axis=0) - np.mean(
             np.concatenate([s.points for s in then]), axis=0
         )

@@ -89,18 +89,18 @@ def meeting_window(
 
 
 def planned_volumes(
-    obstacles: Mapping[str, Sequence[SSV]], schedule: Schedule, reach: float, t_from: float
+    obstacles: Mapping[str, Sequence[SSV]], schedule: Schedule, reach: float
 ) -> dict[str, Sequence[SSV]]:
     """The obstacle set the SSTA plans with: standing obstacles as they are, each moving one as
-    the volume it sweeps over its meeting window (from ``t_from``, the stamp at the earliest), or
-    where it is at the schedule's end when it does not meet the feet."""
+    the volume it sweeps over its meeting window (from the start of the step in progress at its
+    stamp), or where it is at the schedule's end when it does not meet the feet."""
     out: dict[str, Sequence[SSV]] = {}
     for oid, ssvs in obstacles.items():
         m = motion_of(ssvs)
         if m is None:
             out[oid] = ssvs
             continue
-        w = meeting_window(m, schedule, reach, max(t_from, schedule.step_start(m.stamp)))
+        w = meeting_window(m, schedule, reach, schedule.step_start(m.stamp))
         out[oid] = m.at(max(schedule.end, m.stamp)) if w is None else m.sweep(*w)
     return out
 

@@ -177,7 +177,6 @@ class StepPlanner:
                 obstacles,
                 self._schedule(),
                 SOLE_TOE + lim.max_sideways + lim.foothold_margin,
-                -math.inf,
             )
         self._scheduled = max(self._scheduled, self._planned)
         self._swept_for = self._scheduled if moving else None

@@ -7,7 +7,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from rt_core.messages.limits import NO_DISTANCE
-from rt_core.model.obstacle_motion import MovingSSVs
+from rt_core.model.obstacle_motion import MovingSSVs, moving
 from rt_core.model.ssv_model import SSV
 
 
@@ -25,6 +25,14 @@ def ssv_part(ssv: SSV) -> dict:
 _last_ssvs: dict[str, tuple[list, tuple[SSV, ...]]] = {}
 
 
+def item_ssvs(item: Mapping) -> tuple[SSV, ...]:
+    """The SSVs of one validated obstacle item (``SSV.validated``: the schema checked them); with
+    a non-zero ``velocity`` a ``MovingSSVs`` (``moving``)."""
+    make = SSV.validated
+    ssvs = tuple(make(p["type"], p["points"], p["radius"]) for p in item["parts"])
+    return moving(ssvs, item["stamp"], item.get("velocity"))
+
+
 def obstacle_ssvs(msg: Mapping) -> dict[str, tuple[SSV, ...]]:
     """Obstacle id -> its SSVs, from a validated obstacles message (its parts' types, points and
     radii are checked already: ``SSV.validated``); an obstacle with a non-zero ``velocity`` gets
@@ -32,17 +40,12 @@ def obstacle_ssvs(msg: Mapping) -> dict[str, tuple[SSV, ...]]:
     the last call had (a repeat) gets the very tuple built then, so that a receiver can tell an
     unchanged obstacle by identity (SSVs and tuples are immutable)."""
     global _last_ssvs
-    make = SSV.validated
     last, kept, out = _last_ssvs, {}, {}
     for o in msg["obstacles"]:
         oid, parts = o["id"], o["parts"]
         k = last.get(oid)
         if k is None or k[0] is not parts or isinstance(k[1], MovingSSVs):
-            ssvs = tuple(make(p["type"], p["points"], p["radius"]) for p in parts)
-            v = o.get("velocity")
-            if v is not None and np.any(v != 0.0):
-                ssvs = MovingSSVs(ssvs, o["stamp"], v)
-            k = (parts, ssvs)
+            k = (parts, item_ssvs(o))
         kept[oid] = k
         out[oid] = k[1]
     _last_ssvs = kept

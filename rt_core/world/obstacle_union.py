@@ -40,8 +40,7 @@ from rt_core.messages import (
     MessageError,
     obstacle_ssvs,
 )
-from rt_core.model.obstacle_motion import moving
-from rt_core.model.ssv_model import SSV
+from rt_core.messages.ssv import item_ssvs
 from rt_core.world.objects import RealObject
 from rt_core.world.obstacle_watch import FUTURE_MARGIN, OBSTACLE_MAX_AGE, ObstacleWatch
 
@@ -326,16 +325,7 @@ def newest_per_source(snaps: list[Mapping[str, Any]]) -> list[Mapping[str, Any]]
 def changed_ssvs(msg: Mapping[str, Any], _now: float) -> tuple[dict[str, tuple], list[str]]:
     """A change message's obstacles (id -> SSVs) and removed ids. Not through ``obstacle_ssvs``,
     whose memory of the last snapshot's parts a change message would replace."""
-    make = SSV.validated
-    put = {
-        o["id"]: moving(
-            tuple(make(p["type"], p["points"], p["radius"]) for p in o["parts"]),
-            o["stamp"],
-            o.get("velocity"),
-        )
-        for o in msg["obstacles"]
-    }
-    return put, list(msg["removed"])
+    return {o["id"]: item_ssvs(o) for o in msg["obstacles"]}, list(msg["removed"])
 
 
 def obstacle_union(**kw: Any) -> SnapshotUnion:
