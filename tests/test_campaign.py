@@ -567,6 +567,55 @@ def test_a_scene_runs_long_enough_for_its_walk():
         assert scene_duration(s) >= nominal[-1].t_end + 2.0 + 4 * w.step_time - 0.01
 
 
+def _crossing_scene(velocity: list[float], position: list[float]) -> dict:
+    return {
+        "name": "crossing",
+        "walk": {"steps": 8, "step_length": 0.25, "step_time": 1.0, "step_width": 0.22},
+        "object": [
+            {
+                "id": "box1",
+                "shape": "box",
+                "size": [0.2, 0.3, 0.1],
+                "position": position,
+                "yaw": 0.0,
+                "velocity": velocity,
+            }
+        ],
+    }
+
+
+def test_a_scene_runs_until_a_moving_object_has_left_the_path():
+    """A box crossing the path at 0.1 m/s keeps the robot waiting until it has left the feet's
+    lanes (its back edge past the left lane's sole: y - 0.15 > 0.11 + 0.10 at t > 13.6 s); the
+    run then holds the whole walk again, and stands. It ends within the corridor's conservative
+    reach of the path (planner.corridor: R (1 + 1/(2 sqrt 2)) + the box's half-diagonal); an
+    object that follows the path slowly is capped at MAX_RUN, and one that moves away from the
+    path at once adds nothing."""
+    from deploy.campaign.run import MAX_RUN, scene_duration
+    from planner.corridor import Corridor
+    from planner.ssta import SSTA
+    from rt_core.walking.step_sequence import plan_sequence
+
+    raw = _crossing_scene([0.0, 0.1, 0.0], [1.0, -1.0, 0.0])
+    s = parse_scenario(raw)
+    cmd = walk_command_from_spec(s.walk)
+    feet = default_initial_feet(s.walk.step_width)
+    walk = plan_sequence(cmd, feet)[-1].t_end
+    ssta = SSTA(cmd, feet)
+    R = Corridor(ssta.path, ssta.goal, ssta.limits.foothold_margin).reach
+    half = math.hypot(0.1, 0.15)
+    t_lanes = (0.11 + 0.10 + 0.15 + 1.0) / 0.1
+    t_reach = (1.0 + R * (1.0 + 1.0 / (2.0 * math.sqrt(2.0))) + half) / 0.1
+    d = scene_duration(s)
+    assert t_lanes + walk + 2.0 <= d <= t_reach + walk + 2.0 + 4 * 1.0 + 0.25 + 0.01
+
+    along = parse_scenario(_crossing_scene([0.02, 0.0, 0.0], [1.0, 0.0, 0.0]))
+    assert scene_duration(along) == MAX_RUN
+
+    away = parse_scenario(_crossing_scene([0.0, -0.1, 0.0], [1.0, -1.0, 0.0]))
+    assert scene_duration(away) == pytest.approx(walk + 2.0 + 4 * 1.0, abs=0.01)
+
+
 # -- realtime mode ---------------------------------------------------------------------------------
 
 #: a generated static scene with a short run (5.8 s: the SSTA stops in front after two steps)

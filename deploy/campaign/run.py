@@ -38,6 +38,11 @@ from rt_core.process_startup import SINGLE_THREAD_BLAS
 
 #: s the robot stands after its walk (as ``lola launch``), and step times added for late objects
 STAND_AFTER = 2.0
+#: s, the sampling of a moving object's way in ``_clear_time``
+WAIT_GRID = 0.25
+#: s, the longest run a scene gets (an object that moves along the path slowly keeps a robot
+#: behind it for minutes)
+MAX_RUN = 120.0
 EXTRA_STEPS = 4
 LOCKSTEP, REALTIME = "lockstep", "realtime"
 MODES = (LOCKSTEP, REALTIME)
@@ -90,9 +95,10 @@ def replay_command(file: str | Path, rca: bool, mode: str = LOCKSTEP) -> str:
 def scene_duration(scenario) -> float:
     """The run length (s) a scene file gets: the walk as the SSTA plans it around what perception
     sees at t = 0 (as ``lola launch`` sizes a run; when an object moves, at least the walk without
-    obstacles: one in the way at t = 0 may move off it), plus STAND_AFTER, plus EXTRA_STEPS step
-    times when an object appears later or moves (the SSTA may then add steps: a stop, a
-    crossing)."""
+    obstacles: one in the way at t = 0 may move off it, and at least until the moving objects have
+    left the feet's ground, ``_clear_time``, and the whole walk after that), plus STAND_AFTER,
+    plus EXTRA_STEPS step times when an object appears later or moves (the SSTA may then add
+    steps: a stop, a crossing); at most MAX_RUN."""
     from perception_stub.timeline import Timeline
     from planner.service import StepPlanner
     from rt_core.config import load_config
@@ -113,8 +119,33 @@ def scene_duration(scenario) -> float:
         cmd = walk_command_from_spec(scenario.walk)
         nominal = plan_sequence(cmd, default_initial_feet(scenario.walk.step_width))
         t = max(t, nominal[-1].t_end)
+        t = max(t, _clear_time(planner, snap, scenario) + nominal[-1].t_end)
     t += STAND_AFTER
-    return round(t + (EXTRA_STEPS * scenario.walk.step_time if extra else 0.0), 2)
+    return round(min(t + (EXTRA_STEPS * scenario.walk.step_time if extra else 0.0), MAX_RUN), 2)
+
+
+def _clear_time(planner, snap, scenario) -> float:
+    """The last time (on WAIT_GRID, up to MAX_RUN) at which a moving object lies on the ground the
+    walk's feet can reach (``planner.corridor``, the planner's own test), 0 when none does. A
+    robot that stops for the object, waits behind it or backs away from it can walk on from
+    then: the scene runs that long plus the whole walk's nominal time."""
+    import numpy as np
+
+    from rt_core.model.obstacle_motion import translated
+
+    if planner.corridor is None:
+        return 0.0
+    objects = {o.id: o for o in scenario.objects if np.any(o.velocity)}
+    moving = {o.id: o.ssvs for o in snap.obstacles if o.id in objects}
+    times = np.arange(0.0, MAX_RUN + 0.5 * WAIT_GRID, WAIT_GRID)
+    probes = {
+        (oid, k): translated(ssvs, objects[oid].velocity * t)
+        for oid, ssvs in moving.items()
+        for k, t in enumerate(times)
+        if t < objects[oid].vanish_at
+    }
+    kept = planner.corridor.keep(probes)
+    return float(max((times[k] for _, k in kept), default=0.0))
 
 
 def scene_file_text(task: SceneTask, scene: Scene | None = None) -> tuple[Scene, dict, list[str]]:
