@@ -132,6 +132,8 @@ class StepPlanner:
         #: their volumes were swept (None: no moving obstacle)
         self._scheduled = 0
         self._swept_for: int | None = None
+        #: the schedule built for a count of scheduled steps (``_schedule``)
+        self._schedule_of: tuple[int, Schedule] | None = None
         self._result: SSTAResult = self.ssta.nominal()
         self._planned = 0  # steps 0 .. _planned - 1 have been planned and are fixed
         self._replanned_at = 0  # _planned at the last re-planning
@@ -192,7 +194,18 @@ class StepPlanner:
         """The feet over time as ``planner.moving_obstacles`` reads them: the steps planned so
         far (each from its start to its touchdown), then the commanded walk on from the last
         planned landing, one commanded step per step time to the goal or the SSTA's horizon
-        (whichever comes first: beyond it nothing is planned), then standing."""
+        (whichever comes first: beyond it nothing is planned), then standing.
+
+        Built once per count of scheduled steps: a revision of the last planned step (a stop
+        instead of a step beside, or back) must not change the volumes it was planned around,
+        else the next report re-plans it back and the step flips with every report."""
+        if self._schedule_of is not None and self._schedule_of[0] == self._scheduled:
+            return self._schedule_of[1]
+        schedule = self._build_schedule()
+        self._schedule_of = (self._scheduled, schedule)
+        return schedule
+
+    def _build_schedule(self) -> Schedule:
         seq, cmd, path = self.pattern.sequence, self.ssta.command, self.ssta.path
         n = min(self._scheduled, len(seq.steps) - 1)
         rows = []
