@@ -180,17 +180,28 @@ def test_walk_end_measures_the_shortfall_from_the_commanded_goal():
     scenario = generate(7000).scenario()
     walk = scenario.walk
     plans = [{"kind": "walk"}]
-    assert walk_end(plans, walk) == {"finished": False, "goal_shortfall_m": None}
+    assert walk_end(plans, walk) == {
+        "finished": False,
+        "goal_shortfall_m": None,
+        "standing_from_s": None,
+    }
     from deploy.campaign.classify import commanded_goal
 
     gx, gy = commanded_goal(walk)
     stand = {
         "kind": "stand",
+        "t_start": 7.25,
         "feet_end": {"right": [gx - 0.5, gy - 0.11], "left": [gx - 0.5, gy + 0.11]},
     }
     end = walk_end(plans + [stand], walk)
     assert end["finished"] and abs(end["goal_shortfall_m"] - 0.5) < 1e-9 > 0
     assert end["goal_shortfall_m"] > STOP_SHORTFALL
+    assert end["standing_from_s"] == 7.25
+    from deploy.campaign.classify import hit_standing
+
+    # an obstacle that reached the robot after it stood, one a step touched, none, no stand
+    assert hit_standing(7.3, 7.25) and not hit_standing(7.2, 7.25)
+    assert not hit_standing(None, 7.25) and not hit_standing(7.3, None)
 
 
 def hand_scene(name: str, walk: dict, objects: list[dict], kind: str = "static") -> Scene:

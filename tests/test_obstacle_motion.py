@@ -9,6 +9,7 @@ worked out by hand; the planner's re-planning count against two reports of the s
 
 from __future__ import annotations
 
+import json
 import math
 import pickle
 
@@ -246,7 +247,18 @@ def test_in_physics_moving_box_is_crossed_with_its_velocity_and_hit_without(tmp_
     cfg = load_config(sc.params).with_changes({"perception": {"velocity_window": 0.0}})
     rec = tmp_path / "no_velocity.mcap"
     LockstepRun(RunOptions(sc, record=rec, config=cfg)).run()
-    assert build_report(rec)["collisions"]["robot_obstacle_contacts"] > 0
+    collisions = build_report(rec)["collisions"]
+    assert collisions["robot_obstacle_contacts"] > 0
+    # the first contact's time, against the simulator's own contact lists (its 10 Hz truth,
+    # which misses contacts shorter than its period): none listed before it
+    from mcap.reader import make_reader
+
+    with open(rec, "rb") as f:
+        truth = [json.loads(m.data) for _, _, m in make_reader(f).iter_messages(["lola/sim/truth"])]
+    touching = [
+        t["t"] for t in truth if any(c["kind"] == "obstacle" for c in t.get("contacts", []))
+    ]
+    assert touching and 0.0 < collisions["first_contact_s"] <= touching[0]
 
 
 def test_a_moving_obstacle_revises_a_step_once_not_at_every_report() -> None:

@@ -45,16 +45,30 @@ def commanded_goal(walk: WalkSpec) -> tuple[float, float]:
 
 def walk_end(plans: list[dict], walk: WalkSpec) -> dict[str, Any]:
     """{"finished": the standing phase was planned, "goal_shortfall_m": the last plan's feet
-    midpoint from the commanded goal (None when not finished)}; ``plans`` is the report's plan
-    chain (``deploy.report.RunData.plans``)."""
+    midpoint from the commanded goal, "standing_from_s": the standing phase's start (both None
+    when not finished)}; ``plans`` is the report's plan chain (``deploy.report.RunData.plans``)."""
     stand = [p for p in plans if p.get("kind") == "stand"]
     if not stand:
-        return {"finished": False, "goal_shortfall_m": None}
+        return {"finished": False, "goal_shortfall_m": None, "standing_from_s": None}
     feet = stand[-1]["feet_end"]
     mx = (float(feet["right"][0]) + float(feet["left"][0])) / 2.0
     my = (float(feet["right"][1]) + float(feet["left"][1])) / 2.0
     gx, gy = commanded_goal(walk)
-    return {"finished": True, "goal_shortfall_m": math.hypot(gx - mx, gy - my)}
+    return {
+        "finished": True,
+        "goal_shortfall_m": math.hypot(gx - mx, gy - my),
+        "standing_from_s": float(stand[-1]["t_start"]),
+    }
+
+
+def hit_standing(first_contact_s: float | None, standing_from_s: float | None) -> bool:
+    """The first robot-obstacle contact came while the robot stood in its standing phase: an
+    obstacle that moved into a robot at rest (no step of the walk touched it)."""
+    return (
+        first_contact_s is not None
+        and standing_from_s is not None
+        and first_contact_s >= standing_from_s
+    )
 
 
 def refused(report: dict[str, Any]) -> bool:

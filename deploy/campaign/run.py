@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from deploy.campaign import plant as plant_mod
-from deploy.campaign.classify import FAILED, classify, walk_end
+from deploy.campaign.classify import FAILED, classify, hit_standing, walk_end
 from deploy.campaign.scene_file import dumps
 from deploy.campaign.scenes import GENERATOR, Scene, generate
 from rt_core.process_startup import SINGLE_THREAD_BLAS
@@ -246,6 +246,7 @@ def compute_scene(task: SceneTask, scene: Scene | None = None) -> dict[str, Any]
             touchdown_error_mean_m=w["touchdown_error_m"]["mean"],
             walk_finished=end["finished"],
             goal_shortfall_m=end["goal_shortfall_m"],
+            hit_standing=hit_standing(c.get("first_contact_s"), end["standing_from_s"]),
             ssta=report["ssta"],
             config_digest=report["config"]["digest"],
             recorded_mode=report["mode"],

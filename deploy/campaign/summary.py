@@ -83,6 +83,9 @@ def build(
         "safe_rate": _rate(safe, n),
         "pass_rate": _rate(outcomes["passed"], n - outcomes["stopped_safely"]),
         "stop_reasons": dict(sorted(stops.items())),
+        "collided_standing": sum(
+            1 for r in records if r["outcome"] == "collided" and r.get("hit_standing")
+        ),
         "touchdown_error_m": td,
         "true_clearance_m": clearance,
         **({"realtime": realtime_totals(records)} if mode == "realtime" else {}),
@@ -152,6 +155,8 @@ def format_text(s: dict[str, Any]) -> str:
         f"  pass rate   {_rate_text(s['pass_rate'])} (passed of the {cross} the SSTA would cross)",
         "  stops       "
         + (", ".join(f"{k} {v}" for k, v in s.get("stop_reasons", {}).items()) or "none"),
+        f"  collided    {o['collided']}, of them {s.get('collided_standing', 0)} hit while "
+        "standing (an obstacle that moved into the robot at rest)",
         f"  touchdown   error p50 {_mm(td['p50'])}, p95 {_mm(td['p95'])}, max {_mm(td['max'])} "
         f"over {td['landings']} landings",
         f"  clearance   min true clearance per scene: min {_clear(cl['min'])}, "
