@@ -26,10 +26,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.corridor import Corridor
-from planner.moving_obstacles import Schedule, has_motion, planned_volumes
+from planner.moving_obstacles import GRID, Schedule, has_motion, planned_volumes
 from planner.obstacle_boxes import ObstacleSet
 from planner.ssta import SSTA, AdaptedSwing, SSTALimits, SSTAResult
 from rt_core.config import PatternParams, PlannerParams, default_config
+from rt_core.model.obstacle_motion import motion_of
 from rt_core.model.ssv_model import SSV
 from rt_core.walking.pattern import CoMState, WalkingPattern
 from rt_core.walking.step_plan import StepPlan, check_ssta_entries
@@ -243,6 +244,45 @@ class StepPlanner:
         if self._swept_for is not None and self._planned > self._swept_for and self._given:
             self._obstacles = self._planned_set(self._given)
 
+    def _note_unsafe_stop(self, res: SSTAResult) -> None:
+        """A walk that stops (a too_large entry) with moving obstacles about: when one of them
+        comes to the standing feet within the SSTA's horizon (its box within the foothold margin
+        of a sole, ``SSTA.blocking``, sampled every GRID s), the stop's entry says which, and
+        when: the reason for a collision that no step could avoid, since the SSTA steps neither
+        back nor aside."""
+        stops = [e for k in sorted(res.entries) for e in res.entries[k]]
+        stops = [e for e in stops if e["decision"] == "too_large"]
+        stand = self.pattern.sequence[-1]
+        if not stops or not self._given or stand.swing is not None:
+            return
+        t0 = stand.t_start
+        horizon = self.ssta.horizon * self.ssta.command.step_time
+        times = np.arange(math.ceil(t0 / GRID), math.floor((t0 + horizon) / GRID) + 1) * GRID
+        first = None
+        for oid, ssvs in self._given.items():
+            m = motion_of(ssvs)
+            if m is None or times.size == 0:
+                continue
+            box = ObstacleSet({oid: m.at(t0)})
+            for f in stand.feet_end.values():
+                # the box moves rigidly: in the foot's frame by R(-yaw) v (t - t0)
+                c, s = math.cos(f.yaw), math.sin(f.yaw)
+                v = m.velocity
+                vx, vy = c * v[0] + s * v[1], -s * v[0] + c * v[1]
+                b = np.repeat(box.boxes(f.x, f.y, f.yaw), len(times), axis=0)
+                b[:, :2] += vx * (times - t0)[:, None]
+                b[:, 2:4] += vy * (times - t0)[:, None]
+                k = np.flatnonzero(self.ssta.meets_sweep(b, f, f))
+                if k.size and (first is None or times[k[0]] < first[1]):
+                    first = (oid, float(times[k[0]]), m.speed)
+        if first is not None:
+            oid, t, v = first
+            stops[0]["reason"] = (
+                stops[0].get("reason", "stops")
+                + f"; {oid} moves into the standing robot at t = {t:.1f} s ({v:.2f} m/s): no"
+                " stop is safe from it"
+            )
+
     @property
     def obstacles(self) -> ObstacleSet:
         return self._obstacles
@@ -286,6 +326,8 @@ class StepPlanner:
                     )
                 )
             self._result = res
+            if self._swept_for is not None:
+                self._note_unsafe_stop(res)
             self.replans += 1
         self._replanned_at = k
         self._planned_obstacles = obstacles

@@ -291,3 +291,52 @@ def test_a_moving_obstacle_revises_a_step_once_not_at_every_report() -> None:
         t = round(t + 0.05, 9)
     assert index == planner.n_plans  # the whole walk planned
     assert revisions and max(revisions.values()) <= 1, revisions
+
+
+def _stop_reasons(velocity: list[float]) -> tuple[list[str], StepPlanner, Timeline]:
+    """The SSTA's stop entries for a wall (0.2 x 1.0 x 0.3 m: too high and too wide) 2 m ahead
+    moving with ``velocity``, planned from perception's report at t = 0."""
+    from rt_core.walking.step_sequence import walk_command_from_spec
+    from rt_core.world.scenario import parse_scenario
+
+    raw = {
+        "name": "wall",
+        "walk": {"steps": 8, "step_length": 0.25, "step_time": 1.0, "step_width": 0.22},
+        "object": [
+            {
+                "id": "wall",
+                "shape": "box",
+                "size": [0.2, 1.0, 0.3],
+                "position": [2.0, 0.0, 0.0],
+                "yaw": 0.0,
+                "velocity": velocity,
+            }
+        ],
+    }
+    sc = parse_scenario(raw)
+    planner = StepPlanner(walk_command_from_spec(sc.walk))
+    tl = Timeline(sc.objects, velocity_window=0.5)
+    planner.set_obstacles({o.id: o.moving_ssvs for o in tl.snapshot(1.0).obstacles})
+    entries = [e for es in planner.ssta_result().entries.values() for e in es]
+    return [e["reason"] for e in entries if e["decision"] == "too_large"], planner, tl
+
+
+def test_a_stop_says_when_an_obstacle_moves_into_the_standing_robot() -> None:
+    """A wall coming at the robot at 0.1 m/s: the SSTA stops in front of it, and the stop's
+    reason says the wall reaches the standing robot, at the time its straight-line motion gives:
+    its near face (x - half depth - SSV radius) within the foothold margin of the nearer sole's
+    toe, on the 0.05 s grid. A wall that stands or moves away gets no such note."""
+    from rt_core.walking.step_sequence import SOLE_TOE
+
+    reasons, planner, tl = _stop_reasons([-0.1, 0.0, 0.0])
+    assert len(reasons) == 1 and "wall moves into the standing robot at t = " in reasons[0]
+    t_note = float(reasons[0].split("at t = ")[1].split(" s")[0])
+    stand = planner.sequence[-1]
+    m = tl.snapshot(1.0).obstacles[0].moving_ssvs
+    near_face = min(float(np.min(s.points[:, 0]) - s.radius) for s in m)
+    toe = max(stand.feet_end[s].x for s in ("r", "l")) + SOLE_TOE
+    t_meet = m.stamp + (near_face - toe - planner.ssta.limits.foothold_margin) / 0.1
+    assert t_meet > stand.t_start
+    assert t_meet <= t_note + 1e-9 and t_note - t_meet <= GRID + 0.05 + 1e-9
+    assert "moves into" not in " ".join(_stop_reasons([0.0, 0.0, 0.0])[0])
+    assert "moves into" not in " ".join(_stop_reasons([0.1, 0.0, 0.0])[0])

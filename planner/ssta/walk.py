@@ -222,6 +222,14 @@ class SSTA:
     def blocking(self, obstacles: ObstacleSet, start: Foothold, end: Foothold) -> str | None:
         """The id of the first obstacle whose box meets the sole's sweep from ``start`` to ``end``
         (``unadapted``), or None."""
+        b = obstacles.boxes(end.x, end.y, end.yaw)
+        idx = np.flatnonzero(self.meets_sweep(b, start, end))
+        return obstacles.ids[int(idx[0])] if idx.size else None
+
+    def meets_sweep(self, b: np.ndarray, start: Foothold, end: Foothold) -> np.ndarray:
+        """Which boxes ``b`` ((n, 6) xmin, xmax, ymin, ymax, zmin, zmax in the frame of ``end``,
+        ``ObstacleSet.boxes``) meet the rectangle that holds the sole at ``start`` and at ``end``,
+        grown by the foothold margin, below ``leg_height``."""
         c, s = math.cos(end.yaw), math.sin(end.yaw)
         xs, ys = [SOLE_HEEL, SOLE_TOE], [-SOLE_HALF_WIDTH, SOLE_HALF_WIDTH]
         dyaw = start.yaw - end.yaw
@@ -235,8 +243,7 @@ class SSTA:
                 xs.append(sx + c0 * px - s0 * py)
                 ys.append(sy + s0 * px + c0 * py)
         m = self.limits.foothold_margin
-        b = obstacles.boxes(end.x, end.y, end.yaw)
-        hit = (
+        return (
             (b[:, 0] < max(xs) + m)
             & (b[:, 1] > min(xs) - m)
             & (b[:, 2] < max(ys) + m)
@@ -244,5 +251,3 @@ class SSTA:
             & (b[:, 4] <= self.limits.leg_height)
             & (b[:, 5] > 0.0)
         )
-        idx = np.flatnonzero(hit)
-        return obstacles.ids[int(idx[0])] if idx.size else None
