@@ -247,7 +247,7 @@ class StepPlanner:
     def _note_unsafe_stop(self, res: SSTAResult) -> None:
         """A walk that stops (a too_large entry) with moving obstacles about: when one of them
         comes to the standing feet within the SSTA's horizon (its box within the foothold margin
-        of a sole, ``SSTA.blocking``, sampled every GRID s), the stop's entry says which, and
+        of a sole, ``SSTA.meets_sweep``, sampled every GRID s), the stop's entry says which, and
         when: the reason for a collision that no step could avoid, since the SSTA steps neither
         back nor aside."""
         stops = [e for k in sorted(res.entries) for e in res.entries[k]]
@@ -261,7 +261,7 @@ class StepPlanner:
         first = None
         for oid, ssvs in self._given.items():
             m = motion_of(ssvs)
-            if m is None or times.size == 0:
+            if m is None:
                 continue
             box = ObstacleSet({oid: m.at(t0)})
             for f in stand.feet_end.values():

@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from hand_scenes import one_box
 
 from deploy.campaign import plant as plant_mod
 from deploy.campaign import scenes as sc
@@ -579,20 +580,7 @@ def test_a_scene_runs_long_enough_for_its_walk():
 
 
 def _crossing_scene(velocity: list[float], position: list[float]) -> dict:
-    return {
-        "name": "crossing",
-        "walk": {"steps": 8, "step_length": 0.25, "step_time": 1.0, "step_width": 0.22},
-        "object": [
-            {
-                "id": "box1",
-                "shape": "box",
-                "size": [0.2, 0.3, 0.1],
-                "position": position,
-                "yaw": 0.0,
-                "velocity": velocity,
-            }
-        ],
-    }
+    return one_box([0.2, 0.3, 0.1], position, velocity)
 
 
 def test_a_scene_runs_until_a_moving_object_has_left_the_path():

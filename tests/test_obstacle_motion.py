@@ -15,6 +15,7 @@ import pickle
 
 import numpy as np
 import pytest
+from hand_scenes import one_box
 
 from perception_stub.timeline import Timeline
 from planner.moving_obstacles import GRID, Schedule, meeting_window
@@ -299,21 +300,7 @@ def _stop_reasons(velocity: list[float]) -> tuple[list[str], StepPlanner, Timeli
     from rt_core.walking.step_sequence import walk_command_from_spec
     from rt_core.world.scenario import parse_scenario
 
-    raw = {
-        "name": "wall",
-        "walk": {"steps": 8, "step_length": 0.25, "step_time": 1.0, "step_width": 0.22},
-        "object": [
-            {
-                "id": "wall",
-                "shape": "box",
-                "size": [0.2, 1.0, 0.3],
-                "position": [2.0, 0.0, 0.0],
-                "yaw": 0.0,
-                "velocity": velocity,
-            }
-        ],
-    }
-    sc = parse_scenario(raw)
+    sc = parse_scenario(one_box([0.2, 1.0, 0.3], [2.0, 0.0, 0.0], velocity, oid="wall"))
     planner = StepPlanner(walk_command_from_spec(sc.walk))
     tl = Timeline(sc.objects, velocity_window=0.5)
     planner.set_obstacles({o.id: o.moving_ssvs for o in tl.snapshot(1.0).obstacles})

@@ -118,7 +118,6 @@ def scene_duration(scenario) -> float:
     if moving:
         cmd = walk_command_from_spec(scenario.walk)
         nominal = plan_sequence(cmd, default_initial_feet(scenario.walk.step_width))
-        t = max(t, nominal[-1].t_end)
         t = max(t, _clear_time(planner, snap, scenario) + nominal[-1].t_end)
     t += STAND_AFTER
     return round(min(t + (EXTRA_STEPS * scenario.walk.step_time if extra else 0.0), MAX_RUN), 2)

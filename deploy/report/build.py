@@ -350,10 +350,10 @@ def collisions_section(run: RunData) -> dict[str, Any]:
     d_obs = tel.get("d_obstacle", np.array([NO_VALUE]))
     d_self = tel.get("d_self", np.array([NO_VALUE]))
     clearance = [t["clearance"] for t in run.truth if "clearance" in t]
-    hits = [float(e["t"]) for e in contacts if e.get("contact") == "robot_obstacle" and "t" in e]
+    hits = [e for e in contacts if e.get("contact") == "robot_obstacle"]
     return {
-        "robot_obstacle_contacts": sum(1 for e in contacts if e.get("contact") == "robot_obstacle"),
-        "first_contact_s": min(hits) if hits else None,
+        "robot_obstacle_contacts": len(hits),
+        "first_contact_s": min((float(e["t"]) for e in hits if "t" in e), default=None),
         "self_contacts": sum(1 for e in contacts if e.get("contact") == "self"),
         "min_obstacle_distance_m": float(np.min(d_obs)) if d_obs.size else NO_VALUE,
         "min_true_clearance_m": float(min(clearance)) if clearance else NO_VALUE,
